@@ -1,0 +1,50 @@
+"""mcsmatch: distinctive place recognition in 2D laser scans by the geometry of their features.
+
+Implements Bailey, Nebot, Rosenblatt and Durrant-Whyte, "Robust Distinctive Place Recognition for
+Topological Maps" (2000): feature extraction (§3), the exhaustive triad matcher (§4), and the
+maximal-common-subgraph matcher the paper proposed but never tested (§5).
+
+The pipeline, one module per stage::
+
+    scan.Scan -> extraction.extract_features -> FeatureSet -> matching (triad | mcs)
+              -> pose.fit_rigid_transform -> MatchResult -> places (recognition along a run)
+"""
+
+from __future__ import annotations
+
+import logging
+
+from .errors import (
+    DeviceError,
+    DeviceTimeout,
+    LogFormatError,
+    MapFormatError,
+    MCSMatchError,
+    ProtocolError,
+    ScanError,
+    SolverError,
+)
+from .features import FeatureSet, PointKind
+from .geometry import Pose2D, wrap_angle
+from .scan import Scan
+
+__version__ = "0.1.0"
+
+logging.getLogger(__name__).addHandler(logging.NullHandler())
+
+__all__ = [
+    "__version__",
+    "Scan",
+    "FeatureSet",
+    "PointKind",
+    "Pose2D",
+    "wrap_angle",
+    "MCSMatchError",
+    "ScanError",
+    "LogFormatError",
+    "MapFormatError",
+    "DeviceError",
+    "DeviceTimeout",
+    "ProtocolError",
+    "SolverError",
+]

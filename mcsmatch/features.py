@@ -1,0 +1,225 @@
+"""Feature sets: the point and line features extracted from one scan (§3 of Bailey et al.).
+
+A :class:`FeatureSet` holds, in the frame of the scan it came from (metres, radians):
+
+* ``points`` ``(P, 2)`` with ``point_kinds`` ``(P,)``: :attr:`PointKind.POINT` (a small
+  foreground cluster: pole, leg, column) or :attr:`PointKind.EDGE` (the near end of a large
+  cluster that occludes what lies behind it);
+* lines in normal form ``x cos(alpha) + y sin(alpha) = rho`` with the segment end points
+  ``(L, 2, 2)``, the RMS orthogonal fit residual (m) and the number of readings fitted.
+
+**Line orientation.** In the frame of the observing sensor the normal points from the sensor
+towards the line, so ``rho >= 0``. :meth:`FeatureSet.transformed` keeps that orientation (the
+normal still points away from the sensor that saw the line), so ``rho`` may become negative in
+another frame. The signed point-line distance ``rho - p . n`` is positive on the sensor's side of
+the line and is invariant under rigid motion, which is what the MCS matcher relies on.
+
+**Feature indices.** Matchers address features by one index: points first (``0 .. P-1``), then
+lines (``P .. P+L-1``); correspondences are ``(K, 2)`` arrays of ``[ref_index, query_index]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ._arrays import frozen_array
+from .errors import ScanError
+from .geometry import Pose2D
+
+__all__ = ["PointKind", "FeatureSet"]
+
+
+class PointKind(IntEnum):
+    """Kind of a point feature (§3): a foreground point or a foreground edge."""
+
+    POINT = 0
+    EDGE = 1
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class FeatureSet:
+    """Point and line features of one scan, in that scan's frame.
+
+    Build one with :meth:`from_points` (point-only) or :meth:`from_arrays`; feature extraction
+    (:func:`mcsmatch.extract_features`) returns one too. All arrays are read-only float64
+    (int for kinds and counts).
+
+    Examples
+    --------
+    >>> fs = FeatureSet.from_points([[1.0, 2.0], [3.0, 4.0], [0.0, 5.0]])
+    >>> fs.n_points, fs.n_lines, fs.n_features
+    (3, 0, 3)
+    """
+
+    points: NDArray[np.float64]
+    point_kinds: NDArray[np.int8]
+    line_rho: NDArray[np.float64]
+    line_alpha: NDArray[np.float64]
+    line_endpoints: NDArray[np.float64]
+    line_residual: NDArray[np.float64]
+    line_n_points: NDArray[np.int64]
+
+    def __post_init__(self) -> None:
+        pts = frozen_array(self.points, name="FeatureSet.points", shape=(None, 2))
+        if not np.all(np.isfinite(pts)):
+            raise ScanError("FeatureSet.points must be finite (no NaN or inf)")
+        kinds = frozen_array(self.point_kinds, name="FeatureSet.point_kinds", dtype=np.int8,
+                             shape=(pts.shape[0],))
+        if np.any((kinds != PointKind.POINT) & (kinds != PointKind.EDGE)):
+            raise ScanError("FeatureSet.point_kinds must hold PointKind values (0 or 1)")
+        rho = frozen_array(self.line_rho, name="FeatureSet.line_rho", shape=(None,))
+        n_lines = rho.shape[0]
+        alpha = frozen_array(self.line_alpha, name="FeatureSet.line_alpha", shape=(n_lines,))
+        ends = frozen_array(self.line_endpoints, name="FeatureSet.line_endpoints",
+                            shape=(n_lines, 2, 2))
+        resid = frozen_array(self.line_residual, name="FeatureSet.line_residual", shape=(n_lines,))
+        npts = frozen_array(self.line_n_points, name="FeatureSet.line_n_points", dtype=np.int64,
+                            shape=(n_lines,))
+        for name, arr in (("line_rho", rho), ("line_alpha", alpha), ("line_endpoints", ends),
+                          ("line_residual", resid)):
+            if not np.all(np.isfinite(arr)):
+                raise ScanError(f"FeatureSet.{name} must be finite")
+        for name, value in (("points", pts), ("point_kinds", kinds), ("line_rho", rho),
+                            ("line_alpha", alpha), ("line_endpoints", ends),
+                            ("line_residual", resid), ("line_n_points", npts)):
+            object.__setattr__(self, name, value)
+
+    # constructors -------------------------------------------------------------------------
+    @classmethod
+    def from_points(cls, xy: ArrayLike, kinds: ArrayLike | None = None) -> FeatureSet:
+        """A point-only feature set from ``(P, 2)`` coordinates (metres); kinds default to POINT."""
+        pts = np.asarray(xy, dtype=np.float64)
+        if pts.size == 0:
+            pts = pts.reshape(0, 2)
+        n = pts.shape[0] if pts.ndim == 2 else -1
+        k = np.full(max(n, 0), PointKind.POINT, dtype=np.int8) if kinds is None else kinds
+        return cls.from_arrays(points=pts, point_kinds=k)
+
+    @classmethod
+    def from_arrays(
+        cls,
+        *,
+        points: ArrayLike = (),
+        point_kinds: ArrayLike | None = None,
+        line_rho: ArrayLike = (),
+        line_alpha: ArrayLike = (),
+        line_endpoints: ArrayLike | None = None,
+        line_residual: ArrayLike | None = None,
+        line_n_points: ArrayLike | None = None,
+    ) -> FeatureSet:
+        """Build from arrays; missing line end points, residuals and counts get neutral values.
+
+        Lines given only by ``(rho, alpha)`` get a 2 m segment centred on the foot of the normal.
+        """
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.size == 0:
+            pts = pts.reshape(0, 2)
+        n_pts = pts.shape[0] if pts.ndim == 2 else 0
+        if point_kinds is None:
+            point_kinds = np.full(n_pts, PointKind.POINT, dtype=np.int8)
+        rho = np.asarray(line_rho, dtype=np.float64).reshape(-1)
+        alpha = np.asarray(line_alpha, dtype=np.float64).reshape(-1)
+        if line_endpoints is None and rho.shape == alpha.shape:
+            n = np.column_stack([np.cos(alpha), np.sin(alpha)])
+            d = np.column_stack([-n[:, 1], n[:, 0]])
+            foot = n * rho[:, None]
+            line_endpoints = np.stack([foot - d, foot + d], axis=1)
+        if line_endpoints is None:
+            line_endpoints = np.zeros((rho.size, 2, 2))
+        ends = np.asarray(line_endpoints, dtype=np.float64)
+        if ends.size == 0:
+            ends = ends.reshape(0, 2, 2)
+        return cls(
+            points=pts,
+            point_kinds=point_kinds,
+            line_rho=rho,
+            line_alpha=alpha,
+            line_endpoints=ends,
+            line_residual=np.zeros(rho.size) if line_residual is None else line_residual,
+            line_n_points=np.zeros(rho.size, dtype=np.int64) if line_n_points is None
+            else line_n_points,
+        )
+
+    @classmethod
+    def empty(cls) -> FeatureSet:
+        return cls.from_arrays()
+
+    # sizes --------------------------------------------------------------------------------
+    @property
+    def n_points(self) -> int:
+        return int(self.points.shape[0])
+
+    @property
+    def n_lines(self) -> int:
+        return int(self.line_rho.shape[0])
+
+    @property
+    def n_features(self) -> int:
+        return self.n_points + self.n_lines
+
+    def __len__(self) -> int:
+        return self.n_features
+
+    @property
+    def line_normals(self) -> NDArray[np.float64]:
+        """``(L, 2)`` unit normals ``(cos alpha, sin alpha)``."""
+        return np.column_stack([np.cos(self.line_alpha), np.sin(self.line_alpha)])
+
+    @property
+    def line_lengths(self) -> NDArray[np.float64]:
+        """``(L,)`` segment lengths in metres."""
+        return np.linalg.norm(self.line_endpoints[:, 1] - self.line_endpoints[:, 0], axis=1)
+
+    # transforms and selections ------------------------------------------------------------
+    def transformed(self, T_target_self: Pose2D) -> FeatureSet:
+        """The same features expressed in another frame (``T_target_self`` maps this frame there).
+
+        Line normals keep their orientation (see the module docstring), so ``rho`` may be negative.
+        """
+        pts = T_target_self.apply(self.points) if self.n_points else self.points
+        alpha = self.line_alpha + T_target_self.theta
+        normals = np.column_stack([np.cos(alpha), np.sin(alpha)])
+        rho = self.line_rho + normals @ T_target_self.translation
+        ends = self.line_endpoints
+        if self.n_lines:
+            ends = T_target_self.apply(ends.reshape(-1, 2)).reshape(-1, 2, 2)
+        return FeatureSet(
+            points=pts,
+            point_kinds=self.point_kinds,
+            line_rho=rho,
+            line_alpha=np.arctan2(normals[:, 1], normals[:, 0]),
+            line_endpoints=ends,
+            line_residual=self.line_residual,
+            line_n_points=self.line_n_points,
+        )
+
+    def subset(self, point_indices: ArrayLike = (), line_indices: ArrayLike = ()) -> FeatureSet:
+        """A feature set holding the chosen points and lines (in the order given)."""
+        pi = np.asarray(point_indices, dtype=np.int64).reshape(-1)
+        li = np.asarray(line_indices, dtype=np.int64).reshape(-1)
+        return FeatureSet(
+            points=self.points[pi],
+            point_kinds=self.point_kinds[pi],
+            line_rho=self.line_rho[li],
+            line_alpha=self.line_alpha[li],
+            line_endpoints=self.line_endpoints[li],
+            line_residual=self.line_residual[li],
+            line_n_points=self.line_n_points[li],
+        )
+
+    def points_only(self) -> FeatureSet:
+        """The point features alone (what the paper's triad matcher uses)."""
+        return self.subset(np.arange(self.n_points), ())
+
+    def is_line(self, feature_index: ArrayLike) -> NDArray[np.bool_]:
+        """Whether combined feature indices (points first, then lines) refer to lines."""
+        return np.asarray(feature_index) >= self.n_points
+
+    def __repr__(self) -> str:
+        n_edges = int(np.sum(self.point_kinds == PointKind.EDGE))
+        return (f"FeatureSet(points={self.n_points - n_edges}, edges={n_edges}, "
+                f"lines={self.n_lines})")
