@@ -1,0 +1,323 @@
+"""What every matcher shares: the result type, nearest-neighbour verification and acceptance.
+
+A matcher is built with its parameters and called with data (``matcher.match(ref, query)``); both
+the triad matcher (§4) and the MCS matcher (§5) end the same way, implemented here once:
+
+1. a candidate pose ``T_ref_query`` (from three triad mappings, or from a clique);
+2. **verification** (§4 "relative pose calculation", step 4): the query features are mapped into
+   the ref frame and each one is paired with its nearest ref feature closer than ``d_max``;
+   the pose is then refitted by least squares to all verified pairs and verification repeated;
+3. **acceptance** (§4 step 5): at least ``min_matches`` verified features and, when a predicted
+   pose is given (odometry), the pose within the gate (0.4 m and 0.1 rad by default, §6).
+
+"No match" is a normal :class:`MatchResult` that tests false; exceptions are for bad input.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import linear_sum_assignment
+
+from ..features import FeatureSet
+from ..geometry import Pose2D, wrap_angle
+from ..pose import fit_pose
+from ..scan import Scan
+
+__all__ = ["AcceptanceParams", "MatchResult", "Matcher", "verify_pose", "as_features"]
+
+
+@dataclass(frozen=True, slots=True)
+class AcceptanceParams:
+    """Verification and acceptance rules shared by every matcher (§4 step 4-5, §6).
+
+    Attributes
+    ----------
+    d_max : float
+        Nearest-neighbour verification distance (m). The paper names ``D_max`` without a value;
+        0.3 m is about ten times the simulated range noise and below the railing pole spacing.
+    min_matches : int
+        ``N`` of §4: a place is recognised with at least this many verified features (N >= 3).
+    gate_distance, gate_angle : float
+        The odometry gate of §6 (0.4 m, 0.1 rad): applied only when a predicted pose is given.
+    line_angle_tolerance : float
+        Verification of a line pair: normals within this angle (rad) ...
+    refine_iterations : int
+        Refit-and-verify rounds after the first verification (the paper does none; one or two
+        make the pose use every verified pair, as the issue's least-squares step asks).
+    """
+
+    d_max: float = 0.3
+    min_matches: int = 3
+    gate_distance: float = 0.4
+    gate_angle: float = 0.1
+    line_angle_tolerance: float = math.radians(5.0)
+    refine_iterations: int = 2
+
+    def __post_init__(self) -> None:
+        if self.min_matches < 3:
+            raise ValueError("min_matches (N) must be at least 3 (a pose needs three features)")
+        if not self.d_max > 0:
+            raise ValueError("d_max must be positive")
+        if not (self.gate_distance > 0 and self.gate_angle > 0):
+            raise ValueError("the odometry gate must be positive")
+
+
+@dataclass(frozen=True, eq=False)
+class MatchResult:
+    """The outcome of matching a query scan against a ref scan (a place).
+
+    Attributes
+    ----------
+    matcher : str
+        Registry name of the matcher that produced it.
+    accepted : bool
+        Whether the acceptance rules passed; ``bool(result)`` is this.
+    correspondences : ndarray, shape (K, 2)
+        Verified ``[ref_index, query_index]`` pairs (combined feature indices: points, then lines).
+    T_ref_query : Pose2D or None
+        Pose of the query scan in the ref frame (refitted to all verified pairs); ``None`` when
+        no candidate pose was found.
+    n_matched : int
+        ``K``, the number of verified features (Figure 12's x axis).
+    optimal : bool
+        Whether the search behind the candidate is proven optimal (exhaustive triads: True; the
+        clique solver at its time limit: False).
+    timings : dict
+        Seconds per stage (e.g. ``{"triads": ..., "votes": ..., "pose": ..., "verify": ...}``)
+        and ``"total"``.
+    reason : str
+        Why it was accepted or rejected, in a few words.
+    rms : float
+        RMS residual (m) of the verified pairs under the pose (NaN without a pose).
+    gate : tuple or None
+        ``(distance, angle)`` discrepancy to the predicted pose, when one was given.
+    ambiguous : bool or None
+        MCS only, when asked: whether another, different solution of the same size exists.
+    info : dict
+        Matcher-specific extras (vote counts, clique size, solver statistics...).
+    """
+
+    matcher: str
+    accepted: bool
+    correspondences: NDArray[np.int64]
+    T_ref_query: Pose2D | None
+    n_matched: int
+    optimal: bool
+    timings: dict[str, float]
+    reason: str = ""
+    rms: float = float("nan")
+    gate: tuple[float, float] | None = None
+    ambiguous: bool | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def __bool__(self) -> bool:
+        return self.accepted
+
+    @property
+    def match_ms(self) -> float:
+        """Total matching time in milliseconds."""
+        return 1000.0 * self.timings.get("total", float("nan"))
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready summary (``x``, ``y``, ``theta`` of the query in the ref frame...)."""
+        T = self.T_ref_query
+        return {
+            "matcher": self.matcher,
+            "accepted": bool(self.accepted),
+            "n_matched": int(self.n_matched),
+            "x": None if T is None else T.x,
+            "y": None if T is None else T.y,
+            "theta": None if T is None else T.theta,
+            "optimal": bool(self.optimal),
+            "ambiguous": self.ambiguous,
+            "rms": None if not math.isfinite(self.rms) else self.rms,
+            "reason": self.reason,
+            "match_ms": self.match_ms,
+            "timings_ms": {k: 1000.0 * v for k, v in self.timings.items()},
+            "correspondences": self.correspondences.tolist(),
+        }
+
+    def __repr__(self) -> str:
+        return (f"MatchResult({self.matcher}, accepted={self.accepted}, n_matched={self.n_matched}, "
+                f"T_ref_query={self.T_ref_query}, reason={self.reason!r}, "
+                f"{self.match_ms:.2f} ms)")
+
+
+def as_features(data: FeatureSet | Scan) -> FeatureSet:
+    """Accept a FeatureSet as is, or extract features (default parameters) from a Scan."""
+    if isinstance(data, FeatureSet):
+        return data
+    if isinstance(data, Scan):
+        from ..extraction import extract_features
+
+        return extract_features(data)
+    raise TypeError(f"expected a FeatureSet or a Scan, got {type(data).__name__}")
+
+
+def _verify_once(ref: FeatureSet, query: FeatureSet, T: Pose2D,
+                 params: AcceptanceParams) -> NDArray[np.int64]:
+    """One-to-one nearest-neighbour pairs under ``T`` (points within d_max; lines by angle/offset)."""
+    pairs = []
+    if ref.n_points and query.n_points:
+        q = T.apply(query.points)
+        d = np.hypot(ref.points[:, None, 0] - q[None, :, 0], ref.points[:, None, 1] - q[None, :, 1])
+        # kinds must agree as in the association rules? Verification is geometric only (paper).
+        cost = np.where(d < params.d_max, d, 1e6)
+        rows, cols = linear_sum_assignment(cost)
+        ok = cost[rows, cols] < params.d_max
+        pairs.append(np.column_stack([rows[ok], cols[ok]]))
+    if ref.n_lines and query.n_lines:
+        lq = query.transformed(T)
+        dalpha = np.abs(wrap_angle(ref.line_alpha[:, None] - lq.line_alpha[None, :]))
+        drho = np.abs(ref.line_rho[:, None] - lq.line_rho[None, :])
+        overlap = _segment_overlap(ref.line_endpoints, lq.line_endpoints)
+        good = (dalpha < params.line_angle_tolerance) & (drho < params.d_max) & overlap
+        cost = np.where(good, drho + dalpha, 1e6)
+        rows, cols = linear_sum_assignment(cost)
+        ok = good[rows, cols]
+        pairs.append(np.column_stack([rows[ok] + ref.n_points, cols[ok] + query.n_points]))
+    if not pairs:
+        return np.empty((0, 2), dtype=np.int64)
+    return np.vstack(pairs).astype(np.int64)
+
+
+def _segment_overlap(a: NDArray, b: NDArray, *, margin: float = 0.5) -> NDArray[np.bool_]:
+    """``(La, Lb)`` bool: whether segments of ``b`` projected on each line of ``a`` overlap it."""
+    da = a[:, 1] - a[:, 0]
+    la = np.linalg.norm(da, axis=1)
+    u = da / np.maximum(la, 1e-12)[:, None]
+    # projections of b's end points on a's direction, relative to a's first end point
+    rel0 = b[None, :, 0, :] - a[:, None, 0, :]
+    rel1 = b[None, :, 1, :] - a[:, None, 0, :]
+    s0 = np.einsum("ijk,ik->ij", rel0, u)
+    s1 = np.einsum("ijk,ik->ij", rel1, u)
+    lo, hi = np.minimum(s0, s1), np.maximum(s0, s1)
+    return (hi >= -margin) & (lo <= la[:, None] + margin)
+
+
+def verify_pose(ref: FeatureSet, query: FeatureSet, T_candidate: Pose2D,
+                params: AcceptanceParams) -> tuple[Pose2D, NDArray[np.int64], float]:
+    """Verify a candidate pose and refit it to every verified pair (§4 steps 3-4, §6 of the issue).
+
+    Returns
+    -------
+    (T_ref_query, correspondences, rms)
+        The refitted pose, the verified ``(K, 2)`` pairs and their RMS misfit (m). When a refit is
+        impossible the candidate pose is kept.
+
+    Notes
+    -----
+    Point pairs are chosen one-to-one by minimum total distance (``linear_sum_assignment``) among
+    pairs closer than ``d_max``; the paper's plain nearest neighbour may pair two query features
+    with one map feature, which would count one feature twice. O(P_ref · P_query) per round.
+    """
+    T = T_candidate
+    corr = _verify_once(ref, query, T, params)
+    for _ in range(params.refine_iterations):
+        if corr.shape[0] < 2:
+            break
+        T_new = fit_pose(ref, query, corr)
+        if T_new is None:
+            break
+        corr_new = _verify_once(ref, query, T_new, params)
+        if corr_new.shape[0] < corr.shape[0]:
+            break
+        T, corr = T_new, corr_new
+    rms = float("nan")
+    if corr.shape[0]:
+        from ..pose import alignment_residuals
+
+        rms = float(np.sqrt(np.mean(alignment_residuals(ref, query, corr, T) ** 2)))
+    return T, corr, rms
+
+
+class Matcher(ABC):
+    """Base class: parameters at construction, data at call.
+
+    Subclasses set ``name`` and implement :meth:`_candidates` returning candidate poses (best
+    first) with an ``optimal`` flag, timings and info; the shared verification and acceptance
+    happen here.
+    """
+
+    name: ClassVar[str] = "base"
+
+    def __init__(self, acceptance: AcceptanceParams | None = None) -> None:
+        self.acceptance = acceptance or AcceptanceParams()
+
+    def match(self, ref: FeatureSet | Scan, query: FeatureSet | Scan, *,
+              predicted: Pose2D | None = None) -> MatchResult:
+        """Match ``query`` against ``ref``.
+
+        Parameters
+        ----------
+        ref, query : FeatureSet or Scan
+            Features (or scans, whose features are extracted with default parameters).
+        predicted : Pose2D, optional
+            Predicted pose of the query in the ref frame (e.g. from odometry). When given, the
+            odometry gate applies.
+
+        Returns
+        -------
+        MatchResult
+            Falsy when not accepted; never raises for too few features.
+        """
+        t0 = time.perf_counter()
+        ref_f, query_f = as_features(ref), as_features(query)
+        timings: dict[str, float] = {}
+        if min(self._usable(ref_f), self._usable(query_f)) < 3:
+            timings["total"] = time.perf_counter() - t0
+            return MatchResult(self.name, False, np.empty((0, 2), dtype=np.int64), None, 0,
+                               True, timings, reason="fewer than 3 usable features")
+        candidates, optimal, info = self._candidates(ref_f, query_f, timings)
+        t1 = time.perf_counter()
+        best: tuple[Pose2D, NDArray[np.int64], float] | None = None
+        for T_cand in candidates:
+            T, corr, rms = verify_pose(ref_f, query_f, T_cand, self.acceptance)
+            if best is None or corr.shape[0] > best[1].shape[0]:
+                best = (T, corr, rms)
+        timings["verify"] = time.perf_counter() - t1
+        result = self._decide(best, optimal, timings, info, predicted)
+        timings["total"] = time.perf_counter() - t0
+        return result
+
+    # --- to override ---------------------------------------------------------------------
+    def _usable(self, features: FeatureSet) -> int:
+        """Number of features this matcher can use (the triad matcher: points only)."""
+        return features.n_features
+
+    @abstractmethod
+    def _candidates(self, ref: FeatureSet, query: FeatureSet,
+                    timings: dict[str, float]) -> tuple[list[Pose2D], bool, dict[str, Any]]:
+        """Candidate poses (best first), whether the search was proven optimal, and extras."""
+
+    # --- shared --------------------------------------------------------------------------
+    def _decide(self, best, optimal: bool, timings: dict[str, float], info: dict[str, Any],
+                predicted: Pose2D | None, ambiguous: bool | None = None) -> MatchResult:
+        p = self.acceptance
+        empty = np.empty((0, 2), dtype=np.int64)
+        if best is None:
+            return MatchResult(self.name, False, empty, None, 0, optimal, timings,
+                               reason="no candidate pose", info=info, ambiguous=ambiguous)
+        T, corr, rms = best
+        n = int(corr.shape[0])
+        gate = None
+        reason = "accepted"
+        accepted = n >= p.min_matches
+        if not accepted:
+            reason = f"{n} verified features < N={p.min_matches}"
+        if predicted is not None:
+            d = math.hypot(T.x - predicted.x, T.y - predicted.y)
+            a = abs(float(wrap_angle(T.theta - predicted.theta)))
+            gate = (d, a)
+            if accepted and (d > p.gate_distance or a > p.gate_angle):
+                accepted = False
+                reason = f"outside the odometry gate ({d:.2f} m, {a:.3f} rad)"
+        return MatchResult(self.name, accepted, corr, T, n, optimal, timings, reason=reason,
+                           rms=rms, gate=gate, ambiguous=ambiguous, info=info)

@@ -1,0 +1,291 @@
+"""The exhaustive triad matcher of §4 (Bailey et al. 2000), the paper's baseline.
+
+Triad list generation (§4): every combination of three point features ``{i, j, k}`` of a scan,
+labelled so that the sides are in ascending order ``D_ij <= D_ik <= D_jk``, with the angle
+``∠jik`` at the vertex opposite the longest side. The angle is kept **signed** (from ``i->j`` to
+``i->k``, counter-clockwise positive): the side lengths alone cannot tell a triangle from its mirror
+image, and the sign of that angle is what rejects mirror-image matches, as the paper intends.
+
+Triad matching (§4): every query triad is compared with every map (ref) triad; a pair matches when
+all three sides agree within ``distance_tolerance`` and the signed angles within
+``angle_tolerance``. Each match maps query ``{i, j, k}`` to ref ``{m, n, o}`` and increments the
+vote matrix ``M`` at ``(i, m), (j, n), (k, o)``. The three strongest mappings give the pose, which
+is verified by nearest neighbours (shared with the MCS matcher, :mod:`mcsmatch.matching.base`).
+
+"Exhaustive" is about the result: every pair of triads within tolerance is found, but not by a
+Python loop over triad pairs. The ref triads' sorted sides go into a KD-tree (Chebyshev metric,
+coordinates scaled by the tolerance), so that all pairs within the box are found in
+O(T log T + matches) after the O(N^3) triad generation. When two sides of a triangle are within
+tolerance of each other their order is ambiguous under noise; such triads are entered once per
+admissible labelling, so that a noisy swap does not lose the match.
+
+Departures from the paper, each a parameter: the pose is refitted to all verified pairs (the paper
+uses the three mappings only); the top three mappings are taken greedily with distinct rows and
+columns and several such triples are tried (``n_candidates``), the best verified one kept.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from ..features import FeatureSet
+from ..geometry import Pose2D
+from ..pose import fit_rigid_transform
+from .base import AcceptanceParams, Matcher
+
+__all__ = ["TriadParams", "TriadMatcher", "triad_list", "match_triads", "match_triads_bruteforce"]
+
+# the six labellings of a triangle's vertices, as permutations of (a, b, c)
+_PERMS = np.array(list(itertools.permutations(range(3))), dtype=np.int64)
+
+
+@dataclass(frozen=True, slots=True)
+class TriadParams:
+    """Parameters of the triad matcher.
+
+    Attributes
+    ----------
+    distance_tolerance : float
+        Side lengths of two triads match within this (m). The paper gives no value; 0.15 m is
+        about 3.5 sigma of the difference of two distances with 0.03 m point noise.
+    angle_tolerance : float
+        Signed angles ``∠jik`` match within this (rad).
+    max_features : int or None
+        Use at most this many point features per scan (the nearest ones); ``None`` uses all.
+        C(N, 3) grows as N^3: 80 features make 82,160 triads.
+    n_candidates : int
+        Number of top-three mapping sets tried (1 = the paper's single choice).
+    """
+
+    distance_tolerance: float = 0.15
+    angle_tolerance: float = 0.1
+    max_features: int | None = None
+    n_candidates: int = 3
+
+    def __post_init__(self) -> None:
+        if not (self.distance_tolerance > 0 and self.angle_tolerance > 0):
+            raise ValueError("triad tolerances must be positive")
+        if self.n_candidates < 1:
+            raise ValueError("n_candidates must be at least 1")
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class TriadList:
+    """All triads of one scan (§4 "triad list generation").
+
+    Attributes
+    ----------
+    vertices : ndarray, shape (T, 3)
+        Feature indices ``(i, j, k)`` labelled so that ``sides`` ascend.
+    sides : ndarray, shape (T, 3)
+        ``(D_ij, D_ik, D_jk)`` in metres, ascending.
+    angle : ndarray, shape (T,)
+        Signed angle ``∠jik`` (rad), from ``i->j`` to ``i->k``.
+    """
+
+    vertices: NDArray[np.int64]
+    sides: NDArray[np.float64]
+    angle: NDArray[np.float64]
+
+    def __len__(self) -> int:
+        return int(self.vertices.shape[0])
+
+
+def _combinations3(n: int) -> NDArray[np.int64]:
+    """All ``i < j < k`` index triples of ``range(n)``, shape ``(C(n,3), 3)``, lexicographic."""
+    i, j, k = np.nonzero(np.triu(np.ones((n, n), bool), 1)[:, :, None]
+                         & np.triu(np.ones((n, n), bool), 1)[None, :, :])
+    return np.column_stack([i, j, k]).astype(np.int64)
+
+
+def triad_list(points: NDArray[np.float64], *, tie_tolerance: float = 0.0) -> TriadList:
+    """Build the triad list of a point set, sorted by the shortest side (§4).
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 2)
+    tie_tolerance : float
+        When two sides differ by at most this, the triad is also listed under each other
+        labelling whose sides ascend within the tolerance (so that a noisy swap of nearly equal
+        sides still matches). 0 lists each triad once, under its exact labelling.
+
+    Complexity: O(N^3) time and memory (C(N, 3) triads).
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    n = pts.shape[0]
+    if n < 3:
+        return TriadList(np.empty((0, 3), np.int64), np.empty((0, 3)), np.empty(0))
+    combos = _combinations3(n)
+    # side opposite each vertex of the combo (a, b, c): |bc|, |ac|, |ab|
+    pa, pb, pc = pts[combos[:, 0]], pts[combos[:, 1]], pts[combos[:, 2]]
+    opposite = np.column_stack([np.hypot(*(pc - pb).T), np.hypot(*(pc - pa).T),
+                                np.hypot(*(pb - pa).T)])
+    # ascending sides are opposite (k, j, i): D_ij is opposite k, D_ik opposite j, D_jk opposite i
+    order = np.argsort(opposite, axis=1, kind="stable")
+    kji = np.take_along_axis(combos, order, axis=1)
+    vertices = [kji[:, ::-1]]
+    if tie_tolerance > 0:
+        srt = np.take_along_axis(opposite, order, axis=1)
+        tie = (srt[:, 1] - srt[:, 0] <= tie_tolerance) | (srt[:, 2] - srt[:, 1] <= tie_tolerance)
+        t_combos, t_opp = combos[tie], opposite[tie]
+        for perm in _PERMS:
+            # labelling (i, j, k) = combo vertices perm; sides D_ij = opp[k], D_ik = opp[j], D_jk = opp[i]
+            d_ij, d_ik, d_jk = t_opp[:, perm[2]], t_opp[:, perm[1]], t_opp[:, perm[0]]
+            ok = (d_ij <= d_ik + tie_tolerance) & (d_ik <= d_jk + tie_tolerance)
+            cand = t_combos[:, perm][ok]
+            canonical = kji[tie][ok][:, ::-1]
+            vertices.append(cand[np.any(cand != canonical, axis=1)])
+    v = np.concatenate(vertices)
+    a, b, c = pts[v[:, 0]], pts[v[:, 1]], pts[v[:, 2]]
+    u, w = b - a, c - a
+    sides = np.column_stack([np.hypot(*u.T), np.hypot(*w.T), np.hypot(*(c - b).T)])
+    angle = np.arctan2(u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0], np.sum(u * w, axis=1))
+    by_shortest = np.argsort(sides[:, 0], kind="stable")
+    return TriadList(v[by_shortest], sides[by_shortest], angle[by_shortest])
+
+
+def match_triads(ref: TriadList, query: TriadList, params: TriadParams) -> NDArray[np.int64]:
+    """Every pair (ref triad, query triad) within tolerance, as ``(P, 2)`` triad indices.
+
+    All three sides within ``distance_tolerance`` (a KD-tree in the Chebyshev metric over the
+    sides) and the signed angles within ``angle_tolerance``. Complexity O(T log T + P).
+    """
+    if len(ref) == 0 or len(query) == 0:
+        return np.empty((0, 2), dtype=np.int64)
+    tree_r = cKDTree(ref.sides)
+    tree_q = cKDTree(query.sides)
+    found = tree_r.sparse_distance_matrix(tree_q, params.distance_tolerance, p=np.inf,
+                                          output_type="ndarray")
+    if found.size == 0:
+        return np.empty((0, 2), dtype=np.int64)
+    r_idx, q_idx = found["i"].astype(np.int64), found["j"].astype(np.int64)
+    dang = np.abs(np.angle(np.exp(1j * (ref.angle[r_idx] - query.angle[q_idx]))))
+    keep = dang <= params.angle_tolerance
+    return np.column_stack([r_idx[keep], q_idx[keep]])
+
+
+def match_triads_bruteforce(ref: TriadList, query: TriadList,
+                            params: TriadParams) -> NDArray[np.int64]:
+    """Reference implementation of :func:`match_triads`: an explicit double loop (tests only)."""
+    out = []
+    for qi in range(len(query)):
+        for ri in range(len(ref)):
+            if np.all(np.abs(ref.sides[ri] - query.sides[qi]) <= params.distance_tolerance):
+                d = abs(math.remainder(ref.angle[ri] - query.angle[qi], 2 * math.pi))
+                if d <= params.angle_tolerance:
+                    out.append((ri, qi))
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
+
+
+def vote_matrix(ref: TriadList, query: TriadList, pairs: NDArray[np.int64],
+                n_ref: int, n_query: int) -> NDArray[np.int64]:
+    """The vote matrix ``M`` of §4, shape ``(n_query, n_ref)``: query feature x ref feature.
+
+    A labelling entered twice for a tie votes once per matched labelling pair.
+    """
+    M = np.zeros((n_query, n_ref), dtype=np.int64)
+    if pairs.size:
+        qv = query.vertices[pairs[:, 1]]
+        rv = ref.vertices[pairs[:, 0]]
+        np.add.at(M, (qv.reshape(-1), rv.reshape(-1)), 1)
+    return M
+
+
+def strongest_mappings(M: NDArray[np.int64], count: int = 3,
+                       skip: int = 0) -> NDArray[np.int64]:
+    """The ``count`` strongest mappings of ``M`` with distinct rows and columns (greedy).
+
+    Returns ``(count, 2)`` ``[query, ref]`` pairs (fewer if ``M`` runs out of votes). ``skip``
+    drops the first ``skip`` of the greedy sequence's candidates for the third mapping, to form
+    alternative triples.
+    """
+    order = np.argsort(-M, axis=None, kind="stable")
+    rows, cols = np.unravel_index(order, M.shape)
+    used_r: set[int] = set()
+    used_c: set[int] = set()
+    out: list[tuple[int, int]] = []
+    skipped = 0
+    for r, c in zip(rows.tolist(), cols.tolist()):
+        if M[r, c] == 0:
+            break
+        if r in used_r or c in used_c:
+            continue
+        if len(out) == count - 1 and skipped < skip:
+            skipped += 1
+            continue
+        out.append((r, c))
+        used_r.add(r)
+        used_c.add(c)
+        if len(out) == count:
+            break
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
+
+
+class TriadMatcher(Matcher):
+    """The exhaustive triad matcher of §4 (point features only, as in the paper).
+
+    Parameters
+    ----------
+    params : TriadParams, optional
+    acceptance : AcceptanceParams, optional
+        Verification (``d_max``) and acceptance (``N``, the odometry gate).
+
+    Examples
+    --------
+    >>> from mcsmatch.synthetic import random_scene
+    >>> scene = random_scene(20, outlier_ratio=0.25, rng=3)
+    >>> result = TriadMatcher().match(scene.ref, scene.query)
+    >>> bool(result), result.n_matched >= 12, result.T_ref_query.isclose(
+    ...     scene.T_ref_query, atol=0.1, atol_theta=0.02)
+    (True, True, True)
+    """
+
+    name: ClassVar[str] = "triad"
+
+    def __init__(self, params: TriadParams | None = None,
+                 acceptance: AcceptanceParams | None = None, **kwargs: Any) -> None:
+        super().__init__(acceptance)
+        self.params = params or TriadParams(**kwargs)
+
+    def _usable(self, features: FeatureSet) -> int:
+        return features.n_points
+
+    def _select(self, features: FeatureSet) -> NDArray[np.int64]:
+        n = features.n_points
+        cap = self.params.max_features
+        if cap is None or n <= cap:
+            return np.arange(n)
+        return np.sort(np.argsort(np.hypot(*features.points.T), kind="stable")[:cap])
+
+    def _candidates(self, ref: FeatureSet, query: FeatureSet, timings: dict[str, float]):
+        p = self.params
+        t0 = time.perf_counter()
+        ref_sel, query_sel = self._select(ref), self._select(query)
+        ref_pts, query_pts = ref.points[ref_sel], query.points[query_sel]
+        tri_r = triad_list(ref_pts, tie_tolerance=p.distance_tolerance)
+        tri_q = triad_list(query_pts, tie_tolerance=0.0)
+        t1 = time.perf_counter()
+        pairs = match_triads(tri_r, tri_q, p)
+        t2 = time.perf_counter()
+        M = vote_matrix(tri_r, tri_q, pairs, len(ref_pts), len(query_pts))
+        candidates: list[Pose2D] = []
+        for k in range(p.n_candidates):
+            maps = strongest_mappings(M, 3, skip=k)
+            if maps.shape[0] < 3:
+                break
+            T = fit_rigid_transform(ref_pts[maps[:, 1]], query_pts[maps[:, 0]])
+            if T is not None:
+                candidates.append(T)
+        t3 = time.perf_counter()
+        timings.update(triads=t1 - t0, triad_matching=t2 - t1, votes_pose=t3 - t2)
+        info = {"n_triads_ref": len(tri_r), "n_triads_query": len(tri_q),
+                "n_triad_matches": int(pairs.shape[0]), "max_votes": int(M.max(initial=0))}
+        return candidates, True, info
