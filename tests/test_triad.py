@@ -1,0 +1,106 @@
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from mcsmatch import FeatureSet, Pose2D
+from mcsmatch.matching import TriadMatcher, TriadParams, get_matcher
+from mcsmatch.matching.triad import match_triads, match_triads_bruteforce, triad_list
+from mcsmatch.pose import pose_error
+from mcsmatch.synthetic import random_scene
+
+
+def test_triad_list_is_the_papers():
+    pts = np.array([[0.0, 0.0], [3.0, 0.0], [0.0, 1.0], [5.0, 5.0]])
+    tl = triad_list(pts)
+    assert len(tl) == math.comb(4, 3)
+    assert np.all(np.diff(tl.sides, axis=1) >= 0)  # D_ij <= D_ik <= D_jk
+    assert np.all(np.diff(tl.sides[:, 0]) >= 0)  # sorted by the shortest side
+    # the right triangle (0,1,2): shortest side 0-2 (1 m), middle 0-1 (3 m): i = 0, j = 2, k = 1
+    row = [v.tolist() for v in tl.vertices].index([0, 2, 1])
+    np.testing.assert_allclose(tl.sides[row], [1.0, 3.0, math.sqrt(10)])
+    assert math.isclose(abs(tl.angle[row]), math.pi / 2)
+
+
+def test_signed_angle_tells_mirror_images_apart():
+    pts = np.array([[0.0, 0.0], [3.0, 0.0], [0.0, 1.0]])
+    a = triad_list(pts).angle[0]
+    b = triad_list(pts * [1, -1]).angle[0]
+    assert math.isclose(a, -b) and abs(a) > 1
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_kdtree_search_is_exhaustive(seed):
+    """Every pair of triads within tolerance, exactly as the explicit double loop finds them."""
+    s = random_scene(9, outlier_ratio=0.3, sigma=0.05, rng=seed, extent=6.0)
+    p = TriadParams()
+    ref = triad_list(s.ref.points, tie_tolerance=p.distance_tolerance)
+    query = triad_list(s.query.points)
+    fast = {tuple(x) for x in match_triads(ref, query, p)}
+    slow = {tuple(x) for x in match_triads_bruteforce(ref, query, p)}
+    assert fast == slow
+
+
+def test_tie_labellings_cover_noisy_swaps():
+    # an almost isosceles triangle: sides 2.00 and 2.05; noise swaps their order in the query
+    ref = np.array([[0.0, 0.0], [2.0, 0.0], [0.3, 2.03]])
+    query = ref.copy()
+    query[2] = [0.3, 1.96]
+    p = TriadParams(distance_tolerance=0.15)
+    exact = match_triads(triad_list(ref), triad_list(query), p)
+    with_ties = match_triads(triad_list(ref, tie_tolerance=0.15), triad_list(query), p)
+    assert len(with_ties) >= 1 and len(with_ties) >= len(exact)
+
+
+@pytest.mark.parametrize("n", [10, 20, 30])
+def test_recovers_known_pose_with_outliers(n):
+    hits = 0
+    for seed in range(8):
+        s = random_scene(n, outlier_ratio=0.5, sigma=0.03, rng=seed)
+        r = TriadMatcher().match(s.ref, s.query)
+        d, a = pose_error(r.T_ref_query, s.T_ref_query)
+        truth = {tuple(c) for c in s.correspondences}
+        found = {tuple(c) for c in r.correspondences}
+        if r and d < 0.1 and a < 0.02 and len(found & truth) >= 0.8 * len(truth):
+            hits += 1
+    assert hits == 8
+
+
+def test_mirror_image_is_not_matched():
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(-8, 8, (12, 2))
+    mirrored = pts * np.array([1.0, -1.0])
+    r = TriadMatcher().match(FeatureSet.from_points(pts), FeatureSet.from_points(mirrored))
+    # (a symmetric subset could match; a generic random layout has none)
+    assert not r
+
+
+def test_uses_points_only_and_needs_three():
+    lines_only = FeatureSet.from_arrays(line_rho=[1, 2, 3, 4], line_alpha=[0, 1, 2, 3])
+    r = get_matcher("triad").match(lines_only, lines_only)
+    assert not r and "fewer than 3" in r.reason
+
+
+def test_identical_features_do_not_crash():
+    same = FeatureSet.from_points(np.zeros((5, 2)))
+    r = TriadMatcher().match(same, same)
+    assert not r  # all triads degenerate: no pose can be fitted
+
+
+def test_triples_of_features_brute_force_labelling():
+    """Each unordered triple of points appears once in the triad list (tie_tolerance 0)."""
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(0, 10, (7, 2))
+    tl = triad_list(pts)
+    seen = sorted(tuple(sorted(v)) for v in tl.vertices.tolist())
+    assert seen == sorted(itertools.combinations(range(7), 3))
+
+
+def test_odometry_gate():
+    s = random_scene(20, outlier_ratio=0.25, rng=2)
+    m = TriadMatcher()
+    good = m.match(s.ref, s.query, predicted=s.T_ref_query @ Pose2D(0.2, 0.0, 0.05))
+    bad = m.match(s.ref, s.query, predicted=s.T_ref_query @ Pose2D(1.0, 0.0, 0.0))
+    assert good and good.gate[0] < 0.4
+    assert not bad and "gate" in bad.reason and bad.n_matched >= 10
