@@ -1,0 +1,715 @@
+"""Feature extraction from one 2D laser scan: clusters, foreground points and edges, lines (§3).
+
+This is the second stage of the pipeline ``scan -> features -> matcher -> pose -> place decision``.
+It implements §3 of Bailey, Nebot et al., "Robust Distinctive Place Recognition for Topological
+Maps" (2000):
+
+1. **Sequential clustering** (:func:`cluster_scan`). Consecutive valid readings ``R_i, R_{i+1}``
+   stay in one cluster while ``|R_i - R_{i+1}| < C1 + C2 * min(R_i, R_{i+1})`` (the paper's
+   ``Delta R_max``, ``C1 = 0.07 m``, ``C2 = 0.04 m/m``).
+2. **Foreground edges and points.** Each cluster's two end readings are compared with the facing
+   end readings of the two adjacent clusters. A *reasonably large* cluster whose end is nearer than
+   the neighbour's facing end gives a foreground **EDGE** at that end reading; a *fairly small*
+   cluster nearer than both neighbours gives a foreground **POINT** (a pole, a leg, a column).
+3. **Lines**: split-and-merge (Nguyen et al. 2005, the paper's ref [5]) on each cluster, a total
+   least-squares fit per segment, collinear neighbouring segments merged (also across clusters).
+
+What lies beyond a cluster end is a :class:`Beyond` value, decided by the reading *adjacent* to the
+end reading:
+
+* a valid reading (the facing end of the neighbouring cluster): ``BEHIND`` if its range is larger,
+  ``NEARER`` otherwise;
+* a no-return reading (``+inf`` or at/above ``max_range``): ``FAR``, the background is far away,
+  which counts as behind;
+* an unknown reading (NaN, ``-inf``, below ``min_range``): ``UNKNOWN``, nothing is claimed there;
+* the first/last beam of the field of view: ``BOUNDARY``, the object may continue outside the
+  view, so nothing is claimed either (unless ``skip_fov_boundary=False``, then it counts as far).
+
+Departures from the paper (each is a documented parameter):
+
+* Gaps: runs of up to ``max_unknown_gap`` unknown readings (dropouts) are bridged when the range
+  test passes across them; no-return readings break clusters (``max_no_return_gap = 0``). Across a
+  bridged gap of ``g`` beams the ``C2`` term is multiplied by ``g + 1``, because the readings are
+  ``g + 1`` beam steps apart.
+* **Grazing walls.** With ``C2 = 0.04`` a wall seen at a steep incidence breaks into clusters
+  (at 1 degree per beam, beyond about 66 degrees incidence); the near end of each piece would look
+  like an occluding edge. An end is therefore *not* an edge when the neighbour's facing reading
+  continues the end's local line (within ``edge_continuation_tol``): that is the same surface,
+  not an occlusion.
+* Points are placed at the centre of a round object (``point_center="arc"``): the centroid of the
+  hits pushed back along its bearing by ``pi/4`` of the estimated radius (the mean depth of a
+  semicircle sampled uniformly across its width); ``"centroid"`` keeps the plain centroid.
+* "Fairly small" and "reasonably large" are made concrete: extents in metres and reading counts.
+
+Units are metres and radians; everything is in the scan's own sensor frame.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Literal, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import ScanError
+from .features import FeatureSet, PointKind
+from .scan import Scan
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "Beyond",
+    "Cluster",
+    "ExtractionParams",
+    "ExtractionParamsError",
+    "LineFit",
+    "cluster_scan",
+    "extract_features",
+    "extract_lines",
+]
+
+
+class ExtractionParamsError(ScanError):
+    """An :class:`ExtractionParams` field is out of range (a ``ScanError``, so a ``ValueError``)."""
+
+
+class Beyond(IntEnum):
+    """What lies beyond one end of a cluster (decided by the adjacent reading)."""
+
+    NEARER = 0  #: the adjacent reading is valid and nearer than this end
+    BEHIND = 1  #: the adjacent reading is valid and farther (the neighbour is behind)
+    FAR = 2  #: the adjacent reading is a no-return (far background: counts as behind)
+    UNKNOWN = 3  #: the adjacent reading is unknown (NaN, error code, too close)
+    BOUNDARY = 4  #: this end is the first or last beam of the field of view
+
+
+@dataclass(frozen=True, slots=True)
+class ExtractionParams:
+    """Thresholds of the §3 feature extraction. Defaults suit 0.5 and 1 degree indoor lasers.
+
+    Attributes
+    ----------
+    c1 : float
+        m. ``Delta R_max = c1 + c2 * min(R_i, R_{i+1})`` (paper §3: 0.07 m).
+    c2 : float
+        m/m. Range-proportional part of ``Delta R_max`` (paper §3: 0.04).
+    max_unknown_gap : int
+        Longest run of unknown readings (NaN, error codes) bridged inside a cluster when the range
+        test passes across it. Longer runs end the cluster and the side counts as unknown.
+    max_no_return_gap : int
+        Longest run of no-return readings bridged inside a cluster. 0 (default): a no-return
+        always ends a cluster, and the side counts as far background.
+    point_max_extent : float
+        m. A "fairly small" cluster (point candidate) has an extent (largest distance from either
+        end reading to any reading of the cluster) at most this.
+    point_min_readings, point_max_readings : int
+        Reading counts of a point candidate. Two readings by default: a lone reading is too often
+        a dust speck or a mixed pixel.
+    point_center : {"arc", "centroid"}
+        Where the point goes: ``"arc"`` (default) is the centroid pushed back along its bearing
+        by ``pi/4`` times the estimated radius, the centre of a round pole; ``"centroid"`` is the
+        mean of the readings (the visible surface).
+    edge_min_extent : float
+        m. A "reasonably large" cluster (edge candidate) has an extent at least this.
+    edge_min_readings : int
+        Reading count of an edge candidate.
+    edge_continuation_tol : float
+        m. An end is not an edge when the neighbour's facing reading lies within this distance of
+        the line through the last ``edge_continuation_readings`` readings, beyond the end (a wall
+        broken at grazing incidence). ``0`` disables the test (the paper's rule).
+    edge_continuation_readings : int
+        Readings at each end used for that local line (at least 3).
+    skip_fov_boundary : bool
+        The first/last beam of the field of view is never an edge, and a cluster touching it is
+        never a point (default, the object may continue outside the view). ``False`` treats the
+        boundary as far background.
+    line_split_dist : float
+        m. Split-and-merge: a segment is split at its reading farthest from the chord joining its
+        end readings when that distance exceeds this.
+    line_min_readings : int
+        Fewest readings of a reported line.
+    line_min_length : float
+        m. Shortest reported segment (between the projected end readings).
+    line_max_rms : float
+        m. Largest RMS orthogonal residual of a reported line (also of a merge result).
+    line_merge_angle : float
+        rad. Neighbouring segments (in scan order, also of different clusters) merge when their
+        directions differ by less than this...
+    line_merge_dist : float
+        m. ...each one's end points lie within this of the other's line...
+    line_merge_max_gap : float
+        m. ...and the gap between them (last reading of one to first of the next) is at most this.
+        A doorway (about 0.8 m) is wider than the default, so the wall pieces stay two lines.
+    """
+
+    c1: float = 0.07
+    c2: float = 0.04
+    max_unknown_gap: int = 1
+    max_no_return_gap: int = 0
+    point_max_extent: float = 0.3
+    point_min_readings: int = 2
+    point_max_readings: int = 60
+    point_center: Literal["arc", "centroid"] = "arc"
+    edge_min_extent: float = 0.5
+    edge_min_readings: int = 5
+    edge_continuation_tol: float = 0.1
+    edge_continuation_readings: int = 5
+    skip_fov_boundary: bool = True
+    line_split_dist: float = 0.08
+    line_min_readings: int = 6
+    line_min_length: float = 0.5
+    line_max_rms: float = 0.03
+    line_merge_angle: float = math.radians(5.0)
+    line_merge_dist: float = 0.08
+    line_merge_max_gap: float = 0.5
+
+    def __post_init__(self) -> None:
+        def check(ok: bool, what: str) -> None:
+            if not ok:
+                raise ExtractionParamsError(f"ExtractionParams: {what}")
+
+        nonneg = ("c1", "c2", "point_max_extent", "edge_min_extent", "edge_continuation_tol",
+                  "line_min_length", "line_merge_dist", "line_merge_max_gap")
+        for name in nonneg:
+            value = getattr(self, name)
+            check(isinstance(value, int | float) and math.isfinite(value) and value >= 0,
+                  f"{name} must be finite and >= 0, got {value!r}")
+        for name in ("line_split_dist", "line_max_rms"):
+            value = getattr(self, name)
+            check(isinstance(value, int | float) and math.isfinite(value) and value > 0,
+                  f"{name} must be finite and > 0, got {value!r}")
+        check(self.c1 > 0 or self.c2 > 0, "c1 and c2 cannot both be 0")
+        check(isinstance(self.line_merge_angle, int | float)
+              and 0 <= self.line_merge_angle < math.pi / 2,
+              f"line_merge_angle must be in [0, pi/2) rad, got {self.line_merge_angle!r}")
+        ints = {"max_unknown_gap": 0, "max_no_return_gap": 0, "point_min_readings": 1,
+                "point_max_readings": 1, "edge_min_readings": 2, "edge_continuation_readings": 3,
+                "line_min_readings": 2}
+        for name, low in ints.items():
+            value = getattr(self, name)
+            check(isinstance(value, int | np.integer) and not isinstance(value, bool)
+                  and value >= low, f"{name} must be an integer >= {low}, got {value!r}")
+        check(self.point_min_readings <= self.point_max_readings,
+              "point_min_readings must not exceed point_max_readings")
+        check(self.point_center in ("arc", "centroid"),
+              f"point_center must be 'arc' or 'centroid', got {self.point_center!r}")
+        check(isinstance(self.skip_fov_boundary, bool), "skip_fov_boundary must be a bool")
+
+
+_DEFAULT = ExtractionParams()
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class Cluster:
+    """One cluster of consecutive readings (§3), in the sensor frame.
+
+    Attributes
+    ----------
+    start, stop : int
+        Beam index range ``[start, stop)``: first valid beam and one past the last valid beam.
+        Bridged unknown readings inside it are not part of ``beam_indices``.
+    beam_indices : ndarray of int, shape (k,)
+        The valid beams of the cluster, increasing.
+    ranges : ndarray, shape (k,)
+        Their ranges, metres.
+    points : ndarray, shape (k, 2)
+        Their Cartesian end points, metres.
+    extent : float
+        Largest distance from either end reading to any reading of the cluster, metres.
+    left, right : Beyond
+        What lies beyond the first (lower-angle) and the last end.
+    left_range, right_range : float
+        Range of the adjacent reading beyond each end (NaN when it is not valid), metres.
+    """
+
+    start: int
+    stop: int
+    beam_indices: NDArray[np.int64]
+    ranges: NDArray[np.float64]
+    points: NDArray[np.float64]
+    extent: float
+    left: Beyond
+    right: Beyond
+    left_range: float
+    right_range: float
+
+    @property
+    def n_readings(self) -> int:
+        return int(self.beam_indices.size)
+
+    def __repr__(self) -> str:
+        return (f"Cluster(beams=[{self.start}, {self.stop}), n={self.n_readings}, "
+                f"extent={self.extent:.3f}, left={self.left.name}, right={self.right.name})")
+
+
+class LineFit(NamedTuple):
+    """Lines fitted by :func:`extract_lines` (unpacks as a 5-tuple).
+
+    Attributes
+    ----------
+    rho : ndarray, shape (L,)
+        Distance of the line from the origin, metres, ``>= 0``.
+    alpha : ndarray, shape (L,)
+        Normal direction in ``[-pi, pi)`` rad, pointing from the origin (the sensor) to the line.
+    endpoints : ndarray, shape (L, 2, 2)
+        Projections of each segment's first and last reading onto its line, metres.
+    residual : ndarray, shape (L,)
+        RMS orthogonal distance of the fitted readings from the line, metres.
+    n_points : ndarray of int, shape (L,)
+        Readings fitted.
+    """
+
+    rho: NDArray[np.float64]
+    alpha: NDArray[np.float64]
+    endpoints: NDArray[np.float64]
+    residual: NDArray[np.float64]
+    n_points: NDArray[np.int64]
+
+
+# ---------------------------------------------------------------------------------------------
+# clustering
+
+
+class _Clusters(NamedTuple):
+    """Vectorised clustering result; cluster ``c`` is readings ``first[c] .. last[c]`` of ``v``."""
+
+    v: NDArray[np.int64]  # (k,) valid beam indices
+    r: NDArray[np.float64]  # (k,) their ranges
+    xy: NDArray[np.float64]  # (k, 2) their points
+    first: NDArray[np.int64]  # (m,) index into v of each cluster's first reading
+    last: NDArray[np.int64]  # (m,) ... last reading (inclusive)
+    extent: NDArray[np.float64]  # (m,)
+    left: NDArray[np.int64]  # (m,) Beyond values
+    right: NDArray[np.int64]
+    left_range: NDArray[np.float64]  # (m,) NaN when the adjacent reading is not valid
+    right_range: NDArray[np.float64]
+
+
+def _check_params(params: ExtractionParams | None) -> ExtractionParams:
+    if params is None:
+        return _DEFAULT
+    if not isinstance(params, ExtractionParams):
+        raise ExtractionParamsError(
+            f"params must be an ExtractionParams or None, got {type(params).__name__}")
+    return params
+
+
+def _beyond(adjacent: NDArray[np.int64], end_range: NDArray[np.float64], scan: Scan,
+            no_return: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Classify the beams ``adjacent`` beyond cluster ends (``-1`` or ``n``: outside the view)."""
+    n = scan.n_beams
+    outside = (adjacent < 0) | (adjacent >= n)
+    idx = np.clip(adjacent, 0, max(n - 1, 0))
+    valid = scan.valid_mask[idx] & ~outside
+    adj_range = np.where(valid, scan.ranges[idx], np.nan)
+    kind = np.where(no_return[idx], Beyond.FAR, Beyond.UNKNOWN)
+    kind = np.where(valid, np.where(adj_range > end_range, Beyond.BEHIND, Beyond.NEARER), kind)
+    kind = np.where(outside, Beyond.BOUNDARY, kind).astype(np.int64)
+    return kind, adj_range
+
+
+def _cluster(scan: Scan, p: ExtractionParams) -> _Clusters:
+    """Sequential §3 clustering, vectorised: O(n) in numpy."""
+    valid = scan.valid_mask
+    v = np.flatnonzero(valid).astype(np.int64)
+    k = v.size
+    r = scan.ranges[v]
+    a = scan.angles[v]
+    xy = np.column_stack([r * np.cos(a), r * np.sin(a)])
+    if k == 0:
+        e_i = np.zeros(0, dtype=np.int64)
+        e_f = np.zeros(0)
+        return _Clusters(v, r, xy.reshape(0, 2), e_i, e_i, e_f, e_i, e_i, e_f, e_f)
+    no_return = scan.no_return_mask
+    unknown = scan.unknown_mask
+    c_nr = np.concatenate([[0], np.cumsum(no_return)])
+    c_unk = np.concatenate([[0], np.cumsum(unknown)])
+    gap = v[1:] - v[:-1] - 1
+    gap_nr = c_nr[v[1:]] - c_nr[v[:-1] + 1]
+    gap_unk = c_unk[v[1:]] - c_unk[v[:-1] + 1]
+    d_r = np.abs(np.diff(r))
+    d_r_max = p.c1 + p.c2 * np.minimum(r[:-1], r[1:]) * (gap + 1)
+    brk = (d_r >= d_r_max) | (gap_nr > p.max_no_return_gap) | (gap_unk > p.max_unknown_gap)
+    cuts = np.flatnonzero(brk)
+    first = np.concatenate([[0], cuts + 1]).astype(np.int64)
+    last = np.concatenate([cuts, [k - 1]]).astype(np.int64)
+    label = np.concatenate([[0], np.cumsum(brk)])
+    d_first = np.hypot(*(xy - xy[first[label]]).T)
+    d_last = np.hypot(*(xy - xy[last[label]]).T)
+    extent = np.maximum.reduceat(np.maximum(d_first, d_last), first)
+    left, left_range = _beyond(v[first] - 1, r[first], scan, no_return)
+    right, right_range = _beyond(v[last] + 1, r[last], scan, no_return)
+    return _Clusters(v, r, xy, first, last, extent, left, right, left_range, right_range)
+
+
+def cluster_scan(scan: Scan, params: ExtractionParams | None = None) -> list[Cluster]:
+    """Cluster a scan's readings sequentially (paper §3).
+
+    Parameters
+    ----------
+    scan : Scan
+        The scan, ``n`` beams (any mix of valid, no-return and unknown readings).
+    params : ExtractionParams, optional
+        ``c1``, ``c2``, ``max_unknown_gap`` and ``max_no_return_gap`` are used.
+
+    Returns
+    -------
+    list of Cluster
+        In scan order; empty when the scan has no valid reading.
+
+    Notes
+    -----
+    Consecutive valid readings stay together while ``|R_i - R_j| < c1 + c2 * min(R_i, R_j) *
+    (g + 1)`` and the ``g`` readings between them (``g = 0`` for neighbouring beams) are at most
+    ``max_unknown_gap`` unknown and ``max_no_return_gap`` no-return readings. O(n) numpy work plus
+    one small object per cluster.
+
+    Examples
+    --------
+    >>> s = Scan.from_fov([2.0, 2.0, 2.0, 5.0, 5.0, float("nan"), 5.0], fov=0.06)
+    >>> [(c.start, c.stop, c.left.name, c.right.name) for c in cluster_scan(s)]
+    [(0, 3, 'BOUNDARY', 'BEHIND'), (3, 7, 'NEARER', 'BOUNDARY')]
+    """
+    if not isinstance(scan, Scan):
+        raise ScanError(f"cluster_scan needs a Scan, got {type(scan).__name__}")
+    cl = _cluster(scan, _check_params(params))
+    out = []
+    for c in range(cl.first.size):
+        i0, i1 = int(cl.first[c]), int(cl.last[c]) + 1
+        out.append(Cluster(
+            start=int(cl.v[i0]), stop=int(cl.v[i1 - 1]) + 1,
+            beam_indices=_ro(cl.v[i0:i1]), ranges=_ro(cl.r[i0:i1]), points=_ro(cl.xy[i0:i1]),
+            extent=float(cl.extent[c]), left=Beyond(int(cl.left[c])),
+            right=Beyond(int(cl.right[c])), left_range=float(cl.left_range[c]),
+            right_range=float(cl.right_range[c])))
+    return out
+
+
+def _ro(a: NDArray) -> NDArray:
+    a = np.array(a)
+    a.setflags(write=False)
+    return a
+
+
+# ---------------------------------------------------------------------------------------------
+# lines: split-and-merge with total least squares from running moments
+
+
+class _Seg:
+    """Moments of a set of readings (indices ``i0 .. i1`` in scan order, maybe with holes)."""
+
+    __slots__ = ("i0", "i1", "n", "sx", "sy", "sxx", "syy", "sxy")
+
+    def __init__(self, i0, i1, n, sx, sy, sxx, syy, sxy):
+        self.i0, self.i1, self.n = i0, i1, n
+        self.sx, self.sy, self.sxx, self.syy, self.sxy = sx, sy, sxx, syy, sxy
+
+    def merged(self, other: _Seg) -> _Seg:
+        return _Seg(self.i0, other.i1, self.n + other.n, self.sx + other.sx, self.sy + other.sy,
+                    self.sxx + other.sxx, self.syy + other.syy, self.sxy + other.sxy)
+
+    def fit(self) -> tuple[float, float, float]:
+        """Total least squares: ``(rho >= 0, alpha, rms)``."""
+        n = self.n
+        mx, my = self.sx / n, self.sy / n
+        cxx = self.sxx - self.sx * mx
+        cyy = self.syy - self.sy * my
+        cxy = self.sxy - self.sx * my
+        alpha = 0.5 * math.atan2(-2.0 * cxy, cyy - cxx)
+        lam = 0.5 * (cxx + cyy) - math.hypot(0.5 * (cxx - cyy), cxy)
+        c, s = math.cos(alpha), math.sin(alpha)
+        rho = mx * c + my * s
+        if rho < 0:
+            rho, alpha = -rho, alpha + math.pi
+        alpha = (alpha + math.pi) % (2.0 * math.pi) - math.pi
+        return rho, alpha, math.sqrt(max(lam, 0.0) / n)
+
+
+def _split(xy: NDArray[np.float64], i0: int, i1: int, p: ExtractionParams,
+           out: list[tuple[int, int]]) -> None:
+    """Iterative end-point-fit splitting of readings ``i0 .. i1`` (inclusive) into ``out``."""
+    min_n = max(p.line_min_readings, 2)
+    stack = [(i0, i1)]
+    while stack:
+        a, b = stack.pop()
+        if b - a + 1 < min_n:
+            continue
+        seg = xy[a:b + 1]
+        d = seg[-1] - seg[0]
+        length = math.hypot(d[0], d[1])
+        rel = seg - seg[0]
+        if length > 1e-12:
+            dist = np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0]) / length
+        else:
+            dist = np.hypot(rel[:, 0], rel[:, 1])
+        j = int(np.argmax(dist))
+        if dist[j] > p.line_split_dist and 0 < j < b - a:
+            stack.append((a + j, b))  # right half processed after the left: scan order kept
+            stack.append((a, a + j))
+        else:
+            out.append((a, b))
+
+
+def _lines(xy: NDArray[np.float64], runs: list[tuple[int, int]], p: ExtractionParams) -> LineFit:
+    """Split each run, merge collinear neighbours (across runs too), fit, filter."""
+    pieces: list[tuple[int, int]] = []
+    for a, b in runs:
+        _split(xy, a, b, p, pieces)
+    if not pieces:
+        return _empty_lines()
+    x, y = xy[:, 0], xy[:, 1]
+    cums = [np.concatenate([[0.0], np.cumsum(q)]).tolist() for q in (x, y, x * x, y * y, x * y)]
+    segs = []
+    for a, b in pieces:
+        segs.append(_Seg(a, b, b - a + 1, *(c[b + 1] - c[a] for c in cums)))
+    xs, ys = x.tolist(), y.tolist()
+    cos_merge = math.cos(p.line_merge_angle)
+    merged: list[tuple[_Seg, tuple[float, float, float]]] = []
+    cur, cur_fit = segs[0], segs[0].fit()
+    for nxt in segs[1:]:
+        nxt_fit = nxt.fit()
+        if _mergeable(cur, cur_fit, nxt, nxt_fit, xs, ys, cos_merge, p):
+            both = cur.merged(nxt) if nxt.i0 > cur.i1 else _union(cur, nxt, cums)
+            both_fit = both.fit()
+            if both_fit[2] <= p.line_max_rms:
+                cur, cur_fit = both, both_fit
+                continue
+        merged.append((cur, cur_fit))
+        cur, cur_fit = nxt, nxt_fit
+    merged.append((cur, cur_fit))
+
+    rho, alpha, ends, resid, npts = [], [], [], [], []
+    for seg, (r_, a_, rms) in merged:
+        if seg.n < p.line_min_readings or rms > p.line_max_rms:
+            continue
+        c, s = math.cos(a_), math.sin(a_)
+        e = []
+        for i in (seg.i0, seg.i1):
+            off = xs[i] * c + ys[i] * s - r_
+            e.append((xs[i] - off * c, ys[i] - off * s))
+        if math.dist(e[0], e[1]) < p.line_min_length:
+            continue
+        rho.append(r_)
+        alpha.append(a_)
+        ends.append(e)
+        resid.append(rms)
+        npts.append(seg.n)
+    if not rho:
+        return _empty_lines()
+    return LineFit(np.array(rho), np.array(alpha), np.array(ends, dtype=np.float64),
+                   np.array(resid), np.array(npts, dtype=np.int64))
+
+
+def _union(a: _Seg, b: _Seg, cums: list[list[float]]) -> _Seg:
+    """Merge two pieces that share their split reading (``b.i0 == a.i1``): count it once."""
+    shared = [c[a.i1 + 1] - c[a.i1] for c in cums]
+    m = a.merged(b)
+    return _Seg(m.i0, m.i1, m.n - 1, m.sx - shared[0], m.sy - shared[1], m.sxx - shared[2],
+                m.syy - shared[3], m.sxy - shared[4])
+
+
+def _mergeable(a: _Seg, fa, b: _Seg, fb, xs, ys, cos_merge: float, p: ExtractionParams) -> bool:
+    """Collinearity test of two neighbouring pieces (undirected angle, mutual distances, gap)."""
+    if abs(math.cos(fa[1] - fb[1])) < cos_merge:
+        return False
+    if math.hypot(xs[b.i0] - xs[a.i1], ys[b.i0] - ys[a.i1]) > p.line_merge_max_gap:
+        return False
+    for (rho, alpha, _), other in ((fa, b), (fb, a)):
+        c, s = math.cos(alpha), math.sin(alpha)
+        for i in (other.i0, other.i1):
+            if abs(xs[i] * c + ys[i] * s - rho) > p.line_merge_dist:
+                return False
+    return True
+
+
+def _empty_lines() -> LineFit:
+    return LineFit(np.zeros(0), np.zeros(0), np.zeros((0, 2, 2)), np.zeros(0),
+                   np.zeros(0, dtype=np.int64))
+
+
+def extract_lines(points: ArrayLike, params: ExtractionParams | None = None) -> LineFit:
+    """Fit line segments to ordered points of one cluster by split-and-merge (paper §3, ref [5]).
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2)
+        Readings in scan order, sensor frame, metres. Rows with a NaN or inf break the sequence:
+        no segment spans them (so ``scan.points(include_invalid=True)`` works, without §3's
+        range-jump clustering; :func:`extract_features` clusters first).
+    params : ExtractionParams, optional
+        ``line_*`` thresholds are used.
+
+    Returns
+    -------
+    LineFit
+        ``(rho, alpha, endpoints, residual, n_points)`` with shapes ``(L,)``, ``(L,)``,
+        ``(L, 2, 2)``, ``(L,)``, ``(L,)``; ``rho >= 0``, the normal ``(cos alpha, sin alpha)``
+        points from the origin (the sensor) to the line. ``L = 0`` when nothing qualifies.
+
+    Raises
+    ------
+    ScanError
+        When ``points`` is not ``(n, 2)`` numeric.
+
+    Notes
+    -----
+    Split (iterative end-point fit): a run is split at the reading farthest from the chord of its
+    end readings while that distance exceeds ``line_split_dist``; the split reading belongs to
+    both halves. Merge: neighbouring pieces merge when collinear (``line_merge_*``) and the merged
+    fit's RMS residual stays within ``line_max_rms``. Each segment is a total least-squares fit
+    (smallest eigenvector of the scatter matrix, from running moments); its end points are the
+    projections of its first and last readings. Filters: ``line_min_readings``,
+    ``line_min_length``, ``line_max_rms``. Cost O(n log n) for typical splits (O(n^2) worst case,
+    a spiral), fits O(1) each from prefix sums.
+
+    Examples
+    --------
+    >>> xs = np.linspace(-1.0, 1.0, 21)
+    >>> rho, alpha, ends, resid, n = extract_lines(np.column_stack([np.full(21, 2.0), xs]))
+    >>> float(rho[0].round(6)), float(alpha[0].round(6)), int(n[0])
+    (2.0, 0.0, 21)
+    """
+    p = _check_params(params)
+    try:
+        xy = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ScanError(f"extract_lines: points must be numeric (n, 2), ({exc})") from exc
+    if xy.size == 0:
+        return _empty_lines()
+    if xy.ndim != 2 or xy.shape[1] != 2:
+        raise ScanError(f"extract_lines: points must have shape (n, 2), got {xy.shape}")
+    finite = np.all(np.isfinite(xy), axis=1)
+    keep = np.flatnonzero(finite)
+    if keep.size == 0:
+        return _empty_lines()
+    brk = np.flatnonzero(np.diff(keep) > 1)
+    starts = np.concatenate([[0], brk + 1])
+    stops = np.concatenate([brk, [keep.size - 1]])
+    return _lines(np.ascontiguousarray(xy[keep]), list(zip(starts.tolist(), stops.tolist(),
+                                                           strict=True)), p)
+
+
+# ---------------------------------------------------------------------------------------------
+# points and edges
+
+
+def _continues(xy: NDArray[np.float64], i_end: int, i_in: int, q: NDArray[np.float64],
+               tol: float) -> bool:
+    """Whether ``q`` continues the line through readings ``i_in .. i_end`` beyond ``xy[i_end]``."""
+    lo, hi = min(i_end, i_in), max(i_end, i_in)
+    seg = xy[lo:hi + 1]
+    centre = seg.mean(axis=0)
+    _, _, vt = np.linalg.svd(seg - centre, full_matrices=False)
+    direction = vt[0]
+    outward = xy[i_end] - xy[i_in]
+    if direction @ outward < 0:
+        direction = -direction
+    rel = q - xy[i_end]
+    along = rel @ direction
+    across = abs(rel[0] * direction[1] - rel[1] * direction[0])
+    return along > 0 and across <= tol
+
+
+def _points_and_edges(scan: Scan, cl: _Clusters, p: ExtractionParams
+                      ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+    """Foreground points and edges from the cluster ends (§3). O(m) plus O(1) per candidate."""
+    n_read = cl.last - cl.first + 1
+    behind_ok = [Beyond.BEHIND, Beyond.FAR]
+    if not p.skip_fov_boundary:
+        behind_ok.append(Beyond.BOUNDARY)
+    left_behind = np.isin(cl.left, behind_ok)
+    right_behind = np.isin(cl.right, behind_ok)
+    is_point = ((cl.extent <= p.point_max_extent) & (n_read >= p.point_min_readings)
+                & (n_read <= p.point_max_readings) & left_behind & right_behind)
+    is_large = (cl.extent >= p.edge_min_extent) & (n_read >= p.edge_min_readings) & ~is_point
+    step = scan.angular_resolution
+    m_end = p.edge_continuation_readings - 1
+    out_xy: list[NDArray[np.float64]] = []
+    out_kind: list[int] = []
+    for c in np.flatnonzero(is_point | (is_large & (left_behind | right_behind))).tolist():
+        i0, i1 = int(cl.first[c]), int(cl.last[c])
+        if is_point[c]:
+            pts = cl.xy[i0:i1 + 1]
+            centre = pts.mean(axis=0)
+            if p.point_center == "arc":
+                dist = math.hypot(centre[0], centre[1])
+                k = i1 - i0 + 1
+                radius = 0.5 * (float(cl.extent[c]) + dist * step) if k > 1 else 0.5 * dist * step
+                radius = min(radius, 0.5 * p.point_max_extent)
+                if dist > 0:
+                    centre = centre * (1.0 + 0.25 * math.pi * radius / dist)
+            out_xy.append(centre)
+            out_kind.append(PointKind.POINT)
+            continue
+        for side, behind, i_end, i_in, i_adj in ((cl.left, left_behind, i0, min(i0 + m_end, i1),
+                                                  i0 - 1),
+                                                 (cl.right, right_behind, i1, max(i1 - m_end, i0),
+                                                  i1 + 1)):
+            if not behind[c]:
+                continue
+            if (side[c] == Beyond.BEHIND and p.edge_continuation_tol > 0
+                    and _continues(cl.xy, i_end, i_in, cl.xy[i_adj], p.edge_continuation_tol)):
+                continue
+            out_xy.append(cl.xy[i_end])
+            out_kind.append(PointKind.EDGE)
+    if not out_xy:
+        return np.zeros((0, 2)), np.zeros(0, dtype=np.int8)
+    return np.array(out_xy, dtype=np.float64), np.array(out_kind, dtype=np.int8)
+
+
+def extract_features(scan: Scan, params: ExtractionParams | None = None) -> FeatureSet:
+    """Extract foreground points, foreground edges and lines from one scan (paper §3).
+
+    Parameters
+    ----------
+    scan : Scan
+        ``n`` beams; any mix of valid, no-return and unknown readings, ``n = 0`` included.
+    params : ExtractionParams, optional
+        Thresholds; the defaults when omitted.
+
+    Returns
+    -------
+    FeatureSet
+        In the scan's sensor frame: points in scan order (POINT at the centre of a small
+        foreground cluster, EDGE at the near end reading of an occluding large cluster), then
+        lines with ``rho >= 0``. Empty (never an exception) for scans with too few valid readings.
+
+    Raises
+    ------
+    ScanError
+        When ``scan`` is not a :class:`Scan` or ``params`` not an :class:`ExtractionParams`.
+
+    Notes
+    -----
+    Clustering as in :func:`cluster_scan`; a cluster that is fairly small (``point_*``) and has
+    something behind it on both sides is a POINT; a reasonably large one (``edge_*``) gives an EDGE
+    at each end that has something behind it and is not a grazing-wall continuation; lines are
+    split-and-merge segments of each cluster (:func:`extract_lines`), merged across clusters when
+    collinear and close. Cost O(n) numpy work plus O(1) Python work per cluster and per segment:
+    about 0.3 ms for a 361-beam corridor scan (see the report of the tests).
+
+    Examples
+    --------
+    >>> wall = 3.0 / np.cos(np.linspace(-0.5, 0.5, 101))
+    >>> extract_features(Scan.from_fov(wall, fov=1.0))
+    FeatureSet(points=0, edges=0, lines=1)
+    """
+    if not isinstance(scan, Scan):
+        raise ScanError(f"extract_features needs a Scan, got {type(scan).__name__}")
+    p = _check_params(params)
+    cl = _cluster(scan, p)
+    if cl.first.size == 0:
+        return FeatureSet.empty()
+    pts, kinds = _points_and_edges(scan, cl, p)
+    runs = [(a, b) for a, b in zip(cl.first.tolist(), cl.last.tolist(), strict=True)
+            if b - a + 1 >= p.line_min_readings]
+    lines = _lines(cl.xy, runs, p) if runs else _empty_lines()
+    logger.debug("scan %d: %d clusters, %d points/edges, %d lines", scan.index, cl.first.size,
+                 pts.shape[0], lines.rho.size)
+    return FeatureSet(points=pts, point_kinds=kinds, line_rho=lines.rho, line_alpha=lines.alpha,
+                      line_endpoints=lines.endpoints, line_residual=lines.residual,
+                      line_n_points=lines.n_points)
