@@ -1,0 +1,825 @@
+"""CARMEN log files: read FLASER / RAWLASER / ROBOTLASER scans with odometry, write ROBOTLASER1.
+
+The reader turns a CARMEN log (plain text or gzip, recognised by its magic bytes) into
+:class:`~mcsmatch.scan.Scan` objects, the input of the pipeline
+``scan -> features -> matcher -> pose -> place decision``. The writer records scans incrementally
+(live capture) so that the file is a complete, readable log after every scan.
+
+Format (CARMEN ``logger/writelog.c``, see PROTOCOLS.md Part 3): one message per line, fields
+separated by spaces, every message ending in ``ipc_timestamp ipc_hostname logger_timestamp``.
+
+========================  =====================================================================
+message                   fields after the keyword (before the three trailing fields)
+========================  =====================================================================
+``FLASER``                ``n r_1..r_n x y theta odom_x odom_y odom_theta``
+``RAWLASER1``..``4``      ``laser_type start_angle fov resolution max_range accuracy
+                          remission_mode n r_1..r_n n_rem m_1..m_k``
+``ROBOTLASER1``, ``2``    as RAWLASER, then ``laser_x laser_y laser_theta robot_x robot_y
+                          robot_theta tv rv forward_safety side_safety turn_axis``
+``ODOM``                  ``x y theta tv rv accel``
+``PARAM``                 ``name value`` (older logs end in ``nohost 0``: two trailing fields)
+========================  =====================================================================
+
+Conventions of this reader
+--------------------------
+* **Which laser.** One log may hold several lasers (front/rear, or the same laser as both
+  RAWLASER1 and ROBOTLASER1). By default the first laser message type met in the file is read
+  and the others are ignored; pass ``laser="ROBOTLASER2"`` (etc.) to choose. ``RLASER`` (old rear
+  laser) and unknown message types are ignored, never errors.
+* **Beam angles.** RAWLASER / ROBOTLASER: ``start_angle + k * resolution``. FLASER carries no
+  angles (DATASETS.md): beams start at -90 degrees; n = 180 or 360 step 180/n degrees (the last
+  beam at +89 or +89.5 degrees); n = 181 or 361, and any other n, spread 180 degrees inclusive.
+* **Maximum range** (:attr:`Scan.max_range`; readings ``>=`` it are "no return"). RAWLASER /
+  ROBOTLASER: the line's own ``maximum_range`` field. FLASER has none, and the PARAMs of real logs
+  are unreliable (csail says ``robot_front_laser_max 50`` yet its no-return code is 81.91; Edmonton
+  says 10 but its code is about 51.15). So the reader looks at the data, once per file: with ``M``
+  the largest finite FLASER reading, the readings in ``[M - 0.1 m, M]`` form the no-return cluster
+  when its most frequent exact value occurs at least 10 times, or ``M`` lies within 0.1 m of a known
+  no-return code (32.767, 50, 81.83, 81.91 m). Then ``max_range`` is 1 mm below the smallest
+  cluster value that is repeated, within 5 mm of a known code, or ``M`` itself (so a lone real
+  reading in the margin, like aces' 49.91 under its 50.0 code, stays valid). Otherwise the file
+  seems to have no no-return readings: ``max_range`` is the PARAM
+  ``laser_front_laser_max_range`` / ``robot_front_laser_max`` when that is above ``M``, else
+  ``M + 1 mm`` (every reading valid). ``max_range=`` overrides all of this.
+* **Minimum range.** :data:`MIN_RANGE` (1 mm): a logged 0.000 means "no measurement" (the
+  writer also writes unknown readings as 0.000).
+* **Odometry.** Each laser line is paired with the *last* ODOM line before it in file order (ODOM
+  timestamps are not monotonic). In a log with no ODOM line at all, the laser line's own odometry
+  triple is used (FLASER ``odom_*``, ROBOTLASER ``robot_*``). A laser line before the first ODOM
+  line of a log that has ODOM lines gets ``odometry=None``. RAWLASER lines have no pose.
+* **Ground truth.** ``ground_truth="laser"``: ``true_pose`` is the laser pose (FLASER's first
+  triple, ROBOTLASER's ``laser_*``); ``"none"``: ``None``; ``"auto"`` (default): like ``"laser"``
+  for FLASER (the SLAM-corrected pose of the ``*-corrected`` logs), and for ROBOTLASER unless the
+  laser pose equals the scan's odometry within 1e-6 (the writer's way of saying "no ground truth").
+  ``"auto"`` cannot tell a raw log's odometric laser pose from a corrected one: use ``"none"`` for
+  raw logs.
+* **Timestamps** are the ``logger_timestamp`` (last field). Logs with constant or zero stamps
+  (Belgioioso, Örebro) read fine; use :attr:`Scan.index` as the time axis there.
+* **Errors.** A missing or unreadable file raises :class:`~mcsmatch.errors.LogFormatError` (its
+  ``__cause__`` is the ``OSError``). A malformed line (wrong token count, non-numeric field, NaN
+  pose, negative range, truncated last line or gzip stream) raises ``LogFormatError`` naming
+  ``file:line`` with ``on_error="raise"``; with ``on_error="warn"`` it is logged, skipped, recorded
+  in :attr:`CarmenLog.skipped`, and one :class:`UserWarning` with the count is issued at the end.
+  An empty file or one with no scans gives a :class:`CarmenLog` with no scans.
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import logging
+import math
+import os
+import warnings
+import zlib
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from typing import IO, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import LogFormatError, MCSMatchError, ScanError
+from ..geometry import Pose2D
+from ..scan import Scan
+
+__all__ = [
+    "CarmenLog",
+    "read_carmen",
+    "iter_carmen",
+    "CarmenWriter",
+    "write_carmen",
+    "LASER_MESSAGES",
+    "MIN_RANGE",
+]
+
+logger = logging.getLogger(__name__)
+
+#: Laser message types the reader understands.
+LASER_MESSAGES = (
+    "FLASER",
+    "ROBOTLASER1",
+    "ROBOTLASER2",
+    "RAWLASER1",
+    "RAWLASER2",
+    "RAWLASER3",
+    "RAWLASER4",
+)
+#: Readings below this (metres) are "unknown": CARMEN logs write 0 for "no measurement".
+MIN_RANGE = 1e-3
+#: Width (metres) of the no-return cluster below the largest FLASER reading.
+NO_RETURN_MARGIN = 0.1
+#: No-return codes seen in public CARMEN logs (metres): SICK 32.767 (mm mode), 50, 81.83, 81.91.
+KNOWN_NO_RETURN_CODES = (32.767, 50.0, 81.83, 81.91)
+#: PARAM names that may state the front laser's maximum range (checked in this order).
+MAX_RANGE_PARAMS = ("laser_front_laser_max_range", "robot_front_laser_max")
+_MIN_CLUSTER_MODE = 10
+_POSE_EQUAL_TOL = 1e-6
+_GZIP_MAGIC = b"\x1f\x8b"
+
+_ON_ERROR = ("raise", "warn")
+_GROUND_TRUTH = ("auto", "none", "laser")
+
+
+@dataclass(frozen=True, eq=False)
+class CarmenLog:
+    """The scans and parameters read from one CARMEN log.
+
+    Attributes
+    ----------
+    path : str
+        The file read.
+    scans : list of Scan
+        Scans in file order, ``scans[k].index == k``.
+    params : dict of str to str
+        ``PARAM name value`` lines (a later line overrides an earlier one).
+    skipped : list of (int, str)
+        ``(line number, reason)`` of the malformed lines skipped with ``on_error="warn"``
+        (line numbers start at 1).
+    laser : str or None
+        The laser message type the scans came from (``None`` when the log has no laser line).
+    max_range : float or None
+        The maximum range chosen for FLASER scans (see the module notes), ``None`` without FLASER.
+    """
+
+    path: str
+    scans: list[Scan]
+    params: dict[str, str]
+    skipped: list[tuple[int, str]] = field(default_factory=list)
+    laser: str | None = None
+    max_range: float | None = None
+
+    def __len__(self) -> int:
+        return len(self.scans)
+
+    def __iter__(self) -> Iterator[Scan]:
+        return iter(self.scans)
+
+    def __getitem__(self, k: int) -> Scan:
+        return self.scans[k]
+
+    def __repr__(self) -> str:
+        return (f"CarmenLog(path={self.path!r}, scans={len(self.scans)}, laser={self.laser}, "
+                f"params={len(self.params)}, skipped={len(self.skipped)})")
+
+
+# ----------------------------------------------------------------------------------------------
+# line parsing
+# ----------------------------------------------------------------------------------------------
+class _BadLine(Exception):
+    """A malformed line; the message says why (file and line are added by the caller)."""
+
+
+@dataclass(slots=True)
+class _Raw:
+    """A parsed laser line before it becomes a Scan."""
+
+    line: int
+    kind: str
+    ranges: NDArray[np.float64]
+    angles: NDArray[np.float64] | None  # None for FLASER (derived from n)
+    max_range: float | None  # None for FLASER (chosen per file)
+    laser_pose: tuple[float, float, float] | None
+    robot_pose: tuple[float, float, float] | None
+    timestamp: float
+
+
+def _floats(tokens: list[str], what: str) -> NDArray[np.float64]:
+    try:
+        return np.array(tokens, dtype=np.float64)
+    except ValueError as exc:
+        bad = next((t for t in tokens if not _is_float(t)), "?")
+        raise _BadLine(f"{what}: non-numeric value {bad!r}") from exc
+
+
+def _is_float(token: str) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def _int(token: str, what: str) -> int:
+    try:
+        value = int(token)
+    except ValueError:
+        try:
+            f = float(token)
+        except ValueError:
+            raise _BadLine(f"{what}: not an integer: {token!r}") from None
+        if not f.is_integer():
+            raise _BadLine(f"{what}: not an integer: {token!r}") from None
+        value = int(f)
+    if value < 0:
+        raise _BadLine(f"{what}: negative count {value}")
+    return value
+
+
+def _pose(values: NDArray[np.float64], what: str) -> tuple[float, float, float]:
+    if not np.all(np.isfinite(values)):
+        raise _BadLine(f"{what}: non-finite pose {values.tolist()}")
+    return (float(values[0]), float(values[1]), float(values[2]))
+
+
+def _timestamp(tokens: list[str]) -> float:
+    """logger_timestamp (last field); falls back to ipc_timestamp, then 0, if not finite."""
+    for tok in (tokens[-1], tokens[-3]):
+        try:
+            t = float(tok)
+        except ValueError:
+            continue
+        if math.isfinite(t):
+            return t
+    return 0.0
+
+
+def _check_ranges(ranges: NDArray[np.float64], kind: str) -> None:
+    if np.any(ranges < 0):  # NaN compares False: NaN readings are "unknown", allowed
+        raise _BadLine(f"{kind}: negative range reading {float(ranges[ranges < 0][0])}")
+
+
+def _parse_flaser(tokens: list[str]) -> _Raw:
+    if len(tokens) < 2:
+        raise _BadLine(f"{tokens[0]} expects at least 2 tokens, got {len(tokens)}")
+    n = _int(tokens[1], "FLASER num_readings")
+    want = n + 11
+    if len(tokens) != want:
+        raise _BadLine(f"FLASER expects {want} tokens, got {len(tokens)}")
+    ranges = _floats(tokens[2:2 + n], "FLASER ranges")
+    _check_ranges(ranges, "FLASER")
+    poses = _floats(tokens[2 + n:8 + n], "FLASER poses")
+    return _Raw(
+        line=0, kind="FLASER", ranges=ranges, angles=None, max_range=None,
+        laser_pose=_pose(poses[:3], "FLASER laser pose"),
+        robot_pose=_pose(poses[3:], "FLASER odometry pose"),
+        timestamp=_timestamp(tokens),
+    )
+
+
+def _parse_rawlaser(tokens: list[str], robot: bool) -> _Raw:
+    kind = tokens[0]
+    if len(tokens) < 9:
+        raise _BadLine(f"{kind} expects at least 9 tokens, got {len(tokens)}")
+    head = _floats(tokens[1:8], f"{kind} header")
+    n = _int(tokens[8], f"{kind} num_readings")
+    if len(tokens) < 10 + n:
+        raise _BadLine(f"{kind} expects at least {10 + n} tokens, got {len(tokens)}")
+    k = _int(tokens[9 + n], f"{kind} num_remissions")
+    tail = 11 + 3 if robot else 3
+    want = 10 + n + k + tail
+    if len(tokens) != want:
+        raise _BadLine(f"{kind} expects {want} tokens, got {len(tokens)}")
+    _, start, _fov, res, max_range, _acc, _mode = head
+    if not (math.isfinite(start) and math.isfinite(res) and (res > 0 or n <= 1)):
+        raise _BadLine(f"{kind}: bad start_angle/resolution {start}, {res}")
+    ranges = _floats(tokens[9:9 + n], f"{kind} ranges")
+    _check_ranges(ranges, kind)
+    laser_pose = robot_pose = None
+    if robot:
+        p = 10 + n + k
+        poses = _floats(tokens[p:p + 6], f"{kind} poses")
+        laser_pose = _pose(poses[:3], f"{kind} laser pose")
+        robot_pose = _pose(poses[3:], f"{kind} robot pose")
+    mr = float(max_range) if math.isfinite(max_range) and max_range > MIN_RANGE else None
+    return _Raw(
+        line=0, kind=kind, ranges=ranges, angles=start + res * np.arange(n), max_range=mr,
+        laser_pose=laser_pose, robot_pose=robot_pose, timestamp=_timestamp(tokens),
+    )
+
+
+def _parse_odom(tokens: list[str]) -> tuple[float, float, float]:
+    if len(tokens) != 10:
+        raise _BadLine(f"ODOM expects 10 tokens, got {len(tokens)}")
+    return _pose(_floats(tokens[1:4], "ODOM pose"), "ODOM")
+
+
+def _parse_param(tokens: list[str]) -> tuple[str, str]:
+    if len(tokens) < 3:
+        raise _BadLine(f"PARAM expects at least 3 tokens, got {len(tokens)}")
+    value = " ".join(tokens[2:-3]) if len(tokens) >= 7 else tokens[2]
+    return tokens[1], value
+
+
+def flaser_angles(n: int) -> NDArray[np.float64]:
+    """Beam angles (radians, shape ``(n,)``) of an ``n``-beam FLASER line.
+
+    Beams start at -90 degrees; n = 180 or 360 step 180/n degrees (last beam at +89 / +89.5);
+    any other n (181 and 361 included) spreads 180 degrees inclusive. O(n).
+    """
+    if n <= 1:
+        return np.full(n, -math.pi / 2)
+    step = math.pi / n if n in (180, 360) else math.pi / (n - 1)
+    return -math.pi / 2 + step * np.arange(n)
+
+
+# ----------------------------------------------------------------------------------------------
+# file access
+# ----------------------------------------------------------------------------------------------
+def _open_text(path: str | os.PathLike) -> IO[str]:
+    """Open a log for reading as text, gunzipping when the file starts with the gzip magic."""
+    try:
+        raw = open(path, "rb")  # noqa: SIM115 - closed by the caller
+    except OSError as exc:
+        raise LogFormatError(f"cannot open log ({exc.strerror or exc})",
+                             path=os.fspath(path)) from exc
+    try:
+        magic = raw.read(2)
+        raw.seek(0)
+    except OSError as exc:
+        raw.close()
+        raise LogFormatError(f"cannot read log ({exc})", path=os.fspath(path)) from exc
+    stream: Any = gzip.GzipFile(fileobj=raw, mode="rb") if magic == _GZIP_MAGIC else raw
+    text = io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline=None)
+    return text
+
+
+class _Parser:
+    """Walks the lines of one log and yields raw laser records with their paired odometry.
+
+    One pass, O(total tokens). Errors are raised or recorded according to ``on_error``.
+    """
+
+    def __init__(self, path: str | os.PathLike, on_error: str, laser: str | None):
+        self.path = os.fspath(path)
+        self.name = os.path.basename(self.path)
+        self.on_error = on_error
+        self.laser = laser
+        self.params: dict[str, str] = {}
+        self.skipped: list[tuple[int, str]] = []
+        self.n_odom = 0
+        self.flaser_ranges: list[NDArray[np.float64]] = []
+
+    def _fail(self, line: int, reason: str) -> None:
+        if self.on_error == "raise":
+            raise LogFormatError(reason, path=self.name, line=line)
+        logger.warning("%s:%d: %s (line skipped)", self.name, line, reason)
+        self.skipped.append((line, reason))
+
+    def records(self, *, survey: bool = False) -> Iterator[tuple[_Raw, tuple | None]]:
+        """Yield ``(raw laser record, last ODOM pose before it or None)`` in file order.
+
+        With ``survey`` only counts ODOM lines, collects FLASER ranges and params, yields nothing.
+        """
+        odom: tuple[float, float, float] | None = None
+        lineno = 0
+        with _open_text(self.path) as fh:
+            try:
+                for lineno, line in enumerate(fh, start=1):  # noqa: B007 - used after the loop
+                    tokens = line.split()
+                    if not tokens or tokens[0].startswith("#"):
+                        continue
+                    kind = tokens[0]
+                    try:
+                        if kind == "ODOM":
+                            odom = _parse_odom(tokens)
+                            self.n_odom += 1
+                        elif kind == "PARAM":
+                            name, value = _parse_param(tokens)
+                            self.params[name] = value
+                        elif kind in LASER_MESSAGES:
+                            if self.laser is None:
+                                self.laser = kind
+                            if kind != self.laser:
+                                continue
+                            if kind == "FLASER":
+                                raw = _parse_flaser(tokens)
+                                if survey:
+                                    self.flaser_ranges.append(raw.ranges)
+                            else:
+                                raw = _parse_rawlaser(tokens, kind.startswith("ROBOT"))
+                            raw.line = lineno
+                            if not survey:
+                                yield raw, odom
+                    except _BadLine as exc:
+                        self._fail(lineno, str(exc))
+            except (EOFError, zlib.error, gzip.BadGzipFile, OSError) as exc:
+                self._fail(lineno + 1, f"truncated or corrupt compressed stream ({exc})")
+
+    def finish_warnings(self) -> None:
+        if self.skipped:
+            warnings.warn(
+                f"{self.name}: skipped {len(self.skipped)} malformed line(s); "
+                f"first at line {self.skipped[0][0]}: {self.skipped[0][1]}",
+                UserWarning,
+                stacklevel=3,
+            )
+
+
+def _choose_max_range(ranges: list[NDArray[np.float64]], params: dict[str, str]) -> float:
+    """The FLASER maximum range of one file (see the module notes). O(total readings)."""
+    if not ranges:
+        return 81.91
+    allr = np.concatenate(ranges)
+    allr = allr[np.isfinite(allr)]
+    if allr.size == 0:
+        return 81.91
+    top = float(allr.max())
+    values, counts = np.unique(allr[allr >= top - NO_RETURN_MARGIN], return_counts=True)
+    codes = np.asarray(KNOWN_NO_RETURN_CODES)
+    known = bool(np.any(np.abs(top - codes) <= NO_RETURN_MARGIN))
+    if counts.max() >= _MIN_CLUSTER_MODE or known:
+        # no-return values: repeated, a known code, or the top itself (a lone real reading in
+        # the margin, like aces' 49.91 below its 50.0 code, stays valid)
+        near_code = np.min(np.abs(values[:, None] - codes[None, :]), axis=1) <= 0.005
+        keep = (counts >= 2) | near_code | (values == top)
+        return max(float(values[keep].min()) - 1e-3, 2 * MIN_RANGE)
+    for name in MAX_RANGE_PARAMS:
+        try:
+            value = float(params.get(name, "nan"))
+        except ValueError:
+            continue
+        if math.isfinite(value) and value > top:
+            return value
+    return top + 1e-3
+
+
+def _check_options(on_error: str, ground_truth: str, max_scans: int | None = None) -> None:
+    if on_error not in _ON_ERROR:
+        raise ValueError(f"on_error must be one of {_ON_ERROR}, got {on_error!r}")
+    if ground_truth not in _GROUND_TRUTH:
+        raise ValueError(f"ground_truth must be one of {_GROUND_TRUTH}, got {ground_truth!r}")
+    if max_scans is not None and (not isinstance(max_scans, int) or max_scans < 0):
+        raise ValueError(f"max_scans must be a non-negative int or None, got {max_scans!r}")
+
+
+def _make_scan(raw: _Raw, odom: tuple | None, *, index: int, has_odom: bool,
+               flaser_max: float | None, ground_truth: str) -> Scan:
+    if has_odom:
+        odometry = odom
+    else:
+        odometry = raw.robot_pose
+    true_pose = None
+    if raw.laser_pose is not None and ground_truth != "none":
+        true_pose = raw.laser_pose
+        if (ground_truth == "auto" and raw.kind != "FLASER" and odometry is not None
+                and np.allclose(raw.laser_pose, odometry, rtol=0.0, atol=_POSE_EQUAL_TOL)):
+            true_pose = None
+    angles = flaser_angles(raw.ranges.size) if raw.angles is None else raw.angles
+    max_range = raw.max_range if raw.max_range is not None else flaser_max
+    if max_range is None:
+        finite = raw.ranges[np.isfinite(raw.ranges)]
+        max_range = float(finite.max()) + 1e-3 if finite.size else 81.91
+    return Scan(
+        ranges=raw.ranges,
+        angles=angles,
+        timestamp=raw.timestamp,
+        odometry=None if odometry is None else Pose2D(*odometry),
+        true_pose=None if true_pose is None else Pose2D(*true_pose),
+        max_range=max_range,
+        min_range=min(MIN_RANGE, max_range / 2),
+        index=index,
+    )
+
+
+def _scans(parser: _Parser, records: Iterable[tuple[_Raw, tuple | None]], *, has_odom: bool,
+           flaser_max: float | None, ground_truth: str, max_scans: int | None) -> Iterator[Scan]:
+    k = 0
+    for raw, odom in records:
+        if max_scans is not None and k >= max_scans:
+            return
+        try:
+            scan = _make_scan(raw, odom, index=k, has_odom=has_odom, flaser_max=flaser_max,
+                              ground_truth=ground_truth)
+        except ScanError as exc:
+            parser._fail(raw.line, f"{raw.kind}: {exc}")
+            continue
+        k += 1
+        yield scan
+
+
+# ----------------------------------------------------------------------------------------------
+# public readers
+# ----------------------------------------------------------------------------------------------
+def read_carmen(
+    path: str | os.PathLike,
+    *,
+    on_error: str = "raise",
+    ground_truth: str = "auto",
+    max_scans: int | None = None,
+    laser: str | None = None,
+    max_range: float | None = None,
+) -> CarmenLog:
+    """Read a CARMEN log (plain or gzip) into scans with odometry and ground-truth poses.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The log file; gzip is recognised by its magic bytes, whatever the suffix.
+    on_error : {"raise", "warn"}
+        ``"raise"``: a malformed line raises :class:`LogFormatError` (``"file:line: why"``).
+        ``"warn"``: it is logged, skipped and listed in :attr:`CarmenLog.skipped`; one
+        ``UserWarning`` with the count is issued.
+    ground_truth : {"auto", "none", "laser"}
+        Where :attr:`Scan.true_pose` comes from (see the module notes).
+    max_scans : int, optional
+        Stop after this many scans.
+    laser : str, optional
+        Laser message type to read (one of :data:`LASER_MESSAGES`); default: the first one met.
+    max_range : float, optional
+        Force :attr:`Scan.max_range` (metres) for every scan instead of the per-file choice.
+
+    Returns
+    -------
+    CarmenLog
+        Scans: ``ranges`` ``(n,)`` metres, ``angles`` ``(n,)`` radians, ``index`` = position.
+
+    Raises
+    ------
+    LogFormatError
+        Missing/unreadable file, or (``on_error="raise"``) a malformed line.
+    ValueError
+        An unknown option value.
+
+    Notes
+    -----
+    One pass over the file, O(total tokens); the 910-scan Intel log (14541 ODOM lines, 450 kB
+    gzip) reads in about 0.2 s. Feeds the scan stage of Bailey et al. (§3 takes scans).
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> d = tempfile.mkdtemp(); p = os.path.join(d, "x.log")
+    >>> write_carmen(p, [Scan.from_fov([1.0, 2.0, 3.0], timestamp=1.5)])
+    1
+    >>> log = read_carmen(p)
+    >>> len(log.scans), log.scans[0].ranges.tolist(), log.scans[0].timestamp
+    (1, [1.0, 2.0, 3.0], 1.5)
+    """
+    _check_options(on_error, ground_truth, max_scans)
+    if laser is not None and laser not in LASER_MESSAGES:
+        raise ValueError(f"laser must be one of {LASER_MESSAGES}, got {laser!r}")
+    parser = _Parser(path, on_error, laser)
+    records = list(parser.records())
+    flaser_max = max_range
+    flaser = [r.ranges for r, _ in records if r.kind == "FLASER"]
+    if flaser_max is None and flaser:
+        flaser_max = _choose_max_range(flaser, parser.params)
+    if max_range is not None:
+        for raw, _ in records:
+            raw.max_range = max_range
+    scans = list(_scans(parser, records, has_odom=parser.n_odom > 0, flaser_max=flaser_max,
+                        ground_truth=ground_truth, max_scans=max_scans))
+    parser.finish_warnings()
+    logger.debug("%s: %d scans (%s), %d ODOM lines, %d skipped", parser.name, len(scans),
+                 parser.laser, parser.n_odom, len(parser.skipped))
+    return CarmenLog(path=os.fspath(path), scans=scans, params=dict(parser.params),
+                     skipped=list(parser.skipped), laser=parser.laser,
+                     max_range=flaser_max if flaser else None)
+
+
+def iter_carmen(
+    path: str | os.PathLike,
+    *,
+    on_error: str = "raise",
+    ground_truth: str = "auto",
+    laser: str | None = None,
+    max_range: float | None = None,
+) -> Iterator[Scan]:
+    """Stream the scans of a CARMEN log one at a time (same scans as :func:`read_carmen`).
+
+    Memory stays O(one line) except for the FLASER maximum-range survey, which keeps the range
+    readings of a first, quick pass over the file (skipped when ``max_range`` is given and there
+    is nothing else to survey). Parameters as :func:`read_carmen`. O(total tokens), two passes.
+
+    Yields
+    ------
+    Scan
+        In file order, ``index`` counting from 0.
+    """
+    _check_options(on_error, ground_truth)
+    if laser is not None and laser not in LASER_MESSAGES:
+        raise ValueError(f"laser must be one of {LASER_MESSAGES}, got {laser!r}")
+    # First pass: is there any ODOM line, which laser comes first, the FLASER max range.
+    # Errors are reported by the second pass only.
+    survey = _Parser(path, "warn", laser)
+    logging.disable(logging.WARNING)  # the survey's skipped lines are reported in pass two
+    try:
+        for _ in survey.records(survey=True):
+            pass
+    finally:
+        logging.disable(logging.NOTSET)
+    flaser_max = max_range
+    if flaser_max is None and survey.flaser_ranges:
+        flaser_max = _choose_max_range(survey.flaser_ranges, survey.params)
+    survey.flaser_ranges.clear()
+    parser = _Parser(path, on_error, survey.laser)
+
+    def gen() -> Iterator[Scan]:
+        records = parser.records()
+        if max_range is not None:
+            records = ((_with_max(r, max_range), o) for r, o in records)
+        yield from _scans(parser, records, has_odom=survey.n_odom > 0, flaser_max=flaser_max,
+                          ground_truth=ground_truth, max_scans=None)
+        parser.finish_warnings()
+
+    return gen()
+
+
+def _with_max(raw: _Raw, max_range: float) -> _Raw:
+    raw.max_range = max_range
+    return raw
+
+
+# ----------------------------------------------------------------------------------------------
+# writer
+# ----------------------------------------------------------------------------------------------
+_HEADER = (
+    "# CARMEN Logfile\n"
+    "# file format is one message per line\n"
+    "# message_name [message contents] ipc_timestamp ipc_hostname logger_timestamp\n"
+    "# message formats defined: PARAM SYNC ODOM ROBOTLASER1\n"
+    "# ODOM x y theta tv rv accel\n"
+    "# ROBOTLASER1 laser_type start_angle field_of_view angular_resolution maximum_range "
+    "accuracy remission_mode num_readings [range_readings] num_remissions "
+    "laser_pose_x laser_pose_y laser_pose_theta robot_pose_x robot_pose_y robot_pose_theta "
+    "laser_tv laser_rv forward_safety_dist side_safty_dist turn_axis\n"
+    "# written by mcsmatch: laser pose = ground truth (odometry when unknown), "
+    "ranges %.3f m, no return = maximum_range, unknown = 0.000\n"
+)
+_ANGLE_TOL = 1e-6
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.6f}"
+
+
+class CarmenWriter:
+    """Incremental CARMEN log writer for live capture: every call writes whole lines and flushes.
+
+    Parameters
+    ----------
+    path_or_file : str, os.PathLike or file object
+        A path (overwritten; a ``.gz`` suffix writes gzip, sync-flushed after every scan so a
+        killed capture stays decodable up to its last scan) or an open text or binary file
+        (not closed by :meth:`close`).
+    laser_type : int
+        CARMEN laser type code (0 SICK LMS, 1 SICK PLS, 2 Hokuyo URG, 3 simulated, 99 unknown).
+    fsync : bool
+        Also ``os.fsync`` after every scan (survives power loss; slower).
+    header : bool
+        Write the ``# CARMEN Logfile`` comment header first.
+    hostname : str
+        The ``ipc_hostname`` field (no spaces).
+
+    Notes
+    -----
+    :meth:`write_scan` writes ``ODOM`` (when the scan has odometry) then ``ROBOTLASER1``: ranges
+    with ``%.3f`` (a valid reading never rounds up to the maximum range), no-return readings as
+    the maximum range, unknown ones as ``0.000``; laser pose = ``true_pose`` if known, else the
+    odometry, else zero; robot pose = odometry if known, else the laser pose. Beams must be evenly
+    spaced (within 1e-6 rad). O(n) per scan.
+    """
+
+    def __init__(self, path_or_file: str | os.PathLike | IO, *, laser_type: int = 0,
+                 fsync: bool = False, header: bool = True, hostname: str = "mcsmatch"):
+        if not isinstance(laser_type, int) or laser_type < 0:
+            raise ValueError(f"laser_type must be a non-negative int, got {laser_type!r}")
+        if not hostname or any(c.isspace() for c in hostname):
+            raise ValueError(f"hostname must be a non-empty word, got {hostname!r}")
+        self._laser_type = laser_type
+        self._fsync = fsync
+        self._hostname = hostname
+        self._owns = isinstance(path_or_file, (str, os.PathLike))
+        self._wrapped = False  # we put a TextIOWrapper around a caller's binary file
+        self._gzip: gzip.GzipFile | None = None
+        self._binary: IO[bytes] | None = None  # the OS-level file to fsync, when known
+        self.n_scans = 0
+        if self._owns:
+            p = os.fspath(path_or_file)
+            try:
+                if p.endswith(".gz"):
+                    self._binary = open(p, "wb")  # noqa: SIM115
+                    self._gzip = gzip.GzipFile(fileobj=self._binary, mode="wb")
+                    self._fh: IO[str] = io.TextIOWrapper(self._gzip, encoding="utf-8",
+                                                         newline="\n", write_through=True)
+                else:
+                    self._fh = open(p, "w", encoding="utf-8", newline="\n")  # noqa: SIM115
+            except OSError as exc:
+                raise LogFormatError(f"cannot open for writing ({exc.strerror or exc})",
+                                     path=p) from exc
+            self.path: str | None = p
+        else:
+            f = path_or_file
+            if isinstance(f, (io.RawIOBase, io.BufferedIOBase)) or "b" in getattr(f, "mode", ""):
+                self._fh = io.TextIOWrapper(f, encoding="utf-8", newline="\n",
+                                            write_through=True)
+                self._wrapped = True
+            else:
+                self._fh = f
+            self.path = getattr(f, "name", None) if isinstance(getattr(f, "name", None),
+                                                               str) else None
+        self._closed = False
+        if header:
+            self._write(_HEADER)
+
+    # context manager ------------------------------------------------------------------------
+    def __enter__(self) -> CarmenWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # writing --------------------------------------------------------------------------------
+    def _write(self, text: str) -> None:
+        if self._closed:
+            raise ValueError("CarmenWriter is closed")
+        self._fh.write(text)
+        self._fh.flush()
+        if self._gzip is not None:
+            self._gzip.flush(zlib.Z_SYNC_FLUSH)
+        if self._binary is not None:
+            self._binary.flush()
+        if self._fsync:
+            target = self._binary if self._binary is not None else self._fh
+            try:
+                os.fsync(target.fileno())
+            except (OSError, AttributeError, io.UnsupportedOperation):
+                logger.debug("fsync not supported on %r", target)
+
+    def write_comment(self, text: str) -> None:
+        """Write ``# text`` (one line per line of ``text``)."""
+        lines = str(text).splitlines() or [""]
+        self._write("".join(f"# {line}\n" for line in lines))
+
+    def write_param(self, name: str, value: str) -> None:
+        """Write a ``PARAM name value`` line (neither may contain spaces)."""
+        name, value = str(name), str(value)
+        if not name or not value or any(c.isspace() for c in name + value):
+            raise ValueError(f"PARAM name and value must be non-empty words: {name!r} {value!r}")
+        self._write(f"PARAM {name} {value} 0.000000 {self._hostname} 0.000000\n")
+
+    def write_scan(self, scan: Scan) -> None:
+        """Append one scan: an ``ODOM`` line if it has odometry, then ``ROBOTLASER1``.
+
+        Raises
+        ------
+        ScanError
+            The beams are not evenly spaced (ROBOTLASER stores start angle and resolution only).
+        """
+        if not isinstance(scan, Scan):
+            raise ScanError(f"CarmenWriter.write_scan needs a Scan, got {type(scan).__name__}")
+        n = scan.n_beams
+        start = float(scan.angles[0]) if n else 0.0
+        res = float((scan.angles[-1] - scan.angles[0]) / (n - 1)) if n > 1 else 0.0
+        if n > 2:
+            err = np.max(np.abs(scan.angles - (start + res * np.arange(n))))
+            if err > _ANGLE_TOL:
+                raise ScanError(f"CARMEN ROBOTLASER needs evenly spaced beams (off by {err:.2e} "
+                                "rad)")
+        fov = res * (n - 1) if n > 1 else 0.0
+        max_str = f"{scan.max_range:.9g}"
+        r = scan.ranges
+        valid = scan.valid_mask
+        vals = np.round(np.where(valid, r, 0.0), 3)
+        up = valid & (vals >= scan.max_range)
+        vals[up] = np.floor(r[up] * 1000.0) / 1000.0
+        tokens = [f"{v:.3f}" for v in vals]
+        for i in np.flatnonzero(scan.no_return_mask):
+            tokens[i] = max_str
+        odo = scan.odometry
+        laser_pose = scan.true_pose or odo or Pose2D.identity()
+        robot_pose = odo or laser_pose
+        ts = f"{scan.timestamp:.6f}"
+        parts = []
+        if odo is not None:
+            parts.append(f"ODOM {_fmt(odo.x)} {_fmt(odo.y)} {_fmt(odo.theta)} 0 0 0 "
+                         f"{ts} {self._hostname} {ts}\n")
+        parts.append(
+            f"ROBOTLASER1 {self._laser_type} {start:.12g} {fov:.12g} {res:.12g} {max_str} "
+            f"0.01 0 {n} {' '.join(tokens)}{' ' if tokens else ''}0 "
+            f"{_fmt(laser_pose.x)} {_fmt(laser_pose.y)} {_fmt(laser_pose.theta)} "
+            f"{_fmt(robot_pose.x)} {_fmt(robot_pose.y)} {_fmt(robot_pose.theta)} "
+            f"0 0 0 0 0 {ts} {self._hostname} {ts}\n"
+        )
+        self._write("".join(parts))
+        self.n_scans += 1
+
+    def close(self) -> None:
+        """Flush and close (a file object passed in is flushed, not closed). Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._owns:
+                self._fh.close()
+                if self._binary is not None:
+                    self._binary.close()
+            else:
+                self._fh.flush()
+                if self._wrapped:
+                    self._fh.detach()  # leave the caller's file open
+        except (OSError, ValueError) as exc:
+            raise MCSMatchError(f"closing CARMEN log failed: {exc}") from exc
+
+
+def write_carmen(path: str | os.PathLike | IO, scans: Iterable[Scan], **kwargs: Any) -> int:
+    """Write scans to a new CARMEN log (ODOM + ROBOTLASER1 lines); return how many were written.
+
+    ``kwargs`` go to :class:`CarmenWriter` (``laser_type``, ``fsync``, ``header``, ``hostname``).
+    O(total beams).
+    """
+    with CarmenWriter(path, **kwargs) as writer:
+        for scan in scans:
+            writer.write_scan(scan)
+        return writer.n_scans
