@@ -1,0 +1,1009 @@
+"""A deterministic 2D corridor simulator: mcsmatch's embedded default data.
+
+It reproduces the setting of Bailey et al.'s experiment (§2 and §6, Figures 4-7): an indoor
+corridor loop with walls, doorways whose jambs give foreground edges, a support column, a railing
+of evenly spaced thin poles (the paper's main source of false matches), some clutter so that places
+differ, and people walking through as dynamic objects. The laser is the paper's: 180 degrees field
+of view at 0.5 degree resolution (361 beams, -90..+90 degrees inclusive), 30 m maximum range,
+2 Hz. The robot drives around the loop twice, so places are revisited, with ground-truth poses and
+odometry that carries SydNav-like systematic biases (wheel radius and wheelbase scale) plus noise.
+
+Pieces, from the ground up:
+
+* :class:`Person` and :class:`World`: static walls (segments) and circles, moving people;
+* :func:`raycast` / :func:`trace_rays`: exact noiseless ranges, vectorised over beams x primitives;
+* :class:`LaserModel` and :func:`render_scan`: noisy :class:`~mcsmatch.scan.Scan` objects;
+* :class:`OdometryModel` and :func:`simulate_run`: a whole run, a :class:`SimulatedRun`;
+* :func:`visible_landmarks`: ground truth (visible circles, wall end points, foreground edges).
+
+Frames: world poses are ``T_world_robot``; scans are in the robot/sensor frame (x forward, y left).
+The sensor is at the robot's origin. Units: metres, radians, seconds. A scan is an instantaneous
+snapshot (the paper's sweep takes 40 ms at under 0.5 m/s: motion during a sweep is ignored).
+
+Determinism: every random draw comes from generators seeded by ``seed``; the same seed gives
+identical scans and odometry, and the first ``k`` scans of a run do not depend on ``n_scans``.
+
+Examples
+--------
+>>> run = simulate_run(seed=1, n_scans=5)
+>>> len(run.scans), run.scans[0].n_beams, run.scans[1].timestamp
+(5, 361, 0.5)
+>>> round(run.true_poses[1].relative_to(run.true_poses[0]).distance, 2)
+0.2
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ._arrays import frozen_array
+from .errors import ScanError
+from .geometry import Pose2D
+from .scan import Scan
+
+__all__ = [
+    "Person",
+    "World",
+    "corridor_world",
+    "LaserModel",
+    "RayHits",
+    "HIT_NONE",
+    "HIT_WALL",
+    "HIT_CIRCLE",
+    "HIT_PERSON",
+    "trace_rays",
+    "raycast",
+    "render_scan",
+    "OdometryModel",
+    "SimulatedRun",
+    "simulate_run",
+    "route_poses",
+    "visible_landmarks",
+]
+
+logger = logging.getLogger(__name__)
+
+#: Hit kinds returned by :func:`trace_rays`.
+HIT_NONE, HIT_WALL, HIT_CIRCLE, HIT_PERSON = 0, 1, 2, 3
+
+_EPS_T = 1e-9  # rays start this far (m) in front of the sensor, so a wall through it is ignored
+
+
+def _check_finite(name: str, value: float, *, positive: bool = False,
+                  nonnegative: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ScanError(f"{name} must be a number, got {value!r}") from exc
+    if not math.isfinite(v):
+        raise ScanError(f"{name} must be finite, got {v}")
+    if positive and not v > 0:
+        raise ScanError(f"{name} must be positive, got {v}")
+    if nonnegative and v < 0:
+        raise ScanError(f"{name} must be non-negative, got {v}")
+    return v
+
+
+# ------------------------------------------------------------------------------------------
+# people
+# ------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False, slots=True)
+class Person:
+    """A person walking at constant speed along a polyline: one body circle or two legs.
+
+    Parameters
+    ----------
+    waypoints : array_like, shape (P, 2)
+        Path vertices in the world frame (metres), ``P >= 2``, total length > 0.
+    speed : float
+        Walking speed (m/s), >= 0.
+    radius : float
+        Body radius (m) when ``legs`` is false (a torso at laser height).
+    phase : float
+        Arc length (m) along the path at ``time = 0``.
+    closed : bool
+        If true the path is a loop (last vertex joins the first) walked round and round; otherwise
+        the person walks to the end and back (ping-pong).
+    legs : bool
+        If true the person is two leg circles of ``leg_radius``, ``2 * leg_offset`` apart across
+        the walking direction, swinging ``+-stride / 2`` fore and aft in antiphase.
+    leg_radius, leg_offset, stride : float
+        Leg geometry (m).
+
+    Notes
+    -----
+    Position at time ``t`` is an O(log P) lookup of arc length ``phase + speed * t``.
+    """
+
+    waypoints: NDArray[np.float64]
+    speed: float = 1.0
+    radius: float = 0.2
+    phase: float = 0.0
+    closed: bool = True
+    legs: bool = False
+    leg_radius: float = 0.06
+    leg_offset: float = 0.12
+    stride: float = 0.3
+    _vertices: NDArray[np.float64] = field(init=False, repr=False)
+    _cum: NDArray[np.float64] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        wp = frozen_array(self.waypoints, name="Person.waypoints", shape=(None, 2))
+        if wp.shape[0] < 2 or not np.all(np.isfinite(wp)):
+            raise ScanError("Person.waypoints needs at least two finite (x, y) vertices")
+        verts = np.vstack([wp, wp[:1]]) if self.closed else wp
+        seg = np.hypot(*np.diff(verts, axis=0).T)
+        if np.any(seg <= 0):
+            raise ScanError("Person.waypoints has repeated consecutive vertices")
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        cum.setflags(write=False)
+        verts.setflags(write=False)
+        object.__setattr__(self, "waypoints", wp)
+        object.__setattr__(self, "_vertices", verts)
+        object.__setattr__(self, "_cum", cum)
+        object.__setattr__(self, "speed", _check_finite("Person.speed", self.speed,
+                                                        nonnegative=True))
+        object.__setattr__(self, "phase", _check_finite("Person.phase", self.phase))
+        for name in ("radius", "leg_radius"):
+            object.__setattr__(self, name, _check_finite(f"Person.{name}", getattr(self, name),
+                                                         positive=True))
+        for name in ("leg_offset", "stride"):
+            object.__setattr__(self, name, _check_finite(f"Person.{name}", getattr(self, name),
+                                                         nonnegative=True))
+
+    @property
+    def length(self) -> float:
+        """Path length (m), including the closing edge of a closed path."""
+        return float(self._cum[-1])
+
+    def pose_at(self, time: float) -> tuple[NDArray[np.float64], float]:
+        """Centre ``(2,)`` (m) and walking heading (rad) at ``time`` (s)."""
+        s_total = self.phase + self.speed * float(time)
+        length = self.length
+        forward = True
+        if self.closed:
+            s = s_total % length
+        else:
+            s = s_total % (2.0 * length)
+            if s > length:
+                s, forward = 2.0 * length - s, False
+        i = int(np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._cum) - 2))
+        a, b = self._vertices[i], self._vertices[i + 1]
+        u = (s - self._cum[i]) / (self._cum[i + 1] - self._cum[i])
+        centre = a + u * (b - a)
+        heading = math.atan2(b[1] - a[1], b[0] - a[0]) + (0.0 if forward else math.pi)
+        return centre, heading
+
+    def circles_at(self, time: float) -> NDArray[np.float64]:
+        """Circles ``(1, 3)`` or ``(2, 3)`` ``[x, y, radius]`` (m) at ``time`` (s)."""
+        centre, heading = self.pose_at(time)
+        if not self.legs:
+            return np.array([[centre[0], centre[1], self.radius]])
+        fwd = np.array([math.cos(heading), math.sin(heading)])
+        left = np.array([-fwd[1], fwd[0]])
+        walked = self.phase + self.speed * float(time)
+        swing = 0.5 * self.stride * math.sin(math.pi * walked / max(self.stride, 1e-9))
+        legs = [centre + self.leg_offset * left + swing * fwd,
+                centre - self.leg_offset * left - swing * fwd]
+        return np.array([[p[0], p[1], self.leg_radius] for p in legs])
+
+
+# ------------------------------------------------------------------------------------------
+# the world
+# ------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False, slots=True)
+class World:
+    """A static 2D environment of wall segments and circles, plus moving people.
+
+    Parameters
+    ----------
+    walls : array_like, shape (W, 2, 2)
+        Wall segments ``[[x1, y1], [x2, y2]]`` in the world frame (metres), non-degenerate. Walls
+        are infinitely thin and opaque from both sides.
+    circles : array_like, shape (C, 3)
+        Static circles ``[x, y, radius]`` (m): railing poles, the column, pillars...
+    circle_labels : tuple of str
+        One label per circle (``"pole"``, ``"column"``, ``"pillar"``...).
+    people : tuple of Person
+        Dynamic objects; see :meth:`people_at`.
+    jambs : array_like, shape (J, 2), optional
+        Door-jamb points (the planted foreground edges); each must be a wall end point.
+    route : array_like, shape (R, 2), optional
+        Vertices of the closed polygon the robot drives around in :func:`simulate_run`.
+    route_corner_radius : float
+        Radius (m) of the arcs that round the route's corners.
+    name : str
+        A short name for logs and plots.
+
+    Attributes
+    ----------
+    endpoints : ndarray, shape (E, 2)
+        The distinct wall end points (door jambs, wall corners, T-junctions), world frame.
+
+    Examples
+    --------
+    >>> w = World(walls=[[[5.0, -1.0], [5.0, 1.0]]], circles=[[2.0, 0.0, 0.1]],
+    ...           circle_labels=("pole",))
+    >>> w.endpoints.shape, w.people_at(0.0).shape
+    ((2, 2), (0, 3))
+    """
+
+    walls: NDArray[np.float64]
+    circles: NDArray[np.float64]
+    circle_labels: tuple[str, ...]
+    people: tuple[Person, ...] = ()
+    jambs: NDArray[np.float64] | None = None
+    route: NDArray[np.float64] | None = None
+    route_corner_radius: float = 1.0
+    name: str = ""
+    endpoints: NDArray[np.float64] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        walls = frozen_array(self.walls, name="World.walls", shape=(None, 2, 2))
+        if not np.all(np.isfinite(walls)):
+            raise ScanError("World.walls must be finite")
+        if walls.shape[0] and np.any(np.hypot(*(walls[:, 1] - walls[:, 0]).T) <= 0):
+            raise ScanError("World.walls has a zero-length segment")
+        circles = frozen_array(self.circles, name="World.circles", shape=(None, 3))
+        if not np.all(np.isfinite(circles)) or np.any(circles[:, 2] <= 0):
+            raise ScanError("World.circles must be finite with positive radii")
+        labels = tuple(str(s) for s in self.circle_labels)
+        if len(labels) != circles.shape[0]:
+            raise ScanError(f"World.circle_labels has {len(labels)} labels for "
+                            f"{circles.shape[0]} circles")
+        people = tuple(self.people)
+        if not all(isinstance(p, Person) for p in people):
+            raise ScanError("World.people must hold Person objects")
+        if walls.shape[0]:
+            ends = np.unique(walls.reshape(-1, 2), axis=0)
+        else:
+            ends = np.zeros((0, 2))
+        ends = frozen_array(ends, name="World.endpoints", shape=(None, 2))
+        jambs = frozen_array(np.zeros((0, 2)) if self.jambs is None else self.jambs,
+                             name="World.jambs", shape=(None, 2))
+        for j in jambs:
+            if ends.shape[0] == 0 or np.min(np.hypot(*(ends - j).T)) > 1e-9:
+                raise ScanError(f"World.jambs: {tuple(j)} is not a wall end point")
+        route = None
+        if self.route is not None:
+            route = frozen_array(self.route, name="World.route", shape=(None, 2))
+            if route.shape[0] < 3 or not np.all(np.isfinite(route)):
+                raise ScanError("World.route needs at least three finite vertices")
+        radius = _check_finite("World.route_corner_radius", self.route_corner_radius,
+                               positive=True)
+        for name, value in (("walls", walls), ("circles", circles), ("circle_labels", labels),
+                            ("people", people), ("endpoints", ends), ("jambs", jambs),
+                            ("route", route), ("route_corner_radius", radius),
+                            ("name", str(self.name))):
+            object.__setattr__(self, name, value)
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """``(xmin, ymin, xmax, ymax)`` (m) of the walls and static circles."""
+        pts = [self.walls.reshape(-1, 2)]
+        if self.circles.shape[0]:
+            c, r = self.circles[:, :2], self.circles[:, 2:]
+            pts += [c - r, c + r]
+        allp = np.vstack(pts)
+        if allp.shape[0] == 0:
+            return (0.0, 0.0, 0.0, 0.0)
+        lo, hi = allp.min(axis=0), allp.max(axis=0)
+        return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+    def people_at(self, time: float) -> NDArray[np.float64]:
+        """Circles ``(K, 3)`` ``[x, y, radius]`` (m) of all people at ``time`` (s).
+
+        ``K`` counts circles, not people: a person with legs contributes two rows.
+        """
+        _check_finite("time", time)
+        if not self.people:
+            return np.zeros((0, 3))
+        return np.vstack([p.circles_at(time) for p in self.people])
+
+    def circle_indices(self, label: str) -> NDArray[np.int64]:
+        """Indices of the static circles with this label (e.g. ``"pole"``)."""
+        return np.array([i for i, s in enumerate(self.circle_labels) if s == label],
+                        dtype=np.int64)
+
+
+def _box(x0: float, y0: float, x1: float, y1: float) -> list[list[list[float]]]:
+    return [[[x0, y0], [x1, y0]], [[x1, y0], [x1, y1]], [[x1, y1], [x0, y1]],
+            [[x0, y1], [x0, y0]]]
+
+
+#: Robot route of :func:`corridor_world`: the centre of the corridor loop (counter-clockwise).
+_CORRIDOR_ROUTE = ((1.75, 2.0), (28.25, 2.0), (28.25, 12.25), (1.75, 12.25))
+
+
+def corridor_world(*, n_people: int = 3, seed: int = 0) -> World:
+    """The paper-like indoor environment: a loop of corridors around a block with an atrium.
+
+    Layout (world frame, metres; the robot's route runs counter-clockwise along the corridors'
+    middle, starting in the main corridor heading +x):
+
+    * outer walls ``[0, 30] x [0, 14]``; inner block ``[3.5, 26.5] x [4.5, 10.5]``, so the main
+      (bottom) corridor is 4.5 m wide and the others 3.5 m;
+    * two doorways in the main corridor's outer wall, ``x in [9, 10]`` and ``[15.5, 16.5]``, each
+      opening into a room (the jambs are the planted foreground edges), and a third doorway in
+      the top corridor at ``x in [22, 23]``;
+    * an atrium notch ``[8, 18] x [4.5, 8.5]`` in the inner block, open to the main corridor behind
+      a railing of 10 poles (radius 0.04 m, 1 m apart at ``y = 4.5``), the paper's false-match
+      offenders;
+    * a support column (radius 0.3 m) at ``(13, 3.5)`` in front of the railing;
+    * clutter so that places differ: a pillar, a bin, a plant and two boxes;
+    * ``n_people`` people walking round lanes 0.8-0.9 m either side of the robot's route, at
+      1.0-1.5 m/s, in either direction, half of them as two legs.
+
+    Parameters
+    ----------
+    n_people : int
+        Number of people (>= 0).
+    seed : int
+        Seeds the people's lanes, directions, speeds, phases and body shapes (>= 0). The static
+        layout does not depend on it.
+
+    Returns
+    -------
+    World
+        With ``jambs`` (6 points) and ``route`` set.
+
+    Examples
+    --------
+    >>> w = corridor_world(seed=0)
+    >>> len(w.circle_indices("pole")), w.jambs.shape, w.people_at(0.0).shape[1]
+    (10, (6, 2), 3)
+    """
+    if not isinstance(n_people, (int, np.integer)) or n_people < 0:
+        raise ScanError(f"n_people must be a non-negative integer, got {n_people!r}")
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ScanError(f"seed must be a non-negative integer, got {seed!r}")
+    walls: list = [
+        # outer wall, bottom (y = 0) with doorways A [9, 10] and B [15.5, 16.5]
+        [[0.0, 0.0], [9.0, 0.0]], [[10.0, 0.0], [15.5, 0.0]], [[16.5, 0.0], [30.0, 0.0]],
+        # room A behind doorway A, room B behind doorway B
+        [[8.0, 0.0], [8.0, -3.0]], [[8.0, -3.0], [11.5, -3.0]], [[11.5, -3.0], [11.5, 0.0]],
+        [[14.5, 0.0], [14.5, -3.5]], [[14.5, -3.5], [18.5, -3.5]], [[18.5, -3.5], [18.5, 0.0]],
+        # right, top (with doorway C [22, 23]) and left outer walls
+        [[30.0, 0.0], [30.0, 14.0]],
+        [[30.0, 14.0], [23.0, 14.0]], [[22.0, 14.0], [0.0, 14.0]], [[0.0, 14.0], [0.0, 0.0]],
+        # room C behind doorway C
+        [[21.0, 14.0], [21.0, 17.0]], [[21.0, 17.0], [24.5, 17.0]], [[24.5, 17.0], [24.5, 14.0]],
+        # inner block with the atrium notch [8, 18] x [4.5, 8.5] open to the main corridor
+        [[3.5, 4.5], [8.0, 4.5]], [[8.0, 4.5], [8.0, 8.5]], [[8.0, 8.5], [18.0, 8.5]],
+        [[18.0, 8.5], [18.0, 4.5]], [[18.0, 4.5], [26.5, 4.5]], [[26.5, 4.5], [26.5, 10.5]],
+        [[26.5, 10.5], [3.5, 10.5]], [[3.5, 10.5], [3.5, 4.5]],
+    ]
+    walls += _box(9.5, 13.45, 10.3, 13.95)  # a box against the top wall
+    walls += _box(29.45, 6.0, 29.95, 7.0)  # a cabinet in the right corridor
+    circles = [[8.5 + k, 4.5, 0.04] for k in range(10)]
+    labels = ["pole"] * 10
+    for xyr, label in (((13.0, 3.5, 0.3), "column"), ((20.0, 10.95, 0.2), "pillar"),
+                       ((0.35, 7.0, 0.15), "bin"), ((26.85, 9.0, 0.2), "plant")):
+        circles.append(list(xyr))
+        labels.append(label)
+    jambs = [[9.0, 0.0], [10.0, 0.0], [15.5, 0.0], [16.5, 0.0], [22.0, 14.0], [23.0, 14.0]]
+
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x50E0]))
+    route = np.array(_CORRIDOR_ROUTE)
+    centre = route.mean(axis=0)
+    people = []
+    for k in range(int(n_people)):
+        offset = 0.9 if rng.random() < 0.5 else -0.8  # outer or inner lane
+        lane = route + np.sign(route - centre) * offset
+        if rng.random() < 0.5:
+            lane = lane[::-1]
+        perimeter = float(np.sum(np.hypot(*np.diff(np.vstack([lane, lane[:1]]), axis=0).T)))
+        people.append(Person(waypoints=lane, speed=float(rng.uniform(1.0, 1.5)),
+                             phase=float(rng.uniform(0.0, perimeter)), closed=True,
+                             legs=bool(k % 2 == 1)))
+    return World(walls=walls, circles=circles, circle_labels=tuple(labels), people=tuple(people),
+                 jambs=jambs, route=route, route_corner_radius=1.2, name="corridor")
+
+
+# ------------------------------------------------------------------------------------------
+# ray casting
+# ------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False, slots=True)
+class RayHits:
+    """First hits of a fan of rays (see :func:`trace_rays`).
+
+    Attributes
+    ----------
+    ranges : ndarray, shape (n,)
+        Distance (m) to the first hit, ``inf`` where nothing is hit within the maximum range.
+    kinds : ndarray, shape (n,)
+        ``HIT_NONE``, ``HIT_WALL``, ``HIT_CIRCLE`` (static) or ``HIT_PERSON``.
+    indices : ndarray, shape (n,)
+        Index of the hit primitive in ``world.walls``, ``world.circles`` or
+        ``world.people_at(time)`` according to ``kinds``; -1 for no hit.
+    """
+
+    ranges: NDArray[np.float64]
+    kinds: NDArray[np.int8]
+    indices: NDArray[np.int64]
+
+
+def _ray_directions(pose: Pose2D, angles: ArrayLike) -> tuple[NDArray, NDArray]:
+    a = np.asarray(angles, dtype=np.float64)
+    if a.ndim != 1:
+        raise ScanError(f"angles must be a 1-D array, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ScanError("angles must be finite")
+    world_a = pose.theta + a
+    return np.cos(world_a), np.sin(world_a)
+
+
+def _segment_hits(ox: float, oy: float, dx: NDArray, dy: NDArray,
+                  walls: NDArray) -> NDArray[np.float64]:
+    """Ray parameters ``(n, W)`` where each ray meets each segment (inf if it does not)."""
+    if walls.shape[0] == 0:
+        return np.full((dx.size, 0), np.inf)
+    px, py = walls[:, 0, 0] - ox, walls[:, 0, 1] - oy
+    ex, ey = walls[:, 1, 0] - walls[:, 0, 0], walls[:, 1, 1] - walls[:, 0, 1]
+    denom = dx[:, None] * ey[None, :] - dy[:, None] * ex[None, :]  # cross(d, e)
+    num_t = px * ey - py * ex  # cross(p - o, e)
+    num_u = px[None, :] * dy[:, None] - py[None, :] * dx[:, None]  # cross(p - o, d)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = num_t[None, :] / denom
+        u = num_u / denom
+    ok = (denom != 0.0) & (t > _EPS_T) & (u >= 0.0) & (u <= 1.0)
+    return np.where(ok, t, np.inf)
+
+
+def _circle_hits(ox: float, oy: float, dx: NDArray, dy: NDArray,
+                 circles: NDArray) -> NDArray[np.float64]:
+    """Ray parameters ``(n, C)`` of the first crossing of each circle (inf if missed)."""
+    if circles.shape[0] == 0:
+        return np.full((dx.size, 0), np.inf)
+    fx, fy = ox - circles[:, 0], oy - circles[:, 1]
+    b = dx[:, None] * fx[None, :] + dy[:, None] * fy[None, :]
+    c = fx * fx + fy * fy - circles[:, 2] ** 2
+    disc = b * b - c[None, :]
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    t1, t2 = -b - sq, -b + sq
+    t = np.where(t1 > _EPS_T, t1, np.where(t2 > _EPS_T, t2, np.inf))
+    return np.where(disc >= 0.0, t, np.inf)
+
+
+def trace_rays(world: World, origin_pose: Pose2D, angles: ArrayLike, *, time: float = 0.0,
+               max_range: float = math.inf) -> RayHits:
+    """Cast rays from a sensor pose and report the first primitive each one hits.
+
+    Parameters
+    ----------
+    world : World
+    origin_pose : Pose2D
+        Sensor pose ``T_world_sensor``.
+    angles : array_like, shape (n,)
+        Beam angles (rad) in the sensor frame (0 ahead, counter-clockwise positive).
+    time : float
+        Time (s) at which the people are placed.
+    max_range : float
+        Hits at or beyond this distance (m) count as no hit.
+
+    Returns
+    -------
+    RayHits
+
+    Notes
+    -----
+    Closed-form ray-segment (2x2 cross products) and ray-circle (quadratic) intersections,
+    evaluated as ``(n, W + C + K)`` numpy arrays with no Python loop over beams: O(n (W + C + K))
+    time and memory. Walls are opaque from both sides; a ray starting inside a circle hits its
+    far side.
+    """
+    if not isinstance(world, World):
+        raise ScanError(f"world must be a World, got {type(world).__name__}")
+    if not isinstance(origin_pose, Pose2D):
+        raise ScanError(f"origin_pose must be a Pose2D, got {type(origin_pose).__name__}")
+    max_range = float(max_range)
+    if not max_range > 0:
+        raise ScanError(f"max_range must be positive, got {max_range}")
+    dx, dy = _ray_directions(origin_pose, angles)
+    ox, oy = origin_pose.x, origin_pose.y
+    people = world.people_at(time)
+    t_all = np.hstack([_segment_hits(ox, oy, dx, dy, world.walls),
+                       _circle_hits(ox, oy, dx, dy, world.circles),
+                       _circle_hits(ox, oy, dx, dy, people)])
+    n = dx.size
+    if t_all.shape[1] == 0:
+        return RayHits(np.full(n, np.inf), np.zeros(n, np.int8), np.full(n, -1, np.int64))
+    col = np.argmin(t_all, axis=1)
+    ranges = t_all[np.arange(n), col]
+    hit = ranges < max_range
+    ranges = np.where(hit, ranges, np.inf)
+    n_w, n_c = world.walls.shape[0], world.circles.shape[0]
+    kinds = np.where(col < n_w, HIT_WALL, np.where(col < n_w + n_c, HIT_CIRCLE, HIT_PERSON))
+    index = np.where(col < n_w, col, np.where(col < n_w + n_c, col - n_w, col - n_w - n_c))
+    kinds = np.where(hit, kinds, HIT_NONE).astype(np.int8)
+    index = np.where(hit, index, -1).astype(np.int64)
+    return RayHits(ranges, kinds, index)
+
+
+def raycast(world: World, origin_pose: Pose2D, angles: ArrayLike, *, time: float = 0.0,
+            max_range: float = math.inf) -> NDArray[np.float64]:
+    """Exact noiseless ranges ``(n,)`` (m) from a sensor pose, ``inf`` where nothing is hit.
+
+    Parameters are those of :func:`trace_rays`; this returns its ``ranges``. Walls, static
+    circles and the people at ``time`` all occlude. O(n (W + C + K)), vectorised.
+
+    Examples
+    --------
+    >>> w = World(walls=[[[5.0, -9.0], [5.0, 9.0]]], circles=[[2.0, 0.0, 0.5]],
+    ...           circle_labels=("column",))
+    >>> raycast(w, Pose2D(), [0.0, math.pi / 4, math.pi]).round(6)
+    array([1.5     , 7.071068,      inf])
+    """
+    return trace_rays(world, origin_pose, angles, time=time, max_range=max_range).ranges
+
+
+# ------------------------------------------------------------------------------------------
+# the laser
+# ------------------------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class LaserModel:
+    """A 2D scanning laser like the paper's (§2): 180 degrees at 0.5 degrees, 30 m, 2 Hz.
+
+    Parameters
+    ----------
+    fov : float
+        Field of view (rad), centred on the x axis; ``0 < fov <= 2 pi`` and a whole multiple of
+        ``resolution``. Beams are spread inclusively: the first at ``-fov/2``, the last at
+        ``+fov/2`` (361 beams by default).
+    resolution : float
+        Angular step between beams (rad).
+    max_range : float
+        Maximum range (m); nothing hit within it reads as ``max_range`` ("no return").
+    range_sigma : float
+        Standard deviation (m) of the additive Gaussian range noise.
+    dropout : float
+        Probability in ``[0, 1]`` that a beam reads "no return" whatever it hit.
+    rate_hz : float
+        Scan rate (Hz); :func:`simulate_run` takes a scan every ``1 / rate_hz`` seconds.
+    """
+
+    fov: float = math.pi
+    resolution: float = math.radians(0.5)
+    max_range: float = 30.0
+    range_sigma: float = 0.01
+    dropout: float = 0.0
+    rate_hz: float = 2.0
+
+    def __post_init__(self) -> None:
+        fov = _check_finite("LaserModel.fov", self.fov, positive=True)
+        res = _check_finite("LaserModel.resolution", self.resolution, positive=True)
+        if fov > 2.0 * math.pi + 1e-12:
+            raise ScanError(f"LaserModel.fov must be at most 2 pi, got {fov}")
+        steps = fov / res
+        if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+            raise ScanError(f"LaserModel.fov ({fov}) must be a whole multiple of the "
+                            f"resolution ({res})")
+        _check_finite("LaserModel.max_range", self.max_range, positive=True)
+        _check_finite("LaserModel.range_sigma", self.range_sigma, nonnegative=True)
+        _check_finite("LaserModel.rate_hz", self.rate_hz, positive=True)
+        d = _check_finite("LaserModel.dropout", self.dropout)
+        if not 0.0 <= d <= 1.0:
+            raise ScanError(f"LaserModel.dropout must be in [0, 1], got {d}")
+
+    @property
+    def n_beams(self) -> int:
+        """Number of beams (361 by default)."""
+        return int(round(self.fov / self.resolution)) + 1
+
+    @property
+    def angles(self) -> NDArray[np.float64]:
+        """Beam angles ``(n,)`` (rad) in the sensor frame, ``-fov/2 .. +fov/2`` inclusive."""
+        return np.linspace(-self.fov / 2.0, self.fov / 2.0, self.n_beams)
+
+    @property
+    def period(self) -> float:
+        """Time between scans (s)."""
+        return 1.0 / self.rate_hz
+
+
+def render_scan(world: World, pose: Pose2D, laser: LaserModel | None = None, *,
+                time: float = 0.0, rng: np.random.Generator | int | None = None,
+                index: int = -1, odometry: Pose2D | None = None) -> Scan:
+    """A noisy laser scan of ``world`` from sensor pose ``pose`` at ``time``.
+
+    Parameters
+    ----------
+    world : World
+    pose : Pose2D
+        True sensor pose ``T_world_sensor``; stored as the scan's ``true_pose``.
+    laser : LaserModel, optional
+        Defaults to ``LaserModel()``.
+    time : float
+        Simulation time (s): places the people and becomes the scan's ``timestamp``.
+    rng : Generator or int, optional
+        Noise source (or its seed). ``None`` draws fresh OS entropy (not reproducible).
+    index : int
+        Scan index in its run.
+    odometry : Pose2D, optional
+        Odometry pose to attach to the scan.
+
+    Returns
+    -------
+    Scan
+        ``laser.n_beams`` readings: exact range plus ``N(0, range_sigma^2)``, clipped at 0;
+        "no return" (nothing within range, a noisy reading at/above it, or a dropout) reads
+        exactly ``laser.max_range``, and ``Scan.max_range = laser.max_range``.
+
+    Notes
+    -----
+    Every call draws exactly ``2 n`` numbers from ``rng`` (n normals, n uniforms), whatever is
+    hit, so runs stay aligned across worlds. O(n (W + C + K)); about 0.1-0.3 ms for the corridor.
+    """
+    laser = LaserModel() if laser is None else laser
+    if not isinstance(laser, LaserModel):
+        raise ScanError(f"laser must be a LaserModel, got {type(laser).__name__}")
+    rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    time = _check_finite("time", time)
+    angles = laser.angles
+    exact = raycast(world, pose, angles, time=time, max_range=laser.max_range)
+    noise = rng.normal(0.0, 1.0, angles.size) * laser.range_sigma
+    drop = rng.random(angles.size) < laser.dropout
+    ranges = np.maximum(exact + noise, 0.0)
+    ranges = np.where(~np.isfinite(exact) | (ranges >= laser.max_range) | drop,
+                      laser.max_range, ranges)
+    return Scan(ranges=ranges, angles=angles, timestamp=time, odometry=odometry,
+                true_pose=pose, max_range=laser.max_range, index=int(index))
+
+
+# ------------------------------------------------------------------------------------------
+# odometry and runs
+# ------------------------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class OdometryModel:
+    """Dead reckoning with SydNav-like systematic biases (§2) plus random-walk noise.
+
+    Each true increment between scans, ``T_k^-1 T_k+1 = (dx, dy, dtheta)`` in the robot frame at
+    scan ``k``, is reported as::
+
+        translation' = (dx, dy) * wheel_radius_scale + unit(dx, dy) * N(0, sigma_distance^2 * d)
+        dtheta'      = dtheta * wheel_radius_scale / wheelbase_scale
+                       + N(0, sigma_heading^2 * d + sigma_turn^2 * |dtheta|)
+
+    with ``d = |(dx, dy)|``, and the odometry pose is the product of these increments starting at
+    the first true pose. So distance by odometry / true distance ~= ``wheel_radius_scale``, turned
+    angle by odometry / true ~= ``wheel_radius_scale / wheelbase_scale`` (a front-wheel driven and
+    steered tricycle: ``dtheta = s sin(steer) / wheelbase``), and the noise grows as the square root
+    of the distance travelled and the angle turned.
+
+    Parameters
+    ----------
+    wheel_radius_scale : float
+        Assumed / true drive-wheel radius (> 0): scales every distance.
+    wheelbase_scale : float
+        Assumed / true wheelbase (> 0): divides every rotation.
+    sigma_distance : float
+        Distance noise (m per sqrt(m) travelled): 1 cm over 1 m, 10 cm over 100 m.
+    sigma_heading : float
+        Heading noise from travel (rad per sqrt(m)).
+    sigma_turn : float
+        Heading noise from turning (rad per sqrt(rad)).
+    """
+
+    wheel_radius_scale: float = 1.015
+    wheelbase_scale: float = 0.985
+    sigma_distance: float = 0.01
+    sigma_heading: float = 0.002
+    sigma_turn: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ("wheel_radius_scale", "wheelbase_scale"):
+            _check_finite(f"OdometryModel.{name}", getattr(self, name), positive=True)
+        for name in ("sigma_distance", "sigma_heading", "sigma_turn"):
+            _check_finite(f"OdometryModel.{name}", getattr(self, name), nonnegative=True)
+
+    def integrate(self, true_poses: list[Pose2D],
+                  rng: np.random.Generator | int | None = None) -> list[Pose2D]:
+        """Odometry poses (one per true pose) for a sequence of true poses ``T_world_robot``.
+
+        Draws exactly two normals per increment. O(len(true_poses)).
+        """
+        rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        if not true_poses:
+            return []
+        k, w = self.wheel_radius_scale, self.wheelbase_scale
+        odo = [true_poses[0]]
+        for a, b in zip(true_poses[:-1], true_poses[1:], strict=True):
+            inc = a.inv() @ b
+            d = inc.distance
+            n_d, n_h = rng.normal(0.0, 1.0, 2)
+            ux, uy = (inc.x / d, inc.y / d) if d > 0 else (0.0, 0.0)
+            e_d = n_d * self.sigma_distance * math.sqrt(d)
+            e_h = n_h * math.sqrt(self.sigma_heading ** 2 * d
+                                  + self.sigma_turn ** 2 * abs(inc.theta))
+            step = Pose2D(inc.x * k + ux * e_d, inc.y * k + uy * e_d, inc.theta * k / w + e_h)
+            odo.append(odo[-1] @ step)
+        return odo
+
+
+@dataclass(frozen=True, eq=False)
+class SimulatedRun:
+    """A simulated run: the world, the laser and the scans with their poses.
+
+    Attributes
+    ----------
+    world : World
+    laser : LaserModel
+    scans : list of Scan
+        In time order; each has ``index``, ``timestamp`` (s, ``index / rate_hz``), ``true_pose``
+        (``T_world_robot``) and ``odometry`` (``T_odom_robot``, equal to the first true pose at
+        scan 0).
+    odometry_model : OdometryModel
+    seed : int
+    """
+
+    world: World
+    laser: LaserModel
+    scans: list[Scan]
+    odometry_model: OdometryModel = field(default_factory=OdometryModel)
+    seed: int = 0
+
+    def __len__(self) -> int:
+        return len(self.scans)
+
+    @property
+    def true_poses(self) -> list[Pose2D]:
+        """Ground-truth poses ``T_world_robot``, one per scan."""
+        return [s.true_pose for s in self.scans]
+
+    @property
+    def odometry_poses(self) -> list[Pose2D]:
+        """Odometry poses, one per scan."""
+        return [s.odometry for s in self.scans]
+
+    @property
+    def timestamps(self) -> NDArray[np.float64]:
+        """``(N,)`` scan times (s)."""
+        return np.array([s.timestamp for s in self.scans])
+
+    def positions(self) -> NDArray[np.float64]:
+        """``(N, 2)`` true positions (m) in the world frame."""
+        return np.array([[p.x, p.y] for p in self.true_poses]).reshape(-1, 2)
+
+
+class _Route:
+    """A closed polygon with rounded corners as constant-curvature pieces, by arc length."""
+
+    def __init__(self, vertices: NDArray, radius: float) -> None:
+        v = np.asarray(vertices, dtype=np.float64)
+        m = v.shape[0]
+        u = np.roll(v, -1, axis=0) - v  # edge i from v[i] to v[i+1]
+        lengths = np.hypot(u[:, 0], u[:, 1])
+        if np.any(lengths <= 0):
+            raise ScanError("World.route has repeated vertices")
+        u = u / lengths[:, None]
+        heading = np.arctan2(u[:, 1], u[:, 0])
+        turn = np.array([math.remainder(heading[i] - heading[i - 1], 2 * math.pi)
+                         for i in range(m)])  # turn at vertex i, from edge i-1 to edge i
+        tangent = radius * np.tan(np.abs(turn) / 2.0)
+        pieces = []  # (start point, start heading, curvature, length)
+        for i in range(m):
+            j = (i + 1) % m
+            line_len = lengths[i] - tangent[i] - tangent[j]
+            if line_len < -1e-9:
+                raise ScanError("World.route_corner_radius is too large for the route's edges")
+            start = v[i] + u[i] * tangent[i]
+            pieces.append((start, heading[i], 0.0, max(line_len, 0.0)))
+            if abs(turn[j]) > 1e-12:
+                pieces.append((v[j] - u[i] * tangent[j], heading[i],
+                               math.copysign(1.0 / radius, turn[j]), radius * abs(turn[j])))
+        self._p0 = np.array([p[0] for p in pieces])
+        self._h0 = np.array([p[1] for p in pieces])
+        self._kappa = np.array([p[2] for p in pieces])
+        lens = np.array([p[3] for p in pieces])
+        self._s0 = np.concatenate([[0.0], np.cumsum(lens)[:-1]])
+        self.length = float(lens.sum())
+
+    def at(self, s: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """Position ``(n, 2)`` (m), heading (rad) and curvature (1/m) at arc lengths ``s`` (m)."""
+        s = np.mod(np.asarray(s, dtype=np.float64), self.length)
+        i = np.clip(np.searchsorted(self._s0, s, side="right") - 1, 0, self._s0.size - 1)
+        ds = s - self._s0[i]
+        k, h0, p0 = self._kappa[i], self._h0[i], self._p0[i]
+        h = h0 + k * ds
+        straight = k == 0.0
+        safe_k = np.where(straight, 1.0, k)
+        px = np.where(straight, p0[:, 0] + ds * np.cos(h0),
+                      p0[:, 0] + (np.sin(h) - np.sin(h0)) / safe_k)
+        py = np.where(straight, p0[:, 1] + ds * np.sin(h0),
+                      p0[:, 1] - (np.cos(h) - np.cos(h0)) / safe_k)
+        return np.column_stack([px, py]), h, k
+
+
+#: Lateral weave of the robot about its route: amplitude (m) and wavelength (m). The wavelength
+#: is not commensurate with the corridor loop, so a second lap sees places from new viewpoints.
+_WEAVE_WAVELENGTH = 9.7
+
+
+def route_poses(world: World, arc_lengths: ArrayLike, *,
+                weave_amplitude: float = 0.2) -> list[Pose2D]:
+    """True robot poses ``T_world_robot`` at the given arc lengths (m) along ``world.route``.
+
+    The robot follows the rounded route offset sideways by
+    ``weave_amplitude * sin(2 pi s / 9.7 m)`` (left positive), heading along its own path.
+    """
+    if world.route is None:
+        raise ScanError(f"world {world.name!r} has no route for the robot to follow")
+    amp = _check_finite("weave_amplitude", weave_amplitude, nonnegative=True)
+    if amp >= world.route_corner_radius:
+        raise ScanError("weave_amplitude must be smaller than the route's corner radius")
+    route = _Route(world.route, world.route_corner_radius)
+    s = np.asarray(arc_lengths, dtype=np.float64).reshape(-1)
+    pos, h, k = route.at(s)
+    w = 2.0 * math.pi / _WEAVE_WAVELENGTH
+    off, doff = amp * np.sin(w * s), amp * w * np.cos(w * s)
+    normal = np.column_stack([-np.sin(h), np.cos(h)])
+    xy = pos + normal * off[:, None]
+    theta = h + np.arctan2(doff, 1.0 - k * off)
+    return [Pose2D(float(x), float(y), float(t)) for (x, y), t in zip(xy, theta, strict=True)]
+
+
+def simulate_run(*, seed: int = 0, n_scans: int | None = None, world: World | None = None,
+                 laser: LaserModel | None = None, odometry: OdometryModel | None = None,
+                 speed: float = 0.4, weave_amplitude: float = 0.2) -> SimulatedRun:
+    """Drive a robot around ``world.route`` and record noisy scans, true poses and odometry.
+
+    Parameters
+    ----------
+    seed : int
+        Seeds everything random (>= 0): the people of the default world, the range noise and
+        dropouts, the odometry noise (independent streams, so the first scans of a run do not
+        depend on ``n_scans``).
+    n_scans : int, optional
+        Number of scans (>= 1); default: two laps of the route (715 scans for the corridor at the
+        default speed and rate).
+    world : World, optional
+        Default ``corridor_world(seed=seed)``. It must have a ``route``.
+    laser : LaserModel, optional
+        Default ``LaserModel()`` (2 Hz).
+    odometry : OdometryModel, optional
+        Default ``OdometryModel()``.
+    speed : float
+        Robot speed along the route (m/s, > 0); scans are ``speed / rate_hz`` apart (0.2 m by
+        default).
+    weave_amplitude : float
+        Sideways weave (m) about the route, so revisits see places from slightly new viewpoints.
+
+    Returns
+    -------
+    SimulatedRun
+
+    Notes
+    -----
+    O(n_scans * n_beams * (W + C + K)); about 0.3 s for the default 715-scan run.
+    """
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ScanError(f"seed must be a non-negative integer, got {seed!r}")
+    world = corridor_world(seed=int(seed)) if world is None else world
+    laser = LaserModel() if laser is None else laser
+    odometry = OdometryModel() if odometry is None else odometry
+    if not isinstance(world, World):
+        raise ScanError(f"world must be a World, got {type(world).__name__}")
+    speed = _check_finite("speed", speed, positive=True)
+    if world.route is None:
+        raise ScanError(f"world {world.name!r} has no route for the robot to follow")
+    step = speed / laser.rate_hz
+    if n_scans is None:
+        length = _Route(world.route, world.route_corner_radius).length
+        n_scans = int(math.floor(2.0 * length / step)) + 1
+    if not isinstance(n_scans, (int, np.integer)) or n_scans < 1:
+        raise ScanError(f"n_scans must be a positive integer, got {n_scans!r}")
+    laser_ss, odo_ss = np.random.SeedSequence([int(seed), 0x5CA4]).spawn(2)
+    laser_rng, odo_rng = np.random.default_rng(laser_ss), np.random.default_rng(odo_ss)
+    times = np.arange(n_scans) * laser.period
+    true = route_poses(world, times * speed, weave_amplitude=weave_amplitude)
+    odo = odometry.integrate(true, odo_rng)
+    scans = [render_scan(world, pose, laser, time=float(t), rng=laser_rng, index=i, odometry=o)
+             for i, (t, pose, o) in enumerate(zip(times, true, odo, strict=True))]
+    logger.debug("simulated %d scans, %.1f m, seed %d", n_scans, step * (n_scans - 1), seed)
+    return SimulatedRun(world=world, laser=laser, scans=scans, odometry_model=odometry,
+                        seed=int(seed))
+
+
+# ------------------------------------------------------------------------------------------
+# ground truth
+# ------------------------------------------------------------------------------------------
+def visible_landmarks(world: World, pose: Pose2D, laser: LaserModel | None = None, *,
+                      time: float = 0.0, edge_jump: float = 0.3) -> dict[str, NDArray]:
+    """Ground truth: which static circles, people and wall end points the laser sees from ``pose``.
+
+    Parameters
+    ----------
+    world : World
+    pose : Pose2D
+        Sensor pose ``T_world_sensor``.
+    laser : LaserModel, optional
+        Field of view, beam angles and range (default ``LaserModel()``); noise is not used.
+    time : float
+        Time (s) at which people are placed (they occlude).
+    edge_jump : float
+        Range jump (m) beside an end point that makes it a foreground edge.
+
+    Returns
+    -------
+    dict of str to ndarray
+        All positions are in the sensor frame (metres):
+
+        ``circle_indices`` (k,), ``circle_centres`` (k, 2), ``circle_beams`` (k,)
+            Static circles that at least one of the laser's beams hits first (a thin pole between
+            two beams is not visible), the centres and the number of beams on each.
+        ``people_indices`` (m,), ``people_centres`` (m, 2)
+            Rows of ``world.people_at(time)`` hit by at least one beam.
+        ``endpoint_indices`` (e,), ``endpoint_points`` (e, 2)
+            Rows of ``world.endpoints`` within the field of view and range with a clear line of
+            sight (the exact ray to the point is not blocked before it).
+        ``edge_indices`` (g,), ``edge_points`` (g, 2)
+            Visible end points that are foreground edges (§3): on one side the surface continues
+            at the point's range, on the other the range jumps by more than ``edge_jump`` (or
+            there is no return).
+        ``jamb_indices`` (j,), ``jamb_points`` (j, 2), ``jamb_is_edge`` (j,)
+            Rows of ``world.jambs`` that are visible end points, and whether each is an edge.
+
+    Notes
+    -----
+    One fan of ``n_beams`` rays plus three exact rays per end point: O((n + 3E)(W + C + K)).
+    """
+    laser = LaserModel() if laser is None else laser
+    time = _check_finite("time", time)
+    edge_jump = _check_finite("edge_jump", edge_jump, positive=True)
+    T_sensor_world = pose.inv()
+    hits = trace_rays(world, pose, laser.angles, time=time, max_range=laser.max_range)
+
+    def _hit_set(kind: int, centres: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        idx, counts = np.unique(hits.indices[hits.kinds == kind], return_counts=True)
+        local = T_sensor_world.apply(centres[idx, :2]) if idx.size else np.zeros((0, 2))
+        return idx.astype(np.int64), local, counts.astype(np.int64)
+
+    c_idx, c_loc, c_cnt = _hit_set(HIT_CIRCLE, world.circles)
+    p_idx, p_loc, _ = _hit_set(HIT_PERSON, world.people_at(time))
+
+    ends = world.endpoints
+    local = T_sensor_world.apply(ends) if ends.shape[0] else np.zeros((0, 2))
+    dist = np.hypot(local[:, 0], local[:, 1])
+    bearing = np.arctan2(local[:, 1], local[:, 0])
+    half = laser.fov / 2.0 + 1e-12
+    cand = np.flatnonzero((dist > 0) & (dist < laser.max_range) & (np.abs(bearing) <= half))
+    visible = np.zeros(ends.shape[0], dtype=bool)
+    edge = np.zeros(ends.shape[0], dtype=bool)
+    if cand.size:
+        d = dist[cand]
+        delta = 2e-4  # rad either side of the point
+        b = bearing[cand]
+        rays = np.concatenate([b, b - delta, b + delta])
+        r = raycast(world, pose, rays, time=time, max_range=laser.max_range)
+        r0, r_minus, r_plus = np.split(r, 3)
+        vis = r0 >= d * (1.0 - 1e-9) - 1e-9
+        tol = np.maximum(0.05, 0.02 * d)
+        near_minus, near_plus = np.abs(r_minus - d) <= tol, np.abs(r_plus - d) <= tol
+        far_minus, far_plus = r_minus > d + edge_jump, r_plus > d + edge_jump
+        is_edge = vis & ((near_minus & far_plus) | (near_plus & far_minus))
+        visible[cand] = vis
+        edge[cand] = is_edge
+    e_idx, g_idx = np.flatnonzero(visible), np.flatnonzero(edge)
+
+    j_idx, j_edge = [], []
+    for j, p in enumerate(world.jambs):
+        k = int(np.argmin(np.hypot(*(ends - p).T)))
+        if visible[k]:
+            j_idx.append(j)
+            j_edge.append(bool(edge[k]))
+    j_idx_arr = np.array(j_idx, dtype=np.int64)
+    j_loc = (T_sensor_world.apply(world.jambs[j_idx_arr]) if j_idx_arr.size
+             else np.zeros((0, 2)))
+    return {
+        "circle_indices": c_idx, "circle_centres": c_loc, "circle_beams": c_cnt,
+        "people_indices": p_idx, "people_centres": p_loc,
+        "endpoint_indices": e_idx.astype(np.int64), "endpoint_points": local[e_idx],
+        "edge_indices": g_idx.astype(np.int64), "edge_points": local[g_idx],
+        "jamb_indices": j_idx_arr, "jamb_points": j_loc,
+        "jamb_is_edge": np.array(j_edge, dtype=bool),
+    }
