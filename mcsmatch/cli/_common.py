@@ -1,0 +1,59 @@
+"""Helpers shared by the subcommands: loading scans from a log or the simulator, progress lines."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from ..errors import MCSMatchError
+from ..scan import Scan
+
+SIM_PREFIX = "sim"
+
+
+def load_scans(source: str, *, on_error: str = "raise") -> list[Scan]:
+    """Scans from a CARMEN log path, or from the simulator with ``sim`` or ``sim:SEED``."""
+    if source == SIM_PREFIX or source.startswith(SIM_PREFIX + ":"):
+        from ..simulator import simulate_run
+
+        seed = int(source.split(":", 1)[1]) if ":" in source else 0
+        return simulate_run(seed=seed).scans
+    path = Path(source)
+    if not path.exists():
+        raise FileNotFoundError(f"no such log file: {source}")
+    from ..io.carmen import read_carmen
+
+    return read_carmen(path, on_error=on_error).scans
+
+
+def pick(scans: list[Scan], index: int, what: str) -> Scan:
+    if not -len(scans) <= index < len(scans):
+        raise MCSMatchError(f"{what} index {index} out of range: the log has {len(scans)} scans")
+    return scans[index]
+
+
+class Progress:
+    """A one-line progress display on stderr (only when stderr is a terminal, or forced)."""
+
+    def __init__(self, label: str, *, stream=sys.stderr, force: bool = False,
+                 interval: float = 0.2) -> None:
+        self.label = label
+        self.stream = stream
+        self.enabled = force or stream.isatty()
+        self.interval = interval
+        self._last = 0.0
+        self._t0 = time.monotonic()
+
+    def __call__(self, done: int, total: int) -> None:
+        now = time.monotonic()
+        if not self.enabled or (now - self._last < self.interval and done < total):
+            return
+        self._last = now
+        rate = done / max(now - self._t0, 1e-9)
+        eta = (total - done) / rate if rate > 0 else float("inf")
+        self.stream.write(f"\r{self.label}: {done}/{total} ({100.0 * done / max(total, 1):.0f}%)"
+                          f", {rate:.1f}/s, eta {eta:.0f} s   ")
+        if done >= total:
+            self.stream.write("\n")
+        self.stream.flush()

@@ -1,0 +1,78 @@
+"""``mcsmatch match LOG I J``: match scan J of a log against scan I and print the result."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def register(sub) -> None:
+    p = sub.add_parser("match", help="match scan J of a log against scan I",
+                       description="Match scan J against scan I (the reference). LOG is a CARMEN "
+                       "log (plain or gzip) or 'sim[:SEED]' for the simulated corridor.")
+    p.add_argument("log")
+    p.add_argument("i", type=int, help="index of the reference scan")
+    p.add_argument("j", type=int, help="index of the query scan")
+    p.add_argument("--matcher", default="triad", help="registered matcher name (default: triad)")
+    p.add_argument("--min-matches", type=int, default=3, help="N: features needed (default 3)")
+    p.add_argument("--gate", action="store_true",
+                   help="apply the odometry gate with the log's odometry as the prediction")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="PNG", help="draw the match into this PNG file")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..extraction import extract_features
+    from ..matching import get_matcher
+    from ..pose import pose_error
+    from ._common import load_scans, pick
+
+    scans = load_scans(args.log)
+    ref_scan, query_scan = pick(scans, args.i, "I"), pick(scans, args.j, "J")
+    ref, query = extract_features(ref_scan), extract_features(query_scan)
+    matcher = get_matcher(args.matcher, min_matches=args.min_matches)
+    predicted = None
+    if args.gate and ref_scan.odometry is not None and query_scan.odometry is not None:
+        predicted = query_scan.odometry.relative_to(ref_scan.odometry)
+    result = matcher.match(ref, query, predicted=predicted)
+    out = result.to_dict()
+    out.update(log=args.log, i=args.i, j=args.j, ref_features=ref.n_features,
+               query_features=query.n_features)
+    if ref_scan.true_pose is not None and query_scan.true_pose is not None:
+        truth = query_scan.true_pose.relative_to(ref_scan.true_pose)
+        out["true"] = {"x": truth.x, "y": truth.y, "theta": truth.theta}
+        if result.T_ref_query is not None:
+            d, a = pose_error(result.T_ref_query, truth)
+            out["error"] = {"distance": d, "angle": a}
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from ..plotting import plot_match
+
+        fig, ax = plt.subplots(figsize=(8, 7))
+        plot_match(ax, ref, query, result, ref_scan=ref_scan, query_scan=query_scan)
+        fig.savefig(args.plot, dpi=120, bbox_inches="tight")
+        plt.close(fig)
+    if args.json:
+        out.pop("correspondences")
+        out["correspondences"] = result.correspondences.tolist()
+        print(json.dumps(out))
+        return 0
+    verdict = "ACCEPTED" if result else "rejected"
+    print(f"{args.matcher}: scan {args.j} against scan {args.i}: {verdict} ({result.reason})")
+    print(f"  features: ref {ref.n_features} ({ref}), query {query.n_features} ({query})")
+    print(f"  matched features: {result.n_matched}, optimal search: {result.optimal}, "
+          f"time {result.match_ms:.2f} ms")
+    if result.T_ref_query is not None:
+        T = result.T_ref_query
+        print(f"  pose of J in I: x={T.x:+.3f} m  y={T.y:+.3f} m  theta={T.theta:+.4f} rad")
+    if "true" in out:
+        t = out["true"]
+        print(f"  true pose:      x={t['x']:+.3f} m  y={t['y']:+.3f} m  theta={t['theta']:+.4f} rad")
+        if "error" in out:
+            print(f"  error: {out['error']['distance']:.3f} m, {out['error']['angle']:.4f} rad")
+    return 0
