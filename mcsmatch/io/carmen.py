@@ -44,9 +44,16 @@ Conventions of this reader
 * **Minimum range.** :data:`MIN_RANGE` (1 mm): a logged 0.000 means "no measurement" (the
   writer also writes unknown readings as 0.000).
 * **Odometry.** Each laser line is paired with the *last* ODOM line before it in file order (ODOM
-  timestamps are not monotonic). In a log with no ODOM line at all, the laser line's own odometry
+  timestamps are not monotonic; in the GMapping logs the last ODOM before a FLASER has exactly
+  the FLASER's logger timestamp). In a log with no ODOM line at all, the laser line's own odometry
   triple is used (FLASER ``odom_*``, ROBOTLASER ``robot_*``). A laser line before the first ODOM
   line of a log that has ODOM lines gets ``odometry=None``. RAWLASER lines have no pose.
+* **GMapping's injected ODOM lines.** The ``*-corrected`` logs are GMapping outputs: right after
+  each FLASER comes an ``ODOM`` line repeating the FLASER's *corrected* pose (timestamp 0). It is
+  not odometry and is never paired. In such a log (at least one injected line) a laser line with
+  no raw ODOM line since the previous laser line gets ``odometry=None`` rather than stale
+  odometry: keyframes are by construction taken after motion. Örebro's log has no raw odometry at
+  all (its ODOM lines are all corrected poses), so most of its scans have ``odometry=None``.
 * **Ground truth.** ``ground_truth="laser"``: ``true_pose`` is the laser pose (FLASER's first
   triple, ROBOTLASER's ``laser_*``); ``"none"``: ``None``; ``"auto"`` (default): like ``"laser"``
   for FLASER (the SLAM-corrected pose of the ``*-corrected`` logs), and for ROBOTLASER unless the
@@ -348,6 +355,7 @@ class _Parser:
         self.params: dict[str, str] = {}
         self.skipped: list[tuple[int, str]] = []
         self.n_odom = 0
+        self.n_injected = 0
         self.flaser_ranges: list[NDArray[np.float64]] = []
 
     def _fail(self, line: int, reason: str) -> None:
@@ -356,12 +364,15 @@ class _Parser:
         logger.warning("%s:%d: %s (line skipped)", self.name, line, reason)
         self.skipped.append((line, reason))
 
-    def records(self, *, survey: bool = False) -> Iterator[tuple[_Raw, tuple | None]]:
-        """Yield ``(raw laser record, last ODOM pose before it or None)`` in file order.
+    def records(self, *, survey: bool = False) -> Iterator[tuple[_Raw, tuple | None, bool]]:
+        """Yield ``(raw laser record, last raw ODOM pose before it or None, fresh)`` in order.
 
-        With ``survey`` only counts ODOM lines, collects FLASER ranges and params, yields nothing.
+        ``fresh``: that ODOM line came after the previous laser line. With ``survey`` only counts
+        ODOM lines, collects FLASER ranges and params, yields nothing.
         """
         odom: tuple[float, float, float] | None = None
+        fresh = False
+        after_laser: tuple[float, float, float] | None = None  # pose of the line just before
         lineno = 0
         with _open_text(self.path) as fh:
             try:
@@ -370,10 +381,16 @@ class _Parser:
                     if not tokens or tokens[0].startswith("#"):
                         continue
                     kind = tokens[0]
+                    just_after, after_laser = after_laser, None
                     try:
                         if kind == "ODOM":
-                            odom = _parse_odom(tokens)
+                            pose = _parse_odom(tokens)
                             self.n_odom += 1
+                            if just_after is not None and np.allclose(
+                                    pose, just_after, rtol=0.0, atol=_POSE_EQUAL_TOL):
+                                self.n_injected += 1  # GMapping's copy of the corrected pose
+                            else:
+                                odom, fresh = pose, True
                         elif kind == "PARAM":
                             name, value = _parse_param(tokens)
                             self.params[name] = value
@@ -389,8 +406,10 @@ class _Parser:
                             else:
                                 raw = _parse_rawlaser(tokens, kind.startswith("ROBOT"))
                             raw.line = lineno
+                            after_laser = raw.laser_pose
                             if not survey:
-                                yield raw, odom
+                                yield raw, odom, fresh
+                            fresh = False
                     except _BadLine as exc:
                         self._fail(lineno, str(exc))
             except (EOFError, zlib.error, gzip.BadGzipFile, OSError) as exc:
@@ -446,7 +465,7 @@ def _check_options(on_error: str, ground_truth: str, max_scans: int | None = Non
 def _make_scan(raw: _Raw, odom: tuple | None, *, index: int, has_odom: bool,
                flaser_max: float | None, ground_truth: str) -> Scan:
     if has_odom:
-        odometry = odom
+        odometry = odom  # None when stale in a GMapping log (see the module notes)
     else:
         odometry = raw.robot_pose
     true_pose = None
@@ -472,12 +491,15 @@ def _make_scan(raw: _Raw, odom: tuple | None, *, index: int, has_odom: bool,
     )
 
 
-def _scans(parser: _Parser, records: Iterable[tuple[_Raw, tuple | None]], *, has_odom: bool,
-           flaser_max: float | None, ground_truth: str, max_scans: int | None) -> Iterator[Scan]:
+def _scans(parser: _Parser, records: Iterable[tuple[_Raw, tuple | None, bool]], *,
+           has_odom: bool, gmapping: bool, flaser_max: float | None, ground_truth: str,
+           max_scans: int | None) -> Iterator[Scan]:
     k = 0
-    for raw, odom in records:
+    for raw, odom, fresh in records:
         if max_scans is not None and k >= max_scans:
             return
+        if gmapping and not fresh:
+            odom = None
         try:
             scan = _make_scan(raw, odom, index=k, has_odom=has_odom, flaser_max=flaser_max,
                               ground_truth=ground_truth)
@@ -552,13 +574,14 @@ def read_carmen(
     parser = _Parser(path, on_error, laser)
     records = list(parser.records())
     flaser_max = max_range
-    flaser = [r.ranges for r, _ in records if r.kind == "FLASER"]
+    flaser = [r.ranges for r, _, _ in records if r.kind == "FLASER"]
     if flaser_max is None and flaser:
         flaser_max = _choose_max_range(flaser, parser.params)
     if max_range is not None:
-        for raw, _ in records:
+        for raw, _, _ in records:
             raw.max_range = max_range
-    scans = list(_scans(parser, records, has_odom=parser.n_odom > 0, flaser_max=flaser_max,
+    scans = list(_scans(parser, records, has_odom=parser.n_odom > 0,
+                        gmapping=parser.n_injected > 0, flaser_max=flaser_max,
                         ground_truth=ground_truth, max_scans=max_scans))
     parser.finish_warnings()
     logger.debug("%s: %d scans (%s), %d ODOM lines, %d skipped", parser.name, len(scans),
@@ -608,8 +631,9 @@ def iter_carmen(
     def gen() -> Iterator[Scan]:
         records = parser.records()
         if max_range is not None:
-            records = ((_with_max(r, max_range), o) for r, o in records)
-        yield from _scans(parser, records, has_odom=survey.n_odom > 0, flaser_max=flaser_max,
+            records = ((_with_max(r, max_range), o, f) for r, o, f in records)
+        yield from _scans(parser, records, has_odom=survey.n_odom > 0,
+                          gmapping=survey.n_injected > 0, flaser_max=flaser_max,
                           ground_truth=ground_truth, max_scans=None)
         parser.finish_warnings()
 
