@@ -72,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  pose of J in I: x={T.x:+.3f} m  y={T.y:+.3f} m  theta={T.theta:+.4f} rad")
     if "true" in out:
         t = out["true"]
-        print(f"  true pose:      x={t['x']:+.3f} m  y={t['y']:+.3f} m  theta={t['theta']:+.4f} rad")
+        print(f"  true pose:      x={t['x']:+.3f} m  y={t['y']:+.3f} m  "
+              f"theta={t['theta']:+.4f} rad")
         if "error" in out:
             print(f"  error: {out['error']['distance']:.3f} m, {out['error']['angle']:.4f} rad")
     return 0

@@ -145,7 +145,8 @@ class MatchResult:
         }
 
     def __repr__(self) -> str:
-        return (f"MatchResult({self.matcher}, accepted={self.accepted}, n_matched={self.n_matched}, "
+        return (f"MatchResult({self.matcher}, accepted={self.accepted}, "
+                f"n_matched={self.n_matched}, "
                 f"T_ref_query={self.T_ref_query}, reason={self.reason!r}, "
                 f"{self.match_ms:.2f} ms)")
 
@@ -163,7 +164,7 @@ def as_features(data: FeatureSet | Scan) -> FeatureSet:
 
 def _verify_once(ref: FeatureSet, query: FeatureSet, T: Pose2D,
                  params: AcceptanceParams) -> NDArray[np.int64]:
-    """One-to-one nearest-neighbour pairs under ``T`` (points within d_max; lines by angle/offset)."""
+    """One-to-one nearest-neighbour pairs under ``T`` (points: d_max; lines: angle and offset)."""
     pairs = []
     if ref.n_points and query.n_points:
         q = T.apply(query.points)

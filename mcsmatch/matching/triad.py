@@ -137,7 +137,7 @@ def triad_list(points: NDArray[np.float64], *, tie_tolerance: float = 0.0) -> Tr
         tie = (srt[:, 1] - srt[:, 0] <= tie_tolerance) | (srt[:, 2] - srt[:, 1] <= tie_tolerance)
         t_combos, t_opp = combos[tie], opposite[tie]
         for perm in _PERMS:
-            # labelling (i, j, k) = combo vertices perm; sides D_ij = opp[k], D_ik = opp[j], D_jk = opp[i]
+            # labelling (i, j, k) = combo[perm]: D_ij = opp[k], D_ik = opp[j], D_jk = opp[i]
             d_ij, d_ik, d_jk = t_opp[:, perm[2]], t_opp[:, perm[1]], t_opp[:, perm[0]]
             ok = (d_ij <= d_ik + tie_tolerance) & (d_ik <= d_jk + tie_tolerance)
             cand = t_combos[:, perm][ok]
