@@ -819,8 +819,8 @@ class _Route:
         return np.column_stack([px, py]), h, k
 
 
-#: Lateral weave of the robot about its route: amplitude (m) and wavelength (m). The wavelength
-#: is not commensurate with the corridor loop, so a second lap sees places from new viewpoints.
+#: Wavelength (m) of the robot's sideways weave about its route. It is not commensurate with the
+#: corridor loop, so a second lap sees places from slightly new viewpoints.
 _WEAVE_WAVELENGTH = 9.7
 
 
@@ -831,9 +831,16 @@ def route_poses(world: World, arc_lengths: ArrayLike, *,
     The robot follows the rounded route offset sideways by
     ``weave_amplitude * sin(2 pi s / 9.7 m)`` (left positive), heading along its own path.
     """
+    amp = _check_finite("weave_amplitude", weave_amplitude, nonnegative=True)
+    xy, theta = _weaved_path(world, arc_lengths, amp)
+    return [Pose2D(float(x), float(y), float(t)) for (x, y), t in zip(xy, theta, strict=True)]
+
+
+def _weaved_path(world: World, arc_lengths: ArrayLike,
+                 amp: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Positions ``(n, 2)`` and headings ``(n,)`` of the weaving robot at route arc lengths."""
     if world.route is None:
         raise ScanError(f"world {world.name!r} has no route for the robot to follow")
-    amp = _check_finite("weave_amplitude", weave_amplitude, nonnegative=True)
     if amp >= world.route_corner_radius:
         raise ScanError("weave_amplitude must be smaller than the route's corner radius")
     route = _Route(world.route, world.route_corner_radius)
@@ -844,7 +851,21 @@ def route_poses(world: World, arc_lengths: ArrayLike, *,
     normal = np.column_stack([-np.sin(h), np.cos(h)])
     xy = pos + normal * off[:, None]
     theta = h + np.arctan2(doff, 1.0 - k * off)
-    return [Pose2D(float(x), float(y), float(t)) for (x, y), t in zip(xy, theta, strict=True)]
+    return xy, theta
+
+
+def _distance_to_arc_length(world: World, distances: NDArray, amp: float) -> NDArray:
+    """Route arc lengths (m) at which the weaving robot has travelled ``distances`` (m).
+
+    The weave and the corners change the robot's path length relative to the route's, so the
+    robot's own path is sampled every 5 mm and inverted by linear interpolation (error < 1e-5 m).
+    """
+    top = float(np.max(distances)) if distances.size else 0.0
+    grid_max = 1.5 * top + 1.0  # the weaving path is at most ~1.25x the route's length
+    grid = np.arange(int(grid_max / 0.005) + 2) * 0.005  # fixed nodes: runs share prefixes
+    xy, _ = _weaved_path(world, grid, amp)
+    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    return np.interp(distances, travelled, grid)
 
 
 def simulate_run(*, seed: int = 0, n_scans: int | None = None, world: World | None = None,
@@ -859,7 +880,7 @@ def simulate_run(*, seed: int = 0, n_scans: int | None = None, world: World | No
         dropouts, the odometry noise (independent streams, so the first scans of a run do not
         depend on ``n_scans``).
     n_scans : int, optional
-        Number of scans (>= 1); default: two laps of the route (715 scans for the corridor at the
+        Number of scans (>= 1); default: two laps of the route (720 scans for the corridor at the
         default speed and rate).
     world : World, optional
         Default ``corridor_world(seed=seed)``. It must have a ``route``.
@@ -879,7 +900,7 @@ def simulate_run(*, seed: int = 0, n_scans: int | None = None, world: World | No
 
     Notes
     -----
-    O(n_scans * n_beams * (W + C + K)); about 0.3 s for the default 715-scan run.
+    O(n_scans * n_beams * (W + C + K)); about 0.4 s for the default 720-scan run.
     """
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ScanError(f"seed must be a non-negative integer, got {seed!r}")
@@ -891,16 +912,20 @@ def simulate_run(*, seed: int = 0, n_scans: int | None = None, world: World | No
     speed = _check_finite("speed", speed, positive=True)
     if world.route is None:
         raise ScanError(f"world {world.name!r} has no route for the robot to follow")
+    amp = _check_finite("weave_amplitude", weave_amplitude, nonnegative=True)
     step = speed / laser.rate_hz
     if n_scans is None:
-        length = _Route(world.route, world.route_corner_radius).length
-        n_scans = int(math.floor(2.0 * length / step)) + 1
+        two_laps = 2.0 * _Route(world.route, world.route_corner_radius).length
+        grid = np.linspace(0.0, two_laps, int(two_laps / 0.005) + 2)
+        xy, _ = _weaved_path(world, grid, amp)
+        n_scans = int(np.sum(np.hypot(*np.diff(xy, axis=0).T)) / step) + 1
     if not isinstance(n_scans, (int, np.integer)) or n_scans < 1:
         raise ScanError(f"n_scans must be a positive integer, got {n_scans!r}")
     laser_ss, odo_ss = np.random.SeedSequence([int(seed), 0x5CA4]).spawn(2)
     laser_rng, odo_rng = np.random.default_rng(laser_ss), np.random.default_rng(odo_ss)
     times = np.arange(n_scans) * laser.period
-    true = route_poses(world, times * speed, weave_amplitude=weave_amplitude)
+    arc = _distance_to_arc_length(world, times * speed, amp)
+    true = route_poses(world, arc, weave_amplitude=amp)
     odo = odometry.integrate(true, odo_rng)
     scans = [render_scan(world, pose, laser, time=float(t), rng=laser_rng, index=i, odometry=o)
              for i, (t, pose, o) in enumerate(zip(times, true, odo, strict=True))]

@@ -1,0 +1,475 @@
+"""Corridor simulator tests: exact ray casting, noise, determinism, odometry, people, truth."""
+
+from __future__ import annotations
+
+import doctest
+import math
+
+import numpy as np
+import pytest
+
+import mcsmatch.simulator as sim
+from mcsmatch.errors import ScanError
+from mcsmatch.geometry import Pose2D, wrap_angle
+from mcsmatch.scan import Scan
+from mcsmatch.simulator import (
+    HIT_CIRCLE,
+    HIT_NONE,
+    HIT_PERSON,
+    HIT_WALL,
+    LaserModel,
+    OdometryModel,
+    Person,
+    World,
+    corridor_world,
+    raycast,
+    render_scan,
+    simulate_run,
+    trace_rays,
+    visible_landmarks,
+)
+
+
+def _world(walls=(), circles=(), labels=None, **kw) -> World:
+    circles = np.asarray(circles, dtype=float).reshape(-1, 3)
+    labels = tuple("thing" for _ in range(len(circles))) if labels is None else labels
+    walls = np.asarray(walls, dtype=float)
+    return World(walls=walls.reshape(-1, 2, 2) if walls.size == 0 else walls, circles=circles,
+                 circle_labels=labels, **kw)
+
+
+@pytest.fixture(scope="module")
+def default_run() -> sim.SimulatedRun:
+    return simulate_run(seed=0)
+
+
+# --------------------------------------------------------------------------------- laser model
+def test_laser_default_is_the_papers():
+    laser = LaserModel()
+    a = laser.angles
+    assert laser.n_beams == 361 and a.shape == (361,)
+    assert a[0] == pytest.approx(-math.pi / 2, abs=1e-12)
+    assert a[-1] == pytest.approx(math.pi / 2, abs=1e-12)
+    np.testing.assert_allclose(np.diff(a), math.radians(0.5), atol=1e-12)
+    assert laser.max_range == 30.0 and laser.rate_hz == 2.0 and laser.period == 0.5
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"resolution": 0.0}, "resolution"),
+    ({"fov": -1.0}, "fov"),
+    ({"fov": 7.0}, "fov"),
+    ({"resolution": math.radians(0.7)}, "whole multiple"),
+    ({"max_range": math.inf}, "max_range"),
+    ({"range_sigma": -0.1}, "range_sigma"),
+    ({"dropout": 1.5}, "dropout"),
+    ({"rate_hz": 0.0}, "rate_hz"),
+])
+def test_laser_model_rejects_bad_parameters(kwargs, match):
+    with pytest.raises(ScanError, match=match):
+        LaserModel(**kwargs)
+
+
+# ------------------------------------------------------------------------------------ raycast
+def test_raycast_wall_at_known_distance():
+    w = _world(walls=[[[5.0, -100.0], [5.0, 100.0]]])
+    a = np.linspace(-1.2, 1.2, 25)
+    np.testing.assert_allclose(raycast(w, Pose2D(), a), 5.0 / np.cos(a), rtol=1e-12)
+    # behind the sensor: nothing; beyond max_range: inf
+    assert np.isinf(raycast(w, Pose2D(), [math.pi])).all()
+    assert np.isinf(raycast(w, Pose2D(), [0.0, 1.0], max_range=5.0)).all()
+    assert raycast(w, Pose2D(), [0.0], max_range=5.0 + 1e-9)[0] == pytest.approx(5.0)
+    # a moved, rotated sensor: at (1, 2) facing +y, a wall y = 7 is 5 m ahead
+    w2 = _world(walls=[[[-10.0, 7.0], [10.0, 7.0]]])
+    r = raycast(w2, Pose2D(1.0, 2.0, math.pi / 2), [0.0, math.pi / 4, -math.pi / 2])
+    np.testing.assert_allclose(r[:2], [5.0, 5.0 * math.sqrt(2)], rtol=1e-12)
+    assert np.isinf(r[2])  # parallel to the wall: no hit, no crash
+
+
+def test_raycast_circle_straight_ahead():
+    D, rad = 10.0, 0.5
+    w = _world(circles=[[D, 0.0, rad]])
+    a = np.array([0.0, 0.02, -0.045, math.asin(rad / D) + 1e-4])
+    r = raycast(w, Pose2D(), a)
+    expected = D * np.cos(a[:3]) - np.sqrt(rad ** 2 - (D * np.sin(a[:3])) ** 2)
+    np.testing.assert_allclose(r[:3], expected, rtol=1e-12)
+    assert r[0] == pytest.approx(D - rad, abs=1e-12)
+    assert np.isinf(r[3])  # just past the tangent
+    hits = trace_rays(w, Pose2D(), a)
+    assert hits.kinds.tolist() == [HIT_CIRCLE] * 3 + [HIT_NONE]
+    assert hits.indices.tolist() == [0, 0, 0, -1]
+
+
+def test_raycast_near_circle_occludes_far_circle_and_wall():
+    w = _world(walls=[[[20.0, -5.0], [20.0, 5.0]]], circles=[[10.0, 0.0, 0.3], [5.0, 0.0, 0.3]])
+    hits = trace_rays(w, Pose2D(), [0.0, 0.2])
+    assert hits.ranges[0] == pytest.approx(4.7, abs=1e-12)
+    assert (hits.kinds[0], hits.indices[0]) == (HIT_CIRCLE, 1)
+    assert hits.kinds[1] == HIT_WALL and hits.ranges[1] == pytest.approx(20.0 / math.cos(0.2))
+    w_far = _world(walls=[[[20.0, -5.0], [20.0, 5.0]]], circles=[[10.0, 0.0, 0.3]])
+    assert raycast(w_far, Pose2D(), [0.0])[0] == pytest.approx(9.7, abs=1e-12)
+    w_none = _world(walls=[[[20.0, -5.0], [20.0, 5.0]]])
+    assert raycast(w_none, Pose2D(), [0.0])[0] == pytest.approx(20.0, abs=1e-12)
+
+
+def _orient(a, b, c) -> float:
+    return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+
+def _segments_cross(p1, p2, q1, q2) -> bool:
+    return (_orient(p1, p2, q1) * _orient(p1, p2, q2) <= 0
+            and _orient(q1, q2, p1) * _orient(q1, q2, p2) <= 0)
+
+
+def _point_segment_distance(c, a, b) -> float:
+    ab, ac = b - a, c - a
+    t = np.clip(np.dot(ac, ab) / np.dot(ab, ab), 0.0, 1.0)
+    return float(np.hypot(*(a + t * ab - c)))
+
+
+def test_raycast_agrees_with_a_brute_force_oracle(rng):
+    """Each hit lies on a primitive and nothing blocks the ray before it (independent tests)."""
+    for _ in range(15):
+        walls = rng.uniform(-8, 8, (6, 2, 2))
+        centres = rng.uniform(-8, 8, (6, 2))
+        radii = rng.uniform(0.05, 1.0, 6)
+        keep = np.hypot(*centres.T) > radii + 0.1  # the sensor is outside every circle
+        circles = np.column_stack([centres, radii])[keep]
+        w = _world(walls=walls, circles=circles)
+        pose = Pose2D(0.0, 0.0, rng.uniform(-math.pi, math.pi))
+        angles = np.sort(rng.uniform(-math.pi, math.pi, 60))
+        r = raycast(w, pose, angles)
+        o = np.zeros(2)
+        for a, rng_a in zip(angles, r, strict=True):
+            d = np.array([math.cos(pose.theta + a), math.sin(pose.theta + a)])
+            reach = rng_a - 1e-7 if np.isfinite(rng_a) else 100.0
+            end = o + reach * d
+            for s in walls:
+                assert not _segments_cross(o, end, s[0], s[1])
+            for c in circles:
+                assert _point_segment_distance(c[:2], o, end) > c[2] - 1e-9
+            if np.isfinite(rng_a):
+                p = o + rng_a * d
+                on_wall = min(_point_segment_distance(p, s[0], s[1]) for s in walls)
+                on_circle = (np.min(np.abs(np.hypot(*(circles[:, :2] - p).T) - circles[:, 2]))
+                             if len(circles) else np.inf)
+                assert min(on_wall, on_circle) < 1e-7
+
+
+def test_raycast_rejects_bad_input():
+    w = _world(walls=[[[5.0, -1.0], [5.0, 1.0]]])
+    with pytest.raises(ScanError, match="finite"):
+        raycast(w, Pose2D(), [0.0, float("nan")])
+    with pytest.raises(ScanError, match="1-D"):
+        raycast(w, Pose2D(), np.zeros((2, 2)))
+    with pytest.raises(ScanError, match="Pose2D"):
+        raycast(w, (0.0, 0.0, 0.0), [0.0])
+    with pytest.raises(ScanError, match="World"):
+        raycast("corridor", Pose2D(), [0.0])
+    empty = _world()
+    assert np.isinf(raycast(empty, Pose2D(), [0.0, 1.0])).all()
+
+
+# -------------------------------------------------------------------------------- render_scan
+def test_render_scan_noise_matches_range_sigma():
+    w = _world(walls=[[[5.0, -1000.0], [5.0, 1000.0]]])
+    laser = LaserModel(range_sigma=0.05)
+    pose = Pose2D(0.0, 0.0, 0.0)
+    exact = raycast(w, pose, laser.angles, max_range=laser.max_range)
+    inside = np.isfinite(exact) & (exact < laser.max_range - 1.0)
+    rng = np.random.default_rng(7)
+    res = np.concatenate([render_scan(w, pose, laser, rng=rng).ranges[inside] - exact[inside]
+                          for _ in range(20)])
+    assert res.std() == pytest.approx(0.05, rel=0.05)
+    assert abs(res.mean()) < 4 * 0.05 / math.sqrt(res.size)
+    scan = render_scan(w, pose, laser, rng=rng, time=3.5, index=9)
+    assert isinstance(scan, Scan) and scan.n_beams == 361
+    assert scan.max_range == laser.max_range
+    assert np.all(scan.ranges[~np.isfinite(exact)] == laser.max_range)
+    assert scan.no_return_mask[~np.isfinite(exact)].all()
+    assert scan.true_pose == pose and scan.timestamp == 3.5 and scan.index == 9
+
+
+def test_render_scan_without_noise_equals_raycast_and_dropout_rate():
+    w = corridor_world(n_people=2, seed=4)
+    pose = Pose2D(6.0, 2.0, 0.1)
+    exact = raycast(w, pose, LaserModel().angles, time=2.0, max_range=30.0)
+    clean = render_scan(w, pose, LaserModel(range_sigma=0.0), time=2.0, rng=1)
+    np.testing.assert_array_equal(clean.ranges, np.where(np.isfinite(exact), exact, 30.0))
+    hit = np.isfinite(exact)
+    rng = np.random.default_rng(3)
+    drops = [render_scan(w, pose, LaserModel(dropout=0.3), time=2.0, rng=rng).ranges[hit] == 30.0
+             for _ in range(10)]
+    assert np.mean(drops) == pytest.approx(0.3, abs=0.03)
+
+
+# ------------------------------------------------------------------------------ determinism
+def test_same_seed_same_run_and_other_seed_differs():
+    a = simulate_run(seed=3, n_scans=12)
+    b = simulate_run(seed=3, n_scans=12)
+    c = simulate_run(seed=4, n_scans=12)
+    short = simulate_run(seed=3, n_scans=6)
+    for sa, sb in zip(a.scans, b.scans, strict=True):
+        np.testing.assert_array_equal(sa.ranges, sb.ranges)
+        assert sa.odometry == sb.odometry and sa.true_pose == sb.true_pose
+    for sa, ss in zip(a.scans[:6], short.scans, strict=True):
+        np.testing.assert_array_equal(sa.ranges, ss.ranges)
+        assert sa.odometry == ss.odometry
+    assert not all(np.array_equal(sa.ranges, sc.ranges) for sa, sc in zip(a.scans, c.scans,
+                                                                          strict=True))
+    assert a.odometry_poses[-1] != c.odometry_poses[-1]
+    assert a.true_poses == c.true_poses  # the route itself does not depend on the seed
+
+
+def test_seed_moves_the_people_not_the_walls():
+    w0, w1 = corridor_world(seed=0), corridor_world(seed=1)
+    np.testing.assert_array_equal(w0.walls, w1.walls)
+    np.testing.assert_array_equal(w0.circles, w1.circles)
+    assert not np.allclose(w0.people_at(10.0), w1.people_at(10.0))
+    np.testing.assert_array_equal(w0.people_at(10.0), corridor_world(seed=0).people_at(10.0))
+    assert corridor_world(n_people=0).people_at(5.0).shape == (0, 3)
+
+
+# ---------------------------------------------------------------------------------- odometry
+def _path_length(poses) -> float:
+    return sum((a.inv() @ b).distance for a, b in zip(poses[:-1], poses[1:], strict=True))
+
+
+def _turned(poses) -> float:
+    return sum(abs((a.inv() @ b).theta) for a, b in zip(poses[:-1], poses[1:], strict=True))
+
+
+def test_noise_free_odometry_has_exactly_the_configured_bias():
+    model = OdometryModel(wheel_radius_scale=1.02, wheelbase_scale=0.97, sigma_distance=0.0,
+                          sigma_heading=0.0, sigma_turn=0.0)
+    run = simulate_run(seed=0, n_scans=380, odometry=model)
+    true, odo = run.true_poses, run.odometry_poses
+    assert odo[0] == true[0]
+    assert _path_length(odo) / _path_length(true) == pytest.approx(1.02, rel=1e-9)
+    assert _turned(odo) / _turned(true) == pytest.approx(1.02 / 0.97, rel=1e-9)
+    unbiased = OdometryModel(1.0, 1.0, 0.0, 0.0, 0.0).integrate(true)
+    assert all(p.isclose(q, atol=1e-9, atol_theta=1e-9) for p, q in zip(unbiased, true,
+                                                                        strict=True))
+
+
+def test_default_odometry_bias_and_drift_growth(default_run):
+    true, odo = default_run.true_poses, default_run.odometry_poses
+    model = default_run.odometry_model
+    assert _path_length(odo) / _path_length(true) == pytest.approx(model.wheel_radius_scale,
+                                                                    abs=0.004)
+    assert _turned(odo) / _turned(true) == pytest.approx(
+        model.wheel_radius_scale / model.wheelbase_scale, abs=0.01)
+    err = np.array([(t.inv() @ o).distance for t, o in zip(true, odo, strict=True)])
+    assert err[0] < 1e-12
+    assert err[20] < 0.2 < 1.0 < err[-1]  # drift grows with the distance travelled
+
+
+def test_odometry_noise_magnitude_matches_sigma_distance():
+    true = [Pose2D(0.3 * k, 0.0, 0.0) for k in range(4001)]
+    model = OdometryModel(1.0, 1.0, sigma_distance=0.05, sigma_heading=0.0, sigma_turn=0.0)
+    odo = model.integrate(true, rng=5)
+    steps = np.array([(a.inv() @ b).x for a, b in zip(odo[:-1], odo[1:], strict=True)])
+    assert (steps - 0.3).std() == pytest.approx(0.05 * math.sqrt(0.3), rel=0.05)
+    assert all(abs(p.theta) < 1e-12 for p in odo)
+
+
+@pytest.mark.parametrize("kwargs", [{"wheel_radius_scale": 0.0}, {"wheelbase_scale": -1.0},
+                                    {"sigma_distance": -0.1}, {"sigma_turn": math.nan}])
+def test_odometry_model_rejects_bad_parameters(kwargs):
+    with pytest.raises(ScanError):
+        OdometryModel(**kwargs)
+
+
+# ------------------------------------------------------------------------------------ people
+def test_people_move_and_occlude():
+    walker = Person(waypoints=[[5.0, -3.0], [5.0, 3.0]], speed=1.0, radius=0.2, closed=False)
+    w = _world(walls=[[[10.0, -5.0], [10.0, 5.0]]], people=(walker,))
+    np.testing.assert_allclose(w.people_at(1.0), [[5.0, -2.0, 0.2]])
+    np.testing.assert_allclose(w.people_at(2.0), [[5.0, -1.0, 0.2]])
+    np.testing.assert_allclose(w.people_at(9.0), [[5.0, 0.0, 0.2]])  # on the way back
+    assert raycast(w, Pose2D(), [0.0], time=0.0)[0] == pytest.approx(10.0)
+    hits = trace_rays(w, Pose2D(), [0.0], time=3.0)
+    assert hits.ranges[0] == pytest.approx(4.8, abs=1e-12) and hits.kinds[0] == HIT_PERSON
+    legs = Person(waypoints=[[0.0, 0.0], [10.0, 0.0]], speed=1.0, legs=True, closed=False)
+    c = legs.circles_at(2.0)
+    assert c.shape == (2, 3) and np.all(c[:, 2] == legs.leg_radius)
+    assert abs(c[0, 1] - c[1, 1]) == pytest.approx(2 * legs.leg_offset)
+    assert c[:, 0].mean() == pytest.approx(2.0)
+
+
+def test_corridor_people_walk_at_their_speed_and_block_beams():
+    w = corridor_world(n_people=4, seed=2)
+    for p in w.people:
+        c0, _ = p.pose_at(10.0)
+        c1, _ = p.pose_at(10.2)
+        assert np.hypot(*(c1 - c0)) == pytest.approx(0.2 * p.speed, rel=1e-6, abs=0.05)
+    empty = World(walls=w.walls, circles=w.circles, circle_labels=w.circle_labels)
+    run = simulate_run(seed=2, n_scans=200, world=w)
+    shortened = 0
+    for s in run.scans:
+        with_people = raycast(w, s.true_pose, s.angles, time=s.timestamp)
+        without = raycast(empty, s.true_pose, s.angles)
+        assert np.all(with_people <= without)  # people only ever occlude
+        shortened += int(np.any(with_people < without - 0.1))
+    assert shortened > 20
+
+
+# ------------------------------------------------------------------------ visible landmarks
+def _circle_ray_distance(centre, radius, angles) -> np.ndarray:
+    """Analytic distance along sensor-frame rays to a circle (inf when missed)."""
+    b = -(np.cos(angles) * centre[0] + np.sin(angles) * centre[1])
+    disc = b * b - (centre @ centre - radius ** 2)
+    t = -b - np.sqrt(np.maximum(disc, 0.0))
+    return np.where((disc >= 0) & (t > 0), t, np.inf)
+
+
+def test_visible_circles_agree_with_raycast(default_run):
+    w, laser = default_run.world, default_run.laser
+    n_seen = 0
+    for s in default_run.scans[::40]:
+        truth = visible_landmarks(w, s.true_pose, laser, time=s.timestamp)
+        exact = raycast(w, s.true_pose, laser.angles, time=s.timestamp, max_range=30.0)
+        local = s.true_pose.inv().apply(w.circles[:, :2])
+        visible = set(truth["circle_indices"].tolist())
+        for i, (c, rad) in enumerate(zip(local, w.circles[:, 2], strict=True)):
+            t = _circle_ray_distance(c, rad, laser.angles)
+            on = np.isfinite(t) & (t < 30.0)
+            if i in visible:
+                k = int(np.flatnonzero(truth["circle_indices"] == i)[0])
+                np.testing.assert_allclose(truth["circle_centres"][k], c, atol=1e-9)
+                agree = on & (np.abs(exact - t) < 1e-9)
+                assert agree.sum() == truth["circle_beams"][k] >= 1
+                n_seen += 1
+            else:
+                assert np.all(exact[on] < t[on] - 1e-9)  # every beam at it stops short
+    assert n_seen > 30
+
+
+def test_visible_endpoints_agree_with_raycast(default_run):
+    w, laser = default_run.world, default_run.laser
+    for s in default_run.scans[5::60]:
+        truth = visible_landmarks(w, s.true_pose, laser, time=s.timestamp)
+        local = s.true_pose.inv().apply(w.endpoints)
+        d, b = np.hypot(*local.T), np.arctan2(local[:, 1], local[:, 0])
+        cand = (np.abs(b) <= math.pi / 2) & (d < 30.0)
+        r = raycast(w, s.true_pose, b, time=s.timestamp)
+        expected = np.flatnonzero(cand & (r >= d - 1e-7))
+        np.testing.assert_array_equal(truth["endpoint_indices"], expected)
+        assert set(truth["edge_indices"].tolist()) <= set(expected.tolist())
+        np.testing.assert_allclose(truth["endpoint_points"], local[expected], atol=1e-12)
+
+
+def test_occluded_endpoint_is_hidden_and_free_wall_end_is_an_edge():
+    w = _world(walls=[[[10.0, -1.0], [10.0, 1.0]]], circles=[[5.0, 0.5, 0.2]])
+    truth = visible_landmarks(w, Pose2D(), time=0.0)
+    pts = w.endpoints[truth["endpoint_indices"]]
+    np.testing.assert_allclose(pts, [[10.0, -1.0]])  # (10, 1) is behind the circle
+    np.testing.assert_allclose(truth["edge_points"], [[10.0, -1.0]])
+    assert truth["circle_indices"].tolist() == [0]
+
+
+def test_concave_room_corner_is_visible_but_not_an_edge():
+    w = _world(walls=[[[5.0, -5.0], [5.0, 5.0]], [[5.0, 5.0], [-5.0, 5.0]]])
+    truth = visible_landmarks(w, Pose2D(0.0, 0.0, math.pi / 4))
+    corner = int(np.flatnonzero(np.all(w.endpoints == [5.0, 5.0], axis=1))[0])
+    assert corner in truth["endpoint_indices"].tolist()
+    assert corner not in truth["edge_indices"].tolist()
+
+
+def test_doorway_jambs_are_planted_foreground_edges():
+    w = corridor_world(n_people=0)
+    for pose in (Pose2D(6.0, 2.0, 0.0), Pose2D(13.0, 2.0, math.pi)):
+        truth = visible_landmarks(w, pose)
+        assert {0, 1} <= set(truth["jamb_indices"].tolist())  # doorway A
+        seen = dict(zip(truth["jamb_indices"].tolist(), truth["jamb_is_edge"].tolist(),
+                        strict=True))
+        # the jamb nearer the sensor hides the room behind it
+        near = 0 if pose.x < 9.5 else 1
+        assert seen[near]
+    truth = visible_landmarks(w, Pose2D(6.0, 2.0, 0.0))
+    assert len(truth["circle_indices"]) >= 6  # several railing poles and the column
+    labels = {w.circle_labels[i] for i in truth["circle_indices"]}
+    assert {"pole", "column"} <= labels
+
+
+# ------------------------------------------------------------------------------ world & run
+def test_corridor_world_has_the_papers_features():
+    w = corridor_world()
+    poles = w.circles[w.circle_indices("pole")]
+    assert 8 <= len(poles) <= 12
+    np.testing.assert_allclose(poles[:, 2], 0.04)
+    np.testing.assert_allclose(np.diff(np.sort(poles[:, 0])), 1.0)
+    assert np.ptp(poles[:, 1]) == 0.0  # one straight railing
+    assert len(w.circle_indices("column")) == 1
+    assert w.jambs.shape == (6, 2) and len(w.people) == 3
+    xmin, ymin, xmax, ymax = w.bounds
+    assert xmin == 0.0 and xmax == 30.0 and ymin < 0 and ymax > 14
+
+
+def test_default_run_revisits_places(default_run):
+    run = default_run
+    assert 300 <= len(run) <= 1000
+    xy = run.positions()
+    theta = np.array([p.theta for p in run.true_poses])
+    steps = np.hypot(*np.diff(xy, axis=0).T)
+    assert np.all((steps > 0.199) & (steps <= 0.2 + 1e-5))  # 0.4 m/s at 2 Hz along its path
+    # heading follows the direction of motion (weave included)
+    motion = np.arctan2(*np.diff(xy, axis=0).T[::-1])
+    mid = theta[:-1] + wrap_angle(theta[1:] - theta[:-1]) / 2
+    assert np.max(np.abs(wrap_angle(motion - mid))) < 0.05  # a sign slip would give 0.26
+    revisited = 0
+    for i in range(len(run)):
+        later = np.arange(i + 120, len(run))  # at least a minute later
+        if later.size == 0:
+            break
+        near = np.hypot(*(xy[later] - xy[i]).T) < 1.0
+        same_way = np.abs(wrap_angle(theta[later] - theta[i])) < 0.3
+        revisited += bool(np.any(near & same_way))
+    assert revisited > 250
+
+
+def test_default_run_scans_are_well_formed(default_run):
+    run = default_run
+    np.testing.assert_allclose(run.timestamps, np.arange(len(run)) * 0.5)
+    assert [s.index for s in run.scans] == list(range(len(run)))
+    assert all(s.n_beams == 361 and s.max_range == 30.0 for s in run.scans)
+    assert all(s.odometry is not None and s.true_pose is not None for s in run.scans)
+    # the robot never touches anything: every return is at least 0.3 m away
+    assert min(float(s.ranges[s.valid_mask].min()) for s in run.scans) > 0.3
+    assert np.mean([s.valid_mask.mean() for s in run.scans]) > 0.9  # indoors: few no-returns
+
+
+def test_simulate_run_rejects_bad_arguments():
+    with pytest.raises(ScanError, match="n_scans"):
+        simulate_run(n_scans=0)
+    with pytest.raises(ScanError, match="speed"):
+        simulate_run(n_scans=2, speed=0.0)
+    with pytest.raises(ScanError, match="seed"):
+        simulate_run(seed=-1, n_scans=2)
+    with pytest.raises(ScanError, match="route"):
+        simulate_run(n_scans=2, world=_world(walls=[[[5.0, -1.0], [5.0, 1.0]]]))
+    with pytest.raises(ScanError, match="n_people"):
+        corridor_world(n_people=-1)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"walls": np.zeros((2, 4))}, "walls"),
+    ({"walls": [[[1.0, 1.0], [1.0, 1.0]]]}, "zero-length"),
+    ({"circles": [[0.0, 0.0, -1.0]], "labels": ("x",)}, "radii"),
+    ({"circles": [[0.0, 0.0, 1.0]], "labels": ()}, "labels"),
+    ({"walls": [[[0.0, 0.0], [1.0, 0.0]]], "jambs": [[0.5, 0.0]]}, "jambs"),
+])
+def test_world_rejects_bad_input(kwargs, match):
+    with pytest.raises(ScanError, match=match):
+        _world(**kwargs)
+
+
+def test_person_rejects_bad_input():
+    with pytest.raises(ScanError, match="waypoints"):
+        Person(waypoints=[[0.0, 0.0]])
+    with pytest.raises(ScanError, match="speed"):
+        Person(waypoints=[[0.0, 0.0], [1.0, 0.0]], speed=-1.0)
+
+
+def test_docstring_examples_run():
+    result = doctest.testmod(sim, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted >= 5 and result.failed == 0
