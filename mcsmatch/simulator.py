@@ -335,7 +335,9 @@ def corridor_world(*, n_people: int = 3, seed: int = 0) -> World:
       a railing of 10 poles (radius 0.04 m, 1 m apart at ``y = 4.5``), the paper's false-match
       offenders;
     * a support column (radius 0.3 m) at ``(13, 3.5)`` in front of the railing;
-    * clutter so that places differ: a pillar, a bin, a plant and two boxes;
+    * clutter so that places differ: a pillar, bins, plants, an extinguisher, two boxes and ten
+      pilasters (shallow wall columns whose sides are foreground edges), spaced irregularly and
+      kept clear of the robot's and the people's lanes;
     * ``n_people`` people walking round lanes 0.8-0.9 m either side of the robot's route, at
       1.0-1.5 m/s, in either direction, half of them as two legs.
 
@@ -380,10 +382,31 @@ def corridor_world(*, n_people: int = 3, seed: int = 0) -> World:
     ]
     walls += _box(9.5, 13.45, 10.3, 13.95)  # a box against the top wall
     walls += _box(29.45, 6.0, 29.95, 7.0)  # a cabinet in the right corridor
+    # pilasters: shallow wall columns, 0.3 m wide and 0.2 m deep, at irregular spacing (edges)
+    for x in (4.2, 7.0, 19.5, 23.0, 27.0):  # main corridor, outer wall y = 0
+        walls += [[[x, 0.0], [x, 0.2]], [[x, 0.2], [x + 0.3, 0.2]],
+                  [[x + 0.3, 0.2], [x + 0.3, 0.0]]]
+    for x in (13.0, 17.0, 26.0):  # top corridor, outer wall y = 14
+        walls += [[[x, 14.0], [x, 13.8]], [[x, 13.8], [x + 0.3, 13.8]],
+                  [[x + 0.3, 13.8], [x + 0.3, 14.0]]]
+    for x0, y in ((0.0, 9.5), (30.0, 11.0)):  # left and right outer walls
+        xi = 0.2 if x0 == 0.0 else 29.8
+        walls += [[[x0, y], [xi, y]], [[xi, y], [xi, y + 0.3]], [[xi, y + 0.3], [x0, y + 0.3]]]
     circles = [[8.5 + k, 4.5, 0.04] for k in range(10)]
     labels = ["pole"] * 10
-    for xyr, label in (((13.0, 3.5, 0.3), "column"), ((20.0, 10.95, 0.2), "pillar"),
-                       ((0.35, 7.0, 0.15), "bin"), ((26.85, 9.0, 0.2), "plant")):
+    clutter = (
+        ((13.0, 3.5, 0.3), "column"), ((20.0, 10.95, 0.2), "pillar"),
+        # main corridor
+        ((3.0, 0.45, 0.2), "bin"), ((12.3, 0.45, 0.2), "bin"), ((24.0, 0.3, 0.1), "extinguisher"),
+        ((5.5, 4.15, 0.25), "plant"), ((21.0, 4.2, 0.2), "plant"), ((25.0, 4.25, 0.15), "bin"),
+        # left corridor
+        ((0.35, 7.0, 0.15), "bin"), ((3.1, 8.2, 0.2), "plant"),
+        # top corridor
+        ((5.0, 13.6, 0.2), "bin"), ((15.0, 10.85, 0.15), "bin"),
+        # right corridor
+        ((26.85, 9.0, 0.2), "plant"), ((29.7, 3.2, 0.15), "bin"), ((26.9, 5.5, 0.18), "plant"),
+    )
+    for xyr, label in clutter:
         circles.append(list(xyr))
         labels.append(label)
     jambs = [[9.0, 0.0], [10.0, 0.0], [15.5, 0.0], [16.5, 0.0], [22.0, 14.0], [23.0, 14.0]]
