@@ -8,6 +8,7 @@ Victoria Park, ready-made :class:`~mcsmatch.features.FeatureSet` tree detections
 from __future__ import annotations
 
 from .carmen import CarmenLog, CarmenWriter, iter_carmen, read_carmen, write_carmen
+from .victoria_park import VehicleModel, VictoriaPark, read_victoria_park
 
 __all__ = [
     "CarmenLog",
@@ -15,4 +16,7 @@ __all__ = [
     "read_carmen",
     "iter_carmen",
     "write_carmen",
+    "VictoriaPark",
+    "VehicleModel",
+    "read_victoria_park",
 ]
