@@ -367,6 +367,21 @@ def test_occluded_endpoint_is_hidden_and_free_wall_end_is_an_edge():
     assert truth["circle_indices"].tolist() == [0]
 
 
+def test_end_point_in_the_shadow_of_a_nearer_object_is_not_an_edge():
+    """A wall end right beside a nearer occluder is the far side of the jump: not foreground."""
+    end = np.array([10.0, -1.0])
+    beta, d, rad = math.atan2(end[1], end[0]), 5.0, 0.3
+    phi = beta + math.asin(rad / d) + 1e-5  # the circle just clears the ray to the end point
+    w = _world(walls=[[[10.0, -1.0], [10.0, 1.0]]],
+               circles=[[d * math.cos(phi), d * math.sin(phi), rad]])
+    truth = visible_landmarks(w, Pose2D())
+    k = int(np.flatnonzero(np.all(w.endpoints == end, axis=1))[0])
+    assert k in truth["endpoint_indices"].tolist()
+    assert k not in truth["edge_indices"].tolist()
+    free = visible_landmarks(_world(walls=[[[10.0, -1.0], [10.0, 1.0]]]), Pose2D())
+    assert k in free["edge_indices"].tolist()  # without the occluder it is an edge
+
+
 def test_concave_room_corner_is_visible_but_not_an_edge():
     w = _world(walls=[[[5.0, -5.0], [5.0, 5.0]], [[5.0, 5.0], [-5.0, 5.0]]])
     truth = visible_landmarks(w, Pose2D(0.0, 0.0, math.pi / 4))
