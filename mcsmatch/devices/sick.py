@@ -658,10 +658,8 @@ def cmd_set_baud(baud: int, address: int = 0) -> bytes:
 
 def cmd_variant(angle_deg: int, resolution_cdeg: int, address: int = 0) -> bytes:
     """``3B angle(u16) res(u16)``: switch the scan variant (angle 100/180, res 25/50/100)."""
-    return request(
-        bytes((0x3B,)) + int(angle_deg).to_bytes(2, "little") + int(resolution_cdeg).to_bytes(2, "little"),
-        address,
-    )
+    body = int(angle_deg).to_bytes(2, "little") + int(resolution_cdeg).to_bytes(2, "little")
+    return request(b"\x3b" + body, address)
 
 
 def cmd_status(address: int = 0) -> bytes:
