@@ -20,7 +20,8 @@ end reading:
 * a valid reading (the facing end of the neighbouring cluster): ``BEHIND`` if its range is larger,
   ``NEARER`` otherwise;
 * a no-return reading (``+inf`` or at/above ``max_range``): ``FAR``, the background is far away,
-  which counts as behind;
+  which counts as behind; except when the end reading is within ``Delta R_max`` of
+  ``max_range`` (then ``UNKNOWN``: the surface may continue out of range, a receding wall);
 * an unknown reading (NaN, ``-inf``, below ``min_range``): ``UNKNOWN``, nothing is claimed there;
 * the first/last beam of the field of view: ``BOUNDARY``, the object may continue outside the
   view, so nothing is claimed either (unless ``skip_fov_boundary=False``, then it counts as far).
@@ -105,7 +106,10 @@ class ExtractionParams:
         always ends a cluster, and the side counts as far background.
     point_max_extent : float
         m. A "fairly small" cluster (point candidate) has an extent (largest distance from either
-        end reading to any reading of the cluster) at most this.
+        end reading to any reading of the cluster) at most this. 0.7 m takes in poles, legs and
+        columns up to 0.3 m radius: on the simulated corridor it finds 94% of the visible circles
+        (0.3 m: 65%, columns and pillars missed) at the same precision, and on Intel it makes
+        points slightly more stable between scans.
     point_min_readings, point_max_readings : int
         Reading counts of a point candidate. Two readings by default: a lone reading is too often
         a dust speck or a mixed pixel.
@@ -150,9 +154,9 @@ class ExtractionParams:
     c2: float = 0.04
     max_unknown_gap: int = 1
     max_no_return_gap: int = 0
-    point_max_extent: float = 0.3
+    point_max_extent: float = 0.7
     point_min_readings: int = 2
-    point_max_readings: int = 60
+    point_max_readings: int = 120
     point_center: Literal["arc", "centroid"] = "arc"
     edge_min_extent: float = 0.5
     edge_min_readings: int = 5
@@ -299,14 +303,20 @@ def _check_params(params: ExtractionParams | None) -> ExtractionParams:
 
 
 def _beyond(adjacent: NDArray[np.int64], end_range: NDArray[np.float64], scan: Scan,
-            no_return: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-    """Classify the beams ``adjacent`` beyond cluster ends (``-1`` or ``n``: outside the view)."""
+            no_return: NDArray[np.bool_], p: ExtractionParams
+            ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Classify the beams ``adjacent`` beyond cluster ends (``-1`` or ``n``: outside the view).
+
+    A no-return beside an end reading within ``Delta R_max`` of ``max_range`` is UNKNOWN, not
+    FAR: the surface may simply continue beyond the maximum range (a wall receding out of reach).
+    """
     n = scan.n_beams
     outside = (adjacent < 0) | (adjacent >= n)
     idx = np.clip(adjacent, 0, max(n - 1, 0))
     valid = scan.valid_mask[idx] & ~outside
     adj_range = np.where(valid, scan.ranges[idx], np.nan)
-    kind = np.where(no_return[idx], Beyond.FAR, Beyond.UNKNOWN)
+    far = no_return[idx] & (scan.max_range - end_range >= p.c1 + p.c2 * end_range)
+    kind = np.where(far, Beyond.FAR, Beyond.UNKNOWN)
     kind = np.where(valid, np.where(adj_range > end_range, Beyond.BEHIND, Beyond.NEARER), kind)
     kind = np.where(outside, Beyond.BOUNDARY, kind).astype(np.int64)
     return kind, adj_range
@@ -341,8 +351,8 @@ def _cluster(scan: Scan, p: ExtractionParams) -> _Clusters:
     d_first = np.hypot(*(xy - xy[first[label]]).T)
     d_last = np.hypot(*(xy - xy[last[label]]).T)
     extent = np.maximum.reduceat(np.maximum(d_first, d_last), first)
-    left, left_range = _beyond(v[first] - 1, r[first], scan, no_return)
-    right, right_range = _beyond(v[last] + 1, r[last], scan, no_return)
+    left, left_range = _beyond(v[first] - 1, r[first], scan, no_return, p)
+    right, right_range = _beyond(v[last] + 1, r[last], scan, no_return, p)
     return _Clusters(v, r, xy, first, last, extent, left, right, left_range, right_range)
 
 
@@ -468,31 +478,40 @@ def _lines(xy: NDArray[np.float64], runs: list[tuple[int, int]], p: ExtractionPa
         segs.append(_Seg(a, b, b - a + 1, *(c[b + 1] - c[a] for c in cums)))
     xs, ys = x.tolist(), y.tolist()
     cos_merge = math.cos(p.line_merge_angle)
-    merged: list[tuple[_Seg, tuple[float, float, float]]] = []
-    cur, cur_fit = segs[0], segs[0].fit()
-    for nxt in segs[1:]:
-        nxt_fit = nxt.fit()
-        if _mergeable(cur, cur_fit, nxt, nxt_fit, xs, ys, cos_merge, p):
-            both = cur.merged(nxt) if nxt.i0 > cur.i1 else _union(cur, nxt, cums)
-            both_fit = both.fit()
-            if both_fit[2] <= p.line_max_rms:
-                cur, cur_fit = both, both_fit
-                continue
-        merged.append((cur, cur_fit))
-        cur, cur_fit = nxt, nxt_fit
-    merged.append((cur, cur_fit))
+
+    def merge_pass(items: list[tuple[_Seg, tuple[float, float, float]]]
+                   ) -> list[tuple[_Seg, tuple[float, float, float]]]:
+        out: list[tuple[_Seg, tuple[float, float, float]]] = []
+        cur, cur_fit = items[0]
+        for nxt, nxt_fit in items[1:]:
+            if _mergeable(cur, cur_fit, nxt, nxt_fit, xs, ys, cos_merge, p):
+                both = cur.merged(nxt) if nxt.i0 > cur.i1 else _union(cur, nxt, cums)
+                both_fit = both.fit()
+                if both_fit[2] <= p.line_max_rms:
+                    cur, cur_fit = both, both_fit
+                    continue
+            out.append((cur, cur_fit))
+            cur, cur_fit = nxt, nxt_fit
+        out.append((cur, cur_fit))
+        return out
+
+    def strong(item: tuple[_Seg, tuple[float, float, float]]) -> bool:
+        seg, (r_, a_, rms) = item
+        if seg.n < p.line_min_readings or rms > p.line_max_rms:
+            return False
+        return _length(seg, r_, a_, xs, ys) >= p.line_min_length
+
+    # merge neighbours; drop pieces that cannot be lines (a pole in front of a wall, clutter);
+    # merge again, so the wall pieces either side of such an occluder join up
+    merged = merge_pass([(sg, sg.fit()) for sg in segs])
+    merged = [item for item in merged if strong(item)]
+    if not merged:
+        return _empty_lines()
+    merged = merge_pass(merged)
 
     rho, alpha, ends, resid, npts = [], [], [], [], []
     for seg, (r_, a_, rms) in merged:
-        if seg.n < p.line_min_readings or rms > p.line_max_rms:
-            continue
-        c, s = math.cos(a_), math.sin(a_)
-        e = []
-        for i in (seg.i0, seg.i1):
-            off = xs[i] * c + ys[i] * s - r_
-            e.append((xs[i] - off * c, ys[i] - off * s))
-        if math.dist(e[0], e[1]) < p.line_min_length:
-            continue
+        e = _ends(seg, r_, a_, xs, ys)
         rho.append(r_)
         alpha.append(a_)
         ends.append(e)
@@ -502,6 +521,22 @@ def _lines(xy: NDArray[np.float64], runs: list[tuple[int, int]], p: ExtractionPa
         return _empty_lines()
     return LineFit(np.array(rho), np.array(alpha), np.array(ends, dtype=np.float64),
                    np.array(resid), np.array(npts, dtype=np.int64))
+
+
+def _ends(seg: _Seg, rho: float, alpha: float, xs: list[float], ys: list[float]
+          ) -> list[tuple[float, float]]:
+    """Projections of the segment's first and last readings onto its line."""
+    c, s = math.cos(alpha), math.sin(alpha)
+    out = []
+    for i in (seg.i0, seg.i1):
+        off = xs[i] * c + ys[i] * s - rho
+        out.append((xs[i] - off * c, ys[i] - off * s))
+    return out
+
+
+def _length(seg: _Seg, rho: float, alpha: float, xs: list[float], ys: list[float]) -> float:
+    e = _ends(seg, rho, alpha, xs, ys)
+    return math.dist(e[0], e[1])
 
 
 def _union(a: _Seg, b: _Seg, cums: list[list[float]]) -> _Seg:
@@ -560,7 +595,8 @@ def extract_lines(points: ArrayLike, params: ExtractionParams | None = None) -> 
     Split (iterative end-point fit): a run is split at the reading farthest from the chord of its
     end readings while that distance exceeds ``line_split_dist``; the split reading belongs to
     both halves. Merge: neighbouring pieces merge when collinear (``line_merge_*``) and the merged
-    fit's RMS residual stays within ``line_max_rms``. Each segment is a total least-squares fit
+    fit's RMS residual stays within ``line_max_rms``; pieces that fail the filters below are then
+    dropped and a second merge pass joins the pieces they separated (a wall behind a pole). Each segment is a total least-squares fit
     (smallest eigenvector of the scatter matrix, from running moments); its end points are the
     projections of its first and last readings. Filters: ``line_min_readings``,
     ``line_min_length``, ``line_max_rms``. Cost O(n log n) for typical splits (O(n^2) worst case,
