@@ -596,8 +596,9 @@ def extract_lines(points: ArrayLike, params: ExtractionParams | None = None) -> 
     end readings while that distance exceeds ``line_split_dist``; the split reading belongs to
     both halves. Merge: neighbouring pieces merge when collinear (``line_merge_*``) and the merged
     fit's RMS residual stays within ``line_max_rms``; pieces that fail the filters below are then
-    dropped and a second merge pass joins the pieces they separated (a wall behind a pole). Each segment is a total least-squares fit
-    (smallest eigenvector of the scatter matrix, from running moments); its end points are the
+    dropped and a second merge pass joins the pieces they separated (a wall behind a pole).
+    Each segment is a total least-squares fit (smallest eigenvector of the scatter matrix, from
+    running moments); its end points are the
     projections of its first and last readings. Filters: ``line_min_readings``,
     ``line_min_length``, ``line_max_rms``. Cost O(n log n) for typical splits (O(n^2) worst case,
     a spiral), fits O(1) each from prefix sums.
