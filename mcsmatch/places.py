@@ -1,4 +1,4 @@
-"""Topological maps of distinctive places, and place recognition along a run (§6-§7 of Bailey et al.).
+"""Topological maps of distinctive places and place recognition along a run (§6-§7, Bailey et al.).
 
 A :class:`TopologicalMap` is a graph: its nodes are :class:`Place` objects (the features seen from
 the place pose, an id, the pose when known), its edges are :class:`Edge` objects (the path between
