@@ -369,7 +369,7 @@ def read_victoria_park(
     Examples
     --------
     >>> vp = read_victoria_park(DATA / "victoria_park", max_scans=3)  # doctest: +SKIP
-    >>> len(vp.scans), vp.scans[0].n_beams
+    >>> len(vp.scans), vp.scans[0].n_beams  # doctest: +SKIP
     (3, 361)
     """
     if not isinstance(start, int) or start < 0:
