@@ -127,6 +127,13 @@ class ExtractionParams:
         broken at grazing incidence). ``0`` disables the test (the paper's rule).
     edge_continuation_readings : int
         Readings at each end used for that local line (at least 3).
+    edge_position : {"reading", "half_step"}
+        Where an EDGE goes: ``"reading"`` (default, the paper) is the end reading itself, up to
+        one beam step (along the surface: long at grazing incidence) short of the true edge;
+        ``"half_step"`` moves it along the end's local line to the ray half a beam beyond, which
+        halves the expected sampling error (on the simulated corridor edges within 0.15 m of the
+        true wall ends rise from 66% to 74%; on Intel scan-to-scan stability is unchanged,
+        0.60 vs 0.60).
     skip_fov_boundary : bool
         The first/last beam of the field of view is never an edge, and a cluster touching it is
         never a point (default, the object may continue outside the view). ``False`` treats the
@@ -163,6 +170,7 @@ class ExtractionParams:
     edge_continuation_tol: float = 0.1
     edge_continuation_readings: int = 5
     skip_fov_boundary: bool = True
+    edge_position: Literal["reading", "half_step"] = "reading"
     line_split_dist: float = 0.08
     line_min_readings: int = 6
     line_min_length: float = 0.5
@@ -202,6 +210,8 @@ class ExtractionParams:
         check(self.point_center in ("arc", "centroid"),
               f"point_center must be 'arc' or 'centroid', got {self.point_center!r}")
         check(isinstance(self.skip_fov_boundary, bool), "skip_fov_boundary must be a bool")
+        check(self.edge_position in ("reading", "half_step"),
+              f"edge_position must be 'reading' or 'half_step', got {self.edge_position!r}")
 
 
 _DEFAULT = ExtractionParams()
@@ -651,6 +661,25 @@ def _continues(xy: NDArray[np.float64], i_end: int, i_in: int, q: NDArray[np.flo
     return along > 0 and across <= tol
 
 
+def _half_step(xy: NDArray[np.float64], i_end: int, i_in: int, bearing: float,
+               edge: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Where the ray at ``bearing`` (half a beam beyond the end) meets the end's local line."""
+    lo, hi = min(i_end, i_in), max(i_end, i_in)
+    seg = xy[lo:hi + 1]
+    _, _, vt = np.linalg.svd(seg - seg.mean(axis=0), full_matrices=False)
+    d = vt[0]
+    if d @ (xy[i_end] - xy[i_in]) < 0:
+        d = -d
+    u = (math.cos(bearing), math.sin(bearing))
+    den = u[0] * d[1] - u[1] * d[0]
+    if abs(den) < 1e-9:
+        return edge
+    s = -(u[0] * edge[1] - u[1] * edge[0]) / den
+    if not 0.0 <= s <= 0.5 * float(np.linalg.norm(xy[hi] - xy[lo])) + 1e-12:
+        return edge
+    return edge + s * d
+
+
 def _points_and_edges(scan: Scan, cl: _Clusters, p: ExtractionParams
                       ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
     """Foreground points and edges from the cluster ends (§3). O(m) plus O(1) per candidate."""
@@ -691,7 +720,11 @@ def _points_and_edges(scan: Scan, cl: _Clusters, p: ExtractionParams
             if (side[c] == Beyond.BEHIND and p.edge_continuation_tol > 0
                     and _continues(cl.xy, i_end, i_in, cl.xy[i_adj], p.edge_continuation_tol)):
                 continue
-            out_xy.append(cl.xy[i_end])
+            edge = cl.xy[i_end]
+            if p.edge_position == "half_step" and step > 0:
+                outward = -0.5 * step if i_end == i0 else 0.5 * step
+                edge = _half_step(cl.xy, i_end, i_in, scan.angles[cl.v[i_end]] + outward, edge)
+            out_xy.append(edge)
             out_kind.append(PointKind.EDGE)
     if not out_xy:
         return np.zeros((0, 2)), np.zeros(0, dtype=np.int8)

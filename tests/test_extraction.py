@@ -109,6 +109,7 @@ def test_defaults_are_the_papers_constants():
     ("point_center", "median", "point_center must be 'arc' or 'centroid'"),
     ("line_merge_angle", 2.0, "line_merge_angle must be in"),
     ("skip_fov_boundary", 1, "skip_fov_boundary must be a bool"),
+    ("edge_position", "corner", "edge_position must be 'reading' or 'half_step'"),
 ])
 def test_bad_params_raise_a_clear_error(field, value, match):
     with pytest.raises(ExtractionParamsError, match=match):
@@ -359,6 +360,23 @@ def test_wall_end_in_front_of_a_far_wall_is_an_edge(rng):
     # the edge is the last reading on the near wall: within one beam step of the true end
     assert np.linalg.norm(e[0] - [2.0, 0.0]) < 2.0 * STEP + 3 * SIGMA
     assert fs.n_lines == 4  # near wall, back wall, two side walls
+
+
+def test_half_step_edges_are_nearer_the_true_wall_end(rng):
+    # the wall end lies at a random place between two beams; the end reading is on average
+    # half a beam spacing short of it, the half-step estimate much nearer
+    err = {"reading": [], "half_step": []}
+    for _ in range(40):
+        y_end = rng.uniform(-0.2, 0.2)
+        s = make_scan([((3.0, -8.0), (3.0, y_end))] + room(back=8.0, half_width=8.0),
+                      step=math.radians(1.0), rng=rng, sigma=0.003)
+        for mode in err:
+            e = edges_of(extract_features(s, ExtractionParams(edge_position=mode)))
+            assert e.shape == (1, 2)
+            err[mode].append(np.linalg.norm(e[0] - [3.0, y_end]))
+    spacing = 3.0 * math.radians(1.0)
+    assert np.mean(err["reading"]) == pytest.approx(spacing / 2, rel=0.3)
+    assert np.mean(err["half_step"]) < 0.6 * np.mean(err["reading"])
 
 
 def test_doorway_gives_two_edges_at_the_jambs(rng):
