@@ -513,3 +513,22 @@ def test_writer_scan_without_truth_reads_back_without_truth(tmp_path):
     back = read_carmen(p).scans[0]
     assert back.true_pose is None and back.odometry.isclose(Pose2D(1, 2, 3), atol=1e-6)
     assert read_carmen(p, ground_truth="laser").scans[0].true_pose is not None
+
+
+def test_iter_carmen_errors_surface_where_the_bad_line_is(tmp_path, caplog):
+    good = _good_log(3).splitlines(keepends=True)
+    p = tmp_path / "s.log"
+    p.write_text("".join(good[:4] + ["FLASER 2 1.0\n"] + good[4:]))
+    it = iter_carmen(p)
+    first = next(it)  # the scan before the bad line streams out first
+    assert first.timestamp == 0.0
+    with pytest.raises(LogFormatError, match="s.log:5: FLASER expects 13 tokens, got 3"):
+        next(it)
+    caplog.clear()
+    with pytest.warns(UserWarning, match="skipped 1"):
+        scans = list(iter_carmen(p, on_error="warn"))
+    assert [s.timestamp for s in scans] == [0.0, 1.0, 2.0]
+    assert [s.index for s in scans] == [0, 1, 2]
+    assert sum("s.log:5" in r.getMessage() for r in caplog.records) == 1  # logged once, not twice
+    with pytest.raises(LogFormatError, match="cannot open"):
+        iter_carmen(tmp_path / "missing.log")  # raised at the call, not at the first next()

@@ -347,8 +347,10 @@ class _Parser:
     One pass, O(total tokens). Errors are raised or recorded according to ``on_error``.
     """
 
-    def __init__(self, path: str | os.PathLike, on_error: str, laser: str | None):
+    def __init__(self, path: str | os.PathLike, on_error: str, laser: str | None, *,
+                 quiet: bool = False):
         self.path = os.fspath(path)
+        self.quiet = quiet  # record bad lines without logging (the survey pass of iter_carmen)
         self.name = os.path.basename(self.path)
         self.on_error = on_error
         self.laser = laser
@@ -361,7 +363,8 @@ class _Parser:
     def _fail(self, line: int, reason: str) -> None:
         if self.on_error == "raise":
             raise LogFormatError(reason, path=self.name, line=line)
-        logger.warning("%s:%d: %s (line skipped)", self.name, line, reason)
+        if not self.quiet:
+            logger.warning("%s:%d: %s (line skipped)", self.name, line, reason)
         self.skipped.append((line, reason))
 
     def records(self, *, survey: bool = False) -> Iterator[tuple[_Raw, tuple | None, bool]]:
@@ -541,6 +544,9 @@ def read_carmen(
     max_range : float, optional
         Force :attr:`Scan.max_range` (metres) for every scan instead of the per-file choice.
 
+    The whole file is parsed even with ``max_scans`` (the FLASER maximum range is chosen per
+    file), so a malformed line anywhere counts.
+
     Returns
     -------
     CarmenLog
@@ -615,13 +621,9 @@ def iter_carmen(
         raise ValueError(f"laser must be one of {LASER_MESSAGES}, got {laser!r}")
     # First pass: is there any ODOM line, which laser comes first, the FLASER max range.
     # Errors are reported by the second pass only.
-    survey = _Parser(path, "warn", laser)
-    logging.disable(logging.WARNING)  # the survey's skipped lines are reported in pass two
-    try:
-        for _ in survey.records(survey=True):
-            pass
-    finally:
-        logging.disable(logging.NOTSET)
+    survey = _Parser(path, "warn", laser, quiet=True)  # bad lines are reported by pass two
+    for _ in survey.records(survey=True):
+        pass
     flaser_max = max_range
     if flaser_max is None and survey.flaser_ranges:
         flaser_max = _choose_max_range(survey.flaser_ranges, survey.params)
