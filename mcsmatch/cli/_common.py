@@ -57,3 +57,32 @@ class Progress:
         if done >= total:
             self.stream.write("\n")
         self.stream.flush()
+
+
+def matcher_names(spec: str) -> list[str]:
+    """``"all"`` or comma-separated registry names -> a list of names (validated)."""
+    from ..matching import MATCHERS, get_matcher
+
+    names = sorted(MATCHERS) if spec == "all" else [s.strip() for s in spec.split(",") if s]
+    for name in names:
+        get_matcher(name)  # raises ValueError listing the valid names
+    return names
+
+
+class _NoExecutor:
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+
+def executor_for(jobs: int):
+    """A process pool for ``jobs > 1`` (a context manager), or a stand-in for ``None``."""
+    if jobs < 1:
+        raise MCSMatchError(f"--jobs must be at least 1, got {jobs}")
+    if jobs == 1:
+        return _NoExecutor()
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=jobs)

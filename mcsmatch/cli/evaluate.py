@@ -1,0 +1,189 @@
+"""``mcsmatch evaluate LOG``: place recognition along a log, judged by its corrected poses.
+
+Builds a topological map from the log (the scans given by ``--places``, a saved map, or places
+chosen automatically along the run by distinctiveness every ``--spacing`` metres), matches every
+scan against the places with one matcher or all (``--matcher all``), and prints a summary. With
+``--json`` it prints one JSON object per matcher, **one per line** (JSON Lines), with the keys of
+:meth:`mcsmatch.evaluation.Evaluation.summary`. Figures, ``matches.csv``, ``summary.json`` and
+``config.json`` go into ``--out`` (default ``results/evaluate/<log name>``).
+
+Defaults (see docs/results.md for the measurements behind them): ``--gate none`` — on the real
+logs the raw odometry disagrees with the corrected poses by more than 0.1 rad for about one pair
+in six even between neighbouring scans, so the odometry gate caps recall near 0.83 while the
+matchers' own rule already gives the precision; ``--min-matches 5``, the paper's own conclusion
+("dramatic improvement was obtained by only accepting matches involving five or more features").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+DEFAULT_GATE = "none"
+DEFAULT_MIN_MATCHES = 5
+DEFAULT_SPACING = 4.0
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "evaluate", help="evaluate place recognition along a log against its ground truth",
+        description="Match every scan of LOG (a CARMEN log with corrected poses, or 'sim[:SEED]') "
+        "against a topological map of places and judge every match by the ground truth. "
+        "With --json: one JSON object per matcher, one per line.")
+    p.add_argument("log")
+    p.add_argument("--matcher", default="triad",
+                   help="registered matcher name, or 'all' (default: triad)")
+    p.add_argument("--places", default=None,
+                   help="comma-separated scan indices, or a saved map file (.json/.json.gz); "
+                   "default: chosen automatically along the run")
+    p.add_argument("--n-places", type=int, default=None,
+                   help="choose this many places evenly by distance travelled instead "
+                   "(the paper's setup: 6)")
+    p.add_argument("--spacing", type=float, default=DEFAULT_SPACING,
+                   help=f"automatic places: one per this many metres travelled "
+                   f"(default {DEFAULT_SPACING:g})")
+    p.add_argument("--select", choices=("distinctive", "distance"), default="distinctive",
+                   help="automatic places: most distinctive scan of each stretch, or its first")
+    p.add_argument("--gate", choices=("odometry", "none", "mutual"), default=DEFAULT_GATE,
+                   help=f"acceptance gate beyond N (default {DEFAULT_GATE})")
+    p.add_argument("--min-matches", type=int, default=DEFAULT_MIN_MATCHES,
+                   help=f"N: matched features needed (default {DEFAULT_MIN_MATCHES})")
+    p.add_argument("--window", type=float, default=None,
+                   help="only try places within this odometry distance (m); default: all")
+    p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
+                   help="a scan sees a place within the radius and this heading difference "
+                   "(degrees); default: radius only")
+    p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--json", action="store_true", help="one JSON object per matcher per line")
+    p.add_argument("--out", default=None, help="results folder (default results/evaluate/NAME)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--save-map", default=None, metavar="PATH",
+                   help="also save the map used (.json or .json.gz)")
+    p.add_argument("--progress", action="store_true",
+                   help="show progress on stderr even when it is not a terminal")
+    p.set_defaults(run=run)
+
+
+def _log_name(log: str) -> str:
+    name = os.path.basename(log.rstrip("/")) or log
+    for suffix in (".gz", ".log", ".txt"):
+        if name.endswith(suffix):
+            name = name[: -len(suffix)]
+    return name.replace(":", "-")
+
+
+def build_map(args: argparse.Namespace, scans, features):
+    """The map for ``args``: a saved file, the given indices, evenly spaced, or automatic."""
+    from ..errors import MCSMatchError
+    from ..places import TopologicalMap, choose_places, choose_places_evenly
+
+    if args.places is not None and (Path(args.places).is_file()
+                                    or args.places.endswith((".json", ".gz"))):
+        return TopologicalMap.load(args.places)
+    scores = None
+    if args.places is not None:
+        try:
+            idx = [int(t) for t in args.places.split(",") if t.strip()]
+        except ValueError:
+            raise MCSMatchError(f"--places must be comma-separated scan indices or a map file, "
+                                f"got {args.places!r}") from None
+        bad = [i for i in idx if not 0 <= i < len(scans)]
+        if bad:
+            raise MCSMatchError(f"--places index {bad[0]} out of range: the log has "
+                                f"{len(scans)} scans")
+    elif args.n_places is not None:
+        if args.n_places < 1:
+            raise MCSMatchError("--n-places must be at least 1")
+        idx = choose_places_evenly(scans, args.n_places)
+    else:
+        if not args.spacing > 0:
+            raise MCSMatchError("--spacing must be positive")
+        idx, scores = choose_places(scans, features, spacing=args.spacing, method=args.select,
+                                    return_scores=True)
+    if not idx:
+        raise MCSMatchError("no places: the run is too short or has too few features")
+    meta = {"log": args.log, "selection": "given" if args.places else (
+        "evenly" if args.n_places else f"{args.select} every {args.spacing:g} m")}
+    return TopologicalMap.from_run(scans, idx, features=features, scores=scores, meta=meta)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import MCSMatchError
+    from ..evaluation import evaluate_run, extract_all, resolve_matchers, write_results
+    from ._common import Progress, load_scans
+
+    if args.jobs < 1:
+        raise MCSMatchError("--jobs must be at least 1")
+    if args.min_matches < 3:
+        raise MCSMatchError("--min-matches must be at least 3")
+    t0 = time.perf_counter()
+    scans = load_scans(args.log)
+    if args.max_scans is not None:
+        scans = scans[: max(args.max_scans, 0)]
+    if not scans:
+        raise MCSMatchError(f"{args.log}: no scans")
+    if all(s.true_pose is None for s in scans):
+        raise MCSMatchError(f"{args.log}: no ground-truth poses (a corrected log is needed)")
+    try:
+        matchers = resolve_matchers(args.matcher, min_matches=args.min_matches)
+    except ValueError as exc:
+        raise MCSMatchError(str(exc)) from None
+    executor = None
+    if args.jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        executor = ProcessPoolExecutor(max_workers=args.jobs)
+    try:
+        features = extract_all(scans, executor=executor)
+        tmap = build_map(args, scans, features)
+        if args.save_map:
+            tmap.save(args.save_map)
+        progress = Progress(f"evaluate {_log_name(args.log)}", force=args.progress)
+        see_angle = None if args.see_angle is None else math.radians(args.see_angle)
+        evaluations = evaluate_run(scans, tmap, matchers, gate=args.gate, window=args.window,
+                                   see_angle=see_angle, executor=executor, progress=progress,
+                                   features=features, log=args.log)
+    finally:
+        if executor is not None:
+            executor.shutdown()
+    wall = time.perf_counter() - t0
+    out = Path(args.out) if args.out else Path("results") / "evaluate" / _log_name(args.log)
+    config = {key: value for key, value in vars(args).items() if key != "run"}
+    config["wall_seconds"] = wall
+    write_results(evaluations, out, config, figures=not args.no_figures, tmap=tmap, scans=scans)
+    summaries = []
+    for e in evaluations.values():
+        s = e.summary()
+        s["wall_seconds"] = wall
+        s["results"] = str(out)
+        summaries.append(s)
+    if args.json:
+        for s in summaries:
+            print(json.dumps(s, allow_nan=False))
+        return 0
+    print(f"{args.log}: {len(scans)} scans, {len(tmap)} places, gate {args.gate}, "
+          f"N={args.min_matches}, {wall:.1f} s in all; results in {out}")
+    head = (f"{'matcher':<8} {'tried':>7} {'accepted':>8} {'true':>6} {'false':>6} "
+            f"{'precision':>9} {'R@1m':>6} {'R@2m':>6} {'med ms':>7} {'p95 ms':>7}")
+    print(head)
+    for s in summaries:
+        print(f"{s['matcher']:<8} {s['matches_attempted']:>7} {s['accepted']:>8} "
+              f"{s['true_accepted']:>6} {s['false_accepted']:>6} {_f(s['precision']):>9} "
+              f"{_f(s.get('recall_at_1m')):>6} {_f(s.get('recall_at_2m')):>6} "
+              f"{_f(s['median_match_ms'], 2):>7} {_f(s['p95_match_ms'], 2):>7}")
+    for s in summaries:
+        rates = ", ".join(f"{k}: {100 * v:.0f}%" for k, v in
+                          s["false_match_rate_by_features"].items())
+        print(f"{s['matcher']}: false matches by features matched (before the gate): {rates}",
+              file=sys.stdout)
+    return 0
+
+
+def _f(v, digits: int = 3) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
