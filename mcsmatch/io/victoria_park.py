@@ -363,8 +363,9 @@ def read_victoria_park(
     ``r (cos(b - pi/2), sin(b - pi/2))``: the laser's bearing 0 is its right-hand side, pi/2
     straight ahead (checked: detections lie on laser returns of their own scan). Dead-reckoning
     poses are interpolated linearly at the scan times (held at the first sample for the scans
-    before the first DR sample at 0.973 s; the car is standing still then). About 0.4 s for the
-    whole run (laser parse 0.25 s, .mat 0.05 s, 7230 scans built). O(N + M + D).
+    before the first DR sample at 0.973 s; the car is standing still then). Measured: 1.0 s for
+    all 7230 scans, 0.28 s with ``max_scans=100`` (the laser parse, 0.25 s, and the dead
+    reckoning are always done in full; building Scans and FeatureSets is the rest). O(N + M + D).
 
     Examples
     --------
