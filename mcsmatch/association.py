@@ -1,0 +1,414 @@
+"""The association (correspondence) graph of two feature sets (§5 of Bailey et al.).
+
+§5 of the paper proposes to match two scans by the *maximal common subgraph* of their feature
+graphs, in which the nodes are the point and line features and the edges carry the point-point
+distances, the point-line perpendicular distances and the line-line acute angles. The classical
+reduction (Barrow and Burstall; Bron and Kerbosch) turns that problem into a maximum clique:
+
+* a **vertex** is a candidate correspondence ``(ref feature, query feature)`` of compatible kinds
+  (points with points, lines with lines);
+* two vertices ``(i, k)`` and ``(j, l)`` are **adjacent** iff ``i != j``, ``k != l`` and the
+  relation between ``i`` and ``j`` in the ref scan agrees, within tolerance, with the relation
+  between ``k`` and ``l`` in the query scan.
+
+A clique is then a set of correspondences that is one-to-one and pairwise geometrically
+consistent: a common subgraph. :func:`mcsmatch.clique.max_clique` finds the largest one.
+
+Relations (all invariant under rigid motion, so the graph does not depend on the unknown pose):
+
+* point-point: Euclidean distance ``d``; compatible iff ``|d_ref - d_query| <= a + r (d_ref +
+  d_query) / 2`` with ``a = distance_tolerance`` and ``r = distance_tolerance_rate`` (the error of a
+  laser range-bearing point grows with range, so the tolerance grows with the distance compared);
+* point-line: the *signed* perpendicular distance ``rho - p . n`` (line normals point away from
+  the sensor that observed the line, see :mod:`mcsmatch.features`); compatible iff the two signed
+  distances differ by at most ``point_line_tolerance``;
+* line-line: the acute angle between the two lines, in ``[0, pi/2]``; compatible iff the two acute
+  angles differ by at most ``angle_tolerance``.
+
+The graph is built sparsely: the pairwise relations of each scan are computed once
+(``O(F^2)``), the query relations are sorted and each ref relation finds its compatible query
+relations by binary search (:func:`numpy.searchsorted`). The cost is ``O(F_r^2 log F_q + E)`` for
+``E`` edges, never the ``O((F_r F_q)^2)`` of a dense vertex-pair matrix.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import ScanError
+from .features import FeatureSet
+
+__all__ = ["AssociationParams", "AssociationGraph", "build_association_graph"]
+
+logger = logging.getLogger(__name__)
+
+# Relative slack used to widen the binary-search windows before the exact tolerance test, so
+# that the rearranged bounds never lose a pair the exact test accepts (floating-point rounding).
+_WINDOW_SLACK = 1e-9
+
+
+@dataclass(frozen=True, slots=True)
+class AssociationParams:
+    """Tolerances and switches of the association graph.
+
+    Attributes
+    ----------
+    distance_tolerance : float
+        Absolute part (m) of the tolerance on point-point distances. Default 0.15 m: about
+        3-4 sigma of the difference of two distances between points whose coordinates carry
+        3 cm of noise each (a well-segmented pole or leg), plus the centroid bias of a cluster
+        seen from two viewpoints.
+    distance_tolerance_rate : float
+        Growth (m per m) of the point-point tolerance with the distances compared (their mean).
+        Default 0.01 m/m: bearing errors of about half a degree move a point by ~1 cm per metre.
+    point_line_tolerance : float
+        Tolerance (m) on signed perpendicular point-line distances. Default 0.15 m, like the
+        absolute point-point tolerance (a line fitted to many readings is at least as precise as
+        one point).
+    angle_tolerance : float
+        Tolerance (rad) on line-line acute angles. Default 3 degrees: the normal of a fitted wall
+        segment is typically good to about one degree.
+    allow_edge_point : bool
+        Whether a foreground EDGE may correspond to a foreground POINT. Default True: the kind
+        depends on what lies behind the object, which changes with the viewpoint (a column in
+        front of a wall is an EDGE from one side and a POINT from another).
+    use_lines : bool
+        Whether line features become vertices. Default True (the paper's §5 uses points and
+        lines); False gives the point-only graph of the triad matcher's features.
+    """
+
+    distance_tolerance: float = 0.15
+    distance_tolerance_rate: float = 0.01
+    point_line_tolerance: float = 0.15
+    angle_tolerance: float = math.radians(3.0)
+    allow_edge_point: bool = True
+    use_lines: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("distance_tolerance", "distance_tolerance_rate", "point_line_tolerance",
+                     "angle_tolerance"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"AssociationParams.{name} must be a finite number >= 0, "
+                                 f"got {value!r}")
+        if self.distance_tolerance_rate >= 1.0:
+            raise ValueError("AssociationParams.distance_tolerance_rate must be < 1 m/m")
+        if self.angle_tolerance >= math.pi / 2:
+            raise ValueError("AssociationParams.angle_tolerance must be < pi/2 rad")
+
+
+def _readonly(values: ArrayLike, dtype, name: str) -> NDArray:
+    arr = np.ascontiguousarray(values, dtype=dtype)
+    if arr.ndim != 1:
+        raise ScanError(f"AssociationGraph.{name} must be one-dimensional, got shape {arr.shape}")
+    if arr.flags.writeable:
+        arr = arr.view()          # a read-only view; the caller's array keeps its flags
+        arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class AssociationGraph:
+    """An undirected association graph in CSR form (vertices are candidate correspondences).
+
+    Attributes
+    ----------
+    n_vertices : int
+        ``V``, the number of candidate correspondences.
+    ref_feature, query_feature : ndarray of int64, shape (V,)
+        Combined feature index (points first, then lines) of each vertex in the ref and the query
+        feature set. Vertices are sorted by ``(ref_feature, query_feature)``.
+    indptr : ndarray of int64, shape (V + 1,)
+        CSR row pointers: the neighbours of ``v`` are ``indices[indptr[v]:indptr[v + 1]]``.
+    indices : ndarray of int32, shape (2 E,)
+        CSR column indices; the adjacency is symmetric, each row sorted, without self loops.
+    n_ref_features, n_query_features : int
+        Sizes of the two feature sets the graph was built from (0 when unknown).
+
+    Notes
+    -----
+    Vertices sharing a ref feature (or a query feature) are never adjacent, so a clique is a
+    one-to-one correspondence set; :attr:`groups` exposes that structure to the clique solvers.
+    """
+
+    n_vertices: int
+    ref_feature: NDArray[np.int64]
+    query_feature: NDArray[np.int64]
+    indptr: NDArray[np.int64]
+    indices: NDArray[np.int32]
+    n_ref_features: int = 0
+    n_query_features: int = 0
+
+    def __post_init__(self) -> None:
+        n = int(self.n_vertices)
+        if n < 0:
+            raise ScanError("AssociationGraph.n_vertices must be >= 0")
+        object.__setattr__(self, "n_vertices", n)
+        ref = _readonly(self.ref_feature, np.int64, "ref_feature")
+        qry = _readonly(self.query_feature, np.int64, "query_feature")
+        indptr = _readonly(self.indptr, np.int64, "indptr")
+        indices = _readonly(self.indices, np.int32 if n < 2**31 else np.int64, "indices")
+        if ref.shape != (n,) or qry.shape != (n,):
+            raise ScanError(f"AssociationGraph: ref_feature/query_feature must have shape ({n},)")
+        if indptr.shape != (n + 1,) or indptr[0] != 0 or indptr[-1] != indices.shape[0]:
+            raise ScanError("AssociationGraph: indptr must have shape (V+1,), start at 0 and end "
+                            "at len(indices)")
+        if indices.size and (indices.min() < 0 or indices.max() >= n):
+            raise ScanError("AssociationGraph: indices out of range [0, V)")
+        for name, value in (("ref_feature", ref), ("query_feature", qry), ("indptr", indptr),
+                            ("indices", indices)):
+            object.__setattr__(self, name, value)
+
+    # ------------------------------------------------------------------------------------------
+    @property
+    def groups(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """``(ref_feature, query_feature)``: vertices sharing a value are mutually non-adjacent."""
+        return self.ref_feature, self.query_feature
+
+    @property
+    def n_edges(self) -> int:
+        """Number of undirected edges ``E``."""
+        return int(self.indices.shape[0] // 2)
+
+    @property
+    def density(self) -> float:
+        """``2 E / (V (V - 1))``, 0.0 for fewer than two vertices."""
+        n = self.n_vertices
+        return 0.0 if n < 2 else 2.0 * self.n_edges / (n * (n - 1.0))
+
+    @property
+    def degree(self) -> NDArray[np.int64]:
+        """``(V,)`` vertex degrees."""
+        return np.diff(self.indptr)
+
+    def neighbours(self, v: int) -> NDArray[np.int32]:
+        """Sorted neighbours of vertex ``v`` (a read-only view)."""
+        if not 0 <= v < self.n_vertices:
+            raise IndexError(f"vertex {v} out of range [0, {self.n_vertices})")
+        return self.indices[self.indptr[v]:self.indptr[v + 1]]
+
+    def correspondences(self, vertices: ArrayLike) -> NDArray[np.int64]:
+        """``(K, 2)`` array of ``[ref_feature, query_feature]`` for the given vertex ids."""
+        v = np.asarray(vertices, dtype=np.int64).reshape(-1)
+        if v.size and (v.min() < 0 or v.max() >= self.n_vertices):
+            raise IndexError("vertex ids out of range")
+        return np.column_stack([self.ref_feature[v], self.query_feature[v]])
+
+    def edge_list(self) -> NDArray[np.int64]:
+        """``(E, 2)`` array of the undirected edges ``(u, v)`` with ``u < v``, sorted."""
+        rows = np.repeat(np.arange(self.n_vertices, dtype=np.int64), self.degree)
+        cols = self.indices.astype(np.int64)
+        keep = rows < cols
+        return np.column_stack([rows[keep], cols[keep]])
+
+    def to_networkx(self):
+        """The graph as a :class:`networkx.Graph` (nodes ``0..V-1`` with ``ref``/``query`` data)."""
+        import networkx as nx
+
+        g = nx.Graph()
+        g.add_nodes_from((int(v), {"ref": int(r), "query": int(q)})
+                         for v, (r, q) in enumerate(zip(self.ref_feature, self.query_feature)))
+        g.add_edges_from(self.edge_list().tolist())
+        return g
+
+    def __repr__(self) -> str:
+        return (f"AssociationGraph(n_vertices={self.n_vertices}, n_edges={self.n_edges}, "
+                f"density={self.density:.4f})")
+
+
+# ----------------------------------------------------------------------------------------------
+def _window_pairs(values_ref: NDArray, values_query: NDArray, lower: NDArray,
+                  upper: NDArray) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """All ``(r, q)`` with ``lower[r] <= values_query[q] <= upper[r]`` (sorted search).
+
+    ``O(R log Q + K)`` for ``K`` pairs returned; ``values_ref`` only fixes the length ``R``.
+    """
+    n_r = values_ref.shape[0]
+    if n_r == 0 or values_query.shape[0] == 0:
+        return np.empty(0, np.int64), np.empty(0, np.int64)
+    order = np.argsort(values_query, kind="stable")
+    sorted_q = values_query[order]
+    lo = np.searchsorted(sorted_q, lower, side="left")
+    hi = np.searchsorted(sorted_q, upper, side="right")
+    cnt = np.maximum(hi - lo, 0)
+    total = int(cnt.sum())
+    if total == 0:
+        return np.empty(0, np.int64), np.empty(0, np.int64)
+    r = np.repeat(np.arange(n_r, dtype=np.int64), cnt)
+    starts = np.cumsum(cnt) - cnt
+    pos = np.arange(total, dtype=np.int64) + np.repeat(lo - starts, cnt)
+    return r, order[pos]
+
+
+def _pairwise_distance(xy: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+    """Upper-triangle pairs ``(i, j, d_ij)`` with ``i < j`` of a ``(P, 2)`` point array."""
+    i, j = np.triu_indices(xy.shape[0], 1)
+    d = np.hypot(xy[j, 0] - xy[i, 0], xy[j, 1] - xy[i, 1])
+    return i, j, d
+
+
+def _acute_angle(alpha_a: NDArray, alpha_b: NDArray) -> NDArray[np.float64]:
+    """Acute angle in ``[0, pi/2]`` between lines of normal angles ``alpha_a``, ``alpha_b``."""
+    t = np.abs(np.mod(alpha_a - alpha_b, np.pi))
+    return np.minimum(t, np.pi - t)
+
+
+def build_association_graph(ref: FeatureSet, query: FeatureSet,
+                            params: AssociationParams | None = None) -> AssociationGraph:
+    """Build the association graph of two feature sets (§5, maximal common subgraph).
+
+    Parameters
+    ----------
+    ref, query : FeatureSet
+        Features of the two scans, each in its own sensor frame (metres, radians).
+    params : AssociationParams, optional
+        Tolerances and switches; defaults to ``AssociationParams()``.
+
+    Returns
+    -------
+    AssociationGraph
+        ``V`` vertices (compatible feature pairs, sorted by ref then query index) and the edges
+        of pairwise-consistent correspondences. Empty feature sets give an empty graph.
+
+    Raises
+    ------
+    TypeError
+        If ``ref``/``query`` are not :class:`FeatureSet` or ``params`` is not
+        :class:`AssociationParams`.
+
+    Notes
+    -----
+    Complexity ``O(P_r^2 log P_q + L_r^2 log L_q + P_r L_r log(P_q L_q) + E)`` time and
+    ``O(P_r^2 + P_q^2 + E)`` memory for ``P`` points, ``L`` lines and ``E`` edges; with random
+    points in a 20 m square and the default tolerances the density is about 3 %, i.e. about
+    ``0.014 (P_r P_q)^2`` edges.
+
+    Examples
+    --------
+    >>> from mcsmatch.features import FeatureSet
+    >>> a = FeatureSet.from_points([[0.0, 0.0], [3.0, 0.0], [0.0, 4.0]])
+    >>> g = build_association_graph(a, a)
+    >>> g.n_vertices, g.n_edges      # 3 x 3 pairs; each distance matches itself only
+    (9, 6)
+    """
+    if not isinstance(ref, FeatureSet) or not isinstance(query, FeatureSet):
+        raise TypeError("build_association_graph expects two FeatureSet instances")
+    if params is None:
+        params = AssociationParams()
+    elif not isinstance(params, AssociationParams):
+        raise TypeError("params must be an AssociationParams")
+
+    pr, pq = ref.n_points, query.n_points
+    lr, lq = (ref.n_lines, query.n_lines) if params.use_lines else (0, 0)
+    fr, fq = ref.n_features, query.n_features
+
+    # ---- vertices: compatible pairs, in (ref, query) order ------------------------------------
+    kr = ref.point_kinds.astype(np.int64)
+    kq = query.point_kinds.astype(np.int64)
+    if params.allow_edge_point:
+        point_ok = np.ones((pr, pq), dtype=bool)
+    else:
+        point_ok = kr[:, None] == kq[None, :]
+    compat = np.zeros((fr, fq), dtype=bool)
+    compat[:pr, :pq] = point_ok
+    compat[pr:pr + lr, pq:pq + lq] = True
+    ref_feature, query_feature = np.nonzero(compat)
+    n_vertices = int(ref_feature.shape[0])
+    # flat (fr * fq) lookup table feature pair -> vertex id (-1: incompatible kinds)
+    vid = np.full(fr * fq, -1, dtype=np.int32 if n_vertices < 2**31 else np.int64)
+    vid[ref_feature * fq + query_feature] = np.arange(n_vertices, dtype=vid.dtype)
+
+    us: list[NDArray] = []
+    vs: list[NDArray] = []
+
+    def add_symmetric_matches(ri, rj, qk, ql):
+        # a match of ref pair {i, j} with query pair {k, l}: (i,k)-(j,l) and (i,l)-(j,k)
+        ri = ri * fq
+        rj = rj * fq
+        for a, b in ((vid[ri + qk], vid[rj + ql]), (vid[ri + ql], vid[rj + qk])):
+            if n_vertices < pr * pq:          # some kinds are incompatible
+                ok = (a >= 0) & (b >= 0)
+                a, b = a[ok], b[ok]
+            us.append(a)
+            vs.append(b)
+
+    # ---- point-point distances ----------------------------------------------------------------
+    if pr >= 2 and pq >= 2:
+        ri, rj, dr = _pairwise_distance(ref.points)
+        qk, ql, dq = _pairwise_distance(query.points)
+        a, r = params.distance_tolerance, params.distance_tolerance_rate
+        # |dr - dq| <= a + r (dr + dq) / 2  <=>  lower(dr) <= dq <= upper(dr)
+        lower = (dr * (1.0 - r / 2.0) - a) / (1.0 + r / 2.0)
+        upper = (dr * (1.0 + r / 2.0) + a) / (1.0 - r / 2.0)
+        slack = _WINDOW_SLACK * (1.0 + np.abs(dr))
+        pr_idx, pq_idx = _window_pairs(dr, dq, lower - slack, upper + slack)
+        d1, d2 = dr[pr_idx], dq[pq_idx]
+        exact = np.abs(d1 - d2) <= a + r * (d1 + d2) / 2.0
+        pr_idx, pq_idx = pr_idx[exact], pq_idx[exact]
+        add_symmetric_matches(ri[pr_idx], rj[pr_idx], qk[pq_idx], ql[pq_idx])
+
+    # ---- point-line signed perpendicular distances ---------------------------------------------
+    if pr and pq and lr and lq:
+        nr = ref.line_normals
+        nq = query.line_normals
+        sr = (ref.line_rho[None, :] - ref.points @ nr.T).reshape(-1)        # (pr * lr,)
+        sq = (query.line_rho[None, :] - query.points @ nq.T).reshape(-1)    # (pq * lq,)
+        tol = params.point_line_tolerance
+        slack = _WINDOW_SLACK * (1.0 + np.abs(sr))
+        a_idx, b_idx = _window_pairs(sr, sq, sr - tol - slack, sr + tol + slack)
+        exact = np.abs(sr[a_idx] - sq[b_idx]) <= tol
+        a_idx, b_idx = a_idx[exact], b_idx[exact]
+        p_i, l_a = np.divmod(a_idx, lr)
+        p_k, l_b = np.divmod(b_idx, lq)
+        u = vid[p_i * fq + p_k]
+        v = vid[(pr + l_a) * fq + pq + l_b]
+        ok = (u >= 0) & (v >= 0)
+        us.append(u[ok])
+        vs.append(v[ok])
+
+    # ---- line-line acute angles --------------------------------------------------------------
+    if lr >= 2 and lq >= 2:
+        la, lc = np.triu_indices(lr, 1)
+        lb, ld = np.triu_indices(lq, 1)
+        tr = _acute_angle(ref.line_alpha[la], ref.line_alpha[lc])
+        tq = _acute_angle(query.line_alpha[lb], query.line_alpha[ld])
+        tol = params.angle_tolerance
+        a_idx, b_idx = _window_pairs(tr, tq, tr - tol - _WINDOW_SLACK, tr + tol + _WINDOW_SLACK)
+        exact = np.abs(tr[a_idx] - tq[b_idx]) <= tol
+        a_idx, b_idx = a_idx[exact], b_idx[exact]
+        add_symmetric_matches(pr + la[a_idx], pr + lc[a_idx], pq + lb[b_idx], pq + ld[b_idx])
+
+    indptr, indices = _csr_from_edges(n_vertices, us, vs)
+    graph = AssociationGraph(n_vertices=n_vertices, ref_feature=ref_feature,
+                             query_feature=query_feature, indptr=indptr, indices=indices,
+                             n_ref_features=fr, n_query_features=fq)
+    logger.debug("association graph: %d x %d features -> %r", fr, fq, graph)
+    return graph
+
+
+def _csr_from_edges(n: int, us: list[NDArray], vs: list[NDArray]
+                    ) -> tuple[NDArray[np.int64], NDArray]:
+    """Symmetric, row-sorted CSR arrays from undirected edge lists (each edge once, ``u != v``).
+
+    One sort of ``2 E`` int64 keys ``u * V + v``: ``O(E log E)``.
+    """
+    if not us or sum(len(u) for u in us) == 0:
+        return np.zeros(n + 1, dtype=np.int64), np.empty(0, dtype=np.int32)
+    u = np.concatenate(us).astype(np.int64)
+    v = np.concatenate(vs).astype(np.int64)
+    m = u.shape[0]
+    keys = np.empty(2 * m, dtype=np.int64)
+    np.left_shift(u, 32, out=keys[:m])
+    keys[:m] |= v
+    np.left_shift(v, 32, out=keys[m:])
+    keys[m:] |= u
+    keys.sort()
+    indices = (keys & 0xFFFFFFFF).astype(np.int32 if n < 2**31 else np.int64)
+    bounds = np.arange(n + 1, dtype=np.int64) << 32
+    indptr = np.searchsorted(keys, bounds).astype(np.int64)
+    return indptr, indices

@@ -1,0 +1,875 @@
+"""Exact maximum-clique search on association graphs (§5 of Bailey et al.).
+
+The maximal common subgraph of two feature graphs is the maximum clique of their association
+graph (:mod:`mcsmatch.association`). :func:`max_clique` finds it with one of several backends:
+
+``"bitset"``
+    Exact branch and bound over Python ``int`` bitsets (Tomita's MCQ with San Segundo's bitset
+    encoding, BBMC): greedy sequential colouring gives the bound, vertices are branched in
+    decreasing colour order. Before branching, a greedy incumbent (grown from the highest-degree
+    vertices, each step adding the candidate with the most candidate neighbours) discards every
+    vertex of degree below the incumbent size (iterated, i.e. a core decomposition against the
+    incumbent), and every top-level candidate set is peeled to its ``(best - 1)``-core before it
+    is coloured. Anytime: at the time limit the best clique so far is returned.
+``"cpsat"``
+    OR-Tools CP-SAT on a shrunken, tightened model: the same incumbent and core reduction, then a
+    colouring of the whole graph proves that no larger clique avoids the few vertices whose colour
+    exceeds the incumbent size; those vertices (after neighbourhood bounds when there are many of
+    them) and their neighbourhoods form the model, with one ``AddAtMostOne`` per ref feature, per
+    query feature and per colour class, lifted ``AddAtMostOne`` constraints for the remaining
+    non-edges, and "at least one unresolved vertex" plus "larger than the incumbent"; infeasible
+    means the incumbent is optimal.
+``"networkx"``
+    :func:`networkx.max_weight_clique` (or maximal-clique enumeration when a time limit or an
+    ``avoid`` set is given): the reference used by the tests.
+``"igraph"``
+    ``igraph.Graph.largest_cliques`` (optional dependency): an external C yardstick.
+``"auto"``
+    ``"bitset"``, which measured fastest on association graphs of random scenes (see the report
+    of ``benchmarks/bench_clique.py``).
+
+All backends accept an :class:`~mcsmatch.association.AssociationGraph`, any object with
+``n_vertices``/``indptr``/``indices`` (CSR, symmetric; optional ``groups``), or a
+:class:`networkx.Graph`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import SolverError
+
+__all__ = ["CliqueResult", "max_clique", "is_clique", "SOLVERS"]
+
+logger = logging.getLogger(__name__)
+
+SOLVERS: tuple[str, ...] = ("auto", "bitset", "cpsat", "networkx", "igraph")
+
+# number of greedy starts (highest-degree vertices) for the initial incumbent
+_GREEDY_STARTS = 8
+# above this many unresolved top-level vertices the CP-SAT backend first applies neighbourhood
+# (core + colouring) bounds to them, so that the CP-SAT model stays small
+_CPSAT_DIRECT_LIMIT = 48
+# check the clock every this many branch-and-bound nodes (a power of two minus one)
+_CLOCK_MASK = 63
+
+
+@dataclass(frozen=True, eq=False)
+class CliqueResult:
+    """The answer of :func:`max_clique`.
+
+    Attributes
+    ----------
+    vertices : ndarray of int64, shape (K,)
+        Sorted vertex ids of the clique (row indices of the CSR input; positions in
+        ``list(G.nodes)`` for a networkx input).
+    optimal : bool
+        Whether the clique is proven maximum (under the ``avoid``/``max_shared`` constraint).
+    solver : str
+        The backend actually used (``"auto"`` resolved).
+    upper_bound : int or None
+        Best proven upper bound on the clique size when not optimal (``None`` when unknown);
+        equal to ``len(vertices)`` when optimal.
+    stats : dict
+        Backend figures: branch-and-bound nodes, vertices removed by each reduction, CP-SAT
+        status and wall time, model size...
+    elapsed : float
+        Wall time of the whole call, seconds.
+    nodes : tuple or None
+        For a networkx input, the node labels of the clique (in ``vertices`` order).
+    """
+
+    vertices: NDArray[np.int64]
+    optimal: bool
+    solver: str
+    upper_bound: int | None
+    stats: dict = field(default_factory=dict)
+    elapsed: float = 0.0
+    nodes: tuple | None = None
+
+    def __len__(self) -> int:
+        return int(self.vertices.shape[0])
+
+    def __repr__(self) -> str:
+        return (f"CliqueResult(size={len(self)}, optimal={self.optimal}, solver={self.solver!r}, "
+                f"upper_bound={self.upper_bound}, elapsed={self.elapsed * 1e3:.2f} ms)")
+
+
+class _Timeout(Exception):
+    """Raised inside a search when the deadline passed (caught by the backend)."""
+
+
+@dataclass
+class _Graph:
+    """A validated, canonical CSR view of the input (sorted rows, symmetric, no self loops)."""
+
+    n: int
+    indptr: NDArray[np.int64]
+    indices: NDArray
+    groups: tuple[NDArray[np.int64], ...] | None
+    labels: list | None
+
+
+# ==============================================================================================
+# input handling
+# ==============================================================================================
+def _is_networkx(graph) -> bool:
+    mod = type(graph).__module__ or ""
+    if not mod.startswith("networkx"):
+        return False
+    import networkx as nx
+
+    return isinstance(graph, nx.Graph)
+
+
+def _canonical_csr(n: int, rows: NDArray[np.int64], cols: NDArray[np.int64]
+                   ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Sorted, duplicate-free, self-loop-free CSR of the given directed entries."""
+    keep = rows != cols
+    rows, cols = rows[keep], cols[keep]
+    keys = np.unique(rows * max(n, 1) + cols)
+    r = keys // max(n, 1)
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(r, minlength=n), out=indptr[1:])
+    return indptr, (keys - r * max(n, 1)).astype(np.int64)
+
+
+def _as_graph(graph) -> _Graph:
+    """Normalise any accepted input to :class:`_Graph` (validating generic CSR inputs)."""
+    from .association import AssociationGraph
+
+    if isinstance(graph, AssociationGraph):  # canonical by construction
+        return _Graph(graph.n_vertices, graph.indptr, graph.indices, graph.groups, None)
+    if _is_networkx(graph):
+        if graph.is_directed():
+            raise TypeError("max_clique needs an undirected graph, got a directed networkx graph")
+        labels = list(graph.nodes)
+        index = {lab: i for i, lab in enumerate(labels)}
+        n = len(labels)
+        if graph.number_of_edges():
+            e = np.array([(index[a], index[b]) for a, b in graph.edges()], dtype=np.int64)
+            rows = np.concatenate([e[:, 0], e[:, 1]])
+            cols = np.concatenate([e[:, 1], e[:, 0]])
+        else:
+            rows = cols = np.empty(0, np.int64)
+        indptr, indices = _canonical_csr(n, rows, cols)
+        return _Graph(n, indptr, indices, None, labels)
+    if not all(hasattr(graph, a) for a in ("n_vertices", "indptr", "indices")):
+        raise TypeError("max_clique expects an AssociationGraph, an object with n_vertices/"
+                        f"indptr/indices, or a networkx.Graph; got {type(graph).__name__}")
+    n = int(graph.n_vertices)
+    indptr = np.asarray(graph.indptr, dtype=np.int64).reshape(-1)
+    indices = np.asarray(graph.indices, dtype=np.int64).reshape(-1)
+    if n < 0 or indptr.shape != (n + 1,) or indptr[0] != 0 or indptr[-1] != indices.size \
+            or np.any(np.diff(indptr) < 0):
+        raise ValueError("invalid CSR graph: indptr must be non-decreasing, shape (n+1,), from 0 "
+                         "to len(indices)")
+    if indices.size and (indices.min() < 0 or indices.max() >= n):
+        raise ValueError("invalid CSR graph: indices out of range [0, n_vertices)")
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+    indptr_c, indices_c = _canonical_csr(n, rows, indices)
+    rows_c = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr_c))
+    fwd = rows_c * max(n, 1) + indices_c
+    bwd = np.sort(indices_c * max(n, 1) + rows_c)
+    if not np.array_equal(fwd, bwd):
+        raise ValueError("invalid CSR graph: the adjacency is not symmetric")
+    groups = getattr(graph, "groups", None)
+    if groups is not None:
+        groups = tuple(np.asarray(g, dtype=np.int64).reshape(-1) for g in groups)
+        for g in groups:
+            if g.shape != (n,):
+                raise ValueError(f"graph.groups arrays must have shape ({n},)")
+            if np.any(g[rows_c] == g[indices_c]):
+                raise ValueError("graph.groups: an edge joins two vertices of the same group")
+    return _Graph(n, indptr_c, indices_c, groups, None)
+
+
+def _vertex_ids(values, g: _Graph, name: str) -> NDArray[np.int64]:
+    if values is None:
+        return np.empty(0, np.int64)
+    values = list(values)
+    if g.labels is not None:
+        index = {lab: i for i, lab in enumerate(g.labels)}
+        try:
+            ids = [index[v] for v in values]
+        except KeyError as exc:
+            raise ValueError(f"{name}: unknown node {exc.args[0]!r}") from None
+        return np.unique(np.asarray(ids, dtype=np.int64))
+    try:
+        arr = np.asarray(values, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a sequence of vertex ids") from None
+    if arr.size and (np.any(arr != np.round(arr)) or arr.min() < 0 or arr.max() >= g.n):
+        raise ValueError(f"{name}: vertex ids must be integers in [0, {g.n})")
+    return np.unique(arr.astype(np.int64))
+
+
+def is_clique(graph, vertices: Sequence[int]) -> bool:
+    """Whether ``vertices`` (ids) are pairwise adjacent in ``graph`` (any accepted input type).
+
+    ``O(K^2 log d)`` for ``K`` vertices of degree ``d``.
+    """
+    g = _as_graph(graph)
+    v = _vertex_ids(vertices, g, "vertices")
+    return _is_clique_ids(g, v)
+
+
+def _is_clique_ids(g: _Graph, v: NDArray[np.int64]) -> bool:
+    for a in range(v.size):
+        row = g.indices[g.indptr[v[a]]:g.indptr[v[a] + 1]]
+        others = np.delete(v, a)
+        pos = np.searchsorted(row, others)
+        if np.any(pos >= row.size) or np.any(row[np.minimum(pos, row.size - 1)] != others):
+            return False
+    return True
+
+
+# ==============================================================================================
+# public entry point
+# ==============================================================================================
+def max_clique(graph, *, solver: str = "auto", time_limit: float | None = None, seed: int = 0,
+               workers: int | None = None, initial: Sequence[int] | None = None,
+               avoid: Sequence[int] | None = None, max_shared: int | None = None
+               ) -> CliqueResult:
+    """Find a maximum clique, optionally one that shares few vertices with a given set.
+
+    Parameters
+    ----------
+    graph : AssociationGraph, CSR-like object or networkx.Graph
+        ``V`` vertices. A CSR-like object has ``n_vertices``, ``indptr`` ``(V+1,)`` and
+        ``indices`` (symmetric adjacency) and optionally ``groups``: arrays ``(V,)`` whose equal
+        values mark mutually non-adjacent vertices (used as constraints by CP-SAT).
+    solver : {"auto", "bitset", "cpsat", "networkx", "igraph"}
+        Backend (see the module docstring).
+    time_limit : float, optional
+        Seconds. At the limit the best clique found so far is returned with ``optimal=False``.
+        ``None``: run to optimality. The igraph backend cannot be interrupted and checks the
+        limit only after its search.
+    seed : int
+        Random seed (CP-SAT; the other backends are deterministic).
+    workers : int, optional
+        CP-SAT search workers (default ``min(2, cpu_count)``).
+    initial : sequence of int, optional
+        A known clique (vertex ids, or node labels for networkx input) used as the starting
+        incumbent; it must be a clique satisfying the ``avoid`` constraint.
+    avoid : sequence of int, optional
+        Vertices (ids or labels) the answer may share at most ``max_shared`` of.
+    max_shared : int, optional
+        With ``avoid``: the number of its vertices the answer may contain (default 0).
+
+    Returns
+    -------
+    CliqueResult
+        Falsy (empty) only for a graph without (admissible) vertices.
+
+    Raises
+    ------
+    ValueError
+        Unknown solver (the message lists the valid ones), bad time limit, bad vertex ids, an
+        ``initial`` set that is not an admissible clique, an invalid CSR graph.
+    TypeError
+        Unsupported graph type.
+    SolverError
+        The igraph backend is asked for but igraph is not installed, or CP-SAT fails.
+
+    Notes
+    -----
+    Maximum clique is NP-hard; the branch and bound is exponential in the worst case. On
+    association graphs of random scenes (density ~3 %, clique = the inliers) its cost is
+    dominated by the colouring of the whole graph and of the top-level candidate sets,
+    ``O(V d)`` bitset operations on ``V``-bit integers for degree ``d``.
+
+    Examples
+    --------
+    >>> import networkx as nx
+    >>> r = max_clique(nx.complete_graph(4), solver="bitset")
+    >>> len(r), r.optimal
+    (4, True)
+    """
+    t0 = time.perf_counter()
+    if solver not in SOLVERS:
+        raise ValueError(f"unknown clique solver {solver!r}; valid solvers: {', '.join(SOLVERS)}")
+    if time_limit is not None:
+        if not isinstance(time_limit, (int, float)) or not math.isfinite(time_limit) \
+                or time_limit <= 0:
+            raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
+    if workers is not None and (not isinstance(workers, int) or workers < 1):
+        raise ValueError(f"workers must be a positive int, got {workers!r}")
+    if max_shared is not None and (not isinstance(max_shared, (int, np.integer)) or max_shared < 0):
+        raise ValueError(f"max_shared must be a non-negative int, got {max_shared!r}")
+    g = _as_graph(graph)
+    avoid_ids = _vertex_ids(avoid, g, "avoid")
+    shared = int(max_shared) if max_shared is not None else 0
+    if avoid_ids.size == 0 or shared >= avoid_ids.size:
+        avoid_ids, shared = np.empty(0, np.int64), 0   # no effective constraint
+    init_ids = _vertex_ids(initial, g, "initial")
+    if init_ids.size:
+        if not _is_clique_ids(g, init_ids):
+            raise ValueError("initial is not a clique of the graph")
+        if avoid_ids.size and np.isin(init_ids, avoid_ids).sum() > shared:
+            raise ValueError("initial shares more than max_shared vertices with avoid")
+    deadline = t0 + time_limit if time_limit is not None else math.inf
+
+    if solver == "auto":
+        solver = "bitset"
+    if solver == "igraph":
+        try:
+            import igraph  # noqa: F401
+        except ImportError as exc:
+            raise SolverError("the 'igraph' clique solver needs python-igraph "
+                              "(pip install python-igraph); valid solvers without it: "
+                              "auto, bitset, cpsat, networkx") from exc
+    backend = {"bitset": _solve_bitset, "cpsat": _solve_cpsat, "networkx": _solve_networkx,
+               "igraph": _solve_igraph}[solver]
+    clique, optimal, upper, stats = backend(g, deadline=deadline, seed=seed, workers=workers,
+                                            initial=init_ids, avoid=avoid_ids, shared=shared)
+    clique = np.sort(np.asarray(clique, dtype=np.int64))
+    if optimal:
+        upper = int(clique.size)
+    elif upper is not None:
+        upper = max(int(upper), int(clique.size))
+    nodes = tuple(g.labels[i] for i in clique) if g.labels is not None else None
+    result = CliqueResult(vertices=clique, optimal=bool(optimal), solver=solver,
+                          upper_bound=upper, stats=stats, elapsed=time.perf_counter() - t0,
+                          nodes=nodes)
+    logger.debug("max_clique(V=%d): %r", g.n, result)
+    return result
+
+
+# ==============================================================================================
+# shared reductions and bitset machinery
+# ==============================================================================================
+def _degree_prune(g: _Graph, alive: NDArray[np.bool_], k: int, deadline: float) -> int:
+    """Iteratively drop vertices with fewer than ``k`` alive neighbours (in place).
+
+    A clique of size ``k + 1`` lives in the ``k``-core. ``O(E)`` per round; stops when a round
+    removes fewer than 1 % of the alive vertices (not pruning is always safe). Returns the number
+    of vertices removed.
+    """
+    if k <= 0 or g.n == 0:
+        return 0
+    removed = 0
+    full = bool(alive.all())
+    rows = None if full else np.repeat(np.arange(g.n, dtype=np.int64), np.diff(g.indptr))
+    while True:
+        if rows is None:
+            deg = np.diff(g.indptr)
+        else:
+            deg = np.bincount(rows[alive[g.indices]], minlength=g.n)
+        drop = alive & (deg < k)
+        nd = int(drop.sum())
+        if nd == 0:
+            break
+        alive &= ~drop
+        removed += nd
+        if nd < 0.01 * max(int(alive.sum()), 1) or time.perf_counter() > deadline:
+            break
+        if rows is None:
+            rows = np.repeat(np.arange(g.n, dtype=np.int64), np.diff(g.indptr))
+    return removed
+
+
+def _compact(g: _Graph, alive: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray, NDArray]:
+    """CSR of the subgraph induced by ``alive``, relabelled monotonically (rows stay sorted).
+
+    Returns ``(old_ids, indptr, indices)``.
+    """
+    old = np.flatnonzero(alive)
+    if old.size == g.n:
+        return old, g.indptr, g.indices
+    new_id = np.cumsum(alive) - 1
+    rows = np.repeat(alive, np.diff(g.indptr))
+    keep = rows & alive[g.indices]
+    cols = new_id[g.indices[keep]]
+    deg = np.add.reduceat(keep, g.indptr[:-1][alive]) if old.size else np.empty(0, np.int64)
+    # reduceat on empty rows returns the next element: fix rows of degree 0
+    deg = np.where(np.diff(g.indptr)[alive] == 0, 0, deg)
+    indptr = np.zeros(old.size + 1, dtype=np.int64)
+    np.cumsum(deg, out=indptr[1:])
+    return old, indptr, cols
+
+
+def _bitsets(n: int, indptr: NDArray, indices: NDArray) -> list[int]:
+    """Adjacency rows as Python ints (bit ``u`` of row ``v`` set iff ``u ~ v``).
+
+    Needs sorted, duplicate-free rows. Vectorised: the bits of each byte are summed with one
+    cumulative sum over the CSR entries; ``O(E + V^2 / 8)`` time and memory.
+    """
+    if n == 0:
+        return []
+    nbytes = (n + 7) // 8
+    if indices.size == 0:
+        return [0] * n
+    cols = np.asarray(indices)
+    byte = np.repeat(np.arange(0, n * nbytes, nbytes, dtype=np.int64), np.diff(indptr))
+    byte += cols >> 3
+    weights = np.left_shift(np.uint8(1), (cols & 7).astype(np.uint8))
+    ends = np.flatnonzero(byte[1:] != byte[:-1])
+    ends = np.append(ends, byte.size - 1)
+    csum = np.cumsum(weights, dtype=np.int64)[ends]
+    vals = csum.copy()
+    vals[1:] -= csum[:-1]
+    buf = np.zeros(n * nbytes, dtype=np.uint8)
+    buf[byte[ends]] = vals
+    raw = buf.tobytes()
+    fb = int.from_bytes
+    return [fb(raw[i:i + nbytes], "little") for i in range(0, n * nbytes, nbytes)]
+
+
+def _bits_to_list(x: int) -> list[int]:
+    out = []
+    while x:
+        low = x & -x
+        out.append(low.bit_length() - 1)
+        x ^= low
+    return out
+
+
+def _colour_sort(P: int, nadj: list[int], kmin: int) -> tuple[list[int], list[int]]:
+    """Greedy sequential colouring of the bitset ``P`` (BBMC's colour sort).
+
+    Returns the vertices of colour ``>= kmin`` and their colours, in non-decreasing colour order
+    (colour classes are maximal independent sets built in bit order). ``nadj[v]`` is
+    ``~(adj[v] | 1 << v)``. ``O(|P|)`` bitset operations.
+    """
+    order: list[int] = []
+    colours: list[int] = []
+    k = 0
+    while P:
+        k += 1
+        Q = P
+        if k >= kmin:
+            while Q:
+                low = Q & -Q
+                v = low.bit_length() - 1
+                Q &= nadj[v]
+                P ^= low
+                order.append(v)
+                colours.append(k)
+        else:
+            while Q:
+                low = Q & -Q
+                Q &= nadj[low.bit_length() - 1]
+                P ^= low
+    return order, colours
+
+
+def _core_filter(P: int, adj: list[int], need: int) -> int:
+    """Peel ``P`` to the vertices with at least ``need`` neighbours inside it (iterated)."""
+    if need <= 0:
+        return P
+    while True:
+        changed = False
+        Q = P
+        while Q:
+            low = Q & -Q
+            Q ^= low
+            if (adj[low.bit_length() - 1] & P).bit_count() < need:
+                P ^= low
+                changed = True
+        if not changed or P.bit_count() <= need:
+            return P
+
+
+class _Search:
+    """State of one bitset branch and bound (MCQ/BBMC with an avoid-set side constraint)."""
+
+    def __init__(self, adj: list[int], avoid_bits: int, shared: int, deadline: float):
+        self.adj = adj
+        self.nadj = [~(a | (1 << v)) for v, a in enumerate(adj)]
+        self.avoid = avoid_bits
+        self.navoid = ~avoid_bits
+        self.shared = shared
+        self.deadline = deadline
+        self.best: list[int] = []
+        self.nodes = 0
+        self.top_bound: int | None = None
+
+    # candidates after adding v to a clique holding `na` avoid vertices
+    def _restrict(self, P: int, v: int, na: int) -> tuple[int, int]:
+        P &= self.adj[v]
+        if self.avoid and (self.avoid >> v) & 1:
+            na += 1
+        if self.avoid and na >= self.shared:
+            P &= self.navoid
+        return P, na
+
+    def greedy(self, starts: list[int], universe: int) -> None:
+        """Grow a clique from each start, adding the candidate with most candidate neighbours."""
+        adj = self.adj
+        for s in starts:
+            if time.perf_counter() > self.deadline:
+                break
+            na0 = 0
+            if self.avoid and (self.avoid >> s) & 1:
+                if self.shared == 0:
+                    continue
+                na0 = 1
+            C = [s]
+            P, na = self._restrict(universe, s, 0)
+            na = max(na, na0)
+            while P:
+                best_u, best_s = -1, -1
+                Q = P
+                while Q:
+                    low = Q & -Q
+                    Q ^= low
+                    u = low.bit_length() - 1
+                    sc = (adj[u] & P).bit_count()
+                    if sc > best_s:
+                        best_s, best_u = sc, u
+                C.append(best_u)
+                P, na = self._restrict(P, best_u, na)
+            if len(C) > len(self.best):
+                self.best = C
+
+    def run(self, universe: int) -> None:
+        """Exact search for a clique larger than ``self.best`` inside ``universe``."""
+        adj = self.adj
+        P0 = universe & self.navoid if (self.avoid and self.shared == 0) else universe
+        order, colours = _colour_sort(P0, self.nadj, len(self.best) + 1)
+        self.top_bound = colours[-1] if colours else len(self.best)
+        R = P0
+        for idx in range(len(order) - 1, -1, -1):
+            best = len(self.best)
+            if colours[idx] <= best:
+                break
+            self.top_bound = colours[idx]
+            v = order[idx]
+            P, na = self._restrict(R, v, 0)
+            P = _core_filter(P, adj, best - 1)
+            if P.bit_count() >= best:
+                self._expand([v], P, na)
+            elif best == 0:
+                self.best = [v]
+            R ^= 1 << v
+        self.top_bound = None
+
+    def _expand(self, C: list[int], P: int, na: int) -> None:
+        self.nodes += 1
+        if not self.nodes & _CLOCK_MASK and time.perf_counter() > self.deadline:
+            raise _Timeout
+        if not P:
+            if len(C) > len(self.best):
+                self.best = list(C)
+            return
+        size = len(C)
+        order, colours = _colour_sort(P, self.nadj, len(self.best) - size + 1)
+        for idx in range(len(order) - 1, -1, -1):
+            if size + colours[idx] <= len(self.best):
+                return
+            v = order[idx]
+            NP, nna = self._restrict(P, v, na)
+            C.append(v)
+            if NP:
+                self._expand(C, NP, nna)
+            elif size + 1 > len(self.best):
+                self.best = list(C)
+            C.pop()
+            P ^= 1 << v
+
+
+def _prepare(g: _Graph, initial: NDArray, avoid: NDArray, shared: int, deadline: float,
+             stats: dict):
+    """Incumbent, core reduction and bitsets shared by the bitset and CP-SAT backends.
+
+    1. drop the vertices of degree < ``len(initial)`` (iterated), build the bitsets;
+    2. grow greedy cliques from the highest-degree vertices; the incumbent is the larger of
+       that and ``initial``;
+    3. drop the vertices of degree < incumbent size (they cannot be in a larger clique) and
+       rebuild the bitsets when that removed anything.
+
+    Returns ``(search, old_ids, incumbent_ids)``: ``search`` works on the compacted reduced graph
+    (bit ``i`` is vertex ``old_ids[i]``) and knows the incumbent size; ``incumbent_ids`` are
+    original vertex ids.
+    """
+    t = time.perf_counter()
+    n = g.n
+    deg = np.diff(g.indptr)
+    avoid_mask = np.zeros(n, dtype=bool)
+    avoid_mask[avoid] = True
+
+    def build(alive):
+        old, indptr, indices = _compact(g, alive)
+        adj = _bitsets(old.size, indptr, indices)
+        bits = int.from_bytes(np.packbits(avoid_mask[old], bitorder="little").tobytes(),
+                              "little") if avoid.size else 0
+        return old, _Search(adj, bits, shared, deadline)
+
+    alive = np.ones(n, dtype=bool)
+    removed = _degree_prune(g, alive, len(initial), deadline)
+    old, search = build(alive)
+    if old.size:
+        starts = np.argsort(-deg[old], kind="stable")[:_GREEDY_STARTS].tolist()
+        search.greedy(starts, (1 << old.size) - 1)
+    stats["greedy_size"] = len(search.best)
+    if len(search.best) > len(initial):
+        best_ids = [int(old[v]) for v in search.best]
+        more = _degree_prune(g, alive, len(best_ids), deadline)
+        removed += more
+        if more:
+            old, search = build(alive)
+    else:
+        best_ids = [int(v) for v in initial]
+    stats["core_removed"] = removed
+    stats["reduced_vertices"] = int(old.size)
+    # the search needs the incumbent's size only; -1 marks "not found by the search"
+    search.best = [-1] * len(best_ids)
+    stats["prepare_time"] = time.perf_counter() - t
+    return search, old, best_ids
+
+
+def _result_ids(search: _Search, old: NDArray, best_ids: list[int]) -> list[int]:
+    if search.best and search.best[0] >= 0:
+        return [int(old[v]) for v in search.best]
+    return list(best_ids)
+
+
+def _trivial_upper(g: _Graph) -> int:
+    """``min(max degree + 1, #ref groups, #query groups)``: a cheap clique-size bound."""
+    if g.n == 0:
+        return 0
+    ub = int(np.diff(g.indptr).max()) + 1
+    if g.groups is not None:
+        for grp in g.groups:
+            ub = min(ub, int(np.unique(grp).size))
+    return ub
+
+
+# ==============================================================================================
+# backends
+# ==============================================================================================
+def _solve_bitset(g: _Graph, *, deadline, seed, workers, initial, avoid, shared):
+    stats: dict = {}
+    if g.n == 0:
+        return [], True, 0, stats
+    try:
+        search, old, best_ids = _prepare(g, initial, avoid, shared, deadline, stats)
+    except _Timeout:  # pragma: no cover - _prepare does not raise it
+        raise
+    upper_cap = _trivial_upper(g)
+    if time.perf_counter() > deadline:
+        return best_ids, len(best_ids) >= upper_cap, upper_cap, stats
+    t = time.perf_counter()
+    optimal = True
+    try:
+        search.run((1 << old.size) - 1)
+    except _Timeout:
+        optimal = False
+    stats["nodes"] = search.nodes
+    stats["search_time"] = time.perf_counter() - t
+    clique = _result_ids(search, old, best_ids)
+    upper = None
+    if not optimal:
+        upper = min(upper_cap, search.top_bound if search.top_bound is not None else upper_cap)
+        optimal = len(clique) >= upper
+    return clique, optimal, upper, stats
+
+
+def _solve_networkx(g: _Graph, *, deadline, seed, workers, initial, avoid, shared):
+    import networkx as nx
+
+    G = nx.Graph()
+    G.add_nodes_from(range(g.n))
+    rows = np.repeat(np.arange(g.n, dtype=np.int64), np.diff(g.indptr))
+    cols = np.asarray(g.indices, dtype=np.int64)
+    keep = rows < cols
+    G.add_edges_from(zip(rows[keep].tolist(), cols[keep].tolist()))
+    stats: dict = {}
+    if avoid.size == 0 and math.isinf(deadline):
+        clique, _ = nx.max_weight_clique(G, weight=None)
+        return list(clique), True, None, stats
+    avoid_set = set(avoid.tolist())
+    best: list[int] = list(initial)
+    count = 0
+    for k in nx.find_cliques(G):
+        count += 1
+        if time.perf_counter() > deadline:
+            stats["maximal_cliques"] = count
+            return best, False, _trivial_upper(g), stats
+        if avoid_set:
+            inside = [v for v in k if v in avoid_set]
+            k = [v for v in k if v not in avoid_set] + inside[:shared]
+        if len(k) > len(best):
+            best = k
+    stats["maximal_cliques"] = count
+    return best, True, None, stats
+
+
+def _solve_igraph(g: _Graph, *, deadline, seed, workers, initial, avoid, shared):
+    import igraph as ig
+
+    rows = np.repeat(np.arange(g.n, dtype=np.int64), np.diff(g.indptr))
+    cols = np.asarray(g.indices, dtype=np.int64)
+    keep = rows < cols
+    G = ig.Graph(n=g.n, edges=np.column_stack([rows[keep], cols[keep]]).tolist())
+    stats: dict = {}
+    if g.n == 0:
+        return [], True, None, stats
+    if avoid.size == 0:
+        cliques = G.largest_cliques()
+        best = list(cliques[0]) if cliques else []
+        stats["n_largest"] = len(cliques)
+    else:
+        avoid_set = set(avoid.tolist())
+        best = list(initial)
+        for k in G.maximal_cliques():
+            inside = [v for v in k if v in avoid_set]
+            k = [v for v in k if v not in avoid_set] + inside[:shared]
+            if len(k) > len(best):
+                best = k
+    if len(initial) > len(best):
+        best = list(initial)
+    late = time.perf_counter() > deadline
+    stats["past_time_limit"] = late
+    return best, True, None, stats
+
+
+def _solve_cpsat(g: _Graph, *, deadline, seed, workers, initial, avoid, shared):
+    from ortools.sat.python import cp_model
+
+    stats: dict = {}
+    if g.n == 0:
+        return [], True, 0, stats
+    search, old, best_ids = _prepare(g, initial, avoid, shared, deadline, stats)
+    upper_cap = _trivial_upper(g)
+    best = len(best_ids)
+    adj, nadj = search.adj, search.nadj
+    nv = old.size
+    universe = (1 << nv) - 1
+    if search.avoid and shared == 0:
+        universe &= search.navoid
+    # colouring bound: vertices of colour <= best are collectively unable to beat the incumbent
+    order, colours = _colour_sort(universe, nadj, best + 1)
+    stats["root_colours"] = colours[-1] if colours else best
+    unresolved = [v for v, c in zip(order, colours) if c > best]
+    stats["high_colour_vertices"] = len(unresolved)
+    if len(unresolved) > _CPSAT_DIRECT_LIMIT:
+        # neighbourhood bounds (core peeling + colouring), highest colour first
+        R = universe
+        keep = []
+        for v in reversed(unresolved):
+            if time.perf_counter() > deadline:
+                keep.append(v)
+                continue
+            P, _ = search._restrict(R, v, 0)
+            P = _core_filter(P, adj, best - 1)
+            ok = P.bit_count() >= best
+            if ok:
+                _, cs = _colour_sort(P, nadj, best)
+                ok = bool(cs) and cs[-1] >= best
+            if ok:
+                keep.append(v)
+            else:
+                R ^= 1 << v
+        unresolved = keep
+        universe = R
+        stats["unresolved_after_bounds"] = len(unresolved)
+    if not unresolved:
+        stats["cpsat_status"] = "NOT_NEEDED"
+        stats["proof"] = "colouring and neighbourhood bounds"
+        return best_ids, True, best, stats
+    U = 0
+    for v in unresolved:
+        U |= 1 << v
+    M_bits = U
+    for v in unresolved:
+        M_bits |= adj[v] & universe
+    M = _bits_to_list(M_bits)
+    pos = {v: i for i, v in enumerate(M)}
+    stats["model_vertices"] = len(M)
+
+    model = cp_model.CpModel()
+    x = [model.new_bool_var(f"x{v}") for v in M]
+    model.add_bool_or([x[pos[v]] for v in unresolved])
+    model.add(sum(x) >= best + 1)
+    if search.avoid and shared:
+        av = [x[i] for i, v in enumerate(M) if (search.avoid >> v) & 1]
+        if len(av) > shared:
+            model.add(sum(av) <= shared)
+    n_amo = 0
+    n_lits = 0
+    covered_groups = []
+    if g.groups is not None:
+        for grp in g.groups:
+            gm = grp[old[np.asarray(M, dtype=np.int64)]]
+            covered_groups.append(gm)
+            order_g = np.argsort(gm, kind="stable")
+            splits = np.flatnonzero(np.diff(gm[order_g])) + 1
+            for block in np.split(order_g, splits):
+                if block.size >= 2:
+                    model.add_at_most_one([x[i] for i in block.tolist()])
+                    n_amo += 1
+                    n_lits += block.size
+    # colour classes of the model graph, then lifted at-most-one for the cross-class non-edges
+    classes: list[int] = []
+    P = M_bits
+    while P:
+        Q, cls = P, 0
+        while Q:
+            low = Q & -Q
+            Q &= nadj[low.bit_length() - 1]
+            cls |= low
+        P ^= cls
+        classes.append(cls)
+    for cls in classes:
+        members = _bits_to_list(cls)
+        if len(members) >= 2:
+            model.add_at_most_one([x[pos[v]] for v in members])
+            n_amo += 1
+            n_lits += len(members)
+    same_group = None
+    if covered_groups:
+        gm_arrays = covered_groups
+        def same_group(i: int, js: list[int]) -> list[int]:  # noqa: E306
+            return [j for j in js if all(gm[i] != gm[j] for gm in gm_arrays)]
+    for ci, cls in enumerate(classes):
+        for v in _bits_to_list(cls):
+            for cls2 in classes[ci + 1:]:
+                T = cls2 & nadj[v]
+                if not T:
+                    continue
+                js = [pos[u] for u in _bits_to_list(T)]
+                if same_group is not None:
+                    js = same_group(pos[v], js)
+                if js:
+                    model.add_at_most_one([x[pos[v]]] + [x[j] for j in js])
+                    n_amo += 1
+                    n_lits += len(js) + 1
+    model.maximize(sum(x))
+    stats["model_at_most_one"] = n_amo
+    stats["model_literals"] = n_lits
+
+    solver = cp_model.CpSolver()
+    remaining = deadline - time.perf_counter()
+    if math.isfinite(remaining):
+        solver.parameters.max_time_in_seconds = max(remaining, 1e-3)
+    solver.parameters.num_workers = workers or min(2, os.cpu_count() or 1)
+    solver.parameters.random_seed = int(seed)
+    status = solver.solve(model)
+    stats["cpsat_status"] = solver.status_name(status)
+    stats["cpsat_wall_time"] = solver.wall_time
+    stats["cpsat_branches"] = solver.num_branches
+    if status == cp_model.OPTIMAL:
+        chosen = [int(old[v]) for i, v in enumerate(M) if solver.boolean_value(x[i])]
+        stats["proof"] = "cpsat"
+        return chosen, True, len(chosen), stats
+    if status == cp_model.INFEASIBLE:
+        stats["proof"] = "cpsat (no clique larger than the incumbent)"
+        return best_ids, True, best, stats
+    if status == cp_model.FEASIBLE:
+        chosen = [int(old[v]) for i, v in enumerate(M) if solver.boolean_value(x[i])]
+        ub = min(upper_cap, int(math.floor(solver.best_objective_bound + 1e-6)))
+        return chosen, False, ub, stats
+    if status == cp_model.UNKNOWN:
+        ub = min(upper_cap, stats["root_colours"])
+        return best_ids, best >= ub, ub, stats
+    raise SolverError(f"CP-SAT failed on the clique model: {solver.status_name(status)}")
