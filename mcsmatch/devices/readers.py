@@ -220,7 +220,8 @@ class SickLMS2xx(_Reader):
         self.power_on: bytes | None = None
         self._queue: deque[sick.Telegram | sick.Handshake] = deque()
         self._scan_count = 0
-        self._last_frame_time = 0.0
+        self._last_index: int | None = None
+        self._index_base = 0
 
     @property
     def baudrate(self) -> int:
@@ -486,9 +487,15 @@ class SickLMS2xx(_Reader):
             self._sync_stats()
             logger.debug("%s: undecodable B0 telegram: %s", self.port_name, exc)
             return None
+        device_time = None
+        if m.scan_index is not None:  # real-time indices: a mirror-scan counter (u8)
+            if self._last_index is not None:
+                self._index_base += (m.scan_index - self._last_index) % 256
+            self._last_index = m.scan_index
+            device_time = self._index_base / sick.mirror_rate_hz(m.n_values)
         scan = Scan(ranges=m.ranges, angles=m.angles, timestamp=host_time,
                     max_range=m.max_range, min_range=0.0,
-                    device_timestamp=None, index=self._scan_count)
+                    device_timestamp=device_time, index=self._scan_count)
         self._scan_count += 1
         self.stats.scans += 1
         return scan
@@ -770,9 +777,8 @@ class HokuyoURG(_Reader):
         p = self.params
         req = data.request
         c = max(req.cluster, 1)
-        first = req.start + c * np.arange(data.values.size)
-        last = np.minimum(first + c - 1, req.end)
-        angles = p.step_angle((first + last) / 2.0)
+        # nominal cluster centres (evenly spaced even when the last cluster is cut by ``end``)
+        angles = p.step_angle(req.start + c * np.arange(data.values.size) + (c - 1) / 2.0)
         ranges = scip.ranges_from_mm(data.values, p)
         device_time = self.unwrap(data.timestamp_ms)
         scan = Scan(ranges=ranges, angles=angles, timestamp=host_time,
