@@ -644,20 +644,31 @@ def extract_lines(points: ArrayLike, params: ExtractionParams | None = None) -> 
 # points and edges
 
 
+def _local_direction(xy: NDArray[np.float64], i_end: int, i_in: int) -> tuple[float, float]:
+    """Unit direction of the TLS line through readings ``i_in .. i_end``, pointing to ``i_end``."""
+    lo, hi = min(i_end, i_in), max(i_end, i_in)
+    pts = xy[lo:hi + 1].tolist()
+    n = len(pts)
+    mx = sum(q[0] for q in pts) / n
+    my = sum(q[1] for q in pts) / n
+    cxx = sum((q[0] - mx) ** 2 for q in pts)
+    cyy = sum((q[1] - my) ** 2 for q in pts)
+    cxy = sum((q[0] - mx) * (q[1] - my) for q in pts)
+    theta = 0.5 * math.atan2(2.0 * cxy, cxx - cyy)
+    d = (math.cos(theta), math.sin(theta))
+    out = (xy[i_end, 0] - xy[i_in, 0], xy[i_end, 1] - xy[i_in, 1])
+    if d[0] * out[0] + d[1] * out[1] < 0:
+        d = (-d[0], -d[1])
+    return d
+
+
 def _continues(xy: NDArray[np.float64], i_end: int, i_in: int, q: NDArray[np.float64],
                tol: float) -> bool:
     """Whether ``q`` continues the line through readings ``i_in .. i_end`` beyond ``xy[i_end]``."""
-    lo, hi = min(i_end, i_in), max(i_end, i_in)
-    seg = xy[lo:hi + 1]
-    centre = seg.mean(axis=0)
-    _, _, vt = np.linalg.svd(seg - centre, full_matrices=False)
-    direction = vt[0]
-    outward = xy[i_end] - xy[i_in]
-    if direction @ outward < 0:
-        direction = -direction
-    rel = q - xy[i_end]
-    along = rel @ direction
-    across = abs(rel[0] * direction[1] - rel[1] * direction[0])
+    d = _local_direction(xy, i_end, i_in)
+    rx, ry = q[0] - xy[i_end, 0], q[1] - xy[i_end, 1]
+    along = rx * d[0] + ry * d[1]
+    across = abs(rx * d[1] - ry * d[0])
     return along > 0 and across <= tol
 
 
@@ -665,11 +676,7 @@ def _half_step(xy: NDArray[np.float64], i_end: int, i_in: int, bearing: float,
                edge: NDArray[np.float64]) -> NDArray[np.float64]:
     """Where the ray at ``bearing`` (half a beam beyond the end) meets the end's local line."""
     lo, hi = min(i_end, i_in), max(i_end, i_in)
-    seg = xy[lo:hi + 1]
-    _, _, vt = np.linalg.svd(seg - seg.mean(axis=0), full_matrices=False)
-    d = vt[0]
-    if d @ (xy[i_end] - xy[i_in]) < 0:
-        d = -d
+    d = np.array(_local_direction(xy, i_end, i_in))
     u = (math.cos(bearing), math.sin(bearing))
     den = u[0] * d[1] - u[1] * d[0]
     if abs(den) < 1e-9:
@@ -684,11 +691,11 @@ def _points_and_edges(scan: Scan, cl: _Clusters, p: ExtractionParams
                       ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
     """Foreground points and edges from the cluster ends (§3). O(m) plus O(1) per candidate."""
     n_read = cl.last - cl.first + 1
-    behind_ok = [Beyond.BEHIND, Beyond.FAR]
-    if not p.skip_fov_boundary:
-        behind_ok.append(Beyond.BOUNDARY)
-    left_behind = np.isin(cl.left, behind_ok)
-    right_behind = np.isin(cl.right, behind_ok)
+    boundary_far = not p.skip_fov_boundary
+    left_behind = ((cl.left == Beyond.BEHIND) | (cl.left == Beyond.FAR)
+                   | (boundary_far & (cl.left == Beyond.BOUNDARY)))
+    right_behind = ((cl.right == Beyond.BEHIND) | (cl.right == Beyond.FAR)
+                    | (boundary_far & (cl.right == Beyond.BOUNDARY)))
     is_point = ((cl.extent <= p.point_max_extent) & (n_read >= p.point_min_readings)
                 & (n_read <= p.point_max_readings) & left_behind & right_behind)
     is_large = (cl.extent >= p.edge_min_extent) & (n_read >= p.edge_min_readings) & ~is_point
