@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import logging
 
+from .association import AssociationGraph, AssociationParams, build_association_graph
+from .clique import CliqueResult, max_clique
 from .errors import (
     DeviceError,
     DeviceTimeout,
@@ -24,8 +26,10 @@ from .errors import (
     ScanError,
     SolverError,
 )
+from .extraction import ExtractionParams, extract_features
 from .features import FeatureSet, PointKind
 from .geometry import Pose2D, wrap_angle
+from .matching import MATCHERS, MatchResult, get_matcher, match
 from .scan import Scan
 
 __version__ = "0.1.0"
@@ -39,6 +43,17 @@ __all__ = [
     "PointKind",
     "Pose2D",
     "wrap_angle",
+    "extract_features",
+    "ExtractionParams",
+    "MATCHERS",
+    "MatchResult",
+    "get_matcher",
+    "match",
+    "AssociationGraph",
+    "AssociationParams",
+    "build_association_graph",
+    "max_clique",
+    "CliqueResult",
     "MCSMatchError",
     "ScanError",
     "LogFormatError",

@@ -50,3 +50,8 @@ def match(ref: FeatureSet | Scan, query: FeatureSet | Scan, method: str = "triad
           predicted: Pose2D | None = None, **params: Any) -> MatchResult:
     """Match ``query`` against ``ref`` with the named matcher (see :func:`get_matcher`)."""
     return get_matcher(method, **params).match(ref, query, predicted=predicted)
+
+# the MCS matcher registers itself (imported last: it uses register_matcher)
+from .mcs import MCSMatcher, MCSParams  # noqa: E402
+
+__all__ += ["MCSMatcher", "MCSParams"]

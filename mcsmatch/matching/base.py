@@ -23,7 +23,6 @@ from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import linear_sum_assignment
 
 from ..features import FeatureSet
 from ..geometry import Pose2D, wrap_angle
@@ -165,6 +164,8 @@ def as_features(data: FeatureSet | Scan) -> FeatureSet:
 def _verify_once(ref: FeatureSet, query: FeatureSet, T: Pose2D,
                  params: AcceptanceParams) -> NDArray[np.int64]:
     """One-to-one nearest-neighbour pairs under ``T`` (points: d_max; lines: angle and offset)."""
+    from scipy.optimize import linear_sum_assignment  # deferred: scipy.optimize is slow to import
+
     pairs = []
     if ref.n_points and query.n_points:
         q = T.apply(query.points)

@@ -1,0 +1,205 @@
+"""The maximal-common-subgraph matcher: the §5 proposal of Bailey et al. (2000), built and tested.
+
+§5 proposes matching two scans as a Maximal Common Subgraph: features are nodes, their pairwise
+relations (point-point distance, point-line perpendicular distance, line-line acute angle) are edge
+labels, and the largest subgraph common to both scans gives the correspondences directly. Finding
+the MCS of two such graphs is the same as finding a **maximum clique of their association graph**
+(Barrow and Burstall 1976): vertices are candidate correspondences, edges join pairs of
+correspondences whose relations agree (:mod:`mcsmatch.association`). The clique is solved exactly
+(:func:`mcsmatch.clique.max_clique`, CP-SAT among the backends).
+
+After the clique:
+
+1. **Mirror images.** Distances and unsigned angles cannot tell a layout from its mirror image, so a
+   clique may be a reflection. The pose is fitted with a *proper* rotation
+   (:func:`mcsmatch.pose.fit_pose`); clique members that this pose cannot align within ``d_max`` are
+   dropped. A reflected clique leaves almost nothing, and a different clique is then sought
+   (``max_retries``). Line pairs use signed point-line distances (the normal points away from the
+   observing sensor), which a reflection also breaks.
+2. **Verification and acceptance**: as for the triad matcher (:mod:`mcsmatch.matching.base`):
+   nearest neighbours within ``d_max``, least-squares refit, at least ``N`` features, odometry gate.
+3. **Ambiguity** (``check_ambiguity=True``): a second search for a clique that shares at most half
+   of the first one's vertices. If it is as large and its pose differs beyond the odometry gate, the
+   result is marked ``ambiguous`` — the look-alike the paper's railing poles produce.
+
+Complexity: the graph has up to ``n_ref * n_query`` vertices; maximum clique is NP-hard, but on
+these sparse graphs (density 1-3 %) bounds and pruning make it fast; see the benchmarks.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..association import AssociationParams, build_association_graph
+from ..clique import max_clique
+from ..features import FeatureSet
+from ..geometry import Pose2D
+from ..pose import alignment_residuals, fit_pose
+from . import register_matcher
+from .base import AcceptanceParams, Matcher
+
+__all__ = ["MCSParams", "MCSMatcher"]
+
+
+@dataclass(frozen=True, slots=True)
+class MCSParams:
+    """Parameters of the MCS matcher.
+
+    Attributes
+    ----------
+    association : AssociationParams
+        Tolerances and kind rules of the association graph (§5 relations).
+    solver : str
+        Clique backend: ``"auto"``, ``"bitset"``, ``"cpsat"``, ``"networkx"`` or ``"igraph"``.
+    time_limit : float or None
+        Seconds for the clique search; at the limit the best clique so far is used and the
+        result is marked not optimal.
+    seed, workers : int, int or None
+        Passed to the solver (CP-SAT's random seed and worker count).
+    max_retries : int
+        How many different cliques to try when a clique does not survive the mirror check.
+    check_ambiguity : bool
+        Search for a second, different clique of the same size (costs a second clique search).
+    """
+
+    association: AssociationParams = field(default_factory=AssociationParams)
+    solver: str = "auto"
+    time_limit: float | None = 1.0
+    seed: int = 0
+    workers: int | None = None
+    max_retries: int = 2
+    check_ambiguity: bool = False
+
+
+@register_matcher
+class MCSMatcher(Matcher):
+    """Maximum common subgraph matcher over points and lines (§5), behind the common interface.
+
+    Parameters
+    ----------
+    params : MCSParams, optional
+    acceptance : AcceptanceParams, optional
+    **kwargs
+        Fields of :class:`MCSParams`, or of :class:`~mcsmatch.association.AssociationParams`
+        (e.g. ``distance_tolerance=0.1``, ``use_lines=False``).
+
+    Examples
+    --------
+    >>> from mcsmatch.synthetic import random_scene
+    >>> scene = random_scene(30, outlier_ratio=0.5, rng=3)
+    >>> result = MCSMatcher().match(scene.ref, scene.query)
+    >>> bool(result), result.optimal, result.n_matched >= 14
+    (True, True, True)
+    """
+
+    name: ClassVar[str] = "mcs"
+
+    def __init__(self, params: MCSParams | None = None,
+                 acceptance: AcceptanceParams | None = None, **kwargs: Any) -> None:
+        super().__init__(acceptance)
+        if params is None:
+            assoc_fields = set(AssociationParams.__dataclass_fields__)
+            assoc = {k: kwargs.pop(k) for k in list(kwargs) if k in assoc_fields}
+            params = MCSParams(association=AssociationParams(**assoc), **kwargs)
+        elif kwargs:
+            raise TypeError("pass either params or keyword parameters, not both")
+        self.params = params
+
+    def _candidates(self, ref: FeatureSet, query: FeatureSet, timings: dict[str, float]):
+        p = self.params
+        t0 = time.perf_counter()
+        graph = build_association_graph(ref, query, p.association)
+        t1 = time.perf_counter()
+        timings["graph"] = t1 - t0
+        info: dict[str, Any] = {"n_vertices": int(graph.n_vertices), "n_edges": int(graph.n_edges)}
+        if graph.n_vertices == 0:
+            timings["clique"] = 0.0
+            return [], True, info
+        candidates: list[Pose2D] = []
+        optimal = True
+        avoid: NDArray[np.int64] | None = None
+        clique_time = pose_time = 0.0
+        first = None
+        for attempt in range(1 + p.max_retries):
+            tc = time.perf_counter()
+            res = max_clique(graph, solver=p.solver, time_limit=p.time_limit, seed=p.seed,
+                             workers=p.workers, avoid=avoid,
+                             max_shared=None if avoid is None else len(avoid) // 2)
+            tp = time.perf_counter()
+            clique_time += tp - tc
+            if attempt == 0:
+                optimal = bool(res.optimal)
+                first = res
+                info.update(clique_size=len(res), solver=res.solver, solver_stats=res.stats)
+            if len(res) < 3:
+                break
+            corr = np.column_stack([graph.ref_feature[res.vertices],
+                                    graph.query_feature[res.vertices]]).astype(np.int64)
+            T, kept = self._consistent_pose(ref, query, corr)
+            pose_time += time.perf_counter() - tp
+            if T is not None and kept >= 3:
+                candidates.append(T)
+                info["clique_consistent"] = kept
+                break
+            info["mirror_rejected"] = info.get("mirror_rejected", 0) + 1
+            avoid = res.vertices
+        timings["clique"] = clique_time
+        timings["pose"] = pose_time
+        if p.check_ambiguity and first is not None and len(first) >= 3 and candidates:
+            info["ambiguity"] = self._ambiguity(graph, ref, query, first, candidates[0])
+        return candidates, optimal, info
+
+    def _consistent_pose(self, ref: FeatureSet, query: FeatureSet,
+                         corr: NDArray[np.int64]) -> tuple[Pose2D | None, int]:
+        """Fit a proper-rotation pose, drop members it cannot align, refit (twice at most)."""
+        d_max = self.acceptance.d_max
+        for _ in range(3):
+            T = fit_pose(ref, query, corr)
+            if T is None:
+                return None, 0
+            res = alignment_residuals(ref, query, corr, T)
+            good = res <= d_max
+            if good.all():
+                return T, int(corr.shape[0])
+            if good.sum() < 3:
+                return None, int(good.sum())
+            corr = corr[good]
+        return fit_pose(ref, query, corr), int(corr.shape[0])
+
+    def _ambiguity(self, graph, ref, query, first, T_first: Pose2D) -> dict[str, Any]:
+        p = self.params
+        alt = max_clique(graph, solver=p.solver, time_limit=p.time_limit, seed=p.seed,
+                         workers=p.workers, avoid=first.vertices,
+                         max_shared=len(first) // 2)
+        out: dict[str, Any] = {"alternative_size": len(alt), "alternative_optimal": alt.optimal}
+        if len(alt) >= 3:
+            corr = np.column_stack([graph.ref_feature[alt.vertices],
+                                    graph.query_feature[alt.vertices]]).astype(np.int64)
+            T_alt, kept = self._consistent_pose(ref, query, corr)
+            out["alternative_consistent"] = kept
+            if T_alt is not None:
+                d = math.hypot(T_alt.x - T_first.x, T_alt.y - T_first.y)
+                a = abs(math.remainder(T_alt.theta - T_first.theta, 2 * math.pi))
+                out["alternative_pose"] = T_alt.as_xytheta()
+                out["pose_difference"] = (d, a)
+                acc = self.acceptance
+                out["ambiguous"] = bool(len(alt) >= len(first) and kept >= 3
+                                        and (d > acc.gate_distance or a > acc.gate_angle))
+                return out
+        out["ambiguous"] = False
+        return out
+
+    def match(self, ref, query, *, predicted=None):
+        result = super().match(ref, query, predicted=predicted)
+        amb = result.info.get("ambiguity")
+        if amb is None:
+            return result
+        from dataclasses import replace
+
+        return replace(result, ambiguous=bool(amb["ambiguous"]))
