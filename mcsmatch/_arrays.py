@@ -23,7 +23,8 @@ def frozen_array(
     if shape is not None:
         if arr.size == 0 and len(shape) > 1 and arr.ndim == 1:
             arr = arr.reshape((0,) + tuple(s or 0 for s in shape[1:]))
-        if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
+        mismatch = any(s is not None and s != a for s, a in zip(shape, arr.shape))
+        if arr.ndim != len(shape) or mismatch:
             want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
             raise ScanError(f"{name}: expected shape {want}, got {arr.shape}")
     arr = np.ascontiguousarray(arr)

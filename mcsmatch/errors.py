@@ -48,7 +48,7 @@ class DeviceError(MCSMatchError, OSError):
 
 
 class DeviceTimeout(DeviceError, TimeoutError):
-    """A device did not answer within the timeout. The message names the port and what was expected."""
+    """A device did not answer in time; the message names the port and what was expected."""
 
 
 class ProtocolError(DeviceError):
@@ -56,4 +56,4 @@ class ProtocolError(DeviceError):
 
 
 class SolverError(MCSMatchError, RuntimeError):
-    """A clique solver failed in a way that leaves no usable answer (not a time limit: that is anytime)."""
+    """A clique solver failed with no usable answer (a time limit is not this: it is anytime)."""

@@ -5,7 +5,8 @@ The paper fits the pose to the three strongest triad mappings; mcsmatch fits it 
 
 * a point pair contributes ``p_ref - (R q + t)`` (2 residuals, metres);
 * a line pair contributes its offset residual ``rho_ref - (rho_q + n_ref . t)`` (metres) and its
-  angle residual ``wrap(alpha_ref - alpha_q - theta) * line_angle_scale`` (radians scaled to metres).
+  angle residual ``wrap(alpha_ref - alpha_q - theta) * line_angle_scale`` (radians scaled to
+  metres).
 
 Point-only problems are solved in closed form (2D Kabsch/Umeyama with a proper rotation, so a
 mirror image is never "fitted"); mixed problems start from the closed form (or from the lines) and
@@ -161,7 +162,8 @@ def alignment_residuals(ref: FeatureSet, query: FeatureSet, correspondences: Arr
                         T_ref_query: Pose2D) -> NDArray[np.float64]:
     """Per-correspondence misfit in metres: point distance, or line offset difference.
 
-    Shape ``(K,)``. Lines use ``|rho_ref - rho_q'|`` after mapping the query line into the ref frame.
+    Shape ``(K,)``. Lines use ``|rho_ref - rho_q'|`` with the query line mapped into the ref
+    frame.
     """
     corr = np.asarray(correspondences, dtype=np.int64).reshape(-1, 2)
     out = np.empty(corr.shape[0])

@@ -161,7 +161,8 @@ class Scan:
         """Median beam spacing in radians (0 for fewer than two beams)."""
         return float(np.median(np.diff(self.angles))) if self.n_beams > 1 else 0.0
 
-    def with_poses(self, *, odometry: Pose2D | None = None, true_pose: Pose2D | None = None) -> Scan:
+    def with_poses(self, *, odometry: Pose2D | None = None,
+                   true_pose: Pose2D | None = None) -> Scan:
         """A copy with the given poses replaced (``None`` keeps the current one)."""
         return Scan(
             ranges=self.ranges,

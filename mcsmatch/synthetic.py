@@ -146,7 +146,7 @@ def random_scene(
 
 def _separated_points(n: int, extent: float, min_sep: float,
                       rng: np.random.Generator) -> NDArray[np.float64]:
-    """``n`` uniform points in a square of side ``extent`` at least ``min_sep`` apart (rejection)."""
+    """``n`` uniform points in a square of side ``extent``, ``min_sep`` apart (rejection)."""
     out = np.empty((0, 2))
     while out.shape[0] < n:
         cand = rng.uniform(-extent / 2.0, extent / 2.0, (2 * (n - out.shape[0]) + 4, 2))
