@@ -155,9 +155,10 @@ class MatchRecord:
     reason: str
 
     def key(self) -> tuple:
-        """Every field but the timing: what must not change between runs (``--jobs``)."""
-        return tuple(getattr(self, f.name) for f in dataclasses.fields(self)
-                     if f.name != "match_ms")
+        """Every field but the timing (NaN as None, so keys compare equal): what must not
+        change between runs (``--jobs``)."""
+        vals = (getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "match_ms")
+        return tuple(None if isinstance(v, float) and math.isnan(v) else v for v in vals)
 
 
 _FIELDS = tuple(f.name for f in dataclasses.fields(MatchRecord))
