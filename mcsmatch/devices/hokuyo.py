@@ -270,9 +270,8 @@ class ReplyParser:
 
     def _finish(self, block: list[bytes]) -> list[ScipReply]:
         reply = _parse_block(block)
-        if reply is not None and reply.valid:
-            return [reply]
-        # search for an expected echo inside the damaged block
+        # search for an expected echo inside the block: a damaged terminator merged two
+        # replies (the merged lines may even all pass their 6-bit check characters)
         for prefix in self.resync_prefixes:
             for k, ln in enumerate(block):
                 j = ln.find(prefix)
@@ -282,12 +281,20 @@ class ReplyParser:
                 tail = [ln[j:]] + block[k + 1 :]
                 self.resyncs += 1
                 first = _parse_block(head)
+                if j and (first is None or not first.valid):
+                    # only the terminator was hit: the reply before it may be whole
+                    alt = _parse_block(block[:k])
+                    if alt is not None and alt.valid:
+                        first = alt
                 result = []
                 if first is not None:
-                    self.bad_replies += 1
+                    if not first.valid:
+                        self.bad_replies += 1
                     result.append(first)
                 result.extend(self._finish(tail))
                 return result
+        if reply is not None and reply.valid:
+            return [reply]
         self.bad_replies += 1
         if reply is None:
             return [ScipReply(block[0], b"", tuple(block[1:]), len(block), False)]
