@@ -111,8 +111,12 @@ class ExtractionParams:
         (0.3 m: 65%, columns and pillars missed) at the same precision, and on Intel it makes
         points slightly more stable between scans.
     point_min_readings, point_max_readings : int
-        Reading counts of a point candidate. Two readings by default: a lone reading is too often
-        a dust speck or a mixed pixel.
+        Reading counts of a point candidate. One reading is enough by default: at 1 degree per
+        beam a chair or table leg often gets a single beam. On Intel this raises the point
+        features per scan from 5.2 to 7.1 (scans with at least three: 77% to 86%) at the same
+        scan-to-scan stability (0.59); on the simulated corridor point precision goes from 0.99
+        to 0.98. A mixed pixel (a reading between a foreground edge and the background) is never
+        a point: the foreground side is nearer.
     point_center : {"arc", "centroid"}
         Where the point goes: ``"arc"`` (default) is the centroid pushed back along its bearing
         by ``pi/4`` times the estimated radius, the centre of a round pole; ``"centroid"`` is the
@@ -162,7 +166,7 @@ class ExtractionParams:
     max_unknown_gap: int = 1
     max_no_return_gap: int = 0
     point_max_extent: float = 0.7
-    point_min_readings: int = 2
+    point_min_readings: int = 1
     point_max_readings: int = 120
     point_center: Literal["arc", "centroid"] = "arc"
     edge_min_extent: float = 0.5
@@ -767,7 +771,7 @@ def extract_features(scan: Scan, params: ExtractionParams | None = None) -> Feat
     at each end that has something behind it and is not a grazing-wall continuation; lines are
     split-and-merge segments of each cluster (:func:`extract_lines`), merged across clusters when
     collinear and close. Cost O(n) numpy work plus O(1) Python work per cluster and per segment:
-    about 0.3 ms for a 361-beam corridor scan (see the report of the tests).
+    about 0.5 ms for a 361-beam simulated scan or a 180-beam Intel scan (median, 2-core VM).
 
     Examples
     --------

@@ -215,16 +215,22 @@ def test_degenerate_scans_give_empty_feature_sets(ranges):
 
 
 def test_isolated_readings_among_no_returns():
-    # two lone readings in empty space: each is a tiny cluster with far background on both
-    # sides; one reading is below point_min_readings, two readings make a point
+    # a lone reading and a pair in empty space: each is a tiny cluster with far background on
+    # both sides, so a point; with point_min_readings=2 the lone reading is not
     r = np.full(60, np.inf)
     r[10] = 3.0
     r[30:32] = 3.0
-    fs = extract_features(Scan.from_fov(r))
-    assert fs.n_points == 1 and fs.point_kinds[0] == PointKind.POINT
+    s = Scan.from_fov(r)
+    fs = extract_features(s)
+    assert fs.n_points == 2 and np.all(fs.point_kinds == PointKind.POINT)
     assert fs.n_lines == 0
-    fs1 = extract_features(Scan.from_fov(r), ExtractionParams(point_min_readings=1))
-    assert fs1.n_points == 2
+    # the lone reading's point is pushed back by pi/4 of half a beam footprint
+    lone = s.points()[0]
+    assert np.linalg.norm(fs.points[0]) - 3.0 == pytest.approx(
+        math.pi / 4 * 0.5 * 3.0 * s.angular_resolution, rel=1e-6)
+    np.testing.assert_allclose(fs.points[0] / np.linalg.norm(fs.points[0]), lone / 3.0)
+    fs2 = extract_features(s, ExtractionParams(point_min_readings=2))
+    assert fs2.n_points == 1
 
 
 @settings(max_examples=60, deadline=None)
@@ -545,7 +551,7 @@ def test_simulated_poles_points_and_walls(corridor_run):
     recall, precision = found / truth, tp / (tp + fp)
     assert recall >= 0.8, recall  # measured 0.89 (seed 0, every 5th scan)
     assert poles_found / poles >= 0.95, poles_found / poles  # the railing's thin poles: 0.99
-    assert precision >= 0.95, precision  # measured 0.99
+    assert precision >= 0.95, precision  # measured 0.98
     assert lines_ok / lines >= 0.95  # measured 0.98
 
 
@@ -568,7 +574,7 @@ def test_simulated_door_jambs_are_edges(corridor_run):
             tol = max(0.15, 3.0 * step * float(np.linalg.norm(j)) * 3.0)
             found += bool(len(e)) and float(np.linalg.norm(e - j, axis=1).min()) <= tol
     assert truth > 30
-    assert found / truth >= 0.8, found / truth
+    assert found / truth >= 0.8, found / truth  # measured 0.92
 
 
 # ---------------------------------------------------------------------------------------------
@@ -609,15 +615,16 @@ def test_intel_features_are_plentiful_and_stable(intel_scans):
     n_pts = np.array([np.sum(f.point_kinds == PointKind.POINT) for f in feats])
     n_edg = np.array([np.sum(f.point_kinds == PointKind.EDGE) for f in feats])
     n_lin = np.array([f.n_lines for f in feats])
-    # typical scan (measured means): 2.7 points, 2.6 edges, 4.2 lines
+    # typical scan (measured means): 4.6 points, 2.6 edges, 4.2 lines; 86% have >= 3 points
     assert 1.0 <= n_pts.mean() <= 10 and 1.0 <= n_edg.mean() <= 10 and 2.0 <= n_lin.mean() <= 12
-    assert np.mean(n_pts + n_edg >= 3) > 0.5  # the triad matcher needs at least three points
+    assert np.mean(n_pts + n_edg >= 3) > 0.75  # the triad matcher needs three points: 0.86
     consecutive = [(k, k + 1) for k in range(len(scans) - 1)]
     stab = _stability(scans, feats, consecutive)
     assert stab >= 0.5, stab  # measured 0.59 (scans are 0.5-1 m apart, features leave the view)
+    # (restricted to features that should be visible in scan k+1, in view and unoccluded: 0.76)
     # control: the same metric between scans about 30 keyframes apart (different places)
     far = [(k, k + 30) for k in range(0, len(scans) - 30, 3)]
-    assert _stability(scans, feats, far) < 0.5 * stab
+    assert _stability(scans, feats, far) < 0.5 * stab  # measured 0.06
     # lines: the corrected pose maps most lines onto a line of the next scan
     ok = total = 0
     for a, b in consecutive:
