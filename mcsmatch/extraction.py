@@ -40,7 +40,20 @@ Departures from the paper (each is a documented parameter):
 * Points are placed at the centre of a round object (``point_center="arc"``): the centroid of the
   hits pushed back along its bearing by ``pi/4`` of the estimated radius (the mean depth of a
   semicircle sampled uniformly across its width); ``"centroid"`` keeps the plain centroid.
-* "Fairly small" and "reasonably large" are made concrete: extents in metres and reading counts.
+* "Fairly small" and "reasonably large" are made concrete: extents in metres and reading counts
+  (``point_max_extent = 0.7`` m takes in columns; a lone reading can be a point).
+* A no-return beside a reading within ``Delta R_max`` of ``max_range`` is not far background
+  (see above): otherwise every wall receding out of range would end in a phantom edge.
+* Lines: split-and-merge runs per cluster, but the merge step also joins collinear, nearby
+  segments of neighbouring clusters (a wall broken by a pole's shadow or by grazing incidence is
+  one line); ``edge_position="half_step"`` optionally moves edges half a beam outward.
+
+Measured (``tests/test_extraction.py``; defaults): on the simulated corridor 89% of the planted
+circles within 8 m (99% of the railing's thin poles) are found within 0.1 m, 98% of the points are
+on a circle or a person, 98% of the lines lie on a wall, 92% of the door jambs within 8 m give an
+edge. On Intel: 4.6 points, 2.6 edges and 4.2 lines per scan (means); 59% of point features
+reappear within 0.2 m in the next keyframe (76% of those that should be visible there), 72% of
+lines. About 0.5 ms per scan.
 
 Units are metres and radians; everything is in the scan's own sensor frame.
 """
