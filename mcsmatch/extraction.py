@@ -52,7 +52,7 @@ Measured (``tests/test_extraction.py``; defaults): on the simulated corridor 89%
 circles within 8 m (99% of the railing's thin poles) are found within 0.1 m, 98% of the points are
 on a circle or a person, 98% of the lines lie on a wall, 92% of the door jambs within 8 m give an
 edge. On Intel: 4.6 points, 2.6 edges and 4.2 lines per scan (means); 59% of point features
-reappear within 0.2 m in the next keyframe (76% of those that should be visible there), 72% of
+reappear within 0.2 m in the next keyframe (78% of those that should be visible there), 72% of
 lines. About 0.5 ms per scan.
 
 Units are metres and radians; everything is in the scan's own sensor frame.

@@ -621,7 +621,7 @@ def test_intel_features_are_plentiful_and_stable(intel_scans):
     consecutive = [(k, k + 1) for k in range(len(scans) - 1)]
     stab = _stability(scans, feats, consecutive)
     assert stab >= 0.5, stab  # measured 0.59 (scans are 0.5-1 m apart, features leave the view)
-    # (restricted to features that should be visible in scan k+1, in view and unoccluded: 0.76)
+    # (restricted to features that should be visible in scan k+1, in view and unoccluded: 0.78)
     # control: the same metric between scans about 30 keyframes apart (different places)
     far = [(k, k + 30) for k in range(0, len(scans) - 30, 3)]
     assert _stability(scans, feats, far) < 0.5 * stab  # measured 0.06
