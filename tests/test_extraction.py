@@ -593,7 +593,18 @@ def intel_scans():
     return carmen.read_carmen(path).scans
 
 
-def _stability(scans, feats, pairs, radius=0.2):
+def _visible_in(scan, q, margin=0.3):
+    """Which points ``q`` (scan frame) lie inside the view, not behind ``scan``'s readings."""
+    bearing = np.arctan2(q[:, 1], q[:, 0])
+    j = np.round((bearing - scan.angles[0]) / scan.angular_resolution).astype(int)
+    inside = (j >= 1) & (j < scan.n_beams - 1)
+    r = np.where(scan.valid_mask, scan.ranges, np.inf)
+    jj = np.clip(j, 1, scan.n_beams - 2)
+    nearest = np.minimum(np.minimum(r[jj - 1], r[jj]), r[jj + 1])
+    return inside & (nearest > np.linalg.norm(q, axis=1) - margin)
+
+
+def _stability(scans, feats, pairs, radius=0.2, visible_only=False):
     """Fraction of points of scan a, mapped by the corrected relative pose, near a point of b."""
     hit = total = 0
     for a, b in pairs:
@@ -602,6 +613,8 @@ def _stability(scans, feats, pairs, radius=0.2):
             continue
         T_b_a = scans[b].true_pose.inv() @ scans[a].true_pose
         q = T_b_a.apply(pa)
+        if visible_only:
+            q = q[_visible_in(scans[b], q)]
         total += len(q)
         if len(pb):
             hit += int(np.sum(np.linalg.norm(q[:, None] - pb[None], axis=2).min(axis=1) <= radius))
@@ -621,7 +634,9 @@ def test_intel_features_are_plentiful_and_stable(intel_scans):
     consecutive = [(k, k + 1) for k in range(len(scans) - 1)]
     stab = _stability(scans, feats, consecutive)
     assert stab >= 0.5, stab  # measured 0.59 (scans are 0.5-1 m apart, features leave the view)
-    # (restricted to features that should be visible in scan k+1, in view and unoccluded: 0.78)
+    # restricted to the features scan k+1 should see (in its view, not occluded)
+    visible = _stability(scans, feats, consecutive, visible_only=True)
+    assert visible >= 0.7, visible  # measured 0.78
     # control: the same metric between scans about 30 keyframes apart (different places)
     far = [(k, k + 30) for k in range(0, len(scans) - 30, 3)]
     assert _stability(scans, feats, far) < 0.5 * stab  # measured 0.06
