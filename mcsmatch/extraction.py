@@ -470,21 +470,23 @@ def _split(xy: NDArray[np.float64], i0: int, i1: int, p: ExtractionParams,
            out: list[tuple[int, int]]) -> None:
     """Iterative end-point-fit splitting of readings ``i0 .. i1`` (inclusive) into ``out``."""
     min_n = max(p.line_min_readings, 2)
+    x, y = xy[:, 0], xy[:, 1]
     stack = [(i0, i1)]
     while stack:
         a, b = stack.pop()
         if b - a + 1 < min_n:
             continue
-        seg = xy[a:b + 1]
-        d = seg[-1] - seg[0]
-        length = math.hypot(d[0], d[1])
-        rel = seg - seg[0]
+        x0, y0, dx, dy = x[a], y[a], x[b] - x[a], y[b] - y[a]
+        length = math.hypot(dx, dy)
         if length > 1e-12:
-            dist = np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0]) / length
+            # |cross(p - p_a, d)| = |x dy - y dx - (x_a dy - y_a dx)|, compared with tol * |d|
+            dist = np.abs(x[a:b + 1] * dy - y[a:b + 1] * dx - (x0 * dy - y0 * dx))
+            tol = p.line_split_dist * length
         else:
-            dist = np.hypot(rel[:, 0], rel[:, 1])
-        j = int(np.argmax(dist))
-        if dist[j] > p.line_split_dist and 0 < j < b - a:
+            dist = np.hypot(x[a:b + 1] - x0, y[a:b + 1] - y0)
+            tol = p.line_split_dist
+        j = int(dist.argmax())
+        if dist[j] > tol and 0 < j < b - a:
             stack.append((a + j, b))  # right half processed after the left: scan order kept
             stack.append((a, a + j))
         else:
