@@ -377,51 +377,67 @@ def _degree_prune(g: _Graph, alive: NDArray[np.bool_], k: int, deadline: float) 
     return removed
 
 
-def _compact(g: _Graph, alive: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray, NDArray]:
-    """CSR of the subgraph induced by ``alive``, relabelled monotonically (rows stay sorted).
+def _relabel(g: _Graph, alive: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray, NDArray]:
+    """CSR of the subgraph induced by ``alive``, relabelled by decreasing degree.
 
-    Returns ``(old_ids, indptr, indices)``.
+    Returns ``(old_ids, indptr, indices)`` with ``old_ids[new] = old`` and sorted rows. Putting
+    the high-degree vertices on the low bits makes the greedy colourings (which take vertices in
+    bit order) use fewer colours: measured on a 100x100 association graph, 60 colours and 678
+    vertices above the clique size against 63 and 920 in the natural order. ``O(E log E)``.
     """
-    old = np.flatnonzero(alive)
-    if old.size == g.n:
-        return old, g.indptr, g.indices
-    new_id = np.cumsum(alive) - 1
-    rows = np.repeat(alive, np.diff(g.indptr))
-    keep = rows & alive[g.indices]
-    cols = new_id[g.indices[keep]]
-    deg = np.add.reduceat(keep, g.indptr[:-1][alive]) if old.size else np.empty(0, np.int64)
-    # reduceat on empty rows returns the next element: fix rows of degree 0
-    deg = np.where(np.diff(g.indptr)[alive] == 0, 0, deg)
-    indptr = np.zeros(old.size + 1, dtype=np.int64)
-    np.cumsum(deg, out=indptr[1:])
-    return old, indptr, cols
+    deg = np.diff(g.indptr)
+    alive_ids = np.flatnonzero(alive)
+    old = alive_ids[np.argsort(-deg[alive_ids], kind="stable")]
+    n_new = old.size
+    if n_new == 0:
+        return old, np.zeros(1, np.int64), np.empty(0, np.int64)
+    new_id = np.full(g.n, -1, dtype=np.int64)
+    new_id[old] = np.arange(n_new)
+    rows = np.repeat(new_id, deg)
+    cols = new_id[g.indices]
+    keep = (rows >= 0) & (cols >= 0)
+    keys = (rows[keep] << 32) | cols[keep]
+    keys.sort()
+    indices = keys & 0xFFFFFFFF
+    indptr = np.searchsorted(keys, np.arange(n_new + 1, dtype=np.int64) << 32).astype(np.int64)
+    return old, indptr, indices
 
 
-def _bitsets(n: int, indptr: NDArray, indices: NDArray) -> list[int]:
-    """Adjacency rows as Python ints (bit ``u`` of row ``v`` set iff ``u ~ v``).
+def _bitsets(n: int, indptr: NDArray, indices: NDArray) -> tuple[list[int], NDArray[np.uint64]]:
+    """Adjacency rows as Python ints (bit ``u`` of row ``v`` set iff ``u ~ v``) and as words.
 
     Needs sorted, duplicate-free rows. Vectorised: the bits of each byte are summed with one
-    cumulative sum over the CSR entries; ``O(E + V^2 / 8)`` time and memory.
+    cumulative sum over the CSR entries. Returns the ints and the same rows as a ``(n, W)``
+    uint64 matrix (little-endian bit order, ``W = ceil(n / 64)``). ``O(E + n^2 / 8)``.
     """
-    if n == 0:
-        return []
-    nbytes = (n + 7) // 8
-    if indices.size == 0:
-        return [0] * n
-    cols = np.asarray(indices)
-    byte = np.repeat(np.arange(0, n * nbytes, nbytes, dtype=np.int64), np.diff(indptr))
-    byte += cols >> 3
-    weights = np.left_shift(np.uint8(1), (cols & 7).astype(np.uint8))
-    ends = np.flatnonzero(byte[1:] != byte[:-1])
-    ends = np.append(ends, byte.size - 1)
-    csum = np.cumsum(weights, dtype=np.int64)[ends]
-    vals = csum.copy()
-    vals[1:] -= csum[:-1]
+    words = max((n + 63) // 64, 1)
+    nbytes = 8 * words
     buf = np.zeros(n * nbytes, dtype=np.uint8)
-    buf[byte[ends]] = vals
+    if n and indices.size:
+        cols = np.asarray(indices)
+        byte = np.repeat(np.arange(0, n * nbytes, nbytes, dtype=np.int64), np.diff(indptr))
+        byte += cols >> 3
+        weights = np.left_shift(np.uint8(1), (cols & 7).astype(np.uint8))
+        ends = np.flatnonzero(byte[1:] != byte[:-1])
+        ends = np.append(ends, byte.size - 1)
+        csum = np.cumsum(weights, dtype=np.int64)[ends]
+        vals = csum.copy()
+        vals[1:] -= csum[:-1]
+        buf[byte[ends]] = vals
     raw = buf.tobytes()
     fb = int.from_bytes
-    return [fb(raw[i:i + nbytes], "little") for i in range(0, n * nbytes, nbytes)]
+    rows = [fb(raw[i:i + nbytes], "little") for i in range(0, n * nbytes, nbytes)]
+    return rows, buf.view(np.uint64).reshape(n, words)
+
+
+if hasattr(np, "bitwise_count"):
+    def _popcount_rows(x: NDArray[np.uint64]) -> NDArray[np.int64]:
+        return np.bitwise_count(x).sum(axis=1, dtype=np.int64)
+else:  # pragma: no cover - numpy < 2.0
+    _POP8 = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
+
+    def _popcount_rows(x: NDArray[np.uint64]) -> NDArray[np.int64]:
+        return _POP8[x.view(np.uint8)].reshape(x.shape[0], -1).sum(axis=1, dtype=np.int64)
 
 
 def _bits_to_list(x: int) -> list[int]:
@@ -462,28 +478,73 @@ def _colour_sort(P: int, nadj: list[int], kmin: int) -> tuple[list[int], list[in
     return order, colours
 
 
-def _core_filter(P: int, adj: list[int], need: int) -> int:
-    """Peel ``P`` to the vertices with at least ``need`` neighbours inside it (iterated)."""
+def _core_filter(P: int, cand: list[int], adj: list[int], need: int) -> tuple[int, list[int]]:
+    """Peel the candidate set (bitset ``P`` = list ``cand``) to its ``need``-core.
+
+    Keeps the vertices with at least ``need`` neighbours inside the set, iterated; a clique of
+    size ``need + 1`` inside the set survives. One AND and one popcount per vertex and round.
+    """
     if need <= 0:
-        return P
+        return P, cand
     while True:
-        changed = False
-        Q = P
-        while Q:
-            low = Q & -Q
-            Q ^= low
-            if (adj[low.bit_length() - 1] & P).bit_count() < need:
-                P ^= low
-                changed = True
-        if not changed or P.bit_count() <= need:
-            return P
+        keep = [u for u in cand if (adj[u] & P).bit_count() >= need]
+        if len(keep) == len(cand):
+            return P, cand
+        cand = keep
+        if len(keep) <= need:
+            return 0, []
+        P = _list_to_bits(keep)
+
+
+def _core_filter_words(cand: NDArray[np.int64], words: NDArray[np.uint64], need: int
+                       ) -> NDArray[np.int64]:
+    """:func:`_core_filter` on the uint64 row matrix: vectorised popcounts, one call per round.
+
+    Used at the top level, where candidate sets are large (the neighbourhood of a vertex): one
+    ``(|cand|, W)`` AND and popcount per round instead of ``|cand|`` Python big-int operations.
+    """
+    if need <= 0:
+        return cand
+    while cand.size > need:
+        mask = np.zeros(words.shape[1] * 64, dtype=bool)
+        mask[cand] = True
+        P = np.packbits(mask, bitorder="little").view(np.uint64)
+        support = _popcount_rows(words[cand] & P)
+        keep = cand[support >= need]
+        if keep.size == cand.size:
+            return cand
+        cand = keep
+    return cand[:0]
+
+
+def _list_to_bits(vertices: list[int]) -> int:
+    x = 0
+    for v in vertices:
+        x |= 1 << v
+    return x
+
+
+def _bits_to_mask(x: int, n: int) -> NDArray[np.bool_]:
+    """``(n,)`` bool array of the bits of ``x``."""
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    raw = np.frombuffer(x.to_bytes((n + 7) // 8, "little"), dtype=np.uint8)
+    return np.unpackbits(raw, bitorder="little")[:n].astype(bool)
+
+
+def _mask_to_bits(mask: NDArray[np.bool_]) -> int:
+    return int.from_bytes(np.packbits(mask, bitorder="little").tobytes(), "little")
 
 
 class _Search:
     """State of one bitset branch and bound (MCQ/BBMC with an avoid-set side constraint)."""
 
-    def __init__(self, adj: list[int], avoid_bits: int, shared: int, deadline: float):
+    def __init__(self, adj: list[int], words: NDArray[np.uint64], avoid_mask: NDArray[np.bool_],
+                 shared: int, deadline: float):
         self.adj = adj
+        self.words = words
+        self.avoid_mask = avoid_mask
+        avoid_bits = _mask_to_bits(avoid_mask) if avoid_mask.any() else 0
         self.nadj = [~(a | (1 << v)) for v, a in enumerate(adj)]
         self.avoid = avoid_bits
         self.navoid = ~avoid_bits
@@ -505,9 +566,11 @@ class _Search:
     def greedy(self, starts: list[int], universe: int) -> None:
         """Grow a clique from each start, adding the candidate with most candidate neighbours."""
         adj = self.adj
-        for s in starts:
-            if time.perf_counter() > self.deadline:
-                break
+        for i, s in enumerate(starts):
+            if i and time.perf_counter() > self.deadline:
+                break   # the first start always runs, so that there is an answer
+            if s in self.best or adj[s].bit_count() < len(self.best):
+                continue   # already in the incumbent, or cannot be in a larger clique
             na0 = 0
             if self.avoid and (self.avoid >> s) & 1:
                 if self.shared == 0:
@@ -531,26 +594,38 @@ class _Search:
             if len(C) > len(self.best):
                 self.best = C
 
-    def run(self, universe: int) -> None:
-        """Exact search for a clique larger than ``self.best`` inside ``universe``."""
+    def run(self, universe: int, indptr: NDArray, indices: NDArray) -> None:
+        """Exact search for a clique larger than ``self.best`` inside ``universe``.
+
+        ``indptr``/``indices`` are the CSR of the same (relabelled) graph: at the top level the
+        candidate lists come from it instead of from bit scans.
+        """
         adj = self.adj
         P0 = universe & self.navoid if (self.avoid and self.shared == 0) else universe
         order, colours = _colour_sort(P0, self.nadj, len(self.best) + 1)
         self.top_bound = colours[-1] if colours else len(self.best)
+        in_R = _bits_to_mask(P0, len(adj))
         R = P0
         for idx in range(len(order) - 1, -1, -1):
             best = len(self.best)
             if colours[idx] <= best:
                 break
+            if time.perf_counter() > self.deadline:
+                raise _Timeout
             self.top_bound = colours[idx]
             v = order[idx]
-            P, na = self._restrict(R, v, 0)
-            P = _core_filter(P, adj, best - 1)
-            if P.bit_count() >= best:
-                self._expand([v], P, na)
-            elif best == 0:
-                self.best = [v]
+            row = indices[indptr[v]:indptr[v + 1]]
+            na = 1 if self.avoid and (self.avoid >> v) & 1 else 0
+            if self.avoid and na >= self.shared:
+                cand = row[in_R[row] & ~self.avoid_mask[row]]
+            else:
+                cand = row[in_R[row]]
+            cand = _core_filter_words(cand, self.words, best - 1)
+            if cand.size >= best:
+                cand_list = cand.tolist()
+                self._expand([v], _list_to_bits(cand_list), na)
             R ^= 1 << v
+            in_R[v] = False
         self.top_bound = None
 
     def _expand(self, C: list[int], P: int, na: int) -> None:
@@ -581,50 +656,46 @@ def _prepare(g: _Graph, initial: NDArray, avoid: NDArray, shared: int, deadline:
              stats: dict):
     """Incumbent, core reduction and bitsets shared by the bitset and CP-SAT backends.
 
-    1. drop the vertices of degree < ``len(initial)`` (iterated), build the bitsets;
+    1. drop the vertices of degree < ``len(initial)`` (iterated), relabel the rest by
+       decreasing degree and build the bitsets;
     2. grow greedy cliques from the highest-degree vertices; the incumbent is the larger of
        that and ``initial``;
-    3. drop the vertices of degree < incumbent size (they cannot be in a larger clique) and
-       rebuild the bitsets when that removed anything.
+    3. drop the vertices of degree < incumbent size (they cannot be in a larger clique): they
+       leave the search universe.
 
-    Returns ``(search, old_ids, incumbent_ids)``: ``search`` works on the compacted reduced graph
-    (bit ``i`` is vertex ``old_ids[i]``) and knows the incumbent size; ``incumbent_ids`` are
-    original vertex ids.
+    Returns ``(search, old_ids, universe, (indptr, indices), incumbent_ids)``: ``search`` works
+    on the relabelled graph (bit ``i`` is vertex ``old_ids[i]``) and knows the incumbent size;
+    ``incumbent_ids`` are original vertex ids.
     """
     t = time.perf_counter()
     n = g.n
-    deg = np.diff(g.indptr)
     avoid_mask = np.zeros(n, dtype=bool)
     avoid_mask[avoid] = True
-
-    def build(alive):
-        old, indptr, indices = _compact(g, alive)
-        adj = _bitsets(old.size, indptr, indices)
-        bits = int.from_bytes(np.packbits(avoid_mask[old], bitorder="little").tobytes(),
-                              "little") if avoid.size else 0
-        return old, _Search(adj, bits, shared, deadline)
-
     alive = np.ones(n, dtype=bool)
     removed = _degree_prune(g, alive, len(initial), deadline)
-    old, search = build(alive)
+    old, indptr, indices = _relabel(g, alive)
+    search = _Search(*_bitsets(old.size, indptr, indices), avoid_mask[old], shared, deadline)
+    universe = (1 << old.size) - 1
+    stats["bitset_time"] = time.perf_counter() - t
     if old.size:
-        starts = np.argsort(-deg[old], kind="stable")[:_GREEDY_STARTS].tolist()
-        search.greedy(starts, (1 << old.size) - 1)
+        search.greedy(list(range(min(_GREEDY_STARTS, old.size))), universe)
     stats["greedy_size"] = len(search.best)
     if len(search.best) > len(initial):
         best_ids = [int(old[v]) for v in search.best]
-        more = _degree_prune(g, alive, len(best_ids), deadline)
+        sub = _Graph(old.size, indptr, indices, None, None)
+        alive_sub = np.ones(old.size, dtype=bool)
+        more = _degree_prune(sub, alive_sub, len(best_ids), deadline)
         removed += more
         if more:
-            old, search = build(alive)
+            universe = _mask_to_bits(alive_sub)
     else:
         best_ids = [int(v) for v in initial]
     stats["core_removed"] = removed
-    stats["reduced_vertices"] = int(old.size)
+    stats["reduced_vertices"] = universe.bit_count()
     # the search needs the incumbent's size only; -1 marks "not found by the search"
     search.best = [-1] * len(best_ids)
     stats["prepare_time"] = time.perf_counter() - t
-    return search, old, best_ids
+    return search, old, universe, (indptr, indices), best_ids
 
 
 def _result_ids(search: _Search, old: NDArray, best_ids: list[int]) -> list[int]:
@@ -651,17 +722,14 @@ def _solve_bitset(g: _Graph, *, deadline, seed, workers, initial, avoid, shared)
     stats: dict = {}
     if g.n == 0:
         return [], True, 0, stats
-    try:
-        search, old, best_ids = _prepare(g, initial, avoid, shared, deadline, stats)
-    except _Timeout:  # pragma: no cover - _prepare does not raise it
-        raise
+    search, old, universe, csr, best_ids = _prepare(g, initial, avoid, shared, deadline, stats)
     upper_cap = _trivial_upper(g)
     if time.perf_counter() > deadline:
         return best_ids, len(best_ids) >= upper_cap, upper_cap, stats
     t = time.perf_counter()
     optimal = True
     try:
-        search.run((1 << old.size) - 1)
+        search.run(universe, *csr)
     except _Timeout:
         optimal = False
     stats["nodes"] = search.nodes
@@ -739,12 +807,10 @@ def _solve_cpsat(g: _Graph, *, deadline, seed, workers, initial, avoid, shared):
     stats: dict = {}
     if g.n == 0:
         return [], True, 0, stats
-    search, old, best_ids = _prepare(g, initial, avoid, shared, deadline, stats)
+    search, old, universe, csr, best_ids = _prepare(g, initial, avoid, shared, deadline, stats)
     upper_cap = _trivial_upper(g)
     best = len(best_ids)
     adj, nadj = search.adj, search.nadj
-    nv = old.size
-    universe = (1 << nv) - 1
     if search.avoid and shared == 0:
         universe &= search.navoid
     # colouring bound: vertices of colour <= best are collectively unable to beat the incumbent
@@ -755,21 +821,27 @@ def _solve_cpsat(g: _Graph, *, deadline, seed, workers, initial, avoid, shared):
     if len(unresolved) > _CPSAT_DIRECT_LIMIT:
         # neighbourhood bounds (core peeling + colouring), highest colour first
         R = universe
+        in_R = _bits_to_mask(R, len(adj))
+        indptr, indices = csr
         keep = []
         for v in reversed(unresolved):
             if time.perf_counter() > deadline:
                 keep.append(v)
                 continue
-            P, _ = search._restrict(R, v, 0)
-            P = _core_filter(P, adj, best - 1)
-            ok = P.bit_count() >= best
+            row = indices[indptr[v]:indptr[v + 1]]
+            cand = row[in_R[row]]
+            if search.avoid and (search.avoid >> v) & 1 and shared <= 1:
+                cand = cand[~search.avoid_mask[cand]]
+            cand = _core_filter_words(cand, search.words, best - 1)
+            ok = cand.size >= best
             if ok:
-                _, cs = _colour_sort(P, nadj, best)
+                _, cs = _colour_sort(_list_to_bits(cand.tolist()), nadj, best)
                 ok = bool(cs) and cs[-1] >= best
             if ok:
                 keep.append(v)
             else:
                 R ^= 1 << v
+                in_R[v] = False
         unresolved = keep
         universe = R
         stats["unresolved_after_bounds"] = len(unresolved)
