@@ -477,9 +477,9 @@ def test_points_edges_and_lines_move_with_the_sensor(rng):
         assert abs(fb_in_a.line_rho[j] - fa.line_rho[i]) < 0.03
 
 
-def test_a_person_sized_blob_is_neither_point_nor_edge(rng):
-    # extent between point_max_extent and edge_min_extent is possible when they overlap; here
-    # a 1.2 m box: too large for a point, so its two ends are edges against the far wall
+def test_a_free_standing_board_gives_two_edges_and_no_point(rng):
+    # a 1.2 m board in front of the back wall: too large for a point (point_max_extent), so its
+    # two ends are foreground edges
     s = make_scan([((2.0, -0.6), (2.0, 0.6))] + room(), rng=rng)
     fs = extract_features(s)
     assert points_of(fs).shape == (0, 2)
