@@ -478,6 +478,20 @@ def _colour_sort(P: int, nadj: list[int], kmin: int) -> tuple[list[int], list[in
     return order, colours
 
 
+def _colour_count(P: int, nadj: list[int]) -> int:
+    """Number of colours of the greedy sequential colouring of ``P`` (an upper bound on its
+    clique number). ``O(|P|)`` bitset operations."""
+    k = 0
+    while P:
+        k += 1
+        Q = P
+        while Q:
+            low = Q & -Q
+            Q &= nadj[low.bit_length() - 1]
+            P ^= low
+    return k
+
+
 def _core_filter(P: int, cand: list[int], adj: list[int], need: int) -> tuple[int, list[int]]:
     """Peel the candidate set (bitset ``P`` = list ``cand``) to its ``need``-core.
 
@@ -637,6 +651,13 @@ class _Search:
                 self.best = list(C)
             return
         size = len(C)
+        if self.avoid and na < self.shared:
+            # a clique in P has at most (shared - na) avoid vertices: bound the two parts apart
+            PN = P & self.navoid
+            if PN != P:
+                extra = min(self.shared - na, (P & self.avoid).bit_count())
+                if size + extra + _colour_count(PN, self.nadj) <= len(self.best):
+                    return
         order, colours = _colour_sort(P, self.nadj, len(self.best) - size + 1)
         for idx in range(len(order) - 1, -1, -1):
             if size + colours[idx] <= len(self.best):
