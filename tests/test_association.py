@@ -1,0 +1,249 @@
+"""Association graph: brute-force agreement, one-to-one structure, CSR form, degenerate input."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from mcsmatch.association import AssociationGraph, AssociationParams, build_association_graph
+from mcsmatch.errors import ScanError
+from mcsmatch.features import FeatureSet, PointKind
+from mcsmatch.geometry import Pose2D
+from mcsmatch.synthetic import random_scene
+
+
+# ----------------------------------------------------------------------------------------------
+# brute-force reference: O((n m)^2) over every pair of candidate correspondences
+# ----------------------------------------------------------------------------------------------
+def _relation(fs: FeatureSet, a: int, b: int):
+    """("pp", distance) / ("pl", signed distance) / ("ll", acute angle) between features a, b."""
+    p = fs.n_points
+    if a < p and b < p:
+        return "pp", float(np.hypot(*(fs.points[a] - fs.points[b])))
+    if a >= p and b >= p:
+        t = abs(fs.line_alpha[a - p] - fs.line_alpha[b - p]) % math.pi
+        return "ll", min(t, math.pi - t)
+    if a >= p:
+        a, b = b, a
+    n = np.array([math.cos(fs.line_alpha[b - p]), math.sin(fs.line_alpha[b - p])])
+    return "pl", float(fs.line_rho[b - p] - fs.points[a] @ n)
+
+
+def _brute_force(ref: FeatureSet, query: FeatureSet, prm: AssociationParams):
+    def kind(fs, i):
+        if i >= fs.n_points:
+            return "line"
+        return "edge" if fs.point_kinds[i] == PointKind.EDGE else "point"
+
+    n_r = ref.n_points + (ref.n_lines if prm.use_lines else 0)
+    n_q = query.n_points + (query.n_lines if prm.use_lines else 0)
+    verts = []
+    for i in range(n_r):
+        for k in range(n_q):
+            ki, kk = kind(ref, i), kind(query, k)
+            if (ki == "line") != (kk == "line"):
+                continue
+            if ki != "line" and ki != kk and not prm.allow_edge_point:
+                continue
+            verts.append((i, k))
+    edges = set()
+    for (a, (i, k)), (b, (j, l)) in itertools.combinations(enumerate(verts), 2):
+        if i == j or k == l:
+            continue
+        rk, dr = _relation(ref, i, j)
+        qk, dq = _relation(query, k, l)
+        assert rk == qk
+        if rk == "pp":
+            tol = prm.distance_tolerance + prm.distance_tolerance_rate * (dr + dq) / 2
+            ok = abs(dr - dq) <= tol
+        elif rk == "pl":
+            ok = abs(dr - dq) <= prm.point_line_tolerance
+        else:
+            ok = abs(dr - dq) <= prm.angle_tolerance
+        if ok:
+            edges.add((a, b))
+    return verts, edges
+
+
+def _edges(g: AssociationGraph) -> set[tuple[int, int]]:
+    return {tuple(e) for e in g.edge_list().tolist()}
+
+
+def _check_csr(g: AssociationGraph) -> None:
+    n = g.n_vertices
+    assert g.indptr.shape == (n + 1,) and g.indptr[0] == 0 and g.indptr[-1] == g.indices.size
+    rows = np.repeat(np.arange(n), g.degree)
+    assert not np.any(rows == g.indices), "self loop"
+    for v in range(n):
+        nb = g.neighbours(v)
+        assert np.all(np.diff(nb) > 0), "row not sorted / duplicate"
+    fwd = set(zip(rows.tolist(), g.indices.tolist()))
+    assert fwd == {(b, a) for a, b in fwd}, "not symmetric"
+    # one-to-one: no edge between vertices sharing a ref or a query feature
+    assert not np.any(g.ref_feature[rows] == g.ref_feature[g.indices])
+    assert not np.any(g.query_feature[rows] == g.query_feature[g.indices])
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("n_lines", [0, 3])
+def test_edges_match_brute_force(seed, n_lines):
+    scene = random_scene(7, outlier_ratio=0.3, sigma=0.05, n_lines=n_lines, rng=seed)
+    # loose tolerances so that every relation kind produces both edges and non-edges
+    prm = AssociationParams(distance_tolerance=0.4, point_line_tolerance=0.4,
+                            angle_tolerance=math.radians(10))
+    g = build_association_graph(scene.ref, scene.query, prm)
+    verts, edges = _brute_force(scene.ref, scene.query, prm)
+    assert list(zip(g.ref_feature.tolist(), g.query_feature.tolist())) == verts
+    assert _edges(g) == edges
+    assert len(edges) > 0
+    _check_csr(g)
+    if n_lines:
+        # all three relation kinds are present among the edges
+        lines_r = g.ref_feature >= scene.ref.n_points
+        e = g.edge_list()
+        kinds = {int(lines_r[a]) + int(lines_r[b]) for a, b in e}
+        assert kinds == {0, 1, 2}
+
+
+def test_edge_point_kinds_and_use_lines():
+    scene = random_scene(6, outlier_ratio=0.0, sigma=0.02, n_lines=2, rng=7)
+    kinds_r = np.array([0, 1, 0, 1, 0, 0], dtype=np.int8)
+    kinds_q = np.array([1, 0, 0, 0, 1, 0], dtype=np.int8)
+    ref = FeatureSet.from_arrays(points=scene.ref.points, point_kinds=kinds_r,
+                                 line_rho=scene.ref.line_rho, line_alpha=scene.ref.line_alpha)
+    query = FeatureSet.from_arrays(points=scene.query.points, point_kinds=kinds_q,
+                                   line_rho=scene.query.line_rho,
+                                   line_alpha=scene.query.line_alpha)
+    for prm in (AssociationParams(allow_edge_point=False),
+                AssociationParams(allow_edge_point=True, use_lines=False),
+                AssociationParams(allow_edge_point=False, use_lines=False)):
+        g = build_association_graph(ref, query, prm)
+        verts, edges = _brute_force(ref, query, prm)
+        assert list(zip(g.ref_feature.tolist(), g.query_feature.tolist())) == verts
+        assert _edges(g) == edges
+        _check_csr(g)
+        if not prm.allow_edge_point:
+            pts = g.ref_feature < ref.n_points
+            assert np.all(kinds_r[g.ref_feature[pts]] == kinds_q[g.query_feature[pts]])
+        if not prm.use_lines:
+            assert g.ref_feature.max() < ref.n_points
+
+
+def test_distance_tolerance_boundary():
+    prm = AssociationParams(distance_tolerance=0.1, distance_tolerance_rate=0.02)
+    ref = FeatureSet.from_points([[0.0, 0.0], [10.0, 0.0]])
+    # tol = 0.1 + 0.02 * (10 + 10 + delta) / 2 ~= 0.3 + 0.01 delta
+    inside = FeatureSet.from_points([[0.0, 0.0], [10.29, 0.0]])
+    outside = FeatureSet.from_points([[0.0, 0.0], [10.32, 0.0]])
+    assert build_association_graph(ref, inside, prm).n_edges == 2     # (0,0)-(1,1), (0,1)-(1,0)
+    assert build_association_graph(ref, outside, prm).n_edges == 0
+
+
+def test_point_line_distance_is_signed():
+    # a point 1 m in front of a wall vs a point 1 m behind it: same |distance|, opposite sign
+    line = dict(line_rho=[3.0], line_alpha=[0.0])
+    ref = FeatureSet.from_arrays(points=[[2.0, 0.0]], **line)
+    same_side = FeatureSet.from_arrays(points=[[2.0, 5.0]], **line)
+    other_side = FeatureSet.from_arrays(points=[[4.0, 0.0]], **line)
+    assert build_association_graph(ref, same_side).n_edges == 1
+    assert build_association_graph(ref, other_side).n_edges == 0
+
+
+def test_line_angle_is_acute():
+    ref = FeatureSet.from_arrays(line_rho=[1.0, 1.0], line_alpha=[0.0, math.radians(10)])
+    # 170 degrees between the normals is a 10 degree acute angle between the lines
+    query = FeatureSet.from_arrays(line_rho=[1.0, 2.0], line_alpha=[0.5, 0.5 + math.radians(170)])
+    far = FeatureSet.from_arrays(line_rho=[1.0, 2.0], line_alpha=[0.5, 0.5 + math.radians(30)])
+    assert build_association_graph(ref, query).n_edges == 2
+    assert build_association_graph(ref, far).n_edges == 0
+
+
+def test_rigid_motion_invariance():
+    scene = random_scene(12, outlier_ratio=0.25, sigma=0.03, n_lines=3, rng=3)
+    g = build_association_graph(scene.ref, scene.query)
+    moved = scene.query.transformed(Pose2D(5.0, -3.0, 2.0))
+    g2 = build_association_graph(scene.ref, moved)
+    assert _edges(g) == _edges(g2)
+
+
+def test_true_correspondences_form_a_clique():
+    scene = random_scene(20, outlier_ratio=0.5, sigma=0.0, n_lines=3, rng=11)
+    g = build_association_graph(scene.ref, scene.query)
+    vid = {(r, q): v for v, (r, q) in enumerate(zip(g.ref_feature.tolist(),
+                                                     g.query_feature.tolist()))}
+    ids = [vid[tuple(c)] for c in scene.correspondences.tolist()]
+    for a, b in itertools.combinations(ids, 2):
+        assert b in g.neighbours(a)
+
+
+def test_empty_and_single_feature():
+    empty = FeatureSet.empty()
+    one = FeatureSet.from_points([[1.0, 2.0]])
+    for a, b in ((empty, empty), (empty, one), (one, empty)):
+        g = build_association_graph(a, b)
+        assert g.n_vertices == 0 and g.n_edges == 0 and g.density == 0.0
+        _check_csr(g)
+    g = build_association_graph(one, one)
+    assert g.n_vertices == 1 and g.n_edges == 0
+    assert g.correspondences([0]).tolist() == [[0, 0]]
+
+
+def test_identical_features():
+    # every pairwise distance is 0: every (i,k)-(j,l) with i != j and k != l is an edge
+    n, m = 4, 5
+    g = build_association_graph(FeatureSet.from_points(np.zeros((n, 2))),
+                                FeatureSet.from_points(np.ones((m, 2))))
+    assert g.n_vertices == n * m
+    assert g.n_edges == n * (n - 1) * m * (m - 1) // 2
+    _check_csr(g)
+
+
+def test_graph_accessors_and_networkx():
+    scene = random_scene(8, outlier_ratio=0.25, rng=5)
+    g = build_association_graph(scene.ref, scene.query)
+    assert g.n_vertices == 64
+    assert g.degree.sum() == 2 * g.n_edges
+    assert math.isclose(g.density, 2 * g.n_edges / (64 * 63))
+    G = g.to_networkx()
+    assert G.number_of_nodes() == 64 and G.number_of_edges() == g.n_edges
+    assert {tuple(sorted(e)) for e in G.edges()} == _edges(g)
+    assert G.nodes[10]["ref"] == g.ref_feature[10] and G.nodes[10]["query"] == g.query_feature[10]
+    ref_g, query_g = g.groups
+    assert ref_g is g.ref_feature and query_g is g.query_feature
+    with pytest.raises(IndexError):
+        g.neighbours(64)
+    with pytest.raises(IndexError):
+        g.correspondences([70])
+    assert not g.indices.flags.writeable and not g.indptr.flags.writeable
+
+
+def test_bad_input():
+    fs = FeatureSet.from_points([[0.0, 0.0]])
+    with pytest.raises(TypeError):
+        build_association_graph(np.zeros((3, 2)), fs)
+    with pytest.raises(TypeError):
+        build_association_graph(fs, fs, {"distance_tolerance": 0.1})
+    with pytest.raises(ValueError, match="distance_tolerance"):
+        AssociationParams(distance_tolerance=-0.1)
+    with pytest.raises(ValueError, match="angle_tolerance"):
+        AssociationParams(angle_tolerance=float("nan"))
+    with pytest.raises(ValueError, match="rate"):
+        AssociationParams(distance_tolerance_rate=1.5)
+    with pytest.raises(ScanError, match="indices"):
+        AssociationGraph(n_vertices=2, ref_feature=[0, 1], query_feature=[0, 1],
+                         indptr=[0, 1, 2], indices=[1, 5])
+    with pytest.raises(ScanError, match="indptr"):
+        AssociationGraph(n_vertices=2, ref_feature=[0, 1], query_feature=[0, 1],
+                         indptr=[0, 1], indices=[1])
+
+
+def test_sparse_size_at_100x100():
+    # the build must stay sparse: memory ~ edges, never (n m)^2 (10^8 pairs here)
+    scene = random_scene(100, outlier_ratio=0.5, sigma=0.03, rng=2)
+    g = build_association_graph(scene.ref, scene.query)
+    assert g.n_vertices == 10_000
+    assert 0.005 < g.density < 0.06
+    assert g.indices.dtype == np.int32
