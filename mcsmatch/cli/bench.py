@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 
@@ -57,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         raise MCSMatchError(str(exc)) from None
     rows = bench_matchers(matchers, feature_counts=args.features, outlier_ratios=args.outliers,
                           repeats=args.repeats, seed=args.seed, n_lines=args.lines,
-                          progress=Progress("bench", force=args.progress))
+                          progress=Progress("bench", stream=sys.stderr, force=args.progress))
     config = {k: v for k, v in vars(args).items() if k != "run"}
     write_bench(rows, Path(args.out), config=config)
     if args.json:

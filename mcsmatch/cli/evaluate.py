@@ -7,11 +7,14 @@ scan against the places with one matcher or all (``--matcher all``), and prints 
 :meth:`mcsmatch.evaluation.Evaluation.summary`. Figures, ``matches.csv``, ``summary.json`` and
 ``config.json`` go into ``--out`` (default ``results/evaluate/<log name>``).
 
-Defaults (see docs/results.md for the measurements behind them): ``--gate none`` — on the real
-logs the raw odometry disagrees with the corrected poses by more than 0.1 rad for about one pair
-in six even between neighbouring scans, so the odometry gate caps recall near 0.83 while the
-matchers' own rule already gives the precision; ``--min-matches 5``, the paper's own conclusion
-("dramatic improvement was obtained by only accepting matches involving five or more features").
+Defaults (docs/results.md has the measurements behind them): ``--gate odometry`` (the paper's
+0.4 m / 0.1 rad gate against the raw-odometry prediction): on the Intel log without it, even
+matches of 8 features are false about half the time (precision below 0.3 at N = 5), while with it
+precision is 0.99 or better at N = 3. The cost is recall: one true pair in fourteen is rejected
+because the raw odometry is off by more than 0.1 rad. ``--min-matches 3``, the matchers' and the
+paper's minimum: with the gate, a larger N only loses recall. ``--window 5``: only places within
+5 m of the odometry prediction are tried (recall is reported at 1 and 2 m, and the gate rejects
+anything 0.4 m off the prediction anyway); ``--window 0`` tries every place, as the paper did.
 """
 
 from __future__ import annotations
@@ -24,8 +27,9 @@ import sys
 import time
 from pathlib import Path
 
-DEFAULT_GATE = "none"
-DEFAULT_MIN_MATCHES = 5
+DEFAULT_GATE = "odometry"
+DEFAULT_MIN_MATCHES = 3
+DEFAULT_WINDOW = 5.0
 DEFAULT_SPACING = 4.0
 
 
@@ -53,8 +57,9 @@ def register(sub) -> None:
                    help=f"acceptance gate beyond N (default {DEFAULT_GATE})")
     p.add_argument("--min-matches", type=int, default=DEFAULT_MIN_MATCHES,
                    help=f"N: matched features needed (default {DEFAULT_MIN_MATCHES})")
-    p.add_argument("--window", type=float, default=None,
-                   help="only try places within this odometry distance (m); default: all")
+    p.add_argument("--window", type=float, default=DEFAULT_WINDOW,
+                   help=f"only try places within this odometry distance (m); 0 tries all "
+                   f"(default {DEFAULT_WINDOW:g})")
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
@@ -144,9 +149,11 @@ def run(args: argparse.Namespace) -> int:
         tmap = build_map(args, scans, features)
         if args.save_map:
             tmap.save(args.save_map)
-        progress = Progress(f"evaluate {_log_name(args.log)}", force=args.progress)
+        progress = Progress(f"evaluate {_log_name(args.log)}", stream=sys.stderr,
+                            force=args.progress)
         see_angle = None if args.see_angle is None else math.radians(args.see_angle)
-        evaluations = evaluate_run(scans, tmap, matchers, gate=args.gate, window=args.window,
+        window = args.window if args.window and args.window > 0 else None
+        evaluations = evaluate_run(scans, tmap, matchers, gate=args.gate, window=window,
                                    see_angle=see_angle, executor=executor, progress=progress,
                                    features=features, log=args.log)
     finally:

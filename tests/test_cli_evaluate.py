@@ -1,0 +1,134 @@
+"""``mcsmatch evaluate`` and ``mcsmatch bench`` on a small real log (the first 80 Intel scans)."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from mcsmatch.cli import main
+
+REQUIRED = ("matcher", "log", "scans", "places", "matches_attempted", "accepted",
+            "true_accepted", "false_accepted", "precision", "recall_at_1m", "recall_at_2m",
+            "false_match_rate_by_features", "median_match_ms", "p95_match_ms")
+
+
+def _json_lines(text: str) -> list[dict]:
+    return [json.loads(line) for line in text.splitlines() if line.strip()]
+
+
+def _csv_without_timing(path) -> list[dict]:
+    with open(path) as fh:
+        return [{k: v for k, v in row.items() if k != "match_ms"} for row in csv.DictReader(fh)]
+
+
+@pytest.fixture
+def intel_80(intel_path):
+    """The Intel log (the tests read only its first scans with --max-scans)."""
+    return str(intel_path)
+
+
+def test_evaluate_json_keys_and_sane_values(intel_80, tmp_path, capsys):
+    out = tmp_path / "res"
+    rc = main(["evaluate", intel_80, "--max-scans", "80", "--json", "--out", str(out),
+               "--no-figures", "--save-map", str(tmp_path / "map.json.gz")])
+    assert rc == 0
+    lines = _json_lines(capsys.readouterr().out)
+    assert len(lines) == 1
+    s = lines[0]
+    for key in REQUIRED:
+        assert key in s, key
+    assert s["matcher"] == "triad" and s["scans"] == 80 and s["places"] >= 5
+    # own scans excluded, places beyond the 5 m window not tried
+    assert 0 < s["matches_attempted"] <= 80 * s["places"] - s["places"]
+    assert s["accepted"] == s["true_accepted"] + s["false_accepted"] + s["unknown_accepted"]
+    assert 0 < s["accepted"] <= s["matches_attempted"]
+    assert 0.9 <= s["precision"] <= 1.0
+    assert 0.0 < s["recall_at_1m"] <= 1.0 and 0.0 < s["recall_at_2m"] <= 1.0
+    assert s["recall_at_2m"] <= s["recall_at_1m"] + 1e-12 or s["pairs_seen_at_2m"] > 0
+    assert all(0.0 <= v <= 1.0 for v in s["false_match_rate_by_features"].values())
+    assert all(int(k) >= 3 for k in s["false_match_rate_by_features"])
+    assert 0 < s["median_match_ms"] <= s["p95_match_ms"] < 1000
+    assert s["own_scan_excluded"] is True and s["gate"] == "odometry" and s["min_matches"] == 3
+    assert s["window"] == 5.0
+    for name in ("summary.json", "config.json", "matches.csv", "precision_recall.csv"):
+        assert (out / name).exists()
+    assert len(_csv_without_timing(out / "matches.csv")) == s["matches_attempted"]
+    assert main(["evaluate", intel_80, "--max-scans", "80", "--json", "--no-figures", "--out",
+                 str(tmp_path / "all"), "--window", "0", "--gate", "none"]) == 0
+    every = _json_lines(capsys.readouterr().out)[0]
+    assert every["matches_attempted"] == 80 * s["places"] - s["places"]
+    assert every["window"] is None and every["accepted"] >= s["accepted"]
+    # the saved map gives the same evaluation when passed back with --places
+    rc = main(["evaluate", intel_80, "--max-scans", "80", "--json", "--no-figures",
+               "--out", str(tmp_path / "again"), "--places", str(tmp_path / "map.json.gz")])
+    assert rc == 0
+    again = _json_lines(capsys.readouterr().out)[0]
+    for key in ("places", "accepted", "true_accepted", "precision", "recall_at_1m"):
+        assert again[key] == s[key]
+
+
+def test_jobs_2_equals_jobs_1(intel_80, tmp_path, capsys):
+    args = ["evaluate", intel_80, "--max-scans", "60", "--json", "--no-figures",
+            "--matcher", "all"]
+    assert main(args + ["--out", str(tmp_path / "j1"), "--jobs", "1"]) == 0
+    one = _json_lines(capsys.readouterr().out)
+    assert main(args + ["--out", str(tmp_path / "j2"), "--jobs", "2"]) == 0
+    two = _json_lines(capsys.readouterr().out)
+    timing = ("median_match_ms", "p95_match_ms", "mean_match_ms", "total_match_s", "run_seconds",
+              "extraction_seconds", "wall_seconds", "results")
+    for a, b in zip(one, two):
+        assert {k: v for k, v in a.items() if k not in timing} == \
+            {k: v for k, v in b.items() if k not in timing}
+    assert _csv_without_timing(tmp_path / "j1" / "matches.csv") == \
+        _csv_without_timing(tmp_path / "j2" / "matches.csv")
+
+
+def test_evaluate_text_output_and_given_places(intel_80, tmp_path, capsys):
+    rc = main(["evaluate", intel_80, "--max-scans", "50", "--places", "5,20,40",
+               "--out", str(tmp_path / "r")])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "50 scans, 3 places" in text and "precision" in text and "triad" in text
+    for fig in ("fig10_within_gate.png", "fig11_outside_gate.png", "fig12_false_vs_features.png",
+                "precision_recall.png", "recall_vs_distance.png", "map.png"):
+        assert (tmp_path / "r" / fig).stat().st_size > 1000
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--places", "5,99999"], "out of range"),
+    (["--places", "a,b"], "comma-separated"),
+    (["--matcher", "nosuch"], "unknown matcher"),
+    (["--min-matches", "2"], "at least 3"),
+    (["--jobs", "0"], "at least 1"),
+])
+def test_bad_arguments_fail_cleanly(intel_80, tmp_path, capsys, extra, message):
+    rc = main(["evaluate", intel_80, "--max-scans", "20", "--out", str(tmp_path)] + extra)
+    assert rc == 1
+    assert message in capsys.readouterr().err
+
+
+def test_missing_log_and_corrupt_map(tmp_path, capsys):
+    assert main(["evaluate", str(tmp_path / "nope.log")]) == 1
+    assert "no such log" in capsys.readouterr().err
+
+
+def test_corrupt_map_file_is_one_clear_line(intel_80, tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "mcsmatch.topological_map", "version": 99, "places": []}')
+    rc = main(["evaluate", intel_80, "--max-scans", "20", "--places", str(bad),
+               "--out", str(tmp_path / "o")])
+    assert rc == 1
+    assert "newer than this mcsmatch supports" in capsys.readouterr().err
+
+
+def test_bench_cli(tmp_path, capsys):
+    rc = main(["bench", "--matcher", "triad", "--features", "8,12", "--outliers", "0,0.5",
+               "--repeats", "2", "--json", "--out", str(tmp_path)])
+    assert rc == 0
+    rows = _json_lines(capsys.readouterr().out)
+    assert len(rows) == 4 and {r["n_features"] for r in rows} == {8, 12}
+    assert all(r["recovered"] == 1.0 for r in rows if r["outlier_ratio"] == 0.0)
+    assert (tmp_path / "bench.png").exists() and (tmp_path / "bench.md").exists()
+    assert main(["bench", "--outliers", "1.5", "--out", str(tmp_path)]) == 1
