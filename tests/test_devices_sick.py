@@ -375,7 +375,8 @@ def test_emulator_config_write_changes_units(emu):
     cfg = sick.parse_config(t)
     assert cfg.unit == 0 and len(cfg.raw) == 34
     _exchange(emu, sick.cmd_install_mode())
-    (t,) = sick.TelegramFramer().feed(_exchange(emu, sick.cmd_write_config(cfg.replace(unit=1)))[1:])
+    reply = _exchange(emu, sick.cmd_write_config(cfg.replace(unit=1)))
+    (t,) = sick.TelegramFramer().feed(reply[1:])
     assert sick.parse_config(t).unit == 1
     out = _exchange(emu, sick.cmd_request_scan())
     (t,) = sick.TelegramFramer().feed(out[1:])

@@ -157,19 +157,23 @@ class SentScan:
 
 
 class SimulatedScans:
-    """Scans rendered by :mod:`mcsmatch.simulator` along a simulated run (a :data:`ScanSource`).
+    """Scans rendered by :mod:`mcsmatch.simulator` along its corridor route (a :data:`ScanSource`).
 
-    The device's scan ``k`` is taken at time ``k / scan_rate_hz`` along ``simulate_run(seed)``
-    (the robot drives the corridor loop at 0.4 m/s; poses are interpolated between the run's
-    2 Hz poses, and the run repeats after its two laps), in the run's world with its walking
-    people, with the beam angles the device asks for.
+    The device's scan ``k`` is taken at time ``t = k / scan_rate_hz`` with the robot at arc
+    length ``speed * t`` along ``corridor_world(seed).route`` (the weaving path of
+    :func:`~mcsmatch.simulator.simulate_run`, looping forever), people walking as at time ``t``,
+    and the beam angles the device asks for. Poses come from
+    :func:`~mcsmatch.simulator.route_poses` directly, so start-up costs milliseconds rather than
+    rendering a whole run.
 
     Parameters
     ----------
     seed : int
-        Seed of the simulated run and of the range noise.
+        Seed of the world (its people) and of the range noise.
     scan_rate_hz : float
         The device's scan counter rate (75 Hz LMS mirror, 10 Hz URG-04LX).
+    speed : float
+        Robot speed, m/s (the simulator's default 0.4).
     max_range : float
         Metres; nothing hit within it reads ``inf`` (no return).
     range_sigma : float
@@ -178,37 +182,25 @@ class SimulatedScans:
         Probability of an erroneous (NaN) reading, which the device sends as an error code.
     """
 
-    def __init__(self, seed: int = 0, *, scan_rate_hz: float = 75.0, max_range: float = 30.0,
-                 range_sigma: float = 0.01, error_rate: float = 0.002):
-        from .. import simulator  # written by another engineer; imported lazily
+    def __init__(self, seed: int = 0, *, scan_rate_hz: float = 75.0, speed: float = 0.4,
+                 max_range: float = 30.0, range_sigma: float = 0.01, error_rate: float = 0.002):
+        from .. import simulator  # imported lazily: the protocol layers do not need it
 
+        if not (scan_rate_hz > 0 and speed >= 0):
+            raise DeviceError("scan_rate_hz must be > 0 and speed >= 0")
         self._sim = simulator
-        run = simulator.simulate_run(seed=seed)
-        if not run.scans:
-            raise DeviceError("the simulated run has no poses")
-        self._world = run.world
-        self._xyt = np.array([s.true_pose.as_xytheta() for s in run.scans])
-        self._xyt[:, 2] = np.unwrap(self._xyt[:, 2])
-        self._run_rate = run.laser.rate_hz
+        self._world = simulator.corridor_world(seed=seed)
         self._rng = np.random.default_rng(seed)
         self._rate = scan_rate_hz
+        self._speed = speed
         self._max_range = max_range
         self._sigma = range_sigma
         self._error_rate = error_rate
         self._lasers: dict[tuple[int, float], object] = {}
 
     def pose_at(self, t: float) -> Pose2D:
-        """True pose ``T_world_robot`` at time ``t`` seconds (interpolated, cyclic)."""
-        n = len(self._xyt)
-        u = (t * self._run_rate) % n
-        i = int(u)
-        j = (i + 1) % n
-        w = u - i
-        a, b = self._xyt[i], self._xyt[j]
-        if j == 0:
-            b = a  # no interpolation across the lap wrap
-        x, y, th = (1 - w) * a + w * b
-        return Pose2D(float(x), float(y), float(th))
+        """True pose ``T_world_robot`` at time ``t`` seconds."""
+        return self._sim.route_poses(self._world, [self._speed * t])[0]
 
     def __call__(self, k: int, angles: NDArray[np.float64]) -> tuple[NDArray[np.float64], Pose2D]:
         t = k / self._rate
@@ -222,9 +214,7 @@ class SimulatedScans:
                                          max_range=self._max_range, range_sigma=self._sigma,
                                          dropout=0.0, rate_hz=self._rate)
             self._lasers[key] = laser
-        duration = len(self._xyt) / self._run_rate
-        scan = self._sim.render_scan(self._world, pose, laser, time=t % duration,
-                                     rng=self._rng, index=k)
+        scan = self._sim.render_scan(self._world, pose, laser, time=t, rng=self._rng, index=k)
         r = np.asarray(scan.ranges, dtype=np.float64)
         if r.size != n or not np.allclose(scan.angles, angles, atol=1e-9):
             r = np.interp(angles, scan.angles, r)  # the model spaced its beams differently
@@ -286,7 +276,7 @@ class SickLMSEmulator:
             raise DeviceError(f"LMS2xx rates are {sorted(sick.BAUD_RATES)}, got {power_up_baud}")
         if variant not in sick.VARIANTS:
             raise DeviceError(f"invalid LMS variant {variant}; valid: {sorted(sick.VARIANTS)}")
-        self._source = source
+        self._source = source if source is not None else _default_source(seed, 30.0, 75.0)
         self._seed = seed
         self.address = address
         self.power_up_baud = power_up_baud
@@ -323,8 +313,6 @@ class SickLMSEmulator:
 
     @property
     def source(self) -> ScanSource:
-        if self._source is None:
-            self._source = _default_source(self._seed, 30.0, 75.0)
         return self._source
 
     @property
@@ -438,7 +426,9 @@ class SickLMSEmulator:
             self._queue(ack, self._reply(b"\xf7\x01" + bytes(cfg)))
         elif cmd == 0x10 and not data:
             self._queue(ack, self._reply(b"\x91"), then_baud=self.power_up_baud)
+            baud = self.baud
             self._reset_state(now)
+            self.baud = baud  # the 0x91 reply still goes out at the old rate
             self._out.append(Outgoing(self._power_on(), not_before=now + self.boot_delay))
         else:
             self._queue(ack, self._reply(b"\x92" + bytes((cmd,))))
@@ -536,7 +526,8 @@ class HokuyoURGEmulator:
     def __init__(self, source: ScanSource | None = None, *, seed: int = 0,
                  params: scip.HokuyoParams = scip.URG_04LX, baud: int = 19200, usb: bool = False,
                  scip1: bool = False, timer_start_ms: int = 0):
-        self._source = source
+        self._source = source if source is not None else _default_source(
+            seed, params.dmax_mm / 1000.0, 1.0 / params.scan_period)
         self._seed = seed
         self.params = params
         self.power_up_baud = baud
@@ -565,9 +556,6 @@ class HokuyoURGEmulator:
 
     @property
     def source(self) -> ScanSource:
-        if self._source is None:
-            self._source = _default_source(self._seed, self.params.dmax_mm / 1000.0,
-                                           1.0 / self.params.scan_period)
         return self._source
 
     def timer_ms(self, now: float) -> int:
@@ -663,9 +651,11 @@ class HokuyoURGEmulator:
 
     def _rs(self, line: bytes, params: bytes, now: float) -> None:
         self._status(line, "00")
-        if self.baud != self.power_up_baud:
-            self._out[-1].then_baud = self.power_up_baud
+        baud = self.baud
         self._reset(now, full=True)
+        self.baud = baud  # the reply goes out at the old rate, then the default applies
+        if baud != self.power_up_baud:
+            self._out[-1].then_baud = self.power_up_baud
         self.scip_version = 2  # RS does not drop a unit back to SCIP 1.1
 
     def _rt(self, line: bytes, params: bytes, now: float) -> None:

@@ -840,8 +840,12 @@ class HokuyoURG(_Reader):
                 raise DeviceTimeout(
                     f"{self.port_name}: no {req.command} scan within {timeout:.1f} s "
                     f"(expected '{prefix.decode()}..' replies with status 99)")
-            if not r.valid or not r.echo.startswith(prefix):
-                continue  # damaged (counted by the parser) or a reply to something else
+            if not r.valid:
+                continue  # damaged: counted by the parser
+            if not r.echo.startswith(prefix):
+                self._undecodable += 1  # a damaged echo (nothing else is in flight)
+                self._sync_stats()
+                continue
             if r.status_text == "00":
                 continue  # the acknowledgement
             if r.status_text != "99":
