@@ -1,0 +1,263 @@
+"""Maximum clique: one contract suite over every backend, networkx's exact answer as the oracle."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+import time
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+import pytest
+
+from mcsmatch.association import build_association_graph
+from mcsmatch.clique import SOLVERS, CliqueResult, is_clique, max_clique
+from mcsmatch.errors import SolverError
+from mcsmatch.synthetic import random_scene
+
+HAVE_IGRAPH = importlib.util.find_spec("igraph") is not None
+BACKENDS = ["bitset", "cpsat", "networkx",
+            pytest.param("igraph", marks=pytest.mark.skipif(not HAVE_IGRAPH,
+                                                            reason="igraph not installed"))]
+
+
+@pytest.fixture(params=BACKENDS)
+def solver(request) -> str:
+    return request.param
+
+
+def _omega(G: nx.Graph) -> int:
+    return len(nx.max_weight_clique(G, weight=None)[0])
+
+
+def _omega_avoid(G: nx.Graph, avoid: set, shared: int) -> int:
+    """Largest clique with at most `shared` vertices of `avoid` (each lies in a maximal clique)."""
+    best = 0
+    for k in nx.find_cliques(G):
+        inside = sum(v in avoid for v in k)
+        best = max(best, len(k) - inside + min(inside, shared))
+    return best
+
+
+def _random_graphs():
+    rng = np.random.default_rng(2024)
+    for n in (1, 2, 5, 12, 25, 40):
+        for p in (0.1, 0.3, 0.6, 0.9):
+            if n == 40 and p == 0.9:
+                continue
+            yield nx.gnp_random_graph(n, p, seed=int(rng.integers(2**31)))
+
+
+RANDOM_GRAPHS = list(_random_graphs())
+
+
+@dataclass
+class _Csr:
+    """A bare CSR object (duck-typed input)."""
+
+    n_vertices: int
+    indptr: np.ndarray
+    indices: np.ndarray
+
+
+def _to_csr(G: nx.Graph) -> _Csr:
+    n = G.number_of_nodes()
+    rows = [sorted(G.adj[v]) for v in range(n)]
+    indptr = np.cumsum([0] + [len(r) for r in rows])
+    indices = np.array([u for r in rows for u in r], dtype=np.int64)
+    return _Csr(n, indptr, indices)
+
+
+# ----------------------------------------------------------------------------------------------
+def test_random_graphs_match_networkx(solver):
+    for G in RANDOM_GRAPHS:
+        r = max_clique(G, solver=solver)
+        assert len(r) == _omega(G), (G, solver)
+        assert r.optimal and r.upper_bound == len(r)
+        assert is_clique(G, r.nodes)
+        assert r.solver == solver
+        assert list(r.vertices) == sorted(r.vertices)
+
+
+def test_csr_input_matches_networkx(solver):
+    for G in RANDOM_GRAPHS[::3]:
+        r = max_clique(_to_csr(G), solver=solver)
+        assert len(r) == _omega(G)
+        assert r.nodes is None
+        assert all(G.has_edge(int(a), int(b)) for a in r.vertices for b in r.vertices if a < b)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_association_graphs_match_networkx(solver, seed):
+    scene = random_scene(9 + seed, outlier_ratio=0.4, sigma=0.05, n_lines=seed % 2 * 2, rng=seed)
+    g = build_association_graph(scene.ref, scene.query)
+    r = max_clique(g, solver=solver)
+    assert len(r) == _omega(g.to_networkx())
+    assert r.optimal
+    assert is_clique(g, r.vertices)
+    corr = g.correspondences(r.vertices)
+    assert len(set(corr[:, 0])) == len(r) and len(set(corr[:, 1])) == len(r)  # one-to-one
+
+
+def test_avoid_max_shared(solver):
+    rng = np.random.default_rng(7)
+    for G in RANDOM_GRAPHS[6:]:
+        K = max(nx.find_cliques(G), key=len)
+        for shared in {0, len(K) // 2, len(K) - 1}:
+            r = max_clique(G, solver=solver, avoid=K, max_shared=shared)
+            assert len(r) == _omega_avoid(G, set(K), shared)
+            assert len(set(r.nodes) & set(K)) <= shared
+            assert is_clique(G, r.nodes) and r.optimal
+        # a random avoid set, default max_shared = 0
+        A = rng.choice(G.number_of_nodes(), size=G.number_of_nodes() // 3, replace=False).tolist()
+        r = max_clique(G, solver=solver, avoid=A)
+        assert len(r) == _omega_avoid(G, set(A), 0) and not set(r.nodes) & set(A)
+
+
+def test_avoid_on_association_graph(solver):
+    scene = random_scene(12, outlier_ratio=0.25, sigma=0.03, rng=3)
+    g = build_association_graph(scene.ref, scene.query)
+    first = max_clique(g, solver=solver)
+    alt = max_clique(g, solver=solver, avoid=first.vertices, max_shared=len(first) // 2)
+    G = g.to_networkx()
+    assert len(alt) == _omega_avoid(G, set(first.vertices.tolist()), len(first) // 2)
+    assert len(np.intersect1d(alt.vertices, first.vertices)) <= len(first) // 2
+
+
+def test_noise_free_scene_contains_truth(solver):
+    if solver == "networkx":
+        pytest.skip("networkx is the slow reference; exactness is checked above")
+    for seed in range(3):
+        scene = random_scene(20, outlier_ratio=0.5, sigma=0.0, rng=seed)
+        g = build_association_graph(scene.ref, scene.query)
+        r = max_clique(g, solver=solver)
+        found = {tuple(c) for c in g.correspondences(r.vertices).tolist()}
+        truth = {tuple(c) for c in scene.correspondences.tolist()}
+        assert truth <= found
+        assert r.optimal
+
+
+def test_degenerate_graphs(solver):
+    assert len(max_clique(nx.Graph(), solver=solver)) == 0
+    assert not max_clique(nx.Graph(), solver=solver)  # falsy
+    r = max_clique(nx.empty_graph(5), solver=solver)
+    assert len(r) == 1 and r.optimal
+    r = max_clique(nx.complete_graph(7), solver=solver)
+    assert len(r) == 7 and r.optimal
+    G = nx.Graph([("a", "b"), ("b", "c"), ("a", "c"), ("c", "d")])
+    r = max_clique(G, solver=solver)
+    assert set(r.nodes) == {"a", "b", "c"}
+    # every vertex avoided, none may be shared: the empty clique is the (optimal) answer
+    r = max_clique(G, solver=solver, avoid=list(G.nodes))
+    assert len(r) == 0 and r.optimal
+
+
+def test_initial_clique(solver):
+    G = RANDOM_GRAPHS[14]
+    K = max(nx.find_cliques(G), key=len)
+    r = max_clique(G, solver=solver, initial=K)
+    assert len(r) == len(K) and r.optimal
+    small = K[:2]
+    assert len(max_clique(G, solver=solver, initial=small)) == len(K)
+
+
+def test_degenerate_association_graphs(solver):
+    from mcsmatch.features import FeatureSet
+
+    same = FeatureSet.from_points(np.zeros((4, 2)))
+    g = build_association_graph(same, FeatureSet.from_points(np.zeros((6, 2))))
+    r = max_clique(g, solver=solver)
+    assert len(r) == 4 and r.optimal        # all distances 0: any one-to-one map is a clique
+    one = FeatureSet.from_points([[1.0, 1.0]])
+    assert len(max_clique(build_association_graph(one, one), solver=solver)) == 1
+    assert len(max_clique(build_association_graph(FeatureSet.empty(), one), solver=solver)) == 0
+
+
+# ----------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("backend", ["bitset", "cpsat", "networkx"])
+def test_time_limit_on_hard_instance(backend):
+    G = nx.gnp_random_graph(200, 0.9, seed=1)
+    limit = 0.3
+    t = time.perf_counter()
+    r = max_clique(G, solver=backend, time_limit=limit)
+    wall = time.perf_counter() - t
+    assert wall < limit + 0.25, wall          # a few ms plus solver start-up
+    assert not r.optimal
+    assert len(r) >= 20 and is_clique(G, r.nodes)
+    assert r.upper_bound is not None and r.upper_bound >= len(r)
+
+
+def test_bitset_anytime_bound_is_valid():
+    G = nx.gnp_random_graph(60, 0.8, seed=3)
+    exact = _omega(G)
+    r = max_clique(G, solver="bitset", time_limit=0.002)
+    assert len(r) <= exact <= r.upper_bound
+
+
+def test_auto_is_bitset_and_deterministic():
+    scene = random_scene(30, outlier_ratio=0.5, sigma=0.03, rng=4)
+    g = build_association_graph(scene.ref, scene.query)
+    a = max_clique(g)
+    b = max_clique(g)
+    assert a.solver == "bitset" and np.array_equal(a.vertices, b.vertices)
+    assert len(a) >= 15 and a.optimal
+    assert isinstance(a, CliqueResult) and a.elapsed > 0 and "reduced_vertices" in a.stats
+
+
+def test_cpsat_runs_the_solver_on_a_residual_model():
+    # a graph whose colouring bound is loose, so that CP-SAT has to prove the optimum
+    G = nx.gnp_random_graph(40, 0.5, seed=11)
+    r = max_clique(G, solver="cpsat", seed=3, workers=1)
+    assert len(r) == _omega(G) and r.optimal
+    assert r.stats["cpsat_status"] in {"OPTIMAL", "INFEASIBLE"}
+    assert r.stats["proof"].startswith("cpsat") and r.stats["model_vertices"] <= 40
+
+
+def test_bad_arguments():
+    G = nx.complete_graph(3)
+    with pytest.raises(ValueError, match="bitset.*cpsat.*networkx.*igraph"):
+        max_clique(G, solver="gurobi")
+    with pytest.raises(ValueError, match="time_limit"):
+        max_clique(G, time_limit=-1)
+    with pytest.raises(ValueError, match="time_limit"):
+        max_clique(G, time_limit=float("nan"))
+    with pytest.raises(ValueError, match="workers"):
+        max_clique(G, solver="cpsat", workers=0)
+    with pytest.raises(ValueError, match="max_shared"):
+        max_clique(G, avoid=[0], max_shared=-1)
+    with pytest.raises(ValueError, match="unknown node"):
+        max_clique(G, avoid=[17])
+    with pytest.raises(ValueError, match="not a clique"):
+        max_clique(nx.path_graph(3), initial=[0, 2])
+    with pytest.raises(TypeError):
+        max_clique([[0, 1], [1, 0]])
+    with pytest.raises(TypeError, match="undirected"):
+        max_clique(nx.DiGraph([(0, 1)]))
+    with pytest.raises(ValueError, match="vertex ids"):
+        max_clique(_Csr(3, np.array([0, 1, 2, 2]), np.array([1, 0])), avoid=[5])
+    with pytest.raises(ValueError, match="symmetric"):
+        max_clique(_Csr(3, np.array([0, 1, 1, 1]), np.array([1])))
+    with pytest.raises(ValueError, match="range"):
+        max_clique(_Csr(2, np.array([0, 1, 2]), np.array([1, 9])))
+
+
+def test_bad_groups_rejected():
+    @dataclass
+    class Grouped(_Csr):
+        groups: tuple = ()
+
+    g = Grouped(2, np.array([0, 1, 2]), np.array([1, 0]), (np.array([0, 0]),))
+    with pytest.raises(ValueError, match="groups"):
+        max_clique(g, solver="cpsat")
+
+
+def test_igraph_missing(monkeypatch):
+    monkeypatch.setitem(sys.modules, "igraph", None)   # makes `import igraph` fail
+    with pytest.raises(SolverError, match="igraph"):
+        max_clique(nx.complete_graph(3), solver="igraph")
+    assert max_clique(nx.complete_graph(3)).solver == "bitset"
+
+
+def test_solvers_tuple():
+    assert SOLVERS == ("auto", "bitset", "cpsat", "networkx", "igraph")
