@@ -1,0 +1,124 @@
+"""Throughput of the live-capture path (PROTOCOLS.md §1.9: 500 kbit/s carries 75 scans/s at 1 degree
+and 37.5 at 0.5 degree).
+
+Claims measured here (figures go to ``benchmark.extra_info``):
+
+* decoding: CRC check + framing + value decoding of full 361-point SICK B0 telegrams, per
+  telegram, fed in 64-byte reads (a USB packet), must exceed 1000 telegrams/s;
+* keeping up: one second of a saturated 500 kbit/s LMS stream (50 000 bytes) must be framed and
+  decoded in well under a second (``realtime_factor`` = stream seconds per CPU second);
+* end to end: reader against the emulator over a pseudo-terminal at 500 kbit/s, scans/s
+  delivered versus the mirror limit, for 1 and 0.5 degree;
+* SCIP: decoding full 682-step MD replies (URG-04LX, 10 scans/s).
+
+Run: ``.venv/bin/pytest benchmarks/bench_devices.py --benchmark-enable --benchmark-only``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from mcsmatch.devices import PtyServer, SickLMS2xx, SickLMSEmulator, sick
+from mcsmatch.devices import hokuyo as scip
+
+
+def _telegram(n: int, seed: int = 0) -> bytes:
+    rng = np.random.default_rng(seed)
+    ranges = rng.uniform(0.5, 30.0, n)
+    return sick.build_telegram(sick.encode_measurement(ranges), reply=True)
+
+
+def _stream(n_values: int, seconds: float, baud: int = 500000) -> bytes:
+    """``seconds`` of a saturated line at ``baud``: back-to-back B0 telegrams of distinct scans."""
+    frames = []
+    total = 0
+    k = 0
+    while total < seconds * baud / 10:
+        f = _telegram(n_values, seed=k)
+        frames.append(f)
+        total += len(f)
+        k += 1
+    return b"".join(frames)
+
+
+def _decode_all(data: bytes, chunk: int = 64) -> int:
+    framer = sick.TelegramFramer()
+    n = 0
+    for i in range(0, len(data), chunk):
+        for t in framer.feed(data[i : i + chunk]):
+            if isinstance(t, sick.Telegram) and t.command == 0xB0:
+                sick.decode_measurement(t)
+                n += 1
+    return n
+
+
+def test_crc_361_point_telegram(benchmark):
+    frame = _telegram(361)
+    benchmark(sick.crc16, frame[:-2])
+    benchmark.extra_info["crc_per_s"] = 1.0 / benchmark.stats.stats.mean
+
+
+def test_decode_361_point_telegrams(benchmark):
+    data = _stream(361, 1.0)
+    n = data.count(b"\x02\x80\xd6\x02")
+    got = benchmark(_decode_all, data)
+    assert got == n
+    per_s = n / benchmark.stats.stats.mean
+    benchmark.extra_info.update(telegrams=n, telegrams_per_s=round(per_s, 1))
+
+
+@pytest.mark.parametrize(("n_values", "mirror_hz"), [(181, 75.0), (361, 37.5)])
+def test_keep_up_with_500k_stream(benchmark, n_values, mirror_hz):
+    seconds = 1.0
+    data = _stream(n_values, seconds)
+    got = benchmark(_decode_all, data)
+    factor = seconds / benchmark.stats.stats.mean
+    benchmark.extra_info.update(
+        telegrams_in_one_line_second=got,
+        line_rate_hz=round(sick.line_rate_hz(n_values, 500000), 1),
+        mirror_hz=mirror_hz,
+        realtime_factor=round(factor, 1),
+        decode_capacity_hz=round(got / benchmark.stats.stats.mean, 1),
+    )
+
+
+@pytest.mark.parametrize(("variant", "mirror_hz"), [((180, 1.0), 75.0), ((180, 0.5), 37.5)])
+def test_end_to_end_pty_500k(benchmark, variant, mirror_hz):
+    emu = SickLMSEmulator(seed=0)
+    with PtyServer(emu) as srv, SickLMS2xx(srv.url, timeout=3.0) as lms:
+        lms.connect(baudrate=500000)
+        lms.set_variant(*variant)
+        lms.start_continuous()
+        lms.read_scan()
+
+        def run() -> float:
+            t0 = time.monotonic()
+            n = 0
+            while time.monotonic() - t0 < 2.0:
+                lms.read_scan()
+                n += 1
+            return n / (time.monotonic() - t0)
+
+        rate = benchmark.pedantic(run, rounds=1, iterations=1)
+        lms.stop_continuous()
+    benchmark.extra_info.update(scans_per_s=round(rate, 1), mirror_hz=mirror_hz,
+                                bad_frames=lms.stats.bad_frames)
+
+
+def test_decode_scip_full_md_reply(benchmark):
+    req = scip.parse_scan_request(b"MD0044072501000")
+    values = np.random.default_rng(0).integers(20, 5600, req.n_values)
+    data = (req.line(0) + b"\n" + scip.encode_line(b"99")
+            + scip.encode_line(scip.encode_value(1234, 4))
+            + scip.split_data(scip.encode_values(values, 3)) + b"\n")
+
+    def decode() -> int:
+        parser = scip.ReplyParser()
+        (r,) = parser.feed(data)
+        return int(scip.decode_scan_reply(r).values.size)
+
+    assert benchmark(decode) == 682
+    benchmark.extra_info["replies_per_s"] = round(1.0 / benchmark.stats.stats.mean, 1)
