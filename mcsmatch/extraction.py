@@ -15,23 +15,27 @@ Maps" (2000):
    least-squares fit per segment, collinear neighbouring segments merged (also across clusters).
 
 What lies beyond a cluster end is a :class:`Beyond` value, decided by the reading *adjacent* to the
-end reading:
+end reading (or the first one past a dropout):
 
 * a valid reading (the facing end of the neighbouring cluster): ``BEHIND`` if its range is larger,
   ``NEARER`` otherwise;
-* a no-return reading (``+inf`` or at/above ``max_range``): ``FAR``, the background is far away,
-  which counts as behind; except when the end reading is within ``Delta R_max`` of
-  ``max_range`` (then ``UNKNOWN``: the surface may continue out of range, a receding wall);
+* a run of no-return readings (``+inf`` or at/above ``max_range``): ``FAR``, the background is
+  far away, which counts as behind; except when the end reading is within ``Delta R_max`` of
+  ``max_range`` (then ``UNKNOWN``: the surface may continue out of range, a receding wall), and
+  except for a short run (at most ``max_no_return_gap``, a *dropout*): then the reading past it
+  decides, as if the dropout were not there;
 * an unknown reading (NaN, ``-inf``, below ``min_range``): ``UNKNOWN``, nothing is claimed there;
 * the first/last beam of the field of view: ``BOUNDARY``, the object may continue outside the
   view, so nothing is claimed either (unless ``skip_fov_boundary=False``, then it counts as far).
 
 Departures from the paper (each is a documented parameter):
 
-* Gaps: runs of up to ``max_unknown_gap`` unknown readings (dropouts) are bridged when the range
-  test passes across them; no-return readings break clusters (``max_no_return_gap = 0``). Across a
+* Gaps: runs of up to ``max_unknown_gap`` unknown readings and of up to ``max_no_return_gap``
+  no-return readings (dropouts) are bridged when the range test passes across them. Across a
   bridged gap of ``g`` beams the ``C2`` term is multiplied by ``g + 1``, because the readings are
-  ``g + 1`` beam steps apart.
+  ``g + 1`` beam steps apart. Without this, every dropout in a wall cuts it into pieces whose
+  ends face "far background": on the simulated corridor with 2% dropouts, point precision
+  falls from 0.97 to 0.62 (0.97 with the default ``max_no_return_gap = 2``).
 * **Grazing walls.** With ``C2 = 0.04`` a wall seen at a steep incidence breaks into clusters
   (at 1 degree per beam, beyond about 66 degrees incidence); the near end of each piece would look
   like an occluding edge. An end is therefore *not* an edge when the neighbour's facing reading
@@ -48,10 +52,10 @@ Departures from the paper (each is a documented parameter):
   segments of neighbouring clusters (a wall broken by a pole's shadow or by grazing incidence is
   one line); ``edge_position="half_step"`` optionally moves edges half a beam outward.
 
-Measured (``tests/test_extraction.py``; defaults): on the simulated corridor 89% of the planted
-circles within 8 m (99% of the railing's thin poles) are found within 0.1 m, 98% of the points are
-on a circle or a person, 98% of the lines lie on a wall, 92% of the door jambs within 8 m give an
-edge. On Intel: 4.6 points, 2.6 edges and 4.2 lines per scan (means); 59% of point features
+Measured (``tests/test_extraction.py``; defaults): on the simulated corridor 85% of the planted
+circles within 8 m (96% of the railing's thin poles) are found within 0.1 m, 97% of the points are
+on a circle or a person, 97% of the lines lie on a wall, 88% of the door jambs within 8 m give an
+edge. On Intel: 4.2 points, 2.5 edges and 4.2 lines per scan (means); 60% of point features
 reappear within 0.2 m in the next keyframe (78% of those that should be visible there), 72% of
 lines. About 0.5 ms per scan.
 
@@ -115,8 +119,10 @@ class ExtractionParams:
         Longest run of unknown readings (NaN, error codes) bridged inside a cluster when the range
         test passes across it. Longer runs end the cluster and the side counts as unknown.
     max_no_return_gap : int
-        Longest run of no-return readings bridged inside a cluster. 0 (default): a no-return
-        always ends a cluster, and the side counts as far background.
+        Longest run of no-return readings treated as a dropout: bridged inside a cluster when the
+        range test passes across it, and looked through when deciding what lies beyond a cluster
+        end. Longer runs are far background. 0: the paper's reading, any no-return is far
+        background (fragile: see the module notes).
     point_max_extent : float
         m. A "fairly small" cluster (point candidate) has an extent (largest distance from either
         end reading to any reading of the cluster) at most this. 0.7 m takes in poles, legs and
@@ -126,10 +132,10 @@ class ExtractionParams:
     point_min_readings, point_max_readings : int
         Reading counts of a point candidate. One reading is enough by default: at 1 degree per
         beam a chair or table leg often gets a single beam. On Intel this raises the point
-        features per scan from 5.2 to 7.1 (scans with at least three: 77% to 86%) at the same
-        scan-to-scan stability (0.59); on the simulated corridor point precision goes from 0.99
-        to 0.98. A mixed pixel (a reading between a foreground edge and the background) is never
-        a point: the foreground side is nearer.
+        features per scan from 5.1 to 6.7 (scans with at least three: 76% to 85%) at the same
+        scan-to-scan stability (0.59-0.60); on the simulated corridor point precision goes from
+        0.98 to 0.975. A mixed pixel (a reading between a foreground edge and the background)
+        is never a point: the foreground side is nearer.
     point_center : {"arc", "centroid"}
         Where the point goes: ``"arc"`` (default) is the centroid pushed back along its bearing
         by ``pi/4`` times the estimated radius, the centre of a round pole; ``"centroid"`` is the
@@ -177,7 +183,7 @@ class ExtractionParams:
     c1: float = 0.07
     c2: float = 0.04
     max_unknown_gap: int = 1
-    max_no_return_gap: int = 0
+    max_no_return_gap: int = 2
     point_max_extent: float = 0.7
     point_min_readings: int = 1
     point_max_readings: int = 120
@@ -329,24 +335,42 @@ def _check_params(params: ExtractionParams | None) -> ExtractionParams:
     return params
 
 
-def _beyond(adjacent: NDArray[np.int64], end_range: NDArray[np.float64], scan: Scan,
-            no_return: NDArray[np.bool_], p: ExtractionParams
+def _beyond(end_beam: NDArray[np.int64], step: int, end_range: NDArray[np.float64], scan: Scan,
+            run: NDArray[np.int64], p: ExtractionParams
             ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-    """Classify the beams ``adjacent`` beyond cluster ends (``-1`` or ``n``: outside the view).
+    """Classify what lies beyond cluster ends at beams ``end_beam``, looking ``step`` (-1 or +1).
 
-    A no-return beside an end reading within ``Delta R_max`` of ``max_range`` is UNKNOWN, not
-    FAR: the surface may simply continue beyond the maximum range (a wall receding out of reach).
+    ``run[i]`` is the length of the run of no-return readings that starts at beam ``i`` and goes
+    in direction ``step`` (0 when beam ``i`` is not a no-return). A run of at most
+    ``max_no_return_gap`` readings is a dropout: the reading past it decides. A longer run is
+    FAR, except beside an end reading within ``Delta R_max`` of ``max_range`` (UNKNOWN: the
+    surface may simply continue beyond the maximum range, a wall receding out of reach).
     """
     n = scan.n_beams
-    outside = (adjacent < 0) | (adjacent >= n)
-    idx = np.clip(adjacent, 0, max(n - 1, 0))
-    valid = scan.valid_mask[idx] & ~outside
-    adj_range = np.where(valid, scan.ranges[idx], np.nan)
-    far = no_return[idx] & (scan.max_range - end_range >= p.c1 + p.c2 * end_range)
-    kind = np.where(far, Beyond.FAR, Beyond.UNKNOWN)
-    kind = np.where(valid, np.where(adj_range > end_range, Beyond.BEHIND, Beyond.NEARER), kind)
-    kind = np.where(outside, Beyond.BOUNDARY, kind).astype(np.int64)
+    adjacent = end_beam + step
+    inside = (adjacent >= 0) & (adjacent < n)
+    length = np.where(inside, run[np.clip(adjacent, 0, n - 1)], 0)
+    dropout = length <= p.max_no_return_gap
+    past = adjacent + step * length  # first beam past the no-return run
+    past_inside = (past >= 0) & (past < n)
+    idx = np.clip(past, 0, n - 1)
+    valid = past_inside & scan.valid_mask[idx]
+    adj_range = np.where(valid & dropout, scan.ranges[idx], np.nan)
+    room = scan.max_range - end_range >= p.c1 + p.c2 * end_range
+    kind = np.where(valid, np.where(adj_range > end_range, Beyond.BEHIND, Beyond.NEARER),
+                    np.where(past_inside, Beyond.UNKNOWN, Beyond.BOUNDARY))
+    kind = np.where(dropout, kind, np.where(room, Beyond.FAR, Beyond.UNKNOWN))
+    kind = np.where(inside, kind, Beyond.BOUNDARY).astype(np.int64)
     return kind, adj_range
+
+
+def _no_return_runs(no_return: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Lengths of the no-return runs from each beam going left and going right: O(n)."""
+    n = no_return.size
+    i = np.arange(n)
+    last_other = np.maximum.accumulate(np.where(no_return, -1, i))
+    next_other = np.minimum.accumulate(np.where(no_return, n, i)[::-1])[::-1]
+    return (i - last_other).astype(np.int64), (next_other - i).astype(np.int64)
 
 
 def _cluster(scan: Scan, p: ExtractionParams) -> _Clusters:
@@ -378,8 +402,9 @@ def _cluster(scan: Scan, p: ExtractionParams) -> _Clusters:
     d_first = np.hypot(*(xy - xy[first[label]]).T)
     d_last = np.hypot(*(xy - xy[last[label]]).T)
     extent = np.maximum.reduceat(np.maximum(d_first, d_last), first)
-    left, left_range = _beyond(v[first] - 1, r[first], scan, no_return, p)
-    right, right_range = _beyond(v[last] + 1, r[last], scan, no_return, p)
+    run_left, run_right = _no_return_runs(no_return)
+    left, left_range = _beyond(v[first], -1, r[first], scan, run_left, p)
+    right, right_range = _beyond(v[last], +1, r[last], scan, run_right, p)
     return _Clusters(v, r, xy, first, last, extent, left, right, left_range, right_range)
 
 

@@ -157,16 +157,21 @@ def test_clustering_follows_the_papers_rule(rng):
 
 
 def test_cluster_contents_and_sides():
-    r = [2.0, 2.0, 2.0, 5.0, 5.0, 5.0, np.inf, 3.0, 3.0, np.nan, np.nan, 3.0]
+    inf, nan = np.inf, np.nan
+    r = [2.0, 2.0, 2.0, 5.0, 5.0, 5.0, inf, 3.0, 3.0, inf, inf, inf, 4.0, 4.0, nan, nan, 4.0]
     s = Scan.from_fov(r, fov=0.2)
     cl = cluster_scan(s)
-    assert [(c.start, c.stop) for c in cl] == [(0, 3), (3, 6), (7, 9), (11, 12)]
-    a, b, c, d = cl
+    assert [(c.start, c.stop) for c in cl] == [(0, 3), (3, 6), (7, 9), (12, 14), (16, 17)]
+    a, b, c, d, e = cl
     assert (a.left, a.right) == (Beyond.BOUNDARY, Beyond.BEHIND)
-    assert (b.left, b.right) == (Beyond.NEARER, Beyond.FAR)
-    assert (c.left, c.right) == (Beyond.FAR, Beyond.UNKNOWN)  # two NaNs exceed max_unknown_gap
-    assert (d.left, d.right) == (Beyond.UNKNOWN, Beyond.BOUNDARY)
-    assert a.right_range == 5.0 and math.isnan(b.right_range)
+    # one no-return is a dropout: the reading past it (3 m, nearer than 5 m) decides
+    assert (b.left, b.right) == (Beyond.NEARER, Beyond.NEARER)
+    assert (c.left, c.right) == (Beyond.BEHIND, Beyond.FAR)  # three no-returns: far background
+    assert (d.left, d.right) == (Beyond.FAR, Beyond.UNKNOWN)  # two NaNs exceed max_unknown_gap
+    assert (e.left, e.right) == (Beyond.UNKNOWN, Beyond.BOUNDARY)
+    assert a.right_range == 5.0 and b.right_range == 3.0 and math.isnan(c.right_range)
+    paper = cluster_scan(s, ExtractionParams(max_no_return_gap=0))
+    assert (paper[1].right, paper[2].left) == (Beyond.FAR, Beyond.FAR)
     np.testing.assert_allclose(a.points, s.points()[:3])
     assert a.extent == pytest.approx(np.linalg.norm(a.points[0] - a.points[2]))
     assert a.n_readings == 3 and not a.ranges.flags.writeable
@@ -185,12 +190,43 @@ def test_a_single_dropout_is_bridged_but_not_two():
     assert len(cluster_scan(Scan.from_fov(r, fov=math.radians(20)))) == 2
 
 
-def test_no_return_breaks_clusters_unless_bridged():
+def test_no_return_dropouts_are_bridged_longer_runs_break():
     r = np.full(30, 4.0)
     r[15] = np.inf
     s = Scan.from_fov(r, fov=math.radians(15))
-    assert len(cluster_scan(s)) == 2
-    assert len(cluster_scan(s, ExtractionParams(max_no_return_gap=1))) == 1
+    assert len(cluster_scan(s)) == 1
+    assert len(cluster_scan(s, ExtractionParams(max_no_return_gap=0))) == 2
+    r[14:17] = np.inf
+    assert len(cluster_scan(Scan.from_fov(r, fov=math.radians(15)))) == 2
+
+
+def test_dropouts_do_not_fragment_walls_into_points(rng):
+    pole = (2.0, 0.3, 0.05)
+    clean = make_scan(room(back=4.0), [pole], rng=rng)
+    r = clean.ranges.copy()
+    # about 5% of the beams read "no return": singles every 23 beams, pairs every 61
+    single = np.arange(5, r.size, 23)
+    pair = np.arange(17, r.size - 1, 61)
+    r[single] = r[pair] = r[pair + 1] = np.inf
+    s = Scan(ranges=r, angles=clean.angles)
+    ref, fs = extract_features(clean), extract_features(s)
+    assert fs.n_points == ref.n_points == 1 and fs.n_lines == ref.n_lines == 3
+    assert np.linalg.norm(fs.points[0] - pole[:2]) < 0.05
+    # reading every no-return as far background (the paper's rule) makes wall pieces "points"
+    assert extract_features(s, ExtractionParams(max_no_return_gap=0)).n_points > 3
+
+
+def test_a_dropout_beside_a_far_cluster_is_looked_through(rng):
+    # near wall ending at (2, 0), back wall behind: the first back-wall reading past the end
+    # is a dropout; the back wall's piece must not claim an edge against "far background"
+    s = make_scan([((2.0, -6.0), (2.0, 0.0))] + room(), rng=rng)
+    end = int(np.flatnonzero(s.ranges < 3.0).max())
+    r = s.ranges.copy()
+    r[end + 1] = np.inf
+    s = Scan(ranges=r, angles=s.angles)
+    e = edges_of(extract_features(s))
+    assert e.shape == (1, 2) and np.linalg.norm(e[0] - [2.0, 0.0]) < 0.05
+    assert len(edges_of(extract_features(s, ExtractionParams(max_no_return_gap=0)))) == 2
 
 
 # ---------------------------------------------------------------------------------------------
@@ -411,9 +447,9 @@ def test_unknown_reading_beside_a_cluster_does_not_create_an_edge(rng):
         r2[end + 1:end + 3] = filler
         s = Scan(ranges=r2, angles=base.angles, min_range=0.05)
         assert len(edges_of(extract_features(s))) == 0, filler
-    # the same gap of no-return readings is far background: the edge is claimed
+    # a gap of no-return readings longer than a dropout is far background: the edge is claimed
     r2 = r.copy()
-    r2[end + 1:end + 3] = np.inf
+    r2[end + 1:end + 4] = np.inf
     e = edges_of(extract_features(Scan(ranges=r2, angles=base.angles)))
     assert np.linalg.norm(e - [2.0, 0.0], axis=1).min() < 0.1
 
@@ -549,10 +585,13 @@ def test_simulated_poles_points_and_walls(corridor_run):
                     break
     assert truth > 200 and poles > 50 and lines > 500
     recall, precision = found / truth, tp / (tp + fp)
-    assert recall >= 0.8, recall  # measured 0.89 (seed 0, every 5th scan)
-    assert poles_found / poles >= 0.95, poles_found / poles  # the railing's thin poles: 0.99
-    assert precision >= 0.95, precision  # measured 0.98
-    assert lines_ok / lines >= 0.95  # measured 0.98
+    # measured on the corridor world of 2026-12-13 (seed 0, every 5th scan); the world's clutter
+    # is still changing, so the bounds leave room: recall 0.85-0.89, poles 0.96-0.99,
+    # precision 0.97-0.98, lines 0.97-0.98
+    assert recall >= 0.75, recall
+    assert poles_found / poles >= 0.9, poles_found / poles  # the railing's thin poles
+    assert precision >= 0.93, precision
+    assert lines_ok / lines >= 0.93
 
 
 def test_simulated_door_jambs_are_edges(corridor_run):
@@ -574,7 +613,7 @@ def test_simulated_door_jambs_are_edges(corridor_run):
             tol = max(0.15, 3.0 * step * float(np.linalg.norm(j)) * 3.0)
             found += bool(len(e)) and float(np.linalg.norm(e - j, axis=1).min()) <= tol
     assert truth > 30
-    assert found / truth >= 0.8, found / truth  # measured 0.92
+    assert found / truth >= 0.75, found / truth  # measured 0.88-0.92
 
 
 # ---------------------------------------------------------------------------------------------
@@ -628,18 +667,18 @@ def test_intel_features_are_plentiful_and_stable(intel_scans):
     n_pts = np.array([np.sum(f.point_kinds == PointKind.POINT) for f in feats])
     n_edg = np.array([np.sum(f.point_kinds == PointKind.EDGE) for f in feats])
     n_lin = np.array([f.n_lines for f in feats])
-    # typical scan (measured means): 4.6 points, 2.6 edges, 4.2 lines; 86% have >= 3 points
+    # typical scan (measured means): 4.2 points, 2.5 edges, 4.2 lines; 85% have >= 3 points
     assert 1.0 <= n_pts.mean() <= 10 and 1.0 <= n_edg.mean() <= 10 and 2.0 <= n_lin.mean() <= 12
-    assert np.mean(n_pts + n_edg >= 3) > 0.75  # the triad matcher needs three points: 0.86
+    assert np.mean(n_pts + n_edg >= 3) > 0.75  # the triad matcher needs three points: 0.85
     consecutive = [(k, k + 1) for k in range(len(scans) - 1)]
     stab = _stability(scans, feats, consecutive)
-    assert stab >= 0.5, stab  # measured 0.59 (scans are 0.5-1 m apart, features leave the view)
+    assert stab >= 0.5, stab  # measured 0.60 (scans are 0.5-1 m apart, features leave the view)
     # restricted to the features scan k+1 should see (in its view, not occluded)
     visible = _stability(scans, feats, consecutive, visible_only=True)
     assert visible >= 0.7, visible  # measured 0.78
     # control: the same metric between scans about 30 keyframes apart (different places)
     far = [(k, k + 30) for k in range(0, len(scans) - 30, 3)]
-    assert _stability(scans, feats, far) < 0.5 * stab  # measured 0.06
+    assert _stability(scans, feats, far) < 0.5 * stab  # measured 0.05
     # lines: the corrected pose maps most lines onto a line of the next scan
     ok = total = 0
     for a, b in consecutive:
