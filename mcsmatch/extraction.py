@@ -96,13 +96,14 @@ class ExtractionParamsError(ScanError):
 
 
 class Beyond(IntEnum):
-    """What lies beyond one end of a cluster (decided by the adjacent reading)."""
+    """What lies beyond one end of a cluster (decided by the adjacent reading, or by the first
+    reading past a dropout of at most ``max_no_return_gap`` no-returns)."""
 
-    NEARER = 0  #: the adjacent reading is valid and nearer than this end
-    BEHIND = 1  #: the adjacent reading is valid and farther (the neighbour is behind)
-    FAR = 2  #: the adjacent reading is a no-return (far background: counts as behind)
-    UNKNOWN = 3  #: the adjacent reading is unknown (NaN, error code, too close)
-    BOUNDARY = 4  #: this end is the first or last beam of the field of view
+    NEARER = 0  #: that reading is valid and nearer than this end
+    BEHIND = 1  #: that reading is valid and farther (the neighbour is behind)
+    FAR = 2  #: a longer run of no-returns (far background: counts as behind)
+    UNKNOWN = 3  #: that reading is unknown (NaN, error code, too close), or far is doubtful
+    BOUNDARY = 4  #: the end (or the dropout beside it) touches the field of view's limit
 
 
 @dataclass(frozen=True, slots=True)
@@ -248,7 +249,7 @@ class Cluster:
     ----------
     start, stop : int
         Beam index range ``[start, stop)``: first valid beam and one past the last valid beam.
-        Bridged unknown readings inside it are not part of ``beam_indices``.
+        Bridged unknown and no-return readings inside it are not part of ``beam_indices``.
     beam_indices : ndarray of int, shape (k,)
         The valid beams of the cluster, increasing.
     ranges : ndarray, shape (k,)
@@ -260,7 +261,8 @@ class Cluster:
     left, right : Beyond
         What lies beyond the first (lower-angle) and the last end.
     left_range, right_range : float
-        Range of the adjacent reading beyond each end (NaN when it is not valid), metres.
+        Range of the reading that decided ``left`` / ``right`` (NaN unless NEARER or BEHIND),
+        metres.
     """
 
     start: int
