@@ -1,0 +1,132 @@
+"""Reproduce Figures 10-12 of Bailey et al. (§6) for every matcher, simulated and real.
+
+Claim (§6, §8): matched relative poses concentrate inside the 0.4 m / 0.1 rad gate (Figure 10),
+spread flat outside it (Figure 11), and false matches fall fast with the number of features
+matched (Figure 12). Checked here for the triad matcher (§4) and the MCS matcher (§5):
+
+* ``sim``: the simulated corridor with the paper's setup: six places spread evenly along the run,
+  every scan matched against every place, raw odometry gating;
+* ``intel``, ``aces``, ``csail``: the SLAM-corrected CARMEN logs, places chosen automatically by
+  distinctiveness every 4 m, odometry gate, 5 m odometry window (the ``mcsmatch evaluate``
+  defaults).
+
+For each dataset the raw data (``matches.csv``, ``summary.json``, ``config.json``) and the figures
+are written to ``OUT/<dataset>/``; ``OUT/table.md`` gathers the headline numbers. Run::
+
+    .venv/bin/python experiments/reproduce_figures.py --jobs 2            # every dataset
+    .venv/bin/python experiments/reproduce_figures.py intel --jobs 2      # one
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from mcsmatch.evaluation import evaluate_run, extract_all, resolve_matchers, write_results
+from mcsmatch.places import TopologicalMap, choose_places, choose_places_evenly
+
+DATASETS = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "carmen"
+LOGS = {"intel": "intel-corrected.log.gz", "aces": "aces-corrected.log.gz",
+        "csail": "csail-corrected.log.gz"}
+
+
+def load(name: str):
+    if name == "sim":
+        from mcsmatch.simulator import simulate_run
+
+        return simulate_run(seed=0).scans
+    from mcsmatch.io.carmen import read_carmen
+
+    return read_carmen(DATASETS / LOGS[name]).scans
+
+
+def run_one(name: str, out: Path, matchers: str, executor, spacing: float) -> list[dict]:
+    t0 = time.perf_counter()
+    scans = load(name)
+    features = extract_all(scans, executor=executor)
+    if name == "sim":
+        idx, scores, window = choose_places_evenly(scans, 6), None, None
+        selection = "six places evenly by distance (Figure 5)"
+    else:
+        idx, scores = choose_places(scans, features, spacing=spacing, return_scores=True)
+        window = 5.0
+        selection = f"distinctive, one per {spacing:g} m"
+    tmap = TopologicalMap.from_run(scans, idx, features=features, scores=scores,
+                                   meta={"dataset": name, "selection": selection})
+    evs = evaluate_run(scans, tmap, resolve_matchers(matchers), gate="odometry", window=window,
+                       features=features, executor=executor, log=name)
+    wall = time.perf_counter() - t0
+    config = {"dataset": name, "selection": selection, "window": window, "gate": "odometry",
+              "wall_seconds": wall, "command": " ".join(sys.argv)}
+    write_results(evs, out / name, config, tmap=tmap, scans=scans)
+    tmap.save(out / name / "map.json.gz")
+    rows = []
+    for e in evs.values():
+        s = e.summary()
+        s["wall_seconds"] = wall
+        rows.append(s)
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    head = ("| data | matcher | scans | places | matches | accepted | precision | recall@1m | "
+            "recall@2m | false % at 3/4/5/6/7+ features | median ms | p95 ms | run s |")
+    lines = [head, "|" + "---|" * 13]
+    for s in rows:
+        fr = s["false_match_rate_by_features"]
+        cnt = s["candidates_by_features"]
+        seven = [k for k in fr if int(k) >= 7]
+        n7 = sum(cnt[k] for k in seven)
+        f7 = sum(fr[k] * cnt[k] for k in seven) / n7 if n7 else float("nan")
+        parts = [f"{100 * fr[k]:.0f}" if k in fr else "-" for k in ("3", "4", "5", "6")]
+        parts.append(f"{100 * f7:.0f}" if n7 else "-")
+
+        def f(v):
+            return "-" if v is None else f"{v:.3f}"
+
+        lines.append(f"| {s['log']} | {s['matcher']} | {s['scans']} | {s['places']} | "
+                     f"{s['matches_attempted']} | {s['accepted']} | {f(s['precision'])} | "
+                     f"{f(s['recall_at_1m'])} | {f(s['recall_at_2m'])} | {'/'.join(parts)} | "
+                     f"{s['median_match_ms']:.2f} | {s['p95_match_ms']:.2f} | "
+                     f"{s['wall_seconds']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("datasets", nargs="*", help="sim, intel, aces, csail (default: all)")
+    ap.add_argument("--matcher", default="all")
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--spacing", type=float, default=4.0)
+    ap.add_argument("--out", default="results/experiments/figures")
+    args = ap.parse_args(argv)
+    args.datasets = args.datasets or ["sim", "intel", "aces", "csail"]
+    bad = set(args.datasets) - {"sim", *LOGS}
+    if bad:
+        ap.error(f"unknown dataset(s) {sorted(bad)}; choose from sim, {', '.join(LOGS)}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ex = ProcessPoolExecutor(args.jobs) if args.jobs > 1 else None
+    rows = []
+    try:
+        for name in args.datasets:
+            if name != "sim" and not (DATASETS / LOGS[name]).exists():
+                print(f"skipping {name}: {DATASETS / LOGS[name]} not found", file=sys.stderr)
+                continue
+            print(f"{name} ...", file=sys.stderr, flush=True)
+            rows += run_one(name, out, args.matcher, ex, args.spacing)
+    finally:
+        if ex is not None:
+            ex.shutdown()
+    (out / "table.md").write_text(table(rows), encoding="utf-8")
+    (out / "summaries.json").write_text(json.dumps(rows, indent=1), encoding="utf-8")
+    print(table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
