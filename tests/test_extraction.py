@@ -690,3 +690,23 @@ def test_intel_features_are_plentiful_and_stable(intel_scans):
                 (np.abs(fb.line_rho - rho) < 0.1)
             ok += bool(same.any())
     assert ok / total >= 0.6, ok / total  # measured 0.72
+
+
+@pytest.mark.parametrize("mode", ["reading", "half_step"])
+def test_mirrored_scan_gives_mirrored_features(rng, mode):
+    # left/right symmetry of the whole pipeline: reversing the beam order (y -> -y) mirrors
+    # every point and edge, and every line (alpha -> -alpha, same rho)
+    scene = [((3.0, -6.0), (3.0, -0.7)), ((3.0, 0.2), (3.0, 6.0))] + room()
+    s = make_scan(scene, [(1.5, -1.5, 0.05), (2.0, 2.5, 0.2)], rng=rng)
+    r = s.ranges.copy()
+    r[[40, 41, 200]] = np.inf  # dropouts
+    r[300] = np.nan
+    s = Scan(ranges=r, angles=s.angles)
+    mirror = Scan(ranges=r[::-1], angles=-s.angles[::-1])
+    p = ExtractionParams(edge_position=mode)
+    fa, fb = extract_features(s, p), extract_features(mirror, p)
+    assert fa.n_points == fb.n_points >= 4 and fa.n_lines == fb.n_lines >= 4
+    np.testing.assert_allclose(fb.points[::-1] * [1, -1], fa.points, atol=1e-9)
+    np.testing.assert_array_equal(fb.point_kinds[::-1], fa.point_kinds)
+    np.testing.assert_allclose(fb.line_rho[::-1], fa.line_rho, atol=1e-9)
+    np.testing.assert_allclose(np.cos(fb.line_alpha[::-1] + fa.line_alpha), 1.0, atol=1e-9)
