@@ -58,6 +58,10 @@ _GREEDY_STARTS = 8
 # above this many unresolved top-level vertices the CP-SAT backend first applies neighbourhood
 # (core + colouring) bounds to them, so that the CP-SAT model stays small
 _CPSAT_DIRECT_LIMIT = 48
+# relabel the vertices by decreasing degree before the search (see _relabel). Off: measured on
+# 30x30 / 60x60 / 100x100 scenes (medians 1.3 / 22.6 / 265 ms natural against 2.0 / 38.4 / 342 ms
+# by degree), the sort costs more than the fewer colours save.
+_ORDER_BY_DEGREE = False
 # check the clock every this many branch-and-bound nodes (a power of two minus one)
 _CLOCK_MASK = 63
 
@@ -377,22 +381,36 @@ def _degree_prune(g: _Graph, alive: NDArray[np.bool_], k: int, deadline: float) 
     return removed
 
 
-def _relabel(g: _Graph, alive: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray, NDArray]:
-    """CSR of the subgraph induced by ``alive``, relabelled by decreasing degree.
+def _relabel(g: _Graph, alive: NDArray[np.bool_], by_degree: bool
+             ) -> tuple[NDArray[np.int64], NDArray, NDArray]:
+    """CSR of the subgraph induced by ``alive``, relabelled.
 
-    Returns ``(old_ids, indptr, indices)`` with ``old_ids[new] = old`` and sorted rows. Putting
-    the high-degree vertices on the low bits makes the greedy colourings (which take vertices in
-    bit order) use fewer colours: measured on a 100x100 association graph, 60 colours and 678
-    vertices above the clique size against 63 and 920 in the natural order. ``O(E log E)``.
+    ``by_degree``: new ids by decreasing degree (one ``O(E log E)`` sort). The greedy colourings
+    take vertices in bit order, and high-degree vertices first need fewer colours: on a 100x100
+    association graph 60 colours and 678 vertices above the clique size, against 63 and 920 in
+    the natural order. Otherwise the relabelling is monotone (``O(E)``, rows stay sorted).
+    Returns ``(old_ids, indptr, indices)`` with ``old_ids[new] = old``.
     """
     deg = np.diff(g.indptr)
     alive_ids = np.flatnonzero(alive)
-    old = alive_ids[np.argsort(-deg[alive_ids], kind="stable")]
+    if by_degree:
+        old = alive_ids[np.argsort(-deg[alive_ids], kind="stable")]
+    else:
+        old = alive_ids
     n_new = old.size
     if n_new == 0:
         return old, np.zeros(1, np.int64), np.empty(0, np.int64)
+    if not by_degree and n_new == g.n:
+        return old, g.indptr, g.indices
     new_id = np.full(g.n, -1, dtype=np.int64)
     new_id[old] = np.arange(n_new)
+    if not by_degree:
+        keep = np.repeat(alive, deg) & alive[g.indices]
+        cols = new_id[g.indices[keep]]
+        rows = np.repeat(np.arange(g.n, dtype=np.int64), deg)[keep]
+        indptr = np.zeros(n_new + 1, dtype=np.int64)
+        np.cumsum(np.bincount(new_id[rows], minlength=n_new), out=indptr[1:])
+        return old, indptr, cols
     rows = np.repeat(new_id, deg)
     cols = new_id[g.indices]
     keep = (rows >= 0) & (cols >= 0)
@@ -415,8 +433,9 @@ def _bitsets(n: int, indptr: NDArray, indices: NDArray) -> tuple[list[int], NDAr
     buf = np.zeros(n * nbytes, dtype=np.uint8)
     if n and indices.size:
         cols = np.asarray(indices)
-        byte = np.repeat(np.arange(0, n * nbytes, nbytes, dtype=np.int64), np.diff(indptr))
-        byte += cols >> 3
+        itype = np.int32 if n * nbytes < 2**31 else np.int64
+        byte = np.repeat(np.arange(0, n * nbytes, nbytes, dtype=itype), np.diff(indptr))
+        byte += (cols >> 3).astype(itype, copy=False)
         weights = np.left_shift(np.uint8(1), (cols & 7).astype(np.uint8))
         ends = np.flatnonzero(byte[1:] != byte[:-1])
         ends = np.append(ends, byte.size - 1)
@@ -531,6 +550,41 @@ def _core_filter_words(cand: NDArray[np.int64], words: NDArray[np.uint64], need:
     return cand[:0]
 
 
+def _screen(vs: list[int], in_R: NDArray[np.bool_], indptr: NDArray, indices: NDArray,
+            words: NDArray[np.uint64], need: int) -> NDArray[np.bool_]:
+    """For each top-level vertex ``v`` in ``vs``: can ``N(v) & R`` hold a clique of ``need + 1``?
+
+    One vectorised round of :func:`_core_filter_words` for the whole batch: ``False`` means at
+    most ``need`` neighbours of ``v`` in ``R`` have ``need`` neighbours in ``N(v) & R``, so no
+    such clique exists. ``O(sum deg(v) * V / 64)`` word operations.
+    """
+    if need <= 0:
+        return np.ones(len(vs), dtype=bool)
+    va = np.asarray(vs, dtype=np.int64)
+    starts, ends = indptr[va], indptr[va + 1]
+    lens = ends - starts
+    total = int(lens.sum())
+    if total == 0:
+        return np.zeros(len(vs), dtype=bool)
+    owner = np.repeat(np.arange(len(vs)), lens)
+    pos = np.arange(total) - np.repeat(np.cumsum(lens) - lens, lens) + np.repeat(starts, lens)
+    u = indices[pos]
+    inside = in_R[u]
+    u, owner = u[inside], owner[inside]
+    mask = np.zeros(words.shape[1] * 64, dtype=bool)
+    mask[:in_R.size] = in_R
+    R_words = np.packbits(mask, bitorder="little").view(np.uint64)
+    P_words = words[va] & R_words
+    bounds = np.searchsorted(owner, np.arange(len(vs) + 1))
+    out = np.zeros(len(vs), dtype=bool)
+    for b in range(len(vs)):
+        ub = u[bounds[b]:bounds[b + 1]]
+        if ub.size > need:
+            support = _popcount_rows(words[ub] & P_words[b])
+            out[b] = np.count_nonzero(support >= need) > need
+    return out
+
+
 def _list_to_bits(vertices: list[int]) -> int:
     x = 0
     for v in vertices:
@@ -620,6 +674,9 @@ class _Search:
         self.top_bound = colours[-1] if colours else len(self.best)
         in_R = _bits_to_mask(P0, len(adj))
         R = P0
+        survives: dict[int, bool] = {}
+        mean_deg = max(float(np.diff(indptr).mean()) if len(adj) else 1.0, 1.0)
+        batch = int(min(64, max(1, 1_500_000 // (mean_deg * self.words.shape[1]))))
         for idx in range(len(order) - 1, -1, -1):
             best = len(self.best)
             if colours[idx] <= best:
@@ -628,16 +685,22 @@ class _Search:
                 raise _Timeout
             self.top_bound = colours[idx]
             v = order[idx]
-            row = indices[indptr[v]:indptr[v + 1]]
-            na = 1 if self.avoid and (self.avoid >> v) & 1 else 0
-            if self.avoid and na >= self.shared:
-                cand = row[in_R[row] & ~self.avoid_mask[row]]
-            else:
-                cand = row[in_R[row]]
-            cand = _core_filter_words(cand, self.words, best - 1)
-            if cand.size >= best:
-                cand_list = cand.tolist()
-                self._expand([v], _list_to_bits(cand_list), na)
+            if v not in survives:
+                # vectorised first peeling round for the next few top-level vertices at once,
+                # against the current R (a superset of theirs when their turn comes: safe)
+                vs = order[max(0, idx - batch + 1):idx + 1]
+                ok = _screen(vs, in_R, indptr, indices, self.words, best - 1)
+                survives.update(zip(vs, ok.tolist()))
+            if survives[v]:
+                row = indices[indptr[v]:indptr[v + 1]]
+                na = 1 if self.avoid and (self.avoid >> v) & 1 else 0
+                if self.avoid and na >= self.shared:
+                    cand = row[in_R[row] & ~self.avoid_mask[row]]
+                else:
+                    cand = row[in_R[row]]
+                cand = _core_filter_words(cand, self.words, best - 1)
+                if cand.size >= best:
+                    self._expand([v], _list_to_bits(cand.tolist()), na)
             R ^= 1 << v
             in_R[v] = False
         self.top_bound = None
@@ -694,7 +757,7 @@ def _prepare(g: _Graph, initial: NDArray, avoid: NDArray, shared: int, deadline:
     avoid_mask[avoid] = True
     alive = np.ones(n, dtype=bool)
     removed = _degree_prune(g, alive, len(initial), deadline)
-    old, indptr, indices = _relabel(g, alive)
+    old, indptr, indices = _relabel(g, alive, _ORDER_BY_DEGREE)
     search = _Search(*_bitsets(old.size, indptr, indices), avoid_mask[old], shared, deadline)
     universe = (1 << old.size) - 1
     stats["bitset_time"] = time.perf_counter() - t
