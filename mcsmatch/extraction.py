@@ -57,7 +57,7 @@ circles within 8 m (96% of the railing's thin poles) are found within 0.1 m, 97%
 on a circle or a person, 97% of the lines lie on a wall, 88% of the door jambs within 8 m give an
 edge. On Intel: 4.2 points, 2.5 edges and 4.2 lines per scan (means); 60% of point features
 reappear within 0.2 m in the next keyframe (78% of those that should be visible there), 72% of
-lines. About 0.5 ms per scan.
+lines. About 0.5-0.7 ms per scan (median; 180-beam Intel, 361-beam simulated).
 
 Units are metres and radians; everything is in the scan's own sensor frame.
 """
@@ -813,7 +813,7 @@ def extract_features(scan: Scan, params: ExtractionParams | None = None) -> Feat
     at each end that has something behind it and is not a grazing-wall continuation; lines are
     split-and-merge segments of each cluster (:func:`extract_lines`), merged across clusters when
     collinear and close. Cost O(n) numpy work plus O(1) Python work per cluster and per segment:
-    about 0.5 ms for a 361-beam simulated scan or a 180-beam Intel scan (median, 2-core VM).
+    about 0.5 ms for a 180-beam Intel scan and 0.7 ms for a 361-beam simulated one (median).
 
     Examples
     --------
