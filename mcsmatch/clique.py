@@ -8,9 +8,14 @@ graph (:mod:`mcsmatch.association`). :func:`max_clique` finds it with one of sev
     encoding, BBMC): greedy sequential colouring gives the bound, vertices are branched in
     decreasing colour order. Before branching, a greedy incumbent (grown from the highest-degree
     vertices, each step adding the candidate with the most candidate neighbours) discards every
-    vertex of degree below the incumbent size (iterated, i.e. a core decomposition against the
-    incumbent), and every top-level candidate set is peeled to its ``(best - 1)``-core before it
-    is coloured. Anytime: at the time limit the best clique so far is returned.
+    vertex of degree below the incumbent size (iterated: a core reduction against the
+    incumbent). The colouring of the whole graph then leaves as top-level branches only the
+    vertices whose colour exceeds the incumbent size (about 9 % of a 100x100 association graph,
+    none at 30x30 and 60x60); their candidate sets are peeled to the ``(best - 1)``-core with
+    vectorised popcounts over a ``uint64`` copy of the adjacency, in batches, before any bitset
+    branching. Under an ``avoid``/``max_shared`` constraint the bound adds the colouring of the
+    non-avoid candidates and ``min(max_shared - shared so far, avoid candidates)``. Anytime: the
+    clock is read every 64 nodes and the best clique so far is returned at the limit.
 ``"cpsat"``
     OR-Tools CP-SAT on a shrunken, tightened model: the same incumbent and core reduction, then a
     colouring of the whole graph proves that no larger clique avoids the few vertices whose colour
