@@ -247,7 +247,7 @@ def _window_pairs(values_ref: NDArray, values_query: NDArray, lower: NDArray,
 
 def _pairwise_distance(xy: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
     """Upper-triangle pairs ``(i, j, d_ij)`` with ``i < j`` of a ``(P, 2)`` point array."""
-    i, j = np.triu_indices(xy.shape[0], 1)
+    i, j = (t.astype(np.int32) for t in np.triu_indices(xy.shape[0], 1))
     d = np.hypot(xy[j, 0] - xy[i, 0], xy[j, 1] - xy[i, 1])
     return i, j, d
 
@@ -323,6 +323,7 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
     vid = np.full(fr * fq, -1, dtype=np.int32 if n_vertices < 2**31 else np.int64)
     vid[ref_feature * fq + query_feature] = np.arange(n_vertices, dtype=vid.dtype)
 
+    all_points_ok = bool(point_ok.all())
     us: list[NDArray] = []
     vs: list[NDArray] = []
 
@@ -331,7 +332,7 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
         ri = ri * fq
         rj = rj * fq
         for a, b in ((vid[ri + qk], vid[rj + ql]), (vid[ri + ql], vid[rj + qk])):
-            if n_vertices < pr * pq:          # some kinds are incompatible
+            if not all_points_ok:             # some point kinds are incompatible
                 ok = (a >= 0) & (b >= 0)
                 a, b = a[ok], b[ok]
             us.append(a)

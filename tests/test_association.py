@@ -247,3 +247,19 @@ def test_sparse_size_at_100x100():
     assert g.n_vertices == 10_000
     assert 0.005 < g.density < 0.06
     assert g.indices.dtype == np.int32
+
+
+def test_incompatible_point_kinds_with_many_lines():
+    # one incompatible point pair and many line vertices: no vertex id may be invalid
+    scene = random_scene(3, outlier_ratio=0.0, sigma=0.0, n_lines=6, rng=9)
+    ref = FeatureSet.from_arrays(points=scene.ref.points, point_kinds=[0, 0, 1],
+                                 line_rho=scene.ref.line_rho, line_alpha=scene.ref.line_alpha)
+    query = FeatureSet.from_arrays(points=scene.query.points, point_kinds=[0, 0, 0],
+                                   line_rho=scene.query.line_rho,
+                                   line_alpha=scene.query.line_alpha)
+    prm = AssociationParams(allow_edge_point=False)
+    g = build_association_graph(ref, query, prm)
+    verts, edges = _brute_force(ref, query, prm)
+    assert g.n_vertices == len(verts) == 6 + 36
+    assert _edges(g) == edges
+    _check_csr(g)
