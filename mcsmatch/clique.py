@@ -43,6 +43,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -131,12 +132,8 @@ class _Graph:
 # input handling
 # ==============================================================================================
 def _is_networkx(graph) -> bool:
-    mod = type(graph).__module__ or ""
-    if not mod.startswith("networkx"):
-        return False
-    import networkx as nx
-
-    return isinstance(graph, nx.Graph)
+    nx = sys.modules.get("networkx")   # a networkx graph implies networkx is imported
+    return nx is not None and isinstance(graph, nx.Graph)
 
 
 def _canonical_csr(n: int, rows: NDArray[np.int64], cols: NDArray[np.int64]
@@ -341,6 +338,7 @@ def max_clique(graph, *, solver: str = "auto", time_limit: float | None = None, 
     clique, optimal, upper, stats = backend(g, deadline=deadline, seed=seed, workers=workers,
                                             initial=init_ids, avoid=avoid_ids, shared=shared)
     clique = np.sort(np.asarray(clique, dtype=np.int64))
+    clique.setflags(write=False)
     if optimal:
         upper = int(clique.size)
     elif upper is not None:
@@ -987,11 +985,10 @@ def _solve_cpsat(g: _Graph, *, deadline, seed, workers, initial, avoid, shared):
             model.add_at_most_one([x[pos[v]] for v in members])
             n_amo += 1
             n_lits += len(members)
-    same_group = None
-    if covered_groups:
-        gm_arrays = covered_groups
-        def same_group(i: int, js: list[int]) -> list[int]:  # noqa: E306
-            return [j for j in js if all(gm[i] != gm[j] for gm in gm_arrays)]
+    def other_groups(i: int, js: list[int]) -> list[int]:
+        """The ``js`` sharing no group with ``i`` (pairs in one group are covered already)."""
+        return [j for j in js if all(gm[i] != gm[j] for gm in covered_groups)]
+
     for ci, cls in enumerate(classes):
         for v in _bits_to_list(cls):
             for cls2 in classes[ci + 1:]:
@@ -999,8 +996,8 @@ def _solve_cpsat(g: _Graph, *, deadline, seed, workers, initial, avoid, shared):
                 if not T:
                     continue
                 js = [pos[u] for u in _bits_to_list(T)]
-                if same_group is not None:
-                    js = same_group(pos[v], js)
+                if covered_groups:
+                    js = other_groups(pos[v], js)
                 if js:
                     model.add_at_most_one([x[pos[v]]] + [x[j] for j in js])
                     n_amo += 1
