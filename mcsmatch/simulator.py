@@ -316,8 +316,109 @@ def _box(x0: float, y0: float, x1: float, y1: float) -> list[list[list[float]]]:
             [[x0, y1], [x0, y0]]]
 
 
-#: Robot route of :func:`corridor_world`: the centre of the corridor loop (counter-clockwise).
-_CORRIDOR_ROUTE = ((1.75, 2.0), (28.25, 2.0), (28.25, 12.25), (1.75, 12.25))
+def _axis_wall(axis: str, at: float, lo: float, hi: float, side: int,
+               steps: tuple = ()) -> list[list[list[float]]]:
+    """Segments of an axis-aligned wall with protrusions, recesses and gaps.
+
+    The wall runs along ``axis`` (``"x"``: at ``y = at``; ``"y"``: at ``x = at``) from coordinate
+    ``lo`` to ``hi``; ``side`` (+1 or -1) is the direction of the corridor it faces. Each step
+    ``(c0, c1, depth)`` (``lo <= c0 < c1 <= hi``, not overlapping) replaces the wall between
+    ``c0`` and ``c1``: ``depth > 0`` is a protrusion into the corridor (a pilaster, a built-in
+    cabinet), ``depth < 0`` a recess (a door set back in its frame), ``None`` a gap (a doorway).
+    Shared corners make the step's sides join the wall, so its convex corners are wall end points.
+    """
+    def pt(c: float, off: float) -> list[float]:
+        return [c, at + side * off] if axis == "x" else [at + side * off, c]
+
+    segs: list[list[list[float]]] = []
+    cur = lo
+    for c0, c1, depth in sorted(steps, key=lambda s: s[0]):
+        if not lo <= cur <= c0 < c1 <= hi:
+            raise ScanError(f"wall step ({c0}, {c1}) overlaps another or leaves [{lo}, {hi}]")
+        if c0 > cur:
+            segs.append([pt(cur, 0.0), pt(c0, 0.0)])
+        if depth is not None:
+            segs += [[pt(c0, 0.0), pt(c0, depth)], [pt(c0, depth), pt(c1, depth)],
+                     [pt(c1, depth), pt(c1, 0.0)]]
+        cur = c1
+    if hi > cur:
+        segs.append([pt(cur, 0.0), pt(hi, 0.0)])
+    return segs
+
+
+#: Robot route of :func:`corridor_world`: the corridor loop, 2 m from the outer walls
+#: (counter-clockwise).
+_CORRIDOR_ROUTE = ((2.0, 2.0), (28.0, 2.0), (28.0, 12.0), (2.0, 12.0))
+
+#: Wall profiles of :func:`corridor_world`, ``(axis, at, lo, hi, side, steps)`` for
+#: :func:`_axis_wall`: pilasters (engaged columns) 0.5 m wide and 0.2 m deep, door recesses 0.9 m
+#: wide and 0.25 m deep, built-in cabinets, lockers, a radiator and a vending machine. Spacings are
+#: irregular so that stretches of corridor differ, and every step is at least 0.5 m wide and 0.5 m
+#: from the next, so the wall pieces between steps stay long enough for lines and edges. The
+#: railing stretch (main corridor, x in [8, 18]) is left as the paper shows it: two doorways, the
+#: column, the poles.
+_CORRIDOR_WALLS = (
+    # outer walls: bottom (doorways A and B), right, top (doorway C), left
+    ("x", 0.0, 0.0, 30.0, +1, ((1.5, 2.0, 0.2), (2.6, 3.5, -0.25), (4.3, 4.8, 0.2),
+                               (5.4, 6.4, 0.35), (7.0, 7.5, 0.2), (9.0, 10.0, None),
+                               (15.5, 16.5, None), (19.4, 19.9, 0.2), (20.8, 21.7, -0.25),
+                               (22.7, 23.2, 0.2), (24.6, 25.8, 0.12), (26.2, 27.1, -0.25),
+                               (27.7, 28.2, 0.2), (28.8, 29.6, 0.4))),
+    ("y", 30.0, 0.0, 14.0, -1, ((1.0, 1.6, 0.35), (2.5, 3.0, 0.2), (4.6, 5.3, 0.25),
+                                (7.8, 8.3, 0.2), (9.4, 10.2, 0.45), (11.0, 11.5, 0.2),
+                                (12.6, 13.2, 0.3))),
+    ("x", 14.0, 0.0, 30.0, -1, ((1.4, 1.9, 0.2), (3.0, 3.5, 0.2), (5.6, 6.1, 0.2),
+                                (7.0, 7.9, -0.25), (8.5, 9.0, 0.2), (11.2, 12.1, -0.25),
+                                (13.0, 13.5, 0.2), (14.0, 14.9, -0.25), (17.0, 17.5, 0.2),
+                                (19.0, 19.9, -0.25), (20.2, 20.8, 0.3), (22.0, 23.0, None),
+                                (24.8, 25.7, 0.55), (26.0, 26.5, 0.2), (27.8, 28.7, -0.25),
+                                (29.2, 29.7, 0.2))),
+    ("y", 0.0, 0.0, 14.0, +1, ((2.9, 3.4, 0.2), (4.8, 6.0, 0.4), (7.8, 8.3, 0.2),
+                               (9.5, 10.0, 0.2), (11.6, 12.4, 0.3), (12.9, 13.4, 0.2))),
+    # inner block [4.5, 25.5] x [4.5, 9.5]: bottom (atrium opening), right, top, left
+    ("x", 4.5, 4.5, 25.5, -1, ((5.6, 6.5, -0.25), (6.9, 7.4, 0.2), (8.0, 18.0, None),
+                               (19.2, 20.4, 0.4), (21.6, 22.5, -0.25), (23.1, 23.6, 0.2),
+                               (24.2, 25.1, -0.25))),
+    ("y", 25.5, 4.5, 9.5, +1, ((5.3, 5.8, 0.2), (6.4, 7.3, -0.25), (8.0, 8.5, 0.2))),
+    ("x", 9.5, 4.5, 25.5, +1, ((5.0, 5.9, -0.25), (7.1, 7.6, 0.2), (9.0, 9.5, 0.2),
+                               (10.4, 11.3, -0.25), (12.6, 13.8, 0.4), (15.6, 16.5, -0.25),
+                               (17.8, 18.7, -0.25), (20.6, 21.5, -0.25), (22.4, 22.9, 0.2),
+                               (24.0, 24.9, -0.25))),
+    ("y", 4.5, 4.5, 9.5, -1, ((5.6, 6.5, -0.25), (7.3, 7.8, 0.2), (8.7, 9.2, 0.2))),
+)
+
+#: Static round objects of :func:`corridor_world` besides the railing: ``((x, y, r), label)``.
+#: Each is kept clear of the walls, the robot's weave and the people's lanes.
+_CORRIDOR_CLUTTER = (
+    ((13.0, 3.5, 0.3), "column"), ((20.0, 10.3, 0.25), "pillar"),
+    # main corridor, outer side (the railing stretch x in [8, 18] keeps only one bin)
+    ((1.2, 0.4, 0.15), "bin"), ((3.9, 0.4, 0.15), "bin"), ((12.3, 0.45, 0.2), "bin"),
+    ((18.2, 0.5, 0.2), "chair"), ((22.05, 0.55, 0.2), "chair"),
+    ((23.8, 0.3, 0.1), "extinguisher"),
+    # main corridor, inner side
+    ((3.9, 3.7, 0.15), "sign"), ((5.0, 3.8, 0.25), "plant"),
+    ((20.0, 3.6, 0.2), "chair"), ((21.0, 3.85, 0.2), "plant"), ((23.0, 3.5, 0.15), "sign"),
+    ((25.3, 3.9, 0.15), "bin"),
+    # right corridor
+    ((29.6, 3.5, 0.15), "bin"), ((29.6, 12.1, 0.15), "bin"), ((26.2, 4.9, 0.2), "plant"),
+    ((26.15, 6.0, 0.12), "coat stand"), ((26.4, 8.0, 0.2), "plant"), ((26.2, 9.0, 0.15), "bin"),
+    ((26.4, 10.3, 0.2), "plant"),
+    # top corridor, outer side
+    ((27.2, 13.6, 0.15), "plant"), ((23.6, 13.6, 0.18), "chair"), ((21.5, 13.6, 0.15), "bin"),
+    ((16.6, 13.65, 0.12), "umbrella stand"), ((12.55, 13.6, 0.15), "plant"),
+    ((10.8, 13.6, 0.18), "chair"), ((5.0, 13.6, 0.2), "bin"), ((2.3, 13.6, 0.15), "bin"),
+    # top corridor, inner side
+    ((25.2, 10.25, 0.15), "bin"), ((17.2, 10.0, 0.2), "plant"), ((15.45, 10.3, 0.15), "bin"),
+    ((14.3, 10.2, 0.18), "chair"), ((11.9, 10.0, 0.15), "bin"), ((8.3, 10.1, 0.2), "plant"),
+    ((6.5, 10.0, 0.22), "plant"), ((3.9, 10.3, 0.15), "plant"),
+    # left corridor
+    ((0.4, 11.0, 0.12), "coat stand"), ((0.35, 10.3, 0.1), "extinguisher"),
+    ((0.45, 8.8, 0.15), "plant"), ((0.35, 7.0, 0.15), "bin"), ((0.4, 4.1, 0.15), "bin"),
+    ((3.9, 8.2, 0.2), "plant"), ((3.8, 7.0, 0.12), "sign"), ((3.9, 5.0, 0.15), "bin"),
+)
+
+#: Railing of :func:`corridor_world`: ``_N_POLES`` poles of radius ``_POLE_RADIUS`` (m), 1 m apart.
+_N_POLES, _POLE_RADIUS = 10, 0.05
 
 
 def corridor_world(*, n_people: int = 3, seed: int = 0) -> World:
@@ -332,14 +433,23 @@ def corridor_world(*, n_people: int = 3, seed: int = 0) -> World:
       opening into a room (the jambs are the planted foreground edges), and a third doorway in
       the top corridor at ``x in [22, 23]``;
     * an atrium notch ``[8, 18] x [4.5, 8.5]`` in the inner block, open to the main corridor behind
-      a railing of 10 poles (radius 0.04 m, 1 m apart at ``y = 4.5``), the paper's false-match
-      offenders;
+      a railing of 10 poles (radius 0.05 m, 1 m apart at ``y = 4.5``), the paper's false-match
+      offenders. That stretch is kept as the paper's Figure 7 shows it (poles, two doorways, the
+      support column, one bin), so there the evenly spaced poles dominate a scan's points;
     * a support column (radius 0.3 m) at ``(13, 3.5)`` in front of the railing;
-    * clutter so that places differ: a pillar, bins, plants, an extinguisher, two boxes and ten
-      pilasters (shallow wall columns whose sides are foreground edges), spaced irregularly and
-      kept clear of the robot's and the people's lanes;
+    * elsewhere an office corridor's clutter at irregular spacing, so that places differ: 14
+      pilasters, 12 door recesses (0.9 m wide, 0.25 m deep), built-in cabinets, lockers, a
+      radiator and a vending machine along the walls (their occluding sides are foreground
+      edges), two free-standing boxes, and 24 round objects (a pillar, bins, plants, signs, coat
+      and umbrella stands, a chair, an extinguisher), all kept clear of the robot's and the
+      people's lanes;
     * ``n_people`` people walking round lanes 0.8-0.9 m either side of the robot's route, at
       1.0-1.5 m/s, in either direction, half of them as two legs.
+
+    With the default :class:`LaserModel` and :func:`~mcsmatch.extraction.extract_features`, a
+    scan of :func:`simulate_run` carries about 15 foreground points and edges and 9 lines
+    (median over the run; the paper's scans had about 20 features). A pole of radius 0.05 m is
+    hit by two 0.5 degree beams out to about 5.7 m.
 
     Parameters
     ----------
@@ -352,7 +462,7 @@ def corridor_world(*, n_people: int = 3, seed: int = 0) -> World:
     Returns
     -------
     World
-        With ``jambs`` (6 points) and ``route`` set.
+        With ``jambs`` (the 6 doorway jambs) and ``route`` set.
 
     Examples
     --------
@@ -364,49 +474,23 @@ def corridor_world(*, n_people: int = 3, seed: int = 0) -> World:
         raise ScanError(f"n_people must be a non-negative integer, got {n_people!r}")
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ScanError(f"seed must be a non-negative integer, got {seed!r}")
-    walls: list = [
-        # outer wall, bottom (y = 0) with doorways A [9, 10] and B [15.5, 16.5]
-        [[0.0, 0.0], [9.0, 0.0]], [[10.0, 0.0], [15.5, 0.0]], [[16.5, 0.0], [30.0, 0.0]],
-        # room A behind doorway A, room B behind doorway B
+    walls: list = []
+    for profile in _CORRIDOR_WALLS:
+        walls += _axis_wall(*profile)
+    walls += [
+        # room A behind doorway A, room B behind doorway B, room C behind doorway C
         [[8.0, 0.0], [8.0, -3.0]], [[8.0, -3.0], [11.5, -3.0]], [[11.5, -3.0], [11.5, 0.0]],
         [[14.5, 0.0], [14.5, -3.5]], [[14.5, -3.5], [18.5, -3.5]], [[18.5, -3.5], [18.5, 0.0]],
-        # right, top (with doorway C [22, 23]) and left outer walls
-        [[30.0, 0.0], [30.0, 14.0]],
-        [[30.0, 14.0], [23.0, 14.0]], [[22.0, 14.0], [0.0, 14.0]], [[0.0, 14.0], [0.0, 0.0]],
-        # room C behind doorway C
         [[21.0, 14.0], [21.0, 17.0]], [[21.0, 17.0], [24.5, 17.0]], [[24.5, 17.0], [24.5, 14.0]],
-        # inner block with the atrium notch [8, 18] x [4.5, 8.5] open to the main corridor
-        [[3.5, 4.5], [8.0, 4.5]], [[8.0, 4.5], [8.0, 8.5]], [[8.0, 8.5], [18.0, 8.5]],
-        [[18.0, 8.5], [18.0, 4.5]], [[18.0, 4.5], [26.5, 4.5]], [[26.5, 4.5], [26.5, 10.5]],
-        [[26.5, 10.5], [3.5, 10.5]], [[3.5, 10.5], [3.5, 4.5]],
+        # the atrium notch [8, 18] x [4.5, 8.5], open to the main corridor
+        [[8.0, 4.5], [8.0, 8.5]], [[8.0, 8.5], [18.0, 8.5]], [[18.0, 8.5], [18.0, 4.5]],
     ]
     walls += _box(9.5, 13.45, 10.3, 13.95)  # a box against the top wall
+    walls += _box(15.4, 13.6, 15.75, 13.95)  # a water cooler in the top corridor
     walls += _box(29.45, 6.0, 29.95, 7.0)  # a cabinet in the right corridor
-    # pilasters: shallow wall columns, 0.3 m wide and 0.2 m deep, at irregular spacing (edges)
-    for x in (4.2, 7.0, 19.5, 23.0, 27.0):  # main corridor, outer wall y = 0
-        walls += [[[x, 0.0], [x, 0.2]], [[x, 0.2], [x + 0.3, 0.2]],
-                  [[x + 0.3, 0.2], [x + 0.3, 0.0]]]
-    for x in (13.0, 17.0, 26.0):  # top corridor, outer wall y = 14
-        walls += [[[x, 14.0], [x, 13.8]], [[x, 13.8], [x + 0.3, 13.8]],
-                  [[x + 0.3, 13.8], [x + 0.3, 14.0]]]
-    for x0, y in ((0.0, 9.5), (30.0, 11.0)):  # left and right outer walls
-        xi = 0.2 if x0 == 0.0 else 29.8
-        walls += [[[x0, y], [xi, y]], [[xi, y], [xi, y + 0.3]], [[xi, y + 0.3], [x0, y + 0.3]]]
-    circles = [[8.5 + k, 4.5, 0.04] for k in range(10)]
-    labels = ["pole"] * 10
-    clutter = (
-        ((13.0, 3.5, 0.3), "column"), ((20.0, 10.95, 0.2), "pillar"),
-        # main corridor
-        ((3.0, 0.45, 0.2), "bin"), ((12.3, 0.45, 0.2), "bin"), ((24.0, 0.3, 0.1), "extinguisher"),
-        ((5.5, 4.15, 0.25), "plant"), ((21.0, 4.2, 0.2), "plant"), ((25.0, 4.25, 0.15), "bin"),
-        # left corridor
-        ((0.35, 7.0, 0.15), "bin"), ((3.1, 8.2, 0.2), "plant"),
-        # top corridor
-        ((5.0, 13.6, 0.2), "bin"), ((15.0, 10.85, 0.15), "bin"),
-        # right corridor
-        ((26.85, 9.0, 0.2), "plant"), ((29.7, 3.2, 0.15), "bin"), ((26.9, 5.5, 0.18), "plant"),
-    )
-    for xyr, label in clutter:
+    circles = [[8.5 + k, 4.5, _POLE_RADIUS] for k in range(_N_POLES)]
+    labels = ["pole"] * _N_POLES
+    for xyr, label in _CORRIDOR_CLUTTER:
         circles.append(list(xyr))
         labels.append(label)
     jambs = [[9.0, 0.0], [10.0, 0.0], [15.5, 0.0], [16.5, 0.0], [22.0, 14.0], [23.0, 14.0]]

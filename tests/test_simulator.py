@@ -411,7 +411,7 @@ def test_corridor_world_has_the_papers_features():
     w = corridor_world()
     poles = w.circles[w.circle_indices("pole")]
     assert 8 <= len(poles) <= 12
-    np.testing.assert_allclose(poles[:, 2], 0.04)
+    np.testing.assert_allclose(poles[:, 2], 0.05)
     np.testing.assert_allclose(np.diff(np.sort(poles[:, 0])), 1.0)
     assert np.ptp(poles[:, 1]) == 0.0  # one straight railing
     assert len(w.circle_indices("column")) == 1
