@@ -488,3 +488,119 @@ def test_person_rejects_bad_input():
 def test_docstring_examples_run():
     result = doctest.testmod(sim, optionflags=doctest.NORMALIZE_WHITESPACE)
     assert result.attempted >= 5 and result.failed == 0
+
+
+# ------------------------------------------------------------------- richness and places
+def _sampled_features(run, step=10):
+    from mcsmatch.extraction import extract_features
+
+    return run.scans[::step], [extract_features(s) for s in run.scans[::step]]
+
+
+def test_default_scans_carry_paper_like_feature_counts(default_run):
+    """§3 extraction on every 10th scan: ~12 foreground points + edges per scan, plus lines.
+
+    The paper's scans had about 20 features; the pre-clutter world gave a median of 6, which
+    fails the lower bound.
+    """
+    from mcsmatch.features import PointKind
+
+    _, feats = _sampled_features(default_run)
+    n_pts = np.array([int(np.sum(f.point_kinds == PointKind.POINT)) for f in feats])
+    n_edg = np.array([int(np.sum(f.point_kinds == PointKind.EDGE)) for f in feats])
+    n_lin = np.array([f.n_lines for f in feats])
+    both = n_pts + n_edg
+    assert 11 <= np.median(both) <= 25, np.median(both)  # measured 12 (mean 12.7)
+    assert np.percentile(both, 10) >= 7  # measured 9: no starved stretch of corridor
+    assert both.min() >= 5  # measured 8: a triad always has features to work with
+    assert np.median(n_pts) >= 5 and np.median(n_edg) >= 3  # measured 7 and 5
+    assert np.median(n_lin) >= 5  # measured 8: the walls come out as lines
+
+
+def test_railing_stretch_is_dominated_by_evenly_spaced_poles(default_run):
+    """The paper's false-match source: one stretch where 1 m-spaced poles dominate the points."""
+    from mcsmatch.features import PointKind
+
+    run = default_run
+    poles = run.world.circles[run.world.circle_indices("pole"), :2]
+    scans, feats = _sampled_features(run)
+    rich = 0
+    for s, f in zip(scans, feats, strict=True):
+        pts = f.points[f.point_kinds == PointKind.POINT]
+        if len(pts) == 0:
+            continue
+        world_pts = s.true_pose.apply(pts)
+        d = np.linalg.norm(world_pts[:, None] - poles[None], axis=2).min(axis=1)
+        on_pole = world_pts[d < 0.1]
+        if len(on_pole) < 4:
+            continue
+        rich += 1
+        assert s.true_pose.y < 4.5 and s.true_pose.x < 18.0  # only from the main corridor
+        assert len(on_pole) >= 0.35 * len(pts)  # measured 40-58% of the scan's points
+        gaps = np.diff(np.sort(on_pole[:, 0]))
+        np.testing.assert_allclose(gaps, np.round(gaps), atol=0.1)  # whole metres apart
+    assert 0.1 <= rich / len(scans) <= 0.3  # measured 0.18: a stretch, not the whole loop
+
+
+def test_places_differ_but_revisits_agree(default_run):
+    """Ground-truth landmark sets (circles hit by >= 2 beams, foreground wall edges)."""
+    run = default_run
+    scans = run.scans[::10]
+    sets, xy = [], []
+    for s in scans:
+        gt = visible_landmarks(run.world, s.true_pose, run.laser, time=s.timestamp)
+        sets.append(set(gt["circle_indices"][gt["circle_beams"] >= 2].tolist())
+                    | {-1 - e for e in gt["edge_indices"].tolist()})
+        xy.append((s.true_pose.x, s.true_pose.y))
+    xy = np.array(xy)
+    far, near = [], []
+    for i in range(len(sets)):
+        for j in range(i + 1, len(sets)):
+            jac = len(sets[i] & sets[j]) / max(len(sets[i] | sets[j]), 1)
+            dist = float(np.hypot(*(xy[i] - xy[j])))
+            if dist > 8.0:
+                far.append(jac)
+            elif dist < 0.5:
+                near.append(jac)
+    assert len(far) > 1000 and len(near) > 20
+    assert max(far) <= 0.5  # measured 0.41: no two places 8 m apart look alike
+    assert np.median(near) >= 0.7  # measured 0.85: a revisit sees the same landmarks
+
+
+def test_clutter_is_clear_of_walls_robot_and_people():
+    w = corridor_world(n_people=4, seed=3)
+
+    def seg_dist(p, a, b):
+        ab = b - a
+        t = np.clip((p - a) @ ab / (ab @ ab), 0.0, 1.0)
+        return float(np.hypot(*(a + t * ab - p)))
+
+    def poly_dist(p, verts, closed):
+        v = np.vstack([verts, verts[:1]]) if closed else verts
+        return min(seg_dist(p, v[k], v[k + 1]) for k in range(len(v) - 1))
+
+    path = np.array([[p.x, p.y] for p in sim.route_poses(w, np.arange(0.0, 80.0, 0.05))])
+    for k, (x, y, r) in enumerate(w.circles):
+        c = np.array([x, y])
+        assert min(seg_dist(c, a, b) for a, b in w.walls) > r + 0.05, w.circle_labels[k]
+        others = np.delete(w.circles, k, axis=0)
+        assert np.all(np.hypot(*(others[:, :2] - c).T) > others[:, 2] + r)
+        # the robot's weaving path keeps every return beyond 0.3 m
+        assert np.min(np.hypot(*(path - c).T)) > r + 0.3, w.circle_labels[k]
+        for person in w.people:  # lanes: body radius 0.2 m, legs reach 0.18 m
+            assert poly_dist(c, person.waypoints, person.closed) > r + 0.2, w.circle_labels[k]
+
+
+def test_axis_wall_builds_steps_and_rejects_overlaps():
+    segs = np.array(sim._axis_wall("x", 0.0, 0.0, 10.0, +1,
+                                   ((2.0, 3.0, 0.5), (5.0, 6.0, None), (7.0, 8.0, -0.25))))
+    length = np.hypot(*(segs[:, 1] - segs[:, 0]).T).sum()
+    assert length == pytest.approx(10.0 - 1.0 + 2 * 0.5 + 2 * 0.25)  # a gap, two steps
+    assert segs[:, :, 1].max() == 0.5 and segs[:, :, 1].min() == -0.25
+    assert not np.any((segs[:, :, 0] > 5.0) & (segs[:, :, 0] < 6.0))  # the doorway is open
+    side = np.array(sim._axis_wall("y", 30.0, 0.0, 4.0, -1, ((1.0, 2.0, 0.3),)))
+    assert side[:, :, 0].min() == pytest.approx(29.7)  # protrudes towards -x, the corridor
+    with pytest.raises(ScanError, match="overlaps"):
+        sim._axis_wall("x", 0.0, 0.0, 10.0, +1, ((2.0, 4.0, 0.2), (3.0, 5.0, 0.2)))
+    with pytest.raises(ScanError, match="overlaps"):
+        sim._axis_wall("x", 0.0, 0.0, 10.0, +1, ((9.0, 11.0, 0.2),))
