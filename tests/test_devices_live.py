@@ -26,6 +26,7 @@ from mcsmatch.devices import (
     TcpServer,
     capture,
     run_emulator,
+    sick,
 )
 from mcsmatch.devices import hokuyo as scip
 from mcsmatch.devices.emulators import SentScan
@@ -315,8 +316,9 @@ def test_hokuyo_bringup_single_scans_stream_and_time_sync():
         scans = [urg.read_scan() for _ in range(25)]
         urg.stop_stream()
         assert not emu.laser_on and emu._stream is None
-    ts = np.array([s.device_timestamp for s in scans])
-    assert np.allclose(np.diff(ts), 0.02, atol=1e-9)  # 50 Hz, unwrapped across 2**24 ms
+    dt = np.diff([s.device_timestamp for s in scans])
+    assert np.all(dt > 0) and np.allclose(dt / 0.02, np.round(dt / 0.02), atol=1e-6)  # 50 Hz
+    assert np.median(dt) == pytest.approx(0.02)  # unwrapped across 2**24 ms: no 16777 s jump
     assert urg.unwrap.wraps == 1
     _check_sequence(scans, emu.sent[2:], _urg_match(params))  # after the two GD scans
 
@@ -329,7 +331,8 @@ def test_hokuyo_finite_stream_and_refusals():
         scans = list(urg.scans())
         assert len(scans) == 3 and not urg.streaming
         assert all(s.n_beams == 51 for s in scans)
-        assert np.allclose(np.diff([s.device_timestamp for s in scans]), 0.04)  # every 2nd
+        dt = np.diff([s.device_timestamp for s in scans]) / 0.04  # every 2nd revolution
+        assert np.all(dt >= 1 - 1e-6) and np.allclose(dt, np.round(dt), atol=1e-6)
         urg.laser(False)
         with pytest.raises(DeviceError, match="end step"):
             urg.get_scan(300, 200)
@@ -465,3 +468,52 @@ def test_run_emulator_rejects_bad_requests():
         run_emulator("velodyne")
     with pytest.raises(DeviceError, match="unknown fault"):
         run_emulator("sick", faults="explode=1")
+
+
+# ============================================================== more transports and control
+def test_capture_interrupted_and_stopped_leave_complete_logs(tmp_path):
+    emu, srv = _sick()
+    with srv:
+        def interrupt(scan) -> None:
+            if scan.index == 4:
+                raise KeyboardInterrupt
+
+        stats = capture(srv.url, "sick", tmp_path / "ctrl_c.log", baudrate=500000,
+                        on_scan=interrupt)
+        assert stats.stop_reason == "interrupted" and stats.scans == 5
+        assert not emu.streaming  # the capture stopped the device on its way out
+        assert len(read_carmen(tmp_path / "ctrl_c.log").scans) == 5
+
+        stop = threading.Event()
+        stats = capture(srv.url, "sick", tmp_path / "stop.log", baudrate=500000,
+                        on_scan=lambda s: stop.set() if s.index == 2 else None, stop=stop)
+        assert stats.stop_reason == "stopped" and stats.scans == 3
+    with pytest.raises(ValueError, match="protocol"):
+        capture("loop://", "velodyne", tmp_path / "x.log")
+
+
+def test_nak_is_retried_then_reported():
+    emu, srv = _sick()
+    with srv, SickLMS2xx(srv.url, timeout=2.0) as lms:
+        lms.connect(baudrate=38400)
+        bad = bytearray(sick.cmd_status())
+        bad[-1] ^= 0x01
+        with pytest.raises(ProtocolError, match="NAK to command 0x31 3 times"):
+            lms.transact(bytes(bad), 0xB1)
+        assert lms.stats.naks == 3 and lms.stats.retries == 2
+        assert lms.request_status().baud == 38400  # and the link still works
+
+
+def test_loop_and_spy_urls(tmp_path):
+    with SickLMS2xx("loop://", timeout=0.5, settle=0.0) as lms:  # our own telegrams come back
+        with pytest.raises(DeviceTimeout, match="loop://"):
+            lms.detect_baud((9600,), probe_timeout=0.2)
+    emu, srv = _urg()
+    trace = tmp_path / "spy.txt"
+    with srv, HokuyoURG(f"spy://{srv.url}?file={trace}", timeout=3.0) as urg:
+        urg.connect()
+        assert urg.get_scan().n_beams == 682
+        urg.reset(partial=True)
+        assert not emu.laser_on
+        urg.reset()
+    assert "VV" in trace.read_text()

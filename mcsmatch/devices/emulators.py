@@ -806,7 +806,9 @@ class HokuyoURGEmulator:
         if latest < self._next_seq:
             return None
         step = req.interval + 1
-        if latest >= self._next_seq + step:  # line too slow: jump to the newest due revolution
+        if latest >= self._next_seq + 4 * step:
+            # the line is too slow for the scan rate (e.g. 19200 baud): jump to the newest due
+            # revolution; a short lag (host scheduling) is caught up without dropping scans
             self._next_seq += ((latest - self._next_seq) // step) * step
         seq = self._next_seq
         self._next_seq += step
