@@ -614,8 +614,22 @@ def trace_rays(world: World, origin_pose: Pose2D, angles: ArrayLike, *, time: fl
     dx, dy = _ray_directions(origin_pose, angles)
     ox, oy = origin_pose.x, origin_pose.y
     people = world.people_at(time)
-    t_all = np.hstack([_segment_hits(ox, oy, dx, dy, world.walls),
-                       _circle_hits(ox, oy, dx, dy, world.circles),
+    wall_ids = np.arange(world.walls.shape[0])
+    circle_ids = np.arange(world.circles.shape[0])
+    a = np.asarray(angles, dtype=np.float64)
+    if a.size and float(a.max() - a.min()) <= math.pi:
+        # Every ray is within 90 degrees of the middle direction u, so a hit q has (q - o).u >= 0:
+        # walls and circles wholly behind the sensor cannot be hit and are left out (exact; about
+        # half the corridor). The tolerance covers rounding of the boundary rays' directions.
+        mid = origin_pose.theta + 0.5 * (float(a.max()) + float(a.min()))
+        ux, uy = math.cos(mid), math.sin(mid)
+        w_ahead = (world.walls[:, :, 0] - ox) * ux + (world.walls[:, :, 1] - oy) * uy
+        c_ahead = ((world.circles[:, 0] - ox) * ux + (world.circles[:, 1] - oy) * uy
+                   + world.circles[:, 2])
+        wall_ids = wall_ids[np.max(w_ahead, axis=1, initial=-np.inf) >= -1e-9]
+        circle_ids = circle_ids[c_ahead >= -1e-9]
+    t_all = np.hstack([_segment_hits(ox, oy, dx, dy, world.walls[wall_ids]),
+                       _circle_hits(ox, oy, dx, dy, world.circles[circle_ids]),
                        _circle_hits(ox, oy, dx, dy, people)])
     n = dx.size
     if t_all.shape[1] == 0:
@@ -624,9 +638,9 @@ def trace_rays(world: World, origin_pose: Pose2D, angles: ArrayLike, *, time: fl
     ranges = t_all[np.arange(n), col]
     hit = ranges < max_range
     ranges = np.where(hit, ranges, np.inf)
-    n_w, n_c = world.walls.shape[0], world.circles.shape[0]
+    n_w, n_c = wall_ids.size, circle_ids.size
     kinds = np.where(col < n_w, HIT_WALL, np.where(col < n_w + n_c, HIT_CIRCLE, HIT_PERSON))
-    index = np.where(col < n_w, col, np.where(col < n_w + n_c, col - n_w, col - n_w - n_c))
+    index = np.concatenate([wall_ids, circle_ids, np.arange(people.shape[0])])[col]
     kinds = np.where(hit, kinds, HIT_NONE).astype(np.int8)
     index = np.where(hit, index, -1).astype(np.int64)
     return RayHits(ranges, kinds, index)
