@@ -68,6 +68,9 @@ _CPSAT_DIRECT_LIMIT = 48
 # 30x30 / 60x60 / 100x100 scenes (medians 1.3 / 22.6 / 265 ms natural against 2.0 / 38.4 / 342 ms
 # by degree), the sort costs more than the fewer colours save.
 _ORDER_BY_DEGREE = False
+# always start with a greedy clique on the CSR (otherwise only at tight time limits); off:
+# measured 0.4 ms slower at 30x30, 1 ms at 60x60, no faster at 100x100
+_CSR_GREEDY = False
 # check the clock every this many branch-and-bound nodes (a power of two minus one)
 _CLOCK_MASK = 63
 
@@ -739,12 +742,53 @@ class _Search:
             P ^= 1 << v
 
 
+def _csr_greedy(g: _Graph, start: int, avoid_mask: NDArray[np.bool_], shared: int
+                ) -> list[int]:
+    """A greedy clique grown on the CSR arrays alone (no bitsets), from ``start``.
+
+    Each step adds the candidate with the most neighbours among the candidates (one vectorised
+    count over the candidates' rows), honouring the avoid constraint. ``O(sum of candidate
+    degrees)`` per step; about 1 ms on a 100x100 association graph.
+    """
+    use_avoid = bool(avoid_mask.any())
+    if use_avoid and avoid_mask[start] and shared == 0:
+        return []
+    clique = [start]
+    na = int(avoid_mask[start]) if use_avoid else 0
+    cand = np.asarray(g.indices[g.indptr[start]:g.indptr[start + 1]], dtype=np.int64)
+    inside = np.zeros(g.n, dtype=bool)
+    while cand.size:
+        if use_avoid and na >= shared:
+            cand = cand[~avoid_mask[cand]]
+            if not cand.size:
+                break
+        inside[cand] = True
+        starts, lens = g.indptr[cand], np.diff(g.indptr)[cand]
+        total = int(lens.sum())
+        if total:
+            pos = np.arange(total) - np.repeat(np.cumsum(lens) - lens - starts, lens)
+            hits = inside[g.indices[pos]]
+            score = np.add.reduceat(hits, np.cumsum(lens) - lens) if cand.size else hits
+            score = np.where(lens > 0, score, 0)
+        else:
+            score = np.zeros(cand.size, dtype=np.int64)
+        u = int(cand[int(np.argmax(score))])
+        inside[cand] = False
+        clique.append(u)
+        na += int(use_avoid and avoid_mask[u])
+        row = g.indices[g.indptr[u]:g.indptr[u + 1]]
+        cand = cand[np.isin(cand, row, assume_unique=True)]
+    return clique
+
+
 def _prepare(g: _Graph, initial: NDArray, avoid: NDArray, shared: int, deadline: float,
              stats: dict):
     """Incumbent, core reduction and bitsets shared by the bitset and CP-SAT backends.
 
-    1. drop the vertices of degree < ``len(initial)`` (iterated), relabel the rest by
-       decreasing degree and build the bitsets;
+    0. a greedy clique on the CSR (cheap) improves ``initial``;
+    1. drop the vertices of degree < ``len(initial)`` (iterated), compact the rest and build
+       the bitsets (raises :class:`_Timeout` carrying the incumbent when the time limit leaves
+       no time for that);
     2. grow greedy cliques from the highest-degree vertices; the incumbent is the larger of
        that and ``initial``;
     3. drop the vertices of degree < incumbent size (they cannot be in a larger clique): they
@@ -758,25 +802,43 @@ def _prepare(g: _Graph, initial: NDArray, avoid: NDArray, shared: int, deadline:
     n = g.n
     avoid_mask = np.zeros(n, dtype=bool)
     avoid_mask[avoid] = True
+    deg = np.diff(g.indptr)
+    # bitsets and root colouring take ~30 ns per CSR entry on an idle machine (twice that under
+    # load): when the time limit is that close, first grow a greedy clique on the CSR alone, and
+    # answer with it if no time is left
+    initial = [int(v) for v in initial]
+    bitset_cost = 6e-8 * float(g.indices.size) + 4e-6 * n
+    if n and (_CSR_GREEDY or deadline - time.perf_counter() < 2.0 * bitset_cost):
+        quick = _csr_greedy(g, int(np.argmax(deg)), avoid_mask, shared)
+        stats["csr_greedy_size"] = len(quick)
+        if len(quick) > len(initial):
+            initial = quick
     alive = np.ones(n, dtype=bool)
     removed = _degree_prune(g, alive, len(initial), deadline)
-    old, indptr, indices = _relabel(g, alive, _ORDER_BY_DEGREE)
+    if deadline - time.perf_counter() < bitset_cost:
+        raise _Timeout(initial)
+    if _ORDER_BY_DEGREE or alive.sum() < 0.5 * n:
+        old, indptr, indices = _relabel(g, alive, _ORDER_BY_DEGREE)
+        universe = (1 << old.size) - 1
+    else:   # compacting costs more than the smaller bitsets save: mask the universe instead
+        old, indptr, indices = np.arange(n), g.indptr, g.indices
+        universe = _mask_to_bits(alive)
     search = _Search(*_bitsets(old.size, indptr, indices), avoid_mask[old], shared, deadline)
-    universe = (1 << old.size) - 1
     stats["bitset_time"] = time.perf_counter() - t
     if old.size:
-        search.greedy(list(range(min(_GREEDY_STARTS, old.size))), universe)
+        starts = np.argsort(-deg[old], kind="stable")[:_GREEDY_STARTS]
+        search.greedy([int(v) for v in starts if (universe >> int(v)) & 1], universe)
     stats["greedy_size"] = len(search.best)
     if len(search.best) > len(initial):
         best_ids = [int(old[v]) for v in search.best]
         sub = _Graph(old.size, indptr, indices, None, None)
-        alive_sub = np.ones(old.size, dtype=bool)
+        alive_sub = _bits_to_mask(universe, old.size)
         more = _degree_prune(sub, alive_sub, len(best_ids), deadline)
         removed += more
         if more:
             universe = _mask_to_bits(alive_sub)
     else:
-        best_ids = [int(v) for v in initial]
+        best_ids = list(initial)
     stats["core_removed"] = removed
     stats["reduced_vertices"] = universe.bit_count()
     # the search needs the incumbent's size only; -1 marks "not found by the search"
@@ -809,8 +871,13 @@ def _solve_bitset(g: _Graph, *, deadline, seed, workers, initial, avoid, shared)
     stats: dict = {}
     if g.n == 0:
         return [], True, 0, stats
-    search, old, universe, csr, best_ids = _prepare(g, initial, avoid, shared, deadline, stats)
     upper_cap = _trivial_upper(g)
+    try:
+        search, old, universe, csr, best_ids = _prepare(g, initial, avoid, shared, deadline,
+                                                         stats)
+    except _Timeout as stop:   # the time limit is too close to build the bitsets
+        quick = stop.args[0]
+        return quick, len(quick) >= upper_cap, upper_cap, stats
     if time.perf_counter() > deadline:
         return best_ids, len(best_ids) >= upper_cap, upper_cap, stats
     t = time.perf_counter()
@@ -894,8 +961,14 @@ def _solve_cpsat(g: _Graph, *, deadline, seed, workers, initial, avoid, shared):
     stats: dict = {}
     if g.n == 0:
         return [], True, 0, stats
-    search, old, universe, csr, best_ids = _prepare(g, initial, avoid, shared, deadline, stats)
     upper_cap = _trivial_upper(g)
+    try:
+        search, old, universe, csr, best_ids = _prepare(g, initial, avoid, shared, deadline,
+                                                         stats)
+    except _Timeout as stop:
+        quick = stop.args[0]
+        stats["cpsat_status"] = "NOT_RUN (time limit)"
+        return quick, len(quick) >= upper_cap, upper_cap, stats
     best = len(best_ids)
     adj, nadj = search.adj, search.nadj
     if search.avoid and shared == 0:

@@ -261,3 +261,14 @@ def test_igraph_missing(monkeypatch):
 
 def test_solvers_tuple():
     assert SOLVERS == ("auto", "bitset", "cpsat", "networkx", "igraph")
+
+
+def test_time_limit_on_large_scene():
+    # 150x150 features, 22,500 vertices: a tight limit is met with the CSR greedy clique
+    scene = random_scene(150, outlier_ratio=0.5, sigma=0.03, rng=5)
+    g = build_association_graph(scene.ref, scene.query)
+    t = time.perf_counter()
+    r = max_clique(g, time_limit=0.1)
+    assert time.perf_counter() - t < 0.1 + 0.1
+    assert not r.optimal and r.upper_bound >= len(r) >= 50
+    assert is_clique(g, r.vertices)
