@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 
 from mcsmatch.devices import hokuyo as scip
 from mcsmatch.devices.emulators import HokuyoURGEmulator
-from mcsmatch.errors import ProtocolError
+from mcsmatch.devices.readers import HokuyoURG
+from mcsmatch.errors import DeviceTimeout, ProtocolError
 
 H1 = (b"VV\n", b"VV\n00P\nVEND:Hokuyo Automatic Co.,Ltd.;[\nPROD:SOKUIKI Sensor URG-04LX-UG01"
       b"(Simple-URG);[\nFIRM:3.4.03(17/Dec./2012);T\nPROT:SCIP 2.0;N\nSERI:H1510998;V\n\n")
@@ -322,3 +323,67 @@ def test_emulator_scip11_boot():
     assert _exchange(urg, b"QT\n") == b"QT\nE\n\n"
     assert _exchange(urg, b"SCIP2.0\n") == b"SCIP2.0\n0\n\n"
     assert _exchange(urg, b"QT\n") == b"QT\n00P\n\n"
+
+
+# ------------------------------------------------------------ reader on an injected port
+class FakePort:
+    """A minimal pyserial-like port: replies are scripted per command line written."""
+
+    name = "fake0"
+    baudrate = 19200
+    timeout = 0.01
+
+    def __init__(self, script):
+        self.script = script  # command line -> bytes to return
+        self.rx = bytearray()
+        self.written: list[bytes] = []
+
+    @property
+    def in_waiting(self) -> int:
+        return len(self.rx)
+
+    def read(self, n: int) -> bytes:
+        out = bytes(self.rx[:n])
+        del self.rx[:n]
+        return out
+
+    def write(self, data: bytes) -> int:
+        for line in data.split(b"\n")[:-1]:
+            self.written.append(line)
+            self.rx += self.script.get(line, b"")
+        return len(data)
+
+    def flush(self) -> None:
+        pass
+
+    def reset_input_buffer(self) -> None:
+        self.rx.clear()
+
+    def close(self) -> None:
+        pass
+
+
+def _scan_reply(remaining: int, ts: int) -> bytes:
+    req = scip.parse_scan_request(b"MD0384038601000")
+    return (req.line(remaining) + b"\n" + scip.encode_line(b"99")
+            + scip.encode_line(scip.encode_value(ts, 4))
+            + scip.split_data(scip.encode_values([1500, 1501, 1502], 3)) + b"\n")
+
+
+def test_reader_skips_error_statuses_and_duplicates_on_an_injected_port():
+    stream = (b"MD0384038601000\n00P\n\n" + _scan_reply(0, 1000)
+              + b"MD0384038601000\n" + scip.encode_line(b"50") + b"\n"  # hardware trouble
+              + _scan_reply(0, 1000)  # a repeated scan (same timestamp)
+              + _scan_reply(0, 1100))
+    port = FakePort({b"MD0384038601000": stream, b"QT": b"QT\n00P\n\n"})
+    urg = HokuyoURG(port, timeout=0.5)
+    urg.start_stream(384, 386)
+    scans = [urg.read_scan(), urg.read_scan()]
+    assert [s.device_timestamp for s in scans] == [1.0, 1.1]
+    assert np.allclose(scans[0].ranges, [1.5, 1.501, 1.502])
+    assert urg.stats.error_statuses == 1 and urg.stats.duplicates == 1
+    with pytest.raises(DeviceTimeout, match="fake0.*MD0384038601"):
+        urg.read_scan(timeout=0.1)
+    urg.stop_stream()
+    assert port.written[-1] == b"QT"
+    urg.close()

@@ -213,7 +213,10 @@ def _parse_block(lines: list[bytes]) -> ScipReply | None:
                 payload.append(ln[:-2])
                 continue
             bad += 1
-            payload.append(ln[:-1] if ln else ln)
+            if len(ln) >= 3 and ln[-2:-1] == b";" and b":" in ln:
+                payload.append(ln[:-2])  # an info line with a wrong sum: keep KEY:VALUE
+            else:
+                payload.append(ln[:-1] if ln else ln)
             continue
         payload.append(ln[:-1])
     return ScipReply(echo, status, tuple(payload), bad, status_ok)

@@ -222,6 +222,9 @@ class SickLMS2xx(_Reader):
         self._scan_count = 0
         self._last_index: int | None = None
         self._index_base = 0
+        self._last_status_byte = 0x10
+        #: The last decoded B0 telegram (status byte, field/reflectivity flags, raw values).
+        self.last_measurement: sick.SickMeasurement | None = None
 
     @property
     def baudrate(self) -> int:
@@ -487,6 +490,13 @@ class SickLMS2xx(_Reader):
             self._sync_stats()
             logger.debug("%s: undecodable B0 telegram: %s", self.port_name, exc)
             return None
+        if m.status.raw != self._last_status_byte:
+            self._last_status_byte = m.status.raw
+            if not m.status.ok:
+                logger.warning("%s: LMS status 0x%02X (%s%s%s)", self.port_name, m.status.raw,
+                               m.status.level, ", pollution" if m.status.pollution else "",
+                               ", implausible values" if m.status.implausible else "")
+        self.last_measurement = m
         device_time = None
         if m.scan_index is not None:  # real-time indices: a mirror-scan counter (u8)
             if self._last_index is not None:
@@ -635,6 +645,13 @@ class HokuyoURG(_Reader):
             if not r.status_ok:
                 raise ProtocolError(f"{self.port_name}: {echo.decode()} reply failed its check "
                                     f"character")
+            if r.bad_lines and cmd[:2] in ("VV", "PP", "II"):
+                # some URG-04LX units send an info line with a "wrong" sum (urg_c PR #4)
+                logger.warning("%s: %d %s info line(s) failed their check character",
+                               self.port_name, r.bad_lines, cmd[:2])
+            elif r.bad_lines:
+                raise ProtocolError(f"{self.port_name}: {echo.decode()} reply has {r.bad_lines} "
+                                    f"line(s) failing their check character")
             if r.status_text not in ok:
                 meaning = STATUS_HINTS.get((cmd[:2], r.status_text)) or \
                     scip.STATUS_MEANINGS.get(r.status_text, "error")
