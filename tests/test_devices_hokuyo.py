@@ -113,6 +113,7 @@ def test_h2_pp_geometry():
     assert math.degrees(p.step_angle(44)) == pytest.approx(-119.53125)
     assert math.degrees(p.step_angle(725)) == pytest.approx(119.8828125)
     assert p.step_angle(44) == pytest.approx(-2.08621, abs=1e-5)
+    assert p.step_angle(725) == pytest.approx(2.09235, abs=1e-5)
     with pytest.raises(ProtocolError, match="SCAN"):
         scip.HokuyoParams.from_info({k: v for k, v in scip.parse_info(r).items() if k != "SCAN"})
 

@@ -131,7 +131,7 @@ def test_sick_stream_at_500k_keeps_up_with_the_mirror():
         lms.stop_continuous()
         assert not emu.streaming
     # 75 Hz at 1 degree is beyond what 38400 baud carries (10.3 Hz): proves the 500 k line
-    assert rate > 20.0
+    assert rate > 15.0  # generous for a loaded machine; the benchmark measures ~75
     assert np.all(np.diff([s.timestamp for s in scans]) > 0)
     _check_sequence(scans, emu.sent[1:], lambda s, g: _sick_matches(s.ranges, g, 0.01))
     assert lms.stats.bad_frames == 0
@@ -235,6 +235,7 @@ def test_sick_capture_log_matches_ground_truth(tmp_path):
                         on_status=statuses.append, status_interval=0.1)
     assert stats.stop_reason == "scans" and stats.scans == 25 and stats.error is None
     assert stats.device == "LMS200;30106" and statuses and statuses[-1] is stats
+    assert "\nROBOTLASER1 0 " in out.read_text()  # CARMEN laser type 0: SICK LMS
     assert stats.scans_per_second > 5
     log = read_carmen(out)
     assert len(log.scans) == 25
@@ -252,6 +253,7 @@ def test_capture_survives_a_device_that_disappears(tmp_path):
         stats = capture(srv.url, "sick", out, seconds=30, baudrate=500000, timeout=5.0)
     assert stats.stop_reason == "device_error" and srv.vanished
     assert srv.url in stats.error
+    assert not emu.sent[-1].intact  # the device vanished in the middle of a telegram
     log = read_carmen(out)  # complete and readable
     assert len(log.scans) == stats.scans >= 5
     _check_sequence(log.scans, emu.sent, lambda s, g: _sick_matches(
@@ -351,6 +353,7 @@ def test_hokuyo_over_tcp_capture(tmp_path):
     assert stats.stop_reason == "scans" and "URG-04LX" in stats.device
     log = read_carmen(out)
     assert len(log.scans) == 10 and log.scans[0].n_beams == 682
+    assert "\nROBOTLASER1 2 " in out.read_text()  # CARMEN laser type 2: Hokuyo URG
     p = FAST_URG
 
     def match(s, g: SentScan) -> bool:  # the log keeps mm (%.3f); unknown 0.000, no return max

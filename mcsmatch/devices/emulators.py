@@ -64,7 +64,8 @@ class Faults:
         Probability per unit of a pause of ``stall_s`` seconds in the middle of it.
     stall_s : float
     disappear_after : int or None
-        The device vanishes (port closed: unplugged) after sending this many scans.
+        The device vanishes (port closed: unplugged) after sending this many scans, in the
+        middle of the next one.
     baud : int or None
         The device's actual power-up rate, e.g. 38400 for an LMS with a stored permanent rate,
         when the host expects another: until the host finds it, both sides see garbage.
@@ -849,6 +850,7 @@ class FaultInjector:
     rng: random.Random = field(default_factory=lambda: random.Random(0))
     scans_sent: int = 0
     corrupted: int = 0
+    cut: bool = False
 
     def plan(self, unit: Outgoing) -> list[bytes | float]:
         f = self.faults
@@ -856,6 +858,12 @@ class FaultInjector:
         steps: list[bytes | float] = []
         is_scan = unit.scan is not None
         active = is_scan and self.scans_sent >= f.protect_scans
+        if is_scan and f.disappear_after is not None and self.scans_sent >= f.disappear_after:
+            # unplugged in the middle of a telegram: a prefix goes out, then the device is gone
+            unit.scan.intact = False
+            self.corrupted += 1
+            self.cut = True
+            return [bytes(data[: self.rng.randrange(1, max(2, len(data)))])]
         if is_scan:
             self.scans_sent += 1
         altered = False
@@ -894,7 +902,6 @@ class FaultInjector:
 
     @property
     def vanish_now(self) -> bool:
-        """True once ``disappear_after`` scans were sent."""
-        n = self.faults.disappear_after
-        return n is not None and self.scans_sent >= n
+        """True once ``disappear_after`` scans were sent and the next one was cut short."""
+        return self.cut
 
