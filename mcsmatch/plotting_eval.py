@@ -105,12 +105,15 @@ def plot_precision_recall(ax: Axes, evaluations: Sequence[Evaluation], *,
                           radius: float = 1.0) -> Axes:
     """Precision versus recall at ``radius`` over the acceptance threshold N (annotated)."""
     key = f"recall_at_{radius:g}m"
+    lowest = 1.0
     for k, e in enumerate(evaluations):
         rows = e.precision_recall(range(3, 16))
         r = np.array([np.nan if row.get(key) is None else row[key] for row in rows], float)
         p = np.array([np.nan if row["precision"] is None else row["precision"] for row in rows],
                      float)
         c = _COLORS[k % len(_COLORS)]
+        if np.isfinite(p).any():
+            lowest = min(lowest, float(np.nanmin(p)))
         ax.plot(r, p, "o-", color=c, label=e.matcher, ms=4)
         for row, x, y in zip(rows, r, p):
             if np.isfinite(x) and np.isfinite(y):
@@ -123,7 +126,8 @@ def plot_precision_recall(ax: Axes, evaluations: Sequence[Evaluation], *,
     ax.set_ylabel("precision")
     ax.set_title("precision-recall over the threshold N (star: default)", fontsize=9)
     ax.set_xlim(0, 1.02)
-    ax.set_ylim(0, 1.02)
+    # zoom on the precisions reached (a curve pinned at 1.0 is otherwise a flat line)
+    ax.set_ylim(max(0.0, lowest - 0.05 * max(1.0 - lowest, 0.1)) if lowest < 1 else 0.9, 1.005)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return ax
