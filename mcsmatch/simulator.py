@@ -2,11 +2,13 @@
 
 It reproduces the setting of Bailey et al.'s experiment (§2 and §6, Figures 4-7): an indoor
 corridor loop with walls, doorways whose jambs give foreground edges, a support column, a railing
-of evenly spaced thin poles (the paper's main source of false matches), some clutter so that places
-differ, and people walking through as dynamic objects. The laser is the paper's: 180 degrees field
-of view at 0.5 degree resolution (361 beams, -90..+90 degrees inclusive), 30 m maximum range,
-2 Hz. The robot drives around the loop twice, so places are revisited, with ground-truth poses and
-odometry that carries SydNav-like systematic biases (wheel radius and wheelbase scale) plus noise.
+of evenly spaced thin poles (the paper's main source of false matches), office clutter (pilasters,
+door recesses, cabinets, bins, plants, chairs) so that places differ and a typical scan carries
+10-17 foreground points and edges (the paper's had about 20 features), and people walking through
+as dynamic objects. The laser is the paper's: 180 degrees field of view at 0.5 degree resolution
+(361 beams, -90..+90 degrees inclusive), 30 m maximum range, 2 Hz. The robot drives around the
+loop twice, so places are revisited, with ground-truth poses and odometry that carries SydNav-like
+systematic biases (wheel radius and wheelbase scale) plus noise.
 
 Pieces, from the ground up:
 
@@ -346,6 +348,12 @@ def _axis_wall(axis: str, at: float, lo: float, hi: float, side: int,
     return segs
 
 
+def _on_side(seg: list, x0: float, y0: float, x1: float, y1: float, side: str) -> bool:
+    """Whether a segment of ``_box(x0, y0, x1, y1)`` is its ``side`` (``"top"``/``"bottom"``)."""
+    y = y1 if side == "top" else y0
+    return seg[0][1] == y and seg[1][1] == y
+
+
 #: Robot route of :func:`corridor_world`: the corridor loop, 2 m from the outer walls
 #: (counter-clockwise).
 _CORRIDOR_ROUTE = ((2.0, 2.0), (28.0, 2.0), (28.0, 12.0), (2.0, 12.0))
@@ -361,60 +369,73 @@ _CORRIDOR_WALLS = (
     # outer walls: bottom (doorways A and B), right, top (doorway C), left
     ("x", 0.0, 0.0, 30.0, +1, ((1.5, 2.0, 0.2), (2.6, 3.5, -0.25), (4.3, 4.8, 0.2),
                                (5.4, 6.4, 0.35), (7.0, 7.5, 0.2), (9.0, 10.0, None),
-                               (15.5, 16.5, None), (19.4, 19.9, 0.2), (20.8, 21.7, -0.25),
-                               (22.7, 23.2, 0.2), (24.6, 25.8, 0.12), (26.2, 27.1, -0.25),
-                               (27.7, 28.2, 0.2), (28.8, 29.6, 0.4))),
+                               (15.5, 16.5, None), (20.6, 21.6, None), (22.7, 23.2, 0.2),
+                               (24.2, 25.4, 0.12), (26.6, 27.6, None), (28.8, 29.6, 0.4))),
     ("y", 30.0, 0.0, 14.0, -1, ((1.0, 1.6, 0.35), (2.5, 3.0, 0.2), (4.6, 5.3, 0.25),
                                 (7.8, 8.3, 0.2), (9.4, 10.2, 0.45), (11.0, 11.5, 0.2),
                                 (12.6, 13.2, 0.3))),
-    ("x", 14.0, 0.0, 30.0, -1, ((1.4, 1.9, 0.2), (3.0, 3.5, 0.2), (5.6, 6.1, 0.2),
-                                (7.0, 7.9, -0.25), (8.5, 9.0, 0.2), (11.2, 12.1, -0.25),
-                                (13.0, 13.5, 0.2), (14.0, 14.9, -0.25), (17.0, 17.5, 0.2),
-                                (19.0, 19.9, -0.25), (20.2, 20.8, 0.3), (22.0, 23.0, None),
+    ("x", 14.0, 0.0, 30.0, -1, ((1.4, 1.9, 0.2), (3.0, 3.5, 0.2), (6.5, 7.5, None),
+                                (11.2, 12.1, -0.25), (13.0, 13.5, 0.2), (14.0, 14.9, -0.25),
+                                (17.0, 17.5, 0.2), (18.6, 19.6, None), (22.0, 23.0, None),
                                 (24.8, 25.7, 0.55), (26.0, 26.5, 0.2), (27.8, 28.7, -0.25),
                                 (29.2, 29.7, 0.2))),
     ("y", 0.0, 0.0, 14.0, +1, ((2.9, 3.4, 0.2), (4.8, 6.0, 0.4), (7.8, 8.3, 0.2),
                                (9.5, 10.0, 0.2), (11.6, 12.4, 0.3), (12.9, 13.4, 0.2))),
     # inner block [4.5, 25.5] x [4.5, 9.5]: bottom (atrium opening), right, top, left
-    ("x", 4.5, 4.5, 25.5, -1, ((5.6, 6.5, -0.25), (6.9, 7.4, 0.2), (8.0, 18.0, None),
-                               (19.2, 20.4, 0.4), (21.6, 22.5, -0.25), (23.1, 23.6, 0.2),
-                               (24.2, 25.1, -0.25))),
+    ("x", 4.5, 4.5, 25.5, -1, ((5.7, 6.7, None), (8.0, 18.0, None), (19.2, 20.4, 0.4),
+                               (21.7, 22.7, None), (24.2, 25.1, -0.25))),
     ("y", 25.5, 4.5, 9.5, +1, ((5.3, 5.8, 0.2), (6.4, 7.3, -0.25), (8.0, 8.5, 0.2))),
     ("x", 9.5, 4.5, 25.5, +1, ((5.0, 5.9, -0.25), (7.1, 7.6, 0.2), (9.0, 9.5, 0.2),
                                (10.4, 11.3, -0.25), (12.6, 13.8, 0.4), (15.6, 16.5, -0.25),
-                               (17.8, 18.7, -0.25), (20.6, 21.5, -0.25), (22.4, 22.9, 0.2),
-                               (24.0, 24.9, -0.25))),
+                               (17.8, 18.7, -0.25), (20.6, 21.6, None), (23.8, 24.8, None))),
     ("y", 4.5, 4.5, 9.5, -1, ((5.6, 6.5, -0.25), (7.3, 7.8, 0.2), (8.7, 9.2, 0.2))),
 )
 
 #: Static round objects of :func:`corridor_world` besides the railing: ``((x, y, r), label)``.
-#: Each is kept clear of the walls, the robot's weave and the people's lanes.
+#: Each is kept clear of the walls, the robot's weave and the people's lanes, and of the doorways.
 _CORRIDOR_CLUTTER = (
-    ((13.0, 3.5, 0.3), "column"), ((20.0, 10.3, 0.25), "pillar"),
+    ((13.0, 3.5, 0.3), "column"), ((19.3, 10.35, 0.25), "pillar"),
     # main corridor, outer side (the railing stretch x in [8, 18] keeps only one bin)
     ((1.2, 0.4, 0.15), "bin"), ((3.9, 0.4, 0.15), "bin"), ((12.3, 0.45, 0.2), "bin"),
-    ((18.2, 0.5, 0.2), "chair"), ((22.05, 0.55, 0.2), "chair"),
-    ((23.8, 0.3, 0.1), "extinguisher"),
+    ((18.2, 0.5, 0.2), "chair"), ((23.8, 0.3, 0.1), "extinguisher"),
     # main corridor, inner side
-    ((3.9, 3.7, 0.15), "sign"), ((5.0, 3.8, 0.25), "plant"),
-    ((20.0, 3.6, 0.2), "chair"), ((21.0, 3.85, 0.2), "plant"), ((23.0, 3.5, 0.15), "sign"),
-    ((25.3, 3.9, 0.15), "bin"),
+    ((3.9, 3.7, 0.15), "sign"), ((5.0, 3.8, 0.25), "plant"), ((20.0, 3.6, 0.2), "chair"),
+    ((23.4, 3.6, 0.2), "plant"), ((25.3, 3.9, 0.15), "bin"), ((26.7, 3.8, 0.2), "bin"),
     # right corridor
-    ((29.6, 3.5, 0.15), "bin"), ((29.6, 12.1, 0.15), "bin"), ((26.2, 4.9, 0.2), "plant"),
-    ((26.15, 6.0, 0.12), "coat stand"), ((26.4, 8.0, 0.2), "plant"), ((26.2, 9.0, 0.15), "bin"),
-    ((26.4, 10.3, 0.2), "plant"),
+    ((29.6, 3.5, 0.15), "bin"), ((29.5, 8.9, 0.15), "bin"), ((29.6, 12.1, 0.15), "bin"),
+    ((26.0, 5.0, 0.2), "plant"), ((26.7, 6.1, 0.12), "coat stand"), ((26.1, 8.0, 0.2), "plant"),
+    ((26.75, 9.1, 0.15), "bin"), ((26.2, 10.3, 0.2), "plant"),
     # top corridor, outer side
-    ((27.2, 13.6, 0.15), "plant"), ((23.6, 13.6, 0.18), "chair"), ((21.5, 13.6, 0.15), "bin"),
-    ((16.6, 13.65, 0.12), "umbrella stand"), ((12.55, 13.6, 0.15), "plant"),
-    ((10.8, 13.6, 0.18), "chair"), ((5.0, 13.6, 0.2), "bin"), ((2.3, 13.6, 0.15), "bin"),
+    ((27.2, 13.6, 0.15), "plant"), ((16.3, 13.65, 0.12), "umbrella stand"),
+    ((12.55, 13.6, 0.15), "plant"), ((10.8, 13.6, 0.18), "chair"), ((5.0, 13.6, 0.2), "bin"),
+    ((2.3, 13.6, 0.15), "bin"),
     # top corridor, inner side
-    ((25.2, 10.25, 0.15), "bin"), ((17.2, 10.0, 0.2), "plant"), ((15.45, 10.3, 0.15), "bin"),
-    ((14.3, 10.2, 0.18), "chair"), ((11.9, 10.0, 0.15), "bin"), ((8.3, 10.1, 0.2), "plant"),
-    ((6.5, 10.0, 0.22), "plant"), ((3.9, 10.3, 0.15), "plant"),
+    ((17.2, 10.0, 0.2), "plant"), ((15.45, 10.3, 0.15), "bin"), ((14.3, 10.2, 0.18), "chair"),
+    ((11.9, 10.0, 0.15), "bin"), ((8.3, 10.1, 0.2), "plant"), ((6.5, 10.0, 0.22), "plant"),
+    ((3.9, 10.3, 0.15), "plant"),
     # left corridor
     ((0.4, 11.0, 0.12), "coat stand"), ((0.35, 10.3, 0.1), "extinguisher"),
     ((0.45, 8.8, 0.15), "plant"), ((0.35, 7.0, 0.15), "bin"), ((0.4, 4.1, 0.15), "bin"),
     ((3.9, 8.2, 0.2), "plant"), ((3.8, 7.0, 0.12), "sign"), ((3.9, 5.0, 0.15), "bin"),
+)
+
+#: Offices behind the open doorways of :func:`corridor_world` (besides rooms A, B and C):
+#: ``(x0, y0, x1, y1, side)``, the box and which of its sides is the corridor wall (``"top"``,
+#: ``"bottom"``), left out because the wall profile already has it, with its doorway.
+_CORRIDOR_ROOMS = (
+    (6.0, 14.0, 8.9, 17.0, "bottom"), (18.0, 14.0, 20.8, 16.5, "bottom"),
+    (20.0, -3.0, 22.3, 0.0, "top"), (26.2, -2.5, 28.4, 0.0, "top"),
+    (5.1, 4.5, 7.4, 7.0, "bottom"), (20.9, 4.5, 23.4, 7.0, "bottom"),
+    (19.6, 7.5, 22.2, 9.5, "top"), (23.4, 7.5, 25.2, 9.5, "top"),
+)
+
+#: The doorway gaps of :func:`corridor_world`'s wall profiles, ``(axis, at, c0, c1)``; their ends
+#: are the jambs (A, B and C first). Each has at least 1 m of plain wall on either side.
+_CORRIDOR_DOORWAYS = (
+    ("x", 0.0, 9.0, 10.0), ("x", 0.0, 15.5, 16.5), ("x", 14.0, 22.0, 23.0),
+    ("x", 14.0, 6.5, 7.5), ("x", 14.0, 18.6, 19.6), ("x", 0.0, 20.6, 21.6),
+    ("x", 0.0, 26.6, 27.6), ("x", 4.5, 5.7, 6.7), ("x", 4.5, 21.7, 22.7),
+    ("x", 9.5, 20.6, 21.6), ("x", 9.5, 23.8, 24.8),
 )
 
 #: Railing of :func:`corridor_world`: ``_N_POLES`` poles of radius ``_POLE_RADIUS`` (m), 1 m apart.
@@ -427,29 +448,34 @@ def corridor_world(*, n_people: int = 3, seed: int = 0) -> World:
     Layout (world frame, metres; the robot's route runs counter-clockwise along the corridors'
     middle, starting in the main corridor heading +x):
 
-    * outer walls ``[0, 30] x [0, 14]``; inner block ``[3.5, 26.5] x [4.5, 10.5]``, so the main
-      (bottom) corridor is 4.5 m wide and the others 3.5 m;
+    * outer walls ``[0, 30] x [0, 14]``; inner block ``[4.5, 25.5] x [4.5, 9.5]``, so every
+      corridor is 4.5 m wide; the route runs 2 m from the outer walls;
     * two doorways in the main corridor's outer wall, ``x in [9, 10]`` and ``[15.5, 16.5]``, each
-      opening into a room (the jambs are the planted foreground edges), and a third doorway in
-      the top corridor at ``x in [22, 23]``;
+      opening into a room (the jambs are the planted foreground edges), a third doorway in the top
+      corridor at ``x in [22, 23]``, and eight more 1 m doorways into offices (three in the top
+      corridor's outer wall, two in the main corridor's beyond the railing, four in the inner
+      block), each with at least 1 m of plain wall either side so its jambs stand out;
     * an atrium notch ``[8, 18] x [4.5, 8.5]`` in the inner block, open to the main corridor behind
       a railing of 10 poles (radius 0.05 m, 1 m apart at ``y = 4.5``), the paper's false-match
       offenders. That stretch is kept as the paper's Figure 7 shows it (poles, two doorways, the
-      support column, one bin), so there the evenly spaced poles dominate a scan's points;
+      support column, one bin), so there the evenly spaced poles are about half a scan's points;
     * a support column (radius 0.3 m) at ``(13, 3.5)`` in front of the railing;
-    * elsewhere an office corridor's clutter at irregular spacing, so that places differ: 14
-      pilasters, 12 door recesses (0.9 m wide, 0.25 m deep), built-in cabinets, lockers, a
-      radiator and a vending machine along the walls (their occluding sides are foreground
-      edges), two free-standing boxes, and 24 round objects (a pillar, bins, plants, signs, coat
-      and umbrella stands, a chair, an extinguisher), all kept clear of the robot's and the
-      people's lanes;
+    * elsewhere an office corridor's clutter at irregular spacing, so that places differ (see
+      ``_CORRIDOR_WALLS``): 23 pilasters (0.5 m wide, 0.2 m deep), 11 door recesses (0.9 m wide,
+      0.25 m deep), built-in cabinets, lockers, a radiator and a vending machine along the walls
+      (their occluding sides are foreground edges), two free-standing boxes, and 42 round objects
+      (a pillar, bins, plants, chairs, signs, coat and umbrella stands, extinguishers), all clear
+      of the walls, the robot's weave and the people's lanes;
     * ``n_people`` people walking round lanes 0.8-0.9 m either side of the robot's route, at
       1.0-1.5 m/s, in either direction, half of them as two legs.
 
     With the default :class:`LaserModel` and :func:`~mcsmatch.extraction.extract_features`, a
-    scan of :func:`simulate_run` carries about 15 foreground points and edges and 9 lines
-    (median over the run; the paper's scans had about 20 features). A pole of radius 0.05 m is
-    hit by two 0.5 degree beams out to about 5.7 m.
+    scan of ``simulate_run(seed=0)`` carries 13 foreground points and edges (median; mean 13.4,
+    10th-90th percentile 10-17) and 8 lines; the paper's scans had about 20 features. A pole of
+    radius 0.05 m (a 10 cm railing post) is hit by two 0.5 degree beams out to about 5.7 m, so
+    the railing gives points as far as the extraction (two readings per point) can see them.
+    Denser clutter than this does not give more: objects then occlude one another and cut the
+    walls into clusters too short for edges and lines.
 
     Parameters
     ----------
@@ -462,13 +488,13 @@ def corridor_world(*, n_people: int = 3, seed: int = 0) -> World:
     Returns
     -------
     World
-        With ``jambs`` (the 6 doorway jambs) and ``route`` set.
+        With ``jambs`` (the 22 doorway jambs, doorways A, B and C first) and ``route`` set.
 
     Examples
     --------
     >>> w = corridor_world(seed=0)
     >>> len(w.circle_indices("pole")), w.jambs.shape, w.people_at(0.0).shape[1]
-    (10, (6, 2), 3)
+    (10, (22, 2), 3)
     """
     if not isinstance(n_people, (int, np.integer)) or n_people < 0:
         raise ScanError(f"n_people must be a non-negative integer, got {n_people!r}")
@@ -485,6 +511,8 @@ def corridor_world(*, n_people: int = 3, seed: int = 0) -> World:
         # the atrium notch [8, 18] x [4.5, 8.5], open to the main corridor
         [[8.0, 4.5], [8.0, 8.5]], [[8.0, 8.5], [18.0, 8.5]], [[18.0, 8.5], [18.0, 4.5]],
     ]
+    for x0, y0, x1, y1, open_side in _CORRIDOR_ROOMS:
+        walls += [s for s in _box(x0, y0, x1, y1) if not _on_side(s, x0, y0, x1, y1, open_side)]
     walls += _box(9.5, 13.45, 10.3, 13.95)  # a box against the top wall
     walls += _box(15.4, 13.6, 15.75, 13.95)  # a water cooler in the top corridor
     walls += _box(29.45, 6.0, 29.95, 7.0)  # a cabinet in the right corridor
@@ -493,7 +521,7 @@ def corridor_world(*, n_people: int = 3, seed: int = 0) -> World:
     for xyr, label in _CORRIDOR_CLUTTER:
         circles.append(list(xyr))
         labels.append(label)
-    jambs = [[9.0, 0.0], [10.0, 0.0], [15.5, 0.0], [16.5, 0.0], [22.0, 14.0], [23.0, 14.0]]
+    jambs = [[c, at] for _, at, c0, c1 in _CORRIDOR_DOORWAYS for c in (c0, c1)]
 
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x50E0]))
     route = np.array(_CORRIDOR_ROUTE)

@@ -415,7 +415,15 @@ def test_corridor_world_has_the_papers_features():
     np.testing.assert_allclose(np.diff(np.sort(poles[:, 0])), 1.0)
     assert np.ptp(poles[:, 1]) == 0.0  # one straight railing
     assert len(w.circle_indices("column")) == 1
-    assert w.jambs.shape == (6, 2) and len(w.people) == 3
+    assert w.jambs.shape == (22, 2) and len(w.people) == 3
+    # doorways A and B in the main corridor's outer wall and C in the top corridor come first
+    np.testing.assert_allclose(w.jambs[:6], [[9, 0], [10, 0], [15.5, 0], [16.5, 0], [22, 14],
+                                             [23, 14]])
+    for a, b in w.jambs.reshape(-1, 2, 2):  # each doorway: 1 m wide and open on both sides
+        assert a[1] == b[1] and b[0] - a[0] == pytest.approx(1.0)
+        cx, cy = (a + b) / 2
+        assert raycast(w, Pose2D(cx, cy - 1.0, math.pi / 2), [0.0])[0] > 2.0
+        assert raycast(w, Pose2D(cx, cy + 1.0, -math.pi / 2), [0.0])[0] > 2.0
     xmin, ymin, xmax, ymax = w.bounds
     assert xmin == 0.0 and xmax == 30.0 and ymin < 0 and ymax > 14
 
@@ -500,8 +508,8 @@ def _sampled_features(run, step=10):
 def test_default_scans_carry_paper_like_feature_counts(default_run):
     """§3 extraction on every 10th scan: ~12 foreground points + edges per scan, plus lines.
 
-    The paper's scans had about 20 features; the pre-clutter world gave a median of 6, which
-    fails the lower bound.
+    The paper's scans had about 20 features; the previous world (3.5 m corridors, 0.04 m poles,
+    little clutter) gave a median of 6 (mean 6.1), which fails the lower bound.
     """
     from mcsmatch.features import PointKind
 
@@ -510,10 +518,10 @@ def test_default_scans_carry_paper_like_feature_counts(default_run):
     n_edg = np.array([int(np.sum(f.point_kinds == PointKind.EDGE)) for f in feats])
     n_lin = np.array([f.n_lines for f in feats])
     both = n_pts + n_edg
-    assert 11 <= np.median(both) <= 25, np.median(both)  # measured 12 (mean 12.7)
-    assert np.percentile(both, 10) >= 7  # measured 9: no starved stretch of corridor
+    assert 11 <= np.median(both) <= 25, np.median(both)  # measured 13 (mean 13.4)
+    assert np.percentile(both, 10) >= 7  # measured 10: no starved stretch of corridor
     assert both.min() >= 5  # measured 8: a triad always has features to work with
-    assert np.median(n_pts) >= 5 and np.median(n_edg) >= 3  # measured 7 and 5
+    assert np.median(n_pts) >= 5 and np.median(n_edg) >= 3  # measured 7 and 5 (means 7.9, 5.5)
     assert np.median(n_lin) >= 5  # measured 8: the walls come out as lines
 
 
@@ -536,7 +544,7 @@ def test_railing_stretch_is_dominated_by_evenly_spaced_poles(default_run):
             continue
         rich += 1
         assert s.true_pose.y < 4.5 and s.true_pose.x < 18.0  # only from the main corridor
-        assert len(on_pole) >= 0.35 * len(pts)  # measured 40-58% of the scan's points
+        assert len(on_pole) >= 0.35 * len(pts)  # measured 42-62% of the scan's points
         gaps = np.diff(np.sort(on_pole[:, 0]))
         np.testing.assert_allclose(gaps, np.round(gaps), atol=0.1)  # whole metres apart
     assert 0.1 <= rich / len(scans) <= 0.3  # measured 0.18: a stretch, not the whole loop
@@ -563,8 +571,8 @@ def test_places_differ_but_revisits_agree(default_run):
             elif dist < 0.5:
                 near.append(jac)
     assert len(far) > 1000 and len(near) > 20
-    assert max(far) <= 0.5  # measured 0.41: no two places 8 m apart look alike
-    assert np.median(near) >= 0.7  # measured 0.85: a revisit sees the same landmarks
+    assert max(far) <= 0.5  # measured 0.45: no two places 8 m apart look alike
+    assert np.median(near) >= 0.7  # measured 0.87: a revisit sees the same landmarks
 
 
 def test_clutter_is_clear_of_walls_robot_and_people():
