@@ -849,7 +849,8 @@ def bench_matchers(
         pairs), ``recovered`` (accepted with the true pose within 0.1 m / 0.02 rad), ``wrong_pose``
         (accepted with another pose), ``false_on_unrelated`` (accepted on unrelated pairs),
         ``false_match_rate`` (all false acceptances over all pairs), ``mean_matched``,
-        ``optimal`` (fraction proven optimal).
+        ``optimal`` (fraction proven optimal), ``unrelated_max_matched`` (the most features
+        matched on an unrelated pair: a threshold N above it rejects every such false match).
     """
     from .synthetic import random_scene
 
@@ -865,6 +866,7 @@ def bench_matchers(
                                    n_lines=n_lines, rng=g) for g in gens]
             for name, matcher in resolved.items():
                 ms, rec, wrong, unrel, matched, optimal = [], 0, 0, 0, [], 0
+                unrel_matched = []
                 for k in range(repeats):
                     sc, other = scenes[k], scenes[k + 1]
                     t = time.perf_counter()
@@ -877,7 +879,9 @@ def bench_matchers(
                             rec += 1
                         else:
                             wrong += 1
-                    if matcher.match(sc.ref, other.query):
+                    res_u = matcher.match(sc.ref, other.query)
+                    unrel_matched.append(res_u.n_matched if res_u.T_ref_query is not None else 0)
+                    if res_u:
                         unrel += 1
                 rows.append({
                     "matcher": name, "n_features": int(n), "outlier_ratio": float(ratio),
@@ -885,7 +889,8 @@ def bench_matchers(
                     "p95_ms": float(np.percentile(ms, 95)), "recovered": rec / repeats,
                     "wrong_pose": wrong / repeats, "false_on_unrelated": unrel / repeats,
                     "false_match_rate": (wrong + unrel) / (2 * repeats),
-                    "mean_matched": float(np.mean(matched)), "optimal": optimal / repeats})
+                    "mean_matched": float(np.mean(matched)), "optimal": optimal / repeats,
+                    "unrelated_max_matched": int(max(unrel_matched))})
             done += 1
             if progress is not None:
                 progress(done, total)
@@ -931,11 +936,12 @@ def write_bench(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike, *
 def bench_table(rows: Sequence[Mapping[str, Any]]) -> str:
     """The benchmark rows as a Markdown table."""
     head = ["matcher", "features", "outliers", "median ms", "p95 ms", "recovered",
-            "wrong pose", "false (unrelated)", "matched"]
+            "wrong pose", "false (unrelated)", "matched", "max matched (unrelated)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         lines.append(
             f"| {r['matcher']} | {r['n_features']} | {r['outlier_ratio']:.2f} | "
             f"{r['median_ms']:.2f} | {r['p95_ms']:.2f} | {r['recovered']:.2f} | "
-            f"{r['wrong_pose']:.2f} | {r['false_on_unrelated']:.2f} | {r['mean_matched']:.1f} |")
+            f"{r['wrong_pose']:.2f} | {r['false_on_unrelated']:.2f} | {r['mean_matched']:.1f} | "
+            f"{r['unrelated_max_matched']} |")
     return "\n".join(lines) + "\n"

@@ -244,6 +244,7 @@ def test_bench_harness(tmp_path):
     clean = [r for r in rows if r["outlier_ratio"] == 0.0]
     assert all(r["recovered"] == 1.0 and r["wrong_pose"] == 0.0 for r in clean)
     assert all(r["median_ms"] > 0 and r["p95_ms"] >= r["median_ms"] for r in rows)
+    assert all(0 <= r["unrelated_max_matched"] < r["n_features"] for r in rows)
     # reproducible apart from the timings
     again = bench_matchers("triad", feature_counts=(8, 16), outlier_ratios=(0.0, 0.5),
                            repeats=3, seed=1)
