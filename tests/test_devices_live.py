@@ -520,3 +520,19 @@ def test_loop_and_spy_urls(tmp_path):
         assert not emu.laser_on
         urg.reset()
     assert "VV" in trace.read_text()
+
+
+def test_sick_reader_joins_a_stream_left_running_at_another_rate():
+    emu, srv = _sick()
+    with srv:
+        with SickLMS2xx(srv.url, timeout=3.0) as first:
+            first.connect(baudrate=500000)
+            first.start_continuous()
+            first.read_scan()  # ...and the program dies without stopping the stream
+        with SickLMS2xx(srv.url, timeout=3.0) as lms:  # opens at 9600: garbage at first
+            lms.connect(baudrate=500000)
+            assert not emu.streaming and lms.baudrate == 500000
+            assert srv.garbled_bytes > 0
+            n_before = len(emu.sent)
+            scans = list(lms.scans(max_scans=5))
+    _check_sequence(scans, emu.sent[n_before:], lambda s, g: _sick_matches(s.ranges, g, 0.01))

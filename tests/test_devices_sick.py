@@ -237,8 +237,12 @@ def test_garbage_resync_vector():
     telegrams = [e for e in out if isinstance(e, sick.Telegram)]
     assert len(telegrams) == 1 and telegrams[0].raw == MODE_OK
     assert f.bad_lengths == 1 and f.resyncs == 1
-    assert [e for e in out if isinstance(e, sick.Handshake)] == [sick.Handshake(False),
-                                                                  sick.Handshake(True)]
+    # the 15 and 06 bytes sit inside garbage: skipped, not taken for a NAK and an ACK
+    assert [e for e in out if isinstance(e, sick.Handshake)] == []
+    assert f.skipped_bytes == 9
+    # in sync (at the start, or right after a valid frame) they are handshake bytes
+    assert sick.TelegramFramer().feed(b"\x15" + MODE_OK + b"\x06") == [
+        sick.Handshake(False), sick.TelegramFramer().feed(MODE_OK)[0], sick.Handshake(True)]
 
 
 def test_crc_error_drops_frame_and_resyncs_on_next():

@@ -278,10 +278,11 @@ class SickLMS2xx(_Reader):
                     break
                 if isinstance(ev, sick.Handshake):
                     if not ev.ack:
+                        # a NAK: the LMS sends nothing more, so retry unless the expected
+                        # reply still turns up within 100 ms (>= 30 ms pause before a retry)
                         naks += 1
                         self.stats.naks += 1
-                        time.sleep(0.03)
-                        break
+                        deadline = min(deadline, time.monotonic() + 0.1)
                     continue
                 if ev.command == expect:
                     return ev
@@ -294,7 +295,7 @@ class SickLMS2xx(_Reader):
                 # B0 frames of a stream being stopped, or stale replies: skip
         if naks:
             raise ProtocolError(f"{self.port_name}: LMS answered NAK to command "
-                                f"0x{telegram[4]:02X} {naks} times")
+                                f"0x{telegram[4]:02X} {naks} times (of {retries + 1} tries)")
         raise DeviceTimeout(f"{self.port_name}: no {what} (0x{expect:02X}) from the LMS within "
                             f"{timeout:.1f} s at {self.baudrate} baud")
 

@@ -226,6 +226,10 @@ class TelegramFramer:
 
     Notes
     -----
+    Handshake bytes are reported only while the framer is in sync (after a valid frame, at the
+    start, or after :meth:`reset`); a 0x06 or 0x15 met while skipping garbage (a partial frame
+    seen on opening a port mid-stream, a corrupted frame) is garbage, never an ACK or NAK.
+
     Algorithm: find ``02 ADR``; read LEN; wait for ``LEN + 6`` bytes; check the CRC. On a bad CRC
     advance **one byte** past that STX and search again, so a corrupted header that claims a long
     length cannot swallow the good frame that follows (§1.11 step 4). A frame is never dropped
@@ -275,9 +279,9 @@ class TelegramFramer:
         while pos < n:
             b = buf[pos]
             if b != STX:
-                if b == ACK or b == NAK:
+                if (b == ACK or b == NAK) and not self._skipping:
                     out.append(Handshake(b == ACK))
-                else:
+                else:  # inside garbage a 06/15 byte is just garbage
                     self._skip(1)
                 pos += 1
                 continue
