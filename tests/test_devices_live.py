@@ -491,6 +491,10 @@ def test_capture_interrupted_and_stopped_leave_complete_logs(tmp_path):
         stats = capture(srv.url, "sick", tmp_path / "stop.log", baudrate=500000,
                         on_scan=lambda s: stop.set() if s.index == 2 else None, stop=stop)
         assert stats.stop_reason == "stopped" and stats.scans == 3
+
+        with pytest.raises(ProtocolError, match="refused variant"):  # nothing is recorded
+            capture(srv.url, "sick", tmp_path / "bad.log", scans=1, variant=(180, 0.25))
+        assert not (tmp_path / "bad.log").exists()
     with pytest.raises(ValueError, match="protocol"):
         capture("loop://", "velodyne", tmp_path / "x.log")
 

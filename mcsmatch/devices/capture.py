@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import serial
 
-from ..errors import DeviceError
+from ..errors import DeviceError, ProtocolError
 from ..scan import Scan
 from .readers import HokuyoURG, ReaderStats, SickLMS2xx
 
@@ -101,7 +101,7 @@ def capture(
     status_interval: float = 0.5,
     stop: threading.Event | None = None,
     timeout: float = 2.0,
-    variant: tuple[int, float] | None = (180, 0.5),
+    variant: tuple[int, float] | str | None = "auto",
     units: str | None = None,
     hokuyo_baudrates: tuple[int, ...] | None = None,
     fsync: bool = False,
@@ -131,8 +131,10 @@ def capture(
         Set it to end the capture cleanly.
     timeout : float
         Seconds without a scan before the device counts as silent (DeviceTimeout).
-    variant : (angle deg, resolution deg), optional
-        SICK scan variant; None leaves the device's.
+    variant : (angle deg, resolution deg) or "auto" or None
+        SICK scan variant. ``"auto"`` (default) asks for the paper's 180 degrees at 0.5 degree
+        and keeps the device's own variant if it refuses (LMS-FAST S14 units have no 0x3B);
+        an explicit variant that is refused raises; None leaves the device's.
     units : {"cm", "mm"}, optional
         SICK distance unit; None leaves the device's.
     hokuyo_baudrates : tuple of int, optional
@@ -182,7 +184,12 @@ def capture(
             stats.device = reader.connect(baudrate=baudrate or 38400)
             if units is not None:
                 reader.set_units(units)
-            if variant is not None:
+            if variant == "auto":
+                try:
+                    reader.set_variant(180, 0.5)
+                except ProtocolError as exc:
+                    logger.warning("keeping the LMS's own scan variant: %s", exc)
+            elif variant is not None:
                 reader.set_variant(int(variant[0]), float(variant[1]))
         else:
             reader.connect(baudrates=hokuyo_baudrates, target_baud=baudrate)
