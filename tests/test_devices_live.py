@@ -222,6 +222,8 @@ def test_sick_no_device_at_all():
 def test_open_port_errors_are_clear():
     with pytest.raises(DeviceError, match="cannot open /dev/nonexistent_laser"):
         SickLMS2xx("/dev/nonexistent_laser")
+    with pytest.raises(DeviceError, match="timeout must be a positive"):
+        HokuyoURG("loop://", timeout=0)
 
 
 # ============================================================================== capture

@@ -114,6 +114,8 @@ class _Reader:
     """Port handling shared by both readers."""
 
     def __init__(self, port: str | serial.SerialBase, *, baudrate: int, timeout: float):
+        if not (isinstance(timeout, (int, float)) and timeout > 0):
+            raise DeviceError(f"timeout must be a positive number of seconds, got {timeout!r}")
         if isinstance(port, str):
             self.port = open_port(port, baudrate=baudrate)
             self._owns_port = True
