@@ -590,6 +590,67 @@ def _segment_hits(ox: float, oy: float, dx: NDArray, dy: NDArray,
     return np.where(ok, t, np.inf)
 
 
+def _first_wall_hits(ox: float, oy: float, world_angles: NDArray, dx: NDArray, dy: NDArray,
+                     walls: NDArray) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Nearest wall hit ``(n,)`` (inf if none) and its wall index ``(n,)`` (-1) for each ray.
+
+    Same numbers as the row minimum of :func:`_segment_hits` (the same arithmetic per ray-wall
+    pair; ties go to the lowest wall index), but only for the pairs that can meet: a segment not
+    through the sensor subtends an angle below pi, and a ray can only hit it if the ray's
+    direction lies within that angle (widened by 1e-9 rad for rounding). Rays are sorted by
+    direction and each wall's rays found by binary search, so the cost is O(W log n + n log n +
+    P) for the P ray-wall crossings (about 10 per ray in the corridor) instead of O(n W).
+    """
+    n, n_w = dx.size, walls.shape[0]
+    best = np.full(n, np.inf)
+    best_wall = np.full(n, -1, dtype=np.int64)
+    if n == 0 or n_w == 0:
+        return best, best_wall
+    two_pi = 2.0 * math.pi
+    wrapped = np.mod(world_angles + math.pi, two_pi) - math.pi  # [-pi, pi)
+    order = np.argsort(wrapped, kind="stable")
+    ws = wrapped[order]
+    p1x, p1y = walls[:, 0, 0] - ox, walls[:, 0, 1] - oy
+    p2x, p2y = walls[:, 1, 0] - ox, walls[:, 1, 1] - oy
+    span = np.arctan2(p1x * p2y - p1y * p2x, p1x * p2x + p1y * p2y)  # signed angle p1 -> p2
+    start = np.where(span >= 0.0, np.arctan2(p1y, p1x), np.arctan2(p2y, p2x))
+    eps = 1e-9
+    s0 = start - eps
+    e0 = start + np.abs(span) + eps
+    low = s0 < -math.pi
+    s0, e0 = np.where(low, s0 + two_pi, s0), np.where(low, e0 + two_pi, e0)
+    lo1 = np.searchsorted(ws, s0, side="left")
+    hi1 = np.searchsorted(ws, np.minimum(e0, math.pi), side="right")
+    hi2 = np.where(e0 > math.pi, np.searchsorted(ws, e0 - two_pi, side="right"), 0)
+    lo2 = np.zeros(n_w, dtype=np.int64)
+    through = np.abs(span) > math.pi - 1e-6  # the sensor is on the segment: try every ray
+    lo1, hi1, hi2 = np.where(through, 0, lo1), np.where(through, n, hi1), np.where(through, 0, hi2)
+    lo = np.concatenate([lo1, lo2])
+    cnt = np.maximum(np.concatenate([hi1, hi2]) - lo, 0)
+    total = int(cnt.sum())
+    if total == 0:
+        return best, best_wall
+    wall = np.repeat(np.concatenate([np.arange(n_w), np.arange(n_w)]), cnt)
+    first = np.repeat(np.cumsum(cnt) - cnt, cnt)
+    ray = order[np.repeat(lo, cnt) + np.arange(total) - first]
+    px, py = p1x[wall], p1y[wall]
+    ex = walls[wall, 1, 0] - walls[wall, 0, 0]
+    ey = walls[wall, 1, 1] - walls[wall, 0, 1]
+    rdx, rdy = dx[ray], dy[ray]
+    denom = rdx * ey - rdy * ex
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (px * ey - py * ex) / denom
+        u = (px * rdy - py * rdx) / denom
+    ok = (denom != 0.0) & (t > _EPS_T) & (u >= 0.0) & (u <= 1.0)
+    ray, wall, t = ray[ok], wall[ok], t[ok]
+    np.minimum.at(best, ray, t)
+    tie = t == best[ray]
+    best_wall_big = np.full(n, np.iinfo(np.int64).max, dtype=np.int64)
+    np.minimum.at(best_wall_big, ray[tie], wall[tie])
+    best_wall = np.where(np.isfinite(best), best_wall_big, -1)
+    return best, best_wall
+
+
 def _circle_hits(ox: float, oy: float, dx: NDArray, dy: NDArray,
                  circles: NDArray) -> NDArray[np.float64]:
     """Ray parameters ``(n, C)`` of the first crossing of each circle (inf if missed)."""
@@ -627,10 +688,12 @@ def trace_rays(world: World, origin_pose: Pose2D, angles: ArrayLike, *, time: fl
 
     Notes
     -----
-    Closed-form ray-segment (2x2 cross products) and ray-circle (quadratic) intersections,
-    evaluated as ``(n, W + C + K)`` numpy arrays with no Python loop over beams: O(n (W + C + K))
-    time and memory. Walls are opaque from both sides; a ray starting inside a circle hits its
-    far side.
+    Closed-form ray-segment (2x2 cross products) and ray-circle (quadratic) intersections, with no
+    Python loop over beams or primitives. Walls: only the ray-wall pairs whose directions can meet
+    (each wall's angular span, found by binary search over the sorted rays), O(W log n + P) for P
+    crossings; circles and people: ``(n, C + K)`` arrays, O(n (C + K)), leaving out circles
+    behind the sensor when the rays span at most pi. Walls are opaque from both sides; a ray
+    starting inside a circle hits its far side.
     """
     if not isinstance(world, World):
         raise ScanError(f"world must be a World, got {type(world).__name__}")
@@ -642,33 +705,29 @@ def trace_rays(world: World, origin_pose: Pose2D, angles: ArrayLike, *, time: fl
     dx, dy = _ray_directions(origin_pose, angles)
     ox, oy = origin_pose.x, origin_pose.y
     people = world.people_at(time)
-    wall_ids = np.arange(world.walls.shape[0])
     circle_ids = np.arange(world.circles.shape[0])
     a = np.asarray(angles, dtype=np.float64)
     if a.size and float(a.max() - a.min()) <= math.pi:
         # Every ray is within 90 degrees of the middle direction u, so a hit q has (q - o).u >= 0:
-        # walls and circles wholly behind the sensor cannot be hit and are left out (exact; about
-        # half the corridor). The tolerance covers rounding of the boundary rays' directions.
+        # circles wholly behind the sensor cannot be hit and are left out (exact). The tolerance
+        # covers rounding of the boundary rays' directions.
         mid = origin_pose.theta + 0.5 * (float(a.max()) + float(a.min()))
         ux, uy = math.cos(mid), math.sin(mid)
-        w_ahead = (world.walls[:, :, 0] - ox) * ux + (world.walls[:, :, 1] - oy) * uy
         c_ahead = ((world.circles[:, 0] - ox) * ux + (world.circles[:, 1] - oy) * uy
                    + world.circles[:, 2])
-        wall_ids = wall_ids[np.max(w_ahead, axis=1, initial=-np.inf) >= -1e-9]
         circle_ids = circle_ids[c_ahead >= -1e-9]
-    t_all = np.hstack([_segment_hits(ox, oy, dx, dy, world.walls[wall_ids]),
-                       _circle_hits(ox, oy, dx, dy, world.circles[circle_ids]),
+    t_wall, wall_index = _first_wall_hits(ox, oy, origin_pose.theta + a, dx, dy, world.walls)
+    t_all = np.hstack([t_wall[:, None], _circle_hits(ox, oy, dx, dy, world.circles[circle_ids]),
                        _circle_hits(ox, oy, dx, dy, people)])
     n = dx.size
-    if t_all.shape[1] == 0:
-        return RayHits(np.full(n, np.inf), np.zeros(n, np.int8), np.full(n, -1, np.int64))
     col = np.argmin(t_all, axis=1)
     ranges = t_all[np.arange(n), col]
     hit = ranges < max_range
     ranges = np.where(hit, ranges, np.inf)
-    n_w, n_c = wall_ids.size, circle_ids.size
-    kinds = np.where(col < n_w, HIT_WALL, np.where(col < n_w + n_c, HIT_CIRCLE, HIT_PERSON))
-    index = np.concatenate([wall_ids, circle_ids, np.arange(people.shape[0])])[col]
+    n_c = circle_ids.size
+    kinds = np.where(col == 0, HIT_WALL, np.where(col <= n_c, HIT_CIRCLE, HIT_PERSON))
+    index = np.concatenate([[-1], circle_ids, np.arange(people.shape[0])])[col]
+    index = np.where(col == 0, wall_index, index)
     kinds = np.where(hit, kinds, HIT_NONE).astype(np.int8)
     index = np.where(hit, index, -1).astype(np.int64)
     return RayHits(ranges, kinds, index)
@@ -786,7 +845,8 @@ def render_scan(world: World, pose: Pose2D, laser: LaserModel | None = None, *,
     Notes
     -----
     Every call draws exactly ``2 n`` numbers from ``rng`` (n normals, n uniforms), whatever is
-    hit, so runs stay aligned across worlds. O(n (W + C + K)); about 0.1-0.3 ms for the corridor.
+    hit, so runs stay aligned across worlds. See :func:`trace_rays` for the cost; about 0.6 ms
+    for a corridor scan (252 walls, 52 circles).
     """
     laser = LaserModel() if laser is None else laser
     if not isinstance(laser, LaserModel):
@@ -1029,7 +1089,7 @@ def simulate_run(*, seed: int = 0, n_scans: int | None = None, world: World | No
         dropouts, the odometry noise (independent streams, so the first scans of a run do not
         depend on ``n_scans``).
     n_scans : int, optional
-        Number of scans (>= 1); default: two laps of the route (720 scans for the corridor at the
+        Number of scans (>= 1); default: two laps of the route (701 scans for the corridor at the
         default speed and rate).
     world : World, optional
         Default ``corridor_world(seed=seed)``. It must have a ``route``.
@@ -1049,7 +1109,8 @@ def simulate_run(*, seed: int = 0, n_scans: int | None = None, world: World | No
 
     Notes
     -----
-    O(n_scans * n_beams * (W + C + K)); about 0.4 s for the default 720-scan run.
+    ``n_scans`` times :func:`render_scan`; about 0.6 s for the default 701-scan run (two laps
+    of the corridor).
     """
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ScanError(f"seed must be a non-negative integer, got {seed!r}")

@@ -155,6 +155,44 @@ def test_raycast_agrees_with_a_brute_force_oracle(rng):
                 assert min(on_wall, on_circle) < 1e-7
 
 
+def _dense_trace(w, pose, angles, time=0.0):
+    """Reference: every ray against every primitive, ``(n, W + C + K)``, first minimum wins."""
+    dx, dy = sim._ray_directions(pose, angles)
+    t_all = np.hstack([sim._segment_hits(pose.x, pose.y, dx, dy, w.walls),
+                       sim._circle_hits(pose.x, pose.y, dx, dy, w.circles),
+                       sim._circle_hits(pose.x, pose.y, dx, dy, w.people_at(time))])
+    col = np.argmin(t_all, axis=1)
+    n_w, n_c = w.walls.shape[0], w.circles.shape[0]
+    r = t_all[np.arange(dx.size), col]
+    kinds = np.where(col < n_w, HIT_WALL, np.where(col < n_w + n_c, HIT_CIRCLE, HIT_PERSON))
+    idx = np.where(col < n_w, col, np.where(col < n_w + n_c, col - n_w, col - n_w - n_c))
+    hit = np.isfinite(r)
+    return r, np.where(hit, kinds, HIT_NONE), np.where(hit, idx, -1)
+
+
+def test_trace_rays_equals_the_dense_all_pairs_computation(rng):
+    """The angular-window wall search and the circle culling change no range, kind or index."""
+    w = corridor_world(n_people=4, seed=2)
+    laser = LaserModel()
+    run = simulate_run(seed=2, n_scans=80, world=w)
+    cases = [(w, s.true_pose, laser.angles, s.timestamp) for s in run.scans[::2]]
+    for k in range(60):
+        walls = rng.uniform(-8, 8, (20, 2, 2))
+        walls[0] = [[-3.0, 0.0], [3.0, 0.0]]  # the sensor on a wall
+        walls[1] = [[0.0, 0.0], [2.0, 2.0]]  # the sensor at a wall's end point
+        walls[2] = [[1.0, 0.0], [4.0, 0.0]]  # the sensor on a wall's line, outside it
+        circles = np.column_stack([rng.uniform(-8, 8, (5, 2)), rng.uniform(0.05, 1.0, 5)])
+        angles = (rng.uniform(-7.0, 7.0, 50) if k % 2 else np.linspace(-1.6, 1.6, 181))
+        cases.append((_world(walls=walls, circles=circles), Pose2D(0.0, 0.0, rng.uniform(-4, 4)),
+                      angles, 0.0))
+    for world, pose, angles, t in cases:
+        hits = trace_rays(world, pose, angles, time=t)
+        r, kinds, idx = _dense_trace(world, pose, angles, t)
+        np.testing.assert_array_equal(hits.ranges, r)
+        np.testing.assert_array_equal(hits.kinds, kinds)
+        np.testing.assert_array_equal(hits.indices, idx)
+
+
 def test_raycast_rejects_bad_input():
     w = _world(walls=[[[5.0, -1.0], [5.0, 1.0]]])
     with pytest.raises(ScanError, match="finite"):
