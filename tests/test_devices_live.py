@@ -337,6 +337,13 @@ def test_hokuyo_finite_stream_and_refusals():
         assert all(s.n_beams == 51 for s in scans)
         dt = np.diff([s.device_timestamp for s in scans]) / 0.04  # every 2nd revolution
         assert np.all(dt >= 1 - 1e-6) and np.allclose(dt, np.round(dt), atol=1e-6)
+        urg.start_stream(two_char=True, count=2)  # MS: 2-character values, <= 4095 mm
+        short = list(urg.scans())
+        assert len(short) == 2
+        fin = np.concatenate([s.ranges[np.isfinite(s.ranges)] for s in short])
+        assert fin.size > 100 and fin.max() <= 4.095
+        gs = urg.get_scan(two_char=True)
+        assert gs.n_beams == 682 and np.nanmax(gs.ranges[np.isfinite(gs.ranges)]) <= 4.095
         urg.laser(False)
         with pytest.raises(DeviceError, match="end step"):
             urg.get_scan(300, 200)
