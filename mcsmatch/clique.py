@@ -17,13 +17,16 @@ graph (:mod:`mcsmatch.association`). :func:`max_clique` finds it with one of sev
     non-avoid candidates and ``min(max_shared - shared so far, avoid candidates)``. Anytime: the
     clock is read every 64 nodes and the best clique so far is returned at the limit.
 ``"cpsat"``
-    OR-Tools CP-SAT on a shrunken, tightened model: the same incumbent and core reduction, then a
-    colouring of the whole graph proves that no larger clique avoids the few vertices whose colour
-    exceeds the incumbent size; those vertices (after neighbourhood bounds when there are many of
-    them) and their neighbourhoods form the model, with one ``AddAtMostOne`` per ref feature, per
-    query feature and per colour class, lifted ``AddAtMostOne`` constraints for the remaining
-    non-edges, and "at least one unresolved vertex" plus "larger than the incumbent"; infeasible
-    means the incumbent is optimal.
+    OR-Tools CP-SAT on shrunken, tightened models: the same incumbent and core reduction, then
+    the colouring of the whole graph proves that no larger clique avoids the vertices whose
+    colour exceeds the incumbent size. If those vertices and their neighbourhoods are few
+    (<= 300), one model over them ("at least one high-colour vertex", "larger than the
+    incumbent"); otherwise each high-colour vertex that the neighbourhood bounds (core peeling,
+    colouring) cannot close gets its own model over its remaining neighbourhood. Models are
+    exact and tight: ``AddAtMostOne`` per ref feature, per query feature and per colour class,
+    and lifted ``AddAtMostOne({v} + S minus N(v))`` for every remaining non-edge; infeasible
+    means the incumbent is optimal. When the bounds close everything CP-SAT is not called
+    (``stats["cpsat_status"] == "NOT_NEEDED"``), which is the common case on scene graphs.
 ``"networkx"``
     :func:`networkx.max_weight_clique` (or maximal-clique enumeration when a time limit or an
     ``avoid`` set is given): the reference used by the tests.
@@ -61,9 +64,10 @@ SOLVERS: tuple[str, ...] = ("auto", "bitset", "cpsat", "networkx", "igraph")
 
 # number of greedy starts (highest-degree vertices) for the initial incumbent
 _GREEDY_STARTS = 8
-# above this many unresolved top-level vertices the CP-SAT backend first applies neighbourhood
-# (core + colouring) bounds to them, so that the CP-SAT model stays small
-_CPSAT_DIRECT_LIMIT = 48
+# the CP-SAT backend builds one model over all high-colour vertices and their neighbourhoods when
+# that holds at most this many vertices, else one model per high-colour vertex left open by the
+# neighbourhood bounds (a single model over thousands of vertices is too large to build)
+_CPSAT_SINGLE_MODEL = 300
 # relabel the vertices by decreasing degree before the search (see _relabel). Off: measured on
 # 30x30 / 60x60 / 100x100 scenes (medians 1.3 / 22.6 / 265 ms natural against 2.0 / 38.4 / 342 ms
 # by degree), the sort costs more than the fewer colours save.
@@ -71,6 +75,7 @@ _ORDER_BY_DEGREE = False
 # always start with a greedy clique on the CSR (otherwise only at tight time limits); off:
 # measured 0.4 ms slower at 30x30, 1 ms at 60x60, no faster at 100x100
 _CSR_GREEDY = False
+_BATCH_SCREEN = True
 # check the clock every this many branch-and-bound nodes (a power of two minus one)
 _CLOCK_MASK = 63
 
@@ -691,13 +696,13 @@ class _Search:
                 raise _Timeout
             self.top_bound = colours[idx]
             v = order[idx]
-            if v not in survives:
+            if _BATCH_SCREEN and v not in survives:
                 # vectorised first peeling round for the next few top-level vertices at once,
                 # against the current R (a superset of theirs when their turn comes: safe)
                 vs = order[max(0, idx - batch + 1):idx + 1]
                 ok = _screen(vs, in_R, indptr, indices, self.words, best - 1)
                 survives.update(zip(vs, ok.tolist()))
-            if survives[v]:
+            if not _BATCH_SCREEN or survives[v]:
                 row = indices[indptr[v]:indptr[v + 1]]
                 na = 1 if self.avoid and (self.avoid >> v) & 1 else 0
                 if self.avoid and na >= self.shared:
@@ -955,85 +960,39 @@ def _solve_igraph(g: _Graph, *, deadline, seed, workers, initial, avoid, shared)
     return best, True, None, stats
 
 
-def _solve_cpsat(g: _Graph, *, deadline, seed, workers, initial, avoid, shared):
+def _cpsat_max_clique(verts: list[int], search: _Search, groups: list[NDArray] | None,
+                      at_least: int, require: list[int], avoid_budget: int | None,
+                      deadline: float, seed: int, workers: int | None, stats: dict):
+    """One CP-SAT model: a maximum clique of at least ``at_least`` vertices among ``verts``.
+
+    Exactness: every non-adjacent pair of ``verts`` is covered by an at-most-one constraint,
+    built tight rather than pairwise: one per ref feature and per query feature (``groups``), one
+    per colour class of a greedy colouring, and for each vertex ``v`` and each later class ``S``
+    the lifted ``AtMostOne({v} + S \\ N(v))`` (an independent set). ``require``: at least one
+    of these must be chosen; ``avoid_budget``: at most that many avoid vertices.
+
+    Returns ``(status_name, chosen_vertices, best_bound)``.
+    """
     from ortools.sat.python import cp_model
 
-    stats: dict = {}
-    if g.n == 0:
-        return [], True, 0, stats
-    upper_cap = _trivial_upper(g)
-    try:
-        search, old, universe, csr, best_ids = _prepare(g, initial, avoid, shared, deadline,
-                                                         stats)
-    except _Timeout as stop:
-        quick = stop.args[0]
-        stats["cpsat_status"] = "NOT_RUN (time limit)"
-        return quick, len(quick) >= upper_cap, upper_cap, stats
-    best = len(best_ids)
-    adj, nadj = search.adj, search.nadj
-    if search.avoid and shared == 0:
-        universe &= search.navoid
-    # colouring bound: vertices of colour <= best are collectively unable to beat the incumbent
-    order, colours = _colour_sort(universe, nadj, best + 1)
-    stats["root_colours"] = colours[-1] if colours else best
-    unresolved = [v for v, c in zip(order, colours) if c > best]
-    stats["high_colour_vertices"] = len(unresolved)
-    if len(unresolved) > _CPSAT_DIRECT_LIMIT:
-        # neighbourhood bounds (core peeling + colouring), highest colour first
-        R = universe
-        in_R = _bits_to_mask(R, len(adj))
-        indptr, indices = csr
-        keep = []
-        for v in reversed(unresolved):
-            if time.perf_counter() > deadline:
-                keep.append(v)
-                continue
-            row = indices[indptr[v]:indptr[v + 1]]
-            cand = row[in_R[row]]
-            if search.avoid and (search.avoid >> v) & 1 and shared <= 1:
-                cand = cand[~search.avoid_mask[cand]]
-            cand = _core_filter_words(cand, search.words, best - 1)
-            ok = cand.size >= best
-            if ok:
-                _, cs = _colour_sort(_list_to_bits(cand.tolist()), nadj, best)
-                ok = bool(cs) and cs[-1] >= best
-            if ok:
-                keep.append(v)
-            else:
-                R ^= 1 << v
-                in_R[v] = False
-        unresolved = keep
-        universe = R
-        stats["unresolved_after_bounds"] = len(unresolved)
-    if not unresolved:
-        stats["cpsat_status"] = "NOT_NEEDED"
-        stats["proof"] = "colouring and neighbourhood bounds"
-        return best_ids, True, best, stats
-    U = 0
-    for v in unresolved:
-        U |= 1 << v
-    M_bits = U
-    for v in unresolved:
-        M_bits |= adj[v] & universe
-    M = _bits_to_list(M_bits)
-    pos = {v: i for i, v in enumerate(M)}
-    stats["model_vertices"] = len(M)
-
+    nadj = search.nadj
+    pos = {v: i for i, v in enumerate(verts)}
     model = cp_model.CpModel()
-    x = [model.new_bool_var(f"x{v}") for v in M]
-    model.add_bool_or([x[pos[v]] for v in unresolved])
-    model.add(sum(x) >= best + 1)
-    if search.avoid and shared:
-        av = [x[i] for i, v in enumerate(M) if (search.avoid >> v) & 1]
-        if len(av) > shared:
-            model.add(sum(av) <= shared)
-    n_amo = 0
-    n_lits = 0
-    covered_groups = []
-    if g.groups is not None:
-        for grp in g.groups:
-            gm = grp[old[np.asarray(M, dtype=np.int64)]]
-            covered_groups.append(gm)
+    x = [model.new_bool_var(f"x{v}") for v in verts]
+    if require:
+        model.add_bool_or([x[pos[v]] for v in require])
+    model.add(sum(x) >= at_least)
+    if avoid_budget is not None:
+        av = [x[i] for i, v in enumerate(verts) if (search.avoid >> v) & 1]
+        if len(av) > avoid_budget:
+            model.add(sum(av) <= avoid_budget)
+    n_amo = n_lits = 0
+    covered = []
+    if groups is not None:
+        idx = np.asarray(verts, dtype=np.int64)
+        for grp in groups:
+            gm = grp[idx]
+            covered.append(gm)
             order_g = np.argsort(gm, kind="stable")
             splits = np.flatnonzero(np.diff(gm[order_g])) + 1
             for block in np.split(order_g, splits):
@@ -1041,9 +1000,8 @@ def _solve_cpsat(g: _Graph, *, deadline, seed, workers, initial, avoid, shared):
                     model.add_at_most_one([x[i] for i in block.tolist()])
                     n_amo += 1
                     n_lits += block.size
-    # colour classes of the model graph, then lifted at-most-one for the cross-class non-edges
     classes: list[int] = []
-    P = M_bits
+    P = _list_to_bits(verts)
     while P:
         Q, cls = P, 0
         while Q:
@@ -1058,27 +1016,21 @@ def _solve_cpsat(g: _Graph, *, deadline, seed, workers, initial, avoid, shared):
             model.add_at_most_one([x[pos[v]] for v in members])
             n_amo += 1
             n_lits += len(members)
-    def other_groups(i: int, js: list[int]) -> list[int]:
-        """The ``js`` sharing no group with ``i`` (pairs in one group are covered already)."""
-        return [j for j in js if all(gm[i] != gm[j] for gm in covered_groups)]
-
     for ci, cls in enumerate(classes):
         for v in _bits_to_list(cls):
+            i = pos[v]
             for cls2 in classes[ci + 1:]:
                 T = cls2 & nadj[v]
                 if not T:
                     continue
                 js = [pos[u] for u in _bits_to_list(T)]
-                if covered_groups:
-                    js = other_groups(pos[v], js)
+                if covered:   # pairs sharing a feature are covered by the group constraints
+                    js = [j for j in js if all(gm[i] != gm[j] for gm in covered)]
                 if js:
-                    model.add_at_most_one([x[pos[v]]] + [x[j] for j in js])
+                    model.add_at_most_one([x[i]] + [x[j] for j in js])
                     n_amo += 1
                     n_lits += len(js) + 1
     model.maximize(sum(x))
-    stats["model_at_most_one"] = n_amo
-    stats["model_literals"] = n_lits
-
     solver = cp_model.CpSolver()
     remaining = deadline - time.perf_counter()
     if math.isfinite(remaining):
@@ -1086,21 +1038,99 @@ def _solve_cpsat(g: _Graph, *, deadline, seed, workers, initial, avoid, shared):
     solver.parameters.num_workers = workers or min(2, os.cpu_count() or 1)
     solver.parameters.random_seed = int(seed)
     status = solver.solve(model)
-    stats["cpsat_status"] = solver.status_name(status)
-    stats["cpsat_wall_time"] = solver.wall_time
-    stats["cpsat_branches"] = solver.num_branches
-    if status == cp_model.OPTIMAL:
-        chosen = [int(old[v]) for i, v in enumerate(M) if solver.boolean_value(x[i])]
-        stats["proof"] = "cpsat"
-        return chosen, True, len(chosen), stats
-    if status == cp_model.INFEASIBLE:
-        stats["proof"] = "cpsat (no clique larger than the incumbent)"
-        return best_ids, True, best, stats
-    if status == cp_model.FEASIBLE:
-        chosen = [int(old[v]) for i, v in enumerate(M) if solver.boolean_value(x[i])]
-        ub = min(upper_cap, int(math.floor(solver.best_objective_bound + 1e-6)))
-        return chosen, False, ub, stats
-    if status == cp_model.UNKNOWN:
-        ub = min(upper_cap, stats["root_colours"])
-        return best_ids, best >= ub, ub, stats
-    raise SolverError(f"CP-SAT failed on the clique model: {solver.status_name(status)}")
+    name = solver.status_name(status)
+    stats["cpsat_calls"] = stats.get("cpsat_calls", 0) + 1
+    stats["cpsat_wall_time"] = stats.get("cpsat_wall_time", 0.0) + solver.wall_time
+    stats["model_vertices"] = max(stats.get("model_vertices", 0), len(verts))
+    stats["model_at_most_one"] = stats.get("model_at_most_one", 0) + n_amo
+    stats["model_literals"] = stats.get("model_literals", 0) + n_lits
+    chosen = []
+    if status in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+        chosen = [v for i, v in enumerate(verts) if solver.boolean_value(x[i])]
+    elif status not in (cp_model.INFEASIBLE, cp_model.UNKNOWN):
+        raise SolverError(f"CP-SAT failed on the clique model: {name}")
+    bound = solver.best_objective_bound if status != cp_model.INFEASIBLE else None
+    return name, chosen, bound
+
+
+def _solve_cpsat(g: _Graph, *, deadline, seed, workers, initial, avoid, shared):
+    stats: dict = {}
+    if g.n == 0:
+        return [], True, 0, stats
+    upper_cap = _trivial_upper(g)
+    try:
+        search, old, universe, csr, best_ids = _prepare(g, initial, avoid, shared, deadline,
+                                                         stats)
+    except _Timeout as stop:
+        quick = stop.args[0]
+        stats["cpsat_status"] = "NOT_RUN (time limit)"
+        return quick, len(quick) >= upper_cap, upper_cap, stats
+    adj, nadj = search.adj, search.nadj
+    groups = None if g.groups is None else [grp[old] for grp in g.groups]
+    if search.avoid and shared == 0:
+        universe &= search.navoid
+    best = len(best_ids)
+    found: list[int] | None = None          # a larger clique found by CP-SAT (relabelled ids)
+    # colouring bound: the vertices of colour <= best cannot hold a larger clique together
+    order, colours = _colour_sort(universe, nadj, best + 1)
+    stats["root_colours"] = colours[-1] if colours else best
+    high = [v for v, c in zip(order, colours) if c > best]
+    stats["high_colour_vertices"] = len(high)
+    statuses: list[str] = []
+    M_bits = _list_to_bits(high)
+    for v in high:
+        M_bits |= adj[v] & universe
+    if high and M_bits.bit_count() <= _CPSAT_SINGLE_MODEL:
+        # one model: a larger clique holds at least one high-colour vertex
+        name, chosen, bound = _cpsat_max_clique(
+            _bits_to_list(M_bits), search, groups, best + 1, high,
+            shared if search.avoid and shared else None, deadline, seed, workers, stats)
+        statuses.append(name)
+        if chosen:
+            found = chosen
+        optimal = name in ("OPTIMAL", "INFEASIBLE")
+        upper = None if optimal else (int(math.floor(bound + 1e-6)) if bound is not None
+                                      else stats["root_colours"])
+    else:
+        # one model per high-colour vertex u that the cheap bounds cannot close, highest colour
+        # first, each on N(u) within the vertices not yet closed (MCQ's top level, CP-SAT below)
+        indptr, indices = csr
+        in_R = _bits_to_mask(universe, len(adj))
+        optimal, upper = True, None
+        for idx in range(len(high) - 1, -1, -1):
+            u = high[idx]
+            cu = colours[len(colours) - len(high) + idx]
+            if cu <= best:
+                break
+            if time.perf_counter() > deadline:
+                optimal, upper = False, cu
+                break
+            row = indices[indptr[u]:indptr[u + 1]]
+            na = 1 if search.avoid and (search.avoid >> u) & 1 else 0
+            cand = row[in_R[row]]
+            if search.avoid and na >= shared:
+                cand = cand[~search.avoid_mask[cand]]
+            cand = _core_filter_words(cand, search.words, best - 1)
+            closed = cand.size < best
+            if not closed:
+                P = _list_to_bits(cand.tolist())
+                closed = _colour_count(P, nadj) < best
+            if not closed:
+                budget = shared - na if search.avoid and shared and na < shared else None
+                name, chosen, bound = _cpsat_max_clique(
+                    cand.tolist(), search, groups, best, [], budget, deadline, seed, workers,
+                    stats)
+                statuses.append(name)
+                if chosen:
+                    found = [u] + chosen
+                    best = len(found)
+                if name not in ("OPTIMAL", "INFEASIBLE"):
+                    optimal, upper = False, cu
+                    break
+            in_R[u] = False
+    stats["cpsat_status"] = ",".join(sorted(set(statuses))) if statuses else "NOT_NEEDED"
+    stats["proof"] = "cpsat" if statuses else "colouring and neighbourhood bounds"
+    clique = [int(old[v]) for v in found] if found is not None else best_ids
+    if upper is not None:
+        upper = min(upper_cap, max(int(upper), len(clique)))
+    return clique, optimal, upper, stats
