@@ -17,6 +17,7 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
+from ortools.sat.python import cp_model  # noqa: F401  (imported here, not in a timed round)
 
 from mcsmatch.association import build_association_graph
 from mcsmatch.clique import max_clique
@@ -82,7 +83,7 @@ def _clique_cases():
 @pytest.mark.parametrize(("solver", "n", "outliers"), list(_clique_cases()))
 def test_clique(benchmark, solver, n, outliers):
     scene, graph = _scene_and_graph(n, outliers)
-    rounds = _rounds(n) if solver in ("bitset", "cpsat") else min(_rounds(n), 3)
+    rounds = _rounds(n) if solver in ("bitset", "cpsat") else (3 if n <= 60 else 1)
     result = benchmark.pedantic(max_clique, args=(graph,),
                                 kwargs=dict(solver=solver, time_limit=TIME_LIMIT, seed=0),
                                 rounds=rounds, iterations=1, warmup_rounds=0)
