@@ -370,25 +370,24 @@ _CORRIDOR_WALLS = (
     ("x", 0.0, 0.0, 30.0, +1, ((1.5, 2.0, 0.2), (2.6, 3.5, -0.25), (4.3, 4.8, 0.2),
                                (5.4, 6.4, 0.35), (7.0, 7.5, 0.2), (9.0, 10.0, None),
                                (15.5, 16.5, None), (20.6, 21.6, None), (22.7, 23.2, 0.2),
-                               (24.2, 25.4, 0.12), (26.6, 27.6, None), (28.8, 29.6, 0.4))),
+                               (24.2, 25.4, 0.12), (26.6, 27.6, None), (28.7, 29.5, 0.4))),
     ("y", 30.0, 0.0, 14.0, -1, ((1.0, 1.6, 0.35), (2.5, 3.0, 0.2), (4.6, 5.3, 0.25),
                                 (7.8, 8.3, 0.2), (9.4, 10.2, 0.45), (11.0, 11.5, 0.2),
                                 (12.6, 13.2, 0.3))),
     ("x", 14.0, 0.0, 30.0, -1, ((1.4, 1.9, 0.2), (3.0, 3.5, 0.2), (6.5, 7.5, None),
                                 (11.2, 12.1, -0.25), (13.0, 13.5, 0.2), (14.0, 14.9, -0.25),
                                 (17.0, 17.5, 0.2), (18.6, 19.6, None), (22.0, 23.0, None),
-                                (24.8, 25.7, 0.55), (26.0, 26.5, 0.2), (27.8, 28.7, -0.25),
-                                (29.2, 29.7, 0.2))),
+                                (24.8, 25.7, 0.55), (26.2, 26.7, 0.2), (27.8, 28.7, -0.25))),
     ("y", 0.0, 0.0, 14.0, +1, ((2.9, 3.4, 0.2), (4.8, 6.0, 0.4), (7.8, 8.3, 0.2),
                                (9.5, 10.0, 0.2), (11.6, 12.4, 0.3), (12.9, 13.4, 0.2))),
     # inner block [4.5, 25.5] x [4.5, 9.5]: bottom (atrium opening), right, top, left
     ("x", 4.5, 4.5, 25.5, -1, ((5.7, 6.7, None), (8.0, 18.0, None), (19.2, 20.4, 0.4),
-                               (21.7, 22.7, None), (24.2, 25.1, -0.25))),
+                               (21.7, 22.7, None), (23.9, 24.8, -0.25))),
     ("y", 25.5, 4.5, 9.5, +1, ((5.3, 5.8, 0.2), (6.4, 7.3, -0.25), (8.0, 8.5, 0.2))),
     ("x", 9.5, 4.5, 25.5, +1, ((5.0, 5.9, -0.25), (7.1, 7.6, 0.2), (9.0, 9.5, 0.2),
                                (10.4, 11.3, -0.25), (12.6, 13.8, 0.4), (15.6, 16.5, -0.25),
-                               (17.8, 18.7, -0.25), (20.6, 21.6, None), (23.8, 24.8, None))),
-    ("y", 4.5, 4.5, 9.5, -1, ((5.6, 6.5, -0.25), (7.3, 7.8, 0.2), (8.7, 9.2, 0.2))),
+                               (17.8, 18.7, -0.25), (20.6, 21.6, None), (23.5, 24.5, None))),
+    ("y", 4.5, 4.5, 9.5, -1, ((5.6, 6.5, -0.25), (7.3, 7.8, 0.2), (8.4, 8.9, 0.2))),
 )
 
 #: Static round objects of :func:`corridor_world` besides the railing: ``((x, y, r), label)``.
@@ -426,7 +425,7 @@ _CORRIDOR_ROOMS = (
     (6.0, 14.0, 8.9, 17.0, "bottom"), (18.0, 14.0, 20.8, 16.5, "bottom"),
     (20.0, -3.0, 22.3, 0.0, "top"), (26.2, -2.5, 28.4, 0.0, "top"),
     (5.1, 4.5, 7.4, 7.0, "bottom"), (20.9, 4.5, 23.4, 7.0, "bottom"),
-    (19.6, 7.5, 22.2, 9.5, "top"), (23.4, 7.5, 25.2, 9.5, "top"),
+    (19.6, 7.5, 22.2, 9.5, "top"), (22.9, 7.5, 25.2, 9.5, "top"),
 )
 
 #: The doorway gaps of :func:`corridor_world`'s wall profiles, ``(axis, at, c0, c1)``; their ends
@@ -435,7 +434,7 @@ _CORRIDOR_DOORWAYS = (
     ("x", 0.0, 9.0, 10.0), ("x", 0.0, 15.5, 16.5), ("x", 14.0, 22.0, 23.0),
     ("x", 14.0, 6.5, 7.5), ("x", 14.0, 18.6, 19.6), ("x", 0.0, 20.6, 21.6),
     ("x", 0.0, 26.6, 27.6), ("x", 4.5, 5.7, 6.7), ("x", 4.5, 21.7, 22.7),
-    ("x", 9.5, 20.6, 21.6), ("x", 9.5, 23.8, 24.8),
+    ("x", 9.5, 20.6, 21.6), ("x", 9.5, 23.5, 24.5),
 )
 
 #: Railing of :func:`corridor_world`: ``_N_POLES`` poles of radius ``_POLE_RADIUS`` (m), 1 m apart.
@@ -461,7 +460,7 @@ def corridor_world(*, n_people: int = 3, seed: int = 0) -> World:
       support column, one bin), so there the evenly spaced poles are about half a scan's points;
     * a support column (radius 0.3 m) at ``(13, 3.5)`` in front of the railing;
     * elsewhere an office corridor's clutter at irregular spacing, so that places differ (see
-      ``_CORRIDOR_WALLS``): 23 pilasters (0.5 m wide, 0.2 m deep), 11 door recesses (0.9 m wide,
+      ``_CORRIDOR_WALLS``): 22 pilasters (0.5 m wide, 0.2 m deep), 11 door recesses (0.9 m wide,
       0.25 m deep), built-in cabinets, lockers, a radiator and a vending machine along the walls
       (their occluding sides are foreground edges), two free-standing boxes, and 42 round objects
       (a pillar, bins, plants, chairs, signs, coat and umbrella stands, extinguishers), all clear
@@ -471,7 +470,7 @@ def corridor_world(*, n_people: int = 3, seed: int = 0) -> World:
 
     With the default :class:`LaserModel` and :func:`~mcsmatch.extraction.extract_features`, a
     scan of ``simulate_run(seed=0)`` carries 13 foreground points and edges (median; mean 13.4,
-    10th-90th percentile 10-17) and 8 lines; the paper's scans had about 20 features. A pole of
+    10th-90th percentile 10-16) and 8 lines; the paper's scans had about 20 features. A pole of
     radius 0.05 m (a 10 cm railing post) is hit by two 0.5 degree beams out to about 5.7 m, so
     the railing gives points as far as the extraction (two readings per point) can see them.
     Denser clutter than this does not give more: objects then occlude one another and cut the
@@ -846,7 +845,7 @@ def render_scan(world: World, pose: Pose2D, laser: LaserModel | None = None, *,
     -----
     Every call draws exactly ``2 n`` numbers from ``rng`` (n normals, n uniforms), whatever is
     hit, so runs stay aligned across worlds. See :func:`trace_rays` for the cost; about 0.6 ms
-    for a corridor scan (252 walls, 52 circles).
+    for a corridor scan (248 walls, 52 circles).
     """
     laser = LaserModel() if laser is None else laser
     if not isinstance(laser, LaserModel):

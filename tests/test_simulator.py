@@ -610,7 +610,7 @@ def test_places_differ_but_revisits_agree(default_run):
                 near.append(jac)
     assert len(far) > 1000 and len(near) > 20
     assert max(far) <= 0.5  # measured 0.45: no two places 8 m apart look alike
-    assert np.median(near) >= 0.7  # measured 0.87: a revisit sees the same landmarks
+    assert np.median(near) >= 0.7  # measured 0.85: a revisit sees the same landmarks
 
 
 def test_clutter_is_clear_of_walls_robot_and_people():
@@ -650,3 +650,25 @@ def test_axis_wall_builds_steps_and_rejects_overlaps():
         sim._axis_wall("x", 0.0, 0.0, 10.0, +1, ((2.0, 4.0, 0.2), (3.0, 5.0, 0.2)))
     with pytest.raises(ScanError, match="overlaps"):
         sim._axis_wall("x", 0.0, 0.0, 10.0, +1, ((9.0, 11.0, 0.2),))
+
+
+def test_corridor_wall_profiles_keep_wall_pieces_long():
+    """Steps >= 0.5 m wide and >= 0.5 m apart; doorways with >= 1 m of plain wall either side.
+
+    Shorter pieces break into clusters too small for §3 edges and lines at grazing incidence.
+    """
+    doorways = {(axis, at, c0, c1) for axis, at, c0, c1 in sim._CORRIDOR_DOORWAYS}
+    n_doors = 0
+    for axis, at, lo, hi, _, steps in sim._CORRIDOR_WALLS:
+        steps = sorted(steps)
+        for k, (c0, c1, depth) in enumerate(steps):
+            assert c1 - c0 >= 0.5 - 1e-9
+            before = steps[k - 1][1] if k else lo
+            after = steps[k + 1][0] if k + 1 < len(steps) else hi
+            if depth is None and c1 - c0 <= 1.0 + 1e-9:  # a doorway (not the atrium opening)
+                assert (axis, at, c0, c1) in doorways
+                n_doors += 1
+                assert c0 - before >= 1.0 - 1e-9 and after - c1 >= 1.0 - 1e-9, (axis, at, c0)
+            else:
+                assert c0 - before >= 0.5 - 1e-9 and after - c1 >= 0.5 - 1e-9, (axis, at, c0)
+    assert n_doors == len(doorways) == corridor_world().jambs.shape[0] // 2
