@@ -27,8 +27,9 @@ Relations (all invariant under rigid motion, so the graph does not depend on the
 
 The graph is built sparsely: the pairwise relations of each scan are computed once
 (``O(F^2)``), the query relations are sorted and each ref relation finds its compatible query
-relations by binary search (:func:`numpy.searchsorted`). The cost is ``O(F_r^2 log F_q + E)`` for
-``E`` edges, never the ``O((F_r F_q)^2)`` of a dense vertex-pair matrix.
+relations by binary search (:func:`numpy.searchsorted`); each match of a ref pair with a query
+pair gives two edges. The cost is ``O(F_r^2 log F_q + E log E)`` for ``E`` edges, never the
+``O((F_r F_q)^2)`` of a dense vertex-pair matrix.
 """
 
 from __future__ import annotations
@@ -283,10 +284,11 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
 
     Notes
     -----
-    Complexity ``O(P_r^2 log P_q + L_r^2 log L_q + P_r L_r log(P_q L_q) + E)`` time and
-    ``O(P_r^2 + P_q^2 + E)`` memory for ``P`` points, ``L`` lines and ``E`` edges; with random
-    points in a 20 m square and the default tolerances the density is about 3 %, i.e. about
-    ``0.014 (P_r P_q)^2`` edges.
+    Complexity ``O(P_r^2 log P_q + L_r^2 log L_q + P_r L_r log(P_q L_q) + E log E)`` time (the
+    last term is the one sort that makes the CSR rows sorted) and ``O(P_r^2 + P_q^2 + F_r F_q
+    + E)`` memory for ``P`` points, ``L`` lines, ``F`` features and ``E`` edges. With random
+    points in a 20 m square and the default tolerances the density is about 2.8 %, about
+    ``0.014 (P_r P_q)^2`` edges: 1.4 million at 100 x 100 points, built in about 85 ms.
 
     Examples
     --------
