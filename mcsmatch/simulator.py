@@ -4,7 +4,7 @@ It reproduces the setting of Bailey et al.'s experiment (§2 and §6, Figures 4-
 corridor loop with walls, doorways whose jambs give foreground edges, a support column, a railing
 of evenly spaced thin poles (the paper's main source of false matches), office clutter (pilasters,
 door recesses, cabinets, bins, plants, chairs) so that places differ and a typical scan carries
-10-17 foreground points and edges (the paper's had about 20 features), and people walking through
+10-16 foreground points and edges (the paper's had about 20 features), and people walking through
 as dynamic objects. The laser is the paper's: 180 degrees field of view at 0.5 degree resolution
 (361 beams, -90..+90 degrees inclusive), 30 m maximum range, 2 Hz. The robot drives around the
 loop twice, so places are revisited, with ground-truth poses and odometry that carries SydNav-like
@@ -451,7 +451,7 @@ def corridor_world(*, n_people: int = 3, seed: int = 0) -> World:
       corridor is 4.5 m wide; the route runs 2 m from the outer walls;
     * two doorways in the main corridor's outer wall, ``x in [9, 10]`` and ``[15.5, 16.5]``, each
       opening into a room (the jambs are the planted foreground edges), a third doorway in the top
-      corridor at ``x in [22, 23]``, and eight more 1 m doorways into offices (three in the top
+      corridor at ``x in [22, 23]``, and eight more 1 m doorways into offices (two in the top
       corridor's outer wall, two in the main corridor's beyond the railing, four in the inner
       block), each with at least 1 m of plain wall either side so its jambs stand out;
     * an atrium notch ``[8, 18] x [4.5, 8.5]`` in the inner block, open to the main corridor behind
@@ -471,8 +471,9 @@ def corridor_world(*, n_people: int = 3, seed: int = 0) -> World:
     With the default :class:`LaserModel` and :func:`~mcsmatch.extraction.extract_features`, a
     scan of ``simulate_run(seed=0)`` carries 13 foreground points and edges (median; mean 13.4,
     10th-90th percentile 10-16) and 8 lines; the paper's scans had about 20 features. A pole of
-    radius 0.05 m (a 10 cm railing post) is hit by two 0.5 degree beams out to about 5.7 m, so
-    the railing gives points as far as the extraction (two readings per point) can see them.
+    radius 0.05 m (a 10 cm railing post) is hit by two 0.5 degree beams, which the extraction
+    needs for a point, out to about 5.7 m (0.04 m: 4.6 m). A thicker pole was preferred to a
+    beam-divergence model: ray casting stays exact and :func:`visible_landmarks` stays the truth.
     Denser clutter than this does not give more: objects then occlude one another and cut the
     walls into clusters too short for edges and lines.
 
