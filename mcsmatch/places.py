@@ -718,6 +718,7 @@ def choose_places(
     spacing: float = 4.0,
     method: Literal["distinctive", "distance"] = "distinctive",
     min_separation: float | None = None,
+    same_heading: float | None = math.pi / 2,
     min_features: int = 6,
     neighbours: int = 2,
     return_scores: bool = False,
@@ -728,8 +729,11 @@ def choose_places(
     most one place: with ``method="distinctive"`` the scan of highest :func:`distinctiveness`
     score, with ``method="distance"`` its first scan. A candidate is skipped when it has fewer than
     ``min_features`` features, or when it lies within ``min_separation`` (default
-    ``spacing / 2``) of a place already chosen, by the run's poses (odometry): a revisit is the
-    same place, to be recognised, not a new node.
+    ``spacing / 2``) of a place already chosen *and* faces within ``same_heading`` of it, by the
+    run's poses (odometry): a revisit is the same place, to be recognised, not a new node. A
+    place is a pose, position and orientation (§1), and a 180° laser passing the other way sees
+    other features, so a revisit in the opposite direction makes a new place (``same_heading=None``
+    compares positions only).
 
     Parameters
     ----------
@@ -775,6 +779,8 @@ def choose_places(
             p = poses[i]
             if p is not None and any(
                     poses[c] is not None and math.hypot(p.x - poses[c].x, p.y - poses[c].y) < sep
+                    and (same_heading is None
+                         or abs(float(wrap_angle(p.theta - poses[c].theta))) <= same_heading)
                     for c in chosen):
                 continue
             chosen.append(i)

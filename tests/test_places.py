@@ -286,3 +286,24 @@ def test_recognise_run_excludes_own_scan(rng):
     assert len(with_own[2]) == 1 and with_own[2][0].result.n_matched == feats[2].n_points
     with pytest.raises(ScanError):
         recognise_run(scans, m, get_matcher("triad"), features=feats[:3])
+
+
+def test_revisit_in_the_opposite_direction_is_a_new_place(rng):
+    world = _world(rng, n=120, extent=40.0)
+    out = [Pose2D(float(x), 0.0, 0.0) for x in np.arange(0.0, 10.0, 0.5)]
+    back = [Pose2D(float(x), 0.0, math.pi) for x in np.arange(10.0, -0.01, -0.5)]
+    scans, feats = [], []
+    for i, T in enumerate(out + back):
+        scans.append(Scan.from_fov([1.0, 1.0, 1.0], odometry=T, true_pose=T, index=i))
+        feats.append(_features_at(world, T, rng, radius=10.0))
+    n_out = len(out)
+    by_pose = choose_places(scans, feats, spacing=2.0)
+    by_position = choose_places(scans, feats, spacing=2.0, same_heading=None)
+    back_by_pose = [i for i in by_pose if i >= n_out]
+    back_by_position = [i for i in by_position if i >= n_out]
+    # facing the other way, the way back gets places of its own next to the outward ones
+    assert len(back_by_pose) > len(back_by_position)
+    near_out = [i for i in back_by_pose
+                if min(abs(scans[i].odometry.x - scans[j].odometry.x) for j in by_pose
+                       if j < n_out) < 1.0]
+    assert near_out
