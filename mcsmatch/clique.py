@@ -10,8 +10,10 @@ graph (:mod:`mcsmatch.association`). :func:`max_clique` finds it with one of sev
     vertices, each step adding the candidate with the most candidate neighbours) discards every
     vertex of degree below the incumbent size (iterated: a core reduction against the
     incumbent). The colouring of the whole graph then leaves as top-level branches only the
-    vertices whose colour exceeds the incumbent size (about 9 % of a 100x100 association graph,
-    none at 30x30 and 60x60); their candidate sets are peeled to the ``(best - 1)``-core with
+    vertices whose colour exceeds the incumbent size (0 to 7 of 900 or 3,600 vertices at 30x30
+    and 60x60 with 50 % outliers; 3, 850 and 4,585 of 10,000 at 100x100 with 25, 50 and 75 %
+    outliers: the greedy colouring needs ~60 colours whatever the clique size, so the fewer the
+    inliers, the more branches); their candidate sets are peeled to the ``(best - 1)``-core with
     vectorised popcounts over a ``uint64`` copy of the adjacency, in batches, before any bitset
     branching. Under an ``avoid``/``max_shared`` constraint the bound adds the colouring of the
     non-avoid candidates and ``min(max_shared - shared so far, avoid candidates)``. Anytime: the
@@ -33,8 +35,10 @@ graph (:mod:`mcsmatch.association`). :func:`max_clique` finds it with one of sev
 ``"igraph"``
     ``igraph.Graph.largest_cliques`` (optional dependency): an external C yardstick.
 ``"auto"``
-    ``"bitset"``, which measured fastest on association graphs of random scenes (see the report
-    of ``benchmarks/bench_clique.py``).
+    ``"bitset"``, which measured fastest on association graphs of random scenes
+    (``benchmarks/bench_clique.py``, medians at 30 / 60 / 100 features with 50 % outliers:
+    bitset 1.5 / 9.7 / 161 ms, CP-SAT backend 5.6 / 21 / 357 ms, igraph 7.7 / 271 / 5,344 ms,
+    networkx 52 ms at 30).
 
 All backends accept an :class:`~mcsmatch.association.AssociationGraph`, any object with
 ``n_vertices``/``indptr``/``indices`` (CSR, symmetric; optional ``groups``), or a
