@@ -6,7 +6,8 @@ other, could replace it. On a real log the raw odometry drifts and jitters, so t
 rejects true matches. This runs both matchers on the Intel log under each gate (and with and
 without the 5 m odometry window) and reports precision, recall at 1 m and 2 m (also with a 90
 degree heading limit on "sees", since a 180 degree laser facing the other way cannot see the
-place), the threshold N reaching precision 0.99, and the run time. Writes ``OUT/table.md`` and
+place), the fraction of scans within 1 m of a place that recognise one (scans R@1m), the
+threshold N reaching precision 0.99, and the run time. Writes ``OUT/table.md`` and
 ``OUT/rows.json``. Run::
 
     .venv/bin/python experiments/intel_gates.py --jobs 2
@@ -64,6 +65,7 @@ def main(argv=None) -> int:
                              "matches": s["matches_attempted"], "accepted": s["accepted"],
                              "precision": s["precision"], "recall_at_1m": s["recall_at_1m"],
                              "recall_at_2m": s["recall_at_2m"],
+                             "scan_recall_at_1m": s["scan_recall_at_1m"],
                              "recall_at_1m_90deg": wide.recall(1.0),
                              "recall_at_2m_90deg": wide.recall(2.0),
                              "N_for_precision_0.99": n99, "median_ms": s["median_match_ms"],
@@ -71,15 +73,16 @@ def main(argv=None) -> int:
                              "places": len(tmap)})
                 print(rows[-1], file=sys.stderr, flush=True)
     lines = ["| matcher | gate | window m | matches | accepted | precision | R@1m | R@2m | "
-             "R@1m (90°) | R@2m (90°) | N for P>=0.99 | median ms | p95 ms | run s |",
-             "|" + "---|" * 14]
+             "scans R@1m | R@1m (90°) | R@2m (90°) | N for P>=0.99 | median ms | p95 ms | run s |",
+             "|" + "---|" * 15]
     for r in rows:
         def f(v):
             return "-" if v is None else f"{v:.3f}"
 
         lines.append(f"| {r['matcher']} | {r['gate']} | {r['window'] or 'all'} | {r['matches']} "
                      f"| {r['accepted']} | {f(r['precision'])} | {f(r['recall_at_1m'])} | "
-                     f"{f(r['recall_at_2m'])} | {f(r['recall_at_1m_90deg'])} | "
+                     f"{f(r['recall_at_2m'])} | {f(r['scan_recall_at_1m'])} | "
+                     f"{f(r['recall_at_1m_90deg'])} | "
                      f"{f(r['recall_at_2m_90deg'])} | {r['N_for_precision_0.99'] or '-'} | "
                      f"{r['median_ms']:.2f} | {r['p95_ms']:.2f} | {r['seconds']:.1f} |")
     text = "\n".join(lines) + "\n"

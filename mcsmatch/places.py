@@ -718,7 +718,7 @@ def choose_places(
     spacing: float = 4.0,
     method: Literal["distinctive", "distance"] = "distinctive",
     min_separation: float | None = None,
-    same_heading: float | None = math.pi / 2,
+    same_heading: float | None = None,
     min_features: int = 6,
     neighbours: int = 2,
     return_scores: bool = False,
@@ -732,8 +732,9 @@ def choose_places(
     ``spacing / 2``) of a place already chosen *and* faces within ``same_heading`` of it, by the
     run's poses (odometry): a revisit is the same place, to be recognised, not a new node. A
     place is a pose, position and orientation (§1), and a 180° laser passing the other way sees
-    other features, so a revisit in the opposite direction makes a new place (``same_heading=None``
-    compares positions only).
+    other features: with ``same_heading`` (rad, e.g. ``pi / 2``) a revisit facing more than that
+    away from every nearby place makes a new place. The default ``None`` compares positions only
+    (on Intel ``pi / 2`` makes 86 places instead of 53 and the run 60% longer).
 
     Parameters
     ----------

@@ -132,3 +132,13 @@ def test_bench_cli(tmp_path, capsys):
     assert all(r["recovered"] == 1.0 for r in rows if r["outlier_ratio"] == 0.0)
     assert (tmp_path / "bench.png").exists() and (tmp_path / "bench.md").exists()
     assert main(["bench", "--outliers", "1.5", "--out", str(tmp_path)]) == 1
+
+
+def test_place_heading_adds_places_for_opposite_revisits(intel_80, tmp_path, capsys):
+    base = ["evaluate", intel_80, "--max-scans", "200", "--json", "--no-figures",
+            "--matcher", "triad"]
+    assert main(base + ["--out", str(tmp_path / "a")]) == 0
+    by_position = _json_lines(capsys.readouterr().out)[0]
+    assert main(base + ["--out", str(tmp_path / "b"), "--place-heading", "90"]) == 0
+    by_pose = _json_lines(capsys.readouterr().out)[0]
+    assert by_pose["places"] > by_position["places"]

@@ -297,8 +297,8 @@ def test_revisit_in_the_opposite_direction_is_a_new_place(rng):
         scans.append(Scan.from_fov([1.0, 1.0, 1.0], odometry=T, true_pose=T, index=i))
         feats.append(_features_at(world, T, rng, radius=10.0))
     n_out = len(out)
-    by_pose = choose_places(scans, feats, spacing=2.0)
-    by_position = choose_places(scans, feats, spacing=2.0, same_heading=None)
+    by_pose = choose_places(scans, feats, spacing=2.0, same_heading=math.pi / 2)
+    by_position = choose_places(scans, feats, spacing=2.0)
     back_by_pose = [i for i in by_pose if i >= n_out]
     back_by_position = [i for i in by_position if i >= n_out]
     # facing the other way, the way back gets places of its own next to the outward ones

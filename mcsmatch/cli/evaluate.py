@@ -53,6 +53,9 @@ def register(sub) -> None:
                    f"(default {DEFAULT_SPACING:g})")
     p.add_argument("--select", choices=("distinctive", "distance"), default="distinctive",
                    help="automatic places: most distinctive scan of each stretch, or its first")
+    p.add_argument("--place-heading", type=float, default=None, metavar="DEG",
+                   help="automatic places: a revisit facing more than DEG away from the nearby "
+                   "places is a new place (default: positions only)")
     p.add_argument("--gate", choices=("odometry", "none", "mutual"), default=DEFAULT_GATE,
                    help=f"acceptance gate beyond N (default {DEFAULT_GATE})")
     p.add_argument("--min-matches", type=int, default=DEFAULT_MIN_MATCHES,
@@ -109,8 +112,9 @@ def build_map(args: argparse.Namespace, scans, features):
     else:
         if not args.spacing > 0:
             raise MCSMatchError("--spacing must be positive")
+        heading = None if args.place_heading is None else math.radians(args.place_heading)
         idx, scores = choose_places(scans, features, spacing=args.spacing, method=args.select,
-                                    return_scores=True)
+                                    same_heading=heading, return_scores=True)
     if not idx:
         raise MCSMatchError("no places: the run is too short or has too few features")
     meta = {"log": args.log, "selection": "given" if args.places else (
