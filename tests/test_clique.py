@@ -272,3 +272,18 @@ def test_time_limit_on_large_scene():
     assert time.perf_counter() - t < 0.1 + 0.1
     assert not r.optimal and r.upper_bound >= len(r) >= 50
     assert is_clique(g, r.vertices)
+
+
+def test_relabelling_invariance(solver):
+    # the clique number does not depend on vertex labels (the bitset order is the label order)
+    rng = np.random.default_rng(5)
+    for G in RANDOM_GRAPHS[10::4]:
+        perm = rng.permutation(G.number_of_nodes())
+        H = nx.relabel_nodes(G, {v: int(perm[v]) for v in G.nodes})
+        H2 = nx.Graph()
+        H2.add_nodes_from(sorted(H.nodes))
+        H2.add_edges_from(H.edges)
+        a, b = max_clique(G, solver=solver), max_clique(H2, solver=solver)
+        assert len(a) == len(b) and is_clique(H2, b.nodes)
+    r = max_clique(nx.complete_graph(3), solver=solver)
+    assert not r.vertices.flags.writeable
