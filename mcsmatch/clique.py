@@ -439,8 +439,8 @@ def _relabel(g: _Graph, alive: NDArray[np.bool_], by_degree: bool
 def _bitsets(n: int, indptr: NDArray, indices: NDArray) -> tuple[list[int], NDArray[np.uint64]]:
     """Adjacency rows as Python ints (bit ``u`` of row ``v`` set iff ``u ~ v``) and as words.
 
-    Needs sorted, duplicate-free rows. Vectorised: the bits of each byte are summed with one
-    cumulative sum over the CSR entries. Returns the ints and the same rows as a ``(n, W)``
+    Needs sorted, duplicate-free rows. Vectorised: the bits of each byte are OR-ed with one
+    ``reduceat`` over the CSR entries. Returns the ints and the same rows as a ``(n, W)``
     uint64 matrix (little-endian bit order, ``W = ceil(n / 64)``). ``O(E + n^2 / 8)``.
     """
     words = max((n + 63) // 64, 1)
@@ -452,12 +452,12 @@ def _bitsets(n: int, indptr: NDArray, indices: NDArray) -> tuple[list[int], NDAr
         byte = np.repeat(np.arange(0, n * nbytes, nbytes, dtype=itype), np.diff(indptr))
         byte += (cols >> 3).astype(itype, copy=False)
         weights = np.left_shift(np.uint8(1), (cols & 7).astype(np.uint8))
-        ends = np.flatnonzero(byte[1:] != byte[:-1])
-        ends = np.append(ends, byte.size - 1)
-        csum = np.cumsum(weights, dtype=np.int64)[ends]
-        vals = csum.copy()
-        vals[1:] -= csum[:-1]
-        buf[byte[ends]] = vals
+        # OR the bits of each byte: the entries of one byte are adjacent (sorted rows)
+        first = np.empty(byte.size, dtype=bool)
+        first[0] = True
+        np.not_equal(byte[1:], byte[:-1], out=first[1:])
+        starts = np.flatnonzero(first).astype(itype, copy=False)
+        buf[byte[starts]] = np.bitwise_or.reduceat(weights, starts)
     raw = buf.tobytes()
     fb = int.from_bytes
     rows = [fb(raw[i:i + nbytes], "little") for i in range(0, n * nbytes, nbytes)]
