@@ -46,7 +46,7 @@ from numpy.typing import NDArray
 from .errors import ScanError
 from .features import FeatureSet
 from .geometry import Pose2D, wrap_angle
-from .places import Gate, TopologicalMap, match_places
+from .places import Gate, OdometryAnchor, TopologicalMap, match_places
 from .scan import Scan
 
 logger = logging.getLogger(__name__)
@@ -537,6 +537,49 @@ def _strip_scans(tmap: TopologicalMap) -> TopologicalMap:
     return TopologicalMap(places, tmap.edges, tmap.meta)
 
 
+def _anchored_pass(records: Sequence[MatchRecord], scans: Sequence[Scan], tmap: TopologicalMap,
+                   acceptance: Any) -> list[MatchRecord]:
+    """Re-gate ungated records in run order with :class:`~mcsmatch.places.OdometryAnchor`.
+
+    Scan by scan: predict every match from the last recognition, accept candidates inside the
+    gate, then anchor on the accepted match with the most features. O(records).
+    """
+    anchor = OdometryAnchor(tmap)
+    out: list[MatchRecord] = []
+    k = 0
+    while k < len(records):
+        scan = records[k].scan
+        group = []
+        while k < len(records) and records[k].scan == scan:
+            group.append(records[k])
+            k += 1
+        odom = scans[scan].odometry
+        regated = []
+        for r in group:
+            pred = anchor.predict(tmap[r.place], odom)
+            if pred is None or not r.has_pose:
+                gd = ga = _NAN
+                ok = pred is None
+            else:
+                gd = math.hypot(r.x - pred.x, r.y - pred.y)
+                ga = abs(float(wrap_angle(r.theta - pred.theta)))
+                ok = gd <= acceptance.gate_distance and ga <= acceptance.gate_angle
+            accepted = bool(r.candidate and ok)
+            reason = r.reason
+            if r.candidate and not ok:
+                reason = f"outside the anchored odometry gate ({gd:.2f} m, {ga:.3f} rad)"
+            nan = pred is None
+            regated.append(dataclasses.replace(
+                r, pred_x=_NAN if nan else pred.x, pred_y=_NAN if nan else pred.y,
+                pred_theta=_NAN if nan else pred.theta, gate_distance=gd, gate_angle=ga,
+                gate_ok=bool(ok), accepted=accepted, reason=reason))
+        best = max((r for r in regated if r.accepted), key=lambda r: r.n_matched, default=None)
+        if best is not None:
+            anchor.update(best.place, Pose2D(best.x, best.y, best.theta), odom)
+        out.extend(regated)
+    return out
+
+
 def _match_chunk(task: dict[str, Any]) -> dict[str, list[MatchRecord]]:
     """Worker: every scan of a chunk against the places, for every matcher."""
     tmap: TopologicalMap = task["tmap"]
@@ -583,10 +626,14 @@ def evaluate_run(
     matchers : str, sequence or mapping
         Matcher name(s), ``"all"``, matcher objects, or ``{name: matcher}``
         (see :func:`resolve_matchers`).
-    gate : {"odometry", "none", "mutual"}
+    gate : {"odometry", "anchored", "none", "mutual"}
         How matches are accepted beyond the matcher's ``N`` (see :mod:`mcsmatch.places`).
+        ``"anchored"`` matches in parallel without a gate, then applies the gate in run order,
+        predicting from the last recognised place (:class:`~mcsmatch.places.OdometryAnchor`).
     window : float, optional
-        Only places within this odometry-predicted distance (m) are tried; ``None``: all.
+        Only places within this odometry-predicted distance (m) are tried; ``None``: all. The
+        window always uses the raw odometry prediction (also with ``"anchored"``), so it must
+        exceed the odometry drift.
     see_radii : sequence of float
         Radii (m) at which recall is reported (a scan sees a place within them).
     see_angle : float, optional
@@ -615,8 +662,8 @@ def evaluate_run(
     Cost: O(scans * places * matcher cost); the place features are shipped once per chunk.
     """
     t0 = time.perf_counter()
-    if gate not in ("odometry", "none", "mutual"):
-        raise ValueError(f"gate must be 'odometry', 'none' or 'mutual', got {gate!r}")
+    if gate not in ("odometry", "anchored", "none", "mutual"):
+        raise ValueError(f"gate must be 'odometry', 'anchored', 'none' or 'mutual', got {gate!r}")
     if chunk_size < 1:
         raise ValueError("chunk_size must be at least 1")
     resolved = resolve_matchers(matchers)
@@ -643,7 +690,8 @@ def evaluate_run(
               "odometry": [scans[i].odometry for i in r],
               "true_poses": [scans[i].true_pose for i in r],
               "tmap": light, "own": {i: own[i] for i in r if i in own},
-              "matchers": resolved, "gate": gate, "window": window,
+              "matchers": resolved, "gate": "none" if gate == "anchored" else gate,
+              "window": window,
               "true_gate": tuple(true_gate)} for r in chunks]
     done = [0]
 
@@ -674,6 +722,8 @@ def evaluate_run(
     out: dict[str, Evaluation] = {}
     for name, matcher in resolved.items():
         records = tuple(r for part in parts for r in part[name])
+        if gate == "anchored":
+            records = tuple(_anchored_pass(records, scans, tmap, matcher.acceptance))
         cfg = dict(config, matcher=name, acceptance=dataclasses.asdict(matcher.acceptance),
                    params=_params_of(matcher))
         out[name] = Evaluation(

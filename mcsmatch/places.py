@@ -17,6 +17,11 @@ rules plus one of three gates:
 
 * ``"odometry"``: the matched pose must agree with the odometry-predicted pose of the scan in the
   place's frame within the matcher's gate (0.4 m, 0.1 rad by default; §4 step 5, §6);
+* ``"anchored"``: the same gate, but the prediction starts from the last place recognised
+  (:class:`OdometryAnchor`): the map's relative pose from that place to this one, composed with
+  the odometry since that recognition. This is what the paper's remark that "the error
+  accumulation between nodes would be small if distances between nodes were small" asks for:
+  raw odometry drifts over a long loop, the odometry since the last node does not;
 * ``"none"``: the matcher's rules only (at least ``N`` verified features);
 * ``"mutual"``: the §6 alternative that needs no encoders: a place is accepted only when another
   place matched in the same scan agrees with it, i.e. the relative pose of the two places implied
@@ -65,14 +70,15 @@ __all__ = [
     "predicted_pose",
     "match_places",
     "mutual_validation",
+    "OdometryAnchor",
     "recognise_run",
 ]
 
 MAP_FORMAT = "mcsmatch.topological_map"
 MAP_VERSION = 1
 
-Gate = Literal["odometry", "none", "mutual"]
-_GATES = ("odometry", "none", "mutual")
+Gate = Literal["odometry", "anchored", "none", "mutual"]
+_GATES = ("odometry", "anchored", "none", "mutual")
 
 
 # --------------------------------------------------------------------------------------------
@@ -866,6 +872,52 @@ def mutual_validation(matches: Sequence[PlaceMatch], tmap: TopologicalMap, *,
     return {k: tuple(v) for k, v in support.items() if len(v) >= min_support}
 
 
+class OdometryAnchor:
+    """Predicts a scan's pose in a place from the last place recognised (the ``anchored`` gate).
+
+    After a recognition of place ``a`` at scan ``k`` (pose ``T_a_k``), the pose of a later scan
+    ``i`` in place ``p`` is predicted as ``T_p_a @ T_a_k @ T_k_i``, where ``T_p_a`` comes from the
+    map poses of the two places and ``T_k_i`` from the odometry since scan ``k``. Before the
+    first recognition (or for places without a map pose) it falls back to
+    :func:`predicted_pose` (raw odometry in one frame). O(1) per prediction.
+
+    Examples
+    --------
+    >>> f = FeatureSet.from_points([[1.0, 0.0], [0.0, 1.0], [2.0, 2.0]])
+    >>> m = TopologicalMap((Place("a", 0, f, pose=Pose2D(0, 0, 0), odometry=Pose2D(0, 0, 0)),
+    ...                     Place("b", 5, f, pose=Pose2D(4, 0, 0), odometry=Pose2D(4, 0, 0))))
+    >>> anchor = OdometryAnchor(m)
+    >>> anchor.update("a", Pose2D(0.5, 0.0, 0.0), odometry=Pose2D(30.0, 1.0, 0.0))  # drifted
+    >>> anchor.predict(m["b"], Pose2D(33.0, 1.0, 0.0)).as_xytheta()  # 3 m further by odometry
+    (-0.5, 0.0, 0.0)
+    """
+
+    def __init__(self, tmap: TopologicalMap) -> None:
+        self.tmap = tmap
+        self.anchor: tuple[str, Pose2D, Pose2D] | None = None
+
+    def predict(self, place: Place, odometry: Pose2D | None) -> Pose2D | None:
+        """Predicted ``T_place_scan`` for a scan with this odometry (``None`` if unknown)."""
+        if self.anchor is not None and odometry is not None:
+            a_id, T_a_k, odom_k = self.anchor
+            a = self.tmap[a_id]
+            if a.pose is not None and place.pose is not None:
+                return (place.pose.inv() @ a.pose) @ T_a_k @ (odom_k.inv() @ odometry)
+        return predicted_pose(place, odometry)
+
+    def update(self, place_id: str, T_place_scan: Pose2D, odometry: Pose2D | None) -> None:
+        """Anchor on a recognition of ``place_id`` at a scan with this odometry."""
+        if odometry is not None:
+            self.anchor = (place_id, T_place_scan, odometry)
+
+    def update_from(self, matches: Sequence[PlaceMatch], odometry: Pose2D | None) -> None:
+        """Anchor on the accepted match with the most features, if any."""
+        best = max((m for m in matches if m.accepted and m.result.T_ref_query is not None),
+                   key=lambda m: m.result.n_matched, default=None)
+        if best is not None:
+            self.update(best.place_id, best.result.T_ref_query, odometry)
+
+
 def match_places(
     features: FeatureSet,
     tmap: TopologicalMap,
@@ -875,6 +927,7 @@ def match_places(
     gate: Gate = "odometry",
     window: float | None = None,
     exclude: Iterable[str] = (),
+    predict: Callable[[Place, Pose2D | None], Pose2D | None] | None = None,
 ) -> list[PlaceMatch]:
     """Match one scan's features against the places of a map (§4 step 5, §6).
 
@@ -895,6 +948,9 @@ def match_places(
         tried (places without a prediction are always tried). ``None`` tries every place.
     exclude : iterable of str
         Place ids not to try (e.g. the place defined by this very scan).
+    predict : callable, optional
+        ``predict(place, odometry) -> T_place_scan`` replacing :func:`predicted_pose` (e.g.
+        :meth:`OdometryAnchor.predict`); ``gate="anchored"`` without it is the odometry gate.
 
     Returns
     -------
@@ -910,11 +966,11 @@ def match_places(
     for place in tmap.places:
         if place.id in skip:
             continue
-        pred = predicted_pose(place, odometry)
+        pred = (predict or predicted_pose)(place, odometry)
         if window is not None and pred is not None and pred.distance > window:
             continue
         res = matcher.match(place.features, features,
-                            predicted=pred if gate == "odometry" else None)
+                            predicted=pred if gate in ("odometry", "anchored") else None)
         candidate = res.T_ref_query is not None and res.n_matched >= min_n
         accepted = bool(res.accepted) if gate != "mutual" else False
         out.append(PlaceMatch(place.id, res, pred, candidate, accepted))
@@ -953,5 +1009,13 @@ def recognise_run(
     if exclude_own:
         for p in tmap.places:
             own.setdefault(p.scan_index, []).append(p.id)
-    return [match_places(f, tmap, matcher, odometry=s.odometry, gate=gate, window=window,
-                         exclude=own.get(i, ())) for i, (s, f) in enumerate(zip(scans, features))]
+    anchor = OdometryAnchor(tmap) if gate == "anchored" else None
+    out = []
+    for i, (s, f) in enumerate(zip(scans, features)):
+        pms = match_places(f, tmap, matcher, odometry=s.odometry, gate=gate, window=window,
+                           exclude=own.get(i, ()),
+                           predict=None if anchor is None else anchor.predict)
+        if anchor is not None:
+            anchor.update_from(pms, s.odometry)
+        out.append(pms)
+    return out

@@ -255,3 +255,44 @@ def test_bench_harness(tmp_path):
     assert files["md"].read_text().count("\n") == 2 + len(rows)
     with pytest.raises(ValueError):
         write_bench([], tmp_path)
+
+
+@pytest.fixture(scope="module")
+def drifting_loop():
+    """Two laps of a 5 m circle; odometry drifts 0.012 rad per step (0.29 rad per lap)."""
+    rng = np.random.default_rng(3)
+    world = rng.uniform(-14, 14, (60, 2))
+    n_lap = 24
+    true = [Pose2D(5 * math.cos(a), 5 * math.sin(a), a + math.pi / 2)
+            for a in 2 * math.pi * np.arange(2 * n_lap) / n_lap]
+    odo = [true[0]]
+    for a, b in zip(true[:-1], true[1:]):
+        step = a.inv() @ b
+        odo.append(odo[-1] @ Pose2D(step.x, step.y, step.theta + 0.012))
+    scans = [Scan.from_fov([1.0, 2.0, 3.0], true_pose=t, odometry=o, index=i)
+             for i, (t, o) in enumerate(zip(true, odo))]
+    feats = [_features_at(world, t, rng, radius=8.0) for t in true]
+    tmap = TopologicalMap.from_run(scans, [0, 6, 12, 18], features=feats)
+    return scans, feats, tmap, n_lap
+
+
+def test_anchored_gate_survives_drift_on_a_second_lap(drifting_loop):
+    scans, feats, tmap, n_lap = drifting_loop
+    odo = evaluate_run(scans, tmap, "triad", gate="odometry", features=feats)["triad"]
+    anc = evaluate_run(scans, tmap, "triad", gate="anchored", features=feats)["triad"]
+
+    def lap2_hits(ev):
+        return sum(r.accepted and r.label == "true" and r.scan >= n_lap + 2 for r in ev.records)
+
+    assert lap2_hits(odo) <= 2  # raw odometry is 0.3 rad off after a lap: the gate rejects
+    assert lap2_hits(anc) >= 15
+    assert anc.recall(1.0) > odo.recall(1.0) + 0.3 and anc.precision() >= 0.99
+    # identical matching, only the gate differs
+    assert [(r.scan, r.place, r.n_matched) for r in anc.records] == \
+        [(r.scan, r.place, r.n_matched) for r in odo.records]
+    # the sequential API gives the same decisions as the evaluation's second pass
+    from mcsmatch.places import recognise_run
+
+    seq = recognise_run(scans, tmap, get_matcher("triad"), features=feats, gate="anchored")
+    got = {(i, pm.place_id) for i, pms in enumerate(seq) for pm in pms if pm}
+    assert got == {(r.scan, r.place) for r in anc.records if r.accepted}

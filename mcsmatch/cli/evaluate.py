@@ -56,7 +56,8 @@ def register(sub) -> None:
     p.add_argument("--place-heading", type=float, default=None, metavar="DEG",
                    help="automatic places: a revisit facing more than DEG away from the nearby "
                    "places is a new place (default: positions only)")
-    p.add_argument("--gate", choices=("odometry", "none", "mutual"), default=DEFAULT_GATE,
+    p.add_argument("--gate", choices=("odometry", "anchored", "none", "mutual"),
+                   default=DEFAULT_GATE,
                    help=f"acceptance gate beyond N (default {DEFAULT_GATE})")
     p.add_argument("--min-matches", type=int, default=DEFAULT_MIN_MATCHES,
                    help=f"N: matched features needed (default {DEFAULT_MIN_MATCHES})")
