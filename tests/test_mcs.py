@@ -1,0 +1,137 @@
+"""The MCS matcher (§5): agreement with triad, lines, mirror images, ambiguity, real scans."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mcsmatch import FeatureSet, ScanError, get_matcher
+from mcsmatch.matching import MCSMatcher, TriadMatcher
+from mcsmatch.pose import pose_error
+from mcsmatch.synthetic import random_scene
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_agrees_with_triad_on_small_point_scans(seed):
+    s = random_scene(12, outlier_ratio=0.3, sigma=0.02, rng=seed)
+    a = TriadMatcher().match(s.ref, s.query)
+    b = MCSMatcher().match(s.ref, s.query)
+    assert a and b
+    ca = {tuple(c) for c in a.correspondences}
+    cb = {tuple(c) for c in b.correspondences}
+    truth = {tuple(c) for c in s.correspondences}
+    # both find every true pair; a chance outlier within d_max may tip one of them by one
+    assert truth <= ca and truth <= cb and len(ca ^ cb) <= 1
+    assert a.T_ref_query.isclose(b.T_ref_query, atol=0.06, atol_theta=0.01)
+
+
+def test_lines_succeed_where_points_are_too_few():
+    hits = 0
+    for seed in range(6):
+        s = random_scene(2, outlier_ratio=0.0, n_lines=5, sigma=0.02, rng=seed)
+        assert not TriadMatcher().match(s.ref, s.query)  # two points: no triad at all
+        r = MCSMatcher().match(s.ref, s.query)
+        d, a = pose_error(r.T_ref_query, s.T_ref_query) if r.T_ref_query else (9, 9)
+        hits += bool(r) and r.n_matched >= 5 and d < 0.1 and a < 0.02
+    assert hits == 6
+
+
+def test_lines_are_ignored_when_disabled():
+    s = random_scene(2, outlier_ratio=0.0, n_lines=5, rng=1)
+    assert not MCSMatcher(use_lines=False).match(s.ref, s.query)
+
+
+@pytest.mark.parametrize("with_lines", [False, True])
+def test_mirror_images_are_rejected(with_lines, rng):
+    for _ in range(5):
+        pts = rng.uniform(-8, 8, (14, 2))
+        ref = FeatureSet.from_points(pts)
+        mirrored = FeatureSet.from_points(pts * [1.0, -1.0])
+        if with_lines:
+            alpha = rng.uniform(-math.pi, math.pi, 3)
+            rho = rng.uniform(1, 6, 3)
+            ref = FeatureSet.from_arrays(points=pts, line_rho=rho, line_alpha=alpha)
+            mirrored = FeatureSet.from_arrays(points=pts * [1.0, -1.0], line_rho=rho,
+                                              line_alpha=-alpha)
+        r = MCSMatcher().match(ref, mirrored)
+        # every pairwise distance agrees, so the clique is complete, but no proper rotation fits
+        assert r.info["clique_size"] >= 14
+        assert not r and r.n_matched < 5
+
+
+def _railing_scene():
+    """Ten evenly spaced poles plus three distinct features; the query is shifted by one pole."""
+    poles = np.column_stack([np.arange(10.0), np.full(10, 3.0)])
+    extras = np.array([[1.3, -2.0], [6.1, -1.2], [3.7, 6.5]])
+    ref = FeatureSet.from_points(np.vstack([poles, extras]))
+    return ref, poles
+
+
+def test_ambiguity_reported_for_railing_without_distinct_features():
+    _, poles = _railing_scene()
+    ref = FeatureSet.from_points(poles)
+    query = FeatureSet.from_points(poles[1:] - [1.0, 0.0] + [0.3, 0.0])  # one pole fewer
+    r = MCSMatcher(check_ambiguity=True).match(ref, query)
+    assert r.ambiguous is True
+    assert r.info["ambiguity"]["alternative_size"] >= r.info["clique_size"]
+
+
+def test_no_ambiguity_for_a_distinctive_scene():
+    s = random_scene(20, outlier_ratio=0.3, rng=4)
+    r = MCSMatcher(check_ambiguity=True).match(s.ref, s.query)
+    assert r and r.ambiguous is False
+    plain = MCSMatcher().match(s.ref, s.query)
+    assert plain.ambiguous is None  # not asked
+
+
+def test_time_limit_gives_anytime_answer_marked_not_optimal():
+    s = random_scene(150, outlier_ratio=0.5, rng=11)
+    for solver in ("bitset", "cpsat"):
+        r = MCSMatcher(time_limit=0.2, solver=solver).match(s.ref, s.query)
+        assert r.timings["clique"] < 0.2 + 1.0, solver  # the limit, plus solver start-up
+        assert r.optimal is False, solver
+        if r:  # whatever comes back within the limit is still verified geometry
+            d, a = pose_error(r.T_ref_query, s.T_ref_query)
+            assert d < 0.2 and a < 0.05
+
+
+def test_feature_sets_with_nan_are_rejected_clearly():
+    with pytest.raises(ScanError, match="finite"):
+        FeatureSet.from_points([[0.0, np.nan], [1.0, 1.0], [2.0, 0.0]])
+
+
+def test_params_validation():
+    with pytest.raises(TypeError):
+        MCSMatcher(no_such_parameter=1)
+    with pytest.raises(ValueError, match="matcher"):
+        get_matcher("mcs-typo")
+
+
+@pytest.mark.slow
+def test_real_intel_pairs_recover_corrected_relative_pose(intel_path):
+    """Consecutive Intel keyframes (~0.7 m apart): both matchers against the corrected poses."""
+    from mcsmatch.extraction import extract_features
+    from mcsmatch.io.carmen import read_carmen
+
+    scans = read_carmen(intel_path).scans
+    feats = [extract_features(s) for s in scans]
+    rates = {}
+    for name in ("triad", "mcs"):
+        m = get_matcher(name)
+        correct = wrong = 0
+        pairs = range(0, len(scans) - 1, 4)
+        for i in pairs:
+            r = m.match(feats[i], feats[i + 1])
+            if not r:
+                continue
+            truth = scans[i + 1].true_pose.relative_to(scans[i].true_pose)
+            d, a = pose_error(r.T_ref_query, truth)
+            if d < 0.4 and a < 0.1:
+                correct += 1
+            else:
+                wrong += 1
+        rates[name] = (correct / len(pairs), wrong / len(pairs))
+    # measured (see README): triad ~0.50 correct, mcs ~0.84 correct; accepted-but-wrong rare
+    assert rates["mcs"][0] >= 0.75 and rates["triad"][0] >= 0.4
+    assert rates["mcs"][0] > rates["triad"][0]
+    assert rates["mcs"][1] <= 0.05 and rates["triad"][1] <= 0.08
