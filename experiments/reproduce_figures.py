@@ -15,6 +15,11 @@ are written to ``OUT/<dataset>/``; ``OUT/table.md`` gathers the headline numbers
 
     .venv/bin/python experiments/reproduce_figures.py --jobs 2            # every dataset
     .venv/bin/python experiments/reproduce_figures.py intel --jobs 2      # one
+    .venv/bin/python experiments/reproduce_figures.py --gate anchored --jobs 2
+
+``--gate anchored`` predicts from the last recognised place instead of the raw odometry
+(:class:`mcsmatch.places.OdometryAnchor`); its results go to ``OUT/<dataset>-anchored/`` and
+``OUT/table_anchored.md``.
 """
 
 from __future__ import annotations
@@ -44,7 +49,8 @@ def load(name: str):
     return read_carmen(DATASETS / LOGS[name]).scans
 
 
-def run_one(name: str, out: Path, matchers: str, executor, spacing: float) -> list[dict]:
+def run_one(name: str, out: Path, matchers: str, executor, spacing: float,
+            gate: str = "odometry") -> list[dict]:
     t0 = time.perf_counter()
     scans = load(name)
     features = extract_all(scans, executor=executor)
@@ -57,17 +63,19 @@ def run_one(name: str, out: Path, matchers: str, executor, spacing: float) -> li
         selection = f"distinctive, one per {spacing:g} m"
     tmap = TopologicalMap.from_run(scans, idx, features=features, scores=scores,
                                    meta={"dataset": name, "selection": selection})
-    evs = evaluate_run(scans, tmap, resolve_matchers(matchers), gate="odometry", window=window,
+    evs = evaluate_run(scans, tmap, resolve_matchers(matchers), gate=gate, window=window,
                        features=features, executor=executor, log=name)
     wall = time.perf_counter() - t0
-    config = {"dataset": name, "selection": selection, "window": window, "gate": "odometry",
+    config = {"dataset": name, "selection": selection, "window": window, "gate": gate,
               "wall_seconds": wall, "command": " ".join(sys.argv)}
-    write_results(evs, out / name, config, tmap=tmap, scans=scans)
-    tmap.save(out / name / "map.json.gz")
+    folder = out / (name if gate == "odometry" else f"{name}-{gate}")
+    write_results(evs, folder, config, tmap=tmap, scans=scans)
+    tmap.save(folder / "map.json.gz")
     rows = []
     for e in evs.values():
         s = e.summary()
         s["wall_seconds"] = wall
+        s["log"] = name if gate == "odometry" else f"{name} ({gate})"
         rows.append(s)
     return rows
 
@@ -102,6 +110,8 @@ def main(argv=None) -> int:
     ap.add_argument("--matcher", default="all")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--spacing", type=float, default=4.0)
+    ap.add_argument("--gate", default="odometry",
+                    help="odometry (the paper's), anchored, none or mutual")
     ap.add_argument("--out", default="results/experiments/figures")
     args = ap.parse_args(argv)
     args.datasets = args.datasets or ["sim", "intel", "aces", "csail"]
@@ -118,12 +128,13 @@ def main(argv=None) -> int:
                 print(f"skipping {name}: {DATASETS / LOGS[name]} not found", file=sys.stderr)
                 continue
             print(f"{name} ...", file=sys.stderr, flush=True)
-            rows += run_one(name, out, args.matcher, ex, args.spacing)
+            rows += run_one(name, out, args.matcher, ex, args.spacing, args.gate)
     finally:
         if ex is not None:
             ex.shutdown()
-    (out / "table.md").write_text(table(rows), encoding="utf-8")
-    (out / "summaries.json").write_text(json.dumps(rows, indent=1), encoding="utf-8")
+    suffix = "" if args.gate == "odometry" else f"_{args.gate}"
+    (out / f"table{suffix}.md").write_text(table(rows), encoding="utf-8")
+    (out / f"summaries{suffix}.json").write_text(json.dumps(rows, indent=1), encoding="utf-8")
     print(table(rows))
     return 0
 
