@@ -544,7 +544,9 @@ def _anchored_pass(records: Sequence[MatchRecord], scans: Sequence[Scan], tmap: 
     Scan by scan: predict every match from the last recognition, accept candidates inside the
     gate, then anchor on the accepted match with the most features. O(records).
     """
-    anchor = OdometryAnchor(tmap)
+    from .places import path_lengths
+
+    anchor = OdometryAnchor(tmap, path_lengths(scans))
     out: list[MatchRecord] = []
     k = 0
     while k < len(records):
@@ -554,6 +556,7 @@ def _anchored_pass(records: Sequence[MatchRecord], scans: Sequence[Scan], tmap: 
             group.append(records[k])
             k += 1
         odom = scans[scan].odometry
+        anchor.current = scan
         regated = []
         for r in group:
             pred = anchor.predict(tmap[r.place], odom)

@@ -881,6 +881,12 @@ class OdometryAnchor:
     first recognition (or for places without a map pose) it falls back to
     :func:`predicted_pose` (raw odometry in one frame). O(1) per prediction.
 
+    Odometry error grows with the distance travelled, so with ``lengths`` (the cumulative path
+    length of every scan of the run, :func:`path_lengths`; the map built from the same run) and
+    ``current`` (the index of the scan being predicted) it takes whichever prediction rests on
+    less odometry: the raw one (path between the place's scan and this one) or the anchored one
+    (path since the anchor plus the path between the two places when the map was built).
+
     Examples
     --------
     >>> f = FeatureSet.from_points([[1.0, 0.0], [0.0, 1.0], [2.0, 2.0]])
@@ -892,23 +898,41 @@ class OdometryAnchor:
     (-0.5, 0.0, 0.0)
     """
 
-    def __init__(self, tmap: TopologicalMap) -> None:
+    def __init__(self, tmap: TopologicalMap, lengths: Sequence[float] | None = None) -> None:
         self.tmap = tmap
-        self.anchor: tuple[str, Pose2D, Pose2D] | None = None
+        self.lengths = None if lengths is None else np.asarray(lengths, dtype=float)
+        self.current: int | None = None
+        self.anchor: tuple[str, Pose2D, Pose2D, int | None] | None = None
+
+    def _length(self, i: int | None) -> float:
+        L = self.lengths
+        if L is None or i is None or not 0 <= i < len(L):
+            return math.nan
+        return float(L[i])
 
     def predict(self, place: Place, odometry: Pose2D | None) -> Pose2D | None:
         """Predicted ``T_place_scan`` for a scan with this odometry (``None`` if unknown)."""
-        if self.anchor is not None and odometry is not None:
-            a_id, T_a_k, odom_k = self.anchor
-            a = self.tmap[a_id]
-            if a.pose is not None and place.pose is not None:
-                return (place.pose.inv() @ a.pose) @ T_a_k @ (odom_k.inv() @ odometry)
-        return predicted_pose(place, odometry)
+        raw = predicted_pose(place, odometry)
+        if self.anchor is None or odometry is None:
+            return raw
+        a_id, T_a_k, odom_k, k = self.anchor
+        a = self.tmap[a_id]
+        if a.pose is None or place.pose is None:
+            return raw
+        anchored = (place.pose.inv() @ a.pose) @ T_a_k @ (odom_k.inv() @ odometry)
+        if raw is None or self.lengths is None:
+            return anchored
+        here, at_p = self._length(self.current), self._length(place.scan_index)
+        raw_cost = abs(here - at_p)
+        anc_cost = abs(here - self._length(k)) + abs(self._length(a.scan_index) - at_p)
+        if math.isnan(raw_cost) or math.isnan(anc_cost):
+            return anchored
+        return anchored if anc_cost < raw_cost else raw
 
     def update(self, place_id: str, T_place_scan: Pose2D, odometry: Pose2D | None) -> None:
         """Anchor on a recognition of ``place_id`` at a scan with this odometry."""
         if odometry is not None:
-            self.anchor = (place_id, T_place_scan, odometry)
+            self.anchor = (place_id, T_place_scan, odometry, self.current)
 
     def update_from(self, matches: Sequence[PlaceMatch], odometry: Pose2D | None) -> None:
         """Anchor on the accepted match with the most features, if any."""
@@ -1009,9 +1033,11 @@ def recognise_run(
     if exclude_own:
         for p in tmap.places:
             own.setdefault(p.scan_index, []).append(p.id)
-    anchor = OdometryAnchor(tmap) if gate == "anchored" else None
+    anchor = OdometryAnchor(tmap, path_lengths(scans)) if gate == "anchored" else None
     out = []
     for i, (s, f) in enumerate(zip(scans, features)):
+        if anchor is not None:
+            anchor.current = i
         pms = match_places(f, tmap, matcher, odometry=s.odometry, gate=gate, window=window,
                            exclude=own.get(i, ()),
                            predict=None if anchor is None else anchor.predict)
