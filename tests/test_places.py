@@ -307,3 +307,34 @@ def test_revisit_in_the_opposite_direction_is_a_new_place(rng):
                 if min(abs(scans[i].odometry.x - scans[j].odometry.x) for j in by_pose
                        if j < n_out) < 1.0]
     assert near_out
+
+
+def test_odometry_anchor_uses_the_shorter_odometry_path():
+    from mcsmatch.places import OdometryAnchor
+
+    f = FeatureSet.from_points([[1.0, 0.0], [0.0, 1.0], [2.0, 2.0]])
+    # places a (scan 0) and b (scan 10) along a straight 10 m run; odometry = truth + offset
+    a = Place("a", 0, f, pose=Pose2D(0, 0, 0), odometry=Pose2D(0, 0, 0))
+    b = Place("b", 10, f, pose=Pose2D(10, 0, 0), odometry=Pose2D(10, 0, 0))
+    m = TopologicalMap((a, b))
+    lengths = np.arange(0.0, 41.0)  # scan i at i metres of path
+    anchor = OdometryAnchor(m, lengths)
+    assert anchor.predict(b, Pose2D(12, 0, 0)) == predicted_pose_b(12)  # no anchor yet: raw
+    # recognise a at scan 30 (a revisit; odometry there has drifted 2 m)
+    anchor.current = 30
+    anchor.update("a", Pose2D(0.0, 0.0, 0.0), odometry=Pose2D(2.0, 0.0, 0.0))
+    # scan 31, 1 m on: for b, the anchored path (1 m + 10 m between a and b) beats the raw one
+    # (21 m since b's scan), and the anchored prediction is drift-free
+    anchor.current = 31
+    assert anchor.predict(b, Pose2D(3.0, 0.0, 0.0)).isclose(Pose2D(-9.0, 0.0, 0.0))
+    # scan 11, just after b on the first pass: raw (1 m) beats anchored (|11-30| + 10 m)
+    anchor.current = 11
+    assert anchor.predict(b, Pose2D(11.0, 0.0, 0.0)).isclose(Pose2D(1.0, 0.0, 0.0))
+    # without lengths the anchor is always used
+    plain = OdometryAnchor(m)
+    plain.update("a", Pose2D(0.0, 0.0, 0.0), odometry=Pose2D(2.0, 0.0, 0.0))
+    assert plain.predict(b, Pose2D(11.0, 0.0, 0.0)).isclose(Pose2D(-1.0, 0.0, 0.0))
+
+
+def predicted_pose_b(x):
+    return Pose2D(10, 0, 0).inv() @ Pose2D(x, 0, 0)
