@@ -22,8 +22,19 @@ Relations (all invariant under rigid motion, so the graph does not depend on the
 * point-line: the *signed* perpendicular distance ``rho - p . n`` (line normals point away from
   the sensor that observed the line, see :mod:`mcsmatch.features`); compatible iff the two signed
   distances differ by at most ``point_line_tolerance``;
-* line-line: the acute angle between the two lines, in ``[0, pi/2]``; compatible iff the two acute
-  angles differ by at most ``angle_tolerance``.
+* line-line, ``line_relation="acute"`` (the paper's §5): the acute angle between the two lines,
+  in ``[0, pi/2]``; compatible iff the two acute angles differ by at most ``angle_tolerance``.
+* line-line, ``line_relation="oriented"`` (the default, a departure from the paper): the *signed*
+  angle from one line's normal to the other's, in ``[-pi, pi)`` (normals point away from the
+  observing sensor, so this angle is invariant under rigid motion), compared circularly within
+  ``angle_tolerance``; and for nearly parallel pairs (within ``parallel_angle``), also their
+  separation (``rho_b - rho_a`` for normals pointing the same way, ``rho_b + rho_a`` for opposite
+  ones) within ``line_separation_tolerance``. Why: in a building most walls are parallel or
+  perpendicular, so with acute angles every pair of parallel walls matches every other pair and
+  the line part of the graph is nearly complete: the clique search slows down by orders of
+  magnitude and the lines constrain nothing. Signed angles and separations make line pairs as
+  discriminative as point pairs, and they also break the mirror symmetry that unsigned angles
+  have.
 
 The graph is built sparsely: the pairwise relations of each scan are computed once
 (``O(F^2)``), the query relations are sorted and each ref relation finds its compatible query
@@ -81,6 +92,17 @@ class AssociationParams:
     use_lines : bool
         Whether line features become vertices. Default True (the paper's §5 uses points and
         lines); False gives the point-only graph of the triad matcher's features.
+    line_relation : {"oriented", "acute"}
+        The line-line relation (see the module docstring): ``"acute"`` is the paper's,
+        ``"oriented"`` (default) adds the sign of the angle and, for parallel lines, their
+        separation.
+    parallel_angle : float
+        ``"oriented"`` only: pairs whose normals are within this angle (rad) of parallel or
+        anti-parallel also compare their separation. Default 10 degrees.
+    line_separation_tolerance : float
+        ``"oriented"`` only: tolerance (m) on the separation of nearly parallel lines. Default
+        0.3 m: twice the point-line tolerance, since the separation of two lines that are not
+        exactly parallel changes along them (by about angle x the sensor displacement).
     """
 
     distance_tolerance: float = 0.15
@@ -89,10 +111,16 @@ class AssociationParams:
     angle_tolerance: float = math.radians(3.0)
     allow_edge_point: bool = True
     use_lines: bool = True
+    line_relation: str = "oriented"
+    parallel_angle: float = math.radians(10.0)
+    line_separation_tolerance: float = 0.3
 
     def __post_init__(self) -> None:
+        if self.line_relation not in ("oriented", "acute"):
+            raise ValueError("AssociationParams.line_relation must be 'oriented' or 'acute', "
+                             f"got {self.line_relation!r}")
         for name in ("distance_tolerance", "distance_tolerance_rate", "point_line_tolerance",
-                     "angle_tolerance"):
+                     "angle_tolerance", "parallel_angle", "line_separation_tolerance"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"AssociationParams.{name} must be a finite number >= 0, "
@@ -259,6 +287,25 @@ def _acute_angle(alpha_a: NDArray, alpha_b: NDArray) -> NDArray[np.float64]:
     return np.minimum(t, np.pi - t)
 
 
+def _wrap(angle: NDArray) -> NDArray[np.float64]:
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _oriented_relation(fs: FeatureSet, a: NDArray, c: NDArray, parallel_angle: float
+                       ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
+    """Signed normal angle ``c - a``, separation and near-parallel flag of line pairs ``(a, c)``.
+
+    The separation is ``rho_c - rho_a`` when the normals point the same way and
+    ``rho_c + rho_a`` when they are opposite: for exactly parallel lines both are invariant under
+    rigid motion (a translation adds ``n . t`` to each ``rho``).
+    """
+    d = _wrap(fs.line_alpha[c] - fs.line_alpha[a])
+    same = np.cos(d) > 0
+    sep = np.where(same, fs.line_rho[c] - fs.line_rho[a], fs.line_rho[c] + fs.line_rho[a])
+    parallel = np.abs(np.sin(d)) <= math.sin(parallel_angle)
+    return d, sep, parallel
+
+
 def build_association_graph(ref: FeatureSet, query: FeatureSet,
                             params: AssociationParams | None = None) -> AssociationGraph:
     """Build the association graph of two feature sets (§5, maximal common subgraph).
@@ -374,17 +421,36 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
         us.append(u[ok])
         vs.append(v[ok])
 
-    # ---- line-line acute angles --------------------------------------------------------------
+    # ---- line-line relations -----------------------------------------------------------------
     if lr >= 2 and lq >= 2:
         la, lc = np.triu_indices(lr, 1)
         lb, ld = np.triu_indices(lq, 1)
-        tr = _acute_angle(ref.line_alpha[la], ref.line_alpha[lc])
-        tq = _acute_angle(query.line_alpha[lb], query.line_alpha[ld])
         tol = params.angle_tolerance
-        a_idx, b_idx = _window_pairs(tr, tq, tr - tol - _WINDOW_SLACK, tr + tol + _WINDOW_SLACK)
-        exact = np.abs(tr[a_idx] - tq[b_idx]) <= tol
-        a_idx, b_idx = a_idx[exact], b_idx[exact]
-        add_symmetric_matches(pr + la[a_idx], pr + lc[a_idx], pq + lb[b_idx], pq + ld[b_idx])
+        if params.line_relation == "acute":
+            tr = _acute_angle(ref.line_alpha[la], ref.line_alpha[lc])
+            tq = _acute_angle(query.line_alpha[lb], query.line_alpha[ld])
+            a_idx, b_idx = _window_pairs(tr, tq, tr - tol - _WINDOW_SLACK,
+                                         tr + tol + _WINDOW_SLACK)
+            exact = np.abs(tr[a_idx] - tq[b_idx]) <= tol
+            a_idx, b_idx = a_idx[exact], b_idx[exact]
+            add_symmetric_matches(pr + la[a_idx], pr + lc[a_idx], pq + lb[b_idx],
+                                  pq + ld[b_idx])
+        else:
+            dr, sep_r, par_r = _oriented_relation(ref, la, lc, params.parallel_angle)
+            dq, sep_q, _ = _oriented_relation(query, lb, ld, params.parallel_angle)
+            sep_tol = params.line_separation_tolerance
+            # straight mapping a->b, c->d compares (dr, sep_r) with (dq, sep_q); the crossed one
+            # a->d, c->b with the relation of (d, b): angle -dq, separation -sep_q when the
+            # normals point the same way and sep_q when they are opposite
+            same_q = np.cos(dq) > 0
+            for sign_angle, sep_other, qa, qc in (
+                    (1.0, sep_q, lb, ld), (-1.0, np.where(same_q, -sep_q, sep_q), ld, lb)):
+                dang = np.abs(_wrap(dr[:, None] - sign_angle * dq[None, :]))
+                ok = dang <= tol
+                ok &= ~par_r[:, None] | (np.abs(sep_r[:, None] - sep_other[None, :]) <= sep_tol)
+                a_idx, b_idx = np.nonzero(ok)
+                us.append(vid[(pr + la[a_idx]) * fq + pq + qa[b_idx]])
+                vs.append(vid[(pr + lc[a_idx]) * fq + pq + qc[b_idx]])
 
     indptr, indices = _csr_from_edges(n_vertices, us, vs)
     graph = AssociationGraph(n_vertices=n_vertices, ref_feature=ref_feature,

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from mcsmatch.association import AssociationGraph, AssociationParams, build_association_graph
+from mcsmatch.clique import max_clique
 from mcsmatch.errors import ScanError
 from mcsmatch.features import FeatureSet, PointKind
 from mcsmatch.geometry import Pose2D
@@ -18,18 +19,33 @@ from mcsmatch.synthetic import random_scene
 # ----------------------------------------------------------------------------------------------
 # brute-force reference: O((n m)^2) over every pair of candidate correspondences
 # ----------------------------------------------------------------------------------------------
-def _relation(fs: FeatureSet, a: int, b: int):
-    """("pp", distance) / ("pl", signed distance) / ("ll", acute angle) between features a, b."""
+def _relation(fs: FeatureSet, a: int, b: int, line_relation: str = "acute"):
+    """("pp", distance) / ("pl", signed distance) / ("ll", angle...) between features a, b."""
     p = fs.n_points
     if a < p and b < p:
         return "pp", float(np.hypot(*(fs.points[a] - fs.points[b])))
     if a >= p and b >= p:
+        if line_relation == "oriented":  # signed normal angle b - a, separation
+            d = math.remainder(fs.line_alpha[b - p] - fs.line_alpha[a - p], 2 * math.pi)
+            ra, rb = fs.line_rho[a - p], fs.line_rho[b - p]
+            return "ll", (d, rb - ra if math.cos(d) > 0 else rb + ra)
         t = abs(fs.line_alpha[a - p] - fs.line_alpha[b - p]) % math.pi
         return "ll", min(t, math.pi - t)
     if a >= p:
         a, b = b, a
     n = np.array([math.cos(fs.line_alpha[b - p]), math.sin(fs.line_alpha[b - p])])
     return "pl", float(fs.line_rho[b - p] - fs.points[a] @ n)
+
+
+def _lines_agree(dr, dq, prm: AssociationParams) -> bool:
+    if prm.line_relation == "acute":
+        return abs(dr - dq) <= prm.angle_tolerance
+    (ar, sr), (aq, sq) = dr, dq
+    if abs(math.remainder(ar - aq, 2 * math.pi)) > prm.angle_tolerance:
+        return False
+    if abs(math.sin(ar)) <= math.sin(prm.parallel_angle):
+        return abs(sr - sq) <= prm.line_separation_tolerance
+    return True
 
 
 def _brute_force(ref: FeatureSet, query: FeatureSet, prm: AssociationParams):
@@ -53,8 +69,8 @@ def _brute_force(ref: FeatureSet, query: FeatureSet, prm: AssociationParams):
     for (a, (i, k)), (b, (j, l)) in itertools.combinations(enumerate(verts), 2):
         if i == j or k == l:
             continue
-        rk, dr = _relation(ref, i, j)
-        qk, dq = _relation(query, k, l)
+        rk, dr = _relation(ref, i, j, prm.line_relation)
+        qk, dq = _relation(query, k, l, prm.line_relation)
         assert rk == qk
         if rk == "pp":
             tol = prm.distance_tolerance + prm.distance_tolerance_rate * (dr + dq) / 2
@@ -62,7 +78,7 @@ def _brute_force(ref: FeatureSet, query: FeatureSet, prm: AssociationParams):
         elif rk == "pl":
             ok = abs(dr - dq) <= prm.point_line_tolerance
         else:
-            ok = abs(dr - dq) <= prm.angle_tolerance
+            ok = _lines_agree(dr, dq, prm)
         if ok:
             edges.add((a, b))
     return verts, edges
@@ -87,13 +103,15 @@ def _check_csr(g: AssociationGraph) -> None:
     assert not np.any(g.query_feature[rows] == g.query_feature[g.indices])
 
 
+@pytest.mark.parametrize("line_relation", ["acute", "oriented"])
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize("n_lines", [0, 3])
-def test_edges_match_brute_force(seed, n_lines):
+def test_edges_match_brute_force(seed, n_lines, line_relation):
     scene = random_scene(7, outlier_ratio=0.3, sigma=0.05, n_lines=n_lines, rng=seed)
     # loose tolerances so that every relation kind produces both edges and non-edges
     prm = AssociationParams(distance_tolerance=0.4, point_line_tolerance=0.4,
-                            angle_tolerance=math.radians(10))
+                            angle_tolerance=math.radians(10), line_relation=line_relation,
+                            parallel_angle=math.radians(60))
     g = build_association_graph(scene.ref, scene.query, prm)
     verts, edges = _brute_force(scene.ref, scene.query, prm)
     assert list(zip(g.ref_feature.tolist(), g.query_feature.tolist())) == verts
@@ -105,7 +123,9 @@ def test_edges_match_brute_force(seed, n_lines):
         lines_r = g.ref_feature >= scene.ref.n_points
         e = g.edge_list()
         kinds = {int(lines_r[a]) + int(lines_r[b]) for a, b in e}
-        assert kinds == {0, 1, 2}
+        # (with parallel_angle 60 degrees the oriented separation test rejects the few line
+        # pairs here; the corridor test below covers oriented line-line edges)
+        assert kinds == {0, 1, 2} if line_relation == "acute" else {0, 1} <= kinds
 
 
 def test_edge_point_kinds_and_use_lines():
@@ -157,8 +177,28 @@ def test_line_angle_is_acute():
     # 170 degrees between the normals is a 10 degree acute angle between the lines
     query = FeatureSet.from_arrays(line_rho=[1.0, 2.0], line_alpha=[0.5, 0.5 + math.radians(170)])
     far = FeatureSet.from_arrays(line_rho=[1.0, 2.0], line_alpha=[0.5, 0.5 + math.radians(30)])
-    assert build_association_graph(ref, query).n_edges == 2
-    assert build_association_graph(ref, far).n_edges == 0
+    acute = AssociationParams(line_relation="acute")
+    assert build_association_graph(ref, query, acute).n_edges == 2
+    assert build_association_graph(ref, far, acute).n_edges == 0
+
+
+def test_oriented_lines_tell_parallel_walls_apart():
+    # a corridor: two parallel walls 1 m and 3 m to the left, one 2 m to the right
+    ref = FeatureSet.from_arrays(line_rho=[1.0, 3.0, 2.0],
+                                 line_alpha=[math.pi / 2] * 2 + [-math.pi / 2])
+    moved = ref.transformed(Pose2D(0.5, -0.4, 0.2))
+    oriented = build_association_graph(ref, moved)
+    acute = build_association_graph(ref, moved, AssociationParams(line_relation="acute"))
+    # acute angles: every pair of lines matches every other pair (all angles 0)
+    assert acute.n_edges == 36 - 9 - 9  # 9 vertices; pairs not sharing a feature
+    # oriented: far fewer consistent pairs (an anti-parallel pair alone stays symmetric: the
+    # swap is a half turn), and the true correspondences are the one maximum clique
+    assert oriented.n_edges < acute.n_edges // 3
+    best = max_clique(oriented)
+    assert len(best) == 3 and best.optimal
+    assert oriented.correspondences(best.vertices).tolist() == [[0, 0], [1, 1], [2, 2]]
+    with pytest.raises(ValueError, match="line_relation"):
+        AssociationParams(line_relation="signed")
 
 
 def test_rigid_motion_invariance():
