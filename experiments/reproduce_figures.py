@@ -4,8 +4,8 @@ Claim (§6, §8): matched relative poses concentrate inside the 0.4 m / 0.1 rad 
 spread flat outside it (Figure 11), and false matches fall fast with the number of features
 matched (Figure 12). Checked here for the triad matcher (§4) and the MCS matcher (§5):
 
-* ``sim``: the simulated corridor with the paper's setup: six places spread evenly along the run,
-  every scan matched against every place, raw odometry gating;
+* ``sim``: the simulated corridor with the paper's setup: six places spread evenly along the
+  first of its two laps, every scan matched against every place, raw odometry gating;
 * ``intel``, ``aces``, ``csail``: the SLAM-corrected CARMEN logs, places chosen automatically by
   distinctiveness every 4 m, odometry gate, 5 m odometry window (the ``mcsmatch evaluate``
   defaults).
@@ -55,8 +55,10 @@ def run_one(name: str, out: Path, matchers: str, executor, spacing: float,
     scans = load(name)
     features = extract_all(scans, executor=executor)
     if name == "sim":
-        idx, scores, window = choose_places_evenly(scans, 6), None, None
-        selection = "six places evenly by distance (Figure 5)"
+        # the default run is two laps of the corridor: six distinct places spread evenly over
+        # the first lap (Figure 5); the second lap revisits them with drifted odometry
+        idx, scores, window = choose_places_evenly(scans[: len(scans) // 2], 6), None, None
+        selection = "six places evenly by distance along the first lap (Figure 5)"
     else:
         idx, scores = choose_places(scans, features, spacing=spacing, return_scores=True)
         window = 5.0
