@@ -1,14 +1,16 @@
-"""Which gate on the Intel log? Odometry, none, or the §6 mutual validation; windows; N.
+"""Which gate on the Intel log? Odometry, anchored, none, or the §6 mutual validation.
 
 Claim to check (§6): gating by the raw-odometry prediction separates true from false matches;
 the alternative that needs no encoders, several places recognised in one scan validating each
 other, could replace it. On a real log the raw odometry drifts and jitters, so the gate also
-rejects true matches. This runs both matchers on the Intel log under each gate (and with and
-without the 5 m odometry window) and reports precision, recall at 1 m and 2 m (also with a 90
-degree heading limit on "sees", since a 180 degree laser facing the other way cannot see the
-place), the fraction of scans within 1 m of a place that recognise one (scans R@1m), the
-threshold N reaching precision 0.99, and the run time. Writes ``OUT/table.md`` and
-``OUT/rows.json``. Run::
+rejects true matches. This runs both matchers on the Intel log under each gate: raw odometry
+(with and without the 5 m odometry window), anchored on the last recognised place (with the
+map's place poses from odometry, or from the corrected poses: ``anchored@surveyed``, a
+SLAM-built map), no gate, and mutual validation. It reports precision, recall at 1 m and 2 m
+(also with a 90 degree heading limit on "sees", since a 180 degree laser facing the other way
+cannot see the place), the fraction of scans within 1 m of a place that recognise one
+(scans R@1m), the threshold N reaching precision 0.99, and the run time. Writes
+``OUT/table.md`` and ``OUT/rows.json``. Run::
 
     .venv/bin/python experiments/intel_gates.py --jobs 2
 """
@@ -38,8 +40,10 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--spacing", type=float, default=4.0)
     ap.add_argument("--out", default="results/experiments/intel_gates")
-    ap.add_argument("--configs", default="odometry:5,odometry:0,none:5,mutual:5",
-                    help="gate:window pairs (window 0 = every place)")
+    ap.add_argument("--configs",
+                    default="odometry:5,odometry:0,anchored:5,anchored@surveyed:5,none:5,mutual:5",
+                    help="gate:window pairs (window 0 = every place); gate@surveyed gives the "
+                    "places the corrected poses (a surveyed map)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -48,20 +52,25 @@ def main(argv=None) -> int:
     with ProcessPoolExecutor(args.jobs) as ex:
         features = extract_all(scans, executor=ex)
         idx, scores = choose_places(scans, features, spacing=args.spacing, return_scores=True)
-        tmap = TopologicalMap.from_run(scans, idx, features=features, scores=scores)
+        maps = {
+            "": TopologicalMap.from_run(scans, idx, features=features, scores=scores),
+            "surveyed": TopologicalMap.from_run(scans, idx, features=features, scores=scores,
+                                                pose_source="true_pose")}
+        tmap = maps[""]
         for item in args.configs.split(","):
-            gate, win = item.split(":")
+            label, win = item.split(":")
+            gate, _, which = label.partition("@")
             window = float(win) or None
             t0 = time.perf_counter()
-            evs = evaluate_run(scans, tmap, resolve_matchers("all"), gate=gate, window=window,
-                               features=features, executor=ex)
+            evs = evaluate_run(scans, maps[which], resolve_matchers("all"), gate=gate,
+                               window=window, features=features, executor=ex)
             secs = time.perf_counter() - t0
             for e in evs.values():
                 s = e.summary()
                 wide = dataclasses.replace(e, see_angle=math.pi / 2, _cache={})
                 n99 = next((r["min_matches"] for r in s["precision_recall"]
                             if r["precision"] is not None and r["precision"] >= 0.99), None)
-                rows.append({"matcher": e.matcher, "gate": gate, "window": window,
+                rows.append({"matcher": e.matcher, "gate": label, "window": window,
                              "matches": s["matches_attempted"], "accepted": s["accepted"],
                              "precision": s["precision"], "recall_at_1m": s["recall_at_1m"],
                              "recall_at_2m": s["recall_at_2m"],
