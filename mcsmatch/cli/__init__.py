@@ -53,7 +53,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     run: Callable[[argparse.Namespace], int] = args.run
     try:
         return int(run(args) or 0)
-    except (MCSMatchError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+    except (MCSMatchError, OSError, ValueError) as exc:
+        # known errors: bad input, bad files, devices; one clear line (-vv shows the traceback)
+        if args.verbose >= 2:
+            raise
         print(f"mcsmatch {args.command}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -36,11 +36,11 @@ def pick(scans: list[Scan], index: int, what: str) -> Scan:
 class Progress:
     """A one-line progress display on stderr (only when stderr is a terminal, or forced)."""
 
-    def __init__(self, label: str, *, stream=sys.stderr, force: bool = False,
+    def __init__(self, label: str, *, stream=None, force: bool = False,
                  interval: float = 0.2) -> None:
         self.label = label
-        self.stream = stream
-        self.enabled = force or stream.isatty()
+        self.stream = sys.stderr if stream is None else stream
+        self.enabled = force or self.stream.isatty()
         self.interval = interval
         self._last = 0.0
         self._t0 = time.monotonic()

@@ -1,0 +1,94 @@
+"""The ``mcsmatch`` command: demo, match, features, capture, errors (evaluate has its own file)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from mcsmatch import __version__
+from mcsmatch.cli import main
+
+
+def test_version():
+    out = subprocess.run([sys.executable, "-m", "mcsmatch.cli", "--version"], capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.strip() == f"mcsmatch {__version__}"
+
+
+def test_match_json_on_the_simulator(capsys):
+    assert main(["match", "sim", "100", "101", "--matcher", "mcs", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    for key in ("matcher", "accepted", "n_matched", "x", "y", "theta", "match_ms"):
+        assert key in d
+    assert d["matcher"] == "mcs" and d["accepted"] is True
+    # scan 101 is 0.2 m further along the route: the pose agrees with the simulator's truth
+    assert abs(d["x"] - d["true"]["x"]) < 0.1 and abs(d["theta"] - d["true"]["theta"]) < 0.03
+    assert d["error"]["distance"] < 0.1
+
+
+def test_match_real_log_text_and_plot(intel_path, tmp_path, capsys):
+    png = tmp_path / "m.png"
+    assert main(["match", str(intel_path), "200", "201", "--plot", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "triad: scan 201 against scan 200" in out and "true pose" in out
+    assert png.stat().st_size > 10_000
+
+
+def test_features_json_and_plot(tmp_path, capsys):
+    png = tmp_path / "f.png"
+    assert main(["features", "sim", "50", "--json", "--plot", str(png)]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert len(d["points"]) == len(d["kinds"]) >= 5 and len(d["lines"]) >= 3
+    assert set(d["kinds"]) <= {"point", "edge"}
+    assert png.stat().st_size > 10_000
+
+
+def test_demo_small_run(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--scans", "120", "--places", "3"]) == 0
+    text = capsys.readouterr().out
+    assert "precision" in text and "triad" in text and "mcs" in text
+    for name in ("fig10_within_gate.png", "fig11_outside_gate.png", "fig12_false_vs_features.png",
+                 "summary.json", "matches.csv", "config.json"):
+        assert (out / name).stat().st_size > 0
+    summaries = json.loads((out / "summary.json").read_text())
+    assert {s["matcher"] for s in summaries} == {"triad", "mcs"}
+    assert all(s["matches_attempted"] == 120 * 3 - 3 for s in summaries)  # own scans excluded
+    assert all(s["true_accepted"] > 0 for s in summaries)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["match", "no/such/log.gz", "0", "1"], "no such log file"),
+    (["match", "sim", "0", "100000"], "out of range"),
+    (["match", "sim", "0", "1", "--matcher", "nope"], "unknown matcher"),
+    (["features", "sim", "99999"], "out of range"),
+])
+def test_known_errors_print_one_line_and_exit_1(argv, message, capsys):
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1 and err.startswith("mcsmatch ")
+
+
+def test_malformed_log_is_one_clear_line(tmp_path, capsys):
+    bad = tmp_path / "bad.log"
+    bad.write_text("FLASER 3 1.0 2.0\n")
+    assert main(["match", str(bad), "0", "1"]) == 1
+    err = capsys.readouterr().err
+    assert "bad.log:1" in err
+
+
+@pytest.mark.timeout(60)
+def test_capture_from_an_emulator_over_a_pty(tmp_path, capsys):
+    from mcsmatch.devices.emulators import SickLMSEmulator
+    from mcsmatch.devices.pty import PtyServer
+    from mcsmatch.io.carmen import read_carmen
+
+    log = tmp_path / "run.log"
+    with PtyServer(SickLMSEmulator(seed=3)) as srv:
+        rc = main(["capture", "--port", srv.url, "--protocol", "sick", "--out", str(log),
+                   "--scans", "5", "--baud", "500000"])
+    assert rc == 0
+    assert "captured 5 scans" in capsys.readouterr().out
+    scans = read_carmen(log).scans
+    assert len(scans) == 5 and scans[0].n_beams == 361
