@@ -26,6 +26,9 @@ def register(sub) -> None:
                    help="matcher name, comma-separated names, or 'all' (default)")
     p.add_argument("--scans", type=int, default=None,
                    help="number of scans to simulate (default: two laps)")
+    p.add_argument("--gate", default="odometry",
+                   choices=["odometry", "anchored", "none", "mutual"],
+                   help="acceptance gate (default: odometry, as in the paper; see places.py)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--json", action="store_true", help="print the summaries as JSON")
     p.set_defaults(run=run)
@@ -47,11 +50,11 @@ def run(args: argparse.Namespace) -> int:
         features = extract_all(scans, executor=executor)
         tmap = TopologicalMap.from_run(scans, place_idx, features=features,
                                        pose_source="odometry")
-        evaluations = evaluate_run(scans, tmap, names, gate="odometry", features=features,
+        evaluations = evaluate_run(scans, tmap, names, gate=args.gate, features=features,
                                    executor=executor, progress=Progress("matching"),
                                    log=f"simulated corridor, seed {args.seed}")
     config = {"command": "mcsmatch demo", "seed": args.seed, "scans": len(scans),
-              "places": place_idx, "matchers": names, "gate": "odometry (0.4 m, 0.1 rad)"}
+              "places": place_idx, "matchers": names, "gate": args.gate}
     out = Path(args.out)
     written = write_results(evaluations, out, config, tmap=tmap, scans=scans)
     summaries = [e.summary() for e in evaluations.values()]
