@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from mcsmatch import FeatureSet, ScanError, get_matcher
+from mcsmatch import FeatureSet, Pose2D, ScanError, get_matcher
 from mcsmatch.matching import MCSMatcher, TriadMatcher
 from mcsmatch.pose import pose_error
 from mcsmatch.synthetic import random_scene
@@ -135,3 +135,17 @@ def test_real_intel_pairs_recover_corrected_relative_pose(intel_path):
     assert rates["mcs"][0] >= 0.75 and rates["triad"][0] >= 0.4
     assert rates["mcs"][0] > rates["triad"][0]
     assert rates["mcs"][1] <= 0.05 and rates["triad"][1] <= 0.08
+
+
+def test_min_constraint_rejects_matches_only_parallel_walls_support():
+    # a corridor: three parallel walls and one point; the position along the walls rests on it
+    walls = dict(line_rho=[1.0, 3.0, 2.0], line_alpha=[math.pi / 2] * 2 + [-math.pi / 2])
+    ref = FeatureSet.from_arrays(points=[[2.0, 0.5], [5.0, -1.0]], **walls)
+    query = ref.transformed(Pose2D(-0.3, 0.1, 0.05).inv())
+    loose = MCSMatcher().match(ref, query)
+    strict = get_matcher("mcs", min_constraint=3).match(ref, query)
+    assert loose and loose.n_matched == 5
+    assert loose.info["position_constraint"] == pytest.approx(2.0, abs=0.01)
+    assert not strict and "as well as 2.0 points" in strict.reason
+    with pytest.raises(ValueError, match="min_constraint"):
+        get_matcher("mcs", min_constraint=-1)

@@ -29,7 +29,8 @@ from ..geometry import Pose2D, wrap_angle
 from ..pose import fit_pose
 from ..scan import Scan
 
-__all__ = ["AcceptanceParams", "MatchResult", "Matcher", "verify_pose", "as_features"]
+__all__ = ["AcceptanceParams", "MatchResult", "Matcher", "verify_pose", "as_features",
+           "position_constraint"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,6 +51,15 @@ class AcceptanceParams:
     refine_iterations : int
         Refit-and-verify rounds after the first verification (the paper does none; one or two
         make the pose use every verified pair, as the issue's least-squares step asks).
+    min_constraint : float
+        An option beyond the paper (default 0: off). The verified features must pin the
+        position down in every direction at least as well as this many points would: the
+        smallest eigenvalue of ``sum(I)`` over point pairs plus ``sum(n n^T)`` over line pairs
+        (ref normals); K points give K. It only bites when lines are matched, since parallel
+        walls say nothing about the position along them and a corridor has many. Measured on
+        600 Intel scan pairs within 1 m without any gate (MCS): 0 -> 86 % of same-heading
+        pairs correct, 4.5 % wrong; 2 -> 78 % / 2.9 %; 3 -> 67 % / 1.0 %. With the odometry
+        gate, which removes most false matches anyway, the default keeps the recall.
     """
 
     d_max: float = 0.3
@@ -58,6 +68,7 @@ class AcceptanceParams:
     gate_angle: float = 0.1
     line_angle_tolerance: float = math.radians(5.0)
     refine_iterations: int = 2
+    min_constraint: float = 0.0
 
     def __post_init__(self) -> None:
         if self.min_matches < 3:
@@ -66,6 +77,8 @@ class AcceptanceParams:
             raise ValueError("d_max must be positive")
         if not (self.gate_distance > 0 and self.gate_angle > 0):
             raise ValueError("the odometry gate must be positive")
+        if not self.min_constraint >= 0:
+            raise ValueError("min_constraint must be >= 0")
 
 
 @dataclass(frozen=True, eq=False)
@@ -204,6 +217,21 @@ def _segment_overlap(a: NDArray, b: NDArray, *, margin: float = 0.5) -> NDArray[
     return (hi >= -margin) & (lo <= la[:, None] + margin)
 
 
+def position_constraint(ref: FeatureSet, correspondences: NDArray[np.int64]) -> float:
+    """How well correspondences fix the position: smallest eigenvalue of the 2x2 information.
+
+    Each point pair adds the identity, each line pair ``n n^T`` (its ref normal): ``K`` points
+    give ``K``; any number of parallel lines give 0 along them. O(K).
+    """
+    corr = np.asarray(correspondences, dtype=np.int64).reshape(-1, 2)
+    is_line = corr[:, 0] >= ref.n_points
+    info = np.eye(2) * float(np.count_nonzero(~is_line))
+    if np.any(is_line):
+        n = ref.line_normals[corr[is_line, 0] - ref.n_points]
+        info = info + n.T @ n
+    return float(np.linalg.eigvalsh(info)[0])
+
+
 def verify_pose(ref: FeatureSet, query: FeatureSet, T_candidate: Pose2D,
                 params: AcceptanceParams) -> tuple[Pose2D, NDArray[np.int64], float]:
     """Verify a candidate pose and refit it to every verified pair (§4 steps 3-4, §6 of the issue).
@@ -285,7 +313,7 @@ class Matcher(ABC):
             if best is None or corr.shape[0] > best[1].shape[0]:
                 best = (T, corr, rms)
         timings["verify"] = time.perf_counter() - t1
-        result = self._decide(best, optimal, timings, info, predicted)
+        result = self._decide(ref_f, best, optimal, timings, info, predicted)
         timings["total"] = time.perf_counter() - t0
         return result
 
@@ -300,8 +328,9 @@ class Matcher(ABC):
         """Candidate poses (best first), whether the search was proven optimal, and extras."""
 
     # --- shared --------------------------------------------------------------------------
-    def _decide(self, best, optimal: bool, timings: dict[str, float], info: dict[str, Any],
-                predicted: Pose2D | None, ambiguous: bool | None = None) -> MatchResult:
+    def _decide(self, ref: FeatureSet, best, optimal: bool, timings: dict[str, float],
+                info: dict[str, Any], predicted: Pose2D | None,
+                ambiguous: bool | None = None) -> MatchResult:
         p = self.acceptance
         empty = np.empty((0, 2), dtype=np.int64)
         if best is None:
@@ -311,9 +340,15 @@ class Matcher(ABC):
         n = int(corr.shape[0])
         gate = None
         reason = "accepted"
+        constraint = position_constraint(ref, corr)
+        info["position_constraint"] = constraint
         accepted = n >= p.min_matches
         if not accepted:
             reason = f"{n} verified features < N={p.min_matches}"
+        elif constraint < p.min_constraint - 1e-9:
+            accepted = False
+            reason = (f"{n} verified features fix the position only as well as "
+                      f"{constraint:.1f} points (< {p.min_constraint:g})")
         if predicted is not None:
             d = math.hypot(T.x - predicted.x, T.y - predicted.y)
             a = abs(float(wrap_angle(T.theta - predicted.theta)))
