@@ -127,7 +127,8 @@ def plot_precision_recall(ax: Axes, evaluations: Sequence[Evaluation], *,
     ax.set_title("precision-recall over the threshold N (star: default)", fontsize=9)
     ax.set_xlim(0, 1.02)
     # zoom on the precisions reached (a curve pinned at 1.0 is otherwise a flat line)
-    ax.set_ylim(max(0.0, lowest - 0.05 * max(1.0 - lowest, 0.1)) if lowest < 1 else 0.9, 1.005)
+    bottom = max(0.0, lowest - 0.05 * max(1.0 - lowest, 0.1)) if lowest < 1 else 0.9
+    ax.set_ylim(bottom, 1.0 + 0.08 * (1.0 - bottom))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return ax
