@@ -131,8 +131,8 @@ def test_real_intel_pairs_recover_corrected_relative_pose(intel_path):
             else:
                 wrong += 1
         rates[name] = (correct / len(pairs), wrong / len(pairs))
-    # measured (see README): triad ~0.50 correct, mcs ~0.84 correct; accepted-but-wrong rare
-    assert rates["mcs"][0] >= 0.75 and rates["triad"][0] >= 0.4
+    # measured (see README): triad 0.59 correct, mcs 0.90 correct; accepted-but-wrong rare
+    assert rates["mcs"][0] >= 0.8 and rates["triad"][0] >= 0.45
     assert rates["mcs"][0] > rates["triad"][0]
     assert rates["mcs"][1] <= 0.05 and rates["triad"][1] <= 0.08
 
