@@ -19,7 +19,9 @@ are written to ``OUT/<dataset>/``; ``OUT/table.md`` gathers the headline numbers
 
 ``--gate anchored`` predicts from the last recognised place instead of the raw odometry
 (:class:`mcsmatch.places.OdometryAnchor`); its results go to ``OUT/<dataset>-anchored/`` and
-``OUT/table_anchored.md``.
+``OUT/table_anchored.md``. ``--map-poses true_pose`` gives the places the corrected poses (a
+surveyed or SLAM-built map, as a robot would have after a mapping run): the anchored gate then
+predicts across the loop closure from the map's geometry instead of the drifted odometry.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ def load(name: str):
 
 
 def run_one(name: str, out: Path, matchers: str, executor, spacing: float,
-            gate: str = "odometry") -> list[dict]:
+            gate: str = "odometry", map_poses: str = "odometry") -> list[dict]:
     t0 = time.perf_counter()
     scans = load(name)
     features = extract_all(scans, executor=executor)
@@ -64,20 +66,23 @@ def run_one(name: str, out: Path, matchers: str, executor, spacing: float,
         window = 5.0
         selection = f"distinctive, one per {spacing:g} m"
     tmap = TopologicalMap.from_run(scans, idx, features=features, scores=scores,
+                                   pose_source=map_poses,
                                    meta={"dataset": name, "selection": selection})
     evs = evaluate_run(scans, tmap, resolve_matchers(matchers), gate=gate, window=window,
                        features=features, executor=executor, log=name)
     wall = time.perf_counter() - t0
     config = {"dataset": name, "selection": selection, "window": window, "gate": gate,
+              "map_poses": map_poses,
               "wall_seconds": wall, "command": " ".join(sys.argv)}
-    folder = out / (name if gate == "odometry" else f"{name}-{gate}")
+    tag = gate if map_poses == "odometry" else f"{gate}-surveyed"
+    folder = out / (name if tag == "odometry" else f"{name}-{tag}")
     write_results(evs, folder, config, tmap=tmap, scans=scans)
     tmap.save(folder / "map.json.gz")
     rows = []
     for e in evs.values():
         s = e.summary()
         s["wall_seconds"] = wall
-        s["log"] = name if gate == "odometry" else f"{name} ({gate})"
+        s["log"] = name if tag == "odometry" else f"{name} ({tag})"
         rows.append(s)
     return rows
 
@@ -114,6 +119,9 @@ def main(argv=None) -> int:
     ap.add_argument("--spacing", type=float, default=4.0)
     ap.add_argument("--gate", default="odometry",
                     help="odometry (the paper's), anchored, none or mutual")
+    ap.add_argument("--map-poses", default="odometry", choices=("odometry", "true_pose"),
+                    help="place poses of the map: the run's odometry, or the corrected poses "
+                    "(a surveyed / SLAM-built map)")
     ap.add_argument("--out", default="results/experiments/figures")
     args = ap.parse_args(argv)
     args.datasets = args.datasets or ["sim", "intel", "aces", "csail"]
@@ -130,11 +138,13 @@ def main(argv=None) -> int:
                 print(f"skipping {name}: {DATASETS / LOGS[name]} not found", file=sys.stderr)
                 continue
             print(f"{name} ...", file=sys.stderr, flush=True)
-            rows += run_one(name, out, args.matcher, ex, args.spacing, args.gate)
+            rows += run_one(name, out, args.matcher, ex, args.spacing, args.gate,
+                            args.map_poses)
     finally:
         if ex is not None:
             ex.shutdown()
     suffix = "" if args.gate == "odometry" else f"_{args.gate}"
+    suffix += "" if args.map_poses == "odometry" else "_surveyed"
     (out / f"table{suffix}.md").write_text(table(rows), encoding="utf-8")
     (out / f"summaries{suffix}.json").write_text(json.dumps(rows, indent=1), encoding="utf-8")
     print(table(rows))
