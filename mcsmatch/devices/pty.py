@@ -29,6 +29,7 @@ import termios
 import threading
 import time
 import tty
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 
 from ..errors import DeviceError
@@ -43,7 +44,7 @@ _SPEEDS = {getattr(termios, f"B{r}"): r for r in (
     115200, 230400, 460800, 500000, 576000, 921600, 1000000) if hasattr(termios, f"B{r}")}
 
 
-class EmulatorServer:
+class EmulatorServer(ABC):
     """Run an emulator on a byte channel in a background thread (base of the pty/TCP servers).
 
     Parameters
@@ -80,27 +81,32 @@ class EmulatorServer:
         self.error: BaseException | None = None
 
     # channel hooks (overridden) -------------------------------------------------------------
+    @abstractmethod
     def _fileno(self) -> int | None:
-        raise NotImplementedError
+        """Channel hook: see the subclasses."""
 
+    @abstractmethod
     def _read(self) -> bytes:
-        raise NotImplementedError
+        """Channel hook: see the subclasses."""
 
+    @abstractmethod
     def _write(self, data: bytes) -> int:
-        raise NotImplementedError
+        """Channel hook: see the subclasses."""
 
     def _host_baud(self) -> int | None:
         return None
 
+    @abstractmethod
     def _vanish(self) -> None:
-        raise NotImplementedError
+        """Channel hook: see the subclasses."""
 
-    def _poll_channel(self) -> None:
+    def _poll_channel(self) -> None:  # noqa: B027 - optional hook, a no-op by default
         """Accept connections etc. (TCP)."""
 
     @property
+    @abstractmethod
     def url(self) -> str:
-        raise NotImplementedError
+        """Where a client connects."""
 
     # lifecycle --------------------------------------------------------------------------
     def start(self) -> EmulatorServer:
@@ -117,8 +123,8 @@ class EmulatorServer:
             self._thread.join(timeout)
         self._close()
 
-    def _close(self) -> None:
-        pass
+    def _close(self) -> None:  # noqa: B027 - optional hook, a no-op by default
+        """Release the channel (subclasses that hold one)."""
 
     def __enter__(self) -> EmulatorServer:
         return self.start()
