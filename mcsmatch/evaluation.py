@@ -392,6 +392,10 @@ class Evaluation:
         m = self.column("has_pose") & (self.column("n_matched") >= 3) & np.isfinite(d)
         return d[m], self.column("label")[m]
 
+    def summary_counts_without_prediction(self) -> int:
+        """Matches that had no odometry prediction (so no odometry gate could apply)."""
+        return int(np.isnan(self.column("pred_x")).sum()) if self.records else 0
+
     def match_ms(self) -> NDArray[np.float64]:
         """Time per match (ms) of every match attempted."""
         return self.column("match_ms").astype(float) if self.records else np.zeros(0)
@@ -408,6 +412,7 @@ class Evaluation:
             "places": len(self.place_ids),
             "matches_attempted": len(self.records),
             "candidates": int(self.column("candidate").sum()) if self.records else 0,
+            "matches_without_prediction": self.summary_counts_without_prediction(),
             **c,
             "precision": _json_float(self.precision()),
         }
@@ -739,6 +744,13 @@ def evaluate_run(
             config=cfg)
     logger.info("evaluated %d scans x %d places with %s in %.1f s", n, len(tmap),
                 list(resolved), run_seconds)
+    if gate in ("odometry", "anchored"):
+        first = next(iter(out.values()))
+        blind = first.summary_counts_without_prediction()
+        if blind:
+            logger.warning("%d of %d matches had no odometry prediction (scan or place without "
+                           "odometry) and were accepted without the %s gate; consider gate "
+                           "'mutual', or 'none' with a larger N", blind, len(first.records), gate)
     return out
 
 

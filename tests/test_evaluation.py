@@ -296,3 +296,15 @@ def test_anchored_gate_survives_drift_on_a_second_lap(drifting_loop):
     seq = recognise_run(scans, tmap, get_matcher("triad"), features=feats, gate="anchored")
     got = {(i, pm.place_id) for i, pms in enumerate(seq) for pm in pms if pm}
     assert got == {(r.scan, r.place) for r in anc.records if r.accepted}
+
+
+def test_missing_odometry_is_reported_not_silent(run, caplog):
+    scans, feats, tmap = run
+    blind = [Scan.from_fov([1.0, 2.0, 3.0], true_pose=s.true_pose, index=s.index) for s in scans]
+    with caplog.at_level("WARNING", logger="mcsmatch.evaluation"):
+        ev = evaluate_run(blind, tmap, "triad", gate="odometry", features=feats)["triad"]
+    s = ev.summary()
+    assert s["matches_without_prediction"] == s["matches_attempted"] > 0
+    assert "no odometry prediction" in caplog.text
+    full = evaluate_run(scans, tmap, "triad", gate="odometry", features=feats)["triad"]
+    assert full.summary()["matches_without_prediction"] == 0
