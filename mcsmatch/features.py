@@ -181,21 +181,30 @@ class FeatureSet:
         Line normals keep their orientation (see the module docstring), so ``rho`` may be negative.
         """
         pts = T_target_self.apply(self.points) if self.n_points else self.points
+        rho, alpha, ends = self.lines_in(T_target_self)
+        return FeatureSet(
+            points=pts,
+            point_kinds=self.point_kinds,
+            line_rho=rho,
+            line_alpha=alpha,
+            line_endpoints=ends,
+            line_residual=self.line_residual,
+            line_n_points=self.line_n_points,
+        )
+
+    def lines_in(self, T_target_self: Pose2D) -> tuple[NDArray, NDArray, NDArray]:
+        """The lines' ``(rho (L,), alpha (L,), endpoints (L, 2, 2))`` in another frame.
+
+        What :meth:`transformed` does to lines, as plain arrays (no validation, no copy of the
+        points): the matchers' verification calls it in their inner loop.
+        """
         alpha = self.line_alpha + T_target_self.theta
         normals = np.column_stack([np.cos(alpha), np.sin(alpha)])
         rho = self.line_rho + normals @ T_target_self.translation
         ends = self.line_endpoints
         if self.n_lines:
             ends = T_target_self.apply(ends.reshape(-1, 2)).reshape(-1, 2, 2)
-        return FeatureSet(
-            points=pts,
-            point_kinds=self.point_kinds,
-            line_rho=rho,
-            line_alpha=np.arctan2(normals[:, 1], normals[:, 0]),
-            line_endpoints=ends,
-            line_residual=self.line_residual,
-            line_n_points=self.line_n_points,
-        )
+        return rho, np.arctan2(normals[:, 1], normals[:, 0]), ends
 
     def subset(self, point_indices: ArrayLike = (), line_indices: ArrayLike = ()) -> FeatureSet:
         """A feature set holding the chosen points and lines (in the order given)."""

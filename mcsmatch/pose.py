@@ -132,26 +132,27 @@ def fit_pose(ref: FeatureSet, query: FeatureSet, correspondences: ArrayLike, *,
         t = np.linalg.lstsq(A_m, b_v, rcond=None)[0]
         init = Pose2D(float(t[0]), float(t[1]), theta)
     x = np.array(init.as_xytheta())
+    n_r = np.column_stack([np.cos(a_r), np.sin(a_r)])
+    J_o = np.column_stack([-n_r, np.zeros(len(r_r))])  # offset residuals: constant Jacobian
+    J_a = np.zeros((len(a_r), 3))
+    J_a[:, 2] = -line_angle_scale
+    J_p = np.zeros((2 * P.shape[0], 3))
+    J_p[0::2, 0] = -1.0
+    J_p[1::2, 1] = -1.0
     for _ in range(iterations):
         c, s = math.cos(x[2]), math.sin(x[2])
         Rq = Q @ np.array([[c, s], [-s, c]])  # rows: R @ q
-        dRq = Q @ np.array([[-s, c], [-c, -s]])  # rows: dR/dtheta @ q
-        res_p = (P - Rq - x[:2]).reshape(-1)
-        J_p = np.zeros((2 * P.shape[0], 3))
-        J_p[0::2, 0] = -1.0
-        J_p[1::2, 1] = -1.0
-        J_p[:, 2] = -dRq.reshape(-1)
-        n_r = np.column_stack([np.cos(a_r), np.sin(a_r)])
-        res_o = r_r - (r_q + n_r @ x[:2])
-        J_o = np.column_stack([-n_r, np.zeros(len(r_r))])
-        res_a = wrap_angle(a_r - a_q - x[2]) * line_angle_scale
-        J_a = np.zeros((len(a_r), 3))
-        J_a[:, 2] = -line_angle_scale
+        J_p[:, 2] = -(Q @ np.array([[-s, c], [-c, -s]])).reshape(-1)  # rows: -dR/dtheta @ q
         J = np.vstack([J_p, J_o, J_a])
-        r = np.concatenate([res_p, res_o, np.atleast_1d(res_a)])
-        if np.linalg.matrix_rank(J, tol=1e-6) < 3:
+        r = np.concatenate([(P - Rq - x[:2]).reshape(-1), r_r - (r_q + n_r @ x[:2]),
+                            np.atleast_1d(wrap_angle(a_r - a_q - x[2])) * line_angle_scale])
+        # Gauss-Newton on the 3x3 normal equations; a (near-)singular system means the
+        # correspondences leave a direction free (e.g. only parallel lines and no point)
+        H = J.T @ J
+        eig = np.linalg.eigvalsh(H)
+        if eig[0] <= 1e-9 * max(eig[-1], 1e-12):
             return None
-        step = np.linalg.lstsq(J, -r, rcond=None)[0]
+        step = np.linalg.solve(H, -(J.T @ r))
         x = x + step
         if np.max(np.abs(step)) < 1e-10:
             break
@@ -173,9 +174,9 @@ def alignment_residuals(ref: FeatureSet, query: FeatureSet, correspondences: Arr
         d = ref.points[pts[:, 0]] - T_ref_query.apply(query.points[pts[:, 1]])
         out[~is_line] = np.hypot(d[:, 0], d[:, 1])
     if np.any(is_line):
-        lq = query.transformed(T_ref_query)
+        rho_q = query.lines_in(T_ref_query)[0]
         li = corr[is_line] - np.array([ref.n_points, query.n_points])
-        out[is_line] = np.abs(ref.line_rho[li[:, 0]] - lq.line_rho[li[:, 1]])
+        out[is_line] = np.abs(ref.line_rho[li[:, 0]] - rho_q[li[:, 1]])
     return out
 
 

@@ -189,10 +189,10 @@ def _verify_once(ref: FeatureSet, query: FeatureSet, T: Pose2D,
         ok = cost[rows, cols] < params.d_max
         pairs.append(np.column_stack([rows[ok], cols[ok]]))
     if ref.n_lines and query.n_lines:
-        lq = query.transformed(T)
-        dalpha = np.abs(wrap_angle(ref.line_alpha[:, None] - lq.line_alpha[None, :]))
-        drho = np.abs(ref.line_rho[:, None] - lq.line_rho[None, :])
-        overlap = _segment_overlap(ref.line_endpoints, lq.line_endpoints)
+        rho_q, alpha_q, ends_q = query.lines_in(T)
+        dalpha = np.abs(wrap_angle(ref.line_alpha[:, None] - alpha_q[None, :]))
+        drho = np.abs(ref.line_rho[:, None] - rho_q[None, :])
+        overlap = _segment_overlap(ref.line_endpoints, ends_q)
         good = (dalpha < params.line_angle_tolerance) & (drho < params.d_max) & overlap
         cost = np.where(good, drho + dalpha, 1e6)
         rows, cols = linear_sum_assignment(cost)
