@@ -775,7 +775,8 @@ def write_results(evaluations: Mapping[str, Evaluation], out_dir: str | os.PathL
     ``matches.csv`` (every :class:`MatchRecord` of every matcher), ``precision_recall.csv``,
     and with ``figures``: ``fig10_within_gate.png``, ``fig11_outside_gate.png``,
     ``fig12_false_vs_features.png``, ``precision_recall.png``, ``recall_vs_distance.png``
-    (matchers side by side) and, given ``tmap`` and ``scans``, ``map.png``.
+    (matchers side by side) and, given ``tmap`` and ``scans``, ``map.png`` (Figure 5) and
+    ``fig7_place_recognitions.png`` (Figure 7, the most often recognised place).
 
     ``against`` chooses the discrepancy of Figures 10-11: ``"predicted"`` (odometry, as in the
     paper), ``"truth"``, or ``"auto"`` (predicted when the records have predictions).
@@ -883,6 +884,18 @@ def _write_figures(evaluations: Mapping[str, Evaluation], out: Path, *, against:
         fig, ax = plt.subplots(figsize=(7, 6))
         pe.plot_map(ax, tmap, scans)
         save(fig, "map.png")
+        # Figure 7: where the most often recognised place was recognised from, per matcher
+        fig, axes = plt.subplots(1, k, figsize=(5.5 * k, 5), squeeze=False)
+        for ax, e in zip(axes[0], evs):
+            counts: dict[str, int] = {}
+            for r in e.records:
+                if r.accepted and r.label == "true":
+                    counts[r.place] = counts.get(r.place, 0) + 1
+            if counts:
+                pe.plot_place_recognitions(ax, e, tmap, scans, max(counts, key=counts.get))
+            else:
+                ax.set_title(f"{e.matcher}: no true recognition to show", fontsize=9)
+        save(fig, "fig7_place_recognitions.png")
     return written
 
 

@@ -213,7 +213,8 @@ def test_write_results(run, tmp_path):
                        features=feats)
     files = write_results(evs, tmp_path / "out", {"log": "synthetic"}, tmap=tmap, scans=scans)
     for name in ("config", "summary", "matches", "fig10_within_gate", "fig11_outside_gate",
-                 "fig12_false_vs_features", "precision_recall", "recall_vs_distance", "map"):
+                 "fig12_false_vs_features", "precision_recall", "recall_vs_distance", "map",
+                 "fig7_place_recognitions"):
         assert files[name].exists() and files[name].stat().st_size > 0, name
     with open(files["matches"]) as fh:
         rows = list(csv.DictReader(fh))
