@@ -309,3 +309,22 @@ def test_missing_odometry_is_reported_not_silent(run, caplog):
     assert "no odometry prediction" in caplog.text
     full = evaluate_run(scans, tmap, "triad", gate="odometry", features=feats)["triad"]
     assert full.summary()["matches_without_prediction"] == 0
+
+
+def test_bench_experiment_script_runs(tmp_path, capsys):
+    import runpy
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "experiments" / "bench_speed_outliers.py"
+    argv = sys.argv
+    sys.argv = [str(script), "--matcher", "triad", "--features", "8", "--outliers", "0,0.5",
+                "--repeats", "2", "--out", str(tmp_path)]
+    try:
+        with pytest.raises(SystemExit) as done:
+            runpy.run_path(str(script), run_name="__main__")
+    finally:
+        sys.argv = argv
+    assert done.value.code == 0
+    assert "| triad | 8 | 0.50 |" in capsys.readouterr().out
+    assert json.loads((tmp_path / "bench.json").read_text())["config"]["repeats"] == 2
