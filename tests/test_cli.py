@@ -92,3 +92,23 @@ def test_capture_from_an_emulator_over_a_pty(tmp_path, capsys):
     assert "captured 5 scans" in capsys.readouterr().out
     scans = read_carmen(log).scans
     assert len(scans) == 5 and scans[0].n_beams == 361
+
+
+@pytest.mark.timeout(90)
+def test_capture_with_a_map_prints_recognised_places(tmp_path, capsys):
+    """Live recognition: the emulator walks the simulated route from its start, where a place is."""
+    from mcsmatch.devices.emulators import SickLMSEmulator
+    from mcsmatch.devices.pty import PtyServer
+    from mcsmatch.places import TopologicalMap
+    from mcsmatch.simulator import simulate_run
+
+    run = simulate_run(seed=3, n_scans=3)
+    map_path = tmp_path / "map.json.gz"
+    TopologicalMap.from_run(run.scans, [0], pose_source="true_pose").save(map_path)
+    with PtyServer(SickLMSEmulator(seed=3)) as srv:
+        rc = main(["capture", "--port", srv.url, "--protocol", "sick", "--out",
+                   str(tmp_path / "run.log"), "--scans", "3", "--baud", "500000",
+                   "--map", str(map_path)])
+    out = capsys.readouterr().out
+    assert rc == 0 and "captured 3 scans" in out
+    assert "scan 0: place p0 recognised" in out  # the emulator starts at the place
