@@ -160,11 +160,12 @@ def fit_pose(ref: FeatureSet, query: FeatureSet, correspondences: ArrayLike, *,
 
 
 def alignment_residuals(ref: FeatureSet, query: FeatureSet, correspondences: ArrayLike,
-                        T_ref_query: Pose2D) -> NDArray[np.float64]:
-    """Per-correspondence misfit in metres: point distance, or line offset difference.
+                        T_ref_query: Pose2D, *, line_angle_scale: float = 5.0
+                        ) -> NDArray[np.float64]:
+    """Per-correspondence misfit in metres: point distance, or line offset and angle misfit.
 
-    Shape ``(K,)``. Lines use ``|rho_ref - rho_q'|`` with the query line mapped into the ref
-    frame.
+    Shape ``(K,)``. Lines use ``|rho_ref - rho_q'| + line_angle_scale * |alpha_ref - alpha_q'|``
+    with the query line mapped into the ref frame (the weighting of :func:`fit_pose`).
     """
     corr = np.asarray(correspondences, dtype=np.int64).reshape(-1, 2)
     out = np.empty(corr.shape[0])
@@ -174,9 +175,11 @@ def alignment_residuals(ref: FeatureSet, query: FeatureSet, correspondences: Arr
         d = ref.points[pts[:, 0]] - T_ref_query.apply(query.points[pts[:, 1]])
         out[~is_line] = np.hypot(d[:, 0], d[:, 1])
     if np.any(is_line):
-        rho_q = query.lines_in(T_ref_query)[0]
+        rho_q, alpha_q, _ = query.lines_in(T_ref_query)
         li = corr[is_line] - np.array([ref.n_points, query.n_points])
-        out[is_line] = np.abs(ref.line_rho[li[:, 0]] - rho_q[li[:, 1]])
+        out[is_line] = (np.abs(ref.line_rho[li[:, 0]] - rho_q[li[:, 1]])
+                        + line_angle_scale * np.abs(wrap_angle(ref.line_alpha[li[:, 0]]
+                                                               - alpha_q[li[:, 1]])))
     return out
 
 

@@ -55,7 +55,7 @@ def test_mirror_images_are_rejected(with_lines, rng):
                                               line_alpha=-alpha)
         r = MCSMatcher().match(ref, mirrored)
         # every pairwise distance agrees, so the clique is complete, but no proper rotation fits
-        assert r.info["clique_size"] >= 14
+        assert r.info["first_clique_size"] >= 14
         assert not r and r.n_matched < 5
 
 
@@ -149,3 +149,23 @@ def test_min_constraint_rejects_matches_only_parallel_walls_support():
     assert not strict and "as well as 2.0 points" in strict.reason
     with pytest.raises(ValueError, match="min_constraint"):
         get_matcher("mcs", min_constraint=-1)
+
+
+def test_true_match_found_behind_a_larger_mirrored_clique():
+    """Half the scene mirrored: the reflection's clique is rejected and the true part found."""
+    rng = np.random.default_rng(3)
+    a = rng.uniform(-8, 8, (5, 2))
+    b = rng.uniform(-8, 8, (5, 2)) + [20.0, 0.0]
+    ref = FeatureSet.from_points(np.vstack([a, b]))
+    query = FeatureSet.from_points(np.vstack([a * [1.0, -1.0], b]))
+    r = MCSMatcher().match(ref, query)
+    assert r.info["mirror_rejected"] >= 1
+    assert r and r.T_ref_query.isclose(Pose2D(), atol=1e-6, atol_theta=1e-6)
+    assert {tuple(c) for c in r.correspondences} == {(k, k) for k in range(5, 10)}
+
+
+def test_time_limit_covers_the_whole_match():
+    s = random_scene(120, outlier_ratio=0.5, rng=5)
+    r = MCSMatcher(time_limit=0.3).match(s.ref, s.query)
+    spent = r.timings["graph"] + r.timings["clique"] + r.timings.get("pose", 0.0)
+    assert spent < 0.3 + 1.0  # the graph cannot be interrupted; the clique gets what is left

@@ -42,7 +42,10 @@ def get_matcher(name: str, **params: Any) -> Matcher:
     except KeyError:
         raise ValueError(f"unknown matcher {name!r}; choose one of {sorted(MATCHERS)}") from None
     acc = {k: params.pop(k) for k in list(params) if k in _acceptance_fields()}
-    acceptance = params.pop("acceptance", None) or AcceptanceParams(**acc)
+    acceptance = params.pop("acceptance", None)
+    if acceptance is not None and acc:
+        raise TypeError(f"pass either acceptance= or its fields {sorted(acc)}, not both")
+    acceptance = acceptance or AcceptanceParams(**acc)
     return cls(acceptance=acceptance, **params)
 
 

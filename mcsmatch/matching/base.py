@@ -5,7 +5,8 @@ the triad matcher (§4) and the MCS matcher (§5) end the same way, implemented 
 
 1. a candidate pose ``T_ref_query`` (from three triad mappings, or from a clique);
 2. **verification** (§4 "relative pose calculation", step 4): the query features are mapped into
-   the ref frame and each one is paired with its nearest ref feature closer than ``d_max``;
+   the ref frame and paired one-to-one with ref features closer than ``d_max`` (the paper pairs
+   each with its nearest neighbour; the assignment keeps one map feature from counting twice);
    the pose is then refitted by least squares to all verified pairs and verification repeated;
 3. **acceptance** (§4 step 5): at least ``min_matches`` verified features and, when a predicted
    pose is given (odometry), the pose within the gate (0.4 m and 0.1 rad by default, §6).
@@ -71,7 +72,11 @@ class AcceptanceParams:
     min_constraint: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.min_matches < 3:
+        for name in ("d_max", "gate_distance", "gate_angle", "line_angle_tolerance",
+                     "min_constraint"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"AcceptanceParams.{name} must be finite")
+        if not isinstance(self.min_matches, int) or self.min_matches < 3:
             raise ValueError("min_matches (N) must be at least 3 (a pose needs three features)")
         if not self.d_max > 0:
             raise ValueError("d_max must be positive")
@@ -79,6 +84,10 @@ class AcceptanceParams:
             raise ValueError("the odometry gate must be positive")
         if not self.min_constraint >= 0:
             raise ValueError("min_constraint must be >= 0")
+        if not self.line_angle_tolerance > 0:
+            raise ValueError("line_angle_tolerance must be positive")
+        if self.refine_iterations < 0:
+            raise ValueError("refine_iterations must be >= 0")
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,7 +192,6 @@ def _verify_once(ref: FeatureSet, query: FeatureSet, T: Pose2D,
     if ref.n_points and query.n_points:
         q = T.apply(query.points)
         d = np.hypot(ref.points[:, None, 0] - q[None, :, 0], ref.points[:, None, 1] - q[None, :, 1])
-        # kinds must agree as in the association rules? Verification is geometric only (paper).
         cost = np.where(d < params.d_max, d, 1e6)
         rows, cols = linear_sum_assignment(cost)
         ok = cost[rows, cols] < params.d_max
@@ -306,14 +314,17 @@ class Matcher(ABC):
             return MatchResult(self.name, False, np.empty((0, 2), dtype=np.int64), None, 0,
                                True, timings, reason="fewer than 3 usable features")
         candidates, optimal, info = self._candidates(ref_f, query_f, timings)
+        ref_v, query_v = self._verification_features(ref_f), self._verification_features(query_f)
         t1 = time.perf_counter()
         best: tuple[Pose2D, NDArray[np.int64], float] | None = None
         for T_cand in candidates:
-            T, corr, rms = verify_pose(ref_f, query_f, T_cand, self.acceptance)
+            T, corr, rms = verify_pose(ref_v, query_v, T_cand, self.acceptance)
             if best is None or corr.shape[0] > best[1].shape[0]:
                 best = (T, corr, rms)
         timings["verify"] = time.perf_counter() - t1
-        result = self._decide(ref_f, best, optimal, timings, info, predicted)
+        ambiguity = info.get("ambiguity")
+        result = self._decide(ref_v, best, optimal, timings, info, predicted,
+                              None if ambiguity is None else bool(ambiguity["ambiguous"]))
         timings["total"] = time.perf_counter() - t0
         return result
 
@@ -321,6 +332,10 @@ class Matcher(ABC):
     def _usable(self, features: FeatureSet) -> int:
         """Number of features this matcher can use (the triad matcher: points only)."""
         return features.n_features
+
+    def _verification_features(self, features: FeatureSet) -> FeatureSet:
+        """The features verification may pair (the triad matcher: points only, as in §4)."""
+        return features
 
     @abstractmethod
     def _candidates(self, ref: FeatureSet, query: FeatureSet,

@@ -58,12 +58,16 @@ class MCSParams:
     solver : str
         Clique backend: ``"auto"``, ``"bitset"``, ``"cpsat"``, ``"networkx"`` or ``"igraph"``.
     time_limit : float or None
-        Seconds for the clique search; at the limit the best clique so far is used and the
-        result is marked not optimal.
+        Seconds for the whole match after feature extraction: the graph, every clique search
+        (retries and the ambiguity search share it) and the pose. The graph construction itself
+        cannot be interrupted; at the limit the best clique so far is used and the result is
+        marked not optimal.
     seed, workers : int, int or None
         Passed to the solver (CP-SAT's random seed and worker count).
     max_retries : int
-        How many different cliques to try when a clique does not survive the mirror check.
+        How many further cliques, disjoint from the rejected ones and at least half as large as
+        the first, to try when a clique does not survive the mirror check (fewer than half its
+        members aligned by a proper rotation).
     check_ambiguity : bool
         Search for a second, different clique of the same size (costs a second clique search).
     """
@@ -75,6 +79,16 @@ class MCSParams:
     workers: int | None = None
     max_retries: int = 2
     check_ambiguity: bool = False
+
+    def __post_init__(self) -> None:
+        from ..clique import SOLVERS
+
+        if self.solver not in SOLVERS:
+            raise ValueError(f"unknown clique solver {self.solver!r}; choose one of {SOLVERS}")
+        if self.time_limit is not None and not self.time_limit > 0:
+            raise ValueError("time_limit must be positive (or None)")
+        if self.max_retries < 0:
+            raise ValueError("max_retries must be >= 0")
 
 
 @register_matcher
@@ -114,6 +128,12 @@ class MCSMatcher(Matcher):
     def _candidates(self, ref: FeatureSet, query: FeatureSet, timings: dict[str, float]):
         p = self.params
         t0 = time.perf_counter()
+        deadline = None if p.time_limit is None else t0 + p.time_limit
+
+        def remaining() -> float | None:
+            # one budget for the whole match: graph, every clique search, the ambiguity search
+            return None if deadline is None else max(deadline - time.perf_counter(), 1e-3)
+
         graph = build_association_graph(ref, query, p.association)
         t1 = time.perf_counter()
         timings["graph"] = t1 - t0
@@ -123,36 +143,40 @@ class MCSMatcher(Matcher):
             return [], True, info
         candidates: list[Pose2D] = []
         optimal = True
-        avoid: NDArray[np.int64] | None = None
+        rejected: set[int] = set()
         clique_time = pose_time = 0.0
-        first = None
+        accepted_clique = None
         for attempt in range(1 + p.max_retries):
             tc = time.perf_counter()
-            res = max_clique(graph, solver=p.solver, time_limit=p.time_limit, seed=p.seed,
-                             workers=p.workers, avoid=avoid,
-                             max_shared=None if avoid is None else len(avoid) // 2)
+            avoid = sorted(rejected) if rejected else None
+            res = max_clique(graph, solver=p.solver, time_limit=remaining(), seed=p.seed,
+                             workers=p.workers, avoid=avoid, max_shared=0 if avoid else None)
             tp = time.perf_counter()
             clique_time += tp - tc
             if attempt == 0:
                 optimal = bool(res.optimal)
-                first = res
-                info.update(clique_size=len(res), solver=res.solver, solver_stats=res.stats)
-            if len(res) < 3:
-                break
-            corr = np.column_stack([graph.ref_feature[res.vertices],
-                                    graph.query_feature[res.vertices]]).astype(np.int64)
+                info.update(first_clique_size=len(res), solver=res.solver,
+                            solver_stats=res.stats)
+            if len(res) < 3 or (attempt and 2 * len(res) < info["first_clique_size"]):
+                break  # a retry far smaller than the reflection it replaces is a chance clique
+            corr = graph.correspondences(res.vertices).astype(np.int64)
             T, kept = self._consistent_pose(ref, query, corr)
             pose_time += time.perf_counter() - tp
-            if T is not None and kept >= 3:
+            # a reflected clique leaves few members a proper rotation can align
+            if T is not None and kept >= 3 and 2 * kept >= len(res):
                 candidates.append(T)
-                info["clique_consistent"] = kept
+                accepted_clique = res
+                optimal = bool(res.optimal)
+                info.update(clique_size=len(res), clique_consistent=kept)
                 break
             info["mirror_rejected"] = info.get("mirror_rejected", 0) + 1
-            avoid = res.vertices
+            rejected.update(res.vertices.tolist())
+        info.setdefault("clique_size", info.get("first_clique_size", 0))
         timings["clique"] = clique_time
         timings["pose"] = pose_time
-        if p.check_ambiguity and first is not None and len(first) >= 3 and candidates:
-            info["ambiguity"] = self._ambiguity(graph, ref, query, first, candidates[0])
+        if p.check_ambiguity and accepted_clique is not None:
+            info["ambiguity"] = self._ambiguity(graph, ref, query, accepted_clique, candidates[0],
+                                                remaining())
         return candidates, optimal, info
 
     def _consistent_pose(self, ref: FeatureSet, query: FeatureSet,
@@ -172,15 +196,15 @@ class MCSMatcher(Matcher):
             corr = corr[good]
         return fit_pose(ref, query, corr), int(corr.shape[0])
 
-    def _ambiguity(self, graph, ref, query, first, T_first: Pose2D) -> dict[str, Any]:
+    def _ambiguity(self, graph, ref, query, first, T_first: Pose2D,
+                   time_limit: float | None) -> dict[str, Any]:
         p = self.params
-        alt = max_clique(graph, solver=p.solver, time_limit=p.time_limit, seed=p.seed,
+        alt = max_clique(graph, solver=p.solver, time_limit=time_limit, seed=p.seed,
                          workers=p.workers, avoid=first.vertices,
                          max_shared=len(first) // 2)
         out: dict[str, Any] = {"alternative_size": len(alt), "alternative_optimal": alt.optimal}
         if len(alt) >= 3:
-            corr = np.column_stack([graph.ref_feature[alt.vertices],
-                                    graph.query_feature[alt.vertices]]).astype(np.int64)
+            corr = graph.correspondences(alt.vertices).astype(np.int64)
             T_alt, kept = self._consistent_pose(ref, query, corr)
             out["alternative_consistent"] = kept
             if T_alt is not None:
@@ -195,11 +219,3 @@ class MCSMatcher(Matcher):
         out["ambiguous"] = False
         return out
 
-    def match(self, ref, query, *, predicted=None):
-        result = super().match(ref, query, predicted=predicted)
-        amb = result.info.get("ambiguity")
-        if amb is None:
-            return result
-        from dataclasses import replace
-
-        return replace(result, ambiguous=bool(amb["ambiguous"]))

@@ -14,7 +14,7 @@ is verified by nearest neighbours (shared with the MCS matcher, :mod:`mcsmatch.m
 
 "Exhaustive" is about the result: every pair of triads within tolerance is found, but not by a
 Python loop over triad pairs. The ref triads' sorted sides go into a KD-tree (Chebyshev metric,
-coordinates scaled by the tolerance), so that all pairs within the box are found in
+radius = the distance tolerance), so that all pairs within the box are found in
 O(T log T + matches) after the O(N^3) triad generation. When two sides of a triangle are within
 tolerance of each other their order is ambiguous under noise; such triads are entered once per
 admissible labelling, so that a noisy swap does not lose the match.
@@ -75,6 +75,8 @@ class TriadParams:
             raise ValueError("triad tolerances must be positive")
         if self.n_candidates < 1:
             raise ValueError("n_candidates must be at least 1")
+        if self.max_features is not None and self.max_features < 3:
+            raise ValueError("max_features must be at least 3 (or None for all)")
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -257,6 +259,9 @@ class TriadMatcher(Matcher):
 
     def _usable(self, features: FeatureSet) -> int:
         return features.n_points
+
+    def _verification_features(self, features: FeatureSet) -> FeatureSet:
+        return features.points_only()
 
     def _select(self, features: FeatureSet) -> NDArray[np.int64]:
         n = features.n_points
