@@ -443,12 +443,21 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
             # a->d, c->b with the relation of (d, b): angle -dq, separation -sep_q when the
             # normals point the same way and sep_q when they are opposite
             same_q = np.cos(dq) > 0
+            n_q = dq.shape[0]
             for sign_angle, sep_other, qa, qc in (
                     (1.0, sep_q, lb, ld), (-1.0, np.where(same_q, -sep_q, sep_q), ld, lb)):
-                dang = np.abs(_wrap(dr[:, None] - sign_angle * dq[None, :]))
-                ok = dang <= tol
-                ok &= ~par_r[:, None] | (np.abs(sep_r[:, None] - sep_other[None, :]) <= sep_tol)
-                a_idx, b_idx = np.nonzero(ok)
+                # circular window search: the query angles also at +-2 pi
+                vals = sign_angle * dq
+                ext = np.concatenate([vals, vals + 2.0 * np.pi, vals - 2.0 * np.pi])
+                a_idx, b_ext = _window_pairs(dr, ext, dr - tol - _WINDOW_SLACK,
+                                             dr + tol + _WINDOW_SLACK)
+                b_idx = b_ext % n_q
+                ok = np.abs(_wrap(dr[a_idx] - vals[b_idx])) <= tol
+                ok &= ~par_r[a_idx] | (np.abs(sep_r[a_idx] - sep_other[b_idx]) <= sep_tol)
+                a_idx, b_idx = a_idx[ok], b_idx[ok]
+                # an angle within tol of +-pi can be found twice (at v and v +- 2 pi)
+                key = np.unique(a_idx * n_q + b_idx)
+                a_idx, b_idx = np.divmod(key, n_q)
                 us.append(vid[(pr + la[a_idx]) * fq + pq + qa[b_idx]])
                 vs.append(vid[(pr + lc[a_idx]) * fq + pq + qc[b_idx]])
 
