@@ -526,27 +526,9 @@ def _colour_count(P: int, nadj: list[int]) -> int:
     return k
 
 
-def _core_filter(P: int, cand: list[int], adj: list[int], need: int) -> tuple[int, list[int]]:
-    """Peel the candidate set (bitset ``P`` = list ``cand``) to its ``need``-core.
-
-    Keeps the vertices with at least ``need`` neighbours inside the set, iterated; a clique of
-    size ``need + 1`` inside the set survives. One AND and one popcount per vertex and round.
-    """
-    if need <= 0:
-        return P, cand
-    while True:
-        keep = [u for u in cand if (adj[u] & P).bit_count() >= need]
-        if len(keep) == len(cand):
-            return P, cand
-        cand = keep
-        if len(keep) <= need:
-            return 0, []
-        P = _list_to_bits(keep)
-
-
 def _core_filter_words(cand: NDArray[np.int64], words: NDArray[np.uint64], need: int
                        ) -> NDArray[np.int64]:
-    """:func:`_core_filter` on the uint64 row matrix: vectorised popcounts, one call per round.
+    """Iterated core filter on the uint64 row matrix: vectorised popcounts, one call per round.
 
     Used at the top level, where candidate sets are large (the neighbourhood of a vertex): one
     ``(|cand|, W)`` AND and popcount per round instead of ``|cand|`` Python big-int operations.
@@ -688,7 +670,6 @@ class _Search:
         order, colours = _colour_sort(P0, self.nadj, len(self.best) + 1)
         self.top_bound = colours[-1] if colours else len(self.best)
         in_R = _bits_to_mask(P0, len(adj))
-        R = P0
         survives: dict[int, bool] = {}
         mean_deg = max(float(np.diff(indptr).mean()) if len(adj) else 1.0, 1.0)
         batch = int(min(64, max(1, 1_500_000 // (mean_deg * self.words.shape[1]))))
@@ -716,7 +697,6 @@ class _Search:
                 cand = _core_filter_words(cand, self.words, best - 1)
                 if cand.size >= best:
                     self._expand([v], _list_to_bits(cand.tolist()), na)
-            R ^= 1 << v
             in_R[v] = False
         self.top_bound = None
 
@@ -818,7 +798,14 @@ def _prepare(g: _Graph, initial: NDArray, avoid: NDArray, shared: int, deadline:
     initial = [int(v) for v in initial]
     bitset_cost = 6e-8 * float(g.indices.size) + 4e-6 * n
     if n and (_CSR_GREEDY or deadline - time.perf_counter() < 2.0 * bitset_cost):
-        quick = _csr_greedy(g, int(np.argmax(deg)), avoid_mask, shared)
+        # several starts, as the bitset greedy does, while the time allows
+        quick: list[int] = []
+        for start in np.argsort(-deg, kind="stable")[:_GREEDY_STARTS]:
+            grown = _csr_greedy(g, int(start), avoid_mask, shared)
+            if len(grown) > len(quick):
+                quick = grown
+            if time.perf_counter() > deadline:
+                break
         stats["csr_greedy_size"] = len(quick)
         if len(quick) > len(initial):
             initial = quick
@@ -1053,7 +1040,10 @@ def _cpsat_max_clique(verts: list[int], search: _Search, groups: list[NDArray] |
         chosen = [v for i, v in enumerate(verts) if solver.boolean_value(x[i])]
     elif status not in (cp_model.INFEASIBLE, cp_model.UNKNOWN):
         raise SolverError(f"CP-SAT failed on the clique model: {name}")
-    bound = solver.best_objective_bound if status != cp_model.INFEASIBLE else None
+    # UNKNOWN (time out before any solution) carries no usable bound: the caller then falls
+    # back to the colouring bound
+    bound = (solver.best_objective_bound
+             if status in (cp_model.OPTIMAL, cp_model.FEASIBLE) else None)
     return name, chosen, bound
 
 
