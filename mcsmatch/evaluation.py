@@ -677,10 +677,16 @@ def evaluate_run(
     resolved = resolve_matchers(matchers)
     n = len(scans)
     for p in tmap.places:
-        if exclude_own and not -1 <= p.scan_index < n:
+        if not exclude_own:
+            continue
+        if not -1 <= p.scan_index < n:
             raise ScanError(f"place {p.id!r} has scan index {p.scan_index} outside the run "
-                            f"of {n} scans (was the map built from another run? pass "
-                            "exclude_own=False)")
+                            f"of {n} scans: was the map built from another run? (the library "
+                            "call takes exclude_own=False for that)")
+        if p.scan_index >= 0 and not _same_scan_pose(p, scans[p.scan_index]):
+            raise ScanError(f"place {p.id!r} was not built from this run: its pose differs "
+                            f"from that of scan {p.scan_index}; evaluate a map on the run it "
+                            "was built from")
     t_ex = time.perf_counter()
     if features is None:
         features = extract_all(scans, params=extraction_params, executor=executor,
@@ -752,6 +758,14 @@ def evaluate_run(
                            "odometry) and were accepted without the %s gate; consider gate "
                            "'mutual', or 'none' with a larger N", blind, len(first.records), gate)
     return out
+
+
+def _same_scan_pose(place, scan: Scan) -> bool:
+    """Whether a place's recorded poses are those of ``scan`` (the map came from this run)."""
+    for mine, theirs in ((place.true_pose, scan.true_pose), (place.odometry, scan.odometry)):
+        if mine is not None and theirs is not None:
+            return mine.isclose(theirs, atol=1e-6, atol_theta=1e-6)
+    return True
 
 
 def _params_of(matcher: Any) -> Any:
@@ -838,8 +852,9 @@ def _jsonable(v: Any) -> Any:
 
 
 def _write_json(path: Path, doc: Any) -> Path:
+    text = json.dumps(_jsonable(doc), indent=2, allow_nan=False)  # fails before the file exists
     with open(path, "w", encoding="utf-8") as fh:
-        json.dump(_jsonable(doc), fh, indent=2, allow_nan=False)
+        fh.write(text)
     return path
 
 

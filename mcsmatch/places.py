@@ -991,7 +991,10 @@ def match_places(
         if place.id in skip:
             continue
         pred = (predict or predicted_pose)(place, odometry)
-        if window is not None and pred is not None and pred.distance > window:
+        # the window is always measured with the raw odometry, as evaluate_run does, so the
+        # sequential and the parallel runs try the same places
+        raw = pred if predict is None else predicted_pose(place, odometry)
+        if window is not None and raw is not None and raw.distance > window:
             continue
         res = matcher.match(place.features, features,
                             predicted=pred if gate in ("odometry", "anchored") else None)

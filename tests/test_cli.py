@@ -63,11 +63,18 @@ def test_demo_small_run(tmp_path, capsys):
     (["match", "sim", "0", "100000"], "out of range"),
     (["match", "sim", "0", "1", "--matcher", "nope"], "unknown matcher"),
     (["features", "sim", "99999"], "out of range"),
+    (["match", "sim", "x", "1"], "invalid int value"),
+    (["no-such-command"], "invalid choice"),
+    (["match", "sim:abc", "0", "1"], "integer seed"),
 ])
 def test_known_errors_print_one_line_and_exit_1(argv, message, capsys):
-    assert main(argv) == 1
+    try:
+        rc = main(argv)
+    except SystemExit as exc:  # argparse's own errors exit through the parser
+        rc = exc.code
+    assert rc == 1
     err = capsys.readouterr().err.strip()
-    assert message in err and len(err.splitlines()) == 1 and err.startswith("mcsmatch ")
+    assert message in err and len(err.splitlines()) == 1 and err.startswith("mcsmatch")
 
 
 def test_malformed_log_is_one_clear_line(tmp_path, capsys):

@@ -297,6 +297,15 @@ def test_anchored_gate_survives_drift_on_a_second_lap(drifting_loop):
     seq = recognise_run(scans, tmap, get_matcher("triad"), features=feats, gate="anchored")
     got = {(i, pm.place_id) for i, pms in enumerate(seq) for pm in pms if pm}
     assert got == {(r.scan, r.place) for r in anc.records if r.accepted}
+    # ... also with an odometry window (measured from the raw odometry in both)
+    anc_w = evaluate_run(scans, tmap, "triad", gate="anchored", window=1.5,
+                         features=feats)["triad"]
+    seq_w = recognise_run(scans, tmap, get_matcher("triad"), features=feats, gate="anchored",
+                          window=1.5)
+    tried = {(i, pm.place_id) for i, pms in enumerate(seq_w) for pm in pms}
+    assert tried == {(r.scan, r.place) for r in anc_w.records}
+    got_w = {(i, pm.place_id) for i, pms in enumerate(seq_w) for pm in pms if pm}
+    assert got_w == {(r.scan, r.place) for r in anc_w.records if r.accepted}
 
 
 def test_missing_odometry_is_reported_not_silent(run, caplog):

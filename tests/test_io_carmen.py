@@ -532,3 +532,11 @@ def test_iter_carmen_errors_surface_where_the_bad_line_is(tmp_path, caplog):
     assert sum("s.log:5" in r.getMessage() for r in caplog.records) == 1  # logged once, not twice
     with pytest.raises(LogFormatError, match="cannot open"):
         iter_carmen(tmp_path / "missing.log")  # raised at the call, not at the first next()
+
+
+def test_byte_order_mark_does_not_hide_the_first_line(tmp_path):
+    line = "FLASER 3 1.0 2.0 3.0 0 0 0 0 0 0 1.0 host 1.0\n"
+    path = tmp_path / "bom.log"
+    second = line.replace("1.0 host 1.0", "2.0 host 2.0")
+    path.write_bytes(b"\xef\xbb\xbf" + (line + second).encode())
+    assert len(read_carmen(path).scans) == 2

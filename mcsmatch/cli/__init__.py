@@ -21,22 +21,30 @@ __all__ = ["main", "build_parser"]
 _SUBCOMMANDS = ("demo", "match", "features", "evaluate", "bench", "devices")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the package's error convention: one line on stderr, exit code 1."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(1, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="mcsmatch",
         description="Distinctive place recognition in 2D laser scans (triad and MCS matchers).",
     )
     parser.add_argument("--version", action="version", version=f"mcsmatch {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="log more (-v info, -vv debug) to stderr")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     import importlib
 
     for name in _SUBCOMMANDS:
         try:
             module = importlib.import_module(f"{__name__}.{name}")
-        except ImportError as exc:  # a subcommand whose optional module is missing
-            logging.getLogger(__name__).debug("subcommand %s unavailable: %s", name, exc)
+        except ImportError as exc:  # a broken install: say so rather than hide the command
+            print(f"mcsmatch: warning: the {name} command is unavailable ({exc})",
+                  file=sys.stderr)
             continue
         module.register(sub)
     return parser

@@ -17,8 +17,10 @@ def load_scans(source: str, *, on_error: str = "raise") -> list[Scan]:
     if source == SIM_PREFIX or source.startswith(SIM_PREFIX + ":"):
         from ..simulator import simulate_run
 
-        seed = int(source.split(":", 1)[1]) if ":" in source else 0
-        return simulate_run(seed=seed).scans
+        text = source.split(":", 1)[1] if ":" in source else "0"
+        if not text.isdigit():
+            raise MCSMatchError(f"{source!r}: sim:SEED needs a non-negative integer seed")
+        return simulate_run(seed=int(text)).scans
     path = Path(source)
     if not path.exists():
         raise FileNotFoundError(f"no such log file: {source}")

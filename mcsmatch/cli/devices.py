@@ -39,6 +39,12 @@ def register(sub) -> None:
                    help="seconds without a scan before the device counts as silent")
     c.add_argument("--map", metavar="MAP", help="topological map file: recognise places live")
     c.add_argument("--matcher", default="mcs", help="matcher for --map (default mcs)")
+    c.add_argument("--min-matches", type=int, default=7,
+                   help="--map: features needed (default 7: a live laser has no odometry "
+                   "gate, and the paper saw no false match above six features)")
+    c.add_argument("--gate", choices=["none", "mutual"], default="none",
+                   help="--map: 'mutual' accepts a place only when another place seen in the "
+                   "same scan agrees with the map (§6); default none")
     c.set_defaults(run=run_capture)
 
 
@@ -59,7 +65,7 @@ def run_capture(args: argparse.Namespace) -> int:
 
     on_scan = None
     if args.map:
-        on_scan = _live_recogniser(args.map, args.matcher)
+        on_scan = _live_recogniser(args.map, args.matcher, args.min_matches, args.gate)
     tty = sys.stderr.isatty()
 
     def status(stats) -> None:
@@ -82,17 +88,23 @@ def run_capture(args: argparse.Namespace) -> int:
     return 0
 
 
-def _live_recogniser(map_path: str, matcher_name: str):
-    """An ``on_scan`` callback printing the places each captured scan recognises."""
+def _live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: str):
+    """An ``on_scan`` callback printing the places each captured scan recognises.
+
+    There is no odometry on a live laser, so the §6 odometry gate cannot apply: recognitions
+    rest on the number of matched features (and, with ``gate="mutual"``, on places confirming
+    each other). On Intel without a gate, N = 3 gives precision below 0.5; hence the higher
+    default N.
+    """
     from ..extraction import extract_features
     from ..matching import get_matcher
     from ..places import TopologicalMap, match_places
 
     tmap = TopologicalMap.load(map_path)
-    matcher = get_matcher(matcher_name)
+    matcher = get_matcher(matcher_name, min_matches=min_matches)
 
     def on_scan(scan) -> None:
-        hits = [m for m in match_places(extract_features(scan), tmap, matcher, gate="none")
+        hits = [m for m in match_places(extract_features(scan), tmap, matcher, gate=gate)
                 if m.accepted]
         for m in hits:
             T = m.result.T_ref_query

@@ -132,6 +132,11 @@ def run(args: argparse.Namespace) -> int:
         raise MCSMatchError("--jobs must be at least 1")
     if args.min_matches < 3:
         raise MCSMatchError("--min-matches must be at least 3")
+    for flag in ("window", "see_angle", "spacing", "place_heading"):
+        value = getattr(args, flag, None)
+        if value is not None and not math.isfinite(value):
+            raise MCSMatchError(f"--{flag.replace('_', '-')} must be a finite number, got {value}"
+                                " (use --window 0 to try every place)")
     t0 = time.perf_counter()
     scans = load_scans(args.log)
     if args.max_scans is not None:

@@ -337,7 +337,8 @@ def _open_text(path: str | os.PathLike) -> IO[str]:
         raw.close()
         raise LogFormatError(f"cannot read log ({exc})", path=os.fspath(path)) from exc
     stream: Any = gzip.GzipFile(fileobj=raw, mode="rb") if magic == _GZIP_MAGIC else raw
-    text = io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline=None)
+    # utf-8-sig: a byte-order mark must not hide the first line's message type
+    text = io.TextIOWrapper(stream, encoding="utf-8-sig", errors="replace", newline=None)
     return text
 
 
