@@ -8,13 +8,14 @@ scan against the places with one matcher or all (``--matcher all``), and prints 
 ``config.json`` go into ``--out`` (default ``results/evaluate/<log name>``).
 
 Defaults (docs/results.md has the measurements behind them): ``--gate odometry`` (the paper's
-0.4 m / 0.1 rad gate against the raw-odometry prediction): on the Intel log without it, even
-matches of 8 features are false about half the time (precision below 0.3 at N = 5), while with it
-precision is 0.99 or better at N = 3. The cost is recall: one true pair in fourteen is rejected
-because the raw odometry is off by more than 0.1 rad. ``--min-matches 3``, the matchers' and the
+0.4 m / 0.1 rad gate against the raw-odometry prediction): on the Intel log without it precision
+is below 0.5 at N = 3 (0.46 for mcs, 0.38 for triad), while with it precision is 0.99 or better
+at N = 3. The cost is recall: the raw odometry is off by more than 0.1 rad for about 15 % of scan
+pairs, which costs about 0.07 of recall at 1 m. ``--min-matches 3``, the matchers' and the
 paper's minimum: with the gate, a larger N only loses recall. ``--window 5``: only places within
 5 m of the odometry prediction are tried (recall is reported at 1 and 2 m, and the gate rejects
-anything 0.4 m off the prediction anyway); ``--window 0`` tries every place, as the paper did.
+anything 0.4 m off the prediction anyway; on Intel no recall figure changes); ``--window 0``
+tries every place, as the paper did.
 """
 
 from __future__ import annotations
