@@ -583,9 +583,10 @@ def information_matrix(features: FeatureSet, weights: NDArray[np.float64] | None
     Returns
     -------
     ndarray, shape (3, 3)
-        ``sum_i w_i J_i^T J_i`` for unit noise. A point ``p`` has ``J = [[1, 0, -p_y],
-        [0, 1, p_x]]``; a line with normal ``n`` has an offset row ``[n_x, n_y, 0]`` and an angle
-        row ``[0, 0, length_scale]``. Parallel lines leave the direction along them unconstrained
+        ``sum_i w_i J_i^T J_i`` for unit noise, in the coordinates ``(x, y, theta *
+        length_scale)``. A point ``p`` has ``J = [[1, 0, -p_y / s], [0, 1, p_x / s]]``; a line
+        with normal ``n`` has an offset row ``[n_x, n_y, 0]`` and an angle row ``[0, 0, 1 / s]``
+        (``s = length_scale``). Parallel lines leave the direction along them unconstrained
         (a corridor), which the smallest eigenvalue shows. O(P + L).
     """
     n = features.n_features
@@ -602,7 +603,7 @@ def information_matrix(features: FeatureSet, weights: NDArray[np.float64] | None
         nrm = features.line_normals
         wl = w[P:]
         info[:2, :2] += (nrm * wl[:, None]).T @ nrm
-        info[2, 2] += wl.sum()
+        info[2, 2] += wl.sum() / length_scale**2
     return info
 
 

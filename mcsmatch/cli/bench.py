@@ -44,7 +44,7 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..errors import MCSMatchError
     from ..evaluation import bench_matchers, bench_table, resolve_matchers, write_bench
-    from ._common import Progress
+    from ._common import Progress, matcher_names
 
     if args.repeats < 1:
         raise MCSMatchError("--repeats must be at least 1")
@@ -53,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.outliers or any(not 0.0 <= r <= 1.0 for r in args.outliers):
         raise MCSMatchError("--outliers must lie in [0, 1]")
     try:
-        matchers = resolve_matchers(args.matcher, min_matches=args.min_matches)
+        matchers = resolve_matchers(matcher_names(args.matcher),
+                                    min_matches=args.min_matches)
     except ValueError as exc:
         raise MCSMatchError(str(exc)) from None
     rows = bench_matchers(matchers, feature_counts=args.features, outlier_ratios=args.outliers,

@@ -127,7 +127,7 @@ def build_map(args: argparse.Namespace, scans, features):
 def run(args: argparse.Namespace) -> int:
     from ..errors import MCSMatchError
     from ..evaluation import evaluate_run, extract_all, resolve_matchers, write_results
-    from ._common import Progress, load_scans
+    from ._common import Progress, load_scans, matcher_names
 
     if args.jobs < 1:
         raise MCSMatchError("--jobs must be at least 1")
@@ -147,7 +147,8 @@ def run(args: argparse.Namespace) -> int:
     if all(s.true_pose is None for s in scans):
         raise MCSMatchError(f"{args.log}: no ground-truth poses (a corrected log is needed)")
     try:
-        matchers = resolve_matchers(args.matcher, min_matches=args.min_matches)
+        matchers = resolve_matchers(matcher_names(args.matcher),
+                                    min_matches=args.min_matches)
     except ValueError as exc:
         raise MCSMatchError(str(exc)) from None
     executor = None
