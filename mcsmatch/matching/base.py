@@ -267,7 +267,10 @@ def verify_pose(ref: FeatureSet, query: FeatureSet, T_candidate: Pose2D,
         corr_new = _verify_once(ref, query, T_new, params)
         if corr_new.shape[0] < corr.shape[0]:
             break
+        settled = np.array_equal(corr_new, corr)  # refitting the same pairs changes nothing
         T, corr = T_new, corr_new
+        if settled:
+            break
     rms = float("nan")
     if corr.shape[0]:
         from ..pose import alignment_residuals
