@@ -202,6 +202,8 @@ def plot_place_recognitions(ax: Axes, evaluation: Evaluation, tmap: TopologicalM
     for r in evaluation.records:
         if r.place != place_id or not r.accepted or scans[r.scan].true_pose is None:
             continue
+        if r.label not in ("true", "false"):  # no ground truth to judge it: not drawn
+            continue
         p = scans[r.scan].true_pose
         (true_xy if r.label == "true" else false_xy).append((p.x, p.y))
     if true_xy:
