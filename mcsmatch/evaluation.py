@@ -232,8 +232,11 @@ class Evaluation:
     see_angle : float or None
         Heading limit (rad) for "sees" (``None``: radius only).
     run_seconds : float
-        Wall time of the whole :func:`evaluate_run` call (extraction and every matcher).
+        Wall time of the whole :func:`evaluate_run` call (extraction, when it extracted the
+        features, and every matcher).
     extraction_seconds : float
+        Time spent extracting features inside :func:`evaluate_run`; NaN (``null`` in JSON) when
+        the features were passed in.
     log : str
     config : dict
     """
@@ -691,9 +694,11 @@ def evaluate_run(
     if features is None:
         features = extract_all(scans, params=extraction_params, executor=executor,
                                chunk_size=max(chunk_size, 64))
+        extraction_seconds = time.perf_counter() - t_ex
     elif len(features) != n:
         raise ScanError(f"{len(features)} feature sets for {n} scans")
-    extraction_seconds = time.perf_counter() - t_ex
+    else:
+        extraction_seconds = _NAN  # extracted by the caller: not timed here
     own: dict[int, list[str]] = {}
     if exclude_own:
         for p in tmap.places:
