@@ -303,3 +303,28 @@ def test_incompatible_point_kinds_with_many_lines():
     assert g.n_vertices == len(verts) == 6 + 36
     assert _edges(g) == edges
     _check_csr(g)
+
+
+@pytest.mark.parametrize("n", [7, 300, 46_341])
+def test_csr_from_edges_matches_reference(n):
+    # 46,341^2 >= 2^31 takes the int64-key path; the others the int32 one
+    from mcsmatch.association import _csr_from_edges
+
+    rng = np.random.default_rng(n)
+    pairs = {tuple(sorted(p)) for p in rng.integers(0, n, size=(400, 2)).tolist() if p[0] != p[1]}
+    edges = np.array(sorted(pairs), dtype=np.int32)
+    half = edges.shape[0] // 2
+    us = [edges[:half, 1], edges[half:, 0]]          # mixed orientations, two chunks
+    vs = [edges[:half, 0], edges[half:, 1]]
+    indptr, indices = _csr_from_edges(n, us, vs)
+    rows: list[list[int]] = [[] for _ in range(n)]
+    for a, b in pairs:
+        rows[a].append(b)
+        rows[b].append(a)
+    assert indptr.dtype == np.int64 and indptr.shape == (n + 1,)
+    assert indices.dtype == np.int32
+    expected = np.array([c for r in rows for c in sorted(r)], dtype=np.int64)
+    np.testing.assert_array_equal(indptr, np.concatenate([[0], np.cumsum([len(r) for r in rows])]))
+    np.testing.assert_array_equal(indices, expected)
+    empty_ptr, empty_idx = _csr_from_edges(n, [], [])
+    assert empty_ptr.shape == (n + 1,) and not empty_ptr.any() and empty_idx.size == 0
