@@ -287,3 +287,20 @@ def test_relabelling_invariance(solver):
         assert len(a) == len(b) and is_clique(H2, b.nodes)
     r = max_clique(nx.complete_graph(3), solver=solver)
     assert not r.vertices.flags.writeable
+
+
+@pytest.mark.parametrize("n", [1, 8, 63, 64, 65, 300])
+def test_bitsets_match_adjacency(n):
+    # the Python-int rows and the uint64 word matrix both hold exactly the CSR adjacency
+    from mcsmatch.clique import _as_graph, _bitsets
+
+    G = nx.gnp_random_graph(n, 0.3, seed=n)
+    g = _as_graph(G)
+    rows, words = _bitsets(g.n, g.indptr, g.indices)
+    assert len(rows) == n and words.shape == (n, max((n + 63) // 64, 1))
+    for v in range(n):
+        expected = {int(u) for u in g.indices[g.indptr[v]:g.indptr[v + 1]]}
+        assert {u for u in range(n) if (rows[v] >> u) & 1} == expected
+        assert rows[v] >> n == 0
+        bits = np.unpackbits(words[v].view(np.uint8), bitorder="little")
+        assert set(np.flatnonzero(bits).tolist()) == expected
