@@ -466,7 +466,8 @@ def _bitsets(n: int, indptr: NDArray, indices: NDArray) -> tuple[list[int], NDAr
 
 if hasattr(np, "bitwise_count"):
     def _popcount_rows(x: NDArray[np.uint64]) -> NDArray[np.int64]:
-        return np.bitwise_count(x).sum(axis=1, dtype=np.int64)
+        # int32 sums are enough (a row has fewer than 2^31 bits) and faster than int64 ones
+        return np.bitwise_count(x).sum(axis=1, dtype=np.int32)
 else:  # pragma: no cover - numpy < 2.0
     _POP8 = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
 
@@ -577,7 +578,9 @@ def _screen(vs: list[int], in_R: NDArray[np.bool_], indptr: NDArray, indices: ND
     for b in range(len(vs)):
         ub = u[bounds[b]:bounds[b + 1]]
         if ub.size > need:
-            support = _popcount_rows(words[ub] & P_words[b])
+            rows = words[ub]                        # a copy: AND in place, no temporary
+            np.bitwise_and(rows, P_words[b], out=rows)
+            support = _popcount_rows(rows)
             out[b] = np.count_nonzero(support >= need) > need
     return out
 
