@@ -80,6 +80,9 @@ _ORDER_BY_DEGREE = False
 # measured 0.4 ms slower at 30x30, 1 ms at 60x60, no faster at 100x100
 _CSR_GREEDY = False
 _BATCH_SCREEN = True
+# the greedy incumbent scores its candidates with one vectorised popcount over the uint64 rows
+# when there are more than this many of them (its first steps), else with Python big-int ANDs
+_GREEDY_VECTOR = 32
 # check the clock every this many branch-and-bound nodes (a power of two minus one)
 _CLOCK_MASK = 63
 
@@ -634,6 +637,7 @@ class _Search:
     def greedy(self, starts: list[int], universe: int) -> None:
         """Grow a clique from each start, adding the candidate with most candidate neighbours."""
         adj = self.adj
+        n, n_words = len(adj), self.words.shape[1]
         for i, s in enumerate(starts):
             if i and time.perf_counter() > self.deadline:
                 break   # the first start always runs, so that there is an answer
@@ -648,15 +652,24 @@ class _Search:
             P, na = self._restrict(universe, s, 0)
             na = max(na, na0)
             while P:
-                best_u, best_s = -1, -1
-                Q = P
-                while Q:
-                    low = Q & -Q
-                    Q ^= low
-                    u = low.bit_length() - 1
-                    sc = (adj[u] & P).bit_count()
-                    if sc > best_s:
-                        best_s, best_u = sc, u
+                if P.bit_count() > _GREEDY_VECTOR:
+                    # many candidates (the first steps): score them all with one popcount over
+                    # the word rows; argmax takes the first maximum, like the scan below
+                    cand = np.flatnonzero(_bits_to_mask(P, n))
+                    P_words = np.frombuffer(P.to_bytes(8 * n_words, "little"), dtype=np.uint64)
+                    rows = self.words[cand]
+                    np.bitwise_and(rows, P_words, out=rows)
+                    best_u = int(cand[int(np.argmax(_popcount_rows(rows)))])
+                else:
+                    best_u, best_s = -1, -1
+                    Q = P
+                    while Q:
+                        low = Q & -Q
+                        Q ^= low
+                        u = low.bit_length() - 1
+                        sc = (adj[u] & P).bit_count()
+                        if sc > best_s:
+                            best_s, best_u = sc, u
                 C.append(best_u)
                 P, na = self._restrict(P, best_u, na)
             if len(C) > len(self.best):

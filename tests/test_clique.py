@@ -304,3 +304,23 @@ def test_bitsets_match_adjacency(n):
         assert rows[v] >> n == 0
         bits = np.unpackbits(words[v].view(np.uint8), bitorder="little")
         assert set(np.flatnonzero(bits).tolist()) == expected
+
+
+@pytest.mark.parametrize("seed", [3, 60050])
+def test_vectorised_greedy_scores_like_the_scan(monkeypatch, seed):
+    # the numpy scoring of many candidates picks the same vertex (first maximum) as the big-int
+    # scan, so the incumbent does not depend on the switch-over threshold
+    import mcsmatch.clique as clique_mod
+
+    s = random_scene(60, outlier_ratio=0.5, sigma=0.03, rng=seed)
+    g = build_association_graph(s.ref, s.query)
+    adj, words = clique_mod._bitsets(g.n_vertices, g.indptr, g.indices)
+    starts = [int(v) for v in np.argsort(-g.degree, kind="stable")[:8]]
+    found = []
+    for threshold in (10**9, 0):
+        monkeypatch.setattr(clique_mod, "_GREEDY_VECTOR", threshold)
+        search = clique_mod._Search(adj, words, np.zeros(g.n_vertices, bool), 0, float("inf"))
+        search.greedy(starts, (1 << g.n_vertices) - 1)
+        assert is_clique(g, search.best)
+        found.append(search.best)
+    assert found[0] == found[1] and len(found[0]) >= 20
