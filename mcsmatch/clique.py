@@ -581,10 +581,16 @@ def _screen(vs: list[int], in_R: NDArray[np.bool_], indptr: NDArray, indices: ND
     for b in range(len(vs)):
         ub = u[bounds[b]:bounds[b + 1]]
         if ub.size > need:
-            rows = words[ub]                        # a copy: AND in place, no temporary
-            np.bitwise_and(rows, P_words[b], out=rows)
-            support = _popcount_rows(rows)
-            out[b] = np.count_nonzero(support >= need) > need
+            # all but the last `need` neighbours first: if none of them has the support, the
+            # last `need` cannot make more than `need` (the common case, ~20 % less work)
+            passed = 0
+            for part in (ub[:ub.size - need], ub[ub.size - need:]):
+                rows = words[part]                  # a copy: AND in place, no temporary
+                np.bitwise_and(rows, P_words[b], out=rows)
+                passed += int(np.count_nonzero(_popcount_rows(rows) >= need))
+                if not passed:
+                    break
+            out[b] = passed > need
     return out
 
 
