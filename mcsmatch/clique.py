@@ -516,6 +516,36 @@ def _colour_sort(P: int, nadj: list[int], kmin: int) -> tuple[list[int], list[in
     return order, colours
 
 
+def _colour_sort_adj(P: int, adj: list[int], kmin: int) -> tuple[list[int], list[int]]:
+    """:func:`_colour_sort` (same answer) from the adjacency rows instead of their complements.
+
+    ``Q ^= (Q & adj[v]) | low`` takes out ``v`` and its neighbours with non-negative ints only:
+    about 15 % slower per vertex than ``Q &= nadj[v]``, but the root colouring is then the only
+    user of the rows, and it spares building ``nadj`` (:attr:`_Search.nadj`) when the root bounds
+    settle the search. ``O(|P|)`` bitset operations.
+    """
+    order: list[int] = []
+    colours: list[int] = []
+    k = 0
+    while P:
+        k += 1
+        Q = P
+        if k >= kmin:
+            while Q:
+                low = Q & -Q
+                v = low.bit_length() - 1
+                Q ^= (Q & adj[v]) | low
+                P ^= low
+                order.append(v)
+                colours.append(k)
+        else:
+            while Q:
+                low = Q & -Q
+                Q ^= (Q & adj[low.bit_length() - 1]) | low
+                P ^= low
+    return order, colours
+
+
 def _colour_count(P: int, nadj: list[int]) -> int:
     """Number of colours of the greedy sequential colouring of ``P`` (an upper bound on its
     clique number). ``O(|P|)`` bitset operations."""
@@ -622,7 +652,7 @@ class _Search:
         self.words = words
         self.avoid_mask = avoid_mask
         avoid_bits = _mask_to_bits(avoid_mask) if avoid_mask.any() else 0
-        self.nadj = [~(a | (1 << v)) for v, a in enumerate(adj)]
+        self._nadj: list[int] | None = None
         self.avoid = avoid_bits
         self.navoid = ~avoid_bits
         self.shared = shared
@@ -630,6 +660,14 @@ class _Search:
         self.best: list[int] = []
         self.nodes = 0
         self.top_bound: int | None = None
+
+    @property
+    def nadj(self) -> list[int]:
+        """``nadj[v] = ~(adj[v] | 1 << v)``, built on first use (``O(V^2 / 64)``, 7 ms at
+        ``V = 10^4``): when the root bounds settle the search, nothing needs it."""
+        if self._nadj is None:
+            self._nadj = [~(a | (1 << v)) for v, a in enumerate(self.adj)]
+        return self._nadj
 
     # candidates after adding v to a clique holding `na` avoid vertices
     def _restrict(self, P: int, v: int, na: int) -> tuple[int, int]:
@@ -689,7 +727,7 @@ class _Search:
         """
         adj = self.adj
         P0 = universe & self.navoid if (self.avoid and self.shared == 0) else universe
-        order, colours = _colour_sort(P0, self.nadj, len(self.best) + 1)
+        order, colours = _colour_sort_adj(P0, adj, len(self.best) + 1)
         self.top_bound = colours[-1] if colours else len(self.best)
         in_R = _bits_to_mask(P0, len(adj))
         survives: dict[int, bool] = {}

@@ -324,3 +324,22 @@ def test_vectorised_greedy_scores_like_the_scan(monkeypatch, seed):
         assert is_clique(g, search.best)
         found.append(search.best)
     assert found[0] == found[1] and len(found[0]) >= 20
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_colour_sort_from_rows_equals_complement_version(seed):
+    # the root colouring from the adjacency rows returns the same order and colours as the one
+    # from the complemented rows, for every kmin and for a sub-universe
+    from mcsmatch.clique import _as_graph, _bitsets, _colour_sort, _colour_sort_adj
+
+    G = nx.gnp_random_graph(90, 0.1 + 0.2 * seed, seed=seed)
+    g = _as_graph(G)
+    adj, _ = _bitsets(g.n, g.indptr, g.indices)
+    nadj = [~(a | (1 << v)) for v, a in enumerate(adj)]
+    rng = np.random.default_rng(seed)
+    for P in ((1 << g.n) - 1, int(sum(1 << int(v) for v in rng.choice(g.n, 50, replace=False)))):
+        for kmin in (1, 3, 8, 100):
+            expected = _colour_sort(P, nadj, kmin)
+            assert _colour_sort_adj(P, adj, kmin) == expected
+            order, colours = expected
+            assert colours == sorted(colours) and all(c >= kmin for c in colours)
