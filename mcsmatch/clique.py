@@ -37,8 +37,9 @@ graph (:mod:`mcsmatch.association`). :func:`max_clique` finds it with one of sev
 ``"auto"``
     ``"bitset"``, which measured fastest on association graphs of random scenes
     (``benchmarks/bench_clique.py``, medians at 30 / 60 / 100 features with 50 % outliers:
-    bitset 1.5 / 9.7 / 161 ms, CP-SAT backend 5.6 / 21 / 357 ms, igraph 7.7 / 271 / 5,344 ms,
-    networkx 52 ms at 30).
+    bitset 1.5 / 6.5 / 114 ms, CP-SAT backend 5.0 / 6.9 / 120 ms, igraph 7.7 / 271 / 5,344 ms,
+    networkx 52 ms at 30; the bitset and CP-SAT figures after the bitset-build and root
+    colouring speed-ups, the igraph and networkx ones from an earlier run).
 
 All backends accept an :class:`~mcsmatch.association.AssociationGraph`, any object with
 ``n_vertices``/``indptr``/``indices`` (CSR, symmetric; optional ``groups``), or a
