@@ -75,3 +75,29 @@ def test_gate_rejects_wrong_prediction(matcher_name):
     assert m.match(s.ref, s.query, predicted=s.T_ref_query)
     far = m.match(s.ref, s.query, predicted=s.T_ref_query @ Pose2D(0.0, 0.0, 0.3))
     assert not far and far.gate[1] > 0.1
+
+
+def test_recovers_relative_poses_on_simulated_corridor_scans(matcher_name):
+    """Real extraction on simulated scans: occlusions, walking people, clutter, 1 cm range noise.
+
+    Scans 3 apart (0.6 m, up to 0.3 rad): the pose must agree with the simulator's truth within
+    0.1 m / 0.02 rad (5-10 times the noise) on at least 90 % of pairs, with a median error of a
+    few centimetres.
+    """
+    from mcsmatch.extraction import extract_features
+    from mcsmatch.simulator import simulate_run
+
+    run = simulate_run(seed=1, n_scans=120)
+    feats = [extract_features(s) for s in run.scans]
+    m = get_matcher(matcher_name)
+    good, errors = 0, []
+    pairs = range(0, 117, 6)
+    for i in pairs:
+        r = m.match(feats[i], feats[i + 3])
+        truth = run.scans[i + 3].true_pose.relative_to(run.scans[i].true_pose)
+        if r:
+            d, a = pose_error(r.T_ref_query, truth)
+            good += d < 0.1 and a < 0.02
+            errors.append(d)
+    assert good >= 0.9 * len(pairs)
+    assert np.median(errors) < 0.03
