@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mcsmatch.devices import hokuyo as scip
-from mcsmatch.devices.emulators import HokuyoURGEmulator
+from mcsmatch.devices.emulators import _ERROR_CODES, HokuyoURGEmulator
 from mcsmatch.devices.readers import HokuyoURG
 from mcsmatch.errors import DeviceTimeout, ProtocolError
 
@@ -301,7 +301,7 @@ def test_emulator_gd_cluster_minimum_and_codes():
     d = scip.decode_scan_reply(r)
     assert d.values[0] == 800  # minimum of the cluster
     assert d.values[1] == 0  # inf and beyond DMAX: "no echo" code 0
-    assert 1 <= d.values[2] < 20  # NaN: an error code
+    assert d.values[2] in _ERROR_CODES  # NaN: one of the SCIP error codes (below 20 mm)
     assert d.timestamp_ms == 100  # step 0 of the last complete revolution (0.1-0.2 s)
 
 

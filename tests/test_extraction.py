@@ -667,8 +667,8 @@ def test_intel_features_are_plentiful_and_stable(intel_scans):
     n_pts = np.array([np.sum(f.point_kinds == PointKind.POINT) for f in feats])
     n_edg = np.array([np.sum(f.point_kinds == PointKind.EDGE) for f in feats])
     n_lin = np.array([f.n_lines for f in feats])
-    # typical scan (measured means): 4.2 points, 2.5 edges, 4.2 lines; 85% have >= 3 points
-    assert 1.0 <= n_pts.mean() <= 10 and 1.0 <= n_edg.mean() <= 10 and 2.0 <= n_lin.mean() <= 12
+    # typical scan (measured means over the 910 scans): 4.17 points, 2.52 edges, 4.17 lines
+    assert 3.5 <= n_pts.mean() <= 5.0 and 2.0 <= n_edg.mean() <= 3.2 and 3.5 <= n_lin.mean() <= 5.0
     assert np.mean(n_pts + n_edg >= 3) > 0.75  # the triad matcher needs three points: 0.85
     consecutive = [(k, k + 1) for k in range(len(scans) - 1)]
     stab = _stability(scans, feats, consecutive)

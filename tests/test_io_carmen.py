@@ -6,6 +6,7 @@ import gzip
 import io
 import math
 import warnings
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -357,7 +358,10 @@ def test_truncated_last_line_and_gzip_stream(tmp_path):
         read_carmen(gz)
     with pytest.warns(UserWarning):
         log = read_carmen(gz, on_error="warn")
-    assert 1 <= len(log.scans) <= 4
+    # every scan whose line decompresses in full is kept, none other
+    prefix = zlib.decompressobj(16 + zlib.MAX_WBITS).decompress(blob[: len(blob) - 40]).decode()
+    complete = prefix[: prefix.rfind("\n") + 1]
+    assert len(log.scans) == complete.count("FLASER ") >= 1
     assert all(s.n_beams == 181 for s in log.scans)
 
 
