@@ -127,7 +127,7 @@ def build_map(args: argparse.Namespace, scans, features):
 def run(args: argparse.Namespace) -> int:
     from ..errors import MCSMatchError
     from ..evaluation import evaluate_run, extract_all, resolve_matchers, write_results
-    from ._common import Progress, load_scans, matcher_names
+    from ._common import Progress, executor_for, load_scans, matcher_names
 
     if args.jobs < 1:
         raise MCSMatchError("--jobs must be at least 1")
@@ -151,12 +151,7 @@ def run(args: argparse.Namespace) -> int:
                                     min_matches=args.min_matches)
     except ValueError as exc:
         raise MCSMatchError(str(exc)) from None
-    executor = None
-    if args.jobs > 1:
-        from concurrent.futures import ProcessPoolExecutor
-
-        executor = ProcessPoolExecutor(max_workers=args.jobs)
-    try:
+    with executor_for(args.jobs) as executor:
         features = extract_all(scans, executor=executor)
         tmap = build_map(args, scans, features)
         if args.save_map:
@@ -168,9 +163,6 @@ def run(args: argparse.Namespace) -> int:
         evaluations = evaluate_run(scans, tmap, matchers, gate=args.gate, window=window,
                                    see_angle=see_angle, executor=executor, progress=progress,
                                    features=features, log=args.log)
-    finally:
-        if executor is not None:
-            executor.shutdown()
     wall = time.perf_counter() - t0
     out = Path(args.out) if args.out else Path("results") / "evaluate" / _log_name(args.log)
     config = {key: value for key, value in vars(args).items() if key != "run"}
