@@ -292,7 +292,8 @@ def test_relabelling_invariance(solver):
 @pytest.mark.parametrize("n", [1, 8, 63, 64, 65, 300])
 def test_bitsets_match_adjacency(n):
     # the Python-int rows and the uint64 word matrix both hold exactly the CSR adjacency
-    from mcsmatch.clique import _as_graph, _bitsets
+    from mcsmatch.clique._bitops import _bitsets
+    from mcsmatch.clique.base import as_graph as _as_graph
 
     G = nx.gnp_random_graph(n, 0.3, seed=n)
     g = _as_graph(G)
@@ -310,7 +311,7 @@ def test_bitsets_match_adjacency(n):
 def test_vectorised_greedy_scores_like_the_scan(monkeypatch, seed):
     # the numpy scoring of many candidates picks the same vertex (first maximum) as the big-int
     # scan, so the incumbent does not depend on the switch-over threshold
-    import mcsmatch.clique as clique_mod
+    import mcsmatch.clique._bitops as clique_mod
 
     s = random_scene(60, outlier_ratio=0.5, sigma=0.03, rng=seed)
     g = build_association_graph(s.ref, s.query)
@@ -330,7 +331,8 @@ def test_vectorised_greedy_scores_like_the_scan(monkeypatch, seed):
 def test_colour_sort_from_rows_equals_complement_version(seed):
     # the root colouring from the adjacency rows returns the same order and colours as the one
     # from the complemented rows, for every kmin and for a sub-universe
-    from mcsmatch.clique import _as_graph, _bitsets, _colour_sort, _colour_sort_adj
+    from mcsmatch.clique._bitops import _bitsets, _colour_sort, _colour_sort_adj
+    from mcsmatch.clique.base import as_graph as _as_graph
 
     G = nx.gnp_random_graph(90, 0.1 + 0.2 * seed, seed=seed)
     g = _as_graph(G)
@@ -343,3 +345,58 @@ def test_colour_sort_from_rows_equals_complement_version(seed):
             assert _colour_sort_adj(P, adj, kmin) == expected
             order, colours = expected
             assert colours == sorted(colours) and all(c >= kmin for c in colours)
+
+
+def _identical_points_graph(m: int):
+    """The association graph of ``m`` identical points against ``m`` identical points, built
+    directly: every distance is 0, so ``(i, j) ~ (k, l)`` iff ``i != k`` and ``j != l`` (the
+    complement of the rook's graph; degree ``(m - 1)^2``, the maximum cliques are the ``m!``
+    permutations)."""
+    from mcsmatch.association import AssociationGraph
+
+    ids = np.arange(m * m, dtype=np.int32).reshape(m, m)
+    rows = []
+    for i in range(m):
+        others = np.delete(ids, i, axis=0)
+        for j in range(m):
+            rows.append(np.delete(others, j, axis=1).ravel())
+    indptr = np.zeros(m * m + 1, dtype=np.int64)
+    indptr[1:] = np.cumsum([r.size for r in rows])
+    ref, qry = np.divmod(np.arange(m * m), m)
+    return AssociationGraph(m * m, ref, qry, indptr, np.concatenate(rows), m, m)
+
+
+def test_identical_points_graph_is_the_association_graph():
+    from mcsmatch.features import FeatureSet
+
+    same = FeatureSet.from_points(np.zeros((7, 2)))
+    g = build_association_graph(same, same)
+    h = _identical_points_graph(7)
+    assert np.array_equal(g.indptr, h.indptr) and np.array_equal(g.indices, h.indices)
+
+
+@pytest.mark.parametrize("limit", [0.05, 0.5, 1.0])
+def test_identical_points_answer_quickly(limit):
+    # 60 identical points: 3,600 vertices of degree 3,481 (12.5 million CSR entries). The CSR
+    # greedy used to score each candidate by its neighbours among the candidates: 10^7 entries
+    # per step, minutes for 100 points. It must now return within its limit, with a full clique
+    g = _identical_points_graph(60)
+    t = time.perf_counter()
+    r = max_clique(g, time_limit=limit)
+    wall = time.perf_counter() - t
+    assert wall < limit + 0.3, wall
+    assert is_clique(g, r.vertices) and len(r) >= 10
+    assert r.optimal == (len(r) == 60)         # 60 = the number of ref features
+    if limit >= 0.5:
+        assert len(r) == 60
+
+
+def test_registry():
+    from mcsmatch.clique import backends
+    from mcsmatch.clique.base import get_backend, register
+
+    assert set(backends()) <= set(SOLVERS) and SOLVERS[0] == "auto"
+    with pytest.raises(ValueError, match="already registered"):
+        register("bitset")(lambda g, **kw: ([], True, 0, {}))
+    with pytest.raises(ValueError, match="valid solvers: auto, bitset"):
+        get_backend("nope")
