@@ -476,17 +476,20 @@ def _csr_greedy(g: Graph, start: int, avoid_mask: NDArray[np.bool_], shared: int
         clique.append(u)
         na += int(use_avoid and avoid_mask[u])
         row = g.indices[g.indptr[u]:g.indptr[u + 1]]
-        cand = cand[np.isin(cand, row, assume_unique=True)]
+        inside[row] = True          # cand & N(u) by a marker: O(|cand| + deg u), no sort
+        cand = cand[inside[cand]]
+        inside[row] = False
         if time.perf_counter() > deadline:
             break
     return clique
 
 
 def _prepare(g: Graph, initial: NDArray, avoid: NDArray, shared: int, deadline: float,
-             stats: dict):
+             stats: dict, upper_cap: int | None = None):
     """Incumbent, core reduction and bitsets shared by the bitset and CP-SAT backends.
 
-    0. a greedy clique on the CSR (cheap) improves ``initial``;
+    0. when the time limit is close, a greedy clique on the CSR (cheap) improves ``initial``
+       (raises :class:`Timeout` carrying it when it reaches ``upper_cap``, a known bound);
     1. drop the vertices of degree < ``len(initial)`` (iterated), compact the rest and build
        the bitsets (raises :class:`Timeout` carrying the incumbent when the time limit leaves
        no time for that);
@@ -505,22 +508,26 @@ def _prepare(g: Graph, initial: NDArray, avoid: NDArray, shared: int, deadline: 
     avoid_mask[avoid] = True
     deg = np.diff(g.indptr)
     # bitsets and root colouring take ~13 ns per CSR entry on an idle machine (measured at
-    # 100x100 and 150x150; about twice that under load): when the time limit is that close,
-    # first grow a greedy clique on the CSR alone, and answer with it if no time is left
+    # 100x100 and 150x150; 33-96 ns on the 12.5 million entries of 60 identical points, under
+    # load; the estimate takes 60 ns), so when the time limit is that close, first grow a
+    # greedy clique on the CSR alone, and answer with it if no time is left
     initial = [int(v) for v in initial]
-    bitset_cost = 3e-8 * float(g.indices.size) + 4e-6 * n
+    bitset_cost = 6e-8 * float(g.indices.size) + 4e-6 * n
     if n and deadline - time.perf_counter() < 2.0 * bitset_cost:
         # several starts, as the bitset greedy does, while the time allows
         quick: list[int] = []
         for start in np.argsort(-deg, kind="stable")[:GREEDY_STARTS]:
+            # each start stops growing at the deadline: a partial greedy clique is an answer
             grown = _csr_greedy(g, int(start), avoid_mask, shared, deadline)
             if len(grown) > len(quick):
                 quick = grown
-            if time.perf_counter() > deadline:
+            if time.perf_counter() > deadline or (upper_cap and len(quick) >= upper_cap):
                 break
         stats["csr_greedy_size"] = len(quick)
         if len(quick) > len(initial):
             initial = quick
+        if upper_cap and len(initial) >= upper_cap:
+            raise Timeout(initial)   # the incumbent meets the trivial bound: nothing to search
     alive = np.ones(n, dtype=bool)
     removed = _degree_prune(g, alive, len(initial), deadline)
     if deadline - time.perf_counter() < bitset_cost:

@@ -34,7 +34,7 @@ def solve_bitset(g: Graph, *, deadline, seed, workers, initial, avoid, shared):
     upper_cap = trivial_upper(g)
     try:
         search, old, universe, csr, best_ids = _prepare(g, initial, avoid, shared, deadline,
-                                                         stats)
+                                                         stats, upper_cap)
     except Timeout as stop:   # the time limit is too close to build the bitsets
         quick = stop.args[0]
         return quick, len(quick) >= upper_cap, upper_cap, stats

@@ -144,7 +144,7 @@ def solve_cpsat(g: Graph, *, deadline, seed, workers, initial, avoid, shared):
     upper_cap = trivial_upper(g)
     try:
         search, old, universe, csr, best_ids = _prepare(g, initial, avoid, shared, deadline,
-                                                         stats)
+                                                         stats, upper_cap)
     except Timeout as stop:
         quick = stop.args[0]
         stats["cpsat_status"] = "NOT_RUN (time limit)"
