@@ -11,14 +11,9 @@ from __future__ import annotations
 
 import pytest
 
-from mcsmatch.matching import MATCHERS, get_matcher
+from mcsmatch.matching import MATCHERS, get_matcher  # registers every built-in matcher
 from mcsmatch.pose import pose_error
 from mcsmatch.synthetic import random_scene
-
-try:  # the MCS matcher registers itself on import
-    import mcsmatch.matching.mcs  # noqa: F401
-except ImportError:  # pragma: no cover
-    pass
 
 TRIAD_SIZES = [10, 20, 30, 50, 80]
 MCS_SIZES = [10, 20, 30, 60, 100, 150]

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Pose2D", "wrap_angle"]
+__all__ = ["Pose2D", "wrap_angle", "as_pose"]
 
 
 def wrap_angle(angle: ArrayLike) -> NDArray[np.float64] | float:
@@ -129,7 +129,7 @@ class Pose2D:
 
     def relative_to(self, other: Pose2D) -> Pose2D:
         """``other.inv() @ self``: this pose expressed in ``other``'s frame."""
-        return other.inv() @ self
+        return as_pose(other, "other").inv() @ self
 
     @property
     def distance(self) -> float:
@@ -149,5 +149,41 @@ class Pose2D:
 
     def isclose(self, other: Pose2D, *, atol: float = 1e-9, atol_theta: float = 1e-9) -> bool:
         """Whether two poses agree within ``atol`` metres and ``atol_theta`` radians."""
-        d = self.inv() @ other
+        d = self.inv() @ as_pose(other, "other")
         return d.distance <= atol and abs(d.theta) <= atol_theta
+
+
+def as_pose(value: Pose2D | ArrayLike, name: str = "pose") -> Pose2D:
+    """A :class:`Pose2D` from a Pose2D or an ``(x, y, theta)`` tuple, list or array.
+
+    Parameters
+    ----------
+    value : Pose2D or array_like of 3 floats
+        Metres, metres, radians.
+    name : str
+        What the value is, for the error message (e.g. ``"predicted"``).
+
+    Raises
+    ------
+    TypeError
+        If ``value`` is neither a Pose2D nor three numbers; the message names ``name``.
+    ScanError
+        If the three numbers are not finite.
+
+    Examples
+    --------
+    >>> as_pose((1.0, 2.0, 0.5))
+    Pose2D(x=1.0000, y=2.0000, theta=0.5000)
+    >>> as_pose(Pose2D(1.0, 0.0, 0.0)) == Pose2D(1.0, 0.0, 0.0)
+    True
+    """
+    if isinstance(value, Pose2D):
+        return value
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or arr.shape != (3,):
+        raise TypeError(f"{name} must be a Pose2D or an (x, y, theta) sequence of three numbers, "
+                        f"got {type(value).__name__} {value!r}"[:300])
+    return Pose2D(float(arr[0]), float(arr[1]), float(arr[2]))

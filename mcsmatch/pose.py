@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .features import FeatureSet
-from .geometry import Pose2D, wrap_angle
+from .geometry import Pose2D, as_pose, wrap_angle
 
 __all__ = ["fit_rigid_transform", "fit_pose", "pose_error", "alignment_residuals"]
 
@@ -183,11 +183,20 @@ def alignment_residuals(ref: FeatureSet, query: FeatureSet, correspondences: Arr
     return out
 
 
-def pose_error(T_est: Pose2D, T_true: Pose2D) -> tuple[float, float]:
+def pose_error(T_est: Pose2D | ArrayLike, T_true: Pose2D | ArrayLike) -> tuple[float, float]:
     """Translation (m) and absolute rotation (rad) discrepancy between two relative poses.
 
     The translation discrepancy is ``|t_est - t_true|`` — the paper's "distance discrepancy" of
-    Figures 10 and 11 — and the rotation discrepancy is ``|wrap(theta_est - theta_true)|``.
+    Figures 10 and 11 — and the rotation discrepancy is ``|wrap(theta_est - theta_true)|``. Both
+    poses may be :class:`Pose2D` or ``(x, y, theta)`` sequences. This is also the odometry gate's
+    measure (§6): a match passes when both values are within the gate.
+
+    Examples
+    --------
+    >>> d, a = pose_error(Pose2D(1.0, 1.0, 0.1), (1.0, 0.0, -0.1))
+    >>> round(d, 9), round(a, 9)
+    (1.0, 0.2)
     """
+    T_est, T_true = as_pose(T_est, "T_est"), as_pose(T_true, "T_true")
     dist = math.hypot(T_est.x - T_true.x, T_est.y - T_true.y)
     return dist, abs(float(wrap_angle(T_est.theta - T_true.theta)))

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import mcsmatch.matching as matching
+import mcsmatch.matching as matching  # registers every matcher the package ships
 
 DATASETS = Path(__file__).resolve().parents[2] / "shared" / "datasets"
 INTEL = DATASETS / "carmen" / "intel-corrected.log.gz"
@@ -18,16 +18,7 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
 
 
-def _load_all_matchers() -> list[str]:
-    # importing the package registers every matcher it ships (mcs registers itself on import)
-    try:
-        import mcsmatch.matching.mcs  # noqa: F401
-    except ImportError:
-        pass
-    return sorted(matching.MATCHERS)
-
-
-@pytest.fixture(params=_load_all_matchers())
+@pytest.fixture(params=matching.available_matchers())
 def matcher_name(request) -> str:
     """The name of each registered matcher in turn: one contract suite, every implementation."""
     return request.param

@@ -1,15 +1,186 @@
-"""One contract suite, run against every registered matcher (networkx-style)."""
+"""One contract suite, run against every registered matcher (networkx-style).
+
+The suite also runs over a toy matcher defined and registered in this module alone (pose
+clustering: every pair of point pairs of equal length votes for a pose), which is the proof that
+``docs/adding_a_matcher.md`` is all a new matcher needs: one class, one registration line.
+"""
 
 import json
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
 
 import mcsmatch
 from mcsmatch import FeatureSet, Pose2D
-from mcsmatch.matching import MATCHERS, MatchResult, get_matcher, match
-from mcsmatch.pose import pose_error
+from mcsmatch.matching import (
+    MATCHERS,
+    BaseMatcher,
+    Candidates,
+    Hypothesis,
+    Matcher,
+    MatchResult,
+    available_matchers,
+    get_matcher,
+    match,
+    register_matcher,
+    unregister_matcher,
+)
+from mcsmatch.pose import fit_rigid_transform, pose_error
 from mcsmatch.synthetic import random_scene
+
+TOY = "toy-pose-vote"
+
+
+class PoseVoteMatcher(BaseMatcher):
+    """Toy matcher: pose clustering over pairs of equally long point pairs (points only).
+
+    Every ref pair ``(i, j)`` and query pair ``(k, l)`` whose lengths agree within 0.15 m gives
+    two poses (``k->i, l->j`` and ``k->j, l->i``); the poses are binned (0.3 m, 0.06 rad) and the
+    mean poses of the three fullest bins are the hypotheses. At most the 30 nearest points of
+    each scan: O(30^4) pose votes at worst.
+    """
+
+    def _usable(self, features):
+        return features.n_points
+
+    def _verification_features(self, features):
+        return features.points_only()
+
+    def candidates(self, ref, query, *, deadline=None):
+        t0 = time.perf_counter()
+        P, Q = (fs.points[np.argsort(np.hypot(*fs.points.T))[:30]] for fs in (ref, query))
+        i, j = np.triu_indices(len(P), 1)
+        k, l = np.triu_indices(len(Q), 1)
+        dr, dq = np.hypot(*(P[j] - P[i]).T), np.hypot(*(Q[l] - Q[k]).T)
+        a, b = np.nonzero(np.abs(dr[:, None] - dq[None, :]) <= 0.15)
+        if a.size == 0:
+            return Candidates(timings={"votes": time.perf_counter() - t0})
+        ri = np.concatenate([i[a], j[a]])
+        rj = np.concatenate([j[a], i[a]])
+        qk, ql = np.tile(k[b], 2), np.tile(l[b], 2)
+        vr, vq = P[rj] - P[ri], Q[ql] - Q[qk]
+        theta = np.arctan2(vr[:, 1], vr[:, 0]) - np.arctan2(vq[:, 1], vq[:, 0])
+        c, s = np.cos(theta), np.sin(theta)
+        mq = (Q[qk] + Q[ql]) / 2
+        t = (P[ri] + P[rj]) / 2 - np.column_stack([c * mq[:, 0] - s * mq[:, 1],
+                                                   s * mq[:, 0] + c * mq[:, 1]])
+        key = np.column_stack([np.floor(t / 0.3), np.floor((np.angle(np.exp(1j * theta))
+                                                            + np.pi) / 0.06)]).astype(np.int64)
+        bins, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        hyps = []
+        for bin_id in np.argsort(-counts, kind="stable")[:3]:
+            sel = inverse.reshape(-1) == bin_id
+            T = fit_rigid_transform(np.vstack([P[ri[sel]], P[rj[sel]]]),
+                                    np.vstack([Q[qk[sel]], Q[ql[sel]]]))
+            if T is not None:
+                hyps.append(Hypothesis(T, support=int(counts[bin_id])))
+        return Candidates(tuple(hyps), optimal=True, timings={"votes": time.perf_counter() - t0},
+                          stats={"n_votes": int(ri.size)}, n_tried=len(bins))
+
+
+@pytest.fixture(params=[*available_matchers(), TOY])
+def matcher_name(request):
+    """Every registered matcher, and the toy, registered here for the duration of one test."""
+    if request.param != TOY:
+        yield request.param
+        return
+    register_matcher(TOY)(PoseVoteMatcher)          # the one registration line
+    try:
+        yield TOY
+    finally:
+        unregister_matcher(TOY)
+
+
+def test_registration_is_one_decorator_and_undone_cleanly():
+    assert TOY not in MATCHERS                        # the toy is registered per test only
+    cls = register_matcher(TOY)(PoseVoteMatcher)
+    try:
+        assert cls is PoseVoteMatcher and cls.name == TOY and MATCHERS[TOY] is cls
+        assert TOY in available_matchers()
+        with pytest.raises(ValueError, match="already registered"):
+            register_matcher(TOY)(type("Other", (PoseVoteMatcher,), {}))
+    finally:
+        unregister_matcher(TOY)
+    assert TOY not in MATCHERS
+    with pytest.raises(ValueError, match="no matcher registered"):
+        unregister_matcher(TOY)
+
+
+def test_register_matcher_refuses_bad_use():
+    with pytest.raises(TypeError, match="register_matcher\\('name'\\)"):
+        register_matcher(PoseVoteMatcher)
+    for bad in ("", "all", "a,b", "two words"):
+        with pytest.raises(ValueError, match="invalid matcher name"):
+            register_matcher(bad)
+    with pytest.raises(TypeError, match="lacks"):
+        register_matcher("incomplete")(type("Incomplete", (), {"match": lambda self: None}))
+    assert "incomplete" not in MATCHERS
+
+
+def test_satisfies_protocol_and_candidates_are_frozen(matcher_name):
+    m = get_matcher(matcher_name)
+    assert isinstance(m, Matcher) and m.name == matcher_name
+    s = random_scene(20, outlier_ratio=0.3, rng=2)
+    cand = m.candidates(s.ref, s.query)
+    assert isinstance(cand, Candidates) and len(cand) >= 1
+    assert all(isinstance(h, Hypothesis) for h in cand.hypotheses)
+    assert isinstance(cand.hypotheses, tuple) and cand.n_tried >= 1
+    best = cand.hypotheses[0].T_ref_query
+    assert best.isclose(s.T_ref_query, atol=0.3, atol_theta=0.05)  # before verification
+    with pytest.raises((TypeError, AttributeError)):
+        cand.timings["x"] = 1.0
+    with pytest.raises(AttributeError):
+        cand.optimal = False
+    with pytest.raises(ValueError):
+        cand.hypotheses[0].correspondences[...] = 0
+    r = m.match(s.ref, s.query)
+    assert r.n_hypotheses == len(cand)
+    assert set(cand.timings) <= set(r.timings) and {"verify", "total"} <= set(r.timings)
+    with pytest.raises(TypeError):
+        r.info["x"] = 1
+
+
+def test_predicted_pose_as_tuple_or_array(matcher_name):
+    s = random_scene(20, outlier_ratio=0.3, rng=3)
+    m = get_matcher(matcher_name)
+    xyt = s.T_ref_query.as_xytheta()
+    for predicted in (xyt, list(xyt), np.array(xyt)):
+        r = m.match(s.ref, s.query, predicted=predicted)
+        assert r and r.gate is not None and r.gate[0] < 0.1
+    far = match(s.ref, s.query, method=matcher_name, predicted=(xyt[0] + 2.0, xyt[1], xyt[2]))
+    assert not far and "odometry gate" in far.reason
+    for bad in ((0.0, 0.0), "pose", (0.0, 0.0, 0.0, 0.0)):
+        with pytest.raises(TypeError, match="predicted must be a Pose2D or an \\(x, y, theta\\)"):
+            m.match(s.ref, s.query, predicted=bad)
+
+
+@pytest.mark.parametrize("bad", [3.5, 2, "3", True, None])
+def test_min_matches_must_be_a_whole_number(matcher_name, bad):
+    with pytest.raises(ValueError, match=f"min_matches .*at least 3.*got {bad!r}"):
+        get_matcher(matcher_name, min_matches=bad)
+    assert get_matcher(matcher_name, min_matches=np.int64(4)).acceptance.min_matches == 4
+
+
+def test_first_match_time_excludes_warm_up(matcher_name):
+    """Issue 12.9: a fresh process's first match must not time the lazy imports."""
+    if matcher_name == TOY:
+        pytest.skip("the toy lives in this test module only")
+    code = (
+        "import json, mcsmatch\n"
+        "from mcsmatch.synthetic import random_scene\n"
+        "s = random_scene(20, outlier_ratio=0.3, rng=1)\n"
+        f"rs = [mcsmatch.match(s.ref, s.query, method={matcher_name!r}) for _ in range(6)]\n"
+        "print(json.dumps([r.timings for r in rs]))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120).stdout
+    timings = json.loads(out)
+    assert timings[0]["warmup"] > 0 and all("warmup" not in t for t in timings[1:])
+    rest = np.median([t["total"] for t in timings[1:]])
+    # before the fix the first total was 30-60x the median (the scipy.optimize import)
+    assert timings[0]["total"] < 3 * rest + 0.02, timings
 
 
 def test_registry_lists_valid_names():
@@ -54,11 +225,6 @@ def test_unrelated_scenes_rarely_match(matcher_name):
         r = get_matcher(matcher_name, min_matches=5).match(a, b)
         false += bool(r)
     assert false <= 1
-
-
-def test_min_matches_validated(matcher_name):
-    with pytest.raises(ValueError, match="at least 3"):
-        get_matcher(matcher_name, min_matches=2)
 
 
 def test_result_serialises(matcher_name):

@@ -73,7 +73,11 @@ def test_ambiguity_reported_for_railing_without_distinct_features():
     query = FeatureSet.from_points(poles[1:] - [1.0, 0.0] + [0.3, 0.0])  # one pole fewer
     r = MCSMatcher(check_ambiguity=True).match(ref, query)
     assert r.ambiguous is True
-    assert r.info["ambiguity"]["alternative_size"] >= r.info["clique_size"]
+    assert r.ambiguity is not None and r.ambiguity.ambiguous is True
+    assert r.ambiguity.alternative_size >= r.info["clique_size"]
+    d, _ = r.ambiguity.pose_difference
+    assert d > 0.4  # the alternative is a pole or more away
+    assert r.to_dict()["ambiguity"]["ambiguous"] is True
 
 
 def test_no_ambiguity_for_a_distinctive_scene():

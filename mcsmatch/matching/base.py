@@ -17,21 +17,25 @@ the triad matcher (§4) and the MCS matcher (§5) end the same way, implemented 
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..features import FeatureSet
-from ..geometry import Pose2D, wrap_angle
-from ..pose import fit_pose
+from ..geometry import Pose2D, as_pose, wrap_angle
+from ..pose import fit_pose, pose_error
 from ..scan import Scan
+from .protocol import Ambiguity, Candidates, Hypothesis
 
-__all__ = ["AcceptanceParams", "MatchResult", "Matcher", "verify_pose", "as_features",
-           "position_constraint"]
+__all__ = ["AcceptanceParams", "MatchResult", "BaseMatcher", "verify_pose", "as_features",
+           "position_constraint", "Candidates", "Hypothesis", "Ambiguity"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,8 +80,11 @@ class AcceptanceParams:
                      "min_constraint"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"AcceptanceParams.{name} must be finite")
-        if not isinstance(self.min_matches, int) or self.min_matches < 3:
-            raise ValueError("min_matches (N) must be at least 3 (a pose needs three features)")
+        n = self.min_matches
+        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 3:
+            raise ValueError("min_matches (N) must be a whole number of features, at least 3 (a "
+                             f"pose needs three features), got {n!r}")
+        object.__setattr__(self, "min_matches", int(n))
         if not self.d_max > 0:
             raise ValueError("d_max must be positive")
         if not (self.gate_distance > 0 and self.gate_angle > 0):
@@ -86,8 +93,10 @@ class AcceptanceParams:
             raise ValueError("min_constraint must be >= 0")
         if not self.line_angle_tolerance > 0:
             raise ValueError("line_angle_tolerance must be positive")
-        if self.refine_iterations < 0:
-            raise ValueError("refine_iterations must be >= 0")
+        k = self.refine_iterations
+        if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 0:
+            raise ValueError(f"refine_iterations must be a whole number >= 0, got {k!r}")
+        object.__setattr__(self, "refine_iterations", int(k))
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,7 +121,9 @@ class MatchResult:
         clique solver at its time limit: False).
     timings : dict
         Seconds per stage (e.g. ``{"triads": ..., "votes": ..., "pose": ..., "verify": ...}``)
-        and ``"total"``.
+        and ``"total"`` (what :attr:`match_ms` reports). A ``"warmup"`` entry, present only on
+        the first match of a matcher class in a process, is the one-time cost of lazy imports
+        and first calls (:meth:`BaseMatcher.warm_up`); it is *not* part of ``"total"``.
     reason : str
         Why it was accepted or rejected, in a few words.
     rms : float
@@ -120,9 +131,15 @@ class MatchResult:
     gate : tuple or None
         ``(distance, angle)`` discrepancy to the predicted pose, when one was given.
     ambiguous : bool or None
-        MCS only, when asked: whether another, different solution of the same size exists.
-    info : dict
-        Matcher-specific extras (vote counts, clique size, solver statistics...).
+        MCS only, when asked: whether another, different solution of the same size exists
+        (``ambiguity.ambiguous``).
+    info : Mapping
+        Read-only diagnostics: the matcher's own statistics (``Candidates.stats``: vote counts,
+        clique size, solver statistics...) and ``position_constraint``. Informative only.
+    ambiguity : Ambiguity or None
+        The full ambiguity report, when the matcher was asked for one.
+    n_hypotheses : int
+        How many candidate poses were verified.
     """
 
     matcher: str
@@ -136,7 +153,14 @@ class MatchResult:
     rms: float = float("nan")
     gate: tuple[float, float] | None = None
     ambiguous: bool | None = None
-    info: dict[str, Any] = field(default_factory=dict)
+    info: Mapping[str, Any] = field(default_factory=dict)
+    ambiguity: Ambiguity | None = None
+    n_hypotheses: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
+        if self.ambiguity is not None and self.ambiguous is None:
+            object.__setattr__(self, "ambiguous", bool(self.ambiguity.ambiguous))
 
     def __bool__(self) -> bool:
         return self.accepted
@@ -162,6 +186,7 @@ class MatchResult:
             "reason": self.reason,
             "match_ms": self.match_ms,
             "timings_ms": {k: 1000.0 * v for k, v in self.timings.items()},
+            "ambiguity": None if self.ambiguity is None else self.ambiguity.to_dict(),
             "correspondences": self.correspondences.tolist(),
         }
 
@@ -256,7 +281,7 @@ def verify_pose(ref: FeatureSet, query: FeatureSet, T_candidate: Pose2D,
     pairs closer than ``d_max``; the paper's plain nearest neighbour may pair two query features
     with one map feature, which would count one feature twice. O(P_ref · P_query) per round.
     """
-    T = T_candidate
+    T = as_pose(T_candidate, "T_candidate")
     corr = _verify_once(ref, query, T, params)
     for _ in range(params.refine_iterations):
         if corr.shape[0] < 2:
@@ -279,57 +304,159 @@ def verify_pose(ref: FeatureSet, query: FeatureSet, T_candidate: Pose2D,
     return T, corr, rms
 
 
-class Matcher(ABC):
-    """Base class: parameters at construction, data at call.
+# classes whose one-time costs (lazy imports, first calls) this process has already paid
+_WARM: set[type] = set()
 
-    Subclasses set ``name`` and implement :meth:`_candidates` returning candidate poses (best
-    first) with an ``optimal`` flag, timings and info; the shared verification and acceptance
-    happen here.
+
+def _warm_up_features() -> FeatureSet:
+    """A small fixed scene with points and lines (warm-up only: exercises every code path)."""
+    pts = np.array([[0.0, 0.0], [3.1, 0.4], [0.7, 4.2], [5.3, 2.9], [-2.4, 3.3], [1.9, -2.8],
+                    [-3.6, -1.5], [4.4, -3.9]])
+    return FeatureSet.from_arrays(points=pts, line_rho=np.array([2.0, 3.5, 6.0]),
+                                  line_alpha=np.array([0.3, 1.9, -2.2]))
+
+
+class BaseMatcher(ABC):
+    """Base class of the matchers: parameters at construction, data at call.
+
+    A subclass implements :meth:`candidates` (its own search) and registers itself with
+    ``@register_matcher("name")``; :meth:`match` adds what every matcher shares: feature
+    extraction for :class:`~mcsmatch.scan.Scan` inputs, verification of each hypothesis
+    (:func:`verify_pose`), and acceptance (``N``, ``min_constraint``, the odometry gate). It
+    satisfies the :class:`~mcsmatch.matching.protocol.Matcher` protocol.
+
+    Override, when needed:
+
+    * :meth:`_usable` / :meth:`_verification_features`: which features the matcher can use and
+      verification may pair (the triad matcher: points only, as in §4);
+    * :attr:`time_limit`: seconds for the search and verification (``None``: no limit);
+    * :meth:`_warm_up`: the one-time first-call costs to pay outside timed matches.
+
+    Parameters
+    ----------
+    acceptance : AcceptanceParams, optional
     """
 
     name: ClassVar[str] = "base"
 
     def __init__(self, acceptance: AcceptanceParams | None = None) -> None:
+        if acceptance is not None and not isinstance(acceptance, AcceptanceParams):
+            raise TypeError("acceptance must be an AcceptanceParams, got "
+                            f"{type(acceptance).__name__}")
         self.acceptance = acceptance or AcceptanceParams()
 
+    @property
+    def time_limit(self) -> float | None:
+        """Seconds a match may take after feature extraction (``None``: unbounded)."""
+        return None
+
+    # --- the search, to implement --------------------------------------------------------
+    @abstractmethod
+    def candidates(self, ref: FeatureSet, query: FeatureSet, *,
+                   deadline: float | None = None) -> Candidates:
+        """Candidate poses of ``query`` in ``ref``'s frame, best first.
+
+        Parameters
+        ----------
+        ref, query : FeatureSet
+            At least three usable features each (:meth:`match` checks it first).
+        deadline : float, optional
+            A :func:`time.perf_counter` instant by which the search should return its best so
+            far (marking the result not optimal).
+        """
+
+    # --- shared ----------------------------------------------------------------------------
+    def warm_up(self) -> float:
+        """Pay the one-time costs of this matcher class in this process (imports, first calls).
+
+        :meth:`match` calls it before starting its clock, so that the first match of a process
+        reports its matching time, not the import of ``scipy.optimize`` (about 70-270 ms
+        measured here). Returns the seconds spent: 0.0 when already warm.
+        """
+        cls = type(self)
+        if cls in _WARM:
+            return 0.0
+        _WARM.add(cls)
+        t0 = time.perf_counter()
+        import scipy.optimize  # noqa: F401  (verification's assignment)
+
+        from .. import extraction  # noqa: F401  (Scan inputs)
+
+        try:
+            self._warm_up()
+        except Exception as exc:  # best effort: a real failure shows in the real call
+            import logging
+
+            logging.getLogger(__name__).debug("warm-up of %s failed: %s", cls.__name__, exc)
+        return time.perf_counter() - t0
+
+    def _warm_up(self) -> None:
+        """Run the search and one verification on a tiny fixed scene (lazy imports, caches)."""
+        fs = _warm_up_features()
+        cand = self.candidates(fs, fs, deadline=time.perf_counter() + 1.0)
+        for h in cand.hypotheses[:1]:
+            verify_pose(self._verification_features(fs), self._verification_features(fs),
+                        h.T_ref_query, self.acceptance)
+
     def match(self, ref: FeatureSet | Scan, query: FeatureSet | Scan, *,
-              predicted: Pose2D | None = None) -> MatchResult:
+              predicted: Pose2D | Any = None) -> MatchResult:
         """Match ``query`` against ``ref``.
 
         Parameters
         ----------
         ref, query : FeatureSet or Scan
             Features (or scans, whose features are extracted with default parameters).
-        predicted : Pose2D, optional
+        predicted : Pose2D or (x, y, theta), optional
             Predicted pose of the query in the ref frame (e.g. from odometry). When given, the
-            odometry gate applies.
+            odometry gate applies (:func:`mcsmatch.pose.pose_error` within ``gate_distance``
+            and ``gate_angle``).
 
         Returns
         -------
         MatchResult
             Falsy when not accepted; never raises for too few features.
+
+        Raises
+        ------
+        TypeError
+            If ``ref``/``query`` are not FeatureSet or Scan, or ``predicted`` is not a pose.
         """
+        if predicted is not None:
+            predicted = as_pose(predicted, "predicted")
+        warm = self.warm_up()
         t0 = time.perf_counter()
         ref_f, query_f = as_features(ref), as_features(query)
-        timings: dict[str, float] = {}
         if min(self._usable(ref_f), self._usable(query_f)) < 3:
-            timings["total"] = time.perf_counter() - t0
+            timings = {"total": time.perf_counter() - t0}
+            if warm:
+                timings["warmup"] = warm
             return MatchResult(self.name, False, np.empty((0, 2), dtype=np.int64), None, 0,
                                True, timings, reason="fewer than 3 usable features")
-        candidates, optimal, info = self._candidates(ref_f, query_f, timings)
+        limit = self.time_limit
+        deadline = None if limit is None else time.perf_counter() + limit
+        cand = self.candidates(ref_f, query_f, deadline=deadline)
+        if not isinstance(cand, Candidates):
+            raise TypeError(f"{type(self).__name__}.candidates must return Candidates, got "
+                            f"{type(cand).__name__}")
+        timings = dict(cand.timings)
         ref_v, query_v = self._verification_features(ref_f), self._verification_features(query_f)
         t1 = time.perf_counter()
         best: tuple[Pose2D, NDArray[np.int64], float] | None = None
-        for T_cand in candidates:
-            T, corr, rms = verify_pose(ref_v, query_v, T_cand, self.acceptance)
+        for h in cand.hypotheses:
+            T, corr, rms = verify_pose(ref_v, query_v, h.T_ref_query, self.acceptance)
             if best is None or corr.shape[0] > best[1].shape[0]:
                 best = (T, corr, rms)
         timings["verify"] = time.perf_counter() - t1
-        ambiguity = info.get("ambiguity")
-        result = self._decide(ref_v, best, optimal, timings, info, predicted,
-                              None if ambiguity is None else bool(ambiguity["ambiguous"]))
+        fields = self._decide(ref_v, best, predicted)
         timings["total"] = time.perf_counter() - t0
-        return result
+        if warm:
+            timings["warmup"] = warm
+        info = dict(cand.stats)
+        if "position_constraint" in fields:
+            info["position_constraint"] = fields.pop("position_constraint")
+        return MatchResult(self.name, optimal=cand.optimal, timings=timings, info=info,
+                           ambiguity=cand.ambiguity, n_hypotheses=len(cand.hypotheses),
+                           **fields)
 
     # --- to override ---------------------------------------------------------------------
     def _usable(self, features: FeatureSet) -> int:
@@ -340,26 +467,19 @@ class Matcher(ABC):
         """The features verification may pair (the triad matcher: points only, as in §4)."""
         return features
 
-    @abstractmethod
-    def _candidates(self, ref: FeatureSet, query: FeatureSet,
-                    timings: dict[str, float]) -> tuple[list[Pose2D], bool, dict[str, Any]]:
-        """Candidate poses (best first), whether the search was proven optimal, and extras."""
-
-    # --- shared --------------------------------------------------------------------------
-    def _decide(self, ref: FeatureSet, best, optimal: bool, timings: dict[str, float],
-                info: dict[str, Any], predicted: Pose2D | None,
-                ambiguous: bool | None = None) -> MatchResult:
+    # --- acceptance (§4 step 5, §6) --------------------------------------------------------
+    def _decide(self, ref: FeatureSet, best: tuple[Pose2D, NDArray[np.int64], float] | None,
+                predicted: Pose2D | None) -> dict[str, Any]:
+        """The accept/reject decision on the best verified hypothesis, as MatchResult fields."""
         p = self.acceptance
-        empty = np.empty((0, 2), dtype=np.int64)
         if best is None:
-            return MatchResult(self.name, False, empty, None, 0, optimal, timings,
-                               reason="no candidate pose", info=info, ambiguous=ambiguous)
+            return {"accepted": False, "correspondences": np.empty((0, 2), dtype=np.int64),
+                    "T_ref_query": None, "n_matched": 0, "reason": "no candidate pose"}
         T, corr, rms = best
         n = int(corr.shape[0])
         gate = None
         reason = "accepted"
         constraint = position_constraint(ref, corr)
-        info["position_constraint"] = constraint
         accepted = n >= p.min_matches
         if not accepted:
             reason = f"{n} verified features < N={p.min_matches}"
@@ -368,11 +488,11 @@ class Matcher(ABC):
             reason = (f"{n} verified features fix the position only as well as "
                       f"{constraint:.1f} points (< {p.min_constraint:g})")
         if predicted is not None:
-            d = math.hypot(T.x - predicted.x, T.y - predicted.y)
-            a = abs(float(wrap_angle(T.theta - predicted.theta)))
+            d, a = pose_error(T, predicted)
             gate = (d, a)
             if accepted and (d > p.gate_distance or a > p.gate_angle):
                 accepted = False
                 reason = f"outside the odometry gate ({d:.2f} m, {a:.3f} rad)"
-        return MatchResult(self.name, accepted, corr, T, n, optimal, timings, reason=reason,
-                           rms=rms, gate=gate, ambiguous=ambiguous, info=info)
+        return {"accepted": accepted, "correspondences": corr, "T_ref_query": T, "n_matched": n,
+                "reason": reason, "rms": rms, "gate": gate,
+                "position_constraint": constraint}

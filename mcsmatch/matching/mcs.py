@@ -28,7 +28,6 @@ these sparse graphs (density 1-3 %) bounds and pruning make it fast; see the ben
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -40,9 +39,10 @@ from ..association import AssociationParams, build_association_graph
 from ..clique import max_clique
 from ..features import FeatureSet
 from ..geometry import Pose2D
-from ..pose import alignment_residuals, fit_pose
-from . import register_matcher
-from .base import AcceptanceParams, Matcher
+from ..pose import alignment_residuals, fit_pose, pose_error
+from .base import AcceptanceParams, BaseMatcher
+from .protocol import Ambiguity, Candidates, Hypothesis
+from .registry import register_matcher
 
 __all__ = ["MCSParams", "MCSMatcher"]
 
@@ -91,8 +91,8 @@ class MCSParams:
             raise ValueError("max_retries must be >= 0")
 
 
-@register_matcher
-class MCSMatcher(Matcher):
+@register_matcher("mcs")
+class MCSMatcher(BaseMatcher):
     """Maximum common subgraph matcher over points and lines (§5), behind the common interface.
 
     Parameters
@@ -125,10 +125,22 @@ class MCSMatcher(Matcher):
             raise TypeError("pass either params or keyword parameters, not both")
         self.params = params
 
-    def _candidates(self, ref: FeatureSet, query: FeatureSet, timings: dict[str, float]):
+    @property
+    def time_limit(self) -> float | None:
+        return self.params.time_limit
+
+    def candidates(self, ref: FeatureSet, query: FeatureSet, *,
+                   deadline: float | None = None) -> Candidates:
+        """The pose of the maximum clique that survives the mirror check (§5).
+
+        The hypothesis carries the clique members a proper rotation aligns as its
+        correspondences and their number as ``support``; ``optimal`` says whether the clique
+        search proved it maximum before ``deadline``.
+        """
         p = self.params
         t0 = time.perf_counter()
-        deadline = None if p.time_limit is None else t0 + p.time_limit
+        if deadline is None and p.time_limit is not None:
+            deadline = t0 + p.time_limit
 
         def remaining() -> float | None:
             # one budget for the whole match: graph, every clique search, the ambiguity search
@@ -136,16 +148,18 @@ class MCSMatcher(Matcher):
 
         graph = build_association_graph(ref, query, p.association)
         t1 = time.perf_counter()
-        timings["graph"] = t1 - t0
-        info: dict[str, Any] = {"n_vertices": int(graph.n_vertices), "n_edges": int(graph.n_edges)}
+        timings = {"graph": t1 - t0}
+        stats: dict[str, Any] = {"n_vertices": int(graph.n_vertices),
+                                 "n_edges": int(graph.n_edges)}
         if graph.n_vertices == 0:
             timings["clique"] = 0.0
-            return [], True, info
-        candidates: list[Pose2D] = []
+            return Candidates((), optimal=True, timings=timings, stats=stats)
+        hypotheses: list[Hypothesis] = []
         optimal = True
         rejected: set[int] = set()
         clique_time = pose_time = 0.0
         accepted_clique = None
+        tried = 0
         for attempt in range(1 + p.max_retries):
             tc = time.perf_counter()
             avoid = sorted(rejected) if rejected else None
@@ -155,67 +169,69 @@ class MCSMatcher(Matcher):
             clique_time += tp - tc
             if attempt == 0:
                 optimal = bool(res.optimal)
-                info.update(first_clique_size=len(res), solver=res.solver,
-                            solver_stats=res.stats)
-            if len(res) < 3 or (attempt and 2 * len(res) < info["first_clique_size"]):
+                stats.update(first_clique_size=len(res), solver=res.solver,
+                             solver_stats=res.stats)
+            if len(res) < 3 or (attempt and 2 * len(res) < stats["first_clique_size"]):
                 break  # a retry far smaller than the reflection it replaces is a chance clique
+            tried += 1
             corr = graph.correspondences(res.vertices).astype(np.int64)
-            T, kept = self._consistent_pose(ref, query, corr)
+            T, kept_corr = self._consistent_pose(ref, query, corr)
+            kept = int(kept_corr.shape[0])
             pose_time += time.perf_counter() - tp
             # a reflected clique leaves few members a proper rotation can align
             if T is not None and kept >= 3 and 2 * kept >= len(res):
-                candidates.append(T)
+                hypotheses.append(Hypothesis(T, kept_corr, kept))
                 accepted_clique = res
                 optimal = bool(res.optimal)
-                info.update(clique_size=len(res), clique_consistent=kept)
+                stats.update(clique_size=len(res), clique_consistent=kept)
                 break
-            info["mirror_rejected"] = info.get("mirror_rejected", 0) + 1
+            stats["mirror_rejected"] = stats.get("mirror_rejected", 0) + 1
             rejected.update(res.vertices.tolist())
-        info.setdefault("clique_size", info.get("first_clique_size", 0))
+        stats.setdefault("clique_size", stats.get("first_clique_size", 0))
         timings["clique"] = clique_time
         timings["pose"] = pose_time
+        ambiguity = None
         if p.check_ambiguity and accepted_clique is not None:
-            info["ambiguity"] = self._ambiguity(graph, ref, query, accepted_clique, candidates[0],
-                                                remaining())
-        return candidates, optimal, info
+            ambiguity = self._ambiguity(graph, ref, query, accepted_clique,
+                                        hypotheses[0].T_ref_query, remaining())
+        return Candidates(tuple(hypotheses), optimal=optimal, timings=timings,
+                          ambiguity=ambiguity, stats=stats, n_tried=tried)
 
     def _consistent_pose(self, ref: FeatureSet, query: FeatureSet,
-                         corr: NDArray[np.int64]) -> tuple[Pose2D | None, int]:
-        """Fit a proper-rotation pose, drop members it cannot align, refit (twice at most)."""
+                         corr: NDArray[np.int64]) -> tuple[Pose2D | None, NDArray[np.int64]]:
+        """Fit a proper-rotation pose, drop members it cannot align, refit (twice at most).
+
+        Returns the pose (None when none fits) and the members kept (``(K, 2)``).
+        """
         d_max = self.acceptance.d_max
         for _ in range(3):
             T = fit_pose(ref, query, corr)
             if T is None:
-                return None, 0
+                return None, corr[:0]
             res = alignment_residuals(ref, query, corr, T)
             good = res <= d_max
             if good.all():
-                return T, int(corr.shape[0])
+                return T, corr
             if good.sum() < 3:
-                return None, int(good.sum())
+                return None, corr[good]
             corr = corr[good]
-        return fit_pose(ref, query, corr), int(corr.shape[0])
+        return fit_pose(ref, query, corr), corr
 
     def _ambiguity(self, graph, ref, query, first, T_first: Pose2D,
-                   time_limit: float | None) -> dict[str, Any]:
+                   time_limit: float | None) -> Ambiguity:
         p = self.params
         alt = max_clique(graph, solver=p.solver, time_limit=time_limit, seed=p.seed,
                          workers=p.workers, avoid=first.vertices,
                          max_shared=len(first) // 2)
-        out: dict[str, Any] = {"alternative_size": len(alt), "alternative_optimal": alt.optimal}
         if len(alt) >= 3:
             corr = graph.correspondences(alt.vertices).astype(np.int64)
-            T_alt, kept = self._consistent_pose(ref, query, corr)
-            out["alternative_consistent"] = kept
+            T_alt, kept_corr = self._consistent_pose(ref, query, corr)
+            kept = int(kept_corr.shape[0])
             if T_alt is not None:
-                d = math.hypot(T_alt.x - T_first.x, T_alt.y - T_first.y)
-                a = abs(math.remainder(T_alt.theta - T_first.theta, 2 * math.pi))
-                out["alternative_pose"] = T_alt.as_xytheta()
-                out["pose_difference"] = (d, a)
+                d, a = pose_error(T_alt, T_first)
                 acc = self.acceptance
-                out["ambiguous"] = bool(len(alt) >= len(first) and kept >= 3
-                                        and (d > acc.gate_distance or a > acc.gate_angle))
-                return out
-        out["ambiguous"] = False
-        return out
-
+                ambiguous = bool(len(alt) >= len(first) and kept >= 3
+                                 and (d > acc.gate_distance or a > acc.gate_angle))
+                return Ambiguity(ambiguous, len(alt), bool(alt.optimal), kept, T_alt, (d, a))
+            return Ambiguity(False, len(alt), bool(alt.optimal), kept)
+        return Ambiguity(False, len(alt), bool(alt.optimal))

@@ -37,9 +37,9 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from ..features import FeatureSet
-from ..geometry import Pose2D
 from ..pose import fit_rigid_transform
-from .base import AcceptanceParams, Matcher
+from .base import AcceptanceParams, BaseMatcher, Candidates, Hypothesis
+from .registry import register_matcher
 
 __all__ = ["TriadParams", "TriadMatcher", "triad_list", "match_triads", "match_triads_bruteforce"]
 
@@ -231,7 +231,8 @@ def strongest_mappings(M: NDArray[np.int64], count: int = 3,
     return np.array(out, dtype=np.int64).reshape(-1, 2)
 
 
-class TriadMatcher(Matcher):
+@register_matcher("triad")
+class TriadMatcher(BaseMatcher):
     """The exhaustive triad matcher of §4 (point features only, as in the paper).
 
     Parameters
@@ -270,7 +271,14 @@ class TriadMatcher(Matcher):
             return np.arange(n)
         return np.sort(np.argsort(np.hypot(*features.points.T), kind="stable")[:cap])
 
-    def _candidates(self, ref: FeatureSet, query: FeatureSet, timings: dict[str, float]):
+    def candidates(self, ref: FeatureSet, query: FeatureSet, *,
+                   deadline: float | None = None) -> Candidates:
+        """Up to ``n_candidates`` poses from the three strongest triad mappings (§4).
+
+        Each hypothesis carries its three mappings as ``[ref, query]`` point indices and, as
+        ``support``, the votes of the weakest of the three. The search is exhaustive
+        (``optimal`` True).
+        """
         p = self.params
         t0 = time.perf_counter()
         ref_sel, query_sel = self._select(ref), self._select(query)
@@ -281,16 +289,19 @@ class TriadMatcher(Matcher):
         pairs = match_triads(tri_r, tri_q, p)
         t2 = time.perf_counter()
         M = vote_matrix(tri_r, tri_q, pairs, len(ref_pts), len(query_pts))
-        candidates: list[Pose2D] = []
+        hypotheses: list[Hypothesis] = []
         for k in range(p.n_candidates):
             maps = strongest_mappings(M, 3, skip=k)
             if maps.shape[0] < 3:
                 break
             T = fit_rigid_transform(ref_pts[maps[:, 1]], query_pts[maps[:, 0]])
             if T is not None:
-                candidates.append(T)
+                corr = np.column_stack([ref_sel[maps[:, 1]], query_sel[maps[:, 0]]])
+                hypotheses.append(Hypothesis(T, corr, int(M[maps[:, 0], maps[:, 1]].min())))
         t3 = time.perf_counter()
-        timings.update(triads=t1 - t0, triad_matching=t2 - t1, votes_pose=t3 - t2)
-        info = {"n_triads_ref": len(tri_r), "n_triads_query": len(tri_q),
-                "n_triad_matches": int(pairs.shape[0]), "max_votes": int(M.max(initial=0))}
-        return candidates, True, info
+        stats = {"n_triads_ref": len(tri_r), "n_triads_query": len(tri_q),
+                 "n_triad_matches": int(pairs.shape[0]), "max_votes": int(M.max(initial=0))}
+        return Candidates(tuple(hypotheses), optimal=True,
+                          timings={"triads": t1 - t0, "triad_matching": t2 - t1,
+                                   "votes_pose": t3 - t2},
+                          stats=stats, n_tried=len(hypotheses))
