@@ -28,7 +28,7 @@ from pathlib import Path
 
 from mcsmatch.evaluation import evaluate_run, extract_all, resolve_matchers
 from mcsmatch.io.carmen import read_carmen
-from mcsmatch.places import TopologicalMap, choose_places
+from mcsmatch.recognition import TopologicalMap, choose_places
 
 INTEL = (Path(__file__).resolve().parents[2] / "shared" / "datasets" / "carmen"
          / "intel-corrected.log.gz")

@@ -18,7 +18,7 @@ are written to ``OUT/<dataset>/``; ``OUT/table.md`` gathers the headline numbers
     .venv/bin/python experiments/reproduce_figures.py --gate anchored --jobs 2
 
 ``--gate anchored`` predicts from the last recognised place instead of the raw odometry
-(:class:`mcsmatch.places.OdometryAnchor`); its results go to ``OUT/<dataset>-anchored/`` and
+(:class:`mcsmatch.recognition.OdometryAnchor`); its results go to ``OUT/<dataset>-anchored/`` and
 ``OUT/table_anchored.md``. ``--map-poses true_pose`` gives the places the corrected poses (a
 surveyed or SLAM-built map, as a robot would have after a mapping run): the anchored gate then
 predicts across the loop closure from the map's geometry instead of the drifted odometry.
@@ -34,7 +34,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from mcsmatch.evaluation import evaluate_run, extract_all, resolve_matchers, write_results
-from mcsmatch.places import TopologicalMap, choose_places, choose_places_evenly
+from mcsmatch.recognition import TopologicalMap, choose_places, choose_places_evenly
 
 DATASETS = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "carmen"
 LOGS = {"intel": "intel-corrected.log.gz", "aces": "aces-corrected.log.gz",

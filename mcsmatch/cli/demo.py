@@ -15,6 +15,8 @@ import json
 import time
 from pathlib import Path
 
+from ..recognition.gates import GATES
+
 
 def register(sub) -> None:
     p = sub.add_parser("demo", help="the paper's experiment on the simulated corridor",
@@ -27,8 +29,9 @@ def register(sub) -> None:
     p.add_argument("--scans", type=int, default=None,
                    help="number of scans to simulate (default: two laps)")
     p.add_argument("--gate", default="odometry",
-                   choices=["odometry", "anchored", "none", "mutual"],
-                   help="acceptance gate (default: odometry, as in the paper; see places.py)")
+                   choices=GATES,
+                   help="acceptance gate (default: odometry, as in the paper; see "
+                   "mcsmatch/recognition/gates.py)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--json", action="store_true", help="print the summaries as JSON")
     p.set_defaults(run=run)
@@ -36,7 +39,7 @@ def register(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..evaluation import evaluate_run, extract_all, write_results
-    from ..places import TopologicalMap, choose_places_evenly
+    from ..recognition import TopologicalMap, choose_places_evenly
     from ..simulator import simulate_run
     from ._common import Progress, executor_for, matcher_names
 

@@ -28,6 +28,8 @@ import sys
 import time
 from pathlib import Path
 
+from ..recognition.gates import GATES
+
 DEFAULT_GATE = "odometry"
 DEFAULT_MIN_MATCHES = 3
 DEFAULT_WINDOW = 5.0
@@ -57,7 +59,7 @@ def register(sub) -> None:
     p.add_argument("--place-heading", type=float, default=None, metavar="DEG",
                    help="automatic places: a revisit facing more than DEG away from the nearby "
                    "places is a new place (default: positions only)")
-    p.add_argument("--gate", choices=("odometry", "anchored", "none", "mutual"),
+    p.add_argument("--gate", choices=GATES,
                    default=DEFAULT_GATE,
                    help=f"acceptance gate beyond N (default {DEFAULT_GATE})")
     p.add_argument("--min-matches", type=int, default=DEFAULT_MIN_MATCHES,
@@ -91,7 +93,7 @@ def _log_name(log: str) -> str:
 def build_map(args: argparse.Namespace, scans, features):
     """The map for ``args``: a saved file, the given indices, evenly spaced, or automatic."""
     from ..errors import MCSMatchError
-    from ..places import TopologicalMap, choose_places, choose_places_evenly
+    from ..recognition import TopologicalMap, choose_places, choose_places_evenly
 
     if args.places is not None and (Path(args.places).is_file()
                                     or args.places.endswith((".json", ".gz"))):

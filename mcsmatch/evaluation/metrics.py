@@ -1,0 +1,281 @@
+"""Metrics over the records of one matcher along one run: :class:`Evaluation`.
+
+* **precision**: true accepted matches over accepted matches (matches whose truth is unknown are
+  left out);
+* **recall at r**: over every (scan, place) pair whose true poses lie within ``r`` metres (the scan
+  "sees" the place; optionally also within ``see_angle`` of heading), the fraction with a true
+  accepted match. Pairs skipped by the odometry window count as missed. The place's own scan is
+  excluded from every count (matching a scan with itself is trivial);
+* **false-match rate by the number of matched features** (Figure 12): over every candidate (a
+  pose with at least 3 verified features, before any gate), the fraction that is false;
+* the **precision-recall curve over the acceptance threshold** ``N`` (minimum matched features),
+  **recall versus distance** between the scan and the place, and the Figure 10/11 discrepancies;
+* time per match (median, 95th percentile) and the whole run's time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .records import FIELDS, TRUE_GATE, MatchRecord
+
+__all__ = ["Evaluation", "json_float"]
+
+_NAN = float("nan")
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    """Every match of one matcher along one run, with the ground truth to judge them.
+
+    Attributes
+    ----------
+    matcher : str
+    records : tuple of MatchRecord
+        Every (scan, place) pair matched, ordered by scan then map order.
+    pair_scan, pair_place : ndarray, shape (Q,)
+        Every (scan, place) pair with ground truth on both sides (own scans excluded), matched
+        or not: scan positions and place positions in the map.
+    pair_distance, pair_heading : ndarray, shape (Q,)
+        True distance (m) and absolute heading difference (rad) of those pairs.
+    place_ids : tuple of str
+    n_scans : int
+    min_matches : int
+        The matcher's acceptance threshold ``N``.
+    gate : str
+    see_radii : tuple of float
+        The radii (m) at which recall is reported.
+    see_angle : float or None
+        Heading limit (rad) for "sees" (``None``: radius only).
+    run_seconds : float
+        Wall time of the whole :func:`evaluate_run` call (extraction, when it extracted the
+        features, and every matcher).
+    extraction_seconds : float
+        Time spent extracting features inside :func:`evaluate_run`; NaN (``null`` in JSON) when
+        the features were passed in.
+    log : str
+    config : dict
+    """
+
+    matcher: str
+    records: tuple[MatchRecord, ...]
+    pair_scan: NDArray[np.int64]
+    pair_place: NDArray[np.int64]
+    pair_distance: NDArray[np.float64]
+    pair_heading: NDArray[np.float64]
+    place_ids: tuple[str, ...]
+    n_scans: int
+    min_matches: int
+    gate: str
+    see_radii: tuple[float, ...] = (1.0, 2.0)
+    see_angle: float | None = None
+    run_seconds: float = _NAN
+    extraction_seconds: float = _NAN
+    log: str = ""
+    config: dict[str, Any] = field(default_factory=dict)
+    _cache: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    # column views -------------------------------------------------------------------------
+    def column(self, name: str) -> NDArray:
+        """One field of every record as an array (e.g. ``"n_matched"``, ``"error_distance"``)."""
+        if name not in FIELDS:
+            raise KeyError(f"no record field {name!r}; fields are {list(FIELDS)}")
+        if name not in self._cache:
+            col = np.array([getattr(r, name) for r in self.records])
+            col.setflags(write=False)
+            self._cache[name] = col
+        return self._cache[name]
+
+    def _accepted_at(self, n_min: int) -> NDArray[np.bool_]:
+        """Accepted with threshold ``n_min`` (>= 3): pose, ``n_matched >= n_min``, gate passes."""
+        if not self.records:
+            return np.zeros(0, dtype=bool)
+        return (self.column("has_pose") & (self.column("n_matched") >= n_min)
+                & self.column("gate_ok"))
+
+    def _seen(self, radius: float) -> NDArray[np.bool_]:
+        seen = self.pair_distance <= radius
+        if self.see_angle is not None:
+            seen &= self.pair_heading <= self.see_angle
+        return seen
+
+    def counts(self, n_min: int | None = None) -> dict[str, int]:
+        """Accepted, true and false accepted, unknown, for threshold ``n_min`` (default ``N``)."""
+        acc = self.column("accepted") if n_min is None else self._accepted_at(n_min)
+        if not self.records:
+            return {"accepted": 0, "true_accepted": 0, "false_accepted": 0,
+                    "unknown_accepted": 0}
+        label = self.column("label")
+        return {"accepted": int(acc.sum()), "true_accepted": int((acc & (label == "true")).sum()),
+                "false_accepted": int((acc & (label == "false")).sum()),
+                "unknown_accepted": int((acc & (label == "unknown")).sum())}
+
+    def precision(self, n_min: int | None = None) -> float:
+        """True over true-plus-false accepted matches (NaN when none is labelled)."""
+        c = self.counts(n_min)
+        judged = c["true_accepted"] + c["false_accepted"]
+        return c["true_accepted"] / judged if judged else _NAN
+
+    def _recognised_pairs(self, n_min: int | None = None) -> set[tuple[int, str]]:
+        if not self.records:
+            return set()
+        acc = self.column("accepted") if n_min is None else self._accepted_at(n_min)
+        label = self.column("label")
+        return {(r.scan, r.place) for r, a, lab in zip(self.records, acc, label)
+                if a and lab == "true"}
+
+    def _pair_hits(self, n_min: int | None = None) -> NDArray[np.bool_]:
+        hits = self._recognised_pairs(n_min)
+        return np.array([(int(s), self.place_ids[int(p)]) in hits
+                         for s, p in zip(self.pair_scan, self.pair_place)], dtype=bool)
+
+    def recall(self, radius: float, n_min: int | None = None) -> float:
+        """Fraction of (scan, place) pairs within ``radius`` recognised by a true match."""
+        seen = self._seen(radius)
+        if not seen.any():
+            return _NAN
+        return float(self._pair_hits(n_min)[seen].mean())
+
+    def scan_recall(self, radius: float, n_min: int | None = None) -> float:
+        """Fraction of scans that see at least one place within ``radius`` and recognise one."""
+        seen = self._seen(radius)
+        if not seen.any():
+            return _NAN
+        hits = self._pair_hits(n_min)
+        scans = np.unique(self.pair_scan[seen])
+        got = {int(s) for s in self.pair_scan[seen & hits]}
+        return float(np.mean([int(s) in got for s in scans]))
+
+    def recall_vs_distance(self, edges: Sequence[float] | None = None,
+                           n_min: int | None = None) -> tuple[NDArray, NDArray, NDArray]:
+        """Recall in bins of true distance between scan and place.
+
+        Returns ``(edges (B+1,), recall (B,), pairs (B,))``; recall is NaN in empty bins.
+        """
+        e = np.asarray(np.arange(0.0, 5.01, 0.25) if edges is None else edges, dtype=float)
+        hits = self._pair_hits(n_min)
+        ok = np.ones_like(hits) if self.see_angle is None else self.pair_heading <= self.see_angle
+        idx = np.digitize(self.pair_distance, e) - 1
+        rec = np.full(len(e) - 1, _NAN)
+        cnt = np.zeros(len(e) - 1, dtype=int)
+        for b in range(len(e) - 1):
+            m = (idx == b) & ok
+            cnt[b] = int(m.sum())
+            if cnt[b]:
+                rec[b] = float(hits[m].mean())
+        return e, rec, cnt
+
+    def false_rate_by_features(self, *,
+                               accepted_only: bool = False) -> dict[int, tuple[int, float]]:
+        """Figure 12: for each number of matched features, ``(count, fraction false)``.
+
+        Over every labelled candidate (pose with ``n_matched >= 3``, before any gate) or, with
+        ``accepted_only``, over the accepted matches.
+        """
+        out: dict[int, tuple[int, float]] = {}
+        if not self.records:
+            return out
+        n = self.column("n_matched")
+        label = self.column("label")
+        base = self.column("has_pose") & (n >= 3) & np.isin(label, ["true", "false"])
+        if accepted_only:
+            base &= self.column("accepted")
+        for k in np.unique(n[base]):
+            m = base & (n == k)
+            out[int(k)] = (int(m.sum()), float(np.mean(label[m] == "false")))
+        return out
+
+    def precision_recall(self, thresholds: Iterable[int] | None = None) -> list[dict[str, Any]]:
+        """Precision and recall for each acceptance threshold ``N`` (minimum matched features)."""
+        ths = range(3, 16) if thresholds is None else thresholds
+        rows = []
+        for t in ths:
+            c = self.counts(int(t))
+            row: dict[str, Any] = {"min_matches": int(t), **c,
+                                   "precision": json_float(self.precision(int(t)))}
+            for r in self.see_radii:
+                row[f"recall_at_{r:g}m"] = json_float(self.recall(r, int(t)))
+            rows.append(row)
+        return rows
+
+    def discrepancies(self, against: str = "predicted") -> tuple[NDArray, NDArray]:
+        """Distance discrepancies (m) of the candidates (Figures 10-11) and their labels.
+
+        ``against="predicted"``: matched pose versus the odometry prediction (the paper's gate);
+        ``"truth"``: versus the ground truth. Returns ``(discrepancy (M,), label (M,))``.
+        """
+        if not self.records:
+            return np.zeros(0), np.zeros(0, dtype=str)
+        col = {"predicted": "gate_distance", "truth": "error_distance"}[against]
+        d = self.column(col)
+        m = self.column("has_pose") & (self.column("n_matched") >= 3) & np.isfinite(d)
+        return d[m], self.column("label")[m]
+
+    def summary_counts_without_prediction(self) -> int:
+        """Matches that had no odometry prediction (so no odometry gate could apply)."""
+        return int(np.isnan(self.column("pred_x")).sum()) if self.records else 0
+
+    def match_ms(self) -> NDArray[np.float64]:
+        """Time per match (ms) of every match attempted."""
+        return self.column("match_ms").astype(float) if self.records else np.zeros(0)
+
+    # summary ------------------------------------------------------------------------------
+    def summary(self) -> dict[str, Any]:
+        """The JSON summary (keys as issue 4 lists, and more). NaN becomes ``None``."""
+        c = self.counts()
+        ms = self.match_ms()
+        out: dict[str, Any] = {
+            "matcher": self.matcher,
+            "log": self.log,
+            "scans": self.n_scans,
+            "places": len(self.place_ids),
+            "matches_attempted": len(self.records),
+            "candidates": int(self.column("candidate").sum()) if self.records else 0,
+            "matches_without_prediction": self.summary_counts_without_prediction(),
+            **c,
+            "precision": json_float(self.precision()),
+        }
+        for r in self.see_radii:
+            out[f"recall_at_{r:g}m"] = json_float(self.recall(r))
+        for r in self.see_radii:
+            out[f"scan_recall_at_{r:g}m"] = json_float(self.scan_recall(r))
+            out[f"pairs_seen_at_{r:g}m"] = int(self._seen(r).sum())
+        out["false_match_rate_by_features"] = {
+            str(k): v[1] for k, v in self.false_rate_by_features().items()}
+        out["candidates_by_features"] = {
+            str(k): v[0] for k, v in self.false_rate_by_features().items()}
+        out["false_accepted_rate_by_features"] = {
+            str(k): v[1] for k, v in self.false_rate_by_features(accepted_only=True).items()}
+        out.update({
+            "median_match_ms": json_float(float(np.median(ms)) if ms.size else _NAN),
+            "p95_match_ms": json_float(float(np.percentile(ms, 95)) if ms.size else _NAN),
+            "mean_match_ms": json_float(float(np.mean(ms)) if ms.size else _NAN),
+            "total_match_s": float(ms.sum() / 1000.0),
+            "run_seconds": json_float(self.run_seconds),
+            "extraction_seconds": json_float(self.extraction_seconds),
+            "gate": self.gate,
+            "min_matches": self.min_matches,
+            "true_gate": list(self.config.get("true_gate", TRUE_GATE)),
+            "see_angle": self.see_angle,
+            "window": self.config.get("window"),
+            "own_scan_excluded": bool(self.config.get("exclude_own", True)),
+            "precision_recall": self.precision_recall(),
+        })
+        return out
+
+    def __repr__(self) -> str:
+        s = self.summary()
+        return (f"Evaluation({self.matcher}: {s['matches_attempted']} matches, "
+                f"{s['accepted']} accepted, precision={s['precision']}, "
+                f"recall@1m={s.get('recall_at_1m')})")
+
+
+def json_float(v: float) -> float | None:
+    return None if v is None or not math.isfinite(v) else float(v)
+

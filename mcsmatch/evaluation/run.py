@@ -1,0 +1,352 @@
+"""Running an evaluation: every scan of a run against the places of a map, for every matcher.
+
+:func:`evaluate_run` extracts the features once per scan, splits the scans in chunks over an
+optional executor (anything with ``.submit`` or ``.map``), recognises each chunk with one
+:class:`~mcsmatch.recognition.Recogniser` per matcher, and gathers the records in scan order, so
+the results do not depend on the executor (only the timings do).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from ..errors import ScanError
+from ..features import FeatureSet
+from ..geometry import Pose2D
+from ..pose import pose_error
+from ..recognition import GATES, GateName, OdometryAnchor, Recogniser, TopologicalMap
+from ..recognition.gates import within_gate
+from ..recognition.selection import path_lengths
+from ..scan import Scan
+from .metrics import Evaluation
+from .records import TRUE_GATE, MatchRecord, record_from_match
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["resolve_matchers", "extract_all", "evaluate_run", "run_tasks"]
+
+_NAN = float("nan")
+
+
+def resolve_matchers(matchers: Any, **params: Any) -> dict[str, Any]:
+    """Matcher objects by name from a name, ``"all"``, a list of names/objects or a mapping.
+
+    Names go through :func:`mcsmatch.matching.get_matcher` with ``params`` (e.g.
+    ``min_matches=5``); ``"all"`` is every registered matcher.
+    """
+    from .. import matching
+
+    _ensure_builtin_matchers()
+    if isinstance(matchers, Mapping):
+        return dict(matchers)
+    if isinstance(matchers, str):
+        matchers = sorted(matching.MATCHERS) if matchers == "all" else [matchers]
+    out: dict[str, Any] = {}
+    for m in matchers:
+        if isinstance(m, str):
+            out[m] = matching.get_matcher(m, **dict(params))
+        else:
+            out[getattr(m, "name", type(m).__name__)] = m
+    if not out:
+        raise ValueError("no matcher given")
+    return out
+
+
+def _ensure_builtin_matchers() -> None:
+    """Import the optional built-in matcher modules so that they register themselves."""
+    import importlib
+
+    for mod in ("mcsmatch.matching.mcs",):
+        try:
+            importlib.import_module(mod)
+        except ImportError as exc:  # pragma: no cover - only while a matcher is missing
+            logger.debug("matcher module %s unavailable: %s", mod, exc)
+
+
+def _extract_chunk(args: tuple[list[Scan], Any]) -> list[FeatureSet]:
+    scans, params = args
+    from ..extraction import extract_features
+
+    return [extract_features(s, params) for s in scans]
+
+
+def _chunks(n: int, size: int) -> list[range]:
+    return [range(i, min(n, i + size)) for i in range(0, n, size)]
+
+
+def run_tasks(fn: Callable, tasks: list, executor: Any, on_done: Callable[[int], None]) -> list:
+    """Run ``fn`` over ``tasks`` in order: in process, or through ``.submit`` / ``.map``."""
+    if executor is None:
+        out = []
+        for k, t in enumerate(tasks):
+            out.append(fn(t))
+            on_done(k)
+        return out
+    if hasattr(executor, "submit"):
+        futures = [executor.submit(fn, t) for t in tasks]
+        out = []
+        for k, f in enumerate(futures):
+            out.append(f.result())
+            on_done(k)
+        return out
+    if hasattr(executor, "map"):
+        out = []
+        for k, r in enumerate(executor.map(fn, tasks)):
+            out.append(r.result() if hasattr(r, "result") and callable(r.result) else r)
+            on_done(k)
+        return out
+    raise TypeError("executor must have .submit or .map (concurrent.futures.Executor-like)")
+
+
+def extract_all(scans: Sequence[Scan], *, params: Any = None, executor: Any = None,
+                chunk_size: int = 64) -> list[FeatureSet]:
+    """Features of every scan (§3), once, optionally spread over an executor. O(total beams)."""
+    tasks = [([scans[i] for i in r], params) for r in _chunks(len(scans), chunk_size)]
+    parts = run_tasks(_extract_chunk, tasks, executor, lambda k: None)
+    return [f for part in parts for f in part]
+
+
+def _strip_scans(tmap: TopologicalMap) -> TopologicalMap:
+    """The map without the defining scans (smaller to ship to worker processes)."""
+    places = tuple(dataclasses.replace(p, scan=None) for p in tmap.places)
+    return TopologicalMap(places, tmap.edges, tmap.meta)
+
+
+def _anchored_pass(records: Sequence[MatchRecord], scans: Sequence[Scan], tmap: TopologicalMap,
+                   acceptance: Any) -> list[MatchRecord]:
+    """Re-gate ungated records in run order with :class:`~mcsmatch.recognition.OdometryAnchor`.
+
+    Scan by scan: predict every match from the last recognition, accept candidates inside the
+    gate, then anchor on the accepted match with the most features (what
+    :class:`~mcsmatch.recognition.AnchoredGate` does in a sequential run). O(records).
+    """
+    anchor = OdometryAnchor(tmap, path_lengths(scans))
+    out: list[MatchRecord] = []
+    k = 0
+    while k < len(records):
+        scan = records[k].scan
+        group = []
+        while k < len(records) and records[k].scan == scan:
+            group.append(records[k])
+            k += 1
+        odom = scans[scan].odometry
+        anchor.current = scan
+        regated = []
+        for r in group:
+            pred = anchor.predict(tmap[r.place], odom)
+            if pred is None or not r.has_pose:
+                gd = ga = _NAN
+                ok = pred is None
+            else:
+                T = Pose2D(r.x, r.y, r.theta)
+                gd, ga = pose_error(T, pred)
+                ok = within_gate(T, pred, acceptance.gate_distance, acceptance.gate_angle)
+            accepted = bool(r.candidate and ok)
+            reason = r.reason
+            if r.candidate and not ok:
+                reason = f"outside the anchored odometry gate ({gd:.2f} m, {ga:.3f} rad)"
+            nan = pred is None
+            regated.append(dataclasses.replace(
+                r, pred_x=_NAN if nan else pred.x, pred_y=_NAN if nan else pred.y,
+                pred_theta=_NAN if nan else pred.theta, gate_distance=gd, gate_angle=ga,
+                gate_ok=bool(ok), accepted=accepted, reason=reason))
+        best = max((r for r in regated if r.accepted), key=lambda r: r.n_matched, default=None)
+        if best is not None:
+            anchor.update(best.place, Pose2D(best.x, best.y, best.theta), odom)
+        out.extend(regated)
+    return out
+
+
+def _match_chunk(task: dict[str, Any]) -> dict[str, list[MatchRecord]]:
+    """Worker: every scan of a chunk against the places, for every matcher (one
+    :class:`~mcsmatch.recognition.Recogniser` each, the same set-up as a sequential run)."""
+    tmap: TopologicalMap = task["tmap"]
+    out: dict[str, list[MatchRecord]] = {name: [] for name in task["matchers"]}
+    recognisers = {name: Recogniser(tmap, matcher, gate=task["gate"], window=task["window"],
+                                    exclude_own=task["exclude_own"])
+                   for name, matcher in task["matchers"].items()}
+    for i, f, odom, true in zip(task["indices"], task["features"], task["odometry"],
+                                task["true_poses"]):
+        for name, rec in recognisers.items():
+            for pm in rec.recognise(f, odometry=odom, index=i):
+                out[name].append(record_from_match(
+                    name, i, tmap[pm.place_id], pm, f.n_features, true, rec.gate,
+                    rec.matcher.acceptance, task["true_gate"]))
+    return out
+
+
+def evaluate_run(
+    scans: Sequence[Scan],
+    tmap: TopologicalMap,
+    matchers: Any,
+    *,
+    gate: GateName = "odometry",
+    window: float | None = None,
+    see_radii: Sequence[float] = (1.0, 2.0),
+    see_angle: float | None = None,
+    true_gate: tuple[float, float] = TRUE_GATE,
+    executor: Any = None,
+    progress: Callable[[int, int], None] | None = None,
+    features: Sequence[FeatureSet] | None = None,
+    extraction_params: Any = None,
+    exclude_own: bool = True,
+    chunk_size: int = 32,
+    log: str = "",
+) -> dict[str, Evaluation]:
+    """Match every scan of a run against the places of a map and judge it by the ground truth.
+
+    Parameters
+    ----------
+    scans : sequence of Scan
+        The run; ``true_pose`` is the ground truth (scans without it are matched but unlabelled),
+        ``odometry`` the prediction for the gate and the window.
+    tmap : TopologicalMap
+        The places (built from this run: ``place.scan_index`` is a position in ``scans``).
+    matchers : str, sequence or mapping
+        Matcher name(s), ``"all"``, matcher objects, or ``{name: matcher}``
+        (see :func:`resolve_matchers`).
+    gate : {"odometry", "anchored", "none", "mutual"}
+        How matches are accepted beyond the matcher's ``N`` (see :mod:`mcsmatch.recognition.gates`).
+        ``"anchored"`` matches in parallel without a gate, then applies the gate in run order,
+        predicting from the last recognised place (:class:`~mcsmatch.recognition.OdometryAnchor`).
+    window : float, optional
+        Only places within this odometry-predicted distance (m) are tried; ``None``: all. The
+        window always uses the raw odometry prediction (also with ``"anchored"``), so it must
+        exceed the odometry drift.
+    see_radii : sequence of float
+        Radii (m) at which recall is reported (a scan sees a place within them).
+    see_angle : float, optional
+        Also require the true headings within this (rad) for "sees" (``None``: radius only).
+    true_gate : (float, float)
+        Ground-truth agreement for a true match (m, rad); default (0.4, 0.1) as in §6.
+    executor : Executor-like, optional
+        Anything with ``.submit`` (``concurrent.futures`` executors, a ``dask.distributed``
+        Client) or ``.map``. Extraction and matching are split into chunks of ``chunk_size``
+        scans; records are gathered in scan order, so the results do not depend on it (only the
+        timings do).
+    progress : callable, optional
+        ``progress(done_scans, total_scans)`` after each chunk (the library never prints).
+    features : sequence of FeatureSet, optional
+        Features of every scan, if already extracted (otherwise extracted once here).
+    exclude_own : bool
+        Do not match a place's own scan (trivial); documented in every summary.
+
+    Returns
+    -------
+    dict of str to Evaluation
+        One per matcher, in the order given.
+
+    Notes
+    -----
+    Cost: O(scans * places * matcher cost); the place features are shipped once per chunk.
+    """
+    t0 = time.perf_counter()
+    if gate not in GATES:
+        raise ValueError(f"gate must be one of {GATES}, got {gate!r}")
+    if chunk_size < 1:
+        raise ValueError("chunk_size must be at least 1")
+    resolved = resolve_matchers(matchers)
+    n = len(scans)
+    for p in tmap.places:
+        if not exclude_own:
+            continue
+        if not -1 <= p.scan_index < n:
+            raise ScanError(f"place {p.id!r} has scan index {p.scan_index} outside the run "
+                            f"of {n} scans: was the map built from another run? (the library "
+                            "call takes exclude_own=False for that)")
+        if p.scan_index >= 0 and not _same_scan_pose(p, scans[p.scan_index]):
+            raise ScanError(f"place {p.id!r} was not built from this run: its pose differs "
+                            f"from that of scan {p.scan_index}; evaluate a map on the run it "
+                            "was built from")
+    t_ex = time.perf_counter()
+    if features is None:
+        features = extract_all(scans, params=extraction_params, executor=executor,
+                               chunk_size=max(chunk_size, 64))
+        extraction_seconds = time.perf_counter() - t_ex
+    elif len(features) != n:
+        raise ScanError(f"{len(features)} feature sets for {n} scans")
+    else:
+        extraction_seconds = _NAN  # extracted by the caller: not timed here
+    light = _strip_scans(tmap)
+    chunks = _chunks(n, chunk_size)
+    tasks = [{"indices": list(r), "features": [features[i] for i in r],
+              "odometry": [scans[i].odometry for i in r],
+              "true_poses": [scans[i].true_pose for i in r],
+              "tmap": light, "exclude_own": exclude_own,
+              "matchers": resolved, "gate": "none" if gate == "anchored" else gate,
+              "window": window,
+              "true_gate": tuple(true_gate)} for r in chunks]
+    done = [0]
+
+    def on_done(k: int) -> None:
+        done[0] += len(chunks[k])
+        if progress is not None:
+            progress(done[0], n)
+
+    parts = run_tasks(_match_chunk, tasks, executor, on_done)
+    # every (scan, place) pair with ground truth, for recall
+    ps, pp, pd, ph = [], [], [], []
+    for k, place in enumerate(tmap.places):
+        if place.true_pose is None:
+            continue
+        for i, s in enumerate(scans):
+            if s.true_pose is None or (exclude_own and i == place.scan_index):
+                continue
+            rel = place.true_pose.inv() @ s.true_pose
+            ps.append(i)
+            pp.append(k)
+            pd.append(rel.distance)
+            ph.append(abs(rel.theta))
+    run_seconds = time.perf_counter() - t0
+    config = {"gate": gate, "window": window, "see_radii": list(see_radii),
+              "see_angle": see_angle, "true_gate": list(true_gate), "exclude_own": exclude_own,
+              "chunk_size": chunk_size, "places": list(tmap.ids),
+              "place_scans": list(tmap.scan_indices), "log": log}
+    out: dict[str, Evaluation] = {}
+    for name, matcher in resolved.items():
+        records = tuple(r for part in parts for r in part[name])
+        if gate == "anchored":
+            records = tuple(_anchored_pass(records, scans, tmap, matcher.acceptance))
+        cfg = dict(config, matcher=name, acceptance=dataclasses.asdict(matcher.acceptance),
+                   params=_params_of(matcher))
+        out[name] = Evaluation(
+            matcher=name, records=records,
+            pair_scan=np.array(ps, dtype=np.int64), pair_place=np.array(pp, dtype=np.int64),
+            pair_distance=np.array(pd, dtype=float), pair_heading=np.array(ph, dtype=float),
+            place_ids=tmap.ids, n_scans=n, min_matches=int(matcher.acceptance.min_matches),
+            gate=gate, see_radii=tuple(float(r) for r in see_radii), see_angle=see_angle,
+            run_seconds=run_seconds, extraction_seconds=extraction_seconds, log=log,
+            config=cfg)
+    logger.info("evaluated %d scans x %d places with %s in %.1f s", n, len(tmap),
+                list(resolved), run_seconds)
+    if gate in ("odometry", "anchored"):
+        first = next(iter(out.values()))
+        blind = first.summary_counts_without_prediction()
+        if blind:
+            logger.warning("%d of %d matches had no odometry prediction (scan or place without "
+                           "odometry) and were accepted without the %s gate; consider gate "
+                           "'mutual', or 'none' with a larger N", blind, len(first.records), gate)
+    return out
+
+
+def _same_scan_pose(place, scan: Scan) -> bool:
+    """Whether a place's recorded poses are those of ``scan`` (the map came from this run)."""
+    for mine, theirs in ((place.true_pose, scan.true_pose), (place.odometry, scan.odometry)):
+        if mine is not None and theirs is not None:
+            return mine.isclose(theirs, atol=1e-6, atol_theta=1e-6)
+    return True
+
+
+def _params_of(matcher: Any) -> Any:
+    p = getattr(matcher, "params", None)
+    if p is not None and dataclasses.is_dataclass(p):
+        return json.loads(json.dumps(dataclasses.asdict(p), default=str))
+    return None
+

@@ -1,0 +1,232 @@
+"""The :class:`Recogniser`: one place where a map, a matcher, a candidate selector and a gate meet.
+
+Every caller that recognises places goes through it: the sequential run (:func:`recognise_run`),
+the evaluation's parallel workers (:func:`mcsmatch.evaluation.evaluate_run`) and live capture with
+a map. :func:`match_places` is the one-scan form kept for existing callers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
+
+from ..errors import ScanError
+from ..features import FeatureSet
+from ..geometry import Pose2D
+from ..scan import Scan
+from .candidates import AllPlaces, CandidateSelector, OdometryWindow, Query
+from .gates import Gate, GateName, _CallerPrediction, make_gate
+from .maps import Place, TopologicalMap, default_extractor
+from .results import PlaceMatch
+
+__all__ = ["Recogniser", "match_places", "recognise_run"]
+
+
+class Recogniser:
+    """Recognise the places of a map in scans (§4 step 5, §6).
+
+    Parameters
+    ----------
+    tmap : TopologicalMap
+    matcher : Matcher
+        Any registered matcher (``matcher.match(ref, query, predicted=...)``, ``.acceptance``).
+    gate : str or Gate
+        ``"odometry"`` (default, the paper's), ``"anchored"``, ``"none"``, ``"mutual"``
+        (:mod:`mcsmatch.recognition.gates`), or a :class:`~mcsmatch.recognition.gates.Gate`.
+    candidates : CandidateSelector, optional
+        Which places to try (default: all, or the odometry ``window``).
+    window : float, optional
+        Shorthand for ``candidates=OdometryWindow(window)`` (m).
+    exclude_own : bool
+        Do not match the scan at run position ``i`` against the places defined by scan ``i``
+        (``place.scan_index == i``): the map was built from this run.
+    lengths : sequence of float, optional
+        Path length of every scan of the run (for ``"anchored"``; :meth:`run` computes them).
+    extractor : callable, optional
+        ``Scan -> FeatureSet`` for :meth:`recognise_scan` (default
+        :func:`mcsmatch.extraction.extract_features`).
+
+    Examples
+    --------
+    >>> from mcsmatch.matching import get_matcher
+    >>> from mcsmatch.synthetic import random_scene
+    >>> scene = random_scene(15, rng=3)
+    >>> m = TopologicalMap((Place("p0", 0, scene.ref),))
+    >>> rec = Recogniser(m, get_matcher("triad"), gate="none")
+    >>> [(pm.place_id, bool(pm)) for pm in rec.recognise(scene.query)]
+    [('p0', True)]
+
+    Notes
+    -----
+    O(candidates * matcher cost) per scan. Stateful only through the gate (``"anchored"``
+    remembers the last recognition): call :meth:`reset` (or :meth:`run`) between runs.
+    """
+
+    def __init__(self, tmap: TopologicalMap, matcher: Any, *, gate: GateName | Gate = "odometry",
+                 candidates: CandidateSelector | None = None, window: float | None = None,
+                 exclude_own: bool = False, lengths: Sequence[float] | None = None,
+                 extractor: Callable[[Scan], FeatureSet] | None = None) -> None:
+        if not isinstance(tmap, TopologicalMap):
+            raise TypeError(f"tmap must be a TopologicalMap, got {type(tmap).__name__}")
+        if candidates is not None and window is not None:
+            raise ValueError("give either candidates= or window=, not both")
+        self.tmap = tmap
+        self.matcher = matcher
+        self.gate = make_gate(gate, tmap, lengths=lengths)
+        self.candidates: CandidateSelector = candidates if candidates is not None else (
+            OdometryWindow(window) if window is not None else AllPlaces())
+        self.exclude_own = bool(exclude_own)
+        self._own: dict[int, tuple[str, ...]] = {}
+        if exclude_own:
+            own: dict[int, list[str]] = {}
+            for p in tmap.places:
+                own.setdefault(p.scan_index, []).append(p.id)
+            self._own = {k: tuple(v) for k, v in own.items()}
+        self._extractor = extractor
+
+    def __repr__(self) -> str:
+        return (f"Recogniser({self.tmap!r}, {getattr(self.matcher, 'name', self.matcher)!r}, "
+                f"gate={self.gate.name!r}, candidates={self.candidates!r})")
+
+    def reset(self, scans: Sequence[Scan] | None = None) -> None:
+        """Start a new run (the gate forgets its state)."""
+        self.gate.begin_run(scans)
+
+    def places_for(self, query: Query, exclude: Iterable[str] = ()) -> list[Place]:
+        """The places the query would be matched against (candidates minus exclusions)."""
+        skip = set(exclude)
+        if query.index is not None:
+            skip.update(self._own.get(query.index, ()))
+        return self.candidates.select(self.tmap, query, frozenset(skip))
+
+    def recognise(self, features: FeatureSet, *, odometry: Pose2D | None = None,
+                  index: int | None = None, exclude: Iterable[str] = (),
+                  scan: Scan | None = None) -> list[PlaceMatch]:
+        """Match one scan's features against the candidate places and gate the results.
+
+        Parameters
+        ----------
+        features : FeatureSet
+            The scan's features (sensor frame).
+        odometry : Pose2D, optional
+            The scan's raw odometry, in the frame of the places' (same run).
+        index : int, optional
+            The scan's position in its run (own-place exclusion, the anchored gate).
+        exclude : iterable of str
+            Place ids not to try.
+        scan : Scan, optional
+            The scan itself (for candidate selectors that need it).
+
+        Returns
+        -------
+        list of PlaceMatch
+            One per place tried, in the selector's order; ``[m for m in out if m]`` are the
+            recognised places.
+        """
+        query = Query(features, odometry, index, scan)
+        places = self.places_for(query, exclude)
+        gate = self.gate
+        gate.start(index)
+        min_n = self.matcher.acceptance.min_matches
+        out: list[PlaceMatch] = []
+        for place in places:
+            pred = gate.predict(place, odometry)
+            res = self.matcher.match(place.features, features,
+                                     predicted=pred if gate.gives_prediction else None)
+            candidate = res.T_ref_query is not None and res.n_matched >= min_n
+            out.append(PlaceMatch(place.id, res, pred, candidate, bool(res.accepted)))
+        out = gate.decide(out, self.tmap, self.matcher.acceptance)
+        gate.observe(out, odometry)
+        return out
+
+    def recognise_scan(self, scan: Scan, *, index: int | None = None,
+                       exclude: Iterable[str] = ()) -> list[PlaceMatch]:
+        """:meth:`recognise` from a scan: features extracted, the scan's own odometry."""
+        extract = self._extractor or default_extractor()
+        return self.recognise(extract(scan), odometry=scan.odometry, index=index,
+                              exclude=exclude, scan=scan)
+
+    def run(self, scans: Sequence[Scan], features: Sequence[FeatureSet] | None = None
+            ) -> list[list[PlaceMatch]]:
+        """Recognise places along a whole run, scan by scan in run order (:meth:`reset` first).
+
+        ``features`` (one per scan) are extracted when absent. Returns one list of
+        :class:`PlaceMatch` per scan.
+        """
+        if features is None:
+            extract = self._extractor or default_extractor()
+            features = [extract(s) for s in scans]
+        if len(features) != len(scans):
+            raise ScanError(f"{len(features)} feature sets for {len(scans)} scans")
+        self.reset(scans)
+        return [self.recognise(f, odometry=s.odometry, index=i, scan=s)
+                for i, (s, f) in enumerate(zip(scans, features))]
+
+
+def match_places(
+    features: FeatureSet,
+    tmap: TopologicalMap,
+    matcher: Any,
+    *,
+    odometry: Pose2D | None = None,
+    gate: GateName | Gate = "odometry",
+    window: float | None = None,
+    exclude: Iterable[str] = (),
+    predict: Callable[[Place, Pose2D | None], Pose2D | None] | None = None,
+) -> list[PlaceMatch]:
+    """Match one scan's features against the places of a map (§4 step 5, §6).
+
+    The one-call form of :meth:`Recogniser.recognise` (a fresh recogniser, so a stateful gate
+    starts empty: ``"anchored"`` is then the odometry gate).
+
+    Parameters
+    ----------
+    features : FeatureSet
+        The scan's features (sensor frame).
+    tmap : TopologicalMap
+    matcher : Matcher
+    odometry : Pose2D, optional
+        The scan's raw odometry, in the same frame as the places' (same run).
+    gate : {"odometry", "anchored", "none", "mutual"} or Gate
+        See :mod:`mcsmatch.recognition.gates`. ``"odometry"`` needs odometry on the scan and the
+        place; a place without a prediction is matched without the gate.
+    window : float, optional
+        Only places whose raw-odometry-predicted distance from the scan is at most this (m) are
+        tried (places without a prediction are always tried). ``None`` tries every place.
+    exclude : iterable of str
+        Place ids not to try (e.g. the place defined by this very scan).
+    predict : callable, optional
+        ``predict(place, odometry) -> T_place_scan`` replacing the gate's prediction (e.g.
+        :meth:`~mcsmatch.recognition.prediction.OdometryAnchor.predict`).
+
+    Returns
+    -------
+    list of PlaceMatch
+        One per place tried, in map order. O(places * matcher cost).
+    """
+    g = make_gate(gate, tmap)
+    if predict is not None:
+        g = _CallerPrediction(g, predict)
+    return Recogniser(tmap, matcher, gate=g, window=window).recognise(
+        features, odometry=odometry, exclude=exclude)
+
+
+def recognise_run(
+    scans: Sequence[Scan],
+    tmap: TopologicalMap,
+    matcher: Any,
+    *,
+    features: Sequence[FeatureSet] | None = None,
+    gate: GateName | Gate = "odometry",
+    window: float | None = None,
+    exclude_own: bool = True,
+) -> list[list[PlaceMatch]]:
+    """Recognise places along a run, sequentially: :meth:`Recogniser.run`.
+
+    ``features`` (one per scan) are extracted once when absent. With ``exclude_own`` the place
+    defined by scan ``i`` (``place.scan_index == i``) is not matched against scan ``i``; this
+    assumes the map was built from this run. For evaluation against ground truth and parallel
+    runs use :func:`mcsmatch.evaluation.evaluate_run`.
+    """
+    rec = Recogniser(tmap, matcher, gate=gate, window=window, exclude_own=exclude_own)
+    return rec.run(scans, features)
