@@ -17,7 +17,9 @@ from mcsmatch.errors import SolverError
 from mcsmatch.synthetic import random_scene
 
 HAVE_IGRAPH = importlib.util.find_spec("igraph") is not None
-BACKENDS = ["bitset", "cpsat", "networkx",
+HAVE_KERNEL = importlib.util.find_spec("mcsmatch.clique._kernel") is not None
+needs_kernel = pytest.mark.skipif(not HAVE_KERNEL, reason="compiled kernel not built")
+BACKENDS = ["bitset", pytest.param("native", marks=needs_kernel), "cpsat", "networkx",
             pytest.param("igraph", marks=pytest.mark.skipif(not HAVE_IGRAPH,
                                                             reason="igraph not installed"))]
 
@@ -175,7 +177,8 @@ def test_degenerate_association_graphs(solver):
 
 
 # ----------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("backend", ["bitset", "cpsat", "networkx"])
+@pytest.mark.parametrize("backend", ["bitset", pytest.param("native", marks=needs_kernel),
+                                     "cpsat", "networkx"])
 def test_time_limit_on_hard_instance(backend):
     G = nx.gnp_random_graph(200, 0.9, seed=1)
     limit = 0.3
@@ -195,14 +198,15 @@ def test_bitset_anytime_bound_is_valid():
     assert len(r) <= exact <= r.upper_bound
 
 
-def test_auto_is_bitset_and_deterministic():
+def test_auto_is_the_kernel_or_bitset_and_deterministic():
     scene = random_scene(30, outlier_ratio=0.5, sigma=0.03, rng=4)
     g = build_association_graph(scene.ref, scene.query)
     a = max_clique(g)
     b = max_clique(g)
-    assert a.solver == "bitset" and np.array_equal(a.vertices, b.vertices)
+    assert a.solver == ("native" if HAVE_KERNEL else "bitset")
+    assert np.array_equal(a.vertices, b.vertices)
     assert len(a) >= 15 and a.optimal
-    assert isinstance(a, CliqueResult) and a.elapsed > 0 and "reduced_vertices" in a.stats
+    assert isinstance(a, CliqueResult) and a.elapsed > 0 and "greedy_size" in a.stats
 
 
 def test_cpsat_runs_the_solver_on_a_residual_model():
@@ -256,11 +260,23 @@ def test_igraph_missing(monkeypatch):
     monkeypatch.setitem(sys.modules, "igraph", None)   # makes `import igraph` fail
     with pytest.raises(SolverError, match="igraph"):
         max_clique(nx.complete_graph(3), solver="igraph")
-    assert max_clique(nx.complete_graph(3)).solver == "bitset"
+    assert max_clique(nx.complete_graph(3)).solver in ("native", "bitset")
+
+
+def test_kernel_missing_falls_back_to_bitset(monkeypatch):
+    import mcsmatch.clique.native as native
+
+    monkeypatch.setattr(native, "_kernel", None)
+    monkeypatch.setitem(sys.modules, "mcsmatch.clique._kernel", None)
+    assert not native.available()
+    r = max_clique(RANDOM_GRAPHS[14])
+    assert r.solver == "bitset" and len(r) == _omega(RANDOM_GRAPHS[14])
+    with pytest.raises(SolverError, match="compiled kernel"):
+        max_clique(nx.complete_graph(3), solver="native")
 
 
 def test_solvers_tuple():
-    assert SOLVERS == ("auto", "bitset", "cpsat", "networkx", "igraph")
+    assert SOLVERS == ("auto", "bitset", "cpsat", "networkx", "igraph", "native")
 
 
 @pytest.mark.parametrize("limit", [0.02, 0.1, 0.5])
@@ -403,3 +419,80 @@ def test_registry():
         register("bitset")(lambda g, **kw: ([], True, 0, {}))
     with pytest.raises(ValueError, match="valid solvers: auto, bitset"):
         get_backend("nope")
+
+
+def _map_scale_graph(n_scan: int, n_map: int, mean_degree: int, planted: int, seed: int):
+    """A sparse association graph of global-localisation size: every pair (scan feature i, map
+    feature j), ``n_scan * n_map`` vertices, random consistency edges (mean degree
+    ``mean_degree``) between pairs of distinct scan and map features, and a planted clique of
+    ``planted`` pairs with distinct scan and map features (the true correspondences).
+    Built directly in CSR, without any dense structure."""
+    from mcsmatch.association import AssociationGraph
+
+    rng = np.random.default_rng(seed)
+    n = n_scan * n_map
+    m = n * mean_degree // 2
+    a, b = rng.integers(0, n, m), rng.integers(0, n, m)
+    truth = rng.choice(n_scan, planted, replace=False) * n_map \
+        + rng.choice(n_map, planted, replace=False)
+    ka, kb = np.triu_indices(planted, 1)
+    a, b = np.concatenate([a, truth[ka]]), np.concatenate([b, truth[kb]])
+    keep = (a // n_map != b // n_map) & (a % n_map != b % n_map)   # one-to-one structure
+    a, b = a[keep], b[keep]
+    keys = np.sort(np.concatenate([a * n + b, b * n + a]))
+    keys = keys[np.concatenate(([True], keys[1:] != keys[:-1]))]
+    rows = keys // n
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
+    ref, qry = np.divmod(np.arange(n), n_map)
+    g = AssociationGraph(n, ref, qry, indptr, (keys - rows * n).astype(np.int32), n_scan, n_map)
+    return g, np.sort(truth)
+
+
+@needs_kernel
+@pytest.mark.slow
+@pytest.mark.parametrize(("n_map", "planted"), [(10_000, 30), (10_000, 20), (20_000, 20)])
+def test_map_scale_sparse_graph_within_a_second(n_map, planted):
+    # 30 scan features against a map of 10,000 / 20,000: 3 x 10^5 and 6 x 10^5 vertices, mean
+    # degree 20 (1.2 x 10^6 in benchmarks/bench_clique.py: building that graph takes too long
+    # for a test). No dense n x n structure may be built (11 GB / 45 GB); the planted clique
+    # must come back, proven maximum, within the 1 s limit
+    g, truth = _map_scale_graph(30, n_map, 20, planted, seed=n_map + planted)
+    t = time.perf_counter()
+    r = max_clique(g, time_limit=1.0)
+    wall = time.perf_counter() - t
+    assert wall < 1.0 + 0.2, wall
+    assert np.array_equal(r.vertices, truth)
+    assert r.optimal and r.solver == "native" and not r.stats["global_bitsets"]
+
+
+@needs_kernel
+@pytest.mark.parametrize("budget", [0, None])
+@pytest.mark.parametrize(("n", "outliers"), [(30, 0.5), (60, 0.5), (60, 0.75)])
+def test_kernel_and_fallback_agree(monkeypatch, budget, n, outliers):
+    # the compiled kernel (with global bitsets, and on the CSR rows alone: budget 0) and the
+    # pure-Python fallback find cliques of the same, proven maximum size
+    import mcsmatch.clique.native as native
+
+    if budget is not None:
+        monkeypatch.setattr(native, "BITSET_BUDGET", budget)
+    scene = random_scene(n, outlier_ratio=outliers, sigma=0.03, rng=n + int(100 * outliers))
+    g = build_association_graph(scene.ref, scene.query)
+    a = max_clique(g, solver="native")
+    b = max_clique(g, solver="bitset")
+    assert a.optimal and b.optimal and len(a) == len(b)
+    assert is_clique(g, a.vertices)
+    assert a.stats["global_bitsets"] == (budget is None)
+    truth = {tuple(c) for c in scene.correspondences.tolist()}
+    assert len(truth & {tuple(c) for c in g.correspondences(a.vertices).tolist()}) \
+        >= 0.9 * len(truth)
+
+
+@needs_kernel
+def test_kernel_csr_path_matches_networkx(monkeypatch):
+    import mcsmatch.clique.native as native
+
+    monkeypatch.setattr(native, "BITSET_BUDGET", 0)
+    for G in RANDOM_GRAPHS:
+        r = max_clique(G, solver="native")
+        assert len(r) == _omega(G) and r.optimal and not r.stats.get("global_bitsets", False)

@@ -36,7 +36,7 @@ import numpy as np
 
 # the backends register themselves on import, in this order (the order of SOLVERS)
 # isort: off
-from . import bitset, cpsat, networkx_backend, igraph_backend  # noqa: F401
+from . import bitset, cpsat, networkx_backend, igraph_backend, native  # noqa: F401
 # isort: on
 from .base import (
     CliqueResult,
@@ -57,7 +57,7 @@ SOLVERS: tuple[str, ...] = ("auto",) + backends()
 
 
 def _resolve_auto() -> str:
-    return "bitset"
+    return "native" if native.available() else "bitset"
 
 
 def max_clique(graph, *, solver: str = "auto", time_limit: float | None = None, seed: int = 0,

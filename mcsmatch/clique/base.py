@@ -156,7 +156,12 @@ def canonical_csr(n: int, rows: NDArray[np.int64], cols: NDArray[np.int64]
     """Sorted, duplicate-free, self-loop-free CSR of the given directed entries."""
     keep = rows != cols
     rows, cols = rows[keep], cols[keep]
-    keys = np.unique(rows * max(n, 1) + cols)
+    keys = rows * max(n, 1) + cols
+    if keys.size > 1 and not np.all(keys[1:] > keys[:-1]):
+        # sort and drop duplicates (not np.unique: numpy >= 2.3 hashes int64 keys first, 5 s
+        # against 0.06 s for the 1.1 million entries of a 100x100 graph)
+        keys = np.sort(keys)
+        keys = keys[np.concatenate(([True], keys[1:] != keys[:-1]))]
     r = keys // max(n, 1)
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(np.bincount(r, minlength=n), out=indptr[1:])
@@ -262,5 +267,9 @@ def trivial_upper(g: Graph) -> int:
     ub = int(np.diff(g.indptr).max()) + 1
     if g.groups is not None:
         for grp in g.groups:
-            ub = min(ub, int(np.unique(grp).size))
+            if grp.size > 1 and np.all(grp[1:] >= grp[:-1]):    # sorted (the ref feature)
+                distinct = 1 + int(np.count_nonzero(grp[1:] != grp[:-1]))
+            else:
+                distinct = int(np.count_nonzero(np.bincount(grp - grp.min()))) if grp.size else 0
+            ub = min(ub, distinct)
     return ub

@@ -1,0 +1,915 @@
+/*
+ * mcsmatch.clique._kernel: exact maximum clique on a CSR graph (the "native" backend).
+ *
+ * Algorithm (see mcsmatch/clique/native.py for the measurements behind each choice):
+ *   1. incumbent: `initial`, then greedy cliques grown from the highest-degree vertices, each
+ *      on a local bitset graph of the start's neighbourhood (each step adds the candidate with
+ *      the most candidate neighbours);
+ *   2. k-core pruning against the incumbent (a vertex of a clique of size best + 1 has degree
+ *      >= best), iterated, O(E);
+ *   3. a greedy sequential colouring of the remaining graph (vertices by non-increasing
+ *      degree), O(E); vertices sorted by colour. Vertex v at position i can only extend to a
+ *      clique of size colour(v) among positions <= i (MCQ's top level, Tomita 2003), so only
+ *      vertices whose colour exceeds the incumbent are branched on, from the highest colour down;
+ *   4. per top-level vertex v (per-vertex decomposition): candidates N(v) among the earlier
+ *      vertices; one vectorised round of core peeling (each candidate needs best - 1 neighbours
+ *      among the candidates) with word popcounts over the global adjacency bitsets when they
+ *      fit the memory budget, else with a marker scan of the CSR rows; the survivors, sorted by
+ *      that count, become a small local bitset graph, peeled again and bounded by a greedy
+ *      colouring;
+ *   5. BBMC (San Segundo's bitset MCQ) on the local graph: colour sort bound, branching in
+ *      decreasing colour order.
+ * Side constraint: with `avoid` and `shared` > 0 at most `shared` avoid vertices in the clique
+ * (candidates lose the avoid vertices once the path holds `shared` of them); `shared` == 0 is
+ * handled by the caller (avoid vertices removed).
+ * Anytime: the clock is read every 1024 nodes and at each top-level vertex; at the deadline the
+ * best clique so far is returned with the colour of the current top-level vertex as the bound.
+ * The GIL is released during the search.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+typedef uint64_t word;
+
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+/* hardware popcount where the CPU has it, chosen at load time (the default x86-64 target has
+ * no popcnt instruction and gcc's software popcount is several times slower) */
+#define HOT __attribute__((target_clones("popcnt", "default")))
+#else
+#define HOT
+#endif
+
+static inline int popc(word x) { return __builtin_popcountll(x); }
+static inline int ctz(word x) { return __builtin_ctzll(x); }
+
+static double now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+typedef struct {
+    /* graph */
+    int64_t n;
+    const int64_t *indptr;
+    const int32_t *indices;
+    const uint8_t *avoid; /* NULL: no side constraint */
+    int shared;
+    /* clock */
+    double deadline;
+    int timed_out;
+    long long nodes;
+    /* global adjacency bitsets (NULL when over the memory budget) */
+    int64_t GW;
+    word *G;
+    word *Rv; /* GW words, scratch: candidate set of the current top-level vertex */
+    /* incumbent */
+    int32_t *best;
+    int best_size;
+    int upper_cap;
+    /* scratch over all vertices */
+    int32_t *mark; /* -1, or a local index */
+    int32_t *count;
+    /* the local problem */
+    int m, W;
+    word *adj;
+    size_t adj_cap;
+    word *lavoid;
+    size_t lavoid_cap;
+    int any_avoid;
+    int32_t *l2g;
+    int32_t *path;
+    int32_t top; /* global id of the top-level vertex, -1 for none */
+    int base;    /* clique size before the local vertices (1 with a top vertex) */
+    int too_large;
+    long long local_problems;
+    int greedy_timed; /* the greedy stops at the deadline (not the first start) */
+} S;
+
+/* ---------------------------------------------------------------------------------------- */
+/* the local bitset graph over `cand` (global ids, m of them), in that order                  */
+static int build_local(S *s, const int32_t *cand, int m)
+{
+    int W = (m + 63) / 64;
+    size_t need = (size_t)m * (size_t)(W ? W : 1);
+    if (need > s->adj_cap) {
+        word *a = (word *)realloc(s->adj, need * sizeof(word));
+        if (!a)
+            return -1;
+        s->adj = a;
+        s->adj_cap = need;
+    }
+    if ((size_t)(W ? W : 1) > s->lavoid_cap) {
+        word *a = (word *)realloc(s->lavoid, (size_t)(W ? W : 1) * sizeof(word));
+        if (!a)
+            return -1;
+        s->lavoid = a;
+        s->lavoid_cap = (size_t)(W ? W : 1);
+    }
+    s->m = m;
+    s->W = W;
+    memset(s->adj, 0, need * sizeof(word));
+    memset(s->lavoid, 0, (size_t)(W ? W : 1) * sizeof(word));
+    s->any_avoid = 0;
+    for (int i = 0; i < m; i++) {
+        s->l2g[i] = cand[i];
+        if (s->avoid && s->avoid[cand[i]]) {
+            s->lavoid[i >> 6] |= (word)1 << (i & 63);
+            s->any_avoid = 1;
+        }
+    }
+    if (s->G) {
+        /* gather: bit j of local row i iff l2g[j] is set in the global row of l2g[i] */
+        for (int i = 0; i < m; i++) {
+            const word *g = s->G + (size_t)cand[i] * (size_t)s->GW;
+            word *row = s->adj + (size_t)i * W;
+            for (int j = 0; j < m; j++) {
+                int32_t u = cand[j];
+                if ((g[u >> 6] >> (u & 63)) & 1)
+                    row[j >> 6] |= (word)1 << (j & 63);
+            }
+        }
+    } else {
+        for (int i = 0; i < m; i++)
+            s->mark[cand[i]] = i;
+        for (int i = 0; i < m; i++) {
+            int32_t u = cand[i];
+            word *row = s->adj + (size_t)i * W;
+            for (int64_t e = s->indptr[u]; e < s->indptr[u + 1]; e++) {
+                int32_t j = s->mark[s->indices[e]];
+                if (j >= 0)
+                    row[j >> 6] |= (word)1 << (j & 63);
+            }
+        }
+        for (int i = 0; i < m; i++)
+            s->mark[cand[i]] = -1;
+    }
+    return 0;
+}
+
+static void record(S *s, int size)
+{
+    int k = 0;
+    if (s->top >= 0)
+        s->best[k++] = s->top;
+    for (int d = 0; k < size; d++)
+        s->best[k++] = s->l2g[s->path[d]];
+    s->best_size = size;
+}
+
+static HOT int count_words(const word *P, int W)
+{
+    int c = 0;
+    for (int x = 0; x < W; x++)
+        c += popc(P[x]);
+    return c;
+}
+
+/* greedy sequential colouring of P: the number of colours (an upper bound on its clique) */
+static HOT int colour_count(S *s, const word *P, word *U, word *Q)
+{
+    int W = s->W, k = 0, first = 0;
+    memcpy(U, P, sizeof(word) * W);
+    while (first < W && !U[first])
+        first++;
+    while (first < W) {
+        k++;
+        memset(Q, 0, sizeof(word) * first);
+        memcpy(Q + first, U + first, sizeof(word) * (W - first));
+        for (int w = first; w < W; w++) {
+            while (Q[w]) {
+                int b = ctz(Q[w]);
+                int v = w * 64 + b;
+                Q[w] &= Q[w] - 1;
+                U[w] &= ~((word)1 << b);
+                const word *a = s->adj + (size_t)v * W;
+                for (int x = w; x < W; x++)
+                    Q[x] &= ~a[x];
+            }
+        }
+        while (first < W && !U[first])
+            first++;
+    }
+    return k;
+}
+
+/* BBMC: extend the current path (size vertices, na of them avoid vertices) within P */
+static HOT void expand(S *s, word *P, int size, int na)
+{
+    s->nodes++;
+    if (!(s->nodes & 1023) && now() > s->deadline) {
+        s->timed_out = 1;
+        return;
+    }
+    int W = s->W;
+    int pc = count_words(P, W);
+    int kmin = s->best_size - size + 1;
+    int *order = (int *)malloc(sizeof(int) * 2 * (size_t)(pc ? pc : 1));
+    word *U = (word *)malloc(sizeof(word) * 3 * (size_t)W);
+    if (!order || !U) {
+        free(order);
+        free(U);
+        s->timed_out = 1; /* out of memory: stop, not optimal */
+        return;
+    }
+    int *col = order + pc;
+    word *Q = U + W, *NP = Q + W;
+    /* colour sort */
+    int k = 0, cnt = 0, first = 0;
+    memcpy(U, P, sizeof(word) * W);
+    while (first < W && !U[first])
+        first++;
+    while (first < W) {
+        k++;
+        memset(Q, 0, sizeof(word) * first);
+        memcpy(Q + first, U + first, sizeof(word) * (W - first));
+        for (int w = first; w < W; w++) {
+            while (Q[w]) {
+                int b = ctz(Q[w]);
+                int v = w * 64 + b;
+                Q[w] &= Q[w] - 1;
+                U[w] &= ~((word)1 << b);
+                const word *a = s->adj + (size_t)v * W;
+                for (int x = w; x < W; x++)
+                    Q[x] &= ~a[x];
+                if (k >= kmin) {
+                    order[cnt] = v;
+                    col[cnt] = k;
+                    cnt++;
+                }
+            }
+        }
+        while (first < W && !U[first])
+            first++;
+    }
+    /* branch, highest colour first */
+    for (int i = cnt - 1; i >= 0; i--) {
+        if (size + col[i] <= s->best_size)
+            break;
+        int v = order[i];
+        const word *a = s->adj + (size_t)v * W;
+        int nna = na;
+        int restrict_avoid = 0;
+        if (s->any_avoid && ((s->lavoid[v >> 6] >> (v & 63)) & 1))
+            nna++;
+        if (s->any_avoid && nna >= s->shared)
+            restrict_avoid = 1;
+        word any = 0;
+        for (int x = 0; x < W; x++) {
+            word t = P[x] & a[x];
+            if (restrict_avoid)
+                t &= ~s->lavoid[x];
+            NP[x] = t;
+            any |= t;
+        }
+        s->path[size - s->base] = v;
+        if (!any) {
+            if (size + 1 > s->best_size)
+                record(s, size + 1);
+        } else {
+            expand(s, NP, size + 1, nna);
+        }
+        if (s->timed_out)
+            break;
+        P[v >> 6] &= ~((word)1 << (v & 63));
+    }
+    free(order);
+    free(U);
+}
+
+/* greedy clique in the local graph: each step the candidate with most candidate neighbours */
+static HOT int greedy_local(S *s, int na, word *P)
+{
+    int W = s->W, m = s->m, size = s->base;
+    memset(P, 0, sizeof(word) * W);
+    for (int i = 0; i < m; i++)
+        P[i >> 6] |= (word)1 << (i & 63);
+    if (s->any_avoid && na >= s->shared)
+        for (int x = 0; x < W; x++)
+            P[x] &= ~s->lavoid[x];
+    for (;;) {
+        int bu = -1, bs = -1;
+        for (int w = 0; w < W; w++) {
+            word q = P[w];
+            while (q) {
+                int u = w * 64 + ctz(q);
+                q &= q - 1;
+                const word *a = s->adj + (size_t)u * W;
+                int sc = 0;
+                for (int x = 0; x < W; x++)
+                    sc += popc(a[x] & P[x]);
+                if (sc > bs) {
+                    bs = sc;
+                    bu = u;
+                }
+            }
+        }
+        if (bu < 0)
+            break;
+        s->path[size - s->base] = bu;
+        size++;
+        if (s->any_avoid && ((s->lavoid[bu >> 6] >> (bu & 63)) & 1))
+            na++;
+        const word *a = s->adj + (size_t)bu * W;
+        for (int x = 0; x < W; x++) {
+            P[x] &= a[x];
+            if (s->any_avoid && na >= s->shared)
+                P[x] &= ~s->lavoid[x];
+        }
+        if (s->greedy_timed && now() > s->deadline)
+            break; /* a partial greedy clique is still a clique */
+    }
+    return size;
+}
+
+/* the local bitset graph is bounded by the memory budget */
+static int local_fits(int m, size_t budget)
+{
+    size_t W = (size_t)(m + 63) / 64;
+    return (size_t)m * W * sizeof(word) <= budget;
+}
+
+/* one vectorised core-peeling round: keep the candidates with >= need neighbours among cand */
+static HOT int screen(S *s, int32_t *cand, int m, int need)
+{
+    if (need <= 0)
+        return m;
+    if (s->G) {
+        int64_t GW = s->GW;
+        int64_t lo = cand[0] >> 6, hi = cand[0] >> 6;
+        for (int i = 0; i < m; i++) {
+            int64_t w = cand[i] >> 6;
+            s->Rv[w] |= (word)1 << (cand[i] & 63);
+            if (w < lo)
+                lo = w;
+            if (w > hi)
+                hi = w;
+        }
+        for (int i = 0; i < m; i++) {
+            const word *g = s->G + (size_t)cand[i] * (size_t)GW;
+            int c = 0;
+            for (int64_t x = lo; x <= hi; x++)
+                c += popc(g[x] & s->Rv[x]);
+            s->count[cand[i]] = c;
+        }
+        for (int i = 0; i < m; i++)
+            s->Rv[cand[i] >> 6] = 0;
+    } else {
+        for (int i = 0; i < m; i++)
+            s->mark[cand[i]] = 0;
+        for (int i = 0; i < m; i++) {
+            int32_t u = cand[i];
+            int c = 0;
+            for (int64_t e = s->indptr[u]; e < s->indptr[u + 1]; e++)
+                c += s->mark[s->indices[e]] == 0;
+            s->count[u] = c;
+        }
+        for (int i = 0; i < m; i++)
+            s->mark[cand[i]] = -1;
+    }
+    int k = 0;
+    for (int i = 0; i < m; i++)
+        if (s->count[cand[i]] >= need)
+            cand[k++] = cand[i];
+    return k;
+}
+
+static S *g_sort_state;
+static int by_count_desc(const void *a, const void *b)
+{
+    int32_t x = *(const int32_t *)a, y = *(const int32_t *)b;
+    int32_t cx = g_sort_state->count[x], cy = g_sort_state->count[y];
+    if (cx != cy)
+        return cx > cy ? -1 : 1;
+    return x < y ? -1 : (x > y);
+}
+
+/* peel the local graph: drop vertices with fewer than need neighbours; P holds the survivors */
+static HOT int local_peel(S *s, word *P, int need, int *deg)
+{
+    int W = s->W, m = s->m, alive = m;
+    memset(P, 0, sizeof(word) * W);
+    for (int i = 0; i < m; i++) {
+        P[i >> 6] |= (word)1 << (i & 63);
+        deg[i] = count_words(s->adj + (size_t)i * W, W);
+    }
+    int changed = 1;
+    while (changed && alive) {
+        changed = 0;
+        for (int i = 0; i < m; i++) {
+            if (((P[i >> 6] >> (i & 63)) & 1) && deg[i] < need) {
+                P[i >> 6] &= ~((word)1 << (i & 63));
+                alive--;
+                changed = 1;
+                const word *a = s->adj + (size_t)i * W;
+                for (int w = 0; w < W; w++) {
+                    word q = a[w] & P[w];
+                    while (q) {
+                        deg[w * 64 + ctz(q)]--;
+                        q &= q - 1;
+                    }
+                }
+            }
+        }
+    }
+    return alive;
+}
+
+/* k-core against the incumbent: drop the vertices with fewer than k alive neighbours (a vertex
+ * of a clique of size k + 1 has k), iterated. Sequential sweeps over the CSR rows with an alive
+ * bitset (V / 8 bytes, cache resident), a vertex dropped as soon as it is seen (later vertices
+ * of the sweep already see it gone), a row scan stopped at k alive neighbours; then one exact
+ * pass for the degrees. Measured on a 1.2 million vertex graph (23 million entries) about 5x
+ * faster than the queue-based peeling, whose random degree updates miss the cache. */
+static void core_prune(S *s, uint8_t *alive, word *ab, int32_t *deg, int k, int *removed)
+{
+    int64_t n = s->n;
+    const int64_t *ip = s->indptr;
+    const int32_t *ix = s->indices;
+    if (k <= 0)
+        return;
+    int any = 0;
+    for (int64_t v = 0; v < n; v++)
+        if (alive[v] && deg[v] < k) {
+            any = 1;
+            break;
+        }
+    if (!any)
+        return;
+    for (;;) {
+        int64_t dropped = 0;
+        for (int64_t v = 0; v < n; v++) {
+            if (!alive[v])
+                continue;
+            int c = 0;
+            if (deg[v] >= k)
+                for (int64_t e = ip[v]; e < ip[v + 1] && c < k; e++)
+                    c += (int)((ab[ix[e] >> 6] >> (ix[e] & 63)) & 1);
+            if (c < k) {
+                alive[v] = 0;
+                ab[v >> 6] &= ~((word)1 << (v & 63));
+                dropped++;
+            }
+        }
+        *removed += (int)dropped;
+        if (!dropped)
+            break;
+    }
+    for (int64_t v = 0; v < n; v++) {
+        if (!alive[v])
+            continue;
+        int c = 0;
+        for (int64_t e = ip[v]; e < ip[v + 1]; e++)
+            c += (int)((ab[ix[e] >> 6] >> (ix[e] & 63)) & 1);
+        deg[v] = c;
+    }
+}
+
+/* ---------------------------------------------------------------------------------------- */
+typedef struct {
+    int greedy_size, colours, top_level, screened, peeled, coloured_out, searched;
+    int core_removed;
+    double greedy_time, colour_time, search_time, prune_time;
+    int64_t upper;
+} Stats;
+
+static int run(S *s, const int32_t *initial, int n_initial, int starts, size_t local_budget,
+               Stats *st, int *optimal)
+{
+    int64_t n = s->n;
+    const int64_t *ip = s->indptr;
+    int rc = -1;
+    uint8_t *alive = (uint8_t *)malloc((size_t)(n ? n : 1));
+    int32_t *deg = (int32_t *)malloc(sizeof(int32_t) * (size_t)(n ? n : 1));
+    int32_t *stack = (int32_t *)malloc(sizeof(int32_t) * (size_t)(n ? n : 1));
+    int32_t *cand = (int32_t *)malloc(sizeof(int32_t) * (size_t)(n ? n : 1));
+    int32_t *order = (int32_t *)malloc(sizeof(int32_t) * (size_t)(n ? n : 1));
+    int32_t *colour = (int32_t *)malloc(sizeof(int32_t) * (size_t)(n ? n : 1));
+    int32_t *rank = (int32_t *)malloc(sizeof(int32_t) * (size_t)(n ? n : 1));
+    int *ldeg = (int *)malloc(sizeof(int) * (size_t)(n ? n : 1));
+    word *P = NULL, *U = NULL, *ab = NULL;
+    if (!alive || !deg || !stack || !cand || !order || !colour || !rank || !ldeg)
+        goto done;
+    *optimal = 1;
+    double t0 = now();
+    for (int64_t v = 0; v < n; v++) {
+        alive[v] = 1;
+        deg[v] = (int32_t)(ip[v + 1] - ip[v]);
+    }
+    if (s->avoid && s->shared == 0) /* no avoid vertex admissible: remove them */
+        for (int64_t v = 0; v < n; v++)
+            if (s->avoid[v]) {
+                alive[v] = 0;
+                for (int64_t e = ip[v]; e < ip[v + 1]; e++)
+                    deg[s->indices[e]]--;
+            }
+    s->best_size = n_initial;
+    for (int i = 0; i < n_initial; i++)
+        s->best[i] = initial[i];
+
+    ab = (word *)calloc((size_t)(n / 64 + 1), sizeof(word));
+    if (!ab)
+        goto done;
+    for (int64_t v = 0; v < n; v++)
+        if (alive[v])
+            ab[v >> 6] |= (word)1 << (v & 63);
+#define CORE_PRUNE() core_prune(s, alive, ab, deg, s->best_size, &st->core_removed)
+    CORE_PRUNE();
+    /* 1. greedy incumbents from the highest-degree vertices */
+    {
+        int k = 0;
+        for (int64_t v = 0; v < n; v++)
+            if (alive[v])
+                order[k++] = (int32_t)v;
+        /* partial selection sort of the `starts` highest degrees (ties: lowest id) */
+        int ns = starts < k ? starts : k;
+        for (int a = 0; a < ns; a++) {
+            int bi = a;
+            for (int b = a + 1; b < k; b++)
+                if (deg[order[b]] > deg[order[bi]] ||
+                    (deg[order[b]] == deg[order[bi]] && order[b] < order[bi]))
+                    bi = b;
+            int32_t t = order[a];
+            order[a] = order[bi];
+            order[bi] = t;
+        }
+        for (int a = 0; a < ns; a++) {
+            if (s->best_size >= s->upper_cap)
+                break;
+            if (a && now() > s->deadline)
+                break;
+            int32_t v = order[a];
+            if (!alive[v] || deg[v] < s->best_size)
+                continue;
+            int m = 0;
+            for (int64_t e = ip[v]; e < ip[v + 1]; e++)
+                if (alive[s->indices[e]])
+                    cand[m++] = s->indices[e];
+            int na = s->avoid ? s->avoid[v] : 0;
+            if (s->avoid && na >= s->shared) { /* v avoid and budget spent */
+                int k2 = 0;
+                for (int i = 0; i < m; i++)
+                    if (!s->avoid[cand[i]])
+                        cand[k2++] = cand[i];
+                m = k2;
+            }
+            if (!local_fits(m, local_budget))
+                continue;
+            if (build_local(s, cand, m) < 0)
+                goto done;
+            free(P);
+            P = (word *)malloc(sizeof(word) * (size_t)(s->W ? s->W : 1));
+            if (!P)
+                goto done;
+            s->top = v;
+            s->base = 1;
+            s->greedy_timed = a > 0;
+            int size = greedy_local(s, na, P);
+            if (size > s->best_size)
+                record(s, size);
+            double tp = now();
+            CORE_PRUNE();
+            st->prune_time += now() - tp;
+        }
+        st->greedy_size = s->best_size;
+    }
+    st->greedy_time = now() - t0;
+    if (s->best_size >= s->upper_cap) {
+        st->upper = s->best_size;
+        rc = 0;
+        goto done;
+    }
+    {
+        int64_t left = 0; /* vertices that may still be in a larger clique */
+        for (int64_t v = 0; v < n; v++)
+            left += alive[v];
+        if (left <= s->best_size) { /* none: the core pruning proved the incumbent maximum */
+            st->upper = s->best_size;
+            rc = 0;
+            goto done;
+        }
+    }
+    if (now() > s->deadline) {
+        *optimal = 0;
+        st->upper = s->upper_cap;
+        rc = 0;
+        goto done;
+    }
+    /* 2. colour the remaining graph greedily, vertices by non-increasing degree */
+    double t1 = now();
+    int64_t k = 0;
+    {
+        int maxd = 0;
+        for (int64_t v = 0; v < n; v++)
+            if (alive[v] && deg[v] > maxd)
+                maxd = deg[v];
+        /* counting sort by degree, descending */
+        int32_t *cnt = (int32_t *)calloc((size_t)maxd + 2, sizeof(int32_t));
+        if (!cnt)
+            goto done;
+        for (int64_t v = 0; v < n; v++)
+            if (alive[v])
+                cnt[maxd - deg[v] + 1]++;
+        for (int d = 1; d <= maxd + 1; d++)
+            cnt[d] += cnt[d - 1];
+        for (int64_t v = 0; v < n; v++)
+            if (alive[v])
+                stack[cnt[maxd - deg[v]]++] = (int32_t)v;
+        free(cnt);
+        for (int64_t v = 0; v < n; v++)
+            if (alive[v])
+                k++;
+        /* colours: smallest not used by an already coloured neighbour (stamp array) */
+        for (int64_t v = 0; v < n; v++)
+            colour[v] = 0;
+        int32_t *used = rank; /* scratch: used[c] == stamp marks colour c taken */
+        for (int64_t i = 0; i <= k; i++)
+            used[i] = -1;
+        int maxc = 0;
+        for (int64_t i = 0; i < k; i++) {
+            int32_t v = stack[i];
+            for (int64_t e = ip[v]; e < ip[v + 1]; e++) {
+                int32_t u = s->indices[e];
+                if (colour[u])
+                    used[colour[u]] = (int32_t)i;
+            }
+            int c = 1;
+            while (used[c] == (int32_t)i)
+                c++;
+            colour[v] = c;
+            if (c > maxc)
+                maxc = c;
+        }
+        st->colours = maxc;
+        /* stable counting sort by colour */
+        int32_t *cc = (int32_t *)calloc((size_t)maxc + 2, sizeof(int32_t));
+        if (!cc)
+            goto done;
+        for (int64_t i = 0; i < k; i++)
+            cc[colour[stack[i]]]++;
+        for (int c = 1; c <= maxc + 1; c++)
+            cc[c] += cc[c - 1];
+        for (int64_t i = 0; i < k; i++) {
+            int32_t v = stack[i];
+            order[cc[colour[v] - 1]++] = v;
+        }
+        free(cc);
+        for (int64_t i = 0; i < k; i++)
+            rank[order[i]] = (int32_t)i;
+        for (int64_t i = 0; i < k; i++)
+            if (colour[order[i]] > s->best_size)
+                st->top_level++;
+    }
+    st->colour_time = now() - t1;
+    /* 3. top level: from the highest colour down */
+    double t2 = now();
+    for (int64_t i = k - 1; i >= 0; i--) {
+        int32_t v = order[i];
+        int c = colour[v];
+        if (c <= s->best_size)
+            break;
+        if (now() > s->deadline) {
+            s->timed_out = 1;
+            st->upper = c;
+            break;
+        }
+        int m = 0;
+        for (int64_t e = ip[v]; e < ip[v + 1]; e++) {
+            int32_t u = s->indices[e];
+            if (alive[u] && rank[u] < i)
+                cand[m++] = u;
+        }
+        int na = s->avoid ? s->avoid[v] : 0;
+        if (s->avoid && na >= s->shared) {
+            int k2 = 0;
+            for (int j = 0; j < m; j++)
+                if (!s->avoid[cand[j]])
+                    cand[k2++] = cand[j];
+            m = k2;
+        }
+        int need = s->best_size - 1; /* each of best others needs best - 1 neighbours in cand */
+        if (m < s->best_size)
+            continue;
+        m = screen(s, cand, m, need);
+        if (m < s->best_size) {
+            st->screened++;
+            continue;
+        }
+        g_sort_state = s;
+        qsort(cand, (size_t)m, sizeof(int32_t), by_count_desc);
+        if (!local_fits(m, local_budget)) {
+            s->too_large++;
+            *optimal = 0;
+            continue;
+        }
+        if (build_local(s, cand, m) < 0)
+            goto done;
+        s->local_problems++;
+        free(P);
+        free(U);
+        P = (word *)malloc(sizeof(word) * (size_t)(s->W ? s->W : 1));
+        U = (word *)malloc(sizeof(word) * 2 * (size_t)(s->W ? s->W : 1));
+        if (!P || !U)
+            goto done;
+        int alive_l = local_peel(s, P, need, ldeg);
+        if (alive_l < s->best_size) {
+            st->peeled++;
+            continue;
+        }
+        if (colour_count(s, P, U, U + s->W) < s->best_size) {
+            st->coloured_out++;
+            continue;
+        }
+        st->searched++;
+        s->top = v;
+        s->base = 1;
+        expand(s, P, 1, na);
+        if (s->timed_out) {
+            st->upper = c;
+            break;
+        }
+    }
+    st->search_time = now() - t2;
+    if (s->timed_out)
+        *optimal = 0;
+    else if (*optimal)
+        st->upper = s->best_size;
+    else
+        st->upper = s->upper_cap;
+    rc = 0;
+done:
+    free(alive);
+    free(deg);
+    free(stack);
+    free(cand);
+    free(order);
+    free(colour);
+    free(rank);
+    free(ldeg);
+    free(P);
+    free(U);
+    free(ab);
+    return rc;
+}
+
+static int get_buffer(PyObject *obj, Py_buffer *view, const char *fmt, Py_ssize_t itemsize,
+                      const char *name)
+{
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        return -1;
+    if (view->itemsize != itemsize || (view->format && strchr(fmt, view->format[0]) == NULL)) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a contiguous buffer of format %s", name, fmt);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *py_max_clique(PyObject *self, PyObject *args, PyObject *kwargs)
+{
+    static char *kwlist[] = {"n", "indptr", "indices", "initial", "avoid", "shared",
+                             "time_limit", "upper_cap", "starts", "bitset_budget",
+                             "local_budget", NULL};
+    Py_ssize_t n;
+    PyObject *o_indptr, *o_indices, *o_initial, *o_avoid;
+    int shared = 0, upper_cap = 0, starts = 8;
+    double time_limit = -1.0;
+    Py_ssize_t bitset_budget = 0, local_budget = 0;
+    (void)self;
+    if (!PyArg_ParseTupleAndKeywords(args, kwargs, "nOOOOidiinn", kwlist, &n, &o_indptr,
+                                     &o_indices, &o_initial, &o_avoid, &shared, &time_limit,
+                                     &upper_cap, &starts, &bitset_budget, &local_budget))
+        return NULL;
+    Py_buffer b_indptr, b_indices, b_initial, b_avoid;
+    int have_avoid = o_avoid != Py_None;
+    if (get_buffer(o_indptr, &b_indptr, "lq", 8, "indptr") < 0)
+        return NULL;
+    if (get_buffer(o_indices, &b_indices, "i", 4, "indices") < 0) {
+        PyBuffer_Release(&b_indptr);
+        return NULL;
+    }
+    if (get_buffer(o_initial, &b_initial, "i", 4, "initial") < 0) {
+        PyBuffer_Release(&b_indptr);
+        PyBuffer_Release(&b_indices);
+        return NULL;
+    }
+    if (have_avoid && get_buffer(o_avoid, &b_avoid, "B?", 1, "avoid") < 0) {
+        PyBuffer_Release(&b_indptr);
+        PyBuffer_Release(&b_indices);
+        PyBuffer_Release(&b_initial);
+        return NULL;
+    }
+    PyObject *result = NULL;
+    if (b_indptr.len / 8 != n + 1 || (have_avoid && b_avoid.len != n)) {
+        PyErr_SetString(PyExc_ValueError, "indptr must have n + 1 entries, avoid n");
+        goto release;
+    }
+    S s;
+    memset(&s, 0, sizeof(s));
+    s.n = n;
+    s.indptr = (const int64_t *)b_indptr.buf;
+    s.indices = (const int32_t *)b_indices.buf;
+    s.avoid = have_avoid ? (const uint8_t *)b_avoid.buf : NULL;
+    s.shared = shared;
+    s.upper_cap = upper_cap;
+    s.top = -1;
+    Stats st;
+    memset(&st, 0, sizeof(st));
+    int optimal = 0, rc = -1;
+    size_t nn = (size_t)(n ? n : 1);
+    s.best = (int32_t *)malloc(sizeof(int32_t) * (nn + 1));
+    s.mark = (int32_t *)malloc(sizeof(int32_t) * nn);
+    s.count = (int32_t *)malloc(sizeof(int32_t) * nn);
+    s.l2g = (int32_t *)malloc(sizeof(int32_t) * nn);
+    s.path = (int32_t *)malloc(sizeof(int32_t) * (nn + 1));
+    int use_global = 0;
+    double t_bits = 0.0;
+    Py_BEGIN_ALLOW_THREADS
+    double t0 = now();
+    s.deadline = time_limit < 0 ? 1e300 : t0 + time_limit;
+    if (s.best && s.mark && s.count && s.l2g && s.path) {
+        for (Py_ssize_t i = 0; i < n; i++)
+            s.mark[i] = -1;
+        s.GW = (n + 63) / 64;
+        /* global bitsets only when they fit the budget and, under a time limit, when building
+         * them (~0.5 ns per byte to clear, ~2 ns per CSR entry, x4 for a loaded machine)
+         * leaves most of the time to the search */
+        double bytes = (double)n * (double)s.GW * (double)sizeof(word);
+        double cost = 4.0 * (0.5e-9 * bytes + 2e-9 * (double)(b_indices.len / 4));
+        if (n && bytes <= (double)bitset_budget && (time_limit < 0 || 4.0 * cost < time_limit)) {
+            s.G = (word *)calloc((size_t)n * (size_t)s.GW, sizeof(word));
+            s.Rv = (word *)calloc((size_t)s.GW, sizeof(word));
+            if (s.G && s.Rv) {
+                use_global = 1;
+                for (Py_ssize_t v = 0; v < n; v++) {
+                    word *row = s.G + (size_t)v * (size_t)s.GW;
+                    for (int64_t e = s.indptr[v]; e < s.indptr[v + 1]; e++) {
+                        int32_t u = s.indices[e];
+                        row[u >> 6] |= (word)1 << (u & 63);
+                    }
+                }
+            } else {
+                free(s.G);
+                free(s.Rv);
+                s.G = s.Rv = NULL;
+            }
+        }
+        t_bits = now() - t0;
+        rc = run(&s, (const int32_t *)b_initial.buf, (int)(b_initial.len / 4), starts,
+                 (size_t)local_budget, &st, &optimal);
+    }
+    Py_END_ALLOW_THREADS
+    if (rc < 0) {
+        PyErr_NoMemory();
+    } else {
+        PyObject *clique = PyList_New(s.best_size);
+        if (clique) {
+            for (int i = 0; i < s.best_size; i++)
+                PyList_SET_ITEM(clique, i, PyLong_FromLong(s.best[i]));
+            result = Py_BuildValue(
+                "(NOL{s:i,s:i,s:i,s:i,s:i,s:i,s:i,s:i,s:L,s:L,s:i,s:O,s:d,s:d,s:d,s:d,s:d})",
+                clique, optimal ? Py_True : Py_False, (long long)st.upper, "greedy_size",
+                st.greedy_size, "core_removed", st.core_removed, "root_colours", st.colours,
+                "high_colour_vertices", st.top_level, "screened", st.screened, "peeled",
+                st.peeled, "coloured_out", st.coloured_out, "searched", st.searched, "nodes",
+                s.nodes, "local_problems", s.local_problems, "local_too_large", s.too_large,
+                "global_bitsets", use_global ? Py_True : Py_False, "bitset_time", t_bits,
+                "greedy_time", st.greedy_time, "colour_time", st.colour_time, "search_time",
+                st.search_time, "prune_time", st.prune_time);
+        }
+    }
+    free(s.best);
+    free(s.mark);
+    free(s.count);
+    free(s.l2g);
+    free(s.path);
+    free(s.G);
+    free(s.Rv);
+    free(s.adj);
+    free(s.lavoid);
+release:
+    PyBuffer_Release(&b_indptr);
+    PyBuffer_Release(&b_indices);
+    PyBuffer_Release(&b_initial);
+    if (have_avoid)
+        PyBuffer_Release(&b_avoid);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"max_clique", (PyCFunction)(void (*)(void))py_max_clique, METH_VARARGS | METH_KEYWORDS,
+     "max_clique(n, indptr, indices, initial, avoid, shared, time_limit, upper_cap, starts, "
+     "bitset_budget, local_budget) -> (clique, optimal, upper_bound, stats)"},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernel",
+                                    "Compiled maximum-clique kernel of mcsmatch.clique", -1,
+                                    methods, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__kernel(void) { return PyModule_Create(&module); }

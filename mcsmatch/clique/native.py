@@ -1,0 +1,81 @@
+"""``"native"``: the compiled kernel (``_kernel.c``): per-vertex decomposition and BBMC in C.
+
+The exact search of :mod:`.bitset`, restructured for large graphs and compiled (a plain C
+extension built by setuptools at ``pip install``; no dependency beyond the Python headers):
+
+1. incumbent: ``initial``, then greedy cliques grown from the ``GREEDY_STARTS`` highest-degree
+   vertices on a local bitset graph of each start's neighbourhood;
+2. k-core pruning against the incumbent, iterated, ``O(E)``;
+3. a greedy colouring of the remaining graph (vertices by non-increasing degree, ``O(E)``);
+   only vertices whose colour exceeds the incumbent are branched on (MCQ's top level);
+4. per top-level vertex ``v``: its earlier neighbours, one core-peeling round (each needs
+   ``best - 1`` neighbours among them) by word popcounts over global adjacency bitsets when
+   they fit ``BITSET_BUDGET``, else by a marker scan of the CSR rows; the survivors become a
+   small local bitset graph (sorted by that count), peeled again, bounded by a colouring;
+5. BBMC (colour-sort bound, branching in decreasing colour order) on the local graph.
+
+Why this design (measured, ``benchmarks/bench_clique.py``): the pure-Python backend spends
+its time in Python-level bitset operations over ``V``-bit integers; the decomposition keeps
+every branch-and-bound operation on a bitset of the candidate set only (a few words instead of
+``V / 64``), and needs no dense structure at all on sparse graphs (``10^5 - 10^6`` vertices):
+memory is ``O(V + E)`` plus at most ``BITSET_BUDGET`` and ``LOCAL_BUDGET`` bytes. A numba
+kernel was the alternative; it adds a large dependency and a compile time at every cold start
+(or a cache to manage), where a C extension builds once at install.
+
+The GIL is released during the search. Anytime: the clock is read every 1,024 nodes and at
+every top-level vertex. When a local problem would exceed ``LOCAL_BUDGET`` it is skipped and
+the answer is reported not optimal (``stats["local_too_large"]``).
+
+When the extension is not built, this backend raises :class:`~mcsmatch.errors.SolverError`
+and ``"auto"`` uses ``"bitset"`` instead.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from .base import Graph, register, trivial_upper
+
+try:
+    from . import _kernel
+except ImportError:  # pragma: no cover - exercised by monkeypatching in the tests
+    _kernel = None
+
+# greedy starts (highest-degree vertices) for the incumbent; the C greedy costs one local graph
+# build per start (about 0.1 ms at 100x100 features), so it affords twice the Python backend's 8
+GREEDY_STARTS = 16
+# global adjacency bitsets (V^2 / 8 bytes) are used for the peeling round when they fit this:
+# 128 MB holds V = 32,000 (150x150 features: 63 MB); larger graphs use the CSR rows only
+BITSET_BUDGET = 128 * 2**20
+# a local bitset graph (m^2 / 8 bytes for m candidates) larger than this is not searched
+LOCAL_BUDGET = 256 * 2**20
+
+
+def available() -> bool:
+    """Whether the compiled kernel is importable."""
+    return _kernel is not None
+
+
+@register("native", requires="mcsmatch.clique._kernel",
+          install="mcsmatch's compiled kernel (reinstall with a C compiler: pip install -e .)")
+def solve_native(g: Graph, *, deadline, seed, workers, initial, avoid, shared):
+    if g.n == 0:
+        return [], True, 0, {}
+    upper_cap = trivial_upper(g)
+    indices = np.ascontiguousarray(g.indices, dtype=np.int32)
+    indptr = np.ascontiguousarray(g.indptr, dtype=np.int64)
+    init = np.ascontiguousarray(initial, dtype=np.int32)
+    avoid_mask = None
+    if avoid.size:
+        avoid_mask = np.zeros(g.n, dtype=np.uint8)
+        avoid_mask[avoid] = 1
+        if shared == 0:
+            upper_cap = min(upper_cap, int(g.n - avoid.size))
+    remaining = -1.0 if math.isinf(deadline) else max(deadline - time.perf_counter(), 0.0)
+    clique, optimal, upper, stats = _kernel.max_clique(
+        g.n, indptr, indices, init, avoid_mask, int(shared), remaining, int(upper_cap),
+        GREEDY_STARTS, BITSET_BUDGET, LOCAL_BUDGET)
+    return clique, optimal, upper, stats

@@ -1,0 +1,19 @@
+"""Build the optional compiled clique kernel (everything else is in pyproject.toml).
+
+``mcsmatch.clique._kernel`` is a plain C extension (no dependency beyond the Python headers).
+It is optional: when it cannot be built (no C compiler), the install goes on and
+``mcsmatch.max_clique`` falls back to the pure-Python ``"bitset"`` backend.
+"""
+
+from setuptools import Extension, setup
+
+setup(
+    ext_modules=[
+        Extension(
+            "mcsmatch.clique._kernel",
+            sources=["mcsmatch/clique/_kernel.c"],
+            extra_compile_args=["-O3", "-std=c99"],
+            optional=True,
+        )
+    ]
+)
