@@ -1,4 +1,4 @@
-"""Helpers shared by the subcommands: loading scans from a log or the simulator, progress lines."""
+"""Helpers shared by the subcommands: loading scans from any scan source, progress lines."""
 
 from __future__ import annotations
 
@@ -10,23 +10,64 @@ from ..errors import MCSMatchError
 from ..scan import Scan
 
 SIM_PREFIX = "sim"
+#: Loads shorter than this (seconds) show no progress line (issue 12.17: "every step over a second").
+PROGRESS_DELAY = 1.0
 
 
-def load_scans(source: str, *, on_error: str = "raise") -> list[Scan]:
-    """Scans from a CARMEN log path, or from the simulator with ``sim`` or ``sim:SEED``."""
-    if source == SIM_PREFIX or source.startswith(SIM_PREFIX + ":"):
-        from ..simulator import simulate_run
+def load_scans(source: str, *, on_error: str = "raise", progress=None, **options) -> list[Scan]:
+    """The scans of any scan source (:func:`mcsmatch.io.open_scans`): a log, a bag, ``sim:SEED``.
 
-        text = source.split(":", 1)[1] if ":" in source else "0"
-        if not text.isdigit():
-            raise MCSMatchError(f"{source!r}: sim:SEED needs a non-negative integer seed")
-        return simulate_run(seed=int(text)).scans
-    path = Path(source)
-    if not path.exists():
-        raise FileNotFoundError(f"no such log file: {source}")
-    from ..io.carmen import read_carmen
+    A thin wrapper: ``open_scans(source, on_error=..., **options).scans``; ``on_error`` is passed
+    only to sources that take it when it is not the default.
+    """
+    from ..io import open_scans
 
-    return read_carmen(path, on_error=on_error).scans
+    if on_error != "raise":
+        options["on_error"] = on_error
+    return open_scans(source, progress=progress, **options).scans
+
+
+def add_source_arguments(parser) -> None:
+    """The options every command that reads a scan source takes (after its ``log`` argument)."""
+    g = parser.add_argument_group(
+        "scan source", "LOG is a CARMEN log (plain or gzip), a ROS 1 bag (.bag), a ROS 2 bag "
+        "(directory, .db3 or .mcap), a Victoria Park directory or 'sim[:SEED]'")
+    g.add_argument("--topic", help="ROS bag: the sensor_msgs/LaserScan topic (needed when the bag "
+                   "has several)")
+    g.add_argument("--odom", metavar="TOPIC|tf", help="ROS bag: odometry from this "
+                   "nav_msgs/Odometry topic or from 'tf' (default: the bag's only odometry topic, "
+                   "else tf)")
+    g.add_argument("--truth", metavar="TUM|/TOPIC", help="ground-truth poses from a TUM "
+                   "trajectory file (any source) or a bag's odometry topic")
+    g.add_argument("--skip-bad-lines", action="store_true", help="skip malformed log lines "
+                   "(or bag messages) with a warning instead of failing")
+
+
+class _DelayedProgress:
+    """Drive a :class:`Progress` line only once the load has taken :data:`PROGRESS_DELAY` s."""
+
+    def __init__(self, label: str, delay: float = PROGRESS_DELAY) -> None:
+        self._label = label
+        self._delay = delay
+        self._t0 = time.monotonic()
+        self._line: Progress | None = None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self._line is None:
+            if time.monotonic() - self._t0 < self._delay:
+                return
+            self._line = Progress(self._label)
+        if self._line.enabled:
+            self._line(done, total)
+
+
+def load_scans_from_args(args) -> list[Scan]:
+    """The scans named by ``args.log`` with the :func:`add_source_arguments` options."""
+    options = {"topic": getattr(args, "topic", None), "odom": getattr(args, "odom", None),
+               "truth": getattr(args, "truth", None)}
+    on_error = "warn" if getattr(args, "skip_bad_lines", False) else "raise"
+    label = f"loading {Path(str(args.log).rstrip('/')).name or args.log}"
+    return load_scans(args.log, on_error=on_error, progress=_DelayedProgress(label), **options)
 
 
 def pick(scans: list[Scan], index: int, what: str) -> Scan:

@@ -28,6 +28,8 @@ import sys
 import time
 from pathlib import Path
 
+from ._common import add_source_arguments
+
 DEFAULT_GATE = "odometry"
 DEFAULT_MIN_MATCHES = 3
 DEFAULT_WINDOW = 5.0
@@ -41,6 +43,7 @@ def register(sub) -> None:
         "against a topological map of places and judge every match by the ground truth. "
         "With --json: one JSON object per matcher, one per line.")
     p.add_argument("log")
+    add_source_arguments(p)
     p.add_argument("--matcher", default="triad",
                    help="registered matcher name, or 'all' (default: triad)")
     p.add_argument("--places", default=None,
@@ -127,7 +130,7 @@ def build_map(args: argparse.Namespace, scans, features):
 def run(args: argparse.Namespace) -> int:
     from ..errors import MCSMatchError
     from ..evaluation import evaluate_run, extract_all, resolve_matchers, write_results
-    from ._common import Progress, executor_for, load_scans, matcher_names
+    from ._common import Progress, executor_for, load_scans_from_args, matcher_names
 
     if args.jobs < 1:
         raise MCSMatchError("--jobs must be at least 1")
@@ -139,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
             raise MCSMatchError(f"--{flag.replace('_', '-')} must be a finite number, got {value}"
                                 " (use --window 0 to try every place)")
     t0 = time.perf_counter()
-    scans = load_scans(args.log)
+    scans = load_scans_from_args(args)
     if args.max_scans is not None:
         scans = scans[: max(args.max_scans, 0)]
     if not scans:

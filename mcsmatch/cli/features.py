@@ -5,12 +5,15 @@ from __future__ import annotations
 import argparse
 import json
 
+from ._common import add_source_arguments
+
 
 def register(sub) -> None:
     p = sub.add_parser("features", help="extract (and plot) the features of one scan",
                        description="Extract point, edge and line features from scan I of LOG "
                        "(a CARMEN log or 'sim[:SEED]').")
     p.add_argument("log")
+    add_source_arguments(p)
     p.add_argument("i", type=int, nargs="?", default=0, help="scan index (default 0)")
     p.add_argument("--plot", metavar="PNG", help="draw the scan and its features into this PNG")
     p.add_argument("--json", action="store_true", help="print the features as JSON")
@@ -20,9 +23,9 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..extraction import extract_features
     from ..features import PointKind
-    from ._common import load_scans, pick
+    from ._common import load_scans_from_args, pick
 
-    scan = pick(load_scans(args.log), args.i, "scan")
+    scan = pick(load_scans_from_args(args), args.i, "scan")
     fs = extract_features(scan)
     if args.plot:
         import matplotlib

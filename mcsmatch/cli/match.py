@@ -5,12 +5,15 @@ from __future__ import annotations
 import argparse
 import json
 
+from ._common import add_source_arguments
+
 
 def register(sub) -> None:
     p = sub.add_parser("match", help="match scan J of a log against scan I",
                        description="Match scan J against scan I (the reference). LOG is a CARMEN "
                        "log (plain or gzip) or 'sim[:SEED]' for the simulated corridor.")
     p.add_argument("log")
+    add_source_arguments(p)
     p.add_argument("i", type=int, help="index of the reference scan")
     p.add_argument("j", type=int, help="index of the query scan")
     p.add_argument("--matcher", default="triad", help="registered matcher name (default: triad)")
@@ -26,9 +29,9 @@ def run(args: argparse.Namespace) -> int:
     from ..extraction import extract_features
     from ..matching import get_matcher
     from ..pose import pose_error
-    from ._common import load_scans, pick
+    from ._common import load_scans_from_args, pick
 
-    scans = load_scans(args.log)
+    scans = load_scans_from_args(args)
     ref_scan, query_scan = pick(scans, args.i, "I"), pick(scans, args.j, "J")
     ref, query = extract_features(ref_scan), extract_features(query_scan)
     matcher = get_matcher(args.matcher, min_matches=args.min_matches)

@@ -850,3 +850,21 @@ def write_carmen(path: str | os.PathLike | IO, scans: Iterable[Scan], **kwargs: 
         for scan in scans:
             writer.write_scan(scan)
         return writer.n_scans
+
+
+# ----------------------------------------------------------------------------------------------
+# the scan source (mcsmatch.io.open_scans)
+# ----------------------------------------------------------------------------------------------
+from .sources import register_source  # noqa: E402 - the registry imports nothing from here
+
+
+@register_source("carmen", schemes=("carmen",), suffixes=(".log", ".log.gz", ".gz", ".clf"),
+                 fallback=True,
+                 description="CARMEN log, plain or gzip (FLASER, RAWLASER, ROBOTLASER with ODOM); "
+                 "any file no other source claims")
+def open_carmen(target: str, *, on_error: str = "raise", ground_truth: str = "auto",
+                max_scans: int | None = None, laser: str | None = None,
+                max_range: float | None = None) -> CarmenLog:
+    """A CARMEN log (:func:`read_carmen` with the same options)."""
+    return read_carmen(target, on_error=on_error, ground_truth=ground_truth,
+                       max_scans=max_scans, laser=laser, max_range=max_range)

@@ -1,0 +1,59 @@
+"""``mcsmatch convert SOURCE OUT``: any scan source to a CARMEN log or a ROS bag.
+
+The output format follows ``--to``, or OUT's name: ``*.bag`` a ROS 1 bag; ``*.log``, ``*.gz``,
+``*.clf``, ``*.txt`` a CARMEN log (ROBOTLASER1 and ODOM lines, :func:`mcsmatch.io.write_carmen`);
+any other name a ROS 2 bag directory (sqlite3; ``--to mcap`` for MCAP storage). OUT is never
+overwritten.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from ._common import add_source_arguments
+
+_FORMATS = ("carmen", "ros1", "ros2", "mcap")
+_CARMEN_SUFFIXES = (".log", ".gz", ".clf", ".txt")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("convert", help="convert a scan source (ROS bag, log, sim) to CARMEN or "
+                       "a bag", description=__doc__.split("\n\n")[1].replace("\n", " "))
+    p.add_argument("log", metavar="SOURCE", help="what to read: a ROS bag, a CARMEN log, "
+                   "'sim[:SEED]', ...")
+    p.add_argument("out", metavar="OUT", help="the file (or ROS 2 bag directory) to write")
+    add_source_arguments(p)
+    p.add_argument("--to", choices=_FORMATS, help="output format (default: from OUT's name)")
+    p.set_defaults(run=run)
+
+
+def output_format(out: str, to: str | None) -> str:
+    """The format ``convert`` writes to ``out`` (``--to`` wins, else OUT's suffix)."""
+    if to is not None:
+        return to
+    name = out.lower().rstrip("/")
+    if name.endswith(".bag"):
+        return "ros1"
+    if name.endswith(_CARMEN_SUFFIXES):
+        return "carmen"
+    return "ros2"
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import LogFormatError
+    from ..io import write_bag, write_carmen
+    from ._common import load_scans_from_args
+
+    fmt = output_format(args.out, args.to)
+    if os.path.exists(args.out):
+        raise LogFormatError("exists already; a bag is never overwritten" if fmt != "carmen"
+                             else "exists already; convert never overwrites", path=args.out)
+    scans = load_scans_from_args(args)
+    if fmt == "carmen":
+        n = write_carmen(args.out, scans)
+    else:
+        n = write_bag(scans, args.out, version=1 if fmt == "ros1" else 2,
+                      storage="mcap" if fmt == "mcap" else "sqlite3")
+    print(f"{args.log}: wrote {n} scans to {args.out} ({fmt})")
+    return 0
