@@ -26,11 +26,11 @@ from mcsmatch.io import (
     write_carmen,
 )
 from mcsmatch.io.trajectory import (
+    ns_to_stamp,
     poses_at,
     quaternion_from_yaw,
     read_tum,
     stamp_to_ns,
-    ns_to_stamp,
     write_tum,
     yaw_from_quaternion,
 )

@@ -10,7 +10,7 @@ from ..errors import MCSMatchError
 from ..scan import Scan
 
 SIM_PREFIX = "sim"
-#: Loads shorter than this (seconds) show no progress line (issue 12.17: "every step over a second").
+#: Loads shorter than this (seconds) show no progress line (12.17: "every step over a second").
 PROGRESS_DELAY = 1.0
 
 

@@ -9,6 +9,9 @@ a new format is one new module registering an opener plus one import line below.
 
 from __future__ import annotations
 
+# the built-in sources register themselves on import (one line per source)
+from .carmen import CarmenLog, CarmenWriter, iter_carmen, read_carmen, write_carmen  # noqa: I001
+from .rosbag import BagLog, read_bag, write_bag
 from .sources import (
     SOURCES,
     SourceError,
@@ -17,12 +20,8 @@ from .sources import (
     resolve_source,
     source_formats,
 )
-
-# the built-in sources register themselves on import (one line per source)
-from .carmen import CarmenLog, CarmenWriter, iter_carmen, read_carmen, write_carmen  # noqa: I001
-from .victoria_park import VehicleModel, VictoriaPark, read_victoria_park
-from .rosbag import BagLog, read_bag, write_bag
 from .trajectory import read_tum, write_tum
+from .victoria_park import VehicleModel, VictoriaPark, read_victoria_park
 
 __all__ = [
     "open_scans",

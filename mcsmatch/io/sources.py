@@ -7,19 +7,18 @@ module with one decorated opener plus one import line in ``mcsmatch/io/__init__.
 
 Built-in sources (see :func:`source_formats`):
 
-==============  =====================================  ==================================================
-name            chosen by                              returns
-==============  =====================================  ==================================================
-``carmen``      ``.log``, ``.gz``, ``.clf``; any       :class:`~mcsmatch.io.carmen.CarmenLog`
-                other existing file; ``carmen:PATH``
-``rosbag``      ``.bag`` (ROS 1), ``.db3``, ``.mcap``  :class:`~mcsmatch.io.rosbag.BagLog`
-                files, a ROS 2 bag directory
-                (``metadata.yaml``); ``rosbag:PATH``
-``victoria``    a directory holding                    :class:`~mcsmatch.io.victoria_park.VictoriaPark`
-                ``victoria_park_ascii.zip``;
-                ``victoria:DIR``
-``sim``         ``sim`` or ``sim:SEED``                :class:`~mcsmatch.simulator.SimulatedRun`
-==============  =====================================  ==================================================
+============  ==========================================  =======================================
+name          chosen by                                   returns
+============  ==========================================  =======================================
+``carmen``    ``.log``, ``.gz``, ``.clf``; any other      :class:`~mcsmatch.io.carmen.CarmenLog`
+              existing file; ``carmen:PATH``
+``rosbag``    ``.bag`` (ROS 1), ``.db3``, ``.mcap``       :class:`~mcsmatch.io.rosbag.BagLog`
+              files, a ROS 2 bag directory
+              (``metadata.yaml``); ``rosbag:PATH``
+``victoria``  a directory holding                         ``VictoriaPark``
+              ``victoria_park_ascii.zip``; ``victoria:``  (:mod:`mcsmatch.io.victoria_park`)
+``sim``       ``sim`` or ``sim:SEED``                     ``SimulatedRun`` (mcsmatch.simulator)
+============  ==========================================  =======================================
 
 Dispatch, in order: a registered ``scheme:`` prefix (unless the whole string names an existing
 file); an existing directory claimed by a source's ``detect`` function; the longest registered
@@ -176,8 +175,8 @@ def resolve_source(source: str | os.PathLike) -> tuple[ScanSource, str]:
                 return spec, text
     known = ", ".join(f"{s.name} ({' '.join(s.suffixes) or 'scheme ' + ' '.join(s.schemes)})"
                       for s in SOURCES.values())
-    raise SourceError(f"{text}: no scan source reads this {'directory' if path.is_dir() else 'file'}"
-                      f" (known: {known})")
+    what = "directory" if path.is_dir() else "file"
+    raise SourceError(f"{text}: no scan source reads this {what} (known: {known})")
 
 
 #: Options dropped, not refused, by a source that does not take them.
