@@ -12,8 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mcsmatch.devices import hokuyo as scip
-from mcsmatch.devices.emulators import _ERROR_CODES, HokuyoURGEmulator
-from mcsmatch.devices.readers import HokuyoURG
+from mcsmatch.devices.hokuyo import HokuyoURG, HokuyoURGEmulator
+from mcsmatch.devices.hokuyo.emulator import _ERROR_CODES
 from mcsmatch.errors import DeviceTimeout, ProtocolError
 
 H1 = (b"VV\n", b"VV\n00P\nVEND:Hokuyo Automatic Co.,Ltd.;[\nPROD:SOKUIKI Sensor URG-04LX-UG01"

@@ -29,7 +29,7 @@ from mcsmatch.devices import (
     sick,
 )
 from mcsmatch.devices import hokuyo as scip
-from mcsmatch.devices.emulators import SentScan
+from mcsmatch.devices.emulation import SentScan
 from mcsmatch.errors import DeviceError, DeviceTimeout, ProtocolError
 from mcsmatch.io.carmen import read_carmen
 
@@ -237,7 +237,7 @@ def test_sick_capture_log_matches_ground_truth(tmp_path):
                         on_status=statuses.append, status_interval=0.1)
     assert stats.stop_reason == "scans" and stats.scans == 25 and stats.error is None
     assert stats.device == "LMS200;30106" and statuses and statuses[-1] is stats
-    assert "\nROBOTLASER1 0 " in out.read_text()  # CARMEN laser type 0: SICK LMS
+    assert "\nRAWLASER1 0 " in out.read_text()  # CARMEN laser type 0: SICK LMS; no pose
     assert stats.scans_per_second > 5
     log = read_carmen(out)
     assert len(log.scans) == 25
@@ -279,7 +279,7 @@ def test_capture_killed_mid_run_leaves_a_complete_log(tmp_path):
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
-            if out.exists() and out.read_text().count("\nROBOTLASER1 ") >= 15:
+            if out.exists() and out.read_text().count("\nRAWLASER1 ") >= 15:
                 break
             time.sleep(0.05)
         else:
@@ -291,7 +291,7 @@ def test_capture_killed_mid_run_leaves_a_complete_log(tmp_path):
             proc.kill()
     text = out.read_text()
     log = read_carmen(out)  # on_error="raise": every line parses
-    n_lines = sum(line.startswith("ROBOTLASER1 ") for line in text.splitlines())
+    n_lines = sum(line.startswith("RAWLASER1 ") for line in text.splitlines())
     assert len(log.scans) == n_lines >= 15
     assert text.endswith("\n")
     assert all(s.n_beams == 361 for s in log.scans)
@@ -362,7 +362,7 @@ def test_hokuyo_over_tcp_capture(tmp_path):
     assert stats.stop_reason == "scans" and "URG-04LX" in stats.device
     log = read_carmen(out)
     assert len(log.scans) == 10 and log.scans[0].n_beams == 682
-    assert "\nROBOTLASER1 2 " in out.read_text()  # CARMEN laser type 2: Hokuyo URG
+    assert "\nRAWLASER1 2 " in out.read_text()  # CARMEN laser type 2: Hokuyo URG
     p = FAST_URG
 
     def match(s, g: SentScan) -> bool:  # the log keeps mm (%.3f); unknown 0.000, no return max
@@ -474,7 +474,7 @@ def test_run_emulator_serves_until_stopped(kind):
 
 
 def test_run_emulator_rejects_bad_requests():
-    with pytest.raises(DeviceError, match="only the Hokuyo"):
+    with pytest.raises(DeviceError, match=r"cannot be served over TCP \(only hokuyo\)"):
         run_emulator("sick", tcp="127.0.0.1:0")
     with pytest.raises(DeviceError, match="unknown emulator"):
         run_emulator("velodyne")
@@ -504,8 +504,10 @@ def test_capture_interrupted_and_stopped_leave_complete_logs(tmp_path):
         with pytest.raises(ProtocolError, match="refused variant"):  # nothing is recorded
             capture(srv.url, "sick", tmp_path / "bad.log", scans=1, variant=(180, 0.25))
         assert not (tmp_path / "bad.log").exists()
-    with pytest.raises(ValueError, match="protocol"):
+    with pytest.raises(DeviceError, match="unknown laser protocol 'velodyne'; known: sick, hokuyo"):
         capture("loop://", "velodyne", tmp_path / "x.log")
+    with pytest.raises(ValueError, match="sick has no option 'baudrates'; its options: variant"):
+        capture("loop://", "sick", tmp_path / "x.log", baudrates=(9600,))
 
 
 def test_nak_is_retried_then_reported():

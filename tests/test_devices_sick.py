@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mcsmatch.devices import sick
-from mcsmatch.devices.emulators import SickLMSEmulator
+from mcsmatch.devices.sick import SickLMSEmulator
 from mcsmatch.errors import ProtocolError
 
 H = bytes.fromhex

@@ -1,34 +1,47 @@
 """``mcsmatch emulate`` and ``mcsmatch capture``: device emulators and live recording.
 
 The library functions behind them are :func:`mcsmatch.devices.pty.run_emulator` and
-:func:`mcsmatch.devices.capture.capture`; see ``docs/devices.md`` for connecting real lasers.
+:func:`mcsmatch.devices.capture.capture`; the protocol choices come from the table in
+:mod:`mcsmatch.devices.protocols`. See ``docs/devices.md`` for connecting real lasers.
+
+Exit codes of ``capture``: 0 when the capture ended as asked (scan count, time, Ctrl-C,
+SIGTERM, a finite stream's end; the log is complete), 1 for an error (the device was lost
+mid-run, the log could not be written, bad arguments), 2 for usage errors (argparse).
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 
 
 def register(sub) -> None:
-    e = sub.add_parser("emulate", help="run a SICK LMS2xx or Hokuyo SCIP 2.0 emulator",
+    from ..devices.protocols import PROTOCOLS
+
+    with_emulator = [p.name for p in PROTOCOLS.values() if p.emulator is not None]
+    e = sub.add_parser("emulate", help="run a laser emulator (" + ", ".join(with_emulator) + ")",
                        description="Serve an emulated laser over a pseudo-terminal (or TCP for "
-                       "the Hokuyo) and print where to connect. Scans are rendered from the "
-                       "simulated corridor. Ctrl-C stops it.")
-    e.add_argument("kind", choices=["sick", "hokuyo"])
+                       "Ethernet models) and print where to connect. Scans are rendered from "
+                       "the simulated corridor. Ctrl-C stops it.")
+    e.add_argument("kind", choices=with_emulator)
     e.add_argument("--tcp", metavar="HOST:PORT", help="serve over TCP (Hokuyo Ethernet models)")
     e.add_argument("--seed", type=int, default=0, help="simulator and fault seed")
     e.add_argument("--faults", default=None,
                    help="faults to inject, e.g. 'flip=0.01,split,stall=0.05' (see docs)")
     e.set_defaults(run=run_emulate)
 
+    names = list(PROTOCOLS)
     c = sub.add_parser("capture", help="record scans from a laser to a CARMEN log",
-                       description="Record a SICK LMS2xx or Hokuyo SCIP 2.0 laser to a CARMEN "
-                       "log, written and flushed scan by scan (Ctrl-C leaves a complete log). "
-                       "With --map, print places as they are recognised.")
+                       description="Record a laser (" + "; ".join(
+                           f"{p.name}: {p.description}" for p in PROTOCOLS.values())
+                       + ") to a CARMEN log, written and flushed scan by scan: Ctrl-C, SIGTERM "
+                       "or even SIGKILL leave a readable log. With --map, print places as "
+                       "they are recognised.")
     c.add_argument("--port", required=True,
                    help="device path or pyserial URL (/dev/ttyUSB0, socket://HOST:10940, ...)")
-    c.add_argument("--protocol", required=True, choices=["sick", "hokuyo"])
+    c.add_argument("--protocol", required=True, choices=names)
     c.add_argument("--out", required=True, help="CARMEN log to write (.gz for gzip)")
     stop = c.add_mutually_exclusive_group()
     stop.add_argument("--scans", type=int, help="stop after N scans")
@@ -37,6 +50,10 @@ def register(sub) -> None:
                    help="SICK: rate to switch to (default 38400); Hokuyo RS-232: SS rate")
     c.add_argument("--timeout", type=float, default=2.0,
                    help="seconds without a scan before the device counts as silent")
+    c.add_argument("--odometry", metavar="FILE",
+                   help="odometry source: a text file of 't x y theta' lines (epoch seconds, "
+                   "m, rad) or CARMEN ODOM lines, read as it grows. Without it the log says "
+                   "odometry unknown (RAWLASER1 lines), never 0 0 0")
     c.add_argument("--map", metavar="MAP", help="topological map file: recognise places live")
     c.add_argument("--matcher", default="mcs", help="matcher for --map (default mcs)")
     c.add_argument("--min-matches", type=int, default=7,
@@ -45,27 +62,41 @@ def register(sub) -> None:
     c.add_argument("--gate", choices=["none", "mutual"], default="none",
                    help="--map: 'mutual' accepts a place only when another place seen in the "
                    "same scan agrees with the map (§6); default none")
+    c.add_argument("--backlog", type=int, default=4,
+                   help="--map: scans waiting for recognition before the oldest is skipped "
+                   "(default 4; the log keeps every scan)")
     c.set_defaults(run=run_capture)
 
 
 def run_emulate(args: argparse.Namespace) -> int:
+    from ..devices.emulation import Faults
     from ..devices.pty import run_emulator
+
+    faults = Faults.parse(args.faults)  # a bad spec fails here, before anything is served
 
     def ready(url: str) -> None:
         print(f"{args.kind} emulator ready: connect to {url}", flush=True)
         print("  e.g. mcsmatch capture --port " + url + f" --protocol {args.kind} "
               "--out run.log --scans 20", flush=True)
 
-    run_emulator(args.kind, tcp=args.tcp, seed=args.seed, faults=args.faults, on_ready=ready)
+    run_emulator(args.kind, tcp=args.tcp, seed=args.seed, faults=faults, on_ready=ready)
     return 0
 
 
 def run_capture(args: argparse.Namespace) -> int:
     from ..devices.capture import capture
 
-    on_scan = None
+    if args.scans is not None and args.scans < 1:
+        raise ValueError(f"--scans must be at least 1, got {args.scans}")
+    if args.seconds is not None and not args.seconds > 0:
+        raise ValueError(f"--seconds must be positive, got {args.seconds}")
+    if not args.timeout > 0:
+        raise ValueError(f"--timeout must be positive, got {args.timeout}")
+    if args.backlog < 1:
+        raise ValueError(f"--backlog must be at least 1, got {args.backlog}")
+    worker = None
     if args.map:
-        on_scan = _live_recogniser(args.map, args.matcher, args.min_matches, args.gate)
+        worker = _live_recogniser(args.map, args.matcher, args.min_matches, args.gate)
     tty = sys.stderr.isatty()
 
     def status(stats) -> None:
@@ -73,14 +104,41 @@ def run_capture(args: argparse.Namespace) -> int:
             sys.stderr.write("\r" + stats.line() + "   ")
             sys.stderr.flush()
 
-    stats = capture(args.port, args.protocol, args.out, scans=args.scans, seconds=args.seconds,
-                    baudrate=args.baud, timeout=args.timeout, on_scan=on_scan, on_status=status)
-    if tty:
-        sys.stderr.write("\n")
+    stop = threading.Event()
+    signals: list[int] = []
+
+    def on_sigterm(signum, frame) -> None:
+        if signals:  # a second SIGTERM: stop waiting for the device
+            raise KeyboardInterrupt
+        signals.append(signum)
+        stop.set()
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        stats = capture(args.port, args.protocol, args.out, scans=args.scans,
+                        seconds=args.seconds, baudrate=args.baud, timeout=args.timeout,
+                        worker=worker, worker_backlog=args.backlog, odometry=args.odometry,
+                        on_status=status, stop=stop)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+        if tty:
+            sys.stderr.write("\n")
+    reason = "SIGTERM" if signals and stats.stop_reason == "stopped" else stats.stop_reason
+    odo = ("odometry unknown (RAWLASER1)" if stats.odometry == "none" else
+           f"odometry from {stats.odometry} ({stats.scans_without_odometry} scans without)")
     print(f"captured {stats.scans} scans from {stats.device or args.protocol} on {stats.port} "
           f"in {stats.elapsed:.1f} s ({stats.scans_per_second:.1f} scans/s) to {stats.path}; "
           f"CRC errors {stats.crc_errors}, bad frames {stats.bad_frames}, "
-          f"resyncs {stats.resyncs}; stopped: {stats.stop_reason}")
+          f"resyncs {stats.resyncs}; {odo}; stopped: {reason}", flush=True)
+    if worker is not None:
+        behind = (f"; FELL BEHIND the laser: {stats.worker_skipped} scans skipped for "
+                  f"recognition (all are in the log)" if stats.worker_skipped else
+                  "; kept up with the laser")
+        print(f"recognition: {stats.worker_done} scans ({stats.worker_per_second:.1f} scans/s)"
+              f"{behind}", flush=True)
     if stats.error:
         print(f"mcsmatch capture: device lost: {stats.error} (the log is complete up to it)",
               file=sys.stderr)
@@ -89,18 +147,28 @@ def run_capture(args: argparse.Namespace) -> int:
 
 
 def _live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: str):
-    """An ``on_scan`` callback printing the places each captured scan recognises.
+    """A ``worker`` printing the places each captured scan recognises.
 
     There is no odometry on a live laser, so the §6 odometry gate cannot apply: recognitions
     rest on the number of matched features (and, with ``gate="mutual"``, on places confirming
     each other). On Intel without a gate, N = 3 gives precision below 0.5; hence the higher
     default N.
+
+    Raises
+    ------
+    MapFormatError
+        The map cannot be read, or has no places (nothing could ever be recognised).
     """
+    from ..errors import MapFormatError
     from ..extraction import extract_features
     from ..matching import get_matcher
     from ..places import TopologicalMap, match_places
 
     tmap = TopologicalMap.load(map_path)
+    if len(tmap) == 0:
+        raise MapFormatError(f"{map_path}: the map has no places, so nothing can be recognised; "
+                             "build one with places (mcsmatch evaluate --save-map, or "
+                             "mcsmatch.places.TopologicalMap)")
     matcher = get_matcher(matcher_name, min_matches=min_matches)
 
     def on_scan(scan) -> None:

@@ -1,33 +1,80 @@
 """Record a live laser to a CARMEN log: the library function behind ``mcsmatch capture``.
 
-:func:`capture` opens the port, brings the device up (SICK: baud detection and switch, variant,
-continuous output; Hokuyo: SCIP 2.0 bring-up and an MD stream), and writes every good scan to a
-CARMEN log as it arrives, each as whole flushed lines (:class:`~mcsmatch.io.carmen.CarmenWriter`),
-so Ctrl-C, an unplugged device or a killed process leaves a complete, readable file holding every
-good scan received. Live counters go to ``on_status``; ``on_scan`` lets the caller run
-recognition on each scan (the CLI does, with a map).
+:func:`capture` looks the protocol up in the table (:mod:`~mcsmatch.devices.protocols`), opens its
+reader, brings the device up through the :class:`~mcsmatch.devices.base.LaserReader` methods
+(``connect``, ``start``, ``read_scan``, ``stop``, ``close``) and writes every good scan to a
+CARMEN log as it arrives. What the log promises:
+
+* **Every scan is on disk when the next is read.** Each scan is written as whole lines and
+  flushed. A ``.gz`` log is a sequence of complete gzip members, one per write (RFC 1952 allows
+  concatenated members and every gzip reader reads them as one stream), so a process killed
+  even with SIGKILL leaves a valid gzip file holding every scan before the one in flight.
+  The cost: each member compresses alone, so the file is about 1.7 times one stream's size
+  (150 emulated 361-beam scans: 353 kB plain, 67 kB as one stream, 116 kB as members), still a
+  third of the plain text.
+* **A full disk is an error that says how many scans were written**
+  (:class:`CaptureWriteError`); the log holds those scans.
+* **No invented odometry.** A laser alone has no odometry, so by default every scan goes out as
+  ``RAWLASER1``, the CARMEN message without poses, which :func:`~mcsmatch.io.carmen.read_carmen`
+  reads back with ``odometry=None`` (earlier versions wrote ``ROBOTLASER1`` lines with a zero
+  pose, which read back as odometry 0 0 0). Given an odometry source (:class:`OdometryFile`,
+  or any callable), scans carry its pose and go out as ``ODOM`` + ``ROBOTLASER1``.
+* **Recognition never slows the recording.** A ``worker`` (the CLI's live place recogniser)
+  runs in its own thread behind a bounded queue; when it falls behind, the oldest waiting scans
+  are skipped for it (never for the log) and counted in :attr:`CaptureStats.worker_skipped`.
+
+Live counters go to ``on_status``.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import gzip
 import logging
+import math
+import os
 import threading
 import time
-from collections.abc import Callable
+from collections import deque
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
+import numpy as np
 import serial
 
-from ..errors import DeviceError, ProtocolError
+from ..errors import DeviceError, MCSMatchError
+from ..geometry import Pose2D
 from ..scan import Scan
-from .readers import HokuyoURG, ReaderStats, SickLMS2xx
+from .base import LaserReader, ReaderStats
+from .protocols import get_protocol
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["CaptureStats", "capture", "LASER_TYPES"]
+__all__ = ["CaptureStats", "CaptureWriteError", "OdometryFile", "capture"]
 
-#: CARMEN laser_type codes (PROTOCOLS.md §3.1).
-LASER_TYPES = {"sick": 0, "hokuyo": 2}
+
+class CaptureWriteError(MCSMatchError, OSError):
+    """Writing the capture's log failed (disk full, quota, I/O error).
+
+    The message names the log and how many scans it holds; so do the attributes.
+
+    Attributes
+    ----------
+    path : str
+    scans : int
+        Scans completely written before the failure (the log holds them).
+    stats : CaptureStats
+    """
+
+    def __init__(self, message: str, *, path: str, scans: int, stats: CaptureStats,
+                 errno_: int | None = None):
+        super().__init__(message)
+        self.path = path
+        self.scans = scans
+        self.stats = stats
+        self.errno = errno_
 
 
 @dataclass(slots=True)
@@ -47,10 +94,22 @@ class CaptureStats:
     elapsed : float
         Seconds since the first scan was requested.
     crc_errors, bad_frames, resyncs, skipped_bytes : int
-        From the reader (:class:`~mcsmatch.devices.readers.ReaderStats`).
+        From the reader (:class:`~mcsmatch.devices.base.ReaderStats`).
+    worker_done : int
+        Scans the ``worker`` finished.
+    worker_skipped : int
+        Scans the ``worker`` never saw because it fell behind (the log has them all).
+    worker_backlog : int
+        Scans waiting for the ``worker`` right now.
+    odometry : str
+        ``"none"`` (no source: RAWLASER1 lines, odometry unknown) or the source's name.
+    scans_without_odometry : int
+        With an odometry source: scans it had no pose for (written without ODOM).
     stop_reason : str
-        ``"scans"``, ``"seconds"``, ``"stopped"`` (event), ``"interrupted"`` (Ctrl-C),
-        ``"device_error"`` (unplugged, silent; see ``error``), ``"stream_end"``, or ``"running"``.
+        ``"scans"``, ``"seconds"``, ``"stopped"`` (the ``stop`` event, e.g. SIGTERM in the
+        CLI), ``"interrupted"`` (Ctrl-C), ``"device_error"`` (unplugged, silent; see
+        ``error``), ``"stream_end"`` (a finite stream ended), ``"write_error"`` (see
+        :class:`CaptureWriteError`), or ``"running"``.
     error : str or None
         The device error that ended the capture, if any. The log is complete up to it.
     """
@@ -65,6 +124,11 @@ class CaptureStats:
     bad_frames: int = 0
     resyncs: int = 0
     skipped_bytes: int = 0
+    worker_done: int = 0
+    worker_skipped: int = 0
+    worker_backlog: int = 0
+    odometry: str = "none"
+    scans_without_odometry: int = 0
     stop_reason: str = "running"
     error: str | None = None
     reader: ReaderStats = field(default_factory=ReaderStats, repr=False)
@@ -73,11 +137,21 @@ class CaptureStats:
     def scans_per_second(self) -> float:
         return self.scans / self.elapsed if self.elapsed > 0 else 0.0
 
+    @property
+    def worker_per_second(self) -> float:
+        """Scans per second the ``worker`` finished."""
+        return self.worker_done / self.elapsed if self.elapsed > 0 else 0.0
+
     def line(self) -> str:
-        """A one-line summary for a live display."""
-        return (f"{self.scans} scans  {self.scans_per_second:5.1f} scans/s  "
+        """A one-line summary for a live display (says when the worker falls behind)."""
+        text = (f"{self.scans} scans  {self.scans_per_second:5.1f} scans/s  "
                 f"CRC errors {self.crc_errors}  bad frames {self.bad_frames}  "
                 f"resyncs {self.resyncs}")
+        if self.worker_done or self.worker_skipped or self.worker_backlog:
+            text += f"  recognised {self.worker_done} ({self.worker_per_second:.1f}/s)"
+            if self.worker_skipped:
+                text += f", FALLING BEHIND: skipped {self.worker_skipped}"
+        return text
 
     def _update(self, reader_stats: ReaderStats, t0: float) -> None:
         self.reader = reader_stats
@@ -88,6 +162,258 @@ class CaptureStats:
         self.elapsed = time.monotonic() - t0
 
 
+# ============================================================================ the log file
+_RAW_HEADER = (
+    "# CARMEN Logfile\n"
+    "# file format is one message per line\n"
+    "# message_name [message contents] ipc_timestamp ipc_hostname logger_timestamp\n"
+    "# message formats defined: PARAM SYNC RAWLASER1\n"
+    "# RAWLASER1 laser_type start_angle field_of_view angular_resolution maximum_range "
+    "accuracy remission_mode num_readings [range_readings] num_remissions [remissions]\n"
+    "# written by mcsmatch capture: no odometry source, so RAWLASER1 (no pose; odometry "
+    "unknown)\n"
+)
+
+
+class _LogSink:
+    """The text file :class:`~mcsmatch.io.carmen.CarmenWriter` writes into during a capture.
+
+    * ``gz``: each ``write`` becomes one complete gzip member (concatenated members are one valid
+      gzip stream), so the file is valid after every write, even if the process is killed;
+    * ``raw``: ``ROBOTLASER1`` lines are rewritten as ``RAWLASER1`` (the pose and velocity
+      fields dropped; ``ODOM`` lines cannot occur: the scans have no odometry), so the log says
+      "no odometry" in CARMEN's own terms.
+
+    The file is unbuffered: each write is one ``write(2)`` of whole lines (or one whole member),
+    so there is nothing to flush and a killed process cannot leave half of one behind. When a
+    write fails (disk full), the file is cut back to the end of the last complete write, so the
+    log stays readable; the error propagates.
+    """
+
+    mode = "w"  # a text file for CarmenWriter
+
+    def __init__(self, path: str, *, gz: bool, raw: bool):
+        self.name = path
+        self._gz = gz
+        self._raw = raw
+        self._f = open(path, "wb", buffering=0)  # noqa: SIM115 - closed in close()
+        self._good = 0  # bytes of complete writes
+        self.closed = False
+
+    @staticmethod
+    def _to_raw(line: str) -> str:
+        tok = line.split(" ")
+        if tok[0] != "ROBOTLASER1":
+            return line
+        n = int(tok[8])
+        n_rem = int(tok[9 + n])
+        end = 10 + n + n_rem
+        return " ".join(["RAWLASER1", *tok[1:end], *tok[end + 11:]])
+
+    def write(self, text: str) -> int:
+        out = text
+        if self._raw:
+            out = "".join(self._to_raw(line) + "\n" if line else ""
+                          for line in text.split("\n"))
+        data = out.encode("utf-8")
+        if self._gz:
+            data = gzip.compress(data, compresslevel=6, mtime=0)
+        view = memoryview(data)
+        try:
+            while view:
+                n = self._f.write(view)
+                if not n:
+                    raise OSError(errno.EIO, "the log accepted no bytes")
+                view = view[n:]
+        except OSError:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._f.fileno(), self._good)
+                os.lseek(self._f.fileno(), self._good, os.SEEK_SET)
+            raise
+        self._good += len(data)
+        return len(text)
+
+    def flush(self) -> None:
+        """Nothing is buffered (see the class notes)."""
+
+    def fileno(self) -> int:
+        return self._f.fileno()
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self._f.close()
+
+
+# ============================================================================== odometry
+class OdometryFile:
+    """An odometry source read from a text file, which may still be growing (``tail -f``).
+
+    Lines are either ``t x y theta`` (seconds since the epoch, metres, radians; whitespace
+    separated) or CARMEN ``ODOM x y theta tv rv accel ipc_t host logger_t`` lines (timestamped
+    by ``logger_t``); ``#`` comments and blank lines are skipped. Each call reads whatever was
+    appended since the last one, so a robot's odometry logger can write the file while the
+    laser is captured.
+
+    Calling it with a time ``t`` (epoch seconds) returns the pose at ``t``: interpolated
+    between the samples around it (heading along the shorter arc), or the last sample before
+    ``t`` when it is at most ``max_age`` seconds old, else None (unknown: the scan is written
+    without odometry rather than with a stale or invented pose).
+
+    Parameters
+    ----------
+    path : str or path-like
+    max_age : float
+        Seconds a last sample stays valid when no later one has arrived yet. 0.5 s: robots
+        publish odometry at 10-100 Hz, so a live file is never that far behind; a file that
+        stopped growing must not lend its last pose to every later scan.
+
+    Raises
+    ------
+    DeviceError
+        The file cannot be opened, or a line is not a pose (names the line).
+    """
+
+    def __init__(self, path: str | os.PathLike, *, max_age: float = 0.5):
+        if not (isinstance(max_age, (int, float)) and max_age >= 0):
+            raise DeviceError(f"max_age must be >= 0 seconds, got {max_age!r}")
+        self.name = os.fspath(path)
+        self.max_age = float(max_age)
+        try:
+            self._fh = open(self.name, encoding="utf-8", errors="replace")  # noqa: SIM115
+        except OSError as exc:
+            raise DeviceError(f"cannot open odometry file {self.name}: "
+                              f"{exc.strerror or exc}") from exc
+        self._t: list[float] = []
+        self._pose: list[tuple[float, float, float]] = []
+        self._line_no = 0
+        self._partial = ""
+
+    def _parse(self, line: str) -> None:
+        tok = line.split()
+        if not tok or tok[0].startswith("#"):
+            return
+        try:
+            if tok[0] == "ODOM":
+                if len(tok) < 10:
+                    raise ValueError("ODOM needs 10 fields")
+                t, x, y, th = float(tok[-1]), float(tok[1]), float(tok[2]), float(tok[3])
+            elif tok[0].isalpha():
+                return  # another CARMEN message in a full log
+            else:
+                if len(tok) < 4:
+                    raise ValueError("expected 't x y theta'")
+                t, x, y, th = (float(v) for v in tok[:4])
+        except ValueError as exc:
+            raise DeviceError(f"{self.name}:{self._line_no}: not an odometry line ({exc}): "
+                              f"{line.strip()[:60]!r}") from exc
+        if not all(math.isfinite(v) for v in (t, x, y, th)):
+            raise DeviceError(f"{self.name}:{self._line_no}: non-finite odometry")
+        if self._t and t < self._t[-1]:
+            logger.debug("%s:%d: odometry time goes back; sample skipped", self.name,
+                         self._line_no)
+            return
+        self._t.append(t)
+        self._pose.append((x, y, th))
+
+    def poll(self) -> int:
+        """Read what was appended since the last call; returns the number of samples held."""
+        chunk = self._fh.read()
+        if chunk:
+            text = self._partial + chunk
+            lines = text.split("\n")
+            self._partial = lines.pop()  # an unfinished last line waits for its end
+            for line in lines:
+                self._line_no += 1
+                self._parse(line)
+        return len(self._t)
+
+    def __call__(self, t: float) -> Pose2D | None:
+        self.poll()
+        if not self._t:
+            return None
+        k = int(np.searchsorted(self._t, t, side="right"))  # samples [0, k) are <= t
+        if k == 0:
+            return None
+        t0, p0 = self._t[k - 1], self._pose[k - 1]
+        if k < len(self._t):
+            t1, p1 = self._t[k], self._pose[k]
+            a = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
+            dth = math.remainder(p1[2] - p0[2], 2.0 * math.pi)
+            return Pose2D(p0[0] + a * (p1[0] - p0[0]), p0[1] + a * (p1[1] - p0[1]),
+                          p0[2] + a * dth)
+        if t - t0 > self.max_age:
+            return None
+        return Pose2D(*p0)
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+# ================================================================================ worker
+class _Worker:
+    """Runs ``fn(scan)`` in a thread behind a bounded queue that drops its oldest scans."""
+
+    def __init__(self, fn: Callable[[Scan], Any], backlog: int, stats: CaptureStats):
+        self._fn = fn
+        self._queue: deque[Scan] = deque()
+        self._backlog = backlog
+        self._cv = threading.Condition()
+        self._closing = False
+        self._stats = stats
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="capture-worker", daemon=True)
+        self._thread.start()
+
+    def put(self, scan: Scan) -> None:
+        with self._cv:
+            if len(self._queue) >= self._backlog:
+                self._queue.popleft()
+                self._stats.worker_skipped += 1
+                if self._stats.worker_skipped == 1:
+                    logger.warning("live processing falls behind the laser: skipping scans "
+                                   "for it (the log keeps them all)")
+            self._queue.append(scan)
+            self._stats.worker_backlog = len(self._queue)
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._queue and not self._closing:
+                    self._cv.wait()
+                if not self._queue:
+                    return
+                scan = self._queue.popleft()
+                self._stats.worker_backlog = len(self._queue)
+            try:
+                self._fn(scan)
+            except BaseException as exc:  # handed to the capture, which re-raises it
+                self.error = exc
+                with self._cv:
+                    self._stats.worker_skipped += len(self._queue)
+                    self._queue.clear()
+                    self._stats.worker_backlog = 0
+                return
+            self._stats.worker_done += 1
+
+    @property
+    def failed(self) -> bool:
+        return self.error is not None
+
+    def close(self, *, drain: bool, timeout: float = 30.0) -> None:
+        """Stop the thread: after the queued scans (``drain``) or at once (they are skipped)."""
+        with self._cv:
+            if not drain:
+                self._stats.worker_skipped += len(self._queue)
+                self._queue.clear()
+                self._stats.worker_backlog = 0
+            self._closing = True
+            self._cv.notify()
+        self._thread.join(timeout)
+
+
+# =============================================================================== capture
 def capture(
     port_url: str | serial.SerialBase,
     protocol: str,
@@ -97,50 +423,70 @@ def capture(
     seconds: float | None = None,
     baudrate: int | None = None,
     on_scan: Callable[[Scan], None] | None = None,
+    worker: Callable[[Scan], Any] | None = None,
+    worker_backlog: int = 4,
+    odometry: Callable[[float], Pose2D | None] | str | os.PathLike | None = None,
     on_status: Callable[[CaptureStats], None] | None = None,
     status_interval: float = 0.5,
     stop: threading.Event | None = None,
     timeout: float = 2.0,
-    variant: tuple[int, float] | str | None = "auto",
-    units: str | None = None,
-    hokuyo_baudrates: tuple[int, ...] | None = None,
     fsync: bool = False,
+    options: Mapping[str, Any] | None = None,
+    **connect_options: Any,
 ) -> CaptureStats:
-    """Record scans from a SICK LMS2xx or Hokuyo SCIP 2.0 laser into a CARMEN log.
+    """Record scans from a laser (any protocol in the table) into a CARMEN log.
 
     Parameters
     ----------
     port_url : str or serial port
         Device path or pyserial URL (``/dev/ttyUSB0``, ``socket://192.168.0.10:10940``, ...),
         or an open port.
-    protocol : {"sick", "hokuyo"}
-    out_path : str or path-like or file
-        The CARMEN log (``.gz`` writes gzip).
+    protocol : str
+        A name in :data:`~mcsmatch.devices.protocols.PROTOCOLS` (``"sick"``, ``"hokuyo"``).
+    out_path : str or path-like or text file
+        The CARMEN log (overwritten; ``.gz`` writes gzip members, see the module notes). A file
+        object is written as is (no gzip, no RAWLASER rewriting: ROBOTLASER1 lines).
     scans : int, optional
         Stop after this many scans.
     seconds : float, optional
         Stop after this long (measured from the start of streaming).
     baudrate : int, optional
-        SICK: the rate to switch the LMS to (default 38400; 500000 needs RS-422).
-        Hokuyo RS-232: the rate to switch to with SS (default: stay). Ignored on USB/TCP.
+        Line rate to switch to, passed to ``reader.connect`` (SICK: default 38400, 500000
+        needs RS-422; Hokuyo RS-232: the SS rate, default stay; ignored on USB/TCP).
     on_scan : callable, optional
-        Called with each :class:`~mcsmatch.scan.Scan` after it is written.
+        Called in the capture loop with each :class:`~mcsmatch.scan.Scan` after it is written.
+        It delays the next read: keep it fast (or use ``worker``). An exception it raises ends
+        the capture (KeyboardInterrupt: ``"interrupted"``; others propagate after the log is
+        closed).
+    worker : callable, optional
+        Called in a background thread with each scan (the CLI's live recogniser). The queue
+        holds ``worker_backlog`` scans; when it is full the oldest is skipped for the worker
+        and counted (``worker_skipped``), so a slow worker never slows the recording. At the
+        end the scans still queued are processed (when the capture ended normally) or skipped.
+        An exception it raises stops the capture and is re-raised after the log is closed.
+    worker_backlog : int
+        Queue bound (4: about 0.1 s of an LMS at 37.5 scans/s, 0.4 s of a URG-04LX: the worker
+        sees recent scans rather than a growing backlog).
+    odometry : callable or path, optional
+        ``odometry(t) -> Pose2D or None`` with ``t`` the scan's time in epoch seconds, or a
+        path read by :class:`OdometryFile`. None (default): the log says "odometry unknown"
+        (RAWLASER1 lines).
     on_status : callable, optional
-        Called with the live :class:`CaptureStats` every ``status_interval`` seconds and at the end.
+        Called with the live :class:`CaptureStats` every ``status_interval`` seconds and at the
+        end.
     stop : threading.Event, optional
-        Set it to end the capture cleanly.
+        Set it to end the capture cleanly (``stop_reason="stopped"``); the CLI sets it on
+        SIGTERM.
     timeout : float
         Seconds without a scan before the device counts as silent (DeviceTimeout).
-    variant : (angle deg, resolution deg) or "auto" or None
-        SICK scan variant. ``"auto"`` (default) asks for the paper's 180 degrees at 0.5 degree
-        and keeps the device's own variant if it refuses (LMS-FAST S14 units have no 0x3B);
-        an explicit variant that is refused raises; None leaves the device's.
-    units : {"cm", "mm"}, optional
-        SICK distance unit; None leaves the device's.
-    hokuyo_baudrates : tuple of int, optional
-        Hokuyo RS-232: rates to try while looking for the sensor.
     fsync : bool
-        fsync the log after every scan.
+        fsync the log after every scan (survives power loss; slower).
+    options : mapping, optional
+    **connect_options
+        Protocol options for ``reader.connect`` (both spellings merge), limited to the table
+        entry's ``connect_options``: SICK ``variant`` ((angle, resolution), ``"auto"``: the
+        default, or None), ``units`` (``"cm"``/``"mm"``), ``candidates``; Hokuyo ``baudrates``
+        (RS-232 rates to search).
 
     Returns
     -------
@@ -151,62 +497,88 @@ def capture(
     Raises
     ------
     DeviceError, DeviceTimeout, ProtocolError
-        The port cannot be opened or the device does not come up (no log is created then).
+        Unknown protocol, the port cannot be opened, or the device does not come up (no log is
+        created then).
+    CaptureWriteError
+        The log cannot be created or written (disk full): the message says how many scans it
+        holds.
     ValueError
-        Bad arguments.
+        Bad arguments (the message names the value).
 
     Notes
     -----
     Each scan costs one CRC/check-character verification and one vectorised decode (O(n)) plus
-    one formatted line; measured throughput is in ``benchmarks/bench_devices.py``.
+    one formatted line (and one gzip member); measured throughput is in
+    ``benchmarks/bench_devices.py`` and ``docs/devices.md``.
     """
     from ..io.carmen import CarmenWriter  # heavy-ish; the devices package does not need it
 
-    protocol = protocol.lower()
-    if protocol not in LASER_TYPES:
-        raise ValueError(f"protocol must be 'sick' or 'hokuyo', got {protocol!r}")
-    if scans is not None and scans < 1:
-        raise ValueError(f"scans must be >= 1, got {scans}")
-    if seconds is not None and not seconds > 0:
-        raise ValueError(f"seconds must be > 0, got {seconds}")
+    entry = get_protocol(protocol)
+    if scans is not None and (isinstance(scans, bool) or not isinstance(scans, int)
+                              or scans < 1):
+        raise ValueError(f"scans must be an integer >= 1, got {scans!r}")
+    if seconds is not None and not (isinstance(seconds, (int, float)) and seconds > 0):
+        raise ValueError(f"seconds must be > 0, got {seconds!r}")
+    if isinstance(worker_backlog, bool) or not isinstance(worker_backlog, int) \
+            or worker_backlog < 1:
+        raise ValueError(f"worker_backlog must be an integer >= 1, got {worker_backlog!r}")
+    opts = {**entry.capture_defaults, **(options or {}), **connect_options}
+    unknown = sorted(set(opts) - set(entry.connect_options))
+    if unknown:
+        raise ValueError(f"{entry.name} has no option {', '.join(map(repr, unknown))}; its "
+                         f"options: {', '.join(entry.connect_options) or 'none'}")
+    if baudrate is not None:
+        opts["baudrate"] = baudrate
+    odo_source: Callable[[float], Pose2D | None] | None
+    if odometry is None or callable(odometry):
+        odo_source = odometry
+    else:
+        odo_source = OdometryFile(odometry)
     stop = stop or threading.Event()
 
-    if protocol == "sick":
-        reader: SickLMS2xx | HokuyoURG = SickLMS2xx(port_url, timeout=timeout)
-    else:
-        reader = HokuyoURG(port_url, timeout=timeout)
-    stats = CaptureStats(path=str(getattr(out_path, "name", out_path)), port=reader.port_name,
-                         protocol=protocol)
+    reader: LaserReader = entry.reader(port_url, timeout=timeout)
+    is_path = isinstance(out_path, (str, os.PathLike))
+    path = os.fspath(out_path) if is_path else str(getattr(out_path, "name", out_path))
+    stats = CaptureStats(path=path, port=reader.port_name, protocol=entry.name)
+    if odo_source is not None:
+        stats.odometry = str(getattr(odo_source, "name", type(odo_source).__name__))
     writer = None
+    sink: _LogSink | None = None
+    work: _Worker | None = None
+    write_exc: OSError | None = None
     t0: float | None = None
+    wall_offset = time.time() - time.monotonic()  # scan timestamps are host monotonic
     try:
-        if isinstance(reader, SickLMS2xx):
-            stats.device = reader.connect(baudrate=baudrate or 38400)
-            if units is not None:
-                reader.set_units(units)
-            if variant == "auto":
-                try:
-                    reader.set_variant(180, 0.5)
-                except ProtocolError as exc:
-                    logger.warning("keeping the LMS's own scan variant: %s", exc)
-            elif variant is not None:
-                reader.set_variant(int(variant[0]), float(variant[1]))
-        else:
-            reader.connect(baudrates=hokuyo_baudrates, target_baud=baudrate)
-            v = reader.version
-            stats.device = " ".join(x for x in (v.get("PROD", ""), v.get("FIRM", ""),
-                                                v.get("SERI", "")) if x)
-        writer = CarmenWriter(out_path, laser_type=LASER_TYPES[protocol], fsync=fsync)
-        writer.write_comment(f"mcsmatch capture: {protocol} on {stats.port}: {stats.device}")
-        if isinstance(reader, SickLMS2xx):
-            reader.start_continuous()
-        else:
-            reader.start_stream()
+        try:
+            reader.connect(**opts)
+            stats.device = reader.device_info
+            if is_path:
+                sink = _LogSink(path, gz=path.endswith(".gz"), raw=odo_source is None)
+                writer = CarmenWriter(sink, laser_type=entry.laser_type, fsync=fsync,
+                                      header=odo_source is not None)
+                if odo_source is None:
+                    sink.write(_RAW_HEADER)
+            else:
+                writer = CarmenWriter(out_path, laser_type=entry.laser_type, fsync=fsync)
+            writer.write_comment(f"mcsmatch capture: {entry.name} on {stats.port}: "
+                                 f"{stats.device}")
+        except OSError as exc:
+            if isinstance(exc, DeviceError):
+                raise
+            write_exc = exc
+            raise
+        if worker is not None:
+            work = _Worker(worker, worker_backlog, stats)
+        if not stop.is_set():
+            reader.start()
         t0 = time.monotonic()
         last_status = t0
         while True:
             if stop.is_set():
                 stats.stop_reason = "stopped"
+                break
+            if work is not None and work.failed:
+                stats.stop_reason = "worker_error"
                 break
             if scans is not None and stats.scans >= scans:
                 stats.stop_reason = "scans"
@@ -214,12 +586,24 @@ def capture(
             if seconds is not None and time.monotonic() - t0 >= seconds:
                 stats.stop_reason = "seconds"
                 break
-            if isinstance(reader, HokuyoURG) and not reader.streaming:
+            if not reader.streaming:
                 stats.stop_reason = "stream_end"
                 break
             scan = reader.read_scan(timeout)
-            writer.write_scan(scan)
+            if odo_source is not None:
+                pose = odo_source(scan.timestamp + wall_offset)
+                if pose is None:
+                    stats.scans_without_odometry += 1
+                else:
+                    scan = scan.with_poses(odometry=pose)
+            try:
+                writer.write_scan(scan)
+            except OSError as exc:
+                write_exc = exc
+                raise
             stats.scans += 1
+            if work is not None:
+                work.put(scan)
             if on_scan is not None:
                 on_scan(scan)
             now = time.monotonic()
@@ -230,33 +614,64 @@ def capture(
         stats._update(reader.stats, t0)
     except KeyboardInterrupt:
         stats.stop_reason = "interrupted"
-    except DeviceError as exc:
-        if writer is None:
+    except OSError as exc:
+        if exc is write_exc:
+            stats.stop_reason = "write_error"
+        elif not isinstance(exc, DeviceError):
+            raise
+        elif writer is None:
             reader.close()
             raise
-        stats.stop_reason = "device_error"
-        stats.error = str(exc)
-        logger.warning("capture ended by a device error: %s", exc)
+        else:
+            stats.stop_reason = "device_error"
+            stats.error = str(exc)
+            logger.warning("capture ended by a device error: %s", exc)
     finally:
+        if work is not None:
+            work.close(drain=stats.stop_reason in ("scans", "seconds", "stream_end",
+                                                   "stopped", "device_error"))
+        close_exc: BaseException | None = None
         if writer is not None:
-            writer.close()
-            if stats.stop_reason != "device_error":
-                _stop_device(reader)
+            try:
+                writer.close()
+            except (MCSMatchError, OSError) as exc:
+                close_exc = exc
+        if sink is not None:
+            try:
+                sink.close()
+            except OSError as exc:
+                close_exc = close_exc or exc
+        if stats.stop_reason != "device_error":
+            _stop_device(reader)
         reader.close()
+        if write_exc is None and close_exc is not None:
+            write_exc = close_exc  # type: ignore[assignment]
+            stats.stop_reason = "write_error"
     if t0 is not None:
         stats._update(reader.stats, t0)
     if on_status is not None:
         on_status(stats)
+    if write_exc is not None:
+        reason = getattr(write_exc, "strerror", None) or str(write_exc)
+        if getattr(write_exc, "errno", None) == errno.ENOSPC:
+            reason = "no space left on device"
+        n = writer.n_scans if writer is not None else 0
+        if writer is None:
+            message = f"cannot create the log {path}: {reason}"
+        else:
+            message = (f"writing {path} failed after {n} scan{'s' if n != 1 else ''} "
+                       f"({reason}); the log holds those {n} scans"
+                       + ("" if sink is not None or not n else
+                          " (its last line may be cut short)"))
+        raise CaptureWriteError(message, path=path, scans=n, stats=stats,
+                                errno_=getattr(write_exc, "errno", None)) from write_exc
+    if work is not None and work.error is not None:
+        raise work.error
     return stats
 
 
-def _stop_device(reader: SickLMS2xx | HokuyoURG) -> None:
+def _stop_device(reader: LaserReader) -> None:
     """Best effort: leave the device idle (the log is already closed)."""
-    try:
-        if isinstance(reader, SickLMS2xx):
-            if reader.streaming:
-                reader.stop_continuous()
-        elif reader.streaming:
-            reader.stop_stream()
-    except (DeviceError, OSError) as exc:
-        logger.debug("could not stop the device: %s", exc)
+    with contextlib.suppress(DeviceError, OSError):
+        if reader.streaming:
+            reader.stop()

@@ -33,7 +33,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 
 from ..errors import DeviceError
-from .emulators import FaultInjector, Faults, HokuyoURGEmulator, Outgoing, SickLMSEmulator
+from .emulation import FaultInjector, Faults, Outgoing
 
 logger = logging.getLogger(__name__)
 
@@ -49,7 +49,8 @@ class EmulatorServer(ABC):
 
     Parameters
     ----------
-    emulator : SickLMSEmulator or HokuyoURGEmulator
+    emulator : object
+        A protocol's emulator (the shape :mod:`mcsmatch.devices.emulation` describes).
     faults : Faults or str or None
         Faults to inject (see :meth:`Faults.parse` for the string form).
     seed : int
@@ -66,7 +67,7 @@ class EmulatorServer(ABC):
         Bytes turned into garbage by a baud mismatch.
     """
 
-    def __init__(self, emulator: SickLMSEmulator | HokuyoURGEmulator, *,
+    def __init__(self, emulator, *,
                  faults: Faults | str | None = None, seed: int = 0, pace: bool = True):
         self.emulator = emulator
         self.faults = Faults.parse(faults)
@@ -370,34 +371,41 @@ class TcpServer(EmulatorServer):
             self._listener = None
 
 
-def make_emulator(kind: str, *, seed: int = 0, faults: Faults | None = None,
-                  **kwargs) -> SickLMSEmulator | HokuyoURGEmulator:
-    """A ``"sick"`` or ``"hokuyo"`` emulator; ``faults.baud`` sets its power-up rate."""
-    kind = kind.lower()
-    if kind == "sick":
-        if faults is not None and faults.baud is not None:
-            kwargs.setdefault("power_up_baud", faults.baud)
-        return SickLMSEmulator(seed=seed, **kwargs)
-    if kind == "hokuyo":
-        if faults is not None and faults.baud is not None:
-            kwargs.setdefault("baud", faults.baud)
-            kwargs.setdefault("usb", False)
-        return HokuyoURGEmulator(seed=seed, **kwargs)
-    raise DeviceError(f"unknown emulator kind {kind!r}; choose 'sick' or 'hokuyo'")
+def make_emulator(kind: str, *, seed: int = 0, faults: Faults | str | dict | None = None,
+                  **kwargs):
+    """The emulator of protocol ``kind`` (the table's factory), as ``mcsmatch emulate`` serves it.
+
+    ``faults.baud`` sets its power-up rate where the protocol has one; ``kwargs`` go to the
+    protocol's emulator factory (e.g. ``usb=True``, ``power_up_baud=38400``).
+
+    Raises
+    ------
+    DeviceError
+        Unknown kind (the message lists the known ones), or a protocol without an emulator.
+    """
+    from .protocols import PROTOCOLS
+
+    entry = PROTOCOLS.get(str(kind).lower())
+    if entry is None:
+        raise DeviceError(f"unknown emulator kind {kind!r}; choose one of {', '.join(PROTOCOLS)}")
+    if entry.emulator is None:
+        raise DeviceError(f"protocol {entry.name!r} has no emulator")
+    return entry.emulator(seed=seed, faults=Faults.parse(faults), **kwargs)
 
 
 def run_emulator(kind: str, *, tcp: str | None = None, seed: int = 0,
                  faults: Faults | str | dict | None = None,
                  on_ready: Callable[[str], None] | None = None,
                  stop: threading.Event | None = None, **emulator_kwargs) -> None:
-    """Serve a SICK (``"sick"``) or Hokuyo (``"hokuyo"``) emulator until stopped.
+    """Serve the emulator of protocol ``kind`` (``"sick"``, ``"hokuyo"``, ...) until stopped.
 
     Parameters
     ----------
-    kind : {"sick", "hokuyo"}
+    kind : str
+        A name in :data:`mcsmatch.devices.protocols.PROTOCOLS`.
     tcp : str, optional
-        ``HOST:PORT`` to serve on TCP instead of a pseudo-terminal (Hokuyo only; the Ethernet
-        models use port 10940).
+        ``HOST:PORT`` to serve on TCP instead of a pseudo-terminal (protocols whose table
+        entry says ``tcp=True``: the Ethernet Hokuyo models use port 10940).
     seed : int
         Seed of the simulated run the scans are rendered from, and of the faults.
     faults : Faults, dict or str, optional
@@ -407,20 +415,24 @@ def run_emulator(kind: str, *, tcp: str | None = None, seed: int = 0,
     stop : threading.Event, optional
         Serving ends when it is set (or on KeyboardInterrupt, which is not propagated).
     **emulator_kwargs
-        Passed to the emulator (e.g. ``usb=True``, ``power_up_baud=38400``).
+        Passed to the protocol's emulator factory (e.g. ``usb=True``, ``power_up_baud=38400``).
 
     Raises
     ------
     DeviceError
-        Unknown kind, TCP for a SICK, or the TCP address cannot be bound.
+        Unknown kind, TCP for a protocol without it, bad faults, or the TCP address cannot be
+        bound.
     """
+    from .protocols import PROTOCOLS
+
     f = Faults.parse(faults)
-    if kind.lower() == "hokuyo":
-        emulator_kwargs.setdefault("usb", f.baud is None)
     emu = make_emulator(kind, seed=seed, faults=f, **emulator_kwargs)
+    entry = PROTOCOLS[str(kind).lower()]
     if tcp is not None:
-        if kind.lower() != "hokuyo":
-            raise DeviceError("only the Hokuyo emulator can be served over TCP")
+        if not entry.tcp:
+            tcp_ok = [p.name for p in PROTOCOLS.values() if p.tcp]
+            raise DeviceError(f"the {entry.name} emulator cannot be served over TCP (only "
+                              f"{', '.join(tcp_ok) or 'none'})")
         host, _, port = tcp.rpartition(":")
         try:
             port_no = int(port)
@@ -432,7 +444,7 @@ def run_emulator(kind: str, *, tcp: str | None = None, seed: int = 0,
         server = PtyServer(emu, faults=f, seed=seed)
     stop = stop or threading.Event()
     server.start()
-    logger.info("%s emulator serving on %s", kind, server.url)
+    logger.info("%s emulator serving on %s", entry.name, server.url)
     if on_ready is not None:
         on_ready(server.url)
     try:
@@ -444,4 +456,4 @@ def run_emulator(kind: str, *, tcp: str | None = None, seed: int = 0,
     finally:
         server.stop()
     if server.error is not None:
-        raise DeviceError(f"{kind} emulator failed: {server.error}") from server.error
+        raise DeviceError(f"{entry.name} emulator failed: {server.error}") from server.error

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ProtocolError
+from ...errors import ProtocolError
 
 logger = logging.getLogger(__name__)
 
