@@ -70,16 +70,29 @@ def _wait_for_scans(path: Path, n: int, proc: subprocess.Popen, limit: float = 6
     pytest.fail("the capture subprocess wrote no scans")
 
 
-def _ranges_agree(scans, emu: SickLMSEmulator) -> None:
-    """Every logged scan is one the emulator sent (cm on the wire, %.3f in the log)."""
-    sent = [s.rendered for s in emu.sent]
+def _same(scan, sent) -> bool:
+    """A logged scan is this sent one (cm on the wire, %.3f in the log)."""
+    r = np.where(scan.no_return_mask, np.inf, np.where(scan.unknown_mask, np.nan, scan.ranges))
+    g = np.where(sent.rendered >= 81.83, np.inf, sent.rendered)
+    return bool(g.shape == r.shape and np.array_equal(np.isnan(g), np.isnan(r))
+                and np.array_equal(np.isinf(g), np.isinf(r))
+                and np.all(np.abs(r[np.isfinite(r)] - g[np.isfinite(g)]) <= 0.0051))
+
+
+def _positions(scans, emu: SickLMSEmulator) -> list[int]:
+    """Where each logged scan is in what the emulator sent (fails if one was never sent)."""
+    out, pos = [], 0
     for scan in scans:
-        r = np.where(scan.no_return_mask, np.inf, np.where(scan.unknown_mask, np.nan, scan.ranges))
-        assert any(
-            g.shape == r.shape and np.array_equal(np.isnan(g), np.isnan(r))
-            and np.all(np.abs(np.nan_to_num(r, posinf=0.0) - np.nan_to_num(
-                np.where(g >= 81.83, np.inf, g), posinf=0.0)) <= 0.0051)
-            for g in sent), f"logged scan {scan.index} was never sent"
+        while pos < len(emu.sent) and not _same(scan, emu.sent[pos]):
+            pos += 1
+        assert pos < len(emu.sent), f"logged scan {scan.index} was never sent"
+        out.append(pos)
+        pos += 1
+    return out
+
+
+def _ranges_agree(scans, emu: SickLMSEmulator) -> None:
+    _positions(scans, emu)
 
 
 # ================================================================ 12.2 / 12.4: killed captures
@@ -249,7 +262,11 @@ def test_capture_refuses_a_map_with_no_places(tmp_path, capsys):
 # ================================================================ 12.20: a slow live recogniser
 def test_a_slow_worker_never_slows_the_log_and_its_skips_are_counted(tmp_path):
     """LMS at 500 kbit/s, 0.5 degree: 37.5 scans/s. A worker needing 0.1 s per scan handles
-    10/s; the log must still get (nearly) every scan, and the worker's skips are counted."""
+    10/s; the log must still get every scan the laser sent while it ran, and the worker's skips
+    are counted.
+
+    (Checked against what the emulator sent, not the nominal rate, so a loaded machine, whose
+    emulator thread may send fewer, does not fail the test.)"""
     emu = SickLMSEmulator(seed=6)
     seen = []
 
@@ -260,14 +277,17 @@ def test_a_slow_worker_never_slows_the_log_and_its_skips_are_counted(tmp_path):
     with PtyServer(emu) as srv:
         stats = capture(srv.url, "sick", tmp_path / "live.log", baudrate=500000, seconds=3.0,
                         worker=slow, worker_backlog=3)
-    assert stats.scans_per_second > 0.8 * 37.5, stats.line()
-    assert stats.worker_skipped > 0.5 * stats.scans
+    logged = read_carmen(tmp_path / "live.log").scans
+    pos = _positions(logged, emu)
+    assert pos == list(range(pos[0], pos[0] + len(pos)))  # none of the sent scans missing
+    assert stats.scans_per_second > 0.5 * 37.5, stats.line()
+    assert stats.worker_skipped > 0.4 * stats.scans
     assert stats.worker_done == len(seen)
     assert stats.worker_done + stats.worker_skipped == stats.scans
     assert seen == sorted(seen)  # in order, the newest kept
     assert seen[-1] == stats.scans - 1  # the queued scans were processed at the end
     assert "FALLING BEHIND: skipped" in stats.line()
-    assert len(read_carmen(tmp_path / "live.log").scans) == stats.scans
+    assert len(logged) == stats.scans
 
 
 def test_a_worker_that_keeps_up_skips_nothing_and_its_error_stops_the_capture(tmp_path):

@@ -19,7 +19,7 @@ See ``docs/devices.md`` for connecting real devices and for adding a laser.
 
 from __future__ import annotations
 
-from . import hokuyo, sick
+from . import hokuyo, sick  # noqa: F401 - the protocol packages, as attributes
 from .base import LaserProtocol, LaserReader, ReaderStats, SerialReader, open_port
 from .capture import CaptureStats, CaptureWriteError, OdometryFile, capture
 from .emulation import Faults, SimulatedScans
