@@ -27,7 +27,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from mcsmatch.evaluation import evaluate_run, extract_all, resolve_matchers
-from mcsmatch.io.carmen import read_carmen
+from mcsmatch.io import open_scans
 from mcsmatch.recognition import TopologicalMap, choose_places
 
 INTEL = (Path(__file__).resolve().parents[2] / "shared" / "datasets" / "carmen"
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    scans = read_carmen(args.log).scans
+    scans = open_scans(args.log).scans  # any scan source: a CARMEN log, a ROS bag ...
     rows = []
     with ProcessPoolExecutor(args.jobs) as ex:
         features = extract_all(scans, executor=ex)

@@ -42,13 +42,10 @@ LOGS = {"intel": "intel-corrected.log.gz", "aces": "aces-corrected.log.gz",
 
 
 def load(name: str):
-    if name == "sim":
-        from mcsmatch.simulator import simulate_run
+    """A named data set (sim, intel, aces, csail) or any scan source (mcsmatch.io.open_scans)."""
+    from mcsmatch.io import open_scans
 
-        return simulate_run(seed=0).scans
-    from mcsmatch.io.carmen import read_carmen
-
-    return read_carmen(DATASETS / LOGS[name]).scans
+    return open_scans(DATASETS / LOGS[name] if name in LOGS else name).scans
 
 
 def run_one(name: str, out: Path, matchers: str, executor, spacing: float,
@@ -75,7 +72,8 @@ def run_one(name: str, out: Path, matchers: str, executor, spacing: float,
               "map_poses": map_poses,
               "wall_seconds": wall, "command": " ".join(sys.argv)}
     tag = gate if map_poses == "odometry" else f"{gate}-surveyed"
-    folder = out / (name if tag == "odometry" else f"{name}-{tag}")
+    label = Path(name.rstrip("/")).name.split(".")[0].replace(":", "-") or "source"
+    folder = out / (label if tag == "odometry" else f"{label}-{tag}")
     write_results(evs, folder, config, tmap=tmap, scans=scans)
     tmap.save(folder / "map.json.gz")
     rows = []
@@ -113,7 +111,8 @@ def table(rows: list[dict]) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("datasets", nargs="*", help="sim, intel, aces, csail (default: all)")
+    ap.add_argument("datasets", nargs="*", help="sim, intel, aces, csail, or any scan source: "
+                    "a log, a ROS bag, sim:SEED (default: sim intel aces csail)")
     ap.add_argument("--matcher", default="all")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--spacing", type=float, default=4.0)
@@ -125,16 +124,18 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="results/experiments/figures")
     args = ap.parse_args(argv)
     args.datasets = args.datasets or ["sim", "intel", "aces", "csail"]
-    bad = set(args.datasets) - {"sim", *LOGS}
+    bad = {d for d in args.datasets
+           if d not in {"sim", *LOGS} and not d.startswith("sim:") and not Path(d).exists()}
     if bad:
-        ap.error(f"unknown dataset(s) {sorted(bad)}; choose from sim, {', '.join(LOGS)}")
+        ap.error(f"unknown dataset(s) {sorted(bad)}; choose from sim, {', '.join(LOGS)} or give "
+                 "a log / bag path")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     ex = ProcessPoolExecutor(args.jobs) if args.jobs > 1 else None
     rows = []
     try:
         for name in args.datasets:
-            if name != "sim" and not (DATASETS / LOGS[name]).exists():
+            if name in LOGS and not (DATASETS / LOGS[name]).exists():
                 print(f"skipping {name}: {DATASETS / LOGS[name]} not found", file=sys.stderr)
                 continue
             print(f"{name} ...", file=sys.stderr, flush=True)

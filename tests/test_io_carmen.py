@@ -347,17 +347,23 @@ def test_truncated_last_line_and_gzip_stream(tmp_path):
     cut = text[: len(text) - 300]  # mid-way through the last FLASER line
     p = tmp_path / "t.log"
     p.write_text(cut)
-    with pytest.raises(LogFormatError, match="t.log:10: FLASER expects 192 tokens"):
+    # issue 12.3: a truncated last line (disk full) is skipped with a warning, even by default
+    for mode in ("raise", "warn"):
+        with pytest.warns(UserWarning, match="t.log: log ends early, line 10: the last line is "
+                          "incomplete .FLASER expects 192 tokens"):
+            log = read_carmen(p, on_error=mode)
+        assert len(log.scans) == 3 and log.skipped == [] and "line 10" in log.truncated
+    # a malformed line that is not the last one still raises
+    p.write_text(cut.replace("FLASER 181", "FLASER 18", 1) + "\n")
+    with pytest.raises(LogFormatError, match="t.log:4: FLASER expects"):
         read_carmen(p)
-    with pytest.warns(UserWarning, match="skipped 1"):
-        assert len(read_carmen(p, on_error="warn").scans) == 3
     gz = tmp_path / "t.log.gz"
     blob = gzip.compress(text.encode())
     gz.write_bytes(blob[: len(blob) - 40])  # no gzip trailer, last block cut
-    with pytest.raises(LogFormatError, match="t.log.gz"):
-        read_carmen(gz)
-    with pytest.warns(UserWarning):
-        log = read_carmen(gz, on_error="warn")
+    # issue 12.2: every complete line before the damage is recovered, with a warning
+    with pytest.warns(UserWarning, match="compressed stream is truncated or corrupt"):
+        log = read_carmen(gz)
+    assert log.truncated is not None
     # every scan whose line decompresses in full is kept, none other
     prefix = zlib.decompressobj(16 + zlib.MAX_WBITS).decompress(blob[: len(blob) - 40]).decode()
     complete = prefix[: prefix.rfind("\n") + 1]
@@ -474,10 +480,8 @@ def test_killed_capture_truncated_mid_line_recovers_every_complete_scan(tmp_path
     data = p.read_bytes()
     last_line_start = data.rstrip(b"\n").rfind(b"\n") + 1
     p.write_bytes(data[: last_line_start + 700])  # killed while writing the 5th ROBOTLASER1
-    with pytest.raises(LogFormatError, match="ROBOTLASER1 expects"):
-        read_carmen(p)
-    with pytest.warns(UserWarning):
-        log = read_carmen(p, on_error="warn")
+    with pytest.warns(UserWarning, match="last line is incomplete .ROBOTLASER1 expects"):
+        log = read_carmen(p)
     assert len(log.scans) == 4
     for a, b in zip(scans[:4], log.scans, strict=True):
         _assert_same(a, b)

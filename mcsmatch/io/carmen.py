@@ -30,17 +30,26 @@ Conventions of this reader
   angles (DATASETS.md): beams start at -90 degrees; n = 180 or 360 step 180/n degrees (the last
   beam at +89 or +89.5 degrees); n = 181 or 361, and any other n, spread 180 degrees inclusive.
 * **Maximum range** (:attr:`Scan.max_range`; readings ``>=`` it are "no return"). RAWLASER /
-  ROBOTLASER: the line's own ``maximum_range`` field. FLASER has none, and the PARAMs of real logs
-  are unreliable (csail says ``robot_front_laser_max 50`` yet its no-return code is 81.91; Edmonton
-  says 10 but its code is about 51.15). So the reader looks at the data, once per file: with ``M``
-  the largest finite FLASER reading, the readings in ``[M - 0.1 m, M]`` form the no-return cluster
-  when its most frequent exact value occurs at least 10 times, or ``M`` lies within 0.1 m of a known
-  no-return code (32.767, 50, 81.83, 81.91 m). Then ``max_range`` is 1 mm below the smallest
-  cluster value that is repeated, within 5 mm of a known code, or ``M`` itself (so a lone real
-  reading in the margin, like aces' 49.91 under its 50.0 code, stays valid). Otherwise the file
-  seems to have no no-return readings: ``max_range`` is the PARAM
-  ``laser_front_laser_max_range`` / ``robot_front_laser_max`` when that is above ``M``, else
-  ``M + 1 mm`` (every reading valid). ``max_range=`` overrides all of this.
+  ROBOTLASER: the line's own ``maximum_range`` field. FLASER has none, so per file, in order
+  (issue 12.1: never from the largest value seen, so one corrupt 500 m reading changes nothing):
+
+  1. ``max_range=``, when given.
+  2. The laser's **no-return code**, when the readings show one: a value repeated at least 10
+     times (or within 5 mm of a known code: 32.767, 50, 81.83, 81.91 m) that stands out, with
+     fewer real readings in the metre below it than its own count and at most a tenth of its
+     count above it; the highest such value. ``max_range`` is then 1 mm below the smallest value
+     within 0.1 m under the code that is repeated, near a known code, or the code itself (so a
+     lone real reading in the margin, like aces' 49.91 under its 50.0 code, stays valid).
+  3. The declared PARAM ``laser_front_laser_max_range`` / ``robot_front_laser_max``.
+  4. :data:`DEFAULT_FLASER_MAX_RANGE`, 81.91 m (the largest SICK code).
+
+  The code comes before the PARAMs because the PARAMs of real logs are consumers' settings, not
+  the laser's: csail declares ``robot_front_laser_max 50`` and Edmonton 10, yet their no-return
+  codes are 81.91 and about 51.15 m and Edmonton has real readings above 10 m. On all eight
+  Radish logs this gives the same maximum range as the earlier largest-value rule. Readings
+  above what the laser can report (the code, the declared or default maximum, a line's own
+  field) are read as no-returns, counted in :attr:`CarmenLog.n_out_of_range`, and announced by
+  one ``UserWarning``; :attr:`CarmenLog.n_no_return` counts every no-return reading.
 * **Minimum range.** :data:`MIN_RANGE` (1 mm): a logged 0.000 means "no measurement" (the
   writer also writes unknown readings as 0.000).
 * **Odometry.** Each laser line is paired with the *last* ODOM line before it in file order (ODOM
@@ -64,10 +73,16 @@ Conventions of this reader
   (Belgioioso, Örebro) read fine; use :attr:`Scan.index` as the time axis there.
 * **Errors.** A missing or unreadable file raises :class:`~mcsmatch.errors.LogFormatError` (its
   ``__cause__`` is the ``OSError``). A malformed line (wrong token count, non-numeric field, NaN
-  pose, negative range, truncated last line or gzip stream) raises ``LogFormatError`` naming
-  ``file:line`` with ``on_error="raise"``; with ``on_error="warn"`` it is logged, skipped, recorded
-  in :attr:`CarmenLog.skipped`, and one :class:`UserWarning` with the count is issued at the end.
-  An empty file or one with no scans gives a :class:`CarmenLog` with no scans.
+  pose, negative range) raises ``LogFormatError`` naming ``file:line`` with
+  ``on_error="raise"``; with ``on_error="warn"`` it is logged, skipped, recorded in
+  :attr:`CarmenLog.skipped`, and one :class:`UserWarning` with the count is issued at the end.
+  An empty file or one with no scans gives a :class:`CarmenLog` with no scans; a file that is not
+  a CARMEN log at all (no line starts with an upper-case message name, or binary data) raises
+  "not a CARMEN log" whatever ``on_error`` says (issue 12.15).
+* **Logs cut short** (a killed capture, a full disk; issues 12.2, 12.3): a truncated or corrupt
+  gzip stream, and an incomplete last line (no newline, and it does not parse), end the log
+  there, whatever ``on_error`` says: every complete line before is read, one ``UserWarning``
+  says where, and :attr:`CarmenLog.truncated` says why. A gzip file with nothing readable raises.
 """
 
 from __future__ import annotations
@@ -77,6 +92,7 @@ import io
 import logging
 import math
 import os
+import re
 import warnings
 import zlib
 from collections.abc import Iterable, Iterator
@@ -120,6 +136,10 @@ NO_RETURN_MARGIN = 0.1
 KNOWN_NO_RETURN_CODES = (32.767, 50.0, 81.83, 81.91)
 #: PARAM names that may state the front laser's maximum range (checked in this order).
 MAX_RANGE_PARAMS = ("laser_front_laser_max_range", "robot_front_laser_max")
+#: FLASER maximum range when the file shows no no-return code and declares none: 81.91 m, the
+#: largest range code of the SICK LMS/PLS lasers CARMEN's FLASER message was written for (8191
+#: cm, 13 bits); readings at or above it are no-returns.
+DEFAULT_FLASER_MAX_RANGE = 81.91
 _MIN_CLUSTER_MODE = 10
 _POSE_EQUAL_TOL = 1e-6
 _GZIP_MAGIC = b"\x1f\x8b"
@@ -147,6 +167,17 @@ class CarmenLog:
         The laser message type the scans came from (``None`` when the log has no laser line).
     max_range : float or None
         The maximum range chosen for FLASER scans (see the module notes), ``None`` without FLASER.
+    max_range_source : str or None
+        Where that came from: ``"no-return code 81.83 m"``, ``"PARAM robot_front_laser_max"``,
+        ``"default (SICK's largest code)"`` or ``"max_range="``.
+    n_no_return : int
+        Readings at or above their scan's maximum range (no-returns), over the scans returned.
+    n_out_of_range : int
+        Of those, readings above what the laser can report (above the FLASER no-return code or
+        the declared maximum, above a RAWLASER/ROBOTLASER line's own ``maximum_range``): a
+        corrupt line or a foreign laser. Read as no-returns; a ``UserWarning`` gives the count.
+    truncated : str or None
+        Why the log ends early (a truncated gzip stream, an incomplete last line), else None.
     """
 
     path: str
@@ -155,6 +186,10 @@ class CarmenLog:
     skipped: list[tuple[int, str]] = field(default_factory=list)
     laser: str | None = None
     max_range: float | None = None
+    max_range_source: str | None = None
+    n_no_return: int = 0
+    n_out_of_range: int = 0
+    truncated: str | None = None
 
     def __len__(self) -> int:
         return len(self.scans)
@@ -323,23 +358,53 @@ def flaser_angles(n: int) -> NDArray[np.float64]:
 # ----------------------------------------------------------------------------------------------
 # file access
 # ----------------------------------------------------------------------------------------------
-def _open_text(path: str | os.PathLike) -> IO[str]:
-    """Open a log for reading as text, gunzipping when the file starts with the gzip magic."""
-    try:
-        raw = open(path, "rb")  # noqa: SIM115 - closed by the caller
-    except OSError as exc:
-        raise LogFormatError(f"cannot open log ({exc.strerror or exc})",
-                             path=os.fspath(path)) from exc
-    try:
-        magic = raw.read(2)
-        raw.seek(0)
-    except OSError as exc:
-        raw.close()
-        raise LogFormatError(f"cannot read log ({exc})", path=os.fspath(path)) from exc
-    stream: Any = gzip.GzipFile(fileobj=raw, mode="rb") if magic == _GZIP_MAGIC else raw
-    # utf-8-sig: a byte-order mark must not hide the first line's message type
-    text = io.TextIOWrapper(stream, encoding="utf-8-sig", errors="replace", newline=None)
-    return text
+class _LogFile:
+    """A log opened as text (gunzipped when it starts with the gzip magic), closing everything.
+
+    ``position()`` is the byte offset reached in the file on disk (compressed bytes for gzip),
+    for progress reports.
+    """
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        name = os.fspath(path)
+        try:
+            self.raw: IO[bytes] = open(name, "rb")  # noqa: SIM115 - closed by close()
+        except OSError as exc:
+            raise LogFormatError(f"cannot open log ({exc.strerror or exc})", path=name) from exc
+        try:
+            magic = self.raw.read(2)
+            self.raw.seek(0)
+            self.size = os.fstat(self.raw.fileno()).st_size
+        except OSError as exc:
+            self.raw.close()
+            raise LogFormatError(f"cannot read log ({exc})", path=name) from exc
+        self.gzip = magic == _GZIP_MAGIC
+        stream: Any = gzip.GzipFile(fileobj=self.raw, mode="rb") if self.gzip else self.raw
+        self._stream = stream
+        # utf-8-sig: a byte-order mark must not hide the first line's message type
+        self.text = io.TextIOWrapper(stream, encoding="utf-8-sig", errors="replace",
+                                     newline=None)
+
+    def position(self) -> int:
+        try:
+            return self.raw.tell()
+        except (OSError, ValueError):
+            return 0
+
+    def __enter__(self) -> _LogFile:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for f in (self.text, self._stream, self.raw):
+            try:
+                f.close()
+            except (OSError, EOFError, zlib.error, ValueError):
+                pass
+
+
+#: CARMEN message names are upper-case words (FLASER, ODOM, PARAM, NEFF, SYNC, TRUEPOS ...).
+_MESSAGE_NAME = re.compile(r"[A-Z][A-Z0-9_]*\Z")
+_PROGRESS_LINES = 4096  # lines between progress calls
 
 
 class _Parser:
@@ -349,8 +414,13 @@ class _Parser:
     """
 
     def __init__(self, path: str | os.PathLike, on_error: str, laser: str | None, *,
-                 quiet: bool = False):
+                 quiet: bool = False, progress: Any = None):
         self.path = os.fspath(path)
+        self.progress = progress
+        self.truncated: str | None = None  # why the log ends early (damaged gzip, cut line)
+        self.n_lines = 0  # non-blank, non-comment lines
+        self.n_named = 0  # ... of which start with a CARMEN-style message name
+        self.binary = False
         self.quiet = quiet  # record bad lines without logging (the survey pass of iter_carmen)
         self.name = os.path.basename(self.path)
         self.on_error = on_error
@@ -378,13 +448,21 @@ class _Parser:
         fresh = False
         after_laser: tuple[float, float, float] | None = None  # pose of the line just before
         lineno = 0
-        with _open_text(self.path) as fh:
+        with _LogFile(self.path) as log:
+            fh = log.text
             try:
                 for lineno, line in enumerate(fh, start=1):  # noqa: B007 - used after the loop
+                    if self.progress is not None and lineno % _PROGRESS_LINES == 0:
+                        self.progress(log.position(), log.size)
                     tokens = line.split()
                     if not tokens or tokens[0].startswith("#"):
                         continue
+                    self.n_lines += 1
                     kind = tokens[0]
+                    if _MESSAGE_NAME.match(kind):
+                        self.n_named += 1
+                    elif "\x00" in line or "\ufffd" in line:
+                        self.binary = True
                     just_after, after_laser = after_laser, None
                     try:
                         if kind == "ODOM":
@@ -415,11 +493,40 @@ class _Parser:
                                 yield raw, odom, fresh
                             fresh = False
                     except _BadLine as exc:
-                        self._fail(lineno, str(exc))
+                        if not line.endswith("\n"):  # the last line, cut short (disk full, kill)
+                            self._truncated(lineno, f"the last line is incomplete ({exc})")
+                        else:
+                            self._fail(lineno, str(exc))
             except (EOFError, zlib.error, gzip.BadGzipFile, OSError) as exc:
-                self._fail(lineno + 1, f"truncated or corrupt compressed stream ({exc})")
+                if self.n_lines == 0:
+                    raise LogFormatError(f"corrupt compressed stream, nothing readable ({exc})",
+                                         path=self.name) from exc
+                self._truncated(lineno + 1, f"the compressed stream is truncated or corrupt after"
+                                f" line {lineno} ({exc}); every complete line before it was read")
+            if self.progress is not None:
+                self.progress(log.size, log.size)
+        self._check_is_carmen()
+
+    def _truncated(self, line: int, reason: str) -> None:
+        """A log cut short (killed capture, full disk): keep what came before, say so."""
+        self.truncated = f"line {line}: {reason}"
+        if not self.quiet:
+            logger.warning("%s:%d: %s", self.name, line, reason)
+
+    def _check_is_carmen(self) -> None:
+        """Refuse a file that is not a CARMEN log at all (issue 12.15), whatever ``on_error``."""
+        mostly_binary = self.binary and self.n_named * 2 < self.n_lines
+        if self.n_lines and (self.n_named == 0 or mostly_binary):
+            what = "binary data" if self.binary else "text"
+            raise LogFormatError(
+                f"not a CARMEN log: {what}, and {self.n_named} of its {self.n_lines} lines start "
+                "with a CARMEN message name (FLASER, ROBOTLASER1, RAWLASER1, ODOM, PARAM ...)",
+                path=self.name)
 
     def finish_warnings(self) -> None:
+        if self.truncated:
+            warnings.warn(f"{self.name}: log ends early, {self.truncated}", UserWarning,
+                          stacklevel=3)
         if self.skipped:
             warnings.warn(
                 f"{self.name}: skipped {len(self.skipped)} malformed line(s); "
@@ -429,32 +536,73 @@ class _Parser:
             )
 
 
-def _choose_max_range(ranges: list[NDArray[np.float64]], params: dict[str, str]) -> float:
-    """The FLASER maximum range of one file (see the module notes). O(total readings)."""
-    if not ranges:
-        return 81.91
-    allr = np.concatenate(ranges)
+@dataclass(frozen=True, slots=True)
+class _MaxRange:
+    """The FLASER maximum range of one file and where it came from."""
+
+    value: float
+    source: str  # "no-return code 81.83 m", "PARAM robot_front_laser_max", "default"
+    ceiling: float  # the largest reading the laser can report: readings above are out of range
+
+
+def _choose_max_range(ranges: list[NDArray[np.float64]], params: dict[str, str]) -> _MaxRange:
+    """The FLASER maximum range of one file (see the module notes). O(R log R), R readings."""
+    allr = np.concatenate(ranges) if ranges else np.zeros(0)
     allr = allr[np.isfinite(allr)]
-    if allr.size == 0:
-        return 81.91
-    top = float(allr.max())
-    values, counts = np.unique(allr[allr >= top - NO_RETURN_MARGIN], return_counts=True)
-    codes = np.asarray(KNOWN_NO_RETURN_CODES)
-    known = bool(np.any(np.abs(top - codes) <= NO_RETURN_MARGIN))
-    if counts.max() >= _MIN_CLUSTER_MODE or known:
-        # no-return values: repeated, a known code, or the top itself (a lone real reading in
-        # the margin, like aces' 49.91 below its 50.0 code, stays valid)
+    code = _no_return_code(allr)
+    if code is not None:
+        values, counts = np.unique(allr[(allr >= code - NO_RETURN_MARGIN) & (allr <= code)],
+                                   return_counts=True)
+        codes = np.asarray(KNOWN_NO_RETURN_CODES)
         near_code = np.min(np.abs(values[:, None] - codes[None, :]), axis=1) <= 0.005
-        keep = (counts >= 2) | near_code | (values == top)
-        return max(float(values[keep].min()) - 1e-3, 2 * MIN_RANGE)
+        # no-return values: repeated, a known code, or the code itself (a lone real reading in
+        # the margin, like aces' 49.91 below its 50.0 code, stays valid)
+        keep = (counts >= 2) | near_code | (values == code)
+        value = max(float(values[keep].min()) - 1e-3, 2 * MIN_RANGE)
+        return _MaxRange(value, f"no-return code {code:g} m", code)
     for name in MAX_RANGE_PARAMS:
         try:
-            value = float(params.get(name, "nan"))
+            declared = float(params.get(name, "nan"))
         except ValueError:
             continue
-        if math.isfinite(value) and value > top:
-            return value
-    return top + 1e-3
+        if math.isfinite(declared) and declared > 2 * MIN_RANGE:
+            return _MaxRange(declared, f"PARAM {name}", declared)
+    return _MaxRange(DEFAULT_FLASER_MAX_RANGE, "default (SICK's largest code)",
+                     DEFAULT_FLASER_MAX_RANGE)
+
+
+def _no_return_code(allr: NDArray[np.float64]) -> float | None:
+    """The laser's no-return code in these readings, or None (see the module notes).
+
+    A candidate is a value repeated at least 10 times, or one within 5 mm of a known code. It
+    is the code when it stands out: fewer real readings in the metre below it (down to 0.1 m
+    under it) than its own count, and at most a tenth of its count above it (readings above
+    the code are out of range: a corrupt line, a foreign laser). The highest such candidate
+    wins. O(R log R).
+    """
+    if allr.size == 0:
+        return None
+    values, counts = np.unique(allr, return_counts=True)
+    cum = np.concatenate([[0], np.cumsum(counts)])  # readings below values[i]: cum[i]
+    total = int(cum[-1])
+    codes = np.asarray(KNOWN_NO_RETURN_CODES)
+    near_known = np.min(np.abs(values[:, None] - codes[None, :]), axis=1) <= 0.005
+    cand = np.flatnonzero((counts >= _MIN_CLUSTER_MODE) | near_known)
+    best_below = np.maximum.accumulate(counts[cand]) if cand.size else cand
+    for j in range(cand.size - 1, -1, -1):
+        i = int(cand[j])
+        v, c = float(values[i]), int(counts[i])
+        above = total - int(cum[i + 1])
+        if above > int(best_below[j]) // 10:
+            return None  # readings above only grow further down: no candidate left qualifies
+        if above > c // 10:
+            continue
+        lo = int(np.searchsorted(values, v - 1.0, side="left"))
+        hi = int(np.searchsorted(values, v - NO_RETURN_MARGIN, side="left"))
+        if int(cum[hi] - cum[lo]) >= c:
+            continue
+        return v
+    return None
 
 
 def _check_options(on_error: str, ground_truth: str, max_scans: int | None = None) -> None:
@@ -525,6 +673,7 @@ def read_carmen(
     max_scans: int | None = None,
     laser: str | None = None,
     max_range: float | None = None,
+    progress: Any = None,
 ) -> CarmenLog:
     """Read a CARMEN log (plain or gzip) into scans with odometry and ground-truth poses.
 
@@ -544,6 +693,9 @@ def read_carmen(
         Laser message type to read (one of :data:`LASER_MESSAGES`); default: the first one met.
     max_range : float, optional
         Force :attr:`Scan.max_range` (metres) for every scan instead of the per-file choice.
+    progress : callable, optional
+        ``progress(bytes read, file size)`` every few thousand lines (compressed bytes for
+        gzip), for a progress display; the reader itself never prints.
 
     The whole file is parsed even with ``max_scans`` (the FLASER maximum range is chosen per
     file), so a malformed line anywhere counts.
@@ -578,24 +730,46 @@ def read_carmen(
     _check_options(on_error, ground_truth, max_scans)
     if laser is not None and laser not in LASER_MESSAGES:
         raise ValueError(f"laser must be one of {LASER_MESSAGES}, got {laser!r}")
-    parser = _Parser(path, on_error, laser)
+    parser = _Parser(path, on_error, laser, progress=progress)
     records = list(parser.records())
-    flaser_max = max_range
     flaser = [r.ranges for r, _, _ in records if r.kind == "FLASER"]
-    if flaser_max is None and flaser:
-        flaser_max = _choose_max_range(flaser, parser.params)
     if max_range is not None:
+        chosen: _MaxRange | None = _MaxRange(max_range, "max_range=", max_range)
         for raw, _, _ in records:
             raw.max_range = max_range
+    else:
+        chosen = _choose_max_range(flaser, parser.params) if flaser else None
+    flaser_max = None if chosen is None else chosen.value
     scans = list(_scans(parser, records, has_odom=parser.n_odom > 0,
                         gmapping=parser.n_injected > 0, flaser_max=flaser_max,
                         ground_truth=ground_truth, max_scans=max_scans))
+    n_no_return = sum(int(np.count_nonzero(s.no_return_mask)) for s in scans)
+    n_out = _count_out_of_range(records[:len(scans)] if max_scans is not None else records,
+                                chosen)
     parser.finish_warnings()
-    logger.debug("%s: %d scans (%s), %d ODOM lines, %d skipped", parser.name, len(scans),
-                 parser.laser, parser.n_odom, len(parser.skipped))
+    if n_out and max_range is None:  # a forced max_range is the caller's choice: no warning
+        warnings.warn(f"{parser.name}: {n_out} reading(s) above the laser's maximum range "
+                      f"({chosen.source if chosen and flaser else 'the lines' + chr(39) + ' own'})"
+                      " read as no-returns", UserWarning, stacklevel=2)
+    logger.debug("%s: %d scans (%s), %d ODOM lines, %d skipped, max range %s (%s)", parser.name,
+                 len(scans), parser.laser, parser.n_odom, len(parser.skipped), flaser_max,
+                 None if chosen is None else chosen.source)
     return CarmenLog(path=os.fspath(path), scans=scans, params=dict(parser.params),
                      skipped=list(parser.skipped), laser=parser.laser,
-                     max_range=flaser_max if flaser else None)
+                     max_range=flaser_max if flaser else None,
+                     max_range_source=chosen.source if (chosen and flaser) else None,
+                     n_no_return=n_no_return, n_out_of_range=n_out, truncated=parser.truncated)
+
+
+def _count_out_of_range(records: list, chosen: _MaxRange | None) -> int:
+    """Readings above what the laser can report (FLASER: the ceiling; others: their field)."""
+    n = 0
+    for raw, _, _ in records:
+        limit = raw.max_range if raw.kind != "FLASER" else (
+            None if chosen is None else chosen.ceiling)
+        if limit is not None:
+            n += int(np.count_nonzero(raw.ranges > limit))
+    return n
 
 
 def iter_carmen(
@@ -627,7 +801,7 @@ def iter_carmen(
         pass
     flaser_max = max_range
     if flaser_max is None and survey.flaser_ranges:
-        flaser_max = _choose_max_range(survey.flaser_ranges, survey.params)
+        flaser_max = _choose_max_range(survey.flaser_ranges, survey.params).value
     survey.flaser_ranges.clear()
     parser = _Parser(path, on_error, survey.laser)
 
@@ -864,7 +1038,7 @@ from .sources import register_source  # noqa: E402 - the registry imports nothin
                  "any file no other source claims")
 def open_carmen(target: str, *, on_error: str = "raise", ground_truth: str = "auto",
                 max_scans: int | None = None, laser: str | None = None,
-                max_range: float | None = None) -> CarmenLog:
+                max_range: float | None = None, progress: Any = None) -> CarmenLog:
     """A CARMEN log (:func:`read_carmen` with the same options)."""
     return read_carmen(target, on_error=on_error, ground_truth=ground_truth,
-                       max_scans=max_scans, laser=laser, max_range=max_range)
+                       max_scans=max_scans, laser=laser, max_range=max_range, progress=progress)

@@ -1,0 +1,199 @@
+"""Issue 12 reader defects: max range from one outlier (12.1), damaged logs (12.2, 12.3),
+binary garbage (12.15), progress while loading (12.17)."""
+
+from __future__ import annotations
+
+import gzip
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mcsmatch.cli import main
+from mcsmatch.errors import LogFormatError
+from mcsmatch.io import read_carmen, write_carmen
+from mcsmatch.io.carmen import DEFAULT_FLASER_MAX_RANGE
+from mcsmatch.scan import Scan
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "carmen"
+INTEL = DATA / "intel-corrected.log.gz"
+
+
+@pytest.fixture(scope="module")
+def intel_lines():
+    if not INTEL.exists():
+        pytest.skip(f"real dataset not available: {INTEL}")
+    with gzip.open(INTEL, "rt") as fh:
+        return fh.readlines()
+
+
+def _quiet_read(path, **kw):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        log = read_carmen(path, **kw)
+    return log, [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
+
+
+# ----------------------------------------------------------------------------------------------
+# 12.1: one 500 m reading must not change the whole log
+# ----------------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_one_outlier_reading_changes_nothing_but_itself(intel_lines, tmp_path):
+    lines = list(intel_lines)
+    k = [i for i, line in enumerate(lines) if line.startswith("FLASER")][300]
+    tokens = lines[k].split(" ")
+    assert tokens[0] == "FLASER" and tokens[1] == "180"
+    tokens[2 + 40] = "500.000"  # beam 40 of the 301st scan
+    lines[k] = " ".join(tokens)
+    bad = tmp_path / "intel-outlier.log.gz"
+    with gzip.open(bad, "wt") as fh:
+        fh.writelines(lines)
+    ref = read_carmen(INTEL)
+    with pytest.warns(UserWarning, match=r"1 reading\(s\) above the laser's maximum range "
+                      r"\(no-return code 81.83 m\) read as no-returns"):
+        log = read_carmen(bad)
+    assert log.max_range == ref.max_range == pytest.approx(81.829)
+    assert log.max_range_source == "no-return code 81.83 m"
+    assert log.n_out_of_range == 1 and ref.n_out_of_range == 0
+    assert log.n_no_return == ref.n_no_return + 1 == 4173
+    for i, (a, b) in enumerate(zip(ref.scans, log.scans, strict=True)):
+        assert a.max_range == b.max_range
+        if i != 300:
+            assert np.array_equal(a.ranges, b.ranges)
+            assert np.array_equal(a.valid_mask, b.valid_mask)
+    odd = log.scans[300]
+    assert odd.ranges[40] == 500.0 and odd.no_return_mask[40] and not odd.valid_mask[40]
+    others = np.ones(180, bool)
+    others[40] = False
+    assert np.array_equal(odd.valid_mask[others], ref.scans[300].valid_mask[others])
+
+
+def _flaser(ranges, t=0.0) -> str:
+    r = " ".join(f"{v:.3f}" for v in ranges)
+    return f"FLASER {len(ranges)} {r} 0 0 0 0 0 0 {t} host {t}\n"
+
+
+def test_no_code_uses_the_declared_max_then_the_default(tmp_path):
+    p = tmp_path / "m.log"
+    ranges = np.linspace(1, 9, 180)
+    ranges[5] = 500.0  # one outlier, no no-return code in the file
+    p.write_text("".join(_flaser(ranges, t=k) for k in range(3)))
+    log, msgs = _quiet_read(p)
+    assert log.max_range == DEFAULT_FLASER_MAX_RANGE and log.max_range_source.startswith("default")
+    assert log.n_out_of_range == 3 and any("3 reading(s) above" in m for m in msgs)
+    assert all(s.no_return_mask[5] and s.valid_mask[6:].all() for s in log.scans)
+    p.write_text("PARAM robot_front_laser_max 8 nohost 0\n"
+                 + "".join(_flaser(ranges, t=k) for k in range(3)))
+    log, _ = _quiet_read(p)
+    assert log.max_range == 8.0 and log.max_range_source == "PARAM robot_front_laser_max"
+    assert int(log.scans[0].no_return_mask.sum()) == int(np.sum(ranges >= 8.0))
+
+
+def test_a_tall_spike_of_real_readings_is_not_taken_for_a_code(tmp_path):
+    # a robot standing in front of a wall: beam 90 reads 3.456 m in every one of 50 scans,
+    # while other beams see farther; that spike is no no-return code
+    rng = np.random.default_rng(0)
+    lines = []
+    for k in range(50):
+        r = np.round(rng.uniform(1, 20, 180), 3)
+        r[90] = 3.456
+        lines.append(_flaser(r, t=k))
+    p = tmp_path / "still.log"
+    p.write_text("".join(lines))
+    log, _ = _quiet_read(p)
+    assert log.max_range == DEFAULT_FLASER_MAX_RANGE
+    assert all(s.valid_mask.all() for s in log.scans)
+
+
+# ----------------------------------------------------------------------------------------------
+# 12.2 / 12.3: killed or disk-full captures stay readable
+# ----------------------------------------------------------------------------------------------
+def test_truncated_gzip_capture_recovers_every_complete_line_by_default(tmp_path):
+    rng = np.random.default_rng(4)
+    scans = [Scan.from_fov(np.round(rng.uniform(0.5, 8, 181), 3), timestamp=float(k))
+             for k in range(40)]
+    p = tmp_path / "k.log.gz"
+    write_carmen(p, scans)  # sync-flushed gzip members, as capture writes
+    blob = p.read_bytes()
+    for cut in (len(blob) - 8, len(blob) // 2, len(blob) // 5):
+        p.write_bytes(blob[:cut])
+        with pytest.warns(UserWarning, match="log ends early"):
+            log = read_carmen(p)
+        assert 0 < len(log.scans) <= 40 and log.truncated
+        for a, b in zip(scans, log.scans, strict=False):
+            assert np.array_equal(a.ranges, b.ranges)
+    # a CLI command reads it too (it used to fail with "truncated or corrupt compressed stream")
+    p.write_bytes(blob[: len(blob) // 2])
+    with pytest.warns(UserWarning, match="log ends early"):
+        assert main(["features", str(p), "0", "--json"]) == 0
+
+
+def test_gzip_with_nothing_readable_is_an_error(tmp_path):
+    p = tmp_path / "z.log.gz"
+    p.write_bytes(b"\x1f\x8b\x08\x00" + b"\xff" * 64)
+    with pytest.raises(LogFormatError, match="corrupt compressed stream, nothing readable"):
+        read_carmen(p)
+
+
+# ----------------------------------------------------------------------------------------------
+# 12.15: not a CARMEN log at all
+# ----------------------------------------------------------------------------------------------
+def test_binary_garbage_says_it_is_not_a_carmen_log(tmp_path, capsys):
+    p = tmp_path / "garbage.log"
+    p.write_bytes(np.random.default_rng(1).integers(0, 256, 20_000, dtype=np.uint8).tobytes())
+    for mode in ("raise", "warn"):
+        with pytest.raises(LogFormatError, match="garbage.log: not a CARMEN log: binary data"):
+            read_carmen(p, on_error=mode)
+    assert main(["match", str(p), "0", "1"]) == 1
+    err = capsys.readouterr().err
+    assert "not a CARMEN log" in err and "0 scans" not in err
+    text = tmp_path / "notes.txt"
+    text.write_text("hello world\nthis is not a log\n")
+    with pytest.raises(LogFormatError, match="not a CARMEN log: text, and 0 of its 2 lines"):
+        read_carmen(text)
+    # an empty file or a comment-only file is still an empty log, not an error
+    (tmp_path / "e.log").write_text("# CARMEN Logfile\n")
+    assert read_carmen(tmp_path / "e.log").scans == []
+
+
+def test_skip_bad_lines_option(tmp_path, capsys):
+    p = tmp_path / "b.log"
+    good = _flaser(np.linspace(1, 5, 180), t=0) + _flaser(np.linspace(1, 5, 180), t=1)
+    p.write_text(good + "FLASER 180 1 2 3\n" + _flaser(np.linspace(1, 5, 180), t=2))
+    assert main(["features", str(p), "2", "--json"]) == 1
+    assert "b.log:3: FLASER expects 191 tokens" in capsys.readouterr().err
+    with pytest.warns(UserWarning, match="skipped 1 malformed"):
+        assert main(["features", str(p), "2", "--json", "--skip-bad-lines"]) == 0
+
+
+# ----------------------------------------------------------------------------------------------
+# 12.17: progress while loading
+# ----------------------------------------------------------------------------------------------
+def test_progress_callback_reaches_the_file_size(intel_lines):
+    calls = []
+    read_carmen(INTEL, progress=lambda done, total: calls.append((done, total)))
+    size = INTEL.stat().st_size
+    assert len(calls) > 3 and calls[-1] == (size, size)
+    done = [d for d, _ in calls]
+    assert done == sorted(done) and all(t == size for _, t in calls)
+
+
+def test_cli_progress_line_only_for_loads_over_a_second(monkeypatch, capsys):
+    from mcsmatch.cli import _common
+
+    lines = []
+
+    class FakeProgress:
+        def __init__(self, label):
+            self.label, self.enabled = label, True
+
+        def __call__(self, done, total):
+            lines.append((self.label, done, total))
+
+    monkeypatch.setattr(_common, "Progress", FakeProgress)
+    slow = _common._DelayedProgress("loading x", delay=0.0)
+    slow(5, 10)
+    fast = _common._DelayedProgress("loading y", delay=60.0)
+    fast(5, 10)
+    assert lines == [("loading x", 5, 10)]
