@@ -58,3 +58,34 @@ def test_score_360_place_two_views(benchmark, pair):
     views = [(RangeImage(a), Pose2D.identity()), (RangeImage(back), Pose2D(0.0, 0.0, math.pi))]
     result = benchmark(score_views, views, RangeImage(b), T)
     benchmark.extra_info.update(score=result.score)
+
+
+@pytest.fixture(scope="module")
+def signature_index():
+    """Signatures of a simulated two-lap run (701 places), built outside the timed region."""
+    from mcsmatch.signature import SignatureIndex, scan_signature
+    from mcsmatch.simulator import simulate_run
+
+    scans = simulate_run(seed=0).scans
+    sigs = [scan_signature(s) for s in scans]
+    return scans, sigs, SignatureIndex(sigs)
+
+
+def test_signature_of_one_scan(benchmark, signature_index):
+    from mcsmatch.extraction import extract_features
+    from mcsmatch.signature import scan_signature
+
+    scans, _, _ = signature_index
+    features = extract_features(scans[100])
+    benchmark(scan_signature, scans[100], features)
+
+
+@pytest.mark.parametrize("k", [5, 20])
+def test_shortlist_query(benchmark, signature_index, k):
+    scans, sigs, index = signature_index
+    import numpy as np
+
+    allowed = np.arange(len(scans)) < 600                 # the earlier part of the run
+    idx, _ = benchmark(index.query, sigs[650], k, allowed=allowed)
+    benchmark.extra_info.update(places=len(scans), k=k)
+    assert idx.size == k
