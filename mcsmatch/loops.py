@@ -1,19 +1,172 @@
-"""Loop closure over a whole log (issue 9 item 5): every scan a query against the earlier run.
+"""Loop closure over a whole log (issue 9 items 5-6): every scan a query against the earlier run.
 
-(Work in progress: the protocol helpers first.)
+The pipeline, for every query scan ``q`` (seed 001, §III.B steps 1-3):
+
+1. the **database** is every scan at least ``min_travel`` (10 m) of travel before ``q``, so only
+   true revisits count, not the scans the robot just passed;
+2. a **shortlist** of the ``shortlist`` (k) scans with the nearest global signatures
+   (:mod:`mcsmatch.signature`, a KD-tree);
+3. each shortlisted scan is **matched** with a registered matcher (``triad``, ``mcs``, ...); the
+   pose of every accepted match is **scored** with the sensor model (:mod:`mcsmatch.scoring`);
+   the best-scoring candidate is the query's answer ``<z_i, T_i, s_i>``.
+
+The **protocol** follows the loop-closure test of FLIRT (Tipaldi and Arras, ICRA 2010), with the
+corrected poses as ground truth:
+
+* a loop **exists** for a query when a database scan lies within 3 m and 1 rad of it;
+* the query's best candidate is **correct** when its pose agrees with the truth within 0.5 m and
+  0.2 rad;
+* sweeping a threshold on the score gives precision (correct among reported) and recall
+  (correct among the queries for which a loop exists).
+
+The work is split into chunks of queries and run by :class:`mcsmatch.parallel.Runner`, serially
+or on dask.distributed, with identical results.
 """
 
 from __future__ import annotations
 
+import csv
+import io
+import json
+import logging
+import math
+import os
+import time
 from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ScanError
+from .errors import MCSMatchError, ScanError
+from .geometry import Pose2D
+from .parallel import Runner, chunked
 from .scan import Scan
+from .signature import SignatureParams
 
-__all__ = ["travel_distances"]
+__all__ = [
+    "LoopParams",
+    "LoopCandidate",
+    "QueryOutcome",
+    "LoopResult",
+    "find_loops",
+    "travel_distances",
+    "loop_ground_truth",
+    "DEFAULT_MIN_SCORE",
+]
+
+logger = logging.getLogger(__name__)
+
+#: Score (nats per beam in view) above which a loop closure is reported when no ground truth
+#: chooses a threshold (g2o / CSV export of a new run). See :class:`LoopParams`.
+DEFAULT_MIN_SCORE = 0.8
+
+
+@dataclass(frozen=True, slots=True)
+class LoopParams:
+    """The loop-closure run and its evaluation protocol.
+
+    Attributes
+    ----------
+    min_travel : float
+        Database scans must lie at least this far back along the path (m): 10 m (issue 9).
+    shortlist : int
+        Signature neighbours matched per query (k): 20. Measured on intel/aces/csail
+        (``experiments/shortlist_survival.py``): a scan within 1 m survives in 0.74/0.54/0.53
+        of the queries at k = 20 (0.68/0.47/0.40 at k = 10); k = 20 keeps ``loops`` on Intel
+        within the 60 s budget on 2 cores.
+    loop_distance, loop_angle : float
+        A loop exists within 3 m and 1 rad (FLIRT's protocol).
+    correct_distance, correct_angle : float
+        A candidate is correct within 0.5 m and 0.2 rad of the true relative pose (FLIRT).
+    min_score : float
+        Threshold for the reported closures when no ground truth is available
+        (:data:`DEFAULT_MIN_SCORE`); with ground truth the threshold at precision 0.99 is used.
+    propagate : int
+        Sequence propagation (0: off): a second pass adds to the candidates of query ``q`` the
+        scans that continue the loops found for the queries ``q - propagate .. q + propagate``
+        (if query ``q'`` closed a loop with scan ``r'``, query ``q`` probably sees scan
+        ``r' +- (q - q')``, the revisit running the same way or the other), each with its two
+        neighbours. 3: the scans a few metres along; a run is ordered, and a revisit follows
+        the earlier path for a while. Candidates are still matched and scored like the others.
+    seed_score : float
+        Only best candidates scoring at least this seed the propagation: 0.5 (below it most
+        best candidates are wrong, see the score's PR curves).
+    max_propagated : int
+        At most this many propagated scans per query: 10 (highest seed scores first).
+    chunk_size : int
+        Queries per task sent to a worker: 16 (enough tasks to balance 2-8 workers on a run of
+        a few hundred scans, few enough that scheduling costs nothing).
+    travel_source : {"auto", "odometry", "true"}
+        Where the travel distance comes from (see :func:`travel_distances`).
+    """
+
+    min_travel: float = 10.0
+    shortlist: int = 20
+    loop_distance: float = 3.0
+    loop_angle: float = 1.0
+    correct_distance: float = 0.5
+    correct_angle: float = 0.2
+    min_score: float = DEFAULT_MIN_SCORE
+    propagate: int = 3
+    seed_score: float = 0.5
+    max_propagated: int = 10
+    chunk_size: int = 16
+    travel_source: str = "auto"
+
+    def __post_init__(self) -> None:
+        for name in ("min_travel", "loop_distance", "loop_angle", "correct_distance",
+                     "correct_angle", "min_score"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ValueError(f"LoopParams.{name} must be a finite number, got {v!r}")
+        if self.min_travel < 0 or self.loop_distance <= 0 or self.loop_angle <= 0:
+            raise ValueError("LoopParams: min_travel >= 0, loop_distance and loop_angle > 0")
+        if self.correct_distance <= 0 or self.correct_angle <= 0:
+            raise ValueError("LoopParams: correct_distance and correct_angle must be positive")
+        for name in ("shortlist", "chunk_size", "max_propagated"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"LoopParams.{name} must be a positive integer, got {v!r}")
+        if not isinstance(self.propagate, int) or self.propagate < 0:
+            raise ValueError(f"LoopParams.propagate must be an int >= 0, got {self.propagate!r}")
+        if not math.isfinite(self.seed_score):
+            raise ValueError("LoopParams.seed_score must be finite")
+        if self.travel_source not in ("auto", "odometry", "true"):
+            raise ValueError("LoopParams.travel_source must be 'auto', 'odometry' or 'true'")
+
+
+@dataclass(frozen=True, slots=True)
+class LoopCandidate:
+    """One scored candidate ``<z_ref, T_ref_query, score>`` of a query."""
+
+    query: int
+    ref: int
+    T_ref_query: Pose2D
+    score: float
+    overlap: float
+    n_matched: int
+    hits: int
+    conflicts: int
+    match_ms: float
+
+
+@dataclass(frozen=True, slots=True)
+class QueryOutcome:
+    """What one query produced: its shortlist, the accepted candidates, the best one."""
+
+    query: int
+    shortlist: tuple[int, ...]
+    candidates: tuple[LoopCandidate, ...]
+    query_ms: float
+
+    @property
+    def best(self) -> LoopCandidate | None:
+        """The best-scoring accepted candidate (ties: the earlier in the shortlist)."""
+        if not self.candidates:
+            return None
+        return max(self.candidates, key=lambda c: c.score)
 
 
 def travel_distances(scans: Sequence[Scan], *, source: str = "auto") -> NDArray[np.float64]:
@@ -21,6 +174,10 @@ def travel_distances(scans: Sequence[Scan], *, source: str = "auto") -> NDArray[
 
     ``source="auto"`` uses the odometry when every scan has it (what the robot knows), else the
     true poses; ``"odometry"`` or ``"true"`` force one. Raises ScanError when it is missing.
+
+    >>> s = [Scan.from_fov([1.0], odometry=Pose2D(x, 0.0, 0.0)) for x in (0.0, 1.0, 3.0)]
+    >>> travel_distances(s).tolist()
+    [0.0, 1.0, 3.0]
     """
     if source not in ("auto", "odometry", "true"):
         raise ValueError(f"source must be 'auto', 'odometry' or 'true', got {source!r}")
@@ -34,3 +191,414 @@ def travel_distances(scans: Sequence[Scan], *, source: str = "auto") -> NDArray[
         return np.zeros(0)
     xy = np.array([[p.x, p.y] for p in poses])
     return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+
+
+def _database_mask(travel: NDArray[np.float64], q: int, min_travel: float) -> NDArray[np.bool_]:
+    allowed = travel <= travel[q] - min_travel
+    allowed[q:] = False
+    return allowed
+
+
+def loop_ground_truth(scans: Sequence[Scan], travel: NDArray[np.float64],
+                      params: LoopParams) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """Per query: whether a loop exists, and the distance to the nearest database scan.
+
+    Returns ``(exists, nearest)``: ``exists[q]`` when a database scan lies within
+    ``loop_distance`` and ``loop_angle`` of scan ``q`` (true poses); ``nearest[q]`` the distance
+    (m) to the nearest database scan facing within ``loop_angle`` (inf when none). O(n^2).
+    """
+    if any(s.true_pose is None for s in scans):
+        raise ScanError("the loop-closure ground truth needs a true_pose on every scan")
+    xy = np.array([[s.true_pose.x, s.true_pose.y] for s in scans]).reshape(-1, 2)
+    th = np.array([s.true_pose.theta for s in scans])
+    n = len(scans)
+    exists = np.zeros(n, dtype=bool)
+    nearest = np.full(n, np.inf)
+    for q in range(n):
+        allowed = _database_mask(travel, q, params.min_travel)
+        if not allowed.any():
+            continue
+        d = np.hypot(*(xy[allowed] - xy[q]).T)
+        dh = np.abs((th[allowed] - th[q] + np.pi) % (2 * np.pi) - np.pi)
+        facing = dh <= params.loop_angle
+        if facing.any():
+            nearest[q] = float(d[facing].min())
+        exists[q] = bool(np.any(facing & (d <= params.loop_distance)))
+    return exists, nearest
+
+
+# --- the work, in chunks of queries (runs in workers) ------------------------------------------
+def _prepare_chunk(context: dict[str, Any], indices: list[int]) -> list[tuple]:
+    """Features, range image and signature of each scan in ``indices``."""
+    from .extraction import extract_features
+    from .scoring import RangeImage
+    from .signature import scan_signature
+
+    scans = context["scans"]
+    out = []
+    for i in indices:
+        f = extract_features(scans[i])
+        out.append((f, RangeImage(scans[i]), scan_signature(scans[i], f)))
+    return out
+
+
+def _query_chunk(context: dict[str, Any], queries: list) -> list[QueryOutcome]:
+    """Shortlist, match and score each query of the chunk against its database.
+
+    A chunk item is a query index (shortlist from the signatures) or ``(query, refs)`` (match
+    exactly these refs: the propagation pass).
+    """
+    from .matching import get_matcher
+    from .scoring import score_alignment
+    from .signature import SignatureIndex
+
+    params: LoopParams = context["params"]
+    features, images = context["features"], context["images"]
+    travel = context["travel"]
+    index = SignatureIndex(context["signatures"])
+    matcher = get_matcher(context["matcher"], **context["matcher_params"])
+    out = []
+    for item in queries:
+        t0 = time.perf_counter()
+        q, refs = (item, None) if isinstance(item, (int, np.integer)) else item
+        allowed = _database_mask(travel, q, params.min_travel)
+        shortlist: tuple[int, ...] = ()
+        cands = []
+        if refs is not None:
+            shortlist = tuple(int(r) for r in refs if allowed[r])
+        elif allowed.any():
+            idx, _ = index.query(context["signatures"][q], params.shortlist, allowed=allowed)
+            shortlist = tuple(int(i) for i in idx)
+        if shortlist:
+            for r in shortlist:
+                m = matcher.match(features[r], features[q])
+                if not m or m.T_ref_query is None:
+                    continue
+                s = score_alignment(images[r], images[q], m.T_ref_query)
+                cands.append(LoopCandidate(q, r, m.T_ref_query, s.score, s.overlap,
+                                           m.n_matched, s.hits, s.conflicts, m.match_ms))
+        out.append(QueryOutcome(q, shortlist, tuple(cands),
+                                1000.0 * (time.perf_counter() - t0)))
+    return out
+
+
+def _propagation(outcomes: list[QueryOutcome], travel: NDArray[np.float64],
+                 params: LoopParams) -> dict[int, list[int]]:
+    """Extra refs per query from the loops its neighbours in the run found (pass 2)."""
+    n = len(outcomes)
+    seeds = {}
+    for o in outcomes:
+        b = o.best
+        if b is not None and b.score >= params.seed_score:
+            seeds[o.query] = b
+    extra: dict[int, list[int]] = {}
+    w = params.propagate
+    for q in range(n):
+        allowed = _database_mask(travel, q, params.min_travel)
+        if not allowed.any():
+            continue
+        have = set(outcomes[q].shortlist)
+        scored: dict[int, float] = {}
+        for dq in range(-w, w + 1):
+            b = seeds.get(q + dq)
+            if dq == 0 or b is None:
+                continue
+            for sign in (1, -1):
+                centre = b.ref + sign * dq
+                for d in (-1, 0, 1):
+                    r = centre + d
+                    if 0 <= r < n and allowed[r] and r not in have:
+                        scored[r] = max(scored.get(r, -math.inf), b.score)
+        if scored:
+            ranked = sorted(scored, key=lambda r: (-scored[r], r))[:params.max_propagated]
+            extra[q] = sorted(ranked)
+    return extra
+
+
+# --- the result ------------------------------------------------------------------------------
+@dataclass(eq=False)
+class LoopResult:
+    """Every query's outcome, with the ground truth when the scans carry true poses.
+
+    Attributes
+    ----------
+    matcher, log : str
+    outcomes : list of QueryOutcome
+        One per scan, in scan order.
+    params : LoopParams
+    exists : ndarray of bool or None
+        Whether a loop exists per query (None without ground truth).
+    nearest : ndarray of float or None
+        Distance to the nearest database scan facing within ``loop_angle`` (m).
+    correct : ndarray of bool or None
+        Whether the query's best candidate is correct (False when it has none).
+    wall_s : float
+        Wall-clock time of the whole run (preparation and cluster start included).
+    true_poses : list of Pose2D or None
+    travel : ndarray of float or None
+        Travel distance (m) at each scan.
+    """
+
+    matcher: str
+    log: str
+    outcomes: list[QueryOutcome]
+    params: LoopParams
+    exists: NDArray[np.bool_] | None = None
+    nearest: NDArray[np.float64] | None = None
+    correct: NDArray[np.bool_] | None = None
+    wall_s: float = float("nan")
+    true_poses: list[Pose2D] | None = field(default=None, repr=False)
+    travel: NDArray[np.float64] | None = field(default=None, repr=False)
+
+    @property
+    def has_truth(self) -> bool:
+        return self.exists is not None
+
+    def best_scores(self) -> NDArray[np.float64]:
+        """Best candidate score per query (-inf when a query has none)."""
+        return np.array([-np.inf if o.best is None else o.best.score for o in self.outcomes])
+
+    def pr_curve(self) -> tuple[NDArray, NDArray, NDArray]:
+        """``(thresholds, precision, recall)``, one point per distinct best score, descending.
+
+        At threshold ``t`` the queries whose best score is ``>= t`` are reported; precision is
+        the correct fraction of them, recall the correct reported queries among those for which
+        a loop exists.
+        """
+        if not self.has_truth:
+            raise MCSMatchError("a precision-recall curve needs ground truth (true poses)")
+        s = self.best_scores()
+        has = np.isfinite(s)
+        order = np.argsort(-s[has], kind="stable")
+        s_sorted = s[has][order]
+        corr = self.correct[has][order]
+        tp_exists = (self.correct & self.exists)[has][order]
+        cum_tp = np.cumsum(corr)
+        cum_rec = np.cumsum(tp_exists)
+        n = np.arange(1, s_sorted.size + 1)
+        # one point per distinct score: the last index of each run of equal scores
+        last = np.r_[s_sorted[1:] != s_sorted[:-1], True] if s_sorted.size else np.zeros(0, bool)
+        n_exist = max(int(self.exists.sum()), 1)
+        return s_sorted[last], (cum_tp / n)[last], (cum_rec / n_exist)[last]
+
+    def recall_at_precision(self, precision: float) -> tuple[float, float | None]:
+        """Highest recall with precision ``>= precision``, and the threshold giving it."""
+        t, p, r = self.pr_curve()
+        ok = p >= precision - 1e-12
+        if not np.any(ok):
+            return 0.0, None
+        k = int(np.flatnonzero(ok)[np.argmax(r[ok])])
+        return float(r[k]), float(t[k])
+
+    def threshold(self) -> float:
+        """The reporting threshold: at precision 0.99 with ground truth, else ``min_score``."""
+        if self.has_truth:
+            _, t = self.recall_at_precision(0.99)
+            if t is not None:
+                return t
+            return math.inf
+        return self.params.min_score
+
+    def closures(self, threshold: float | None = None) -> list[LoopCandidate]:
+        """The reported loop closures: best candidates scoring at least ``threshold``."""
+        t = self.threshold() if threshold is None else threshold
+        return [o.best for o in self.outcomes if o.best is not None and o.best.score >= t]
+
+    def query_times_ms(self) -> NDArray[np.float64]:
+        """Per-query time (ms) of the queries that had a database."""
+        return np.array([o.query_ms for o in self.outcomes if o.shortlist], dtype=float)
+
+    def summary(self) -> dict[str, Any]:
+        """The ``--json`` object of ``mcsmatch loops``."""
+        times = self.query_times_ms()
+        doc: dict[str, Any] = {
+            "matcher": self.matcher,
+            "log": self.log,
+            "queries": int(sum(1 for o in self.outcomes if o.shortlist)),
+            "loops_existing": None,
+            "recall_at_precision_0.99": None,
+            "recall_at_precision_1": None,
+            "threshold_at_precision_0.99": None,
+            "recall_at_precision_0.95": None,
+            "recall_any_threshold": None,
+            "median_query_ms": float(np.median(times)) if times.size else None,
+            "p95_query_ms": float(np.percentile(times, 95)) if times.size else None,
+            "wall_s": self.wall_s,
+            "shortlist": self.params.shortlist,
+            "min_travel_m": self.params.min_travel,
+            "reported": len(self.closures()),
+        }
+        if self.has_truth:
+            r99, t99 = self.recall_at_precision(0.99)
+            r100, _ = self.recall_at_precision(1.0)
+            r95, _ = self.recall_at_precision(0.95)
+            n_exist = int(self.exists.sum())
+            doc.update({
+                "loops_existing": n_exist,
+                "recall_at_precision_0.99": r99,
+                "recall_at_precision_1": r100,
+                "threshold_at_precision_0.99": t99,
+                "recall_at_precision_0.95": r95,
+                "recall_any_threshold": float((self.correct & self.exists).sum()
+                                              / max(n_exist, 1)),
+            })
+        return doc
+
+    # --- export ----------------------------------------------------------------------------
+    def to_g2o(self, threshold: float | None = None, *, sigma_xy: float = 0.1,
+               sigma_theta: float = 0.05) -> str:
+        """Reported closures as g2o ``EDGE_SE2 ref query x y theta`` lines with information.
+
+        Vertex ids are scan indices; the measurement is ``T_ref_query``; the information matrix
+        is the nominal ``diag(1/sigma_xy^2, 1/sigma_xy^2, 1/sigma_theta^2)`` (upper triangle:
+        I11 I12 I13 I22 I23 I33), a fifth of the correctness tolerance by default.
+        """
+        ixx, itt = 1.0 / sigma_xy ** 2, 1.0 / sigma_theta ** 2
+        lines = []
+        for c in self.closures(threshold):
+            T = c.T_ref_query
+            lines.append(f"EDGE_SE2 {c.ref} {c.query} {T.x:.6f} {T.y:.6f} {T.theta:.6f} "
+                         f"{ixx:g} 0 0 {ixx:g} 0 {itt:g}")
+        return "\n".join(lines) + ("\n" if lines else "")
+
+    def to_csv(self, threshold: float | None = None) -> str:
+        """Reported closures as CSV (``correct`` empty without ground truth)."""
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["query", "ref", "x", "y", "theta", "score", "overlap", "n_matched",
+                    "hits", "conflicts", "correct"])
+        for c in self.closures(threshold):
+            T = c.T_ref_query
+            ok = "" if self.correct is None else int(bool(self.correct[c.query]))
+            w.writerow([c.query, c.ref, f"{T.x:.6f}", f"{T.y:.6f}", f"{T.theta:.6f}",
+                        f"{c.score:.6f}", f"{c.overlap:.4f}", c.n_matched, c.hits,
+                        c.conflicts, ok])
+        return buf.getvalue()
+
+    def write(self, out: str | os.PathLike) -> list[str]:
+        """Write summary.json, loops.csv, loops.g2o, candidates.csv and the figures into ``out``.
+
+        Returns the written file names. Figures need matplotlib (no backend is selected here).
+        """
+        os.makedirs(out, exist_ok=True)
+        names = []
+
+        def put(name: str, text: str) -> None:
+            with open(os.path.join(out, name), "w", encoding="utf-8") as fh:
+                fh.write(text)
+            names.append(name)
+
+        put("summary.json", json.dumps({**self.summary(), "params": asdict(self.params)},
+                                       indent=2) + "\n")
+        put("loops.csv", self.to_csv())
+        put("loops.g2o", self.to_g2o())
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["query", "ref", "x", "y", "theta", "score", "overlap", "n_matched",
+                    "match_ms", "best"])
+        for o in self.outcomes:
+            best = o.best
+            for c in o.candidates:
+                T = c.T_ref_query
+                w.writerow([c.query, c.ref, f"{T.x:.6f}", f"{T.y:.6f}", f"{T.theta:.6f}",
+                            f"{c.score:.6f}", f"{c.overlap:.4f}", c.n_matched,
+                            f"{c.match_ms:.3f}", int(c is best)])
+        put("candidates.csv", buf.getvalue())
+        if self.has_truth:
+            from .plotting_loops import write_loop_figures
+
+            names += write_loop_figures(self, out)
+        return names
+
+
+def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
+               matcher_params: dict[str, Any] | None = None, params: LoopParams | None = None,
+               jobs: int = 1, scheduler: str | None = None, runner: Runner | None = None,
+               log: str = "") -> LoopResult:
+    """Close loops over a run: every scan a query against the scans well before it.
+
+    Parameters
+    ----------
+    scans : sequence of Scan
+        The run, in order. Odometry (or true poses) give the travel distance; true poses, when
+        every scan has one, give the ground truth of the protocol.
+    matcher : str
+        A registered matcher (``mcsmatch.MATCHERS``); ``matcher_params`` go to
+        :func:`mcsmatch.get_matcher`.
+    params : LoopParams, optional
+    jobs, scheduler :
+        Where to run (see :class:`mcsmatch.parallel.Runner`); or pass an entered ``runner``.
+    log : str
+        A name for the run (kept in the result).
+
+    Returns
+    -------
+    LoopResult
+
+    Notes
+    -----
+    O(n log n) for the shortlist, O(n k) matches and scores for n scans and a shortlist of k.
+    The result does not depend on ``jobs`` or ``scheduler``: chunks are independent and come
+    back in order (the matchers are deterministic while their time limits are not reached).
+    """
+    from .matching import get_matcher
+
+    t0 = time.perf_counter()
+    params = params or LoopParams()
+    matcher_params = dict(matcher_params or {})
+    get_matcher(matcher, **dict(matcher_params))  # an unknown name fails here, not in a worker
+    scans = list(scans)
+    if not all(isinstance(s, Scan) for s in scans):
+        raise ScanError("find_loops needs a sequence of Scan")
+    travel = travel_distances(scans, source=params.travel_source)
+    own = runner is None
+    runner = runner or Runner(jobs, scheduler)
+    if own:
+        runner.__enter__()
+    try:
+        chunks = chunked(list(range(len(scans))), params.chunk_size)
+        prepared = [x for part in runner.map(_prepare_chunk, chunks, context={"scans": scans})
+                    for x in part]
+        context = {
+            "params": params,
+            "features": [p[0] for p in prepared],
+            "images": [p[1] for p in prepared],
+            "signatures": np.array([p[2] for p in prepared]).reshape(len(scans),
+                                                                     SignatureParams().size),
+            "travel": travel,
+            "matcher": matcher,
+            "matcher_params": matcher_params,
+        }
+        outcomes = [o for part in runner.map(_query_chunk, chunks, context=context)
+                    for o in part]
+        if params.propagate:
+            extra = _propagation(outcomes, travel, params)
+            items = [(q, refs) for q, refs in sorted(extra.items())]
+            more = [o for part in runner.map(_query_chunk,
+                                             chunked(items, params.chunk_size),
+                                             context=context) for o in part]
+            for o in more:
+                base = outcomes[o.query]
+                outcomes[o.query] = QueryOutcome(base.query, base.shortlist + o.shortlist,
+                                                 base.candidates + o.candidates,
+                                                 base.query_ms + o.query_ms)
+    finally:
+        if own:
+            runner.__exit__(None, None, None)
+    result = LoopResult(matcher=matcher, log=log, outcomes=outcomes, params=params,
+                        travel=travel)
+    if scans and all(s.true_pose is not None for s in scans):
+        exists, nearest = loop_ground_truth(scans, travel, params)
+        correct = np.zeros(len(scans), dtype=bool)
+        for o in outcomes:
+            b = o.best
+            if b is None:
+                continue
+            T_true = scans[b.ref].true_pose.inv() @ scans[b.query].true_pose
+            err = T_true.inv() @ b.T_ref_query
+            correct[o.query] = (err.distance <= params.correct_distance
+                                and abs(err.theta) <= params.correct_angle)
+        result.exists, result.nearest, result.correct = exists, nearest, correct
+        result.true_poses = [s.true_pose for s in scans]
+    result.wall_s = time.perf_counter() - t0
+    return result

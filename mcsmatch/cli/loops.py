@@ -1,0 +1,120 @@
+"""``mcsmatch loops LOG``: loop closure over a whole log, judged by the FLIRT protocol.
+
+Every scan is a query against the scans at least 10 m of travel before it (signature shortlist,
+matcher, sensor-model score); with the log's corrected poses the precision-recall of the best
+candidates is measured. ``--out`` writes the figures, the closures as g2o ``EDGE_SE2`` lines
+and CSV, and the summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "loops", help="close loops over a whole log (every scan against the earlier run)",
+        description="Loop closure over a whole log: every scan is a query against the scans at "
+        "least --min-travel metres of travel before it (signature shortlist, matcher, "
+        "sensor-model score). With true poses (a corrected CARMEN log, the simulator) it "
+        "reports the FLIRT protocol: a loop exists within 3 m and 1 rad, the best candidate is "
+        "correct within 0.5 m and 0.2 rad, precision and recall over the score threshold. "
+        "LOG is a CARMEN log or 'sim[:SEED]'.")
+    p.add_argument("log")
+    p.add_argument("--matcher", default="mcs",
+                   help="registered matcher name, comma-separated names or 'all' (default: mcs)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object per matcher (one per line)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="worker processes of a local dask cluster (default 1: in process)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="use an existing dask scheduler, e.g. tcp://host:8786 (overrides --jobs)")
+    p.add_argument("--out", metavar="DIR",
+                   help="write figures, loops.g2o, loops.csv, candidates.csv, summary.json here "
+                   "(one sub-folder per matcher when several)")
+    p.add_argument("--shortlist", type=int, default=None,
+                   help="signature neighbours matched per query (default 20)")
+    p.add_argument("--min-travel", type=float, default=None,
+                   help="leave out scans less than this much travel before the query (m, "
+                   "default 10)")
+    p.add_argument("--min-score", type=float, default=None,
+                   help="report closures at or above this score when the log has no ground "
+                   "truth (default 0.8)")
+    p.add_argument("--max-scans", type=int, default=None,
+                   help="use only the first N scans of the log")
+    p.add_argument("--every", type=int, default=1,
+                   help="use every Nth scan (keyframes; default 1: all)")
+    p.set_defaults(run=run)
+
+
+def _params(args: argparse.Namespace):
+    from ..loops import LoopParams
+
+    kw = {}
+    if args.shortlist is not None:
+        kw["shortlist"] = args.shortlist
+    if args.min_travel is not None:
+        kw["min_travel"] = args.min_travel
+    if args.min_score is not None:
+        kw["min_score"] = args.min_score
+    return LoopParams(**kw)
+
+
+def run(args: argparse.Namespace) -> int:
+    import os
+
+    from ..errors import MCSMatchError
+    from ..loops import find_loops
+    from ..parallel import Runner
+    from ._common import load_scans, matcher_names
+
+    names = matcher_names(args.matcher)
+    params = _params(args)
+    if args.jobs < 1:
+        raise MCSMatchError(f"--jobs must be at least 1, got {args.jobs}")
+    if args.max_scans is not None and args.max_scans < 1:
+        raise MCSMatchError(f"--max-scans must be at least 1, got {args.max_scans}")
+    if args.every < 1:
+        raise MCSMatchError(f"--every must be at least 1, got {args.every}")
+    scans = load_scans(args.log)
+    if args.max_scans is not None:
+        scans = scans[:args.max_scans]
+    scans = scans[::args.every]
+    if len(scans) < 2:
+        raise MCSMatchError(f"{args.log}: loop closure needs at least 2 scans, got {len(scans)}")
+    log_name = os.path.basename(args.log)
+    with Runner(args.jobs, args.scheduler) as runner:
+        for name in names:
+            result = find_loops(scans, matcher=name, params=params, runner=runner, log=log_name)
+            if args.out:
+                out = args.out if len(names) == 1 else os.path.join(args.out, name)
+                import matplotlib
+
+                matplotlib.use("Agg")
+                result.write(out)
+            summary = result.summary()
+            if args.json:
+                print(json.dumps(summary), flush=True)
+                continue
+            _print(summary, result, args.out)
+    return 0
+
+
+def _print(s: dict, result, out: str | None) -> None:
+    print(f"{s['matcher']} on {s['log']}: {s['queries']} queries, shortlist {s['shortlist']}, "
+          f"{s['wall_s']:.1f} s wall, median {s['median_query_ms']:.1f} ms per query "
+          f"(p95 {s['p95_query_ms']:.1f})")
+    if s["loops_existing"] is None:
+        print(f"  no ground truth: {s['reported']} closures reported at score >= "
+              f"{result.params.min_score:g}")
+    else:
+        t = s["threshold_at_precision_0.99"]
+        print(f"  loops existing: {s['loops_existing']}; recall at precision 0.99: "
+              f"{s['recall_at_precision_0.99']:.3f}"
+              + ("" if t is None else f" (score >= {t:.3f})")
+              + f", at precision 1: {s['recall_at_precision_1']:.3f}, "
+              f"at 0.95: {s['recall_at_precision_0.95']:.3f}; best candidate correct at any "
+              f"score: {s['recall_any_threshold']:.3f}")
+    if out:
+        print(f"  written to {out}")

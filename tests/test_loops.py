@@ -1,0 +1,204 @@
+"""Loop closure over a run (mcsmatch.loops), its protocol, exports, the dask runner and the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from mcsmatch.errors import MCSMatchError, ScanError
+from mcsmatch.geometry import Pose2D
+from mcsmatch.loops import (
+    LoopCandidate,
+    LoopParams,
+    LoopResult,
+    QueryOutcome,
+    find_loops,
+    loop_ground_truth,
+    travel_distances,
+)
+from mcsmatch.parallel import Runner, chunked, map_chunks
+from mcsmatch.scan import Scan
+from mcsmatch.simulator import simulate_run
+
+SMALL = LoopParams(shortlist=3, propagate=1, max_propagated=2)
+
+
+@pytest.fixture(scope="module")
+def two_laps() -> list[Scan]:
+    """Every 8th scan of 1.2 laps of the simulated corridor (1.6 m apart): revisits at the end."""
+    return simulate_run(seed=1, n_scans=440).scans[::8]
+
+
+@pytest.fixture(scope="module")
+def serial_result(two_laps) -> LoopResult:
+    return find_loops(two_laps, matcher="mcs", params=SMALL, log="sim")
+
+
+def _scan_at(x: float, y: float, theta: float) -> Scan:
+    p = Pose2D(x, y, theta)
+    return Scan.from_fov([1.0] * 5, odometry=p, true_pose=p)
+
+
+# --- protocol ----------------------------------------------------------------------------------
+def test_ground_truth_needs_travel_and_heading():
+    # out 12 m along x, back along the same line facing the other way, then turned again
+    scans = [_scan_at(x, 0.0, 0.0) for x in range(13)]
+    scans += [_scan_at(12.0 - x, 0.5, math.pi) for x in range(1, 4)]
+    scans += [_scan_at(8.0, 0.5, 0.2)]
+    travel = travel_distances(scans)
+    exists, nearest = loop_ground_truth(scans, travel, LoopParams())
+    assert not exists[:13].any()                          # no scan 10 m of travel back is near
+    # the return leg faces pi away from the outbound scans: no loop, nothing facing within 1 rad
+    assert not exists[13:16].any() and np.isinf(nearest[13:16]).all()
+    # the last scan faces the outbound way; 16.1 m of travel: scans 0-6 are the database, and
+    # scan 6 at (6, 0) is the nearest (scan 8 at 0.5 m is only 8.1 m of travel back)
+    assert travel[-1] == pytest.approx(12.0 + math.hypot(1.0, 0.5) + 3.0)
+    assert exists[16] and nearest[16] == pytest.approx(math.hypot(2.0, 0.5))
+
+
+def test_pr_curve_and_thresholds_on_a_hand_made_result():
+    def outcome(q, score):
+        c = LoopCandidate(q, 0, Pose2D(), score, 0.5, 3, 10, 1, 1.0)
+        return QueryOutcome(q, (0,), (c,), 1.0)
+
+    outcomes = [outcome(q, s) for q, s in enumerate([0.9, 0.8, 0.7, 0.6])]
+    outcomes.append(QueryOutcome(4, (0,), (), 1.0))       # a query with no accepted candidate
+    r = LoopResult("x", "log", outcomes, LoopParams(),
+                   exists=np.array([True, True, False, True, True]),
+                   nearest=np.zeros(5), correct=np.array([True, False, True, True, False]))
+    t, p, rec = r.pr_curve()
+    assert t.tolist() == [0.9, 0.8, 0.7, 0.6]
+    np.testing.assert_allclose(p, [1.0, 0.5, 2 / 3, 0.75])
+    # recall counts correct queries for which a loop exists (query 2 is correct but has none)
+    np.testing.assert_allclose(rec, [0.25, 0.25, 0.25, 0.5])
+    assert r.recall_at_precision(1.0) == (0.25, 0.9)
+    assert r.recall_at_precision(0.7) == (0.5, 0.6)
+    assert r.recall_at_precision(0.99) == (0.25, 0.9)
+    assert r.threshold() == 0.9 and len(r.closures()) == 1
+    s = r.summary()
+    assert s["queries"] == 5 and s["loops_existing"] == 4
+    assert s["recall_at_precision_0.99"] == 0.25 and s["threshold_at_precision_0.99"] == 0.9
+    # g2o and CSV of the reported closures
+    g2o = r.to_g2o().splitlines()
+    assert g2o == ["EDGE_SE2 0 0 0.000000 0.000000 0.000000 100 0 0 100 0 400"]
+    csv_lines = r.to_csv(threshold=0.65).splitlines()
+    assert csv_lines[0].startswith("query,ref,x,y,theta,score") and len(csv_lines) == 4
+    assert [line.split(",")[-1] for line in csv_lines[1:]] == ["1", "0", "1"]
+
+
+def test_sim_loops_are_found_and_judged(serial_result, two_laps):
+    r = serial_result
+    assert r.has_truth and len(r.outcomes) == len(two_laps)
+    n_exist = int(r.exists.sum())
+    assert n_exist >= 8                                   # the second lap revisits the first
+    # early queries have no database: nothing 10 m of travel back
+    assert r.outcomes[0].shortlist == () and r.outcomes[0].best is None
+    s = r.summary()
+    assert s["recall_at_precision_0.99"] >= 0.6
+    # a correct best candidate agrees with the true relative pose within 0.5 m and 0.2 rad
+    for o in r.outcomes:
+        b = o.best
+        if b is not None and r.correct[o.query]:
+            truth = two_laps[b.ref].true_pose.inv() @ two_laps[b.query].true_pose
+            err = truth.inv() @ b.T_ref_query
+            assert err.distance <= 0.5 and abs(err.theta) <= 0.2
+        for c in o.candidates:                             # only the earlier run is searched
+            assert c.ref < c.query
+
+
+def test_exports_and_figures(serial_result, tmp_path):
+    names = serial_result.write(tmp_path)
+    for name in ("summary.json", "loops.csv", "loops.g2o", "candidates.csv", "loops_pr.png",
+                 "loops_recall_vs_distance.png", "loops_confusion.png"):
+        assert name in names and (tmp_path / name).stat().st_size > 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["params"]["shortlist"] == 3
+    edges = (tmp_path / "loops.g2o").read_text().splitlines()
+    assert len(edges) == summary["reported"] > 0
+    for line in edges:
+        tok = line.split()
+        assert tok[0] == "EDGE_SE2" and len(tok) == 12 and int(tok[1]) < int(tok[2])
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="shortlist"):
+        LoopParams(shortlist=0)
+    with pytest.raises(ValueError, match="propagate"):
+        LoopParams(propagate=-1)
+    with pytest.raises(ValueError, match="unknown matcher"):
+        find_loops([_scan_at(0, 0, 0)], matcher="nope")
+    with pytest.raises(ScanError, match="odometry|true_pose"):
+        travel_distances([Scan.from_fov([1.0])])
+    with pytest.raises(MCSMatchError, match="jobs"):
+        Runner(jobs=0)
+    with pytest.raises(ValueError, match="chunk size"):
+        chunked([1], 0)
+
+
+def test_degenerate_runs():
+    assert find_loops([], params=SMALL).outcomes == []
+    one = find_loops([_scan_at(0, 0, 0)], params=SMALL)
+    assert one.outcomes[0].best is None and one.summary()["queries"] == 0
+
+
+# --- dask ------------------------------------------------------------------------------------
+def _square(context, chunk):
+    return [context * x * x for x in chunk]
+
+
+@pytest.mark.slow
+def test_dask_local_cluster_equals_serial(two_laps, serial_result):
+    pytest.importorskip("dask.distributed")
+    with Runner(jobs=2) as runner:
+        assert runner.n_workers == 2
+        assert runner.map(_square, chunked(list(range(10)), 3), context=2) == \
+            [[0, 2, 8], [18, 32, 50], [72, 98, 128], [162]]
+        parallel = find_loops(two_laps, matcher="mcs", params=SMALL, runner=runner, log="sim")
+    assert map_chunks(_square, [[3]], context=1) == [[9]]
+    a, b = serial_result, parallel
+    assert [o.shortlist for o in a.outcomes] == [o.shortlist for o in b.outcomes]
+    for oa, ob in zip(a.outcomes, b.outcomes):
+        assert [(c.ref, c.T_ref_query, c.score, c.n_matched) for c in oa.candidates] == \
+            [(c.ref, c.T_ref_query, c.score, c.n_matched) for c in ob.candidates]
+    assert np.array_equal(a.correct, b.correct)
+    sa, sb = a.summary(), b.summary()
+    for key in ("recall_at_precision_0.99", "recall_at_precision_1",
+                "threshold_at_precision_0.99", "loops_existing", "queries"):
+        assert sa[key] == sb[key]
+
+
+def test_unreachable_scheduler_is_a_clear_error():
+    pytest.importorskip("dask.distributed")
+    with pytest.raises(MCSMatchError, match="cannot use dask scheduler"):
+        with Runner(scheduler="tcp://127.0.0.1:9", timeout=2.0):
+            pass
+
+
+# --- CLI ---------------------------------------------------------------------------------------
+def test_cli_loops_json_and_out(tmp_path, capsys):
+    from mcsmatch.cli import main
+
+    rc = main(["loops", "sim:1", "--max-scans", "440", "--every", "8", "--shortlist", "3",
+               "--json", "--out", str(tmp_path)])
+    assert rc == 0
+    doc = json.loads(capsys.readouterr().out.strip())
+    for key in ("matcher", "log", "queries", "loops_existing", "recall_at_precision_0.99",
+                "recall_at_precision_1", "threshold_at_precision_0.99", "median_query_ms",
+                "p95_query_ms", "wall_s"):
+        assert key in doc
+    assert doc["matcher"] == "mcs" and doc["queries"] > 0 and doc["loops_existing"] > 0
+    assert (tmp_path / "loops.g2o").exists() and (tmp_path / "loops_pr.png").exists()
+
+
+def test_cli_loops_errors(capsys):
+    from mcsmatch.cli import main
+
+    assert main(["loops", "sim", "--jobs", "0"]) == 1
+    assert "--jobs must be at least 1" in capsys.readouterr().err
+    assert main(["loops", "sim", "--matcher", "nope"]) == 1
+    assert "unknown matcher" in capsys.readouterr().err
+    assert main(["loops", "/no/such.log"]) == 1
+    assert "no such log file" in capsys.readouterr().err
