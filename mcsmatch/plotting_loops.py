@@ -14,12 +14,11 @@ selection), so the library never touches global matplotlib state.
 from __future__ import annotations
 
 import os
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .loops import LoopResult
+# ``result`` is a mcsmatch.loops.LoopResult, not imported here so that the loops module
+# (which calls write_loop_figures lazily) and this one form no import cycle
 
 __all__ = ["plot_pr", "plot_recall_vs_distance", "plot_confusion", "write_loop_figures"]
 
@@ -30,7 +29,7 @@ def _figure(w: float, h: float):
     return Figure(figsize=(w, h), dpi=110, layout="constrained")
 
 
-def plot_pr(result: LoopResult, ax) -> None:
+def plot_pr(result, ax) -> None:
     """Precision against recall over the score thresholds, with the 0.99 point marked."""
     t, p, r = result.pr_curve()
     ax.plot(r, p, "-", color="C0", lw=1.8, label=f"{result.matcher}")
@@ -47,7 +46,7 @@ def plot_pr(result: LoopResult, ax) -> None:
     ax.legend(loc="lower left", fontsize=8)
 
 
-def plot_recall_vs_distance(result: LoopResult, ax, *, threshold: float | None = None) -> None:
+def plot_recall_vs_distance(result, ax, *, threshold: float | None = None) -> None:
     """Cumulative recall against the distance to the nearest earlier scan (seed Fig. 4 right)."""
     t = result.threshold() if threshold is None else threshold
     s = result.best_scores()
@@ -75,7 +74,7 @@ def plot_recall_vs_distance(result: LoopResult, ax, *, threshold: float | None =
     ax.legend(loc="lower left", fontsize=8)
 
 
-def _truth_matrix(result: LoopResult) -> np.ndarray:
+def _truth_matrix(result) -> np.ndarray:
     """``(n, n)``: ``1 - d / loop_distance`` for revisits within the loop condition, else 0."""
     poses = result.true_poses
     n = len(poses)
@@ -93,7 +92,7 @@ def _truth_matrix(result: LoopResult) -> np.ndarray:
     return m[:n, :n]
 
 
-def plot_confusion(result: LoopResult, ax_truth, ax_est, *, threshold: float | None = None,
+def plot_confusion(result, ax_truth, ax_est, *, threshold: float | None = None,
                    max_size: int = 300) -> None:
     """Ground truth (left) and estimated (right) confusion matrices, dark = similar.
 
@@ -133,7 +132,7 @@ def plot_confusion(result: LoopResult, ax_truth, ax_est, *, threshold: float | N
         ax.set_ylabel("scan index")
 
 
-def write_loop_figures(result: LoopResult, out: str | os.PathLike) -> list[str]:
+def write_loop_figures(result, out: str | os.PathLike) -> list[str]:
     """Write the three figures into ``out``; returns their file names."""
     names = []
     fig = _figure(6.0, 4.5)
