@@ -9,7 +9,11 @@ Claims measured here (figures go to ``benchmark.extra_info``):
   decoded in well under a second (``realtime_factor`` = stream seconds per CPU second);
 * end to end: reader against the emulator over a pseudo-terminal at 500 kbit/s, scans/s
   delivered versus the mirror limit, for 1 and 0.5 degree;
-* SCIP: decoding full 682-step MD replies (URG-04LX, 10 scans/s).
+* SCIP: decoding full 682-step MD replies (URG-04LX, 10 scans/s);
+* live recognition (issue 12 item 20): ``capture`` at 500 kbit/s, 0.5 degree, with and without
+  the live recogniser of ``capture --map`` (30-place simulated map, MCS, N = 7, no gate, in a
+  child process) in the same run: the log rate must stay within 20 % of the rate without
+  recognition; the recogniser's own rate and its skipped scans are recorded.
 
 Run: ``.venv/bin/pytest benchmarks/bench_devices.py --benchmark-enable --benchmark-only``.
 """
@@ -21,7 +25,7 @@ import time
 import numpy as np
 import pytest
 
-from mcsmatch.devices import PtyServer, SickLMS2xx, SickLMSEmulator, sick
+from mcsmatch.devices import PtyServer, SickLMS2xx, SickLMSEmulator, capture, sick
 from mcsmatch.devices import hokuyo as scip
 
 
@@ -122,3 +126,38 @@ def test_decode_scip_full_md_reply(benchmark):
 
     assert benchmark(decode) == 682
     benchmark.extra_info["replies_per_s"] = round(1.0 / benchmark.stats.stats.mean, 1)
+
+
+def test_live_capture_with_a_recogniser_keeps_logging(benchmark, tmp_path):
+    from mcsmatch.cli.devices import live_recogniser
+    from mcsmatch.devices import ProcessWorker
+    from mcsmatch.recognition import TopologicalMap, choose_places_evenly
+    from mcsmatch.simulator import simulate_run
+
+    run = simulate_run(seed=0)
+    tmap = TopologicalMap.from_run(run.scans, choose_places_evenly(run.scans, 30),
+                                   pose_source="true_pose")
+    tmap.save(tmp_path / "map.json.gz")
+    recognised = []
+
+    seconds = 5.0
+    with PtyServer(SickLMSEmulator(seed=0)) as srv, ProcessWorker(
+            live_recogniser, str(tmp_path / "map.json.gz"), "mcs", 7, "none") as child:
+        child(run.scans[0])  # started and warm
+
+        def worker(scan) -> None:
+            recognised.extend(child(scan))
+
+        plain = capture(srv.url, "sick", tmp_path / "plain.log", baudrate=500000,
+                        seconds=seconds)
+        live = benchmark.pedantic(
+            lambda: capture(srv.url, "sick", tmp_path / "live.log", baudrate=500000,
+                            seconds=seconds, worker=worker), rounds=1, iterations=1)
+    assert live.worker_done + live.worker_skipped == live.scans
+    assert live.scans_per_second >= 0.8 * plain.scans_per_second
+    benchmark.extra_info.update(
+        places=len(tmap), log_scans_per_s_without=round(plain.scans_per_second, 1),
+        log_scans_per_s_with=round(live.scans_per_second, 1),
+        recognised_scans_per_s=round(live.worker_per_second, 1),
+        skipped=live.worker_skipped, scans=live.scans, mirror_hz=37.5,
+        recognitions=len(recognised))

@@ -94,9 +94,19 @@ def run_capture(args: argparse.Namespace) -> int:
         raise ValueError(f"--timeout must be positive, got {args.timeout}")
     if args.backlog < 1:
         raise ValueError(f"--backlog must be at least 1, got {args.backlog}")
-    worker = None
+    worker = child = None
     if args.map:
-        worker = _live_recogniser(args.map, args.matcher, args.min_matches, args.gate)
+        from ..devices.capture import ProcessWorker
+        from ..matching import get_matcher
+
+        _check_map(args.map)
+        get_matcher(args.matcher, min_matches=args.min_matches)  # bad values fail here
+        child = ProcessWorker(live_recogniser, args.map, args.matcher, args.min_matches,
+                              args.gate)
+
+        def worker(scan) -> None:
+            for line in child(scan):
+                print(line, flush=True)
     tty = sys.stderr.isatty()
 
     def status(stats) -> None:
@@ -122,6 +132,8 @@ def run_capture(args: argparse.Namespace) -> int:
                         worker=worker, worker_backlog=args.backlog, odometry=args.odometry,
                         on_status=status, stop=stop)
     finally:
+        if child is not None:
+            child.close()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
         if tty:
@@ -146,13 +158,8 @@ def run_capture(args: argparse.Namespace) -> int:
     return 0
 
 
-def _live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: str):
-    """A ``worker`` printing the places each captured scan recognises.
-
-    There is no odometry on a live laser, so the §6 odometry gate cannot apply: recognitions
-    rest on the number of matched features (and, with ``gate="mutual"``, on places confirming
-    each other). On Intel without a gate, N = 3 gives precision below 0.5; hence the higher
-    default N.
+def _check_map(map_path: str):
+    """Load the map in the parent (fail fast, before the device); refuse a map with no places.
 
     Raises
     ------
@@ -160,23 +167,43 @@ def _live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: s
         The map cannot be read, or has no places (nothing could ever be recognised).
     """
     from ..errors import MapFormatError
-    from ..extraction import extract_features
-    from ..matching import get_matcher
-    from ..places import TopologicalMap, match_places
+    from ..recognition import TopologicalMap
 
     tmap = TopologicalMap.load(map_path)
     if len(tmap) == 0:
         raise MapFormatError(f"{map_path}: the map has no places, so nothing can be recognised; "
                              "build one with places (mcsmatch evaluate --save-map, or "
-                             "mcsmatch.places.TopologicalMap)")
-    matcher = get_matcher(matcher_name, min_matches=min_matches)
+                             "mcsmatch.recognition.TopologicalMap)")
+    return tmap
 
-    def on_scan(scan) -> None:
-        hits = [m for m in match_places(extract_features(scan), tmap, matcher, gate=gate)
-                if m.accepted]
-        for m in hits:
-            T = m.result.T_ref_query
-            print(f"scan {scan.index}: place {m.place_id} recognised, {m.result.n_matched} "
-                  f"features, pose x={T.x:+.2f} y={T.y:+.2f} theta={T.theta:+.3f}", flush=True)
 
-    return on_scan
+def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: str):
+    """``fn(scan) -> list of str``: the lines saying which places a scan recognises.
+
+    One :class:`~mcsmatch.recognition.Recogniser` (map, matcher, all places as candidates, the
+    gate) serves every scan, as in the batch run and the evaluation. ``capture --map`` runs it
+    in a child process (:class:`~mcsmatch.devices.capture.ProcessWorker`, so it has a core of
+    its own) and prints the lines. There is no odometry on a live laser in the map's frame, so
+    the §6 odometry gate cannot apply: recognitions rest on the number of matched features
+    (and, with ``gate="mutual"``, on places confirming each other). On Intel without a gate,
+    N = 3 gives precision below 0.5; hence the higher default N.
+    """
+    from ..extraction import extract_features
+    from ..matching import get_matcher
+    from ..recognition import Recogniser
+
+    recogniser = Recogniser(_check_map(map_path),
+                            get_matcher(matcher_name, min_matches=min_matches), gate=gate)
+
+    def recognise(scan) -> list[str]:
+        # odometry from --odometry is in the robot's frame, not the map's: not used here
+        lines = []
+        for m in recogniser.recognise(extract_features(scan), odometry=None, scan=scan):
+            if m.accepted:
+                T = m.result.T_ref_query
+                lines.append(f"scan {scan.index}: place {m.place_id} recognised, "
+                             f"{m.result.n_matched} features, pose x={T.x:+.2f} y={T.y:+.2f} "
+                             f"theta={T.theta:+.3f}")
+        return lines
+
+    return recognise

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from . import hokuyo, sick  # noqa: F401 - the protocol packages, as attributes
 from .base import LaserProtocol, LaserReader, ReaderStats, SerialReader, open_port
-from .capture import CaptureStats, CaptureWriteError, OdometryFile, capture
+from .capture import CaptureStats, CaptureWriteError, OdometryFile, ProcessWorker, capture
 from .emulation import Faults, SimulatedScans
 from .hokuyo import HokuyoURG, HokuyoURGEmulator
 from .protocols import PROTOCOLS, get_protocol, open_reader, protocol_names, register_protocol
@@ -33,6 +33,7 @@ __all__ = [
     "CaptureStats",
     "CaptureWriteError",
     "OdometryFile",
+    "ProcessWorker",
     "run_emulator",
     "Faults",
     "SickLMSEmulator",

@@ -52,7 +52,7 @@ from .protocols import get_protocol
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["CaptureStats", "CaptureWriteError", "OdometryFile", "capture"]
+__all__ = ["CaptureStats", "CaptureWriteError", "OdometryFile", "ProcessWorker", "capture"]
 
 
 class CaptureWriteError(MCSMatchError, OSError):
@@ -92,7 +92,8 @@ class CaptureStats:
     scans : int
         Scans written to the log.
     elapsed : float
-        Seconds since the first scan was requested.
+        Seconds from the start of streaming to the end of the recording (not counting the
+        ``worker`` finishing its queue).
     crc_errors, bad_frames, resyncs, skipped_bytes : int
         From the reader (:class:`~mcsmatch.devices.base.ReaderStats`).
     worker_done : int
@@ -153,13 +154,13 @@ class CaptureStats:
                 text += f", FALLING BEHIND: skipped {self.worker_skipped}"
         return text
 
-    def _update(self, reader_stats: ReaderStats, t0: float) -> None:
+    def _update(self, reader_stats: ReaderStats, t0: float, now: float | None = None) -> None:
         self.reader = reader_stats
         self.crc_errors = reader_stats.crc_errors
         self.bad_frames = reader_stats.bad_frames
         self.resyncs = reader_stats.resyncs
         self.skipped_bytes = reader_stats.skipped_bytes
-        self.elapsed = time.monotonic() - t0
+        self.elapsed = (time.monotonic() if now is None else now) - t0
 
 
 # ============================================================================ the log file
@@ -413,6 +414,132 @@ class _Worker:
         self._thread.join(timeout)
 
 
+class ProcessWorker:
+    """Run a per-scan function in a child process; calling the object sends a scan and waits.
+
+    Give it to :func:`capture` as ``worker``: the capture's worker thread then only waits on a
+    pipe (the GIL is free), while the child does the heavy work on another core, so neither the
+    reader nor the recognition is slowed by the other (Python threads share one core for
+    Python code; measured in ``benchmarks/bench_devices.py``).
+
+    Parameters
+    ----------
+    factory : callable
+        A module-level function (picklable by name): ``factory(*args) -> fn``, called once in
+        the child; ``fn(scan)`` is then called per scan and its return value (picklable) is
+        what calling this object returns.
+    *args
+        Picklable arguments of ``factory``.
+    start_timeout : float
+        Seconds to wait for the child to be ready (importing the package and building ``fn``:
+        loading a map, a matcher) before :class:`~mcsmatch.errors.DeviceError`.
+    nice : int
+        Added to the child's nice value (POSIX; 10 by default): when the machine has no core to
+        spare, the recording wins and the per-scan work falls behind (and says so) instead.
+
+    Notes
+    -----
+    The child is started with the ``spawn`` method (safe in a process with threads) as soon as
+    the object is made, so its start-up overlaps the device bring-up. An exception in the
+    child is re-raised by the call; a child that dies raises MCSMatchError. Use as a context
+    manager, or call :meth:`close`.
+    """
+
+    def __init__(self, factory: Callable[..., Callable[[Scan], Any]], *args: Any,
+                 start_timeout: float = 120.0, nice: int = 10):
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_process_worker_main, args=(child, factory, args, nice),
+                                 name="mcsmatch-worker", daemon=True)
+        self._proc.start()
+        child.close()
+        self._start_timeout = float(start_timeout)
+        self._ready = False
+        self._lock = threading.Lock()
+
+    def _wait_ready(self) -> None:
+        if not self._conn.poll(self._start_timeout):
+            raise DeviceError(f"the worker process did not start within "
+                              f"{self._start_timeout:.0f} s")
+        kind, value = self._recv()
+        if kind == "error":
+            raise value
+        self._ready = True
+
+    def _recv(self) -> tuple[str, Any]:
+        try:
+            return self._conn.recv()
+        except (EOFError, OSError) as exc:
+            raise MCSMatchError(f"the worker process died (exit code "
+                                f"{self._proc.exitcode})") from exc
+
+    def __call__(self, scan: Scan) -> Any:
+        with self._lock:
+            if not self._ready:
+                self._wait_ready()
+            try:
+                self._conn.send(scan)
+            except (BrokenPipeError, OSError) as exc:
+                raise MCSMatchError(f"the worker process died (exit code "
+                                    f"{self._proc.exitcode})") from exc
+            kind, value = self._recv()
+        if kind == "error":
+            raise value
+        return value
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Ask the child to stop, then wait for it (killed after ``timeout``). Idempotent."""
+        with contextlib.suppress(OSError, ValueError):
+            self._conn.send(None)
+        self._proc.join(timeout)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(timeout)
+        with contextlib.suppress(OSError):
+            self._conn.close()
+
+    def __enter__(self) -> ProcessWorker:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _process_worker_main(conn, factory, args, nice: int = 0) -> None:
+    """The child's loop: build ``fn``, then answer one message per scan until None.
+
+    Ctrl-C and SIGTERM are left to the parent (the whole process group gets them from a
+    terminal or a service manager): the child ends when told, or when the parent's end of the
+    pipe closes.
+    """
+    import signal
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    if nice:
+        with contextlib.suppress(OSError, AttributeError):
+            os.nice(nice)
+    try:
+        fn = factory(*args)
+    except BaseException as exc:  # reported to the parent, which raises it
+        conn.send(("error", exc))
+        return
+    conn.send(("ready", None))
+    while True:
+        try:
+            scan = conn.recv()
+        except (EOFError, OSError):
+            return
+        if scan is None:
+            return
+        try:
+            conn.send(("ok", fn(scan)))
+        except BaseException as exc:
+            conn.send(("error", exc))
+
+
 # =============================================================================== capture
 def capture(
     port_url: str | serial.SerialBase,
@@ -627,6 +754,7 @@ def capture(
             stats.error = str(exc)
             logger.warning("capture ended by a device error: %s", exc)
     finally:
+        t_end = time.monotonic()  # the recording ends here: draining the worker is not in it
         if work is not None:
             work.close(drain=stats.stop_reason in ("scans", "seconds", "stream_end",
                                                    "stopped", "device_error"))
@@ -648,7 +776,7 @@ def capture(
             write_exc = close_exc  # type: ignore[assignment]
             stats.stop_reason = "write_error"
     if t0 is not None:
-        stats._update(reader.stats, t0)
+        stats._update(reader.stats, t0, t_end)
     if on_status is not None:
         on_status(stats)
     if write_exc is not None:
