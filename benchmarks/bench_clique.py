@@ -1,107 +1,233 @@
-"""Association-graph and maximum-clique benchmarks over feature count x outlier ratio x backend.
+"""Maximum-clique benchmarks: ours against cliquematch (C++) and igraph (C) on the same graphs.
 
-Run with ``.venv/bin/pytest benchmarks/bench_clique.py --benchmark-enable --benchmark-only``.
-Scenes and graphs are built outside the timed region (except in the graph-build benchmark); the
-clique size, whether it is proven optimal, whether it contains the true correspondences and the
-graph size are recorded in ``benchmark.extra_info``. Budgets (issue text, graph + clique): about
-3.5 ms / 45 ms / 240 ms at 30 / 60 / 100 features, and no slower than igraph's clique search
-alone from 60x60 up. They are read from the report, never asserted on time.
+Run (one run, so that the ratios compare like with like on this shared machine)::
 
-The slow backends only run where they finish in reasonable time: networkx up to 30x30, igraph up
-to 100x100 (it takes seconds there), CP-SAT up to 100x100.
+    .venv/bin/pytest benchmarks/bench_clique.py --benchmark-enable --benchmark-only \\
+        --benchmark-json=results/bench_clique.json
+    .venv/bin/python benchmarks/bench_clique.py results/bench_clique.json   # the ratio tables
+
+Graphs, built outside the timed region:
+
+* ``distance``: issue 10's external graphs: two point sets (:func:`mcsmatch.synthetic.
+  random_scene`, 20 m square, sigma 0.03 m, the given fraction outliers), every pair ``(i, j)``
+  a vertex, ``(i, j) ~ (k, l)`` iff ``i != k``, ``j != l`` and the distances ``|p_i p_k|`` and
+  ``|q_j q_l|`` differ by less than eps = 0.1 m; given to ``max_clique`` as a bare CSR object
+  (validated on each call, as any foreign CSR is);
+* ``association``: the project's own :func:`mcsmatch.association.build_association_graph` of
+  the same kind of scene.
+
+Peers: ``cliquematch`` (``Graph.from_edgelist`` + ``get_max_clique``, exact; the graph build
+is inside its timing, as our CSR validation is inside ours) and igraph (``clique_number``, the
+size only: it cannot return a clique cheaper). ``test_end_to_end`` times the whole
+``mcsmatch.match(ref, query, method="mcs")`` (features to verified pose), to be compared with
+cliquematch's clique search alone on the same scene's association graph. Clique size,
+optimality and the truth found are in ``benchmark.extra_info``; time is never asserted.
 """
 
 from __future__ import annotations
 
+import json
+import resource
+import sys
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 import pytest
-from ortools.sat.python import cp_model  # noqa: F401  (imported here, not in a timed round)
 
+import mcsmatch
 from mcsmatch.association import build_association_graph
 from mcsmatch.clique import max_clique
+from mcsmatch.clique.native import available as kernel_available
 from mcsmatch.synthetic import random_scene
 
 try:
-    import igraph  # noqa: F401
-    HAVE_IGRAPH = True
+    import cliquematch
 except ImportError:  # pragma: no cover
-    HAVE_IGRAPH = False
+    cliquematch = None
+try:
+    import igraph
+except ImportError:  # pragma: no cover
+    igraph = None
 
-SIZES = [10, 20, 30, 60, 100, 150]
-OUTLIERS = [0.25, 0.5, 0.75]
-MAX_SIZE = {"bitset": 150, "cpsat": 100, "igraph": 100, "networkx": 30}
-TIME_LIMIT = 120.0  # s, a safety net only: a run that hits it is recorded as optimal=False
+SIZES = [30, 60, 100, 150]
+OUTLIERS = [0.5, 0.75]
+EPS = 0.1          # m, the distance tolerance of the `distance` graphs
+TIME_LIMIT = 300.0  # s, a safety net only: a run that hits it is recorded as optimal=False
 
 
 def _rounds(n: int) -> int:
-    return 20 if n <= 30 else (5 if n <= 60 else (3 if n <= 100 else 1))
+    return 10 if n <= 30 else (5 if n <= 60 else (2 if n <= 100 else 1))
 
 
-@lru_cache(maxsize=4)
-def _scene_and_graph(n: int, outliers: float):
-    scene = random_scene(n, outlier_ratio=outliers, sigma=0.03, rng=n * 1000 + int(outliers * 100))
-    return scene, build_association_graph(scene.ref, scene.query)
+def _scene(n: int, outliers: float):
+    return random_scene(n, outlier_ratio=outliers, sigma=0.03, extent=20.0,
+                        rng=n * 1000 + int(outliers * 100))
 
 
-def _record(benchmark, scene, graph, result) -> None:
-    truth = {tuple(c) for c in scene.correspondences.tolist()}
-    found = {tuple(c) for c in graph.correspondences(result.vertices).tolist()}
-    benchmark.extra_info.update(
-        n_vertices=graph.n_vertices, n_edges=graph.n_edges, density=round(graph.density, 4),
-        clique_size=len(result), optimal=result.optimal, n_inliers=len(truth),
-        truth_in_clique=len(truth & found), solver=result.solver,
-        stats={k: (round(v, 4) if isinstance(v, float) else v) for k, v in result.stats.items()
-               if isinstance(v, (int, float, str, bool))},
-    )
+class _Csr:
+    """A bare CSR graph (what a foreign caller hands to max_clique)."""
+
+    def __init__(self, n: int, indptr: np.ndarray, indices: np.ndarray):
+        self.n_vertices, self.indptr, self.indices = n, indptr, indices
 
 
-@pytest.mark.parametrize("outliers", OUTLIERS)
-@pytest.mark.parametrize("n", SIZES)
-def test_graph_build(benchmark, n, outliers):
-    scene, _ = _scene_and_graph(n, outliers)
-    g = benchmark.pedantic(build_association_graph, args=(scene.ref, scene.query),
-                           rounds=_rounds(n), iterations=1, warmup_rounds=1 if n <= 60 else 0)
-    benchmark.extra_info.update(n_vertices=g.n_vertices, n_edges=g.n_edges,
-                                density=round(g.density, 4))
-    assert g.n_vertices == n * n
+def distance_graph(ref_xy: np.ndarray, query_xy: np.ndarray, eps: float = EPS) -> _Csr:
+    """Issue 10's graph: pairs as vertices, edges where pairwise distances agree within eps."""
+    m, k = len(ref_xy), len(query_xy)
+    d_ref = np.linalg.norm(ref_xy[:, None] - ref_xy[None], axis=2)
+    d_qry = np.linalg.norm(query_xy[:, None] - query_xy[None], axis=2)
+    rows, cols = [], []
+    for i in range(m):   # one ref feature at a time: (k, m, k) booleans, not (m, k, m, k)
+        ok = np.abs(d_ref[i][None, :, None] - d_qry[:, None, :]) < eps      # (j, i2, j2)
+        ok[:, i, :] = False
+        ok[np.arange(k), :, np.arange(k)] = False
+        j, i2, j2 = np.nonzero(ok)
+        rows.append(i * k + j)
+        cols.append(i2 * k + j2)
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    order = np.lexsort((c, r))
+    indptr = np.zeros(m * k + 1, dtype=np.int64)
+    np.cumsum(np.bincount(r, minlength=m * k), out=indptr[1:])
+    return _Csr(m * k, indptr, c[order].astype(np.int32))
 
 
-def _clique_cases():
-    for solver in ("bitset", "cpsat", "igraph", "networkx"):
-        for n in SIZES:
-            if n > MAX_SIZE[solver]:
-                continue
-            for outliers in OUTLIERS:
-                marks = [pytest.mark.skipif(not HAVE_IGRAPH, reason="no igraph")] \
-                    if solver == "igraph" else []
-                yield pytest.param(solver, n, outliers, marks=marks,
-                                   id=f"{solver}-{n}x{n}-out{outliers}")
-
-
-@pytest.mark.parametrize(("solver", "n", "outliers"), list(_clique_cases()))
-def test_clique(benchmark, solver, n, outliers):
-    scene, graph = _scene_and_graph(n, outliers)
-    rounds = _rounds(n) if solver in ("bitset", "cpsat") else (3 if n <= 60 else 1)
-    result = benchmark.pedantic(max_clique, args=(graph,),
-                                kwargs=dict(solver=solver, time_limit=TIME_LIMIT, seed=0),
-                                rounds=rounds, iterations=1, warmup_rounds=0)
-    _record(benchmark, scene, graph, result)
-    assert len(result) >= 1
-
-
-@pytest.mark.parametrize("outliers", OUTLIERS)
-@pytest.mark.parametrize("n", SIZES)
-def test_graph_and_clique(benchmark, n, outliers):
-    """What the MCS matcher pays before pose fitting: graph build + auto clique search."""
-    scene, _ = _scene_and_graph(n, outliers)
-
-    def run():
+@lru_cache(maxsize=2)
+def _graph(kind: str, n: int, outliers: float):
+    scene = _scene(n, outliers)
+    if kind == "distance":
+        g = distance_graph(scene.ref.points, scene.query.points)
+    else:
         g = build_association_graph(scene.ref, scene.query)
-        return g, max_clique(g, time_limit=TIME_LIMIT)
+    rows = np.repeat(np.arange(g.n_vertices), np.diff(g.indptr))
+    keep = rows < g.indices
+    edges = np.column_stack([rows[keep] + 1, g.indices[keep] + 1]).astype(np.uint64)  # 1-based
+    return scene, g, edges
 
-    graph, result = benchmark.pedantic(run, rounds=_rounds(n), iterations=1,
-                                       warmup_rounds=1 if n <= 60 else 0)
-    _record(benchmark, scene, graph, result)
-    assert np.all(np.diff(result.vertices) > 0)
+
+def _peer_cases():
+    for kind in ("distance", "association"):
+        for n in SIZES:
+            for outliers in OUTLIERS:
+                for solver in ("native", "cliquematch", "igraph"):
+                    marks = []
+                    if solver == "native" and not kernel_available():
+                        marks.append(pytest.mark.skip(reason="compiled kernel not built"))
+                    if solver == "cliquematch" and cliquematch is None:
+                        marks.append(pytest.mark.skip(reason="cliquematch not installed"))
+                    if solver == "igraph" and igraph is None:
+                        marks.append(pytest.mark.skip(reason="igraph not installed"))
+                    yield pytest.param(kind, n, outliers, solver, marks=marks,
+                                       id=f"{kind}-{n}x{n}-out{outliers}-{solver}")
+
+
+@pytest.mark.parametrize(("kind", "n", "outliers", "solver"), list(_peer_cases()))
+def test_peer(benchmark, kind, n, outliers, solver):
+    """Ours (the compiled kernel) against cliquematch and igraph on the same graph."""
+    benchmark.group = f"peer-{kind}-{n}x{n}-out{outliers}"
+    scene, g, edges = _graph(kind, n, outliers)
+    if solver == "native":
+        def run():
+            r = max_clique(g, solver="native", time_limit=TIME_LIMIT)
+            return list(r.vertices), r.optimal
+    elif solver == "cliquematch":
+        def run():
+            G = cliquematch.Graph.from_edgelist(edges, g.n_vertices)
+            return [v - 1 for v in G.get_max_clique()], True
+    else:
+        def run():
+            G = igraph.Graph(n=g.n_vertices, edges=(edges - 1).astype(np.int64))
+            return [None] * G.clique_number(), True
+    vertices, optimal = benchmark.pedantic(run, rounds=_rounds(n), iterations=1,
+                                           warmup_rounds=1 if n <= 60 else 0)
+    benchmark.extra_info.update(
+        solver=solver, kind=kind, n_vertices=int(g.n_vertices), n_edges=int(len(edges)),
+        clique_size=len(vertices), optimal=bool(optimal), n_inliers=len(scene.correspondences))
+    assert len(vertices) >= 3
+
+
+@pytest.mark.parametrize("outliers", OUTLIERS)
+@pytest.mark.parametrize("n", SIZES)
+def test_end_to_end(benchmark, n, outliers):
+    """``mcsmatch.match(..., method="mcs")`` with its defaults: graph, clique, pose, checks."""
+    benchmark.group = f"peer-association-{n}x{n}-out{outliers}"
+    scene = _scene(n, outliers)
+    result = benchmark.pedantic(mcsmatch.match, args=(scene.ref, scene.query),
+                                kwargs=dict(method="mcs"), rounds=_rounds(n), iterations=1,
+                                warmup_rounds=1 if n <= 60 else 0)
+    benchmark.extra_info.update(
+        solver="match", accepted=bool(result), n_matched=int(result.n_matched),
+        optimal=bool(result.optimal), n_inliers=len(scene.correspondences),
+        pose_ok=bool(result and result.T_ref_query.isclose(scene.T_ref_query, atol=0.1,
+                                                            atol_theta=0.02)))
+
+
+@pytest.mark.parametrize("solver", ["native", "bitset", "cpsat"])
+@pytest.mark.parametrize(("n", "outliers"), [(30, 0.5), (60, 0.5), (60, 0.75), (100, 0.5)])
+def test_backends(benchmark, solver, n, outliers):
+    """Our backends on the project's association graphs (the pure-Python fallback included)."""
+    if solver == "native" and not kernel_available():
+        pytest.skip("compiled kernel not built")
+    benchmark.group = f"backends-{n}x{n}-out{outliers}"
+    scene, g, _ = _graph("association", n, outliers)
+    r = benchmark.pedantic(max_clique, args=(g,), kwargs=dict(solver=solver,
+                                                              time_limit=TIME_LIMIT),
+                           rounds=_rounds(n), iterations=1, warmup_rounds=0)
+    benchmark.extra_info.update(solver=solver, clique_size=len(r), optimal=r.optimal)
+
+
+@pytest.mark.skipif(not kernel_available(), reason="compiled kernel not built")
+@pytest.mark.parametrize("n_map", [10_000, 40_000])
+def test_map_scale(benchmark, n_map):
+    """30 scan features against a map: 3 x 10^5 and 1.2 x 10^6 vertices, mean degree 20, a
+    planted 20-clique; peak memory (ru_maxrss, whole process) recorded beside the time."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from test_clique import _map_scale_graph
+
+    g, truth = _map_scale_graph(30, n_map, 20, 20, seed=n_map)
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    r = benchmark.pedantic(max_clique, args=(g,), kwargs=dict(time_limit=1.0), rounds=3,
+                           iterations=1)
+    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    benchmark.extra_info.update(n_vertices=g.n_vertices, n_entries=int(g.indices.size),
+                                found_truth=bool(np.array_equal(r.vertices, truth)),
+                                optimal=r.optimal, peak_rss_growth_mb=(after - before) / 1024)
+
+
+# ----------------------------------------------------------------------------------------------
+def ratio_tables(path: str) -> str:
+    """Markdown tables of medians and ratios from a ``--benchmark-json`` file of this module."""
+    data = json.load(open(path))
+    med: dict = {}
+    for b in data["benchmarks"]:
+        info = b["extra_info"]
+        if b["name"].startswith("test_peer"):
+            med[(info["kind"], b["params"]["n"], b["params"]["outliers"], info["solver"])] = \
+                b["stats"]["median"]
+        elif b["name"].startswith("test_end_to_end"):
+            med[("association", b["params"]["n"], b["params"]["outliers"], "match")] = \
+                b["stats"]["median"]
+    out = []
+    for kind in ("distance", "association"):
+        cols = ["native", "cliquematch", "igraph"] + (["match"] if kind == "association" else [])
+        head = "| features | outliers | " + " | ".join(f"{c} ms" for c in cols) + \
+            " | ours / cliquematch | ours / igraph |" + \
+            (" match / cliquematch |" if kind == "association" else "")
+        out += [f"\n{kind} graphs\n", head, "|" + "---|" * (head.count("|") - 1)]
+        for n in SIZES:
+            for o in OUTLIERS:
+                t = {c: med.get((kind, n, o, c)) for c in cols}
+                cells = [f"{t[c] * 1e3:.1f}" if t[c] else "-" for c in cols]
+
+                def ratio(a, b, t=t):
+                    return f"{t[a] / t[b]:.2f}" if t[a] and t[b] else "-"
+                row = f"| {n} | {int(o * 100)} % | " + " | ".join(cells) + \
+                    f" | {ratio('native', 'cliquematch')} | {ratio('native', 'igraph')} |"
+                if kind == "association":
+                    row += f" {ratio('match', 'cliquematch')} |"
+                out.append(row)
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    print(ratio_tables(sys.argv[1]))

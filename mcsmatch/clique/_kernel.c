@@ -634,6 +634,13 @@ static int run(S *s, const int32_t *initial, int n_initial, int starts, size_t l
         int maxc = 0;
         for (int64_t i = 0; i < k; i++) {
             int32_t v = stack[i];
+            if (!(i & 1023) && now() > s->deadline) { /* no time for the colouring */
+                *optimal = 0;
+                st->upper = s->upper_cap;
+                st->colour_time = now() - t1;
+                rc = 0;
+                goto done;
+            }
             for (int64_t e = ip[v]; e < ip[v + 1]; e++) {
                 int32_t u = s->indices[e];
                 if (colour[u])
