@@ -522,11 +522,21 @@ def _split(xy: NDArray[np.float64], i0: int, i1: int, p: ExtractionParams,
 
 def _lines(xy: NDArray[np.float64], runs: list[tuple[int, int]], p: ExtractionParams) -> LineFit:
     """Split each run, merge collinear neighbours (across runs too), fit, filter."""
+    return _line_segments(xy, runs, p)[0]
+
+
+def _line_segments(xy: NDArray[np.float64], runs: list[tuple[int, int]], p: ExtractionParams
+                   ) -> tuple[LineFit, list[tuple[int, int]]]:
+    """:func:`_lines` plus each line's reading span ``(i0, i1)`` (inclusive, indices into ``xy``).
+
+    A span merged across clusters may include readings that were not fitted (a pole's shadow);
+    the oriented features (:mod:`mcsmatch.oriented`) keep only the readings near the line.
+    """
     pieces: list[tuple[int, int]] = []
     for a, b in runs:
         _split(xy, a, b, p, pieces)
     if not pieces:
-        return _empty_lines()
+        return _empty_lines(), []
     x, y = xy[:, 0], xy[:, 1]
     cums = [np.concatenate([[0.0], np.cumsum(q)]).tolist() for q in (x, y, x * x, y * y, x * y)]
     segs = []
@@ -562,11 +572,12 @@ def _lines(xy: NDArray[np.float64], runs: list[tuple[int, int]], p: ExtractionPa
     merged = merge_pass([(sg, sg.fit()) for sg in segs])
     merged = [item for item in merged if strong(item)]
     if not merged:
-        return _empty_lines()
+        return _empty_lines(), []
     merged = merge_pass(merged)
 
-    rho, alpha, ends, resid, npts = [], [], [], [], []
+    rho, alpha, ends, resid, npts, spans = [], [], [], [], [], []
     for seg, (r_, a_, rms) in merged:
+        spans.append((seg.i0, seg.i1))
         e = _ends(seg, r_, a_, xs, ys)
         rho.append(r_)
         alpha.append(a_)
@@ -574,9 +585,9 @@ def _lines(xy: NDArray[np.float64], runs: list[tuple[int, int]], p: ExtractionPa
         resid.append(rms)
         npts.append(seg.n)
     if not rho:
-        return _empty_lines()
+        return _empty_lines(), []
     return LineFit(np.array(rho), np.array(alpha), np.array(ends, dtype=np.float64),
-                   np.array(resid), np.array(npts, dtype=np.int64))
+                   np.array(resid), np.array(npts, dtype=np.int64)), spans
 
 
 def _ends(seg: _Seg, rho: float, alpha: float, xs: list[float], ys: list[float]
@@ -733,9 +744,15 @@ def _half_step(xy: NDArray[np.float64], i_end: int, i_in: int, bearing: float,
     return edge + s * d
 
 
-def _points_and_edges(scan: Scan, cl: _Clusters, p: ExtractionParams
+def _points_and_edges(scan: Scan, cl: _Clusters, p: ExtractionParams,
+                      edge_meta: list[tuple[int, int, int]] | None = None
                       ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
-    """Foreground points and edges from the cluster ends (§3). O(m) plus O(1) per candidate."""
+    """Foreground points and edges from the cluster ends (§3). O(m) plus O(1) per candidate.
+
+    When ``edge_meta`` is a list, one ``(feature_row, i_end, i_in)`` is appended per EDGE: its
+    row in the returned arrays and the reading indices (into ``cl.xy``) of its end reading and of
+    the innermost reading of its local line (what :mod:`mcsmatch.oriented` needs for the normal).
+    """
     n_read = cl.last - cl.first + 1
     boundary_far = not p.skip_fov_boundary
     left_behind = ((cl.left == Beyond.BEHIND) | (cl.left == Beyond.FAR)
@@ -777,6 +794,8 @@ def _points_and_edges(scan: Scan, cl: _Clusters, p: ExtractionParams
             if p.edge_position == "half_step" and step > 0:
                 outward = -0.5 * step if i_end == i0 else 0.5 * step
                 edge = _half_step(cl.xy, i_end, i_in, scan.angles[cl.v[i_end]] + outward, edge)
+            if edge_meta is not None:
+                edge_meta.append((len(out_xy), i_end, i_in))
             out_xy.append(edge)
             out_kind.append(PointKind.EDGE)
     if not out_xy:
@@ -784,7 +803,8 @@ def _points_and_edges(scan: Scan, cl: _Clusters, p: ExtractionParams
     return np.array(out_xy, dtype=np.float64), np.array(out_kind, dtype=np.int8)
 
 
-def extract_features(scan: Scan, params: ExtractionParams | None = None) -> FeatureSet:
+def extract_features(scan: Scan, params: ExtractionParams | None = None, *,
+                     oriented: bool = False, oriented_params=None) -> FeatureSet:
     """Extract foreground points, foreground edges and lines from one scan (paper §3).
 
     Parameters
@@ -793,6 +813,12 @@ def extract_features(scan: Scan, params: ExtractionParams | None = None) -> Feat
         ``n`` beams; any mix of valid, no-return and unknown readings, ``n = 0`` included.
     params : ExtractionParams, optional
         Thresholds; the defaults when omitted.
+    oriented : bool
+        Also build the oriented features (corners, segments, edges with normals; issue 11,
+        :mod:`mcsmatch.oriented`) into ``FeatureSet.oriented``. Off by default: the points and
+        lines are the same either way, and the triad and MCS matchers do not use them.
+    oriented_params : OrientedParams, optional
+        Their thresholds (:class:`mcsmatch.oriented.OrientedParams`).
 
     Returns
     -------
@@ -826,13 +852,24 @@ def extract_features(scan: Scan, params: ExtractionParams | None = None) -> Feat
     p = _check_params(params)
     cl = _cluster(scan, p)
     if cl.first.size == 0:
+        if oriented:
+            from .features import OrientedFeatures
+
+            return FeatureSet.empty().with_oriented(OrientedFeatures.empty())
         return FeatureSet.empty()
-    pts, kinds = _points_and_edges(scan, cl, p)
+    edge_meta: list[tuple[int, int, int]] | None = [] if oriented else None
+    pts, kinds = _points_and_edges(scan, cl, p, edge_meta)
     runs = [(a, b) for a, b in zip(cl.first.tolist(), cl.last.tolist(), strict=True)
             if b - a + 1 >= p.line_min_readings]
-    lines = _lines(cl.xy, runs, p) if runs else _empty_lines()
+    lines, spans = _line_segments(cl.xy, runs, p) if runs else (_empty_lines(), [])
     logger.debug("scan %d: %d clusters, %d points/edges, %d lines", scan.index, cl.first.size,
                  pts.shape[0], lines.rho.size)
-    return FeatureSet(points=pts, point_kinds=kinds, line_rho=lines.rho, line_alpha=lines.alpha,
-                      line_endpoints=lines.endpoints, line_residual=lines.residual,
-                      line_n_points=lines.n_points)
+    fs = FeatureSet(points=pts, point_kinds=kinds, line_rho=lines.rho, line_alpha=lines.alpha,
+                    line_endpoints=lines.endpoints, line_residual=lines.residual,
+                    line_n_points=lines.n_points)
+    if oriented:
+        from .oriented import build_oriented
+
+        fs = fs.with_oriented(build_oriented(scan, cl, fs, spans, edge_meta or [], p,
+                                             oriented_params))
+    return fs

@@ -6,6 +6,7 @@ import sys
 
 import pytest
 
+import mcsmatch
 from mcsmatch import __version__
 from mcsmatch.cli import main
 
@@ -53,7 +54,7 @@ def test_demo_small_run(tmp_path, capsys):
                  "summary.json", "matches.csv", "config.json"):
         assert (out / name).stat().st_size > 0
     summaries = json.loads((out / "summary.json").read_text())
-    assert {s["matcher"] for s in summaries} == {"triad", "mcs"}
+    assert {s["matcher"] for s in summaries} == set(mcsmatch.MATCHERS)  # every registered one
     assert all(s["matches_attempted"] == 120 * 3 - 3 for s in summaries)  # own scans excluded
     assert all(s["true_accepted"] > 0 for s in summaries)
 

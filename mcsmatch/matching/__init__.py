@@ -58,3 +58,8 @@ def match(ref: FeatureSet | Scan, query: FeatureSet | Scan, method: str = "triad
 from .mcs import MCSMatcher, MCSParams  # noqa: E402
 
 __all__ += ["MCSMatcher", "MCSParams"]
+
+# the single-correspondence matcher (issue 11) registers itself the same way
+from .single import SingleMatcher, SingleParams  # noqa: E402
+
+__all__ += ["SingleMatcher", "SingleParams"]

@@ -1,0 +1,641 @@
+"""The single-correspondence matcher (``single``): one oriented feature fixes the pose.
+
+After Fraundorfer and Bischof, "Global localization from a single feature correspondence"
+(seed 002, §3 and Algorithm 1), in 2D. A corner, a segment with real end points or a foreground
+edge with its normal carries a full local frame (:mod:`mcsmatch.oriented`), so one correspondence
+between a ref feature and a query feature gives the relative pose
+``T_ref_query = T_ref_fr @ T_query_fq.inv()``. The matcher:
+
+1. **Anchors.** Every oriented feature of each set is an anchor; so is every point feature paired
+   with each of its ``pair_neighbours`` nearest points (frame at the point, heading to the
+   neighbour, descriptor: their distance). Pairs make the matcher work on point-only sets (the
+   contract suite's random scenes) and add hypotheses where oriented features are few.
+2. **Candidate correspondences in order of descriptor distance.** Per kind, a KD-tree over the ref
+   anchors' scaled descriptors (:attr:`SingleParams.descriptor_scale`); each query anchor's nearest
+   ref anchors whose ``shape`` agrees within tolerance; all candidates sorted by distance and cut
+   at ``max_hypotheses`` (2000, where the seed stops).
+3. **Each gives a pose**, judged (vectorised over all of them) by how many *other* features it
+   verifies: query points within ``d_max`` of a ref point, query lines whose midpoint lies within
+   ``d_max`` of a ref line sample with the same direction.
+4. **Sensor-model score** of the best ``n_scored``: a likelihood field, the mean over (up to
+   ``n_score_points``) query readings of ``exp(-d^2 / 2 sigma^2)``, ``d`` the distance to the
+   nearest ref reading (``score_sigma``). This is the "equivalent" the issue allows while the
+   range-image sensor model (:mod:`mcsmatch.scoring`) is not in use here: it needs only the raw
+   readings a :class:`~mcsmatch.features.OrientedFeatures` carries, so it also works against a
+   global map made of many scans. Hypotheses are ranked by ``verified + score_weight * score``.
+5. **Sub-sampling (Algorithm 1).** For the ``n_refine`` best correspondences of oriented
+   features, ``n_subsamples`` random subsets of ``subsample_size`` supporting readings per line
+   (the seed's n = 50, p = 10) re-estimate the query feature's frame; each gives one more
+   hypothesis, judged the same way. The best of all goes to the shared verification
+   (:func:`~mcsmatch.matching.base.verify_pose`: one-to-one nearest neighbours, least-squares
+   refit).
+6. **Acceptance.** The shared rule (``N`` verified features, ``min_constraint``, the odometry
+   gate); *or*, when fewer than ``N`` features verify, **one oriented correspondence alone**: its
+   query support readings lie on the ref feature's (``single_support`` of them within
+   ``support_tol``) and the sensor-model score reaches ``single_min_score``. The result says so:
+   ``reason`` starts with "accepted from one oriented correspondence", ``info["support"]`` is the
+   number of verified features, ``info["single_correspondence"]`` is True.
+
+Complexity: O(A log A) for ``A`` anchors (KD-trees, cached per feature set: a global map is
+indexed once), then O(H (P + L) log) for ``H <= max_hypotheses`` hypotheses of ``P`` points and
+``L`` lines, plus O(n_scored * n_score_points log n) for the score.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..features import FeatureSet, OrientedKind
+from ..geometry import Pose2D, wrap_angle
+from ..scan import Scan
+from . import register_matcher
+from .base import AcceptanceParams, Matcher, MatchResult, position_constraint, verify_pose
+
+__all__ = ["SingleParams", "SingleMatcher", "Hypotheses", "PAIR_KIND"]
+
+#: Anchor kind of a point pair (after the three :class:`~mcsmatch.features.OrientedKind`).
+PAIR_KIND = 3
+
+
+@dataclass(frozen=True, slots=True)
+class SingleParams:
+    """Parameters of the ``single`` matcher (module docstring for the algorithm).
+
+    Attributes
+    ----------
+    max_hypotheses : int
+        Candidate correspondences evaluated at most (the seed stops at 2000).
+    n_subsamples, subsample_size : int
+        Algorithm 1's ``n`` and ``p`` (the seed's 50 and 10): subsets per refined correspondence
+        and readings per line in each.
+    n_refine : int
+        Best oriented correspondences whose support is sub-sampled (5: the cost stays about
+        0.5 ms; on the simulated corridor more did not change the chosen pose).
+    n_scored : int
+        Best hypotheses (by verified features) that get the sensor-model score.
+    n_score_points : int
+        Query readings the score uses at most (evenly spaced in scan order).
+    score_sigma : float
+        m. Likelihood-field width: 0.1 m covers the ref's own beam spacing at 5 m (9 cm at 1
+        degree) and the 1-3 cm range noise.
+    score_weight : float
+        A perfect score weighs as much as this many verified features (10: about one scan's
+        worth of features on Intel, 11 per scan, so both kinds of evidence count).
+    pair_neighbours : int
+        Nearest points each point is paired with as an anchor.
+    pair_max_distance : float
+        m. Longest anchor pair (longer pairs: more leverage, less chance both are seen).
+    descriptor_scale : tuple of float
+        Descriptor units per kind: ``(shape, context)`` for corners (0.1 rad, 0.5 m), segments
+        (0.15 m, 0.5 m), edges (0.1, 0.5 m) and pairs (0.05 m, -); distances in the KD-tree are
+        in these units. Roughly the measurement noise of each, so a difference of 1 is "one
+        sigma".
+    shape_tolerance : tuple of float
+        Largest ``shape`` difference of a candidate, per kind: corners 0.25 rad, segments 0.3 m
+        (plus 10 % of the length: end points are a beam spacing uncertain), edges 0.5 (the
+        handedness must agree), pairs 0.15 m.
+    support_tol : float
+        m. A query support reading agrees with the ref feature within this of a ref support
+        reading (twice the ref's beam spacing at 3 m plus noise).
+    single_support : float
+        Fraction of the query feature's support that must agree for a one-correspondence match.
+    single_min_score : float
+        Sensor-model score a one-correspondence match needs (0.6: most of the scan explained).
+    min_score : float
+        Sensor-model score every accepted match needs, when both sets carry raw readings (0:
+        off, the shared rule alone; the global localisation sets it).
+    seed : int
+        Seeds the subset draws (results are reproducible).
+    """
+
+    max_hypotheses: int = 2000
+    n_subsamples: int = 50
+    subsample_size: int = 10
+    n_refine: int = 5
+    n_scored: int = 40
+    n_score_points: int = 60
+    score_sigma: float = 0.1
+    score_weight: float = 10.0
+    pair_neighbours: int = 4
+    pair_max_distance: float = 10.0
+    descriptor_scale: tuple[tuple[float, float], ...] = ((0.1, 0.5), (0.15, 0.5), (0.1, 0.5),
+                                                         (0.05, 1.0))
+    shape_tolerance: tuple[float, ...] = (0.25, 0.3, 0.5, 0.15)
+    support_tol: float = 0.1
+    single_support: float = 0.8
+    single_min_score: float = 0.6
+    min_score: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("max_hypotheses", "subsample_size", "n_scored", "n_score_points",
+                     "pair_neighbours"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"SingleParams.{name} must be an integer >= 1, got {value!r}")
+        for name in ("n_subsamples", "n_refine"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 0:
+                raise ValueError(f"SingleParams.{name} must be an integer >= 0, got {value!r}")
+        for name in ("score_sigma", "pair_max_distance", "support_tol"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"SingleParams.{name} must be finite and > 0, got {value!r}")
+        for name in ("score_weight", "single_support", "single_min_score", "min_score"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"SingleParams.{name} must be finite and >= 0, got {value!r}")
+        if len(self.descriptor_scale) != 4 or len(self.shape_tolerance) != 4:
+            raise ValueError("descriptor_scale and shape_tolerance need one entry per anchor "
+                             "kind (corner, segment, edge, pair)")
+
+
+# ---------------------------------------------------------------------------------------------
+# anchors and the per-feature-set index (cached: a global map is indexed once)
+
+
+@dataclass(eq=False)
+class _Index:
+    kinds: NDArray[np.int64]  # (A,)
+    frames: NDArray[np.float64]  # (A, 3)
+    shape: NDArray[np.float64]  # (A,)
+    scaled: NDArray[np.float64]  # (A, 3) descriptor in KD-tree units
+    oriented_row: NDArray[np.int64]  # (A,) row in features.oriented, -1 for pairs
+    trees: dict[int, Any]  # kind -> (cKDTree, anchor indices)
+    point_tree: Any
+    line_tree: Any
+    line_sample_alpha: NDArray[np.float64]
+    scan_tree: Any
+    scan_points: NDArray[np.float64]
+    line_mid: NDArray[np.float64]
+    line_alpha: NDArray[np.float64]
+
+
+_CACHE: dict[int, tuple[FeatureSet, SingleParams, _Index]] = {}
+_CACHE_SIZE = 8
+
+
+def _index(fs: FeatureSet, p: SingleParams) -> _Index:
+    hit = _CACHE.get(id(fs))
+    if hit is not None and hit[0] is fs and hit[1] == p:
+        return hit[2]
+    idx = _build_index(fs, p)
+    if len(_CACHE) >= _CACHE_SIZE:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[id(fs)] = (fs, p, idx)
+    return idx
+
+
+def _pair_anchors(fs: FeatureSet, p: SingleParams):
+    from scipy.spatial import cKDTree
+
+    pts = fs.points
+    n = pts.shape[0]
+    if n < 2:
+        return np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64)
+    k = min(p.pair_neighbours + 1, n)
+    d, j = cKDTree(pts).query(pts, k=k)
+    i = np.repeat(np.arange(n), k)
+    d, j = d.reshape(-1), j.reshape(-1)
+    keep = (j != i) & (d > 1e-6) & (d <= p.pair_max_distance)
+    i, j, d = i[keep], j[keep], d[keep]
+    v = pts[j] - pts[i]
+    frames = np.column_stack([pts[i], np.arctan2(v[:, 1], v[:, 0])])
+    # pairs of different point kinds never match: encode the kinds in the anchor kind
+    sub = fs.point_kinds[i].astype(np.int64) * 2 + fs.point_kinds[j].astype(np.int64)
+    return frames, d, sub
+
+
+def _build_index(fs: FeatureSet, p: SingleParams) -> _Index:
+    from scipy.spatial import cKDTree
+
+    kinds, frames, shape, ctx, orow = [], [], [], [], []
+    o = fs.oriented
+    if o is not None and len(o):
+        kinds.append(o.kinds.astype(np.int64))
+        frames.append(o.frames)
+        shape.append(o.descriptors[:, 0])
+        ctx.append(o.descriptors[:, 1:])
+        orow.append(np.arange(len(o)))
+    pf, pd, psub = _pair_anchors(fs, p)
+    if pf.shape[0]:
+        kinds.append(PAIR_KIND + 10 * (1 + psub))  # 13, 23, 33, 43: pairs by point kinds
+        frames.append(pf)
+        shape.append(pd)
+        ctx.append(np.zeros((pd.size, 2)))
+        orow.append(np.full(pd.size, -1))
+    if kinds:
+        k_arr = np.concatenate(kinds)
+        f_arr = np.concatenate(frames)
+        s_arr = np.concatenate(shape)
+        c_arr = np.concatenate(ctx)
+        o_arr = np.concatenate(orow)
+    else:
+        k_arr = np.zeros(0, np.int64)
+        f_arr = np.zeros((0, 3))
+        s_arr = np.zeros(0)
+        c_arr = np.zeros((0, 2))
+        o_arr = np.zeros(0, np.int64)
+    base = np.where(k_arr >= 10, PAIR_KIND, k_arr)
+    scale = np.array(p.descriptor_scale)[base] if k_arr.size else np.zeros((0, 2))
+    scaled = np.column_stack([s_arr / scale[:, 0], c_arr / scale[:, 1:2]]) if k_arr.size \
+        else np.zeros((0, 3))
+    trees = {}
+    for kind in np.unique(k_arr).tolist():
+        sel = np.flatnonzero(k_arr == kind)
+        trees[kind] = (cKDTree(scaled[sel]), sel)
+    point_tree = cKDTree(fs.points) if fs.n_points else None
+    line_tree, sample_alpha = None, np.zeros(0)
+    if fs.n_lines:
+        samples, alphas = [], []
+        for (a, b), alpha in zip(fs.line_endpoints, fs.line_alpha, strict=True):
+            m = max(2, int(math.ceil(float(np.hypot(*(b - a))) / 0.25)) + 1)
+            t = np.linspace(0.0, 1.0, m)[:, None]
+            samples.append(a + t * (b - a))
+            alphas.append(np.full(m, alpha))
+        line_tree = cKDTree(np.concatenate(samples))
+        sample_alpha = np.concatenate(alphas)
+    scan_pts = o.scan_points if o is not None else np.zeros((0, 2))
+    scan_tree = cKDTree(scan_pts) if scan_pts.shape[0] else None
+    return _Index(k_arr, f_arr, s_arr, scaled, o_arr, trees, point_tree, line_tree,
+                  sample_alpha, scan_tree, scan_pts, fs.line_endpoints.mean(axis=1)
+                  if fs.n_lines else np.zeros((0, 2)), fs.line_alpha)
+
+
+# ---------------------------------------------------------------------------------------------
+# hypotheses
+
+
+@dataclass(frozen=True, eq=False)
+class Hypotheses:
+    """The pose hypotheses one match evaluated (for inspection and tests).
+
+    Attributes
+    ----------
+    poses : ndarray, shape (H, 3)
+        ``(x, y, theta)`` of each ``T_ref_query`` hypothesis.
+    verified : ndarray of int, shape (H,)
+        Other features each verifies (the fast count of the module docstring, step 3).
+    score : ndarray, shape (H,)
+        Sensor-model score (NaN where not computed).
+    ref_anchor, query_anchor : ndarray of int, shape (H,)
+        The correspondence each came from (anchor indices).
+    kind : ndarray of int, shape (H,)
+        Anchor kind (0 corner, 1 segment, 2 edge, >= 10 point pair).
+    subsampled : ndarray of bool, shape (H,)
+        True for the hypotheses from sub-sampled support (Algorithm 1), False for the raw
+        frame-to-frame one.
+    capped : bool
+        Whether ``max_hypotheses`` cut the candidate list.
+    """
+
+    poses: NDArray[np.float64]
+    verified: NDArray[np.int64]
+    score: NDArray[np.float64]
+    ref_anchor: NDArray[np.int64]
+    query_anchor: NDArray[np.int64]
+    kind: NDArray[np.int64]
+    subsampled: NDArray[np.bool_]
+    capped: bool
+
+    def __len__(self) -> int:
+        return int(self.poses.shape[0])
+
+    def combined(self, weight: float) -> NDArray[np.float64]:
+        """``verified + weight * score`` (score 0 where not computed)."""
+        return self.verified + weight * np.nan_to_num(self.score, nan=0.0)
+
+
+def _compose(fr: NDArray[np.float64], fq: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``T_ref_query = F_r @ F_q^-1`` for rows of frames ``(H, 3)``."""
+    th = wrap_angle(fr[:, 2] - fq[:, 2])
+    c, s = np.cos(th), np.sin(th)
+    tx = fr[:, 0] - (c * fq[:, 0] - s * fq[:, 1])
+    ty = fr[:, 1] - (s * fq[:, 0] + c * fq[:, 1])
+    return np.column_stack([tx, ty, th])
+
+
+def _apply(poses: NDArray[np.float64], pts: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(H, K, 2)``: points ``(K, 2)`` under each pose ``(H, 3)``."""
+    c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+    x = c * pts[None, :, 0] - s * pts[None, :, 1] + poses[:, 0:1]
+    y = s * pts[None, :, 0] + c * pts[None, :, 1] + poses[:, 1:2]
+    return np.stack([x, y], axis=-1)
+
+
+def _count_verified(ref: _Index, query: FeatureSet, poses: NDArray[np.float64],
+                    acc: AcceptanceParams) -> NDArray[np.int64]:
+    """Fast verification count per pose (module docstring, step 3). O(H (P + L) log)."""
+    h = poses.shape[0]
+    count = np.zeros(h, dtype=np.int64)
+    if h == 0:
+        return count
+    if ref.point_tree is not None and query.n_points:
+        q = _apply(poses, query.points).reshape(-1, 2)
+        d, _ = ref.point_tree.query(q, k=1, distance_upper_bound=acc.d_max)
+        count += np.isfinite(d).reshape(h, -1).sum(axis=1)
+    if ref.line_tree is not None and query.n_lines:
+        mid = query.line_endpoints.mean(axis=1)
+        q = _apply(poses, mid).reshape(-1, 2)
+        d, j = ref.line_tree.query(q, k=1, distance_upper_bound=acc.d_max)
+        ok = np.isfinite(d)
+        jj = np.where(ok, j, 0)
+        alpha_q = (query.line_alpha[None, :] + poses[:, 2:3]).reshape(-1)
+        da = np.abs(wrap_angle(ref.line_sample_alpha[jj] - alpha_q)) if ref.line_sample_alpha.size \
+            else np.zeros_like(alpha_q)
+        ok &= da < acc.line_angle_tolerance
+        count += ok.reshape(h, -1).sum(axis=1)
+    return count
+
+
+def _sensor_score(ref: _Index, query_pts: NDArray[np.float64], poses: NDArray[np.float64],
+                  sigma: float) -> NDArray[np.float64]:
+    """Likelihood-field score in [0, 1] per pose (module docstring, step 4); NaN without data."""
+    if ref.scan_tree is None or query_pts.shape[0] == 0 or poses.shape[0] == 0:
+        return np.full(poses.shape[0], np.nan)
+    q = _apply(poses, query_pts).reshape(-1, 2)
+    d, _ = ref.scan_tree.query(q, k=1, distance_upper_bound=4.0 * sigma)
+    lik = np.where(np.isfinite(d), np.exp(-0.5 * (np.minimum(d, 4 * sigma) / sigma) ** 2), 0.0)
+    return lik.reshape(poses.shape[0], -1).mean(axis=1)
+
+
+def _score_points(fs: FeatureSet, n: int) -> NDArray[np.float64]:
+    if fs.oriented is None or fs.oriented.scan_points.shape[0] == 0:
+        return np.zeros((0, 2))
+    pts = fs.oriented.scan_points
+    if pts.shape[0] <= n:
+        return pts
+    return pts[np.linspace(0, pts.shape[0] - 1, n).round().astype(np.int64)]
+
+
+# ---------------------------------------------------------------------------------------------
+# the matcher
+
+
+@register_matcher
+class SingleMatcher(Matcher):
+    """Single-correspondence matcher (module docstring; issue 11, seed 002 Algorithm 1).
+
+    Parameters
+    ----------
+    acceptance : AcceptanceParams, optional
+        The shared verification and acceptance rules.
+    params : SingleParams, optional
+        The matcher's own parameters; keyword fields of :class:`SingleParams` may be given
+        directly instead (``SingleMatcher(max_hypotheses=500)``).
+
+    Examples
+    --------
+    >>> from mcsmatch.synthetic import random_scene
+    >>> s = random_scene(20, outlier_ratio=0.3, sigma=0.02, rng=1)
+    >>> r = SingleMatcher().match(s.ref, s.query)
+    >>> bool(r), r.T_ref_query.isclose(s.T_ref_query, atol=0.1, atol_theta=0.02)
+    (True, True)
+    """
+
+    name: ClassVar[str] = "single"
+
+    def __init__(self, acceptance: AcceptanceParams | None = None,
+                 params: SingleParams | None = None, **fields: Any) -> None:
+        super().__init__(acceptance)
+        if params is not None and fields:
+            raise TypeError("pass either params= or SingleParams fields, not both")
+        self.params = params if params is not None else SingleParams(**fields)
+
+    # the base class's abstract hook: the candidate poses, best first
+    def _candidates(self, ref: FeatureSet, query: FeatureSet,
+                    timings: dict[str, float]) -> tuple[list[Pose2D], bool, dict[str, Any]]:
+        hyps = self.hypotheses(ref, query, timings=timings)
+        order = np.argsort(-hyps.combined(self.params.score_weight), kind="stable")
+        return ([Pose2D.from_xytheta(hyps.poses[i]) for i in order[:3]], not hyps.capped,
+                {"hypotheses": len(hyps)})
+
+    def candidates(self, ref: FeatureSet, query: FeatureSet, *, deadline: float | None = None):
+        """Candidate poses best first (``Candidates`` when the matcher protocol provides it)."""
+        poses, optimal, info = self._candidates(ref, query, {})
+        try:
+            from .protocol import Candidates, Hypothesis  # the public protocol, once landed
+        except ImportError:
+            return poses
+        return Candidates(tuple(Hypothesis(T) for T in poses), optimal=optimal, stats=info)
+
+    def hypotheses(self, ref: FeatureSet, query: FeatureSet, *,
+                   timings: dict[str, float] | None = None) -> Hypotheses:
+        """Every pose hypothesis the match evaluates, with its verification count and score.
+
+        Steps 1-5 of the module docstring, without the final verification and acceptance.
+        """
+        p = self.params
+        acc = self.acceptance
+        timings = {} if timings is None else timings
+        t0 = time.perf_counter()
+        ri, qi = _index(ref, p), _index(query, p)
+        t1 = time.perf_counter()
+        timings["index"] = t1 - t0
+        # --- candidate correspondences in order of descriptor distance -------------------
+        dist, ra, qa = [], [], []
+        n_q = max(qi.kinds.size, 1)
+        per_query = max(4, int(math.ceil(2.0 * p.max_hypotheses / n_q)))
+        for kind, (_qtree, qsel) in qi.trees.items():
+            if kind not in ri.trees:
+                continue
+            rtree, rsel = ri.trees[kind]
+            k = min(per_query, rsel.size)
+            d, j = rtree.query(qi.scaled[qsel], k=k)
+            d, j = d.reshape(qsel.size, -1), j.reshape(qsel.size, -1)
+            r_idx = rsel[j]
+            q_idx = np.repeat(qsel[:, None], k, axis=1)
+            base = PAIR_KIND if kind >= 10 else kind
+            tol = p.shape_tolerance[base]
+            if base == OrientedKind.SEGMENT:
+                tol = tol + 0.1 * qi.shape[q_idx]
+            ok = np.abs(ri.shape[r_idx] - qi.shape[q_idx]) <= tol
+            dist.append(d[ok])
+            ra.append(r_idx[ok])
+            qa.append(q_idx[ok])
+        if dist:
+            dist_a, ra_a, qa_a = np.concatenate(dist), np.concatenate(ra), np.concatenate(qa)
+        else:
+            dist_a, ra_a, qa_a = np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64)
+        order = np.argsort(dist_a, kind="stable")
+        capped = order.size > p.max_hypotheses
+        order = order[:p.max_hypotheses]
+        ra_a, qa_a = ra_a[order], qa_a[order]
+        poses = _compose(ri.frames[ra_a], qi.frames[qa_a])
+        verified = _count_verified(ri, query, poses, acc)
+        score = np.full(poses.shape[0], np.nan)
+        t2 = time.perf_counter()
+        timings["hypotheses"] = t2 - t1
+        # --- sensor-model score of the best --------------------------------------------------
+        q_pts = _score_points(query, p.n_score_points)
+        top = np.argsort(-verified, kind="stable")[:p.n_scored]
+        score[top] = _sensor_score(ri, q_pts, poses[top], p.score_sigma)
+        t3 = time.perf_counter()
+        timings["score"] = t3 - t2
+        kinds = ri.kinds[ra_a]
+        sub = np.zeros(poses.shape[0], dtype=bool)
+        # --- Algorithm 1: sub-sample the support of the best oriented correspondences -------
+        if p.n_subsamples and query.oriented is not None and poses.shape[0]:
+            comb = verified + p.score_weight * np.nan_to_num(score, nan=0.0)
+            cand = [int(i) for i in np.argsort(-comb, kind="stable") if kinds[i] < PAIR_KIND]
+            rng = np.random.default_rng(p.seed)
+            new_poses, new_r, new_q = [], [], []
+            for i in cand[:p.n_refine]:
+                row = int(qi.oriented_row[qa_a[i]])
+                frames = _subsample_frames(query, row, p, rng)
+                if frames is None:
+                    continue
+                fr = np.repeat(ri.frames[ra_a[i]][None, :], frames.shape[0], axis=0)
+                new_poses.append(_compose(fr, frames))
+                new_r.append(np.full(frames.shape[0], ra_a[i]))
+                new_q.append(np.full(frames.shape[0], qa_a[i]))
+            if new_poses:
+                np_ = np.concatenate(new_poses)
+                v_new = _count_verified(ri, query, np_, acc)
+                s_new = _sensor_score(ri, q_pts, np_, p.score_sigma)
+                poses = np.concatenate([poses, np_])
+                verified = np.concatenate([verified, v_new])
+                score = np.concatenate([score, s_new])
+                ra_a = np.concatenate([ra_a, np.concatenate(new_r)])
+                qa_a = np.concatenate([qa_a, np.concatenate(new_q)])
+                kinds = np.concatenate([kinds, ri.kinds[np.concatenate(new_r)]])
+                sub = np.concatenate([sub, np.ones(np_.shape[0], dtype=bool)])
+        timings["subsample"] = time.perf_counter() - t3
+        return Hypotheses(poses, verified, score, ra_a, qa_a, kinds, sub, bool(capped))
+
+    def _usable_pair(self, ref: FeatureSet, query: FeatureSet) -> bool:
+        if ref.oriented is not None and query.oriented is not None and len(ref.oriented) \
+                and len(query.oriented):
+            return True
+        return min(ref.n_features, query.n_features) >= 3
+
+    def match(self, ref: FeatureSet | Scan, query: FeatureSet | Scan, *,
+              predicted: Pose2D | None = None) -> MatchResult:
+        """Match ``query`` against ``ref`` (module docstring); falsy when not accepted.
+
+        A :class:`~mcsmatch.scan.Scan` is turned into features with the oriented ones
+        (``extract_features(scan, oriented=True)``). Needs at least three features on each side,
+        or one oriented feature on each side.
+        """
+        from ..pose import pose_error
+
+        t0 = time.perf_counter()
+        ref_f, query_f = _as_oriented(ref), _as_oriented(query)
+        empty = np.empty((0, 2), dtype=np.int64)
+        timings: dict[str, float] = {}
+        if not self._usable_pair(ref_f, query_f):
+            timings["total"] = time.perf_counter() - t0
+            return MatchResult(self.name, False, empty, None, 0, True, timings,
+                               reason="fewer than 3 usable features and no oriented feature")
+        p, acc = self.params, self.acceptance
+        hyps = self.hypotheses(ref_f, query_f, timings=timings)
+        info: dict[str, Any] = {"hypotheses": len(hyps), "capped": hyps.capped}
+        if not len(hyps):
+            timings["total"] = time.perf_counter() - t0
+            return MatchResult(self.name, False, empty, None, 0, not hyps.capped, timings,
+                               reason="no candidate pose", info=info)
+        t1 = time.perf_counter()
+        comb = hyps.combined(p.score_weight)
+        ri = _index(ref_f, p)
+        q_pts = _score_points(query_f, p.n_score_points)
+        best = None
+        for i in np.argsort(-comb, kind="stable")[:3].tolist():
+            T, corr, rms = verify_pose(ref_f, query_f, Pose2D.from_xytheta(hyps.poses[i]), acc)
+            s = float(_sensor_score(ri, q_pts, np.array([T.as_xytheta()]), p.score_sigma)[0])
+            key = corr.shape[0] + p.score_weight * (0.0 if math.isnan(s) else s)
+            if best is None or key > best[0]:
+                best = (key, T, corr, rms, s, i)
+        timings["verify"] = time.perf_counter() - t1
+        _, T, corr, rms, s, i = best
+        n = int(corr.shape[0])
+        info.update(support=n, sensor_score=None if math.isnan(s) else s,
+                    anchor_kind=int(hyps.kind[i]), subsampled=bool(hyps.subsampled[i]),
+                    single_correspondence=False)
+        constraint = position_constraint(ref_f, corr)
+        info["position_constraint"] = constraint
+        have_score = not math.isnan(s)
+        accepted, reason = False, ""
+        if n >= acc.min_matches and constraint >= acc.min_constraint - 1e-9:
+            accepted, reason = True, "accepted"
+            if have_score and s < p.min_score:
+                accepted, reason = False, f"sensor-model score {s:.2f} < {p.min_score:g}"
+        elif n >= acc.min_matches:
+            reason = (f"{n} verified features fix the position only as well as "
+                      f"{constraint:.1f} points (< {acc.min_constraint:g})")
+        else:
+            reason = f"{n} verified features < N={acc.min_matches}"
+            kind = int(hyps.kind[i])
+            if kind < PAIR_KIND and have_score:
+                agree = _support_agreement(ref_f, query_f, ri, int(hyps.ref_anchor[i]),
+                                           int(hyps.query_anchor[i]), T, p)
+                info["support_agreement"] = agree
+                if agree >= p.single_support and s >= max(p.single_min_score, p.min_score):
+                    accepted = True
+                    info["single_correspondence"] = True
+                    reason = (f"accepted from one oriented correspondence "
+                              f"({OrientedKind(kind).name.lower()}, {n} features verified, "
+                              f"score {s:.2f})")
+        gate = None
+        if predicted is not None:
+            d, a = pose_error(T, predicted)
+            gate = (d, a)
+            if accepted and (d > acc.gate_distance or a > acc.gate_angle):
+                accepted = False
+                reason = f"outside the odometry gate ({d:.2f} m, {a:.3f} rad)"
+        timings["total"] = time.perf_counter() - t0
+        return MatchResult(self.name, accepted, corr, T, n, not hyps.capped, timings,
+                           reason=reason, rms=rms, gate=gate, info=info)
+
+
+def _as_oriented(data: FeatureSet | Scan) -> FeatureSet:
+    if isinstance(data, FeatureSet):
+        return data
+    if isinstance(data, Scan):
+        from ..extraction import extract_features
+
+        return extract_features(data, oriented=True)
+    raise TypeError(f"expected a FeatureSet or a Scan, got {type(data).__name__}")
+
+
+def _subsample_frames(query: FeatureSet, row: int, p: SingleParams,
+                      rng: np.random.Generator) -> NDArray[np.float64] | None:
+    """Algorithm 1's subsets of one query feature's support, refitted to ``(n, 3)`` frames."""
+    from ..oriented import refit_frames
+
+    o = query.oriented
+    sup = o.support_of(row)
+    lines = o.support_line[o.support_offsets[row]:o.support_offsets[row + 1]]
+    kind = int(o.kinds[row])
+    n_arms = 2 if kind == OrientedKind.CORNER else 1
+    cols = []
+    for arm in range(n_arms):
+        idx = np.flatnonzero(lines == arm)
+        if idx.size < 3:
+            return None
+        size = min(p.subsample_size, idx.size)
+        draws = np.argsort(rng.random((p.n_subsamples, idx.size)), axis=1)[:, :size]
+        cols.append(idx[draws])
+    subsets = np.concatenate(cols, axis=1)
+    return refit_frames(kind, sup, lines, o.frames[row], subsets)
+
+
+def _support_agreement(ref: FeatureSet, query: FeatureSet, ri: _Index, r_anchor: int,
+                       q_anchor: int, T: Pose2D, p: SingleParams) -> float:
+    """Fraction of the query feature's support within ``support_tol`` of the ref feature's."""
+    from scipy.spatial import cKDTree
+
+    r_row, q_row = int(ri.oriented_row[r_anchor]), int(_index(query, p).oriented_row[q_anchor])
+    if r_row < 0 or q_row < 0:
+        return 0.0
+    rs, qs = ref.oriented.support_of(r_row), query.oriented.support_of(q_row)
+    if rs.shape[0] == 0 or qs.shape[0] == 0:
+        return 0.0
+    d, _ = cKDTree(rs).query(T.apply(qs), k=1)
+    return float(np.mean(d <= p.support_tol))
+
