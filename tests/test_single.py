@@ -52,7 +52,7 @@ def test_subsampling_beats_the_raw_hypothesis_on_noisy_data():
     w = World(walls=[[[4.0, 1.0], [4.0, -2.0]], [[4.0, 1.0], [1.5, 1.0]]],
               circles=[[9.0, -6.0, 0.1], [10.0, 5.0, 0.1], [12.0, -1.0, 0.1], [8.0, 7.0, 0.1]],
               circle_labels=("pole",) * 4)
-    m = SingleMatcher()
+    m = SingleMatcher(n_refine=20, stop_fraction=2.0)  # refine every oriented correspondence
     A, B = Pose2D(), Pose2D(0.3, -0.2, 0.15)
     truth = B.relative_to(A)
     raw_err, sub_err = [], []
@@ -68,7 +68,7 @@ def test_subsampling_beats_the_raw_hypothesis_on_noisy_data():
         comb = h.combined(m.params.score_weight)
         raw = np.flatnonzero(corner & ~h.subsampled)
         sub = np.flatnonzero(corner & h.subsampled)
-        assert sub.size == m.params.n_subsamples * min(raw.size, m.params.n_refine)
+        assert sub.size and sub.size % m.params.n_subsamples == 0
         best_raw, best_sub = raw[np.argmax(comb[raw])], sub[np.argmax(comb[sub])]
         raw_err.append(pose_error(Pose2D.from_xytheta(h.poses[best_raw]), truth))
         sub_err.append(pose_error(Pose2D.from_xytheta(h.poses[best_sub]), truth))

@@ -18,7 +18,7 @@ from ..errors import MCSMatchError
 __all__ = ["main", "build_parser"]
 
 # subcommand modules: each has register(subparsers) and run(args) -> int
-_SUBCOMMANDS = ("demo", "match", "features", "evaluate", "bench", "devices")
+_SUBCOMMANDS = ("demo", "match", "features", "evaluate", "bench", "devices", "localise")
 
 
 class _Parser(argparse.ArgumentParser):

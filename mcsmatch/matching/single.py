@@ -57,10 +57,20 @@ from ..scan import Scan
 from . import register_matcher
 from .base import AcceptanceParams, Matcher, MatchResult, position_constraint, verify_pose
 
-__all__ = ["SingleParams", "SingleMatcher", "Hypotheses", "PAIR_KIND"]
+__all__ = ["SingleParams", "SingleMatcher", "Hypotheses", "PAIR_KIND", "anchor_votes"]
 
 #: Anchor kind of a point pair (after the three :class:`~mcsmatch.features.OrientedKind`).
 PAIR_KIND = 3
+#: A line and a point: frame at the foot of the perpendicular, heading along the line's normal.
+LINE_POINT_KIND = 4
+#: Two non-parallel lines: frame at their intersection, heading along the first one's normal.
+LINE_LINE_KIND = 5
+_N_KINDS = 6
+
+
+def _base_kind(code):
+    """Anchor kind codes >= 10 carry sub-kinds (point kinds) in their tens: ``code % 10``."""
+    return np.where(np.asarray(code) >= 10, np.asarray(code) % 10, np.asarray(code))
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,12 +81,20 @@ class SingleParams:
     ----------
     max_hypotheses : int
         Candidate correspondences evaluated at most (the seed stops at 2000).
+    batch_size : int
+        Candidates are evaluated in batches of this many, in descriptor order...
+    stop_fraction, stop_score : float
+        ...and the search stops after a batch whose best hypothesis verifies at least this
+        fraction of the query's features (and ``N``) with a sensor-model score of at least
+        ``stop_score`` (when the sets carry raw readings): a later candidate, further down the
+        descriptor order, would rarely beat it (RANSAC's adaptive stopping, in spirit). The
+        result is then marked not optimal. ``stop_fraction > 1`` evaluates every candidate.
     n_subsamples, subsample_size : int
         Algorithm 1's ``n`` and ``p`` (the seed's 50 and 10): subsets per refined correspondence
         and readings per line in each.
     n_refine : int
-        Best oriented correspondences whose support is sub-sampled (5: the cost stays about
-        0.5 ms; on the simulated corridor more did not change the chosen pose).
+        Best oriented correspondences whose support is sub-sampled (3: 150 more hypotheses,
+        a few ms against a whole map).
     n_scored : int
         Best hypotheses (by verified features) that get the sensor-model score.
     n_score_points : int
@@ -93,13 +111,19 @@ class SingleParams:
         m. Longest anchor pair (longer pairs: more leverage, less chance both are seen).
     descriptor_scale : tuple of float
         Descriptor units per kind: ``(shape, context)`` for corners (0.1 rad, 0.5 m), segments
-        (0.15 m, 0.5 m), edges (0.1, 0.5 m) and pairs (0.05 m, -); distances in the KD-tree are
-        in these units. Roughly the measurement noise of each, so a difference of 1 is "one
-        sigma".
+        (0.15 m, 0.5 m), edges (0.1, 0.5 m), point pairs (0.05 m), line-point anchors (signed
+        distance, 0.05 m) and line-line anchors (angle between the normals, 0.03 rad);
+        distances in the KD-tree are in these units. Roughly the measurement noise of each, so a
+        difference of 1 is "one sigma".
     shape_tolerance : tuple of float
         Largest ``shape`` difference of a candidate, per kind: corners 0.25 rad, segments 0.3 m
         (plus 10 % of the length: end points are a beam spacing uncertain), edges 0.5 (the
-        handedness must agree), pairs 0.15 m.
+        handedness must agree), pairs 0.15 m, line-point 0.15 m, line-line 0.1 rad.
+    line_anchor_reach : float
+        m. A line-point anchor needs the point's foot within this of the segment and the point
+        within ``pair_max_distance`` / 2 of the line; a line-line anchor needs the intersection
+        within this of both segments (3 m: a room's width; farther, a line's angle error moves
+        the intersection too much).
     support_tol : float
         m. A query support reading agrees with the ref feature within this of a ref support
         reading (twice the ref's beam spacing at 3 m plus noise).
@@ -115,9 +139,12 @@ class SingleParams:
     """
 
     max_hypotheses: int = 2000
+    batch_size: int = 200
+    stop_fraction: float = 0.5
+    stop_score: float = 0.6
     n_subsamples: int = 50
     subsample_size: int = 10
-    n_refine: int = 5
+    n_refine: int = 3
     n_scored: int = 40
     n_score_points: int = 60
     score_sigma: float = 0.1
@@ -125,8 +152,10 @@ class SingleParams:
     pair_neighbours: int = 4
     pair_max_distance: float = 10.0
     descriptor_scale: tuple[tuple[float, float], ...] = ((0.1, 0.5), (0.15, 0.5), (0.1, 0.5),
-                                                         (0.05, 1.0))
-    shape_tolerance: tuple[float, ...] = (0.25, 0.3, 0.5, 0.15)
+                                                         (0.05, 1.0), (0.05, 1.0),
+                                                         (0.03, 1.0))
+    shape_tolerance: tuple[float, ...] = (0.25, 0.3, 0.5, 0.15, 0.15, 0.1)
+    line_anchor_reach: float = 3.0
     support_tol: float = 0.1
     single_support: float = 0.8
     single_min_score: float = 0.6
@@ -135,7 +164,7 @@ class SingleParams:
 
     def __post_init__(self) -> None:
         for name in ("max_hypotheses", "subsample_size", "n_scored", "n_score_points",
-                     "pair_neighbours"):
+                     "pair_neighbours", "batch_size"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"SingleParams.{name} must be an integer >= 1, got {value!r}")
@@ -147,13 +176,14 @@ class SingleParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"SingleParams.{name} must be finite and > 0, got {value!r}")
-        for name in ("score_weight", "single_support", "single_min_score", "min_score"):
+        for name in ("score_weight", "single_support", "single_min_score", "min_score",
+                     "stop_fraction", "stop_score"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"SingleParams.{name} must be finite and >= 0, got {value!r}")
-        if len(self.descriptor_scale) != 4 or len(self.shape_tolerance) != 4:
+        if len(self.descriptor_scale) != _N_KINDS or len(self.shape_tolerance) != _N_KINDS:
             raise ValueError("descriptor_scale and shape_tolerance need one entry per anchor "
-                             "kind (corner, segment, edge, pair)")
+                             "kind (corner, segment, edge, pair, line-point, line-line)")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -173,8 +203,55 @@ class _Index:
     line_sample_alpha: NDArray[np.float64]
     scan_tree: Any
     scan_points: NDArray[np.float64]
-    line_mid: NDArray[np.float64]
-    line_alpha: NDArray[np.float64]
+    pair_point: NDArray[np.int64]  # (A,) the point of a pair / line-point anchor, else -1
+    source_line: NDArray[np.int64]  # (A,) the (first) line of a line anchor, else -1
+    grids: dict[str, _Grid] | None = None  # "points", "lines", "scan" for large refs
+
+
+class _Grid:
+    """A raster over a large ref (a global map): O(1) look-ups instead of KD-tree queries.
+
+    Built with a Euclidean distance transform (``scipy.ndimage.distance_transform_edt``) of the
+    cells holding ref points: each cell knows its distance to the nearest ref point and which
+    one it is. Look-ups are exact up to the cell size (``res``, 5 cm: half the likelihood
+    field's sigma). Cells outside the raster count as far from everything.
+    """
+
+    def __init__(self, pts: NDArray[np.float64], res: float, margin: float,
+                 max_cells: int = 6_000_000) -> None:
+        from scipy.ndimage import distance_transform_edt
+
+        lo = pts.min(axis=0) - margin
+        hi = pts.max(axis=0) + margin
+        while np.prod(np.ceil((hi - lo) / res)) > max_cells:
+            res *= 1.5
+        self.lo, self.res = lo, res
+        self.shape = tuple(int(v) for v in np.ceil((hi - lo) / res) + 1)
+        cell = self._cells(pts)
+        occupied = np.ones(self.shape, dtype=bool)
+        occupied[cell[:, 0], cell[:, 1]] = False
+        owner = np.full(self.shape, -1, dtype=np.int64)
+        owner[cell[:, 0], cell[:, 1]] = np.arange(pts.shape[0])
+        dist, (ix, iy) = distance_transform_edt(occupied, sampling=res, return_indices=True)
+        self.dist = dist.astype(np.float32)
+        self.nearest = owner[ix, iy]
+
+    def _cells(self, pts: NDArray[np.float64]) -> NDArray[np.int64]:
+        return np.floor((pts - self.lo) / self.res + 0.5).astype(np.int64)
+
+    def lookup(self, pts: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """``(distance (K,), nearest ref point (K,))``; ``inf`` and -1 outside the raster."""
+        c = self._cells(pts)
+        inside = ((c[:, 0] >= 0) & (c[:, 0] < self.shape[0]) & (c[:, 1] >= 0)
+                  & (c[:, 1] < self.shape[1]))
+        cx, cy = np.where(inside, c[:, 0], 0), np.where(inside, c[:, 1], 0)
+        d = np.where(inside, self.dist[cx, cy], np.inf)
+        return d, np.where(inside, self.nearest[cx, cy], -1)
+
+
+#: A ref with more raw readings than this (a map, not a scan) gets rasters (:class:`_Grid`).
+_GRID_MIN_READINGS = 3000
+_GRID_RES = 0.05
 
 
 _CACHE: dict[int, tuple[FeatureSet, SingleParams, _Index]] = {}
@@ -184,6 +261,7 @@ _CACHE_SIZE = 8
 def _index(fs: FeatureSet, p: SingleParams) -> _Index:
     hit = _CACHE.get(id(fs))
     if hit is not None and hit[0] is fs and hit[1] == p:
+        _CACHE[id(fs)] = _CACHE.pop(id(fs))  # least recently used goes first
         return hit[2]
     idx = _build_index(fs, p)
     if len(_CACHE) >= _CACHE_SIZE:
@@ -192,24 +270,81 @@ def _index(fs: FeatureSet, p: SingleParams) -> _Index:
     return idx
 
 
+#: Shortest anchor pair (m): nearer points are one object seen twice (a map of overlapping
+#: scans) or too close for a stable heading; the shared verification radius d_max.
+_PAIR_MIN = 0.3
+
+
 def _pair_anchors(fs: FeatureSet, p: SingleParams):
+    """Point-pair anchors: ``(frames (A, 3), distance (A,), kinds (A,), point (A,))``."""
     from scipy.spatial import cKDTree
 
     pts = fs.points
     n = pts.shape[0]
     if n < 2:
-        return np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64)
-    k = min(p.pair_neighbours + 1, n)
+        return np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    k = min(3 * p.pair_neighbours + 1, n)
     d, j = cKDTree(pts).query(pts, k=k)
-    i = np.repeat(np.arange(n), k)
-    d, j = d.reshape(-1), j.reshape(-1)
-    keep = (j != i) & (d > 1e-6) & (d <= p.pair_max_distance)
-    i, j, d = i[keep], j[keep], d[keep]
+    d, j = d.reshape(n, -1), j.reshape(n, -1)
+    i = np.repeat(np.arange(n)[:, None], d.shape[1], axis=1)
+    ok = (j != i) & (d >= _PAIR_MIN) & (d <= p.pair_max_distance)
+    # keep each point's pair_neighbours nearest admissible partners
+    ok &= np.cumsum(ok, axis=1) <= p.pair_neighbours
+    i, j, d = i[ok], j[ok], d[ok]
     v = pts[j] - pts[i]
     frames = np.column_stack([pts[i], np.arctan2(v[:, 1], v[:, 0])])
     # pairs of different point kinds never match: encode the kinds in the anchor kind
     sub = fs.point_kinds[i].astype(np.int64) * 2 + fs.point_kinds[j].astype(np.int64)
-    return frames, d, sub
+    return frames, d, sub, i.astype(np.int64)
+
+
+def _line_anchors(fs: FeatureSet, p: SingleParams):
+    """Line-point and line-line anchors (module docstring): frames, shapes, kinds, sources."""
+    L = fs.n_lines
+    out_f, out_s, out_k, out_p, out_l = [], [], [], [], []
+    if L == 0:
+        return out_f, out_s, out_k, out_p, out_l
+    n = fs.line_normals
+    a, b = fs.line_endpoints[:, 0], fs.line_endpoints[:, 1]
+    u = b - a
+    length = np.maximum(np.hypot(u[:, 0], u[:, 1]), 1e-9)
+    u = u / length[:, None]
+    heading = wrap_angle(fs.line_alpha + np.pi)
+    reach = p.line_anchor_reach
+    if fs.n_points:
+        pts = fs.points
+        sdist = fs.line_rho[:, None] - n @ pts.T  # (L, P), > 0 on the observed side
+        along = np.einsum("lk,lpk->lp", u, pts[None, :, :] - a[:, None, :])
+        ok = ((np.abs(sdist) <= 0.5 * p.pair_max_distance) & (np.abs(sdist) >= 0.1)
+              & (along >= -reach) & (along <= length[:, None] + reach))
+        lj, pi = np.nonzero(ok)
+        foot = pts[pi] + sdist[lj, pi][:, None] * n[lj]
+        out_f.append(np.column_stack([foot, heading[lj]]))
+        out_s.append(sdist[lj, pi])
+        out_k.append(LINE_POINT_KIND + 10 * (1 + fs.point_kinds[pi].astype(np.int64)))
+        out_p.append(pi.astype(np.int64))
+        out_l.append(lj.astype(np.int64))
+    if L >= 2:
+        j, k = np.nonzero(~np.eye(L, dtype=bool))
+        det = n[j, 0] * n[k, 1] - n[j, 1] * n[k, 0]
+        ok = np.abs(det) >= math.sin(math.radians(30.0))
+        j, k, det = j[ok], k[ok], det[ok]
+        rj, rk = fs.line_rho[j], fs.line_rho[k]
+        x = np.column_stack([(rj * n[k, 1] - rk * n[j, 1]) / det,
+                             (n[j, 0] * rk - n[k, 0] * rj) / det])
+
+        def seg_dist(m):
+            t = np.clip(np.einsum("ij,ij->i", x - a[m], u[m]), 0.0, length[m])
+            return np.hypot(*(x - (a[m] + t[:, None] * u[m])).T)
+
+        ok = (seg_dist(j) <= reach) & (seg_dist(k) <= reach)
+        j, k, x = j[ok], k[ok], x[ok]
+        out_f.append(np.column_stack([x, heading[j]]))
+        out_s.append(wrap_angle(fs.line_alpha[k] - fs.line_alpha[j]))
+        out_k.append(np.full(j.size, LINE_LINE_KIND, dtype=np.int64))
+        out_p.append(np.full(j.size, -1, dtype=np.int64))
+        out_l.append(j.astype(np.int64))
+    return out_f, out_s, out_k, out_p, out_l
 
 
 def _build_index(fs: FeatureSet, p: SingleParams) -> _Index:
@@ -223,13 +358,26 @@ def _build_index(fs: FeatureSet, p: SingleParams) -> _Index:
         shape.append(o.descriptors[:, 0])
         ctx.append(o.descriptors[:, 1:])
         orow.append(np.arange(len(o)))
-    pf, pd, psub = _pair_anchors(fs, p)
+    n_o = len(o) if o is not None else 0
+    pair_point = [np.full(n_o, -1, dtype=np.int64)]
+    src_line = [np.full(n_o, -1, dtype=np.int64)]
+    pf, pd, psub, ppt = _pair_anchors(fs, p)
     if pf.shape[0]:
         kinds.append(PAIR_KIND + 10 * (1 + psub))  # 13, 23, 33, 43: pairs by point kinds
         frames.append(pf)
         shape.append(pd)
         ctx.append(np.zeros((pd.size, 2)))
         orow.append(np.full(pd.size, -1))
+        pair_point.append(ppt)
+        src_line.append(np.full(pd.size, -1, dtype=np.int64))
+    for f_, s_, k_, p_, l_ in zip(*_line_anchors(fs, p), strict=True):
+        kinds.append(k_)
+        frames.append(f_)
+        shape.append(s_)
+        ctx.append(np.zeros((s_.size, 2)))
+        orow.append(np.full(s_.size, -1))
+        pair_point.append(p_)
+        src_line.append(l_)
     if kinds:
         k_arr = np.concatenate(kinds)
         f_arr = np.concatenate(frames)
@@ -242,7 +390,7 @@ def _build_index(fs: FeatureSet, p: SingleParams) -> _Index:
         s_arr = np.zeros(0)
         c_arr = np.zeros((0, 2))
         o_arr = np.zeros(0, np.int64)
-    base = np.where(k_arr >= 10, PAIR_KIND, k_arr)
+    base = _base_kind(k_arr)
     scale = np.array(p.descriptor_scale)[base] if k_arr.size else np.zeros((0, 2))
     scaled = np.column_stack([s_arr / scale[:, 0], c_arr / scale[:, 1:2]]) if k_arr.size \
         else np.zeros((0, 3))
@@ -259,13 +407,22 @@ def _build_index(fs: FeatureSet, p: SingleParams) -> _Index:
             t = np.linspace(0.0, 1.0, m)[:, None]
             samples.append(a + t * (b - a))
             alphas.append(np.full(m, alpha))
-        line_tree = cKDTree(np.concatenate(samples))
+        line_samples = np.concatenate(samples)
+        line_tree = cKDTree(line_samples)
         sample_alpha = np.concatenate(alphas)
     scan_pts = o.scan_points if o is not None else np.zeros((0, 2))
     scan_tree = cKDTree(scan_pts) if scan_pts.shape[0] else None
+    grids = None
+    if scan_pts.shape[0] > _GRID_MIN_READINGS:
+        margin = 4.0 * p.score_sigma + 1.0
+        grids = {"scan": _Grid(scan_pts, _GRID_RES, margin)}
+        if fs.n_points:
+            grids["points"] = _Grid(fs.points, _GRID_RES, margin)
+        if fs.n_lines:
+            grids["lines"] = _Grid(line_samples, _GRID_RES, margin)
     return _Index(k_arr, f_arr, s_arr, scaled, o_arr, trees, point_tree, line_tree,
-                  sample_alpha, scan_tree, scan_pts, fs.line_endpoints.mean(axis=1)
-                  if fs.n_lines else np.zeros((0, 2)), fs.line_alpha)
+                  sample_alpha, scan_tree, scan_pts, np.concatenate(pair_point),
+                  np.concatenate(src_line), grids)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -336,14 +493,23 @@ def _count_verified(ref: _Index, query: FeatureSet, poses: NDArray[np.float64],
     count = np.zeros(h, dtype=np.int64)
     if h == 0:
         return count
+    grids = ref.grids or {}
     if ref.point_tree is not None and query.n_points:
         q = _apply(poses, query.points).reshape(-1, 2)
-        d, _ = ref.point_tree.query(q, k=1, distance_upper_bound=acc.d_max)
+        if "points" in grids:
+            d, _ = grids["points"].lookup(q)
+            d = np.where(d < acc.d_max, d, np.inf)
+        else:
+            d, _ = ref.point_tree.query(q, k=1, distance_upper_bound=acc.d_max)
         count += np.isfinite(d).reshape(h, -1).sum(axis=1)
     if ref.line_tree is not None and query.n_lines:
         mid = query.line_endpoints.mean(axis=1)
         q = _apply(poses, mid).reshape(-1, 2)
-        d, j = ref.line_tree.query(q, k=1, distance_upper_bound=acc.d_max)
+        if "lines" in grids:
+            d, j = grids["lines"].lookup(q)
+            d = np.where(d < acc.d_max, d, np.inf)
+        else:
+            d, j = ref.line_tree.query(q, k=1, distance_upper_bound=acc.d_max)
         ok = np.isfinite(d)
         jj = np.where(ok, j, 0)
         alpha_q = (query.line_alpha[None, :] + poses[:, 2:3]).reshape(-1)
@@ -360,7 +526,11 @@ def _sensor_score(ref: _Index, query_pts: NDArray[np.float64], poses: NDArray[np
     if ref.scan_tree is None or query_pts.shape[0] == 0 or poses.shape[0] == 0:
         return np.full(poses.shape[0], np.nan)
     q = _apply(poses, query_pts).reshape(-1, 2)
-    d, _ = ref.scan_tree.query(q, k=1, distance_upper_bound=4.0 * sigma)
+    if ref.grids is not None:
+        d, _ = ref.grids["scan"].lookup(q)
+        d = np.where(d < 4.0 * sigma, d, np.inf)
+    else:
+        d, _ = ref.scan_tree.query(q, k=1, distance_upper_bound=4.0 * sigma)
     lik = np.where(np.isfinite(d), np.exp(-0.5 * (np.minimum(d, 4 * sigma) / sigma) ** 2), 0.0)
     return lik.reshape(poses.shape[0], -1).mean(axis=1)
 
@@ -372,6 +542,49 @@ def _score_points(fs: FeatureSet, n: int) -> NDArray[np.float64]:
     if pts.shape[0] <= n:
         return pts
     return pts[np.linspace(0, pts.shape[0] - 1, n).round().astype(np.int64)]
+
+
+def _candidates_by_descriptor(ri: _Index, qi: _Index, p: SingleParams
+                              ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+    """Candidate anchor correspondences ``(ref, query, distance)`` (module docstring, step 2)."""
+    dist, ra, qa = [], [], []
+    n_q = max(qi.kinds.size, 1)
+    per_query = max(4, int(math.ceil(2.0 * p.max_hypotheses / n_q)))
+    for kind, (_qtree, qsel) in qi.trees.items():
+        if kind not in ri.trees:
+            continue
+        rtree, rsel = ri.trees[kind]
+        k = min(per_query, rsel.size)
+        d, j = rtree.query(qi.scaled[qsel], k=k)
+        d, j = d.reshape(qsel.size, -1), j.reshape(qsel.size, -1)
+        r_idx = rsel[j]
+        q_idx = np.repeat(qsel[:, None], k, axis=1)
+        base = int(_base_kind(kind))
+        tol = p.shape_tolerance[base]
+        if base == OrientedKind.SEGMENT:
+            tol = tol + 0.1 * qi.shape[q_idx]
+        diff = ri.shape[r_idx] - qi.shape[q_idx]
+        if base == LINE_LINE_KIND:
+            diff = wrap_angle(diff)
+        ok = np.abs(diff) <= tol
+        dist.append(d[ok])
+        ra.append(r_idx[ok])
+        qa.append(q_idx[ok])
+    if not dist:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+    return np.concatenate(ra), np.concatenate(qa), np.concatenate(dist)
+
+
+def anchor_votes(ref: FeatureSet, query: FeatureSet, params: SingleParams | None = None
+                 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+    """Candidate anchor correspondences of ``query`` in ``ref``: ``(ref, query, distance)``.
+
+    What the ``single`` matcher draws its hypotheses from (module docstring, step 2), for
+    indexing uses such as the global map's place shortlist
+    (:meth:`mcsmatch.localisation.GlobalMap.shortlist`).
+    """
+    p = params or SingleParams()
+    return _candidates_by_descriptor(_index(ref, p), _index(query, p), p)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -439,45 +652,43 @@ class SingleMatcher(Matcher):
         t1 = time.perf_counter()
         timings["index"] = t1 - t0
         # --- candidate correspondences in order of descriptor distance -------------------
-        dist, ra, qa = [], [], []
-        n_q = max(qi.kinds.size, 1)
-        per_query = max(4, int(math.ceil(2.0 * p.max_hypotheses / n_q)))
-        for kind, (_qtree, qsel) in qi.trees.items():
-            if kind not in ri.trees:
-                continue
-            rtree, rsel = ri.trees[kind]
-            k = min(per_query, rsel.size)
-            d, j = rtree.query(qi.scaled[qsel], k=k)
-            d, j = d.reshape(qsel.size, -1), j.reshape(qsel.size, -1)
-            r_idx = rsel[j]
-            q_idx = np.repeat(qsel[:, None], k, axis=1)
-            base = PAIR_KIND if kind >= 10 else kind
-            tol = p.shape_tolerance[base]
-            if base == OrientedKind.SEGMENT:
-                tol = tol + 0.1 * qi.shape[q_idx]
-            ok = np.abs(ri.shape[r_idx] - qi.shape[q_idx]) <= tol
-            dist.append(d[ok])
-            ra.append(r_idx[ok])
-            qa.append(q_idx[ok])
-        if dist:
-            dist_a, ra_a, qa_a = np.concatenate(dist), np.concatenate(ra), np.concatenate(qa)
-        else:
-            dist_a, ra_a, qa_a = np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64)
+        ra_a, qa_a, dist_a = _candidates_by_descriptor(ri, qi, p)
         order = np.argsort(dist_a, kind="stable")
         capped = order.size > p.max_hypotheses
         order = order[:p.max_hypotheses]
-        ra_a, qa_a = ra_a[order], qa_a[order]
-        poses = _compose(ri.frames[ra_a], qi.frames[qa_a])
-        verified = _count_verified(ri, query, poses, acc)
-        score = np.full(poses.shape[0], np.nan)
-        t2 = time.perf_counter()
-        timings["hypotheses"] = t2 - t1
-        # --- sensor-model score of the best --------------------------------------------------
         q_pts = _score_points(query, p.n_score_points)
-        top = np.argsort(-verified, kind="stable")[:p.n_scored]
-        score[top] = _sensor_score(ri, q_pts, poses[top], p.score_sigma)
+        # in batches, in descriptor order; stop once one hypothesis explains most of the query
+        n_q_feat = max(query.n_features, 1)
+        stop_verified = max(acc.min_matches, math.ceil(p.stop_fraction * n_q_feat))
+        parts_p, parts_v, parts_s, done = [], [], [], 0
+        t_score = 0.0
+        for start in range(0, order.size, p.batch_size):
+            b = order[start:start + p.batch_size]
+            poses_b = _compose(ri.frames[ra_a[b]], qi.frames[qa_a[b]])
+            ver_b = _count_verified(ri, query, poses_b, acc)
+            sc_b = np.full(b.size, np.nan)
+            ts = time.perf_counter()
+            n_top = max(1, math.ceil(p.n_scored * b.size / p.max_hypotheses))
+            top = np.argsort(-ver_b, kind="stable")[:n_top]
+            sc_b[top] = _sensor_score(ri, q_pts, poses_b[top], p.score_sigma)
+            t_score += time.perf_counter() - ts
+            parts_p.append(poses_b)
+            parts_v.append(ver_b)
+            parts_s.append(sc_b)
+            done = start + b.size
+            best = int(np.argmax(ver_b + p.score_weight * np.nan_to_num(sc_b, nan=0.0)))
+            good_score = math.isnan(sc_b[best]) or sc_b[best] >= p.stop_score
+            if ver_b[best] >= stop_verified and good_score:
+                break
+        capped = capped or done < order.size
+        order = order[:done]
+        ra_a, qa_a = ra_a[order], qa_a[order]
+        poses = np.concatenate(parts_p) if parts_p else np.zeros((0, 3))
+        verified = np.concatenate(parts_v) if parts_v else np.zeros(0, np.int64)
+        score = np.concatenate(parts_s) if parts_s else np.zeros(0)
         t3 = time.perf_counter()
-        timings["score"] = t3 - t2
+        timings["hypotheses"] = t3 - t1 - t_score
+        timings["score"] = t_score
         kinds = ri.kinds[ra_a]
         sub = np.zeros(poses.shape[0], dtype=bool)
         # --- Algorithm 1: sub-sample the support of the best oriented correspondences -------
@@ -545,8 +756,24 @@ class SingleMatcher(Matcher):
         ri = _index(ref_f, p)
         q_pts = _score_points(query_f, p.n_score_points)
         best = None
-        for i in np.argsort(-comb, kind="stable")[:3].tolist():
-            T, corr, rms = verify_pose(ref_f, query_f, Pose2D.from_xytheta(hyps.poses[i]), acc)
+        reach = _reach(query_f) + acc.d_max
+        chosen: list[int] = []
+        for i in np.argsort(-comb, kind="stable").tolist():
+            if len(chosen) == 3:
+                break
+            if all(np.hypot(*(hyps.poses[i, :2] - hyps.poses[j, :2])) > acc.d_max
+                   or abs(wrap_angle(hyps.poses[i, 2] - hyps.poses[j, 2])) > 0.05
+                   for j in chosen):
+                chosen.append(i)  # three distinct poses: near-copies verify the same pairs
+        for i in chosen:
+            T0 = Pose2D.from_xytheta(hyps.poses[i])
+            local, keep_p, keep_l = _crop(ref_f, T0, reach)
+            T, corr, rms = verify_pose(local, query_f, T0, acc)
+            if local is not ref_f and corr.shape[0]:  # back to the ref's own indices
+                is_l = corr[:, 0] >= local.n_points
+                corr = corr.copy()
+                corr[~is_l, 0] = keep_p[corr[~is_l, 0]]
+                corr[is_l, 0] = keep_l[corr[is_l, 0] - local.n_points] + ref_f.n_points
             s = float(_sensor_score(ri, q_pts, np.array([T.as_xytheta()]), p.score_sigma)[0])
             key = corr.shape[0] + p.score_weight * (0.0 if math.isnan(s) else s)
             if best is None or key > best[0]:
@@ -591,6 +818,40 @@ class SingleMatcher(Matcher):
         timings["total"] = time.perf_counter() - t0
         return MatchResult(self.name, accepted, corr, T, n, not hyps.capped, timings,
                            reason=reason, rms=rms, gate=gate, info=info)
+
+
+def _reach(fs: FeatureSet) -> float:
+    """Farthest point or line end point from the set's origin (m)."""
+    r = 0.0
+    if fs.n_points:
+        r = float(np.max(np.hypot(fs.points[:, 0], fs.points[:, 1])))
+    if fs.n_lines:
+        e = fs.line_endpoints.reshape(-1, 2)
+        r = max(r, float(np.max(np.hypot(e[:, 0], e[:, 1]))))
+    return r
+
+
+def _crop(ref: FeatureSet, T: Pose2D, radius: float):
+    """The ref features that can verify a query at ``T`` (within ``radius`` of its origin).
+
+    Exact: a ref feature farther than every query feature plus ``d_max`` pairs with none.
+    Returns ``(features, point_indices, line_indices)``; the ref itself when nothing is cut.
+    """
+    c = np.array([T.x, T.y])
+    keep_p = np.flatnonzero(np.hypot(*(ref.points - c).T) <= radius) if ref.n_points \
+        else np.zeros(0, np.int64)
+    if ref.n_lines:
+        a, b = ref.line_endpoints[:, 0], ref.line_endpoints[:, 1]
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", c - a, ab) / np.maximum(
+            np.einsum("ij,ij->i", ab, ab), 1e-12), 0.0, 1.0)
+        near = a + t[:, None] * ab
+        keep_l = np.flatnonzero(np.hypot(*(near - c).T) <= radius)
+    else:
+        keep_l = np.zeros(0, np.int64)
+    if keep_p.size == ref.n_points and keep_l.size == ref.n_lines:
+        return ref, keep_p, keep_l
+    return ref.subset(keep_p, keep_l), keep_p, keep_l
 
 
 def _as_oriented(data: FeatureSet | Scan) -> FeatureSet:

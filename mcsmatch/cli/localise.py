@@ -1,0 +1,105 @@
+"""``mcsmatch localise LOG --map-every K``: global localisation (the kidnapped robot).
+
+Builds a global map from every ``K``-th scan of LOG at its corrected pose (or loads one saved
+with ``--save-map``), localises every other scan against the whole map with no prior pose, and
+judges each answer by the scan's corrected pose (correct within 0.5 m and 0.2 rad). With
+``--json``: one JSON object per matcher, one per line, with the keys ``matcher``, ``log``,
+``queries``, ``map_places``, ``localised``, ``correct``, ``success_rate``, ``false_rate``,
+``median_ms``, ``p95_ms`` (and ``single_correspondence``). ``--out DIR`` writes the per-query
+records (``localise.json``) and two figures: success against distance to the nearest map place,
+and the map with the localised poses. Library: :mod:`mcsmatch.localisation`.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "localise", help="global localisation of every scan of a log in a map of the same log",
+        description="Build a global map from every K-th scan of LOG (a CARMEN log with "
+        "corrected poses, or 'sim[:SEED]') and localise every other scan in it with no prior "
+        "pose. With --json: one JSON object per matcher, one per line.")
+    p.add_argument("log")
+    p.add_argument("--map-every", type=int, default=10, metavar="K",
+                   help="map places: every K-th scan (default 10)")
+    p.add_argument("--map", default=None, metavar="PATH",
+                   help="load the map from PATH (.npz saved with --save-map) instead")
+    p.add_argument("--save-map", default=None, metavar="PATH", help="save the map (.npz)")
+    p.add_argument("--matcher", default="single",
+                   help="single, mcs, triad, or all (default single)")
+    p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--json", action="store_true", help="one JSON object per matcher per line")
+    p.add_argument("--out", default=None, help="write localise.json and the figures here")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from ..errors import MCSMatchError
+    from ..localisation import LOCALISE_MATCHERS, GlobalMap, evaluate_localisation
+    from ._common import executor_for, load_scans
+
+    names = list(LOCALISE_MATCHERS) if args.matcher == "all" else [
+        s.strip() for s in args.matcher.split(",") if s.strip()]
+    for name in names:
+        if name not in LOCALISE_MATCHERS:
+            raise MCSMatchError(f"unknown matcher {name!r} for localise; choose from "
+                                f"{', '.join(LOCALISE_MATCHERS)} or all")
+    if args.map_every < 1:
+        raise MCSMatchError(f"--map-every must be at least 1, got {args.map_every}")
+    scans = load_scans(args.log)
+    if args.max_scans is not None:
+        scans = scans[:max(args.max_scans, 0)]
+    if len(scans) < 2:
+        raise MCSMatchError(f"{args.log}: need at least 2 scans, got {len(scans)}")
+    if any(s.true_pose is None for s in scans):
+        raise MCSMatchError(f"{args.log}: every scan needs a corrected pose (a *-corrected "
+                            "log or the simulator) to build the map and judge the answers")
+    gmap = GlobalMap.load(args.map) if args.map else GlobalMap.from_scans(
+        scans, every=args.map_every)
+    if args.save_map:
+        gmap.save(args.save_map)
+    with executor_for(args.jobs) as ex:
+        out = evaluate_localisation(scans, every=args.map_every, matchers=names, executor=ex,
+                                    jobs=args.jobs, log=Path(args.log).name, gmap=gmap)
+    if args.out:
+        folder = Path(args.out)
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "localise.json").write_text(json.dumps(out, indent=1))
+        _figures(out, gmap, folder)
+    for summary in out["results"]:
+        if args.json:
+            print(json.dumps(summary))
+        else:
+            print(f"{summary['matcher']:>6}: {summary['correct']}/{summary['queries']} correct "
+                  f"({100 * summary['success_rate']:.1f} %), {summary['localised']} localised, "
+                  f"false rate {100 * summary['false_rate']:.2f} %, median "
+                  f"{summary['median_ms']:.1f} ms, p95 {summary['p95_ms']:.1f} ms "
+                  f"({summary['map_places']} map places)")
+    sys.stdout.flush()
+    return 0
+
+
+def _figures(out, gmap, folder: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")  # the CLI draws to files (the library never calls this)
+    import matplotlib.pyplot as plt
+
+    from ..localisation import plot_localisation_map, plot_success_vs_distance
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    plot_success_vs_distance(out, ax)
+    fig.tight_layout()
+    fig.savefig(folder / "localise_success_vs_distance.png", dpi=120)
+    plt.close(fig)
+    for name in out["records"]:
+        fig, ax = plt.subplots(figsize=(7, 7))
+        plot_localisation_map(out, gmap, name, ax)
+        fig.tight_layout()
+        fig.savefig(folder / f"localise_map_{name}.png", dpi=120)
+        plt.close(fig)

@@ -1,0 +1,573 @@
+"""Global localisation (the kidnapped robot): where am I in the whole map, with no prior pose?
+
+Issue 11 item 3. A :class:`GlobalMap` holds the places of a whole run (every ``K``-th scan of a
+log, with its corrected pose, or a saved map), their features in their own frames and all of
+them together in the world frame, and a KD-tree index of the places' oriented-feature
+descriptors. :class:`Localiser` localises a scan in it without any prior pose:
+
+* ``single`` (:mod:`mcsmatch.matching.single`): the query is matched against the **whole map at
+  once**, the map's features in the world frame being one big ref feature set. Candidate
+  correspondences come from the KD-trees over the map's descriptors (built once), so the cost
+  grows with the number of candidates kept (``max_hypotheses``), not with the number of places.
+* ``mcs`` and ``triad``: they need a place to match against. The descriptor index shortlists
+  ``n_shortlist`` places (votes of each query oriented feature's nearest map descriptors, plus
+  each query point pair's); each shortlisted place is matched and the result with most verified
+  features wins.
+
+Every matcher's answer is then checked the same way, by the range-image sensor model
+(:func:`mcsmatch.scoring.score_views`) against the ``n_views`` map scans nearest the estimated
+pose: accepted when the score reaches ``min_score``. This is what keeps the false rate low in a
+map of many look-alike offices: a wrong pose puts the query's readings where the map saw free
+space (conflicts).
+
+A localisation is **correct** when it is within 0.5 m and 0.2 rad of the query's true (corrected)
+pose (the issue's definition); ``false`` when accepted but not correct.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import MapFormatError, MCSMatchError
+from .features import FeatureSet, OrientedFeatures
+from .geometry import Pose2D
+from .scan import Scan
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["MapPlace", "GlobalMap", "LocaliseParams", "Localisation", "Localiser",
+           "concatenate_features", "evaluate_localisation", "LOCALISE_MATCHERS",
+           "plot_success_vs_distance", "plot_localisation_map"]
+
+#: The matchers the localiser knows how to drive.
+LOCALISE_MATCHERS = ("single", "mcs", "triad")
+_MAP_VERSION = 1
+
+
+def concatenate_features(parts: Sequence[FeatureSet]) -> FeatureSet:
+    """One feature set holding every point and line of ``parts`` (all in one frame), in order.
+
+    Oriented features are concatenated too when every part has them. O(total size).
+    """
+    if not parts:
+        return FeatureSet.empty()
+    oriented = None
+    if all(p.oriented is not None for p in parts):
+        oriented = OrientedFeatures.concatenate([p.oriented for p in parts])
+    return FeatureSet(
+        points=np.concatenate([p.points for p in parts]),
+        point_kinds=np.concatenate([p.point_kinds for p in parts]),
+        line_rho=np.concatenate([p.line_rho for p in parts]),
+        line_alpha=np.concatenate([p.line_alpha for p in parts]),
+        line_endpoints=np.concatenate([p.line_endpoints for p in parts]),
+        line_residual=np.concatenate([p.line_residual for p in parts]),
+        line_n_points=np.concatenate([p.line_n_points for p in parts]),
+        oriented=oriented)
+
+
+@dataclass(frozen=True, eq=False)
+class MapPlace:
+    """One place of a global map.
+
+    Attributes
+    ----------
+    scan_index : int
+        Index of the place's scan in its log.
+    T_world_place : Pose2D
+        The place's pose in the map frame (corrected pose of its scan).
+    features : FeatureSet
+        Its features (with the oriented ones) in the place's own frame.
+    scan : Scan
+        The raw scan (the sensor model compares beams).
+    """
+
+    scan_index: int
+    T_world_place: Pose2D
+    features: FeatureSet
+    scan: Scan
+
+
+class GlobalMap:
+    """Places of a whole run in one frame, with a KD-tree index of their descriptors.
+
+    Build with :meth:`from_scans` (corrected poses) or :meth:`load` (a saved map).
+
+    Attributes
+    ----------
+    places : tuple of MapPlace
+    world : FeatureSet
+        Every place's features in the map frame, place after place (``place_of_point``,
+        ``place_of_line``, ``place_of_oriented`` say which place each came from).
+    positions : ndarray, shape (P, 2)
+        The places' positions (m).
+    """
+
+    def __init__(self, places: Sequence[MapPlace]) -> None:
+        from scipy.spatial import cKDTree
+
+        self.places = tuple(places)
+        if not self.places:
+            raise MCSMatchError("a global map needs at least one place")
+        world_parts = [p.features.transformed(p.T_world_place) for p in self.places]
+        self.world = concatenate_features(world_parts)
+        self.place_of_point = np.concatenate(
+            [np.full(f.n_points, i) for i, f in enumerate(world_parts)]).astype(np.int64)
+        self.place_of_line = np.concatenate(
+            [np.full(f.n_lines, i) for i, f in enumerate(world_parts)]).astype(np.int64)
+        self.place_of_oriented = np.concatenate(
+            [np.full(len(f.oriented) if f.oriented is not None else 0, i)
+             for i, f in enumerate(world_parts)]).astype(np.int64)
+        self.positions = np.array([[p.T_world_place.x, p.T_world_place.y] for p in self.places])
+        self._position_tree = cKDTree(self.positions)
+        self._images: dict[int, Any] = {}
+
+    def __len__(self) -> int:
+        return len(self.places)
+
+    def __getstate__(self) -> dict[str, Any]:  # KD-trees and range images are rebuilt
+        return {"places": self.places}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["places"])
+
+    def __repr__(self) -> str:
+        o = self.world.oriented
+        return (f"GlobalMap(places={len(self)}, points={self.world.n_points}, "
+                f"lines={self.world.n_lines}, oriented={0 if o is None else len(o)})")
+
+    # construction ------------------------------------------------------------------------------
+    @classmethod
+    def from_scans(cls, scans: Sequence[Scan], *, every: int = 10,
+                   poses: Sequence[Pose2D] | None = None, extraction_params=None) -> GlobalMap:
+        """A map of every ``every``-th scan (0, K, 2K...), at its corrected pose.
+
+        Parameters
+        ----------
+        scans : sequence of Scan
+            The run. ``poses`` defaults to each scan's ``true_pose`` (a SLAM-corrected log).
+        every : int
+            ``K`` of ``mcsmatch localise --map-every K`` (>= 1).
+        poses : sequence of Pose2D, optional
+            One per scan (the map frame); overrides ``true_pose``.
+
+        Raises
+        ------
+        MCSMatchError
+            When ``every < 1``, the run is empty, or a map scan has no pose.
+        """
+        from .extraction import extract_features
+
+        if not isinstance(every, int) or every < 1:
+            raise MCSMatchError(f"--map-every must be an integer >= 1, got {every!r}")
+        if len(scans) == 0:
+            raise MCSMatchError("cannot build a map from an empty run")
+        if poses is not None and len(poses) != len(scans):
+            raise MCSMatchError(f"{len(poses)} poses for {len(scans)} scans")
+        places = []
+        for i in range(0, len(scans), every):
+            T = poses[i] if poses is not None else scans[i].true_pose
+            if T is None:
+                raise MCSMatchError(f"scan {i} has no corrected pose: cannot place it in a map")
+            f = extract_features(scans[i], extraction_params, oriented=True)
+            places.append(MapPlace(i, T, f, scans[i]))
+        return cls(places)
+
+    def save(self, path: str | Path) -> None:
+        """Save the map (its scans and poses; features are re-extracted on load) as ``.npz``."""
+        n = [p.scan.n_beams for p in self.places]
+        np.savez_compressed(
+            Path(path), version=np.array(_MAP_VERSION),
+            scan_index=np.array([p.scan_index for p in self.places]),
+            poses=np.array([p.T_world_place.as_xytheta() for p in self.places]),
+            n_beams=np.array(n), ranges=np.concatenate([p.scan.ranges for p in self.places]),
+            angles=np.concatenate([p.scan.angles for p in self.places]),
+            max_range=np.array([p.scan.max_range for p in self.places]),
+            min_range=np.array([p.scan.min_range for p in self.places]))
+
+    @classmethod
+    def load(cls, path: str | Path, *, extraction_params=None) -> GlobalMap:
+        """Load a map saved by :meth:`save`.
+
+        Raises
+        ------
+        MapFormatError
+            When the file is not such a map (or of another version).
+        """
+        from .extraction import extract_features
+
+        try:
+            with np.load(Path(path), allow_pickle=False) as z:
+                if int(z["version"]) != _MAP_VERSION:
+                    raise MapFormatError(f"{path}: map version {int(z['version'])}, this "
+                                         f"mcsmatch reads {_MAP_VERSION}")
+                data = {k: z[k] for k in ("scan_index", "poses", "n_beams", "ranges",
+                                          "angles", "max_range", "min_range")}
+        except (KeyError, ValueError, OSError) as exc:
+            if isinstance(exc, FileNotFoundError):
+                raise
+            raise MapFormatError(f"{path}: not a global map ({exc})") from exc
+        ends = np.concatenate([[0], np.cumsum(data["n_beams"])])
+        if ends[-1] != data["ranges"].size or data["poses"].shape != (len(data["n_beams"]), 3):
+            raise MapFormatError(f"{path}: inconsistent array sizes")
+        places = []
+        for k, i in enumerate(data["scan_index"].tolist()):
+            T = Pose2D.from_xytheta(data["poses"][k])
+            scan = Scan(data["ranges"][ends[k]:ends[k + 1]], data["angles"][ends[k]:ends[k + 1]],
+                        max_range=float(data["max_range"][k]),
+                        min_range=float(data["min_range"][k]), index=int(i), true_pose=T)
+            places.append(MapPlace(int(i), T, extract_features(scan, extraction_params,
+                                                               oriented=True), scan))
+        return cls(places)
+
+    # queries -----------------------------------------------------------------------------------
+    def nearest_places(self, xy: Sequence[float], k: int = 1) -> NDArray[np.int64]:
+        """Indices of the ``k`` places nearest a position (nearest first)."""
+        k = min(k, len(self))
+        _, idx = self._position_tree.query(np.asarray(xy, dtype=np.float64), k=k)
+        return np.atleast_1d(idx).astype(np.int64)
+
+    def range_image(self, place: int):
+        """The place's scan prepared for the sensor model (cached)."""
+        from .scoring import RangeImage
+
+        img = self._images.get(place)
+        if img is None:
+            img = self._images[place] = RangeImage(self.places[place].scan)
+        return img
+
+    def shortlist(self, query: FeatureSet, n: int, *, params=None) -> NDArray[np.int64]:
+        """The ``n`` places whose descriptors the query's anchors vote for most (best first).
+
+        Each query anchor (oriented feature or point pair, :mod:`mcsmatch.matching.single`)
+        votes ``1 / (1 + d)`` for the place of each of its nearest map anchors of the same kind
+        whose shape agrees, ``d`` the scaled descriptor distance. O(A_q k log A_map).
+        """
+        from .matching.single import SingleParams, anchor_votes
+
+        p = params or SingleParams()
+        ra, qa, dist = anchor_votes(self.world, query, p)
+        votes = np.zeros(len(self))
+        if ra.size:
+            place = self.anchor_place(ra, p)
+            np.add.at(votes, place, 1.0 / (1.0 + dist))
+        order = np.argsort(-votes, kind="stable")
+        return order[:min(n, len(self))].astype(np.int64)
+
+    def anchor_place(self, anchors: NDArray[np.int64], params=None) -> NDArray[np.int64]:
+        """The place each anchor of :attr:`world` comes from."""
+        from .matching.single import SingleParams, _index
+
+        idx = _index(self.world, params or SingleParams())
+        out = np.empty(anchors.size, dtype=np.int64)
+        orow = idx.oriented_row[anchors]
+        is_o = orow >= 0
+        out[is_o] = self.place_of_oriented[orow[is_o]]
+        pt = idx.pair_point[anchors]
+        ln = idx.source_line[anchors]
+        by_point = ~is_o & (pt >= 0)
+        by_line = ~is_o & (pt < 0)
+        out[by_point] = self.place_of_point[pt[by_point]]
+        out[by_line] = self.place_of_line[ln[by_line]]
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class LocaliseParams:
+    """How :class:`Localiser` decides (module docstring).
+
+    Attributes
+    ----------
+    n_shortlist : int
+        Places the descriptor index proposes to the ``mcs`` and ``triad`` matchers (5).
+    n_views : int
+        Map scans nearest the estimated pose that the sensor model compares with (3: the place
+        and its neighbours along the run, about 20 m of path at K = 10 on Intel).
+    min_score : float
+        Sensor-model score (nats per beam in view, :mod:`mcsmatch.scoring`) an answer needs.
+        0.5: a third of the way from "as many conflicts as hits" (0) to a perfect match (1.386);
+        a wrong pose in a building has many conflicts. Not fitted to a log: see docs/results.md
+        for the score distributions it was checked on.
+    matcher_params : dict
+        Extra keyword parameters for the matcher (``get_matcher(name, **matcher_params)``).
+    """
+
+    n_shortlist: int = 5
+    n_views: int = 3
+    min_score: float = 0.5
+    matcher_params: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.n_shortlist, int) or self.n_shortlist < 1:
+            raise ValueError("LocaliseParams.n_shortlist must be an integer >= 1")
+        if not isinstance(self.n_views, int) or self.n_views < 1:
+            raise ValueError("LocaliseParams.n_views must be an integer >= 1")
+        if not math.isfinite(self.min_score):
+            raise ValueError("LocaliseParams.min_score must be finite")
+
+
+@dataclass(frozen=True, eq=False)
+class Localisation:
+    """The answer to "where is this scan in the map?".
+
+    Attributes
+    ----------
+    matcher : str
+    accepted : bool
+        ``bool(result)``.
+    T_world_query : Pose2D or None
+        The estimated pose in the map frame (``None`` when no candidate was found).
+    place : int
+        Map place the answer was matched against (``single``: the place nearest the pose);
+        -1 without a pose.
+    n_matched : int
+        Verified features (``single``: the "support" its result reports).
+    score : float
+        Sensor-model score against the nearest map scans (NaN without a pose).
+    reason : str
+    seconds : float
+        Wall time of the whole localisation, feature extraction included.
+    single_correspondence : bool
+        ``single`` only: accepted from one oriented correspondence.
+    """
+
+    matcher: str
+    accepted: bool
+    T_world_query: Pose2D | None
+    place: int
+    n_matched: int
+    score: float
+    reason: str
+    seconds: float
+    single_correspondence: bool = False
+
+    def __bool__(self) -> bool:
+        return self.accepted
+
+
+class Localiser:
+    """Localise scans in a :class:`GlobalMap` with one matcher (module docstring).
+
+    Parameters
+    ----------
+    gmap : GlobalMap
+    matcher : {"single", "mcs", "triad"}
+    params : LocaliseParams, optional
+    """
+
+    def __init__(self, gmap: GlobalMap, matcher: str = "single",
+                 params: LocaliseParams | None = None) -> None:
+        from .matching import get_matcher
+
+        if matcher not in LOCALISE_MATCHERS:
+            raise ValueError(f"unknown localisation matcher {matcher!r}; choose one of "
+                             f"{list(LOCALISE_MATCHERS)}")
+        self.gmap = gmap
+        self.params = params or LocaliseParams()
+        self.matcher_name = matcher
+        self.matcher = get_matcher(matcher, **dict(self.params.matcher_params))
+
+    def localise(self, query: Scan) -> Localisation:
+        """Localise one scan with no prior pose. Never raises for a scan without features."""
+        from .extraction import extract_features
+        from .scoring import RangeImage, score_views
+
+        if not isinstance(query, Scan):
+            raise MCSMatchError(f"localise needs a Scan, got {type(query).__name__}")
+        t0 = time.perf_counter()
+        name = self.matcher_name
+        feats = extract_features(query, oriented=True)
+        T_world: Pose2D | None = None
+        place, n, single, reason = -1, 0, False, "no candidate pose"
+        if name == "single":
+            r = self.matcher.match(self.gmap.world, feats)
+            reason = r.reason
+            if r.T_ref_query is not None and r:
+                T_world, n = r.T_ref_query, r.n_matched
+                single = bool(r.info.get("single_correspondence"))
+        else:
+            best = None
+            for k in self.gmap.shortlist(feats, self.params.n_shortlist).tolist():
+                r = self.matcher.match(self.gmap.places[k].features, feats)
+                if r and (best is None or r.n_matched > best[1].n_matched):
+                    best = (k, r)
+                elif best is None:
+                    reason = r.reason
+            if best is not None:
+                k, r = best
+                T_world = self.gmap.places[k].T_world_place @ r.T_ref_query
+                n, reason, place = r.n_matched, r.reason, k
+        score = float("nan")
+        accepted = False
+        if T_world is not None:
+            q_img = RangeImage(query)
+            views = self._views(T_world, q_img)
+            if place < 0:
+                place = views[0]
+            T0 = self.gmap.places[views[0]].T_world_place
+            s = score_views([(self.gmap.range_image(v),
+                              T0.inv() @ self.gmap.places[v].T_world_place)
+                             for v in views], q_img, T0.inv() @ T_world)
+            score = float(s.score)
+            accepted = score >= self.params.min_score
+            reason = reason if accepted else (f"sensor-model score {score:.2f} < "
+                                              f"{self.params.min_score:g} ({reason})")
+        return Localisation(name, accepted, T_world, place, n, score, reason,
+                            time.perf_counter() - t0, single)
+
+
+    def _views(self, T_world: Pose2D, q_img) -> list[int]:
+        """The map scans that see what the query sees, best first (``n_views`` at most).
+
+        Of the ``3 * n_views`` places nearest the pose, those whose own score against the query
+        has most beams in view (a place 1 m away facing the other way shares nothing).
+        """
+        from .scoring import score_alignment
+
+        near = self.gmap.nearest_places((T_world.x, T_world.y), 3 * self.params.n_views)
+        rated = []
+        for v in near.tolist():
+            T_v = self.gmap.places[v].T_world_place
+            a = score_alignment(self.gmap.range_image(v), q_img, T_v.inv() @ T_world)
+            rated.append((a.overlap, v))
+        rated.sort(key=lambda t: -t[0])
+        good = [v for o, v in rated if o >= 0.3][:self.params.n_views]
+        return good or [rated[0][1]]
+
+
+def _localise_chunk(gmap: GlobalMap, name: str, params: LocaliseParams,
+                    queries: list[Scan]) -> list[Localisation]:
+    loc = Localiser(gmap, name, params)
+    if queries:  # pay the one-time imports outside the timed queries
+        loc.localise(queries[0])
+    return [loc.localise(q) for q in queries]
+
+
+def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
+                          matchers: Sequence[str] = LOCALISE_MATCHERS,
+                          params: LocaliseParams | None = None, executor=None,
+                          jobs: int = 1, log: str = "",
+                          distance_tol: float = 0.5, angle_tol: float = 0.2,
+                          gmap: GlobalMap | None = None) -> dict[str, Any]:
+    """Build the map from every ``every``-th scan and localise every other scan against it.
+
+    Returns
+    -------
+    dict
+        ``{"map": {...}, "results": [summary per matcher], "records": {matcher: [...]}}``. A
+        summary has the keys of ``mcsmatch localise --json``: ``matcher``, ``log``, ``queries``,
+        ``map_places``, ``localised``, ``correct``, ``success_rate`` (correct / queries),
+        ``false_rate`` (wrong / localised), ``median_ms``, ``p95_ms``, plus
+        ``single_correspondence`` (accepted from one oriented correspondence). A record per query:
+        scan index, distance to the nearest map place, accepted, correct, errors, ms.
+    """
+    from .pose import pose_error
+
+    gmap = gmap or GlobalMap.from_scans(scans, every=every)
+    in_map = {p.scan_index for p in gmap.places}
+    queries = [s for i, s in enumerate(scans) if i not in in_map and s.true_pose is not None]
+    params = params or LocaliseParams()
+    out: dict[str, Any] = {"map": {"places": len(gmap), "every": every,
+                                   "place_scans": sorted(in_map)}, "results": [],
+                           "records": {}}
+    for name in matchers:
+        if executor is not None and jobs > 1:
+            chunks = [queries[i::jobs] for i in range(jobs)]
+            futures = [executor.submit(_localise_chunk, gmap, name, params, c) for c in chunks]
+            parts = [f.result() for f in futures]
+            results: list[Localisation | None] = [None] * len(queries)
+            for j, part in enumerate(parts):
+                for k, res in enumerate(part):
+                    results[j + k * jobs] = res
+        else:
+            results = _localise_chunk(gmap, name, params, queries)
+        records = []
+        for q, res in zip(queries, results, strict=True):
+            near = float(np.min(np.hypot(*(gmap.positions - [q.true_pose.x, q.true_pose.y]).T)))
+            rec: dict[str, Any] = {"scan": q.index, "nearest_place_m": near,
+                                   "accepted": bool(res.accepted), "ms": 1000.0 * res.seconds,
+                                   "score": None if math.isnan(res.score) else res.score,
+                                   "n_matched": res.n_matched,
+                                   "single_correspondence": res.single_correspondence,
+                                   "correct": False, "error_m": None, "error_rad": None,
+                                   "pose": None}
+            if res.T_world_query is not None:
+                d, a = pose_error(res.T_world_query, q.true_pose)
+                rec.update(error_m=d, error_rad=a, pose=list(res.T_world_query.as_xytheta()),
+                           correct=bool(res.accepted and d <= distance_tol and a <= angle_tol))
+            records.append(rec)
+        ms = np.array([r["ms"] for r in records]) if records else np.zeros(0)
+        localised = sum(r["accepted"] for r in records)
+        correct = sum(r["correct"] for r in records)
+        out["results"].append({
+            "matcher": name, "log": log, "queries": len(records), "map_places": len(gmap),
+            "localised": localised, "correct": correct,
+            "success_rate": correct / len(records) if records else float("nan"),
+            "false_rate": (localised - correct) / localised if localised else 0.0,
+            "median_ms": float(np.median(ms)) if ms.size else float("nan"),
+            "p95_ms": float(np.percentile(ms, 95)) if ms.size else float("nan"),
+            "single_correspondence": sum(r["single_correspondence"] and r["accepted"]
+                                         for r in records)})
+        out["records"][name] = records
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# figures (drawn into an Axes the caller passes; the library never picks a backend)
+
+_COLOURS = {"single": "tab:green", "mcs": "tab:blue", "triad": "tab:orange"}
+
+
+def plot_success_vs_distance(out: dict[str, Any], ax, *, bins: Sequence[float] = (
+        0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 5.0)) -> None:
+    """Success rate against distance to the nearest map place, one line per matcher."""
+    edges = np.asarray(bins, dtype=np.float64)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    for name, records in out["records"].items():
+        near = np.array([r["nearest_place_m"] for r in records])
+        ok = np.array([r["correct"] for r in records], dtype=float)
+        rate, count = [], []
+        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+            m = (near >= lo) & (near < hi)
+            rate.append(ok[m].mean() if m.any() else np.nan)
+            count.append(int(m.sum()))
+        ax.plot(centres, rate, "o-", color=_COLOURS.get(name), label=name)
+    ax.set_xlabel("distance to the nearest map place (m)")
+    ax.set_ylabel("correctly localised (0.5 m, 0.2 rad)")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    log = out["results"][0]["log"] if out["results"] else ""
+    ax.set_title(f"global localisation, {log}: map every {out['map']['every']} scans")
+    ax.legend()
+
+
+def plot_localisation_map(out: dict[str, Any], gmap: GlobalMap, matcher: str, ax) -> None:
+    """The map's readings (grey), its places (black), and each query's answer for a matcher:
+    correct (green), wrong (red, joined to the truth) or not localised (grey cross)."""
+    pts = gmap.world.oriented.scan_points if gmap.world.oriented is not None else np.zeros((0, 2))
+    ax.plot(pts[::3, 0], pts[::3, 1], ",", color="0.6")
+    ax.plot(gmap.positions[:, 0], gmap.positions[:, 1], "k.", ms=3, label="map places")
+    recs = out["records"][matcher]
+    good = np.array([r["pose"][:2] for r in recs if r["correct"]]).reshape(-1, 2)
+    bad = [r for r in recs if r["accepted"] and not r["correct"]]
+    ax.plot(good[:, 0], good[:, 1], ".", color="tab:green", ms=4,
+            label=f"correct ({len(good)})")
+    for r in bad:
+        ax.plot(r["pose"][0], r["pose"][1], "x", color="tab:red", ms=6)
+    if bad:
+        ax.plot([], [], "x", color="tab:red", label=f"wrong ({len(bad)})")
+    n_none = sum(not r["accepted"] for r in recs)
+    ax.set_title(f"{matcher}: {len(good)} correct, {len(bad)} wrong, {n_none} not localised "
+                 f"of {len(recs)}")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(loc="best", fontsize=8)
