@@ -54,8 +54,9 @@ from numpy.typing import NDArray
 from ..features import FeatureSet, OrientedKind
 from ..geometry import Pose2D, wrap_angle
 from ..scan import Scan
-from . import register_matcher
-from .base import AcceptanceParams, Matcher, MatchResult, position_constraint, verify_pose
+from .base import AcceptanceParams, BaseMatcher, MatchResult, position_constraint, verify_pose
+from .protocol import Candidates, Hypothesis
+from .registry import register_matcher
 
 __all__ = ["SingleParams", "SingleMatcher", "Hypotheses", "PAIR_KIND", "anchor_votes"]
 
@@ -591,8 +592,8 @@ def anchor_votes(ref: FeatureSet, query: FeatureSet, params: SingleParams | None
 # the matcher
 
 
-@register_matcher
-class SingleMatcher(Matcher):
+@register_matcher("single")
+class SingleMatcher(BaseMatcher):
     """Single-correspondence matcher (module docstring; issue 11, seed 002 Algorithm 1).
 
     Parameters
@@ -621,22 +622,21 @@ class SingleMatcher(Matcher):
             raise TypeError("pass either params= or SingleParams fields, not both")
         self.params = params if params is not None else SingleParams(**fields)
 
-    # the base class's abstract hook: the candidate poses, best first
-    def _candidates(self, ref: FeatureSet, query: FeatureSet,
-                    timings: dict[str, float]) -> tuple[list[Pose2D], bool, dict[str, Any]]:
-        hyps = self.hypotheses(ref, query, timings=timings)
-        order = np.argsort(-hyps.combined(self.params.score_weight), kind="stable")
-        return ([Pose2D.from_xytheta(hyps.poses[i]) for i in order[:3]], not hyps.capped,
-                {"hypotheses": len(hyps)})
+    def candidates(self, ref: FeatureSet, query: FeatureSet, *,
+                   deadline: float | None = None) -> Candidates:
+        """The three best distinct hypotheses (module docstring, steps 1-5), best first.
 
-    def candidates(self, ref: FeatureSet, query: FeatureSet, *, deadline: float | None = None):
-        """Candidate poses best first (``Candidates`` when the matcher protocol provides it)."""
-        poses, optimal, info = self._candidates(ref, query, {})
-        try:
-            from .protocol import Candidates, Hypothesis  # the public protocol, once landed
-        except ImportError:
-            return poses
-        return Candidates(tuple(Hypothesis(T) for T in poses), optimal=optimal, stats=info)
+        :meth:`match` does more than the shared verification (one-correspondence acceptance,
+        the sensor-model score); this is the protocol's search alone.
+        """
+        timings: dict[str, float] = {}
+        hyps = self.hypotheses(ref, query, timings=timings)
+        order = _distinct_best(hyps, hyps.combined(self.params.score_weight),
+                               self.acceptance.d_max)
+        return Candidates(tuple(Hypothesis(Pose2D.from_xytheta(hyps.poses[i]),
+                                           support=int(hyps.verified[i])) for i in order),
+                          optimal=not hyps.capped, timings=timings,
+                          stats={"hypotheses": len(hyps)}, n_tried=len(hyps))
 
     def hypotheses(self, ref: FeatureSet, query: FeatureSet, *,
                    timings: dict[str, float] | None = None) -> Hypotheses:
@@ -727,15 +727,19 @@ class SingleMatcher(Matcher):
         return min(ref.n_features, query.n_features) >= 3
 
     def match(self, ref: FeatureSet | Scan, query: FeatureSet | Scan, *,
-              predicted: Pose2D | None = None) -> MatchResult:
+              predicted: Pose2D | Any = None) -> MatchResult:
         """Match ``query`` against ``ref`` (module docstring); falsy when not accepted.
 
         A :class:`~mcsmatch.scan.Scan` is turned into features with the oriented ones
         (``extract_features(scan, oriented=True)``). Needs at least three features on each side,
         or one oriented feature on each side.
         """
+        from ..geometry import as_pose
         from ..pose import pose_error
 
+        if predicted is not None:
+            predicted = as_pose(predicted, "predicted")
+        warm = self.warm_up()
         t0 = time.perf_counter()
         ref_f, query_f = _as_oriented(ref), _as_oriented(query)
         empty = np.empty((0, 2), dtype=np.int64)
@@ -757,14 +761,7 @@ class SingleMatcher(Matcher):
         q_pts = _score_points(query_f, p.n_score_points)
         best = None
         reach = _reach(query_f) + acc.d_max
-        chosen: list[int] = []
-        for i in np.argsort(-comb, kind="stable").tolist():
-            if len(chosen) == 3:
-                break
-            if all(np.hypot(*(hyps.poses[i, :2] - hyps.poses[j, :2])) > acc.d_max
-                   or abs(wrap_angle(hyps.poses[i, 2] - hyps.poses[j, 2])) > 0.05
-                   for j in chosen):
-                chosen.append(i)  # three distinct poses: near-copies verify the same pairs
+        chosen = _distinct_best(hyps, comb, acc.d_max)
         for i in chosen:
             T0 = Pose2D.from_xytheta(hyps.poses[i])
             local, keep_p, keep_l = _crop(ref_f, T0, reach)
@@ -816,8 +813,25 @@ class SingleMatcher(Matcher):
                 accepted = False
                 reason = f"outside the odometry gate ({d:.2f} m, {a:.3f} rad)"
         timings["total"] = time.perf_counter() - t0
+        if warm:
+            timings["warmup"] = warm
         return MatchResult(self.name, accepted, corr, T, n, not hyps.capped, timings,
-                           reason=reason, rms=rms, gate=gate, info=info)
+                           reason=reason, rms=rms, gate=gate, info=info,
+                           n_hypotheses=len(chosen))
+
+
+def _distinct_best(hyps: Hypotheses, comb: NDArray[np.float64], d_max: float,
+                   k: int = 3) -> list[int]:
+    """The ``k`` best hypotheses by ``comb`` that differ by more than ``d_max`` or 0.05 rad
+    (near-copies of one pose verify the same pairs)."""
+    chosen: list[int] = []
+    for i in np.argsort(-comb, kind="stable").tolist():
+        if len(chosen) == k:
+            break
+        if all(np.hypot(*(hyps.poses[i, :2] - hyps.poses[j, :2])) > d_max
+               or abs(wrap_angle(hyps.poses[i, 2] - hyps.poses[j, 2])) > 0.05 for j in chosen):
+            chosen.append(i)
+    return chosen
 
 
 def _reach(fs: FeatureSet) -> float:
