@@ -276,7 +276,7 @@ def _evaluate(src: str, out: Path, capsys, *extra: str) -> list[dict]:
 def test_evaluate_gives_the_same_figures_on_the_log_and_its_bags(subset, tmp_path, capsys):
     n = 60
     from_log = _evaluate(str(INTEL), tmp_path / "a", capsys, "--max-scans", str(n))
-    assert {r["matcher"] for r in from_log} == {"mcs", "triad"}
+    assert {"mcs", "triad"} <= {r["matcher"] for r in from_log}  # and any other registered one
     assert all(r["true_accepted"] > 5 for r in from_log)
     for kind in ("ros1", "ros2-sqlite3"):
         bag = _bag(kind, subset[:n], tmp_path / kind)
