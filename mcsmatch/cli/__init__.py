@@ -18,7 +18,11 @@ from ..errors import MCSMatchError
 __all__ = ["main", "build_parser"]
 
 # subcommand modules: each has register(subparsers) and run(args) -> int
-_SUBCOMMANDS = ("demo", "match", "features", "evaluate", "bench", "devices", "convert", "localise")
+_SUBCOMMANDS = ("demo", "match", "features", "evaluate", "bench", "devices", "convert", "loops")
+
+
+# global localisation (issue 11)
+_SUBCOMMANDS += ("localise",)
 
 
 class _Parser(argparse.ArgumentParser):
