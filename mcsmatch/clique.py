@@ -854,7 +854,8 @@ def _prepare(g: _Graph, initial: NDArray, avoid: NDArray, shared: int, deadline:
     avoid_mask[avoid] = True
     deg = np.diff(g.indptr)
     # bitsets and root colouring take ~13 ns per CSR entry on an idle machine (measured at
-    # 100x100 and 150x150; about twice that under load): when the time limit is that close, first grow a greedy clique on the CSR alone, and
+    # 100x100 and 150x150; about twice that under load): when the time limit is that close,
+    # first grow a greedy clique on the CSR alone, and
     # answer with it if no time is left
     initial = [int(v) for v in initial]
     bitset_cost = 3e-8 * float(g.indices.size) + 4e-6 * n

@@ -1,13 +1,17 @@
 """The ``mcsmatch`` command: demo, match, features, capture, errors (evaluate has its own file)."""
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from mcsmatch import __version__
-from mcsmatch.cli import main
+from mcsmatch.cli import EXIT_BROKEN_PIPE, EXIT_USAGE, main
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_version():
@@ -66,6 +70,11 @@ def test_demo_small_run(tmp_path, capsys):
     (["match", "sim", "x", "1"], "invalid int value"),
     (["no-such-command"], "invalid choice"),
     (["match", "sim:abc", "0", "1"], "integer seed"),
+    # issue 12.12: Python's "from the end" would silently match the last scan as "scan -1"
+    (["match", "sim", "-1", "1"], "I index -1 is negative"),
+    (["match", "sim", "0", "-2"], "J index -2 is negative"),
+    (["features", "sim", "-1"], "scan index -1 is negative"),
+    (["evaluate", "sim", "--window", "-1"], "--window must be 0 (every place) or positive, got -1"),
 ])
 def test_known_errors_print_one_line_and_exit_1(argv, message, capsys):
     try:
@@ -119,3 +128,66 @@ def test_capture_with_a_map_prints_recognised_places(tmp_path, capsys):
     out = capsys.readouterr().out
     assert rc == 0 and "captured 3 scans" in out
     assert "scan 0: place p0 recognised" in out  # the emulator starts at the place
+
+
+def test_bare_command_prints_the_usage_and_exits_2(capsys):
+    """Issue 12.11: ``mcsmatch`` alone is a usage error (exit 2, usage on stderr), not success."""
+    assert main([]) == EXIT_USAGE == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.startswith("usage: mcsmatch")
+    for command in ("demo", "match", "features", "evaluate", "bench"):
+        assert command in captured.err
+
+
+def test_bare_command_exit_code_in_a_real_process():
+    out = subprocess.run([sys.executable, "-m", "mcsmatch.cli"], capture_output=True, text=True,
+                         env=_env(), timeout=60)
+    assert out.returncode == 2 and out.stdout == "" and "usage: mcsmatch" in out.stderr
+
+
+def _env() -> dict[str, str]:
+    """This checkout first on the path, whatever the environment installed."""
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+
+
+def _run_into_a_closed_pipe(argv: list[str]) -> subprocess.CompletedProcess:
+    """Run the command with standard output a real pipe whose reader has already gone.
+
+    This is ``mcsmatch ... | head`` made deterministic: ``head`` exits after its lines, and every
+    later write of the command fails with EPIPE; here the reader is closed before the command
+    starts, so its first write (or the flush at exit) fails.
+    """
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        return subprocess.run([sys.executable, "-m", "mcsmatch.cli", *argv], stdout=write_end,
+                              stderr=subprocess.PIPE, text=True, env=_env(), timeout=120)
+    finally:
+        os.close(write_end)
+
+
+@pytest.mark.parametrize("argv", [
+    ["features", "sim", "50"],            # output printed by a subcommand
+    ["match", "sim", "100", "101", "--json"],
+    ["--version"],                        # output printed by argparse itself
+])
+def test_broken_pipe_exits_quietly_like_unix_tools(argv):
+    """Issue 12.10: no "Broken pipe" error line and no traceback; 141 = 128 + SIGPIPE."""
+    out = _run_into_a_closed_pipe(argv)
+    assert out.stderr == ""
+    assert out.returncode == EXIT_BROKEN_PIPE == 141
+
+
+def test_a_broken_pipe_that_is_not_stdout_is_still_an_error(monkeypatch, capsys):
+    """A device connection that breaks (``socket://``) is a real error: one line, exit 1."""
+    from mcsmatch.cli import features
+
+    def broken(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(features, "run", broken)
+    assert main(["features", "sim", "0"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("mcsmatch features: error:") and "Broken pipe" in err

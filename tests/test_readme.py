@@ -16,3 +16,43 @@ def test_readme_python_examples_run():
 def test_readme_names_the_two_commands():
     text = README.read_text()
     assert "make demo" in text and "make test" in text
+
+
+def _benchmarks_section() -> str:
+    text = README.read_text()
+    start = text.index("## Benchmarks")
+    return text[start:text.index("\n## ", start + 1)]
+
+
+def test_readme_tells_the_two_benches_apart():
+    """Issue 12.18: ``make bench`` and ``mcsmatch bench`` are both described, side by side."""
+    section = _benchmarks_section()
+    table = [line for line in section.splitlines() if line.startswith("|")]
+    assert "`make bench`" in table[0] and "`mcsmatch bench`" in table[0]
+    rows = {line.split("|")[1].strip(): line.split("|")[2:4] for line in table[2:]}
+    assert {"asks", "is", "reports"} <= set(rows)
+    # every benchmark file named for `make bench` exists, and `make bench` runs that folder
+    files = re.findall(r"`(?:benchmarks/)?(bench_\w+\.py)`", rows["is"][0])
+    assert files
+    for name in files:
+        assert (README.parent / "benchmarks" / name).is_file(), name
+    makefile = (README.parent / "Makefile").read_text()
+    bench_recipe = makefile[makefile.index("\nbench:"):].split("\n\n")[0]
+    assert "pytest benchmarks" in bench_recipe
+
+
+def test_readme_mcsmatch_bench_options_and_outputs_are_real(tmp_path, capsys):
+    """What the README says ``mcsmatch bench`` takes and writes is what it takes and writes."""
+    from mcsmatch.cli import build_parser, main
+
+    row = {line.split("|")[1].strip(): line.split("|")[3]
+           for line in _benchmarks_section().splitlines() if line.startswith("|")}
+    sub = build_parser()._subparsers._group_actions[0].choices["bench"]
+    known = {opt for action in sub._actions for opt in action.option_strings}
+    options = set(re.findall(r"(--[a-z][a-z-]*)", row["options"]))
+    assert options and options <= known, options - known
+    documented = set(re.findall(r"`(bench\.\w+)`", row["reports"]))
+    assert main(["bench", "--features", "6", "--outliers", "0", "--repeats", "1",
+                 "--matcher", "triad", "--out", str(tmp_path)]) == 0
+    assert "| triad | 6 |" in capsys.readouterr().out
+    assert documented == {p.name for p in tmp_path.iterdir()}

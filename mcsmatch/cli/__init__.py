@@ -3,19 +3,33 @@
 Each subcommand is thin: it parses arguments, calls a library function and prints. Known errors
 (:class:`~mcsmatch.errors.MCSMatchError`, missing files) print one clear line and exit 1. Heavy
 imports happen inside the subcommands, so ``mcsmatch --version`` is instant.
+
+Exit codes: 0 success; 1 a known error (one line on stderr) or a bad option; 2 no subcommand
+given (the usage is printed on stderr); 130 interrupted (Ctrl-C); 141 (128 + SIGPIPE) when the
+reader of standard output went away, as in ``mcsmatch evaluate ... | head``: the command stops
+quietly, as ``yes | head`` does, with no "Broken pipe" message.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import os
+import select
 import sys
 from collections.abc import Callable, Sequence
 
 from .. import __version__
 from ..errors import MCSMatchError
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "EXIT_USAGE", "EXIT_BROKEN_PIPE"]
+
+EXIT_USAGE = 2
+"""Exit code when no subcommand is given (argparse's and most Unix tools' usage error)."""
+
+EXIT_BROKEN_PIPE = 128 + 13
+"""Exit code when standard output is a pipe whose reader has gone (128 + SIGPIPE, the status a
+shell reports for a Unix tool killed by SIGPIPE)."""
 
 # subcommand modules: each has register(subparsers) and run(args) -> int
 _SUBCOMMANDS = ("demo", "match", "features", "evaluate", "bench", "devices")
@@ -51,11 +65,69 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``mcsmatch`` command with ``argv`` (default ``sys.argv[1:]``); return the exit code.
+
+    A closed standard output (``mcsmatch ... | head``) ends every command the same way, here and
+    not in each subcommand: no traceback, no error line, exit code :data:`EXIT_BROKEN_PIPE`.
+    """
+    try:
+        try:
+            return _main(argv)
+        finally:  # also after argparse's --help/--version exit: a late EPIPE surfaces here
+            sys.stdout.flush()
+    except SystemExit as exc:
+        # argparse's --help and --version swallow a failed write and exit 0: same code as above
+        if exc.code in (0, None) and _stdout_broken():
+            _silence_stdout()
+            return EXIT_BROKEN_PIPE
+        raise
+    except BrokenPipeError:
+        if not _stdout_broken():  # another pipe (a device socket): a real error, -vv shows it
+            raise
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
+
+
+def _stdout_broken() -> bool:
+    """Whether standard output is a pipe or socket whose reader has gone.
+
+    A ``BrokenPipeError`` may also come from a device connection (``socket://``) or a worker's
+    pipe; only a broken standard output is the quiet ``| head`` case. ``poll`` reports POLLERR on
+    the write end of a pipe without readers (Linux, macOS); where ``poll`` is missing, the error is
+    taken to be standard output's, as Python's own recipe does.
+    """
+    try:
+        fd = sys.stdout.fileno()
+    except (OSError, ValueError, AttributeError):  # replaced (pytest's capture) or closed
+        return False
+    if not hasattr(select, "poll"):  # pragma: no cover - Windows
+        return True
+    try:
+        poller = select.poll()
+        poller.register(fd, select.POLLOUT)
+        events = poller.poll(0)
+    except (OSError, ValueError):
+        return False
+    return any(ev & (select.POLLERR | select.POLLHUP) for _, ev in events)
+
+
+def _silence_stdout() -> None:
+    """Point file descriptor 1 at /dev/null, so that Python's flush at exit cannot fail again
+    (the recipe of the Python docs, "Note on SIGPIPE", in the ``signal`` module)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):  # stdout replaced (tests) or already closed
+        pass
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
-        parser.print_help()
-        return 0
+        parser.print_help(sys.stderr)
+        return EXIT_USAGE
     level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     run: Callable[[argparse.Namespace], int] = args.run
@@ -63,8 +135,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(run(args) or 0)
     except (MCSMatchError, OSError, ValueError) as exc:
         # known errors: bad input, bad files, devices; one clear line (-vv shows the traceback)
-        if args.verbose >= 2:
-            raise
+        if args.verbose >= 2 or (isinstance(exc, BrokenPipeError) and _stdout_broken()):
+            raise  # a closed standard output is not the command's error: main() ends quietly
         print(f"mcsmatch {args.command}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

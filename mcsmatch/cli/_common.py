@@ -30,7 +30,21 @@ def load_scans(source: str, *, on_error: str = "raise") -> list[Scan]:
 
 
 def pick(scans: list[Scan], index: int, what: str) -> Scan:
-    if not -len(scans) <= index < len(scans):
+    """Scan ``index`` (0-based, as printed) of ``scans``; ``what`` names the argument in errors.
+
+    Negative indices are refused: Python's "count from the end" would silently match the last
+    scan and print it as "scan -1", which names no scan of the log.
+
+    Raises
+    ------
+    MCSMatchError
+        ``index`` is negative or not below ``len(scans)``; the message names the value.
+    """
+    if index < 0:
+        numbered = f"from 0 to {len(scans) - 1}" if scans else "from 0"
+        raise MCSMatchError(f"{what} index {index} is negative: scans are numbered {numbered} "
+                            f"(the log has {len(scans)} scans)")
+    if index >= len(scans):
         raise MCSMatchError(f"{what} index {index} out of range: the log has {len(scans)} scans")
     return scans[index]
 

@@ -3,7 +3,8 @@
 Runs :func:`mcsmatch.evaluation.bench_matchers` on seeded synthetic scenes for every matcher (or
 the one named), prints the Markdown table (or the rows as JSON Lines with ``--json``) and writes
 ``bench.csv``, ``bench.md``, ``bench.json`` and ``bench.png`` into ``--out``
-(default ``results/bench``).
+(default ``results/bench``). This is the accuracy-and-speed table of the matchers; ``make bench``
+is a different thing: pytest-benchmark timings of the code's stages (``benchmarks/``).
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ def _floats(text: str) -> list[float]:
 def register(sub) -> None:
     p = sub.add_parser("bench", help="benchmark the matchers on synthetic scenes",
                        description="Speed versus features and false-match rate versus outlier "
-                       "ratio for every matcher, on seeded synthetic scenes.")
+                       "ratio for every matcher, on seeded synthetic scenes. (Not 'make bench', "
+                       "which times the code's stages with pytest-benchmark.)")
     p.add_argument("--matcher", default="all", help="matcher name or 'all' (default)")
     p.add_argument("--features", type=_ints, default=[10, 20, 30, 40],
                    help="comma-separated features per scan (default 10,20,30,40)")

@@ -138,6 +138,8 @@ def run(args: argparse.Namespace) -> int:
         if value is not None and not math.isfinite(value):
             raise MCSMatchError(f"--{flag.replace('_', '-')} must be a finite number, got {value}"
                                 " (use --window 0 to try every place)")
+    if args.window < 0:
+        raise MCSMatchError(f"--window must be 0 (every place) or positive, got {args.window:g}")
     t0 = time.perf_counter()
     scans = load_scans(args.log)
     if args.max_scans is not None:
