@@ -5,11 +5,10 @@ Read from the source with :mod:`ast`, nothing is imported. Two import graphs:
 
 * module level: the imports that run when a module is imported (inside ``if``/``try``/``with`` at
   the top level too; not under ``if TYPE_CHECKING:``, not inside functions or classes). A cycle
-  here means some import order meets a half-initialised module: none is allowed beyond the
-  known ones below, each marked xfail(strict=True) until its owner lands the fix;
-* every import, deferred ones inside functions included: issue 8 counts
+  here means some import order meets a half-initialised module: none is allowed;
+* every import, deferred ones inside functions included: issue 8 counted
   ``evaluation.py`` <-> ``plotting_eval.py`` (a deferred import one way) as a cycle. Only that
-  named cycle is checked in this graph; lazy imports of heavy dependencies stay allowed.
+  named pair is checked in this graph; lazy imports of heavy dependencies stay allowed.
 
 An import of ``a.b`` is an edge to ``a.b`` only (not to the package ``a``, which Python initialises
 first anyway); ``from . import x`` is an edge to the submodule ``x`` when there is one, else to the
@@ -22,19 +21,9 @@ import ast
 from pathlib import Path
 
 import networkx as nx
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "mcsmatch"
-
-# cycles on today's main that their owners are removing this session; remove the entry (and its
-# xfail below) when the fix lands: strict=True turns the fixed cycle's test into a failure
-KNOWN_MODULE_LEVEL_CYCLES = {
-    frozenset({"mcsmatch.matching", "mcsmatch.matching.mcs"}):
-        "issue 8.3: mcs.py imports register_matcher from matching/__init__, which imports mcs.py "
-        "last (helper 'core' replaces it with one decorator registry)",
-}
-
 
 def _module_name(path: Path) -> str:
     parts = list(path.relative_to(ROOT).with_suffix("").parts)
@@ -119,31 +108,19 @@ def test_the_cycle_finder_finds_a_planted_cycle():
     assert _cycles(graph) == {frozenset({"a", "b", "c"})}
 
 
-def test_no_new_import_cycle_at_module_level():
-    new = _cycles(import_graph(deferred=False)) - set(KNOWN_MODULE_LEVEL_CYCLES)
-    assert not new, f"import cycles: {[sorted(c) for c in new]}"
+def test_no_import_cycle_at_module_level():
+    cycles = _cycles(import_graph(deferred=False))
+    assert not cycles, f"import cycles: {[sorted(c) for c in cycles]}"
 
 
-@pytest.mark.parametrize("cycle", [
-    pytest.param(cycle, id="-".join(sorted(cycle)),
-                 marks=pytest.mark.xfail(strict=True, reason=reason))
-    for cycle, reason in KNOWN_MODULE_LEVEL_CYCLES.items()
-])
-def test_known_module_level_cycle_is_gone(cycle):
-    assert not any(cycle <= c for c in _cycles(import_graph(deferred=False)))
-
-
-@pytest.mark.xfail(
-    (PACKAGE / "evaluation.py").exists(), strict=True,
-    reason="issue 8.2: evaluation.py imports plotting_eval in its figure functions and "
-    "plotting_eval imports evaluation; helper 'recog' splits evaluation.py into a package")
 def test_no_evaluation_plotting_cycle_even_through_deferred_imports():
+    """Issue 8.2's cycle (evaluation.py and plotting_eval.py, gone with mcsmatch/evaluation/)."""
     graph = import_graph(deferred=True)
-    plotting = [m for m in graph if "plotting" in m.split(".")[-1] or ".figures" in m]
-    evaluation = [m for m in graph if m.startswith("mcsmatch.evaluation")]
+    plotting = {m for m in graph if "plotting" in m.split(".")[-1] or m.endswith(".figures")}
+    evaluation = {m for m in graph if m.startswith("mcsmatch.evaluation")}
     assert plotting and evaluation
     for c in _cycles(graph):
-        assert not (c & set(plotting) and c & set(evaluation)), sorted(c)
+        assert not (c & plotting and c & evaluation), sorted(c)
 
 
 def _matplotlib_use_calls(path: Path) -> list[int]:
@@ -178,20 +155,8 @@ def test_the_matplotlib_use_finder_finds_calls(tmp_path):
     assert _matplotlib_use_calls(planted) == [4, 5]
 
 
-KNOWN_MATPLOTLIB_USE = {PACKAGE / "evaluation.py"}  # issue 8.2, helper 'recog' removes it
-
-
-def test_no_new_matplotlib_use_in_library_code():
+def test_no_matplotlib_use_in_library_code():
     """The backend is the application's choice (CLI, scripts, notebooks), never the library's."""
-    found = {p: _matplotlib_use_calls(p) for p in _library_files()}
-    offenders = {str(p.relative_to(ROOT)): lines for p, lines in found.items()
-                 if lines and p not in KNOWN_MATPLOTLIB_USE}
-    assert not offenders, f"matplotlib.use in library code: {offenders}"
-
-
-@pytest.mark.xfail((PACKAGE / "evaluation.py").exists(), strict=True,
-                   reason="issue 8.2: evaluation.py calls matplotlib.use('Agg'); helper 'recog' "
-                   "splits it into mcsmatch/evaluation/ without it")
-def test_no_matplotlib_use_in_library_code_at_all():
     found = {str(p.relative_to(ROOT)): _matplotlib_use_calls(p) for p in _library_files()}
-    assert not {p: lines for p, lines in found.items() if lines}
+    offenders = {p: lines for p, lines in found.items() if lines}
+    assert not offenders, f"matplotlib.use in library code: {offenders}"
