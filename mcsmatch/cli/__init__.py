@@ -32,7 +32,7 @@ EXIT_BROKEN_PIPE = 128 + 13
 shell reports for a Unix tool killed by SIGPIPE)."""
 
 # subcommand modules: each has register(subparsers) and run(args) -> int
-_SUBCOMMANDS = ("demo", "match", "features", "evaluate", "bench", "devices")
+_SUBCOMMANDS = ("demo", "match", "features", "evaluate", "bench", "devices", "convert")
 
 
 class _Parser(argparse.ArgumentParser):

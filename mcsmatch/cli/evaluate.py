@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 from ..recognition.gates import GATES
+from ._common import add_source_arguments
 
 DEFAULT_GATE = "odometry"
 DEFAULT_MIN_MATCHES = 3
@@ -43,6 +44,7 @@ def register(sub) -> None:
         "against a topological map of places and judge every match by the ground truth. "
         "With --json: one JSON object per matcher, one per line.")
     p.add_argument("log")
+    add_source_arguments(p)
     p.add_argument("--matcher", default="triad",
                    help="registered matcher name, or 'all' (default: triad)")
     p.add_argument("--places", default=None,
@@ -129,7 +131,7 @@ def build_map(args: argparse.Namespace, scans, features):
 def run(args: argparse.Namespace) -> int:
     from ..errors import MCSMatchError
     from ..evaluation import evaluate_run, extract_all, resolve_matchers, write_results
-    from ._common import Progress, executor_for, load_scans, matcher_names
+    from ._common import Progress, executor_for, load_scans_from_args, matcher_names
 
     if args.jobs < 1:
         raise MCSMatchError("--jobs must be at least 1")
@@ -143,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
     if args.window < 0:
         raise MCSMatchError(f"--window must be 0 (every place) or positive, got {args.window:g}")
     t0 = time.perf_counter()
-    scans = load_scans(args.log)
+    scans = load_scans_from_args(args)
     if args.max_scans is not None:
         scans = scans[: max(args.max_scans, 0)]
     if not scans:
