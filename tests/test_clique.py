@@ -266,7 +266,7 @@ def test_igraph_missing(monkeypatch):
 def test_kernel_missing_falls_back_to_bitset(monkeypatch):
     import mcsmatch.clique.native as native
 
-    monkeypatch.setattr(native, "_kernel", None)
+    monkeypatch.setattr(native, "_kernel_max_clique", None)
     monkeypatch.setitem(sys.modules, "mcsmatch.clique._kernel", None)
     assert not native.available()
     r = max_clique(RANDOM_GRAPHS[14])

@@ -40,9 +40,9 @@ import numpy as np
 from .base import Graph, register, trivial_upper
 
 try:
-    from . import _kernel
+    from ._kernel import max_clique as _kernel_max_clique
 except ImportError:  # pragma: no cover - exercised by monkeypatching in the tests
-    _kernel = None
+    _kernel_max_clique = None
 
 # greedy starts (highest-degree vertices) for the incumbent; the C greedy costs one local graph
 # build per start (about 0.1 ms at 100x100 features), so it affords twice the Python backend's 8
@@ -56,7 +56,7 @@ LOCAL_BUDGET = 256 * 2**20
 
 def available() -> bool:
     """Whether the compiled kernel is importable."""
-    return _kernel is not None
+    return _kernel_max_clique is not None
 
 
 @register("native", requires="mcsmatch.clique._kernel",
@@ -75,7 +75,7 @@ def solve_native(g: Graph, *, deadline, seed, workers, initial, avoid, shared):
         if shared == 0:
             upper_cap = min(upper_cap, int(g.n - avoid.size))
     remaining = -1.0 if math.isinf(deadline) else max(deadline - time.perf_counter(), 0.0)
-    clique, optimal, upper, stats = _kernel.max_clique(
+    clique, optimal, upper, stats = _kernel_max_clique(
         g.n, indptr, indices, init, avoid_mask, int(shared), remaining, int(upper_cap),
         GREEDY_STARTS, BITSET_BUDGET, LOCAL_BUDGET)
     return clique, optimal, upper, stats
