@@ -491,7 +491,8 @@ static int run(S *s, const int32_t *initial, int n_initial, int starts, size_t l
     int32_t *cand = (int32_t *)malloc(sizeof(int32_t) * (size_t)(n ? n : 1));
     int32_t *order = (int32_t *)malloc(sizeof(int32_t) * (size_t)(n ? n : 1));
     int32_t *colour = (int32_t *)malloc(sizeof(int32_t) * (size_t)(n ? n : 1));
-    int32_t *rank = (int32_t *)malloc(sizeof(int32_t) * (size_t)(n ? n : 1));
+    /* rank doubles as the colouring's stamp array, indexed by colour up to n + 1 */
+    int32_t *rank = (int32_t *)malloc(sizeof(int32_t) * (size_t)(n + 2));
     int *ldeg = (int *)malloc(sizeof(int) * (size_t)(n ? n : 1));
     word *P = NULL, *U = NULL, *ab = NULL;
     if (!alive || !deg || !stack || !cand || !order || !colour || !rank || !ldeg)
