@@ -227,6 +227,39 @@ def test_unrelated_scenes_rarely_match(matcher_name):
     assert false <= 1
 
 
+def test_unrelated_random_scenes_are_not_accepted_with_defaults(matcher_name):
+    """Issue 10.4: with the defaults (N = 3) chance matches were accepted 86 times in 100."""
+    rng = np.random.default_rng(77)
+    m = get_matcher(matcher_name)
+    n_pairs, false, nfas = 40, 0, []
+    for _ in range(n_pairs):
+        n1, n2 = (int(v) for v in rng.integers(20, 61, 2))
+        r = m.match(random_scene(n1, rng=rng).ref, random_scene(n2, rng=rng).ref)
+        false += bool(r)
+        if r.n_matched >= 3:
+            assert r.chance or not np.isfinite(r.nfa) or r.nfa <= 1.0
+            nfas.append(r.nfa)
+    assert false <= 0.01 * n_pairs
+    # the same matcher without the test accepts many of them: the test is what rejects them
+    off = get_matcher(matcher_name, max_nfa=None)
+    rng = np.random.default_rng(77)
+    plain = 0
+    for _ in range(10):
+        n1, n2 = (int(v) for v in rng.integers(20, 61, 2))
+        plain += bool(off.match(random_scene(n1, rng=rng).ref, random_scene(n2, rng=rng).ref))
+    assert plain >= 3
+
+
+def test_true_match_is_significant_and_chance_flag_serialises(matcher_name):
+    s = random_scene(30, outlier_ratio=0.5, rng=5)
+    r = get_matcher(matcher_name).match(s.ref, s.query)
+    assert r and not r.chance and r.nfa < 1e-3
+    d = r.to_dict()
+    assert d["chance"] is False and d["nfa"] == pytest.approx(r.nfa)
+    with pytest.raises(ValueError, match="max_nfa"):
+        get_matcher(matcher_name, max_nfa=0)
+
+
 def test_result_serialises(matcher_name):
     s = random_scene(15, outlier_ratio=0.2, rng=9)
     r = mcsmatch.matching.match(s.ref, s.query, method=matcher_name)

@@ -135,10 +135,13 @@ def test_real_intel_pairs_recover_corrected_relative_pose(intel_path):
             else:
                 wrong += 1
         rates[name] = (correct / len(pairs), wrong / len(pairs))
-    # measured (see README): triad 0.59 correct, mcs 0.90 correct; accepted-but-wrong rare
-    assert rates["mcs"][0] >= 0.8 and rates["triad"][0] >= 0.45
+    # measured on these 228 pairs, no gate: with the chance test (max_nfa=1, the default) mcs
+    # 0.807 correct / 0.013 wrong, triad 0.364 / 0.000; without it (max_nfa=None) mcs 0.877 /
+    # 0.026, triad 0.601 / 0.026. Without a prediction a 3-4 point match among Intel's ~7 points
+    # per scan is what chance gives; the odometry gate (evaluate) restores those.
+    assert rates["mcs"][0] >= 0.75 and rates["triad"][0] >= 0.3
     assert rates["mcs"][0] > rates["triad"][0]
-    assert rates["mcs"][1] <= 0.05 and rates["triad"][1] <= 0.08
+    assert rates["mcs"][1] <= 0.03 and rates["triad"][1] <= 0.03
 
 
 def test_min_constraint_rejects_matches_only_parallel_walls_support():

@@ -97,7 +97,7 @@ class Evaluation:
         if not self.records:
             return np.zeros(0, dtype=bool)
         return (self.column("has_pose") & (self.column("n_matched") >= n_min)
-                & self.column("gate_ok"))
+                & self.column("gate_ok") & ~self.column("chance").astype(bool))
 
     def _seen(self, radius: float) -> NDArray[np.bool_]:
         seen = self.pair_distance <= radius

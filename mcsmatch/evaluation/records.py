@@ -100,6 +100,7 @@ class MatchRecord:
     match_ms: float
     optimal: bool
     reason: str
+    chance: bool = False  # the matcher judged the verified count chance (MatchResult.chance)
 
     def key(self) -> tuple:
         """Every field but the timing (NaN as None, so keys compare equal): what must not
@@ -152,4 +153,5 @@ def record_from_match(matcher: str, scan_index: int, place: Any, pm: Any, n_scan
         true_theta=_NAN if truth is None else truth.theta,
         true_distance=_NAN if truth is None else truth.distance,
         error_distance=err_d, error_angle=err_a, gate_distance=gate_d, gate_angle=gate_a,
-        match_ms=float(res.match_ms), optimal=bool(res.optimal), reason=str(res.reason))
+        match_ms=float(res.match_ms), optimal=bool(res.optimal), reason=str(res.reason),
+        chance=bool(getattr(res, "chance", False)))

@@ -56,6 +56,20 @@ class AcceptanceParams:
     refine_iterations : int
         Refit-and-verify rounds after the first verification (the paper does none; one or two
         make the pose use every verified pair, as the issue's least-squares step asks).
+    max_nfa : float or None
+        An acceptance rule beyond the paper (issue 10.4): the match must not be one that
+        unrelated scans give by chance. Its number of false alarms (NFA: the expected number of
+        chance matches at least as good, from the two scans' feature densities, ``d_max`` and
+        the poses the search could choose from, all of them or only those inside the odometry
+        gate when a prediction is given; :mod:`mcsmatch.matching.significance`) must be at most
+        this. Default 1.0, the a-contrario convention (Desolneux, Moisan and Morel; ORSA): at
+        most one chance match this good expected per scan pair. The bound is conservative:
+        measured with ``experiments/chance_matches.py``, no unrelated random scene pair of
+        20-200 points came within a factor 10 of it, while on the Intel log it keeps most true
+        consecutive-scan matches (see the README). ``None`` turns it off (the paper's rule:
+        ``N`` alone). Why: with the paper's N = 3, 86 of 100 unrelated random scene pairs were
+        accepted; in a dense cloud one random pose verifies most features, and a fixed N cannot
+        adapt to the density.
     min_constraint : float
         An option beyond the paper (default 0: off). The verified features must pin the
         position down in every direction at least as well as this many points would: the
@@ -74,6 +88,7 @@ class AcceptanceParams:
     line_angle_tolerance: float = math.radians(5.0)
     refine_iterations: int = 2
     min_constraint: float = 0.0
+    max_nfa: float | None = 1.0
 
     def __post_init__(self) -> None:
         for name in ("d_max", "gate_distance", "gate_angle", "line_angle_tolerance",
@@ -93,6 +108,10 @@ class AcceptanceParams:
             raise ValueError("min_constraint must be >= 0")
         if not self.line_angle_tolerance > 0:
             raise ValueError("line_angle_tolerance must be positive")
+        m = self.max_nfa
+        if m is not None and (isinstance(m, bool) or not isinstance(m, numbers.Real)
+                              or not (m > 0.0 and math.isfinite(m))):
+            raise ValueError(f"max_nfa must be a finite number > 0 or None, got {m!r}")
         k = self.refine_iterations
         if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 0:
             raise ValueError(f"refine_iterations must be a whole number >= 0, got {k!r}")
@@ -140,6 +159,13 @@ class MatchResult:
         The full ambiguity report, when the matcher was asked for one.
     n_hypotheses : int
         How many candidate poses were verified.
+    nfa : float
+        Number of false alarms of the verified count: how many matches this good two unrelated
+        scans would give by chance (:mod:`mcsmatch.matching.significance`); NaN when not
+        computed (no pose, fewer than 3 verified features, or ``max_nfa=None``).
+    chance : bool
+        Whether ``nfa > max_nfa``: the verified count is what chance gives, so the match is not
+        accepted whatever ``N`` says (independent of ``N``, so an ``N`` sweep can use it).
     """
 
     matcher: str
@@ -156,6 +182,8 @@ class MatchResult:
     info: Mapping[str, Any] = field(default_factory=dict)
     ambiguity: Ambiguity | None = None
     n_hypotheses: int = 0
+    nfa: float = float("nan")
+    chance: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
@@ -183,6 +211,8 @@ class MatchResult:
             "optimal": bool(self.optimal),
             "ambiguous": self.ambiguous,
             "rms": None if not math.isfinite(self.rms) else self.rms,
+            "nfa": None if math.isnan(self.nfa) else self.nfa,
+            "chance": bool(self.chance),
             "reason": self.reason,
             "match_ms": self.match_ms,
             "timings_ms": {k: 1000.0 * v for k, v in self.timings.items()},
@@ -447,7 +477,7 @@ class BaseMatcher(ABC):
             if best is None or corr.shape[0] > best[1].shape[0]:
                 best = (T, corr, rms)
         timings["verify"] = time.perf_counter() - t1
-        fields = self._decide(ref_v, best, predicted)
+        fields = self._decide(ref_v, query_v, best, predicted)
         timings["total"] = time.perf_counter() - t0
         if warm:
             timings["warmup"] = warm
@@ -468,7 +498,8 @@ class BaseMatcher(ABC):
         return features
 
     # --- acceptance (§4 step 5, §6) --------------------------------------------------------
-    def _decide(self, ref: FeatureSet, best: tuple[Pose2D, NDArray[np.int64], float] | None,
+    def _decide(self, ref: FeatureSet, query: FeatureSet,
+                best: tuple[Pose2D, NDArray[np.int64], float] | None,
                 predicted: Pose2D | None) -> dict[str, Any]:
         """The accept/reject decision on the best verified hypothesis, as MatchResult fields."""
         p = self.acceptance
@@ -493,6 +524,20 @@ class BaseMatcher(ABC):
             if accepted and (d > p.gate_distance or a > p.gate_angle):
                 accepted = False
                 reason = f"outside the odometry gate ({d:.2f} m, {a:.3f} rad)"
+        nfa, chance = float("nan"), False
+        if n >= 3 and p.max_nfa is not None:
+            from .significance import chance_model, number_of_false_alarms
+
+            model = chance_model(ref, query, p.d_max, p.line_angle_tolerance)
+            n_lines = int(np.count_nonzero(corr[:, 0] >= ref.n_points))
+            nfa = number_of_false_alarms(
+                model, n - n_lines, n_lines, p.d_max,
+                gate=None if predicted is None else (p.gate_distance, p.gate_angle))
+            chance = nfa > p.max_nfa
+            if accepted and chance:
+                accepted = False
+                reason = (f"{n} verified features could be chance at this feature density "
+                          f"(NFA {nfa:.2g} > {p.max_nfa:g})")
         return {"accepted": accepted, "correspondences": corr, "T_ref_query": T, "n_matched": n,
-                "reason": reason, "rms": rms, "gate": gate,
+                "reason": reason, "rms": rms, "gate": gate, "nfa": nfa, "chance": chance,
                 "position_constraint": constraint}
