@@ -52,10 +52,20 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import ScanError
+from .errors import ResourceLimitError, ScanError
 from .features import FeatureSet
 
-__all__ = ["AssociationParams", "AssociationGraph", "build_association_graph"]
+__all__ = ["AssociationParams", "AssociationGraph", "build_association_graph",
+           "estimate_association_edges", "BYTES_PER_EDGE"]
+
+#: Peak bytes of construction memory per undirected edge (the window search's int64 index and
+#: float64 distance arrays, the two int32 endpoint lists, the 2E int32 sort keys): measured with
+#: tracemalloc at 100x100 and 200x200 random points (``benchmarks/bench_matchers.py``), rounded up.
+BYTES_PER_EDGE = 64
+
+# above this many point pairs in one scan, its pairs come from a KD-tree limited to the longest
+# distance the other scan could match (exact), not from all pairs
+_KDTREE_PAIRS = 200_000
 
 logger = logging.getLogger(__name__)
 
@@ -103,6 +113,13 @@ class AssociationParams:
         ``"oriented"`` only: tolerance (m) on the separation of nearly parallel lines. Default
         0.3 m: twice the point-line tolerance, since the separation of two lines that are not
         exactly parallel changes along them (by about angle x the sensor displacement).
+    memory_budget : int
+        Bytes the graph's construction may use at its peak (estimated before anything is
+        allocated, :func:`estimate_association_edges` x :data:`BYTES_PER_EDGE`). Over it,
+        :func:`build_association_graph` raises :class:`~mcsmatch.errors.ResourceLimitError`
+        instead of a MemoryError or the OOM killer; the MCS matcher first reduces the features to
+        fit. Default 512 MiB: about 8 million edges, six times the 100x100-point graph of the
+        benchmarks, and room for a 2D laser computer alongside everything else it runs.
     """
 
     distance_tolerance: float = 0.15
@@ -114,8 +131,13 @@ class AssociationParams:
     line_relation: str = "oriented"
     parallel_angle: float = math.radians(10.0)
     line_separation_tolerance: float = 0.3
+    memory_budget: int = 512 * 2**20
 
     def __post_init__(self) -> None:
+        b = self.memory_budget
+        if isinstance(b, bool) or not isinstance(b, (int, np.integer)) or b <= 0:
+            raise ValueError(f"AssociationParams.memory_budget must be a positive number of "
+                             f"bytes, got {b!r}")
         if self.line_relation not in ("oriented", "acute"):
             raise ValueError("AssociationParams.line_relation must be 'oriented' or 'acute', "
                              f"got {self.line_relation!r}")
@@ -274,11 +296,101 @@ def _window_pairs(values_ref: NDArray, values_query: NDArray, lower: NDArray,
     return r, order[pos]
 
 
-def _pairwise_distance(xy: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
-    """Upper-triangle pairs ``(i, j, d_ij)`` with ``i < j`` of a ``(P, 2)`` point array."""
-    i, j = (t.astype(np.int32) for t in np.triu_indices(xy.shape[0], 1))
+def _window_count(values_query: NDArray, lower: NDArray, upper: NDArray) -> int:
+    """How many pairs :func:`_window_pairs` would return, without building them. O(R log Q)."""
+    if lower.shape[0] == 0 or values_query.shape[0] == 0:
+        return 0
+    sorted_q = np.sort(values_query)
+    lo = np.searchsorted(sorted_q, lower, side="left")
+    hi = np.searchsorted(sorted_q, upper, side="right")
+    return int(np.maximum(hi - lo, 0).sum())
+
+
+def _pairwise_distance(xy: NDArray[np.float64], max_distance: float = math.inf
+                       ) -> tuple[NDArray, NDArray, NDArray]:
+    """Pairs ``(i, j, d_ij)`` with ``i < j`` of a ``(P, 2)`` point array, ``d_ij <= max_distance``.
+
+    All upper-triangle pairs in row-major order when there are few or no bound is given;
+    otherwise the pairs a KD-tree finds within ``max_distance`` (the same set, sorted the same
+    way), so that a map of thousands of points against a scan never lists its far pairs.
+    """
+    n = xy.shape[0]
+    if n * (n - 1) // 2 > _KDTREE_PAIRS and math.isfinite(max_distance):
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(xy).query_pairs(max_distance, output_type="ndarray")
+        if pairs.shape[0]:
+            pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+        i, j = pairs[:, 0].astype(np.int32), pairs[:, 1].astype(np.int32)
+    else:
+        i, j = (t.astype(np.int32) for t in np.triu_indices(n, 1))
     d = np.hypot(xy[j, 0] - xy[i, 0], xy[j, 1] - xy[i, 1])
+    if math.isfinite(max_distance):
+        keep = d <= max_distance
+        if not keep.all():
+            i, j, d = i[keep], j[keep], d[keep]
     return i, j, d
+
+
+def _point_windows(dr: NDArray, params: AssociationParams) -> tuple[NDArray, NDArray]:
+    """Bounds on query distances that can match ref distances ``dr`` (slack included)."""
+    a, r = params.distance_tolerance, params.distance_tolerance_rate
+    # |dr - dq| <= a + r (dr + dq) / 2  <=>  lower(dr) <= dq <= upper(dr)
+    lower = (dr * (1.0 - r / 2.0) - a) / (1.0 + r / 2.0)
+    upper = (dr * (1.0 + r / 2.0) + a) / (1.0 - r / 2.0)
+    slack = _WINDOW_SLACK * (1.0 + np.abs(dr))
+    return lower - slack, upper + slack
+
+
+def _max_partner(d_max_other: float, params: AssociationParams) -> float:
+    """The longest distance that can match a distance of at most ``d_max_other`` (exact bound)."""
+    a, r = params.distance_tolerance, params.distance_tolerance_rate
+    return (d_max_other * (1.0 + r / 2.0) + a) / (1.0 - r / 2.0) * (1 + 1e-9) + 1e-9
+
+
+def _diameter_bound(xy: NDArray[np.float64]) -> float:
+    """An upper bound on the largest pairwise distance (the bounding box's diagonal). O(P)."""
+    if xy.shape[0] < 2:
+        return 0.0
+    w, h = np.ptp(xy, axis=0)
+    return float(math.hypot(w, h))
+
+
+def estimate_association_edges(ref: FeatureSet, query: FeatureSet,
+                               params: AssociationParams | None = None) -> int:
+    """The number of edges :func:`build_association_graph` would create (an upper bound).
+
+    Exact for the point-point part (the same window search, counted rather than listed), an
+    upper bound for the point-line and line-line parts. O(P^2 log P + P L log(P L) + L^2):
+    milliseconds at 1,000 points, and no more memory than the pair lists of one scan.
+
+    Examples
+    --------
+    >>> a = FeatureSet.from_points([[0.0, 0.0], [3.0, 0.0], [0.0, 4.0]])
+    >>> estimate_association_edges(a, a), build_association_graph(a, a).n_edges
+    (6, 6)
+    """
+    if params is None:
+        params = AssociationParams()
+    pr, pq = ref.n_points, query.n_points
+    lr, lq = (ref.n_lines, query.n_lines) if params.use_lines else (0, 0)
+    total = 0
+    if pr >= 2 and pq >= 2:
+        _, _, dq = _pairwise_distance(query.points,
+                                      _max_partner(_diameter_bound(ref.points), params))
+        _, _, dr = _pairwise_distance(ref.points, _max_partner(float(dq.max(initial=0.0)),
+                                                               params))
+        lower, upper = _point_windows(dr, params)
+        total += 2 * _window_count(dq, lower, upper)
+    if pr and pq and lr and lq:
+        sr = (ref.line_rho[None, :] - ref.points @ ref.line_normals.T).reshape(-1)
+        sq = (query.line_rho[None, :] - query.points @ query.line_normals.T).reshape(-1)
+        tol = params.point_line_tolerance
+        total += _window_count(sq, sr - tol - _WINDOW_SLACK * (1 + np.abs(sr)),
+                               sr + tol + _WINDOW_SLACK * (1 + np.abs(sr)))
+    if lr >= 2 and lq >= 2:
+        total += 2 * (lr * (lr - 1) // 2) * (lq * (lq - 1) // 2)
+    return int(total)
 
 
 def _acute_angle(alpha_a: NDArray, alpha_b: NDArray) -> NDArray[np.float64]:
@@ -355,6 +467,14 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
     pr, pq = ref.n_points, query.n_points
     lr, lq = (ref.n_lines, query.n_lines) if params.use_lines else (0, 0)
     fr, fq = ref.n_features, query.n_features
+    edges = estimate_association_edges(ref, query, params)
+    need = edges * BYTES_PER_EDGE + 16 * fr * fq
+    if need > params.memory_budget:
+        raise ResourceLimitError(
+            f"the association graph of {fr} x {fq} features would have about {edges:,} edges "
+            f"and need about {need / 2**20:,.0f} MiB to build, over the memory budget of "
+            f"{params.memory_budget / 2**20:,.0f} MiB (AssociationParams.memory_budget); use "
+            "fewer features or a larger budget")
 
     # ---- vertices: compatible pairs, in (ref, query) order ------------------------------------
     kr = ref.point_kinds.astype(np.int64)
@@ -389,14 +509,14 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
 
     # ---- point-point distances ----------------------------------------------------------------
     if pr >= 2 and pq >= 2:
-        ri, rj, dr = _pairwise_distance(ref.points)
-        qk, ql, dq = _pairwise_distance(query.points)
+        # each scan's pairs only up to the longest distance the other scan can match (exact)
+        qk, ql, dq = _pairwise_distance(query.points,
+                                        _max_partner(_diameter_bound(ref.points), params))
+        ri, rj, dr = _pairwise_distance(ref.points,
+                                        _max_partner(float(dq.max(initial=0.0)), params))
         a, r = params.distance_tolerance, params.distance_tolerance_rate
-        # |dr - dq| <= a + r (dr + dq) / 2  <=>  lower(dr) <= dq <= upper(dr)
-        lower = (dr * (1.0 - r / 2.0) - a) / (1.0 + r / 2.0)
-        upper = (dr * (1.0 + r / 2.0) + a) / (1.0 - r / 2.0)
-        slack = _WINDOW_SLACK * (1.0 + np.abs(dr))
-        pr_idx, pq_idx = _window_pairs(dr, dq, lower - slack, upper + slack)
+        lower, upper = _point_windows(dr, params)
+        pr_idx, pq_idx = _window_pairs(dr, dq, lower, upper)
         d1, d2 = dr[pr_idx], dq[pq_idx]
         exact = np.abs(d1 - d2) <= a + r * (d1 + d2) / 2.0
         pr_idx, pq_idx = pr_idx[exact], pq_idx[exact]

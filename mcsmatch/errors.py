@@ -16,6 +16,7 @@ __all__ = [
     "DeviceTimeout",
     "ProtocolError",
     "SolverError",
+    "ResourceLimitError",
 ]
 
 
@@ -57,3 +58,8 @@ class ProtocolError(DeviceError):
 
 class SolverError(MCSMatchError, RuntimeError):
     """A clique solver failed with no usable answer (a time limit is not this: it is anytime)."""
+
+
+class ResourceLimitError(MCSMatchError, RuntimeError):
+    """A problem would exceed a documented memory or size budget; the message gives the estimate,
+    the budget, and the parameter that sets it. Raised before the memory is allocated."""

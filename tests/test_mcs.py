@@ -1,6 +1,7 @@
 """The MCS matcher (§5): agreement with triad, lines, mirror images, ambiguity, real scans."""
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -176,3 +177,72 @@ def test_time_limit_covers_the_whole_match():
     r = MCSMatcher(time_limit=0.3).match(s.ref, s.query)
     spent = r.timings["graph"] + r.timings["clique"] + r.timings.get("pose", 0.0)
     assert spent < 0.3 + 1.0  # the graph cannot be interrupted; the clique gets what is left
+
+
+# --- issue 10: limits that hold, degenerate input, no chance match --------------------------
+def _timed(matcher, a, b, **kw):
+    t0 = time.perf_counter()
+    r = matcher.match(a, b, **kw)
+    return r, time.perf_counter() - t0
+
+
+@pytest.mark.parametrize("name", ["mcs", "triad"])
+@pytest.mark.parametrize("n", [500, 1000])
+def test_large_dense_clouds_return_within_the_time_limit_and_never_accept_a_wrong_pose(name, n):
+    """1,000 points were a 51 GiB MemoryError (mcs) or 499 "matched" at a wrong pose (triad)."""
+    s = random_scene(n, outlier_ratio=0.5, rng=n)
+    m = get_matcher(name, time_limit=0.5)
+    m.warm_up()
+    for query in (s.query, random_scene(n, rng=n + 1).ref):  # the related and an unrelated cloud
+        r, spent = _timed(m, s.ref, query)
+        # 0.5 s limit; the margin covers a shared, loaded machine (measured 1.0-2.0 s at load 9)
+        assert spent < 0.5 + 2.5, (spent, dict(r.timings))
+        assert "reduced" in r.info and r.optimal is False
+        if r:
+            d, a = pose_error(r.T_ref_query, s.T_ref_query)
+            assert query is s.query and d < 0.2 and a < 0.05
+
+
+@pytest.mark.parametrize("name", ["mcs", "triad"])
+@pytest.mark.parametrize("n", [30, 100])
+def test_identical_points_answered_quickly(name, n):
+    fs = FeatureSet.from_points(np.ones((n, 2)))
+    m = get_matcher(name)
+    m.warm_up()
+    r, spent = _timed(m, fs, fs)
+    assert not r and spent < 1.0 + 1.0  # within a second (plus load margin)
+
+
+def test_collinear_repeated_points_give_a_defined_answer():
+    line = FeatureSet.from_points(np.column_stack([np.arange(40.0) * 0.5, np.zeros(40)]))
+    shifted = FeatureSet.from_points(line.points + [0.5, 0.0])  # one spacing along the line
+    for name in ("mcs", "triad"):
+        r, spent = _timed(get_matcher(name), line, shifted)
+        assert spent < 3.0
+        # evenly spaced collinear points fit many shifts; any accepted pose aligns them
+        if r:
+            assert abs(r.T_ref_query.y) < 0.1 and abs(r.T_ref_query.theta) < 0.05
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_150_points_75_percent_outliers_true_pose_or_reject(seed):
+    """Was: a 13-feature match accepted at a wrong pose, while 40 true correspondences exist."""
+    s = random_scene(150, outlier_ratio=0.75, rng=seed)
+    for name in ("mcs", "triad"):
+        r = get_matcher(name).match(s.ref, s.query)
+        if r:
+            d, a = pose_error(r.T_ref_query, s.T_ref_query)
+            assert d < 0.1 and a < 0.02, (name, r)
+
+
+def test_dense_unrelated_scenes_rejected_by_the_chance_test():
+    rng = np.random.default_rng(4)
+    a = FeatureSet.from_points(rng.uniform(-10, 10, (400, 2)))
+    b = FeatureSet.from_points(rng.uniform(-10, 10, (400, 2)))
+    for name in ("mcs", "triad"):
+        r = get_matcher(name).match(a, b)
+        assert not r
+        if r.n_matched >= 3:  # many "verified" features, and the test says it is chance
+            assert r.chance and "could be chance" in r.reason
+        plain = get_matcher(name, max_nfa=None, time_limit=0.5).match(a, b)
+        assert plain and plain.n_matched >= 20  # what N = 3 alone accepts

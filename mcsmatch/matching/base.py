@@ -246,11 +246,15 @@ def _verify_once(ref: FeatureSet, query: FeatureSet, T: Pose2D,
     pairs = []
     if ref.n_points and query.n_points:
         q = T.apply(query.points)
-        d = np.hypot(ref.points[:, None, 0] - q[None, :, 0], ref.points[:, None, 1] - q[None, :, 1])
-        cost = np.where(d < params.d_max, d, 1e6)
-        rows, cols = linear_sum_assignment(cost)
-        ok = cost[rows, cols] < params.d_max
-        pairs.append(np.column_stack([rows[ok], cols[ok]]))
+        if ref.n_points * query.n_points > _ASSIGNMENT_CELLS:
+            pairs.append(_greedy_point_pairs(ref.points, q, params.d_max))
+        else:
+            d = np.hypot(ref.points[:, None, 0] - q[None, :, 0],
+                         ref.points[:, None, 1] - q[None, :, 1])
+            cost = np.where(d < params.d_max, d, 1e6)
+            rows, cols = linear_sum_assignment(cost)
+            ok = cost[rows, cols] < params.d_max
+            pairs.append(np.column_stack([rows[ok], cols[ok]]))
     if ref.n_lines and query.n_lines:
         rho_q, alpha_q, ends_q = query.lines_in(T)
         dalpha = np.abs(wrap_angle(ref.line_alpha[:, None] - alpha_q[None, :]))
@@ -264,6 +268,31 @@ def _verify_once(ref: FeatureSet, query: FeatureSet, T: Pose2D,
     if not pairs:
         return np.empty((0, 2), dtype=np.int64)
     return np.vstack(pairs).astype(np.int64)
+
+
+# above this many (ref point, query point) cells the one-to-one assignment is greedy (O(K log K)
+# over the K pairs within d_max) instead of optimal (O(n^3)): 300 x 300 points, far beyond a
+# laser scan's features, where the assignment took over a second on a 1,000-point cloud
+_ASSIGNMENT_CELLS = 90_000
+
+
+def _greedy_point_pairs(ref_xy: NDArray, query_xy: NDArray, d_max: float) -> NDArray[np.int64]:
+    """One-to-one point pairs within ``d_max``, closest first (large problems only)."""
+    from scipy.spatial import cKDTree
+
+    sm = cKDTree(ref_xy).sparse_distance_matrix(cKDTree(query_xy), d_max,
+                                                output_type="ndarray")
+    sm = sm[sm["v"] < d_max]
+    order = np.argsort(sm["v"], kind="stable")
+    used_r = np.zeros(ref_xy.shape[0], bool)
+    used_q = np.zeros(query_xy.shape[0], bool)
+    out = []
+    for i, j in zip(sm["i"][order].tolist(), sm["j"][order].tolist()):
+        if not used_r[i] and not used_q[j]:
+            used_r[i] = used_q[j] = True
+            out.append((i, j))
+    arr = np.array(out, dtype=np.int64).reshape(-1, 2)
+    return arr[np.argsort(arr[:, 0], kind="stable")]
 
 
 def _segment_overlap(a: NDArray, b: NDArray, *, margin: float = 0.5) -> NDArray[np.bool_]:

@@ -35,7 +35,12 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from ..association import AssociationParams, build_association_graph
+from ..association import (
+    BYTES_PER_EDGE,
+    AssociationParams,
+    build_association_graph,
+    estimate_association_edges,
+)
 from ..clique import max_clique
 from ..features import FeatureSet
 from ..geometry import Pose2D
@@ -44,7 +49,86 @@ from .base import AcceptanceParams, BaseMatcher
 from .protocol import Ambiguity, Candidates, Hypothesis
 from .registry import register_matcher
 
-__all__ = ["MCSParams", "MCSMatcher"]
+__all__ = ["MCSParams", "MCSMatcher", "GRAPH_EDGES_PER_SECOND"]
+
+#: Association-graph edges built per second, for the time budget: measured about 28 million/s on
+#: a quiet machine (1.38 M edges at 100x100 points in ~50 ms); 10 million leaves room for a loaded
+#: one.
+GRAPH_EDGES_PER_SECOND = 10_000_000
+#: Share of the time limit the graph may take (sized before it is built); the clique search, the
+#: pose and the verification get the rest. 0.3: on the 100x100 benchmark scenes the graph takes
+#: about a third of the match.
+GRAPH_TIME_SHARE = 0.3
+
+# the build rate this process has recently seen (edges/s): a loaded machine builds several times
+# slower than GRAPH_EDGES_PER_SECOND, and the next graph is sized by what was observed
+_observed_rate = [float(GRAPH_EDGES_PER_SECOND)]
+
+
+def _build_rate() -> float:
+    return min(float(GRAPH_EDGES_PER_SECOND), _observed_rate[0])
+
+
+def _observe_build(edges: int, seconds: float) -> None:
+    if edges >= 200_000 and seconds > 0:
+        measured = edges / seconds
+        _observed_rate[0] = min(float(GRAPH_EDGES_PER_SECOND),
+                                0.5 * _observed_rate[0] + 0.5 * measured)
+
+
+def _nearest_points(fs: FeatureSet, k: int) -> NDArray[np.int64]:
+    """Indices of the ``k`` points nearest the sensor (the most precise), in index order."""
+    if fs.n_points <= k:
+        return np.arange(fs.n_points)
+    return np.sort(np.argsort(np.hypot(*fs.points.T), kind="stable")[:k])
+
+
+def _sampled_edges(ref: FeatureSet, query: FeatureSet, assoc: AssociationParams) -> float:
+    """A quick estimate of the graph's edges from 64-point samples of each scan. O(64^2 log 64).
+
+    The fraction of agreeing (ref pair, query pair) distances in the samples, times the number
+    of pairs, plus the line terms' upper bound; within a factor of about 1.5 on random scenes.
+    """
+    def sample(fs: FeatureSet) -> FeatureSet:
+        if fs.n_points <= 64:
+            return fs
+        keep = np.linspace(0, fs.n_points - 1, 64).astype(np.int64)
+        return fs.subset(keep, np.arange(fs.n_lines))
+
+    sr, sq = sample(ref), sample(query)
+    e = float(estimate_association_edges(sr, sq, assoc))
+    pairs = lambda n: n * (n - 1) / 2.0  # noqa: E731
+    scale = (pairs(ref.n_points) * pairs(query.n_points)
+             / max(pairs(sr.n_points) * pairs(sq.n_points), 1.0))
+    return e * max(scale, 1.0)
+
+
+def _reduce_to_budget(ref: FeatureSet, query: FeatureSet, assoc: AssociationParams,
+                      max_edges: int) -> tuple[NDArray[np.int64], NDArray[np.int64], int] | None:
+    """The nearest points of each scan whose graph fits ``max_edges`` (lines all kept).
+
+    Returns ``(ref point ids, query point ids, exact edge count)``, or None when even three points
+    each do not fit. The edge count grows as ``k^4``: a first ``k`` from the sampled estimate, then
+    exact counts, shrinking ``k`` by a tenth until it fits (usually once or twice).
+    """
+    n = max(ref.n_points, query.n_points)
+    approx = _sampled_edges(ref, query, assoc)
+    k = n if approx <= 0 else int(n * min(1.0, (0.8 * max_edges / approx) ** 0.25))
+    k = max(3, min(k, n))
+    while True:
+        ir, iq = _nearest_points(ref, k), _nearest_points(query, k)
+        e = estimate_association_edges(ref.subset(ir, np.arange(ref.n_lines)),
+                                       query.subset(iq, np.arange(query.n_lines)), assoc)
+        if e <= max_edges:
+            return ir, iq, e
+        if k == 3:
+            return None
+        k = max(3, min(k - 1, int(k * 0.9 * (max_edges / e) ** 0.25) if max_edges > 0 else 3))
+
+
+def _combined(point_ids: NDArray[np.int64], fs: FeatureSet) -> NDArray[np.int64]:
+    """Map combined indices of a subset (kept points, then every line) back to ``fs``'s."""
+    return np.concatenate([point_ids, fs.n_points + np.arange(fs.n_lines)]).astype(np.int64)
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,9 +143,13 @@ class MCSParams:
         Clique backend: ``"auto"``, ``"bitset"``, ``"cpsat"``, ``"networkx"`` or ``"igraph"``.
     time_limit : float or None
         Seconds for the whole match after feature extraction: the graph, every clique search
-        (retries and the ambiguity search share it) and the pose. The graph construction itself
-        cannot be interrupted; at the limit the best clique so far is used and the result is
-        marked not optimal.
+        (retries and the ambiguity search share it), the pose and the verification. The graph
+        construction cannot be interrupted, so it is sized beforehand: when its exact edge count
+        (:func:`~mcsmatch.association.estimate_association_edges`) would take more than
+        :data:`GRAPH_TIME_SHARE` of the limit at :data:`GRAPH_EDGES_PER_SECOND`, or more memory than
+        ``association.memory_budget``, only the points nearest the sensor are kept (as many as
+        fit; every line is kept) and ``stats["reduced"]`` says so. At the limit the best clique
+        so far is used and the result is marked not optimal.
     seed, workers : int, int or None
         Passed to the solver (CP-SAT's random seed and worker count).
     max_retries : int
@@ -146,11 +234,36 @@ class MCSMatcher(BaseMatcher):
             # one budget for the whole match: graph, every clique search, the ambiguity search
             return None if deadline is None else max(deadline - time.perf_counter(), 1e-3)
 
+        ref_map = query_map = None
+        stats: dict[str, Any] = {}
+        max_edges = (p.association.memory_budget - 16 * ref.n_features * query.n_features) \
+            // BYTES_PER_EDGE
+        if deadline is not None:
+            max_edges = min(max_edges, int(GRAPH_TIME_SHARE * max(deadline - t0, 0.0)
+                                           * _build_rate()))
+        # the exact count costs O(P^2 log P): skip it when the sample says "far over"
+        approx = _sampled_edges(ref, query, p.association)
+        edges = (int(approx) if approx > 4 * max_edges
+                 else estimate_association_edges(ref, query, p.association))
+        if edges > max_edges:
+            kept = _reduce_to_budget(ref, query, p.association, max(max_edges, 0))
+            if kept is None:
+                stats["reduced"] = f"graph of {edges:,} edges over budget even at 3 points"
+                return Candidates((), optimal=False, timings={"graph": time.perf_counter() - t0},
+                                  stats=stats)
+            ir, iq, e = kept
+            stats["reduced"] = (f"{ref.n_points}x{query.n_points} points -> {ir.size}x{iq.size} "
+                                f"nearest ({edges:,} -> {e:,} edges) to fit the time/memory "
+                                "budget")
+            ref_map, query_map = _combined(ir, ref), _combined(iq, query)
+            ref = ref.subset(ir, np.arange(ref.n_lines))
+            query = query.subset(iq, np.arange(query.n_lines))
+        tb = time.perf_counter()
         graph = build_association_graph(ref, query, p.association)
         t1 = time.perf_counter()
+        _observe_build(graph.n_edges, t1 - tb)
         timings = {"graph": t1 - t0}
-        stats: dict[str, Any] = {"n_vertices": int(graph.n_vertices),
-                                 "n_edges": int(graph.n_edges)}
+        stats.update(n_vertices=int(graph.n_vertices), n_edges=int(graph.n_edges))
         if graph.n_vertices == 0:
             timings["clique"] = 0.0
             return Candidates((), optimal=True, timings=timings, stats=stats)
@@ -180,6 +293,9 @@ class MCSMatcher(BaseMatcher):
             pose_time += time.perf_counter() - tp
             # a reflected clique leaves few members a proper rotation can align
             if T is not None and kept >= 3 and 2 * kept >= len(res):
+                if ref_map is not None:
+                    kept_corr = np.column_stack([ref_map[kept_corr[:, 0]],
+                                                 query_map[kept_corr[:, 1]]])
                 hypotheses.append(Hypothesis(T, kept_corr, kept))
                 accepted_clique = res
                 optimal = bool(res.optimal)
@@ -194,8 +310,8 @@ class MCSMatcher(BaseMatcher):
         if p.check_ambiguity and accepted_clique is not None:
             ambiguity = self._ambiguity(graph, ref, query, accepted_clique,
                                         hypotheses[0].T_ref_query, remaining())
-        return Candidates(tuple(hypotheses), optimal=optimal, timings=timings,
-                          ambiguity=ambiguity, stats=stats, n_tried=tried)
+        return Candidates(tuple(hypotheses), optimal=optimal and ref_map is None,
+                          timings=timings, ambiguity=ambiguity, stats=stats, n_tried=tried)
 
     def _consistent_pose(self, ref: FeatureSet, query: FeatureSet,
                          corr: NDArray[np.int64]) -> tuple[Pose2D | None, NDArray[np.int64]]:

@@ -41,7 +41,16 @@ from ..pose import fit_rigid_transform
 from .base import AcceptanceParams, BaseMatcher, Candidates, Hypothesis
 from .registry import register_matcher
 
-__all__ = ["TriadParams", "TriadMatcher", "triad_list", "match_triads", "match_triads_bruteforce"]
+__all__ = ["TriadParams", "TriadMatcher", "triad_list", "match_triads", "match_triads_bruteforce",
+           "count_triad_matches", "TRIADS_PER_SECOND", "TRIAD_MATCHES_PER_SECOND"]
+
+#: Triads (of both scans) generated and matched per second, for the time budget: about 250,000
+#: measured at 80 points on a quiet machine (82,160 triads per scan, ~0.3 s per match, ties
+#: included); 100,000 leaves room for a loaded machine.
+TRIADS_PER_SECOND = 100_000
+#: Matching triad pairs listed, voted and posed per second: about 2 million measured on a quiet
+#: machine; 500,000 for a loaded one. A quarter of the time left goes to them.
+TRIAD_MATCHES_PER_SECOND = 500_000
 
 # the six labellings of a triangle's vertices, as permutations of (a, b, c)
 _PERMS = np.array(list(itertools.permutations(range(3))), dtype=np.int64)
@@ -63,12 +72,25 @@ class TriadParams:
         C(N, 3) grows as N^3: 80 features make 82,160 triads.
     n_candidates : int
         Number of top-three mapping sets tried (1 = the paper's single choice).
+    time_limit : float or None
+        Seconds for the search and verification (after feature extraction). The paper has no
+        limit; without one, 150 points took 8.6 s and 200 a MemoryError. The search cannot stop
+        midway, so it is sized beforehand: only the points nearest the sensor are used, as many
+        as give at most :data:`TRIADS_PER_SECOND` x 0.5 x the limit triads, and ``stats["reduced"]``
+        says so. Default 1.0 s, as for the MCS matcher; ``None``: unbounded (memory still is).
+    max_triad_matches : int
+        Memory budget: at most this many matching triad pairs (counted before they are listed,
+        ``cKDTree.count_neighbors``); over it, or over what a quarter of the time left allows at
+        :data:`TRIAD_MATCHES_PER_SECOND`, the points are reduced further. Default 5 million
+        (about 250 MB at the peak: 30 identical points made 10^8 and a MemoryError).
     """
 
     distance_tolerance: float = 0.15
     angle_tolerance: float = 0.1
     max_features: int | None = None
     n_candidates: int = 3
+    time_limit: float | None = 1.0
+    max_triad_matches: int = 5_000_000
 
     def __post_init__(self) -> None:
         if not (self.distance_tolerance > 0 and self.angle_tolerance > 0):
@@ -77,6 +99,10 @@ class TriadParams:
             raise ValueError("n_candidates must be at least 1")
         if self.max_features is not None and self.max_features < 3:
             raise ValueError("max_features must be at least 3 (or None for all)")
+        if self.time_limit is not None and not self.time_limit > 0:
+            raise ValueError(f"time_limit must be positive (or None), got {self.time_limit!r}")
+        if not self.max_triad_matches >= 1:
+            raise ValueError(f"max_triad_matches must be >= 1, got {self.max_triad_matches!r}")
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -174,6 +200,15 @@ def match_triads(ref: TriadList, query: TriadList, params: TriadParams) -> NDArr
     return np.column_stack([r_idx[keep], q_idx[keep]])
 
 
+def count_triad_matches(ref: TriadList, query: TriadList, params: TriadParams) -> int:
+    """How many triad pairs have all three sides within tolerance (an upper bound on
+    :func:`match_triads`, which also checks the angle), without listing them. O(T log T)."""
+    if len(ref) == 0 or len(query) == 0:
+        return 0
+    return int(cKDTree(ref.sides).count_neighbors(cKDTree(query.sides),
+                                                  params.distance_tolerance, p=np.inf))
+
+
 def match_triads_bruteforce(ref: TriadList, query: TriadList,
                             params: TriadParams) -> NDArray[np.int64]:
     """Reference implementation of :func:`match_triads`: an explicit double loop (tests only)."""
@@ -264,12 +299,30 @@ class TriadMatcher(BaseMatcher):
     def _verification_features(self, features: FeatureSet) -> FeatureSet:
         return features.points_only()
 
-    def _select(self, features: FeatureSet) -> NDArray[np.int64]:
+    @property
+    def time_limit(self) -> float | None:
+        return self.params.time_limit
+
+    def _select(self, features: FeatureSet, cap: int | None = None) -> NDArray[np.int64]:
         n = features.n_points
-        cap = self.params.max_features
+        caps = [c for c in (self.params.max_features, cap) if c is not None]
+        cap = min(caps) if caps else None
         if cap is None or n <= cap:
             return np.arange(n)
         return np.sort(np.argsort(np.hypot(*features.points.T), kind="stable")[:cap])
+
+    def _time_cap(self, n_ref: int, n_query: int, deadline: float | None) -> int | None:
+        """The most points per scan whose triads fit half the time left (None: no cap)."""
+        if deadline is None:
+            return None
+        budget = 0.5 * max(deadline - time.perf_counter(), 0.0) * TRIADS_PER_SECOND
+        n = max(n_ref, n_query)
+        if 2 * math.comb(n, 3) <= budget:
+            return None
+        k = 3
+        while k < n and 2 * math.comb(k + 1, 3) <= budget:
+            k += 1
+        return k
 
     def candidates(self, ref: FeatureSet, query: FeatureSet, *,
                    deadline: float | None = None) -> Candidates:
@@ -281,11 +334,31 @@ class TriadMatcher(BaseMatcher):
         """
         p = self.params
         t0 = time.perf_counter()
-        ref_sel, query_sel = self._select(ref), self._select(query)
-        ref_pts, query_pts = ref.points[ref_sel], query.points[query_sel]
-        tri_r = triad_list(ref_pts, tie_tolerance=p.distance_tolerance)
-        tri_q = triad_list(query_pts, tie_tolerance=0.0)
+        stats: dict[str, Any] = {}
+        cap = self._time_cap(ref.n_points, query.n_points, deadline)
+        max_pairs = p.max_triad_matches
+        if deadline is not None:
+            max_pairs = min(max_pairs, int(0.25 * max(deadline - t0, 0.0)
+                                           * TRIAD_MATCHES_PER_SECOND))
+        while True:
+            ref_sel, query_sel = self._select(ref, cap), self._select(query, cap)
+            ref_pts, query_pts = ref.points[ref_sel], query.points[query_sel]
+            tri_r = triad_list(ref_pts, tie_tolerance=p.distance_tolerance)
+            tri_q = triad_list(query_pts, tie_tolerance=0.0)
+            n_pairs = count_triad_matches(tri_r, tri_q, p)
+            k = max(len(ref_sel), len(query_sel))
+            if n_pairs <= max_pairs or k <= 3:
+                break
+            # matches grow as k^6: shrink to the budget, by at least one point
+            cap = max(3, min(k - 1, int(k * (0.9 * max(max_pairs, 1) / n_pairs) ** (1 / 6))))
+        if cap is not None and (len(ref_sel) < ref.n_points or len(query_sel) < query.n_points):
+            stats["reduced"] = (f"{ref.n_points}x{query.n_points} points -> "
+                                f"{len(ref_sel)}x{len(query_sel)} nearest to fit the time/memory "
+                                "budget")
         t1 = time.perf_counter()
+        if n_pairs > max_pairs:  # three points each still too many: identical points
+            stats["reduced"] = f"{n_pairs:,} triad matches even at 3 points: degenerate input"
+            return Candidates((), optimal=False, timings={"triads": t1 - t0}, stats=stats)
         pairs = match_triads(tri_r, tri_q, p)
         t2 = time.perf_counter()
         M = vote_matrix(tri_r, tri_q, pairs, len(ref_pts), len(query_pts))
@@ -299,9 +372,9 @@ class TriadMatcher(BaseMatcher):
                 corr = np.column_stack([ref_sel[maps[:, 1]], query_sel[maps[:, 0]]])
                 hypotheses.append(Hypothesis(T, corr, int(M[maps[:, 0], maps[:, 1]].min())))
         t3 = time.perf_counter()
-        stats = {"n_triads_ref": len(tri_r), "n_triads_query": len(tri_q),
-                 "n_triad_matches": int(pairs.shape[0]), "max_votes": int(M.max(initial=0))}
-        return Candidates(tuple(hypotheses), optimal=True,
+        stats.update(n_triads_ref=len(tri_r), n_triads_query=len(tri_q),
+                     n_triad_matches=int(pairs.shape[0]), max_votes=int(M.max(initial=0)))
+        return Candidates(tuple(hypotheses), optimal="reduced" not in stats,
                           timings={"triads": t1 - t0, "triad_matching": t2 - t1,
                                    "votes_pose": t3 - t2},
                           stats=stats, n_tried=len(hypotheses))
