@@ -45,3 +45,28 @@ def test_match_speed(benchmark, name, n, outliers):
         info.update(pose_error_m=round(d, 4), pose_error_rad=round(a, 5))
     for stage, seconds in result.timings.items():
         info[f"{stage}_ms"] = round(1000 * seconds, 3)
+
+
+# --- issue 10: time and memory limits at scale (peak memory measured here, never in a test) ---
+@pytest.mark.parametrize("name", ["mcs", "triad"])
+@pytest.mark.parametrize("n", [200, 500, 1000])
+def test_limits_at_scale(benchmark, name, n):
+    """Dense clouds: wall time against the 1 s default limit, and the peak Python memory.
+
+    ``tracemalloc`` (numpy allocations included) on one extra run outside the timed rounds; the
+    association graph's budget is ``AssociationParams.memory_budget`` (512 MiB).
+    """
+    import tracemalloc
+
+    scene = random_scene(n, outlier_ratio=0.5, sigma=0.03, rng=n)
+    matcher = get_matcher(name)
+    result = benchmark.pedantic(matcher.match, args=(scene.ref, scene.query), rounds=3,
+                                iterations=1, warmup_rounds=1)
+    tracemalloc.start()
+    matcher.match(scene.ref, scene.query)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    benchmark.extra_info.update(accepted=bool(result), n_matched=result.n_matched,
+                                chance=result.chance, reduced=result.info.get("reduced", ""),
+                                peak_mib=round(peak / 2**20, 1))
+    assert peak < 512 * 2**20

@@ -328,3 +328,45 @@ def test_csr_from_edges_matches_reference(n):
     np.testing.assert_array_equal(indices, expected)
     empty_ptr, empty_idx = _csr_from_edges(n, [], [])
     assert empty_ptr.shape == (n + 1,) and not empty_ptr.any() and empty_idx.size == 0
+
+
+# --- issue 10: a documented memory budget, exact edge estimate, sparse construction ----------
+def test_edge_estimate_is_exact_for_points_and_bounds_lines():
+    from mcsmatch.association import estimate_association_edges
+    from mcsmatch.synthetic import random_scene
+
+    for seed, n_lines in ((1, 0), (2, 0), (3, 4)):
+        s = random_scene(40, outlier_ratio=0.5, n_lines=n_lines, rng=seed)
+        est = estimate_association_edges(s.ref, s.query)
+        real = build_association_graph(s.ref, s.query).n_edges
+        assert est == real if n_lines == 0 else est >= real
+
+
+def test_over_budget_graph_is_refused_before_allocating():
+    from mcsmatch.errors import ResourceLimitError
+
+    same = FeatureSet.from_points(np.ones((300, 2)))       # every pair matches every pair
+    with pytest.raises(ResourceLimitError, match=r"about 4,023,045,000 edges.*memory_budget"):
+        build_association_graph(same, same)
+    small = AssociationParams(memory_budget=1000)
+    a = FeatureSet.from_points([[0.0, 0.0], [3.0, 0.0], [0.0, 4.0], [5.0, 5.0]])
+    with pytest.raises(ResourceLimitError, match="1 MiB|0 MiB"):
+        build_association_graph(a, a, small)
+    with pytest.raises(ValueError, match="memory_budget"):
+        AssociationParams(memory_budget=0)
+
+
+def test_kdtree_pairs_of_a_large_map_give_the_same_graph(monkeypatch):
+    """A map of many points: its pairs come from a KD-tree bounded by the scan's longest pair."""
+    import mcsmatch.association as assoc
+
+    rng = np.random.default_rng(8)
+    world = rng.uniform(0, 60, (700, 2))
+    scan = FeatureSet.from_points(world[np.hypot(*(world - 30).T) < 6] - 30)  # a local view
+    ref = FeatureSet.from_points(world - 30)
+    sparse = build_association_graph(ref, scan)
+    monkeypatch.setattr(assoc, "_KDTREE_PAIRS", 10**12)   # all pairs, the plain way
+    dense = build_association_graph(ref, scan)
+    assert sparse.n_edges == dense.n_edges > 0
+    assert np.array_equal(sparse.indptr, dense.indptr)
+    assert np.array_equal(sparse.indices, dense.indices)

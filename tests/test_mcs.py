@@ -246,3 +246,38 @@ def test_dense_unrelated_scenes_rejected_by_the_chance_test():
             assert r.chance and "could be chance" in r.reason
         plain = get_matcher(name, max_nfa=None, time_limit=0.5).match(a, b)
         assert plain and plain.n_matched >= 20  # what N = 3 alone accepts
+
+
+def test_several_hypotheses_and_the_sensor_model_keeps_the_right_one():
+    """Raw scans given: the verified hypotheses are scored, the result carries the score."""
+    from mcsmatch.extraction import extract_features
+    from mcsmatch.simulator import simulate_run
+
+    run = simulate_run(seed=2, n_scans=40)
+    a, b = run.scans[10], run.scans[13]
+    fa, fb = extract_features(a), extract_features(b)
+    truth = b.true_pose.relative_to(a.true_pose)
+    m = get_matcher("mcs", n_hypotheses=3)
+    cand = m.candidates(fa, fb)
+    assert 1 <= len(cand) <= 3 and cand.n_tried >= len(cand)
+    plain = m.match(fa, fb)
+    scored = m.match(fa, fb, ref_scan=a, query_scan=b)
+    assert plain.score is None and scored.score is not None
+    assert "score" in scored.timings and scored.to_dict()["score"]["score"] == scored.score.score
+    if scored:
+        d, ang = pose_error(scored.T_ref_query, truth)
+        assert d < 0.2 and ang < 0.05
+    # the same with Scan inputs, and min_score rejects what scores below it
+    assert mcsmatch_match(a, b).score is not None
+    strict = get_matcher("mcs", min_score=scored.score.score + 10.0).match(a, b)
+    assert not strict and "min_score" in strict.reason
+    with pytest.raises(ValueError, match="n_hypotheses"):
+        get_matcher("mcs", n_hypotheses=0)
+    with pytest.raises(TypeError, match="ref_scan must be a Scan"):
+        m.match(fa, fb, ref_scan=fa, query_scan=b)
+
+
+def mcsmatch_match(a, b):
+    from mcsmatch import match
+
+    return match(a, b, method="mcs")

@@ -38,9 +38,12 @@ __all__ = ["MATCHERS", "get_matcher", "match", "available_matchers", "register_m
 
 
 def match(ref: FeatureSet | Scan, query: FeatureSet | Scan, method: str = "triad", *,
-          predicted: Pose2D | Any = None, **params: Any) -> MatchResult:
+          predicted: Pose2D | Any = None, ref_scan: Scan | None = None,
+          query_scan: Scan | None = None, **params: Any) -> MatchResult:
     """Match ``query`` against ``ref`` with the named matcher (see :func:`get_matcher`).
 
-    ``predicted`` may be a :class:`~mcsmatch.geometry.Pose2D` or an ``(x, y, theta)`` sequence.
+    ``predicted`` may be a :class:`~mcsmatch.geometry.Pose2D` or an ``(x, y, theta)`` sequence;
+    ``ref_scan``/``query_scan`` (or Scan inputs) enable the sensor-model score.
     """
-    return get_matcher(method, **params).match(ref, query, predicted=predicted)
+    return get_matcher(method, **params).match(ref, query, predicted=predicted,
+                                               ref_scan=ref_scan, query_scan=query_scan)

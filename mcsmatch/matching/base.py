@@ -70,6 +70,13 @@ class AcceptanceParams:
         ``N`` alone). Why: with the paper's N = 3, 86 of 100 unrelated random scene pairs were
         accepted; in a dense cloud one random pose verifies most features, and a fixed N cannot
         adapt to the density.
+    min_score : float or None
+        Beyond the paper (issue 9): when both raw scans are available (``Scan`` inputs, or
+        ``ref_scan=``/``query_scan=``), the verified hypotheses are scored with the sensor model
+        (:func:`mcsmatch.scoring.score_alignments`), the best-scoring one is kept, and a match
+        whose score is below this is rejected. Default None: scores are reported, not required
+        (the default is to come from precision-recall curves over the simulator and the logs).
+        Ignored when no scans are given.
     min_constraint : float
         An option beyond the paper (default 0: off). The verified features must pin the
         position down in every direction at least as well as this many points would: the
@@ -89,6 +96,7 @@ class AcceptanceParams:
     refine_iterations: int = 2
     min_constraint: float = 0.0
     max_nfa: float | None = 1.0
+    min_score: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("d_max", "gate_distance", "gate_angle", "line_angle_tolerance",
@@ -108,6 +116,9 @@ class AcceptanceParams:
             raise ValueError("min_constraint must be >= 0")
         if not self.line_angle_tolerance > 0:
             raise ValueError("line_angle_tolerance must be positive")
+        if self.min_score is not None and not (isinstance(self.min_score, numbers.Real)
+                                               and math.isfinite(self.min_score)):
+            raise ValueError(f"min_score must be a finite number or None, got {self.min_score!r}")
         m = self.max_nfa
         if m is not None and (isinstance(m, bool) or not isinstance(m, numbers.Real)
                               or not (m > 0.0 and math.isfinite(m))):
@@ -163,6 +174,9 @@ class MatchResult:
         Number of false alarms of the verified count: how many matches this good two unrelated
         scans would give by chance (:mod:`mcsmatch.matching.significance`); NaN when not
         computed (no pose, fewer than 3 verified features, or ``max_nfa=None``).
+    score : AlignmentScore or None
+        The sensor-model score of the chosen pose (:mod:`mcsmatch.scoring`) when both raw scans
+        were available; None otherwise.
     chance : bool
         Whether ``nfa > max_nfa``: the verified count is what chance gives, so the match is not
         accepted whatever ``N`` says (independent of ``N``, so an ``N`` sweep can use it).
@@ -184,6 +198,7 @@ class MatchResult:
     n_hypotheses: int = 0
     nfa: float = float("nan")
     chance: bool = False
+    score: Any = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
@@ -213,6 +228,7 @@ class MatchResult:
             "rms": None if not math.isfinite(self.rms) else self.rms,
             "nfa": None if math.isnan(self.nfa) else self.nfa,
             "chance": bool(self.chance),
+            "score": None if self.score is None else self.score.to_dict(),
             "reason": self.reason,
             "match_ms": self.match_ms,
             "timings_ms": {k: 1000.0 * v for k, v in self.timings.items()},
@@ -458,13 +474,19 @@ class BaseMatcher(ABC):
                         h.T_ref_query, self.acceptance)
 
     def match(self, ref: FeatureSet | Scan, query: FeatureSet | Scan, *,
-              predicted: Pose2D | Any = None) -> MatchResult:
+              predicted: Pose2D | Any = None, ref_scan: Scan | None = None,
+              query_scan: Scan | None = None) -> MatchResult:
         """Match ``query`` against ``ref``.
 
         Parameters
         ----------
         ref, query : FeatureSet or Scan
             Features (or scans, whose features are extracted with default parameters).
+        ref_scan, query_scan : Scan, optional
+            The raw scans behind FeatureSet inputs. When both raw scans are known, every
+            verified hypothesis with at least ``N`` features is scored with the sensor model and
+            the best-scoring one is kept (else the one with the most verified features); the
+            result carries its ``score``.
         predicted : Pose2D or (x, y, theta), optional
             Predicted pose of the query in the ref frame (e.g. from odometry). When given, the
             odometry gate applies (:func:`mcsmatch.pose.pose_error` within ``gate_distance``
@@ -482,6 +504,11 @@ class BaseMatcher(ABC):
         """
         if predicted is not None:
             predicted = as_pose(predicted, "predicted")
+        ref_scan = ref if isinstance(ref, Scan) else ref_scan
+        query_scan = query if isinstance(query, Scan) else query_scan
+        for what, sc in (("ref_scan", ref_scan), ("query_scan", query_scan)):
+            if sc is not None and not isinstance(sc, Scan):
+                raise TypeError(f"{what} must be a Scan, got {type(sc).__name__}")
         warm = self.warm_up()
         t0 = time.perf_counter()
         ref_f, query_f = as_features(ref), as_features(query)
@@ -501,12 +528,24 @@ class BaseMatcher(ABC):
         ref_v, query_v = self._verification_features(ref_f), self._verification_features(query_f)
         t1 = time.perf_counter()
         best: tuple[Pose2D, NDArray[np.int64], float] | None = None
+        verified = []
         for h in cand.hypotheses:
             T, corr, rms = verify_pose(ref_v, query_v, h.T_ref_query, self.acceptance)
+            verified.append((T, corr, rms))
             if best is None or corr.shape[0] > best[1].shape[0]:
                 best = (T, corr, rms)
         timings["verify"] = time.perf_counter() - t1
+        score = None
+        if ref_scan is not None and query_scan is not None and verified:
+            ts = time.perf_counter()
+            best, score = self._best_scored(ref_scan, query_scan, verified, best)
+            timings["score"] = time.perf_counter() - ts
         fields = self._decide(ref_v, query_v, best, predicted)
+        if score is not None and fields["accepted"] and self.acceptance.min_score is not None \
+                and not score.score >= self.acceptance.min_score:
+            fields["accepted"] = False
+            fields["reason"] = (f"sensor-model score {score.score:.3f} < min_score "
+                                f"{self.acceptance.min_score:g}")
         timings["total"] = time.perf_counter() - t0
         if warm:
             timings["warmup"] = warm
@@ -515,7 +554,18 @@ class BaseMatcher(ABC):
             info["position_constraint"] = fields.pop("position_constraint")
         return MatchResult(self.name, optimal=cand.optimal, timings=timings, info=info,
                            ambiguity=cand.ambiguity, n_hypotheses=len(cand.hypotheses),
-                           **fields)
+                           score=score, **fields)
+
+    def _best_scored(self, ref_scan: Scan, query_scan: Scan, verified: list, best):
+        """The verified hypothesis with the best sensor-model score among those with at least
+        ``N`` features (the most-features one when none has), and its score."""
+        from ..scoring import score_alignments  # deferred: only when raw scans are given
+
+        n_min = self.acceptance.min_matches
+        eligible = [v for v in verified if v[1].shape[0] >= n_min] or [best]
+        scores = score_alignments(ref_scan, query_scan, [v[0] for v in eligible])
+        k = max(range(len(eligible)), key=lambda i: (scores[i].score, eligible[i][1].shape[0]))
+        return eligible[k], scores[k]
 
     # --- to override ---------------------------------------------------------------------
     def _usable(self, features: FeatureSet) -> int:

@@ -158,6 +158,12 @@ class MCSParams:
         members aligned by a proper rotation).
     check_ambiguity : bool
         Search for a second, different clique of the same size (costs a second clique search).
+    n_hypotheses : int
+        Cliques offered as hypotheses: after the best, up to ``n_hypotheses - 1`` more, each
+        sharing at most half of the first's vertices (one clique search each, within the time
+        limit). With raw scans, :meth:`match` keeps the one the sensor model scores best
+        (issue 9). Default 1 (the paper's single maximum clique, and the speed of one search);
+        3 when scoring.
     """
 
     association: AssociationParams = field(default_factory=AssociationParams)
@@ -167,8 +173,12 @@ class MCSParams:
     workers: int | None = None
     max_retries: int = 2
     check_ambiguity: bool = False
+    n_hypotheses: int = 1
 
     def __post_init__(self) -> None:
+        if isinstance(self.n_hypotheses, bool) or not isinstance(self.n_hypotheses, int) \
+                or self.n_hypotheses < 1:
+            raise ValueError(f"n_hypotheses must be a whole number >= 1, got {self.n_hypotheses!r}")
         from ..clique import SOLVERS
 
         if self.solver not in SOLVERS:
@@ -304,6 +314,25 @@ class MCSMatcher(BaseMatcher):
             stats["mirror_rejected"] = stats.get("mirror_rejected", 0) + 1
             rejected.update(res.vertices.tolist())
         stats.setdefault("clique_size", stats.get("first_clique_size", 0))
+        if accepted_clique is not None and p.n_hypotheses > 1:
+            used = set(accepted_clique.vertices.tolist())
+            for _ in range(p.n_hypotheses - 1):
+                tc = time.perf_counter()
+                alt = max_clique(graph, solver=p.solver, time_limit=remaining(), seed=p.seed,
+                                 workers=p.workers, avoid=sorted(used),
+                                 max_shared=len(accepted_clique) // 2)
+                clique_time += time.perf_counter() - tc
+                if len(alt) < 3:
+                    break
+                tried += 1
+                used.update(alt.vertices.tolist())
+                T, kept_corr = self._consistent_pose(
+                    ref, query, graph.correspondences(alt.vertices).astype(np.int64))
+                if T is not None and kept_corr.shape[0] >= 3:
+                    if ref_map is not None:
+                        kept_corr = np.column_stack([ref_map[kept_corr[:, 0]],
+                                                     query_map[kept_corr[:, 1]]])
+                    hypotheses.append(Hypothesis(T, kept_corr, int(kept_corr.shape[0])))
         timings["clique"] = clique_time
         timings["pose"] = pose_time
         ambiguity = None

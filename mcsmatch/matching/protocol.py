@@ -198,6 +198,7 @@ class Matcher(Protocol):
         ...  # pragma: no cover
 
     def match(self, ref: FeatureSet | Scan, query: FeatureSet | Scan, *,
-              predicted: Pose2D | Any = None) -> MatchResult:
+              predicted: Pose2D | Any = None, ref_scan: Scan | None = None,
+              query_scan: Scan | None = None) -> MatchResult:
         """Match ``query`` against ``ref``: a falsy result when not accepted."""
         ...  # pragma: no cover
