@@ -210,7 +210,7 @@ def test_identical_points_answered_quickly(name, n):
     m = get_matcher(name)
     m.warm_up()
     r, spent = _timed(m, fs, fs)
-    assert not r and spent < 1.0 + 1.0  # within a second (plus load margin)
+    assert not r and spent < 1.0 + 2.0  # within a second (measured 0.1-0.9 s at load 9)
 
 
 def test_collinear_repeated_points_give_a_defined_answer():

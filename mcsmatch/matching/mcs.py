@@ -60,22 +60,6 @@ GRAPH_EDGES_PER_SECOND = 10_000_000
 #: about a third of the match.
 GRAPH_TIME_SHARE = 0.3
 
-# the build rate this process has recently seen (edges/s): a loaded machine builds several times
-# slower than GRAPH_EDGES_PER_SECOND, and the next graph is sized by what was observed
-_observed_rate = [float(GRAPH_EDGES_PER_SECOND)]
-
-
-def _build_rate() -> float:
-    return min(float(GRAPH_EDGES_PER_SECOND), _observed_rate[0])
-
-
-def _observe_build(edges: int, seconds: float) -> None:
-    if edges >= 200_000 and seconds > 0:
-        measured = edges / seconds
-        _observed_rate[0] = min(float(GRAPH_EDGES_PER_SECOND),
-                                0.5 * _observed_rate[0] + 0.5 * measured)
-
-
 def _nearest_points(fs: FeatureSet, k: int) -> NDArray[np.int64]:
     """Indices of the ``k`` points nearest the sensor (the most precise), in index order."""
     if fs.n_points <= k:
@@ -148,8 +132,10 @@ class MCSParams:
         (:func:`~mcsmatch.association.estimate_association_edges`) would take more than
         :data:`GRAPH_TIME_SHARE` of the limit at :data:`GRAPH_EDGES_PER_SECOND`, or more memory than
         ``association.memory_budget``, only the points nearest the sensor are kept (as many as
-        fit; every line is kept) and ``stats["reduced"]`` says so. At the limit the best clique
-        so far is used and the result is marked not optimal.
+        fit; every line is kept) and ``stats["reduced"]`` says so. The rate is a constant, so
+        the same input always gives the same answer; a heavily loaded machine may overrun the
+        limit (measured 1.0-2.3 s for a 1 s limit at load 9-11 on 2 cores). At the limit the
+        best clique so far is used and the result is marked not optimal.
     seed, workers : int, int or None
         Passed to the solver (CP-SAT's random seed and worker count).
     max_retries : int
@@ -250,7 +236,7 @@ class MCSMatcher(BaseMatcher):
             // BYTES_PER_EDGE
         if deadline is not None:
             max_edges = min(max_edges, int(GRAPH_TIME_SHARE * max(deadline - t0, 0.0)
-                                           * _build_rate()))
+                                           * GRAPH_EDGES_PER_SECOND))
         # the exact count costs O(P^2 log P): skip it when the sample says "far over"
         approx = _sampled_edges(ref, query, p.association)
         edges = (int(approx) if approx > 4 * max_edges
@@ -268,10 +254,8 @@ class MCSMatcher(BaseMatcher):
             ref_map, query_map = _combined(ir, ref), _combined(iq, query)
             ref = ref.subset(ir, np.arange(ref.n_lines))
             query = query.subset(iq, np.arange(query.n_lines))
-        tb = time.perf_counter()
         graph = build_association_graph(ref, query, p.association)
         t1 = time.perf_counter()
-        _observe_build(graph.n_edges, t1 - tb)
         timings = {"graph": t1 - t0}
         stats.update(n_vertices=int(graph.n_vertices), n_edges=int(graph.n_edges))
         if graph.n_vertices == 0:
