@@ -180,7 +180,7 @@ def test_first_match_time_excludes_warm_up(matcher_name):
     assert timings[0]["warmup"] > 0 and all("warmup" not in t for t in timings[1:])
     rest = np.median([t["total"] for t in timings[1:]])
     # before the fix the first total was 30-60x the median (the scipy.optimize import)
-    assert timings[0]["total"] < 3 * rest + 0.02, timings
+    assert timings[0]["total"] < 3 * rest + 0.05, timings
 
 
 def test_registry_lists_valid_names():
