@@ -35,6 +35,10 @@ shell reports for a Unix tool killed by SIGPIPE)."""
 _SUBCOMMANDS = ("demo", "match", "features", "evaluate", "bench", "devices", "convert", "loops")
 
 
+# global localisation (issue 11)
+_SUBCOMMANDS += ("localise",)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with the package's error convention: one line on stderr, exit code 1."""
 

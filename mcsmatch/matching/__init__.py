@@ -27,14 +27,15 @@ from .registry import (
     register_matcher,
     unregister_matcher,
 )
+from .single import SingleMatcher, SingleParams
 from .triad import TriadMatcher, TriadParams
 
-# importing .mcs and .triad above registered the built-in matchers (one import per matcher)
+# importing .mcs, .single and .triad above registered the built-in matchers (one import each)
 
 __all__ = ["MATCHERS", "get_matcher", "match", "available_matchers", "register_matcher",
            "unregister_matcher", "AcceptanceParams", "Matcher", "BaseMatcher", "MatchResult",
            "Candidates", "Hypothesis", "Ambiguity", "verify_pose", "TriadMatcher", "TriadParams",
-           "MCSMatcher", "MCSParams"]
+           "MCSMatcher", "MCSParams", "SingleMatcher", "SingleParams"]
 
 
 def match(ref: FeatureSet | Scan, query: FeatureSet | Scan, method: str = "triad", *,
