@@ -577,6 +577,24 @@ class BaseMatcher(ABC):
         return features
 
     # --- acceptance (§4 step 5, §6) --------------------------------------------------------
+    def _chance_test(self, ref: FeatureSet, query: FeatureSet, corr: NDArray[np.int64],
+                     predicted: Pose2D | None) -> tuple[float, bool]:
+        """``(nfa, chance)`` of verified pairs ``corr`` (``ref``/``query``: the features
+        verification paired); ``(nan, False)`` below 3 pairs or with ``max_nfa=None``. For
+        matchers that write their own ``match``: call it to keep the chance test."""
+        p = self.acceptance
+        n = int(np.asarray(corr).reshape(-1, 2).shape[0])
+        if n < 3 or p.max_nfa is None:
+            return float("nan"), False
+        from .significance import chance_model, number_of_false_alarms
+
+        model = chance_model(ref, query, p.d_max, p.line_angle_tolerance)
+        n_lines = int(np.count_nonzero(np.asarray(corr)[:, 0] >= ref.n_points))
+        nfa = number_of_false_alarms(
+            model, n - n_lines, n_lines, p.d_max,
+            gate=None if predicted is None else (p.gate_distance, p.gate_angle))
+        return nfa, bool(nfa > p.max_nfa)
+
     def _decide(self, ref: FeatureSet, query: FeatureSet,
                 best: tuple[Pose2D, NDArray[np.int64], float] | None,
                 predicted: Pose2D | None) -> dict[str, Any]:
@@ -603,20 +621,11 @@ class BaseMatcher(ABC):
             if accepted and (d > p.gate_distance or a > p.gate_angle):
                 accepted = False
                 reason = f"outside the odometry gate ({d:.2f} m, {a:.3f} rad)"
-        nfa, chance = float("nan"), False
-        if n >= 3 and p.max_nfa is not None:
-            from .significance import chance_model, number_of_false_alarms
-
-            model = chance_model(ref, query, p.d_max, p.line_angle_tolerance)
-            n_lines = int(np.count_nonzero(corr[:, 0] >= ref.n_points))
-            nfa = number_of_false_alarms(
-                model, n - n_lines, n_lines, p.d_max,
-                gate=None if predicted is None else (p.gate_distance, p.gate_angle))
-            chance = nfa > p.max_nfa
-            if accepted and chance:
-                accepted = False
-                reason = (f"{n} verified features could be chance at this feature density "
-                          f"(NFA {nfa:.2g} > {p.max_nfa:g})")
+        nfa, chance = self._chance_test(ref, query, corr, predicted)
+        if accepted and chance:
+            accepted = False
+            reason = (f"{n} verified features could be chance at this feature density "
+                      f"(NFA {nfa:.2g} > {p.max_nfa:g})")
         return {"accepted": accepted, "correspondences": corr, "T_ref_query": T, "n_matched": n,
                 "reason": reason, "rms": rms, "gate": gate, "nfa": nfa, "chance": chance,
                 "position_constraint": constraint}

@@ -727,7 +727,8 @@ class SingleMatcher(BaseMatcher):
         return min(ref.n_features, query.n_features) >= 3
 
     def match(self, ref: FeatureSet | Scan, query: FeatureSet | Scan, *,
-              predicted: Pose2D | Any = None) -> MatchResult:
+              predicted: Pose2D | Any = None, ref_scan: Scan | None = None,
+              query_scan: Scan | None = None) -> MatchResult:
         """Match ``query`` against ``ref`` (module docstring); falsy when not accepted.
 
         A :class:`~mcsmatch.scan.Scan` is turned into features with the oriented ones
@@ -812,12 +813,18 @@ class SingleMatcher(BaseMatcher):
             if accepted and (d > acc.gate_distance or a > acc.gate_angle):
                 accepted = False
                 reason = f"outside the odometry gate ({d:.2f} m, {a:.3f} rad)"
+        # the shared chance test (issue 10.4, AcceptanceParams.max_nfa; added by "core")
+        nfa, chance = self._chance_test(ref_f, query_f, corr, predicted)
+        if accepted and chance and not info["single_correspondence"]:
+            accepted = False
+            reason = (f"{n} verified features could be chance at this feature density "
+                      f"(NFA {nfa:.2g} > {acc.max_nfa:g})")
         timings["total"] = time.perf_counter() - t0
         if warm:
             timings["warmup"] = warm
         return MatchResult(self.name, accepted, corr, T, n, not hyps.capped, timings,
                            reason=reason, rms=rms, gate=gate, info=info,
-                           n_hypotheses=len(chosen))
+                           n_hypotheses=len(chosen), nfa=nfa, chance=chance)
 
 
 def _distinct_best(hyps: Hypotheses, comb: NDArray[np.float64], d_max: float,
