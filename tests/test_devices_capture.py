@@ -7,6 +7,7 @@ run the real ``mcsmatch capture`` command in a subprocess and signal it.
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import gzip
 import io
@@ -407,3 +408,62 @@ def test_odometry_file_interpolates_waits_for_line_ends_and_ages(tmp_path):
     with pytest.raises(DeviceError, match="cannot open odometry file"):
         OdometryFile(tmp_path / "missing.txt")
 
+
+
+def test_rawlaser_lines_read_back_as_the_robotlaser_ones_on_a_real_log(intel_path, tmp_path):
+    """The RAWLASER1 rewriting keeps every range bit for bit (real Intel scans, with their
+    no-returns), and only the poses go: odometry and ground truth read back as None."""
+    from mcsmatch.devices.capture import _LogSink
+    from mcsmatch.io.carmen import CarmenWriter
+
+    scans = read_carmen(intel_path).scans[:60]
+    bare = [dataclasses.replace(s, odometry=None, true_pose=None) for s in scans]  # a laser alone
+    robot = tmp_path / "robot.log"
+    with CarmenWriter(robot, laser_type=0) as w:
+        for s in scans:
+            w.write_scan(s)
+    for name in ("raw.log", "raw.log.gz"):
+        sink = _LogSink(str(tmp_path / name), gz=name.endswith(".gz"), raw=True)
+        with CarmenWriter(sink, laser_type=0, header=False) as w:
+            for s in bare:
+                w.write_scan(s)
+        sink.close()
+        a, b = read_carmen(robot).scans, read_carmen(tmp_path / name).scans
+        assert len(a) == len(b) == 60
+        assert sum(int(s.no_return_mask.sum()) for s in b) > 0  # the test covers no-returns
+        for x, y in zip(a, b):
+            assert np.array_equal(x.ranges, y.ranges) and np.array_equal(x.angles, y.angles)
+            assert x.max_range == y.max_range and x.timestamp == y.timestamp
+            assert np.array_equal(x.no_return_mask, y.no_return_mask)
+            assert x.odometry is not None and y.odometry is None and y.true_pose is None
+
+
+def test_protocol_options_reach_the_device(tmp_path):
+    """Options pass through the table to ``connect``: the SICK's unit and variant change."""
+    emu = SickLMSEmulator(seed=10)
+    with PtyServer(emu) as srv:
+        stats = capture(srv.url, "sick", tmp_path / "mm.log", baudrate=500000, scans=4,
+                        units="mm", options={"variant": (180, 1.0)})
+    assert stats.scans == 4
+    scans = read_carmen(tmp_path / "mm.log").scans
+    assert all(s.n_beams == 181 and 8.1 < s.max_range < 8.2 for s in scans)  # mm: 8.19 m
+
+
+def test_process_worker_results_errors_and_death():
+    import operator
+
+    from mcsmatch.devices import ProcessWorker
+    from mcsmatch.errors import MCSMatchError
+    from mcsmatch.scan import Scan
+
+    scan = Scan(ranges=[1.0, 2.0, 3.0], angles=[-0.1, 0.0, 0.1], index=7)
+    with ProcessWorker(operator.attrgetter, "n_beams") as w:  # fn(scan) = scan.n_beams
+        assert w(scan) == 3
+        with pytest.raises(AttributeError):
+            w((1, 2))  # fn raises in the child: re-raised here...
+        assert w(scan) == 3  # ...and the child keeps serving
+    with pytest.raises(MCSMatchError, match="worker process died"):
+        w(scan)  # closed: the child is gone
+    with ProcessWorker(int, "not a number") as w:  # building fn fails in the child
+        with pytest.raises(ValueError, match="invalid literal"):
+            w((1, 2))
