@@ -176,7 +176,7 @@ def test_disk_full_error_says_how_many_scans_were_written(tmp_path):
     n = err.value.scans
     assert n >= 5 and err.value.stats.scans == n and err.value.stats.stop_reason == "write_error"
     assert err.value.errno == errno.ENOSPC
-    assert f.getvalue().count("\nROBOTLASER1 ") == n  # a file object gets CarmenWriter's lines
+    assert f.getvalue().count("\nRAWLASER1 ") == n  # a file object: no invented odometry either
 
 
 def test_disk_full_on_a_real_device_file():
@@ -342,6 +342,11 @@ def test_without_an_odometry_source_the_log_says_unknown_not_zero(tmp_path):
     scans = read_carmen(tmp_path / "n.log").scans
     assert len(scans) == 5
     assert all(s.odometry is None and s.true_pose is None for s in scans)
+    buf = io.BytesIO()  # a binary file object of the caller's: the same lines, left open
+    with PtyServer(SickLMSEmulator(seed=8)) as srv:
+        capture(srv.url, "sick", buf, baudrate=500000, scans=3)
+    (tmp_path / "b.log").write_bytes(buf.getvalue())
+    assert [s.odometry for s in read_carmen(tmp_path / "b.log").scans] == [None] * 3
 
 
 def test_odometry_file_poses_are_written_with_the_scans(tmp_path):

@@ -31,6 +31,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import gzip
+import io
 import logging
 import math
 import os
@@ -244,6 +245,31 @@ class _LogSink:
         if not self.closed:
             self.closed = True
             self._f.close()
+
+
+class _TextSink:
+    """A caller's text file behind the same RAWLASER1 rewriting (no gzip, no truncation)."""
+
+    mode = "w"
+
+    def __init__(self, f, *, raw: bool):
+        self._f = f
+        self._raw = raw
+        self._binary = isinstance(f, (io.RawIOBase, io.BufferedIOBase)) or \
+            "b" in getattr(f, "mode", "")
+        self.name = getattr(f, "name", None)
+
+    def write(self, text: str) -> int:
+        out = ("".join(_LogSink._to_raw(line) + "\n" if line else ""
+                       for line in text.split("\n")) if self._raw else text)
+        self._f.write(out.encode("utf-8") if self._binary else out)
+        return len(text)
+
+    def flush(self) -> None:
+        self._f.flush()
+
+    def fileno(self) -> int:
+        return self._f.fileno()
 
 
 # ============================================================================== odometry
@@ -570,9 +596,10 @@ def capture(
         or an open port.
     protocol : str
         A name in :data:`~mcsmatch.devices.protocols.PROTOCOLS` (``"sick"``, ``"hokuyo"``).
-    out_path : str or path-like or text file
+    out_path : str or path-like or file
         The CARMEN log (overwritten; ``.gz`` writes gzip members, see the module notes). A file
-        object is written as is (no gzip, no RAWLASER rewriting: ROBOTLASER1 lines).
+        object (text or binary) is written as plain text and left open; a failed write cannot
+        be cut back there.
     scans : int, optional
         Stop after this many scans.
     seconds : float, optional
@@ -657,13 +684,19 @@ def capture(
     if baudrate is not None:
         opts["baudrate"] = baudrate
     odo_source: Callable[[float], Pose2D | None] | None
+    own_odometry = None
     if odometry is None or callable(odometry):
         odo_source = odometry
     else:
-        odo_source = OdometryFile(odometry)
+        odo_source = own_odometry = OdometryFile(odometry)
     stop = stop or threading.Event()
 
-    reader: LaserReader = entry.reader(port_url, timeout=timeout)
+    try:
+        reader: LaserReader = entry.reader(port_url, timeout=timeout)
+    except BaseException:
+        if own_odometry is not None:
+            own_odometry.close()
+        raise
     is_path = isinstance(out_path, (str, os.PathLike))
     path = os.fspath(out_path) if is_path else str(getattr(out_path, "name", out_path))
     stats = CaptureStats(path=path, port=reader.port_name, protocol=entry.name)
@@ -686,7 +719,11 @@ def capture(
                 if odo_source is None:
                     sink.write(_RAW_HEADER)
             else:
-                writer = CarmenWriter(out_path, laser_type=entry.laser_type, fsync=fsync)
+                tsink = _TextSink(out_path, raw=odo_source is None)
+                writer = CarmenWriter(tsink, laser_type=entry.laser_type, fsync=fsync,
+                                      header=odo_source is not None)
+                if odo_source is None:
+                    tsink.write(_RAW_HEADER)
             writer.write_comment(f"mcsmatch capture: {entry.name} on {stats.port}: "
                                  f"{stats.device}")
         except OSError as exc:
@@ -772,6 +809,8 @@ def capture(
         if stats.stop_reason != "device_error":
             _stop_device(reader)
         reader.close()
+        if own_odometry is not None:
+            own_odometry.close()
         if write_exc is None and close_exc is not None:
             write_exc = close_exc  # type: ignore[assignment]
             stats.stop_reason = "write_error"
