@@ -197,3 +197,46 @@ def test_cli_progress_line_only_for_loads_over_a_second(monkeypatch, capsys):
     fast = _common._DelayedProgress("loading y", delay=60.0)
     fast(5, 10)
     assert lines == [("loading x", 5, 10)]
+
+
+def _run_on_pty(code: str) -> str:
+    """Run ``code`` in a child Python whose stderr is a real pseudo-terminal; its stderr text."""
+    import os
+    import pty
+    import subprocess
+    import sys
+
+    master, slave = pty.openpty()
+    try:
+        proc = subprocess.Popen([sys.executable, "-c", code], stderr=slave,
+                                stdout=subprocess.DEVNULL, env=dict(os.environ))
+        os.close(slave)
+        chunks = []
+        while True:
+            try:
+                data = os.read(master, 4096)
+            except OSError:  # EIO: the child closed the terminal
+                break
+            if not data:
+                break
+            chunks.append(data)
+        proc.wait(timeout=60)
+    finally:
+        os.close(master)
+    return b"".join(chunks).decode(errors="replace")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not INTEL.exists(), reason="real dataset not available")
+def test_progress_line_on_a_real_terminal_and_none_on_a_pipe():
+    import subprocess
+    import sys
+
+    code = ("from mcsmatch.cli._common import _DelayedProgress\n"
+            "from mcsmatch.io import open_scans\n"
+            f"open_scans({str(INTEL)!r}, progress=_DelayedProgress('loading intel', delay=0))\n")
+    text = _run_on_pty(code)
+    assert "loading intel: " in text and "(100%)" in text
+    piped = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           check=True)
+    assert piped.stderr == ""  # not a terminal: no progress line in logs or pipes

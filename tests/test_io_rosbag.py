@@ -281,3 +281,63 @@ def test_evaluate_gives_the_same_figures_on_the_log_and_its_bags(subset, tmp_pat
     for kind in ("ros1", "ros2-sqlite3"):
         bag = _bag(kind, subset[:n], tmp_path / kind)
         assert _evaluate(str(bag), tmp_path / f"b{kind}", capsys) == from_log, kind
+
+
+def test_a_robot_style_bag_odometry_at_its_own_rate_is_interpolated(tmp_path):
+    """Like a real robot's bag: odometry at 20 Hz on its own clock, no-returns as +inf."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from mcsmatch.io.trajectory import quaternion_from_yaw
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    T = store.types
+    path = tmp_path / "robot"
+
+    def header(t: float, frame: str):
+        ns = round(t * 1e9)
+        return T["std_msgs/msg/Header"](
+            stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9),
+            frame_id=frame)
+
+    def odom(t: float):
+        x, theta = 0.5 * t, 0.1 * t  # driving at 0.5 m/s, turning at 0.1 rad/s
+        q = quaternion_from_yaw(theta)
+        V = T["geometry_msgs/msg/Vector3"]
+        return T["nav_msgs/msg/Odometry"](
+            header=header(t, "odom"), child_frame_id="base_link",
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                pose=T["geometry_msgs/msg/Pose"](
+                    position=T["geometry_msgs/msg/Point"](x=x, y=0.0, z=0.0),
+                    orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=q[2], w=q[3])),
+                covariance=np.zeros(36)),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                twist=T["geometry_msgs/msg/Twist"](linear=V(x=0.5, y=0.0, z=0.0),
+                                                   angular=V(x=0.0, y=0.0, z=0.1)),
+                covariance=np.zeros(36)))
+
+    ranges = np.full(271, 4.0, dtype=np.float32)
+    ranges[10] = np.inf  # REP 117: no return
+    with Writer(path, version=9) as w:
+        c_scan = w.add_connection("/front/scan", "sensor_msgs/msg/LaserScan", typestore=store)
+        c_odom = w.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=store)
+        for k in range(41):  # odometry every 50 ms, 0 .. 2 s
+            t = 0.05 * k
+            w.write(c_odom, round(t * 1e9), store.serialize_cdr(odom(t), "nav_msgs/msg/Odometry"))
+        for t in (0.125, 0.975, 1.5):  # scans between odometry samples
+            msg = T["sensor_msgs/msg/LaserScan"](
+                header=header(t, "laser"), angle_min=-3 * math.pi / 4,
+                angle_max=3 * math.pi / 4, angle_increment=math.pi / 180, time_increment=0.0,
+                scan_time=0.025, range_min=0.05, range_max=30.0, ranges=ranges,
+                intensities=np.zeros(0, dtype=np.float32))
+            w.write(c_scan, round(t * 1e9), store.serialize_cdr(msg, "sensor_msgs/msg/LaserScan"))
+    log = open_scans(path)
+    assert log.topic == "/front/scan" and log.odometry == "/odom" and log.truth is None
+    s = log.scans[1]
+    assert s.timestamp == 0.975 and s.max_range == 30.0 and s.min_range == 0.05
+    assert s.angles[0] == -3 * math.pi / 4 and s.n_beams == 271
+    assert s.no_return_mask[10] and s.valid_mask.sum() == 270
+    for scan in log.scans:  # linear motion: interpolation is exact up to rounding
+        t = scan.timestamp
+        assert scan.odometry.isclose(Pose2D(0.5 * t, 0.0, 0.1 * t), atol=1e-12, atol_theta=1e-12)
+    assert log.n_no_return == 3 and all(sc.true_pose is None for sc in log.scans)
