@@ -414,7 +414,9 @@ def read_bag(
     Notes
     -----
     One pass over the messages of the chosen topics, O(messages + beams). The 910-scan Intel log
-    as a bag (laser, odometry, truth: 2,730 messages) reads in about 0.5 s.
+    as a bag (laser, odometry, truth: 2,730 messages) reads in 0.2 s of CPU time, ROS 1 and
+    ROS 2 MCAP alike, as fast as the CARMEN log itself (``time.process_time`` over
+    ``read_bag``, best of 3).
     """
     if on_error not in ("raise", "warn"):
         raise ValueError(f"on_error must be 'raise' or 'warn', got {on_error!r}")
