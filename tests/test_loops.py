@@ -202,3 +202,22 @@ def test_cli_loops_errors(capsys):
     assert "unknown matcher" in capsys.readouterr().err
     assert main(["loops", "/no/such.log"]) == 1
     assert "no such log file" in capsys.readouterr().err
+
+
+def test_without_ground_truth_the_same_candidates_and_the_default_threshold(two_laps,
+                                                                            serial_result):
+    bare = [Scan(ranges=s.ranges, angles=s.angles, odometry=s.odometry, max_range=s.max_range)
+            for s in two_laps]
+    r = find_loops(bare, matcher="mcs", params=SMALL)
+    assert not r.has_truth and r.correct is None
+    def key(result):
+        return [[(c.ref, c.T_ref_query, c.score, c.n_matched) for c in o.candidates]
+                for o in result.outcomes]
+
+    assert key(r) == key(serial_result)
+    s = r.summary()
+    assert s["loops_existing"] is None and s["recall_at_precision_0.99"] is None
+    assert r.threshold() == SMALL.min_score
+    assert all(c.score >= SMALL.min_score for c in r.closures())
+    with pytest.raises(MCSMatchError, match="ground truth"):
+        r.pr_curve()

@@ -40,7 +40,7 @@ def register(sub) -> None:
                    "default 10)")
     p.add_argument("--min-score", type=float, default=None,
                    help="report closures at or above this score when the log has no ground "
-                   "truth (default 0.8)")
+                   "truth (default 1.17)")
     p.add_argument("--max-scans", type=int, default=None,
                    help="use only the first N scans of the log")
     p.add_argument("--every", type=int, default=1,
