@@ -61,9 +61,9 @@ logger = logging.getLogger(__name__)
 #: Score (nats per beam in view) above which a loop closure is reported when no ground truth
 #: chooses a threshold (g2o / CSV export of a new run). 1.17: the median of the thresholds that
 #: gave precision 0.99 with the defaults (intel mcs 1.17, intel triad 0.83, aces triad 1.28,
-#: the simulated corridor 1.16-1.17 in a reduced run: every 4th of 440 scans, k = 5; aces mcs
-#: reaches 0.99 at no threshold), README "Loop
-#: closure"; out of a maximum of log(4) = 1.386.
+#: csail mcs 1.30, csail triad 1.27, the simulated corridor 1.16-1.17 in a reduced run: every
+#: 4th of 440 scans, k = 5; aces mcs reaches 0.99 at no threshold), README "Loop closure"; out
+#: of a maximum of log(4) = 1.386.
 DEFAULT_MIN_SCORE = 1.17
 
 
