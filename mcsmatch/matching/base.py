@@ -56,6 +56,27 @@ class AcceptanceParams:
     refine_iterations : int
         Refit-and-verify rounds after the first verification (the paper does none; one or two
         make the pose use every verified pair, as the issue's least-squares step asks).
+    max_nfa : float or None
+        An acceptance rule beyond the paper (issue 10.4): the match must not be one that
+        unrelated scans give by chance. Its number of false alarms (NFA: the expected number of
+        chance matches at least as good, from the two scans' feature densities, ``d_max`` and
+        the poses the search could choose from, all of them or only those inside the odometry
+        gate when a prediction is given; :mod:`mcsmatch.matching.significance`) must be at most
+        this. Default 1.0, the a-contrario convention (Desolneux, Moisan and Morel; ORSA): at
+        most one chance match this good expected per scan pair. The bound is conservative:
+        measured with ``experiments/chance_matches.py``, no unrelated random scene pair of
+        20-200 points came within a factor 10 of it, while on the Intel log it keeps most true
+        consecutive-scan matches (see the README). ``None`` turns it off (the paper's rule:
+        ``N`` alone). Why: with the paper's N = 3, 86 of 100 unrelated random scene pairs were
+        accepted; in a dense cloud one random pose verifies most features, and a fixed N cannot
+        adapt to the density.
+    min_score : float or None
+        Beyond the paper (issue 9): when both raw scans are available (``Scan`` inputs, or
+        ``ref_scan=``/``query_scan=``), the verified hypotheses are scored with the sensor model
+        (:func:`mcsmatch.scoring.score_alignments`), the best-scoring one is kept, and a match
+        whose score is below this is rejected. Default None: scores are reported, not required
+        (the default is to come from precision-recall curves over the simulator and the logs).
+        Ignored when no scans are given.
     min_constraint : float
         An option beyond the paper (default 0: off). The verified features must pin the
         position down in every direction at least as well as this many points would: the
@@ -74,6 +95,8 @@ class AcceptanceParams:
     line_angle_tolerance: float = math.radians(5.0)
     refine_iterations: int = 2
     min_constraint: float = 0.0
+    max_nfa: float | None = 1.0
+    min_score: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("d_max", "gate_distance", "gate_angle", "line_angle_tolerance",
@@ -93,6 +116,13 @@ class AcceptanceParams:
             raise ValueError("min_constraint must be >= 0")
         if not self.line_angle_tolerance > 0:
             raise ValueError("line_angle_tolerance must be positive")
+        if self.min_score is not None and not (isinstance(self.min_score, numbers.Real)
+                                               and math.isfinite(self.min_score)):
+            raise ValueError(f"min_score must be a finite number or None, got {self.min_score!r}")
+        m = self.max_nfa
+        if m is not None and (isinstance(m, bool) or not isinstance(m, numbers.Real)
+                              or not (m > 0.0 and math.isfinite(m))):
+            raise ValueError(f"max_nfa must be a finite number > 0 or None, got {m!r}")
         k = self.refine_iterations
         if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 0:
             raise ValueError(f"refine_iterations must be a whole number >= 0, got {k!r}")
@@ -140,6 +170,16 @@ class MatchResult:
         The full ambiguity report, when the matcher was asked for one.
     n_hypotheses : int
         How many candidate poses were verified.
+    nfa : float
+        Number of false alarms of the verified count: how many matches this good two unrelated
+        scans would give by chance (:mod:`mcsmatch.matching.significance`); NaN when not
+        computed (no pose, fewer than 3 verified features, or ``max_nfa=None``).
+    score : AlignmentScore or None
+        The sensor-model score of the chosen pose (:mod:`mcsmatch.scoring`) when both raw scans
+        were available; None otherwise.
+    chance : bool
+        Whether ``nfa > max_nfa``: the verified count is what chance gives, so the match is not
+        accepted whatever ``N`` says (independent of ``N``, so an ``N`` sweep can use it).
     """
 
     matcher: str
@@ -156,6 +196,9 @@ class MatchResult:
     info: Mapping[str, Any] = field(default_factory=dict)
     ambiguity: Ambiguity | None = None
     n_hypotheses: int = 0
+    nfa: float = float("nan")
+    chance: bool = False
+    score: Any = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
@@ -183,6 +226,9 @@ class MatchResult:
             "optimal": bool(self.optimal),
             "ambiguous": self.ambiguous,
             "rms": None if not math.isfinite(self.rms) else self.rms,
+            "nfa": None if math.isnan(self.nfa) else self.nfa,
+            "chance": bool(self.chance),
+            "score": None if self.score is None else self.score.to_dict(),
             "reason": self.reason,
             "match_ms": self.match_ms,
             "timings_ms": {k: 1000.0 * v for k, v in self.timings.items()},
@@ -216,11 +262,15 @@ def _verify_once(ref: FeatureSet, query: FeatureSet, T: Pose2D,
     pairs = []
     if ref.n_points and query.n_points:
         q = T.apply(query.points)
-        d = np.hypot(ref.points[:, None, 0] - q[None, :, 0], ref.points[:, None, 1] - q[None, :, 1])
-        cost = np.where(d < params.d_max, d, 1e6)
-        rows, cols = linear_sum_assignment(cost)
-        ok = cost[rows, cols] < params.d_max
-        pairs.append(np.column_stack([rows[ok], cols[ok]]))
+        if ref.n_points * query.n_points > _ASSIGNMENT_CELLS:
+            pairs.append(_greedy_point_pairs(ref.points, q, params.d_max))
+        else:
+            d = np.hypot(ref.points[:, None, 0] - q[None, :, 0],
+                         ref.points[:, None, 1] - q[None, :, 1])
+            cost = np.where(d < params.d_max, d, 1e6)
+            rows, cols = linear_sum_assignment(cost)
+            ok = cost[rows, cols] < params.d_max
+            pairs.append(np.column_stack([rows[ok], cols[ok]]))
     if ref.n_lines and query.n_lines:
         rho_q, alpha_q, ends_q = query.lines_in(T)
         dalpha = np.abs(wrap_angle(ref.line_alpha[:, None] - alpha_q[None, :]))
@@ -234,6 +284,31 @@ def _verify_once(ref: FeatureSet, query: FeatureSet, T: Pose2D,
     if not pairs:
         return np.empty((0, 2), dtype=np.int64)
     return np.vstack(pairs).astype(np.int64)
+
+
+# above this many (ref point, query point) cells the one-to-one assignment is greedy (O(K log K)
+# over the K pairs within d_max) instead of optimal (O(n^3)): 300 x 300 points, far beyond a
+# laser scan's features, where the assignment took over a second on a 1,000-point cloud
+_ASSIGNMENT_CELLS = 90_000
+
+
+def _greedy_point_pairs(ref_xy: NDArray, query_xy: NDArray, d_max: float) -> NDArray[np.int64]:
+    """One-to-one point pairs within ``d_max``, closest first (large problems only)."""
+    from scipy.spatial import cKDTree
+
+    sm = cKDTree(ref_xy).sparse_distance_matrix(cKDTree(query_xy), d_max,
+                                                output_type="ndarray")
+    sm = sm[sm["v"] < d_max]
+    order = np.argsort(sm["v"], kind="stable")
+    used_r = np.zeros(ref_xy.shape[0], bool)
+    used_q = np.zeros(query_xy.shape[0], bool)
+    out = []
+    for i, j in zip(sm["i"][order].tolist(), sm["j"][order].tolist()):
+        if not used_r[i] and not used_q[j]:
+            used_r[i] = used_q[j] = True
+            out.append((i, j))
+    arr = np.array(out, dtype=np.int64).reshape(-1, 2)
+    return arr[np.argsort(arr[:, 0], kind="stable")]
 
 
 def _segment_overlap(a: NDArray, b: NDArray, *, margin: float = 0.5) -> NDArray[np.bool_]:
@@ -399,13 +474,19 @@ class BaseMatcher(ABC):
                         h.T_ref_query, self.acceptance)
 
     def match(self, ref: FeatureSet | Scan, query: FeatureSet | Scan, *,
-              predicted: Pose2D | Any = None) -> MatchResult:
+              predicted: Pose2D | Any = None, ref_scan: Scan | None = None,
+              query_scan: Scan | None = None) -> MatchResult:
         """Match ``query`` against ``ref``.
 
         Parameters
         ----------
         ref, query : FeatureSet or Scan
             Features (or scans, whose features are extracted with default parameters).
+        ref_scan, query_scan : Scan, optional
+            The raw scans behind FeatureSet inputs. When both raw scans are known, every
+            verified hypothesis with at least ``N`` features is scored with the sensor model and
+            the best-scoring one is kept (else the one with the most verified features); the
+            result carries its ``score``.
         predicted : Pose2D or (x, y, theta), optional
             Predicted pose of the query in the ref frame (e.g. from odometry). When given, the
             odometry gate applies (:func:`mcsmatch.pose.pose_error` within ``gate_distance``
@@ -423,6 +504,11 @@ class BaseMatcher(ABC):
         """
         if predicted is not None:
             predicted = as_pose(predicted, "predicted")
+        ref_scan = ref if isinstance(ref, Scan) else ref_scan
+        query_scan = query if isinstance(query, Scan) else query_scan
+        for what, sc in (("ref_scan", ref_scan), ("query_scan", query_scan)):
+            if sc is not None and not isinstance(sc, Scan):
+                raise TypeError(f"{what} must be a Scan, got {type(sc).__name__}")
         warm = self.warm_up()
         t0 = time.perf_counter()
         ref_f, query_f = as_features(ref), as_features(query)
@@ -442,12 +528,24 @@ class BaseMatcher(ABC):
         ref_v, query_v = self._verification_features(ref_f), self._verification_features(query_f)
         t1 = time.perf_counter()
         best: tuple[Pose2D, NDArray[np.int64], float] | None = None
+        verified = []
         for h in cand.hypotheses:
             T, corr, rms = verify_pose(ref_v, query_v, h.T_ref_query, self.acceptance)
+            verified.append((T, corr, rms))
             if best is None or corr.shape[0] > best[1].shape[0]:
                 best = (T, corr, rms)
         timings["verify"] = time.perf_counter() - t1
-        fields = self._decide(ref_v, best, predicted)
+        score = None
+        if ref_scan is not None and query_scan is not None and verified:
+            ts = time.perf_counter()
+            best, score = self._best_scored(ref_scan, query_scan, verified, best)
+            timings["score"] = time.perf_counter() - ts
+        fields = self._decide(ref_v, query_v, best, predicted)
+        if score is not None and fields["accepted"] and self.acceptance.min_score is not None \
+                and not score.score >= self.acceptance.min_score:
+            fields["accepted"] = False
+            fields["reason"] = (f"sensor-model score {score.score:.3f} < min_score "
+                                f"{self.acceptance.min_score:g}")
         timings["total"] = time.perf_counter() - t0
         if warm:
             timings["warmup"] = warm
@@ -456,7 +554,18 @@ class BaseMatcher(ABC):
             info["position_constraint"] = fields.pop("position_constraint")
         return MatchResult(self.name, optimal=cand.optimal, timings=timings, info=info,
                            ambiguity=cand.ambiguity, n_hypotheses=len(cand.hypotheses),
-                           **fields)
+                           score=score, **fields)
+
+    def _best_scored(self, ref_scan: Scan, query_scan: Scan, verified: list, best):
+        """The verified hypothesis with the best sensor-model score among those with at least
+        ``N`` features (the most-features one when none has), and its score."""
+        from ..scoring import score_alignments  # deferred: only when raw scans are given
+
+        n_min = self.acceptance.min_matches
+        eligible = [v for v in verified if v[1].shape[0] >= n_min] or [best]
+        scores = score_alignments(ref_scan, query_scan, [v[0] for v in eligible])
+        k = max(range(len(eligible)), key=lambda i: (scores[i].score, eligible[i][1].shape[0]))
+        return eligible[k], scores[k]
 
     # --- to override ---------------------------------------------------------------------
     def _usable(self, features: FeatureSet) -> int:
@@ -468,7 +577,26 @@ class BaseMatcher(ABC):
         return features
 
     # --- acceptance (§4 step 5, §6) --------------------------------------------------------
-    def _decide(self, ref: FeatureSet, best: tuple[Pose2D, NDArray[np.int64], float] | None,
+    def _chance_test(self, ref: FeatureSet, query: FeatureSet, corr: NDArray[np.int64],
+                     predicted: Pose2D | None) -> tuple[float, bool]:
+        """``(nfa, chance)`` of verified pairs ``corr`` (``ref``/``query``: the features
+        verification paired); ``(nan, False)`` below 3 pairs or with ``max_nfa=None``. For
+        matchers that write their own ``match``: call it to keep the chance test."""
+        p = self.acceptance
+        n = int(np.asarray(corr).reshape(-1, 2).shape[0])
+        if n < 3 or p.max_nfa is None:
+            return float("nan"), False
+        from .significance import chance_model, number_of_false_alarms
+
+        model = chance_model(ref, query, p.d_max, p.line_angle_tolerance)
+        n_lines = int(np.count_nonzero(np.asarray(corr)[:, 0] >= ref.n_points))
+        nfa = number_of_false_alarms(
+            model, n - n_lines, n_lines, p.d_max,
+            gate=None if predicted is None else (p.gate_distance, p.gate_angle))
+        return nfa, bool(nfa > p.max_nfa)
+
+    def _decide(self, ref: FeatureSet, query: FeatureSet,
+                best: tuple[Pose2D, NDArray[np.int64], float] | None,
                 predicted: Pose2D | None) -> dict[str, Any]:
         """The accept/reject decision on the best verified hypothesis, as MatchResult fields."""
         p = self.acceptance
@@ -493,6 +621,11 @@ class BaseMatcher(ABC):
             if accepted and (d > p.gate_distance or a > p.gate_angle):
                 accepted = False
                 reason = f"outside the odometry gate ({d:.2f} m, {a:.3f} rad)"
+        nfa, chance = self._chance_test(ref, query, corr, predicted)
+        if accepted and chance:
+            accepted = False
+            reason = (f"{n} verified features could be chance at this feature density "
+                      f"(NFA {nfa:.2g} > {p.max_nfa:g})")
         return {"accepted": accepted, "correspondences": corr, "T_ref_query": T, "n_matched": n,
-                "reason": reason, "rms": rms, "gate": gate,
+                "reason": reason, "rms": rms, "gate": gate, "nfa": nfa, "chance": chance,
                 "position_constraint": constraint}
