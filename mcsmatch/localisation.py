@@ -235,6 +235,71 @@ class GlobalMap:
         _, idx = self._position_tree.query(np.asarray(xy, dtype=np.float64), k=k)
         return np.atleast_1d(idx).astype(np.int64)
 
+    def refine(self, T_world_query: Pose2D, points: NDArray[np.float64], *,
+               iterations: int = 8, sigma: float = 0.1) -> tuple[Pose2D, float]:
+        """Refine a pose by point-to-point ICP of raw readings against the map's readings.
+
+        Parameters
+        ----------
+        T_world_query : Pose2D
+            The pose to refine.
+        points : ndarray, shape (n, 2)
+            The query's valid readings in its own frame (m).
+        iterations : int
+            ICP rounds; pairs within ``max(3 sigma, 0.3 m)`` in the first round, ``3 sigma`` in
+            the last (a shrinking gate: the first rounds pull in a pose up to 0.3 m off).
+        sigma : float
+            m. Width of the likelihood field of the returned fit.
+
+        Returns
+        -------
+        (Pose2D, float)
+            The refined pose (the given one if ICP cannot improve it) and its **fit**: the mean
+            over the readings of ``exp(-d^2 / 2 sigma^2)``, ``d`` the distance to the nearest map
+            reading (1: every reading on the map, 0: none within 4 sigma). O(iterations * n).
+        """
+        from .pose import fit_rigid_transform
+
+        grid = self._raster()
+        if points.shape[0] < 3 or grid is None:
+            return T_world_query, float("nan")
+        map_pts = self.world.oriented.scan_points
+        T = T_world_query
+
+        def fit_of(T_: Pose2D) -> tuple[float, NDArray, NDArray]:
+            q = T_.apply(points)
+            d, j = grid.lookup(q)
+            lik = np.where(d < 4 * sigma, np.exp(-0.5 * (np.minimum(d, 4 * sigma) / sigma) ** 2),
+                           0.0)
+            return float(lik.mean()), d, j
+
+        best_fit, d, j = fit_of(T)
+        for k in range(iterations):
+            gate = max(3 * sigma, 0.3 * (1 - k / max(iterations - 1, 1)) + 3 * sigma * k
+                       / max(iterations - 1, 1))
+            ok = (d < gate) & (j >= 0)
+            if ok.sum() < 3:
+                break
+            T_new = fit_rigid_transform(map_pts[j[ok]], points[ok])
+            if T_new is None:
+                break
+            f_new, d_new, j_new = fit_of(T_new)
+            if f_new < best_fit - 1e-9:
+                break
+            T, best_fit, d, j = T_new, f_new, d_new, j_new
+        return T, best_fit
+
+    def _raster(self):
+        """The map's readings as a distance raster (:class:`mcsmatch.matching.single._Grid`)."""
+        from .matching.single import _GRID_RES, _Grid
+
+        if getattr(self, "_grid", None) is None:
+            o = self.world.oriented
+            if o is None or o.scan_points.shape[0] == 0:
+                return None
+            self._grid = _Grid(o.scan_points, _GRID_RES, 2.0)
+        return self._grid
+
     def range_image(self, place: int):
         """The place's scan prepared for the sensor model (cached)."""
         from .scoring import RangeImage
@@ -288,26 +353,42 @@ class LocaliseParams:
     ----------
     n_shortlist : int
         Places the descriptor index proposes to the ``mcs`` and ``triad`` matchers (5).
+    n_candidates : int
+        ``single``: distinct hypotheses (more than 1 m apart) refined by ICP against the map's
+        readings (:meth:`GlobalMap.refine`); the best fit wins.
     n_views : int
-        Map scans nearest the estimated pose that the sensor model compares with (3: the place
-        and its neighbours along the run, about 20 m of path at K = 10 on Intel).
+        Map scans that see what the query sees (of the nearest places) that the range-image
+        sensor model compares with (3).
+    min_fit : float
+        Map fit (:meth:`GlobalMap.refine`: mean likelihood of the query's readings against the
+        map's, sigma 0.1 m) an answer needs. 0.7: measured on a third of Intel's queries, 5 % of
+        the correct poses fit below 0.79 while half of the wrong ones fit below 0.65 (the
+        remaining wrong ones are look-alikes that the other tests must catch).
     min_score : float
-        Sensor-model score (nats per beam in view, :mod:`mcsmatch.scoring`) an answer needs.
-        0.5: a third of the way from "as many conflicts as hits" (0) to a perfect match (1.386);
-        a wrong pose in a building has many conflicts. Not fitted to a log: see docs/results.md
-        for the score distributions it was checked on.
+        Range-image sensor-model score (nats per beam in view, :mod:`mcsmatch.scoring`) an
+        answer needs: 0, no more evidence against the pose (readings where the map saw free
+        space) than for it. The fit above already demands hits; this catches see-through
+        conflicts.
+    ambiguity_margin : float
+        An answer is ambiguous, and rejected, when another candidate pose more than 1 m or
+        0.2 rad away fits the map within this of the best (a corridor's look-alike offices).
     matcher_params : dict
         Extra keyword parameters for the matcher (``get_matcher(name, **matcher_params)``).
     """
 
     n_shortlist: int = 5
+    n_candidates: int = 8
     n_views: int = 3
-    min_score: float = 0.5
+    min_fit: float = 0.7
+    min_score: float = 0.0
+    ambiguity_margin: float = 0.03
     matcher_params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_shortlist, int) or self.n_shortlist < 1:
             raise ValueError("LocaliseParams.n_shortlist must be an integer >= 1")
+        if not isinstance(self.n_candidates, int) or self.n_candidates < 1:
+            raise ValueError("LocaliseParams.n_candidates must be an integer >= 1")
         if not isinstance(self.n_views, int) or self.n_views < 1:
             raise ValueError("LocaliseParams.n_views must be an integer >= 1")
         if not math.isfinite(self.min_score):
@@ -348,6 +429,7 @@ class Localisation:
     reason: str
     seconds: float
     single_correspondence: bool = False
+    fit: float = float("nan")
 
     def __bool__(self) -> bool:
         return self.accepted
@@ -385,29 +467,45 @@ class Localiser:
         t0 = time.perf_counter()
         name = self.matcher_name
         feats = extract_features(query, oriented=True)
-        T_world: Pose2D | None = None
-        place, n, single, reason = -1, 0, False, "no candidate pose"
+        pts = feats.oriented.scan_points
+        # candidate poses in the map frame: (T_world, verified features, place, one-corr flag)
+        cands: list[tuple[Pose2D, int, int, bool]] = []
+        reason = "no candidate pose"
         if name == "single":
-            r = self.matcher.match(self.gmap.world, feats)
-            reason = r.reason
-            if r.T_ref_query is not None and r:
-                T_world, n = r.T_ref_query, r.n_matched
-                single = bool(r.info.get("single_correspondence"))
+            from .matching.single import _count_verified, _distinct_best, _index
+
+            hyps = self.matcher.hypotheses(self.gmap.world, feats)
+            if len(hyps):
+                comb = hyps.combined(self.matcher.params.score_weight)
+                for i in _distinct_best(hyps, comb, 1.0, k=self.params.n_candidates):
+                    cands.append((Pose2D.from_xytheta(hyps.poses[i]), 0, -1,
+                                  int(hyps.kind[i]) < 3))
         else:
-            best = None
             for k in self.gmap.shortlist(feats, self.params.n_shortlist).tolist():
                 r = self.matcher.match(self.gmap.places[k].features, feats)
-                if r and (best is None or r.n_matched > best[1].n_matched):
-                    best = (k, r)
-                elif best is None:
+                if r:
+                    cands.append((self.gmap.places[k].T_world_place @ r.T_ref_query,
+                                  r.n_matched, k, False))
+                elif not cands:
                     reason = r.reason
-            if best is not None:
-                k, r = best
-                T_world = self.gmap.places[k].T_world_place @ r.T_ref_query
-                n, reason, place = r.n_matched, r.reason, k
-        score = float("nan")
+        # refine each against the map's readings, keep the best fit; a different pose that fits
+        # almost as well makes the answer ambiguous
+        refined = []
+        for T, n_c, k, one in cands:
+            T_r, f = self.gmap.refine(T, pts)
+            refined.append((0.0 if math.isnan(f) else f, T_r, n_c, k, one))
+        refined.sort(key=lambda t: -t[0])
+        T_world: Pose2D | None = None
+        place, n, single = -1, 0, False
+        score = fit = float("nan")
         accepted = False
-        if T_world is not None:
+        if refined:
+            fit, T_world, n, place, single = refined[0]
+            rival = next((c for c in refined[1:] if _far(c[1], T_world)), None)
+            if name == "single":
+                ri = _index(self.gmap.world, self.matcher.params)
+                n = int(_count_verified(ri, feats, np.array([T_world.as_xytheta()]),
+                                        self.matcher.acceptance)[0])
             q_img = RangeImage(query)
             views = self._views(T_world, q_img)
             if place < 0:
@@ -417,11 +515,23 @@ class Localiser:
                               T0.inv() @ self.gmap.places[v].T_world_place)
                              for v in views], q_img, T0.inv() @ T_world)
             score = float(s.score)
-            accepted = score >= self.params.min_score
-            reason = reason if accepted else (f"sensor-model score {score:.2f} < "
-                                              f"{self.params.min_score:g} ({reason})")
+            p = self.params
+            if n < 3 and not single:
+                reason = f"{n} features verified (< 3)"
+            elif fit < p.min_fit:
+                reason = f"map fit {fit:.2f} < {p.min_fit:g}"
+            elif score < p.min_score:
+                reason = f"sensor-model score {score:.2f} < {p.min_score:g}"
+            elif rival is not None and rival[0] >= fit - p.ambiguity_margin:
+                reason = (f"ambiguous: another pose {rival[1]} fits {rival[0]:.2f} "
+                          f"(best {fit:.2f})")
+            else:
+                accepted = True
+                reason = (f"accepted: {n} features verified, fit {fit:.2f}, score {score:.2f}"
+                          + (" (from one oriented correspondence)" if single and n < 3 else ""))
+            single = single and n < 3
         return Localisation(name, accepted, T_world, place, n, score, reason,
-                            time.perf_counter() - t0, single)
+                            time.perf_counter() - t0, single, fit)
 
 
     def _views(self, T_world: Pose2D, q_img) -> list[int]:
@@ -441,6 +551,14 @@ class Localiser:
         rated.sort(key=lambda t: -t[0])
         good = [v for o, v in rated if o >= 0.3][:self.params.n_views]
         return good or [rated[0][1]]
+
+
+def _far(a: Pose2D, b: Pose2D) -> bool:
+    """Two poses are different answers: more than 1 m or 0.2 rad apart."""
+    from .pose import pose_error
+
+    d, t = pose_error(a, b)
+    return d > 1.0 or t > 0.2
 
 
 def _localise_chunk(gmap: GlobalMap, name: str, params: LocaliseParams,
@@ -497,6 +615,7 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
                                    "score": None if math.isnan(res.score) else res.score,
                                    "n_matched": res.n_matched,
                                    "single_correspondence": res.single_correspondence,
+                                   "fit": None if math.isnan(res.fit) else res.fit,
                                    "correct": False, "error_m": None, "error_rad": None,
                                    "pose": None}
             if res.T_world_query is not None:

@@ -90,6 +90,8 @@ class SingleParams:
         ``stop_score`` (when the sets carry raw readings): a later candidate, further down the
         descriptor order, would rarely beat it (RANSAC's adaptive stopping, in spirit). The
         result is then marked not optimal. ``stop_fraction > 1`` evaluates every candidate.
+        0.8: on a third of Intel's queries against its whole map (``mcsmatch localise``),
+        0.5 -> 0.8 raised the correct localisations from 91.4 to 93.0 % for 15 % more time.
     n_subsamples, subsample_size : int
         Algorithm 1's ``n`` and ``p`` (the seed's 50 and 10): subsets per refined correspondence
         and readings per line in each.
@@ -141,7 +143,7 @@ class SingleParams:
 
     max_hypotheses: int = 2000
     batch_size: int = 200
-    stop_fraction: float = 0.5
+    stop_fraction: float = 0.8
     stop_score: float = 0.6
     n_subsamples: int = 50
     subsample_size: int = 10
