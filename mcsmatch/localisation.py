@@ -46,7 +46,7 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["MapPlace", "GlobalMap", "LocaliseParams", "Localisation", "Localiser",
            "concatenate_features", "evaluate_localisation", "LOCALISE_MATCHERS",
-           "plot_success_vs_distance", "plot_localisation_map"]
+           "plot_success_vs_distance", "plot_localisation_map", "mask_scan"]
 
 #: The matchers the localiser knows how to drive.
 LOCALISE_MATCHERS = ("single", "mcs", "triad")
@@ -416,6 +416,8 @@ class Localisation:
     reason : str
     seconds : float
         Wall time of the whole localisation, feature extraction included.
+    cpu_seconds : float
+        Its process CPU time (what a shared, loaded machine does not inflate).
     single_correspondence : bool
         ``single`` only: accepted from one oriented correspondence.
     """
@@ -430,6 +432,7 @@ class Localisation:
     seconds: float
     single_correspondence: bool = False
     fit: float = float("nan")
+    cpu_seconds: float = float("nan")
 
     def __bool__(self) -> bool:
         return self.accepted
@@ -464,7 +467,7 @@ class Localiser:
 
         if not isinstance(query, Scan):
             raise MCSMatchError(f"localise needs a Scan, got {type(query).__name__}")
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         name = self.matcher_name
         feats = extract_features(query, oriented=True)
         pts = feats.oriented.scan_points
@@ -531,7 +534,7 @@ class Localiser:
                           + (" (from one oriented correspondence)" if single and n < 3 else ""))
             single = single and n < 3
         return Localisation(name, accepted, T_world, place, n, score, reason,
-                            time.perf_counter() - t0, single, fit)
+                            time.perf_counter() - t0, single, fit, time.process_time() - c0)
 
 
     def _views(self, T_world: Pose2D, q_img) -> list[int]:
@@ -551,6 +554,33 @@ class Localiser:
         rated.sort(key=lambda t: -t[0])
         good = [v for o, v in rated if o >= 0.3][:self.params.n_views]
         return good or [rated[0][1]]
+
+
+def mask_scan(scan: Scan, visible: float, rng: np.random.Generator | int | None = None) -> Scan:
+    """The scan with all but one contiguous sector of its beams hidden (set to NaN: unknown).
+
+    The occlusion experiment's model of a robot boxed in by people or furniture: a fraction
+    ``visible`` of the beams (one sector at a random start, ``rng``) keeps its readings, the rest
+    read "unknown", so feature extraction claims nothing there (no phantom edges at the mask).
+
+    Raises
+    ------
+    MCSMatchError
+        When ``visible`` is not in [0, 1].
+    """
+    if not (isinstance(visible, int | float) and 0.0 <= visible <= 1.0):
+        raise MCSMatchError(f"visible fraction must be in [0, 1], got {visible!r}")
+    n = scan.n_beams
+    keep = int(round(visible * n))
+    if keep >= n:
+        return scan
+    gen = np.random.default_rng(rng)
+    start = int(gen.integers(0, n - keep + 1))
+    ranges = np.full(n, np.nan)
+    ranges[start:start + keep] = scan.ranges[start:start + keep]
+    return Scan(ranges, scan.angles, timestamp=scan.timestamp, odometry=scan.odometry,
+                true_pose=scan.true_pose, max_range=scan.max_range, min_range=scan.min_range,
+                index=scan.index)
 
 
 def _far(a: Pose2D, b: Pose2D) -> bool:
@@ -583,15 +613,18 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
         ``{"map": {...}, "results": [summary per matcher], "records": {matcher: [...]}}``. A
         summary has the keys of ``mcsmatch localise --json``: ``matcher``, ``log``, ``queries``,
         ``map_places``, ``localised``, ``correct``, ``success_rate`` (correct / queries),
-        ``false_rate`` (wrong / localised), ``median_ms``, ``p95_ms``, plus
-        ``single_correspondence`` (accepted from one oriented correspondence). A record per query:
-        scan index, distance to the nearest map place, accepted, correct, errors, ms.
+        ``false_rate`` (wrong / localised), ``median_ms``, ``p95_ms`` (wall time per query),
+        plus ``median_cpu_ms``, ``p95_cpu_ms`` (process CPU time) and ``single_correspondence``
+        (accepted from one oriented correspondence). A record per query: scan index, distance
+        to the nearest map place, accepted, correct, errors, ms.
     """
     from .pose import pose_error
 
     gmap = gmap or GlobalMap.from_scans(scans, every=every)
     in_map = {p.scan_index for p in gmap.places}
-    queries = [s for i, s in enumerate(scans) if i not in in_map and s.true_pose is not None]
+    # a scan is known by its index in its log (its position when the index is unknown)
+    queries = [s for i, s in enumerate(scans)
+               if (s.index if s.index >= 0 else i) not in in_map and s.true_pose is not None]
     params = params or LocaliseParams()
     out: dict[str, Any] = {"map": {"places": len(gmap), "every": every,
                                    "place_scans": sorted(in_map)}, "results": [],
@@ -612,6 +645,7 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
             near = float(np.min(np.hypot(*(gmap.positions - [q.true_pose.x, q.true_pose.y]).T)))
             rec: dict[str, Any] = {"scan": q.index, "nearest_place_m": near,
                                    "accepted": bool(res.accepted), "ms": 1000.0 * res.seconds,
+                                   "cpu_ms": 1000.0 * res.cpu_seconds,
                                    "score": None if math.isnan(res.score) else res.score,
                                    "n_matched": res.n_matched,
                                    "single_correspondence": res.single_correspondence,
@@ -624,6 +658,7 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
                            correct=bool(res.accepted and d <= distance_tol and a <= angle_tol))
             records.append(rec)
         ms = np.array([r["ms"] for r in records]) if records else np.zeros(0)
+        cpu = np.array([r["cpu_ms"] for r in records]) if records else np.zeros(0)
         localised = sum(r["accepted"] for r in records)
         correct = sum(r["correct"] for r in records)
         out["results"].append({
@@ -633,6 +668,8 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
             "false_rate": (localised - correct) / localised if localised else 0.0,
             "median_ms": float(np.median(ms)) if ms.size else float("nan"),
             "p95_ms": float(np.percentile(ms, 95)) if ms.size else float("nan"),
+            "median_cpu_ms": float(np.median(cpu)) if cpu.size else float("nan"),
+            "p95_cpu_ms": float(np.percentile(cpu, 95)) if cpu.size else float("nan"),
             "single_correspondence": sum(r["single_correspondence"] and r["accepted"]
                                          for r in records)})
         out["records"][name] = records

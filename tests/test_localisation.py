@@ -1,0 +1,117 @@
+"""Global localisation (issue 11 item 3): a global map, its descriptor index, the localiser."""
+
+import json
+
+import numpy as np
+import pytest
+
+from mcsmatch.errors import MapFormatError, MCSMatchError
+from mcsmatch.extraction import extract_features
+from mcsmatch.localisation import (
+    GlobalMap,
+    LocaliseParams,
+    Localiser,
+    evaluate_localisation,
+    mask_scan,
+)
+from mcsmatch.pose import pose_error
+
+
+@pytest.fixture(scope="module")
+def sim_run():
+    from mcsmatch.simulator import simulate_run
+
+    return simulate_run(seed=4, n_scans=160)
+
+
+@pytest.fixture(scope="module")
+def sim_map(sim_run):
+    return GlobalMap.from_scans(sim_run.scans, every=10)
+
+
+def test_map_holds_every_place_in_one_frame(sim_run, sim_map):
+    assert len(sim_map) == 16 and [p.scan_index for p in sim_map.places] == list(range(0, 160, 10))
+    f0 = sim_map.places[3].features
+    world = f0.transformed(sim_map.places[3].T_world_place)
+    i0 = int(np.sum([p.features.n_points for p in sim_map.places[:3]]))
+    np.testing.assert_allclose(sim_map.world.points[i0:i0 + f0.n_points], world.points)
+    assert sim_map.world.oriented is not None
+    assert np.all(sim_map.place_of_point[i0:i0 + f0.n_points] == 3)
+
+
+def test_descriptor_index_returns_the_true_place(sim_run, sim_map):
+    """Each map scan, as a query, finds its own place first in the shortlist; a scan between
+    two places has one of the two nearest places in its shortlist of three."""
+    for k in range(len(sim_map)):
+        f = extract_features(sim_run.scans[10 * k], oriented=True)
+        assert sim_map.shortlist(f, 1)[0] == k
+    hits = 0
+    for i in range(5, 155, 10):
+        f = extract_features(sim_run.scans[i], oriented=True)
+        near = set(sim_map.nearest_places((sim_run.scans[i].true_pose.x,
+                                           sim_run.scans[i].true_pose.y), 2).tolist())
+        hits += bool(near & set(sim_map.shortlist(f, 3).tolist()))
+    assert hits >= 13  # of 15
+
+
+@pytest.mark.parametrize("matcher", ["single", "mcs", "triad"])
+def test_localises_scans_with_no_prior_pose(sim_run, sim_map, matcher):
+    loc = Localiser(sim_map, matcher)
+    good = 0
+    queries = range(3, 157, 11)
+    for i in queries:
+        r = loc.localise(sim_run.scans[i])
+        if r:
+            d, a = pose_error(r.T_world_query, sim_run.scans[i].true_pose)
+            assert d < 0.5 and a < 0.2, (i, r)  # no false localisation here
+            good += 1
+    assert good >= (0.8 if matcher != "triad" else 0.5) * len(queries)
+
+
+def test_evaluate_summary_keys_and_save_load(sim_run, sim_map, tmp_path):
+    scans = sim_run.scans[:40]
+    out = evaluate_localisation(scans, every=10, matchers=["single"], log="sim")
+    s = out["results"][0]
+    assert set(s) >= {"matcher", "log", "queries", "map_places", "localised", "correct",
+                      "success_rate", "false_rate", "median_ms", "p95_ms"}
+    assert s["queries"] == 36 and s["map_places"] == 4
+    assert s["success_rate"] == s["correct"] / s["queries"] and s["success_rate"] > 0.8
+    json.dumps(out)
+    path = tmp_path / "map.npz"
+    sim_map.save(path)
+    back = GlobalMap.load(path)
+    assert len(back) == len(sim_map)
+    np.testing.assert_allclose(back.world.points, sim_map.world.points)
+    (tmp_path / "bad.npz").write_bytes(b"not a map")
+    with pytest.raises(MapFormatError):
+        GlobalMap.load(tmp_path / "bad.npz")
+
+
+def test_mask_scan_and_bad_input(sim_run):
+    s = sim_run.scans[10]
+    m = mask_scan(s, 0.25, rng=1)
+    assert int(np.isfinite(m.ranges).sum()) <= int(0.25 * s.n_beams) + 1
+    assert mask_scan(s, 1.0) is s
+    with pytest.raises(MCSMatchError, match="visible"):
+        mask_scan(s, 1.5)
+    with pytest.raises(MCSMatchError, match="map-every"):
+        GlobalMap.from_scans(sim_run.scans, every=0)
+    with pytest.raises(ValueError, match="unknown localisation matcher"):
+        Localiser(GlobalMap.from_scans(sim_run.scans[:20], every=10), "nope")
+    with pytest.raises(ValueError):
+        LocaliseParams(n_views=0)
+
+
+@pytest.mark.slow
+def test_cli_localise_json(intel_path, tmp_path, capsys):
+    from mcsmatch.cli import main
+
+    assert main(["localise", str(intel_path), "--max-scans", "60", "--map-every", "10",
+                 "--matcher", "single,mcs", "--json", "--out", str(tmp_path)]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [r["matcher"] for r in rows] == ["single", "mcs"]
+    assert all(r["queries"] == 54 and r["map_places"] == 6 for r in rows)
+    assert (tmp_path / "localise_success_vs_distance.png").stat().st_size > 10_000
+    assert (tmp_path / "localise_map_single.png").stat().st_size > 10_000
+    assert main(["localise", str(intel_path), "--matcher", "nope"]) == 1
+    assert "unknown matcher" in capsys.readouterr().err
