@@ -96,7 +96,7 @@ class Runner:
                 self._client = Client(self.scheduler, timeout=f"{self.timeout}s")
             else:
                 self._cluster = LocalCluster(n_workers=self.jobs, threads_per_worker=1,
-                                             processes=True, dashboard_address=None)
+                                             processes=True, dashboard_address=":0")
                 self._client = Client(self._cluster)
         except (OSError, TimeoutError) as exc:
             self.__exit__(None, None, None)
