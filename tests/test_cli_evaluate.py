@@ -102,6 +102,8 @@ def test_evaluate_text_output_and_given_places(intel_80, tmp_path, capsys):
     (["--matcher", "nosuch"], "unknown matcher"),
     (["--min-matches", "2"], "at least 3"),
     (["--jobs", "0"], "at least 1"),
+    (["--window", "-1"], "--window must be >= 0 m (0 tries every place), got -1"),
+    (["--window", "-0.5", "--gate", "none"], "got -0.5"),
 ])
 def test_bad_arguments_fail_cleanly(intel_80, tmp_path, capsys, extra, message):
     rc = main(["evaluate", intel_80, "--max-scans", "20", "--out", str(tmp_path)] + extra)
@@ -142,3 +144,31 @@ def test_place_heading_adds_places_for_opposite_revisits(intel_80, tmp_path, cap
     assert main(base + ["--out", str(tmp_path / "b"), "--place-heading", "90"]) == 0
     by_pose = _json_lines(capsys.readouterr().out)[0]
     assert by_pose["places"] > by_position["places"]
+
+
+def test_a_map_without_places_is_refused(intel_80, tmp_path, capsys):
+    empty = tmp_path / "empty.json"
+    empty.write_text('{"format": "mcsmatch.topological_map", "version": 1, "places": [], '
+                     '"edges": []}')
+    rc = main(["evaluate", intel_80, "--max-scans", "20", "--places", str(empty),
+               "--out", str(tmp_path / "o")])
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert "the map has no places" in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()  # refused before any work
+
+
+def test_text_output_explains_recall_at_2m(intel_80, tmp_path, capsys):
+    rc = main(["evaluate", intel_80, "--max-scans", "80", "--no-figures", "--matcher", "all",
+               "--out", str(tmp_path / "r")])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "recall@2m counts the pairs within 1 m and those 1-2 m apart" in text
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    for s in summary:
+        # recall within 2 m is the pair-weighted mean of recall within 1 m and the 1-2 m band
+        n1, n2 = s["pairs_seen_at_1m"], s["pairs_seen_at_2m"]
+        assert n2 > n1 > 0
+        mixed = (n1 * s["recall_at_1m"] + (n2 - n1) * s["recall_1m_to_2m"]) / n2
+        assert mixed == pytest.approx(s["recall_at_2m"])
+        assert f"{s['matcher']} {s['recall_1m_to_2m']:.3f}" in text

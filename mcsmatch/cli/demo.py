@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     config = {"command": "mcsmatch demo", "seed": args.seed, "scans": len(scans),
               "places": place_idx, "matchers": names, "gate": args.gate}
     out = Path(args.out)
-    written = write_results(evaluations, out, config, tmap=tmap, scans=scans)
+    written = write_results(evaluations, out, config, tmap=tmap, scans=scans, world=sim.world)
     summaries = [e.summary() for e in evaluations.values()]
     if args.json:
         print(json.dumps(summaries))
@@ -67,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"mcsmatch demo: {len(scans)} simulated scans, {len(tmap)} places at scans "
           f"{place_idx}, {time.perf_counter() - t0:.1f} s")
     print(summary_table(summaries))
+    print(recall_note(summaries))
     print(f"results written to {out}/: " + ", ".join(sorted(p.name for p in written.values())))
     return 0
 
@@ -85,3 +86,15 @@ def summary_table(summaries: list[dict]) -> str:
     lines = ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
+
+
+def recall_note(summaries: list[dict]) -> str:
+    """The footnote explaining why recall@2m can be below recall@1m (it is not cumulative
+    success: it is recall over more, and harder, pairs)."""
+    bands = ", ".join(f"{s['matcher']} {s['recall_1m_to_2m']:.3f}" for s in summaries
+                      if s.get("recall_1m_to_2m") is not None)
+    return ("recall@r: fraction of the (scan, place) pairs within r metres (true poses) that were "
+            "recognised truly.\nrecall@2m counts the pairs within 1 m and those 1-2 m apart; the "
+            "farther ones overlap less and are recognised less often"
+            + (f" (recall 1-2 m: {bands})" if bands else "")
+            + ", so recall@2m can be below recall@1m; recall_vs_distance.png shows each band.")

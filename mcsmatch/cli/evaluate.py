@@ -97,7 +97,11 @@ def build_map(args: argparse.Namespace, scans, features):
 
     if args.places is not None and (Path(args.places).is_file()
                                     or args.places.endswith((".json", ".gz"))):
-        return TopologicalMap.load(args.places)
+        tmap = TopologicalMap.load(args.places)
+        if len(tmap) == 0:
+            raise MCSMatchError(f"{args.places}: the map has no places, so nothing can be "
+                                "recognised; build one with places (evaluate --save-map)")
+        return tmap
     scores = None
     if args.places is not None:
         try:
@@ -140,6 +144,8 @@ def run(args: argparse.Namespace) -> int:
         if value is not None and not math.isfinite(value):
             raise MCSMatchError(f"--{flag.replace('_', '-')} must be a finite number, got {value}"
                                 " (use --window 0 to try every place)")
+    if args.window is not None and args.window < 0:
+        raise MCSMatchError(f"--window must be >= 0 m (0 tries every place), got {args.window:g}")
     t0 = time.perf_counter()
     scans = load_scans(args.log)
     if args.max_scans is not None:
@@ -190,6 +196,9 @@ def run(args: argparse.Namespace) -> int:
               f"{s['true_accepted']:>6} {s['false_accepted']:>6} {_f(s['precision']):>9} "
               f"{_f(s.get('recall_at_1m')):>6} {_f(s.get('recall_at_2m')):>6} "
               f"{_f(s['median_match_ms'], 2):>7} {_f(s['p95_match_ms'], 2):>7}")
+    from .demo import recall_note
+
+    print(recall_note(summaries))
     for s in summaries:
         rates = ", ".join(f"{k}: {100 * v:.0f}%" for k, v in
                           s["false_match_rate_by_features"].items())

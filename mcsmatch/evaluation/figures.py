@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -29,12 +30,13 @@ def save_figure(fig: Figure, path: Path, *, dpi: int = 100) -> Path:
 
 
 def write_figures(evaluations: Mapping[str, Evaluation], out: Path, *, against: str = "auto",
-                  tmap: TopologicalMap | None = None,
-                  scans: Sequence[Scan] | None = None) -> dict[str, Path]:
+                  tmap: TopologicalMap | None = None, scans: Sequence[Scan] | None = None,
+                  world: Any = None) -> dict[str, Path]:
     """Write ``fig10_within_gate.png``, ``fig11_outside_gate.png``,
     ``fig12_false_vs_features.png``, ``precision_recall.png``, ``recall_vs_distance.png`` and,
     given ``tmap`` and ``scans``, ``map.png`` (Figure 5) and ``fig7_place_recognitions.png``
-    (Figure 7, the most often recognised place) into ``out``.
+    (Figure 7, the most often recognised place) into ``out``. ``world`` (walls and circles, e.g.
+    the simulator's) is drawn under the map; without it, the scans at their poses are.
 
     ``against`` chooses the discrepancy of Figures 10-11: ``"predicted"`` (odometry, as in the
     paper), ``"truth"``, or ``"auto"`` (predicted when the records have predictions). Returns the
@@ -68,7 +70,7 @@ def write_figures(evaluations: Mapping[str, Evaluation], out: Path, *, against: 
     save(fig, "recall_vs_distance.png")
     if tmap is not None and scans is not None:
         fig = Figure(figsize=(7, 6))
-        pe.plot_map(fig.subplots(), tmap, scans)
+        pe.plot_map(fig.subplots(), tmap, scans, world=world)
         save(fig, "map.png")
         # Figure 7: where the most often recognised place was recognised from, per matcher
         fig = Figure(figsize=(5.5 * k, 5))

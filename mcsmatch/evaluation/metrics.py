@@ -142,6 +142,19 @@ class Evaluation:
             return _NAN
         return float(self._pair_hits(n_min)[seen].mean())
 
+    def recall_band(self, inner: float, outer: float, n_min: int | None = None) -> float:
+        """Recall over the pairs between ``inner`` (exclusive) and ``outer`` (inclusive) metres.
+
+        :meth:`recall` at ``outer`` counts every pair within ``outer``, the nearer ones too, so it
+        mixes this band with the pairs within ``inner``; the farther pairs are harder (less
+        overlap), which is why recall at 2 m can be *below* recall at 1 m. This band is the part
+        that pulls it down.
+        """
+        band = self._seen(outer) & ~self._seen(inner)
+        if not band.any():
+            return _NAN
+        return float(self._pair_hits(n_min)[band].mean())
+
     def scan_recall(self, radius: float, n_min: int | None = None) -> float:
         """Fraction of scans that see at least one place within ``radius`` and recognise one."""
         seen = self._seen(radius)
@@ -210,12 +223,24 @@ class Evaluation:
         ``against="predicted"``: matched pose versus the odometry prediction (the paper's gate);
         ``"truth"``: versus the ground truth. Returns ``(discrepancy (M,), label (M,))``.
         """
+        d, _, label = self.pose_discrepancies(against)
+        return d, label
+
+    def pose_discrepancies(self, against: str = "predicted") -> tuple[NDArray, NDArray, NDArray]:
+        """Distance (m) and angle (rad) discrepancies of the candidates, and their labels.
+
+        The candidates are the records with a pose and at least 3 matched features (before any
+        gate) whose discrepancy is known. Returns ``(distance (M,), angle (M,), label (M,))``;
+        a candidate is inside the paper's gate when both are within it (Figure 10).
+        """
         if not self.records:
-            return np.zeros(0), np.zeros(0, dtype=str)
-        col = {"predicted": "gate_distance", "truth": "error_distance"}[against]
-        d = self.column(col)
-        m = self.column("has_pose") & (self.column("n_matched") >= 3) & np.isfinite(d)
-        return d[m], self.column("label")[m]
+            return np.zeros(0), np.zeros(0), np.zeros(0, dtype=str)
+        dcol, acol = {"predicted": ("gate_distance", "gate_angle"),
+                      "truth": ("error_distance", "error_angle")}[against]
+        d, a = self.column(dcol), self.column(acol)
+        m = (self.column("has_pose") & (self.column("n_matched") >= 3) & np.isfinite(d)
+             & np.isfinite(a))
+        return d[m], a[m], self.column("label")[m]
 
     def summary_counts_without_prediction(self) -> int:
         """Matches that had no odometry prediction (so no odometry gate could apply)."""
@@ -246,6 +271,9 @@ class Evaluation:
         for r in self.see_radii:
             out[f"scan_recall_at_{r:g}m"] = json_float(self.scan_recall(r))
             out[f"pairs_seen_at_{r:g}m"] = int(self._seen(r).sum())
+        radii = sorted(self.see_radii)
+        for a, b in zip(radii[:-1], radii[1:]):
+            out[f"recall_{a:g}m_to_{b:g}m"] = json_float(self.recall_band(a, b))
         out["false_match_rate_by_features"] = {
             str(k): v[1] for k, v in self.false_rate_by_features().items()}
         out["candidates_by_features"] = {

@@ -43,34 +43,60 @@ _COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
 
 def plot_discrepancy_histogram(ax: Axes, evaluation: Evaluation, *, inside: bool = True,
                                against: str = "predicted", gate: float = TRUE_GATE[0],
-                               bin_width: float | None = None) -> Axes:
-    """Figure 10 (``inside=True``) or 11: frequency of the distance discrepancies of matches.
+                               gate_angle: float = TRUE_GATE[1], bin_width: float | None = None,
+                               max_distance: float = 20.0) -> Axes:
+    """Figure 10 (``inside=True``) or 11: frequency of the distance discrepancies of candidates.
 
-    The candidates (pose with at least 3 matched features) of one matcher; bars stacked by the
-    ground-truth label (true / false / unknown). ``against`` is ``"predicted"`` (the odometry
-    prediction, the paper's gate) or ``"truth"``. Bins of 0.025 m inside the gate, 0.25 m outside.
+    The candidates (pose with at least 3 matched features, before any gate) of one matcher whose
+    discrepancy is known, bars stacked by the ground-truth label (true / false / unknown).
+    **Inside** the gate means both within ``gate`` (m) and ``gate_angle`` (rad) of the reference
+    pose, as the paper's gate (§6; default 0.4 m, 0.1 rad); Figure 11 shows every other candidate,
+    so a candidate close in distance but turned more than ``gate_angle`` is drawn there. With the
+    odometry gate and ``N = 3`` Figure 10 is exactly the accepted matches. ``against`` is
+    ``"predicted"`` (the odometry prediction, the paper's figure) or ``"truth"``.
+
+    Bins of 0.025 m inside the gate, 0.25 m outside. Figure 11 is cut at ``max_distance`` (m,
+    default 20, a building-sized error): every candidate beyond goes into one **overflow bin**,
+    drawn hatched at the right end and counted in the title, so the bars always add up to the
+    count in the title.
     """
-    d, label = evaluation.discrepancies(against)
-    sel = d <= gate if inside else d > gate
+    d, a, label = evaluation.pose_discrepancies(against)
+    in_gate = (d <= gate) & (a <= gate_angle)
+    sel = in_gate if inside else ~in_gate
     d, label = d[sel], label[sel]
+    overflow, hi = 0, None
     if inside:
         bins = np.arange(0.0, gate + 1e-9, bin_width or 0.025)
     else:
-        hi = max(float(d.max()) if d.size else gate + 1.0, gate + 0.5)
-        hi = min(hi, 20.0)
-        bins = np.arange(gate, hi + 1e-9, bin_width or 0.25)
-        d = np.minimum(d, hi)
+        w = bin_width or 0.25
+        top = min(max(float(d.max()) if d.size else gate + 0.5, gate + 0.5), max_distance)
+        nb = int(np.ceil(top / w - 1e-9))
+        hi = nb * w
+        over = d > hi
+        overflow = int(over.sum())
+        bins = np.arange(nb + (2 if overflow else 1)) * w
+        d = np.where(over, hi + 0.5 * w, d)
     groups = [("true", "tab:green"), ("false", "tab:red"), ("unknown", "0.6")]
     data = [d[label == g] for g, _ in groups]
     ax.hist(data, bins=bins, stacked=True, color=[c for _, c in groups],
             label=[f"{g} ({len(x)})" for (g, _), x in zip(groups, data)])
     what = "odometry prediction" if against == "predicted" else "ground truth"
-    side = "<=" if inside else ">"
-    ax.set_title(f"{evaluation.matcher}: discrepancy {side} {gate:g} m ({len(d)} matches)",
-                 fontsize=9)
+    where = "inside" if inside else "outside"
+    title = (f"{evaluation.matcher}: {len(d)} candidates {where} the {gate:g} m, "
+             f"{gate_angle:g} rad gate")
+    if overflow:
+        w = bins[1] - bins[0]
+        ax.axvspan(hi, hi + w, color="none", ec="k", hatch="///", lw=0.0, zorder=0)
+        ax.annotate(f"> {hi:g} m\n{overflow}", (hi + 0.5 * w, 1.0),
+                    xycoords=("data", "axes fraction"), xytext=(0, -4),
+                    textcoords="offset points", ha="center", va="top", fontsize=7)
+        title += f"\n({overflow} beyond {hi:g} m in the last bin)"
+        lo, up = ax.get_ylim()
+        ax.set_ylim(lo, up * 1.15)  # room for the overflow note above its bar
+    ax.set_title(title, fontsize=9)
     ax.set_xlabel(f"distance discrepancy to the {what} (m)")
-    ax.set_ylabel("matches")
-    ax.legend(fontsize=7)
+    ax.set_ylabel("candidates")
+    ax.legend(fontsize=7, loc="upper center" if overflow else "best")
     return ax
 
 
@@ -78,60 +104,98 @@ def plot_false_rate_by_features(ax: Axes, evaluations: Sequence[Evaluation], *,
                                 accepted_only: bool = False, max_features: int = 20) -> Axes:
     """Figure 12: percentage of false matches versus the number of features matched.
 
-    One bar group per matcher; the count of matches is written above each bar.
+    One bar group per matcher at every whole number of features (integer ticks); the count of
+    candidates behind each bar is written vertically above it.
     """
+    from matplotlib.ticker import MaxNLocator
+
     evs = list(evaluations)
     width = 0.8 / max(len(evs), 1)
+    seen: set[int] = set()
     for k, e in enumerate(evs):
         rates = e.false_rate_by_features(accepted_only=accepted_only)
         xs = np.array([n for n in rates if n <= max_features])
         if xs.size == 0:
             continue
+        seen.update(int(x) for x in xs)
         ys = np.array([100.0 * rates[n][1] for n in xs])
         cnt = [rates[n][0] for n in xs]
         pos = xs + (k - (len(evs) - 1) / 2) * width
         ax.bar(pos, ys, width=width, color=_COLORS[k % len(_COLORS)], label=e.matcher)
         for x, y, c in zip(pos, ys, cnt):
-            ax.annotate(str(c), (x, y), ha="center", va="bottom", fontsize=6)
+            ax.annotate(str(c), (x, y), xytext=(0, 2), textcoords="offset points", ha="center",
+                        va="bottom", fontsize=7, rotation=90)
+    if seen:
+        ax.set_xticks(sorted(seen))
+    else:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("number of features matched")
     ax.set_ylabel("false matches (%)")
-    ax.set_title("false matches versus features matched (counts above bars)", fontsize=9)
-    ax.set_ylim(0, 105)
+    ax.set_title("false matches versus features matched (candidates above the bars)",
+                 fontsize=9)
+    ax.set_ylim(0, 122)
+    ax.set_yticks(np.arange(0, 101, 20))
     if evs:
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper right")
     return ax
+
+
+_MARKERS = ("o", "s", "^", "D", "v")
+_STYLES = ("-", "--", "-.", ":", "-")
 
 
 def plot_precision_recall(ax: Axes, evaluations: Sequence[Evaluation], *,
                           radius: float = 1.0) -> Axes:
-    """Precision versus recall at ``radius`` over the acceptance threshold N (annotated)."""
+    """Precision versus recall at ``radius`` over the acceptance threshold N.
+
+    One curve per matcher, each with its own marker and line style; the first is drawn on top,
+    later ones hollow and dashed, so coinciding curves stay visible. Points are labelled with
+    their N where the label does not collide with one already placed (N = 3 always); the star
+    marks the run's own threshold.
+    """
     key = f"recall_at_{radius:g}m"
+    evs = list(evaluations)
+    curves = []
     lowest = 1.0
-    for k, e in enumerate(evaluations):
+    for e in evs:
         rows = e.precision_recall(range(3, 16))
         r = np.array([np.nan if row.get(key) is None else row[key] for row in rows], float)
         p = np.array([np.nan if row["precision"] is None else row["precision"] for row in rows],
                      float)
-        c = _COLORS[k % len(_COLORS)]
         if np.isfinite(p).any():
             lowest = min(lowest, float(np.nanmin(p)))
-        ax.plot(r, p, "o-", color=c, label=e.matcher, ms=4)
-        for row, x, y in zip(rows, r, p):
-            if np.isfinite(x) and np.isfinite(y):
-                ax.annotate(str(row["min_matches"]), (x, y), fontsize=6, xytext=(3, 2),
-                            textcoords="offset points", color=c)
-        pr, rr = e.precision(), e.recall(radius)
-        if np.isfinite(pr) and np.isfinite(rr):
-            ax.plot([rr], [pr], "*", color=c, ms=12, mec="k")
-    ax.set_xlabel(f"recall at {radius:g} m")
-    ax.set_ylabel("precision")
-    ax.set_title("precision-recall over the threshold N (star: default)", fontsize=9)
-    ax.set_xlim(0, 1.02)
+        curves.append((e, rows, r, p))
     # zoom on the precisions reached (a curve pinned at 1.0 is otherwise a flat line)
     bottom = max(0.0, lowest - 0.05 * max(1.0 - lowest, 0.1)) if lowest < 1 else 0.9
-    ax.set_ylim(bottom, 1.0 + 0.08 * (1.0 - bottom))
+    top = 1.0 + 0.08 * (1.0 - bottom)
+    placed: list[tuple[float, float]] = []
+    for k, (e, rows, r, p) in enumerate(curves):
+        c = _COLORS[k % len(_COLORS)]
+        ax.plot(r, p, linestyle=_STYLES[k % len(_STYLES)], marker=_MARKERS[k % len(_MARKERS)],
+                color=c, label=e.matcher, ms=6 if k == 0 else 5, lw=1.6 if k == 0 else 1.2,
+                mfc=c if k == 0 else "none", zorder=10 - k)
+        dx, dy = (5, 4) if k % 2 == 0 else (-5, -11)
+        for row, x, y in zip(rows, r, p):
+            if not (np.isfinite(x) and np.isfinite(y)):
+                continue
+            fx, fy = x / 1.02, (y - bottom) / (top - bottom)  # axes fractions
+            if row["min_matches"] != 3 and any(abs(fx - u) < 0.045 and abs(fy - v) < 0.05
+                                               for u, v in placed):
+                continue
+            placed.append((fx, fy))
+            ax.annotate(f"N={row['min_matches']}" if row["min_matches"] == 3
+                        else str(row["min_matches"]), (x, y), fontsize=7, xytext=(dx, dy),
+                        textcoords="offset points", color=c, ha="left" if dx > 0 else "right")
+        pr, rr = e.precision(), e.recall(radius)
+        if np.isfinite(pr) and np.isfinite(rr):
+            ax.plot([rr], [pr], "*", color=c, ms=16 - 4 * min(k, 2), mec="k", zorder=20 + k)
+    ax.set_xlabel(f"recall at {radius:g} m")
+    ax.set_ylabel("precision")
+    ax.set_title("precision-recall over the threshold N (star: this run's N)", fontsize=9)
+    ax.set_xlim(0, 1.02)
+    ax.set_ylim(bottom, top)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="lower left")
     return ax
 
 
@@ -160,32 +224,59 @@ def _triangle(ax: Axes, T: Pose2D, *, color: str, size: float = 0.6, label: str 
 
 
 def plot_map(ax: Axes, tmap: TopologicalMap, scans: Sequence[Scan] | None = None, *,
-             pose: str = "true_pose", label_places: bool = True) -> Axes:
-    """Figure 5: the run (true poses, else odometry) and the places as triangles, with edges."""
+             pose: str = "true_pose", label_places: bool = True, world: Any = None,
+             max_world_scans: int = 400) -> Axes:
+    """Figure 5: the world, the run (true poses, else odometry) and the places as triangles.
+
+    The world under them is ``world``'s wall segments and circles when given (anything with
+    ``walls (W, 2, 2)`` and ``circles (C, 3)`` in metres, e.g. the simulator's
+    :class:`~mcsmatch.simulator.World`), else the returns of up to ``max_world_scans`` scans
+    (evenly spaced along the run) drawn at their poses: on a corrected log, the building's plan.
+    """
     def get(obj) -> Pose2D | None:
         return getattr(obj, pose, None) or getattr(obj, "odometry", None) or \
             getattr(obj, "pose", None)
 
+    if world is not None:
+        walls = np.asarray(getattr(world, "walls", np.zeros((0, 2, 2))), float).reshape(-1, 2, 2)
+        for k, seg in enumerate(walls):
+            ax.plot(seg[:, 0], seg[:, 1], "-", color="0.25", lw=1.0, zorder=1,
+                    label="walls" if k == 0 else None)
+        circles = np.asarray(getattr(world, "circles", np.zeros((0, 3))), float).reshape(-1, 3)
+        if len(circles):
+            t = np.linspace(0, 2 * np.pi, 13)
+            for k, (cx, cy, r) in enumerate(circles):
+                ax.fill(cx + r * np.cos(t), cy + r * np.sin(t), color="0.25", lw=0, zorder=1,
+                        label="poles, columns" if k == 0 else None)
+    elif scans is not None:
+        posed = [s for s in scans if get(s) is not None and s.valid_mask.any()]
+        if posed:
+            step = max(1, int(np.ceil(len(posed) / max_world_scans)))
+            pts = np.vstack([get(s).apply(s.points()) for s in posed[::step]])
+            ax.scatter(pts[:, 0], pts[:, 1], s=0.3, color="0.35", lw=0, zorder=1,
+                       label="scans at their poses", rasterized=True)
     if scans is not None:
         xy = np.array([get(s).as_xytheta()[:2] for s in scans if get(s) is not None])
         if xy.size:
-            ax.plot(xy[:, 0], xy[:, 1], "-", color="0.7", lw=0.8, label="path")
+            ax.plot(xy[:, 0], xy[:, 1], "-", color="tab:orange", lw=0.8, alpha=0.8, zorder=2,
+                    label="path")
     for k, p in enumerate(tmap.places):
         T = get(p)
         if T is None:
             continue
         _triangle(ax, T, color="tab:blue", label="places" if k == 0 else None)
         if label_places:
-            ax.annotate(p.id, (T.x, T.y), fontsize=7, xytext=(4, 4), textcoords="offset points")
+            ax.annotate(p.id, (T.x, T.y), fontsize=7, xytext=(4, 4), textcoords="offset points",
+                        zorder=7)
     for e in tmap.edges:
         a, b = get(tmap[e.a]), get(tmap[e.b])
         if a is not None and b is not None:
-            ax.plot([a.x, b.x], [a.y, b.y], ":", color="tab:blue", lw=0.6)
+            ax.plot([a.x, b.x], [a.y, b.y], ":", color="tab:blue", lw=0.6, zorder=3)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title(f"{len(tmap)} places, {len(tmap.edges)} edges", fontsize=9)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=7, loc="best", markerscale=4)
     return ax
 
 
@@ -221,6 +312,8 @@ def plot_place_recognitions(ax: Axes, evaluation: Evaluation, tmap: TopologicalM
         _triangle(ax, T, color="tab:red", label=f"place {place_id}")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title(f"{evaluation.matcher}: recognitions of {place_id}", fontsize=9)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
     ax.legend(fontsize=7)
     return ax
 

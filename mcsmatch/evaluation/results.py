@@ -24,7 +24,7 @@ __all__ = ["write_results", "write_json"]
 def write_results(evaluations: Mapping[str, Evaluation], out_dir: str | os.PathLike,
                   config: Mapping[str, Any] | None = None, *, figures: bool = True,
                   against: str = "auto", tmap: TopologicalMap | None = None,
-                  scans: Sequence[Scan] | None = None) -> dict[str, Path]:
+                  scans: Sequence[Scan] | None = None, world: Any = None) -> dict[str, Path]:
     """Write the figures, the CSV of every match, the JSON summary and the configuration.
 
     Files in ``out_dir`` (created): ``config.json`` (``config`` plus each evaluation's own
@@ -33,7 +33,9 @@ def write_results(evaluations: Mapping[str, Evaluation], out_dir: str | os.PathL
     and with ``figures``: ``fig10_within_gate.png``, ``fig11_outside_gate.png``,
     ``fig12_false_vs_features.png``, ``precision_recall.png``, ``recall_vs_distance.png``
     (matchers side by side) and, given ``tmap`` and ``scans``, ``map.png`` (Figure 5) and
-    ``fig7_place_recognitions.png`` (Figure 7, the most often recognised place).
+    ``fig7_place_recognitions.png`` (Figure 7, the most often recognised place); ``world``
+    (walls and circles, e.g. the simulator's ``World``) is drawn under the map, else the scans
+    at their poses are.
 
     ``against`` chooses the discrepancy of Figures 10-11: ``"predicted"`` (odometry, as in the
     paper), ``"truth"``, or ``"auto"`` (predicted when the records have predictions).
@@ -81,7 +83,8 @@ def write_results(evaluations: Mapping[str, Evaluation], out_dir: str | os.PathL
     if figures:
         from .figures import write_figures
 
-        written.update(write_figures(evaluations, out, against=against, tmap=tmap, scans=scans))
+        written.update(write_figures(evaluations, out, against=against, tmap=tmap, scans=scans,
+                                     world=world))
     return written
 
 

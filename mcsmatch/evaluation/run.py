@@ -17,11 +17,18 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ScanError
+from ..errors import MapFormatError, ScanError
 from ..features import FeatureSet
 from ..geometry import Pose2D
 from ..pose import pose_error
-from ..recognition import GATES, GateName, OdometryAnchor, Recogniser, TopologicalMap
+from ..recognition import (
+    GATES,
+    GateName,
+    OdometryAnchor,
+    OdometryWindow,
+    Recogniser,
+    TopologicalMap,
+)
 from ..recognition.gates import within_gate
 from ..recognition.selection import path_lengths
 from ..scan import Scan
@@ -252,6 +259,10 @@ def evaluate_run(
         raise ValueError(f"gate must be one of {GATES}, got {gate!r}")
     if chunk_size < 1:
         raise ValueError("chunk_size must be at least 1")
+    if len(tmap) == 0:
+        raise MapFormatError("the map has no places, so nothing can be recognised")
+    if window is not None:
+        OdometryWindow(window)  # a negative or non-finite window: ValueError before any work
     resolved = resolve_matchers(matchers)
     n = len(scans)
     for p in tmap.places:

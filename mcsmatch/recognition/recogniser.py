@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
-from ..errors import ScanError
+from ..errors import MapFormatError, ScanError
 from ..features import FeatureSet
 from ..geometry import Pose2D
 from ..scan import Scan
@@ -56,6 +56,13 @@ class Recogniser:
     >>> [(pm.place_id, bool(pm)) for pm in rec.recognise(scene.query)]
     [('p0', True)]
 
+    Raises
+    ------
+    MapFormatError
+        When the map has no places (nothing could ever be recognised).
+    TypeError, ValueError
+        On a map that is not a TopologicalMap, an unknown gate, a negative or non-finite window.
+
     Notes
     -----
     O(candidates * matcher cost) per scan. Stateful only through the gate (``"anchored"``
@@ -68,6 +75,8 @@ class Recogniser:
                  extractor: Callable[[Scan], FeatureSet] | None = None) -> None:
         if not isinstance(tmap, TopologicalMap):
             raise TypeError(f"tmap must be a TopologicalMap, got {type(tmap).__name__}")
+        if len(tmap) == 0:
+            raise MapFormatError("the map has no places, so nothing can be recognised")
         if candidates is not None and window is not None:
             raise ValueError("give either candidates= or window=, not both")
         self.tmap = tmap
