@@ -61,6 +61,8 @@ class Evaluation:
         the features were passed in.
     log : str
     config : dict
+    min_score : float or None
+        The sensor-model score threshold of the run (``None``: the score was not a criterion).
     """
 
     matcher: str
@@ -79,6 +81,7 @@ class Evaluation:
     extraction_seconds: float = _NAN
     log: str = ""
     config: dict[str, Any] = field(default_factory=dict)
+    min_score: float | None = None
     _cache: dict[str, Any] = field(default_factory=dict, repr=False)
 
     # column views -------------------------------------------------------------------------
@@ -92,12 +95,24 @@ class Evaluation:
             self._cache[name] = col
         return self._cache[name]
 
-    def _accepted_at(self, n_min: int) -> NDArray[np.bool_]:
-        """Accepted with threshold ``n_min`` (>= 3): pose, ``n_matched >= n_min``, gate passes."""
+    def _accepted_at(self, n_min: int | None, min_score: float | None = None
+                     ) -> NDArray[np.bool_]:
+        """Accepted with threshold ``n_min`` (>= 3; default the run's N) and score threshold
+        ``min_score`` (default the run's): pose, ``n_matched >= n_min``, gate passes, score at
+        least ``min_score``."""
         if not self.records:
             return np.zeros(0, dtype=bool)
-        return (self.column("has_pose") & (self.column("n_matched") >= n_min)
-                & self.column("gate_ok"))
+        n = self.min_matches if n_min is None else n_min
+        s = self.min_score if min_score is None else min_score
+        acc = self.column("has_pose") & (self.column("n_matched") >= n) & self.column("gate_ok")
+        if s is not None:
+            acc &= self.column("score") >= s  # NaN (not scored) fails
+        return acc
+
+    def _mask(self, n_min: int | None, min_score: float | None) -> NDArray[np.bool_]:
+        if n_min is None and min_score is None:
+            return self.column("accepted")
+        return self._accepted_at(n_min, min_score)
 
     def _seen(self, radius: float) -> NDArray[np.bool_]:
         seen = self.pair_distance <= radius
@@ -105,9 +120,11 @@ class Evaluation:
             seen &= self.pair_heading <= self.see_angle
         return seen
 
-    def counts(self, n_min: int | None = None) -> dict[str, int]:
-        """Accepted, true and false accepted, unknown, for threshold ``n_min`` (default ``N``)."""
-        acc = self.column("accepted") if n_min is None else self._accepted_at(n_min)
+    def counts(self, n_min: int | None = None,
+               min_score: float | None = None) -> dict[str, int]:
+        """Accepted, true and false accepted, unknown, for threshold ``n_min`` (default ``N``)
+        and score threshold ``min_score`` (default: the run's acceptance)."""
+        acc = self._mask(n_min, min_score) if self.records else np.zeros(0, bool)
         if not self.records:
             return {"accepted": 0, "true_accepted": 0, "false_accepted": 0,
                     "unknown_accepted": 0}
@@ -116,31 +133,34 @@ class Evaluation:
                 "false_accepted": int((acc & (label == "false")).sum()),
                 "unknown_accepted": int((acc & (label == "unknown")).sum())}
 
-    def precision(self, n_min: int | None = None) -> float:
+    def precision(self, n_min: int | None = None, min_score: float | None = None) -> float:
         """True over true-plus-false accepted matches (NaN when none is labelled)."""
-        c = self.counts(n_min)
+        c = self.counts(n_min, min_score)
         judged = c["true_accepted"] + c["false_accepted"]
         return c["true_accepted"] / judged if judged else _NAN
 
-    def _recognised_pairs(self, n_min: int | None = None) -> set[tuple[int, str]]:
+    def _recognised_pairs(self, n_min: int | None = None,
+                          min_score: float | None = None) -> set[tuple[int, str]]:
         if not self.records:
             return set()
-        acc = self.column("accepted") if n_min is None else self._accepted_at(n_min)
+        acc = self._mask(n_min, min_score)
         label = self.column("label")
         return {(r.scan, r.place) for r, a, lab in zip(self.records, acc, label)
                 if a and lab == "true"}
 
-    def _pair_hits(self, n_min: int | None = None) -> NDArray[np.bool_]:
-        hits = self._recognised_pairs(n_min)
+    def _pair_hits(self, n_min: int | None = None,
+                   min_score: float | None = None) -> NDArray[np.bool_]:
+        hits = self._recognised_pairs(n_min, min_score)
         return np.array([(int(s), self.place_ids[int(p)]) in hits
                          for s, p in zip(self.pair_scan, self.pair_place)], dtype=bool)
 
-    def recall(self, radius: float, n_min: int | None = None) -> float:
+    def recall(self, radius: float, n_min: int | None = None,
+               min_score: float | None = None) -> float:
         """Fraction of (scan, place) pairs within ``radius`` recognised by a true match."""
         seen = self._seen(radius)
         if not seen.any():
             return _NAN
-        return float(self._pair_hits(n_min)[seen].mean())
+        return float(self._pair_hits(n_min, min_score)[seen].mean())
 
     def recall_band(self, inner: float, outer: float, n_min: int | None = None) -> float:
         """Recall over the pairs between ``inner`` (exclusive) and ``outer`` (inclusive) metres.
@@ -214,6 +234,25 @@ class Evaluation:
                                    "precision": json_float(self.precision(int(t)))}
             for r in self.see_radii:
                 row[f"recall_at_{r:g}m"] = json_float(self.recall(r, int(t)))
+            rows.append(row)
+        return rows
+
+    def precision_recall_by_score(self, thresholds: Iterable[float] | None = None
+                                  ) -> list[dict[str, Any]]:
+        """Precision and recall for each sensor-model score threshold (at the run's ``N``).
+
+        Default thresholds -0.5 to 1.4 nats per beam in steps of 0.05 (a perfect match scores
+        ``log(p_hit / p_chance)`` = 1.386 with the default sensor model).
+        """
+        ths = np.round(np.arange(-0.5, 1.4001, 0.05), 2) if thresholds is None else thresholds
+        rows = []
+        for t in ths:
+            t = float(t)
+            c = self.counts(self.min_matches, t)
+            row: dict[str, Any] = {"min_score": t, **c,
+                                   "precision": json_float(self.precision(self.min_matches, t))}
+            for r in self.see_radii:
+                row[f"recall_at_{r:g}m"] = json_float(self.recall(r, self.min_matches, t))
             rows.append(row)
         return rows
 
@@ -294,7 +333,11 @@ class Evaluation:
             "window": self.config.get("window"),
             "own_scan_excluded": bool(self.config.get("exclude_own", True)),
             "precision_recall": self.precision_recall(),
+            "min_score": self.min_score,
+            "scored": int(np.isfinite(self.column("score")).sum()) if self.records else 0,
         })
+        if out["scored"]:
+            out["precision_recall_by_score"] = self.precision_recall_by_score()
         return out
 
     def __repr__(self) -> str:

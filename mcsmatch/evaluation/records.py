@@ -68,7 +68,9 @@ class MatchRecord:
     the matched pose with the ground truth, ``gate_*`` with the odometry prediction.
     ``label`` is ``"true"``, ``"false"`` or ``"unknown"`` (no ground truth) for a match with a
     pose, ``""`` without one. ``gate_ok`` says whether the chosen gate passes (always True with
-    ``gate="none"``; the mutual validation with ``gate="mutual"``).
+    ``gate="none"``; the mutual validation with ``gate="mutual"``). ``score``, ``overlap``,
+    ``hits``, ``conflicts`` are the sensor-model score of the matched pose against the place's
+    rays (:mod:`mcsmatch.scoring`; NaN and -1 when not scored).
     """
 
     matcher: str
@@ -100,6 +102,10 @@ class MatchRecord:
     match_ms: float
     optimal: bool
     reason: str
+    score: float = _NAN
+    overlap: float = _NAN
+    hits: int = -1
+    conflicts: int = -1
 
     def key(self) -> tuple:
         """Every field but the timing (NaN as None, so keys compare equal): what must not
@@ -139,6 +145,10 @@ def record_from_match(matcher: str, scan_index: int, place: Any, pm: Any, n_scan
     if T is not None and pred is not None:
         gate_d, gate_a = pose_error(T, pred)
     gate_ok = gate.passes(pm, acceptance)
+    al = getattr(pm, "alignment", None)
+    reason = str(res.reason)
+    if res.accepted and not pm.accepted and gate.name not in ("mutual",) and al is not None:
+        reason = f"sensor-model score {al.score:.3f} below the threshold"
     return MatchRecord(
         matcher=matcher, scan=scan_index, place=place.id, place_scan=place.scan_index,
         n_scan_features=n_scan_features, n_place_features=place.features.n_features,
@@ -152,4 +162,7 @@ def record_from_match(matcher: str, scan_index: int, place: Any, pm: Any, n_scan
         true_theta=_NAN if truth is None else truth.theta,
         true_distance=_NAN if truth is None else truth.distance,
         error_distance=err_d, error_angle=err_a, gate_distance=gate_d, gate_angle=gate_a,
-        match_ms=float(res.match_ms), optimal=bool(res.optimal), reason=str(res.reason))
+        match_ms=float(res.match_ms), optimal=bool(res.optimal), reason=reason,
+        score=_NAN if al is None else float(al.score),
+        overlap=_NAN if al is None else float(al.overlap),
+        hits=-1 if al is None else int(al.hits), conflicts=-1 if al is None else int(al.conflicts))

@@ -155,7 +155,8 @@ def _anchored_pass(records: Sequence[MatchRecord], scans: Sequence[Scan], tmap: 
                 T = Pose2D(r.x, r.y, r.theta)
                 gd, ga = pose_error(T, pred)
                 ok = within_gate(T, pred, acceptance.gate_distance, acceptance.gate_angle)
-            accepted = bool(r.candidate and ok)
+            # r.accepted is the ungated decision (N, the matcher's own checks, the score)
+            accepted = bool(r.accepted and ok)
             reason = r.reason
             if r.candidate and not ok:
                 reason = f"outside the anchored odometry gate ({gd:.2f} m, {ga:.3f} rad)"
@@ -177,12 +178,14 @@ def _match_chunk(task: dict[str, Any]) -> dict[str, list[MatchRecord]]:
     tmap: TopologicalMap = task["tmap"]
     out: dict[str, list[MatchRecord]] = {name: [] for name in task["matchers"]}
     recognisers = {name: Recogniser(tmap, matcher, gate=task["gate"], window=task["window"],
-                                    exclude_own=task["exclude_own"])
+                                    exclude_own=task["exclude_own"],
+                                    min_score=task["min_score"], score=task["score"])
                    for name, matcher in task["matchers"].items()}
-    for i, f, odom, true in zip(task["indices"], task["features"], task["odometry"],
+    for i, f, scan, true in zip(task["indices"], task["features"], task["scans"],
                                 task["true_poses"]):
         for name, rec in recognisers.items():
-            for pm in rec.recognise(f, odometry=odom, index=i):
+            for pm in rec.recognise(f, odometry=scan.odometry, index=i,
+                                    scan=scan if task["score"] else None):
                 out[name].append(record_from_match(
                     name, i, tmap[pm.place_id], pm, f.n_features, true, rec.gate,
                     rec.matcher.acceptance, task["true_gate"]))
@@ -206,6 +209,8 @@ def evaluate_run(
     exclude_own: bool = True,
     chunk_size: int = 32,
     log: str = "",
+    min_score: float | None = None,
+    score: bool = True,
 ) -> dict[str, Evaluation]:
     """Match every scan of a run against the places of a map and judge it by the ground truth.
 
@@ -244,6 +249,13 @@ def evaluate_run(
         Features of every scan, if already extracted (otherwise extracted once here).
     exclude_own : bool
         Do not match a place's own scan (trivial); documented in every summary.
+    min_score : float, optional
+        Sensor-model acceptance: a match also needs this score (nats per beam in view) against
+        the place's rays (:class:`~mcsmatch.recognition.Recogniser`). ``None``: no score test.
+    score : bool
+        Score every matched pose (the records carry ``score``, ``overlap``, ``hits``,
+        ``conflicts``, and the summary a precision-recall curve over the score threshold). Costs
+        tens of microseconds per match and ships the place scans to the workers.
 
     Returns
     -------
@@ -285,14 +297,15 @@ def evaluate_run(
         raise ScanError(f"{len(features)} feature sets for {n} scans")
     else:
         extraction_seconds = _NAN  # extracted by the caller: not timed here
-    light = _strip_scans(tmap)
+    light = tmap if score or min_score is not None else _strip_scans(tmap)
     chunks = _chunks(n, chunk_size)
     tasks = [{"indices": list(r), "features": [features[i] for i in r],
-              "odometry": [scans[i].odometry for i in r],
+              "scans": [scans[i] for i in r],
               "true_poses": [scans[i].true_pose for i in r],
               "tmap": light, "exclude_own": exclude_own,
               "matchers": resolved, "gate": "none" if gate == "anchored" else gate,
-              "window": window,
+              "window": window, "min_score": min_score,
+              "score": bool(score or min_score is not None),
               "true_gate": tuple(true_gate)} for r in chunks]
     done = [0]
 
@@ -316,7 +329,8 @@ def evaluate_run(
             pd.append(rel.distance)
             ph.append(abs(rel.theta))
     run_seconds = time.perf_counter() - t0
-    config = {"gate": gate, "window": window, "see_radii": list(see_radii),
+    config = {"gate": gate, "window": window, "min_score": min_score,
+              "see_radii": list(see_radii),
               "see_angle": see_angle, "true_gate": list(true_gate), "exclude_own": exclude_own,
               "chunk_size": chunk_size, "places": list(tmap.ids),
               "place_scans": list(tmap.scan_indices), "log": log}
@@ -334,7 +348,7 @@ def evaluate_run(
             place_ids=tmap.ids, n_scans=n, min_matches=int(matcher.acceptance.min_matches),
             gate=gate, see_radii=tuple(float(r) for r in see_radii), see_angle=see_angle,
             run_seconds=run_seconds, extraction_seconds=extraction_seconds, log=log,
-            config=cfg)
+            config=cfg, min_score=min_score)
     logger.info("evaluated %d scans x %d places with %s in %.1f s", n, len(tmap),
                 list(resolved), run_seconds)
     if gate in ("odometry", "anchored"):

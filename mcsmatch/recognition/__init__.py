@@ -41,7 +41,7 @@ from .gates import (
 from .maps import MAP_FORMAT, MAP_VERSION, Edge, Place, TopologicalMap
 from .prediction import OdometryAnchor, predicted_pose
 from .recogniser import Recogniser, match_places, recognise_run
-from .results import PlaceMatch
+from .results import PlaceMatch, RankedCandidate
 from .selection import (
     Distinctiveness,
     choose_places,
@@ -59,5 +59,5 @@ __all__ = [
     "predicted_pose", "OdometryAnchor",
     "GateName", "GATES", "Gate", "NoGate", "OdometryGate", "AnchoredGate", "MutualGate",
     "make_gate", "within_gate", "mutual_validation",
-    "PlaceMatch", "Recogniser", "match_places", "recognise_run",
+    "PlaceMatch", "RankedCandidate", "Recogniser", "match_places", "recognise_run",
 ]

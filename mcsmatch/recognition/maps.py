@@ -31,7 +31,8 @@ from .selection import path_lengths
 __all__ = ["MAP_FORMAT", "MAP_VERSION", "Place", "Edge", "TopologicalMap", "default_extractor"]
 
 MAP_FORMAT = "mcsmatch.topological_map"
-MAP_VERSION = 1
+#: Version 2 added ``views`` (the member scans of a submap place); version 1 files still load.
+MAP_VERSION = 2
 
 
 # --------------------------------------------------------------------------------------------
@@ -39,7 +40,14 @@ MAP_VERSION = 1
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True, eq=False, slots=True)
 class Place:
-    """A distinctive place: the features of the single scan taken from the place pose (§6).
+    """A distinctive place: the features seen from the place pose (§6), from one scan or several.
+
+    A place is the single scan taken from its pose (the paper's), or a **local submap**: the
+    scans of a short stretch of the run fused by the odometry between them (locally accurate),
+    so that it can hold views in several directions and be recognised from either (issue 9,
+    after the 360° scans of seed 001 §III.A). ``features`` are then the fused features and
+    ``views`` the member scans with their poses in the place frame, whose rays the sensor-model
+    score uses (:func:`mcsmatch.scoring.score_views`).
 
     Attributes
     ----------
@@ -60,7 +68,10 @@ class Place:
     score : float
         Distinctiveness of the place (:func:`distinctiveness`), NaN when not computed.
     scan : Scan or None
-        The defining scan (kept for plots; not needed for matching).
+        The defining scan (kept for plots and for the sensor-model score).
+    views : tuple of (Scan, Pose2D)
+        Member scans of a submap place with ``T_place_view`` (the place frame is the defining
+        scan's); empty for a single-scan place. See :attr:`rays`.
     """
 
     id: str
@@ -71,18 +82,35 @@ class Place:
     true_pose: Pose2D | None = None
     score: float = float("nan")
     scan: Scan | None = None
+    views: tuple[tuple[Scan, Pose2D], ...] = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not self.id:
             raise ScanError(f"Place.id must be a non-empty string, got {self.id!r}")
         if not isinstance(self.features, FeatureSet):
             raise ScanError("Place.features must be a FeatureSet")
+        views = tuple(tuple(v) for v in self.views)
+        for k, v in enumerate(views):
+            if len(v) != 2 or not isinstance(v[0], Scan) or not isinstance(v[1], Pose2D):
+                raise ScanError(f"Place.views[{k}] must be a (Scan, Pose2D) pair")
+        object.__setattr__(self, "views", views)
         object.__setattr__(self, "scan_index", int(self.scan_index))
         object.__setattr__(self, "score", float(self.score))
 
+    @property
+    def rays(self) -> tuple[tuple[Scan, Pose2D], ...]:
+        """The raw scans of the place with ``T_place_view``: its ``views``, else its own scan at
+        the identity, else nothing (no sensor-model score possible)."""
+        if self.views:
+            return self.views
+        if self.scan is not None:
+            return ((self.scan, Pose2D.identity()),)
+        return ()
+
     def __repr__(self) -> str:
+        extra = f", {len(self.views)} views" if self.views else ""
         return (f"Place({self.id!r}, scan={self.scan_index}, {self.features!r}, "
-                f"pose={self.pose})")
+                f"pose={self.pose}{extra})")
 
 
 @dataclass(frozen=True, slots=True)
@@ -267,7 +295,7 @@ class TopologicalMap:
 
     # file format --------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        """The JSON-ready document written by :meth:`save` (format ``MAP_FORMAT``, version 1)."""
+        """The JSON-ready document written by :meth:`save` (format ``MAP_FORMAT``, version 2)."""
         return {
             "format": MAP_FORMAT,
             "version": MAP_VERSION,
@@ -413,11 +441,38 @@ def _place_to_dict(p: Place) -> dict[str, Any]:
         "scan": None,
     }
     if p.scan is not None:
-        s = p.scan
-        d["scan"] = {"ranges": _encode_floats(s.ranges), "angles": s.angles.tolist(),
-                     "timestamp": s.timestamp, "max_range": s.max_range,
-                     "min_range": s.min_range, "index": s.index}
+        d["scan"] = _scan_to_dict(p.scan)
+    if p.views:
+        d["views"] = [{"scan": _scan_to_dict(v), "T_place_view": list(T.as_xytheta())}
+                      for v, T in p.views]
     return d
+
+
+def _scan_to_dict(s: Scan) -> dict[str, Any]:
+    return {"ranges": _encode_floats(s.ranges), "angles": s.angles.tolist(),
+            "timestamp": s.timestamp, "max_range": s.max_range, "min_range": s.min_range,
+            "index": s.index,
+            "odometry": None if s.odometry is None else list(s.odometry.as_xytheta()),
+            "true_pose": None if s.true_pose is None else list(s.true_pose.as_xytheta())}
+
+
+def _scan_from_dict(sd: Any, what: str, odometry: Pose2D | None = None,
+                    true_pose: Pose2D | None = None) -> Scan:
+    if not isinstance(sd, dict):
+        raise MapFormatError(f"{what} must be an object")
+    if "odometry" in sd:
+        odometry = _pose(sd.get("odometry"), f"{what} odometry")
+    if "true_pose" in sd:
+        true_pose = _pose(sd.get("true_pose"), f"{what} true_pose")
+    try:
+        return Scan(ranges=_decode_floats(sd.get("ranges"), f"{what} ranges"),
+                    angles=_decode_floats(sd.get("angles"), f"{what} angles"),
+                    timestamp=_float(sd.get("timestamp", 0.0), f"{what} timestamp"),
+                    max_range=_float(sd.get("max_range"), f"{what} max_range"),
+                    min_range=_float(sd.get("min_range", 0.0), f"{what} min_range"),
+                    odometry=odometry, true_pose=true_pose, index=int(sd.get("index", -1)))
+    except ScanError as exc:
+        raise MapFormatError(f"{what}: bad scan ({exc})") from exc
 
 
 def _str(d: dict, key: str, what: str) -> str:
@@ -466,25 +521,24 @@ def _place_from_dict(d: Any, k: int) -> Place:
     scan = None
     sd = d.get("scan")
     if sd is not None:
-        if not isinstance(sd, dict):
-            raise MapFormatError(f"{what}: 'scan' must be an object or null")
-        try:
-            scan = Scan(ranges=_decode_floats(sd.get("ranges"), f"{what} scan ranges"),
-                        angles=_decode_floats(sd.get("angles"), f"{what} scan angles"),
-                        timestamp=_float(sd.get("timestamp", 0.0), f"{what} timestamp"),
-                        max_range=_float(sd.get("max_range"), f"{what} max_range"),
-                        min_range=_float(sd.get("min_range", 0.0), f"{what} min_range"),
-                        odometry=_pose(d.get("odometry"), f"{what} odometry"),
-                        true_pose=_pose(d.get("true_pose"), f"{what} true_pose"),
-                        index=int(sd.get("index", -1)))
-        except ScanError as exc:
-            raise MapFormatError(f"{what}: bad scan ({exc})") from exc
+        scan = _scan_from_dict(sd, f"{what} scan", _pose(d.get("odometry"), f"{what} odometry"),
+                               _pose(d.get("true_pose"), f"{what} true_pose"))
+    vd = d.get("views", [])
+    if not isinstance(vd, list):
+        raise MapFormatError(f"{what}: 'views' must be a list")
+    views = []
+    for j, v in enumerate(vd):
+        if not isinstance(v, dict):
+            raise MapFormatError(f"{what} view {j} is not an object")
+        views.append((_scan_from_dict(v.get("scan"), f"{what} view {j} scan"),
+                      _pose(v.get("T_place_view"), f"{what} view {j} T_place_view",
+                            required=True)))
     return Place(id=pid, scan_index=si, features=feats,
                  pose=_pose(d.get("pose"), f"{what} pose"),
                  odometry=_pose(d.get("odometry"), f"{what} odometry"),
                  true_pose=_pose(d.get("true_pose"), f"{what} true_pose"),
                  score=float("nan") if score is None else _float(score, f"{what} score"),
-                 scan=scan)
+                 scan=scan, views=tuple(views))
 
 
 def default_extractor() -> Callable[[Scan], FeatureSet]:

@@ -7,6 +7,7 @@ a map. :func:`match_places` is the one-scan form kept for existing callers.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
@@ -17,7 +18,7 @@ from ..scan import Scan
 from .candidates import AllPlaces, CandidateSelector, OdometryWindow, Query
 from .gates import Gate, GateName, _CallerPrediction, make_gate
 from .maps import Place, TopologicalMap, default_extractor
-from .results import PlaceMatch
+from .results import PlaceMatch, RankedCandidate
 
 __all__ = ["Recogniser", "match_places", "recognise_run"]
 
@@ -45,6 +46,16 @@ class Recogniser:
     extractor : callable, optional
         ``Scan -> FeatureSet`` for :meth:`recognise_scan` (default
         :func:`mcsmatch.extraction.extract_features`).
+    min_score : float, optional
+        Sensor-model acceptance (issue 9): a recognition also needs a score of at least this
+        (nats per beam in view, :mod:`mcsmatch.scoring`) of the matched pose against the place's
+        rays. ``None`` (default here) does not test the score; a place without rays, or a query
+        given without its scan, cannot pass a threshold. See :data:`DEFAULT_MIN_SCORE`.
+    score : bool
+        Score every matched pose when the rays are there (default True; the records then carry
+        the score even when ``min_score`` is None).
+    sensor : SensorModelParams, optional
+        The sensor model of the score (its defaults by default).
 
     Examples
     --------
@@ -72,7 +83,9 @@ class Recogniser:
     def __init__(self, tmap: TopologicalMap, matcher: Any, *, gate: GateName | Gate = "odometry",
                  candidates: CandidateSelector | None = None, window: float | None = None,
                  exclude_own: bool = False, lengths: Sequence[float] | None = None,
-                 extractor: Callable[[Scan], FeatureSet] | None = None) -> None:
+                 extractor: Callable[[Scan], FeatureSet] | None = None,
+                 min_score: float | None = None, score: bool = True,
+                 sensor: Any = None) -> None:
         if not isinstance(tmap, TopologicalMap):
             raise TypeError(f"tmap must be a TopologicalMap, got {type(tmap).__name__}")
         if len(tmap) == 0:
@@ -92,6 +105,13 @@ class Recogniser:
                 own.setdefault(p.scan_index, []).append(p.id)
             self._own = {k: tuple(v) for k, v in own.items()}
         self._extractor = extractor
+        if min_score is not None and not (isinstance(min_score, (int, float))
+                                          and math.isfinite(min_score)):
+            raise ValueError(f"min_score must be a finite number or None, got {min_score!r}")
+        self.min_score = None if min_score is None else float(min_score)
+        self.score = bool(score) or self.min_score is not None
+        self.sensor = sensor
+        self._rays: dict[str, list] = {}
 
     def __repr__(self) -> str:
         return (f"Recogniser({self.tmap!r}, {getattr(self.matcher, 'name', self.matcher)!r}, "
@@ -137,16 +157,74 @@ class Recogniser:
         gate = self.gate
         gate.start(index)
         min_n = self.matcher.acceptance.min_matches
+        q_image = None
+        if self.score and scan is not None and scan.valid_mask.any():
+            from ..scoring import RangeImage
+
+            q_image = RangeImage(scan)
         out: list[PlaceMatch] = []
         for place in places:
             pred = gate.predict(place, odometry)
             res = self.matcher.match(place.features, features,
                                      predicted=pred if gate.gives_prediction else None)
             candidate = res.T_ref_query is not None and res.n_matched >= min_n
-            out.append(PlaceMatch(place.id, res, pred, candidate, bool(res.accepted)))
+            alignment = None
+            if q_image is not None and res.T_ref_query is not None:
+                alignment = self._score(place, q_image, res.T_ref_query)
+            accepted = bool(res.accepted)
+            if accepted and self.min_score is not None:
+                accepted = alignment is not None and alignment.score >= self.min_score
+            out.append(PlaceMatch(place.id, res, pred, candidate, accepted,
+                                  alignment=alignment))
         out = gate.decide(out, self.tmap, self.matcher.acceptance)
         gate.observe(out, odometry)
         return out
+
+    def _score(self, place: Place, q_image: Any, T_place_query: Pose2D) -> Any:
+        """Sensor-model score of a pose against the place's rays (cached range images)."""
+        from ..scoring import RangeImage, score_views
+
+        rays = self._rays.get(place.id)
+        if rays is None:
+            rays = [(RangeImage(s), T) for s, T in place.rays if s.valid_mask.any()]
+            self._rays[place.id] = rays
+        if not rays:
+            return None
+        return score_views(rays, q_image, T_place_query, self.sensor)
+
+    def query(self, scan: Scan | FeatureSet, *, odometry: Pose2D | None = None,
+              index: int | None = None, exclude: Iterable[str] = (),
+              k: int | None = None) -> list[RankedCandidate]:
+        """The places ranked by how well the query matches them (seed 001, §III.B).
+
+        Every candidate place is matched; each match with a pose becomes a
+        :class:`~mcsmatch.recognition.RankedCandidate` ``(place, T_place_query, score,
+        n_matched, accepted)``, sorted by score (best first; unscored last, then by features
+        matched). ``k`` keeps the best ``k``. A :class:`~mcsmatch.scan.Scan` is scored with its
+        rays; a bare FeatureSet gives NaN scores (ranked by features matched).
+
+        Examples
+        --------
+        >>> from mcsmatch.matching import get_matcher
+        >>> from mcsmatch.synthetic import random_scene
+        >>> a, b = random_scene(15, rng=3), random_scene(15, rng=4)
+        >>> m = TopologicalMap((Place("a", 0, a.ref), Place("b", 1, b.ref)))
+        >>> best = Recogniser(m, get_matcher("mcs"), gate="none").query(a.query)[0]
+        >>> best.place.id, best.n_matched
+        ('a', 8)
+        """
+        if isinstance(scan, Scan):
+            extract = self._extractor or default_extractor()
+            pms = self.recognise(extract(scan), odometry=scan.odometry if odometry is None
+                                 else odometry, index=index, exclude=exclude, scan=scan)
+        else:
+            pms = self.recognise(scan, odometry=odometry, index=index, exclude=exclude)
+        ranked = [RankedCandidate(self.tmap[pm.place_id], pm.result.T_ref_query, pm.score,
+                                  int(pm.result.n_matched), bool(pm.accepted), pm)
+                  for pm in pms if pm.result.T_ref_query is not None]
+        ranked.sort(key=lambda c: (-c.score if math.isfinite(c.score) else math.inf,
+                                   -c.n_matched))
+        return ranked if k is None else ranked[:k]
 
     def recognise_scan(self, scan: Scan, *, index: int | None = None,
                        exclude: Iterable[str] = ()) -> list[PlaceMatch]:

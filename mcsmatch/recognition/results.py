@@ -7,7 +7,7 @@ from typing import Any
 
 from ..geometry import Pose2D
 
-__all__ = ["PlaceMatch"]
+__all__ = ["PlaceMatch", "RankedCandidate"]
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -27,6 +27,11 @@ class PlaceMatch:
         Recognised under the chosen gate.
     validated_by : tuple of str
         With the mutual gate, the ids of the places that agree with this match.
+    alignment : AlignmentScore or None
+        The sensor-model score of the matched pose against the place's rays
+        (:func:`mcsmatch.scoring.score_views`): ``alignment.score`` (nats per beam in view),
+        overlap, hits and conflicts. ``None`` without a pose, or without the raw scans on either
+        side.
     """
 
     place_id: str
@@ -35,8 +40,50 @@ class PlaceMatch:
     candidate: bool
     accepted: bool
     validated_by: tuple[str, ...] = ()
+    alignment: Any = None
 
     def __bool__(self) -> bool:
         return self.accepted
+
+    @property
+    def score(self) -> float:
+        """The sensor-model score (NaN when not scored)."""
+        return float("nan") if self.alignment is None else float(self.alignment.score)
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class RankedCandidate:
+    """One entry of :meth:`~mcsmatch.recognition.Recogniser.query`: a place, the pose of the query
+    in it, how well the pose explains the beams, and how many features matched (seed 001, §III.B:
+    the candidate triple ``<z_i, T_i, s_i>``).
+
+    Attributes
+    ----------
+    place : Place
+    T_place_query : Pose2D
+        Pose of the query scan in the place frame (m, rad).
+    score : float
+        Sensor-model score (nats per beam in view; NaN when the rays are missing).
+    n_matched : int
+        Verified features.
+    accepted : bool
+        Whether it passes the recogniser's acceptance (score threshold, ``N``, gate).
+    match : PlaceMatch
+        The full record (matcher result, alignment counts).
+    """
+
+    place: Any
+    T_place_query: Pose2D
+    score: float
+    n_matched: int
+    accepted: bool
+    match: PlaceMatch
+
+    def __bool__(self) -> bool:
+        return self.accepted
+
+    def __repr__(self) -> str:
+        return (f"RankedCandidate({self.place.id!r}, {self.T_place_query}, score={self.score:.3f}, "
+                f"n_matched={self.n_matched}, accepted={self.accepted})")
 
 
