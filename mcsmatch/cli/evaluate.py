@@ -16,6 +16,12 @@ paper's minimum: with the gate, a larger N only loses recall. ``--window 5``: on
 5 m of the odometry prediction are tried (recall is reported at 1 and 2 m, and the gate rejects
 anything 0.4 m off the prediction anyway; on Intel no recall figure changes); ``--window 0``
 tries every place, as the paper did.
+
+Without odometry (``--gate none`` or ``mutual``) the defaults change to what needs none: every
+place is tried (``--window 0``), places are local submaps (``--place-views submap``) and a
+recognition needs the sensor-model score (``--min-score``, default
+:data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`). The text output also prints the recall bound of
+the run (:func:`mcsmatch.evaluation.bound.recall_bound`), the JSON ``recall_bound_at_1m``.
 """
 
 from __future__ import annotations
@@ -64,9 +70,18 @@ def register(sub) -> None:
                    help=f"acceptance gate beyond N (default {DEFAULT_GATE})")
     p.add_argument("--min-matches", type=int, default=DEFAULT_MIN_MATCHES,
                    help=f"N: matched features needed (default {DEFAULT_MIN_MATCHES})")
-    p.add_argument("--window", type=float, default=DEFAULT_WINDOW,
+    p.add_argument("--window", type=float, default=None,
                    help=f"only try places within this odometry distance (m); 0 tries all "
-                   f"(default {DEFAULT_WINDOW:g})")
+                   f"(default {DEFAULT_WINDOW:g} with the odometry and anchored gates, all "
+                   "places with none and mutual, which use no odometry)")
+    p.add_argument("--min-score", default=None, metavar="S",
+                   help="sensor-model score a recognition needs (nats per beam in view), or "
+                   "'off' (default: DEFAULT_MIN_SCORE with --gate none or mutual, off with the "
+                   "odometry gates)")
+    p.add_argument("--place-views", choices=("single", "submap"), default=None,
+                   help="places of one scan (the paper's), or local submaps of the scans within "
+                   "4 m of path that add a heading (default: submap with --gate none or "
+                   "mutual, single with the odometry gates)")
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
@@ -127,7 +142,38 @@ def build_map(args: argparse.Namespace, scans, features):
         raise MCSMatchError("no places: the run is too short or has too few features")
     meta = {"log": args.log, "selection": "given" if args.places else (
         "evenly" if args.n_places else f"{args.select} every {args.spacing:g} m")}
-    return TopologicalMap.from_run(scans, idx, features=features, scores=scores, meta=meta)
+    submap = _place_views(args) == "submap"
+    meta["place_views"] = "submap" if submap else "single"
+    return TopologicalMap.from_run(scans, idx, features=features, scores=scores, meta=meta,
+                                   submap=submap)
+
+
+def _odometry_free(args: argparse.Namespace) -> bool:
+    return args.gate in ("none", "mutual")
+
+
+def _place_views(args: argparse.Namespace) -> str:
+    if args.place_views is not None:
+        return args.place_views
+    return "submap" if _odometry_free(args) else "single"
+
+
+def _min_score(args: argparse.Namespace):
+    from ..errors import MCSMatchError
+    from ..recognition import DEFAULT_MIN_SCORE
+
+    if args.min_score is None:
+        return DEFAULT_MIN_SCORE if _odometry_free(args) else None
+    if str(args.min_score).lower() in ("off", "none"):
+        return None
+    try:
+        value = float(args.min_score)
+    except ValueError:
+        raise MCSMatchError(f"--min-score must be a number or 'off', got {args.min_score!r}"
+                            ) from None
+    if not math.isfinite(value):
+        raise MCSMatchError(f"--min-score must be finite, got {args.min_score}")
+    return value
 
 
 def run(args: argparse.Namespace) -> int:
@@ -144,7 +190,10 @@ def run(args: argparse.Namespace) -> int:
         if value is not None and not math.isfinite(value):
             raise MCSMatchError(f"--{flag.replace('_', '-')} must be a finite number, got {value}"
                                 " (use --window 0 to try every place)")
-    if args.window is not None and args.window < 0:
+    if args.window is None:
+        args.window = 0.0 if _odometry_free(args) else DEFAULT_WINDOW
+    min_score = _min_score(args)
+    if args.window < 0:
         raise MCSMatchError(f"--window must be >= 0 m (0 tries every place), got {args.window:g}")
     t0 = time.perf_counter()
     scans = load_scans(args.log)
@@ -170,7 +219,10 @@ def run(args: argparse.Namespace) -> int:
         window = args.window if args.window and args.window > 0 else None
         evaluations = evaluate_run(scans, tmap, matchers, gate=args.gate, window=window,
                                    see_angle=see_angle, executor=executor, progress=progress,
-                                   features=features, log=args.log)
+                                   features=features, log=args.log, min_score=min_score)
+    from ..evaluation.bound import recall_bound
+
+    bound, bound_pairs = recall_bound(scans, tmap)
     wall = time.perf_counter() - t0
     out = Path(args.out) if args.out else Path("results") / "evaluate" / _log_name(args.log)
     config = {key: value for key, value in vars(args).items() if key != "run"}
@@ -181,13 +233,18 @@ def run(args: argparse.Namespace) -> int:
         s = e.summary()
         s["wall_seconds"] = wall
         s["results"] = str(out)
+        s["place_views"] = tmap.meta.get("place_views", "single")
+        s["recall_bound_at_1m"] = None if math.isnan(bound) else bound
+        s["bound_pairs_at_1m"] = bound_pairs
         summaries.append(s)
     if args.json:
         for s in summaries:
             print(json.dumps(s, allow_nan=False))
         return 0
-    print(f"{args.log}: {len(scans)} scans, {len(tmap)} places, gate {args.gate}, "
-          f"N={args.min_matches}, {wall:.1f} s in all; results in {out}")
+    score_txt = "off" if min_score is None else f"{min_score:g}"
+    print(f"{args.log}: {len(scans)} scans, {len(tmap)} places "
+          f"({tmap.meta.get('place_views', 'single')}), gate {args.gate}, N={args.min_matches}, "
+          f"min score {score_txt}, {wall:.1f} s in all; results in {out}")
     head = (f"{'matcher':<8} {'tried':>7} {'accepted':>8} {'true':>6} {'false':>6} "
             f"{'precision':>9} {'R@1m':>6} {'R@2m':>6} {'med ms':>7} {'p95 ms':>7}")
     print(head)
@@ -199,6 +256,12 @@ def run(args: argparse.Namespace) -> int:
     from .demo import recall_note
 
     print(recall_note(summaries))
+    if not math.isnan(bound):
+        print(f"bound: {bound:.3f} of the {bound_pairs} pairs within 1 m can be recognised at "
+              "all (the query faces within 90 degrees of the place, or a view the place could "
+              "hold does: its own visit within 4 m of path, or 5 m of path before the query); "
+              + ", ".join(f"{s['matcher']} reaches "
+                          f"{(s['recall_at_1m'] or 0.0) / bound:.0%} of it" for s in summaries))
     for s in summaries:
         rates = ", ".join(f"{k}: {100 * v:.0f}%" for k, v in
                           s["false_match_rate_by_features"].items())

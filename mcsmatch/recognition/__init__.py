@@ -10,8 +10,11 @@
   (:func:`predicted_pose`, :class:`OdometryAnchor`);
 * :mod:`~mcsmatch.recognition.gates`: acceptance gates as strategy objects (odometry, anchored,
   none, mutual);
-* :mod:`~mcsmatch.recognition.recogniser`: the :class:`Recogniser` tying map, matcher, candidates
-  and gate, used by the sequential run, the evaluation and live capture.
+* :mod:`~mcsmatch.recognition.submaps`: local submap (360°) places, the scans of a short stretch
+  fused by odometry;
+* :mod:`~mcsmatch.recognition.recogniser`: the :class:`Recogniser` tying map, matcher, candidates,
+  gate and the sensor-model score, used by the sequential run, the evaluation and live capture;
+  :meth:`Recogniser.query` ranks the places for a scan.
 
 Examples
 --------
@@ -40,7 +43,7 @@ from .gates import (
 )
 from .maps import MAP_FORMAT, MAP_VERSION, Edge, Place, TopologicalMap
 from .prediction import OdometryAnchor, predicted_pose
-from .recogniser import Recogniser, match_places, recognise_run
+from .recogniser import DEFAULT_MIN_SCORE, Recogniser, match_places, recognise_run
 from .results import PlaceMatch, RankedCandidate
 from .selection import (
     Distinctiveness,
@@ -50,6 +53,7 @@ from .selection import (
     information_matrix,
     path_lengths,
 )
+from .submaps import fuse_features, submap_members
 
 __all__ = [
     "MAP_FORMAT", "MAP_VERSION", "Place", "Edge", "TopologicalMap",
@@ -60,4 +64,5 @@ __all__ = [
     "GateName", "GATES", "Gate", "NoGate", "OdometryGate", "AnchoredGate", "MutualGate",
     "make_gate", "within_gate", "mutual_validation",
     "PlaceMatch", "RankedCandidate", "Recogniser", "match_places", "recognise_run",
+    "DEFAULT_MIN_SCORE", "fuse_features", "submap_members",
 ]

@@ -227,6 +227,10 @@ class TopologicalMap:
         keep_scans: bool = True,
         ids: Sequence[str] | None = None,
         meta: dict[str, Any] | None = None,
+        submap: bool = False,
+        submap_radius: float | None = None,
+        submap_min_turn: float | None = None,
+        submap_max_views: int | None = None,
     ) -> TopologicalMap:
         """A map whose places are the given scans of a run, joined in run order by edges.
 
@@ -248,6 +252,14 @@ class TopologicalMap:
             Keep the defining scans on the places (for plots; they are saved too).
         ids : sequence of str, optional
             Place ids; default ``"p{k}"`` in run order.
+        submap : bool
+            Make every place a local submap (:mod:`mcsmatch.recognition.submaps`): the scans
+            within ``submap_radius`` metres of path that add a heading (``submap_min_turn`` rad,
+            at most ``submap_max_views``), fused by the run's odometry; defaults
+            :data:`~mcsmatch.recognition.submaps.SUBMAP_RADIUS` (4 m),
+            :data:`~mcsmatch.recognition.submaps.SUBMAP_MIN_TURN` (60°),
+            :data:`~mcsmatch.recognition.submaps.SUBMAP_MAX_VIEWS` (6). ``False`` (default):
+            single-scan places, the paper's.
 
         Raises
         ------
@@ -265,19 +277,48 @@ class TopologicalMap:
             raise ScanError(f"scores has {len(scores)} entries for {n} scans")
         if ids is not None and len(ids) != len(idx):
             raise ScanError(f"{len(ids)} ids for {len(idx)} places")
-        if features is None:
-            extract = extractor or default_extractor()
+        cache: dict[int, FeatureSet] = {}
+
+        def feats(j: int) -> FeatureSet:
+            if features is not None:
+                return features[j]
+            if j not in cache:
+                cache[j] = (extractor or default_extractor())(scans[j])
+            return cache[j]
+
+        lengths = path_lengths(scans)
+        if submap:
+            from .selection import run_poses
+            from .submaps import (
+                SUBMAP_MAX_VIEWS,
+                SUBMAP_MIN_TURN,
+                SUBMAP_RADIUS,
+                fuse_features,
+                submap_members,
+            )
+
+            run = run_poses(scans)
+            radius = SUBMAP_RADIUS if submap_radius is None else float(submap_radius)
+            turn = SUBMAP_MIN_TURN if submap_min_turn is None else float(submap_min_turn)
+            most = SUBMAP_MAX_VIEWS if submap_max_views is None else int(submap_max_views)
         places = []
         for k, i in enumerate(idx):
             s = scans[i]
-            f = features[i] if features is not None else extract(s)
+            f = feats(i)
+            views: tuple = ()
+            if submap and run[i] is not None:
+                members = submap_members(scans, i, lengths=lengths, radius=radius,
+                                         min_turn=turn, max_views=most)
+                if len(members) > 1:
+                    Ts = [run[i].inv() @ run[j] for j in members]
+                    f = fuse_features([(feats(j), T) for j, T in zip(members, Ts)])
+                    views = tuple((scans[j], T) for j, T in zip(members, Ts))
             pose = s.odometry if pose_source == "odometry" else s.true_pose
             places.append(Place(
                 id=ids[k] if ids is not None else f"p{k}", scan_index=i, features=f, pose=pose,
                 odometry=s.odometry, true_pose=s.true_pose,
                 score=scores[i] if scores is not None else float("nan"),
-                scan=s if keep_scans else None))
-        lengths = path_lengths(scans)
+                scan=s if keep_scans else None, views=views if keep_scans else ()))
         edges = []
         for pa, pb in zip(places[:-1], places[1:]):
             if pa.odometry is not None and pb.odometry is not None:
@@ -291,6 +332,8 @@ class TopologicalMap:
         m = dict(meta or {})
         m.setdefault("pose_source", pose_source)
         m.setdefault("n_scans", n)
+        if submap:
+            m.setdefault("submap", {"radius": radius, "min_turn": turn, "max_views": most})
         return cls(tuple(places), tuple(edges), m)
 
     # file format --------------------------------------------------------------------------

@@ -20,7 +20,13 @@ from .gates import Gate, GateName, _CallerPrediction, make_gate
 from .maps import Place, TopologicalMap, default_extractor
 from .results import PlaceMatch, RankedCandidate
 
-__all__ = ["Recogniser", "match_places", "recognise_run"]
+__all__ = ["DEFAULT_MIN_SCORE", "Recogniser", "match_places", "recognise_run"]
+
+#: Default sensor-model acceptance where no odometry checks a recognition (``evaluate --gate
+#: none``, ``mcsmatch recognise``): a matched pose must score at least this, in nats per beam in
+#: view (:mod:`mcsmatch.scoring`; a perfect match scores 1.386, as many conflicts as hits 0).
+#: PROVISIONAL, being measured (docs/results.md, "Choosing the score threshold").
+DEFAULT_MIN_SCORE = 0.6
 
 
 class Recogniser:

@@ -1,0 +1,152 @@
+"""``mcsmatch recognise LOG --map MAP``: recognise the places of a saved map in any run.
+
+A new run (any log, or ``sim[:SEED]``) is matched scan by scan against a map saved earlier
+(``mcsmatch evaluate --save-map``, or the library's :meth:`TopologicalMap.save`). No odometry is
+needed: the scans of another run share no odometry frame with the map, so by default a place is
+recognised by the sensor-model score of the matched pose (:mod:`mcsmatch.scoring`, at least
+``--min-score``, default :data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`) with at least ``N``
+features matched. For every scan the best-scoring accepted place is reported.
+
+When both the run and the map carry ground-truth poses in one frame (two corrected logs of the
+same building, or the map's own run), every recognition is also judged (0.4 m, 0.1 rad) and the
+precision printed.
+
+With ``--json`` one JSON object is printed: the summary keys (``scans``, ``recognised``,
+``precision`` ...) and ``recognitions``, one entry per recognised scan.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "recognise", help="recognise the places of a saved map in a run (no odometry needed)",
+        description="Match every scan of LOG (a CARMEN log or 'sim[:SEED]') against the places "
+        "of a saved map and report, per scan, the best place recognised by the sensor-model "
+        "score. With --json: one JSON object.")
+    p.add_argument("log")
+    p.add_argument("--map", required=True, metavar="MAP",
+                   help="a saved map (.json or .json.gz, e.g. from evaluate --save-map)")
+    p.add_argument("--matcher", default="mcs", help="registered matcher name (default: mcs)")
+    p.add_argument("--min-score", type=float, default=None, metavar="S",
+                   help="sensor-model score needed, nats per beam in view (default: the "
+                   "library's DEFAULT_MIN_SCORE)")
+    p.add_argument("--min-matches", type=int, default=3,
+                   help="N: matched features needed (default 3)")
+    p.add_argument("--gate", choices=("none", "mutual"), default="none",
+                   help="extra check beyond the score: 'mutual' needs another place of the same "
+                   "scan to agree (default none)")
+    p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--progress", action="store_true",
+                   help="show progress on stderr even when it is not a terminal")
+    p.set_defaults(run=run)
+
+
+def _chunk(task: dict) -> list[list[dict]]:
+    """Worker: the accepted candidates of every scan of a chunk, best first, as plain dicts."""
+    from ..evaluation.records import label_match
+    from ..recognition import Recogniser
+
+    rec = Recogniser(task["tmap"], task["matcher"], gate=task["gate"],
+                     min_score=task["min_score"])
+    out = []
+    for scan, f in zip(task["scans"], task["features"]):
+        rows = []
+        for c in rec.query(f, odometry=None, scan=scan):
+            if not c.accepted:
+                continue
+            T = c.T_place_query
+            lab = label_match(T, c.place.true_pose, scan.true_pose)
+            rows.append({"scan": scan.index, "place": c.place.id, "x": T.x, "y": T.y,
+                         "theta": T.theta, "score": c.score, "n_matched": c.n_matched,
+                         "overlap": c.match.alignment.overlap if c.match.alignment else None,
+                         "label": "unknown" if lab is None else ("true" if lab else "false")})
+        out.append(rows)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import MCSMatchError
+    from ..evaluation.run import extract_all, run_tasks
+    from ..matching import get_matcher
+    from ..recognition import DEFAULT_MIN_SCORE, TopologicalMap
+    from ._common import Progress, executor_for, load_scans
+
+    if args.jobs < 1:
+        raise MCSMatchError("--jobs must be at least 1")
+    min_score = DEFAULT_MIN_SCORE if args.min_score is None else args.min_score
+    if not math.isfinite(min_score):
+        raise MCSMatchError(f"--min-score must be a finite number, got {args.min_score}")
+    t0 = time.perf_counter()
+    tmap = TopologicalMap.load(args.map)
+    if len(tmap) == 0:
+        raise MCSMatchError(f"{args.map}: the map has no places, so nothing can be recognised")
+    if not any(p.rays for p in tmap.places):
+        raise MCSMatchError(f"{args.map}: the map keeps no scans of its places, so no "
+                            "sensor-model score can be computed (save it with its scans)")
+    try:
+        matcher = get_matcher(args.matcher, min_matches=args.min_matches)
+    except (ValueError, TypeError) as exc:
+        raise MCSMatchError(str(exc)) from None
+    scans = load_scans(args.log)
+    if args.max_scans is not None:
+        scans = scans[: max(args.max_scans, 0)]
+    if not scans:
+        raise MCSMatchError(f"{args.log}: no scans")
+    # positions in this run (a scan's own index may come from another numbering)
+    scans = [s if s.index == k else _reindexed(s, k) for k, s in enumerate(scans)]
+    progress = Progress("recognise", stream=sys.stderr, force=args.progress)
+    size = 32
+    with executor_for(args.jobs) as executor:
+        features = extract_all(scans, executor=executor)
+        chunks = [range(i, min(len(scans), i + size)) for i in range(0, len(scans), size)]
+        tasks = [{"tmap": tmap, "matcher": matcher, "gate": args.gate, "min_score": min_score,
+                  "scans": [scans[i] for i in r], "features": [features[i] for i in r]}
+                 for r in chunks]
+        done = [0]
+
+        def on_done(k: int) -> None:
+            done[0] += len(chunks[k])
+            progress(done[0], len(scans))
+
+        parts = run_tasks(_chunk, tasks, executor, on_done)
+    per_scan = [rows for part in parts for rows in part]
+    best = [rows[0] for rows in per_scan if rows]
+    judged = [r for r in best if r["label"] in ("true", "false")]
+    n_true = sum(r["label"] == "true" for r in judged)
+    wall = time.perf_counter() - t0
+    summary = {"log": args.log, "map": args.map, "matcher": args.matcher, "scans": len(scans),
+               "places": len(tmap), "gate": args.gate, "min_score": min_score,
+               "min_matches": args.min_matches, "recognised": len(best),
+               "recognised_fraction": len(best) / len(scans),
+               "judged": len(judged), "true": n_true, "false": len(judged) - n_true,
+               "precision": (n_true / len(judged)) if judged else None,
+               "wall_seconds": wall}
+    if args.json:
+        print(json.dumps({**summary, "recognitions": best}, allow_nan=False,
+                         default=lambda v: None))
+        return 0
+    for r in best:
+        judged_as = "" if r["label"] == "unknown" else f"  [{r['label']}]"
+        print(f"scan {r['scan']}: place {r['place']}, score {r['score']:.3f}, "
+              f"{r['n_matched']} features, pose x={r['x']:+.2f} y={r['y']:+.2f} "
+              f"theta={r['theta']:+.3f}{judged_as}")
+    prec = "-" if summary["precision"] is None else f"{summary['precision']:.3f}"
+    print(f"{args.log}: {len(scans)} scans against {len(tmap)} places of {args.map}: "
+          f"{len(best)} recognised (score >= {min_score:g}, N >= {args.min_matches}); "
+          f"judged {len(judged)}, precision {prec}; {wall:.1f} s")
+    return 0
+
+
+def _reindexed(scan, k: int):
+    import dataclasses
+
+    return dataclasses.replace(scan, index=k)

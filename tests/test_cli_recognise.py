@@ -1,0 +1,70 @@
+"""``mcsmatch recognise LOG --map MAP``: a run against a saved map, no odometry; and the
+odometry-free defaults of ``evaluate --gate none`` (score acceptance, submap places, the bound)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from mcsmatch.cli import main
+from mcsmatch.recognition import DEFAULT_MIN_SCORE, TopologicalMap
+
+
+@pytest.fixture
+def intel_map(intel_path, tmp_path, capsys):
+    """A map of the first 70 Intel scans, saved by evaluate (gate none: submap places)."""
+    path = tmp_path / "map.json.gz"
+    rc = main(["evaluate", str(intel_path), "--max-scans", "70", "--gate", "none", "--json",
+               "--no-figures", "--matcher", "mcs", "--out", str(tmp_path / "ev"),
+               "--save-map", str(path)])
+    assert rc == 0
+    s = json.loads(capsys.readouterr().out.splitlines()[0])
+    return path, s
+
+
+@pytest.mark.slow
+def test_evaluate_gate_none_uses_the_score_submaps_and_every_place(intel_map):
+    path, s = intel_map
+    assert s["gate"] == "none" and s["min_score"] == DEFAULT_MIN_SCORE
+    assert s["window"] is None and s["place_views"] == "submap"
+    assert s["matches_attempted"] == 70 * s["places"] - s["places"]
+    assert s["precision"] >= 0.95 and s["recall_at_1m"] > 0.3
+    assert 0 < s["recall_bound_at_1m"] <= 1 and s["bound_pairs_at_1m"] > 0
+    tmap = TopologicalMap.load(path)
+    assert any(len(p.views) > 1 for p in tmap.places)
+
+
+@pytest.mark.slow
+def test_recognise_a_run_against_a_saved_map(intel_path, intel_map, capsys):
+    path, _ = intel_map
+    rc = main(["recognise", str(intel_path), "--map", str(path), "--max-scans", "110",
+               "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["scans"] == 110 and out["min_score"] == DEFAULT_MIN_SCORE
+    assert out["recognised"] == len(out["recognitions"]) > 30
+    assert out["judged"] == out["recognised"]  # one corrected frame: every one is judged
+    assert out["precision"] >= 0.95
+    assert all(r["score"] >= DEFAULT_MIN_SCORE and r["n_matched"] >= 3
+               for r in out["recognitions"])
+    # scans 70..109 were not in the map's run: still recognised
+    assert any(r["scan"] >= 75 for r in out["recognitions"])
+    # a stricter threshold recognises fewer scans; text output names them
+    assert main(["recognise", str(intel_path), "--map", str(path), "--max-scans", "40",
+                 "--min-score", "1.3"]) == 0
+    text = capsys.readouterr().out
+    assert "40 scans against" in text and "score >= 1.3" in text
+
+
+def test_recognise_refuses_unusable_maps(intel_path, tmp_path, capsys):
+    empty = tmp_path / "empty.json"
+    empty.write_text('{"format": "mcsmatch.topological_map", "version": 2, "places": [], '
+                     '"edges": []}')
+    assert main(["recognise", str(intel_path), "--map", str(empty)]) == 1
+    assert "no places" in capsys.readouterr().err
+    assert main(["recognise", str(intel_path), "--map", str(tmp_path / "none.json")]) == 1
+    assert "none.json" in capsys.readouterr().err
+    assert main(["recognise", str(intel_path), "--map", str(empty), "--min-score",
+                 "nan"]) == 1
+    assert "finite" in capsys.readouterr().err
