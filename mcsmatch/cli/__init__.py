@@ -18,7 +18,8 @@ from ..errors import MCSMatchError
 __all__ = ["main", "build_parser"]
 
 # subcommand modules: each has register(subparsers) and run(args) -> int
-_SUBCOMMANDS = ("demo", "match", "features", "evaluate", "bench", "devices", "convert")
+_SUBCOMMANDS = ("demo", "match", "features", "evaluate", "bench", "devices", "convert",
+               "recognise")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -23,6 +23,8 @@ import math
 import sys
 import time
 
+from ._common import add_source_arguments
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -31,6 +33,7 @@ def register(sub) -> None:
         "of a saved map and report, per scan, the best place recognised by the sensor-model "
         "score. With --json: one JSON object.")
     p.add_argument("log")
+    add_source_arguments(p)
     p.add_argument("--map", required=True, metavar="MAP",
                    help="a saved map (.json or .json.gz, e.g. from evaluate --save-map)")
     p.add_argument("--matcher", default="mcs", help="registered matcher name (default: mcs)")
@@ -60,7 +63,7 @@ def _chunk(task: dict) -> list[list[dict]]:
     out = []
     for scan, f in zip(task["scans"], task["features"]):
         rows = []
-        for c in rec.query(f, odometry=None, scan=scan):
+        for c in rec.query(scan, features=f):
             if not c.accepted:
                 continue
             T = c.T_place_query
@@ -78,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     from ..evaluation.run import extract_all, run_tasks
     from ..matching import get_matcher
     from ..recognition import DEFAULT_MIN_SCORE, TopologicalMap
-    from ._common import Progress, executor_for, load_scans
+    from ._common import Progress, executor_for, load_scans_from_args
 
     if args.jobs < 1:
         raise MCSMatchError("--jobs must be at least 1")
@@ -96,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         matcher = get_matcher(args.matcher, min_matches=args.min_matches)
     except (ValueError, TypeError) as exc:
         raise MCSMatchError(str(exc)) from None
-    scans = load_scans(args.log)
+    scans = load_scans_from_args(args)
     if args.max_scans is not None:
         scans = scans[: max(args.max_scans, 0)]
     if not scans:

@@ -25,8 +25,12 @@ __all__ = ["DEFAULT_MIN_SCORE", "Recogniser", "match_places", "recognise_run"]
 #: Default sensor-model acceptance where no odometry checks a recognition (``evaluate --gate
 #: none``, ``mcsmatch recognise``): a matched pose must score at least this, in nats per beam in
 #: view (:mod:`mcsmatch.scoring`; a perfect match scores 1.386, as many conflicts as hits 0).
-#: PROVISIONAL, being measured (docs/results.md, "Choosing the score threshold").
-DEFAULT_MIN_SCORE = 0.6
+#: Chosen from the precision-recall curves over the score threshold (docs/results.md, "Choosing
+#: the score threshold"): the smallest threshold at which precision reaches 0.99 on the
+#: simulated corridor and on the Intel log with single-scan places and the matchers' N = 3
+#: (MCS: corridor 1.000 at recall 0.98, Intel 0.991 at recall 0.60; triad higher still); the
+#: same value is then checked, not re-tuned, on the other logs.
+DEFAULT_MIN_SCORE = 1.0
 
 
 class Recogniser:
@@ -198,16 +202,17 @@ class Recogniser:
             return None
         return score_views(rays, q_image, T_place_query, self.sensor)
 
-    def query(self, scan: Scan | FeatureSet, *, odometry: Pose2D | None = None,
-              index: int | None = None, exclude: Iterable[str] = (),
-              k: int | None = None) -> list[RankedCandidate]:
+    def query(self, scan: Scan | FeatureSet, *, features: FeatureSet | None = None,
+              odometry: Pose2D | None = None, index: int | None = None,
+              exclude: Iterable[str] = (), k: int | None = None) -> list[RankedCandidate]:
         """The places ranked by how well the query matches them (seed 001, §III.B).
 
         Every candidate place is matched; each match with a pose becomes a
         :class:`~mcsmatch.recognition.RankedCandidate` ``(place, T_place_query, score,
         n_matched, accepted)``, sorted by score (best first; unscored last, then by features
         matched). ``k`` keeps the best ``k``. A :class:`~mcsmatch.scan.Scan` is scored with its
-        rays; a bare FeatureSet gives NaN scores (ranked by features matched).
+        rays (its ``features`` extracted unless given); a bare FeatureSet gives NaN scores
+        (ranked by features matched). ``odometry`` defaults to the scan's.
 
         Examples
         --------
@@ -220,8 +225,9 @@ class Recogniser:
         ('a', 8)
         """
         if isinstance(scan, Scan):
-            extract = self._extractor or default_extractor()
-            pms = self.recognise(extract(scan), odometry=scan.odometry if odometry is None
+            if features is None:
+                features = (self._extractor or default_extractor())(scan)
+            pms = self.recognise(features, odometry=scan.odometry if odometry is None
                                  else odometry, index=index, exclude=exclude, scan=scan)
         else:
             pms = self.recognise(scan, odometry=odometry, index=index, exclude=exclude)
