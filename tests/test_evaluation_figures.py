@@ -194,3 +194,19 @@ def test_empty_evaluation_figures_are_defined(inside):
     ax = fig.subplots()
     pe.plot_discrepancy_histogram(ax, _evaluation([]), inside=inside)
     assert _bar_total(ax) == 0 and "0 candidates" in ax.get_title()
+
+
+def test_precision_recall_by_score_figure():
+    recs = [_rec(0.1, label="true", scan=i, accepted=True, gate_ok=True, score=1.0 + 0.01 * i)
+            for i in range(10)]
+    recs += [_rec(5.0, label="false", scan=i, accepted=True, gate_ok=True, score=0.2 + 0.1 * i)
+             for i in range(8)]
+    ev = _evaluation(recs, pairs=[(i, 0.5) for i in range(10)])
+    rows = ev.precision_recall_by_score([0.0, 0.95, 1.2])
+    assert [r["accepted"] for r in rows] == [18, 10 + 0, 0]
+    assert rows[1]["precision"] == 1.0 and rows[1]["recall_at_1m"] == 1.0
+    fig = Figure()
+    ax = fig.subplots()
+    pe.plot_precision_recall_by_score(ax, [ev], mark=1.0)
+    assert len(ax.get_lines()) == 4  # precision, recall, the 0.99 line, the mark
+    assert ax.get_xlabel().startswith("sensor-model score threshold")

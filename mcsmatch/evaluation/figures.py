@@ -33,7 +33,8 @@ def write_figures(evaluations: Mapping[str, Evaluation], out: Path, *, against: 
                   tmap: TopologicalMap | None = None, scans: Sequence[Scan] | None = None,
                   world: Any = None) -> dict[str, Path]:
     """Write ``fig10_within_gate.png``, ``fig11_outside_gate.png``,
-    ``fig12_false_vs_features.png``, ``precision_recall.png``, ``recall_vs_distance.png`` and,
+    ``fig12_false_vs_features.png``, ``precision_recall.png``, ``recall_vs_distance.png``,
+    ``precision_recall_score.png`` (when the matches were scored) and,
     given ``tmap`` and ``scans``, ``map.png`` (Figure 5) and ``fig7_place_recognitions.png``
     (Figure 7, the most often recognised place) into ``out``. ``world`` (walls and circles, e.g.
     the simulator's) is drawn under the map; without it, the scans at their poses are.
@@ -68,6 +69,11 @@ def write_figures(evaluations: Mapping[str, Evaluation], out: Path, *, against: 
     fig = Figure(figsize=(6, 3.8))
     pe.plot_recall_vs_distance(fig.subplots(), evs)
     save(fig, "recall_vs_distance.png")
+    scored = [e for e in evs if e.records and np.isfinite(e.column("score")).any()]
+    if scored:
+        fig = Figure(figsize=(6, 4))
+        pe.plot_precision_recall_by_score(fig.subplots(), scored, mark=scored[0].min_score)
+        save(fig, "precision_recall_score.png")
     if tmap is not None and scans is not None:
         fig = Figure(figsize=(7, 6))
         pe.plot_map(fig.subplots(), tmap, scans, world=world)

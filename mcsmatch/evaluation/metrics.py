@@ -310,6 +310,12 @@ class Evaluation:
         for r in self.see_radii:
             out[f"scan_recall_at_{r:g}m"] = json_float(self.scan_recall(r))
             out[f"pairs_seen_at_{r:g}m"] = int(self._seen(r).sum())
+        if self.see_angle is None and self.pair_heading.size:
+            # the issue-9 figure: pairs facing within 90 degrees (what a 180-degree laser shares)
+            face = (self.pair_distance <= 1.0) & (self.pair_heading <= np.pi / 2)
+            out["recall_at_1m_within_90deg"] = (
+                json_float(float(self._pair_hits()[face].mean())) if face.any() else None)
+            out["pairs_seen_at_1m_within_90deg"] = int(face.sum())
         radii = sorted(self.see_radii)
         for a, b in zip(radii[:-1], radii[1:]):
             out[f"recall_{a:g}m_to_{b:g}m"] = json_float(self.recall_band(a, b))

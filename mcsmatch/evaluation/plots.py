@@ -32,6 +32,7 @@ __all__ = [
     "plot_false_rate_by_features",
     "plot_precision_recall",
     "plot_recall_vs_distance",
+    "plot_precision_recall_by_score",
     "plot_map",
     "plot_place_recognitions",
     "plot_bench_speed",
@@ -196,6 +197,38 @@ def plot_precision_recall(ax: Axes, evaluations: Sequence[Evaluation], *,
     ax.set_ylim(bottom, top)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower left")
+    return ax
+
+
+def plot_precision_recall_by_score(ax: Axes, evaluations: Sequence[Evaluation], *,
+                                   radius: float = 1.0,
+                                   mark: float | None = None) -> Axes:
+    """Precision and recall at ``radius`` versus the sensor-model score threshold (issue 9).
+
+    One solid (precision) and one dashed (recall) curve per matcher over the thresholds of
+    :meth:`~mcsmatch.evaluation.Evaluation.precision_recall_by_score`; ``mark`` draws a vertical
+    line at a threshold (e.g. the default), and a dotted line marks precision 0.99.
+    """
+    key = f"recall_at_{radius:g}m"
+    for k, e in enumerate(evaluations):
+        rows = e.precision_recall_by_score()
+        t = np.array([r["min_score"] for r in rows], float)
+        p = np.array([np.nan if r["precision"] is None else r["precision"] for r in rows], float)
+        rc = np.array([np.nan if r.get(key) is None else r[key] for r in rows], float)
+        c = _COLORS[k % len(_COLORS)]
+        ax.plot(t, p, "-", color=c, lw=1.6, label=f"{e.matcher} precision")
+        ax.plot(t, rc, "--", color=c, lw=1.2, label=f"{e.matcher} recall at {radius:g} m")
+    ax.axhline(0.99, color="0.5", lw=0.8, ls=":")
+    if mark is not None:
+        ax.axvline(mark, color="k", lw=0.8)
+        ax.annotate(f"threshold {mark:g}", (mark, 0.02), xytext=(3, 0),
+                    textcoords="offset points", fontsize=7)
+    ax.set_xlabel("sensor-model score threshold (nats per beam in view)")
+    ax.set_ylabel("precision, recall")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.set_title("precision and recall versus the score threshold", fontsize=9)
+    ax.legend(fontsize=7, loc="lower left")
     return ax
 
 
