@@ -5,7 +5,7 @@
 * :mod:`~mcsmatch.recognition.selection`: choosing places along a run (by hand, evenly, or by
   distinctiveness, §7);
 * :mod:`~mcsmatch.recognition.candidates`: which places a scan is matched against (a small
-  protocol: :class:`AllPlaces`, :class:`OdometryWindow`);
+  protocol: :class:`AllPlaces`, :class:`OdometryWindow`, the signature :class:`Shortlist`);
 * :mod:`~mcsmatch.recognition.prediction`: odometry predictions of a scan's pose in a place
   (:func:`predicted_pose`, :class:`OdometryAnchor`);
 * :mod:`~mcsmatch.recognition.gates`: acceptance gates as strategy objects (odometry, anchored,
@@ -28,7 +28,7 @@ Examples
 
 from __future__ import annotations
 
-from .candidates import AllPlaces, CandidateSelector, OdometryWindow, Query
+from .candidates import AllPlaces, CandidateSelector, OdometryWindow, Query, Shortlist
 from .gates import (
     GATES,
     AnchoredGate,
@@ -59,7 +59,7 @@ __all__ = [
     "MAP_FORMAT", "MAP_VERSION", "Place", "Edge", "TopologicalMap",
     "Distinctiveness", "distinctiveness", "information_matrix", "path_lengths",
     "choose_places_evenly", "choose_places",
-    "Query", "CandidateSelector", "AllPlaces", "OdometryWindow",
+    "Query", "CandidateSelector", "AllPlaces", "OdometryWindow", "Shortlist",
     "predicted_pose", "OdometryAnchor",
     "GateName", "GATES", "Gate", "NoGate", "OdometryGate", "AnchoredGate", "MutualGate",
     "make_gate", "within_gate", "mutual_validation",
