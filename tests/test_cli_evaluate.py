@@ -172,3 +172,17 @@ def test_text_output_explains_recall_at_2m(intel_80, tmp_path, capsys):
         mixed = (n1 * s["recall_at_1m"] + (n2 - n1) * s["recall_1m_to_2m"]) / n2
         assert mixed == pytest.approx(s["recall_at_2m"])
         assert f"{s['matcher']} {s['recall_1m_to_2m']:.3f}" in text
+
+
+def test_shortlist_tries_k_places_per_scan(intel_80, tmp_path, capsys):
+    rc = main(["evaluate", intel_80, "--max-scans", "60", "--json", "--no-figures",
+               "--gate", "none", "--shortlist", "3", "--out", str(tmp_path / "s")])
+    assert rc == 0
+    s = _json_lines(capsys.readouterr().out)[0]
+    assert s["places"] > 3 and s["shortlist"] == 3 and s["window"] is None
+    assert s["matches_attempted"] == 60 * 3
+    for extra, message in ((["--shortlist", "0"], "at least 1"),
+                           (["--shortlist", "3", "--window", "2"], "replaces the odometry")):
+        assert main(["evaluate", intel_80, "--max-scans", "20", "--out", str(tmp_path)]
+                    + extra) == 1
+        assert message in capsys.readouterr().err

@@ -76,6 +76,9 @@ def register(sub) -> None:
                    help=f"only try places within this odometry distance (m); 0 tries all "
                    f"(default {DEFAULT_WINDOW:g} with the odometry and anchored gates, all "
                    "places with none and mutual, which use no odometry)")
+    p.add_argument("--shortlist", type=int, default=None, metavar="K",
+                   help="try only the K places nearest by the global signature (no odometry; "
+                   "replaces the window)")
     p.add_argument("--min-score", default=None, metavar="S",
                    help="sensor-model score a recognition needs (nats per beam in view), or "
                    "'off' (default: DEFAULT_MIN_SCORE with --gate none or mutual, off with the "
@@ -192,6 +195,12 @@ def run(args: argparse.Namespace) -> int:
         if value is not None and not math.isfinite(value):
             raise MCSMatchError(f"--{flag.replace('_', '-')} must be a finite number, got {value}"
                                 " (use --window 0 to try every place)")
+    if args.shortlist is not None:
+        if args.shortlist < 1:
+            raise MCSMatchError(f"--shortlist must be at least 1, got {args.shortlist}")
+        if args.window not in (None, 0.0):
+            raise MCSMatchError("--shortlist replaces the odometry window: drop --window")
+        args.window = 0.0
     if args.window is None:
         args.window = 0.0 if _odometry_free(args) else DEFAULT_WINDOW
     min_score = _min_score(args)
@@ -221,7 +230,8 @@ def run(args: argparse.Namespace) -> int:
         window = args.window if args.window and args.window > 0 else None
         evaluations = evaluate_run(scans, tmap, matchers, gate=args.gate, window=window,
                                    see_angle=see_angle, executor=executor, progress=progress,
-                                   features=features, log=args.log, min_score=min_score)
+                                   features=features, log=args.log, min_score=min_score,
+                                   shortlist=args.shortlist)
     from ..evaluation.bound import recall_bound
 
     bound, bound_pairs = recall_bound(scans, tmap)

@@ -337,6 +337,7 @@ class Evaluation:
             "true_gate": list(self.config.get("true_gate", TRUE_GATE)),
             "see_angle": self.see_angle,
             "window": self.config.get("window"),
+            "shortlist": self.config.get("shortlist"),
             "own_scan_excluded": bool(self.config.get("exclude_own", True)),
             "precision_recall": self.precision_recall(),
             "min_score": self.min_score,

@@ -177,8 +177,14 @@ def _match_chunk(task: dict[str, Any]) -> dict[str, list[MatchRecord]]:
     :class:`~mcsmatch.recognition.Recogniser` each, the same set-up as a sequential run)."""
     tmap: TopologicalMap = task["tmap"]
     out: dict[str, list[MatchRecord]] = {name: [] for name in task["matchers"]}
-    recognisers = {name: Recogniser(tmap, matcher, gate=task["gate"], window=task["window"],
-                                    exclude_own=task["exclude_own"],
+    shortlist = None
+    if task.get("shortlist"):
+        from ..recognition import Shortlist
+
+        shortlist = Shortlist(tmap, k=task["shortlist"])
+    recognisers = {name: Recogniser(tmap, matcher, gate=task["gate"],
+                                    window=None if shortlist else task["window"],
+                                    candidates=shortlist, exclude_own=task["exclude_own"],
                                     min_score=task["min_score"], score=task["score"])
                    for name, matcher in task["matchers"].items()}
     for i, f, scan, true in zip(task["indices"], task["features"], task["scans"],
@@ -211,6 +217,7 @@ def evaluate_run(
     log: str = "",
     min_score: float | None = None,
     score: bool = True,
+    shortlist: int | None = None,
 ) -> dict[str, Evaluation]:
     """Match every scan of a run against the places of a map and judge it by the ground truth.
 
@@ -256,6 +263,10 @@ def evaluate_run(
         Score every matched pose (the records carry ``score``, ``overlap``, ``hits``,
         ``conflicts``, and the summary a precision-recall curve over the score threshold). Costs
         tens of microseconds per match and ships the place scans to the workers.
+    shortlist : int, optional
+        Try only the ``shortlist`` places nearest by the global signature
+        (:class:`~mcsmatch.recognition.Shortlist`) instead of every place or the window; pairs
+        left out count as missed in recall, as the window's do.
 
     Returns
     -------
@@ -275,6 +286,10 @@ def evaluate_run(
         raise MapFormatError("the map has no places, so nothing can be recognised")
     if window is not None:
         OdometryWindow(window)  # a negative or non-finite window: ValueError before any work
+    if shortlist is not None and (not isinstance(shortlist, int) or shortlist < 1):
+        raise ValueError(f"the shortlist length must be an integer >= 1, got {shortlist!r}")
+    if shortlist is not None and window is not None:
+        raise ValueError("give either a shortlist or an odometry window, not both")
     resolved = resolve_matchers(matchers)
     n = len(scans)
     for p in tmap.places:
@@ -304,7 +319,7 @@ def evaluate_run(
               "true_poses": [scans[i].true_pose for i in r],
               "tmap": light, "exclude_own": exclude_own,
               "matchers": resolved, "gate": "none" if gate == "anchored" else gate,
-              "window": window, "min_score": min_score,
+              "window": window, "min_score": min_score, "shortlist": shortlist,
               "score": bool(score or min_score is not None),
               "true_gate": tuple(true_gate)} for r in chunks]
     done = [0]
@@ -329,7 +344,7 @@ def evaluate_run(
             pd.append(rel.distance)
             ph.append(abs(rel.theta))
     run_seconds = time.perf_counter() - t0
-    config = {"gate": gate, "window": window, "min_score": min_score,
+    config = {"gate": gate, "window": window, "min_score": min_score, "shortlist": shortlist,
               "see_radii": list(see_radii),
               "see_angle": see_angle, "true_gate": list(true_gate), "exclude_own": exclude_own,
               "chunk_size": chunk_size, "places": list(tmap.ids),
