@@ -102,7 +102,7 @@ def test_evaluate_text_output_and_given_places(intel_80, tmp_path, capsys):
     (["--matcher", "nosuch"], "unknown matcher"),
     (["--min-matches", "2"], "at least 3"),
     (["--jobs", "0"], "at least 1"),
-    (["--window", "-1"], "--window must be >= 0 m (0 tries every place), got -1"),
+    (["--window", "-1"], "--window must be 0 (every place) or positive, got -1"),
     (["--window", "-0.5", "--gate", "none"], "got -0.5"),
 ])
 def test_bad_arguments_fail_cleanly(intel_80, tmp_path, capsys, extra, message):

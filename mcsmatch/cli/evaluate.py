@@ -205,7 +205,7 @@ def run(args: argparse.Namespace) -> int:
         args.window = 0.0 if _odometry_free(args) else DEFAULT_WINDOW
     min_score = _min_score(args)
     if args.window < 0:
-        raise MCSMatchError(f"--window must be >= 0 m (0 tries every place), got {args.window:g}")
+        raise MCSMatchError(f"--window must be 0 (every place) or positive, got {args.window:g}")
     t0 = time.perf_counter()
     scans = load_scans_from_args(args)
     if args.max_scans is not None:
