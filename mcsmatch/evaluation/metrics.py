@@ -104,7 +104,8 @@ class Evaluation:
             return np.zeros(0, dtype=bool)
         n = self.min_matches if n_min is None else n_min
         s = self.min_score if min_score is None else min_score
-        acc = self.column("has_pose") & (self.column("n_matched") >= n) & self.column("gate_ok")
+        acc = (self.column("has_pose") & (self.column("n_matched") >= n) & self.column("gate_ok")
+               & ~self.column("chance").astype(bool))
         if s is not None:
             acc &= self.column("score") >= s  # NaN (not scored) fails
         return acc

@@ -106,6 +106,7 @@ class MatchRecord:
     overlap: float = _NAN
     hits: int = -1
     conflicts: int = -1
+    chance: bool = False  # the matcher judged the verified count chance (MatchResult.chance)
 
     def key(self) -> tuple:
         """Every field but the timing (NaN as None, so keys compare equal): what must not
@@ -165,4 +166,5 @@ def record_from_match(matcher: str, scan_index: int, place: Any, pm: Any, n_scan
         match_ms=float(res.match_ms), optimal=bool(res.optimal), reason=reason,
         score=_NAN if al is None else float(al.score),
         overlap=_NAN if al is None else float(al.overlap),
-        hits=-1 if al is None else int(al.hits), conflicts=-1 if al is None else int(al.conflicts))
+        hits=-1 if al is None else int(al.hits), conflicts=-1 if al is None else int(al.conflicts),
+        chance=bool(getattr(res, "chance", False)))
