@@ -127,7 +127,7 @@ def _strip_scans(tmap: TopologicalMap) -> TopologicalMap:
 
 
 def _anchored_pass(records: Sequence[MatchRecord], scans: Sequence[Scan], tmap: TopologicalMap,
-                   acceptance: Any) -> list[MatchRecord]:
+                   acceptance: Any, min_score: float | None = None) -> list[MatchRecord]:
     """Re-gate ungated records in run order with :class:`~mcsmatch.recognition.OdometryAnchor`.
 
     Scan by scan: predict every match from the last recognition, accept candidates inside the
@@ -155,8 +155,10 @@ def _anchored_pass(records: Sequence[MatchRecord], scans: Sequence[Scan], tmap: 
                 T = Pose2D(r.x, r.y, r.theta)
                 gd, ga = pose_error(T, pred)
                 ok = within_gate(T, pred, acceptance.gate_distance, acceptance.gate_angle)
-            # r.accepted is the ungated decision (N, the matcher's own checks, the score)
-            accepted = bool(r.accepted and ok)
+            # N and the score threshold; the matcher's chance test ran without the gate in the
+            # workers (stricter than with it), so it is not applied here, as before
+            accepted = bool(r.candidate and ok
+                            and (min_score is None or r.score >= min_score))
             reason = r.reason
             if r.candidate and not ok:
                 reason = f"outside the anchored odometry gate ({gd:.2f} m, {ga:.3f} rad)"
@@ -353,7 +355,7 @@ def evaluate_run(
     for name, matcher in resolved.items():
         records = tuple(r for part in parts for r in part[name])
         if gate == "anchored":
-            records = tuple(_anchored_pass(records, scans, tmap, matcher.acceptance))
+            records = tuple(_anchored_pass(records, scans, tmap, matcher.acceptance, min_score))
         cfg = dict(config, matcher=name, acceptance=dataclasses.asdict(matcher.acceptance),
                    params=_params_of(matcher))
         out[name] = Evaluation(
