@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -1079,7 +1080,8 @@ def _distance_to_arc_length(world: World, distances: NDArray, amp: float) -> NDA
 
 def simulate_run(*, seed: int = 0, n_scans: int | None = None, world: World | None = None,
                  laser: LaserModel | None = None, odometry: OdometryModel | None = None,
-                 speed: float = 0.4, weave_amplitude: float = 0.2) -> SimulatedRun:
+                 speed: float = 0.4, weave_amplitude: float = 0.2,
+                 progress: Callable[[int, int], None] | None = None) -> SimulatedRun:
     """Drive a robot around ``world.route`` and record noisy scans, true poses and odometry.
 
     Parameters
@@ -1102,6 +1104,9 @@ def simulate_run(*, seed: int = 0, n_scans: int | None = None, world: World | No
         default).
     weave_amplitude : float
         Sideways weave (m) about the route, so revisits see places from slightly new viewpoints.
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each rendered scan (the CLI draws a progress
+        line with it; the library itself never prints).
 
     Returns
     -------
@@ -1137,8 +1142,12 @@ def simulate_run(*, seed: int = 0, n_scans: int | None = None, world: World | No
     arc = _distance_to_arc_length(world, times * speed, amp)
     true = route_poses(world, arc, weave_amplitude=amp)
     odo = odometry.integrate(true, odo_rng)
-    scans = [render_scan(world, pose, laser, time=float(t), rng=laser_rng, index=i, odometry=o)
-             for i, (t, pose, o) in enumerate(zip(times, true, odo, strict=True))]
+    scans = []
+    for i, (t, pose, o) in enumerate(zip(times, true, odo, strict=True)):
+        scans.append(render_scan(world, pose, laser, time=float(t), rng=laser_rng, index=i,
+                                 odometry=o))
+        if progress is not None:
+            progress(i + 1, n_scans)
     logger.debug("simulated %d scans, %.1f m, seed %d", n_scans, step * (n_scans - 1), seed)
     return SimulatedRun(world=world, laser=laser, scans=scans, odometry_model=odometry,
                         seed=int(seed))

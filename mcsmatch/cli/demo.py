@@ -44,13 +44,13 @@ def run(args: argparse.Namespace) -> int:
     from ._common import Progress, executor_for, matcher_names
 
     t0 = time.perf_counter()
-    sim = simulate_run(seed=args.seed, n_scans=args.scans)
+    sim = simulate_run(seed=args.seed, n_scans=args.scans, progress=Progress("simulating"))
     scans = sim.scans
     first_lap = scans[: max(len(scans) // 2, 1)]
     place_idx = choose_places_evenly(first_lap, args.places)
     names = matcher_names(args.matcher)
     with executor_for(args.jobs) as executor:
-        features = extract_all(scans, executor=executor)
+        features = extract_all(scans, executor=executor, progress=Progress("features"))
         tmap = TopologicalMap.from_run(scans, place_idx, features=features,
                                        pose_source="odometry")
         evaluations = evaluate_run(scans, tmap, names, gate=args.gate, features=features,

@@ -113,10 +113,21 @@ def run_tasks(fn: Callable, tasks: list, executor: Any, on_done: Callable[[int],
 
 
 def extract_all(scans: Sequence[Scan], *, params: Any = None, executor: Any = None,
-                chunk_size: int = 64) -> list[FeatureSet]:
-    """Features of every scan (§3), once, optionally spread over an executor. O(total beams)."""
-    tasks = [([scans[i] for i in r], params) for r in _chunks(len(scans), chunk_size)]
-    parts = run_tasks(_extract_chunk, tasks, executor, lambda k: None)
+                chunk_size: int = 64,
+                progress: Callable[[int, int], None] | None = None) -> list[FeatureSet]:
+    """Features of every scan (§3), once, optionally spread over an executor. O(total beams).
+
+    ``progress(done, total)``, when given, is called with the number of scans done after each
+    chunk of ``chunk_size`` scans.
+    """
+    ranges = _chunks(len(scans), chunk_size)
+    tasks = [([scans[i] for i in r], params) for r in ranges]
+
+    def on_done(k: int) -> None:
+        if progress is not None:
+            progress(ranges[k].stop, len(scans))
+
+    parts = run_tasks(_extract_chunk, tasks, executor, on_done)
     return [f for part in parts for f in part]
 
 
