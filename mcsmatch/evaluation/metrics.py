@@ -61,6 +61,8 @@ class Evaluation:
         the features were passed in.
     log : str
     config : dict
+    min_score : float or None
+        The sensor-model score threshold of the run (``None``: the score was not a criterion).
     """
 
     matcher: str
@@ -79,6 +81,7 @@ class Evaluation:
     extraction_seconds: float = _NAN
     log: str = ""
     config: dict[str, Any] = field(default_factory=dict)
+    min_score: float | None = None
     _cache: dict[str, Any] = field(default_factory=dict, repr=False)
 
     # column views -------------------------------------------------------------------------
@@ -92,12 +95,25 @@ class Evaluation:
             self._cache[name] = col
         return self._cache[name]
 
-    def _accepted_at(self, n_min: int) -> NDArray[np.bool_]:
-        """Accepted with threshold ``n_min`` (>= 3): pose, ``n_matched >= n_min``, gate passes."""
+    def _accepted_at(self, n_min: int | None, min_score: float | None = None
+                     ) -> NDArray[np.bool_]:
+        """Accepted with threshold ``n_min`` (>= 3; default the run's N) and score threshold
+        ``min_score`` (default the run's): pose, ``n_matched >= n_min``, gate passes, score at
+        least ``min_score``."""
         if not self.records:
             return np.zeros(0, dtype=bool)
-        return (self.column("has_pose") & (self.column("n_matched") >= n_min)
-                & self.column("gate_ok") & ~self.column("chance").astype(bool))
+        n = self.min_matches if n_min is None else n_min
+        s = self.min_score if min_score is None else min_score
+        acc = (self.column("has_pose") & (self.column("n_matched") >= n) & self.column("gate_ok")
+               & ~self.column("chance").astype(bool))
+        if s is not None:
+            acc &= self.column("score") >= s  # NaN (not scored) fails
+        return acc
+
+    def _mask(self, n_min: int | None, min_score: float | None) -> NDArray[np.bool_]:
+        if n_min is None and min_score is None:
+            return self.column("accepted")
+        return self._accepted_at(n_min, min_score)
 
     def _seen(self, radius: float) -> NDArray[np.bool_]:
         seen = self.pair_distance <= radius
@@ -105,9 +121,11 @@ class Evaluation:
             seen &= self.pair_heading <= self.see_angle
         return seen
 
-    def counts(self, n_min: int | None = None) -> dict[str, int]:
-        """Accepted, true and false accepted, unknown, for threshold ``n_min`` (default ``N``)."""
-        acc = self.column("accepted") if n_min is None else self._accepted_at(n_min)
+    def counts(self, n_min: int | None = None,
+               min_score: float | None = None) -> dict[str, int]:
+        """Accepted, true and false accepted, unknown, for threshold ``n_min`` (default ``N``)
+        and score threshold ``min_score`` (default: the run's acceptance)."""
+        acc = self._mask(n_min, min_score) if self.records else np.zeros(0, bool)
         if not self.records:
             return {"accepted": 0, "true_accepted": 0, "false_accepted": 0,
                     "unknown_accepted": 0}
@@ -116,31 +134,47 @@ class Evaluation:
                 "false_accepted": int((acc & (label == "false")).sum()),
                 "unknown_accepted": int((acc & (label == "unknown")).sum())}
 
-    def precision(self, n_min: int | None = None) -> float:
+    def precision(self, n_min: int | None = None, min_score: float | None = None) -> float:
         """True over true-plus-false accepted matches (NaN when none is labelled)."""
-        c = self.counts(n_min)
+        c = self.counts(n_min, min_score)
         judged = c["true_accepted"] + c["false_accepted"]
         return c["true_accepted"] / judged if judged else _NAN
 
-    def _recognised_pairs(self, n_min: int | None = None) -> set[tuple[int, str]]:
+    def _recognised_pairs(self, n_min: int | None = None,
+                          min_score: float | None = None) -> set[tuple[int, str]]:
         if not self.records:
             return set()
-        acc = self.column("accepted") if n_min is None else self._accepted_at(n_min)
+        acc = self._mask(n_min, min_score)
         label = self.column("label")
         return {(r.scan, r.place) for r, a, lab in zip(self.records, acc, label)
                 if a and lab == "true"}
 
-    def _pair_hits(self, n_min: int | None = None) -> NDArray[np.bool_]:
-        hits = self._recognised_pairs(n_min)
+    def _pair_hits(self, n_min: int | None = None,
+                   min_score: float | None = None) -> NDArray[np.bool_]:
+        hits = self._recognised_pairs(n_min, min_score)
         return np.array([(int(s), self.place_ids[int(p)]) in hits
                          for s, p in zip(self.pair_scan, self.pair_place)], dtype=bool)
 
-    def recall(self, radius: float, n_min: int | None = None) -> float:
+    def recall(self, radius: float, n_min: int | None = None,
+               min_score: float | None = None) -> float:
         """Fraction of (scan, place) pairs within ``radius`` recognised by a true match."""
         seen = self._seen(radius)
         if not seen.any():
             return _NAN
-        return float(self._pair_hits(n_min)[seen].mean())
+        return float(self._pair_hits(n_min, min_score)[seen].mean())
+
+    def recall_band(self, inner: float, outer: float, n_min: int | None = None) -> float:
+        """Recall over the pairs between ``inner`` (exclusive) and ``outer`` (inclusive) metres.
+
+        :meth:`recall` at ``outer`` counts every pair within ``outer``, the nearer ones too, so it
+        mixes this band with the pairs within ``inner``; the farther pairs are harder (less
+        overlap), which is why recall at 2 m can be *below* recall at 1 m. This band is the part
+        that pulls it down.
+        """
+        band = self._seen(outer) & ~self._seen(inner)
+        if not band.any():
+            return _NAN
+        return float(self._pair_hits(n_min)[band].mean())
 
     def scan_recall(self, radius: float, n_min: int | None = None) -> float:
         """Fraction of scans that see at least one place within ``radius`` and recognise one."""
@@ -204,18 +238,49 @@ class Evaluation:
             rows.append(row)
         return rows
 
+    def precision_recall_by_score(self, thresholds: Iterable[float] | None = None
+                                  ) -> list[dict[str, Any]]:
+        """Precision and recall for each sensor-model score threshold (at the run's ``N``).
+
+        Default thresholds -0.5 to 1.4 nats per beam in steps of 0.05 (a perfect match scores
+        ``log(p_hit / p_chance)`` = 1.386 with the default sensor model).
+        """
+        ths = np.round(np.arange(-0.5, 1.4001, 0.05), 2) if thresholds is None else thresholds
+        rows = []
+        for t in ths:
+            t = float(t)
+            c = self.counts(self.min_matches, t)
+            row: dict[str, Any] = {"min_score": t, **c,
+                                   "precision": json_float(self.precision(self.min_matches, t))}
+            for r in self.see_radii:
+                row[f"recall_at_{r:g}m"] = json_float(self.recall(r, self.min_matches, t))
+            rows.append(row)
+        return rows
+
     def discrepancies(self, against: str = "predicted") -> tuple[NDArray, NDArray]:
         """Distance discrepancies (m) of the candidates (Figures 10-11) and their labels.
 
         ``against="predicted"``: matched pose versus the odometry prediction (the paper's gate);
         ``"truth"``: versus the ground truth. Returns ``(discrepancy (M,), label (M,))``.
         """
+        d, _, label = self.pose_discrepancies(against)
+        return d, label
+
+    def pose_discrepancies(self, against: str = "predicted") -> tuple[NDArray, NDArray, NDArray]:
+        """Distance (m) and angle (rad) discrepancies of the candidates, and their labels.
+
+        The candidates are the records with a pose and at least 3 matched features (before any
+        gate) whose discrepancy is known. Returns ``(distance (M,), angle (M,), label (M,))``;
+        a candidate is inside the paper's gate when both are within it (Figure 10).
+        """
         if not self.records:
-            return np.zeros(0), np.zeros(0, dtype=str)
-        col = {"predicted": "gate_distance", "truth": "error_distance"}[against]
-        d = self.column(col)
-        m = self.column("has_pose") & (self.column("n_matched") >= 3) & np.isfinite(d)
-        return d[m], self.column("label")[m]
+            return np.zeros(0), np.zeros(0), np.zeros(0, dtype=str)
+        dcol, acol = {"predicted": ("gate_distance", "gate_angle"),
+                      "truth": ("error_distance", "error_angle")}[against]
+        d, a = self.column(dcol), self.column(acol)
+        m = (self.column("has_pose") & (self.column("n_matched") >= 3) & np.isfinite(d)
+             & np.isfinite(a))
+        return d[m], a[m], self.column("label")[m]
 
     def summary_counts_without_prediction(self) -> int:
         """Matches that had no odometry prediction (so no odometry gate could apply)."""
@@ -246,6 +311,15 @@ class Evaluation:
         for r in self.see_radii:
             out[f"scan_recall_at_{r:g}m"] = json_float(self.scan_recall(r))
             out[f"pairs_seen_at_{r:g}m"] = int(self._seen(r).sum())
+        if self.see_angle is None and self.pair_heading.size:
+            # the issue-9 figure: pairs facing within 90 degrees (what a 180-degree laser shares)
+            face = (self.pair_distance <= 1.0) & (self.pair_heading <= np.pi / 2)
+            out["recall_at_1m_within_90deg"] = (
+                json_float(float(self._pair_hits()[face].mean())) if face.any() else None)
+            out["pairs_seen_at_1m_within_90deg"] = int(face.sum())
+        radii = sorted(self.see_radii)
+        for a, b in zip(radii[:-1], radii[1:]):
+            out[f"recall_{a:g}m_to_{b:g}m"] = json_float(self.recall_band(a, b))
         out["false_match_rate_by_features"] = {
             str(k): v[1] for k, v in self.false_rate_by_features().items()}
         out["candidates_by_features"] = {
@@ -264,9 +338,14 @@ class Evaluation:
             "true_gate": list(self.config.get("true_gate", TRUE_GATE)),
             "see_angle": self.see_angle,
             "window": self.config.get("window"),
+            "shortlist": self.config.get("shortlist"),
             "own_scan_excluded": bool(self.config.get("exclude_own", True)),
             "precision_recall": self.precision_recall(),
+            "min_score": self.min_score,
+            "scored": int(np.isfinite(self.column("score")).sum()) if self.records else 0,
         })
+        if out["scored"]:
+            out["precision_recall_by_score"] = self.precision_recall_by_score()
         return out
 
     def __repr__(self) -> str:

@@ -17,11 +17,18 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ScanError
+from ..errors import MapFormatError, ScanError
 from ..features import FeatureSet
 from ..geometry import Pose2D
 from ..pose import pose_error
-from ..recognition import GATES, GateName, OdometryAnchor, Recogniser, TopologicalMap
+from ..recognition import (
+    GATES,
+    GateName,
+    OdometryAnchor,
+    OdometryWindow,
+    Recogniser,
+    TopologicalMap,
+)
 from ..recognition.gates import within_gate
 from ..recognition.selection import path_lengths
 from ..scan import Scan
@@ -106,10 +113,21 @@ def run_tasks(fn: Callable, tasks: list, executor: Any, on_done: Callable[[int],
 
 
 def extract_all(scans: Sequence[Scan], *, params: Any = None, executor: Any = None,
-                chunk_size: int = 64) -> list[FeatureSet]:
-    """Features of every scan (§3), once, optionally spread over an executor. O(total beams)."""
-    tasks = [([scans[i] for i in r], params) for r in _chunks(len(scans), chunk_size)]
-    parts = run_tasks(_extract_chunk, tasks, executor, lambda k: None)
+                chunk_size: int = 64,
+                progress: Callable[[int, int], None] | None = None) -> list[FeatureSet]:
+    """Features of every scan (§3), once, optionally spread over an executor. O(total beams).
+
+    ``progress(done, total)``, when given, is called with the number of scans done after each
+    chunk of ``chunk_size`` scans.
+    """
+    ranges = _chunks(len(scans), chunk_size)
+    tasks = [([scans[i] for i in r], params) for r in ranges]
+
+    def on_done(k: int) -> None:
+        if progress is not None:
+            progress(ranges[k].stop, len(scans))
+
+    parts = run_tasks(_extract_chunk, tasks, executor, on_done)
     return [f for part in parts for f in part]
 
 
@@ -120,7 +138,7 @@ def _strip_scans(tmap: TopologicalMap) -> TopologicalMap:
 
 
 def _anchored_pass(records: Sequence[MatchRecord], scans: Sequence[Scan], tmap: TopologicalMap,
-                   acceptance: Any) -> list[MatchRecord]:
+                   acceptance: Any, min_score: float | None = None) -> list[MatchRecord]:
     """Re-gate ungated records in run order with :class:`~mcsmatch.recognition.OdometryAnchor`.
 
     Scan by scan: predict every match from the last recognition, accept candidates inside the
@@ -148,7 +166,10 @@ def _anchored_pass(records: Sequence[MatchRecord], scans: Sequence[Scan], tmap: 
                 T = Pose2D(r.x, r.y, r.theta)
                 gd, ga = pose_error(T, pred)
                 ok = within_gate(T, pred, acceptance.gate_distance, acceptance.gate_angle)
-            accepted = bool(r.candidate and ok)
+            # N and the score threshold; the matcher's chance test ran without the gate in the
+            # workers (stricter than with it), so it is not applied here, as before
+            accepted = bool(r.candidate and ok
+                            and (min_score is None or r.score >= min_score))
             reason = r.reason
             if r.candidate and not ok:
                 reason = f"outside the anchored odometry gate ({gd:.2f} m, {ga:.3f} rad)"
@@ -169,13 +190,21 @@ def _match_chunk(task: dict[str, Any]) -> dict[str, list[MatchRecord]]:
     :class:`~mcsmatch.recognition.Recogniser` each, the same set-up as a sequential run)."""
     tmap: TopologicalMap = task["tmap"]
     out: dict[str, list[MatchRecord]] = {name: [] for name in task["matchers"]}
-    recognisers = {name: Recogniser(tmap, matcher, gate=task["gate"], window=task["window"],
-                                    exclude_own=task["exclude_own"])
+    shortlist = None
+    if task.get("shortlist"):
+        from ..recognition import Shortlist
+
+        shortlist = Shortlist(tmap, k=task["shortlist"])
+    recognisers = {name: Recogniser(tmap, matcher, gate=task["gate"],
+                                    window=None if shortlist else task["window"],
+                                    candidates=shortlist, exclude_own=task["exclude_own"],
+                                    min_score=task["min_score"], score=task["score"])
                    for name, matcher in task["matchers"].items()}
-    for i, f, odom, true in zip(task["indices"], task["features"], task["odometry"],
+    for i, f, scan, true in zip(task["indices"], task["features"], task["scans"],
                                 task["true_poses"]):
         for name, rec in recognisers.items():
-            for pm in rec.recognise(f, odometry=odom, index=i):
+            for pm in rec.recognise(f, odometry=scan.odometry, index=i,
+                                    scan=scan if task["score"] else None):
                 out[name].append(record_from_match(
                     name, i, tmap[pm.place_id], pm, f.n_features, true, rec.gate,
                     rec.matcher.acceptance, task["true_gate"]))
@@ -199,6 +228,9 @@ def evaluate_run(
     exclude_own: bool = True,
     chunk_size: int = 32,
     log: str = "",
+    min_score: float | None = None,
+    score: bool = True,
+    shortlist: int | None = None,
 ) -> dict[str, Evaluation]:
     """Match every scan of a run against the places of a map and judge it by the ground truth.
 
@@ -237,6 +269,17 @@ def evaluate_run(
         Features of every scan, if already extracted (otherwise extracted once here).
     exclude_own : bool
         Do not match a place's own scan (trivial); documented in every summary.
+    min_score : float, optional
+        Sensor-model acceptance: a match also needs this score (nats per beam in view) against
+        the place's rays (:class:`~mcsmatch.recognition.Recogniser`). ``None``: no score test.
+    score : bool
+        Score every matched pose (the records carry ``score``, ``overlap``, ``hits``,
+        ``conflicts``, and the summary a precision-recall curve over the score threshold). Costs
+        tens of microseconds per match and ships the place scans to the workers.
+    shortlist : int, optional
+        Try only the ``shortlist`` places nearest by the global signature
+        (:class:`~mcsmatch.recognition.Shortlist`) instead of every place or the window; pairs
+        left out count as missed in recall, as the window's do.
 
     Returns
     -------
@@ -252,6 +295,14 @@ def evaluate_run(
         raise ValueError(f"gate must be one of {GATES}, got {gate!r}")
     if chunk_size < 1:
         raise ValueError("chunk_size must be at least 1")
+    if len(tmap) == 0:
+        raise MapFormatError("the map has no places, so nothing can be recognised")
+    if window is not None:
+        OdometryWindow(window)  # a negative or non-finite window: ValueError before any work
+    if shortlist is not None and (not isinstance(shortlist, int) or shortlist < 1):
+        raise ValueError(f"the shortlist length must be an integer >= 1, got {shortlist!r}")
+    if shortlist is not None and window is not None:
+        raise ValueError("give either a shortlist or an odometry window, not both")
     resolved = resolve_matchers(matchers)
     n = len(scans)
     for p in tmap.places:
@@ -274,14 +325,15 @@ def evaluate_run(
         raise ScanError(f"{len(features)} feature sets for {n} scans")
     else:
         extraction_seconds = _NAN  # extracted by the caller: not timed here
-    light = _strip_scans(tmap)
+    light = tmap if score or min_score is not None else _strip_scans(tmap)
     chunks = _chunks(n, chunk_size)
     tasks = [{"indices": list(r), "features": [features[i] for i in r],
-              "odometry": [scans[i].odometry for i in r],
+              "scans": [scans[i] for i in r],
               "true_poses": [scans[i].true_pose for i in r],
               "tmap": light, "exclude_own": exclude_own,
               "matchers": resolved, "gate": "none" if gate == "anchored" else gate,
-              "window": window,
+              "window": window, "min_score": min_score, "shortlist": shortlist,
+              "score": bool(score or min_score is not None),
               "true_gate": tuple(true_gate)} for r in chunks]
     done = [0]
 
@@ -305,7 +357,8 @@ def evaluate_run(
             pd.append(rel.distance)
             ph.append(abs(rel.theta))
     run_seconds = time.perf_counter() - t0
-    config = {"gate": gate, "window": window, "see_radii": list(see_radii),
+    config = {"gate": gate, "window": window, "min_score": min_score, "shortlist": shortlist,
+              "see_radii": list(see_radii),
               "see_angle": see_angle, "true_gate": list(true_gate), "exclude_own": exclude_own,
               "chunk_size": chunk_size, "places": list(tmap.ids),
               "place_scans": list(tmap.scan_indices), "log": log}
@@ -313,7 +366,7 @@ def evaluate_run(
     for name, matcher in resolved.items():
         records = tuple(r for part in parts for r in part[name])
         if gate == "anchored":
-            records = tuple(_anchored_pass(records, scans, tmap, matcher.acceptance))
+            records = tuple(_anchored_pass(records, scans, tmap, matcher.acceptance, min_score))
         cfg = dict(config, matcher=name, acceptance=dataclasses.asdict(matcher.acceptance),
                    params=_params_of(matcher))
         out[name] = Evaluation(
@@ -323,7 +376,7 @@ def evaluate_run(
             place_ids=tmap.ids, n_scans=n, min_matches=int(matcher.acceptance.min_matches),
             gate=gate, see_radii=tuple(float(r) for r in see_radii), see_angle=see_angle,
             run_seconds=run_seconds, extraction_seconds=extraction_seconds, log=log,
-            config=cfg)
+            config=cfg, min_score=min_score)
     logger.info("evaluated %d scans x %d places with %s in %.1f s", n, len(tmap),
                 list(resolved), run_seconds)
     if gate in ("odometry", "anchored"):

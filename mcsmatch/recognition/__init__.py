@@ -5,13 +5,16 @@
 * :mod:`~mcsmatch.recognition.selection`: choosing places along a run (by hand, evenly, or by
   distinctiveness, §7);
 * :mod:`~mcsmatch.recognition.candidates`: which places a scan is matched against (a small
-  protocol: :class:`AllPlaces`, :class:`OdometryWindow`);
+  protocol: :class:`AllPlaces`, :class:`OdometryWindow`, the signature :class:`Shortlist`);
 * :mod:`~mcsmatch.recognition.prediction`: odometry predictions of a scan's pose in a place
   (:func:`predicted_pose`, :class:`OdometryAnchor`);
 * :mod:`~mcsmatch.recognition.gates`: acceptance gates as strategy objects (odometry, anchored,
   none, mutual);
-* :mod:`~mcsmatch.recognition.recogniser`: the :class:`Recogniser` tying map, matcher, candidates
-  and gate, used by the sequential run, the evaluation and live capture.
+* :mod:`~mcsmatch.recognition.submaps`: local submap (360°) places, the scans of a short stretch
+  fused by odometry;
+* :mod:`~mcsmatch.recognition.recogniser`: the :class:`Recogniser` tying map, matcher, candidates,
+  gate and the sensor-model score, used by the sequential run, the evaluation and live capture;
+  :meth:`Recogniser.query` ranks the places for a scan.
 
 Examples
 --------
@@ -25,7 +28,7 @@ Examples
 
 from __future__ import annotations
 
-from .candidates import AllPlaces, CandidateSelector, OdometryWindow, Query
+from .candidates import AllPlaces, CandidateSelector, OdometryWindow, Query, Shortlist
 from .gates import (
     GATES,
     AnchoredGate,
@@ -40,8 +43,8 @@ from .gates import (
 )
 from .maps import MAP_FORMAT, MAP_VERSION, Edge, Place, TopologicalMap
 from .prediction import OdometryAnchor, predicted_pose
-from .recogniser import Recogniser, match_places, recognise_run
-from .results import PlaceMatch
+from .recogniser import DEFAULT_MIN_SCORE, Recogniser, match_places, recognise_run
+from .results import PlaceMatch, RankedCandidate
 from .selection import (
     Distinctiveness,
     choose_places,
@@ -50,14 +53,16 @@ from .selection import (
     information_matrix,
     path_lengths,
 )
+from .submaps import fuse_features, submap_members
 
 __all__ = [
     "MAP_FORMAT", "MAP_VERSION", "Place", "Edge", "TopologicalMap",
     "Distinctiveness", "distinctiveness", "information_matrix", "path_lengths",
     "choose_places_evenly", "choose_places",
-    "Query", "CandidateSelector", "AllPlaces", "OdometryWindow",
+    "Query", "CandidateSelector", "AllPlaces", "OdometryWindow", "Shortlist",
     "predicted_pose", "OdometryAnchor",
     "GateName", "GATES", "Gate", "NoGate", "OdometryGate", "AnchoredGate", "MutualGate",
     "make_gate", "within_gate", "mutual_validation",
-    "PlaceMatch", "Recogniser", "match_places", "recognise_run",
+    "PlaceMatch", "RankedCandidate", "Recogniser", "match_places", "recognise_run",
+    "DEFAULT_MIN_SCORE", "fuse_features", "submap_members",
 ]
