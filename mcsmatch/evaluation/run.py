@@ -50,7 +50,6 @@ def resolve_matchers(matchers: Any, **params: Any) -> dict[str, Any]:
     """
     from .. import matching
 
-    _ensure_builtin_matchers()
     if isinstance(matchers, Mapping):
         return dict(matchers)
     if isinstance(matchers, str):
@@ -64,17 +63,6 @@ def resolve_matchers(matchers: Any, **params: Any) -> dict[str, Any]:
     if not out:
         raise ValueError("no matcher given")
     return out
-
-
-def _ensure_builtin_matchers() -> None:
-    """Import the optional built-in matcher modules so that they register themselves."""
-    import importlib
-
-    for mod in ("mcsmatch.matching.mcs",):
-        try:
-            importlib.import_module(mod)
-        except ImportError as exc:  # pragma: no cover - only while a matcher is missing
-            logger.debug("matcher module %s unavailable: %s", mod, exc)
 
 
 def _extract_chunk(args: tuple[list[Scan], Any]) -> list[FeatureSet]:
