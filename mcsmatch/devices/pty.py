@@ -9,8 +9,8 @@ and runs the emulator in a background thread; the reader opens ``server.url`` (t
   baud mismatch looks on a real line (PROTOCOLS.md §1.15);
 * paces output at the device's line rate (10 bits per byte), so a 361-value LMS scan takes
   15 ms at 500 kbit/s and 0.76 s at 9600 baud, like the real thing;
-* applies :class:`~mcsmatch.devices.emulators.Faults` (flipped bits, dropped and split bytes,
-  stalls, garbage, disappearance) through a :class:`~mcsmatch.devices.emulators.FaultInjector`.
+* applies :class:`~mcsmatch.devices.emulation.Faults` (flipped bits, dropped and split bytes,
+  stalls, garbage, disappearance) through a :class:`~mcsmatch.devices.emulation.FaultInjector`.
 
 :class:`TcpServer` does the same over a TCP socket (the Ethernet Hokuyo models listen on port
 10940); the reader connects with ``socket://host:port``. :func:`run_emulator` is the library
@@ -229,7 +229,7 @@ class PtyServer(EmulatorServer):
 
     Examples
     --------
-    >>> from mcsmatch.devices.emulators import SickLMSEmulator
+    >>> from mcsmatch.devices.sick import SickLMSEmulator
     >>> with PtyServer(SickLMSEmulator(source=lambda k, a: (a * 0 + 2.0, None))) as srv:
     ...     srv.url.startswith("/dev/")
     True
