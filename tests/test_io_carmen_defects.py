@@ -106,6 +106,40 @@ def test_a_tall_spike_of_real_readings_is_not_taken_for_a_code(tmp_path):
     assert all(s.valid_mask.all() for s in log.scans)
 
 
+def test_the_farthest_reading_of_a_standing_robot_is_not_taken_for_a_code(tmp_path):
+    # a robot standing still: beam 90 sees 12.00 m through a doorway in each of 50 scans and
+    # is the farthest reading of the log; one bearing is no no-return code (it was: 50 real
+    # readings became no-returns)
+    rng = np.random.default_rng(1)
+    room = rng.uniform(2, 6, 180)
+    room[90] = 12.0
+    p = tmp_path / "doorway.log"
+    p.write_text("".join(_flaser(np.round(room + rng.normal(0, 0.002, 180), 2), t=k)
+                         for k in range(50)))
+    log, _ = _quiet_read(p)
+    assert log.max_range == DEFAULT_FLASER_MAX_RANGE
+    assert all(s.valid_mask.all() for s in log.scans)
+    assert sum(s.ranges[90] == 12.0 for s in log.scans) >= 40  # the spike is really there
+
+
+def test_one_corrupt_line_of_identical_values_is_not_taken_for_the_code(tmp_path):
+    # 50 scans with a few 81.91 no-returns each, and one corrupt line reading 500 m on every
+    # beam: the corrupt line is out of range, the 81.91 readings stay no-returns (they became
+    # valid 81.91 m readings when the corrupt value was taken for the code)
+    rng = np.random.default_rng(2)
+    lines = []
+    for k in range(50):
+        r = np.round(rng.uniform(0.5, 20, 180), 3)
+        r[k % 170:k % 170 + 3] = 81.91
+        lines.append(_flaser(np.full(180, 500.0) if k == 25 else r, t=k))
+    p = tmp_path / "corrupt.log"
+    p.write_text("".join(lines))
+    log, msgs = _quiet_read(p)
+    assert log.max_range <= 81.91
+    assert log.n_out_of_range == 180 and any("180 reading(s) above" in m for m in msgs)
+    assert all(not s.valid_mask[np.isclose(s.ranges, 81.91)].any() for s in log.scans)
+
+
 # ----------------------------------------------------------------------------------------------
 # 12.2 / 12.3: killed or disk-full captures stay readable
 # ----------------------------------------------------------------------------------------------

@@ -34,12 +34,14 @@ Conventions of this reader
   (issue 12.1: never from the largest value seen, so one corrupt 500 m reading changes nothing):
 
   1. ``max_range=``, when given.
-  2. The laser's **no-return code**, when the readings show one: a value repeated at least 10
-     times (or within 5 mm of a known code: 32.767, 50, 81.83, 81.91 m) that stands out, with
-     fewer real readings in the metre below it than its own count and at most a tenth of its
-     count above it; the highest such value. ``max_range`` is then 1 mm below the smallest value
-     within 0.1 m under the code that is repeated, near a known code, or the code itself (so a
-     lone real reading in the margin, like aces' 49.91 under its 50.0 code, stays valid).
+  2. The laser's **no-return code**, when the readings show one: a value read at 10 or more
+     bearings in two or more scans (or within 5 mm of a known code: 32.767, 50, 81.83, 81.91 m)
+     that stands out, with fewer real readings in the metre below it than its own count and at
+     most a tenth of its count above it; the highest such value. ``max_range`` is then 1 mm
+     below the smallest value within 0.1 m under the code that is repeated, near a known code,
+     or the code itself (so a lone real reading in the margin, like aces' 49.91 under its 50.0
+     code, stays valid). The spread test keeps a standing robot's farthest beam (one bearing,
+     however many scans) and one corrupt line of identical values from passing as the code.
   3. The declared PARAM ``laser_front_laser_max_range`` / ``robot_front_laser_max``.
   4. :data:`DEFAULT_FLASER_MAX_RANGE`, 81.91 m (the largest SICK code).
 
@@ -548,8 +550,11 @@ class _MaxRange:
 def _choose_max_range(ranges: list[NDArray[np.float64]], params: dict[str, str]) -> _MaxRange:
     """The FLASER maximum range of one file (see the module notes). O(R log R), R readings."""
     allr = np.concatenate(ranges) if ranges else np.zeros(0)
-    allr = allr[np.isfinite(allr)]
-    code = _no_return_code(allr)
+    scan_of = np.repeat(np.arange(len(ranges)), [r.size for r in ranges])
+    beam_of = np.concatenate([np.arange(r.size) for r in ranges]) if ranges else scan_of
+    finite = np.isfinite(allr)
+    allr, scan_of, beam_of = allr[finite], scan_of[finite], beam_of[finite]
+    code = _no_return_code(allr, scan_of, beam_of)
     if code is not None:
         values, counts = np.unique(allr[(allr >= code - NO_RETURN_MARGIN) & (allr <= code)],
                                    return_counts=True)
@@ -571,14 +576,20 @@ def _choose_max_range(ranges: list[NDArray[np.float64]], params: dict[str, str])
                      DEFAULT_FLASER_MAX_RANGE)
 
 
-def _no_return_code(allr: NDArray[np.float64]) -> float | None:
+def _no_return_code(allr: NDArray[np.float64], scan_of: NDArray[np.intp],
+                    beam_of: NDArray[np.intp]) -> float | None:
     """The laser's no-return code in these readings, or None (see the module notes).
 
-    A candidate is a value repeated at least 10 times, or one within 5 mm of a known code. It
-    is the code when it stands out: fewer real readings in the metre below it (down to 0.1 m
+    ``allr`` holds every finite reading, ``scan_of`` / ``beam_of`` the scan and beam index of
+    each. A candidate is a value read at :data:`_MIN_CLUSTER_MODE` (10) or more bearings in two
+    or more scans, or one within 5 mm of a known code. A laser reports its code wherever a beam
+    sees nothing, so at many bearings and in many scans (52 to 361 bearings and 6 to 414 scans
+    in the eight Radish logs); a real surface seen by one beam of a standing robot, or one
+    corrupt line of identical values, is no candidate however often it repeats. A candidate is
+    the code when it stands out: fewer real readings in the metre below it (down to 0.1 m
     under it) than its own count, and at most a tenth of its count above it (readings above
     the code are out of range: a corrupt line, a foreign laser). The highest such candidate
-    wins. O(R log R).
+    wins. O(R log R), plus O(R) for the spread of each value that passes the count tests.
     """
     if allr.size == 0:
         return None
@@ -601,6 +612,11 @@ def _no_return_code(allr: NDArray[np.float64]) -> float | None:
         hi = int(np.searchsorted(values, v - NO_RETURN_MARGIN, side="left"))
         if int(cum[hi] - cum[lo]) >= c:
             continue
+        if not near_known[i]:  # the spread, checked last: O(R) for the few values that get here
+            at = allr == v
+            if (np.unique(beam_of[at]).size < _MIN_CLUSTER_MODE
+                    or np.unique(scan_of[at]).size < 2):
+                continue
         return v
     return None
 
