@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import logging
 import re
-from collections.abc import Callable, Mapping
+import time
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -232,11 +234,16 @@ class SerialReader:
     """Port handling shared by the serial readers (a base class, not part of the protocol).
 
     Opens ``port`` with :func:`open_port` when given a URL (and closes it in :meth:`close`), or
-    uses an already-open pyserial port (left open). Subclasses implement the
-    :class:`LaserReader` methods on top of :meth:`_read_some` and :meth:`_write`.
+    uses an already-open pyserial port (left open). ``framer``, optional, is the protocol's pure
+    byte parser (``feed(bytes) -> list of frames``, ``reset()``); :meth:`_next_frame` pumps the
+    port through it (a reader without one uses :meth:`_read_some` directly). Subclasses
+    implement the :class:`LaserReader` methods on top of :meth:`_next_frame`, :meth:`_write` and
+    :meth:`_new_scan`, and keep :attr:`stats` in step with the framer's counters in
+    :meth:`_sync_stats`.
     """
 
-    def __init__(self, port: str | serial.SerialBase, *, baudrate: int, timeout: float):
+    def __init__(self, port: str | serial.SerialBase, *, baudrate: int, timeout: float,
+                 framer: Any = None):
         if not (isinstance(timeout, (int, float)) and timeout > 0):
             raise DeviceError(f"timeout must be a positive number of seconds, got {timeout!r}")
         if isinstance(port, str):
@@ -252,7 +259,10 @@ class SerialReader:
                 pass
         self.timeout = float(timeout)
         self.stats = ReaderStats()
+        self.framer = framer
+        self._frames: deque[Any] = deque()  # framed, not yet consumed
         self._undecodable = 0
+        self._scan_count = 0
 
     @property
     def port_name(self) -> str:
@@ -268,6 +278,48 @@ class SerialReader:
                               f"device unplugged or switched off?") from exc
         self.stats.bytes_in += len(data)
         return data
+
+    def _sync_stats(self) -> None:
+        """Copy the framer's counters into :attr:`stats` (after every feed)."""
+
+    def _next_frame(self, deadline: float) -> Any:
+        """The next frame off the port, or None once ``time.monotonic()`` reaches ``deadline``."""
+        while not self._frames:
+            if time.monotonic() >= deadline:
+                return None
+            data = self._read_some()
+            if data:
+                self._frames.extend(self.framer.feed(data))
+                self._sync_stats()
+        return self._frames.popleft()
+
+    def _reset_framing(self) -> None:
+        """Forget partial and queued frames (after a rate switch, a probe, a reset)."""
+        self.framer.reset()
+        self._frames.clear()
+
+    def _count_undecodable(self) -> None:
+        """A frame passed the framer's checks but does not decode: count it as a bad frame."""
+        self._undecodable += 1
+        self._sync_stats()
+
+    def _new_scan(self, **fields: Any) -> Scan:
+        """A :class:`Scan` from ``fields``, numbered in arrival order and counted."""
+        scan = Scan(index=self._scan_count, **fields)
+        self._scan_count += 1
+        self.stats.scans += 1
+        return scan
+
+    def scans(self, max_scans: int | None = None, *, timeout: float | None = None
+              ) -> Iterator[Scan]:
+        """Iterate over streamed scans (``start()`` first if not streaming), until ``max_scans``
+        or until the stream ends by itself (a finite SCIP request)."""
+        if not self.streaming:
+            self.start()
+        n = 0
+        while (max_scans is None or n < max_scans) and self.streaming:
+            yield self.read_scan(timeout)
+            n += 1
 
     def _write(self, data: bytes) -> None:
         try:

@@ -9,8 +9,6 @@ from __future__ import annotations
 import logging
 import statistics
 import time
-from collections import deque
-from collections.abc import Iterator
 
 import numpy as np
 import serial
@@ -55,33 +53,20 @@ class HokuyoURG(SerialReader):
 
     def __init__(self, port: str | serial.SerialBase, *, baudrate: int = 19200,
                  timeout: float = 2.0):
-        super().__init__(port, baudrate=baudrate, timeout=timeout)
-        self.parser = scip.ReplyParser()
+        super().__init__(port, baudrate=baudrate, timeout=timeout, framer=scip.ReplyParser())
         self.params = scip.URG_04LX
         self.version: dict[str, str] = {}
         self.unwrap = scip.TimestampUnwrapper()
         self.clock_offset: float | None = None
         self.laser_on = False
         self._stream: scip.ScanRequest | None = None
-        self._replies: deque[scip.ScipReply] = deque()
-        self._scan_count = 0
         self._last_ts: int | None = None
         self._tag = 0
 
     def _sync_stats(self) -> None:
-        self.stats.resyncs = self.parser.resyncs
-        self.stats.crc_errors = self.parser.bad_replies
-        self.stats.bad_frames = self.parser.bad_replies + self._undecodable
-
-    def _next_reply(self, deadline: float) -> scip.ScipReply | None:
-        while not self._replies:
-            if time.monotonic() >= deadline:
-                return None
-            data = self._read_some()
-            if data:
-                self._replies.extend(self.parser.feed(data))
-                self._sync_stats()
-        return self._replies.popleft()
+        self.stats.resyncs = self.framer.resyncs
+        self.stats.crc_errors = self.framer.bad_replies
+        self.stats.bad_frames = self.framer.bad_replies + self._undecodable
 
     def _drain(self, quiet: float = 0.2, limit: float = 2.0) -> None:
         """Read and discard until ``quiet`` seconds pass without data."""
@@ -90,8 +75,7 @@ class HokuyoURG(SerialReader):
         while time.monotonic() < end and time.monotonic() - last < quiet:
             if self._read_some():
                 last = time.monotonic()
-        self.parser.reset()
-        self._replies.clear()
+        self._reset_framing()
 
     def command(self, cmd: str, params: str = "", *, ok: tuple[str, ...] = ("00",),
                 timeout: float | None = None) -> scip.ScipReply:
@@ -112,7 +96,7 @@ class HokuyoURG(SerialReader):
         self._write(line)
         deadline = time.monotonic() + timeout
         while True:
-            r = self._next_reply(deadline)
+            r = self._next_frame(deadline)
             if r is None:
                 raise DeviceTimeout(f"{self.port_name}: no reply to {echo.decode()} within "
                                     f"{timeout:.1f} s (expected '{echo.decode()}' echo + status)")
@@ -138,8 +122,7 @@ class HokuyoURG(SerialReader):
     # bring-up ---------------------------------------------------------------------------
     def _probe(self, timeout: float) -> bool:
         self._flush_input()
-        self.parser.reset()
-        self._replies.clear()
+        self._reset_framing()
         self._write(b"\n")
         try:
             r = self.command("QT", ok=("00", "0E", "E", "0"), timeout=timeout)
@@ -295,12 +278,9 @@ class HokuyoURG(SerialReader):
         angles = p.step_angle(req.start + c * np.arange(data.values.size) + (c - 1) / 2.0)
         ranges = scip.ranges_from_mm(data.values, p)
         device_time = self.unwrap(data.timestamp_ms)
-        scan = Scan(ranges=ranges, angles=angles, timestamp=host_time,
-                    max_range=p.dmax_mm / 1000.0, min_range=p.dmin_mm / 1000.0,
-                    device_timestamp=device_time, index=self._scan_count)
-        self._scan_count += 1
-        self.stats.scans += 1
-        return scan
+        return self._new_scan(ranges=ranges, angles=angles, timestamp=host_time,
+                              max_range=p.dmax_mm / 1000.0, min_range=p.dmin_mm / 1000.0,
+                              device_timestamp=device_time)
 
     def get_scan(self, start: int | None = None, end: int | None = None, cluster: int = 1, *,
                  two_char: bool = False) -> Scan:
@@ -314,8 +294,7 @@ class HokuyoURG(SerialReader):
         try:
             data = scip.decode_scan_reply(r)
         except ProtocolError as exc:
-            self._undecodable += 1
-            self._sync_stats()
+            self._count_undecodable()
             raise ProtocolError(f"{self.port_name}: {exc}") from exc
         return self._to_scan(data, time.monotonic())
 
@@ -326,13 +305,13 @@ class HokuyoURG(SerialReader):
         self.command(req.command, req.line()[2:].decode())
         self._stream = req
         self._remaining = count
-        self.parser.resync_prefixes = (req.echo_prefix(),)
+        self.framer.resync_prefixes = (req.echo_prefix(),)
         self.laser_on = True
 
     def stop_stream(self) -> None:
         """QT, consuming the partial scan in flight until the QT echo (§2.7 step 5)."""
         self._stream = None
-        self.parser.resync_prefixes = ()
+        self.framer.resync_prefixes = ()
         self.command("QT")
         self.laser_on = False
 
@@ -349,7 +328,7 @@ class HokuyoURG(SerialReader):
         deadline = time.monotonic() + timeout
         prefix = req.echo_prefix()
         while True:
-            r = self._next_reply(deadline)
+            r = self._next_frame(deadline)
             if r is None:
                 raise DeviceTimeout(
                     f"{self.port_name}: no {req.command} scan within {timeout:.1f} s "
@@ -357,8 +336,7 @@ class HokuyoURG(SerialReader):
             if not r.valid:
                 continue  # damaged: counted by the parser
             if not r.echo.startswith(prefix):
-                self._undecodable += 1  # a damaged echo (nothing else is in flight)
-                self._sync_stats()
+                self._count_undecodable()  # a damaged echo (nothing else is in flight)
                 continue
             if r.status_text == "00":
                 continue  # the acknowledgement
@@ -370,8 +348,7 @@ class HokuyoURG(SerialReader):
             try:
                 data = scip.decode_scan_reply(r)
             except ProtocolError as exc:
-                self._undecodable += 1
-                self._sync_stats()
+                self._count_undecodable()
                 logger.debug("%s: undecodable scan reply: %s", self.port_name, exc)
                 continue
             if self._last_ts is not None and data.timestamp_ms == self._last_ts:
@@ -381,19 +358,9 @@ class HokuyoURG(SerialReader):
             scan = self._to_scan(data, time.monotonic())
             if req.count and data.request.remaining == 0:
                 self._stream = None
-                self.parser.resync_prefixes = ()
+                self.framer.resync_prefixes = ()
                 self.laser_on = False
             return scan
-
-    def scans(self, max_scans: int | None = None, *, timeout: float | None = None
-              ) -> Iterator[Scan]:
-        """Iterate over streamed scans (starts an unlimited MD stream if none runs)."""
-        if self._stream is None:
-            self.start_stream()
-        n = 0
-        while (max_scans is None or n < max_scans) and self._stream is not None:
-            yield self.read_scan(timeout)
-            n += 1
 
 
 #: Command-specific meanings of statuses (§2.6).

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import logging
 import time
-from collections import deque
-from collections.abc import Iterator
 
 import serial
 
@@ -53,17 +51,15 @@ class SickLMS2xx(SerialReader):
 
     def __init__(self, port: str | serial.SerialBase, *, address: int = 0,
                  baudrate: int = 9600, timeout: float = 2.0, settle: float = 0.1):
-        super().__init__(port, baudrate=baudrate, timeout=timeout)
+        super().__init__(port, baudrate=baudrate, timeout=timeout,
+                         framer=sick.TelegramFramer(replies=True, address=address))
         self.address = address
         self.settle = settle
-        self.framer = sick.TelegramFramer(replies=True, address=address)
         self.measuring_mode = 0
         self.indices = False
         self.streaming = False
         self.type_string: str | None = None
         self.power_on: bytes | None = None
-        self._queue: deque[sick.Telegram | sick.Handshake] = deque()
-        self._scan_count = 0
         self._last_index: int | None = None
         self._index_base = 0
         self._last_status_byte = 0x10
@@ -80,19 +76,6 @@ class SickLMS2xx(SerialReader):
         s.bad_frames = f.crc_errors + f.bad_lengths + self._undecodable
         s.resyncs = f.resyncs
         s.skipped_bytes = f.skipped_bytes
-
-    def _pump(self) -> None:
-        data = self._read_some()
-        if data:
-            self._queue.extend(self.framer.feed(data))
-            self._sync_stats()
-
-    def _next_event(self, deadline: float) -> sick.Telegram | sick.Handshake | None:
-        while not self._queue:
-            if time.monotonic() >= deadline:
-                return None
-            self._pump()
-        return self._queue.popleft()
 
     # commands -------------------------------------------------------------------------
     def transact(self, telegram: bytes, expect: int, *, timeout: float | None = None,
@@ -117,7 +100,7 @@ class SickLMS2xx(SerialReader):
             self._write(telegram)
             deadline = time.monotonic() + timeout
             while True:
-                ev = self._next_event(deadline)
+                ev = self._next_frame(deadline)
                 if ev is None:
                     break
                 if isinstance(ev, sick.Handshake):
@@ -157,8 +140,7 @@ class SickLMS2xx(SerialReader):
         0x06 in garbage proves nothing.
         """
         self._flush_input()
-        self.framer.reset()
-        self._queue.clear()
+        self._reset_framing()
         try:
             self.transact(sick.cmd_mode(sick.MODE_ON_REQUEST, b"", self.address), 0xA0,
                           timeout=timeout, retries=0, what="stop-output reply")
@@ -204,8 +186,7 @@ class SickLMS2xx(SerialReader):
             pass
         self._set_baud(baud)
         time.sleep(self.settle)
-        self.framer.reset()
-        self._queue.clear()
+        self._reset_framing()
         if not self.probe(max(0.5, self.timeout / 2)):
             raise DeviceTimeout(f"{self.port_name}: LMS did not answer at {baud} baud after "
                                 f"the switch")
@@ -360,12 +341,11 @@ class SickLMS2xx(SerialReader):
         """
         self.transact(sick.cmd_reset(self.address), 0x91, what="reset confirmation")
         self._set_baud(9600)
-        self.framer.reset()
-        self._queue.clear()
+        self._reset_framing()
         self.streaming = False
         deadline = time.monotonic() + boot_timeout
         while True:
-            ev = self._next_event(deadline)
+            ev = self._next_frame(deadline)
             if ev is None:
                 raise DeviceTimeout(f"{self.port_name}: no 0x90 power-on telegram within "
                                     f"{boot_timeout:.0f} s after reset")
@@ -379,8 +359,7 @@ class SickLMS2xx(SerialReader):
             m = sick.decode_measurement(t, measuring_mode=self.measuring_mode,
                                         indices=self.indices)
         except ProtocolError as exc:
-            self._undecodable += 1
-            self._sync_stats()
+            self._count_undecodable()
             logger.debug("%s: undecodable B0 telegram: %s", self.port_name, exc)
             return None
         if m.status.raw != self._last_status_byte:
@@ -396,12 +375,9 @@ class SickLMS2xx(SerialReader):
                 self._index_base += (m.scan_index - self._last_index) % 256
             self._last_index = m.scan_index
             device_time = self._index_base / sick.mirror_rate_hz(m.n_values)
-        scan = Scan(ranges=m.ranges, angles=m.angles, timestamp=host_time,
-                    max_range=m.max_range, min_range=0.0,
-                    device_timestamp=device_time, index=self._scan_count)
-        self._scan_count += 1
-        self.stats.scans += 1
-        return scan
+        return self._new_scan(ranges=m.ranges, angles=m.angles, timestamp=host_time,
+                              max_range=m.max_range, min_range=0.0,
+                              device_timestamp=device_time)
 
     def request_scan(self) -> Scan:
         """0x30 01: one complete scan on request (mode 25)."""
@@ -418,7 +394,7 @@ class SickLMS2xx(SerialReader):
         timeout = self.timeout if timeout is None else timeout
         deadline = time.monotonic() + timeout
         while True:
-            ev = self._next_event(deadline)
+            ev = self._next_frame(deadline)
             if ev is None:
                 raise DeviceTimeout(
                     f"{self.port_name}: no B0 measured-values telegram within {timeout:.1f} s "
@@ -429,13 +405,3 @@ class SickLMS2xx(SerialReader):
                     return scan
             elif isinstance(ev, sick.Handshake) and not ev.ack:
                 self.stats.naks += 1
-
-    def scans(self, max_scans: int | None = None, *, timeout: float | None = None
-              ) -> Iterator[Scan]:
-        """Iterate over streamed scans (starts continuous output if needed)."""
-        if not self.streaming:
-            self.start_continuous()
-        n = 0
-        while max_scans is None or n < max_scans:
-            yield self.read_scan(timeout)
-            n += 1
