@@ -416,8 +416,9 @@ def test_odometry_file_interpolates_waits_for_line_ends_and_ages(tmp_path):
 
 
 def test_rawlaser_lines_read_back_as_the_robotlaser_ones_on_a_real_log(intel_path, tmp_path):
-    """The RAWLASER1 rewriting keeps every range bit for bit (real Intel scans, with their
-    no-returns), and only the poses go: odometry and ground truth read back as None."""
+    """RAWLASER1 lines (CarmenWriter(poses=False), capture's log sink) keep every range bit for
+    bit (real Intel scans, with their no-returns), and only the poses go: odometry and ground
+    truth read back as None."""
     from mcsmatch.devices.capture import _LogSink
     from mcsmatch.io.carmen import CarmenWriter
 
@@ -428,8 +429,8 @@ def test_rawlaser_lines_read_back_as_the_robotlaser_ones_on_a_real_log(intel_pat
         for s in scans:
             w.write_scan(s)
     for name in ("raw.log", "raw.log.gz"):
-        sink = _LogSink(str(tmp_path / name), gz=name.endswith(".gz"), raw=True)
-        with CarmenWriter(sink, laser_type=0, header=False) as w:
+        sink = _LogSink(str(tmp_path / name), gz=name.endswith(".gz"))
+        with CarmenWriter(sink, laser_type=0, poses=False) as w:
             for s in bare:
                 w.write_scan(s)
         sink.close()

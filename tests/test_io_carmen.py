@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
 import io
 import math
@@ -521,6 +522,23 @@ def test_writer_scan_without_truth_reads_back_without_truth(tmp_path):
     back = read_carmen(p).scans[0]
     assert back.true_pose is None and back.odometry.isclose(Pose2D(1, 2, 3), atol=1e-6)
     assert read_carmen(p, ground_truth="laser").scans[0].true_pose is not None
+
+
+@pytest.mark.parametrize("suffix", [".log", ".log.gz"])
+def test_scans_without_poses_read_back_without_odometry(tmp_path, suffix):
+    # a laser alone (a bag with no odometry, a RAWLASER log): write_carmen writes RAWLASER1,
+    # not ROBOTLASER1 with an invented 0 0 0 pose that read back as odometry
+    bare = [dataclasses.replace(s, odometry=None, true_pose=None)
+            for s in _scans(np.random.default_rng(8), n_scans=3)]
+    p = tmp_path / f"bare{suffix}"
+    assert write_carmen(p, bare) == 3
+    log = read_carmen(p)
+    assert log.laser == "RAWLASER1" and len(log.scans) == 3
+    for a, b in zip(bare, log.scans, strict=True):
+        _assert_same(a, b)
+    with CarmenWriter(tmp_path / "raw.log", poses=False) as w, \
+            pytest.raises(ScanError, match="has a pose"):
+        w.write_scan(_scans(np.random.default_rng(9), n_scans=1)[0])  # RAWLASER1 would lose it
 
 
 def test_iter_carmen_errors_surface_where_the_bad_line_is(tmp_path, caplog):

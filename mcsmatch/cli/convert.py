@@ -1,7 +1,8 @@
 """``mcsmatch convert SOURCE OUT``: any scan source to a CARMEN log or a ROS bag.
 
 The output format follows ``--to``, or OUT's name: ``*.bag`` a ROS 1 bag; ``*.log``, ``*.gz``,
-``*.clf``, ``*.txt`` a CARMEN log (ROBOTLASER1 and ODOM lines, :func:`mcsmatch.io.write_carmen`);
+``*.clf``, ``*.txt`` a CARMEN log (ODOM and ROBOTLASER1 lines, RAWLASER1 when the source has
+no poses; :func:`mcsmatch.io.write_carmen`);
 any other name a ROS 2 bag directory (sqlite3; ``--to mcap`` for MCAP storage). OUT is never
 overwritten.
 """

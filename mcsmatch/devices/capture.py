@@ -31,7 +31,6 @@ from __future__ import annotations
 import contextlib
 import errno
 import gzip
-import io
 import logging
 import math
 import os
@@ -165,27 +164,11 @@ class CaptureStats:
 
 
 # ============================================================================ the log file
-_RAW_HEADER = (
-    "# CARMEN Logfile\n"
-    "# file format is one message per line\n"
-    "# message_name [message contents] ipc_timestamp ipc_hostname logger_timestamp\n"
-    "# message formats defined: PARAM SYNC RAWLASER1\n"
-    "# RAWLASER1 laser_type start_angle field_of_view angular_resolution maximum_range "
-    "accuracy remission_mode num_readings [range_readings] num_remissions [remissions]\n"
-    "# written by mcsmatch capture: no odometry source, so RAWLASER1 (no pose; odometry "
-    "unknown)\n"
-)
-
-
 class _LogSink:
     """The text file :class:`~mcsmatch.io.carmen.CarmenWriter` writes into during a capture.
 
-    * ``gz``: each ``write`` becomes one complete gzip member (concatenated members are one valid
-      gzip stream), so the file is valid after every write, even if the process is killed;
-    * ``raw``: ``ROBOTLASER1`` lines are rewritten as ``RAWLASER1`` (the pose and velocity
-      fields dropped; ``ODOM`` lines cannot occur: the scans have no odometry), so the log says
-      "no odometry" in CARMEN's own terms.
-
+    With ``gz`` each ``write`` becomes one complete gzip member (concatenated members are one
+    valid gzip stream), so the file is valid after every write, even if the process is killed.
     The file is unbuffered: each write is one ``write(2)`` of whole lines (or one whole member),
     so there is nothing to flush and a killed process cannot leave half of one behind. When a
     write fails (disk full), the file is cut back to the end of the last complete write, so the
@@ -194,30 +177,15 @@ class _LogSink:
 
     mode = "w"  # a text file for CarmenWriter
 
-    def __init__(self, path: str, *, gz: bool, raw: bool):
+    def __init__(self, path: str, *, gz: bool):
         self.name = path
         self._gz = gz
-        self._raw = raw
         self._f = open(path, "wb", buffering=0)  # noqa: SIM115 - closed in close()
         self._good = 0  # bytes of complete writes
         self.closed = False
 
-    @staticmethod
-    def _to_raw(line: str) -> str:
-        tok = line.split(" ")
-        if tok[0] != "ROBOTLASER1":
-            return line
-        n = int(tok[8])
-        n_rem = int(tok[9 + n])
-        end = 10 + n + n_rem
-        return " ".join(["RAWLASER1", *tok[1:end], *tok[end + 11:]])
-
     def write(self, text: str) -> int:
-        out = text
-        if self._raw:
-            out = "".join(self._to_raw(line) + "\n" if line else ""
-                          for line in text.split("\n"))
-        data = out.encode("utf-8")
+        data = text.encode("utf-8")
         if self._gz:
             data = gzip.compress(data, compresslevel=6, mtime=0)
         view = memoryview(data)
@@ -245,31 +213,6 @@ class _LogSink:
         if not self.closed:
             self.closed = True
             self._f.close()
-
-
-class _TextSink:
-    """A caller's text file behind the same RAWLASER1 rewriting (no gzip, no truncation)."""
-
-    mode = "w"
-
-    def __init__(self, f, *, raw: bool):
-        self._f = f
-        self._raw = raw
-        self._binary = isinstance(f, (io.RawIOBase, io.BufferedIOBase)) or \
-            "b" in getattr(f, "mode", "")
-        self.name = getattr(f, "name", None)
-
-    def write(self, text: str) -> int:
-        out = ("".join(_LogSink._to_raw(line) + "\n" if line else ""
-                       for line in text.split("\n")) if self._raw else text)
-        self._f.write(out.encode("utf-8") if self._binary else out)
-        return len(text)
-
-    def flush(self) -> None:
-        self._f.flush()
-
-    def fileno(self) -> int:
-        return self._f.fileno()
 
 
 # ============================================================================== odometry
@@ -713,17 +656,11 @@ def capture(
             reader.connect(**opts)
             stats.device = reader.device_info
             if is_path:
-                sink = _LogSink(path, gz=path.endswith(".gz"), raw=odo_source is None)
-                writer = CarmenWriter(sink, laser_type=entry.laser_type, fsync=fsync,
-                                      header=odo_source is not None)
-                if odo_source is None:
-                    sink.write(_RAW_HEADER)
-            else:
-                tsink = _TextSink(out_path, raw=odo_source is None)
-                writer = CarmenWriter(tsink, laser_type=entry.laser_type, fsync=fsync,
-                                      header=odo_source is not None)
-                if odo_source is None:
-                    tsink.write(_RAW_HEADER)
+                sink = _LogSink(path, gz=path.endswith(".gz"))
+            # no odometry source: RAWLASER1 lines, the CARMEN message without poses
+            writer = CarmenWriter(sink if is_path else out_path, laser_type=entry.laser_type,
+                                  fsync=fsync, poses=odo_source is not None, header=False)
+            writer.write_header()  # a failure here is a write error: the log exists
             writer.write_comment(f"mcsmatch capture: {entry.name} on {stats.port}: "
                                  f"{stats.device}")
         except OSError as exc:

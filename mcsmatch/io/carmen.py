@@ -854,6 +854,16 @@ _HEADER = (
     "# written by mcsmatch: laser pose = ground truth (odometry when unknown), "
     "ranges %.3f m, no return = maximum_range, unknown = 0.000\n"
 )
+_RAW_HEADER = (
+    "# CARMEN Logfile\n"
+    "# file format is one message per line\n"
+    "# message_name [message contents] ipc_timestamp ipc_hostname logger_timestamp\n"
+    "# message formats defined: PARAM SYNC RAWLASER1\n"
+    "# RAWLASER1 laser_type start_angle field_of_view angular_resolution maximum_range "
+    "accuracy remission_mode num_readings [range_readings] num_remissions [remissions]\n"
+    "# written by mcsmatch: no poses, so RAWLASER1 (odometry unknown), "
+    "ranges %.3f m, no return = maximum_range, unknown = 0.000\n"
+)
 _ANGLE_TOL = 1e-6
 
 
@@ -876,25 +886,32 @@ class CarmenWriter:
         Also ``os.fsync`` after every scan (survives power loss; slower).
     header : bool
         Write the ``# CARMEN Logfile`` comment header first.
+    poses : bool
+        True (default): ``ODOM`` + ``ROBOTLASER1`` lines. False: ``RAWLASER1`` lines, the CARMEN
+        message without poses, for scans that have none (a laser alone): they read back with
+        ``odometry=None`` instead of an invented pose; a scan with a pose is then refused.
     hostname : str
         The ``ipc_hostname`` field (no spaces).
 
     Notes
     -----
-    :meth:`write_scan` writes ``ODOM`` (when the scan has odometry) then ``ROBOTLASER1``: ranges
-    with ``%.3f`` (a valid reading never rounds up to the maximum range), no-return readings as
-    the maximum range, unknown ones as ``0.000``; laser pose = ``true_pose`` if known, else the
-    odometry, else zero; robot pose = odometry if known, else the laser pose. Beams must be evenly
-    spaced (within 1e-6 rad). O(n) per scan.
+    :meth:`write_scan` writes ``ODOM`` (when the scan has odometry) then ``ROBOTLASER1`` (or
+    only ``RAWLASER1`` with ``poses=False``): ranges with ``%.3f`` (a valid reading never rounds
+    up to the maximum range), no-return readings as the maximum range, unknown ones as
+    ``0.000``; laser pose = ``true_pose`` if known, else the odometry, else zero; robot pose =
+    odometry if known, else the laser pose. Beams must be evenly spaced (within 1e-6 rad).
+    O(n) per scan.
     """
 
     def __init__(self, path_or_file: str | os.PathLike | IO, *, laser_type: int = 0,
-                 fsync: bool = False, header: bool = True, hostname: str = "mcsmatch"):
+                 fsync: bool = False, header: bool = True, hostname: str = "mcsmatch",
+                 poses: bool = True):
         if not isinstance(laser_type, int) or laser_type < 0:
             raise ValueError(f"laser_type must be a non-negative int, got {laser_type!r}")
         if not hostname or any(c.isspace() for c in hostname):
             raise ValueError(f"hostname must be a non-empty word, got {hostname!r}")
         self._laser_type = laser_type
+        self._poses = bool(poses)
         self._fsync = fsync
         self._hostname = hostname
         self._owns = isinstance(path_or_file, (str, os.PathLike))
@@ -928,7 +945,7 @@ class CarmenWriter:
                                                                str) else None
         self._closed = False
         if header:
-            self._write(_HEADER)
+            self.write_header()
 
     # context manager ------------------------------------------------------------------------
     def __enter__(self) -> CarmenWriter:
@@ -954,6 +971,10 @@ class CarmenWriter:
             except (OSError, AttributeError, io.UnsupportedOperation):
                 logger.debug("fsync not supported on %r", target)
 
+    def write_header(self) -> None:
+        """Write the ``# CARMEN Logfile`` comment header (the constructor's ``header=True``)."""
+        self._write(_HEADER if self._poses else _RAW_HEADER)
+
     def write_comment(self, text: str) -> None:
         """Write ``# text`` (one line per line of ``text``)."""
         lines = str(text).splitlines() or [""]
@@ -967,15 +988,20 @@ class CarmenWriter:
         self._write(f"PARAM {name} {value} 0.000000 {self._hostname} 0.000000\n")
 
     def write_scan(self, scan: Scan) -> None:
-        """Append one scan: an ``ODOM`` line if it has odometry, then ``ROBOTLASER1``.
+        """Append one scan: an ``ODOM`` line if it has odometry, then ``ROBOTLASER1``
+        (``poses=False``: one ``RAWLASER1`` line).
 
         Raises
         ------
         ScanError
-            The beams are not evenly spaced (ROBOTLASER stores start angle and resolution only).
+            The beams are not evenly spaced (CARMEN stores start angle and resolution only), or
+            ``poses=False`` and the scan has a pose (RAWLASER1 would lose it).
         """
         if not isinstance(scan, Scan):
             raise ScanError(f"CarmenWriter.write_scan needs a Scan, got {type(scan).__name__}")
+        if not self._poses and (scan.odometry is not None or scan.true_pose is not None):
+            raise ScanError(f"scan {scan.index} has a pose, but this CARMEN log is written "
+                            "without poses (RAWLASER1; CarmenWriter(poses=False))")
         n = scan.n_beams
         start = float(scan.angles[0]) if n else 0.0
         res = float((scan.angles[-1] - scan.angles[0]) / (n - 1)) if n > 1 else 0.0
@@ -994,17 +1020,22 @@ class CarmenWriter:
         tokens = [f"{v:.3f}" for v in vals]
         for i in np.flatnonzero(scan.no_return_mask):
             tokens[i] = max_str
+        ts = f"{scan.timestamp:.6f}"
+        head = (f"{self._laser_type} {start:.12g} {fov:.12g} {res:.12g} {max_str} 0.01 0 {n} "
+                f"{' '.join(tokens)}{' ' if tokens else ''}0")
+        if not self._poses:
+            self._write(f"RAWLASER1 {head} {ts} {self._hostname} {ts}\n")
+            self.n_scans += 1
+            return
         odo = scan.odometry
         laser_pose = scan.true_pose or odo or Pose2D.identity()
         robot_pose = odo or laser_pose
-        ts = f"{scan.timestamp:.6f}"
         parts = []
         if odo is not None:
             parts.append(f"ODOM {_fmt(odo.x)} {_fmt(odo.y)} {_fmt(odo.theta)} 0 0 0 "
                          f"{ts} {self._hostname} {ts}\n")
         parts.append(
-            f"ROBOTLASER1 {self._laser_type} {start:.12g} {fov:.12g} {res:.12g} {max_str} "
-            f"0.01 0 {n} {' '.join(tokens)}{' ' if tokens else ''}0 "
+            f"ROBOTLASER1 {head} "
             f"{_fmt(laser_pose.x)} {_fmt(laser_pose.y)} {_fmt(laser_pose.theta)} "
             f"{_fmt(robot_pose.x)} {_fmt(robot_pose.y)} {_fmt(robot_pose.theta)} "
             f"0 0 0 0 0 {ts} {self._hostname} {ts}\n"
@@ -1030,13 +1061,20 @@ class CarmenWriter:
             raise MCSMatchError(f"closing CARMEN log failed: {exc}") from exc
 
 
-def write_carmen(path: str | os.PathLike | IO, scans: Iterable[Scan], **kwargs: Any) -> int:
-    """Write scans to a new CARMEN log (ODOM + ROBOTLASER1 lines); return how many were written.
+def write_carmen(path: str | os.PathLike | IO, scans: Iterable[Scan], *,
+                 poses: bool | None = None, **kwargs: Any) -> int:
+    """Write scans to a new CARMEN log; return how many were written.
 
-    ``kwargs`` go to :class:`CarmenWriter` (``laser_type``, ``fsync``, ``header``, ``hostname``).
+    ``poses``: ODOM + ROBOTLASER1 lines (True) or RAWLASER1 lines (False); None (default): True
+    when any scan has odometry or a true pose (the scans are listed first to find out), so scans
+    of a laser alone read back with ``odometry=None``, not an invented 0 0 0. Other ``kwargs``
+    go to :class:`CarmenWriter` (``laser_type``, ``fsync``, ``header``, ``hostname``).
     O(total beams).
     """
-    with CarmenWriter(path, **kwargs) as writer:
+    if poses is None:
+        scans = list(scans)
+        poses = any(s.odometry is not None or s.true_pose is not None for s in scans)
+    with CarmenWriter(path, poses=poses, **kwargs) as writer:
         for scan in scans:
             writer.write_scan(scan)
         return writer.n_scans
