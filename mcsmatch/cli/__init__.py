@@ -33,11 +33,7 @@ shell reports for a Unix tool killed by SIGPIPE)."""
 
 # subcommand modules: each has register(subparsers) and run(args) -> int
 _SUBCOMMANDS = ("demo", "match", "features", "evaluate", "bench", "devices", "convert", "loops",
-               "recognise")
-
-
-# global localisation (issue 11)
-_SUBCOMMANDS += ("localise",)
+               "recognise", "localise")
 
 
 class _Parser(argparse.ArgumentParser):
