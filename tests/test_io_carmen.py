@@ -524,6 +524,34 @@ def test_writer_scan_without_truth_reads_back_without_truth(tmp_path):
     assert read_carmen(p, ground_truth="laser").scans[0].true_pose is not None
 
 
+def test_a_standing_robot_keeps_its_odometry(tmp_path):
+    # each scan's ODOM line repeats the laser pose of the line before (the robot stands still);
+    # it is the robot's odometry, not GMapping's injected copy (scans 1.. read back as None)
+    scans = [Scan.from_fov([1.0, 2.0, 3.0], timestamp=float(k), odometry=Pose2D(1.0, 2.0, 0.5))
+             for k in range(4)]
+    p = tmp_path / "still.log"
+    write_carmen(p, scans)
+    back = read_carmen(p).scans
+    assert all(s.odometry is not None and s.odometry.isclose(Pose2D(1.0, 2.0, 0.5), atol=1e-6)
+               for s in back)
+    assert all(s.true_pose is None for s in back)
+
+
+def test_a_scan_without_odometry_gets_no_invented_ground_truth(tmp_path):
+    # an odometry source that has nothing yet (scan 0) or has a gap (scan 2): CARMEN cannot say
+    # "unknown" in an ODOM log, so scan 2 reads back with the last ODOM, but neither gets the
+    # writer's zero laser pose as ground truth (both read back with true_pose 0 0 0)
+    odo = [None, Pose2D(1.0, 0.5, 0.1), None, Pose2D(3.0, 0.5, 0.1)]
+    scans = [Scan.from_fov([1.0, 2.0, 3.0], timestamp=float(k), odometry=o)
+             for k, o in enumerate(odo)]
+    p = tmp_path / "gaps.log"
+    write_carmen(p, scans)
+    back = read_carmen(p).scans
+    assert [s.true_pose for s in back] == [None] * 4
+    assert back[0].odometry is None and back[2].odometry.isclose(odo[1], atol=1e-6)
+    assert back[3].odometry.isclose(odo[3], atol=1e-6)
+
+
 @pytest.mark.parametrize("suffix", [".log", ".log.gz"])
 def test_scans_without_poses_read_back_without_odometry(tmp_path, suffix):
     # a laser alone (a bag with no odometry, a RAWLASER log): write_carmen writes RAWLASER1,

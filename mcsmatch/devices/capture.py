@@ -105,7 +105,9 @@ class CaptureStats:
     odometry : str
         ``"none"`` (no source: RAWLASER1 lines, odometry unknown) or the source's name.
     scans_without_odometry : int
-        With an odometry source: scans it had no pose for (written without ODOM).
+        With an odometry source: scans it had no pose for (written without ODOM; CARMEN pairs
+        such a scan with the last ODOM before it, so it reads back with the previous scan's
+        odometry, or None before the first).
     stop_reason : str
         ``"scans"``, ``"seconds"``, ``"stopped"`` (the ``stop`` event, e.g. SIGTERM in the
         CLI), ``"interrupted"`` (Ctrl-C), ``"device_error"`` (unplugged, silent; see
@@ -228,7 +230,8 @@ class OdometryFile:
     Calling it with a time ``t`` (epoch seconds) returns the pose at ``t``: interpolated
     between the samples around it (heading along the shorter arc), or the last sample before
     ``t`` when it is at most ``max_age`` seconds old, else None (unknown: the scan is written
-    without odometry rather than with a stale or invented pose).
+    without an ODOM line rather than with a stale or invented pose; see
+    :attr:`CaptureStats.scans_without_odometry` for how it reads back).
 
     Parameters
     ----------

@@ -61,16 +61,18 @@ Conventions of this reader
   line of a log that has ODOM lines gets ``odometry=None``. RAWLASER lines have no pose.
 * **GMapping's injected ODOM lines.** The ``*-corrected`` logs are GMapping outputs: right after
   each FLASER comes an ``ODOM`` line repeating the FLASER's *corrected* pose (timestamp 0). It is
-  not odometry and is never paired. In such a log (at least one injected line) a laser line with
-  no raw ODOM line since the previous laser line gets ``odometry=None`` rather than stale
-  odometry: keyframes are by construction taken after motion. Örebro's log has no raw odometry at
-  all (its ODOM lines are all corrected poses), so most of its scans have ``odometry=None``.
+  not odometry and is never paired (an ODOM line after a ROBOTLASER line whose laser pose equals
+  its robot pose is the robot standing still, not a copy). In such a log (at least one injected
+  line) a laser line with no raw ODOM line since the previous laser line gets ``odometry=None``
+  rather than stale odometry: keyframes are by construction taken after motion. Örebro's log has
+  no raw odometry at all (its ODOM lines are all corrected poses), so most of its scans have
+  ``odometry=None``.
 * **Ground truth.** ``ground_truth="laser"``: ``true_pose`` is the laser pose (FLASER's first
   triple, ROBOTLASER's ``laser_*``); ``"none"``: ``None``; ``"auto"`` (default): like ``"laser"``
   for FLASER (the SLAM-corrected pose of the ``*-corrected`` logs), and for ROBOTLASER unless the
-  laser pose equals the scan's odometry within 1e-6 (the writer's way of saying "no ground truth").
-  ``"auto"`` cannot tell a raw log's odometric laser pose from a corrected one: use ``"none"`` for
-  raw logs.
+  laser pose equals the line's own robot pose within 1e-6 (the writer's way of saying "no ground
+  truth"). ``"auto"`` cannot tell a raw log's odometric laser pose from a corrected one: use
+  ``"none"`` for raw logs.
 * **Timestamps** are the ``logger_timestamp`` (last field). Logs with constant or zero stamps
   (Belgioioso, Örebro) read fine; use :attr:`Scan.index` as the time axis there.
 * **Errors.** A missing or unreadable file raises :class:`~mcsmatch.errors.LogFormatError` (its
@@ -470,8 +472,7 @@ class _Parser:
                         if kind == "ODOM":
                             pose = _parse_odom(tokens)
                             self.n_odom += 1
-                            if just_after is not None and np.allclose(
-                                    pose, just_after, rtol=0.0, atol=_POSE_EQUAL_TOL):
+                            if _same_pose(pose, just_after):
                                 self.n_injected += 1  # GMapping's copy of the corrected pose
                             else:
                                 odom, fresh = pose, True
@@ -490,7 +491,12 @@ class _Parser:
                             else:
                                 raw = _parse_rawlaser(tokens, kind.startswith("ROBOT"))
                             raw.line = lineno
-                            after_laser = raw.laser_pose
+                            # an ODOM line next that repeats this laser pose is GMapping's
+                            # (which writes its corrected pose into both FLASER triples), but
+                            # for a ROBOTLASER whose laser pose is its robot pose (the writer's
+                            # "no ground truth") it is the robot's own next pose (standing still)
+                            after_laser = raw.laser_pose if kind == "FLASER" or not _same_pose(
+                                raw.laser_pose, raw.robot_pose) else None
                             if not survey:
                                 yield raw, odom, fresh
                             fresh = False
@@ -621,6 +627,12 @@ def _no_return_code(allr: NDArray[np.float64], scan_of: NDArray[np.intp],
     return None
 
 
+def _same_pose(a: tuple | None, b: tuple | None) -> bool:
+    """Both poses known and equal within :data:`_POSE_EQUAL_TOL` (metres and radians)."""
+    return (a is not None and b is not None
+            and bool(np.allclose(a, b, rtol=0.0, atol=_POSE_EQUAL_TOL)))
+
+
 def _check_options(on_error: str, ground_truth: str, max_scans: int | None = None) -> None:
     if on_error not in _ON_ERROR:
         raise ValueError(f"on_error must be one of {_ON_ERROR}, got {on_error!r}")
@@ -639,8 +651,8 @@ def _make_scan(raw: _Raw, odom: tuple | None, *, index: int, has_odom: bool,
     true_pose = None
     if raw.laser_pose is not None and ground_truth != "none":
         true_pose = raw.laser_pose
-        if (ground_truth == "auto" and raw.kind != "FLASER" and odometry is not None
-                and np.allclose(raw.laser_pose, odometry, rtol=0.0, atol=_POSE_EQUAL_TOL)):
+        if ground_truth == "auto" and raw.kind != "FLASER" and _same_pose(raw.laser_pose,
+                                                                          raw.robot_pose):
             true_pose = None
     angles = flaser_angles(raw.ranges.size) if raw.angles is None else raw.angles
     max_range = raw.max_range if raw.max_range is not None else flaser_max
@@ -899,8 +911,10 @@ class CarmenWriter:
     only ``RAWLASER1`` with ``poses=False``): ranges with ``%.3f`` (a valid reading never rounds
     up to the maximum range), no-return readings as the maximum range, unknown ones as
     ``0.000``; laser pose = ``true_pose`` if known, else the odometry, else zero; robot pose =
-    odometry if known, else the laser pose. Beams must be evenly spaced (within 1e-6 rad).
-    O(n) per scan.
+    odometry if known, else the laser pose. Beams must be evenly spaced (within 1e-6 rad). A scan
+    without odometry in a log with ODOM lines reads back with the last ODOM before it (CARMEN
+    pairs each laser line with the latest odometry and has no "unknown"), and without ground
+    truth. O(n) per scan.
     """
 
     def __init__(self, path_or_file: str | os.PathLike | IO, *, laser_type: int = 0,
