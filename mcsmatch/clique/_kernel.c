@@ -171,8 +171,12 @@ static HOT int count_words(const word *P, int W)
     return c;
 }
 
-/* greedy sequential colouring of P: the number of colours (an upper bound on its clique) */
-static HOT int colour_count(S *s, const word *P, word *U, word *Q)
+/* greedy sequential colouring of P (BBMC's colour sort; U, Q: W-word scratch): returns the
+ * number of colours (an upper bound on the clique of P) and, when order is not NULL, appends
+ * the vertices of colour >= kmin to order and their colours to col (*cnt of them), in
+ * non-decreasing colour order */
+static HOT int colour_sort(S *s, const word *P, word *U, word *Q, int kmin, int *order, int *col,
+                           int *cnt)
 {
     int W = s->W, k = 0, first = 0;
     memcpy(U, P, sizeof(word) * W);
@@ -182,6 +186,7 @@ static HOT int colour_count(S *s, const word *P, word *U, word *Q)
         k++;
         memset(Q, 0, sizeof(word) * first);
         memcpy(Q + first, U + first, sizeof(word) * (W - first));
+        int keep = order && k >= kmin;
         for (int w = first; w < W; w++) {
             while (Q[w]) {
                 int b = ctz(Q[w]);
@@ -191,6 +196,11 @@ static HOT int colour_count(S *s, const word *P, word *U, word *Q)
                 const word *a = s->adj + (size_t)v * W;
                 for (int x = w; x < W; x++)
                     Q[x] &= ~a[x];
+                if (keep) {
+                    order[*cnt] = v;
+                    col[*cnt] = k;
+                    (*cnt)++;
+                }
             }
         }
         while (first < W && !U[first])
@@ -220,34 +230,8 @@ static HOT void expand(S *s, word *P, int size, int na)
     }
     int *col = order + pc;
     word *Q = U + W, *NP = Q + W;
-    /* colour sort */
-    int k = 0, cnt = 0, first = 0;
-    memcpy(U, P, sizeof(word) * W);
-    while (first < W && !U[first])
-        first++;
-    while (first < W) {
-        k++;
-        memset(Q, 0, sizeof(word) * first);
-        memcpy(Q + first, U + first, sizeof(word) * (W - first));
-        for (int w = first; w < W; w++) {
-            while (Q[w]) {
-                int b = ctz(Q[w]);
-                int v = w * 64 + b;
-                Q[w] &= Q[w] - 1;
-                U[w] &= ~((word)1 << b);
-                const word *a = s->adj + (size_t)v * W;
-                for (int x = w; x < W; x++)
-                    Q[x] &= ~a[x];
-                if (k >= kmin) {
-                    order[cnt] = v;
-                    col[cnt] = k;
-                    cnt++;
-                }
-            }
-        }
-        while (first < W && !U[first])
-            first++;
-    }
+    int cnt = 0;
+    colour_sort(s, P, U, Q, kmin, order, col, &cnt);
     /* branch, highest colour first */
     for (int i = cnt - 1; i >= 0; i--) {
         if (size + col[i] <= s->best_size)
@@ -730,7 +714,7 @@ static int run(S *s, const int32_t *initial, int n_initial, int starts, size_t l
             st->peeled++;
             continue;
         }
-        if (colour_count(s, P, U, U + s->W) < s->best_size) {
+        if (colour_sort(s, P, U, U + s->W, 0, NULL, NULL, NULL) < s->best_size) {
             st->coloured_out++;
             continue;
         }
