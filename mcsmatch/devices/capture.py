@@ -9,9 +9,9 @@ CARMEN log as it arrives. What the log promises:
   flushed. A ``.gz`` log is a sequence of complete gzip members, one per write (RFC 1952 allows
   concatenated members and every gzip reader reads them as one stream), so a process killed
   even with SIGKILL leaves a valid gzip file holding every scan before the one in flight.
-  The cost: each member compresses alone, so the file is about 1.7 times one stream's size
-  (150 emulated 361-beam scans: 353 kB plain, 67 kB as one stream, 116 kB as members), still a
-  third of the plain text.
+  The cost: each member compresses alone, so the file is about 1.6 times one stream's size
+  (150 emulated 361-beam scans: 353 kB plain, 74 kB as one stream at the members' level 6,
+  116 kB as members), still a third of the plain text.
 * **A full disk is an error that says how many scans were written**
   (:class:`CaptureWriteError`); the log holds those scans.
 * **No invented odometry.** A laser alone has no odometry, so by default every scan goes out as
