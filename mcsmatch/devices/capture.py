@@ -28,6 +28,7 @@ Live counters go to ``on_status``.
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import errno
 import gzip
@@ -41,7 +42,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import serial
 
 from ..errors import DeviceError, MCSMatchError
@@ -305,7 +305,7 @@ class OdometryFile:
         self.poll()
         if not self._t:
             return None
-        k = int(np.searchsorted(self._t, t, side="right"))  # samples [0, k) are <= t
+        k = bisect.bisect_right(self._t, t)  # samples [0, k) are <= t; O(log M) on the list
         if k == 0:
             return None
         t0, p0 = self._t[k - 1], self._pose[k - 1]
