@@ -97,7 +97,7 @@ def test_malformed_log_is_one_clear_line(tmp_path, capsys):
 
 @pytest.mark.timeout(60)
 def test_capture_from_an_emulator_over_a_pty(tmp_path, capsys):
-    from mcsmatch.devices.emulators import SickLMSEmulator
+    from mcsmatch.devices import SickLMSEmulator
     from mcsmatch.devices.pty import PtyServer
     from mcsmatch.io.carmen import read_carmen
 
@@ -114,7 +114,7 @@ def test_capture_from_an_emulator_over_a_pty(tmp_path, capsys):
 @pytest.mark.timeout(90)
 def test_capture_with_a_map_prints_recognised_places(tmp_path, capsys):
     """Live recognition: the emulator walks the simulated route from its start, where a place is."""
-    from mcsmatch.devices.emulators import SickLMSEmulator
+    from mcsmatch.devices import SickLMSEmulator
     from mcsmatch.devices.pty import PtyServer
     from mcsmatch.places import TopologicalMap
     from mcsmatch.simulator import simulate_run
