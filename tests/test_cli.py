@@ -30,6 +30,9 @@ def test_match_json_on_the_simulator(capsys):
     # scan 101 is 0.2 m further along the route: the pose agrees with the simulator's truth
     assert abs(d["x"] - d["true"]["x"]) < 0.1 and abs(d["theta"] - d["true"]["theta"]) < 0.03
     assert d["error"]["distance"] < 0.1
+    # the raw scans reach the matcher: the true pose is scored by the sensor model, and well
+    sc = d["score"]
+    assert sc is not None and sc["score"] > 1.0 and sc["hits"] > 10 * max(sc["conflicts"], 1)
 
 
 def test_match_real_log_text_and_plot(intel_path, tmp_path, capsys):
@@ -37,6 +40,7 @@ def test_match_real_log_text_and_plot(intel_path, tmp_path, capsys):
     assert main(["match", str(intel_path), "200", "201", "--plot", str(png)]) == 0
     out = capsys.readouterr().out
     assert "triad: scan 201 against scan 200" in out and "true pose" in out
+    assert "sensor-model score:" in out
     assert png.stat().st_size > 10_000
 
 

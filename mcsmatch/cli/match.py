@@ -38,7 +38,8 @@ def run(args: argparse.Namespace) -> int:
     predicted = None
     if args.gate and ref_scan.odometry is not None and query_scan.odometry is not None:
         predicted = query_scan.odometry.relative_to(ref_scan.odometry)
-    result = matcher.match(ref, query, predicted=predicted)
+    result = matcher.match(ref, query, predicted=predicted, ref_scan=ref_scan,
+                           query_scan=query_scan)  # raw scans: the sensor-model score
     out = result.to_dict()
     out.update(log=args.log, i=args.i, j=args.j, ref_features=ref.n_features,
                query_features=query.n_features)
@@ -73,6 +74,10 @@ def run(args: argparse.Namespace) -> int:
     if result.T_ref_query is not None:
         T = result.T_ref_query
         print(f"  pose of J in I: x={T.x:+.3f} m  y={T.y:+.3f} m  theta={T.theta:+.4f} rad")
+    if result.score is not None:
+        sc = result.score
+        print(f"  sensor-model score: {sc.score:.3f} (overlap {sc.overlap:.2f}, {sc.hits} hits, "
+              f"{sc.conflicts} conflicts)")
     if "true" in out:
         t = out["true"]
         print(f"  true pose:      x={t['x']:+.3f} m  y={t['y']:+.3f} m  "
