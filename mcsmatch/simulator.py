@@ -51,6 +51,7 @@ from .scan import Scan
 
 __all__ = [
     "Person",
+    "PlacedObject",
     "World",
     "corridor_world",
     "LaserModel",
@@ -67,6 +68,9 @@ __all__ = [
     "simulate_run",
     "route_poses",
     "visible_landmarks",
+    "place_objects",
+    "object_world",
+    "visible_objects",
 ]
 
 logger = logging.getLogger(__name__)
@@ -200,6 +204,39 @@ class Person:
 # the world
 # ------------------------------------------------------------------------------------------
 @dataclass(frozen=True, eq=False, slots=True)
+class PlacedObject:
+    """One instance of an object model placed in a :class:`World` (the detection ground truth).
+
+    Attributes
+    ----------
+    name : str
+        The model's name (:class:`mcsmatch.objects.ObjectModel`).
+    pose : Pose2D
+        True pose ``T_world_object`` (m, rad).
+    wall_indices : ndarray of int64, shape (S,)
+        Rows of ``world.walls`` that are the object's polygon sides.
+    circle_indices : ndarray of int64, shape (C,)
+        Rows of ``world.circles`` that are its round parts.
+    """
+
+    name: str
+    pose: Pose2D
+    wall_indices: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    circle_indices: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.pose, Pose2D):
+            raise ScanError("PlacedObject.pose must be a Pose2D")
+        for key in ("wall_indices", "circle_indices"):
+            arr = np.array(getattr(self, key), dtype=np.int64).reshape(-1)
+            if np.any(arr < 0):
+                raise ScanError(f"PlacedObject.{key} must be non-negative")
+            arr.setflags(write=False)
+            object.__setattr__(self, key, arr)
+        object.__setattr__(self, "name", str(self.name))
+
+
+@dataclass(frozen=True, eq=False, slots=True)
 class World:
     """A static 2D environment of wall segments and circles, plus moving people.
 
@@ -222,6 +259,9 @@ class World:
         Radius (m) of the arcs that round the route's corners.
     name : str
         A short name for logs and plots.
+    objects : tuple of PlacedObject
+        Instances of object models placed in the world (:func:`place_objects`): which walls and
+        circles each one is made of, and its true pose. Empty by default.
 
     Attributes
     ----------
@@ -244,6 +284,7 @@ class World:
     route: NDArray[np.float64] | None = None
     route_corner_radius: float = 1.0
     name: str = ""
+    objects: tuple[PlacedObject, ...] = ()
     endpoints: NDArray[np.float64] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -279,10 +320,18 @@ class World:
                 raise ScanError("World.route needs at least three finite vertices")
         radius = _check_finite("World.route_corner_radius", self.route_corner_radius,
                                positive=True)
+        objects = tuple(self.objects)
+        for obj in objects:
+            if not isinstance(obj, PlacedObject):
+                raise ScanError("World.objects must hold PlacedObject objects")
+            if (obj.wall_indices.size and obj.wall_indices.max() >= walls.shape[0]) or (
+                    obj.circle_indices.size and obj.circle_indices.max() >= circles.shape[0]):
+                raise ScanError(f"World.objects: {obj.name!r} refers to a wall or circle the "
+                                "world does not have")
         for name, value in (("walls", walls), ("circles", circles), ("circle_labels", labels),
                             ("people", people), ("endpoints", ends), ("jambs", jambs),
                             ("route", route), ("route_corner_radius", radius),
-                            ("name", str(self.name))):
+                            ("name", str(self.name)), ("objects", objects)):
             object.__setattr__(self, name, value)
 
     @property
@@ -1251,3 +1300,243 @@ def visible_landmarks(world: World, pose: Pose2D, laser: LaserModel | None = Non
         "jamb_indices": j_idx_arr, "jamb_points": j_loc,
         "jamb_is_edge": np.array(j_edge, dtype=bool),
     }
+
+
+# ------------------------------------------------------------------------------------------
+# objects: model instances at known poses (issue 11, item 5)
+# ------------------------------------------------------------------------------------------
+#: Extra margin (m) on the clearance test against obstacle points sampled 1 cm apart.
+_OBSTACLE_SLACK = 0.005
+
+
+def _sample_walls(walls: NDArray[np.float64], spacing: float) -> NDArray[np.float64]:
+    """Points ``(m, 2)`` along every wall segment, at most ``spacing`` (m) apart, ends included."""
+    pts = [np.zeros((0, 2))]
+    for a, b in walls:
+        n = max(2, int(math.ceil(float(np.hypot(*(b - a))) / spacing)) + 1)
+        t = np.linspace(0.0, 1.0, n)[:, None]
+        pts.append(a + t * (b - a))
+    return np.vstack(pts)
+
+
+def _sample_circles(circles: NDArray[np.float64], spacing: float) -> NDArray[np.float64]:
+    """Points ``(m, 2)`` on every circle's rim, at most ``spacing`` (m) apart."""
+    pts = []
+    for x, y, r in circles:
+        n = max(8, int(math.ceil(2 * math.pi * r / spacing)))
+        a = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+        pts.append(np.column_stack([x + r * np.cos(a), y + r * np.sin(a)]))
+    return np.vstack(pts)
+
+
+def _footprint(outline: NDArray[np.float64], spacing: float = 0.05) -> NDArray[np.float64]:
+    """The outline plus a grid of points ``spacing`` (m) apart filling its convex hull."""
+    from scipy.spatial import ConvexHull
+
+    hull = outline[ConvexHull(outline).vertices]  # counter-clockwise
+    lo, hi = outline.min(axis=0), outline.max(axis=0)
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], spacing), np.arange(lo[1], hi[1], spacing))
+    grid = np.column_stack([gx.ravel(), gy.ravel()])
+    edge = np.roll(hull, -1, axis=0) - hull
+    rel = grid[:, None, :] - hull[None, :, :]
+    inside = np.all(edge[None, :, 0] * rel[..., 1] - edge[None, :, 1] * rel[..., 0] >= 0, axis=1)
+    return np.vstack([outline, grid[inside]])
+
+
+def place_objects(world: World, models, *, per_model: int = 3, seed: int = 0,
+                  clearance: float = 0.3, route_clearance: float = 1.1,
+                  max_lateral: float = 2.6, max_tries: int = 4000) -> World:
+    """A copy of ``world`` with ``per_model`` instances of each model placed beside its route.
+
+    Parameters
+    ----------
+    world : World
+        Must have a ``route`` (the robot's); its walls and circles are kept, in order, and the
+        objects' sides and round parts are appended (so ``world.walls[:W]`` and
+        ``world.circles[:C]`` index as before).
+    models : iterable of ObjectModel
+        E.g. :func:`mcsmatch.objects.default_database`. Anything with ``name``, ``outline()``
+        and ``primitives(T)`` works.
+    per_model : int
+        Instances of each model (>= 0).
+    seed : int
+        Seeds the placement (>= 0): the same seed gives the same poses.
+    clearance : float
+        Least distance (m) from an object's outline to any wall, circle or other object. 0.3 m:
+        more than a model's own clearance (0.1 m), so a placed object never looks cluttered, and
+        enough for the extraction to separate it from the wall behind it (``C1 + C2 r`` < 0.3 m
+        within 5 m).
+    route_clearance : float
+        Least distance (m) from an object's footprint to the route. 1.1 m clears the robot's
+        0.2 m weave and the people's lanes (0.8-0.9 m off the route, 0.2 m wide).
+    max_lateral : float
+        Objects stand at most this far (m) sideways of the route, in the corridor the route
+        runs in (a wall never lies between them and the route).
+    max_tries : int
+        Random poses tried per object before giving up.
+
+    Returns
+    -------
+    World
+        With ``objects`` listing each placed instance, its true pose and its primitives.
+
+    Raises
+    ------
+    ScanError
+        Bad arguments, a world without a route, or an object that does not fit after
+        ``max_tries`` poses (the message names it).
+
+    Notes
+    -----
+    Rejection sampling: a route arc length, a side, a sideways offset and a heading, all
+    uniform; kept when the clearances hold for the object's whole footprint (its outline's
+    convex hull: nothing stands between a table's legs) and the first wall sideways of the route
+    lies behind the object within ``max_lateral + 2 clearance`` (so no object stands in a
+    doorway, in a room or in the atrium behind the railing). Deterministic for a seed.
+    Distances through KD-trees of the obstacles sampled 1 cm apart: O(max_tries F log M) per
+    object in the worst case for F footprint points and M obstacle points.
+    """
+    if not isinstance(world, World):
+        raise ScanError(f"world must be a World, got {type(world).__name__}")
+    if world.route is None:
+        raise ScanError(f"world {world.name!r} has no route to place objects beside")
+    if not isinstance(per_model, (int, np.integer)) or per_model < 0:
+        raise ScanError(f"per_model must be a non-negative integer, got {per_model!r}")
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ScanError(f"seed must be a non-negative integer, got {seed!r}")
+    clearance = _check_finite("clearance", clearance, nonnegative=True)
+    route_clearance = _check_finite("route_clearance", route_clearance, nonnegative=True)
+    max_lateral = _check_finite("max_lateral", max_lateral, positive=True)
+    from scipy.spatial import cKDTree
+
+    models = list(models)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x0B1E]))
+    route = _Route(world.route, world.route_corner_radius)
+    route_xy, _, _ = route.at(np.arange(0.0, route.length, 0.02))
+    route_tree = cKDTree(route_xy)
+    walls = [np.asarray(world.walls)]
+    circles = [np.asarray(world.circles)]
+    labels = list(world.circle_labels)
+    n_walls, n_circles = world.walls.shape[0], world.circles.shape[0]
+    placed: list[PlacedObject] = list(world.objects)
+    # everything an object must keep ``clearance`` from, as points 1 cm apart (the distance is
+    # then exact to 5 mm, which ``_OBSTACLE_SLACK`` covers)
+    obstacles = _sample_walls(world.walls, 0.01)
+    if world.circles.shape[0]:
+        obstacles = np.vstack([obstacles, _sample_circles(world.circles, 0.01)])
+    tree = cKDTree(obstacles)
+    all_walls = world.walls
+    shapes = [(np.asarray(m.outline(0.02)),) for m in models]
+    shapes = [(o, _footprint(o)) for (o,) in shapes]
+    for _ in range(int(per_model)):
+        for model, (outline, footprint) in zip(models, shapes, strict=True):
+            for _try in range(int(max_tries)):
+                s = rng.uniform(0.0, route.length)
+                side = 1.0 if rng.random() < 0.5 else -1.0
+                lateral = rng.uniform(route_clearance, max_lateral)
+                theta = rng.uniform(-math.pi, math.pi)
+                p, h, _ = route.at(np.array([s]))
+                normal = np.array([-math.sin(h[0]), math.cos(h[0])])
+                # the object stands in the corridor the route runs in: the first wall sideways
+                # of the route lies behind it (not in front; not a doorway or the atrium open
+                # beyond the corridor)
+                t = _segment_hits(float(p[0][0]), float(p[0][1]), np.array([side * normal[0]]),
+                                  np.array([side * normal[1]]), all_walls)
+                t_wall = float(np.min(t)) if t.size else math.inf
+                if not lateral < t_wall <= max_lateral + 2 * clearance:
+                    continue
+                centre = p[0] + side * lateral * normal
+                T = Pose2D(float(centre[0]), float(centre[1]), float(theta))
+                pts = T.apply(footprint)
+                if np.any(np.isfinite(route_tree.query(pts, distance_upper_bound=route_clearance
+                                                       )[0])):
+                    continue
+                if np.any(np.isfinite(tree.query(pts, distance_upper_bound=clearance
+                                                 + _OBSTACLE_SLACK)[0])):
+                    continue
+                break
+            else:
+                raise ScanError(f"could not place a {model.name!r} beside the route of "
+                                f"{world.name!r} in {max_tries} tries (clearance {clearance} m)")
+            tree = cKDTree(np.vstack([tree.data, T.apply(outline)]))
+            segs, circ = model.primitives(T)
+            w0 = sum(w.shape[0] for w in walls)
+            c0 = sum(c.shape[0] for c in circles)
+            if segs.shape[0]:
+                walls.append(segs)
+                all_walls = np.concatenate(walls)
+            if circ.shape[0]:
+                circles.append(circ)
+                labels += [f"object:{model.name}"] * circ.shape[0]
+            placed.append(PlacedObject(model.name, T, np.arange(w0, w0 + segs.shape[0]),
+                                       np.arange(c0, c0 + circ.shape[0])))
+    logger.debug("placed %d objects in %r (%d walls, %d circles before)", len(placed),
+                 world.name, n_walls, n_circles)
+    return World(walls=np.concatenate(walls), circles=np.concatenate(circles),
+                 circle_labels=tuple(labels), people=world.people,
+                 jambs=world.jambs, route=world.route,
+                 route_corner_radius=world.route_corner_radius, name=world.name,
+                 objects=tuple(placed))
+
+
+def object_world(*, seed: int = 0, per_model: int = 3, n_people: int = 3,
+                 database=None) -> World:
+    """The corridor of :func:`corridor_world` with object models placed beside the route.
+
+    ``place_objects(corridor_world(n_people=n_people, seed=seed), database, per_model=...,
+    seed=seed)`` with the built-in :func:`mcsmatch.objects.default_database` by default: 12
+    objects (three chairs, tables, pillars and bins), the people still walking. The corridor
+    alone (``simulate_run()``'s default) has no objects, so every existing result is unchanged.
+
+    Examples
+    --------
+    >>> w = object_world(seed=0)
+    >>> len(w.objects), sorted({o.name for o in w.objects})
+    (12, ['bin', 'chair', 'pillar', 'table'])
+    """
+    if database is None:
+        from .objects import default_database
+
+        database = default_database()
+    return place_objects(corridor_world(n_people=n_people, seed=seed), database,
+                         per_model=per_model, seed=seed)
+
+
+def visible_objects(world: World, pose: Pose2D, laser: LaserModel | None = None, *,
+                    time: float = 0.0) -> list[dict]:
+    """Ground truth for detection: how many of the laser's beams land first on each object.
+
+    Parameters
+    ----------
+    world : World
+        With ``objects`` (:func:`place_objects`).
+    pose : Pose2D
+        Sensor pose ``T_world_sensor``.
+    laser : LaserModel, optional
+        Beam angles and maximum range (default ``LaserModel()``); noise is not used.
+    time : float
+        Time (s): the people at that time occlude.
+
+    Returns
+    -------
+    list of dict
+        One per object of ``world.objects``, in order: ``index`` (into ``world.objects``),
+        ``name``, ``pose`` (``T_sensor_object``, a Pose2D), ``beams`` (beams whose first hit is
+        one of the object's parts: 0 when hidden or out of view) and ``parts_seen`` (parts hit
+        by at least one beam).
+
+    Notes
+    -----
+    One fan of rays (:func:`trace_rays`): O(n (W + C + K)).
+    """
+    laser = LaserModel() if laser is None else laser
+    hits = trace_rays(world, pose, laser.angles, time=time, max_range=laser.max_range)
+    inv = pose.inv()
+    out = []
+    for k, obj in enumerate(world.objects):
+        on_wall = (hits.kinds == HIT_WALL) & np.isin(hits.indices, obj.wall_indices)
+        on_circle = (hits.kinds == HIT_CIRCLE) & np.isin(hits.indices, obj.circle_indices)
+        parts = np.unique(hits.indices[on_circle]).size + int(np.any(on_wall))
+        out.append({"index": k, "name": obj.name, "pose": inv @ obj.pose,
+                    "beams": int(np.sum(on_wall | on_circle)), "parts_seen": int(parts)})
+    return out

@@ -672,3 +672,77 @@ def test_corridor_wall_profiles_keep_wall_pieces_long():
             else:
                 assert c0 - before >= 0.5 - 1e-9 and after - c1 >= 0.5 - 1e-9, (axis, at, c0)
     assert n_doors == len(doorways) == corridor_world().jambs.shape[0] // 2
+
+
+# ------------------------------------------------------------------------------------------
+# objects at known poses (issue 11 item 5)
+# ------------------------------------------------------------------------------------------
+def test_objects_are_off_by_default_and_placed_deterministically():
+    from mcsmatch.simulator import object_world
+
+    assert corridor_world(seed=0).objects == ()
+    a, b, c = object_world(seed=3), object_world(seed=3), object_world(seed=4)
+    assert [o.pose for o in a.objects] == [o.pose for o in b.objects]
+    assert [o.pose for o in a.objects] != [o.pose for o in c.objects]
+    assert sorted(o.name for o in a.objects) == sorted(["chair", "table", "pillar", "bin"] * 3)
+    base = corridor_world(seed=3)
+    # the corridor's own walls and circles keep their indices; the objects are appended
+    assert np.array_equal(a.walls[:base.walls.shape[0]], base.walls)
+    assert np.array_equal(a.circles[:base.circles.shape[0]], base.circles)
+    assert a.circle_labels[:len(base.circle_labels)] == base.circle_labels
+
+
+def test_placed_objects_keep_their_clearances_and_their_primitives():
+    from mcsmatch.objects import default_database
+    from mcsmatch.simulator import _Route, _footprint, object_world
+
+    db = default_database()
+    w = object_world(seed=1)
+    base = corridor_world(seed=1)
+    route = _Route(w.route, w.route_corner_radius)
+    path, _, _ = route.at(np.arange(0.0, route.length, 0.02))
+    for obj in w.objects:
+        model = db[obj.name]
+        segs, circ = model.primitives(obj.pose)
+        assert np.allclose(w.walls[obj.wall_indices], segs)
+        assert np.allclose(w.circles[obj.circle_indices], circ)
+        foot = obj.pose.apply(_footprint(model.outline(0.02)))
+        assert np.min(np.hypot(*(foot[:, None, :] - path[None]).transpose(2, 0, 1))) >= 1.1
+        ends = base.walls.reshape(-1, 2)
+        d_circ = np.hypot(*(foot[:, None, :] - base.circles[None, :, :2]).transpose(2, 0, 1))
+        assert np.min(d_circ - base.circles[None, :, 2]) >= 0.3 - 0.01
+        assert np.min(np.hypot(*(foot[:, None, :] - ends[None]).transpose(2, 0, 1))) >= 0.3
+
+
+def test_objects_change_only_the_beams_that_hit_them():
+    """The noise draws are per beam, so adding objects leaves every other beam identical."""
+    from mcsmatch.simulator import HIT_CIRCLE, HIT_WALL, object_world, trace_rays
+
+    w = object_world(seed=0)
+    plain = simulate_run(seed=0, n_scans=60)
+    with_objects = simulate_run(seed=0, world=w, n_scans=60)
+    n_w, n_c = corridor_world(seed=0).walls.shape[0], corridor_world(seed=0).circles.shape[0]
+    changed_somewhere = False
+    for a, b in zip(plain.scans, with_objects.scans, strict=True):
+        hits = trace_rays(w, b.true_pose, b.angles, time=b.timestamp, max_range=30.0)
+        on_object = ((hits.kinds == HIT_WALL) & (hits.indices >= n_w)) | (
+            (hits.kinds == HIT_CIRCLE) & (hits.indices >= n_c))
+        same = a.ranges == b.ranges
+        assert np.all(same | on_object)
+        # a beam can hit an object and still read the same only if it was a dropout/no return
+        changed_somewhere |= bool(np.any(~same))
+    assert changed_somewhere
+
+
+def test_place_objects_rejects_what_cannot_fit():
+    from mcsmatch.objects import ObjectModel
+    from mcsmatch.simulator import place_objects
+
+    huge = ObjectModel("hall", polygons=(np.array([[-3, -3], [3, -3], [3, 3], [-3, 3.0]]),))
+    with pytest.raises(ScanError, match="could not place"):
+        place_objects(corridor_world(), [huge], per_model=1, max_tries=50)
+    with pytest.raises(ScanError, match="per_model"):
+        place_objects(corridor_world(), [], per_model=-1)
+    no_route = World(walls=[[[0.0, 0.0], [1.0, 0.0]]], circles=np.zeros((0, 3)), circle_labels=())
+    with pytest.raises(ScanError, match="no route"):
+        place_objects(no_route, [])

@@ -33,7 +33,7 @@ shell reports for a Unix tool killed by SIGPIPE)."""
 
 # subcommand modules: each has register(subparsers) and run(args) -> int
 _SUBCOMMANDS = ("demo", "match", "features", "evaluate", "bench", "devices", "convert", "loops",
-               "recognise", "localise")
+               "recognise", "localise", "detect")
 
 
 class _Parser(argparse.ArgumentParser):

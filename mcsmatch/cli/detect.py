@@ -1,0 +1,179 @@
+"""``mcsmatch detect LOG|sim[:SEED]``: object detection against a model database.
+
+On ``sim[:SEED]`` the corridor is simulated with objects placed beside the route
+(:func:`mcsmatch.simulator.object_world`: three chairs, tables, pillars and bins), every scan is
+searched for every model of the database (``--models DB``, default the built-in one) and the
+detections are judged by the simulator's truth: the objects in view (at least ``--min-beams``
+beams on them), those detected at the threshold (``--min-score``), the false positives, the
+precision-recall curve over the score, the recall at zero false positives and its threshold.
+With ``--json`` one JSON object with at least the keys ``objects``, ``detected``,
+``false_positives``, ``recall_at_zero_fp`` and ``threshold_at_zero_fp`` (and ``curve``).
+``--out DIR`` writes ``detect.json`` (every detection and every object in view), the
+precision-recall figure and a figure of the detections on the scan with the most objects in
+view. On a log without simulated objects there is no truth: the detections are counted per
+model (``objects`` and the rates are null). Library: :mod:`mcsmatch.detection`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "detect", help="detect objects (chairs, tables, pillars, bins) in every scan",
+        description="Match every scan of LOG (a scan source, or 'sim[:SEED]' for the corridor "
+        "with objects placed beside the route) against a database of 2D object models, score "
+        "each candidate by rendering the model into the scan's beams, and (on sim) judge the "
+        "detections by the simulator's truth.")
+    p.add_argument("log", help="a scan source, or sim[:SEED]")
+    p.add_argument("--models", default=None, metavar="DB",
+                   help="model database (JSON, see mcsmatch.objects); default: the built-in one")
+    p.add_argument("--min-score", type=float, default=None,
+                   help="detection threshold in nats (default 8, DetectionParams.min_score)")
+    p.add_argument("--min-beams", type=int, default=10,
+                   help="an object is in view with at least this many beams on it (default 10)")
+    p.add_argument("--every", type=int, default=1, metavar="K",
+                   help="search every K-th scan only (default 1: all)")
+    p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
+    p.add_argument("--json", action="store_true", help="one JSON object")
+    p.add_argument("--out", default=None, help="write detect.json and the figures here")
+    p.set_defaults(run=run)
+
+
+def _sim_seed(source: str) -> int | None:
+    if source == "sim":
+        return 0
+    if source.startswith("sim:"):
+        text = source[4:]
+        if not text.isdigit():
+            from ..errors import MCSMatchError
+
+            raise MCSMatchError(f"{source!r}: the seed after 'sim:' must be a whole number >= 0")
+        return int(text)
+    return None
+
+
+def run(args) -> int:
+    from ..detection import DetectionParams, detect_objects, evaluate_detection
+    from ..errors import MCSMatchError
+    from ..objects import ModelDatabase, default_database
+
+    database = ModelDatabase.load(args.models) if args.models else default_database()
+    params = DetectionParams() if args.min_score is None else DetectionParams(
+        min_score=args.min_score)
+    if args.every < 1:
+        raise MCSMatchError(f"--every must be at least 1, got {args.every}")
+    if args.min_beams < 1:
+        raise MCSMatchError(f"--min-beams must be at least 1, got {args.min_beams}")
+    seed = _sim_seed(args.log)
+    world = None
+    if seed is not None:
+        from ..simulator import object_world, simulate_run
+
+        world = object_world(seed=seed, database=database)  # the database's models placed
+        scans = simulate_run(seed=seed, world=world, n_scans=args.max_scans).scans
+    else:
+        from ._common import load_scans
+
+        scans = load_scans(args.log)
+        if args.max_scans is not None:
+            scans = scans[:max(args.max_scans, 0)]
+    scans = scans[::args.every]
+    if not scans:
+        raise MCSMatchError(f"{args.log}: no scans to search")
+    if world is not None:
+        ev = evaluate_detection(scans, world, database, params, min_beams=args.min_beams)
+        summary = {"log": args.log, **ev.summary(), "curve": ev.curve()}
+        records = {"detections": ev.detections, "truth": ev.truth}
+    else:
+        ev = None
+        per_model: dict[str, int] = {m.name: 0 for m in database}
+        found = []
+        for k, scan in enumerate(scans):
+            for d in detect_objects(scan, database, params):
+                per_model[d.model] += 1
+                found.append({"scan": k * args.every, **d.to_dict()})
+        summary = {"log": args.log, "scans": len(scans), "objects": None,
+                   "detected": len(found), "false_positives": None, "recall_at_zero_fp": None,
+                   "threshold_at_zero_fp": None, "threshold": params.min_score,
+                   "per_model": per_model}
+        records = {"detections": found}
+    if args.out:
+        folder = Path(args.out)
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "detect.json").write_text(json.dumps({"summary": summary, **records},
+                                                       indent=1, default=_jsonable))
+        if ev is not None:
+            _figures(ev, scans, world, database, params, folder)
+    if args.json:
+        print(json.dumps(summary, default=_jsonable))
+    else:
+        _print(summary)
+    sys.stdout.flush()
+    return 0
+
+
+def _jsonable(value):
+    if hasattr(value, "as_xytheta"):
+        return list(value.as_xytheta())
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _fmt(x, spec: str = ".3f") -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
+
+
+def _print(s: dict) -> None:
+    if s["objects"] is None:
+        print(f"{s['log']}: {s['detected']} detections in {s['scans']} scans at score >= "
+              f"{s['threshold']:g} (no ground truth): "
+              + ", ".join(f"{k} {v}" for k, v in s["per_model"].items()))
+        return
+    print(f"{s['log']}: {s['scans']} scans, {s['objects']} objects in view (>= {s['min_beams']} "
+          f"beams)")
+    print(f"  at score >= {s['threshold']:g}: {s['detected']} detected (recall "
+          f"{_fmt(s['recall'])}), {s['false_positives']} false positives (precision "
+          f"{_fmt(s['precision'])})")
+    print(f"  zero false positives: recall {_fmt(s['recall_at_zero_fp'])} at score >= "
+          f"{_fmt(s['threshold_at_zero_fp'], '.2f')} (highest false positive "
+          f"{_fmt(s['max_false_positive_score'], '.2f')})")
+    for name, pm in s["per_model"].items():
+        print(f"  {name:>8}: {pm['detected']}/{pm['objects']} detected, "
+              f"{pm['false_positives']} false positives")
+
+
+def _figures(ev, scans, world, database, params, folder: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")  # the CLI draws to files (the library never calls this)
+    import matplotlib.pyplot as plt
+
+    from ..detection import detect_objects, plot_detections, plot_precision_recall
+    from ..simulator import visible_objects
+
+    fig, ax = plt.subplots(figsize=(6, 5))
+    plot_precision_recall(ax, ev)
+    ax.set_title("object detection: precision against recall over the score")
+    fig.tight_layout()
+    fig.savefig(folder / "detect_precision_recall.png", dpi=120)
+    plt.close(fig)
+    counts: dict[int, int] = {}
+    for t in ev.truth:
+        counts[t["scan"]] = counts.get(t["scan"], 0) + 1
+    if not counts:
+        return
+    k = max(counts, key=lambda i: (counts[i], -i))
+    scan = scans[k]
+    truth = visible_objects(world, scan.true_pose, time=scan.timestamp)
+    dets = detect_objects(scan, database, params, min_score=-math.inf)
+    fig, ax = plt.subplots(figsize=(8, 6))
+    plot_detections(ax, scan, dets, database, truth=truth, threshold=params.min_score)
+    ax.set_title(f"scan {scan.index}: detections (score >= {params.min_score:g} labelled; "
+                 "faint: below), true objects dashed")
+    fig.tight_layout()
+    fig.savefig(folder / "detect_scan.png", dpi=120)
+    plt.close(fig)

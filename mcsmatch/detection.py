@@ -1,0 +1,807 @@
+"""Object detection against a model database, scored by rendering (seed 001, §III.F and §IV.B).
+
+The seed detects chairs in 3D scans "similar to the case of place recognition": features of the
+scan are matched with the features of each model in a database, each match gives a candidate
+pose, and "given a candidate transformation ... we can calculate an expected range image of the
+object", compared with the measured one pixel by pixel; an object is detected when the score is
+above a threshold. In 2D, per scan and per model:
+
+1. **Candidate poses.** The scan's point features (:func:`mcsmatch.extract_features`) against the
+   model's (:meth:`~mcsmatch.objects.ObjectModel.features`):
+
+   * a model of several parts (a chair's or table's legs) goes through the project's MCS matcher
+     (``mcsmatch.get_matcher("mcs")``, §5 of Bailey et al.): its association graph between the
+     model's few points and the scan's points, and up to ``n_cliques`` maximal cliques, each a
+     pose (a second chair in the same scan is a second clique);
+   * a one-part model (a bin, a pillar: one small cluster in a scan, one point feature) is put at
+     each scan point, turned so that its sides follow the dominant direction of the readings
+     around it (two headings, a quarter turn apart; one for a round model).
+
+2. **Refinement.** Each candidate is refined by a few iterations of point-to-outline ICP against
+   the raw readings near it (closest points on the outline, a least-squares rigid fit).
+
+3. **Score** (:func:`score_object`): the model is rendered at the pose into the scan's own beams
+   (ray casting, the parts occluding one another) and each beam's expected range compared with
+   the measured one, with the project's sensor model (:class:`mcsmatch.scoring.SensorModelParams`:
+   tolerance ``k (sigma_0 + sigma_rel r)``, hit and conflict log-likelihood ratios):
+
+   * **hit**: the beam measured the rendered surface (within the tolerance);
+   * **conflict**: the beam measured clearly beyond the rendered surface (or no return): it saw
+     through where the object should be, so the object is not there;
+   * **occluded**: something nearer stopped the beam: it counts for neither side (an object
+     hidden behind another is not evidence against it, and no evidence for it either);
+   * **clutter** (a conflict too): a beam that misses the rendered outline but measured a return
+     within the model's ``clearance`` of it: something stands where the object keeps free space
+     (a "pillar" that is really a wall pilaster, a "bin" that is a box against a wall).
+
+   The score is the total log-likelihood ratio (nats) ``hits * log(p_hit / p_chance) +
+   (conflicts + clutter) * log((1 - p_hit) / (1 - p_chance))``, not a per-beam mean: evidence
+   grows with the beams an object covers, so a far chair seen by five beams cannot outscore a
+   near one seen by thirty.
+
+   A candidate must also stand free: on at least one side of its silhouette the beam just
+   beside it sees beyond it (:attr:`ObjectScore.free_sides`; a face seen between two nearer
+   things could be a piece of wall, and nothing in the scan says otherwise), and on neither
+   side does the surface go on past its edge (:attr:`ObjectScore.attached_sides`: a wall's
+   corner, a cabinet's end).
+
+4. **Suppression.** Overlapping candidates (centres closer than half the sum of their bounding
+   radii, whatever the model: two objects cannot stand in one place) keep the best score.
+
+:func:`evaluate_detection` judges detections against a simulated run's ground truth
+(:func:`mcsmatch.simulator.visible_objects`) and gives the precision-recall curve over the score,
+the recall at zero false positives and its threshold (``mcsmatch detect``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ScanError
+from .extraction import Beyond
+from .features import FeatureSet
+from .geometry import Pose2D, wrap_angle
+from .objects import ModelDatabase, ObjectModel, default_database
+from .scan import Scan
+from .scoring import RangeImage, SensorModelParams
+
+__all__ = [
+    "DetectionParams",
+    "ObjectScore",
+    "Detection",
+    "score_object",
+    "refine_pose",
+    "detect_objects",
+    "DetectionEvaluation",
+    "evaluate_detection",
+    "plot_detections",
+    "plot_precision_recall",
+]
+
+logger = logging.getLogger(__name__)
+
+
+def _object_sensor_model() -> SensorModelParams:
+    return SensorModelParams(sigma_0=0.015, sigma_rel=0.0, k=2.0, window=0, p_hit=0.99,
+                             p_chance=0.2)
+
+
+@dataclass(frozen=True, slots=True)
+class DetectionParams:
+    """Parameters of :func:`detect_objects`; each default says how it was chosen.
+
+    Attributes
+    ----------
+    sensor : SensorModelParams
+        The per-beam sensor model (:mod:`mcsmatch.scoring`), with ``sigma_0 = 0.015`` m,
+        ``sigma_rel = 0`` and ``window = 0``: a rendered object is compared with the very beam it
+        was rendered into, after a local ICP fit, so the tolerance (``k sigma_0`` = 3 cm) is the
+        laser's range noise (1 cm for a SICK LMS, the simulator's) plus the fitted pose's error
+        (about 1 cm), not the scan-to-scan pose error that the place score allows for. A wider
+        tolerance cannot tell a flat side from a round body of the same width (a person's
+        torso, a round bin): at 6 cm a 0.4 m face fits a 0.2 m-radius circle on 70 % of its
+        width. ``k = 2``, ``p_hit = 0.8``,
+        ``p_chance = 0.2`` are the place score's: a hit is worth +1.39 nats, a conflict -1.39.
+    min_score : float
+        Detection threshold (nats). 8.0: at least the evidence of six clean hits more than
+        conflicts, i.e. a likelihood ratio of e^8 ~ 3000 for "the object is there" (beams taken as
+        independent, which overstates the evidence; hence more than the ~7 nats, a ratio of
+        1000, a single decision would need). Not fitted: ``mcsmatch detect`` reports the whole
+        precision-recall curve and the threshold at zero false positives next to it.
+    max_range : float
+        Candidates farther than this (m) are not tried. 8.0: a 5 cm leg is hit by one 0.5°
+        beam at most beyond 5.7 m, so beyond 8 m a chair cannot gather ``min_score``.
+    n_cliques : int
+        Cliques (candidate poses) asked of the MCS matcher per several-part model and scan. 4:
+        up to four chairs in one scan, or the right one among a few look-alikes.
+    distance_tolerance : float
+        The MCS association graph's point-point tolerance (m), 0.08 instead of the place
+        matcher's 0.15: a leg's point is good to about 2 cm, and the models' own spacings
+        (0.42 m, 0.6 m, 1.0 m) must stay apart.
+    icp_iterations : int
+        Point-to-outline ICP iterations (10; it converges in 3-5 from a feature pose).
+    icp_gate : float
+        Readings within this (m) of the outline take part in the first ICP iteration; the gate
+        shrinks by 0.7 per iteration down to 0.05 m. 0.2: the error of a candidate pose from leg
+        centres or a cluster's arc centre.
+    time_limit : float
+        Seconds for one MCS clique search (0.2; the graphs are tiny).
+    """
+
+    sensor: SensorModelParams = field(default_factory=_object_sensor_model)
+    min_score: float = 8.0
+    max_range: float = 8.0
+    n_cliques: int = 4
+    distance_tolerance: float = 0.08
+    icp_iterations: int = 10
+    icp_gate: float = 0.2
+    time_limit: float = 0.2
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.sensor, SensorModelParams):
+            raise ScanError("DetectionParams.sensor must be a SensorModelParams")
+        for name in ("min_score", "max_range", "distance_tolerance", "icp_gate", "time_limit"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ScanError(f"DetectionParams.{name} must be a finite number, got {v!r}")
+        for name in ("max_range", "distance_tolerance", "icp_gate", "time_limit"):
+            if not getattr(self, name) > 0:
+                raise ScanError(f"DetectionParams.{name} must be positive")
+        for name in ("n_cliques", "icp_iterations"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name == "n_cliques"
+                                                                       else 0):
+                raise ScanError(f"DetectionParams.{name} must be a whole number "
+                                f"{'>= 1' if name == 'n_cliques' else '>= 0'}, got {v!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class ObjectScore:
+    """The beam-by-beam comparison of a rendered model with a scan (see the module docstring).
+
+    Attributes
+    ----------
+    score : float
+        Total log-likelihood ratio (nats); higher is better.
+    hits, conflicts, occluded, unknown, clutter : int
+        Beams of each outcome. ``hits + conflicts + occluded + unknown`` beams hit the rendered
+        outline (``rendered``); ``unknown`` ones had no usable reading (NaN, error code).
+        ``clutter`` beams missed it but measured a return within the model's clearance.
+    rendered : int
+        Beams the rendered outline covers.
+    free_sides : int
+        Sides (0, 1 or 2) of the rendered silhouette where the beam just outside it saw beyond
+        the object (by more than the clearance): the object stands free there. With 0 the
+        object could be part of a larger surface seen between two nearer things (a piece of
+        wall between two people), which no beam of this scan can rule out:
+        :func:`detect_objects` does not report it.
+    attached_sides : int
+        Sides where the beam just outside the silhouette measured a surface within the model's
+        clearance of its outline: the surface goes on past the object's edge (a box that is a
+        wall's corner, a bin that is the end of a cabinet), so it does not stand free there.
+        :func:`detect_objects` does not report a candidate with an attached side.
+    """
+
+    score: float
+    hits: int
+    conflicts: int
+    occluded: int
+    unknown: int
+    clutter: int
+    rendered: int
+    free_sides: int = 0
+    attached_sides: int = 0
+
+    def to_dict(self) -> dict[str, float | int]:
+        return {name: getattr(self, name) for name in self.__dataclass_fields__}
+
+
+_ZERO = ObjectScore(0.0, 0, 0, 0, 0, 0, 0)
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class Detection:
+    """One detected object: which model, where, and how well the scan supports it.
+
+    Attributes
+    ----------
+    model : str
+        The model's name.
+    pose : Pose2D
+        ``T_sensor_object``: the object's pose in the scan's sensor frame (m, rad).
+    score : float
+        :attr:`ObjectScore.score` at that pose (nats).
+    evidence : ObjectScore
+    support : int
+        Feature correspondences behind the candidate (clique size; 1 for a one-part model).
+    """
+
+    model: str
+    pose: Pose2D
+    score: float
+    evidence: ObjectScore
+    support: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"model": self.model, "pose": list(self.pose.as_xytheta()),
+                "score": self.score, "support": self.support,
+                "evidence": self.evidence.to_dict()}
+
+
+def _image(scan: Scan | RangeImage) -> RangeImage:
+    if isinstance(scan, RangeImage):
+        return scan
+    if isinstance(scan, Scan):
+        return RangeImage(scan)
+    raise ScanError(f"expected a Scan or a RangeImage, got {type(scan).__name__}")
+
+
+def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: Pose2D,
+                 params: DetectionParams | None = None) -> ObjectScore:
+    """Score ``model`` standing at ``T_sensor_object`` against the measured beams of ``scan``.
+
+    Parameters
+    ----------
+    scan : Scan or RangeImage
+        The measured scan (a :class:`~mcsmatch.scoring.RangeImage` when scored many times).
+    model : ObjectModel
+    T_sensor_object : Pose2D
+        Candidate pose of the object in the sensor frame.
+    params : DetectionParams, optional
+
+    Returns
+    -------
+    ObjectScore
+        All zero when the sensor is inside the model's bounding circle or no beam covers it.
+
+    Notes
+    -----
+    Seed 001 §III.F: the expected range image of the object at the candidate pose, compared
+    pixel by pixel with the measured one. Only the beams within the model's angular extent
+    (bounding radius plus clearance) are rendered: O(b (C + S)) for ``b`` such beams.
+
+    Examples
+    --------
+    >>> from mcsmatch.objects import default_database
+    >>> from mcsmatch.simulator import World, render_scan
+    >>> pillar = default_database()["pillar"]
+    >>> at = Pose2D(3.0, 0.5, 0.3)
+    >>> segs, _ = pillar.primitives(at)
+    >>> scan = render_scan(World(walls=segs, circles=np.zeros((0, 3)), circle_labels=()),
+    ...                    Pose2D(), rng=0)
+    >>> good, bad = score_object(scan, pillar, at), score_object(scan, pillar, Pose2D(3.0, 1.5, 0))
+    >>> good.hits > 10, good.conflicts, bad.score < 0 < good.score
+    (True, 0, True)
+    """
+    params = params or DetectionParams()
+    if not isinstance(model, ObjectModel):
+        raise ScanError(f"model must be an ObjectModel, got {type(model).__name__}")
+    if not isinstance(T_sensor_object, Pose2D):
+        raise ScanError("T_sensor_object must be a Pose2D")
+    image = _image(scan)
+    d = T_sensor_object.distance
+    if d <= model.radius or image.n_beams == 0:
+        return _ZERO
+    bearing = math.atan2(T_sensor_object.y, T_sensor_object.x)
+    reach = min(1.0, (model.radius + model.clearance) / d)
+    step = float(np.median(np.diff(image.angles))) if image.n_beams > 1 else 0.0
+    rel = np.abs(wrap_angle(image.angles - bearing))
+    sel = np.flatnonzero(rel <= math.asin(reach) + step)
+    if sel.size == 0:
+        return _ZERO
+    angles = image.angles[sel]
+    expected = model.render(T_sensor_object, angles)
+    surface, free = image.surface[sel], image.free_range[sel]
+    sp = params.sensor
+    rendered = np.isfinite(expected) & (expected < image.max_range)
+    exp_r = np.where(rendered, expected, 0.0)
+    tol = sp.k * (sp.sigma_0 + sp.sigma_rel * exp_r)
+    with np.errstate(invalid="ignore"):
+        hit = rendered & (np.abs(surface - exp_r) <= tol)
+        conflict = rendered & ~hit & (free > exp_r + tol)
+        occluded = rendered & ~hit & (free < exp_r - tol)
+    unknown = rendered & ~(hit | conflict | occluded)
+    others = ~rendered & np.isfinite(surface)
+    clutter = 0
+    if np.any(others) and model.clearance > 0:
+        r, a = surface[others], angles[others]
+        local = T_sensor_object.inv().apply(np.column_stack([r * np.cos(a), r * np.sin(a)]))
+        _, dist = model.closest_points(local)
+        # on the outline within the tolerance: the object's own edge, missed by the rendering
+        # by less than the pose error (neither side); beyond it but within the clearance: clutter
+        edge_tol = sp.k * sp.sigma_0
+        inside = model.contains(local)
+        clutter = int(np.sum(((dist > edge_tol) & (dist <= model.clearance)) | (inside & (dist > edge_tol))))
+    n_hit, n_conf = int(hit.sum()), int(conflict.sum())
+    # a hit is worth more the closer it is: the Gaussian log-density of its residual, relative
+    # to its mean (a hit at one sigma is worth the sensor model's hit weight, a perfect one half
+    # a nat more, one at the tolerance k = 2 sigmas 1.5 nats less)
+    z2 = ((surface[hit] - exp_r[hit]) / sp.sigma_0) ** 2
+    score = (float(np.sum(sp.hit_weight + 0.5 - 0.5 * z2))
+             + sp.conflict_weight * (n_conf + clutter))
+    # the silhouette: the beams just outside the rendered outline, either side
+    free_sides = attached_sides = 0
+    idx = np.flatnonzero(rendered)
+    if idx.size:
+        inv = T_sensor_object.inv()
+        edge_tol = sp.k * sp.sigma_0
+        for end, direction in ((idx[0], -1), (idx[-1], 1)):
+            # walk out past one reading on the object's own outline (a rendering that misses
+            # its edge by the pose error); the first reading off it decides
+            for step_out in (1, 2):
+                nb = int(sel[end]) + direction * step_out
+                if not 0 <= nb < image.n_beams:
+                    break
+                if np.isfinite(image.surface[nb]):
+                    r, a = image.surface[nb], image.angles[nb]
+                    _, dist = model.closest_points(inv.apply([[r * math.cos(a),
+                                                               r * math.sin(a)]]))
+                    if dist[0] <= edge_tol and step_out == 1:
+                        continue
+                    if dist[0] <= model.clearance:
+                        attached_sides += 1
+                        break
+                if image.free_range[nb] > expected[end] + max(model.clearance, tol[end]):
+                    free_sides += 1
+                break
+    return ObjectScore(float(score), n_hit, n_conf, int(occluded.sum()), int(unknown.sum()),
+                       clutter, int(rendered.sum()), free_sides, attached_sides)
+
+
+def _rigid_fit(src: NDArray[np.float64], dst: NDArray[np.float64],
+               rotate: bool) -> Pose2D:
+    """Least-squares ``T`` with ``T.apply(src) ~ dst`` (proper rotation; translation only if not
+    ``rotate``)."""
+    cs, cd = src.mean(axis=0), dst.mean(axis=0)
+    if not rotate:
+        t = cd - cs
+        return Pose2D(float(t[0]), float(t[1]), 0.0)
+    a, b = src - cs, dst - cd
+    num = float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
+    den = float(np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]))
+    th = math.atan2(num, den)
+    c, s = math.cos(th), math.sin(th)
+    t = cd - np.array([c * cs[0] - s * cs[1], s * cs[0] + c * cs[1]])
+    return Pose2D(float(t[0]), float(t[1]), th)
+
+
+def refine_pose(model: ObjectModel, T_sensor_object: Pose2D, points: NDArray[np.float64],
+                params: DetectionParams | None = None) -> Pose2D:
+    """Point-to-outline ICP of ``model`` against readings ``points`` ``(n, 2)`` (sensor frame).
+
+    Each iteration pairs every reading within the gate (``icp_gate``, shrinking by 0.7 down to
+    0.05 m) with its closest outline point and fits the rigid motion by least squares; a round
+    one-part model (``symmetry = 0``) only moves. Stops when fewer than three readings are within
+    the gate or the step is below 1 mm and 1 mrad. O(iterations n (C + S)).
+    """
+    params = params or DetectionParams()
+    T = T_sensor_object
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    rotate = model.symmetry != 0
+    for it in range(params.icp_iterations):
+        gate = max(0.05, params.icp_gate * 0.7 ** it)
+        local = T.inv().apply(pts)
+        cp, dist = model.closest_points(local)
+        m = dist < gate
+        if int(m.sum()) < 3:
+            break
+        T_new = _rigid_fit(cp[m], pts[m], rotate)
+        step = T.inv() @ T_new
+        T = T_new
+        if step.distance < 1e-3 and abs(step.theta) < 1e-3:
+            break
+    return T
+
+
+def _polish(image: RangeImage, model: ObjectModel, T: Pose2D, ev: ObjectScore,
+            params: DetectionParams) -> tuple[Pose2D, ObjectScore]:
+    """Coordinate ascent of the score over small moves of the pose (1 and 0.5 cm, 10 and 5
+    mrad, in the object's frame): ICP cannot place a face seen head-on along itself, the
+    silhouette's beams can. At most 4 rounds of 6 moves per step size."""
+    for step, turn in ((0.01, 0.01), (0.005, 0.005)):
+        for _ in range(4):
+            best = None
+            for dx, dy, dt in ((step, 0, 0), (-step, 0, 0), (0, step, 0), (0, -step, 0),
+                               (0, 0, turn), (0, 0, -turn)):
+                if dt and model.symmetry == 0:
+                    continue
+                cand = T @ Pose2D(dx, dy, dt)
+                e = score_object(image, model, cand, params)
+                if e.score > (best[1].score if best else ev.score) + 1e-9:
+                    best = (cand, e)
+            if best is None:
+                break
+            T, ev = best
+    return T, ev
+
+
+def _dominant_direction(pts: NDArray[np.float64]) -> float:
+    """Direction (rad) of the principal axis of points ``(n, 2)`` (0 for fewer than 2)."""
+    if pts.shape[0] < 2:
+        return 0.0
+    c = pts - pts.mean(axis=0)
+    w, v = np.linalg.eigh(c.T @ c)
+    return float(math.atan2(v[1, 1], v[0, 1]))
+
+
+_MATCHERS: dict[tuple[float, int, float], Any] = {}
+
+
+def _mcs(params: DetectionParams):
+    key = (params.distance_tolerance, params.n_cliques, params.time_limit)
+    if key not in _MATCHERS:
+        from .matching.registry import get_matcher
+
+        _MATCHERS[key] = get_matcher("mcs", use_lines=False,
+                                     distance_tolerance=params.distance_tolerance,
+                                     n_hypotheses=params.n_cliques,
+                                     time_limit=params.time_limit, max_nfa=None)
+    return _MATCHERS[key]
+
+
+def _candidates(model: ObjectModel, fs: FeatureSet, clusters: list,
+                params: DetectionParams) -> list[tuple[Pose2D, int]]:
+    """Candidate poses ``T_sensor_object`` with their support, before refinement."""
+    out: list[tuple[Pose2D, int]] = []
+    if model.n_parts >= 2:
+        if fs.n_points < 2:
+            return out
+        cands = _mcs(params).candidates(model.features(), fs)
+        for h in cands.hypotheses:
+            if h.correspondences.shape[0] >= 2:
+                out.append((h.T_ref_query.inv(), int(h.correspondences.shape[0])))
+        return out
+    centre0 = model.parts_centres()[0]
+    span = 2.0 * model.radius + 0.05
+    for cl in clusters:
+        # a free-standing one-part object is a cluster of its own that fits inside the model
+        if cl.n_readings < 3 or cl.extent > span:
+            continue
+        # ...whose ends are seen: at the field of view's limit the surface may continue outside
+        if Beyond.BOUNDARY in (cl.left, cl.right):
+            continue
+        pts = cl.points
+        c = pts.mean(axis=0)
+        c = c + (math.pi / 4) * 0.5 * cl.extent * c / max(float(np.hypot(*c)), 1e-9)
+        if model.symmetry == 0:
+            headings = [0.0]
+        else:  # from the readings' main direction, in eighth turns over the symmetry period
+            # (the main direction of a box seen across a corner is 45 degrees off its sides)
+            phi = _dominant_direction(pts)
+            period = 2 * math.pi / model.symmetry
+            headings = [phi + k * math.pi / 8 for k in range(int(round(period / (math.pi / 8))))]
+        for th in headings:
+            off = Pose2D(0.0, 0.0, th).apply(centre0[None, :])[0]
+            out.append((Pose2D(float(c[0] - off[0]), float(c[1] - off[1]), th), 1))
+    return out
+
+
+def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] | None = None,
+                   params: DetectionParams | None = None, *, features: FeatureSet | None = None,
+                   min_score: float | None = None) -> list[Detection]:
+    """Detect the database's objects in one scan (seed 001 §III.F; steps in the module docstring).
+
+    Parameters
+    ----------
+    scan : Scan
+    database : ModelDatabase or iterable of ObjectModel, optional
+        Default :func:`mcsmatch.objects.default_database`.
+    params : DetectionParams, optional
+    features : FeatureSet, optional
+        The scan's features if already extracted (``extract_features(scan)``).
+    min_score : float, optional
+        Keep detections scoring at least this (default ``params.min_score``); ``-inf`` keeps
+        every candidate that survives suppression (for a precision-recall curve).
+
+    Returns
+    -------
+    list of Detection
+        Best score first, at most one per place (suppression across models).
+
+    Notes
+    -----
+    Per model: one MCS search (a several-part model) or one candidate per scan point (a
+    one-part model), each refined and scored: about 5-30 ms per 361-beam scan for the four
+    built-in models.
+
+    Examples
+    --------
+    >>> from mcsmatch.simulator import World, render_scan
+    >>> db = default_database()
+    >>> at = Pose2D(2.0, -0.5, 0.4)
+    >>> segs, legs = db["chair"].primitives(at)
+    >>> w = World(walls=[[[6.0, -5.0], [6.0, 5.0]]], circles=legs, circle_labels=("leg",) * 4)
+    >>> found = detect_objects(render_scan(w, Pose2D(), rng=1), db)
+    >>> found[0].model, found[0].pose.isclose(at, atol=0.03, atol_theta=0.05)
+    ('chair', True)
+    """
+    from .extraction import cluster_scan, extract_features
+
+    if not isinstance(scan, Scan):
+        raise ScanError(f"detect_objects needs a Scan, got {type(scan).__name__}")
+    params = params or DetectionParams()
+    models = list(default_database() if database is None else database)
+    threshold = params.min_score if min_score is None else float(min_score)
+    fs = extract_features(scan) if features is None else features
+    keep = np.hypot(fs.points[:, 0], fs.points[:, 1]) <= params.max_range if fs.n_points \
+        else np.zeros(0, bool)
+    fs = fs.subset(np.flatnonzero(keep), ()) if fs.n_points else fs.points_only()
+    image = RangeImage(scan)
+    readings = image.points
+    clusters = [c for c in cluster_scan(scan)
+                if float(np.min(c.ranges)) <= params.max_range]
+    cands: list[Detection] = []
+    for model in models:
+        for T0, support in _candidates(model, fs, clusters, params):
+            c = T0.translation
+            near = readings[np.hypot(*(readings - c).T) <= model.radius + params.icp_gate]
+            T = refine_pose(model, T0, near, params)
+            if T.distance > params.max_range + model.radius:
+                continue
+            ev = score_object(image, model, T, params)
+            if ev.score >= 0.5 * params.min_score:
+                T, ev = _polish(image, model, T, ev, params)
+            if ev.free_sides < 2 or ev.attached_sides:
+                continue
+            cands.append(Detection(model.name, T, ev.score, ev, support))
+    radius = {m.name: m.radius for m in models}
+    cands.sort(key=lambda d: -d.score)
+    kept: list[Detection] = []
+    for d in cands:
+        if all(math.hypot(d.pose.x - k.pose.x, d.pose.y - k.pose.y)
+               >= 0.5 * (radius[d.model] + radius[k.model]) for k in kept):
+            kept.append(d)
+    return [d for d in kept if d.score >= threshold]
+
+
+# ------------------------------------------------------------------------------------------
+# evaluation against ground truth
+# ------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class DetectionEvaluation:
+    """Detections of a run judged against its ground truth (:func:`evaluate_detection`).
+
+    Attributes
+    ----------
+    detections : list of dict
+        One per candidate (every score): ``scan``, ``model``, ``pose`` (x, y, theta in the
+        sensor frame), ``score``, ``evidence``, ``outcome`` (``"tp"``, ``"fp"`` or
+        ``"ignored"``: it found a true object that is visible but not *in view*, below
+        ``min_beams``, so it counts neither way), ``object`` (index into ``world.objects`` or
+        None), ``position_error`` (m) and ``heading_error`` (rad, modulo symmetry) when matched.
+    truth : list of dict
+        One per object in view per scan: ``scan``, ``object``, ``model``, ``beams``,
+        ``distance`` (m), ``score`` (of the detection that found it, None if none did).
+    min_beams : int
+    threshold : float
+        The operating threshold used for ``detected`` and ``false_positives``.
+    """
+
+    detections: list[dict]
+    truth: list[dict]
+    min_beams: int
+    threshold: float
+    n_scans: int
+    seconds: float = 0.0
+
+    def curve(self) -> list[dict[str, float]]:
+        """The precision-recall curve: one point per distinct score of a tp or fp detection.
+
+        Each point: ``threshold`` (detections scoring at least this are kept), ``recall``
+        (found objects in view / objects in view), ``precision``, ``tp``, ``fp``.
+        """
+        scored = sorted(((d["score"], d["outcome"]) for d in self.detections
+                         if d["outcome"] != "ignored"), key=lambda t: -t[0])
+        n = len(self.truth)
+        out, tp, fp = [], 0, 0
+        for i, (s, outcome) in enumerate(scored):
+            tp += outcome == "tp"
+            fp += outcome == "fp"
+            if i + 1 < len(scored) and scored[i + 1][0] == s:
+                continue
+            out.append({"threshold": float(s), "recall": tp / n if n else float("nan"),
+                        "precision": tp / (tp + fp), "tp": tp, "fp": fp})
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON summary: ``objects``, ``detected``, ``false_positives``,
+        ``recall_at_zero_fp``, ``threshold_at_zero_fp`` and more (see ``mcsmatch detect``)."""
+        n = len(self.truth)
+        tp_scores = np.array([d["score"] for d in self.detections if d["outcome"] == "tp"])
+        fp_scores = np.array([d["score"] for d in self.detections if d["outcome"] == "fp"])
+        max_fp = float(fp_scores.max()) if fp_scores.size else -math.inf
+        above = tp_scores[tp_scores > max_fp]
+        at_t = lambda arr: int(np.sum(arr >= self.threshold))  # noqa: E731
+        per_model: dict[str, dict[str, int]] = {}
+        for t in self.truth:
+            pm = per_model.setdefault(t["model"], {"objects": 0, "detected": 0,
+                                                   "false_positives": 0})
+            pm["objects"] += 1
+            pm["detected"] += int(t["score"] is not None and t["score"] >= self.threshold)
+        for d in self.detections:
+            if d["outcome"] == "fp" and d["score"] >= self.threshold:
+                per_model.setdefault(d["model"], {"objects": 0, "detected": 0,
+                                                  "false_positives": 0})["false_positives"] += 1
+        return {
+            "scans": self.n_scans,
+            "objects": n,
+            "min_beams": self.min_beams,
+            "threshold": self.threshold,
+            "detected": at_t(tp_scores),
+            "false_positives": at_t(fp_scores),
+            "recall": at_t(tp_scores) / n if n else None,
+            "precision": (at_t(tp_scores) / (at_t(tp_scores) + at_t(fp_scores))
+                          if at_t(tp_scores) + at_t(fp_scores) else None),
+            "recall_at_zero_fp": int(above.size) / n if n else None,
+            "threshold_at_zero_fp": float(above.min()) if above.size else None,
+            "max_false_positive_score": max_fp if fp_scores.size else None,
+            "per_model": per_model,
+            "seconds": self.seconds,
+        }
+
+
+def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | None = None,
+                       params: DetectionParams | None = None, *, laser=None,
+                       min_beams: int = 10, match_distance: float = 0.2,
+                       match_heading: float = 0.3,
+                       progress: Callable[[int, int], None] | None = None
+                       ) -> DetectionEvaluation:
+    """Detect objects in every scan of a simulated run and judge them by the world's truth.
+
+    Parameters
+    ----------
+    scans : sequence of Scan
+        With ``true_pose`` (``T_world_sensor``) and ``timestamp`` (people move).
+    world : World
+        With ``objects`` (:func:`mcsmatch.simulator.object_world`).
+    database : ModelDatabase, optional
+        Default :func:`mcsmatch.objects.default_database`; it must hold every placed model.
+    params : DetectionParams, optional
+        ``params.min_score`` is the operating threshold; every candidate is kept for the curve.
+    laser : LaserModel, optional
+        For the truth's beams (default ``LaserModel()``, the simulator's).
+    min_beams : int
+        An object is *in view* when at least this many beams land first on it (default 10: at
+        the default threshold of 8 nats a detection needs six clean hits more than conflicts;
+        ten beams leave room for noise and people. Objects seen by fewer beams are not counted
+        in the recall, and detecting them is not a false positive).
+    match_distance, match_heading : float
+        A detection finds a true object of the same model within this position error (m) and
+        heading error (rad, modulo the model's symmetry).
+    progress : callable, optional
+        ``progress(done, total)`` after each scan.
+
+    Returns
+    -------
+    DetectionEvaluation
+
+    Notes
+    -----
+    Per scan: detections best first each take the nearest untaken true object (same model,
+    within the tolerances, visible by at least one beam). O(scans x detection cost).
+    """
+    from .simulator import LaserModel, visible_objects
+
+    params = params or DetectionParams()
+    database = default_database() if database is None else database
+    laser = LaserModel() if laser is None else laser
+    models = {m.name: m for m in database}
+    missing = sorted({o.name for o in world.objects} - set(models))
+    if missing:
+        raise ScanError(f"the world holds objects the database has no model of: {missing}")
+    dets_out: list[dict] = []
+    truth_out: list[dict] = []
+    t0 = time.perf_counter()
+    for k, scan in enumerate(scans):
+        if scan.true_pose is None:
+            raise ScanError(f"scan {k} has no true pose to judge detections by")
+        truth = visible_objects(world, scan.true_pose, laser, time=scan.timestamp)
+        seen = [t for t in truth if t["beams"] > 0]
+        taken: set[int] = set()
+        row_of: dict[int, dict] = {}
+        for t in seen:
+            if t["beams"] >= min_beams:
+                row = {"scan": k, "object": t["index"], "model": t["name"],
+                       "beams": t["beams"], "distance": t["pose"].distance, "score": None}
+                truth_out.append(row)
+                row_of[t["index"]] = row
+        for d in detect_objects(scan, database, params, min_score=-math.inf):
+            model = models[d.model]
+            best, best_err = None, None
+            for t in seen:
+                if t["name"] != d.model or t["index"] in taken:
+                    continue
+                e = math.hypot(t["pose"].x - d.pose.x, t["pose"].y - d.pose.y)
+                h = model.heading_error(t["pose"].theta, d.pose.theta)
+                if e <= match_distance and h <= match_heading and (best_err is None
+                                                                    or e < best_err[0]):
+                    best, best_err = t, (e, h)
+            rec = {"scan": k, "model": d.model, "pose": list(d.pose.as_xytheta()),
+                   "score": d.score, "evidence": d.evidence.to_dict(), "object": None,
+                   "position_error": None, "heading_error": None}
+            if best is None:
+                rec["outcome"] = "fp"
+            else:
+                taken.add(best["index"])
+                rec.update(object=best["index"], position_error=best_err[0],
+                           heading_error=best_err[1])
+                if best["index"] in row_of:
+                    rec["outcome"] = "tp"
+                    row_of[best["index"]]["score"] = d.score
+                else:
+                    rec["outcome"] = "ignored"
+            dets_out.append(rec)
+        if progress is not None:
+            progress(k + 1, len(scans))
+    return DetectionEvaluation(dets_out, truth_out, int(min_beams), float(params.min_score),
+                               len(scans), time.perf_counter() - t0)
+
+
+# ------------------------------------------------------------------------------------------
+# figures (draw into an Axes you pass; the library never picks a backend)
+# ------------------------------------------------------------------------------------------
+def plot_detections(ax, scan: Scan, detections: Sequence[Detection],
+                    database: ModelDatabase | None = None, *,
+                    truth: Sequence[dict] | None = None, threshold: float | None = None) -> None:
+    """Draw a scan's readings and the detected models' outlines at their poses (sensor frame).
+
+    ``truth`` (rows of :func:`mcsmatch.simulator.visible_objects`) adds the true objects' outlines
+    dashed; detections below ``threshold`` are drawn faint.
+    """
+    database = default_database() if database is None else database
+    models = {m.name: m for m in database}
+    pts = scan.points()
+    ax.plot(pts[:, 0], pts[:, 1], ".", ms=2, color="0.3", label="readings")
+    ax.plot([0], [0], marker=(3, 0, -90), ms=10, color="k")
+    colours = dict(zip(models, ["tab:blue", "tab:orange", "tab:green", "tab:purple",
+                                "tab:brown", "tab:pink"] * 4, strict=False))
+    for t in truth or ():
+        if t["beams"] <= 0 or t["name"] not in models:
+            continue
+        for part in models[t["name"]].outline_parts(t["pose"]):
+            ax.plot(part[:, 0], part[:, 1], "--", lw=0.8, color="k")
+        ax.annotate(f"true {t['name']}", (t["pose"].x, t["pose"].y), fontsize=7,
+                    xytext=(0, -16), textcoords="offset points", ha="center", color="0.3")
+    for d in detections:
+        faint = threshold is not None and d.score < threshold
+        for part in models[d.model].outline_parts(d.pose):
+            ax.plot(part[:, 0], part[:, 1], "-", lw=0.8 if faint else 1.8,
+                    color=colours[d.model], alpha=0.3 if faint else 1.0)
+        if not faint:
+            ax.annotate(f"{d.model} {d.score:.0f}", (d.pose.x, d.pose.y), fontsize=7,
+                        xytext=(0, 9), textcoords="offset points", ha="center",
+                        color=colours[d.model])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m, sensor frame)")
+    ax.set_ylabel("y (m)")
+
+
+def plot_precision_recall(ax, evaluation: DetectionEvaluation) -> None:
+    """Precision against recall over the score threshold, the zero-false-positive point marked."""
+    curve = evaluation.curve()
+    s = evaluation.summary()
+    if curve:
+        ax.plot([c["recall"] for c in curve], [c["precision"] for c in curve], "-", color="C0",
+                label="over the score threshold")
+    if s["recall_at_zero_fp"] is not None and s["threshold_at_zero_fp"] is not None:
+        ax.plot([s["recall_at_zero_fp"]], [1.0], "o", color="C3",
+                label=f"zero false positives: recall {s['recall_at_zero_fp']:.3f} "
+                      f"(score >= {s['threshold_at_zero_fp']:.1f})")
+    if s["recall"] is not None and s["precision"] is not None:
+        ax.plot([s["recall"]], [s["precision"]], "s", color="C2",
+                label=f"default threshold {s['threshold']:.0f}: recall {s['recall']:.3f}, "
+                      f"precision {s['precision']:.3f}")
+    ax.set_xlabel(f"recall (objects in view, >= {s['min_beams']} beams)")
+    ax.set_ylabel("precision")
+    ax.set_xlim(0, 1.02)
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower left", fontsize=8)

@@ -1,0 +1,491 @@
+"""2D object models and the model database (seed 001, §III.F: "a database D containing models").
+
+An :class:`ObjectModel` is what a 2D laser at a fixed height sees of an object: its **outline**
+at laser height, made of circles (legs, round bodies) and closed polygons (boxes, pillars), in the
+object's own frame (metres, origin at the object's centre, x along its first axis). From the
+outline come
+
+* its **features** (:meth:`ObjectModel.features`): what :func:`mcsmatch.extract_features` finds
+  on it, so that the project's matchers can match model against scan. A model with several
+  separate parts (a chair's legs) has one foreground POINT per part at the part's centre; a model
+  that is one compact body (a bin, a pillar) is one small cluster in a scan, which the extraction
+  reports as one POINT at its centre, so its model has one POINT at the origin;
+* its **rendering** (:meth:`ObjectModel.render`): the exact range each beam of a sensor would
+  measure to the outline at a given pose (ray casting; the parts occlude one another), the
+  expected range image that :mod:`mcsmatch.detection` compares with a measured scan;
+* its **clearance**: free space the object keeps around its outline (nothing else stands within
+  ``clearance`` of a free-standing chair's legs at laser height). A measured return within it that
+  the outline does not explain counts against the object.
+
+A :class:`ModelDatabase` is a named set of models, saved and loaded as a small JSON file
+(``mcsmatch detect --models DB``); :func:`default_database` is the built-in one (a chair, a table,
+a pillar and a bin), whose shapes the simulator places in its corridor
+(:func:`mcsmatch.simulator.object_world`).
+
+JSON format (``version`` 1)::
+
+    {"version": 1, "models": [
+        {"name": "chair", "description": "...", "symmetry": 4, "clearance": 0.2,
+         "circles": [[0.21, 0.21, 0.025], ...],          # [x, y, radius] (m)
+         "polygons": [[[x, y], [x, y], [x, y], ...]]}]}  # closed, vertices in order (m)
+
+Examples
+--------
+>>> db = default_database()
+>>> db.names
+('chair', 'table', 'pillar', 'bin')
+>>> chair = db["chair"]
+>>> chair.features().n_points, round(chair.radius, 3)
+(4, 0.322)
+>>> r = chair.render(Pose2D(2.0, 0.0, 0.0), [0.0, math.atan2(0.21, 1.79)])
+>>> bool(np.isinf(r[0])), round(float(r[1]), 3)          # between the legs; onto a front leg
+(True, 1.775)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ._arrays import frozen_array
+from .errors import MCSMatchError
+from .features import FeatureSet
+from .geometry import Pose2D
+
+__all__ = [
+    "ModelFormatError",
+    "ObjectModel",
+    "ModelDatabase",
+    "default_database",
+    "DATABASE_VERSION",
+]
+
+#: Version written into (and required of) a model database's JSON file.
+DATABASE_VERSION = 1
+
+
+class ModelFormatError(MCSMatchError, ValueError):
+    """A model or model database is malformed (bad JSON, a degenerate shape, a duplicate name)."""
+
+
+def _segments_of(polygons: Sequence[NDArray[np.float64]]) -> NDArray[np.float64]:
+    segs = [np.stack([p, np.roll(p, -1, axis=0)], axis=1) for p in polygons]
+    return np.concatenate(segs) if segs else np.zeros((0, 2, 2))
+
+
+def _point_segment_distance(points: NDArray[np.float64], segs: NDArray[np.float64]
+                            ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Distances ``(n, S)`` from points to segments and the closest points ``(n, S, 2)``."""
+    a = segs[None, :, 0, :]
+    d = segs[None, :, 1, :] - a
+    w = points[:, None, :] - a
+    len2 = np.maximum(np.sum(d * d, axis=-1), 1e-300)
+    t = np.clip(np.sum(w * d, axis=-1) / len2, 0.0, 1.0)
+    closest = a + t[..., None] * d
+    return np.hypot(*(points[:, None, :] - closest).transpose(2, 0, 1)), closest
+
+
+def _inside_polygon(points: NDArray[np.float64], poly: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Even-odd rule: which points ``(n, 2)`` lie strictly inside the closed polygon."""
+    x, y = points[:, 0:1], points[:, 1:2]
+    x0, y0 = poly[None, :, 0], poly[None, :, 1]
+    x1, y1 = np.roll(poly, -1, axis=0)[None, :, 0], np.roll(poly, -1, axis=0)[None, :, 1]
+    crosses = (y0 > y) != (y1 > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xc = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
+    return np.sum(crosses & (x < xc), axis=1) % 2 == 1
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class ObjectModel:
+    """The 2D outline of an object at laser height, in the object's own frame.
+
+    Parameters
+    ----------
+    name : str
+        A short unique name (``"chair"``).
+    circles : array_like, shape (C, 3)
+        Round parts ``[x, y, radius]`` (m): legs, round bodies.
+    polygons : sequence of array_like, each shape (V, 2), V >= 3
+        Closed polygons (m), vertices in order, not self-intersecting: boxes, square pillars.
+    symmetry : int
+        Rotational symmetry order ``k``: the outline looks the same turned by ``2 pi / k`` (1: no
+        symmetry, 2: a rectangle, 4: a square); 0 for any rotation (a single circle). Headings are
+        compared modulo ``2 pi / k`` (:meth:`heading_error`).
+    clearance : float
+        Free space (m) the object keeps around its outline at laser height (default 0.2 m: a
+        free-standing chair or bin; the simulator keeps 0.3 m between objects, so it never
+        invents a violation). A return measured within it that the outline does not explain is
+        a conflict in the detection score: the wider, the more beams beside a look-alike that
+        is part of a larger surface (a pilaster, a cabinet's corner) count against it.
+    description : str
+        Free text.
+
+    Attributes
+    ----------
+    segments : ndarray, shape (S, 2, 2)
+        The polygons' sides.
+    radius : float
+        Bounding radius (m) about the origin.
+
+    Raises
+    ------
+    ModelFormatError
+        Empty outline, non-finite numbers, a non-positive radius, a polygon with fewer than three
+        vertices or no area, a negative clearance, a bad symmetry order.
+    """
+
+    name: str
+    circles: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
+    polygons: tuple[NDArray[np.float64], ...] = ()
+    symmetry: int = 1
+    clearance: float = 0.2
+    description: str = ""
+    segments: NDArray[np.float64] = field(init=False, repr=False)
+    radius: float = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        name = str(self.name).strip()
+        if not name:
+            raise ModelFormatError("an object model needs a name")
+        try:
+            circles = frozen_array(np.asarray(self.circles, dtype=np.float64).reshape(-1, 3)
+                                   if np.size(self.circles) else np.zeros((0, 3)),
+                                   name=f"model {name!r} circles", shape=(None, 3))
+            polys = []
+            for k, p in enumerate(self.polygons):
+                arr = frozen_array(p, name=f"model {name!r} polygon {k}", shape=(None, 2))
+                polys.append(arr)
+        except (ValueError, TypeError) as exc:
+            raise ModelFormatError(str(exc)) from exc
+        if not np.all(np.isfinite(circles)) or np.any(circles[:, 2] <= 0):
+            raise ModelFormatError(f"model {name!r}: circles must be finite with positive radii")
+        for k, p in enumerate(polys):
+            if p.shape[0] < 3 or not np.all(np.isfinite(p)):
+                raise ModelFormatError(f"model {name!r}: polygon {k} needs at least three "
+                                       "finite vertices")
+            area = 0.5 * abs(float(np.sum(p[:, 0] * np.roll(p[:, 1], -1)
+                                          - np.roll(p[:, 0], -1) * p[:, 1])))
+            if area <= 1e-9:
+                raise ModelFormatError(f"model {name!r}: polygon {k} has no area")
+        if circles.shape[0] == 0 and not polys:
+            raise ModelFormatError(f"model {name!r} has an empty outline (no circles, no "
+                                   "polygons)")
+        sym = self.symmetry
+        if isinstance(sym, bool) or not isinstance(sym, (int, np.integer)) or sym < 0:
+            raise ModelFormatError(f"model {name!r}: symmetry must be an integer >= 0, got "
+                                   f"{sym!r}")
+        try:
+            clearance = float(self.clearance)
+        except (TypeError, ValueError) as exc:
+            raise ModelFormatError(f"model {name!r}: clearance must be a number") from exc
+        if not (math.isfinite(clearance) and clearance >= 0):
+            raise ModelFormatError(f"model {name!r}: clearance must be finite and >= 0")
+        segs = _segments_of(polys)
+        segs.setflags(write=False)
+        reach = [np.hypot(circles[:, 0], circles[:, 1]) + circles[:, 2]]
+        reach += [np.hypot(p[:, 0], p[:, 1]) for p in polys]
+        radius = float(np.max(np.concatenate(reach)))
+        for key, value in (("name", name), ("circles", circles), ("polygons", tuple(polys)),
+                           ("symmetry", int(sym)), ("clearance", clearance),
+                           ("description", str(self.description)), ("segments", segs),
+                           ("radius", radius)):
+            object.__setattr__(self, key, value)
+
+    # ---------------------------------------------------------------------------- shape
+    @property
+    def n_parts(self) -> int:
+        """Separate parts of the outline: circles plus polygons."""
+        return int(self.circles.shape[0] + len(self.polygons))
+
+    def parts_centres(self) -> NDArray[np.float64]:
+        """``(n_parts, 2)`` centres (m): circle centres, then polygon vertex means."""
+        cents = [self.circles[:, :2]] + [p.mean(axis=0, keepdims=True) for p in self.polygons]
+        return np.concatenate(cents)
+
+    def features(self) -> FeatureSet:
+        """The model's point features, in its own frame (what a scan of it shows).
+
+        Several parts: one POINT per part at its centre (a leg is a small foreground cluster, and
+        the extraction places a round cluster's point at its centre). One part: a single POINT
+        at the origin (the whole object is one small cluster, up to ``point_max_extent`` =
+        0.7 m).
+        """
+        if self.n_parts == 1:
+            return FeatureSet.from_points(np.zeros((1, 2)))
+        return FeatureSet.from_points(self.parts_centres())
+
+    def primitives(self, T_frame_object: Pose2D) -> tuple[NDArray[np.float64],
+                                                           NDArray[np.float64]]:
+        """The outline mapped into another frame: segments ``(S, 2, 2)`` and circles ``(C, 3)``."""
+        segs = (T_frame_object.apply(self.segments.reshape(-1, 2)).reshape(-1, 2, 2)
+                if self.segments.shape[0] else np.zeros((0, 2, 2)))
+        circ = self.circles.copy()
+        if circ.shape[0]:
+            circ[:, :2] = T_frame_object.apply(circ[:, :2])
+        return segs, circ
+
+    def outline(self, spacing: float = 0.01) -> NDArray[np.float64]:
+        """Points ``(m, 2)`` along the whole outline, about ``spacing`` (m) apart (object frame)."""
+        pts = []
+        for x, y, r in self.circles:
+            n = max(8, int(math.ceil(2 * math.pi * r / spacing)))
+            a = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+            pts.append(np.column_stack([x + r * np.cos(a), y + r * np.sin(a)]))
+        for a, b in self.segments:
+            n = max(2, int(math.ceil(float(np.hypot(*(b - a))) / spacing)))
+            t = np.linspace(0.0, 1.0, n, endpoint=False)[:, None]
+            pts.append(a + t * (b - a))
+        return np.concatenate(pts)
+
+    def outline_parts(self, T_frame_object: Pose2D | None = None,
+                      spacing: float = 0.01) -> list[NDArray[np.float64]]:
+        """One closed polyline ``(m, 2)`` per part (circles, then polygons), for drawing.
+
+        In the object's frame, or mapped by ``T_frame_object``.
+        """
+        parts = []
+        for x, y, r in self.circles:
+            n = max(12, int(math.ceil(2 * math.pi * r / spacing)))
+            a = np.linspace(0.0, 2 * math.pi, n + 1)
+            parts.append(np.column_stack([x + r * np.cos(a), y + r * np.sin(a)]))
+        parts += [np.vstack([p, p[:1]]) for p in self.polygons]
+        if T_frame_object is not None:
+            parts = [T_frame_object.apply(p) for p in parts]
+        return parts
+
+    def closest_points(self, points: ArrayLike) -> tuple[NDArray[np.float64],
+                                                         NDArray[np.float64]]:
+        """Nearest outline point ``(n, 2)`` to each point ``(n, 2)`` and the distance ``(n,)``.
+
+        Both in the object's frame (m). O(n (C + S)).
+        """
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        best_d = np.full(p.shape[0], np.inf)
+        best = np.zeros_like(p)
+        if self.circles.shape[0]:
+            v = p[:, None, :] - self.circles[None, :, :2]
+            norm = np.hypot(v[..., 0], v[..., 1])
+            safe = np.where(norm > 0, norm, 1.0)
+            unit = np.where(norm[..., None] > 0, v / safe[..., None], np.array([1.0, 0.0]))
+            cp = self.circles[None, :, :2] + unit * self.circles[None, :, 2:3]
+            d = np.abs(norm - self.circles[None, :, 2])
+            k = np.argmin(d, axis=1)
+            rows = np.arange(p.shape[0])
+            best_d, best = d[rows, k], cp[rows, k]
+        if self.segments.shape[0]:
+            d, cp = _point_segment_distance(p, self.segments)
+            k = np.argmin(d, axis=1)
+            rows = np.arange(p.shape[0])
+            take = d[rows, k] < best_d
+            best_d = np.where(take, d[rows, k], best_d)
+            best = np.where(take[:, None], cp[rows, k], best)
+        return best, best_d
+
+    def contains(self, points: ArrayLike) -> NDArray[np.bool_]:
+        """Which points ``(n, 2)`` (object frame) lie inside a part (a circle or a polygon)."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        inside = np.zeros(p.shape[0], dtype=bool)
+        for x, y, r in self.circles:
+            inside |= np.hypot(p[:, 0] - x, p[:, 1] - y) < r
+        for poly in self.polygons:
+            inside |= _inside_polygon(p, poly)
+        return inside
+
+    # ---------------------------------------------------------------------------- rendering
+    def render(self, T_sensor_object: Pose2D, angles: ArrayLike) -> NDArray[np.float64]:
+        """Expected ranges ``(n,)`` (m) of beams at ``angles`` (rad, sensor frame) to the outline.
+
+        ``inf`` where a beam misses the object. The object stands at ``T_sensor_object`` (its
+        pose in the sensor frame); its parts occlude one another (first hit wins). Exact
+        ray-circle and ray-segment intersections, O(n (C + S)), vectorised.
+        """
+        from .simulator import _circle_hits, _segment_hits
+
+        a = np.asarray(angles, dtype=np.float64).reshape(-1)
+        dx, dy = np.cos(a), np.sin(a)
+        segs, circ = self.primitives(T_sensor_object)
+        t = np.hstack([_segment_hits(0.0, 0.0, dx, dy, segs),
+                       _circle_hits(0.0, 0.0, dx, dy, circ)])
+        return t.min(axis=1) if t.shape[1] else np.full(a.size, np.inf)
+
+    def heading_error(self, theta_a: float, theta_b: float) -> float:
+        """Smallest heading difference (rad) modulo the model's symmetry (0 when ``symmetry=0``)."""
+        if self.symmetry == 0:
+            return 0.0
+        period = 2 * math.pi / self.symmetry
+        d = (float(theta_a) - float(theta_b)) % period
+        return float(min(d, period - d))
+
+    def canonical_heading(self, theta: float) -> float:
+        """``theta`` reduced to ``[0, 2 pi / symmetry)`` (0 for ``symmetry=0``)."""
+        if self.symmetry == 0:
+            return 0.0
+        return float(float(theta) % (2 * math.pi / self.symmetry))
+
+    # ---------------------------------------------------------------------------- JSON
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict (the database file's format, module docstring)."""
+        return {"name": self.name, "description": self.description, "symmetry": self.symmetry,
+                "clearance": self.clearance, "circles": self.circles.tolist(),
+                "polygons": [p.tolist() for p in self.polygons]}
+
+    @classmethod
+    def from_dict(cls, data: Any) -> ObjectModel:
+        """Build from :meth:`to_dict`'s form; unknown keys are an error (a typo must not pass)."""
+        if not isinstance(data, dict):
+            raise ModelFormatError(f"an object model must be a JSON object, got "
+                                   f"{type(data).__name__}")
+        known = {"name", "description", "symmetry", "clearance", "circles", "polygons"}
+        extra = sorted(set(data) - known)
+        if extra:
+            raise ModelFormatError(f"model {data.get('name', '?')!r}: unknown keys {extra}")
+        if "name" not in data:
+            raise ModelFormatError("an object model needs a 'name'")
+        polys = data.get("polygons", [])
+        if not isinstance(polys, list):
+            raise ModelFormatError(f"model {data['name']!r}: 'polygons' must be a list")
+        try:
+            return cls(name=data["name"], circles=np.asarray(data.get("circles", []),
+                                                             dtype=np.float64),
+                       polygons=tuple(np.asarray(p, dtype=np.float64) for p in polys),
+                       symmetry=data.get("symmetry", 1), clearance=data.get("clearance", 0.2),
+                       description=data.get("description", ""))
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, ModelFormatError):
+                raise
+            raise ModelFormatError(f"model {data['name']!r}: {exc}") from exc
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class ModelDatabase:
+    """A set of object models with unique names (seed 001's database ``D``).
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> db = default_database()
+    >>> path = os.path.join(tempfile.mkdtemp(), "models.json")
+    >>> db.save(path)
+    >>> ModelDatabase.load(path).names == db.names
+    True
+    """
+
+    models: tuple[ObjectModel, ...]
+
+    def __post_init__(self) -> None:
+        models = tuple(self.models)
+        if not models:
+            raise ModelFormatError("a model database needs at least one model")
+        for m in models:
+            if not isinstance(m, ObjectModel):
+                raise ModelFormatError(f"a model database holds ObjectModel objects, got "
+                                       f"{type(m).__name__}")
+        names = [m.name for m in models]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ModelFormatError(f"duplicate model names {dup}")
+        object.__setattr__(self, "models", models)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(m.name for m in self.models)
+
+    def __len__(self) -> int:
+        return len(self.models)
+
+    def __iter__(self) -> Iterator[ObjectModel]:
+        return iter(self.models)
+
+    def __getitem__(self, name: str) -> ObjectModel:
+        for m in self.models:
+            if m.name == name:
+                return m
+        raise KeyError(f"no model {name!r}; the database has {list(self.names)}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"version": DATABASE_VERSION, "models": [m.to_dict() for m in self.models]}
+
+    @classmethod
+    def from_dict(cls, data: Any) -> ModelDatabase:
+        if not isinstance(data, dict) or "models" not in data:
+            raise ModelFormatError("a model database is a JSON object with a 'models' list")
+        if data.get("version", DATABASE_VERSION) != DATABASE_VERSION:
+            raise ModelFormatError(f"model database version {data.get('version')!r} is not "
+                                   f"supported (this mcsmatch reads version {DATABASE_VERSION})")
+        if not isinstance(data["models"], list):
+            raise ModelFormatError("'models' must be a list")
+        return cls(tuple(ObjectModel.from_dict(m) for m in data["models"]))
+
+    def save(self, path: str | Path) -> None:
+        """Write the database as JSON (the module docstring's format)."""
+        Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> ModelDatabase:
+        """Read a database written by :meth:`save` (or by hand).
+
+        Raises
+        ------
+        ModelFormatError
+            Missing or unreadable file, invalid JSON, or a malformed model (the message names
+            the file and what is wrong).
+        """
+        p = Path(path)
+        try:
+            text = p.read_text()
+        except OSError as exc:
+            raise ModelFormatError(f"{p}: cannot read the model database ({exc.strerror or exc})"
+                                   ) from exc
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ModelFormatError(f"{p}: not valid JSON ({exc})") from exc
+        try:
+            return cls.from_dict(data)
+        except ModelFormatError as exc:
+            raise ModelFormatError(f"{p}: {exc}") from exc
+
+
+def _rect(half_x: float, half_y: float) -> NDArray[np.float64]:
+    return np.array([[-half_x, -half_y], [half_x, -half_y], [half_x, half_y], [-half_x, half_y]])
+
+
+def _legs(half_x: float, half_y: float, r: float) -> NDArray[np.float64]:
+    return np.array([[sx * half_x, sy * half_y, r] for sx in (1, -1) for sy in (1, -1)])
+
+
+def default_database() -> ModelDatabase:
+    """The built-in models: a chair, a table, a pillar and a bin (office furniture at 0.2-0.4 m).
+
+    * ``chair``: four legs of 2.5 cm radius on a 0.42 m square (an office chair's seat frame);
+      symmetry 4;
+    * ``table``: four legs of 3 cm radius on a 1.0 x 0.6 m rectangle; symmetry 2;
+    * ``pillar``: a square pillar 0.48 m on a side (its diagonal, 0.68 m, stays within the
+      extraction's ``point_max_extent`` of 0.7 m, so it is one point feature); symmetry 4;
+    * ``bin``: a rectangular waste bin 0.32 x 0.22 m; symmetry 2.
+
+    Every model keeps a clearance of 0.2 m (nothing stands that close to a free-standing
+    object at laser height); the simulator places them 0.3 m from everything.
+
+    Sizes are those of common office furniture. They were chosen unlike the simulator's round
+    clutter (poles, round bins, plants, columns of 0.05-0.3 m radius): a round model would match
+    every round object of its size, which a 2D laser cannot tell apart.
+    """
+    return ModelDatabase((
+        ObjectModel("chair", circles=_legs(0.21, 0.21, 0.025), symmetry=4, clearance=0.2,
+                    description="four chair legs, 0.42 m square, 2.5 cm radius"),
+        ObjectModel("table", circles=_legs(0.5, 0.3, 0.03), symmetry=2, clearance=0.2,
+                    description="four table legs, 1.0 x 0.6 m, 3 cm radius"),
+        ObjectModel("pillar", polygons=(_rect(0.225, 0.225),), symmetry=4, clearance=0.2,
+                    description="a square pillar, 0.48 m"),
+        ObjectModel("bin", polygons=(_rect(0.2, 0.14),), symmetry=2, clearance=0.2,
+                    description="a rectangular waste bin, 0.32 x 0.22 m"),
+    ))

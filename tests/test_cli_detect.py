@@ -1,0 +1,56 @@
+"""``mcsmatch detect``: object detection from the command line (issue 11 item 5)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(*argv: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]), "MPLBACKEND": "Agg"}
+    return subprocess.run([sys.executable, "-m", "mcsmatch.cli", "detect", *argv], cwd=cwd,
+                          capture_output=True, text=True, env=env, timeout=300)
+
+
+@pytest.mark.slow
+def test_detect_sim_json_has_the_issue_keys_and_writes_figures(tmp_path):
+    out = _run("sim:0", "--max-scans", "80", "--every", "4", "--json", "--out", "res",
+               cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    for key in ("objects", "detected", "false_positives", "recall_at_zero_fp",
+                "threshold_at_zero_fp", "curve", "per_model"):
+        assert key in summary
+    assert summary["objects"] > 0 and 0 <= summary["detected"] <= summary["objects"]
+    assert summary["curve"] and all(0 <= c["precision"] <= 1 for c in summary["curve"])
+    res = tmp_path / "res"
+    for name in ("detect.json", "detect_precision_recall.png", "detect_scan.png"):
+        assert (res / name).stat().st_size > 0
+    full = json.loads((res / "detect.json").read_text())
+    assert len(full["truth"]) == summary["objects"]
+
+
+def test_detect_bad_model_file_is_one_clear_line(tmp_path):
+    (tmp_path / "db.json").write_text('{"models": [{"name": "x"}]}')
+    out = _run("sim", "--models", "db.json", "--max-scans", "2", cwd=tmp_path)
+    assert out.returncode == 1
+    assert out.stderr.count("\n") == 1 and "empty outline" in out.stderr
+
+
+def test_detect_a_custom_database_places_and_finds_its_own_models(tmp_path):
+    from mcsmatch.objects import ModelDatabase, default_database
+
+    ModelDatabase((default_database()["chair"],)).save(tmp_path / "chairs.json")
+    out = _run("sim:2", "--models", "chairs.json", "--max-scans", "30", "--every", "3",
+               "--json", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert set(summary["per_model"]) <= {"chair"}

@@ -1,0 +1,228 @@
+"""Object models, their database file, and detection by rendering (issue 11 item 5)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from mcsmatch.detection import (
+    DetectionParams,
+    detect_objects,
+    evaluate_detection,
+    refine_pose,
+    score_object,
+)
+from mcsmatch.geometry import Pose2D
+from mcsmatch.objects import ModelDatabase, ModelFormatError, ObjectModel, default_database
+from mcsmatch.simulator import (
+    LaserModel,
+    World,
+    object_world,
+    render_scan,
+    simulate_run,
+    visible_objects,
+)
+
+DB = default_database()
+
+
+def _scene(placements, walls=(), rng=0, extra_circles=()):
+    """A world of the given ``(model_name, T_world_object)`` placements (sensor at the origin)."""
+    segs, circles = [np.zeros((0, 2, 2))], [np.zeros((0, 3))]
+    if walls:
+        segs.append(np.asarray(walls, dtype=float))
+    for name, T in placements:
+        s, c = DB[name].primitives(T)
+        segs.append(s)
+        circles.append(c)
+    if extra_circles:
+        circles.append(np.asarray(extra_circles, dtype=float))
+    circ = np.concatenate(circles)
+    world = World(walls=np.concatenate(segs), circles=circ, circle_labels=("x",) * len(circ))
+    return render_scan(world, Pose2D(), rng=rng)
+
+
+BACK_WALL = [[[7.0, -6.0], [7.0, 6.0]]]
+
+
+# ------------------------------------------------------------------------------ the models
+def test_default_database_holds_the_four_models_with_their_features():
+    assert DB.names == ("chair", "table", "pillar", "bin")
+    assert DB["chair"].features().n_points == 4       # one point per leg
+    assert DB["table"].features().n_points == 4
+    assert DB["pillar"].features().n_points == 1      # one compact body: one point
+    # the pillar's diagonal stays within the extraction's point extent (0.7 m)
+    assert 2 * DB["pillar"].radius <= 0.7
+
+
+def test_render_is_exact_and_parts_occlude_each_other():
+    chair = DB["chair"]
+    T = Pose2D(3.0, 0.0, 0.0)                         # legs at x = 2.79 and 3.21, y = +-0.21
+    r = chair.render(T, [math.atan2(0.21, 2.79), 0.0])
+    assert r[0] == pytest.approx(math.hypot(2.79, 0.21) - 0.025, abs=1e-9)
+    assert np.isinf(r[1])                             # between the legs
+    # turned 45 degrees, one leg stands straight behind another: the beam stops at the first
+    turned = Pose2D(3.0, 0.0, math.pi / 4)
+    assert chair.render(turned, [0.0])[0] == pytest.approx(3.0 - 0.21 * math.sqrt(2) - 0.025)
+
+
+def test_database_json_round_trip(tmp_path):
+    path = tmp_path / "db.json"
+    DB.save(path)
+    back = ModelDatabase.load(path)
+    assert back.names == DB.names
+    for a, b in zip(DB, back, strict=True):
+        assert np.array_equal(a.circles, b.circles)
+        assert all(np.array_equal(p, q) for p, q in zip(a.polygons, b.polygons, strict=True))
+        assert (a.symmetry, a.clearance) == (b.symmetry, b.clearance)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("{not json", "not valid JSON"),
+    ('{"models": []}', "at least one model"),
+    ('{"version": 7, "models": []}', "version 7"),
+    ('{"models": [{"name": "x"}]}', "empty outline"),
+    ('{"models": [{"name": "x", "circles": [[0, 0, -1]]}]}', "positive radii"),
+    ('{"models": [{"name": "x", "polygons": [[[0, 0], [1, 1]]]}]}', "three"),
+    ('{"models": [{"name": "x", "circles": [[0, 0, 1]], "colour": 3}]}', "unknown keys"),
+    ('{"models": [{"name": "a", "circles": [[0, 0, 1]]}, {"name": "a", "circles": '
+     '[[0, 0, 1]]}]}', "duplicate"),
+])
+def test_bad_database_files_say_what_is_wrong(tmp_path, text, message):
+    path = tmp_path / "bad.json"
+    path.write_text(text)
+    with pytest.raises(ModelFormatError, match=message):
+        ModelDatabase.load(path)
+
+
+def test_missing_database_file_is_a_clear_error(tmp_path):
+    with pytest.raises(ModelFormatError, match="cannot read"):
+        ModelDatabase.load(tmp_path / "nope.json")
+
+
+def test_heading_error_respects_symmetry():
+    assert DB["pillar"].heading_error(0.0, math.pi / 2) == pytest.approx(0.0, abs=1e-12)
+    assert DB["bin"].heading_error(0.0, math.pi / 2) == pytest.approx(math.pi / 2)
+    assert DB["bin"].heading_error(0.1, math.pi + 0.1) == pytest.approx(0.0, abs=1e-12)
+    round_bin = ObjectModel("round", circles=[[0.0, 0.0, 0.2]], symmetry=0)
+    assert round_bin.heading_error(0.0, 2.0) == 0.0
+
+
+# ------------------------------------------------------------------------------ the score
+def test_score_counts_hits_conflicts_and_occlusion_beam_by_beam():
+    pillar = DB["pillar"]
+    at = Pose2D(3.0, 0.3, 0.2)
+    scan = _scene([("pillar", at)], BACK_WALL)
+    good = score_object(scan, pillar, at)
+    assert good.hits >= 10 and good.conflicts == 0 and good.clutter == 0
+    assert good.free_sides == 2 and good.attached_sides == 0
+    # 0.4 m to the side: its beams see the wall behind where the model would be
+    off = score_object(scan, pillar, Pose2D(3.0, 1.2, 0.2))
+    assert off.conflicts >= 10 and off.hits == 0 and off.score < 0
+    # behind the pillar (further away, same bearing): hidden, so no evidence either way
+    behind = score_object(scan, DB["chair"], Pose2D(5.0, 0.5, 0.0))
+    assert behind.hits == 0 and behind.conflicts == 0 and behind.occluded > 0
+
+
+def test_refine_pose_recovers_the_true_pose_from_an_offset_start():
+    at = Pose2D(2.5, -0.4, 0.3)
+    scan = _scene([("bin", at)], BACK_WALL, rng=3)
+    pts = scan.points()
+    near = pts[np.hypot(*(pts - at.translation).T) < 0.5]
+    T = refine_pose(DB["bin"], Pose2D(2.58, -0.35, 0.45), near)
+    assert math.hypot(T.x - at.x, T.y - at.y) < 0.02
+    assert DB["bin"].heading_error(T.theta, at.theta) < 0.03
+
+
+# ------------------------------------------------------------------------------ detection
+@pytest.mark.parametrize("name, at", [
+    ("chair", Pose2D(2.0, 0.6, 0.4)),
+    ("table", Pose2D(2.5, -0.8, -0.3)),
+    ("pillar", Pose2D(3.0, 0.5, 0.7)),
+    ("bin", Pose2D(2.2, -0.5, 1.1)),
+])
+def test_a_model_at_a_known_pose_is_detected_at_that_pose(name, at):
+    scan = _scene([(name, at)], BACK_WALL, rng=5)
+    found = detect_objects(scan, DB)
+    assert found, f"no detection of the {name}"
+    best = found[0]
+    assert best.model == name
+    assert math.hypot(best.pose.x - at.x, best.pose.y - at.y) < 0.05
+    assert DB[name].heading_error(best.pose.theta, at.theta) < 0.05
+    assert best.score >= DetectionParams().min_score
+    # nothing else is claimed in this scene
+    assert [d.model for d in found] == [name]
+
+
+def test_an_object_hidden_behind_another_is_not_claimed():
+    pillar_at, chair_at = Pose2D(2.0, 0.0, 0.0), Pose2D(4.0, 0.0, 0.0)
+    scan = _scene([("pillar", pillar_at), ("chair", chair_at)], BACK_WALL, rng=2)
+    # the truth agrees the chair is hidden: no beam reaches it
+    found = detect_objects(scan, DB, min_score=-math.inf)
+    assert found[0].model == "pillar"
+    assert not [d for d in found if d.model == "chair"
+                and math.hypot(d.pose.x - chair_at.x, d.pose.y - chair_at.y) < 0.5]
+    # at its true pose it is all occluded: no evidence, far below the threshold
+    ev = score_object(scan, DB["chair"], chair_at)
+    assert ev.hits == 0 and ev.conflicts == 0 and ev.occluded == ev.rendered > 0
+    assert ev.score < DetectionParams().min_score
+
+
+def test_an_empty_scene_gives_no_detection():
+    walls = [[[0.5, -2.0], [8.0, -2.0]], [[0.5, 2.0], [8.0, 2.0]], [[8.0, -2.0], [8.0, 2.0]]]
+    assert detect_objects(_scene([], walls), DB) == []
+    # nothing at all in range: every beam a no-return
+    assert detect_objects(_scene([]), DB, min_score=-math.inf) == []
+
+
+def test_round_clutter_is_not_taken_for_the_box_models():
+    # a round bin and a post, the size of the box models: flat sides do not fit them
+    scan = _scene([], BACK_WALL, extra_circles=[[2.0, 0.5, 0.15], [2.5, -0.8, 0.2]])
+    assert detect_objects(scan, DB) == []
+
+
+def test_detect_objects_rejects_bad_input():
+    from mcsmatch.errors import ScanError
+
+    with pytest.raises(ScanError, match="needs a Scan"):
+        detect_objects(np.zeros(5), DB)
+    with pytest.raises(ScanError, match="min_score"):
+        DetectionParams(min_score=float("nan"))
+
+
+# ------------------------------------------------------------------------------ evaluation
+@pytest.mark.slow
+def test_evaluation_on_the_simulated_corridor_finds_the_objects_in_view():
+    world = object_world(seed=0)
+    run = simulate_run(seed=0, world=world, n_scans=150)
+    ev = evaluate_detection(run.scans[::6], world)
+    s = ev.summary()
+    assert s["objects"] > 10
+    # every object in view matched at most once per scan; recall over the curve is monotone
+    curve = ev.curve()
+    assert all(a["recall"] <= b["recall"] for a, b in zip(curve, curve[1:]))
+    assert curve[-1]["recall"] >= 0.8
+    # the zero-false-positive point is on the curve and above every false positive
+    if s["threshold_at_zero_fp"] is not None and s["max_false_positive_score"] is not None:
+        assert s["threshold_at_zero_fp"] > s["max_false_positive_score"]
+    truth_by_scan = {}
+    for t in ev.truth:
+        truth_by_scan.setdefault(t["scan"], set()).add(t["object"])
+    for d in ev.detections:
+        if d["outcome"] == "tp":
+            assert d["object"] in truth_by_scan[d["scan"]]
+            assert d["position_error"] <= 0.2
+
+
+def test_visible_objects_counts_the_beams_on_each_object():
+    world = object_world(seed=0)
+    laser = LaserModel()
+    for k in (0, 40, 80):
+        pose = simulate_run(seed=0, world=world, n_scans=k + 1).scans[k].true_pose
+        vis = visible_objects(world, pose, laser, time=k / laser.rate_hz)
+        assert len(vis) == len(world.objects)
+        assert all(v["beams"] >= 0 and v["parts_seen"] <= DB[v["name"]].n_parts for v in vis)
+    json.dumps([{k: v for k, v in row.items() if k != "pose"} for row in vis])
