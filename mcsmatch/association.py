@@ -419,7 +419,8 @@ def _oriented_relation(fs: FeatureSet, a: NDArray, c: NDArray, parallel_angle: f
 
 
 def build_association_graph(ref: FeatureSet, query: FeatureSet,
-                            params: AssociationParams | None = None) -> AssociationGraph:
+                            params: AssociationParams | None = None, *,
+                            n_edges: int | None = None) -> AssociationGraph:
     """Build the association graph of two feature sets (§5, maximal common subgraph).
 
     Parameters
@@ -428,6 +429,10 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
         Features of the two scans, each in its own sensor frame (metres, radians).
     params : AssociationParams, optional
         Tolerances and switches; defaults to ``AssociationParams()``.
+    n_edges : int, optional
+        :func:`estimate_association_edges` of these inputs, when the caller has it already (the
+        MCS matcher sizes the graph before building it): the memory-budget check uses it instead
+        of counting again.
 
     Returns
     -------
@@ -440,6 +445,8 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
     TypeError
         If ``ref``/``query`` are not :class:`FeatureSet` or ``params`` is not
         :class:`AssociationParams`.
+    ResourceLimitError
+        If building the graph would need more than ``params.memory_budget`` bytes.
 
     Notes
     -----
@@ -467,7 +474,7 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
     pr, pq = ref.n_points, query.n_points
     lr, lq = (ref.n_lines, query.n_lines) if params.use_lines else (0, 0)
     fr, fq = ref.n_features, query.n_features
-    edges = estimate_association_edges(ref, query, params)
+    edges = estimate_association_edges(ref, query, params) if n_edges is None else int(n_edges)
     need = edges * BYTES_PER_EDGE + 16 * fr * fq
     if need > params.memory_budget:
         raise ResourceLimitError(

@@ -370,3 +370,31 @@ def test_kdtree_pairs_of_a_large_map_give_the_same_graph(monkeypatch):
     assert sparse.n_edges == dense.n_edges > 0
     assert np.array_equal(sparse.indptr, dense.indptr)
     assert np.array_equal(sparse.indices, dense.indices)
+
+
+def test_given_edge_count_is_used_by_the_budget_check_and_the_matcher_counts_once(monkeypatch):
+    """The MCS matcher sizes the graph once (exact count) and hands that count to the build."""
+    import mcsmatch.association as assoc
+    import mcsmatch.matching.mcs as mcs
+    from mcsmatch.errors import ResourceLimitError
+    from mcsmatch.synthetic import random_scene
+
+    a = FeatureSet.from_points([[0.0, 0.0], [3.0, 0.0], [0.0, 4.0]])
+    with pytest.raises(ResourceLimitError):   # a count over the budget is refused as such
+        build_association_graph(a, a, n_edges=10**9)
+    calls = []
+    real = assoc.estimate_association_edges
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(assoc, "estimate_association_edges", counting)
+    monkeypatch.setattr(mcs, "estimate_association_edges", counting)
+    matcher = mcs.MCSMatcher()
+    matcher.warm_up()   # the first match of a process also matches a warm-up scene
+    for n, expected in ((30, 1), (100, 2)):   # 100 points: a 64-point sample, then the count
+        calls.clear()
+        s = random_scene(n, outlier_ratio=0.5, sigma=0.03, rng=n)
+        r = matcher.match(s.ref, s.query)
+        assert r and len(calls) == expected, (n, len(calls))

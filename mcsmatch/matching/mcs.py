@@ -67,6 +67,10 @@ def _nearest_points(fs: FeatureSet, k: int) -> NDArray[np.int64]:
     return np.sort(np.argsort(np.hypot(*fs.points.T), kind="stable")[:k])
 
 
+# _sampled_edges samples this many points of each scan (all of them when there are fewer)
+_SAMPLE_POINTS = 64
+
+
 def _sampled_edges(ref: FeatureSet, query: FeatureSet, assoc: AssociationParams) -> float:
     """A quick estimate of the graph's edges from 64-point samples of each scan. O(64^2 log 64).
 
@@ -74,9 +78,9 @@ def _sampled_edges(ref: FeatureSet, query: FeatureSet, assoc: AssociationParams)
     of pairs, plus the line terms' upper bound; within a factor of about 1.5 on random scenes.
     """
     def sample(fs: FeatureSet) -> FeatureSet:
-        if fs.n_points <= 64:
+        if fs.n_points <= _SAMPLE_POINTS:
             return fs
-        keep = np.linspace(0, fs.n_points - 1, 64).astype(np.int64)
+        keep = np.linspace(0, fs.n_points - 1, _SAMPLE_POINTS).astype(np.int64)
         return fs.subset(keep, np.arange(fs.n_lines))
 
     sr, sq = sample(ref), sample(query)
@@ -237,10 +241,13 @@ class MCSMatcher(BaseMatcher):
         if deadline is not None:
             max_edges = min(max_edges, int(GRAPH_TIME_SHARE * max(deadline - t0, 0.0)
                                            * GRAPH_EDGES_PER_SECOND))
-        # the exact count costs O(P^2 log P): skip it when the sample says "far over"
-        approx = _sampled_edges(ref, query, p.association)
-        edges = (int(approx) if approx > 4 * max_edges
-                 else estimate_association_edges(ref, query, p.association))
+        if max(ref.n_points, query.n_points) <= _SAMPLE_POINTS:  # the sample is everything
+            edges = estimate_association_edges(ref, query, p.association)
+        else:
+            # the exact count costs O(P^2 log P): skip it when the sample says "far over"
+            approx = _sampled_edges(ref, query, p.association)
+            edges = (int(approx) if approx > 4 * max_edges
+                     else estimate_association_edges(ref, query, p.association))
         if edges > max_edges:
             kept = _reduce_to_budget(ref, query, p.association, max(max_edges, 0))
             if kept is None:
@@ -254,7 +261,9 @@ class MCSMatcher(BaseMatcher):
             ref_map, query_map = _combined(ir, ref), _combined(iq, query)
             ref = ref.subset(ir, np.arange(ref.n_lines))
             query = query.subset(iq, np.arange(query.n_lines))
-        graph = build_association_graph(ref, query, p.association)
+            edges = e
+        # `edges` is the exact count of this graph, within the memory budget (max_edges)
+        graph = build_association_graph(ref, query, p.association, n_edges=edges)
         t1 = time.perf_counter()
         timings = {"graph": t1 - t0}
         stats.update(n_vertices=int(graph.n_vertices), n_edges=int(graph.n_edges))
