@@ -4,6 +4,10 @@ The maximal common subgraph of two feature graphs is the maximum clique of their
 graph (:mod:`mcsmatch.association`). :func:`max_clique` finds it with one of several backends,
 one module each, registered by name (:func:`mcsmatch.clique.base.register`):
 
+``"native"`` (:mod:`.native`)
+    The same exact search restructured for large sparse graphs and compiled (``_kernel.c``, a
+    plain C extension built at ``pip install`` when a C compiler is there): per-vertex
+    decomposition, BBMC on small local bitsets; ``O(V + E)`` memory plus bounded budgets.
 ``"bitset"`` (:mod:`.bitset`)
     Exact branch and bound over Python ``int`` bitsets (MCQ/BBMC with colouring bounds, greedy
     incumbent and core reduction). Pure Python; dense ``O(V^2 / 8)`` bytes.
@@ -14,11 +18,11 @@ one module each, registered by name (:func:`mcsmatch.clique.base.register`):
 ``"igraph"`` (:mod:`.igraph_backend`)
     ``igraph.Graph.largest_cliques`` (optional dependency): an external C yardstick.
 ``"auto"``
-    ``"bitset"``, which measured fastest on association graphs of random scenes
-    (``benchmarks/bench_clique.py``, medians at 30 / 60 / 100 features with 50 % outliers:
-    bitset 1.5 / 6.5 / 114 ms, CP-SAT backend 5.0 / 6.9 / 120 ms, igraph 7.7 / 271 / 5,344 ms,
-    networkx 52 ms at 30; the bitset and CP-SAT figures after the bitset-build and root
-    colouring speed-ups, the igraph and networkx ones from an earlier run).
+    ``"native"`` when the kernel is built, else ``"bitset"``: the fastest of ours on association
+    graphs of random scenes (``pytest benchmarks/bench_clique.py --benchmark-enable
+    --benchmark-only -k test_backends``, one run on a loaded machine, so ratios only: medians at
+    30 / 60 / 100 features with 50 % outliers native 0.4 / 15 / 619 ms, bitset 5.5 / 33 / 988
+    ms, CP-SAT backend 31 / 45 / 1,011 ms; at 60 features with 75 % outliers 49, 119 and 161 ms).
 
 All backends accept an :class:`~mcsmatch.association.AssociationGraph`, any object with
 ``n_vertices``/``indptr``/``indices`` (CSR, symmetric; optional ``groups``), or a

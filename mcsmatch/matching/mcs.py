@@ -128,7 +128,9 @@ class MCSParams:
     association : AssociationParams
         Tolerances and kind rules of the association graph (§5 relations).
     solver : str
-        Clique backend: ``"auto"``, ``"bitset"``, ``"cpsat"``, ``"networkx"`` or ``"igraph"``.
+        Clique backend: ``"auto"`` (the compiled ``"native"`` kernel when built, else
+        ``"bitset"``), ``"native"``, ``"bitset"``, ``"cpsat"``, ``"networkx"`` or ``"igraph"``
+        (:data:`mcsmatch.clique.SOLVERS`).
     time_limit : float or None
         Seconds for the whole match after feature extraction: the graph, every clique search
         (retries and the ambiguity search share it), the pose and the verification. The graph
