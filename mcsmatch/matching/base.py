@@ -65,8 +65,11 @@ class AcceptanceParams:
         this. Default 1.0, the a-contrario convention (Desolneux, Moisan and Morel; ORSA): at
         most one chance match this good expected per scan pair. The bound is conservative:
         measured with ``experiments/chance_matches.py``, no unrelated random scene pair of
-        20-200 points came within a factor 10 of it, while on the Intel log it keeps most true
-        consecutive-scan matches (see the README). ``None`` turns it off (the paper's rule:
+        20-200 points came within a factor 10 of it (smallest NFA 22 for MCS, 69 for triad over
+        200 pairs), while on six CARMEN logs without a gate the MCS matcher keeps 91-99 % of its
+        true consecutive-scan matches and still accepts 2-12 % of the scan pairs more than 15 m
+        apart (``experiments/chance_on_logs.py``; the weak case, line-rich Seattle, in
+        :mod:`~mcsmatch.matching.significance`). ``None`` turns it off (the paper's rule:
         ``N`` alone). Why: with the paper's N = 3, 86 of 100 unrelated random scene pairs were
         accepted; in a dense cloud one random pose verifies most features, and a fixed N cannot
         adapt to the density.

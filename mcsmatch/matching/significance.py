@@ -44,6 +44,19 @@ smallest NFA was 13 (triad) and 18 (MCS), so with ``max_nfa=1`` none is accepted
 of the scan pairs more than 15 m apart that still produced a >= 3-feature pose (no gate), 1 of 23
 (triad) and 3 of 61 (MCS) had NFA <= 1, 0 had NFA <= 0.01: real buildings repeat themselves more
 than uniform clutter does.
+
+Checked beside Intel on five logs it was not chosen on (``experiments/chance_on_logs.py``, no
+gate: every 2nd consecutive keyframe pair, and 300 seeded pairs more than 15 m apart): with the
+default the MCS matcher still accepts a wrong pose on 2 % (Intel), 3 % (Orebro, Edmonton), 6 %
+(Freiburg 101, Belgioioso) and **12 % (Seattle)** of the far pairs, against 35-76 % without the
+test, and keeps 91-99 % of its correct consecutive matches (Orebro 0.831 -> 0.754, Seattle
+0.850 -> 0.817); triad accepts 0-2 % of the far pairs. Seattle is the weak case: 4.0 points and
+5.4 lines per scan, and most of its chance matches are 1-2 points plus 2-3 walls. The line term
+above treats each line's direction as independent of the others, while in a rectilinear
+building one rotation aligns every wall direction at once, so the test under-estimates how often
+walls agree by chance. (A structure-aware line term, the largest fraction of line pairs one
+rotation aligns instead of ``tol / pi``, cut Seattle's far-pair acceptance from 37 to 15 of 300
+but cost 5-14 points of consecutive recall on four of the six logs: not adopted.)
 """
 
 from __future__ import annotations
