@@ -37,9 +37,9 @@ The floor on ``D`` keeps a pose that overlaps the other scan on a handful of bea
 as high as one that explains half the scan. With the defaults a perfect match scores
 ``log(0.8 / 0.2) = 1.386``; a pose with as many conflicts as hits scores 0.
 
-This module is pure numpy: one candidate costs a few tens of microseconds at 361 beams
-(``benchmarks/bench_scoring.py``). Prepare each scan once with :class:`RangeImage` when it is
-scored many times.
+This module is pure numpy: one candidate costs about 0.25 ms at 361 beams with both scans
+prepared, 0.35-0.45 ms from raw scans (``benchmarks/bench_scoring.py``, medians on the shared
+2-core machine). Prepare each scan once with :class:`RangeImage` when it is scored many times.
 """
 
 from __future__ import annotations
