@@ -684,9 +684,14 @@ _COLOURS = {"single": "tab:green", "mcs": "tab:blue", "triad": "tab:orange"}
 
 def plot_success_vs_distance(out: dict[str, Any], ax, *, bins: Sequence[float] = (
         0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 5.0)) -> None:
-    """Success rate against distance to the nearest map place, one line per matcher."""
+    """Success rate against distance to the nearest map place, one line per matcher.
+
+    The number of queries in each distance bin (the same for every matcher) is written above the
+    x axis: a bin of a few queries is not a trend. Queries beyond the last edge are not drawn.
+    """
     edges = np.asarray(bins, dtype=np.float64)
     centres = 0.5 * (edges[:-1] + edges[1:])
+    count: list[int] = []
     for name, records in out["records"].items():
         near = np.array([r["nearest_place_m"] for r in records])
         ok = np.array([r["correct"] for r in records], dtype=float)
@@ -696,7 +701,10 @@ def plot_success_vs_distance(out: dict[str, Any], ax, *, bins: Sequence[float] =
             rate.append(ok[m].mean() if m.any() else np.nan)
             count.append(int(m.sum()))
         ax.plot(centres, rate, "o-", color=_COLOURS.get(name), label=name)
-    ax.set_xlabel("distance to the nearest map place (m)")
+    for x, c in zip(centres, count):
+        ax.annotate(str(c), (x, 0.0), textcoords="offset points", xytext=(0, 4), ha="center",
+                    fontsize=7, color="0.35")
+    ax.set_xlabel("distance to the nearest map place (m; numbers: queries in the bin)")
     ax.set_ylabel("correctly localised (0.5 m, 0.2 rad)")
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
@@ -707,7 +715,8 @@ def plot_success_vs_distance(out: dict[str, Any], ax, *, bins: Sequence[float] =
 
 def plot_localisation_map(out: dict[str, Any], gmap: GlobalMap, matcher: str, ax) -> None:
     """The map's readings (grey), its places (black), and each query's answer for a matcher:
-    correct (green), wrong (red, joined to the truth) or not localised (grey cross)."""
+    correct (green dot) or wrong (red cross), at the estimated pose; the queries not localised
+    are counted in the title."""
     pts = gmap.world.oriented.scan_points if gmap.world.oriented is not None else np.zeros((0, 2))
     ax.plot(pts[::3, 0], pts[::3, 1], ",", color="0.6")
     ax.plot(gmap.positions[:, 0], gmap.positions[:, 1], "k.", ms=3, label="map places")

@@ -115,3 +115,19 @@ def test_cli_localise_json(intel_path, tmp_path, capsys):
     assert (tmp_path / "localise_map_single.png").stat().st_size > 10_000
     assert main(["localise", str(intel_path), "--matcher", "nope"]) == 1
     assert "unknown matcher" in capsys.readouterr().err
+
+
+def test_success_vs_distance_writes_the_queries_per_bin():
+    from matplotlib.figure import Figure
+
+    from mcsmatch.localisation import plot_success_vs_distance
+
+    recs = [{"nearest_place_m": d, "correct": ok}
+            for d, ok in [(0.1, True), (0.2, False), (0.7, True), (2.5, False)]]
+    out = {"map": {"every": 10}, "results": [{"log": "x"}],
+           "records": {"single": recs, "mcs": recs}}
+    ax = Figure().subplots()
+    plot_success_vs_distance(out, ax, bins=(0.0, 0.5, 1.0, 2.0, 3.0))
+    assert [t.get_text() for t in ax.texts] == ["2", "1", "0", "1"]
+    y = ax.get_lines()[0].get_ydata()
+    assert y[0] == 0.5 and y[1] == 1.0 and np.isnan(y[2]) and y[3] == 0.0
