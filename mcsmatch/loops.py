@@ -63,7 +63,12 @@ logger = logging.getLogger(__name__)
 #: gave precision 0.99 with the defaults (intel mcs 1.17, intel triad 0.83, aces triad 1.28,
 #: csail mcs 1.30, csail triad 1.27, the simulated corridor 1.16-1.17 in a reduced run: every
 #: 4th of 440 scans, k = 5; aces mcs reaches 0.99 at no threshold), README "Loop closure"; out
-#: of a maximum of log(4) = 1.386.
+#: of a maximum of log(4) = 1.386. Checked, not re-tuned, on five logs it was not chosen on (all
+#: scans, defaults): triad keeps precision 1.0 at 1.17 on seattle, freiburg-101, orebro,
+#: belgioioso and edmonton; MCS has 1.0 on freiburg-101 and edmonton but 0.84 on seattle, 0.91
+#: on orebro and 0.89 on belgioioso (its 0.99 threshold spans 0.77-1.27 over the five): no fixed
+#: threshold carries precision 0.99 from building to building. Not the recognition threshold
+#: (:data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`), which accepts every place above it.
 DEFAULT_MIN_SCORE = 1.17
 
 

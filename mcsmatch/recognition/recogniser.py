@@ -29,7 +29,13 @@ __all__ = ["DEFAULT_MIN_SCORE", "Recogniser", "match_places", "recognise_run"]
 #: the score threshold"): the smallest threshold at which precision reaches 0.99 on the
 #: simulated corridor and on the Intel log with single-scan places and the matchers' N = 3
 #: (MCS: corridor 1.000 at recall 0.98, Intel 0.991 at recall 0.60; triad higher still); the
-#: same value is then checked, not re-tuned, on the other logs.
+#: same value is then checked, not re-tuned, on the other logs, and it does **not** hold on all
+#: of them: precision at 1.0 with the ``evaluate --gate none --shortlist 10`` defaults is 0.95
+#: (mcs) and 0.94 (single) on seattle (0.99 needs 1.2 there), 0.996 (mcs) and 0.988 (triad) on
+#: freiburg-101, 0.78 (mcs) on ACES and 0.77 on CSAIL (docs/results.md). A deployment that needs
+#: precision 0.99 should calibrate it on its own building. :data:`mcsmatch.loops.DEFAULT_MIN_SCORE`
+#: is the loop-closure counterpart (best candidate of a shortlist, scan to scan): a different
+#: decision, so a different value.
 DEFAULT_MIN_SCORE = 1.0
 
 
