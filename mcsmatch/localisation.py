@@ -709,7 +709,7 @@ def plot_success_vs_distance(out: dict[str, Any], ax, *, bins: Sequence[float] =
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
     log = out["results"][0]["log"] if out["results"] else ""
-    ax.set_title(f"global localisation, {log}: map every {out['map']['every']} scans")
+    ax.set_title(f"global localisation, {log}\nmap every {out['map']['every']} scans", fontsize=10)
     ax.legend()
 
 

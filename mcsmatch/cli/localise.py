@@ -89,6 +89,7 @@ def _figures(out, gmap, folder: Path) -> None:
 
     matplotlib.use("Agg")  # the CLI draws to files (the library never calls this)
     import matplotlib.pyplot as plt
+    import numpy as np
 
     from ..localisation import plot_localisation_map, plot_success_vs_distance
 
@@ -97,8 +98,10 @@ def _figures(out, gmap, folder: Path) -> None:
     fig.tight_layout()
     fig.savefig(folder / "localise_success_vs_distance.png", dpi=120)
     plt.close(fig)
+    span = np.ptp(gmap.positions, axis=0) + 10.0  # the places' extent, plus the walls around
+    size = (7.0, float(np.clip(7.0 * span[1] / span[0], 3.5, 9.0)))  # follow the map's shape
     for name in out["records"]:
-        fig, ax = plt.subplots(figsize=(7, 7))
+        fig, ax = plt.subplots(figsize=size)
         plot_localisation_map(out, gmap, name, ax)
         fig.tight_layout()
         fig.savefig(folder / f"localise_map_{name}.png", dpi=120)
