@@ -363,7 +363,10 @@ class LocaliseParams:
         Map fit (:meth:`GlobalMap.refine`: mean likelihood of the query's readings against the
         map's, sigma 0.1 m) an answer needs. 0.7: measured on a third of Intel's queries, 5 % of
         the correct poses fit below 0.79 while half of the wrong ones fit below 0.65 (the
-        remaining wrong ones are look-alikes that the other tests must catch).
+        remaining wrong ones are look-alikes that the other tests must catch). It does not
+        carry over to every building: on seattle (not tuned on) the correct poses' 5th
+        percentile is 0.73 but the wrong ones' median is 0.75 (single), and the false rate is
+        12.9 % (single) and 18.1 % (mcs); on freiburg-101 it is 0.4 % and 0 %.
     min_score : float
         Range-image sensor-model score (nats per beam in view, :mod:`mcsmatch.scoring`) an
         answer needs: 0, no more evidence against the pose (readings where the map saw free
