@@ -109,6 +109,23 @@ def test_evaluate_counts_and_metrics_by_hand(run):
     json.dumps(s, allow_nan=False)
 
 
+def test_recall_at_every_threshold_by_brute_force(run):
+    """The vectorised pair lookup behind every recall figure, against sets of (scan, place)."""
+    scans, feats, tmap = run
+    ev = evaluate_run(scans, tmap, "triad", gate="none", features=feats)["triad"]
+    seen = [(i, p.id) for p in tmap.places for i, sc in enumerate(scans)
+            if i != p.scan_index and sc.true_pose is not None
+            and (p.true_pose.inv() @ sc.true_pose).distance <= 2.0]
+    recalls = []
+    for n in range(3, 40, 3):
+        hits = {(r.scan, r.place) for r in ev.records if r.label == "true" and r.has_pose
+                and r.n_matched >= n and r.gate_ok and not r.chance}
+        want = sum(pair in hits for pair in seen) / len(seen)
+        assert ev.recall(2.0, n) == pytest.approx(want)
+        recalls.append(want)
+    assert recalls[0] > 0.5 and recalls[-1] < recalls[0]  # the thresholds change the answer
+
+
 def test_odometry_gate_and_window(run):
     scans, feats, tmap = run
     none = evaluate_run(scans, tmap, "triad", gate="none", features=feats)["triad"]

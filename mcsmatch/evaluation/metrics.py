@@ -140,20 +140,30 @@ class Evaluation:
         judged = c["true_accepted"] + c["false_accepted"]
         return c["true_accepted"] / judged if judged else _NAN
 
-    def _recognised_pairs(self, n_min: int | None = None,
-                          min_score: float | None = None) -> set[tuple[int, str]]:
-        if not self.records:
-            return set()
-        acc = self._mask(n_min, min_score)
-        label = self.column("label")
-        return {(r.scan, r.place) for r, a, lab in zip(self.records, acc, label)
-                if a and lab == "true"}
+    def _record_pair_codes(self) -> NDArray[np.int64]:
+        """``scan * (P + 1) + place position + 1`` per record (``+ 0`` for a place not in
+        ``place_ids``), the code :meth:`_pair_hits` compares with the pairs'. Cached."""
+        if "_pair_codes" not in self._cache:
+            pos = {pid: k for k, pid in enumerate(self.place_ids)}
+            place = np.array([pos.get(r.place, -1) for r in self.records], dtype=np.int64)
+            code = self.column("scan").astype(np.int64) * (len(self.place_ids) + 1) + place + 1
+            code.setflags(write=False)
+            self._cache["_pair_codes"] = code
+        return self._cache["_pair_codes"]
 
     def _pair_hits(self, n_min: int | None = None,
                    min_score: float | None = None) -> NDArray[np.bool_]:
-        hits = self._recognised_pairs(n_min, min_score)
-        return np.array([(int(s), self.place_ids[int(p)]) in hits
-                         for s, p in zip(self.pair_scan, self.pair_place)], dtype=bool)
+        """``(Q,)`` bool: the (scan, place) pairs recognised by a true accepted match.
+
+        Vectorised over the records and pairs (O((R + Q) log R)); the summary calls it about a
+        hundred times (every threshold of the two precision-recall curves, each radius).
+        """
+        if not self.records:
+            return np.zeros(self.pair_scan.shape, dtype=bool)
+        true_acc = self._mask(n_min, min_score) & (self.column("label") == "true")
+        hits = np.unique(self._record_pair_codes()[true_acc])
+        pairs = self.pair_scan.astype(np.int64) * (len(self.place_ids) + 1) + self.pair_place + 1
+        return np.isin(pairs, hits)
 
     def recall(self, radius: float, n_min: int | None = None,
                min_score: float | None = None) -> float:
