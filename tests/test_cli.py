@@ -30,6 +30,9 @@ def test_match_json_on_the_simulator(capsys):
     # scan 101 is 0.2 m further along the route: the pose agrees with the simulator's truth
     assert abs(d["x"] - d["true"]["x"]) < 0.1 and abs(d["theta"] - d["true"]["theta"]) < 0.03
     assert d["error"]["distance"] < 0.1
+    # the raw scans reach the matcher: the true pose is scored by the sensor model, and well
+    sc = d["score"]
+    assert sc is not None and sc["score"] > 1.0 and sc["hits"] > 10 * max(sc["conflicts"], 1)
 
 
 def test_match_real_log_text_and_plot(intel_path, tmp_path, capsys):
@@ -37,6 +40,7 @@ def test_match_real_log_text_and_plot(intel_path, tmp_path, capsys):
     assert main(["match", str(intel_path), "200", "201", "--plot", str(png)]) == 0
     out = capsys.readouterr().out
     assert "triad: scan 201 against scan 200" in out and "true pose" in out
+    assert "sensor-model score:" in out
     assert png.stat().st_size > 10_000
 
 
@@ -97,7 +101,7 @@ def test_malformed_log_is_one_clear_line(tmp_path, capsys):
 
 @pytest.mark.timeout(60)
 def test_capture_from_an_emulator_over_a_pty(tmp_path, capsys):
-    from mcsmatch.devices.emulators import SickLMSEmulator
+    from mcsmatch.devices import SickLMSEmulator
     from mcsmatch.devices.pty import PtyServer
     from mcsmatch.io.carmen import read_carmen
 
@@ -114,7 +118,7 @@ def test_capture_from_an_emulator_over_a_pty(tmp_path, capsys):
 @pytest.mark.timeout(90)
 def test_capture_with_a_map_prints_recognised_places(tmp_path, capsys):
     """Live recognition: the emulator walks the simulated route from its start, where a place is."""
-    from mcsmatch.devices.emulators import SickLMSEmulator
+    from mcsmatch.devices import SickLMSEmulator
     from mcsmatch.devices.pty import PtyServer
     from mcsmatch.places import TopologicalMap
     from mcsmatch.simulator import simulate_run
