@@ -704,12 +704,13 @@ def plot_success_vs_distance(out: dict[str, Any], ax, *, bins: Sequence[float] =
             rate.append(ok[m].mean() if m.any() else np.nan)
             count.append(int(m.sum()))
         ax.plot(centres, rate, "o-", color=_COLOURS.get(name), label=name)
-    for x, c in zip(centres, count):
-        ax.annotate(str(c), (x, 0.0), textcoords="offset points", xytext=(0, 4), ha="center",
-                    fontsize=7, color="0.35")
+    for x, c in zip(centres, count):  # in a strip below 0, clear of the curves
+        ax.annotate(str(c), (x, -0.06), ha="center", va="center", fontsize=7, color="0.35")
+    ax.axhline(0.0, color="0.7", lw=0.8)
     ax.set_xlabel("distance to the nearest map place (m; numbers: queries in the bin)")
     ax.set_ylabel("correctly localised (0.5 m, 0.2 rad)")
-    ax.set_ylim(0, 1.02)
+    ax.set_ylim(-0.11, 1.02)
+    ax.set_yticks(np.linspace(0.0, 1.0, 6))
     ax.grid(alpha=0.3)
     log = out["results"][0]["log"] if out["results"] else ""
     ax.set_title(f"global localisation, {log}\nmap every {out['map']['every']} scans", fontsize=10)
