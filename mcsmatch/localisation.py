@@ -363,7 +363,10 @@ class LocaliseParams:
         Map fit (:meth:`GlobalMap.refine`: mean likelihood of the query's readings against the
         map's, sigma 0.1 m) an answer needs. 0.7: measured on a third of Intel's queries, 5 % of
         the correct poses fit below 0.79 while half of the wrong ones fit below 0.65 (the
-        remaining wrong ones are look-alikes that the other tests must catch).
+        remaining wrong ones are look-alikes that the other tests must catch). It does not
+        carry over to every building: on seattle (not tuned on) the correct poses' 5th
+        percentile is 0.73 but the wrong ones' median is 0.75 (single), and the false rate is
+        12.9 % (single) and 18.1 % (mcs); on freiburg-101 it is 0.4 % and 0 %.
     min_score : float
         Range-image sensor-model score (nats per beam in view, :mod:`mcsmatch.scoring`) an
         answer needs: 0, no more evidence against the pose (readings where the map saw free
@@ -684,9 +687,14 @@ _COLOURS = {"single": "tab:green", "mcs": "tab:blue", "triad": "tab:orange"}
 
 def plot_success_vs_distance(out: dict[str, Any], ax, *, bins: Sequence[float] = (
         0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 5.0)) -> None:
-    """Success rate against distance to the nearest map place, one line per matcher."""
+    """Success rate against distance to the nearest map place, one line per matcher.
+
+    The number of queries in each distance bin (the same for every matcher) is written above the
+    x axis: a bin of a few queries is not a trend. Queries beyond the last edge are not drawn.
+    """
     edges = np.asarray(bins, dtype=np.float64)
     centres = 0.5 * (edges[:-1] + edges[1:])
+    count: list[int] = []
     for name, records in out["records"].items():
         near = np.array([r["nearest_place_m"] for r in records])
         ok = np.array([r["correct"] for r in records], dtype=float)
@@ -696,18 +704,23 @@ def plot_success_vs_distance(out: dict[str, Any], ax, *, bins: Sequence[float] =
             rate.append(ok[m].mean() if m.any() else np.nan)
             count.append(int(m.sum()))
         ax.plot(centres, rate, "o-", color=_COLOURS.get(name), label=name)
-    ax.set_xlabel("distance to the nearest map place (m)")
+    for x, c in zip(centres, count):  # in a strip below 0, clear of the curves
+        ax.annotate(str(c), (x, -0.06), ha="center", va="center", fontsize=7, color="0.35")
+    ax.axhline(0.0, color="0.7", lw=0.8)
+    ax.set_xlabel("distance to the nearest map place (m; numbers: queries in the bin)")
     ax.set_ylabel("correctly localised (0.5 m, 0.2 rad)")
-    ax.set_ylim(0, 1.02)
+    ax.set_ylim(-0.11, 1.02)
+    ax.set_yticks(np.linspace(0.0, 1.0, 6))
     ax.grid(alpha=0.3)
     log = out["results"][0]["log"] if out["results"] else ""
-    ax.set_title(f"global localisation, {log}: map every {out['map']['every']} scans")
+    ax.set_title(f"global localisation, {log}\nmap every {out['map']['every']} scans", fontsize=10)
     ax.legend()
 
 
 def plot_localisation_map(out: dict[str, Any], gmap: GlobalMap, matcher: str, ax) -> None:
     """The map's readings (grey), its places (black), and each query's answer for a matcher:
-    correct (green), wrong (red, joined to the truth) or not localised (grey cross)."""
+    correct (green dot) or wrong (red cross), at the estimated pose; the queries not localised
+    are counted in the title."""
     pts = gmap.world.oriented.scan_points if gmap.world.oriented is not None else np.zeros((0, 2))
     ax.plot(pts[::3, 0], pts[::3, 1], ",", color="0.6")
     ax.plot(gmap.positions[:, 0], gmap.positions[:, 1], "k.", ms=3, label="map places")
