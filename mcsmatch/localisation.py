@@ -44,12 +44,15 @@ from .scan import Scan
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["MapPlace", "GlobalMap", "LocaliseParams", "Localisation", "Localiser",
+__all__ = ["MapPlace", "GlobalMap", "LocaliseParams", "CandidatePose", "Localisation", "Localiser",
            "concatenate_features", "evaluate_localisation", "LOCALISE_MATCHERS",
            "plot_success_vs_distance", "plot_localisation_map", "mask_scan"]
 
 #: The matchers the localiser knows how to drive.
 LOCALISE_MATCHERS = ("single", "mcs", "triad")
+#: Beams with evidence (hit or conflict) a map scan must share with the query to be one of its
+#: views: 20 of a scan's 180-361 (a wall segment); fewer is not a view of the same place.
+_MIN_VIEW_EVIDENCE = 20
 _MAP_VERSION = 1
 
 
@@ -367,6 +370,12 @@ class LocaliseParams:
         carry over to every building: on seattle (not tuned on) the correct poses' 5th
         percentile is 0.73 but the wrong ones' median is 0.75 (single), and the false rate is
         12.9 % (single) and 18.1 % (mcs); on freiburg-101 it is 0.4 % and 0 %.
+        ``experiments/localise_acceptance.py`` searched rules over the fit, the score and the
+        ambiguity margin (answer by best fit or best score) on Intel, ACES and CSAIL: none keeps
+        the false rate at 1 % on all three (at 5 %: success 0.49 / 0.25 / 0.08), so the defaults
+        were kept. ACES and CSAIL's wrong answers score like right ones: corridors shifted along
+        their length, or turned 180° in a symmetric building, which one 180° scan cannot tell
+        apart; only 0.63 and 0.55 of their queries have a correct candidate at all.
     min_score : float
         Range-image sensor-model score (nats per beam in view, :mod:`mcsmatch.scoring`) an
         answer needs: 0, no more evidence against the pose (readings where the map saw free
@@ -399,6 +408,32 @@ class LocaliseParams:
 
 
 @dataclass(frozen=True, eq=False)
+class CandidatePose:
+    """One candidate answer of :meth:`Localiser.candidates`.
+
+    Attributes
+    ----------
+    T_world_query : Pose2D
+        The query's pose in the map frame, refined by ICP.
+    fit : float
+        Its map fit (:meth:`GlobalMap.refine`; 0 when it cannot be computed).
+    n_matched : int
+        Features the matcher matched (``mcs`` / ``triad``; 0 for ``single``, which counts them
+        for the answer only).
+    place : int
+        Map place matched against (-1 for ``single``, which matches the whole map).
+    one_correspondence : bool
+        ``single``: the hypothesis came from one oriented correspondence.
+    """
+
+    T_world_query: Pose2D
+    fit: float
+    n_matched: int
+    place: int
+    one_correspondence: bool
+
+
+@dataclass(frozen=True, eq=False)
 class Localisation:
     """The answer to "where is this scan in the map?".
 
@@ -423,6 +458,13 @@ class Localisation:
         Its process CPU time (what a shared, loaded machine does not inflate).
     single_correspondence : bool
         ``single`` only: accepted from one oriented correspondence.
+    fit : float
+        Map fit of the answer (:meth:`GlobalMap.refine`; NaN without a pose).
+    cpu_seconds : float
+        Process CPU time of the localisation.
+    rival_fit : float
+        Map fit of the best candidate pose more than 1 m or 0.2 rad from the answer (NaN when
+        there is none): how ambiguous the answer is.
     """
 
     matcher: str
@@ -436,6 +478,7 @@ class Localisation:
     single_correspondence: bool = False
     fit: float = float("nan")
     cpu_seconds: float = float("nan")
+    rival_fit: float = float("nan")
 
     def __bool__(self) -> bool:
         return self.accepted
@@ -466,61 +509,35 @@ class Localiser:
     def localise(self, query: Scan) -> Localisation:
         """Localise one scan with no prior pose. Never raises for a scan without features."""
         from .extraction import extract_features
-        from .scoring import RangeImage, score_views
+        from .scoring import RangeImage
 
         if not isinstance(query, Scan):
             raise MCSMatchError(f"localise needs a Scan, got {type(query).__name__}")
         t0, c0 = time.perf_counter(), time.process_time()
         name = self.matcher_name
         feats = extract_features(query, oriented=True)
-        pts = feats.oriented.scan_points
-        # candidate poses in the map frame: (T_world, verified features, place, one-corr flag)
-        cands: list[tuple[Pose2D, int, int, bool]] = []
-        reason = "no candidate pose"
-        if name == "single":
-            from .matching.single import _count_verified, _distinct_best, _index
-
-            hyps = self.matcher.hypotheses(self.gmap.world, feats)
-            if len(hyps):
-                comb = hyps.combined(self.matcher.params.score_weight)
-                for i in _distinct_best(hyps, comb, 1.0, k=self.params.n_candidates):
-                    cands.append((Pose2D.from_xytheta(hyps.poses[i]), 0, -1,
-                                  int(hyps.kind[i]) < 3))
-        else:
-            for k in self.gmap.shortlist(feats, self.params.n_shortlist).tolist():
-                r = self.matcher.match(self.gmap.places[k].features, feats)
-                if r:
-                    cands.append((self.gmap.places[k].T_world_place @ r.T_ref_query,
-                                  r.n_matched, k, False))
-                elif not cands:
-                    reason = r.reason
-        # refine each against the map's readings, keep the best fit; a different pose that fits
-        # almost as well makes the answer ambiguous
-        refined = []
-        for T, n_c, k, one in cands:
-            T_r, f = self.gmap.refine(T, pts)
-            refined.append((0.0 if math.isnan(f) else f, T_r, n_c, k, one))
-        refined.sort(key=lambda t: -t[0])
+        cands, reason = self.candidates(feats)
         T_world: Pose2D | None = None
         place, n, single = -1, 0, False
-        score = fit = float("nan")
+        score = fit = rival_fit = float("nan")
         accepted = False
-        if refined:
-            fit, T_world, n, place, single = refined[0]
-            rival = next((c for c in refined[1:] if _far(c[1], T_world)), None)
+        if cands:
+            best = cands[0]
+            fit, T_world, n, place, single = (best.fit, best.T_world_query, best.n_matched,
+                                              best.place, best.one_correspondence)
+            # a different pose that fits almost as well makes the answer ambiguous
+            rival = next((c for c in cands[1:] if _far(c.T_world_query, T_world)), None)
+            if rival is not None:
+                rival_fit = rival.fit
             if name == "single":
+                from .matching.single import _count_verified, _index
+
                 ri = _index(self.gmap.world, self.matcher.params)
                 n = int(_count_verified(ri, feats, np.array([T_world.as_xytheta()]),
                                         self.matcher.acceptance)[0])
-            q_img = RangeImage(query)
-            views = self._views(T_world, q_img)
+            score, views = self.score_pose(T_world, RangeImage(query))
             if place < 0:
                 place = views[0]
-            T0 = self.gmap.places[views[0]].T_world_place
-            s = score_views([(self.gmap.range_image(v),
-                              T0.inv() @ self.gmap.places[v].T_world_place)
-                             for v in views], q_img, T0.inv() @ T_world)
-            score = float(s.score)
             p = self.params
             if n < 3 and not single:
                 reason = f"{n} features verified (< 3)"
@@ -528,8 +545,8 @@ class Localiser:
                 reason = f"map fit {fit:.2f} < {p.min_fit:g}"
             elif score < p.min_score:
                 reason = f"sensor-model score {score:.2f} < {p.min_score:g}"
-            elif rival is not None and rival[0] >= fit - p.ambiguity_margin:
-                reason = (f"ambiguous: another pose {rival[1]} fits {rival[0]:.2f} "
+            elif rival is not None and rival.fit >= fit - p.ambiguity_margin:
+                reason = (f"ambiguous: another pose {rival.T_world_query} fits {rival.fit:.2f} "
                           f"(best {fit:.2f})")
             else:
                 accepted = True
@@ -537,14 +554,88 @@ class Localiser:
                           + (" (from one oriented correspondence)" if single and n < 3 else ""))
             single = single and n < 3
         return Localisation(name, accepted, T_world, place, n, score, reason,
-                            time.perf_counter() - t0, single, fit, time.process_time() - c0)
+                            time.perf_counter() - t0, single, fit, time.process_time() - c0,
+                            rival_fit)
 
+    def candidates(self, feats: FeatureSet) -> tuple[list[CandidatePose], str]:
+        """The candidate poses of a query in the map frame, refined, best map fit first.
+
+        ``single``: its ``n_candidates`` best distinct hypotheses against the whole map;
+        ``mcs`` / ``triad``: one per shortlisted place the matcher accepts. Each is refined by
+        ICP against the map's readings (:meth:`GlobalMap.refine`).
+
+        Parameters
+        ----------
+        feats : FeatureSet
+            The query's features, with oriented features (``extract_features(scan,
+            oriented=True)``).
+
+        Returns
+        -------
+        (list of CandidatePose, str)
+            The candidates and, when there are none, why ("no candidate pose" or the
+            matcher's reason).
+        """
+        raw: list[tuple[Pose2D, int, int, bool]] = []
+        reason = "no candidate pose"
+        if self.matcher_name == "single":
+            from .matching.single import _distinct_best
+
+            hyps = self.matcher.hypotheses(self.gmap.world, feats)
+            if len(hyps):
+                comb = hyps.combined(self.matcher.params.score_weight)
+                for i in _distinct_best(hyps, comb, 1.0, k=self.params.n_candidates):
+                    raw.append((Pose2D.from_xytheta(hyps.poses[i]), 0, -1,
+                                int(hyps.kind[i]) < 3))
+        else:
+            for k in self.gmap.shortlist(feats, self.params.n_shortlist).tolist():
+                r = self.matcher.match(self.gmap.places[k].features, feats)
+                if r:
+                    raw.append((self.gmap.places[k].T_world_place @ r.T_ref_query,
+                                r.n_matched, k, False))
+                elif not raw:
+                    reason = r.reason
+        pts = feats.oriented.scan_points
+        refined = []
+        for T, n_c, k, one in raw:
+            T_r, f = self.gmap.refine(T, pts)
+            refined.append(CandidatePose(T_r, 0.0 if math.isnan(f) else f, n_c, k, one))
+        refined.sort(key=lambda c: -c.fit)
+        return refined, reason
+
+    def score_pose(self, T_world: Pose2D, q_img) -> tuple[float, list[int]]:
+        """Sensor-model score of the query at ``T_world`` against the map scans that see it.
+
+        Parameters
+        ----------
+        T_world : Pose2D
+            The query's pose in the map frame.
+        q_img : mcsmatch.scoring.RangeImage
+            The query prepared for the sensor model.
+
+        Returns
+        -------
+        (float, list of int)
+            :func:`mcsmatch.scoring.score_views` score (nats per beam in view) and the views
+            (map places) it was computed against, best first (:meth:`_views`).
+        """
+        from .scoring import score_views
+
+        views = self._views(T_world, q_img)
+        T0 = self.gmap.places[views[0]].T_world_place
+        s = score_views([(self.gmap.range_image(v), T0.inv() @ self.gmap.places[v].T_world_place)
+                         for v in views], q_img, T0.inv() @ T_world)
+        return float(s.score), views
 
     def _views(self, T_world: Pose2D, q_img) -> list[int]:
         """The map scans that see what the query sees, best first (``n_views`` at most).
 
-        Of the ``3 * n_views`` places nearest the pose, those whose own score against the query
-        has most beams in view (a place 1 m away facing the other way shares nothing).
+        Of the ``3 * n_views`` places nearest the pose, those whose own comparison with the
+        query has most evidence: beams that hit or conflict (``compared``). A place 1 m away
+        facing the other way shares nothing; a place 15 m down the same corridor has most of
+        the query's beams "in view" but hits few of them, so ranking by the in-view fraction
+        (``overlap``, what this did first) let far views outvote the near ones (ACES scan 93:
+        score 0.10 at its true pose, 1.35 against the place 0.1 m away).
         """
         from .scoring import score_alignment
 
@@ -553,9 +644,9 @@ class Localiser:
         for v in near.tolist():
             T_v = self.gmap.places[v].T_world_place
             a = score_alignment(self.gmap.range_image(v), q_img, T_v.inv() @ T_world)
-            rated.append((a.overlap, v))
+            rated.append((a.compared, v))
         rated.sort(key=lambda t: -t[0])
-        good = [v for o, v in rated if o >= 0.3][:self.params.n_views]
+        good = [v for c, v in rated if c >= _MIN_VIEW_EVIDENCE][:self.params.n_views]
         return good or [rated[0][1]]
 
 
@@ -653,6 +744,9 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
                                    "n_matched": res.n_matched,
                                    "single_correspondence": res.single_correspondence,
                                    "fit": None if math.isnan(res.fit) else res.fit,
+                                   "rival_fit": (None if math.isnan(res.rival_fit)
+                                                 else res.rival_fit),
+                                   "reason": res.reason,
                                    "correct": False, "error_m": None, "error_rad": None,
                                    "pose": None}
             if res.T_world_query is not None:

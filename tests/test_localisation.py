@@ -131,3 +131,26 @@ def test_success_vs_distance_writes_the_queries_per_bin():
     assert [t.get_text() for t in ax.texts] == ["2", "1", "0", "1"]
     y = ax.get_lines()[0].get_ydata()
     assert y[0] == 0.5 and y[1] == 1.0 and np.isnan(y[2]) and y[3] == 0.0
+
+
+@pytest.mark.slow
+def test_views_are_the_map_scans_with_most_evidence():
+    """ACES scan 93, 0.1 m from map place 9 (scan 90): scored at its true pose, the answer must
+    rest on the near places. Ranked by the in-view fraction, places 8.5 m and 17 m down the
+    corridor won and the true pose scored 0.10 (accepted poses score about 1)."""
+    from conftest import DATASETS
+
+    from mcsmatch.cli._common import load_scans
+    from mcsmatch.scoring import RangeImage
+
+    aces = DATASETS / "carmen" / "aces-corrected.log.gz"
+    if not aces.exists():
+        pytest.skip(f"real data not found at {aces}")
+    scans = load_scans(str(aces))
+    gmap = GlobalMap.from_scans(scans, every=10)
+    query = next(s for s in scans if s.index == 93)
+    score, views = Localiser(gmap, "single").score_pose(query.true_pose, RangeImage(query))
+    near = [v for v in views if np.hypot(*(gmap.positions[v] - [query.true_pose.x,
+                                                              query.true_pose.y])) < 1.0]
+    assert views[0] in near and len(near) >= 2
+    assert score > 1.0
