@@ -32,18 +32,18 @@ from pathlib import Path
 import numpy as np
 
 
-def collect(log: str, matcher: str, every: int) -> list[dict]:
+def collect(log: str, matcher: str, every: int, n_candidates: int) -> list[dict]:
     """One record per query: its candidates with fit, score, features verified and error."""
     from mcsmatch.cli._common import load_scans
     from mcsmatch.extraction import extract_features
-    from mcsmatch.localisation import GlobalMap, Localiser
+    from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser
     from mcsmatch.pose import pose_error
     from mcsmatch.scoring import RangeImage
 
     scans = load_scans(log)
     gmap = GlobalMap.from_scans(scans, every=every)
     in_map = {p.scan_index for p in gmap.places}
-    loc = Localiser(gmap, matcher)
+    loc = Localiser(gmap, matcher, LocaliseParams(n_candidates=n_candidates))
     out = []
     queries = [s for s in scans if s.index not in in_map and s.true_pose is not None]
     for j, q in enumerate(queries):
@@ -116,6 +116,8 @@ def main(argv=None) -> int:
     ap.add_argument("logs", nargs="+")
     ap.add_argument("--matcher", default="single")
     ap.add_argument("--map-every", type=int, default=10)
+    ap.add_argument("--candidates", type=int, default=8,
+                    help="LocaliseParams.n_candidates (single; default 8)")
     ap.add_argument("--out", default="results/localise_acceptance")
     ap.add_argument("--from-json", action="store_true", help="re-read the records in --out")
     ap.add_argument("--max-false", type=float, default=0.01)
@@ -131,7 +133,7 @@ def main(argv=None) -> int:
             recs[log] = json.loads(f.read_text())
         else:
             print(f"localising {log} ...", file=sys.stderr, flush=True)
-            recs[log] = collect(log, a.matcher, a.map_every)
+            recs[log] = collect(log, a.matcher, a.map_every, a.candidates)
             f.write_text(json.dumps(recs[log]))
     names = [Path(log).name.split(".")[0] for log in a.logs]
     print("bound (a correct candidate exists): "
