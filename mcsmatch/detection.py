@@ -319,7 +319,7 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
         # by less than the pose error (neither side); beyond it but within the clearance: clutter
         edge_tol = sp.k * sp.sigma_0
         inside = model.contains(local)
-        clutter = int(np.sum(((dist > edge_tol) & (dist <= model.clearance)) | (inside & (dist > edge_tol))))
+        clutter = int(np.sum((dist > edge_tol) & ((dist <= model.clearance) | inside)))
     n_hit, n_conf = int(hit.sum()), int(conflict.sum())
     # a hit is worth more the closer it is: the Gaussian log-density of its residual, relative
     # to its mean (a hit at one sigma is worth the sensor model's hit weight, a perfect one half

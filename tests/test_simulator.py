@@ -694,7 +694,7 @@ def test_objects_are_off_by_default_and_placed_deterministically():
 
 def test_placed_objects_keep_their_clearances_and_their_primitives():
     from mcsmatch.objects import default_database
-    from mcsmatch.simulator import _Route, _footprint, object_world
+    from mcsmatch.simulator import _footprint, _Route, object_world
 
     db = default_database()
     w = object_world(seed=1)
