@@ -519,9 +519,11 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
     >>> at = Pose2D(2.0, -0.5, 0.4)
     >>> segs, legs = db["chair"].primitives(at)
     >>> w = World(walls=[[[6.0, -5.0], [6.0, 5.0]]], circles=legs, circle_labels=("leg",) * 4)
-    >>> found = detect_objects(render_scan(w, Pose2D(), rng=1), db)
-    >>> found[0].model, found[0].pose.isclose(at, atol=0.03, atol_theta=0.05)
-    ('chair', True)
+    >>> best = detect_objects(render_scan(w, Pose2D(), rng=1), db)[0]
+    >>> best.model, round(best.pose.x, 2), round(best.pose.y, 2)
+    ('chair', 2.0, -0.5)
+    >>> db["chair"].heading_error(best.pose.theta, at.theta) < 0.02   # modulo a quarter turn
+    True
     """
     from .extraction import cluster_scan, extract_features
 

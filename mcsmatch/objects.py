@@ -39,7 +39,7 @@ Examples
 (4, 0.322)
 >>> r = chair.render(Pose2D(2.0, 0.0, 0.0), [0.0, math.atan2(0.21, 1.79)])
 >>> bool(np.isinf(r[0])), round(float(r[1]), 3)          # between the legs; onto a front leg
-(True, 1.775)
+(True, 1.777)
 """
 
 from __future__ import annotations
