@@ -45,6 +45,7 @@ pair gives two edges. The cost is ``O(F_r^2 log F_q + E log E)`` for ``E`` edges
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from dataclasses import dataclass
@@ -56,7 +57,7 @@ from .errors import ResourceLimitError, ScanError
 from .features import FeatureSet
 
 __all__ = ["AssociationParams", "AssociationGraph", "build_association_graph",
-           "estimate_association_edges", "BYTES_PER_EDGE"]
+           "estimate_association_edges", "association_edge_bound", "BYTES_PER_EDGE"]
 
 #: Peak bytes of construction memory per undirected edge (the window search's int64 index and
 #: float64 distance arrays, the two int32 endpoint lists, the 2E int32 sort keys): measured with
@@ -68,6 +69,16 @@ BYTES_PER_EDGE = 64
 _KDTREE_PAIRS = 200_000
 
 logger = logging.getLogger(__name__)
+
+try:   # the compiled helpers of mcsmatch.clique._kernel: the same graph, built 3-5x faster
+    from .clique._kernel import csr as _native_csr
+    from .clique._kernel import point_edges as _native_point_edges
+except ImportError:  # pragma: no cover - no C compiler at install: the numpy code below
+    _native_csr = _native_point_edges = None
+
+#: Whether the point-point edge join and the CSR assembly use the compiled helpers (set False to
+#: force the numpy code; the tests check that both give the same graph).
+USE_NATIVE = _native_point_edges is not None
 
 # Relative slack used to widen the binary-search windows before the exact tolerance test, so
 # that the rearranged bounds never lose a pair the exact test accepts (floating-point rounding).
@@ -306,6 +317,16 @@ def _window_count(values_query: NDArray, lower: NDArray, upper: NDArray) -> int:
     return int(np.maximum(hi - lo, 0).sum())
 
 
+@functools.lru_cache(maxsize=64)
+def _triu_pairs(n: int) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
+    """``np.triu_indices(n, 1)`` as read-only int32 arrays, cached (a scan pair asks for the same
+    few sizes over and over; building them was a tenth of a 30x30 match)."""
+    i, j = (t.astype(np.int32) for t in np.triu_indices(n, 1))
+    i.setflags(write=False)
+    j.setflags(write=False)
+    return i, j
+
+
 def _pairwise_distance(xy: NDArray[np.float64], max_distance: float = math.inf
                        ) -> tuple[NDArray, NDArray, NDArray]:
     """Pairs ``(i, j, d_ij)`` with ``i < j`` of a ``(P, 2)`` point array, ``d_ij <= max_distance``.
@@ -323,7 +344,7 @@ def _pairwise_distance(xy: NDArray[np.float64], max_distance: float = math.inf
             pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
         i, j = pairs[:, 0].astype(np.int32), pairs[:, 1].astype(np.int32)
     else:
-        i, j = (t.astype(np.int32) for t in np.triu_indices(n, 1))
+        i, j = _triu_pairs(n)
     d = np.hypot(xy[j, 0] - xy[i, 0], xy[j, 1] - xy[i, 1])
     if math.isfinite(max_distance):
         keep = d <= max_distance
@@ -354,6 +375,31 @@ def _diameter_bound(xy: NDArray[np.float64]) -> float:
         return 0.0
     w, h = np.ptp(xy, axis=0)
     return float(math.hypot(w, h))
+
+
+def association_edge_bound(ref: FeatureSet, query: FeatureSet,
+                           params: AssociationParams | None = None) -> int:
+    """A trivial upper bound on the edges of the association graph, in O(1).
+
+    Every (ref pair, query pair) of points can give two edges, every (ref point-line, query
+    point-line) one, every (ref line pair, query line pair) two:
+    ``2 C(P_r,2) C(P_q,2) + P_r L_r P_q L_q + 2 C(L_r,2) C(L_q,2)``. It is never below
+    :func:`estimate_association_edges`, so when it fits a budget the exact count (O(P^2 log P))
+    need not be computed: that is how small problems (30 x 30 features: at most 378,450 edges)
+    skip it.
+
+    Examples
+    --------
+    >>> a = FeatureSet.from_points([[0.0, 0.0], [3.0, 0.0], [0.0, 4.0]])
+    >>> association_edge_bound(a, a) >= estimate_association_edges(a, a)
+    True
+    """
+    if params is None:
+        params = AssociationParams()
+    pr, pq = ref.n_points, query.n_points
+    lr, lq = (ref.n_lines, query.n_lines) if params.use_lines else (0, 0)
+    pairs = lambda n: n * (n - 1) // 2  # noqa: E731
+    return int(2 * pairs(pr) * pairs(pq) + pr * lr * pq * lq + 2 * pairs(lr) * pairs(lq))
 
 
 def estimate_association_edges(ref: FeatureSet, query: FeatureSet,
@@ -430,9 +476,11 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
     params : AssociationParams, optional
         Tolerances and switches; defaults to ``AssociationParams()``.
     n_edges : int, optional
-        :func:`estimate_association_edges` of these inputs, when the caller has it already (the
-        MCS matcher sizes the graph before building it): the memory-budget check uses it instead
-        of counting again.
+        :func:`estimate_association_edges` of these inputs, or any upper bound of it
+        (:func:`association_edge_bound`), when the caller has it already (the MCS matcher sizes
+        the graph before building it): the memory-budget check uses it instead of counting
+        again. Without it the O(1) bound is tried first and the exact count only when the bound
+        does not fit the budget.
 
     Returns
     -------
@@ -474,8 +522,15 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
     pr, pq = ref.n_points, query.n_points
     lr, lq = (ref.n_lines, query.n_lines) if params.use_lines else (0, 0)
     fr, fq = ref.n_features, query.n_features
-    edges = estimate_association_edges(ref, query, params) if n_edges is None else int(n_edges)
+    if n_edges is not None:
+        edges = int(n_edges)
+    else:
+        # the O(1) bound first: when it fits, the exact count cannot exceed the budget either
+        edges = association_edge_bound(ref, query, params)
     need = edges * BYTES_PER_EDGE + 16 * fr * fq
+    if need > params.memory_budget and n_edges is None:
+        edges = estimate_association_edges(ref, query, params)
+        need = edges * BYTES_PER_EDGE + 16 * fr * fq
     if need > params.memory_budget:
         raise ResourceLimitError(
             f"the association graph of {fr} x {fq} features would have about {edges:,} edges "
@@ -523,11 +578,16 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
                                         _max_partner(float(dq.max(initial=0.0)), params))
         a, r = params.distance_tolerance, params.distance_tolerance_rate
         lower, upper = _point_windows(dr, params)
-        pr_idx, pq_idx = _window_pairs(dr, dq, lower, upper)
-        d1, d2 = dr[pr_idx], dq[pq_idx]
-        exact = np.abs(d1 - d2) <= a + r * (d1 + d2) / 2.0
-        pr_idx, pq_idx = pr_idx[exact], pq_idx[exact]
-        add_symmetric_matches(ri[pr_idx], rj[pr_idx], qk[pq_idx], ql[pq_idx])
+        if USE_NATIVE and vid.dtype == np.int32:
+            us_, vs_ = _point_edges_native(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq, a, r)
+            us.append(us_)
+            vs.append(vs_)
+        else:
+            pr_idx, pq_idx = _window_pairs(dr, dq, lower, upper)
+            d1, d2 = dr[pr_idx], dq[pq_idx]
+            exact = np.abs(d1 - d2) <= a + r * (d1 + d2) / 2.0
+            pr_idx, pq_idx = pr_idx[exact], pq_idx[exact]
+            add_symmetric_matches(ri[pr_idx], rj[pr_idx], qk[pq_idx], ql[pq_idx])
 
     # ---- point-line signed perpendicular distances ---------------------------------------------
     if pr and pq and lr and lq:
@@ -596,6 +656,24 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
     return graph
 
 
+def _point_edges_native(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq, a, r
+                        ) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
+    """The point-point edges of ref pairs ``(ri, rj, dr)`` and query pairs ``(qk, ql, dq)``
+    (compiled: one counting pass, one writing pass; the numpy code's edges, in another order).
+    Vertex ids ``vid[ref * fq + query]``, edges with a negative id skipped. O(P_r log P_q + E)."""
+    order = np.argsort(dq, kind="stable")
+    args = (np.ascontiguousarray(dr, np.float64), np.ascontiguousarray(ri, np.int32),
+            np.ascontiguousarray(rj, np.int32), np.ascontiguousarray(lower, np.float64),
+            np.ascontiguousarray(upper, np.float64), np.ascontiguousarray(dq[order]),
+            np.ascontiguousarray(qk[order], np.int32), np.ascontiguousarray(ql[order], np.int32),
+            np.ascontiguousarray(vid, np.int32), int(fq), float(a), float(r))
+    m = _native_point_edges(*args, None, None)
+    u = np.empty(m, dtype=np.int32)
+    v = np.empty(m, dtype=np.int32)
+    _native_point_edges(*args, u, v)
+    return u, v
+
+
 def _csr_from_edges(n: int, us: list[NDArray], vs: list[NDArray]
                     ) -> tuple[NDArray[np.int64], NDArray]:
     """Symmetric, row-sorted CSR arrays from undirected edge lists (each edge once, ``u != v``).
@@ -607,6 +685,16 @@ def _csr_from_edges(n: int, us: list[NDArray], vs: list[NDArray]
     """
     if not us or sum(len(u) for u in us) == 0:
         return np.zeros(n + 1, dtype=np.int64), np.empty(0, dtype=np.int32)
+    if USE_NATIVE and n < 2**31:
+        # counting sort by row, then each (short) row sorted: O(E + V), the same arrays
+        u = np.concatenate(us).astype(np.int32, copy=False) if len(us) > 1 else \
+            np.ascontiguousarray(us[0], dtype=np.int32)
+        v = np.concatenate(vs).astype(np.int32, copy=False) if len(vs) > 1 else \
+            np.ascontiguousarray(vs[0], dtype=np.int32)
+        indptr = np.empty(n + 1, dtype=np.int64)
+        indices = np.empty(2 * u.shape[0], dtype=np.int32)
+        _native_csr(n, u, v, indptr, indices)
+        return indptr, indices
     if n * n < 2**31:
         u = np.concatenate(us).astype(np.int32, copy=False)
         v = np.concatenate(vs).astype(np.int32, copy=False)

@@ -305,10 +305,16 @@ def test_incompatible_point_kinds_with_many_lines():
     _check_csr(g)
 
 
+@pytest.mark.parametrize("native", [False, True], ids=["numpy", "compiled"])
 @pytest.mark.parametrize("n", [7, 300, 46_341])
-def test_csr_from_edges_matches_reference(n):
-    # 46,341^2 >= 2^31 takes the int64-key path; the others the int32 one
+def test_csr_from_edges_matches_reference(n, native, monkeypatch):
+    # 46,341^2 >= 2^31 takes the int64-key path of the numpy code; the others the int32 one
+    import mcsmatch.association as assoc
     from mcsmatch.association import _csr_from_edges
+
+    if native and assoc._native_csr is None:
+        pytest.skip("compiled kernel not built")
+    monkeypatch.setattr(assoc, "USE_NATIVE", native)
 
     rng = np.random.default_rng(n)
     pairs = {tuple(sorted(p)) for p in rng.integers(0, n, size=(400, 2)).tolist() if p[0] != p[1]}
@@ -372,8 +378,44 @@ def test_kdtree_pairs_of_a_large_map_give_the_same_graph(monkeypatch):
     assert np.array_equal(sparse.indices, dense.indices)
 
 
+@pytest.mark.skipif(not __import__("mcsmatch.association").association.USE_NATIVE,
+                    reason="compiled kernel not built")
+def test_compiled_and_numpy_construction_give_the_same_graph(monkeypatch):
+    """The compiled point-edge join and CSR assembly reproduce the numpy code array for array:
+    random scenes, points with lines, incompatible point kinds, coincident points."""
+    import mcsmatch.association as assoc
+
+    rng = np.random.default_rng(10)
+    cases = [(random_scene(n, outlier_ratio=o, rng=n + int(10 * o)).ref,
+              random_scene(n, outlier_ratio=o, rng=n + int(10 * o)).query, None)
+             for n in (3, 30, 60) for o in (0.0, 0.5, 0.75)]
+    for _ in range(12):
+        def features():
+            k = int(rng.integers(0, 40))
+            return FeatureSet.from_arrays(points=rng.uniform(-10, 10, (k, 2)),
+                                          point_kinds=rng.integers(0, 2, k),
+                                          line_rho=rng.uniform(0, 5, 4),
+                                          line_alpha=rng.uniform(-3, 3, 4))
+        cases.append((features(), features(),
+                      AssociationParams(allow_edge_point=bool(rng.integers(0, 2)))))
+    same = FeatureSet.from_points(np.ones((12, 2)))
+    cases.append((same, same, None))
+    n_edges = 0
+    for ref, query, prm in cases:
+        monkeypatch.setattr(assoc, "USE_NATIVE", True)
+        fast = build_association_graph(ref, query, prm)
+        monkeypatch.setattr(assoc, "USE_NATIVE", False)
+        slow = build_association_graph(ref, query, prm)
+        for name in ("ref_feature", "query_feature", "indptr", "indices"):
+            a, b = getattr(fast, name), getattr(slow, name)
+            assert a.dtype == b.dtype and np.array_equal(a, b), name
+        n_edges += fast.n_edges
+    assert n_edges > 10_000
+
+
 def test_given_edge_count_is_used_by_the_budget_check_and_the_matcher_counts_once(monkeypatch):
-    """The MCS matcher sizes the graph once (exact count) and hands that count to the build."""
+    """The MCS matcher sizes the graph at most once (none when the O(1) bound already fits the
+    budget, as at 30 x 30 points; else the exact count) and hands that size to the build."""
     import mcsmatch.association as assoc
     import mcsmatch.matching.mcs as mcs
     from mcsmatch.errors import ResourceLimitError
@@ -393,7 +435,7 @@ def test_given_edge_count_is_used_by_the_budget_check_and_the_matcher_counts_onc
     monkeypatch.setattr(mcs, "estimate_association_edges", counting)
     matcher = mcs.MCSMatcher()
     matcher.warm_up()   # the first match of a process also matches a warm-up scene
-    for n, expected in ((30, 1), (100, 2)):   # 100 points: a 64-point sample, then the count
+    for n, expected in ((30, 0), (100, 2)):   # 100 points: a 64-point sample, then the count
         calls.clear()
         s = random_scene(n, outlier_ratio=0.5, sigma=0.03, rng=n)
         r = matcher.match(s.ref, s.query)

@@ -29,6 +29,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
+#include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -894,10 +895,248 @@ release:
     return result;
 }
 
+/* ============================================================================================
+ * Association-graph construction helpers (mcsmatch.association): the point-point edge join
+ * and the CSR assembly, the two steps that dominate building a graph. Both reproduce the
+ * numpy code of mcsmatch/association.py exactly (same edges, same CSR); the tests compare.
+ * ============================================================================================ */
+
+/* first index in sorted a[0..n) with a[i] >= x (numpy searchsorted side="left") */
+static inline Py_ssize_t lower_idx(const double *a, Py_ssize_t n, double x)
+{
+    Py_ssize_t lo = 0, hi = n;
+    while (lo < hi) {
+        Py_ssize_t mid = lo + (hi - lo) / 2;
+        if (a[mid] < x)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return lo;
+}
+
+/* first index in sorted a[0..n) with a[i] > x (numpy searchsorted side="right") */
+static inline Py_ssize_t upper_idx(const double *a, Py_ssize_t n, double x)
+{
+    Py_ssize_t lo = 0, hi = n;
+    while (lo < hi) {
+        Py_ssize_t mid = lo + (hi - lo) / 2;
+        if (a[mid] <= x)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return lo;
+}
+
+static int get_wbuffer(PyObject *obj, Py_buffer *view, const char *fmt, Py_ssize_t itemsize,
+                       const char *name)
+{
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0)
+        return -1;
+    if (view->itemsize != itemsize || (view->format && strchr(fmt, view->format[0]) == NULL)) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a writable contiguous buffer of format %s",
+                     name, fmt);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+/* point_edges(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq, a, r, u, v) -> count
+ *
+ * For every ref pair p (distance dr[p], points ri[p] < rj[p]) and every query pair q with
+ * lower[p] <= dq[q] <= upper[p] (dq sorted ascending) and |dr[p] - dq[q]| <= a + r (dr + dq) / 2,
+ * the two edges (ri,qk)-(rj,ql) and (ri,ql)-(rj,qk), as vertex ids vid[ref * fq + query]; an
+ * edge with an endpoint of id < 0 (a pruned or incompatible vertex) is skipped. With u and v
+ * None only counts; else writes the edges into u, v (int32, at least `count` long). */
+static PyObject *py_point_edges(PyObject *self, PyObject *args)
+{
+    PyObject *o[9], *o_u, *o_v;
+    Py_ssize_t fq;
+    double a, r;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOnddOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
+                          &o[6], &o[7], &o[8], &fq, &a, &r, &o_u, &o_v))
+        return NULL;
+    static const char *fmts[9] = {"d", "i", "i", "d", "d", "d", "i", "i", "i"};
+    static const Py_ssize_t sizes[9] = {8, 4, 4, 8, 8, 8, 4, 4, 4};
+    static const char *names[9] = {"dr", "ri", "rj", "lower", "upper", "dq", "qk", "ql", "vid"};
+    Py_buffer b[9], bu, bv;
+    int nb = 0, have_out = o_u != Py_None;
+    PyObject *result = NULL;
+    for (; nb < 9; nb++)
+        if (get_buffer(o[nb], &b[nb], fmts[nb], sizes[nb], names[nb]) < 0)
+            goto release;
+    if (have_out) {
+        if (get_wbuffer(o_u, &bu, "i", 4, "u") < 0)
+            goto release;
+        if (get_wbuffer(o_v, &bv, "i", 4, "v") < 0) {
+            PyBuffer_Release(&bu);
+            goto release;
+        }
+    }
+    Py_ssize_t np_ = b[0].len / 8, nq = b[5].len / 8, nvid = b[8].len / 4;
+    if (b[1].len / 4 != np_ || b[2].len / 4 != np_ || b[3].len / 8 != np_ || b[4].len / 8 != np_
+        || b[6].len / 4 != nq || b[7].len / 4 != nq || fq <= 0) {
+        PyErr_SetString(PyExc_ValueError, "point_edges: inconsistent array lengths");
+        goto release_out;
+    }
+    {
+        const double *dr = b[0].buf, *lower = b[3].buf, *upper = b[4].buf, *dq = b[5].buf;
+        const int32_t *ri = b[1].buf, *rj = b[2].buf, *qk = b[6].buf, *ql = b[7].buf;
+        const int32_t *vid = b[8].buf;
+        int32_t *u = have_out ? bu.buf : NULL, *v = have_out ? bv.buf : NULL;
+        Py_ssize_t cap = have_out ? (bu.len < bv.len ? bu.len : bv.len) / 4 : 0;
+        Py_ssize_t count = 0;
+        int bad = 0;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t p = 0; p < np_ && !bad; p++) {
+            Py_ssize_t lo = lower_idx(dq, nq, lower[p]), hi = upper_idx(dq, nq, upper[p]);
+            double d1 = dr[p];
+            int64_t i = (int64_t)ri[p] * fq, j = (int64_t)rj[p] * fq;
+            for (Py_ssize_t q = lo; q < hi; q++) {
+                double d2 = dq[q];
+                if (!(fabs(d1 - d2) <= a + r * (d1 + d2) / 2.0))
+                    continue;
+                int64_t k = qk[q], l = ql[q];
+                if (i + k >= nvid || j + l >= nvid || i + l >= nvid || j + k >= nvid) {
+                    bad = 1;
+                    break;
+                }
+                int32_t e[4] = {vid[i + k], vid[j + l], vid[i + l], vid[j + k]};
+                for (int t = 0; t < 4; t += 2) {
+                    if (e[t] < 0 || e[t + 1] < 0)
+                        continue;
+                    if (u) {
+                        if (count >= cap) {
+                            bad = 2;
+                            break;
+                        }
+                        u[count] = e[t];
+                        v[count] = e[t + 1];
+                    }
+                    count++;
+                }
+            }
+        }
+        Py_END_ALLOW_THREADS
+        if (bad == 1)
+            PyErr_SetString(PyExc_IndexError, "point_edges: feature index outside vid");
+        else if (bad == 2)
+            PyErr_SetString(PyExc_ValueError, "point_edges: output arrays too short");
+        else
+            result = PyLong_FromSsize_t(count);
+    }
+release_out:
+    if (have_out) {
+        PyBuffer_Release(&bu);
+        PyBuffer_Release(&bv);
+    }
+release:
+    for (int t = 0; t < nb; t++)
+        PyBuffer_Release(&b[t]);
+    return result;
+}
+
+/* csr(n, u, v, indptr, indices): the symmetric CSR of the undirected edges (u[e], v[e]): row
+ * counts, prefix sums, fill, rows sorted by a second counting pass (the
+ * adjacency is symmetric). O(E + V); indptr int64 (n + 1), indices int32 (2 E). */
+static PyObject *py_csr(PyObject *self, PyObject *args)
+{
+    Py_ssize_t n;
+    PyObject *o_u, *o_v, *o_ip, *o_ix;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "nOOOO", &n, &o_u, &o_v, &o_ip, &o_ix))
+        return NULL;
+    Py_buffer bu, bv, bip, bix;
+    if (get_buffer(o_u, &bu, "i", 4, "u") < 0)
+        return NULL;
+    if (get_buffer(o_v, &bv, "i", 4, "v") < 0) {
+        PyBuffer_Release(&bu);
+        return NULL;
+    }
+    if (get_wbuffer(o_ip, &bip, "lq", 8, "indptr") < 0) {
+        PyBuffer_Release(&bu);
+        PyBuffer_Release(&bv);
+        return NULL;
+    }
+    if (get_wbuffer(o_ix, &bix, "i", 4, "indices") < 0) {
+        PyBuffer_Release(&bu);
+        PyBuffer_Release(&bv);
+        PyBuffer_Release(&bip);
+        return NULL;
+    }
+    PyObject *result = NULL;
+    Py_ssize_t m = bu.len / 4;
+    if (bv.len / 4 != m || bip.len / 8 != n + 1 || bix.len / 4 != 2 * m) {
+        PyErr_SetString(PyExc_ValueError, "csr: inconsistent array lengths");
+        goto done;
+    }
+    {
+        const int32_t *u = bu.buf, *v = bv.buf;
+        int64_t *indptr = bip.buf;
+        int32_t *indices = bix.buf;
+        int bad = 0;
+        int64_t *pos = (int64_t *)malloc(sizeof(int64_t) * (size_t)(n ? n : 1));
+        int32_t *tmp = (int32_t *)malloc(sizeof(int32_t) * (size_t)(m ? 2 * m : 1));
+        if (!pos || !tmp) {
+            free(pos);
+            free(tmp);
+            PyErr_NoMemory();
+            goto done;
+        }
+        Py_BEGIN_ALLOW_THREADS
+        memset(indptr, 0, sizeof(int64_t) * (size_t)(n + 1));
+        for (Py_ssize_t e = 0; e < m; e++) {
+            if (u[e] < 0 || u[e] >= n || v[e] < 0 || v[e] >= n) {
+                bad = 1;
+                break;
+            }
+            indptr[u[e] + 1]++;
+            indptr[v[e] + 1]++;
+        }
+        if (!bad) {
+            for (Py_ssize_t i = 0; i < n; i++) {
+                indptr[i + 1] += indptr[i];
+                pos[i] = indptr[i];
+            }
+            /* pass 1: the rows, unsorted (tmp) */
+            for (Py_ssize_t e = 0; e < m; e++) {
+                tmp[pos[u[e]]++] = v[e];
+                tmp[pos[v[e]]++] = u[e];
+            }
+            /* pass 2: the adjacency is symmetric, so reading row c of tmp lists every row that
+             * holds c; visiting c in increasing order appends to each row in increasing order */
+            for (Py_ssize_t i = 0; i < n; i++)
+                pos[i] = indptr[i];
+            for (Py_ssize_t c = 0; c < n; c++)
+                for (int64_t x = indptr[c]; x < indptr[c + 1]; x++)
+                    indices[pos[tmp[x]]++] = (int32_t)c;
+        }
+        Py_END_ALLOW_THREADS
+        free(pos);
+        free(tmp);
+        if (bad)
+            PyErr_SetString(PyExc_ValueError, "csr: vertex id out of range");
+        else
+            result = Py_None, Py_INCREF(Py_None);
+    }
+done:
+    PyBuffer_Release(&bu);
+    PyBuffer_Release(&bv);
+    PyBuffer_Release(&bip);
+    PyBuffer_Release(&bix);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"max_clique", (PyCFunction)(void (*)(void))py_max_clique, METH_VARARGS | METH_KEYWORDS,
      "max_clique(n, indptr, indices, initial, avoid, shared, time_limit, upper_cap, starts, "
      "bitset_budget, local_budget) -> (clique, optimal, upper_bound, stats)"},
+    {"point_edges", py_point_edges, METH_VARARGS,
+     "point_edges(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq, a, r, u, v) -> count"},
+    {"csr", py_csr, METH_VARARGS, "csr(n, u, v, indptr, indices) -> None"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernel",

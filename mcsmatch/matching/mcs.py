@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 from ..association import (
     BYTES_PER_EDGE,
     AssociationParams,
+    association_edge_bound,
     build_association_graph,
     estimate_association_edges,
 )
@@ -236,36 +237,12 @@ class MCSMatcher(BaseMatcher):
             # one budget for the whole match: graph, every clique search, the ambiguity search
             return None if deadline is None else max(deadline - time.perf_counter(), 1e-3)
 
-        ref_map = query_map = None
         stats: dict[str, Any] = {}
-        max_edges = (p.association.memory_budget - 16 * ref.n_features * query.n_features) \
-            // BYTES_PER_EDGE
-        if deadline is not None:
-            max_edges = min(max_edges, int(GRAPH_TIME_SHARE * max(deadline - t0, 0.0)
-                                           * GRAPH_EDGES_PER_SECOND))
-        if max(ref.n_points, query.n_points) <= _SAMPLE_POINTS:  # the sample is everything
-            edges = estimate_association_edges(ref, query, p.association)
-        else:
-            # the exact count costs O(P^2 log P): skip it when the sample says "far over"
-            approx = _sampled_edges(ref, query, p.association)
-            edges = (int(approx) if approx > 4 * max_edges
-                     else estimate_association_edges(ref, query, p.association))
-        if edges > max_edges:
-            kept = _reduce_to_budget(ref, query, p.association, max(max_edges, 0))
-            if kept is None:
-                stats["reduced"] = f"graph of {edges:,} edges over budget even at 3 points"
-                return Candidates((), optimal=False, timings={"graph": time.perf_counter() - t0},
-                                  stats=stats)
-            ir, iq, e = kept
-            stats["reduced"] = (f"{ref.n_points}x{query.n_points} points -> {ir.size}x{iq.size} "
-                                f"nearest ({edges:,} -> {e:,} edges) to fit the time/memory "
-                                "budget")
-            ref_map, query_map = _combined(ir, ref), _combined(iq, query)
-            ref = ref.subset(ir, np.arange(ref.n_lines))
-            query = query.subset(iq, np.arange(query.n_lines))
-            edges = e
-        # `edges` is the exact count of this graph, within the memory budget (max_edges)
-        graph = build_association_graph(ref, query, p.association, n_edges=edges)
+        built = self._graph(ref, query, t0, deadline, stats)
+        if built is None:
+            return Candidates((), optimal=False, timings={"graph": time.perf_counter() - t0},
+                              stats=stats)
+        graph, ref, query, ref_map, query_map, exact = built
         t1 = time.perf_counter()
         timings = {"graph": t1 - t0}
         stats.update(n_vertices=int(graph.n_vertices), n_edges=int(graph.n_edges))
@@ -334,8 +311,55 @@ class MCSMatcher(BaseMatcher):
         if p.check_ambiguity and accepted_clique is not None:
             ambiguity = self._ambiguity(graph, ref, query, accepted_clique,
                                         hypotheses[0].T_ref_query, remaining())
-        return Candidates(tuple(hypotheses), optimal=optimal and ref_map is None,
+        return Candidates(tuple(hypotheses), optimal=optimal and ref_map is None and exact,
                           timings=timings, ambiguity=ambiguity, stats=stats, n_tried=tried)
+
+    def _graph(self, ref: FeatureSet, query: FeatureSet, t0: float, deadline: float | None,
+               stats: dict[str, Any]):
+        """The association graph to search, sized to the time and memory budget.
+
+        Returns ``(graph, ref, query, ref_map, query_map, exact)``: the features the graph
+        indexes (a subset when reduced, with ``ref_map``/``query_map`` mapping their combined
+        indices back; None when not), and whether a maximum clique of it is the maximum of the
+        full problem; or None when nothing fits. A subclass may build another graph (the
+        scan-to-map matcher of :mod:`mcsmatch.map_association`).
+        """
+        p = self.params
+        ref_map = query_map = None
+        max_edges = (p.association.memory_budget - 16 * ref.n_features * query.n_features) \
+            // BYTES_PER_EDGE
+        if deadline is not None:
+            max_edges = min(max_edges, int(GRAPH_TIME_SHARE * max(deadline - t0, 0.0)
+                                           * GRAPH_EDGES_PER_SECOND))
+        # the exact count costs O(P^2 log P): skip it when the O(1) bound already fits (small
+        # problems: the same decision, since the bound is never below the count) or when the
+        # sample says "far over"
+        edges = association_edge_bound(ref, query, p.association)
+        if edges <= max_edges:
+            pass
+        elif max(ref.n_points, query.n_points) <= _SAMPLE_POINTS:  # the sample is everything
+            edges = estimate_association_edges(ref, query, p.association)
+        else:
+            approx = _sampled_edges(ref, query, p.association)
+            edges = (int(approx) if approx > 4 * max_edges
+                     else estimate_association_edges(ref, query, p.association))
+        if edges > max_edges:
+            kept = _reduce_to_budget(ref, query, p.association, max(max_edges, 0))
+            if kept is None:
+                stats["reduced"] = f"graph of {edges:,} edges over budget even at 3 points"
+                return None
+            ir, iq, e = kept
+            stats["reduced"] = (f"{ref.n_points}x{query.n_points} points -> {ir.size}x{iq.size} "
+                                f"nearest ({edges:,} -> {e:,} edges) to fit the time/memory "
+                                "budget")
+            ref_map, query_map = _combined(ir, ref), _combined(iq, query)
+            ref = ref.subset(ir, np.arange(ref.n_lines))
+            query = query.subset(iq, np.arange(query.n_lines))
+            edges = e
+        # `edges` bounds this graph's edges (the O(1) bound or the exact count) and fits the
+        # memory budget (max_edges): the build need not count them again
+        graph = build_association_graph(ref, query, p.association, n_edges=edges)
+        return graph, ref, query, ref_map, query_map, True
 
     def _consistent_pose(self, ref: FeatureSet, query: FeatureSet,
                          corr: NDArray[np.int64]) -> tuple[Pose2D | None, NDArray[np.int64]]:

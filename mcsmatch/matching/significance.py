@@ -67,6 +67,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ..association import _triu_pairs
 from ..features import FeatureSet
 
 __all__ = ["ChanceModel", "chance_model", "binomial_sum_tail", "number_of_false_alarms"]
@@ -128,7 +129,7 @@ def _pair_lengths(points: NDArray[np.float64]) -> NDArray[np.float64]:
     if n > _PAIR_SAMPLE_POINTS:
         points = points[np.linspace(0, n - 1, _PAIR_SAMPLE_POINTS).astype(np.int64)]
         n = _PAIR_SAMPLE_POINTS
-    i, j = np.triu_indices(n, 1)
+    i, j = _triu_pairs(n)
     return np.hypot(*(points[j] - points[i]).T)
 
 
@@ -177,9 +178,22 @@ def _log_binomial_pmf(n: int, p: float) -> NDArray[np.float64]:
         out = np.full(n + 1, -np.inf)
         out[n] = 0.0
         return out
-    lg = np.vectorize(math.lgamma, otypes=[float])
-    return (lg(n + 1.0) - lg(k + 1.0) - lg(n - k + 1.0) + k * math.log(p)
+    lg = _lgamma_table(n + 1)                   # lg[m] = lgamma(m + 1) = log(m!)
+    return (lg[n] - lg[:n + 1] - lg[n::-1] + k * math.log(p)
             + (n - k) * math.log1p(-p))
+
+
+_LGAMMA = np.zeros(1)
+
+
+def _lgamma_table(size: int) -> NDArray[np.float64]:
+    """``log(m!)`` for ``m < size`` (``math.lgamma(m + 1)``, the same values), grown on demand."""
+    global _LGAMMA
+    if _LGAMMA.shape[0] < size:
+        table = np.array([math.lgamma(m + 1.0) for m in range(max(size, 2 * _LGAMMA.shape[0]))])
+        table.setflags(write=False)
+        _LGAMMA = table
+    return _LGAMMA
 
 
 def binomial_sum_tail(k: int, n1: int, p1: float, n2: int = 0, p2: float = 0.0) -> float:
