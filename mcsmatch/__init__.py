@@ -29,6 +29,7 @@ from .errors import (
 from .extraction import ExtractionParams, extract_features
 from .features import FeatureSet, PointKind
 from .geometry import Pose2D, wrap_angle
+from .map_association import match_to_map
 from .matching import MATCHERS, MatchResult, get_matcher, match
 from .scan import Scan
 
@@ -49,6 +50,7 @@ __all__ = [
     "MatchResult",
     "get_matcher",
     "match",
+    "match_to_map",
     "AssociationGraph",
     "AssociationParams",
     "build_association_graph",

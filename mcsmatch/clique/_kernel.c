@@ -1130,6 +1130,197 @@ done:
     return result;
 }
 
+/* triangle_support(map_xy, indptr, nb, nd, scan_xy, nn, sd, k, a, r, flat_height, out)
+ *
+ * Local-triangle support of every candidate (map point m, scan point i), for the scan-to-map
+ * graph (mcsmatch/map_association.py, which has the numpy version this reproduces): nb/nd are
+ * each map point's neighbours and their distances (CSR rows indptr, any order); nn/sd
+ * the k nearest scan neighbours of each scan point and their distances (S x k). out[m * S + i]
+ * (int32, M x S) = the number of slot pairs (s1 < s2) for which two distinct neighbours b, c of
+ * m have |m b| ~ |i nn[s1]|, |m c| ~ |i nn[s2]|, |b c| ~ |nn[s1] nn[s2]| (the association
+ * graph's tolerance a + r (d1 + d2) / 2) and, unless the scan triangle is at most flat_height
+ * high, the same turning direction. */
+static inline int dist_ok(double d1, double d2, double a, double r)
+{
+    return fabs(d1 - d2) <= a + r * (d1 + d2) / 2.0;
+}
+
+static PyObject *py_triangle_support(PyObject *self, PyObject *args)
+{
+    PyObject *o[7], *o_out;
+    Py_ssize_t k;
+    double a, r, flat_h;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOOndddO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6],
+                          &k, &a, &r, &flat_h, &o_out))
+        return NULL;
+    static const char *fmts[7] = {"d", "lq", "i", "d", "d", "i", "d"};
+    static const Py_ssize_t sizes[7] = {8, 8, 4, 8, 8, 4, 8};
+    static const char *names[7] = {"map_xy", "indptr", "nb", "nd", "scan_xy", "nn", "sd"};
+    Py_buffer b[7], bo;
+    int nb_ = 0;
+    PyObject *result = NULL;
+    for (; nb_ < 7; nb_++)
+        if (get_buffer(o[nb_], &b[nb_], fmts[nb_], sizes[nb_], names[nb_]) < 0)
+            goto release;
+    if (get_wbuffer(o_out, &bo, "i", 4, "out") < 0)
+        goto release;
+    {
+        Py_ssize_t M = b[0].len / 16, S = b[4].len / 16;
+        const double *mxy = b[0].buf, *nd = b[3].buf, *sxy = b[4].buf, *sd = b[6].buf;
+        const int64_t *indptr = b[1].buf;
+        const int32_t *nbr = b[2].buf, *nn = b[5].buf;
+        int32_t *out = bo.buf;
+        if (b[1].len / 8 != M + 1 || b[2].len / 4 != b[3].len / 8 || k < 1
+            || b[5].len / 4 != S * k || b[6].len / 8 != S * k || bo.len / 4 != M * S
+            || (M && indptr[M] != b[2].len / 4)) {
+            PyErr_SetString(PyExc_ValueError, "triangle_support: inconsistent array lengths");
+            goto release_out;
+        }
+        int bad = 0;
+        Py_ssize_t maxlen = 1;
+        for (Py_ssize_t m = 0; m < M; m++)
+            if (indptr[m + 1] - indptr[m] > maxlen)
+                maxlen = (Py_ssize_t)(indptr[m + 1] - indptr[m]);
+        Py_ssize_t *lo = (Py_ssize_t *)malloc(sizeof(Py_ssize_t) * (size_t)(2 * k));
+        double *win = (double *)malloc(sizeof(double) * (size_t)(2 * S * k + 1));
+        double *rowd = (double *)malloc(sizeof(double) * (size_t)maxlen);
+        int32_t *rowb = (int32_t *)malloc(sizeof(int32_t) * (size_t)maxlen);
+        if (!lo || !win || !rowd || !rowb) {
+            free(lo);
+            free(win);
+            free(rowd);
+            free(rowb);
+            PyErr_NoMemory();
+            goto release_out;
+        }
+        Py_ssize_t *hi = lo + k;
+        const double slack = 1e-9;
+        /* the distance window of every scan neighbour slot (the tolerance solved for d2) */
+        for (Py_ssize_t x = 0; x < S * k; x++) {
+            double d = sd[x];
+            win[2 * x] = (d * (1.0 - r / 2.0) - a) / (1.0 + r / 2.0) - slack * (1.0 + d);
+            win[2 * x + 1] = (d * (1.0 + r / 2.0) + a) / (1.0 - r / 2.0) + slack * (1.0 + d);
+        }
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t m = 0; m < M && !bad; m++) {
+            int64_t r0 = indptr[m], r1 = indptr[m + 1];
+            Py_ssize_t len = (Py_ssize_t)(r1 - r0);
+            for (Py_ssize_t i = 0; i < S; i++)
+                out[m * S + i] = 0;
+            if (len < 2)
+                continue;
+            /* the row sorted by distance (insertion sort: rows are short) */
+            for (Py_ssize_t x = 0; x < len; x++) {
+                double dv = nd[r0 + x];
+                int32_t bv = nbr[r0 + x];
+                if (bv < 0 || bv >= M)
+                    bad = 1;
+                Py_ssize_t y = x - 1;
+                while (y >= 0 && rowd[y] > dv) {
+                    rowd[y + 1] = rowd[y];
+                    rowb[y + 1] = rowb[y];
+                    y--;
+                }
+                rowd[y + 1] = dv;
+                rowb[y + 1] = bv;
+            }
+            if (bad)
+                break;
+            const double *rd = rowd;
+            const int32_t *rb = rowb;
+            double mx = mxy[2 * m], my = mxy[2 * m + 1];
+            for (Py_ssize_t i = 0; i < S; i++) {
+                const int32_t *ni = nn + i * k;
+                const double *di = sd + i * k;
+                int any = 0;
+                const double *wi = win + 2 * i * k;
+                double dlast = rd[len - 1];
+                for (Py_ssize_t s = 0; s < k; s++) {
+                    if (wi[2 * s] > dlast) {     /* beyond this map point's farthest neighbour */
+                        lo[s] = hi[s] = 0;
+                        continue;
+                    }
+                    lo[s] = lower_idx(rd, len, wi[2 * s]);
+                    hi[s] = lo[s];
+                    while (hi[s] < len && rd[hi[s]] <= wi[2 * s + 1])
+                        hi[s]++;
+                    any += hi[s] > lo[s];
+                }
+                if (any < 2)
+                    continue;
+                double ix = sxy[2 * i], iy = sxy[2 * i + 1];
+                int32_t count = 0;
+                for (Py_ssize_t s1 = 0; s1 < k; s1++) {
+                    if (hi[s1] <= lo[s1])
+                        continue;
+                    int32_t j = ni[s1];
+                    if (j < 0 || j >= S) {
+                        bad = 1;
+                        break;
+                    }
+                    double jx = sxy[2 * j] - ix, jy = sxy[2 * j + 1] - iy;
+                    for (Py_ssize_t s2 = s1 + 1; s2 < k; s2++) {
+                        if (hi[s2] <= lo[s2])
+                            continue;
+                        int32_t l = ni[s2];
+                        if (l < 0 || l >= S) {
+                            bad = 1;
+                            break;
+                        }
+                        double lx = sxy[2 * l] - ix, ly = sxy[2 * l + 1] - iy;
+                        double d_jl = sqrt((lx - jx) * (lx - jx) + (ly - jy) * (ly - jy));
+                        double cross_s = jx * ly - jy * lx;
+                        double dmax = di[s1] > di[s2] ? di[s1] : di[s2];
+                        int check_sign = fabs(cross_s) / (dmax > 1e-12 ? dmax : 1e-12) > flat_h;
+                        int found = 0;
+                        for (Py_ssize_t x = lo[s1]; x < hi[s1] && !found; x++) {
+                            if (!dist_ok(di[s1], rd[x], a, r))
+                                continue;
+                            int32_t bb = rb[x];
+                            double bx = mxy[2 * bb] - mx, by = mxy[2 * bb + 1] - my;
+                            for (Py_ssize_t y = lo[s2]; y < hi[s2]; y++) {
+                                int32_t cc = rb[y];
+                                if (cc == bb || !dist_ok(di[s2], rd[y], a, r))
+                                    continue;
+                                double cx = mxy[2 * cc] - mx, cy = mxy[2 * cc + 1] - my;
+                                if (!dist_ok(d_jl, sqrt((cx - bx) * (cx - bx) + (cy - by) * (cy - by)), a, r))
+                                    continue;
+                                if (check_sign) {
+                                    double cross_m = bx * cy - by * cx;
+                                    if ((cross_s > 0) != (cross_m > 0) || cross_m == 0.0)
+                                        continue;
+                                }
+                                found = 1;
+                                break;
+                            }
+                        }
+                        count += found;
+                    }
+                    if (bad)
+                        break;
+                }
+                out[m * S + i] = count;
+            }
+        }
+        Py_END_ALLOW_THREADS
+        free(lo);
+        free(win);
+        free(rowd);
+        free(rowb);
+        if (bad)
+            PyErr_SetString(PyExc_IndexError, "triangle_support: neighbour index out of range");
+        else
+            result = Py_None, Py_INCREF(Py_None);
+    }
+release_out:
+    PyBuffer_Release(&bo);
+release:
+    for (int t = 0; t < nb_; t++)
+        PyBuffer_Release(&b[t]);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"max_clique", (PyCFunction)(void (*)(void))py_max_clique, METH_VARARGS | METH_KEYWORDS,
      "max_clique(n, indptr, indices, initial, avoid, shared, time_limit, upper_cap, starts, "
@@ -1137,6 +1328,8 @@ static PyMethodDef methods[] = {
     {"point_edges", py_point_edges, METH_VARARGS,
      "point_edges(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq, a, r, u, v) -> count"},
     {"csr", py_csr, METH_VARARGS, "csr(n, u, v, indptr, indices) -> None"},
+    {"triangle_support", py_triangle_support, METH_VARARGS,
+     "triangle_support(map_xy, indptr, nb, nd, scan_xy, nn, sd, k, a, r, flat_height, out)"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernel",
