@@ -29,6 +29,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
+#include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -894,10 +895,441 @@ release:
     return result;
 }
 
+/* ============================================================================================
+ * Association-graph construction helpers (mcsmatch.association): the point-point edge join
+ * and the CSR assembly, the two steps that dominate building a graph. Both reproduce the
+ * numpy code of mcsmatch/association.py exactly (same edges, same CSR); the tests compare.
+ * ============================================================================================ */
+
+/* first index in sorted a[0..n) with a[i] >= x (numpy searchsorted side="left") */
+static inline Py_ssize_t lower_idx(const double *a, Py_ssize_t n, double x)
+{
+    Py_ssize_t lo = 0, hi = n;
+    while (lo < hi) {
+        Py_ssize_t mid = lo + (hi - lo) / 2;
+        if (a[mid] < x)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return lo;
+}
+
+/* first index in sorted a[0..n) with a[i] > x (numpy searchsorted side="right") */
+static inline Py_ssize_t upper_idx(const double *a, Py_ssize_t n, double x)
+{
+    Py_ssize_t lo = 0, hi = n;
+    while (lo < hi) {
+        Py_ssize_t mid = lo + (hi - lo) / 2;
+        if (a[mid] <= x)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return lo;
+}
+
+static int get_wbuffer(PyObject *obj, Py_buffer *view, const char *fmt, Py_ssize_t itemsize,
+                       const char *name)
+{
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0)
+        return -1;
+    if (view->itemsize != itemsize || (view->format && strchr(fmt, view->format[0]) == NULL)) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a writable contiguous buffer of format %s",
+                     name, fmt);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+/* point_edges(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq, a, r, u, v) -> count
+ *
+ * For every ref pair p (distance dr[p], points ri[p] < rj[p]) and every query pair q with
+ * lower[p] <= dq[q] <= upper[p] (dq sorted ascending) and |dr[p] - dq[q]| <= a + r (dr + dq) / 2,
+ * the two edges (ri,qk)-(rj,ql) and (ri,ql)-(rj,qk), as vertex ids vid[ref * fq + query]; an
+ * edge with an endpoint of id < 0 (a pruned or incompatible vertex) is skipped. With u and v
+ * None only counts; else writes the edges into u, v (int32, at least `count` long). */
+static PyObject *py_point_edges(PyObject *self, PyObject *args)
+{
+    PyObject *o[9], *o_u, *o_v;
+    Py_ssize_t fq;
+    double a, r;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOnddOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
+                          &o[6], &o[7], &o[8], &fq, &a, &r, &o_u, &o_v))
+        return NULL;
+    static const char *fmts[9] = {"d", "i", "i", "d", "d", "d", "i", "i", "i"};
+    static const Py_ssize_t sizes[9] = {8, 4, 4, 8, 8, 8, 4, 4, 4};
+    static const char *names[9] = {"dr", "ri", "rj", "lower", "upper", "dq", "qk", "ql", "vid"};
+    Py_buffer b[9], bu, bv;
+    int nb = 0, have_out = o_u != Py_None;
+    PyObject *result = NULL;
+    for (; nb < 9; nb++)
+        if (get_buffer(o[nb], &b[nb], fmts[nb], sizes[nb], names[nb]) < 0)
+            goto release;
+    if (have_out) {
+        if (get_wbuffer(o_u, &bu, "i", 4, "u") < 0)
+            goto release;
+        if (get_wbuffer(o_v, &bv, "i", 4, "v") < 0) {
+            PyBuffer_Release(&bu);
+            goto release;
+        }
+    }
+    Py_ssize_t np_ = b[0].len / 8, nq = b[5].len / 8, nvid = b[8].len / 4;
+    if (b[1].len / 4 != np_ || b[2].len / 4 != np_ || b[3].len / 8 != np_ || b[4].len / 8 != np_
+        || b[6].len / 4 != nq || b[7].len / 4 != nq || fq <= 0) {
+        PyErr_SetString(PyExc_ValueError, "point_edges: inconsistent array lengths");
+        goto release_out;
+    }
+    {
+        const double *dr = b[0].buf, *lower = b[3].buf, *upper = b[4].buf, *dq = b[5].buf;
+        const int32_t *ri = b[1].buf, *rj = b[2].buf, *qk = b[6].buf, *ql = b[7].buf;
+        const int32_t *vid = b[8].buf;
+        int32_t *u = have_out ? bu.buf : NULL, *v = have_out ? bv.buf : NULL;
+        Py_ssize_t cap = have_out ? (bu.len < bv.len ? bu.len : bv.len) / 4 : 0;
+        Py_ssize_t count = 0;
+        int bad = 0;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t p = 0; p < np_ && !bad; p++) {
+            Py_ssize_t lo = lower_idx(dq, nq, lower[p]), hi = upper_idx(dq, nq, upper[p]);
+            double d1 = dr[p];
+            int64_t i = (int64_t)ri[p] * fq, j = (int64_t)rj[p] * fq;
+            for (Py_ssize_t q = lo; q < hi; q++) {
+                double d2 = dq[q];
+                if (!(fabs(d1 - d2) <= a + r * (d1 + d2) / 2.0))
+                    continue;
+                int64_t k = qk[q], l = ql[q];
+                if (i + k >= nvid || j + l >= nvid || i + l >= nvid || j + k >= nvid) {
+                    bad = 1;
+                    break;
+                }
+                int32_t e[4] = {vid[i + k], vid[j + l], vid[i + l], vid[j + k]};
+                for (int t = 0; t < 4; t += 2) {
+                    if (e[t] < 0 || e[t + 1] < 0)
+                        continue;
+                    if (u) {
+                        if (count >= cap) {
+                            bad = 2;
+                            break;
+                        }
+                        u[count] = e[t];
+                        v[count] = e[t + 1];
+                    }
+                    count++;
+                }
+            }
+        }
+        Py_END_ALLOW_THREADS
+        if (bad == 1)
+            PyErr_SetString(PyExc_IndexError, "point_edges: feature index outside vid");
+        else if (bad == 2)
+            PyErr_SetString(PyExc_ValueError, "point_edges: output arrays too short");
+        else
+            result = PyLong_FromSsize_t(count);
+    }
+release_out:
+    if (have_out) {
+        PyBuffer_Release(&bu);
+        PyBuffer_Release(&bv);
+    }
+release:
+    for (int t = 0; t < nb; t++)
+        PyBuffer_Release(&b[t]);
+    return result;
+}
+
+/* csr(n, u, v, indptr, indices): the symmetric CSR of the undirected edges (u[e], v[e]): row
+ * counts, prefix sums, fill, rows sorted by a second counting pass (the
+ * adjacency is symmetric). O(E + V); indptr int64 (n + 1), indices int32 (2 E). */
+static PyObject *py_csr(PyObject *self, PyObject *args)
+{
+    Py_ssize_t n;
+    PyObject *o_u, *o_v, *o_ip, *o_ix;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "nOOOO", &n, &o_u, &o_v, &o_ip, &o_ix))
+        return NULL;
+    Py_buffer bu, bv, bip, bix;
+    if (get_buffer(o_u, &bu, "i", 4, "u") < 0)
+        return NULL;
+    if (get_buffer(o_v, &bv, "i", 4, "v") < 0) {
+        PyBuffer_Release(&bu);
+        return NULL;
+    }
+    if (get_wbuffer(o_ip, &bip, "lq", 8, "indptr") < 0) {
+        PyBuffer_Release(&bu);
+        PyBuffer_Release(&bv);
+        return NULL;
+    }
+    if (get_wbuffer(o_ix, &bix, "i", 4, "indices") < 0) {
+        PyBuffer_Release(&bu);
+        PyBuffer_Release(&bv);
+        PyBuffer_Release(&bip);
+        return NULL;
+    }
+    PyObject *result = NULL;
+    Py_ssize_t m = bu.len / 4;
+    if (bv.len / 4 != m || bip.len / 8 != n + 1 || bix.len / 4 != 2 * m) {
+        PyErr_SetString(PyExc_ValueError, "csr: inconsistent array lengths");
+        goto done;
+    }
+    {
+        const int32_t *u = bu.buf, *v = bv.buf;
+        int64_t *indptr = bip.buf;
+        int32_t *indices = bix.buf;
+        int bad = 0;
+        int64_t *pos = (int64_t *)malloc(sizeof(int64_t) * (size_t)(n ? n : 1));
+        int32_t *tmp = (int32_t *)malloc(sizeof(int32_t) * (size_t)(m ? 2 * m : 1));
+        if (!pos || !tmp) {
+            free(pos);
+            free(tmp);
+            PyErr_NoMemory();
+            goto done;
+        }
+        Py_BEGIN_ALLOW_THREADS
+        memset(indptr, 0, sizeof(int64_t) * (size_t)(n + 1));
+        for (Py_ssize_t e = 0; e < m; e++) {
+            if (u[e] < 0 || u[e] >= n || v[e] < 0 || v[e] >= n) {
+                bad = 1;
+                break;
+            }
+            indptr[u[e] + 1]++;
+            indptr[v[e] + 1]++;
+        }
+        if (!bad) {
+            for (Py_ssize_t i = 0; i < n; i++) {
+                indptr[i + 1] += indptr[i];
+                pos[i] = indptr[i];
+            }
+            /* pass 1: the rows, unsorted (tmp) */
+            for (Py_ssize_t e = 0; e < m; e++) {
+                tmp[pos[u[e]]++] = v[e];
+                tmp[pos[v[e]]++] = u[e];
+            }
+            /* pass 2: the adjacency is symmetric, so reading row c of tmp lists every row that
+             * holds c; visiting c in increasing order appends to each row in increasing order */
+            for (Py_ssize_t i = 0; i < n; i++)
+                pos[i] = indptr[i];
+            for (Py_ssize_t c = 0; c < n; c++)
+                for (int64_t x = indptr[c]; x < indptr[c + 1]; x++)
+                    indices[pos[tmp[x]]++] = (int32_t)c;
+        }
+        Py_END_ALLOW_THREADS
+        free(pos);
+        free(tmp);
+        if (bad)
+            PyErr_SetString(PyExc_ValueError, "csr: vertex id out of range");
+        else
+            result = Py_None, Py_INCREF(Py_None);
+    }
+done:
+    PyBuffer_Release(&bu);
+    PyBuffer_Release(&bv);
+    PyBuffer_Release(&bip);
+    PyBuffer_Release(&bix);
+    return result;
+}
+
+/* triangle_support(map_xy, indptr, nb, nd, scan_xy, nn, sd, k, a, r, flat_height, out)
+ *
+ * Local-triangle support of every candidate (map point m, scan point i), for the scan-to-map
+ * graph (mcsmatch/map_association.py, which has the numpy version this reproduces): nb/nd are
+ * each map point's neighbours and their distances (CSR rows indptr, any order); nn/sd
+ * the k nearest scan neighbours of each scan point and their distances (S x k). out[m * S + i]
+ * (int32, M x S) = the number of slot pairs (s1 < s2) for which two distinct neighbours b, c of
+ * m have |m b| ~ |i nn[s1]|, |m c| ~ |i nn[s2]|, |b c| ~ |nn[s1] nn[s2]| (the association
+ * graph's tolerance a + r (d1 + d2) / 2) and, unless the scan triangle is at most flat_height
+ * high, the same turning direction. */
+static inline int dist_ok(double d1, double d2, double a, double r)
+{
+    return fabs(d1 - d2) <= a + r * (d1 + d2) / 2.0;
+}
+
+static PyObject *py_triangle_support(PyObject *self, PyObject *args)
+{
+    PyObject *o[7], *o_out;
+    Py_ssize_t k;
+    double a, r, flat_h;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOOndddO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6],
+                          &k, &a, &r, &flat_h, &o_out))
+        return NULL;
+    static const char *fmts[7] = {"d", "lq", "i", "d", "d", "i", "d"};
+    static const Py_ssize_t sizes[7] = {8, 8, 4, 8, 8, 4, 8};
+    static const char *names[7] = {"map_xy", "indptr", "nb", "nd", "scan_xy", "nn", "sd"};
+    Py_buffer b[7], bo;
+    int nb_ = 0;
+    PyObject *result = NULL;
+    for (; nb_ < 7; nb_++)
+        if (get_buffer(o[nb_], &b[nb_], fmts[nb_], sizes[nb_], names[nb_]) < 0)
+            goto release;
+    if (get_wbuffer(o_out, &bo, "i", 4, "out") < 0)
+        goto release;
+    {
+        Py_ssize_t M = b[0].len / 16, S = b[4].len / 16;
+        const double *mxy = b[0].buf, *nd = b[3].buf, *sxy = b[4].buf, *sd = b[6].buf;
+        const int64_t *indptr = b[1].buf;
+        const int32_t *nbr = b[2].buf, *nn = b[5].buf;
+        int32_t *out = bo.buf;
+        if (b[1].len / 8 != M + 1 || b[2].len / 4 != b[3].len / 8 || k < 1
+            || b[5].len / 4 != S * k || b[6].len / 8 != S * k || bo.len / 4 != M * S
+            || (M && indptr[M] != b[2].len / 4)) {
+            PyErr_SetString(PyExc_ValueError, "triangle_support: inconsistent array lengths");
+            goto release_out;
+        }
+        int bad = 0;
+        Py_ssize_t maxlen = 1;
+        for (Py_ssize_t m = 0; m < M; m++)
+            if (indptr[m + 1] - indptr[m] > maxlen)
+                maxlen = (Py_ssize_t)(indptr[m + 1] - indptr[m]);
+        Py_ssize_t *lo = (Py_ssize_t *)malloc(sizeof(Py_ssize_t) * (size_t)(2 * k));
+        double *win = (double *)malloc(sizeof(double) * (size_t)(2 * S * k + 1));
+        double *rowd = (double *)malloc(sizeof(double) * (size_t)maxlen);
+        int32_t *rowb = (int32_t *)malloc(sizeof(int32_t) * (size_t)maxlen);
+        if (!lo || !win || !rowd || !rowb) {
+            free(lo);
+            free(win);
+            free(rowd);
+            free(rowb);
+            PyErr_NoMemory();
+            goto release_out;
+        }
+        Py_ssize_t *hi = lo + k;
+        const double slack = 1e-9;
+        /* the distance window of every scan neighbour slot (the tolerance solved for d2) */
+        for (Py_ssize_t x = 0; x < S * k; x++) {
+            double d = sd[x];
+            win[2 * x] = (d * (1.0 - r / 2.0) - a) / (1.0 + r / 2.0) - slack * (1.0 + d);
+            win[2 * x + 1] = (d * (1.0 + r / 2.0) + a) / (1.0 - r / 2.0) + slack * (1.0 + d);
+        }
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t m = 0; m < M && !bad; m++) {
+            int64_t r0 = indptr[m], r1 = indptr[m + 1];
+            Py_ssize_t len = (Py_ssize_t)(r1 - r0);
+            for (Py_ssize_t i = 0; i < S; i++)
+                out[m * S + i] = 0;
+            if (len < 2)
+                continue;
+            /* the row sorted by distance (insertion sort: rows are short) */
+            for (Py_ssize_t x = 0; x < len; x++) {
+                double dv = nd[r0 + x];
+                int32_t bv = nbr[r0 + x];
+                if (bv < 0 || bv >= M)
+                    bad = 1;
+                Py_ssize_t y = x - 1;
+                while (y >= 0 && rowd[y] > dv) {
+                    rowd[y + 1] = rowd[y];
+                    rowb[y + 1] = rowb[y];
+                    y--;
+                }
+                rowd[y + 1] = dv;
+                rowb[y + 1] = bv;
+            }
+            if (bad)
+                break;
+            const double *rd = rowd;
+            const int32_t *rb = rowb;
+            double mx = mxy[2 * m], my = mxy[2 * m + 1];
+            for (Py_ssize_t i = 0; i < S; i++) {
+                const int32_t *ni = nn + i * k;
+                const double *di = sd + i * k;
+                int any = 0;
+                const double *wi = win + 2 * i * k;
+                double dlast = rd[len - 1];
+                for (Py_ssize_t s = 0; s < k; s++) {
+                    if (wi[2 * s] > dlast) {     /* beyond this map point's farthest neighbour */
+                        lo[s] = hi[s] = 0;
+                        continue;
+                    }
+                    lo[s] = lower_idx(rd, len, wi[2 * s]);
+                    hi[s] = lo[s];
+                    while (hi[s] < len && rd[hi[s]] <= wi[2 * s + 1])
+                        hi[s]++;
+                    any += hi[s] > lo[s];
+                }
+                if (any < 2)
+                    continue;
+                double ix = sxy[2 * i], iy = sxy[2 * i + 1];
+                int32_t count = 0;
+                for (Py_ssize_t s1 = 0; s1 < k; s1++) {
+                    if (hi[s1] <= lo[s1])
+                        continue;
+                    int32_t j = ni[s1];
+                    if (j < 0 || j >= S) {
+                        bad = 1;
+                        break;
+                    }
+                    double jx = sxy[2 * j] - ix, jy = sxy[2 * j + 1] - iy;
+                    for (Py_ssize_t s2 = s1 + 1; s2 < k; s2++) {
+                        if (hi[s2] <= lo[s2])
+                            continue;
+                        int32_t l = ni[s2];
+                        if (l < 0 || l >= S) {
+                            bad = 1;
+                            break;
+                        }
+                        double lx = sxy[2 * l] - ix, ly = sxy[2 * l + 1] - iy;
+                        double d_jl = sqrt((lx - jx) * (lx - jx) + (ly - jy) * (ly - jy));
+                        double cross_s = jx * ly - jy * lx;
+                        double dmax = di[s1] > di[s2] ? di[s1] : di[s2];
+                        int check_sign = fabs(cross_s) / (dmax > 1e-12 ? dmax : 1e-12) > flat_h;
+                        int found = 0;
+                        for (Py_ssize_t x = lo[s1]; x < hi[s1] && !found; x++) {
+                            if (!dist_ok(di[s1], rd[x], a, r))
+                                continue;
+                            int32_t bb = rb[x];
+                            double bx = mxy[2 * bb] - mx, by = mxy[2 * bb + 1] - my;
+                            for (Py_ssize_t y = lo[s2]; y < hi[s2]; y++) {
+                                int32_t cc = rb[y];
+                                if (cc == bb || !dist_ok(di[s2], rd[y], a, r))
+                                    continue;
+                                double cx = mxy[2 * cc] - mx, cy = mxy[2 * cc + 1] - my;
+                                if (!dist_ok(d_jl, sqrt((cx - bx) * (cx - bx) + (cy - by) * (cy - by)), a, r))
+                                    continue;
+                                if (check_sign) {
+                                    double cross_m = bx * cy - by * cx;
+                                    if ((cross_s > 0) != (cross_m > 0) || cross_m == 0.0)
+                                        continue;
+                                }
+                                found = 1;
+                                break;
+                            }
+                        }
+                        count += found;
+                    }
+                    if (bad)
+                        break;
+                }
+                out[m * S + i] = count;
+            }
+        }
+        Py_END_ALLOW_THREADS
+        free(lo);
+        free(win);
+        free(rowd);
+        free(rowb);
+        if (bad)
+            PyErr_SetString(PyExc_IndexError, "triangle_support: neighbour index out of range");
+        else
+            result = Py_None, Py_INCREF(Py_None);
+    }
+release_out:
+    PyBuffer_Release(&bo);
+release:
+    for (int t = 0; t < nb_; t++)
+        PyBuffer_Release(&b[t]);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"max_clique", (PyCFunction)(void (*)(void))py_max_clique, METH_VARARGS | METH_KEYWORDS,
      "max_clique(n, indptr, indices, initial, avoid, shared, time_limit, upper_cap, starts, "
      "bitset_budget, local_budget) -> (clique, optimal, upper_bound, stats)"},
+    {"point_edges", py_point_edges, METH_VARARGS,
+     "point_edges(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq, a, r, u, v) -> count"},
+    {"csr", py_csr, METH_VARARGS, "csr(n, u, v, indptr, indices) -> None"},
+    {"triangle_support", py_triangle_support, METH_VARARGS,
+     "triangle_support(map_xy, indptr, nb, nd, scan_xy, nn, sd, k, a, r, flat_height, out)"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernel",
