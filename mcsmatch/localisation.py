@@ -29,7 +29,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -685,11 +685,15 @@ def _far(a: Pose2D, b: Pose2D) -> bool:
     return d > 1.0 or t > 0.2
 
 
-def _localise_chunk(gmap: GlobalMap, name: str, params: LocaliseParams,
-                    queries: list[Scan]) -> list[Localisation]:
+_WARMED: set[str] = set()
+
+
+def _localise_chunk(task: tuple[GlobalMap, str, LocaliseParams, list[Scan]]) -> list[Localisation]:
+    gmap, name, params, queries = task
     loc = Localiser(gmap, name, params)
-    if queries:  # pay the one-time imports outside the timed queries
+    if queries and name not in _WARMED:  # pay the one-time imports outside the timed queries
         loc.localise(queries[0])
+        _WARMED.add(name)
     return [loc.localise(q) for q in queries]
 
 
@@ -698,8 +702,14 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
                           params: LocaliseParams | None = None, executor=None,
                           jobs: int = 1, log: str = "",
                           distance_tol: float = 0.5, angle_tol: float = 0.2,
-                          gmap: GlobalMap | None = None) -> dict[str, Any]:
+                          gmap: GlobalMap | None = None,
+                          progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Build the map from every ``every``-th scan and localise every other scan against it.
+
+    The queries go in chunks (about four per worker, at least 16 queries each) through
+    ``executor`` (anything with ``.submit`` or ``.map``; ``None``: in this process), in order,
+    with the same results either way. ``progress(done, total)``, when given, is called after
+    each chunk with the queries done over all matchers (the library never prints).
 
     Returns
     -------
@@ -710,7 +720,7 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
         ``false_rate`` (wrong / localised), ``median_ms``, ``p95_ms`` (wall time per query),
         plus ``median_cpu_ms``, ``p95_cpu_ms`` (process CPU time) and ``single_correspondence``
         (accepted from one oriented correspondence). A record per query: scan index, distance
-        to the nearest map place, accepted, correct, errors, ms.
+        to the nearest map place, accepted, correct, errors, ms, fit, rival fit, reason.
     """
     from .pose import pose_error
 
@@ -723,17 +733,19 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
     out: dict[str, Any] = {"map": {"places": len(gmap), "every": every,
                                    "place_scans": sorted(in_map)}, "results": [],
                            "records": {}}
-    for name in matchers:
-        if executor is not None and jobs > 1:
-            chunks = [queries[i::jobs] for i in range(jobs)]
-            futures = [executor.submit(_localise_chunk, gmap, name, params, c) for c in chunks]
-            parts = [f.result() for f in futures]
-            results: list[Localisation | None] = [None] * len(queries)
-            for j, part in enumerate(parts):
-                for k, res in enumerate(part):
-                    results[j + k * jobs] = res
-        else:
-            results = _localise_chunk(gmap, name, params, queries)
+    from .evaluation.run import run_tasks
+
+    size = max(16, math.ceil(len(queries) / (4 * max(jobs, 1))))
+    chunks = [queries[i:i + size] for i in range(0, len(queries), size)]
+    total = len(queries) * len(matchers)
+    for m, name in enumerate(matchers):
+        def on_done(k: int, m: int = m) -> None:
+            if progress is not None:
+                progress(m * len(queries) + min((k + 1) * size, len(queries)), total)
+
+        parts = run_tasks(_localise_chunk, [(gmap, name, params, c) for c in chunks],
+                          None if jobs <= 1 else executor, on_done)
+        results = [res for part in parts for res in part]
         records = []
         for q, res in zip(queries, results, strict=True):
             near = float(np.min(np.hypot(*(gmap.positions - [q.true_pose.x, q.true_pose.y]).T)))

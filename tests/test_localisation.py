@@ -154,3 +154,24 @@ def test_views_are_the_map_scans_with_most_evidence():
                                                               query.true_pose.y])) < 1.0]
     assert views[0] in near and len(near) >= 2
     assert score > 1.0
+
+
+def test_process_pool_gives_the_serial_records_and_progress_reaches_the_total(sim_run):
+    from concurrent.futures import ProcessPoolExecutor
+
+    scans = sim_run.scans[:60]
+    calls = []
+    serial = evaluate_localisation(scans, every=10, matchers=["single", "triad"],
+                                   progress=lambda d, t: calls.append((d, t)))
+    with ProcessPoolExecutor(max_workers=2) as ex:
+        pooled = evaluate_localisation(scans, every=10, matchers=["single", "triad"],
+                                       executor=ex, jobs=2)
+    timing = {"ms", "cpu_ms"}
+    for name in ("single", "triad"):
+        a, b = serial["records"][name], pooled["records"][name]
+        assert [r["scan"] for r in a] == [r["scan"] for r in b] == [
+            s.index for s in scans if s.index % 10]
+        assert [{k: v for k, v in r.items() if k not in timing} for r in a] == [
+            {k: v for k, v in r.items() if k not in timing} for r in b]
+    done = [d for d, _ in calls]
+    assert done == sorted(done) and calls[-1] == (2 * 54, 2 * 54)

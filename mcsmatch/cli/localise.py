@@ -35,13 +35,15 @@ def register(sub) -> None:
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--json", action="store_true", help="one JSON object per matcher per line")
     p.add_argument("--out", default=None, help="write localise.json and the figures here")
+    p.add_argument("--progress", action="store_true",
+                   help="show progress on stderr even when it is not a terminal")
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
     from ..errors import MCSMatchError
     from ..localisation import LOCALISE_MATCHERS, GlobalMap, evaluate_localisation
-    from ._common import executor_for, load_scans
+    from ._common import Progress, executor_for, load_scans
 
     names = list(LOCALISE_MATCHERS) if args.matcher == "all" else [
         s.strip() for s in args.matcher.split(",") if s.strip()]
@@ -64,8 +66,11 @@ def run(args) -> int:
     if args.save_map:
         gmap.save(args.save_map)
     with executor_for(args.jobs) as ex:
+        progress = Progress(f"localise {Path(args.log).name}", stream=sys.stderr,
+                            force=args.progress)
         out = evaluate_localisation(scans, every=args.map_every, matchers=names, executor=ex,
-                                    jobs=args.jobs, log=Path(args.log).name, gmap=gmap)
+                                    jobs=args.jobs, log=Path(args.log).name, gmap=gmap,
+                                    progress=progress)
     if args.out:
         folder = Path(args.out)
         folder.mkdir(parents=True, exist_ok=True)
