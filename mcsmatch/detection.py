@@ -13,39 +13,50 @@ above a threshold. In 2D, per scan and per model:
      (``mcsmatch.get_matcher("mcs")``, §5 of Bailey et al.): its association graph between the
      model's few points and the scan's points, and up to ``n_cliques`` maximal cliques, each a
      pose (a second chair in the same scan is a second clique);
-   * a one-part model (a bin, a pillar: one small cluster in a scan, one point feature) is put at
-     each scan point, turned so that its sides follow the dominant direction of the readings
-     around it (two headings, a quarter turn apart; one for a round model).
+   * a one-part model (a bin, a pillar: one small cluster in a scan) is put on every cluster
+     (:func:`mcsmatch.extraction.cluster_scan`) of at least three readings that fits inside it
+     and does not touch the field of view's limit, turned in eighth turns from the readings'
+     main direction (one heading for a round model).
 
-2. **Refinement.** Each candidate is refined by a few iterations of point-to-outline ICP against
-   the raw readings near it (closest points on the outline, a least-squares rigid fit).
+2. **Refinement.** Each candidate is refined by point-to-outline ICP against the raw readings
+   near it (closest points on the outline, a least-squares rigid fit; a clique's own pose is
+   kept when it scores better), the best per clique or cluster kept, and the promising ones
+   (and every clique) polished by a coordinate ascent of the score (1 and 0.5 cm, 10 and
+   5 mrad): ICP cannot place a face seen head-on along itself, nor a leg seen by one beam.
 
 3. **Score** (:func:`score_object`): the model is rendered at the pose into the scan's own beams
    (ray casting, the parts occluding one another) and each beam's expected range compared with
    the measured one, with the project's sensor model (:class:`mcsmatch.scoring.SensorModelParams`:
-   tolerance ``k (sigma_0 + sigma_rel r)``, hit and conflict log-likelihood ratios):
+   tolerance ``k sigma_0``, hit and conflict log-likelihood ratios; the defaults in
+   :class:`DetectionParams`):
 
-   * **hit**: the beam measured the rendered surface (within the tolerance);
+   * **hit**: the beam measured the rendered surface (within the tolerance), worth
+     ``log(p_hit / p_chance) + 1/2 - z^2 / 2`` nats for a residual of ``z`` sigmas (a Gaussian
+     log-density relative to its mean: a flat side fitted to an arc leaves residuals of one to
+     two sigmas on most beams, the true side half a sigma);
    * **conflict**: the beam measured clearly beyond the rendered surface (or no return): it saw
      through where the object should be, so the object is not there;
+     ``log((1 - p_hit) / (1 - p_chance))`` nats;
    * **occluded**: something nearer stopped the beam: it counts for neither side (an object
      hidden behind another is not evidence against it, and no evidence for it either);
    * **clutter** (a conflict too): a beam that misses the rendered outline but measured a return
-     within the model's ``clearance`` of it: something stands where the object keeps free space
-     (a "pillar" that is really a wall pilaster, a "bin" that is a box against a wall).
+     within the model's ``clearance`` of it (and not on the outline itself): something stands
+     where the object keeps free space.
 
-   The score is the total log-likelihood ratio (nats) ``hits * log(p_hit / p_chance) +
-   (conflicts + clutter) * log((1 - p_hit) / (1 - p_chance))``, not a per-beam mean: evidence
-   grows with the beams an object covers, so a far chair seen by five beams cannot outscore a
-   near one seen by thirty.
+   The score is the total (nats), not a per-beam mean: evidence grows with the beams an object
+   covers, so a far chair seen by five beams cannot outscore a near one seen by thirty.
 
-   A candidate must also stand free: on at least one side of its silhouette the beam just
-   beside it sees beyond it (:attr:`ObjectScore.free_sides`; a face seen between two nearer
-   things could be a piece of wall, and nothing in the scan says otherwise), and on neither
-   side does the surface go on past its edge (:attr:`ObjectScore.attached_sides`: a wall's
-   corner, a cabinet's end).
+4. **Standing free, and better than the look-alikes.** A candidate is reported only when on both
+   sides of its silhouette the beam just beside it sees beyond it
+   (:attr:`ObjectScore.free_sides`: a face seen next to a nearer thing could be a piece of wall
+   going on behind it, and nothing in the scan says otherwise) and on neither side does a
+   surface go on within the clearance (:attr:`ObjectScore.attached_sides`: a wall's corner, a
+   pilaster, a cabinet's end). A one-part model must also beat, by ``min_margin`` nats, every
+   other one-part model at the same place and the best round object of its size (a round bin,
+   a plant pot, a person's torso), which a 2D laser cannot tell from a box of the same width
+   unless the shape shows.
 
-4. **Suppression.** Overlapping candidates (centres closer than half the sum of their bounding
+5. **Suppression.** Overlapping candidates (centres closer than half the sum of their bounding
    radii, whatever the model: two objects cannot stand in one place) keep the best score.
 
 :func:`evaluate_detection` judges detections against a simulated run's ground truth
@@ -103,18 +114,21 @@ class DetectionParams:
     sensor : SensorModelParams
         The per-beam sensor model (:mod:`mcsmatch.scoring`), with ``sigma_0 = 0.015`` m,
         ``sigma_rel = 0`` and ``window = 0``: a rendered object is compared with the very beam it
-        was rendered into, after a local ICP fit, so the tolerance (``k sigma_0`` = 3 cm) is the
+        was rendered into, after a local fit, so the tolerance (``k sigma_0`` = 3 cm) is the
         laser's range noise (1 cm for a SICK LMS, the simulator's) plus the fitted pose's error
-        (about 1 cm), not the scan-to-scan pose error that the place score allows for. A wider
+        (about 1 cm), not the scan-to-scan pose error the place score allows for. A wider
         tolerance cannot tell a flat side from a round body of the same width (a person's
         torso, a round bin): at 6 cm a 0.4 m face fits a 0.2 m-radius circle on 70 % of its
-        width. ``k = 2``, ``p_hit = 0.8``,
-        ``p_chance = 0.2`` are the place score's: a hit is worth +1.39 nats, a conflict -1.39.
+        width. ``p_hit = 0.99``: at the true pose a beam rendered on the object sees through it
+        (a conflict) only by a dropout or a mixed pixel, about 1 %, so a conflict weighs
+        ``log(0.01 / 0.8) = -4.4`` nats; ``p_chance = 0.2`` is the place score's (a hit by
+        chance), so a hit weighs ``log(0.99 / 0.2) = 1.6`` nats (graded by its residual, see
+        :func:`score_object`).
     min_score : float
-        Detection threshold (nats). 8.0: at least the evidence of six clean hits more than
-        conflicts, i.e. a likelihood ratio of e^8 ~ 3000 for "the object is there" (beams taken as
-        independent, which overstates the evidence; hence more than the ~7 nats, a ratio of
-        1000, a single decision would need). Not fitted: ``mcsmatch detect`` reports the whole
+        Detection threshold (nats). 8.0: about five clean hits more than conflicts, a
+        likelihood ratio of e^8 ~ 3000 for "the object is there" (beams taken as independent,
+        which overstates the evidence; hence more than the ~7 nats, a ratio of 1000, a single
+        decision would need). Not fitted: ``mcsmatch detect`` reports the whole
         precision-recall curve and the threshold at zero false positives next to it.
     max_range : float
         Candidates farther than this (m) are not tried. 8.0: a 5 cm leg is hit by one 0.5°
@@ -134,6 +148,14 @@ class DetectionParams:
         centres or a cluster's arc centre.
     time_limit : float
         Seconds for one MCS clique search (0.2; the graphs are tiny).
+    min_margin : float
+        A one-part model (a bin, a pillar) is reported only when it explains its place better
+        than every other one-part model of the database there (candidates closer than half
+        the sum of the bounding radii) and than the best-fitting round object of its size by
+        at least this (nats). 3.0: "strong"
+        evidence on Kass and Raftery's scale of Bayes factors (``2 ln B > 6``); with a smaller
+        margin the choice between a box and a cylinder seen by a handful of beams far away is
+        left to the noise.
     """
 
     sensor: SensorModelParams = field(default_factory=_object_sensor_model)
@@ -144,11 +166,13 @@ class DetectionParams:
     icp_iterations: int = 10
     icp_gate: float = 0.2
     time_limit: float = 0.2
+    min_margin: float = 3.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.sensor, SensorModelParams):
             raise ScanError("DetectionParams.sensor must be a SensorModelParams")
-        for name in ("min_score", "max_range", "distance_tolerance", "icp_gate", "time_limit"):
+        for name in ("min_score", "max_range", "distance_tolerance", "icp_gate", "time_limit",
+                     "min_margin"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ScanError(f"DetectionParams.{name} must be a finite number, got {v!r}")
@@ -423,6 +447,40 @@ def _polish(image: RangeImage, model: ObjectModel, T: Pose2D, ev: ObjectScore,
     return T, ev
 
 
+def _round_alternative(image: RangeImage, cluster, model: ObjectModel,
+                       params: DetectionParams) -> float:
+    """Score of the best round object (radius up to the model's) explaining a cluster.
+
+    A 2D laser sees a round bin, a plant pot or a person's torso as an arc; a flat-sided model
+    of the same width fits much of an arc within the tolerance. The model is only kept when it
+    explains the cluster better than the best of the circles of radius 5, 10, 15... cm up to
+    the model's bounding radius and of the one fitted to it (algebraic fit), each placed by
+    ICP: the likelihood ratio of "this model" against "a round thing of its size".
+    """
+    pts = cluster.points
+    A = np.column_stack([pts, np.ones(pts.shape[0])])
+    rhs = np.sum(pts * pts, axis=1)
+    try:
+        sol, *_ = np.linalg.lstsq(A, rhs, rcond=None)
+    except np.linalg.LinAlgError:  # pragma: no cover - degenerate cluster
+        return -math.inf
+    centre = 0.5 * sol[:2]
+    r2 = sol[2] + float(centre @ centre)
+    mean = pts.mean(axis=0)
+    out_dir = mean / max(float(np.hypot(*mean)), 1e-9)
+    best = -math.inf
+    radii = {float(np.clip(math.sqrt(max(r2, 0.0)), 0.02, model.radius)), model.radius}
+    radii |= {float(r) for r in np.arange(0.05, model.radius, 0.05)}
+    for radius in sorted(radii):
+        circle = ObjectModel("round", circles=[[0.0, 0.0, radius]], symmetry=0,
+                             clearance=model.clearance)
+        c0 = centre if (r2 > 0 and float((centre - mean) @ out_dir) > 0
+                        and abs(math.sqrt(r2) - radius) < 1e-9) else mean + radius * out_dir
+        T = refine_pose(circle, Pose2D(float(c0[0]), float(c0[1]), 0.0), pts, params)
+        best = max(best, score_object(image, circle, T, params).score)
+    return best
+
+
 def _dominant_direction(pts: NDArray[np.float64]) -> float:
     """Direction (rad) of the principal axis of points ``(n, 2)`` (0 for fewer than 2)."""
     if pts.shape[0] < 2:
@@ -448,20 +506,24 @@ def _mcs(params: DetectionParams):
 
 
 def _candidates(model: ObjectModel, fs: FeatureSet, clusters: list,
-                params: DetectionParams) -> list[tuple[Pose2D, int]]:
-    """Candidate poses ``T_sensor_object`` with their support, before refinement."""
-    out: list[tuple[Pose2D, int]] = []
+                params: DetectionParams) -> list[tuple[Pose2D, int, int]]:
+    """Candidate poses ``T_sensor_object`` with their support and group, before refinement.
+
+    A group is one clique (``-1 - k``) or one cluster (its index): the candidates of a group
+    are alternatives of which only the best is kept.
+    """
+    out: list[tuple[Pose2D, int, int]] = []
     if model.n_parts >= 2:
         if fs.n_points < 2:
             return out
         cands = _mcs(params).candidates(model.features(), fs)
-        for h in cands.hypotheses:
+        for k, h in enumerate(cands.hypotheses):
             if h.correspondences.shape[0] >= 2:
-                out.append((h.T_ref_query.inv(), int(h.correspondences.shape[0])))
+                out.append((h.T_ref_query.inv(), int(h.correspondences.shape[0]), -1 - k))
         return out
     centre0 = model.parts_centres()[0]
     span = 2.0 * model.radius + 0.05
-    for cl in clusters:
+    for i, cl in enumerate(clusters):
         # a free-standing one-part object is a cluster of its own that fits inside the model
         if cl.n_readings < 3 or cl.extent > span:
             continue
@@ -474,13 +536,14 @@ def _candidates(model: ObjectModel, fs: FeatureSet, clusters: list,
         if model.symmetry == 0:
             headings = [0.0]
         else:  # from the readings' main direction, in eighth turns over the symmetry period
-            # (the main direction of a box seen across a corner is 45 degrees off its sides)
+            # (the main direction of a box seen across a corner is 45 degrees off its sides;
+            # ICP takes the rest)
             phi = _dominant_direction(pts)
             period = 2 * math.pi / model.symmetry
-            headings = [phi + k * math.pi / 8 for k in range(int(round(period / (math.pi / 8))))]
+            headings = [phi + k * math.pi / 4 for k in range(round(period / (math.pi / 4)))]
         for th in headings:
             off = Pose2D(0.0, 0.0, th).apply(centre0[None, :])[0]
-            out.append((Pose2D(float(c[0] - off[0]), float(c[1] - off[1]), th), 1))
+            out.append((Pose2D(float(c[0] - off[0]), float(c[1] - off[1]), th), 1, i))
     return out
 
 
@@ -541,19 +604,49 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
     clusters = [c for c in cluster_scan(scan)
                 if float(np.min(c.ranges)) <= params.max_range]
     cands: list[Detection] = []
+    # every model's best refined candidate per group (a clique, or a cluster for the
+    # one-part models), polished when promising
+    best: dict[tuple[str, int], tuple[Pose2D, ObjectScore, int]] = {}
     for model in models:
-        for T0, support in _candidates(model, fs, clusters, params):
+        for T0, support, group in _candidates(model, fs, clusters, params):
             c = T0.translation
             near = readings[np.hypot(*(readings - c).T) <= model.radius + params.icp_gate]
             T = refine_pose(model, T0, near, params)
             if T.distance > params.max_range + model.radius:
                 continue
             ev = score_object(image, model, T, params)
-            if ev.score >= 0.5 * params.min_score:
-                T, ev = _polish(image, model, T, ev, params)
-            if ev.free_sides < 2 or ev.attached_sides:
+            if group < 0:  # a clique's pose from leg centres can beat ICP on one-beam legs
+                ev0 = score_object(image, model, T0, params)
+                if ev0.score > ev.score:
+                    T, ev = T0, ev0
+            key = (model.name, group)
+            if key not in best or ev.score > best[key][1].score:
+                best[key] = (T, ev, support)
+    by_name = {m.name: m for m in models}
+    for key, (T, ev, support) in list(best.items()):
+        # polish the promising ones, and every clique (a handful): thin legs seen by one or
+        # two beams each score badly until the pose is right to a centimetre
+        if ev.score >= 0.5 * params.min_score or key[1] < 0:
+            T, ev = _polish(image, by_name[key[0]], T, ev, params)
+            best[key] = (T, ev, support)
+    round_scores: dict[tuple[int, float], float] = {}
+    for (name, group), (T, ev, support) in best.items():
+        model = by_name[name]
+        if ev.free_sides < 2 or ev.attached_sides:
+            continue
+        if group >= 0:
+            # a one-part model must explain its place clearly better than the other one-part
+            # models there (from any cluster) and than a round thing of its size: otherwise the
+            # scan cannot tell which
+            rivals = [b[1].score for (n, g), b in best.items() if g >= 0 and n != name
+                      and math.hypot(b[0].x - T.x, b[0].y - T.y)
+                      < 0.5 * (by_name[n].radius + model.radius)]
+            rk = (group, model.radius)
+            if rk not in round_scores:
+                round_scores[rk] = _round_alternative(image, clusters[group], model, params)
+            if ev.score - max([round_scores[rk], *rivals]) < params.min_margin:
                 continue
-            cands.append(Detection(model.name, T, ev.score, ev, support))
+        cands.append(Detection(name, T, ev.score, ev, support))
     radius = {m.name: m.radius for m in models}
     cands.sort(key=lambda d: -d.score)
     kept: list[Detection] = []
@@ -671,10 +764,13 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
     laser : LaserModel, optional
         For the truth's beams (default ``LaserModel()``, the simulator's).
     min_beams : int
-        An object is *in view* when at least this many beams land first on it (default 10: at
-        the default threshold of 8 nats a detection needs six clean hits more than conflicts;
-        ten beams leave room for noise and people. Objects seen by fewer beams are not counted
-        in the recall, and detecting them is not a false positive).
+        An object is *in view* when at least this many beams land first on it and the field of
+        view does not cut it (neither the first nor the last beam lands on it: the detector,
+        like the feature extraction, claims nothing that may continue outside the view).
+        Default 10: below that a 0.5° laser cannot tell the models' shapes apart (a 0.32 m
+        face from a 0.48 m one at 5 m is three beams). Objects not in view are not counted in
+        the recall, and detecting them is not a false positive (a detection of the wrong model
+        there is).
     match_distance, match_heading : float
         A detection finds a true object of the same model within this position error (m) and
         heading error (rad, modulo the model's symmetry).
@@ -710,7 +806,7 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
         taken: set[int] = set()
         row_of: dict[int, dict] = {}
         for t in seen:
-            if t["beams"] >= min_beams:
+            if t["beams"] >= min_beams and not t["at_fov_edge"]:
                 row = {"scan": k, "object": t["index"], "model": t["name"],
                        "beams": t["beams"], "distance": t["pose"].distance, "score": None}
                 truth_out.append(row)

@@ -16,7 +16,11 @@ Pieces, from the ground up:
 * :func:`raycast` / :func:`trace_rays`: exact noiseless ranges, vectorised over beams x primitives;
 * :class:`LaserModel` and :func:`render_scan`: noisy :class:`~mcsmatch.scan.Scan` objects;
 * :class:`OdometryModel` and :func:`simulate_run`: a whole run, a :class:`SimulatedRun`;
-* :func:`visible_landmarks`: ground truth (visible circles, wall end points, foreground edges).
+* :func:`visible_landmarks`: ground truth (visible circles, wall end points, foreground edges);
+* :func:`place_objects`, :func:`object_world` and :func:`visible_objects`: object models
+  (:mod:`mcsmatch.objects`) placed at known poses, and how many beams land on each (the ground
+  truth of :mod:`mcsmatch.detection`). Off by default: the corridor of :func:`simulate_run` has
+  no objects.
 
 Frames: world poses are ``T_world_robot``; scans are in the robot/sensor frame (x forward, y left).
 The sensor is at the robot's origin. Units: metres, radians, seconds. A scan is an instantaneous
@@ -1522,8 +1526,9 @@ def visible_objects(world: World, pose: Pose2D, laser: LaserModel | None = None,
     list of dict
         One per object of ``world.objects``, in order: ``index`` (into ``world.objects``),
         ``name``, ``pose`` (``T_sensor_object``, a Pose2D), ``beams`` (beams whose first hit is
-        one of the object's parts: 0 when hidden or out of view) and ``parts_seen`` (parts hit
-        by at least one beam).
+        one of the object's parts: 0 when hidden or out of view), ``parts_seen`` (parts hit
+        by at least one beam) and ``at_fov_edge`` (the first or the last beam lands on it: the
+        field of view cuts it, so the scan cannot show it whole).
 
     Notes
     -----
@@ -1537,6 +1542,8 @@ def visible_objects(world: World, pose: Pose2D, laser: LaserModel | None = None,
         on_wall = (hits.kinds == HIT_WALL) & np.isin(hits.indices, obj.wall_indices)
         on_circle = (hits.kinds == HIT_CIRCLE) & np.isin(hits.indices, obj.circle_indices)
         parts = np.unique(hits.indices[on_circle]).size + int(np.any(on_wall))
+        on = on_wall | on_circle
         out.append({"index": k, "name": obj.name, "pose": inv @ obj.pose,
-                    "beams": int(np.sum(on_wall | on_circle)), "parts_seen": int(parts)})
+                    "beams": int(np.sum(on)), "parts_seen": int(parts),
+                    "at_fov_edge": bool(on.size and (on[0] or on[-1]))})
     return out
