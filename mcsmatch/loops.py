@@ -42,6 +42,8 @@ from numpy.typing import NDArray
 from .errors import MCSMatchError, ScanError
 from .geometry import Pose2D
 from .parallel import Runner, chunked
+from .recognition.acceptance import DEFAULT_MIN_MARGIN as _DEFAULT_MIN_MARGIN
+from .recognition.acceptance import DEFAULT_MIN_SUPPORT as _DEFAULT_MIN_SUPPORT
 from .scan import Scan
 from .signature import SignatureParams
 
@@ -54,6 +56,7 @@ __all__ = [
     "travel_distances",
     "loop_ground_truth",
     "DEFAULT_MIN_SCORE",
+    "decide_outcomes",
 ]
 
 logger = logging.getLogger(__name__)
@@ -104,6 +107,16 @@ class LoopParams:
         a few hundred scans, few enough that scheduling costs nothing).
     travel_source : {"auto", "odometry", "true"}
         Where the travel distance comes from (see :func:`travel_distances`).
+    accept : {"distinct", "each"}
+        ``"distinct"`` (default): a query's best candidate is its answer only when it is
+        distinctive (:mod:`mcsmatch.recognition.acceptance`): it beats every candidate implying
+        a query pose elsewhere (database scan pose, from the odometry, composed with the
+        matched pose) by ``min_margin`` and ``min_support`` others imply the same pose; the
+        score threshold then applies to the queries that pass. ``"each"``: the best candidate
+        by score alone (the rule before).
+    min_margin, min_support :
+        The distinctiveness rule's thresholds (its defaults,
+        :data:`~mcsmatch.recognition.acceptance.DEFAULT_MIN_MARGIN`, ``DEFAULT_MIN_SUPPORT``).
     """
 
     min_travel: float = 10.0
@@ -118,8 +131,15 @@ class LoopParams:
     max_propagated: int = 10
     chunk_size: int = 16
     travel_source: str = "auto"
+    accept: str = "distinct"
+    min_margin: float = _DEFAULT_MIN_MARGIN
+    min_support: int = _DEFAULT_MIN_SUPPORT
 
     def __post_init__(self) -> None:
+        if self.accept not in ("distinct", "each"):
+            raise ValueError(f"LoopParams.accept must be 'distinct' or 'each', "
+                             f"got {self.accept!r}")
+        self.distinct_params()  # validates min_margin, min_support
         for name in ("min_travel", "loop_distance", "loop_angle", "correct_distance",
                      "correct_angle", "min_score"):
             v = getattr(self, name)
@@ -139,6 +159,12 @@ class LoopParams:
             raise ValueError("LoopParams.seed_score must be finite")
         if self.travel_source not in ("auto", "odometry", "true"):
             raise ValueError("LoopParams.travel_source must be 'auto', 'odometry' or 'true'")
+
+    def distinct_params(self):
+        """The :class:`~mcsmatch.recognition.acceptance.DistinctParams` of this run."""
+        from .recognition.acceptance import DistinctParams
+
+        return DistinctParams(min_margin=self.min_margin, min_support=self.min_support)
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,13 +190,25 @@ class QueryOutcome:
     shortlist: tuple[int, ...]
     candidates: tuple[LoopCandidate, ...]
     query_ms: float
+    #: Whether the best candidate is distinctive (:mod:`mcsmatch.recognition.acceptance`);
+    #: True when the rule is off.
+    distinct: bool = True
+    #: Its score margin over the best candidate implying a pose elsewhere (NaN: not decided).
+    margin: float = float("nan")
+    #: Candidates implying the best one's pose (the best not counted; -1: not decided).
+    support: int = -1
 
     @property
     def best(self) -> LoopCandidate | None:
-        """The best-scoring accepted candidate (ties: the earlier in the shortlist)."""
+        """The best-scoring candidate (ties: the earlier in the shortlist), or None."""
         if not self.candidates:
             return None
         return max(self.candidates, key=lambda c: c.score)
+
+    @property
+    def answer(self) -> LoopCandidate | None:
+        """The best candidate when it is distinctive, else None (what is reported)."""
+        return self.best if self.distinct else None
 
 
 def travel_distances(scans: Sequence[Scan], *, source: str = "auto") -> NDArray[np.float64]:
@@ -359,8 +397,10 @@ class LoopResult:
         return self.exists is not None
 
     def best_scores(self) -> NDArray[np.float64]:
-        """Best candidate score per query (-inf when a query has none)."""
-        return np.array([-np.inf if o.best is None else o.best.score for o in self.outcomes])
+        """Best candidate score per query (-inf when a query has none, or when its best
+        candidate is not distinctive under ``params.accept == "distinct"``)."""
+        return np.array([-np.inf if o.answer is None else o.answer.score
+                         for o in self.outcomes])
 
     def pr_curve(self) -> tuple[NDArray, NDArray, NDArray]:
         """``(thresholds, precision, recall)``, one point per distinct best score, descending.
@@ -406,7 +446,8 @@ class LoopResult:
     def closures(self, threshold: float | None = None) -> list[LoopCandidate]:
         """The reported loop closures: best candidates scoring at least ``threshold``."""
         t = self.threshold() if threshold is None else threshold
-        return [o.best for o in self.outcomes if o.best is not None and o.best.score >= t]
+        return [o.answer for o in self.outcomes
+                if o.answer is not None and o.answer.score >= t]
 
     def query_times_ms(self) -> NDArray[np.float64]:
         """Per-query time (ms) of the queries that had a database."""
@@ -431,6 +472,9 @@ class LoopResult:
             "shortlist": self.params.shortlist,
             "min_travel_m": self.params.min_travel,
             "reported": len(self.closures()),
+            "accept": self.params.accept,
+            "min_margin": self.params.min_margin if self.params.accept == "distinct" else None,
+            "min_support": self.params.min_support if self.params.accept == "distinct" else None,
         }
         if self.has_truth:
             r99, t99 = self.recall_at_precision(0.99)
@@ -499,20 +543,47 @@ class LoopResult:
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["query", "ref", "x", "y", "theta", "score", "overlap", "n_matched",
-                    "match_ms", "best"])
+                    "match_ms", "best", "distinct", "margin", "support"])
         for o in self.outcomes:
             best = o.best
             for c in o.candidates:
                 T = c.T_ref_query
                 w.writerow([c.query, c.ref, f"{T.x:.6f}", f"{T.y:.6f}", f"{T.theta:.6f}",
                             f"{c.score:.6f}", f"{c.overlap:.4f}", c.n_matched,
-                            f"{c.match_ms:.3f}", int(c is best)])
+                            f"{c.match_ms:.3f}", int(c is best), int(o.distinct),
+                            f"{o.margin:.6f}", o.support])
         put("candidates.csv", buf.getvalue())
         if self.has_truth:
             from .plotting_loops import write_loop_figures
 
             names += write_loop_figures(self, out)
         return names
+
+
+def decide_outcomes(outcomes: Sequence[QueryOutcome], scans: Sequence[Scan],
+                    params: LoopParams) -> list[QueryOutcome]:
+    """Each query's outcome with the distinctiveness decision on its candidates.
+
+    A candidate ``(query, ref, T_ref_query)`` implies the query pose ``T_map_ref @ T_ref_query``
+    in the frame of the database: the ref scan's odometry (what the robot has; the true pose
+    when a scan has no odometry). :func:`mcsmatch.recognition.acceptance.decide_distinct` then
+    decides whether the best candidate is the query's answer. O(candidates).
+    """
+    from .recognition.acceptance import decide_distinct, implied_poses
+
+    dp = params.distinct_params()
+    frames = [s.odometry if s.odometry is not None else s.true_pose for s in scans]
+    out = []
+    for o in outcomes:
+        if not o.candidates:
+            out.append(QueryOutcome(o.query, o.shortlist, o.candidates, o.query_ms, False))
+            continue
+        poses = implied_poses([frames[c.ref] for c in o.candidates],
+                              [c.T_ref_query for c in o.candidates])
+        d = decide_distinct(poses, [c.score for c in o.candidates], dp)
+        out.append(QueryOutcome(o.query, o.shortlist, o.candidates, o.query_ms,
+                                bool(d.accepted), float(d.margin), d.support))
+    return out
 
 
 def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
@@ -589,6 +660,8 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
     finally:
         if own:
             runner.__exit__(None, None, None)
+    if params.accept == "distinct":
+        outcomes = decide_outcomes(outcomes, scans, params)
     result = LoopResult(matcher=matcher, log=log, outcomes=outcomes, params=params,
                         travel=travel)
     if scans and all(s.true_pose is not None for s in scans):

@@ -177,23 +177,30 @@ def _check_map(map_path: str):
     return tmap
 
 
-def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: str):
+def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: str, *,
+                    min_score: float | None = None, distinct=None):
     """``fn(scan) -> list of str``: the lines saying which places a scan recognises.
 
     One :class:`~mcsmatch.recognition.Recogniser` (map, matcher, all places as candidates, the
     gate) serves every scan, as in the batch run and the evaluation. ``capture --map`` runs it
     in a child process (:class:`~mcsmatch.devices.capture.ProcessWorker`, so it has a core of
     its own) and prints the lines. There is no odometry on a live laser in the map's frame, so
-    the §6 odometry gate cannot apply: recognitions rest on the number of matched features
-    (and, with ``gate="mutual"``, on places confirming each other). On Intel without a gate,
-    N = 3 gives precision below 0.5; hence the higher default N.
+    the §6 odometry gate cannot apply: a recognition needs the sensor-model score
+    (``min_score``, default :data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`) and must be
+    distinctive among the places the scan matches (``distinct``, default
+    :class:`~mcsmatch.recognition.acceptance.DistinctParams()`: the best place beats every place
+    implying a pose elsewhere in the map; the rule is per scan, so it works one scan at a
+    time), as ``mcsmatch recognise`` and ``evaluate --gate none`` do.
     """
     from ..extraction import extract_features
     from ..matching import get_matcher
-    from ..recognition import Recogniser
+    from ..recognition import DEFAULT_MIN_SCORE, Recogniser
+    from ..recognition.acceptance import DistinctParams
 
     recogniser = Recogniser(_check_map(map_path),
-                            get_matcher(matcher_name, min_matches=min_matches), gate=gate)
+                            get_matcher(matcher_name, min_matches=min_matches), gate=gate,
+                            min_score=DEFAULT_MIN_SCORE if min_score is None else min_score,
+                            distinct=DistinctParams() if distinct is None else distinct)
 
     def recognise(scan) -> list[str]:
         # odometry from --odometry is in the robot's frame, not the map's: not used here
@@ -202,8 +209,9 @@ def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: st
             if m.accepted:
                 T = m.result.T_ref_query
                 lines.append(f"scan {scan.index}: place {m.place_id} recognised, "
-                             f"{m.result.n_matched} features, pose x={T.x:+.2f} y={T.y:+.2f} "
-                             f"theta={T.theta:+.3f}")
+                             f"{m.result.n_matched} features, score {m.score:.3f}, pose "
+                             f"x={T.x:+.2f} y={T.y:+.2f} theta={T.theta:+.3f}")
         return lines
 
+    recognise.recogniser = recogniser  # type: ignore[attr-defined]
     return recognise

@@ -20,8 +20,11 @@ tries every place, as the paper did.
 Without odometry (``--gate none`` or ``mutual``) the defaults change to what needs none: every
 place is tried (``--window 0``), places are local submaps (``--place-views submap``) and a
 recognition needs the sensor-model score (``--min-score``, default
-:data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`). The text output also prints the recall bound of
-the run (:func:`mcsmatch.evaluation.bound.recall_bound`), the JSON ``recall_bound_at_1m``.
+:data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`) and must be distinctive (``--accept distinct``,
+:mod:`mcsmatch.recognition.acceptance`): of a scan's matches only the best-scoring one is
+accepted, when it beats every match implying a pose elsewhere in the map by ``--min-margin``.
+The text output also prints the recall bound of the run
+(:func:`mcsmatch.evaluation.bound.recall_bound`), the JSON ``recall_bound_at_1m``.
 """
 
 from __future__ import annotations
@@ -83,6 +86,7 @@ def register(sub) -> None:
                    help="sensor-model score a recognition needs (nats per beam in view), or "
                    "'off' (default: DEFAULT_MIN_SCORE with --gate none or mutual, off with the "
                    "odometry gates)")
+    add_accept_arguments(p, "with --gate none or mutual; 'each' with the odometry gates")
     p.add_argument("--place-views", choices=("single", "submap"), default=None,
                    help="places of one scan (the paper's), or local submaps of the scans within "
                    "4 m of path that add a heading (default: submap with --gate none or "
@@ -100,6 +104,47 @@ def register(sub) -> None:
     p.add_argument("--progress", action="store_true",
                    help="show progress on stderr even when it is not a terminal")
     p.set_defaults(run=run)
+
+
+def add_accept_arguments(p, default_note: str) -> None:
+    """The options of the per-query acceptance rule (:mod:`mcsmatch.recognition.acceptance`),
+    shared by ``evaluate``, ``recognise`` and ``loops``."""
+    from ..recognition.acceptance import DEFAULT_MIN_MARGIN, DEFAULT_MIN_SUPPORT
+
+    p.add_argument("--accept", choices=("distinct", "each"), default=None,
+                   help="'distinct': of a scan's matches only the best-scoring one is "
+                   "accepted, when it beats every match "
+                   "implying a pose elsewhere by --min-margin and has --min-support others "
+                   "implying its pose; 'each': every match judged on its own score "
+                   f"(default: distinct {default_note})")
+    p.add_argument("--min-margin", type=float, default=None, metavar="M",
+                   help="distinct: score margin over the best match elsewhere, nats per beam in "
+                   f"view (default {DEFAULT_MIN_MARGIN:g})")
+    p.add_argument("--min-support", type=int, default=None, metavar="K",
+                   help="distinct: other matches implying the same pose needed "
+                   f"(default {DEFAULT_MIN_SUPPORT})")
+
+
+def distinct_from_args(args: argparse.Namespace, default_on: bool):
+    """The :class:`~mcsmatch.recognition.acceptance.DistinctParams` of ``args`` (or None)."""
+    from ..errors import MCSMatchError
+    from ..recognition.acceptance import DistinctParams
+
+    mode = args.accept or ("distinct" if default_on else "each")
+    if mode == "each":
+        if args.min_margin is not None or args.min_support is not None:
+            raise MCSMatchError("--min-margin and --min-support need --accept distinct")
+        return None
+    kw = {}
+    if args.min_margin is not None:
+        if not math.isfinite(args.min_margin):
+            raise MCSMatchError(f"--min-margin must be a finite number, got {args.min_margin}")
+        kw["min_margin"] = args.min_margin
+    if args.min_support is not None:
+        if args.min_support < 0:
+            raise MCSMatchError(f"--min-support must be 0 or more, got {args.min_support}")
+        kw["min_support"] = args.min_support
+    return DistinctParams(**kw)
 
 
 def _log_name(log: str) -> str:
@@ -204,6 +249,10 @@ def run(args: argparse.Namespace) -> int:
     if args.window is None:
         args.window = 0.0 if _odometry_free(args) else DEFAULT_WINDOW
     min_score = _min_score(args)
+    if args.gate == "anchored" and args.accept == "distinct":
+        raise MCSMatchError("--accept distinct judges a scan's matches together; the anchored "
+                            "gate re-gates them in run order: use one or the other")
+    distinct = distinct_from_args(args, _odometry_free(args))
     if args.window < 0:
         raise MCSMatchError(f"--window must be 0 (every place) or positive, got {args.window:g}")
     t0 = time.perf_counter()
@@ -231,7 +280,7 @@ def run(args: argparse.Namespace) -> int:
         evaluations = evaluate_run(scans, tmap, matchers, gate=args.gate, window=window,
                                    see_angle=see_angle, executor=executor, progress=progress,
                                    features=features, log=args.log, min_score=min_score,
-                                   shortlist=args.shortlist)
+                                   shortlist=args.shortlist, distinct=distinct)
     from ..evaluation.bound import recall_bound
 
     bound, bound_pairs = recall_bound(scans, tmap)
@@ -246,6 +295,9 @@ def run(args: argparse.Namespace) -> int:
         s["wall_seconds"] = wall
         s["results"] = str(out)
         s["place_views"] = tmap.meta.get("place_views", "single")
+        s["accept"] = "each" if distinct is None else "distinct"
+        s["min_margin"] = None if distinct is None else distinct.min_margin
+        s["min_support"] = None if distinct is None else distinct.min_support
         s["recall_bound_at_1m"] = None if math.isnan(bound) else bound
         s["bound_pairs_at_1m"] = bound_pairs
         summaries.append(s)
@@ -254,9 +306,11 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps(s, allow_nan=False))
         return 0
     score_txt = "off" if min_score is None else f"{min_score:g}"
+    accept_txt = ("each match on its own" if distinct is None else
+                  f"distinct (margin {distinct.min_margin:g}, support {distinct.min_support})")
     print(f"{args.log}: {len(scans)} scans, {len(tmap)} places "
           f"({tmap.meta.get('place_views', 'single')}), gate {args.gate}, N={args.min_matches}, "
-          f"min score {score_txt}, {wall:.1f} s in all; results in {out}")
+          f"min score {score_txt}, accept {accept_txt}, {wall:.1f} s in all; results in {out}")
     head = (f"{'matcher':<8} {'tried':>7} {'accepted':>8} {'true':>6} {'false':>6} "
             f"{'precision':>9} {'R@1m':>6} {'R@2m':>6} {'med ms':>7} {'p95 ms':>7}")
     print(head)

@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from .evaluate import add_accept_arguments, distinct_from_args
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -41,6 +43,7 @@ def register(sub) -> None:
     p.add_argument("--min-score", type=float, default=None,
                    help="report closures at or above this score when the log has no ground "
                    "truth (default 1.17)")
+    add_accept_arguments(p, "")
     p.add_argument("--max-scans", type=int, default=None,
                    help="use only the first N scans of the log")
     p.add_argument("--every", type=int, default=1,
@@ -58,6 +61,12 @@ def _params(args: argparse.Namespace):
         kw["min_travel"] = args.min_travel
     if args.min_score is not None:
         kw["min_score"] = args.min_score
+    distinct = distinct_from_args(args, True)
+    if distinct is None:
+        kw["accept"] = "each"
+    else:
+        kw.update(accept="distinct", min_margin=distinct.min_margin,
+                  min_support=distinct.min_support)
     return LoopParams(**kw)
 
 

@@ -5,7 +5,10 @@ A new run (any log, or ``sim[:SEED]``) is matched scan by scan against a map sav
 needed: the scans of another run share no odometry frame with the map, so by default a place is
 recognised by the sensor-model score of the matched pose (:mod:`mcsmatch.scoring`, at least
 ``--min-score``, default :data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`) with at least ``N``
-features matched. For every scan the best-scoring accepted place is reported.
+features matched, and it must be distinctive (``--accept distinct``, the default;
+:mod:`mcsmatch.recognition.acceptance`): the best place of the scan beats every place implying a
+pose elsewhere in the map by ``--min-margin``. For every scan the best-scoring accepted place
+is reported.
 
 When both the run and the map carry ground-truth poses in one frame (two corrected logs of the
 same building, or the map's own run), every recognition is also judged (0.4 m, 0.1 rad) and the
@@ -24,6 +27,7 @@ import sys
 import time
 
 from ._common import add_source_arguments
+from .evaluate import add_accept_arguments, distinct_from_args
 
 
 def register(sub) -> None:
@@ -45,6 +49,7 @@ def register(sub) -> None:
     p.add_argument("--gate", choices=("none", "mutual"), default="none",
                    help="extra check beyond the score: 'mutual' needs another place of the same "
                    "scan to agree (default none)")
+    add_accept_arguments(p, "")
     p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -59,7 +64,7 @@ def _chunk(task: dict) -> list[list[dict]]:
     from ..recognition import Recogniser
 
     rec = Recogniser(task["tmap"], task["matcher"], gate=task["gate"],
-                     min_score=task["min_score"])
+                     min_score=task["min_score"], distinct=task.get("distinct"))
     out = []
     for scan, f in zip(task["scans"], task["features"]):
         rows = []
@@ -88,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
     min_score = DEFAULT_MIN_SCORE if args.min_score is None else args.min_score
     if not math.isfinite(min_score):
         raise MCSMatchError(f"--min-score must be a finite number, got {args.min_score}")
+    distinct = distinct_from_args(args, True)
     t0 = time.perf_counter()
     tmap = TopologicalMap.load(args.map)
     if len(tmap) == 0:
@@ -112,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
         features = extract_all(scans, executor=executor)
         chunks = [range(i, min(len(scans), i + size)) for i in range(0, len(scans), size)]
         tasks = [{"tmap": tmap, "matcher": matcher, "gate": args.gate, "min_score": min_score,
+                  "distinct": distinct,
                   "scans": [scans[i] for i in r], "features": [features[i] for i in r]}
                  for r in chunks]
         done = [0]
@@ -128,7 +135,11 @@ def run(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     summary = {"log": args.log, "map": args.map, "matcher": args.matcher, "scans": len(scans),
                "places": len(tmap), "gate": args.gate, "min_score": min_score,
-               "min_matches": args.min_matches, "recognised": len(best),
+               "min_matches": args.min_matches,
+               "accept": "each" if distinct is None else "distinct",
+               "min_margin": None if distinct is None else distinct.min_margin,
+               "min_support": None if distinct is None else distinct.min_support,
+               "recognised": len(best),
                "recognised_fraction": len(best) / len(scans),
                "judged": len(judged), "true": n_true, "false": len(judged) - n_true,
                "precision": (n_true / len(judged)) if judged else None,

@@ -148,7 +148,10 @@ def record_from_match(matcher: str, scan_index: int, place: Any, pm: Any, n_scan
     gate_ok = gate.passes(pm, acceptance)
     al = getattr(pm, "alignment", None)
     reason = str(res.reason)
-    if res.accepted and not pm.accepted and gate.name not in ("mutual",) and al is not None:
+    if res.accepted and not pm.accepted and not getattr(pm, "distinct", True):
+        reason = ("not distinctive: another place implies a pose elsewhere and scores nearly "
+                  "as well, or no other place corroborates the pose")
+    elif res.accepted and not pm.accepted and gate.name not in ("mutual",) and al is not None:
         reason = f"sensor-model score {al.score:.3f} below the threshold"
     return MatchRecord(
         matcher=matcher, scan=scan_index, place=place.id, place_scan=place.scan_index,

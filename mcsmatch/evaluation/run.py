@@ -186,7 +186,8 @@ def _match_chunk(task: dict[str, Any]) -> dict[str, list[MatchRecord]]:
     recognisers = {name: Recogniser(tmap, matcher, gate=task["gate"],
                                     window=None if shortlist else task["window"],
                                     candidates=shortlist, exclude_own=task["exclude_own"],
-                                    min_score=task["min_score"], score=task["score"])
+                                    min_score=task["min_score"], score=task["score"],
+                                    distinct=task.get("distinct"))
                    for name, matcher in task["matchers"].items()}
     for i, f, scan, true in zip(task["indices"], task["features"], task["scans"],
                                 task["true_poses"]):
@@ -219,6 +220,7 @@ def evaluate_run(
     min_score: float | None = None,
     score: bool = True,
     shortlist: int | None = None,
+    distinct: Any = None,
 ) -> dict[str, Evaluation]:
     """Match every scan of a run against the places of a map and judge it by the ground truth.
 
@@ -268,6 +270,10 @@ def evaluate_run(
         Try only the ``shortlist`` places nearest by the global signature
         (:class:`~mcsmatch.recognition.Shortlist`) instead of every place or the window; pairs
         left out count as missed in recall, as the window's do.
+    distinct : DistinctParams, optional
+        The per-query distinctiveness rule (:mod:`mcsmatch.recognition.acceptance`): of the
+        matches of one scan only the best-scoring one is accepted, when it beats the matches
+        implying a pose elsewhere by a margin. ``None``: every match judged on its own.
 
     Returns
     -------
@@ -289,6 +295,9 @@ def evaluate_run(
         OdometryWindow(window)  # a negative or non-finite window: ValueError before any work
     if shortlist is not None and (not isinstance(shortlist, int) or shortlist < 1):
         raise ValueError(f"the shortlist length must be an integer >= 1, got {shortlist!r}")
+    if distinct is not None and gate == "anchored":
+        raise ValueError("the distinctiveness rule judges the matches of one scan together; "
+                         "the anchored gate re-gates them in run order: use one or the other")
     if shortlist is not None and window is not None:
         raise ValueError("give either a shortlist or an odometry window, not both")
     resolved = resolve_matchers(matchers)
@@ -313,7 +322,8 @@ def evaluate_run(
         raise ScanError(f"{len(features)} feature sets for {n} scans")
     else:
         extraction_seconds = _NAN  # extracted by the caller: not timed here
-    light = tmap if score or min_score is not None else _strip_scans(tmap)
+    light = (tmap if score or min_score is not None or distinct is not None
+             else _strip_scans(tmap))
     chunks = _chunks(n, chunk_size)
     tasks = [{"indices": list(r), "features": [features[i] for i in r],
               "scans": [scans[i] for i in r],
@@ -321,7 +331,8 @@ def evaluate_run(
               "tmap": light, "exclude_own": exclude_own,
               "matchers": resolved, "gate": "none" if gate == "anchored" else gate,
               "window": window, "min_score": min_score, "shortlist": shortlist,
-              "score": bool(score or min_score is not None),
+              "score": bool(score or min_score is not None or distinct is not None),
+              "distinct": distinct,
               "true_gate": tuple(true_gate)} for r in chunks]
     done = [0]
 
@@ -346,6 +357,7 @@ def evaluate_run(
             ph.append(abs(rel.theta))
     run_seconds = time.perf_counter() - t0
     config = {"gate": gate, "window": window, "min_score": min_score, "shortlist": shortlist,
+              "distinct": None if distinct is None else dataclasses.asdict(distinct),
               "see_radii": list(see_radii),
               "see_angle": see_angle, "true_gate": list(true_gate), "exclude_own": exclude_own,
               "chunk_size": chunk_size, "places": list(tmap.ids),

@@ -207,8 +207,9 @@ class MutualGate(Gate):
                acceptance: Any) -> list[PlaceMatch]:
         valid = mutual_validation(matches, tmap, gate_distance=acceptance.gate_distance,
                                   gate_angle=acceptance.gate_angle, min_support=self.min_support)
-        return [PlaceMatch(m.place_id, m.result, m.predicted, m.candidate, m.place_id in valid,
-                           valid.get(m.place_id, ())) for m in matches]
+        return [PlaceMatch(m.place_id, m.result, m.predicted, m.candidate,
+                           m.accepted and m.place_id in valid, valid.get(m.place_id, ()),
+                           m.alignment) for m in matches]
 
     def passes(self, match: PlaceMatch, acceptance: Any) -> bool:
         return bool(match.accepted)

@@ -7,6 +7,7 @@ a map. :func:`match_places` is the one-scan form kept for existing callers.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
@@ -15,6 +16,7 @@ from ..errors import MapFormatError, ScanError
 from ..features import FeatureSet
 from ..geometry import Pose2D
 from ..scan import Scan
+from .acceptance import DistinctParams, decide_distinct, implied_poses
 from .candidates import AllPlaces, CandidateSelector, OdometryWindow, Query
 from .gates import Gate, GateName, _CallerPrediction, make_gate
 from .maps import Place, TopologicalMap, default_extractor
@@ -66,6 +68,15 @@ class Recogniser:
         the score even when ``min_score`` is None).
     sensor : SensorModelParams, optional
         The sensor model of the score (its defaults by default).
+    distinct : DistinctParams, optional
+        The per-query distinctiveness rule (:mod:`mcsmatch.recognition.acceptance`): of the
+        matches of one scan only the best-scoring one is accepted, and only when it beats every
+        match implying a pose of the scan elsewhere in the map frame (``place.pose @
+        T_place_scan`` more than ``same_distance`` / ``same_angle`` away) by ``min_margin`` and
+        has ``min_support`` corroborators (matches implying its pose). The competitors are every
+        match with a pose that the matcher accepts (N, chance test) and that has a score,
+        whatever ``min_score``; the accepted one must also pass ``min_score`` and the gate. ``None`` (default here): every
+        match is judged on its own, as before.
 
     Examples
     --------
@@ -95,7 +106,7 @@ class Recogniser:
                  exclude_own: bool = False, lengths: Sequence[float] | None = None,
                  extractor: Callable[[Scan], FeatureSet] | None = None,
                  min_score: float | None = None, score: bool = True,
-                 sensor: Any = None) -> None:
+                 sensor: Any = None, distinct: DistinctParams | None = None) -> None:
         if not isinstance(tmap, TopologicalMap):
             raise TypeError(f"tmap must be a TopologicalMap, got {type(tmap).__name__}")
         if len(tmap) == 0:
@@ -121,6 +132,12 @@ class Recogniser:
         self.min_score = None if min_score is None else float(min_score)
         self.score = bool(score) or self.min_score is not None
         self.sensor = sensor
+        if distinct is not None and not isinstance(distinct, DistinctParams):
+            raise TypeError(f"distinct must be a DistinctParams or None, got "
+                            f"{type(distinct).__name__}")
+        self.distinct = distinct
+        if distinct is not None:
+            self.score = True
         self._rays: dict[str, list] = {}
 
     def __repr__(self) -> str:
@@ -187,8 +204,30 @@ class Recogniser:
             out.append(PlaceMatch(place.id, res, pred, candidate, accepted,
                                   alignment=alignment))
         out = gate.decide(out, self.tmap, self.matcher.acceptance)
+        if self.distinct is not None:
+            out = self._distinct(out)
         gate.observe(out, odometry)
         return out
+
+    def _distinct(self, out: list[PlaceMatch]) -> list[PlaceMatch]:
+        """Apply :attr:`distinct` to the matches of one scan (module ``acceptance``)."""
+        comp = [k for k, pm in enumerate(out)
+                if pm.result.T_ref_query is not None and bool(pm.result.accepted)
+                and math.isfinite(pm.score)]
+        keep: set[int] = set()
+        decision = None
+        if comp:
+            frames = [self.tmap[out[k].place_id].pose for k in comp]
+            poses = implied_poses(frames, [out[k].result.T_ref_query for k in comp])
+            decision = decide_distinct(poses, [out[k].score for k in comp], self.distinct)
+            if decision.accepted and out[comp[decision.best]].accepted:
+                keep = {comp[decision.best]}
+        res = []
+        for k, pm in enumerate(out):
+            if pm.accepted and k not in keep:
+                pm = dataclasses.replace(pm, accepted=False, distinct=False)
+            res.append(pm)
+        return res
 
     def _score(self, place: Place, q_image: Any, T_place_query: Pose2D) -> Any:
         """Sensor-model score of a pose against the place's rays (cached range images)."""

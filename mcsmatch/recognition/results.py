@@ -32,6 +32,10 @@ class PlaceMatch:
         (:func:`mcsmatch.scoring.score_views`): ``alignment.score`` (nats per beam in view),
         overlap, hits and conflicts. ``None`` without a pose, or without the raw scans on either
         side.
+    distinct : bool
+        False when the match passed every other test but the per-query distinctiveness rule
+        rejected it (:mod:`mcsmatch.recognition.acceptance`: another match of the scan implies
+        a pose elsewhere and scores nearly as well, or nothing corroborates it).
     """
 
     place_id: str
@@ -41,6 +45,7 @@ class PlaceMatch:
     accepted: bool
     validated_by: tuple[str, ...] = ()
     alignment: Any = None
+    distinct: bool = True
 
     def __bool__(self) -> bool:
         return self.accepted

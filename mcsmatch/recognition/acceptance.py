@@ -1,0 +1,227 @@
+"""Accepting a recognition on the scans alone: the best candidate must be *distinctive*.
+
+A threshold on one pair's sensor-model score cannot see geometric aliasing: a corridor seen 20 m
+further along scores as well as the true place (3-4 features, 80-95 % of the beams agreeing).
+What can see it is the competition among the candidates of **one query** (seed 001 §III.B-E
+keeps the best-scoring candidate of a query; Bailey et al. are about *distinctive* places):
+
+* every candidate ``c`` (a place or database scan matched with a pose) implies a pose of the
+  query in the map frame, ``P_c = T_map_place @ T_place_query``;
+* the best-scoring candidate ``b`` wins; the candidates whose implied pose lies within
+  ``same_distance`` and ``same_angle`` of ``P_b`` **corroborate** it (they are the same answer
+  seen from another place);
+* every other candidate is a **rival**: the query would be elsewhere. The best candidate's
+  **margin** is its score minus the best rival's (minus ``floor`` when there is no rival);
+* the query is recognised when ``score_b >= min_score``, ``margin >= min_margin`` and at least
+  ``min_support`` other candidates corroborate it (pose consensus, the §6 mutual idea done on
+  the implied map pose); then the best candidate is accepted, nothing else (seed 001 §III.B-E
+  keeps the best-scoring candidate of a query). Its corroborators are not accepted with it:
+  "the same answer" is judged within metres, far wider than a correct pose (0.4 m, 0.1 rad),
+  and on Intel accepting them added 5 false matches to 8 for 0.014 of recall at 1 m
+  (``experiments/acceptance.py evaluate``). A candidate whose map pose is unknown (NaN) is
+  never the same answer as another one: it could be anywhere, so it competes with every other
+  candidate.
+
+The rule is per query, so it works live (one scan at a time) and in parallel runs alike; its
+numbers (``DEFAULT_MIN_MARGIN`` etc.) are in the sensor model's units, nats per beam in view
+(:mod:`mcsmatch.scoring`), so that one value means the same on every log. How each default was
+chosen: ``experiments/acceptance.py`` and docs/results.md ("Accepting on the scans alone").
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "DEFAULT_MIN_MARGIN",
+    "DEFAULT_SAME_DISTANCE",
+    "DEFAULT_SAME_ANGLE",
+    "DEFAULT_FLOOR",
+    "DEFAULT_MIN_SUPPORT",
+    "DistinctParams",
+    "Decision",
+    "decide_distinct",
+    "implied_poses",
+]
+
+#: Margin (nats per beam in view) by which the best candidate of a query must beat the best
+#: candidate implying a pose elsewhere. See ``experiments/acceptance.py``.
+DEFAULT_MIN_MARGIN = 0.3
+#: Candidates whose implied query poses lie within this (m) of the best one's are the same
+#: answer (corroboration), not competition. 2 m: more than the map's local pose error between
+#: neighbouring places (odometry over a few metres, or a SLAM map), less than the spacing at
+#: which a repeated corridor aliases (doors, pillars 3 m and more apart).
+DEFAULT_SAME_DISTANCE = 2.0
+#: The same in heading (rad): 0.5 rad (about 30 degrees).
+DEFAULT_SAME_ANGLE = 0.5
+#: Corroborating candidates needed besides the best one: 0. Requiring one (pose consensus)
+#: cut recall at 1 m from 0.68 to 0.08 on the first 70 Intel scans against submap places 4 m
+#: apart (a scan rarely matches two places), without a false match to remove there
+#: (``experiments/acceptance.py evaluate``); it stays available (``min_support``).
+DEFAULT_MIN_SUPPORT = 0
+#: What a rival scores when a query has none: 0, the score of a pose with as many conflicts as
+#: hits (:mod:`mcsmatch.scoring`), i.e. "nothing elsewhere explains the scan".
+DEFAULT_FLOOR = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class DistinctParams:
+    """The distinctiveness rule (module docstring): its thresholds and the sameness radius.
+
+    Attributes
+    ----------
+    min_margin : float
+        Best score minus best rival score needed (nats per beam in view).
+    same_distance : float
+        Implied poses within this (m) and ``same_angle`` (rad) of the best are the same answer.
+    same_angle : float
+    floor : float
+        The rival score when there is none (nats per beam in view).
+    min_support : int
+        Other candidates implying the best one's pose needed (0: none).
+    min_score : float or None
+        The best candidate's own score threshold (``None``: none).
+
+    Examples
+    --------
+    >>> DistinctParams().min_margin, DistinctParams(min_support=1).min_support
+    (0.3, 1)
+    """
+
+    min_margin: float = DEFAULT_MIN_MARGIN
+    same_distance: float = DEFAULT_SAME_DISTANCE
+    same_angle: float = DEFAULT_SAME_ANGLE
+    floor: float = DEFAULT_FLOOR
+    min_support: int = DEFAULT_MIN_SUPPORT
+    min_score: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("min_margin", "same_distance", "same_angle", "floor"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ValueError(f"DistinctParams.{name} must be a finite number, got {v!r}")
+        if self.same_distance < 0 or self.same_angle < 0:
+            raise ValueError("DistinctParams: same_distance and same_angle must be >= 0")
+        if (not isinstance(self.min_support, int) or isinstance(self.min_support, bool)
+                or self.min_support < 0):
+            raise ValueError(f"DistinctParams.min_support must be an integer >= 0, "
+                             f"got {self.min_support!r}")
+        if self.min_score is not None and not (isinstance(self.min_score, (int, float))
+                                               and math.isfinite(self.min_score)):
+            raise ValueError(f"DistinctParams.min_score must be finite or None, "
+                             f"got {self.min_score!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    """The outcome of :func:`decide_distinct` for one query.
+
+    Attributes
+    ----------
+    best : int
+        Index of the best-scoring candidate (-1 when no candidate has a finite score).
+    score : float
+        Its score (-inf when none).
+    rival : float
+        The best rival's score (``floor`` when there is none).
+    margin : float
+        ``score - rival`` (-inf when no candidate).
+    same : ndarray of int
+        Indices of the candidates that imply the best one's pose (the best included).
+    accepted : bool
+        Whether the query is recognised (score, margin and support met).
+    """
+
+    best: int
+    score: float
+    rival: float
+    margin: float
+    same: NDArray[np.int64]
+    accepted: bool
+
+    @property
+    def support(self) -> int:
+        """Corroborating candidates (the best one's own not counted)."""
+        return max(int(self.same.size) - 1, 0)
+
+
+def decide_distinct(poses: ArrayLike, scores: ArrayLike,
+                    params: DistinctParams | None = None) -> Decision:
+    """Decide one query from its candidates' implied map poses and scores.
+
+    Parameters
+    ----------
+    poses : array_like, shape (K, 3)
+        ``(x, y, theta)`` of the query in the map frame implied by each candidate (m, rad).
+    scores : array_like, shape (K,)
+        Each candidate's sensor-model score (nats per beam in view); NaN candidates are ignored.
+    params : DistinctParams, optional
+
+    Returns
+    -------
+    Decision
+
+    Notes
+    -----
+    O(K). The best candidate is the first of the highest score (ties keep the order given).
+
+    Examples
+    --------
+    Two places agree on the query's pose, a corridor 20 m on scores nearly as well:
+
+    >>> d = decide_distinct([[0, 0, 0], [0.3, 0.1, 0.02], [20, 0, 0]], [1.2, 1.1, 1.15])
+    >>> d.best, d.same.tolist(), d.support, round(d.margin, 2), d.accepted
+    (0, [0, 1], 1, 0.05, False)
+    >>> decide_distinct([[0, 0, 0], [0.3, 0, 0], [20, 0, 0]], [1.2, 1.1, 0.4]).accepted
+    True
+
+    A lone candidate is measured against the floor; with ``min_support=1`` it needs company:
+
+    >>> decide_distinct([[0, 0, 0]], [1.3]).accepted
+    True
+    >>> decide_distinct([[0, 0, 0]], [1.3], DistinctParams(min_support=1)).accepted
+    False
+    """
+    p = params or DistinctParams()
+    P = np.asarray(poses, dtype=float).reshape(-1, 3)
+    s = np.asarray(scores, dtype=float).reshape(-1)
+    if P.shape[0] != s.shape[0]:
+        raise ValueError(f"{P.shape[0]} poses for {s.shape[0]} scores")
+    ok = np.isfinite(s)
+    placed = np.all(np.isfinite(P), axis=1)
+    if not ok.any():
+        return Decision(-1, -math.inf, p.floor, -math.inf, np.zeros(0, np.int64), False)
+    masked = np.where(ok, s, -np.inf)
+    b = int(np.argmax(masked))
+    d = np.hypot(P[:, 0] - P[b, 0], P[:, 1] - P[b, 1])
+    a = np.abs((P[:, 2] - P[b, 2] + np.pi) % (2 * np.pi) - np.pi)
+    same = ok & placed & placed[b] & (d <= p.same_distance) & (a <= p.same_angle)
+    same[b] = True
+    rivals = ok & ~same
+    rival = float(max(p.floor, masked[rivals].max())) if rivals.any() else float(p.floor)
+    score = float(s[b])
+    margin = score - rival
+    accepted = (margin >= p.min_margin and int(same.sum()) - 1 >= p.min_support
+                and (p.min_score is None or score >= p.min_score))
+    return Decision(b, score, rival, margin, np.flatnonzero(same).astype(np.int64),
+                    bool(accepted))
+
+
+def implied_poses(frames: Sequence, relative: Sequence) -> NDArray[np.float64]:
+    """``(K, 3)`` poses ``frames[k] @ relative[k]`` as ``(x, y, theta)`` (NaN where either is None).
+
+    >>> from mcsmatch.geometry import Pose2D
+    >>> implied_poses([Pose2D(1, 0, math.pi / 2)], [Pose2D(1, 0, 0)]).round(3).tolist()
+    [[1.0, 1.0, 1.571]]
+    """
+    out = np.full((len(frames), 3), np.nan)
+    for k, (F, T) in enumerate(zip(frames, relative)):
+        if F is None or T is None:
+            continue
+        out[k] = (F @ T).as_xytheta()
+    return out

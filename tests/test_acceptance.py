@@ -1,0 +1,176 @@
+"""The per-query acceptance rule: a recognition must be distinctive (recognition/acceptance.py).
+
+The planted case: two identical closed rooms 20 m apart (geometric aliasing at its purest: the
+same scan is seen in both) and a third room of another shape. A threshold on one pair's score
+accepts the query in both identical rooms (one of them false); the distinctiveness rule rejects
+both, and still accepts the query in the distinctive room.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mcsmatch.extraction import extract_features
+from mcsmatch.geometry import Pose2D
+from mcsmatch.loops import LoopCandidate, LoopParams, QueryOutcome, decide_outcomes
+from mcsmatch.matching import get_matcher
+from mcsmatch.recognition import DEFAULT_MIN_SCORE, Recogniser, TopologicalMap
+from mcsmatch.recognition.acceptance import (
+    DEFAULT_MIN_MARGIN,
+    DistinctParams,
+    decide_distinct,
+    implied_poses,
+)
+from mcsmatch.scan import Scan
+from mcsmatch.simulator import LaserModel, World, render_scan
+
+
+def _room(x0: float, walls: list, circles: list, *, other: bool = False) -> None:
+    """A closed 10 m x 6 m room at ``x0`` with a notch and three pillars (``other``: an
+    L-shaped room with its pillars elsewhere)."""
+    pts = ([(0, 0), (10, 0), (10, 2.5), (7, 2.5), (7, 6), (0, 6)] if other else
+           [(0, 0), (10, 0), (10, 6), (6, 6), (6, 4.5), (4.5, 4.5), (4.5, 6), (0, 6)])
+    for a, b in zip(pts, pts[1:] + pts[:1]):
+        walls.append([[a[0] + x0, a[1]], [b[0] + x0, b[1]]])
+    for cx, cy in ([(2, 4), (5, 1.5), (3.5, 3)] if other else [(2, 1.5), (7.5, 1.2), (3, 4.2)]):
+        circles.append([cx + x0, cy, 0.15])
+
+
+@pytest.fixture(scope="module")
+def aliased():
+    walls: list = []
+    circles: list = []
+    _room(0.0, walls, circles)
+    _room(20.0, walls, circles)            # the same room again, 20 m on
+    _room(40.0, walls, circles, other=True)
+    world = World(walls=walls, circles=circles, circle_labels=("pillar",) * len(circles))
+    laser = LaserModel()
+    poses = [Pose2D(2.5, 3.0, 0.3), Pose2D(22.5, 3.0, 0.3), Pose2D(42.5, 3.2, 0.2)]
+    scans = [render_scan(world, p, laser, rng=k, index=k, odometry=p)
+             for k, p in enumerate(poses)]
+    feats = [extract_features(s) for s in scans]
+    tmap = TopologicalMap.from_run(scans, [0, 1, 2], features=feats, pose_source="true_pose")
+    q_alias = render_scan(world, Pose2D(2.8, 2.9, 0.35), laser, rng=10, index=9)
+    q_unique = render_scan(world, Pose2D(42.8, 3.0, 0.25), laser, rng=11, index=10)
+    return tmap, q_alias, q_unique
+
+
+def _accepted(rec: Recogniser, scan: Scan) -> list[str]:
+    return [pm.place_id for pm in rec.recognise(extract_features(scan), scan=scan) if pm]
+
+
+def test_the_score_alone_accepts_the_aliased_room_and_the_rule_rejects_it(aliased):
+    tmap, q_alias, q_unique = aliased
+    matcher = get_matcher("mcs")
+    each = Recogniser(tmap, matcher, gate="none", min_score=DEFAULT_MIN_SCORE)
+    rule = Recogniser(tmap, matcher, gate="none", min_score=DEFAULT_MIN_SCORE,
+                      distinct=DistinctParams())
+    # the old rule: both identical rooms pass the score threshold, one of them is false
+    assert _accepted(each, q_alias) == ["p0", "p1"]
+    # the new rule sees the competition: the pose 20 m on scores as well, so neither is taken
+    pms = rule.recognise(extract_features(q_alias), scan=q_alias)
+    assert not any(pms)
+    assert [pm.distinct for pm in pms[:2]] == [False, False]
+    assert abs(pms[0].score - pms[1].score) < DEFAULT_MIN_MARGIN
+    # a true revisit of the distinctive room is still accepted, by both rules
+    assert _accepted(each, q_unique) == ["p2"]
+    assert _accepted(rule, q_unique) == ["p2"]
+
+
+def test_the_record_says_why_a_match_was_rejected(aliased):
+    from mcsmatch.evaluation.records import record_from_match
+
+    tmap, q_alias, _ = aliased
+    rec = Recogniser(tmap, get_matcher("mcs"), gate="none", min_score=DEFAULT_MIN_SCORE,
+                     distinct=DistinctParams())
+    f = extract_features(q_alias)
+    pm = rec.recognise(f, scan=q_alias)[0]
+    r = record_from_match("mcs", 9, tmap["p0"], pm, f.n_features, None, rec.gate,
+                          rec.matcher.acceptance)
+    assert not r.accepted and r.reason.startswith("not distinctive")
+
+
+def test_corroboration_is_not_competition():
+    # two places implying the same pose (within 2 m, 0.5 rad) corroborate; 20 m on competes
+    d = decide_distinct([[0, 0, 0], [1.5, 0, 0.4], [20, 0, 0]], [1.3, 1.25, 0.5],
+                        DistinctParams(min_support=1))
+    assert d.accepted and d.same.tolist() == [0, 1] and d.support == 1
+    assert math.isclose(d.rival, 0.5) and math.isclose(d.margin, 0.8)
+    # moved beyond the sameness radius, the second place becomes the rival
+    d = decide_distinct([[0, 0, 0], [2.5, 0, 0], [20, 0, 0]], [1.3, 1.25, 0.5])
+    assert not d.accepted and math.isclose(d.margin, 0.05)
+    # or turned beyond the sameness angle
+    assert not decide_distinct([[0, 0, 0], [0, 0, 0.6]], [1.3, 1.25]).accepted
+
+
+def test_degenerate_inputs_have_a_defined_outcome():
+    d = decide_distinct(np.zeros((0, 3)), [])
+    assert d.best == -1 and not d.accepted and d.support == 0
+    # NaN scores are ignored; a lone candidate is measured against the floor (0)
+    d = decide_distinct([[0, 0, 0], [5, 0, 0]], [float("nan"), 0.2])
+    assert d.best == 1 and math.isclose(d.margin, 0.2) and not d.accepted
+    assert decide_distinct([[0, 0, 0]], [1.0], DistinctParams(min_support=0)).accepted
+    # a candidate without a map pose is never the same answer as another: it competes
+    d = decide_distinct([[0, 0, 0], [np.nan, np.nan, np.nan]], [1.3, 1.2],
+                        DistinctParams(min_support=0))
+    assert not d.accepted and d.support == 0
+    # the best one's own score threshold
+    assert not decide_distinct([[0, 0, 0]], [0.9], DistinctParams(min_support=0,
+                                                                  min_score=1.0)).accepted
+    with pytest.raises(ValueError):
+        decide_distinct([[0, 0, 0]], [1.0, 2.0])
+    for bad in ({"min_margin": float("nan")}, {"same_distance": -1.0},
+                {"min_support": -1}, {"min_support": 1.5}, {"min_score": float("inf")}):
+        with pytest.raises(ValueError):
+            DistinctParams(**bad)
+
+
+def test_implied_poses_compose_the_map_frame_with_the_match():
+    P = implied_poses([Pose2D(1, 2, math.pi / 2), None], [Pose2D(1, 0, 0.1), Pose2D()])
+    assert np.allclose(P[0], [1, 3, math.pi / 2 + 0.1]) and np.isnan(P[1]).all()
+
+
+def test_the_recogniser_refuses_a_wrong_rule_type(aliased):
+    with pytest.raises(TypeError):
+        Recogniser(aliased[0], get_matcher("mcs"), gate="none", distinct={"min_margin": 0.3})
+
+
+def _cand(q, ref, x, score):
+    return LoopCandidate(q, ref, Pose2D(x, 0.0, 0.0), score, 0.8, 5, 100, 5, 1.0)
+
+
+def test_loops_decide_each_query_on_its_candidates():
+    scans = [Scan.from_fov([1.0], odometry=Pose2D(float(i), 0.0, 0.0), index=i)
+             for i in range(30)]
+    # query 25: refs 0 and 1 imply the same pose (x = 10), ref 20 implies x = 20.5 scoring
+    # nearly as well; query 26: refs 2 and 3 agree, the rival scores far lower
+    outs = [QueryOutcome(25, (0, 1, 20), (_cand(25, 0, 10.0, 1.3), _cand(25, 1, 9.0, 1.2),
+                                           _cand(25, 20, 0.5, 1.25)), 1.0),
+            QueryOutcome(26, (2, 3, 20), (_cand(26, 2, 8.0, 1.3), _cand(26, 3, 7.0, 1.2),
+                                           _cand(26, 20, 0.5, 0.6)), 1.0),
+            QueryOutcome(27, (), (), 1.0)]
+    a, b, c = decide_outcomes(outs, scans, LoopParams())
+    assert not a.distinct and a.answer is None and a.best.ref == 0
+    assert math.isclose(a.margin, 0.05)
+    assert b.distinct and b.answer.ref == 2 and b.support == 1 and math.isclose(b.margin, 0.7)
+    assert not c.distinct and c.answer is None
+    # the rule off: the best candidate is the answer
+    a2 = decide_outcomes(outs, scans, LoopParams(min_margin=0.0))[0]
+    assert a2.distinct and a2.answer.ref == 0
+
+
+def test_the_live_recogniser_applies_the_score_and_the_rule(aliased, tmp_path):
+    from mcsmatch.cli.devices import live_recogniser
+
+    tmap, q_alias, q_unique = aliased
+    path = tmp_path / "rooms.json.gz"
+    tmap.save(path)
+    fn = live_recogniser(str(path), "mcs", 3, "none")
+    assert fn.recogniser.min_score == DEFAULT_MIN_SCORE
+    assert fn.recogniser.distinct == DistinctParams()
+    assert fn(q_alias) == []
+    lines = fn(q_unique)
+    assert len(lines) == 1 and "place p2 recognised" in lines[0] and "score 1." in lines[0]
