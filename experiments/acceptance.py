@@ -15,7 +15,9 @@ has, or ``--frame true``), and decision rules are compared
 
 * ``score``: the best candidate's score alone (today's rule);
 * ``margin``: the best candidate's score minus the best rival's (a candidate implying a pose
-  more than 2 m / 0.5 rad away), the rival being 0 when there is none.
+  more than 2 m / 0.5 rad away), the rival being 0 when there is none;
+* ``m>=M``: the score threshold swept over the queries whose margin is at least ``M`` (the
+  distinctiveness rule of ``mcsmatch loops`` with ``--min-margin M``).
 
 For every rule the precision-recall curve over its threshold is computed per log and matcher,
 and the threshold at which precision reaches 0.99 is printed: a rule whose threshold is the same
@@ -122,7 +124,7 @@ def run_loops(args) -> int:
           f"{args.same_angle} rad, rival floor {args.floor}")
     print(f"{'log':<14}{'matcher':<8}{'loops':>6} | {'score: R@.99':>12} {'thr':>6} "
           f"{'R@1':>6} | {'margin: R@.99':>13} {'thr':>6} {'R@1':>6} | "
-          + " ".join(f"m>={t:<4g}P/R" for t in args.margins))
+          + " ".join(f"{'m>=' + format(t, 'g') + ' R.99@t/R1':>16}" for t in args.margins))
     for log in args.logs.split(","):
         for matcher in args.matchers.split(","):
             if not os.path.exists(os.path.join(args.folder, log, matcher, "candidates.csv")):
@@ -137,9 +139,13 @@ def run_loops(args) -> int:
                 r1, _ = _at_precision(t, p, r, 1.0)
                 cols.append(f"{r99:>12.3f} {('-' if t99 is None else f'{t99:.3f}'):>6} "
                             f"{r1:>6.3f}")
-            t, p, r = _pr(margin, correct, exists, n_pos)
-            fixed = " ".join(f"{_recall_at(t, p, r, m)[0]:.3f}/{_recall_at(t, p, r, m)[1]:.3f}"
-                             for m in args.margins)
+            parts = []
+            for m in args.margins:
+                t, p, r = _pr(np.where(margin >= m, best, -np.inf), correct, exists, n_pos)
+                r99, t99 = _at_precision(t, p, r, 0.99)
+                r1, _ = _at_precision(t, p, r, 1.0)
+                parts.append(f"{r99:.3f}@{'-' if t99 is None else f'{t99:.2f}'}/{r1:.3f}")
+            fixed = " ".join(f"{x:>16}" for x in parts)
             print(f"{log:<14}{matcher:<8}{n_pos:>6} | {cols[0]} | {cols[1]:>13} | {fixed}")
     return 0
 
@@ -159,9 +165,12 @@ def main(argv=None) -> int:
         p.add_argument("--margins", type=lambda s: [float(x) for x in s.split(",")],
                        default=[0.2, 0.3, 0.4, 0.5])
         p.add_argument("--rules", type=_rules, default=_rules(
-            "each:1.0;distinct:1.0:0:0.1;distinct:1.0:0:0.3;distinct:1.0:1:0.1;"
-            "distinct:1.0:1:0.3;distinct:1.1:0:0.3;distinct:1.1:1:0.3"))
+            "each:1.0;each:1.2;distinct:1.0:0:0;distinct:1.0:0:0.3;distinct:1.0:0:0.5;"
+            "distinct:1.0:0:0.7;distinct:1.0:1:0.5;best:1.0:0:0.5"),
+            help="rule:min_score[:min_support:min_margin];... (each, distinct, best)")
         p.add_argument("--max-scans", type=int, default=None)
+        p.add_argument("--keep-views", action="store_true",
+                       help="evaluate: keep the pairs of a scan and a place holding it as a view")
     args = ap.parse_args(argv)
     return run_loops(args) if args.what == "loops" else run_evaluate(args)
 
@@ -186,11 +195,13 @@ def _record(row: dict):
 def evaluation_with(records, scans, tmap, matcher, see_angle, min_score):
     """An :class:`~mcsmatch.evaluation.Evaluation` of ``records`` (pairs as in evaluate_run)."""
     from mcsmatch.evaluation import Evaluation
+    from mcsmatch.recognition.recogniser import member_scans
 
     ps, pp, pd, ph = [], [], [], []
     for k, place in enumerate(tmap.places):
+        members = set(member_scans(place))
         for i, s in enumerate(scans):
-            if i == place.scan_index:
+            if i in members:
                 continue
             rel = place.true_pose.inv() @ s.true_pose
             ps.append(i)
@@ -204,14 +215,16 @@ def evaluation_with(records, scans, tmap, matcher, see_angle, min_score):
 
 
 def apply_rule(records, tmap, rule: str, min_score: float, params: DistinctParams):
-    """Records with ``accepted`` recomputed by ``rule`` ("each" or "distinct")."""
+    """Records with ``accepted`` recomputed by ``rule`` ("each", "distinct" or "best")."""
     by_scan: dict[int, list[int]] = defaultdict(list)
     for k, r in enumerate(records):
         by_scan[r.scan].append(k)
     acc = np.zeros(len(records), bool)
     for ks in by_scan.values():
-        own = [k for k in ks if records[k].has_pose and not records[k].chance
-               and records[k].n_matched >= 3 and math.isfinite(records[k].score)]
+        # what the Recogniser's rule sees: every match the matcher accepted (run with the score
+        # and the rule off, ``accepted`` is the matcher's own decision) that has a score
+        own = [k for k in ks if records[k].has_pose and records[k].accepted
+               and math.isfinite(records[k].score)]
         ok = {k for k in own if records[k].score >= min_score}
         if rule == "each":
             for k in ok:
@@ -224,7 +237,9 @@ def apply_rule(records, tmap, rule: str, min_score: float, params: DistinctParam
                       for k in own])
         d = decide_distinct(P, [records[k].score for k in own], params)
         if d.accepted and own[d.best] in ok:
-            for j in (d.same if rule == "distinct" else [d.best]):
+            # "distinct" is the library's rule (the best one and the candidates implying its
+            # pose); "best" accepts the best one only (a variant measured and not chosen)
+            for j in ([d.best] if rule == "best" else d.same):
                 if own[j] in ok:
                     acc[own[j]] = True
     return [dataclasses.replace(r, accepted=bool(a)) for r, a in zip(records, acc)]
@@ -236,7 +251,7 @@ def run_evaluate(args) -> int:
     print(f"evaluate: same pose within {args.same_distance} m / {args.same_angle} rad, "
           f"rival floor {args.floor}")
     print(f"{'log':<14}{'matcher':<8}{'rule':<26}{'acc':>6}{'false':>6}{'prec':>7}"
-          f"{'R@1m':>7}{'R@1m<90':>8}")
+          f"{'R@1m':>7}{'R@1m<90':>8}{'bound':>7}{'R/bound':>8}")
     for log in args.logs.split(","):
         folder = os.path.join(args.folder, log)
         if not os.path.exists(os.path.join(folder, "matches.csv")):
@@ -245,10 +260,26 @@ def run_evaluate(args) -> int:
         if args.max_scans:
             scans = scans[:args.max_scans]
         tmap = TopologicalMap.load(os.path.join(args.folder, f"{log}.map.json.gz"))
+        bound = float("nan")
+        summary = os.path.join(args.folder, f"{log}.json")
+        if os.path.exists(summary) and os.path.getsize(summary):
+            import json
+
+            with open(summary, encoding="utf-8") as fh:
+                bound = json.loads(fh.readline()).get("recall_bound_at_1m") or float("nan")
+        from mcsmatch.recognition.recogniser import member_scans
+
+        members = {p.id: set(member_scans(p)) for p in tmap.places}
         by_m: dict[str, list] = defaultdict(list)
         with open(os.path.join(folder, "matches.csv"), newline="") as fh:
             for row in csv.DictReader(fh):
-                by_m[row["matcher"]].append(_record(row))
+                r = _record(row)
+                # a scan matched against a place that holds it as a submap view finds itself:
+                # the library leaves these pairs out (``exclude_own``); runs made before it did
+                # are read the same way
+                if not args.keep_views and r.scan in members[r.place]:
+                    continue
+                by_m[row["matcher"]].append(r)
         for matcher, recs in by_m.items():
             for rule, ms, msup, mm in args.rules:
                 prm = DistinctParams(same_distance=args.same_distance,
@@ -260,12 +291,13 @@ def run_evaluate(args) -> int:
                 c = e.counts()
                 name = f"{rule} s{ms:g}" + ("" if rule == "each" else f" k{msup} m{mm:g}")
                 print(f"{log:<14}{matcher:<8}{name:<26}{c['accepted']:>6}{c['false_accepted']:>6}"
-                      f"{e.precision():>7.3f}{e.recall(1.0):>7.3f}{e90.recall(1.0):>8.3f}")
+                      f"{e.precision():>7.3f}{e.recall(1.0):>7.3f}{e90.recall(1.0):>8.3f}"
+                      f"{bound:>7.3f}{e.recall(1.0) / bound:>8.2f}")
     return 0
 
 
 def _rules(text: str):
-    """``each:1.0;distinct:1.0:1:0.3`` -> [(rule, min_score, min_support, min_margin)]."""
+    """``each:1.0;distinct:1.0:0:0.3`` -> [(rule, min_score, min_support, min_margin)]."""
     out = []
     for part in text.split(";"):
         f = part.split(":")

@@ -112,13 +112,18 @@ class LoopParams:
         a few hundred scans, few enough that scheduling costs nothing).
     travel_source : {"auto", "odometry", "true"}
         Where the travel distance comes from (see :func:`travel_distances`).
-    accept : {"distinct", "each"}
-        ``"distinct"`` (default): a query's best candidate is its answer only when it is
-        distinctive (:mod:`mcsmatch.recognition.acceptance`): it beats every candidate implying
-        a query pose elsewhere (database scan pose, from the odometry, composed with the
-        matched pose) by ``min_margin`` and ``min_support`` others imply the same pose; the
-        score threshold then applies to the queries that pass. ``"each"``: the best candidate
-        by score alone (the rule before).
+    accept : {"each", "distinct"}
+        ``"each"`` (default): the best candidate by score alone. ``"distinct"``: a query's
+        best candidate is its answer only when it is distinctive
+        (:mod:`mcsmatch.recognition.acceptance`): it beats every candidate implying a query
+        pose elsewhere (database scan pose, from the odometry, composed with the matched pose)
+        by ``min_margin`` and ``min_support`` others imply the same pose; the score threshold
+        then applies to the queries that pass. Not the default here, unlike place recognition:
+        measured with the defaults (``experiments/acceptance.py loops``), at margin 0.5 recall
+        at precision 0.99 goes from 0.558 to 0.566 (Intel, MCS) and 0.137 to 0.157 (CSAIL), but
+        from 0.097 to 0.056 on ACES and 0.712 to 0.519 on seattle: the rivals of a loop-closure
+        query are mostly the scans next to the true one matched with a wrong pose, not a place
+        elsewhere, so the rule rejects true closures (docs/results.md).
     min_margin, min_support :
         The distinctiveness rule's thresholds (its defaults,
         :data:`~mcsmatch.recognition.acceptance.DEFAULT_MIN_MARGIN`, ``DEFAULT_MIN_SUPPORT``).
@@ -136,7 +141,7 @@ class LoopParams:
     max_propagated: int = 10
     chunk_size: int = 16
     travel_source: str = "auto"
-    accept: str = "distinct"
+    accept: str = "each"
     min_margin: float = _DEFAULT_MIN_MARGIN
     min_support: int = _DEFAULT_MIN_SUPPORT
 

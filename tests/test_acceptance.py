@@ -174,3 +174,45 @@ def test_the_live_recogniser_applies_the_score_and_the_rule(aliased, tmp_path):
     assert fn(q_alias) == []
     lines = fn(q_unique)
     assert len(lines) == 1 and "place p2 recognised" in lines[0] and "score 1." in lines[0]
+
+
+def test_submap_views_are_registered_where_the_odometry_is_off(aliased):
+    from mcsmatch.recognition.submaps import align_views
+
+    tmap, _, q_unique = aliased
+    place = tmap["p2"].scan
+    truth = place.true_pose.inv() @ q_unique.true_pose
+    off = truth @ Pose2D(0.3, -0.2, 0.15)         # odometry 0.36 m and 0.15 rad off
+    T0, T1 = align_views([(place, Pose2D()), (q_unique, off)])
+    assert T0 == Pose2D()
+    err = truth.inv() @ T1
+    assert err.distance < 0.05 and abs(err.theta) < 0.01
+    # a good odometry pose stays good; a step beyond the limits is not taken
+    err = truth.inv() @ align_views([(place, Pose2D()), (q_unique, truth)])[1]
+    assert err.distance < 0.05 and abs(err.theta) < 0.01
+    far = truth @ Pose2D(0.0, 0.0, 0.6)
+    assert align_views([(place, Pose2D()), (q_unique, far)], max_turn=0.1)[1] == far
+
+
+def test_a_scan_is_not_matched_against_a_place_that_holds_it_as_a_view(aliased):
+    import dataclasses
+
+    from mcsmatch.recognition import Query
+    from mcsmatch.recognition.recogniser import member_scans
+
+    tmap, q_alias, q_unique = aliased
+    p2 = tmap["p2"]
+    view = dataclasses.replace(q_unique, index=10)
+    truth = p2.true_pose.inv() @ q_unique.true_pose
+    holder = dataclasses.replace(p2, views=((p2.scan, Pose2D()), (view, truth)))
+    m = TopologicalMap((tmap["p0"], tmap["p1"], holder))
+    assert member_scans(holder) == (2, 10)
+    rec = Recogniser(m, get_matcher("mcs"), gate="none", exclude_own=True)
+    f = extract_features(q_unique)
+    assert [p.id for p in rec.places_for(Query(f, index=10))] == ["p0", "p1"]
+    assert [p.id for p in rec.places_for(Query(f, index=11))] == ["p0", "p1", "p2"]
+    # without the exclusion the scan is scored against itself among the place's views
+    own = Recogniser(m, get_matcher("mcs"), gate="none", min_score=DEFAULT_MIN_SCORE)
+    pm = own.recognise(f, scan=q_unique)[2]
+    alone = Recogniser(tmap, get_matcher("mcs"), gate="none").recognise(f, scan=q_unique)[2]
+    assert pm.score > alone.score

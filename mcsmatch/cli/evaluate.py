@@ -21,8 +21,9 @@ Without odometry (``--gate none`` or ``mutual``) the defaults change to what nee
 place is tried (``--window 0``), places are local submaps (``--place-views submap``) and a
 recognition needs the sensor-model score (``--min-score``, default
 :data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`) and must be distinctive (``--accept distinct``,
-:mod:`mcsmatch.recognition.acceptance`): of a scan's matches only the best-scoring one is
-accepted, when it beats every match implying a pose elsewhere in the map by ``--min-margin``.
+:mod:`mcsmatch.recognition.acceptance`): of a scan's matches only the best-scoring one (and
+those implying its pose in the map) is accepted, when it beats every match implying a pose
+elsewhere in the map by ``--min-margin``.
 The text output also prints the recall bound of the run
 (:func:`mcsmatch.evaluation.bound.recall_bound`), the JSON ``recall_bound_at_1m``.
 """
@@ -106,17 +107,17 @@ def register(sub) -> None:
     p.set_defaults(run=run)
 
 
-def add_accept_arguments(p, default_note: str) -> None:
+def add_accept_arguments(p, default_note: str, default: str = "distinct") -> None:
     """The options of the per-query acceptance rule (:mod:`mcsmatch.recognition.acceptance`),
     shared by ``evaluate``, ``recognise`` and ``loops``."""
     from ..recognition.acceptance import DEFAULT_MIN_MARGIN, DEFAULT_MIN_SUPPORT
 
     p.add_argument("--accept", choices=("distinct", "each"), default=None,
-                   help="'distinct': of a scan's matches only the best-scoring one is "
-                   "accepted, when it beats every match "
+                   help="'distinct': of a scan's matches only the best-scoring one (and "
+                   "those implying its pose) is accepted, when it beats every match "
                    "implying a pose elsewhere by --min-margin and has --min-support others "
                    "implying its pose; 'each': every match judged on its own score "
-                   f"(default: distinct {default_note})")
+                   f"(default: {(default + ' ' + default_note).strip()})")
     p.add_argument("--min-margin", type=float, default=None, metavar="M",
                    help="distinct: score margin over the best match elsewhere, nats per beam in "
                    f"view (default {DEFAULT_MIN_MARGIN:g})")

@@ -43,7 +43,7 @@ def register(sub) -> None:
     p.add_argument("--min-score", type=float, default=None,
                    help="report closures at or above this score when the log has no ground "
                    "truth (default 1.17)")
-    add_accept_arguments(p, "")
+    add_accept_arguments(p, "", default="each")
     p.add_argument("--max-scans", type=int, default=None,
                    help="use only the first N scans of the log")
     p.add_argument("--every", type=int, default=1,
@@ -61,7 +61,7 @@ def _params(args: argparse.Namespace):
         kw["min_travel"] = args.min_travel
     if args.min_score is not None:
         kw["min_score"] = args.min_score
-    distinct = distinct_from_args(args, True)
+    distinct = distinct_from_args(args, False)
     if distinct is None:
         kw["accept"] = "each"
     else:

@@ -30,6 +30,7 @@ from ..recognition import (
     TopologicalMap,
 )
 from ..recognition.gates import within_gate
+from ..recognition.recogniser import member_scans
 from ..recognition.selection import path_lengths
 from ..scan import Scan
 from .metrics import Evaluation
@@ -258,7 +259,8 @@ def evaluate_run(
     features : sequence of FeatureSet, optional
         Features of every scan, if already extracted (otherwise extracted once here).
     exclude_own : bool
-        Do not match a place's own scan (trivial); documented in every summary.
+        Do not match a place's own scans (its defining scan and its submap views: trivial, the
+        scan finds itself), nor count those pairs in recall; documented in every summary.
     min_score : float, optional
         Sensor-model acceptance: a match also needs this score (nats per beam in view) against
         the place's rays (:class:`~mcsmatch.recognition.Recogniser`). ``None``: no score test.
@@ -347,8 +349,9 @@ def evaluate_run(
     for k, place in enumerate(tmap.places):
         if place.true_pose is None:
             continue
+        members = set(member_scans(place)) if exclude_own else set()
         for i, s in enumerate(scans):
-            if s.true_pose is None or (exclude_own and i == place.scan_index):
+            if s.true_pose is None or i in members:
                 continue
             rel = place.true_pose.inv() @ s.true_pose
             ps.append(i)

@@ -14,13 +14,11 @@ keeps the best-scoring candidate of a query; Bailey et al. are about *distinctiv
   **margin** is its score minus the best rival's (minus ``floor`` when there is no rival);
 * the query is recognised when ``score_b >= min_score``, ``margin >= min_margin`` and at least
   ``min_support`` other candidates corroborate it (pose consensus, the §6 mutual idea done on
-  the implied map pose); then the best candidate is accepted, nothing else (seed 001 §III.B-E
-  keeps the best-scoring candidate of a query). Its corroborators are not accepted with it:
-  "the same answer" is judged within metres, far wider than a correct pose (0.4 m, 0.1 rad),
-  and on Intel accepting them added 5 false matches to 8 for 0.014 of recall at 1 m
-  (``experiments/acceptance.py evaluate``). A candidate whose map pose is unknown (NaN) is
-  never the same answer as another one: it could be anywhere, so it competes with every other
-  candidate.
+  the implied map pose); then the best candidate and its corroborators are accepted (seed
+  001 §III.B-E keeps the best-scoring candidate of a query; the corroborators are the same
+  answer, and accepting them keeps the recall of a scan near two places), nothing else. A
+  candidate whose map pose is unknown (NaN) is never the same answer as another one: it could
+  be anywhere, so it competes with every other candidate.
 
 The rule is per query, so it works live (one scan at a time) and in parallel runs alike; its
 numbers (``DEFAULT_MIN_MARGIN`` etc.) are in the sensor model's units, nats per beam in view
@@ -50,8 +48,13 @@ __all__ = [
 ]
 
 #: Margin (nats per beam in view) by which the best candidate of a query must beat the best
-#: candidate implying a pose elsewhere. See ``experiments/acceptance.py``.
-DEFAULT_MIN_MARGIN = 0.3
+#: candidate implying a pose elsewhere: 0.5. Chosen on Intel, ACES and CSAIL (``evaluate
+#: --gate none --shortlist 10``, MCS, ``experiments/acceptance.py evaluate``, docs/results.md):
+#: from margin 0 to 0.5 precision rises (ACES 0.881 to 0.911, CSAIL 0.869 to 0.933, Intel 0.994
+#: throughout), from 0.5 to 0.7 by less (ACES +0.015, CSAIL and Intel 0) while recall at 1 m
+#: keeps falling (Intel 0.473 to 0.457); then checked, not re-tuned, on seattle (0.950 to 0.979)
+#: and freiburg-101.
+DEFAULT_MIN_MARGIN = 0.5
 #: Candidates whose implied query poses lie within this (m) of the best one's are the same
 #: answer (corroboration), not competition. 2 m: more than the map's local pose error between
 #: neighbouring places (odometry over a few metres, or a SLAM map), less than the spacing at
@@ -90,7 +93,7 @@ class DistinctParams:
     Examples
     --------
     >>> DistinctParams().min_margin, DistinctParams(min_support=1).min_support
-    (0.3, 1)
+    (0.5, 1)
     """
 
     min_margin: float = DEFAULT_MIN_MARGIN

@@ -231,6 +231,7 @@ class TopologicalMap:
         submap_radius: float | None = None,
         submap_min_turn: float | None = None,
         submap_max_views: int | None = None,
+        submap_align: bool = True,
     ) -> TopologicalMap:
         """A map whose places are the given scans of a run, joined in run order by edges.
 
@@ -260,6 +261,10 @@ class TopologicalMap:
             :data:`~mcsmatch.recognition.submaps.SUBMAP_MIN_TURN` (60°),
             :data:`~mcsmatch.recognition.submaps.SUBMAP_MAX_VIEWS` (6). ``False`` (default):
             single-scan places, the paper's.
+        submap_align : bool
+            Refine the views' odometry poses by registering their raw endpoints
+            (:func:`~mcsmatch.recognition.submaps.align_views`; default True: odometry over a few
+            metres is off by decimetres and a tenth of a radian on some logs, CSAIL).
 
         Raises
         ------
@@ -293,6 +298,7 @@ class TopologicalMap:
                 SUBMAP_MAX_VIEWS,
                 SUBMAP_MIN_TURN,
                 SUBMAP_RADIUS,
+                align_views,
                 fuse_features,
                 submap_members,
             )
@@ -311,6 +317,8 @@ class TopologicalMap:
                                          min_turn=turn, max_views=most)
                 if len(members) > 1:
                     Ts = [run[i].inv() @ run[j] for j in members]
+                    if submap_align:
+                        Ts = align_views([(scans[j], T) for j, T in zip(members, Ts)])
                     f = fuse_features([(feats(j), T) for j, T in zip(members, Ts)])
                     views = tuple((scans[j], T) for j, T in zip(members, Ts))
             pose = s.odometry if pose_source == "odometry" else s.true_pose
@@ -333,7 +341,8 @@ class TopologicalMap:
         m.setdefault("pose_source", pose_source)
         m.setdefault("n_scans", n)
         if submap:
-            m.setdefault("submap", {"radius": radius, "min_turn": turn, "max_views": most})
+            m.setdefault("submap", {"radius": radius, "min_turn": turn, "max_views": most,
+                                    "aligned": bool(submap_align)})
         return cls(tuple(places), tuple(edges), m)
 
     # file format --------------------------------------------------------------------------

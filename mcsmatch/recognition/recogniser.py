@@ -22,7 +22,24 @@ from .gates import Gate, GateName, _CallerPrediction, make_gate
 from .maps import Place, TopologicalMap, default_extractor
 from .results import PlaceMatch, RankedCandidate
 
-__all__ = ["DEFAULT_MIN_SCORE", "Recogniser", "match_places", "recognise_run"]
+__all__ = ["DEFAULT_MIN_SCORE", "Recogniser", "match_places", "recognise_run", "member_scans"]
+
+
+def member_scans(place: Place) -> tuple[int, ...]:
+    """Run positions of the scans a place is made of: its own and its submap views' (``index``).
+
+    >>> from mcsmatch.features import FeatureSet
+    >>> f = FeatureSet.from_points([[1.0, 0.0], [0.0, 1.0], [2.0, 2.0]])
+    >>> v = Scan.from_fov([1.0], index=7)
+    >>> member_scans(Place("a", 5, f, views=((v, Pose2D()),)))
+    (5, 7)
+    """
+    out = [place.scan_index]
+    for scan, _ in place.views:
+        i = getattr(scan, "index", -1)
+        if i is not None and i >= 0 and i not in out:
+            out.append(int(i))
+    return tuple(out)
 
 #: Default sensor-model acceptance where no odometry checks a recognition (``evaluate --gate
 #: none``, ``mcsmatch recognise``): a matched pose must score at least this, in nats per beam in
@@ -57,8 +74,10 @@ class Recogniser:
     window : float, optional
         Shorthand for ``candidates=OdometryWindow(window)`` (m).
     exclude_own : bool
-        Do not match the scan at run position ``i`` against the places defined by scan ``i``
-        (``place.scan_index == i``): the map was built from this run.
+        Do not match the scan at run position ``i`` against the places it is part of: defined by
+        scan ``i`` (``place.scan_index == i``) or holding it as a submap view (a view's
+        ``scan.index == i``; :func:`member_scans`): the map was built from this run, and a scan
+        matched against a place that holds it finds itself.
     lengths : sequence of float, optional
         Path length of every scan of the run (for ``"anchored"``; :meth:`run` computes them).
     extractor : callable, optional
@@ -76,13 +95,13 @@ class Recogniser:
         The sensor model of the score (its defaults by default).
     distinct : DistinctParams, optional
         The per-query distinctiveness rule (:mod:`mcsmatch.recognition.acceptance`): of the
-        matches of one scan only the best-scoring one is accepted, and only when it beats every
-        match implying a pose of the scan elsewhere in the map frame (``place.pose @
-        T_place_scan`` more than ``same_distance`` / ``same_angle`` away) by ``min_margin`` and
-        has ``min_support`` corroborators (matches implying its pose). The competitors are every
-        match with a pose that the matcher accepts (N, chance test) and that has a score,
-        whatever ``min_score``; the accepted one must also pass ``min_score`` and the gate. ``None`` (default here): every
-        match is judged on its own, as before.
+        matches of one scan only the best-scoring one and those implying the same pose of the
+        scan in the map frame (``place.pose @ T_place_scan`` within ``same_distance`` /
+        ``same_angle``) are accepted, and only when the best beats every match implying a pose
+        elsewhere by ``min_margin`` and has ``min_support`` corroborators. The competitors are
+        every match with a pose that the matcher accepts (N, chance test) and that has a score,
+        whatever ``min_score``; the accepted ones must also pass ``min_score`` and the gate.
+        ``None`` (default here): every match is judged on its own, as before.
 
     Examples
     --------
@@ -129,7 +148,8 @@ class Recogniser:
         if exclude_own:
             own: dict[int, list[str]] = {}
             for p in tmap.places:
-                own.setdefault(p.scan_index, []).append(p.id)
+                for i in member_scans(p):
+                    own.setdefault(i, []).append(p.id)
             self._own = {k: tuple(v) for k, v in own.items()}
         self._extractor = extractor
         if min_score is not None and not (isinstance(min_score, (int, float))
@@ -227,7 +247,7 @@ class Recogniser:
             poses = implied_poses(frames, [out[k].result.T_ref_query for k in comp])
             decision = decide_distinct(poses, [out[k].score for k in comp], self.distinct)
             if decision.accepted and out[comp[decision.best]].accepted:
-                keep = {comp[decision.best]}
+                keep = {comp[j] for j in decision.same if out[comp[j]].accepted}
         res = []
         for k, pm in enumerate(out):
             if pm.accepted and k not in keep:
