@@ -56,9 +56,17 @@ def test_evaluate_json_keys_and_sane_values(intel_80, tmp_path, capsys):
         assert (out / name).exists()
     assert len(_csv_without_timing(out / "matches.csv")) == s["matches_attempted"]
     assert main(["evaluate", intel_80, "--max-scans", "80", "--json", "--no-figures", "--out",
-                 str(tmp_path / "all"), "--window", "0", "--gate", "none"]) == 0
+                 str(tmp_path / "all"), "--window", "0", "--gate", "none",
+                 "--save-map", str(tmp_path / "submaps.json.gz")]) == 0
     every = _json_lines(capsys.readouterr().out)[0]
-    assert every["matches_attempted"] == 80 * s["places"] - s["places"]
+    # every place tried but by the scans it is made of (its own and its submap views)
+    from mcsmatch.recognition import TopologicalMap
+    from mcsmatch.recognition.recogniser import member_scans
+
+    submaps = TopologicalMap.load(tmp_path / "submaps.json.gz")
+    assert len(submaps) == s["places"]
+    assert every["matches_attempted"] == sum(80 - len(member_scans(p)) for p in submaps.places)
+    assert every["matches_attempted"] < 80 * s["places"] - s["places"]
     # without a prediction the matchers' chance test (AcceptanceParams.max_nfa) considers every
     # pose, not only those in the gate, so it is stricter: fewer may be accepted than with the gate
     assert every["window"] is None and every["accepted"] > 0

@@ -28,7 +28,11 @@ def test_evaluate_gate_none_uses_the_score_submaps_and_every_place(intel_map):
     path, s = intel_map
     assert s["gate"] == "none" and s["min_score"] == DEFAULT_MIN_SCORE
     assert s["window"] is None and s["place_views"] == "submap"
-    assert s["matches_attempted"] == 70 * s["places"] - s["places"]
+    from mcsmatch.recognition.recogniser import member_scans
+
+    tmap = TopologicalMap.load(path)
+    # every place tried, but not by the scans it is made of (its own and its submap views)
+    assert s["matches_attempted"] == sum(70 - len(member_scans(p)) for p in tmap.places)
     assert s["precision"] >= 0.95 and s["recall_at_1m"] > 0.3
     assert 0 < s["recall_bound_at_1m"] <= 1 and s["bound_pairs_at_1m"] > 0
     tmap = TopologicalMap.load(path)
