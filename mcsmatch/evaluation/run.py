@@ -30,6 +30,7 @@ from ..recognition import (
     TopologicalMap,
 )
 from ..recognition.gates import within_gate
+from ..recognition.recogniser import member_scans
 from ..recognition.selection import path_lengths
 from ..scan import Scan
 from .metrics import Evaluation
@@ -186,7 +187,8 @@ def _match_chunk(task: dict[str, Any]) -> dict[str, list[MatchRecord]]:
     recognisers = {name: Recogniser(tmap, matcher, gate=task["gate"],
                                     window=None if shortlist else task["window"],
                                     candidates=shortlist, exclude_own=task["exclude_own"],
-                                    min_score=task["min_score"], score=task["score"])
+                                    min_score=task["min_score"], score=task["score"],
+                                    distinct=task.get("distinct"))
                    for name, matcher in task["matchers"].items()}
     for i, f, scan, true in zip(task["indices"], task["features"], task["scans"],
                                 task["true_poses"]):
@@ -219,6 +221,7 @@ def evaluate_run(
     min_score: float | None = None,
     score: bool = True,
     shortlist: int | None = None,
+    distinct: Any = None,
 ) -> dict[str, Evaluation]:
     """Match every scan of a run against the places of a map and judge it by the ground truth.
 
@@ -256,7 +259,8 @@ def evaluate_run(
     features : sequence of FeatureSet, optional
         Features of every scan, if already extracted (otherwise extracted once here).
     exclude_own : bool
-        Do not match a place's own scan (trivial); documented in every summary.
+        Do not match a place's own scans (its defining scan and its submap views: trivial, the
+        scan finds itself), nor count those pairs in recall; documented in every summary.
     min_score : float, optional
         Sensor-model acceptance: a match also needs this score (nats per beam in view) against
         the place's rays (:class:`~mcsmatch.recognition.Recogniser`). ``None``: no score test.
@@ -268,6 +272,10 @@ def evaluate_run(
         Try only the ``shortlist`` places nearest by the global signature
         (:class:`~mcsmatch.recognition.Shortlist`) instead of every place or the window; pairs
         left out count as missed in recall, as the window's do.
+    distinct : DistinctParams, optional
+        The per-query distinctiveness rule (:mod:`mcsmatch.recognition.acceptance`): of the
+        matches of one scan only the best-scoring one is accepted, when it beats the matches
+        implying a pose elsewhere by a margin. ``None``: every match judged on its own.
 
     Returns
     -------
@@ -289,6 +297,9 @@ def evaluate_run(
         OdometryWindow(window)  # a negative or non-finite window: ValueError before any work
     if shortlist is not None and (not isinstance(shortlist, int) or shortlist < 1):
         raise ValueError(f"the shortlist length must be an integer >= 1, got {shortlist!r}")
+    if distinct is not None and gate == "anchored":
+        raise ValueError("the distinctiveness rule judges the matches of one scan together; "
+                         "the anchored gate re-gates them in run order: use one or the other")
     if shortlist is not None and window is not None:
         raise ValueError("give either a shortlist or an odometry window, not both")
     resolved = resolve_matchers(matchers)
@@ -313,7 +324,8 @@ def evaluate_run(
         raise ScanError(f"{len(features)} feature sets for {n} scans")
     else:
         extraction_seconds = _NAN  # extracted by the caller: not timed here
-    light = tmap if score or min_score is not None else _strip_scans(tmap)
+    light = (tmap if score or min_score is not None or distinct is not None
+             else _strip_scans(tmap))
     chunks = _chunks(n, chunk_size)
     tasks = [{"indices": list(r), "features": [features[i] for i in r],
               "scans": [scans[i] for i in r],
@@ -321,7 +333,8 @@ def evaluate_run(
               "tmap": light, "exclude_own": exclude_own,
               "matchers": resolved, "gate": "none" if gate == "anchored" else gate,
               "window": window, "min_score": min_score, "shortlist": shortlist,
-              "score": bool(score or min_score is not None),
+              "score": bool(score or min_score is not None or distinct is not None),
+              "distinct": distinct,
               "true_gate": tuple(true_gate)} for r in chunks]
     done = [0]
 
@@ -336,8 +349,9 @@ def evaluate_run(
     for k, place in enumerate(tmap.places):
         if place.true_pose is None:
             continue
+        members = set(member_scans(place)) if exclude_own else set()
         for i, s in enumerate(scans):
-            if s.true_pose is None or (exclude_own and i == place.scan_index):
+            if s.true_pose is None or i in members:
                 continue
             rel = place.true_pose.inv() @ s.true_pose
             ps.append(i)
@@ -346,6 +360,7 @@ def evaluate_run(
             ph.append(abs(rel.theta))
     run_seconds = time.perf_counter() - t0
     config = {"gate": gate, "window": window, "min_score": min_score, "shortlist": shortlist,
+              "distinct": None if distinct is None else dataclasses.asdict(distinct),
               "see_radii": list(see_radii),
               "see_angle": see_angle, "true_gate": list(true_gate), "exclude_own": exclude_own,
               "chunk_size": chunk_size, "places": list(tmap.ids),

@@ -7,6 +7,7 @@ a map. :func:`match_places` is the one-scan form kept for existing callers.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
@@ -15,12 +16,30 @@ from ..errors import MapFormatError, ScanError
 from ..features import FeatureSet
 from ..geometry import Pose2D
 from ..scan import Scan
+from .acceptance import DistinctParams, decide_distinct, implied_poses
 from .candidates import AllPlaces, CandidateSelector, OdometryWindow, Query
 from .gates import Gate, GateName, _CallerPrediction, make_gate
 from .maps import Place, TopologicalMap, default_extractor
 from .results import PlaceMatch, RankedCandidate
 
-__all__ = ["DEFAULT_MIN_SCORE", "Recogniser", "match_places", "recognise_run"]
+__all__ = ["DEFAULT_MIN_SCORE", "Recogniser", "match_places", "recognise_run", "member_scans"]
+
+
+def member_scans(place: Place) -> tuple[int, ...]:
+    """Run positions of the scans a place is made of: its own and its submap views' (``index``).
+
+    >>> from mcsmatch.features import FeatureSet
+    >>> f = FeatureSet.from_points([[1.0, 0.0], [0.0, 1.0], [2.0, 2.0]])
+    >>> v = Scan.from_fov([1.0], index=7)
+    >>> member_scans(Place("a", 5, f, views=((v, Pose2D()),)))
+    (5, 7)
+    """
+    out = [place.scan_index]
+    for scan, _ in place.views:
+        i = getattr(scan, "index", -1)
+        if i is not None and i >= 0 and i not in out:
+            out.append(int(i))
+    return tuple(out)
 
 #: Default sensor-model acceptance where no odometry checks a recognition (``evaluate --gate
 #: none``, ``mcsmatch recognise``): a matched pose must score at least this, in nats per beam in
@@ -55,8 +74,10 @@ class Recogniser:
     window : float, optional
         Shorthand for ``candidates=OdometryWindow(window)`` (m).
     exclude_own : bool
-        Do not match the scan at run position ``i`` against the places defined by scan ``i``
-        (``place.scan_index == i``): the map was built from this run.
+        Do not match the scan at run position ``i`` against the places it is part of: defined by
+        scan ``i`` (``place.scan_index == i``) or holding it as a submap view (a view's
+        ``scan.index == i``; :func:`member_scans`): the map was built from this run, and a scan
+        matched against a place that holds it finds itself.
     lengths : sequence of float, optional
         Path length of every scan of the run (for ``"anchored"``; :meth:`run` computes them).
     extractor : callable, optional
@@ -72,6 +93,15 @@ class Recogniser:
         the score even when ``min_score`` is None).
     sensor : SensorModelParams, optional
         The sensor model of the score (its defaults by default).
+    distinct : DistinctParams, optional
+        The per-query distinctiveness rule (:mod:`mcsmatch.recognition.acceptance`): of the
+        matches of one scan only the best-scoring one and those implying the same pose of the
+        scan in the map frame (``place.pose @ T_place_scan`` within ``same_distance`` /
+        ``same_angle``) are accepted, and only when the best beats every match implying a pose
+        elsewhere by ``min_margin`` and has ``min_support`` corroborators. The competitors are
+        every match with a pose that the matcher accepts (N, chance test) and that has a score,
+        whatever ``min_score``; the accepted ones must also pass ``min_score`` and the gate.
+        ``None`` (default here): every match is judged on its own, as before.
 
     Examples
     --------
@@ -101,7 +131,7 @@ class Recogniser:
                  exclude_own: bool = False, lengths: Sequence[float] | None = None,
                  extractor: Callable[[Scan], FeatureSet] | None = None,
                  min_score: float | None = None, score: bool = True,
-                 sensor: Any = None) -> None:
+                 sensor: Any = None, distinct: DistinctParams | None = None) -> None:
         if not isinstance(tmap, TopologicalMap):
             raise TypeError(f"tmap must be a TopologicalMap, got {type(tmap).__name__}")
         if len(tmap) == 0:
@@ -118,7 +148,8 @@ class Recogniser:
         if exclude_own:
             own: dict[int, list[str]] = {}
             for p in tmap.places:
-                own.setdefault(p.scan_index, []).append(p.id)
+                for i in member_scans(p):
+                    own.setdefault(i, []).append(p.id)
             self._own = {k: tuple(v) for k, v in own.items()}
         self._extractor = extractor
         if min_score is not None and not (isinstance(min_score, (int, float))
@@ -127,6 +158,12 @@ class Recogniser:
         self.min_score = None if min_score is None else float(min_score)
         self.score = bool(score) or self.min_score is not None
         self.sensor = sensor
+        if distinct is not None and not isinstance(distinct, DistinctParams):
+            raise TypeError(f"distinct must be a DistinctParams or None, got "
+                            f"{type(distinct).__name__}")
+        self.distinct = distinct
+        if distinct is not None:
+            self.score = True
         self._rays: dict[str, list] = {}
 
     def __repr__(self) -> str:
@@ -193,8 +230,30 @@ class Recogniser:
             out.append(PlaceMatch(place.id, res, pred, candidate, accepted,
                                   alignment=alignment))
         out = gate.decide(out, self.tmap, self.matcher.acceptance)
+        if self.distinct is not None:
+            out = self._distinct(out)
         gate.observe(out, odometry)
         return out
+
+    def _distinct(self, out: list[PlaceMatch]) -> list[PlaceMatch]:
+        """Apply :attr:`distinct` to the matches of one scan (module ``acceptance``)."""
+        comp = [k for k, pm in enumerate(out)
+                if pm.result.T_ref_query is not None and bool(pm.result.accepted)
+                and math.isfinite(pm.score)]
+        keep: set[int] = set()
+        decision = None
+        if comp:
+            frames = [self.tmap[out[k].place_id].pose for k in comp]
+            poses = implied_poses(frames, [out[k].result.T_ref_query for k in comp])
+            decision = decide_distinct(poses, [out[k].score for k in comp], self.distinct)
+            if decision.accepted and out[comp[decision.best]].accepted:
+                keep = {comp[j] for j in decision.same if out[comp[j]].accepted}
+        res = []
+        for k, pm in enumerate(out):
+            if pm.accepted and k not in keep:
+                pm = dataclasses.replace(pm, accepted=False, distinct=False)
+            res.append(pm)
+        return res
 
     def _score(self, place: Place, q_image: Any, T_place_query: Pose2D) -> Any:
         """Sensor-model score of a pose against the place's rays (cached range images)."""
