@@ -12,7 +12,10 @@ above a threshold. In 2D, per scan and per model:
    * a model of several parts (a chair's or table's legs) goes through the project's MCS matcher
      (``mcsmatch.get_matcher("mcs")``, §5 of Bailey et al.): its association graph between the
      model's few points and the scan's points, and up to ``n_cliques`` maximal cliques, each a
-     pose (a second chair in the same scan is a second clique);
+     pose (a second chair in the same scan is a second clique); and, since the matcher offers
+     no clique under three, every pair of the other scan points whose distance matches two of
+     the model's parts (a chair square to the beam shows two legs, the others hidden behind
+     them), reported only when nothing contradicts it and nothing else hides the rest;
    * a one-part model (a bin, a pillar: one small cluster in a scan) is put on every cluster
      (:func:`mcsmatch.extraction.cluster_scan`) of at least three readings that fits inside it
      and does not touch the field of view's limit, turned in eighth turns from the readings'
@@ -505,6 +508,44 @@ def _mcs(params: DetectionParams):
     return _MATCHERS[key]
 
 
+def _pair_candidates(model: ObjectModel, fs: FeatureSet, used: set[int],
+                     params: DetectionParams) -> list[tuple[Pose2D, int, int]]:
+    """Poses from two scan points matching two parts of a several-part model.
+
+    The MCS matcher offers cliques of at least three; a chair seen with two legs hiding the
+    other two shows only two. Every pair of scan points not in a clique whose distance matches
+    a pair of the model's parts (within ``distance_tolerance``) gives a pose per assignment,
+    poses equal up to the model's symmetry counted once. Groups ``-1000 - n``.
+    """
+    parts = model.parts_centres()
+    pts = fs.points
+    free = [i for i in range(fs.n_points) if i not in used]
+    if len(free) < 2:
+        return []
+    model_pairs = [(a, b, float(np.hypot(*(parts[b] - parts[a]))))
+                   for a in range(len(parts)) for b in range(len(parts)) if a != b]
+    out: list[tuple[Pose2D, int, int]] = []
+    seen: list[tuple[float, float, float]] = []
+    for ii, i in enumerate(free):
+        for j in free[ii + 1:]:
+            d = float(np.hypot(*(pts[j] - pts[i])))
+            for a, b, dm in model_pairs:
+                if abs(d - dm) > params.distance_tolerance:
+                    continue
+                th = (math.atan2(*(pts[j] - pts[i])[::-1])
+                      - math.atan2(*(parts[b] - parts[a])[::-1]))
+                c, s_ = math.cos(th), math.sin(th)
+                ma = parts[a]
+                t = pts[i] - np.array([c * ma[0] - s_ * ma[1], s_ * ma[0] + c * ma[1]])
+                key = (round(float(t[0]), 2), round(float(t[1]), 2),
+                       round(model.canonical_heading(th), 1))
+                if key in seen:
+                    continue
+                seen.append(key)
+                out.append((Pose2D(float(t[0]), float(t[1]), th), 2, -1000 - len(out)))
+    return out
+
+
 def _candidates(model: ObjectModel, fs: FeatureSet, clusters: list,
                 params: DetectionParams) -> list[tuple[Pose2D, int, int]]:
     """Candidate poses ``T_sensor_object`` with their support and group, before refinement.
@@ -517,9 +558,12 @@ def _candidates(model: ObjectModel, fs: FeatureSet, clusters: list,
         if fs.n_points < 2:
             return out
         cands = _mcs(params).candidates(model.features(), fs)
+        used: set[int] = set()
         for k, h in enumerate(cands.hypotheses):
             if h.correspondences.shape[0] >= 2:
                 out.append((h.T_ref_query.inv(), int(h.correspondences.shape[0]), -1 - k))
+                used |= set(h.correspondences[:, 1].tolist())
+        out += _pair_candidates(model, fs, used, params)
         return out
     centre0 = model.parts_centres()[0]
     span = 2.0 * model.radius + 0.05
@@ -626,13 +670,17 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
     for key, (T, ev, support) in list(best.items()):
         # polish the promising ones, and every clique (a handful): thin legs seen by one or
         # two beams each score badly until the pose is right to a centimetre
-        if ev.score >= 0.5 * params.min_score or key[1] < 0:
+        if ev.score >= 0.5 * params.min_score or -1000 < key[1] < 0:
             T, ev = _polish(image, by_name[key[0]], T, ev, params)
             best[key] = (T, ev, support)
     round_scores: dict[tuple[int, float], float] = {}
     for (name, group), (T, ev, support) in best.items():
         model = by_name[name]
         if ev.free_sides < 2 or ev.attached_sides:
+            continue
+        if group <= -1000 and (ev.occluded or ev.conflicts or ev.clutter):
+            # two parts seen: the others must be hidden by the object itself, not behind
+            # something else, and nothing may contradict it
             continue
         if group >= 0:
             # a one-part model must explain its place clearly better than the other one-part

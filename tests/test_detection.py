@@ -241,3 +241,17 @@ def test_an_object_cut_by_the_field_of_view_is_not_claimed_nor_counted_in_view()
     assert detect_objects(scan, DB) == []
     ev = evaluate_detection([scan.with_poses(true_pose=Pose2D())], world)
     assert ev.truth == []                          # not in view: the recall does not count it
+
+
+def test_a_chair_showing_two_legs_is_found_from_that_pair():
+    from mcsmatch.extraction import extract_features
+
+    # square to the beam at 3 m: the back legs hide (all but a reading) behind the front ones
+    at = Pose2D(3.0, 0.0, 0.0)
+    scan = _scene([("chair", at)], BACK_WALL, rng=4)
+    pts = extract_features(scan).points
+    assert np.sum(np.hypot(*(pts - at.translation).T) < 0.4) == 2   # two point features
+    found = detect_objects(scan, DB)
+    assert [d.model for d in found] == ["chair"]
+    assert math.hypot(found[0].pose.x - at.x, found[0].pose.y - at.y) < 0.05
+    assert found[0].support == 2
