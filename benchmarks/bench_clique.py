@@ -20,7 +20,9 @@ Peers: ``cliquematch`` (``Graph.from_edgelist`` + ``get_max_clique``, exact; the
 is inside its timing, as our CSR validation is inside ours) and igraph (``clique_number``, the
 size only: it cannot return a clique cheaper). ``test_end_to_end`` times the whole
 ``mcsmatch.match(ref, query, method="mcs")`` (features to verified pose), to be compared with
-cliquematch's clique search alone on the same scene's association graph. Clique size,
+cliquematch's clique search alone on the same scene's association graph;
+``test_end_to_end_interleaved`` alternates the two (30 and 60 features), so that both see the
+same load. Clique size,
 optimality and the truth found are in ``benchmark.extra_info``; time is never asserted.
 """
 
@@ -162,6 +164,35 @@ def test_end_to_end(benchmark, n, outliers):
                                                             atol_theta=0.02)))
 
 
+@pytest.mark.skipif(cliquematch is None, reason="cliquematch not installed")
+@pytest.mark.parametrize("outliers", OUTLIERS)
+@pytest.mark.parametrize("n", [30, 60])
+def test_end_to_end_interleaved(benchmark, n, outliers):
+    """The whole match and cliquematch's clique alone, alternated 200 (30) or 40 (60) times:
+    on a shared, loaded machine the two medians then see the same load, so their ratio is the
+    robust figure (``test_end_to_end`` and ``test_peer`` run minutes apart in a full run)."""
+    import time
+
+    benchmark.group = f"interleaved-{n}x{n}-out{outliers}"
+    scene, g, edges = _graph("association", n, outliers)
+    reps = 200 if n <= 30 else 40
+
+    def run():
+        t_match, t_peer = [], []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            mcsmatch.match(scene.ref, scene.query, method="mcs")
+            t1 = time.perf_counter()
+            cliquematch.Graph.from_edgelist(edges, g.n_vertices).get_max_clique()
+            t_peer.append(time.perf_counter() - t1)
+            t_match.append(t1 - t0)
+        return float(np.median(t_match)), float(np.median(t_peer))
+
+    m, c = benchmark.pedantic(run, rounds=1, iterations=1, warmup_rounds=1)
+    benchmark.extra_info.update(solver="interleaved", match_median=m, cliquematch_median=c,
+                                ratio=m / c, reps=reps)
+
+
 @pytest.mark.parametrize("solver", ["native", "bitset", "cpsat"])
 @pytest.mark.parametrize(("n", "outliers"), [(30, 0.5), (60, 0.5), (60, 0.75), (100, 0.5)])
 def test_backends(benchmark, solver, n, outliers):
@@ -204,6 +235,8 @@ def ratio_tables(path: str) -> str:
         if b["name"].startswith("test_peer"):
             med[(info["kind"], b["params"]["n"], b["params"]["outliers"], info["solver"])] = \
                 b["stats"]["median"]
+        elif b["name"].startswith("test_end_to_end_interleaved"):
+            med[("interleaved", b["params"]["n"], b["params"]["outliers"])] = info
         elif b["name"].startswith("test_end_to_end"):
             med[("association", b["params"]["n"], b["params"]["outliers"], "match")] = \
                 b["stats"]["median"]
@@ -226,6 +259,14 @@ def ratio_tables(path: str) -> str:
                 if kind == "association":
                     row += f" {ratio('match', 'cliquematch')} |"
                 out.append(row)
+    inter = [(k[1], k[2], v) for k, v in med.items() if k[0] == "interleaved"]
+    if inter:
+        out += ["\ninterleaved (the whole match and cliquematch alternated)\n",
+                "| features | outliers | match ms | cliquematch ms | match / cliquematch |",
+                "|---|---|---|---|---|"]
+        for n, o, v in sorted(inter):
+            out.append(f"| {n} | {int(o * 100)} % | {v['match_median'] * 1e3:.2f} | "
+                       f"{v['cliquematch_median'] * 1e3:.2f} | {v['ratio']:.2f} |")
     return "\n".join(out)
 
 

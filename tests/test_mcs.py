@@ -281,3 +281,46 @@ def mcsmatch_match(a, b):
     from mcsmatch import match
 
     return match(a, b, method="mcs")
+
+
+def test_verification_skips_only_a_refit_that_would_change_nothing():
+    """A clique pose is fit_pose of its members: when verification pairs exactly those, the
+    refit is skipped (Hypothesis.fitted); pose, pairs and RMS are the same as without it."""
+    from mcsmatch.matching.base import AcceptanceParams, verify_pose
+    from mcsmatch.matching.mcs import MCSMatcher
+    from mcsmatch.synthetic import random_scene
+
+    matcher, acc = MCSMatcher(), AcceptanceParams()
+    skipped = 0
+    for seed in range(12):
+        s = random_scene(12 + 4 * seed, outlier_ratio=(0.0, 0.5, 0.75)[seed % 3],
+                         n_lines=seed % 4, rng=seed)
+        for h in matcher.candidates(s.ref, s.query).hypotheses:
+            assert h.fitted
+            fast = verify_pose(s.ref, s.query, h.T_ref_query, acc, fitted_to=h.correspondences)
+            slow = verify_pose(s.ref, s.query, h.T_ref_query, acc)
+            assert fast[0].as_xytheta() == slow[0].as_xytheta()
+            assert np.array_equal(fast[1], slow[1])
+            assert fast[2] == slow[2] or (np.isnan(fast[2]) and np.isnan(slow[2]))
+            skipped += np.array_equal(fast[1], h.correspondences)
+    assert skipped >= 6          # the shortcut is taken on most of these scenes
+
+
+@pytest.mark.slow
+def test_verification_shortcut_keeps_an_oscillating_refit(intel_path):
+    """Intel scans 65 and 887: the clique's pairs verify differently, the refit's pairs are the
+    clique's again (an oscillation). The shortcut applies to the candidate pose only, so the
+    result is the plain refit's (this pair once came out different when it did not)."""
+    from mcsmatch.extraction import extract_features
+    from mcsmatch.io.carmen import read_carmen
+    from mcsmatch.matching.base import AcceptanceParams, verify_pose
+    from mcsmatch.matching.mcs import MCSMatcher
+
+    scans = read_carmen(intel_path).scans
+    ref, query = extract_features(scans[65]), extract_features(scans[887])
+    h = MCSMatcher().candidates(ref, query).hypotheses[0]
+    acc = AcceptanceParams()
+    fast = verify_pose(ref, query, h.T_ref_query, acc, fitted_to=h.correspondences)
+    slow = verify_pose(ref, query, h.T_ref_query, acc)
+    assert fast[0].as_xytheta() == slow[0].as_xytheta()
+    assert np.array_equal(fast[1], slow[1])

@@ -344,8 +344,14 @@ def position_constraint(ref: FeatureSet, correspondences: NDArray[np.int64]) -> 
 
 
 def verify_pose(ref: FeatureSet, query: FeatureSet, T_candidate: Pose2D,
-                params: AcceptanceParams) -> tuple[Pose2D, NDArray[np.int64], float]:
+                params: AcceptanceParams, *, fitted_to: NDArray[np.int64] | None = None
+                ) -> tuple[Pose2D, NDArray[np.int64], float]:
     """Verify a candidate pose and refit it to every verified pair (§4 steps 3-4, §6 of the issue).
+
+    fitted_to : ndarray, shape (K, 2), optional
+        Correspondences ``T_candidate`` is exactly ``fit_pose(ref, query, fitted_to)`` of. When
+        the first verification pairs exactly these, the refit would reproduce ``T_candidate``
+        and the same pairs, so it is skipped (same result, one fit and one assignment fewer).
 
     Returns
     -------
@@ -361,7 +367,9 @@ def verify_pose(ref: FeatureSet, query: FeatureSet, T_candidate: Pose2D,
     """
     T = as_pose(T_candidate, "T_candidate")
     corr = _verify_once(ref, query, T, params)
-    for _ in range(params.refine_iterations):
+    # T (still the candidate) is fit_pose of exactly these pairs: a refit would change nothing
+    settled = fitted_to is not None and np.array_equal(corr, fitted_to)
+    for _ in range(0 if settled else params.refine_iterations):
         if corr.shape[0] < 2:
             break
         T_new = fit_pose(ref, query, corr)
@@ -533,7 +541,8 @@ class BaseMatcher(ABC):
         best: tuple[Pose2D, NDArray[np.int64], float] | None = None
         verified = []
         for h in cand.hypotheses:
-            T, corr, rms = verify_pose(ref_v, query_v, h.T_ref_query, self.acceptance)
+            T, corr, rms = verify_pose(ref_v, query_v, h.T_ref_query, self.acceptance,
+                                       fitted_to=h.correspondences if h.fitted else None)
             verified.append((T, corr, rms))
             if best is None or corr.shape[0] > best[1].shape[0]:
                 best = (T, corr, rms)

@@ -278,7 +278,8 @@ class MCSMatcher(BaseMatcher):
                 if ref_map is not None:
                     kept_corr = np.column_stack([ref_map[kept_corr[:, 0]],
                                                  query_map[kept_corr[:, 1]]])
-                hypotheses.append(Hypothesis(T, kept_corr, kept))
+                # T is fit_pose(kept_corr) on these features (not after a reduction's remap)
+                hypotheses.append(Hypothesis(T, kept_corr, kept, fitted=ref_map is None))
                 accepted_clique = res
                 optimal = bool(res.optimal)
                 stats.update(clique_size=len(res), clique_consistent=kept)
@@ -304,7 +305,8 @@ class MCSMatcher(BaseMatcher):
                     if ref_map is not None:
                         kept_corr = np.column_stack([ref_map[kept_corr[:, 0]],
                                                      query_map[kept_corr[:, 1]]])
-                    hypotheses.append(Hypothesis(T, kept_corr, int(kept_corr.shape[0])))
+                    hypotheses.append(Hypothesis(T, kept_corr, int(kept_corr.shape[0]),
+                                                 fitted=ref_map is None))
         timings["clique"] = clique_time
         timings["pose"] = pose_time
         ambiguity = None

@@ -63,12 +63,19 @@ class Hypothesis:
         Size of that evidence in the matcher's own unit: clique members a proper rotation aligns
         (MCS), votes of the weakest of the three mappings (triad). Only comparable within one
         matcher.
+    fitted : bool
+        Whether ``T_ref_query`` is exactly ``fit_pose(ref, query, correspondences)`` on the
+        features verification pairs (the MCS matcher's clique poses). Verification then skips
+        the refit when it pairs exactly these correspondences: the refit would return the same
+        pose and the same pairs (a saving of one fit and one assignment, the same result).
+        Default False.
     """
 
     T_ref_query: Pose2D
     correspondences: NDArray[np.int64] = field(
         default_factory=lambda: np.empty((0, 2), dtype=np.int64))
     support: int = 0
+    fitted: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.T_ref_query, Pose2D):
@@ -77,6 +84,7 @@ class Hypothesis:
         object.__setattr__(self, "correspondences",
                            _frozen_pairs(self.correspondences))
         object.__setattr__(self, "support", int(self.support))
+        object.__setattr__(self, "fitted", bool(self.fitted))
 
 
 @dataclass(frozen=True, eq=False, slots=True)
