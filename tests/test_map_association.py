@@ -94,8 +94,10 @@ def test_true_correspondences_are_supported_and_random_ones_rarely():
 
 @pytest.mark.parametrize("n_map", [1000, 3000])
 def test_scan_is_localised_in_a_map_of_thousands(n_map):
+    # correctness, not speed (benchmarks/bench_map.py times it): a limit that neither a loaded
+    # machine nor the numpy fallback (no compiled kernel; 1-3 s here) runs into
     world, scan, T, truth = map_scene(n_map, rng=n_map + 1)
-    result = match_to_map(scan, world)
+    result = match_to_map(scan, world, time_limit=30.0)
     assert result, result.reason
     assert result.T_ref_query.isclose(T, atol=0.1, atol_theta=0.02)
     pairs = {(int(a), int(i)) for a, i in result.correspondences}
