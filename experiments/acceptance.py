@@ -25,6 +25,7 @@ on every log is what one default can stand on.
 
     python experiments/acceptance.py loops /work/tmp/accept/loops0 --logs intel,aces,csail
     python experiments/acceptance.py evaluate /work/tmp/accept/eval0 --logs intel,aces,csail
+    python experiments/acceptance.py ambiguity aces /work/tmp/accept/eval0/aces.map.json.gz
 """
 
 from __future__ import annotations
@@ -150,6 +151,62 @@ def run_loops(args) -> int:
     return 0
 
 
+def run_ambiguity(args) -> int:
+    """The matcher's second-best pose of a pair as one more rival (measured, not chosen).
+
+    Every scan of the log against the saved map's shortlist with ``mcs`` and
+    ``check_ambiguity=True``; the alternative clique's pose, scored with the sensor model, joins
+    the query's candidates as a rival that can never be accepted itself.
+    """
+    from mcsmatch.evaluation.records import label_match
+    from mcsmatch.extraction import extract_features
+    from mcsmatch.matching import get_matcher
+    from mcsmatch.recognition import Recogniser, Shortlist, TopologicalMap
+    from mcsmatch.scoring import RangeImage
+
+    scans = load_log(args.log)
+    tmap = TopologicalMap.load(args.map)
+    rec = Recogniser(tmap, get_matcher("mcs", check_ambiguity=True), gate="none",
+                     candidates=Shortlist(tmap, k=10), exclude_own=True)
+    by_scan: dict[int, list] = defaultdict(list)
+    for i, s in enumerate(scans):
+        img = RangeImage(s)
+        for pm in rec.recognise(extract_features(s), index=i, scan=s):
+            res = pm.result
+            if res.T_ref_query is None or not res.accepted or not math.isfinite(pm.score):
+                continue
+            place = tmap[pm.place_id]
+            alt = None if res.ambiguity is None else res.ambiguity.alternative_pose
+            by_scan[i].append({
+                "P": (place.pose @ res.T_ref_query).as_xytheta(), "score": pm.score,
+                "alt": None if alt is None else (place.pose @ alt).as_xytheta(),
+                "alt_score": float("nan") if alt is None else rec._score(place, img, alt).score,
+                "true": bool(label_match(res.T_ref_query, place.true_pose, s.true_pose))})
+    for margin in args.margins:
+        for use_alt in (False, True):
+            t = f = 0
+            for rows in by_scan.values():
+                P = [r["P"] for r in rows]
+                S = [r["score"] for r in rows]
+                owner = list(range(len(rows)))
+                if use_alt:
+                    for r in rows:
+                        if r["alt"] is not None and math.isfinite(r["alt_score"]):
+                            P.append(r["alt"])
+                            S.append(r["alt_score"])
+                            owner.append(-1)
+                d = decide_distinct(np.array(P), S, DistinctParams(min_margin=margin))
+                if not d.accepted or owner[d.best] < 0:
+                    continue
+                for j in d.same:
+                    if owner[j] >= 0 and rows[owner[j]]["score"] >= args.min_score:
+                        t += rows[owner[j]]["true"]
+                        f += not rows[owner[j]]["true"]
+            print(f"{args.log} margin {margin:g}, alternative poses as rivals {use_alt}: "
+                  f"true {t}, false {f}, precision {t / max(t + f, 1):.3f}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="what", required=True)
@@ -171,7 +228,15 @@ def main(argv=None) -> int:
         p.add_argument("--max-scans", type=int, default=None)
         p.add_argument("--keep-views", action="store_true",
                        help="evaluate: keep the pairs of a scan and a place holding it as a view")
+    p = sub.add_parser("ambiguity", help="the matcher's second-best pose as a rival")
+    p.add_argument("log")
+    p.add_argument("map")
+    p.add_argument("--min-score", type=float, default=1.0)
+    p.add_argument("--margins", type=lambda s: [float(x) for x in s.split(",")],
+                   default=[0.3, 0.5, 0.7])
     args = ap.parse_args(argv)
+    if args.what == "ambiguity":
+        return run_ambiguity(args)
     return run_loops(args) if args.what == "loops" else run_evaluate(args)
 
 
