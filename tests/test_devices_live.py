@@ -184,6 +184,10 @@ def test_sick_units_indices_and_reset():
         _check_sequence(scans, emu.sent,
                         lambda s, g: _sick_matches(s.ranges, g, 0.001, max_range=8.183))
         lms.stop_continuous()
+        # a real LMS takes seconds to boot after a reset; with no boot delay its 0x90 telegram
+        # raced the host's switch to 9600 baud and was garbled by the pty's rate check (1 run
+        # in 6 failed, on a quiet machine too)
+        emu.boot_delay = 0.5
         assert lms.reset(boot_timeout=10.0) == b"LMS200;301063;V02.06 "
         assert emu.baud == 9600 and lms.baudrate == 9600
         assert lms.probe()
