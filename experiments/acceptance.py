@@ -260,22 +260,11 @@ def _record(row: dict):
 def evaluation_with(records, scans, tmap, matcher, see_angle, min_score):
     """An :class:`~mcsmatch.evaluation.Evaluation` of ``records`` (pairs as in evaluate_run)."""
     from mcsmatch.evaluation import Evaluation
-    from mcsmatch.recognition.recogniser import member_scans
+    from mcsmatch.evaluation.run import truth_pairs
 
-    ps, pp, pd, ph = [], [], [], []
-    for k, place in enumerate(tmap.places):
-        members = set(member_scans(place))
-        for i, s in enumerate(scans):
-            if i in members:
-                continue
-            rel = place.true_pose.inv() @ s.true_pose
-            ps.append(i)
-            pp.append(k)
-            pd.append(rel.distance)
-            ph.append(abs(rel.theta))
-    return Evaluation(matcher=matcher, records=tuple(records), pair_scan=np.array(ps),
-                      pair_place=np.array(pp), pair_distance=np.array(pd),
-                      pair_heading=np.array(ph), place_ids=tmap.ids, n_scans=len(scans),
+    ps, pp, pd, ph = truth_pairs(scans, tmap, exclude_own=True)
+    return Evaluation(matcher=matcher, records=tuple(records), pair_scan=ps, pair_place=pp,
+                      pair_distance=pd, pair_heading=ph, place_ids=tmap.ids, n_scans=len(scans),
                       min_matches=3, gate="none", see_angle=see_angle, min_score=min_score)
 
 

@@ -16,6 +16,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..errors import MapFormatError, ScanError
 from ..features import FeatureSet
@@ -38,9 +39,37 @@ from .records import TRUE_GATE, MatchRecord, record_from_match
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["resolve_matchers", "extract_all", "evaluate_run", "run_tasks"]
+__all__ = ["resolve_matchers", "extract_all", "evaluate_run", "run_tasks", "truth_pairs"]
 
 _NAN = float("nan")
+
+
+def truth_pairs(scans: Sequence[Scan], tmap: TopologicalMap, *, exclude_own: bool = True
+                ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64],
+                           NDArray[np.float64]]:
+    """Every (scan, place) pair with ground truth on both sides, the denominator of recall.
+
+    Returns ``(scan, place, distance, heading)``, each of shape ``(n_pairs,)``: scan and place
+    indices, and the true distance (m) and absolute heading difference (rad) between them. With
+    ``exclude_own``, a place's own scans (its defining scan and submap views,
+    :func:`~mcsmatch.recognition.recogniser.member_scans`) are left out, as the evaluation never
+    matches them. O(scans x places).
+    """
+    ps, pp, pd, ph = [], [], [], []
+    for k, place in enumerate(tmap.places):
+        if place.true_pose is None:
+            continue
+        members = set(member_scans(place)) if exclude_own else set()
+        for i, s in enumerate(scans):
+            if s.true_pose is None or i in members:
+                continue
+            rel = place.true_pose.inv() @ s.true_pose
+            ps.append(i)
+            pp.append(k)
+            pd.append(rel.distance)
+            ph.append(abs(rel.theta))
+    return (np.array(ps, dtype=np.int64), np.array(pp, dtype=np.int64),
+            np.array(pd, dtype=float), np.array(ph, dtype=float))
 
 
 def resolve_matchers(matchers: Any, **params: Any) -> dict[str, Any]:
@@ -344,20 +373,7 @@ def evaluate_run(
             progress(done[0], n)
 
     parts = run_tasks(_match_chunk, tasks, executor, on_done)
-    # every (scan, place) pair with ground truth, for recall
-    ps, pp, pd, ph = [], [], [], []
-    for k, place in enumerate(tmap.places):
-        if place.true_pose is None:
-            continue
-        members = set(member_scans(place)) if exclude_own else set()
-        for i, s in enumerate(scans):
-            if s.true_pose is None or i in members:
-                continue
-            rel = place.true_pose.inv() @ s.true_pose
-            ps.append(i)
-            pp.append(k)
-            pd.append(rel.distance)
-            ph.append(abs(rel.theta))
+    ps, pp, pd, ph = truth_pairs(scans, tmap, exclude_own=exclude_own)
     run_seconds = time.perf_counter() - t0
     config = {"gate": gate, "window": window, "min_score": min_score, "shortlist": shortlist,
               "distinct": None if distinct is None else dataclasses.asdict(distinct),
@@ -374,8 +390,7 @@ def evaluate_run(
                    params=_params_of(matcher))
         out[name] = Evaluation(
             matcher=name, records=records,
-            pair_scan=np.array(ps, dtype=np.int64), pair_place=np.array(pp, dtype=np.int64),
-            pair_distance=np.array(pd, dtype=float), pair_heading=np.array(ph, dtype=float),
+            pair_scan=ps, pair_place=pp, pair_distance=pd, pair_heading=ph,
             place_ids=tmap.ids, n_scans=n, min_matches=int(matcher.acceptance.min_matches),
             gate=gate, see_radii=tuple(float(r) for r in see_radii), see_angle=see_angle,
             run_seconds=run_seconds, extraction_seconds=extraction_seconds, log=log,
