@@ -85,7 +85,7 @@ from .features import FeatureSet
 from .geometry import Pose2D, wrap_angle
 from .objects import ModelDatabase, ObjectModel, default_database
 from .scan import Scan
-from .scoring import RangeImage, SensorModelParams
+from .scoring import RangeImage, SensorModelParams, as_range_image
 
 __all__ = [
     "DetectionParams",
@@ -263,14 +263,6 @@ class Detection:
                 "evidence": self.evidence.to_dict()}
 
 
-def _image(scan: Scan | RangeImage) -> RangeImage:
-    if isinstance(scan, RangeImage):
-        return scan
-    if isinstance(scan, Scan):
-        return RangeImage(scan)
-    raise ScanError(f"expected a Scan or a RangeImage, got {type(scan).__name__}")
-
-
 def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: Pose2D,
                  params: DetectionParams | None = None) -> ObjectScore:
     """Score ``model`` standing at ``T_sensor_object`` against the measured beams of ``scan``.
@@ -313,7 +305,7 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
         raise ScanError(f"model must be an ObjectModel, got {type(model).__name__}")
     if not isinstance(T_sensor_object, Pose2D):
         raise ScanError("T_sensor_object must be a Pose2D")
-    image = _image(scan)
+    image = as_range_image(scan)
     d = T_sensor_object.distance
     if d <= model.radius or image.n_beams == 0:
         return _ZERO

@@ -59,6 +59,7 @@ __all__ = [
     "SensorModelParams",
     "AlignmentScore",
     "RangeImage",
+    "as_range_image",
     "score_alignment",
     "score_alignments",
     "score_views",
@@ -298,7 +299,8 @@ class RangeImage:
         return code
 
 
-def _image(data: Scan | RangeImage) -> RangeImage:
+def as_range_image(data: Scan | RangeImage) -> RangeImage:
+    """``data`` as a :class:`RangeImage` (a Scan is prepared once; an image is returned as is)."""
     if isinstance(data, RangeImage):
         return data
     if isinstance(data, Scan):
@@ -383,7 +385,7 @@ def score_alignments(ref: Scan | RangeImage, query: Scan | RangeImage,
     Vectorised over poses and beams: O(P * (n_ref + n_query) * (2 window + 1)) time and memory.
     """
     params = params or SensorModelParams()
-    R, Q = _image(ref), _image(query)
+    R, Q = as_range_image(ref), as_range_image(query)
     P = _poses_array(poses)
     if P.shape[0] == 0:
         return []
@@ -467,12 +469,12 @@ def score_views(views: Sequence[tuple[Scan | RangeImage, Pose2D]], query: Scan |
         T_place_query = Pose2D.from_xytheta(T_place_query)
     if len(views) == 0:
         raise ScanError("score_views needs at least one view")
-    Q = _image(query)
+    Q = as_range_image(query)
     codes_q = None
     cr = np.zeros(4, dtype=np.int64)
     n_ref = 0
     for scan, T_place_view in views:
-        V = _image(scan)
+        V = as_range_image(scan)
         if not isinstance(T_place_view, Pose2D):
             T_place_view = Pose2D.from_xytheta(T_place_view)
         T_view_query = T_place_view.inv() @ T_place_query
