@@ -84,6 +84,7 @@ from .extraction import Beyond
 from .features import FeatureSet
 from .geometry import Pose2D, wrap_angle
 from .objects import ModelDatabase, ObjectModel, default_database
+from .pose import fit_rigid_transform
 from .scan import Scan
 from .scoring import RangeImage, SensorModelParams, as_range_image
 
@@ -375,21 +376,10 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
                        clutter, int(rendered.sum()), free_sides, attached_sides)
 
 
-def _rigid_fit(src: NDArray[np.float64], dst: NDArray[np.float64],
-               rotate: bool) -> Pose2D:
-    """Least-squares ``T`` with ``T.apply(src) ~ dst`` (proper rotation; translation only if not
-    ``rotate``)."""
-    cs, cd = src.mean(axis=0), dst.mean(axis=0)
-    if not rotate:
-        t = cd - cs
-        return Pose2D(float(t[0]), float(t[1]), 0.0)
-    a, b = src - cs, dst - cd
-    num = float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
-    den = float(np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]))
-    th = math.atan2(num, den)
-    c, s = math.cos(th), math.sin(th)
-    t = cd - np.array([c * cs[0] - s * cs[1], s * cs[0] + c * cs[1]])
-    return Pose2D(float(t[0]), float(t[1]), th)
+def _shift(src: NDArray[np.float64], dst: NDArray[np.float64]) -> Pose2D:
+    """The translation ``T`` with ``T.apply(src) ~ dst`` in the least-squares sense."""
+    t = dst.mean(axis=0) - src.mean(axis=0)
+    return Pose2D(float(t[0]), float(t[1]), 0.0)
 
 
 def refine_pose(model: ObjectModel, T_sensor_object: Pose2D, points: NDArray[np.float64],
@@ -412,7 +402,9 @@ def refine_pose(model: ObjectModel, T_sensor_object: Pose2D, points: NDArray[np.
         m = dist < gate
         if int(m.sum()) < 3:
             break
-        T_new = _rigid_fit(cp[m], pts[m], rotate)
+        # ref = the readings, query = the outline points (pose.fit_rigid_transform); it gives
+        # None only for coincident points, whose best fit is the shift alone
+        T_new = (fit_rigid_transform(pts[m], cp[m]) if rotate else None) or _shift(cp[m], pts[m])
         step = T.inv() @ T_new
         T = T_new
         if step.distance < 1e-3 and abs(step.theta) < 1e-3:
@@ -481,7 +473,7 @@ def _dominant_direction(pts: NDArray[np.float64]) -> float:
     if pts.shape[0] < 2:
         return 0.0
     c = pts - pts.mean(axis=0)
-    w, v = np.linalg.eigh(c.T @ c)
+    _, v = np.linalg.eigh(c.T @ c)
     return float(math.atan2(v[1, 1], v[0, 1]))
 
 
@@ -514,18 +506,20 @@ def _pair_candidates(model: ObjectModel, fs: FeatureSet, used: set[int],
     free = [i for i in range(fs.n_points) if i not in used]
     if len(free) < 2:
         return []
-    model_pairs = [(a, b, float(np.hypot(*(parts[b] - parts[a]))))
+    # (part a, part b, their distance, the bearing of b from a) of every ordered pair of parts
+    model_pairs = [(a, b, float(np.hypot(*(parts[b] - parts[a]))),
+                    math.atan2(*(parts[b] - parts[a])[::-1]))
                    for a in range(len(parts)) for b in range(len(parts)) if a != b]
     out: list[tuple[Pose2D, int, int]] = []
-    seen: list[tuple[float, float, float]] = []
+    seen: set[tuple[float, float, float]] = set()
     for ii, i in enumerate(free):
         for j in free[ii + 1:]:
             d = float(np.hypot(*(pts[j] - pts[i])))
-            for a, b, dm in model_pairs:
+            bearing = math.atan2(*(pts[j] - pts[i])[::-1])
+            for a, _, dm, model_bearing in model_pairs:
                 if abs(d - dm) > params.distance_tolerance:
                     continue
-                th = (math.atan2(*(pts[j] - pts[i])[::-1])
-                      - math.atan2(*(parts[b] - parts[a])[::-1]))
+                th = bearing - model_bearing
                 c, s_ = math.cos(th), math.sin(th)
                 ma = parts[a]
                 t = pts[i] - np.array([c * ma[0] - s_ * ma[1], s_ * ma[0] + c * ma[1]])
@@ -533,7 +527,7 @@ def _pair_candidates(model: ObjectModel, fs: FeatureSet, used: set[int],
                        round(model.canonical_heading(th), 1))
                 if key in seen:
                     continue
-                seen.append(key)
+                seen.add(key)
                 out.append((Pose2D(float(t[0]), float(t[1]), th), 2, -1000 - len(out)))
     return out
 
@@ -607,9 +601,11 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
 
     Notes
     -----
-    Per model: one MCS search (a several-part model) or one candidate per scan point (a
-    one-part model), each refined and scored: about 5-30 ms per 361-beam scan for the four
-    built-in models.
+    Per model: up to ``n_cliques`` MCS cliques and the two-part pairs (a several-part model),
+    or, for a one-part model, a few headings on each small cluster of at least three readings
+    that fits inside it and is not cut by the field of view; each candidate is refined and
+    scored (module docstring). About 0.25-1 s per scan of the simulated corridor with the four
+    built-in models (``docs/objects.md``).
 
     Examples
     --------
@@ -718,6 +714,10 @@ class DetectionEvaluation:
     min_beams : int
     threshold : float
         The operating threshold used for ``detected`` and ``false_positives``.
+    n_scans : int
+        Scans the detector ran on.
+    seconds : float
+        Wall time of the whole run.
     """
 
     detections: list[dict]
