@@ -44,6 +44,10 @@ def collect(log: str, matcher: str, every: int, n_candidates: int) -> list[dict]
     gmap = GlobalMap.from_scans(scans, every=every)
     in_map = {p.scan_index for p in gmap.places}
     loc = Localiser(gmap, matcher, LocaliseParams(n_candidates=n_candidates))
+    if matcher == "single":
+        from mcsmatch.matching.single import _count_verified, _index
+
+        ri = _index(gmap.world, loc.matcher.params)
     out = []
     queries = [s for s in scans if s.index not in in_map and s.true_pose is not None]
     for j, q in enumerate(queries):
@@ -56,9 +60,6 @@ def collect(log: str, matcher: str, every: int, n_candidates: int) -> list[dict]
         for c in cands:
             n = c.n_matched
             if matcher == "single":
-                from mcsmatch.matching.single import _count_verified, _index
-
-                ri = _index(gmap.world, loc.matcher.params)
                 n = int(_count_verified(ri, feats, np.array([c.T_world_query.as_xytheta()]),
                                         loc.matcher.acceptance)[0])
             score, _ = loc.score_pose(c.T_world_query, img)
@@ -68,11 +69,6 @@ def collect(log: str, matcher: str, every: int, n_candidates: int) -> list[dict]
                         "error_m": d, "error_rad": a})
         out.append({"scan": q.index, "candidates": rec})
     return out
-
-
-def _far(a, b) -> bool:
-    dth = abs(math.remainder(a[2] - b[2], 2 * math.pi))
-    return math.hypot(a[0] - b[0], a[1] - b[1]) > 1.0 or dth > 0.2
 
 
 def decide(cands: list[dict], by: str, fit: float, score: float, margin: float):
@@ -85,6 +81,8 @@ def decide(cands: list[dict], by: str, fit: float, score: float, margin: float):
         return None
     if best["fit"] < fit or best["score"] < score:
         return None
+    from mcsmatch.localisation import _far  # the localiser's own "different answer" test
+
     rival = next((c for c in order[1:] if _far(c["pose"], best["pose"])), None)
     if rival is not None and best[by] - rival[by] < margin:
         return None

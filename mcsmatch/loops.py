@@ -33,7 +33,7 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -586,13 +586,13 @@ def decide_outcomes(outcomes: Sequence[QueryOutcome], scans: Sequence[Scan],
     out = []
     for o in outcomes:
         if not o.candidates:
-            out.append(QueryOutcome(o.query, o.shortlist, o.candidates, o.query_ms, False))
+            out.append(replace(o, distinct=False))
             continue
         poses = implied_poses([frames[c.ref] for c in o.candidates],
                               [c.T_ref_query for c in o.candidates])
         d = decide_distinct(poses, [c.score for c in o.candidates], dp)
-        out.append(QueryOutcome(o.query, o.shortlist, o.candidates, o.query_ms,
-                                bool(d.accepted), float(d.margin), d.support))
+        out.append(replace(o, distinct=bool(d.accepted), margin=float(d.margin),
+                           support=d.support))
     return out
 
 

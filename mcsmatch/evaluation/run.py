@@ -353,7 +353,8 @@ def evaluate_run(
         raise ScanError(f"{len(features)} feature sets for {n} scans")
     else:
         extraction_seconds = _NAN  # extracted by the caller: not timed here
-    light = (tmap if score or min_score is not None or distinct is not None
+    need_score = bool(score or min_score is not None or distinct is not None)
+    light = (tmap if need_score
              else _strip_scans(tmap))
     chunks = _chunks(n, chunk_size)
     tasks = [{"indices": list(r), "features": [features[i] for i in r],
@@ -362,7 +363,7 @@ def evaluate_run(
               "tmap": light, "exclude_own": exclude_own,
               "matchers": resolved, "gate": "none" if gate == "anchored" else gate,
               "window": window, "min_score": min_score, "shortlist": shortlist,
-              "score": bool(score or min_score is not None or distinct is not None),
+              "score": need_score,
               "distinct": distinct,
               "true_gate": tuple(true_gate)} for r in chunks]
     done = [0]

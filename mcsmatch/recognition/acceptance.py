@@ -12,7 +12,7 @@ keeps the best-scoring candidate of a query; Bailey et al. are about *distinctiv
   seen from another place);
 * every other candidate is a **rival**: the query would be elsewhere. The best candidate's
   **margin** is its score minus the best rival's (minus ``floor`` when there is no rival);
-* the query is recognised when ``score_b >= min_score``, ``margin >= min_margin`` and at least
+* the query is recognised when ``margin >= min_margin`` and at least
   ``min_support`` other candidates corroborate it (pose consensus, the §6 mutual idea done on
   the implied map pose); then the best candidate and its corroborators are accepted (seed
   001 §III.B-E keeps the best-scoring candidate of a query; the corroborators are the same
@@ -34,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from ..geometry import wrap_angle
 
 __all__ = [
     "DEFAULT_MIN_MARGIN",
@@ -86,9 +88,8 @@ class DistinctParams:
     floor : float
         The rival score when there is none (nats per beam in view).
     min_support : int
-        Other candidates implying the best one's pose needed (0: none).
-    min_score : float or None
-        The best candidate's own score threshold (``None``: none).
+        Other candidates implying the best one's pose needed (0: none). (The best candidate's
+        own score threshold is the caller's ``min_score``, applied before this rule.)
 
     Examples
     --------
@@ -101,7 +102,6 @@ class DistinctParams:
     same_angle: float = DEFAULT_SAME_ANGLE
     floor: float = DEFAULT_FLOOR
     min_support: int = DEFAULT_MIN_SUPPORT
-    min_score: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("min_margin", "same_distance", "same_angle", "floor"):
@@ -114,10 +114,6 @@ class DistinctParams:
                 or self.min_support < 0):
             raise ValueError(f"DistinctParams.min_support must be an integer >= 0, "
                              f"got {self.min_support!r}")
-        if self.min_score is not None and not (isinstance(self.min_score, (int, float))
-                                               and math.isfinite(self.min_score)):
-            raise ValueError(f"DistinctParams.min_score must be finite or None, "
-                             f"got {self.min_score!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,15 +198,14 @@ def decide_distinct(poses: ArrayLike, scores: ArrayLike,
     masked = np.where(ok, s, -np.inf)
     b = int(np.argmax(masked))
     d = np.hypot(P[:, 0] - P[b, 0], P[:, 1] - P[b, 1])
-    a = np.abs((P[:, 2] - P[b, 2] + np.pi) % (2 * np.pi) - np.pi)
+    a = np.abs(wrap_angle(P[:, 2] - P[b, 2]))
     same = ok & placed & placed[b] & (d <= p.same_distance) & (a <= p.same_angle)
     same[b] = True
     rivals = ok & ~same
     rival = float(max(p.floor, masked[rivals].max())) if rivals.any() else float(p.floor)
     score = float(s[b])
     margin = score - rival
-    accepted = (margin >= p.min_margin and int(same.sum()) - 1 >= p.min_support
-                and (p.min_score is None or score >= p.min_score))
+    accepted = margin >= p.min_margin and int(same.sum()) - 1 >= p.min_support
     return Decision(b, score, rival, margin, np.flatnonzero(same).astype(np.int64),
                     bool(accepted))
 

@@ -156,14 +156,12 @@ class Recogniser:
                                           and math.isfinite(min_score)):
             raise ValueError(f"min_score must be a finite number or None, got {min_score!r}")
         self.min_score = None if min_score is None else float(min_score)
-        self.score = bool(score) or self.min_score is not None
+        self.score = bool(score) or self.min_score is not None or distinct is not None
         self.sensor = sensor
         if distinct is not None and not isinstance(distinct, DistinctParams):
             raise TypeError(f"distinct must be a DistinctParams or None, got "
                             f"{type(distinct).__name__}")
         self.distinct = distinct
-        if distinct is not None:
-            self.score = True
         self._rays: dict[str, list] = {}
 
     def __repr__(self) -> str:
