@@ -585,7 +585,7 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
         else:
             pr_idx, pq_idx = _window_pairs(dr, dq, lower, upper)
             d1, d2 = dr[pr_idx], dq[pq_idx]
-            exact = np.abs(d1 - d2) <= a + r * (d1 + d2) / 2.0
+            exact = distances_agree(d1, d2, params)
             pr_idx, pq_idx = pr_idx[exact], pq_idx[exact]
             add_symmetric_matches(ri[pr_idx], rj[pr_idx], qk[pq_idx], ql[pq_idx])
 
@@ -656,11 +656,20 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
     return graph
 
 
-def _point_edges_native(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq, a, r
+def distances_agree(d1: NDArray, d2: NDArray, params: AssociationParams) -> NDArray[np.bool_]:
+    """The graph's point-point test ``|d1 - d2| <= a + r (d1 + d2) / 2`` (m; ``a``, ``r``:
+    ``params.distance_tolerance``, ``params.distance_tolerance_rate``), elementwise."""
+    a, r = params.distance_tolerance, params.distance_tolerance_rate
+    return np.abs(d1 - d2) <= a + r * (d1 + d2) / 2.0
+
+
+def _point_edges_native(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq, a, r, check=None
                         ) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
     """The point-point edges of ref pairs ``(ri, rj, dr)`` and query pairs ``(qk, ql, dq)``
     (compiled: one counting pass, one writing pass; the numpy code's edges, in another order).
-    Vertex ids ``vid[ref * fq + query]``, edges with a negative id skipped. O(P_r log P_q + E)."""
+    Vertex ids ``vid[ref * fq + query]``, edges with a negative id skipped. ``check(m)``, when
+    given, is called with the edge count before the edges are allocated (a memory budget may
+    raise there). O(P_r log P_q + E)."""
     order = np.argsort(dq, kind="stable")
     args = (np.ascontiguousarray(dr, np.float64), np.ascontiguousarray(ri, np.int32),
             np.ascontiguousarray(rj, np.int32), np.ascontiguousarray(lower, np.float64),
@@ -668,6 +677,8 @@ def _point_edges_native(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq, a, r
             np.ascontiguousarray(qk[order], np.int32), np.ascontiguousarray(ql[order], np.int32),
             np.ascontiguousarray(vid, np.int32), int(fq), float(a), float(r))
     m = _native_point_edges(*args, None, None)
+    if check is not None:
+        check(m)
     u = np.empty(m, dtype=np.int32)
     v = np.empty(m, dtype=np.int32)
     _native_point_edges(*args, u, v)

@@ -140,12 +140,6 @@ def _check_budget(what: str, nbytes: float, budget: int) -> None:
             "fewer neighbours, a higher min_support or a larger budget")
 
 
-def _exact(d1: NDArray, d2: NDArray, params: AssociationParams) -> NDArray[np.bool_]:
-    """The association graph's distance test ``|d1 - d2| <= a + r (d1 + d2) / 2``."""
-    a, r = params.distance_tolerance, params.distance_tolerance_rate
-    return np.abs(d1 - d2) <= a + r * (d1 + d2) / 2.0
-
-
 def _map_pairs(map_xy: NDArray, max_distance: float, budget: int
                ) -> tuple[NDArray[np.int32], NDArray[np.int32], NDArray[np.float64]]:
     """Unordered map pairs ``(a < b, d_ab)`` with ``d_ab <= max_distance`` (KD-tree), counted
@@ -247,7 +241,7 @@ def triangle_support(map_features: FeatureSet, scan_features: FeatureSet,
     flat = np.repeat(np.arange(S * k, dtype=np.int64), cnt)
     pos = np.arange(total, dtype=np.int64) + np.repeat(lo - (np.cumsum(cnt) - cnt), cnt)
     ea, eb = a_all[pos], b_all[pos]
-    ok = _exact(dd.reshape(-1)[flat], d_all[pos], prm)
+    ok = _assoc.distances_agree(dd.reshape(-1)[flat], d_all[pos], prm)
     flat, ea, eb = flat[ok], ea[ok], eb[ok]
     ei, es = np.divmod(flat, k)
     del pos, ok, flat
@@ -278,7 +272,7 @@ def triangle_support(map_features: FeatureSet, scan_features: FeatureSet,
     # third side
     d_jl = np.hypot(*(sxy[l] - sxy[j]).T)
     d_bc = np.hypot(*(mxy[b2] - mxy[b1]).T)
-    keep = _exact(d_jl, d_bc, prm)
+    keep = _assoc.distances_agree(d_jl, d_bc, prm)
     # turning direction: a proper rotation keeps the sign of the signed area
     u1, u2 = sxy[j] - sxy[i], sxy[l] - sxy[i]
     cross_s = u1[:, 0] * u2[:, 1] - u1[:, 1] * u2[:, 0]
@@ -394,15 +388,10 @@ def build_map_association_graph(map_features: FeatureSet, scan_features: Feature
         lower, upper = _point_windows(dr, prm)
         a, r = prm.distance_tolerance, prm.distance_tolerance_rate
         if _assoc.USE_NATIVE:
-            args = (dr, ra, rb, lower, upper)
-            order = np.argsort(dq, kind="stable")
-            qargs = (np.ascontiguousarray(dq[order]), np.ascontiguousarray(qk[order]),
-                     np.ascontiguousarray(ql[order]), vid, fq, float(a), float(r))
-            m = _assoc._native_point_edges(*args, *qargs, None, None)
-            _check_budget(f"{m:,} edges", m * BYTES_PER_EDGE, prm.memory_budget)
-            u = np.empty(m, dtype=np.int32)
-            v = np.empty(m, dtype=np.int32)
-            _assoc._native_point_edges(*args, *qargs, u, v)
+            u, v = _assoc._point_edges_native(
+                dr, ra, rb, lower, upper, dq, qk, ql, vid, fq, a, r,
+                check=lambda m: _check_budget(f"{m:,} edges", m * BYTES_PER_EDGE,
+                                              prm.memory_budget))
             us.append(u)
             vs.append(v)
         else:
@@ -410,7 +399,7 @@ def build_map_association_graph(map_features: FeatureSet, scan_features: Feature
             for c0 in range(0, dr.shape[0], _EDGE_CHUNK):
                 sl = slice(c0, c0 + _EDGE_CHUNK)
                 pi, qi = _assoc._window_pairs(dr[sl], dq, lower[sl], upper[sl])
-                ok = _exact(dr[sl][pi], dq[qi], prm)
+                ok = _assoc.distances_agree(dr[sl][pi], dq[qi], prm)
                 pi, qi = pi[ok], qi[ok]
                 i_, j_ = ra[sl][pi].astype(np.int64) * fq, rb[sl][pi].astype(np.int64) * fq
                 for x, y in ((vid[i_ + qk[qi]], vid[j_ + ql[qi]]),

@@ -337,14 +337,13 @@ class MCSMatcher(BaseMatcher):
         # problems: the same decision, since the bound is never below the count) or when the
         # sample says "far over"
         edges = association_edge_bound(ref, query, p.association)
-        if edges <= max_edges:
-            pass
-        elif max(ref.n_points, query.n_points) <= _SAMPLE_POINTS:  # the sample is everything
-            edges = estimate_association_edges(ref, query, p.association)
-        else:
-            approx = _sampled_edges(ref, query, p.association)
-            edges = (int(approx) if approx > 4 * max_edges
-                     else estimate_association_edges(ref, query, p.association))
+        if edges > max_edges:
+            if max(ref.n_points, query.n_points) <= _SAMPLE_POINTS:  # the sample is everything
+                edges = estimate_association_edges(ref, query, p.association)
+            else:
+                approx = _sampled_edges(ref, query, p.association)
+                edges = (int(approx) if approx > 4 * max_edges
+                         else estimate_association_edges(ref, query, p.association))
         if edges > max_edges:
             kept = _reduce_to_budget(ref, query, p.association, max(max_edges, 0))
             if kept is None:

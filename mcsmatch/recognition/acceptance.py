@@ -12,7 +12,7 @@ keeps the best-scoring candidate of a query; Bailey et al. are about *distinctiv
   seen from another place);
 * every other candidate is a **rival**: the query would be elsewhere. The best candidate's
   **margin** is its score minus the best rival's (minus ``floor`` when there is no rival);
-* the query is recognised when ``margin >= min_margin`` and at least
+* the query is recognised when ``score_b >= min_score``, ``margin >= min_margin`` and at least
   ``min_support`` other candidates corroborate it (pose consensus, the §6 mutual idea done on
   the implied map pose); then the best candidate and its corroborators are accepted (seed
   001 §III.B-E keeps the best-scoring candidate of a query; the corroborators are the same
@@ -88,8 +88,9 @@ class DistinctParams:
     floor : float
         The rival score when there is none (nats per beam in view).
     min_support : int
-        Other candidates implying the best one's pose needed (0: none). (The best candidate's
-        own score threshold is the caller's ``min_score``, applied before this rule.)
+        Other candidates implying the best one's pose needed (0: none).
+    min_score : float or None
+        The best candidate's own score threshold (``None``: none).
 
     Examples
     --------
@@ -102,6 +103,7 @@ class DistinctParams:
     same_angle: float = DEFAULT_SAME_ANGLE
     floor: float = DEFAULT_FLOOR
     min_support: int = DEFAULT_MIN_SUPPORT
+    min_score: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("min_margin", "same_distance", "same_angle", "floor"):
@@ -114,6 +116,10 @@ class DistinctParams:
                 or self.min_support < 0):
             raise ValueError(f"DistinctParams.min_support must be an integer >= 0, "
                              f"got {self.min_support!r}")
+        if self.min_score is not None and not (isinstance(self.min_score, (int, float))
+                                               and math.isfinite(self.min_score)):
+            raise ValueError(f"DistinctParams.min_score must be finite or None, "
+                             f"got {self.min_score!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -205,7 +211,8 @@ def decide_distinct(poses: ArrayLike, scores: ArrayLike,
     rival = float(max(p.floor, masked[rivals].max())) if rivals.any() else float(p.floor)
     score = float(s[b])
     margin = score - rival
-    accepted = margin >= p.min_margin and int(same.sum()) - 1 >= p.min_support
+    accepted = (margin >= p.min_margin and int(same.sum()) - 1 >= p.min_support
+                and (p.min_score is None or score >= p.min_score))
     return Decision(b, score, rival, margin, np.flatnonzero(same).astype(np.int64),
                     bool(accepted))
 
