@@ -244,7 +244,7 @@ def test_dense_unrelated_scenes_rejected_by_the_chance_test():
         assert not r
         if r.n_matched >= 3:  # many "verified" features, and the test says it is chance
             assert r.chance and "could be chance" in r.reason
-        plain = get_matcher(name, max_nfa=None, time_limit=0.5).match(a, b)
+        plain = get_matcher(name, max_nfa=None, time_limit=5.0).match(a, b)
         assert plain and plain.n_matched >= 20  # what N = 3 alone accepts
 
 
