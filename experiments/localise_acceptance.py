@@ -6,7 +6,8 @@ features, their sensor-model score (:meth:`~mcsmatch.localisation.Localiser.scor
 error against the corrected pose. A grid of decision rules is then applied to these records:
 
 * ``by`` - which candidate answers: the best map fit (``fit``) or the best score (``score``);
-* ``fit >= a``, ``score >= b``;
+* ``fit >= a`` (the query scan's own fit, ``scan_fit``, when its recent path joined it),
+  ``score >= b``;
 * ``margin >= c`` - the answer's fit (or score, with ``by score``) minus that of the best
   candidate more than 1 m or 0.2 rad away (ambiguity).
 
@@ -32,18 +33,25 @@ from pathlib import Path
 import numpy as np
 
 
-def collect(log: str, matcher: str, every: int, n_candidates: int) -> list[dict]:
-    """One record per query: its candidates with fit, score, features verified and error."""
+def collect(log: str, matcher: str, every: int, n_candidates: int,
+            history: float = 0.0, history_scans: int = 10) -> list[dict]:
+    """One record per query: its candidates with fit, score, features verified and error.
+
+    With ``history`` (metres), the query's recent path joins it as in ``mcsmatch localise
+    --history``: ``fit`` is then the fit of all those readings and ``scan_fit`` that of the
+    query's own readings at the same pose.
+    """
     from mcsmatch.cli._common import load_scans
-    from mcsmatch.extraction import extract_features
-    from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser
+    from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser, recent_path
     from mcsmatch.pose import pose_error
     from mcsmatch.scoring import RangeImage
 
     scans = load_scans(log)
     gmap = GlobalMap.from_scans(scans, every=every)
     in_map = {p.scan_index for p in gmap.places}
-    loc = Localiser(gmap, matcher, LocaliseParams(n_candidates=n_candidates))
+    loc = Localiser(gmap, matcher, LocaliseParams(n_candidates=n_candidates, history=history,
+                                                  history_scans=history_scans))
+    position = {id(s): i for i, s in enumerate(scans)}
     if matcher == "single":
         from mcsmatch.matching.single import _count_verified, _index
 
@@ -53,8 +61,11 @@ def collect(log: str, matcher: str, every: int, n_candidates: int) -> list[dict]
     for j, q in enumerate(queries):
         if j % 100 == 0:
             print(f"  {j}/{len(queries)}", file=sys.stderr, flush=True)
-        feats = extract_features(q, oriented=True)
-        cands, _ = loc.candidates(feats)
+        feats = loc.features(q)
+        path = recent_path(scans, position[id(q)], history, max_scans=history_scans,
+                           skip=lambda k: scans[k].index in in_map)
+        cands, _ = loc.candidates(feats, history=[(loc.features(h), T) for h, T in path])
+        pts = feats.oriented.scan_points
         img = RangeImage(q)
         rec = []
         for c in cands:
@@ -65,6 +76,7 @@ def collect(log: str, matcher: str, every: int, n_candidates: int) -> list[dict]
             score, _ = loc.score_pose(c.T_world_query, img)
             d, a = pose_error(c.T_world_query, q.true_pose)
             rec.append({"pose": list(c.T_world_query.as_xytheta()), "fit": c.fit,
+                        "scan_fit": gmap.refine(c.T_world_query, pts, iterations=0)[1],
                         "score": score, "n": n, "one": bool(c.one_correspondence),
                         "error_m": d, "error_rad": a})
         out.append({"scan": q.index, "candidates": rec})
@@ -79,7 +91,7 @@ def decide(cands: list[dict], by: str, fit: float, score: float, margin: float):
     best = order[0]
     if best["n"] < 3 and not best["one"]:
         return None
-    if best["fit"] < fit or best["score"] < score:
+    if best.get("scan_fit", best["fit"]) < fit or best["score"] < score:
         return None
     from mcsmatch.localisation import _far  # the localiser's own "different answer" test
 
@@ -116,6 +128,10 @@ def main(argv=None) -> int:
     ap.add_argument("--map-every", type=int, default=10)
     ap.add_argument("--candidates", type=int, default=8,
                     help="LocaliseParams.n_candidates (single; default 8)")
+    ap.add_argument("--history", type=float, default=0.0,
+                    help="metres of the recent path that join each query (default 0)")
+    ap.add_argument("--history-scans", type=int, default=10,
+                    help="at most this many earlier scans join (default 10)")
     ap.add_argument("--out", default="results/localise_acceptance")
     ap.add_argument("--from-json", action="store_true", help="re-read the records in --out")
     ap.add_argument("--max-false", type=float, default=0.01)
@@ -131,7 +147,8 @@ def main(argv=None) -> int:
             recs[log] = json.loads(f.read_text())
         else:
             print(f"localising {log} ...", file=sys.stderr, flush=True)
-            recs[log] = collect(log, a.matcher, a.map_every, a.candidates)
+            recs[log] = collect(log, a.matcher, a.map_every, a.candidates, a.history,
+                                a.history_scans)
             f.write_text(json.dumps(recs[log]))
     names = [Path(log).name.split(".")[0] for log in a.logs]
     print("bound (a correct candidate exists): "

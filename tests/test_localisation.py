@@ -175,3 +175,51 @@ def test_process_pool_gives_the_serial_records_and_progress_reaches_the_total(si
             {k: v for k, v in r.items() if k not in timing} for r in b]
     done = [d for d, _ in calls]
     assert done == sorted(done) and calls[-1] == (2 * 54, 2 * 54)
+
+
+def test_recent_path_walks_back_along_the_odometry(sim_run):
+    """The history of a query: earlier scans within the metres of path, nearest first, at their
+    odometry poses in the query's frame; skipped scans still count towards the path."""
+    from mcsmatch.localisation import recent_path
+
+    scans = sim_run.scans
+    i = 50
+    steps = [(scans[k].odometry.inv() @ scans[k + 1].odometry).distance for k in range(i)]
+    path = recent_path(scans, i, 2.0, max_scans=100)
+    k_back = len(path)
+    assert k_back >= 1 and sum(steps[i - k_back:]) <= 2.0 < sum(steps[i - k_back - 1:])
+    assert [s.index for s, _ in path] == list(range(i - 1, i - 1 - k_back, -1))
+    for s, T in path:
+        want = scans[i].odometry.inv() @ s.odometry
+        np.testing.assert_allclose(T.as_xytheta(), want.as_xytheta())
+    assert len(recent_path(scans, i, 2.0, max_scans=2)) == 2
+    skipped = recent_path(scans, i, 2.0, max_scans=100, skip=lambda k: k % 10 == 0)
+    assert [s.index for s, _ in skipped] == [s.index for s, _ in path if s.index % 10]
+    assert recent_path(scans, i, 0.0) == [] and recent_path(scans, 0, 5.0) == []
+
+
+@pytest.mark.slow
+def test_recent_path_resolves_a_corridor_turned_round():
+    """ACES scan 53: alone, its best-fitting candidate is 43 m away and turned 180° (a
+    look-alike corridor, fit 0.83); with the scans of its last 16 m of path (the map's own
+    scans left out), the answer is accepted at the true pose."""
+    from conftest import DATASETS
+
+    from mcsmatch.cli._common import load_scans
+    from mcsmatch.localisation import recent_path
+
+    aces = DATASETS / "carmen" / "aces-corrected.log.gz"
+    if not aces.exists():
+        pytest.skip(f"real data not found at {aces}")
+    scans = load_scans(str(aces))
+    gmap = GlobalMap.from_scans(scans, every=10)
+    i = next(k for k, s in enumerate(scans) if s.index == 53)
+    loc = Localiser(gmap, "single")
+    alone, _ = loc.candidates(loc.features(scans[i]))
+    assert pose_error(alone[0].T_world_query, scans[i].true_pose)[0] > 10.0
+    path = recent_path(scans, i, loc.params.history, max_scans=loc.params.history_scans,
+                       skip=lambda k: k % 10 == 0)
+    assert len(path) >= 5
+    r = loc.localise(scans[i], path)
+    d, a = pose_error(r.T_world_query, scans[i].true_pose)
+    assert r.accepted and d < 0.5 and a < 0.2, r

@@ -31,6 +31,9 @@ def register(sub) -> None:
     p.add_argument("--save-map", default=None, metavar="PATH", help="save the map (.npz)")
     p.add_argument("--matcher", default="single",
                    help="single, mcs, triad, or all (default single)")
+    p.add_argument("--history", type=float, default=None, metavar="METRES",
+                   help="scans of the robot's recent path (odometry) that join each query, "
+                   "in metres of path (default: LocaliseParams().history; 0: the scan alone)")
     p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--json", action="store_true", help="one JSON object per matcher per line")
@@ -42,7 +45,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ..errors import MCSMatchError
-    from ..localisation import LOCALISE_MATCHERS, GlobalMap, evaluate_localisation
+    from ..localisation import LOCALISE_MATCHERS, GlobalMap, LocaliseParams, evaluate_localisation
     from ._common import Progress, executor_for, load_scans
 
     names = list(LOCALISE_MATCHERS) if args.matcher == "all" else [
@@ -65,11 +68,13 @@ def run(args) -> int:
         scans, every=args.map_every)
     if args.save_map:
         gmap.save(args.save_map)
+    params = LocaliseParams() if args.history is None else LocaliseParams(history=args.history)
     with executor_for(args.jobs) as ex:
         progress = Progress(f"localise {Path(args.log).name}", stream=sys.stderr,
                             force=args.progress)
         out = evaluate_localisation(scans, every=args.map_every, matchers=names, executor=ex,
                                     jobs=args.jobs, log=Path(args.log).name, gmap=gmap,
+                                    params=params,
                                     progress=progress)
     if args.out:
         folder = Path(args.out)
