@@ -48,6 +48,7 @@ from __future__ import annotations
 import functools
 import logging
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -191,6 +192,10 @@ class AssociationGraph:
         CSR column indices; the adjacency is symmetric, each row sorted, without self loops.
     n_ref_features, n_query_features : int
         Sizes of the two feature sets the graph was built from (0 when unknown).
+    complete : bool
+        False when the build stopped at its deadline (:func:`build_association_graph`): the
+        graph then holds only some of the edges, so every clique of it is a clique of the full
+        graph, but its maximum clique need not be the maximum.
 
     Notes
     -----
@@ -205,6 +210,7 @@ class AssociationGraph:
     indices: NDArray[np.int32]
     n_ref_features: int = 0
     n_query_features: int = 0
+    complete: bool = True
 
     def __post_init__(self) -> None:
         n = int(self.n_vertices)
@@ -466,7 +472,8 @@ def _oriented_relation(fs: FeatureSet, a: NDArray, c: NDArray, parallel_angle: f
 
 def build_association_graph(ref: FeatureSet, query: FeatureSet,
                             params: AssociationParams | None = None, *,
-                            n_edges: int | None = None) -> AssociationGraph:
+                            n_edges: int | None = None,
+                            deadline: float | None = None) -> AssociationGraph:
     """Build the association graph of two feature sets (§5, maximal common subgraph).
 
     Parameters
@@ -481,6 +488,14 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
         the graph before building it): the memory-budget check uses it instead of counting
         again. Without it the O(1) bound is tried first and the exact count only when the bound
         does not fit the budget.
+    deadline : float, optional
+        A :func:`time.perf_counter` instant (the MCS matcher's hard stop under load). The
+        point-point edges are then joined in chunks of contiguous ref pairs (about
+        :data:`EDGES_PER_CHUNK` edges each) and the join stops at the deadline; before the CSR
+        assembly (which cannot stop midway) the edges are cut to what the time left allows, at
+        the rate the join has just shown (:data:`CSR_PER_JOIN`). Either way the graph keeps a
+        prefix of the edges (a subgraph: its cliques are cliques of the full graph) and is
+        marked ``complete=False``. None (default): one join, every edge.
 
     Returns
     -------
@@ -557,6 +572,7 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
     all_points_ok = bool(point_ok.all())
     us: list[NDArray] = []
     vs: list[NDArray] = []
+    complete, join_seconds = True, 0.0
 
     def add_symmetric_matches(ri, rj, qk, ql):
         # a match of ref pair {i, j} with query pair {k, l}: (i,k)-(j,l) and (i,l)-(j,k)
@@ -576,18 +592,15 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
                                         _max_partner(_diameter_bound(ref.points), params))
         ri, rj, dr = _pairwise_distance(ref.points,
                                         _max_partner(float(dq.max(initial=0.0)), params))
-        a, r = params.distance_tolerance, params.distance_tolerance_rate
         lower, upper = _point_windows(dr, params)
-        if USE_NATIVE and vid.dtype == np.int32:
-            us_, vs_ = _point_edges_native(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq, a, r)
-            us.append(us_)
-            vs.append(vs_)
-        else:
-            pr_idx, pq_idx = _window_pairs(dr, dq, lower, upper)
-            d1, d2 = dr[pr_idx], dq[pq_idx]
-            exact = distances_agree(d1, d2, params)
-            pr_idx, pq_idx = pr_idx[exact], pq_idx[exact]
-            add_symmetric_matches(ri[pr_idx], rj[pr_idx], qk[pq_idx], ql[pq_idx])
+        n_chunks = 1 if deadline is None else int(min(_MAX_CHUNKS, max(1, edges
+                                                                         // EDGES_PER_CHUNK)))
+        tj = time.perf_counter()
+        u_, v_, complete = _point_edge_chunks(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq,
+                                              params, n_chunks, deadline)
+        join_seconds = time.perf_counter() - tj
+        us.extend(u_)
+        vs.extend(v_)
 
     # ---- point-line signed perpendicular distances ---------------------------------------------
     if pr and pq and lr and lq:
@@ -648,10 +661,13 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
                 us.append(vid[(pr + la[a_idx]) * fq + pq + qa[b_idx]])
                 vs.append(vid[(pr + lc[a_idx]) * fq + pq + qc[b_idx]])
 
+    if deadline is not None:
+        us, vs, fits = _cut_to_deadline(us, vs, join_seconds, deadline)
+        complete = complete and fits
     indptr, indices = _csr_from_edges(n_vertices, us, vs)
     graph = AssociationGraph(n_vertices=n_vertices, ref_feature=ref_feature,
                              query_feature=query_feature, indptr=indptr, indices=indices,
-                             n_ref_features=fr, n_query_features=fq)
+                             n_ref_features=fr, n_query_features=fq, complete=complete)
     logger.debug("association graph: %d x %d features -> %r", fr, fq, graph)
     return graph
 
@@ -663,26 +679,101 @@ def distances_agree(d1: NDArray, d2: NDArray, params: AssociationParams) -> NDAr
     return np.abs(d1 - d2) <= a + r * (d1 + d2) / 2.0
 
 
-def _point_edges_native(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq, a, r, check=None
-                        ) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
-    """The point-point edges of ref pairs ``(ri, rj, dr)`` and query pairs ``(qk, ql, dq)``
-    (compiled: one counting pass, one writing pass; the numpy code's edges, in another order).
-    Vertex ids ``vid[ref * fq + query]``, edges with a negative id skipped. ``check(m)``, when
-    given, is called with the edge count before the edges are allocated (a memory budget may
-    raise there). O(P_r log P_q + E)."""
+#: Point-point edges per chunk of the join under a deadline (about 6-30 ms on a quiet machine):
+#: the deadline is read between chunks. Problems under this many edges are one chunk.
+EDGES_PER_CHUNK = 1_000_000
+_MAX_CHUNKS = 64
+#: How much longer the CSR assembly takes than the join of the same edges, for the cut before
+#: it: measured 6.0 at 100x100 random points (1.4 M edges), 7.9 at 150x150 (7.0 M), 20 at
+#: 200x200 (22 M, beyond the default memory budget) and 0.7 below 0.2 M edges (a scratch
+#: timing of the two compiled calls inside ``build_association_graph``, quiet machine). 8 at
+#: every size: it over-predicts small graphs, which fit the time left anyway.
+CSR_PER_JOIN = 8.0
+
+
+def _point_edge_chunks(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq,
+                       params: AssociationParams, n_chunks: int, deadline: float | None,
+                       check=None) -> tuple[list[NDArray], list[NDArray], bool]:
+    """The point-point edges of ref pairs ``(ri, rj, dr)`` against query pairs ``(qk, ql, dq)``
+    in ``n_chunks`` slices of contiguous ref pairs: ``(us, vs, complete)``, lists of edge end
+    arrays, ``complete`` False when ``deadline`` stopped the join after a chunk (the first
+    chunk is always joined). Vertex ids ``vid[ref * fq + query]``; edges with a negative id
+    are skipped. ``check(m)``, when given, is called with the running edge count before the
+    edges of a chunk are allocated (a memory budget may raise there). The compiled join when
+    :data:`USE_NATIVE`, else numpy; the same edges either way. O(P_r log P_q + E)."""
+    a, r = params.distance_tolerance, params.distance_tolerance_rate
     order = np.argsort(dq, kind="stable")
-    args = (np.ascontiguousarray(dr, np.float64), np.ascontiguousarray(ri, np.int32),
-            np.ascontiguousarray(rj, np.int32), np.ascontiguousarray(lower, np.float64),
-            np.ascontiguousarray(upper, np.float64), np.ascontiguousarray(dq[order]),
-            np.ascontiguousarray(qk[order], np.int32), np.ascontiguousarray(ql[order], np.int32),
-            np.ascontiguousarray(vid, np.int32), int(fq), float(a), float(r))
-    m = _native_point_edges(*args, None, None)
-    if check is not None:
-        check(m)
-    u = np.empty(m, dtype=np.int32)
-    v = np.empty(m, dtype=np.int32)
-    _native_point_edges(*args, u, v)
-    return u, v
+    dq_s = np.ascontiguousarray(dq[order], np.float64)
+    qk_s = np.ascontiguousarray(qk[order], np.int32)
+    ql_s = np.ascontiguousarray(ql[order], np.int32)
+    native = USE_NATIVE and vid.dtype == np.int32
+    if native:
+        vid32 = np.ascontiguousarray(vid, np.int32)
+    bounds = np.linspace(0, dr.shape[0], n_chunks + 1).astype(np.int64) if n_chunks > 1 \
+        else np.array([0, dr.shape[0]])
+    us: list[NDArray] = []
+    vs: list[NDArray] = []
+    m_total = 0
+    for c in range(bounds.shape[0] - 1):
+        if c and deadline is not None and time.perf_counter() > deadline:
+            return us, vs, False
+        sl = slice(int(bounds[c]), int(bounds[c + 1]))
+        if native:
+            args = (np.ascontiguousarray(dr[sl], np.float64),
+                    np.ascontiguousarray(ri[sl], np.int32),
+                    np.ascontiguousarray(rj[sl], np.int32),
+                    np.ascontiguousarray(lower[sl], np.float64),
+                    np.ascontiguousarray(upper[sl], np.float64), dq_s, qk_s, ql_s, vid32, int(fq),
+                    float(a), float(r))
+            m = _native_point_edges(*args, None, None)
+            if check is not None:
+                check(m_total + m)
+            u = np.empty(m, dtype=np.int32)
+            v = np.empty(m, dtype=np.int32)
+            _native_point_edges(*args, u, v)
+            us.append(u)
+            vs.append(v)
+            m_total += m
+            continue
+        pr_idx, pq_idx = _window_pairs(dr[sl], dq_s, lower[sl], upper[sl])
+        exact = distances_agree(dr[sl][pr_idx], dq_s[pq_idx], params)
+        pr_idx, pq_idx = pr_idx[exact], pq_idx[exact]
+        i_ = ri[sl][pr_idx].astype(np.int64) * fq
+        j_ = rj[sl][pr_idx].astype(np.int64) * fq
+        k_, l_ = qk_s[pq_idx], ql_s[pq_idx]
+        for x, y in ((vid[i_ + k_], vid[j_ + l_]), (vid[i_ + l_], vid[j_ + k_])):
+            ok = (x >= 0) & (y >= 0)
+            if not ok.all():
+                x, y = x[ok], y[ok]
+            if check is not None:
+                check(m_total + x.shape[0])
+            us.append(x)
+            vs.append(y)
+            m_total += x.shape[0]
+    return us, vs, True
+
+
+def _cut_to_deadline(us: list[NDArray], vs: list[NDArray], join_seconds: float,
+                     deadline: float) -> tuple[list[NDArray], list[NDArray], bool]:
+    """Keep the prefix of the edge lists that the CSR assembly can build before ``deadline``
+    (predicted at :data:`CSR_PER_JOIN` times the join's own rate): ``(us, vs, all kept)``."""
+    m = sum(u.shape[0] for u in us)
+    if m == 0:
+        return us, vs, True
+    left = deadline - time.perf_counter()
+    predicted = CSR_PER_JOIN * join_seconds
+    if predicted <= left:
+        return us, vs, True
+    keep = int(m * max(left, 0.0) / predicted)
+    cut_u: list[NDArray] = []
+    cut_v: list[NDArray] = []
+    for u, v in zip(us, vs, strict=True):
+        if keep <= 0:
+            break
+        cut_u.append(u[:keep])
+        cut_v.append(v[:keep])
+        keep -= u.shape[0]
+    return cut_u, cut_v, False
 
 
 def _csr_from_edges(n: int, us: list[NDArray], vs: list[NDArray]

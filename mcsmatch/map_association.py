@@ -57,6 +57,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import association as _assoc
+from ._deadline import expired, share
 from .association import (
     BYTES_PER_EDGE,
     AssociationGraph,
@@ -69,7 +70,7 @@ from .errors import ResourceLimitError
 from .features import FeatureSet
 from .geometry import Pose2D
 from .matching.base import AcceptanceParams
-from .matching.mcs import MCSMatcher, MCSParams
+from .matching.mcs import GRAPH_HARD_SHARE, MCSMatcher, MCSParams
 
 __all__ = ["MapAssociationParams", "triangle_support", "build_map_association_graph",
            "MapMatcher", "match_to_map"]
@@ -88,8 +89,11 @@ _BYTES_PER_MAP_PAIR = 48
 # bytes per triangle-join entry (i, slot, a, b and the int64 sort key) and per checked pair
 _BYTES_PER_ENTRY = 40
 _BYTES_PER_TRIANGLE = 48
+# under a deadline, the edge join goes in chunks of map pairs of about this many (map pair,
+# scan pair) cells (the join's work; the deadline is read between chunks)
+_EDGE_CHUNK_CELLS = 20_000_000
 # map pairs per chunk of the numpy edge join (bounded intermediate arrays)
-_EDGE_CHUNK = 50_000
+_NUMPY_EDGE_CHUNK = 50_000
 
 
 @dataclass(frozen=True, slots=True)
@@ -304,7 +308,8 @@ def _select(support: NDArray[np.int64], p: MapAssociationParams) -> NDArray[np.b
 
 def build_map_association_graph(map_features: FeatureSet, scan_features: FeatureSet,
                                 params: MapAssociationParams | None = None,
-                                *, stats: dict | None = None) -> AssociationGraph:
+                                *, stats: dict | None = None,
+                                deadline: float | None = None) -> AssociationGraph:
     """The association graph of a scan against a map, built sparsely (see the module notes).
 
     Parameters
@@ -316,7 +321,14 @@ def build_map_association_graph(map_features: FeatureSet, scan_features: Feature
     params : MapAssociationParams, optional
     stats : dict, optional
         Filled with figures: candidates before and after the triangle test, the support level
-        used, map pairs, seconds per step.
+        used, map pairs, seconds per step; ``"timed_out"`` when the deadline cut the edges.
+    deadline : float, optional
+        A :func:`time.perf_counter` instant (the :class:`MapMatcher`'s share of its time
+        limit): the edge join goes in chunks and stops there, and the edges are cut to what the
+        CSR assembly can still build in time (as in
+        :func:`~mcsmatch.association.build_association_graph`); when the triangle support alone
+        overruns it, the graph has its vertices and no edges. The graph is then marked
+        ``complete=False`` (a subgraph: every clique of it is a clique of the full graph).
 
     Returns
     -------
@@ -379,41 +391,37 @@ def build_map_association_graph(map_features: FeatureSet, scan_features: Feature
     stats.update(candidates=M * S, vertices=n_vertices, support_seconds=t1 - t0)
     us: list[NDArray] = []
     vs: list[NDArray] = []
-    if n_vertices >= 2 and S >= 2:
+    complete, join_seconds = True, 0.0
+    if expired(deadline):   # the triangle support took the time: vertices without edges
+        complete = False
+    elif n_vertices >= 2 and S >= 2:
         mxy, sxy = map_features.points, scan_features.points
         qk, ql, dq = _assoc._pairwise_distance(sxy)
         ra, rb, dr = _map_pairs(mxy, _max_partner(float(dq.max(initial=0.0)), prm),
                                 prm.memory_budget)
         stats["map_pairs"] = int(ra.shape[0])
         lower, upper = _point_windows(dr, prm)
-        a, r = prm.distance_tolerance, prm.distance_tolerance_rate
-        if _assoc.USE_NATIVE:
-            u, v = _assoc._point_edges_native(
-                dr, ra, rb, lower, upper, dq, qk, ql, vid, fq, a, r,
-                check=lambda m: _check_budget(f"{m:,} edges", m * BYTES_PER_EDGE,
-                                              prm.memory_budget))
-            us.append(u)
-            vs.append(v)
-        else:
-            n_edges = 0
-            for c0 in range(0, dr.shape[0], _EDGE_CHUNK):
-                sl = slice(c0, c0 + _EDGE_CHUNK)
-                pi, qi = _assoc._window_pairs(dr[sl], dq, lower[sl], upper[sl])
-                ok = _assoc.distances_agree(dr[sl][pi], dq[qi], prm)
-                pi, qi = pi[ok], qi[ok]
-                i_, j_ = ra[sl][pi].astype(np.int64) * fq, rb[sl][pi].astype(np.int64) * fq
-                for x, y in ((vid[i_ + qk[qi]], vid[j_ + ql[qi]]),
-                             (vid[i_ + ql[qi]], vid[j_ + qk[qi]])):
-                    ok = (x >= 0) & (y >= 0)
-                    us.append(x[ok])
-                    vs.append(y[ok])
-                    n_edges += int(ok.sum())
-                _check_budget(f"{n_edges:,} edges so far", n_edges * BYTES_PER_EDGE,
-                              prm.memory_budget)
+        n_chunks = 1 if deadline is None else int(min(
+            _assoc._MAX_CHUNKS, max(1, ra.shape[0] * max(dq.shape[0], 1) // _EDGE_CHUNK_CELLS)))
+        if not _assoc.USE_NATIVE:   # numpy: bounded intermediate arrays
+            n_chunks = max(n_chunks, -(-ra.shape[0] // _NUMPY_EDGE_CHUNK))
+        tj = time.perf_counter()
+        u_, v_, complete = _assoc._point_edge_chunks(
+            dr, ra, rb, lower, upper, dq, qk, ql, vid, fq, prm, n_chunks, deadline,
+            check=lambda m: _check_budget(f"{m:,} edges", m * BYTES_PER_EDGE,
+                                          prm.memory_budget))
+        join_seconds = time.perf_counter() - tj
+        us.extend(u_)
+        vs.extend(v_)
+    if deadline is not None:
+        us, vs, fits = _assoc._cut_to_deadline(us, vs, join_seconds, deadline)
+        complete = complete and fits
+    if not complete:
+        stats["timed_out"] = True
     indptr, indices = _csr_from_edges(n_vertices, us, vs)
     graph = AssociationGraph(n_vertices=n_vertices, ref_feature=ref_feature,
                              query_feature=query_feature, indptr=indptr, indices=indices,
-                             n_ref_features=M, n_query_features=S)
+                             n_ref_features=M, n_query_features=S, complete=complete)
     stats.update(edges=graph.n_edges, edge_seconds=time.perf_counter() - t1)
     logger.debug("map association graph: %d map x %d scan points -> %r", M, S, graph)
     return graph
@@ -467,9 +475,13 @@ class MapMatcher(MCSMatcher):
         ref_p = self._verification_features(ref)
         query_p = self._verification_features(query)
         g_stats: dict[str, Any] = {}
-        graph = build_map_association_graph(ref_p, query_p, self.map_params, stats=g_stats)
+        graph = build_map_association_graph(ref_p, query_p, self.map_params, stats=g_stats,
+                                            deadline=share(t0, deadline, GRAPH_HARD_SHARE))
         stats["map_graph"] = g_stats
-        return graph, ref_p, query_p, None, None, self.map_params.min_support == 0
+        if not graph.complete:
+            stats["timed_out"] = "graph"
+        return (graph, ref_p, query_p, None, None,
+                self.map_params.min_support == 0 and graph.complete)
 
 
 def match_to_map(scan_features: FeatureSet, map_features: FeatureSet, *,
@@ -501,9 +513,11 @@ def match_to_map(scan_features: FeatureSet, map_features: FeatureSet, *,
 
     Notes
     -----
-    Cost: :func:`build_map_association_graph`, one clique search within ``time_limit`` (default
-    1 s; the graph is built before the clock can stop it), verification against the whole map
-    (``O(M S)``, greedy above 90,000 cells).
+    Cost: :func:`build_map_association_graph`, one clique search, verification against the
+    whole map (``O(M S)``, greedy above 90,000 cells), all within ``time_limit`` (default 1 s):
+    the graph's edge join stops at :data:`~mcsmatch.matching.mcs.GRAPH_HARD_SHARE` of it (the
+    triangle support, one compiled pass, is read before the join), the clique search at the
+    limit; the result is then marked not optimal and ``info["timed_out"]`` says where.
     """
     fields = set(AcceptanceParams.__dataclass_fields__)
     acc = {k: params.pop(k) for k in list(params) if k in fields}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import time
 
 import numpy as np
 import pytest
@@ -440,3 +441,26 @@ def test_given_edge_count_is_used_by_the_budget_check_and_the_matcher_counts_onc
         s = random_scene(n, outlier_ratio=0.5, sigma=0.03, rng=n)
         r = matcher.match(s.ref, s.query)
         assert r and len(calls) == expected, (n, len(calls))
+
+
+@pytest.mark.parametrize("native", [True, False], ids=["compiled", "numpy"])
+def test_deadline_chunks_give_the_same_graph_or_a_marked_subgraph(native, monkeypatch):
+    """Under a deadline the point-point join goes in chunks (the same graph when there is
+    time) and stops at it: then the graph keeps a subset of the edges and says so."""
+    import mcsmatch.association as assoc
+
+    if native and not assoc.USE_NATIVE:
+        pytest.skip("compiled kernel not built")
+    monkeypatch.setattr(assoc, "USE_NATIVE", native)
+    s = random_scene(60, outlier_ratio=0.5, rng=12)
+    full = build_association_graph(s.ref, s.query)
+    monkeypatch.setattr(assoc, "EDGES_PER_CHUNK", 5_000)       # many chunks
+    chunked = build_association_graph(s.ref, s.query, deadline=time.perf_counter() + 60.0)
+    assert full.complete and chunked.complete and full.n_edges > 50_000
+    for name in ("ref_feature", "query_feature", "indptr", "indices"):
+        assert np.array_equal(getattr(full, name), getattr(chunked, name)), name
+    late = build_association_graph(s.ref, s.query, deadline=time.perf_counter() - 1.0)
+    assert not late.complete and late.n_vertices == full.n_vertices
+    assert late.n_edges < full.n_edges
+    _check_csr(late)
+    assert _edges(late) <= _edges(full)       # a subgraph: its cliques are cliques of the full

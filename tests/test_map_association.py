@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -60,12 +61,18 @@ def test_without_pruning_it_is_the_dense_association_graph(native, monkeypatch):
     if native and not assoc.USE_NATIVE:
         pytest.skip("compiled kernel not built")
     monkeypatch.setattr(assoc, "USE_NATIVE", native)
-    monkeypatch.setattr(mapa, "_EDGE_CHUNK", 997)   # several chunks on the numpy path
+    monkeypatch.setattr(mapa, "_NUMPY_EDGE_CHUNK", 997)   # several chunks on the numpy path
     world, scan, _, _ = map_scene(400, n_scan=20, rng=4)
     sparse = build_map_association_graph(world, scan, MapAssociationParams(min_support=0))
     dense = build_association_graph(world, scan, AssociationParams(use_lines=False))
     assert sparse.n_vertices == 400 * 20 and sparse.n_edges == dense.n_edges > 1000
     _same_graph(sparse, dense)
+    # under a (distant) deadline the join goes in chunks on both paths: the same graph
+    monkeypatch.setattr(mapa, "_EDGE_CHUNK_CELLS", 5_000)
+    chunked = build_map_association_graph(world, scan, MapAssociationParams(min_support=0),
+                                          deadline=time.perf_counter() + 60.0)
+    assert chunked.complete
+    _same_graph(chunked, dense)
 
 
 @pytest.mark.skipif(mapa._native_triangle_support is None, reason="compiled kernel not built")
@@ -171,3 +178,26 @@ def test_vertex_cap_keeps_the_best_supported_levels():
     g = build_map_association_graph(world, scan, MapAssociationParams(max_vertices=cap))
     assert g.n_vertices == cap
     assert support[g.ref_feature, g.query_feature].min() == 3
+
+
+def test_time_limit_covers_the_map_graph_construction():
+    """The dense graph of a 3,000-point map (min_support=0: 2.2 million edges) took 1.0 s to
+    build before the clock could stop anything; under a 0.2 s limit the join stops at its
+    share and the edges are cut before the CSR: the match returns in time, marked."""
+    world, scan, T, _ = map_scene(3000, rng=3001)
+    dense = MapAssociationParams(min_support=0)
+    matcher = MapMatcher(time_limit=0.2, map_params=dense)
+    matcher.warm_up()
+    t0 = time.perf_counter()
+    result = matcher.match(world, scan)
+    wall = time.perf_counter() - t0
+    # measured 0.14 s at load 4-7 on 2 cores (the same match without a limit: 0.40 s, 2.2
+    # million edges); the margin is for two suites sharing the cores
+    assert wall < 0.2 + 0.6, (wall, dict(result.timings))
+    assert "graph" in result.info["timed_out"] and result.optimal is False
+    assert result.info["map_graph"]["timed_out"]
+    if result:
+        assert result.T_ref_query.isclose(T, atol=0.1, atol_theta=0.02)
+    # an instant already past: the vertices, no edge, marked incomplete
+    g = build_map_association_graph(world, scan, dense, deadline=time.perf_counter() - 1.0)
+    assert not g.complete and g.n_vertices == 3000 * 30 and g.n_edges == 0

@@ -300,3 +300,27 @@ def test_recovers_relative_poses_on_simulated_corridor_scans(matcher_name):
             errors.append(d)
     assert good >= 0.9 * len(pairs)
     assert np.median(errors) < 0.03
+
+
+def test_verification_stops_at_the_deadline_after_the_first_hypothesis():
+    """Issue 10: verification is one of the long loops the hard stop covers. A search that
+    returns three hypotheses after the limit: the first is verified, the other two are not,
+    and the result says so and is not optimal."""
+
+    class Late(PoseVoteMatcher):
+        time_limit = 0.05
+
+        def candidates(self, ref, query, *, deadline=None):
+            cand = super().candidates(ref, query, deadline=deadline)
+            while time.perf_counter() <= deadline:
+                time.sleep(0.005)
+            return cand
+
+    s = random_scene(25, outlier_ratio=0.2, rng=5)
+    on_time = PoseVoteMatcher().match(s.ref, s.query)
+    late = Late().match(s.ref, s.query)
+    assert on_time.n_hypotheses == 3 and "timed_out" not in on_time.info
+    assert late.n_hypotheses == 3 and late.info["timed_out"] == "2 hypotheses not verified"
+    assert late.optimal is False and on_time.optimal is True
+    # the first hypothesis (the fullest pose bin) is the true pose: still found and verified
+    assert late and np.array_equal(late.correspondences, on_time.correspondences)

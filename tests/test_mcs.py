@@ -324,3 +324,24 @@ def test_verification_shortcut_keeps_an_oscillating_refit(intel_path):
     slow = verify_pose(ref, query, h.T_ref_query, acc)
     assert fast[0].as_xytheta() == slow[0].as_xytheta()
     assert np.array_equal(fast[1], slow[1])
+
+
+def test_graph_hard_stop_holds_the_limit_on_a_machine_slower_than_planned(monkeypatch):
+    """The graph is sized from a fixed rate; with the rate 100x too high (a machine 100x slower
+    than planned) the sized graph would take seconds: the join stops at its hard share and the
+    edges are cut before the CSR, and the clique search gets the rest of the limit."""
+    import mcsmatch.matching.mcs as mcs
+
+    monkeypatch.setattr(mcs, "GRAPH_EDGES_PER_SECOND", 100 * mcs.GRAPH_EDGES_PER_SECOND)
+    s = random_scene(150, outlier_ratio=0.5, rng=21)
+    m = MCSMatcher(time_limit=0.3)
+    m.warm_up()
+    r, spent = _timed(m, s.ref, s.query)
+    # the full graph: 7 million edges, 0.5 s to build on a quiet machine; measured 0.30-0.36 s
+    # at load 4-7 on 2 cores; the margin is for two test suites sharing the cores
+    assert spent < 0.3 + 0.6, (spent, dict(r.timings))
+    assert "graph" in r.info["timed_out"] and r.optimal is False
+    assert r.info["n_edges"] < 7_000_000
+    if r:
+        d, a = pose_error(r.T_ref_query, s.T_ref_query)
+        assert d < 0.2 and a < 0.05

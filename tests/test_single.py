@@ -1,5 +1,7 @@
 """The single-correspondence matcher (issue 11): one oriented feature fixes the pose."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -107,3 +109,29 @@ def test_scans_are_accepted_directly():
     truth = run.scans[2].true_pose.relative_to(run.scans[0].true_pose)
     assert r and r.T_ref_query.isclose(truth, atol=0.1, atol_theta=0.02)
     assert r.info["sensor_score"] > 0.5
+
+
+def test_time_limit_stops_the_batches_and_the_verification():
+    """Issue 10: ``time_limit`` bounds the single matcher too. A limit already spent when the
+    search starts: one batch of candidates, no sub-sampling, one verification, marked."""
+    from mcsmatch.synthetic import random_scene
+
+    s = random_scene(60, outlier_ratio=0.5, rng=6)
+    full = SingleMatcher(stop_fraction=2.0)              # every candidate: many batches
+    free = full.match(s.ref, s.query)
+    assert free and "timed_out" not in free.info and free.info["hypotheses"] > 400
+    spent = SingleMatcher(stop_fraction=2.0, time_limit=1e-9)
+    h = spent.hypotheses(s.ref, s.query, deadline=time.perf_counter() - 1.0)
+    assert len(h) == SingleParams().batch_size and h.capped
+    assert h.timed_out == "candidate batches"
+    r = spent.match(s.ref, s.query)
+    assert r.optimal is False and "candidate batches" in r.info["timed_out"]
+    assert r.n_hypotheses == 1
+    if r:   # the first batch is the best by descriptor: still verified geometry
+        d, a = pose_error(r.T_ref_query, s.T_ref_query)
+        assert d < 0.2 and a < 0.05
+    # no limit and the default limit give the same answer on a scan pair (milliseconds)
+    unlimited = SingleMatcher(stop_fraction=2.0, time_limit=None).match(s.ref, s.query)
+    assert np.array_equal(unlimited.correspondences, free.correspondences)
+    with pytest.raises(ValueError, match="time_limit"):
+        SingleParams(time_limit=0)

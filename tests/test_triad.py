@@ -1,5 +1,6 @@
 import itertools
 import math
+import time
 
 import numpy as np
 import pytest
@@ -108,3 +109,64 @@ def test_odometry_gate():
     bad = m.match(s.ref, s.query, predicted=s.T_ref_query @ Pose2D(1.0, 0.0, 0.0))
     assert good and good.gate[0] < 0.4
     assert not bad and "gate" in bad.reason and bad.n_matched >= 10
+
+
+# --- issue 10: the hard stop (limits that hold under load) ----------------------------------
+def test_chunked_listing_counting_and_matching_equal_one_pass(monkeypatch):
+    import mcsmatch.matching.triad as triad
+
+    s = random_scene(40, outlier_ratio=0.3, rng=8)
+    p = TriadParams()
+    one = (triad_list(s.ref.points, tie_tolerance=p.distance_tolerance),
+           triad_list(s.query.points))
+    pairs = match_triads(*one, p)
+    count = triad.count_triad_matches(*one, p)
+    monkeypatch.setattr(triad, "TRIAD_CHUNK", 97)       # many chunks of every step
+    later = time.perf_counter() + 60.0                  # a deadline: chunks, sized by time
+    many = (triad._triad_list(s.ref.points, p.distance_tolerance, later)[0],
+            triad._triad_list(s.query.points, 0.0, later)[0])
+    assert len(one[1]) > 10 * 97
+    for a, b in zip(one, many, strict=True):
+        for name in ("vertices", "sides", "angle"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert triad._count_triad_matches(*many, p, later) == (count, True)
+    assert count >= pairs.shape[0] > 0
+    chunked = match_triads(*many, p, deadline=later)
+    assert {tuple(x) for x in chunked} == {tuple(x) for x in pairs}
+    assert match_triads(*many, p, deadline=time.perf_counter() - 1.0).shape == (0, 2)
+
+
+@pytest.mark.parametrize("n", [150, 1000])
+def test_hard_stop_holds_the_limit_on_a_machine_slower_than_planned(n, monkeypatch):
+    """The triad sizes its problem from fixed rates; pretend the machine is 100x slower than
+    they say (the rates 100x too high), as a loaded machine is: the hard stop holds the limit."""
+    import mcsmatch.matching.triad as triad
+
+    monkeypatch.setattr(triad, "TRIADS_PER_SECOND", 100 * triad.TRIADS_PER_SECOND)
+    monkeypatch.setattr(triad, "TRIAD_MATCHES_PER_SECOND", 100 * triad.TRIAD_MATCHES_PER_SECOND)
+    s = random_scene(n, outlier_ratio=0.5, rng=n)
+    m = TriadMatcher(time_limit=0.5)
+    m.warm_up()
+    t0 = time.perf_counter()
+    r = m.match(s.ref, s.query)
+    wall = time.perf_counter() - t0
+    # measured 0.50-0.56 s at load 4-7 on 2 cores (it was 1.5 s at 1,000 points, and 14.6 s
+    # with the rates 1000x too high); the margin is for two test suites sharing the cores
+    assert wall < 0.5 + 0.6, (wall, dict(r.timings))
+    assert "timed_out" in r.info and r.optimal is False
+    if r:
+        d, a = pose_error(r.T_ref_query, s.T_ref_query)
+        assert d < 0.2 and a < 0.05
+
+
+def test_time_sized_chunks_cover_the_range_and_stop_at_the_deadline():
+    from mcsmatch._deadline import Chunks
+
+    chunks = Chunks(10_000, time.perf_counter() + 60.0, first=7)
+    ranges = list(chunks)
+    assert chunks.complete and ranges[0] == (0, 7) and ranges[-1][1] == 10_000
+    assert all(a[1] == b[0] for a, b in zip(ranges, ranges[1:]))
+    assert len(ranges) < 30                     # fast chunks double
+    assert list(Chunks(5, None)) == [(0, 5)]    # no deadline: one range
+    stopped = Chunks(100, time.perf_counter() - 1.0)
+    assert list(stopped) == [] and not stopped.complete

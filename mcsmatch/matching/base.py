@@ -28,6 +28,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from .._deadline import expired
 from ..features import FeatureSet
 from ..geometry import Pose2D, as_pose, wrap_angle
 from ..pose import fit_pose, pose_error
@@ -540,7 +541,11 @@ class BaseMatcher(ABC):
         t1 = time.perf_counter()
         best: tuple[Pose2D, NDArray[np.int64], float] | None = None
         verified = []
+        skipped = 0
         for h in cand.hypotheses:
+            if verified and expired(deadline):  # the hard stop: the first is always verified
+                skipped = len(cand.hypotheses) - len(verified)
+                break
             T, corr, rms = verify_pose(ref_v, query_v, h.T_ref_query, self.acceptance,
                                        fitted_to=h.correspondences if h.fitted else None)
             verified.append((T, corr, rms))
@@ -562,9 +567,14 @@ class BaseMatcher(ABC):
         if warm:
             timings["warmup"] = warm
         info = dict(cand.stats)
+        optimal = cand.optimal
+        if skipped:
+            info["timed_out"] = ", ".join(filter(None, (info.get("timed_out"),
+                                                        f"{skipped} hypotheses not verified")))
+            optimal = False
         if "position_constraint" in fields:
             info["position_constraint"] = fields.pop("position_constraint")
-        return MatchResult(self.name, optimal=cand.optimal, timings=timings, info=info,
+        return MatchResult(self.name, optimal=optimal, timings=timings, info=info,
                            ambiguity=cand.ambiguity, n_hypotheses=len(cand.hypotheses),
                            score=score, **fields)
 

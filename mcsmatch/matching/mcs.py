@@ -35,6 +35,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from .._deadline import expired, share
 from ..association import (
     BYTES_PER_EDGE,
     AssociationParams,
@@ -50,7 +51,8 @@ from .base import AcceptanceParams, BaseMatcher
 from .protocol import Ambiguity, Candidates, Hypothesis
 from .registry import register_matcher
 
-__all__ = ["MCSParams", "MCSMatcher", "GRAPH_EDGES_PER_SECOND"]
+__all__ = ["MCSParams", "MCSMatcher", "GRAPH_EDGES_PER_SECOND", "GRAPH_TIME_SHARE",
+           "GRAPH_HARD_SHARE"]
 
 #: Association-graph edges built per second, for the time budget: measured about 28 million/s on
 #: a quiet machine (1.38 M edges at 100x100 points in ~50 ms); 10 million leaves room for a loaded
@@ -60,6 +62,13 @@ GRAPH_EDGES_PER_SECOND = 10_000_000
 #: pose and the verification get the rest. 0.3: on the 100x100 benchmark scenes the graph takes
 #: about a third of the match.
 GRAPH_TIME_SHARE = 0.3
+#: The graph's hard stop (issue 10: limits that hold under load): past this share of the time
+#: limit the edge join stops and the edges are cut to what the CSR assembly can build in time
+#: (:func:`~mcsmatch.association.build_association_graph`'s ``deadline``), and the sizing
+#: stops reducing; the graph is then a subgraph, the result not optimal. 0.6: twice the
+#: planned share, so a quiet machine (where the sized graph takes about half its planned
+#: share) never reaches it, and the clique search keeps 40 % of the limit on a loaded one.
+GRAPH_HARD_SHARE = 0.6
 
 def _nearest_points(fs: FeatureSet, k: int) -> NDArray[np.int64]:
     """Indices of the ``k`` points nearest the sensor (the most precise), in index order."""
@@ -93,12 +102,14 @@ def _sampled_edges(ref: FeatureSet, query: FeatureSet, assoc: AssociationParams)
 
 
 def _reduce_to_budget(ref: FeatureSet, query: FeatureSet, assoc: AssociationParams,
-                      max_edges: int) -> tuple[NDArray[np.int64], NDArray[np.int64], int] | None:
+                      max_edges: int, deadline: float | None = None
+                      ) -> tuple[NDArray[np.int64], NDArray[np.int64], int] | None:
     """The nearest points of each scan whose graph fits ``max_edges`` (lines all kept).
 
     Returns ``(ref point ids, query point ids, exact edge count)``, or None when even three points
-    each do not fit. The edge count grows as ``k^4``: a first ``k`` from the sampled estimate, then
-    exact counts, shrinking ``k`` by a tenth until it fits (usually once or twice).
+    each do not fit, or when ``deadline`` passes before a fitting size is found. The edge count
+    grows as ``k^4``: a first ``k`` from the sampled estimate, then exact counts, shrinking ``k``
+    by a tenth until it fits (usually once or twice).
     """
     n = max(ref.n_points, query.n_points)
     approx = _sampled_edges(ref, query, assoc)
@@ -110,9 +121,14 @@ def _reduce_to_budget(ref: FeatureSet, query: FeatureSet, assoc: AssociationPara
                                        query.subset(iq, np.arange(query.n_lines)), assoc)
         if e <= max_edges:
             return ir, iq, e
-        if k == 3:
+        if k == 3 or expired(deadline):
             return None
         k = max(3, min(k - 1, int(k * 0.9 * (max_edges / e) ** 0.25) if max_edges > 0 else 3))
+
+
+def _timed_out(stats: dict[str, Any], step: str) -> None:
+    """Record in ``stats["timed_out"]`` that ``step`` was cut by the deadline."""
+    stats["timed_out"] = ", ".join(filter(None, (stats.get("timed_out"), step)))
 
 
 def _combined(point_ids: NDArray[np.int64], fs: FeatureSet) -> NDArray[np.int64]:
@@ -256,6 +272,9 @@ class MCSMatcher(BaseMatcher):
         accepted_clique = None
         tried = 0
         for attempt in range(1 + p.max_retries):
+            if attempt and expired(deadline):
+                _timed_out(stats, "retries")
+                break
             tc = time.perf_counter()
             avoid = sorted(rejected) if rejected else None
             res = max_clique(graph, solver=p.solver, time_limit=remaining(), seed=p.seed,
@@ -290,6 +309,9 @@ class MCSMatcher(BaseMatcher):
         if accepted_clique is not None and p.n_hypotheses > 1:
             used = set(accepted_clique.vertices.tolist())
             for _ in range(p.n_hypotheses - 1):
+                if expired(deadline):
+                    _timed_out(stats, "hypotheses")
+                    break
                 tc = time.perf_counter()
                 alt = max_clique(graph, solver=p.solver, time_limit=remaining(), seed=p.seed,
                                  workers=p.workers, avoid=sorted(used),
@@ -313,7 +335,8 @@ class MCSMatcher(BaseMatcher):
         if p.check_ambiguity and accepted_clique is not None:
             ambiguity = self._ambiguity(graph, ref, query, accepted_clique,
                                         hypotheses[0].T_ref_query, remaining())
-        return Candidates(tuple(hypotheses), optimal=optimal and ref_map is None and exact,
+        return Candidates(tuple(hypotheses), optimal=optimal and ref_map is None and exact
+                          and "timed_out" not in stats,
                           timings=timings, ambiguity=ambiguity, stats=stats, n_tried=tried)
 
     def _graph(self, ref: FeatureSet, query: FeatureSet, t0: float, deadline: float | None,
@@ -344,10 +367,15 @@ class MCSMatcher(BaseMatcher):
                 approx = _sampled_edges(ref, query, p.association)
                 edges = (int(approx) if approx > 4 * max_edges
                          else estimate_association_edges(ref, query, p.association))
+        hard = share(t0, deadline, GRAPH_HARD_SHARE)
         if edges > max_edges:
-            kept = _reduce_to_budget(ref, query, p.association, max(max_edges, 0))
+            kept = _reduce_to_budget(ref, query, p.association, max(max_edges, 0), hard)
             if kept is None:
-                stats["reduced"] = f"graph of {edges:,} edges over budget even at 3 points"
+                if expired(hard):
+                    stats["timed_out"] = "graph sizing"
+                    stats["reduced"] = f"graph of {edges:,} edges: no size found in time"
+                else:
+                    stats["reduced"] = f"graph of {edges:,} edges over budget even at 3 points"
                 return None
             ir, iq, e = kept
             stats["reduced"] = (f"{ref.n_points}x{query.n_points} points -> {ir.size}x{iq.size} "
@@ -359,8 +387,11 @@ class MCSMatcher(BaseMatcher):
             edges = e
         # `edges` bounds this graph's edges (the O(1) bound or the exact count) and fits the
         # memory budget (max_edges): the build need not count them again
-        graph = build_association_graph(ref, query, p.association, n_edges=edges)
-        return graph, ref, query, ref_map, query_map, True
+        graph = build_association_graph(ref, query, p.association, n_edges=edges,
+                                        deadline=hard)
+        if not graph.complete:
+            stats["timed_out"] = "graph"
+        return graph, ref, query, ref_map, query_map, graph.complete
 
     def _consistent_pose(self, ref: FeatureSet, query: FeatureSet,
                          corr: NDArray[np.int64]) -> tuple[Pose2D | None, NDArray[np.int64]]:

@@ -51,6 +51,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from .._deadline import expired
 from ..features import FeatureSet, OrientedKind
 from ..geometry import Pose2D, wrap_angle
 from ..scan import Scan
@@ -139,6 +140,18 @@ class SingleParams:
         off, the shared rule alone; the global localisation sets it).
     seed : int
         Seeds the subset draws (results are reproducible).
+    time_limit : float or None
+        Seconds for the whole match after feature extraction (issue 10: limits that hold). The
+        search is not sized beforehand (it is at most ``max_hypotheses`` candidates); the
+        deadline is a hard stop read between steps: after each batch of candidates (the first
+        batch is always evaluated), before the sub-sampling, and before each verification
+        after the first. At the stop the best so far goes on to verification and acceptance,
+        ``info["timed_out"]`` says which step stopped and the result is not optimal. Default
+        1.0 s, as for the other matchers: a scan pair takes a few ms and one query against a
+        whole Intel map at most about 0.25 s on a loaded machine, so it binds only on a far
+        larger map or a machine far slower than that. ``None``: unbounded. The one-time index
+        of a feature set (its KD-trees, cached per set: a map is indexed once) is built before
+        the clock can stop it.
     """
 
     max_hypotheses: int = 2000
@@ -164,8 +177,13 @@ class SingleParams:
     single_min_score: float = 0.6
     min_score: float = 0.0
     seed: int = 0
+    time_limit: float | None = 1.0
 
     def __post_init__(self) -> None:
+        t = self.time_limit
+        if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float))
+                              or not (math.isfinite(t) and t > 0)):
+            raise ValueError(f"SingleParams.time_limit must be positive (or None), got {t!r}")
         for name in ("max_hypotheses", "subsample_size", "n_scored", "n_score_points",
                      "pair_neighbours", "batch_size"):
             value = getattr(self, name)
@@ -452,7 +470,9 @@ class Hypotheses:
         True for the hypotheses from sub-sampled support (Algorithm 1), False for the raw
         frame-to-frame one.
     capped : bool
-        Whether ``max_hypotheses`` cut the candidate list.
+        Whether ``max_hypotheses``, the stopping rule or the deadline cut the candidate list.
+    timed_out : str
+        Which steps the deadline cut (``""``: none).
     """
 
     poses: NDArray[np.float64]
@@ -463,6 +483,7 @@ class Hypotheses:
     kind: NDArray[np.int64]
     subsampled: NDArray[np.bool_]
     capped: bool
+    timed_out: str = ""
 
     def __len__(self) -> int:
         return int(self.poses.shape[0])
@@ -624,6 +645,10 @@ class SingleMatcher(BaseMatcher):
             raise TypeError("pass either params= or SingleParams fields, not both")
         self.params = params if params is not None else SingleParams(**fields)
 
+    @property
+    def time_limit(self) -> float | None:
+        return self.params.time_limit
+
     def candidates(self, ref: FeatureSet, query: FeatureSet, *,
                    deadline: float | None = None) -> Candidates:
         """The three best distinct hypotheses (module docstring, steps 1-5), best first.
@@ -632,19 +657,25 @@ class SingleMatcher(BaseMatcher):
         the sensor-model score); this is the protocol's search alone.
         """
         timings: dict[str, float] = {}
-        hyps = self.hypotheses(ref, query, timings=timings)
+        hyps = self.hypotheses(ref, query, timings=timings, deadline=deadline)
         order = _distinct_best(hyps, hyps.combined(self.params.score_weight),
                                self.acceptance.d_max)
+        stats: dict[str, Any] = {"hypotheses": len(hyps)}
+        if hyps.timed_out:
+            stats["timed_out"] = hyps.timed_out
         return Candidates(tuple(Hypothesis(Pose2D.from_xytheta(hyps.poses[i]),
                                            support=int(hyps.verified[i])) for i in order),
-                          optimal=not hyps.capped, timings=timings,
-                          stats={"hypotheses": len(hyps)}, n_tried=len(hyps))
+                          optimal=not hyps.capped, timings=timings, stats=stats,
+                          n_tried=len(hyps))
 
     def hypotheses(self, ref: FeatureSet, query: FeatureSet, *,
-                   timings: dict[str, float] | None = None) -> Hypotheses:
+                   timings: dict[str, float] | None = None,
+                   deadline: float | None = None) -> Hypotheses:
         """Every pose hypothesis the match evaluates, with its verification count and score.
 
         Steps 1-5 of the module docstring, without the final verification and acceptance.
+        ``deadline`` (a :func:`time.perf_counter` instant): no batch of candidates after the
+        first, and no sub-sampling, starts after it (``timed_out`` and ``capped`` say so).
         """
         p = self.params
         acc = self.acceptance
@@ -664,7 +695,11 @@ class SingleMatcher(BaseMatcher):
         stop_verified = max(acc.min_matches, math.ceil(p.stop_fraction * n_q_feat))
         parts_p, parts_v, parts_s, done = [], [], [], 0
         t_score = 0.0
+        timed_out: list[str] = []
         for start in range(0, order.size, p.batch_size):
+            if start and expired(deadline):
+                timed_out.append("candidate batches")
+                break
             b = order[start:start + p.batch_size]
             poses_b = _compose(ri.frames[ra_a[b]], qi.frames[qa_a[b]])
             ver_b = _count_verified(ri, query, poses_b, acc)
@@ -694,7 +729,11 @@ class SingleMatcher(BaseMatcher):
         kinds = ri.kinds[ra_a]
         sub = np.zeros(poses.shape[0], dtype=bool)
         # --- Algorithm 1: sub-sample the support of the best oriented correspondences -------
-        if p.n_subsamples and query.oriented is not None and poses.shape[0]:
+        if p.n_subsamples and query.oriented is not None and poses.shape[0] \
+                and expired(deadline):
+            timed_out.append("sub-sampling")
+            capped = True
+        elif p.n_subsamples and query.oriented is not None and poses.shape[0]:
             comb = verified + p.score_weight * np.nan_to_num(score, nan=0.0)
             cand = [int(i) for i in np.argsort(-comb, kind="stable") if kinds[i] < PAIR_KIND]
             rng = np.random.default_rng(p.seed)
@@ -720,7 +759,8 @@ class SingleMatcher(BaseMatcher):
                 kinds = np.concatenate([kinds, ri.kinds[np.concatenate(new_r)]])
                 sub = np.concatenate([sub, np.ones(np_.shape[0], dtype=bool)])
         timings["subsample"] = time.perf_counter() - t3
-        return Hypotheses(poses, verified, score, ra_a, qa_a, kinds, sub, bool(capped))
+        return Hypotheses(poses, verified, score, ra_a, qa_a, kinds, sub, bool(capped),
+                          ", ".join(timed_out))
 
     def _usable_pair(self, ref: FeatureSet, query: FeatureSet) -> bool:
         if ref.oriented is not None and query.oriented is not None and len(ref.oriented) \
@@ -752,8 +792,10 @@ class SingleMatcher(BaseMatcher):
             return MatchResult(self.name, False, empty, None, 0, True, timings,
                                reason="fewer than 3 usable features and no oriented feature")
         p, acc = self.params, self.acceptance
-        hyps = self.hypotheses(ref_f, query_f, timings=timings)
+        deadline = None if p.time_limit is None else time.perf_counter() + p.time_limit
+        hyps = self.hypotheses(ref_f, query_f, timings=timings, deadline=deadline)
         info: dict[str, Any] = {"hypotheses": len(hyps), "capped": hyps.capped}
+        timed_out = [hyps.timed_out] if hyps.timed_out else []
         if not len(hyps):
             timings["total"] = time.perf_counter() - t0
             return MatchResult(self.name, False, empty, None, 0, not hyps.capped, timings,
@@ -765,7 +807,11 @@ class SingleMatcher(BaseMatcher):
         best = None
         reach = _reach(query_f) + acc.d_max
         chosen = _distinct_best(hyps, comb, acc.d_max)
-        for i in chosen:
+        for n_done, i in enumerate(chosen):
+            if n_done and expired(deadline):   # the first is always verified
+                timed_out.append(f"{len(chosen) - n_done} hypotheses not verified")
+                chosen = chosen[:n_done]
+                break
             T0 = Pose2D.from_xytheta(hyps.poses[i])
             local, keep_p, keep_l = _crop(ref_f, T0, reach)
             T, corr, rms = verify_pose(local, query_f, T0, acc)
@@ -824,7 +870,10 @@ class SingleMatcher(BaseMatcher):
         timings["total"] = time.perf_counter() - t0
         if warm:
             timings["warmup"] = warm
-        return MatchResult(self.name, accepted, corr, T, n, not hyps.capped, timings,
+        if timed_out:
+            info["timed_out"] = ", ".join(timed_out)
+        return MatchResult(self.name, accepted, corr, T, n,
+                           not hyps.capped and not timed_out, timings,
                            reason=reason, rms=rms, gate=gate, info=info,
                            n_hypotheses=len(chosen), nfa=nfa, chance=chance)
 

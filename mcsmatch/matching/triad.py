@@ -36,13 +36,15 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from .._deadline import Chunks, share
 from ..features import FeatureSet
 from ..pose import fit_rigid_transform
 from .base import AcceptanceParams, BaseMatcher, Candidates, Hypothesis
 from .registry import register_matcher
 
 __all__ = ["TriadParams", "TriadMatcher", "triad_list", "match_triads", "match_triads_bruteforce",
-           "count_triad_matches", "TRIADS_PER_SECOND", "TRIAD_MATCHES_PER_SECOND"]
+           "count_triad_matches", "TRIADS_PER_SECOND", "TRIAD_MATCHES_PER_SECOND",
+           "TRIAD_COUNT_SHARE", "TRIAD_CHUNK"]
 
 #: Triads (of both scans) generated and matched per second, for the time budget: about 250,000
 #: measured at 80 points on a quiet machine (82,160 triads per scan, ~0.3 s per match, ties
@@ -51,6 +53,16 @@ TRIADS_PER_SECOND = 100_000
 #: Matching triad pairs listed, voted and posed per second: about 2 million measured on a quiet
 #: machine; 500,000 for a loaded one. A quarter of the time left goes to them.
 TRIAD_MATCHES_PER_SECOND = 500_000
+#: Share of the time limit after which the counting of triad matches stops (the hard stop on a
+#: machine slower than the rates above): the points are then halved and counted again until the
+#: limit. 0.75: on a quiet machine the counting of the sized problem takes up to about half the
+#: limit (0.47 s of a 1 s limit at 1,000 points: three counts, the first of 2 million matches at
+#: 53 points), so it stops there only when the machine runs at two thirds of that speed or less.
+TRIAD_COUNT_SHARE = 0.75
+#: Query triads in the first chunk of the counting and the matching under a deadline (then
+#: sized by time to about 10 ms each, :class:`~mcsmatch._deadline.Chunks`; the deadline is read
+#: between chunks; triples to list: four times this). Without a deadline: one chunk.
+TRIAD_CHUNK = 1024
 
 # the six labellings of a triangle's vertices, as permutations of (a, b, c)
 _PERMS = np.array(list(itertools.permutations(range(3))), dtype=np.int64)
@@ -74,10 +86,18 @@ class TriadParams:
         Number of top-three mapping sets tried (1 = the paper's single choice).
     time_limit : float or None
         Seconds for the search and verification (after feature extraction). The paper has no
-        limit; without one, 150 points took 8.6 s and 200 a MemoryError. The search cannot stop
-        midway, so it is sized beforehand: only the points nearest the sensor are used, as many
-        as give at most :data:`TRIADS_PER_SECOND` x 0.5 x the limit triads, and ``stats["reduced"]``
-        says so. Default 1.0 s, as for the MCS matcher; ``None``: unbounded (memory still is).
+        limit; without one, 150 points took 8.6 s and 200 a MemoryError. The problem is sized
+        beforehand, from fixed rates so that the same input gives the same answer on a quiet
+        machine: only the points nearest the sensor are used, as many as give at most
+        :data:`TRIADS_PER_SECOND` x 0.5 x the limit triads, and ``stats["reduced"]`` says so.
+        A hard stop then holds the limit on a loaded machine (issue 10): the listing of triads
+        and the counting of their matches stop at :data:`TRIAD_COUNT_SHARE` of the limit (the
+        points are halved and listed and counted again, until the limit; a second stop gives
+        no candidate), the matching of triads at the limit, chunk by chunk
+        (:data:`TRIAD_CHUNK`), with the votes of the triads matched so far; verification
+        checks every hypothesis after the first only before the limit. ``stats["timed_out"]``
+        says which step stopped, and the result is not optimal. Default 1.0 s, as for the MCS
+        matcher; ``None``: unbounded (memory still is).
     max_triad_matches : int
         Memory budget: at most this many matching triad pairs (counted before they are listed,
         ``cKDTree.count_neighbors``); over it, or over what a quarter of the time left allows at
@@ -147,11 +167,12 @@ def triad_list(points: NDArray[np.float64], *, tie_tolerance: float = 0.0) -> Tr
 
     Complexity: O(N^3) time and memory (C(N, 3) triads).
     """
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    n = pts.shape[0]
-    if n < 3:
-        return TriadList(np.empty((0, 3), np.int64), np.empty((0, 3)), np.empty(0))
-    combos = _combinations3(n)
+    return _triad_list(points, tie_tolerance, None)[0]
+
+
+def _labellings(pts: NDArray[np.float64], combos: NDArray[np.int64], tie_tolerance: float
+                ) -> list[NDArray[np.int64]]:
+    """The canonical labelling of each combo, then (with ties) each tied labelling per perm."""
     # side opposite each vertex of the combo (a, b, c): |bc|, |ac|, |ab|
     pa, pb, pc = pts[combos[:, 0]], pts[combos[:, 1]], pts[combos[:, 2]]
     opposite = np.column_stack([np.hypot(*(pc - pb).T), np.hypot(*(pc - pa).T),
@@ -171,42 +192,102 @@ def triad_list(points: NDArray[np.float64], *, tie_tolerance: float = 0.0) -> Tr
             cand = t_combos[:, perm][ok]
             canonical = kji[tie][ok][:, ::-1]
             vertices.append(cand[np.any(cand != canonical, axis=1)])
-    v = np.concatenate(vertices)
+    return vertices
+
+
+def _triad_list(points: NDArray[np.float64], tie_tolerance: float, deadline: float | None
+                ) -> tuple[TriadList, bool]:
+    """``(triad_list(...), complete)``: with a ``deadline``, the triples are labelled in chunks
+    (:class:`~mcsmatch._deadline.Chunks`) and past it the listing stops (``complete`` False,
+    an empty list)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    n = pts.shape[0]
+    if n < 3:
+        return TriadList(np.empty((0, 3), np.int64), np.empty((0, 3)), np.empty(0)), True
+    parts: list[list[NDArray[np.int64]]] = []
+    if deadline is None or math.comb(n, 3) <= 4 * TRIAD_CHUNK:
+        parts.append(_labellings(pts, _combinations3(n), tie_tolerance))
+        complete = True
+    else:
+        # the triples by blocks of their first two indices (lexicographic, as _combinations3
+        # lists them), never all at once: C(n, 3) index triples alone outgrow a loaded second
+        pi, pj = np.triu_indices(n, 1)
+        chunks = Chunks(pi.shape[0], deadline, first=64)
+        for p0, p1 in chunks:
+            i, j = pi[p0:p1], pj[p0:p1]
+            cnt = n - 1 - j
+            kk = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt) \
+                + np.repeat(j + 1, cnt)
+            combos = np.column_stack([np.repeat(i, cnt), np.repeat(j, cnt), kk]).astype(np.int64)
+            parts.append(_labellings(pts, combos, tie_tolerance))
+        complete = chunks.complete
+    if not complete:   # the caller cannot use part of a list: no time spent on its sides
+        return TriadList(np.empty((0, 3), np.int64), np.empty((0, 3)), np.empty(0)), False
+    # every chunk's canonical labellings first, then each perm's: the order of one pass
+    v = np.concatenate([part[slot] for slot in range(len(parts[0])) for part in parts])
     a, b, c = pts[v[:, 0]], pts[v[:, 1]], pts[v[:, 2]]
     u, w = b - a, c - a
     sides = np.column_stack([np.hypot(*u.T), np.hypot(*w.T), np.hypot(*(c - b).T)])
     angle = np.arctan2(u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0], np.sum(u * w, axis=1))
     by_shortest = np.argsort(sides[:, 0], kind="stable")
-    return TriadList(v[by_shortest], sides[by_shortest], angle[by_shortest])
+    return TriadList(v[by_shortest], sides[by_shortest], angle[by_shortest]), complete
 
 
-def match_triads(ref: TriadList, query: TriadList, params: TriadParams) -> NDArray[np.int64]:
+def match_triads(ref: TriadList, query: TriadList, params: TriadParams, *,
+                 deadline: float | None = None) -> NDArray[np.int64]:
     """Every pair (ref triad, query triad) within tolerance, as ``(P, 2)`` triad indices.
 
     All three sides within ``distance_tolerance`` (a KD-tree in the Chebyshev metric over the
-    sides) and the signed angles within ``angle_tolerance``. Complexity O(T log T + P).
+    sides) and the signed angles within ``angle_tolerance``. Complexity O(T log T + P). With
+    a ``deadline`` (a :func:`time.perf_counter` instant) the query triads are taken in chunks
+    sized to about 10 ms each (:class:`~mcsmatch._deadline.Chunks`, from :data:`TRIAD_CHUNK`)
+    and only the pairs of the chunks started before it are returned.
     """
+    return _match_triads(ref, query, params, deadline)[0]
+
+
+def _match_triads(ref: TriadList, query: TriadList, params: TriadParams,
+                  deadline: float | None) -> tuple[NDArray[np.int64], bool]:
+    """:func:`match_triads` and whether every chunk was done (False: stopped at ``deadline``)."""
     if len(ref) == 0 or len(query) == 0:
-        return np.empty((0, 2), dtype=np.int64)
+        return np.empty((0, 2), dtype=np.int64), True
     tree_r = cKDTree(ref.sides)
-    tree_q = cKDTree(query.sides)
-    found = tree_r.sparse_distance_matrix(tree_q, params.distance_tolerance, p=np.inf,
-                                          output_type="ndarray")
-    if found.size == 0:
-        return np.empty((0, 2), dtype=np.int64)
-    r_idx, q_idx = found["i"].astype(np.int64), found["j"].astype(np.int64)
-    dang = np.abs(np.angle(np.exp(1j * (ref.angle[r_idx] - query.angle[q_idx]))))
-    keep = dang <= params.angle_tolerance
-    return np.column_stack([r_idx[keep], q_idx[keep]])
+    parts = []
+    chunks = Chunks(len(query), deadline, first=TRIAD_CHUNK)
+    for c0, c1 in chunks:
+        found = tree_r.sparse_distance_matrix(cKDTree(query.sides[c0:c1]),
+                                              params.distance_tolerance, p=np.inf,
+                                              output_type="ndarray")
+        if found.size == 0:
+            continue
+        r_idx, q_idx = found["i"].astype(np.int64), found["j"].astype(np.int64) + c0
+        dang = np.abs(np.angle(np.exp(1j * (ref.angle[r_idx] - query.angle[q_idx]))))
+        keep = dang <= params.angle_tolerance
+        parts.append(np.column_stack([r_idx[keep], q_idx[keep]]))
+    if not parts:
+        return np.empty((0, 2), dtype=np.int64), chunks.complete
+    return (parts[0] if len(parts) == 1 else np.concatenate(parts)), chunks.complete
 
 
 def count_triad_matches(ref: TriadList, query: TriadList, params: TriadParams) -> int:
     """How many triad pairs have all three sides within tolerance (an upper bound on
     :func:`match_triads`, which also checks the angle), without listing them. O(T log T)."""
+    return _count_triad_matches(ref, query, params, None)[0]
+
+
+def _count_triad_matches(ref: TriadList, query: TriadList, params: TriadParams,
+                         deadline: float | None) -> tuple[int, bool]:
+    """``(count, complete)`` of :func:`count_triad_matches`, chunk by chunk of the query
+    triads; at ``deadline`` it stops (``complete`` False) with the count of the chunks done."""
     if len(ref) == 0 or len(query) == 0:
-        return 0
-    return int(cKDTree(ref.sides).count_neighbors(cKDTree(query.sides),
-                                                  params.distance_tolerance, p=np.inf))
+        return 0, True
+    tree_r = cKDTree(ref.sides)
+    total = 0
+    chunks = Chunks(len(query), deadline, first=TRIAD_CHUNK)
+    for c0, c1 in chunks:
+        total += int(tree_r.count_neighbors(cKDTree(query.sides[c0:c1]),
+                                            params.distance_tolerance, p=np.inf))
+    return total, chunks.complete
 
 
 def match_triads_bruteforce(ref: TriadList, query: TriadList,
@@ -340,13 +421,30 @@ class TriadMatcher(BaseMatcher):
         if deadline is not None:
             max_pairs = min(max_pairs, int(0.25 * max(deadline - t0, 0.0)
                                            * TRIAD_MATCHES_PER_SECOND))
+        # the hard stop (issue 10): the sizing above is deterministic, from fixed rates; on a
+        # loaded machine the counting stops at TRIAD_COUNT_SHARE of the limit, the matching at it
+        count_deadline = share(t0, deadline, TRIAD_COUNT_SHARE)
+        timed_out: list[str] = []
         while True:
             ref_sel, query_sel = self._select(ref, cap), self._select(query, cap)
             ref_pts, query_pts = ref.points[ref_sel], query.points[query_sel]
-            tri_r = triad_list(ref_pts, tie_tolerance=p.distance_tolerance)
-            tri_q = triad_list(query_pts, tie_tolerance=0.0)
-            n_pairs = count_triad_matches(tri_r, tri_q, p)
+            tri_r, listed_r = _triad_list(ref_pts, p.distance_tolerance, count_deadline)
+            tri_q, listed_q = _triad_list(query_pts, 0.0, count_deadline)
+            n_pairs, counted = (_count_triad_matches(tri_r, tri_q, p, count_deadline)
+                                if listed_r and listed_q else (0, False))
             k = max(len(ref_sel), len(query_sel))
+            if not counted:
+                # the machine is slower than the planned rate: halve the points (a 64th of the
+                # matches, k^6) and count again, now until the limit itself; a second timeout
+                # gives no candidate
+                timed_out.append("triad listing and counting")
+                if count_deadline == deadline or k <= 3:
+                    stats["timed_out"] = ", ".join(timed_out)
+                    return Candidates((), optimal=False, stats=stats,
+                                      timings={"triads": time.perf_counter() - t0})
+                count_deadline = deadline
+                cap = max(3, min(k - 1, k // 2))
+                continue
             if n_pairs <= max_pairs or k <= 3:
                 break
             # matches grow as k^6: shrink to the budget, by at least one point
@@ -359,7 +457,11 @@ class TriadMatcher(BaseMatcher):
         if n_pairs > max_pairs:  # three points each still too many: identical points
             stats["reduced"] = f"{n_pairs:,} triad matches even at 3 points: degenerate input"
             return Candidates((), optimal=False, timings={"triads": t1 - t0}, stats=stats)
-        pairs = match_triads(tri_r, tri_q, p)
+        pairs, matched = _match_triads(tri_r, tri_q, p, deadline)
+        if not matched:
+            timed_out.append("triad matching")
+        if timed_out:
+            stats["timed_out"] = ", ".join(timed_out)
         t2 = time.perf_counter()
         M = vote_matrix(tri_r, tri_q, pairs, len(ref_pts), len(query_pts))
         hypotheses: list[Hypothesis] = []
@@ -374,7 +476,8 @@ class TriadMatcher(BaseMatcher):
         t3 = time.perf_counter()
         stats.update(n_triads_ref=len(tri_r), n_triads_query=len(tri_q),
                      n_triad_matches=int(pairs.shape[0]), max_votes=int(M.max(initial=0)))
-        return Candidates(tuple(hypotheses), optimal="reduced" not in stats,
+        return Candidates(tuple(hypotheses),
+                          optimal="reduced" not in stats and "timed_out" not in stats,
                           timings={"triads": t1 - t0, "triad_matching": t2 - t1,
                                    "votes_pose": t3 - t2},
                           stats=stats, n_tried=len(hypotheses))
