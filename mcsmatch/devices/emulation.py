@@ -215,8 +215,8 @@ class SentScan:
 class SimulatedScans:
     """Scans rendered by :mod:`mcsmatch.simulator` along its corridor route (a :data:`ScanSource`).
 
-    The device's scan ``k`` is taken at time ``t = k / scan_rate_hz`` with the robot at arc
-    length ``speed * t`` along ``corridor_world(seed).route`` (the weaving path of
+    The device's scan ``k`` is taken at time ``t = start_time + k / scan_rate_hz`` with the robot
+    at arc length ``speed * t`` along ``corridor_world(seed).route`` (the weaving path of
     :func:`~mcsmatch.simulator.simulate_run`, looping forever), people walking as at time ``t``,
     and the beam angles the device asks for. Poses come from
     :func:`~mcsmatch.simulator.route_poses` directly, so start-up costs milliseconds rather than
@@ -236,14 +236,21 @@ class SimulatedScans:
         Range noise (metres, 1 sigma).
     error_rate : float
         Probability of an erroneous (NaN) reading, which the device sends as an error code.
+    start_time : float
+        Route time (s) of scan 0: the robot starts ``speed * start_time`` metres along the route
+        (default 0, the route's start), so a short session can be placed anywhere on it.
     """
 
     def __init__(self, seed: int = 0, *, scan_rate_hz: float = 75.0, speed: float = 0.4,
-                 max_range: float = 30.0, range_sigma: float = 0.01, error_rate: float = 0.002):
+                 max_range: float = 30.0, range_sigma: float = 0.01, error_rate: float = 0.002,
+                 start_time: float = 0.0):
         from .. import simulator  # imported lazily: the protocol layers do not need it
 
         if not (scan_rate_hz > 0 and speed >= 0):
             raise DeviceError("scan_rate_hz must be > 0 and speed >= 0")
+        if not (math.isfinite(start_time) and start_time >= 0):
+            raise DeviceError(f"start_time must be a finite time >= 0 (s), got {start_time!r}")
+        self._start = float(start_time)
         self._sim = simulator
         self._world = simulator.corridor_world(seed=seed)
         self._rng = np.random.default_rng(seed)
@@ -259,7 +266,7 @@ class SimulatedScans:
         return self._sim.route_poses(self._world, [self._speed * t])[0]
 
     def __call__(self, k: int, angles: NDArray[np.float64]) -> tuple[NDArray[np.float64], Pose2D]:
-        t = k / self._rate
+        t = self._start + k / self._rate
         pose = self.pose_at(t)
         n = int(angles.size)
         fov = float(angles[-1] - angles[0]) if n > 1 else 0.0
