@@ -36,6 +36,8 @@ from mcsmatch.devices.live import run_live, sim_map
 
 #: One lap of the corridor (s) at each emulator's default pace.
 LAP_SECONDS = {"sick": 360.0, "hokuyo": 180.0}
+#: The line rate each emulator's full scan rate needs (the URG is USB: no rate).
+FULL_RATE_BAUD = {"sick": 500000}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -63,7 +65,8 @@ def main(argv: list[str] | None = None) -> int:
     for protocol in [s.strip() for s in args.protocol.split(",") if s.strip()]:
         seconds = args.seconds if args.seconds is not None else LAP_SECONDS[protocol]
         report = run_live(map_path, out / protocol, protocol=protocol, seconds=seconds,
-                          seed=args.seed, start_time=args.start_time, backlog=args.backlog,
+                          seed=args.seed, start_time=args.start_time,
+                          baud=FULL_RATE_BAUD.get(protocol), backlog=args.backlog,
                           extra_args=shlex.split(args.capture_args))
         summary = report.summary()
         summary["command"] = " ".join(report.command)

@@ -38,7 +38,8 @@ def test_live_capture_map_recognitions_are_true(corridor_map, tmp_path):
     places: the real CLI recognises, and no recognition it prints is false."""
     path, tmap = corridor_map
     # route time 13 s: the robot starts 5.2 m along the route, in view of the first places
-    report = run_live(path, tmp_path, protocol="sick", seconds=6.0, seed=1, start_time=13.0)
+    report = run_live(path, tmp_path, protocol="sick", seconds=6.0, seed=1, start_time=13.0,
+                      baud=500000)
     assert report.scans_logged > 0 and report.unpaired == 0  # every logged scan has its truth
     assert report.scans_logged == report.scans_recognised + report.scans_skipped
     assert report.recognitions, "no place was recognised in the live run"
@@ -68,8 +69,12 @@ def test_judge_and_pairing_find_a_wrong_pose(corridor_map):
         sent.append(SentScan(seq=k, rendered=r, raw=np.zeros(361, np.int64), true_pose=pose))
         logged.append(Scan(ranges=np.round(r, 2),
                            angles=angles, max_range=81.83))
-    pairs = pair_log_with_sent(logged[1:], sent, tol=0.0056, max_range=81.83)
-    assert pairs == [1, 2]
+    assert pair_log_with_sent(logged[1:], sent) == [1, 2]
+    # a Hokuyo logs a slice of the steps it renders: the offset is found on the first pair
+    cut = [Scan(ranges=s.ranges[40:300], angles=s.angles[40:300], max_range=81.83)
+           for s in logged]
+    assert pair_log_with_sent(cut[1:], sent) == [1, 2]
+    pairs = pair_log_with_sent(logged[1:], sent)
     place = tmap["p1"]
     right = place.true_pose.inv() @ sent[2].true_pose
     recs = [Recognition(1, "p1", 8, 1.2, right),

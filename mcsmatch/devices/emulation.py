@@ -248,9 +248,8 @@ class SimulatedScans:
 
         if not (scan_rate_hz > 0 and speed >= 0):
             raise DeviceError("scan_rate_hz must be > 0 and speed >= 0")
-        if not (math.isfinite(start_time) and start_time >= 0):
-            raise DeviceError(f"start_time must be a finite time >= 0 (s), got {start_time!r}")
-        self._start = float(start_time)
+        self._start = 0.0
+        self.start_time = start_time
         self._sim = simulator
         self._world = simulator.corridor_world(seed=seed)
         self._rng = np.random.default_rng(seed)
@@ -260,6 +259,18 @@ class SimulatedScans:
         self._sigma = range_sigma
         self._error_rate = error_rate
         self._lasers: dict[tuple[int, float], object] = {}
+
+    @property
+    def start_time(self) -> float:
+        """Route time (s) of scan 0; settable before streaming (a finite time >= 0)."""
+        return self._start
+
+    @start_time.setter
+    def start_time(self, value: float) -> None:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not (math.isfinite(value) and value >= 0):
+            raise DeviceError(f"start_time must be a finite time >= 0 (s), got {value!r}")
+        self._start = float(value)
 
     def pose_at(self, t: float) -> Pose2D:
         """True pose ``T_world_robot`` at time ``t`` seconds."""

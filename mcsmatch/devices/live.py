@@ -251,15 +251,17 @@ def _log_ranges(scan) -> np.ndarray:
     return np.where(scan.no_return_mask, np.inf, np.where(scan.unknown_mask, np.nan, r))
 
 
-def pair_log_with_sent(log_scans: Sequence[Any], sent: Sequence[Any], *, tol: float,
-                       first_beam: int = 0, max_range: float = math.inf) -> list[int]:
+def pair_log_with_sent(log_scans: Sequence[Any], sent: Sequence[Any], *,
+                       tol: float = 0.0056, first_beam: int | None = None) -> list[int]:
     """For every logged scan, the position in ``sent`` of the emulator scan it is (-1: none).
 
-    A logged scan is the sent scan whose rendered ranges (from ``first_beam``) agree with the
-    logged ones within ``tol`` (half the device's unit plus the log's rounding) on every beam
-    both see. Scans arrive in order, so the search goes forward from the last pair: O(n) for a
-    capture that lost nothing. Consecutive renderings differ by the range noise (1 cm sigma) on
-    hundreds of beams, so a pair is never ambiguous.
+    A logged scan is the sent scan whose rendered ranges (from beam ``first_beam`` on) agree with
+    the logged ones within ``tol`` on every beam both hold a finite range for (at least a quarter
+    of the beams). The default 5.6 mm is the coarsest device unit's half (the LMS's cm) plus the
+    log's mm rounding. ``first_beam`` None: found on the first pair (a Hokuyo sends steps
+    ``amin..amax`` of its ``0..ares`` rendering) and kept. Scans arrive in order, so the search
+    goes forward from the last pair: O(n) for a capture that lost nothing. Consecutive renderings
+    differ by the range noise (1 cm sigma) on hundreds of beams, so a pair is never ambiguous.
     """
     pairs = []
     pos = 0
@@ -267,13 +269,19 @@ def pair_log_with_sent(log_scans: Sequence[Any], sent: Sequence[Any], *, tol: fl
         r = _log_ranges(scan)
         found = -1
         for j in range(pos, len(sent)):
-            g = np.asarray(sent[j].rendered, dtype=float)[first_beam: first_beam + r.size]
-            if g.size != r.size:
-                continue
-            g = np.where(g >= max_range, np.inf, g)
-            both = np.isfinite(r) & np.isfinite(g)
-            if both.sum() >= max(3, r.size // 4) and np.all(np.abs(r[both] - g[both]) <= tol):
-                found = j
+            g_all = np.asarray(sent[j].rendered, dtype=float)
+            offsets = (range(g_all.size - r.size + 1) if first_beam is None
+                       else (first_beam,))
+            for off in offsets:
+                g = g_all[off: off + r.size]
+                if g.size != r.size:
+                    continue
+                both = np.isfinite(r) & np.isfinite(g)
+                if both.sum() >= max(3, r.size // 4) and \
+                        np.all(np.abs(r[both] - g[both]) <= tol):
+                    found, first_beam = j, off
+                    break
+            if found >= 0:
                 break
         pairs.append(found)
         if found >= 0:
@@ -305,9 +313,9 @@ def judge(recognitions: Sequence[Recognition], tmap, log_scans: Sequence[Any],
 
 
 # -------------------------------------------------------------------------------- the run
-def run_live(map_path: str | os.PathLike, out_dir: str | os.PathLike, *,
-             protocol: str = "sick", seconds: float = 60.0, seed: int = 0,
-             start_time: float = 0.0, matcher: str = "mcs", backlog: int | None = None,
+def run_live(map_path: str | os.PathLike, out_dir: str | os.PathLike, protocol: str, *,
+             seconds: float = 60.0, seed: int = 0, start_time: float = 0.0,
+             baud: int | None = None, matcher: str = "mcs", backlog: int | None = None,
              extra_args: Sequence[str] = (), python: str | None = None,
              env: dict[str, str] | None = None, timeout: float | None = None) -> LiveReport:
     """Stream the simulated corridor from an emulator to ``mcsmatch capture --map`` and judge it.
@@ -318,9 +326,11 @@ def run_live(map_path: str | os.PathLike, out_dir: str | os.PathLike, *,
         A saved map of the corridor (:func:`sim_map`, then ``TopologicalMap.save``).
     out_dir : path
         Where the capture's log (``capture.log``) and output (``capture.out``) go.
-    protocol : {"sick", "hokuyo"}
-        ``sick``: an LMS200 at 500 kbit/s (RS-422), 180 degrees at 0.5 degree, its mirror rate
-        37.5 scans/s; ``hokuyo``: a URG-04LX on USB (682 beams, 10 scans/s).
+    protocol : str
+        A protocol of the table with an emulator, served as ``mcsmatch emulate`` serves it
+        (:func:`~mcsmatch.devices.pty.make_emulator`): the LMS200 (180 degrees at 0.5 degree,
+        its mirror rate 37.5 scans/s, reached at ``baud=500000``), the URG-04LX on USB (682
+        beams, 10 scans/s).
     seconds : float
         Recording time (``capture --seconds``).
     seed : int
@@ -329,6 +339,8 @@ def run_live(map_path: str | os.PathLike, out_dir: str | os.PathLike, *,
         Route time (s) of the emulator's first scan
         (:class:`~mcsmatch.devices.emulation.SimulatedScans`); 0: the route's start, as
         ``mcsmatch emulate`` streams it.
+    baud : int, optional
+        ``capture --baud`` (the LMS's full rate needs 500000; default: the CLI's).
     matcher : str
     backlog : int, optional
         ``capture --backlog`` (default: the CLI's).
@@ -353,32 +365,18 @@ def run_live(map_path: str | os.PathLike, out_dir: str | os.PathLike, *,
     from ..io.carmen import read_carmen
     from ..recognition import TopologicalMap
     from .emulation import SimulatedScans
-    from .hokuyo import HokuyoURGEmulator
-    from .pty import PtyServer
-    from .sick import SickLMSEmulator
+    from .pty import PtyServer, make_emulator
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / "capture.log"
     tmap = TopologicalMap.load(map_path)
-    if protocol == "sick":
-        # the source the emulator makes by default (emulation.default_source), moved along
-        emu: Any = SickLMSEmulator(SimulatedScans(seed, scan_rate_hz=75.0, max_range=30.0,
-                                                  start_time=start_time), seed=seed)
-        dev_args = ["--baud", "500000"]
-        tol, first, max_range = 0.005 + 0.0006, 0, 81.83
-    elif protocol == "hokuyo":
-        from .hokuyo import wire
-
-        p = wire.URG_04LX
-        emu = HokuyoURGEmulator(SimulatedScans(seed, scan_rate_hz=1.0 / p.scan_period,
-                                               max_range=p.dmax_mm / 1000.0,
-                                               start_time=start_time), seed=seed, usb=True)
-        dev_args = []
-        tol, first = 0.0005 + 0.0006, emu.params.amin
-        max_range = emu.params.dmax_mm / 1000.0
-    else:
-        raise DeviceError(f"run_live: protocol must be 'sick' or 'hokuyo', got {protocol!r}")
+    emu = make_emulator(protocol, seed=seed)
+    if start_time:
+        if not isinstance(getattr(emu, "source", None), SimulatedScans):
+            raise DeviceError(f"run_live: the {protocol} emulator does not render the simulator, "
+                              "so start_time cannot move it")
+        emu.source.start_time = start_time
     if env is None:
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parents[2])
@@ -387,7 +385,9 @@ def run_live(map_path: str | os.PathLike, out_dir: str | os.PathLike, *,
     srv = PtyServer(emu, seed=seed)
     cmd = [python or sys.executable, "-m", "mcsmatch.cli", "capture", "--port", srv.url,
            "--protocol", protocol, "--out", str(log_path), "--map", str(map_path),
-           "--matcher", matcher, "--seconds", f"{seconds:g}", *dev_args]
+           "--matcher", matcher, "--seconds", f"{seconds:g}"]
+    if baud is not None:
+        cmd += ["--baud", str(baud)]
     if backlog is not None:
         cmd += ["--backlog", str(backlog)]
     cmd += list(extra_args)
@@ -416,7 +416,7 @@ def run_live(map_path: str | os.PathLike, out_dir: str | os.PathLike, *,
     log = read_carmen(log_path)
     report.scans_logged = len(log.scans)
     report.scans_sent = len(sent)
-    pairs = pair_log_with_sent(log.scans, sent, tol=tol, first_beam=first, max_range=max_range)
+    pairs = pair_log_with_sent(log.scans, sent)
     report.unpaired = sum(p < 0 for p in pairs)
     report.recognitions = judge(parse_recognitions(lines), tmap, log.scans, sent, pairs)
     return report
