@@ -56,7 +56,7 @@ def run(args) -> dict:
 
     from mcsmatch.cli._common import executor_for
     from mcsmatch.io.carmen import read_carmen
-    from mcsmatch.localisation import GlobalMap, evaluate_localisation
+    from mcsmatch.localisation import GlobalMap, LocaliseParams, evaluate_localisation
     from mcsmatch.simulator import corridor_world, render_scan, simulate_run
 
     datasets = {}
@@ -81,8 +81,11 @@ def run(args) -> dict:
             for frac in FRACTIONS:
                 t0 = time.time()
                 qs = _queries(scans, args.every, args.query_step, frac, 1, rerender)
+                # one masked scan per query, no recent path: the figure is about what a
+                # single scan shows (LocaliseParams.history would bring unmasked scans)
                 out = evaluate_localisation(qs, every=args.every, matchers=MATCHERS, gmap=gmap,
-                                            executor=ex, jobs=args.jobs, log=label)
+                                            executor=ex, jobs=args.jobs, log=label,
+                                            params=LocaliseParams(history=0.0))
                 for r in out["results"]:
                     rows.append({"fraction": frac, **r})
                     print(f"{label:32s} visible {frac:4.2f} {r['matcher']:>6}: "

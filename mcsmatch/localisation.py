@@ -20,6 +20,13 @@ pose: accepted when the score reaches ``min_score``. This is what keeps the fals
 map of many look-alike offices: a wrong pose puts the query's readings where the map saw free
 space (conflicts).
 
+**The recent path** (:attr:`LocaliseParams.history`, default 16 m; a departure from "a scan",
+explained there): a robot that is lost keeps driving. The scans of its last metres of odometry
+path join the query: each proposes candidate poses of its own (computed once, when it was the
+newest scan), and every pooled pose is fitted with the readings of the whole path. One 180° scan
+of a symmetric corridor cannot tell the truth from the same corridor turned round or shifted
+along its length; the path behind it usually can.
+
 A localisation is **correct** when it is within 0.5 m and 0.2 rad of the query's true (corrected)
 pose (the issue's definition); ``false`` when accepted but not correct.
 """
@@ -893,6 +900,10 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
                           progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Build the map from every ``every``-th scan and localise every other scan against it.
 
+    Each query brings the scans of its last :attr:`LocaliseParams.history` metres of path
+    (:func:`recent_path`; the map's own scans left out, so that no query carries the map's
+    readings), as a robot that keeps driving would.
+
     The queries go in chunks (about four per worker, at least 16 queries each) through
     ``executor`` (anything with ``.submit`` or ``.map``; ``None``: in this process), in order,
     with the same results either way. ``progress(done, total)``, when given, is called after
@@ -906,8 +917,10 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
         ``map_places``, ``localised``, ``correct``, ``success_rate`` (correct / queries),
         ``false_rate`` (wrong / localised), ``median_ms``, ``p95_ms`` (wall time per query),
         plus ``median_cpu_ms``, ``p95_cpu_ms`` (process CPU time) and ``single_correspondence``
-        (accepted from one oriented correspondence). A record per query: scan index, distance
-        to the nearest map place, accepted, correct, errors, ms, fit, rival fit, reason.
+        (accepted from one oriented correspondence), ``history_m`` (metres of recent path
+        that joined each query, :attr:`LocaliseParams.history`). A record per query: scan
+        index, the earlier scans that joined it (``path_scans``), distance to the nearest map
+        place, accepted, correct, errors, ms, fit, rival fit, reason.
     """
     from .pose import pose_error
 
@@ -940,9 +953,10 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
                           None if jobs <= 1 else executor, on_done)
         results = [res for part in parts for res in part]
         records = []
-        for q, res in zip(queries, results, strict=True):
+        for (q, history), res in zip(tasks, results, strict=True):
             near = float(np.min(np.hypot(*(gmap.positions - [q.true_pose.x, q.true_pose.y]).T)))
-            rec: dict[str, Any] = {"scan": q.index, "nearest_place_m": near,
+            rec: dict[str, Any] = {"scan": q.index, "path_scans": len(history),
+                                   "nearest_place_m": near,
                                    "accepted": bool(res.accepted), "ms": 1000.0 * res.seconds,
                                    "cpu_ms": 1000.0 * res.cpu_seconds,
                                    "score": None if math.isnan(res.score) else res.score,
@@ -964,7 +978,8 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
         localised = sum(r["accepted"] for r in records)
         correct = sum(r["correct"] for r in records)
         out["results"].append({
-            "matcher": name, "log": log, "queries": len(records), "map_places": len(gmap),
+            "matcher": name, "log": log, "history_m": params.history,
+            "queries": len(records), "map_places": len(gmap),
             "localised": localised, "correct": correct,
             "success_rate": correct / len(records) if records else float("nan"),
             "false_rate": (localised - correct) / localised if localised else 0.0,
