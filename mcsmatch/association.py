@@ -554,22 +554,31 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
             "fewer features or a larger budget")
 
     # ---- vertices: compatible pairs, in (ref, query) order ------------------------------------
-    kr = ref.point_kinds.astype(np.int64)
-    kq = query.point_kinds.astype(np.int64)
-    if params.allow_edge_point:
-        point_ok = np.ones((pr, pq), dtype=bool)
+    if params.allow_edge_point and fr == pr + lr and fq == pq + lq and (
+            (lr == 0 and lq == 0) or (lr == ref.n_lines and lq == query.n_lines
+                                      and pr == 0 and pq == 0)):
+        # every (ref, query) feature pair is a vertex: the arrays np.nonzero would give
+        n_vertices = fr * fq
+        ref_feature = np.repeat(np.arange(fr, dtype=np.int64), fq)
+        query_feature = np.tile(np.arange(fq, dtype=np.int64), fr)
+        vid = np.arange(n_vertices, dtype=np.int32 if n_vertices < 2**31 else np.int64)
+        all_points_ok = True
     else:
-        point_ok = kr[:, None] == kq[None, :]
-    compat = np.zeros((fr, fq), dtype=bool)
-    compat[:pr, :pq] = point_ok
-    compat[pr:pr + lr, pq:pq + lq] = True
-    ref_feature, query_feature = np.nonzero(compat)
-    n_vertices = int(ref_feature.shape[0])
-    # flat (fr * fq) lookup table feature pair -> vertex id (-1: incompatible kinds)
-    vid = np.full(fr * fq, -1, dtype=np.int32 if n_vertices < 2**31 else np.int64)
-    vid[ref_feature * fq + query_feature] = np.arange(n_vertices, dtype=vid.dtype)
-
-    all_points_ok = bool(point_ok.all())
+        kr = ref.point_kinds.astype(np.int64)
+        kq = query.point_kinds.astype(np.int64)
+        if params.allow_edge_point:
+            point_ok = np.ones((pr, pq), dtype=bool)
+        else:
+            point_ok = kr[:, None] == kq[None, :]
+        compat = np.zeros((fr, fq), dtype=bool)
+        compat[:pr, :pq] = point_ok
+        compat[pr:pr + lr, pq:pq + lq] = True
+        ref_feature, query_feature = np.nonzero(compat)
+        n_vertices = int(ref_feature.shape[0])
+        # flat (fr * fq) lookup table feature pair -> vertex id (-1: incompatible kinds)
+        vid = np.full(fr * fq, -1, dtype=np.int32 if n_vertices < 2**31 else np.int64)
+        vid[ref_feature * fq + query_feature] = np.arange(n_vertices, dtype=vid.dtype)
+        all_points_ok = bool(point_ok.all())
     us: list[NDArray] = []
     vs: list[NDArray] = []
     complete, join_seconds = True, 0.0

@@ -75,7 +75,13 @@ def fit_rigid_transform(ref_points: ArrayLike, query_points: ArrayLike,
     return Pose2D(float(t[0]), float(t[1]), theta)
 
 
+_NO_PAIRS = np.empty((0, 2), dtype=np.int64)
+_NO_PAIRS.setflags(write=False)
+
+
 def _split(corr: NDArray[np.int64], ref: FeatureSet, query: FeatureSet):
+    if ref.n_lines == 0 and query.n_lines == 0:    # points only (the split below, shortcut)
+        return corr, _NO_PAIRS
     ref_is_line = corr[:, 0] >= ref.n_points
     q_is_line = corr[:, 1] >= query.n_points
     if np.any(ref_is_line != q_is_line):
@@ -168,6 +174,9 @@ def alignment_residuals(ref: FeatureSet, query: FeatureSet, correspondences: Arr
     with the query line mapped into the ref frame (the weighting of :func:`fit_pose`).
     """
     corr = np.asarray(correspondences, dtype=np.int64).reshape(-1, 2)
+    if ref.n_lines == 0:     # points only: the point branch below, without the masks
+        d = ref.points[corr[:, 0]] - T_ref_query.apply(query.points[corr[:, 1]])
+        return np.hypot(d[:, 0], d[:, 1])
     out = np.empty(corr.shape[0])
     is_line = corr[:, 0] >= ref.n_points
     pts = corr[~is_line]

@@ -6,7 +6,8 @@
  *      on a local bitset graph of the start's neighbourhood (each step adds the candidate with
  *      the most candidate neighbours);
  *   2. k-core pruning against the incumbent (a vertex of a clique of size best + 1 has degree
- *      >= best), iterated, O(E);
+ *      >= best), O(E): a queue of the vertices to drop up to QUEUE_PRUNE_MAX vertices,
+ *      cache-friendly sweeps beyond (the same k-core either way);
  *   3. a greedy sequential colouring of the remaining graph (vertices by non-increasing
  *      degree), O(E); vertices sorted by colour. Vertex v at position i can only extend to a
  *      clique of size colour(v) among positions <= i (MCQ's top level, Tomita 2003), so only
@@ -14,7 +15,9 @@
  *   4. per top-level vertex v (per-vertex decomposition): candidates N(v) among the earlier
  *      vertices; one vectorised round of core peeling (each candidate needs best - 1 neighbours
  *      among the candidates) with word popcounts over the global adjacency bitsets when they
- *      fit the memory budget, else with a marker scan of the CSR rows; the survivors, sorted by
+ *      fit the memory budget (built when the first top-level vertex is searched, so a search
+ *      settled by the colouring never builds them), else with a marker scan of the CSR rows
+ *      (the same counts); the survivors, sorted by
  *      that count, become a small local bitset graph, peeled again and bounded by a greedy
  *      colouring;
  *   5. BBMC (San Segundo's bitset MCQ) on the local graph: colour sort bound, branching in
@@ -70,6 +73,8 @@ typedef struct {
     int64_t GW;
     word *G;
     word *Rv; /* GW words, scratch: candidate set of the current top-level vertex */
+    int want_global;  /* the global bitsets fit the budget: built when the search needs them */
+    double t_bits;    /* seconds spent building them */
     /* incumbent */
     int32_t *best;
     int best_size;
@@ -412,6 +417,11 @@ static HOT int local_peel(S *s, word *P, int need, int *deg)
  * of the sweep already see it gone), a row scan stopped at k alive neighbours; then one exact
  * pass for the degrees. Measured on a 1.2 million vertex graph (23 million entries) about 5x
  * faster than the queue-based peeling, whose random degree updates miss the cache. */
+/* Below this many vertices the k-core is peeled with a queue (degrees exact at entry, as every
+ * caller keeps them: O(V + E) once, its random degree updates stay in cache); above, the
+ * sweeps below. Both leave the same vertices alive (the k-core is unique) and exact degrees. */
+#define QUEUE_PRUNE_MAX 65536
+
 static void core_prune(S *s, uint8_t *alive, word *ab, int32_t *deg, int k, int *removed)
 {
     int64_t n = s->n;
@@ -427,6 +437,30 @@ static void core_prune(S *s, uint8_t *alive, word *ab, int32_t *deg, int k, int 
         }
     if (!any)
         return;
+    int32_t *q = n <= QUEUE_PRUNE_MAX ? (int32_t *)malloc(sizeof(int32_t) * (size_t)n) : NULL;
+    if (q) {
+        int64_t head = 0, tail = 0;
+        for (int64_t v = 0; v < n; v++)
+            if (alive[v] && deg[v] < k) {
+                alive[v] = 0;
+                ab[v >> 6] &= ~((word)1 << (v & 63));
+                q[tail++] = (int32_t)v;
+            }
+        while (head < tail) {
+            int32_t v = q[head++];
+            for (int64_t e = ip[v]; e < ip[v + 1]; e++) {
+                int32_t u = ix[e];
+                if (alive[u] && --deg[u] < k) {
+                    alive[u] = 0;
+                    ab[u >> 6] &= ~((word)1 << (u & 63));
+                    q[tail++] = u;
+                }
+            }
+        }
+        *removed += (int)tail;
+        free(q);
+        return;
+    }
     for (;;) {
         int64_t dropped = 0;
         for (int64_t v = 0; v < n; v++) {
@@ -454,6 +488,34 @@ static void core_prune(S *s, uint8_t *alive, word *ab, int32_t *deg, int k, int 
             c += (int)((ab[ix[e] >> 6] >> (ix[e] & 63)) & 1);
         deg[v] = c;
     }
+}
+
+/* The global adjacency bitsets (V x GW words), built on first need: the greedy and the
+ * screening read the CSR rows when they are absent, with the same result, so a search that
+ * ends at the colouring bound never pays for them. On allocation failure they stay absent. */
+static void build_global(S *s)
+{
+    if (!s->want_global || s->G)
+        return;
+    s->want_global = 0;
+    double t = now();
+    int64_t n = s->n;
+    s->G = (word *)calloc((size_t)n * (size_t)s->GW, sizeof(word));
+    s->Rv = (word *)calloc((size_t)s->GW, sizeof(word));
+    if (!s->G || !s->Rv) {
+        free(s->G);
+        free(s->Rv);
+        s->G = s->Rv = NULL;
+        return;
+    }
+    for (int64_t v = 0; v < n; v++) {
+        word *row = s->G + (size_t)v * (size_t)s->GW;
+        for (int64_t e = s->indptr[v]; e < s->indptr[v + 1]; e++) {
+            int32_t u = s->indices[e];
+            row[u >> 6] |= (word)1 << (u & 63);
+        }
+    }
+    s->t_bits = now() - t;
 }
 
 /* ---------------------------------------------------------------------------------------- */
@@ -627,11 +689,9 @@ static int run(S *s, const int32_t *initial, int n_initial, int starts, size_t l
                 rc = 0;
                 goto done;
             }
-            for (int64_t e = ip[v]; e < ip[v + 1]; e++) {
-                int32_t u = s->indices[e];
-                if (colour[u])
-                    used[colour[u]] = (int32_t)i;
-            }
+            /* branch-free: an uncoloured neighbour stamps slot 0, which no colour reads */
+            for (int64_t e = ip[v]; e < ip[v + 1]; e++)
+                used[colour[s->indices[e]]] = (int32_t)i;
             int c = 1;
             while (used[c] == (int32_t)i)
                 c++;
@@ -667,6 +727,7 @@ static int run(S *s, const int32_t *initial, int n_initial, int starts, size_t l
         int c = colour[v];
         if (c <= s->best_size)
             break;
+        build_global(s); /* first vertex searched: the bitsets, if they fit (once) */
         if (now() > s->deadline) {
             s->timed_out = 1;
             st->upper = c;
@@ -835,27 +896,12 @@ static PyObject *py_max_clique(PyObject *self, PyObject *args, PyObject *kwargs)
          * leaves most of the time to the search */
         double bytes = (double)n * (double)s.GW * (double)sizeof(word);
         double cost = 4.0 * (0.5e-9 * bytes + 2e-9 * (double)(b_indices.len / 4));
-        if (n && bytes <= (double)bitset_budget && (time_limit < 0 || 4.0 * cost < time_limit)) {
-            s.G = (word *)calloc((size_t)n * (size_t)s.GW, sizeof(word));
-            s.Rv = (word *)calloc((size_t)s.GW, sizeof(word));
-            if (s.G && s.Rv) {
-                use_global = 1;
-                for (Py_ssize_t v = 0; v < n; v++) {
-                    word *row = s.G + (size_t)v * (size_t)s.GW;
-                    for (int64_t e = s.indptr[v]; e < s.indptr[v + 1]; e++) {
-                        int32_t u = s.indices[e];
-                        row[u >> 6] |= (word)1 << (u & 63);
-                    }
-                }
-            } else {
-                free(s.G);
-                free(s.Rv);
-                s.G = s.Rv = NULL;
-            }
-        }
-        t_bits = now() - t0;
+        if (n && bytes <= (double)bitset_budget && (time_limit < 0 || 4.0 * cost < time_limit))
+            s.want_global = 1; /* built when the top-level search starts (build_global) */
         rc = run(&s, (const int32_t *)b_initial.buf, (int)(b_initial.len / 4), starts,
                  (size_t)local_budget, &st, &optimal);
+        use_global = s.G != NULL;
+        t_bits = s.t_bits;
     }
     Py_END_ALLOW_THREADS
     if (rc < 0) {

@@ -5,13 +5,16 @@ extension built by setuptools at ``pip install``; no dependency beyond the Pytho
 
 1. incumbent: ``initial``, then greedy cliques grown from the ``GREEDY_STARTS`` highest-degree
    vertices on a local bitset graph of each start's neighbourhood;
-2. k-core pruning against the incumbent, iterated, ``O(E)``;
+2. k-core pruning against the incumbent, ``O(E)`` (a queue up to 65,536 vertices, sweeps over
+   the CSR rows beyond: the same k-core);
 3. a greedy colouring of the remaining graph (vertices by non-increasing degree, ``O(E)``);
    only vertices whose colour exceeds the incumbent are branched on (MCQ's top level);
 4. per top-level vertex ``v``: its earlier neighbours, one core-peeling round (each needs
    ``best - 1`` neighbours among them) by word popcounts over global adjacency bitsets when
-   they fit ``BITSET_BUDGET``, else by a marker scan of the CSR rows; the survivors become a
-   small local bitset graph (sorted by that count), peeled again, bounded by a colouring;
+   they fit ``BITSET_BUDGET`` (built when the first top-level vertex is searched:
+   ``stats["global_bitsets"]`` says whether they were), else by a marker scan of the CSR rows;
+   the survivors become a small local bitset graph (sorted by that count), peeled again,
+   bounded by a colouring;
 5. BBMC (colour-sort bound, branching in decreasing colour order) on the local graph.
 
 Why this design (measured, ``benchmarks/bench_clique.py``): the pure-Python backend spends
@@ -21,6 +24,11 @@ every branch-and-bound operation on a bitset of the candidate set only (a few wo
 memory is ``O(V + E)`` plus at most ``BITSET_BUDGET`` and ``LOCAL_BUDGET`` bytes. A numba
 kernel was the alternative; it adds a large dependency and a compile time at every cold start
 (or a cache to manage), where a C extension builds once at install.
+
+Small graphs (issue 10 item 2, fixed costs at 30 features): the queue peeling, the lazy bitsets
+and a branch-free colouring loop took the kernel from about 250 to 82 us on the 900-vertex
+graph of 30 x 30 features at 50 % outliers (115 us at 75 %), the same cliques, bounds and
+counters (checked against the previous kernel on the benchmark scenes of 30-100 features).
 
 The GIL is released during the search. Anytime: the clock is read every 1,024 nodes and at
 every top-level vertex. When a local problem would exceed ``LOCAL_BUDGET`` it is skipped and

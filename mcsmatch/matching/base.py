@@ -16,6 +16,7 @@ the triad matcher (§4) and the MCS matcher (§5) end the same way, implemented 
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 import time
@@ -34,6 +35,7 @@ from ..geometry import Pose2D, as_pose, wrap_angle
 from ..pose import fit_pose, pose_error
 from ..scan import Scan
 from .protocol import Ambiguity, Candidates, Hypothesis
+from .significance import chance_model, number_of_false_alarms
 
 __all__ = ["AcceptanceParams", "MatchResult", "BaseMatcher", "verify_pose", "as_features",
            "position_constraint", "Candidates", "Hypothesis", "Ambiguity"]
@@ -258,11 +260,19 @@ def as_features(data: FeatureSet | Scan) -> FeatureSet:
     raise TypeError(f"expected a FeatureSet or a Scan, got {type(data).__name__}")
 
 
+@functools.lru_cache(maxsize=1)
+def _lsap():
+    """``scipy.optimize.linear_sum_assignment``, imported on first use (scipy.optimize is slow
+    to import) and then looked up once, not at every verification."""
+    from scipy.optimize import linear_sum_assignment
+
+    return linear_sum_assignment
+
+
 def _verify_once(ref: FeatureSet, query: FeatureSet, T: Pose2D,
                  params: AcceptanceParams) -> NDArray[np.int64]:
     """One-to-one nearest-neighbour pairs under ``T`` (points: d_max; lines: angle and offset)."""
-    from scipy.optimize import linear_sum_assignment  # deferred: scipy.optimize is slow to import
-
+    linear_sum_assignment = _lsap()
     pairs = []
     if ref.n_points and query.n_points:
         q = T.apply(query.points)
@@ -287,6 +297,8 @@ def _verify_once(ref: FeatureSet, query: FeatureSet, T: Pose2D,
         pairs.append(np.column_stack([rows[ok] + ref.n_points, cols[ok] + query.n_points]))
     if not pairs:
         return np.empty((0, 2), dtype=np.int64)
+    if len(pairs) == 1:
+        return pairs[0].astype(np.int64, copy=False)
     return np.vstack(pairs).astype(np.int64)
 
 
@@ -337,10 +349,12 @@ def position_constraint(ref: FeatureSet, correspondences: NDArray[np.int64]) -> 
     """
     corr = np.asarray(correspondences, dtype=np.int64).reshape(-1, 2)
     is_line = corr[:, 0] >= ref.n_points
-    info = np.eye(2) * float(np.count_nonzero(~is_line))
-    if np.any(is_line):
-        n = ref.line_normals[corr[is_line, 0] - ref.n_points]
-        info = info + n.T @ n
+    n_lines = int(np.count_nonzero(is_line))
+    if n_lines == 0:       # K points: K times the identity, whose eigenvalues are exactly K
+        return float(corr.shape[0])
+    info = np.eye(2) * float(corr.shape[0] - n_lines)
+    n = ref.line_normals[corr[is_line, 0] - ref.n_points]
+    info = info + n.T @ n
     return float(np.linalg.eigvalsh(info)[0])
 
 
@@ -605,13 +619,12 @@ class BaseMatcher(ABC):
         verification paired); ``(nan, False)`` below 3 pairs or with ``max_nfa=None``. For
         matchers that write their own ``match``: call it to keep the chance test."""
         p = self.acceptance
-        n = int(np.asarray(corr).reshape(-1, 2).shape[0])
+        corr = np.asarray(corr).reshape(-1, 2)
+        n = int(corr.shape[0])
         if n < 3 or p.max_nfa is None:
             return float("nan"), False
-        from .significance import chance_model, number_of_false_alarms
-
         model = chance_model(ref, query, p.d_max, p.line_angle_tolerance)
-        n_lines = int(np.count_nonzero(np.asarray(corr)[:, 0] >= ref.n_points))
+        n_lines = int(np.count_nonzero(corr[:, 0] >= ref.n_points)) if ref.n_lines else 0
         nfa = number_of_false_alarms(
             model, n - n_lines, n_lines, p.d_max,
             gate=None if predicted is None else (p.gate_distance, p.gate_angle))

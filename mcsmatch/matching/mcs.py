@@ -28,6 +28,7 @@ these sparse graphs (density 1-3 %) bounds and pruning make it fast; see the ben
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -124,6 +125,12 @@ def _reduce_to_budget(ref: FeatureSet, query: FeatureSet, assoc: AssociationPara
         if k == 3 or expired(deadline):
             return None
         k = max(3, min(k - 1, int(k * 0.9 * (max_edges / e) ** 0.25) if max_edges > 0 else 3))
+
+
+@functools.lru_cache(maxsize=1)
+def _default_params() -> MCSParams:
+    """``MCSParams()``, built once (frozen: one instance serves every default matcher)."""
+    return MCSParams()
 
 
 def _timed_out(stats: dict[str, Any], step: str) -> None:
@@ -224,7 +231,9 @@ class MCSMatcher(BaseMatcher):
     def __init__(self, params: MCSParams | None = None,
                  acceptance: AcceptanceParams | None = None, **kwargs: Any) -> None:
         super().__init__(acceptance)
-        if params is None:
+        if params is None and not kwargs:
+            params = _default_params()
+        elif params is None:
             assoc_fields = set(AssociationParams.__dataclass_fields__)
             assoc = {k: kwargs.pop(k) for k in list(kwargs) if k in assoc_fields}
             params = MCSParams(association=AssociationParams(**assoc), **kwargs)

@@ -23,6 +23,7 @@ True
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -117,10 +118,20 @@ def get_matcher(name: str, **params: Any) -> Matcher:
     except (KeyError, TypeError):
         raise ValueError(f"unknown matcher {name!r}; choose one of {available_matchers()}"
                          ) from None
+    if not params:   # the defaults: one shared (frozen) instance, not a new validation
+        return cls(acceptance=_default_acceptance())
     fields = set(AcceptanceParams.__dataclass_fields__)
     acc = {k: params.pop(k) for k in list(params) if k in fields}
     acceptance = params.pop("acceptance", None)
     if acceptance is not None and acc:
         raise TypeError(f"pass either acceptance= or its fields {sorted(acc)}, not both")
-    acceptance = acceptance or AcceptanceParams(**acc)
+    acceptance = acceptance or (AcceptanceParams(**acc) if acc else _default_acceptance())
     return cls(acceptance=acceptance, **params)
+
+
+@functools.lru_cache(maxsize=1)
+def _default_acceptance():
+    """``AcceptanceParams()``, built once (frozen, so one instance serves every matcher)."""
+    from .base import AcceptanceParams
+
+    return AcceptanceParams()

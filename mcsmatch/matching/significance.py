@@ -119,8 +119,8 @@ def _positions(fs: FeatureSet) -> NDArray[np.float64]:
 def _box(xy: NDArray[np.float64], pad: float) -> tuple[float, float]:
     if xy.shape[0] == 0:
         return 2 * pad, 2 * pad
-    w, h = np.ptp(xy, axis=0)
-    return float(w) + 2 * pad, float(h) + 2 * pad
+    w, h = (xy.max(axis=0) - xy.min(axis=0)).tolist()     # np.ptp, without its wrappers
+    return w + 2 * pad, h + 2 * pad
 
 
 def _pair_lengths(points: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -139,13 +139,14 @@ def chance_model(ref: FeatureSet, query: FeatureSet, d_max: float,
 
     O(P + L) plus O(S log S) for the pair-length sample (S <= 2016 pairs per scan).
     """
+    n_r, n_q = ref.n_points, query.n_points
     ref_xy, query_xy = _positions(ref), _positions(query)
     wr, hr = _box(ref_xy, d_max)
     wq, hq = _box(query_xy, d_max)
     p_point = 0.0
-    if ref.n_points:
-        wp, hp = _box(ref.points, d_max)
-        density = ref.n_points / (wp * hp)
+    if n_r:
+        wp, hp = (wr, hr) if ref_xy is ref.points else _box(ref.points, d_max)
+        density = n_r / (wp * hp)
         p_point = 1.0 - math.exp(-density * math.pi * d_max ** 2)
     p_line = 0.0
     if ref.n_lines:
@@ -154,15 +155,17 @@ def chance_model(ref: FeatureSet, query: FeatureSet, d_max: float,
         p_line = 1.0 - (1.0 - q) ** ref.n_lines
     radius = d_max
     if query_xy.shape[0]:
-        c = query_xy - query_xy.mean(axis=0)
-        radius = max(d_max, float(np.sqrt(np.mean(np.sum(c * c, axis=1)))))
-    dr, dq = np.sort(_pair_lengths(ref.points)), _pair_lengths(query.points)
+        # the RMS distance from the centroid (np.mean's arithmetic: a sum, then one division)
+        c = query_xy - np.add.reduce(query_xy, axis=0) / query_xy.shape[0]
+        sq = np.add.reduce(c * c, axis=1)
+        radius = max(d_max, math.sqrt(float(np.add.reduce(sq) / sq.shape[0])))
+    dr, dq = _pair_lengths(ref.points), _pair_lengths(query.points)
     f = 0.0
     if dr.size and dq.size:
-        lo = np.searchsorted(dr, dq - _PAIR_TOLERANCE, side="left")
-        hi = np.searchsorted(dr, dq + _PAIR_TOLERANCE, side="right")
-        f = float(np.sum(hi - lo)) / (dr.size * dq.size)
-    n_r, n_q = ref.n_points, query.n_points
+        dr.sort()
+        lo = dr.searchsorted(dq - _PAIR_TOLERANCE, side="left")
+        hi = dr.searchsorted(dq + _PAIR_TOLERANCE, side="right")
+        f = int(np.add.reduce(hi - lo)) / (dr.size * dq.size)
     return ChanceModel(p_point=p_point, p_line=p_line, n_points=n_q, n_lines=query.n_lines,
                        area=(wr + wq) * (hr + hq), radius=radius, pair_agreement=f,
                        n_pairs_ref=n_r * (n_r - 1) // 2, n_pairs_query=n_q * (n_q - 1) // 2)
