@@ -40,6 +40,7 @@ import pytest
 import mcsmatch
 from mcsmatch.association import build_association_graph
 from mcsmatch.clique import max_clique
+from mcsmatch.clique.base import canonical_csr
 from mcsmatch.clique.native import available as kernel_available
 from mcsmatch.synthetic import random_scene
 
@@ -87,11 +88,9 @@ def distance_graph(ref_xy: np.ndarray, query_xy: np.ndarray, eps: float = EPS) -
         j, i2, j2 = np.nonzero(ok)
         rows.append(i * k + j)
         cols.append(i2 * k + j2)
-    r, c = np.concatenate(rows), np.concatenate(cols)
-    order = np.lexsort((c, r))
-    indptr = np.zeros(m * k + 1, dtype=np.int64)
-    np.cumsum(np.bincount(r, minlength=m * k), out=indptr[1:])
-    return _Csr(m * k, indptr, c[order].astype(np.int32))
+    indptr, indices = canonical_csr(m * k, np.concatenate(rows).astype(np.int64),
+                                    np.concatenate(cols).astype(np.int64))
+    return _Csr(m * k, indptr, indices.astype(np.int32))
 
 
 @lru_cache(maxsize=2)

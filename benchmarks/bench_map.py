@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import sys
-import tracemalloc
 from functools import lru_cache
 from pathlib import Path
 
@@ -29,6 +28,7 @@ import pytest
 from mcsmatch.map_association import build_map_association_graph, match_to_map
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from _helpers import peak_mib  # noqa: E402  (benchmarks/, on sys.path as the rootdir of these files)
 from test_map_association import map_scene  # noqa: E402
 
 SIZES = [1_000, 3_000, 10_000]
@@ -37,15 +37,6 @@ SIZES = [1_000, 3_000, 10_000]
 @lru_cache(maxsize=1)
 def _scene(n_map: int):
     return map_scene(n_map, rng=n_map + 1)
-
-
-def _peak_mib(fn) -> float:
-    tracemalloc.start()
-    try:
-        fn()
-        return tracemalloc.get_traced_memory()[1] / 2**20
-    finally:
-        tracemalloc.stop()
 
 
 @pytest.mark.parametrize("n_map", SIZES)
@@ -59,7 +50,7 @@ def test_match_to_map(benchmark, n_map):
         stage="match", n_map=n_map, accepted=bool(result), n_matched=int(result.n_matched),
         pose_ok=bool(result and result.T_ref_query.isclose(T, atol=0.1, atol_theta=0.02)),
         n_vertices=g.get("vertices"), dense_vertices=g.get("candidates"),
-        n_edges=g.get("edges"), peak_mib=_peak_mib(lambda: match_to_map(scan, world)))
+        n_edges=g.get("edges"), peak_mib=peak_mib(lambda: match_to_map(scan, world)))
 
 
 @pytest.mark.parametrize("n_map", SIZES)
@@ -70,7 +61,7 @@ def test_build_map_graph(benchmark, n_map):
                            iterations=1, warmup_rounds=1)
     benchmark.extra_info.update(stage="graph", n_map=n_map, n_vertices=g.n_vertices,
                                 n_edges=g.n_edges,
-                                peak_mib=_peak_mib(lambda: build_map_association_graph(world,
+                                peak_mib=peak_mib(lambda: build_map_association_graph(world,
                                                                                        scan)))
 
 

@@ -10,6 +10,7 @@ timed test: triad median under 20 ms at 30 features; MCS under 5 / 50 / 250 ms a
 from __future__ import annotations
 
 import pytest
+from _helpers import peak_mib  # benchmarks/, on sys.path as the folder of these files
 
 from mcsmatch.matching import MATCHERS, get_matcher  # registers every built-in matcher
 from mcsmatch.pose import pose_error
@@ -56,17 +57,12 @@ def test_limits_at_scale(benchmark, name, n):
     ``tracemalloc`` (numpy allocations included) on one extra run outside the timed rounds; the
     association graph's budget is ``AssociationParams.memory_budget`` (512 MiB).
     """
-    import tracemalloc
-
     scene = random_scene(n, outlier_ratio=0.5, sigma=0.03, rng=n)
     matcher = get_matcher(name)
     result = benchmark.pedantic(matcher.match, args=(scene.ref, scene.query), rounds=3,
                                 iterations=1, warmup_rounds=1)
-    tracemalloc.start()
-    matcher.match(scene.ref, scene.query)
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
+    peak = peak_mib(lambda: matcher.match(scene.ref, scene.query))
     benchmark.extra_info.update(accepted=bool(result), n_matched=result.n_matched,
                                 chance=result.chance, reduced=result.info.get("reduced", ""),
-                                peak_mib=round(peak / 2**20, 1))
-    assert peak < 512 * 2**20
+                                peak_mib=round(peak, 1))
+    assert peak < 512

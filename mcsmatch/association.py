@@ -58,7 +58,8 @@ from .errors import ResourceLimitError, ScanError
 from .features import FeatureSet
 
 __all__ = ["AssociationParams", "AssociationGraph", "build_association_graph",
-           "estimate_association_edges", "association_edge_bound", "BYTES_PER_EDGE"]
+           "estimate_association_edges", "association_edge_bound", "pair_indices",
+           "BYTES_PER_EDGE"]
 
 #: Peak bytes of construction memory per undirected edge (the window search's int64 index and
 #: float64 distance arrays, the two int32 endpoint lists, the 2E int32 sort keys): measured with
@@ -324,9 +325,11 @@ def _window_count(values_query: NDArray, lower: NDArray, upper: NDArray) -> int:
 
 
 @functools.lru_cache(maxsize=64)
-def _triu_pairs(n: int) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
-    """``np.triu_indices(n, 1)`` as read-only int32 arrays, cached (a scan pair asks for the same
-    few sizes over and over; building them was a tenth of a 30x30 match)."""
+def pair_indices(n: int) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
+    """``np.triu_indices(n, 1)`` as read-only int32 arrays, cached: the ``C(n, 2)`` pairs
+    ``i < j`` of ``n`` points in row-major order (a scan pair asks for the same few sizes over
+    and over; building them was a tenth of a 30x30 match). Shared with the chance test
+    (:mod:`mcsmatch.matching.significance`)."""
     i, j = (t.astype(np.int32) for t in np.triu_indices(n, 1))
     i.setflags(write=False)
     j.setflags(write=False)
@@ -350,7 +353,7 @@ def _pairwise_distance(xy: NDArray[np.float64], max_distance: float = math.inf
             pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
         i, j = pairs[:, 0].astype(np.int32), pairs[:, 1].astype(np.int32)
     else:
-        i, j = _triu_pairs(n)
+        i, j = pair_indices(n)
     d = np.hypot(xy[j, 0] - xy[i, 0], xy[j, 1] - xy[i, 1])
     if math.isfinite(max_distance):
         keep = d <= max_distance

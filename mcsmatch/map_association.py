@@ -466,9 +466,17 @@ class MapMatcher(MCSMatcher):
         return features.n_points
 
     def _verification_features(self, features: FeatureSet) -> FeatureSet:
+        """The points alone. A match asks for each side twice (the graph, then verification):
+        the last two subsets are remembered by identity, so a map with lines is cut once."""
         if features.n_lines == 0:
             return features
-        return features.subset(np.arange(features.n_points), np.empty(0, np.int64))
+        memo = getattr(self, "_points_memo", ())
+        for fs, points in memo:
+            if fs is features:
+                return points
+        points = features.points_only()
+        self._points_memo = ((features, points),) + tuple(memo[:1])
+        return points
 
     def _graph(self, ref: FeatureSet, query: FeatureSet, t0: float, deadline: float | None,
                stats: dict[str, Any]):

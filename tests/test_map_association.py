@@ -201,3 +201,21 @@ def test_time_limit_covers_the_map_graph_construction():
     # an instant already past: the vertices, no edge, marked incomplete
     g = build_map_association_graph(world, scan, dense, deadline=time.perf_counter() - 1.0)
     assert not g.complete and g.n_vertices == 3000 * 30 and g.n_edges == 0
+
+
+def test_map_with_lines_is_cut_to_its_points_once_per_match(monkeypatch):
+    """The graph and the verification both use the points alone: one subset of the map."""
+    world, scan, T, _ = map_scene(1000, rng=1001)
+    walls = FeatureSet.from_arrays(points=world.points, line_rho=[5.0, 7.0],
+                                   line_alpha=[0.3, 1.9])
+    calls = []
+    original = FeatureSet.points_only
+
+    def counted(self):
+        calls.append(self)
+        return original(self)
+
+    monkeypatch.setattr(FeatureSet, "points_only", counted)
+    result = match_to_map(scan, walls, time_limit=30.0)
+    assert result and result.T_ref_query.isclose(T, atol=0.1, atol_theta=0.02)
+    assert sum(fs is walls for fs in calls) == 1

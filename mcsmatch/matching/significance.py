@@ -67,7 +67,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..association import _triu_pairs
+from ..association import pair_indices
 from ..features import FeatureSet
 
 __all__ = ["ChanceModel", "chance_model", "binomial_sum_tail", "number_of_false_alarms"]
@@ -129,7 +129,7 @@ def _pair_lengths(points: NDArray[np.float64]) -> NDArray[np.float64]:
     if n > _PAIR_SAMPLE_POINTS:
         points = points[np.linspace(0, n - 1, _PAIR_SAMPLE_POINTS).astype(np.int64)]
         n = _PAIR_SAMPLE_POINTS
-    i, j = _triu_pairs(n)
+    i, j = pair_indices(n)
     return np.hypot(*(points[j] - points[i]).T)
 
 
