@@ -768,9 +768,13 @@ def _point_edge_chunks(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq,
 def _cut_to_deadline(us: list[NDArray], vs: list[NDArray], join_seconds: float,
                      deadline: float) -> tuple[list[NDArray], list[NDArray], bool]:
     """Keep the prefix of the edge lists that the CSR assembly can build before ``deadline``
-    (predicted at :data:`CSR_PER_JOIN` times the join's own rate): ``(us, vs, all kept)``."""
+    (predicted at :data:`CSR_PER_JOIN` times the join's own rate): ``(us, vs, all kept)``.
+
+    Graphs under :data:`EDGES_PER_CHUNK` edges are never cut: their CSR takes milliseconds,
+    while the join's time, which the prediction scales, is then mostly fixed costs and, on a
+    loaded machine, preemption (a 5,000-edge graph of a 1 s match was cut once, measured)."""
     m = sum(u.shape[0] for u in us)
-    if m == 0:
+    if m < EDGES_PER_CHUNK:
         return us, vs, True
     left = deadline - time.perf_counter()
     predicted = CSR_PER_JOIN * join_seconds

@@ -181,6 +181,8 @@ def test_degenerate_association_graphs(solver):
                                      "cpsat", "networkx"])
 def test_time_limit_on_hard_instance(backend):
     G = nx.gnp_random_graph(200, 0.9, seed=1)
+    if backend == "cpsat":   # its one-time import (5.6 s measured under load) is not the limit's
+        import ortools.sat.python.cp_model  # noqa: F401
     limit = 0.3
     t = time.perf_counter()
     r = max_clique(G, solver=backend, time_limit=limit)

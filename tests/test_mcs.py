@@ -7,8 +7,6 @@ import numpy as np
 import pytest
 
 from mcsmatch import FeatureSet, Pose2D, ScanError, get_matcher
-from mcsmatch.association import build_association_graph
-from mcsmatch.clique import max_clique
 from mcsmatch.matching import MCSMatcher, TriadMatcher
 from mcsmatch.pose import pose_error
 from mcsmatch.synthetic import random_scene
@@ -93,9 +91,9 @@ def test_no_ambiguity_for_a_distinctive_scene():
 
 def test_time_limit_gives_anytime_answer_marked_not_optimal():
     s = random_scene(150, outlier_ratio=0.5, rng=11)
-    # the one-time import of OR-Tools (1-3 s on a loaded machine, measured) is not the limit's
-    max_clique(build_association_graph(s.ref.subset([0, 1, 2]), s.query.subset([0, 1, 2])),
-               solver="cpsat")
+    # the one-time import of CP-SAT (up to 5.6 s on a loaded machine, measured) is not the
+    # limit's business
+    import ortools.sat.python.cp_model  # noqa: F401
     for solver in ("bitset", "cpsat"):
         r = MCSMatcher(time_limit=0.2, solver=solver).match(s.ref, s.query)
         assert r.timings["clique"] < 0.2 + 1.0, solver  # the limit, plus solver start-up

@@ -1,7 +1,8 @@
 """``"networkx"``: :func:`networkx.max_weight_clique`, the reference the tests compare with.
 
 With a time limit or an ``avoid`` set, maximal-clique enumeration (:func:`networkx.find_cliques`)
-instead, checking the clock between cliques. Slow (52 ms at 30x30 features): an oracle only.
+instead, checking the clock after each clique (so at least one comes back). Slow (52 ms at 30x30
+features): an oracle only.
 """
 
 from __future__ import annotations
@@ -33,14 +34,16 @@ def solve_networkx(g: Graph, *, deadline, seed, workers, initial, avoid, shared)
     count = 0
     for k in nx.find_cliques(G):
         count += 1
-        if time.perf_counter() > deadline:
-            stats["maximal_cliques"] = count
-            return best, False, trivial_upper(g), stats
         if avoid_set:
             inside = [v for v in k if v in avoid_set]
             k = [v for v in k if v not in avoid_set] + inside[:shared]
         if len(k) > len(best):
             best = k
+        # after the clique, not before: past the limit (building G may take it all on a loaded
+        # machine) the answer is still the first maximal clique, never nothing
+        if time.perf_counter() > deadline:
+            stats["maximal_cliques"] = count
+            return best, False, trivial_upper(g), stats
     stats["maximal_cliques"] = count
     return best, True, None, stats
 

@@ -440,6 +440,10 @@ class TriadMatcher(BaseMatcher):
                 timed_out.append("triad listing and counting")
                 if count_deadline == deadline or k <= 3:
                     stats["timed_out"] = ", ".join(timed_out)
+                    if len(ref_sel) < ref.n_points or len(query_sel) < query.n_points:
+                        stats["reduced"] = (f"{ref.n_points}x{query.n_points} points -> "
+                                            f"{len(ref_sel)}x{len(query_sel)} nearest, then "
+                                            "out of time")
                     return Candidates((), optimal=False, stats=stats,
                                       timings={"triads": time.perf_counter() - t0})
                 count_deadline = deadline
