@@ -472,8 +472,8 @@ def test_map_scale_sparse_graph_within_a_second(n_map, planted):
 @pytest.mark.parametrize("budget", [0, None])
 @pytest.mark.parametrize(("n", "outliers"), [(30, 0.5), (60, 0.5), (60, 0.75)])
 def test_kernel_and_fallback_agree(monkeypatch, budget, n, outliers):
-    # the compiled kernel (with global bitsets, and on the CSR rows alone: budget 0) and the
-    # pure-Python fallback find cliques of the same, proven maximum size
+    # the compiled kernel (with global bitsets when the search needs them, and on the CSR rows
+    # alone: budget 0) and the pure-Python fallback find cliques of the same, proven maximum size
     import mcsmatch.clique.native as native
 
     if budget is not None:
@@ -484,7 +484,9 @@ def test_kernel_and_fallback_agree(monkeypatch, budget, n, outliers):
     b = max_clique(g, solver="bitset")
     assert a.optimal and b.optimal and len(a) == len(b)
     assert is_clique(g, a.vertices)
-    assert a.stats["global_bitsets"] == (budget is None)
+    # the bitsets are built when the top-level search first needs them: never with budget 0,
+    # and not when the colouring already proves the greedy clique maximum
+    assert a.stats["global_bitsets"] == (budget is None and a.stats["high_colour_vertices"] > 0)
     truth = {tuple(c) for c in scene.correspondences.tolist()}
     assert len(truth & {tuple(c) for c in g.correspondences(a.vertices).tolist()}) \
         >= 0.9 * len(truth)
