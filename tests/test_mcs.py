@@ -340,8 +340,9 @@ def test_graph_hard_stop_holds_the_limit_on_a_machine_slower_than_planned(monkey
     m = MCSMatcher(time_limit=0.3)
     m.warm_up()
     r, spent = _timed(m, s.ref, s.query)
-    # the full graph: 7 million edges, 0.5 s to build on a quiet machine; measured 0.30-0.36 s
-    # at load 4-7 on 2 cores; the margin is for two test suites sharing the cores
+    # the full graph: 7 million edges, 0.5 s to build on a quiet machine; measured 0.20-0.21 s
+    # at load 11 on 2 cores (there the join overran its share and every edge was cut: a
+    # rejection, marked); the margin is for two test suites sharing the cores
     assert spent < 0.3 + 0.6, (spent, dict(r.timings))
     assert "graph" in r.info["timed_out"] and r.optimal is False
     assert r.info["n_edges"] < 7_000_000

@@ -150,8 +150,9 @@ def test_hard_stop_holds_the_limit_on_a_machine_slower_than_planned(n, monkeypat
     t0 = time.perf_counter()
     r = m.match(s.ref, s.query)
     wall = time.perf_counter() - t0
-    # measured 0.50-0.56 s at load 4-7 on 2 cores (it was 1.5 s at 1,000 points, and 14.6 s
-    # with the rates 1000x too high); the margin is for two test suites sharing the cores
+    # measured 0.50-0.65 s at load 4-8 on 2 cores (a first version of the stop, which did not
+    # chunk the listing, took 1.45 s with the rates 10x too high and 14.6 s at 100x); the
+    # margin is for two test suites sharing the cores
     assert wall < 0.5 + 0.6, (wall, dict(r.timings))
     assert "timed_out" in r.info and r.optimal is False
     if r:
