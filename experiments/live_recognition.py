@@ -84,9 +84,10 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(summary)
         s = summary
         print(f"{protocol}: {s['seconds']:.0f} s, sent {s['scans_sent']}, logged "
-              f"{s['scans_logged']} ({s['scans_per_second']:.1f} scans/s); worker recognised "
-              f"{s['scans_recognised_by_worker']} scans ({s['recognition_scans_per_second']:.1f}"
-              f"/s), skipped {s['scans_skipped_backlog']} (backlog, {s['skipped_fraction']:.1%});"
+              f"{s['scans_logged']} ({s['scans_per_second']:.1f} scans/s); recogniser processed "
+              f"{s['scans_processed_by_recogniser']} scans "
+              f"({s['recognition_scans_per_second']:.1f}/s), skipped "
+              f"{s['scans_skipped_backlog']} (backlog, {s['skipped_fraction']:.1%});"
               f" recognitions {s['recognitions']} on {s['scans_with_recognition']} scans, false "
               f"{s['false']} (rate {s['false_rate']}), false at 0.4 m/0.1 rad "
               f"{s['false_strict']}; median error {s['median_error_m']} m / "

@@ -41,7 +41,7 @@ def test_live_capture_map_recognitions_are_true(corridor_map, tmp_path):
     report = run_live(path, tmp_path, protocol="sick", seconds=6.0, seed=1, start_time=13.0,
                       baud=500000)
     assert report.scans_logged > 0 and report.unpaired == 0  # every logged scan has its truth
-    assert report.scans_logged == report.scans_recognised + report.scans_skipped
+    assert report.scans_logged == report.scans_processed + report.scans_skipped
     assert report.recognitions, "no place was recognised in the live run"
     assert all(math.isfinite(r.error_m) and r.seq >= 0 for r in report.recognitions)
     false = report.false

@@ -113,8 +113,8 @@ class LiveReport:
         Scans the capture wrote to its log (every scan it received).
     scans_per_second : float
         The capture's recording rate (the laser's rate when it keeps up).
-    scans_recognised : int
-        Scans the recognition worker processed.
+    scans_processed : int
+        Scans the recogniser processed (recognised a place or not).
     scans_skipped : int
         Scans the worker skipped because its backlog was full (they are in the log).
     recognition_per_second : float
@@ -124,6 +124,8 @@ class LiveReport:
         Log scans that matched no sent scan (0 unless the pairing failed).
     gate, strict_gate : (float, float)
         The false rule (m, rad) and the evaluate label's gate.
+    command : list of str
+        The capture command that ran (the pseudo-terminal's path shown as ``PTY``).
     """
 
     protocol: str
@@ -131,7 +133,7 @@ class LiveReport:
     scans_sent: int = 0
     scans_logged: int = 0
     scans_per_second: float = 0.0
-    scans_recognised: int = 0
+    scans_processed: int = 0
     scans_skipped: int = 0
     recognition_per_second: float = 0.0
     recognitions: list[Recognition] = field(default_factory=list)
@@ -161,12 +163,12 @@ class LiveReport:
     def summary(self) -> dict[str, Any]:
         """JSON-ready figures (no per-recognition rows)."""
         n = len(self.recognitions)
-        done = self.scans_recognised + self.scans_skipped
+        done = self.scans_processed + self.scans_skipped
         return {
             "protocol": self.protocol, "seconds": round(self.seconds, 2),
             "scans_sent": self.scans_sent, "scans_logged": self.scans_logged,
             "scans_per_second": round(self.scans_per_second, 2),
-            "scans_recognised_by_worker": self.scans_recognised,
+            "scans_processed_by_recogniser": self.scans_processed,
             "scans_skipped_backlog": self.scans_skipped,
             "skipped_fraction": round(self.scans_skipped / done, 4) if done else None,
             "recognition_scans_per_second": round(self.recognition_per_second, 2),
@@ -410,7 +412,7 @@ def run_live(map_path: str | os.PathLike, out_dir: str | os.PathLike, protocol: 
             report.seconds = float(m["s"])
             report.scans_per_second = float(m["rate"])
         elif m := _RECOG.match(line):
-            report.scans_recognised = int(m["done"])
+            report.scans_processed = int(m["done"])
             report.recognition_per_second = float(m["rate"])
             report.scans_skipped = int(m["skipped"] or 0)
     log = read_carmen(log_path)
