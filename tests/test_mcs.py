@@ -247,7 +247,9 @@ def test_dense_unrelated_scenes_rejected_by_the_chance_test():
         assert not r
         if r.n_matched >= 3:  # many "verified" features, and the test says it is chance
             assert r.chance and "could be chance" in r.reason
-        plain = get_matcher(name, max_nfa=None, time_limit=5.0).match(a, b)
+        # a generous limit: under load (9-12 on 2 cores) the hard stop ended a 5 s search with
+        # no candidate; a quiet machine finds one in well under a second
+        plain = get_matcher(name, max_nfa=None, time_limit=20.0).match(a, b)
         assert plain and plain.n_matched >= 20  # what N = 3 alone accepts
 
 
