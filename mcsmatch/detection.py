@@ -19,7 +19,10 @@ above a threshold. In 2D, per scan and per model:
    * a one-part model (a bin, a pillar: one small cluster in a scan) is put on every cluster
      (:func:`mcsmatch.extraction.cluster_scan`) of at least three readings that fits inside it
      and does not touch the field of view's limit, turned in eighth turns from the readings'
-     main direction (one heading for a round model).
+     main direction (one heading for a round model); and, when a nearer thing hides one end of
+     the cluster (its centre is then not the object's), with a corner of the model on the
+     seen corner or on a seen end of a face, that side of the model along the face
+     (:func:`_anchored_poses`: a box seen end-on or half hidden).
 
 2. **Refinement.** Each candidate is refined by point-to-outline ICP against the raw readings
    near it (closest points on the outline, a least-squares rigid fit; a clique's own pose is
@@ -42,22 +45,30 @@ above a threshold. In 2D, per scan and per model:
      ``log((1 - p_hit) / (1 - p_chance))`` nats;
    * **occluded**: something nearer stopped the beam: it counts for neither side (an object
      hidden behind another is not evidence against it, and no evidence for it either);
-   * **clutter** (a conflict too): a beam that misses the rendered outline but measured a return
-     within the model's ``clearance`` of it (and not on the outline itself): something stands
-     where the object keeps free space.
+   * **clutter** (a conflict too): a beam that measured a return within the model's
+     ``clearance`` of the outline (and not on the outline itself), whether it missed the
+     rendered outline or was stopped in front of it: something stands where the object keeps
+     free space (a nearer thing touching it is not a neutral occluder: the wall that an
+     object-sized piece of it goes on as, behind a person, is one).
 
    The score is the total (nats), not a per-beam mean: evidence grows with the beams an object
    covers, so a far chair seen by five beams cannot outscore a near one seen by thirty.
 
-4. **Standing free, and better than the look-alikes.** A candidate is reported only when on both
-   sides of its silhouette the beam just beside it sees beyond it
-   (:attr:`ObjectScore.free_sides`: a face seen next to a nearer thing could be a piece of wall
-   going on behind it, and nothing in the scan says otherwise) and on neither side does a
-   surface go on within the clearance (:attr:`ObjectScore.attached_sides`: a wall's corner, a
-   pilaster, a cabinet's end). A one-part model must also beat, by ``min_margin`` nats, every
-   other one-part model at the same place and the best round object of its size (a round bin,
-   a plant pot, a person's torso), which a 2D laser cannot tell from a box of the same width
-   unless the shape shows.
+4. **Standing free, and better than the look-alikes.** A candidate is reported only when
+   (:func:`stands_free`) on neither side of its silhouette does a surface go on within the
+   clearance (:attr:`ObjectScore.attached_sides`: a wall's corner, a pilaster, a cabinet's
+   end), and either on both sides the beam just beside it sees beyond it
+   (:attr:`ObjectScore.free_sides`), or one side is hidden by a nearer thing
+   (:attr:`ObjectScore.occluded_sides`: occlusion is neutral here too) and then both the free
+   side and the first beam past the nearer thing's shadow see beyond the object's whole depth
+   plus the clearance (:attr:`ObjectScore.clear_sides`), and a one-part model's readings show
+   a corner (two faces) besides the free end: a wall's end between an opening and a person
+   shows one straight face, a pilaster a recessed wall just behind it, a wall going on behind
+   a person resumes at the object's range. A one-part model must also beat, by
+   ``min_margin`` nats, every other one-part model at the same place, itself at any other
+   pose on the same cluster (``pose_distinct``: which face of a box is the one seen) and the
+   best round object of its size (a round bin, a plant pot, a person's torso), which a 2D
+   laser cannot tell from a box of the same width unless the shape shows.
 
 5. **Suppression.** Overlapping candidates (centres closer than half the sum of their bounding
    radii, whatever the model: two objects cannot stand in one place) keep the best score.
@@ -93,6 +104,7 @@ __all__ = [
     "ObjectScore",
     "Detection",
     "score_object",
+    "stands_free",
     "refine_pose",
     "detect_objects",
     "DetectionEvaluation",
@@ -160,6 +172,14 @@ class DetectionParams:
         evidence on Kass and Raftery's scale of Bayes factors (``2 ln B > 6``); with a smaller
         margin the choice between a box and a cylinder seen by a handful of beams far away is
         left to the noise.
+    pose_distinct : (float, float)
+        Two poses of one model on one cluster are different answers when they differ by more
+        than this in position (m) or heading (rad, modulo the symmetry); the best must then
+        beat the other by ``min_margin`` too. (0.2 m, 0.3 rad): the tolerances by which
+        :func:`evaluate_detection` calls a detection right, so a pose the margin lets through
+        is one the scan tells from every wrong one. Without it, a bin seen by one face with its
+        other end hidden behind a person was reported turned by a quarter turn (the face taken
+        for the other one), seed 1's two highest false positives.
     """
 
     sensor: SensorModelParams = field(default_factory=_object_sensor_model)
@@ -171,6 +191,7 @@ class DetectionParams:
     icp_gate: float = 0.2
     time_limit: float = 0.2
     min_margin: float = 3.0
+    pose_distinct: tuple[float, float] = (0.2, 0.3)
 
     def __post_init__(self) -> None:
         if not isinstance(self.sensor, SensorModelParams):
@@ -183,6 +204,12 @@ class DetectionParams:
         for name in ("max_range", "distance_tolerance", "icp_gate", "time_limit"):
             if not getattr(self, name) > 0:
                 raise ScanError(f"DetectionParams.{name} must be positive")
+        pd = self.pose_distinct
+        if (not isinstance(pd, tuple) or len(pd) != 2
+                or not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0
+                           for v in pd)):
+            raise ScanError("DetectionParams.pose_distinct must be two positive numbers "
+                            f"(m, rad), got {pd!r}")
         for name in ("n_cliques", "icp_iterations"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name == "n_cliques"
@@ -200,9 +227,11 @@ class ObjectScore:
     score : float
         Total log-likelihood ratio (nats); higher is better.
     hits, conflicts, occluded, unknown, clutter : int
-        Beams of each outcome. ``hits + conflicts + occluded + unknown`` beams hit the rendered
-        outline (``rendered``); ``unknown`` ones had no usable reading (NaN, error code).
-        ``clutter`` beams missed it but measured a return within the model's clearance.
+        Beams of each outcome. Of the ``rendered`` beams (those the rendered outline covers),
+        ``hits`` measured it, ``conflicts`` saw beyond it, ``occluded`` were stopped in front
+        of it by something farther than the clearance from it, ``unknown`` had no usable
+        reading (NaN, error code); a beam stopped in front of it within the clearance is
+        ``clutter``, as is a beam that missed it but measured a return within the clearance.
     rendered : int
         Beams the rendered outline covers.
     free_sides : int
@@ -216,6 +245,20 @@ class ObjectScore:
         clearance of its outline: the surface goes on past the object's edge (a box that is a
         wall's corner, a bin that is the end of a cabinet), so it does not stand free there.
         :func:`detect_objects` does not report a candidate with an attached side.
+    occluded_sides : int
+        Sides where the beam just outside the silhouette measured a surface nearer than the
+        object's edge (not within the clearance): something in front hides that side. Counted
+        only when the first beam past that nearer thing's shadow (walking out beam by beam
+        while the readings stay nearer than the object's edge) sees beyond the object's
+        farthest outline point plus the clearance; a wall going on behind the nearer thing
+        resumes at the object's range and is not counted. :func:`detect_objects` reports a
+        candidate with one free side and one such occluded side (:func:`stands_free`) when the
+        free side is also clear.
+    clear_sides : int
+        Free sides where the beam beside the silhouette sees beyond the object's farthest
+        outline point plus the clearance: nothing stands behind the object within its own depth
+        there. A pilaster or a wall's step, seen with one end hidden behind a person, has the
+        recessed wall a few decimetres behind its face on its free side: free, not clear.
     """
 
     score: float
@@ -227,12 +270,42 @@ class ObjectScore:
     rendered: int
     free_sides: int = 0
     attached_sides: int = 0
+    occluded_sides: int = 0
+    clear_sides: int = 0
 
     def to_dict(self) -> dict[str, float | int]:
         return {name: getattr(self, name) for name in self.__dataclass_fields__}
 
 
 _ZERO = ObjectScore(0.0, 0, 0, 0, 0, 0, 0)
+
+
+def stands_free(ev: ObjectScore) -> bool:
+    """Whether the silhouette's sides let the object stand free (step 4 of the module docstring).
+
+    No side attached (a surface going on within the clearance), and either both sides free
+    (the beam beside each sees beyond the object by the clearance), or one side occluded
+    (hidden by something nearer: neutral, like an occluded beam inside the silhouette) and the
+    other *clear*, the beam beside it seeing beyond the object's whole depth plus the clearance
+    (:attr:`ObjectScore.clear_sides`). The stricter test on the one side left is what tells a
+    free-standing object half hidden by a person from a pilaster half hidden by one: the
+    pilaster's free side shows the recessed wall just behind its face (seed 0, every 5th scan:
+    with "free" instead of "clear" there, 61 false positives, nearly all of them pilasters and
+    wall steps of the pillar's width). With both sides occluded, or one occluded and the other
+    at the field of view's limit, the scan shows a piece of surface between nearer things,
+    which a longer wall explains as well: not reported.
+
+    >>> stands_free(ObjectScore(20.0, 11, 0, 3, 0, 0, 14, free_sides=1, occluded_sides=1,
+    ...                         clear_sides=1))
+    True
+    >>> stands_free(ObjectScore(20.0, 11, 0, 3, 0, 0, 14, free_sides=1, occluded_sides=1))
+    False
+    >>> stands_free(ObjectScore(20.0, 11, 0, 3, 0, 0, 14, occluded_sides=2))
+    False
+    """
+    if ev.attached_sides:
+        return False
+    return ev.free_sides >= 2 or (ev.clear_sides >= 1 and ev.free_sides + ev.occluded_sides >= 2)
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -329,7 +402,11 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
         conflict = rendered & ~hit & (free > exp_r + tol)
         occluded = rendered & ~hit & (free < exp_r - tol)
     unknown = rendered & ~(hit | conflict | occluded)
-    others = ~rendered & np.isfinite(surface)
+    # returns the outline does not explain: beams that miss it, and beams stopped in front of
+    # it (occluded); within the clearance they are clutter, not a neutral occluder: a thing
+    # touching the object's free space (the wall an object-sized piece of it goes on as, a
+    # person beside a bin) is evidence against a free-standing object, not a hiding place
+    others = (~rendered | occluded) & np.isfinite(surface)
     clutter = 0
     if np.any(others) and model.clearance > 0:
         r, a = surface[others], angles[others]
@@ -339,7 +416,11 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
         # by less than the pose error (neither side); beyond it but within the clearance: clutter
         edge_tol = sp.k * sp.sigma_0
         inside = model.contains(local)
-        clutter = int(np.sum((dist > edge_tol) & ((dist <= model.clearance) | inside)))
+        bad = (dist > edge_tol) & ((dist <= model.clearance) | inside)
+        clutter = int(np.sum(bad))
+        near_occluder = np.zeros_like(occluded)
+        near_occluder[np.flatnonzero(others)[bad]] = True
+        occluded = occluded & ~near_occluder
     n_hit, n_conf = int(hit.sum()), int(conflict.sum())
     # a hit is worth more the closer it is: the Gaussian log-density of its residual, relative
     # to its mean (a hit at one sigma is worth the sensor model's hit weight, a perfect one half
@@ -348,7 +429,8 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
     score = (float(np.sum(sp.hit_weight + 0.5 - 0.5 * z2))
              + sp.conflict_weight * (n_conf + clutter))
     # the silhouette: the beams just outside the rendered outline, either side
-    free_sides = attached_sides = 0
+    free_sides = attached_sides = occluded_sides = clear_sides = 0
+    far = None
     idx = np.flatnonzero(rendered)
     if idx.size:
         inv = T_sensor_object.inv()
@@ -371,9 +453,38 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
                         break
                 if image.free_range[nb] > expected[end] + max(model.clearance, tol[end]):
                     free_sides += 1
+                    if far is None:
+                        far = _far_range(model, T_sensor_object)
+                    clear_sides += image.free_range[nb] > far + model.clearance
+                elif image.free_range[nb] < expected[end] - tol[end]:
+                    # something nearer stops the beam beside the silhouette: this side is
+                    # hidden. Past the nearer thing's shadow, the first beam that reaches the
+                    # object's range decides: it must see beyond the object's whole depth plus
+                    # the clearance (a wall going on behind a person resumes on the face's
+                    # line, a wall's step just behind it)
+                    if far is None:
+                        far = _far_range(model, T_sensor_object)
+                    nb2 = nb + direction
+                    while (0 <= nb2 < image.n_beams
+                           and image.free_range[nb2] < expected[end] - tol[end]):
+                        nb2 += direction
+                    if 0 <= nb2 < image.n_beams and image.free_range[nb2] > far + model.clearance:
+                        occluded_sides += 1
                 break
     return ObjectScore(float(score), n_hit, n_conf, int(occluded.sum()), int(unknown.sum()),
-                       clutter, int(rendered.sum()), free_sides, attached_sides)
+                       clutter, int(rendered.sum()), free_sides, attached_sides, occluded_sides,
+                       int(clear_sides))
+
+
+def _far_range(model: ObjectModel, T: Pose2D) -> float:
+    """Range (m) of the model's farthest outline point from the sensor at pose ``T``."""
+    far = 0.0
+    for poly in model.polygons:
+        far = max(far, float(np.max(np.hypot(*T.apply(poly).T))))
+    if len(model.circles):
+        c = T.apply(model.circles[:, :2])
+        far = max(far, float(np.max(np.hypot(*c.T) + model.circles[:, 2])))
+    return far
 
 
 def _shift(src: NDArray[np.float64], dst: NDArray[np.float64]) -> Pose2D:
@@ -574,7 +685,88 @@ def _candidates(model: ObjectModel, fs: FeatureSet, clusters: list,
         for th in headings:
             off = Pose2D(0.0, 0.0, th).apply(centre0[None, :])[0]
             out.append((Pose2D(float(c[0] - off[0]), float(c[1] - off[1]), th), 1, i))
+        if model.polygons and Beyond.NEARER in (cl.left, cl.right):
+            # partly hidden: its centre is not where the readings' centre says; the seen
+            # corner, or the seen end of a face, fixes the pose up to which face it is
+            out += [(T, 1, i) for T in _anchored_poses(model, pts)]
     return out
+
+
+def _anchored_poses(model: ObjectModel, pts: NDArray[np.float64]) -> list[Pose2D]:
+    """Poses of a polygon model with one of its corners on a seen corner or a cluster's end.
+
+    A box partly hidden by a nearer thing shows one face, or a corner and part of two faces.
+    The readings ``pts`` ``(n, 2)`` (sensor frame, in beam order) are split at the reading
+    farthest from the chord of its ends when that is more than 3 cm (two faces, the corner
+    between them); each seen face's direction then gives, for every corner of the model's
+    polygons and either of its two sides, the pose putting that corner on the seen corner (or
+    on the end reading of the face) and that side along the face, the body behind it (away
+    from the sensor). Poses equal up to the symmetry are given once. O(n + V) per cluster for
+    V polygon vertices; at most ``4 V`` poses.
+    """
+    n = pts.shape[0]
+    if n < 3 or float(np.hypot(*(pts[-1] - pts[0]))) < 1e-9:
+        return []
+    a, b = pts[0], pts[-1]
+    k = _corner_index(pts)
+    # (anchor point, direction along the seen face away from the anchor)
+    anchors: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
+    if k is not None:
+        corner = pts[k]
+        for seg, end in ((pts[:k + 1], pts[0]), (pts[k:], pts[-1])):
+            u = _face_direction(seg, corner)
+            anchors += [(corner, u), (end, -u)]
+    else:
+        u = _face_direction(pts, a)
+        anchors += [(a, u), (b, -u)]
+    out: list[Pose2D] = []
+    seen: set[tuple[float, float, float]] = set()
+    for anchor, u in anchors:
+        phi = math.atan2(u[1], u[0])
+        for poly in model.polygons:
+            m = poly.shape[0]
+            for i in range(m):
+                for j in (i + 1, i - 1):
+                    d = poly[j % m] - poly[i]
+                    th = phi - math.atan2(d[1], d[0])
+                    t = anchor - Pose2D(0.0, 0.0, th).apply(poly[i][None, :])[0]
+                    # the body behind the face: its centre farther from the sensor than the face
+                    if float(t @ t) <= float(anchor @ anchor):
+                        continue
+                    key = (round(float(t[0]), 2), round(float(t[1]), 2),
+                           round(model.canonical_heading(th), 1))
+                    if key not in seen:
+                        seen.add(key)
+                        out.append(Pose2D(float(t[0]), float(t[1]), th))
+    return out
+
+
+def _corner_index(pts: NDArray[np.float64], min_offset: float = 0.03) -> int | None:
+    """Index of the corner in readings ``pts`` ``(n, 2)`` (beam order): the reading farthest
+    from the chord of the two ends, when it is more than ``min_offset`` (m) from it and has at
+    least two readings on either side; None when the readings are one straight face. 3 cm:
+    three times the simulator's and a SICK LMS's 1 cm range noise, and a 0.22 m face turned
+    away by 15 degrees is already 5 cm off the chord. O(n)."""
+    n = pts.shape[0]
+    if n < 5:
+        return None
+    a, chord = pts[0], pts[-1] - pts[0]
+    L = float(np.hypot(*chord))
+    if L < 1e-9:
+        return None
+    off = np.abs(chord[0] * (pts[:, 1] - a[1]) - chord[1] * (pts[:, 0] - a[0])) / L
+    k = int(np.argmax(off))
+    return k if off[k] > min_offset and 2 <= k <= n - 3 else None
+
+
+def _face_direction(seg: NDArray[np.float64], anchor: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Unit direction of the readings ``seg`` ``(k, 2)``'s main axis, pointing away from
+    ``anchor`` (one of its end readings)."""
+    phi = _dominant_direction(seg)
+    u = np.array([math.cos(phi), math.sin(phi)])
+    if float((seg.mean(axis=0) - anchor) @ u) < 0:
+        u = -u
+    return u
 
 
 def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] | None = None,
@@ -639,6 +831,9 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
     # every model's best refined candidate per group (a clique, or a cluster for the
     # one-part models), polished when promising
     best: dict[tuple[str, int], tuple[Pose2D, ObjectScore, int]] = {}
+    # every refined pose of a one-part model per cluster: the same model at another pose is a
+    # rival too (a box seen by one face, its other end hidden: which face is it?)
+    others: dict[tuple[str, int], list[tuple[Pose2D, float]]] = {}
     for model in models:
         for T0, support, group in _candidates(model, fs, clusters, params):
             c = T0.translation
@@ -652,6 +847,8 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
                 if ev0.score > ev.score:
                     T, ev = T0, ev0
             key = (model.name, group)
+            if group >= 0:
+                others.setdefault(key, []).append((T, ev.score))
             if key not in best or ev.score > best[key][1].score:
                 best[key] = (T, ev, support)
     by_name = {m.name: m for m in models}
@@ -664,7 +861,12 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
     round_scores: dict[tuple[int, float], float] = {}
     for (name, group), (T, ev, support) in best.items():
         model = by_name[name]
-        if ev.free_sides < 2 or ev.attached_sides:
+        if not stands_free(ev):
+            continue
+        if group >= 0 and ev.free_sides < 2 and _corner_index(clusters[group].points) is None:
+            # one side hidden, and one straight face seen: one end of a wall between a nearer
+            # thing and an opening looks just like it; a seen corner as well as the free end
+            # shows two of the object's corners
             continue
         if group <= -1000 and (ev.occluded or ev.conflicts or ev.clutter):
             # two parts seen: the others must be hidden by the object itself, not behind
@@ -677,6 +879,9 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
             rivals = [b[1].score for (n, g), b in best.items() if g >= 0 and n != name
                       and math.hypot(b[0].x - T.x, b[0].y - T.y)
                       < 0.5 * (by_name[n].radius + model.radius)]
+            rivals += [sc for T2, sc in others.get((name, group), ())
+                       if math.hypot(T2.x - T.x, T2.y - T.y) > params.pose_distinct[0]
+                       or model.heading_error(T2.theta, T.theta) > params.pose_distinct[1]]
             rk = (group, model.radius)
             if rk not in round_scores:
                 round_scores[rk] = _round_alternative(image, clusters[group], model, params)
