@@ -251,7 +251,10 @@ class ObjectScore:
         only when the first beam past that nearer thing's shadow (walking out beam by beam
         while the readings stay nearer than the object's edge) sees beyond the object's
         farthest outline point plus the clearance; a wall going on behind the nearer thing
-        resumes at the object's range and is not counted. :func:`detect_objects` reports a
+        resumes at the object's range and is not counted, nor is a shadow wider than the
+        object's diameter plus the clearance (at the object's range), past which the scan says
+        nothing about whether a surface ends behind the nearer thing. :func:`detect_objects`
+        reports a
         candidate with one free side and one such occluded side (:func:`stands_free`) when the
         free side is also clear.
     clear_sides : int
@@ -464,11 +467,17 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
                     # line, a wall's step just behind it)
                     if far is None:
                         far = _far_range(model, T_sensor_object)
+                    # the shadow may be no wider than the object's own size plus the
+                    # clearance: the hidden part of a surface that ends within it is object
+                    # sized; a longer one (a wall running towards the robot) says nothing
+                    reach_out = int(math.ceil((2 * model.radius + model.clearance) / d
+                                              / max(step, 1e-9)))
                     nb2 = nb + direction
-                    while (0 <= nb2 < image.n_beams
+                    while (0 <= nb2 < image.n_beams and abs(nb2 - nb) <= reach_out
                            and image.free_range[nb2] < expected[end] - tol[end]):
                         nb2 += direction
-                    if 0 <= nb2 < image.n_beams and image.free_range[nb2] > far + model.clearance:
+                    if (0 <= nb2 < image.n_beams and abs(nb2 - nb) <= reach_out
+                            and image.free_range[nb2] > far + model.clearance):
                         occluded_sides += 1
                 break
     return ObjectScore(float(score), n_hit, n_conf, int(occluded.sum()), int(unknown.sum()),

@@ -255,3 +255,81 @@ def test_a_chair_showing_two_legs_is_found_from_that_pair():
     assert [d.model for d in found] == ["chair"]
     assert math.hypot(found[0].pose.x - at.x, found[0].pose.y - at.y) < 0.05
     assert found[0].support == 2
+
+
+# ------------------------------------------------------------------------ partly hidden objects
+def _beams_on(scan, at, model):
+    """Beams of ``scan`` that measured ``model`` at ``at`` (within 3 cm), and beams its
+    outline covers."""
+    from mcsmatch.scoring import RangeImage
+
+    img = RangeImage(scan)
+    exp = DB[model].render(at, img.angles)
+    on = np.isfinite(exp) & (np.abs(img.surface - exp) < 0.03)
+    return int(on.sum()), int(np.isfinite(exp).sum())
+
+
+def test_a_pillar_half_hidden_behind_another_object_is_found_at_its_pose():
+    # a pillar turned to show a corner, a round post nearer the robot hiding about half of it:
+    # one side of the silhouette is free, the other in the post's shadow, past which the
+    # beams see the far wall
+    at, post = Pose2D(2.5, 0.1, 0.6), [1.3, -0.15, 0.1]
+    scan = _scene([("pillar", at)], BACK_WALL, rng=3, extra_circles=[post])
+    seen, rendered = _beams_on(scan, at, "pillar")
+    assert 10 <= seen < rendered                             # partly hidden, not wholly
+    ev = score_object(scan, DB["pillar"], at)
+    assert ev.free_sides == 1 and ev.occluded_sides == 1 and ev.clear_sides == 1
+    found = detect_objects(scan, DB)
+    assert [d.model for d in found] == ["pillar"]
+    assert math.hypot(found[0].pose.x - at.x, found[0].pose.y - at.y) < 0.05
+    assert DB["pillar"].heading_error(found[0].pose.theta, at.theta) < 0.05
+    # before occlusion was neutral in the free-standing check, this was not reported: the same
+    # pose with the hidden side counted as not free is not free-standing
+    from mcsmatch.detection import ObjectScore, stands_free
+
+    assert not stands_free(ObjectScore(ev.score, ev.hits, 0, ev.occluded, 0, 0, ev.rendered,
+                                       free_sides=1))
+
+
+def test_a_bin_with_one_end_hidden_is_found_with_the_right_heading():
+    # a corner and both faces of the bin seen, a post nearer the robot hiding the end of one:
+    # the readings' centre is not the bin's, and which face is which is for the seen corner
+    # (an anchored candidate) and the rival poses of the bin on the same cluster to settle
+    at, post = Pose2D(2.2, -0.2, 0.9), [1.3, 0.05, 0.1]
+    scan = _scene([("bin", at)], BACK_WALL, rng=3, extra_circles=[post])
+    seen, rendered = _beams_on(scan, at, "bin")
+    assert 10 <= seen < rendered
+    ev = score_object(scan, DB["bin"], at)
+    assert ev.occluded_sides == 1 and ev.clear_sides == 1
+    found = detect_objects(scan, DB)
+    assert [d.model for d in found] == ["bin"]
+    assert math.hypot(found[0].pose.x - at.x, found[0].pose.y - at.y) < 0.05
+    assert DB["bin"].heading_error(found[0].pose.theta, at.theta) < 0.05
+
+
+def test_a_wall_end_beside_a_nearer_thing_is_not_claimed():
+    # the end of a wall at an opening (the far wall behind), a post in front hiding the wall a
+    # little further along: the visible end is a face of the pillar's width with one free end.
+    # Past the post's shadow the wall resumes at the same range: not clear, so not claimed
+    # (counting the occluded side whatever lies past the shadow claims a pillar here, 32 nats)
+    stub = [[[3.0, -3.0], [3.0, 0.4]]]
+    scan = _scene([], BACK_WALL + stub, rng=1, extra_circles=[[1.5, -0.15, 0.1]])
+    assert detect_objects(scan, DB) == []
+    # a piece of wall between two openings, a post hiding one end: one straight face, free on
+    # one side, the far wall past the shadow on the other. A bin standing there would show
+    # the same, and so would any wall's end: without a seen corner it is not claimed (a bin at
+    # 10 nats otherwise)
+    piece = [[[3.0, -0.25], [3.0, 0.2]]]
+    scan = _scene([], BACK_WALL + piece, rng=1, extra_circles=[[1.5, -0.08, 0.1]])
+    assert detect_objects(scan, DB) == []
+
+
+def test_a_lone_arc_of_clutter_of_the_wrong_radius_is_not_claimed():
+    # round columns (radius 0.18, 0.25 and 0.35 m), each partly hidden behind a post nearer the
+    # robot: an arc with one end free and one in the shadow, which the bin's corner fits within
+    # the tolerance on a handful of beams. A round thing of the arc's radius explains it
+    # better, so nothing is claimed (without the round rival a bin at 11-15 nats each)
+    for column, post in (([3.5, 0.0, 0.18], [1.4, -0.2, 0.1]), ([2.5, 0.0, 0.25], [1.4, 0.1, 0.1]),
+                         ([2.5, 0.0, 0.35], [1.4, -0.1, 0.1])):
+        scan = _scene([], BACK_WALL, rng=2, extra_circles=[column, post])
+        assert detect_objects(scan, DB) == [], column
