@@ -754,8 +754,8 @@ def _corner_index(pts: NDArray[np.float64], min_offset: float = 0.03) -> int | N
     """Index of the corner in readings ``pts`` ``(n, 2)`` (beam order): the reading farthest
     from the chord of the two ends, when it is more than ``min_offset`` (m) from it and has at
     least two readings on either side; None when the readings are one straight face. 3 cm:
-    three times the simulator's and a SICK LMS's 1 cm range noise, and a 0.22 m face turned
-    away by 15 degrees is already 5 cm off the chord. O(n)."""
+    three times the range noise of the simulator and of a SICK LMS (1 cm), so a straight face
+    is taken for a corner about once in 400 readings. O(n)."""
     n = pts.shape[0]
     if n < 5:
         return None
@@ -1021,8 +1021,11 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
         An object is *in view* when at least this many beams land first on it and the field of
         view does not cut it (neither the first nor the last beam lands on it: the detector,
         like the feature extraction, claims nothing that may continue outside the view).
-        Default 10: below that a 0.5° laser cannot tell the models' shapes apart (a 0.32 m
-        face from a 0.48 m one at 5 m is three beams). Objects not in view are not counted in
+        Default 10 (kept; chosen before any detection run): a 0.5° laser puts ten beams on a
+        0.45 m face at 5 m, enough for the face's length, a corner and the beams beside it;
+        with fewer, a corner (what fixes a box's pose) has two or three beams per face. Beams
+        are counted only where they land on the object first: a beam blocked by a nearer
+        thing is not counted. Objects not in view are not counted in
         the recall, and detecting them is not a false positive (a detection of the wrong model
         there is).
     match_distance, match_heading : float

@@ -468,9 +468,15 @@ def default_database() -> ModelDatabase:
     * ``chair``: four legs of 2.5 cm radius on a 0.42 m square (an office chair's seat frame);
       symmetry 4;
     * ``table``: four legs of 3 cm radius on a 1.0 x 0.6 m rectangle; symmetry 2;
-    * ``pillar``: a square pillar 0.48 m on a side (its diagonal, 0.68 m, stays within the
+    * ``pillar``: a square pillar 0.45 m on a side (its diagonal, 0.64 m, stays within the
       extraction's ``point_max_extent`` of 0.7 m, so it is one point feature); symmetry 4;
-    * ``bin``: a rectangular waste bin 0.32 x 0.22 m; symmetry 2.
+    * ``bin``: a rectangular waste bin 0.40 x 0.28 m; symmetry 2.
+
+    (Earlier docs said 0.48 m and 0.32 x 0.22 m; the shapes were always the ones above, and
+    every measurement was made with them. The bin's long face is only 5 cm shorter than the
+    pillar's: seen face-on by one face, far away or half hidden, the two are told apart by a
+    beam or two, and :func:`mcsmatch.detection.detect_objects` claims neither unless one
+    explains the readings clearly better, ``docs/objects.md``.)
 
     Every model keeps a clearance of 0.2 m (nothing stands that close to a free-standing
     object at laser height); the simulator places them 0.3 m from everything.
@@ -485,7 +491,7 @@ def default_database() -> ModelDatabase:
         ObjectModel("table", circles=_legs(0.5, 0.3, 0.03), symmetry=2, clearance=0.2,
                     description="four table legs, 1.0 x 0.6 m, 3 cm radius"),
         ObjectModel("pillar", polygons=(_rect(0.225, 0.225),), symmetry=4, clearance=0.2,
-                    description="a square pillar, 0.48 m"),
+                    description="a square pillar, 0.45 m"),
         ObjectModel("bin", polygons=(_rect(0.2, 0.14),), symmetry=2, clearance=0.2,
-                    description="a rectangular waste bin, 0.32 x 0.22 m"),
+                    description="a rectangular waste bin, 0.40 x 0.28 m"),
     ))
