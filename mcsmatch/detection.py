@@ -59,9 +59,10 @@ above a threshold. In 2D, per scan and per model:
    clearance (:attr:`ObjectScore.attached_sides`: a wall's corner, a pilaster, a cabinet's
    end), and either on both sides the beam just beside it sees beyond it
    (:attr:`ObjectScore.free_sides`), or one side is hidden by a nearer thing
-   (:attr:`ObjectScore.occluded_sides`: occlusion is neutral here too) and then both the free
-   side and the first beam past the nearer thing's shadow see beyond the object's whole depth
-   plus the clearance (:attr:`ObjectScore.clear_sides`), and a one-part model's readings show
+   (:attr:`ObjectScore.occluded_sides`: occlusion is neutral here too) and then the first
+   beam past the nearer thing's shadow sees beyond the object's edge by the clearance, the
+   free side's beam beyond the object's whole depth plus the clearance
+   (:attr:`ObjectScore.clear_sides`), and a one-part model's readings show
    a corner (two faces) besides the free end: a wall's end between an opening and a person
    shows one straight face, a pilaster a recessed wall just behind it, a wall going on behind
    a person resumes at the object's range. A one-part model must also beat, by
@@ -249,8 +250,8 @@ class ObjectScore:
         Sides where the beam just outside the silhouette measured a surface nearer than the
         object's edge (not within the clearance): something in front hides that side. Counted
         only when the first beam past that nearer thing's shadow (walking out beam by beam
-        while the readings stay nearer than the object's edge) sees beyond the object's
-        farthest outline point plus the clearance; a wall going on behind the nearer thing
+        while the readings stay nearer than the object's edge) sees beyond the object's edge
+        by the clearance, as a free side's beam must; a wall going on behind the nearer thing
         resumes at the object's range and is not counted, nor is a shadow wider than the
         object's diameter plus the clearance (at the object's range), past which the scan says
         nothing about whether a surface ends behind the nearer thing. :func:`detect_objects`
@@ -415,9 +416,13 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
         r, a = surface[others], angles[others]
         local = T_sensor_object.inv().apply(np.column_stack([r * np.cos(a), r * np.sin(a)]))
         _, dist = model.closest_points(local)
-        # on the outline within the tolerance: the object's own edge, missed by the rendering
-        # by less than the pose error (neither side); beyond it but within the clearance: clutter
-        edge_tol = sp.k * sp.sigma_0
+        # on the outline within sigma_0: the object's own edge, missed by the rendering by the
+        # fitted pose's error (about 1 cm after ICP and the polish; neither side); beyond it but
+        # within the clearance: clutter. (It was k sigma_0 = 3 cm, the hit tolerance, until
+        # this stop: a bin then left a pillar's face's last reading either side unexplained at
+        # no cost and every pillar seen face-on beyond 4.5 m scored within the rival margin of
+        # a bin; seed 0, every 5th scan: 31/35 pillars found, 35/35 with sigma_0)
+        edge_tol = sp.sigma_0
         inside = model.contains(local)
         bad = (dist > edge_tol) & ((dist <= model.clearance) | inside)
         clutter = int(np.sum(bad))
@@ -437,7 +442,7 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
     idx = np.flatnonzero(rendered)
     if idx.size:
         inv = T_sensor_object.inv()
-        edge_tol = sp.k * sp.sigma_0
+        edge_tol = sp.sigma_0
         for end, direction in ((idx[0], -1), (idx[-1], 1)):
             # walk out past one reading on the object's own outline (a rendering that misses
             # its edge by the pose error); the first reading off it decides
@@ -462,11 +467,8 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
                 elif image.free_range[nb] < expected[end] - tol[end]:
                     # something nearer stops the beam beside the silhouette: this side is
                     # hidden. Past the nearer thing's shadow, the first beam that reaches the
-                    # object's range decides: it must see beyond the object's whole depth plus
-                    # the clearance (a wall going on behind a person resumes on the face's
-                    # line, a wall's step just behind it)
-                    if far is None:
-                        far = _far_range(model, T_sensor_object)
+                    # object's range decides: it must see beyond the object's edge by the
+                    # clearance (a wall going on behind a person resumes on the face's line)
                     # the shadow may be no wider than the object's own size plus the
                     # clearance: the hidden part of a surface that ends within it is object
                     # sized; a longer one (a wall running towards the robot) says nothing
@@ -477,7 +479,8 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
                            and image.free_range[nb2] < expected[end] - tol[end]):
                         nb2 += direction
                     if (0 <= nb2 < image.n_beams and abs(nb2 - nb) <= reach_out
-                            and image.free_range[nb2] > far + model.clearance):
+                            and image.free_range[nb2] > expected[end] + max(model.clearance,
+                                                                            tol[end])):
                         occluded_sides += 1
                 break
     return ObjectScore(float(score), n_hit, n_conf, int(occluded.sum()), int(unknown.sum()),

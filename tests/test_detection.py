@@ -310,8 +310,9 @@ def test_a_bin_with_one_end_hidden_is_found_with_the_right_heading():
 def test_a_wall_end_beside_a_nearer_thing_is_not_claimed():
     # the end of a wall at an opening (the far wall behind), a post in front hiding the wall a
     # little further along: the visible end is a face of the pillar's width with one free end.
-    # Past the post's shadow the wall resumes at the same range: not clear, so not claimed
-    # (counting the occluded side whatever lies past the shadow claims a pillar here, 32 nats)
+    # Past the post's shadow the wall resumes at the same range, so the hidden side does not
+    # count as standing free and nothing is claimed (counting the occluded side whatever lies
+    # past the shadow claims a pillar here, 32 nats)
     stub = [[[3.0, -3.0], [3.0, 0.4]]]
     scan = _scene([], BACK_WALL + stub, rng=1, extra_circles=[[1.5, -0.15, 0.1]])
     assert detect_objects(scan, DB) == []
