@@ -58,7 +58,8 @@ from .errors import ResourceLimitError, ScanError
 from .features import FeatureSet
 
 __all__ = ["AssociationParams", "AssociationGraph", "build_association_graph",
-           "estimate_association_edges", "association_edge_bound", "BYTES_PER_EDGE"]
+           "estimate_association_edges", "association_edge_bound", "pair_indices",
+           "BYTES_PER_EDGE"]
 
 #: Peak bytes of construction memory per undirected edge (the window search's int64 index and
 #: float64 distance arrays, the two int32 endpoint lists, the 2E int32 sort keys): measured with
@@ -324,9 +325,11 @@ def _window_count(values_query: NDArray, lower: NDArray, upper: NDArray) -> int:
 
 
 @functools.lru_cache(maxsize=64)
-def _triu_pairs(n: int) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
-    """``np.triu_indices(n, 1)`` as read-only int32 arrays, cached (a scan pair asks for the same
-    few sizes over and over; building them was a tenth of a 30x30 match)."""
+def pair_indices(n: int) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
+    """``np.triu_indices(n, 1)`` as read-only int32 arrays, cached: the ``C(n, 2)`` pairs
+    ``i < j`` of ``n`` points in row-major order (a scan pair asks for the same few sizes over
+    and over; building them was a tenth of a 30x30 match). Shared with the chance test
+    (:mod:`mcsmatch.matching.significance`)."""
     i, j = (t.astype(np.int32) for t in np.triu_indices(n, 1))
     i.setflags(write=False)
     j.setflags(write=False)
@@ -350,7 +353,7 @@ def _pairwise_distance(xy: NDArray[np.float64], max_distance: float = math.inf
             pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
         i, j = pairs[:, 0].astype(np.int32), pairs[:, 1].astype(np.int32)
     else:
-        i, j = _triu_pairs(n)
+        i, j = pair_indices(n)
     d = np.hypot(xy[j, 0] - xy[i, 0], xy[j, 1] - xy[i, 1])
     if math.isfinite(max_distance):
         keep = d <= max_distance
@@ -554,22 +557,31 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
             "fewer features or a larger budget")
 
     # ---- vertices: compatible pairs, in (ref, query) order ------------------------------------
-    kr = ref.point_kinds.astype(np.int64)
-    kq = query.point_kinds.astype(np.int64)
-    if params.allow_edge_point:
-        point_ok = np.ones((pr, pq), dtype=bool)
+    if params.allow_edge_point and fr == pr + lr and fq == pq + lq and (
+            (lr == 0 and lq == 0) or (lr == ref.n_lines and lq == query.n_lines
+                                      and pr == 0 and pq == 0)):
+        # every (ref, query) feature pair is a vertex: the arrays np.nonzero would give
+        n_vertices = fr * fq
+        ref_feature = np.repeat(np.arange(fr, dtype=np.int64), fq)
+        query_feature = np.tile(np.arange(fq, dtype=np.int64), fr)
+        vid = np.arange(n_vertices, dtype=np.int32 if n_vertices < 2**31 else np.int64)
+        all_points_ok = True
     else:
-        point_ok = kr[:, None] == kq[None, :]
-    compat = np.zeros((fr, fq), dtype=bool)
-    compat[:pr, :pq] = point_ok
-    compat[pr:pr + lr, pq:pq + lq] = True
-    ref_feature, query_feature = np.nonzero(compat)
-    n_vertices = int(ref_feature.shape[0])
-    # flat (fr * fq) lookup table feature pair -> vertex id (-1: incompatible kinds)
-    vid = np.full(fr * fq, -1, dtype=np.int32 if n_vertices < 2**31 else np.int64)
-    vid[ref_feature * fq + query_feature] = np.arange(n_vertices, dtype=vid.dtype)
-
-    all_points_ok = bool(point_ok.all())
+        kr = ref.point_kinds.astype(np.int64)
+        kq = query.point_kinds.astype(np.int64)
+        if params.allow_edge_point:
+            point_ok = np.ones((pr, pq), dtype=bool)
+        else:
+            point_ok = kr[:, None] == kq[None, :]
+        compat = np.zeros((fr, fq), dtype=bool)
+        compat[:pr, :pq] = point_ok
+        compat[pr:pr + lr, pq:pq + lq] = True
+        ref_feature, query_feature = np.nonzero(compat)
+        n_vertices = int(ref_feature.shape[0])
+        # flat (fr * fq) lookup table feature pair -> vertex id (-1: incompatible kinds)
+        vid = np.full(fr * fq, -1, dtype=np.int32 if n_vertices < 2**31 else np.int64)
+        vid[ref_feature * fq + query_feature] = np.arange(n_vertices, dtype=vid.dtype)
+        all_points_ok = bool(point_ok.all())
     us: list[NDArray] = []
     vs: list[NDArray] = []
     complete, join_seconds = True, 0.0
@@ -756,9 +768,13 @@ def _point_edge_chunks(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq,
 def _cut_to_deadline(us: list[NDArray], vs: list[NDArray], join_seconds: float,
                      deadline: float) -> tuple[list[NDArray], list[NDArray], bool]:
     """Keep the prefix of the edge lists that the CSR assembly can build before ``deadline``
-    (predicted at :data:`CSR_PER_JOIN` times the join's own rate): ``(us, vs, all kept)``."""
+    (predicted at :data:`CSR_PER_JOIN` times the join's own rate): ``(us, vs, all kept)``.
+
+    Graphs under :data:`EDGES_PER_CHUNK` edges are never cut: their CSR takes milliseconds,
+    while the join's time, which the prediction scales, is then mostly fixed costs and, on a
+    loaded machine, preemption (a 5,000-edge graph of a 1 s match was cut once, measured)."""
     m = sum(u.shape[0] for u in us)
-    if m == 0:
+    if m < EDGES_PER_CHUNK:
         return us, vs, True
     left = deadline - time.perf_counter()
     predicted = CSR_PER_JOIN * join_seconds

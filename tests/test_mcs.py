@@ -91,6 +91,9 @@ def test_no_ambiguity_for_a_distinctive_scene():
 
 def test_time_limit_gives_anytime_answer_marked_not_optimal():
     s = random_scene(150, outlier_ratio=0.5, rng=11)
+    # the one-time import of CP-SAT (up to 5.6 s on a loaded machine, measured) is not the
+    # limit's business
+    import ortools.sat.python.cp_model  # noqa: F401
     for solver in ("bitset", "cpsat"):
         r = MCSMatcher(time_limit=0.2, solver=solver).match(s.ref, s.query)
         assert r.timings["clique"] < 0.2 + 1.0, solver  # the limit, plus solver start-up
@@ -337,8 +340,9 @@ def test_graph_hard_stop_holds_the_limit_on_a_machine_slower_than_planned(monkey
     m = MCSMatcher(time_limit=0.3)
     m.warm_up()
     r, spent = _timed(m, s.ref, s.query)
-    # the full graph: 7 million edges, 0.5 s to build on a quiet machine; measured 0.30-0.36 s
-    # at load 4-7 on 2 cores; the margin is for two test suites sharing the cores
+    # the full graph: 7 million edges, 0.5 s to build on a quiet machine; measured 0.20-0.21 s
+    # at load 11 on 2 cores (there the join overran its share and every edge was cut: a
+    # rejection, marked); the margin is for two test suites sharing the cores
     assert spent < 0.3 + 0.6, (spent, dict(r.timings))
     assert "graph" in r.info["timed_out"] and r.optimal is False
     assert r.info["n_edges"] < 7_000_000
