@@ -532,9 +532,8 @@ class Localisation:
     single_correspondence : bool
         ``single`` only: accepted from one oriented correspondence.
     fit : float
-        Map fit of the answer (:meth:`GlobalMap.refine`; NaN without a pose).
-    cpu_seconds : float
-        Process CPU time of the localisation.
+        Map fit of the answer (:meth:`GlobalMap.refine`; over the readings of the query and of
+        its recent path when one was given; NaN without a pose).
     rival_fit : float
         Map fit of the best candidate pose more than 1 m or 0.2 rad from the answer (NaN when
         there is none): how ambiguous the answer is.
@@ -715,7 +714,7 @@ class Localiser:
         return refined, reason
 
     def _raw_cached(self, feats: FeatureSet) -> tuple[list[tuple[Pose2D, int, int, bool]], str]:
-        """:meth:`_raw_candidates` of an earlier scan, computed once per feature set.
+        """:meth:`_raw_candidates`, computed once per feature set.
 
         A robot localising scan after scan has each scan's candidates from its own step; the
         cache (the last 64 feature sets, by identity) keeps them.
