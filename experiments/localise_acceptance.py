@@ -65,20 +65,20 @@ def collect(log: str, matcher: str, every: int, n_candidates: int,
         path = recent_path(scans, position[id(q)], history, max_scans=history_scans,
                            skip=lambda k: scans[k].index in in_map)
         cands, _ = loc.candidates(feats, history=[(loc.features(h), T) for h, T in path])
-        pts = feats.oriented.scan_points
         img = RangeImage(q)
+        poses = [c.T_world_query for c in cands]
+        scan_fits = gmap.fits(poses, feats.oriented.scan_points)
+        counts = [c.n_matched for c in cands]
+        if matcher == "single" and cands:
+            counts = _count_verified(ri, feats, np.array([T.as_xytheta() for T in poses]),
+                                     loc.matcher.acceptance).tolist()
         rec = []
-        for c in cands:
-            n = c.n_matched
-            if matcher == "single":
-                n = int(_count_verified(ri, feats, np.array([c.T_world_query.as_xytheta()]),
-                                        loc.matcher.acceptance)[0])
+        for c, n, scan_fit in zip(cands, counts, scan_fits.tolist(), strict=True):
             score, _ = loc.score_pose(c.T_world_query, img)
             d, a = pose_error(c.T_world_query, q.true_pose)
             rec.append({"pose": list(c.T_world_query.as_xytheta()), "fit": c.fit,
-                        "scan_fit": gmap.refine(c.T_world_query, pts, iterations=0)[1],
-                        "score": score, "n": n, "one": bool(c.one_correspondence),
-                        "error_m": d, "error_rad": a})
+                        "scan_fit": scan_fit, "score": score, "n": int(n),
+                        "one": bool(c.one_correspondence), "error_m": d, "error_rad": a})
         out.append({"scan": q.index, "candidates": rec})
     return out
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 
-__all__ = ["expired", "share"]
+__all__ = ["expired", "share", "Chunks"]
 
 
 def expired(deadline: float | None) -> bool:

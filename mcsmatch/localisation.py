@@ -439,7 +439,9 @@ class LocaliseParams:
         corridors). 16 m was chosen over 8 m on Intel, ACES and CSAIL, and checked on seattle and
         freiburg-101 without re-tuning.
     history_scans : int
-        At most this many earlier scans join it (20; these logs have a scan every 0.3-1 m).
+        At most this many earlier scans join it (20: the median odometry step between scans is
+        0.68 m on Intel, 0.97 m on ACES and 1.03 m on CSAIL, so on Intel the cap ends the path at
+        about 14 m).
     path_min_fit : float
         With a path: the map fit of all its readings an answer needs (0.3, in place of
         ``min_fit``: readings of the path that the map's scans never saw lower the fit of the
