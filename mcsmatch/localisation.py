@@ -919,7 +919,9 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
         ``false_rate`` (wrong / localised), ``median_ms``, ``p95_ms`` (wall time per query),
         plus ``median_cpu_ms``, ``p95_cpu_ms`` (process CPU time) and ``single_correspondence``
         (accepted from one oriented correspondence), ``history_m`` (metres of recent path
-        that joined each query, :attr:`LocaliseParams.history`). A record per query: scan
+        that joined each query, :attr:`LocaliseParams.history`) and ``with_path`` (queries
+        that had at least one earlier scan on it: none in a log without odometry, such as
+        orebro, where every query is the scan alone). A record per query: scan
         index, the earlier scans that joined it (``path_scans``), distance to the nearest map
         place, accepted, correct, errors, ms, fit, rival fit, reason.
     """
@@ -989,7 +991,8 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
             "median_cpu_ms": float(np.median(cpu)) if cpu.size else float("nan"),
             "p95_cpu_ms": float(np.percentile(cpu, 95)) if cpu.size else float("nan"),
             "single_correspondence": sum(r["single_correspondence"] and r["accepted"]
-                                         for r in records)})
+                                         for r in records),
+            "with_path": sum(r["path_scans"] > 0 for r in records)})
         out["records"][name] = records
     return out
 

@@ -76,6 +76,11 @@ def test_evaluate_summary_keys_and_save_load(sim_run, sim_map, tmp_path):
                       "success_rate", "false_rate", "median_ms", "p95_ms"}
     assert s["queries"] == 36 and s["map_places"] == 4
     assert s["success_rate"] == s["correct"] / s["queries"] and s["success_rate"] > 0.8
+    # the first query has no scan before it; every later one has a recent path
+    assert s["with_path"] == s["queries"] - 1
+    alone = evaluate_localisation(scans, every=10, matchers=["single"],
+                                  params=LocaliseParams(history=0.0))["results"][0]
+    assert alone["with_path"] == 0
     json.dumps(out)
     path = tmp_path / "map.npz"
     sim_map.save(path)

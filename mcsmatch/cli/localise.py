@@ -92,6 +92,9 @@ def run(args) -> int:
                   f"false rate {100 * summary['false_rate']:.2f} %, median "
                   f"{summary['median_ms']:.1f} ms, p95 {summary['p95_ms']:.1f} ms "
                   f"({summary['map_places']} map places)")
+            if summary["history_m"] > 0 and summary["with_path"] < summary["queries"]:
+                print(f"        {summary['queries'] - summary['with_path']} queries had no "
+                      "recent path (no odometry before them): localised from the scan alone")
     sys.stdout.flush()
     return 0
 
