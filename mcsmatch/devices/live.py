@@ -225,7 +225,7 @@ def sim_map(seed: int = 0, *, n_scans: int | None = None, submap: bool = True):
     run = simulate_run(seed=seed, n_scans=n_scans)
     scans = run.scans
     features = extract_all(scans)
-    idx, scores = choose_places(scans, features, spacing=4.0, method="distinctive",
+    idx, scores = choose_places(scans, features,  # its defaults are evaluate's
                                 return_scores=True)
     meta = {"log": f"sim:{seed}", "selection": "distinctive every 4 m",
             "place_views": "submap" if submap else "single"}
@@ -299,6 +299,8 @@ def judge(recognitions: Sequence[Recognition], tmap, log_scans: Sequence[Any],
     The recognised world pose is ``place.true_pose @ T_place_scan``; its distance and angle from
     ``sent[pairs[scan]].true_pose`` are the errors (NaN when either truth is missing).
     """
+    from ..pose import pose_error
+
     out = []
     for r in recognitions:
         j = pairs[r.scan] if 0 <= r.scan < len(pairs) else -1
@@ -307,9 +309,7 @@ def judge(recognitions: Sequence[Recognition], tmap, log_scans: Sequence[Any],
         if truth is None or place_true is None:
             out.append(r)
             continue
-        est = place_true @ r.T_place_scan
-        d = math.hypot(est.x - truth.x, est.y - truth.y)
-        a = abs(math.remainder(est.theta - truth.theta, 2 * math.pi))
+        d, a = pose_error(place_true @ r.T_place_scan, truth)
         out.append(dataclasses.replace(r, error_m=d, error_rad=a, seq=int(sent[j].seq)))
     return out
 
