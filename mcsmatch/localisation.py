@@ -436,8 +436,11 @@ class LocaliseParams:
         Odometry alone places the path's scans: registering them by ICP first
         (:func:`~mcsmatch.recognition.submaps.align_views`) was tried and made the best fit
         correct less often (ACES 0.83 -> 0.78, CSAIL 0.72 -> 0.52 at 8 m: ICP slides along
-        corridors). 16 m was chosen over 8 m on Intel, ACES and CSAIL, and checked on seattle and
-        freiburg-101 without re-tuning.
+        corridors). 16 m was chosen over 8 m on Intel, ACES and CSAIL, and checked without
+        re-tuning (``mcsmatch localise LOG --history 16`` against ``--history 0``, single):
+        seattle 71.8 -> 99.1 % correct, 13.9 -> 0.5 % false; belgioioso 72.7 -> 89.0 %, 5.8 ->
+        0.6 %; freiburg-101 97.7 -> 93.1 %, 0.4 -> 0.0 % (fewer answers there: the scan alone
+        was already good). A log without odometry (orebro) gets no path: the scan alone.
     history_scans : int
         At most this many earlier scans join it (20: the median odometry step between scans is
         0.68 m on Intel, 0.97 m on ACES and 1.03 m on CSAIL, so on Intel the cap ends the path at
