@@ -11,12 +11,17 @@ from __future__ import annotations
 
 import time
 
-__all__ = ["expired", "share", "Chunks"]
+__all__ = ["expired", "share", "note_timeout", "Chunks"]
 
 
 def expired(deadline: float | None) -> bool:
     """Whether ``deadline`` (a :func:`time.perf_counter` instant, or None: never) has passed."""
     return deadline is not None and time.perf_counter() > deadline
+
+
+def note_timeout(info: dict, step: str) -> None:
+    """Add ``step`` to ``info["timed_out"]``, the comma-separated steps a deadline cut."""
+    info["timed_out"] = ", ".join(filter(None, (info.get("timed_out"), step)))
 
 
 def share(t0: float, deadline: float | None, fraction: float) -> float | None:

@@ -29,7 +29,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from .._deadline import expired
+from .._deadline import expired, note_timeout
 from ..features import FeatureSet
 from ..geometry import Pose2D, as_pose, wrap_angle
 from ..pose import fit_pose, pose_error
@@ -583,8 +583,7 @@ class BaseMatcher(ABC):
         info = dict(cand.stats)
         optimal = cand.optimal
         if skipped:
-            info["timed_out"] = ", ".join(filter(None, (info.get("timed_out"),
-                                                        f"{skipped} hypotheses not verified")))
+            note_timeout(info, f"{skipped} hypotheses not verified")
             optimal = False
         if "position_constraint" in fields:
             info["position_constraint"] = fields.pop("position_constraint")

@@ -36,7 +36,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from .._deadline import expired, share
+from .._deadline import expired, note_timeout, share
 from ..association import (
     BYTES_PER_EDGE,
     AssociationParams,
@@ -131,11 +131,6 @@ def _reduce_to_budget(ref: FeatureSet, query: FeatureSet, assoc: AssociationPara
 def _default_params() -> MCSParams:
     """``MCSParams()``, built once (frozen: one instance serves every default matcher)."""
     return MCSParams()
-
-
-def _timed_out(stats: dict[str, Any], step: str) -> None:
-    """Record in ``stats["timed_out"]`` that ``step`` was cut by the deadline."""
-    stats["timed_out"] = ", ".join(filter(None, (stats.get("timed_out"), step)))
 
 
 def _combined(point_ids: NDArray[np.int64], fs: FeatureSet) -> NDArray[np.int64]:
@@ -282,7 +277,7 @@ class MCSMatcher(BaseMatcher):
         tried = 0
         for attempt in range(1 + p.max_retries):
             if attempt and expired(deadline):
-                _timed_out(stats, "retries")
+                note_timeout(stats, "retries")
                 break
             tc = time.perf_counter()
             avoid = sorted(rejected) if rejected else None
@@ -319,7 +314,7 @@ class MCSMatcher(BaseMatcher):
             used = set(accepted_clique.vertices.tolist())
             for _ in range(p.n_hypotheses - 1):
                 if expired(deadline):
-                    _timed_out(stats, "hypotheses")
+                    note_timeout(stats, "hypotheses")
                     break
                 tc = time.perf_counter()
                 alt = max_clique(graph, solver=p.solver, time_limit=remaining(), seed=p.seed,
@@ -381,7 +376,7 @@ class MCSMatcher(BaseMatcher):
             kept = _reduce_to_budget(ref, query, p.association, max(max_edges, 0), hard)
             if kept is None:
                 if expired(hard):
-                    stats["timed_out"] = "graph sizing"
+                    note_timeout(stats, "graph sizing")
                     stats["reduced"] = f"graph of {edges:,} edges: no size found in time"
                 else:
                     stats["reduced"] = f"graph of {edges:,} edges over budget even at 3 points"
@@ -399,7 +394,7 @@ class MCSMatcher(BaseMatcher):
         graph = build_association_graph(ref, query, p.association, n_edges=edges,
                                         deadline=hard)
         if not graph.complete:
-            stats["timed_out"] = "graph"
+            note_timeout(stats, "graph")
         return graph, ref, query, ref_map, query_map, graph.complete
 
     def _consistent_pose(self, ref: FeatureSet, query: FeatureSet,
