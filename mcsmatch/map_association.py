@@ -57,7 +57,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import association as _assoc
-from ._deadline import expired, share
+from ._deadline import expired, note_timeout, share
 from .association import (
     BYTES_PER_EDGE,
     AssociationGraph,
@@ -321,7 +321,7 @@ def build_map_association_graph(map_features: FeatureSet, scan_features: Feature
     params : MapAssociationParams, optional
     stats : dict, optional
         Filled with figures: candidates before and after the triangle test, the support level
-        used, map pairs, seconds per step; ``"timed_out"`` when the deadline cut the edges.
+        used, map pairs, seconds per step; ``"timed_out": "edges"`` when the deadline cut the edges.
     deadline : float, optional
         A :func:`time.perf_counter` instant (the :class:`MapMatcher`'s share of its time
         limit): the edge join goes in chunks and stops there, and the edges are cut to what the
@@ -417,7 +417,7 @@ def build_map_association_graph(map_features: FeatureSet, scan_features: Feature
         us, vs, fits = _assoc._cut_to_deadline(us, vs, join_seconds, deadline)
         complete = complete and fits
     if not complete:
-        stats["timed_out"] = True
+        note_timeout(stats, "edges")
     indptr, indices = _csr_from_edges(n_vertices, us, vs)
     graph = AssociationGraph(n_vertices=n_vertices, ref_feature=ref_feature,
                              query_feature=query_feature, indptr=indptr, indices=indices,
@@ -487,7 +487,7 @@ class MapMatcher(MCSMatcher):
                                             deadline=share(t0, deadline, GRAPH_HARD_SHARE))
         stats["map_graph"] = g_stats
         if not graph.complete:
-            stats["timed_out"] = "graph"
+            note_timeout(stats, "graph")
         return (graph, ref_p, query_p, None, None,
                 self.map_params.min_support == 0 and graph.complete)
 

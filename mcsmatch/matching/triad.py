@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from .._deadline import Chunks, share
+from .._deadline import Chunks, note_timeout, share
 from ..features import FeatureSet
 from ..pose import fit_rigid_transform
 from .base import AcceptanceParams, BaseMatcher, Candidates, Hypothesis
@@ -424,7 +424,6 @@ class TriadMatcher(BaseMatcher):
         # the hard stop (issue 10): the sizing above is deterministic, from fixed rates; on a
         # loaded machine the counting stops at TRIAD_COUNT_SHARE of the limit, the matching at it
         count_deadline = share(t0, deadline, TRIAD_COUNT_SHARE)
-        timed_out: list[str] = []
         while True:
             ref_sel, query_sel = self._select(ref, cap), self._select(query, cap)
             ref_pts, query_pts = ref.points[ref_sel], query.points[query_sel]
@@ -437,9 +436,8 @@ class TriadMatcher(BaseMatcher):
                 # the machine is slower than the planned rate: halve the points (a 64th of the
                 # matches, k^6) and count again, now until the limit itself; a second timeout
                 # gives no candidate
-                timed_out.append("triad listing and counting")
+                note_timeout(stats, "triad listing and counting")
                 if count_deadline == deadline or k <= 3:
-                    stats["timed_out"] = ", ".join(timed_out)
                     if len(ref_sel) < ref.n_points or len(query_sel) < query.n_points:
                         stats["reduced"] = (f"{ref.n_points}x{query.n_points} points -> "
                                             f"{len(ref_sel)}x{len(query_sel)} nearest, then "
@@ -463,9 +461,7 @@ class TriadMatcher(BaseMatcher):
             return Candidates((), optimal=False, timings={"triads": t1 - t0}, stats=stats)
         pairs, matched = _match_triads(tri_r, tri_q, p, deadline)
         if not matched:
-            timed_out.append("triad matching")
-        if timed_out:
-            stats["timed_out"] = ", ".join(timed_out)
+            note_timeout(stats, "triad matching")
         t2 = time.perf_counter()
         M = vote_matrix(tri_r, tri_q, pairs, len(ref_pts), len(query_pts))
         hypotheses: list[Hypothesis] = []
