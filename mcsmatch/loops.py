@@ -57,6 +57,8 @@ __all__ = [
     "loop_ground_truth",
     "DEFAULT_MIN_SCORE",
     "decide_outcomes",
+    "path_readings",
+    "path_fit",
 ]
 
 logger = logging.getLogger(__name__)
@@ -127,6 +129,23 @@ class LoopParams:
     min_margin, min_support :
         The distinctiveness rule's thresholds (its defaults,
         :data:`~mcsmatch.recognition.acceptance.DEFAULT_MIN_MARGIN`, ``DEFAULT_MIN_SUPPORT``).
+    path : float
+        Metres of the query's recent path (odometry) whose readings must also fit the database
+        around the candidate's scan (0: off, the single-scan protocol of FLIRT). 8 m: shorter
+        than ``min_travel``, so the path never reaches the database and the database never
+        holds the path (:func:`path_fit`). A departure from FLIRT's one scan against one scan,
+        as in :attr:`mcsmatch.localisation.LocaliseParams.history`: a robot closing loops has
+        its own last metres of odometry.
+    path_neighbourhood : float
+        The database scans within this much travel of the candidate's scan (either way, placed
+        by the odometry between them) are what the path must fit: 10 m.
+    path_min_fit : float
+        A candidate is dropped when its path fit (:func:`path_fit`) is below this: 0.3, the
+        localiser's ``path_min_fit``, taken unchanged. The query's answer is then its best
+        candidate whose path fits. Measured on the candidates of the default runs
+        (``experiments/loops_path.py``; path 8 m, neighbourhood 10 m, the first values tried):
+        recall at precision 0.99 intel 0.558 -> 0.579, aces 0.097 -> 0.097, csail 0.137 ->
+        0.216; checked, not re-tuned, on the logs in the README's loop table.
     """
 
     min_travel: float = 10.0
@@ -144,6 +163,9 @@ class LoopParams:
     accept: str = "each"
     min_margin: float = _DEFAULT_MIN_MARGIN
     min_support: int = _DEFAULT_MIN_SUPPORT
+    path: float = 8.0
+    path_neighbourhood: float = 10.0
+    path_min_fit: float = 0.3
 
     def __post_init__(self) -> None:
         if self.accept not in ("distinct", "each"):
@@ -151,12 +173,14 @@ class LoopParams:
                              f"got {self.accept!r}")
         self.distinct_params()  # validates min_margin, min_support
         for name in ("min_travel", "loop_distance", "loop_angle", "correct_distance",
-                     "correct_angle", "min_score"):
+                     "correct_angle", "min_score", "path", "path_neighbourhood", "path_min_fit"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 raise ValueError(f"LoopParams.{name} must be a finite number, got {v!r}")
         if self.min_travel < 0 or self.loop_distance <= 0 or self.loop_angle <= 0:
             raise ValueError("LoopParams: min_travel >= 0, loop_distance and loop_angle > 0")
+        if self.path < 0 or self.path_neighbourhood < 0:
+            raise ValueError("LoopParams: path and path_neighbourhood must be >= 0 (m)")
         if self.correct_distance <= 0 or self.correct_angle <= 0:
             raise ValueError("LoopParams: correct_distance and correct_angle must be positive")
         for name in ("shortlist", "chunk_size", "max_propagated"):
@@ -190,6 +214,9 @@ class LoopCandidate:
     hits: int
     conflicts: int
     match_ms: float
+    #: Fit of the query's recent path to the database around ``ref`` (:func:`path_fit`); NaN
+    #: when not computed (no path, the gate off, or a better candidate already passed).
+    path_fit: float = float("nan")
 
 
 @dataclass(frozen=True, slots=True)
@@ -207,6 +234,8 @@ class QueryOutcome:
     margin: float = float("nan")
     #: Candidates implying the best one's pose (the best not counted; -1: not decided).
     support: int = -1
+    #: Candidates dropped because the query's path did not fit (:attr:`LoopParams.path_min_fit`).
+    path_rejected: int = 0
 
     @property
     def best(self) -> LoopCandidate | None:
@@ -279,6 +308,123 @@ def loop_ground_truth(scans: Sequence[Scan], travel: NDArray[np.float64],
     return exists, nearest
 
 
+# --- the query's recent path ---------------------------------------------------------------
+#: Readings of the path thinned to at most this many (the fit is a mean).
+_PATH_READINGS = 1500
+#: Width (m) of the fit's likelihood field, as :meth:`mcsmatch.localisation.GlobalMap.fits`.
+_PATH_SIGMA = 0.1
+
+
+def path_readings(points: Sequence[NDArray[np.float64]], odometry: Sequence[Pose2D | None],
+                  q: int, metres: float, *, max_scans: int = 20) -> NDArray[np.float64]:
+    """The readings of the scans before ``q`` within ``metres`` of odometry path, in q's frame.
+
+    ``points[k]`` are scan ``k``'s valid endpoints in its own frame (m); walks back from ``q``
+    (at most ``max_scans`` scans) and stops at a scan without odometry. Returns shape (m, 2),
+    thinned to at most 1,500 readings; empty when ``q`` has no odometry or ``metres`` is 0.
+    O(scans walked back + readings).
+    """
+    T_q = odometry[q]
+    if T_q is None or metres <= 0:
+        return np.empty((0, 2))
+    parts, walked, prev = [], 0.0, T_q
+    for k in range(q - 1, -1, -1):
+        o = odometry[k]
+        if o is None:
+            break
+        walked += (prev.inv() @ o).distance
+        prev = o
+        if walked > metres or len(parts) >= max_scans:
+            break
+        parts.append((T_q.inv() @ o).apply(points[k]))
+    if not parts:
+        return np.empty((0, 2))
+    pts = np.concatenate(parts)
+    return pts[::max(1, math.ceil(pts.shape[0] / _PATH_READINGS))]
+
+
+def path_fit(readings: NDArray[np.float64], neighbourhood, T_ref_query: Pose2D) -> float:
+    """How well the query's path readings fit the database around the candidate's scan.
+
+    Parameters
+    ----------
+    readings : ndarray, shape (m, 2)
+        The path's readings in the query frame (:func:`path_readings`).
+    neighbourhood : scipy.spatial.cKDTree
+        The readings of the database scans around the candidate's scan ``ref``, in ref's frame.
+    T_ref_query : Pose2D
+        The candidate pose.
+
+    Returns
+    -------
+    float
+        The mean over the readings of ``exp(-d^2 / 2 sigma^2)`` (sigma 0.1 m, 0 beyond 4
+        sigma), ``d`` the distance to the nearest neighbourhood reading: the localiser's map fit
+        (:meth:`mcsmatch.localisation.GlobalMap.fits`). NaN with fewer than 10 readings.
+        O(m log n).
+    """
+    if readings.shape[0] < 10:
+        return float("nan")
+    cut = 4 * _PATH_SIGMA
+    d, _ = neighbourhood.query(T_ref_query.apply(readings), distance_upper_bound=cut)
+    return float(np.mean(np.where(d < cut, np.exp(-0.5 * (np.minimum(d, cut) / _PATH_SIGMA) ** 2),
+                                  0.0)))
+
+
+def _neighbourhood(context: dict[str, Any], r: int, last: int):
+    """KD-tree of the readings of database scans ``k <= last`` within ``path_neighbourhood``
+    of travel of ``r``, in ``r``'s frame (odometry); cached (O(n log n) once per ref scan)."""
+    from scipy.spatial import cKDTree
+
+    params, travel = context["params"], context["travel"]
+    # scans beyond the neighbourhood's far end do not change it: one tree for every query
+    last = min(last, int(np.searchsorted(travel, travel[r] + params.path_neighbourhood,
+                                         side="right")) - 1)
+    cache = context.setdefault("_trees", {})
+    key = (r, last)
+    if key not in cache:
+        odometry, images = context["odometry"], context["images"]
+        T_r = odometry[r]
+        near = np.flatnonzero(np.abs(travel[:last + 1] - travel[r]) <= params.path_neighbourhood)
+        pts = [(T_r.inv() @ odometry[k]).apply(images[k].points) for k in near.tolist()
+               if odometry[k] is not None]
+        if len(cache) > 256:
+            cache.clear()
+        cache[key] = cKDTree(np.concatenate(pts)) if pts else None
+    return cache[key]
+
+
+def _path_gate(context: dict[str, Any], q: int, allowed: NDArray[np.bool_],
+               cands: list[LoopCandidate]) -> tuple[list[LoopCandidate], int]:
+    """Drop the best candidates whose path does not fit until one does (or none is left).
+
+    Candidates are judged best score first; the first that fits, and every candidate below it,
+    stay (those below are not judged: they cannot be the answer). Returns the kept candidates
+    and how many were dropped.
+    """
+    params = context["params"]
+    odometry = context["odometry"]
+    if not cands or params.path <= 0 or odometry[q] is None:
+        return cands, 0
+    readings = path_readings([im.points for im in context["images"]], odometry, q, params.path)
+    if readings.shape[0] < 10:
+        return cands, 0
+    last = int(np.flatnonzero(allowed)[-1])
+    order = sorted(range(len(cands)), key=lambda i: -cands[i].score)
+    dropped = set()
+    for i in order:
+        c = cands[i]
+        if odometry[c.ref] is None:
+            continue
+        tree = _neighbourhood(context, c.ref, last)
+        f = float("nan") if tree is None else path_fit(readings, tree, c.T_ref_query)
+        cands[i] = replace(c, path_fit=f)
+        if math.isnan(f) or f >= params.path_min_fit:
+            break
+        dropped.add(i)
+    return [c for i, c in enumerate(cands) if i not in dropped], len(dropped)
+
+
 # --- the work, in chunks of queries (runs in workers) ------------------------------------------
 def _prepare_chunk(context: dict[str, Any], indices: list[int]) -> list[tuple]:
     """Features, range image and signature of each scan in ``indices``."""
@@ -329,8 +475,9 @@ def _query_chunk(context: dict[str, Any], queries: list) -> list[QueryOutcome]:
                 s = score_alignment(images[r], images[q], m.T_ref_query)
                 cands.append(LoopCandidate(q, r, m.T_ref_query, s.score, s.overlap,
                                            m.n_matched, s.hits, s.conflicts, m.match_ms))
+        cands, rejected = _path_gate(context, q, allowed, cands)
         out.append(QueryOutcome(q, shortlist, tuple(cands),
-                                1000.0 * (time.perf_counter() - t0)))
+                                1000.0 * (time.perf_counter() - t0), path_rejected=rejected))
     return out
 
 
@@ -485,6 +632,8 @@ class LoopResult:
             "accept": self.params.accept,
             "min_margin": self.params.min_margin if self.params.accept == "distinct" else None,
             "min_support": self.params.min_support if self.params.accept == "distinct" else None,
+            "path_m": self.params.path,
+            "path_rejected": int(sum(o.path_rejected for o in self.outcomes)),
         }
         if self.has_truth:
             r99, t99 = self.recall_at_precision(0.99)
@@ -553,7 +702,7 @@ class LoopResult:
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["query", "ref", "x", "y", "theta", "score", "overlap", "n_matched",
-                    "match_ms", "best", "distinct", "margin", "support"])
+                    "match_ms", "best", "distinct", "margin", "support", "path_fit"])
         for o in self.outcomes:
             best = o.best
             for c in o.candidates:
@@ -561,7 +710,7 @@ class LoopResult:
                 w.writerow([c.query, c.ref, f"{T.x:.6f}", f"{T.y:.6f}", f"{T.theta:.6f}",
                             f"{c.score:.6f}", f"{c.overlap:.4f}", c.n_matched,
                             f"{c.match_ms:.3f}", int(c is best), int(o.distinct),
-                            f"{o.margin:.6f}", o.support])
+                            f"{o.margin:.6f}", o.support, f"{c.path_fit:.4f}"])
         put("candidates.csv", buf.getvalue())
         if self.has_truth:
             from .plotting_loops import write_loop_figures
@@ -651,6 +800,7 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
             "signatures": np.array([p[2] for p in prepared]).reshape(len(scans),
                                                                      SignatureParams().size),
             "travel": travel,
+            "odometry": [sc.odometry for sc in scans],
             "matcher": matcher,
             "matcher_params": matcher_params,
         }
@@ -666,7 +816,9 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
                 base = outcomes[o.query]
                 outcomes[o.query] = QueryOutcome(base.query, base.shortlist + o.shortlist,
                                                  base.candidates + o.candidates,
-                                                 base.query_ms + o.query_ms)
+                                                 base.query_ms + o.query_ms,
+                                                 path_rejected=base.path_rejected
+                                                 + o.path_rejected)
     finally:
         if own:
             runner.__exit__(None, None, None)

@@ -17,6 +17,7 @@ from mcsmatch.loops import (
     QueryOutcome,
     find_loops,
     loop_ground_truth,
+    path_readings,
     travel_distances,
 )
 from mcsmatch.parallel import Runner, chunked, map_chunks
@@ -40,6 +41,53 @@ def serial_result(two_laps) -> LoopResult:
 def _scan_at(x: float, y: float, theta: float) -> Scan:
     p = Pose2D(x, y, theta)
     return Scan.from_fov([1.0] * 5, odometry=p, true_pose=p)
+
+
+# --- the query's recent path -------------------------------------------------------------------
+def test_path_readings_walk_back_along_the_odometry():
+    scans = [_scan_at(float(x), 0.0, 0.0) for x in range(11)]
+    pts = [s.points() for s in scans]
+    odo = [s.odometry for s in scans]
+    got = path_readings(pts, odo, 10, 3.5)
+    # scans 9, 8, 7 (1, 2 and 3 m back), each placed 1-3 m behind the query
+    assert got.shape == (3 * pts[0].shape[0], 2)
+    assert np.allclose(got[:pts[0].shape[0]], pts[9] + [-1.0, 0.0])
+    assert np.allclose(got[-pts[0].shape[0]:], pts[7] + [-3.0, 0.0])
+    assert path_readings(pts, odo, 10, 3.5, max_scans=1).shape[0] == pts[0].shape[0]
+    assert path_readings(pts, odo, 10, 0.0).shape == (0, 2)
+    odo[8] = None                                           # the walk stops at a gap
+    assert path_readings(pts, odo, 10, 3.5).shape[0] == pts[0].shape[0]
+    assert path_readings(pts, [None] * 11, 10, 3.5).shape == (0, 2)
+
+
+def test_path_gate_drops_poses_the_path_does_not_fit(two_laps):
+    from mcsmatch.loops import _database_mask, _path_gate
+    from mcsmatch.scoring import RangeImage
+
+    params = LoopParams()
+    travel = travel_distances(two_laps)
+    exists, _ = loop_ground_truth(two_laps, travel, params)
+    q = int(np.flatnonzero(exists)[-3])
+    allowed = _database_mask(travel, q, params.min_travel)
+    xy = np.array([[s.true_pose.x, s.true_pose.y] for s in two_laps])
+    db = np.flatnonzero(allowed)
+    r = int(db[np.argmin(np.hypot(*(xy[db] - xy[q]).T))])
+    truth = two_laps[r].true_pose.inv() @ two_laps[q].true_pose
+    context = {"params": params, "travel": travel, "images": [RangeImage(s) for s in two_laps],
+               "odometry": [s.odometry for s in two_laps]}
+
+    def cand(T, score):
+        return LoopCandidate(q, r, T, score, 0.9, 5, 100, 0, 1.0)
+
+    # look-alikes score better than the truth: 2 m along, turned 180°, 0.3 rad off
+    wrong = [cand(truth @ Pose2D(*d), 1.3) for d in ((2, 0, 0), (0, 0, math.pi), (0.5, 0, 0.3))]
+    kept, dropped = _path_gate(context, q, allowed, wrong + [cand(truth, 1.0)])
+    assert dropped == 3 and len(kept) == 1
+    assert kept[0].T_ref_query == truth and kept[0].path_fit > 0.8
+    # off: nothing judged, nothing dropped
+    off = {**context, "params": LoopParams(path=0.0)}
+    kept, dropped = _path_gate(off, q, allowed, wrong)
+    assert dropped == 0 and len(kept) == 3 and all(math.isnan(c.path_fit) for c in kept)
 
 
 # --- protocol ----------------------------------------------------------------------------------
@@ -163,6 +211,9 @@ def test_dask_local_cluster_equals_serial(two_laps, serial_result):
     for oa, ob in zip(a.outcomes, b.outcomes):
         assert [(c.ref, c.T_ref_query, c.score, c.n_matched) for c in oa.candidates] == \
             [(c.ref, c.T_ref_query, c.score, c.n_matched) for c in ob.candidates]
+        assert np.array_equal([c.path_fit for c in oa.candidates],
+                              [c.path_fit for c in ob.candidates], equal_nan=True)
+        assert oa.path_rejected == ob.path_rejected
     assert np.array_equal(a.correct, b.correct)
     sa, sb = a.summary(), b.summary()
     for key in ("recall_at_precision_0.99", "recall_at_precision_1",

@@ -43,6 +43,9 @@ def register(sub) -> None:
     p.add_argument("--min-score", type=float, default=None,
                    help="report closures at or above this score when the log has no ground "
                    "truth (default 1.17)")
+    p.add_argument("--path", type=float, default=None, metavar="METRES",
+                   help="metres of the query's recent path (odometry) whose readings must also "
+                   "fit the database around a candidate (default 8; 0: the scan alone)")
     add_accept_arguments(p, "", default="each")
     p.add_argument("--max-scans", type=int, default=None,
                    help="use only the first N scans of the log")
@@ -61,6 +64,8 @@ def _params(args: argparse.Namespace):
         kw["min_travel"] = args.min_travel
     if args.min_score is not None:
         kw["min_score"] = args.min_score
+    if args.path is not None:
+        kw["path"] = args.path
     distinct = distinct_from_args(args, False)
     if distinct is None:
         kw["accept"] = "each"
