@@ -8,7 +8,9 @@ The pipeline, for every query scan ``q`` (seed 001, §III.B steps 1-3):
    (:mod:`mcsmatch.signature`, a KD-tree);
 3. each shortlisted scan is **matched** with a registered matcher (``triad``, ``mcs``, ...); the
    pose of every accepted match is **scored** with the sensor model (:mod:`mcsmatch.scoring`);
-   the best-scoring candidate is the query's answer ``<z_i, T_i, s_i>``.
+   the best-scoring candidate is the query's answer ``<z_i, T_i, s_i>``;
+4. unless the **query's recent path** (8 m of odometry, :attr:`LoopParams.path`) does not fit
+   the database around that candidate's scan (:func:`path_fit`): then the next best is judged.
 
 The **protocol** follows the loop-closure test of FLIRT (Tipaldi and Arras, ICRA 2010), with the
 corrected poses as ground truth:
@@ -142,10 +144,13 @@ class LoopParams:
     path_min_fit : float
         A candidate is dropped when its path fit (:func:`path_fit`) is below this: 0.3, the
         localiser's ``path_min_fit``, taken unchanged. The query's answer is then its best
-        candidate whose path fits. Measured on the candidates of the default runs
-        (``experiments/loops_path.py``; path 8 m, neighbourhood 10 m, the first values tried):
-        recall at precision 0.99 intel 0.558 -> 0.579, aces 0.097 -> 0.097, csail 0.137 ->
-        0.216; checked, not re-tuned, on the logs in the README's loop table.
+        candidate whose path fits. Path 8 m and neighbourhood 10 m were the first values tried
+        (16 m / 16 m was not better on ACES). Measured, MCS, recall at precision 0.99 with
+        ``mcsmatch loops LOG --jobs 2 --json`` against ``--path 0``: intel 0.558 -> 0.577, aces
+        0.097 -> 0.111, csail 0.137 -> 0.314 (the logs it was built on); not tuned on: seattle
+        0.712 -> 0.750, freiburg-101 1.000 -> 0.977 (two of its 86 true closures dropped),
+        belgioioso 0.452 -> 0.452. It also drops true closures: the best
+        candidate is correct at any threshold for 0.734 -> 0.706 of Intel's loop queries.
     """
 
     min_travel: float = 10.0

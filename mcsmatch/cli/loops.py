@@ -118,7 +118,9 @@ def run(args: argparse.Namespace) -> int:
 def _print(s: dict, result, out: str | None) -> None:
     print(f"{s['matcher']} on {s['log']}: {s['queries']} queries, shortlist {s['shortlist']}, "
           f"{s['wall_s']:.1f} s wall, median {s['median_query_ms']:.1f} ms per query "
-          f"(p95 {s['p95_query_ms']:.1f})")
+          f"(p95 {s['p95_query_ms']:.1f})"
+          + (f"; {s['path_rejected']} candidates dropped: the last {s['path_m']:g} m of path "
+             "did not fit" if s["path_rejected"] else ""))
     if s["loops_existing"] is None:
         print(f"  no ground truth: {s['reported']} closures reported at score >= "
               f"{result.params.min_score:g}")
