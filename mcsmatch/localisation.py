@@ -454,6 +454,26 @@ class LocaliseParams:
         fits at least this fraction of the best fit (0.9, in place of ``ambiguity_margin``). With
         a path the ``n >= 3`` verified-features test is not applied: the path's readings are the
         evidence (it rejected 0.2 of the correct answers on ACES and CSAIL).
+    settle_turn : float
+        With a path: rad. The path chooses the place, the **query scan's own readings** then
+        fix the pose (:meth:`Localiser.settle`: the best of the scan's fits over turns of the
+        path's pose by up to this, then ICP with the scan's readings); negative: the path's
+        pose is the answer (as before). 0.3. Why: the path's scans are placed by odometry,
+        which drifts (CSAIL: 0.24 m / 0.11 rad over 8 m at the median), and the fit of all
+        their readings settles between them: most of CSAIL's wrong answers were the right
+        place 0.2-0.3 rad off. Measured with ``experiments/localise_drift.py`` (16 m of path,
+        the other rules unchanged), the best-fitting candidate's pose is correct for 0.849 ->
+        0.885 (ICP of the scan only, turn 0) -> 0.937 (turn 0.3) of CSAIL's queries, 0.932 ->
+        0.937 on ACES and 1.0 on Intel; the
+        turns cover the drift's tail at 16 m. Costs about 2 ms CPU per query.
+    path_scored_ratio : float
+        With a path and ``settle_turn >= 0``: a rival (a candidate more than 1 m or 0.2 rad
+        from both the path's pose and the settled pose) fitting at least this fraction of the
+        best fit, but less than ``path_ambiguity_ratio``, makes the answer ambiguous when its
+        own settled pose scores at least as well with the sensor model (0.85). Chosen on
+        ACES, whose early queries (3-5 scans of path) fitted the corridor turned 180° at
+        0.84-0.88 of the truth's fit but scored less: false 1.5 % -> 0.6 % at success 0.813
+        -> 0.806 (CSAIL 0.841 / 2.5 % either way; ``experiments/localise_drift.py``).
     matcher_params : dict
         Extra keyword parameters for the matcher (``get_matcher(name, **matcher_params)``).
     """
@@ -468,6 +488,8 @@ class LocaliseParams:
     history_scans: int = 20
     path_min_fit: float = 0.3
     path_ambiguity_ratio: float = 0.9
+    settle_turn: float = 0.3
+    path_scored_ratio: float = 0.85
     matcher_params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -481,6 +503,8 @@ class LocaliseParams:
             raise ValueError("LocaliseParams.n_candidates must be an integer >= 1")
         if not isinstance(self.n_views, int) or self.n_views < 1:
             raise ValueError("LocaliseParams.n_views must be an integer >= 1")
+        if not math.isfinite(self.settle_turn) or self.settle_turn > math.pi:
+            raise ValueError("LocaliseParams.settle_turn must be finite and at most pi rad")
         if not math.isfinite(self.min_score):
             raise ValueError("LocaliseParams.min_score must be finite")
 
@@ -613,12 +637,19 @@ class Localiser:
         place, n, single = -1, 0, False
         score = fit = rival_fit = float("nan")
         accepted = False
+        p = self.params
+        settle = bool(history) and p.settle_turn >= 0
         if cands:
             best = cands[0]
             fit, T_world, n, place, single = (best.fit, best.T_world_query, best.n_matched,
                                               best.place, best.one_correspondence)
-            # a different pose that fits almost as well makes the answer ambiguous
-            rival = next((c for c in cands[1:] if _far(c.T_world_query, T_world)), None)
+            if settle:  # the path chose the place; the scan's own readings fix the pose
+                T_world, _ = self.settle(T_world, feats.oriented.scan_points,
+                                         turn=p.settle_turn)
+            # a different pose that fits almost as well makes the answer ambiguous (one near
+            # the path's pose or the settled pose is the same answer)
+            rival = next((c for c in cands[1:] if _far(c.T_world_query, best.T_world_query)
+                          and _far(c.T_world_query, T_world)), None)
             if rival is not None:
                 rival_fit = rival.fit
             if name == "single":
@@ -627,10 +658,10 @@ class Localiser:
                 ri = _index(self.gmap.world, self.matcher.params)
                 n = int(_count_verified(ri, feats, np.array([T_world.as_xytheta()]),
                                         self.matcher.acceptance)[0])
-            score, views = self.score_pose(T_world, RangeImage(query))
+            q_img = RangeImage(query)
+            score, views = self.score_pose(T_world, q_img)
             if place < 0:
                 place = views[0]
-            p = self.params
             # with a path, the fit is over the path's readings too (LocaliseParams.path_*)
             min_fit = p.path_min_fit if history else p.min_fit
             rival_limit = (fit * p.path_ambiguity_ratio if history
@@ -644,6 +675,12 @@ class Localiser:
             elif rival is not None and rival.fit >= rival_limit:
                 reason = (f"ambiguous: another pose {rival.T_world_query} fits {rival.fit:.2f} "
                           f"(best {fit:.2f})")
+            elif (settle and rival is not None and rival.fit >= fit * p.path_scored_ratio
+                  and self.score_pose(self.settle(rival.T_world_query,
+                                                  feats.oriented.scan_points,
+                                                  turn=p.settle_turn)[0], q_img)[0] >= score):
+                reason = (f"ambiguous: another pose {rival.T_world_query} fits {rival.fit:.2f} "
+                          f"(best {fit:.2f}) and its scan scores at least as well")
             else:
                 accepted = True
                 reason = (f"accepted: {n} features verified, fit {fit:.2f}, score {score:.2f}"
@@ -652,6 +689,41 @@ class Localiser:
         return Localisation(name, accepted, T_world, place, n, score, reason,
                             time.perf_counter() - t0, single, fit, time.process_time() - c0,
                             rival_fit)
+
+    def settle(self, T_world: Pose2D, points: NDArray[np.float64], *, turn: float = 0.3,
+               step: float = 0.025) -> tuple[Pose2D, float]:
+        """The pose the query scan's own readings fit best, near a pose the path chose.
+
+        The path's pose carries the odometry's drift: the scans behind the query are placed by
+        odometry, and the fit of all their readings settles between them. Turns of
+        ``T_world`` about its position by up to ``+-turn`` rad (steps of ``step``) are fitted
+        with ``points`` (one raster lookup, :meth:`GlobalMap.fits`), and the best is refined by
+        ICP (:meth:`GlobalMap.refine`) with the same readings.
+
+        Parameters
+        ----------
+        T_world : Pose2D
+            The path's pose of the query in the map frame.
+        points : ndarray, shape (n, 2)
+            The query scan's readings in its own frame (m).
+        turn, step : float
+            rad. ``turn`` 0: ICP from ``T_world`` only.
+
+        Returns
+        -------
+        (Pose2D, float)
+            The settled pose and the fit of ``points`` there (NaN when it cannot be computed:
+            then ``T_world`` unchanged). O((2 turn / step) n + iterations n).
+        """
+        T0 = T_world
+        if turn > 0:
+            k = int(round(turn / step))
+            turns = [T_world @ Pose2D(0.0, 0.0, i * step) for i in range(-k, k + 1)]
+            f = self.gmap.fits(turns, points)
+            if np.isfinite(f).any():
+                T0 = turns[int(np.nanargmax(f))]
+        T, fit = self.gmap.refine(T0, points)
+        return (T_world, fit) if math.isnan(fit) else (T, fit)
 
     def features(self, scan: Scan) -> FeatureSet:
         """``extract_features(scan, oriented=True)``, remembered for the last 64 scans."""

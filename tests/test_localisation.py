@@ -228,3 +228,76 @@ def test_recent_path_resolves_a_corridor_turned_round():
     r = loc.localise(scans[i], path)
     d, a = pose_error(r.T_world_query, scans[i].true_pose)
     assert r.accepted and d < 0.5 and a < 0.2, r
+
+
+def _drifted_path(scans, i, per_metre, n=22, skip=10):
+    """The scans before ``scans[i]`` (every ``skip``-th left out: the map's) at their true poses
+    in its frame, turned about the query by ``per_metre`` rad per metre of path behind it: an
+    odometry whose heading drifts."""
+    from mcsmatch.geometry import Pose2D
+
+    out, metres = [], 0.0
+    for k in range(i - 1, i - 1 - n, -1):
+        metres += (scans[k].true_pose.inv() @ scans[k + 1].true_pose).distance
+        if k % skip:
+            T = scans[i].true_pose.inv() @ scans[k].true_pose
+            out.append((scans[k], Pose2D(0.0, 0.0, per_metre * metres) @ T))
+    return out
+
+
+@pytest.mark.parametrize("i", [45, 105])
+def test_a_drifting_path_still_yields_the_scans_own_pose(sim_run, sim_map, i):
+    """A path whose odometry heading drifts 0.1 rad per metre (0.4 rad at its far end): fitted
+    with all its readings, the pose settles 0.09-0.14 rad off; settled with the scan's own
+    readings (LocaliseParams.settle_turn), the answer is the scan's pose."""
+    scans = sim_run.scans
+    path = _drifted_path(scans, i, 0.1)
+    old = Localiser(sim_map, "single", LocaliseParams(settle_turn=-1.0)).localise(scans[i], path)
+    assert pose_error(old.T_world_query, scans[i].true_pose)[1] > 0.08
+    r = Localiser(sim_map, "single").localise(scans[i], path)
+    d, a = pose_error(r.T_world_query, scans[i].true_pose)
+    assert r.accepted and d < 0.03 and a < 0.02, r
+
+
+def test_settle_finds_the_scans_pose_from_a_turned_one(sim_run, sim_map):
+    """From 0.25 rad and 0.15 m off (a drifted path's pose), the scan's own readings bring the
+    pose back; a pose turned by more than ``turn`` is only refined by ICP; no readings: the
+    pose is returned unchanged with a NaN fit."""
+    from mcsmatch.geometry import Pose2D
+
+    q = sim_run.scans[75]
+    loc = Localiser(sim_map, "single")
+    pts = loc.features(q).oriented.scan_points
+    off = q.true_pose @ Pose2D(0.15, 0.0, 0.25)
+    T, f = loc.settle(off, pts)
+    d, a = pose_error(T, q.true_pose)
+    assert d < 0.03 and a < 0.01 and f > 0.8
+    assert f > float(sim_map.fits([off], pts)[0])
+    T, f = loc.settle(off, np.zeros((0, 2)))
+    assert T is off and np.isnan(f)
+    with pytest.raises(ValueError, match="settle_turn"):
+        LocaliseParams(settle_turn=float("nan"))
+
+
+@pytest.mark.slow
+def test_csail_drifted_path_pose_is_settled_by_the_scan():
+    """CSAIL scan 61 with its 18 scans of path: the path's best pose was the right place
+    0.30 rad off (accepted, a false localisation); settled by the scan it is within 0.05 m and
+    0.01 rad of the corrected pose."""
+    from conftest import DATASETS
+
+    from mcsmatch.cli._common import load_scans
+    from mcsmatch.localisation import recent_path
+
+    csail = DATASETS / "carmen" / "csail-corrected.log.gz"
+    if not csail.exists():
+        pytest.skip(f"real data not found at {csail}")
+    scans = load_scans(str(csail))
+    gmap = GlobalMap.from_scans(scans, every=10)
+    i = next(k for k, s in enumerate(scans) if s.index == 61)
+    path = recent_path(scans, i, 16.0, max_scans=20, skip=lambda k: k % 10 == 0)
+    old = Localiser(gmap, "single", LocaliseParams(settle_turn=-1.0)).localise(scans[i], path)
+    assert pose_error(old.T_world_query, scans[i].true_pose)[1] > 0.2
+    r = Localiser(gmap, "single").localise(scans[i], path)
+    d, a = pose_error(r.T_world_query, scans[i].true_pose)
+    assert r.accepted and d < 0.05 and a < 0.01, r

@@ -1,0 +1,152 @@
+"""The path picks the place, the scan fixes the pose (issue 11, localisation with odometry drift).
+
+For every query of a log (map: every ``--map-every``-th scan; the query's recent path joined
+as in ``mcsmatch localise``), the candidate poses of
+:meth:`mcsmatch.localisation.Localiser.candidates` (refined and ranked with the readings of the
+whole path) are kept, and each is refined once more with the **query scan's own readings**
+(:meth:`mcsmatch.localisation.Localiser.settle`, the variants below). Per candidate the record
+holds its path fit, its pose and error before and after, the scan's fit and the sensor-model
+score at both poses. ``--from-json`` then prints, per variant, how often the best-path-fit
+candidate is correct before and after, and the outcome of the localiser's acceptance rules.
+
+    python experiments/localise_drift.py LOG [LOG ...] --out DIR
+    python experiments/localise_drift.py LOG [LOG ...] --from-json --out DIR
+
+Variants (``settle(T, points, turn=...)``): ``none`` (the path's pose), ``icp`` (ICP of the
+scan from the path's pose), ``turn`` (the best of the scan's fits over turns of the path's pose
+by up to +-``turn`` rad, then ICP).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+VARIANTS = {"none": None, "icp": 0.0, "turn": 0.3}
+
+
+def collect(log: str, every: int, history: float, history_scans: int) -> list[dict]:
+    """One record per query: its candidates, each settled by every variant."""
+    from mcsmatch.cli._common import load_scans
+    from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser, recent_path
+    from mcsmatch.pose import pose_error
+    from mcsmatch.scoring import RangeImage
+
+    scans = load_scans(log)
+    gmap = GlobalMap.from_scans(scans, every=every)
+    in_map = {p.scan_index for p in gmap.places}
+    loc = Localiser(gmap, "single", LocaliseParams(history=history,
+                                                   history_scans=history_scans))
+    position = {id(s): i for i, s in enumerate(scans)}
+    out = []
+    queries = [s for s in scans if s.index not in in_map and s.true_pose is not None]
+    for j, q in enumerate(queries):
+        if j % 100 == 0:
+            print(f"  {j}/{len(queries)}", file=sys.stderr, flush=True)
+        feats = loc.features(q)
+        path = recent_path(scans, position[id(q)], history, max_scans=history_scans,
+                           skip=lambda k: scans[k].index in in_map)
+        cands, _ = loc.candidates(feats, history=[(loc.features(h), T) for h, T in path])
+        img = RangeImage(q)
+        pts = feats.oriented.scan_points
+        rec = []
+        for c in cands:
+            row = {"fit": c.fit, "one": bool(c.one_correspondence)}
+            for name, turn in VARIANTS.items():
+                t0 = time.process_time()
+                if turn is None:
+                    T, f = c.T_world_query, float(gmap.fits([c.T_world_query], pts)[0])
+                else:
+                    T, f = loc.settle(c.T_world_query, pts, turn=turn)
+                ms = 1000 * (time.process_time() - t0)
+                score, _ = loc.score_pose(T, img)
+                d, a = pose_error(T, q.true_pose)
+                row[name] = {"pose": list(T.as_xytheta()), "scan_fit": f, "score": score,
+                             "error_m": d, "error_rad": a, "cpu_ms": ms}
+            rec.append(row)
+        out.append({"scan": q.index, "path_scans": len(path), "candidates": rec})
+    return out
+
+
+def _ok(v: dict, tol=(0.5, 0.2)) -> bool:
+    return v["error_m"] <= tol[0] and v["error_rad"] <= tol[1]
+
+
+def decide(cands: list[dict], variant: str, min_fit: float, min_score: float,
+           ratio: float, scored_ratio: float) -> dict | None:
+    """The localiser's rule with a path (:meth:`mcsmatch.localisation.Localiser.localise`):
+    the best path fit answers, at its settled pose; rejected on path fit < ``min_fit``, score <
+    ``min_score``, or a rival (the best other candidate more than 1 m or 0.2 rad from both the
+    answer's path pose and its settled pose) with path fit >= ``ratio`` * best, or >=
+    ``scored_ratio`` * best with a settled score at least the answer's."""
+    from mcsmatch.geometry import Pose2D
+    from mcsmatch.localisation import _far
+
+    if not cands:
+        return None
+    best = cands[0]
+    v = best[variant]
+    if best["fit"] < min_fit or v["score"] < min_score:
+        return None
+    P, T = Pose2D.from_xytheta(best["none"]["pose"]), Pose2D.from_xytheta(v["pose"])
+    rival = next((c for c in cands[1:]
+                  if _far(Pose2D.from_xytheta(c["none"]["pose"]), P)
+                  and _far(Pose2D.from_xytheta(c["none"]["pose"]), T)), None)
+    if rival is not None and (rival["fit"] >= ratio * best["fit"] or (
+            variant != "none" and rival["fit"] >= scored_ratio * best["fit"]
+            and rival[variant]["score"] >= v["score"])):
+        return None
+    return v
+
+
+def report(name: str, records: list[dict], rule: tuple[float, float, float, float]) -> None:
+    """Per variant: best-path-fit candidate correct, success and false rate of ``rule``."""
+    n = len(records)
+    for variant in VARIANTS:
+        best_ok = sum(bool(r["candidates"]) and _ok(r["candidates"][0][variant])
+                      for r in records)
+        acc = right = 0
+        for r in records:
+            v = decide(r["candidates"], variant, *rule)
+            if v is not None:
+                acc += 1
+                right += _ok(v)
+        ms = [r["candidates"][0][variant]["cpu_ms"] for r in records if r["candidates"]]
+        print(f"{name:>14} {variant:>5}: best correct {best_ok / n:.3f}, success "
+              f"{right / n:.3f}, false {(acc - right) / max(acc, 1):.3f} ({acc} accepted), "
+              f"settle median {sorted(ms)[len(ms) // 2]:.1f} ms CPU")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("logs", nargs="+")
+    ap.add_argument("--map-every", type=int, default=10)
+    ap.add_argument("--history", type=float, default=16.0)
+    ap.add_argument("--history-scans", type=int, default=20)
+    ap.add_argument("--out", default="results/localise_drift")
+    ap.add_argument("--from-json", action="store_true", help="re-read the records in --out")
+    ap.add_argument("--rule", nargs=4, type=float, default=(0.3, 0.0, 0.9, 0.85),
+                    metavar=("MIN_FIT", "MIN_SCORE", "RATIO", "SCORED_RATIO"),
+                    help="LocaliseParams path_min_fit, min_score, path_ambiguity_ratio, "
+                    "path_scored_ratio (default: the defaults)")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for log in a.logs:
+        name = Path(log).name.split(".")[0]
+        f = out / f"{name}_drift.json"
+        if a.from_json:
+            recs = json.loads(f.read_text())
+        else:
+            print(f"localising {log} ...", file=sys.stderr, flush=True)
+            recs = collect(log, a.map_every, a.history, a.history_scans)
+            f.write_text(json.dumps(recs))
+        report(name, recs, tuple(a.rule))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
