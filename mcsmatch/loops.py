@@ -420,10 +420,10 @@ def _path_gate(context: dict[str, Any], q: int, allowed: NDArray[np.bool_],
     dropped = set()
     for i in order:
         c = cands[i]
-        if odometry[c.ref] is None:
-            continue
-        tree = _neighbourhood(context, c.ref, last)
-        f = float("nan") if tree is None else path_fit(readings, tree, c.T_ref_query)
+        tree = None if odometry[c.ref] is None else _neighbourhood(context, c.ref, last)
+        if tree is None:        # nothing to fit the path to: the candidate stands as it is
+            break
+        f = path_fit(readings, tree, c.T_ref_query)
         cands[i] = replace(c, path_fit=f)
         if math.isnan(f) or f >= params.path_min_fit:
             break

@@ -84,6 +84,11 @@ def test_path_gate_drops_poses_the_path_does_not_fit(two_laps):
     kept, dropped = _path_gate(context, q, allowed, wrong + [cand(truth, 1.0)])
     assert dropped == 3 and len(kept) == 1
     assert kept[0].T_ref_query == truth and kept[0].path_fit > 0.8
+    # a ref scan without odometry has no neighbourhood to fit: it stands, and ends the judging
+    blind = {**context, "odometry": [None if k == r else o
+                                     for k, o in enumerate(context["odometry"])]}
+    kept, dropped = _path_gate(blind, q, allowed, wrong)
+    assert dropped == 0 and len(kept) == 3
     # off: nothing judged, nothing dropped
     off = {**context, "params": LoopParams(path=0.0)}
     kept, dropped = _path_gate(off, q, allowed, wrong)
