@@ -812,18 +812,25 @@ done:
     return rc;
 }
 
-static int get_buffer(PyObject *obj, Py_buffer *view, const char *fmt, Py_ssize_t itemsize,
-                      const char *name)
+/* A C-contiguous buffer of one of the formats in fmt (writable when asked), or -1 with a
+ * TypeError naming the argument. */
+static int get_buffer_as(PyObject *obj, Py_buffer *view, const char *fmt, Py_ssize_t itemsize,
+                         const char *name, int writable)
 {
-    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) < 0)
         return -1;
     if (view->itemsize != itemsize || (view->format && strchr(fmt, view->format[0]) == NULL)) {
-        PyErr_Format(PyExc_TypeError, "%s: expected a contiguous buffer of format %s", name, fmt);
+        PyErr_Format(PyExc_TypeError, "%s: expected a %scontiguous buffer of format %s", name,
+                     writable ? "writable " : "", fmt);
         PyBuffer_Release(view);
         return -1;
     }
     return 0;
 }
+
+#define get_buffer(obj, view, fmt, itemsize, name) get_buffer_as(obj, view, fmt, itemsize, name, 0)
+#define get_wbuffer(obj, view, fmt, itemsize, name) get_buffer_as(obj, view, fmt, itemsize, name, 1)
 
 static PyObject *py_max_clique(PyObject *self, PyObject *args, PyObject *kwargs)
 {
@@ -973,20 +980,6 @@ static inline Py_ssize_t upper_idx(const double *a, Py_ssize_t n, double x)
             hi = mid;
     }
     return lo;
-}
-
-static int get_wbuffer(PyObject *obj, Py_buffer *view, const char *fmt, Py_ssize_t itemsize,
-                       const char *name)
-{
-    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0)
-        return -1;
-    if (view->itemsize != itemsize || (view->format && strchr(fmt, view->format[0]) == NULL)) {
-        PyErr_Format(PyExc_TypeError, "%s: expected a writable contiguous buffer of format %s",
-                     name, fmt);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
 }
 
 /* point_edges(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq, a, r, u, v) -> count
