@@ -12,12 +12,13 @@ Units: metres and radians throughout.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Pose2D", "wrap_angle", "as_pose"]
+__all__ = ["Pose2D", "wrap_angle", "as_pose", "recent_poses"]
 
 
 def wrap_angle(angle: ArrayLike) -> NDArray[np.float64] | float:
@@ -187,3 +188,35 @@ def as_pose(value: Pose2D | ArrayLike, name: str = "pose") -> Pose2D:
         raise TypeError(f"{name} must be a Pose2D or an (x, y, theta) sequence of three numbers, "
                         f"got {type(value).__name__} {value!r}"[:300])
     return Pose2D(float(arr[0]), float(arr[1]), float(arr[2]))
+
+
+def recent_poses(poses: Sequence[Pose2D | None], i: int, metres: float, *, max_poses: int,
+                 skip: Callable[[int], bool] | None = None) -> list[tuple[int, Pose2D]]:
+    """The poses before ``poses[i]`` within ``metres`` of path, each in the frame of pose ``i``.
+
+    Walks back from ``i`` while the path (the sum of the steps between consecutive poses, e.g.
+    odometry) stays within ``metres``, keeping at most ``max_poses``, nearest first; stops at a
+    missing pose. ``skip(k)`` leaves pose ``k`` out (its step still counts). Returns
+    ``[(k, T_i_k), ...]``; empty when pose ``i`` is missing or ``metres`` is 0. O(poses walked
+    back).
+
+    >>> p = [Pose2D(float(x), 0.0, 0.0) for x in range(5)]
+    >>> [(k, T.x) for k, T in recent_poses(p, 4, 2.5, max_poses=10)]
+    [(3, -1.0), (2, -2.0)]
+    """
+    T_i = poses[i]
+    out: list[tuple[int, Pose2D]] = []
+    if T_i is None or metres <= 0:
+        return out
+    walked, prev = 0.0, T_i
+    for k in range(i - 1, -1, -1):
+        o = poses[k]
+        if o is None:
+            break
+        walked += (prev.inv() @ o).distance
+        prev = o
+        if walked > metres or len(out) >= max_poses:
+            break
+        if skip is None or not skip(k):
+            out.append((k, T_i.inv() @ o))
+    return out

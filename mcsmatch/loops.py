@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import MCSMatchError, ScanError
-from .geometry import Pose2D
+from .geometry import Pose2D, recent_poses
 from .parallel import Runner, chunked
 from .recognition.acceptance import DEFAULT_MIN_MARGIN as _DEFAULT_MIN_MARGIN
 from .recognition.acceptance import DEFAULT_MIN_SUPPORT as _DEFAULT_MIN_SUPPORT
@@ -330,19 +330,8 @@ def path_readings(points: Sequence[NDArray[np.float64]], odometry: Sequence[Pose
     thinned to at most 1,500 readings; empty when ``q`` has no odometry or ``metres`` is 0.
     O(scans walked back + readings).
     """
-    T_q = odometry[q]
-    if T_q is None or metres <= 0:
-        return np.empty((0, 2))
-    parts, walked, prev = [], 0.0, T_q
-    for k in range(q - 1, -1, -1):
-        o = odometry[k]
-        if o is None:
-            break
-        walked += (prev.inv() @ o).distance
-        prev = o
-        if walked > metres or len(parts) >= max_scans:
-            break
-        parts.append((T_q.inv() @ o).apply(points[k]))
+    parts = [T.apply(points[k]) for k, T in recent_poses(odometry, q, metres,
+                                                          max_poses=max_scans)]
     if not parts:
         return np.empty((0, 2))
     pts = np.concatenate(parts)
