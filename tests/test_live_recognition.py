@@ -55,6 +55,7 @@ def test_parse_recognitions_reads_the_cli_lines():
     (r,) = parse_recognitions(lines)
     assert (r.scan, r.place, r.n_matched, r.score) == (12, "p3", 9, 1.234)
     assert r.T_place_scan.isclose(Pose2D(1.5, -0.25, 0.1))
+    assert r.line() == lines[1]                 # the CLI prints Recognition.line()
 
 
 def test_judge_and_pairing_find_a_wrong_pose(corridor_map):

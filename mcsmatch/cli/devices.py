@@ -192,6 +192,7 @@ def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: st
     implying a pose elsewhere in the map; the rule is per scan, so it works one scan at a
     time), as ``mcsmatch recognise`` and ``evaluate --gate none`` do.
     """
+    from ..devices.live import Recognition
     from ..extraction import extract_features
     from ..matching import get_matcher
     from ..recognition import DEFAULT_MIN_SCORE, Recogniser
@@ -207,10 +208,8 @@ def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: st
         lines = []
         for m in recogniser.recognise(extract_features(scan), odometry=None, scan=scan):
             if m.accepted:
-                T = m.result.T_ref_query
-                lines.append(f"scan {scan.index}: place {m.place_id} recognised, "
-                             f"{m.result.n_matched} features, score {m.score:.3f}, pose "
-                             f"x={T.x:+.2f} y={T.y:+.2f} theta={T.theta:+.3f}")
+                lines.append(Recognition(scan.index, m.place_id, m.result.n_matched, m.score,
+                                         m.result.T_ref_query).line())
         return lines
 
     recognise.recogniser = recogniser  # type: ignore[attr-defined]

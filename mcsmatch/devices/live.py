@@ -52,6 +52,7 @@ __all__ = ["FALSE_GATE", "Recognition", "LiveReport", "sim_map", "parse_recognit
 #: beside it.
 FALSE_GATE = (1.0, 0.5)
 
+#: The line of :meth:`Recognition.line`.
 _LINE = re.compile(
     r"^scan (?P<scan>\d+): place (?P<place>\S+) recognised, (?P<n>\d+) features, score "
     r"(?P<score>[-+0-9.naif]+), pose x=(?P<x>[-+0-9.]+) y=(?P<y>[-+0-9.]+) "
@@ -92,6 +93,12 @@ class Recognition:
     error_m: float = math.nan
     error_rad: float = math.nan
     seq: int = -1
+
+    def line(self) -> str:
+        """The line ``capture --map`` prints for it (read back by :func:`parse_recognitions`)."""
+        T = self.T_place_scan
+        return (f"scan {self.scan}: place {self.place} recognised, {self.n_matched} features, "
+                f"score {self.score:.3f}, pose x={T.x:+.2f} y={T.y:+.2f} theta={T.theta:+.3f}")
 
     def is_false(self, gate: tuple[float, float] = FALSE_GATE) -> bool:
         """Outside ``gate`` (m, rad) of the truth (NaN errors: not judged, not false)."""
