@@ -246,7 +246,14 @@ def test_cli_loops_json_and_out(tmp_path, capsys):
                 "p95_query_ms", "wall_s"):
         assert key in doc
     assert doc["matcher"] == "mcs" and doc["queries"] > 0 and doc["loops_existing"] > 0
+    assert doc["path_m"] == 8.0 and doc["path_rejected"] >= 0
     assert (tmp_path / "loops.g2o").exists() and (tmp_path / "loops_pr.png").exists()
+    assert "path_fit" in (tmp_path / "candidates.csv").read_text().splitlines()[0]
+    # --path 0: the single-scan protocol, nothing judged by a path
+    rc = main(["loops", "sim:1", "--max-scans", "440", "--every", "8", "--shortlist", "3",
+               "--json", "--path", "0"])
+    off = json.loads(capsys.readouterr().out.strip())
+    assert rc == 0 and off["path_m"] == 0.0 and off["path_rejected"] == 0
 
 
 def test_cli_loops_errors(capsys):
@@ -258,6 +265,10 @@ def test_cli_loops_errors(capsys):
     assert "unknown matcher" in capsys.readouterr().err
     assert main(["loops", "/no/such.log"]) == 1
     assert "no such log file" in capsys.readouterr().err
+    assert main(["loops", "sim", "--path", "-1"]) == 1
+    assert "path and path_neighbourhood must be >= 0" in capsys.readouterr().err
+    assert main(["loops", "sim", "--path", "nan"]) == 1
+    assert "LoopParams.path must be a finite number" in capsys.readouterr().err
 
 
 def test_without_ground_truth_the_same_candidates_and_the_default_threshold(two_laps,
