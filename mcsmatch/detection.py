@@ -263,6 +263,12 @@ class ObjectScore:
         outline point plus the clearance: nothing stands behind the object within its own depth
         there. A pilaster or a wall's step, seen with one end hidden behind a person, has the
         recessed wall a few decimetres behind its face on its free side: free, not clear.
+    continued_sides : int
+        Sides hidden by a nearer thing (as for ``occluded_sides``) where the readings past the
+        shadow go on along the straight line of the face the silhouette ends on
+        (:func:`_face_continues`): one straight surface runs behind the nearer thing, so the
+        object could be a piece of it (a wall's corner the object's size). Counted instead of an
+        occluded side; :func:`stands_free` rejects a candidate with one.
     """
 
     score: float
@@ -276,6 +282,7 @@ class ObjectScore:
     attached_sides: int = 0
     occluded_sides: int = 0
     clear_sides: int = 0
+    continued_sides: int = 0
 
     def to_dict(self) -> dict[str, float | int]:
         return {name: getattr(self, name) for name in self.__dataclass_fields__}
@@ -307,7 +314,7 @@ def stands_free(ev: ObjectScore) -> bool:
     >>> stands_free(ObjectScore(20.0, 11, 0, 3, 0, 0, 14, occluded_sides=2))
     False
     """
-    if ev.attached_sides:
+    if ev.attached_sides or ev.continued_sides:
         return False
     return ev.free_sides >= 2 or (ev.clear_sides >= 1 and ev.free_sides + ev.occluded_sides >= 2)
 
@@ -437,7 +444,7 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
     score = (float(np.sum(sp.hit_weight + 0.5 - 0.5 * z2))
              + sp.conflict_weight * (n_conf + clutter))
     # the silhouette: the beams just outside the rendered outline, either side
-    free_sides = attached_sides = occluded_sides = clear_sides = 0
+    free_sides = attached_sides = occluded_sides = clear_sides = continued_sides = 0
     far = None
     idx = np.flatnonzero(rendered)
     if idx.size:
@@ -481,11 +488,84 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
                     if (0 <= nb2 < image.n_beams and abs(nb2 - nb) <= reach_out
                             and image.free_range[nb2] > expected[end] + max(model.clearance,
                                                                             tol[end])):
-                        occluded_sides += 1
+                        # ...unless the readings there go on along the line of the face
+                        # the silhouette ends on: then one straight surface runs behind the
+                        # nearer thing (a wall's corner, a piece of wall), not an object
+                        if _face_continues(image, model, T_sensor_object, int(sel[end]),
+                                           float(expected[end]), nb2, direction,
+                                           2.0 * float(tol[end])):
+                            continued_sides += 1
+                        else:
+                            occluded_sides += 1
                 break
     return ObjectScore(float(score), n_hit, n_conf, int(occluded.sum()), int(unknown.sum()),
                        clutter, int(rendered.sum()), free_sides, attached_sides, occluded_sides,
-                       int(clear_sides))
+                       int(clear_sides), continued_sides)
+
+
+#: Readings past a nearer thing's shadow that must lie on the line of the object's face for
+#: that face to count as going on behind it (:func:`_face_continues`): three, the fewest
+#: readings the detector calls a surface (a cluster; :func:`_candidates`).
+_CONTINUE_READINGS = 3
+
+
+def _face_continues(image: RangeImage, model: ObjectModel, T: Pose2D, end_beam: int,
+                    end_range: float, first: int, direction: int, band: float) -> bool:
+    """Whether the readings past a shadow continue the straight face a silhouette ends on.
+
+    ``end_beam`` is the last beam of the rendered silhouette (expected range ``end_range``, m),
+    ``first`` the first beam past the nearer thing's shadow, ``direction`` +1 or -1 (outwards).
+    The face is the outline's edge nearest the rendered point of ``end_beam`` (a polygon's
+    side, or a circle's tangent), taken as an infinite line in the sensor frame. True when the
+    first :data:`_CONTINUE_READINGS` finite readings from ``first`` outwards all lie within
+    ``band`` (m) of that line: the surface seen beside the object and the one resuming past
+    the shadow are one straight surface, and the part between them is hidden, so the scan
+    cannot tell an object from a piece of that surface (seed 5, scan 305 of the corridor: a
+    wall's corner the pillar's size, the wall going on behind a nearer pillar, scored 31 nats).
+    ``band`` is twice the hit tolerance: the readings' noise and the fitted heading's error
+    (about 10 mrad after the polish) over the metre or so between the corner and the resumed
+    wall. A wall behind the object crosses that line at one place only, so it rarely puts three
+    readings in a row on it. O(C + S).
+    """
+    a = float(image.angles[end_beam])
+    p = np.array([end_range * math.cos(a), end_range * math.sin(a)])
+    local = T.inv().apply(p[None, :])[0]
+    best, u = math.inf, None
+    if model.segments.shape[0]:
+        seg = model.segments
+        d, _ = _segment_distances(local, seg)
+        k = int(np.argmin(d))
+        best, u = float(d[k]), seg[k, 1] - seg[k, 0]
+    for x, y, r in model.circles:
+        dc = abs(math.hypot(local[0] - x, local[1] - y) - r)
+        if dc < best:
+            best, u = dc, np.array([-(local[1] - y), local[0] - x])
+    if u is None or float(np.hypot(*u)) < 1e-12:
+        return False
+    u = Pose2D(0.0, 0.0, T.theta).apply((u / float(np.hypot(*u)))[None, :])[0]
+    normal = np.array([-u[1], u[0]])
+    found = 0
+    nb = first
+    while 0 <= nb < image.n_beams and found < _CONTINUE_READINGS:
+        r = image.surface[nb]
+        if np.isfinite(r):
+            q = np.array([r * math.cos(image.angles[nb]), r * math.sin(image.angles[nb])])
+            if abs(float((q - p) @ normal)) > band:
+                return False
+            found += 1
+        nb += direction
+    return found >= _CONTINUE_READINGS
+
+
+def _segment_distances(point: NDArray[np.float64], segs: NDArray[np.float64]
+                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Distances ``(S,)`` from one point ``(2,)`` to segments ``(S, 2, 2)`` and the closest
+    points ``(S, 2)``."""
+    a, d = segs[:, 0, :], segs[:, 1, :] - segs[:, 0, :]
+    t = np.clip(np.sum((point - a) * d, axis=1) / np.maximum(np.sum(d * d, axis=1), 1e-300),
+                0.0, 1.0)
+    c = a + t[:, None] * d
+    return np.hypot(*(point - c).T), c
 
 
 def _far_range(model: ObjectModel, T: Pose2D) -> float:
@@ -599,6 +679,10 @@ def _dominant_direction(pts: NDArray[np.float64]) -> float:
     _, v = np.linalg.eigh(c.T @ c)
     return float(math.atan2(v[1, 1], v[0, 1]))
 
+
+#: Whether another model counts as a rival only when it stands free itself (step 4 of the
+#: module docstring); a switch for the tests that check the rule matters.
+_VIABLE_RIVALS = True
 
 _MATCHERS: dict[tuple[float, int, float], Any] = {}
 
@@ -887,10 +971,14 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
         if group >= 0:
             # a one-part model must explain its place clearly better than the other one-part
             # models there (from any cluster) and than a round thing of its size: otherwise the
-            # scan cannot tell which
+            # scan cannot tell which. Another model is a rival only where it could be reported
+            # itself, standing free at its best (polished) pose: a bin whose side shows the
+            # surface going on past its outline (the rest of a pillar's face) or a shadow it
+            # cannot be hidden by is ruled out by the scan, whatever its score
             rivals = [b[1].score for (n, g), b in best.items() if g >= 0 and n != name
                       and math.hypot(b[0].x - T.x, b[0].y - T.y)
-                      < 0.5 * (by_name[n].radius + model.radius)]
+                      < 0.5 * (by_name[n].radius + model.radius)
+                      and (not _VIABLE_RIVALS or stands_free(b[1]))]
             rivals += [sc for T2, sc in others.get((name, group), ())
                        if math.hypot(T2.x - T.x, T2.y - T.y) > params.pose_distinct[0]
                        or model.heading_error(T2.theta, T.theta) > params.pose_distinct[1]]
