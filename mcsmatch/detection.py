@@ -638,7 +638,7 @@ def _polish(image: RangeImage, model: ObjectModel, T: Pose2D, ev: ObjectScore,
 
 
 def _round_alternative(image: RangeImage, cluster, model: ObjectModel,
-                       params: DetectionParams) -> float:
+                       params: DetectionParams, T_model: Pose2D | None = None) -> float:
     """Score of the best round object (radius up to the model's) explaining a cluster.
 
     A 2D laser sees a round bin, a plant pot or a person's torso as an arc; a flat-sided model
@@ -646,28 +646,50 @@ def _round_alternative(image: RangeImage, cluster, model: ObjectModel,
     explains the cluster better than the best of the circles of radius 5, 10, 15... cm up to
     the model's bounding radius and of the one fitted to it (algebraic fit), each placed by
     ICP: the likelihood ratio of "this model" against "a round thing of its size".
+
+    With ``T_model`` (the model's refined pose), the circles are fitted the way the model was:
+    from the readings the model's ICP used (those within its radius plus ``icp_gate`` of its
+    centre, not only the cluster's: an arc broken by a nearer leg is several clusters, each
+    too short to fit a circle to, while the model's ICP saw them all), started from those
+    readings as well as from the cluster, and the best circle polished like the model
+    (:func:`_polish`, moves only). A likelihood ratio of a polished model against an
+    unpolished alternative favours the model: seed 2, every 5th scan, a bin at 11 nats on a
+    0.2 m plant pot whose arc two chair legs cut into three clusters, the best circle from one
+    of them scoring -1 and the true one 20.
     """
     pts = cluster.points
-    A = np.column_stack([pts, np.ones(pts.shape[0])])
-    rhs = np.sum(pts * pts, axis=1)
-    try:
-        sol, *_ = np.linalg.lstsq(A, rhs, rcond=None)
-    except np.linalg.LinAlgError:  # pragma: no cover - degenerate cluster
-        return -math.inf
-    centre = 0.5 * sol[:2]
-    r2 = sol[2] + float(centre @ centre)
-    mean = pts.mean(axis=0)
-    out_dir = mean / max(float(np.hypot(*mean)), 1e-9)
-    best = -math.inf
-    radii = {float(np.clip(math.sqrt(max(r2, 0.0)), 0.02, model.radius)), model.radius}
-    radii |= {float(r) for r in np.arange(0.05, model.radius, 0.05)}
-    for radius in sorted(radii):
-        circle = ObjectModel("round", circles=[[0.0, 0.0, radius]], symmetry=0,
-                             clearance=model.clearance)
-        c0 = centre if (r2 > 0 and float((centre - mean) @ out_dir) > 0
-                        and abs(math.sqrt(r2) - radius) < 1e-9) else mean + radius * out_dir
-        T = refine_pose(circle, Pose2D(float(c0[0]), float(c0[1]), 0.0), pts, params)
-        best = max(best, score_object(image, circle, T, params).score)
+    fit_sets = [pts]
+    if T_model is not None:
+        c = np.array([T_model.x, T_model.y])
+        near = image.points[np.hypot(*(image.points - c).T)
+                            <= model.radius + params.icp_gate]
+        if near.shape[0] >= 3:
+            fit_sets.append(near)
+    best, best_T, best_circle = -math.inf, None, None
+    for fit in fit_sets:
+        A = np.column_stack([fit, np.ones(fit.shape[0])])
+        rhs = np.sum(fit * fit, axis=1)
+        try:
+            sol, *_ = np.linalg.lstsq(A, rhs, rcond=None)
+        except np.linalg.LinAlgError:  # pragma: no cover - degenerate cluster
+            continue
+        centre = 0.5 * sol[:2]
+        r2 = sol[2] + float(centre @ centre)
+        mean = fit.mean(axis=0)
+        out_dir = mean / max(float(np.hypot(*mean)), 1e-9)
+        radii = {float(np.clip(math.sqrt(max(r2, 0.0)), 0.02, model.radius)), model.radius}
+        radii |= {float(r) for r in np.arange(0.05, model.radius, 0.05)}
+        for radius in sorted(radii):
+            circle = ObjectModel("round", circles=[[0.0, 0.0, radius]], symmetry=0,
+                                 clearance=model.clearance)
+            c0 = centre if (r2 > 0 and float((centre - mean) @ out_dir) > 0
+                            and abs(math.sqrt(r2) - radius) < 1e-9) else mean + radius * out_dir
+            T = refine_pose(circle, Pose2D(float(c0[0]), float(c0[1]), 0.0), fit, params)
+            ev = score_object(image, circle, T, params)
+            if ev.score > best:
+                best, best_T, best_circle = ev.score, (T, ev), circle
+    if T_model is not None and best_T is not None:
+        best = max(best, _polish(image, best_circle, best_T[0], best_T[1], params)[1].score)
     return best
 
 
@@ -683,6 +705,7 @@ def _dominant_direction(pts: NDArray[np.float64]) -> float:
 #: Whether another model counts as a rival only when it stands free itself (step 4 of the
 #: module docstring); a switch for the tests that check the rule matters.
 _VIABLE_RIVALS = True
+_ANCHOR_ALL = True
 
 _MATCHERS: dict[tuple[float, int, float], Any] = {}
 
@@ -781,9 +804,11 @@ def _candidates(model: ObjectModel, fs: FeatureSet, clusters: list,
         for th in headings:
             off = Pose2D(0.0, 0.0, th).apply(centre0[None, :])[0]
             out.append((Pose2D(float(c[0] - off[0]), float(c[1] - off[1]), th), 1, i))
-        if model.polygons and Beyond.NEARER in (cl.left, cl.right):
+        if model.polygons and (_ANCHOR_ALL or Beyond.NEARER in (cl.left, cl.right)):
             # partly hidden: its centre is not where the readings' centre says; the seen
-            # corner, or the seen end of a face, fixes the pose up to which face it is
+            # corner, or the seen end of a face, fixes the pose up to which face it is. And
+            # seen whole: a free end of a face is the object's corner, which places a face
+            # seen head-on along itself (ICP from the centre cannot: it slides)
             out += [(T, 1, i) for T in _anchored_poses(model, pts)]
     return out
 
@@ -812,9 +837,12 @@ def _anchored_poses(model: ObjectModel, pts: NDArray[np.float64]) -> list[Pose2D
         for seg, end in ((pts[:k + 1], pts[0]), (pts[k:], pts[-1])):
             u = _face_direction(seg, corner)
             anchors += [(corner, u), (end, -u)]
-    else:
-        u = _face_direction(pts, a)
-        anchors += [(a, u), (b, -u)]
+    # and the readings taken as one face whatever the split says: a face seen by a handful of
+    # beams with one reading past a hidden corner looks like a corner a few readings in
+    # (the 3 cm test is met by the noise about once in 400 readings, and by the last reading
+    # round the real corner, which is then too near the end to split at)
+    u = _face_direction(pts, a)
+    anchors += [(a, u), (b, -u)]
     out: list[Pose2D] = []
     seen: set[tuple[float, float, float]] = set()
     for anchor, u in anchors:
@@ -867,7 +895,8 @@ def _face_direction(seg: NDArray[np.float64], anchor: NDArray[np.float64]) -> ND
 
 def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] | None = None,
                    params: DetectionParams | None = None, *, features: FeatureSet | None = None,
-                   min_score: float | None = None) -> list[Detection]:
+                   min_score: float | None = None, explain: list | None = None
+                   ) -> list[Detection]:
     """Detect the database's objects in one scan (seed 001 §III.F; steps in the module docstring).
 
     Parameters
@@ -881,6 +910,11 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
     min_score : float, optional
         Keep detections scoring at least this (default ``params.min_score``); ``-inf`` keeps
         every candidate that survives suppression (for a precision-recall curve).
+    explain : list, optional
+        When given, one dict per model and candidate group (a clique, a pair, a cluster) is
+        appended: ``model``, ``group``, ``pose`` and ``evidence`` (its best, polished) and
+        ``verdict``, the check that dropped it or ``"candidate"`` (then subject to suppression
+        and the threshold): why an object was not reported.
 
     Returns
     -------
@@ -954,19 +988,28 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
         if ev.score >= 0.5 * params.min_score or -1000 < key[1] < 0:
             T, ev = _polish(image, by_name[key[0]], T, ev, params)
             best[key] = (T, ev, support)
-    round_scores: dict[tuple[int, float], float] = {}
+    round_scores: dict[tuple[int, str], float] = {}
     for (name, group), (T, ev, support) in best.items():
         model = by_name[name]
+
+        def why(reason: str) -> None:
+            if explain is not None:
+                explain.append({"model": name, "group": group, "pose": T, "evidence": ev,
+                                "verdict": reason})
+
         if not stands_free(ev):
+            why("does not stand free")
             continue
         if group >= 0 and ev.free_sides < 2 and _corner_index(clusters[group].points) is None:
             # one side hidden, and one straight face seen: one end of a wall between a nearer
             # thing and an opening looks just like it; a seen corner as well as the free end
             # shows two of the object's corners
+            why("one side hidden and no corner seen")
             continue
         if group <= -1000 and (ev.occluded or ev.conflicts or ev.clutter):
             # two parts seen: the others must be hidden by the object itself, not behind
             # something else, and nothing may contradict it
+            why("two parts seen and something contradicts or hides the rest")
             continue
         if group >= 0:
             # a one-part model must explain its place clearly better than the other one-part
@@ -982,11 +1025,14 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
             rivals += [sc for T2, sc in others.get((name, group), ())
                        if math.hypot(T2.x - T.x, T2.y - T.y) > params.pose_distinct[0]
                        or model.heading_error(T2.theta, T.theta) > params.pose_distinct[1]]
-            rk = (group, model.radius)
+            rk = (group, model.name)
             if rk not in round_scores:
-                round_scores[rk] = _round_alternative(image, clusters[group], model, params)
+                round_scores[rk] = _round_alternative(image, clusters[group], model, params, T)
             if ev.score - max([round_scores[rk], *rivals]) < params.min_margin:
+                why(f"within the margin of a rival: best rival {max(rivals, default=-math.inf):.2f}, "
+                    f"round {round_scores[rk]:.2f}")
                 continue
+        why("candidate")
         cands.append(Detection(name, T, ev.score, ev, support))
     radius = {m.name: m.radius for m in models}
     cands.sort(key=lambda d: -d.score)
