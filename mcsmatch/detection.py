@@ -992,7 +992,7 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
     for (name, group), (T, ev, support) in best.items():
         model = by_name[name]
 
-        def why(reason: str) -> None:
+        def why(reason: str, name=name, group=group, T=T, ev=ev) -> None:
             if explain is not None:
                 explain.append({"model": name, "group": group, "pose": T, "evidence": ev,
                                 "verdict": reason})
@@ -1029,8 +1029,8 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
             if rk not in round_scores:
                 round_scores[rk] = _round_alternative(image, clusters[group], model, params, T)
             if ev.score - max([round_scores[rk], *rivals]) < params.min_margin:
-                why(f"within the margin of a rival: best rival {max(rivals, default=-math.inf):.2f}, "
-                    f"round {round_scores[rk]:.2f}")
+                why(f"within the margin of a rival: best rival "
+                    f"{max(rivals, default=-math.inf):.2f}, round {round_scores[rk]:.2f}")
                 continue
         why("candidate")
         cands.append(Detection(name, T, ev.score, ev, support))

@@ -334,3 +334,126 @@ def test_a_lone_arc_of_clutter_of_the_wrong_radius_is_not_claimed():
                          ([2.5, 0.0, 0.35], [1.4, -0.1, 0.1])):
         scan = _scene([], BACK_WALL, rng=2, extra_circles=[column, post])
         assert detect_objects(scan, DB) == [], column
+
+
+# ------------------------------------------------------- the rules added at stop 16 (obj16)
+# Each was found on the simulated corridor's seeds 0-5 (every 5th scan, each miss and false
+# positive drawn); each test below fails with its rule turned off (the patched lines).
+def _corner_scene(rng):
+    # a wall's outer corner: a stub of the pillar's width (x = 0.8, y 2.33 to 2.78) and a wall
+    # running away along y = 2.33 behind a round thing nearer the robot; a far wall behind
+    # the stub's free end. Seen from the origin it is a pillar's corner with one side hidden
+    far = [[[-3.0, 3.73], [5.0, 3.73]]]
+    walls = far + [[[0.8, 2.33], [3.5, 2.33]], [[0.8, 2.33], [0.8, 2.78]]]
+    return _scene([], walls, rng=rng, extra_circles=[[0.9, 1.3, 0.3]])
+
+
+def test_a_wall_corner_whose_wall_goes_on_behind_a_nearer_thing_is_not_claimed():
+    # past the nearer thing's shadow the readings go on along the line of the face the
+    # silhouette ends on: one straight surface runs behind it, so the pillar-sized corner may
+    # be a piece of a longer wall (seed 5's false positive at 31 nats, the same scene)
+    from unittest import mock
+
+    from mcsmatch import detection
+
+    at = Pose2D(1.025, 2.555, 0.0)                  # the pillar that fits the corner
+    for rng in (0, 1, 2):
+        scan = _corner_scene(rng)
+        ev = score_object(scan, DB["pillar"], at)
+        assert ev.continued_sides == 1 and ev.occluded_sides == 0 and ev.free_sides == 1
+        assert detect_objects(scan, DB) == []
+    # the rule off: the hidden side counts as occluded, and the corner is claimed
+    with mock.patch.object(detection, "_face_continues", lambda *a: False):
+        found = detect_objects(_corner_scene(0), DB)
+    assert [d.model for d in found] == ["pillar"] and found[0].score > 20
+
+
+def test_a_pillar_half_hidden_behind_a_post_is_still_found_past_a_face_continuing_check():
+    # the half-hidden pillar of the test above: past the post's shadow the far wall is not on
+    # the line of the pillar's face, so its hidden side stays occluded (neutral)
+    at, post = Pose2D(2.5, 0.1, 0.6), [1.3, -0.15, 0.1]
+    for rng in (3, 4, 5):
+        scan = _scene([("pillar", at)], BACK_WALL, rng=rng, extra_circles=[post])
+        ev = score_object(scan, DB["pillar"], at)
+        assert ev.continued_sides == 0 and ev.occluded_sides == 1
+
+
+def _plant_behind_chair(rng):
+    # a round plant pot (radius 0.2 m) behind a chair: two of the chair's legs cut the pot's
+    # arc into three short clusters (seed 2, every 5th scan, scan 41)
+    chair = Pose2D(2.95, 1.56, -0.04)
+    return _scene([("chair", chair)], [[[3.6, 2.17], [4.5, 2.15]]], rng=rng,
+                  extra_circles=[[3.86, 1.63, 0.2]])
+
+
+def test_a_round_pot_cut_by_chair_legs_is_not_taken_for_a_bin():
+    # the round alternative is fitted the way the bin was: to every reading near the bin's
+    # pose (the whole arc), polished; fitted to one of the arc's short clusters only, the
+    # best circle scores below the bin and a bin is claimed on the pot
+    from unittest import mock
+
+    from mcsmatch import detection
+
+    pot = (3.86, 1.63)
+
+    def bins_on_pot(found):
+        return [d for d in found if d.model == "bin"
+                and math.hypot(d.pose.x - pot[0], d.pose.y - pot[1]) < 0.3]
+
+    claimed_before = 0
+    original = detection._round_alternative
+    for rng in (0, 1, 2, 3):
+        scan = _plant_behind_chair(rng)
+        assert bins_on_pot(detect_objects(scan, DB)) == []
+        with mock.patch.object(detection, "_round_alternative",
+                               lambda image, cl, model, params, T=None:
+                               original(image, cl, model, params)):
+            claimed_before += len(bins_on_pot(detect_objects(scan, DB)))
+    assert claimed_before >= 1
+
+
+def test_a_pillar_seen_face_on_far_away_is_placed_by_the_ends_of_its_face():
+    # a free end of a face is the object's corner: anchored candidates on every cluster, not
+    # only on one with a hidden end. From the readings' centre, ICP slides a face seen
+    # nearly head-on along itself and the pose scores near zero (seed 2, scans 37 and 107)
+    from unittest import mock
+
+    from mcsmatch import detection
+
+    for r, bearing, turn in ((5.0, -0.3, 0.2), (5.5, 0.0, 0.2)):
+        at = Pose2D(r * math.cos(bearing), r * math.sin(bearing), bearing + turn)
+        scan = _scene([("pillar", at)], BACK_WALL, rng=1)
+        found = detect_objects(scan, DB)
+        assert [d.model for d in found] == ["pillar"], at
+        assert math.hypot(found[0].pose.x - at.x, found[0].pose.y - at.y) < 0.03
+        assert DB["pillar"].heading_error(found[0].pose.theta, at.theta) < 0.1
+        explain: list = []
+        with mock.patch.object(detection, "_ANCHOR_ALL", False):
+            assert detect_objects(scan, DB, explain=explain) == []
+        best = max(e["evidence"].score for e in explain if e["model"] == "pillar")
+        assert best < DetectionParams().min_score < found[0].score
+
+
+@pytest.mark.slow
+def test_a_bin_that_cannot_stand_free_is_no_rival_to_the_pillar_it_is_cut_from():
+    # seed 5's corridor from scan 150's pose: a pillar with a corner and one side hidden. A
+    # bin fitted to part of its faces scores within 3 nats of it but does not stand free (its
+    # side shows the pillar's face going on); only a rival that could be reported itself
+    # counts, so the pillar is claimed (before: neither, the scan "could not tell")
+    from unittest import mock
+
+    from mcsmatch import detection
+
+    world = object_world(seed=5)
+    pose = Pose2D(27.9104, 7.5325, 1.6861)
+    truth = [t for t in visible_objects(world, pose, time=75.0) if t["index"] == 2][0]
+    assert truth["name"] == "pillar" and truth["beams"] >= 10
+    at = truth["pose"]
+    scan = render_scan(world, pose, time=75.0, rng=0)
+    found = [d for d in detect_objects(scan, DB)
+             if math.hypot(d.pose.x - at.x, d.pose.y - at.y) < 0.3]
+    assert [d.model for d in found] == ["pillar"]
+    assert math.hypot(found[0].pose.x - at.x, found[0].pose.y - at.y) < 0.05
+    with mock.patch.object(detection, "_VIABLE_RIVALS", False):
+        assert [d for d in detect_objects(scan, DB)
+                if math.hypot(d.pose.x - at.x, d.pose.y - at.y) < 0.3] == []
