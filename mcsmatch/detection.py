@@ -22,7 +22,9 @@ above a threshold. In 2D, per scan and per model:
      main direction (one heading for a round model); and, when a nearer thing hides one end of
      the cluster (its centre is then not the object's), with a corner of the model on the
      seen corner or on a seen end of a face, that side of the model along the face
-     (:func:`_anchored_poses`: a box seen end-on or half hidden).
+     (:func:`_anchored_poses`: a box seen end-on or half hidden); and the same anchored poses
+     on every other cluster too (a free end of a face is the object's corner: it places a
+     face seen head-on along itself, which ICP from the readings' centre cannot).
 
 2. **Refinement.** Each candidate is refined by point-to-outline ICP against the raw readings
    near it (closest points on the outline, a least-squares rigid fit; a clique's own pose is
@@ -62,13 +64,17 @@ above a threshold. In 2D, per scan and per model:
    (:attr:`ObjectScore.occluded_sides`: occlusion is neutral here too) and then the first
    beam past the nearer thing's shadow sees beyond the object's edge by the clearance, the
    free side's beam beyond the object's whole depth plus the clearance
-   (:attr:`ObjectScore.clear_sides`), and a one-part model's readings show
+   (:attr:`ObjectScore.clear_sides`), the readings past the shadow do not go on along the
+   line of the face the silhouette ends on (:attr:`ObjectScore.continued_sides`: one straight
+   surface running behind the nearer thing), and a one-part model's readings show
    a corner (two faces) besides the free end: a wall's end between an opening and a person
    shows one straight face, a pilaster a recessed wall just behind it, a wall going on behind
    a person resumes at the object's range. A one-part model must also beat, by
-   ``min_margin`` nats, every other one-part model at the same place, itself at any other
+   ``min_margin`` nats, every other one-part model at the same place that the scan does not
+   contradict (a side attached or continued rules a rival out), itself at any other
    pose on the same cluster (``pose_distinct``: which face of a box is the one seen) and the
-   best round object of its size (a round bin, a plant pot, a person's torso), which a 2D
+   best round object of its size (a round bin, a plant pot, a person's torso; fitted to the
+   same readings as the model and polished like it), which a 2D
    laser cannot tell from a box of the same width unless the shape shows.
 
 5. **Suppression.** Overlapping candidates (centres closer than half the sum of their bounding
@@ -702,9 +708,11 @@ def _dominant_direction(pts: NDArray[np.float64]) -> float:
     return float(math.atan2(v[1, 1], v[0, 1]))
 
 
-#: Whether another model counts as a rival only when it stands free itself (step 4 of the
-#: module docstring); a switch for the tests that check the rule matters.
+#: Whether another model the scan contradicts (a side attached or continued) is no rival
+#: (step 4 of the module docstring); a switch for the tests that check the rule matters.
 _VIABLE_RIVALS = True
+#: Whether every cluster gets the anchored candidates (step 1), not only one with a hidden
+#: end (as before this stop); a switch for the tests.
 _ANCHOR_ALL = True
 
 _MATCHERS: dict[tuple[float, int, float], Any] = {}
@@ -1014,14 +1022,18 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
         if group >= 0:
             # a one-part model must explain its place clearly better than the other one-part
             # models there (from any cluster) and than a round thing of its size: otherwise the
-            # scan cannot tell which. Another model is a rival only where it could be reported
-            # itself, standing free at its best (polished) pose: a bin whose side shows the
-            # surface going on past its outline (the rest of a pillar's face) or a shadow it
-            # cannot be hidden by is ruled out by the scan, whatever its score
+            # scan cannot tell which. Another model is no rival where the scan contradicts it
+            # at its best (polished) pose: a side of its silhouette shows the surface going on
+            # past its outline within its clearance (a bin fitted to part of a pillar's face,
+            # the rest of the face beside it) or along its face behind a nearer thing. Only
+            # that positive evidence counts: a side merely not shown free (a shadow wider than
+            # the rival's own size allows) says nothing against it (seed 0, scan 86: a true
+            # bin whose hidden side the larger pillar's shadow allowance accepted)
             rivals = [b[1].score for (n, g), b in best.items() if g >= 0 and n != name
                       and math.hypot(b[0].x - T.x, b[0].y - T.y)
                       < 0.5 * (by_name[n].radius + model.radius)
-                      and (not _VIABLE_RIVALS or stands_free(b[1]))]
+                      and not (_VIABLE_RIVALS
+                               and (b[1].attached_sides or b[1].continued_sides))]
             rivals += [sc for T2, sc in others.get((name, group), ())
                        if math.hypot(T2.x - T.x, T2.y - T.y) > params.pose_distinct[0]
                        or model.heading_error(T2.theta, T.theta) > params.pose_distinct[1]]
