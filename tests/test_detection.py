@@ -362,10 +362,16 @@ def test_a_wall_corner_whose_wall_goes_on_behind_a_nearer_thing_is_not_claimed()
         ev = score_object(scan, DB["pillar"], at)
         assert ev.continued_sides == 1 and ev.occluded_sides == 0 and ev.free_sides == 1
         assert detect_objects(scan, DB) == []
-    # the rule off: the hidden side counts as occluded, and the corner is claimed
+    # the rule off: the hidden side counts as occluded and the corner stands free as a pillar
+    # at 30 nats (what let seed 5's false positive through; here a bin fitted to the same
+    # corner happens to tie with it, so neither is reported, which seed 5's scan did not offer)
+    explain: list = []
     with mock.patch.object(detection, "_face_continues", lambda *a: False):
-        found = detect_objects(_corner_scene(0), DB)
-    assert [d.model for d in found] == ["pillar"] and found[0].score > 20
+        detect_objects(_corner_scene(0), DB, explain=explain)
+    pillars = [e for e in explain if e["model"] == "pillar"
+               and math.hypot(e["pose"].x - at.x, e["pose"].y - at.y) < 0.05]
+    assert pillars and detection.stands_free(pillars[0]["evidence"])
+    assert pillars[0]["evidence"].score > 20
 
 
 def test_a_pillar_half_hidden_behind_a_post_is_still_found_past_a_face_continuing_check():
@@ -435,25 +441,32 @@ def test_a_pillar_seen_face_on_far_away_is_placed_by_the_ends_of_its_face():
 
 
 @pytest.mark.slow
-def test_a_bin_that_cannot_stand_free_is_no_rival_to_the_pillar_it_is_cut_from():
-    # seed 5's corridor from scan 150's pose: a pillar with a corner and one side hidden. A
-    # bin fitted to part of its faces scores within 3 nats of it but does not stand free (its
-    # side shows the pillar's face going on); only a rival that could be reported itself
-    # counts, so the pillar is claimed (before: neither, the scan "could not tell")
+def test_a_bin_the_scan_contradicts_is_no_rival_to_the_pillar_it_is_cut_from():
+    # seed 5's corridor, scan 415 (every 5th scan: scan 83): a pillar at 4.9 m. A bin fitted
+    # to most of its faces scores within 3 nats of it, but a side of the bin's silhouette shows
+    # the pillar's face going on within the bin's clearance (attached): the scan contradicts
+    # the bin, so it is no rival and the pillar is claimed (before: neither, "cannot tell")
     from unittest import mock
 
     from mcsmatch import detection
 
     world = object_world(seed=5)
-    pose = Pose2D(27.9104, 7.5325, 1.6861)
-    truth = [t for t in visible_objects(world, pose, time=75.0) if t["index"] == 2][0]
+    scan = simulate_run(seed=5, world=world, n_scans=416).scans[415]
+    truth = [t for t in visible_objects(world, scan.true_pose, time=scan.timestamp)
+             if t["index"] == 10][0]
     assert truth["name"] == "pillar" and truth["beams"] >= 10
     at = truth["pose"]
-    scan = render_scan(world, pose, time=75.0, rng=0)
-    found = [d for d in detect_objects(scan, DB)
-             if math.hypot(d.pose.x - at.x, d.pose.y - at.y) < 0.3]
+
+    def near(found):
+        return [d for d in found if math.hypot(d.pose.x - at.x, d.pose.y - at.y) < 0.3]
+
+    explain: list = []
+    found = near(detect_objects(scan, DB, explain=explain))
     assert [d.model for d in found] == ["pillar"]
     assert math.hypot(found[0].pose.x - at.x, found[0].pose.y - at.y) < 0.05
+    bins = [e for e in explain if e["model"] == "bin"
+            and math.hypot(e["pose"].x - at.x, e["pose"].y - at.y) < 0.3]
+    assert bins and all(e["evidence"].attached_sides >= 1 for e in bins)
+    assert max(e["evidence"].score for e in bins) > found[0].score - 3.0   # a close score
     with mock.patch.object(detection, "_VIABLE_RIVALS", False):
-        assert [d for d in detect_objects(scan, DB)
-                if math.hypot(d.pose.x - at.x, d.pose.y - at.y) < 0.3] == []
+        assert near(detect_objects(scan, DB)) == []
