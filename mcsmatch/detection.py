@@ -934,8 +934,8 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
     Per model: up to ``n_cliques`` MCS cliques and the two-part pairs (a several-part model),
     or, for a one-part model, a few headings on each small cluster of at least three readings
     that fits inside it and is not cut by the field of view; each candidate is refined and
-    scored (module docstring). About 0.25-1 s per scan of the simulated corridor with the four
-    built-in models (``docs/objects.md``).
+    scored (module docstring). About 0.5-0.7 s CPU per scan of the simulated corridor with the
+    four built-in models (``docs/objects.md``).
 
     Examples
     --------
