@@ -25,7 +25,10 @@ explained there): a robot that is lost keeps driving. The scans of its last metr
 path join the query: each proposes candidate poses of its own (computed once, when it was the
 newest scan), and every pooled pose is fitted with the readings of the whole path. One 180° scan
 of a symmetric corridor cannot tell the truth from the same corridor turned round or shifted
-along its length; the path behind it usually can.
+along its length; the path behind it usually can. **The path picks the place, the scan fixes
+the pose** (:attr:`LocaliseParams.settle_turn`, :meth:`Localiser.settle`): the path's scans are
+placed by odometry, which drifts, so the chosen pose is settled with the query scan's own
+readings before it is scored and judged.
 
 A localisation is **correct** when it is within 0.5 m and 0.2 rad of the query's true (corrected)
 pose (the issue's definition); ``false`` when accepted but not correct.
@@ -61,9 +64,6 @@ LOCALISE_MATCHERS = ("single", "mcs", "triad")
 #: views: 20 of a scan's 180-361 (a wall segment); fewer is not a view of the same place.
 _MIN_VIEW_EVIDENCE = 20
 _MAP_VERSION = 1
-#: Readings of a query's path (beyond its own) that the map fit uses, evenly thinned: 1,500,
-#: about four scans' worth (20 scans of 361 beams would make each ICP round 5x dearer).
-_PATH_READINGS = 1500
 
 
 def concatenate_features(parts: Sequence[FeatureSet]) -> FeatureSet:
@@ -302,6 +302,71 @@ class GlobalMap:
             T, best_fit, d, j = T_new, f_new, d_new, j_new
         return T, best_fit
 
+    def refine_many(self, poses: Sequence[Pose2D], points: NDArray[np.float64], *,
+                    iterations: int = 8, sigma: float = 0.1) -> list[tuple[Pose2D, float]]:
+        """:meth:`refine` of many poses with the same readings at once: the same rounds, gates
+        and stopping rules per pose (the same answers up to rounding), one raster lookup per
+        round for all the poses still moving.
+
+        Returns
+        -------
+        list of (Pose2D, float)
+            One ``(pose, fit)`` per pose, as :meth:`refine` gives (the given pose object when
+            ICP cannot improve it). O(iterations * P * n).
+        """
+        grid = self._raster()
+        if points.shape[0] < 3 or grid is None or not len(poses):
+            return [(T, float("nan")) for T in poses]
+        map_pts = self.world.oriented.scan_points
+        n = points.shape[0]
+        out = list(poses)
+
+        def fit_of(xyt: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+            c, s = np.cos(xyt[:, 2])[:, None], np.sin(xyt[:, 2])[:, None]
+            x = c * points[:, 0] - s * points[:, 1] + xyt[:, :1]
+            y = s * points[:, 0] + c * points[:, 1] + xyt[:, 1:2]
+            d, j = grid.lookup(np.column_stack([x.ravel(), y.ravel()]))
+            d, j = d.reshape(len(xyt), n), j.reshape(len(xyt), n)
+            lik = np.where(d < 4 * sigma,
+                           np.exp(-0.5 * (np.minimum(d, 4 * sigma) / sigma) ** 2), 0.0)
+            return lik.mean(axis=1), d, j
+
+        fit, d, j = fit_of(np.array([T.as_xytheta() for T in poses], dtype=np.float64))
+        final = fit.copy()
+        active = np.arange(len(poses))
+        for k in range(iterations):
+            gate = max(3 * sigma, 0.3 * (1 - k / max(iterations - 1, 1)) + 3 * sigma * k
+                       / max(iterations - 1, 1))
+            ok = (d < gate) & (j >= 0)
+            w = ok.astype(np.float64)
+            wsum = w.sum(axis=1)
+            # the closed form of mcsmatch.pose.fit_rigid_transform, pose by pose
+            p = map_pts[np.where(ok, j, 0)]
+            safe = np.maximum(wsum, 1.0)[:, None]
+            pc = np.einsum("an,anc->ac", w, p) / safe
+            qc = (w @ points) / safe
+            dp = p - pc[:, None, :]
+            dq = points[None, :, :] - qc[:, None, :]
+            dot = np.sum(w * (dq[..., 0] * dp[..., 0] + dq[..., 1] * dp[..., 1]), axis=1)
+            cross = np.sum(w * (dq[..., 0] * dp[..., 1] - dq[..., 1] * dp[..., 0]), axis=1)
+            theta = np.arctan2(cross, dot)
+            c, s = np.cos(theta), np.sin(theta)
+            new = np.column_stack([pc[:, 0] - (c * qc[:, 0] - s * qc[:, 1]),
+                                   pc[:, 1] - (s * qc[:, 0] + c * qc[:, 1]), theta])
+            go = (wsum >= 3) & (np.hypot(dot, cross) >= 1e-12)
+            f_new, d_new, j_new = fit_of(new[go]) if go.any() else (np.zeros(0),) * 3
+            better = np.zeros_like(go)
+            better[go] = ~(f_new < fit[go] - 1e-9)
+            for i in np.flatnonzero(better).tolist():
+                out[active[i]] = Pose2D(*new[i])
+            final[active[better]] = f_new[better[go]]
+            keep = better[go]
+            active, fit = active[better], f_new[keep]
+            d, j = d_new[keep], j_new[keep]
+            if not active.size:
+                break
+        return [(T, float(f)) for T, f in zip(out, final, strict=True)]
+
     def fits(self, poses: Sequence[Pose2D], points: NDArray[np.float64], *,
              sigma: float = 0.1) -> NDArray[np.float64]:
         """The map fit of :meth:`refine` (without refining) of many poses at once.
@@ -454,6 +519,14 @@ class LocaliseParams:
         fits at least this fraction of the best fit (0.9, in place of ``ambiguity_margin``). With
         a path the ``n >= 3`` verified-features test is not applied: the path's readings are the
         evidence (it rejected 0.2 of the correct answers on ACES and CSAIL).
+    path_readings : int
+        With a path: the readings of the path's scans (beyond the query's own) that the map
+        fit and its ICP use, evenly thinned: 1,500, about four scans' worth (20 scans of 361
+        beams would make each ICP round 5x dearer).
+    path_refined : int
+        With a path: of the pooled candidate poses, those with the best quick fit (a quarter of
+        the readings, no ICP) that are refined by ICP with the path's readings (8, as
+        ``n_candidates``).
     settle_turn : float
         With a path: rad. The path chooses the place, the **query scan's own readings** then
         fix the pose (:meth:`Localiser.settle`: the best of the scan's fits over turns of the
@@ -488,6 +561,8 @@ class LocaliseParams:
     history_scans: int = 20
     path_min_fit: float = 0.3
     path_ambiguity_ratio: float = 0.9
+    path_readings: int = 1500
+    path_refined: int = 8
     settle_turn: float = 0.3
     path_scored_ratio: float = 0.85
     matcher_params: dict[str, Any] = field(default_factory=dict)
@@ -499,6 +574,9 @@ class LocaliseParams:
             raise ValueError("LocaliseParams.history_scans must be an integer >= 0")
         if not isinstance(self.n_shortlist, int) or self.n_shortlist < 1:
             raise ValueError("LocaliseParams.n_shortlist must be an integer >= 1")
+        for name in ("path_readings", "path_refined"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+                raise ValueError(f"LocaliseParams.{name} must be an integer >= 1")
         if not isinstance(self.n_candidates, int) or self.n_candidates < 1:
             raise ValueError("LocaliseParams.n_candidates must be an integer >= 1")
         if not isinstance(self.n_views, int) or self.n_views < 1:
@@ -545,7 +623,9 @@ class Localisation:
     accepted : bool
         ``bool(result)``.
     T_world_query : Pose2D or None
-        The estimated pose in the map frame (``None`` when no candidate was found).
+        The estimated pose in the map frame (``None`` when no candidate was found); with a
+        recent path, the path's best pose settled by the query scan's own readings
+        (:meth:`Localiser.settle`).
     place : int
         Map place the answer was matched against (``single``: the place nearest the pose);
         -1 without a pose.
@@ -562,7 +642,8 @@ class Localisation:
         ``single`` only: accepted from one oriented correspondence.
     fit : float
         Map fit of the answer (:meth:`GlobalMap.refine`; over the readings of the query and of
-        its recent path when one was given; NaN without a pose).
+        its recent path when one was given, at the path's pose before it was settled; NaN
+        without a pose).
     rival_fit : float
         Map fit of the best candidate pose more than 1 m or 0.2 rad from the answer (NaN when
         there is none): how ambiguous the answer is.
@@ -746,9 +827,9 @@ class Localiser:
         between them), and every pose is refined and fitted with the readings of the query and
         of the earlier scans together: a look-alike of one scan's view (a corridor shifted along
         its length) rarely also explains the metres of path before it. Of the pooled poses, the
-        ``n_candidates`` with the best unrefined fit (one raster lookup for all,
+        ``path_refined`` with the best unrefined fit (one raster lookup for all,
         :meth:`GlobalMap.fits`, on a quarter of the readings) are refined; the path's readings
-        are thinned to 1,500. O(H * n_candidates * n) for H scans of n readings.
+        are thinned to ``path_readings``. O(H * n_candidates * n) for H scans of n readings.
 
         Parameters
         ----------
@@ -774,18 +855,18 @@ class Localiser:
                     for T, n_c, k, one in self._raw_cached(h_feats)[0]]
             pts.append(T_q_h.apply(h_feats.oriented.scan_points))
         if history:
-            # the path's readings thinned to at most _PATH_READINGS (the fit is a mean)
+            # the path's readings thinned to at most path_readings (the fit is a mean)
             extra = np.concatenate(pts[1:])
-            step = max(1, math.ceil(extra.shape[0] / _PATH_READINGS))
+            step = max(1, math.ceil(extra.shape[0] / self.params.path_readings))
             pts = [pts[0], extra[::step]]
         points = np.concatenate(pts)
-        if history and len(raw) > self.params.n_candidates:
+        if history and len(raw) > self.params.path_refined:
             quick = self.gmap.fits([T for T, *_ in raw], points[::4])
             order = np.argsort(-np.nan_to_num(quick, nan=0.0), kind="stable")
-            raw = [raw[i] for i in order[:self.params.n_candidates]]
+            raw = [raw[i] for i in order[:self.params.path_refined]]
         refined = []
-        for T, n_c, k, one in raw:
-            T_r, f = self.gmap.refine(T, points)
+        for (T_r, f), (_, n_c, k, one) in zip(self.gmap.refine_many([T for T, *_ in raw], points),
+                                              raw, strict=True):
             refined.append(CandidatePose(T_r, 0.0 if math.isnan(f) else f, n_c, k, one))
         refined.sort(key=lambda c: -c.fit)
         return refined, reason
