@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -76,12 +77,13 @@ def _ok(v: dict, tol=(0.5, 0.2)) -> bool:
 
 
 def decide(cands: list[dict], variant: str, min_fit: float, min_score: float,
-           ratio: float, scored_ratio: float) -> dict | None:
+           ratio: float, scored_ratio: float, margin: float) -> dict | None:
     """The localiser's rule with a path (:meth:`mcsmatch.localisation.Localiser.localise`):
     the best path fit answers, at its settled pose; rejected on path fit < ``min_fit``, score <
     ``min_score``, or a rival (the best other candidate more than 1 m or 0.2 rad from both the
-    answer's path pose and its settled pose) with path fit >= ``ratio`` * best, or >=
-    ``scored_ratio`` * best with a settled score at least the answer's."""
+    answer's path pose and its settled pose) with path fit >= ``ratio`` * best unless the
+    answer's score beats the rival's by ``margin``, or >= ``scored_ratio`` * best with a settled
+    score at least the answer's."""
     from mcsmatch.geometry import Pose2D
     from mcsmatch.localisation import _far
 
@@ -95,14 +97,17 @@ def decide(cands: list[dict], variant: str, min_fit: float, min_score: float,
     rival = next((c for c in cands[1:]
                   if _far(Pose2D.from_xytheta(c["none"]["pose"]), P)
                   and _far(Pose2D.from_xytheta(c["none"]["pose"]), T)), None)
-    if rival is not None and (rival["fit"] >= ratio * best["fit"] or (
-            variant != "none" and rival["fit"] >= scored_ratio * best["fit"]
-            and rival[variant]["score"] >= v["score"])):
+    if rival is None:
+        return v
+    rival_score = rival[variant]["score"] if variant != "none" else math.nan
+    if rival["fit"] >= ratio * best["fit"] and not v["score"] - rival_score >= margin:
+        return None
+    if rival["fit"] >= scored_ratio * best["fit"] and rival_score >= v["score"]:
         return None
     return v
 
 
-def report(name: str, records: list[dict], rule: tuple[float, float, float, float]) -> None:
+def report(name: str, records: list[dict], rule: tuple[float, ...]) -> None:
     """Per variant: best-path-fit candidate correct, success and false rate of ``rule``."""
     n = len(records)
     for variant in VARIANTS:
@@ -128,10 +133,10 @@ def main(argv=None) -> int:
     ap.add_argument("--history-scans", type=int, default=20)
     ap.add_argument("--out", default="results/localise_drift")
     ap.add_argument("--from-json", action="store_true", help="re-read the records in --out")
-    ap.add_argument("--rule", nargs=4, type=float, default=(0.3, 0.0, 0.9, 0.85),
-                    metavar=("MIN_FIT", "MIN_SCORE", "RATIO", "SCORED_RATIO"),
+    ap.add_argument("--rule", nargs=5, type=float, default=(0.3, 0.0, 0.9, 0.85, 0.5),
+                    metavar=("MIN_FIT", "MIN_SCORE", "RATIO", "SCORED_RATIO", "MARGIN"),
                     help="LocaliseParams path_min_fit, min_score, path_ambiguity_ratio, "
-                    "path_scored_ratio (default: the defaults)")
+                    "path_scored_ratio, path_score_margin (default: the defaults)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -547,6 +547,17 @@ class LocaliseParams:
         ACES, whose early queries (3-5 scans of path) fitted the corridor turned 180° at
         0.84-0.88 of the truth's fit but scored less: false 1.5 % -> 0.6 % at success 0.813
         -> 0.806 (CSAIL 0.841 / 2.5 % either way; ``experiments/localise_drift.py``).
+    path_score_margin : float
+        With a path and ``settle_turn >= 0``: a rival fitting at least ``path_ambiguity_ratio``
+        of the best does not make the answer ambiguous when the answer's sensor-model score
+        beats the rival's (at its own settled pose) by at least this many nats per beam (0.5).
+        The path's fit weighs every reading alike, and a corridor turned 180° explains most of
+        them; the scan's own beams, compared with the map scans that see it, tell the two apart
+        more often (ACES: the truth scored 0.8-1.1, the turned corridor 0.1-0.5). Measured with
+        ``experiments/localise_drift.py`` (the rule applied to every candidate's record):
+        margins 0.4-0.6 give ACES 0.848-0.831 success at 0.9 % false (0.806 / 0.6 % without),
+        CSAIL 0.858-0.852 at 2.5 % (0.841 / 2.5 %), Intel 0.999 / 0 % either way; 0.5, the middle
+        of that plateau.
     matcher_params : dict
         Extra keyword parameters for the matcher (``get_matcher(name, **matcher_params)``).
     """
@@ -565,6 +576,7 @@ class LocaliseParams:
     path_refined: int = 8
     settle_turn: float = 0.3
     path_scored_ratio: float = 0.85
+    path_score_margin: float = 0.5
     matcher_params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -747,19 +759,25 @@ class Localiser:
             min_fit = p.path_min_fit if history else p.min_fit
             rival_limit = (fit * p.path_ambiguity_ratio if history
                            else fit - p.ambiguity_margin)
+            # with a path, a near rival's own settled pose is scored too (path_scored_ratio)
+            rival_score = float("nan")
+            if settle and rival is not None and rival.fit >= fit * min(p.path_scored_ratio,
+                                                                       p.path_ambiguity_ratio):
+                T_r, _ = self.settle(rival.T_world_query, feats.oriented.scan_points,
+                                     turn=p.settle_turn)
+                rival_score = self.score_pose(T_r, q_img)[0]
             if n < 3 and not single and not history:
                 reason = f"{n} features verified (< 3)"
             elif fit < min_fit:
                 reason = f"map fit {fit:.2f} < {min_fit:g}"
             elif score < p.min_score:
                 reason = f"sensor-model score {score:.2f} < {p.min_score:g}"
-            elif rival is not None and rival.fit >= rival_limit:
+            elif (rival is not None and rival.fit >= rival_limit
+                  and not score - rival_score >= p.path_score_margin):
                 reason = (f"ambiguous: another pose {rival.T_world_query} fits {rival.fit:.2f} "
                           f"(best {fit:.2f})")
             elif (settle and rival is not None and rival.fit >= fit * p.path_scored_ratio
-                  and self.score_pose(self.settle(rival.T_world_query,
-                                                  feats.oriented.scan_points,
-                                                  turn=p.settle_turn)[0], q_img)[0] >= score):
+                  and rival_score >= score):
                 reason = (f"ambiguous: another pose {rival.T_world_query} fits {rival.fit:.2f} "
                           f"(best {fit:.2f}) and its scan scores at least as well")
             else:

@@ -301,3 +301,23 @@ def test_csail_drifted_path_pose_is_settled_by_the_scan():
     r = Localiser(gmap, "single").localise(scans[i], path)
     d, a = pose_error(r.T_world_query, scans[i].true_pose)
     assert r.accepted and d < 0.05 and a < 0.01, r
+
+
+def test_refine_many_gives_refine_pose_by_pose(sim_run, sim_map):
+    """The batched ICP of the path's candidates is :meth:`GlobalMap.refine` of each (same
+    poses and fits to rounding), including a pose too far off to move (given back as is)."""
+    from mcsmatch.geometry import Pose2D
+
+    q = sim_run.scans[75]
+    pts = extract_features(q, oriented=True).oriented.scan_points
+    rng = np.random.default_rng(3)
+    poses = [q.true_pose @ Pose2D(*rng.normal(0.0, [0.3, 0.3, 0.1])) for _ in range(6)]
+    poses.append(Pose2D(1e3, 1e3, 0.0))  # outside the map raster: nothing to pair with
+    many = sim_map.refine_many(poses, pts)
+    for T, (T_b, f_b) in zip(poses, many, strict=True):
+        T_a, f_a = sim_map.refine(T, pts)
+        np.testing.assert_allclose(T_b.as_xytheta(), T_a.as_xytheta(), atol=1e-9)
+        assert f_a == pytest.approx(f_b, abs=1e-12)
+    assert many[-1][0] is poses[-1] and many[-1][1] == 0.0
+    assert pose_error(many[0][0], q.true_pose)[0] < pose_error(poses[0], q.true_pose)[0]
+    assert all(np.isnan(f) for _, f in sim_map.refine_many(poses[:2], np.zeros((2, 2))))
