@@ -11,6 +11,7 @@ candidate is correct before and after, and the outcome of the localiser's accept
 
     python experiments/localise_drift.py LOG [LOG ...] --out DIR
     python experiments/localise_drift.py LOG [LOG ...] --from-json --out DIR
+    python experiments/localise_drift.py LOG --figure SCAN PNG   # one query, before and after
 
 Variants (``settle(T, points, turn=...)``): ``none`` (the path's pose), ``icp`` (ICP of the
 scan from the path's pose), ``turn`` (the best of the scan's fits over turns of the path's pose
@@ -25,6 +26,8 @@ import math
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 VARIANTS = {"none": None, "icp": 0.0, "turn": 0.3}
 
@@ -125,6 +128,57 @@ def report(name: str, records: list[dict], rule: tuple[float, ...]) -> None:
               f"settle median {sorted(ms)[len(ms) // 2]:.1f} ms CPU")
 
 
+def figure(log: str, index: int, path_png: str, every: int = 10, history: float = 16.0,
+           history_scans: int = 20) -> None:
+    """One query's readings on the map at the path's best pose and at that pose settled by the
+    scan (``python experiments/localise_drift.py LOG --figure SCAN PNG``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mcsmatch.cli._common import load_scans
+    from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser, recent_path
+    from mcsmatch.pose import pose_error
+
+    scans = load_scans(log)
+    gmap = GlobalMap.from_scans(scans, every=every)
+    in_map = {p.scan_index for p in gmap.places}
+    i = next(k for k, s in enumerate(scans) if s.index == index)
+    q = scans[i]
+    path = recent_path(scans, i, history, max_scans=history_scans,
+                       skip=lambda k: scans[k].index in in_map)
+    loc = Localiser(gmap, "single", LocaliseParams(history=history, history_scans=history_scans))
+    feats = loc.features(q)
+    cands, _ = loc.candidates(feats, history=[(loc.features(h), T) for h, T in path])
+    pts = feats.oriented.scan_points
+    T_path = cands[0].T_world_query
+    T_set, _ = loc.settle(T_path, pts)
+    mp = gmap.world.oriented.scan_points
+    c = q.true_pose
+    near = (np.abs(mp[:, 0] - c.x) < 9) & (np.abs(mp[:, 1] - c.y) < 9)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.5))
+    for ax, T, what in ((axes[0], T_path, "the path's best pose"),
+                        (axes[1], T_set, "settled by the scan's own readings")):
+        d, a = pose_error(T, q.true_pose)
+        f = float(gmap.fits([T], pts)[0])
+        w = T.apply(pts)
+        ax.plot(mp[near, 0], mp[near, 1], ".", ms=1, color="0.6", label="map readings")
+        ax.plot(w[:, 0], w[:, 1], ".", ms=2.5, color="tab:red" if a > 0.2 or d > 0.5
+                else "tab:green", label=f"scan {index}'s readings")
+        ax.plot([T.x], [T.y], "k^", ms=7, label="pose")
+        ax.set_title(f"{what}\n{d:.2f} m, {a:.2f} rad from the corrected pose; scan fit "
+                     f"{f:.2f}", fontsize=10)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.legend(loc="lower left", fontsize=8)
+    axes[0].set_ylabel("y (m)")
+    fig.suptitle(f"{Path(log).name}: query {index} with {len(path)} scans of path", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path_png, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("logs", nargs="+")
@@ -137,7 +191,13 @@ def main(argv=None) -> int:
                     metavar=("MIN_FIT", "MIN_SCORE", "RATIO", "SCORED_RATIO", "MARGIN"),
                     help="LocaliseParams path_min_fit, min_score, path_ambiguity_ratio, "
                     "path_scored_ratio, path_score_margin (default: the defaults)")
+    ap.add_argument("--figure", nargs=2, metavar=("SCAN", "PNG"),
+                    help="draw query SCAN of the first log at the path's pose and settled")
     a = ap.parse_args(argv)
+    if a.figure:
+        figure(a.logs[0], int(a.figure[0]), a.figure[1], a.map_every, a.history,
+               a.history_scans)
+        return 0
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     for log in a.logs:

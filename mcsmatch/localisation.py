@@ -66,6 +66,21 @@ _MIN_VIEW_EVIDENCE = 20
 _MAP_VERSION = 1
 
 
+def _raster_lookup(grid, x: NDArray[np.float64], y: NDArray[np.float64], *,
+                   nearest: bool = True) -> tuple[NDArray, NDArray | None]:
+    """``grid.lookup`` (:class:`mcsmatch.matching.single._Grid`) of the points ``(x, y)`` (any
+    shape), without stacking them: the same cells and values, on flat indices. The nearest map
+    reading's index (-1 outside the raster) only when ``nearest``. O(size)."""
+    cx = np.floor((x - grid.lo[0]) / grid.res + 0.5).astype(np.int64)
+    cy = np.floor((y - grid.lo[1]) / grid.res + 0.5).astype(np.int64)
+    nx, ny = grid.shape
+    inside = (cx >= 0) & (cx < nx) & (cy >= 0) & (cy < ny)
+    flat = np.where(inside, cx * ny + cy, 0)
+    d = np.where(inside, grid.dist.ravel().take(flat), np.inf)
+    j = np.where(inside, grid.nearest.ravel().take(flat), -1) if nearest else None
+    return d, j
+
+
 def concatenate_features(parts: Sequence[FeatureSet]) -> FeatureSet:
     """One feature set holding every point and line of ``parts`` (all in one frame), in order.
 
@@ -281,7 +296,7 @@ class GlobalMap:
 
         def fit_of(T_: Pose2D) -> tuple[float, NDArray, NDArray]:
             q = T_.apply(points)
-            d, j = grid.lookup(q)
+            d, j = _raster_lookup(grid, q[:, 0], q[:, 1])
             lik = np.where(d < 4 * sigma, np.exp(-0.5 * (np.minimum(d, 4 * sigma) / sigma) ** 2),
                            0.0)
             return float(lik.mean()), d, j
@@ -318,15 +333,13 @@ class GlobalMap:
         if points.shape[0] < 3 or grid is None or not len(poses):
             return [(T, float("nan")) for T in poses]
         map_pts = self.world.oriented.scan_points
-        n = points.shape[0]
         out = list(poses)
 
         def fit_of(xyt: NDArray) -> tuple[NDArray, NDArray, NDArray]:
             c, s = np.cos(xyt[:, 2])[:, None], np.sin(xyt[:, 2])[:, None]
             x = c * points[:, 0] - s * points[:, 1] + xyt[:, :1]
             y = s * points[:, 0] + c * points[:, 1] + xyt[:, 1:2]
-            d, j = grid.lookup(np.column_stack([x.ravel(), y.ravel()]))
-            d, j = d.reshape(len(xyt), n), j.reshape(len(xyt), n)
+            d, j = _raster_lookup(grid, x, y)
             lik = np.where(d < 4 * sigma,
                            np.exp(-0.5 * (np.minimum(d, 4 * sigma) / sigma) ** 2), 0.0)
             return lik.mean(axis=1), d, j
@@ -390,9 +403,9 @@ class GlobalMap:
         c, s = np.cos(xyt[:, 2])[:, None], np.sin(xyt[:, 2])[:, None]
         x = c * points[:, 0] - s * points[:, 1] + xyt[:, :1]
         y = s * points[:, 0] + c * points[:, 1] + xyt[:, 1:2]
-        d, _ = grid.lookup(np.column_stack([x.ravel(), y.ravel()]))
+        d, _ = _raster_lookup(grid, x, y, nearest=False)
         lik = np.where(d < 4 * sigma, np.exp(-0.5 * (np.minimum(d, 4 * sigma) / sigma) ** 2), 0.0)
-        return lik.reshape(len(poses), -1).mean(axis=1)
+        return lik.mean(axis=1)
 
     def _raster(self):
         """The map's readings as a distance raster (:class:`mcsmatch.matching.single._Grid`)."""
@@ -505,7 +518,10 @@ class LocaliseParams:
         re-tuning (``mcsmatch localise LOG --history 16`` against ``--history 0``, single):
         seattle 71.8 -> 99.1 % correct, 13.9 -> 0.5 % false; belgioioso 72.7 -> 89.0 %, 5.8 ->
         0.6 %; freiburg-101 97.7 -> 93.1 %, 0.4 -> 0.0 % (fewer answers there: the scan alone
-        was already good). A log without odometry (orebro) gets no path: the scan alone.
+        was already good). With the path's pose settled by the scan (``settle_turn``) and the
+        scored rival rules, run once on them with nothing re-tuned: seattle 99.1 % / 0.5 %,
+        belgioioso 96.6 % / 0.0 %, freiburg-101 100.0 % / 0.0 % (now better than the scan
+        alone). A log without odometry (orebro) gets no path: the scan alone.
     history_scans : int
         At most this many earlier scans join it (20: the median odometry step between scans is
         0.68 m on Intel, 0.97 m on ACES and 1.03 m on CSAIL, so on Intel the cap ends the path at

@@ -4,7 +4,8 @@ Builds a global map from every ``K``-th scan of LOG at its corrected pose (or lo
 with ``--save-map``), localises every other scan against the whole map with no prior pose, and
 judges each answer by the scan's corrected pose (correct within 0.5 m and 0.2 rad). Each query
 brings the scans of its last ``--history`` metres of odometry path (default 16; 0: the scan
-alone; the map's own scans are left out). With
+alone; the map's own scans are left out): the path picks the place, and the pose is settled by
+the query scan's own readings (``LocaliseParams.settle_turn``). With
 ``--json``: one JSON object per matcher, one per line, with the keys ``matcher``, ``log``,
 ``queries``, ``map_places``, ``localised``, ``correct``, ``success_rate``, ``false_rate``,
 ``median_ms``, ``p95_ms`` (and ``single_correspondence``). ``--out DIR`` writes the per-query
