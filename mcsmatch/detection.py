@@ -22,7 +22,9 @@ above a threshold. In 2D, per scan and per model:
      main direction (one heading for a round model); and, when a nearer thing hides one end of
      the cluster (its centre is then not the object's), with a corner of the model on the
      seen corner or on a seen end of a face, that side of the model along the face
-     (:func:`_anchored_poses`: a box seen end-on or half hidden).
+     (:func:`_anchored_poses`: a box seen end-on or half hidden); and the same anchored poses
+     on every other cluster too (a free end of a face is the object's corner: it places a
+     face seen head-on along itself, which ICP from the readings' centre cannot).
 
 2. **Refinement.** Each candidate is refined by point-to-outline ICP against the raw readings
    near it (closest points on the outline, a least-squares rigid fit; a clique's own pose is
@@ -62,13 +64,17 @@ above a threshold. In 2D, per scan and per model:
    (:attr:`ObjectScore.occluded_sides`: occlusion is neutral here too) and then the first
    beam past the nearer thing's shadow sees beyond the object's edge by the clearance, the
    free side's beam beyond the object's whole depth plus the clearance
-   (:attr:`ObjectScore.clear_sides`), and a one-part model's readings show
+   (:attr:`ObjectScore.clear_sides`), the readings past the shadow do not go on along the
+   line of the face the silhouette ends on (:attr:`ObjectScore.continued_sides`: one straight
+   surface running behind the nearer thing), and a one-part model's readings show
    a corner (two faces) besides the free end: a wall's end between an opening and a person
    shows one straight face, a pilaster a recessed wall just behind it, a wall going on behind
    a person resumes at the object's range. A one-part model must also beat, by
-   ``min_margin`` nats, every other one-part model at the same place, itself at any other
+   ``min_margin`` nats, every other one-part model at the same place that the scan does not
+   contradict (a side attached or continued rules a rival out), itself at any other
    pose on the same cluster (``pose_distinct``: which face of a box is the one seen) and the
-   best round object of its size (a round bin, a plant pot, a person's torso), which a 2D
+   best round object of its size (a round bin, a plant pot, a person's torso; fitted to the
+   same readings as the model and polished like it), which a 2D
    laser cannot tell from a box of the same width unless the shape shows.
 
 5. **Suppression.** Overlapping candidates (centres closer than half the sum of their bounding
@@ -263,6 +269,12 @@ class ObjectScore:
         outline point plus the clearance: nothing stands behind the object within its own depth
         there. A pilaster or a wall's step, seen with one end hidden behind a person, has the
         recessed wall a few decimetres behind its face on its free side: free, not clear.
+    continued_sides : int
+        Sides hidden by a nearer thing (as for ``occluded_sides``) where the readings past the
+        shadow go on along the straight line of the face the silhouette ends on
+        (:func:`_face_continues`): one straight surface runs behind the nearer thing, so the
+        object could be a piece of it (a wall's corner the object's size). Counted instead of an
+        occluded side; :func:`stands_free` rejects a candidate with one.
     """
 
     score: float
@@ -276,6 +288,7 @@ class ObjectScore:
     attached_sides: int = 0
     occluded_sides: int = 0
     clear_sides: int = 0
+    continued_sides: int = 0
 
     def to_dict(self) -> dict[str, float | int]:
         return {name: getattr(self, name) for name in self.__dataclass_fields__}
@@ -307,7 +320,7 @@ def stands_free(ev: ObjectScore) -> bool:
     >>> stands_free(ObjectScore(20.0, 11, 0, 3, 0, 0, 14, occluded_sides=2))
     False
     """
-    if ev.attached_sides:
+    if ev.attached_sides or ev.continued_sides:
         return False
     return ev.free_sides >= 2 or (ev.clear_sides >= 1 and ev.free_sides + ev.occluded_sides >= 2)
 
@@ -437,7 +450,7 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
     score = (float(np.sum(sp.hit_weight + 0.5 - 0.5 * z2))
              + sp.conflict_weight * (n_conf + clutter))
     # the silhouette: the beams just outside the rendered outline, either side
-    free_sides = attached_sides = occluded_sides = clear_sides = 0
+    free_sides = attached_sides = occluded_sides = clear_sides = continued_sides = 0
     far = None
     idx = np.flatnonzero(rendered)
     if idx.size:
@@ -481,11 +494,84 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
                     if (0 <= nb2 < image.n_beams and abs(nb2 - nb) <= reach_out
                             and image.free_range[nb2] > expected[end] + max(model.clearance,
                                                                             tol[end])):
-                        occluded_sides += 1
+                        # ...unless the readings there go on along the line of the face
+                        # the silhouette ends on: then one straight surface runs behind the
+                        # nearer thing (a wall's corner, a piece of wall), not an object
+                        if _face_continues(image, model, T_sensor_object, int(sel[end]),
+                                           float(expected[end]), nb2, direction,
+                                           2.0 * float(tol[end])):
+                            continued_sides += 1
+                        else:
+                            occluded_sides += 1
                 break
     return ObjectScore(float(score), n_hit, n_conf, int(occluded.sum()), int(unknown.sum()),
                        clutter, int(rendered.sum()), free_sides, attached_sides, occluded_sides,
-                       int(clear_sides))
+                       int(clear_sides), continued_sides)
+
+
+#: Readings past a nearer thing's shadow that must lie on the line of the object's face for
+#: that face to count as going on behind it (:func:`_face_continues`): three, the fewest
+#: readings the detector calls a surface (a cluster; :func:`_candidates`).
+_CONTINUE_READINGS = 3
+
+
+def _face_continues(image: RangeImage, model: ObjectModel, T: Pose2D, end_beam: int,
+                    end_range: float, first: int, direction: int, band: float) -> bool:
+    """Whether the readings past a shadow continue the straight face a silhouette ends on.
+
+    ``end_beam`` is the last beam of the rendered silhouette (expected range ``end_range``, m),
+    ``first`` the first beam past the nearer thing's shadow, ``direction`` +1 or -1 (outwards).
+    The face is the outline's edge nearest the rendered point of ``end_beam`` (a polygon's
+    side, or a circle's tangent), taken as an infinite line in the sensor frame. True when the
+    first :data:`_CONTINUE_READINGS` finite readings from ``first`` outwards all lie within
+    ``band`` (m) of that line: the surface seen beside the object and the one resuming past
+    the shadow are one straight surface, and the part between them is hidden, so the scan
+    cannot tell an object from a piece of that surface (seed 5, scan 305 of the corridor: a
+    wall's corner the pillar's size, the wall going on behind a nearer pillar, scored 31 nats).
+    ``band`` is twice the hit tolerance: the readings' noise and the fitted heading's error
+    (about 10 mrad after the polish) over the metre or so between the corner and the resumed
+    wall. A wall behind the object crosses that line at one place only, so it rarely puts three
+    readings in a row on it. O(C + S).
+    """
+    a = float(image.angles[end_beam])
+    p = np.array([end_range * math.cos(a), end_range * math.sin(a)])
+    local = T.inv().apply(p[None, :])[0]
+    best, u = math.inf, None
+    if model.segments.shape[0]:
+        seg = model.segments
+        d, _ = _segment_distances(local, seg)
+        k = int(np.argmin(d))
+        best, u = float(d[k]), seg[k, 1] - seg[k, 0]
+    for x, y, r in model.circles:
+        dc = abs(math.hypot(local[0] - x, local[1] - y) - r)
+        if dc < best:
+            best, u = dc, np.array([-(local[1] - y), local[0] - x])
+    if u is None or float(np.hypot(*u)) < 1e-12:
+        return False
+    u = Pose2D(0.0, 0.0, T.theta).apply((u / float(np.hypot(*u)))[None, :])[0]
+    normal = np.array([-u[1], u[0]])
+    found = 0
+    nb = first
+    while 0 <= nb < image.n_beams and found < _CONTINUE_READINGS:
+        r = image.surface[nb]
+        if np.isfinite(r):
+            q = np.array([r * math.cos(image.angles[nb]), r * math.sin(image.angles[nb])])
+            if abs(float((q - p) @ normal)) > band:
+                return False
+            found += 1
+        nb += direction
+    return found >= _CONTINUE_READINGS
+
+
+def _segment_distances(point: NDArray[np.float64], segs: NDArray[np.float64]
+                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Distances ``(S,)`` from one point ``(2,)`` to segments ``(S, 2, 2)`` and the closest
+    points ``(S, 2)``."""
+    a, d = segs[:, 0, :], segs[:, 1, :] - segs[:, 0, :]
+    t = np.clip(np.sum((point - a) * d, axis=1) / np.maximum(np.sum(d * d, axis=1), 1e-300),
+                0.0, 1.0)
+    c = a + t[:, None] * d
+    return np.hypot(*(point - c).T), c
 
 
 def _far_range(model: ObjectModel, T: Pose2D) -> float:
@@ -558,7 +644,7 @@ def _polish(image: RangeImage, model: ObjectModel, T: Pose2D, ev: ObjectScore,
 
 
 def _round_alternative(image: RangeImage, cluster, model: ObjectModel,
-                       params: DetectionParams) -> float:
+                       params: DetectionParams, T_model: Pose2D | None = None) -> float:
     """Score of the best round object (radius up to the model's) explaining a cluster.
 
     A 2D laser sees a round bin, a plant pot or a person's torso as an arc; a flat-sided model
@@ -566,28 +652,50 @@ def _round_alternative(image: RangeImage, cluster, model: ObjectModel,
     explains the cluster better than the best of the circles of radius 5, 10, 15... cm up to
     the model's bounding radius and of the one fitted to it (algebraic fit), each placed by
     ICP: the likelihood ratio of "this model" against "a round thing of its size".
+
+    With ``T_model`` (the model's refined pose), the circles are fitted the way the model was:
+    from the readings the model's ICP used (those within its radius plus ``icp_gate`` of its
+    centre, not only the cluster's: an arc broken by a nearer leg is several clusters, each
+    too short to fit a circle to, while the model's ICP saw them all), started from those
+    readings as well as from the cluster, and the best circle polished like the model
+    (:func:`_polish`, moves only). A likelihood ratio of a polished model against an
+    unpolished alternative favours the model: seed 2, every 5th scan, a bin at 11 nats on a
+    0.2 m plant pot whose arc two chair legs cut into three clusters, the best circle from one
+    of them scoring -1 and the true one 20.
     """
     pts = cluster.points
-    A = np.column_stack([pts, np.ones(pts.shape[0])])
-    rhs = np.sum(pts * pts, axis=1)
-    try:
-        sol, *_ = np.linalg.lstsq(A, rhs, rcond=None)
-    except np.linalg.LinAlgError:  # pragma: no cover - degenerate cluster
-        return -math.inf
-    centre = 0.5 * sol[:2]
-    r2 = sol[2] + float(centre @ centre)
-    mean = pts.mean(axis=0)
-    out_dir = mean / max(float(np.hypot(*mean)), 1e-9)
-    best = -math.inf
-    radii = {float(np.clip(math.sqrt(max(r2, 0.0)), 0.02, model.radius)), model.radius}
-    radii |= {float(r) for r in np.arange(0.05, model.radius, 0.05)}
-    for radius in sorted(radii):
-        circle = ObjectModel("round", circles=[[0.0, 0.0, radius]], symmetry=0,
-                             clearance=model.clearance)
-        c0 = centre if (r2 > 0 and float((centre - mean) @ out_dir) > 0
-                        and abs(math.sqrt(r2) - radius) < 1e-9) else mean + radius * out_dir
-        T = refine_pose(circle, Pose2D(float(c0[0]), float(c0[1]), 0.0), pts, params)
-        best = max(best, score_object(image, circle, T, params).score)
+    fit_sets = [pts]
+    if T_model is not None:
+        c = np.array([T_model.x, T_model.y])
+        near = image.points[np.hypot(*(image.points - c).T)
+                            <= model.radius + params.icp_gate]
+        if near.shape[0] >= 3:
+            fit_sets.append(near)
+    best, best_T, best_circle = -math.inf, None, None
+    for fit in fit_sets:
+        A = np.column_stack([fit, np.ones(fit.shape[0])])
+        rhs = np.sum(fit * fit, axis=1)
+        try:
+            sol, *_ = np.linalg.lstsq(A, rhs, rcond=None)
+        except np.linalg.LinAlgError:  # pragma: no cover - degenerate cluster
+            continue
+        centre = 0.5 * sol[:2]
+        r2 = sol[2] + float(centre @ centre)
+        mean = fit.mean(axis=0)
+        out_dir = mean / max(float(np.hypot(*mean)), 1e-9)
+        radii = {float(np.clip(math.sqrt(max(r2, 0.0)), 0.02, model.radius)), model.radius}
+        radii |= {float(r) for r in np.arange(0.05, model.radius, 0.05)}
+        for radius in sorted(radii):
+            circle = ObjectModel("round", circles=[[0.0, 0.0, radius]], symmetry=0,
+                                 clearance=model.clearance)
+            c0 = centre if (r2 > 0 and float((centre - mean) @ out_dir) > 0
+                            and abs(math.sqrt(r2) - radius) < 1e-9) else mean + radius * out_dir
+            T = refine_pose(circle, Pose2D(float(c0[0]), float(c0[1]), 0.0), fit, params)
+            ev = score_object(image, circle, T, params)
+            if ev.score > best:
+                best, best_T, best_circle = ev.score, (T, ev), circle
+    if T_model is not None and best_T is not None:
+        best = max(best, _polish(image, best_circle, best_T[0], best_T[1], params)[1].score)
     return best
 
 
@@ -599,6 +707,13 @@ def _dominant_direction(pts: NDArray[np.float64]) -> float:
     _, v = np.linalg.eigh(c.T @ c)
     return float(math.atan2(v[1, 1], v[0, 1]))
 
+
+#: Whether another model the scan contradicts (a side attached or continued) is no rival
+#: (step 4 of the module docstring); a switch for the tests that check the rule matters.
+_VIABLE_RIVALS = True
+#: Whether every cluster gets the anchored candidates (step 1), not only one with a hidden
+#: end (as before this stop); a switch for the tests.
+_ANCHOR_ALL = True
 
 _MATCHERS: dict[tuple[float, int, float], Any] = {}
 
@@ -697,9 +812,11 @@ def _candidates(model: ObjectModel, fs: FeatureSet, clusters: list,
         for th in headings:
             off = Pose2D(0.0, 0.0, th).apply(centre0[None, :])[0]
             out.append((Pose2D(float(c[0] - off[0]), float(c[1] - off[1]), th), 1, i))
-        if model.polygons and Beyond.NEARER in (cl.left, cl.right):
+        if model.polygons and (_ANCHOR_ALL or Beyond.NEARER in (cl.left, cl.right)):
             # partly hidden: its centre is not where the readings' centre says; the seen
-            # corner, or the seen end of a face, fixes the pose up to which face it is
+            # corner, or the seen end of a face, fixes the pose up to which face it is. And
+            # seen whole: a free end of a face is the object's corner, which places a face
+            # seen head-on along itself (ICP from the centre cannot: it slides)
             out += [(T, 1, i) for T in _anchored_poses(model, pts)]
     return out
 
@@ -728,9 +845,12 @@ def _anchored_poses(model: ObjectModel, pts: NDArray[np.float64]) -> list[Pose2D
         for seg, end in ((pts[:k + 1], pts[0]), (pts[k:], pts[-1])):
             u = _face_direction(seg, corner)
             anchors += [(corner, u), (end, -u)]
-    else:
-        u = _face_direction(pts, a)
-        anchors += [(a, u), (b, -u)]
+    # and the readings taken as one face whatever the split says: a face seen by a handful of
+    # beams with one reading past a hidden corner looks like a corner a few readings in
+    # (the 3 cm test is met by the noise about once in 400 readings, and by the last reading
+    # round the real corner, which is then too near the end to split at)
+    u = _face_direction(pts, a)
+    anchors += [(a, u), (b, -u)]
     out: list[Pose2D] = []
     seen: set[tuple[float, float, float]] = set()
     for anchor, u in anchors:
@@ -783,7 +903,8 @@ def _face_direction(seg: NDArray[np.float64], anchor: NDArray[np.float64]) -> ND
 
 def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] | None = None,
                    params: DetectionParams | None = None, *, features: FeatureSet | None = None,
-                   min_score: float | None = None) -> list[Detection]:
+                   min_score: float | None = None, explain: list | None = None
+                   ) -> list[Detection]:
     """Detect the database's objects in one scan (seed 001 §III.F; steps in the module docstring).
 
     Parameters
@@ -797,6 +918,11 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
     min_score : float, optional
         Keep detections scoring at least this (default ``params.min_score``); ``-inf`` keeps
         every candidate that survives suppression (for a precision-recall curve).
+    explain : list, optional
+        When given, one dict per model and candidate group (a clique, a pair, a cluster) is
+        appended: ``model``, ``group``, ``pose`` and ``evidence`` (its best, polished) and
+        ``verdict``, the check that dropped it or ``"candidate"`` (then subject to suppression
+        and the threshold): why an object was not reported.
 
     Returns
     -------
@@ -808,8 +934,8 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
     Per model: up to ``n_cliques`` MCS cliques and the two-part pairs (a several-part model),
     or, for a one-part model, a few headings on each small cluster of at least three readings
     that fits inside it and is not cut by the field of view; each candidate is refined and
-    scored (module docstring). About 0.25-1 s per scan of the simulated corridor with the four
-    built-in models (``docs/objects.md``).
+    scored (module docstring). About 0.5-0.7 s CPU per scan of the simulated corridor with the
+    four built-in models (``docs/objects.md``).
 
     Examples
     --------
@@ -870,35 +996,55 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
         if ev.score >= 0.5 * params.min_score or -1000 < key[1] < 0:
             T, ev = _polish(image, by_name[key[0]], T, ev, params)
             best[key] = (T, ev, support)
-    round_scores: dict[tuple[int, float], float] = {}
+    round_scores: dict[tuple[int, str], float] = {}
     for (name, group), (T, ev, support) in best.items():
         model = by_name[name]
+
+        def why(reason: str, name=name, group=group, T=T, ev=ev) -> None:
+            if explain is not None:
+                explain.append({"model": name, "group": group, "pose": T, "evidence": ev,
+                                "verdict": reason})
+
         if not stands_free(ev):
+            why("does not stand free")
             continue
         if group >= 0 and ev.free_sides < 2 and _corner_index(clusters[group].points) is None:
             # one side hidden, and one straight face seen: one end of a wall between a nearer
             # thing and an opening looks just like it; a seen corner as well as the free end
             # shows two of the object's corners
+            why("one side hidden and no corner seen")
             continue
         if group <= -1000 and (ev.occluded or ev.conflicts or ev.clutter):
             # two parts seen: the others must be hidden by the object itself, not behind
             # something else, and nothing may contradict it
+            why("two parts seen and something contradicts or hides the rest")
             continue
         if group >= 0:
             # a one-part model must explain its place clearly better than the other one-part
             # models there (from any cluster) and than a round thing of its size: otherwise the
-            # scan cannot tell which
+            # scan cannot tell which. Another model is no rival where the scan contradicts it
+            # at its best (polished) pose: a side of its silhouette shows the surface going on
+            # past its outline within its clearance (a bin fitted to part of a pillar's face,
+            # the rest of the face beside it) or along its face behind a nearer thing. Only
+            # that positive evidence counts: a side merely not shown free (a shadow wider than
+            # the rival's own size allows) says nothing against it (seed 0, scan 86: a true
+            # bin whose hidden side the larger pillar's shadow allowance accepted)
             rivals = [b[1].score for (n, g), b in best.items() if g >= 0 and n != name
                       and math.hypot(b[0].x - T.x, b[0].y - T.y)
-                      < 0.5 * (by_name[n].radius + model.radius)]
+                      < 0.5 * (by_name[n].radius + model.radius)
+                      and not (_VIABLE_RIVALS
+                               and (b[1].attached_sides or b[1].continued_sides))]
             rivals += [sc for T2, sc in others.get((name, group), ())
                        if math.hypot(T2.x - T.x, T2.y - T.y) > params.pose_distinct[0]
                        or model.heading_error(T2.theta, T.theta) > params.pose_distinct[1]]
-            rk = (group, model.radius)
+            rk = (group, model.name)
             if rk not in round_scores:
-                round_scores[rk] = _round_alternative(image, clusters[group], model, params)
+                round_scores[rk] = _round_alternative(image, clusters[group], model, params, T)
             if ev.score - max([round_scores[rk], *rivals]) < params.min_margin:
+                why(f"within the margin of a rival: best rival "
+                    f"{max(rivals, default=-math.inf):.2f}, round {round_scores[rk]:.2f}")
                 continue
+        why("candidate")
         cands.append(Detection(name, T, ev.score, ev, support))
     radius = {m.name: m.radius for m in models}
     cands.sort(key=lambda d: -d.score)
