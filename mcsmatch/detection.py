@@ -1296,8 +1296,10 @@ def plot_precision_recall(ax, evaluation: DetectionEvaluation) -> None:
         ax.plot([c["recall"] for c in curve], [c["precision"] for c in curve], "-", color="C0",
                 label="over the score threshold")
     if s["recall_at_zero_fp"] is not None and s["threshold_at_zero_fp"] is not None:
-        ax.plot([s["recall_at_zero_fp"]], [1.0], "o", color="C3",
-                label=f"zero false positives: recall {s['recall_at_zero_fp']:.3f} "
+        # an open ring drawn last, so that the default threshold's square at the same point
+        # (no false positive above it either) does not hide it
+        ax.plot([s["recall_at_zero_fp"]], [1.0], "o", mfc="none", mec="C3", ms=12, mew=2,
+                zorder=4, label=f"zero false positives: recall {s['recall_at_zero_fp']:.3f} "
                       f"(score >= {s['threshold_at_zero_fp']:.1f})")
     if s["recall"] is not None and s["precision"] is not None:
         ax.plot([s["recall"]], [s["precision"]], "s", color="C2",
