@@ -987,7 +987,8 @@ class Localiser:
 def recent_path(scans: Sequence[Scan], i: int, metres: float, *, max_scans: int = 10,
                 skip: Callable[[int], bool] | None = None) -> list[tuple[Scan, Pose2D]]:
     """The scans before ``scans[i]`` within ``metres`` of odometry path, with their poses in its
-    frame: the ``history`` of :meth:`Localiser.localise`.
+    frame: the ``history`` of :meth:`Localiser.localise` (:func:`mcsmatch.geometry.recent_poses`
+    of the scans' odometry).
 
     Walks back from ``i`` while the path (the sum of the odometry steps between consecutive
     scans) stays within ``metres``, keeping at most ``max_scans`` scans, nearest first. Stops at
@@ -995,22 +996,17 @@ def recent_path(scans: Sequence[Scan], i: int, metres: float, *, max_scans: int 
     own scans: a query must not bring the map's readings with it) but its steps still count.
     O(number of scans walked back).
     """
-    q = scans[i].odometry
-    out: list[tuple[Scan, Pose2D]] = []
-    if q is None or metres <= 0:
-        return out
-    path, prev = 0.0, q
-    for k in range(i - 1, -1, -1):
-        o = scans[k].odometry
-        if o is None:
-            break
-        path += (prev.inv() @ o).distance
-        prev = o
-        if path > metres or len(out) >= max_scans:
-            break
-        if skip is None or not skip(k):
-            out.append((scans[k], q.inv() @ o))
-    return out
+    from .geometry import recent_poses
+
+    class _Odometry:  # the scans' odometry, read only where the walk goes
+        def __getitem__(self, k: int) -> Pose2D | None:
+            return scans[k].odometry
+
+        def __len__(self) -> int:
+            return len(scans)
+
+    return [(scans[k], T) for k, T in recent_poses(_Odometry(), i, metres, max_poses=max_scans,
+                                                    skip=skip)]
 
 
 def _cached(cache: dict[tuple[int, ...], tuple[tuple, Any]], objs: tuple,
