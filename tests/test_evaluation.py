@@ -173,16 +173,23 @@ class _MapOnly:
         return [fn(x) for x in items]
 
 
+def _untimed_triad() -> dict:
+    """Triad without its wall-clock stop: on a loaded machine the 1 s stop can end a match in one
+    run and not in another, which is not what these tests compare."""
+    return {"triad": get_matcher("triad", time_limit=None)}
+
+
 def test_results_do_not_depend_on_the_executor(run):
     scans, feats, tmap = run
     calls = []
-    base = evaluate_run(scans, tmap, "triad", features=feats, chunk_size=7,
+    base = evaluate_run(scans, tmap, _untimed_triad(), features=feats, chunk_size=7,
                         progress=lambda d, t: calls.append((d, t)))["triad"]
     assert calls[-1] == (len(scans), len(scans))
     assert [d for d, _ in calls] == sorted(d for d, _ in calls)
     with ThreadPoolExecutor(max_workers=2) as ex:
-        thr = evaluate_run(scans, tmap, "triad", features=feats, executor=ex)["triad"]
-    mp = evaluate_run(scans, tmap, "triad", features=feats, executor=_MapOnly())["triad"]
+        thr = evaluate_run(scans, tmap, _untimed_triad(), features=feats, executor=ex)["triad"]
+    mp = evaluate_run(scans, tmap, _untimed_triad(), features=feats,
+                      executor=_MapOnly())["triad"]
     keys = [r.key() for r in base.records]
     assert [r.key() for r in thr.records] == keys
     assert [r.key() for r in mp.records] == keys
@@ -192,9 +199,9 @@ def test_results_do_not_depend_on_the_executor(run):
 
 def test_process_pool_matches_in_process(run):
     scans, feats, tmap = run
-    base = evaluate_run(scans, tmap, "triad", features=feats)["triad"]
+    base = evaluate_run(scans, tmap, _untimed_triad(), features=feats)["triad"]
     with ProcessPoolExecutor(max_workers=2) as ex:
-        par = evaluate_run(scans, tmap, "triad", features=feats, executor=ex,
+        par = evaluate_run(scans, tmap, _untimed_triad(), features=feats, executor=ex,
                            chunk_size=4)["triad"]
     assert [r.key() for r in par.records] == [r.key() for r in base.records]
     assert par.summary()["precision"] == base.summary()["precision"]
