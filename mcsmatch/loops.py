@@ -74,8 +74,10 @@ logger = logging.getLogger(__name__)
 #: scans, defaults): triad keeps precision 1.0 at 1.17 on seattle, freiburg-101, orebro,
 #: belgioioso and edmonton; MCS has 1.0 on freiburg-101 and edmonton but 0.84 on seattle, 0.91
 #: on orebro and 0.89 on belgioioso (its 0.99 threshold spans 0.77-1.27 over the five): no fixed
-#: threshold carries precision 0.99 from building to building. Measured before the path test
-#: (:attr:`LoopParams.path`) and not re-checked with it. Not the recognition threshold
+#: threshold carries precision 0.99 from building to building. Chosen before the path test
+#: (:attr:`LoopParams.path`); with it (MCS, README "Loop closure") precision at 1.17 is intel
+#: 0.997, aces 0.635, csail 1.000, seattle 0.864, freiburg-101 1.000, belgioioso 0.892 (without:
+#: 0.997, 0.623, 1.000, 0.839, 1.000, 0.892). Not the recognition threshold
 #: (:data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`), which accepts every place above it.
 DEFAULT_MIN_SCORE = 1.17
 
