@@ -56,7 +56,8 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["MapPlace", "GlobalMap", "LocaliseParams", "CandidatePose", "Localisation", "Localiser",
            "concatenate_features", "evaluate_localisation", "LOCALISE_MATCHERS",
-           "plot_success_vs_distance", "plot_localisation_map", "mask_scan", "recent_path"]
+           "plot_success_vs_distance", "plot_localisation_map", "mask_scan", "recent_path",
+           "likelihood_fit"]
 
 #: The matchers the localiser knows how to drive.
 LOCALISE_MATCHERS = ("single", "mcs", "triad")
@@ -64,6 +65,27 @@ LOCALISE_MATCHERS = ("single", "mcs", "triad")
 #: views: 20 of a scan's 180-361 (a wall segment); fewer is not a view of the same place.
 _MIN_VIEW_EVIDENCE = 20
 _MAP_VERSION = 1
+
+
+def likelihood_fit(d: NDArray[np.float64], sigma: float) -> NDArray[np.float64]:
+    """Per reading, ``exp(-d^2 / 2 sigma^2)`` for a distance ``d`` (m) to the nearest map
+    reading, 0 beyond 4 sigma: the terms of every map fit here (and of
+    :func:`mcsmatch.loops.path_fit`). Same shape as ``d``."""
+    return np.where(d < 4 * sigma, np.exp(-0.5 * (np.minimum(d, 4 * sigma) / sigma) ** 2), 0.0)
+
+
+def _icp_gate(k: int, iterations: int, sigma: float) -> float:
+    """The pairing distance (m) of ICP round ``k``: 0.3 m shrinking to ``3 sigma``."""
+    return max(3 * sigma, 0.3 * (1 - k / max(iterations - 1, 1)) + 3 * sigma * k
+               / max(iterations - 1, 1))
+
+
+def _apply_many(xyt: NDArray[np.float64], points: NDArray[np.float64]
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``points`` (n, 2) under each pose ``xyt`` (P, 3): the x and y coordinates, (P, n) each."""
+    c, s = np.cos(xyt[:, 2])[:, None], np.sin(xyt[:, 2])[:, None]
+    return (c * points[:, 0] - s * points[:, 1] + xyt[:, :1],
+            s * points[:, 0] + c * points[:, 1] + xyt[:, 1:2])
 
 
 def _raster_lookup(grid, x: NDArray[np.float64], y: NDArray[np.float64], *,
@@ -297,14 +319,11 @@ class GlobalMap:
         def fit_of(T_: Pose2D) -> tuple[float, NDArray, NDArray]:
             q = T_.apply(points)
             d, j = _raster_lookup(grid, q[:, 0], q[:, 1])
-            lik = np.where(d < 4 * sigma, np.exp(-0.5 * (np.minimum(d, 4 * sigma) / sigma) ** 2),
-                           0.0)
-            return float(lik.mean()), d, j
+            return float(likelihood_fit(d, sigma).mean()), d, j
 
         best_fit, d, j = fit_of(T)
         for k in range(iterations):
-            gate = max(3 * sigma, 0.3 * (1 - k / max(iterations - 1, 1)) + 3 * sigma * k
-                       / max(iterations - 1, 1))
+            gate = _icp_gate(k, iterations, sigma)
             ok = (d < gate) & (j >= 0)
             if ok.sum() < 3:
                 break
@@ -336,20 +355,14 @@ class GlobalMap:
         out = list(poses)
 
         def fit_of(xyt: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-            c, s = np.cos(xyt[:, 2])[:, None], np.sin(xyt[:, 2])[:, None]
-            x = c * points[:, 0] - s * points[:, 1] + xyt[:, :1]
-            y = s * points[:, 0] + c * points[:, 1] + xyt[:, 1:2]
-            d, j = _raster_lookup(grid, x, y)
-            lik = np.where(d < 4 * sigma,
-                           np.exp(-0.5 * (np.minimum(d, 4 * sigma) / sigma) ** 2), 0.0)
-            return lik.mean(axis=1), d, j
+            d, j = _raster_lookup(grid, *_apply_many(xyt, points))
+            return likelihood_fit(d, sigma).mean(axis=1), d, j
 
         fit, d, j = fit_of(np.array([T.as_xytheta() for T in poses], dtype=np.float64))
         final = fit.copy()
         active = np.arange(len(poses))
         for k in range(iterations):
-            gate = max(3 * sigma, 0.3 * (1 - k / max(iterations - 1, 1)) + 3 * sigma * k
-                       / max(iterations - 1, 1))
+            gate = _icp_gate(k, iterations, sigma)
             ok = (d < gate) & (j >= 0)
             w = ok.astype(np.float64)
             wsum = w.sum(axis=1)
@@ -400,12 +413,8 @@ class GlobalMap:
         if points.shape[0] < 3 or grid is None or not len(poses):
             return np.full(len(poses), np.nan)
         xyt = np.array([T.as_xytheta() for T in poses])
-        c, s = np.cos(xyt[:, 2])[:, None], np.sin(xyt[:, 2])[:, None]
-        x = c * points[:, 0] - s * points[:, 1] + xyt[:, :1]
-        y = s * points[:, 0] + c * points[:, 1] + xyt[:, 1:2]
-        d, _ = _raster_lookup(grid, x, y, nearest=False)
-        lik = np.where(d < 4 * sigma, np.exp(-0.5 * (np.minimum(d, 4 * sigma) / sigma) ** 2), 0.0)
-        return lik.mean(axis=1)
+        d, _ = _raster_lookup(grid, *_apply_many(xyt, points), nearest=False)
+        return likelihood_fit(d, sigma).mean(axis=1)
 
     def _raster(self):
         """The map's readings as a distance raster (:class:`mcsmatch.matching.single._Grid`)."""

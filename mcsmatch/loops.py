@@ -360,12 +360,12 @@ def path_fit(readings: NDArray[np.float64], neighbourhood, T_ref_query: Pose2D) 
         (:meth:`mcsmatch.localisation.GlobalMap.fits`). NaN with fewer than 10 readings.
         O(m log n).
     """
+    from .localisation import likelihood_fit
+
     if readings.shape[0] < 10:
         return float("nan")
-    cut = 4 * _PATH_SIGMA
-    d, _ = neighbourhood.query(T_ref_query.apply(readings), distance_upper_bound=cut)
-    return float(np.mean(np.where(d < cut, np.exp(-0.5 * (np.minimum(d, cut) / _PATH_SIGMA) ** 2),
-                                  0.0)))
+    d, _ = neighbourhood.query(T_ref_query.apply(readings), distance_upper_bound=4 * _PATH_SIGMA)
+    return float(np.mean(likelihood_fit(d, _PATH_SIGMA)))
 
 
 def _neighbourhood(context: dict[str, Any], r: int, last: int):
