@@ -42,28 +42,24 @@ def collect(log: str, matcher: str, every: int, n_candidates: int,
     query's own readings at the same pose.
     """
     from mcsmatch.cli._common import load_scans
-    from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser, recent_path
+    from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser, query_paths
     from mcsmatch.pose import pose_error
     from mcsmatch.scoring import RangeImage
 
     scans = load_scans(log)
     gmap = GlobalMap.from_scans(scans, every=every)
-    in_map = {p.scan_index for p in gmap.places}
     loc = Localiser(gmap, matcher, LocaliseParams(n_candidates=n_candidates, history=history,
                                                   history_scans=history_scans))
-    position = {id(s): i for i, s in enumerate(scans)}
     if matcher == "single":
         from mcsmatch.matching.single import _count_verified, _index
 
         ri = _index(gmap.world, loc.matcher.params)
     out = []
-    queries = [s for s in scans if s.index not in in_map and s.true_pose is not None]
-    for j, q in enumerate(queries):
+    queries = query_paths(scans, gmap, history, max_scans=history_scans)
+    for j, (q, path) in enumerate(queries):
         if j % 100 == 0:
             print(f"  {j}/{len(queries)}", file=sys.stderr, flush=True)
         feats = loc.features(q)
-        path = recent_path(scans, position[id(q)], history, max_scans=history_scans,
-                           skip=lambda k: scans[k].index in in_map)
         cands, _ = loc.candidates(feats, history=[(loc.features(h), T) for h, T in path])
         img = RangeImage(q)
         poses = [c.T_world_query for c in cands]

@@ -57,7 +57,7 @@ logger = logging.getLogger(__name__)
 __all__ = ["MapPlace", "GlobalMap", "LocaliseParams", "CandidatePose", "Localisation", "Localiser",
            "concatenate_features", "evaluate_localisation", "LOCALISE_MATCHERS",
            "plot_success_vs_distance", "plot_localisation_map", "mask_scan", "recent_path",
-           "likelihood_fit"]
+           "likelihood_fit", "query_paths"]
 
 #: The matchers the localiser knows how to drive.
 LOCALISE_MATCHERS = ("single", "mcs", "triad")
@@ -1018,6 +1018,24 @@ def recent_path(scans: Sequence[Scan], i: int, metres: float, *, max_scans: int 
                                                     skip=skip)]
 
 
+def query_paths(scans: Sequence[Scan], gmap: GlobalMap, metres: float, *, max_scans: int
+                ) -> list[tuple[Scan, list[tuple[Scan, Pose2D]]]]:
+    """The queries of a run against a map built from it, each with its :func:`recent_path`.
+
+    A query is every scan with a true pose that is not a map place (a scan is known by its
+    index in its log, its position when the index is unknown); the map's scans are left out of
+    every path (a query must not bring the map's readings with it). O(scans * path).
+    """
+    in_map = {p.scan_index for p in gmap.places}
+
+    def key(i: int) -> int:
+        return scans[i].index if scans[i].index >= 0 else i
+
+    return [(s, recent_path(scans, i, metres, max_scans=max_scans,
+                            skip=lambda k: key(k) in in_map))
+            for i, s in enumerate(scans) if key(i) not in in_map and s.true_pose is not None]
+
+
 def _cached(cache: dict[tuple[int, ...], tuple[tuple, Any]], objs: tuple,
             fn: Callable[..., Any], size: int = 64) -> Any:
     """``fn(*objs)``, remembered for the last ``size`` tuples of objects, by identity (the
@@ -1123,22 +1141,14 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
     from .pose import pose_error
 
     gmap = gmap or GlobalMap.from_scans(scans, every=every)
-    in_map = {p.scan_index for p in gmap.places}
-    # a scan is known by its index in its log (its position when the index is unknown)
-    queries = [s for i, s in enumerate(scans)
-               if (s.index if s.index >= 0 else i) not in in_map and s.true_pose is not None]
     params = params or LocaliseParams()
     out: dict[str, Any] = {"map": {"places": len(gmap), "every": every,
-                                   "place_scans": sorted(in_map)}, "results": [],
-                           "records": {}}
+                                   "place_scans": sorted(p.scan_index for p in gmap.places)},
+                           "results": [], "records": {}}
     from .evaluation.run import run_tasks
 
-    position = {id(s): i for i, s in enumerate(scans)}
-    tasks = [(q, recent_path(scans, position[id(q)], params.history,
-                             max_scans=params.history_scans,
-                             skip=lambda k: (scans[k].index if scans[k].index >= 0 else k)
-                             in in_map))
-             for q in queries]
+    tasks = query_paths(scans, gmap, params.history, max_scans=params.history_scans)
+    queries = [q for q, _ in tasks]
     size = max(16, math.ceil(len(queries) / (4 * max(jobs, 1))))
     chunks = [tasks[i:i + size] for i in range(0, len(tasks), size)]
     total = len(queries) * len(matchers)
