@@ -1206,6 +1206,10 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
 # figures (drawn into an Axes the caller passes; the library never picks a backend)
 
 _COLOURS = {"single": "tab:green", "mcs": "tab:blue", "triad": "tab:orange"}
+#: Marker and line style per matcher: where two matchers have the same rate (both 1.0), the
+#: larger open ring, the square and the dashes keep both visible.
+_STYLES = {"single": dict(marker="o", ms=10, mfc="none", mew=2, ls="-"),
+           "mcs": dict(marker="s", ms=5, ls="--"), "triad": dict(marker="^", ms=6, ls=":")}
 
 
 def plot_success_vs_distance(out: dict[str, Any], ax, *, bins: Sequence[float] = (
@@ -1226,13 +1230,14 @@ def plot_success_vs_distance(out: dict[str, Any], ax, *, bins: Sequence[float] =
             m = (near >= lo) & (near < hi)
             rate.append(ok[m].mean() if m.any() else np.nan)
             count.append(int(m.sum()))
-        ax.plot(centres, rate, "o-", color=_COLOURS.get(name), label=name)
+        ax.plot(centres, rate, color=_COLOURS.get(name), label=name,
+                **_STYLES.get(name, dict(marker="o", ls="-")))
     for x, c in zip(centres, count):  # in a strip below 0, clear of the curves
         ax.annotate(str(c), (x, -0.06), ha="center", va="center", fontsize=7, color="0.35")
     ax.axhline(0.0, color="0.7", lw=0.8)
     ax.set_xlabel("distance to the nearest map place (m; numbers: queries in the bin)")
     ax.set_ylabel("correctly localised (0.5 m, 0.2 rad)")
-    ax.set_ylim(-0.11, 1.02)
+    ax.set_ylim(-0.11, 1.06)  # room above 1.0 for the markers
     ax.set_yticks(np.linspace(0.0, 1.0, 6))
     ax.grid(alpha=0.3)
     log = out["results"][0]["log"] if out["results"] else ""
