@@ -101,7 +101,7 @@ from .errors import ScanError
 from .extraction import Beyond
 from .features import FeatureSet
 from .geometry import Pose2D, wrap_angle
-from .objects import ModelDatabase, ObjectModel, default_database
+from .objects import ModelDatabase, ObjectModel, _point_segment_distance, default_database
 from .pose import fit_rigid_transform
 from .scan import Scan
 from .scoring import RangeImage, SensorModelParams, as_range_image
@@ -539,7 +539,7 @@ def _face_continues(image: RangeImage, model: ObjectModel, T: Pose2D, end_beam: 
     best, u = math.inf, None
     if model.segments.shape[0]:
         seg = model.segments
-        d, _ = _segment_distances(local, seg)
+        d = _point_segment_distance(local[None, :], seg)[0][0]
         k = int(np.argmin(d))
         best, u = float(d[k]), seg[k, 1] - seg[k, 0]
     for x, y, r in model.circles:
@@ -561,17 +561,6 @@ def _face_continues(image: RangeImage, model: ObjectModel, T: Pose2D, end_beam: 
             found += 1
         nb += direction
     return found >= _CONTINUE_READINGS
-
-
-def _segment_distances(point: NDArray[np.float64], segs: NDArray[np.float64]
-                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Distances ``(S,)`` from one point ``(2,)`` to segments ``(S, 2, 2)`` and the closest
-    points ``(S, 2)``."""
-    a, d = segs[:, 0, :], segs[:, 1, :] - segs[:, 0, :]
-    t = np.clip(np.sum((point - a) * d, axis=1) / np.maximum(np.sum(d * d, axis=1), 1e-300),
-                0.0, 1.0)
-    c = a + t[:, None] * d
-    return np.hypot(*(point - c).T), c
 
 
 def _far_range(model: ObjectModel, T: Pose2D) -> float:
