@@ -116,6 +116,7 @@ __all__ = [
     "detect_objects",
     "DetectionEvaluation",
     "evaluate_detection",
+    "track_detections",
     "plot_detections",
     "plot_precision_recall",
 ]
@@ -909,9 +910,9 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
         every candidate that survives suppression (for a precision-recall curve).
     explain : list, optional
         When given, one dict per model and candidate group (a clique, a pair, a cluster) is
-        appended: ``model``, ``group``, ``pose`` and ``evidence`` (its best, polished) and
-        ``verdict``, the check that dropped it or ``"candidate"`` (then subject to suppression
-        and the threshold): why an object was not reported.
+        appended: ``model``, ``group``, ``pose`` and ``evidence`` (its best, polished),
+        ``support`` and ``verdict``, the check that dropped it or ``"candidate"`` (then subject
+        to suppression and the threshold): why an object was not reported.
 
     Returns
     -------
@@ -989,10 +990,10 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
     for (name, group), (T, ev, support) in best.items():
         model = by_name[name]
 
-        def why(reason: str, name=name, group=group, T=T, ev=ev) -> None:
+        def why(reason: str, name=name, group=group, T=T, ev=ev, support=support) -> None:
             if explain is not None:
                 explain.append({"model": name, "group": group, "pose": T, "evidence": ev,
-                                "verdict": reason})
+                                "verdict": reason, "support": support})
 
         if not stands_free(ev):
             why("does not stand free")
@@ -1046,6 +1047,159 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
 
 
 # ------------------------------------------------------------------------------------------
+# tracking over neighbouring views (seed 001 §IV.B)
+# ------------------------------------------------------------------------------------------
+#: Verdicts of :func:`detect_objects` that say "this scan cannot tell", not "this scan says
+#: no": a rival within the margin, one side hidden with no corner seen, a side neither free
+#: nor an accepted shadow. A candidate dropped by one of them can be settled by another view
+#: of the same place (:func:`track_detections`); "does not stand free" only when no side is
+#: attached or continued (those sides show a surface going on past the object: a "no").
+_UNDECIDED = ("within the margin of a rival", "one side hidden and no corner seen",
+              "does not stand free")
+
+
+def _undecided(rec: dict) -> bool:
+    ev = rec["evidence"]
+    if ev.attached_sides or ev.continued_sides or ev.score <= 0:
+        return False
+    return rec["verdict"].startswith(_UNDECIDED)
+
+
+def track_detections(detections: Sequence[Sequence[Detection]], explains: Sequence[list],
+                     poses: Sequence[Pose2D], database: ModelDatabase | Iterable[ObjectModel]
+                     | None = None, params: DetectionParams | None = None, *,
+                     window: int = 2) -> list[list[Detection]]:
+    """Detections settled by neighbouring views of the same object (seed 001 §IV.B).
+
+    Seed 001 proposes "tracking found objects until they were seen from more than one
+    perspective": one view of a box with one side hidden cannot tell a pillar from a bin, nor
+    a free-standing pillar from a wall's end, when the part that would tell is behind the
+    nearer thing; a view a metre further on often shows it. Per scan ``k`` this keeps its own
+    detections and adds each candidate of ``explains[k]`` that :func:`detect_objects` dropped
+    only because the scan could not tell (a rival within the margin, one side hidden and no
+    corner seen, a side neither free nor an accepted shadow; never a side attached or
+    continued, nor a score <= 0) when, over the views ``j`` within ``window`` scans of ``k``
+    (the candidate's pose carried into scan ``j`` by ``poses[j]^-1 poses[k]``, a view being
+    that model's best candidate in scan ``j`` within ``params.pose_distinct`` of it):
+
+    * some view reports the same model there (a detection of scan ``j`` at ``params.min_score``
+      or more): that view showed the object standing free and beating its look-alikes;
+    * no view contradicts it (its candidate there has a side attached or continued: a surface
+      going on past the outline; the object does not move, so one such view rules it out);
+    * against every other one-part model a view shows there and none contradicts, the
+      log-likelihood ratios of the views, summed (views taken as independent, like beams),
+      exceed ``params.min_margin``; a several-part model has no rival, as in one scan.
+
+    An added detection keeps its own scan's score (the same scale as the per-scan curve), so
+    the precision-recall curve of the tracked detections is comparable with the per-scan one.
+    Overlapping detections are then suppressed as in one scan (best score first).
+
+    Parameters
+    ----------
+    detections : sequence of lists of Detection
+        Per scan, :func:`detect_objects` with ``min_score=-inf``.
+    explains : sequence of lists
+        Per scan, its ``explain`` records (:func:`detect_objects`).
+    poses : sequence of Pose2D
+        Per scan, a pose in one frame (odometry is enough: views a few metres apart).
+    database, params : as :func:`detect_objects`.
+    window : int
+        Views on either side (default 2: with ``mcsmatch detect --every 5`` on the corridor,
+        views up to 2 m of travel away; chosen before any tracked run, not tuned).
+
+    Returns
+    -------
+    list of lists of Detection
+        Per scan, best score first.
+
+    Notes
+    -----
+    O(K w C^2) for K scans of C candidate records each; no scan is searched again.
+    """
+    params = params or DetectionParams()
+    models = {m.name: m for m in (default_database() if database is None else database)}
+    n = len(detections)
+    if len(explains) != n or len(poses) != n:
+        raise ScanError("track_detections needs as many explain lists and poses as scans")
+    if isinstance(window, bool) or not isinstance(window, int) or window < 0:
+        raise ScanError(f"window must be a whole number >= 0, got {window!r}")
+    reported = [[d for d in dets if d.score >= params.min_score] for dets in detections]
+    lim_d, lim_h = params.pose_distinct
+
+    def view(j: int, name: str, T: Pose2D) -> dict | None:
+        """Model ``name``'s best record in scan ``j`` within the tolerances of ``T`` (frame
+        of ``j``)."""
+        best = None
+        for r in explains[j]:
+            P = r["pose"]
+            if (r["model"] == name and math.hypot(P.x - T.x, P.y - T.y) <= lim_d
+                    and models[name].heading_error(P.theta, T.theta) <= lim_h
+                    and (best is None or r["evidence"].score > best["evidence"].score)):
+                best = r
+        return best
+
+    def rivals(j: int, name: str, T: Pose2D) -> dict[str, dict]:
+        """Per other one-part model, its best record in scan ``j`` at the place of ``T``."""
+        out: dict[str, dict] = {}
+        for r in explains[j]:
+            m = models.get(r["model"])
+            if r["model"] == name or m is None or m.n_parts != 1:
+                continue
+            P = r["pose"]
+            if (math.hypot(P.x - T.x, P.y - T.y) < 0.5 * (m.radius + models[name].radius)
+                    and (r["model"] not in out
+                         or r["evidence"].score > out[r["model"]]["evidence"].score)):
+                out[r["model"]] = r
+        return out
+
+    result: list[list[Detection]] = []
+    for k in range(n):
+        cands = list(detections[k])
+        for rec in explains[k]:
+            if not _undecided(rec):
+                continue
+            name, T = rec["model"], rec["pose"]
+            model = models[name]
+            confirmed, contradicted = False, False
+            margins: dict[str, float] = {}
+            ruled_out: set[str] = set()
+            for j in range(max(0, k - window), min(n, k + window + 1)):
+                Tj = (poses[j].inv() @ poses[k]) @ T      # the candidate in scan j's frame
+                v = rec if j == k else view(j, name, Tj)
+                if j != k and any(d.model == name and math.hypot(d.pose.x - Tj.x,
+                                                                 d.pose.y - Tj.y) <= lim_d
+                                  and model.heading_error(d.pose.theta, Tj.theta) <= lim_h
+                                  for d in reported[j]):
+                    confirmed = True
+                if v is None:
+                    continue
+                if v["evidence"].attached_sides or v["evidence"].continued_sides:
+                    contradicted = True
+                    break
+                if model.n_parts != 1:
+                    continue
+                for rname, r in rivals(j, name, v["pose"]).items():
+                    if r["evidence"].attached_sides or r["evidence"].continued_sides:
+                        ruled_out.add(rname)
+                    margins[rname] = (margins.get(rname, 0.0) + v["evidence"].score
+                                      - r["evidence"].score)
+            if not confirmed or contradicted:
+                continue
+            if any(m < params.min_margin for r, m in margins.items() if r not in ruled_out):
+                continue
+            cands.append(Detection(name, T, rec["evidence"].score, rec["evidence"],
+                                   int(rec.get("support", 1))))
+        cands.sort(key=lambda d: -d.score)
+        kept: list[Detection] = []
+        for d in cands:
+            if all(math.hypot(d.pose.x - q.pose.x, d.pose.y - q.pose.y)
+                   >= 0.5 * (models[d.model].radius + models[q.model].radius) for q in kept):
+                kept.append(d)
+        result.append(kept)
+    return result
+
+
+# ------------------------------------------------------------------------------------------
 # evaluation against ground truth
 # ------------------------------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
@@ -1070,6 +1224,11 @@ class DetectionEvaluation:
         Scans the detector ran on.
     seconds : float
         Wall time of the whole run.
+    tracked : DetectionEvaluation or None
+        The same scans judged with the detections of :func:`track_detections` (each scan's own
+        detections plus those its neighbouring views settle), against the same truth; None
+        when tracking was off (``track_window = 0``). Reported beside the per-scan figures,
+        never instead of them.
     """
 
     detections: list[dict]
@@ -1078,6 +1237,7 @@ class DetectionEvaluation:
     threshold: float
     n_scans: int
     seconds: float = 0.0
+    tracked: DetectionEvaluation | None = None
 
     def curve(self) -> list[dict[str, float]]:
         """The precision-recall curve: one point per distinct score of a tp or fp detection.
@@ -1138,7 +1298,7 @@ class DetectionEvaluation:
 def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | None = None,
                        params: DetectionParams | None = None, *, laser=None,
                        min_beams: int = 10, match_distance: float = 0.2,
-                       match_heading: float = 0.3,
+                       match_heading: float = 0.3, track_window: int = 0,
                        progress: Callable[[int, int], None] | None = None
                        ) -> DetectionEvaluation:
     """Detect objects in every scan of a simulated run and judge them by the world's truth.
@@ -1169,6 +1329,10 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
     match_distance, match_heading : float
         A detection finds a true object of the same model within this position error (m) and
         heading error (rad, modulo the model's symmetry).
+    track_window : int
+        With ``w > 0``, the run is judged a second time with :func:`track_detections` over
+        the ``w`` scans before and after each (of ``scans``, in order; their odometry gives the
+        relative poses): :attr:`DetectionEvaluation.tracked`. Default 0 (off).
     progress : callable, optional
         ``progress(done, total)`` after each scan.
 
@@ -1183,6 +1347,8 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
     """
     from .simulator import LaserModel, visible_objects
 
+    if isinstance(track_window, bool) or not isinstance(track_window, int) or track_window < 0:
+        raise ScanError(f"track_window must be a whole number >= 0, got {track_window!r}")
     params = params or DetectionParams()
     database = default_database() if database is None else database
     laser = LaserModel() if laser is None else laser
@@ -1190,52 +1356,85 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
     missing = sorted({o.name for o in world.objects} - set(models))
     if missing:
         raise ScanError(f"the world holds objects the database has no model of: {missing}")
-    dets_out: list[dict] = []
     truth_out: list[dict] = []
+    per_scan: list[list[Detection]] = []
+    explains: list[list[dict]] = []
+    truths: list[list[dict]] = []
     t0 = time.perf_counter()
     for k, scan in enumerate(scans):
         if scan.true_pose is None:
             raise ScanError(f"scan {k} has no true pose to judge detections by")
         truth = visible_objects(world, scan.true_pose, laser, time=scan.timestamp)
-        seen = [t for t in truth if t["beams"] > 0]
-        taken: set[int] = set()
-        row_of: dict[int, dict] = {}
-        for t in seen:
+        truths.append(truth)
+        for t in truth:
             if t["beams"] >= min_beams and not t["at_fov_edge"]:
-                row = {"scan": k, "object": t["index"], "model": t["name"],
-                       "beams": t["beams"], "distance": t["pose"].distance, "score": None}
-                truth_out.append(row)
-                row_of[t["index"]] = row
-        for d in detect_objects(scan, database, params, min_score=-math.inf):
-            model = models[d.model]
-            best, best_err = None, None
-            for t in seen:
-                if t["name"] != d.model or t["index"] in taken:
-                    continue
-                e = math.hypot(t["pose"].x - d.pose.x, t["pose"].y - d.pose.y)
-                h = model.heading_error(t["pose"].theta, d.pose.theta)
-                if e <= match_distance and h <= match_heading and (best_err is None
-                                                                    or e < best_err[0]):
-                    best, best_err = t, (e, h)
-            rec = {"scan": k, "model": d.model, "pose": list(d.pose.as_xytheta()),
-                   "score": d.score, "evidence": d.evidence.to_dict(), "object": None,
-                   "position_error": None, "heading_error": None}
-            if best is None:
-                rec["outcome"] = "fp"
-            else:
-                taken.add(best["index"])
-                rec.update(object=best["index"], position_error=best_err[0],
-                           heading_error=best_err[1])
-                if best["index"] in row_of:
-                    rec["outcome"] = "tp"
-                    row_of[best["index"]]["score"] = d.score
-                else:
-                    rec["outcome"] = "ignored"
-            dets_out.append(rec)
+                truth_out.append({"scan": k, "object": t["index"], "model": t["name"],
+                                  "beams": t["beams"], "distance": t["pose"].distance,
+                                  "score": None})
+        explain: list[dict] = [] if track_window else None  # type: ignore[assignment]
+        per_scan.append(detect_objects(scan, database, params, min_score=-math.inf,
+                                       explain=explain))
+        explains.append(explain or [])
         if progress is not None:
             progress(k + 1, len(scans))
-    return DetectionEvaluation(dets_out, truth_out, int(min_beams), float(params.min_score),
-                               len(scans), time.perf_counter() - t0)
+    seconds = time.perf_counter() - t0
+
+    def judge(found: list[list[Detection]]) -> tuple[list[dict], list[dict]]:
+        rows = [dict(r) for r in truth_out]
+        by_key = {(r["scan"], r["object"]): r for r in rows}
+        out: list[dict] = []
+        for k, dets in enumerate(found):
+            seen = [t for t in truths[k] if t["beams"] > 0]
+            taken: set[int] = set()
+            for d in dets:
+                out.append(_judge_one(d, models[d.model], seen, taken, by_key, k,
+                                      match_distance, match_heading))
+        return out, rows
+
+    dets_out, truth_rows = judge(per_scan)
+    tracked = None
+    if track_window:
+        poses = [s.odometry if s.odometry is not None else s.true_pose for s in scans]
+        t1 = time.perf_counter()
+        found = track_detections(per_scan, explains, poses, database, params,
+                                 window=track_window)
+        tdets, trows = judge(found)
+        tracked = DetectionEvaluation(tdets, trows, int(min_beams), float(params.min_score),
+                                      len(scans), seconds + time.perf_counter() - t1)
+    return DetectionEvaluation(dets_out, truth_rows, int(min_beams), float(params.min_score),
+                               len(scans), seconds, tracked)
+
+
+def _judge_one(d: Detection, model: ObjectModel, seen: list[dict], taken: set[int],
+               by_key: dict[tuple[int, int], dict], k: int, match_distance: float,
+               match_heading: float) -> dict:
+    """One detection of scan ``k`` judged: it takes the nearest untaken true object of its model
+    within the tolerances (``seen``: visible by at least one beam); a true object in view
+    (``by_key``) gets its score."""
+    best, best_err = None, None
+    for t in seen:
+        if t["name"] != d.model or t["index"] in taken:
+            continue
+        e = math.hypot(t["pose"].x - d.pose.x, t["pose"].y - d.pose.y)
+        h = model.heading_error(t["pose"].theta, d.pose.theta)
+        if e <= match_distance and h <= match_heading and (best_err is None
+                                                            or e < best_err[0]):
+            best, best_err = t, (e, h)
+    rec = {"scan": k, "model": d.model, "pose": list(d.pose.as_xytheta()),
+           "score": d.score, "evidence": d.evidence.to_dict(), "object": None,
+           "position_error": None, "heading_error": None}
+    if best is None:
+        rec["outcome"] = "fp"
+        return rec
+    taken.add(best["index"])
+    rec.update(object=best["index"], position_error=best_err[0], heading_error=best_err[1])
+    row = by_key.get((k, best["index"]))
+    if row is not None:
+        rec["outcome"] = "tp"
+        row["score"] = d.score
+    else:
+        rec["outcome"] = "ignored"
+    return rec
 
 
 # ------------------------------------------------------------------------------------------
@@ -1277,13 +1476,26 @@ def plot_detections(ax, scan: Scan, detections: Sequence[Detection],
     ax.set_ylabel("y (m)")
 
 
-def plot_precision_recall(ax, evaluation: DetectionEvaluation) -> None:
-    """Precision against recall over the score threshold, the zero-false-positive point marked."""
+def plot_precision_recall(ax, evaluation: DetectionEvaluation, *,
+                          tracked: DetectionEvaluation | None = None) -> None:
+    """Precision against recall over the score threshold, the zero-false-positive point marked.
+
+    ``tracked`` (:attr:`DetectionEvaluation.tracked`) adds the tracked detections' curve and
+    zero-false-positive point, dashed, beside the per-scan ones."""
     curve = evaluation.curve()
     s = evaluation.summary()
+    if tracked is not None:
+        tc, ts = tracked.curve(), tracked.summary()
+        if tc:
+            ax.plot([c["recall"] for c in tc], [c["precision"] for c in tc], "--", color="C1",
+                    label="tracked over neighbouring views")
+        if ts["recall_at_zero_fp"] is not None and ts["threshold_at_zero_fp"] is not None:
+            ax.plot([ts["recall_at_zero_fp"]], [1.0], "D", mfc="none", mec="C1", ms=9, mew=2,
+                    zorder=4, label=f"tracked, zero false positives: recall "
+                    f"{ts['recall_at_zero_fp']:.3f} (score >= {ts['threshold_at_zero_fp']:.1f})")
     if curve:
         ax.plot([c["recall"] for c in curve], [c["precision"] for c in curve], "-", color="C0",
-                label="over the score threshold")
+                label="per scan, over the score threshold")
     if s["recall_at_zero_fp"] is not None and s["threshold_at_zero_fp"] is not None:
         # an open ring drawn last, so that the default threshold's square at the same point
         # (no false positive above it either) does not hide it

@@ -470,3 +470,54 @@ def test_a_bin_the_scan_contradicts_is_no_rival_to_the_pillar_it_is_cut_from():
     assert max(e["evidence"].score for e in bins) > found[0].score - 3.0   # a close score
     with mock.patch.object(detection, "_VIABLE_RIVALS", False):
         assert near(detect_objects(scan, DB)) == []
+
+
+# ------------------------------------------------------- the rules added at stop 17 (obj17)
+def _rec(model, T, verdict, score=20.0, attached=0, continued=0):
+    from mcsmatch.detection import ObjectScore
+
+    ev = ObjectScore(score, 12, 0, 2, 0, 0, 14, free_sides=1, attached_sides=attached,
+                     continued_sides=continued, occluded_sides=0, clear_sides=1)
+    return {"model": model, "group": 3, "pose": T, "evidence": ev, "verdict": verdict,
+            "support": 1}
+
+
+def test_tracking_adds_what_a_neighbouring_view_settles_and_nothing_it_contradicts():
+    # three views 1 m apart along x of a pillar at world (4, 2): view 0 cannot tell (one side
+    # hidden, no corner seen), view 1 reports it, view 2 shows it too
+    from mcsmatch.detection import Detection, track_detections
+    from mcsmatch.errors import ScanError
+
+    poses = [Pose2D(float(i), 0.0, 0.0) for i in range(3)]
+    world_T = Pose2D(4.0, 2.0, 0.3)
+    local = [p.inv() @ world_T for p in poses]
+    undecided = "one side hidden and no corner seen"
+    explains = [[_rec("pillar", local[0], undecided)],
+                [_rec("pillar", local[1], "candidate", 25.0)],
+                [_rec("pillar", local[2], undecided, 22.0)]]
+    dets = [[], [Detection("pillar", local[1], 25.0, explains[1][0]["evidence"], 1)], []]
+    out = track_detections(dets, explains, poses, DB, window=2)
+    assert [[d.model for d in ds] for ds in out] == [["pillar"], ["pillar"], ["pillar"]]
+    assert out[0][0].score == 20.0                      # its own view's score
+    # no view reports it: nothing added
+    out = track_detections([[], [], []], explains, poses, DB, window=2)
+    assert out == [[], [], []]
+    # out of the window: nothing added to view 0 from a report two views away
+    assert track_detections([[], [], dets[1]], [explains[0], [], explains[1]],
+                            [poses[0], poses[1], poses[1]], DB, window=1)[0] == []
+    # a view that shows a surface going on past its outline rules it out (the object stays)
+    contra = [explains[0], explains[1], [_rec("pillar", local[2], undecided, attached=1)]]
+    assert track_detections(dets, contra, poses, DB, window=2)[0] == []
+    # a bin the views do not contradict, summed over the views within the margin: not settled
+    tied = [explains[0] + [_rec("bin", local[0], "within the margin of a rival", 19.0)],
+            explains[1] + [_rec("bin", local[1], "does not stand free", 24.0)],
+            explains[2] + [_rec("bin", local[2], "within the margin of a rival", 21.5)]]
+    assert track_detections(dets, tied, poses, DB, window=2)[0] == []
+    # ...unless one view contradicts the bin: then it is no rival
+    tied[2][1] = _rec("bin", local[2], "does not stand free", 21.5, continued=1)
+    assert [d.model for d in track_detections(dets, tied, poses, DB, window=2)[0]] == ["pillar"]
+    # a record dropped for a "no" (attached side) is never added
+    no = [[_rec("pillar", local[0], "does not stand free", attached=1)], *explains[1:]]
+    assert track_detections(dets, no, poses, DB, window=2)[0] == []
+    with pytest.raises(ScanError):
+        track_detections(dets, explains[:2], poses, DB)

@@ -39,6 +39,10 @@ def register(sub) -> None:
     p.add_argument("--every", type=int, default=1, metavar="K",
                    help="search every K-th scan only (default 1: all)")
     p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
+    p.add_argument("--track", type=int, default=2, metavar="W",
+                   help="on sim, also judge the detections settled by the W searched scans "
+                   "before and after each (tracking, reported beside the per-scan figures "
+                   "as 'tracked'; default 2, 0: off)")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.add_argument("--out", default=None, help="write detect.json and the figures here")
     p.set_defaults(run=run)
@@ -67,6 +71,8 @@ def run(args) -> int:
         min_score=args.min_score)
     if args.every < 1:
         raise MCSMatchError(f"--every must be at least 1, got {args.every}")
+    if args.track < 0:
+        raise MCSMatchError(f"--track must be at least 0, got {args.track}")
     if args.min_beams < 1:
         raise MCSMatchError(f"--min-beams must be at least 1, got {args.min_beams}")
     seed = _sim_seed(args.log)
@@ -86,9 +92,15 @@ def run(args) -> int:
     if not scans:
         raise MCSMatchError(f"{args.log}: no scans to search")
     if world is not None:
-        ev = evaluate_detection(scans, world, database, params, min_beams=args.min_beams)
+        ev = evaluate_detection(scans, world, database, params, min_beams=args.min_beams,
+                                track_window=args.track)
         summary = {"log": args.log, **ev.summary(), "curve": ev.curve()}
         records = {"detections": ev.detections, "truth": ev.truth}
+        if ev.tracked is not None:
+            summary["tracked"] = {"window": args.track, **ev.tracked.summary(),
+                                  "curve": ev.tracked.curve()}
+            records["tracked"] = {"detections": ev.tracked.detections,
+                                  "truth": ev.tracked.truth}
     else:
         ev = None
         per_model: dict[str, int] = {m.name: 0 for m in database}
@@ -144,6 +156,13 @@ def _print(s: dict) -> None:
     for name, pm in s["per_model"].items():
         print(f"  {name:>8}: {pm['detected']}/{pm['objects']} detected, "
               f"{pm['false_positives']} false positives")
+    t = s.get("tracked")
+    if t is not None:
+        print(f"  tracked over {t['window']} views either side (beside the per-scan figures): "
+              f"recall {_fmt(t['recall_at_zero_fp'])} at zero false positives (score >= "
+              f"{_fmt(t['threshold_at_zero_fp'], '.2f')}, highest false positive "
+              f"{_fmt(t['max_false_positive_score'], '.2f')}); at score >= {t['threshold']:g}: "
+              f"{t['detected']} detected, {t['false_positives']} false positives")
 
 
 def _figures(ev, scans, world, database, params, folder: Path) -> None:
@@ -156,7 +175,7 @@ def _figures(ev, scans, world, database, params, folder: Path) -> None:
     from ..simulator import visible_objects
 
     fig, ax = plt.subplots(figsize=(6, 5))
-    plot_precision_recall(ax, ev)
+    plot_precision_recall(ax, ev, tracked=ev.tracked)
     ax.set_title("object detection: precision against recall over the score")
     fig.tight_layout()
     fig.savefig(folder / "detect_precision_recall.png", dpi=120)
