@@ -583,6 +583,36 @@ class LocaliseParams:
         margins 0.4-0.6 give ACES 0.848-0.831 success at 0.9 % false (0.806 / 0.6 % without),
         CSAIL 0.858-0.852 at 2.5 % (0.841 / 2.5 %), Intel 0.999 / 0 % either way; 0.5, the middle
         of that plateau.
+    far_history : float
+        With a path and ``settle_turn >= 0``: metres of the robot's path (odometry) on which
+        the contending candidates are judged (:meth:`Localiser.localise`'s ``far``,
+        :meth:`Localiser.chain_fits`), when it reaches further back than ``history``; 0: never
+        (the path's rules above decide, as before). 48 m. Why: in a symmetric building 16 m of
+        path still leave a corridor turned 180° (ACES) or another wing (CSAIL) fitting within
+        10 % of the truth, and odometry drift lowers the true pose's fit of the path below
+        ``path_min_fit`` (CSAIL). Fitted **piecewise** (8 m pieces, each settled where the
+        next left off), the truth keeps a fit of 0.37-0.55 over 48 m while the look-alikes
+        fall to 0.1-0.3 as soon as the path leaves the symmetric part. The rules are the
+        path's own numbers (``path_scored_ratio`` picks the contenders, ``path_min_fit`` and
+        ``path_ambiguity_ratio`` judge their piecewise fits), nothing new was tuned: measured
+        with ``experiments/localise_far.py`` (every query's contenders recorded, the rule
+        applied afterwards), ACES 0.846 -> 0.967 correct at 0.9 % -> 0.3 % false, CSAIL
+        0.858 -> 0.923 at 2.5 % -> 1.5 %; the contender ratio 0.8-0.9, the ambiguity ratio
+        0.9 and the minimum fit 0.25-0.3 give the same on ACES and within 0.01 on CSAIL (an
+        ambiguity ratio of 0.8 costs ACES 0.06). 48 m (3x ``history``) is the one length
+        tried, not tuned.
+    far_history_scans : int
+        At most this many earlier scans on that path (60, 3x ``history_scans``).
+    far_segment : float
+        m of odometry path per piece of the piecewise fit (8: CSAIL's median drift over 8 m is
+        0.24 m / 0.11 rad, within what one settling, +-``settle_turn`` and ICP, recovers).
+    far_readings : int
+        Readings per piece, evenly thinned (750, half of ``path_readings``: a piece is half
+        the path's length).
+    far_candidates : int
+        At most this many distinct candidates contend on the longer path (4; the rest of the
+        8 refined ones have not fitted the path within ``path_scored_ratio`` of the best in
+        the queries recorded).
     matcher_params : dict
         Extra keyword parameters for the matcher (``get_matcher(name, **matcher_params)``).
     """
@@ -602,6 +632,11 @@ class LocaliseParams:
     settle_turn: float = 0.3
     path_scored_ratio: float = 0.85
     path_score_margin: float = 0.5
+    far_history: float = 48.0
+    far_history_scans: int = 60
+    far_segment: float = 8.0
+    far_readings: int = 750
+    far_candidates: int = 4
     matcher_params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -611,7 +646,12 @@ class LocaliseParams:
             raise ValueError("LocaliseParams.history_scans must be an integer >= 0")
         if not isinstance(self.n_shortlist, int) or self.n_shortlist < 1:
             raise ValueError("LocaliseParams.n_shortlist must be an integer >= 1")
-        for name in ("path_readings", "path_refined"):
+        if not (math.isfinite(self.far_history) and self.far_history >= 0):
+            raise ValueError("LocaliseParams.far_history must be a finite number of metres >= 0")
+        if not (math.isfinite(self.far_segment) and self.far_segment > 0):
+            raise ValueError("LocaliseParams.far_segment must be a finite number of metres > 0")
+        for name in ("path_readings", "path_refined", "far_history_scans", "far_readings",
+                     "far_candidates"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"LocaliseParams.{name} must be an integer >= 1")
         if not isinstance(self.n_candidates, int) or self.n_candidates < 1:
@@ -684,6 +724,10 @@ class Localisation:
     rival_fit : float
         Map fit of the best candidate pose more than 1 m or 0.2 rad from the answer (NaN when
         there is none): how ambiguous the answer is.
+    far_fit, far_rival_fit : float
+        When the answer was judged on the longer path (:attr:`LocaliseParams.far_history`):
+        the answer's piecewise fit over it (:meth:`Localiser.chain_fits`) and the runner-up
+        contender's (NaN otherwise, or without a runner-up).
     """
 
     matcher: str
@@ -698,6 +742,8 @@ class Localisation:
     fit: float = float("nan")
     cpu_seconds: float = float("nan")
     rival_fit: float = float("nan")
+    far_fit: float = float("nan")
+    far_rival_fit: float = float("nan")
 
     def __bool__(self) -> bool:
         return self.accepted
@@ -728,8 +774,8 @@ class Localiser:
         self._raw_cache: dict[tuple[int, ...], tuple[tuple, Any]] = {}
         self._feature_cache: dict[tuple[int, ...], tuple[tuple, Any]] = {}
 
-    def localise(self, query: Scan, history: Sequence[tuple[Scan, Pose2D]] = ()
-                 ) -> Localisation:
+    def localise(self, query: Scan, history: Sequence[tuple[Scan, Pose2D]] = (),
+                 far: Sequence[tuple[Scan, Pose2D]] = ()) -> Localisation:
         """Localise one scan with no prior pose. Never raises for a scan without features.
 
         Parameters
@@ -741,6 +787,12 @@ class Localiser:
             Their candidates and readings join the query's (:meth:`candidates`); features and
             candidates of scans seen in earlier calls are reused, as a robot localising scan
             after scan computes them once.
+        far : sequence of (Scan, Pose2D)
+            The longer path (:attr:`LocaliseParams.far_history`, nearest first, the scans of
+            ``history`` included; :func:`recent_path`), or nothing. When it reaches further
+            back than ``history`` (and ``history`` is given, ``settle_turn >= 0``), the
+            contending candidates are judged on it, fitted piecewise (:meth:`chain_fits`),
+            in place of the path's fit and rival rules.
         """
         from .scoring import RangeImage
 
@@ -757,6 +809,9 @@ class Localiser:
         accepted = False
         p = self.params
         settle = bool(history) and p.settle_turn >= 0
+        far_fit = far_rival = float("nan")
+        if cands and settle and p.far_history > 0 and len(far) > len(history):
+            return self._judge_far(query, feats, cands, far, name, t0, c0)
         if cands:
             best = cands[0]
             fit, T_world, n, place, single = (best.fit, best.T_world_query, best.n_matched,
@@ -812,7 +867,67 @@ class Localiser:
             single = single and n < 3
         return Localisation(name, accepted, T_world, place, n, score, reason,
                             time.perf_counter() - t0, single, fit, time.process_time() - c0,
-                            rival_fit)
+                            rival_fit, far_fit, far_rival)
+
+    def _judge_far(self, query: Scan, feats: FeatureSet, cands: list[CandidatePose],
+                   far: Sequence[tuple[Scan, Pose2D]], name: str, t0: float, c0: float
+                   ) -> Localisation:
+        """The answer judged on the longer path (:attr:`LocaliseParams.far_history`).
+
+        The contenders are the distinct candidates (more than 1 m or 0.2 rad apart, best path
+        fit first, at most ``far_candidates``) whose path fit is at least
+        ``path_scored_ratio`` of the best; each is fitted piecewise over the longer path
+        (:meth:`chain_fits`). The best of those fits answers, at its pose settled by the query
+        scan (:meth:`settle`); it is accepted when that fit reaches ``path_min_fit``, the
+        runner-up's stays below ``path_ambiguity_ratio`` of it, and the sensor-model score
+        reaches ``min_score``. The same numbers as the path's rules, on a longer path.
+        """
+        from .scoring import RangeImage
+
+        p = self.params
+        kept: list[CandidatePose] = []
+        for c in cands:
+            if all(_far(c.T_world_query, k.T_world_query) for k in kept):
+                kept.append(c)
+            if len(kept) >= p.far_candidates:
+                break
+        cont = [c for c in kept if c.fit >= p.path_scored_ratio * kept[0].fit]
+        chains = self.chain_fits([c.T_world_query for c in cont], far)
+        order = sorted(range(len(cont)), key=lambda i: -np.nan_to_num(chains[i][0], nan=-1.0))
+        win = cont[order[0]]
+        far_fit = chains[order[0]][0]
+        far_rival = chains[order[1]][0] if len(order) > 1 else float("nan")
+        points = feats.oriented.scan_points
+        T_world, _ = self.settle(win.T_world_query, points, turn=p.settle_turn)
+        rival = next((c for c in cands if c is not win and _far(c.T_world_query, win.T_world_query)
+                      and _far(c.T_world_query, T_world)), None)
+        rival_fit = rival.fit if rival is not None else float("nan")
+        n, place, single = win.n_matched, win.place, win.one_correspondence
+        if name == "single":
+            from .matching.single import _count_verified, _index
+
+            ri = _index(self.gmap.world, self.matcher.params)
+            n = int(_count_verified(ri, feats, np.array([T_world.as_xytheta()]),
+                                    self.matcher.acceptance)[0])
+        score, views = self.score_pose(T_world, RangeImage(query))
+        if place < 0:
+            place = views[0]
+        accepted = False
+        if not far_fit >= p.path_min_fit:
+            reason = f"fit over {len(far)} scans of path {far_fit:.2f} < {p.path_min_fit:g}"
+        elif score < p.min_score:
+            reason = f"sensor-model score {score:.2f} < {p.min_score:g}"
+        elif far_rival >= p.path_ambiguity_ratio * far_fit:
+            reason = (f"ambiguous over {len(far)} scans of path: another pose fits "
+                      f"{far_rival:.2f} (best {far_fit:.2f})")
+        else:
+            accepted = True
+            reason = (f"accepted: {n} features verified, fit over {len(far)} scans of path "
+                      f"{far_fit:.2f}, score {score:.2f}"
+                      + (" (from one oriented correspondence)" if single and n < 3 else ""))
+        return Localisation(name, accepted, T_world, place, n, score, reason,
+                            time.perf_counter() - t0, single and n < 3, win.fit,
+                            time.process_time() - c0, rival_fit, far_fit, far_rival)
 
     def settle(self, T_world: Pose2D, points: NDArray[np.float64], *, turn: float = 0.3,
                step: float = 0.025) -> tuple[Pose2D, float]:
@@ -848,6 +963,85 @@ class Localiser:
                 T0 = turns[int(np.nanargmax(f))]
         T, fit = self.gmap.refine(T0, points)
         return (T_world, fit) if math.isnan(fit) else (T, fit)
+
+    def chain_fits(self, poses: Sequence[Pose2D], path: Sequence[tuple[Scan, Pose2D]], *,
+                   segment: float | None = None, readings: int | None = None,
+                   turn: float | None = None) -> list[tuple[float, list[tuple[int, float]]]]:
+        """The map fit of a long path fitted piecewise, for each of several poses of the query:
+        each piece is settled where the piece after it left off, so that the odometry's drift
+        does not add up over the path (:attr:`LocaliseParams.far_history`).
+
+        The path (nearest scan first) is cut into pieces of about ``segment`` metres (of the
+        scans' odometry positions); each piece's readings, in the frame of its newest scan,
+        are placed by odometry from the settled pose of the piece after it (the query, at
+        the given pose, for the first) and settled as :meth:`settle` does (the best of the
+        fits over turns of up to ``+-turn`` rad about that scan, then ICP). All the poses are
+        fitted at once, piece by piece (one raster lookup for all their turns).
+
+        Parameters
+        ----------
+        poses : sequence of Pose2D, length C
+            Poses of the query in the map frame (the candidates judged).
+        path : sequence of (Scan, Pose2D)
+            Earlier scans and their poses in the query's frame (:func:`recent_path`).
+        segment, readings, turn : optional
+            m of path per piece, readings per piece (evenly thinned), rad of turn; default
+            :attr:`LocaliseParams.far_segment`, ``far_readings`` and ``settle_turn``.
+
+        Returns
+        -------
+        list of (float, list of (int, float))
+            Per pose: the readings-weighted mean fit over the pieces (NaN without a piece that
+            can be fitted) and each piece's (readings, fit), nearest first.
+            O(pieces * C * (2 turn / 0.025 + iterations) * readings).
+        """
+        p = self.params
+        segment = p.far_segment if segment is None else segment
+        readings = p.far_readings if readings is None else readings
+        turn = max(p.settle_turn, 0.0) if turn is None else turn
+        groups: list[list[tuple[Scan, Pose2D]]] = []
+        walked, prev, start = 0.0, Pose2D(0.0, 0.0, 0.0), 0.0
+        for s, T in path:
+            walked += math.hypot(T.x - prev.x, T.y - prev.y)
+            prev = T
+            if not groups or walked - start > segment:
+                groups.append([])
+                start = walked
+            groups[-1].append((s, T))
+        step = 0.025
+        k = int(round(turn / step)) if turn > 0 else 0
+        spins = [Pose2D(0.0, 0.0, i * step) for i in range(-k, k + 1)]
+        W_prev = list(poses)
+        A_prev = Pose2D(0.0, 0.0, 0.0)
+        pieces: list[list[tuple[int, float]]] = [[] for _ in poses]
+        for g in groups:
+            A = g[0][1]
+            A_inv = A.inv()
+            pts = np.concatenate([(A_inv @ T).apply(s.points()) for s, T in g])
+            pts = pts[::max(1, math.ceil(pts.shape[0] / readings))]
+            if pts.shape[0] < 3 or not len(poses):
+                continue
+            link = A_prev.inv() @ A
+            preds = [W @ link for W in W_prev]
+            if len(spins) > 1:
+                f = self.gmap.fits([W @ r for W in preds for r in spins], pts)
+                f = np.nan_to_num(f, nan=-1.0).reshape(len(preds), len(spins))
+                preds = [W @ spins[int(np.argmax(row))] for W, row in zip(preds, f, strict=True)]
+            settled = self.gmap.refine_many(preds, pts)
+            if any(math.isnan(fit) for _, fit in settled):
+                continue
+            for c, (_, fit) in enumerate(settled):
+                pieces[c].append((int(pts.shape[0]), float(fit)))
+            W_prev = [W for W, _ in settled]
+            A_prev = A
+        out = []
+        for pc in pieces:
+            if not pc:
+                out.append((float("nan"), pc))
+                continue
+            n = np.array([m for m, _ in pc], dtype=np.float64)
+            out.append((float(np.dot(n, [f for _, f in pc]) / n.sum()), pc))
+        return out
 
     def features(self, scan: Scan) -> FeatureSet:
         """``extract_features(scan, oriented=True)``, remembered for the last 64 scans."""
@@ -1089,7 +1283,8 @@ _WARMED: set[str] = set()
 
 
 def _localise_chunk(task: tuple[GlobalMap, str, LocaliseParams,
-                                 list[tuple[Scan, list[tuple[Scan, Pose2D]]]]]
+                                 list[tuple[Scan, list[tuple[Scan, Pose2D]],
+                                            list[tuple[Scan, Pose2D]]]]]
                     ) -> list[Localisation]:
     gmap, name, params, queries = task
     loc = Localiser(gmap, name, params)
@@ -1097,11 +1292,11 @@ def _localise_chunk(task: tuple[GlobalMap, str, LocaliseParams,
         Localiser(gmap, name, params).localise(queries[0][0])
         _WARMED.add(name)
     out = []
-    for q, history in queries:
+    for q, history, far in queries:
         # what the earlier scans' own steps computed (cached within a chunk), not timed
         for h, _ in history:
             loc._raw_cached(loc.features(h))
-        out.append(loc.localise(q, history))
+        out.append(loc.localise(q, history, far))
     return out
 
 
@@ -1116,7 +1311,9 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
 
     Each query brings the scans of its last :attr:`LocaliseParams.history` metres of path
     (:func:`recent_path`; the map's own scans left out, so that no query carries the map's
-    readings), as a robot that keeps driving would.
+    readings), as a robot that keeps driving would, and the scans of its last
+    :attr:`LocaliseParams.far_history` metres (the longer path its contenders are judged on;
+    none with ``history`` 0).
 
     The queries go in chunks (about four per worker, at least 16 queries each) through
     ``executor`` (anything with ``.submit`` or ``.map``; ``None``: in this process), in order,
@@ -1136,7 +1333,8 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
         that had at least one earlier scan on it: none in a log without odometry, such as
         orebro, where every query is the scan alone). A record per query: scan
         index, the earlier scans that joined it (``path_scans``), distance to the nearest map
-        place, accepted, correct, errors, ms, fit, rival fit, reason.
+        place, accepted, correct, errors, ms, fit, rival fit, reason, the scans of the longer
+        path (``far_scans``) and the fits over it (``far_fit``, ``far_rival_fit``).
     """
     from .pose import pose_error
 
@@ -1147,8 +1345,14 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
                            "results": [], "records": {}}
     from .evaluation.run import run_tasks
 
-    tasks = query_paths(scans, gmap, params.history, max_scans=params.history_scans)
-    queries = [q for q, _ in tasks]
+    near = query_paths(scans, gmap, params.history, max_scans=params.history_scans)
+    if params.history > 0 and params.far_history > params.history:
+        far_paths = [f for _, f in query_paths(scans, gmap, params.far_history,
+                                               max_scans=params.far_history_scans)]
+    else:
+        far_paths = [[] for _ in near]
+    tasks = [(q, h, f) for (q, h), f in zip(near, far_paths, strict=True)]
+    queries = [q for q, *_ in tasks]
     size = max(16, math.ceil(len(queries) / (4 * max(jobs, 1))))
     chunks = [tasks[i:i + size] for i in range(0, len(tasks), size)]
     total = len(queries) * len(matchers)
@@ -1161,7 +1365,7 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
                           None if jobs <= 1 else executor, on_done)
         results = [res for part in parts for res in part]
         records = []
-        for (q, history), res in zip(tasks, results, strict=True):
+        for (q, history, far), res in zip(tasks, results, strict=True):
             near = float(np.min(np.hypot(*(gmap.positions - [q.true_pose.x, q.true_pose.y]).T)))
             rec: dict[str, Any] = {"scan": q.index, "path_scans": len(history),
                                    "nearest_place_m": near,
@@ -1173,7 +1377,11 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
                                    "fit": None if math.isnan(res.fit) else res.fit,
                                    "rival_fit": (None if math.isnan(res.rival_fit)
                                                  else res.rival_fit),
-                                   "reason": res.reason,
+                                   "reason": res.reason, "far_scans": len(far),
+                                   "far_fit": (None if math.isnan(res.far_fit)
+                                               else res.far_fit),
+                                   "far_rival_fit": (None if math.isnan(res.far_rival_fit)
+                                                     else res.far_rival_fit),
                                    "correct": False, "error_m": None, "error_rad": None,
                                    "pose": None}
             if res.T_world_query is not None:

@@ -120,6 +120,8 @@ def test_cli_localise_json(intel_path, tmp_path, capsys):
     assert (tmp_path / "localise_map_single.png").stat().st_size > 10_000
     assert main(["localise", str(intel_path), "--matcher", "nope"]) == 1
     assert "unknown matcher" in capsys.readouterr().err
+    assert main(["localise", str(intel_path), "--far-history", "-1"]) == 1
+    assert "far_history" in capsys.readouterr().err
 
 
 def test_success_vs_distance_writes_the_queries_per_bin():
@@ -321,3 +323,105 @@ def test_refine_many_gives_refine_pose_by_pose(sim_run, sim_map):
     assert many[-1][0] is poses[-1] and many[-1][1] == 0.0
     assert pose_error(many[0][0], q.true_pose)[0] < pose_error(poses[0], q.true_pose)[0]
     assert all(np.isnan(f) for _, f in sim_map.refine_many(poses[:2], np.zeros((2, 2))))
+
+
+@pytest.mark.parametrize("i", [75, 155])
+def test_chain_fits_follow_a_long_drifting_path(sim_run, sim_map, i):
+    """60 scans (12 m) of path whose odometry heading drifts 0.02 rad per metre: placed by
+    odometry in one piece they fit the map 0.31-0.34 at the true pose; fitted piecewise (2 m
+    pieces, each settled where the next left off) 0.85 or more, with every piece above 0.75,
+    while the pose 3 m off stays below 0.25. One piece as long as the path is the rigid fit
+    settled once: the drift is left in."""
+    from mcsmatch.geometry import Pose2D
+
+    path = _drifted_path(sim_run.scans, i, 0.02, n=60)
+    T = sim_run.scans[i].true_pose
+    loc = Localiser(sim_map, "single")
+    pts = np.concatenate([Tq.apply(s.points()) for s, Tq in path])
+    assert float(sim_map.fits([T], pts)[0]) < 0.4
+    (good, pieces), (wrong, _) = loc.chain_fits([T, T @ Pose2D(3.0, 0.0, 0.0)], path,
+                                                segment=2.0)
+    assert good > 0.85 and min(f for _, f in pieces) > 0.75 and wrong < 0.25
+    assert len(pieces) == 6 and sum(n for n, _ in pieces) <= 6 * loc.params.far_readings
+    one, = loc.chain_fits([T], path, segment=100.0)
+    assert len(one[1]) == 1 and one[0] < 0.6
+    assert loc.chain_fits([T], [])[0][0] != loc.chain_fits([T], [])[0][0]  # NaN: no piece
+    with pytest.raises(ValueError, match="far_segment"):
+        LocaliseParams(far_segment=0.0)
+
+
+@pytest.fixture(scope="module")
+def aces_far():
+    """ACES, its map of every 10th scan, and each query's recent and longer paths."""
+    from conftest import DATASETS
+
+    from mcsmatch.cli._common import load_scans
+
+    aces = DATASETS / "carmen" / "aces-corrected.log.gz"
+    if not aces.exists():
+        pytest.skip(f"real data not found at {aces}")
+    scans = load_scans(str(aces))
+    return scans, GlobalMap.from_scans(scans, every=10)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("index, before, after", [
+    (264, "ambiguous", True),   # a rival 39 m away fits 16 m of path within 6 %
+    (336, "ambiguous", True),   # a rival scores as well as the truth
+    (268, "accepted", False),   # the corridor turned 180°, accepted with no rival in sight
+])
+def test_longer_path_tells_the_aces_twins_apart(aces_far, index, before, after):
+    """ACES: judged on 48 m of path fitted piecewise (LocaliseParams.far_history), a query the
+    16 m path left ambiguous is accepted at its true pose, and one the 16 m path accepted 35 m
+    and 180° off (the look-alike corridor) is rejected; with ``far_history=0`` (the rule
+    off) the path's rules decide as before."""
+    from mcsmatch.localisation import recent_path
+
+    scans, gmap = aces_far
+    i = next(k for k, s in enumerate(scans) if s.index == index)
+    p = LocaliseParams()
+    path = recent_path(scans, i, p.history, max_scans=p.history_scans,
+                       skip=lambda k: k % 10 == 0)
+    far = recent_path(scans, i, p.far_history, max_scans=p.far_history_scans,
+                      skip=lambda k: k % 10 == 0)
+    assert len(far) > len(path)
+    old = Localiser(gmap, "single", LocaliseParams(far_history=0.0)).localise(
+        scans[i], path, far)
+    assert old.reason.startswith(before) and np.isnan(old.far_fit), old
+    r = Localiser(gmap, "single").localise(scans[i], path, far)
+    d, a = pose_error(r.T_world_query, scans[i].true_pose)
+    assert r.accepted is after and r.far_fit >= p.path_min_fit or not after, r
+    if after:
+        assert d < 0.5 and a < 0.2 and not r.far_rival_fit >= 0.9 * r.far_fit, r
+    else:
+        assert d > 10.0, r
+
+
+@pytest.mark.slow
+def test_longer_path_accepts_a_drifted_csail_path():
+    """CSAIL query 376: its 16 m of path fit 0.28 at the right place (odometry drift; below
+    ``path_min_fit``, rejected); fitted piecewise over 48 m it fits 0.41 (no other candidate
+    fits the 16 m path within 0.85 of it): accepted within 0.5 m / 0.2 rad."""
+    from conftest import DATASETS
+
+    from mcsmatch.cli._common import load_scans
+    from mcsmatch.localisation import recent_path
+
+    csail = DATASETS / "carmen" / "csail-corrected.log.gz"
+    if not csail.exists():
+        pytest.skip(f"real data not found at {csail}")
+    scans = load_scans(str(csail))
+    gmap = GlobalMap.from_scans(scans, every=10)
+    i = next(k for k, s in enumerate(scans) if s.index == 376)
+    p = LocaliseParams()
+    path = recent_path(scans, i, p.history, max_scans=p.history_scans,
+                       skip=lambda k: k % 10 == 0)
+    far = recent_path(scans, i, p.far_history, max_scans=p.far_history_scans,
+                      skip=lambda k: k % 10 == 0)
+    old = Localiser(gmap, "single", LocaliseParams(far_history=0.0)).localise(
+        scans[i], path, far)
+    assert not old.accepted and old.reason.startswith("map fit"), old
+    r = Localiser(gmap, "single").localise(scans[i], path, far)
+    d, a = pose_error(r.T_world_query, scans[i].true_pose)
+    assert r.accepted and d < 0.5 and a < 0.2 and r.far_fit > 0.35, r
+    assert not r.far_rival_fit >= 0.9 * r.far_fit, r

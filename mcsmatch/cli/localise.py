@@ -5,7 +5,8 @@ with ``--save-map``), localises every other scan against the whole map with no p
 judges each answer by the scan's corrected pose (correct within 0.5 m and 0.2 rad). Each query
 brings the scans of its last ``--history`` metres of odometry path (default 16; 0: the scan
 alone; the map's own scans are left out): the path picks the place, and the pose is settled by
-the query scan's own readings (``LocaliseParams.settle_turn``). With
+the query scan's own readings (``LocaliseParams.settle_turn``); the contending poses are judged
+on ``--far-history`` metres of path (default 48), fitted piecewise. With
 ``--json``: one JSON object per matcher, one per line, with the keys ``matcher``, ``log``,
 ``queries``, ``map_places``, ``localised``, ``correct``, ``success_rate``, ``false_rate``,
 ``median_ms``, ``p95_ms`` (and ``single_correspondence``). ``--out DIR`` writes the per-query
@@ -37,6 +38,9 @@ def register(sub) -> None:
     p.add_argument("--history", type=float, default=None, metavar="METRES",
                    help="scans of the robot's recent path (odometry) that join each query, "
                    "in metres of path (default: LocaliseParams().history; 0: the scan alone)")
+    p.add_argument("--far-history", type=float, default=None, metavar="METRES",
+                   help="metres of path on which the contending poses are judged, fitted "
+                   "piecewise (default: LocaliseParams().far_history; 0: never)")
     p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--json", action="store_true", help="one JSON object per matcher per line")
@@ -59,6 +63,12 @@ def run(args) -> int:
                                 f"{', '.join(LOCALISE_MATCHERS)} or all")
     if args.map_every < 1:
         raise MCSMatchError(f"--map-every must be at least 1, got {args.map_every}")
+    overrides = {k: v for k, v in (("history", args.history),
+                                   ("far_history", args.far_history)) if v is not None}
+    try:
+        params = LocaliseParams(**overrides)
+    except ValueError as exc:
+        raise MCSMatchError(str(exc)) from exc
     scans = load_scans(args.log)
     if args.max_scans is not None:
         scans = scans[:max(args.max_scans, 0)]
@@ -71,7 +81,6 @@ def run(args) -> int:
         scans, every=args.map_every)
     if args.save_map:
         gmap.save(args.save_map)
-    params = LocaliseParams() if args.history is None else LocaliseParams(history=args.history)
     with executor_for(args.jobs) as ex:
         progress = Progress(f"localise {Path(args.log).name}", stream=sys.stderr,
                             force=args.progress)

@@ -1,0 +1,154 @@
+"""Look further back when the answer is ambiguous (issue 11, ACES and CSAIL).
+
+For every query of a log (map: every ``--map-every``-th scan; the query's recent path joined
+as in ``mcsmatch localise``), the localiser's own decision is recorded, and then its distinct
+candidate poses (more than 1 m / 0.2 rad apart, best path fit first, at most ``--keep``) are
+judged on a **longer path** (``--far`` metres of odometry, at most ``--far-scans`` scans, the
+map's scans left out), fitted piecewise (:meth:`mcsmatch.localisation.Localiser.chain_fits`:
+pieces of ``LocaliseParams.far_segment`` metres, each settled from where the one after it
+left off, so the odometry's drift does not add up). Per candidate the record holds its pose
+error, path fit, the scan's own fit at its settled pose, its sensor-model score and the
+piecewise fits over the longer path (``chain``) and over the recent path (``chain_near``). The
+records
+(``DIR/LOG_far.json``) were read by the rule search reported in
+:attr:`mcsmatch.localisation.LocaliseParams.far_history`; ``--rule`` prints the outcome of
+that rule for contender ratio, ambiguity ratio and minimum fit.
+
+    python experiments/localise_far.py LOG [LOG ...] --out DIR
+    python experiments/localise_far.py LOG [LOG ...] --out DIR --from-json --rule 0.85 0.9 0.3
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def collect(log: str, every: int, far: float, far_scans: int, keep: int) -> list[dict]:
+    from mcsmatch.cli._common import load_scans
+    from mcsmatch.localisation import (
+        GlobalMap,
+        LocaliseParams,
+        Localiser,
+        _far,
+        query_paths,
+        recent_path,
+    )
+    from mcsmatch.pose import pose_error
+    from mcsmatch.scoring import RangeImage
+
+    scans = load_scans(log)
+    gmap = GlobalMap.from_scans(scans, every=every)
+    p = LocaliseParams()
+    loc = Localiser(gmap, "single", p)
+    in_map = {pl.scan_index for pl in gmap.places}
+    where = {s.index: i for i, s in enumerate(scans)}
+    out = []
+    queries = query_paths(scans, gmap, p.history, max_scans=p.history_scans)
+    for j, (q, path) in enumerate(queries):
+        if j % 100 == 0:
+            print(f"  {j}/{len(queries)}", file=sys.stderr, flush=True)
+        longp = recent_path(scans, where[q.index], far, max_scans=far_scans,
+                            skip=lambda k: scans[k].index in in_map)
+        res = loc.localise(q, path)  # the path's rules alone
+        res_far = loc.localise(q, path, longp)  # judged on the longer path
+        feats = loc.features(q)
+        cands, _ = loc.candidates(feats, history=[(loc.features(h), T) for h, T in path])
+        img = RangeImage(q)
+        pts = feats.oriented.scan_points
+        kept = []
+        for c in cands:
+            if all(_far(c.T_world_query, k.T_world_query) for k in kept):
+                kept.append(c)
+            if len(kept) >= keep:
+                break
+        rows = []
+        chains = loc.chain_fits([c.T_world_query for c in kept], longp)
+        chains_near = loc.chain_fits([c.T_world_query for c in kept], path)
+        for c, chain, chain_near in zip(kept, chains, chains_near, strict=True):
+            T_s, f_s = loc.settle(c.T_world_query, pts, turn=p.settle_turn)
+            score, _ = loc.score_pose(T_s, img)
+            d, a = pose_error(T_s, q.true_pose)
+            d0, a0 = pose_error(c.T_world_query, q.true_pose)
+            rows.append({"fit": c.fit, "scan_fit": f_s, "score": score, "error_m": d,
+                         "error_rad": a, "path_error_m": d0, "path_error_rad": a0,
+                         "chain": chain, "chain_near": chain_near,
+                         "pose": list(T_s.as_xytheta())})
+        rec = {"scan": q.index, "path_scans": len(path), "far_scans": len(longp),
+               "accepted": res.accepted, "reason": res.reason, "candidates": rows}
+        if res.T_world_query is not None:
+            d, a = pose_error(res.T_world_query, q.true_pose)
+            rec["correct"] = bool(res.accepted and d <= 0.5 and a <= 0.2)
+            rec["answer_ok"] = bool(d <= 0.5 and a <= 0.2)
+        rec["far_accepted"] = res_far.accepted
+        rec["far_reason"] = res_far.reason
+        if res_far.T_world_query is not None:
+            d, a = pose_error(res_far.T_world_query, q.true_pose)
+            rec["far_correct"] = bool(res_far.accepted and d <= 0.5 and a <= 0.2)
+        out.append(rec)
+    return out
+
+
+def _ok(c: dict) -> bool:
+    return c["error_m"] <= 0.5 and c["error_rad"] <= 0.2
+
+
+def apply_rule(recs: list[dict], contender: float, ratio: float, min_fit: float
+               ) -> tuple[float, float]:
+    """Success and false rate when every query with a longer path is judged on it (the rule of
+    :meth:`mcsmatch.localisation.Localiser.localise` with ``far``), the others as recorded."""
+    acc = right = 0
+    for r in recs:
+        cs = r["candidates"]
+        if r["far_scans"] > r["path_scans"] and cs:
+            cont = sorted((c for c in cs if c["fit"] >= contender * cs[0]["fit"]),
+                          key=lambda c: -(c["chain"][0] if c["chain"][0] is not None else -1))
+            w = cont[0]
+            f = w["chain"][0] if w["chain"][0] is not None else float("nan")
+            second = cont[1]["chain"][0] if len(cont) > 1 else float("nan")
+            good = f >= min_fit and w["score"] >= 0 and not second >= ratio * f
+            acc += good
+            right += good and _ok(w)
+        else:
+            acc += r["accepted"]
+            right += r.get("correct", False)
+    return right / len(recs), (acc - right) / max(acc, 1)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("logs", nargs="+")
+    ap.add_argument("--map-every", type=int, default=10)
+    ap.add_argument("--far", type=float, default=48.0)
+    ap.add_argument("--far-scans", type=int, default=60)
+    ap.add_argument("--keep", type=int, default=4)
+    ap.add_argument("--out", default="results/localise_far")
+    ap.add_argument("--from-json", action="store_true", help="re-read the records in --out")
+    ap.add_argument("--rule", nargs=3, type=float, default=(0.85, 0.9, 0.3),
+                    metavar=("CONTENDER", "RATIO", "MIN_FIT"),
+                    help="path_scored_ratio, path_ambiguity_ratio, path_min_fit")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for log in a.logs:
+        name = Path(log).name.split(".")[0]
+        f = out / f"{name}_far.json"
+        if a.from_json:
+            recs = json.loads(f.read_text())
+        else:
+            print(f"localising {log} ...", file=sys.stderr, flush=True)
+            recs = collect(log, a.map_every, a.far, a.far_scans, a.keep)
+            f.write_text(json.dumps(recs))
+        base = (sum(r.get("correct", False) for r in recs) / len(recs),
+                1 - sum(r.get("correct", False) for r in recs)
+                / max(sum(r["accepted"] for r in recs), 1))
+        s, fr = apply_rule(recs, *a.rule)
+        print(f"{name}: path rules {base[0]:.3f} correct, {base[1]:.3f} false; judged on the "
+              f"longer path {s:.3f}, {fr:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
