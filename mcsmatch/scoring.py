@@ -216,7 +216,7 @@ class RangeImage:
     """
 
     __slots__ = ("points", "angles", "free_range", "surface", "max_range", "_start", "_span",
-                 "_uniform", "_step", "n_beams")
+                 "_uniform", "_step", "n_beams", "_windows")
 
     def __init__(self, scan: Scan) -> None:
         if not isinstance(scan, Scan):
@@ -240,6 +240,20 @@ class RangeImage:
                                              atol=1e-9))
         else:
             self._uniform = True
+        self._windows: dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+
+    def windows(self, w: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Per beam, the ``2 w + 1`` surfaces of its window ``(n, 2w+1)`` (beams past either end
+        of the scan repeat the end beam) and the smallest free range in it ``(n,)`` (NaN when
+        any beam of the window is unknown). Built once per ``w``."""
+        hit = self._windows.get(w)
+        if hit is None:
+            n = self.n_beams
+            cols = np.clip(np.arange(n)[:, None] + np.arange(-w, w + 1)[None, :], 0,
+                           max(n - 1, 0))
+            hit = self._windows[w] = (self.surface[cols], np.min(self.free_range[cols], axis=1)
+                                      if n else np.zeros(0))
+        return hit
 
     @property
     def n_valid(self) -> int:
@@ -261,7 +275,7 @@ class RangeImage:
             idx = np.clip(idx, 1, self.n_beams - 1)
             left = self.angles[idx - 1]
             idx = np.where(np.abs(a - left) <= np.abs(self.angles[idx] - a), idx - 1, idx)
-        idx = np.clip(idx, 0, self.n_beams - 1)
+        idx = np.minimum(np.maximum(idx, 0), self.n_beams - 1)
         return np.where(inside, idx, -1)
 
     def classify(self, pts: NDArray[np.float64], params: SensorModelParams) -> NDArray[np.int8]:
@@ -270,32 +284,36 @@ class RangeImage:
         Returns an int8 array of the points' leading shape with codes 0 hit, 1 conflict,
         2 occluded, 3 outside. O(points * (2 window + 1)).
         """
-        x, y = pts[..., 0], pts[..., 1]
+        return self.classify_xy(pts[..., 0], pts[..., 1], params)
+
+    def classify_xy(self, x: NDArray[np.float64], y: NDArray[np.float64],
+                    params: SensorModelParams) -> NDArray[np.int8]:
+        """:meth:`classify` of the points ``(x, y)`` (coordinate arrays of one shape).
+
+        A point is compared with the beams of its window (:meth:`windows`): a hit when one of
+        their surfaces lies within the tolerance, a conflict when every one of them saw free
+        space beyond it (the window's smallest free range minus the tolerance is beyond it:
+        the same test, rounding being monotonic), occluded when its own beam's surface is in
+        front of it.
+        """
         rho = np.hypot(x, y)
         idx = self.beam_of(np.arctan2(y, x))
-        code = np.full(rho.shape, _OUTSIDE, dtype=np.int8)
         ok = (idx >= 0) & (rho >= params.min_range) & (rho < self.max_range)
         if not np.any(ok):
-            return code
-        r = rho[ok]
-        j = idx[ok]
-        w = params.window
-        offsets = np.arange(-w, w + 1)
-        cols = np.clip(j[:, None] + offsets[None, :], 0, self.n_beams - 1)
-        tol = params.k * (params.sigma_0 + params.sigma_rel * r)
-        surf = self.surface[cols]                        # (m, 2w+1), NaN: nothing to hit
-        free = self.free_range[cols]                     # NaN: unknown beam
+            return np.full(rho.shape, _OUTSIDE, dtype=np.int8)
+        j = np.where(ok, idx, 0)
+        surf, free_min = self.windows(params.window)
+        tol = params.k * (params.sigma_0 + params.sigma_rel * rho)
         with np.errstate(invalid="ignore"):
-            hit = np.any(np.abs(surf - r[:, None]) <= tol[:, None], axis=1)
+            hit = np.any(np.abs(surf[j] - rho[..., None]) <= tol[..., None], axis=-1)
             # conflict: every neighbouring beam saw free space beyond the point (NaN -> False)
-            conflict = np.all(free - tol[:, None] > r[:, None], axis=1)
+            conflict = free_min[j] - tol > rho
             # occluded: the nearest beam's surface is in front of the point
-            occluded = self.free_range[j] + tol < r
-        sub = np.full(r.shape, _OUTSIDE, dtype=np.int8)
-        sub[occluded] = _OCCLUDED
-        sub[conflict & ~hit] = _CONFLICT
-        sub[hit] = _HIT
-        code[ok] = sub
+            occluded = self.free_range[j] + tol < rho
+        code = np.where(occluded, _OCCLUDED, _OUTSIDE).astype(np.int8)
+        code[conflict] = _CONFLICT
+        code[hit] = _HIT
+        code[~ok] = _OUTSIDE
         return code
 
 
@@ -337,9 +355,19 @@ def _inverse(poses: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.column_stack([-(c * x + s * y), s * x - c * y, -poses[:, 2]])
 
 
+def _transform_xy(points: NDArray[np.float64], poses: NDArray[np.float64]
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`_transform` as x and y coordinates, ``(P, m)`` each (the same arithmetic)."""
+    c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+    px, py = points[None, :, 0], points[None, :, 1]
+    return c * px - s * py + poses[:, 0:1], s * px + c * py + poses[:, 1:2]
+
+
 def _counts(codes: NDArray[np.int8]) -> NDArray[np.int64]:
     """``(P, 4)`` counts of each code per row of ``(P, m)`` codes."""
-    return np.stack([(codes == c).sum(axis=-1) for c in range(4)], axis=-1)
+    p, m = codes.shape
+    rows = np.arange(p, dtype=np.int64)[:, None] * 4
+    return np.bincount((rows + codes).ravel(), minlength=4 * p).reshape(p, 4)
 
 
 def _assemble(cq: NDArray[np.int64], cr: NDArray[np.int64], n_query: int, n_ref: int,
@@ -389,8 +417,8 @@ def score_alignments(ref: Scan | RangeImage, query: Scan | RangeImage,
     P = _poses_array(poses)
     if P.shape[0] == 0:
         return []
-    cq = _counts(R.classify(_transform(Q.points, P), params))           # query -> ref
-    cr = _counts(Q.classify(_transform(R.points, _inverse(P)), params))  # ref -> query
+    cq = _counts(R.classify_xy(*_transform_xy(Q.points, P), params))           # query -> ref
+    cr = _counts(Q.classify_xy(*_transform_xy(R.points, _inverse(P)), params))  # ref -> query
     return _assemble(cq, cr, Q.n_valid, R.n_valid, min(Q.n_valid, R.n_valid), params)
 
 
@@ -479,12 +507,12 @@ def score_views(views: Sequence[tuple[Scan | RangeImage, Pose2D]], query: Scan |
             T_place_view = Pose2D.from_xytheta(T_place_view)
         T_view_query = T_place_view.inv() @ T_place_query
         P = np.array([T_view_query.as_xytheta()])
-        c = V.classify(_transform(Q.points, P), params)[0]
+        c = V.classify_xy(*_transform_xy(Q.points, P), params)[0]
         if codes_q is None:
             codes_q = c
         else:  # precedence: hit < conflict < occluded < outside (smaller code wins)
             codes_q = np.minimum(codes_q, c)
-        cr += _counts(Q.classify(_transform(V.points, _inverse(P)), params))[0]
+        cr += _counts(Q.classify_xy(*_transform_xy(V.points, _inverse(P)), params))[0]
         n_ref += V.n_valid
     cq = _counts(codes_q[None, :])
     # the floor uses the query's size: a 360° place has about twice a single scan's beams

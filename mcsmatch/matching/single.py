@@ -46,6 +46,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, ClassVar
 
 import numpy as np
@@ -211,22 +212,87 @@ class SingleParams:
 # anchors and the per-feature-set index (cached: a global map is indexed once)
 
 
-@dataclass(eq=False)
 class _Index:
-    kinds: NDArray[np.int64]  # (A,)
-    frames: NDArray[np.float64]  # (A, 3)
-    shape: NDArray[np.float64]  # (A,)
-    scaled: NDArray[np.float64]  # (A, 3) descriptor in KD-tree units
-    oriented_row: NDArray[np.int64]  # (A,) row in features.oriented, -1 for pairs
-    trees: dict[int, Any]  # kind -> (cKDTree, anchor indices)
-    point_tree: Any
-    line_tree: Any
-    line_sample_alpha: NDArray[np.float64]
-    scan_tree: Any
-    scan_points: NDArray[np.float64]
-    pair_point: NDArray[np.int64]  # (A,) the point of a pair / line-point anchor, else -1
-    source_line: NDArray[np.int64]  # (A,) the (first) line of a line anchor, else -1
-    grids: dict[str, _Grid] | None = None  # "points", "lines", "scan" for large refs
+    """A feature set's anchors (eager) and its look-up structures (built on first use).
+
+    The anchors (kinds, frames, descriptors) are needed on both sides of a match; the
+    KD-trees and rasters only when the set is the ref. A query's index therefore builds none
+    of them (about half of its cost), and a map builds each once (the index is cached).
+    """
+
+    def __init__(self, fs: FeatureSet, p: SingleParams, kinds, frames, shape, scaled,
+                 oriented_row, pair_point, source_line) -> None:
+        self._fs, self._p = fs, p
+        self.kinds: NDArray[np.int64] = kinds  # (A,)
+        self.frames: NDArray[np.float64] = frames  # (A, 3)
+        self.shape: NDArray[np.float64] = shape  # (A,)
+        self.scaled: NDArray[np.float64] = scaled  # (A, 3) descriptor in KD-tree units
+        self.oriented_row: NDArray[np.int64] = oriented_row  # (A,) row in features.oriented
+        self.pair_point: NDArray[np.int64] = pair_point  # (A,) point of a pair / line-point
+        self.source_line: NDArray[np.int64] = source_line  # (A,) (first) line of a line anchor
+        #: kind -> anchor indices of that kind
+        self.selections: dict[int, NDArray[np.int64]] = {
+            kind: np.flatnonzero(kinds == kind) for kind in np.unique(kinds).tolist()}
+        o = fs.oriented
+        self.scan_points: NDArray[np.float64] = o.scan_points if o is not None \
+            else np.zeros((0, 2))
+
+    @cached_property
+    def trees(self) -> dict[int, Any]:
+        """kind -> (cKDTree of the scaled descriptors, anchor indices)."""
+        from scipy.spatial import cKDTree
+
+        return {kind: (cKDTree(self.scaled[sel]), sel) for kind, sel in self.selections.items()}
+
+    @cached_property
+    def point_tree(self) -> Any:
+        from scipy.spatial import cKDTree
+
+        return cKDTree(self._fs.points) if self._fs.n_points else None
+
+    @cached_property
+    def _line_samples(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Points every <= 0.25 m along each line (end points included) and their lines' angle."""
+        fs = self._fs
+        if not fs.n_lines:
+            return np.zeros((0, 2)), np.zeros(0)
+        samples, alphas = [], []
+        for (a, b), alpha in zip(fs.line_endpoints, fs.line_alpha, strict=True):
+            m = max(2, int(math.ceil(float(np.hypot(*(b - a))) / 0.25)) + 1)
+            t = np.linspace(0.0, 1.0, m)[:, None]
+            samples.append(a + t * (b - a))
+            alphas.append(np.full(m, alpha))
+        return np.concatenate(samples), np.concatenate(alphas)
+
+    @cached_property
+    def line_tree(self) -> Any:
+        from scipy.spatial import cKDTree
+
+        return cKDTree(self._line_samples[0]) if self._fs.n_lines else None
+
+    @property
+    def line_sample_alpha(self) -> NDArray[np.float64]:
+        return self._line_samples[1]
+
+    @cached_property
+    def scan_tree(self) -> Any:
+        from scipy.spatial import cKDTree
+
+        return cKDTree(self.scan_points) if self.scan_points.shape[0] else None
+
+    @cached_property
+    def grids(self) -> dict[str, _Grid] | None:
+        """``"scan"``, ``"points"``, ``"lines"`` rasters for a large ref (a map), else None."""
+        if self.scan_points.shape[0] <= _GRID_MIN_READINGS:
+            return None
+        fs = self._fs
+        margin = 4.0 * self._p.score_sigma + 1.0
+        grids = {"scan": _Grid(self.scan_points, _GRID_RES, margin)}
+        if fs.n_points:
+            grids["points"] = _Grid(fs.points, _GRID_RES, margin)
+        if fs.n_lines:
+            grids["lines"] = _Grid(self._line_samples[0], _GRID_RES, margin)
+        return grids
 
 
 class _Grid:
@@ -256,6 +322,7 @@ class _Grid:
         dist, (ix, iy) = distance_transform_edt(occupied, sampling=res, return_indices=True)
         self.dist = dist.astype(np.float32)
         self.nearest = owner[ix, iy]
+        self._derived: dict[Any, NDArray[Any]] = {}
 
     def _cells(self, pts: NDArray[np.float64]) -> NDArray[np.int64]:
         return np.floor((pts - self.lo) / self.res + 0.5).astype(np.int64)
@@ -268,6 +335,50 @@ class _Grid:
         cx, cy = np.where(inside, c[:, 0], 0), np.where(inside, c[:, 1], 0)
         d = np.where(inside, self.dist[cx, cy], np.inf)
         return d, np.where(inside, self.nearest[cx, cy], -1)
+
+    def flat_cells(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.int64]:
+        """Flat indices into a :meth:`derived` raster of the points ``(x, y)`` (any shape).
+
+        The cells :meth:`lookup` computes, shifted by the derived rasters' one-cell pad; a
+        point outside the raster lands in the pad (clipped), which holds the "far" value. One
+        gather instead of :meth:`lookup`'s bounds masks: the same answers, a third of the work.
+        """
+        n0, n1 = self.shape
+        cx = np.floor((x - self.lo[0]) / self.res + 0.5).astype(np.int64)
+        cy = np.floor((y - self.lo[1]) / self.res + 0.5).astype(np.int64)
+        cx += 1
+        cy += 1
+        np.clip(cx, 0, n0 + 1, out=cx)
+        np.clip(cy, 0, n1 + 1, out=cy)
+        cx *= n1 + 2
+        cx += cy
+        return cx
+
+    def derived(self, key: Any, make: Any, fill: Any) -> NDArray[Any]:
+        """A per-cell raster ``make()`` (of :attr:`shape`), padded by one cell of ``fill`` on
+        every side and flattened for :meth:`flat_cells`; built once per ``key``."""
+        hit = self._derived.get(key)
+        if hit is None:
+            v = np.asarray(make())
+            hit = np.full((self.shape[0] + 2, self.shape[1] + 2), fill, dtype=v.dtype)
+            hit[1:-1, 1:-1] = v
+            hit = self._derived[key] = hit.ravel()
+        return hit
+
+    def within(self, d_max: float) -> NDArray[np.bool_]:
+        """:meth:`derived` raster of "a ref point lies nearer than ``d_max``" (the comparison
+        :func:`_count_verified`'s look-ups make: the float32 distance against ``d_max``)."""
+        return self.derived(("within", type(d_max), d_max), lambda: self.dist < d_max, False)
+
+    def likelihood(self, sigma: float) -> NDArray[np.float32]:
+        """:meth:`derived` raster of :func:`_sensor_score`'s per-reading term (float32, as the
+        look-up computes it: 0 beyond ``4 sigma``)."""
+        def make():
+            d = np.where(self.dist < 4.0 * sigma, self.dist, np.inf)
+            return np.where(np.isfinite(d), np.exp(-0.5 * (np.minimum(d, 4 * sigma) / sigma)
+                                                   ** 2), 0.0)
+
+        return self.derived(("likelihood", type(sigma), sigma), make, 0.0)
 
 
 #: A ref with more raw readings than this (a map, not a scan) gets rasters (:class:`_Grid`).
@@ -369,8 +480,6 @@ def _line_anchors(fs: FeatureSet, p: SingleParams):
 
 
 def _build_index(fs: FeatureSet, p: SingleParams) -> _Index:
-    from scipy.spatial import cKDTree
-
     kinds, frames, shape, ctx, orow = [], [], [], [], []
     o = fs.oriented
     if o is not None and len(o):
@@ -415,35 +524,8 @@ def _build_index(fs: FeatureSet, p: SingleParams) -> _Index:
     scale = np.array(p.descriptor_scale)[base] if k_arr.size else np.zeros((0, 2))
     scaled = np.column_stack([s_arr / scale[:, 0], c_arr / scale[:, 1:2]]) if k_arr.size \
         else np.zeros((0, 3))
-    trees = {}
-    for kind in np.unique(k_arr).tolist():
-        sel = np.flatnonzero(k_arr == kind)
-        trees[kind] = (cKDTree(scaled[sel]), sel)
-    point_tree = cKDTree(fs.points) if fs.n_points else None
-    line_tree, sample_alpha = None, np.zeros(0)
-    if fs.n_lines:
-        samples, alphas = [], []
-        for (a, b), alpha in zip(fs.line_endpoints, fs.line_alpha, strict=True):
-            m = max(2, int(math.ceil(float(np.hypot(*(b - a))) / 0.25)) + 1)
-            t = np.linspace(0.0, 1.0, m)[:, None]
-            samples.append(a + t * (b - a))
-            alphas.append(np.full(m, alpha))
-        line_samples = np.concatenate(samples)
-        line_tree = cKDTree(line_samples)
-        sample_alpha = np.concatenate(alphas)
-    scan_pts = o.scan_points if o is not None else np.zeros((0, 2))
-    scan_tree = cKDTree(scan_pts) if scan_pts.shape[0] else None
-    grids = None
-    if scan_pts.shape[0] > _GRID_MIN_READINGS:
-        margin = 4.0 * p.score_sigma + 1.0
-        grids = {"scan": _Grid(scan_pts, _GRID_RES, margin)}
-        if fs.n_points:
-            grids["points"] = _Grid(fs.points, _GRID_RES, margin)
-        if fs.n_lines:
-            grids["lines"] = _Grid(line_samples, _GRID_RES, margin)
-    return _Index(k_arr, f_arr, s_arr, scaled, o_arr, trees, point_tree, line_tree,
-                  sample_alpha, scan_tree, scan_pts, np.concatenate(pair_point),
-                  np.concatenate(src_line), grids)
+    return _Index(fs, p, k_arr, f_arr, s_arr, scaled, o_arr, np.concatenate(pair_point),
+                  np.concatenate(src_line))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -510,30 +592,47 @@ def _apply(poses: NDArray[np.float64], pts: NDArray[np.float64]) -> NDArray[np.f
     return np.stack([x, y], axis=-1)
 
 
+def _apply_xy(poses: NDArray[np.float64], pts: NDArray[np.float64]
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`_apply` without the stacking: the x and y coordinates, ``(H, K)`` each (the same
+    arithmetic, so the same values)."""
+    c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+    x = c * pts[None, :, 0] - s * pts[None, :, 1] + poses[:, 0:1]
+    y = s * pts[None, :, 0] + c * pts[None, :, 1] + poses[:, 1:2]
+    return x, y
+
+
 def _count_verified(ref: _Index, query: FeatureSet, poses: NDArray[np.float64],
                     acc: AcceptanceParams) -> NDArray[np.int64]:
-    """Fast verification count per pose (module docstring, step 3). O(H (P + L) log)."""
+    """Fast verification count per pose (module docstring, step 3). O(H (P + L) log).
+
+    Against a ref with rasters (a map) each look-up is one gather from a raster of the answer
+    (:meth:`_Grid.within`; the line's angle from :meth:`_Grid.derived`): O(H (P + L)).
+    """
     h = poses.shape[0]
     count = np.zeros(h, dtype=np.int64)
     if h == 0:
         return count
     grids = ref.grids or {}
-    if ref.point_tree is not None and query.n_points:
+    if query.n_points and "points" in grids:
+        g = grids["points"]
+        count += g.within(acc.d_max)[g.flat_cells(*_apply_xy(poses, query.points))].sum(axis=1)
+    elif ref.point_tree is not None and query.n_points:
         q = _apply(poses, query.points).reshape(-1, 2)
-        if "points" in grids:
-            d, _ = grids["points"].lookup(q)
-            d = np.where(d < acc.d_max, d, np.inf)
-        else:
-            d, _ = ref.point_tree.query(q, k=1, distance_upper_bound=acc.d_max)
+        d, _ = ref.point_tree.query(q, k=1, distance_upper_bound=acc.d_max)
         count += np.isfinite(d).reshape(h, -1).sum(axis=1)
-    if ref.line_tree is not None and query.n_lines:
+    if query.n_lines and "lines" in grids:
+        g = grids["lines"]
+        flat = g.flat_cells(*_apply_xy(poses, query.line_endpoints.mean(axis=1)))
+        ok = g.within(acc.d_max)[flat]
+        alpha = g.derived("alpha", lambda: ref.line_sample_alpha[g.nearest], 0.0)[flat]
+        alpha_q = query.line_alpha[None, :] + poses[:, 2:3]
+        ok &= np.abs(wrap_angle(alpha - alpha_q)) < acc.line_angle_tolerance
+        count += ok.sum(axis=1)
+    elif ref.line_tree is not None and query.n_lines:
         mid = query.line_endpoints.mean(axis=1)
         q = _apply(poses, mid).reshape(-1, 2)
-        if "lines" in grids:
-            d, j = grids["lines"].lookup(q)
-            d = np.where(d < acc.d_max, d, np.inf)
-        else:
-            d, j = ref.line_tree.query(q, k=1, distance_upper_bound=acc.d_max)
+        d, j = ref.line_tree.query(q, k=1, distance_upper_bound=acc.d_max)
         ok = np.isfinite(d)
         jj = np.where(ok, j, 0)
         alpha_q = (query.line_alpha[None, :] + poses[:, 2:3]).reshape(-1)
@@ -546,15 +645,18 @@ def _count_verified(ref: _Index, query: FeatureSet, poses: NDArray[np.float64],
 
 def _sensor_score(ref: _Index, query_pts: NDArray[np.float64], poses: NDArray[np.float64],
                   sigma: float) -> NDArray[np.float64]:
-    """Likelihood-field score in [0, 1] per pose (module docstring, step 4); NaN without data."""
+    """Likelihood-field score in [0, 1] per pose (module docstring, step 4); NaN without data.
+
+    Against a ref with rasters, one gather per reading from the raster of the terms
+    (:meth:`_Grid.likelihood`, float32 as the look-up computed them).
+    """
     if ref.scan_tree is None or query_pts.shape[0] == 0 or poses.shape[0] == 0:
         return np.full(poses.shape[0], np.nan)
-    q = _apply(poses, query_pts).reshape(-1, 2)
     if ref.grids is not None:
-        d, _ = ref.grids["scan"].lookup(q)
-        d = np.where(d < 4.0 * sigma, d, np.inf)
-    else:
-        d, _ = ref.scan_tree.query(q, k=1, distance_upper_bound=4.0 * sigma)
+        g = ref.grids["scan"]
+        return g.likelihood(sigma)[g.flat_cells(*_apply_xy(poses, query_pts))].mean(axis=1)
+    q = _apply(poses, query_pts).reshape(-1, 2)
+    d, _ = ref.scan_tree.query(q, k=1, distance_upper_bound=4.0 * sigma)
     lik = np.where(np.isfinite(d), np.exp(-0.5 * (np.minimum(d, 4 * sigma) / sigma) ** 2), 0.0)
     return lik.reshape(poses.shape[0], -1).mean(axis=1)
 
@@ -574,7 +676,7 @@ def _candidates_by_descriptor(ri: _Index, qi: _Index, p: SingleParams
     dist, ra, qa = [], [], []
     n_q = max(qi.kinds.size, 1)
     per_query = max(4, int(math.ceil(2.0 * p.max_hypotheses / n_q)))
-    for kind, (_qtree, qsel) in qi.trees.items():
+    for kind, qsel in qi.selections.items():
         if kind not in ri.trees:
             continue
         rtree, rsel = ri.trees[kind]
@@ -881,14 +983,25 @@ class SingleMatcher(BaseMatcher):
 def _distinct_best(hyps: Hypotheses, comb: NDArray[np.float64], d_max: float,
                    k: int = 3) -> list[int]:
     """The ``k`` best hypotheses by ``comb`` that differ by more than ``d_max`` or 0.05 rad
-    (near-copies of one pose verify the same pairs)."""
+    (near-copies of one pose verify the same pairs).
+
+    Greedy in ``comb`` order; each pick rules out, in one vectorised test over all hypotheses,
+    those within ``d_max`` and 0.05 rad of it. O(k H).
+    """
+    order = np.argsort(-comb, kind="stable")
+    poses = hyps.poses[order]
+    free = np.ones(order.size, dtype=bool)
     chosen: list[int] = []
-    for i in np.argsort(-comb, kind="stable").tolist():
-        if len(chosen) == k:
+    at = 0
+    while len(chosen) < k:
+        rest = np.flatnonzero(free[at:])
+        if not rest.size:
             break
-        if all(np.hypot(*(hyps.poses[i, :2] - hyps.poses[j, :2])) > d_max
-               or abs(wrap_angle(hyps.poses[i, 2] - hyps.poses[j, 2])) > 0.05 for j in chosen):
-            chosen.append(i)
+        i = at + int(rest[0])
+        chosen.append(int(order[i]))
+        free &= ((np.hypot(poses[:, 0] - poses[i, 0], poses[:, 1] - poses[i, 1]) > d_max)
+                 | (np.abs(wrap_angle(poses[:, 2] - poses[i, 2])) > 0.05))
+        at = i + 1
     return chosen
 
 
