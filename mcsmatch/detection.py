@@ -1500,8 +1500,8 @@ def plot_precision_recall(ax, evaluation: DetectionEvaluation, *,
         # an open ring drawn last, so that the default threshold's square at the same point
         # (no false positive above it either) does not hide it
         ax.plot([s["recall_at_zero_fp"]], [1.0], "o", mfc="none", mec="C3", ms=12, mew=2,
-                zorder=4, label=f"zero false positives: recall {s['recall_at_zero_fp']:.3f} "
-                      f"(score >= {s['threshold_at_zero_fp']:.1f})")
+                zorder=4, label=f"per scan, zero false positives: recall "
+                f"{s['recall_at_zero_fp']:.3f} (score >= {s['threshold_at_zero_fp']:.1f})")
     if s["recall"] is not None and s["precision"] is not None:
         ax.plot([s["recall"]], [s["precision"]], "s", color="C2",
                 label=f"default threshold {s['threshold']:.0f}: recall {s['recall']:.3f}, "

@@ -521,3 +521,28 @@ def test_tracking_adds_what_a_neighbouring_view_settles_and_nothing_it_contradic
     assert track_detections(dets, no, poses, DB, window=2)[0] == []
     with pytest.raises(ScanError):
         track_detections(dets, explains[:2], poses, DB)
+
+
+@pytest.mark.slow
+def test_tracking_settles_a_pillar_one_view_cannot_on_the_corridor():
+    # seed 5's corridor, scans 50-80 every 5th (the CLI's --every 5 views, 1 m apart): the
+    # pillar (object 10) at scans 60 and 70 is not claimed in its own scan (at 60 one side
+    # hidden and no corner seen; at 70 a bin within the margin), while scan 65 reports it;
+    # tracking over two views either side adds both, with their own scores, and no false
+    # positive at the default threshold
+    from mcsmatch.errors import ScanError
+
+    world = object_world(seed=5)
+    scans = simulate_run(seed=5, world=world, n_scans=81).scans[50:81:5]
+    with pytest.raises(ScanError, match="track_window"):
+        evaluate_detection(scans, world, track_window=-1)
+    ev = evaluate_detection(scans, world, track_window=2)
+    rows = {(t["scan"], t["object"]): t for t in ev.truth}
+    tracked = {(t["scan"], t["object"]): t for t in ev.tracked.truth}
+    for k in (2, 4):                                     # scans 60 and 70
+        assert rows[(k, 10)]["model"] == "pillar" and rows[(k, 10)]["score"] is None
+        assert tracked[(k, 10)]["score"] >= DetectionParams().min_score
+    assert rows[(3, 10)]["score"] is not None            # scan 65 reports it
+    s, t = ev.summary(), ev.tracked.summary()
+    assert t["detected"] > s["detected"] and t["false_positives"] == 0
+    assert t["objects"] == s["objects"]
