@@ -1,4 +1,4 @@
-"""Build the optional compiled clique kernel (everything else is in pyproject.toml).
+"""Build the optional compiled kernels (everything else is in pyproject.toml).
 
 ``mcsmatch.clique._kernel`` is a plain C extension (no dependency beyond the Python headers).
 It is optional: when it cannot be built (no C compiler), the install goes on and
@@ -14,6 +14,13 @@ setup(
             sources=["mcsmatch/clique/_kernel.c"],
             extra_compile_args=["-O3", "-std=c99"],
             optional=True,
-        )
+        ),
+        # the single matcher's raster look-ups (issue 11); numpy gives the same answers without
+        Extension(
+            "mcsmatch.matching._raster",
+            sources=["mcsmatch/matching/_raster.c"],
+            extra_compile_args=["-O3", "-std=c99"],
+            optional=True,
+        ),
     ]
 )

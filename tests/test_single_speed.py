@@ -8,6 +8,7 @@ the greedy loop of ``_distinct_best``. Equality is exact (``array_equal``), not 
 import numpy as np
 import pytest
 
+import mcsmatch.matching.single as single_mod
 from mcsmatch.extraction import extract_features
 from mcsmatch.geometry import wrap_angle
 from mcsmatch.localisation import GlobalMap
@@ -82,7 +83,17 @@ def _poses(gmap, truth, rng, n=600):
     return np.vstack([spread, near, far])
 
 
-def test_raster_fast_paths_equal_the_lookups(sim_map):
+@pytest.fixture(params=["numpy", "compiled"])
+def kernel(request, monkeypatch):
+    """Run a test with the numpy look-ups and with the compiled ones (``_raster.c``)."""
+    if request.param == "numpy":
+        monkeypatch.setattr(single_mod, "_native", None)
+    elif single_mod._native is None:
+        pytest.skip("mcsmatch.matching._raster is not built (no C compiler at install)")
+    return request.param
+
+
+def test_raster_fast_paths_equal_the_lookups(sim_map, kernel):
     run, gmap = sim_map
     p, acc = SingleParams(), AcceptanceParams()
     ri = _index(gmap.world, p)
@@ -141,3 +152,29 @@ def test_a_query_index_builds_no_trees_until_it_is_a_ref(sim_map):
     assert {"trees", "point_tree", "scan_tree"} <= set(vars(qi))
     assert bool(r1) and bool(r2)
     assert r1.T_ref_query.isclose(r2.T_ref_query.inv(), atol=0.05, atol_theta=0.02)
+
+
+def test_compiled_cells_equal_the_numpy_cells(sim_map):
+    """The C loop's cells, counts and gathered values are numpy's, to the bit."""
+    if single_mod._native is None:
+        pytest.skip("mcsmatch.matching._raster is not built (no C compiler at install)")
+    run, gmap = sim_map
+    ri = _index(gmap.world, SingleParams())
+    rng = np.random.default_rng(5)
+    query = extract_features(run.scans[40], oriented=True)
+    poses = _poses(gmap, np.array(run.scans[40].true_pose.as_xytheta()), rng, n=300)[:-3]
+    # points on cell boundaries (half-cell offsets from the raster's origin) and random ones
+    g = ri.grids["scan"]
+    edge = g.lo + g.res * (rng.integers(-5, 40, (50, 2)) + 0.5)
+    for pts in (query.points, query.oriented.scan_points, edge):
+        for g in ri.grids.values():
+            fast = g.cells_of(poses, pts)
+            slow = g.flat_cells(*single_mod._apply_xy(poses, pts))
+            assert np.array_equal(fast, slow)
+            mask = g.within(0.3)
+            assert np.array_equal(g.count(mask, poses, pts), mask[slow].sum(axis=1))
+            lik = g.likelihood(0.1)
+            assert np.array_equal(g.gather(lik, poses, pts), lik[slow])
+    with pytest.raises(ValueError):
+        single_mod._native.count(*g._args(poses, pts), np.zeros(3, bool),
+                                 np.empty(poses.shape[0], np.int64))

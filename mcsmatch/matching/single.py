@@ -60,6 +60,11 @@ from .base import AcceptanceParams, BaseMatcher, MatchResult, position_constrain
 from .protocol import Candidates, Hypothesis
 from .registry import register_matcher
 
+try:  # the compiled raster look-ups (_raster.c); numpy gives the same answers without them
+    from . import _raster as _native
+except ImportError:  # pragma: no cover - exercised by switching it off in the tests
+    _native = None
+
 __all__ = ["SingleParams", "SingleMatcher", "Hypotheses", "PAIR_KIND", "anchor_votes"]
 
 #: Anchor kind of a point pair (after the three :class:`~mcsmatch.features.OrientedKind`).
@@ -354,6 +359,40 @@ class _Grid:
         cx += cy
         return cx
 
+    def _args(self, poses: NDArray[np.float64], pts: NDArray[np.float64]) -> tuple:
+        poses = np.ascontiguousarray(poses, dtype=np.float64)
+        return (np.ascontiguousarray(pts, dtype=np.float64), poses, np.cos(poses[:, 2]),
+                np.sin(poses[:, 2]), float(self.lo[0]), float(self.lo[1]), float(self.res),
+                int(self.shape[0]), int(self.shape[1]))
+
+    def cells_of(self, poses: NDArray[np.float64], pts: NDArray[np.float64]
+                 ) -> NDArray[np.int64]:
+        """``(H, K)`` :meth:`flat_cells` of the points ``(K, 2)`` under each pose ``(H, 3)``
+        (compiled when :mod:`._raster` is built: one pass, the same cells)."""
+        if _native is None or not poses.shape[0] or not pts.shape[0]:
+            return self.flat_cells(*_apply_xy(poses, pts))
+        out = np.empty((poses.shape[0], pts.shape[0]), dtype=np.int64)
+        _native.cells(*self._args(poses, pts), out)
+        return out
+
+    def count(self, mask: NDArray[np.bool_], poses: NDArray[np.float64],
+              pts: NDArray[np.float64]) -> NDArray[np.int64]:
+        """``(H,)``: per pose, the points whose cell is set in the :meth:`derived` ``mask``."""
+        if _native is None or not poses.shape[0] or not pts.shape[0]:
+            return mask[self.flat_cells(*_apply_xy(poses, pts))].sum(axis=1)
+        out = np.empty(poses.shape[0], dtype=np.int64)
+        _native.count(*self._args(poses, pts), mask, out)
+        return out
+
+    def gather(self, values: NDArray[np.float32], poses: NDArray[np.float64],
+               pts: NDArray[np.float64]) -> NDArray[np.float32]:
+        """``(H, K)``: the float32 :meth:`derived` raster ``values`` at each moved point."""
+        if _native is None or not poses.shape[0] or not pts.shape[0]:
+            return values[self.flat_cells(*_apply_xy(poses, pts))]
+        out = np.empty((poses.shape[0], pts.shape[0]), dtype=np.float32)
+        _native.gather_f32(*self._args(poses, pts), values, out)
+        return out
+
     def derived(self, key: Any, make: Any, fill: Any) -> NDArray[Any]:
         """A per-cell raster ``make()`` (of :attr:`shape`), padded by one cell of ``fill`` on
         every side and flattened for :meth:`flat_cells`; built once per ``key``."""
@@ -616,14 +655,14 @@ def _count_verified(ref: _Index, query: FeatureSet, poses: NDArray[np.float64],
     grids = ref.grids or {}
     if query.n_points and "points" in grids:
         g = grids["points"]
-        count += g.within(acc.d_max)[g.flat_cells(*_apply_xy(poses, query.points))].sum(axis=1)
+        count += g.count(g.within(acc.d_max), poses, query.points)
     elif ref.point_tree is not None and query.n_points:
         q = _apply(poses, query.points).reshape(-1, 2)
         d, _ = ref.point_tree.query(q, k=1, distance_upper_bound=acc.d_max)
         count += np.isfinite(d).reshape(h, -1).sum(axis=1)
     if query.n_lines and "lines" in grids:
         g = grids["lines"]
-        flat = g.flat_cells(*_apply_xy(poses, query.line_endpoints.mean(axis=1)))
+        flat = g.cells_of(poses, query.line_endpoints.mean(axis=1))
         ok = g.within(acc.d_max)[flat]
         alpha = g.derived("alpha", lambda: ref.line_sample_alpha[g.nearest], 0.0)[flat]
         alpha_q = query.line_alpha[None, :] + poses[:, 2:3]
@@ -654,7 +693,7 @@ def _sensor_score(ref: _Index, query_pts: NDArray[np.float64], poses: NDArray[np
         return np.full(poses.shape[0], np.nan)
     if ref.grids is not None:
         g = ref.grids["scan"]
-        return g.likelihood(sigma)[g.flat_cells(*_apply_xy(poses, query_pts))].mean(axis=1)
+        return g.gather(g.likelihood(sigma), poses, query_pts).mean(axis=1)
     q = _apply(poses, query_pts).reshape(-1, 2)
     d, _ = ref.scan_tree.query(q, k=1, distance_upper_bound=4.0 * sigma)
     lik = np.where(np.isfinite(d), np.exp(-0.5 * (np.minimum(d, 4 * sigma) / sigma) ** 2), 0.0)
@@ -837,7 +876,8 @@ class SingleMatcher(BaseMatcher):
             capped = True
         elif p.n_subsamples and query.oriented is not None and poses.shape[0]:
             comb = verified + p.score_weight * np.nan_to_num(score, nan=0.0)
-            cand = [int(i) for i in np.argsort(-comb, kind="stable") if kinds[i] < PAIR_KIND]
+            by_comb = np.argsort(-comb, kind="stable")
+            cand = by_comb[kinds[by_comb] < PAIR_KIND].tolist()
             rng = np.random.default_rng(p.seed)
             new_poses, new_r, new_q = [], [], []
             for i in cand[:p.n_refine]:
