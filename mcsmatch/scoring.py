@@ -37,9 +37,13 @@ The floor on ``D`` keeps a pose that overlaps the other scan on a handful of bea
 as high as one that explains half the scan. With the defaults a perfect match scores
 ``log(0.8 / 0.2) = 1.386``; a pose with as many conflicts as hits scores 0.
 
-This module is pure numpy: one candidate costs about 0.25 ms at 361 beams with both scans
-prepared, 0.35-0.45 ms from raw scans (``benchmarks/bench_scoring.py``, medians on the shared
-2-core machine). Prepare each scan once with :class:`RangeImage` when it is scored many times.
+The classification of the endpoints runs in a small C loop (``mcsmatch/_sensor.c``, built at
+install like the clique kernel) when it is built and in numpy otherwise, with the same codes
+(``tests/test_scoring_speed.py``); the ranges, bearings and beam indices are numpy's either way.
+One candidate at 361 beams with both scans prepared costs about 0.11 ms compiled and 0.19 ms in
+numpy (0.30-0.35 ms before the per-beam windows were precomputed; CSAIL scans, the shared
+2-core machine under load). Prepare each scan once with :class:`RangeImage` when it is scored
+many times.
 """
 
 from __future__ import annotations
@@ -54,6 +58,11 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import ScanError
 from .geometry import Pose2D
 from .scan import Scan
+
+try:  # the compiled classification (_sensor.c); numpy gives the same codes without it
+    import mcsmatch._sensor as _native
+except ImportError:  # pragma: no cover - exercised by switching it off in the tests
+    _native = None
 
 __all__ = [
     "SensorModelParams",
@@ -294,10 +303,20 @@ class RangeImage:
         their surfaces lies within the tolerance, a conflict when every one of them saw free
         space beyond it (the window's smallest free range minus the tolerance is beyond it:
         the same test, rounding being monotonic), occluded when its own beam's surface is in
-        front of it.
+        front of it. In C (``mcsmatch/_sensor.c``) after the numpy ranges and beams when it is
+        built: the same codes.
         """
         rho = np.hypot(x, y)
         idx = self.beam_of(np.arctan2(y, x))
+        if (_native is not None and rho.size and self.n_beams
+                and self.free_range.dtype == np.float64 and self.surface.dtype == np.float64):
+            surf, free_min = self.windows(params.window)
+            code = np.empty(rho.shape, dtype=np.int8)
+            _native.classify(np.ascontiguousarray(rho), np.ascontiguousarray(idx), surf,
+                             free_min, self.free_range, int(params.window),
+                             float(params.min_range), float(self.max_range), float(params.k),
+                             float(params.sigma_0), float(params.sigma_rel), code)
+            return code
         ok = (idx >= 0) & (rho >= params.min_range) & (rho < self.max_range)
         if not np.any(ok):
             return np.full(rho.shape, _OUTSIDE, dtype=np.int8)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import mcsmatch.scoring as scoring_mod
 from mcsmatch.cli._common import load_scans
 from mcsmatch.scan import Scan
 from mcsmatch.scoring import RangeImage, SensorModelParams, _counts, _transform, score_alignments
@@ -60,9 +61,19 @@ def _scans():
     return out
 
 
+@pytest.fixture(params=["numpy", "compiled"])
+def kernel(request, monkeypatch):
+    """Run a test with the numpy classification and with the compiled one (``_sensor.c``)."""
+    if request.param == "numpy":
+        monkeypatch.setattr(scoring_mod, "_native", None)
+    elif scoring_mod._native is None:
+        pytest.skip("mcsmatch._sensor is not built (no C compiler at install)")
+    return request.param
+
+
 @pytest.mark.parametrize("params", [SensorModelParams(), SensorModelParams(window=0),
                                     SensorModelParams(window=3, k=1.0, min_range=0.5)])
-def test_classify_equals_the_reference(params):
+def test_classify_equals_the_reference(params, kernel):
     rng = np.random.default_rng(7)
     for scan in _scans():
         img = RangeImage(scan)
@@ -78,7 +89,7 @@ def test_classify_equals_the_reference(params):
 
 
 @pytest.mark.slow
-def test_scores_on_a_real_log_equal_the_reference_counts():
+def test_scores_on_a_real_log_equal_the_reference_counts(kernel):
     """CSAIL scans against their neighbours: each score's counts from the reference codes."""
     scans = load_scans("../shared/datasets/carmen/csail-corrected.log.gz")[:60:3]
     p = SensorModelParams()
@@ -92,3 +103,17 @@ def test_scores_on_a_real_log_equal_the_reference_counts():
             q = _transform(Q.points, xyt[None, :])[0]
             cq = _counts_reference(_classify_reference(R, q, p))
             assert (s.hits_query, s.conflicts_query) == (cq[0], cq[1])
+
+
+def test_compiled_classify_rejects_inconsistent_arrays():
+    if scoring_mod._native is None:
+        pytest.skip("mcsmatch._sensor is not built (no C compiler at install)")
+    img = RangeImage(Scan.from_fov([2.0] * 9, fov=1.0))
+    surf, free_min = img.windows(1)
+    rho, idx = np.ones(4), np.zeros(4, dtype=np.int64)
+    with pytest.raises(ValueError):
+        scoring_mod._native.classify(rho, idx, surf, free_min[:-1], img.free_range, 1, 0.1,
+                                     10.0, 2.0, 0.05, 0.01, np.empty(4, np.int8))
+    with pytest.raises(TypeError):
+        scoring_mod._native.classify(rho, idx, surf, free_min, img.free_range, 1, 0.1, 10.0,
+                                     2.0, 0.05, 0.01, np.empty(4, np.int64))

@@ -39,6 +39,15 @@ between a ref feature and a query feature gives the relative pose
 Complexity: O(A log A) for ``A`` anchors (KD-trees, cached per feature set: a global map is
 indexed once), then O(H (P + L) log) for ``H <= max_hypotheses`` hypotheses of ``P`` points and
 ``L`` lines, plus O(n_scored * n_score_points log n) for the score.
+
+Speed (issue 11: p95 under 50 ms per localisation query). Against a map (a ref of more than
+3000 readings) every look-up of steps 3 and 4 is one read of a raster of its answer ("a ref
+point within ``d_max``", the line's angle, the likelihood term; :meth:`_Grid.derived`), done for
+all poses and points in one C loop (``mcsmatch/matching/_raster.c``, built at install like the
+clique kernel) or in numpy when it is not built, with the same cells, counts and values
+(``tests/test_single_speed.py``). A query's index builds no KD-tree or raster (only a ref
+needs them). On CSAIL (every 25th query, load 5-8) the hypotheses against the whole map cost
+about 5.5 ms per query, 9.4 ms before.
 """
 
 from __future__ import annotations
@@ -61,7 +70,7 @@ from .protocol import Candidates, Hypothesis
 from .registry import register_matcher
 
 try:  # the compiled raster look-ups (_raster.c); numpy gives the same answers without them
-    from . import _raster as _native
+    import mcsmatch.matching._raster as _native
 except ImportError:  # pragma: no cover - exercised by switching it off in the tests
     _native = None
 

@@ -1,0 +1,154 @@
+"""One global-localisation query and its parts (issue 11: p95 under 50 ms per query).
+
+Run::
+
+    .venv/bin/pytest benchmarks/bench_localise.py --benchmark-enable --benchmark-only \\
+        --benchmark-columns=min,median,max,rounds --benchmark-group-by=group
+
+The map is built as ``mcsmatch localise LOG`` builds it (every 10th scan of a corrected CARMEN
+log at its corrected pose, :meth:`~mcsmatch.localisation.GlobalMap.from_scans`); the queries
+are ``QUERIES`` fixed non-map scans with their recent paths
+(:func:`~mcsmatch.localisation.query_paths`), each round times all of them once (divide by
+``len(QUERIES)`` for per query). Timed, per log:
+
+* ``localise``: :meth:`Localiser.localise` (the earlier scans' candidates cached first, as the
+  evaluation does);
+* ``hypotheses``: the ``single`` matcher's hypotheses against the whole map
+  (:meth:`SingleMatcher.hypotheses`), with the compiled raster look-ups and without
+  (``_raster.c`` switched off: the numpy fallback, same answers);
+* ``count_verified`` / ``sensor_score``: the hypotheses' two raster look-ups on 200 poses, the
+  code before this stop (``Grid.lookup`` with bounds masks, from ``tests/test_single_speed.py``),
+  the numpy fallback and the compiled loop, in one run so that their ratio is meaningful on a
+  loaded machine;
+* ``score_pose``: the range-image sensor model of the localiser's answer
+  (:meth:`Localiser.score_pose`: the views chosen, then scored), compiled and numpy.
+
+Time is never asserted; ``extra_info`` holds the map's size and the number of queries.
+"""
+
+from __future__ import annotations
+
+import sys
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mcsmatch.matching.single as single_mod
+import mcsmatch.scoring as scoring_mod
+from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser, query_paths
+from mcsmatch.matching.base import AcceptanceParams
+from mcsmatch.scoring import RangeImage
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from test_single_speed import _count_verified_lookup, _sensor_score_lookup  # noqa: E402
+
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "datasets" / "carmen"
+LOGS = ["csail", "aces", "intel"]
+#: every 25th query of the log: 15-33 queries spread over the run
+QUERY_STEP = 25
+
+
+@lru_cache(maxsize=1)
+def _setup(log: str):
+    from mcsmatch.cli._common import load_scans
+
+    path = DATA / f"{log}-corrected.log.gz"
+    if not path.exists():
+        pytest.skip(f"{path} is not there")
+    scans = load_scans(str(path))
+    gmap = GlobalMap.from_scans(scans, every=10)
+    params = LocaliseParams()
+    tasks = query_paths(scans, gmap, params.history, max_scans=params.history_scans)
+    tasks = tasks[::QUERY_STEP]
+    loc = Localiser(gmap, "single", params)
+    for q, history in tasks:  # features and the earlier scans' candidates, as evaluated
+        for h, _ in history:
+            loc._raw_cached(loc.features(h))
+        loc.localise(q, history)
+    return gmap, loc, tasks
+
+
+def _kernels(monkeypatch, variant: str) -> None:
+    if variant == "numpy":
+        monkeypatch.setattr(single_mod, "_native", None)
+        monkeypatch.setattr(scoring_mod, "_native", None)
+    elif single_mod._native is None or scoring_mod._native is None:
+        pytest.skip("the compiled kernels are not built")
+
+
+@pytest.mark.parametrize("log", LOGS)
+def test_localise(benchmark, log):
+    gmap, loc, tasks = _setup(log)
+    benchmark.group = f"{log}: localise, {len(tasks)} queries"
+    benchmark.extra_info.update(log=log, queries=len(tasks), places=len(gmap))
+    benchmark.pedantic(lambda: [loc.localise(q, h) for q, h in tasks], rounds=3,
+                       iterations=1, warmup_rounds=1)
+
+
+@pytest.mark.parametrize("variant", ["compiled", "numpy"])
+@pytest.mark.parametrize("log", LOGS)
+def test_hypotheses(benchmark, log, variant, monkeypatch):
+    gmap, loc, tasks = _setup(log)
+    _kernels(monkeypatch, variant)
+    feats = [loc.features(q) for q, _ in tasks]
+    benchmark.group = f"{log}: single hypotheses, {len(tasks)} queries"
+    benchmark.extra_info.update(log=log, queries=len(tasks), variant=variant)
+    benchmark.pedantic(lambda: [loc.matcher.hypotheses(gmap.world, f) for f in feats],
+                       rounds=3, iterations=1, warmup_rounds=1)
+
+
+def _lookup_case(log: str):
+    gmap, loc, tasks = _setup(log)
+    ri = single_mod._index(gmap.world, loc.matcher.params)
+    rng = np.random.default_rng(0)
+    lo, hi = gmap.positions.min(axis=0), gmap.positions.max(axis=0)
+    poses = np.column_stack([rng.uniform(lo[0], hi[0], 200), rng.uniform(lo[1], hi[1], 200),
+                             rng.uniform(-np.pi, np.pi, 200)])
+    feats = loc.features(tasks[0][0])
+    return ri, feats, poses
+
+
+@pytest.mark.parametrize("variant", ["before", "numpy", "compiled"])
+@pytest.mark.parametrize("log", LOGS)
+def test_count_verified(benchmark, log, variant, monkeypatch):
+    ri, feats, poses = _lookup_case(log)
+    acc = AcceptanceParams()
+    benchmark.group = f"{log}: count_verified, 200 poses"
+    benchmark.extra_info.update(log=log, variant=variant)
+    if variant == "before":
+        benchmark(_count_verified_lookup, ri, feats, poses, acc)
+        return
+    _kernels(monkeypatch, variant)
+    benchmark(single_mod._count_verified, ri, feats, poses, acc)
+
+
+@pytest.mark.parametrize("variant", ["before", "numpy", "compiled"])
+@pytest.mark.parametrize("log", LOGS)
+def test_sensor_score(benchmark, log, variant, monkeypatch):
+    ri, feats, poses = _lookup_case(log)
+    pts = single_mod._score_points(feats, 60)
+    benchmark.group = f"{log}: likelihood-field score, 200 poses"
+    benchmark.extra_info.update(log=log, variant=variant)
+    if variant == "before":
+        benchmark(_sensor_score_lookup, ri, pts, poses, 0.1)
+        return
+    _kernels(monkeypatch, variant)
+    benchmark(single_mod._sensor_score, ri, pts, poses, 0.1)
+
+
+@pytest.mark.parametrize("variant", ["compiled", "numpy"])
+@pytest.mark.parametrize("log", LOGS)
+def test_score_pose(benchmark, log, variant, monkeypatch):
+    gmap, loc, tasks = _setup(log)
+    _kernels(monkeypatch, variant)
+    cases = []
+    for q, h in tasks:
+        r = loc.localise(q, h)
+        if r.T_world_query is not None:
+            cases.append((r.T_world_query, RangeImage(q)))
+    benchmark.group = f"{log}: sensor model of the answer, {len(cases)} queries"
+    benchmark.extra_info.update(log=log, queries=len(cases), variant=variant)
+    benchmark.pedantic(lambda: [loc.score_pose(T, img) for T, img in cases], rounds=3,
+                       iterations=1, warmup_rounds=2)
