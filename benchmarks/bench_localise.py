@@ -7,12 +7,12 @@ Run::
 
 The map is built as ``mcsmatch localise LOG`` builds it (every 10th scan of a corrected CARMEN
 log at its corrected pose, :meth:`~mcsmatch.localisation.GlobalMap.from_scans`); the queries
-are ``QUERIES`` fixed non-map scans with their recent paths
-(:func:`~mcsmatch.localisation.query_paths`), each round times all of them once (divide by
-``len(QUERIES)`` for per query). Timed, per log:
+are every ``QUERY_STEP``-th query with its recent paths
+(:func:`~mcsmatch.localisation.query_paths`, ``history`` and ``far_history``); each round
+times all of them once (divide by ``extra_info["queries"]`` for per query). Timed, per log:
 
-* ``localise``: :meth:`Localiser.localise` (the earlier scans' candidates cached first, as the
-  evaluation does);
+* ``localise``: :meth:`Localiser.localise` with the query's recent and longer paths (the
+  earlier scans' candidates cached first, as the evaluation does);
 * ``hypotheses``: the ``single`` matcher's hypotheses against the whole map
   (:meth:`SingleMatcher.hypotheses`), with the compiled raster look-ups and without
   (``_raster.c`` switched off: the numpy fallback, same answers);
@@ -60,13 +60,15 @@ def _setup(log: str):
     scans = load_scans(str(path))
     gmap = GlobalMap.from_scans(scans, every=10)
     params = LocaliseParams()
-    tasks = query_paths(scans, gmap, params.history, max_scans=params.history_scans)
-    tasks = tasks[::QUERY_STEP]
+    near = query_paths(scans, gmap, params.history, max_scans=params.history_scans)
+    far = [f for _, f in query_paths(scans, gmap, params.far_history,
+                                     max_scans=params.far_history_scans)]
+    tasks = [(q, h, f) for (q, h), f in zip(near, far, strict=True)][::QUERY_STEP]
     loc = Localiser(gmap, "single", params)
-    for q, history in tasks:  # features and the earlier scans' candidates, as evaluated
+    for q, history, f in tasks:  # features and the earlier scans' candidates, as evaluated
         for h, _ in history:
             loc._raw_cached(loc.features(h))
-        loc.localise(q, history)
+        loc.localise(q, history, f)
     return gmap, loc, tasks
 
 
@@ -83,7 +85,7 @@ def test_localise(benchmark, log):
     gmap, loc, tasks = _setup(log)
     benchmark.group = f"{log}: localise, {len(tasks)} queries"
     benchmark.extra_info.update(log=log, queries=len(tasks), places=len(gmap))
-    benchmark.pedantic(lambda: [loc.localise(q, h) for q, h in tasks], rounds=3,
+    benchmark.pedantic(lambda: [loc.localise(q, h, f) for q, h, f in tasks], rounds=3,
                        iterations=1, warmup_rounds=1)
 
 
@@ -92,7 +94,7 @@ def test_localise(benchmark, log):
 def test_hypotheses(benchmark, log, variant, monkeypatch):
     gmap, loc, tasks = _setup(log)
     _kernels(monkeypatch, variant)
-    feats = [loc.features(q) for q, _ in tasks]
+    feats = [loc.features(q) for q, *_ in tasks]
     benchmark.group = f"{log}: single hypotheses, {len(tasks)} queries"
     benchmark.extra_info.update(log=log, queries=len(tasks), variant=variant)
     benchmark.pedantic(lambda: [loc.matcher.hypotheses(gmap.world, f) for f in feats],
@@ -144,8 +146,8 @@ def test_score_pose(benchmark, log, variant, monkeypatch):
     gmap, loc, tasks = _setup(log)
     _kernels(monkeypatch, variant)
     cases = []
-    for q, h in tasks:
-        r = loc.localise(q, h)
+    for q, h, f in tasks:
+        r = loc.localise(q, h, f)
         if r.T_world_query is not None:
             cases.append((r.T_world_query, RangeImage(q)))
     benchmark.group = f"{log}: sensor model of the answer, {len(cases)} queries"
