@@ -16,6 +16,7 @@ that rule for contender ratio, ambiguity ratio and minimum fit.
 
     python experiments/localise_far.py LOG [LOG ...] --out DIR
     python experiments/localise_far.py LOG [LOG ...] --out DIR --from-json --rule 0.85 0.9 0.3
+    python experiments/localise_far.py LOG --figure SCAN PNG
 """
 
 from __future__ import annotations
@@ -117,6 +118,76 @@ def apply_rule(recs: list[dict], contender: float, ratio: float, min_fit: float
     return right / len(recs), (acc - right) / max(acc, 1)
 
 
+def figure(log: str, index: int, path_png: str, every: int = 10) -> None:
+    """One query's longer path fitted piecewise at the answer and at the runner-up contender
+    (``python experiments/localise_far.py LOG --figure SCAN PNG``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from mcsmatch.cli._common import load_scans
+    from mcsmatch.localisation import (
+        GlobalMap,
+        LocaliseParams,
+        Localiser,
+        _far,
+        path_pieces,
+        recent_path,
+    )
+    from mcsmatch.pose import pose_error
+
+    scans = load_scans(log)
+    gmap = GlobalMap.from_scans(scans, every=every)
+    in_map = {pl.scan_index for pl in gmap.places}
+    i = next(k for k, s in enumerate(scans) if s.index == index)
+    p = LocaliseParams()
+
+    def skip(k: int) -> bool:
+        return scans[k].index in in_map
+
+    path = recent_path(scans, i, p.history, max_scans=p.history_scans, skip=skip)
+    far = recent_path(scans, i, p.far_history, max_scans=p.far_history_scans, skip=skip)
+    loc = Localiser(gmap, "single", p)
+    cands, _ = loc.candidates(loc.features(scans[i]),
+                              history=[(loc.features(h), T) for h, T in path])
+    kept = []
+    for c in cands:
+        if all(_far(c.T_world_query, k.T_world_query) for k in kept):
+            kept.append(c)
+    cont = [c for c in kept[:p.far_candidates] if c.fit >= p.path_scored_ratio * kept[0].fit]
+    chains = loc.chain_fits([c.T_world_query for c in cont], far)
+    order = sorted(range(len(cont)), key=lambda k: -chains[k][0])[:2]
+    groups = path_pieces(far, p.far_segment)  # the pieces chain_fits fitted
+    mp = gmap.world.oriented.scan_points
+    fig, axes = plt.subplots(1, len(order), figsize=(6 * len(order), 6.6), squeeze=False)
+    for ax, k in zip(axes[0], order, strict=True):
+        c = cont[k]
+        fit, pieces = chains[k]
+        ax.plot(mp[::2, 0], mp[::2, 1], ",", color="0.6")
+        colours = plt.cm.viridis(np.linspace(0, 1, max(len(pieces), 1)))
+        for g, (_, f_g, W), col in zip(groups, pieces, colours, strict=False):
+            A_inv = g[0][1].inv()
+            pts = np.concatenate([(A_inv @ T).apply(s.points()) for s, T in g])
+            w = W.apply(pts[::3])
+            ax.plot(w[:, 0], w[:, 1], ".", ms=1.5, color=col)
+            ax.annotate(f"{f_g:.2f}", (W.x, W.y), fontsize=8, color="k")
+        d, a = pose_error(c.T_world_query, scans[i].true_pose)
+        ax.plot([c.T_world_query.x], [c.T_world_query.y], "r^", ms=9)
+        ax.set_title(f"contender {d:.1f} m, {a:.2f} rad from the corrected pose\n16 m path fit "
+                     f"{c.fit:.2f}; {len(far)} scans fitted piecewise {fit:.2f}", fontsize=10)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+    axes[0][0].set_ylabel("y (m)")
+    fig.suptitle(f"{Path(log).name}: query {index} (red triangle), its last "
+                 f"{p.far_history:g} m of path in {p.far_segment:g} m pieces (colours, fit of "
+                 "each at its newest scan)", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    fig.savefig(path_png, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("logs", nargs="+")
@@ -129,7 +200,12 @@ def main(argv=None) -> int:
     ap.add_argument("--rule", nargs=3, type=float, default=(0.85, 0.9, 0.3),
                     metavar=("CONTENDER", "RATIO", "MIN_FIT"),
                     help="path_scored_ratio, path_ambiguity_ratio, path_min_fit")
+    ap.add_argument("--figure", nargs=2, metavar=("SCAN", "PNG"),
+                    help="draw query SCAN of the first log on its longer path")
     a = ap.parse_args(argv)
+    if a.figure:
+        figure(a.logs[0], int(a.figure[0]), a.figure[1], a.map_every)
+        return 0
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     for log in a.logs:

@@ -57,7 +57,7 @@ logger = logging.getLogger(__name__)
 __all__ = ["MapPlace", "GlobalMap", "LocaliseParams", "CandidatePose", "Localisation", "Localiser",
            "concatenate_features", "evaluate_localisation", "LOCALISE_MATCHERS",
            "plot_success_vs_distance", "plot_localisation_map", "mask_scan", "recent_path",
-           "likelihood_fit", "query_paths"]
+           "likelihood_fit", "query_paths", "path_pieces"]
 
 #: The matchers the localiser knows how to drive.
 LOCALISE_MATCHERS = ("single", "mcs", "triad")
@@ -504,7 +504,7 @@ class LocaliseParams:
         Range-image sensor-model score (nats per beam in view, :mod:`mcsmatch.scoring`) an
         answer needs: 0, no more evidence against the pose (readings where the map saw free
         space) than for it. The fit above already demands hits; this catches see-through
-        conflicts.
+        conflicts. Not applied to an answer judged on the longer path (``far_history``).
     ambiguity_margin : float
         An answer is ambiguous, and rejected, when another candidate pose more than 1 m or
         0.2 rad away fits the map within this of the best (a corridor's look-alike offices).
@@ -599,8 +599,12 @@ class LocaliseParams:
         applied afterwards), ACES 0.846 -> 0.967 correct at 0.9 % -> 0.3 % false, CSAIL
         0.858 -> 0.923 at 2.5 % -> 1.5 %; the contender ratio 0.8-0.9, the ambiguity ratio
         0.9 and the minimum fit 0.25-0.3 give the same on ACES and within 0.01 on CSAIL (an
-        ambiguity ratio of 0.8 costs ACES 0.06). 48 m (3x ``history``) is the one length
-        tried, not tuned.
+        ambiguity ratio of 0.8 costs ACES 0.06). Then two consistency fixes (see
+        :meth:`Localiser._judge_far`): the sensor-model score is not required on the longer
+        path (it rejected only correct answers there) and a contender the scan settles onto
+        the answer's pose is no runner-up: ``mcsmatch localise`` CSAIL 0.945 / 1.7 %, ACES
+        0.967 / 0.3 %, Intel 1.000 / 0 %. 48 m (3x ``history``) is the one length tried,
+        not tuned.
     far_history_scans : int
         At most this many earlier scans on that path (60, 3x ``history_scans``).
     far_segment : float
@@ -878,9 +882,15 @@ class Localiser:
         fit first, at most ``far_candidates``) whose path fit is at least
         ``path_scored_ratio`` of the best; each is fitted piecewise over the longer path
         (:meth:`chain_fits`). The best of those fits answers, at its pose settled by the query
-        scan (:meth:`settle`); it is accepted when that fit reaches ``path_min_fit``, the
-        runner-up's stays below ``path_ambiguity_ratio`` of it, and the sensor-model score
-        reaches ``min_score``. The same numbers as the path's rules, on a longer path.
+        scan (:meth:`settle`); it is accepted when that fit reaches ``path_min_fit`` and the
+        runner-up's stays below ``path_ambiguity_ratio`` of it (the same numbers as the path's
+        rules, on a longer path). A contender whose own pose, settled by the scan, is within
+        1 m and 0.2 rad of the answer's is the same answer, not a runner-up. The sensor-model
+        score is computed and reported but **not required** here (``min_score`` is not
+        applied): over seven logs (Intel, ACES, CSAIL, seattle, freiburg-101, belgioioso,
+        edmonton) the 8 answers judged on the longer path that scored below 0 were all within
+        0.5 m / 0.2 rad of the truth (7 on CSAIL, where the scan itself fitted the map only
+        0.15-0.59 at the answer), and no wrong answer scored below 0.
         """
         from .scoring import RangeImage
 
@@ -896,9 +906,18 @@ class Localiser:
         order = sorted(range(len(cont)), key=lambda i: -np.nan_to_num(chains[i][0], nan=-1.0))
         win = cont[order[0]]
         far_fit = chains[order[0]][0]
-        far_rival = chains[order[1]][0] if len(order) > 1 else float("nan")
         points = feats.oriented.scan_points
         T_world, _ = self.settle(win.T_world_query, points, turn=p.settle_turn)
+        # the runner-up: the best other contender whose own settled pose is another answer (two
+        # path poses the scan settles onto the same pose are one answer)
+        far_rival = float("nan")
+        for i in order[1:]:
+            f_i = chains[i][0]
+            if f_i >= p.path_ambiguity_ratio * far_fit and not _far(
+                    self.settle(cont[i].T_world_query, points, turn=p.settle_turn)[0], T_world):
+                continue
+            far_rival = f_i
+            break
         rival = next((c for c in cands if c is not win and _far(c.T_world_query, win.T_world_query)
                       and _far(c.T_world_query, T_world)), None)
         rival_fit = rival.fit if rival is not None else float("nan")
@@ -915,8 +934,6 @@ class Localiser:
         accepted = False
         if not far_fit >= p.path_min_fit:
             reason = f"fit over {len(far)} scans of path {far_fit:.2f} < {p.path_min_fit:g}"
-        elif score < p.min_score:
-            reason = f"sensor-model score {score:.2f} < {p.min_score:g}"
         elif far_rival >= p.path_ambiguity_ratio * far_fit:
             reason = (f"ambiguous over {len(far)} scans of path: another pose fits "
                       f"{far_rival:.2f} (best {far_fit:.2f})")
@@ -966,7 +983,8 @@ class Localiser:
 
     def chain_fits(self, poses: Sequence[Pose2D], path: Sequence[tuple[Scan, Pose2D]], *,
                    segment: float | None = None, readings: int | None = None,
-                   turn: float | None = None) -> list[tuple[float, list[tuple[int, float]]]]:
+                   turn: float | None = None
+                   ) -> list[tuple[float, list[tuple[int, float, Pose2D]]]]:
         """The map fit of a long path fitted piecewise, for each of several poses of the query:
         each piece is settled where the piece after it left off, so that the odometry's drift
         does not add up over the path (:attr:`LocaliseParams.far_history`).
@@ -990,24 +1008,17 @@ class Localiser:
 
         Returns
         -------
-        list of (float, list of (int, float))
+        list of (float, list of (int, float, Pose2D))
             Per pose: the readings-weighted mean fit over the pieces (NaN without a piece that
-            can be fitted) and each piece's (readings, fit), nearest first.
+            can be fitted) and each piece's (readings, fit, settled map pose of its newest
+            scan), nearest first.
             O(pieces * C * (2 turn / 0.025 + iterations) * readings).
         """
         p = self.params
         segment = p.far_segment if segment is None else segment
         readings = p.far_readings if readings is None else readings
         turn = max(p.settle_turn, 0.0) if turn is None else turn
-        groups: list[list[tuple[Scan, Pose2D]]] = []
-        walked, prev, start = 0.0, Pose2D(0.0, 0.0, 0.0), 0.0
-        for s, T in path:
-            walked += math.hypot(T.x - prev.x, T.y - prev.y)
-            prev = T
-            if not groups or walked - start > segment:
-                groups.append([])
-                start = walked
-            groups[-1].append((s, T))
+        groups = path_pieces(path, segment)
         step = 0.025
         k = int(round(turn / step)) if turn > 0 else 0
         spins = [Pose2D(0.0, 0.0, i * step) for i in range(-k, k + 1)]
@@ -1030,8 +1041,8 @@ class Localiser:
             settled = self.gmap.refine_many(preds, pts)
             if any(math.isnan(fit) for _, fit in settled):
                 continue
-            for c, (_, fit) in enumerate(settled):
-                pieces[c].append((int(pts.shape[0]), float(fit)))
+            for c, (W, fit) in enumerate(settled):
+                pieces[c].append((int(pts.shape[0]), float(fit), W))
             W_prev = [W for W, _ in settled]
             A_prev = A
         out = []
@@ -1039,8 +1050,8 @@ class Localiser:
             if not pc:
                 out.append((float("nan"), pc))
                 continue
-            n = np.array([m for m, _ in pc], dtype=np.float64)
-            out.append((float(np.dot(n, [f for _, f in pc]) / n.sum()), pc))
+            n = np.array([m for m, *_ in pc], dtype=np.float64)
+            out.append((float(np.dot(n, [f for _, f, _ in pc]) / n.sum()), pc))
         return out
 
     def features(self, scan: Scan) -> FeatureSet:
@@ -1210,6 +1221,28 @@ def recent_path(scans: Sequence[Scan], i: int, metres: float, *, max_scans: int 
 
     return [(scans[k], T) for k, T in recent_poses(_Odometry(), i, metres, max_poses=max_scans,
                                                     skip=skip)]
+
+
+def path_pieces(path: Sequence[tuple[Scan, Pose2D]], segment: float
+                ) -> list[list[tuple[Scan, Pose2D]]]:
+    """A path (nearest scan first, poses in the query's frame) cut into pieces of about
+    ``segment`` metres of the scans' positions, walked from the query (the pieces of
+    :meth:`Localiser.chain_fits`). O(len(path)).
+
+    >>> p = [(None, Pose2D(-float(k), 0.0, 0.0)) for k in range(1, 8)]
+    >>> [[T.x for _, T in g] for g in path_pieces(p, 2.5)]
+    [[-1.0, -2.0, -3.0], [-4.0, -5.0, -6.0], [-7.0]]
+    """
+    groups: list[list[tuple[Scan, Pose2D]]] = []
+    walked, prev, start = 0.0, Pose2D(0.0, 0.0, 0.0), 0.0
+    for s, T in path:
+        walked += math.hypot(T.x - prev.x, T.y - prev.y)
+        prev = T
+        if not groups or walked - start > segment:
+            groups.append([])
+            start = walked
+        groups[-1].append((s, T))
+    return groups
 
 
 def query_paths(scans: Sequence[Scan], gmap: GlobalMap, metres: float, *, max_scans: int

@@ -330,8 +330,9 @@ def test_chain_fits_follow_a_long_drifting_path(sim_run, sim_map, i):
     """60 scans (12 m) of path whose odometry heading drifts 0.02 rad per metre: placed by
     odometry in one piece they fit the map 0.31-0.34 at the true pose; fitted piecewise (2 m
     pieces, each settled where the next left off) 0.85 or more, with every piece above 0.75,
-    while the pose 3 m off stays below 0.25. One piece as long as the path is the rigid fit
-    settled once: the drift is left in."""
+    while the pose 3 m off stays below 0.25, and every piece settles within 0.3 (m + rad) of
+    a scan's true pose (the oldest scan placed by odometry is 2.3-3.1 off). One piece as long
+    as the path is the rigid fit settled once: the drift is left in."""
     from mcsmatch.geometry import Pose2D
 
     path = _drifted_path(sim_run.scans, i, 0.02, n=60)
@@ -341,8 +342,11 @@ def test_chain_fits_follow_a_long_drifting_path(sim_run, sim_map, i):
     assert float(sim_map.fits([T], pts)[0]) < 0.4
     (good, pieces), (wrong, _) = loc.chain_fits([T, T @ Pose2D(3.0, 0.0, 0.0)], path,
                                                 segment=2.0)
-    assert good > 0.85 and min(f for _, f in pieces) > 0.75 and wrong < 0.25
-    assert len(pieces) == 6 and sum(n for n, _ in pieces) <= 6 * loc.params.far_readings
+    assert good > 0.85 and min(f for _, f, _ in pieces) > 0.75 and wrong < 0.25
+    assert len(pieces) == 6 and sum(n for n, *_ in pieces) <= 6 * loc.params.far_readings
+    # each piece settled onto the true pose of a scan of the path (the drift undone)
+    for _, _, W in pieces:
+        assert min(sum(pose_error(W, s.true_pose)) for s, _ in path) < 0.3
     one, = loc.chain_fits([T], path, segment=100.0)
     assert len(one[1]) == 1 and one[0] < 0.6
     assert loc.chain_fits([T], [])[0][0] != loc.chain_fits([T], [])[0][0]  # NaN: no piece
@@ -397,31 +401,76 @@ def test_longer_path_tells_the_aces_twins_apart(aces_far, index, before, after):
         assert d > 10.0, r
 
 
-@pytest.mark.slow
-def test_longer_path_accepts_a_drifted_csail_path():
-    """CSAIL query 376: its 16 m of path fit 0.28 at the right place (odometry drift; below
-    ``path_min_fit``, rejected); fitted piecewise over 48 m it fits 0.41 (no other candidate
-    fits the 16 m path within 0.85 of it): accepted within 0.5 m / 0.2 rad."""
+@pytest.fixture(scope="module")
+def csail_far():
     from conftest import DATASETS
 
     from mcsmatch.cli._common import load_scans
-    from mcsmatch.localisation import recent_path
 
     csail = DATASETS / "carmen" / "csail-corrected.log.gz"
     if not csail.exists():
         pytest.skip(f"real data not found at {csail}")
     scans = load_scans(str(csail))
-    gmap = GlobalMap.from_scans(scans, every=10)
-    i = next(k for k, s in enumerate(scans) if s.index == 376)
+    return scans, GlobalMap.from_scans(scans, every=10)
+
+
+def _paths(scans, index):
+    from mcsmatch.localisation import recent_path
+
+    i = next(k for k, s in enumerate(scans) if s.index == index)
     p = LocaliseParams()
     path = recent_path(scans, i, p.history, max_scans=p.history_scans,
                        skip=lambda k: k % 10 == 0)
     far = recent_path(scans, i, p.far_history, max_scans=p.far_history_scans,
                       skip=lambda k: k % 10 == 0)
-    old = Localiser(gmap, "single", LocaliseParams(far_history=0.0)).localise(
-        scans[i], path, far)
+    return scans[i], path, far
+
+
+@pytest.mark.slow
+def test_longer_path_accepts_a_drifted_csail_path(csail_far):
+    """CSAIL query 376: its 16 m of path fit 0.28 at the right place (odometry drift; below
+    ``path_min_fit``, rejected); fitted piecewise over 48 m it fits 0.41 (no other candidate
+    fits the 16 m path within 0.85 of it): accepted within 0.5 m / 0.2 rad."""
+    scans, gmap = csail_far
+    q, path, far = _paths(scans, 376)
+    old = Localiser(gmap, "single", LocaliseParams(far_history=0.0)).localise(q, path, far)
     assert not old.accepted and old.reason.startswith("map fit"), old
-    r = Localiser(gmap, "single").localise(scans[i], path, far)
-    d, a = pose_error(r.T_world_query, scans[i].true_pose)
+    r = Localiser(gmap, "single").localise(q, path, far)
+    d, a = pose_error(r.T_world_query, q.true_pose)
     assert r.accepted and d < 0.5 and a < 0.2 and r.far_fit > 0.35, r
     assert not r.far_rival_fit >= 0.9 * r.far_fit, r
+
+
+@pytest.mark.slow
+def test_longer_path_needs_no_sensor_model_score(csail_far):
+    """CSAIL query 377: the scan's beams disagree with the map's views (score below 0, the
+    path's rules reject it), but 48 m of path fit 0.41 there and nothing else comes close:
+    accepted at the true pose; the score is still reported."""
+    scans, gmap = csail_far
+    q, path, far = _paths(scans, 377)
+    old = Localiser(gmap, "single", LocaliseParams(far_history=0.0)).localise(q, path, far)
+    assert not old.accepted, old
+    r = Localiser(gmap, "single").localise(q, path, far)
+    d, a = pose_error(r.T_world_query, q.true_pose)
+    assert r.accepted and r.score < 0.0 and d < 0.5 and a < 0.2, r
+
+
+@pytest.mark.slow
+def test_contenders_settling_onto_one_pose_are_one_answer(csail_far):
+    """CSAIL query 259: its two best contenders are path poses 0.25 rad apart that fit the
+    48 m path alike (0.44), and the scan settles both onto the true pose: one answer,
+    accepted, not ambiguous."""
+    from mcsmatch.localisation import _far
+
+    scans, gmap = csail_far
+    q, path, far = _paths(scans, 259)
+    loc = Localiser(gmap, "single")
+    cands, _ = loc.candidates(loc.features(q), history=[(loc.features(h), T) for h, T in path])
+    a, b = cands[0], next(c for c in cands if _far(c.T_world_query, cands[0].T_world_query))
+    fa, fb = (f for f, _ in loc.chain_fits([a.T_world_query, b.T_world_query], far))
+    assert min(fa, fb) >= 0.9 * max(fa, fb)  # the rivals' rule alone would call it ambiguous
+    pts = loc.features(q).oriented.scan_points
+    assert not _far(loc.settle(a.T_world_query, pts)[0], loc.settle(b.T_world_query, pts)[0])
+    r = loc.localise(q, path, far)
+    d, e = pose_error(r.T_world_query, q.true_pose)
+    assert r.accepted and d < 0.5 and e < 0.2, r
