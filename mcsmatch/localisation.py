@@ -591,8 +591,9 @@ class LocaliseParams:
         path still leave a corridor turned 180° (ACES) or another wing (CSAIL) fitting within
         10 % of the truth, and odometry drift lowers the true pose's fit of the path below
         ``path_min_fit`` (CSAIL). Fitted **piecewise** (8 m pieces, each settled where the
-        next left off), the truth keeps a fit of 0.37-0.55 over 48 m while the look-alikes
-        fall to 0.1-0.3 as soon as the path leaves the symmetric part. The rules are the
+        next left off), the correct contenders fit 0.47 / 0.53 (5th percentile / median) over
+        48 m on ACES and 0.35 / 0.44 on CSAIL, the wrong ones 0.33 / 0.18 at the median (95th
+        percentile 0.62 / 0.37; those the ambiguity ratio rejects). The rules are the
         path's own numbers (``path_scored_ratio`` picks the contenders, ``path_min_fit`` and
         ``path_ambiguity_ratio`` judge their piecewise fits), nothing new was tuned: measured
         with ``experiments/localise_far.py`` (every query's contenders recorded, the rule
