@@ -474,3 +474,19 @@ def test_contenders_settling_onto_one_pose_are_one_answer(csail_far):
     r = loc.localise(q, path, far)
     d, e = pose_error(r.T_world_query, q.true_pose)
     assert r.accepted and d < 0.5 and e < 0.2, r
+
+
+def test_a_longer_path_without_readings_rejects_with_a_reason(sim_run, sim_map):
+    """Degenerate input: the longer path's scans read nothing (every beam unknown). No piece
+    can be fitted, the fit over it is NaN, and the answer is rejected saying so (not raised);
+    the same scans as a recent path of readings give an accepted answer."""
+    scans = sim_run.scans
+    path = _drifted_path(scans, 105, 0.0, n=22)
+    far = _drifted_path(scans, 105, 0.0, n=60)
+    blank = [(mask_scan(s, 0.0), T) for s, T in far]
+    loc = Localiser(sim_map, "single")
+    r = loc.localise(scans[105], path, blank)
+    assert not r.accepted and np.isnan(r.far_fit) and "fit over" in r.reason, r
+    ok = loc.localise(scans[105], path, far)
+    d, a = pose_error(ok.T_world_query, scans[105].true_pose)
+    assert ok.accepted and ok.far_fit > 0.8 and d < 0.1 and a < 0.05, ok
