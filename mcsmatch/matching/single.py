@@ -46,8 +46,13 @@ point within ``d_max``", the line's angle, the likelihood term; :meth:`_Grid.der
 all poses and points in one C loop (``mcsmatch/matching/_raster.c``, built at install like the
 clique kernel) or in numpy when it is not built, with the same cells, counts and values
 (``tests/test_single_speed.py``). A query's index builds no KD-tree or raster (only a ref
-needs them). On CSAIL (every 25th query, load 5-8) the hypotheses against the whole map cost
-about 5.5 ms per query, 9.4 ms before.
+needs them). Measured (``benchmarks/bench_localise.py``, one run, load 4-7; medians): on CSAIL
+the 200-pose verification count takes 69 us compiled, 179 us in numpy, 333 us as before
+(bounds-masked look-ups), the likelihood score 70 / 231 / 619 us; the hypotheses of every
+25th query against the whole map 3.8 ms per query compiled, 4.8 ms in numpy. ``mcsmatch
+localise LOG --matcher single`` (this code and the previous one side by side, the same
+answers): median / p95 CPU ms per query csail 52.4 / 76.4 -> 44.5 / 72.4, aces 41.7 / 55.4
+-> 36.4 / 49.8, intel 35.0 / 49.5 -> 31.9 / 47.1.
 """
 
 from __future__ import annotations
