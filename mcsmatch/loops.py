@@ -154,6 +154,28 @@ class LoopParams:
         0.712 -> 0.750, freiburg-101 1.000 -> 0.977 (two of its 86 true closures dropped),
         belgioioso 0.452 -> 0.452. It also drops true closures: the best
         candidate is correct at any threshold for 0.734 -> 0.706 of Intel's loop queries.
+    pool : float
+        Metres of the query's recent path whose queries lend it their answers (0: off): the
+        best candidate of every earlier query ``q'`` within 8 m of travel that scores at least
+        ``pool_min_score``, composed with the odometry from ``q'`` to ``q`` (``T_ref_q =
+        T_ref_q' @ odo_q'^-1 @ odo_q``), becomes a candidate of ``q`` too: refined by ICP of
+        ``q``'s readings against the database around ``ref`` (:func:`refine_on_tree`), scored
+        with the sensor model with ``q``'s own scan and judged by the path test like the others
+        (:func:`_pool_candidates`, a third pass). Why: the shortlist caps Intel's recall (a scan
+        within 3 m survives k = 20 in 64 % of its loop queries), and a robot that closed a loop
+        a few metres ago is still on it: of the 159 Intel loop queries without a correct
+        candidate, 118 had one among the best candidates of the queries along their last 8 m
+        (composed poses within 0.5 m / 0.2 rad of the truth, before refinement). 8 m: the
+        path's length (:attr:`path`), taken unchanged. A departure from FLIRT's independent
+        queries, as the path test is; it is causal (only earlier queries lend).
+    pool_min_score : float
+        Only answers scoring at least this lend (:data:`DEFAULT_MIN_SCORE`, 1.17: the answers a
+        run without ground truth reports). Measured with every lender above ``seed_score``
+        (0.5) instead, on ``experiments``-style runs of the three logs it was built on: wrong
+        answers (a corridor turned by pi on CSAIL, a near miss 0.9 m along one on Intel) were
+        lent, refined to a higher score than their lender's, and set the threshold at precision
+        0.99 (CSAIL 0.314 -> 0.137, Intel with refinement 0.577 -> 0.096); lending only what
+        would be reported kept every log at or above its recall without lending.
     """
 
     min_travel: float = 10.0
@@ -174,6 +196,8 @@ class LoopParams:
     path: float = 8.0
     path_neighbourhood: float = 10.0
     path_min_fit: float = 0.3
+    pool: float = 8.0
+    pool_min_score: float = DEFAULT_MIN_SCORE
 
     def __post_init__(self) -> None:
         if self.accept not in ("distinct", "each"):
@@ -181,7 +205,8 @@ class LoopParams:
                              f"got {self.accept!r}")
         self.distinct_params()  # validates min_margin, min_support
         for name in ("min_travel", "loop_distance", "loop_angle", "correct_distance",
-                     "correct_angle", "min_score", "path", "path_neighbourhood", "path_min_fit"):
+                     "correct_angle", "min_score", "path", "path_neighbourhood", "path_min_fit",
+                     "pool", "pool_min_score"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 raise ValueError(f"LoopParams.{name} must be a finite number, got {v!r}")
@@ -189,6 +214,8 @@ class LoopParams:
             raise ValueError("LoopParams: min_travel >= 0, loop_distance and loop_angle > 0")
         if self.path < 0 or self.path_neighbourhood < 0:
             raise ValueError("LoopParams: path and path_neighbourhood must be >= 0 (m)")
+        if self.pool < 0:
+            raise ValueError("LoopParams: pool must be >= 0 (m)")
         if self.correct_distance <= 0 or self.correct_angle <= 0:
             raise ValueError("LoopParams: correct_distance and correct_angle must be positive")
         for name in ("shortlist", "chunk_size", "max_propagated"):
@@ -225,6 +252,9 @@ class LoopCandidate:
     #: Fit of the query's recent path to the database around ``ref`` (:func:`path_fit`); NaN
     #: when not computed (no path, the gate off, or a better candidate already passed).
     path_fit: float = float("nan")
+    #: The earlier query whose answer, composed with the odometry, gave this candidate
+    #: (:attr:`LoopParams.pool`); -1 for a candidate matched from the query's own scan.
+    pooled_from: int = -1
 
 
 @dataclass(frozen=True, slots=True)
@@ -368,6 +398,42 @@ def path_fit(readings: NDArray[np.float64], neighbourhood, T_ref_query: Pose2D) 
     return float(np.mean(likelihood_fit(d, _PATH_SIGMA)))
 
 
+def refine_on_tree(tree, points: NDArray[np.float64], T_ref_query: Pose2D, *,
+                   iterations: int = 8, sigma: float = _PATH_SIGMA) -> Pose2D:
+    """Point-to-point ICP of a query's readings against a KD-tree of readings (ref frame).
+
+    The localiser's refinement (:meth:`mcsmatch.localisation.GlobalMap.refine`: pairs within
+    0.3 m shrinking to ``3 sigma``, a round kept only if the fit does not drop) on a
+    ``scipy.spatial.cKDTree`` instead of the map's raster. ``points`` shape (n, 2), m, in the
+    query frame; returns the refined ``T_ref_query`` (the given one when ``tree`` is None or
+    fewer than 3 readings pair). O(iterations n log m).
+    """
+    from .localisation import _icp_gate, likelihood_fit
+    from .pose import fit_rigid_transform
+
+    if tree is None or points.shape[0] < 3:
+        return T_ref_query
+
+    def fit_of(T: Pose2D):
+        d, j = tree.query(T.apply(points), distance_upper_bound=0.3 + 4 * sigma)
+        return float(likelihood_fit(d, sigma).mean()), d, j
+
+    T = T_ref_query
+    best, d, j = fit_of(T)
+    for k in range(iterations):
+        ok = d < _icp_gate(k, iterations, sigma)
+        if ok.sum() < 3:
+            break
+        T_new = fit_rigid_transform(tree.data[j[ok]], points[ok])
+        if T_new is None:
+            break
+        f_new, d_new, j_new = fit_of(T_new)
+        if f_new < best - 1e-9:
+            break
+        T, best, d, j = T_new, f_new, d_new, j_new
+    return T
+
+
 def _neighbourhood(context: dict[str, Any], r: int, last: int):
     """KD-tree of the readings of database scans ``k <= last`` within ``path_neighbourhood``
     of travel of ``r``, in ``r``'s frame (odometry); cached (O(n log n) once per ref scan)."""
@@ -411,11 +477,14 @@ def _path_gate(context: dict[str, Any], q: int, allowed: NDArray[np.bool_],
     dropped = set()
     for i in order:
         c = cands[i]
-        tree = None if odometry[c.ref] is None else _neighbourhood(context, c.ref, last)
-        if tree is None:        # nothing to fit the path to: the candidate stands as it is
-            break
-        f = path_fit(readings, tree, c.T_ref_query)
-        cands[i] = replace(c, path_fit=f)
+        if not math.isnan(c.path_fit):     # judged in an earlier pass
+            f = c.path_fit
+        else:
+            tree = None if odometry[c.ref] is None else _neighbourhood(context, c.ref, last)
+            if tree is None:    # nothing to fit the path to: the candidate stands as it is
+                break
+            f = path_fit(readings, tree, c.T_ref_query)
+            cands[i] = replace(c, path_fit=f)
         if math.isnan(f) or f >= params.path_min_fit:
             break
         dropped.add(i)
@@ -509,6 +578,74 @@ def _propagation(outcomes: list[QueryOutcome], travel: NDArray[np.float64],
             ranked = sorted(scored, key=lambda r: (-scored[r], r))[:params.max_propagated]
             extra[q] = sorted(ranked)
     return extra
+
+
+def _pool_candidates(outcomes: list[QueryOutcome], odometry: Sequence[Pose2D | None],
+                     travel: NDArray[np.float64], params: LoopParams
+                     ) -> dict[int, list[tuple[int, Pose2D, int]]]:
+    """Candidates lent to each query by the answers along its recent path (pass 3).
+
+    For query ``q``, every earlier query ``q'`` within :attr:`LoopParams.pool` metres of
+    travel whose best candidate ``(ref, T_ref_q')`` scores at least ``seed_score`` lends
+    ``(ref, T_ref_q' @ odo_q'^-1 @ odo_q, q')``; the nearest lender of a ref and pose comes
+    first, and a lent pose within the correctness tolerance of one ``q`` has for the same
+    ref is left out. O(queries x lenders).
+    """
+    lent: dict[int, list[tuple[int, Pose2D, int]]] = {}
+    if params.pool <= 0:
+        return lent
+    best = [o.best for o in outcomes]
+    for q in range(len(outcomes)):
+        if odometry[q] is None:
+            continue
+        have = [(c.ref, c.T_ref_query) for c in outcomes[q].candidates]
+        mine: list[tuple[int, Pose2D, int]] = []
+        for q2 in range(q - 1, -1, -1):
+            if travel[q] - travel[q2] > params.pool or odometry[q2] is None:
+                break
+            b = best[q2]
+            if b is None or b.score < params.pool_min_score:
+                continue
+            T = b.T_ref_query @ (odometry[q2].inv() @ odometry[q])
+            if any(r == b.ref and _same_pose(T, U, params) for r, U in have):
+                continue
+            have.append((b.ref, T))
+            mine.append((b.ref, T, q2))
+        if mine:
+            lent[q] = mine
+    return lent
+
+
+def _same_pose(a: Pose2D, b: Pose2D, params: LoopParams) -> bool:
+    e = a.inv() @ b
+    return e.distance <= params.correct_distance and abs(e.theta) <= params.correct_angle
+
+
+def _pooled_chunk(context: dict[str, Any], items: list) -> list[tuple[int, tuple, int, float]]:
+    """Score the lent candidates of each query, judge them with its own by the path test.
+
+    An item is ``(q, own candidates, [(ref, T_ref_q, lender), ...])``; returns per item
+    ``(q, kept candidates, dropped by the path test, ms)``.
+    """
+    from .scoring import score_alignment
+
+    params: LoopParams = context["params"]
+    images, odometry = context["images"], context["odometry"]
+    out = []
+    for q, own, lent in items:
+        t0 = time.perf_counter()
+        allowed = _database_mask(context["travel"], q, params.min_travel)
+        last = int(np.flatnonzero(allowed)[-1])
+        cands = list(own)
+        for r, T, lender in lent:
+            if odometry[r] is not None:
+                T = refine_on_tree(_neighbourhood(context, r, last), images[q].points, T)
+            s = score_alignment(images[r], images[q], T)
+            cands.append(LoopCandidate(q, r, T, s.score, s.overlap, 0, s.hits, s.conflicts,
+                                       0.0, pooled_from=lender))
+        kept, rejected = _path_gate(context, q, allowed, cands)
+        out.append((q, tuple(kept), rejected, 1000.0 * (time.perf_counter() - t0)))
+    return out
 
 
 # --- the result ------------------------------------------------------------------------------
@@ -631,6 +768,9 @@ class LoopResult:
             "min_support": self.params.min_support if self.params.accept == "distinct" else None,
             "path_m": self.params.path,
             "path_rejected": int(sum(o.path_rejected for o in self.outcomes)),
+            "pool_m": self.params.pool,
+            "pooled_answers": int(sum(1 for o in self.outcomes
+                                      if o.best is not None and o.best.pooled_from >= 0)),
         }
         if self.has_truth:
             r99, t99 = self.recall_at_precision(0.99)
@@ -699,7 +839,8 @@ class LoopResult:
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["query", "ref", "x", "y", "theta", "score", "overlap", "n_matched",
-                    "match_ms", "best", "distinct", "margin", "support", "path_fit"])
+                    "match_ms", "best", "distinct", "margin", "support", "path_fit",
+                    "pooled_from"])
         for o in self.outcomes:
             best = o.best
             for c in o.candidates:
@@ -707,7 +848,8 @@ class LoopResult:
                 w.writerow([c.query, c.ref, f"{T.x:.6f}", f"{T.y:.6f}", f"{T.theta:.6f}",
                             f"{c.score:.6f}", f"{c.overlap:.4f}", c.n_matched,
                             f"{c.match_ms:.3f}", int(c is best), int(o.distinct),
-                            f"{o.margin:.6f}", o.support, f"{c.path_fit:.4f}"])
+                            f"{o.margin:.6f}", o.support, f"{c.path_fit:.4f}",
+                            c.pooled_from])
         put("candidates.csv", buf.getvalue())
         if self.has_truth:
             from .plotting_loops import write_loop_figures
@@ -816,6 +958,14 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
                                                  base.query_ms + o.query_ms,
                                                  path_rejected=base.path_rejected
                                                  + o.path_rejected)
+        lent = _pool_candidates(outcomes, context["odometry"], travel, params)
+        items = [(q, outcomes[q].candidates, lent[q]) for q in sorted(lent)]
+        for part in runner.map(_pooled_chunk, chunked(items, params.chunk_size),
+                               context=context):
+            for q, kept, rejected, ms in part:
+                base = outcomes[q]
+                outcomes[q] = replace(base, candidates=kept, query_ms=base.query_ms + ms,
+                                      path_rejected=base.path_rejected + rejected)
     finally:
         if own:
             runner.__exit__(None, None, None)

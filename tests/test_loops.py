@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -254,6 +255,12 @@ def test_cli_loops_json_and_out(tmp_path, capsys):
                "--json", "--path", "0"])
     off = json.loads(capsys.readouterr().out.strip())
     assert rc == 0 and off["path_m"] == 0.0 and off["path_rejected"] == 0
+    # --pool 0: no answer lent along the path
+    assert doc["pool_m"] == 8.0 and "pooled_from" in (tmp_path / "candidates.csv").read_text()
+    rc = main(["loops", "sim:1", "--max-scans", "440", "--every", "8", "--shortlist", "1",
+               "--json", "--pool", "0"])
+    off = json.loads(capsys.readouterr().out.strip())
+    assert rc == 0 and off["pool_m"] == 0.0 and off["pooled_answers"] == 0
 
 
 def test_cli_loops_errors(capsys):
@@ -269,6 +276,8 @@ def test_cli_loops_errors(capsys):
     assert "path and path_neighbourhood must be >= 0" in capsys.readouterr().err
     assert main(["loops", "sim", "--path", "nan"]) == 1
     assert "LoopParams.path must be a finite number" in capsys.readouterr().err
+    assert main(["loops", "sim", "--pool", "-2"]) == 1
+    assert "pool must be >= 0" in capsys.readouterr().err
 
 
 def test_without_ground_truth_the_same_candidates_and_the_default_threshold(two_laps,
@@ -288,3 +297,50 @@ def test_without_ground_truth_the_same_candidates_and_the_default_threshold(two_
     assert all(c.score >= SMALL.min_score for c in r.closures())
     with pytest.raises(MCSMatchError, match="ground truth"):
         r.pr_curve()
+
+
+# --- answers lent along the path (LoopParams.pool) ----------------------------------------------
+def test_answers_along_the_path_are_lent_composed_with_the_odometry():
+    from mcsmatch.loops import _pool_candidates
+
+    scans = [_scan_at(float(x), 0.0, 0.0) for x in range(30)]      # 1 m apart along x
+    odo = [s.odometry for s in scans]
+    travel = travel_distances(scans)
+    params = LoopParams()
+
+    def outcome(q, ref=None, T=None, score=1.3):
+        cands = () if ref is None else (LoopCandidate(q, ref, T, score, 0.5, 5, 10, 0, 1.0),)
+        return QueryOutcome(q, (0,), cands, 1.0)
+
+    outcomes = [outcome(q) for q in range(30)]
+    T_lender = Pose2D(0.2, -0.1, 0.05)
+    outcomes[20] = outcome(20, 3, T_lender)                 # a confident answer ...
+    outcomes[22] = outcome(22, 4, T_lender, score=params.pool_min_score - 0.01)  # ... and not
+    lent = _pool_candidates(outcomes, odo, travel, params)
+    # queries 21..28 lie within 8 m after the lender; 29 is 9 m on; 20 has nothing earlier
+    assert sorted(lent) == list(range(21, 29))
+    for q, items in lent.items():
+        assert [(r, lender) for r, _, lender in items] == [(3, 20)]
+        expected = T_lender @ (odo[20].inv() @ odo[q])
+        assert items[0][1].isclose(expected)
+        assert items[0][1].isclose(T_lender @ Pose2D(q - 20.0, 0.0, 0.0))
+    # a query that already has that ref and pose is not lent it again
+    outcomes[25] = outcome(25, 3, T_lender @ Pose2D(5.0, 0.1, 0.0), score=0.2)
+    assert 25 not in _pool_candidates(outcomes, odo, travel, params)
+    assert _pool_candidates(outcomes, odo, travel, LoopParams(pool=0.0)) == {}
+    with pytest.raises(ValueError, match="pool"):
+        LoopParams(pool=-1.0)
+
+
+def test_lent_answers_close_loops_the_shortlist_misses(two_laps):
+    """With a shortlist of one scan, a query whose shortlist misses is closed by the answer of
+    a query a few metres before it (fails with pooling off)."""
+    one = LoopParams(shortlist=1, propagate=0)
+    off = find_loops(two_laps, params=replace(one, pool=0.0))
+    on = find_loops(two_laps, params=one)
+    rescued = [o.query for o in on.outcomes
+               if on.correct[o.query] and not off.correct[o.query]]
+    assert rescued and all(on.outcomes[q].best.pooled_from >= 0 for q in rescued)
+    for q in rescued:
+        assert on.outcomes[q].best.pooled_from < q
+    assert on.summary()["recall_any_threshold"] > off.summary()["recall_any_threshold"]

@@ -46,6 +46,9 @@ def register(sub) -> None:
     p.add_argument("--path", type=float, default=None, metavar="METRES",
                    help="metres of the query's recent path (odometry) whose readings must also "
                    "fit the database around a candidate (default 8; 0: the scan alone)")
+    p.add_argument("--pool", type=float, default=None, metavar="METRES",
+                   help="metres of the recent path whose queries' confident answers, composed "
+                   "with the odometry, are also candidates (default 8; 0: off)")
     add_accept_arguments(p, "", default="each")
     p.add_argument("--max-scans", type=int, default=None,
                    help="use only the first N scans of the log")
@@ -66,6 +69,8 @@ def _params(args: argparse.Namespace):
         kw["min_score"] = args.min_score
     if args.path is not None:
         kw["path"] = args.path
+    if args.pool is not None:
+        kw["pool"] = args.pool
     distinct = distinct_from_args(args, False)
     if distinct is None:
         kw["accept"] = "each"
@@ -120,7 +125,9 @@ def _print(s: dict, result, out: str | None) -> None:
           f"{s['wall_s']:.1f} s wall, median {s['median_query_ms']:.1f} ms per query "
           f"(p95 {s['p95_query_ms']:.1f})"
           + (f"; {s['path_rejected']} candidates dropped: the last {s['path_m']:g} m of path "
-             "did not fit" if s["path_rejected"] else ""))
+             "did not fit" if s["path_rejected"] else "")
+          + (f"; {s['pooled_answers']} answers lent by the queries of the last "
+             f"{s['pool_m']:g} m" if s["pooled_answers"] else ""))
     if s["loops_existing"] is None:
         print(f"  no ground truth: {s['reported']} closures reported at score >= "
               f"{result.params.min_score:g}")
