@@ -171,11 +171,12 @@ class LoopParams:
     pool_min_score : float
         Only answers scoring at least this lend (:data:`DEFAULT_MIN_SCORE`, 1.17: the answers a
         run without ground truth reports). Measured with every lender above ``seed_score``
-        (0.5) instead, on ``experiments``-style runs of the three logs it was built on: wrong
-        answers (a corridor turned by pi on CSAIL, a near miss 0.9 m along one on Intel) were
-        lent, refined to a higher score than their lender's, and set the threshold at precision
-        0.99 (CSAIL 0.314 -> 0.137, Intel with refinement 0.577 -> 0.096); lending only what
-        would be reported kept every log at or above its recall without lending.
+        (0.5) instead (serial runs of intel and csail, MCS, the other defaults): wrong answers
+        (a corridor turned by pi on CSAIL, a near miss 0.9 m along one on Intel) were lent,
+        refined to a higher score than their lender's, and set the threshold at precision 0.99
+        (recall Intel 0.577 -> 0.096; CSAIL 0.314 -> 0.137 in a variant that also moved the
+        candidate to the database scan nearest the query, dropped as worse on Intel); lending
+        only what would be reported kept every log at or above its recall without lending.
     """
 
     min_travel: float = 10.0
