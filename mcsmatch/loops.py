@@ -583,16 +583,16 @@ def _propagation(outcomes: list[QueryOutcome], travel: NDArray[np.float64],
 
 def _pool_candidates(outcomes: list[QueryOutcome], odometry: Sequence[Pose2D | None],
                      travel: NDArray[np.float64], params: LoopParams
-                     ) -> dict[int, list[tuple[int, Pose2D, int]]]:
+                     ) -> dict[int, list[tuple[int, Pose2D, int, float]]]:
     """Candidates lent to each query by the answers along its recent path (pass 3).
 
     For query ``q``, every earlier query ``q'`` within :attr:`LoopParams.pool` metres of
-    travel whose best candidate ``(ref, T_ref_q')`` scores at least ``seed_score`` lends
-    ``(ref, T_ref_q' @ odo_q'^-1 @ odo_q, q')``; the nearest lender of a ref and pose comes
+    travel whose best candidate ``(ref, T_ref_q')`` scores ``s' >= pool_min_score`` lends
+    ``(ref, T_ref_q' @ odo_q'^-1 @ odo_q, q', s')``; the nearest lender of a ref and pose comes
     first, and a lent pose within the correctness tolerance of one ``q`` has for the same
     ref is left out. O(queries x lenders).
     """
-    lent: dict[int, list[tuple[int, Pose2D, int]]] = {}
+    lent: dict[int, list[tuple[int, Pose2D, int, float]]] = {}
     if params.pool <= 0:
         return lent
     best = [o.best for o in outcomes]
@@ -600,7 +600,7 @@ def _pool_candidates(outcomes: list[QueryOutcome], odometry: Sequence[Pose2D | N
         if odometry[q] is None:
             continue
         have = [(c.ref, c.T_ref_query) for c in outcomes[q].candidates]
-        mine: list[tuple[int, Pose2D, int]] = []
+        mine: list[tuple[int, Pose2D, int, float]] = []
         for q2 in range(q - 1, -1, -1):
             if travel[q] - travel[q2] > params.pool or odometry[q2] is None:
                 break
@@ -611,7 +611,7 @@ def _pool_candidates(outcomes: list[QueryOutcome], odometry: Sequence[Pose2D | N
             if any(r == b.ref and _same_pose(T, U, params) for r, U in have):
                 continue
             have.append((b.ref, T))
-            mine.append((b.ref, T, q2))
+            mine.append((b.ref, T, q2, b.score))
         if mine:
             lent[q] = mine
     return lent
@@ -625,8 +625,10 @@ def _same_pose(a: Pose2D, b: Pose2D, params: LoopParams) -> bool:
 def _pooled_chunk(context: dict[str, Any], items: list) -> list[tuple[int, tuple, int, float]]:
     """Score the lent candidates of each query, judge them with its own by the path test.
 
-    An item is ``(q, own candidates, [(ref, T_ref_q, lender), ...])``; returns per item
-    ``(q, kept candidates, dropped by the path test, ms)``.
+    An item is ``(q, own candidates, [(ref, T_ref_q, lender, lender's score), ...])``;
+    returns per item ``(q, kept candidates, dropped by the path test, ms)``. A lent
+    candidate's score is its sensor-model score with ``q``'s scan, but never more than its
+    lender's: an answer lent along the path is no more certain than the answer that lent it.
     """
     from .scoring import score_alignment
 
@@ -638,12 +640,12 @@ def _pooled_chunk(context: dict[str, Any], items: list) -> list[tuple[int, tuple
         allowed = _database_mask(context["travel"], q, params.min_travel)
         last = int(np.flatnonzero(allowed)[-1])
         cands = list(own)
-        for r, T, lender in lent:
+        for r, T, lender, lender_score in lent:
             if odometry[r] is not None:
                 T = refine_on_tree(_neighbourhood(context, r, last), images[q].points, T)
             s = score_alignment(images[r], images[q], T)
-            cands.append(LoopCandidate(q, r, T, s.score, s.overlap, 0, s.hits, s.conflicts,
-                                       0.0, pooled_from=lender))
+            cands.append(LoopCandidate(q, r, T, min(s.score, lender_score), s.overlap, 0,
+                                       s.hits, s.conflicts, 0.0, pooled_from=lender))
         kept, rejected = _path_gate(context, q, allowed, cands)
         out.append((q, tuple(kept), rejected, 1000.0 * (time.perf_counter() - t0)))
     return out

@@ -320,7 +320,7 @@ def test_answers_along_the_path_are_lent_composed_with_the_odometry():
     # queries 21..28 lie within 8 m after the lender; 29 is 9 m on; 20 has nothing earlier
     assert sorted(lent) == list(range(21, 29))
     for q, items in lent.items():
-        assert [(r, lender) for r, _, lender in items] == [(3, 20)]
+        assert [(r, lender, score) for r, _, lender, score in items] == [(3, 20, 1.3)]
         expected = T_lender @ (odo[20].inv() @ odo[q])
         assert items[0][1].isclose(expected)
         assert items[0][1].isclose(T_lender @ Pose2D(q - 20.0, 0.0, 0.0))
@@ -344,3 +344,30 @@ def test_lent_answers_close_loops_the_shortlist_misses(two_laps):
     for q in rescued:
         assert on.outcomes[q].best.pooled_from < q
     assert on.summary()["recall_any_threshold"] > off.summary()["recall_any_threshold"]
+
+
+def test_a_lent_answer_is_no_more_certain_than_its_lender(two_laps):
+    from mcsmatch.loops import _pooled_chunk
+    from mcsmatch.scoring import RangeImage
+
+    params = LoopParams()
+    travel = travel_distances(two_laps)
+    exists, _ = loop_ground_truth(two_laps, travel, params)
+    q = int(np.flatnonzero(exists)[-3])
+    db = np.flatnonzero(travel <= travel[q] - params.min_travel)
+    xy = np.array([[s.true_pose.x, s.true_pose.y] for s in two_laps])
+    r = int(db[np.argmin(np.hypot(*(xy[db] - xy[q]).T))])
+    truth = two_laps[r].true_pose.inv() @ two_laps[q].true_pose
+    context = {"params": params, "travel": travel, "images": [RangeImage(s) for s in two_laps],
+               "odometry": [s.odometry for s in two_laps]}
+    off = truth @ Pose2D(0.15, -0.1, 0.04)           # drifted along the path
+    [(q_, kept, _, _)] = _pooled_chunk(context, [(q, (), [(r, off, q - 1, 5.0)])])
+    [c] = kept
+    assert q_ == q and c.pooled_from == q - 1 and c.n_matched == 0
+    # refined onto the database around r (placed by the simulator's noisy odometry): 0.18 m /
+    # 0.04 rad off before, 0.07 m / 0.012 rad after
+    err = truth.inv() @ c.T_ref_query
+    assert err.distance < 0.1 and abs(err.theta) < 0.02
+    assert 1.0 < c.score < 5.0                       # its own sensor-model score
+    [(_, [capped], _, _)] = _pooled_chunk(context, [(q, (), [(r, off, q - 1, 0.4)])])
+    assert capped.score == 0.4 and capped.T_ref_query == c.T_ref_query
