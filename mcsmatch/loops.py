@@ -77,8 +77,10 @@ logger = logging.getLogger(__name__)
 #: threshold carries precision 0.99 from building to building. Chosen before the path test
 #: (:attr:`LoopParams.path`); with it (MCS, README "Loop closure") precision at 1.17 is intel
 #: 0.997, aces 0.635, csail 1.000, seattle 0.864, freiburg-101 1.000, belgioioso 0.892 (without:
-#: 0.997, 0.623, 1.000, 0.839, 1.000, 0.892). Not the recognition threshold
-#: (:data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`), which accepts every place above it.
+#: 0.997, 0.623, 1.000, 0.839, 1.000, 0.892); with the answers lent along the path as well
+#: (:attr:`LoopParams.pool`): 0.997, 0.615, 1.000, 0.881, 1.000, 0.868. Not the recognition
+#: threshold (:data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`), which accepts every place above
+#: it.
 DEFAULT_MIN_SCORE = 1.17
 
 
