@@ -57,7 +57,7 @@ logger = logging.getLogger(__name__)
 __all__ = ["MapPlace", "GlobalMap", "LocaliseParams", "CandidatePose", "Localisation", "Localiser",
            "concatenate_features", "evaluate_localisation", "LOCALISE_MATCHERS",
            "plot_success_vs_distance", "plot_localisation_map", "mask_scan", "recent_path",
-           "likelihood_fit", "query_paths", "path_pieces"]
+           "likelihood_fit", "query_paths", "path_pieces", "icp_refine"]
 
 #: The matchers the localiser knows how to drive.
 LOCALISE_MATCHERS = ("single", "mcs", "triad")
@@ -78,6 +78,39 @@ def _icp_gate(k: int, iterations: int, sigma: float) -> float:
     """The pairing distance (m) of ICP round ``k``: 0.3 m shrinking to ``3 sigma``."""
     return max(3 * sigma, 0.3 * (1 - k / max(iterations - 1, 1)) + 3 * sigma * k
                / max(iterations - 1, 1))
+
+
+def icp_refine(lookup, map_points: NDArray[np.float64], points: NDArray[np.float64],
+               T: Pose2D, *, iterations: int = 8, sigma: float = 0.1) -> tuple[Pose2D, float]:
+    """Point-to-point ICP of readings against map readings, with a shrinking pairing gate.
+
+    ``lookup(xy)`` gives, for readings ``xy`` (n, 2) in the map frame, the distance to the
+    nearest map reading and its index into ``map_points`` (m, 2) (a raster's
+    :func:`_raster_lookup` or a KD-tree's ``query``; no reading within reach: an infinite
+    distance). Round ``k`` pairs the readings within :func:`_icp_gate` (0.3 m shrinking to
+    ``3 sigma``) and fits the rigid transform; a round that lowers the fit (the mean
+    :func:`likelihood_fit`) is not taken and ends the refinement. Returns the refined pose (the
+    given one if nothing improves it) and its fit. O(iterations n) look-ups.
+    """
+    from .pose import fit_rigid_transform
+
+    def fit_of(T_: Pose2D):
+        d, j = lookup(T_.apply(points))
+        return float(likelihood_fit(d, sigma).mean()), d, j
+
+    best_fit, d, j = fit_of(T)
+    for k in range(iterations):
+        ok = (d < _icp_gate(k, iterations, sigma)) & (j >= 0)
+        if ok.sum() < 3:
+            break
+        T_new = fit_rigid_transform(map_points[j[ok]], points[ok])
+        if T_new is None:
+            break
+        f_new, d_new, j_new = fit_of(T_new)
+        if f_new < best_fit - 1e-9:
+            break
+        T, best_fit, d, j = T_new, f_new, d_new, j_new
+    return T, best_fit
 
 
 def _apply_many(xyt: NDArray[np.float64], points: NDArray[np.float64]
@@ -308,33 +341,12 @@ class GlobalMap:
             over the readings of ``exp(-d^2 / 2 sigma^2)``, ``d`` the distance to the nearest map
             reading (1: every reading on the map, 0: none within 4 sigma). O(iterations * n).
         """
-        from .pose import fit_rigid_transform
-
         grid = self._raster()
         if points.shape[0] < 3 or grid is None:
             return T_world_query, float("nan")
-        map_pts = self.world.oriented.scan_points
-        T = T_world_query
-
-        def fit_of(T_: Pose2D) -> tuple[float, NDArray, NDArray]:
-            q = T_.apply(points)
-            d, j = _raster_lookup(grid, q[:, 0], q[:, 1])
-            return float(likelihood_fit(d, sigma).mean()), d, j
-
-        best_fit, d, j = fit_of(T)
-        for k in range(iterations):
-            gate = _icp_gate(k, iterations, sigma)
-            ok = (d < gate) & (j >= 0)
-            if ok.sum() < 3:
-                break
-            T_new = fit_rigid_transform(map_pts[j[ok]], points[ok])
-            if T_new is None:
-                break
-            f_new, d_new, j_new = fit_of(T_new)
-            if f_new < best_fit - 1e-9:
-                break
-            T, best_fit, d, j = T_new, f_new, d_new, j_new
-        return T, best_fit
+        return icp_refine(lambda q: _raster_lookup(grid, q[:, 0], q[:, 1]),
+                          self.world.oriented.scan_points, points, T_world_query,
+                          iterations=iterations, sigma=sigma)
 
     def refine_many(self, poses: Sequence[Pose2D], points: NDArray[np.float64], *,
                     iterations: int = 8, sigma: float = 0.1) -> list[tuple[Pose2D, float]]:

@@ -403,38 +403,17 @@ def path_fit(readings: NDArray[np.float64], neighbourhood, T_ref_query: Pose2D) 
 
 def refine_on_tree(tree, points: NDArray[np.float64], T_ref_query: Pose2D, *,
                    iterations: int = 8, sigma: float = _PATH_SIGMA) -> Pose2D:
-    """Point-to-point ICP of a query's readings against a KD-tree of readings (ref frame).
-
-    The localiser's refinement (:meth:`mcsmatch.localisation.GlobalMap.refine`: pairs within
-    0.3 m shrinking to ``3 sigma``, a round kept only if the fit does not drop) on a
-    ``scipy.spatial.cKDTree`` instead of the map's raster. ``points`` shape (n, 2), m, in the
-    query frame; returns the refined ``T_ref_query`` (the given one when ``tree`` is None or
-    fewer than 3 readings pair). O(iterations n log m).
+    """The localiser's ICP (:func:`mcsmatch.localisation.icp_refine`) of a query's readings
+    against a ``scipy.spatial.cKDTree`` of readings in the ref frame instead of the map's
+    raster. ``points`` shape (n, 2), m, in the query frame; returns the refined ``T_ref_query``
+    (the given one when ``tree`` is None or nothing improves it). O(iterations n log m).
     """
-    from .localisation import _icp_gate, likelihood_fit
-    from .pose import fit_rigid_transform
+    from .localisation import icp_refine
 
     if tree is None or points.shape[0] < 3:
         return T_ref_query
-
-    def fit_of(T: Pose2D):
-        d, j = tree.query(T.apply(points), distance_upper_bound=0.3 + 4 * sigma)
-        return float(likelihood_fit(d, sigma).mean()), d, j
-
-    T = T_ref_query
-    best, d, j = fit_of(T)
-    for k in range(iterations):
-        ok = d < _icp_gate(k, iterations, sigma)
-        if ok.sum() < 3:
-            break
-        T_new = fit_rigid_transform(tree.data[j[ok]], points[ok])
-        if T_new is None:
-            break
-        f_new, d_new, j_new = fit_of(T_new)
-        if f_new < best - 1e-9:
-            break
-        T, best, d, j = T_new, f_new, d_new, j_new
-    return T
+    return icp_refine(lambda q: tree.query(q, distance_upper_bound=0.3 + 4 * sigma), tree.data,
+                      points, T_ref_query, iterations=iterations, sigma=sigma)[0]
 
 
 def _neighbourhood(context: dict[str, Any], r: int, last: int):
