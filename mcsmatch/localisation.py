@@ -136,6 +136,47 @@ def _raster_lookup(grid, x: NDArray[np.float64], y: NDArray[np.float64], *,
     return d, j
 
 
+def _padded(grid, sigma: float) -> tuple[NDArray[np.float32], NDArray[np.int32],
+                                          NDArray[np.float32]]:
+    """The map raster's distances, nearest readings and :func:`likelihood_fit` terms as
+    :meth:`~mcsmatch.matching.single._Grid.derived` rasters (padded by one cell, flat: what
+    :meth:`~mcsmatch.matching.single._Grid.cells_of` indexes), each built once per map.
+
+    The pad holds what :func:`_raster_lookup` gives outside the raster: an infinite distance,
+    nearest -1 and a likelihood term of 0. The likelihood raster is :func:`likelihood_fit` of
+    the float32 distances, the same elementwise arithmetic the look-up then did on each
+    gathered distance, so a gathered term equals the term computed after the gather
+    (``tests/test_localisation_speed.py`` checks it on a real map). The nearest readings are
+    stored as int32 (a map has far fewer than 2^31 readings), the same indices.
+    """
+    dist = grid.derived(("localise-dist",), lambda: grid.dist, np.float32(np.inf))
+    near = grid.derived(("localise-nearest",), lambda: grid.nearest.astype(np.int32), -1)
+    like = grid.derived(("localise-likelihood", type(sigma), sigma),
+                        lambda: likelihood_fit(grid.dist, sigma), np.float32(0.0))
+    return dist, near, like
+
+
+#: The identity as the (1, 3) pose array of :meth:`~mcsmatch.matching.single._Grid.cells_of`:
+#: ``1 * x - 0 * y + 0`` is ``x`` exactly, so the cells are those of the points themselves.
+_IDENTITY = np.zeros((1, 3))
+
+
+def _spun(poses: Sequence[Pose2D], thetas: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``[(W @ Pose2D(0, 0, t)).as_xytheta() for W in poses for t in thetas]`` as a
+    ``(len(poses) * len(thetas), 3)`` array, without the Pose2D objects: the same numbers
+    (``W.x + c * 0 - s * 0`` is ``W.x``; the angle is wrapped as :class:`Pose2D` wraps it, the
+    turn first, then the sum). O(P T)."""
+    from .geometry import wrap_angle
+
+    turn = np.asarray(wrap_angle(np.asarray(thetas, dtype=np.float64)), dtype=np.float64) + 0.0
+    xyt = np.array([T.as_xytheta() for T in poses], dtype=np.float64).reshape(-1, 3)
+    out = np.empty((xyt.shape[0], turn.size, 3))
+    out[:, :, 0] = xyt[:, :1]
+    out[:, :, 1] = xyt[:, 1:2]
+    out[:, :, 2] = np.asarray(wrap_angle(xyt[:, 2:3] + turn[None, :]), dtype=np.float64) + 0.0
+    return out.reshape(-1, 3)
+
+
 def concatenate_features(parts: Sequence[FeatureSet]) -> FeatureSet:
     """One feature set holding every point and line of ``parts`` (all in one frame), in order.
 
@@ -344,8 +385,14 @@ class GlobalMap:
         grid = self._raster()
         if points.shape[0] < 3 or grid is None:
             return T_world_query, float("nan")
-        return icp_refine(lambda q: _raster_lookup(grid, q[:, 0], q[:, 1]),
-                          self.world.oriented.scan_points, points, T_world_query,
+        dist, near, _ = _padded(grid, sigma)
+
+        def lookup(q: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+            # _raster_lookup(grid, q[:, 0], q[:, 1]): the same cells and values, one pass
+            cells = grid.cells_of(_IDENTITY, q).reshape(-1)
+            return dist.take(cells), near.take(cells)
+
+        return icp_refine(lookup, self.world.oriented.scan_points, points, T_world_query,
                           iterations=iterations, sigma=sigma)
 
     def refine_many(self, poses: Sequence[Pose2D], points: NDArray[np.float64], *,
@@ -364,11 +411,14 @@ class GlobalMap:
         if points.shape[0] < 3 or grid is None or not len(poses):
             return [(T, float("nan")) for T in poses]
         map_pts = self.world.oriented.scan_points
-        out = list(poses)
+        dist, near, like = _padded(grid, sigma)
+        pts = np.ascontiguousarray(points, dtype=np.float64)
+        last = np.full((len(poses), 3), np.nan)  # the last pose taken, per pose
 
         def fit_of(xyt: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-            d, j = _raster_lookup(grid, *_apply_many(xyt, points))
-            return likelihood_fit(d, sigma).mean(axis=1), d, j
+            # _raster_lookup of _apply_many and likelihood_fit, as the same cells gathered
+            cells = grid.cells_of(xyt, pts)
+            return like.take(cells).mean(axis=1), dist.take(cells), near.take(cells)
 
         fit, d, j = fit_of(np.array([T.as_xytheta() for T in poses], dtype=np.float64))
         final = fit.copy()
@@ -395,15 +445,15 @@ class GlobalMap:
             f_new, d_new, j_new = fit_of(new[go]) if go.any() else (np.zeros(0),) * 3
             better = np.zeros_like(go)
             better[go] = ~(f_new < fit[go] - 1e-9)
-            for i in np.flatnonzero(better).tolist():
-                out[active[i]] = Pose2D(*new[i])
+            last[active[better]] = new[better]
             final[active[better]] = f_new[better[go]]
             keep = better[go]
             active, fit = active[better], f_new[keep]
             d, j = d_new[keep], j_new[keep]
             if not active.size:
                 break
-        return [(T, float(f)) for T, f in zip(out, final, strict=True)]
+        return [(T if np.isnan(xyt[0]) else Pose2D(*xyt), float(f))
+                for T, xyt, f in zip(poses, last, final, strict=True)]
 
     def fits(self, poses: Sequence[Pose2D], points: NDArray[np.float64], *,
              sigma: float = 0.1) -> NDArray[np.float64]:
@@ -424,9 +474,25 @@ class GlobalMap:
         grid = self._raster()
         if points.shape[0] < 3 or grid is None or not len(poses):
             return np.full(len(poses), np.nan)
-        xyt = np.array([T.as_xytheta() for T in poses])
-        d, _ = _raster_lookup(grid, *_apply_many(xyt, points), nearest=False)
-        return likelihood_fit(d, sigma).mean(axis=1)
+        return self.fits_xyt(np.array([T.as_xytheta() for T in poses], dtype=np.float64),
+                             points, sigma=sigma)
+
+    def fits_xyt(self, xyt: NDArray[np.float64], points: NDArray[np.float64], *,
+                 sigma: float = 0.1) -> NDArray[np.float64]:
+        """:meth:`fits` of poses given as an ``(P, 3)`` array of ``(x, y, theta)``.
+
+        The readings' cells under every pose in one pass (the compiled
+        :meth:`~mcsmatch.matching.single._Grid.cells_of` when built, numpy otherwise), their
+        :func:`likelihood_fit` terms gathered from a raster of them (:func:`_padded`), the mean
+        per pose: the same values as the look-up of each moved reading then its term. O(P n).
+        """
+        grid = self._raster()
+        if points.shape[0] < 3 or grid is None or not xyt.shape[0]:
+            return np.full(xyt.shape[0], np.nan)
+        _, _, like = _padded(grid, sigma)
+        cells = grid.cells_of(np.ascontiguousarray(xyt, dtype=np.float64),
+                              np.ascontiguousarray(points, dtype=np.float64))
+        return like.take(cells).mean(axis=1)
 
     def _raster(self):
         """The map's readings as a distance raster (:class:`mcsmatch.matching.single._Grid`)."""
@@ -987,10 +1053,9 @@ class Localiser:
         T0 = T_world
         if turn > 0:
             k = int(round(turn / step))
-            turns = [T_world @ Pose2D(0.0, 0.0, i * step) for i in range(-k, k + 1)]
-            f = self.gmap.fits(turns, points)
+            f = self.gmap.fits_xyt(_spun([T_world], np.arange(-k, k + 1) * step), points)
             if np.isfinite(f).any():
-                T0 = turns[int(np.nanargmax(f))]
+                T0 = T_world @ Pose2D(0.0, 0.0, (int(np.nanargmax(f)) - k) * step)
         T, fit = self.gmap.refine(T0, points)
         return (T_world, fit) if math.isnan(fit) else (T, fit)
 
@@ -1048,7 +1113,7 @@ class Localiser:
             link = A_prev.inv() @ A
             preds = [W @ link for W in W_prev]
             if len(spins) > 1:
-                f = self.gmap.fits([W @ r for W in preds for r in spins], pts)
+                f = self.gmap.fits_xyt(_spun(preds, np.arange(-k, k + 1) * step), pts)
                 f = np.nan_to_num(f, nan=-1.0).reshape(len(preds), len(spins))
                 preds = [W @ spins[int(np.argmax(row))] for W, row in zip(preds, f, strict=True)]
             settled = self.gmap.refine_many(preds, pts)

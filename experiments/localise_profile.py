@@ -1,0 +1,112 @@
+"""Where a global-localisation query spends its CPU time (issue 11: p95 under 50 ms per query).
+
+Run::
+
+    PYTHONPATH=. .venv/bin/python experiments/localise_profile.py LOG [--step 3] [--json OUT]
+
+``LOG`` is a name of ``../shared/datasets/carmen/`` (``csail``, ``aces``, ``intel``...). The map
+and the queries are those of ``mcsmatch localise LOG`` (every 10th scan, the default
+:class:`~mcsmatch.localisation.LocaliseParams`); every ``--step``-th query is localised in this
+one process as :func:`~mcsmatch.localisation.evaluate_localisation` does (the earlier scans'
+candidates computed first, untimed), each under its own :mod:`cProfile` run. Printed: the
+median and p95 of the per-query CPU time (``cpu_ms``, without the profiler's overhead: a
+second, unprofiled pass times each query), and for all queries and for the slowest tenth, the
+mean CPU ms per query inside each of the parts below (cumulative: a part includes what it calls,
+so the parts overlap where one calls another).
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import pstats
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "datasets" / "carmen"
+
+#: (label, module file suffix, function name): the parts of a query.
+PARTS = [
+    ("localise (whole)", "localisation.py", "localise"),
+    ("features of the query", "localisation.py", "features"),
+    ("candidates (pooled + ICP)", "localisation.py", "candidates"),
+    ("  single hypotheses", "single.py", "hypotheses"),
+    ("  quick fits + settle turns", "localisation.py", "fits"),
+    ("  ICP refine_many", "localisation.py", "refine_many"),
+    ("  ICP refine (one pose)", "localisation.py", "refine"),
+    ("judge far (_judge_far)", "localisation.py", "_judge_far"),
+    ("  chain_fits", "localisation.py", "chain_fits"),
+    ("  settle", "localisation.py", "settle"),
+    ("  count_verified", "single.py", "_count_verified"),
+    ("score_pose (sensor model)", "localisation.py", "score_pose"),
+    ("  views", "localisation.py", "_views"),
+    ("RangeImage", "scoring.py", "__init__"),
+    ("raster lookups (_raster_lookup)", "localisation.py", "_raster_lookup"),
+    ("likelihood_fit", "localisation.py", "likelihood_fit"),
+    ("s.points()", "scan.py", "points"),
+]
+
+
+def _cumulative(stats: pstats.Stats) -> dict[str, float]:
+    out = {label: 0.0 for label, *_ in PARTS}
+    for (file, _line, func), (_cc, _nc, _tt, ct, _callers) in stats.stats.items():
+        for label, suffix, name in PARTS:
+            if func == name and file.endswith(suffix):
+                out[label] += 1000.0 * ct
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    from mcsmatch.cli._common import load_scans
+    from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser, query_paths
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("log")
+    ap.add_argument("--step", type=int, default=3, help="every STEP-th query (default 3)")
+    ap.add_argument("--json", default=None, help="write the per-query figures here")
+    args = ap.parse_args(argv)
+    scans = load_scans(str(DATA / f"{args.log}-corrected.log.gz"))
+    gmap = GlobalMap.from_scans(scans, every=10)
+    params = LocaliseParams()
+    near = query_paths(scans, gmap, params.history, max_scans=params.history_scans)
+    far = [f for _, f in query_paths(scans, gmap, params.far_history,
+                                     max_scans=params.far_history_scans)]
+    tasks = [(q, h, f) for (q, h), f in zip(near, far, strict=True)][::args.step]
+    loc = Localiser(gmap, "single", params)
+    loc.localise(tasks[0][0])  # one-time imports and rasters, untimed
+    rows = []
+    for q, history, f in tasks:
+        for h, _ in history:
+            loc._raw_cached(loc.features(h))
+        loc._feature_cache.pop((id(q),), None)
+        c0 = time.process_time()
+        loc.localise(q, history, f)
+        cpu = 1000.0 * (time.process_time() - c0)
+        loc._feature_cache.pop((id(q),), None)
+        prof = cProfile.Profile(time.process_time)
+        prof.enable()
+        res = loc.localise(q, history, f)
+        prof.disable()
+        rows.append({"scan": q.index, "cpu_ms": cpu, "far": len(f) > len(history),
+                     "accepted": bool(res), "parts": _cumulative(pstats.Stats(prof))})
+    cpu = np.array([r["cpu_ms"] for r in rows])
+    slow = [r for r in rows if r["cpu_ms"] >= np.percentile(cpu, 90)]
+    print(f"{args.log}: {len(rows)} queries, cpu ms median {np.median(cpu):.1f} p95 "
+          f"{np.percentile(cpu, 95):.1f}; slowest tenth {len(slow)} queries "
+          f"(judged on the longer path: {sum(r['far'] for r in slow)})")
+    print(f"{'part (profiled ms per query)':36s} {'all':>8s} {'slowest 10%':>12s}")
+    for label, *_ in PARTS:
+        a = np.mean([r["parts"][label] for r in rows])
+        b = np.mean([r["parts"][label] for r in slow])
+        print(f"{label:36s} {a:8.1f} {b:12.1f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
