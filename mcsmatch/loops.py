@@ -308,7 +308,11 @@ def travel_distances(scans: Sequence[Scan], *, source: str = "auto") -> NDArray[
     attr = "odometry" if source == "odometry" else "true_pose"
     poses = [getattr(s, attr) for s in scans]
     if any(p is None for p in poses):
-        raise ScanError(f"travel distances need a {attr} on every scan")
+        missing = sum(p is None for p in poses)
+        raise ScanError(f"travel distances need odometry on every scan, or else a true pose on "
+                        f"every scan ({missing} of {len(poses)} scans have no {attr}"
+                        + (", and some have no odometry" if attr == "true_pose" else "")
+                        + "): a log recorded without odometry has no path to measure")
     if not poses:
         return np.zeros(0)
     xy = np.array([[p.x, p.y] for p in poses])
@@ -654,6 +658,10 @@ class LoopResult:
     true_poses : list of Pose2D or None
     travel : ndarray of float or None
         Travel distance (m) at each scan.
+    scan_ids : ndarray of int or None
+        The log's index of each scan (:attr:`mcsmatch.scan.Scan.index`): the vertex ids of the
+        g2o and CSV exports, which stay the log's with ``--every K`` or a cut log (None: the
+        positions in the run). Queries and refs of the candidates are positions in the run.
     """
 
     matcher: str
@@ -666,10 +674,16 @@ class LoopResult:
     wall_s: float = float("nan")
     true_poses: list[Pose2D] | None = field(default=None, repr=False)
     travel: NDArray[np.float64] | None = field(default=None, repr=False)
+    scan_ids: NDArray[np.int64] | None = field(default=None, repr=False)
 
     @property
     def has_truth(self) -> bool:
         return self.exists is not None
+
+    def scan_id(self, position: int) -> int:
+        """The log's index of the scan at ``position`` in the run (the position itself when the
+        scans carry none)."""
+        return int(position if self.scan_ids is None else self.scan_ids[position])
 
     def best_scores(self) -> NDArray[np.float64]:
         """Best candidate score per query (-inf when a query has none, or when its best
@@ -761,15 +775,15 @@ class LoopResult:
             r100, _ = self.recall_at_precision(1.0)
             r95, _ = self.recall_at_precision(0.95)
             n_exist = int(self.exists.sum())
-            doc.update({
-                "loops_existing": n_exist,
-                "recall_at_precision_0.99": r99,
-                "recall_at_precision_1": r100,
-                "threshold_at_precision_0.99": t99,
-                "recall_at_precision_0.95": r95,
-                "recall_any_threshold": float((self.correct & self.exists).sum()
-                                              / max(n_exist, 1)),
-            })
+            doc["loops_existing"] = n_exist
+            if n_exist:  # no loop to find: recall is undefined (null), not 0
+                doc.update({
+                    "recall_at_precision_0.99": r99,
+                    "recall_at_precision_1": r100,
+                    "threshold_at_precision_0.99": t99,
+                    "recall_at_precision_0.95": r95,
+                    "recall_any_threshold": float((self.correct & self.exists).sum() / n_exist),
+                })
         return doc
 
     # --- export ----------------------------------------------------------------------------
@@ -777,20 +791,22 @@ class LoopResult:
                sigma_theta: float = 0.05) -> str:
         """Reported closures as g2o ``EDGE_SE2 ref query x y theta`` lines with information.
 
-        Vertex ids are scan indices; the measurement is ``T_ref_query``; the information matrix
-        is the nominal ``diag(1/sigma_xy^2, 1/sigma_xy^2, 1/sigma_theta^2)`` (upper triangle:
-        I11 I12 I13 I22 I23 I33), a fifth of the correctness tolerance by default.
+        Vertex ids are the log's scan indices (:meth:`scan_id`); the measurement is
+        ``T_ref_query``; the information matrix is the nominal ``diag(1/sigma_xy^2,
+        1/sigma_xy^2, 1/sigma_theta^2)`` (upper triangle: I11 I12 I13 I22 I23 I33), a fifth
+        of the correctness tolerance by default.
         """
         ixx, itt = 1.0 / sigma_xy ** 2, 1.0 / sigma_theta ** 2
         lines = []
         for c in self.closures(threshold):
             T = c.T_ref_query
-            lines.append(f"EDGE_SE2 {c.ref} {c.query} {T.x:.6f} {T.y:.6f} {T.theta:.6f} "
-                         f"{ixx:g} 0 0 {ixx:g} 0 {itt:g}")
+            lines.append(f"EDGE_SE2 {self.scan_id(c.ref)} {self.scan_id(c.query)} "
+                         f"{T.x:.6f} {T.y:.6f} {T.theta:.6f} {ixx:g} 0 0 {ixx:g} 0 {itt:g}")
         return "\n".join(lines) + ("\n" if lines else "")
 
     def to_csv(self, threshold: float | None = None) -> str:
-        """Reported closures as CSV (``correct`` empty without ground truth)."""
+        """Reported closures as CSV (``correct`` empty without ground truth); ``query`` and
+        ``ref`` are the log's scan indices (:meth:`scan_id`)."""
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["query", "ref", "x", "y", "theta", "score", "overlap", "n_matched",
@@ -798,15 +814,17 @@ class LoopResult:
         for c in self.closures(threshold):
             T = c.T_ref_query
             ok = "" if self.correct is None else int(bool(self.correct[c.query]))
-            w.writerow([c.query, c.ref, f"{T.x:.6f}", f"{T.y:.6f}", f"{T.theta:.6f}",
-                        f"{c.score:.6f}", f"{c.overlap:.4f}", c.n_matched, c.hits,
+            w.writerow([self.scan_id(c.query), self.scan_id(c.ref), f"{T.x:.6f}", f"{T.y:.6f}",
+                        f"{T.theta:.6f}", f"{c.score:.6f}", f"{c.overlap:.4f}", c.n_matched, c.hits,
                         c.conflicts, ok])
         return buf.getvalue()
 
     def write(self, out: str | os.PathLike) -> list[str]:
         """Write summary.json, loops.csv, loops.g2o, candidates.csv and the figures into ``out``.
 
-        Returns the written file names. Figures need matplotlib (no backend is selected here).
+        Scans are named by the log's indices in the files (:meth:`scan_id`; ``pooled_from`` of
+        candidates.csv too, -1: matched). Returns the written file names. Figures need
+        matplotlib (no backend is selected here).
         """
         os.makedirs(out, exist_ok=True)
         names = []
@@ -829,11 +847,12 @@ class LoopResult:
             best = o.best
             for c in o.candidates:
                 T = c.T_ref_query
-                w.writerow([c.query, c.ref, f"{T.x:.6f}", f"{T.y:.6f}", f"{T.theta:.6f}",
-                            f"{c.score:.6f}", f"{c.overlap:.4f}", c.n_matched,
-                            f"{c.match_ms:.3f}", int(c is best), int(o.distinct),
-                            f"{o.margin:.6f}", o.support, f"{c.path_fit:.4f}",
-                            c.pooled_from])
+                w.writerow([self.scan_id(c.query), self.scan_id(c.ref), f"{T.x:.6f}",
+                            f"{T.y:.6f}", f"{T.theta:.6f}", f"{c.score:.6f}",
+                            f"{c.overlap:.4f}", c.n_matched, f"{c.match_ms:.3f}",
+                            int(c is best), int(o.distinct), f"{o.margin:.6f}", o.support,
+                            f"{c.path_fit:.4f}",
+                            -1 if c.pooled_from < 0 else self.scan_id(c.pooled_from)])
         put("candidates.csv", buf.getvalue())
         if self.has_truth:
             from .plotting_loops import write_loop_figures
@@ -866,6 +885,14 @@ def decide_outcomes(outcomes: Sequence[QueryOutcome], scans: Sequence[Scan],
         out.append(replace(o, distinct=bool(d.accepted), margin=float(d.margin),
                            support=d.support))
     return out
+
+
+def _scan_ids(scans: Sequence[Scan]) -> NDArray[np.int64] | None:
+    """The scans' own indices when every scan has one and they are distinct, else None."""
+    ids = np.array([s.index for s in scans], dtype=np.int64)
+    if ids.size == 0 or ids.min() < 0 or np.unique(ids).size != ids.size:
+        return None
+    return ids
 
 
 def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
@@ -956,7 +983,7 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
     if params.accept == "distinct":
         outcomes = decide_outcomes(outcomes, scans, params)
     result = LoopResult(matcher=matcher, log=log, outcomes=outcomes, params=params,
-                        travel=travel)
+                        travel=travel, scan_ids=_scan_ids(scans))
     if scans and all(s.true_pose is not None for s in scans):
         exists, nearest = loop_ground_truth(scans, travel, params)
         correct = np.zeros(len(scans), dtype=bool)

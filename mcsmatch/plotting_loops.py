@@ -34,16 +34,23 @@ def plot_pr(result, ax) -> None:
     t, p, r = result.pr_curve()
     ax.plot(r, p, "-", color="C0", lw=1.8, label=f"{result.matcher}")
     r99, t99 = result.recall_at_precision(0.99)
-    if t99 is not None:
-        ax.plot([r99], [0.99], "o", color="C3",
-                label=f"precision 0.99: recall {r99:.2f} (score >= {t99:.2f})")
+    if t99 is not None and result.exists.any():  # the curve's own point, not a line at 0.99
+        p99 = float(p[np.flatnonzero(t == t99)[0]])
+        ax.plot([r99], [p99], "o", color="C3",
+                label=f"precision >= 0.99: recall {r99:.2f} (score >= {t99:.2f}, "
+                f"precision {p99:.3f})")
+    if not result.exists.any():
+        ax.text(0.5, 0.5, "no query has a loop (a database scan within "
+                f"{result.params.loop_distance:g} m and {result.params.loop_angle:g} rad):\n"
+                "recall is undefined", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlim(0, 1.0)
     ax.set_ylim(min(0.5, float(np.min(p)) - 0.02) if p.size else 0.5, 1.005)
     ax.set_xlabel("recall (correct best candidates / queries with a loop)")
     ax.set_ylabel("precision (correct / reported)")
     ax.set_title(f"Loop closure on {result.log}: {int(result.exists.sum())} queries with a loop")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower left", fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="lower left", fontsize=8)
 
 
 def plot_recall_vs_distance(result, ax, *, threshold: float | None = None) -> None:
@@ -119,7 +126,13 @@ def plot_confusion(result, ax_truth, ax_est, *, threshold: float | None = None,
             return b.reshape(m // f, f, m // f, f).max(axis=(1, 3))
 
         truth, est = shrink(truth), shrink(est)
-    extent = (0, n, n, 0)
+    ids = result.scan_ids
+    step = (ids[-1] - ids[0]) / (n - 1) if ids is not None and n > 1 else 1.0
+    if ids is not None and n > 1 and np.allclose(np.diff(ids), step):  # the log's indices
+        lo, hi, label = ids[0], ids[0] + n * step, "scan index in the log"
+    else:
+        lo, hi, label = 0, n, "scan (position in the run)"
+    extent = (lo, hi, hi, lo)
     ax_truth.imshow(truth, cmap="gray_r", vmin=0, vmax=1, extent=extent,
                     interpolation="nearest")
     ax_truth.set_title(f"ground truth: revisits within {result.params.loop_distance:g} m and "
@@ -128,8 +141,8 @@ def plot_confusion(result, ax_truth, ax_est, *, threshold: float | None = None,
                   interpolation="nearest")
     ax_est.set_title(f"estimated: {len(result.closures(t))} closures, score >= {t:.2f}")
     for ax in (ax_truth, ax_est):
-        ax.set_xlabel("scan index")
-        ax.set_ylabel("scan index")
+        ax.set_xlabel(label)
+        ax.set_ylabel(label)
 
 
 def write_loop_figures(result, out: str | os.PathLike) -> list[str]:

@@ -35,6 +35,21 @@ def test_match_json_on_the_simulator(capsys):
     assert sc is not None and sc["score"] > 1.0 and sc["hits"] > 10 * max(sc["conflicts"], 1)
 
 
+def test_match_gate_without_odometry_is_an_error(tmp_path, capsys):
+    """--gate on scans without odometry cannot gate: said so, not a match silently ungated."""
+    from mcsmatch.io import write_carmen
+    from mcsmatch.scan import Scan
+    from mcsmatch.simulator import simulate_run
+
+    scans = [Scan(ranges=s.ranges, angles=s.angles, timestamp=s.timestamp,
+                  max_range=s.max_range) for s in simulate_run(seed=0, n_scans=12).scans]
+    p = tmp_path / "raw.log"
+    write_carmen(p, scans)  # RAWLASER1 lines: no odometry
+    assert main(["match", str(p), "0", "10", "--gate"]) == 1
+    assert "--gate needs odometry on both scans; scans I and J" in capsys.readouterr().err
+    assert main(["match", str(p), "0", "10", "--json"]) == 0  # the scans alone still match
+
+
 def test_match_real_log_text_and_plot(intel_path, tmp_path, capsys):
     png = tmp_path / "m.png"
     assert main(["match", str(intel_path), "200", "201", "--plot", str(png)]) == 0

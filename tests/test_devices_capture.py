@@ -260,6 +260,17 @@ def test_capture_refuses_a_map_with_no_places(tmp_path, capsys):
     assert not out.exists()  # refused before the device or the log were touched
 
 
+def test_capture_refuses_a_bit_rate_the_laser_does_not_have(tmp_path, capsys):
+    out = tmp_path / "never.log"
+    for protocol, good in (("sick", "9600, 19200, 38400, 500000"),
+                           ("hokuyo", "19200, 38400, 57600, 115200")):
+        rc = main(["capture", "--port", "/dev/nonexistent-laser", "--protocol", protocol,
+                   "--out", str(out), "--baud", "12345"])
+        err = capsys.readouterr().err
+        assert rc == 1 and f"--baud 12345 is not a {protocol} rate; it takes {good}" in err
+    assert not out.exists()  # refused before the port was opened
+
+
 # ================================================================ 12.20: a slow live recogniser
 def test_a_slow_worker_never_slows_the_log_and_its_skips_are_counted(tmp_path):
     """LMS at 500 kbit/s, 0.5 degree: 37.5 scans/s. A worker needing 0.1 s per scan handles

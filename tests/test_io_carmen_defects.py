@@ -143,7 +143,7 @@ def test_one_corrupt_line_of_identical_values_is_not_taken_for_the_code(tmp_path
 # ----------------------------------------------------------------------------------------------
 # 12.2 / 12.3: killed or disk-full captures stay readable
 # ----------------------------------------------------------------------------------------------
-def test_truncated_gzip_capture_recovers_every_complete_line_by_default(tmp_path):
+def test_truncated_gzip_capture_recovers_every_complete_line_by_default(tmp_path, capsys):
     rng = np.random.default_rng(4)
     scans = [Scan.from_fov(np.round(rng.uniform(0.5, 8, 181), 3), timestamp=float(k))
              for k in range(40)]
@@ -158,9 +158,43 @@ def test_truncated_gzip_capture_recovers_every_complete_line_by_default(tmp_path
         for a, b in zip(scans, log.scans, strict=False):
             assert np.array_equal(a.ranges, b.ranges)
     # a CLI command reads it too (it used to fail with "truncated or corrupt compressed stream")
+    # and says so once, in one line of its own (not the library's source line, not twice)
     p.write_bytes(blob[: len(blob) // 2])
-    with pytest.warns(UserWarning, match="log ends early"):
-        assert main(["features", str(p), "0", "--json"]) == 0
+    capsys.readouterr()
+    assert main(["features", str(p), "0", "--json"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mcsmatch features: warning: k.log.gz: log ends "
+                                               "early"), err
+
+
+def test_a_raw_log_is_flagged_and_read_without_truth_on_request(tmp_path, capsys):
+    """A raw FLASER log's laser pose is its odometry: "auto" warns, ``truth="none"`` drops it."""
+    from mcsmatch.io import open_scans
+
+    def flaser_log(path, shift):  # FLASER n ranges.. laser x y theta, odom x y theta, stamps
+        lines = [f"FLASER 180 {' '.join(['2.0'] * 180)} {0.1 * k + shift} 0.0 {0.01 * k} "
+                 f"{0.1 * k} 0.0 {0.01 * k} {k}.0 host {k}.0" for k in range(5)]
+        path.write_text("\n".join(lines) + "\n")
+
+    p = tmp_path / "raw.log"
+    flaser_log(p, 0.0)
+    with pytest.warns(UserWarning, match="laser pose equals its odometry: a raw log"):
+        log = read_carmen(p)
+    assert len(log.scans) == 5 and all(s.true_pose is not None for s in log.scans)
+    # a corrected log (truth differs from the odometry) says nothing
+    flaser_log(tmp_path / "c.log", 0.05)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        read_carmen(tmp_path / "c.log")
+    # --truth none: no ground truth and no warning, the odometry kept
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        scans = open_scans(str(p), truth="none").scans
+    assert all(s.true_pose is None and s.odometry is not None for s in scans)
+    assert all(s.true_pose is None for s in open_scans("sim:1", max_scans=3, truth="none").scans)
+    capsys.readouterr()
+    assert main(["evaluate", str(p), "--truth", "none", "--no-figures"]) == 1
+    assert "no ground-truth poses" in capsys.readouterr().err
 
 
 def test_gzip_with_nothing_readable_is_an_error(tmp_path):
@@ -197,8 +231,8 @@ def test_skip_bad_lines_option(tmp_path, capsys):
     p.write_text(good + "FLASER 180 1 2 3\n" + _flaser(np.linspace(1, 5, 180), t=2))
     assert main(["features", str(p), "2", "--json"]) == 1
     assert "b.log:3: FLASER expects 191 tokens" in capsys.readouterr().err
-    with pytest.warns(UserWarning, match="skipped 1 malformed"):
-        assert main(["features", str(p), "2", "--json", "--skip-bad-lines"]) == 0
+    assert main(["features", str(p), "2", "--json", "--skip-bad-lines"]) == 0
+    assert "mcsmatch features: warning: b.log: skipped 1 malformed" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------------------------

@@ -241,6 +241,11 @@ def test_convert_bag_to_carmen_and_back(subset, tmp_path, capsys):
     assert len(open_scans(bag2).scans) == 30
     assert main(["convert", str(out), str(bag2)]) == 1  # never overwrites
     assert "never overwritten" in capsys.readouterr().err
+    # an empty log converts to nothing, and says so
+    (tmp_path / "empty.log").write_text("")
+    assert main(["convert", str(tmp_path / "empty.log"), str(tmp_path / "e.bag")]) == 1
+    assert "has no scans: nothing to convert" in capsys.readouterr().err
+    assert not (tmp_path / "e.bag").exists()
 
 
 def test_unknown_poses_survive_and_nan_is_not_interpolated(tmp_path):

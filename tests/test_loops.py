@@ -184,7 +184,7 @@ def test_bad_input():
         LoopParams(propagate=-1)
     with pytest.raises(ValueError, match="unknown matcher"):
         find_loops([_scan_at(0, 0, 0)], matcher="nope")
-    with pytest.raises(ScanError, match="odometry|true_pose"):
+    with pytest.raises(ScanError, match="need odometry on every scan, or else a true pose"):
         travel_distances([Scan.from_fov([1.0])])
     with pytest.raises(MCSMatchError, match="jobs"):
         Runner(jobs=0)
@@ -250,6 +250,12 @@ def test_cli_loops_json_and_out(tmp_path, capsys):
     assert doc["path_m"] == 8.0 and doc["path_rejected"] >= 0
     assert (tmp_path / "loops.g2o").exists() and (tmp_path / "loops_pr.png").exists()
     assert "path_fit" in (tmp_path / "candidates.csv").read_text().splitlines()[0]
+    # with --every 8 the exports name the log's scans (0, 8, 16, ...), not positions in the run
+    edges = [line.split() for line in (tmp_path / "loops.g2o").read_text().splitlines()]
+    ids = {int(t[k]) for t in edges for k in (1, 2)}
+    assert edges and all(i % 8 == 0 for i in ids) and max(ids) >= 440 // 8
+    rows = (tmp_path / "loops.csv").read_text().splitlines()[1:]
+    assert {int(r.split(",")[0]) for r in rows} == {int(t[2]) for t in edges}
     # --path 0: the single-scan protocol, nothing judged by a path
     rc = main(["loops", "sim:1", "--max-scans", "440", "--every", "8", "--shortlist", "3",
                "--json", "--path", "0"])
@@ -278,6 +284,23 @@ def test_cli_loops_errors(capsys):
     assert "LoopParams.path must be a finite number" in capsys.readouterr().err
     assert main(["loops", "sim", "--pool", "-2"]) == 1
     assert "pool must be >= 0" in capsys.readouterr().err
+
+
+def test_cli_loops_on_runs_too_short_or_without_loops(capsys):
+    """No query at all, or queries but no loop: a plain statement, recall null, no crash."""
+    from mcsmatch.cli import main
+
+    assert main(["loops", "sim", "--max-scans", "30"]) == 0
+    out = capsys.readouterr().out
+    assert "0 queries: no scan has 10 m of travel before it" in out
+    assert main(["loops", "sim", "--max-scans", "120", "--every", "4", "--shortlist", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "loops existing: 0" in out and "recall is undefined" in out
+    assert main(["loops", "sim", "--max-scans", "120", "--every", "4", "--shortlist", "2",
+                 "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["queries"] > 0 and doc["loops_existing"] == 0
+    assert doc["recall_at_precision_0.99"] is None and doc["recall_any_threshold"] is None
 
 
 def test_without_ground_truth_the_same_candidates_and_the_default_threshold(two_laps,

@@ -17,6 +17,7 @@ import logging
 import os
 import select
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 
 from .. import __version__
@@ -123,6 +124,20 @@ def _silence_stdout() -> None:
         pass
 
 
+def _warning_line(command: str):
+    """A ``warnings.showwarning`` printing each warning once, as one line on stderr: a user
+    of the command line wants the message, not the library's source line that raised it."""
+    seen: set[str] = set()
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        text = str(message)
+        if text not in seen:
+            seen.add(text)
+            print(f"mcsmatch {command}: warning: {text}", file=sys.stderr, flush=True)
+
+    return show
+
+
 def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -133,7 +148,9 @@ def _main(argv: Sequence[str] | None) -> int:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     run: Callable[[argparse.Namespace], int] = args.run
     try:
-        return int(run(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = _warning_line(args.command)
+            return int(run(args) or 0)
     except (MCSMatchError, OSError, ValueError) as exc:
         # known errors: bad input, bad files, devices; one clear line (-vv shows the traceback)
         if args.verbose >= 2 or (isinstance(exc, BrokenPipeError) and _stdout_broken()):

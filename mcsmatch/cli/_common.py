@@ -37,8 +37,9 @@ def add_source_arguments(parser) -> None:
     g.add_argument("--odom", metavar="TOPIC|tf", help="ROS bag: odometry from this "
                    "nav_msgs/Odometry topic or from 'tf' (default: the bag's only odometry topic, "
                    "else tf)")
-    g.add_argument("--truth", metavar="TUM|/TOPIC", help="ground-truth poses from a TUM "
-                   "trajectory file (any source) or a bag's odometry topic")
+    g.add_argument("--truth", metavar="TUM|/TOPIC|none", help="ground-truth poses from a TUM "
+                   "trajectory file (any source) or a bag's odometry topic; 'none': no ground "
+                   "truth (a raw log, whose poses are its odometry)")
     g.add_argument("--skip-bad-lines", action="store_true", help="skip malformed log lines "
                    "(or bag messages) with a warning instead of failing")
 

@@ -51,6 +51,8 @@ def run(args: argparse.Namespace) -> int:
         raise LogFormatError("exists already; a bag is never overwritten" if fmt != "carmen"
                              else "exists already; convert never overwrites", path=args.out)
     scans = load_scans_from_args(args)
+    if not scans:  # an empty output would look like a converted log
+        raise LogFormatError("has no scans: nothing to convert (nothing written)", path=args.log)
     if fmt == "carmen":
         n = write_carmen(args.out, scans)
     else:

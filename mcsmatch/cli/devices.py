@@ -94,6 +94,14 @@ def run_capture(args: argparse.Namespace) -> int:
         raise ValueError(f"--timeout must be positive, got {args.timeout}")
     if args.backlog < 1:
         raise ValueError(f"--backlog must be at least 1, got {args.backlog}")
+    if args.baud is not None:  # before the port is opened: a typo must not reach the laser
+        from ..devices.hokuyo.wire import BAUD_RATES as HOKUYO_RATES
+        from ..devices.sick.wire import BAUD_RATES as SICK_RATES
+
+        rates = {"sick": sorted(SICK_RATES), "hokuyo": list(HOKUYO_RATES)}.get(args.protocol)
+        if rates is not None and args.baud not in rates:
+            raise ValueError(f"--baud {args.baud} is not a {args.protocol} rate; it takes "
+                             f"{', '.join(map(str, rates))}")
     worker = child = None
     if args.map:
         from ..devices.capture import ProcessWorker

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from ._common import add_source_arguments
 from .evaluate import add_accept_arguments, distinct_from_args
 
 
@@ -22,8 +23,9 @@ def register(sub) -> None:
         "sensor-model score). With true poses (a corrected CARMEN log, the simulator) it "
         "reports the FLIRT protocol: a loop exists within 3 m and 1 rad, the best candidate is "
         "correct within 0.5 m and 0.2 rad, precision and recall over the score threshold. "
-        "LOG is a CARMEN log or 'sim[:SEED]'.")
+        "LOG is any scan source (a CARMEN log, a ROS bag, 'sim[:SEED]').")
     p.add_argument("log")
+    add_source_arguments(p)
     p.add_argument("--matcher", default="mcs",
                    help="registered matcher name, comma-separated names or 'all' (default: mcs)")
     p.add_argument("--json", action="store_true",
@@ -86,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import MCSMatchError
     from ..loops import find_loops
     from ..parallel import Runner
-    from ._common import load_scans, matcher_names
+    from ._common import load_scans_from_args, matcher_names
 
     names = matcher_names(args.matcher)
     params = _params(args)
@@ -96,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         raise MCSMatchError(f"--max-scans must be at least 1, got {args.max_scans}")
     if args.every < 1:
         raise MCSMatchError(f"--every must be at least 1, got {args.every}")
-    scans = load_scans(args.log)
+    scans = load_scans_from_args(args)
     if args.max_scans is not None:
         scans = scans[:args.max_scans]
     scans = scans[::args.every]
@@ -116,11 +118,15 @@ def run(args: argparse.Namespace) -> int:
             if args.json:
                 print(json.dumps(summary), flush=True)
                 continue
-            _print(summary, result, args.out)
+            _print(summary, result, out if args.out else None)
     return 0
 
 
 def _print(s: dict, result, out: str | None) -> None:
+    if not s["queries"]:
+        print(f"{s['matcher']} on {s['log']}: 0 queries: no scan has {s['min_travel_m']:g} m of "
+              "travel before it (a longer log, or a smaller --min-travel)")
+        return
     print(f"{s['matcher']} on {s['log']}: {s['queries']} queries, shortlist {s['shortlist']}, "
           f"{s['wall_s']:.1f} s wall, median {s['median_query_ms']:.1f} ms per query "
           f"(p95 {s['p95_query_ms']:.1f})"
@@ -131,6 +137,10 @@ def _print(s: dict, result, out: str | None) -> None:
     if s["loops_existing"] is None:
         print(f"  no ground truth: {s['reported']} closures reported at score >= "
               f"{result.params.min_score:g}")
+    elif not s["loops_existing"]:
+        print("  loops existing: 0 (no query has an earlier scan within "
+              f"{result.params.loop_distance:g} m and {result.params.loop_angle:g} rad): recall "
+              "is undefined")
     else:
         t = s["threshold_at_precision_0.99"]
         print(f"  loops existing: {s['loops_existing']}; recall at precision 0.99: "

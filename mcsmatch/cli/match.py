@@ -26,6 +26,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..errors import MCSMatchError
     from ..extraction import extract_features
     from ..matching import get_matcher
     from ..pose import pose_error
@@ -36,7 +37,14 @@ def run(args: argparse.Namespace) -> int:
     ref, query = extract_features(ref_scan), extract_features(query_scan)
     matcher = get_matcher(args.matcher, min_matches=args.min_matches)
     predicted = None
-    if args.gate and ref_scan.odometry is not None and query_scan.odometry is not None:
+    if args.gate:
+        missing = [w for w, sc in (("I", ref_scan), ("J", query_scan)) if sc.odometry is None]
+        if missing:  # no prediction, so no gate: an error, not a match silently ungated
+            raise MCSMatchError(f"--gate needs odometry on both scans; "
+                                f"{'scans' if len(missing) > 1 else 'scan'} "
+                                f"{' and '.join(missing)} of {args.log} "
+                                f"{'have' if len(missing) > 1 else 'has'} none (drop --gate "
+                                "to match on the scans alone)")
         predicted = query_scan.odometry.relative_to(ref_scan.odometry)
     result = matcher.match(ref, query, predicted=predicted, ref_scan=ref_scan,
                            query_scan=query_scan)  # raw scans: the sensor-model score

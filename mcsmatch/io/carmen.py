@@ -518,8 +518,8 @@ class _Parser:
     def _truncated(self, line: int, reason: str) -> None:
         """A log cut short (killed capture, full disk): keep what came before, say so."""
         self.truncated = f"line {line}: {reason}"
-        if not self.quiet:
-            logger.warning("%s:%d: %s", self.name, line, reason)
+        if not self.quiet:  # the UserWarning of finish_warnings says it to the user
+            logger.debug("%s:%d: %s", self.name, line, reason)
 
     def _check_is_carmen(self) -> None:
         """Refuse a file that is not a CARMEN log at all (issue 12.15), whatever ``on_error``."""
@@ -775,6 +775,11 @@ def read_carmen(
     n_out = _count_out_of_range(records[:len(scans)] if max_scans is not None else records,
                                 chosen)
     parser.finish_warnings()
+    if ground_truth == "auto" and _truth_is_odometry(scans):
+        warnings.warn(f"{parser.name}: every scan's laser pose equals its odometry: a raw log, "
+                      "whose 'ground truth' would be its own odometry; read it with "
+                      "ground_truth='none' (the command line's --truth none) unless that is "
+                      "meant", UserWarning, stacklevel=2)
     if n_out and max_range is None:  # a forced max_range is the caller's choice: no warning
         warnings.warn(f"{parser.name}: {n_out} reading(s) above the laser's maximum range "
                       f"({chosen.source if chosen and flaser else 'the lines' + chr(39) + ' own'})"
@@ -787,6 +792,17 @@ def read_carmen(
                      max_range=flaser_max if flaser else None,
                      max_range_source=chosen.source if (chosen and flaser) else None,
                      n_no_return=n_no_return, n_out_of_range=n_out, truncated=parser.truncated)
+
+
+def _truth_is_odometry(scans: list[Scan]) -> bool:
+    """Whether at least two scans have both poses and every such pose pair agrees to 1e-6.
+
+    What a raw FLASER log looks like to ``ground_truth="auto"``: its laser pose is the odometry.
+    A corrected log's laser poses are SLAM's and differ from the odometry almost everywhere.
+    """
+    both = [(s.true_pose, s.odometry) for s in scans
+            if s.true_pose is not None and s.odometry is not None]
+    return len(both) >= 2 and all(_same_pose(t.as_xytheta(), o.as_xytheta()) for t, o in both)
 
 
 def _count_out_of_range(records: list, chosen: _MaxRange | None) -> int:

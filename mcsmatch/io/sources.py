@@ -26,7 +26,8 @@ suffix (case-insensitive); the fallback source (CARMEN) for any other existing f
 path raises :class:`FileNotFoundError` ("no such log file").
 
 Options common to every source, handled here: ``truth=PATH`` replaces every scan's ground truth by
-the pose of a TUM trajectory file (:mod:`mcsmatch.io.trajectory`) at the scan's timestamp.
+the pose of a TUM trajectory file (:mod:`mcsmatch.io.trajectory`) at the scan's timestamp;
+``truth="none"`` drops it (a raw log, whose own poses are its odometry).
 Everything else goes to the source's opener; an option it does not take is a
 :class:`SourceError` naming the options it does take, except the hints ``progress`` and
 ``on_error``, dropped by sources that cannot report progress or have no lines to skip.
@@ -199,8 +200,9 @@ def open_scans(source: str | os.PathLike, **options: Any) -> Any:
         (``sim``, ``sim:3``, ``carmen:run.txt``, ``rosbag:run.bag``, ``victoria:DIR``).
     **options
         ``truth=PATH``: ground truth from a TUM trajectory file (any source; a ROS bag also
-        takes ``truth=/topic``). ``progress=callable(done, total)``: progress of the load (a
-        hint). Anything else goes to the source's opener (e.g. ``on_error="warn"``, ``topic=``).
+        takes ``truth=/topic``); ``truth="none"``: no ground truth (every ``true_pose``
+        None). ``progress=callable(done, total)``: progress of the load (a hint). Anything
+        else goes to the source's opener (e.g. ``on_error="warn"``, ``topic=``).
 
     Returns
     -------
@@ -231,6 +233,11 @@ def open_scans(source: str | os.PathLike, **options: Any) -> Any:
     options = {k: v for k, v in options.items() if v is not None}
     truth = options.pop("truth", None)
     accepted, var_kw = _accepted(spec.opener)
+    no_truth = truth == "none" and "truth" not in accepted and not Path("none").is_file()
+    if no_truth:
+        truth = None
+        if "ground_truth" in accepted:  # a CARMEN log: do not read its poses as truth at all
+            options.setdefault("ground_truth", "none")
     if truth is not None and "truth" in accepted and not Path(os.fspath(truth)).is_file():
         options["truth"] = truth  # a topic name or "none": the source's own business (bags)
         truth = None
@@ -247,6 +254,10 @@ def open_scans(source: str | os.PathLike, **options: Any) -> Any:
         from .trajectory import apply_truth
 
         run = _with_scans(run, apply_truth(run.scans, truth))
+    if no_truth:
+        from .trajectory import without_truth
+
+        run = _with_scans(run, without_truth(run.scans))
     logger.debug("%s: %d scans from the %s source", source, len(run.scans), spec.name)
     return run
 

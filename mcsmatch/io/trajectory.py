@@ -44,6 +44,7 @@ __all__ = [
     "write_tum",
     "poses_at",
     "apply_truth",
+    "without_truth",
     "yaw_from_quaternion",
     "quaternion_from_yaw",
     "stamp_to_ns",
@@ -244,6 +245,12 @@ def apply_truth(scans: Sequence[Scan], path: str | os.PathLike, *,
             f"scans span {scans[0].timestamp:.3f}..{scans[-1].timestamp:.3f} s)",
             path=os.fspath(path))
     return [_with_truth(s, p) for s, p in zip(scans, truth, strict=True)]
+
+
+def without_truth(scans: Sequence[Scan]) -> list[Scan]:
+    """Copies of ``scans`` without ground truth (``true_pose=None``): a raw log's own poses
+    are its odometry, not a truth to judge against. O(N)."""
+    return [_with_truth(s, None) for s in scans]
 
 
 def _with_truth(scan: Scan, pose: Pose2D | None) -> Scan:

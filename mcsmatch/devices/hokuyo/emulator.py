@@ -27,7 +27,6 @@ _VV_LINES = (
     "PROT:SCIP 2.0",
     "SERI:H1510998",
 )
-_SCIP_BAUDS = (19200, 38400, 57600, 115200, 250000, 500000, 750000)
 _ERROR_CODES = (1, 2, 7, 8, 9, 18, 19)
 
 
@@ -232,7 +231,7 @@ class HokuyoURGEmulator:
             self._status(line, "01")
             return
         rate = int(params)
-        if rate not in _SCIP_BAUDS:
+        if rate not in scip.BAUD_RATES:
             self._status(line, "02")
         elif self.usb:
             self._status(line, "00")  # accepted, no effect on USB

@@ -44,10 +44,13 @@ __all__ = [
     "TimestampUnwrapper",
     "STATUS_MEANINGS",
     "TIMESTAMP_MODULUS",
+    "BAUD_RATES",
     "command",
 ]
 
 TIMESTAMP_MODULUS = 1 << 24
+#: The RS-232 bit rates the SS command accepts (SCIP 2.0; USB models ignore the rate).
+BAUD_RATES: tuple[int, ...] = (19200, 38400, 57600, 115200, 250000, 500000, 750000)
 #: Generic and common status codes (§2.6, §2.9).
 STATUS_MEANINGS: dict[str, str] = {
     "00": "command accepted",
