@@ -114,6 +114,8 @@ def test_evaluate_text_output_and_given_places(intel_80, tmp_path, capsys):
     (["--jobs", "0"], "at least 1"),
     (["--window", "-1"], "--window must be 0 (every place) or positive, got -1"),
     (["--window", "-0.5", "--gate", "none"], "got -0.5"),
+    (["--gate", "none", "--accept", "each", "--learn-views", "on"], "needs --accept distinct"),
+    (["--gate", "anchored", "--learn-views", "on"], "needs --accept distinct"),
 ])
 def test_bad_arguments_fail_cleanly(intel_80, tmp_path, capsys, extra, message):
     rc = main(["evaluate", intel_80, "--max-scans", "20", "--out", str(tmp_path)] + extra)

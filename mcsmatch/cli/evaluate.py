@@ -45,6 +45,9 @@ DEFAULT_GATE = "odometry"
 DEFAULT_MIN_MATCHES = 3
 DEFAULT_WINDOW = 5.0
 DEFAULT_SPACING = 4.0
+#: Learned views without odometry (``--learn-views``): see docs/results.md, "Places that learn
+#: views", for the runs that chose it.
+DEFAULT_LEARN = "off"
 
 
 def register(sub) -> None:
@@ -92,6 +95,11 @@ def register(sub) -> None:
                    help="places of one scan (the paper's), or local submaps of the scans within "
                    "4 m of path that add a heading (default: submap with --gate none or "
                    "mutual, single with the odometry gates)")
+    p.add_argument("--learn-views", choices=("on", "off"), default=None,
+                   help="places learn views from every visit: a very confident recognition "
+                   "becomes a view of its place for queries 5 m of path later "
+                   f"(mcsmatch.recognition.learning; default: {DEFAULT_LEARN} with --gate "
+                   "none or mutual and --accept distinct, off otherwise)")
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
@@ -227,6 +235,24 @@ def _min_score(args: argparse.Namespace):
     return value
 
 
+def _learn(args: argparse.Namespace, distinct):
+    """The :class:`~mcsmatch.recognition.learning.LearnParams` of ``args`` (or None)."""
+    from ..errors import MCSMatchError
+    from ..recognition.learning import LearnParams
+
+    mode = args.learn_views
+    if mode is None:
+        mode = DEFAULT_LEARN if (_odometry_free(args) and distinct is not None) else "off"
+    if mode == "off":
+        return None
+    if distinct is None:
+        raise MCSMatchError("--learn-views on needs --accept distinct (only a recognition with a "
+                            "margin over its rivals may teach a view)")
+    if args.gate == "anchored":
+        raise MCSMatchError("--learn-views on cannot be combined with the anchored gate")
+    return LearnParams()
+
+
 def run(args: argparse.Namespace) -> int:
     from ..errors import MCSMatchError
     from ..evaluation import evaluate_run, extract_all, resolve_matchers, write_results
@@ -254,6 +280,7 @@ def run(args: argparse.Namespace) -> int:
         raise MCSMatchError("--accept distinct judges a scan's matches together; the anchored "
                             "gate re-gates them in run order: use one or the other")
     distinct = distinct_from_args(args, _odometry_free(args))
+    learn = _learn(args, distinct)
     if args.window < 0:
         raise MCSMatchError(f"--window must be 0 (every place) or positive, got {args.window:g}")
     t0 = time.perf_counter()
@@ -281,7 +308,8 @@ def run(args: argparse.Namespace) -> int:
         evaluations = evaluate_run(scans, tmap, matchers, gate=args.gate, window=window,
                                    see_angle=see_angle, executor=executor, progress=progress,
                                    features=features, log=args.log, min_score=min_score,
-                                   shortlist=args.shortlist, distinct=distinct)
+                                   shortlist=args.shortlist, distinct=distinct,
+                                   learn=learn)
     from ..evaluation.bound import recall_bound
 
     bound, bound_pairs = recall_bound(scans, tmap)
@@ -299,6 +327,8 @@ def run(args: argparse.Namespace) -> int:
         s["accept"] = "each" if distinct is None else "distinct"
         s["min_margin"] = None if distinct is None else distinct.min_margin
         s["min_support"] = None if distinct is None else distinct.min_support
+        s["learn_views"] = learn is not None
+        s["views_learned"] = len(e.config.get("learned_views") or [])
         s["recall_bound_at_1m"] = None if math.isnan(bound) else bound
         s["bound_pairs_at_1m"] = bound_pairs
         summaries.append(s)

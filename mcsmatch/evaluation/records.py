@@ -107,6 +107,8 @@ class MatchRecord:
     hits: int = -1
     conflicts: int = -1
     chance: bool = False  # the matcher judged the verified count chance (MatchResult.chance)
+    margin: float = _NAN  # distinctiveness margin of the scan's best answer (nats per beam)
+    learned: bool = False  # the recognition taught its place a view (recognition.learning)
 
     def key(self) -> tuple:
         """Every field but the timing (NaN as None, so keys compare equal): what must not
@@ -170,4 +172,5 @@ def record_from_match(matcher: str, scan_index: int, place: Any, pm: Any, n_scan
         score=_NAN if al is None else float(al.score),
         overlap=_NAN if al is None else float(al.overlap),
         hits=-1 if al is None else int(al.hits), conflicts=-1 if al is None else int(al.conflicts),
-        chance=bool(getattr(res, "chance", False)))
+        chance=bool(getattr(res, "chance", False)),
+        margin=float(getattr(pm, "margin", _NAN)), learned=bool(getattr(pm, "learned", False)))

@@ -213,17 +213,26 @@ def _match_chunk(task: dict[str, Any]) -> dict[str, list[MatchRecord]]:
         from ..recognition import Shortlist
 
         shortlist = Shortlist(tmap, k=task["shortlist"])
+    learned = task.get("learned")
+    stores = {}
+    if learned is not None:
+        from ..recognition.learning import ViewStore
+
+        stores = {name: ViewStore.from_state(learned[name], task["learn"])
+                  for name in task["matchers"]}
     recognisers = {name: Recogniser(tmap, matcher, gate=task["gate"],
                                     window=None if shortlist else task["window"],
                                     candidates=shortlist, exclude_own=task["exclude_own"],
                                     min_score=task["min_score"], score=task["score"],
-                                    distinct=task.get("distinct"))
+                                    distinct=task.get("distinct"), learn=stores.get(name),
+                                    teach=False)
                    for name, matcher in task["matchers"].items()}
-    for i, f, scan, true in zip(task["indices"], task["features"], task["scans"],
-                                task["true_poses"]):
+    lengths = task.get("lengths") or [None] * len(task["indices"])
+    for i, f, scan, true, length in zip(task["indices"], task["features"], task["scans"],
+                                        task["true_poses"], lengths):
         for name, rec in recognisers.items():
             for pm in rec.recognise(f, odometry=scan.odometry, index=i,
-                                    scan=scan if task["score"] else None):
+                                    scan=scan if task["score"] else None, length=length):
                 out[name].append(record_from_match(
                     name, i, tmap[pm.place_id], pm, f.n_features, true, rec.gate,
                     rec.matcher.acceptance, task["true_gate"]))
@@ -251,6 +260,7 @@ def evaluate_run(
     score: bool = True,
     shortlist: int | None = None,
     distinct: Any = None,
+    learn: Any = None,
 ) -> dict[str, Evaluation]:
     """Match every scan of a run against the places of a map and judge it by the ground truth.
 
@@ -305,6 +315,14 @@ def evaluate_run(
         The per-query distinctiveness rule (:mod:`mcsmatch.recognition.acceptance`): of the
         matches of one scan only the best-scoring one is accepted, when it beats the matches
         implying a pose elsewhere by a margin. ``None``: every match judged on its own.
+    learn : LearnParams, optional
+        Places learn views from every visit (:mod:`mcsmatch.recognition.learning`; needs
+        ``distinct``). The run is then matched in rounds of ``learn.delay`` metres of path:
+        the scans of one round are matched in parallel against the places with the views
+        learned in the earlier rounds (a view serves queries at least ``delay`` metres of
+        path later, so a round never needs its own), then their recognitions teach views in
+        run order. The views learned, and so the records, do not depend on the executor.
+        ``None``: places hold only their own visit's scans.
 
     Returns
     -------
@@ -331,6 +349,15 @@ def evaluate_run(
                          "the anchored gate re-gates them in run order: use one or the other")
     if shortlist is not None and window is not None:
         raise ValueError("give either a shortlist or an odometry window, not both")
+    if learn is not None:
+        from ..recognition.learning import LearnParams
+
+        if not isinstance(learn, LearnParams):
+            raise TypeError(f"learn must be a LearnParams or None, got {type(learn).__name__}")
+        if distinct is None:
+            raise ValueError("learning views needs the distinctiveness rule (distinct=...)")
+        if not learn.delay > 0:
+            raise ValueError("learning views in an evaluation needs LearnParams.delay > 0")
     resolved = resolve_matchers(matchers)
     n = len(scans)
     for p in tmap.places:
@@ -356,28 +383,37 @@ def evaluate_run(
     need_score = bool(score or min_score is not None or distinct is not None)
     light = (tmap if need_score
              else _strip_scans(tmap))
-    chunks = _chunks(n, chunk_size)
-    tasks = [{"indices": list(r), "features": [features[i] for i in r],
-              "scans": [scans[i] for i in r],
-              "true_poses": [scans[i].true_pose for i in r],
-              "tmap": light, "exclude_own": exclude_own,
-              "matchers": resolved, "gate": "none" if gate == "anchored" else gate,
-              "window": window, "min_score": min_score, "shortlist": shortlist,
-              "score": need_score,
-              "distinct": distinct,
-              "true_gate": tuple(true_gate)} for r in chunks]
+    def task_of(r) -> dict[str, Any]:
+        return {"indices": list(r), "features": [features[i] for i in r],
+                "scans": [scans[i] for i in r],
+                "true_poses": [scans[i].true_pose for i in r],
+                "tmap": light, "exclude_own": exclude_own,
+                "matchers": resolved, "gate": "none" if gate == "anchored" else gate,
+                "window": window, "min_score": min_score, "shortlist": shortlist,
+                "score": need_score,
+                "distinct": distinct,
+                "true_gate": tuple(true_gate)}
+
     done = [0]
+    if learn is None:
+        chunks = _chunks(n, chunk_size)
+        tasks = [task_of(r) for r in chunks]
 
-    def on_done(k: int) -> None:
-        done[0] += len(chunks[k])
-        if progress is not None:
-            progress(done[0], n)
+        def on_done(k: int) -> None:
+            done[0] += len(chunks[k])
+            if progress is not None:
+                progress(done[0], n)
 
-    parts = run_tasks(_match_chunk, tasks, executor, on_done)
+        parts = run_tasks(_match_chunk, tasks, executor, on_done)
+        learned_views = None
+    else:
+        parts, learned_views = _learning_rounds(scans, features, tmap, resolved, learn,
+                                                chunk_size, task_of, executor, progress)
     ps, pp, pd, ph = truth_pairs(scans, tmap, exclude_own=exclude_own)
     run_seconds = time.perf_counter() - t0
     config = {"gate": gate, "window": window, "min_score": min_score, "shortlist": shortlist,
               "distinct": None if distinct is None else dataclasses.asdict(distinct),
+              "learn": None if learn is None else dataclasses.asdict(learn),
               "see_radii": list(see_radii),
               "see_angle": see_angle, "true_gate": list(true_gate), "exclude_own": exclude_own,
               "chunk_size": chunk_size, "places": list(tmap.ids),
@@ -389,6 +425,12 @@ def evaluate_run(
             records = tuple(_anchored_pass(records, scans, tmap, matcher.acceptance, min_score))
         cfg = dict(config, matcher=name, acceptance=dataclasses.asdict(matcher.acceptance),
                    params=_params_of(matcher))
+        if learned_views is not None:
+            cfg["learned_views"] = [
+                {"place": v.place_id, "scan": v.index, "x": v.T_place_view.x,
+                 "y": v.T_place_view.y, "theta": v.T_place_view.theta, "score": v.score,
+                 "margin": v.margin}
+                for vs in learned_views[name].views.values() for v in vs]
         out[name] = Evaluation(
             matcher=name, records=records,
             pair_scan=ps, pair_place=pp, pair_distance=pd, pair_heading=ph,
@@ -406,6 +448,68 @@ def evaluate_run(
                            "odometry) and were accepted without the %s gate; consider gate "
                            "'mutual', or 'none' with a larger N", blind, len(first.records), gate)
     return out
+
+
+def _learning_rounds(scans, features, tmap, resolved, learn, chunk_size, task_of, executor,
+                     progress) -> tuple[list, dict]:
+    """Match the run in rounds of ``learn.delay`` metres of path, teaching views in between.
+
+    Round ``b`` holds the scans with path length in ``[b * delay, (b + 1) * delay)``; a view
+    from a scan at ``L_j`` serves queries at ``L_i >= L_j + delay``, i.e. only later rounds,
+    so the scans of a round are independent and go to the executor together (in pieces of at
+    most ``chunk_size``, at least two pieces when the round has 8 scans or more). After each
+    round the recognitions teach views (:meth:`Recogniser.teach_views` in run order, one
+    :class:`~mcsmatch.recognition.learning.ViewStore` per matcher).
+    """
+    import math as _math
+
+    from ..recognition.learning import ViewStore
+
+    L = path_lengths(scans)
+    n = len(scans)
+    stores = {name: ViewStore(learn) for name in resolved}
+    rounds: list[list[int]] = []
+    for i in range(n):
+        b = int(L[i] // learn.delay)
+        if not rounds or b != rounds[-1][0]:
+            rounds.append([b])
+        rounds[-1].append(i)
+    parts: list = []
+    done = 0
+    for rnd in rounds:
+        idx = rnd[1:]
+        size = min(chunk_size, max(4, _math.ceil(len(idx) / 2)))
+        pieces = [idx[k:k + size] for k in range(0, len(idx), size)]
+        tasks = []
+        for piece in pieces:
+            t = task_of(piece)
+            t["learn"] = learn
+            t["learned"] = {name: st.state() for name, st in stores.items()}
+            t["lengths"] = [float(L[i]) for i in piece]
+            tasks.append(t)
+        got = run_tasks(_match_chunk, tasks, executor, lambda k: None)
+        for part in got:
+            for name in resolved:
+                by_scan: dict[int, list[MatchRecord]] = {}
+                for r in part[name]:
+                    by_scan.setdefault(r.scan, []).append(r)
+                fixed = []
+                for i in sorted(by_scan):
+                    for r in by_scan[i]:
+                        if r.accepted and r.has_pose:
+                            view = stores[name].consider(
+                                tmap[r.place], Pose2D(r.x, r.y, r.theta), scans[i],
+                                features[i], index=i, length=float(L[i]), score=r.score,
+                                margin=r.margin)
+                            if view is not None:
+                                r = dataclasses.replace(r, learned=True)
+                        fixed.append(r)
+                part[name] = fixed
+            parts.append(part)
+        done += len(idx)
+        if progress is not None:
+            progress(done, n)
+    return parts, stores
 
 
 def _same_scan_pose(place, scan: Scan) -> bool:

@@ -14,7 +14,9 @@
   fused by odometry;
 * :mod:`~mcsmatch.recognition.recogniser`: the :class:`Recogniser` tying map, matcher, candidates,
   gate and the sensor-model score, used by the sequential run, the evaluation and live capture;
-  :meth:`Recogniser.query` ranks the places for a scan.
+  :meth:`Recogniser.query` ranks the places for a scan;
+* :mod:`~mcsmatch.recognition.learning`: places that learn views from every visit (a confident
+  recognition becomes a view of its place, :class:`ViewStore`).
 
 Examples
 --------
@@ -41,6 +43,7 @@ from .gates import (
     mutual_validation,
     within_gate,
 )
+from .learning import LearnedView, LearnParams, ViewStore
 from .maps import MAP_FORMAT, MAP_VERSION, Edge, Place, TopologicalMap
 from .prediction import OdometryAnchor, predicted_pose
 from .recogniser import DEFAULT_MIN_SCORE, Recogniser, match_places, recognise_run
@@ -65,4 +68,5 @@ __all__ = [
     "make_gate", "within_gate", "mutual_validation",
     "PlaceMatch", "RankedCandidate", "Recogniser", "match_places", "recognise_run",
     "DEFAULT_MIN_SCORE", "fuse_features", "submap_members",
+    "LearnParams", "LearnedView", "ViewStore",
 ]

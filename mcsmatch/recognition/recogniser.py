@@ -102,6 +102,16 @@ class Recogniser:
         every match with a pose that the matcher accepts (N, chance test) and that has a score,
         whatever ``min_score``; the accepted ones must also pass ``min_score`` and the gate.
         ``None`` (default here): every match is judged on its own, as before.
+    learn : ViewStore or LearnParams, optional
+        Places that learn views from every visit (:mod:`mcsmatch.recognition.learning`): a
+        query at path length ``L`` is matched against each place with the views learned at
+        least ``delay`` metres of path before it, and (with ``teach``) a confident recognition
+        teaches its place a view. Needs the path lengths (``lengths``, or :meth:`run`, or the
+        ``length=`` of :meth:`recognise`) and the distinctiveness rule (its margin). ``None``
+        (default): places hold only their own visit's scans.
+    teach : bool
+        Whether :meth:`recognise` adds views to ``learn`` (default True; the evaluation's
+        workers only read the views, the learning is done in run order by the caller).
 
     Examples
     --------
@@ -131,7 +141,8 @@ class Recogniser:
                  exclude_own: bool = False, lengths: Sequence[float] | None = None,
                  extractor: Callable[[Scan], FeatureSet] | None = None,
                  min_score: float | None = None, score: bool = True,
-                 sensor: Any = None, distinct: DistinctParams | None = None) -> None:
+                 sensor: Any = None, distinct: DistinctParams | None = None,
+                 learn: Any = None, teach: bool = True) -> None:
         if not isinstance(tmap, TopologicalMap):
             raise TypeError(f"tmap must be a TopologicalMap, got {type(tmap).__name__}")
         if len(tmap) == 0:
@@ -162,7 +173,20 @@ class Recogniser:
             raise TypeError(f"distinct must be a DistinctParams or None, got "
                             f"{type(distinct).__name__}")
         self.distinct = distinct
-        self._rays: dict[str, list] = {}
+        self._rays: dict[tuple[str, int], list] = {}
+        from .learning import LearnParams, ViewStore
+
+        if isinstance(learn, LearnParams):
+            learn = ViewStore(learn)
+        if learn is not None and not isinstance(learn, ViewStore):
+            raise TypeError(f"learn must be a ViewStore, LearnParams or None, got "
+                            f"{type(learn).__name__}")
+        if learn is not None and distinct is None:
+            raise ValueError("learning views needs the distinctiveness rule (distinct=...): "
+                             "only a recognition with a margin over its rivals may teach")
+        self.learn: ViewStore | None = learn
+        self.teach = bool(teach)
+        self.lengths = None if lengths is None else [float(v) for v in lengths]
 
     def __repr__(self) -> str:
         return (f"Recogniser({self.tmap!r}, {getattr(self.matcher, 'name', self.matcher)!r}, "
@@ -181,7 +205,7 @@ class Recogniser:
 
     def recognise(self, features: FeatureSet, *, odometry: Pose2D | None = None,
                   index: int | None = None, exclude: Iterable[str] = (),
-                  scan: Scan | None = None) -> list[PlaceMatch]:
+                  scan: Scan | None = None, length: float | None = None) -> list[PlaceMatch]:
         """Match one scan's features against the candidate places and gate the results.
 
         Parameters
@@ -196,6 +220,8 @@ class Recogniser:
             Place ids not to try.
         scan : Scan, optional
             The scan itself (for candidate selectors that need it).
+        length : float, optional
+            The scan's path length (m) for learned views (default ``lengths[index]``).
 
         Returns
         -------
@@ -213,8 +239,13 @@ class Recogniser:
             from ..scoring import RangeImage
 
             q_image = RangeImage(scan)
+        if length is None and self.lengths is not None and index is not None \
+                and 0 <= index < len(self.lengths):
+            length = self.lengths[index]
         out: list[PlaceMatch] = []
         for place in places:
+            if self.learn is not None:
+                place = self.learn.place_for(place, length)
             pred = gate.predict(place, odometry)
             res = self.matcher.match(place.features, features,
                                      predicted=pred if gate.gives_prediction else None)
@@ -230,8 +261,30 @@ class Recogniser:
         out = gate.decide(out, self.tmap, self.matcher.acceptance)
         if self.distinct is not None:
             out = self._distinct(out)
+        if self.learn is not None and self.teach and scan is not None and length is not None:
+            out = self.teach_views(out, scan, features, index=-1 if index is None else index,
+                                   length=length)
         gate.observe(out, odometry)
         return out
+
+    def teach_views(self, out: list[PlaceMatch], scan: Scan, features: FeatureSet, *,
+                    index: int, length: float) -> list[PlaceMatch]:
+        """Let the accepted matches of one scan teach their places a view
+        (:meth:`~mcsmatch.recognition.learning.ViewStore.consider`); the matches that did are
+        returned with ``learned=True``."""
+        if self.learn is None:
+            return out
+        res = []
+        for pm in out:
+            if pm.accepted and pm.result.T_ref_query is not None:
+                view = self.learn.consider(self.tmap[pm.place_id], pm.result.T_ref_query, scan,
+                                           features, index=index, length=length,
+                                           score=pm.score, margin=pm.margin,
+                                           sensor=self.sensor)
+                if view is not None:
+                    pm = dataclasses.replace(pm, learned=True)
+            res.append(pm)
+        return res
 
     def _distinct(self, out: list[PlaceMatch]) -> list[PlaceMatch]:
         """Apply :attr:`distinct` to the matches of one scan (module ``acceptance``)."""
@@ -246,10 +299,13 @@ class Recogniser:
             decision = decide_distinct(poses, [out[k].score for k in comp], self.distinct)
             if decision.accepted and out[comp[decision.best]].accepted:
                 keep = {comp[j] for j in decision.same if out[comp[j]].accepted}
+        same = set() if decision is None else {comp[j] for j in decision.same}
         res = []
         for k, pm in enumerate(out):
             if pm.accepted and k not in keep:
                 pm = dataclasses.replace(pm, accepted=False, distinct=False)
+            if k in same:
+                pm = dataclasses.replace(pm, margin=float(decision.margin))
             res.append(pm)
         return res
 
@@ -257,10 +313,11 @@ class Recogniser:
         """Sensor-model score of a pose against the place's rays (cached range images)."""
         from ..scoring import RangeImage, score_views
 
-        rays = self._rays.get(place.id)
+        key = (place.id, len(place.rays))
+        rays = self._rays.get(key)
         if rays is None:
             rays = [(RangeImage(s), T) for s, T in place.rays if s.valid_mask.any()]
-            self._rays[place.id] = rays
+            self._rays[key] = rays
         if not rays:
             return None
         return score_views(rays, q_image, T_place_query, self.sensor)
@@ -321,7 +378,13 @@ class Recogniser:
         if len(features) != len(scans):
             raise ScanError(f"{len(features)} feature sets for {len(scans)} scans")
         self.reset(scans)
-        return [self.recognise(f, odometry=s.odometry, index=i, scan=s)
+        lengths = None
+        if self.learn is not None:
+            from .selection import path_lengths
+
+            lengths = path_lengths(scans)
+        return [self.recognise(f, odometry=s.odometry, index=i, scan=s,
+                               length=None if lengths is None else float(lengths[i]))
                 for i, (s, f) in enumerate(zip(scans, features))]
 
 

@@ -36,6 +36,11 @@ class PlaceMatch:
         False when the match passed every other test but the per-query distinctiveness rule
         rejected it (:mod:`mcsmatch.recognition.acceptance`: another match of the scan implies
         a pose elsewhere and scores nearly as well, or nothing corroborates it).
+    margin : float
+        With the distinctiveness rule, the scan's best score minus the best rival's (nats per
+        beam in view), on the matches that are the best answer (NaN otherwise).
+    learned : bool
+        The recognition taught its place a view (:mod:`mcsmatch.recognition.learning`).
     """
 
     place_id: str
@@ -46,6 +51,8 @@ class PlaceMatch:
     validated_by: tuple[str, ...] = ()
     alignment: Any = None
     distinct: bool = True
+    margin: float = float("nan")
+    learned: bool = False
 
     def __bool__(self) -> bool:
         return self.accepted

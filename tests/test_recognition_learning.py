@@ -1,0 +1,174 @@
+"""Places that learn views from every visit (issue 9, mcsmatch.recognition.learning), on rendered
+corridor scans: a place recognised from a turned direction learns the view and then recognises
+a query it could not before; only 5 m of path later; a wrong or weak recognition teaches nothing;
+the evaluation's parallel rounds learn exactly what a sequential run learns."""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pytest
+
+from mcsmatch.extraction import extract_features
+from mcsmatch.geometry import Pose2D
+from mcsmatch.matching import get_matcher
+from mcsmatch.recognition import (
+    DEFAULT_MIN_SCORE,
+    LearnParams,
+    Place,
+    Recogniser,
+    TopologicalMap,
+    ViewStore,
+)
+from mcsmatch.recognition.acceptance import DistinctParams
+from mcsmatch.simulator import corridor_world, render_scan
+
+PLACE = Pose2D(14.0, 2.0, 0.0)  # bottom corridor, facing +x
+TEACHER = Pose2D(14.1, 2.05, math.radians(80.0))  # turned 80° at the place: shares half
+QUERY = Pose2D(13.9, 2.0, math.radians(165.0))  # facing back: shares little with the place
+
+
+@pytest.fixture(scope="module")
+def scene():
+    world = corridor_world(n_people=0, seed=0)
+    rng = np.random.default_rng(3)
+
+    def scan(pose, k):
+        return render_scan(world, pose, rng=rng, index=k, odometry=pose)
+
+    place_scan = scan(PLACE, 0)
+    place = Place("p", 0, extract_features(place_scan), pose=PLACE, odometry=PLACE,
+                  true_pose=PLACE, scan=place_scan)
+    teacher, query = scan(TEACHER, 1), scan(QUERY, 2)
+    return TopologicalMap((place,)), teacher, query
+
+
+def _recogniser(tmap, learn):
+    return Recogniser(tmap, get_matcher("mcs"), gate="none", min_score=DEFAULT_MIN_SCORE,
+                      distinct=DistinctParams(), learn=learn)
+
+
+def _correct(pm, tmap, scan):
+    truth = tmap[pm.place_id].true_pose.inv() @ scan.true_pose
+    return pm.result.T_ref_query.isclose(truth, atol=0.3, atol_theta=0.1)
+
+
+def test_a_turned_recognition_teaches_a_view_that_recognises_the_query(scene):
+    tmap, teacher, query = scene
+    fq = extract_features(query)
+    # without learning, the query facing back is not recognised
+    plain = _recogniser(tmap, None)
+    assert not any(plain.recognise(fq, scan=query, index=2))
+    rec = _recogniser(tmap, LearnParams())
+    [pm] = rec.recognise(extract_features(teacher), scan=teacher, index=1, length=10.0)
+    assert pm.accepted and _correct(pm, tmap, teacher)
+    assert pm.learned and len(rec.learn) == 1
+    view = rec.learn.views["p"][0]
+    truth = PLACE.inv() @ TEACHER
+    assert view.T_place_view.isclose(truth, atol=0.1, atol_theta=0.03)
+    # causal: 4 m of path after the teacher the view is not there yet ...
+    assert not any(rec.recognise(fq, scan=query, index=2, length=14.0))
+    # ... 5 m after it is, and the query is recognised, at the right pose
+    [pm] = rec.recognise(fq, scan=query, index=2, length=15.0)
+    assert pm.accepted and _correct(pm, tmap, query)
+    # it faces 85° from the learned view and 165° from the place scan: it teaches a third view
+    assert pm.learned and len(rec.learn) == 2
+    # a second query facing like it adds no heading: nothing more is learned
+    [pm] = rec.recognise(fq, scan=query, index=3, length=30.0)
+    assert pm.accepted and not pm.learned and len(rec.learn) == 2
+
+
+def test_a_weak_or_wrong_recognition_teaches_nothing(scene):
+    tmap, teacher, query = scene
+    place, f = tmap["p"], extract_features(teacher)
+    truth = PLACE.inv() @ TEACHER
+    store = ViewStore()
+    # right pose, but a score or a margin below the learning thresholds
+    assert store.consider(place, truth, teacher, f, index=1, length=0.0, score=1.05,
+                          margin=2.0) is None
+    assert store.consider(place, truth, teacher, f, index=1, length=0.0, score=1.3,
+                          margin=0.6) is None
+    # a wrong pose claimed with a high score: the registration does not agree with the place
+    wrong = truth @ Pose2D(0.0, 0.0, 0.3)
+    assert store.consider(place, wrong, teacher, f, index=1, length=0.0, score=1.3,
+                          margin=2.0) is None
+    # too far from the place, or adding no heading (the place's own direction)
+    far = Pose2D(3.0, 0.0, truth.theta)
+    assert store.consider(place, far, teacher, f, index=1, length=0.0, score=1.3,
+                          margin=2.0) is None
+    assert len(store) == 0
+    rec = _recogniser(tmap, LearnParams(min_score=5.0))  # a threshold nothing reaches
+    [pm] = rec.recognise(f, scan=teacher, index=1, length=10.0)
+    assert pm.accepted and not pm.learned and len(rec.learn) == 0
+    assert not any(rec.recognise(extract_features(query), scan=query, index=2, length=20.0))
+
+
+def test_learning_needs_the_distinctiveness_rule(scene):
+    tmap, _, _ = scene
+    with pytest.raises(ValueError, match="distinct"):
+        Recogniser(tmap, get_matcher("mcs"), gate="none", learn=LearnParams())
+    with pytest.raises(TypeError):
+        Recogniser(tmap, get_matcher("mcs"), gate="none", distinct=DistinctParams(),
+                   learn="yes")
+    with pytest.raises(ValueError, match="delay"):
+        LearnParams(delay=-1.0)
+    with pytest.raises(ValueError, match="max_views"):
+        LearnParams(max_views=0)
+
+
+@pytest.fixture(scope="module")
+def back_and_forth():
+    """Out along the bottom corridor facing +x, a turn at x = 14, back facing -x, out again,
+    and a last pass facing about -x: places at the first scan and at x = 14 (single scans)."""
+    world = corridor_world(n_people=0, seed=0)
+    rng = np.random.default_rng(5)
+    poses = [Pose2D(x, 2.0, 0.0) for x in np.arange(8.0, 14.01, 0.5)]
+    poses += [Pose2D(14.0, 2.0, math.radians(a)) for a in (40, 80, 80)]
+    poses += [Pose2D(x, 2.0, math.pi) for x in np.arange(13.5, 7.9, -0.5)]
+    poses += [Pose2D(8.0, 2.0, 0.0)] + [Pose2D(x, 2.0, 0.0) for x in np.arange(8.5, 12.01, 0.5)]
+    poses += [Pose2D(12.0, 2.0, math.radians(a)) for a in (60, 120, 170)]
+    poses += [Pose2D(x, 2.0, math.radians(170)) for x in (12.5, 13.0, 13.5, 14.0, 14.5)]
+    scans = [render_scan(world, T, rng=rng, index=k, odometry=T) for k, T in enumerate(poses)]
+    from mcsmatch.evaluation import extract_all
+
+    feats = extract_all(scans)
+    return scans, feats, TopologicalMap.from_run(scans, [0, 12], features=feats, submap=False)
+
+
+def test_evaluation_rounds_learn_what_a_sequential_run_learns(back_and_forth):
+    from mcsmatch.evaluation import evaluate_run
+    from mcsmatch.recognition.selection import path_lengths
+
+    scans, feats, tmap = back_and_forth
+    kw = dict(gate="none", features=feats, min_score=DEFAULT_MIN_SCORE,
+              distinct=DistinctParams())
+    plain = evaluate_run(scans, tmap, "mcs", **kw)["mcs"]
+    serial = evaluate_run(scans, tmap, "mcs", learn=LearnParams(), **kw)["mcs"]
+    with ProcessPoolExecutor(max_workers=2) as ex:
+        par = evaluate_run(scans, tmap, "mcs", learn=LearnParams(), executor=ex, chunk_size=3,
+                           **kw)["mcs"]
+    keys = [r.key() for r in serial.records]
+    assert [r.key() for r in par.records] == keys  # the executor changes nothing
+    taught = [(r.scan, r.place) for r in serial.records if r.learned]
+    assert taught and all(p == "p1" for _, p in taught)
+    assert [(v["scan"], v["place"]) for v in serial.config["learned_views"]] == taught
+    # learning adds recognitions, all of them true (a place with more views can also match a
+    # scan it recognised before a little differently: a few may be lost, fewer than gained)
+    s0, s1 = plain.summary(), serial.summary()
+    assert s1["false_accepted"] == s0["false_accepted"] == 0
+    assert s1["recall_at_1m"] > s0["recall_at_1m"]
+    before = {(r.scan, r.place) for r in plain.records if r.accepted}
+    after = {(r.scan, r.place) for r in serial.records if r.accepted}
+    assert len(after - before) >= 2 * max(len(before - after), 1)
+    # causal: every recognition gained comes 5 m of path or more after the first view taught
+    L = path_lengths(scans)
+    first = min(L[i] for i, _ in taught)
+    assert all(L[i] >= first + 5.0 for i, _ in after - before)
+    # the sequential recogniser learns the same views and accepts the same matches
+    rec = Recogniser(tmap, get_matcher("mcs"), gate="none", min_score=DEFAULT_MIN_SCORE,
+                     distinct=DistinctParams(), learn=LearnParams(), exclude_own=True)
+    seq = rec.run(scans, feats)
+    assert {(i, pm.place_id) for i, pms in enumerate(seq) for pm in pms if pm.accepted} == after
+    assert [(i, pm.place_id) for i, pms in enumerate(seq) for pm in pms if pm.learned] == taught
