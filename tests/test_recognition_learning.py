@@ -172,3 +172,28 @@ def test_evaluation_rounds_learn_what_a_sequential_run_learns(back_and_forth):
     seq = rec.run(scans, feats)
     assert {(i, pm.place_id) for i, pms in enumerate(seq) for pm in pms if pm.accepted} == after
     assert [(i, pm.place_id) for i, pms in enumerate(seq) for pm in pms if pm.learned] == taught
+
+
+def test_confirmation_keeps_what_a_neighbour_confirms(back_and_forth):
+    from mcsmatch.evaluation import evaluate_run
+    from mcsmatch.recognition.confirmation import confirmed
+    from mcsmatch.recognition.selection import path_lengths
+
+    scans, feats, tmap = back_and_forth
+    kw = dict(gate="none", features=feats, min_score=DEFAULT_MIN_SCORE,
+              distinct=DistinctParams(), learn=LearnParams())
+    base = evaluate_run(scans, tmap, "mcs", **kw)["mcs"]
+    # scans 0.5 m apart: with 0.3 m of path only the scans turning on the spot have neighbours
+    conf = evaluate_run(scans, tmap, "mcs", confirm=0.3, **kw)["mcs"]
+    assert conf.config["confirm"] == 0.3
+    acc = [r for r in base.records if r.accepted]
+    expect = confirmed([r.scan for r in acc], [r.place for r in acc],
+                       [Pose2D(r.x, r.y, r.theta) for r in acc], path_lengths(scans),
+                       [s.odometry for s in scans], distance=0.3)
+    kept = {(r.scan, r.place) for r, ok in zip(acc, expect) if ok}
+    assert 0 < len(kept) < len(acc)
+    assert {(r.scan, r.place) for r in conf.records if r.accepted} == kept
+    dropped = [r for r in conf.records if not r.accepted and r.reason.startswith("not confirmed")]
+    assert len(dropped) == len(acc) - len(kept)
+    with pytest.raises(ValueError, match="confirm"):
+        evaluate_run(scans, tmap, "mcs", confirm=-1.0, **kw)

@@ -48,6 +48,9 @@ DEFAULT_SPACING = 4.0
 #: Learned views without odometry (``--learn-views``): see docs/results.md, "Places that learn
 #: views", for the runs that chose it.
 DEFAULT_LEARN = "off"
+#: Confirmation by a neighbouring scan without odometry gates (``--confirm``, metres of path):
+#: see :mod:`mcsmatch.recognition.confirmation` for how it was chosen.
+DEFAULT_CONFIRM = "off"
 
 
 def register(sub) -> None:
@@ -100,6 +103,11 @@ def register(sub) -> None:
                    "becomes a view of its place for queries 5 m of path later "
                    f"(mcsmatch.recognition.learning; default: {DEFAULT_LEARN} with --gate "
                    "none or mutual and --accept distinct, off otherwise)")
+    p.add_argument("--confirm", default=None, metavar="M",
+                   help="keep a recognition only when a scan within M metres of path "
+                   "recognised the same place at the pose the odometry between them predicts "
+                   "(mcsmatch.recognition.confirmation), or 'off' (default: "
+                   f"{DEFAULT_CONFIRM} with --gate none or mutual, off otherwise)")
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
@@ -253,6 +261,25 @@ def _learn(args: argparse.Namespace, distinct):
     return LearnParams()
 
 
+def _confirm(args: argparse.Namespace):
+    """The confirmation distance of ``args`` (m of path), or None."""
+    from ..errors import MCSMatchError
+
+    value = args.confirm
+    if value is None:
+        value = DEFAULT_CONFIRM if _odometry_free(args) else "off"
+    if str(value).lower() in ("off", "none"):
+        return None
+    try:
+        m = float(value)
+    except ValueError:
+        raise MCSMatchError(f"--confirm must be a distance in metres or 'off', got {value!r}"
+                            ) from None
+    if not (math.isfinite(m) and m > 0):
+        raise MCSMatchError(f"--confirm must be a positive distance (m), got {value}")
+    return m
+
+
 def run(args: argparse.Namespace) -> int:
     from ..errors import MCSMatchError
     from ..evaluation import evaluate_run, extract_all, resolve_matchers, write_results
@@ -281,6 +308,7 @@ def run(args: argparse.Namespace) -> int:
                             "gate re-gates them in run order: use one or the other")
     distinct = distinct_from_args(args, _odometry_free(args))
     learn = _learn(args, distinct)
+    confirm = _confirm(args)
     if args.window < 0:
         raise MCSMatchError(f"--window must be 0 (every place) or positive, got {args.window:g}")
     t0 = time.perf_counter()
@@ -309,7 +337,7 @@ def run(args: argparse.Namespace) -> int:
                                    see_angle=see_angle, executor=executor, progress=progress,
                                    features=features, log=args.log, min_score=min_score,
                                    shortlist=args.shortlist, distinct=distinct,
-                                   learn=learn)
+                                   learn=learn, confirm=confirm)
     from ..evaluation.bound import recall_bound
 
     bound, bound_pairs = recall_bound(scans, tmap)
@@ -328,6 +356,7 @@ def run(args: argparse.Namespace) -> int:
         s["min_margin"] = None if distinct is None else distinct.min_margin
         s["min_support"] = None if distinct is None else distinct.min_support
         s["learn_views"] = learn is not None
+        s["confirm"] = confirm
         s["views_learned"] = len(e.config.get("learned_views") or [])
         s["recall_bound_at_1m"] = None if math.isnan(bound) else bound
         s["bound_pairs_at_1m"] = bound_pairs

@@ -261,6 +261,7 @@ def evaluate_run(
     shortlist: int | None = None,
     distinct: Any = None,
     learn: Any = None,
+    confirm: float | None = None,
 ) -> dict[str, Evaluation]:
     """Match every scan of a run against the places of a map and judge it by the ground truth.
 
@@ -323,6 +324,12 @@ def evaluate_run(
         path later, so a round never needs its own), then their recognitions teach views in
         run order. The views learned, and so the records, do not depend on the executor.
         ``None``: places hold only their own visit's scans.
+    confirm : float, optional
+        A recognition is kept only when a scan within this many metres of path recognised the
+        same place at the pose the local odometry predicts
+        (:func:`mcsmatch.recognition.confirmation.confirmed`); applied to the accepted records
+        after matching (learning, done during matching, uses the unconfirmed acceptance and
+        its own stricter tests). ``None``: no confirmation.
 
     Returns
     -------
@@ -349,6 +356,9 @@ def evaluate_run(
                          "the anchored gate re-gates them in run order: use one or the other")
     if shortlist is not None and window is not None:
         raise ValueError("give either a shortlist or an odometry window, not both")
+    if confirm is not None and not (isinstance(confirm, (int, float)) and confirm >= 0
+                                    and np.isfinite(confirm)):
+        raise ValueError(f"confirm must be a finite distance >= 0 or None, got {confirm!r}")
     if learn is not None:
         from ..recognition.learning import LearnParams
 
@@ -414,6 +424,7 @@ def evaluate_run(
     config = {"gate": gate, "window": window, "min_score": min_score, "shortlist": shortlist,
               "distinct": None if distinct is None else dataclasses.asdict(distinct),
               "learn": None if learn is None else dataclasses.asdict(learn),
+              "confirm": confirm,
               "see_radii": list(see_radii),
               "see_angle": see_angle, "true_gate": list(true_gate), "exclude_own": exclude_own,
               "chunk_size": chunk_size, "places": list(tmap.ids),
@@ -423,6 +434,8 @@ def evaluate_run(
         records = tuple(r for part in parts for r in part[name])
         if gate == "anchored":
             records = tuple(_anchored_pass(records, scans, tmap, matcher.acceptance, min_score))
+        if confirm is not None:
+            records = tuple(_confirm_pass(records, scans, confirm))
         cfg = dict(config, matcher=name, acceptance=dataclasses.asdict(matcher.acceptance),
                    params=_params_of(matcher))
         if learned_views is not None:
@@ -448,6 +461,24 @@ def evaluate_run(
                            "odometry) and were accepted without the %s gate; consider gate "
                            "'mutual', or 'none' with a larger N", blind, len(first.records), gate)
     return out
+
+
+def _confirm_pass(records: Sequence[MatchRecord], scans: Sequence[Scan], distance: float
+                  ) -> list[MatchRecord]:
+    """Un-accept the records no neighbouring scan confirms (:mod:`~mcsmatch.recognition.
+    confirmation`). O(accepted records of a place within ``distance``)."""
+    from ..recognition.confirmation import confirmed
+
+    acc = [k for k, r in enumerate(records) if r.accepted and r.has_pose]
+    ok = confirmed([records[k].scan for k in acc], [records[k].place for k in acc],
+                   [Pose2D(records[k].x, records[k].y, records[k].theta) for k in acc],
+                   path_lengths(scans), [s.odometry for s in scans],  # never the truth
+                   distance=distance)
+    drop = {k for k, good in zip(acc, ok) if not good}
+    reason = (f"not confirmed: no scan within {distance:g} m of path recognised the place at "
+              "the pose the odometry between them predicts")
+    return [dataclasses.replace(r, accepted=False, reason=reason) if k in drop else r
+            for k, r in enumerate(records)]
 
 
 def _learning_rounds(scans, features, tmap, resolved, learn, chunk_size, task_of, executor,
