@@ -197,3 +197,41 @@ def test_confirmation_keeps_what_a_neighbour_confirms(back_and_forth):
     assert len(dropped) == len(acc) - len(kept)
     with pytest.raises(ValueError, match="confirm"):
         evaluate_run(scans, tmap, "mcs", confirm=-1.0, **kw)
+
+
+class _Perturbed:
+    """A matcher whose poses are off by ``offset`` (the features fixing a pose loosely)."""
+
+    def __init__(self, offset):
+        self.inner = get_matcher("mcs")
+        self.offset = offset
+        self.name, self.acceptance = "perturbed", self.inner.acceptance
+
+    def match(self, ref, query, **kw):
+        import dataclasses
+
+        res = self.inner.match(ref, query, **kw)
+        if res.T_ref_query is None:
+            return res
+        return dataclasses.replace(res, T_ref_query=res.T_ref_query @ self.offset)
+
+
+def test_refine_lifts_a_pose_just_short_of_the_threshold(scene):
+    tmap, _, _ = scene
+    world = corridor_world(n_people=0, seed=0)
+    truth_pose = PLACE @ Pose2D(0.4, 0.1, 0.05)
+    q = render_scan(world, truth_pose, rng=np.random.default_rng(9), index=5,
+                    odometry=truth_pose)
+    fq = extract_features(q)
+    truth = PLACE.inv() @ truth_pose
+    off = Pose2D(0.15, -0.1, 0.04)
+    runs = {}
+    for refine in (False, True):
+        rec = Recogniser(tmap, _Perturbed(off), gate="none", min_score=DEFAULT_MIN_SCORE,
+                         refine=refine)
+        [runs[refine]] = rec.recognise(fq, scan=q, index=5)
+    plain, refined = runs[False], runs[True]
+    assert DEFAULT_MIN_SCORE - 0.4 <= plain.score < DEFAULT_MIN_SCORE and not plain.accepted
+    assert refined.accepted and refined.score >= DEFAULT_MIN_SCORE
+    err = lambda pm: (truth.inv() @ pm.result.T_ref_query).distance  # noqa: E731
+    assert err(refined) < 0.03 < err(plain)

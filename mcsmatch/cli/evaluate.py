@@ -51,6 +51,8 @@ DEFAULT_LEARN = "off"
 #: Confirmation by a neighbouring scan without odometry gates (``--confirm``, metres of path):
 #: see :mod:`mcsmatch.recognition.confirmation` for how it was chosen.
 DEFAULT_CONFIRM = "off"
+#: ICP refinement of poses scoring just short of the threshold (``--refine``).
+DEFAULT_REFINE = "off"
 
 
 def register(sub) -> None:
@@ -108,6 +110,10 @@ def register(sub) -> None:
                    "recognised the same place at the pose the odometry between them predicts "
                    "(mcsmatch.recognition.confirmation), or 'off' (default: "
                    f"{DEFAULT_CONFIRM} with --gate none or mutual, off otherwise)")
+    p.add_argument("--refine", choices=("on", "off"), default=None,
+                   help="refine by ICP the matched poses that score just short of --min-score "
+                   f"and score them again (default: {DEFAULT_REFINE} with --gate none or "
+                   "mutual, off otherwise)")
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
@@ -309,6 +315,9 @@ def run(args: argparse.Namespace) -> int:
     distinct = distinct_from_args(args, _odometry_free(args))
     learn = _learn(args, distinct)
     confirm = _confirm(args)
+    refine = (args.refine or (DEFAULT_REFINE if _odometry_free(args) else "off")) == "on"
+    if refine and min_score is None:
+        raise MCSMatchError("--refine on needs a score threshold (--min-score)")
     if args.window < 0:
         raise MCSMatchError(f"--window must be 0 (every place) or positive, got {args.window:g}")
     t0 = time.perf_counter()
@@ -337,7 +346,7 @@ def run(args: argparse.Namespace) -> int:
                                    see_angle=see_angle, executor=executor, progress=progress,
                                    features=features, log=args.log, min_score=min_score,
                                    shortlist=args.shortlist, distinct=distinct,
-                                   learn=learn, confirm=confirm)
+                                   learn=learn, confirm=confirm, refine=refine)
     from ..evaluation.bound import recall_bound
 
     bound, bound_pairs = recall_bound(scans, tmap)
@@ -357,6 +366,7 @@ def run(args: argparse.Namespace) -> int:
         s["min_support"] = None if distinct is None else distinct.min_support
         s["learn_views"] = learn is not None
         s["confirm"] = confirm
+        s["refine"] = refine
         s["views_learned"] = len(e.config.get("learned_views") or [])
         s["recall_bound_at_1m"] = None if math.isnan(bound) else bound
         s["bound_pairs_at_1m"] = bound_pairs

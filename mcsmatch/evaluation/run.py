@@ -225,7 +225,7 @@ def _match_chunk(task: dict[str, Any]) -> dict[str, list[MatchRecord]]:
                                     candidates=shortlist, exclude_own=task["exclude_own"],
                                     min_score=task["min_score"], score=task["score"],
                                     distinct=task.get("distinct"), learn=stores.get(name),
-                                    teach=False)
+                                    teach=False, refine=task.get("refine", False))
                    for name, matcher in task["matchers"].items()}
     lengths = task.get("lengths") or [None] * len(task["indices"])
     for i, f, scan, true, length in zip(task["indices"], task["features"], task["scans"],
@@ -262,6 +262,7 @@ def evaluate_run(
     distinct: Any = None,
     learn: Any = None,
     confirm: float | None = None,
+    refine: bool = False,
 ) -> dict[str, Evaluation]:
     """Match every scan of a run against the places of a map and judge it by the ground truth.
 
@@ -330,6 +331,9 @@ def evaluate_run(
         (:func:`mcsmatch.recognition.confirmation.confirmed`); applied to the accepted records
         after matching (learning, done during matching, uses the unconfirmed acceptance and
         its own stricter tests). ``None``: no confirmation.
+    refine : bool
+        Refine by ICP the poses that score just short of ``min_score``
+        (:class:`~mcsmatch.recognition.Recogniser` ``refine``; default False).
 
     Returns
     -------
@@ -401,7 +405,7 @@ def evaluate_run(
                 "matchers": resolved, "gate": "none" if gate == "anchored" else gate,
                 "window": window, "min_score": min_score, "shortlist": shortlist,
                 "score": need_score,
-                "distinct": distinct,
+                "distinct": distinct, "refine": bool(refine),
                 "true_gate": tuple(true_gate)}
 
     done = [0]
@@ -424,7 +428,7 @@ def evaluate_run(
     config = {"gate": gate, "window": window, "min_score": min_score, "shortlist": shortlist,
               "distinct": None if distinct is None else dataclasses.asdict(distinct),
               "learn": None if learn is None else dataclasses.asdict(learn),
-              "confirm": confirm,
+              "confirm": confirm, "refine": bool(refine),
               "see_radii": list(see_radii),
               "see_angle": see_angle, "true_gate": list(true_gate), "exclude_own": exclude_own,
               "chunk_size": chunk_size, "places": list(tmap.ids),

@@ -12,6 +12,8 @@ import math
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
+import numpy as np
+
 from ..errors import MapFormatError, ScanError
 from ..features import FeatureSet
 from ..geometry import Pose2D
@@ -56,6 +58,11 @@ def member_scans(place: Place) -> tuple[int, ...]:
 #: is the loop-closure counterpart (best candidate of a shortlist, scan to scan): a different
 #: decision, so a different value.
 DEFAULT_MIN_SCORE = 1.0
+#: How far below ``min_score`` (nats per beam in view) a matched pose may score and still be
+#: refined (``Recogniser(refine=True)``): 0.4, a third of a perfect match's score. Replayed on
+#: ACES (``evaluate --gate none``), of the matches in 0.6-1.0 that refining lifts over 1.0, 7 in
+#: 10 are true; below it a pose is seldom nearly right. ICP costs about 10 ms.
+REFINE_BAND = 0.4
 
 
 class Recogniser:
@@ -112,6 +119,12 @@ class Recogniser:
     teach : bool
         Whether :meth:`recognise` adds views to ``learn`` (default True; the evaluation's
         workers only read the views, the learning is done in run order by the caller).
+    refine : bool
+        A match the matcher accepts but whose score falls short of ``min_score`` by less than
+        :data:`REFINE_BAND` gets its pose refined by ICP on the place's rays
+        (:meth:`_refine`) and is scored again (default False). The features fix a pose to a
+        few centimetres and a few hundredths of a radian; at 5-10 m range such an error is
+        enough to turn hits into conflicts under the sensor model's 1 % range sigma.
 
     Examples
     --------
@@ -142,7 +155,7 @@ class Recogniser:
                  extractor: Callable[[Scan], FeatureSet] | None = None,
                  min_score: float | None = None, score: bool = True,
                  sensor: Any = None, distinct: DistinctParams | None = None,
-                 learn: Any = None, teach: bool = True) -> None:
+                 learn: Any = None, teach: bool = True, refine: bool = False) -> None:
         if not isinstance(tmap, TopologicalMap):
             raise TypeError(f"tmap must be a TopologicalMap, got {type(tmap).__name__}")
         if len(tmap) == 0:
@@ -174,6 +187,8 @@ class Recogniser:
                             f"{type(distinct).__name__}")
         self.distinct = distinct
         self._rays: dict[tuple[str, int], list] = {}
+        self._points: dict[tuple[str, int], Any] = {}
+        self.refine = bool(refine)
         from .learning import LearnParams, ViewStore
 
         if isinstance(learn, LearnParams):
@@ -253,6 +268,10 @@ class Recogniser:
             alignment = None
             if q_image is not None and res.T_ref_query is not None:
                 alignment = self._score(place, q_image, res.T_ref_query)
+                if (self.refine and alignment is not None and res.accepted
+                        and self.min_score is not None
+                        and self.min_score - REFINE_BAND <= alignment.score < self.min_score):
+                    res, alignment = self._refine(place, scan, q_image, res, alignment)
             accepted = bool(res.accepted)
             if accepted and self.min_score is not None:
                 accepted = alignment is not None and alignment.score >= self.min_score
@@ -308,6 +327,31 @@ class Recogniser:
                 pm = dataclasses.replace(pm, margin=float(decision.margin))
             res.append(pm)
         return res
+
+    def _refine(self, place: Place, scan: Scan, q_image: Any, res: Any, alignment: Any
+                ) -> tuple[Any, Any]:
+        """ICP of the scan's endpoints on the place's, from the matched pose; the refined pose
+        replaces it when it scores at least 0.02 better and moved at most 0.5 m / 0.35 rad (the
+        rule of :func:`~mcsmatch.recognition.submaps.align_views`)."""
+        from .submaps import icp_pose
+
+        key = (place.id, len(place.rays))
+        ref = self._points.get(key)
+        if ref is None:
+            parts = [T.apply(s.points()) for s, T in place.rays]
+            ref = np.concatenate(parts) if parts else np.zeros((0, 2))
+            self._points[key] = ref
+        T0 = res.T_ref_query
+        T1 = icp_pose(ref, scan.points(), T0)
+        if T1 is None:
+            return res, alignment
+        step = T0.inv() @ T1
+        if step.distance > 0.5 or abs(step.theta) > 0.35:
+            return res, alignment
+        new = self._score(place, q_image, T1)
+        if new is None or new.score < alignment.score + 0.02:
+            return res, alignment
+        return dataclasses.replace(res, T_ref_query=T1), new
 
     def _score(self, place: Place, q_image: Any, T_place_query: Pose2D) -> Any:
         """Sensor-model score of a pose against the place's rays (cached range images)."""
