@@ -45,6 +45,14 @@ DEFAULT_GATE = "odometry"
 DEFAULT_MIN_MATCHES = 3
 DEFAULT_WINDOW = 5.0
 DEFAULT_SPACING = 4.0
+#: Learned views without odometry (``--learn-views``): see docs/results.md, "Places that learn
+#: views", for the runs that chose it.
+DEFAULT_LEARN = "off"
+#: Confirmation by a neighbouring scan without odometry gates (``--confirm``, metres of path):
+#: see :mod:`mcsmatch.recognition.confirmation` for how it was chosen.
+DEFAULT_CONFIRM = "off"
+#: ICP refinement of poses scoring just short of the threshold (``--refine``).
+DEFAULT_REFINE = "off"
 
 
 def register(sub) -> None:
@@ -92,6 +100,20 @@ def register(sub) -> None:
                    help="places of one scan (the paper's), or local submaps of the scans within "
                    "4 m of path that add a heading (default: submap with --gate none or "
                    "mutual, single with the odometry gates)")
+    p.add_argument("--learn-views", choices=("on", "off"), default=None,
+                   help="places learn views from every visit: a very confident recognition "
+                   "becomes a view of its place for queries 5 m of path later "
+                   f"(mcsmatch.recognition.learning; default: {DEFAULT_LEARN} with --gate "
+                   "none or mutual and --accept distinct, off otherwise)")
+    p.add_argument("--confirm", default=None, metavar="M",
+                   help="keep a recognition only when a scan within M metres of path "
+                   "recognised the same place at the pose the odometry between them predicts "
+                   "(mcsmatch.recognition.confirmation), or 'off' (default: "
+                   f"{DEFAULT_CONFIRM} with --gate none or mutual, off otherwise)")
+    p.add_argument("--refine", choices=("on", "off"), default=None,
+                   help="refine by ICP the matched poses that score just short of --min-score "
+                   f"and score them again (default: {DEFAULT_REFINE} with --gate none or "
+                   "mutual, off otherwise)")
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
@@ -227,6 +249,43 @@ def _min_score(args: argparse.Namespace):
     return value
 
 
+def _learn(args: argparse.Namespace, distinct):
+    """The :class:`~mcsmatch.recognition.learning.LearnParams` of ``args`` (or None)."""
+    from ..errors import MCSMatchError
+    from ..recognition.learning import LearnParams
+
+    mode = args.learn_views
+    if mode is None:
+        mode = DEFAULT_LEARN if (_odometry_free(args) and distinct is not None) else "off"
+    if mode == "off":
+        return None
+    if distinct is None:
+        raise MCSMatchError("--learn-views on needs --accept distinct (only a recognition with a "
+                            "margin over its rivals may teach a view)")
+    if args.gate == "anchored":
+        raise MCSMatchError("--learn-views on cannot be combined with the anchored gate")
+    return LearnParams()
+
+
+def _confirm(args: argparse.Namespace):
+    """The confirmation distance of ``args`` (m of path), or None."""
+    from ..errors import MCSMatchError
+
+    value = args.confirm
+    if value is None:
+        value = DEFAULT_CONFIRM if _odometry_free(args) else "off"
+    if str(value).lower() in ("off", "none"):
+        return None
+    try:
+        m = float(value)
+    except ValueError:
+        raise MCSMatchError(f"--confirm must be a distance in metres or 'off', got {value!r}"
+                            ) from None
+    if not (math.isfinite(m) and m > 0):
+        raise MCSMatchError(f"--confirm must be a positive distance (m), got {value}")
+    return m
+
+
 def run(args: argparse.Namespace) -> int:
     from ..errors import MCSMatchError
     from ..evaluation import evaluate_run, extract_all, resolve_matchers, write_results
@@ -254,6 +313,11 @@ def run(args: argparse.Namespace) -> int:
         raise MCSMatchError("--accept distinct judges a scan's matches together; the anchored "
                             "gate re-gates them in run order: use one or the other")
     distinct = distinct_from_args(args, _odometry_free(args))
+    learn = _learn(args, distinct)
+    confirm = _confirm(args)
+    refine = (args.refine or (DEFAULT_REFINE if _odometry_free(args) else "off")) == "on"
+    if refine and min_score is None:
+        raise MCSMatchError("--refine on needs a score threshold (--min-score)")
     if args.window < 0:
         raise MCSMatchError(f"--window must be 0 (every place) or positive, got {args.window:g}")
     t0 = time.perf_counter()
@@ -281,7 +345,8 @@ def run(args: argparse.Namespace) -> int:
         evaluations = evaluate_run(scans, tmap, matchers, gate=args.gate, window=window,
                                    see_angle=see_angle, executor=executor, progress=progress,
                                    features=features, log=args.log, min_score=min_score,
-                                   shortlist=args.shortlist, distinct=distinct)
+                                   shortlist=args.shortlist, distinct=distinct,
+                                   learn=learn, confirm=confirm, refine=refine)
     from ..evaluation.bound import recall_bound
 
     bound, bound_pairs = recall_bound(scans, tmap)
@@ -299,6 +364,10 @@ def run(args: argparse.Namespace) -> int:
         s["accept"] = "each" if distinct is None else "distinct"
         s["min_margin"] = None if distinct is None else distinct.min_margin
         s["min_support"] = None if distinct is None else distinct.min_support
+        s["learn_views"] = learn is not None
+        s["confirm"] = confirm
+        s["refine"] = refine
+        s["views_learned"] = len(e.config.get("learned_views") or [])
         s["recall_bound_at_1m"] = None if math.isnan(bound) else bound
         s["bound_pairs_at_1m"] = bound_pairs
         summaries.append(s)

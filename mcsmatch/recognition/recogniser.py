@@ -12,6 +12,8 @@ import math
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
+import numpy as np
+
 from ..errors import MapFormatError, ScanError
 from ..features import FeatureSet
 from ..geometry import Pose2D
@@ -56,6 +58,11 @@ def member_scans(place: Place) -> tuple[int, ...]:
 #: is the loop-closure counterpart (best candidate of a shortlist, scan to scan): a different
 #: decision, so a different value.
 DEFAULT_MIN_SCORE = 1.0
+#: How far below ``min_score`` (nats per beam in view) a matched pose may score and still be
+#: refined (``Recogniser(refine=True)``): 0.4, a third of a perfect match's score. Replayed on
+#: ACES (``evaluate --gate none``), of the matches in 0.6-1.0 that refining lifts over 1.0, 7 in
+#: 10 are true; below it a pose is seldom nearly right. ICP costs about 10 ms.
+REFINE_BAND = 0.4
 
 
 class Recogniser:
@@ -102,6 +109,22 @@ class Recogniser:
         every match with a pose that the matcher accepts (N, chance test) and that has a score,
         whatever ``min_score``; the accepted ones must also pass ``min_score`` and the gate.
         ``None`` (default here): every match is judged on its own, as before.
+    learn : ViewStore or LearnParams, optional
+        Places that learn views from every visit (:mod:`mcsmatch.recognition.learning`): a
+        query at path length ``L`` is matched against each place with the views learned at
+        least ``delay`` metres of path before it, and (with ``teach``) a confident recognition
+        teaches its place a view. Needs the path lengths (``lengths``, or :meth:`run`, or the
+        ``length=`` of :meth:`recognise`) and the distinctiveness rule (its margin). ``None``
+        (default): places hold only their own visit's scans.
+    teach : bool
+        Whether :meth:`recognise` adds views to ``learn`` (default True; the evaluation's
+        workers only read the views, the learning is done in run order by the caller).
+    refine : bool
+        A match the matcher accepts but whose score falls short of ``min_score`` by less than
+        :data:`REFINE_BAND` gets its pose refined by ICP on the place's rays
+        (:meth:`_refine`) and is scored again (default False). The features fix a pose to a
+        few centimetres and a few hundredths of a radian; at 5-10 m range such an error is
+        enough to turn hits into conflicts under the sensor model's 1 % range sigma.
 
     Examples
     --------
@@ -131,7 +154,8 @@ class Recogniser:
                  exclude_own: bool = False, lengths: Sequence[float] | None = None,
                  extractor: Callable[[Scan], FeatureSet] | None = None,
                  min_score: float | None = None, score: bool = True,
-                 sensor: Any = None, distinct: DistinctParams | None = None) -> None:
+                 sensor: Any = None, distinct: DistinctParams | None = None,
+                 learn: Any = None, teach: bool = True, refine: bool = False) -> None:
         if not isinstance(tmap, TopologicalMap):
             raise TypeError(f"tmap must be a TopologicalMap, got {type(tmap).__name__}")
         if len(tmap) == 0:
@@ -162,7 +186,22 @@ class Recogniser:
             raise TypeError(f"distinct must be a DistinctParams or None, got "
                             f"{type(distinct).__name__}")
         self.distinct = distinct
-        self._rays: dict[str, list] = {}
+        self._rays: dict[tuple[str, int], list] = {}
+        self._points: dict[tuple[str, int], Any] = {}
+        self.refine = bool(refine)
+        from .learning import LearnParams, ViewStore
+
+        if isinstance(learn, LearnParams):
+            learn = ViewStore(learn)
+        if learn is not None and not isinstance(learn, ViewStore):
+            raise TypeError(f"learn must be a ViewStore, LearnParams or None, got "
+                            f"{type(learn).__name__}")
+        if learn is not None and distinct is None:
+            raise ValueError("learning views needs the distinctiveness rule (distinct=...): "
+                             "only a recognition with a margin over its rivals may teach")
+        self.learn: ViewStore | None = learn
+        self.teach = bool(teach)
+        self.lengths = None if lengths is None else [float(v) for v in lengths]
 
     def __repr__(self) -> str:
         return (f"Recogniser({self.tmap!r}, {getattr(self.matcher, 'name', self.matcher)!r}, "
@@ -181,7 +220,7 @@ class Recogniser:
 
     def recognise(self, features: FeatureSet, *, odometry: Pose2D | None = None,
                   index: int | None = None, exclude: Iterable[str] = (),
-                  scan: Scan | None = None) -> list[PlaceMatch]:
+                  scan: Scan | None = None, length: float | None = None) -> list[PlaceMatch]:
         """Match one scan's features against the candidate places and gate the results.
 
         Parameters
@@ -196,6 +235,8 @@ class Recogniser:
             Place ids not to try.
         scan : Scan, optional
             The scan itself (for candidate selectors that need it).
+        length : float, optional
+            The scan's path length (m) for learned views (default ``lengths[index]``).
 
         Returns
         -------
@@ -213,8 +254,13 @@ class Recogniser:
             from ..scoring import RangeImage
 
             q_image = RangeImage(scan)
+        if length is None and self.lengths is not None and index is not None \
+                and 0 <= index < len(self.lengths):
+            length = self.lengths[index]
         out: list[PlaceMatch] = []
         for place in places:
+            if self.learn is not None:
+                place = self.learn.place_for(place, length)
             pred = gate.predict(place, odometry)
             res = self.matcher.match(place.features, features,
                                      predicted=pred if gate.gives_prediction else None)
@@ -222,6 +268,10 @@ class Recogniser:
             alignment = None
             if q_image is not None and res.T_ref_query is not None:
                 alignment = self._score(place, q_image, res.T_ref_query)
+                if (self.refine and alignment is not None and res.accepted
+                        and self.min_score is not None
+                        and self.min_score - REFINE_BAND <= alignment.score < self.min_score):
+                    res, alignment = self._refine(place, scan, q_image, res, alignment)
             accepted = bool(res.accepted)
             if accepted and self.min_score is not None:
                 accepted = alignment is not None and alignment.score >= self.min_score
@@ -230,8 +280,30 @@ class Recogniser:
         out = gate.decide(out, self.tmap, self.matcher.acceptance)
         if self.distinct is not None:
             out = self._distinct(out)
+        if self.learn is not None and self.teach and scan is not None and length is not None:
+            out = self.teach_views(out, scan, features, index=-1 if index is None else index,
+                                   length=length)
         gate.observe(out, odometry)
         return out
+
+    def teach_views(self, out: list[PlaceMatch], scan: Scan, features: FeatureSet, *,
+                    index: int, length: float) -> list[PlaceMatch]:
+        """Let the accepted matches of one scan teach their places a view
+        (:meth:`~mcsmatch.recognition.learning.ViewStore.consider`); the matches that did are
+        returned with ``learned=True``."""
+        if self.learn is None:
+            return out
+        res = []
+        for pm in out:
+            if pm.accepted and pm.result.T_ref_query is not None:
+                view = self.learn.consider(self.tmap[pm.place_id], pm.result.T_ref_query, scan,
+                                           features, index=index, length=length,
+                                           score=pm.score, margin=pm.margin,
+                                           sensor=self.sensor)
+                if view is not None:
+                    pm = dataclasses.replace(pm, learned=True)
+            res.append(pm)
+        return res
 
     def _distinct(self, out: list[PlaceMatch]) -> list[PlaceMatch]:
         """Apply :attr:`distinct` to the matches of one scan (module ``acceptance``)."""
@@ -246,21 +318,50 @@ class Recogniser:
             decision = decide_distinct(poses, [out[k].score for k in comp], self.distinct)
             if decision.accepted and out[comp[decision.best]].accepted:
                 keep = {comp[j] for j in decision.same if out[comp[j]].accepted}
+        same = set() if decision is None else {comp[j] for j in decision.same}
         res = []
         for k, pm in enumerate(out):
             if pm.accepted and k not in keep:
                 pm = dataclasses.replace(pm, accepted=False, distinct=False)
+            if k in same:
+                pm = dataclasses.replace(pm, margin=float(decision.margin))
             res.append(pm)
         return res
+
+    def _refine(self, place: Place, scan: Scan, q_image: Any, res: Any, alignment: Any
+                ) -> tuple[Any, Any]:
+        """ICP of the scan's endpoints on the place's, from the matched pose; the refined pose
+        replaces it when it scores at least 0.02 better and moved at most 0.5 m / 0.35 rad (the
+        rule of :func:`~mcsmatch.recognition.submaps.align_views`)."""
+        from .submaps import icp_pose
+
+        key = (place.id, len(place.rays))
+        ref = self._points.get(key)
+        if ref is None:
+            parts = [T.apply(s.points()) for s, T in place.rays]
+            ref = np.concatenate(parts) if parts else np.zeros((0, 2))
+            self._points[key] = ref
+        T0 = res.T_ref_query
+        T1 = icp_pose(ref, scan.points(), T0)
+        if T1 is None:
+            return res, alignment
+        step = T0.inv() @ T1
+        if step.distance > 0.5 or abs(step.theta) > 0.35:
+            return res, alignment
+        new = self._score(place, q_image, T1)
+        if new is None or new.score < alignment.score + 0.02:
+            return res, alignment
+        return dataclasses.replace(res, T_ref_query=T1), new
 
     def _score(self, place: Place, q_image: Any, T_place_query: Pose2D) -> Any:
         """Sensor-model score of a pose against the place's rays (cached range images)."""
         from ..scoring import RangeImage, score_views
 
-        rays = self._rays.get(place.id)
+        key = (place.id, len(place.rays))
+        rays = self._rays.get(key)
         if rays is None:
             rays = [(RangeImage(s), T) for s, T in place.rays if s.valid_mask.any()]
-            self._rays[place.id] = rays
+            self._rays[key] = rays
         if not rays:
             return None
         return score_views(rays, q_image, T_place_query, self.sensor)
@@ -321,7 +422,13 @@ class Recogniser:
         if len(features) != len(scans):
             raise ScanError(f"{len(features)} feature sets for {len(scans)} scans")
         self.reset(scans)
-        return [self.recognise(f, odometry=s.odometry, index=i, scan=s)
+        lengths = None
+        if self.learn is not None:
+            from .selection import path_lengths
+
+            lengths = path_lengths(scans)
+        return [self.recognise(f, odometry=s.odometry, index=i, scan=s,
+                               length=None if lengths is None else float(lengths[i]))
                 for i, (s, f) in enumerate(zip(scans, features))]
 
 
