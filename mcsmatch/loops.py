@@ -607,13 +607,44 @@ def _same_pose(a: Pose2D, b: Pose2D, params: LoopParams) -> bool:
     return e.distance <= params.correct_distance and abs(e.theta) <= params.correct_angle
 
 
+def _nearest_view(context: dict[str, Any], allowed: NDArray[np.bool_], r: int,
+                  T_ref_q: Pose2D) -> tuple[int, Pose2D]:
+    """The database scan ``k`` within ``path_neighbourhood`` of travel of ``r`` whose pose
+    (odometry, in r's frame) is nearest the query pose ``T_ref_q`` (distance + 0.5 m/rad of
+    heading), and the query pose in its frame; ``(r, T_ref_q)`` when none is nearer.
+    O(database scans)."""
+    params, travel, odometry = context["params"], context["travel"], context["odometry"]
+    near = np.flatnonzero(allowed & (np.abs(travel - travel[r]) <= params.path_neighbourhood))
+    best, best_T = r, T_ref_q
+    best_cost = math.hypot(T_ref_q.x, T_ref_q.y) + 0.5 * abs(T_ref_q.theta)
+    for k in near.tolist():
+        if odometry[k] is None or k == r:
+            continue
+        T_k_q = (odometry[k].inv() @ odometry[r]) @ T_ref_q
+        cost = math.hypot(T_k_q.x, T_k_q.y) + 0.5 * abs(T_k_q.theta)
+        if cost < best_cost:
+            best, best_cost, best_T = k, cost, T_k_q
+    return best, best_T
+
+
 def _pooled_chunk(context: dict[str, Any], items: list) -> list[tuple[int, tuple, int, float]]:
     """Score the lent candidates of each query, judge them with its own by the path test.
 
     An item is ``(q, own candidates, [(ref, T_ref_q, lender, lender's score), ...])``;
     returns per item ``(q, kept candidates, dropped by the path test, ms)``. A lent
-    candidate's score is its sensor-model score with ``q``'s scan, but never more than its
-    lender's: an answer lent along the path is no more certain than the answer that lent it.
+    candidate's score is its sensor-model score with ``q``'s scan against the ref scan or
+    against the database scan nearest the lent pose (:func:`_nearest_view`), whichever is
+    higher, but never more than its lender's: an answer lent along the path is no more certain
+    than the answer that lent it.
+
+    Why the nearest view: the ref was matched by the lender, up to :attr:`LoopParams.pool`
+    metres before ``q``, and often sees little of what ``q`` sees (Intel's correct lent answers
+    scored a median 0.76 against 1.31 for matched ones). Measured offline on the candidates of
+    the README's runs (MCS, recall at precision 0.99): intel 0.649 -> 0.673, seattle 0.769 ->
+    0.846, aces, csail, freiburg-101, belgioioso unchanged. The best of the three nearest views
+    (intel 0.721, seattle 0.885) took CSAIL to 0 (a wrong lent pose found a view it explains)
+    and was not kept; a matched candidate keeps its ref's score (the best of several views
+    for every candidate lost all recall at 0.99 on four of six logs, docs/results.md).
     """
     from .scoring import score_alignment
 
@@ -626,9 +657,15 @@ def _pooled_chunk(context: dict[str, Any], items: list) -> list[tuple[int, tuple
         last = int(np.flatnonzero(allowed)[-1])
         cands = list(own)
         for r, T, lender, lender_score in lent:
+            s = None
             if odometry[r] is not None:
                 T = refine_on_tree(_neighbourhood(context, r, last), images[q].points, T)
-            s = score_alignment(images[r], images[q], T)
+                k, T_k_q = _nearest_view(context, allowed, r, T)
+                if k != r:
+                    s = score_alignment(images[k], images[q], T_k_q)
+            s_ref = score_alignment(images[r], images[q], T)
+            if s is None or s_ref.score >= s.score:
+                s = s_ref
             cands.append(LoopCandidate(q, r, T, min(s.score, lender_score), s.overlap, 0,
                                        s.hits, s.conflicts, 0.0, pooled_from=lender))
         kept, rejected = _path_gate(context, q, allowed, cands)

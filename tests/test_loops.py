@@ -394,3 +394,32 @@ def test_a_lent_answer_is_no_more_certain_than_its_lender(two_laps):
     assert 1.0 < c.score < 5.0                       # its own sensor-model score
     [(_, [capped], _, _)] = _pooled_chunk(context, [(q, (), [(r, off, q - 1, 0.4)])])
     assert capped.score == 0.4 and capped.T_ref_query == c.T_ref_query
+
+
+def test_a_lent_answer_is_scored_against_the_database_view_nearest_its_pose(two_laps):
+    """A lender's ref a few metres from the query sees less of it than the database scan at the
+    lent pose: the lent candidate keeps the better of the two scores (ref and pose unchanged)."""
+    from mcsmatch.loops import _nearest_view, _pooled_chunk
+    from mcsmatch.scoring import RangeImage, score_alignment
+
+    params = LoopParams()
+    travel = travel_distances(two_laps)
+    exists, _ = loop_ground_truth(two_laps, travel, params)
+    q = int(np.flatnonzero(exists)[-3])
+    allowed = travel <= travel[q] - params.min_travel
+    allowed[q:] = False
+    db = np.flatnonzero(allowed)
+    xy = np.array([[s.true_pose.x, s.true_pose.y] for s in two_laps])
+    nearest = int(db[np.argmin(np.hypot(*(xy[db] - xy[q]).T))])
+    far = nearest - 3                                  # ~5 m back along the first lap
+    images = [RangeImage(s) for s in two_laps]
+    context = {"params": params, "travel": travel, "images": images,
+               "odometry": [s.odometry for s in two_laps]}
+    truth = two_laps[far].true_pose.inv() @ two_laps[q].true_pose
+    [(_, [c], _, _)] = _pooled_chunk(context, [(q, (), [(far, truth, q - 1, 5.0)])])
+    assert c.ref == far and c.pooled_from == q - 1
+    k, T_k_q = _nearest_view(context, allowed, far, c.T_ref_query)
+    assert abs(k - nearest) <= 1                       # the database scan at the query's pose
+    own = score_alignment(images[far], images[q], c.T_ref_query).score
+    view = score_alignment(images[k], images[q], T_k_q).score
+    assert c.score == max(own, view) and view > own + 0.1
