@@ -95,11 +95,10 @@ def run_capture(args: argparse.Namespace) -> int:
     if args.backlog < 1:
         raise ValueError(f"--backlog must be at least 1, got {args.backlog}")
     if args.baud is not None:  # before the port is opened: a typo must not reach the laser
-        from ..devices.hokuyo.wire import BAUD_RATES as HOKUYO_RATES
-        from ..devices.sick.wire import BAUD_RATES as SICK_RATES
+        from ..devices.protocols import PROTOCOLS
 
-        rates = {"sick": sorted(SICK_RATES), "hokuyo": list(HOKUYO_RATES)}.get(args.protocol)
-        if rates is not None and args.baud not in rates:
+        rates = PROTOCOLS[args.protocol].baud_rates
+        if rates and args.baud not in rates:
             raise ValueError(f"--baud {args.baud} is not a {args.protocol} rate; it takes "
                              f"{', '.join(map(str, rates))}")
     worker = child = None

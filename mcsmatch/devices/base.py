@@ -165,6 +165,8 @@ class LaserProtocol:
         Options a capture passes to ``connect`` unless the caller overrides them.
     tcp : bool
         The emulator may be served over TCP (Ethernet models).
+    baud_rates : tuple of int
+        The bit rates ``--baud`` may ask for (checked before the port is opened); empty: any.
     """
 
     name: str
@@ -175,6 +177,7 @@ class LaserProtocol:
     connect_options: tuple[str, ...] = ()
     capture_defaults: Mapping[str, Any] = field(default_factory=dict)
     tcp: bool = False
+    baud_rates: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not re.fullmatch(r"[a-z][a-z0-9_-]*", self.name):

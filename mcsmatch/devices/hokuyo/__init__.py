@@ -28,6 +28,7 @@ PROTOCOL = LaserProtocol(
     laser_type=2,
     connect_options=("baudrates",),
     tcp=True,
+    baud_rates=BAUD_RATES,  # noqa: F405 - from .wire
 )
 
 __all__ = [*_wire_all, "HokuyoURG", "HokuyoURGEmulator", "make_emulator", "PROTOCOL"]

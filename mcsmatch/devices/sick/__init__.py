@@ -29,6 +29,7 @@ PROTOCOL = LaserProtocol(
     connect_options=("variant", "units", "candidates"),
     capture_defaults={"variant": "auto"},
     tcp=False,
+    baud_rates=tuple(sorted(BAUD_RATES)),  # noqa: F405 - from .wire
 )
 
 __all__ = [*_wire_all, "SickLMS2xx", "SickLMSEmulator", "make_emulator", "PROTOCOL"]
