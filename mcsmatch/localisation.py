@@ -398,8 +398,16 @@ class GlobalMap:
     def refine_many(self, poses: Sequence[Pose2D], points: NDArray[np.float64], *,
                     iterations: int = 8, sigma: float = 0.1) -> list[tuple[Pose2D, float]]:
         """:meth:`refine` of many poses with the same readings at once: the same rounds, gates
-        and stopping rules per pose (the same answers up to rounding), one raster lookup per
-        round for all the poses still moving.
+        and stopping rules per pose (the same answers up to rounding), one pass over the
+        readings per round for all the poses still moving.
+
+        A round pairs each reading with the map reading nearest its cell when that is within
+        the round's gate (:func:`_icp_gate`, compared in float32 as the raster stores the
+        distances) and fits the rigid transform in closed form (that of
+        :func:`mcsmatch.pose.fit_rigid_transform`); the sums of the closed form are
+        sequential over the readings (:meth:`~mcsmatch.matching.single._Grid.icp_sums`,
+        compiled when built: the same values either way). A pose whose fit (the mean
+        :func:`likelihood_fit`, :meth:`fits`) would drop keeps its last pose and stops.
 
         Returns
         -------
@@ -410,50 +418,40 @@ class GlobalMap:
         grid = self._raster()
         if points.shape[0] < 3 or grid is None or not len(poses):
             return [(T, float("nan")) for T in poses]
-        map_pts = self.world.oriented.scan_points
         dist, near, like = _padded(grid, sigma)
+        map_x, map_y = self._map_columns()
         pts = np.ascontiguousarray(points, dtype=np.float64)
         last = np.full((len(poses), 3), np.nan)  # the last pose taken, per pose
-
-        def fit_of(xyt: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-            # _raster_lookup of _apply_many and likelihood_fit, as the same cells gathered
-            cells = grid.cells_of(xyt, pts)
-            return like.take(cells).mean(axis=1), dist.take(cells), near.take(cells)
-
-        fit, d, j = fit_of(np.array([T.as_xytheta() for T in poses], dtype=np.float64))
+        cur = np.array([T.as_xytheta() for T in poses], dtype=np.float64)
+        fit = grid.gather(like, cur, pts).mean(axis=1)
         final = fit.copy()
         active = np.arange(len(poses))
         for k in range(iterations):
-            gate = _icp_gate(k, iterations, sigma)
-            ok = (d < gate) & (j >= 0)
-            w = ok.astype(np.float64)
-            wsum = w.sum(axis=1)
-            # the closed form of mcsmatch.pose.fit_rigid_transform, pose by pose
-            p = map_pts[np.where(ok, j, 0)]
-            safe = np.maximum(wsum, 1.0)[:, None]
-            pc = np.einsum("an,anc->ac", w, p) / safe
-            qc = (w @ points) / safe
-            dp = p - pc[:, None, :]
-            dq = points[None, :, :] - qc[:, None, :]
-            dot = np.sum(w * (dq[..., 0] * dp[..., 0] + dq[..., 1] * dp[..., 1]), axis=1)
-            cross = np.sum(w * (dq[..., 0] * dp[..., 1] - dq[..., 1] * dp[..., 0]), axis=1)
+            gate = np.float32(_icp_gate(k, iterations, sigma))
+            wsum, pcx, pcy, qcx, qcy, dot, cross = grid.icp_sums(
+                dist, near, map_x, map_y, gate, cur, pts).T
             theta = np.arctan2(cross, dot)
             c, s = np.cos(theta), np.sin(theta)
-            new = np.column_stack([pc[:, 0] - (c * qc[:, 0] - s * qc[:, 1]),
-                                   pc[:, 1] - (s * qc[:, 0] + c * qc[:, 1]), theta])
+            new = np.column_stack([pcx - (c * qcx - s * qcy), pcy - (s * qcx + c * qcy), theta])
             go = (wsum >= 3) & (np.hypot(dot, cross) >= 1e-12)
-            f_new, d_new, j_new = fit_of(new[go]) if go.any() else (np.zeros(0),) * 3
+            f_new = grid.gather(like, new[go], pts).mean(axis=1) if go.any() else np.zeros(0)
             better = np.zeros_like(go)
             better[go] = ~(f_new < fit[go] - 1e-9)
             last[active[better]] = new[better]
             final[active[better]] = f_new[better[go]]
-            keep = better[go]
-            active, fit = active[better], f_new[keep]
-            d, j = d_new[keep], j_new[keep]
+            active, fit, cur = active[better], f_new[better[go]], new[better]
             if not active.size:
                 break
         return [(T if np.isnan(xyt[0]) else Pose2D(*xyt), float(f))
                 for T, xyt, f in zip(poses, last, final, strict=True)]
+
+    def _map_columns(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The map readings' x and y (contiguous, for :meth:`refine_many`), made once."""
+        if getattr(self, "_columns", None) is None:
+            pts = self.world.oriented.scan_points
+            self._columns = (np.ascontiguousarray(pts[:, 0], dtype=np.float64),
+                             np.ascontiguousarray(pts[:, 1], dtype=np.float64))
+        return self._columns
 
     def fits(self, poses: Sequence[Pose2D], points: NDArray[np.float64], *,
              sigma: float = 0.1) -> NDArray[np.float64]:

@@ -1,11 +1,13 @@
 """The localiser's fast paths give the same answers as the code they replaced (issue 11: p95
 time per query).
 
-Each fast path of :mod:`mcsmatch.localisation` is compared, by exact equality, with a copy of
-the code it replaced (kept here): the map fits, the ICP of many poses and of one, the turns
-of :meth:`Localiser.settle` and :meth:`Localiser.chain_fits`, with the compiled raster cells
-(``mcsmatch/matching/_raster.c``) and with the numpy fallback; and whole real CSAIL queries
-judged on the longer path, old code against new, every field of the answer but the time.
+Each fast path of :mod:`mcsmatch.localisation` is compared with a copy of the code it replaced
+(kept here), with the compiled raster cells (``mcsmatch/matching/_raster.c``) and with the
+numpy fallback: the map fits, the ICP of one pose and the turns of :meth:`Localiser.settle` by
+exact equality; the ICP of many poses (whose sums are now sequential, einsum and a matrix
+product before) up to rounding, and compiled against numpy by exact equality; whole real
+CSAIL queries judged on the longer path, old code against new, every field of the answer but
+the time (the same decisions and reasons; fits and poses up to rounding).
 """
 
 from __future__ import annotations
@@ -180,8 +182,12 @@ def test_fits_and_icp_equal_the_replaced_code(sim, kernel):
         pts = run.scans[i].points()
         poses = _poses(gmap, run.scans[i].true_pose, rng, n=40)
         assert np.array_equal(gmap.fits(poses, pts), _fits_ref(gmap, poses, pts))
+        # refine_many's sums are now sequential (einsum and a matrix product before): the
+        # same poses and fits up to rounding, the same poses improved
         new, old = gmap.refine_many(poses, pts), _refine_many_ref(gmap, poses, pts)
-        assert [(T.as_xytheta(), f) for T, f in new] == [(T.as_xytheta(), f) for T, f in old]
+        for (T, f), (T0, f0) in zip(new, old, strict=True):
+            assert np.allclose(T.as_xytheta(), T0.as_xytheta(), rtol=0, atol=1e-12)
+            assert abs(f - f0) <= 1e-6  # a float32 mean: one reading's cell at most
         # a pose ICP cannot improve comes back as the object given
         assert [a is b for (a, _), (b, _) in zip(new, old, strict=True)] == [
             T is T0 for (T, _), T0 in zip(old, poses, strict=True)]
@@ -195,6 +201,52 @@ def test_fits_and_icp_equal_the_replaced_code(sim, kernel):
     assert np.isnan(gmap.fits(poses[:3], two)).all() and gmap.fits([], pts).shape == (0,)
     assert gmap.fits_xyt(np.zeros((0, 3)), pts).shape == (0,)
     assert all(math.isnan(f) for _, f in gmap.refine_many(poses[:2], two))
+
+
+def test_icp_rounds_compiled_equal_numpy(sim, monkeypatch):
+    """The ICP sums and whole ICP runs of many poses: compiled and numpy give the same bits."""
+    if single_mod._native is None:
+        pytest.skip("mcsmatch.matching._raster is not built (no C compiler at install)")
+    run, gmap = sim
+    grid = gmap._raster()
+    dist, near, _ = loc_mod._padded(grid, 0.1)
+    mx, my = gmap._map_columns()
+    rng = np.random.default_rng(4)
+    native = single_mod._native
+    for i in (5, 37, 90):
+        pts = run.scans[i].points()
+        poses = _poses(gmap, run.scans[i].true_pose, rng, n=40)
+        xyt = np.array([T.as_xytheta() for T in poses])
+        for gate in (0.3, 0.3000000119, 0.05):  # 0.3000000119: float32 rounds it to 0.3
+            fast = grid.icp_sums(dist, near, mx, my, np.float32(gate), xyt, pts)
+            monkeypatch.setattr(single_mod, "_native", None)
+            slow = grid.icp_sums(dist, near, mx, my, np.float32(gate), xyt, pts)
+            monkeypatch.setattr(single_mod, "_native", native)
+            assert np.array_equal(fast, slow)
+            assert (fast[:, 0] == 0).any() and (fast[:, 0] >= 3).any()
+        fast = gmap.refine_many(poses, pts)
+        monkeypatch.setattr(single_mod, "_native", None)
+        slow = gmap.refine_many(poses, pts)
+        monkeypatch.setattr(single_mod, "_native", native)
+        assert [(T.as_xytheta(), f) for T, f in fast] == [(T.as_xytheta(), f) for T, f in slow]
+    # the sums are those of the closed form: a hand check on one pose near the truth
+    pts = run.scans[37].points()
+    xyt = np.array([run.scans[37].true_pose.as_xytheta()])
+    wsum, pcx, pcy, qcx, qcy, dot, cross = grid.icp_sums(dist, near, mx, my, np.float32(0.3),
+                                                         xyt, pts)[0]
+    d, j = _raster_lookup(grid, *_apply_many(xyt, pts))
+    ok = (d[0] < np.float32(0.3)) & (j[0] >= 0)
+    p, q = gmap.world.oriented.scan_points[j[0][ok]], pts[ok]
+    assert wsum == ok.sum() and np.allclose([pcx, pcy], p.mean(axis=0), atol=1e-9)
+    assert np.allclose([qcx, qcy], q.mean(axis=0), atol=1e-9)
+    dp, dq = p - p.mean(axis=0), q - q.mean(axis=0)
+    assert np.isclose(dot, np.sum(dq * dp), rtol=1e-9)
+    assert np.isclose(cross, np.sum(dq[:, 0] * dp[:, 1] - dq[:, 1] * dp[:, 0]), rtol=1e-9)
+    for kernel_ in (native, None):  # degenerate sizes: zeros, no error
+        monkeypatch.setattr(single_mod, "_native", kernel_)
+        assert grid.icp_sums(dist, near, mx, my, np.float32(0.3), xyt[:0], pts).shape == (0, 7)
+        assert not grid.icp_sums(dist, near, mx, my, np.float32(0.3), xyt,
+                                 np.zeros((0, 2))).any()
 
 
 def test_turns_as_arrays_equal_the_composed_poses():
@@ -228,10 +280,12 @@ def test_settle_and_chain_fits_equal_the_replaced_code(sim, kernel, monkeypatch)
     assert [(T.as_xytheta(), f) for T, f in new_settle] == [
         (T.as_xytheta(), f) for T, f in old_settle]
 
-    def flat(chains):
-        return [(f, [(n, g, W.as_xytheta()) for n, g, W in pc]) for f, pc in chains]
-
-    assert flat(new_chain) == flat(old_chain)
+    # the pieces' ICP (refine_many) is equal up to rounding, the rest exactly
+    for (f, pc), (f0, pc0) in zip(new_chain, old_chain, strict=True):
+        assert abs(f - f0) <= 1e-6 and [n for n, *_ in pc] == [n for n, *_ in pc0]
+        for (_, g, W), (_, g0, W0) in zip(pc, pc0, strict=True):
+            assert abs(g - g0) <= 1e-6
+            assert np.allclose(W.as_xytheta(), W0.as_xytheta(), rtol=0, atol=1e-9)
     assert len(new_chain[-1][1]) >= 3  # several pieces were fitted
 
 
@@ -271,5 +325,12 @@ def test_real_csail_queries_on_the_longer_path_are_unchanged(monkeypatch):
     new = run_all()
     _use_replaced_code(monkeypatch)
     old = run_all()
-    assert new == old
+    # the same decisions, places, counts and reasons; fits and poses up to rounding (the ICP
+    # of many poses now sums sequentially)
+    for a, b in zip(new, old, strict=True):
+        assert (a[0], a[2], a[3], a[5], a[10]) == (b[0], b[2], b[3], b[5], b[10])
+        assert np.allclose(a[1], b[1], rtol=0, atol=1e-9)
+        for u, v in zip(a[4:10], b[4:10]):
+            if not isinstance(u, str):
+                assert (u is None and v is None) or abs(u - v) <= 1e-6
     assert len(new) >= 5 and sum(r[8] is not None for r in new) >= 3  # far-path answers

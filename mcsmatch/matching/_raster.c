@@ -22,6 +22,15 @@
  *       out[h] = number of points k whose cell is nonzero in mask
  *   gather_f32(pts, poses, cs, sn, lo0, lo1, res, n0, n1, values_f32, out_f32) -> None
  *       out[h, k] = values[cell]
+ *   icp_sums(pts, poses, cs, sn, lo0, lo1, res, n0, n1, dist_f32, near_i32, map_x, map_y,
+ *            gate_f32, out_f64) -> None
+ *       one round of point-to-point ICP per pose (mcsmatch.localisation.GlobalMap.refine_many):
+ *       the readings k whose cell's distance (float32) is below gate (float32) and whose
+ *       nearest map reading j = near[cell] is >= 0 are paired with map reading j; out[h] =
+ *       (wsum, pcx, pcy, qcx, qcy, dot, cross): their count, the centroids of the paired map
+ *       and query readings, and the sums of w * (dq . dp) and w * (dq x dp) about them. Every
+ *       sum runs over all K readings in order, sequentially (w = 0 for the unpaired: the
+ *       numpy fallback's cumulative sums, term for term, so the same values).
  * The GIL is released during the loops.
  */
 #define PY_SSIZE_T_CLEAN
@@ -255,6 +264,144 @@ static PyObject *py_gather_f32(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+HOT static void loop_icp_sums(const Job *j, const float *dist, const int32_t *near,
+                              const double *mx, const double *my, int32_t n_map, float gate,
+                              int32_t *pair, double *out)
+{
+    for (Py_ssize_t h = 0; h < j->H; h++) {
+        /* pair[k]: the paired map reading, or -1; w = 1 or 0, exactly as the fallback's */
+        double wsum = 0.0, sx = 0.0, sy = 0.0, qx = 0.0, qy = 0.0;
+        for (Py_ssize_t k = 0; k < j->K; k++) {
+            int64_t c = cell_of(j, h, k);
+            int32_t m = near[c];
+            /* an index beyond the map (inconsistent rasters, never built so) pairs nothing */
+            int ok = dist[c] < gate && m >= 0 && m < n_map;
+            pair[k] = ok ? m : -1;
+            double w = ok ? 1.0 : 0.0;
+            int32_t mm = ok ? m : 0;
+            if (k == 0) {
+                wsum = w;
+                sx = w * mx[mm];
+                sy = w * my[mm];
+                qx = w * j->pts[0];
+                qy = w * j->pts[1];
+            } else {
+                wsum += w;
+                sx += w * mx[mm];
+                sy += w * my[mm];
+                qx += w * j->pts[2 * k];
+                qy += w * j->pts[2 * k + 1];
+            }
+        }
+        double safe = wsum > 1.0 ? wsum : 1.0;
+        double pcx = sx / safe, pcy = sy / safe, qcx = qx / safe, qcy = qy / safe;
+        double dot = 0.0, cross = 0.0;
+        for (Py_ssize_t k = 0; k < j->K; k++) {
+            int32_t m = pair[k];
+            double w = m >= 0 ? 1.0 : 0.0;
+            int32_t mm = m >= 0 ? m : 0;
+            double dp0 = mx[mm] - pcx, dp1 = my[mm] - pcy;
+            double dq0 = j->pts[2 * k] - qcx, dq1 = j->pts[2 * k + 1] - qcy;
+            double a = w * (dq0 * dp0 + dq1 * dp1);
+            double b = w * (dq0 * dp1 - dq1 * dp0);
+            if (k == 0) {
+                dot = a;
+                cross = b;
+            } else {
+                dot += a;
+                cross += b;
+            }
+        }
+        double *o = out + 7 * h;
+        o[0] = wsum;
+        o[1] = pcx;
+        o[2] = pcy;
+        o[3] = qcx;
+        o[4] = qcy;
+        o[5] = dot;
+        o[6] = cross;
+    }
+}
+
+static PyObject *py_icp_sums(PyObject *self, PyObject *args)
+{
+    Job j;
+    Py_buffer b[4], bd, bn, bx, by, bo;
+    PyObject *o[4], *o_dist, *o_near, *o_mx, *o_my, *o_out;
+    long long n0, n1;
+    float gate;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOdddLLOOOOfO", &o[0], &o[1], &o[2], &o[3], &j.lo0, &j.lo1,
+                          &j.res, &n0, &n1, &o_dist, &o_near, &o_mx, &o_my, &gate, &o_out))
+        return NULL;
+    static const char *names[4] = {"pts", "poses", "cs", "sn"};
+    int nb = 0;
+    for (; nb < 4; nb++)
+        if (get_buffer(o[nb], &b[nb], 8, 0, names[nb]) < 0) {
+            while (nb-- > 0)
+                PyBuffer_Release(&b[nb]);
+            return NULL;
+        }
+    j.pts = b[0].buf;
+    j.poses = b[1].buf;
+    j.cs = b[2].buf;
+    j.sn = b[3].buf;
+    j.K = b[0].len / 16;
+    j.H = b[1].len / 24;
+    j.n0 = n0;
+    j.n1 = n1;
+    int held = 0; /* extra buffers acquired so far */
+    PyObject *res = NULL;
+    if (get_buffer(o_dist, &bd, 4, 0, "dist") < 0)
+        goto done;
+    held = 1;
+    if (get_buffer(o_near, &bn, 4, 0, "near") < 0)
+        goto done;
+    held = 2;
+    if (get_buffer(o_mx, &bx, 8, 0, "map_x") < 0)
+        goto done;
+    held = 3;
+    if (get_buffer(o_my, &by, 8, 0, "map_y") < 0)
+        goto done;
+    held = 4;
+    if (get_buffer(o_out, &bo, 8, 1, "out") < 0)
+        goto done;
+    held = 5;
+    Py_ssize_t cells = (Py_ssize_t)((n0 + 2) * (n1 + 2));
+    if (b[0].len != 16 * j.K || b[1].len != 24 * j.H || b[2].len != 8 * j.H
+        || b[3].len != 8 * j.H || n0 < 1 || n1 < 1 || !(j.res > 0) || bd.len != 4 * cells
+        || bn.len != 4 * cells || bx.len != by.len || bx.len / 8 > INT32_MAX
+        || bo.len != 8 * 7 * j.H) {
+        PyErr_SetString(PyExc_ValueError, "icp_sums: inconsistent arguments");
+        goto done;
+    }
+    int32_t *pair = PyMem_RawMalloc(sizeof(int32_t) * (size_t)(j.K > 0 ? j.K : 1));
+    if (pair == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    loop_icp_sums(&j, bd.buf, bn.buf, bx.buf, by.buf, (int32_t)(bx.len / 8), gate, pair,
+                  bo.buf);
+    Py_END_ALLOW_THREADS
+    PyMem_RawFree(pair);
+    Py_INCREF(Py_None);
+    res = Py_None;
+done:
+    if (held >= 5)
+        PyBuffer_Release(&bo);
+    if (held >= 4)
+        PyBuffer_Release(&by);
+    if (held >= 3)
+        PyBuffer_Release(&bx);
+    if (held >= 2)
+        PyBuffer_Release(&bn);
+    if (held >= 1)
+        PyBuffer_Release(&bd);
+    release(b);
+    return res;
+}
+
 static PyMethodDef methods[] = {
     {"cells", py_cells, METH_VARARGS,
      "cells(pts, poses, cs, sn, lo0, lo1, res, n0, n1, out) -> None"},
@@ -262,6 +409,9 @@ static PyMethodDef methods[] = {
      "count(pts, poses, cs, sn, lo0, lo1, res, n0, n1, mask, out) -> None"},
     {"gather_f32", py_gather_f32, METH_VARARGS,
      "gather_f32(pts, poses, cs, sn, lo0, lo1, res, n0, n1, values, out) -> None"},
+    {"icp_sums", py_icp_sums, METH_VARARGS,
+     "icp_sums(pts, poses, cs, sn, lo0, lo1, res, n0, n1, dist, near, map_x, map_y, gate, "
+     "out) -> None"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_raster",

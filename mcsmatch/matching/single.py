@@ -407,6 +407,53 @@ class _Grid:
         _native.gather_f32(*self._args(poses, pts), values, out)
         return out
 
+    def icp_sums(self, dist: NDArray[np.float32], near: NDArray[np.int32],
+                 map_x: NDArray[np.float64], map_y: NDArray[np.float64], gate: np.float32,
+                 poses: NDArray[np.float64], pts: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(H, 7)``: one round of point-to-point ICP of the points ``(K, 2)`` under each pose
+        ``(H, 3)`` against the map readings ``(map_x, map_y)`` (the sums of
+        :meth:`mcsmatch.localisation.GlobalMap.refine_many`).
+
+        ``dist`` (float32) and ``near`` (int32) are :meth:`derived` rasters of the distance to
+        the nearest map reading and its index (the pad: ``inf`` and -1). A point is paired with
+        its cell's nearest reading when the cell's distance is below ``gate`` (float32, the
+        comparison numpy makes of a float32 distance) and the index is >= 0. Per pose:
+        ``(wsum, pcx, pcy, qcx, qcy, dot, cross)``, the paired count, the centroids of the
+        paired map and query points (``sum / max(wsum, 1)``) and ``sum w (dq . dp)``, ``sum w
+        (dq x dp)`` about them. Each sum is sequential over the points in order (``cumsum``;
+        compiled: the same additions in the same order, so the same values). O(H K).
+        """
+        h, k = poses.shape[0], pts.shape[0]
+        if not h or not k:
+            return np.zeros((h, 7))
+        gate = np.float32(gate)
+        if _native is not None:
+            out = np.empty((h, 7))
+            a = self._args(poses, pts)
+            _native.icp_sums(*a, dist, near, np.ascontiguousarray(map_x, dtype=np.float64),
+                             np.ascontiguousarray(map_y, dtype=np.float64), float(gate), out)
+            return out
+        cells = self.flat_cells(*_apply_xy(poses, pts))
+        d, j = dist[cells], near[cells]
+        ok = (d < gate) & (j >= 0)
+        w = ok.astype(np.float64)
+        jj = np.where(ok, j, 0)
+        px, py = map_x[jj], map_y[jj]
+        qx, qy = pts[None, :, 0], pts[None, :, 1]
+
+        def seq(v: NDArray[np.float64]) -> NDArray[np.float64]:
+            return np.cumsum(v, axis=1)[:, -1]
+
+        wsum = seq(w)
+        safe = np.maximum(wsum, 1.0)
+        pcx, pcy = seq(w * px) / safe, seq(w * py) / safe
+        qcx, qcy = seq(w * qx) / safe, seq(w * qy) / safe
+        dp0, dp1 = px - pcx[:, None], py - pcy[:, None]
+        dq0, dq1 = qx - qcx[:, None], qy - qcy[:, None]
+        dot = seq(w * (dq0 * dp0 + dq1 * dp1))
+        cross = seq(w * (dq0 * dp1 - dq1 * dp0))
+        return np.column_stack([wsum, pcx, pcy, qcx, qcy, dot, cross])
+
     def derived(self, key: Any, make: Any, fill: Any) -> NDArray[Any]:
         """A per-cell raster ``make()`` (of :attr:`shape`), padded by one cell of ``fill`` on
         every side and flattened for :meth:`flat_cells`; built once per ``key``."""
