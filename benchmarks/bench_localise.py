@@ -22,6 +22,11 @@ times all of them once (divide by ``extra_info["queries"]`` for per query). Time
   loaded machine;
 * ``score_pose``: the range-image sensor model of the localiser's answer
   (:meth:`Localiser.score_pose`: the views chosen, then scored), compiled and numpy.
+* ``refine_many`` / ``map_fits`` / ``chain_fits``: the localiser's ICP of the 8 pooled
+  candidates of each query with its path's readings (:meth:`GlobalMap.refine_many`), the map
+  fits of 200 poses (:meth:`GlobalMap.fits`) and the piecewise fit of 4 poses over the longer
+  path (:meth:`Localiser.chain_fits`): the code before stop 18 (``before``, from
+  ``tests/test_localisation_speed.py``), the numpy fallback and the compiled loops.
 
 Time is never asserted; ``extra_info`` holds the map's size and the number of queries.
 """
@@ -42,6 +47,11 @@ from mcsmatch.matching.base import AcceptanceParams
 from mcsmatch.scoring import RangeImage
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from test_localisation_speed import (  # noqa: E402
+    _fits_ref,
+    _refine_many_ref,
+    _use_replaced_code,
+)
 from test_single_speed import _count_verified_lookup, _sensor_score_lookup  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "datasets" / "carmen"
@@ -154,3 +164,67 @@ def test_score_pose(benchmark, log, variant, monkeypatch):
     benchmark.extra_info.update(log=log, queries=len(cases), variant=variant)
     benchmark.pedantic(lambda: [loc.score_pose(T, img) for T, img in cases], rounds=3,
                        iterations=1, warmup_rounds=2)
+
+
+def _icp_cases(log: str):
+    """Per query: its 8 best pooled candidate poses and the readings of it and its path, as
+    :meth:`Localiser.candidates` refines them."""
+    gmap, loc, tasks = _setup(log)
+    cases = []
+    for q, h, _ in tasks:
+        cands, _ = loc.candidates(loc.features(q), history=[(loc.features(s), T) for s, T in h])
+        pts = [loc.features(q).oriented.scan_points]
+        extra = [T.apply(loc.features(s).oriented.scan_points) for s, T in h]
+        if extra:
+            e = np.concatenate(extra)
+            pts.append(e[::max(1, -(-e.shape[0] // loc.params.path_readings))])
+        cases.append(([c.T_world_query for c in cands[:8]], np.concatenate(pts)))
+    return gmap, loc, tasks, cases
+
+
+@pytest.mark.parametrize("variant", ["before", "numpy", "compiled"])
+@pytest.mark.parametrize("log", LOGS)
+def test_refine_many(benchmark, log, variant, monkeypatch):
+    gmap, _, _, cases = _icp_cases(log)
+    benchmark.group = f"{log}: ICP of 8 candidates with the path, {len(cases)} queries"
+    benchmark.extra_info.update(log=log, queries=len(cases), variant=variant)
+    if variant == "before":
+        run = [lambda p=p, q=q: _refine_many_ref(gmap, p, q) for p, q in cases]
+    else:
+        _kernels(monkeypatch, variant)
+        run = [lambda p=p, q=q: gmap.refine_many(p, q) for p, q in cases]
+    benchmark.pedantic(lambda: [r() for r in run], rounds=3, iterations=1, warmup_rounds=1)
+
+
+@pytest.mark.parametrize("variant", ["before", "numpy", "compiled"])
+@pytest.mark.parametrize("log", LOGS)
+def test_map_fits(benchmark, log, variant, monkeypatch):
+    gmap, loc, tasks = _setup(log)
+    from mcsmatch.geometry import Pose2D
+
+    _, feats, poses = _lookup_case(log)
+    objs = [Pose2D(*r) for r in poses]
+    pts = feats.oriented.scan_points
+    benchmark.group = f"{log}: map fits, 200 poses"
+    benchmark.extra_info.update(log=log, variant=variant)
+    if variant == "before":
+        benchmark(_fits_ref, gmap, objs, pts)
+        return
+    _kernels(monkeypatch, variant)
+    benchmark(gmap.fits, objs, pts)
+
+
+@pytest.mark.parametrize("variant", ["before", "numpy", "compiled"])
+@pytest.mark.parametrize("log", LOGS)
+def test_chain_fits(benchmark, log, variant, monkeypatch):
+    gmap, loc, tasks, cases = _icp_cases(log)
+    far = [(p[:4], f) for (p, _), (_, h, f) in zip(cases, tasks, strict=True)
+           if len(f) > len(h) and p]
+    benchmark.group = f"{log}: piecewise fit of 4 poses on the longer path, {len(far)} queries"
+    benchmark.extra_info.update(log=log, queries=len(far), variant=variant)
+    if variant == "before":
+        _use_replaced_code(monkeypatch)
+    else:
+        _kernels(monkeypatch, variant)
+    benchmark.pedantic(lambda: [loc.chain_fits(p, f) for p, f in far], rounds=3, iterations=1,
+                       warmup_rounds=1)
