@@ -32,6 +32,15 @@ readings before it is scored and judged.
 
 A localisation is **correct** when it is within 0.5 m and 0.2 rad of the query's true (corrected)
 pose (the issue's definition); ``false`` when accepted but not correct.
+
+**Cost.** Every fit of readings against the map reads rasters of the map's readings (built
+once per map: the distance to the nearest reading, which one, and its :func:`likelihood_fit`
+term; :func:`_padded`), the cells of all the moved readings of all the poses in one compiled
+pass (``mcsmatch/matching/_raster.c``; numpy gives the same cells without it); an ICP round of
+many poses is one more such pass (:meth:`GlobalMap.refine_many`). A query then costs its own
+``single`` hypotheses (the largest part), the ICP of the pooled candidates with the path's
+readings, the piecewise fits of the contenders on the longer path, and the sensor model:
+``experiments/localise_profile.py LOG`` prints where the CPU time goes.
 """
 
 from __future__ import annotations
