@@ -162,7 +162,9 @@ class LoopParams:
         ``pool_min_score``, composed with the odometry from ``q'`` to ``q`` (``T_ref_q =
         T_ref_q' @ odo_q'^-1 @ odo_q``), becomes a candidate of ``q`` too: refined by ICP of
         ``q``'s readings against the database around ``ref`` (:func:`refine_on_tree`), scored
-        with the sensor model with ``q``'s own scan and judged by the path test like the others
+        with the sensor model with ``q``'s own scan (against ``ref`` or the database scan
+        nearest the lent pose, whichever is higher, capped at the lender's score:
+        :func:`_pooled_chunk`) and judged by the path test like the others
         (:func:`_pool_candidates`, a third pass). Why: the shortlist caps Intel's recall (a scan
         within 3 m survives k = 20 in 64 % of its loop queries), and a robot that closed a loop
         a few metres ago is still on it: of the 159 Intel loop queries without a correct
