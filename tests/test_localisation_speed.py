@@ -249,6 +249,27 @@ def test_icp_rounds_compiled_equal_numpy(sim, monkeypatch):
                                  np.zeros((0, 2))).any()
 
 
+def test_a_stale_extension_without_icp_sums_falls_back_to_numpy(sim, monkeypatch):
+    """An extension built before ``icp_sums`` existed still localises (numpy, the same bits)."""
+    run, gmap = sim
+    pts = run.scans[37].points()
+    poses = _poses(gmap, run.scans[37].true_pose, np.random.default_rng(5), n=10)
+    want = [(T.as_xytheta(), f) for T, f in gmap.refine_many(poses, pts)]
+
+    native = single_mod._native
+    if native is None:
+        pytest.skip("mcsmatch.matching._raster is not built (no C compiler at install)")
+
+    class Stale:  # the module's other kernels, without icp_sums
+        def __getattr__(self, name):
+            if name == "icp_sums":
+                raise AttributeError(name)
+            return getattr(native, name)
+
+    monkeypatch.setattr(single_mod, "_native", Stale())
+    assert [(T.as_xytheta(), f) for T, f in gmap.refine_many(poses, pts)] == want
+
+
 def test_turns_as_arrays_equal_the_composed_poses():
     rng = np.random.default_rng(2)
     poses = [Pose2D(*r) for r in np.column_stack([rng.normal(0, 30, 200),

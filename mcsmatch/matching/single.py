@@ -427,7 +427,8 @@ class _Grid:
         if not h or not k:
             return np.zeros((h, 7))
         gate = np.float32(gate)
-        if _native is not None:
+        # an extension built before icp_sums existed (a stale build) falls back to numpy
+        if _native is not None and hasattr(_native, "icp_sums"):
             out = np.empty((h, 7))
             a = self._args(poses, pts)
             _native.icp_sums(*a, dist, near, np.ascontiguousarray(map_x, dtype=np.float64),
