@@ -33,7 +33,7 @@ def plot_scan(ax: Axes, scan: Scan, *, pose: Pose2D | None = None, color: str = 
         for p in pts[::4]:
             ax.plot([origin[0], p[0]], [origin[1], p[1]], color="0.9", lw=0.3, zorder=0)
     ax.scatter(pts[:, 0], pts[:, 1], s=2, color=color, label=label, zorder=1)
-    _draw_sensor(ax, T, color="k")
+    _draw_sensor(ax, T, color="k", label=None if label is None else "sensor (pointing along x)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -83,13 +83,16 @@ def plot_match(ax: Axes, ref: FeatureSet, query: FeatureSet, result: MatchResult
         plot_features(ax, query, pose=T_w_q, point_color="tab:red", edge_color="tab:purple",
                       line_color="tab:olive", label_prefix="query ")
         ref_w, q_w = ref.transformed(T_w_r), query.transformed(T_w_q)
-        for i, j in result.correspondences:
+        for k, (i, j) in enumerate(result.correspondences):
             a = _feature_anchor(ref_w, int(i))
             b = _feature_anchor(q_w, int(j))
-            ax.plot([a[0], b[0]], [a[1], b[1]], color="k", lw=0.8, zorder=4)
+            ax.plot([a[0], b[0]], [a[1], b[1]], color="k", lw=0.8, zorder=4,
+                    label="matched pair (line: its midpoint)" if k == 0 else None)
     verdict = "accepted" if result else "rejected"
     ax.set_title(f"{result.matcher}: {verdict}, {result.n_matched} features matched")
-    ax.legend(loc="best", fontsize=7)
+    handles, labels = ax.get_legend_handles_labels()
+    unique = dict(zip(labels, handles))  # one sensor entry for both scans
+    ax.legend(unique.values(), unique.keys(), loc="best", fontsize=7)
     return ax
 
 
@@ -99,7 +102,8 @@ def _feature_anchor(fs: FeatureSet, index: int) -> np.ndarray:
     return fs.line_endpoints[index - fs.n_points].mean(axis=0)
 
 
-def _draw_sensor(ax: Axes, T: Pose2D, *, color: str, size: float = 0.4) -> None:
+def _draw_sensor(ax: Axes, T: Pose2D, *, color: str, size: float = 0.4,
+                 label: str | None = None) -> None:
     tri = np.array([[size, 0.0], [-size / 2, size / 2.5], [-size / 2, -size / 2.5], [size, 0.0]])
     w = T.apply(tri)
-    ax.plot(w[:, 0], w[:, 1], color=color, lw=1.2, zorder=5)
+    ax.plot(w[:, 0], w[:, 1], color=color, lw=1.2, zorder=5, label=label)
