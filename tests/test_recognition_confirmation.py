@@ -21,15 +21,15 @@ def _truth(i: int) -> Pose2D:
 
 def test_consistent_neighbours_confirm_each_other_and_a_lone_or_wrong_one_is_not():
     wrong = _truth(4) @ Pose2D(1.5, 0.0, 0.0)  # slid 1.5 m along the corridor
-    turned = _truth(6) @ Pose2D(0.0, 0.0, 0.3)
+    turned = _truth(6) @ Pose2D(0.0, 0.0, 0.4)
     scans = [1, 2, 4, 6, 9]
     T = [_truth(1), _truth(2), wrong, turned, _truth(9)]
     ok = confirmed(scans, ["p"] * 5, T, LEN, ODO)
-    # 1 and 2 agree; 4 is off by 1.5 m, 6 by 0.3 rad; 9 has no neighbour within 2 m
+    # 1 and 2 agree; 4 is off by 1.5 m, 6 by 0.4 rad; 9 has no right neighbour within 3 m
     assert ok.tolist() == [True, True, False, False, False]
-    # two scans 3 m of path apart confirm only with a longer neighbourhood
-    assert not confirmed([3, 9], ["p", "p"], [_truth(3), _truth(9)], LEN, ODO).any()
-    assert confirmed([3, 9], ["p", "p"], [_truth(3), _truth(9)], LEN, ODO, distance=3.0).all()
+    # two scans 3.5 m of path apart confirm only with a longer neighbourhood
+    assert not confirmed([2, 9], ["p", "p"], [_truth(2), _truth(9)], LEN, ODO).any()
+    assert confirmed([2, 9], ["p", "p"], [_truth(2), _truth(9)], LEN, ODO, distance=3.5).all()
 
 
 def test_another_place_or_no_odometry_does_not_confirm():
@@ -43,7 +43,7 @@ def test_another_place_or_no_odometry_does_not_confirm():
 
 def test_tolerances_are_the_documented_ones():
     for shift, turn, expect in ((0.45, 0.0, True), (0.55, 0.0, False),
-                                (0.0, 0.19, True), (0.0, 0.21, False)):
+                                (0.0, 0.29, True), (0.0, 0.31, False)):
         T = [_truth(3), _truth(4) @ Pose2D(shift, 0.0, turn)]
         assert confirmed([3, 4], ["p", "p"], T, LEN, ODO).all() == expect, (shift, turn)
 

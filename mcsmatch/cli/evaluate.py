@@ -49,10 +49,11 @@ DEFAULT_SPACING = 4.0
 #: views", for the runs that chose it.
 DEFAULT_LEARN = "off"
 #: Confirmation by a neighbouring scan without odometry gates (``--confirm``, metres of path):
-#: see :mod:`mcsmatch.recognition.confirmation` for how it was chosen.
-DEFAULT_CONFIRM = "off"
-#: ICP refinement of poses scoring just short of the threshold (``--refine``).
-DEFAULT_REFINE = "off"
+#: :data:`mcsmatch.recognition.confirmation.CONFIRM_DISTANCE` (3 m; how it was chosen is there).
+DEFAULT_CONFIRM = "3"
+#: ICP refinement of poses scoring just short of the threshold (``--refine``;
+#: :data:`mcsmatch.recognition.recogniser.REFINE_BAND`): on without odometry gates.
+DEFAULT_REFINE = "on"
 
 
 def register(sub) -> None:

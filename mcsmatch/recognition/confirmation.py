@@ -17,13 +17,16 @@ across visits is involved. Seed 001 keeps only the best candidate of each query;
 sequence counterpart of the §6 mutual validation (places agreeing on a pose), done along the
 query's stretch instead of across places.
 
-How the defaults were chosen (``experiments`` not needed: replayed on the accepted records of
-``evaluate --gate none``, docs/results.md "Confirmation by a neighbouring scan"): 2 m of path
-keeps 94 % of the true recognitions on Intel and 83 % on ACES and drops every Intel false one
-and 13 of the 17 on ACES; 1 m keeps 74 % / 68 %, 3 m no more false dropped. The tolerance
-(0.5 m, 0.2 rad) is a little more than the ground-truth gate of a true recognition (0.4 m,
-0.1 rad) in distance, twice it in angle (two true recognitions may each be off by the gate);
-0.3 m / 0.1 rad loses 6 % of the true ones, 1.0 m / 0.3 rad lets false ones confirm each other.
+How the defaults were chosen (replayed on the accepted records of ``evaluate --gate none``
+with ``experiments/confirm_replay.py``; docs/results.md, "Confirmation by a neighbouring scan"):
+the neighbourhood is 3 m of path. With 2 m, CSAIL, whose scans are 1.03 m of path apart at the
+median (Intel 0.68 m, ACES 0.97 m), kept 57 of its 105 true recognitions; with 3 m 79, Intel
+771 of 797 and ACES 177 of 204, while the false ones kept stayed the same (Intel 0 of 7, ACES 4
+of 17, CSAIL 7 of 15); 4 m kept 3 more true ones on CSAIL. The tolerance is 0.5 m, a little more
+than the ground-truth gate of a true recognition (0.4 m), and 0.3 rad, about the 95th
+percentile of CSAIL's odometry heading error over five scans (0.34 rad,
+:mod:`mcsmatch.recognition.submaps`): 0.2 rad kept 4 fewer true ones on CSAIL and the same
+elsewhere; 0.8 m let one false Intel recognition confirm another.
 """
 
 from __future__ import annotations
@@ -38,10 +41,10 @@ from ..geometry import Pose2D
 __all__ = ["CONFIRM_DISTANCE", "CONFIRM_SHIFT", "CONFIRM_TURN", "confirmed"]
 
 #: Path (m) either side of a scan within which a neighbour may confirm its recognition.
-CONFIRM_DISTANCE = 2.0
+CONFIRM_DISTANCE = 3.0
 #: Largest disagreement (m, rad) between a recognition and a neighbour's, carried by odometry.
 CONFIRM_SHIFT = 0.5
-CONFIRM_TURN = 0.2
+CONFIRM_TURN = 0.3
 
 
 def confirmed(scan: Sequence[int], place: Sequence[str], T: Sequence[Pose2D | None],
