@@ -23,7 +23,11 @@ recognition needs the sensor-model score (``--min-score``, default
 :data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`) and must be distinctive (``--accept distinct``,
 :mod:`mcsmatch.recognition.acceptance`): of a scan's matches only the best-scoring one (and
 those implying its pose in the map) is accepted, when it beats every match implying a pose
-elsewhere in the map by ``--min-margin``.
+elsewhere in the map by ``--min-margin``. A matched pose scoring just short of the threshold is
+refined by ICP and scored again (``--refine on``), a recognition must be confirmed by a scan
+within 3 m of path recognising the same place consistently (``--confirm 3``,
+:mod:`mcsmatch.recognition.confirmation`), and places learn views from every visit
+(``--learn-views on``, :mod:`mcsmatch.recognition.learning`).
 The text output also prints the recall bound of the run
 (:func:`mcsmatch.evaluation.bound.recall_bound`), the JSON ``recall_bound_at_1m``.
 """
@@ -45,9 +49,11 @@ DEFAULT_GATE = "odometry"
 DEFAULT_MIN_MATCHES = 3
 DEFAULT_WINDOW = 5.0
 DEFAULT_SPACING = 4.0
-#: Learned views without odometry (``--learn-views``): see docs/results.md, "Places that learn
-#: views", for the runs that chose it.
-DEFAULT_LEARN = "off"
+#: Learned views without odometry (``--learn-views``, :mod:`mcsmatch.recognition.learning`):
+#: on. With the confirmation and the refinement, Intel's recall at 1 m rises from 0.622 to
+#: 0.638 (21 views learned) at precision 1.000; on ACES no recognition qualifies to teach (0
+#: views, nothing changes), on CSAIL one does (docs/results.md, "Places that learn views").
+DEFAULT_LEARN = "on"
 #: Confirmation by a neighbouring scan without odometry gates (``--confirm``, metres of path):
 #: :data:`mcsmatch.recognition.confirmation.CONFIRM_DISTANCE` (3 m; how it was chosen is there).
 DEFAULT_CONFIRM = "3"

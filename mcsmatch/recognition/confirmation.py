@@ -17,16 +17,17 @@ across visits is involved. Seed 001 keeps only the best candidate of each query;
 sequence counterpart of the §6 mutual validation (places agreeing on a pose), done along the
 query's stretch instead of across places.
 
-How the defaults were chosen (replayed on the accepted records of ``evaluate --gate none``
-with ``experiments/confirm_replay.py``; docs/results.md, "Confirmation by a neighbouring scan"):
-the neighbourhood is 3 m of path. With 2 m, CSAIL, whose scans are 1.03 m of path apart at the
-median (Intel 0.68 m, ACES 0.97 m), kept 57 of its 105 true recognitions; with 3 m 79, Intel
-771 of 797 and ACES 177 of 204, while the false ones kept stayed the same (Intel 0 of 7, ACES 4
-of 17, CSAIL 7 of 15); 4 m kept 3 more true ones on CSAIL. The tolerance is 0.5 m, a little more
-than the ground-truth gate of a true recognition (0.4 m), and 0.3 rad, about the 95th
-percentile of CSAIL's odometry heading error over five scans (0.34 rad,
-:mod:`mcsmatch.recognition.submaps`): 0.2 rad kept 4 fewer true ones on CSAIL and the same
-elsewhere; 0.8 m let one false Intel recognition confirm another.
+How the defaults were chosen: replayed on the accepted records of ``evaluate --gate none
+--learn-views on --confirm off --refine off`` (MCS) with ``experiments/confirm_replay.py``
+(docs/results.md, "Confirmation by a neighbouring scan"). The neighbourhood is 3 m of path:
+at 0.3 rad, 2 m kept 63 of CSAIL's 105 true recognitions (its scans are 1.03 m of path apart
+at the median; Intel 0.68 m, ACES 0.97 m), 3 m 79, 4 m 80; Intel keeps 771 of 797 at 3 m
+(752 at 2 m), ACES 177 of 204 (170); the false ones kept are the same at 2, 3 and 4 m (Intel
+0 of 7, ACES 4 of 17, CSAIL 7 of 15). The tolerance is 0.5 m, a little more than the
+ground-truth gate of a true recognition (0.4 m), and 0.3 rad, about the 95th percentile of
+CSAIL's odometry heading error over five scans (0.34 rad, :mod:`mcsmatch.recognition.submaps`):
+0.2 rad kept 4 fewer true ones on CSAIL and the same elsewhere; 0.8 m let a false Intel
+recognition confirm another.
 """
 
 from __future__ import annotations
