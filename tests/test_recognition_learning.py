@@ -5,6 +5,7 @@ the evaluation's parallel rounds learn exactly what a sequential run learns."""
 
 from __future__ import annotations
 
+import json
 import math
 from concurrent.futures import ProcessPoolExecutor
 
@@ -235,3 +236,26 @@ def test_refine_lifts_a_pose_just_short_of_the_threshold(scene):
     assert refined.accepted and refined.score >= DEFAULT_MIN_SCORE
     err = lambda pm: (truth.inv() @ pm.result.T_ref_query).distance  # noqa: E731
     assert err(refined) < 0.03 < err(plain)
+
+
+def test_confirmation_without_odometry_warns_and_is_off_by_default(back_and_forth, tmp_path,
+                                                                    capsys):
+    """Confirmation needs the query run's odometry: asked for on scans without it, it says so;
+    ``evaluate --gate none`` does not ask for it (issue 9: no odometry at all)."""
+    from mcsmatch.cli import main
+    from mcsmatch.evaluation import evaluate_run
+    from mcsmatch.scan import Scan
+
+    scans, feats, tmap = back_and_forth
+    blind = [Scan(ranges=s.ranges, angles=s.angles, timestamp=s.timestamp, odometry=None,
+                  true_pose=s.true_pose, max_range=s.max_range, index=s.index) for s in scans]
+    kw = dict(gate="none", features=feats, min_score=DEFAULT_MIN_SCORE,
+              distinct=DistinctParams())
+    with pytest.warns(UserWarning, match="come from scans without odometry: confirmation"):
+        conf = evaluate_run(blind, tmap, "mcs", confirm=3.0, **kw)["mcs"]
+    assert not any(r.accepted for r in conf.records)
+    plain = evaluate_run(blind, tmap, "mcs", **kw)["mcs"]
+    assert any(r.accepted for r in plain.records)
+    assert main(["evaluate", "sim", "--max-scans", "40", "--matcher", "mcs", "--gate", "none",
+                 "--json", "--no-figures", "--out", str(tmp_path)]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["confirm"] is None

@@ -24,10 +24,11 @@ recognition needs the sensor-model score (``--min-score``, default
 :mod:`mcsmatch.recognition.acceptance`): of a scan's matches only the best-scoring one (and
 those implying its pose in the map) is accepted, when it beats every match implying a pose
 elsewhere in the map by ``--min-margin``. A matched pose scoring just short of the threshold is
-refined by ICP and scored again (``--refine on``), a recognition must be confirmed by a scan
-within 3 m of path recognising the same place consistently (``--confirm 3``,
-:mod:`mcsmatch.recognition.confirmation`), and places learn views from every visit
-(``--learn-views on``, :mod:`mcsmatch.recognition.learning`).
+refined by ICP and scored again (``--refine on``) and places learn views from every visit
+(``--learn-views on``, :mod:`mcsmatch.recognition.learning`). ``--confirm M`` (off by default)
+also asks a recognition to be confirmed by a scan within M metres of path recognising the same
+place where the query's odometry between them predicts (:mod:`mcsmatch.recognition.
+confirmation`): more precision, but it needs the query run's odometry.
 The text output also prints the recall bound of the run
 (:func:`mcsmatch.evaluation.bound.recall_bound`), the JSON ``recall_bound_at_1m``.
 """
@@ -54,9 +55,14 @@ DEFAULT_SPACING = 4.0
 #: 0.638 (21 views learned) at precision 1.000; on ACES no recognition qualifies to teach (0
 #: views, nothing changes), on CSAIL one does (docs/results.md, "Places that learn views").
 DEFAULT_LEARN = "on"
-#: Confirmation by a neighbouring scan without odometry gates (``--confirm``, metres of path):
+#: Confirmation by a neighbouring scan (``--confirm``, metres of path): off by default. It uses
+#: the odometry between the query's own scans, which issue 9's "no odometry at all" excludes:
+#: on a log without odometry (Örebro) it confirms nothing and ``--gate none`` recognised no
+#: scan at all (0 accepted with ``--confirm 3``). With odometry it buys precision (ACES 0.972,
+#: CSAIL 0.927 against 0.923 / 0.875 before this stop) for recall (CSAIL 0.130 -> 0.092,
+#: seattle 0.418 -> 0.361): README "Without odometry". The distance to ask for:
 #: :data:`mcsmatch.recognition.confirmation.CONFIRM_DISTANCE` (3 m; how it was chosen is there).
-DEFAULT_CONFIRM = "3"
+DEFAULT_CONFIRM = "off"
 #: ICP refinement of poses scoring just short of the threshold (``--refine``;
 #: :data:`mcsmatch.recognition.recogniser.REFINE_BAND`): on without odometry gates.
 DEFAULT_REFINE = "on"
@@ -115,8 +121,8 @@ def register(sub) -> None:
     p.add_argument("--confirm", default=None, metavar="M",
                    help="keep a recognition only when a scan within M metres of path "
                    "recognised the same place at the pose the odometry between them predicts "
-                   "(mcsmatch.recognition.confirmation), or 'off' (default: "
-                   f"{DEFAULT_CONFIRM} with --gate none or mutual, off otherwise)")
+                   "(mcsmatch.recognition.confirmation; it needs the run's odometry), or "
+                   "'off' (the default; e.g. --confirm 3)")
     p.add_argument("--refine", choices=("on", "off"), default=None,
                    help="refine by ICP the matched poses that score just short of --min-score "
                    f"and score them again (default: {DEFAULT_REFINE} with --gate none or "

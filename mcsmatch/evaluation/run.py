@@ -12,6 +12,7 @@ import dataclasses
 import json
 import logging
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -474,6 +475,11 @@ def _confirm_pass(records: Sequence[MatchRecord], scans: Sequence[Scan], distanc
     from ..recognition.confirmation import confirmed
 
     acc = [k for k, r in enumerate(records) if r.accepted and r.has_pose]
+    blind = sum(1 for k in acc if scans[records[k].scan].odometry is None)
+    if blind:
+        warnings.warn(f"{blind} of {len(acc)} accepted recognitions come from scans without "
+                      "odometry: confirmation cannot judge them and drops them (confirm=None "
+                      "to recognise on the scans alone)", UserWarning, stacklevel=3)
     ok = confirmed([records[k].scan for k in acc], [records[k].place for k in acc],
                    [Pose2D(records[k].x, records[k].y, records[k].theta) for k in acc],
                    path_lengths(scans), [s.odometry for s in scans],  # never the truth
