@@ -17,7 +17,11 @@ across visits is involved. Seed 001 keeps only the best candidate of each query;
 sequence counterpart of the §6 mutual validation (places agreeing on a pose), done along the
 query's stretch instead of across places.
 
-How the defaults were chosen: replayed on the accepted records of ``evaluate --gate none
+Not a default of ``evaluate --gate none``: it needs the odometry of the query run, which the
+odometry-free mode excludes (a run without odometry has nothing confirmed, so nothing
+recognised); ``evaluate --confirm 3`` asks for it.
+
+How its constants were chosen: replayed on the accepted records of ``evaluate --gate none
 --learn-views on --confirm off --refine off`` (MCS) with ``experiments/confirm_replay.py``
 (docs/results.md, "Confirmation by a neighbouring scan"). The neighbourhood is 3 m of path:
 at 0.3 rad, 2 m kept 63 of CSAIL's 105 true recognitions (its scans are 1.03 m of path apart
