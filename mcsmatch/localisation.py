@@ -48,6 +48,8 @@ from __future__ import annotations
 import logging
 import math
 import time
+import zipfile
+import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -344,10 +346,19 @@ class GlobalMap:
                                          f"mcsmatch reads {_MAP_VERSION}")
                 data = {k: z[k] for k in ("scan_index", "poses", "n_beams", "ranges",
                                           "angles", "max_range", "min_range")}
-        except (KeyError, ValueError, OSError) as exc:
+        except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
             if isinstance(exc, FileNotFoundError):
                 raise
-            raise MapFormatError(f"{path}: not a global map ({exc})") from exc
+            if isinstance(exc, EOFError):
+                why = "empty or cut short"
+            elif isinstance(exc, (zipfile.BadZipFile, zlib.error)):
+                why = f"a damaged archive: {exc}"
+            elif "pickle" in str(exc):  # numpy's advice to unpickle is not ours to give
+                why = "not an .npz archive"
+            else:
+                why = str(exc)
+            raise MapFormatError(f"{path}: not a global map saved by `mcsmatch localise "
+                                 f"--save-map` ({why})") from exc
         ends = np.concatenate([[0], np.cumsum(data["n_beams"])])
         if ends[-1] != data["ranges"].size or data["poses"].shape != (len(data["n_beams"]), 3):
             raise MapFormatError(f"{path}: inconsistent array sizes")

@@ -90,6 +90,29 @@ def test_evaluate_summary_keys_and_save_load(sim_run, sim_map, tmp_path):
     (tmp_path / "bad.npz").write_bytes(b"not a map")
     with pytest.raises(MapFormatError):
         GlobalMap.load(tmp_path / "bad.npz")
+    # empty, cut short, damaged: one clear error each, never numpy's or zipfile's own
+    blob = path.read_bytes()
+    for name, data, why in (("empty.npz", b"", "empty or cut short"),
+                            ("cut.npz", blob[:len(blob) // 3], "a damaged archive"),
+                            ("pickle.npz", b"\x80\x04\x95" + bytes(64), "not an .npz archive")):
+        (tmp_path / name).write_bytes(data)
+        with pytest.raises(MapFormatError, match=f"not a global map saved by .*{why}"):
+            GlobalMap.load(tmp_path / name)
+
+
+def test_cli_localise_degenerate_runs_and_json_without_nan(tmp_path, capsys):
+    from mcsmatch.cli import main
+
+    assert main(["localise", "sim", "--max-scans", "-1"]) == 1
+    assert "--max-scans must be at least 1" in capsys.readouterr().err
+    assert main(["localise", "sim", "--max-scans", "3", "--map-every", "1", "--json"]) == 0
+    line = capsys.readouterr().out.strip()
+    assert "NaN" not in line and json.loads(line)["success_rate"] is None
+    assert main(["localise", "sim", "--max-scans", "3", "--map-every", "1"]) == 0
+    assert "0 queries (every scan is a map place" in capsys.readouterr().out
+    (tmp_path / "m.npz").write_bytes(b"")
+    assert main(["localise", "sim", "--max-scans", "30", "--map", str(tmp_path / "m.npz")]) == 1
+    assert "not a global map saved by" in capsys.readouterr().err
 
 
 def test_mask_scan_and_bad_input(sim_run):

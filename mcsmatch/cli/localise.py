@@ -17,8 +17,11 @@ and the map with the localised poses. Library: :mod:`mcsmatch.localisation`.
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
+
+from ._common import add_source_arguments
 
 
 def register(sub) -> None:
@@ -28,6 +31,7 @@ def register(sub) -> None:
         "corrected poses, or 'sim[:SEED]') and localise every other scan in it with no prior "
         "pose. With --json: one JSON object per matcher, one per line.")
     p.add_argument("log")
+    add_source_arguments(p)
     p.add_argument("--map-every", type=int, default=10, metavar="K",
                    help="map places: every K-th scan (default 10)")
     p.add_argument("--map", default=None, metavar="PATH",
@@ -53,7 +57,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from ..errors import MCSMatchError
     from ..localisation import LOCALISE_MATCHERS, GlobalMap, LocaliseParams, evaluate_localisation
-    from ._common import Progress, executor_for, load_scans
+    from ._common import Progress, executor_for, load_scans_from_args
 
     names = list(LOCALISE_MATCHERS) if args.matcher == "all" else [
         s.strip() for s in args.matcher.split(",") if s.strip()]
@@ -69,9 +73,11 @@ def run(args) -> int:
         params = LocaliseParams(**overrides)
     except ValueError as exc:
         raise MCSMatchError(str(exc)) from exc
-    scans = load_scans(args.log)
+    if args.max_scans is not None and args.max_scans < 1:
+        raise MCSMatchError(f"--max-scans must be at least 1, got {args.max_scans}")
+    scans = load_scans_from_args(args)
     if args.max_scans is not None:
-        scans = scans[:max(args.max_scans, 0)]
+        scans = scans[:args.max_scans]
     if len(scans) < 2:
         raise MCSMatchError(f"{args.log}: need at least 2 scans, got {len(scans)}")
     if any(s.true_pose is None for s in scans):
@@ -91,11 +97,14 @@ def run(args) -> int:
     if args.out:
         folder = Path(args.out)
         folder.mkdir(parents=True, exist_ok=True)
-        (folder / "localise.json").write_text(json.dumps(out, indent=1))
+        (folder / "localise.json").write_text(json.dumps(_no_nan(out), indent=1))
         _figures(out, gmap, folder)
     for summary in out["results"]:
         if args.json:
-            print(json.dumps(summary))
+            print(json.dumps(_no_nan(summary)))
+        elif not summary["queries"]:
+            print(f"{summary['matcher']:>6}: 0 queries (every scan is a map place: a larger "
+                  "--map-every or a longer log)")
         else:
             print(f"{summary['matcher']:>6}: {summary['correct']}/{summary['queries']} correct "
                   f"({100 * summary['success_rate']:.1f} %), {summary['localised']} localised, "
@@ -107,6 +116,18 @@ def run(args) -> int:
                       "recent path (no odometry before them): localised from the scan alone")
     sys.stdout.flush()
     return 0
+
+
+def _no_nan(value):
+    """``value`` with every NaN or infinite float as None (JSON has no NaN: strict parsers
+    reject it)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _no_nan(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_no_nan(v) for v in value]
+    return value
 
 
 def _figures(out, gmap, folder: Path) -> None:
