@@ -116,6 +116,10 @@ def test_evaluate_text_output_and_given_places(intel_80, tmp_path, capsys):
     (["--window", "-0.5", "--gate", "none"], "got -0.5"),
     (["--gate", "none", "--accept", "each", "--learn-views", "on"], "needs --accept distinct"),
     (["--gate", "anchored", "--learn-views", "on"], "needs --accept distinct"),
+    (["--see-angle", "-10"], "--see-angle is a heading difference in degrees, in (0, 180]"),
+    (["--place-heading", "-5"], "--place-heading is a heading difference"),
+    (["--spacing", "nan"], "--spacing must be a finite number, got nan"),
+    (["--max-scans", "-1"], "--max-scans must be at least 1, got -1"),
 ])
 def test_bad_arguments_fail_cleanly(intel_80, tmp_path, capsys, extra, message):
     rc = main(["evaluate", intel_80, "--max-scans", "20", "--out", str(tmp_path)] + extra)

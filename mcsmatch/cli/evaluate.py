@@ -312,7 +312,15 @@ def run(args: argparse.Namespace) -> int:
         value = getattr(args, flag, None)
         if value is not None and not math.isfinite(value):
             raise MCSMatchError(f"--{flag.replace('_', '-')} must be a finite number, got {value}"
-                                " (use --window 0 to try every place)")
+                                + (" (use --window 0 to try every place)" if flag == "window"
+                                   else ""))
+    for flag in ("see_angle", "place_heading"):  # heading differences: 0-180 degrees
+        value = getattr(args, flag, None)
+        if value is not None and not 0 < value <= 180:
+            raise MCSMatchError(f"--{flag.replace('_', '-')} is a heading difference in degrees, "
+                                f"in (0, 180], got {value:g}")
+    if args.max_scans is not None and args.max_scans < 1:
+        raise MCSMatchError(f"--max-scans must be at least 1, got {args.max_scans}")
     if args.shortlist is not None:
         if args.shortlist < 1:
             raise MCSMatchError(f"--shortlist must be at least 1, got {args.shortlist}")
@@ -336,7 +344,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     scans = load_scans_from_args(args)
     if args.max_scans is not None:
-        scans = scans[: max(args.max_scans, 0)]
+        scans = scans[:args.max_scans]
     if not scans:
         raise MCSMatchError(f"{args.log}: no scans")
     if all(s.true_pose is None for s in scans):
