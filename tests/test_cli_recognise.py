@@ -72,3 +72,28 @@ def test_recognise_refuses_unusable_maps(intel_path, tmp_path, capsys):
     assert main(["recognise", str(intel_path), "--map", str(empty), "--min-score",
                  "nan"]) == 1
     assert "finite" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_recognise_warns_when_the_truth_is_in_another_frame(intel_path, intel_map, tmp_path,
+                                                             capsys):
+    """The run's truth turned and shifted (another correction of the building): every
+    recognition "false"; a warning says why, and --truth none judges nothing."""
+    from mcsmatch.geometry import Pose2D
+    from mcsmatch.io import open_scans
+    from mcsmatch.io.trajectory import write_tum
+
+    path, _ = intel_map
+    scans = open_scans(str(intel_path), max_scans=110).scans
+    moved = Pose2D(5.0, -3.0, 0.7)
+    tum = tmp_path / "shifted.tum"
+    write_tum(tum, [s.timestamp for s in scans], [moved @ s.true_pose for s in scans])
+    args = ["recognise", str(intel_path), "--map", str(path), "--max-scans", "110", "--json"]
+    assert main(args + ["--truth", str(tum)]) == 0
+    cap = capsys.readouterr()
+    assert json.loads(cap.out)["true"] == 0
+    assert "disagree with the ground truth: is the run's truth in another frame" in cap.err
+    assert main(args + ["--truth", "none"]) == 0
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert out["judged"] == 0 and out["recognised"] > 30 and "another frame" not in cap.err

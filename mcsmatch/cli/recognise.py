@@ -10,9 +10,10 @@ features matched, and it must be distinctive (``--accept distinct``, the default
 pose elsewhere in the map by ``--min-margin``. For every scan the best-scoring accepted place
 is reported.
 
-When both the run and the map carry ground-truth poses in one frame (two corrected logs of the
-same building, or the map's own run), every recognition is also judged (0.4 m, 0.1 rad) and the
-precision printed.
+When both the run and the map carry ground-truth poses, every recognition is also judged (0.4 m,
+0.1 rad) and the precision printed: the two must be in one frame (the map's own run, or two logs
+corrected together). Nothing can check that; when nearly every judged recognition disagrees, a
+warning asks, and ``--truth none`` reads the run without its truth (nothing judged).
 
 With ``--json`` one JSON object is printed: the summary keys (``scans``, ``recognised``,
 ``precision`` ...) and ``recognitions``, one entry per recognised scan.
@@ -144,6 +145,12 @@ def run(args: argparse.Namespace) -> int:
                "judged": len(judged), "true": n_true, "false": len(judged) - n_true,
                "precision": (n_true / len(judged)) if judged else None,
                "wall_seconds": wall}
+    if len(judged) >= 10 and n_true <= 0.1 * len(judged):
+        # no frame check is possible: the run's truth and the map's share no scan
+        print(f"mcsmatch recognise: warning: {len(judged) - n_true} of {len(judged)} "
+              "recognitions disagree with the ground truth: is the run's truth in another frame "
+              "than the map's (two separately corrected logs)? --truth none reads the run "
+              "without it, and nothing is judged", file=sys.stderr, flush=True)
     if args.json:
         print(json.dumps({**summary, "recognitions": best}, allow_nan=False,
                          default=lambda v: None))
