@@ -202,3 +202,23 @@ def test_shortlist_tries_k_places_per_scan(intel_80, tmp_path, capsys):
         assert main(["evaluate", intel_80, "--max-scans", "20", "--out", str(tmp_path)]
                     + extra) == 1
         assert message in capsys.readouterr().err
+
+
+def test_a_log_mostly_without_odometry_is_evaluated_on_the_scans_alone(tmp_path, capsys):
+    """The default odometry gate needs odometry: without it (most scans), --gate none is used
+    and said, instead of N alone accepting chance matches."""
+    from mcsmatch.io import write_carmen
+    from mcsmatch.io.trajectory import write_tum
+    from mcsmatch.scan import Scan
+    from mcsmatch.simulator import simulate_run
+
+    run = simulate_run(seed=0, n_scans=40).scans
+    p = tmp_path / "noodo.log"  # laser lines alone (RAWLASER1), the truth in a TUM file
+    write_carmen(p, [Scan(ranges=s.ranges, angles=s.angles, timestamp=s.timestamp,
+                          max_range=s.max_range) for s in run])
+    write_tum(tmp_path / "truth.tum", [s.timestamp for s in run], [s.true_pose for s in run])
+    assert main(["evaluate", str(p), "--truth", str(tmp_path / "truth.tum"), "--matcher", "mcs",
+                 "--json", "--no-figures", "--out", str(tmp_path / "r")]) == 0
+    cap = capsys.readouterr()
+    assert "0 of 40 scans have odometry: --gate none" in cap.err
+    assert json.loads(cap.out.splitlines()[-1])["gate"] == "none"

@@ -93,8 +93,9 @@ def register(sub) -> None:
                    help="automatic places: a revisit facing more than DEG away from the nearby "
                    "places is a new place (default: positions only)")
     p.add_argument("--gate", choices=GATES,
-                   default=DEFAULT_GATE,
-                   help=f"acceptance gate beyond N (default {DEFAULT_GATE})")
+                   default=None,
+                   help=f"acceptance gate beyond N (default {DEFAULT_GATE}; none when fewer "
+                   "than half of the log's scans have odometry: there is nothing to gate with)")
     p.add_argument("--min-matches", type=int, default=DEFAULT_MIN_MATCHES,
                    help=f"N: matched features needed (default {DEFAULT_MIN_MATCHES})")
     p.add_argument("--window", type=float, default=None,
@@ -321,6 +322,19 @@ def run(args: argparse.Namespace) -> int:
                                 f"in (0, 180], got {value:g}")
     if args.max_scans is not None and args.max_scans < 1:
         raise MCSMatchError(f"--max-scans must be at least 1, got {args.max_scans}")
+    t0 = time.perf_counter()
+    scans = load_scans_from_args(args)
+    if args.max_scans is not None:
+        scans = scans[:args.max_scans]
+    if not scans:
+        raise MCSMatchError(f"{args.log}: no scans")
+    if args.gate is None:  # the odometry gate needs odometry: without it, the scans alone
+        with_odometry = sum(s.odometry is not None for s in scans)
+        args.gate = DEFAULT_GATE if 2 * with_odometry >= len(scans) else "none"
+        if args.gate != DEFAULT_GATE:
+            print(f"mcsmatch evaluate: note: {with_odometry} of {len(scans)} scans have "
+                  "odometry: --gate none (the sensor-model score, no odometry) instead of the "
+                  f"{DEFAULT_GATE} gate", file=sys.stderr, flush=True)
     if args.shortlist is not None:
         if args.shortlist < 1:
             raise MCSMatchError(f"--shortlist must be at least 1, got {args.shortlist}")
@@ -341,12 +355,6 @@ def run(args: argparse.Namespace) -> int:
         raise MCSMatchError("--refine on needs a score threshold (--min-score)")
     if args.window < 0:
         raise MCSMatchError(f"--window must be 0 (every place) or positive, got {args.window:g}")
-    t0 = time.perf_counter()
-    scans = load_scans_from_args(args)
-    if args.max_scans is not None:
-        scans = scans[:args.max_scans]
-    if not scans:
-        raise MCSMatchError(f"{args.log}: no scans")
     if all(s.true_pose is None for s in scans):
         raise MCSMatchError(f"{args.log}: no ground-truth poses (a corrected log is needed)")
     try:
