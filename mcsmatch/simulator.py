@@ -1349,7 +1349,8 @@ def _footprint(outline: NDArray[np.float64], spacing: float = 0.05) -> NDArray[n
 
 def place_objects(world: World, models, *, per_model: int = 3, seed: int = 0,
                   clearance: float = 0.3, route_clearance: float = 1.1,
-                  max_lateral: float = 2.6, max_tries: int = 4000) -> World:
+                  max_lateral: float = 2.6, max_tries: int = 4000,
+                  max_restarts: int = 8) -> World:
     """A copy of ``world`` with ``per_model`` instances of each model placed beside its route.
 
     Parameters
@@ -1377,7 +1378,15 @@ def place_objects(world: World, models, *, per_model: int = 3, seed: int = 0,
         Objects stand at most this far (m) sideways of the route, in the corridor the route
         runs in (a wall never lies between them and the route).
     max_tries : int
-        Random poses tried per object before giving up.
+        Random poses tried per object before this placement gives up.
+    max_restarts : int
+        When an object does not fit (the ones placed before it took its room), the whole
+        placement is drawn again from a fresh random stream (``SeedSequence([seed, 0x0B1E,
+        k])`` for restart ``k``), at most this many times (>= 0). A seed whose first placement
+        succeeds uses the original stream and gives exactly the world it always gave (seeds
+        0-11 and 13-30 of :func:`object_world`); seed 12's third table found no room in the
+        first placement and is placed by restart 1. 8: restarts are rare (1 of the first 31
+        seeds needs one) and each costs about a second.
 
     Returns
     -------
@@ -1388,7 +1397,9 @@ def place_objects(world: World, models, *, per_model: int = 3, seed: int = 0,
     ------
     ScanError
         Bad arguments, a world without a route, or an object that does not fit after
-        ``max_tries`` poses (the message names it).
+        ``max_tries`` poses in the first placement and in each of the ``max_restarts``
+        restarts (the message names the object and the number of placements tried): the
+        objects asked for cannot all stand beside this route, nothing is returned.
 
     Notes
     -----
@@ -1396,7 +1407,11 @@ def place_objects(world: World, models, *, per_model: int = 3, seed: int = 0,
     uniform; kept when the clearances hold for the object's whole footprint (its outline's
     convex hull: nothing stands between a table's legs) and the first wall sideways of the route
     lies behind the object within ``max_lateral + 2 clearance`` (so no object stands in a
-    doorway, in a room or in the atrium behind the railing). Deterministic for a seed.
+    doorway, in a room or in the atrium behind the railing). The objects are placed one after
+    another, so an early one can take the only room a later, larger one had: the placement is
+    then restarted whole (``max_restarts``) rather than shrinking or skipping an object, so the
+    world always has exactly ``per_model`` of each model and the truth counts stay comparable
+    between seeds. Deterministic for a seed.
     Distances through KD-trees of the obstacles sampled 1 cm apart: O(max_tries F log M) per
     object in the worst case for F footprint points and M obstacle points.
     """
@@ -1411,10 +1426,35 @@ def place_objects(world: World, models, *, per_model: int = 3, seed: int = 0,
     clearance = _check_finite("clearance", clearance, nonnegative=True)
     route_clearance = _check_finite("route_clearance", route_clearance, nonnegative=True)
     max_lateral = _check_finite("max_lateral", max_lateral, positive=True)
+    for name, value, least in (("max_tries", max_tries, 1), ("max_restarts", max_restarts, 0)):
+        if (isinstance(value, bool) or not isinstance(value, (int, np.integer))
+                or value < least):
+            raise ScanError(f"{name} must be an integer >= {least}, got {value!r}")
+    models = list(models)
+    failure = ""
+    for restart in range(int(max_restarts) + 1):
+        key = [int(seed), 0x0B1E] if restart == 0 else [int(seed), 0x0B1E, restart]
+        placed, failure = _place_once(world, models, per_model=int(per_model),
+                                      rng=np.random.default_rng(np.random.SeedSequence(key)),
+                                      clearance=clearance, route_clearance=route_clearance,
+                                      max_lateral=max_lateral, max_tries=int(max_tries))
+        if placed is not None:
+            if restart:
+                logger.debug("placement of %r restarted %d time(s): %s", world.name, restart,
+                             failure)
+            return placed
+    raise ScanError(f"could not place a {failure!r} beside the route of {world.name!r} in "
+                    f"{max_tries} tries, in each of {int(max_restarts) + 1} placements "
+                    f"(clearance {clearance} m)")
+
+
+def _place_once(world: World, models: list, *, per_model: int, rng: np.random.Generator,
+                clearance: float, route_clearance: float, max_lateral: float,
+                max_tries: int) -> tuple[World | None, str]:
+    """One placement of :func:`place_objects` from ``rng``: ``(world, "")``, or ``(None, name)``
+    naming the first model that found no room in ``max_tries`` poses."""
     from scipy.spatial import cKDTree
 
-    models = list(models)
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x0B1E]))
     route = _Route(world.route, world.route_corner_radius)
     route_xy, _, _ = route.at(np.arange(0.0, route.length, 0.02))
     route_tree = cKDTree(route_xy)
@@ -1460,8 +1500,7 @@ def place_objects(world: World, models, *, per_model: int = 3, seed: int = 0,
                     continue
                 break
             else:
-                raise ScanError(f"could not place a {model.name!r} beside the route of "
-                                f"{world.name!r} in {max_tries} tries (clearance {clearance} m)")
+                return None, model.name
             tree = cKDTree(np.vstack([tree.data, T.apply(outline)]))
             segs, circ = model.primitives(T)
             w0 = sum(w.shape[0] for w in walls)
@@ -1480,7 +1519,7 @@ def place_objects(world: World, models, *, per_model: int = 3, seed: int = 0,
                  circle_labels=tuple(labels), people=world.people,
                  jambs=world.jambs, route=world.route,
                  route_corner_radius=world.route_corner_radius, name=world.name,
-                 objects=tuple(placed))
+                 objects=tuple(placed)), ""
 
 
 def object_world(*, seed: int = 0, per_model: int = 3, n_people: int = 3,

@@ -693,12 +693,17 @@ def test_objects_are_off_by_default_and_placed_deterministically():
 
 
 def test_placed_objects_keep_their_clearances_and_their_primitives():
+    from mcsmatch.simulator import object_world
+
+    _assert_placed_with_clearances(object_world(seed=1), corridor_world(seed=1))
+
+
+def _assert_placed_with_clearances(w, base):
     from mcsmatch.objects import default_database
-    from mcsmatch.simulator import _footprint, _Route, object_world
+    from mcsmatch.simulator import _footprint, _Route
 
     db = default_database()
-    w = object_world(seed=1)
-    base = corridor_world(seed=1)
+    assert sorted(o.name for o in w.objects) == sorted(["chair", "table", "pillar", "bin"] * 3)
     route = _Route(w.route, w.route_corner_radius)
     path, _, _ = route.at(np.arange(0.0, route.length, 0.02))
     for obj in w.objects:
@@ -732,6 +737,30 @@ def test_objects_change_only_the_beams_that_hit_them():
         # a beam can hit an object and still read the same only if it was a dropout/no return
         changed_somewhere |= bool(np.any(~same))
     assert changed_somewhere
+
+
+def test_a_placement_without_room_is_restarted_and_other_seeds_are_unchanged():
+    """Seed 12's third table finds no room once the objects before it stand (the first
+    placement fails); the placement is drawn again whole, so the world still has three of each
+    model with every clearance. A seed whose first placement succeeds is the world it always
+    was (poses pinned from before the restart existed)."""
+    from mcsmatch.objects import default_database
+    from mcsmatch.simulator import object_world, place_objects
+
+    with pytest.raises(ScanError, match="'table'.*in each of 1 placements"):
+        place_objects(corridor_world(seed=12), default_database(), seed=12, max_restarts=0)
+    w = object_world(seed=12)
+    _assert_placed_with_clearances(w, corridor_world(seed=12))
+    again = object_world(seed=12).objects  # deterministic through the restart
+    assert [(o.name, o.pose) for o in w.objects] == [(o.name, o.pose) for o in again]
+    first = object_world(seed=3).objects[:2]
+    assert [(o.name, round(o.pose.x, 6), round(o.pose.y, 6), round(o.pose.theta, 6))
+            for o in first] == [("chair", 25.128784, 10.443378, -2.634895),
+                                ("table", 7.077904, 3.554269, -0.002966)]
+    with pytest.raises(ScanError, match="max_restarts"):
+        place_objects(corridor_world(), [], max_restarts=-1)
+    with pytest.raises(ScanError, match="max_tries"):
+        place_objects(corridor_world(), [], max_tries=0)
 
 
 def test_place_objects_rejects_what_cannot_fit():
