@@ -474,6 +474,17 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
                         attached_sides += 1
                         break
                 if image.free_range[nb] > expected[end] + max(model.clearance, tol[end]):
+                    inner = end - direction  # the last rendered beam but one, if any
+                    if not (0 <= inner < sel.size and rendered[inner]):
+                        inner = end
+                    if _RUN_ON_FREE and _face_runs_on(
+                            image, model, T_sensor_object, int(sel[inner]),
+                            float(expected[inner]), nb, direction, 2.0 * float(tol[end]),
+                            model.clearance):
+                        # the beam beside sees far, but along the face's own line: a surface
+                        # seen at a grazing angle goes on past the object's corner
+                        continued_sides += 1
+                        break
                     free_sides += 1
                     if far is None:
                         far = _far_range(model, T_sensor_object)
@@ -562,6 +573,63 @@ def _face_continues(image: RangeImage, model: ObjectModel, T: Pose2D, end_beam: 
             found += 1
         nb += direction
     return found >= _CONTINUE_READINGS
+
+
+#: Whether a free side whose beams beside the silhouette go on along the face's line counts
+#: as continued (:func:`_face_runs_on`); a switch for the test that checks the rule matters.
+_RUN_ON_FREE = True
+
+
+def _face_runs_on(image: RangeImage, model: ObjectModel, T: Pose2D, face_beam: int,
+                  face_range: float, first: int, direction: int, band: float,
+                  min_run: float) -> bool:
+    """Whether the readings just beside a *free* side go on along the face it ends on.
+
+    A free side's beam sees beyond the object by the clearance, but a wall seen at a grazing
+    angle is sampled sparsely: its readings lie 0.3 m apart along it at 2.5 m and 4-5 degrees
+    of incidence, so a wall that goes on straight past an object-sized step of it leaves its
+    first reading beyond the step outside the clearance and the side looks free (seed 14, scan
+    5 of the run: a wall's outer corner seen as a 0.45 m face and a 1 m face running away from
+    the sensor, scored 38.4 nats as a pillar, the run's one false positive above 20 nats).
+    The face is the outline's edge nearest the rendered point of ``face_beam`` (range
+    ``face_range``; the last rendered beam but one, so that it lies on the last face seen and
+    not on the corner), taken as a line in the sensor frame. True when the finite readings
+    from beam ``first`` outwards, taken while they lie within ``band`` (m) of that line, are
+    at least two and spread along it over at least ``min_run`` (m; the model's clearance: the
+    surface goes on for as far as the object must stand clear). The spread is what tells a
+    surface running along the line from a wall behind crossing it: the readings of a wall
+    crossing the line at an angle beta lie within the band over ``2 band / tan(beta)`` along
+    it, less than 0.2 m for beta above 31 degrees. ``band`` is twice the hit tolerance, as in
+    :func:`_face_continues`. O(C + S + readings beside).
+    """
+    a = float(image.angles[face_beam])
+    p = np.array([face_range * math.cos(a), face_range * math.sin(a)])
+    local = T.inv().apply(p[None, :])[0]
+    best, u = math.inf, None
+    if model.segments.shape[0]:
+        seg = model.segments
+        d = _point_segment_distance(local[None, :], seg)[0][0]
+        k = int(np.argmin(d))
+        best, u = float(d[k]), seg[k, 1] - seg[k, 0]
+    for x, y, r in model.circles:
+        dc = abs(math.hypot(local[0] - x, local[1] - y) - r)
+        if dc < best:
+            best, u = dc, np.array([-(local[1] - y), local[0] - x])
+    if u is None or float(np.hypot(*u)) < 1e-12:
+        return False
+    u = Pose2D(0.0, 0.0, T.theta).apply((u / float(np.hypot(*u)))[None, :])[0]
+    normal = np.array([-u[1], u[0]])
+    along: list[float] = []
+    nb = first
+    while 0 <= nb < image.n_beams:
+        r = image.surface[nb]
+        if np.isfinite(r):
+            q = np.array([r * math.cos(image.angles[nb]), r * math.sin(image.angles[nb])])
+            if abs(float((q - p) @ normal)) > band:
+                break
+            along.append(float((q - p) @ u))
+        nb += direction
+    return len(along) >= 2 and max(along) - min(along) >= min_run
 
 
 def _far_range(model: ObjectModel, T: Pose2D) -> float:

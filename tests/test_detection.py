@@ -384,6 +384,60 @@ def test_a_pillar_half_hidden_behind_a_post_is_still_found_past_a_face_continuin
         assert ev.continued_sides == 0 and ev.occluded_sides == 1
 
 
+# ----------------------------------------------------------- the rules added at stop 18 (obj18)
+_GRAZING_PILLAR = Pose2D(0.8, 2.54, 1.49)
+
+
+def _grazing_wall_scene(rng, *, long_wall=True):
+    # seed 14, scan 5 (every 5th scan), redrawn: a pillar-sized step seen from the origin at
+    # 66-78 degrees; with ``long_wall`` a wall runs on from its left face along the same line
+    # for 1.6 m, seen at a grazing angle (6 degrees): its readings beside the step lie 0.3 m
+    # apart, the first outside the clearance, so that side looked free (a wall's outer corner
+    # claimed as a pillar at 38.4 nats). Without it, a wall behind crosses the face's line
+    # square, 0.3 m behind the pillar
+    corners = _GRAZING_PILLAR.apply(DB["pillar"].polygons[0])
+    c0 = corners[3]                                   # the near end of the left face
+    u = (corners[2] - c0) / np.hypot(*(corners[2] - c0))
+    n = np.array([-u[1], u[0]])                       # away from the pillar
+    other = ([[c0, c0 + 1.6 * u]] if long_wall
+             else [[c0 + 0.75 * u - 0.1 * n, c0 + 0.75 * u + 2.5 * n]])
+    return _scene([("pillar", _GRAZING_PILLAR)], other, rng=rng)
+
+
+def test_a_face_running_on_as_a_grazing_wall_past_a_free_side_is_not_claimed():
+    # the readings beside the free side lie on the line of the face it ends on and spread
+    # along it over more than the clearance: the surface goes on, the step may be a piece of it
+    from unittest import mock
+
+    from mcsmatch import detection
+
+    for rng in (0, 2, 4):                  # noise draws where the detector claimed the step
+        scan = _grazing_wall_scene(rng)
+        assert detect_objects(scan, DB) == [], rng
+        explain: list = []
+        detect_objects(scan, DB, explain=explain)
+        near = [e["evidence"] for e in explain if e["model"] == "pillar"
+                and math.hypot(e["pose"].x - 0.8, e["pose"].y - 2.54) < 0.1]
+        assert near and all(ev.continued_sides or ev.attached_sides for ev in near)
+        # the rule off: the side counts as free and the step is a pillar at about 40 nats
+        with mock.patch.object(detection, "_RUN_ON_FREE", False):
+            found = detect_objects(scan, DB)
+        assert [d.model for d in found] == ["pillar"] and found[0].score > 20, rng
+
+
+def test_a_wall_crossing_the_line_of_a_free_side_does_not_make_it_run_on():
+    # a wall behind crosses the face's line at one place only (the readings on the line
+    # spread a few centimetres along it, not the clearance): the side stays free and the
+    # pillar is found
+    for rng in (0, 1, 2):
+        scan = _grazing_wall_scene(rng, long_wall=False)
+        ev = score_object(scan, DB["pillar"], _GRAZING_PILLAR)
+        assert ev.continued_sides == 0 and ev.free_sides == 2, ev
+        found = detect_objects(scan, DB)
+        assert [d.model for d in found] == ["pillar"], rng
+        assert math.hypot(found[0].pose.x - 0.8, found[0].pose.y - 2.54) < 0.05
+
+
 def _plant_behind_chair(rng):
     # a round plant pot (radius 0.2 m) behind a chair: two of the chair's legs cut the pot's
     # arc into three short clusters (seed 2, every 5th scan, scan 41)
