@@ -769,6 +769,19 @@ def _dominant_direction(pts: NDArray[np.float64]) -> float:
 #: Whether another model the scan contradicts (a side attached or continued) is no rival
 #: (step 4 of the module docstring); a switch for the tests that check the rule matters.
 _VIABLE_RIVALS = True
+#: Whether tracking removes a detection a neighbouring view shows a side of going on
+#: ("sides") or sees through ("free") (:func:`track_detections`); switches for the tests.
+_REMOVE_SIDES = True
+_REMOVE_FREE = True
+#: The carried pose's uncertainty (:func:`track_detections`): turns about the sensor up to
+#: this (rad) and shifts (m) of the view's frame. The simulator's odometry over the window's
+#: 2 m of travel is off by its 1.5 % scale bias (3 cm) and noise (1.4 cm), and turned by its
+#: 3 % turn bias and noise: 0.05 rad over a quarter turn, so 0.06. A leg of 2.5-3 cm radius at
+#: 2-3 m is missed by the beams at the carried pose (seed 17, scan 275: a true table's three
+#: leg beams all conflicts, 6.5 cm off), and a pillar at 4.3 m is carried 0.2 m beside itself
+#: in a turn (seed 17, scan 530).
+_ODOMETRY_TURN = 0.06
+_ODOMETRY_SHIFTS = ((0.0, 0.0), (0.04, 0.0), (-0.04, 0.0), (0.0, 0.04), (0.0, -0.04))
 #: Whether every cluster gets the anchored candidates (step 1), not only one with a hidden
 #: end (as before this stop); a switch for the tests.
 _ANCHOR_ALL = True
@@ -1136,7 +1149,8 @@ def _undecided(rec: dict) -> bool:
 def track_detections(detections: Sequence[Sequence[Detection]], explains: Sequence[list],
                      poses: Sequence[Pose2D], database: ModelDatabase | Iterable[ObjectModel]
                      | None = None, params: DetectionParams | None = None, *,
-                     window: int = 2) -> list[list[Detection]]:
+                     window: int = 2, scans: Sequence[Scan] | None = None,
+                     removed: list | None = None) -> list[list[Detection]]:
     """Detections settled by neighbouring views of the same object (seed 001 §IV.B).
 
     Seed 001 proposes "tracking found objects until they were seen from more than one
@@ -1158,6 +1172,35 @@ def track_detections(detections: Sequence[Sequence[Detection]], explains: Sequen
       log-likelihood ratios of the views, summed (views taken as independent, like beams),
       exceed ``params.min_margin``; a several-part model has no rival, as in one scan.
 
+    With ``scans`` (stop 18), tracking also *removes*: a detection (its own scan's or an added
+    one) is dropped when some view ``j`` within the window contradicts it, the model carried
+    into scan ``j`` by odometry as above. The carried pose is uncertain (the odometry's error
+    over the window, :data:`_ODOMETRY_TURN`: up to 0.06 rad of turn, so 0.2 m at 4 m), so a
+    view judges the model at its *best* pose there: its own candidates of that model within
+    the pose tolerances widened by that uncertainty, and the carried pose refined by ICP
+    against scan ``j``'s readings and polished.
+
+    * **Its sides seen going on** (``"sides"``): at every such fitted pose that the view
+      cannot tell from its best one (within ``params.min_margin``) and that shows the
+      object's place (at least three hits), a side is attached or continued (a surface goes
+      on past the outline: a wall's corner seen from further along the wall, a bin that the
+      next view shows to be the end of a longer surface). The same "no" that keeps tracking
+      from adding a candidate, asked of the best fit only: an unfitted pose a few
+      centimetres off sees the object's own edge beside it, and whether readings past a
+      shadow continue a face can turn on a centimetre of the pose.
+    * **Its place seen free** (``"free"``): scan ``j``'s beams see through where the model
+      would stand. The evidence of the beams rendered on it (hits and conflicts; clutter, a
+      return beside it, does not count: a person passing, or the object's own edge at a pose
+      a few centimetres off) is at most ``-params.min_score`` (as strong a "not there" as a
+      detection needs for "there") at every pose tried: the fitted ones, the carried one, and
+      the carried one turned about the sensor over the uncertainty in steps that move it by
+      at most 3 cm (a leg's radius) and shifted by 4 cm. Objects do not move; people do, and
+      a table seen on a person's legs and a chair's is gone, or half gone, a second later.
+      Hidden or out of view in scan ``j`` the model gets occluded beams or none (evidence
+      near 0): no contradiction.
+
+    Only detections scoring above 0 are checked (at or below 0 no threshold of the curve keeps
+    them anyway). ``removed``, when given, receives ``(scan, detection, rule, view)`` for each.
     An added detection keeps its own scan's score (the same scale as the per-scan curve), so
     the precision-recall curve of the tracked detections is comparable with the per-scan one.
     Overlapping detections are then suppressed as in one scan (best score first).
@@ -1174,6 +1217,10 @@ def track_detections(detections: Sequence[Sequence[Detection]], explains: Sequen
     window : int
         Views on either side (default 2: with ``mcsmatch detect --every 5`` on the corridor,
         views up to 2 m of travel away; chosen before any tracked run, not tuned).
+    scans : sequence of Scan, optional
+        The scans themselves (same order): turns on the removal rules above.
+    removed : list, optional
+        Receives the removals, for the explanation.
 
     Returns
     -------
@@ -1182,7 +1229,9 @@ def track_detections(detections: Sequence[Sequence[Detection]], explains: Sequen
 
     Notes
     -----
-    O(K w C^2) for K scans of C candidate records each; no scan is searched again.
+    O(K w C^2) for K scans of C candidate records each; no scan is searched again. The
+    removal scores each detection in each view: one :func:`score_object` (O(b (C + S)) for b
+    beams on it), and an ICP and a polish only when that one says "not there".
     """
     params = params or DetectionParams()
     models = {m.name: m for m in (default_database() if database is None else database)}
@@ -1220,6 +1269,87 @@ def track_detections(detections: Sequence[Sequence[Detection]], explains: Sequen
                 out[r["model"]] = r
         return out
 
+    images: dict[int, RangeImage] = {}
+
+    def image(j: int) -> RangeImage:
+        if j not in images:
+            images[j] = RangeImage(scans[j])
+        return images[j]
+
+    through_weight = params.sensor.conflict_weight
+    floor = -params.min_score
+
+    def through(ev: ObjectScore) -> float:
+        # the evidence of the beams rendered on the model only (hits and conflicts): clutter
+        # is a return beside it (a person passing, or the object's own edge when the carried
+        # pose is a few centimetres off), not a beam seeing through where it would stand
+        return ev.score - through_weight * ev.clutter
+
+    def side_on(ev: ObjectScore) -> bool:
+        return bool(ev.attached_sides or ev.continued_sides)
+
+    def contradicts(j: int, name: str, Tj: Pose2D) -> str | None:
+        """Whether scan ``j`` contradicts model ``name`` at ``Tj`` (frame of ``j``).
+
+        Sides: judged at the model's best fitted pose there (its own candidates of scan
+        ``j`` within the tolerances, and the carried pose refined by ICP and polished); an
+        unfitted pose a few centimetres off sees the object's own edge beside it. Free: the
+        best evidence of the beams on it at any of those poses, the carried one and the
+        carried one moved over the odometry's uncertainty. The refinement and the search run
+        only when the cheap evidence (the candidates and the carried pose) says "no"."""
+        model = models[name]
+        im = image(j)
+        # the view's own candidates for it: within the tolerances widened by the carried
+        # pose's uncertainty (a turn of the frame moves a far object most)
+        reach = lim_d + _ODOMETRY_TURN * Tj.distance
+        fitted = [r["evidence"] for r in explains[j]
+                  if r["model"] == name
+                  and math.hypot(r["pose"].x - Tj.x, r["pose"].y - Tj.y) <= reach
+                  and model.heading_error(r["pose"].theta, Tj.theta) <= lim_h + _ODOMETRY_TURN]
+        ev0 = score_object(im, model, Tj, params)
+        best_through = max([through(ev0), *map(through, fitted)])
+        side_hint = side_on(max(fitted, key=lambda e: e.score)) if fitted else side_on(ev0)
+        if not (_REMOVE_SIDES and side_hint) and not (_REMOVE_FREE and best_through <= floor):
+            return None
+        pts = im.points
+        near = pts[np.hypot(*(pts - Tj.translation).T) <= model.radius + params.icp_gate]
+        T2 = refine_pose(model, Tj, near, params)
+        if math.hypot(T2.x - Tj.x, T2.y - Tj.y) <= lim_d:
+            ev2 = score_object(im, model, T2, params)
+            ev3 = _polish(im, model, T2, ev2, params)[1]
+            fitted += [ev3]
+            best_through = max(best_through, through(ev2), through(ev3))
+        # the view must show the object's place (at least three hits, the fewest readings
+        # the detector calls a surface), and every fitted pose the view cannot tell from its
+        # best (within the margin) must show a side going on: whether the readings past a
+        # shadow continue a face turns on a centimetre of the pose (seed 15, scan 480: a true
+        # bin continued at 16.9 nats, occluded at 16.4)
+        seen = [e for e in fitted if e.hits >= _CONTINUE_READINGS]
+        if _REMOVE_SIDES and seen:
+            top = max(e.score for e in seen)
+            if all(side_on(e) for e in seen if e.score >= top - params.min_margin):
+                return "sides"
+        if not (_REMOVE_FREE and best_through <= floor):
+            return None
+        # turns in steps that move the object by at most a leg's radius (3 cm)
+        n_turn = int(math.ceil(_ODOMETRY_TURN * Tj.distance / 0.03))
+        for dth in np.linspace(-_ODOMETRY_TURN, _ODOMETRY_TURN, 2 * n_turn + 1):
+            for dx, dy in _ODOMETRY_SHIFTS:
+                if through(score_object(im, model, Pose2D(dx, dy, dth) @ Tj, params)) > floor:
+                    return None
+        return "free"
+
+    def contradiction(k: int, d: Detection) -> tuple[str, int] | None:
+        for j in range(max(0, k - window), min(n, k + window + 1)):
+            if j == k:
+                continue
+            why = contradicts(j, d.model, (poses[j].inv() @ poses[k]) @ d.pose)
+            if why is not None:
+                return why, j
+        return None
+
+    if scans is not None and len(scans) != n:
+        raise ScanError("track_detections needs as many scans as detection lists")
     result: list[list[Detection]] = []
     for k in range(n):
         cands = list(detections[k])
@@ -1263,6 +1393,15 @@ def track_detections(detections: Sequence[Sequence[Detection]], explains: Sequen
             if all(math.hypot(d.pose.x - q.pose.x, d.pose.y - q.pose.y)
                    >= 0.5 * (models[d.model].radius + models[q.model].radius) for q in kept):
                 kept.append(d)
+        if scans is not None:
+            survivors = []
+            for d in kept:
+                why = contradiction(k, d) if d.score > 0 else None
+                if why is None:
+                    survivors.append(d)
+                elif removed is not None:
+                    removed.append((k, d, *why))
+            kept = survivors
         result.append(kept)
     return result
 
@@ -1297,6 +1436,11 @@ class DetectionEvaluation:
         detections plus those its neighbouring views settle), against the same truth; None
         when tracking was off (``track_window = 0``). Reported beside the per-scan figures,
         never instead of them.
+    removed : list of dict or None
+        Of a tracked evaluation: the detections tracking removed (:func:`track_detections`),
+        each ``scan``, ``model``, ``pose``, ``score``, ``rule`` (``"sides"`` or ``"free"``),
+        ``view`` (the contradicting scan) and ``outcome`` (its judgement per scan: ``"tp"``,
+        ``"fp"``, ``"ignored"``, or ``"added"`` for one tracking had added).
     """
 
     detections: list[dict]
@@ -1306,6 +1450,7 @@ class DetectionEvaluation:
     n_scans: int
     seconds: float = 0.0
     tracked: DetectionEvaluation | None = None
+    removed: list[dict] | None = None
 
     def curve(self) -> list[dict[str, float]]:
         """The precision-recall curve: one point per distinct score of a tp or fp detection.
@@ -1360,7 +1505,23 @@ class DetectionEvaluation:
             "max_false_positive_score": max_fp if fp_scores.size else None,
             "per_model": per_model,
             "seconds": self.seconds,
+            **({} if self.removed is None else {"removed": _removal_counts(self.removed,
+                                                                            self.threshold)}),
         }
+
+
+def _removal_counts(removed: list[dict], threshold: float) -> dict[str, dict[str, int]]:
+    """Per rule, the removed detections by their per-scan outcome, and how many of them
+    scored at least ``threshold``: ``{"free": {"fp": 3, "tp": 0, ..., "fp_at_threshold": 1,
+    ...}}``."""
+    out: dict[str, dict[str, int]] = {}
+    for r in removed:
+        c = out.setdefault(r["rule"], {})
+        c[r["outcome"]] = c.get(r["outcome"], 0) + 1
+        if r["score"] >= threshold:
+            key = f"{r['outcome']}_at_threshold"
+            c[key] = c.get(key, 0) + 1
+    return out
 
 
 def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | None = None,
@@ -1447,6 +1608,8 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
             progress(k + 1, len(scans))
     seconds = time.perf_counter() - t0
 
+    outcome_of: dict[int, str] = {}
+
     def judge(found: list[list[Detection]]) -> tuple[list[dict], list[dict]]:
         rows = [dict(r) for r in truth_out]
         by_key = {(r["scan"], r["object"]): r for r in rows}
@@ -1457,6 +1620,7 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
             for d in dets:
                 out.append(_judge_one(d, models[d.model], seen, taken, by_key, k,
                                       match_distance, match_heading))
+                outcome_of.setdefault(id(d), out[-1]["outcome"])
         return out, rows
 
     dets_out, truth_rows = judge(per_scan)
@@ -1464,11 +1628,16 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
     if track_window:
         poses = [s.odometry if s.odometry is not None else s.true_pose for s in scans]
         t1 = time.perf_counter()
+        removed: list = []
         found = track_detections(per_scan, explains, poses, database, params,
-                                 window=track_window)
+                                 window=track_window, scans=scans, removed=removed)
         tdets, trows = judge(found)
+        gone = [{"scan": k, "model": d.model, "pose": list(d.pose.as_xytheta()),
+                 "score": d.score, "rule": rule, "view": j,
+                 "outcome": outcome_of.get(id(d), "added")} for k, d, rule, j in removed]
         tracked = DetectionEvaluation(tdets, trows, int(min_beams), float(params.min_score),
-                                      len(scans), seconds + time.perf_counter() - t1)
+                                      len(scans), seconds + time.perf_counter() - t1,
+                                      removed=gone)
     return DetectionEvaluation(dets_out, truth_rows, int(min_beams), float(params.min_score),
                                len(scans), seconds, tracked)
 

@@ -54,3 +54,12 @@ def test_detect_a_custom_database_places_and_finds_its_own_models(tmp_path):
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
     assert set(summary["per_model"]) <= {"chair"}
+
+
+def test_detect_sim_12_runs_now_that_its_world_places_every_object(tmp_path):
+    # object_world(seed=12) could not place its third table (the first placement has no room
+    # left for it): the placement is restarted, and `detect sim:12` runs (it exited 1)
+    out = _run("sim:12", "--max-scans", "11", "--every", "5", "--json", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["scans"] == 3 and "removed" in summary["tracked"]

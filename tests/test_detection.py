@@ -15,6 +15,7 @@ from mcsmatch.detection import (
     refine_pose,
     score_object,
 )
+from mcsmatch.errors import ScanError
 from mcsmatch.geometry import Pose2D
 from mcsmatch.objects import ModelDatabase, ModelFormatError, ObjectModel, default_database
 from mcsmatch.simulator import (
@@ -575,6 +576,85 @@ def test_tracking_adds_what_a_neighbouring_view_settles_and_nothing_it_contradic
     assert track_detections(dets, no, poses, DB, window=2)[0] == []
     with pytest.raises(ScanError):
         track_detections(dets, explains[:2], poses, DB)
+
+
+# ------------------------------------------------------- the rules added at stop 18 (obj18)
+def _views(at_world, present, *, odometry_error=Pose2D()):
+    """Three scans 1 m apart along x (sensor poses by "odometry": the true ones, the last two
+    times ``odometry_error``) of a far wall, with a pillar at ``at_world`` in the scans whose
+    ``present`` flag is set (a thing that is there in one view and gone in the next: a person
+    taken for a pillar)."""
+    truth = [Pose2D(float(i), 0.0, 0.0) for i in range(3)]
+    wall = np.array([[[8.0, -6.0], [8.0, 6.0]]])
+    scans = []
+    for i, T in enumerate(truth):
+        segs = [wall] + ([DB["pillar"].primitives(at_world)[0]] if present[i] else [])
+        world = World(walls=np.concatenate(segs), circles=np.zeros((0, 3)), circle_labels=())
+        scans.append(render_scan(world, T, rng=i))
+    odo = [truth[0]] + [T @ odometry_error for T in truth[1:]]
+    return scans, odo
+
+
+def test_tracking_removes_a_detection_whose_place_a_neighbouring_view_sees_free():
+    from unittest import mock
+
+    from mcsmatch import detection
+    from mcsmatch.detection import track_detections
+
+    at = Pose2D(4.0, 1.5, 1.0)
+    scans, poses = _views(at, (False, True, False))      # there in the middle view only
+    dets, explains = [], []
+    for s in scans:
+        ex: list = []
+        dets.append(detect_objects(s, DB, min_score=-math.inf, explain=ex))
+        explains.append(ex)
+    assert [d.model for d in dets[1] if d.score >= 8] == ["pillar"]
+    removed: list = []
+    out = track_detections(dets, explains, poses, DB, window=2, scans=scans, removed=removed)
+    assert not [d for d in out[1] if d.model == "pillar"]
+    assert [(k, r) for k, d, r, j in removed if d.model == "pillar"] == [(1, "free")]
+    with mock.patch.object(detection, "_REMOVE_FREE", False):         # the rule off
+        out = track_detections(dets, explains, poses, DB, window=2, scans=scans)
+    assert [d.model for d in out[1] if d.score >= 8] == ["pillar"]
+    # a pillar that stays is kept, though odometry is 3 cm and 0.015 rad off in the other
+    # views (at 3.5 m the carried pillar is 6 cm beside the true one: ICP and the polish put
+    # it back before the view is judged)
+    scans, poses = _views(at, (True, True, True), odometry_error=Pose2D(0.03, -0.02, 0.015))
+    dets = [detect_objects(s, DB, min_score=-math.inf) for s in scans]
+    removed = []
+    out = track_detections(dets, [[], [], []], poses, DB, window=2, scans=scans,
+                           removed=removed)
+    assert removed == []
+    assert all([d.model for d in o if d.score >= 8] == ["pillar"] for o in out)
+    with pytest.raises(ScanError, match="scans"):
+        track_detections(dets, [[], [], []], poses, DB, scans=scans[:2])
+
+
+def test_tracking_removes_a_detection_a_neighbouring_view_shows_a_side_of_going_on():
+    from unittest import mock
+
+    from mcsmatch import detection
+    from mcsmatch.detection import Detection, track_detections
+
+    poses = [Pose2D(float(i), 0.0, 0.0) for i in range(3)]
+    world_T = Pose2D(4.0, 2.0, 0.3)
+    local = [p.inv() @ world_T for p in poses]
+    explains = [[_rec("pillar", local[0], "candidate", 25.0)], [],
+                [_rec("pillar", local[2], "does not stand free", 22.0, attached=1)]]
+    dets = [[Detection("pillar", local[0], 25.0, explains[0][0]["evidence"], 1)], [], []]
+    scans = [render_scan(World(walls=np.zeros((0, 2, 2)), circles=np.zeros((0, 3)),
+                               circle_labels=()), p, rng=0) for p in poses]
+    with mock.patch.object(detection, "_REMOVE_FREE", False):   # the empty scans see it free
+        removed: list = []
+        out = track_detections(dets, explains, poses, DB, window=2, scans=scans,
+                               removed=removed)
+        assert out[0] == [] and [(k, r, j) for k, _, r, j in removed] == [(0, "sides", 2)]
+        # beyond the window, or the rule off: kept
+        assert [d.model for d in track_detections(dets, explains, poses, DB, window=1,
+                                                  scans=scans)[0]] == ["pillar"]
+        with mock.patch.object(detection, "_REMOVE_SIDES", False):
+            assert [d.model for d in track_detections(dets, explains, poses, DB, window=2,
+                                                      scans=scans)[0]] == ["pillar"]
 
 
 @pytest.mark.slow

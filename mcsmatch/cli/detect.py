@@ -41,7 +41,8 @@ def register(sub) -> None:
     p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
     p.add_argument("--track", type=int, default=2, metavar="W",
                    help="on sim, also judge the detections settled by the W searched scans "
-                   "before and after each (tracking, reported beside the per-scan figures "
+                   "before and after each: candidates they confirm added, detections they "
+                   "contradict removed (tracking, reported beside the per-scan figures "
                    "as 'tracked'; default 2, 0: off)")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.add_argument("--out", default=None, help="write detect.json and the figures here")
@@ -100,7 +101,7 @@ def run(args) -> int:
             summary["tracked"] = {"window": args.track, **ev.tracked.summary(),
                                   "curve": ev.tracked.curve()}
             records["tracked"] = {"detections": ev.tracked.detections,
-                                  "truth": ev.tracked.truth}
+                                  "truth": ev.tracked.truth, "removed": ev.tracked.removed}
     else:
         ev = None
         per_model: dict[str, int] = {m.name: 0 for m in database}
@@ -163,6 +164,12 @@ def _print(s: dict) -> None:
               f"{_fmt(t['threshold_at_zero_fp'], '.2f')}, highest false positive "
               f"{_fmt(t['max_false_positive_score'], '.2f')}); at score >= {t['threshold']:g}: "
               f"{t['detected']} detected, {t['false_positives']} false positives")
+        gone = t.get("removed") or {}
+        if gone:
+            print("  removed by tracking (a neighbouring view contradicts them; by their per-scan "
+                  "judgement): " + "; ".join(
+                      f"{rule} " + ", ".join(f"{k} {v}" for k, v in sorted(c.items()))
+                      for rule, c in sorted(gone.items())))
 
 
 def _figures(ev, scans, world, database, params, folder: Path) -> None:

@@ -1,0 +1,96 @@
+"""Replay tracking (``track_detections``) on cached per-scan detections (issue 11 item 5).
+
+The per-scan search is the slow part (0.5-0.9 s a scan); tracking reuses its detections and
+``explain`` records. ``--cache DIR`` keeps them per seed (pickle), so the tracking rules can be
+read case by case: every detection tracking removes is printed with its per-scan judgement
+(tp / fp / ignored / added), the rule and the contradicting view, and the tracked summary.
+
+    python experiments/detect_tracking.py --seed 17 --every 5 --cache /tmp/detcache
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import pickle
+import time
+from pathlib import Path
+
+
+def per_scan(seed: int, every: int, cache: Path | None):
+    from mcsmatch.detection import detect_objects
+    from mcsmatch.objects import default_database
+    from mcsmatch.simulator import object_world, simulate_run
+
+    world = object_world(seed=seed)
+    scans = simulate_run(seed=seed, world=world).scans[::every]
+    f = None if cache is None else cache / f"seed{seed}_every{every}.pkl"
+    timing = None
+    if f is not None and f.exists():
+        got = pickle.loads(f.read_bytes())
+        dets, explains = got[:2]
+        timing = got[2] if len(got) > 2 else None
+    else:
+        db = default_database()
+        dets, explains = [], []
+        w0, c0 = time.perf_counter(), time.process_time()
+        for s in scans:
+            ex: list = []
+            dets.append(detect_objects(s, db, min_score=-math.inf, explain=ex))
+            explains.append(ex)
+        timing = ((time.perf_counter() - w0) / len(scans), (time.process_time() - c0)
+                  / len(scans))
+        if f is not None:
+            f.parent.mkdir(parents=True, exist_ok=True)
+            f.write_bytes(pickle.dumps((dets, explains, timing)))
+    per_scan.timing = timing
+    return world, scans, dets, explains
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--every", type=int, default=5)
+    p.add_argument("--window", type=int, default=2)
+    p.add_argument("--cache", default=None)
+    p.add_argument("--json", default=None, help="write the summaries (per scan, tracked) here")
+    args = p.parse_args(argv)
+
+    from unittest import mock
+
+    from mcsmatch import detection
+    from mcsmatch.detection import evaluate_detection
+
+    world, scans, dets, explains = per_scan(args.seed, args.every,
+                                            Path(args.cache) if args.cache else None)
+    it = iter(zip(dets, explains, strict=True))
+
+    def replay(scan, database, params, *, min_score, explain):
+        d, ex = next(it)
+        explain.extend(ex)
+        return d
+
+    with mock.patch.object(detection, "detect_objects", replay):
+        ev = evaluate_detection(scans, world, track_window=args.window)
+    s, t = ev.summary(), ev.tracked.summary()
+    print(f"seed {args.seed}: per scan zero-FP recall {s['recall_at_zero_fp']:.3f} (max fp "
+          f"{s['max_false_positive_score']}), tracked {t['recall_at_zero_fp']:.3f} (max fp "
+          f"{t['max_false_positive_score']}); removed {t.get('removed')}")
+    timing = per_scan.timing
+    if timing is not None:
+        print(f"  per-scan detection: {timing[0]:.2f} s wall, {timing[1]:.2f} s CPU a scan")
+    if args.json:
+        Path(args.json).write_text(json.dumps({
+            "seed": args.seed, "every": args.every, "per_scan": s, "tracked": t,
+            "removed": ev.tracked.removed, "timing": timing,
+            "tracking_seconds": ev.tracked.seconds - ev.seconds}, indent=1))
+    for r in ev.tracked.removed:
+        print(f"  removed scan {r['scan']:3d} {r['model']:7s} score {r['score']:7.2f} "
+              f"{r['outcome']:8s} rule {r['rule']} view {r['view']} pose "
+              + " ".join(f"{v:.2f}" for v in r["pose"]))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
