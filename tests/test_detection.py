@@ -579,7 +579,7 @@ def test_tracking_adds_what_a_neighbouring_view_settles_and_nothing_it_contradic
 
 
 # ------------------------------------------------------- the rules added at stop 18 (obj18)
-def _views(at_world, present, *, odometry_error=Pose2D()):
+def _views(at_world, present, *, odometry_error=None):
     """Three scans 1 m apart along x (sensor poses by "odometry": the true ones, the last two
     times ``odometry_error``) of a far wall, with a pillar at ``at_world`` in the scans whose
     ``present`` flag is set (a thing that is there in one view and gone in the next: a person
@@ -591,6 +591,7 @@ def _views(at_world, present, *, odometry_error=Pose2D()):
         segs = [wall] + ([DB["pillar"].primitives(at_world)[0]] if present[i] else [])
         world = World(walls=np.concatenate(segs), circles=np.zeros((0, 3)), circle_labels=())
         scans.append(render_scan(world, T, rng=i))
+    odometry_error = Pose2D() if odometry_error is None else odometry_error
     odo = [truth[0]] + [T @ odometry_error for T in truth[1:]]
     return scans, odo
 
@@ -680,3 +681,54 @@ def test_tracking_settles_a_pillar_one_view_cannot_on_the_corridor():
     s, t = ev.summary(), ev.tracked.summary()
     assert t["detected"] > s["detected"] and t["false_positives"] == 0
     assert t["objects"] == s["objects"]
+
+
+def _corridor_false_positive_removed(seed, first, k, model, rule):
+    """Seed ``seed``'s corridor, scans ``first``-``first + 20`` every 5th: the per-scan false
+    positive of ``model`` in the ``k``-th is removed by tracking by ``rule``, and kept with
+    that rule off; no true detection is removed."""
+    from unittest import mock
+
+    from mcsmatch import detection
+
+    world = object_world(seed=seed)
+    scans = simulate_run(seed=seed, world=world, n_scans=first + 21).scans[first:first + 21:5]
+    recorded: list = []
+    real = detection.detect_objects
+
+    def record(*a, **kw):
+        recorded.append((real(*a, **kw), list(kw["explain"])))
+        return recorded[-1][0]
+
+    def replay(*a, explain, **kw):
+        dets, ex = recorded.pop(0)
+        explain.extend(ex)
+        return dets
+
+    with mock.patch.object(detection, "detect_objects", record):
+        ev = evaluate_detection(scans, world, track_window=2)
+    fps = [d for d in ev.detections if d["outcome"] == "fp" and d["score"] >= 8]
+    assert [(d["scan"], d["model"]) for d in fps] == [(k, model)]
+    assert [(r["scan"], r["model"], r["rule"], r["outcome"]) for r in ev.tracked.removed] == [
+        (k, model, rule, "fp")]
+    assert ev.tracked.summary()["false_positives"] == 0
+    assert ev.tracked.summary()["detected"] >= ev.summary()["detected"]
+    switch = {"free": "_REMOVE_FREE", "sides": "_REMOVE_SIDES"}[rule]
+    with mock.patch.object(detection, switch, False), \
+            mock.patch.object(detection, "detect_objects", replay):   # the same scans' results
+        off = evaluate_detection(scans, world, track_window=2)
+    assert off.tracked.removed == [] and off.tracked.summary()["false_positives"] == 1
+
+
+@pytest.mark.slow
+def test_tracking_removes_seed_15s_table_whose_place_the_view_before_sees_free():
+    # scan 195: a table at 17.5 nats on two legs of other things (the run's highest false
+    # positive, every 5th scan); scan 185 sees through where its other legs would stand
+    _corridor_false_positive_removed(15, 180, 3, "table", "free")
+
+
+@pytest.mark.slow
+def test_tracking_removes_seed_17s_bin_whose_side_the_next_view_sees_going_on():
+    # scan 90: a bin at 18.3 nats half hidden (the run's highest false positive, every 5th
+    # scan); from scan 95 a surface goes on past its outline at its best fitted pose
+    _corridor_false_positive_removed(17, 80, 2, "bin", "sides")
