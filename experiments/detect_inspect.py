@@ -85,6 +85,18 @@ def main(argv=None) -> int:
             ax.plot(q[:, 0], q[:, 1], ".", ms=1, color="tab:red")
             ax.annotate(f"{d.model} {d.score:.1f}", (d.pose.x, d.pose.y), color="tab:red",
                         fontsize=8)
+        if args.at is not None:       # the candidates near --at, with the check that dropped them
+            shown = 0
+            for r in sorted(explain, key=lambda r: -r["evidence"].score):
+                P = r["pose"]
+                if (math.hypot(P.x - args.at[0], P.y - args.at[1]) > args.radius
+                        or r["evidence"].score < args.min_score or shown >= 2):
+                    continue
+                shown += 1
+                q = P.apply(db[r["model"]].outline(0.01))
+                ax.plot(q[:, 0], q[:, 1], ".", ms=1, color="tab:orange")
+                ax.annotate(f"{r['model']} {r['evidence'].score:.1f}: {r['verdict']}",
+                            (P.x, P.y - 0.08 * shown), color="tab:orange", fontsize=8)
         for t in truth:
             if t["beams"]:
                 q = t["pose"].apply(db[t["name"]].outline(0.01))
@@ -94,8 +106,9 @@ def main(argv=None) -> int:
         ax.set_xlim(c[0] - args.span, c[0] + args.span)
         ax.set_ylim(c[1] - args.span, c[1] + args.span)
         ax.set_aspect("equal")
-        ax.set_title(f"seed {args.seed}, scan {scan.index}: readings (black), detections "
-                     "(red), truth (green), people (purple)", fontsize=9)
+        ax.set_title(f"seed {args.seed}, scan {scan.index}: readings (black), world (grey), "
+                     "detections (red), candidates dropped near the point (orange), truth "
+                     "(green), people (purple)", fontsize=8)
         fig.tight_layout()
         fig.savefig(args.out, dpi=110)
         plt.close(fig)
