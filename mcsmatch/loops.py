@@ -162,7 +162,9 @@ class LoopParams:
         ``pool_min_score``, composed with the odometry from ``q'`` to ``q`` (``T_ref_q =
         T_ref_q' @ odo_q'^-1 @ odo_q``), becomes a candidate of ``q`` too: refined by ICP of
         ``q``'s readings against the database around ``ref`` (:func:`refine_on_tree`), scored
-        with the sensor model with ``q``'s own scan and judged by the path test like the others
+        with the sensor model with ``q``'s own scan (against ``ref`` or the database scan
+        nearest the lent pose, whichever is higher, capped at the lender's score:
+        :func:`_pooled_chunk`) and judged by the path test like the others
         (:func:`_pool_candidates`, a third pass). Why: the shortlist caps Intel's recall (a scan
         within 3 m survives k = 20 in 64 % of its loop queries), and a robot that closed a loop
         a few metres ago is still on it: of the 159 Intel loop queries without a correct
@@ -308,7 +310,11 @@ def travel_distances(scans: Sequence[Scan], *, source: str = "auto") -> NDArray[
     attr = "odometry" if source == "odometry" else "true_pose"
     poses = [getattr(s, attr) for s in scans]
     if any(p is None for p in poses):
-        raise ScanError(f"travel distances need a {attr} on every scan")
+        missing = sum(p is None for p in poses)
+        raise ScanError(f"travel distances need odometry on every scan, or else a true pose on "
+                        f"every scan ({missing} of {len(poses)} scans have no {attr}"
+                        + (", and some have no odometry" if attr == "true_pose" else "")
+                        + "): a log recorded without odometry has no path to measure")
     if not poses:
         return np.zeros(0)
     xy = np.array([[p.x, p.y] for p in poses])
@@ -603,13 +609,44 @@ def _same_pose(a: Pose2D, b: Pose2D, params: LoopParams) -> bool:
     return e.distance <= params.correct_distance and abs(e.theta) <= params.correct_angle
 
 
+def _nearest_view(context: dict[str, Any], allowed: NDArray[np.bool_], r: int,
+                  T_ref_q: Pose2D) -> tuple[int, Pose2D]:
+    """The database scan ``k`` within ``path_neighbourhood`` of travel of ``r`` whose pose
+    (odometry, in r's frame) is nearest the query pose ``T_ref_q`` (distance + 0.5 m/rad of
+    heading), and the query pose in its frame; ``(r, T_ref_q)`` when none is nearer.
+    O(database scans)."""
+    params, travel, odometry = context["params"], context["travel"], context["odometry"]
+    near = np.flatnonzero(allowed & (np.abs(travel - travel[r]) <= params.path_neighbourhood))
+    best, best_T = r, T_ref_q
+    best_cost = math.hypot(T_ref_q.x, T_ref_q.y) + 0.5 * abs(T_ref_q.theta)
+    for k in near.tolist():
+        if odometry[k] is None or k == r:
+            continue
+        T_k_q = (odometry[k].inv() @ odometry[r]) @ T_ref_q
+        cost = math.hypot(T_k_q.x, T_k_q.y) + 0.5 * abs(T_k_q.theta)
+        if cost < best_cost:
+            best, best_cost, best_T = k, cost, T_k_q
+    return best, best_T
+
+
 def _pooled_chunk(context: dict[str, Any], items: list) -> list[tuple[int, tuple, int, float]]:
     """Score the lent candidates of each query, judge them with its own by the path test.
 
     An item is ``(q, own candidates, [(ref, T_ref_q, lender, lender's score), ...])``;
     returns per item ``(q, kept candidates, dropped by the path test, ms)``. A lent
-    candidate's score is its sensor-model score with ``q``'s scan, but never more than its
-    lender's: an answer lent along the path is no more certain than the answer that lent it.
+    candidate's score is its sensor-model score with ``q``'s scan against the ref scan or
+    against the database scan nearest the lent pose (:func:`_nearest_view`), whichever is
+    higher, but never more than its lender's: an answer lent along the path is no more certain
+    than the answer that lent it.
+
+    Why the nearest view: the ref was matched by the lender, up to :attr:`LoopParams.pool`
+    metres before ``q``, and often sees little of what ``q`` sees (Intel's correct lent answers
+    scored a median 0.76 against 1.31 for matched ones). Measured offline on the candidates of
+    the README's runs (MCS, recall at precision 0.99): intel 0.649 -> 0.673, seattle 0.769 ->
+    0.846, aces, csail, freiburg-101, belgioioso unchanged. The best of the three nearest views
+    (intel 0.721, seattle 0.885) took CSAIL to 0 (a wrong lent pose found a view it explains)
+    and was not kept; a matched candidate keeps its ref's score (the best of several views
+    for every candidate lost all recall at 0.99 on four of six logs, docs/results.md).
     """
     from .scoring import score_alignment
 
@@ -622,9 +659,15 @@ def _pooled_chunk(context: dict[str, Any], items: list) -> list[tuple[int, tuple
         last = int(np.flatnonzero(allowed)[-1])
         cands = list(own)
         for r, T, lender, lender_score in lent:
+            s = None
             if odometry[r] is not None:
                 T = refine_on_tree(_neighbourhood(context, r, last), images[q].points, T)
-            s = score_alignment(images[r], images[q], T)
+                k, T_k_q = _nearest_view(context, allowed, r, T)
+                if k != r:
+                    s = score_alignment(images[k], images[q], T_k_q)
+            s_ref = score_alignment(images[r], images[q], T)
+            if s is None or s_ref.score >= s.score:
+                s = s_ref
             cands.append(LoopCandidate(q, r, T, min(s.score, lender_score), s.overlap, 0,
                                        s.hits, s.conflicts, 0.0, pooled_from=lender))
         kept, rejected = _path_gate(context, q, allowed, cands)
@@ -654,6 +697,10 @@ class LoopResult:
     true_poses : list of Pose2D or None
     travel : ndarray of float or None
         Travel distance (m) at each scan.
+    scan_ids : ndarray of int or None
+        The log's index of each scan (:attr:`mcsmatch.scan.Scan.index`): the vertex ids of the
+        g2o and CSV exports, which stay the log's with ``--every K`` or a cut log (None: the
+        positions in the run). Queries and refs of the candidates are positions in the run.
     """
 
     matcher: str
@@ -666,10 +713,16 @@ class LoopResult:
     wall_s: float = float("nan")
     true_poses: list[Pose2D] | None = field(default=None, repr=False)
     travel: NDArray[np.float64] | None = field(default=None, repr=False)
+    scan_ids: NDArray[np.int64] | None = field(default=None, repr=False)
 
     @property
     def has_truth(self) -> bool:
         return self.exists is not None
+
+    def scan_id(self, position: int) -> int:
+        """The log's index of the scan at ``position`` in the run (the position itself when the
+        scans carry none)."""
+        return int(position if self.scan_ids is None else self.scan_ids[position])
 
     def best_scores(self) -> NDArray[np.float64]:
         """Best candidate score per query (-inf when a query has none, or when its best
@@ -761,15 +814,15 @@ class LoopResult:
             r100, _ = self.recall_at_precision(1.0)
             r95, _ = self.recall_at_precision(0.95)
             n_exist = int(self.exists.sum())
-            doc.update({
-                "loops_existing": n_exist,
-                "recall_at_precision_0.99": r99,
-                "recall_at_precision_1": r100,
-                "threshold_at_precision_0.99": t99,
-                "recall_at_precision_0.95": r95,
-                "recall_any_threshold": float((self.correct & self.exists).sum()
-                                              / max(n_exist, 1)),
-            })
+            doc["loops_existing"] = n_exist
+            if n_exist:  # no loop to find: recall is undefined (null), not 0
+                doc.update({
+                    "recall_at_precision_0.99": r99,
+                    "recall_at_precision_1": r100,
+                    "threshold_at_precision_0.99": t99,
+                    "recall_at_precision_0.95": r95,
+                    "recall_any_threshold": float((self.correct & self.exists).sum() / n_exist),
+                })
         return doc
 
     # --- export ----------------------------------------------------------------------------
@@ -777,20 +830,22 @@ class LoopResult:
                sigma_theta: float = 0.05) -> str:
         """Reported closures as g2o ``EDGE_SE2 ref query x y theta`` lines with information.
 
-        Vertex ids are scan indices; the measurement is ``T_ref_query``; the information matrix
-        is the nominal ``diag(1/sigma_xy^2, 1/sigma_xy^2, 1/sigma_theta^2)`` (upper triangle:
-        I11 I12 I13 I22 I23 I33), a fifth of the correctness tolerance by default.
+        Vertex ids are the log's scan indices (:meth:`scan_id`); the measurement is
+        ``T_ref_query``; the information matrix is the nominal ``diag(1/sigma_xy^2,
+        1/sigma_xy^2, 1/sigma_theta^2)`` (upper triangle: I11 I12 I13 I22 I23 I33), a fifth
+        of the correctness tolerance by default.
         """
         ixx, itt = 1.0 / sigma_xy ** 2, 1.0 / sigma_theta ** 2
         lines = []
         for c in self.closures(threshold):
             T = c.T_ref_query
-            lines.append(f"EDGE_SE2 {c.ref} {c.query} {T.x:.6f} {T.y:.6f} {T.theta:.6f} "
-                         f"{ixx:g} 0 0 {ixx:g} 0 {itt:g}")
+            lines.append(f"EDGE_SE2 {self.scan_id(c.ref)} {self.scan_id(c.query)} "
+                         f"{T.x:.6f} {T.y:.6f} {T.theta:.6f} {ixx:g} 0 0 {ixx:g} 0 {itt:g}")
         return "\n".join(lines) + ("\n" if lines else "")
 
     def to_csv(self, threshold: float | None = None) -> str:
-        """Reported closures as CSV (``correct`` empty without ground truth)."""
+        """Reported closures as CSV (``correct`` empty without ground truth); ``query`` and
+        ``ref`` are the log's scan indices (:meth:`scan_id`)."""
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["query", "ref", "x", "y", "theta", "score", "overlap", "n_matched",
@@ -798,15 +853,17 @@ class LoopResult:
         for c in self.closures(threshold):
             T = c.T_ref_query
             ok = "" if self.correct is None else int(bool(self.correct[c.query]))
-            w.writerow([c.query, c.ref, f"{T.x:.6f}", f"{T.y:.6f}", f"{T.theta:.6f}",
-                        f"{c.score:.6f}", f"{c.overlap:.4f}", c.n_matched, c.hits,
+            w.writerow([self.scan_id(c.query), self.scan_id(c.ref), f"{T.x:.6f}", f"{T.y:.6f}",
+                        f"{T.theta:.6f}", f"{c.score:.6f}", f"{c.overlap:.4f}", c.n_matched, c.hits,
                         c.conflicts, ok])
         return buf.getvalue()
 
     def write(self, out: str | os.PathLike) -> list[str]:
         """Write summary.json, loops.csv, loops.g2o, candidates.csv and the figures into ``out``.
 
-        Returns the written file names. Figures need matplotlib (no backend is selected here).
+        Scans are named by the log's indices in the files (:meth:`scan_id`; ``pooled_from`` of
+        candidates.csv too, -1: matched). Returns the written file names. Figures need
+        matplotlib (no backend is selected here).
         """
         os.makedirs(out, exist_ok=True)
         names = []
@@ -829,11 +886,12 @@ class LoopResult:
             best = o.best
             for c in o.candidates:
                 T = c.T_ref_query
-                w.writerow([c.query, c.ref, f"{T.x:.6f}", f"{T.y:.6f}", f"{T.theta:.6f}",
-                            f"{c.score:.6f}", f"{c.overlap:.4f}", c.n_matched,
-                            f"{c.match_ms:.3f}", int(c is best), int(o.distinct),
-                            f"{o.margin:.6f}", o.support, f"{c.path_fit:.4f}",
-                            c.pooled_from])
+                w.writerow([self.scan_id(c.query), self.scan_id(c.ref), f"{T.x:.6f}",
+                            f"{T.y:.6f}", f"{T.theta:.6f}", f"{c.score:.6f}",
+                            f"{c.overlap:.4f}", c.n_matched, f"{c.match_ms:.3f}",
+                            int(c is best), int(o.distinct), f"{o.margin:.6f}", o.support,
+                            f"{c.path_fit:.4f}",
+                            -1 if c.pooled_from < 0 else self.scan_id(c.pooled_from)])
         put("candidates.csv", buf.getvalue())
         if self.has_truth:
             from .plotting_loops import write_loop_figures
@@ -866,6 +924,14 @@ def decide_outcomes(outcomes: Sequence[QueryOutcome], scans: Sequence[Scan],
         out.append(replace(o, distinct=bool(d.accepted), margin=float(d.margin),
                            support=d.support))
     return out
+
+
+def _scan_ids(scans: Sequence[Scan]) -> NDArray[np.int64] | None:
+    """The scans' own indices when every scan has one and they are distinct, else None."""
+    ids = np.array([s.index for s in scans], dtype=np.int64)
+    if ids.size == 0 or ids.min() < 0 or np.unique(ids).size != ids.size:
+        return None
+    return ids
 
 
 def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
@@ -956,7 +1022,7 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
     if params.accept == "distinct":
         outcomes = decide_outcomes(outcomes, scans, params)
     result = LoopResult(matcher=matcher, log=log, outcomes=outcomes, params=params,
-                        travel=travel)
+                        travel=travel, scan_ids=_scan_ids(scans))
     if scans and all(s.true_pose is not None for s in scans):
         exists, nearest = loop_ground_truth(scans, travel, params)
         correct = np.zeros(len(scans), dtype=bool)

@@ -94,6 +94,13 @@ def run_capture(args: argparse.Namespace) -> int:
         raise ValueError(f"--timeout must be positive, got {args.timeout}")
     if args.backlog < 1:
         raise ValueError(f"--backlog must be at least 1, got {args.backlog}")
+    if args.baud is not None:  # before the port is opened: a typo must not reach the laser
+        from ..devices.protocols import PROTOCOLS
+
+        rates = PROTOCOLS[args.protocol].baud_rates
+        if rates and args.baud not in rates:
+            raise ValueError(f"--baud {args.baud} is not a {args.protocol} rate; it takes "
+                             f"{', '.join(map(str, rates))}")
     worker = child = None
     if args.map:
         from ..devices.capture import ProcessWorker
