@@ -15,6 +15,7 @@ from mcsmatch.detection import (
     refine_pose,
     score_object,
 )
+from mcsmatch.errors import ScanError
 from mcsmatch.geometry import Pose2D
 from mcsmatch.objects import ModelDatabase, ModelFormatError, ObjectModel, default_database
 from mcsmatch.simulator import (
@@ -384,6 +385,60 @@ def test_a_pillar_half_hidden_behind_a_post_is_still_found_past_a_face_continuin
         assert ev.continued_sides == 0 and ev.occluded_sides == 1
 
 
+# ----------------------------------------------------------- the rules added at stop 18 (obj18)
+_GRAZING_PILLAR = Pose2D(0.8, 2.54, 1.49)
+
+
+def _grazing_wall_scene(rng, *, long_wall=True):
+    # seed 14, scan 5 (every 5th scan), redrawn: a pillar-sized step seen from the origin at
+    # 66-78 degrees; with ``long_wall`` a wall runs on from its left face along the same line
+    # for 1.6 m, seen at a grazing angle (6 degrees): its readings beside the step lie 0.3 m
+    # apart, the first outside the clearance, so that side looked free (a wall's outer corner
+    # claimed as a pillar at 38.4 nats). Without it, a wall behind crosses the face's line
+    # square, 0.3 m behind the pillar
+    corners = _GRAZING_PILLAR.apply(DB["pillar"].polygons[0])
+    c0 = corners[3]                                   # the near end of the left face
+    u = (corners[2] - c0) / np.hypot(*(corners[2] - c0))
+    n = np.array([-u[1], u[0]])                       # away from the pillar
+    other = ([[c0, c0 + 1.6 * u]] if long_wall
+             else [[c0 + 0.75 * u - 0.1 * n, c0 + 0.75 * u + 2.5 * n]])
+    return _scene([("pillar", _GRAZING_PILLAR)], other, rng=rng)
+
+
+def test_a_face_running_on_as_a_grazing_wall_past_a_free_side_is_not_claimed():
+    # the readings beside the free side lie on the line of the face it ends on and spread
+    # along it over more than the clearance: the surface goes on, the step may be a piece of it
+    from unittest import mock
+
+    from mcsmatch import detection
+
+    for rng in (0, 2, 4):                  # noise draws where the detector claimed the step
+        scan = _grazing_wall_scene(rng)
+        assert detect_objects(scan, DB) == [], rng
+        explain: list = []
+        detect_objects(scan, DB, explain=explain)
+        near = [e["evidence"] for e in explain if e["model"] == "pillar"
+                and math.hypot(e["pose"].x - 0.8, e["pose"].y - 2.54) < 0.1]
+        assert near and all(ev.continued_sides or ev.attached_sides for ev in near)
+        # the rule off: the side counts as free and the step is a pillar at about 40 nats
+        with mock.patch.object(detection, "_RUN_ON_FREE", False):
+            found = detect_objects(scan, DB)
+        assert [d.model for d in found] == ["pillar"] and found[0].score > 20, rng
+
+
+def test_a_wall_crossing_the_line_of_a_free_side_does_not_make_it_run_on():
+    # a wall behind crosses the face's line at one place only (the readings on the line
+    # spread a few centimetres along it, not the clearance): the side stays free and the
+    # pillar is found
+    for rng in (0, 1, 2):
+        scan = _grazing_wall_scene(rng, long_wall=False)
+        ev = score_object(scan, DB["pillar"], _GRAZING_PILLAR)
+        assert ev.continued_sides == 0 and ev.free_sides == 2, ev
+        found = detect_objects(scan, DB)
+        assert [d.model for d in found] == ["pillar"], rng
+        assert math.hypot(found[0].pose.x - 0.8, found[0].pose.y - 2.54) < 0.05
+
+
 def _plant_behind_chair(rng):
     # a round plant pot (radius 0.2 m) behind a chair: two of the chair's legs cut the pot's
     # arc into three short clusters (seed 2, every 5th scan, scan 41)
@@ -523,6 +578,86 @@ def test_tracking_adds_what_a_neighbouring_view_settles_and_nothing_it_contradic
         track_detections(dets, explains[:2], poses, DB)
 
 
+# ------------------------------------------------------- the rules added at stop 18 (obj18)
+def _views(at_world, present, *, odometry_error=None):
+    """Three scans 1 m apart along x (sensor poses by "odometry": the true ones, the last two
+    times ``odometry_error``) of a far wall, with a pillar at ``at_world`` in the scans whose
+    ``present`` flag is set (a thing that is there in one view and gone in the next: a person
+    taken for a pillar)."""
+    truth = [Pose2D(float(i), 0.0, 0.0) for i in range(3)]
+    wall = np.array([[[8.0, -6.0], [8.0, 6.0]]])
+    scans = []
+    for i, T in enumerate(truth):
+        segs = [wall] + ([DB["pillar"].primitives(at_world)[0]] if present[i] else [])
+        world = World(walls=np.concatenate(segs), circles=np.zeros((0, 3)), circle_labels=())
+        scans.append(render_scan(world, T, rng=i))
+    odometry_error = Pose2D() if odometry_error is None else odometry_error
+    odo = [truth[0]] + [T @ odometry_error for T in truth[1:]]
+    return scans, odo
+
+
+def test_tracking_removes_a_detection_whose_place_a_neighbouring_view_sees_free():
+    from unittest import mock
+
+    from mcsmatch import detection
+    from mcsmatch.detection import track_detections
+
+    at = Pose2D(4.0, 1.5, 1.0)
+    scans, poses = _views(at, (False, True, False))      # there in the middle view only
+    dets, explains = [], []
+    for s in scans:
+        ex: list = []
+        dets.append(detect_objects(s, DB, min_score=-math.inf, explain=ex))
+        explains.append(ex)
+    assert [d.model for d in dets[1] if d.score >= 8] == ["pillar"]
+    removed: list = []
+    out = track_detections(dets, explains, poses, DB, window=2, scans=scans, removed=removed)
+    assert not [d for d in out[1] if d.model == "pillar"]
+    assert [(k, r) for k, d, r, j in removed if d.model == "pillar"] == [(1, "free")]
+    with mock.patch.object(detection, "_REMOVE_FREE", False):         # the rule off
+        out = track_detections(dets, explains, poses, DB, window=2, scans=scans)
+    assert [d.model for d in out[1] if d.score >= 8] == ["pillar"]
+    # a pillar that stays is kept, though odometry is 3 cm and 0.015 rad off in the other
+    # views (at 3.5 m the carried pillar is 6 cm beside the true one: ICP and the polish put
+    # it back before the view is judged)
+    scans, poses = _views(at, (True, True, True), odometry_error=Pose2D(0.03, -0.02, 0.015))
+    dets = [detect_objects(s, DB, min_score=-math.inf) for s in scans]
+    removed = []
+    out = track_detections(dets, [[], [], []], poses, DB, window=2, scans=scans,
+                           removed=removed)
+    assert removed == []
+    assert all([d.model for d in o if d.score >= 8] == ["pillar"] for o in out)
+    with pytest.raises(ScanError, match="scans"):
+        track_detections(dets, [[], [], []], poses, DB, scans=scans[:2])
+
+
+def test_tracking_removes_a_detection_a_neighbouring_view_shows_a_side_of_going_on():
+    from unittest import mock
+
+    from mcsmatch import detection
+    from mcsmatch.detection import Detection, track_detections
+
+    poses = [Pose2D(float(i), 0.0, 0.0) for i in range(3)]
+    world_T = Pose2D(4.0, 2.0, 0.3)
+    local = [p.inv() @ world_T for p in poses]
+    explains = [[_rec("pillar", local[0], "candidate", 25.0)], [],
+                [_rec("pillar", local[2], "does not stand free", 22.0, attached=1)]]
+    dets = [[Detection("pillar", local[0], 25.0, explains[0][0]["evidence"], 1)], [], []]
+    scans = [render_scan(World(walls=np.zeros((0, 2, 2)), circles=np.zeros((0, 3)),
+                               circle_labels=()), p, rng=0) for p in poses]
+    with mock.patch.object(detection, "_REMOVE_FREE", False):   # the empty scans see it free
+        removed: list = []
+        out = track_detections(dets, explains, poses, DB, window=2, scans=scans,
+                               removed=removed)
+        assert out[0] == [] and [(k, r, j) for k, _, r, j in removed] == [(0, "sides", 2)]
+        # beyond the window, or the rule off: kept
+        assert [d.model for d in track_detections(dets, explains, poses, DB, window=1,
+                                                  scans=scans)[0]] == ["pillar"]
+        with mock.patch.object(detection, "_REMOVE_SIDES", False):
+            assert [d.model for d in track_detections(dets, explains, poses, DB, window=2,
+                                                      scans=scans)[0]] == ["pillar"]
+
+
 @pytest.mark.slow
 def test_tracking_settles_a_pillar_one_view_cannot_on_the_corridor():
     # seed 5's corridor, scans 50-80 every 5th (the CLI's --every 5 views, 1 m apart): the
@@ -546,3 +681,54 @@ def test_tracking_settles_a_pillar_one_view_cannot_on_the_corridor():
     s, t = ev.summary(), ev.tracked.summary()
     assert t["detected"] > s["detected"] and t["false_positives"] == 0
     assert t["objects"] == s["objects"]
+
+
+def _corridor_false_positive_removed(seed, first, k, model, rule):
+    """Seed ``seed``'s corridor, scans ``first``-``first + 20`` every 5th: the per-scan false
+    positive of ``model`` in the ``k``-th is removed by tracking by ``rule``, and kept with
+    that rule off; no true detection is removed."""
+    from unittest import mock
+
+    from mcsmatch import detection
+
+    world = object_world(seed=seed)
+    scans = simulate_run(seed=seed, world=world, n_scans=first + 21).scans[first:first + 21:5]
+    recorded: list = []
+    real = detection.detect_objects
+
+    def record(*a, **kw):
+        recorded.append((real(*a, **kw), list(kw["explain"])))
+        return recorded[-1][0]
+
+    def replay(*a, explain, **kw):
+        dets, ex = recorded.pop(0)
+        explain.extend(ex)
+        return dets
+
+    with mock.patch.object(detection, "detect_objects", record):
+        ev = evaluate_detection(scans, world, track_window=2)
+    fps = [d for d in ev.detections if d["outcome"] == "fp" and d["score"] >= 8]
+    assert [(d["scan"], d["model"]) for d in fps] == [(k, model)]
+    assert [(r["scan"], r["model"], r["rule"], r["outcome"]) for r in ev.tracked.removed] == [
+        (k, model, rule, "fp")]
+    assert ev.tracked.summary()["false_positives"] == 0
+    assert ev.tracked.summary()["detected"] >= ev.summary()["detected"]
+    switch = {"free": "_REMOVE_FREE", "sides": "_REMOVE_SIDES"}[rule]
+    with mock.patch.object(detection, switch, False), \
+            mock.patch.object(detection, "detect_objects", replay):   # the same scans' results
+        off = evaluate_detection(scans, world, track_window=2)
+    assert off.tracked.removed == [] and off.tracked.summary()["false_positives"] == 1
+
+
+@pytest.mark.slow
+def test_tracking_removes_seed_15s_table_whose_place_the_view_before_sees_free():
+    # scan 195: a table at 17.5 nats on two legs of other things (the run's highest false
+    # positive, every 5th scan); scan 185 sees through where its other legs would stand
+    _corridor_false_positive_removed(15, 180, 3, "table", "free")
+
+
+@pytest.mark.slow
+def test_tracking_removes_seed_17s_bin_whose_side_the_next_view_sees_going_on():
+    # scan 90: a bin at 18.3 nats half hidden (the run's highest false positive, every 5th
+    # scan); from scan 95 a surface goes on past its outline at its best fitted pose
+    _corridor_false_positive_removed(17, 80, 2, "bin", "sides")
