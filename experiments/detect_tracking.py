@@ -55,6 +55,9 @@ def main(argv=None) -> int:
     p.add_argument("--window", type=int, default=2)
     p.add_argument("--cache", default=None)
     p.add_argument("--json", default=None, help="write the summaries (per scan, tracked) here")
+    p.add_argument("--out", default=None,
+                   help="also write what `mcsmatch detect --out DIR` writes (detect.json, "
+                   "the precision-recall figure and a scan's detections)")
     args = p.parse_args(argv)
 
     from unittest import mock
@@ -74,6 +77,20 @@ def main(argv=None) -> int:
     with mock.patch.object(detection, "detect_objects", replay):
         ev = evaluate_detection(scans, world, track_window=args.window)
     s, t = ev.summary(), ev.tracked.summary()
+    if args.out:
+        from mcsmatch.cli.detect import _figures, _jsonable
+        from mcsmatch.detection import DetectionParams
+        from mcsmatch.objects import default_database
+
+        folder = Path(args.out)
+        folder.mkdir(parents=True, exist_ok=True)
+        summary = {"log": f"sim:{args.seed}", **s, "curve": ev.curve(),
+                   "tracked": {"window": args.window, **t, "curve": ev.tracked.curve()}}
+        (folder / "detect.json").write_text(json.dumps(
+            {"summary": summary, "detections": ev.detections, "truth": ev.truth,
+             "tracked": {"detections": ev.tracked.detections, "truth": ev.tracked.truth,
+                         "removed": ev.tracked.removed}}, indent=1, default=_jsonable))
+        _figures(ev, scans, world, default_database(), DetectionParams(), folder)
     print(f"seed {args.seed}: per scan zero-FP recall {s['recall_at_zero_fp']:.3f} (max fp "
           f"{s['max_false_positive_score']}), tracked {t['recall_at_zero_fp']:.3f} (max fp "
           f"{t['max_false_positive_score']}); removed {t.get('removed')}")
