@@ -440,9 +440,12 @@ class ModelDatabase:
         """
         p = Path(path)
         try:
-            text = p.read_text()
+            text = p.read_text(encoding="utf-8")
         except OSError as exc:
             raise ModelFormatError(f"{p}: cannot read the model database ({exc.strerror or exc})"
+                                   ) from exc
+        except UnicodeDecodeError as exc:
+            raise ModelFormatError(f"{p}: not a model database (binary data, not JSON text)"
                                    ) from exc
         try:
             data = json.loads(text)

@@ -43,6 +43,11 @@ def test_detect_bad_model_file_is_one_clear_line(tmp_path):
     out = _run("sim", "--models", "db.json", "--max-scans", "2", cwd=tmp_path)
     assert out.returncode == 1
     assert out.stderr.count("\n") == 1 and "empty outline" in out.stderr
+    (tmp_path / "random.bin").write_bytes(bytes(range(256)))
+    out = _run("sim", "--models", "random.bin", "--max-scans", "2", cwd=tmp_path)
+    assert out.returncode == 1 and "random.bin: not a model database (binary" in out.stderr
+    out = _run("sim", "--max-scans", "-1", cwd=tmp_path)
+    assert out.returncode == 1 and "--max-scans must be at least 1, got -1" in out.stderr
 
 
 def test_detect_a_custom_database_places_and_finds_its_own_models(tmp_path):

@@ -76,6 +76,8 @@ def run(args) -> int:
         raise MCSMatchError(f"--track must be at least 0, got {args.track}")
     if args.min_beams < 1:
         raise MCSMatchError(f"--min-beams must be at least 1, got {args.min_beams}")
+    if args.max_scans is not None and args.max_scans < 1:
+        raise MCSMatchError(f"--max-scans must be at least 1, got {args.max_scans}")
     seed = _sim_seed(args.log)
     world = None
     if seed is not None:
@@ -88,7 +90,7 @@ def run(args) -> int:
 
         scans = load_scans(args.log)
         if args.max_scans is not None:
-            scans = scans[:max(args.max_scans, 0)]
+            scans = scans[:args.max_scans]
     scans = scans[::args.every]
     if not scans:
         raise MCSMatchError(f"{args.log}: no scans to search")
