@@ -207,18 +207,24 @@ def plot_precision_recall_by_score(ax: Axes, evaluations: Sequence[Evaluation], 
 
     One solid (precision) and one dashed (recall) curve per matcher over the thresholds of
     :meth:`~mcsmatch.evaluation.Evaluation.precision_recall_by_score`; ``mark`` draws a vertical
-    line at a threshold (e.g. the default), and a dotted line marks precision 0.99.
+    line at a threshold (e.g. the default), and a dotted line marks precision 0.99. Each
+    matcher's curves are drawn thinner than the previous one's and with their own marker, so
+    curves that coincide (several matchers at precision 1.0) all stay visible.
     """
     key = f"recall_at_{radius:g}m"
+    markers = "osD^v"
     for k, e in enumerate(evaluations):
         rows = e.precision_recall_by_score()
         t = np.array([r["min_score"] for r in rows], float)
         p = np.array([np.nan if r["precision"] is None else r["precision"] for r in rows], float)
         rc = np.array([np.nan if r.get(key) is None else r[key] for r in rows], float)
         c = _COLORS[k % len(_COLORS)]
-        ax.plot(t, p, "-", color=c, lw=1.6, label=f"{e.matcher} precision")
-        ax.plot(t, rc, "--", color=c, lw=1.2, label=f"{e.matcher} recall at {radius:g} m")
-    ax.axhline(0.99, color="0.5", lw=0.8, ls=":")
+        lw = max(0.8, 2.8 - 0.8 * k)
+        style = dict(color=c, marker=markers[k % len(markers)], ms=4, mfc="none",
+                     markevery=max(1, len(t) // 8))
+        ax.plot(t, p, "-", lw=lw, label=f"{e.matcher} precision", **style)
+        ax.plot(t, rc, "--", lw=0.75 * lw, label=f"{e.matcher} recall at {radius:g} m", **style)
+    ax.axhline(0.99, color="0.5", lw=0.8, ls=":", label="precision 0.99")
     if mark is not None:
         ax.axvline(mark, color="k", lw=0.8)
         ax.annotate(f"threshold {mark:g}", (mark, 0.02), xytext=(3, 0),
