@@ -527,6 +527,30 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
 _CONTINUE_READINGS = 3
 
 
+def _face_line(image: RangeImage, model: ObjectModel, T: Pose2D, beam: int, rng: float
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
+    """The outline's face nearest the rendered point of ``beam`` (range ``rng``, m) as a line
+    in the sensor frame: ``(point, unit direction, unit normal)``; a polygon's side, or a
+    circle's tangent. None for a degenerate face. O(C + S)."""
+    a = float(image.angles[beam])
+    p = np.array([rng * math.cos(a), rng * math.sin(a)])
+    local = T.inv().apply(p[None, :])[0]
+    best, u = math.inf, None
+    if model.segments.shape[0]:
+        seg = model.segments
+        d = _point_segment_distance(local[None, :], seg)[0][0]
+        k = int(np.argmin(d))
+        best, u = float(d[k]), seg[k, 1] - seg[k, 0]
+    for x, y, r in model.circles:
+        dc = abs(math.hypot(local[0] - x, local[1] - y) - r)
+        if dc < best:
+            best, u = dc, np.array([-(local[1] - y), local[0] - x])
+    if u is None or float(np.hypot(*u)) < 1e-12:
+        return None
+    u = Pose2D(0.0, 0.0, T.theta).apply((u / float(np.hypot(*u)))[None, :])[0]
+    return p, u, np.array([-u[1], u[0]])
+
+
 def _face_continues(image: RangeImage, model: ObjectModel, T: Pose2D, end_beam: int,
                     end_range: float, first: int, direction: int, band: float) -> bool:
     """Whether the readings past a shadow continue the straight face a silhouette ends on.
@@ -545,23 +569,10 @@ def _face_continues(image: RangeImage, model: ObjectModel, T: Pose2D, end_beam: 
     wall. A wall behind the object crosses that line at one place only, so it rarely puts three
     readings in a row on it. O(C + S).
     """
-    a = float(image.angles[end_beam])
-    p = np.array([end_range * math.cos(a), end_range * math.sin(a)])
-    local = T.inv().apply(p[None, :])[0]
-    best, u = math.inf, None
-    if model.segments.shape[0]:
-        seg = model.segments
-        d = _point_segment_distance(local[None, :], seg)[0][0]
-        k = int(np.argmin(d))
-        best, u = float(d[k]), seg[k, 1] - seg[k, 0]
-    for x, y, r in model.circles:
-        dc = abs(math.hypot(local[0] - x, local[1] - y) - r)
-        if dc < best:
-            best, u = dc, np.array([-(local[1] - y), local[0] - x])
-    if u is None or float(np.hypot(*u)) < 1e-12:
+    line = _face_line(image, model, T, end_beam, end_range)
+    if line is None:
         return False
-    u = Pose2D(0.0, 0.0, T.theta).apply((u / float(np.hypot(*u)))[None, :])[0]
-    normal = np.array([-u[1], u[0]])
+    p, u, normal = line
     found = 0
     nb = first
     while 0 <= nb < image.n_beams and found < _CONTINUE_READINGS:
@@ -602,23 +613,10 @@ def _face_runs_on(image: RangeImage, model: ObjectModel, T: Pose2D, face_beam: i
     it, less than 0.2 m for beta above 31 degrees. ``band`` is twice the hit tolerance, as in
     :func:`_face_continues`. O(C + S + readings beside).
     """
-    a = float(image.angles[face_beam])
-    p = np.array([face_range * math.cos(a), face_range * math.sin(a)])
-    local = T.inv().apply(p[None, :])[0]
-    best, u = math.inf, None
-    if model.segments.shape[0]:
-        seg = model.segments
-        d = _point_segment_distance(local[None, :], seg)[0][0]
-        k = int(np.argmin(d))
-        best, u = float(d[k]), seg[k, 1] - seg[k, 0]
-    for x, y, r in model.circles:
-        dc = abs(math.hypot(local[0] - x, local[1] - y) - r)
-        if dc < best:
-            best, u = dc, np.array([-(local[1] - y), local[0] - x])
-    if u is None or float(np.hypot(*u)) < 1e-12:
+    line = _face_line(image, model, T, face_beam, face_range)
+    if line is None:
         return False
-    u = Pose2D(0.0, 0.0, T.theta).apply((u / float(np.hypot(*u)))[None, :])[0]
-    normal = np.array([-u[1], u[0]])
+    p, u, normal = line
     along: list[float] = []
     nb = first
     while 0 <= nb < image.n_beams:
