@@ -1716,21 +1716,28 @@ def plot_precision_recall(ax, evaluation: DetectionEvaluation, *,
     """Precision against recall over the score threshold, the zero-false-positive point marked.
 
     ``tracked`` (:attr:`DetectionEvaluation.tracked`) adds the tracked detections' curve and
-    zero-false-positive point, dashed, beside the per-scan ones."""
+    zero-false-positive point beside the per-scan ones. Where the two curves agree (often: at
+    precision 1 up to the first false positive) the per-scan curve is drawn wide and pale with
+    round markers and the tracked one thin, dashed and with triangles on top of it, so both
+    stay visible. The legend is drawn only when something was plotted (a run with no scored
+    detection draws empty axes, without matplotlib's "No artists with labels" warning).
+    """
     curve = evaluation.curve()
     s = evaluation.summary()
+    if curve:
+        ax.plot([c["recall"] for c in curve], [c["precision"] for c in curve], "-", color="C0",
+                lw=4, alpha=0.45, marker="o", ms=4, markevery=max(1, len(curve) // 25),
+                zorder=2, label="per scan, over the score threshold (wide, pale)")
     if tracked is not None:
         tc, ts = tracked.curve(), tracked.summary()
         if tc:
             ax.plot([c["recall"] for c in tc], [c["precision"] for c in tc], "--", color="C1",
-                    label="tracked over neighbouring views")
+                    lw=1.3, marker="^", ms=4, markevery=max(1, len(tc) // 25), zorder=3,
+                    label="tracked over neighbouring views (thin, dashed, on top)")
         if ts["recall_at_zero_fp"] is not None and ts["threshold_at_zero_fp"] is not None:
             ax.plot([ts["recall_at_zero_fp"]], [1.0], "D", mfc="none", mec="C1", ms=9, mew=2,
                     zorder=4, label=f"tracked, zero false positives: recall "
                     f"{ts['recall_at_zero_fp']:.3f} (score >= {ts['threshold_at_zero_fp']:.1f})")
-    if curve:
-        ax.plot([c["recall"] for c in curve], [c["precision"] for c in curve], "-", color="C0",
-                label="per scan, over the score threshold")
     if s["recall_at_zero_fp"] is not None and s["threshold_at_zero_fp"] is not None:
         # an open ring drawn last, so that the default threshold's square at the same point
         # (no false positive above it either) does not hide it
@@ -1746,4 +1753,5 @@ def plot_precision_recall(ax, evaluation: DetectionEvaluation, *,
     ax.set_xlim(0, 1.02)
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower left", fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="lower left", fontsize=8)

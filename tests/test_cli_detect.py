@@ -36,6 +36,32 @@ def test_detect_sim_json_has_the_issue_keys_and_writes_figures(tmp_path):
         assert (res / name).stat().st_size > 0
     full = json.loads((res / "detect.json").read_text())
     assert len(full["truth"]) == summary["objects"]
+    for pm in summary["per_model"].values():   # the shape a real log's per_model has too
+        assert set(pm) == {"objects", "detected", "false_positives"}
+
+
+INTEL = ROOT.parent / "shared" / "datasets" / "carmen" / "intel-corrected.log.gz"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not INTEL.exists(), reason="the CARMEN logs are not here")
+def test_detect_on_a_real_log_writes_the_detections_figure_and_per_model_of_the_sim_shape(
+        tmp_path):
+    # intel scans 0-599 every 20th: scan 40 holds a bin-sized detection at 8 nats (seen)
+    out = _run(str(INTEL), "--max-scans", "60", "--every", "20", "--json", "--out", "res",
+               cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["objects"] is None and summary["scans"] == 3
+    assert set(summary["per_model"]) == {"chair", "table", "pillar", "bin"}
+    for pm in summary["per_model"].values():
+        assert set(pm) == {"objects", "detected", "false_positives"}
+        assert pm["objects"] is None and pm["false_positives"] is None
+    assert sum(pm["detected"] for pm in summary["per_model"].values()) == summary["detected"]
+    full = json.loads((tmp_path / "res" / "detect.json").read_text())
+    assert len(full["detections"]) == summary["detected"]
+    assert (tmp_path / "res" / "detect_scan.png").stat().st_size > 0
+    assert "No artists with labels" not in out.stderr
 
 
 def test_detect_bad_model_file_is_one_clear_line(tmp_path):

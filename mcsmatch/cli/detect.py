@@ -11,7 +11,12 @@ With ``--json`` one JSON object with at least the keys ``objects``, ``detected``
 ``--out DIR`` writes ``detect.json`` (every detection and every object in view), the
 precision-recall figure and a figure of the detections on the scan with the most objects in
 view. On a log without simulated objects there is no truth: the detections are counted per
-model (``objects`` and the rates are null). Library: :mod:`mcsmatch.detection`.
+model (``objects`` and the rates are null; ``per_model`` has the same shape as on sim, each
+model's ``{"objects", "detected", "false_positives"}``, with ``objects`` and
+``false_positives`` null and ``detected`` every detection at the threshold), and ``--out``
+writes ``detect.json`` and ``detect_scan.png``, the detections on the scan with the most of
+them (no precision-recall figure: there is no truth to judge them by). Library:
+:mod:`mcsmatch.detection`.
 """
 
 from __future__ import annotations
@@ -106,11 +111,14 @@ def run(args) -> int:
                                   "truth": ev.tracked.truth, "removed": ev.tracked.removed}
     else:
         ev = None
-        per_model: dict[str, int] = {m.name: 0 for m in database}
+        # the same shape as on sim (DetectionEvaluation.summary's per_model): without truth the
+        # objects and false positives are unknown (null), "detected" counts every detection
+        per_model: dict[str, dict] = {m.name: {"objects": None, "detected": 0,
+                                               "false_positives": None} for m in database}
         found = []
         for k, scan in enumerate(scans):
             for d in detect_objects(scan, database, params):
-                per_model[d.model] += 1
+                per_model[d.model]["detected"] += 1
                 found.append({"scan": k * args.every, **d.to_dict()})
         summary = {"log": args.log, "scans": len(scans), "objects": None,
                    "detected": len(found), "false_positives": None, "recall_at_zero_fp": None,
@@ -124,6 +132,8 @@ def run(args) -> int:
                                                        indent=1, default=_jsonable))
         if ev is not None:
             _figures(ev, scans, world, database, params, folder)
+        else:
+            _log_figure(found, scans, args.every, database, params, folder)
     if args.json:
         print(json.dumps(summary, default=_jsonable))
     else:
@@ -146,7 +156,7 @@ def _print(s: dict) -> None:
     if s["objects"] is None:
         print(f"{s['log']}: {s['detected']} detections in {s['scans']} scans at score >= "
               f"{s['threshold']:g} (no ground truth): "
-              + ", ".join(f"{k} {v}" for k, v in s["per_model"].items()))
+              + ", ".join(f"{k} {v['detected']}" for k, v in s["per_model"].items()))
         return
     print(f"{s['log']}: {s['scans']} scans, {s['objects']} objects in view (>= {s['min_beams']} "
           f"beams)")
@@ -202,6 +212,45 @@ def _figures(ev, scans, world, database, params, folder: Path) -> None:
     plot_detections(ax, scan, dets, database, truth=truth, threshold=params.min_score)
     ax.set_title(f"scan {scan.index}: detections (score >= {params.min_score:g} labelled; "
                  "faint: below), true objects dashed")
+    fig.tight_layout()
+    fig.savefig(folder / "detect_scan.png", dpi=120)
+    plt.close(fig)
+
+
+def _log_figure(found: list[dict], scans, every: int, database, params, folder: Path) -> None:
+    """``detect_scan.png`` on a log without truth: the searched scan with the most detections
+    at the threshold (the earliest of a tie; the first scan when none has any), every candidate
+    drawn, those below the threshold faint."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # the CLI draws to files (the library never calls this)
+    import matplotlib.pyplot as plt
+
+    from ..detection import detect_objects, plot_detections
+
+    counts: dict[int, int] = {}
+    for d in found:
+        counts[d["scan"] // every] = counts.get(d["scan"] // every, 0) + 1
+    k = max(counts, key=lambda i: (counts[i], -i)) if counts else 0
+    scan = scans[k]
+    dets = detect_objects(scan, database, params, min_score=-math.inf)
+    fig, ax = plt.subplots(figsize=(8, 6))
+    plot_detections(ax, scan, dets, database, threshold=params.min_score)
+    # the view: the readings within 10 m and every detection at the threshold (a far reading
+    # of a long corridor would shrink the objects to dots)
+    import numpy as np
+
+    pts = scan.points()
+    near = pts[np.hypot(pts[:, 0], pts[:, 1]) <= 10.0]
+    keep = np.array([[d.pose.x, d.pose.y] for d in dets if d.score >= params.min_score])
+    box = np.vstack([near, keep.reshape(-1, 2), [[0.0, 0.0]]])
+    lo, hi = box.min(axis=0) - 0.5, box.max(axis=0) + 0.5
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    n = counts.get(k, 0)
+    ax.set_title(f"scan {scan.index}: {n} detection{'' if n == 1 else 's'} at score >= "
+                 f"{params.min_score:g} (labelled; faint: below), no ground truth; readings "
+                 "within 10 m", fontsize=9)
     fig.tight_layout()
     fig.savefig(folder / "detect_scan.png", dpi=120)
     plt.close(fig)
