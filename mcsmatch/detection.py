@@ -589,6 +589,12 @@ def _face_continues(image: RangeImage, model: ObjectModel, T: Pose2D, end_beam: 
 #: Whether a free side whose beams beside the silhouette go on along the face's line counts
 #: as continued (:func:`_face_runs_on`); a switch for the test that checks the rule matters.
 _RUN_ON_FREE = True
+#: Polish: slide a polygon model left with a conflict by up to a beam spacing (``_polish``;
+#: module switch for the tests, which turn it off to show what it fixes).
+_LONG_SLIDES = True
+#: Run-on: the readings beside a free side must also keep their offset from the face's line
+#: within the band (:func:`_face_runs_on`); a switch for the test.
+_RUN_ON_PARALLEL = True
 
 
 def _face_runs_on(image: RangeImage, model: ObjectModel, T: Pose2D, face_beam: int,
@@ -611,23 +617,70 @@ def _face_runs_on(image: RangeImage, model: ObjectModel, T: Pose2D, face_beam: i
     surface running along the line from a wall behind crossing it: the readings of a wall
     crossing the line at an angle beta lie within the band over ``2 band / tan(beta)`` along
     it, less than 0.2 m for beta above 31 degrees. ``band`` is twice the hit tolerance, as in
-    :func:`_face_continues`. O(C + S + readings beside).
+    :func:`_face_continues`.
+
+    The run also stops where its readings' offsets from the line spread over more than
+    ``band`` (stop 19): a surface going on along the line keeps its offset (the noise and the
+    fitted heading's error move it by a hit tolerance or so), while readings crossing the line
+    drift across it by ``tan(beta)`` per metre along. Without it two surfaces crossing the
+    line one after the other (each within the band for a few centimetres, at 33 and 43
+    degrees) made one 0.96 m "run" beside a true pillar at 5.6 m (seed 9, scan 605), which
+    called its side continued and let tracking remove the same pillar's detection two views
+    later. With it a crossing must be shallower than ``atan(band / min_run)`` (17 degrees for
+    the 6 cm band and 0.2 m) to pass for the surface going on. O(C + S + readings beside).
     """
     line = _face_line(image, model, T, face_beam, face_range)
     if line is None:
         return False
     p, u, normal = line
     along: list[float] = []
+    lo, hi = math.inf, -math.inf
     nb = first
     while 0 <= nb < image.n_beams:
         r = image.surface[nb]
         if np.isfinite(r):
             q = np.array([r * math.cos(image.angles[nb]), r * math.sin(image.angles[nb])])
-            if abs(float((q - p) @ normal)) > band:
+            off = float((q - p) @ normal)
+            if abs(off) > band:
                 break
+            if _RUN_ON_PARALLEL and max(hi, off) - min(lo, off) > band:
+                break  # the readings drift across the line: a surface crossing it
+            lo, hi = min(lo, off), max(hi, off)
             along.append(float((q - p) @ u))
         nb += direction
     return len(along) >= 2 and max(along) - min(along) >= min_run
+
+
+#: Whether a candidate whose outline reaches outside the field of view is dropped
+#: (:func:`_cut_by_fov`); a switch for the test.
+_FOV_CUT = True
+
+
+def _cut_by_fov(image: RangeImage, outline: NDArray[np.float64], T: Pose2D) -> bool:
+    """Whether the model's ``outline`` ``(m, 2)`` (object frame) at pose ``T`` reaches outside
+    the scan's field of view (by more than half a beam past its first or last beam).
+
+    Part of such a candidate is where no beam looks, so the scan shows only the parts inside
+    and cannot tell the object from whatever else puts those parts there: two chair legs at
+    the side of a 180-degree scan were claimed as the near half of a table (seeds 12, 15, 17,
+    20 and 22, the corridor every 5th scan: tables and a chair at 13-17.5 nats beside the
+    robot, the other legs behind the scanner, none with a conflict). The one-part models were
+    already kept off clusters touching the field of view's limit, and the ground truth counts
+    an object whose first or last beam lands on it as not in view
+    (:func:`mcsmatch.simulator.visible_objects`). A scan covering the whole circle cuts
+    nothing. O(m).
+    """
+    a = image.angles
+    if a.size < 2:
+        return False
+    step = float(np.median(np.abs(np.diff(a))))
+    width = float(a.max() - a.min())
+    if width + step >= 2 * math.pi - 1e-9:
+        return False
+    mid = float(a.min()) + 0.5 * width
+    q = T.apply(outline)
+    rel = np.abs(wrap_angle(np.arctan2(q[:, 1], q[:, 0]) - mid))
+    return bool(np.any(rel > 0.5 * width + 0.5 * step))
 
 
 def _far_range(model: ObjectModel, T: Pose2D) -> float:
@@ -681,7 +734,24 @@ def _polish(image: RangeImage, model: ObjectModel, T: Pose2D, ev: ObjectScore,
             params: DetectionParams) -> tuple[Pose2D, ObjectScore]:
     """Coordinate ascent of the score over small moves of the pose (1 and 0.5 cm, 10 and 5
     mrad, in the object's frame): ICP cannot place a face seen head-on along itself, the
-    silhouette's beams can. At most 4 rounds of 6 moves per step size."""
+    silhouette's beams can. At most 4 rounds of 6 moves per step size.
+
+    The score is flat along a face seen head-on and changes in steps where a silhouette edge
+    crosses a beam: a polygon model left with a conflict (its outline overhangs a beam that saw
+    beyond it) or clutter (a reading of its own face left just outside its outline) may need to
+    slide by up to one beam spacing at its range (``d dphi``: 3.2 cm at 3.7 m for 0.5 degree
+    beams) before the beam is explained, every shorter slide scoring a little less (the hits'
+    residuals grow). So while such a pose keeps a conflict or clutter, moves of 2, 3, ...
+    cm along each of the object's axes are tried beside the step's, up to one beam spacing
+    plus 1 cm (at most 6 cm), and the best improving move taken, at either step size (stop 19: seed
+    22 scan 90's pillar stuck 2.1 cm along its face with a conflict at 19.8 nats, its true pose
+    23.9, which let a bin fitted to its face be claimed at 23.9; seed 24 scan 655's the same
+    at 1.7 cm, seed 20 scan 580's at 2.3 cm and 0.03 rad, where 1 cm and 10 mrad moves improved
+    a little round after round and the rounds ran out first; seed 22 scan 145: a true bin at
+    6.5 m left 3 cm along its face with a clutter reading, 9.6 nats and not standing free, so
+    a pillar with a conflict was claimed at 11.6; at its fitted pose the bin scores 15.4).
+    Costs nothing when there is neither; at most 20 scores more per round."""
+    spacing = (float(np.median(np.abs(np.diff(image.angles)))) if image.n_beams > 1 else 0.0)
     for step, turn in ((0.01, 0.01), (0.005, 0.005)):
         for _ in range(4):
             best = None
@@ -693,6 +763,14 @@ def _polish(image: RangeImage, model: ObjectModel, T: Pose2D, ev: ObjectScore,
                 e = score_object(image, model, cand, params)
                 if e.score > (best[1].score if best else ev.score) + 1e-9:
                     best = (cand, e)
+            if _LONG_SLIDES and (ev.conflicts or ev.clutter) and model.polygons:
+                reach = min(6, math.ceil(T.distance * spacing / 0.01) + 1)
+                for m in range(2, reach + 1):
+                    for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+                        cand = T @ Pose2D(dx * m * 0.01, dy * m * 0.01, 0.0)
+                        e = score_object(image, model, cand, params)
+                        if e.score > (best[1].score if best else ev.score) + 1e-9:
+                            best = (cand, e)
             if best is None:
                 break
             T, ev = best
@@ -1066,6 +1144,7 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
             T, ev = _polish(image, by_name[key[0]], T, ev, params)
             best[key] = (T, ev, support)
     round_scores: dict[tuple[int, str], float] = {}
+    outlines = {m.name: m.outline(0.02) for m in models}
     for (name, group), (T, ev, support) in best.items():
         model = by_name[name]
 
@@ -1074,6 +1153,9 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
                 explain.append({"model": name, "group": group, "pose": T, "evidence": ev,
                                 "verdict": reason, "support": support})
 
+        if _FOV_CUT and _cut_by_fov(image, outlines[name], T):
+            why("cut by the field of view")
+            continue
         if not stands_free(ev):
             why("does not stand free")
             continue

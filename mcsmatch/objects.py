@@ -64,6 +64,7 @@ __all__ = [
     "ObjectModel",
     "ModelDatabase",
     "default_database",
+    "model_from_readings",
     "DATABASE_VERSION",
 ]
 
@@ -464,6 +465,125 @@ def _rect(half_x: float, half_y: float) -> NDArray[np.float64]:
 def _legs(half_x: float, half_y: float, r: float) -> NDArray[np.float64]:
     return np.array([[sx * half_x, sy * half_y, r] for sx in (1, -1) for sy in (1, -1)])
 
+
+def model_from_readings(points: ArrayLike, name: str, *, clearance: float = 0.2,
+                        min_depth: float = 0.05, description: str = "") -> ObjectModel:
+    """An object model cut out of a scan: the box that one object's readings outline.
+
+    Issue 11 item 5: models "made from the simulator's object shapes or cut out of a real
+    scan". A 2D laser sees one or two faces of a box-shaped object (a pillar, a bin, a
+    cabinet); seen across a corner, its two faces fix the whole rectangle. The readings (in
+    beam order) are split at the corner, the reading farthest from the chord of the two ends
+    (at least 3 cm from it, with two readings either side); each face's direction is its
+    readings' main axis, and the box's heading their length-weighted mean (the second face
+    turned by a quarter turn, weighted by the inverse variance of each fitted direction).
+    Each face is its readings' fitted line, and each side runs from the other face's line to
+    the face's far end reading plus half the readings' spacing there (the face ends somewhere
+    between its last reading and the next beam; raw extents would also add the range noise on
+    both sides). The model is that rectangle centred on the origin, its x axis along the
+    longer side; symmetry 4 when the sides differ by less than 2 cm (the noise and the
+    sampling of the corner), else 2.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2)
+        One object's readings in beam order (m, any frame: the sensor's), n >= 5, from a scan
+        that sees two of its faces.
+    name : str
+    clearance : float
+        As :class:`ObjectModel` (default 0.2 m, the built-in models').
+    min_depth : float
+        The shorter side must be at least this (m; default 5 cm, three times a SICK's range
+        noise plus the corner's sampling): a model that thin would be claimed on every piece
+        of wall.
+    description : str
+
+    Returns
+    -------
+    ObjectModel
+        One rectangle (4 vertices) in the object's frame; ``description`` gives its sides
+        when none is given.
+
+    Raises
+    ------
+    ModelFormatError
+        Fewer than 5 finite readings; no corner (one face seen: the depth is unknown); the
+        shorter side under ``min_depth``.
+
+    Notes
+    -----
+    O(n). Not a round object: a round model would match every round thing of its size
+    (:func:`default_database`). A side is known to half a beam spacing along its face (1 cm
+    at 2 m for 0.5 degree beams and 45 degrees of incidence, more for a face seen at a
+    grazing angle) plus the noise: cut the model from a view that sees both faces at a
+    moderate angle, at a few metres (``tests/test_objects_cut.py``: within 3 cm).
+
+    Examples
+    --------
+    Two faces seen, 0.4 and 0.3 m to their last readings, 2 cm apart (each side gains the
+    1 cm to where the next beam would have been):
+
+    >>> corner = np.array([[1.0, y] for y in np.linspace(0.4, 0.0, 21)]
+    ...                   + [[x, 0.0] for x in np.linspace(1.0, 1.3, 16)[1:]])
+    >>> m = model_from_readings(corner, "box")
+    >>> [round(float(v), 3) for v in np.ptp(m.polygons[0], axis=0)], m.symmetry
+    ([0.41, 0.31], 2)
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2) if np.size(points) else \
+        np.zeros((0, 2))
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    n = pts.shape[0]
+    if n < 5:
+        raise ModelFormatError(f"{name}: {n} readings to cut a model from; need at least 5")
+    chord = pts[-1] - pts[0]
+    L = float(np.hypot(*chord))
+    off = (np.abs(chord[0] * (pts[:, 1] - pts[0, 1]) - chord[1] * (pts[:, 0] - pts[0, 0]))
+           / max(L, 1e-12))
+    k = int(np.argmax(off))
+    if L < 1e-9 or off[k] < 0.03 or not 2 <= k <= n - 3:
+        raise ModelFormatError(
+            f"{name}: the readings show one face (no corner 3 cm off their chord): cut the "
+            "model from a scan that sees a corner (two faces) of the object")
+
+    def axis(seg: NDArray[np.float64]) -> tuple[float, float]:
+        c = seg - seg.mean(axis=0)
+        w, v = np.linalg.eigh(c.T @ c)
+        d = v[:, int(np.argmax(w))]
+        # weight: the inverse variance of a fitted direction, n L^2 / sigma^2
+        return math.atan2(d[1], d[0]), seg.shape[0] * float(np.sum((seg[-1] - seg[0]) ** 2))
+
+    (t1, w1), (t2, w2) = axis(pts[:k + 1]), axis(pts[k:])
+    # headings modulo a quarter turn, averaged on the circle of 4 theta
+    z = w1 * complex(math.cos(4 * t1), math.sin(4 * t1)) + \
+        w2 * complex(math.cos(4 * t2), math.sin(4 * t2))
+    th = math.atan2(z.imag, z.real) / 4
+    c, s_ = math.cos(th), math.sin(th)
+    q = pts @ np.array([[c, -s_], [s_, c]])            # the readings in the box's axes
+    f1, f2 = q[:k + 1], q[k:]
+    a = int(np.argmax(np.ptp(f1, axis=0)))             # the axis the first face runs along
+    b = 1 - a
+    # each face is its fitted line (the mean offset of its readings: the noise averages out);
+    # each side's length runs from the other face's line to the face's far end reading
+    # plus half a beam spacing along the face: the face's end lies between its last reading
+    # and the next beam, which missed it (the readings' spacing there, median of the last 3)
+    gap1 = float(np.median(np.abs(np.diff(f1[:4, a])))) if f1.shape[0] >= 2 else 0.0
+    gap2 = float(np.median(np.abs(np.diff(f2[-4:, b])))) if f2.shape[0] >= 2 else 0.0
+    size = np.array([abs(float(f1[0, a]) - float(f2[:, a].mean())) + 0.5 * gap1,
+                     abs(float(f2[-1, b]) - float(f1[:, b].mean())) + 0.5 * gap2])
+    if size[1] > size[0]:
+        size = size[::-1]
+    if size[1] < min_depth:
+        raise ModelFormatError(
+            f"{name}: the readings are {size[0]:.2f} m long and {size[1] * 100:.1f} cm deep, "
+            f"under {min_depth * 100:.0f} cm: not a box")
+    hx, hy = 0.5 * float(size[0]), 0.5 * float(size[1])
+    square = abs(size[0] - size[1]) < 0.02
+    if square:
+        hx = hy = 0.5 * (hx + hy)
+    return ObjectModel(name, polygons=(_rect(hx, hy),), symmetry=4 if square else 2,
+                       clearance=clearance,
+                       description=description or f"cut from a scan: {2 * hx:.3f} x "
+                       f"{2 * hy:.3f} m")
 
 def default_database() -> ModelDatabase:
     """The built-in models: a chair, a table, a pillar and a bin (office furniture at 0.2-0.4 m).

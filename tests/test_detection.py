@@ -439,6 +439,91 @@ def test_a_wall_crossing_the_line_of_a_free_side_does_not_make_it_run_on():
         assert math.hypot(found[0].pose.x - 0.8, found[0].pose.y - 2.54) < 0.05
 
 
+@pytest.mark.slow
+def test_two_surfaces_crossing_a_free_sides_line_one_after_the_other_do_not_run_on():
+    # seed 9, scan 605 (the corridor, every 5th scan: the 122nd): beside a true pillar at 5.6 m
+    # the readings within the band of its face's line come from two surfaces crossing that
+    # line one after the other (at about 33 and 43 degrees), 0.96 m apart along it; taken as
+    # one run they called the side continued (and tracking then removed the same pillar's
+    # detection in scan 615). Their offsets drift across the line: not the surface going on
+    from unittest import mock
+
+    from mcsmatch import detection
+
+    world = object_world(seed=9)
+    scan = simulate_run(seed=9, world=world, n_scans=606).scans[605]
+    true = [t for t in visible_objects(world, scan.true_pose, time=scan.timestamp)
+            if t["name"] == "pillar" and abs(t["pose"].x - 5.59) < 0.05
+            and abs(t["pose"].y - 2.26) < 0.05]
+    assert len(true) == 1 and true[0]["beams"] >= 10
+    fitted = Pose2D(5.5794, 2.2622, 0.1109)         # the detector's polished pose there
+    for T in (true[0]["pose"], fitted):
+        ev = score_object(scan, DB["pillar"], T)
+        assert ev.continued_sides == 0 and ev.free_sides == 1 and ev.hits >= 9, ev
+        with mock.patch.object(detection, "_RUN_ON_PARALLEL", False):
+            off = score_object(scan, DB["pillar"], T)
+        assert off.continued_sides == 1 and off.free_sides == 0, off
+
+
+@pytest.mark.slow
+def test_a_pillar_stuck_a_beam_short_slides_to_its_face_and_the_bin_cut_from_it_is_dropped():
+    # seed 22, scan 90: a pillar seen by one face (13 beams at 3.7 m, one side hidden). Its
+    # best candidate was left 2.1 cm along the face with one conflict (19.8 nats; the true pose
+    # 23.9): every 1 cm move scores a little less until the edge crosses the next beam, so the
+    # polish stopped, and a bin fitted to the same face (23.9) beat it by more than the margin
+    # and was claimed. Sliding by up to a beam spacing when a conflict is left reaches it
+    from unittest import mock
+
+    from mcsmatch import detection
+    from mcsmatch.detection import DetectionParams, _polish
+    from mcsmatch.scoring import RangeImage
+
+    world = object_world(seed=22)
+    scan = simulate_run(seed=22, world=world, n_scans=91).scans[90]
+    image, params = RangeImage(scan), DetectionParams()
+    stuck = Pose2D(3.4819, 1.7613, -0.8740)
+    ev = score_object(image, DB["pillar"], stuck)
+    assert ev.conflicts == 1 and ev.score < 20.5
+    T, got = _polish(image, DB["pillar"], stuck, ev, params)
+    assert got.conflicts == 0 and got.score > 23.5
+    assert math.hypot(T.x - 3.4535, T.y - 1.7923) < 0.02   # the true pose
+    with mock.patch.object(detection, "_LONG_SLIDES", False):
+        assert _polish(image, DB["pillar"], stuck, ev, params)[1].score < 20.5
+        before = detect_objects(scan, DB)
+    assert any(d.model == "bin" and d.score > 20 for d in before)
+    after = detect_objects(scan, DB)
+    assert not any(d.model == "bin" and abs(d.pose.x - 3.40) < 0.2 for d in after)
+
+
+def test_two_legs_at_the_side_of_the_field_of_view_are_not_half_a_table():
+    # two chair legs beside the robot, at the 180-degree scan's edge: a table standing with its
+    # other two legs behind the scanner, where no beam looks, explains them without a conflict
+    # (the corridor: tables and a chair at 13-17.5 nats on seeds 12, 15, 17, 20 and 22). A
+    # candidate reaching outside the field of view is not claimed
+    from unittest import mock
+
+    from mcsmatch import detection
+
+    at = Pose2D(-0.26, 1.65, -0.32)
+    legs = DB["table"].primitives(at)[1]
+    seen = legs[legs[:, 0] > 0.05]                   # the legs inside the field of view
+    assert len(seen) == 2
+    world = World(walls=np.zeros((0, 2, 2)), circles=seen, circle_labels=("leg",) * 2)
+    found = []
+    for rng in range(3):
+        scan = render_scan(world, Pose2D(), rng=rng)
+        assert not any(d.model == "table" for d in detect_objects(scan, DB)), rng
+        with mock.patch.object(detection, "_FOV_CUT", False):
+            found += [d for d in detect_objects(scan, DB) if d.model == "table"]
+    assert found and max(d.score for d in found) > 10   # claimed with the rule off
+    # the whole table inside the field of view is still found
+    inside = Pose2D(2.0, 1.2, -0.32)
+    segs, legs = DB["table"].primitives(inside)
+    scan = render_scan(World(walls=segs, circles=legs, circle_labels=("leg",) * 4), Pose2D(),
+                       rng=0)
+    assert [d.model for d in detect_objects(scan, DB)][:1] == ["table"]
+
+
 def _plant_behind_chair(rng):
     # a round plant pot (radius 0.2 m) behind a chair: two of the chair's legs cut the pot's
     # arc into three short clusters (seed 2, every 5th scan, scan 41)
@@ -723,8 +808,20 @@ def _corridor_false_positive_removed(seed, first, k, model, rule):
 @pytest.mark.slow
 def test_tracking_removes_seed_15s_table_whose_place_the_view_before_sees_free():
     # scan 195: a table at 17.5 nats on two legs of other things (the run's highest false
-    # positive, every 5th scan); scan 185 sees through where its other legs would stand
-    _corridor_false_positive_removed(15, 180, 3, "table", "free")
+    # positive, every 5th scan); scan 185 sees through where its other legs would stand.
+    # Since stop 19 the per-scan detector no longer claims it (its other legs stand outside
+    # the field of view, _cut_by_fov; tested above): the tracking rule is tested with that
+    # per-scan rule off, on the false positive it was made against
+    from unittest import mock
+
+    from mcsmatch import detection
+
+    with mock.patch.object(detection, "_FOV_CUT", False):
+        _corridor_false_positive_removed(15, 180, 3, "table", "free")
+    world = object_world(seed=15)
+    scan = simulate_run(seed=15, world=world, n_scans=196).scans[195]
+    assert not any(d.model == "table" and abs(d.pose.x + 0.26) < 0.2
+                   for d in detect_objects(scan, DB))
 
 
 @pytest.mark.slow
