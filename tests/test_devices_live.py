@@ -84,6 +84,23 @@ def _urg(faults=None, seed: int = 0, **kw) -> tuple[HokuyoURGEmulator, PtyServer
     return emu, PtyServer(emu, faults=faults, seed=seed)
 
 
+def _urg_expected(rendered: np.ndarray, params: scip.HokuyoParams, *, dmax_is_far=False):
+    """What the wire carries for rendered ranges (m): masks ``far``, ``error``, ``finite``.
+
+    The device sends whole millimetres (SCIP 2.0 §2.8): a range that rounds above DMAX is "no
+    echo", one that rounds below DMIN an error code. Classifying by the rounded value, not the
+    rendered one, matters at the boundary: 5.6003 m is sent as 5600 mm, a valid reading (a
+    test that called it "far" failed whenever a scene put a beam within 0.5 mm of DMAX).
+    ``dmax_is_far``: a reading of exactly DMAX is no return too (a :class:`Scan`'s valid
+    readings lie in ``[min_range, max_range)``, so a log read back marks it so).
+    """
+    with np.errstate(invalid="ignore"):
+        mm = np.rint(rendered * 1000.0)
+        far = np.isinf(rendered) | (mm >= params.dmax_mm if dmax_is_far else mm > params.dmax_mm)
+        error = np.isnan(rendered) | (~far & (mm < params.dmin_mm))
+    return far, error, ~far & ~error
+
+
 def _urg_match(params: scip.HokuyoParams):
     def match(scan, sent: SentScan) -> bool:
         ms = int(round(scan.device_timestamp * 1000)) % scip.TIMESTAMP_MODULUS
@@ -91,9 +108,8 @@ def _urg_match(params: scip.HokuyoParams):
             return False
         g = sent.rendered[params.amin: params.amax + 1]
         r = scan.ranges
-        far = np.isinf(g) | (g > params.dmax_mm / 1000)
-        fin = ~far & ~np.isnan(g)
-        return bool(np.all(np.isinf(r[far])) and np.all(np.isnan(r[np.isnan(g)]))
+        far, error, fin = _urg_expected(g, params)
+        return bool(np.all(np.isinf(r[far])) and np.all(np.isnan(r[error]))
                     and np.all(np.abs(r[fin] - g[fin]) <= 0.0005 + 1e-9))
     return match
 
@@ -372,12 +388,42 @@ def test_hokuyo_over_tcp_capture(tmp_path):
     def match(s, g: SentScan) -> bool:  # the log keeps mm (%.3f); unknown 0.000, no return max
         rr = np.where(s.no_return_mask, np.inf, np.where(s.unknown_mask, np.nan, s.ranges))
         gg = g.rendered[p.amin: p.amax + 1]
-        far = np.isinf(gg) | (gg >= p.dmax_mm / 1000)
-        fin = ~far & ~np.isnan(gg)
-        return bool(np.all(np.isinf(rr[far])) and np.all(np.isnan(rr[np.isnan(gg)]))
+        far, error, fin = _urg_expected(gg, p, dmax_is_far=True)
+        return bool(np.all(np.isinf(rr[far])) and np.all(np.isnan(rr[error]))
                     and np.all(np.abs(rr[fin] - gg[fin]) <= 0.0005 + 1e-9))
 
     _check_sequence(log.scans, emu.sent, match)
+
+
+def test_hokuyo_readings_at_the_range_limits(tmp_path):
+    """Readings within 0.5 mm of DMAX and DMIN reach the reader and a log as the wire says.
+
+    A reading rendered at 5.6003 m is sent as 5600 mm: valid for the reader, no return once a
+    log is read back (a Scan's valid range is [min, max)); 5.6006 m rounds above DMAX (no echo),
+    0.0196 m to 20 mm (valid), 0.0194 m to 19 mm (an error code). Scenes put such beams at
+    random, so a test classifying by the rendered value failed now and then.
+    """
+    edge = np.array([5.5996, 5.6003, 5.6006, 0.0196, 0.0194, 3.0])
+
+    def source(seq, angles):
+        return np.resize(edge, angles.shape), None
+
+    emu = HokuyoURGEmulator(source, usb=True, params=FAST_URG)
+    with PtyServer(emu) as srv, HokuyoURG(srv.url, timeout=3.0) as urg:
+        params = urg.connect()
+        scan = urg.get_scan()
+    _check_sequence([scan], emu.sent, _urg_match(params))
+    rendered = emu.sent[-1].rendered[params.amin: params.amax + 1]
+    for value, want in zip(edge, (5.6, 5.6, np.inf, 0.02, np.nan, 3.0)):
+        np.testing.assert_array_equal(scan.ranges[rendered == value], want)
+
+    tcp_emu = HokuyoURGEmulator(source, usb=True, params=FAST_URG)
+    with TcpServer(tcp_emu, port=0) as tcp:
+        capture(tcp.url, "hokuyo", tmp_path / "edge.log", scans=2)
+    logged = read_carmen(tmp_path / "edge.log").scans[0]
+    far, _, fin = _urg_expected(rendered, params, dmax_is_far=True)
+    assert far[rendered == 5.5996].all() and fin[rendered == 0.0196].all()  # 5600 mm: max range
+    assert np.array_equal(logged.no_return_mask, far) and np.array_equal(logged.valid_mask, fin)
 
 
 def test_hokuyo_serial_baud_search_and_ss():
