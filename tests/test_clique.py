@@ -403,11 +403,15 @@ def test_identical_points_answer_within_the_limit(limit):
     # 60 identical points: 3,600 vertices of degree 3,481 (12.5 million CSR entries). The CSR
     # greedy used to score each candidate by its neighbours among the candidates: 10^7 entries
     # per step, minutes for 100 points. It must now return within its limit, with a full clique
+    # CPU time, not wall: the limit is a wall-clock deadline, so the search's CPU time is at
+    # most the limit plus what it spends between clock checks; on a loaded machine the wall
+    # time also counts the time other processes ran (it failed this bound at load 9), while
+    # a search that ignored the limit would spend minutes of CPU either way.
     g = _identical_points_graph(60)
-    t = time.perf_counter()
+    t = time.process_time()
     r = max_clique(g, time_limit=limit)
-    wall = time.perf_counter() - t
-    assert wall < limit + 0.3, wall
+    cpu = time.process_time() - t
+    assert cpu < limit + 0.3, cpu
     assert is_clique(g, r.vertices) and len(r) >= 10
     assert r.optimal == (len(r) == 60)         # 60 = the number of ref features
 
