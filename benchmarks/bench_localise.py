@@ -42,7 +42,7 @@ import pytest
 
 import mcsmatch.matching.single as single_mod
 import mcsmatch.scoring as scoring_mod
-from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser, query_paths
+from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser, query_tasks
 from mcsmatch.matching.base import AcceptanceParams
 from mcsmatch.scoring import RangeImage
 
@@ -70,15 +70,10 @@ def _setup(log: str):
     scans = load_scans(str(path))
     gmap = GlobalMap.from_scans(scans, every=10)
     params = LocaliseParams()
-    near = query_paths(scans, gmap, params.history, max_scans=params.history_scans)
-    far = [f for _, f in query_paths(scans, gmap, params.far_history,
-                                     max_scans=params.far_history_scans)]
-    tasks = [(q, h, f) for (q, h), f in zip(near, far, strict=True)][::QUERY_STEP]
+    tasks = query_tasks(scans, gmap, params)[::QUERY_STEP]
     loc = Localiser(gmap, "single", params)
     for q, history, f in tasks:  # features and the earlier scans' candidates, as evaluated
-        for h, _ in history:
-            loc._raw_cached(loc.features(h))
-        loc.localise(q, history, f)
+        loc.localise_along(q, history, f)
     return gmap, loc, tasks
 
 

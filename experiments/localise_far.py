@@ -26,20 +26,21 @@ import json
 import sys
 from pathlib import Path
 
+from mcsmatch.cli._common import load_scans
+from mcsmatch.localisation import (
+    GlobalMap,
+    LocaliseParams,
+    Localiser,
+    distinct_candidates,
+    path_pieces,
+    query_paths,
+    recent_path,
+)
+from mcsmatch.pose import pose_error
+from mcsmatch.scoring import RangeImage
+
 
 def collect(log: str, every: int, far: float, far_scans: int, keep: int) -> list[dict]:
-    from mcsmatch.cli._common import load_scans
-    from mcsmatch.localisation import (
-        GlobalMap,
-        LocaliseParams,
-        Localiser,
-        _far,
-        query_paths,
-        recent_path,
-    )
-    from mcsmatch.pose import pose_error
-    from mcsmatch.scoring import RangeImage
-
     scans = load_scans(log)
     gmap = GlobalMap.from_scans(scans, every=every)
     p = LocaliseParams()
@@ -59,12 +60,7 @@ def collect(log: str, every: int, far: float, far_scans: int, keep: int) -> list
         cands, _ = loc.candidates(feats, history=[(loc.features(h), T) for h, T in path])
         img = RangeImage(q)
         pts = feats.oriented.scan_points
-        kept = []
-        for c in cands:
-            if all(_far(c.T_world_query, k.T_world_query) for k in kept):
-                kept.append(c)
-            if len(kept) >= keep:
-                break
+        kept = distinct_candidates(cands, keep)
         rows = []
         chains = loc.chain_fits([c.T_world_query for c in kept], longp)
         chains_near = loc.chain_fits([c.T_world_query for c in kept], path)
@@ -127,17 +123,6 @@ def figure(log: str, index: int, path_png: str, every: int = 10) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from mcsmatch.cli._common import load_scans
-    from mcsmatch.localisation import (
-        GlobalMap,
-        LocaliseParams,
-        Localiser,
-        _far,
-        path_pieces,
-        recent_path,
-    )
-    from mcsmatch.pose import pose_error
-
     scans = load_scans(log)
     gmap = GlobalMap.from_scans(scans, every=every)
     in_map = {pl.scan_index for pl in gmap.places}
@@ -152,11 +137,8 @@ def figure(log: str, index: int, path_png: str, every: int = 10) -> None:
     loc = Localiser(gmap, "single", p)
     cands, _ = loc.candidates(loc.features(scans[i]),
                               history=[(loc.features(h), T) for h, T in path])
-    kept = []
-    for c in cands:
-        if all(_far(c.T_world_query, k.T_world_query) for k in kept):
-            kept.append(c)
-    cont = [c for c in kept[:p.far_candidates] if c.fit >= p.path_scored_ratio * kept[0].fit]
+    kept = distinct_candidates(cands, p.far_candidates)
+    cont = [c for c in kept if c.fit >= p.path_scored_ratio * kept[0].fit]
     chains = loc.chain_fits([c.T_world_query for c in cont], far)
     order = sorted(range(len(cont)), key=lambda k: -chains[k][0])[:2]
     groups = path_pieces(far, p.far_segment)  # the pieces chain_fits fitted

@@ -107,7 +107,7 @@ def _timers(acc: dict[str, float]):
 
 def main(argv: list[str] | None = None) -> int:
     from mcsmatch.cli._common import load_scans
-    from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser, query_paths
+    from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser, query_tasks
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("log")
@@ -119,10 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     scans = load_scans(str(DATA / f"{args.log}-corrected.log.gz"))
     gmap = GlobalMap.from_scans(scans, every=10)
     params = LocaliseParams()
-    near = query_paths(scans, gmap, params.history, max_scans=params.history_scans)
-    far = [f for _, f in query_paths(scans, gmap, params.far_history,
-                                     max_scans=params.far_history_scans)]
-    tasks = [(q, h, f) for (q, h), f in zip(near, far, strict=True)][::args.step]
+    tasks = query_tasks(scans, gmap, params)[::args.step]
     loc = Localiser(gmap, "single", params)
     loc.localise(tasks[0][0])  # one-time imports and rasters, untimed
     rows = []

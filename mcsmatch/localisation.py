@@ -68,7 +68,8 @@ logger = logging.getLogger(__name__)
 __all__ = ["MapPlace", "GlobalMap", "LocaliseParams", "CandidatePose", "Localisation", "Localiser",
            "concatenate_features", "evaluate_localisation", "LOCALISE_MATCHERS",
            "plot_success_vs_distance", "plot_localisation_map", "mask_scan", "recent_path",
-           "likelihood_fit", "query_paths", "path_pieces", "icp_refine"]
+           "likelihood_fit", "query_paths", "query_tasks", "distinct_candidates", "path_pieces",
+           "icp_refine"]
 
 #: The matchers the localiser knows how to drive.
 LOCALISE_MATCHERS = ("single", "mcs", "triad")
@@ -970,6 +971,16 @@ class Localiser:
                             time.perf_counter() - t0, single, fit, time.process_time() - c0,
                             rival_fit, far_fit, far_rival)
 
+    def localise_along(self, query: Scan, history: Sequence[tuple[Scan, Pose2D]] = (),
+                       far: Sequence[tuple[Scan, Pose2D]] = ()) -> Localisation:
+        """:meth:`localise` as a robot driving along its path calls it: the features and
+        candidates of the earlier scans of ``history`` are what their own steps computed
+        (cached, and computed first when missing, outside the timed localisation), then the
+        query is localised (:func:`query_tasks` gives the arguments)."""
+        for h, _ in history:
+            self._raw_cached(self.features(h))
+        return self.localise(query, history, far)
+
     def _judge_far(self, query: Scan, feats: FeatureSet, cands: list[CandidatePose],
                    far: Sequence[tuple[Scan, Pose2D]], name: str, t0: float, c0: float
                    ) -> Localisation:
@@ -992,12 +1003,7 @@ class Localiser:
         from .scoring import RangeImage
 
         p = self.params
-        kept: list[CandidatePose] = []
-        for c in cands:
-            if all(_far(c.T_world_query, k.T_world_query) for k in kept):
-                kept.append(c)
-            if len(kept) >= p.far_candidates:
-                break
+        kept = distinct_candidates(cands, p.far_candidates)
         cont = [c for c in kept if c.fit >= p.path_scored_ratio * kept[0].fit]
         chains = self.chain_fits([c.T_world_query for c in cont], far)
         order = sorted(range(len(cont)), key=lambda i: -np.nan_to_num(chains[i][0], nan=-1.0))
@@ -1359,6 +1365,39 @@ def query_paths(scans: Sequence[Scan], gmap: GlobalMap, metres: float, *, max_sc
             for i, s in enumerate(scans) if key(i) not in in_map and s.true_pose is not None]
 
 
+def query_tasks(scans: Sequence[Scan], gmap: GlobalMap, params: LocaliseParams | None = None
+                ) -> list[tuple[Scan, list[tuple[Scan, Pose2D]], list[tuple[Scan, Pose2D]]]]:
+    """The queries of a run against a map built from it, each with its recent path
+    (:attr:`LocaliseParams.history`) and its longer path (:attr:`LocaliseParams.far_history`;
+    empty when ``history`` is 0 or ``far_history`` does not reach further): the arguments of
+    :meth:`Localiser.localise_along`, in the order of :func:`evaluate_localisation`
+    (:func:`query_paths`). O(scans * path).
+    """
+    params = params or LocaliseParams()
+    near = query_paths(scans, gmap, params.history, max_scans=params.history_scans)
+    if params.history > 0 and params.far_history > params.history:
+        far = [f for _, f in query_paths(scans, gmap, params.far_history,
+                                         max_scans=params.far_history_scans)]
+    else:
+        far = [[] for _ in near]
+    return [(q, h, f) for (q, h), f in zip(near, far, strict=True)]
+
+
+def distinct_candidates(cands: Sequence[CandidatePose], n: int | None = None
+                        ) -> list[CandidatePose]:
+    """The candidates more than 1 m or 0.2 rad from every better one (in the given order, best
+    first), at most ``n`` of them (``None``: all): the contenders of
+    :meth:`Localiser._judge_far`. O(len(cands) * n).
+    """
+    kept: list[CandidatePose] = []
+    for c in cands:
+        if n is not None and len(kept) >= n:
+            break
+        if all(_far(c.T_world_query, k.T_world_query) for k in kept):
+            kept.append(c)
+    return kept
+
+
 def _cached(cache: dict[tuple[int, ...], tuple[tuple, Any]], objs: tuple,
             fn: Callable[..., Any], size: int = 64) -> Any:
     """``fn(*objs)``, remembered for the last ``size`` tuples of objects, by identity (the
@@ -1422,10 +1461,7 @@ def _localise_chunk(task: tuple[GlobalMap, str, LocaliseParams,
         _WARMED.add(name)
     out = []
     for q, history, far in queries:
-        # what the earlier scans' own steps computed (cached within a chunk), not timed
-        for h, _ in history:
-            loc._raw_cached(loc.features(h))
-        out.append(loc.localise(q, history, far))
+        out.append(loc.localise_along(q, history, far))
     return out
 
 
@@ -1463,7 +1499,8 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
         orebro, where every query is the scan alone). A record per query: scan
         index, the earlier scans that joined it (``path_scans``), distance to the nearest map
         place, accepted, correct, errors, ms, fit, rival fit, reason, the scans of the longer
-        path (``far_scans``) and the fits over it (``far_fit``, ``far_rival_fit``).
+        path (``far_scans``), the fits over it (``far_fit``, ``far_rival_fit``), the answer's
+        ``pose`` and the corrected one (``true_pose``; x, y in m, theta in rad).
     """
     from .pose import pose_error
 
@@ -1474,13 +1511,7 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
                            "results": [], "records": {}}
     from .evaluation.run import run_tasks
 
-    near = query_paths(scans, gmap, params.history, max_scans=params.history_scans)
-    if params.history > 0 and params.far_history > params.history:
-        far_paths = [f for _, f in query_paths(scans, gmap, params.far_history,
-                                               max_scans=params.far_history_scans)]
-    else:
-        far_paths = [[] for _ in near]
-    tasks = [(q, h, f) for (q, h), f in zip(near, far_paths, strict=True)]
+    tasks = query_tasks(scans, gmap, params)
     queries = [q for q, *_ in tasks]
     size = max(16, math.ceil(len(queries) / (4 * max(jobs, 1))))
     chunks = [tasks[i:i + size] for i in range(0, len(tasks), size)]
@@ -1512,7 +1543,8 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
                                    "far_rival_fit": (None if math.isnan(res.far_rival_fit)
                                                      else res.far_rival_fit),
                                    "correct": False, "error_m": None, "error_rad": None,
-                                   "pose": None}
+                                   "pose": None,
+                                   "true_pose": list(q.true_pose.as_xytheta())}
             if res.T_world_query is not None:
                 d, a = pose_error(res.T_world_query, q.true_pose)
                 rec.update(error_m=d, error_rad=a, pose=list(res.T_world_query.as_xytheta()),
@@ -1583,23 +1615,34 @@ def plot_success_vs_distance(out: dict[str, Any], ax, *, bins: Sequence[float] =
 
 
 def plot_localisation_map(out: dict[str, Any], gmap: GlobalMap, matcher: str, ax) -> None:
-    """The map's readings (grey), its places (black), and each query's answer for a matcher:
-    correct (green dot) or wrong (red cross), at the estimated pose; the queries not localised
-    are counted in the title."""
+    """The map's readings (grey), its places (black), and every query of a matcher: correct
+    (green dot, at the estimate), wrong (red cross at the estimate, joined by a red line to a
+    red ring at the corrected pose) and not localised (open grey-blue square at the corrected
+    pose, where the robot really was). Every query the title counts is drawn; a record without
+    ``true_pose`` (written before it was recorded) draws only its estimate.
+    """
     pts = gmap.world.oriented.scan_points if gmap.world.oriented is not None else np.zeros((0, 2))
     ax.plot(pts[::3, 0], pts[::3, 1], ",", color="0.6")
     ax.plot(gmap.positions[:, 0], gmap.positions[:, 1], "k.", ms=3, label="map places")
     recs = out["records"][matcher]
     good = np.array([r["pose"][:2] for r in recs if r["correct"]]).reshape(-1, 2)
     bad = [r for r in recs if r["accepted"] and not r["correct"]]
+    none = [r for r in recs if not r["accepted"]]
     ax.plot(good[:, 0], good[:, 1], ".", color="tab:green", ms=4,
             label=f"correct ({len(good)})")
+    lost = np.array([r["true_pose"][:2] for r in none if r.get("true_pose")]).reshape(-1, 2)
+    ax.plot(lost[:, 0], lost[:, 1], "s", mfc="none", mec="tab:blue", ms=5, mew=1.2,
+            label=f"not localised ({len(none)}), at the truth")
     for r in bad:
-        ax.plot(r["pose"][0], r["pose"][1], "x", color="tab:red", ms=6)
+        if r.get("true_pose"):
+            ax.plot([r["pose"][0], r["true_pose"][0]], [r["pose"][1], r["true_pose"][1]], "-",
+                    color="tab:red", lw=0.9)
+            ax.plot(r["true_pose"][0], r["true_pose"][1], "o", mfc="none", mec="tab:red", ms=6)
+        ax.plot(r["pose"][0], r["pose"][1], "x", color="tab:red", ms=7, mew=1.5)
     if bad:
-        ax.plot([], [], "x", color="tab:red", label=f"wrong ({len(bad)})")
-    n_none = sum(not r["accepted"] for r in recs)
-    ax.set_title(f"{matcher}: {len(good)} correct, {len(bad)} wrong, {n_none} not localised "
+        ax.plot([], [], "x-", color="tab:red", lw=0.9,
+                label=f"wrong ({len(bad)}): estimate, line to the truth (ring)")
+    ax.set_title(f"{matcher}: {len(good)} correct, {len(bad)} wrong, {len(none)} not localised "
                  f"of {len(recs)}")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")

@@ -163,6 +163,31 @@ def test_success_vs_distance_writes_the_queries_per_bin():
     assert y[0] == 0.5 and y[1] == 1.0 and np.isnan(y[2]) and y[3] == 0.0
 
 
+def test_map_figure_draws_every_query_it_counts(sim_map):
+    """The not-localised queries are drawn at their true pose, each wrong estimate is joined to
+    its truth (a new user's review: the title counted them, the figure did not show them)."""
+    from matplotlib.figure import Figure
+
+    from mcsmatch.localisation import plot_localisation_map
+
+    def rec(pose, truth, accepted, correct):
+        return {"pose": pose, "true_pose": truth, "accepted": accepted, "correct": correct}
+
+    recs = [rec([1.0, 2.0, 0.0], [1.1, 2.0, 0.0], True, True),
+            rec([5.0, 5.0, 0.0], [9.0, 7.0, 0.1], True, False),  # wrong
+            rec([3.0, 3.0, 0.0], [4.0, -1.0, 0.0], False, False),  # rejected
+            rec(None, [6.0, -2.0, 0.0], False, False)]  # no candidate at all
+    ax = Figure().subplots()
+    plot_localisation_map({"records": {"single": recs}}, sim_map, "single", ax)
+    assert ax.get_title() == "single: 1 correct, 1 wrong, 2 not localised of 4"
+    drawn = {(tuple(ln.get_xdata()), tuple(ln.get_ydata())) for ln in ax.get_lines()}
+    assert ((4.0, 6.0), (-1.0, -2.0)) in drawn  # both not localised, at the truth
+    assert ((5.0, 9.0), (5.0, 7.0)) in drawn  # the wrong estimate joined to its truth
+    assert ((9.0,), (7.0,)) in drawn and ((5.0,), (5.0,)) in drawn
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any(t.startswith("not localised (2)") for t in labels)
+
+
 @pytest.mark.slow
 def test_views_are_the_map_scans_with_most_evidence():
     """ACES scan 93, 0.1 m from map place 9 (scan 90): scored at its true pose, the answer must

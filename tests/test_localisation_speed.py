@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import test_single_speed as _single_speed
 
 import mcsmatch.localisation as loc_mod
 import mcsmatch.matching.single as single_mod
@@ -32,6 +33,9 @@ from mcsmatch.localisation import (
 )
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "datasets" / "carmen"
+#: the fixture running a test with the numpy raster cells and with the compiled ones
+#: (``_raster.c``), the one of the matcher's look-ups
+kernel = _single_speed.kernel
 
 
 # --- the replaced code (verbatim but for the names) ---------------------------------------------
@@ -130,16 +134,6 @@ def sim():
 
     run = simulate_run(seed=3, n_scans=120)
     return run, GlobalMap.from_scans(run.scans, every=8)
-
-
-@pytest.fixture(params=["numpy", "compiled"])
-def kernel(request, monkeypatch):
-    """Run a test with the numpy raster cells and with the compiled ones (``_raster.c``)."""
-    if request.param == "numpy":
-        monkeypatch.setattr(single_mod, "_native", None)
-    elif single_mod._native is None:
-        pytest.skip("mcsmatch.matching._raster is not built (no C compiler at install)")
-    return request.param
 
 
 def _poses(gmap, truth, rng, n=300):
@@ -315,7 +309,7 @@ def test_real_csail_queries_on_the_longer_path_are_unchanged(monkeypatch):
     """Real CSAIL queries (judged on the 48 m path), new code against the replaced code:
     every field of every answer but the times."""
     from mcsmatch.cli._common import load_scans
-    from mcsmatch.localisation import query_paths
+    from mcsmatch.localisation import query_tasks
 
     path = DATA / "csail-corrected.log.gz"
     if not path.exists():
@@ -323,20 +317,15 @@ def test_real_csail_queries_on_the_longer_path_are_unchanged(monkeypatch):
     scans = load_scans(str(path))
     gmap = GlobalMap.from_scans(scans, every=10)
     params = LocaliseParams()
-    near = query_paths(scans, gmap, params.history, max_scans=params.history_scans)
-    far = [f for _, f in query_paths(scans, gmap, params.far_history,
-                                     max_scans=params.far_history_scans)]
     # queries 376, 377 and 259 (the far path's tests) and a few spread over the run
     want = {376, 377, 259, 42, 151, 603, 1001}
-    tasks = [(q, h, f) for (q, h), f in zip(near, far, strict=True) if q.index in want]
+    tasks = [t for t in query_tasks(scans, gmap, params) if t[0].index in want]
 
     def run_all():
         loc = Localiser(gmap, "single", params)
         out = []
         for q, h, f in tasks:
-            for s, _ in h:
-                loc._raw_cached(loc.features(s))
-            r = loc.localise(q, h, f)
+            r = loc.localise_along(q, h, f)
             out.append(tuple(None if isinstance(v, float) and math.isnan(v) else v for v in (
                 r.accepted, r.T_world_query.as_xytheta(), r.place, r.n_matched, r.score,
                 r.reason, r.fit, r.rival_fit, r.far_fit, r.far_rival_fit,

@@ -92,15 +92,9 @@ static inline __attribute__((always_inline)) int64_t cell_of(const Job *j, Py_ss
     return clip_cell(fx, j->n0) * (j->n1 + 2) + clip_cell(fy, j->n1);
 }
 
-/* parses the common arguments; on success the four input buffers are held in b[0..3] */
-static int parse_job(PyObject *args, Job *j, Py_buffer b[4], PyObject **o_extra,
-                     PyObject **o_out)
+/* holds the four input buffers in b[0..3] and fills j; on failure releases what it held */
+static int job_from(PyObject *o[4], long long n0, long long n1, Job *j, Py_buffer b[4])
 {
-    PyObject *o[4];
-    long long n0, n1;
-    if (!PyArg_ParseTuple(args, "OOOOdddLLO|O", &o[0], &o[1], &o[2], &o[3], &j->lo0, &j->lo1,
-                          &j->res, &n0, &n1, o_extra, o_out))
-        return -1;
     static const char *names[4] = {"pts", "poses", "cs", "sn"};
     int nb = 0;
     for (; nb < 4; nb++)
@@ -126,6 +120,18 @@ fail:
     return -1;
 }
 
+/* parses the common arguments; on success the four input buffers are held in b[0..3] */
+static int parse_job(PyObject *args, Job *j, Py_buffer b[4], PyObject **o_extra,
+                     PyObject **o_out)
+{
+    PyObject *o[4];
+    long long n0, n1;
+    if (!PyArg_ParseTuple(args, "OOOOdddLLO|O", &o[0], &o[1], &o[2], &o[3], &j->lo0, &j->lo1,
+                          &j->res, &n0, &n1, o_extra, o_out))
+        return -1;
+    return job_from(o, n0, n1, j, b);
+}
+
 static void release(Py_buffer b[4])
 {
     for (int i = 0; i < 4; i++)
@@ -139,21 +145,28 @@ HOT static void loop_cells(const Job *j, int64_t *out)
             out[h * j->K + k] = cell_of(j, h, k);
 }
 
-HOT static void loop_count(const Job *j, const uint8_t *mask, int64_t *out)
+/* the loops behind count and gather_f32, over a padded raster of values into out */
+typedef void (*RasterLoop)(const Job *j, const void *values, void *out);
+
+HOT static void loop_count(const Job *j, const void *values, void *out)
 {
+    const uint8_t *mask = values;
+    int64_t *o = out;
     for (Py_ssize_t h = 0; h < j->H; h++) {
         int64_t n = 0;
         for (Py_ssize_t k = 0; k < j->K; k++)
             n += mask[cell_of(j, h, k)] != 0;
-        out[h] = n;
+        o[h] = n;
     }
 }
 
-HOT static void loop_gather_f32(const Job *j, const float *values, float *out)
+HOT static void loop_gather_f32(const Job *j, const void *values, void *out)
 {
+    const float *v = values;
+    float *o = out;
     for (Py_ssize_t h = 0; h < j->H; h++)
         for (Py_ssize_t k = 0; k < j->K; k++)
-            out[h * j->K + k] = values[cell_of(j, h, k)];
+            o[h * j->K + k] = v[cell_of(j, h, k)];
 }
 
 static PyObject *py_cells(PyObject *self, PyObject *args)
@@ -183,85 +196,58 @@ static PyObject *py_cells(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
-static PyObject *py_count(PyObject *self, PyObject *args)
-{
-    Job j;
-    Py_buffer b[4], bm, bo;
-    PyObject *o_mask = NULL, *o_out = NULL;
-    (void)self;
-    if (parse_job(args, &j, b, &o_mask, &o_out) < 0)
-        return NULL;
-    if (o_out == NULL) {
-        PyErr_SetString(PyExc_TypeError, "count: needs mask and out");
-        release(b);
-        return NULL;
-    }
-    if (get_buffer(o_mask, &bm, 1, 0, "mask") < 0) {
-        release(b);
-        return NULL;
-    }
-    if (get_buffer(o_out, &bo, 8, 1, "out") < 0) {
-        PyBuffer_Release(&bm);
-        release(b);
-        return NULL;
-    }
-    if (bo.len != 8 * j.H || bm.len != (j.n0 + 2) * (j.n1 + 2)) {
-        PyErr_SetString(PyExc_ValueError, "count: mask must be the padded raster, out H int64");
-        PyBuffer_Release(&bo);
-        PyBuffer_Release(&bm);
-        release(b);
-        return NULL;
-    }
-    const uint8_t *mask = bm.buf;
-    int64_t *out = bo.buf;
-    Py_BEGIN_ALLOW_THREADS
-    loop_count(&j, mask, out);
-    Py_END_ALLOW_THREADS
-    PyBuffer_Release(&bo);
-    PyBuffer_Release(&bm);
-    release(b);
-    Py_RETURN_NONE;
-}
-
-static PyObject *py_gather_f32(PyObject *self, PyObject *args)
+/* count and gather_f32: the common arguments, then a padded raster of `item`-byte values
+ * and an output of `out_item`-byte values, `per_point` ? H * K : H of them, and `loop` over
+ * them with the GIL released */
+static PyObject *raster_call(PyObject *args, const char *fn, Py_ssize_t item,
+                             Py_ssize_t out_item, int per_point, RasterLoop loop)
 {
     Job j;
     Py_buffer b[4], bv, bo;
     PyObject *o_values = NULL, *o_out = NULL;
-    (void)self;
     if (parse_job(args, &j, b, &o_values, &o_out) < 0)
         return NULL;
     if (o_out == NULL) {
-        PyErr_SetString(PyExc_TypeError, "gather_f32: needs values and out");
+        PyErr_Format(PyExc_TypeError, "%s: needs a raster and out", fn);
         release(b);
         return NULL;
     }
-    if (get_buffer(o_values, &bv, 4, 0, "values") < 0) {
+    if (get_buffer(o_values, &bv, item, 0, "raster") < 0) {
         release(b);
         return NULL;
     }
-    if (get_buffer(o_out, &bo, 4, 1, "out") < 0) {
-        PyBuffer_Release(&bv);
-        release(b);
-        return NULL;
+    PyObject *res = NULL;
+    if (get_buffer(o_out, &bo, out_item, 1, "out") < 0)
+        goto no_out;
+    if (bo.len != out_item * j.H * (per_point ? j.K : 1)
+        || bv.len != item * (j.n0 + 2) * (j.n1 + 2)) {
+        PyErr_Format(PyExc_ValueError, "%s: the raster must be the padded one, out %s values",
+                     fn, per_point ? "H * K" : "H");
+        goto done;
     }
-    if (bo.len != 4 * j.H * j.K || bv.len != 4 * (j.n0 + 2) * (j.n1 + 2)) {
-        PyErr_SetString(PyExc_ValueError,
-                        "gather_f32: values must be the padded raster, out H * K float32");
-        PyBuffer_Release(&bo);
-        PyBuffer_Release(&bv);
-        release(b);
-        return NULL;
-    }
-    const float *values = bv.buf;
-    float *out = bo.buf;
     Py_BEGIN_ALLOW_THREADS
-    loop_gather_f32(&j, values, out);
+    loop(&j, bv.buf, bo.buf);
     Py_END_ALLOW_THREADS
+    Py_INCREF(Py_None);
+    res = Py_None;
+done:
     PyBuffer_Release(&bo);
+no_out:
     PyBuffer_Release(&bv);
     release(b);
-    Py_RETURN_NONE;
+    return res;
+}
+
+static PyObject *py_count(PyObject *self, PyObject *args)
+{
+    (void)self; /* out[h]: readings of pose h whose cell is nonzero in the uint8 mask */
+    return raster_call(args, "count", 1, 8, 0, loop_count);
+}
+
+static PyObject *py_gather_f32(PyObject *self, PyObject *args)
+{
+    (void)self; /* out[h, k]: the float32 value of the cell of reading k moved by pose h */
+    return raster_call(args, "gather_f32", 4, 4, 1, loop_gather_f32);
 }
 
 HOT static void loop_icp_sums(const Job *j, const float *dist, const int32_t *near,
@@ -269,8 +255,11 @@ HOT static void loop_icp_sums(const Job *j, const float *dist, const int32_t *ne
                               int32_t *pair, double *out)
 {
     for (Py_ssize_t h = 0; h < j->H; h++) {
-        /* pair[k]: the paired map reading, or -1; w = 1 or 0, exactly as the fallback's */
-        double wsum = 0.0, sx = 0.0, sy = 0.0, qx = 0.0, qy = 0.0;
+        /* pair[k]: the paired map reading, or -1; w = 1 or 0, exactly as the fallback's.
+         * Every sum starts at -0.0, the exact identity of IEEE addition (-0.0 + x == x for
+         * every x, -0.0 and +0.0 included), so each is its first term's bits, then the same
+         * sums in order: numpy's cumulative sums, term for term */
+        double wsum = -0.0, sx = -0.0, sy = -0.0, qx = -0.0, qy = -0.0;
         for (Py_ssize_t k = 0; k < j->K; k++) {
             int64_t c = cell_of(j, h, k);
             int32_t m = near[c];
@@ -279,38 +268,23 @@ HOT static void loop_icp_sums(const Job *j, const float *dist, const int32_t *ne
             pair[k] = ok ? m : -1;
             double w = ok ? 1.0 : 0.0;
             int32_t mm = ok ? m : 0;
-            if (k == 0) {
-                wsum = w;
-                sx = w * mx[mm];
-                sy = w * my[mm];
-                qx = w * j->pts[0];
-                qy = w * j->pts[1];
-            } else {
-                wsum += w;
-                sx += w * mx[mm];
-                sy += w * my[mm];
-                qx += w * j->pts[2 * k];
-                qy += w * j->pts[2 * k + 1];
-            }
+            wsum += w;
+            sx += w * mx[mm];
+            sy += w * my[mm];
+            qx += w * j->pts[2 * k];
+            qy += w * j->pts[2 * k + 1];
         }
         double safe = wsum > 1.0 ? wsum : 1.0;
         double pcx = sx / safe, pcy = sy / safe, qcx = qx / safe, qcy = qy / safe;
-        double dot = 0.0, cross = 0.0;
+        double dot = -0.0, cross = -0.0;
         for (Py_ssize_t k = 0; k < j->K; k++) {
             int32_t m = pair[k];
             double w = m >= 0 ? 1.0 : 0.0;
             int32_t mm = m >= 0 ? m : 0;
             double dp0 = mx[mm] - pcx, dp1 = my[mm] - pcy;
             double dq0 = j->pts[2 * k] - qcx, dq1 = j->pts[2 * k + 1] - qcy;
-            double a = w * (dq0 * dp0 + dq1 * dp1);
-            double b = w * (dq0 * dp1 - dq1 * dp0);
-            if (k == 0) {
-                dot = a;
-                cross = b;
-            } else {
-                dot += a;
-                cross += b;
-            }
+            dot += w * (dq0 * dp0 + dq1 * dp1);
+            cross += w * (dq0 * dp1 - dq1 * dp0);
         }
         double *o = out + 7 * h;
         o[0] = wsum;
@@ -326,7 +300,7 @@ HOT static void loop_icp_sums(const Job *j, const float *dist, const int32_t *ne
 static PyObject *py_icp_sums(PyObject *self, PyObject *args)
 {
     Job j;
-    Py_buffer b[4], bd, bn, bx, by, bo;
+    Py_buffer b[4];
     PyObject *o[4], *o_dist, *o_near, *o_mx, *o_my, *o_out;
     long long n0, n1;
     float gate;
@@ -334,44 +308,21 @@ static PyObject *py_icp_sums(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "OOOOdddLLOOOOfO", &o[0], &o[1], &o[2], &o[3], &j.lo0, &j.lo1,
                           &j.res, &n0, &n1, &o_dist, &o_near, &o_mx, &o_my, &gate, &o_out))
         return NULL;
-    static const char *names[4] = {"pts", "poses", "cs", "sn"};
-    int nb = 0;
-    for (; nb < 4; nb++)
-        if (get_buffer(o[nb], &b[nb], 8, 0, names[nb]) < 0) {
-            while (nb-- > 0)
-                PyBuffer_Release(&b[nb]);
-            return NULL;
-        }
-    j.pts = b[0].buf;
-    j.poses = b[1].buf;
-    j.cs = b[2].buf;
-    j.sn = b[3].buf;
-    j.K = b[0].len / 16;
-    j.H = b[1].len / 24;
-    j.n0 = n0;
-    j.n1 = n1;
+    if (job_from(o, n0, n1, &j, b) < 0)
+        return NULL;
+    /* the extra buffers: dist, near, map_x, map_y (read) and out (written) */
+    PyObject *ox[5] = {o_dist, o_near, o_mx, o_my, o_out};
+    static const char *xnames[5] = {"dist", "near", "map_x", "map_y", "out"};
+    static const Py_ssize_t xitem[5] = {4, 4, 8, 8, 8};
+    Py_buffer x[5];
     int held = 0; /* extra buffers acquired so far */
     PyObject *res = NULL;
-    if (get_buffer(o_dist, &bd, 4, 0, "dist") < 0)
-        goto done;
-    held = 1;
-    if (get_buffer(o_near, &bn, 4, 0, "near") < 0)
-        goto done;
-    held = 2;
-    if (get_buffer(o_mx, &bx, 8, 0, "map_x") < 0)
-        goto done;
-    held = 3;
-    if (get_buffer(o_my, &by, 8, 0, "map_y") < 0)
-        goto done;
-    held = 4;
-    if (get_buffer(o_out, &bo, 8, 1, "out") < 0)
-        goto done;
-    held = 5;
+    for (; held < 5; held++)
+        if (get_buffer(ox[held], &x[held], xitem[held], held == 4, xnames[held]) < 0)
+            goto done;
     Py_ssize_t cells = (Py_ssize_t)((n0 + 2) * (n1 + 2));
-    if (b[0].len != 16 * j.K || b[1].len != 24 * j.H || b[2].len != 8 * j.H
-        || b[3].len != 8 * j.H || n0 < 1 || n1 < 1 || !(j.res > 0) || bd.len != 4 * cells
-        || bn.len != 4 * cells || bx.len != by.len || bx.len / 8 > INT32_MAX
-        || bo.len != 8 * 7 * j.H) {
+    if (x[0].len != 4 * cells || x[1].len != 4 * cells || x[2].len != x[3].len
+        || x[2].len / 8 > INT32_MAX || x[4].len != 8 * 7 * j.H) {
         PyErr_SetString(PyExc_ValueError, "icp_sums: inconsistent arguments");
         goto done;
     }
@@ -381,23 +332,15 @@ static PyObject *py_icp_sums(PyObject *self, PyObject *args)
         goto done;
     }
     Py_BEGIN_ALLOW_THREADS
-    loop_icp_sums(&j, bd.buf, bn.buf, bx.buf, by.buf, (int32_t)(bx.len / 8), gate, pair,
-                  bo.buf);
+    loop_icp_sums(&j, x[0].buf, x[1].buf, x[2].buf, x[3].buf, (int32_t)(x[2].len / 8), gate,
+                  pair, x[4].buf);
     Py_END_ALLOW_THREADS
     PyMem_RawFree(pair);
     Py_INCREF(Py_None);
     res = Py_None;
 done:
-    if (held >= 5)
-        PyBuffer_Release(&bo);
-    if (held >= 4)
-        PyBuffer_Release(&by);
-    if (held >= 3)
-        PyBuffer_Release(&bx);
-    if (held >= 2)
-        PyBuffer_Release(&bn);
-    if (held >= 1)
-        PyBuffer_Release(&bd);
+    while (held-- > 0)
+        PyBuffer_Release(&x[held]);
     release(b);
     return res;
 }
