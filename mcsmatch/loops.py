@@ -61,6 +61,7 @@ __all__ = [
     "decide_outcomes",
     "path_readings",
     "path_fit",
+    "sequence_support",
 ]
 
 logger = logging.getLogger(__name__)
@@ -181,6 +182,31 @@ class LoopParams:
         (recall Intel 0.577 -> 0.096; CSAIL 0.314 -> 0.137 in a variant that also moved the
         candidate to the database scan nearest the query, dropped as worse on Intel); lending
         only what would be reported kept every log at or above its recall without lending.
+    sequence : float
+        Metres of travel either side of a query whose queries vote on its answer (0: off;
+        :func:`sequence_support`): the answer's pose, composed with the query odometry to each
+        neighbouring query ``q'`` within 8 m (before or after: the decision waits for 8 m of
+        travel), is compared with the candidates of ``q'`` on database scans within
+        ``path_neighbourhood`` (10 m) of travel of the answer's scan, brought into its frame by
+        the database odometry. ``q'`` **agrees** when one of them lies within
+        ``sequence_distance`` and ``sequence_angle`` of the composed pose, **disagrees** when it
+        has such candidates but none agrees, and has no vote otherwise. The threshold is then
+        swept on the answer's **confidence** ``score * (agree + 1) / (agree + disagree + 1)``
+        (:attr:`QueryOutcome.confidence`): the sensor-model score discounted by the fraction of
+        the neighbours with a vote that disagree (Laplace-smoothed, so a query without
+        neighbours keeps its score). A revisit is a run of queries whose answers compose; a
+        chance match is mostly contradicted by its neighbours. Why: wrong answers outscored
+        correct ones by their sensor-model score alone; with the lead's runs' candidates
+        (README "Loop closure"), 0.98 of Intel's correct answers' votes agree against 0.36 of
+        its wrong ones'. 8 m: the path's length (:attr:`path`), 10 m the path's neighbourhood,
+        taken unchanged. A candidate lent by the query itself, or lent to it (the lender's
+        candidates on the same scan), does not vote: it is the same evidence. A departure from
+        FLIRT's independent queries (they see their neighbours' answers, and 8 m beyond).
+    sequence_distance, sequence_angle : float
+        A neighbour's candidate agrees within 1.0 m and 0.3 rad of the composed pose: twice the
+        correctness tolerance in distance (0.5 m) and 1.5 times in angle (0.2 rad), for the
+        odometry of up to 8 m on both sides. The first values tried with 8 m; 0.5 m / 0.2 rad
+        and 2 m / 0.5 rad were measured too (docs/results.md, "Sequence votes").
     """
 
     min_travel: float = 10.0
@@ -203,6 +229,9 @@ class LoopParams:
     path_min_fit: float = 0.3
     pool: float = 8.0
     pool_min_score: float = DEFAULT_MIN_SCORE
+    sequence: float = 8.0
+    sequence_distance: float = 1.0
+    sequence_angle: float = 0.3
 
     def __post_init__(self) -> None:
         if self.accept not in ("distinct", "each"):
@@ -211,7 +240,8 @@ class LoopParams:
         self.distinct_params()  # validates min_margin, min_support
         for name in ("min_travel", "loop_distance", "loop_angle", "correct_distance",
                      "correct_angle", "min_score", "path", "path_neighbourhood", "path_min_fit",
-                     "pool", "pool_min_score"):
+                     "pool", "pool_min_score", "sequence", "sequence_distance",
+                     "sequence_angle"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 raise ValueError(f"LoopParams.{name} must be a finite number, got {v!r}")
@@ -221,6 +251,9 @@ class LoopParams:
             raise ValueError("LoopParams: path and path_neighbourhood must be >= 0 (m)")
         if self.pool < 0:
             raise ValueError("LoopParams: pool must be >= 0 (m)")
+        if self.sequence < 0 or self.sequence_distance <= 0 or self.sequence_angle <= 0:
+            raise ValueError("LoopParams: sequence must be >= 0 (m), sequence_distance and "
+                             "sequence_angle > 0")
         if self.correct_distance <= 0 or self.correct_angle <= 0:
             raise ValueError("LoopParams: correct_distance and correct_angle must be positive")
         for name in ("shortlist", "chunk_size", "max_propagated"):
@@ -279,6 +312,10 @@ class QueryOutcome:
     support: int = -1
     #: Candidates dropped because the query's path did not fit (:attr:`LoopParams.path_min_fit`).
     path_rejected: int = 0
+    #: Neighbouring queries whose candidates agree / disagree with the best candidate
+    #: (:func:`sequence_support`; -1: not counted, the sequence vote off).
+    agree: int = -1
+    disagree: int = -1
 
     @property
     def best(self) -> LoopCandidate | None:
@@ -291,6 +328,18 @@ class QueryOutcome:
     def answer(self) -> LoopCandidate | None:
         """The best candidate when it is distinctive, else None (what is reported)."""
         return self.best if self.distinct else None
+
+    @property
+    def confidence(self) -> float:
+        """What the threshold is swept on: the answer's score times ``(agree + 1) / (agree +
+        disagree + 1)`` (:attr:`LoopParams.sequence`); the score itself when the votes were not
+        counted; -inf without an answer."""
+        a = self.answer
+        if a is None:
+            return -math.inf
+        if self.agree < 0:
+            return a.score
+        return a.score * (self.agree + 1) / (self.agree + self.disagree + 1)
 
 
 def travel_distances(scans: Sequence[Scan], *, source: str = "auto") -> NDArray[np.float64]:
@@ -675,6 +724,56 @@ def _pooled_chunk(context: dict[str, Any], items: list) -> list[tuple[int, tuple
     return out
 
 
+def sequence_support(outcomes: Sequence[QueryOutcome], odometry: Sequence[Pose2D | None],
+                     travel: NDArray[np.float64], params: LoopParams) -> list[QueryOutcome]:
+    """Each outcome with the votes of its neighbouring queries on its best candidate.
+
+    For query ``q`` with best candidate ``(ref, T_ref_q)`` and every other query ``q'`` within
+    :attr:`LoopParams.sequence` metres of travel (either side), the composed pose ``T_ref_q'
+    = T_ref_q @ odo_q^-1 @ odo_q'`` is compared with each candidate ``(ref', T_ref'_q')`` of
+    ``q'`` whose scan lies within ``path_neighbourhood`` of travel of ``ref``, placed in ref's
+    frame by the database odometry (``odo_ref^-1 @ odo_ref' @ T_ref'_q'``): ``q'`` agrees when
+    one lies within ``sequence_distance`` and ``sequence_angle``, disagrees when it has such
+    candidates but none agrees, and abstains otherwise (no candidates there, no odometry).
+    Candidates of ``q'`` lent by ``q``, and those on ``ref`` when ``q'`` lent ``q`` its answer,
+    do not vote. Returns the outcomes with :attr:`QueryOutcome.agree` and ``disagree`` set
+    (unchanged when ``sequence`` is 0). O(queries x neighbours x candidates).
+    """
+    if params.sequence <= 0:
+        return list(outcomes)
+    n = len(outcomes)
+    out = []
+    for q, o in enumerate(outcomes):
+        b = o.best
+        if b is None or odometry[q] is None or odometry[b.ref] is None:
+            out.append(replace(o, agree=0, disagree=0))
+            continue
+        to_ref = odometry[b.ref].inv()
+        agree = disagree = 0
+        for step in (-1, 1):
+            q2 = q + step
+            while 0 <= q2 < n and abs(travel[q2] - travel[q]) <= params.sequence:
+                if odometry[q2] is not None and outcomes[q2].candidates:
+                    pred = b.T_ref_query @ (odometry[q].inv() @ odometry[q2])
+                    voted = hit = False
+                    for c in outcomes[q2].candidates:
+                        if (c.pooled_from == q or (b.pooled_from == q2 and c.ref == b.ref)
+                                or odometry[c.ref] is None
+                                or abs(travel[c.ref] - travel[b.ref]) > params.path_neighbourhood):
+                            continue
+                        voted = True
+                        e = pred.inv() @ ((to_ref @ odometry[c.ref]) @ c.T_ref_query)
+                        if e.distance <= params.sequence_distance and \
+                                abs(e.theta) <= params.sequence_angle:
+                            hit = True
+                            break
+                    agree += hit
+                    disagree += voted and not hit
+                q2 += step
+        out.append(replace(o, agree=agree, disagree=disagree))
+    return out
+
+
 # --- the result ------------------------------------------------------------------------------
 @dataclass(eq=False)
 class LoopResult:
@@ -725,10 +824,11 @@ class LoopResult:
         return int(position if self.scan_ids is None else self.scan_ids[position])
 
     def best_scores(self) -> NDArray[np.float64]:
-        """Best candidate score per query (-inf when a query has none, or when its best
-        candidate is not distinctive under ``params.accept == "distinct"``)."""
-        return np.array([-np.inf if o.answer is None else o.answer.score
-                         for o in self.outcomes])
+        """The confidence of each query's answer (:attr:`QueryOutcome.confidence`: its score,
+        discounted by the sequence votes): what the threshold is swept on. -inf when a query
+        has no candidate, or when its best candidate is not distinctive under
+        ``params.accept == "distinct"``."""
+        return np.array([o.confidence for o in self.outcomes])
 
     def pr_curve(self) -> tuple[NDArray, NDArray, NDArray]:
         """``(thresholds, precision, recall)``, one point per distinct best score, descending.
@@ -772,10 +872,10 @@ class LoopResult:
         return self.params.min_score
 
     def closures(self, threshold: float | None = None) -> list[LoopCandidate]:
-        """The reported loop closures: best candidates scoring at least ``threshold``."""
+        """The reported loop closures: answers whose confidence is at least ``threshold``."""
         t = self.threshold() if threshold is None else threshold
         return [o.answer for o in self.outcomes
-                if o.answer is not None and o.answer.score >= t]
+                if o.answer is not None and o.confidence >= t]
 
     def query_times_ms(self) -> NDArray[np.float64]:
         """Per-query time (ms) of the queries that had a database."""
@@ -808,6 +908,7 @@ class LoopResult:
             "pool_m": self.params.pool,
             "pooled_answers": int(sum(1 for o in self.outcomes
                                       if o.best is not None and o.best.pooled_from >= 0)),
+            "sequence_m": self.params.sequence,
         }
         if self.has_truth:
             r99, t99 = self.recall_at_precision(0.99)
@@ -849,13 +950,14 @@ class LoopResult:
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["query", "ref", "x", "y", "theta", "score", "overlap", "n_matched",
-                    "hits", "conflicts", "correct"])
+                    "hits", "conflicts", "agree", "disagree", "confidence", "correct"])
         for c in self.closures(threshold):
             T = c.T_ref_query
+            o = self.outcomes[c.query]
             ok = "" if self.correct is None else int(bool(self.correct[c.query]))
             w.writerow([self.scan_id(c.query), self.scan_id(c.ref), f"{T.x:.6f}", f"{T.y:.6f}",
                         f"{T.theta:.6f}", f"{c.score:.6f}", f"{c.overlap:.4f}", c.n_matched, c.hits,
-                        c.conflicts, ok])
+                        c.conflicts, o.agree, o.disagree, f"{o.confidence:.6f}", ok])
         return buf.getvalue()
 
     def write(self, out: str | os.PathLike) -> list[str]:
@@ -881,7 +983,7 @@ class LoopResult:
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["query", "ref", "x", "y", "theta", "score", "overlap", "n_matched",
                     "match_ms", "best", "distinct", "margin", "support", "path_fit",
-                    "pooled_from"])
+                    "pooled_from", "agree", "disagree"])
         for o in self.outcomes:
             best = o.best
             for c in o.candidates:
@@ -891,7 +993,8 @@ class LoopResult:
                             f"{c.overlap:.4f}", c.n_matched, f"{c.match_ms:.3f}",
                             int(c is best), int(o.distinct), f"{o.margin:.6f}", o.support,
                             f"{c.path_fit:.4f}",
-                            -1 if c.pooled_from < 0 else self.scan_id(c.pooled_from)])
+                            -1 if c.pooled_from < 0 else self.scan_id(c.pooled_from),
+                            o.agree, o.disagree])
         put("candidates.csv", buf.getvalue())
         if self.has_truth:
             from .plotting_loops import write_loop_figures
@@ -1021,6 +1124,7 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
             runner.__exit__(None, None, None)
     if params.accept == "distinct":
         outcomes = decide_outcomes(outcomes, scans, params)
+    outcomes = sequence_support(outcomes, [sc.odometry for sc in scans], travel, params)
     result = LoopResult(matcher=matcher, log=log, outcomes=outcomes, params=params,
                         travel=travel, scan_ids=_scan_ids(scans))
     if scans and all(s.true_pose is not None for s in scans):

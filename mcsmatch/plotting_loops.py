@@ -37,7 +37,7 @@ def plot_pr(result, ax) -> None:
     if t99 is not None and result.exists.any():  # the curve's own point, not a line at 0.99
         p99 = float(p[np.flatnonzero(t == t99)[0]])
         ax.plot([r99], [p99], "o", color="C3",
-                label=f"precision >= 0.99: recall {r99:.2f} (score >= {t99:.2f}, "
+                label=f"precision >= 0.99: recall {r99:.2f} ({_what(result)} >= {t99:.2f}, "
                 f"precision {p99:.3f})")
     if not result.exists.any():
         ax.text(0.5, 0.5, "no query has a loop (a database scan within "
@@ -67,7 +67,7 @@ def plot_recall_vs_distance(result, ax, *, threshold: float | None = None) -> No
         counts.append(int(sel.sum()))
         rec.append(closed[sel].mean() if sel.any() else np.nan)
         rec_any.append(closed_any[sel].mean() if sel.any() else np.nan)
-    ax.plot(grid, rec, "o-", color="C0", label=f"at the threshold (score >= {t:.2f})")
+    ax.plot(grid, rec, "o-", color="C0", label=f"at the threshold ({_what(result)} >= {t:.2f})")
     ax.plot(grid, rec_any, "s--", color="C7", label="best candidate correct, any score")
     for g, r, c in zip(grid, rec, counts):
         if np.isfinite(r):
@@ -139,7 +139,7 @@ def plot_confusion(result, ax_truth, ax_est, *, threshold: float | None = None,
                        f"{result.params.loop_angle:g} rad")
     ax_est.imshow(est, cmap="gray_r", vmin=0, vmax=max(smax, 1e-3), extent=extent,
                   interpolation="nearest")
-    ax_est.set_title(f"estimated: {len(result.closures(t))} closures, score >= {t:.2f}")
+    ax_est.set_title(f"estimated: {len(result.closures(t))} closures, {_what(result)} >= {t:.2f}")
     for ax in (ax_truth, ax_est):
         ax.set_xlabel(label)
         ax.set_ylabel(label)
@@ -163,3 +163,8 @@ def write_loop_figures(result, out: str | os.PathLike) -> list[str]:
     fig.savefig(os.path.join(out, "loops_confusion.png"))
     names.append("loops_confusion.png")
     return names
+
+
+def _what(result) -> str:
+    """What the threshold applies to (:attr:`mcsmatch.loops.QueryOutcome.confidence`)."""
+    return "confidence" if result.params.sequence else "score"

@@ -423,3 +423,93 @@ def test_a_lent_answer_is_scored_against_the_database_view_nearest_its_pose(two_
     own = score_alignment(images[far], images[q], c.T_ref_query).score
     view = score_alignment(images[k], images[q], T_k_q).score
     assert c.score == max(own, view) and view > own + 0.1
+
+
+# --- votes of the neighbouring queries (LoopParams.sequence) -------------------------------------
+def _revisit(wrong_score: float = 1.35):
+    """A hand-made revisit: database scans 0-10 one metre apart along x (travel 0-10 m); queries
+    20-26 pass them again 0.2 m aside, travel 200-206 m, in an odometry frame drifted far from
+    the first visit's. Every query's best candidate is the truth on database scan 2 + k, but
+    query 23's is a look-alike 3 m along with a higher score."""
+    n = 30
+    odo = [Pose2D(float(k), 0.0, 0.0) for k in range(11)]
+    odo += [Pose2D(50.0 + k, 0.0, 0.0) for k in range(11, 20)]
+    odo += [Pose2D(100.0 + k, 50.0, 0.0) for k in range(10)]
+    travel = np.array([float(k) for k in range(11)] + [20.0 + 10 * k for k in range(9)]
+                      + [200.0 + k for k in range(10)])
+    truth = Pose2D(0.0, 0.2, 0.0)
+    outcomes = [QueryOutcome(q, (), (), 1.0) for q in range(n)]
+    for k in range(7):
+        q = 20 + k
+        c = LoopCandidate(q, 2 + k, truth, 1.0, 0.8, 5, 100, 0, 1.0)
+        if q == 23:
+            c = LoopCandidate(q, 7, Pose2D(3.0, 0.2, 0.0), wrong_score, 0.8, 5, 100, 0, 1.0)
+        outcomes[q] = QueryOutcome(q, (c.ref,), (c,), 1.0)
+    exists = np.zeros(n, dtype=bool)
+    exists[20:27] = True
+    correct = exists.copy()
+    correct[23] = False
+    return outcomes, odo, travel, exists, correct
+
+
+def test_sequence_votes_discount_an_answer_its_neighbours_contradict():
+    from mcsmatch.loops import sequence_support
+
+    outcomes, odo, travel, exists, correct = _revisit()
+    voted = sequence_support(outcomes, odo, travel, LoopParams())
+    # composed through the query odometry and the database odometry, the six true answers agree
+    # with each other and contradict the look-alike 3 m along
+    assert [(o.agree, o.disagree) for o in voted[20:27]] == [(5, 1)] * 3 + [(0, 6)] + [(5, 1)] * 3
+    assert voted[23].confidence == pytest.approx(1.35 / 7)
+    assert voted[20].confidence == pytest.approx(6 / 7)
+    assert voted[0].confidence == -math.inf and voted[0].agree == 0  # no answer
+    # the threshold is swept on the confidence: the look-alike no longer outranks the truth
+    on = LoopResult("x", "log", voted, LoopParams(), exists=exists, nearest=np.zeros(30),
+                    correct=correct)
+    assert on.recall_at_precision(0.99) == (pytest.approx(6 / 7), pytest.approx(6 / 7))
+    assert all(c.query != 23 for c in on.closures())
+    # with the votes off the look-alike scores highest: no threshold reaches precision 0.99
+    off_params = LoopParams(sequence=0.0)
+    off_outcomes = sequence_support(outcomes, odo, travel, off_params)
+    assert all(o.agree == -1 for o in off_outcomes)
+    off = LoopResult("x", "log", off_outcomes, off_params, exists=exists, nearest=np.zeros(30),
+                     correct=correct)
+    assert off.recall_at_precision(0.99) == (0.0, None)
+    # a narrower window hears fewer neighbours; only candidates on database scans near the
+    # answer's vote (here only query 25's, on scan 7 itself)
+    near = sequence_support(outcomes, odo, travel, LoopParams(sequence=1.0))
+    assert (near[23].agree, near[23].disagree) == (0, 2)
+    close = sequence_support(outcomes, odo, travel, LoopParams(path_neighbourhood=0.5))
+    assert (close[23].agree, close[23].disagree) == (0, 1)
+    assert close[23].confidence == pytest.approx(1.35 / 2)
+
+
+def test_sequence_votes_ignore_the_same_evidence_lent_back():
+    from mcsmatch.loops import sequence_support
+
+    outcomes, odo, travel, _, _ = _revisit()
+    # query 24 holds the look-alike of 23, lent by it: that is 23's own evidence, not a vote
+    wrong = outcomes[23].candidates[0]
+    lent = replace(wrong, query=24, T_ref_query=wrong.T_ref_query @ Pose2D(1.0, 0.0, 0.0),
+                   score=1.35, pooled_from=23)
+    outcomes[24] = replace(outcomes[24], candidates=outcomes[24].candidates + (lent,))
+    voted = sequence_support(outcomes, odo, travel, LoopParams())
+    assert (voted[23].agree, voted[23].disagree) == (0, 6)
+    # ... and query 24's own answer is now the lent look-alike: 23, its lender, does not vote
+    assert voted[24].best is lent and (voted[24].agree, voted[24].disagree) == (0, 5)
+    # counted as an independent match it would agree
+    independent = replace(lent, pooled_from=-1)
+    outcomes[24] = replace(outcomes[24], candidates=outcomes[24].candidates[:1] + (independent,))
+    assert sequence_support(outcomes, odo, travel, LoopParams())[23].agree == 1
+
+
+def test_sequence_votes_on_the_simulated_run(serial_result):
+    r = serial_result
+    answered = [o for o in r.outcomes if o.best is not None]
+    assert answered and all(o.agree >= 0 and o.disagree >= 0 for o in answered)
+    assert any(o.agree > 0 for o in answered)
+    for o in answered:
+        assert o.confidence == pytest.approx(o.best.score * (o.agree + 1)
+                                             / (o.agree + o.disagree + 1))
+    np.testing.assert_array_equal(r.best_scores(), [o.confidence for o in r.outcomes])
+    assert r.summary()["sequence_m"] == 8.0

@@ -51,6 +51,10 @@ def register(sub) -> None:
     p.add_argument("--pool", type=float, default=None, metavar="METRES",
                    help="metres of the recent path whose queries' confident answers, composed "
                    "with the odometry, are also candidates (default 8; 0: off)")
+    p.add_argument("--sequence", type=float, default=None, metavar="METRES",
+                   help="metres of travel either side of a query whose queries vote on its "
+                   "answer; the threshold applies to the score discounted by the votes against "
+                   "(default 8; 0: the score alone)")
     add_accept_arguments(p, "", default="each")
     p.add_argument("--max-scans", type=int, default=None,
                    help="use only the first N scans of the log")
@@ -73,6 +77,8 @@ def _params(args: argparse.Namespace):
         kw["path"] = args.path
     if args.pool is not None:
         kw["pool"] = args.pool
+    if args.sequence is not None:
+        kw["sequence"] = args.sequence
     distinct = distinct_from_args(args, False)
     if distinct is None:
         kw["accept"] = "each"
@@ -135,8 +141,8 @@ def _print(s: dict, result, out: str | None) -> None:
           + (f"; {s['pooled_answers']} answers lent by the queries of the last "
              f"{s['pool_m']:g} m" if s["pooled_answers"] else ""))
     if s["loops_existing"] is None:
-        print(f"  no ground truth: {s['reported']} closures reported at score >= "
-              f"{result.params.min_score:g}")
+        print(f"  no ground truth: {s['reported']} closures reported at "
+              f"{_what(s)} >= {result.params.min_score:g}")
     elif not s["loops_existing"]:
         print("  loops existing: 0 (no query has an earlier scan within "
               f"{result.params.loop_distance:g} m and {result.params.loop_angle:g} rad): recall "
@@ -145,9 +151,14 @@ def _print(s: dict, result, out: str | None) -> None:
         t = s["threshold_at_precision_0.99"]
         print(f"  loops existing: {s['loops_existing']}; recall at precision 0.99: "
               f"{s['recall_at_precision_0.99']:.3f}"
-              + ("" if t is None else f" (score >= {t:.3f})")
+              + ("" if t is None else f" ({_what(s)} >= {t:.3f})")
               + f", at precision 1: {s['recall_at_precision_1']:.3f}, "
               f"at 0.95: {s['recall_at_precision_0.95']:.3f}; best candidate correct at any "
               f"score: {s['recall_any_threshold']:.3f}")
     if out:
         print(f"  written to {out}")
+
+
+def _what(s: dict) -> str:
+    """What the threshold applies to: the score, or the score discounted by the votes."""
+    return "confidence" if s.get("sequence_m") else "score"
