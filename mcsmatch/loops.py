@@ -191,17 +191,21 @@ class LoopParams:
         the database odometry. ``q'`` **agrees** when one of them lies within
         ``sequence_distance`` and ``sequence_angle`` of the composed pose, **disagrees** when it
         has such candidates but none agrees, and has no vote otherwise. The threshold is then
-        swept on the answer's **confidence** ``score * (agree + 1) / (agree + disagree + 1)``
-        (:attr:`QueryOutcome.confidence`): the sensor-model score discounted by the fraction of
-        the neighbours with a vote that disagree (Laplace-smoothed, so a query without
-        neighbours keeps its score). A revisit is a run of queries whose answers compose; a
-        chance match is mostly contradicted by its neighbours. Why: wrong answers outscored
-        correct ones by their sensor-model score alone; with the lead's runs' candidates
-        (README "Loop closure"), 0.98 of Intel's correct answers' votes agree against 0.36 of
-        its wrong ones'. 8 m: the path's length (:attr:`path`), 10 m the path's neighbourhood,
-        taken unchanged. A candidate lent by the query itself, or lent to it (the lender's
-        candidates on the same scan), does not vote: it is the same evidence. A departure from
-        FLIRT's independent queries (they see their neighbours' answers, and 8 m beyond).
+        swept on the answer's **confidence** ``score * (agree + 1) / (agree + disagree + 2)``
+        (:attr:`QueryOutcome.confidence`): the sensor-model score times Laplace's rule of
+        succession for the chance that a neighbour agrees (a uniform prior: an answer nobody
+        votes on keeps half its score, one that 20 neighbours confirm 0.95 of it; a query or
+        answer scan without odometry keeps its score). A revisit is a run of queries whose
+        answers compose; a chance match is mostly contradicted by its neighbours, or has none.
+        Why: wrong answers outscored correct ones on the sensor-model score alone; on the
+        candidates of the last stop's runs (README "Loop closure") 0.98 of the votes on
+        Intel's correct answers agree, 0.36 of those on its wrong ones. 8 m: the path's length
+        (:attr:`path`), 10 m: the path's neighbourhood, both taken unchanged. A candidate lent
+        by the query itself, or lent to it (the lender's candidates on the same scan), does not
+        vote: it is the same evidence. Measured offline on those candidates (MCS, recall at
+        precision 0.99, the logs it was chosen on): intel 0.673 -> 0.826, aces 0.153 -> 0.278,
+        csail 0.314 -> 0.333; the full runs are in the README. A departure from FLIRT's
+        independent queries, as the path and the lending are; not causal (8 m of delay).
     sequence_distance, sequence_angle : float
         A neighbour's candidate agrees within 1.0 m and 0.3 rad of the composed pose: twice the
         correctness tolerance in distance (0.5 m) and 1.5 times in angle (0.2 rad), for the
@@ -332,14 +336,15 @@ class QueryOutcome:
     @property
     def confidence(self) -> float:
         """What the threshold is swept on: the answer's score times ``(agree + 1) / (agree +
-        disagree + 1)`` (:attr:`LoopParams.sequence`); the score itself when the votes were not
-        counted; -inf without an answer."""
+        disagree + 2)``, Laplace's rule of succession for the chance that a neighbour agrees
+        (:attr:`LoopParams.sequence`); the score itself when the votes were not counted; -inf
+        without an answer."""
         a = self.answer
         if a is None:
             return -math.inf
         if self.agree < 0:
             return a.score
-        return a.score * (self.agree + 1) / (self.agree + self.disagree + 1)
+        return a.score * (self.agree + 1) / (self.agree + self.disagree + 2)
 
 
 def travel_distances(scans: Sequence[Scan], *, source: str = "auto") -> NDArray[np.float64]:
@@ -737,7 +742,8 @@ def sequence_support(outcomes: Sequence[QueryOutcome], odometry: Sequence[Pose2D
     candidates but none agrees, and abstains otherwise (no candidates there, no odometry).
     Candidates of ``q'`` lent by ``q``, and those on ``ref`` when ``q'`` lent ``q`` its answer,
     do not vote. Returns the outcomes with :attr:`QueryOutcome.agree` and ``disagree`` set
-    (unchanged when ``sequence`` is 0). O(queries x neighbours x candidates).
+    (-1, not counted, for a query without an answer or without odometry on it or on its
+    answer's scan; unchanged when ``sequence`` is 0). O(queries x neighbours x candidates).
     """
     if params.sequence <= 0:
         return list(outcomes)
@@ -746,7 +752,7 @@ def sequence_support(outcomes: Sequence[QueryOutcome], odometry: Sequence[Pose2D
     for q, o in enumerate(outcomes):
         b = o.best
         if b is None or odometry[q] is None or odometry[b.ref] is None:
-            out.append(replace(o, agree=0, disagree=0))
+            out.append(replace(o, agree=-1, disagree=-1))   # nothing to compose: not counted
             continue
         to_ref = odometry[b.ref].inv()
         agree = disagree = 0

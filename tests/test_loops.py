@@ -460,13 +460,14 @@ def test_sequence_votes_discount_an_answer_its_neighbours_contradict():
     # composed through the query odometry and the database odometry, the six true answers agree
     # with each other and contradict the look-alike 3 m along
     assert [(o.agree, o.disagree) for o in voted[20:27]] == [(5, 1)] * 3 + [(0, 6)] + [(5, 1)] * 3
-    assert voted[23].confidence == pytest.approx(1.35 / 7)
-    assert voted[20].confidence == pytest.approx(6 / 7)
-    assert voted[0].confidence == -math.inf and voted[0].agree == 0  # no answer
+    # the score times Laplace's rule of succession, (agree + 1) / (votes + 2)
+    assert voted[23].confidence == pytest.approx(1.35 / 8)
+    assert voted[20].confidence == pytest.approx(6 / 8)
+    assert voted[0].confidence == -math.inf and voted[0].agree == -1  # no answer
     # the threshold is swept on the confidence: the look-alike no longer outranks the truth
     on = LoopResult("x", "log", voted, LoopParams(), exists=exists, nearest=np.zeros(30),
                     correct=correct)
-    assert on.recall_at_precision(0.99) == (pytest.approx(6 / 7), pytest.approx(6 / 7))
+    assert on.recall_at_precision(0.99) == (pytest.approx(6 / 7), pytest.approx(6 / 8))
     assert all(c.query != 23 for c in on.closures())
     # with the votes off the look-alike scores highest: no threshold reaches precision 0.99
     off_params = LoopParams(sequence=0.0)
@@ -481,7 +482,13 @@ def test_sequence_votes_discount_an_answer_its_neighbours_contradict():
     assert (near[23].agree, near[23].disagree) == (0, 2)
     close = sequence_support(outcomes, odo, travel, LoopParams(path_neighbourhood=0.5))
     assert (close[23].agree, close[23].disagree) == (0, 1)
-    assert close[23].confidence == pytest.approx(1.35 / 2)
+    assert close[23].confidence == pytest.approx(1.35 / 3)
+    # an answer nobody votes on keeps half its score; without odometry it is not counted
+    alone = sequence_support(outcomes, odo, travel, LoopParams(sequence=0.5))
+    assert (alone[23].agree, alone[23].disagree) == (0, 0)
+    assert alone[23].confidence == pytest.approx(1.35 / 2)
+    blind = sequence_support(outcomes, odo[:23] + [None] + odo[24:], travel, LoopParams())
+    assert blind[23].agree == -1 and blind[23].confidence == 1.35
 
 
 def test_sequence_votes_ignore_the_same_evidence_lent_back():
@@ -510,6 +517,6 @@ def test_sequence_votes_on_the_simulated_run(serial_result):
     assert any(o.agree > 0 for o in answered)
     for o in answered:
         assert o.confidence == pytest.approx(o.best.score * (o.agree + 1)
-                                             / (o.agree + o.disagree + 1))
+                                             / (o.agree + o.disagree + 2))
     np.testing.assert_array_equal(r.best_scores(), [o.confidence for o in r.outcomes])
     assert r.summary()["sequence_m"] == 8.0
