@@ -10,7 +10,11 @@ The pipeline, for every query scan ``q`` (seed 001, §III.B steps 1-3):
    pose of every accepted match is **scored** with the sensor model (:mod:`mcsmatch.scoring`);
    the best-scoring candidate is the query's answer ``<z_i, T_i, s_i>``;
 4. unless the **query's recent path** (8 m of odometry, :attr:`LoopParams.path`) does not fit
-   the database around that candidate's scan (:func:`path_fit`): then the next best is judged.
+   the database around that candidate's scan (:func:`path_fit`): then the next best is judged;
+5. the answers of the queries along the path lend candidates (:attr:`LoopParams.pool`), and the
+   **neighbouring queries vote** on each answer (:attr:`LoopParams.sequence`,
+   :func:`sequence_support`): the threshold is swept on its confidence, the score discounted by
+   the votes against it.
 
 The **protocol** follows the loop-closure test of FLIRT (Tipaldi and Arras, ICRA 2010), with the
 corrected poses as ground truth:
@@ -18,7 +22,7 @@ corrected poses as ground truth:
 * a loop **exists** for a query when a database scan lies within 3 m and 1 rad of it;
 * the query's best candidate is **correct** when its pose agrees with the truth within 0.5 m and
   0.2 rad;
-* sweeping a threshold on the score gives precision (correct among reported) and recall
+* sweeping a threshold on the confidence gives precision (correct among reported) and recall
   (correct among the queries for which a loop exists).
 
 The work is split into chunks of queries and run by :class:`mcsmatch.parallel.Runner`, serially
@@ -81,7 +85,11 @@ logger = logging.getLogger(__name__)
 #: 0.997, 0.623, 1.000, 0.839, 1.000, 0.892); with the answers lent along the path as well
 #: (:attr:`LoopParams.pool`): 0.997, 0.615, 1.000, 0.881, 1.000, 0.868. Not the recognition
 #: threshold (:data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`), which accepts every place above
-#: it.
+#: it. Since the sequence votes (:attr:`LoopParams.sequence`) it applies to the answer's
+#: confidence (at most its score), kept, not re-chosen: the best candidates at confidence >= 1.17
+#: on the README's runs are all correct on intel (311), csail (1), seattle (34), freiburg-101
+#: (79), belgioioso (22) and edmonton (18), 24 of 26 on aces; at score >= 1.17 378 of 379, 10 of
+#: 10, 62 of 72, 105 of 105, 34 of 39, 30 of 30 and 40 of 68.
 DEFAULT_MIN_SCORE = 1.17
 
 
