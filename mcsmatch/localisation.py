@@ -628,6 +628,27 @@ class LocaliseParams:
         scored rival rules, run once on them with nothing re-tuned: seattle 99.1 % / 0.5 %,
         belgioioso 96.6 % / 0.0 %, freiburg-101 100.0 % / 0.0 % (now better than the scan
         alone). A log without odometry (orebro) gets no path: the scan alone.
+    nopath_min_fit : float
+        With ``history > 0``, for a query that has **no path** (no odometry before it: every
+        query of a log without odometry, such as orebro, and the first scan of a run): the map
+        fit the scan alone needs, in place of ``min_fit`` (the other scan-alone rules are
+        unchanged). 0.92. Why: one scan's look-alikes (a corridor turned 180° or shifted along
+        its length, another wing) fit the map as well as the truth, and the scan-alone rules
+        let 2.2 % (Intel), 14.7 % (ACES) and 16.5 % (CSAIL) false answers through
+        (``--history 0``); no rule over the fit, the rival's fit, the sensor-model score and
+        the verified features keeps them at 1 % with more than 5 % of ACES's or CSAIL's queries
+        localised (searched over the per-query records of ``--history 0`` runs of the three
+        logs; ``experiments/localise_nopath.py``). 0.92 is the rule of that search with the
+        most correct answers whose false rate stays at most 1 % on each of the three logs (it
+        only raises the fit; margin, score and features stay): Intel 86.1 % -> 54.5 % correct
+        at 2.2 % -> 0.0 % false, ACES 40.9 -> 1.0 % at 14.7 -> 0.0 %, CSAIL 38.9 -> 5.2 % at
+        16.5 -> 0.0 %. A robot without odometry is then told "not localised" far more often,
+        and wrongly far less: held-out orebro (no odometry), run once, 30.5 % -> 0.9 % correct
+        at 7.1 % -> 0.0 % false. Weak, and said so: at a 5 % limit the search picks fit 0.72,
+        margin 0.11, 5 features (orebro 21.6 % / 2.1 %). The first scan of a run has no path
+        either (ACES and CSAIL lose it: 383 -> 382 and 345 -> 344 correct). ``--history 0``
+        (the scan alone asked for: the occlusion experiment, ``LocaliseParams(history=0)``)
+        keeps ``min_fit``, its results unchanged.
     history_scans : int
         At most this many earlier scans join it (20: the median odometry step between scans is
         0.68 m on Intel, 0.97 m on ACES and 1.03 m on CSAIL, so on Intel the cap ends the path at
@@ -726,6 +747,7 @@ class LocaliseParams:
     min_score: float = 0.0
     ambiguity_margin: float = 0.03
     history: float = 16.0
+    nopath_min_fit: float = 0.92
     history_scans: int = 20
     path_min_fit: float = 0.3
     path_ambiguity_ratio: float = 0.9
@@ -937,8 +959,11 @@ class Localiser:
             score, views = self.score_pose(T_world, q_img)
             if place < 0:
                 place = views[0]
-            # with a path, the fit is over the path's readings too (LocaliseParams.path_*)
-            min_fit = p.path_min_fit if history else p.min_fit
+            # with a path, the fit is over the path's readings too (LocaliseParams.path_*);
+            # a query that should have brought a path and has none (no odometry) is judged
+            # strictly (LocaliseParams.nopath_min_fit)
+            min_fit = (p.path_min_fit if history
+                       else p.nopath_min_fit if p.history > 0 else p.min_fit)
             rival_limit = (fit * p.path_ambiguity_ratio if history
                            else fit - p.ambiguity_margin)
             # with a path, a near rival's own settled pose is scored too (path_scored_ratio)

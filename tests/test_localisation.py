@@ -163,6 +163,21 @@ def test_success_vs_distance_writes_the_queries_per_bin():
     assert y[0] == 0.5 and y[1] == 1.0 and np.isnan(y[2]) and y[3] == 0.0
 
 
+def test_a_query_without_its_path_needs_the_strict_fit(sim_run, sim_map):
+    """LocaliseParams.nopath_min_fit: with a path asked for (history > 0) and none there (no
+    odometry), the scan alone needs that fit; ``history=0`` keeps ``min_fit``."""
+    q = sim_run.scans[47]
+    alone = Localiser(sim_map, "single", LocaliseParams(history=0.0)).localise(q)
+    assert alone and 0.7 <= alone.fit < 1.0
+    strict = LocaliseParams(nopath_min_fit=alone.fit + 1e-6)
+    r = Localiser(sim_map, "single", strict).localise(q)
+    assert not r and r.reason == f"map fit {alone.fit:.2f} < {alone.fit + 1e-6:g}"
+    assert r.T_world_query.as_xytheta() == alone.T_world_query.as_xytheta()
+    ok = Localiser(sim_map, "single", LocaliseParams(nopath_min_fit=alone.fit - 1e-6)).localise(q)
+    assert ok and ok.T_world_query.as_xytheta() == alone.T_world_query.as_xytheta()
+    assert LocaliseParams().nopath_min_fit == 0.92  # the default (how chosen: its docstring)
+
+
 def test_map_figure_draws_every_query_it_counts(sim_map):
     """The not-localised queries are drawn at their true pose, each wrong estimate is joined to
     its truth (a new user's review: the title counted them, the figure did not show them)."""
