@@ -28,7 +28,8 @@ of a symmetric corridor cannot tell the truth from the same corridor turned roun
 along its length; the path behind it usually can. **The path picks the place, the scan fixes
 the pose** (:attr:`LocaliseParams.settle_turn`, :meth:`Localiser.settle`): the path's scans are
 placed by odometry, which drifts, so the chosen pose is settled with the query scan's own
-readings before it is scored and judged.
+readings before it is scored and judged. A query that has no path (no odometry before it) is
+judged by the scan alone, strictly (:attr:`LocaliseParams.nopath_min_fit`).
 
 A localisation is **correct** when it is within 0.5 m and 0.2 rad of the query's true (corrected)
 pose (the issue's definition); ``false`` when accepted but not correct.

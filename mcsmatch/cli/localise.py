@@ -113,7 +113,9 @@ def run(args) -> int:
                   f"({summary['map_places']} map places)")
             if summary["history_m"] > 0 and summary["with_path"] < summary["queries"]:
                 print(f"        {summary['queries'] - summary['with_path']} queries had no "
-                      "recent path (no odometry before them): localised from the scan alone")
+                      "recent path (no odometry before them): localised from the scan alone, "
+                      f"accepted only at a map fit of {params.nopath_min_fit:g} "
+                      "(LocaliseParams.nopath_min_fit)")
     sys.stdout.flush()
     return 0
 
