@@ -41,7 +41,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q --doctest-modules tests mcsmatch
 
 bench: $(STAMP)
-	$(BIN)/python -m pytest benchmarks --benchmark-enable --benchmark-only --benchmark-columns=min,median,max,rounds
+	$(BIN)/python -m pytest benchmarks/bench_*.py --benchmark-enable --benchmark-only --benchmark-columns=min,median,max,rounds
 
 docs: $(STAMP)
 	rm -rf docs/api  # stubs of modules that no longer exist would fail the build

@@ -62,7 +62,8 @@ def _decode_all(data: bytes, chunk: int = 64) -> int:
 def test_crc_361_point_telegram(benchmark):
     frame = _telegram(361)
     benchmark(sick.crc16, frame[:-2])
-    benchmark.extra_info["crc_per_s"] = 1.0 / benchmark.stats.stats.mean
+    if not benchmark.disabled:  # a smoke run (`--benchmark-disable`) has no timings
+        benchmark.extra_info["crc_per_s"] = 1.0 / benchmark.stats.stats.mean
 
 
 def test_decode_361_point_telegrams(benchmark):
@@ -70,8 +71,9 @@ def test_decode_361_point_telegrams(benchmark):
     n = data.count(b"\x02\x80\xd6\x02")
     got = benchmark(_decode_all, data)
     assert got == n
-    per_s = n / benchmark.stats.stats.mean
-    benchmark.extra_info.update(telegrams=n, telegrams_per_s=round(per_s, 1))
+    if not benchmark.disabled:
+        per_s = n / benchmark.stats.stats.mean
+        benchmark.extra_info.update(telegrams=n, telegrams_per_s=round(per_s, 1))
 
 
 @pytest.mark.parametrize(("n_values", "mirror_hz"), [(181, 75.0), (361, 37.5)])
@@ -79,6 +81,8 @@ def test_keep_up_with_500k_stream(benchmark, n_values, mirror_hz):
     seconds = 1.0
     data = _stream(n_values, seconds)
     got = benchmark(_decode_all, data)
+    if benchmark.disabled:
+        return
     factor = seconds / benchmark.stats.stats.mean
     benchmark.extra_info.update(
         telegrams_in_one_line_second=got,
@@ -125,7 +129,8 @@ def test_decode_scip_full_md_reply(benchmark):
         return int(scip.decode_scan_reply(r).values.size)
 
     assert benchmark(decode) == 682
-    benchmark.extra_info["replies_per_s"] = round(1.0 / benchmark.stats.stats.mean, 1)
+    if not benchmark.disabled:
+        benchmark.extra_info["replies_per_s"] = round(1.0 / benchmark.stats.stats.mean, 1)
 
 
 def test_live_capture_with_a_recogniser_keeps_logging(benchmark, tmp_path):

@@ -46,8 +46,9 @@ def test_score_batched_candidates(benchmark, pair, n_poses):
     ra, rb = RangeImage(a), RangeImage(b)
     poses = [T @ Pose2D(0.01 * k, -0.005 * k, 0.001 * k) for k in range(n_poses)]
     results = benchmark(score_alignments, ra, rb, poses)
-    benchmark.extra_info.update(n_poses=n_poses,
-                                per_candidate_ms=1000.0 * benchmark.stats.stats.median / n_poses)
+    if not benchmark.disabled:  # a smoke run (`--benchmark-disable`) has no timings
+        benchmark.extra_info.update(
+            n_poses=n_poses, per_candidate_ms=1000.0 * benchmark.stats.stats.median / n_poses)
     assert len(results) == n_poses
 
 

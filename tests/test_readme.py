@@ -41,6 +41,27 @@ def test_readme_tells_the_two_benches_apart():
     assert "pytest benchmarks" in bench_recipe
 
 
+def test_make_bench_collects_every_benchmark_file():
+    """``make bench``'s pytest line finds the benchmarks: pytest collects only ``test_*.py``
+    from a folder, so a recipe naming the folder alone ran nothing and exited 5."""
+    import glob
+    import shlex
+    import subprocess
+    import sys
+
+    root = README.parent
+    makefile = (root / "Makefile").read_text()
+    line = makefile[makefile.index("\nbench:") + 1:].split("\n")[1].strip()
+    args = shlex.split(line.replace("$(BIN)/python", sys.executable))
+    args = [a for arg in args for a in (sorted(glob.glob(arg, root_dir=root)) or [arg])]
+    out = subprocess.run([*args, "--collect-only", "-q"], cwd=root, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    collected = {line.split("::")[0] for line in out.stdout.splitlines() if "::" in line}
+    files = {f"benchmarks/{p.name}" for p in (root / "benchmarks").glob("bench_*.py")}
+    assert collected == files
+
+
 def test_readme_mcsmatch_bench_options_and_outputs_are_real(tmp_path, capsys):
     """What the README says ``mcsmatch bench`` takes and writes is what it takes and writes."""
     from mcsmatch.cli import build_parser, main
