@@ -79,6 +79,7 @@ class Runner:
         self.timeout = float(timeout)
         self._client = None
         self._cluster = None
+        self._dask_level: int | None = None
 
     @property
     def distributed(self) -> bool:
@@ -91,12 +92,23 @@ class Runner:
             from dask.distributed import Client, LocalCluster
         except ImportError as exc:  # pragma: no cover - dask is a dependency
             raise MCSMatchError(f"parallel runs need dask.distributed ({exc})") from exc
+        # dask's own config puts its loggers at INFO: a run would print forty lines of
+        # scheduler and worker chatter through the CLI's handler. Keep them at WARNING (the
+        # workers at ERROR: their shutdown heartbeats) unless mcsmatch itself logs INFO (-v);
+        # a task's exception still reaches :meth:`map`, which raises it.
+        chatty = logger.isEnabledFor(logging.INFO)
+        dask_logger = logging.getLogger("distributed")
+        self._dask_level = dask_logger.level
+        if not chatty:
+            dask_logger.setLevel(logging.WARNING)
         try:
             if self.scheduler is not None:
                 self._client = Client(self.scheduler, timeout=f"{self.timeout}s")
             else:
-                self._cluster = LocalCluster(n_workers=self.jobs, threads_per_worker=1,
-                                             processes=True, dashboard_address=":0")
+                self._cluster = LocalCluster(
+                    n_workers=self.jobs, threads_per_worker=1, processes=True,
+                    dashboard_address=":0",
+                    silence_logs=logging.INFO if chatty else logging.ERROR)
                 self._client = Client(self._cluster)
         except (OSError, TimeoutError) as exc:
             self.__exit__(None, None, None)
@@ -112,6 +124,9 @@ class Runner:
         if self._cluster is not None:
             self._cluster.close()
             self._cluster = None
+        if self._dask_level is not None:
+            logging.getLogger("distributed").setLevel(self._dask_level)
+            self._dask_level = None
 
     @property
     def n_workers(self) -> int:
