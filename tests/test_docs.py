@@ -65,3 +65,24 @@ def test_numpydoc_sections_are_rendered(built):
     assert "----------" not in page  # no section underline left as text
     index = (built / "index.html").read_text()
     assert "api/mcsmatch.html" in index
+
+
+def test_the_package_reaches_its_stages_as_the_readme_says():
+    """``mcsmatch.io.open_scans(...)`` as README spells it works after a bare ``import
+    mcsmatch``; the entry points are attributes, and ``dir()`` offers no stray imports."""
+    import subprocess
+    import sys
+
+    code = ("import mcsmatch\n"
+            "run = mcsmatch.io.open_scans('sim:1', max_scans=2)\n"
+            "f = mcsmatch.extract_features(mcsmatch.open_scans('sim', max_scans=1).scans[0])\n"
+            "names = ['open_scans', 'simulate_run', 'Recogniser', 'TopologicalMap', 'find_loops',"
+            " 'GlobalMap', 'Localiser', 'detect_objects', 'score_alignment', 'evaluate_run']\n"
+            "assert all(callable(getattr(mcsmatch, n)) for n in names)\n"
+            "assert set(names) <= set(mcsmatch.__all__) and 'io' in dir(mcsmatch)\n"
+            "assert not {'logging', 'annotations'} & set(dir(mcsmatch))\n"
+            "print(len(run.scans), f.n_points > 0)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["2", "True"]
