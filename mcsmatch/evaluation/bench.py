@@ -49,6 +49,8 @@ def bench_matchers(
     from ..synthetic import random_scene
 
     resolved = resolve_matchers(matchers)
+    for matcher in resolved.values():  # one-time imports out of the first cell's timings
+        matcher.warm_up()
     rows: list[dict[str, Any]] = []
     total = len(feature_counts) * len(outlier_ratios)
     done = 0
