@@ -248,6 +248,22 @@ def test_convert_bag_to_carmen_and_back(subset, tmp_path, capsys):
     assert not (tmp_path / "e.bag").exists()
 
 
+def test_convert_takes_the_format_from_the_name_or_refuses_it(subset, tmp_path, capsys):
+    from mcsmatch.cli.convert import output_format
+
+    assert [output_format(n, None) for n in ("a.bag", "a.log.gz", "a.mcap", "run/", "a")] == \
+        ["ros1", "carmen", "mcap", "ros2", "ros2"]
+    assert output_format("q.json", "ros2") == "ros2"
+    log = tmp_path / "few.log"
+    write_carmen(log, subset[:5])
+    assert main(["convert", str(log), str(tmp_path / "q.json")]) == 1  # a typo is not a bag
+    assert "cannot tell the output format" in capsys.readouterr().err
+    assert not (tmp_path / "q.json").exists()
+    assert main(["convert", str(log), str(tmp_path / "run.mcap")]) == 0
+    assert "(mcap)" in capsys.readouterr().out
+    assert len(open_scans(tmp_path / "run.mcap").scans) == 5
+
+
 def test_unknown_poses_survive_and_nan_is_not_interpolated(tmp_path):
     scans = [Scan.from_fov([1.0, 2.0], timestamp=t, odometry=o, true_pose=g)
              for t, o, g in [(0.0, Pose2D(0, 0, 0), None), (0.1, None, Pose2D(1, 1, 1)),

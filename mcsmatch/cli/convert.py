@@ -2,9 +2,9 @@
 
 The output format follows ``--to``, or OUT's name: ``*.bag`` a ROS 1 bag; ``*.log``, ``*.gz``,
 ``*.clf``, ``*.txt`` a CARMEN log (ODOM and ROBOTLASER1 lines, RAWLASER1 when the source has
-no poses; :func:`mcsmatch.io.write_carmen`);
-any other name a ROS 2 bag directory (sqlite3; ``--to mcap`` for MCAP storage). OUT is never
-overwritten.
+no poses; :func:`mcsmatch.io.write_carmen`); ``*.mcap`` a ROS 2 bag directory with MCAP
+storage; a name without a suffix a ROS 2 bag directory (sqlite3). Any other suffix is refused
+unless ``--to`` names the format (a typo must not become a bag). OUT is never overwritten.
 """
 
 from __future__ import annotations
@@ -30,14 +30,28 @@ def register(sub) -> None:
 
 
 def output_format(out: str, to: str | None) -> str:
-    """The format ``convert`` writes to ``out`` (``--to`` wins, else OUT's suffix)."""
+    """The format ``convert`` writes to ``out`` (``--to`` wins, else OUT's suffix).
+
+    Raises
+    ------
+    ValueError
+        OUT has a suffix that names no format and ``--to`` is not given.
+    """
     if to is not None:
         return to
-    name = out.lower().rstrip("/")
+    name = os.path.basename(out.lower().rstrip("/"))
     if name.endswith(".bag"):
         return "ros1"
     if name.endswith(_CARMEN_SUFFIXES):
         return "carmen"
+    if name.endswith(".mcap"):
+        return "mcap"
+    suffix = os.path.splitext(name)[1]
+    if suffix:
+        raise ValueError(
+            f"cannot tell the output format from {out!r} ({suffix!r} names none): give --to "
+            f"{{{','.join(_FORMATS)}}}, or name OUT *.bag (ROS 1), *.log/.gz/.clf/.txt "
+            "(CARMEN), *.mcap (ROS 2, MCAP) or without a suffix (ROS 2 bag directory)")
     return "ros2"
 
 
