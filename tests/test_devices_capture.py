@@ -292,8 +292,12 @@ def test_a_slow_worker_never_slows_the_log_and_its_skips_are_counted(tmp_path):
     logged = read_carmen(tmp_path / "live.log").scans
     pos = _positions(logged, emu)
     assert pos == list(range(pos[0], pos[0] + len(pos)))  # none of the sent scans missing
-    assert stats.scans_per_second > 0.5 * 37.5, stats.line()
-    assert stats.worker_skipped > 0.4 * stats.scans
+    # a log paced by the worker would get at most its 10 scans/s (+ the backlog); the worker
+    # handles at most 3 s / 0.1 s + backlog + the one in hand (sleep never returns early). Both
+    # bounds hold at any load (the emulator thread of a loaded machine sends fewer than 37.5/s,
+    # which failed the nominal-rate bounds used before: > 18.75 scans/s, > 40 % skipped)
+    assert stats.scans_per_second > 12.5, stats.line()
+    assert 0 < stats.worker_skipped and stats.worker_done <= 30 + 3 + 1, stats.line()
     assert stats.worker_done == len(seen)
     assert stats.worker_done + stats.worker_skipped == stats.scans
     assert seen == sorted(seen)  # in order, the newest kept
@@ -484,3 +488,29 @@ def test_process_worker_results_errors_and_death():
     with ProcessWorker(int, "not a number") as w:  # building fn fails in the child
         with pytest.raises(ValueError, match="invalid literal"):
             w((1, 2))
+
+
+class _SilentReader:
+    """A streaming laser whose stop waits its whole timeout (a device gone silent)."""
+
+    def __init__(self, timeout: float, interrupt: bool = False):
+        self.timeout, self.streaming, self.interrupt, self.waited = timeout, True, interrupt, None
+
+    def stop(self) -> None:
+        self.waited = self.timeout
+        if self.interrupt:
+            raise KeyboardInterrupt  # the user presses Ctrl-C again while it waits
+
+
+def test_a_user_stop_waits_briefly_for_the_laser_and_a_second_ctrl_c_skips_it():
+    from mcsmatch.devices.capture import STOP_WAIT_S, _stop_device
+
+    reader = _SilentReader(timeout=30.0)
+    _stop_device(reader)  # the capture ended as asked: the laser gets its --timeout
+    assert reader.waited == 30.0
+    reader = _SilentReader(timeout=30.0)
+    _stop_device(reader, hurry=True)  # Ctrl-C / SIGTERM: at most STOP_WAIT_S, then restored
+    assert reader.waited == STOP_WAIT_S < 30.0 and reader.timeout == 30.0
+    _stop_device(_SilentReader(30.0, interrupt=True), hurry=True)  # swallowed: summary follows
+    with pytest.raises(KeyboardInterrupt):
+        _stop_device(_SilentReader(30.0, interrupt=True))

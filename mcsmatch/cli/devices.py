@@ -113,6 +113,9 @@ def run_capture(args: argparse.Namespace) -> int:
 
         def worker(scan) -> None:
             for line in child(scan):
+                if tty:  # clear the status line first, or the recognition starts inside it
+                    sys.stderr.write("\r\033[K")
+                    sys.stderr.flush()
                 print(line, flush=True)
     tty = sys.stderr.isatty()
 

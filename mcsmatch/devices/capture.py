@@ -747,7 +747,7 @@ def capture(
             except OSError as exc:
                 close_exc = close_exc or exc
         if stats.stop_reason != "device_error":
-            _stop_device(reader)
+            _stop_device(reader, hurry=stats.stop_reason in ("interrupted", "stopped"))
         reader.close()
         if own_odometry is not None:
             own_odometry.close()
@@ -777,8 +777,28 @@ def capture(
     return stats
 
 
-def _stop_device(reader: LaserReader) -> None:
-    """Best effort: leave the device idle (the log is already closed)."""
-    with contextlib.suppress(DeviceError, OSError):
-        if reader.streaming:
-            reader.stop()
+#: Seconds a capture stopped by the user (Ctrl-C, SIGTERM) waits for the laser to acknowledge
+#: the stop, whatever ``--timeout`` says: a silent device made Ctrl-C wait a 30 s timeout out.
+STOP_WAIT_S = 2.0
+
+
+def _stop_device(reader: LaserReader, *, hurry: bool = False) -> None:
+    """Best effort: leave the device idle (the log is already closed).
+
+    ``hurry`` (the user stopped the capture): wait at most :data:`STOP_WAIT_S` for the reply,
+    and a further Ctrl-C skips the stop, so the summary is still printed.
+    """
+    saved = getattr(reader, "timeout", None)
+    if hurry and saved is not None:
+        reader.timeout = min(saved, STOP_WAIT_S)
+    try:
+        with contextlib.suppress(DeviceError, OSError):
+            if reader.streaming:
+                reader.stop()
+    except KeyboardInterrupt:
+        if not hurry:
+            raise
+        logger.warning("stopping the laser was skipped (interrupted again)")
+    finally:
+        if hurry and saved is not None:
+            reader.timeout = saved
