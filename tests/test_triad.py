@@ -175,3 +175,36 @@ def test_time_sized_chunks_cover_the_range_and_stop_at_the_deadline():
     assert list(Chunks(5, None)) == [(0, 5)]    # no deadline: one range
     stopped = Chunks(100, time.perf_counter() - 1.0)
     assert list(stopped) == [] and not stopped.complete
+
+
+@pytest.mark.parametrize(("n", "max_pairs"), [(10, 5_000_000), (30, 5_000_000), (30, 500),
+                                              (45, 125_000), (45, 2_000)])
+def test_listing_while_counting_equals_counting_then_listing(n, max_pairs, monkeypatch):
+    """One pass (few matches predicted) gives the pairs and the count of the two passes; past
+    the budget it lists nothing and counts exactly, sampled estimate right or wrong."""
+    import mcsmatch.matching.triad as triad
+
+    s = random_scene(n, outlier_ratio=0.5, rng=n)
+    p = TriadParams()
+    tri_r = triad_list(s.ref.points, tie_tolerance=p.distance_tolerance)
+    tri_q = triad_list(s.query.points)
+    count = triad.count_triad_matches(tri_r, tri_q, p)
+    pairs = triad.match_triads(tri_r, tri_q, p)
+    for step in (triad.TRIAD_SAMPLE_STEP, 10**9):  # 10**9: the estimate sees one triad only
+        monkeypatch.setattr(triad, "TRIAD_SAMPLE_STEP", step)
+        monkeypatch.setattr(triad, "TRIAD_CHUNK", 97)  # the budget crossed mid-way
+        got, n_pairs, complete = triad._match_within(tri_r, tri_q, p, None, max_pairs)
+        assert complete and n_pairs == count
+        if got is not None:  # listed: all of them, and only within the budget
+            assert count <= max_pairs and np.array_equal(got, pairs)
+        assert got is not None or count > max_pairs or step != triad.TRIAD_SAMPLE_STEP \
+            or count > max_pairs / 4  # the default estimate lists what is clearly in budget
+    matcher = TriadMatcher(time_limit=None)
+    found = matcher.candidates(s.ref, s.query)
+    monkeypatch.setattr(triad, "TRIAD_SAMPLE_STEP", 1)
+    monkeypatch.setattr(triad, "_match_within", lambda r, q, prm, d, m: (
+        None, *triad._count_triad_matches(r, q, prm, d)))  # the old way: count, then list
+    old = matcher.candidates(s.ref, s.query)
+    assert [(h.T_ref_query, h.correspondences.tolist(), h.support) for h in found.hypotheses] == \
+        [(h.T_ref_query, h.correspondences.tolist(), h.support) for h in old.hypotheses]
+    assert found.optimal == old.optimal and found.stats == old.stats

@@ -63,6 +63,11 @@ TRIAD_COUNT_SHARE = 0.75
 #: sized by time to about 10 ms each, :class:`~mcsmatch._deadline.Chunks`; the deadline is read
 #: between chunks; triples to list: four times this). Without a deadline: one chunk.
 TRIAD_CHUNK = 1024
+#: Every this-many-th query triad is counted first to estimate the matches (one KD-tree count,
+#: a sixteenth of the full one); when the estimate is under half the budget the matches are
+#: listed at once, counted as they are listed (:func:`_match_within`), instead of counted and
+#: then listed: the exact count was half of the matcher's time at 30 features a scan.
+TRIAD_SAMPLE_STEP = 16
 
 # the six labellings of a triangle's vertices, as permutations of (a, b, c)
 _PERMS = np.array(list(itertools.permutations(range(3))), dtype=np.int64)
@@ -269,6 +274,48 @@ def _match_triads(ref: TriadList, query: TriadList, params: TriadParams,
     return (parts[0] if len(parts) == 1 else np.concatenate(parts)), chunks.complete
 
 
+def _match_within(ref: TriadList, query: TriadList, params: TriadParams,
+                  deadline: float | None, max_pairs: int
+                  ) -> tuple[NDArray[np.int64] | None, int, bool]:
+    """``(pairs, n_pairs, complete)``: the triad matches if there are at most ``max_pairs``
+    pairs agreeing on their sides, else ``None`` with their exact count.
+
+    The same pairs and the same count as :func:`_match_triads` and
+    :func:`_count_triad_matches` (``n_pairs`` counts the side agreements, before the angle
+    test), in one pass when a sampled count (every :data:`TRIAD_SAMPLE_STEP`-th query triad)
+    predicts few: the listing stops as soon as its side agreements pass ``max_pairs`` and the
+    rest is only counted. What it returns depends on the data alone, never on the chunks;
+    ``complete`` False: stopped at ``deadline``.
+    """
+    if len(ref) == 0 or len(query) == 0:
+        return np.empty((0, 2), dtype=np.int64), 0, True
+    tol = params.distance_tolerance
+    tree_r = cKDTree(ref.sides)
+    sampled = int(tree_r.count_neighbors(cKDTree(query.sides[::TRIAD_SAMPLE_STEP]), tol,
+                                         p=np.inf))
+    if sampled * TRIAD_SAMPLE_STEP > max_pairs / 2:
+        n_pairs, complete = _count_triad_matches(ref, query, params, deadline, tree_r)
+        return None, n_pairs, complete
+    parts, n_pairs = [], 0
+    chunks = Chunks(len(query), deadline, first=TRIAD_CHUNK)
+    for c0, c1 in chunks:
+        found = tree_r.sparse_distance_matrix(cKDTree(query.sides[c0:c1]), tol, p=np.inf,
+                                              output_type="ndarray")
+        n_pairs += found.size
+        if n_pairs > max_pairs:  # more than predicted: count the rest, list nothing
+            rest, complete = _count_triad_matches(ref, query, params, deadline, tree_r,
+                                                  start=c1)
+            return None, n_pairs + rest, chunks.complete and complete
+        if found.size:
+            r_idx, q_idx = found["i"].astype(np.int64), found["j"].astype(np.int64) + c0
+            dang = np.abs(np.angle(np.exp(1j * (ref.angle[r_idx] - query.angle[q_idx]))))
+            keep = dang <= params.angle_tolerance
+            parts.append(np.column_stack([r_idx[keep], q_idx[keep]]))
+    pairs = (np.concatenate(parts) if len(parts) > 1 else parts[0] if parts
+             else np.empty((0, 2), dtype=np.int64))
+    return pairs, n_pairs, chunks.complete
+
+
 def count_triad_matches(ref: TriadList, query: TriadList, params: TriadParams) -> int:
     """How many triad pairs have all three sides within tolerance (an upper bound on
     :func:`match_triads`, which also checks the angle), without listing them. O(T log T)."""
@@ -276,16 +323,19 @@ def count_triad_matches(ref: TriadList, query: TriadList, params: TriadParams) -
 
 
 def _count_triad_matches(ref: TriadList, query: TriadList, params: TriadParams,
-                         deadline: float | None) -> tuple[int, bool]:
+                         deadline: float | None, tree_r: cKDTree | None = None, *,
+                         start: int = 0) -> tuple[int, bool]:
     """``(count, complete)`` of :func:`count_triad_matches`, chunk by chunk of the query
-    triads; at ``deadline`` it stops (``complete`` False) with the count of the chunks done."""
-    if len(ref) == 0 or len(query) == 0:
+    triads from ``start``; at ``deadline`` it stops (``complete`` False) with the count of the
+    chunks done. ``tree_r``: the KD-tree of ``ref.sides``, if the caller has it."""
+    sides = query.sides[start:]
+    if len(ref) == 0 or len(sides) == 0:
         return 0, True
-    tree_r = cKDTree(ref.sides)
+    tree_r = cKDTree(ref.sides) if tree_r is None else tree_r
     total = 0
-    chunks = Chunks(len(query), deadline, first=TRIAD_CHUNK)
+    chunks = Chunks(len(sides), deadline, first=TRIAD_CHUNK)
     for c0, c1 in chunks:
-        total += int(tree_r.count_neighbors(cKDTree(query.sides[c0:c1]),
+        total += int(tree_r.count_neighbors(cKDTree(sides[c0:c1]),
                                             params.distance_tolerance, p=np.inf))
     return total, chunks.complete
 
@@ -429,8 +479,8 @@ class TriadMatcher(BaseMatcher):
             ref_pts, query_pts = ref.points[ref_sel], query.points[query_sel]
             tri_r, listed_r = _triad_list(ref_pts, p.distance_tolerance, count_deadline)
             tri_q, listed_q = _triad_list(query_pts, 0.0, count_deadline)
-            n_pairs, counted = (_count_triad_matches(tri_r, tri_q, p, count_deadline)
-                                if listed_r and listed_q else (0, False))
+            pairs, n_pairs, counted = (_match_within(tri_r, tri_q, p, count_deadline, max_pairs)
+                                       if listed_r and listed_q else (None, 0, False))
             k = max(len(ref_sel), len(query_sel))
             if not counted:
                 # the machine is slower than the planned rate: halve the points (a 64th of the
@@ -459,7 +509,9 @@ class TriadMatcher(BaseMatcher):
         if n_pairs > max_pairs:  # three points each still too many: identical points
             stats["reduced"] = f"{n_pairs:,} triad matches even at 3 points: degenerate input"
             return Candidates((), optimal=False, timings={"triads": t1 - t0}, stats=stats)
-        pairs, matched = _match_triads(tri_r, tri_q, p, deadline)
+        matched = pairs is not None  # listed while counting (few matches), else list them now
+        if not matched:
+            pairs, matched = _match_triads(tri_r, tri_q, p, deadline)
         if not matched:
             note_timeout(stats, "triad matching")
         t2 = time.perf_counter()
