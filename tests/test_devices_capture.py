@@ -32,7 +32,7 @@ from mcsmatch.devices import (
     SickLMSEmulator,
     capture,
 )
-from mcsmatch.errors import DeviceError
+from mcsmatch.errors import DeviceError, LogFormatError
 from mcsmatch.io.carmen import read_carmen
 
 pytestmark = pytest.mark.timeout(90)
@@ -423,7 +423,7 @@ def test_odometry_file_interpolates_waits_for_line_ends_and_ages(tmp_path):
     assert odo(13.2).x == 7.0 and odo(13.2).theta == 0.25
     with open(p, "a") as f:
         f.write("14.0 x 1 2\n")
-    with pytest.raises(DeviceError, match=r"odo.txt:6: not an odometry line"):
+    with pytest.raises(LogFormatError, match=r"odo.txt:6: not an odometry line"):
         odo(14.0)
     with pytest.raises(DeviceError, match="cannot open odometry file"):
         OdometryFile(tmp_path / "missing.txt")
@@ -514,3 +514,27 @@ def test_a_user_stop_waits_briefly_for_the_laser_and_a_second_ctrl_c_skips_it():
     _stop_device(_SilentReader(30.0, interrupt=True), hurry=True)  # swallowed: summary follows
     with pytest.raises(KeyboardInterrupt):
         _stop_device(_SilentReader(30.0, interrupt=True))
+
+
+def test_capture_never_overwrites_a_recording_and_checks_odometry_before_the_port(tmp_path,
+                                                                                 capsys):
+    """An existing --out is refused before the port opens (a live run cannot be made again);
+    --overwrite replaces it. A bad --odometry file is refused before the port opens too,
+    naming its line, not reported as a lost device."""
+    from mcsmatch.cli import main
+
+    old = tmp_path / "run.log"
+    old.write_text("60 scans of yesterday\n")
+    base = ["capture", "--port", "/dev/nonexistent-laser", "--protocol", "sick", "--scans", "2"]
+    assert main([*base, "--out", str(old)]) == 1
+    err = capsys.readouterr().err
+    assert "exists already" in err and "--overwrite" in err and "nonexistent" not in err
+    assert old.read_text() == "60 scans of yesterday\n"
+    assert main([*base, "--out", str(old), "--overwrite"]) == 1  # now the port is tried
+    assert "nonexistent-laser" in capsys.readouterr().err
+    bad = tmp_path / "odo.txt"
+    bad.write_text("1.0 0 0 0\n1 2\n")
+    assert main([*base, "--out", str(tmp_path / "new.log"), "--odometry", str(bad)]) == 1
+    err = capsys.readouterr().err
+    assert "odo.txt:2: not an odometry line" in err and "device lost" not in err
+    assert "nonexistent" not in err and not (tmp_path / "new.log").exists()

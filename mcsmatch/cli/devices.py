@@ -12,6 +12,7 @@ mid-run, the log could not be written, bad arguments), 2 for usage errors (argpa
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -42,7 +43,10 @@ def register(sub) -> None:
     c.add_argument("--port", required=True,
                    help="device path or pyserial URL (/dev/ttyUSB0, socket://HOST:10940, ...)")
     c.add_argument("--protocol", required=True, choices=names)
-    c.add_argument("--out", required=True, help="CARMEN log to write (.gz for gzip)")
+    c.add_argument("--out", required=True, help="CARMEN log to write (.gz for gzip); an "
+                   "existing file is refused (a recording cannot be made again) unless "
+                   "--overwrite")
+    c.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     stop = c.add_mutually_exclusive_group()
     stop.add_argument("--scans", type=int, help="stop after N scans")
     stop.add_argument("--seconds", type=float, help="stop after S seconds")
@@ -92,6 +96,9 @@ def run_capture(args: argparse.Namespace) -> int:
         raise ValueError(f"--seconds must be positive, got {args.seconds}")
     if not args.timeout > 0:
         raise ValueError(f"--timeout must be positive, got {args.timeout}")
+    if os.path.lexists(args.out) and not args.overwrite:  # before the port: nothing is lost
+        raise ValueError(f"--out {args.out} exists already: choose another name, or pass "
+                         "--overwrite to replace it")
     if args.backlog < 1:
         raise ValueError(f"--backlog must be at least 1, got {args.backlog}")
     if args.baud is not None:  # before the port is opened: a typo must not reach the laser

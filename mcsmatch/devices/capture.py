@@ -44,7 +44,7 @@ from typing import Any
 
 import serial
 
-from ..errors import DeviceError, MCSMatchError
+from ..errors import DeviceError, LogFormatError, MCSMatchError
 from ..geometry import Pose2D
 from ..scan import Scan
 from .base import LaserReader, ReaderStats
@@ -244,7 +244,10 @@ class OdometryFile:
     Raises
     ------
     DeviceError
-        The file cannot be opened, or a line is not a pose (names the line).
+        The file cannot be opened.
+    LogFormatError
+        A line is not a pose (names the file and the line): a bad input, not a device that
+        failed, so a capture does not report it as "device lost".
     """
 
     def __init__(self, path: str | os.PathLike, *, max_age: float = 0.5):
@@ -278,10 +281,10 @@ class OdometryFile:
                     raise ValueError("expected 't x y theta'")
                 t, x, y, th = (float(v) for v in tok[:4])
         except ValueError as exc:
-            raise DeviceError(f"{self.name}:{self._line_no}: not an odometry line ({exc}): "
-                              f"{line.strip()[:60]!r}") from exc
+            raise LogFormatError(f"not an odometry line ({exc}): {line.strip()[:60]!r}",
+                                 path=self.name, line=self._line_no) from exc
         if not all(math.isfinite(v) for v in (t, x, y, th)):
-            raise DeviceError(f"{self.name}:{self._line_no}: non-finite odometry")
+            raise LogFormatError("non-finite odometry", path=self.name, line=self._line_no)
         if self._t and t < self._t[-1]:
             logger.debug("%s:%d: odometry time goes back; sample skipped", self.name,
                          self._line_no)
@@ -635,6 +638,11 @@ def capture(
         odo_source = odometry
     else:
         odo_source = own_odometry = OdometryFile(odometry)
+        try:
+            own_odometry.poll()  # what the file holds now is checked before the port opens
+        except BaseException:
+            own_odometry.close()
+            raise
     stop = stop or threading.Event()
 
     try:
