@@ -320,6 +320,7 @@ def test_malformed_line_raises_with_file_and_line_number(tmp_path, bad, why):
 
 @pytest.mark.parametrize(("bad", "why"), BAD_LINES)
 def test_warn_mode_skips_bad_line_and_keeps_every_good_scan(tmp_path, bad, why, caplog):
+    caplog.set_level("INFO", logger="mcsmatch.io.carmen")  # each skipped line: an INFO record
     good = _good_log(3).splitlines(keepends=True)
     p = tmp_path / "w.log"
     p.write_text("".join(good[:4] + [bad] + good[4:]))
@@ -570,6 +571,7 @@ def test_scans_without_poses_read_back_without_odometry(tmp_path, suffix):
 
 
 def test_iter_carmen_errors_surface_where_the_bad_line_is(tmp_path, caplog):
+    caplog.set_level("INFO", logger="mcsmatch.io.carmen")
     good = _good_log(3).splitlines(keepends=True)
     p = tmp_path / "s.log"
     p.write_text("".join(good[:4] + ["FLASER 2 1.0\n"] + good[4:]))

@@ -225,14 +225,19 @@ def test_binary_garbage_says_it_is_not_a_carmen_log(tmp_path, capsys):
     assert read_carmen(tmp_path / "e.log").scans == []
 
 
-def test_skip_bad_lines_option(tmp_path, capsys):
+def test_skip_bad_lines_option(tmp_path, capsys, caplog):
     p = tmp_path / "b.log"
     good = _flaser(np.linspace(1, 5, 180), t=0) + _flaser(np.linspace(1, 5, 180), t=1)
     p.write_text(good + "FLASER 180 1 2 3\n" + _flaser(np.linspace(1, 5, 180), t=2))
     assert main(["features", str(p), "2", "--json"]) == 1
-    assert "b.log:3: FLASER expects 191 tokens" in capsys.readouterr().err
-    assert main(["features", str(p), "2", "--json", "--skip-bad-lines"]) == 0
+    err = capsys.readouterr().err
+    assert "b.log:3: FLASER expects 191 tokens" in err
+    assert "(--skip-bad-lines skips malformed lines)" in err  # the way out is named
+    with caplog.at_level("INFO", logger="mcsmatch.io.carmen"):
+        assert main(["features", str(p), "2", "--json", "--skip-bad-lines"]) == 0
     assert "mcsmatch features: warning: b.log: skipped 1 malformed" in capsys.readouterr().err
+    # each skipped line is logged at INFO only: the warning above is the one line a user sees
+    assert [r.levelname for r in caplog.records if "line skipped" in r.getMessage()] == ["INFO"]
 
 
 # ----------------------------------------------------------------------------------------------

@@ -17,3 +17,4 @@ def test_walkthrough_notebook_runs(tmp_path):
     outputs = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code"
                       for o in c.get("outputs", []))
     assert "scans; laser" in outputs and "true relative pose" in outputs
+    assert "accepted=True" in outputs and "<Axes" not in outputs  # no stray repr of a plot

@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..errors import MCSMatchError
+from ..errors import LogFormatError, MCSMatchError
 from ..scan import Scan
 
 SIM_PREFIX = "sim"
@@ -68,7 +68,13 @@ def load_scans_from_args(args) -> list[Scan]:
                "truth": getattr(args, "truth", None)}
     on_error = "warn" if getattr(args, "skip_bad_lines", False) else "raise"
     label = f"loading {Path(str(args.log).rstrip('/')).name or args.log}"
-    return load_scans(args.log, on_error=on_error, progress=_DelayedProgress(label), **options)
+    try:
+        return load_scans(args.log, on_error=on_error, progress=_DelayedProgress(label),
+                          **options)
+    except LogFormatError as exc:
+        if on_error != "raise" or exc.line is None:
+            raise
+        raise LogFormatError(f"{exc} (--skip-bad-lines skips malformed lines)") from exc
 
 
 def pick(scans: list[Scan], index: int, what: str) -> Scan:

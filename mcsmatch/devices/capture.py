@@ -737,7 +737,7 @@ def capture(
         else:
             stats.stop_reason = "device_error"
             stats.error = str(exc)
-            logger.warning("capture ended by a device error: %s", exc)
+            logger.info("capture ended by a device error: %s", exc)  # in stats.error too
     finally:
         t_end = time.monotonic()  # the recording ends here: draining the worker is not in it
         if work is not None:

@@ -438,8 +438,8 @@ class _Parser:
     def _fail(self, line: int, reason: str) -> None:
         if self.on_error == "raise":
             raise LogFormatError(reason, path=self.name, line=line)
-        if not self.quiet:
-            logger.warning("%s:%d: %s (line skipped)", self.name, line, reason)
+        if not self.quiet:  # at INFO: the one UserWarning at the end sums them up
+            logger.info("%s:%d: %s (line skipped)", self.name, line, reason)
         self.skipped.append((line, reason))
 
     def records(self, *, survey: bool = False) -> Iterator[tuple[_Raw, tuple | None, bool]]:
