@@ -211,3 +211,29 @@ def test_a_broken_pipe_that_is_not_stdout_is_still_an_error(monkeypatch, capsys)
     assert main(["features", "sim", "0"]) == 1
     err = capsys.readouterr().err
     assert err.startswith("mcsmatch features: error:") and "Broken pipe" in err
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["loops", "sim", "--out", "{afile}"], "--out {afile}: exists and is not a folder"),
+    (["evaluate", "sim", "--out", "{afile}/sub"], "cannot make it under {afile}"),
+    (["demo", "--out", "{afile}"], "exists and is not a folder"),
+    (["evaluate", "sim", "--save-map", "{tmp}"], "is a folder, not a file"),
+    (["localise", "sim", "--save-map", "{tmp}/no/map.npz"], "there is no folder"),
+    (["match", "sim", "0", "1", "--plot", "{tmp}/m.txt"], "matplotlib writes"),
+    (["features", "sim", "0", "--plot", "{tmp}/none/f.png"], "there is no folder"),
+])
+def test_output_paths_are_refused_before_the_work(argv, message, tmp_path, capsys, monkeypatch):
+    """A bad --out / --save-map / --plot fails at once, naming the option (an Intel loops run
+    takes minutes: the error used to come after it, as [Errno 17] File exists)."""
+    import mcsmatch.io
+
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    fill = {"afile": str(afile), "tmp": str(tmp_path)}
+
+    def no_work(*a, **k):
+        raise AssertionError("the scans were read: the path was not checked first")
+
+    monkeypatch.setattr(mcsmatch.io, "open_scans", no_work)
+    assert main([a.format(**fill) for a in argv]) == 1
+    assert message.format(**fill) in capsys.readouterr().err

@@ -148,6 +148,9 @@ def _main(argv: Sequence[str] | None) -> int:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     run: Callable[[argparse.Namespace], int] = args.run
     try:
+        from ._common import check_outputs
+
+        check_outputs(args)
         with warnings.catch_warnings():
             warnings.showwarning = _warning_line(args.command)
             return int(run(args) or 0)

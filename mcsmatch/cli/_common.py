@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -150,3 +151,60 @@ def executor_for(jobs: int):
     from concurrent.futures import ProcessPoolExecutor
 
     return ProcessPoolExecutor(max_workers=jobs)
+
+
+#: The commands whose ``--out`` is a results folder (capture's is the log file; convert's OUT
+#: is positional), and their other output paths checked before the work starts.
+OUTPUT_FOLDER_COMMANDS = frozenset({"evaluate", "loops", "localise", "detect", "demo", "bench"})
+_OUTPUT_FILES = {"save_map": "--save-map", "plot": "--plot"}
+
+
+def _writable_parent(path: Path) -> Path | None:
+    """The nearest existing ancestor of ``path`` if it is not a writable folder, else None."""
+    parent = path.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    return None if parent.is_dir() and os.access(parent, os.W_OK | os.X_OK) else parent
+
+
+def check_outputs(args) -> None:
+    """Refuse, before any work, output paths a command could only fail on at the end.
+
+    A results folder (``--out`` of :data:`OUTPUT_FOLDER_COMMANDS`) must be a folder or makable
+    under a writable one; ``--save-map`` and ``--plot`` files need a writable folder to be
+    written in (none is made for them); ``--plot`` must name a format matplotlib writes. An
+    Intel ``loops`` run takes minutes: a mistyped ``--out`` found after it threw the run away
+    with ``[Errno 17] File exists``.
+
+    Raises
+    ------
+    ValueError
+        Naming the option and the path.
+    """
+    out = getattr(args, "out", None)
+    if out and args.command in OUTPUT_FOLDER_COMMANDS:
+        folder = Path(out)
+        if folder.exists() and not folder.is_dir():
+            raise ValueError(f"--out {out}: exists and is not a folder")
+        if not folder.exists() and (bad := _writable_parent(folder)) is not None:
+            raise ValueError(f"--out {out}: cannot make it under {bad} (not a writable folder)")
+    for name, option in _OUTPUT_FILES.items():
+        value = getattr(args, name, None)
+        if not value or not isinstance(value, (str, os.PathLike)):
+            continue
+        path = Path(value)
+        parent = path.absolute().parent
+        if path.is_dir():
+            raise ValueError(f"{option} {value}: is a folder, not a file")
+        if not parent.is_dir():  # the file is written where it is named, no folder made
+            raise ValueError(f"{option} {value}: there is no folder {parent}")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise ValueError(f"{option} {value}: cannot write in {parent}")
+        if name == "plot":
+            from matplotlib.figure import Figure
+
+            formats = Figure().canvas.get_supported_filetypes()
+            suffix = path.suffix.lower().lstrip(".")
+            if suffix not in formats:
+                raise ValueError(f"--plot {value}: matplotlib writes {', '.join(sorted(formats))}"
+                                 f" (the name's suffix says which), not {suffix or 'no suffix'!r}")
