@@ -1,10 +1,11 @@
-"""The chunk runner (mcsmatch.parallel) on a real dask LocalCluster: what a CLI user sees."""
+"""Parallel runs as a CLI user meets them: the dask runner and the CLI's process pool."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 
@@ -34,3 +35,30 @@ def test_a_local_cluster_prints_nothing_unless_asked():
     chatty = subprocess.run([sys.executable, "-c", _RUN.format(level="INFO")],
                             capture_output=True, text=True, timeout=120)
     assert chatty.returncode == 0 and "INFO distributed.scheduler" in chatty.stderr
+
+
+_INTERRUPTED = textwrap.dedent("""
+    import os, signal, threading, time
+    from mcsmatch.cli._common import executor_for
+    t0 = time.monotonic()
+    try:
+        with executor_for(2) as pool:
+            futures = [pool.submit(time.sleep, 3) for _ in range(20)]  # 30 s of work
+            threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT)).start()
+            [f.result() for f in futures]
+    except KeyboardInterrupt:
+        print("interrupted", sum(f.cancelled() for f in futures), round(time.monotonic() - t0))
+""")
+
+
+def test_ctrl_c_ends_a_process_pool_run_at_once():
+    """The CLI's pool (``--jobs N``): Ctrl-C cancels the tasks not started and ends the
+    workers, quietly; a plain pool waited for all 20 (30 s here, 158 s of an Intel evaluate)."""
+    t0 = time.monotonic()
+    out = subprocess.run([sys.executable, "-c", _INTERRUPTED], capture_output=True, text=True,
+                         timeout=120)
+    wall = time.monotonic() - t0
+    assert out.returncode == 0, out.stderr
+    word, cancelled, _ = out.stdout.split()
+    assert word == "interrupted" and int(cancelled) >= 14  # at most 2 x 3 started
+    assert wall < 20 and "Traceback" not in out.stderr, (wall, out.stderr)

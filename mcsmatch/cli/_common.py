@@ -142,15 +142,39 @@ class _NoExecutor:
         return None
 
 
+def _ignore_sigint() -> None:
+    """Worker initializer: Ctrl-C is the parent's to handle (a worker's traceback is noise)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def executor_for(jobs: int):
-    """A process pool for ``jobs > 1`` (a context manager), or a stand-in for ``None``."""
+    """A process pool for ``jobs > 1`` (a context manager), or a stand-in for ``None``.
+
+    Leaving the pool's ``with`` by an exception (Ctrl-C, an error in a task) cancels the tasks
+    not started and ends the workers at once: a plain pool waited for every task submitted
+    (158 s of an Intel ``evaluate --jobs 2`` after Ctrl-C). Workers ignore SIGINT.
+    """
     if jobs < 1:
         raise MCSMatchError(f"--jobs must be at least 1, got {jobs}")
     if jobs == 1:
         return _NoExecutor()
     from concurrent.futures import ProcessPoolExecutor
 
-    return ProcessPoolExecutor(max_workers=jobs)
+    class _Pool(ProcessPoolExecutor):
+        def __exit__(self, exc_type, exc, tb):
+            if exc_type is None:
+                return super().__exit__(exc_type, exc, tb)
+            processes = list((getattr(self, "_processes", None) or {}).values())
+            self.shutdown(wait=False, cancel_futures=True)
+            for process in processes:  # the running tasks too: nobody waits for them
+                process.terminate()
+            for process in processes:
+                process.join(timeout=5)
+            return False
+
+    return _Pool(max_workers=jobs, initializer=_ignore_sigint)
 
 
 #: The commands whose ``--out`` is a results folder (capture's is the log file; convert's OUT
