@@ -397,12 +397,12 @@ def test_odometry_file_poses_are_written_with_the_scans(tmp_path):
         stop.set()
         th.join(5)
     assert stats.odometry == str(odo) and stats.scans_without_odometry <= 2
-    offset = time.time() - time.monotonic()  # the log's timestamps are host monotonic
     scans = read_carmen(tmp_path / "o.log").scans
     with_odo = [s for s in scans if s.odometry is not None]
     assert len(with_odo) >= 13
+    assert t_start < scans[0].timestamp < scans[-1].timestamp < time.time()  # epoch seconds
     for s in with_odo:
-        x, y, th_ = pose(s.timestamp + offset)
+        x, y, th_ = pose(s.timestamp)
         assert abs(s.odometry.x - x) < 0.02 and abs(s.odometry.y - 0.1) < 1e-6
         assert abs(math.remainder(s.odometry.theta - th_, 2 * math.pi)) < 0.01
         assert s.true_pose is None  # the odometry is not ground truth

@@ -39,7 +39,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import serial
@@ -661,7 +661,7 @@ def capture(
     work: _Worker | None = None
     write_exc: OSError | None = None
     t0: float | None = None
-    wall_offset = time.time() - time.monotonic()  # scan timestamps are host monotonic
+    wall_offset = time.time() - time.monotonic()  # from the readers' clock to epoch seconds
     try:
         try:
             reader.connect(**opts)
@@ -701,9 +701,12 @@ def capture(
             if not reader.streaming:
                 stats.stop_reason = "stream_end"
                 break
+            # the reader stamps scans with the host's monotonic clock; the log gets epoch
+            # seconds, as CARMEN logs have, and as the odometry and TUM truth it is aligned with
             scan = reader.read_scan(timeout)
+            scan = replace(scan, timestamp=scan.timestamp + wall_offset)
             if odo_source is not None:
-                pose = odo_source(scan.timestamp + wall_offset)
+                pose = odo_source(scan.timestamp)
                 if pose is None:
                     stats.scans_without_odometry += 1
                 else:
