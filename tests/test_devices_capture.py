@@ -401,11 +401,17 @@ def test_odometry_file_poses_are_written_with_the_scans(tmp_path):
     with_odo = [s for s in scans if s.odometry is not None]
     assert len(with_odo) >= 13
     assert t_start < scans[0].timestamp < scans[-1].timestamp < time.time()  # epoch seconds
+    # each scan has the pose of its own time (interpolated), or of the last sample when it is
+    # at most max_age = 0.5 s old: a loaded machine's logger thread lags (0.021 m at 0.5 m/s
+    # failed a 0.02 m bound at load 9). The pose says when it was taken: x = v (t - t_start)
+    lags = []
     for s in with_odo:
-        x, y, th_ = pose(s.timestamp)
-        assert abs(s.odometry.x - x) < 0.02 and abs(s.odometry.y - 0.1) < 1e-6
-        assert abs(math.remainder(s.odometry.theta - th_, 2 * math.pi)) < 0.01
+        t_pose = t_start + s.odometry.x / v
+        lags.append(s.timestamp - t_pose)
+        assert -0.02 < lags[-1] < 0.5 + 0.02 and abs(s.odometry.y - 0.1) < 1e-6
+        assert abs(math.remainder(s.odometry.theta - pose(t_pose)[2], 2 * math.pi)) < 0.01
         assert s.true_pose is None  # the odometry is not ground truth
+    assert min(lags) < 0.04  # and when the logger keeps up, the scan's own time
 
 
 def test_odometry_file_interpolates_waits_for_line_ends_and_ages(tmp_path):
