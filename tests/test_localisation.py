@@ -345,20 +345,13 @@ def test_settle_finds_the_scans_pose_from_a_turned_one(sim_run, sim_map):
 
 
 @pytest.mark.slow
-def test_csail_drifted_path_pose_is_settled_by_the_scan():
+def test_csail_drifted_path_pose_is_settled_by_the_scan(csail_far):
     """CSAIL scan 61 with its 18 scans of path: the path's best pose was the right place
     0.30 rad off (accepted, a false localisation); settled by the scan it is within 0.05 m and
     0.01 rad of the corrected pose."""
-    from conftest import DATASETS
-
-    from mcsmatch.cli._common import load_scans
     from mcsmatch.localisation import recent_path
 
-    csail = DATASETS / "carmen" / "csail-corrected.log.gz"
-    if not csail.exists():
-        pytest.skip(f"real data not found at {csail}")
-    scans = load_scans(str(csail))
-    gmap = GlobalMap.from_scans(scans, every=10)
+    scans, gmap = csail_far
     i = next(k for k, s in enumerate(scans) if s.index == 61)
     path = recent_path(scans, i, 16.0, max_scans=20, skip=lambda k: k % 10 == 0)
     old = Localiser(gmap, "single", LocaliseParams(settle_turn=-1.0)).localise(scans[i], path)
@@ -417,18 +410,23 @@ def test_chain_fits_follow_a_long_drifting_path(sim_run, sim_map, i):
         LocaliseParams(far_segment=0.0)
 
 
-@pytest.fixture(scope="module")
-def aces_far():
-    """ACES, its map of every 10th scan, and each query's recent and longer paths."""
+def _real_log(name: str):
+    """A real log's scans and its map of every 10th scan (skipped without the data)."""
     from conftest import DATASETS
 
     from mcsmatch.cli._common import load_scans
 
-    aces = DATASETS / "carmen" / "aces-corrected.log.gz"
-    if not aces.exists():
-        pytest.skip(f"real data not found at {aces}")
-    scans = load_scans(str(aces))
+    path = DATASETS / "carmen" / f"{name}-corrected.log.gz"
+    if not path.exists():
+        pytest.skip(f"real data not found at {path}")
+    scans = load_scans(str(path))
     return scans, GlobalMap.from_scans(scans, every=10)
+
+
+@pytest.fixture(scope="module")
+def aces_far():
+    """ACES and its map of every 10th scan (the queries' paths are taken by each test)."""
+    return _real_log("aces")
 
 
 @pytest.mark.slow
@@ -466,15 +464,7 @@ def test_longer_path_tells_the_aces_twins_apart(aces_far, index, before, after):
 
 @pytest.fixture(scope="module")
 def csail_far():
-    from conftest import DATASETS
-
-    from mcsmatch.cli._common import load_scans
-
-    csail = DATASETS / "carmen" / "csail-corrected.log.gz"
-    if not csail.exists():
-        pytest.skip(f"real data not found at {csail}")
-    scans = load_scans(str(csail))
-    return scans, GlobalMap.from_scans(scans, every=10)
+    return _real_log("csail")
 
 
 def _paths(scans, index):
