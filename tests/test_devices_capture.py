@@ -32,7 +32,7 @@ from mcsmatch.devices import (
     SickLMSEmulator,
     capture,
 )
-from mcsmatch.errors import DeviceError
+from mcsmatch.errors import DeviceError, LogFormatError
 from mcsmatch.io.carmen import read_carmen
 
 pytestmark = pytest.mark.timeout(90)
@@ -292,8 +292,12 @@ def test_a_slow_worker_never_slows_the_log_and_its_skips_are_counted(tmp_path):
     logged = read_carmen(tmp_path / "live.log").scans
     pos = _positions(logged, emu)
     assert pos == list(range(pos[0], pos[0] + len(pos)))  # none of the sent scans missing
-    assert stats.scans_per_second > 0.5 * 37.5, stats.line()
-    assert stats.worker_skipped > 0.4 * stats.scans
+    # a log paced by the worker would get at most its 10 scans/s (+ the backlog); the worker
+    # handles at most 3 s / 0.1 s + backlog + the one in hand (sleep never returns early). Both
+    # bounds hold at any load (the emulator thread of a loaded machine sends fewer than 37.5/s,
+    # which failed the nominal-rate bounds used before: > 18.75 scans/s, > 40 % skipped)
+    assert stats.scans_per_second > 12.5, stats.line()
+    assert 0 < stats.worker_skipped and stats.worker_done <= 30 + 3 + 1, stats.line()
     assert stats.worker_done == len(seen)
     assert stats.worker_done + stats.worker_skipped == stats.scans
     assert seen == sorted(seen)  # in order, the newest kept
@@ -393,15 +397,21 @@ def test_odometry_file_poses_are_written_with_the_scans(tmp_path):
         stop.set()
         th.join(5)
     assert stats.odometry == str(odo) and stats.scans_without_odometry <= 2
-    offset = time.time() - time.monotonic()  # the log's timestamps are host monotonic
     scans = read_carmen(tmp_path / "o.log").scans
     with_odo = [s for s in scans if s.odometry is not None]
     assert len(with_odo) >= 13
+    assert t_start < scans[0].timestamp < scans[-1].timestamp < time.time()  # epoch seconds
+    # each scan has the pose of its own time (interpolated), or of the last sample when it is
+    # at most max_age = 0.5 s old: a loaded machine's logger thread lags (0.021 m at 0.5 m/s
+    # failed a 0.02 m bound at load 9). The pose says when it was taken: x = v (t - t_start)
+    lags = []
     for s in with_odo:
-        x, y, th_ = pose(s.timestamp + offset)
-        assert abs(s.odometry.x - x) < 0.02 and abs(s.odometry.y - 0.1) < 1e-6
-        assert abs(math.remainder(s.odometry.theta - th_, 2 * math.pi)) < 0.01
+        t_pose = t_start + s.odometry.x / v
+        lags.append(s.timestamp - t_pose)
+        assert -0.02 < lags[-1] < 0.5 + 0.02 and abs(s.odometry.y - 0.1) < 1e-6
+        assert abs(math.remainder(s.odometry.theta - pose(t_pose)[2], 2 * math.pi)) < 0.01
         assert s.true_pose is None  # the odometry is not ground truth
+    assert min(lags) < 0.04  # and when the logger keeps up, the scan's own time
 
 
 def test_odometry_file_interpolates_waits_for_line_ends_and_ages(tmp_path):
@@ -419,7 +429,7 @@ def test_odometry_file_interpolates_waits_for_line_ends_and_ages(tmp_path):
     assert odo(13.2).x == 7.0 and odo(13.2).theta == 0.25
     with open(p, "a") as f:
         f.write("14.0 x 1 2\n")
-    with pytest.raises(DeviceError, match=r"odo.txt:6: not an odometry line"):
+    with pytest.raises(LogFormatError, match=r"odo.txt:6: not an odometry line"):
         odo(14.0)
     with pytest.raises(DeviceError, match="cannot open odometry file"):
         OdometryFile(tmp_path / "missing.txt")
@@ -484,3 +494,53 @@ def test_process_worker_results_errors_and_death():
     with ProcessWorker(int, "not a number") as w:  # building fn fails in the child
         with pytest.raises(ValueError, match="invalid literal"):
             w((1, 2))
+
+
+class _SilentReader:
+    """A streaming laser whose stop waits its whole timeout (a device gone silent)."""
+
+    def __init__(self, timeout: float, interrupt: bool = False):
+        self.timeout, self.streaming, self.interrupt, self.waited = timeout, True, interrupt, None
+
+    def stop(self) -> None:
+        self.waited = self.timeout
+        if self.interrupt:
+            raise KeyboardInterrupt  # the user presses Ctrl-C again while it waits
+
+
+def test_a_user_stop_waits_briefly_for_the_laser_and_a_second_ctrl_c_skips_it():
+    from mcsmatch.devices.capture import STOP_WAIT_S, _stop_device
+
+    reader = _SilentReader(timeout=30.0)
+    _stop_device(reader)  # the capture ended as asked: the laser gets its --timeout
+    assert reader.waited == 30.0
+    reader = _SilentReader(timeout=30.0)
+    _stop_device(reader, hurry=True)  # Ctrl-C / SIGTERM: at most STOP_WAIT_S, then restored
+    assert reader.waited == STOP_WAIT_S < 30.0 and reader.timeout == 30.0
+    _stop_device(_SilentReader(30.0, interrupt=True), hurry=True)  # swallowed: summary follows
+    with pytest.raises(KeyboardInterrupt):
+        _stop_device(_SilentReader(30.0, interrupt=True))
+
+
+def test_capture_never_overwrites_a_recording_and_checks_odometry_before_the_port(tmp_path,
+                                                                                 capsys):
+    """An existing --out is refused before the port opens (a live run cannot be made again);
+    --overwrite replaces it. A bad --odometry file is refused before the port opens too,
+    naming its line, not reported as a lost device."""
+    from mcsmatch.cli import main
+
+    old = tmp_path / "run.log"
+    old.write_text("60 scans of yesterday\n")
+    base = ["capture", "--port", "/dev/nonexistent-laser", "--protocol", "sick", "--scans", "2"]
+    assert main([*base, "--out", str(old)]) == 1
+    err = capsys.readouterr().err
+    assert "exists already" in err and "--overwrite" in err and "nonexistent" not in err
+    assert old.read_text() == "60 scans of yesterday\n"
+    assert main([*base, "--out", str(old), "--overwrite"]) == 1  # now the port is tried
+    assert "nonexistent-laser" in capsys.readouterr().err
+    bad = tmp_path / "odo.txt"
+    bad.write_text("1.0 0 0 0\n1 2\n")
+    assert main([*base, "--out", str(tmp_path / "new.log"), "--odometry", str(bad)]) == 1
+    err = capsys.readouterr().err
+    assert "odo.txt:2: not an odometry line" in err and "device lost" not in err
+    assert "nonexistent" not in err and not (tmp_path / "new.log").exists()
