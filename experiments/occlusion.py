@@ -129,7 +129,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="results/occlusion")
     ap.add_argument("--every", type=int, default=10, help="map every K-th scan (default 10)")
     ap.add_argument("--query-step", type=int, default=3,
-                    help="query every N-th non-map scan (default 3)")
+                    help="query the scans 1, 1+N, 1+2N, ... after each map scan (default 3; "
+                    "N >= --every - 1 keeps one query per map interval)")
     ap.add_argument("--people", type=int, default=10, help="people in the sim queries")
     ap.add_argument("--data", default="real,sim", help="real, sim or both (default)")
     ap.add_argument("--jobs", type=int, default=1)
