@@ -94,3 +94,17 @@ def test_detect_sim_12_runs_now_that_its_world_places_every_object(tmp_path):
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
     assert summary["scans"] == 3 and "removed" in summary["tracked"]
+
+
+def test_detect_takes_the_scan_source_options(tmp_path, capsys):
+    """Like every command that reads scans: a log with a malformed line is read with
+    --skip-bad-lines (detect had none of the source options: --topic, --truth, ...)."""
+    from mcsmatch.cli import main
+
+    line = "FLASER 180 " + " ".join(["2.000"] * 180) + " 0 0 0 0 0 0 {t} host {t}\n"
+    log = tmp_path / "bad.log"
+    log.write_text(line.format(t=0) + "FLASER 180 1 2 3\n" + line.format(t=1))
+    assert main(["detect", str(log), "--json"]) == 1
+    assert "--skip-bad-lines" in capsys.readouterr().err
+    assert main(["detect", str(log), "--json", "--skip-bad-lines", "--truth", "none"]) == 0
+    assert json.loads(capsys.readouterr().out)["scans"] == 2

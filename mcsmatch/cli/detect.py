@@ -26,6 +26,8 @@ import math
 import sys
 from pathlib import Path
 
+from ._common import add_source_arguments, load_scans_from_args
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -51,6 +53,7 @@ def register(sub) -> None:
                    "as 'tracked'; default 2, 0: off)")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.add_argument("--out", default=None, help="write detect.json and the figures here")
+    add_source_arguments(p)
     p.set_defaults(run=run)
 
 
@@ -91,9 +94,7 @@ def run(args) -> int:
         world = object_world(seed=seed, database=database)  # the database's models placed
         scans = simulate_run(seed=seed, world=world, n_scans=args.max_scans).scans
     else:
-        from ._common import load_scans
-
-        scans = load_scans(args.log)
+        scans = load_scans_from_args(args)
         if args.max_scans is not None:
             scans = scans[:args.max_scans]
     scans = scans[::args.every]
