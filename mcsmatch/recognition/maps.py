@@ -232,6 +232,7 @@ class TopologicalMap:
         submap_min_turn: float | None = None,
         submap_max_views: int | None = None,
         submap_align: bool = True,
+        submap_check: bool = True,
     ) -> TopologicalMap:
         """A map whose places are the given scans of a run, joined in run order by edges.
 
@@ -265,6 +266,11 @@ class TopologicalMap:
             Refine the views' odometry poses by registering their raw endpoints
             (:func:`~mcsmatch.recognition.submaps.align_views`; default True: odometry over a few
             metres is off by decimetres and a tenth of a radian on some logs, CSAIL).
+        submap_check : bool
+            Then check every view against the others with the sensor model and re-register or
+            drop those that disagree (:func:`~mcsmatch.recognition.submaps.check_views`;
+            default True: a view fused askew makes its place recognised consistently wrong,
+            freiburg-101's place p0). Only with ``submap_align``.
 
         Raises
         ------
@@ -299,6 +305,7 @@ class TopologicalMap:
                 SUBMAP_MIN_TURN,
                 SUBMAP_RADIUS,
                 align_views,
+                check_views,
                 fuse_features,
                 submap_members,
             )
@@ -319,6 +326,12 @@ class TopologicalMap:
                     Ts = [run[i].inv() @ run[j] for j in members]
                     if submap_align:
                         Ts = align_views([(scans[j], T) for j, T in zip(members, Ts)])
+                        if submap_check:
+                            checked = check_views([(scans[j], T)
+                                                   for j, T in zip(members, Ts)])
+                            members = [j for j, T in zip(members, checked) if T is not None]
+                            Ts = [T for T in checked if T is not None]
+                if len(members) > 1:
                     f = fuse_features([(feats(j), T) for j, T in zip(members, Ts)])
                     views = tuple((scans[j], T) for j, T in zip(members, Ts))
             pose = s.odometry if pose_source == "odometry" else s.true_pose
@@ -342,7 +355,8 @@ class TopologicalMap:
         m.setdefault("n_scans", n)
         if submap:
             m.setdefault("submap", {"radius": radius, "min_turn": turn, "max_views": most,
-                                    "aligned": bool(submap_align)})
+                                    "aligned": bool(submap_align),
+                                    "checked": bool(submap_align and submap_check)})
         return cls(tuple(places), tuple(edges), m)
 
     # file format --------------------------------------------------------------------------

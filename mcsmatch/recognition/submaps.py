@@ -17,6 +17,10 @@ union of their features, so that it can be recognised from any direction one of 
   the median (1.2 m and 0.34 rad at the 95th percentile; Intel 0.13 m / 0.05 rad, ACES
   0.10 m / 0.03 rad), and a place fused from such views gives its recognitions a pose that far
   off;
+* :func:`check_views`: every registered view scored against the other views of its place with
+  the sensor model; one that disagrees (a view fused askew by odometry that ICP could not pull
+  back, e.g. freiburg-101's place p0, turned 0.14 rad) is re-registered from turned starting
+  poses or dropped, so that the place is not recognised consistently wrong;
 * :func:`fuse_features`: the features of the views in the place frame, duplicates merged (a
   point within ``merge_distance`` of one already kept, a line within ``merge_distance`` and
   ``merge_angle`` of one already kept, is the same feature seen again).
@@ -35,8 +39,9 @@ from ..features import FeatureSet
 from ..geometry import Pose2D, wrap_angle
 from ..scan import Scan
 
-__all__ = ["SUBMAP_RADIUS", "SUBMAP_MIN_TURN", "SUBMAP_MAX_VIEWS", "submap_members",
-           "fuse_features", "align_views", "icp_pose"]
+__all__ = ["SUBMAP_RADIUS", "SUBMAP_MIN_TURN", "SUBMAP_MAX_VIEWS", "VIEW_MIN_SCORE",
+           "VIEW_KEEP_SCORE", "submap_members", "fuse_features", "align_views", "check_views",
+           "icp_pose"]
 
 #: Default stretch (m of path either side of the place scan): 4 m, the own-visit distance of the
 #: issue's recall bound; odometry over 4 m drifts a few centimetres, well inside ``d_max``.
@@ -46,6 +51,22 @@ SUBMAP_RADIUS = 4.0
 SUBMAP_MIN_TURN = math.radians(60.0)
 #: Default cap on views per place: 6 covers 360° at 60° steps.
 SUBMAP_MAX_VIEWS = 6
+
+#: A registered view must score at least this (nats per beam in view, :mod:`mcsmatch.scoring`)
+#: against the other views of its place (:func:`check_views`): 0.5, half the recognition
+#: threshold (:data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`, 1.0). Views 60° apart share only
+#: part of their beams, so a correctly placed view often scores below 1.0 against the others
+#: (0.6-0.9 for views placed within 0.01 rad of the corrected poses on freiburg-101 and CSAIL);
+#: the views that score below 0.5 were the ones fused askew (freiburg-101: the three views off by
+#: 0.05-0.14 rad, scores -0.04 to 0.12; CSAIL: views off by 0.2-0.58 rad score -0.6 to 0.3).
+#: Chosen on the views of freiburg-101 and CSAIL against their corrected poses (docs/results.md,
+#: "Submap views checked"), a property of the sensor model, not of one log.
+VIEW_MIN_SCORE = 0.5
+#: A view re-registered from a turned start (:func:`check_views`) is kept only when it then
+#: scores at least this against the others: 1.0, the recognition threshold itself, since a search
+#: over turns can find a chance fit that a single ICP from odometry would not (on CSAIL a view
+#: re-registered to 0.65 was turned by pi).
+VIEW_KEEP_SCORE = 1.0
 
 
 def _poses(scans: Sequence[Scan]) -> list[Pose2D | None]:
@@ -190,6 +211,103 @@ def align_views(views: Sequence[tuple[Scan, Pose2D]], *, max_shift: float = 0.5,
             placed.append((img, out[-1]))
             pts.append(out[-1].apply(own))
     return out
+
+
+def check_views(views: Sequence[tuple[Scan, Pose2D]], *, min_score: float = VIEW_MIN_SCORE,
+                keep_score: float = VIEW_KEEP_SCORE, max_turn: float = 0.3,
+                turn_step: float = 0.05, max_shift: float = 0.5,
+                sensor: Any = None) -> list[Pose2D | None]:
+    """Check the registration of a place's views on each other; re-register or drop the odd ones.
+
+    ``views`` are ``(scan, T_place_view)`` after :func:`align_views`, the place's own scan first
+    (never dropped: it defines the place frame). Repeatedly the kept view scoring worst against
+    the other kept views (:func:`mcsmatch.scoring.score_views`) is judged: at ``min_score`` or
+    more all views agree and the check ends; below, the view is re-registered by ICP of its
+    endpoints on the others' (:func:`icp_pose`) from its pose turned by every multiple of
+    ``turn_step`` up to ``max_turn`` (rad; odometry that turns too far between two scans leaves
+    a view turned, and ICP from the turned pose alone does not turn it back) and the best-scoring
+    result within ``max_shift`` (m) of its pose is kept when it scores at least ``keep_score``;
+    otherwise the view is dropped. The place model is built from the map run, whose odometry
+    and scans are both allowed; no query's odometry is used.
+
+    Parameters
+    ----------
+    views : sequence of (Scan, Pose2D)
+    min_score, keep_score : float
+        Nats per beam in view; :data:`VIEW_MIN_SCORE`, :data:`VIEW_KEEP_SCORE`.
+    max_turn, turn_step, max_shift : float
+        The re-registration's search: ±0.3 rad in 0.05 rad steps covers the odometry's turn error
+        over a submap's few metres on the worst log (CSAIL, 0.34 rad at the 95th percentile);
+        0.5 m is :func:`align_views`'s step limit.
+    sensor : SensorModelParams, optional
+
+    Returns
+    -------
+    list of Pose2D or None
+        One per view: its (possibly re-registered) pose, ``None`` where it is dropped.
+
+    Notes
+    -----
+    O(V^2) scores of V views, plus up to ``2 * max_turn / turn_step + 1`` ICP runs per odd view.
+
+    Examples
+    --------
+    A room seen from its middle, and a second view of it placed 0.25 rad askew:
+
+    >>> from mcsmatch.scan import Scan
+    >>> ang = np.linspace(-math.pi / 2, math.pi / 2, 181)
+    >>> def room(th):  # ranges to the walls of a 6 x 4 m room from its centre, heading th
+    ...     a = ang + th
+    ...     with np.errstate(divide="ignore"):
+    ...         r = np.minimum(np.abs(3 / np.cos(a)), np.abs(2 / np.sin(a)))
+    ...     return Scan(ranges=r, angles=ang)
+    >>> views = [(room(0.0), Pose2D()), (room(1.2), Pose2D(0, 0, 1.2 + 0.25))]
+    >>> T0, T1 = check_views(views)
+    >>> T0 == Pose2D(), abs(T1.theta - 1.2) < 0.05
+    (True, True)
+
+A view of something else (random ranges) cannot be registered and is dropped:
+
+    >>> other = Scan(ranges=np.random.default_rng(1).uniform(0.5, 8.0, 181), angles=ang)
+    >>> check_views([(room(0.0), Pose2D()), (other, Pose2D(0, 0, 1.0))])[1] is None
+    True
+    """
+    from ..scoring import RangeImage, score_views
+
+    poses: list[Pose2D | None] = [T for _, T in views]
+    imgs = [RangeImage(s) if s.valid_mask.any() else None for s, _ in views]
+    pts = [s.points() for s, _ in views]
+    judged: set[int] = set()
+    while True:
+        kept = [k for k in range(len(views)) if poses[k] is not None and imgs[k] is not None]
+        if len(kept) < 2:
+            break
+        worst, worst_score = -1, math.inf
+        for k in kept:
+            if k == 0 or k in judged:
+                continue
+            others = [(imgs[j], poses[j]) for j in kept if j != k]
+            sc = score_views(others, imgs[k], poses[k], sensor).score
+            if sc < worst_score:
+                worst, worst_score = k, sc
+        if worst < 0 or worst_score >= min_score:
+            break
+        judged.add(worst)
+        T = poses[worst]
+        others = [(imgs[j], poses[j]) for j in kept if j != worst]
+        ref = np.concatenate([poses[j].apply(pts[j]) for j in kept if j != worst])
+        best, best_T = -math.inf, None
+        n = int(round(max_turn / turn_step))
+        turns = sorted(np.arange(-n, n + 1) * turn_step, key=abs)  # ties keep the smallest turn
+        for d in turns:
+            T1 = icp_pose(ref, pts[worst], T @ Pose2D(0.0, 0.0, float(d)))
+            if T1 is None or (T.inv() @ T1).distance > max_shift:
+                continue
+            sc = score_views(others, imgs[worst], T1, sensor).score
+            if sc > best:
+                best, best_T = sc, T1
+        poses[worst] = best_T if best >= keep_score else None
+    return poses
 
 
 def fuse_features(parts: Sequence[tuple[FeatureSet, Pose2D]], *, merge_distance: float = 0.2,
