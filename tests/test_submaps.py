@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -107,3 +108,58 @@ def test_submap_map_round_trips_its_views(turn_run, tmp_path):
         assert Ta.isclose(Tb, atol=1e-12) and np.array_equal(a.ranges, b.ranges,
                                                               equal_nan=True)
     assert q.features.n_features == p.features.n_features
+
+
+FREIBURG = (Path(__file__).resolve().parents[2] / "shared" / "datasets" / "carmen"
+            / "freiburg-101-corrected.log.gz")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not FREIBURG.exists(), reason="real data not found")
+def test_check_views_drops_or_reregisters_a_view_fused_askew_freiburg():
+    """freiburg-101's first place (scan 6): the odometry turns 0.13 rad too far between scans,
+    align_views keeps view 10 0.14 rad off the corrected poses, and every recognition of the
+    place inherited that error. The check scores view 10 against the place's scan (-0.04 nats),
+    cannot re-register it to 1.0, and drops it (the place is then its scan alone); without the
+    check the askew view stays. A view that agrees is kept (freiburg-101's place at scan 146:
+    view 149, 0.09 rad off, is re-registered to within 0.01 rad)."""
+    from mcsmatch.cli._common import load_scans
+    from mcsmatch.recognition.submaps import VIEW_MIN_SCORE, check_views
+    from mcsmatch.scoring import RangeImage, score_views
+
+    scans = load_scans(str(FREIBURG))[:30]
+    feats = [extract_features(s) for s in scans]
+
+    def worst(tmap):
+        p = tmap.places[0]
+        errs = {}
+        for s, T in p.views[1:]:
+            truth = scans[6].true_pose.inv() @ scans[s.index].true_pose
+            errs[s.index] = abs((T.inv() @ truth).theta)
+        return errs
+
+    off = worst(TopologicalMap.from_run(scans, [6], features=feats, submap=True,
+                                        submap_check=False))
+    on = worst(TopologicalMap.from_run(scans, [6], features=feats, submap=True))
+    assert off == {10: pytest.approx(0.141, abs=0.01)}  # kept by the registration alone
+    assert on == {}  # dropped: the place is its own scan, as a single-scan place
+
+    scans = load_scans(str(FREIBURG))[130:160]
+    feats = [extract_features(s) for s in scans]
+    tm = [TopologicalMap.from_run(scans, [16], features=feats, submap=True, submap_check=c)
+          for c in (False, True)]
+
+    def errors(tmap):
+        p = tmap.places[0]
+        return {s.index: abs((T.inv() @ (p.true_pose.inv() @ s.true_pose)).theta)
+                for s, T in p.views[1:]}
+
+    off, on = errors(tm[0]), errors(tm[1])
+    assert off[149] > 0.08 and on[149] < 0.01  # re-registered from a turned start
+    assert set(on) == set(off)
+    # every view kept agrees with the others under the sensor model, and is left as it is
+    views = tm[1].places[0].views
+    for k, (s, T) in enumerate(views[1:], 1):
+        others = [(RangeImage(v), Tv) for j, (v, Tv) in enumerate(views) if j != k]
+        assert score_views(others, RangeImage(s), T).score >= VIEW_MIN_SCORE
+    assert check_views(list(views)) == [T for _, T in views]  # a checked place stays as it is
