@@ -216,3 +216,60 @@ def test_a_scan_is_not_matched_against_a_place_that_holds_it_as_a_view(aliased):
     pm = own.recognise(f, scan=q_unique)[2]
     alone = Recogniser(tmap, get_matcher("mcs"), gate="none").recognise(f, scan=q_unique)[2]
     assert pm.score > alone.score
+
+
+def _hall(symmetric: bool):
+    """A closed 16 m x 5 m hall centred on the origin, with a 3 m x 2 m alcove off its top wall
+    and four pillars. ``symmetric``: a second alcove off the bottom wall and the pillars placed
+    so that turning the hall by pi about its centre maps it onto itself (a corridor that looks
+    the same both ways); otherwise the hall has one alcove."""
+    c = [(-8, -2.5), (-4.5, -2.5), (-4.5, -4.5), (-1.5, -4.5), (-1.5, -2.5), (8, -2.5),
+         (8, 2.5), (4.5, 2.5), (4.5, 4.5), (1.5, 4.5), (1.5, 2.5), (-8, 2.5)]
+    if not symmetric:
+        c = c[:1] + c[5:]
+    walls = [[list(a), list(b)] for a, b in zip(c, c[1:] + c[:1])]
+    pillars = [(3.0, 1.2), (-3.0, -1.2), (5.5, -1.0), (-5.5, 1.0)]
+    circles = [[x, y, 0.15] for x, y in pillars]
+    world = World(walls=walls, circles=circles, circle_labels=("pillar",) * len(circles))
+    laser = LaserModel()
+    views = [render_scan(world, Pose2D(0.0, 0.0, th), laser, rng=k, index=k,
+                         odometry=Pose2D(0.0, 0.0, th))
+             for k, th in enumerate((0.0, math.pi / 2, math.pi, -math.pi / 2))]
+    tmap = TopologicalMap.from_run(views, [0], features=[extract_features(s) for s in views],
+                                   pose_source="true_pose", submap=True)
+    query = render_scan(world, Pose2D(1.5, 0.3, 0.1), laser, rng=7, index=9)
+    return tmap, query
+
+
+def test_the_turned_rival_rejects_a_scan_that_fits_its_place_turned_by_pi():
+    """ACES's false recognitions were mostly corridors turned by pi, with no other place to
+    compete. In a hall that looks the same turned by pi, the query at (1.5, 0.3) fits the place
+    as well at (-1.5, -0.3) facing the other way: the score and the plain rule accept it (right
+    here, but only by luck: nothing in the scan says which way it faces); the turned rival finds
+    the twin and rejects it. With one alcove only, the twin no longer fits and the query is
+    accepted with the rival on (the twin's view of the plain bottom wall conflicts with the
+    beams that enter the alcove)."""
+    from mcsmatch.recognition.acceptance import turned_score
+
+    matcher = get_matcher("mcs")
+    for symmetric in (True, False):
+        tmap, q = _hall(symmetric)
+        assert len(tmap["p0"].views) == 4
+        plain = Recogniser(tmap, matcher, gate="none", min_score=DEFAULT_MIN_SCORE,
+                           distinct=DistinctParams())
+        rival = Recogniser(tmap, matcher, gate="none", min_score=DEFAULT_MIN_SCORE,
+                           distinct=DistinctParams(turned=True))
+        pm = plain.recognise(extract_features(q), scan=q)[0]
+        assert pm.accepted and pm.score >= DEFAULT_MIN_SCORE
+        T = pm.result.T_ref_query
+        assert T.isclose(Pose2D(1.5, 0.3, 0.1), atol=0.1, atol_theta=0.03)
+        rays = rival._rays_of(tmap["p0"])
+        turned = turned_score(rays, rival._points_of(tmap["p0"]), q, T)
+        got = rival.recognise(extract_features(q), scan=q)[0]
+        if symmetric:
+            assert turned > pm.score - DEFAULT_MIN_MARGIN
+            assert not got.accepted and not got.distinct
+            assert got.margin == pytest.approx(pm.score - turned, abs=0.05)
+        else:
+            assert turned < pm.score - DEFAULT_MIN_MARGIN
+            assert got.accepted and got.margin >= DEFAULT_MIN_MARGIN

@@ -66,6 +66,10 @@ DEFAULT_CONFIRM = "off"
 #: ICP refinement of poses scoring just short of the threshold (``--refine``;
 #: :data:`mcsmatch.recognition.recogniser.REFINE_BAND`): on without odometry gates.
 DEFAULT_REFINE = "on"
+#: The turned rival of the distinctiveness rule (``--turned-rival``,
+#: :attr:`mcsmatch.recognition.acceptance.DistinctParams.turned`): how it was chosen is in
+#: docs/results.md, "The turned rival".
+DEFAULT_TURNED = "on"
 
 
 def register(sub) -> None:
@@ -110,6 +114,7 @@ def register(sub) -> None:
                    "'off' (default: DEFAULT_MIN_SCORE with --gate none or mutual, off with the "
                    "odometry gates)")
     add_accept_arguments(p, "with --gate none or mutual; 'each' with the odometry gates")
+    add_turned_argument(p)
     p.add_argument("--place-views", choices=("single", "submap"), default=None,
                    help="places of one scan (the paper's), or local submaps of the scans within "
                    "4 m of path that add a heading (default: submap with --gate none or "
@@ -162,17 +167,31 @@ def add_accept_arguments(p, default_note: str, default: str = "distinct") -> Non
                    f"(default {DEFAULT_MIN_SUPPORT})")
 
 
+def add_turned_argument(p) -> None:
+    """``--turned-rival``: the query turned by pi in its best place is a rival
+    (:func:`mcsmatch.recognition.acceptance.turned_score`); ``evaluate`` and ``recognise``."""
+    p.add_argument("--turned-rival", choices=("on", "off"), default=None,
+                   help="distinct: the best place fitted with the scan turned by pi is a rival "
+                   "too (a corridor that looks the same both ways; mcsmatch.recognition."
+                   f"acceptance; default: {DEFAULT_TURNED})")
+
+
 def distinct_from_args(args: argparse.Namespace, default_on: bool):
     """The :class:`~mcsmatch.recognition.acceptance.DistinctParams` of ``args`` (or None)."""
     from ..errors import MCSMatchError
     from ..recognition.acceptance import DistinctParams
 
     mode = args.accept or ("distinct" if default_on else "each")
+    turned = getattr(args, "turned_rival", None)
     if mode == "each":
         if args.min_margin is not None or args.min_support is not None:
             raise MCSMatchError("--min-margin and --min-support need --accept distinct")
+        if turned == "on":
+            raise MCSMatchError("--turned-rival on needs --accept distinct")
         return None
     kw = {}
+    if hasattr(args, "turned_rival"):
+        kw["turned"] = (turned or DEFAULT_TURNED) == "on"
     if args.min_margin is not None:
         if not math.isfinite(args.min_margin):
             raise MCSMatchError(f"--min-margin must be a finite number, got {args.min_margin}")
@@ -393,6 +412,7 @@ def run(args: argparse.Namespace) -> int:
         s["accept"] = "each" if distinct is None else "distinct"
         s["min_margin"] = None if distinct is None else distinct.min_margin
         s["min_support"] = None if distinct is None else distinct.min_support
+        s["turned_rival"] = None if distinct is None else distinct.turned
         s["learn_views"] = learn is not None
         s["confirm"] = confirm
         s["refine"] = refine

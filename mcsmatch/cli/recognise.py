@@ -28,7 +28,7 @@ import sys
 import time
 
 from ._common import add_source_arguments
-from .evaluate import add_accept_arguments, distinct_from_args
+from .evaluate import add_accept_arguments, add_turned_argument, distinct_from_args
 
 
 def register(sub) -> None:
@@ -51,6 +51,7 @@ def register(sub) -> None:
                    help="extra check beyond the score: 'mutual' needs another place of the same "
                    "scan to agree (default none)")
     add_accept_arguments(p, "")
+    add_turned_argument(p)
     p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

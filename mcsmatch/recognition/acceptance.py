@@ -20,6 +20,14 @@ keeps the best-scoring candidate of a query; Bailey et al. are about *distinctiv
   candidate whose map pose is unknown (NaN) is never the same answer as another one: it could
   be anywhere, so it competes with every other candidate.
 
+* **the turned rival** (``DistinctParams.turned``): a corridor that looks the same both ways
+  fits a scan turned by pi as well as the right way round, and with single matches (no other
+  place matched at all, ACES) nothing competes with the wrong one. The best candidate's place
+  is therefore also fitted with the query turned by pi (:func:`turned_score`: ICP from the
+  matched pose turned about the sensor and shifted along its heading, the best sensor-model
+  score kept); that pose implies a pose elsewhere, so it is a rival like any other and the best
+  must beat it by ``min_margin`` too.
+
 The rule is per query, so it works live (one scan at a time) and in parallel runs alike; its
 numbers (``DEFAULT_MIN_MARGIN`` etc.) are in the sensor model's units, nats per beam in view
 (:mod:`mcsmatch.scoring`), so that one value means the same on every log. How each default was
@@ -47,6 +55,8 @@ __all__ = [
     "Decision",
     "decide_distinct",
     "implied_poses",
+    "TURN_SHIFTS",
+    "turned_score",
 ]
 
 #: Margin (nats per beam in view) by which the best candidate of a query must beat the best
@@ -72,6 +82,14 @@ DEFAULT_MIN_SUPPORT = 0
 #: What a rival scores when a query has none: 0, the score of a pose with as many conflicts as
 #: hits (:mod:`mcsmatch.scoring`), i.e. "nothing elsewhere explains the scan".
 DEFAULT_FLOOR = 0.0
+#: Where the turned rival is looked for (:func:`turned_score`), metres along the query's heading
+#: from its matched position: -8 to 8 m in 1 m steps. A corridor turned by pi about a point
+#: other than the sensor puts the turned scan up to twice that distance away along the corridor;
+#: 1 m steps because ICP's first pairing gate (:func:`~mcsmatch.recognition.submaps.icp_pose`,
+#: 1 m) pulls in a start that far off; 8 m because a 180° laser's scan seldom fits a corridor
+#: with half of it 16 m further on (the false recognitions of ACES turned by pi were found at
+#: shifts of -7 to 7 m, docs/results.md "The turned rival").
+TURN_SHIFTS = tuple(float(x) for x in range(-8, 9))
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +109,11 @@ class DistinctParams:
         Other candidates implying the best one's pose needed (0: none).
     min_score : float or None
         The best candidate's own score threshold (``None``: none).
+    turned : bool
+        Also make the query turned by pi in the best candidate's place a rival (module
+        docstring; needs the rays: :class:`~mcsmatch.recognition.Recogniser` applies it,
+        :func:`decide_distinct` does not). Default False here; ``evaluate --gate none`` and
+        ``recognise`` turn it on (``--turned-rival``).
 
     Examples
     --------
@@ -104,6 +127,7 @@ class DistinctParams:
     floor: float = DEFAULT_FLOOR
     min_support: int = DEFAULT_MIN_SUPPORT
     min_score: float | None = None
+    turned: bool = False
 
     def __post_init__(self) -> None:
         for name in ("min_margin", "same_distance", "same_angle", "floor"):
@@ -230,3 +254,75 @@ def implied_poses(frames: Sequence, relative: Sequence) -> NDArray[np.float64]:
             continue
         out[k] = (F @ T).as_xytheta()
     return out
+
+
+def turned_score(rays: Sequence, ref_points: NDArray[np.float64], query: object,
+                 T_place_query: object, *, shifts: Sequence[float] = TURN_SHIFTS,
+                 sensor: object = None) -> float:
+    """The best sensor-model score of the query turned by pi in a place (the turned rival).
+
+    Parameters
+    ----------
+    rays : sequence of (RangeImage, Pose2D)
+        The place's views in its frame (:func:`mcsmatch.scoring.score_views`).
+    ref_points : ndarray, shape (n, 2)
+        The views' raw endpoints in the place frame (m).
+    query : Scan
+        The query scan.
+    T_place_query : Pose2D
+        The matched pose of the query in the place frame.
+    shifts : sequence of float
+        Starting offsets along the query's heading (m), :data:`TURN_SHIFTS`.
+    sensor : SensorModelParams, optional
+
+    Returns
+    -------
+    float
+        The best score (nats per beam in view) over the ICP-refined starts
+        ``T_place_query @ (dx, 0, pi)``; -inf when no start could be refined.
+
+    Notes
+    -----
+    O(len(shifts) * ICP) (ICP: 15 rounds of KD-tree pairing), about 2-5 ms per start on 361
+    beams against six views: applied to a query's best candidate only.
+
+    Examples
+    --------
+    A corridor 2 m wide and 40 m long, seen from its middle: turned by pi it looks the same.
+
+    >>> import math
+    >>> from mcsmatch.geometry import Pose2D
+    >>> from mcsmatch.scan import Scan
+    >>> from mcsmatch.scoring import RangeImage
+    >>> ang = np.linspace(-math.pi / 2, math.pi / 2, 181)
+    >>> def corridor(x, th):  # ranges from (x, 0) heading th to the walls y = +-1, ends x = +-20
+    ...     a = ang + th
+    ...     with np.errstate(divide="ignore", invalid="ignore"):
+    ...         ry = np.where(np.sin(a) != 0, 1 / np.abs(np.sin(a)), np.inf)
+    ...         rx = np.where(np.cos(a) > 0, (20 - x) / np.cos(a), (-20 - x) / np.cos(a))
+    ...     return Scan(ranges=np.minimum(np.minimum(ry, np.abs(rx)), 30.0), angles=ang)
+    >>> place = [corridor(0.0, 0.0), corridor(0.0, math.pi)]
+    >>> views = [(place[0], Pose2D()), (place[1], Pose2D(0, 0, math.pi))]
+    >>> rays = [(RangeImage(s), T) for s, T in views]
+    >>> ref = np.concatenate([T.apply(s.points()) for s, T in views])
+    >>> q = corridor(3.0, 0.0)
+    >>> turned_score(rays, ref, q, Pose2D(3.0, 0.0, 0.0)) > 1.2  # (-3, 0, pi) fits too
+    True
+    """
+    from ..geometry import Pose2D
+    from ..scoring import RangeImage, score_views
+    from .submaps import icp_pose
+
+    if not isinstance(query, RangeImage):
+        pts = query.points()
+        img = RangeImage(query)
+    else:  # pragma: no cover - callers pass scans
+        raise TypeError("turned_score needs the query Scan (its endpoints)")
+    best = -math.inf
+    for dx in shifts:
+        T0 = T_place_query @ Pose2D(float(dx), 0.0, math.pi)
+        T1 = icp_pose(ref_points, pts, T0)
+        if T1 is None:
+            continue
+        best = max(best, float(score_views(rays, img, T1, sensor).score))
+    return best

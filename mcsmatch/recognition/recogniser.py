@@ -258,9 +258,11 @@ class Recogniser:
                 and 0 <= index < len(self.lengths):
             length = self.lengths[index]
         out: list[PlaceMatch] = []
+        used: dict[str, Place] = {}
         for place in places:
             if self.learn is not None:
                 place = self.learn.place_for(place, length)
+            used[place.id] = place
             pred = gate.predict(place, odometry)
             res = self.matcher.match(place.features, features,
                                      predicted=pred if gate.gives_prediction else None)
@@ -279,7 +281,7 @@ class Recogniser:
                                   alignment=alignment))
         out = gate.decide(out, self.tmap, self.matcher.acceptance)
         if self.distinct is not None:
-            out = self._distinct(out)
+            out = self._distinct(out, scan, used)
         if self.learn is not None and self.teach and scan is not None and length is not None:
             out = self.teach_views(out, scan, features, index=-1 if index is None else index,
                                    length=length)
@@ -305,8 +307,12 @@ class Recogniser:
             res.append(pm)
         return res
 
-    def _distinct(self, out: list[PlaceMatch]) -> list[PlaceMatch]:
-        """Apply :attr:`distinct` to the matches of one scan (module ``acceptance``)."""
+    def _distinct(self, out: list[PlaceMatch], scan: Scan | None = None,
+                  used: dict[str, Place] | None = None) -> list[PlaceMatch]:
+        """Apply :attr:`distinct` to the matches of one scan (module ``acceptance``); with
+        ``distinct.turned`` the best match's place fitted with the scan turned by pi is a rival
+        too (:func:`~mcsmatch.recognition.acceptance.turned_score`; a query given without its
+        scan cannot pass it)."""
         comp = [k for k, pm in enumerate(out)
                 if pm.result.T_ref_query is not None and bool(pm.result.accepted)
                 and math.isfinite(pm.score)]
@@ -316,6 +322,10 @@ class Recogniser:
             frames = [self.tmap[out[k].place_id].pose for k in comp]
             poses = implied_poses(frames, [out[k].result.T_ref_query for k in comp])
             decision = decide_distinct(poses, [out[k].score for k in comp], self.distinct)
+            if decision.accepted and out[comp[decision.best]].accepted and self.distinct.turned:
+                best = out[comp[decision.best]]
+                place = (used or {}).get(best.place_id) or self.tmap[best.place_id]
+                decision = self._turned(decision, best, place, scan)
             if decision.accepted and out[comp[decision.best]].accepted:
                 keep = {comp[j] for j in decision.same if out[comp[j]].accepted}
         same = set() if decision is None else {comp[j] for j in decision.same}
@@ -328,6 +338,47 @@ class Recogniser:
             res.append(pm)
         return res
 
+    def _turned(self, decision: Any, best: PlaceMatch, place: Place, scan: Scan | None
+                ) -> Any:
+        """The decision with the turned rival of the best match in ``place`` (as matched,
+        learned views included): ``margin`` lowered to ``score - turned`` when that is smaller,
+        rejected below ``min_margin``."""
+        from .acceptance import turned_score
+
+        turned = -math.inf
+        if scan is not None and scan.valid_mask.any():
+            rays = self._rays_of(place)
+            if rays:
+                turned = turned_score(rays, self._points_of(place), scan,
+                                      best.result.T_ref_query, sensor=self.sensor)
+        else:
+            turned = math.inf
+        margin = min(decision.margin, decision.score - turned)
+        return dataclasses.replace(decision, rival=max(decision.rival, turned), margin=margin,
+                                   accepted=bool(decision.accepted
+                                                 and margin >= self.distinct.min_margin))
+
+    def _points_of(self, place: Place) -> Any:
+        """The place's raw endpoints in its frame (cached)."""
+        key = (place.id, len(place.rays))
+        ref = self._points.get(key)
+        if ref is None:
+            parts = [T.apply(s.points()) for s, T in place.rays]
+            ref = np.concatenate(parts) if parts else np.zeros((0, 2))
+            self._points[key] = ref
+        return ref
+
+    def _rays_of(self, place: Place) -> list:
+        """The place's range images with their poses (cached)."""
+        from ..scoring import RangeImage
+
+        key = (place.id, len(place.rays))
+        rays = self._rays.get(key)
+        if rays is None:
+            rays = [(RangeImage(s), T) for s, T in place.rays if s.valid_mask.any()]
+            self._rays[key] = rays
+        return rays
+
     def _refine(self, place: Place, scan: Scan, q_image: Any, res: Any, alignment: Any
                 ) -> tuple[Any, Any]:
         """ICP of the scan's endpoints on the place's, from the matched pose; the refined pose
@@ -335,12 +386,7 @@ class Recogniser:
         rule of :func:`~mcsmatch.recognition.submaps.align_views`)."""
         from .submaps import icp_pose
 
-        key = (place.id, len(place.rays))
-        ref = self._points.get(key)
-        if ref is None:
-            parts = [T.apply(s.points()) for s, T in place.rays]
-            ref = np.concatenate(parts) if parts else np.zeros((0, 2))
-            self._points[key] = ref
+        ref = self._points_of(place)
         T0 = res.T_ref_query
         T1 = icp_pose(ref, scan.points(), T0)
         if T1 is None:
@@ -355,13 +401,9 @@ class Recogniser:
 
     def _score(self, place: Place, q_image: Any, T_place_query: Pose2D) -> Any:
         """Sensor-model score of a pose against the place's rays (cached range images)."""
-        from ..scoring import RangeImage, score_views
+        from ..scoring import score_views
 
-        key = (place.id, len(place.rays))
-        rays = self._rays.get(key)
-        if rays is None:
-            rays = [(RangeImage(s), T) for s, T in place.rays if s.valid_mask.any()]
-            self._rays[key] = rays
+        rays = self._rays_of(place)
         if not rays:
             return None
         return score_views(rays, q_image, T_place_query, self.sensor)
