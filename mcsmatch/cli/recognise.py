@@ -10,6 +10,12 @@ features matched, and it must be distinctive (``--accept distinct``, the default
 pose elsewhere in the map by ``--min-margin``. For every scan the best-scoring accepted place
 is reported.
 
+``--learn-views on`` (off by default) lets the places learn views from this run
+(:mod:`mcsmatch.recognition.learning`): a very confident recognition becomes a view of its place
+for the scans at least 5 m of this run's path later. The path is measured with the run's
+odometry (else its true poses), so this option uses the run's odometry; with it the scans are
+recognised one after another in run order (``--jobs`` then only extracts the features).
+
 When both the run and the map carry ground-truth poses, every recognition is also judged (0.4 m,
 0.1 rad) and the precision printed: the two must be in one frame (the map's own run, or two logs
 corrected together). Nothing can check that; when nearly every judged recognition disagrees, a
@@ -52,6 +58,10 @@ def register(sub) -> None:
                    "scan to agree (default none)")
     add_accept_arguments(p, "")
     add_turned_argument(p)
+    p.add_argument("--learn-views", choices=("on", "off"), default="off",
+                   help="places learn views from this run: a very confident recognition becomes "
+                   "a view of its place for scans 5 m of path later (measured by the run's "
+                   "odometry; mcsmatch.recognition.learning; default off)")
     p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -66,11 +76,17 @@ def _chunk(task: dict) -> list[list[dict]]:
     from ..recognition import Recogniser
 
     rec = Recogniser(task["tmap"], task["matcher"], gate=task["gate"],
-                     min_score=task["min_score"], distinct=task.get("distinct"))
+                     min_score=task["min_score"], distinct=task.get("distinct"),
+                     learn=task.get("learn"))
+    lengths = task.get("lengths") or [None] * len(task["scans"])
     out = []
-    for scan, f in zip(task["scans"], task["features"]):
+    for scan, f, length in zip(task["scans"], task["features"], lengths):
         rows = []
-        for c in rec.query(scan, features=f):
+        if length is None:
+            ranked = rec.query(scan, features=f)
+        else:  # learning: the scan's path length says which learned views it may use
+            ranked = rec.rank(rec.recognise(f, scan=scan, length=length))
+        for c in ranked:
             if not c.accepted:
                 continue
             T = c.T_place_query
@@ -78,6 +94,7 @@ def _chunk(task: dict) -> list[list[dict]]:
             rows.append({"scan": scan.index, "place": c.place.id, "x": T.x, "y": T.y,
                          "theta": T.theta, "score": c.score, "n_matched": c.n_matched,
                          "overlap": c.match.alignment.overlap if c.match.alignment else None,
+                         "learned": bool(c.match.learned),
                          "label": "unknown" if lab is None else ("true" if lab else "false")})
         out.append(rows)
     return out
@@ -116,11 +133,23 @@ def run(args: argparse.Namespace) -> int:
     scans = [s if s.index == k else _reindexed(s, k) for k, s in enumerate(scans)]
     progress = Progress("recognise", stream=sys.stderr, force=args.progress)
     size = 32
+    learn = None
+    if args.learn_views == "on":
+        from ..recognition import LearnParams
+        from ..recognition.selection import path_lengths
+
+        if distinct is None:
+            raise MCSMatchError("--learn-views on needs --accept distinct: only a recognition "
+                                "with a margin over its rivals may teach")
+        learn = LearnParams()
+        size = len(scans)  # one task, in run order: each scan may teach the later ones
+        lengths = [float(v) for v in path_lengths(scans)]
     with executor_for(args.jobs) as executor:
         features = extract_all(scans, executor=executor)
         chunks = [range(i, min(len(scans), i + size)) for i in range(0, len(scans), size)]
         tasks = [{"tmap": tmap, "matcher": matcher, "gate": args.gate, "min_score": min_score,
-                  "distinct": distinct,
+                  "distinct": distinct, "learn": learn,
+                  "lengths": None if learn is None else [lengths[i] for i in r],
                   "scans": [scans[i] for i in r], "features": [features[i] for i in r]}
                  for r in chunks]
         done = [0]
@@ -141,6 +170,9 @@ def run(args: argparse.Namespace) -> int:
                "accept": "each" if distinct is None else "distinct",
                "min_margin": None if distinct is None else distinct.min_margin,
                "min_support": None if distinct is None else distinct.min_support,
+               "turned_rival": None if distinct is None else distinct.turned,
+               "learn_views": learn is not None,
+               "views_learned": sum(bool(r.get("learned")) for rows in per_scan for r in rows),
                "recognised": len(best),
                "recognised_fraction": len(best) / len(scans),
                "judged": len(judged), "true": n_true, "false": len(judged) - n_true,

@@ -437,6 +437,12 @@ class Recogniser:
                                  else odometry, index=index, exclude=exclude, scan=scan)
         else:
             pms = self.recognise(scan, odometry=odometry, index=index, exclude=exclude)
+        return self.rank(pms, k)
+
+    def rank(self, pms: Sequence[PlaceMatch], k: int | None = None) -> list[RankedCandidate]:
+        """The matches of one scan (:meth:`recognise`) with a pose, as
+        :class:`~mcsmatch.recognition.RankedCandidate`, best score first (unscored last, then
+        by features matched); ``k`` keeps the best ``k``."""
         ranked = [RankedCandidate(self.tmap[pm.place_id], pm.result.T_ref_query, pm.score,
                                   int(pm.result.n_matched), bool(pm.accepted), pm)
                   for pm in pms if pm.result.T_ref_query is not None]
