@@ -266,7 +266,7 @@ def check_views(views: Sequence[tuple[Scan, Pose2D]], *, min_score: float = VIEW
     >>> T0 == Pose2D(), abs(T1.theta - 1.2) < 0.05
     (True, True)
 
-A view of something else (random ranges) cannot be registered and is dropped:
+    A view of something else (random ranges) cannot be registered and is dropped:
 
     >>> other = Scan(ranges=np.random.default_rng(1).uniform(0.5, 8.0, 181), angles=ang)
     >>> check_views([(room(0.0), Pose2D()), (other, Pose2D(0, 0, 1.0))])[1] is None
