@@ -84,3 +84,48 @@ def test_judge_and_pairing_find_a_wrong_pose(corridor_map):
     judged = judge(recs, tmap, logged[1:], sent, pairs)
     assert [r.is_false() for r in judged] == [False, True, True]
     assert judged[0].error_m < 1e-9 and judged[0].seq == 2
+
+
+def test_the_live_recogniser_learns_views_with_learn_views_on(tmp_path):
+    """``capture --map --learn-views on``: the live recogniser (one scan at a time, in the
+    capture's child process) lets the places learn views, the 5 m delay measured by the scans'
+    odometry. The back-and-forth corridor run of tests/test_recognition_learning.py against a
+    map of two single-scan places: with learning more scans are recognised, none falsely;
+    without odometry nothing learned ever serves, so nothing changes."""
+    import dataclasses
+
+    from mcsmatch.cli.devices import live_recogniser
+    from mcsmatch.evaluation import extract_all
+    from mcsmatch.recognition import TopologicalMap
+    from mcsmatch.simulator import corridor_world, render_scan
+
+    world = corridor_world(n_people=0, seed=0)
+    rng = np.random.default_rng(5)
+    poses = [Pose2D(x, 2.0, 0.0) for x in np.arange(8.0, 14.01, 0.5)]
+    poses += [Pose2D(14.0, 2.0, math.radians(a)) for a in (40, 80, 80)]
+    poses += [Pose2D(x, 2.0, math.pi) for x in np.arange(13.5, 7.9, -0.5)]
+    poses += [Pose2D(8.0, 2.0, 0.0)] + [Pose2D(x, 2.0, 0.0) for x in np.arange(8.5, 12.01, 0.5)]
+    poses += [Pose2D(12.0, 2.0, math.radians(a)) for a in (60, 120, 170)]
+    poses += [Pose2D(x, 2.0, math.radians(170)) for x in (12.5, 13.0, 13.5, 14.0, 14.5)]
+    scans = [render_scan(world, T, rng=rng, index=k, odometry=T) for k, T in enumerate(poses)]
+    tmap = TopologicalMap.from_run(scans, [0, 12], features=extract_all(scans),
+                                   pose_source="true_pose")
+    path = tmp_path / "map.json.gz"
+    tmap.save(path)
+
+    def run(learn, strip_odometry=False):
+        fn = live_recogniser(str(path), "mcs", 3, "none", learn=learn)
+        got = []
+        for s in scans:
+            lines = fn(dataclasses.replace(s, odometry=None) if strip_odometry else s)
+            got += [r for r in parse_recognitions(lines)]
+        return got, fn.recogniser
+
+    plain, _ = run(False)
+    learnt, rec = run(True)
+    blind, rec_blind = run(True, strip_odometry=True)
+    assert len(rec.learn) >= 1 and len(learnt) > len(plain)
+    for r in learnt:  # every recognition printed is at the true pose of its scan
+        truth = tmap[r.place].true_pose.inv() @ scans[r.scan].true_pose
+        assert r.T_place_scan.isclose(truth, atol=FALSE_GATE[0], atol_theta=FALSE_GATE[1])
+    assert [(r.scan, r.place) for r in blind] == [(r.scan, r.place) for r in plain]

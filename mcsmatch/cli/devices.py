@@ -55,6 +55,10 @@ def register(sub) -> None:
                    "m, rad) or CARMEN ODOM lines, read as it grows. Without it the log says "
                    "odometry unknown (RAWLASER1 lines), never 0 0 0")
     c.add_argument("--map", metavar="MAP", help="topological map file: recognise places live")
+    c.add_argument("--learn-views", choices=("on", "off"), default="off",
+                   help="--map: places learn views from this run: a very confident recognition "
+                   "becomes a view of its place for scans 5 m of path later (the path measured "
+                   "by --odometry; mcsmatch.recognition.learning; default off)")
     c.add_argument("--matcher", default="mcs", help="matcher for --map (default mcs)")
     c.add_argument("--min-matches", type=int, default=7,
                    help="--map: features needed (default 7: a live laser has no odometry "
@@ -109,7 +113,7 @@ def run_capture(args: argparse.Namespace) -> int:
         _check_map(args.map)
         get_matcher(args.matcher, min_matches=args.min_matches)  # bad values fail here
         child = ProcessWorker(live_recogniser, args.map, args.matcher, args.min_matches,
-                              args.gate)
+                              args.gate, None, None, getattr(args, "learn_views", "off") == "on")
 
         def worker(scan) -> None:
             for line in child(scan):
@@ -184,8 +188,8 @@ def _check_map(map_path: str):
     return tmap
 
 
-def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: str, *,
-                    min_score: float | None = None, distinct=None):
+def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: str,
+                    min_score: float | None = None, distinct=None, learn: bool = False):
     """``fn(scan) -> list of str``: the lines saying which places a scan recognises.
 
     One :class:`~mcsmatch.recognition.Recogniser` (map, matcher, all places as candidates, the
@@ -197,23 +201,44 @@ def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: st
     distinctive among the places the scan matches (``distinct``, default
     :class:`~mcsmatch.recognition.acceptance.DistinctParams()`: the best place beats every place
     implying a pose elsewhere in the map; the rule is per scan, so it works one scan at a
-    time), as ``mcsmatch recognise`` and ``evaluate --gate none`` do.
+    time), as ``mcsmatch recognise`` and ``evaluate --gate none`` do. With ``learn`` the places
+    learn views from the live run (:mod:`mcsmatch.recognition.learning`, ``capture --learn-views
+    on``): the path length that delays a view by 5 m is summed from the scans' odometry (the
+    distance travelled means the same in any frame); a scan without odometry adds nothing, so
+    without odometry no learned view ever serves.
     """
+    import math
+
     from ..devices.live import Recognition
     from ..extraction import extract_features
     from ..matching import get_matcher
     from ..recognition import DEFAULT_MIN_SCORE, Recogniser
     from ..recognition.acceptance import DistinctParams
 
+    from ..recognition import LearnParams
+
     recogniser = Recogniser(_check_map(map_path),
                             get_matcher(matcher_name, min_matches=min_matches), gate=gate,
                             min_score=DEFAULT_MIN_SCORE if min_score is None else min_score,
-                            distinct=DistinctParams() if distinct is None else distinct)
+                            distinct=DistinctParams() if distinct is None else distinct,
+                            learn=LearnParams() if learn else None)
+    path = {"length": 0.0, "last": None}
 
     def recognise(scan) -> list[str]:
-        # odometry from --odometry is in the robot's frame, not the map's: not used here
+        # odometry from --odometry is in the robot's frame, not the map's: not used to predict,
+        # only (with learn) to measure the distance travelled
+        length = None
+        if learn:
+            if scan.odometry is not None:
+                last = path["last"]
+                if last is not None:
+                    path["length"] += math.hypot(scan.odometry.x - last.x,
+                                                 scan.odometry.y - last.y)
+                path["last"] = scan.odometry
+            length = path["length"]
         lines = []
-        for m in recogniser.recognise(extract_features(scan), odometry=None, scan=scan):
+        for m in recogniser.recognise(extract_features(scan), odometry=None, scan=scan,
+                                      length=length):
             if m.accepted:
                 lines.append(Recognition(scan.index, m.place_id, m.result.n_matched, m.score,
                                          m.result.T_ref_query).line())
