@@ -212,10 +212,8 @@ def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: st
     from ..devices.live import Recognition
     from ..extraction import extract_features
     from ..matching import get_matcher
-    from ..recognition import DEFAULT_MIN_SCORE, Recogniser
+    from ..recognition import DEFAULT_MIN_SCORE, LearnParams, Recogniser
     from ..recognition.acceptance import DistinctParams
-
-    from ..recognition import LearnParams
 
     recogniser = Recogniser(_check_map(map_path),
                             get_matcher(matcher_name, min_matches=min_matches), gate=gate,
