@@ -67,9 +67,13 @@ DEFAULT_CONFIRM = "off"
 #: :data:`mcsmatch.recognition.recogniser.REFINE_BAND`): on without odometry gates.
 DEFAULT_REFINE = "on"
 #: The turned rival of the distinctiveness rule (``--turned-rival``,
-#: :attr:`mcsmatch.recognition.acceptance.DistinctParams.turned`): how it was chosen is in
-#: docs/results.md, "The turned rival".
-DEFAULT_TURNED = "on"
+#: :attr:`mcsmatch.recognition.acceptance.DistinctParams.turned`): off. On it raises precision
+#: where corridors look the same both ways (ACES 0.925 -> 0.983, CSAIL 0.930 -> 0.952, Intel
+#: 0.992 -> 0.997) but costs recall at 1 m on all three (Intel 0.659 -> 0.517, ACES 0.430 ->
+#: 0.333): a true recognition in a symmetric corridor has the same twin as a false one, so it
+#: does not meet the rule for a default (help on Intel, ACES and CSAIL without a cost
+#: elsewhere); docs/results.md, "The turned rival".
+DEFAULT_TURNED = "off"
 
 
 def register(sub) -> None:
