@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
 
-from ..errors import MCSMatchError
+from ..errors import LogFormatError, MCSMatchError
 from ..scan import Scan
 
 SIM_PREFIX = "sim"
@@ -68,7 +69,13 @@ def load_scans_from_args(args) -> list[Scan]:
                "truth": getattr(args, "truth", None)}
     on_error = "warn" if getattr(args, "skip_bad_lines", False) else "raise"
     label = f"loading {Path(str(args.log).rstrip('/')).name or args.log}"
-    return load_scans(args.log, on_error=on_error, progress=_DelayedProgress(label), **options)
+    try:
+        return load_scans(args.log, on_error=on_error, progress=_DelayedProgress(label),
+                          **options)
+    except LogFormatError as exc:
+        if on_error != "raise" or exc.line is None:
+            raise
+        raise LogFormatError(f"{exc} (--skip-bad-lines skips malformed lines)") from exc
 
 
 def pick(scans: list[Scan], index: int, what: str) -> Scan:
@@ -135,12 +142,93 @@ class _NoExecutor:
         return None
 
 
+def _ignore_sigint() -> None:
+    """Worker initializer: Ctrl-C is the parent's to handle (a worker's traceback is noise)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def executor_for(jobs: int):
-    """A process pool for ``jobs > 1`` (a context manager), or a stand-in for ``None``."""
+    """A process pool for ``jobs > 1`` (a context manager), or a stand-in for ``None``.
+
+    Leaving the pool's ``with`` by an exception (Ctrl-C, an error in a task) cancels the tasks
+    not started and ends the workers at once: a plain pool waited for every task submitted
+    (158 s of an Intel ``evaluate --jobs 2`` after Ctrl-C). Workers ignore SIGINT.
+    """
     if jobs < 1:
         raise MCSMatchError(f"--jobs must be at least 1, got {jobs}")
     if jobs == 1:
         return _NoExecutor()
     from concurrent.futures import ProcessPoolExecutor
 
-    return ProcessPoolExecutor(max_workers=jobs)
+    class _Pool(ProcessPoolExecutor):
+        def __exit__(self, exc_type, exc, tb):
+            if exc_type is None:
+                return super().__exit__(exc_type, exc, tb)
+            processes = list((getattr(self, "_processes", None) or {}).values())
+            self.shutdown(wait=False, cancel_futures=True)
+            for process in processes:  # the running tasks too: nobody waits for them
+                process.terminate()
+            for process in processes:
+                process.join(timeout=5)
+            return False
+
+    return _Pool(max_workers=jobs, initializer=_ignore_sigint)
+
+
+#: The commands whose ``--out`` is a results folder (capture's is the log file; convert's OUT
+#: is positional), and their other output paths checked before the work starts.
+OUTPUT_FOLDER_COMMANDS = frozenset({"evaluate", "loops", "localise", "detect", "demo", "bench"})
+_OUTPUT_FILES = {"save_map": "--save-map", "plot": "--plot"}
+
+
+def _writable_parent(path: Path) -> Path | None:
+    """The nearest existing ancestor of ``path`` if it is not a writable folder, else None."""
+    parent = path.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    return None if parent.is_dir() and os.access(parent, os.W_OK | os.X_OK) else parent
+
+
+def check_outputs(args) -> None:
+    """Refuse, before any work, output paths a command could only fail on at the end.
+
+    A results folder (``--out`` of :data:`OUTPUT_FOLDER_COMMANDS`) must be a folder or makable
+    under a writable one; ``--save-map`` and ``--plot`` files need a writable folder to be
+    written in (none is made for them); ``--plot`` must name a format matplotlib writes. An
+    Intel ``loops`` run takes minutes: a mistyped ``--out`` found after it threw the run away
+    with ``[Errno 17] File exists``.
+
+    Raises
+    ------
+    ValueError
+        Naming the option and the path.
+    """
+    out = getattr(args, "out", None)
+    if out and args.command in OUTPUT_FOLDER_COMMANDS:
+        folder = Path(out)
+        if folder.exists() and not folder.is_dir():
+            raise ValueError(f"--out {out}: exists and is not a folder")
+        if not folder.exists() and (bad := _writable_parent(folder)) is not None:
+            raise ValueError(f"--out {out}: cannot make it under {bad} (not a writable folder)")
+    for name, option in _OUTPUT_FILES.items():
+        value = getattr(args, name, None)
+        if not value or not isinstance(value, (str, os.PathLike)):
+            continue
+        path = Path(value)
+        parent = path.absolute().parent
+        if path.is_dir():
+            raise ValueError(f"{option} {value}: is a folder, not a file")
+        if not parent.is_dir():  # the file is written where it is named, no folder made
+            raise ValueError(f"{option} {value}: there is no folder {parent}")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise ValueError(f"{option} {value}: cannot write in {parent}")
+        if name == "plot":
+            from matplotlib.figure import Figure
+
+            formats = Figure().canvas.get_supported_filetypes()
+            suffix = path.suffix.lower().lstrip(".")
+            if suffix not in formats:
+                raise ValueError(f"--plot {value}: matplotlib writes {', '.join(sorted(formats))}"
+                                 f" (the name's suffix says which), not {suffix or 'no suffix'!r}")

@@ -39,12 +39,12 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import serial
 
-from ..errors import DeviceError, MCSMatchError
+from ..errors import DeviceError, LogFormatError, MCSMatchError
 from ..geometry import Pose2D
 from ..scan import Scan
 from .base import LaserReader, ReaderStats
@@ -244,7 +244,10 @@ class OdometryFile:
     Raises
     ------
     DeviceError
-        The file cannot be opened, or a line is not a pose (names the line).
+        The file cannot be opened.
+    LogFormatError
+        A line is not a pose (names the file and the line): a bad input, not a device that
+        failed, so a capture does not report it as "device lost".
     """
 
     def __init__(self, path: str | os.PathLike, *, max_age: float = 0.5):
@@ -278,10 +281,10 @@ class OdometryFile:
                     raise ValueError("expected 't x y theta'")
                 t, x, y, th = (float(v) for v in tok[:4])
         except ValueError as exc:
-            raise DeviceError(f"{self.name}:{self._line_no}: not an odometry line ({exc}): "
-                              f"{line.strip()[:60]!r}") from exc
+            raise LogFormatError(f"not an odometry line ({exc}): {line.strip()[:60]!r}",
+                                 path=self.name, line=self._line_no) from exc
         if not all(math.isfinite(v) for v in (t, x, y, th)):
-            raise DeviceError(f"{self.name}:{self._line_no}: non-finite odometry")
+            raise LogFormatError("non-finite odometry", path=self.name, line=self._line_no)
         if self._t and t < self._t[-1]:
             logger.debug("%s:%d: odometry time goes back; sample skipped", self.name,
                          self._line_no)
@@ -635,6 +638,11 @@ def capture(
         odo_source = odometry
     else:
         odo_source = own_odometry = OdometryFile(odometry)
+        try:
+            own_odometry.poll()  # what the file holds now is checked before the port opens
+        except BaseException:
+            own_odometry.close()
+            raise
     stop = stop or threading.Event()
 
     try:
@@ -653,7 +661,7 @@ def capture(
     work: _Worker | None = None
     write_exc: OSError | None = None
     t0: float | None = None
-    wall_offset = time.time() - time.monotonic()  # scan timestamps are host monotonic
+    wall_offset = time.time() - time.monotonic()  # from the readers' clock to epoch seconds
     try:
         try:
             reader.connect(**opts)
@@ -693,9 +701,12 @@ def capture(
             if not reader.streaming:
                 stats.stop_reason = "stream_end"
                 break
+            # the reader stamps scans with the host's monotonic clock; the log gets epoch
+            # seconds, as CARMEN logs have, and as the odometry and TUM truth it is aligned with
             scan = reader.read_scan(timeout)
+            scan = replace(scan, timestamp=scan.timestamp + wall_offset)
             if odo_source is not None:
-                pose = odo_source(scan.timestamp + wall_offset)
+                pose = odo_source(scan.timestamp)
                 if pose is None:
                     stats.scans_without_odometry += 1
                 else:
@@ -729,7 +740,7 @@ def capture(
         else:
             stats.stop_reason = "device_error"
             stats.error = str(exc)
-            logger.warning("capture ended by a device error: %s", exc)
+            logger.info("capture ended by a device error: %s", exc)  # in stats.error too
     finally:
         t_end = time.monotonic()  # the recording ends here: draining the worker is not in it
         if work is not None:
@@ -747,7 +758,7 @@ def capture(
             except OSError as exc:
                 close_exc = close_exc or exc
         if stats.stop_reason != "device_error":
-            _stop_device(reader)
+            _stop_device(reader, hurry=stats.stop_reason in ("interrupted", "stopped"))
         reader.close()
         if own_odometry is not None:
             own_odometry.close()
@@ -777,8 +788,28 @@ def capture(
     return stats
 
 
-def _stop_device(reader: LaserReader) -> None:
-    """Best effort: leave the device idle (the log is already closed)."""
-    with contextlib.suppress(DeviceError, OSError):
-        if reader.streaming:
-            reader.stop()
+#: Seconds a capture stopped by the user (Ctrl-C, SIGTERM) waits for the laser to acknowledge
+#: the stop, whatever ``--timeout`` says: a silent device made Ctrl-C wait a 30 s timeout out.
+STOP_WAIT_S = 2.0
+
+
+def _stop_device(reader: LaserReader, *, hurry: bool = False) -> None:
+    """Best effort: leave the device idle (the log is already closed).
+
+    ``hurry`` (the user stopped the capture): wait at most :data:`STOP_WAIT_S` for the reply,
+    and a further Ctrl-C skips the stop, so the summary is still printed.
+    """
+    saved = getattr(reader, "timeout", None)
+    if hurry and saved is not None:
+        reader.timeout = min(saved, STOP_WAIT_S)
+    try:
+        with contextlib.suppress(DeviceError, OSError):
+            if reader.streaming:
+                reader.stop()
+    except KeyboardInterrupt:
+        if not hurry:
+            raise
+        logger.warning("stopping the laser was skipped (interrupted again)")
+    finally:
+        if hurry and saved is not None:
+            reader.timeout = saved
