@@ -149,6 +149,10 @@ def test_unreadable_files_rejected(rng, tmp_path):
     text.write_text("{not json")
     with pytest.raises(MapFormatError, match="not a readable map"):
         TopologicalMap.load(text)
+    npz = tmp_path / "global.npz"  # the other command's map: say which command takes it
+    np.savez(npz, a=np.zeros(3))
+    with pytest.raises(MapFormatError, match="localise --save-map.*evaluate --save-map"):
+        TopologicalMap.load(npz)
     foreign = tmp_path / "list.json.gz"
     foreign.write_bytes(gzip.compress(b"[1, 2, 3]"))
     with pytest.raises(MapFormatError, match="not a mcsmatch"):

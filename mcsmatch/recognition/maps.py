@@ -434,6 +434,10 @@ class TopologicalMap:
         path = os.fspath(path)
         with open(path, "rb") as fh:
             raw = fh.read()
+        if raw[:4] == b"PK\x03\x04":  # a zip: the .npz global map of `localise --save-map`
+            raise MapFormatError(
+                f"{path}: a global map saved by `mcsmatch localise --save-map` (.npz), not a "
+                "topological map: this command takes the .json[.gz] of `evaluate --save-map`")
         try:
             if raw[:2] == b"\x1f\x8b":
                 raw = gzip.decompress(raw)
