@@ -99,12 +99,12 @@ def test_recognise_warns_when_the_truth_is_in_another_frame(intel_path, intel_ma
     assert out["judged"] == 0 and out["recognised"] > 30 and "another frame" not in cap.err
 
 
-def test_recognise_learn_views_teaches_places_from_the_run(tmp_path, capsys):
+def test_recognise_learn_views_teaches_places_from_the_run(tmp_path, capsys,
+                                                          back_and_forth_poses):
     """``--learn-views on``: the places learn views from this run. The back-and-forth corridor
     run of tests/test_recognition_learning.py against a map of two single-scan places: with
     learning, views are learned, and more scans are recognised, none of them falsely; without,
     no view is learned."""
-    import math
 
     import numpy as np
 
@@ -115,12 +115,7 @@ def test_recognise_learn_views_teaches_places_from_the_run(tmp_path, capsys):
 
     world = corridor_world(n_people=0, seed=0)
     rng = np.random.default_rng(5)
-    poses = [Pose2D(x, 2.0, 0.0) for x in np.arange(8.0, 14.01, 0.5)]
-    poses += [Pose2D(14.0, 2.0, math.radians(a)) for a in (40, 80, 80)]
-    poses += [Pose2D(x, 2.0, math.pi) for x in np.arange(13.5, 7.9, -0.5)]
-    poses += [Pose2D(8.0, 2.0, 0.0)] + [Pose2D(x, 2.0, 0.0) for x in np.arange(8.5, 12.01, 0.5)]
-    poses += [Pose2D(12.0, 2.0, math.radians(a)) for a in (60, 120, 170)]
-    poses += [Pose2D(x, 2.0, math.radians(170)) for x in (12.5, 13.0, 13.5, 14.0, 14.5)]
+    poses = back_and_forth_poses
     # odometry drifting 1 mm per scan, so that the log's laser poses read back as the truth
     scans = [render_scan(world, T, rng=rng, index=k, odometry=T @ Pose2D(0.0, 0.001 * (k + 1), 0.0))
              for k, T in enumerate(poses)]

@@ -86,7 +86,7 @@ def test_judge_and_pairing_find_a_wrong_pose(corridor_map):
     assert judged[0].error_m < 1e-9 and judged[0].seq == 2
 
 
-def test_the_live_recogniser_learns_views_with_learn_views_on(tmp_path):
+def test_the_live_recogniser_learns_views_with_learn_views_on(tmp_path, back_and_forth_poses):
     """``capture --map --learn-views on``: the live recogniser (one scan at a time, in the
     capture's child process) lets the places learn views, the 5 m delay measured by the scans'
     odometry. The back-and-forth corridor run of tests/test_recognition_learning.py against a
@@ -101,12 +101,7 @@ def test_the_live_recogniser_learns_views_with_learn_views_on(tmp_path):
 
     world = corridor_world(n_people=0, seed=0)
     rng = np.random.default_rng(5)
-    poses = [Pose2D(x, 2.0, 0.0) for x in np.arange(8.0, 14.01, 0.5)]
-    poses += [Pose2D(14.0, 2.0, math.radians(a)) for a in (40, 80, 80)]
-    poses += [Pose2D(x, 2.0, math.pi) for x in np.arange(13.5, 7.9, -0.5)]
-    poses += [Pose2D(8.0, 2.0, 0.0)] + [Pose2D(x, 2.0, 0.0) for x in np.arange(8.5, 12.01, 0.5)]
-    poses += [Pose2D(12.0, 2.0, math.radians(a)) for a in (60, 120, 170)]
-    poses += [Pose2D(x, 2.0, math.radians(170)) for x in (12.5, 13.0, 13.5, 14.0, 14.5)]
+    poses = back_and_forth_poses
     scans = [render_scan(world, T, rng=rng, index=k, odometry=T) for k, T in enumerate(poses)]
     tmap = TopologicalMap.from_run(scans, [0, 12], features=extract_all(scans),
                                    pose_source="true_pose")

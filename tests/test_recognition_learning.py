@@ -120,17 +120,12 @@ def test_learning_needs_the_distinctiveness_rule(scene):
 
 
 @pytest.fixture(scope="module")
-def back_and_forth():
+def back_and_forth(back_and_forth_poses):
     """Out along the bottom corridor facing +x, a turn at x = 14, back facing -x, out again,
     and a last pass facing about -x: places at the first scan and at x = 14 (single scans)."""
     world = corridor_world(n_people=0, seed=0)
     rng = np.random.default_rng(5)
-    poses = [Pose2D(x, 2.0, 0.0) for x in np.arange(8.0, 14.01, 0.5)]
-    poses += [Pose2D(14.0, 2.0, math.radians(a)) for a in (40, 80, 80)]
-    poses += [Pose2D(x, 2.0, math.pi) for x in np.arange(13.5, 7.9, -0.5)]
-    poses += [Pose2D(8.0, 2.0, 0.0)] + [Pose2D(x, 2.0, 0.0) for x in np.arange(8.5, 12.01, 0.5)]
-    poses += [Pose2D(12.0, 2.0, math.radians(a)) for a in (60, 120, 170)]
-    poses += [Pose2D(x, 2.0, math.radians(170)) for x in (12.5, 13.0, 13.5, 14.0, 14.5)]
+    poses = back_and_forth_poses
     scans = [render_scan(world, T, rng=rng, index=k, odometry=T) for k, T in enumerate(poses)]
     from mcsmatch.evaluation import extract_all
 
