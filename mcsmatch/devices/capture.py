@@ -788,16 +788,19 @@ def capture(
     return stats
 
 
-#: Seconds a capture stopped by the user (Ctrl-C, SIGTERM) waits for the laser to acknowledge
-#: the stop, whatever ``--timeout`` says: a silent device made Ctrl-C wait a 30 s timeout out.
+#: The reader timeout while a capture stopped by the user (Ctrl-C, SIGTERM) stops the laser,
+#: whatever ``--timeout`` says: a silent Hokuyo made Ctrl-C wait a 30 s timeout out. It bounds
+#: each reply a Hokuyo waits for; a SICK's mode change keeps its own floor of 3 s per try (of
+#: three), so a silent SICK still takes up to about 9 s (read from the code, not measured).
 STOP_WAIT_S = 2.0
 
 
 def _stop_device(reader: LaserReader, *, hurry: bool = False) -> None:
     """Best effort: leave the device idle (the log is already closed).
 
-    ``hurry`` (the user stopped the capture): wait at most :data:`STOP_WAIT_S` for the reply,
-    and a further Ctrl-C skips the stop, so the summary is still printed.
+    ``hurry`` (the user stopped the capture): the reader's timeout is cut to
+    :data:`STOP_WAIT_S` meanwhile, and a further Ctrl-C skips the stop, so the summary is still
+    printed.
     """
     saved = getattr(reader, "timeout", None)
     if hurry and saved is not None:

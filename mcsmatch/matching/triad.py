@@ -66,7 +66,9 @@ TRIAD_CHUNK = 1024
 #: Every this-many-th query triad is counted first to estimate the matches (one KD-tree count,
 #: a sixteenth of the full one); when the estimate is under half the budget the matches are
 #: listed at once, counted as they are listed (:func:`_match_within`), instead of counted and
-#: then listed: the exact count was half of the matcher's time at 30 features a scan.
+#: then listed: the exact count was about half of the matcher's time at 30 features a scan
+#: (cProfile, 24 matches: 0.67 of 1.54 s). The listing then shares the counting's deadline
+#: (:data:`TRIAD_COUNT_SHARE` of the limit): past it, the points are halved as for the count.
 TRIAD_SAMPLE_STEP = 16
 
 # the six labellings of a triangle's vertices, as permutations of (a, b, c)
