@@ -17,7 +17,7 @@ from mcsmatch.extraction import extract_features
 from mcsmatch.geometry import Pose2D
 from mcsmatch.loops import LoopCandidate, LoopParams, QueryOutcome, decide_outcomes
 from mcsmatch.matching import get_matcher
-from mcsmatch.recognition import DEFAULT_MIN_SCORE, Recogniser, TopologicalMap
+from mcsmatch.recognition import DEFAULT_MIN_SCORE, Place, Recogniser, TopologicalMap
 from mcsmatch.recognition.acceptance import (
     DEFAULT_MIN_MARGIN,
     DistinctParams,
@@ -273,3 +273,41 @@ def test_the_turned_rival_rejects_a_scan_that_fits_its_place_turned_by_pi():
         else:
             assert turned < pm.score - DEFAULT_MIN_MARGIN
             assert got.accepted and got.margin >= DEFAULT_MIN_MARGIN
+
+
+def test_a_corroborated_answer_need_only_not_be_beaten_by_its_turned_twin():
+    """``turned_support_margin`` (``--turned-rival lone``): in the one-alcove hall a query at
+    (-2, 0) facing +x has a turned twin 0.24 below its score (the alcove is barely in view).
+    Alone in the map (one place) it lacks the 0.5 margin and is rejected; with a second place
+    (a single scan 3 m ahead of it) putting the query at the same pose, the corroborated
+    answer needs only to beat its twin (margin 0) and is accepted; with the margin for every
+    answer (``None``, ``--turned-rival on``) it is rejected again."""
+    from mcsmatch.recognition.acceptance import TURNED_SUPPORT_MARGIN
+
+    tmap, _ = _hall(False)
+    c = [(-8, -2.5), (8, -2.5), (8, 2.5), (4.5, 2.5), (4.5, 4.5), (1.5, 4.5), (1.5, 2.5),
+         (-8, 2.5)]
+    walls = [[list(a), list(b)] for a, b in zip(c, c[1:] + c[:1])]
+    pillars = [(3.0, 1.2), (-3.0, -1.2), (5.5, -1.0), (-5.5, 1.0)]
+    world = World(walls=walls, circles=[[x, y, 0.15] for x, y in pillars],
+                  circle_labels=("pillar",) * len(pillars))
+    laser = LaserModel()
+    other = render_scan(world, Pose2D(1.0, 0.0, 0.0), laser, rng=3, index=5)
+    p1 = Place("p1", 5, extract_features(other), pose=Pose2D(1.0, 0.0, 0.0), scan=other)
+    two = TopologicalMap((tmap["p0"], p1))
+    q = render_scan(world, Pose2D(-2.0, 0.0, 0.0), laser, rng=7, index=9)
+    f = extract_features(q)
+    matcher = get_matcher("mcs")
+
+    def run(m, tsm):
+        rec = Recogniser(m, matcher, gate="none", min_score=DEFAULT_MIN_SCORE,
+                         distinct=DistinctParams(turned=True, turned_support_margin=tsm))
+        return rec.recognise(f, scan=q)
+
+    alone = run(tmap, TURNED_SUPPORT_MARGIN)
+    assert len(alone) == 1 and not alone[0].accepted
+    assert 0 < alone[0].margin < DEFAULT_MIN_MARGIN
+    both = run(two, TURNED_SUPPORT_MARGIN)
+    assert [pm.place_id for pm in both if pm.accepted] == ["p0", "p1"]
+    assert all(pm.result.T_ref_query is not None for pm in both)
+    assert not any(pm.accepted for pm in run(two, None))

@@ -120,6 +120,10 @@ def test_evaluate_text_output_and_given_places(intel_80, tmp_path, capsys):
     (["--place-heading", "-5"], "--place-heading is a heading difference"),
     (["--spacing", "nan"], "--spacing must be a finite number, got nan"),
     (["--max-scans", "-1"], "--max-scans must be at least 1, got -1"),
+    (["--gate", "none", "--rescue", "lots"], "--rescue must be a score or 'off', got 'lots'"),
+    (["--gate", "none", "--rescue", "inf"], "--rescue must be finite"),
+    (["--gate", "none", "--accept", "each", "--turned-rival", "lone"],
+     "--turned-rival lone needs --accept distinct"),
 ])
 def test_bad_arguments_fail_cleanly(intel_80, tmp_path, capsys, extra, message):
     rc = main(["evaluate", intel_80, "--max-scans", "20", "--out", str(tmp_path)] + extra)

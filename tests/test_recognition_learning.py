@@ -233,6 +233,69 @@ def test_refine_lifts_a_pose_just_short_of_the_threshold(scene):
     assert err(refined) < 0.03 < err(plain)
 
 
+def test_refine_all_polishes_a_pose_already_over_the_threshold(scene):
+    """``refine="all"``: a pose 6 cm and 0.02 rad off scores 1.18, over the threshold, so the
+    band (``refine=True``) leaves it as it is; refining every pose brings it to 1 cm (score
+    1.34, kept because it scores better). CSAIL's near misses were such poses, 0.1-0.4 m or
+    0.1-0.2 rad off and scoring over 1.0."""
+    tmap, _, _ = scene
+    world = corridor_world(n_people=0, seed=0)
+    truth_pose = PLACE @ Pose2D(0.4, 0.1, 0.05)
+    q = render_scan(world, truth_pose, rng=np.random.default_rng(9), index=5,
+                    odometry=truth_pose)
+    fq = extract_features(q)
+    truth = PLACE.inv() @ truth_pose
+    got = {}
+    for refine in ("band", "all"):
+        rec = Recogniser(tmap, _Perturbed(Pose2D(0.05, -0.03, 0.02)), gate="none",
+                         min_score=DEFAULT_MIN_SCORE, refine=refine)
+        [got[refine]] = rec.recognise(fq, scan=q, index=5)
+    err = lambda pm: truth.inv() @ pm.result.T_ref_query  # noqa: E731
+    assert got["band"].accepted and got["band"].score >= DEFAULT_MIN_SCORE
+    assert err(got["band"]).distance > 0.05 and abs(err(got["band"]).theta) > 0.015
+    assert got["all"].accepted and got["all"].score > got["band"].score + 0.1
+    assert err(got["all"]).distance < 0.03 and abs(err(got["all"]).theta) < 0.01
+    with pytest.raises(ValueError, match="refine must be"):
+        Recogniser(tmap, get_matcher("mcs"), gate="none", refine="sometimes")
+
+
+class _Chance(_Perturbed):
+    """The inner matcher's result, refused as its chance test refuses one (``chance``)."""
+
+    def match(self, ref, query, **kw):
+        import dataclasses
+
+        res = super().match(ref, query, **kw)
+        return dataclasses.replace(res, accepted=False, chance=True,
+                                   reason="3 verified features could be chance")
+
+
+def test_rescue_takes_a_well_scoring_match_the_chance_test_refused(scene):
+    """``rescue``: a true pose the chance test refused (here by decree: the wrapper marks it
+    ``chance``) and scoring 1.34 is accepted at the rescue score 1.2, with the reason saying so;
+    without the rescue, or with a rescue score over its score, it stays refused; a rescued
+    match still passes the distinctiveness rule (it is the only candidate here)."""
+    from mcsmatch.recognition.recogniser import RESCUE_SCORE
+
+    tmap, _, _ = scene
+    world = corridor_world(n_people=0, seed=0)
+    truth_pose = PLACE @ Pose2D(0.4, 0.1, 0.05)
+    q = render_scan(world, truth_pose, rng=np.random.default_rng(9), index=5,
+                    odometry=truth_pose)
+    fq = extract_features(q)
+    got = {}
+    for rescue in (None, RESCUE_SCORE, 1.38):
+        rec = Recogniser(tmap, _Chance(Pose2D()), gate="none", min_score=DEFAULT_MIN_SCORE,
+                         distinct=DistinctParams(), rescue=rescue)
+        [got[rescue]] = rec.recognise(fq, scan=q, index=5)
+    assert got[None].score > 1.3 and not got[None].accepted
+    assert not got[1.38].accepted
+    assert got[RESCUE_SCORE].accepted and got[RESCUE_SCORE].distinct
+    assert got[RESCUE_SCORE].result.reason.startswith("rescued by its score 1.3")
+    with pytest.raises(ValueError, match="rescue must be"):
+        Recogniser(tmap, get_matcher("mcs"), gate="none", rescue=float("nan"))
+
+
 def test_confirmation_without_odometry_warns_and_is_off_by_default(back_and_forth, tmp_path,
                                                                     capsys):
     """Confirmation needs the query run's odometry: asked for on scans without it, it says so;

@@ -74,6 +74,9 @@ DEFAULT_REFINE = "on"
 #: does not meet the rule for a default (help on Intel, ACES and CSAIL without a cost
 #: elsewhere); docs/results.md, "The turned rival".
 DEFAULT_TURNED = "off"
+#: Rescuing what the chance test refuses by the score (``--rescue``,
+#: :data:`mcsmatch.recognition.recogniser.RESCUE_SCORE`): off.
+DEFAULT_RESCUE = "off"
 
 
 def register(sub) -> None:
@@ -133,10 +136,16 @@ def register(sub) -> None:
                    "recognised the same place at the pose the odometry between them predicts "
                    "(mcsmatch.recognition.confirmation; it needs the run's odometry), or "
                    "'off' (the default; e.g. --confirm 3)")
-    p.add_argument("--refine", choices=("on", "off"), default=None,
+    p.add_argument("--refine", choices=("on", "off", "all"), default=None,
                    help="refine by ICP the matched poses that score just short of --min-score "
-                   f"and score them again (default: {DEFAULT_REFINE} with --gate none or "
+                   "and score them again ('all': also those over it; a refined pose is kept "
+                   f"when it scores better) (default: {DEFAULT_REFINE} with --gate none or "
                    "mutual, off otherwise)")
+    p.add_argument("--rescue", default=None, metavar="S",
+                   help="take a match the matcher's chance test refused when its sensor-model "
+                   "score is at least S (nats per beam in view), or 'off' (default: "
+                   f"{DEFAULT_RESCUE}; e.g. --rescue 1.2, mcsmatch.recognition.recogniser."
+                   "RESCUE_SCORE)")
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
@@ -174,10 +183,12 @@ def add_accept_arguments(p, default_note: str, default: str = "distinct") -> Non
 def add_turned_argument(p) -> None:
     """``--turned-rival``: the query turned by pi in its best place is a rival
     (:func:`mcsmatch.recognition.acceptance.turned_score`); ``evaluate`` and ``recognise``."""
-    p.add_argument("--turned-rival", choices=("on", "off"), default=None,
+    p.add_argument("--turned-rival", choices=("on", "off", "lone"), default=None,
                    help="distinct: the best place fitted with the scan turned by pi is a rival "
                    "too (a corridor that looks the same both ways; mcsmatch.recognition."
-                   f"acceptance; default: {DEFAULT_TURNED})")
+                   "acceptance); 'lone': the usual margin over it for an answer no other place "
+                   "corroborates, only not to be beaten for a corroborated one "
+                   f"(default: {DEFAULT_TURNED})")
 
 
 def distinct_from_args(args: argparse.Namespace, default_on: bool):
@@ -190,12 +201,17 @@ def distinct_from_args(args: argparse.Namespace, default_on: bool):
     if mode == "each":
         if args.min_margin is not None or args.min_support is not None:
             raise MCSMatchError("--min-margin and --min-support need --accept distinct")
-        if turned == "on":
-            raise MCSMatchError("--turned-rival on needs --accept distinct")
+        if turned in ("on", "lone"):
+            raise MCSMatchError(f"--turned-rival {turned} needs --accept distinct")
         return None
     kw = {}
     if hasattr(args, "turned_rival"):
-        kw["turned"] = (turned or DEFAULT_TURNED) == "on"
+        from ..recognition.acceptance import TURNED_SUPPORT_MARGIN
+
+        turned = turned or DEFAULT_TURNED
+        kw["turned"] = turned in ("on", "lone")
+        if turned == "lone":
+            kw["turned_support_margin"] = TURNED_SUPPORT_MARGIN
     if args.min_margin is not None:
         if not math.isfinite(args.min_margin):
             raise MCSMatchError(f"--min-margin must be a finite number, got {args.min_margin}")
@@ -323,6 +339,23 @@ def _confirm(args: argparse.Namespace):
     return m
 
 
+def _rescue(args: argparse.Namespace):
+    """The rescue score of ``args`` (nats per beam in view), or None."""
+    from ..errors import MCSMatchError
+
+    value = args.rescue if args.rescue is not None else (
+        DEFAULT_RESCUE if _odometry_free(args) else "off")
+    if str(value).lower() in ("off", "none"):
+        return None
+    try:
+        v = float(value)
+    except ValueError:
+        raise MCSMatchError(f"--rescue must be a score or 'off', got {value!r}") from None
+    if not math.isfinite(v):
+        raise MCSMatchError(f"--rescue must be finite, got {value}")
+    return v
+
+
 def run(args: argparse.Namespace) -> int:
     from ..errors import MCSMatchError
     from ..evaluation import evaluate_run, extract_all, resolve_matchers, write_results
@@ -373,7 +406,9 @@ def run(args: argparse.Namespace) -> int:
     distinct = distinct_from_args(args, _odometry_free(args))
     learn = _learn(args, distinct)
     confirm = _confirm(args)
-    refine = (args.refine or (DEFAULT_REFINE if _odometry_free(args) else "off")) == "on"
+    refine_mode = args.refine or (DEFAULT_REFINE if _odometry_free(args) else "off")
+    refine = {"on": True, "off": False}.get(refine_mode, refine_mode)
+    rescue = _rescue(args)
     if refine and min_score is None:
         raise MCSMatchError("--refine on needs a score threshold (--min-score)")
     if args.window < 0:
@@ -398,7 +433,8 @@ def run(args: argparse.Namespace) -> int:
                                    see_angle=see_angle, executor=executor, progress=progress,
                                    features=features, log=args.log, min_score=min_score,
                                    shortlist=args.shortlist, distinct=distinct,
-                                   learn=learn, confirm=confirm, refine=refine)
+                                   learn=learn, confirm=confirm, refine=refine,
+                                   rescue=rescue)
     from ..evaluation.bound import recall_bound
 
     bound, bound_pairs = recall_bound(scans, tmap)
@@ -420,6 +456,7 @@ def run(args: argparse.Namespace) -> int:
         s["learn_views"] = learn is not None
         s["confirm"] = confirm
         s["refine"] = refine
+        s["rescue"] = rescue
         s["views_learned"] = len(e.config.get("learned_views") or [])
         s["recall_bound_at_1m"] = None if math.isnan(bound) else bound
         s["bound_pairs_at_1m"] = bound_pairs

@@ -226,7 +226,8 @@ def _match_chunk(task: dict[str, Any]) -> dict[str, list[MatchRecord]]:
                                     candidates=shortlist, exclude_own=task["exclude_own"],
                                     min_score=task["min_score"], score=task["score"],
                                     distinct=task.get("distinct"), learn=stores.get(name),
-                                    teach=False, refine=task.get("refine", False))
+                                    teach=False, refine=task.get("refine", False),
+                                    rescue=task.get("rescue"))
                    for name, matcher in task["matchers"].items()}
     lengths = task.get("lengths") or [None] * len(task["indices"])
     for i, f, scan, true, length in zip(task["indices"], task["features"], task["scans"],
@@ -263,7 +264,8 @@ def evaluate_run(
     distinct: Any = None,
     learn: Any = None,
     confirm: float | None = None,
-    refine: bool = False,
+    refine: bool | str = False,
+    rescue: float | None = None,
 ) -> dict[str, Evaluation]:
     """Match every scan of a run against the places of a map and judge it by the ground truth.
 
@@ -332,9 +334,14 @@ def evaluate_run(
         (:func:`mcsmatch.recognition.confirmation.confirmed`); applied to the accepted records
         after matching (learning, done during matching, uses the unconfirmed acceptance and
         its own stricter tests). ``None``: no confirmation.
-    refine : bool
-        Refine by ICP the poses that score just short of ``min_score``
-        (:class:`~mcsmatch.recognition.Recogniser` ``refine``; default False).
+    refine : bool or {"off", "band", "all"}
+        Refine by ICP the poses that score just short of ``min_score`` (True, ``"band"``),
+        or also those over it (``"all"``) (:class:`~mcsmatch.recognition.Recogniser`
+        ``refine``; default False).
+    rescue : float, optional
+        Matches the matcher's chance test refused are taken when they score at least this
+        (:class:`~mcsmatch.recognition.Recogniser` ``rescue``,
+        :data:`~mcsmatch.recognition.recogniser.RESCUE_SCORE`); ``None``: not.
 
     Returns
     -------
@@ -406,8 +413,9 @@ def evaluate_run(
                 "matchers": resolved, "gate": "none" if gate == "anchored" else gate,
                 "window": window, "min_score": min_score, "shortlist": shortlist,
                 "score": need_score,
-                "distinct": distinct, "refine": bool(refine),
-                "true_gate": tuple(true_gate)}
+                "distinct": distinct,
+                "refine": refine if isinstance(refine, str) else bool(refine),
+                "rescue": rescue, "true_gate": tuple(true_gate)}
 
     done = [0]
     if learn is None:
@@ -429,8 +437,9 @@ def evaluate_run(
     config = {"gate": gate, "window": window, "min_score": min_score, "shortlist": shortlist,
               "distinct": None if distinct is None else dataclasses.asdict(distinct),
               "learn": None if learn is None else dataclasses.asdict(learn),
-              "confirm": confirm, "refine": bool(refine),
-              "see_radii": list(see_radii),
+              "confirm": confirm,
+              "refine": refine if isinstance(refine, str) else bool(refine),
+              "rescue": rescue, "see_radii": list(see_radii),
               "see_angle": see_angle, "true_gate": list(true_gate), "exclude_own": exclude_own,
               "chunk_size": chunk_size, "places": list(tmap.ids),
               "place_scans": list(tmap.scan_indices), "log": log}

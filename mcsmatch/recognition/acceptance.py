@@ -56,6 +56,7 @@ __all__ = [
     "decide_distinct",
     "implied_poses",
     "TURN_SHIFTS",
+    "TURNED_SUPPORT_MARGIN",
     "turned_score",
 ]
 
@@ -90,6 +91,14 @@ DEFAULT_FLOOR = 0.0
 #: with half of it 16 m further on (the false recognitions of ACES turned by pi were found at
 #: shifts of -7 to 7 m, docs/results.md "The turned rival").
 TURN_SHIFTS = tuple(float(x) for x in range(-8, 9))
+#: The margin over the turned rival that a corroborated answer needs with ``--turned-rival
+#: lone`` (:attr:`DistinctParams.turned_support_margin`): 0, its turned twin must not fit
+#: better. Replayed on the accepted recognitions of ``evaluate --gate none`` (turned rival of
+#: every one computed offline, docs/results.md "The turned rival for lone answers"): a
+#: lone answer at the usual 0.5 and a corroborated one at 0 kept ACES true 196 / false 3
+#: (all answers at 0.5: 174 / 3; none: 235 / 19), CSAIL 111 / 7 (99 / 5; 133 / 10), Intel 789
+#: / 4 (672 / 2; 868 / 7); 0.1 and 0.2 cost true ones on all three and removed no false one.
+TURNED_SUPPORT_MARGIN = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,8 +121,15 @@ class DistinctParams:
     turned : bool
         Also make the query turned by pi in the best candidate's place a rival (module
         docstring; needs the rays: :class:`~mcsmatch.recognition.Recogniser` applies it,
-        :func:`decide_distinct` does not). Default False here; ``evaluate --gate none`` and
-        ``recognise`` turn it on (``--turned-rival``).
+        :func:`decide_distinct` does not). Default False here and in ``evaluate --gate
+        none`` and ``recognise`` (``--turned-rival``).
+    turned_support_margin : float or None
+        With ``turned``, the margin over the turned rival that a best candidate needs when at
+        least one accepted candidate corroborates it (another place implying the same pose of
+        the query); ``None`` (default): ``min_margin``, as for a lone answer. A corroborated
+        answer has evidence that a lone one lacks (a second place, seen from another pose,
+        puts the query there too), so it need only not be beaten by its turned twin:
+        :data:`TURNED_SUPPORT_MARGIN` (``--turned-rival lone``).
 
     Examples
     --------
@@ -128,6 +144,7 @@ class DistinctParams:
     min_support: int = DEFAULT_MIN_SUPPORT
     min_score: float | None = None
     turned: bool = False
+    turned_support_margin: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("min_margin", "same_distance", "same_angle", "floor"):
@@ -140,6 +157,11 @@ class DistinctParams:
                 or self.min_support < 0):
             raise ValueError(f"DistinctParams.min_support must be an integer >= 0, "
                              f"got {self.min_support!r}")
+        if self.turned_support_margin is not None and not (
+                isinstance(self.turned_support_margin, (int, float))
+                and math.isfinite(self.turned_support_margin)):
+            raise ValueError(f"DistinctParams.turned_support_margin must be finite or None, "
+                             f"got {self.turned_support_margin!r}")
         if self.min_score is not None and not (isinstance(self.min_score, (int, float))
                                                and math.isfinite(self.min_score)):
             raise ValueError(f"DistinctParams.min_score must be finite or None, "

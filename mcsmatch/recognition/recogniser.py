@@ -24,7 +24,8 @@ from .gates import Gate, GateName, _CallerPrediction, make_gate
 from .maps import Place, TopologicalMap, default_extractor
 from .results import PlaceMatch, RankedCandidate
 
-__all__ = ["DEFAULT_MIN_SCORE", "Recogniser", "match_places", "recognise_run", "member_scans"]
+__all__ = ["DEFAULT_MIN_SCORE", "RESCUE_SCORE", "Recogniser", "match_places", "recognise_run",
+           "member_scans"]
 
 
 def member_scans(place: Place) -> tuple[int, ...]:
@@ -63,6 +64,17 @@ DEFAULT_MIN_SCORE = 1.0
 #: ACES (``evaluate --gate none``), of the matches in 0.6-1.0 that refining lifts over 1.0, 7 in
 #: 10 are true; below it a pose is seldom nearly right. ICP costs about 10 ms.
 REFINE_BAND = 0.4
+#: Sensor-model score (nats per beam in view) at which a match that the matcher's chance test
+#: refused (``MatchResult.chance``: the verified count is what two unrelated scans of this
+#: feature density give by chance) is taken as a candidate all the same
+#: (``Recogniser(rescue=...)``, ``evaluate --rescue``): 1.2, 87 % of a perfect match's score.
+#: The chance test judges the features alone; a pose whose beams agree with the place's rays
+#: that well is evidence the features do not carry. Replayed on the records of ``evaluate
+#: --gate none`` (every match with a pose that the chance test refused, labelled by the
+#: ground truth; docs/results.md "Rescuing what the chance test refuses"): at 1.2 Intel true
+#: 35 / false 0, ACES 16 / 2, CSAIL 23 / 0; at 1.1 Intel 61 / 3, ACES 26 / 11, CSAIL 34 / 1;
+#: at 1.0 ACES 32 / 30. A rescued match still has to pass the distinctiveness rule.
+RESCUE_SCORE = 1.2
 
 
 class Recogniser:
@@ -119,12 +131,22 @@ class Recogniser:
     teach : bool
         Whether :meth:`recognise` adds views to ``learn`` (default True; the evaluation's
         workers only read the views, the learning is done in run order by the caller).
-    refine : bool
+    refine : bool or {"off", "band", "all"}
         A match the matcher accepts but whose score falls short of ``min_score`` by less than
         :data:`REFINE_BAND` gets its pose refined by ICP on the place's rays
-        (:meth:`_refine`) and is scored again (default False). The features fix a pose to a
-        few centimetres and a few hundredths of a radian; at 5-10 m range such an error is
-        enough to turn hits into conflicts under the sensor model's 1 % range sigma.
+        (:meth:`_refine`) and is scored again (True or ``"band"``; default False, ``"off"``).
+        The features fix a pose to a few centimetres and a few hundredths of a radian; at 5-10
+        m range such an error is enough to turn hits into conflicts under the sensor model's
+        1 % range sigma. ``"all"`` also refines the matches already over ``min_score`` (the
+        refined pose is kept only when it scores at least 0.02 better, as in the band): a pose
+        a few centimetres and 0.1-0.2 rad off can score over the threshold and still be wrong
+        (CSAIL's near misses, docs/results.md "Refining every pose").
+    rescue : float, optional
+        A match with a pose and at least N features that the matcher refused only because its
+        chance test did (``MatchResult.chance``) is accepted by the matcher's side all the same
+        when its score is at least this (nats per beam in view), and then judged like any
+        other (``min_score``, the gate, the distinctiveness rule); its ``reason`` says so.
+        ``None`` (default): the chance test stands. See :data:`RESCUE_SCORE`.
 
     Examples
     --------
@@ -155,7 +177,8 @@ class Recogniser:
                  extractor: Callable[[Scan], FeatureSet] | None = None,
                  min_score: float | None = None, score: bool = True,
                  sensor: Any = None, distinct: DistinctParams | None = None,
-                 learn: Any = None, teach: bool = True, refine: bool = False) -> None:
+                 learn: Any = None, teach: bool = True, refine: bool | str = False,
+                 rescue: float | None = None) -> None:
         if not isinstance(tmap, TopologicalMap):
             raise TypeError(f"tmap must be a TopologicalMap, got {type(tmap).__name__}")
         if len(tmap) == 0:
@@ -188,7 +211,16 @@ class Recogniser:
         self.distinct = distinct
         self._rays: dict[tuple[str, int], list] = {}
         self._points: dict[tuple[str, int], Any] = {}
-        self.refine = bool(refine)
+        mode = {True: "band", False: "off", "on": "band"}.get(refine, refine)
+        if mode not in ("off", "band", "all"):
+            raise ValueError(f"refine must be a bool or 'off', 'band', 'all', got {refine!r}")
+        self.refine = mode != "off"
+        if rescue is not None and not (isinstance(rescue, (int, float))
+                                       and math.isfinite(rescue)):
+            raise ValueError(f"rescue must be a finite score or None, got {rescue!r}")
+        self.rescue = None if rescue is None else float(rescue)
+        self.score = self.score or self.rescue is not None
+        self.refine_all = mode == "all"
         from .learning import LearnParams, ViewStore
 
         if isinstance(learn, LearnParams):
@@ -270,9 +302,16 @@ class Recogniser:
             alignment = None
             if q_image is not None and res.T_ref_query is not None:
                 alignment = self._score(place, q_image, res.T_ref_query)
+                if (self.rescue is not None and alignment is not None and not res.accepted
+                        and res.chance and res.n_matched >= min_n
+                        and alignment.score >= self.rescue):
+                    res = dataclasses.replace(res, accepted=True, reason=(
+                        f"rescued by its score {alignment.score:.2f} >= {self.rescue:g} from: "
+                        f"{res.reason}"))
                 if (self.refine and alignment is not None and res.accepted
                         and self.min_score is not None
-                        and self.min_score - REFINE_BAND <= alignment.score < self.min_score):
+                        and self.min_score - REFINE_BAND <= alignment.score
+                        and (self.refine_all or alignment.score < self.min_score)):
                     res, alignment = self._refine(place, scan, q_image, res, alignment)
             accepted = bool(res.accepted)
             if accepted and self.min_score is not None:
@@ -325,7 +364,9 @@ class Recogniser:
             if decision.accepted and out[comp[decision.best]].accepted and self.distinct.turned:
                 best = out[comp[decision.best]]
                 place = (used or {}).get(best.place_id) or self.tmap[best.place_id]
-                decision = self._turned(decision, best, place, scan)
+                support = sum(1 for j in decision.same if j != decision.best
+                              and out[comp[j]].accepted)
+                decision = self._turned(decision, best, place, scan, support)
             if decision.accepted and out[comp[decision.best]].accepted:
                 keep = {comp[j] for j in decision.same if out[comp[j]].accepted}
         same = set() if decision is None else {comp[j] for j in decision.same}
@@ -338,11 +379,13 @@ class Recogniser:
             res.append(pm)
         return res
 
-    def _turned(self, decision: Any, best: PlaceMatch, place: Place, scan: Scan | None
-                ) -> Any:
+    def _turned(self, decision: Any, best: PlaceMatch, place: Place, scan: Scan | None,
+                support: int = 0) -> Any:
         """The decision with the turned rival of the best match in ``place`` (as matched,
         learned views included): ``margin`` lowered to ``score - turned`` when that is smaller,
-        rejected below ``min_margin``."""
+        rejected when ``score - turned`` is below ``min_margin``, or below
+        ``turned_support_margin`` when ``support`` accepted matches corroborate the best one
+        (:class:`~mcsmatch.recognition.acceptance.DistinctParams`)."""
         from .acceptance import turned_score
 
         turned = -math.inf
@@ -353,10 +396,13 @@ class Recogniser:
                                       best.result.T_ref_query, sensor=self.sensor)
         else:
             turned = math.inf
-        margin = min(decision.margin, decision.score - turned)
+        over = decision.score - turned
+        need = self.distinct.min_margin
+        if support > 0 and self.distinct.turned_support_margin is not None:
+            need = self.distinct.turned_support_margin
+        margin = min(decision.margin, over)
         return dataclasses.replace(decision, rival=max(decision.rival, turned), margin=margin,
-                                   accepted=bool(decision.accepted
-                                                 and margin >= self.distinct.min_margin))
+                                   accepted=bool(decision.accepted and over >= need))
 
     def _points_of(self, place: Place) -> Any:
         """The place's raw endpoints in its frame (cached)."""
