@@ -316,4 +316,11 @@ def test_confirmation_without_odometry_warns_and_is_off_by_default(back_and_fort
     assert any(r.accepted for r in plain.records)
     assert main(["evaluate", "sim", "--max-scans", "40", "--matcher", "mcs", "--gate", "none",
                  "--json", "--no-figures", "--out", str(tmp_path)]) == 0
-    assert json.loads(capsys.readouterr().out.splitlines()[-1])["confirm"] is None
+    summary = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert summary["confirm"] is None
+    from mcsmatch.recognition.recogniser import RESCUE_SCORE
+
+    # the stop-20 defaults without odometry: every pose refined, the chance test's refusals
+    # rescued at RESCUE_SCORE, the turned rival off
+    assert summary["refine"] == "all" and summary["rescue"] == RESCUE_SCORE
+    assert summary["turned_rival"] is False

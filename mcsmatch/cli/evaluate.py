@@ -23,12 +23,15 @@ recognition needs the sensor-model score (``--min-score``, default
 :data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`) and must be distinctive (``--accept distinct``,
 :mod:`mcsmatch.recognition.acceptance`): of a scan's matches only the best-scoring one (and
 those implying its pose in the map) is accepted, when it beats every match implying a pose
-elsewhere in the map by ``--min-margin``. A matched pose scoring just short of the threshold is
-refined by ICP and scored again (``--refine on``) and places learn views from every visit
-(``--learn-views on``, :mod:`mcsmatch.recognition.learning`). ``--confirm M`` (off by default)
-also asks a recognition to be confirmed by a scan within M metres of path recognising the same
-place where the query's odometry between them predicts (:mod:`mcsmatch.recognition.
-confirmation`): more precision, but it needs the query run's odometry.
+elsewhere in the map by ``--min-margin``. Every matched pose scoring at least the threshold
+less 0.4 is refined by ICP and scored again, the refined pose kept when it scores better
+(``--refine all``; ``on``: only those short of the threshold), a match the matcher's chance
+test refused is taken when it scores 1.2 or more (``--rescue``), and places learn views from
+every visit (``--learn-views on``, :mod:`mcsmatch.recognition.learning`). ``--confirm M``
+(off by default) also asks a recognition to be confirmed by a scan within M metres of path
+recognising the same place where the query's odometry between them predicts
+(:mod:`mcsmatch.recognition.confirmation`): more precision, but it needs the query run's
+odometry.
 The text output also prints the recall bound of the run
 (:func:`mcsmatch.evaluation.bound.recall_bound`), the JSON ``recall_bound_at_1m``.
 """
@@ -44,6 +47,7 @@ import time
 from pathlib import Path
 
 from ..recognition.gates import GATES
+from ..recognition.recogniser import RESCUE_SCORE
 from ._common import add_source_arguments
 
 DEFAULT_GATE = "odometry"
@@ -63,20 +67,32 @@ DEFAULT_LEARN = "on"
 #: seattle 0.418 -> 0.361): README "Without odometry". The distance to ask for:
 #: :data:`mcsmatch.recognition.confirmation.CONFIRM_DISTANCE` (3 m; how it was chosen is there).
 DEFAULT_CONFIRM = "off"
-#: ICP refinement of poses scoring just short of the threshold (``--refine``;
-#: :data:`mcsmatch.recognition.recogniser.REFINE_BAND`): on without odometry gates.
-DEFAULT_REFINE = "on"
+#: ICP refinement of the matched poses (``--refine``;
+#: :data:`mcsmatch.recognition.recogniser.REFINE_BAND`): ``all`` without odometry gates: the
+#: poses scoring just short of the threshold (``on``, stop 18) and those over it, each kept
+#: only when it scores better. Chosen with :data:`DEFAULT_RESCUE` on Intel, ACES and CSAIL (the
+#: issue's command; docs/results.md "Every pose refined, the chance test's refusals rescued"):
+#: precision / recall at 1 m intel 0.992 / 0.659 -> 0.991 / 0.667, aces 0.925 / 0.430 -> 0.930
+#: / 0.467, csail 0.930 / 0.184 -> 0.940 / 0.235; then checked, not re-tuned, on the held-out
+#: logs (README "Without odometry").
+DEFAULT_REFINE = "all"
 #: The turned rival of the distinctiveness rule (``--turned-rival``,
 #: :attr:`mcsmatch.recognition.acceptance.DistinctParams.turned`): off. On it raises precision
 #: where corridors look the same both ways (ACES 0.925 -> 0.983, CSAIL 0.930 -> 0.952, Intel
 #: 0.992 -> 0.997) but costs recall at 1 m on all three (Intel 0.659 -> 0.517, ACES 0.430 ->
 #: 0.333): a true recognition in a symmetric corridor has the same twin as a false one, so it
 #: does not meet the rule for a default (help on Intel, ACES and CSAIL without a cost
-#: elsewhere); docs/results.md, "The turned rival".
+#: elsewhere); docs/results.md, "The turned rival". ``lone`` (stop 20: the margin only for an
+#: answer no other place corroborates) costs less, still too much for a default: with the
+#: refinement and the rescue, intel 0.994 / 0.585, aces 0.981 / 0.370, csail 0.951 / 0.235,
+#: seattle 0.987 / 0.328 (precision / recall at 1 m; without it 0.991 / 0.667, 0.930 / 0.467,
+#: 0.940 / 0.235, and seattle in docs/results.md).
 DEFAULT_TURNED = "off"
-#: Rescuing what the chance test refuses by the score (``--rescue``,
-#: :data:`mcsmatch.recognition.recogniser.RESCUE_SCORE`): off.
-DEFAULT_RESCUE = "off"
+#: Rescuing what the matcher's chance test refuses by the sensor-model score (``--rescue``):
+#: :data:`mcsmatch.recognition.recogniser.RESCUE_SCORE` (1.2; how it was chosen is there) with
+#: ``--gate none`` or ``mutual``, off with the odometry gates. Measured with
+#: :data:`DEFAULT_REFINE` (the figures there).
+DEFAULT_RESCUE = f"{RESCUE_SCORE:g}"
 
 
 def register(sub) -> None:
@@ -144,8 +160,8 @@ def register(sub) -> None:
     p.add_argument("--rescue", default=None, metavar="S",
                    help="take a match the matcher's chance test refused when its sensor-model "
                    "score is at least S (nats per beam in view), or 'off' (default: "
-                   f"{DEFAULT_RESCUE}; e.g. --rescue 1.2, mcsmatch.recognition.recogniser."
-                   "RESCUE_SCORE)")
+                   f"{DEFAULT_RESCUE} with --gate none or mutual, off otherwise; mcsmatch."
+                   "recognition.recogniser.RESCUE_SCORE)")
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
