@@ -47,7 +47,10 @@ def test_match_gate_without_odometry_is_an_error(tmp_path, capsys):
     write_carmen(p, scans)  # RAWLASER1 lines: no odometry
     assert main(["match", str(p), "0", "10", "--gate"]) == 1
     assert "--gate needs odometry on both scans; scans I and J" in capsys.readouterr().err
+    assert main(["match", str(p), "0", "10", "--gate", "odometry"]) == 1  # the same, spelt out
+    capsys.readouterr()
     assert main(["match", str(p), "0", "10", "--json"]) == 0  # the scans alone still match
+    assert main(["match", str(p), "0", "10", "--gate", "none", "--json"]) == 0  # as elsewhere
 
 
 def test_match_real_log_text_and_plot(intel_path, tmp_path, capsys):
@@ -95,6 +98,10 @@ def test_demo_small_run(tmp_path, capsys):
     (["match", "sim", "0", "-2"], "J index -2 is negative"),
     (["features", "sim", "-1"], "scan index -1 is negative"),
     (["evaluate", "sim", "--window", "-1"], "--window must be 0 (every place) or positive, got -1"),
+    # an option the subcommand does not take: the error names the subcommand and its --help
+    (["match", "sim", "0", "1", "--bogus"],
+     "mcsmatch match: error: unrecognized arguments: --bogus (see mcsmatch match --help)"),
+    (["match", "sim", "0", "1", "--gate", "anchored"], "invalid choice: 'anchored'"),
 ])
 def test_known_errors_print_one_line_and_exit_1(argv, message, capsys):
     try:
@@ -104,6 +111,20 @@ def test_known_errors_print_one_line_and_exit_1(argv, message, capsys):
     assert rc == 1
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1 and err.startswith("mcsmatch")
+
+
+@pytest.mark.parametrize("command", [["features", "{log}", "0"], ["match", "{log}", "0", "1"],
+                                     ["loops", "{log}"], ["convert", "{log}", "{out}"]])
+def test_a_log_without_laser_lines_says_so_once(command, tmp_path, capsys):
+    """An ODOM-only log: one line saying it has no scans and which lines would be scans, the
+    same for every command (each used to fail its own way: "index 0 out of range", "got 0")."""
+    log = tmp_path / "odom.log"
+    log.write_text("".join(f"ODOM {0.1 * k} 0 0 0 0 0 {k} host {k}\n" for k in range(20)))
+    argv = [a.format(log=log, out=tmp_path / "o.log") for a in command]
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"{log}: no laser scans in it" in err
+    assert "FLASER" in err and not (tmp_path / "o.log").exists()
 
 
 def test_malformed_log_is_one_clear_line(tmp_path, capsys):

@@ -436,6 +436,26 @@ def test_odometry_file_interpolates_waits_for_line_ends_and_ages(tmp_path):
 
 
 
+@pytest.mark.parametrize("times, hint", [((1.8e12, 1.8e12 + 100), "in milliseconds?"),
+                                         ((6.7e4, 6.7e4 + 100), "must be epoch seconds")])
+def test_odometry_file_on_another_clock_warns_once(times, hint, tmp_path):
+    """Odometry in milliseconds (or seconds since boot) next to epoch-stamped scans: every scan
+    would go without odometry; the user is told once, with the two clocks' values."""
+    import warnings
+
+    p = tmp_path / "odo.txt"
+    p.write_text(f"{times[0]} 0 0 0\n{times[1]} 1 0 0\n")
+    odo = OdometryFile(p)
+    scan_time = 1.8e9
+    with pytest.warns(UserWarning, match=hint) as seen:
+        assert odo(scan_time) is None and odo(scan_time + 0.1) is None
+    assert len(seen) == 1 and "odometry times" in str(seen[0].message)
+    same_clock = OdometryFile(p)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a scan between the samples: one clock, no warning
+        assert same_clock(times[0] + 50) is not None
+
+
 def test_rawlaser_lines_read_back_as_the_robotlaser_ones_on_a_real_log(intel_path, tmp_path):
     """RAWLASER1 lines (CarmenWriter(poses=False), capture's log sink) keep every range bit for
     bit (real Intel scans, with their no-returns), and only the poses go: odometry and ground

@@ -70,12 +70,19 @@ def load_scans_from_args(args) -> list[Scan]:
     on_error = "warn" if getattr(args, "skip_bad_lines", False) else "raise"
     label = f"loading {Path(str(args.log).rstrip('/')).name or args.log}"
     try:
-        return load_scans(args.log, on_error=on_error, progress=_DelayedProgress(label),
-                          **options)
+        scans = load_scans(args.log, on_error=on_error, progress=_DelayedProgress(label),
+                           **options)
     except LogFormatError as exc:
         if on_error != "raise" or exc.line is None:
             raise
         raise LogFormatError(f"{exc} (--skip-bad-lines skips malformed lines)") from exc
+    if not scans:  # say why here, once, rather than "index 0 out of range" or "got 0" later
+        raise LogFormatError(f"no laser scans in it ({_SCAN_KINDS})", path=str(args.log))
+    return scans
+
+
+_SCAN_KINDS = ("a CARMEN log's scans are its FLASER, RAWLASER1-4 and ROBOTLASER1 lines; a bag's "
+               "its sensor_msgs/LaserScan messages, --topic picks the topic")
 
 
 def pick(scans: list[Scan], index: int, what: str) -> Scan:

@@ -28,7 +28,8 @@ def register(sub) -> None:
                        description="Speed versus features and false-match rate versus outlier "
                        "ratio for every matcher, on seeded synthetic scenes. (Not 'make bench', "
                        "which times the code's stages with pytest-benchmark.)")
-    p.add_argument("--matcher", default="all", help="matcher name or 'all' (default)")
+    p.add_argument("--matcher", default="all",
+                   help="matcher name, comma-separated names, or 'all' (default)")
     p.add_argument("--features", type=_ints, default=[10, 20, 30, 40],
                    help="comma-separated features per scan (default 10,20,30,40)")
     p.add_argument("--outliers", type=_floats, default=[0.0, 0.25, 0.5, 0.75],

@@ -16,10 +16,14 @@ def register(sub) -> None:
     add_source_arguments(p)
     p.add_argument("i", type=int, help="index of the reference scan")
     p.add_argument("j", type=int, help="index of the query scan")
-    p.add_argument("--matcher", default="triad", help="registered matcher name (default: triad)")
+    p.add_argument("--matcher", default="triad",
+                   help="one registered matcher: triad (default, the paper's), mcs or single")
     p.add_argument("--min-matches", type=int, default=3, help="N: features needed (default 3)")
-    p.add_argument("--gate", action="store_true",
-                   help="apply the odometry gate with the log's odometry as the prediction")
+    p.add_argument("--gate", nargs="?", const="odometry", default="none",
+                   choices=("none", "odometry"),
+                   help="'odometry': apply the odometry gate with the log's odometry as the "
+                   "prediction (a bare --gate means this); 'none' (default): the scans alone, "
+                   "as the other commands spell it")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="PNG", help="draw the match into this PNG file")
     p.set_defaults(run=run)
@@ -37,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     ref, query = extract_features(ref_scan), extract_features(query_scan)
     matcher = get_matcher(args.matcher, min_matches=args.min_matches)
     predicted = None
-    if args.gate:
+    if args.gate == "odometry":
         missing = [w for w, sc in (("I", ref_scan), ("J", query_scan)) if sc.odometry is None]
         if missing:  # no prediction, so no gate: an error, not a match silently ungated
             raise MCSMatchError(f"--gate needs odometry on both scans; "

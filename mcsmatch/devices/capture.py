@@ -37,6 +37,7 @@ import math
 import os
 import threading
 import time
+import warnings
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
@@ -218,6 +219,11 @@ class _LogSink:
 
 
 # ============================================================================== odometry
+CLOCK_MISMATCH_S = 3600.0
+"""Seconds between an odometry file's times and a scan's beyond which :class:`OdometryFile`
+warns that the two are not one clock (once per file)."""
+
+
 class OdometryFile:
     """An odometry source read from a text file, which may still be growing (``tail -f``).
 
@@ -264,6 +270,7 @@ class OdometryFile:
         self._pose: list[tuple[float, float, float]] = []
         self._line_no = 0
         self._partial = ""
+        self._clock_checked = False
 
     def _parse(self, line: str) -> None:
         tok = line.split()
@@ -308,6 +315,7 @@ class OdometryFile:
         self.poll()
         if not self._t:
             return None
+        self._check_clock(t)
         k = bisect.bisect_right(self._t, t)  # samples [0, k) are <= t; O(log M) on the list
         if k == 0:
             return None
@@ -321,6 +329,21 @@ class OdometryFile:
         if t - t0 > self.max_age:
             return None
         return Pose2D(*p0)
+
+    def _check_clock(self, t: float) -> None:
+        """Warn once when the file's times and the scans' are not one clock: every scan would
+        go without odometry and the capture's summary alone would not say why. An hour apart
+        is no robot's lag; it is a file in milliseconds, or one stamped since boot."""
+        if self._clock_checked:
+            return
+        self._clock_checked = True
+        gap = min(abs(t - self._t[0]), abs(t - self._t[-1]))
+        if gap > CLOCK_MISMATCH_S and not self._t[0] <= t <= self._t[-1]:
+            hint = (" (in milliseconds? times must be epoch seconds)" if self._t[0] > 1e3 * t / 2
+                    else " (times must be epoch seconds)")
+            warnings.warn(f"{self.name}: odometry times {self._t[0]:.6g}..{self._t[-1]:.6g} "
+                          f"and the scan time {t:.6g} are {gap:.3g} s apart: scans will go "
+                          f"without odometry{hint}", stacklevel=2)
 
     def close(self) -> None:
         self._fh.close()
