@@ -208,32 +208,42 @@ def run_ambiguity(args) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=fmt)
     sub = ap.add_subparsers(dest="what", required=True)
-    for name in ("loops", "evaluate"):
-        p = sub.add_parser(name)
-        p.add_argument("folder")
-        p.add_argument("--logs", default="intel,aces,csail")
-        p.add_argument("--matchers", default="mcs,triad")
-        p.add_argument("--frame", choices=("odometry", "true"), default="odometry")
-        p.add_argument("--same-distance", type=float, default=2.0)
-        p.add_argument("--same-angle", type=float, default=0.5)
-        p.add_argument("--floor", type=float, default=0.0)
-        p.add_argument("--margins", type=lambda s: [float(x) for x in s.split(",")],
-                       default=[0.2, 0.3, 0.4, 0.5])
+    floats = lambda s: [float(x) for x in s.split(",")]  # noqa: E731
+    for name, what in (("loops", "the candidates of `mcsmatch loops --out FOLDER` runs"),
+                       ("evaluate", "the matches of `mcsmatch evaluate --out FOLDER` runs")):
+        p = sub.add_parser(name, formatter_class=fmt, help=f"compare acceptance rules on {what}")
+        p.add_argument("folder", help="the runs' folder: FOLDER/LOG/... per log (module docstring)")
+        p.add_argument("--logs", default="intel,aces,csail", help="comma list of the logs' names")
+        p.add_argument("--matchers", default="mcs,triad", help="loops: comma list of matchers")
+        p.add_argument("--frame", choices=("odometry", "true"), default="odometry",
+                       help="loops: the frame the candidates' implied poses are formed in "
+                       "(the raw odometry a robot has, or the corrected poses)")
+        p.add_argument("--same-distance", type=float, default=2.0,
+                       help="metres within which two implied poses are one answer (no rival)")
+        p.add_argument("--same-angle", type=float, default=0.5,
+                       help="radians within which two implied poses are one answer")
+        p.add_argument("--floor", type=float, default=0.0,
+                       help="a rival's score counts from this floor (DistinctParams.floor)")
+        p.add_argument("--margins", type=floats, default=[0.2, 0.3, 0.4, 0.5],
+                       help="comma list of margins M of the 'm>=M' rules")
         p.add_argument("--rules", type=_rules, default=_rules(
             "each:1.0;each:1.2;distinct:1.0:0:0;distinct:1.0:0:0.3;distinct:1.0:0:0.5;"
             "distinct:1.0:0:0.7;distinct:1.0:1:0.5;best:1.0:0:0.5"),
-            help="rule:min_score[:min_support:min_margin];... (each, distinct, best)")
-        p.add_argument("--max-scans", type=int, default=None)
+            help="evaluate: rule:min_score[:min_support:min_margin];... (each, distinct, best)")
+        p.add_argument("--max-scans", type=int, default=None,
+                       help="evaluate: only the first N scans of each log")
         p.add_argument("--keep-views", action="store_true",
                        help="evaluate: keep the pairs of a scan and a place holding it as a view")
-    p = sub.add_parser("ambiguity", help="the matcher's second-best pose as a rival")
-    p.add_argument("log")
-    p.add_argument("map")
-    p.add_argument("--min-score", type=float, default=1.0)
-    p.add_argument("--margins", type=lambda s: [float(x) for x in s.split(",")],
-                   default=[0.3, 0.5, 0.7])
+    p = sub.add_parser("ambiguity", formatter_class=fmt,
+                       help="the matcher's second-best pose as a rival")
+    p.add_argument("log", help="the log's name: ../shared/datasets/carmen/LOG-corrected.log.gz")
+    p.add_argument("map", help="the map saved by the evaluate run (--save-map)")
+    p.add_argument("--min-score", type=float, default=1.0, help="score a recognition needs")
+    p.add_argument("--margins", type=floats, default=[0.3, 0.5, 0.7],
+                   help="comma list of margins over the second-best pose")
     args = ap.parse_args(argv)
     if args.what == "ambiguity":
         return run_ambiguity(args)

@@ -24,14 +24,19 @@ from mcsmatch.evaluation import bench_matchers, bench_table, resolve_matchers, w
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--matcher", default="all")
-    ap.add_argument("--features", default="10,20,30,40")
-    ap.add_argument("--outliers", default="0,0.25,0.5,0.75")
-    ap.add_argument("--repeats", type=int, default=8)
-    ap.add_argument("--lines", type=int, default=0)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default="results/experiments/bench")
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--matcher", default="all", help="matcher name, comma list or 'all'")
+    ap.add_argument("--features", default="10,20,30,40", help="comma list of features per scan")
+    ap.add_argument("--outliers", default="0,0.25,0.5,0.75",
+                    help="comma list of outlier ratios (share of features with no true partner)")
+    ap.add_argument("--repeats", type=int, default=8,
+                    help="related and as many unrelated pairs per cell")
+    ap.add_argument("--lines", type=int, default=0,
+                    help="line features per scene, besides the points")
+    ap.add_argument("--seed", type=int, default=0, help="the scenes' random seed")
+    ap.add_argument("--out", default="results/experiments/bench",
+                    help="folder of bench.csv/.md/.json/.png")
     args = ap.parse_args(argv)
     counts = [int(x) for x in args.features.split(",")]
     ratios = [float(x) for x in args.outliers.split(",")]

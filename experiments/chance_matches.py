@@ -66,9 +66,11 @@ def plot(rows: list[dict], out: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--pairs", type=int, default=200)
-    ap.add_argument("--out", type=Path, default=Path("results/chance"))
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--pairs", type=int, default=200, help="unrelated pairs matched")
+    ap.add_argument("--out", type=Path, default=Path("results/chance"),
+                    help="folder of chance_matches.csv and .png")
     args = ap.parse_args(argv)
     rows = run(args.pairs, args.out)
     plot(rows, args.out)

@@ -72,8 +72,9 @@ def run(path: Path, step: int, far: int, seed: int = 0) -> list[dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("logs", nargs="+", type=Path)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("logs", nargs="+", type=Path, help="CARMEN logs with corrected poses")
     ap.add_argument("--step", type=int, default=2, help="every STEP-th consecutive pair")
     ap.add_argument("--far", type=int, default=300, help="far pairs per log")
     args = ap.parse_args(argv)

@@ -25,11 +25,13 @@ from mcsmatch.recognition.selection import path_lengths
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("log")
-    ap.add_argument("matches")
-    ap.add_argument("--distance", default="2,3,4")
-    ap.add_argument("--turn", default="0.2,0.3")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("log", help="the evaluated log (any scan source)")
+    ap.add_argument("matches", help="the evaluate run's DIR/matches.csv (run with --confirm off)")
+    ap.add_argument("--distance", default="2,3,4",
+                    help="comma list of neighbourhoods, metres of path")
+    ap.add_argument("--turn", default="0.2,0.3", help="comma list of heading tolerances, radians")
     a = ap.parse_args(argv)
     scans = load_scans(a.log)
     L = path_lengths(scans)

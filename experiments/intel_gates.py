@@ -35,11 +35,13 @@ INTEL = (Path(__file__).resolve().parents[2] / "shared" / "datasets" / "carmen"
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--log", default=str(INTEL))
-    ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--spacing", type=float, default=4.0)
-    ap.add_argument("--out", default="results/experiments/intel_gates")
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--log", default=str(INTEL), help="any scan source")
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes")
+    ap.add_argument("--spacing", type=float, default=4.0,
+                    help="metres of path between places (choose_places)")
+    ap.add_argument("--out", default="results/experiments/intel_gates", help="results folder")
     ap.add_argument("--configs",
                     default="odometry:5,odometry:0,anchored:5,anchored@surveyed:5,none:5,mutual:5",
                     help="gate:window pairs (window 0 = every place); gate@surveyed gives the "

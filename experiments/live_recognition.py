@@ -41,18 +41,19 @@ FULL_RATE_BAUD = {"sick": 500000}
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--protocol", default="sick,hokuyo", help="sick, hokuyo or both (comma)")
     p.add_argument("--seconds", type=float, default=None,
-                   help="recording time per protocol (default: one lap of the corridor)")
-    p.add_argument("--map", default=None, help="saved map (default: built from sim:MAP_SEED)")
+                   help="recording time per protocol (None: one lap of the corridor)")
+    p.add_argument("--map", default=None, help="saved map (None: built from sim:MAP_SEED)")
     p.add_argument("--map-seed", type=int, default=0, help="simulator seed of the map's run")
     p.add_argument("--seed", type=int, default=0, help="the emulator's simulator seed")
     p.add_argument("--start-time", type=float, default=0.0,
                    help="route time (s) of the emulator's first scan")
     p.add_argument("--backlog", type=int, default=None, help="capture --backlog")
     p.add_argument("--capture-args", default="", help="more capture options, quoted")
-    p.add_argument("--out", default="results/live_recognition")
+    p.add_argument("--out", default="results/live_recognition", help="results folder")
     args = p.parse_args(argv)
 
     out = Path(args.out)

@@ -110,18 +110,20 @@ def table(rows: list[dict]) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("datasets", nargs="*", help="sim, intel, aces, csail, or any scan source: "
                     "a log, a ROS bag, sim:SEED (default: sim intel aces csail)")
-    ap.add_argument("--matcher", default="all")
-    ap.add_argument("--jobs", type=int, default=1)
-    ap.add_argument("--spacing", type=float, default=4.0)
+    ap.add_argument("--matcher", default="all", help="matcher name, comma list or 'all'")
+    ap.add_argument("--jobs", type=int, default=1, help="worker processes")
+    ap.add_argument("--spacing", type=float, default=4.0,
+                    help="metres of path between places (choose_places)")
     ap.add_argument("--gate", default="odometry",
                     help="odometry (the paper's), anchored, none or mutual")
     ap.add_argument("--map-poses", default="odometry", choices=("odometry", "true_pose"),
                     help="place poses of the map: the run's odometry, or the corrected poses "
                     "(a surveyed / SLAM-built map)")
-    ap.add_argument("--out", default="results/experiments/figures")
+    ap.add_argument("--out", default="results/experiments/figures", help="folder of the figures")
     args = ap.parse_args(argv)
     args.datasets = args.datasets or ["sim", "intel", "aces", "csail"]
     bad = {d for d in args.datasets

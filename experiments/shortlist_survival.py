@@ -71,9 +71,11 @@ def survival(path: Path, ks=(5, 10, 20), min_travel: float = 10.0) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("logs", nargs="*", default=[str(DATA / f"{n}-corrected.log.gz") for n in LOGS])
-    ap.add_argument("--out", default="results/shortlist")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("logs", nargs="*", default=[str(DATA / f"{n}-corrected.log.gz") for n in LOGS],
+                    help="CARMEN logs with corrected poses")
+    ap.add_argument("--out", default="results/shortlist", help="results folder")
     args = ap.parse_args()
     rows = [survival(Path(p)) for p in args.logs]
     print("log                 queries(1m)  k=5    k=10   k=20  | loops(3m,1rad) k=5  k=10  k=20"

@@ -63,11 +63,13 @@ def run(gaps: list[int], step: int, matchers: list[str]) -> list[dict]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--gaps", default="2,5,10")
-    ap.add_argument("--step", type=int, default=10)
-    ap.add_argument("--matchers", default="triad,mcs")
-    ap.add_argument("--out", default="results/experiments")
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--gaps", default="2,5,10",
+                    help="comma list: scan i + GAP is matched against i")
+    ap.add_argument("--step", type=int, default=10, help="every STEP-th scan i is a start")
+    ap.add_argument("--matchers", default="triad,mcs", help="comma list of matchers")
+    ap.add_argument("--out", default="results/experiments", help="folder of victoria_park.json")
     args = ap.parse_args()
     t0 = time.perf_counter()
     rows = run([int(g) for g in args.gaps.split(",")], args.step, args.matchers.split(","))
