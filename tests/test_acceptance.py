@@ -173,7 +173,7 @@ def test_the_live_recogniser_applies_the_score_and_the_rule(aliased, tmp_path):
     assert fn.recogniser.distinct == DistinctParams()
     assert fn(q_alias) == []
     lines = fn(q_unique)
-    assert len(lines) == 1 and "place p2 recognised" in lines[0] and "score 1." in lines[0]
+    assert len(lines) == 1 and "place p2, score 1." in lines[0]
 
 
 def test_submap_views_are_registered_where_the_odometry_is_off(aliased):

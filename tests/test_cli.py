@@ -168,7 +168,7 @@ def test_capture_with_a_map_prints_recognised_places(tmp_path, capsys):
                    "--map", str(map_path)])
     out = capsys.readouterr().out
     assert rc == 0 and "captured 3 scans" in out
-    assert "scan 0: place p0 recognised" in out  # the emulator starts at the place
+    assert "scan 0: place p0, score " in out  # the emulator starts at the place
 
 
 def test_bare_command_prints_the_usage_and_exits_2(capsys):

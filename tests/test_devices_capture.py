@@ -336,7 +336,7 @@ def test_cli_map_capture_reports_the_recognition_rate(tmp_path, capsys):
                    "--map", str(map_path), "--backlog", "2"])
     out = capsys.readouterr().out
     assert rc == 0
-    assert "scan 0: place p0 recognised" in out
+    assert "scan 0: place p0, score " in out
     line = [x for x in out.splitlines() if x.startswith("recognition: ")][0]
     done = int(line.split()[1])
     captured = int(out.split("captured ")[1].split(" scans")[0])

@@ -50,7 +50,7 @@ def test_live_capture_map_recognitions_are_true(corridor_map, tmp_path):
 
 
 def test_parse_recognitions_reads_the_cli_lines():
-    lines = ["noise", "scan 12: place p3 recognised, 9 features, score 1.234, pose x=+1.50 "
+    lines = ["noise", "scan 12: place p3, score 1.234, 9 features, pose x=+1.50 "
              "y=-0.25 theta=+0.100", "recognition: 3 scans (1.0 scans/s); kept up"]
     (r,) = parse_recognitions(lines)
     assert (r.scan, r.place, r.n_matched, r.score) == (12, "p3", 9, 1.234)

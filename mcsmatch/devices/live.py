@@ -54,8 +54,8 @@ FALSE_GATE = (1.0, 0.5)
 
 #: The line of :meth:`Recognition.line`.
 _LINE = re.compile(
-    r"^scan (?P<scan>\d+): place (?P<place>\S+) recognised, (?P<n>\d+) features, score "
-    r"(?P<score>[-+0-9.naif]+), pose x=(?P<x>[-+0-9.]+) y=(?P<y>[-+0-9.]+) "
+    r"^scan (?P<scan>\d+): place (?P<place>\S+), score (?P<score>[-+0-9.naif]+), "
+    r"(?P<n>\d+) features, pose x=(?P<x>[-+0-9.]+) y=(?P<y>[-+0-9.]+) "
     r"theta=(?P<theta>[-+0-9.]+)$")
 _CAPTURED = re.compile(r"^captured (?P<scans>\d+) scans .* in (?P<s>[0-9.]+) s "
                        r"\((?P<rate>[0-9.]+) scans/s\)")
@@ -95,10 +95,11 @@ class Recognition:
     seq: int = -1
 
     def line(self) -> str:
-        """The line ``capture --map`` prints for it (read back by :func:`parse_recognitions`)."""
+        """The line ``capture --map`` prints for it (read back by :func:`parse_recognitions`):
+        the fields and order of ``mcsmatch recognise``'s lines, so one pattern reads both."""
         T = self.T_place_scan
-        return (f"scan {self.scan}: place {self.place} recognised, {self.n_matched} features, "
-                f"score {self.score:.3f}, pose x={T.x:+.2f} y={T.y:+.2f} theta={T.theta:+.3f}")
+        return (f"scan {self.scan}: place {self.place}, score {self.score:.3f}, "
+                f"{self.n_matched} features, pose x={T.x:+.2f} y={T.y:+.2f} theta={T.theta:+.3f}")
 
     def is_false(self, gate: tuple[float, float] = FALSE_GATE) -> bool:
         """Outside ``gate`` (m, rad) of the truth (NaN errors: not judged, not false)."""
