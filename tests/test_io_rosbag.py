@@ -244,8 +244,14 @@ def test_convert_bag_to_carmen_and_back(subset, tmp_path, capsys):
     # an empty log converts to nothing, and says so
     (tmp_path / "empty.log").write_text("")
     assert main(["convert", str(tmp_path / "empty.log"), str(tmp_path / "e.bag")]) == 1
-    assert "has no scans: nothing to convert" in capsys.readouterr().err
+    assert "no laser scans in it" in capsys.readouterr().err
     assert not (tmp_path / "e.bag").exists()
+    # --max-scans cuts a run down: the first N scans, unchanged
+    cut = tmp_path / "cut.bag"
+    assert main(["convert", str(out), str(cut), "--max-scans", "7"]) == 0
+    first = open_scans(cut).scans
+    assert len(first) == 7 and all(np.array_equal(a.ranges, b.ranges)
+                                    for a, b in zip(first, open_scans(out).scans[:7]))
 
 
 def test_convert_takes_the_format_from_the_name_or_refuses_it(subset, tmp_path, capsys):

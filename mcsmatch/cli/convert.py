@@ -26,6 +26,8 @@ def register(sub) -> None:
     p.add_argument("out", metavar="OUT", help="the file (or ROS 2 bag directory) to write")
     add_source_arguments(p)
     p.add_argument("--to", choices=_FORMATS, help="output format (default: from OUT's name)")
+    p.add_argument("--max-scans", type=int, default=None, metavar="N",
+                   help="write only the first N scans (cut a long bag down)")
     p.set_defaults(run=run)
 
 
@@ -56,17 +58,17 @@ def output_format(out: str, to: str | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import LogFormatError
+    from ..errors import LogFormatError, MCSMatchError
     from ..io import write_bag, write_carmen
     from ._common import load_scans_from_args
 
+    if args.max_scans is not None and args.max_scans < 1:
+        raise MCSMatchError(f"--max-scans must be at least 1, got {args.max_scans}")
     fmt = output_format(args.out, args.to)
     if os.path.exists(args.out):
         raise LogFormatError("exists already; a bag is never overwritten" if fmt != "carmen"
                              else "exists already; convert never overwrites", path=args.out)
-    scans = load_scans_from_args(args)
-    if not scans:  # an empty output would look like a converted log
-        raise LogFormatError("has no scans: nothing to convert (nothing written)", path=args.log)
+    scans = load_scans_from_args(args)[:args.max_scans]  # no scans: refused there, said why
     if fmt == "carmen":
         n = write_carmen(args.out, scans)
     else:
