@@ -70,27 +70,23 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-#: Score (nats per beam in view) above which a loop closure is reported when no ground truth
-#: chooses a threshold (g2o / CSV export of a new run). 1.17: the median of the thresholds that
-#: gave precision 0.99 with the defaults (intel mcs 1.17, intel triad 0.83, aces triad 1.28,
-#: csail mcs 1.30, csail triad 1.27, the simulated corridor 1.16-1.17 in a reduced run: every
-#: 4th of 440 scans, k = 5; aces mcs reaches 0.99 at no threshold), README "Loop closure"; out
-#: of a maximum of log(4) = 1.386. Checked, not re-tuned, on five logs it was not chosen on (all
-#: scans, defaults): triad keeps precision 1.0 at 1.17 on seattle, freiburg-101, orebro,
-#: belgioioso and edmonton; MCS has 1.0 on freiburg-101 and edmonton but 0.84 on seattle, 0.91
-#: on orebro and 0.89 on belgioioso (its 0.99 threshold spans 0.77-1.27 over the five): no fixed
-#: threshold carries precision 0.99 from building to building. Chosen before the path test
-#: (:attr:`LoopParams.path`); with it (MCS, README "Loop closure") precision at 1.17 is intel
-#: 0.997, aces 0.635, csail 1.000, seattle 0.864, freiburg-101 1.000, belgioioso 0.892 (without:
-#: 0.997, 0.623, 1.000, 0.839, 1.000, 0.892); with the answers lent along the path as well
-#: (:attr:`LoopParams.pool`): 0.997, 0.615, 1.000, 0.881, 1.000, 0.868. Not the recognition
-#: threshold (:data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`), which accepts every place above
-#: it. Since the sequence votes (:attr:`LoopParams.sequence`) it applies to the answer's
-#: confidence (at most its score), kept, not re-chosen: the best candidates at confidence >= 1.17
-#: on the README's runs are all correct on intel (311), csail (1), seattle (34), freiburg-101
-#: (79), belgioioso (22) and edmonton (18), 24 of 26 on aces; at score >= 1.17 378 of 379, 10 of
-#: 10, 62 of 72, 105 of 105, 34 of 39, 30 of 30 and 40 of 68.
-DEFAULT_MIN_SCORE = 1.17
+#: Confidence (:attr:`QueryOutcome.confidence`, nats per beam in view, at most the score) at
+#: and above which a loop closure is reported when no ground truth chooses a threshold (g2o /
+#: CSV export of a new run): 1.19. **How it was chosen** (re-chosen since the sequence votes):
+#: the lowest value that keeps precision >= 0.99 on *every* log it was chosen on, i.e. the
+#: largest of their 0.99-precision thresholds with the defaults: intel 0.52, aces 1.19, csail
+#: 0.74 (MCS, README "Loop closure"); a run without ground truth should not fall below the
+#: precision of the hardest building seen. The earlier rule, the *median* of such thresholds
+#: (1.17, chosen on the score before the path test, the lending and the votes), let ACES's
+#: pi-turned twin corridors through (24 of 26 correct). Checked, not tuned, on the last stop's
+#: candidates (best candidates at confidence >= 1.19 judged by the corrected poses,
+#: /work/tmp/loops20/thr.py): intel 294 of 294 (recall 0.462), aces 23 of 23 (0.264), csail 1
+#: of 1 (0.020: its answers seldom score that high), held out seattle 32 of 32 (0.596),
+#: freiburg-101 70 of 70 (0.488), belgioioso 18 of 18 (0.452), edmonton 18 of 18: precision
+#: 1.0 everywhere, at a recall that varies from building to building. Out of a maximum of log(4) =
+#: 1.386. Not the recognition threshold (:data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`),
+#: which accepts every place above it.
+DEFAULT_MIN_SCORE = 1.19
 
 
 @dataclass(frozen=True, slots=True)
@@ -182,9 +178,11 @@ class LoopParams:
         path's length (:attr:`path`), taken unchanged. A departure from FLIRT's independent
         queries, as the path test is; it is causal (only earlier queries lend).
     pool_min_score : float
-        Only answers scoring at least this lend (:data:`DEFAULT_MIN_SCORE`, 1.17: the answers a
-        run without ground truth reports). Measured with every lender above ``seed_score``
-        (0.5) instead (serial runs of intel and csail, MCS, the other defaults): wrong answers
+        Only answers scoring at least this lend: 1.17, what :data:`DEFAULT_MIN_SCORE` was when
+        lending was built (the answers a run without ground truth then reported; kept when that
+        threshold moved to 1.19 on the confidence, so the candidates stay those measured).
+        Measured with every lender above ``seed_score`` (0.5) instead (serial runs of intel
+        and csail, MCS, the other defaults): wrong answers
         (a corridor turned by pi on CSAIL, a near miss 0.9 m along one on Intel) were lent,
         refined to a higher score than their lender's, and set the threshold at precision 0.99
         (recall Intel 0.577 -> 0.096; CSAIL 0.314 -> 0.137 in a variant that also moved the
@@ -219,6 +217,20 @@ class LoopParams:
         correctness tolerance in distance (0.5 m) and 1.5 times in angle (0.2 rad), for the
         odometry of up to 8 m on both sides. The first values tried with 8 m; 0.5 m / 0.2 rad
         and 2 m / 0.5 rad were measured too (docs/results.md, "Sequence votes").
+    answer : {"score", "confidence"}
+        Which candidate is the query's answer. ``"score"`` (default): the best sensor-model
+        score; the votes then only discount it. ``"confidence"``: every candidate of the query
+        is voted on, and the answer is the one with the highest confidence (ties: the higher
+        score), so the quantity the threshold is swept on also picks the answer (a correct
+        candidate below a look-alike on the score wins when its neighbours confirm it).
+        Measured on the candidates of the last stop's runs (the same candidates: only the
+        choice changes; MCS, recall at precision 0.99, ``score`` -> ``confidence``): intel
+        0.826 -> 0.876 (best correct at any threshold 0.889 -> 0.906), aces 0.278 -> 0.264
+        (0.764 -> 0.792: one more wrong answer of its pi-turned twin corridors, confirmed by
+        22 neighbours, rises to the top), csail 0.333 -> 0.373; seattle 0.923 -> 0.942,
+        freiburg-101 and belgioioso unchanged (README "Loop closure"). Not the default: it
+        costs ACES, one of the three logs a default must help. It votes on every candidate
+        (about ``shortlist`` times the work of the votes on the best).
     """
 
     min_travel: float = 10.0
@@ -240,12 +252,16 @@ class LoopParams:
     path_neighbourhood: float = 10.0
     path_min_fit: float = 0.3
     pool: float = 8.0
-    pool_min_score: float = DEFAULT_MIN_SCORE
+    pool_min_score: float = 1.17
     sequence: float = 8.0
     sequence_distance: float = 1.0
     sequence_angle: float = 0.3
+    answer: str = "score"
 
     def __post_init__(self) -> None:
+        if self.answer not in ("score", "confidence"):
+            raise ValueError(f"LoopParams.answer must be 'score' or 'confidence', "
+                             f"got {self.answer!r}")
         if self.accept not in ("distinct", "each"):
             raise ValueError(f"LoopParams.accept must be 'distinct' or 'each', "
                              f"got {self.accept!r}")
@@ -328,12 +344,18 @@ class QueryOutcome:
     #: (:func:`sequence_support`; -1: not counted, the sequence vote off).
     agree: int = -1
     disagree: int = -1
+    #: Index in ``candidates`` of the answer chosen by its confidence
+    #: (:attr:`LoopParams.answer` ``"confidence"``); -1: the best-scoring candidate.
+    chosen: int = -1
 
     @property
     def best(self) -> LoopCandidate | None:
-        """The best-scoring candidate (ties: the earlier in the shortlist), or None."""
+        """The chosen candidate (:attr:`chosen`), else the best-scoring one (ties: the earlier
+        in the shortlist), or None."""
         if not self.candidates:
             return None
+        if 0 <= self.chosen < len(self.candidates):
+            return self.candidates[self.chosen]
         return max(self.candidates, key=lambda c: c.score)
 
     @property
@@ -350,9 +372,7 @@ class QueryOutcome:
         a = self.answer
         if a is None:
             return -math.inf
-        if self.agree < 0:
-            return a.score
-        return a.score * (self.agree + 1) / (self.agree + self.disagree + 2)
+        return _confidence(a.score, self.agree, self.disagree)
 
 
 def travel_distances(scans: Sequence[Scan], *, source: str = "auto") -> NDArray[np.float64]:
@@ -755,37 +775,65 @@ def sequence_support(outcomes: Sequence[QueryOutcome], odometry: Sequence[Pose2D
     """
     if params.sequence <= 0:
         return list(outcomes)
-    n = len(outcomes)
     out = []
     for q, o in enumerate(outcomes):
         b = o.best
         if b is None or odometry[q] is None or odometry[b.ref] is None:
             out.append(replace(o, agree=-1, disagree=-1))   # nothing to compose: not counted
             continue
-        to_ref = odometry[b.ref].inv()
-        agree = disagree = 0
-        for step in (-1, 1):
-            q2 = q + step
-            while 0 <= q2 < n and abs(travel[q2] - travel[q]) <= params.sequence:
-                if odometry[q2] is not None and outcomes[q2].candidates:
-                    pred = b.T_ref_query @ (odometry[q].inv() @ odometry[q2])
-                    voted = hit = False
-                    for c in outcomes[q2].candidates:
-                        if (c.pooled_from == q or (b.pooled_from == q2 and c.ref == b.ref)
-                                or odometry[c.ref] is None
-                                or abs(travel[c.ref] - travel[b.ref]) > params.path_neighbourhood):
-                            continue
-                        voted = True
-                        e = pred.inv() @ ((to_ref @ odometry[c.ref]) @ c.T_ref_query)
-                        if e.distance <= params.sequence_distance and \
-                                abs(e.theta) <= params.sequence_angle:
-                            hit = True
-                            break
-                    agree += hit
-                    disagree += voted and not hit
-                q2 += step
+        agree, disagree = _votes(outcomes, odometry, travel, params, q, b)
+        if params.answer == "confidence" and len(o.candidates) > 1:
+            best_i = o.candidates.index(b)
+            best_key = (_confidence(b.score, agree, disagree), b.score)
+            for i, c in enumerate(o.candidates):
+                if c is b or odometry[c.ref] is None:
+                    continue
+                a, d = _votes(outcomes, odometry, travel, params, q, c)
+                key = (_confidence(c.score, a, d), c.score)
+                if key > best_key:
+                    best_i, best_key, agree, disagree = i, key, a, d
+            out.append(replace(o, agree=agree, disagree=disagree, chosen=best_i))
+            continue
         out.append(replace(o, agree=agree, disagree=disagree))
     return out
+
+
+def _confidence(score: float, agree: int, disagree: int) -> float:
+    """``score * (agree + 1) / (agree + disagree + 2)``; the score itself when not counted."""
+    if agree < 0:
+        return score
+    return score * (agree + 1) / (agree + disagree + 2)
+
+
+def _votes(outcomes: Sequence[QueryOutcome], odometry: Sequence[Pose2D | None],
+           travel: NDArray[np.float64], params: LoopParams, q: int,
+           b: LoopCandidate) -> tuple[int, int]:
+    """The votes ``(agree, disagree)`` of the queries within ``params.sequence`` of ``q`` on its
+    candidate ``b`` (:func:`sequence_support`); ``q`` and ``b.ref`` have odometry."""
+    n = len(outcomes)
+    to_ref = odometry[b.ref].inv()
+    agree = disagree = 0
+    for step in (-1, 1):
+        q2 = q + step
+        while 0 <= q2 < n and abs(travel[q2] - travel[q]) <= params.sequence:
+            if odometry[q2] is not None and outcomes[q2].candidates:
+                pred = b.T_ref_query @ (odometry[q].inv() @ odometry[q2])
+                voted = hit = False
+                for c in outcomes[q2].candidates:
+                    if (c.pooled_from == q or (b.pooled_from == q2 and c.ref == b.ref)
+                            or odometry[c.ref] is None
+                            or abs(travel[c.ref] - travel[b.ref]) > params.path_neighbourhood):
+                        continue
+                    voted = True
+                    e = pred.inv() @ ((to_ref @ odometry[c.ref]) @ c.T_ref_query)
+                    if e.distance <= params.sequence_distance and \
+                            abs(e.theta) <= params.sequence_angle:
+                        hit = True
+                        break
+                agree += hit
+                disagree += voted and not hit
+            q2 += step
+    return agree, disagree
 
 
 # --- the result ------------------------------------------------------------------------------
@@ -923,6 +971,7 @@ class LoopResult:
             "pooled_answers": int(sum(1 for o in self.outcomes
                                       if o.best is not None and o.best.pooled_from >= 0)),
             "sequence_m": self.params.sequence,
+            "answer": self.params.answer,
         }
         if self.has_truth:
             r99, t99 = self.recall_at_precision(0.99)

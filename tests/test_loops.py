@@ -520,3 +520,38 @@ def test_sequence_votes_on_the_simulated_run(serial_result):
                                              / (o.agree + o.disagree + 2))
     np.testing.assert_array_equal(r.best_scores(), [o.confidence for o in r.outcomes])
     assert r.summary()["sequence_m"] == 8.0
+
+
+def test_answer_by_confidence_picks_the_candidate_its_neighbours_confirm():
+    from mcsmatch.loops import sequence_support
+
+    outcomes, odo, travel, exists, _ = _revisit()
+    # query 23 holds the truth on scan 5 as well, below the look-alike on the score
+    true23 = LoopCandidate(23, 5, Pose2D(0.0, 0.2, 0.0), 1.0, 0.8, 5, 100, 0, 1.0)
+    outcomes[23] = replace(outcomes[23], candidates=outcomes[23].candidates + (true23,))
+
+    def run(answer):
+        params = LoopParams(answer=answer)
+        voted = sequence_support(outcomes, odo, travel, params)
+        correct = np.array([o.best is not None and o.best.T_ref_query == Pose2D(0.0, 0.2, 0.0)
+                            for o in voted])
+        return voted, LoopResult("x", "log", voted, params, exists=exists,
+                                 nearest=np.zeros(30), correct=correct)
+
+    # by the score the look-alike stays the answer, contradicted by all six neighbours
+    by_score, r_score = run("score")
+    assert by_score[23].best.ref == 7 and by_score[23].chosen == -1
+    assert (by_score[23].agree, by_score[23].disagree) == (0, 6)
+    assert r_score.recall_at_precision(0.99)[0] == pytest.approx(6 / 7)
+    # by the confidence the truth, which all six confirm, is the answer: every loop closed
+    by_conf, r_conf = run("confidence")
+    assert by_conf[23].best is true23 and by_conf[23].chosen == 1
+    assert (by_conf[23].agree, by_conf[23].disagree) == (6, 0)
+    assert by_conf[23].confidence == pytest.approx(1.0 * 7 / 8)
+    assert r_conf.recall_at_precision(0.99) == (pytest.approx(1.0), pytest.approx(7 / 8))
+    # the other queries keep their single candidate; the result says which rule chose
+    assert [o.best for o in by_conf[20:27] if o.query != 23] == \
+        [o.best for o in by_score[20:27] if o.query != 23]
+    assert r_conf.summary()["answer"] == "confidence"
+    with pytest.raises(ValueError, match="answer"):
+        LoopParams(answer="best")

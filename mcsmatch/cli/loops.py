@@ -43,8 +43,8 @@ def register(sub) -> None:
                    help="leave out scans less than this much travel before the query (m, "
                    "default 10)")
     p.add_argument("--min-score", type=float, default=None,
-                   help="report closures at or above this score when the log has no ground "
-                   "truth (default 1.17)")
+                   help="report closures at or above this confidence when the log has no "
+                   "ground truth (default 1.19)")
     p.add_argument("--path", type=float, default=None, metavar="METRES",
                    help="metres of the query's recent path (odometry) whose readings must also "
                    "fit the database around a candidate (default 8; 0: the scan alone)")
@@ -55,6 +55,9 @@ def register(sub) -> None:
                    help="metres of travel either side of a query whose queries vote on its "
                    "answer; the threshold applies to the score discounted by the votes against "
                    "(default 8; 0: the score alone)")
+    p.add_argument("--answer", choices=("score", "confidence"), default=None,
+                   help="the query's answer: its best-scoring candidate (default), or the "
+                   "candidate with the highest confidence (every candidate voted on)")
     add_accept_arguments(p, "", default="each")
     p.add_argument("--max-scans", type=int, default=None,
                    help="use only the first N scans of the log")
@@ -79,6 +82,8 @@ def _params(args: argparse.Namespace):
         kw["pool"] = args.pool
     if args.sequence is not None:
         kw["sequence"] = args.sequence
+    if args.answer is not None:
+        kw["answer"] = args.answer
     distinct = distinct_from_args(args, False)
     if distinct is None:
         kw["accept"] = "each"
