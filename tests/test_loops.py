@@ -264,9 +264,11 @@ def test_cli_loops_json_and_out(tmp_path, capsys):
     # --pool 0: no answer lent along the path
     assert doc["pool_m"] == 8.0 and "pooled_from" in (tmp_path / "candidates.csv").read_text()
     rc = main(["loops", "sim:1", "--max-scans", "440", "--every", "8", "--shortlist", "1",
-               "--json", "--pool", "0"])
+               "--json", "--pool", "0", "--answer", "confidence"])
     off = json.loads(capsys.readouterr().out.strip())
     assert rc == 0 and off["pool_m"] == 0.0 and off["pooled_answers"] == 0
+    # --answer: which candidate is the answer (the best score by default)
+    assert doc["answer"] == "score" and off["answer"] == "confidence"
 
 
 def test_cli_loops_errors(capsys):
