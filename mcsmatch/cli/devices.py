@@ -17,6 +17,9 @@ import signal
 import sys
 import threading
 
+from ..recognition.recogniser import RESCUE_SCORE
+from .evaluate import DEFAULT_REFINE, add_refine_arguments, refine_from_args
+
 
 def register(sub) -> None:
     from ..devices.protocols import PROTOCOLS
@@ -70,6 +73,7 @@ def register(sub) -> None:
     c.add_argument("--gate", choices=["none", "mutual"], default="none",
                    help="--map: 'mutual' accepts a place only when another place seen in the "
                    "same scan agrees with the map (§6); default none")
+    add_refine_arguments(c, " as evaluate --gate none; with --map")
     c.add_argument("--backlog", type=int, default=4,
                    help="--map: scans waiting for recognition before the oldest is skipped "
                    "(default 4; the log keeps every scan)")
@@ -119,8 +123,10 @@ def run_capture(args: argparse.Namespace) -> int:
 
         _check_map(args.map)
         get_matcher(args.matcher, min_matches=args.min_matches)  # bad values fail here
+        refine, rescue = refine_from_args(args, True)
         child = ProcessWorker(live_recogniser, args.map, args.matcher, args.min_matches,
-                              args.gate, None, None, getattr(args, "learn_views", "off") == "on")
+                              args.gate, None, None, getattr(args, "learn_views", "off") == "on",
+                              refine, rescue)
 
         def worker(scan) -> None:
             for line in child(scan):
@@ -199,7 +205,8 @@ def _check_map(map_path: str):
 
 
 def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: str,
-                    min_score: float | None = None, distinct=None, learn: bool = False):
+                    min_score: float | None = None, distinct=None, learn: bool = False,
+                    refine: bool | str = DEFAULT_REFINE, rescue: float | None = RESCUE_SCORE):
     """``fn(scan) -> list of str``: the lines saying which places a scan recognises.
 
     One :class:`~mcsmatch.recognition.Recogniser` (map, matcher, all places as candidates, the
@@ -215,7 +222,9 @@ def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: st
     learn views from the live run (:mod:`mcsmatch.recognition.learning`, ``capture --learn-views
     on``): the path length that delays a view by 5 m is summed from the scans' odometry (the
     distance travelled means the same in any frame); a scan without odometry adds nothing, so
-    without odometry no learned view ever serves.
+    without odometry no learned view ever serves. ``refine`` and ``rescue`` go to the
+    :class:`~mcsmatch.recognition.Recogniser` (default: those of ``evaluate --gate none``, every
+    pose refined and the chance test's refusals at score 1.2 or more rescued).
     """
     import math
 
@@ -229,7 +238,8 @@ def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: st
                             get_matcher(matcher_name, min_matches=min_matches), gate=gate,
                             min_score=DEFAULT_MIN_SCORE if min_score is None else min_score,
                             distinct=DistinctParams() if distinct is None else distinct,
-                            learn=LearnParams() if learn else None)
+                            learn=LearnParams() if learn else None, refine=refine,
+                            rescue=rescue)
     path = {"length": 0.0, "last": None}
 
     def recognise(scan) -> list[str]:

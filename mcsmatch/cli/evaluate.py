@@ -152,16 +152,7 @@ def register(sub) -> None:
                    "recognised the same place at the pose the odometry between them predicts "
                    "(mcsmatch.recognition.confirmation; it needs the run's odometry), or "
                    "'off' (the default; e.g. --confirm 3)")
-    p.add_argument("--refine", choices=("on", "off", "all"), default=None,
-                   help="refine by ICP the matched poses that score just short of --min-score "
-                   "and score them again ('all': also those over it; a refined pose is kept "
-                   f"when it scores better) (default: {DEFAULT_REFINE} with --gate none or "
-                   "mutual, off otherwise)")
-    p.add_argument("--rescue", default=None, metavar="S",
-                   help="take a match the matcher's chance test refused when its sensor-model "
-                   "score is at least S (nats per beam in view), or 'off' (default: "
-                   f"{DEFAULT_RESCUE} with --gate none or mutual, off otherwise; mcsmatch."
-                   "recognition.recogniser.RESCUE_SCORE)")
+    add_refine_arguments(p, " with --gate none or mutual, off otherwise")
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
@@ -194,6 +185,40 @@ def add_accept_arguments(p, default_note: str, default: str = "distinct") -> Non
     p.add_argument("--min-support", type=int, default=None, metavar="K",
                    help="distinct: other matches implying the same pose needed "
                    f"(default {DEFAULT_MIN_SUPPORT})")
+
+
+def add_refine_arguments(p, default_note: str = "") -> None:
+    """``--refine`` and ``--rescue``: the pose refinement and the rescue of the chance test's
+    refusals (:class:`~mcsmatch.recognition.Recogniser` ``refine``, ``rescue``); ``evaluate``,
+    ``recognise`` and ``capture --map``. ``default_note`` qualifies the defaults."""
+    p.add_argument("--refine", choices=("on", "off", "all"), default=None,
+                   help="refine by ICP the matched poses that score just short of --min-score "
+                   "and score them again ('all': also those over it; a refined pose is kept "
+                   f"when it scores better) (default: {DEFAULT_REFINE}{default_note})")
+    p.add_argument("--rescue", default=None, metavar="S",
+                   help="take a match the matcher's chance test refused when its sensor-model "
+                   "score is at least S (nats per beam in view), or 'off' (default: "
+                   f"{DEFAULT_RESCUE}{default_note}; mcsmatch.recognition.recogniser."
+                   "RESCUE_SCORE)")
+
+
+def refine_from_args(args: argparse.Namespace, default_on: bool) -> tuple[bool | str, float | None]:
+    """``(refine, rescue)`` for :class:`~mcsmatch.recognition.Recogniser` from the
+    :func:`add_refine_arguments` options; ``default_on``: the defaults apply (no odometry)."""
+    from ..errors import MCSMatchError
+
+    mode = args.refine or (DEFAULT_REFINE if default_on else "off")
+    refine = {"on": True, "off": False}.get(mode, mode)
+    value = args.rescue if args.rescue is not None else (DEFAULT_RESCUE if default_on else "off")
+    if str(value).lower() in ("off", "none"):
+        return refine, None
+    try:
+        rescue = float(value)
+    except ValueError:
+        raise MCSMatchError(f"--rescue must be a score or 'off', got {value!r}") from None
+    if not math.isfinite(rescue):
+        raise MCSMatchError(f"--rescue must be finite, got {value}")
+    return refine, rescue
 
 
 def add_turned_argument(p) -> None:
@@ -355,23 +380,6 @@ def _confirm(args: argparse.Namespace):
     return m
 
 
-def _rescue(args: argparse.Namespace):
-    """The rescue score of ``args`` (nats per beam in view), or None."""
-    from ..errors import MCSMatchError
-
-    value = args.rescue if args.rescue is not None else (
-        DEFAULT_RESCUE if _odometry_free(args) else "off")
-    if str(value).lower() in ("off", "none"):
-        return None
-    try:
-        v = float(value)
-    except ValueError:
-        raise MCSMatchError(f"--rescue must be a score or 'off', got {value!r}") from None
-    if not math.isfinite(v):
-        raise MCSMatchError(f"--rescue must be finite, got {value}")
-    return v
-
-
 def run(args: argparse.Namespace) -> int:
     from ..errors import MCSMatchError
     from ..evaluation import evaluate_run, extract_all, resolve_matchers, write_results
@@ -422,9 +430,7 @@ def run(args: argparse.Namespace) -> int:
     distinct = distinct_from_args(args, _odometry_free(args))
     learn = _learn(args, distinct)
     confirm = _confirm(args)
-    refine_mode = args.refine or (DEFAULT_REFINE if _odometry_free(args) else "off")
-    refine = {"on": True, "off": False}.get(refine_mode, refine_mode)
-    rescue = _rescue(args)
+    refine, rescue = refine_from_args(args, _odometry_free(args))
     if refine and min_score is None:
         raise MCSMatchError("--refine on needs a score threshold (--min-score)")
     if args.window < 0:

@@ -7,8 +7,10 @@ recognised by the sensor-model score of the matched pose (:mod:`mcsmatch.scoring
 ``--min-score``, default :data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`) with at least ``N``
 features matched, and it must be distinctive (``--accept distinct``, the default;
 :mod:`mcsmatch.recognition.acceptance`): the best place of the scan beats every place implying a
-pose elsewhere in the map by ``--min-margin``. For every scan the best-scoring accepted place
-is reported.
+pose elsewhere in the map by ``--min-margin``. As in ``evaluate --gate none`` (stop 20), every
+matched pose is refined by ICP and kept when it scores better (``--refine all``), and a match
+the matcher's chance test refused is taken when it scores at least 1.2 (``--rescue``). For
+every scan the best-scoring accepted place is reported.
 
 ``--learn-views on`` (off by default) lets the places learn views from this run
 (:mod:`mcsmatch.recognition.learning`): a very confident recognition becomes a view of its place
@@ -34,7 +36,13 @@ import sys
 import time
 
 from ._common import add_source_arguments
-from .evaluate import add_accept_arguments, add_turned_argument, distinct_from_args
+from .evaluate import (
+    add_accept_arguments,
+    add_refine_arguments,
+    add_turned_argument,
+    distinct_from_args,
+    refine_from_args,
+)
 
 
 def register(sub) -> None:
@@ -58,6 +66,7 @@ def register(sub) -> None:
                    "scan to agree (default none)")
     add_accept_arguments(p, "")
     add_turned_argument(p)
+    add_refine_arguments(p, " as evaluate --gate none")
     p.add_argument("--learn-views", choices=("on", "off"), default="off",
                    help="places learn views from this run: a very confident recognition becomes "
                    "a view of its place for scans 5 m of path later (measured by the run's "
@@ -77,7 +86,8 @@ def _chunk(task: dict) -> list[list[dict]]:
 
     rec = Recogniser(task["tmap"], task["matcher"], gate=task["gate"],
                      min_score=task["min_score"], distinct=task.get("distinct"),
-                     learn=task.get("learn"))
+                     learn=task.get("learn"), refine=task.get("refine", False),
+                     rescue=task.get("rescue"))
     lengths = task.get("lengths") or [None] * len(task["scans"])
     out = []
     for scan, f, length in zip(task["scans"], task["features"], lengths):
@@ -113,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
     if not math.isfinite(min_score):
         raise MCSMatchError(f"--min-score must be a finite number, got {args.min_score}")
     distinct = distinct_from_args(args, True)
+    refine, rescue = refine_from_args(args, True)
     t0 = time.perf_counter()
     tmap = TopologicalMap.load(args.map)
     if len(tmap) == 0:
@@ -148,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
         features = extract_all(scans, executor=executor)
         chunks = [range(i, min(len(scans), i + size)) for i in range(0, len(scans), size)]
         tasks = [{"tmap": tmap, "matcher": matcher, "gate": args.gate, "min_score": min_score,
-                  "distinct": distinct, "learn": learn,
+                  "distinct": distinct, "learn": learn, "refine": refine, "rescue": rescue,
                   "lengths": None if learn is None else [lengths[i] for i in r],
                   "scans": [scans[i] for i in r], "features": [features[i] for i in r]}
                  for r in chunks]
@@ -171,6 +182,7 @@ def run(args: argparse.Namespace) -> int:
                "min_margin": None if distinct is None else distinct.min_margin,
                "min_support": None if distinct is None else distinct.min_support,
                "turned_rival": None if distinct is None else distinct.turned,
+               "refine": refine if isinstance(refine, str) else bool(refine), "rescue": rescue,
                "learn_views": learn is not None,
                "views_learned": sum(bool(r.get("learned")) for rows in per_scan for r in rows),
                "recognised": len(best),
