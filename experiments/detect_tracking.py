@@ -6,6 +6,10 @@ read case by case: every detection tracking removes is printed with its per-scan
 (tp / fp / ignored / added), the rule and the contradicting view, and the tracked summary.
 
     python experiments/detect_tracking.py --seed 17 --every 5 --cache /tmp/detcache
+
+The run is judged twice (stop 20): with the objects whose whole outline is inside the field
+of view in view (the default, ``evaluate_detection(in_view="outline")``), and, under
+``end_beams`` in the JSON, with those whose first and last beams miss them (stops 16-19).
 """
 
 from __future__ import annotations
@@ -67,16 +71,23 @@ def main(argv=None) -> int:
 
     world, scans, dets, explains = per_scan(args.seed, args.every,
                                             Path(args.cache) if args.cache else None)
-    it = iter(zip(dets, explains, strict=True))
 
-    def replay(scan, database, params, *, min_score, explain):
-        d, ex = next(it)
-        explain.extend(ex)
-        return d
+    def judged(in_view: str):
+        it = iter(zip(dets, explains, strict=True))
 
-    with mock.patch.object(detection, "detect_objects", replay):
-        ev = evaluate_detection(scans, world, track_window=args.window)
+        def replay(scan, database, params, *, min_score, explain):
+            d, ex = next(it)
+            explain.extend(ex)
+            return d
+
+        with mock.patch.object(detection, "detect_objects", replay):
+            return evaluate_detection(scans, world, track_window=args.window, in_view=in_view)
+
+    # the truth's "in view" both ways (stop 20): the object's whole outline inside the field
+    # of view (the default), and neither end beam on it (stops 16-19)
+    ev, old = judged("outline"), judged("end_beams")
     s, t = ev.summary(), ev.tracked.summary()
+    so, to = old.summary(), old.tracked.summary()
     if args.out:
         from mcsmatch.cli.detect import _figures, _jsonable
         from mcsmatch.detection import DetectionParams
@@ -97,9 +108,13 @@ def main(argv=None) -> int:
     timing = per_scan.timing
     if timing is not None:
         print(f"  per-scan detection: {timing[0]:.2f} s wall, {timing[1]:.2f} s CPU a scan")
+    print(f"  in view by the end beams (stops 16-19): per scan {so['recall_at_zero_fp']:.3f} "
+          f"of {so['objects']}, tracked {to['recall_at_zero_fp']:.3f} (outline: "
+          f"{s['objects']} objects)")
     if args.json:
         Path(args.json).write_text(json.dumps({
             "seed": args.seed, "every": args.every, "per_scan": s, "tracked": t,
+            "end_beams": {"per_scan": so, "tracked": to},
             "removed": ev.tracked.removed, "timing": timing,
             "tracking_seconds": ev.tracked.seconds - ev.seconds}, indent=1))
     for r in ev.tracked.removed:

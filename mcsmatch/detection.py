@@ -511,7 +511,7 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
                         # nearer thing (a wall's corner, a piece of wall), not an object
                         if _face_continues(image, model, T_sensor_object, int(sel[end]),
                                            float(expected[end]), nb2, direction,
-                                           2.0 * float(tol[end])):
+                                           2.0 * float(tol[end]), model.clearance):
                             continued_sides += 1
                         else:
                             occluded_sides += 1
@@ -551,8 +551,15 @@ def _face_line(image: RangeImage, model: ObjectModel, T: Pose2D, beam: int, rng:
     return p, u, np.array([-u[1], u[0]])
 
 
+#: Past a shadow, a face counts as going on only when the readings on its line run along it
+#: over the clearance, or until a nearer thing cuts them (:func:`_face_continues`, stop 20);
+#: a switch for the test that checks the rule matters.
+_CONTINUE_RUN = True
+
+
 def _face_continues(image: RangeImage, model: ObjectModel, T: Pose2D, end_beam: int,
-                    end_range: float, first: int, direction: int, band: float) -> bool:
+                    end_range: float, first: int, direction: int, band: float,
+                    min_run: float = 0.0) -> bool:
     """Whether the readings past a shadow continue the straight face a silhouette ends on.
 
     ``end_beam`` is the last beam of the rendered silhouette (expected range ``end_range``, m),
@@ -566,8 +573,21 @@ def _face_continues(image: RangeImage, model: ObjectModel, T: Pose2D, end_beam: 
     wall's corner the pillar's size, the wall going on behind a nearer pillar, scored 31 nats).
     ``band`` is twice the hit tolerance: the readings' noise and the fitted heading's error
     (about 10 mrad after the polish) over the metre or so between the corner and the resumed
-    wall. A wall behind the object crosses that line at one place only, so it rarely puts three
-    readings in a row on it. O(C + S).
+    wall.
+
+    **Stop 20** (:data:`_CONTINUE_RUN`): the readings must also *run along* the line, as for
+    a free side (:func:`_face_runs_on`): taken from ``first`` outwards while they lie within
+    the band and their offsets from the line spread over no more than the band, they must
+    spread along it over at least ``min_run`` (m; the model's clearance), unless a nearer
+    thing cuts the run short (its first reading off the line is nearer than the line by more
+    than the band, or the field of view ends): then the scan cannot tell and the side stays
+    continued, as before. A surface behind that *crosses* the line at an angle beta stays
+    within the band over about ``2 band / tan(beta)`` along it and then leaves it on the
+    same surface: seed 26 scan 140 (held out at stop 19), a true bin at 2.5 m, past a nearer
+    thing's 17-beam shadow a wall crossing its face's line at about 45 degrees, three readings
+    within the band over 3.4 cm, the next ones drifting across: the side was called
+    continued, the bin (36.2 nats) dropped and a pillar fitted over it (31.7) claimed, the
+    run's one false positive. O(C + S + readings beside).
     """
     line = _face_line(image, model, T, end_beam, end_range)
     if line is None:
@@ -583,7 +603,36 @@ def _face_continues(image: RangeImage, model: ObjectModel, T: Pose2D, end_beam: 
                 return False
             found += 1
         nb += direction
-    return found >= _CONTINUE_READINGS
+    if found < _CONTINUE_READINGS:
+        return False
+    if not _CONTINUE_RUN or min_run <= 0:
+        return True
+    # walk the run along the line: while the readings keep within the band and do not drift
+    along: list[float] = []
+    lo, hi = math.inf, -math.inf
+    nb = first
+    while 0 <= nb < image.n_beams:
+        r = image.surface[nb]
+        if np.isfinite(r):
+            a = float(image.angles[nb])
+            d = np.array([math.cos(a), math.sin(a)])
+            q = r * d
+            off = float((q - p) @ normal)
+            if abs(off) > band or max(hi, off) - min(lo, off) > band:
+                # the run ends here: on a nearer thing (cut short, the scan cannot tell) or
+                # on the surface leaving the line (it crosses it: not the face going on)
+                cross = float(d[0] * u[1] - d[1] * u[0])
+                if abs(cross) > 1e-9:
+                    on_line = float(p[0] * u[1] - p[1] * u[0]) / cross
+                    if 0 < on_line and r < on_line - band:
+                        return True
+                break
+            lo, hi = min(lo, off), max(hi, off)
+            along.append(float((q - p) @ u))
+        nb += direction
+    else:
+        return True                       # the field of view ends on the line: cannot tell
+    return max(along) - min(along) >= min_run
 
 
 #: Whether a free side whose beams beside the silhouette go on along the face's line counts
@@ -592,6 +641,9 @@ _RUN_ON_FREE = True
 #: Polish: slide a polygon model left with a conflict by up to a beam spacing (``_polish``;
 #: module switch for the tests, which turn it off to show what it fixes).
 _LONG_SLIDES = True
+#: Polish: turn a polygon model left with a conflict by up to the turn that moves its
+#: farthest outline point a beam spacing (``_polish``, stop 20); a switch for the tests.
+_LONG_TURNS = True
 #: Run-on: the readings beside a free side must also keep their offset from the face's line
 #: within the band (:func:`_face_runs_on`); a switch for the test.
 _RUN_ON_PARALLEL = True
@@ -771,6 +823,19 @@ def _polish(image: RangeImage, model: ObjectModel, T: Pose2D, ev: ObjectScore,
                         e = score_object(image, model, cand, params)
                         if e.score > (best[1].score if best else ev.score) + 1e-9:
                             best = (cand, e)
+                if _LONG_TURNS and model.symmetry != 0:
+                    # turns of 2, 3, ... steps, up to the turn that moves the outline's
+                    # farthest point by one beam spacing at the object's range (at most 0.1
+                    # rad): a face seen head-on far away fixes its heading poorly, and a
+                    # heading a few centiradians off leaves a corner over a beam that saw past
+                    # it, every shorter turn scoring less
+                    far_turn = min(0.1, T.distance * spacing / max(model.radius, 1e-9))
+                    for m in range(2, int(far_turn / 0.01 + 1e-9) + 1):
+                        for sgn in (1, -1):
+                            cand = T @ Pose2D(0.0, 0.0, sgn * m * 0.01)
+                            e = score_object(image, model, cand, params)
+                            if e.score > (best[1].score if best else ev.score) + 1e-9:
+                                best = (cand, e)
             if best is None:
                 break
             T, ev = best
@@ -1608,6 +1673,7 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
                        params: DetectionParams | None = None, *, laser=None,
                        min_beams: int = 10, match_distance: float = 0.2,
                        match_heading: float = 0.3, track_window: int = 0,
+                       in_view: str = "outline",
                        progress: Callable[[int, int], None] | None = None
                        ) -> DetectionEvaluation:
     """Detect objects in every scan of a simulated run and judge them by the world's truth.
@@ -1642,6 +1708,20 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
         With ``w > 0``, the run is judged a second time with :func:`track_detections` over
         the ``w`` scans before and after each (of ``scans``, in order; their odometry gives the
         relative poses): :attr:`DetectionEvaluation.tracked`. Default 0 (off).
+    in_view : {"outline", "end_beams"}
+        What "the field of view does not cut it" means. ``"outline"`` (default since stop 20):
+        the object's whole outline lies inside the field of view (within half a beam of its
+        first and last beams; ``outside_fov`` of :func:`~mcsmatch.simulator.visible_objects`),
+        the same test the detector applies to a candidate (:func:`_cut_by_fov`).
+        ``"end_beams"`` (stops 16-19): neither the first nor the last beam lands on it. The
+        two differ only for an object with gaps between its parts: a table or chair whose
+        first and last beams pass between its legs while a leg stands behind a 180-degree
+        scanner was "in view" by the beams and is not by its outline. The definition the
+        words always gave is the scan showing the object whole (seed 001 §IV.B counts the
+        chairs present in 360-degree scans, every one of them whole in its scan); the beam
+        test was a proxy for it that legged objects defeat, found at stop 19 when the
+        detector's own field-of-view rule dropped 1-3 such objects per seed. Both are
+        reported at stop 20 (``experiments/detect_tracking.py``).
     progress : callable, optional
         ``progress(done, total)`` after each scan.
 
@@ -1658,6 +1738,8 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
 
     if isinstance(track_window, bool) or not isinstance(track_window, int) or track_window < 0:
         raise ScanError(f"track_window must be a whole number >= 0, got {track_window!r}")
+    if in_view not in ("outline", "end_beams"):
+        raise ScanError(f"in_view must be 'outline' or 'end_beams', got {in_view!r}")
     params = params or DetectionParams()
     database = default_database() if database is None else database
     laser = LaserModel() if laser is None else laser
@@ -1676,7 +1758,8 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
         truth = visible_objects(world, scan.true_pose, laser, time=scan.timestamp)
         truths.append(truth)
         for t in truth:
-            if t["beams"] >= min_beams and not t["at_fov_edge"]:
+            cut = t["at_fov_edge"] or (in_view == "outline" and t["outside_fov"])
+            if t["beams"] >= min_beams and not cut:
                 truth_out.append({"scan": k, "object": t["index"], "model": t["name"],
                                   "beams": t["beams"], "distance": t["pose"].distance,
                                   "score": None})

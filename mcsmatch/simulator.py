@@ -50,7 +50,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._arrays import frozen_array
 from .errors import ScanError
-from .geometry import Pose2D
+from .geometry import Pose2D, wrap_angle
 from .scan import Scan
 
 __all__ = [
@@ -1566,8 +1566,12 @@ def visible_objects(world: World, pose: Pose2D, laser: LaserModel | None = None,
         One per object of ``world.objects``, in order: ``index`` (into ``world.objects``),
         ``name``, ``pose`` (``T_sensor_object``, a Pose2D), ``beams`` (beams whose first hit is
         one of the object's parts: 0 when hidden or out of view), ``parts_seen`` (parts hit
-        by at least one beam) and ``at_fov_edge`` (the first or the last beam lands on it: the
-        field of view cuts it, so the scan cannot show it whole).
+        by at least one beam), ``at_fov_edge`` (the first or the last beam lands on it: the
+        field of view cuts it, so the scan cannot show it whole) and ``outside_fov`` (stop 20:
+        some of its outline lies outside the field of view, more than half a beam past the
+        first or the last beam, whatever those beams hit: a table whose first and last beams
+        pass between its legs while a leg stands behind the scanner is cut too; always False
+        for a laser covering the whole circle).
 
     Notes
     -----
@@ -1576,13 +1580,34 @@ def visible_objects(world: World, pose: Pose2D, laser: LaserModel | None = None,
     laser = LaserModel() if laser is None else laser
     hits = trace_rays(world, pose, laser.angles, time=time, max_range=laser.max_range)
     inv = pose.inv()
+    angles = np.asarray(laser.angles, dtype=float)
+    step = float(np.median(np.abs(np.diff(angles)))) if angles.size > 1 else 0.0
+    width = float(angles.max() - angles.min()) if angles.size else 0.0
+    whole_circle = width + step >= 2 * math.pi - 1e-9
+    mid = float(angles.min()) + 0.5 * width if angles.size else 0.0
     out = []
     for k, obj in enumerate(world.objects):
         on_wall = (hits.kinds == HIT_WALL) & np.isin(hits.indices, obj.wall_indices)
         on_circle = (hits.kinds == HIT_CIRCLE) & np.isin(hits.indices, obj.circle_indices)
         parts = np.unique(hits.indices[on_circle]).size + int(np.any(on_wall))
         on = on_wall | on_circle
+        outside = False
+        if not whole_circle and angles.size > 1:
+            lim = 0.5 * width + 0.5 * step
+            ends = world.walls[obj.wall_indices].reshape(-1, 2)
+            if ends.size:
+                q = inv.apply(ends)
+                rel = np.abs(wrap_angle(np.arctan2(q[:, 1], q[:, 0]) - mid))
+                outside = bool(np.any(rel > lim))
+            circ = world.circles[obj.circle_indices]
+            if not outside and circ.size:
+                c = inv.apply(circ[:, :2])
+                d = np.hypot(c[:, 0], c[:, 1])
+                half = np.arcsin(np.clip(circ[:, 2] / np.maximum(d, 1e-12), 0.0, 1.0))
+                rel = np.abs(wrap_angle(np.arctan2(c[:, 1], c[:, 0]) - mid)) + half
+                outside = bool(np.any((rel > lim) | (d <= circ[:, 2])))
         out.append({"index": k, "name": obj.name, "pose": inv @ obj.pose,
                     "beams": int(np.sum(on)), "parts_seen": int(parts),
-                    "at_fov_edge": bool(on.size and (on[0] or on[-1]))})
+                    "at_fov_edge": bool(on.size and (on[0] or on[-1])),
+                    "outside_fov": outside})
     return out

@@ -829,3 +829,118 @@ def test_tracking_removes_seed_17s_bin_whose_side_the_next_view_sees_going_on():
     # scan 90: a bin at 18.3 nats half hidden (the run's highest false positive, every 5th
     # scan); from scan 95 a surface goes on past its outline at its best fitted pose
     _corridor_false_positive_removed(17, 80, 2, "bin", "sides")
+
+
+# ----------------------------------------------------------- the rules added at stop 20 (obj20)
+@pytest.mark.slow
+def test_a_wall_crossing_a_hidden_sides_line_past_the_shadow_does_not_make_it_continue():
+    # seed 26, scan 140 (held out at stop 19, the run's one false positive): a true bin at
+    # 2.5 m seen across its corner, one side hidden by a nearer thing's 17-beam shadow; past
+    # the shadow a wall crosses the line of the bin's face at about 45 degrees: three readings
+    # within the band over 3.4 cm, the next ones drifting across it. Taken for the face going
+    # on, the side was "continued", the bin (36.2 nats) dropped and a pillar fitted over it
+    # (31.7) claimed. The readings must run along the line over the clearance
+    from unittest import mock
+
+    from mcsmatch import detection
+
+    world = object_world(seed=26)
+    scan = simulate_run(seed=26, world=world, n_scans=141).scans[140]
+    (true,) = [t for t in visible_objects(world, scan.true_pose, time=scan.timestamp)
+               if t["name"] == "bin" and t["beams"] >= 10
+               and math.hypot(t["pose"].x - 1.454, t["pose"].y - 2.106) < 0.05]
+    ev = score_object(scan, DB["bin"], true["pose"])
+    assert ev.continued_sides == 0 and ev.occluded_sides == 1 and ev.score > 30, ev
+    found = [d for d in detect_objects(scan, DB)
+             if math.hypot(d.pose.x - 1.454, d.pose.y - 2.106) < 0.3]
+    assert [d.model for d in found] == ["bin"], found
+    assert DB["bin"].heading_error(found[0].pose.theta, true["pose"].theta) < 0.05
+    with mock.patch.object(detection, "_CONTINUE_RUN", False):
+        off = score_object(scan, DB["bin"], true["pose"])
+        before = [d for d in detect_objects(scan, DB)
+                  if math.hypot(d.pose.x - 1.454, d.pose.y - 2.106) < 0.3]
+    assert off.continued_sides == 1, off
+    assert [d.model for d in before] == ["pillar"] and before[0].score > 30
+
+
+def test_a_far_pillar_left_a_few_centiradians_off_turns_until_its_corner_leaves_the_beam():
+    # a pillar seen face-on at 4.7 m fixes its heading poorly (ICP on one face); 0.05 rad off,
+    # its far corner overhangs a beam that saw past it (a conflict), and every 10 mrad turn
+    # back scores less until the corner leaves that beam: the polish's 1-step turns stall
+    # there (seed 28 scan 225: a pillar left at 17.3 nats with a conflict, its true pose 20.6,
+    # so a bin fitted to its face was claimed at 21.7). Turns up to a beam spacing at the
+    # object's range free it
+    from unittest import mock
+
+    from mcsmatch import detection
+    from mcsmatch.detection import _polish
+    from mcsmatch.scoring import as_range_image
+
+    at = Pose2D(4.2, 2.1, 0.3)
+    segs, _ = DB["pillar"].primitives(at)
+    world = World(walls=segs, circles=np.zeros((0, 3)), circle_labels=())
+    stuck = 0
+    for rng in range(6):
+        image = as_range_image(render_scan(world, Pose2D(), rng=rng))
+        start = at @ Pose2D(0.0, 0.0, -0.05)
+        ev = score_object(image, DB["pillar"], start)
+        assert ev.conflicts >= 1
+        T, got = _polish(image, DB["pillar"], start, ev, DetectionParams())
+        assert got.conflicts == 0 and abs(T.theta - at.theta) <= 0.02, (rng, got)
+        with mock.patch.object(detection, "_LONG_TURNS", False):
+            _, off = _polish(image, DB["pillar"], start, ev, DetectionParams())
+        stuck += off.conflicts >= 1
+    assert stuck >= 2
+
+
+@pytest.mark.slow
+def test_seed_28s_bin_on_a_far_pillars_face_is_not_claimed_once_the_pillar_turns_free():
+    # seed 28, scan 225 (held out at stop 19): a bin at 21.7 nats on a true pillar seen
+    # face-on at 4.7 m, the run's highest false positive; the pillar's own candidate was
+    # left 0.05 rad off with a conflict (17.3). Polished with the long turns it scores 18.9,
+    # within the 3-nat margin of the bin: neither is claimed (one face cannot tell them)
+    from unittest import mock
+
+    from mcsmatch import detection
+
+    world = object_world(seed=28)
+    scan = simulate_run(seed=28, world=world, n_scans=226).scans[225]
+
+    def bins(found):
+        return [d for d in found if d.model == "bin" and abs(d.pose.x - 4.12) < 0.2
+                and abs(d.pose.y - 2.04) < 0.2]
+
+    assert bins(detect_objects(scan, DB)) == []
+    with mock.patch.object(detection, "_LONG_TURNS", False):
+        assert [d.score > 20 for d in bins(detect_objects(scan, DB))] == [True]
+
+
+def test_the_truth_counts_an_object_with_a_leg_behind_the_scanner_as_cut_by_the_view():
+    # a table beside the robot at the 180-degree scan's edge: its first and last beams pass
+    # between its legs, so by the end beams (stops 16-19) it was "in view", though one leg
+    # stands behind the scanner, where no beam looks. By its outline it is cut, as the
+    # detector's own field-of-view rule says of a candidate there
+    from mcsmatch.simulator import PlacedObject
+
+    at = Pose2D(0.4, 1.9, 0.7)
+    segs, legs = DB["table"].primitives(at)
+    assert np.sum(legs[:, 0] < 0) == 1                  # one leg behind the scanner's line
+    world = World(walls=segs, circles=legs, circle_labels=("leg",) * 4,
+                  objects=(PlacedObject("table", at, circle_indices=np.arange(4)),))
+    (truth,) = visible_objects(world, Pose2D())
+    assert truth["beams"] >= 10 and not truth["at_fov_edge"] and truth["outside_fov"], truth
+    scan = render_scan(world, Pose2D(), rng=0).with_poses(true_pose=Pose2D())
+    assert len(evaluate_detection([scan], world, in_view="end_beams").truth) == 1
+    assert evaluate_detection([scan], world).truth == []
+    with pytest.raises(ScanError, match="in_view"):
+        evaluate_detection([scan], world, in_view="beams")
+    # the same table well inside the view is in view both ways
+    inside = Pose2D(2.5, 0.5, 0.1)
+    segs, legs = DB["table"].primitives(inside)
+    world = World(walls=segs, circles=legs, circle_labels=("leg",) * 4,
+                  objects=(PlacedObject("table", inside, circle_indices=np.arange(4)),))
+    (truth,) = visible_objects(world, Pose2D())
+    assert truth["beams"] >= 10 and not truth["outside_fov"]
+    # a 360-degree laser cuts nothing
+    (full,) = visible_objects(world, Pose2D(), LaserModel(fov=2 * math.pi))
+    assert not full["outside_fov"]

@@ -43,6 +43,10 @@ def register(sub) -> None:
                    help="detection threshold in nats (default 8, DetectionParams.min_score)")
     p.add_argument("--min-beams", type=int, default=10,
                    help="an object is in view with at least this many beams on it (default 10)")
+    p.add_argument("--in-view", choices=("outline", "end_beams"), default="outline",
+                   help="on sim, an object is in view when its whole outline is inside the "
+                   "field of view (outline, default) or when neither the first nor the last "
+                   "beam lands on it (end_beams, the definition before stop 20)")
     p.add_argument("--every", type=int, default=1, metavar="K",
                    help="search every K-th scan only (default 1: all)")
     p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
@@ -102,8 +106,9 @@ def run(args) -> int:
         raise MCSMatchError(f"{args.log}: no scans to search")
     if world is not None:
         ev = evaluate_detection(scans, world, database, params, min_beams=args.min_beams,
-                                track_window=args.track)
-        summary = {"log": args.log, **ev.summary(), "curve": ev.curve()}
+                                track_window=args.track, in_view=args.in_view)
+        summary = {"log": args.log, "in_view": args.in_view, **ev.summary(),
+                   "curve": ev.curve()}
         records = {"detections": ev.detections, "truth": ev.truth}
         if ev.tracked is not None:
             summary["tracked"] = {"window": args.track, **ev.tracked.summary(),
