@@ -90,7 +90,8 @@ def main(argv=None) -> int:
             for r in sorted(explain, key=lambda r: -r["evidence"].score):
                 P = r["pose"]
                 if (math.hypot(P.x - args.at[0], P.y - args.at[1]) > args.radius
-                        or r["evidence"].score < args.min_score or shown >= 2):
+                        or r["evidence"].score < args.min_score or shown >= 2
+                        or r["verdict"] == "candidate"):     # drawn in red if reported
                     continue
                 shown += 1
                 q = P.apply(db[r["model"]].outline(0.01))
@@ -107,7 +108,7 @@ def main(argv=None) -> int:
         ax.set_ylim(c[1] - args.span, c[1] + args.span)
         ax.set_aspect("equal")
         ax.set_title(f"seed {args.seed}, scan {scan.index}: readings (black), world (grey), "
-                     "detections (red), candidates dropped near the point (orange), truth "
+                     "detections (red),\ncandidates dropped near the point (orange), truth "
                      "(green), people (purple)", fontsize=8)
         fig.tight_layout()
         fig.savefig(args.out, dpi=110)
