@@ -97,7 +97,8 @@ def main(argv=None) -> int:
                 q = P.apply(db[r["model"]].outline(0.01))
                 ax.plot(q[:, 0], q[:, 1], ".", ms=1, color="tab:orange")
                 ax.annotate(f"{r['model']} {r['evidence'].score:.1f}: {r['verdict']}",
-                            (P.x, P.y - 0.08 * shown), color="tab:orange", fontsize=8)
+                            (P.x - 0.1 * args.span, P.y + 0.12 * args.span * shown),
+                            color="tab:orange", fontsize=8)   # above the outlines
         for t in truth:
             if t["beams"]:
                 q = t["pose"].apply(db[t["name"]].outline(0.01))

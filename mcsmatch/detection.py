@@ -717,10 +717,10 @@ def _cut_by_fov(image: RangeImage, outline: NDArray[np.float64], T: Pose2D) -> b
     the side of a 180-degree scan were claimed as the near half of a table (seeds 12, 15, 17,
     20 and 22, the corridor every 5th scan: tables and a chair at 13-17.5 nats beside the
     robot, the other legs behind the scanner, none with a conflict). The one-part models were
-    already kept off clusters touching the field of view's limit, and the ground truth counts
-    an object whose first or last beam lands on it as not in view
-    (:func:`mcsmatch.simulator.visible_objects`). A scan covering the whole circle cuts
-    nothing. O(m).
+    already kept off clusters touching the field of view's limit, and since stop 20 the ground
+    truth applies the same test to the true outline (``outside_fov`` of
+    :func:`mcsmatch.simulator.visible_objects`; :func:`evaluate_detection`'s ``in_view``). A
+    scan covering the whole circle cuts nothing. O(m).
     """
     a = image.angles
     if a.size < 2:
