@@ -184,10 +184,13 @@ def test_time_limit_on_hard_instance(backend):
     if backend == "cpsat":   # its one-time import (5.6 s measured under load) is not the limit's
         import ortools.sat.python.cp_model  # noqa: F401
     limit = 0.3
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     r = max_clique(G, solver=backend, time_limit=limit)
-    wall = time.perf_counter() - t
-    assert wall < limit + 0.25, wall          # a few ms plus solver start-up
+    wall, cpu = time.perf_counter() - t, time.process_time() - cpu
+    # a few ms plus solver start-up; on a loaded machine the wall clock also counts the time
+    # the process waited for a core (1.15 s seen at load 9), so the CPU it used may show that
+    # it stopped: a search that ignored the limit would use seconds of CPU on this instance
+    assert wall < limit + 0.25 or cpu < limit + 0.25, (wall, cpu)
     assert not r.optimal
     assert len(r) >= 20 and is_clique(G, r.nodes)
     assert r.upper_bound is not None and r.upper_bound >= len(r)
