@@ -17,6 +17,13 @@ that rule for contender ratio, ambiguity ratio and minimum fit.
     python experiments/localise_far.py LOG [LOG ...] --out DIR
     python experiments/localise_far.py LOG [LOG ...] --out DIR --from-json --rule 0.85 0.9 0.3
     python experiments/localise_far.py LOG --figure SCAN PNG
+    python experiments/localise_far.py LOG --keep 8 --truth --out DIR   # the truth's fits too
+
+``--truth`` adds, per query, the scan's fit, the sensor-model score, the path's fit and the
+piecewise fit over the longer path **at the corrected pose** (diagnosis only, no rule reads
+it): how the rejected CSAIL queries were found to have the truth 0.5-3.2 m along the corridor
+from every contender while fitting the longer path better than any of them
+(:attr:`mcsmatch.localisation.LocaliseParams.far_shift`).
 """
 
 from __future__ import annotations
@@ -40,7 +47,8 @@ from mcsmatch.pose import pose_error
 from mcsmatch.scoring import RangeImage
 
 
-def collect(log: str, every: int, far: float, far_scans: int, keep: int) -> list[dict]:
+def collect(log: str, every: int, far: float, far_scans: int, keep: int, truth: bool = False
+            ) -> list[dict]:
     scans = load_scans(log)
     gmap = GlobalMap.from_scans(scans, every=every)
     p = LocaliseParams()
@@ -75,6 +83,13 @@ def collect(log: str, every: int, far: float, far_scans: int, keep: int) -> list
                          "pose": list(T_s.as_xytheta())})
         rec = {"scan": q.index, "path_scans": len(path), "far_scans": len(longp),
                "accepted": res.accepted, "reason": res.reason, "candidates": rows}
+        if truth:  # diagnosis only: the corrected pose judged the same way
+            T_t = q.true_pose
+            rec["truth"] = {"scan_fit": float(gmap.fits([T_t], pts)[0]),
+                            "score": loc.score_pose(T_t, img)[0],
+                            "chain": loc.chain_fits([T_t], longp)[0],
+                            "fit": float(gmap.fits([T_t], loc._path_points(
+                                pts, [(loc.features(h), T) for h, T in path]))[0])}
         if res.T_world_query is not None:
             d, a = pose_error(res.T_world_query, q.true_pose)
             rec["correct"] = bool(res.accepted and d <= 0.5 and a <= 0.2)
@@ -178,6 +193,8 @@ def main(argv=None) -> int:
     ap.add_argument("--far-scans", type=int, default=60)
     ap.add_argument("--keep", type=int, default=4)
     ap.add_argument("--out", default="results/localise_far")
+    ap.add_argument("--truth", action="store_true",
+                    help="also record the corrected pose's fits (diagnosis, not for rules)")
     ap.add_argument("--from-json", action="store_true", help="re-read the records in --out")
     ap.add_argument("--rule", nargs=3, type=float, default=(0.85, 0.9, 0.3),
                     metavar=("CONTENDER", "RATIO", "MIN_FIT"),
@@ -197,8 +214,8 @@ def main(argv=None) -> int:
             recs = json.loads(f.read_text())
         else:
             print(f"localising {log} ...", file=sys.stderr, flush=True)
-            recs = collect(log, a.map_every, a.far, a.far_scans, a.keep)
-            f.write_text(json.dumps(recs))
+            recs = collect(log, a.map_every, a.far, a.far_scans, a.keep, a.truth)
+            f.write_text(json.dumps(recs, default=lambda o: list(o.as_xytheta())))
         base = (sum(r.get("correct", False) for r in recs) / len(recs),
                 1 - sum(r.get("correct", False) for r in recs)
                 / max(sum(r["accepted"] for r in recs), 1))

@@ -737,6 +737,25 @@ class LocaliseParams:
         At most this many distinct candidates contend on the longer path (4; the rest of the
         8 refined ones have not fitted the path within ``path_scored_ratio`` of the best in
         the queries recorded).
+    far_shift : float
+        m; 0: off. When the answer judged on the longer path is rejected (its piecewise fit
+        below ``path_min_fit``, or a runner-up within ``path_ambiguity_ratio``), a **second
+        search**: every contender is also tried shifted along its own heading by every
+        multiple of ``far_shift_step`` up to this (:meth:`Localiser._shifted_contenders`),
+        the best shift of each that fits the longer path better than the contender joins
+        them, and the same rules judge again; an answer from a shifted pose is refined by ICP
+        with the recent path's readings, then settled by the scan. 3 m. Why: the rejected
+        queries of CSAIL were mostly the right corridor 0.5-3.2 m along its length (queries
+        183-188, 337; ICP's 0.3 m gates cannot move them, and there the truth's piecewise fit
+        was 0.41-0.47 against 0.19-0.28 for the contenders), or the right corridor's pose lost
+        among contenders turned 180° (336). 3 m covers those (the furthest was 3.2 m, within
+        one step); it is the one reach tried, chosen on CSAIL's drawn cases and measured on
+        Intel, ACES and CSAIL (``mcsmatch localise``; figures in the README). Only rejected
+        answers are searched again, so accepted answers are unchanged, and it costs CPU only
+        for them (about 4 % of CSAIL's queries, ~0.1 s each).
+    far_shift_step : float
+        m between the shifts (0.5: the piecewise fit's ICP gates, 0.3 m, pull in what lies
+        between two steps; the path's ICP afterwards places the answer).
     matcher_params : dict
         Extra keyword parameters for the matcher (``get_matcher(name, **matcher_params)``).
     """
@@ -762,6 +781,8 @@ class LocaliseParams:
     far_segment: float = 8.0
     far_readings: int = 750
     far_candidates: int = 4
+    far_shift: float = 3.0
+    far_shift_step: float = 0.5
     matcher_params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -775,6 +796,11 @@ class LocaliseParams:
             raise ValueError("LocaliseParams.far_history must be a finite number of metres >= 0")
         if not (math.isfinite(self.far_segment) and self.far_segment > 0):
             raise ValueError("LocaliseParams.far_segment must be a finite number of metres > 0")
+        if not (math.isfinite(self.far_shift) and self.far_shift >= 0):
+            raise ValueError("LocaliseParams.far_shift must be a finite number of metres >= 0")
+        if not (math.isfinite(self.far_shift_step) and self.far_shift_step > 0):
+            raise ValueError("LocaliseParams.far_shift_step must be a finite number of "
+                             "metres > 0")
         for name in ("path_readings", "path_refined", "far_history_scans", "far_readings",
                      "far_candidates"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
@@ -853,6 +879,10 @@ class Localisation:
         When the answer was judged on the longer path (:attr:`LocaliseParams.far_history`):
         the answer's piecewise fit over it (:meth:`Localiser.chain_fits`) and the runner-up
         contender's (NaN otherwise, or without a runner-up).
+    shift : float
+        m: when the answer came from the longer path's second search
+        (:attr:`LocaliseParams.far_shift`), how far its contender was moved along its heading;
+        0 otherwise.
     """
 
     matcher: str
@@ -869,6 +899,7 @@ class Localisation:
     rival_fit: float = float("nan")
     far_fit: float = float("nan")
     far_rival_fit: float = float("nan")
+    shift: float = 0.0
 
     def __bool__(self) -> bool:
         return self.accepted
@@ -926,8 +957,8 @@ class Localiser:
         t0, c0 = time.perf_counter(), time.process_time()
         name = self.matcher_name
         feats = self.features(query)
-        cands, reason = self.candidates(
-            feats, history=[(self.features(h), T) for h, T in history])
+        h_feats = [(self.features(h), T) for h, T in history]
+        cands, reason = self.candidates(feats, history=h_feats)
         T_world: Pose2D | None = None
         place, n, single = -1, 0, False
         score = fit = rival_fit = float("nan")
@@ -936,7 +967,7 @@ class Localiser:
         settle = bool(history) and p.settle_turn >= 0
         far_fit = far_rival = float("nan")
         if cands and settle and p.far_history > 0 and len(far) > len(history):
-            return self._judge_far(query, feats, cands, far, name, t0, c0)
+            return self._judge_far(query, feats, cands, far, name, t0, c0, h_feats)
         if cands:
             best = cands[0]
             fit, T_world, n, place, single = (best.fit, best.T_world_query, best.n_matched,
@@ -951,11 +982,7 @@ class Localiser:
             if rival is not None:
                 rival_fit = rival.fit
             if name == "single":
-                from .matching.single import _count_verified, _index
-
-                ri = _index(self.gmap.world, self.matcher.params)
-                n = int(_count_verified(ri, feats, np.array([T_world.as_xytheta()]),
-                                        self.matcher.acceptance)[0])
+                n = self._verified(feats, T_world)
             q_img = RangeImage(query)
             score, views = self.score_pose(T_world, q_img)
             if place < 0:
@@ -1008,8 +1035,8 @@ class Localiser:
         return self.localise(query, history, far)
 
     def _judge_far(self, query: Scan, feats: FeatureSet, cands: list[CandidatePose],
-                   far: Sequence[tuple[Scan, Pose2D]], name: str, t0: float, c0: float
-                   ) -> Localisation:
+                   far: Sequence[tuple[Scan, Pose2D]], name: str, t0: float, c0: float,
+                   history: Sequence[tuple[FeatureSet, Pose2D]] = ()) -> Localisation:
         """The answer judged on the longer path (:attr:`LocaliseParams.far_history`).
 
         The contenders are the distinct candidates (more than 1 m or 0.2 rad apart, best path
@@ -1025,17 +1052,74 @@ class Localiser:
         edmonton) the 8 answers judged on the longer path that scored below 0 were all within
         0.5 m / 0.2 rad of the truth (7 on CSAIL, where the scan itself fitted the map only
         0.15-0.59 at the answer), and no wrong answer scored below 0.
+
+        When that answer is rejected (its fit below ``path_min_fit``, or ambiguous), a
+        **second search** (:attr:`LocaliseParams.far_shift`, :meth:`_shifted_contenders`)
+        adds each contender's best shift along its own heading and judges again by the same
+        rules; an answer taken from a shifted pose is refined by ICP with the readings of
+        the recent path (``history``, as :meth:`candidates` fits them) and then settled by the
+        scan. O(contenders * (shifts + 1) * far pieces * readings) for the second search.
         """
         from .scoring import RangeImage
 
         p = self.params
         kept = distinct_candidates(cands, p.far_candidates)
         cont = [c for c in kept if c.fit >= p.path_scored_ratio * kept[0].fit]
+        points = feats.oriented.scan_points
         chains = self.chain_fits([c.T_world_query for c in cont], far)
+        win, T_world, far_fit, far_rival, ok = self._far_verdict(cont, chains, points)
+        shift = 0.0
+        if not ok and p.far_shift > 0:
+            more = self._shifted_contenders(cont, far)
+            if more:
+                chains += self.chain_fits([c.T_world_query for c, _ in more], far)
+                verdict = self._far_verdict(cont + [c for c, _ in more], chains, points)
+                if verdict[0] not in cont:  # the answer is a shifted pose: the path places it
+                    win, T_world, far_fit, far_rival, ok = verdict
+                    shift = next(d for c, d in more if c is win)
+                    path_pts = self._path_points(points, history)
+                    half = 0.5 * p.far_shift_step  # between the steps, the path's fit picks
+                    near = [T_world @ Pose2D(d, 0.0, 0.0) for d in (-half, 0.0, half)]
+                    f_n = np.nan_to_num(self.gmap.fits(near, path_pts), nan=-1.0)
+                    T_p, f_p = self.gmap.refine(near[int(np.argmax(f_n))], path_pts)
+                    if not math.isnan(f_p):
+                        T_world, _ = self.settle(T_p, points, turn=p.settle_turn)
+        rival = next((c for c in cands if c is not win and _far(c.T_world_query, win.T_world_query)
+                      and _far(c.T_world_query, T_world)), None)
+        rival_fit = rival.fit if rival is not None else float("nan")
+        n, place, single = win.n_matched, win.place, win.one_correspondence
+        if name == "single":
+            n = self._verified(feats, T_world)
+        score, views = self.score_pose(T_world, RangeImage(query))
+        if place < 0:
+            place = views[0]
+        accepted = False
+        after = f" after a {shift:+.1f} m shift along the heading" if shift else ""
+        if not far_fit >= p.path_min_fit:
+            reason = (f"fit over {len(far)} scans of path {far_fit:.2f} < {p.path_min_fit:g}"
+                      + after)
+        elif not ok:
+            reason = (f"ambiguous over {len(far)} scans of path: another pose fits "
+                      f"{far_rival:.2f} (best {far_fit:.2f})" + after)
+        else:
+            accepted = True
+            reason = (f"accepted: {n} features verified, fit over {len(far)} scans of path "
+                      f"{far_fit:.2f}, score {score:.2f}" + after
+                      + (" (from one oriented correspondence)" if single and n < 3 else ""))
+        return Localisation(name, accepted, T_world, place, n, score, reason,
+                            time.perf_counter() - t0, single and n < 3, win.fit,
+                            time.process_time() - c0, rival_fit, far_fit, far_rival, shift)
+
+    def _far_verdict(self, cont: Sequence[CandidatePose], chains: Sequence[tuple[float, Any]],
+                     points: NDArray[np.float64]
+                     ) -> tuple[CandidatePose, Pose2D, float, float, bool]:
+        """The rules of :meth:`_judge_far` applied to contenders and their piecewise fits
+        (:meth:`chain_fits`): ``(winner, its pose settled by the scan, its piecewise fit, the
+        runner-up's, accepted)``."""
+        p = self.params
         order = sorted(range(len(cont)), key=lambda i: -np.nan_to_num(chains[i][0], nan=-1.0))
         win = cont[order[0]]
         far_fit = chains[order[0]][0]
-        points = feats.oriented.scan_points
         T_world, _ = self.settle(win.T_world_query, points, turn=p.settle_turn)
         # the runner-up: the best other contender whose own settled pose is another answer (two
         # path poses the scan settles onto the same pose are one answer)
@@ -1047,33 +1131,61 @@ class Localiser:
                 continue
             far_rival = f_i
             break
-        rival = next((c for c in cands if c is not win and _far(c.T_world_query, win.T_world_query)
-                      and _far(c.T_world_query, T_world)), None)
-        rival_fit = rival.fit if rival is not None else float("nan")
-        n, place, single = win.n_matched, win.place, win.one_correspondence
-        if name == "single":
-            from .matching.single import _count_verified, _index
+        ok = far_fit >= p.path_min_fit and not far_rival >= p.path_ambiguity_ratio * far_fit
+        return win, T_world, far_fit, far_rival, bool(ok)
 
-            ri = _index(self.gmap.world, self.matcher.params)
-            n = int(_count_verified(ri, feats, np.array([T_world.as_xytheta()]),
-                                    self.matcher.acceptance)[0])
-        score, views = self.score_pose(T_world, RangeImage(query))
-        if place < 0:
-            place = views[0]
-        accepted = False
-        if not far_fit >= p.path_min_fit:
-            reason = f"fit over {len(far)} scans of path {far_fit:.2f} < {p.path_min_fit:g}"
-        elif far_rival >= p.path_ambiguity_ratio * far_fit:
-            reason = (f"ambiguous over {len(far)} scans of path: another pose fits "
-                      f"{far_rival:.2f} (best {far_fit:.2f})")
-        else:
-            accepted = True
-            reason = (f"accepted: {n} features verified, fit over {len(far)} scans of path "
-                      f"{far_fit:.2f}, score {score:.2f}"
-                      + (" (from one oriented correspondence)" if single and n < 3 else ""))
-        return Localisation(name, accepted, T_world, place, n, score, reason,
-                            time.perf_counter() - t0, single and n < 3, win.fit,
-                            time.process_time() - c0, rival_fit, far_fit, far_rival)
+    def _shifted_contenders(self, cont: Sequence[CandidatePose],
+                            far: Sequence[tuple[Scan, Pose2D]]
+                            ) -> list[tuple[CandidatePose, float]]:
+        """The second search of :meth:`_judge_far`: per contender, its pose shifted along its
+        own heading by every multiple of ``far_shift_step`` up to ``+-far_shift`` m, all fitted
+        piecewise over the longer path at once (:meth:`chain_fits`, with a third of
+        ``far_readings`` per piece: a screen, the judging that follows uses them all); the
+        best shift of each
+        contender, kept when it fits better than the contender itself, as ``(contender
+        moved there, shift in m)``.
+
+        Why along the heading: in a corridor the scan and the path's ICP (gates of 0.3 m) fix
+        the pose across it but not along it, and the path's pose lands where the odometry's
+        drift puts it (CSAIL queries 183-188: 0.5-3.2 m along the corridor, the truth's
+        piecewise fit 0.41-0.47 against 0.19-0.24 for the contenders); the robot drives along
+        its corridor, so its heading is the corridor's direction.
+        """
+        p = self.params
+        k = int(math.floor(p.far_shift / p.far_shift_step + 1e-9))
+        steps = [i * p.far_shift_step for i in range(-k, k + 1) if i]
+        if not steps or not cont:
+            return []
+        moved = [c.T_world_query @ Pose2D(d, 0.0, 0.0) for c in cont for d in steps]
+        fits = np.array([np.nan_to_num(f, nan=-1.0) for f, _ in self.chain_fits(
+            [c.T_world_query for c in cont] + moved, far, readings=max(p.far_readings // 3, 3))])
+        out = []
+        for j, c in enumerate(cont):
+            block = fits[len(cont) + j * len(steps):len(cont) + (j + 1) * len(steps)]
+            b = int(np.argmax(block))
+            if block[b] > fits[j]:
+                out.append((CandidatePose(moved[j * len(steps) + b], c.fit, c.n_matched,
+                                          c.place, c.one_correspondence), steps[b]))
+        return out
+
+    def _verified(self, feats: FeatureSet, T_world: Pose2D) -> int:
+        """``single``: the query's features verified at ``T_world`` (its result's support)."""
+        from .matching.single import _count_verified, _index
+
+        ri = _index(self.gmap.world, self.matcher.params)
+        return int(_count_verified(ri, feats, np.array([T_world.as_xytheta()]),
+                                   self.matcher.acceptance)[0])
+
+    def _path_points(self, points: NDArray[np.float64],
+                     history: Sequence[tuple[FeatureSet, Pose2D]]) -> NDArray[np.float64]:
+        """The readings a path's fit uses (:meth:`candidates`): the query's ``points`` and the
+        path's scans' readings in the query's frame, those thinned evenly to at most
+        ``path_readings``. O(path readings)."""
+        if not history:
+            return points
+        extra = np.concatenate([T_q_h.apply(h.oriented.scan_points) for h, T_q_h in history])
+        step = max(1, math.ceil(extra.shape[0] / self.params.path_readings))
+        return np.concatenate([points, extra[::step]])
 
     def settle(self, T_world: Pose2D, points: NDArray[np.float64], *, turn: float = 0.3,
                step: float = 0.025) -> tuple[Pose2D, float]:
@@ -1224,18 +1336,12 @@ class Localiser:
         """
         raw, reason = self._raw_cached(feats)
         raw = list(raw)
-        pts = [feats.oriented.scan_points]
         for h_feats, T_q_h in history:
             T_h_q = T_q_h.inv()
             raw += [(T @ T_h_q, n_c, k, one)
                     for T, n_c, k, one in self._raw_cached(h_feats)[0]]
-            pts.append(T_q_h.apply(h_feats.oriented.scan_points))
-        if history:
-            # the path's readings thinned to at most path_readings (the fit is a mean)
-            extra = np.concatenate(pts[1:])
-            step = max(1, math.ceil(extra.shape[0] / self.params.path_readings))
-            pts = [pts[0], extra[::step]]
-        points = np.concatenate(pts)
+        # the path's readings thinned to at most path_readings (the fit is a mean)
+        points = self._path_points(feats.oriented.scan_points, history)
         if history and len(raw) > self.params.path_refined:
             quick = self.gmap.fits([T for T, *_ in raw], points[::4])
             order = np.argsort(-np.nan_to_num(quick, nan=0.0), kind="stable")
@@ -1525,7 +1631,8 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
         orebro, where every query is the scan alone). A record per query: scan
         index, the earlier scans that joined it (``path_scans``), distance to the nearest map
         place, accepted, correct, errors, ms, fit, rival fit, reason, the scans of the longer
-        path (``far_scans``), the fits over it (``far_fit``, ``far_rival_fit``), the answer's
+        path (``far_scans``), the fits over it (``far_fit``, ``far_rival_fit``), the second
+        search's shift of the answer along its heading (``shift_m``, 0 without), the answer's
         ``pose`` and the corrected one (``true_pose``; x, y in m, theta in rad).
     """
     from .pose import pose_error
@@ -1568,6 +1675,7 @@ def evaluate_localisation(scans: Sequence[Scan], *, every: int = 10,
                                                else res.far_fit),
                                    "far_rival_fit": (None if math.isnan(res.far_rival_fit)
                                                      else res.far_rival_fit),
+                                   "shift_m": res.shift,
                                    "correct": False, "error_m": None, "error_rad": None,
                                    "pose": None,
                                    "true_pose": list(q.true_pose.as_xytheta())}
