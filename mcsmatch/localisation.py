@@ -738,24 +738,32 @@ class LocaliseParams:
         8 refined ones have not fitted the path within ``path_scored_ratio`` of the best in
         the queries recorded).
     far_shift : float
-        m; 0: off. When the answer judged on the longer path is rejected (its piecewise fit
-        below ``path_min_fit``, or a runner-up within ``path_ambiguity_ratio``), a **second
-        search**: every contender is also tried shifted along its own heading by every
-        multiple of ``far_shift_step`` up to this (:meth:`Localiser._shifted_contenders`),
-        the best shift of each that fits the longer path better than the contender joins
-        them, and the same rules judge again; an answer from a shifted pose is refined by ICP
-        with the recent path's readings, then settled by the scan. 3 m. Why: the rejected
-        queries of CSAIL were mostly the right corridor 0.5-3.2 m along its length (queries
-        183-188, 337; ICP's 0.3 m gates cannot move them, and there the truth's piecewise fit
-        was 0.41-0.47 against 0.19-0.28 for the contenders), or the right corridor's pose lost
-        among contenders turned 180° (336). 3 m covers those (the furthest was 3.2 m, within
-        one step); it is the one reach tried, chosen on CSAIL's drawn cases and measured on
-        Intel, ACES and CSAIL (``mcsmatch localise``; figures in the README). Only rejected
-        answers are searched again, so accepted answers are unchanged, and it costs CPU only
-        for them (about 4 % of CSAIL's queries, ~0.1 s each).
+        m; 0: off. When the answer judged on the longer path is rejected (its piecewise fit below
+        ``path_min_fit``, or a runner-up within ``path_ambiguity_ratio``) or its fit is below
+        ``path_min_fit / path_ambiguity_ratio`` (0.33: there a pose that merely reaches
+        ``path_min_fit`` would be a runner-up, so the answer is only as good as the search that did
+        not find one), a **second search**: every contender is also tried shifted along its own
+        heading by every multiple of ``far_shift_step`` up to this
+        (:meth:`Localiser._shifted_contenders`), the best shift of each that fits the longer path
+        better than the contender joins them, and the same rules judge again; an answer from a
+        shifted pose is placed by the recent path's readings (the best of their fits at the pose
+        and half a step either way along the heading, then ICP), then settled by the scan. 3 m.
+        Why: the rejected queries of CSAIL were mostly the right corridor 0.5-3.2 m along its
+        length (queries 183-188, 337; ICP's 0.3 m gates cannot move them, and there the truth's
+        piecewise fit was 0.41-0.47 against 0.19-0.28 for the contenders), or the right corridor's
+        pose lost among contenders turned 180° (336; and 339, accepted wrong at fit 0.32: the block
+        turned 180°, 8 m off, while the right corridor's contender lay 1.4 m along it). 3 m covers
+        those (the furthest was 3.2 m, within one step); it is the one reach tried, chosen on
+        CSAIL's drawn cases and measured on Intel, ACES and CSAIL (``mcsmatch localise``; figures in
+        the README): CSAIL 344 -> 353 correct of 365 (94.2 -> 96.7 %) with 6 -> 5 wrong, ACES 382 ->
+        384 of 396 with the same 1 wrong, Intel 819 of 819 either way. Only answers rejected or
+        below 0.33 are searched again (13 of CSAIL's 365 queries, 2 of ACES's 396; 40-120 ms CPU
+        each at load 9), so every other answer is unchanged.
     far_shift_step : float
-        m between the shifts (0.5: the piecewise fit's ICP gates, 0.3 m, pull in what lies
-        between two steps; the path's ICP afterwards places the answer).
+        m between the shifts (0.5: the piecewise fit's ICP gates, 0.3 m, pull in most of what
+        lies between two steps). Without the path's placement afterwards the shifted answers
+        landed up to 0.6 m off along the corridor on CSAIL (3 of 10 beyond 0.5 m); with it,
+        within 0.22 m.
     matcher_params : dict
         Extra keyword parameters for the matcher (``get_matcher(name, **matcher_params)``).
     """
@@ -1053,12 +1061,14 @@ class Localiser:
         0.5 m / 0.2 rad of the truth (7 on CSAIL, where the scan itself fitted the map only
         0.15-0.59 at the answer), and no wrong answer scored below 0.
 
-        When that answer is rejected (its fit below ``path_min_fit``, or ambiguous), a
-        **second search** (:attr:`LocaliseParams.far_shift`, :meth:`_shifted_contenders`)
-        adds each contender's best shift along its own heading and judges again by the same
-        rules; an answer taken from a shifted pose is refined by ICP with the readings of
-        the recent path (``history``, as :meth:`candidates` fits them) and then settled by the
-        scan. O(contenders * (shifts + 1) * far pieces * readings) for the second search.
+        When that answer is rejected (its fit below ``path_min_fit``, or ambiguous), or its fit is
+        so low that a pose merely reaching ``path_min_fit`` would make it ambiguous (below
+        ``path_min_fit / path_ambiguity_ratio``, 0.33: the first search is not conclusive there), a
+        **second search** (:attr:`LocaliseParams.far_shift`, :meth:`_shifted_contenders`) adds each
+        contender's best shift along its own heading and judges again by the same rules; an answer
+        taken from a shifted pose is refined by ICP with the readings of the recent path
+        (``history``, as :meth:`candidates` fits them) and then settled by the scan. O(contenders *
+        (shifts + 1) * far pieces * readings) for the second search.
         """
         from .scoring import RangeImage
 
@@ -1069,7 +1079,7 @@ class Localiser:
         chains = self.chain_fits([c.T_world_query for c in cont], far)
         win, T_world, far_fit, far_rival, ok = self._far_verdict(cont, chains, points)
         shift = 0.0
-        if not ok and p.far_shift > 0:
+        if (not ok or far_fit < p.path_min_fit / p.path_ambiguity_ratio) and p.far_shift > 0:
             more = self._shifted_contenders(cont, far)
             if more:
                 chains += self.chain_fits([c.T_world_query for c, _ in more], far)

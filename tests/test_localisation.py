@@ -533,22 +533,30 @@ def test_contenders_settling_onto_one_pose_are_one_answer(csail_far):
 @pytest.mark.parametrize("index, before", [
     (185, "fit over"),   # the contenders 2.8 m along the corridor fit 48 m of path 0.20
     (336, "ambiguous"),  # the right corridor's contender 1.4 m off, the block turned 180° ties
+    (339, "accepted"),   # the block turned 180° (8 m off) accepted at 0.32 < 0.3 / 0.9
 ])
 def test_a_rejected_answer_is_searched_again_along_the_heading(csail_far, index, before):
-    """CSAIL: the contenders of these queries sit 1.4-2.8 m along the corridor from the truth
-    (ICP's 0.3 m gates cannot move them), so the longer path rejects the answer; the second
-    search (LocaliseParams.far_shift) shifts each contender along its heading, and the shifted
-    pose fits the 48 m path 0.46-0.47: accepted within 0.5 m / 0.2 rad. With ``far_shift=0``
-    (the rule off) the answer stays rejected, for the same reason."""
+    """CSAIL: the right corridor's contenders of these queries sit 1.4-2.8 m along it from the
+    truth (ICP's 0.3 m gates cannot move them), so the longer path rejects the answer, or
+    accepts the block turned 180° at a fit below 0.3 / 0.9 (339); the second search
+    (LocaliseParams.far_shift) shifts each contender along its heading, and the shifted pose
+    fits the 48 m path 0.46-0.49: accepted within 0.5 m / 0.2 rad. With ``far_shift=0`` (the
+    rule off) the answer stays as it was (rejected, or 8 m off)."""
     scans, gmap = csail_far
     q, path, far = _paths(scans, index)
     old = Localiser(gmap, "single", LocaliseParams(far_shift=0.0)).localise(q, path, far)
-    assert not old.accepted and old.reason.startswith(before) and old.shift == 0.0, old
+    assert old.reason.startswith(before) and old.shift == 0.0, old
+    assert not old.accepted or (pose_error(old.T_world_query, q.true_pose)[0] > 5.0
+                                and old.far_fit < 0.3 / 0.9), old
     r = Localiser(gmap, "single").localise(q, path, far)
     d, a = pose_error(r.T_world_query, q.true_pose)
     assert r.accepted and d < 0.5 and a < 0.2 and r.shift != 0.0, r
     assert r.far_fit > 0.4 and not r.far_rival_fit >= 0.9 * r.far_fit, r
     assert "shift along the heading" in r.reason
+
+
+def test_far_shift_parameters_are_checked():
+    """Bad second-search parameters are refused with the parameter's name."""
     for bad in ({"far_shift": -1.0}, {"far_shift_step": 0.0}, {"far_shift": float("nan")}):
         with pytest.raises(ValueError, match="far_shift"):
             LocaliseParams(**bad)
