@@ -757,13 +757,17 @@ class LocaliseParams:
         CSAIL's drawn cases and measured on Intel, ACES and CSAIL (``mcsmatch localise``; figures in
         the README): CSAIL 344 -> 353 correct of 365 (94.2 -> 96.7 %) with 6 -> 5 wrong, ACES 382 ->
         384 of 396 with the same 1 wrong, Intel 819 of 819 either way. Only answers rejected or
-        below 0.33 are searched again (13 of CSAIL's 365 queries, 2 of ACES's 396; 40-120 ms CPU
-        each at load 9), so every other answer is unchanged.
+        below 0.33 are searched again (21 of CSAIL's 365 queries), so every other answer is
+        unchanged; how much CPU that costs is in the README (p95 per query).
     far_shift_step : float
-        m between the shifts (0.5: the piecewise fit's ICP gates, 0.3 m, pull in most of what
-        lies between two steps). Without the path's placement afterwards the shifted answers
-        landed up to 0.6 m off along the corridor on CSAIL (3 of 10 beyond 0.5 m); with it,
-        within 0.22 m.
+        m between the shifts (1.0). The screen only has to find the right stretch of
+        corridor: the answer is then placed by the path's fit half a step either way and
+        ICP. Tried: 0.5 m without that placement landed shifted answers up to 0.6 m off along
+        the corridor (CSAIL: 3 of 10 beyond 0.5 m); with it, 0.5 m and 1.0 m give the same
+        decisions on CSAIL (353 correct, 5 wrong) and ACES (384, 1), and 1.0 m halves the
+        second search's cost (CSAIL: 48 against 56-64 ms CPU at the median of the queries
+        searched again, load 8; ``experiments/localise_params.py LOG --set
+        far_shift_step=1.0``).
     matcher_params : dict
         Extra keyword parameters for the matcher (``get_matcher(name, **matcher_params)``).
     """
@@ -790,7 +794,7 @@ class LocaliseParams:
     far_readings: int = 750
     far_candidates: int = 4
     far_shift: float = 3.0
-    far_shift_step: float = 0.5
+    far_shift_step: float = 1.0
     matcher_params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
