@@ -18,6 +18,7 @@ that rule for contender ratio, ambiguity ratio and minimum fit.
     python experiments/localise_far.py LOG [LOG ...] --out DIR --from-json --rule 0.85 0.9 0.3
     python experiments/localise_far.py LOG --figure SCAN PNG
     python experiments/localise_far.py LOG --keep 8 --truth --out DIR   # the truth's fits too
+    python experiments/localise_far.py LOG --figure SCAN PNG --shifted   # the second search
 
 ``--truth`` adds, per query, the scan's fit, the sensor-model score, the path's fit and the
 piecewise fit over the longer path **at the corrected pose** (diagnosis only, no rule reads
@@ -129,9 +130,12 @@ def apply_rule(recs: list[dict], contender: float, ratio: float, min_fit: float
     return right / len(recs), (acc - right) / max(acc, 1)
 
 
-def figure(log: str, index: int, path_png: str, every: int = 10) -> None:
+def figure(log: str, index: int, path_png: str, every: int = 10, shifted: bool = False
+           ) -> None:
     """One query's longer path fitted piecewise at the answer and at the runner-up contender
-    (``python experiments/localise_far.py LOG --figure SCAN PNG``)."""
+    (``python experiments/localise_far.py LOG --figure SCAN PNG``); with ``shifted``
+    (``--shifted``), at the best contender and at the second search's best shifted pose
+    (:meth:`mcsmatch.localisation.Localiser._shifted_contenders`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -154,8 +158,15 @@ def figure(log: str, index: int, path_png: str, every: int = 10) -> None:
                               history=[(loc.features(h), T) for h, T in path])
     kept = distinct_candidates(cands, p.far_candidates)
     cont = [c for c in kept if c.fit >= p.path_scored_ratio * kept[0].fit]
+    n0 = len(cont)
+    if shifted:
+        more = loc._shifted_contenders(cont, far)
+        cont = cont + [c for c, _ in more]
     chains = loc.chain_fits([c.T_world_query for c in cont], far)
     order = sorted(range(len(cont)), key=lambda k: -chains[k][0])[:2]
+    if shifted and more:  # the best contender and the best shifted pose
+        order = [max(range(n0), key=lambda k: chains[k][0]),
+                 max(range(n0, len(cont)), key=lambda k: chains[k][0])]
     groups = path_pieces(far, p.far_segment)  # the pieces chain_fits fitted
     mp = gmap.world.oriented.scan_points
     fig, axes = plt.subplots(1, len(order), figsize=(6 * len(order), 6.6), squeeze=False)
@@ -172,7 +183,8 @@ def figure(log: str, index: int, path_png: str, every: int = 10) -> None:
             ax.annotate(f"{f_g:.2f}", (W.x, W.y), fontsize=8, color="k")
         d, a = pose_error(c.T_world_query, scans[i].true_pose)
         ax.plot([c.T_world_query.x], [c.T_world_query.y], "r^", ms=9)
-        ax.set_title(f"contender {d:.1f} m, {a:.2f} rad from the corrected pose\n16 m path fit "
+        kind = "second search's shifted pose" if k >= n0 else "contender"
+        ax.set_title(f"{kind} {d:.1f} m, {a:.2f} rad from the corrected pose\n16 m path fit "
                      f"{c.fit:.2f}; {len(far)} scans fitted piecewise {fit:.2f}", fontsize=10)
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
@@ -201,9 +213,12 @@ def main(argv=None) -> int:
                     help="path_scored_ratio, path_ambiguity_ratio, path_min_fit")
     ap.add_argument("--figure", nargs=2, metavar=("SCAN", "PNG"),
                     help="draw query SCAN of the first log on its longer path")
+    ap.add_argument("--shifted", action="store_true",
+                    help="with --figure: the best contender beside the second search's best "
+                    "shifted pose")
     a = ap.parse_args(argv)
     if a.figure:
-        figure(a.logs[0], int(a.figure[0]), a.figure[1], a.map_every)
+        figure(a.logs[0], int(a.figure[0]), a.figure[1], a.map_every, a.shifted)
         return 0
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -758,7 +758,12 @@ class LocaliseParams:
         the README): CSAIL 344 -> 353 correct of 365 (94.2 -> 96.7 %) with 6 -> 5 wrong, ACES 382 ->
         384 of 396 with the same 1 wrong, Intel 819 of 819 either way. Only answers rejected or
         below 0.33 are searched again (21 of CSAIL's 365 queries), so every other answer is
-        unchanged; how much CPU that costs is in the README (p95 per query).
+        unchanged; how much CPU that costs is in the README (p95 per query). ``single``
+        only: the contenders of ``mcs`` and ``triad`` come from the 5 shortlisted places (often
+        all of them wrong, with no true contender left to be the runner-up), and a shift lifted
+        wrong places 30 m off from a piecewise fit of 0.2 over 0.3 (ACES, ``mcs``: 7 -> 23 wrong
+        answers, none gained; ``experiments/localise_params.py LOG --matcher mcs --set
+        far_shift=0``).
     far_shift_step : float
         m between the shifts (1.0). The screen only has to find the right stretch of
         corridor: the answer is then placed by the path's fit half a step either way and
@@ -1071,7 +1076,8 @@ class Localiser:
         **second search** (:attr:`LocaliseParams.far_shift`, :meth:`_shifted_contenders`) adds each
         contender's best shift along its own heading and judges again by the same rules; an answer
         taken from a shifted pose is refined by ICP with the readings of the recent path
-        (``history``, as :meth:`candidates` fits them) and then settled by the scan. O(contenders *
+        (``history``, as :meth:`candidates` fits them) and then settled by the scan; ``single`` only
+        (:attr:`LocaliseParams.far_shift` says why). O(contenders *
         (shifts + 1) * far pieces * readings) for the second search.
         """
         from .scoring import RangeImage
@@ -1083,7 +1089,8 @@ class Localiser:
         chains = self.chain_fits([c.T_world_query for c in cont], far)
         win, T_world, far_fit, far_rival, ok = self._far_verdict(cont, chains, points)
         shift = 0.0
-        if (not ok or far_fit < p.path_min_fit / p.path_ambiguity_ratio) and p.far_shift > 0:
+        if ((not ok or far_fit < p.path_min_fit / p.path_ambiguity_ratio) and p.far_shift > 0
+                and self.matcher_name == "single"):
             more = self._shifted_contenders(cont, far)
             if more:
                 chains += self.chain_fits([c.T_world_query for c, _ in more], far)

@@ -555,6 +555,22 @@ def test_a_rejected_answer_is_searched_again_along_the_heading(csail_far, index,
     assert "shift along the heading" in r.reason
 
 
+@pytest.mark.slow
+def test_the_second_search_is_singles_only(aces_far):
+    """ACES query 64 with ``mcs``: its contenders (one per shortlisted place) are all the
+    corridor 31 m away and fit 48 m of path 0.23 (rejected); shifted along the heading, one
+    would fit 0.31 with no true contender left to be its runner-up, a false answer. The second
+    search is not run for ``mcs`` (or ``triad``): still rejected, nothing shifted."""
+    scans, gmap = aces_far
+    q, path, far = _paths(scans, 64)
+    r = Localiser(gmap, "mcs").localise(q, path, far)
+    assert not r.accepted and r.shift == 0.0 and r.reason.startswith("fit over"), r
+    loc = Localiser(gmap, "mcs")
+    cands, _ = loc.candidates(loc.features(q), history=[(loc.features(h), T) for h, T in path])
+    more = loc._shifted_contenders(cands[:1], far)
+    assert more and pose_error(more[0][0].T_world_query, q.true_pose)[0] > 20.0
+
+
 def test_far_shift_parameters_are_checked():
     """Bad second-search parameters are refused with the parameter's name."""
     for bad in ({"far_shift": -1.0}, {"far_shift_step": 0.0}, {"far_shift": float("nan")}):
