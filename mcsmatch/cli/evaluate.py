@@ -23,12 +23,15 @@ recognition needs the sensor-model score (``--min-score``, default
 :data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`) and must be distinctive (``--accept distinct``,
 :mod:`mcsmatch.recognition.acceptance`): of a scan's matches only the best-scoring one (and
 those implying its pose in the map) is accepted, when it beats every match implying a pose
-elsewhere in the map by ``--min-margin``. A matched pose scoring just short of the threshold is
-refined by ICP and scored again (``--refine on``) and places learn views from every visit
-(``--learn-views on``, :mod:`mcsmatch.recognition.learning`). ``--confirm M`` (off by default)
-also asks a recognition to be confirmed by a scan within M metres of path recognising the same
-place where the query's odometry between them predicts (:mod:`mcsmatch.recognition.
-confirmation`): more precision, but it needs the query run's odometry.
+elsewhere in the map by ``--min-margin``. Every matched pose scoring at least the threshold
+less 0.4 is refined by ICP and scored again, the refined pose kept when it scores better
+(``--refine all``; ``on``: only those short of the threshold), a match the matcher's chance
+test refused is taken when it scores 1.2 or more (``--rescue``), and places learn views from
+every visit (``--learn-views on``, :mod:`mcsmatch.recognition.learning`). ``--confirm M``
+(off by default) also asks a recognition to be confirmed by a scan within M metres of path
+recognising the same place where the query's odometry between them predicts
+(:mod:`mcsmatch.recognition.confirmation`): more precision, but it needs the query run's
+odometry.
 The text output also prints the recall bound of the run
 (:func:`mcsmatch.evaluation.bound.recall_bound`), the JSON ``recall_bound_at_1m``.
 """
@@ -44,6 +47,7 @@ import time
 from pathlib import Path
 
 from ..recognition.gates import GATES
+from ..recognition.recogniser import RESCUE_SCORE
 from ._common import add_source_arguments
 
 DEFAULT_GATE = "odometry"
@@ -63,17 +67,32 @@ DEFAULT_LEARN = "on"
 #: seattle 0.418 -> 0.361): README "Without odometry". The distance to ask for:
 #: :data:`mcsmatch.recognition.confirmation.CONFIRM_DISTANCE` (3 m; how it was chosen is there).
 DEFAULT_CONFIRM = "off"
-#: ICP refinement of poses scoring just short of the threshold (``--refine``;
-#: :data:`mcsmatch.recognition.recogniser.REFINE_BAND`): on without odometry gates.
-DEFAULT_REFINE = "on"
+#: ICP refinement of the matched poses (``--refine``;
+#: :data:`mcsmatch.recognition.recogniser.REFINE_BAND`): ``all`` without odometry gates: the
+#: poses scoring just short of the threshold (``on``, stop 18) and those over it, each kept
+#: only when it scores better. Chosen with :data:`DEFAULT_RESCUE` on Intel, ACES and CSAIL (the
+#: issue's command; docs/results.md "Every pose refined, the chance test's refusals rescued"):
+#: precision / recall at 1 m intel 0.992 / 0.659 -> 0.991 / 0.667, aces 0.925 / 0.430 -> 0.930
+#: / 0.467, csail 0.930 / 0.184 -> 0.940 / 0.235; then checked, not re-tuned, on the held-out
+#: logs (README "Without odometry").
+DEFAULT_REFINE = "all"
 #: The turned rival of the distinctiveness rule (``--turned-rival``,
 #: :attr:`mcsmatch.recognition.acceptance.DistinctParams.turned`): off. On it raises precision
 #: where corridors look the same both ways (ACES 0.925 -> 0.983, CSAIL 0.930 -> 0.952, Intel
 #: 0.992 -> 0.997) but costs recall at 1 m on all three (Intel 0.659 -> 0.517, ACES 0.430 ->
 #: 0.333): a true recognition in a symmetric corridor has the same twin as a false one, so it
 #: does not meet the rule for a default (help on Intel, ACES and CSAIL without a cost
-#: elsewhere); docs/results.md, "The turned rival".
+#: elsewhere); docs/results.md, "The turned rival". ``lone`` (stop 20: the margin only for an
+#: answer no other place corroborates) costs less, still too much for a default: with the
+#: refinement and the rescue, intel 0.994 / 0.585, aces 0.981 / 0.370, csail 0.951 / 0.235,
+#: seattle 0.987 / 0.328 (precision / recall at 1 m; without it 0.991 / 0.667, 0.930 / 0.467,
+#: 0.940 / 0.235, and seattle in docs/results.md).
 DEFAULT_TURNED = "off"
+#: Rescuing what the matcher's chance test refuses by the sensor-model score (``--rescue``):
+#: :data:`mcsmatch.recognition.recogniser.RESCUE_SCORE` (1.2; how it was chosen is there) with
+#: ``--gate none`` or ``mutual``, off with the odometry gates. Measured with
+#: :data:`DEFAULT_REFINE` (the figures there).
+DEFAULT_RESCUE = f"{RESCUE_SCORE:g}"
 
 
 def register(sub) -> None:
@@ -133,10 +152,16 @@ def register(sub) -> None:
                    "recognised the same place at the pose the odometry between them predicts "
                    "(mcsmatch.recognition.confirmation; it needs the run's odometry), or "
                    "'off' (the default; e.g. --confirm 3)")
-    p.add_argument("--refine", choices=("on", "off"), default=None,
+    p.add_argument("--refine", choices=("on", "off", "all"), default=None,
                    help="refine by ICP the matched poses that score just short of --min-score "
-                   f"and score them again (default: {DEFAULT_REFINE} with --gate none or "
+                   "and score them again ('all': also those over it; a refined pose is kept "
+                   f"when it scores better) (default: {DEFAULT_REFINE} with --gate none or "
                    "mutual, off otherwise)")
+    p.add_argument("--rescue", default=None, metavar="S",
+                   help="take a match the matcher's chance test refused when its sensor-model "
+                   "score is at least S (nats per beam in view), or 'off' (default: "
+                   f"{DEFAULT_RESCUE} with --gate none or mutual, off otherwise; mcsmatch."
+                   "recognition.recogniser.RESCUE_SCORE)")
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
@@ -174,10 +199,12 @@ def add_accept_arguments(p, default_note: str, default: str = "distinct") -> Non
 def add_turned_argument(p) -> None:
     """``--turned-rival``: the query turned by pi in its best place is a rival
     (:func:`mcsmatch.recognition.acceptance.turned_score`); ``evaluate`` and ``recognise``."""
-    p.add_argument("--turned-rival", choices=("on", "off"), default=None,
+    p.add_argument("--turned-rival", choices=("on", "off", "lone"), default=None,
                    help="distinct: the best place fitted with the scan turned by pi is a rival "
                    "too (a corridor that looks the same both ways; mcsmatch.recognition."
-                   f"acceptance; default: {DEFAULT_TURNED})")
+                   "acceptance); 'lone': the usual margin over it for an answer no other place "
+                   "corroborates, only not to be beaten for a corroborated one "
+                   f"(default: {DEFAULT_TURNED})")
 
 
 def distinct_from_args(args: argparse.Namespace, default_on: bool):
@@ -190,12 +217,17 @@ def distinct_from_args(args: argparse.Namespace, default_on: bool):
     if mode == "each":
         if args.min_margin is not None or args.min_support is not None:
             raise MCSMatchError("--min-margin and --min-support need --accept distinct")
-        if turned == "on":
-            raise MCSMatchError("--turned-rival on needs --accept distinct")
+        if turned in ("on", "lone"):
+            raise MCSMatchError(f"--turned-rival {turned} needs --accept distinct")
         return None
     kw = {}
     if hasattr(args, "turned_rival"):
-        kw["turned"] = (turned or DEFAULT_TURNED) == "on"
+        from ..recognition.acceptance import TURNED_SUPPORT_MARGIN
+
+        turned = turned or DEFAULT_TURNED
+        kw["turned"] = turned in ("on", "lone")
+        if turned == "lone":
+            kw["turned_support_margin"] = TURNED_SUPPORT_MARGIN
     if args.min_margin is not None:
         if not math.isfinite(args.min_margin):
             raise MCSMatchError(f"--min-margin must be a finite number, got {args.min_margin}")
@@ -323,6 +355,23 @@ def _confirm(args: argparse.Namespace):
     return m
 
 
+def _rescue(args: argparse.Namespace):
+    """The rescue score of ``args`` (nats per beam in view), or None."""
+    from ..errors import MCSMatchError
+
+    value = args.rescue if args.rescue is not None else (
+        DEFAULT_RESCUE if _odometry_free(args) else "off")
+    if str(value).lower() in ("off", "none"):
+        return None
+    try:
+        v = float(value)
+    except ValueError:
+        raise MCSMatchError(f"--rescue must be a score or 'off', got {value!r}") from None
+    if not math.isfinite(v):
+        raise MCSMatchError(f"--rescue must be finite, got {value}")
+    return v
+
+
 def run(args: argparse.Namespace) -> int:
     from ..errors import MCSMatchError
     from ..evaluation import evaluate_run, extract_all, resolve_matchers, write_results
@@ -373,7 +422,9 @@ def run(args: argparse.Namespace) -> int:
     distinct = distinct_from_args(args, _odometry_free(args))
     learn = _learn(args, distinct)
     confirm = _confirm(args)
-    refine = (args.refine or (DEFAULT_REFINE if _odometry_free(args) else "off")) == "on"
+    refine_mode = args.refine or (DEFAULT_REFINE if _odometry_free(args) else "off")
+    refine = {"on": True, "off": False}.get(refine_mode, refine_mode)
+    rescue = _rescue(args)
     if refine and min_score is None:
         raise MCSMatchError("--refine on needs a score threshold (--min-score)")
     if args.window < 0:
@@ -398,7 +449,8 @@ def run(args: argparse.Namespace) -> int:
                                    see_angle=see_angle, executor=executor, progress=progress,
                                    features=features, log=args.log, min_score=min_score,
                                    shortlist=args.shortlist, distinct=distinct,
-                                   learn=learn, confirm=confirm, refine=refine)
+                                   learn=learn, confirm=confirm, refine=refine,
+                                   rescue=rescue)
     from ..evaluation.bound import recall_bound
 
     bound, bound_pairs = recall_bound(scans, tmap)
@@ -420,6 +472,7 @@ def run(args: argparse.Namespace) -> int:
         s["learn_views"] = learn is not None
         s["confirm"] = confirm
         s["refine"] = refine
+        s["rescue"] = rescue
         s["views_learned"] = len(e.config.get("learned_views") or [])
         s["recall_bound_at_1m"] = None if math.isnan(bound) else bound
         s["bound_pairs_at_1m"] = bound_pairs
