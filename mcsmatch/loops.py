@@ -101,8 +101,8 @@ class LoopParams:
         Signature neighbours matched per query (k): 20. Measured on intel/aces/csail
         (``experiments/shortlist_survival.py``): a scan within 1 m survives in 0.74/0.54/0.53
         of the queries at k = 20 (0.68/0.47/0.40 at k = 10); k = 20 kept ``loops`` on Intel
-        within the 60 s budget on 2 cores then (33.8 s; 81 s with the lending and the votes at
-        load 1-5, docs/results.md "Loop closure, stop 20"). The ceiling it sets (stop 20): of
+        within the 60 s budget on 2 cores then (33.8 s; 57.6 s with the lending and the votes
+        at load 1-3, docs/results.md "Loop closure, stop 20"). The ceiling it sets (stop 20): of
         the loop queries without a correct best answer, intel 48 of 60 and csail 23 of 25 have
         no candidate on any true scan; the nearest true scan ranks within the first 20 / 50 /
         100 signatures for 0.64 / 0.73 / 0.82 of Intel's loop queries and 0.67 / 0.84 / 0.86
