@@ -90,13 +90,15 @@ def main(argv=None) -> int:
             for r in sorted(explain, key=lambda r: -r["evidence"].score):
                 P = r["pose"]
                 if (math.hypot(P.x - args.at[0], P.y - args.at[1]) > args.radius
-                        or r["evidence"].score < args.min_score or shown >= 2):
+                        or r["evidence"].score < args.min_score or shown >= 2
+                        or r["verdict"] == "candidate"):     # drawn in red if reported
                     continue
                 shown += 1
                 q = P.apply(db[r["model"]].outline(0.01))
                 ax.plot(q[:, 0], q[:, 1], ".", ms=1, color="tab:orange")
                 ax.annotate(f"{r['model']} {r['evidence'].score:.1f}: {r['verdict']}",
-                            (P.x, P.y - 0.08 * shown), color="tab:orange", fontsize=8)
+                            (P.x - 0.1 * args.span, P.y + 0.12 * args.span * shown),
+                            color="tab:orange", fontsize=8)   # above the outlines
         for t in truth:
             if t["beams"]:
                 q = t["pose"].apply(db[t["name"]].outline(0.01))
@@ -107,7 +109,7 @@ def main(argv=None) -> int:
         ax.set_ylim(c[1] - args.span, c[1] + args.span)
         ax.set_aspect("equal")
         ax.set_title(f"seed {args.seed}, scan {scan.index}: readings (black), world (grey), "
-                     "detections (red), candidates dropped near the point (orange), truth "
+                     "detections (red),\ncandidates dropped near the point (orange), truth "
                      "(green), people (purple)", fontsize=8)
         fig.tight_layout()
         fig.savefig(args.out, dpi=110)
