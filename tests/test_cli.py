@@ -113,6 +113,23 @@ def test_known_errors_print_one_line_and_exit_1(argv, message, capsys):
     assert message in err and len(err.splitlines()) == 1 and err.startswith("mcsmatch")
 
 
+@pytest.mark.parametrize("command", [["evaluate", "sim"], ["loops", "sim"], ["localise", "sim"],
+                                     ["detect", "sim"], ["convert", "sim", "{out}"]])
+def test_max_scans_means_the_same_in_every_command(command, tmp_path, capsys):
+    """One option, one check (cli/_common.add_max_scans_argument): below 1 it is refused in
+    one line before anything is read or written; 2 cuts the source to its first two scans."""
+    argv = [a.format(out=tmp_path / "o.log") for a in command]
+    assert main(argv + ["--max-scans", "0"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("--max-scans must be at least 1, got 0") and len(err.splitlines()) == 1
+    if command[0] == "convert":
+        from mcsmatch.io import open_scans
+
+        assert main(argv + ["--max-scans", "2"]) == 0
+
+        assert len(open_scans(tmp_path / "o.log").scans) == 2
+
+
 @pytest.mark.parametrize("command", [["features", "{log}", "0"], ["match", "{log}", "0", "1"],
                                      ["loops", "{log}"], ["convert", "{log}", "{out}"]])
 def test_a_log_without_laser_lines_says_so_once(command, tmp_path, capsys):

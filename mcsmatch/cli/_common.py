@@ -63,8 +63,24 @@ class _DelayedProgress:
             self._line(done, total)
 
 
+def add_max_scans_argument(parser) -> None:
+    """``--max-scans N``: only the first N scans of the source (:func:`load_scans_from_args`
+    checks and applies it)."""
+    parser.add_argument("--max-scans", type=int, default=None, metavar="N",
+                        help="use only the first N scans of the source")
+
+
+def check_max_scans(args) -> None:
+    """Refuse a ``--max-scans`` below 1 (before any scan is read)."""
+    n = getattr(args, "max_scans", None)
+    if n is not None and n < 1:
+        raise MCSMatchError(f"--max-scans must be at least 1, got {n}")
+
+
 def load_scans_from_args(args) -> list[Scan]:
-    """The scans named by ``args.log`` with the :func:`add_source_arguments` options."""
+    """The scans named by ``args.log`` with the :func:`add_source_arguments` options, cut to
+    the first ``args.max_scans`` when the command has :func:`add_max_scans_argument`."""
+    check_max_scans(args)
     options = {"topic": getattr(args, "topic", None), "odom": getattr(args, "odom", None),
                "truth": getattr(args, "truth", None)}
     on_error = "warn" if getattr(args, "skip_bad_lines", False) else "raise"
@@ -78,7 +94,7 @@ def load_scans_from_args(args) -> list[Scan]:
         raise LogFormatError(f"{exc} (--skip-bad-lines skips malformed lines)") from exc
     if not scans:  # say why here, once, rather than "index 0 out of range" or "got 0" later
         raise LogFormatError(f"no laser scans in it ({_SCAN_KINDS})", path=str(args.log))
-    return scans
+    return scans[:getattr(args, "max_scans", None)]
 
 
 _SCAN_KINDS = ("a CARMEN log's scans are its FLASER, RAWLASER1-4 and ROBOTLASER1 lines; a bag's "

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from ._common import add_source_arguments
+from ._common import add_max_scans_argument, add_source_arguments, check_max_scans
 
 _FORMATS = ("carmen", "ros1", "ros2", "mcap")
 _CARMEN_SUFFIXES = (".log", ".gz", ".clf", ".txt")
@@ -26,8 +26,7 @@ def register(sub) -> None:
     p.add_argument("out", metavar="OUT", help="the file (or ROS 2 bag directory) to write")
     add_source_arguments(p)
     p.add_argument("--to", choices=_FORMATS, help="output format (default: from OUT's name)")
-    p.add_argument("--max-scans", type=int, default=None, metavar="N",
-                   help="write only the first N scans (cut a long bag down)")
+    add_max_scans_argument(p)  # cut a long bag down
     p.set_defaults(run=run)
 
 
@@ -58,17 +57,16 @@ def output_format(out: str, to: str | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import LogFormatError, MCSMatchError
+    from ..errors import LogFormatError
     from ..io import write_bag, write_carmen
     from ._common import load_scans_from_args
 
-    if args.max_scans is not None and args.max_scans < 1:
-        raise MCSMatchError(f"--max-scans must be at least 1, got {args.max_scans}")
+    check_max_scans(args)  # before the output is looked at
     fmt = output_format(args.out, args.to)
     if os.path.exists(args.out):
         raise LogFormatError("exists already; a bag is never overwritten" if fmt != "carmen"
                              else "exists already; convert never overwrites", path=args.out)
-    scans = load_scans_from_args(args)[:args.max_scans]  # no scans: refused there, said why
+    scans = load_scans_from_args(args)  # no scans: refused there, said why
     if fmt == "carmen":
         n = write_carmen(args.out, scans)
     else:

@@ -26,7 +26,12 @@ import math
 import sys
 from pathlib import Path
 
-from ._common import add_source_arguments, load_scans_from_args
+from ._common import (
+    add_max_scans_argument,
+    add_source_arguments,
+    check_max_scans,
+    load_scans_from_args,
+)
 
 
 def register(sub) -> None:
@@ -49,7 +54,7 @@ def register(sub) -> None:
                    "beam lands on it (end_beams, the definition before stop 20)")
     p.add_argument("--every", type=int, default=1, metavar="K",
                    help="search every K-th scan only (default 1: all)")
-    p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
+    add_max_scans_argument(p)
     p.add_argument("--track", type=int, default=2, metavar="W",
                    help="on sim, also judge the detections settled by the W searched scans "
                    "before and after each: candidates they confirm added, detections they "
@@ -88,8 +93,7 @@ def run(args) -> int:
         raise MCSMatchError(f"--track must be at least 0, got {args.track}")
     if args.min_beams < 1:
         raise MCSMatchError(f"--min-beams must be at least 1, got {args.min_beams}")
-    if args.max_scans is not None and args.max_scans < 1:
-        raise MCSMatchError(f"--max-scans must be at least 1, got {args.max_scans}")
+    check_max_scans(args)
     seed = _sim_seed(args.log)
     world = None
     if seed is not None:
@@ -99,8 +103,6 @@ def run(args) -> int:
         scans = simulate_run(seed=seed, world=world, n_scans=args.max_scans).scans
     else:
         scans = load_scans_from_args(args)
-        if args.max_scans is not None:
-            scans = scans[:args.max_scans]
     scans = scans[::args.every]
     if not scans:
         raise MCSMatchError(f"{args.log}: no scans to search")

@@ -48,7 +48,7 @@ from pathlib import Path
 
 from ..recognition.gates import GATES
 from ..recognition.recogniser import RESCUE_SCORE
-from ._common import add_source_arguments
+from ._common import add_max_scans_argument, add_source_arguments, check_max_scans
 
 DEFAULT_GATE = "odometry"
 DEFAULT_MIN_MATCHES = 3
@@ -156,7 +156,7 @@ def register(sub) -> None:
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
-    p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
+    add_max_scans_argument(p)
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--json", action="store_true", help="one JSON object per matcher per line")
     p.add_argument("--out", default=None, help="results folder (default results/evaluate/NAME)")
@@ -400,12 +400,9 @@ def run(args: argparse.Namespace) -> int:
         if value is not None and not 0 < value <= 180:
             raise MCSMatchError(f"--{flag.replace('_', '-')} is a heading difference in degrees, "
                                 f"in (0, 180], got {value:g}")
-    if args.max_scans is not None and args.max_scans < 1:
-        raise MCSMatchError(f"--max-scans must be at least 1, got {args.max_scans}")
+    check_max_scans(args)
     t0 = time.perf_counter()
     scans = load_scans_from_args(args)
-    if args.max_scans is not None:
-        scans = scans[:args.max_scans]
     if not scans:
         raise MCSMatchError(f"{args.log}: no scans")
     if args.gate is None:  # the odometry gate needs odometry: without it, the scans alone

@@ -21,7 +21,7 @@ import math
 import sys
 from pathlib import Path
 
-from ._common import add_source_arguments
+from ._common import add_max_scans_argument, add_source_arguments, check_max_scans
 
 
 def register(sub) -> None:
@@ -45,7 +45,7 @@ def register(sub) -> None:
     p.add_argument("--far-history", type=float, default=None, metavar="METRES",
                    help="metres of path on which the contending poses are judged, fitted "
                    "piecewise (default: LocaliseParams().far_history; 0: never)")
-    p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
+    add_max_scans_argument(p)
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--json", action="store_true", help="one JSON object per matcher per line")
     p.add_argument("--out", default=None, help="write localise.json and the figures here")
@@ -73,11 +73,8 @@ def run(args) -> int:
         params = LocaliseParams(**overrides)
     except ValueError as exc:
         raise MCSMatchError(str(exc)) from exc
-    if args.max_scans is not None and args.max_scans < 1:
-        raise MCSMatchError(f"--max-scans must be at least 1, got {args.max_scans}")
+    check_max_scans(args)
     scans = load_scans_from_args(args)
-    if args.max_scans is not None:
-        scans = scans[:args.max_scans]
     if len(scans) < 2:
         raise MCSMatchError(f"{args.log}: need at least 2 scans, got {len(scans)}")
     if any(s.true_pose is None for s in scans):

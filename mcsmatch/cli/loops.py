@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ._common import add_source_arguments
+from ._common import add_max_scans_argument, add_source_arguments, check_max_scans
 from .evaluate import add_accept_arguments, distinct_from_args
 
 
@@ -59,8 +59,7 @@ def register(sub) -> None:
                    help="the query's answer: its best-scoring candidate (default), or the "
                    "candidate with the highest confidence (every candidate voted on)")
     add_accept_arguments(p, "", default="each")
-    p.add_argument("--max-scans", type=int, default=None,
-                   help="use only the first N scans of the log")
+    add_max_scans_argument(p)
     p.add_argument("--every", type=int, default=1,
                    help="use every Nth scan (keyframes; default 1: all)")
     p.set_defaults(run=run)
@@ -105,13 +104,10 @@ def run(args: argparse.Namespace) -> int:
     params = _params(args)
     if args.jobs < 1:
         raise MCSMatchError(f"--jobs must be at least 1, got {args.jobs}")
-    if args.max_scans is not None and args.max_scans < 1:
-        raise MCSMatchError(f"--max-scans must be at least 1, got {args.max_scans}")
+    check_max_scans(args)
     if args.every < 1:
         raise MCSMatchError(f"--every must be at least 1, got {args.every}")
     scans = load_scans_from_args(args)
-    if args.max_scans is not None:
-        scans = scans[:args.max_scans]
     scans = scans[::args.every]
     if len(scans) < 2:
         raise MCSMatchError(f"{args.log}: loop closure needs at least 2 scans, got {len(scans)}")

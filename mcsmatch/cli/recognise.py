@@ -35,7 +35,7 @@ import math
 import sys
 import time
 
-from ._common import add_source_arguments
+from ._common import add_max_scans_argument, add_source_arguments
 from .evaluate import (
     add_accept_arguments,
     add_refine_arguments,
@@ -71,7 +71,7 @@ def register(sub) -> None:
                    help="places learn views from this run: a very confident recognition becomes "
                    "a view of its place for scans 5 m of path later (measured by the run's "
                    "odometry; mcsmatch.recognition.learning; default off)")
-    p.add_argument("--max-scans", type=int, default=None, help="read only the first scans")
+    add_max_scans_argument(p)
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--progress", action="store_true",
@@ -136,8 +136,6 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, TypeError) as exc:
         raise MCSMatchError(str(exc)) from None
     scans = load_scans_from_args(args)
-    if args.max_scans is not None:
-        scans = scans[: max(args.max_scans, 0)]
     if not scans:
         raise MCSMatchError(f"{args.log}: no scans")
     # positions in this run (a scan's own index may come from another numbering)
