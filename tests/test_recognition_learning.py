@@ -212,14 +212,18 @@ class _Perturbed:
         return dataclasses.replace(res, T_ref_query=res.T_ref_query @ self.offset)
 
 
+def _query_near_place():
+    """The corridor scanned 0.4 m, 0.1 m, 0.05 rad from PLACE (scan 5): ``(scan, features, the
+    true pose in PLACE's frame)``; the refinement and rescue tests' query."""
+    truth_pose = PLACE @ Pose2D(0.4, 0.1, 0.05)
+    q = render_scan(corridor_world(n_people=0, seed=0), truth_pose,
+                    rng=np.random.default_rng(9), index=5, odometry=truth_pose)
+    return q, extract_features(q), PLACE.inv() @ truth_pose
+
+
 def test_refine_lifts_a_pose_just_short_of_the_threshold(scene):
     tmap, _, _ = scene
-    world = corridor_world(n_people=0, seed=0)
-    truth_pose = PLACE @ Pose2D(0.4, 0.1, 0.05)
-    q = render_scan(world, truth_pose, rng=np.random.default_rng(9), index=5,
-                    odometry=truth_pose)
-    fq = extract_features(q)
-    truth = PLACE.inv() @ truth_pose
+    q, fq, truth = _query_near_place()
     off = Pose2D(0.15, -0.1, 0.04)
     runs = {}
     for refine in (False, True):
@@ -239,12 +243,7 @@ def test_refine_all_polishes_a_pose_already_over_the_threshold(scene):
     1.34, kept because it scores better). CSAIL's near misses were such poses, 0.1-0.4 m or
     0.1-0.2 rad off and scoring over 1.0."""
     tmap, _, _ = scene
-    world = corridor_world(n_people=0, seed=0)
-    truth_pose = PLACE @ Pose2D(0.4, 0.1, 0.05)
-    q = render_scan(world, truth_pose, rng=np.random.default_rng(9), index=5,
-                    odometry=truth_pose)
-    fq = extract_features(q)
-    truth = PLACE.inv() @ truth_pose
+    q, fq, truth = _query_near_place()
     got = {}
     for refine in ("band", "all"):
         rec = Recogniser(tmap, _Perturbed(Pose2D(0.05, -0.03, 0.02)), gate="none",
@@ -278,11 +277,7 @@ def test_rescue_takes_a_well_scoring_match_the_chance_test_refused(scene):
     from mcsmatch.recognition.recogniser import RESCUE_SCORE
 
     tmap, _, _ = scene
-    world = corridor_world(n_people=0, seed=0)
-    truth_pose = PLACE @ Pose2D(0.4, 0.1, 0.05)
-    q = render_scan(world, truth_pose, rng=np.random.default_rng(9), index=5,
-                    odometry=truth_pose)
-    fq = extract_features(q)
+    q, fq, _ = _query_near_place()
     got = {}
     for rescue in (None, RESCUE_SCORE, 1.38):
         rec = Recogniser(tmap, _Chance(Pose2D()), gate="none", min_score=DEFAULT_MIN_SCORE,
