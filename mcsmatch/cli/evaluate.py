@@ -48,7 +48,7 @@ from pathlib import Path
 
 from ..recognition.gates import GATES
 from ..recognition.recogniser import RESCUE_SCORE
-from ._common import add_max_scans_argument, add_source_arguments, check_max_scans
+from ._common import add_max_scans_argument, add_source_arguments
 
 DEFAULT_GATE = "odometry"
 DEFAULT_MIN_MATCHES = 3
@@ -400,11 +400,8 @@ def run(args: argparse.Namespace) -> int:
         if value is not None and not 0 < value <= 180:
             raise MCSMatchError(f"--{flag.replace('_', '-')} is a heading difference in degrees, "
                                 f"in (0, 180], got {value:g}")
-    check_max_scans(args)
     t0 = time.perf_counter()
-    scans = load_scans_from_args(args)
-    if not scans:
-        raise MCSMatchError(f"{args.log}: no scans")
+    scans = load_scans_from_args(args)  # checks --max-scans first
     if args.gate is None:  # the odometry gate needs odometry: without it, the scans alone
         with_odometry = sum(s.odometry is not None for s in scans)
         args.gate = DEFAULT_GATE if 2 * with_odometry >= len(scans) else "none"

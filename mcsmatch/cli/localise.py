@@ -21,7 +21,7 @@ import math
 import sys
 from pathlib import Path
 
-from ._common import add_max_scans_argument, add_source_arguments, check_max_scans
+from ._common import add_max_scans_argument, add_source_arguments
 
 
 def register(sub) -> None:
@@ -73,8 +73,7 @@ def run(args) -> int:
         params = LocaliseParams(**overrides)
     except ValueError as exc:
         raise MCSMatchError(str(exc)) from exc
-    check_max_scans(args)
-    scans = load_scans_from_args(args)
+    scans = load_scans_from_args(args)  # checks --max-scans first
     if len(scans) < 2:
         raise MCSMatchError(f"{args.log}: need at least 2 scans, got {len(scans)}")
     if any(s.true_pose is None for s in scans):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ._common import add_max_scans_argument, add_source_arguments, check_max_scans
+from ._common import add_max_scans_argument, add_source_arguments
 from .evaluate import add_accept_arguments, distinct_from_args
 
 
@@ -104,7 +104,6 @@ def run(args: argparse.Namespace) -> int:
     params = _params(args)
     if args.jobs < 1:
         raise MCSMatchError(f"--jobs must be at least 1, got {args.jobs}")
-    check_max_scans(args)
     if args.every < 1:
         raise MCSMatchError(f"--every must be at least 1, got {args.every}")
     scans = load_scans_from_args(args)

@@ -136,8 +136,6 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, TypeError) as exc:
         raise MCSMatchError(str(exc)) from None
     scans = load_scans_from_args(args)
-    if not scans:
-        raise MCSMatchError(f"{args.log}: no scans")
     # positions in this run (a scan's own index may come from another numbering)
     scans = [s if s.index == k else _reindexed(s, k) for k, s in enumerate(scans)]
     progress = Progress("recognise", stream=sys.stderr, force=args.progress)
