@@ -237,6 +237,23 @@ class LoopParams:
         freiburg-101 and belgioioso unchanged (README "Loop closure"). Not the default: it
         costs ACES, one of the three logs a default must help. It votes on every candidate
         (about ``shortlist`` times the work of the votes on the best).
+    votes : {"query", "origin"}
+        What a vote is. ``"query"`` (default): one vote per neighbouring query, agreeing when
+        any of its candidates agrees (:func:`sequence_support`). ``"origin"``: one vote per
+        **origin of evidence**, the query whose own scan was matched (:func:`origin`: the
+        candidate's query, or its lender for a lent candidate): in each neighbour an origin
+        agrees when one of its candidates there agrees, else disagrees; ``agree`` counts the
+        distinct origins that agree in some neighbour, ``disagree`` those that disagree and
+        agree nowhere, and a candidate with the answer's own origin does not vote. Copies of
+        one answer lent to many neighbours are then one vote, not one per neighbour holding a
+        copy. See :attr:`pool_direction` for why, and docs/results.md for what it measured.
+    pool_direction : {"earlier", "both"}
+        Which queries lend (:attr:`pool`). ``"earlier"`` (default): the queries of the last
+        8 m (causal). ``"both"``: the queries of the next 8 m too (the answer then waits for
+        8 m of travel, as the votes do). A later query's correct answer predicts the truth for
+        15 of Intel's 60 loop queries without a correct best answer (stop 20), but counted per
+        query the copies of one wrong answer lent to several neighbours confirmed each other
+        (CSAIL 0.333 -> 0.157): hence :attr:`votes` ``"origin"``.
     """
 
     min_travel: float = 10.0
@@ -263,11 +280,18 @@ class LoopParams:
     sequence_distance: float = 1.0
     sequence_angle: float = 0.3
     answer: str = "score"
+    votes: str = "query"
+    pool_direction: str = "earlier"
 
     def __post_init__(self) -> None:
         if self.answer not in ("score", "confidence"):
             raise ValueError(f"LoopParams.answer must be 'score' or 'confidence', "
                              f"got {self.answer!r}")
+        if self.votes not in ("query", "origin"):
+            raise ValueError(f"LoopParams.votes must be 'query' or 'origin', got {self.votes!r}")
+        if self.pool_direction not in ("earlier", "both"):
+            raise ValueError(f"LoopParams.pool_direction must be 'earlier' or 'both', "
+                             f"got {self.pool_direction!r}")
         if self.accept not in ("distinct", "each"):
             raise ValueError(f"LoopParams.accept must be 'distinct' or 'each', "
                              f"got {self.accept!r}")
@@ -510,6 +534,21 @@ def refine_on_tree(tree, points: NDArray[np.float64], T_ref_query: Pose2D, *,
                       points, T_ref_query, iterations=iterations, sigma=sigma)[0]
 
 
+class _TreeCache(dict):
+    """The worker's cache of neighbourhood trees (:func:`_neighbourhood`), kept in the context.
+
+    It pickles as an empty cache: a dask worker may be serialising the context for a peer while
+    its own task fills the cache, and a plain dict growing inside it failed the run ("dictionary
+    changed size during iteration", Intel ``--jobs 2`` at load 6); the context's keys are fixed
+    when it is built, so nothing else in it changes size.
+    """
+
+    __slots__ = ()
+
+    def __reduce__(self):
+        return (_TreeCache, ())
+
+
 def _neighbourhood(context: dict[str, Any], r: int, last: int):
     """KD-tree of the readings of database scans ``k <= last`` within ``path_neighbourhood``
     of travel of ``r``, in ``r``'s frame (odometry); cached (O(n log n) once per ref scan)."""
@@ -519,7 +558,9 @@ def _neighbourhood(context: dict[str, Any], r: int, last: int):
     # scans beyond the neighbourhood's far end do not change it: one tree for every query
     last = min(last, int(np.searchsorted(travel, travel[r] + params.path_neighbourhood,
                                          side="right")) - 1)
-    cache = context.setdefault("_trees", {})
+    cache = context.get("_trees")
+    if cache is None:     # a context built without find_loops (tests, scripts): cache nothing
+        cache = _TreeCache()
     key = (r, last)
     if key not in cache:
         odometry, images = context["odometry"], context["images"]
@@ -665,7 +706,10 @@ def _pool_candidates(outcomes: list[QueryOutcome], odometry: Sequence[Pose2D | N
     travel whose best candidate ``(ref, T_ref_q')`` scores ``s' >= pool_min_score`` lends
     ``(ref, T_ref_q' @ odo_q'^-1 @ odo_q, q', s')``; the nearest lender of a ref and pose comes
     first, and a lent pose within the correctness tolerance of one ``q`` has for the same
-    ref is left out. O(queries x lenders).
+    ref is left out. With :attr:`LoopParams.pool_direction` ``"both"`` the queries within
+    ``pool`` metres after ``q`` lend too (after the earlier ones, nearest first), when the lent
+    scan lies in ``q``'s database. Lenders lend their own matched answers (the outcomes before
+    this pass). O(queries x lenders).
     """
     lent: dict[int, list[tuple[int, Pose2D, int, float]]] = {}
     if params.pool <= 0:
@@ -676,17 +720,21 @@ def _pool_candidates(outcomes: list[QueryOutcome], odometry: Sequence[Pose2D | N
             continue
         have = [(c.ref, c.T_ref_query) for c in outcomes[q].candidates]
         mine: list[tuple[int, Pose2D, int, float]] = []
-        for q2 in range(q - 1, -1, -1):
-            if travel[q] - travel[q2] > params.pool or odometry[q2] is None:
-                break
-            b = best[q2]
-            if b is None or b.score < params.pool_min_score:
-                continue
-            T = b.T_ref_query @ (odometry[q2].inv() @ odometry[q])
-            if any(r == b.ref and _same_pose(T, U, params) for r, U in have):
-                continue
-            have.append((b.ref, T))
-            mine.append((b.ref, T, q2, b.score))
+        later = range(q + 1, len(outcomes)) if params.pool_direction == "both" else ()
+        for lenders in (range(q - 1, -1, -1), later):
+            for q2 in lenders:
+                if abs(travel[q] - travel[q2]) > params.pool or odometry[q2] is None:
+                    break
+                b = best[q2]
+                if b is None or b.score < params.pool_min_score:
+                    continue
+                if q2 > q and not travel[b.ref] <= travel[q] - params.min_travel:
+                    continue        # a later query's database reaches further than q's
+                T = b.T_ref_query @ (odometry[q2].inv() @ odometry[q])
+                if any(r == b.ref and _same_pose(T, U, params) for r, U in have):
+                    continue
+                have.append((b.ref, T))
+                mine.append((b.ref, T, q2, b.score))
         if mine:
             lent[q] = mine
     return lent
@@ -804,6 +852,18 @@ def sequence_support(outcomes: Sequence[QueryOutcome], odometry: Sequence[Pose2D
     return out
 
 
+def origin(c: LoopCandidate) -> int:
+    """The query whose own scan was matched to give candidate ``c``: its lender when it was lent
+    (:attr:`LoopCandidate.pooled_from`), else its query. Lenders lend their own matches only
+    (:func:`_pool_candidates`), so one step back is the origin.
+
+    >>> c = LoopCandidate(7, 2, Pose2D(0.0, 0.0, 0.0), 1.0, 1.0, 5, 10, 0, 1.0)
+    >>> origin(c), origin(replace(c, pooled_from=5))
+    (7, 5)
+    """
+    return c.pooled_from if c.pooled_from >= 0 else c.query
+
+
 def _confidence(score: float, agree: int, disagree: int) -> float:
     """``score * (agree + 1) / (agree + disagree + 2)``; the score itself when not counted."""
     if agree < 0:
@@ -815,30 +875,46 @@ def _votes(outcomes: Sequence[QueryOutcome], odometry: Sequence[Pose2D | None],
            travel: NDArray[np.float64], params: LoopParams, q: int,
            b: LoopCandidate) -> tuple[int, int]:
     """The votes ``(agree, disagree)`` of the queries within ``params.sequence`` of ``q`` on its
-    candidate ``b`` (:func:`sequence_support`); ``q`` and ``b.ref`` have odometry."""
+    candidate ``b`` (:func:`sequence_support`); ``q`` and ``b.ref`` have odometry. Counted per
+    neighbouring query, or per origin of evidence (:attr:`LoopParams.votes`)."""
     n = len(outcomes)
     to_ref = odometry[b.ref].inv()
+    per_origin = params.votes == "origin"
+    own = origin(b)
     agree = disagree = 0
+    agreeing: set[int] = set()
+    disagreeing: set[int] = set()
     for step in (-1, 1):
         q2 = q + step
         while 0 <= q2 < n and abs(travel[q2] - travel[q]) <= params.sequence:
             if odometry[q2] is not None and outcomes[q2].candidates:
                 pred = b.T_ref_query @ (odometry[q].inv() @ odometry[q2])
                 voted = hit = False
+                groups: dict[int, bool] = {}     # origin -> whether one of its candidates agrees
                 for c in outcomes[q2].candidates:
                     if (c.pooled_from == q or (b.pooled_from == q2 and c.ref == b.ref)
                             or odometry[c.ref] is None
                             or abs(travel[c.ref] - travel[b.ref]) > params.path_neighbourhood):
                         continue
+                    if per_origin and origin(c) == own:
+                        continue        # the answer's own evidence, copied
                     voted = True
                     e = pred.inv() @ ((to_ref @ odometry[c.ref]) @ c.T_ref_query)
-                    if e.distance <= params.sequence_distance and \
-                            abs(e.theta) <= params.sequence_angle:
-                        hit = True
-                        break
+                    ok = (e.distance <= params.sequence_distance
+                          and abs(e.theta) <= params.sequence_angle)
+                    hit = hit or ok
+                    if not per_origin:
+                        if hit:
+                            break
+                        continue
+                    groups[origin(c)] = groups.get(origin(c), False) or ok
                 agree += hit
                 disagree += voted and not hit
+                for o, ok in groups.items():
+                    (agreeing if ok else disagreeing).add(o)
             q2 += step
+    if per_origin:
+        return len(agreeing), len(disagreeing - agreeing)
     return agree, disagree
 
 
@@ -978,6 +1054,8 @@ class LoopResult:
                                       if o.best is not None and o.best.pooled_from >= 0)),
             "sequence_m": self.params.sequence,
             "answer": self.params.answer,
+            "votes": self.params.votes,
+            "pool_direction": self.params.pool_direction,
         }
         if self.has_truth:
             r99, t99 = self.recall_at_precision(0.99)
@@ -1109,7 +1187,7 @@ def _scan_ids(scans: Sequence[Scan]) -> NDArray[np.int64] | None:
 def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
                matcher_params: dict[str, Any] | None = None, params: LoopParams | None = None,
                jobs: int = 1, scheduler: str | None = None, runner: Runner | None = None,
-               log: str = "") -> LoopResult:
+               log: str = "", progress=None) -> LoopResult:
     """Close loops over a run: every scan a query against the scans well before it.
 
     Parameters
@@ -1125,6 +1203,11 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
         Where to run (see :class:`mcsmatch.parallel.Runner`); or pass an entered ``runner``.
     log : str
         A name for the run (kept in the result).
+    progress : callable, optional
+        ``progress(stage, done, total)``, called in this process after each chunk of a pass:
+        ``stage`` is ``"features"``, ``"queries"``, ``"propagation"`` or ``"lent answers"``,
+        ``done`` and ``total`` count the pass's items (scans or queries), ``done == total`` at
+        its end. It does not change the result.
 
     Returns
     -------
@@ -1152,7 +1235,16 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
         runner.__enter__()
     try:
         chunks = chunked(list(range(len(scans))), params.chunk_size)
-        prepared = [x for part in runner.map(_prepare_chunk, chunks, context={"scans": scans})
+
+        def tick(stage: str, n: int):
+            """Runner.map's per-chunk callback as ``progress(stage, items done, items)``."""
+            if progress is None:
+                return None
+            return lambda done, total: progress(
+                stage, n if done >= total else min(n, done * params.chunk_size), n)
+
+        prepared = [x for part in runner.map(_prepare_chunk, chunks, context={"scans": scans},
+                                             progress=tick("features", len(scans)))
                     for x in part]
         context = {
             "params": params,
@@ -1164,15 +1256,19 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
             "odometry": [sc.odometry for sc in scans],
             "matcher": matcher,
             "matcher_params": matcher_params,
+            "_trees": _TreeCache(),
         }
-        outcomes = [o for part in runner.map(_query_chunk, chunks, context=context)
+        outcomes = [o for part in runner.map(_query_chunk, chunks, context=context,
+                                             progress=tick("queries", len(scans)))
                     for o in part]
         if params.propagate:
             extra = _propagation(outcomes, travel, params)
             items = [(q, refs) for q, refs in sorted(extra.items())]
             more = [o for part in runner.map(_query_chunk,
                                              chunked(items, params.chunk_size),
-                                             context=context) for o in part]
+                                             context=context,
+                                             progress=tick("propagation", len(items)))
+                    for o in part]
             for o in more:
                 base = outcomes[o.query]
                 outcomes[o.query] = QueryOutcome(base.query, base.shortlist + o.shortlist,
@@ -1183,7 +1279,7 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
         lent = _pool_candidates(outcomes, context["odometry"], travel, params)
         items = [(q, outcomes[q].candidates, lent[q]) for q in sorted(lent)]
         for part in runner.map(_pooled_chunk, chunked(items, params.chunk_size),
-                               context=context):
+                               context=context, progress=tick("lent answers", len(items))):
             for q, kept, rejected, ms in part:
                 base = outcomes[q]
                 outcomes[q] = replace(base, candidates=kept, query_ms=base.query_ms + ms,

@@ -136,16 +136,23 @@ class Runner:
         return max(1, len(self._client.scheduler_info().get("workers", {})))
 
     def map(self, fn: Callable[[Any, T], R], chunks: Iterable[T], *,
-            context: Any = None) -> list[R]:
+            context: Any = None, progress: Callable[[int, int], None] | None = None
+            ) -> list[R]:
         """``[fn(context, chunk) for chunk in chunks]``, wherever the runner runs them.
 
         The context is scattered to every worker once per call (broadcast), so it is pickled
         once rather than once per chunk. Results come back in chunk order; an exception in a
-        chunk is raised here.
+        chunk is raised here. ``progress(done, total)``, if given, is called in this process
+        after each chunk finishes (in the order they finish on a cluster), counting chunks.
         """
         chunks = list(chunks)
         if not self.distributed:
-            return [fn(context, c) for c in chunks]
+            out = []
+            for c in chunks:
+                out.append(fn(context, c))
+                if progress is not None:
+                    progress(len(out), len(chunks))
+            return out
         if self._client is None:
             raise MCSMatchError("Runner.map on a cluster needs the runner entered (with ...)")
         # a one-element list: the context travels as one object (a dict would be split into
@@ -153,6 +160,11 @@ class Runner:
         [ctx] = self._client.scatter([context], broadcast=True, hash=False)
         futures = [self._client.submit(fn, ctx, c, pure=False) for c in chunks]
         try:
+            if progress is not None:
+                from distributed import as_completed
+
+                for done, _ in enumerate(as_completed(futures), 1):
+                    progress(done, len(futures))
             return self._client.gather(futures)
         finally:
             self._client.cancel(futures + [ctx])

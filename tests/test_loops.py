@@ -210,8 +210,14 @@ def test_dask_local_cluster_equals_serial(two_laps, serial_result):
         assert runner.n_workers == 2
         assert runner.map(_square, chunked(list(range(10)), 3), context=2) == \
             [[0, 2, 8], [18, 32, 50], [72, 98, 128], [162]]
-        parallel = find_loops(two_laps, matcher="mcs", params=SMALL, runner=runner, log="sim")
+        ticks = []
+        parallel = find_loops(two_laps, matcher="mcs", params=SMALL, runner=runner, log="sim",
+                              progress=lambda *a: ticks.append(a))
     assert map_chunks(_square, [[3]], context=1) == [[9]]
+    # progress from the cluster: every pass reaches its total, in this process
+    n = len(two_laps)
+    assert ("features", n, n) in ticks and ("queries", n, n) in ticks
+    assert all(0 < done <= total for _, done, total in ticks)
     a, b = serial_result, parallel
     assert [o.shortlist for o in a.outcomes] == [o.shortlist for o in b.outcomes]
     for oa, ob in zip(a.outcomes, b.outcomes):
@@ -557,3 +563,120 @@ def test_answer_by_confidence_picks_the_candidate_its_neighbours_confirm():
     assert r_conf.summary()["answer"] == "confidence"
     with pytest.raises(ValueError, match="answer"):
         LoopParams(answer="best")
+
+
+# --- votes per origin of evidence, lending both ways (LoopParams.votes, pool_direction) --------
+def test_votes_per_origin_count_copies_of_one_lent_answer_once():
+    """Copies of query 26's look-alike lent to five neighbours of query 23 confirm 23's own
+    look-alike once per neighbour holding a copy when votes count per query; per origin of
+    evidence they are one vote, 26's, and the neighbours' own true answers disagree."""
+    from mcsmatch.loops import origin, sequence_support
+
+    outcomes, odo, travel, exists, correct = _revisit()
+    lender = 26
+    for q in (20, 21, 22, 24, 25, 26):
+        w = LoopCandidate(q, 7, Pose2D(3.0 + (q - 23), 0.2, 0.0), 0.9, 0.8, 5, 100, 0, 1.0,
+                          pooled_from=-1 if q == lender else lender)
+        outcomes[q] = replace(outcomes[q], candidates=outcomes[q].candidates + (w,))
+    assert {origin(c) for q in (20, 25) for c in outcomes[q].candidates} == {20, 25, 26}
+    by_query = sequence_support(outcomes, odo, travel, LoopParams())
+    assert (by_query[23].agree, by_query[23].disagree) == (6, 0)
+    by_origin = sequence_support(outcomes, odo, travel, LoopParams(votes="origin"))
+    assert (by_origin[23].agree, by_origin[23].disagree) == (1, 5)
+    # a true answer keeps its votes: its neighbours' own candidates are independent matches
+    assert (by_origin[22].agree, by_origin[22].disagree) == (5, 1) == \
+        (by_query[22].agree, by_query[22].disagree)
+
+    def recall(voted, params):
+        return LoopResult("x", "log", voted, params, exists=exists, nearest=np.zeros(30),
+                          correct=correct).recall_at_precision(0.99)[0]
+
+    # per query the copies lift the look-alike above every true answer: nothing is closed
+    assert recall(by_query, LoopParams()) == 0.0
+    assert recall(by_origin, LoopParams(votes="origin")) == pytest.approx(6 / 7)
+    assert by_origin[23].confidence == pytest.approx(1.35 * 2 / 8)
+    # the answer's own origin does not vote for it: 26's look-alike is confirmed by nobody
+    # else's match (its copies), and the copies' queries' own true answers disagree
+    own26 = next(c for c in outcomes[26].candidates if c.ref == 7)
+    outcomes[26] = replace(outcomes[26], candidates=(own26,))
+    voted = sequence_support(outcomes, odo, travel, LoopParams(votes="origin"))
+    assert voted[26].best is own26 and voted[26].agree == 1     # 23's own look-alike
+    with pytest.raises(ValueError, match="votes"):
+        LoopParams(votes="each")
+
+
+def test_answers_are_lent_by_later_queries_too_when_asked():
+    from mcsmatch.loops import _pool_candidates
+
+    scans = [_scan_at(float(x), 0.0, 0.0) for x in range(30)]      # 1 m apart along x
+    odo = [s.odometry for s in scans]
+    travel = travel_distances(scans)
+    outcomes = [QueryOutcome(q, (0,), (), 1.0) for q in range(30)]
+    T_lender = Pose2D(0.2, -0.1, 0.05)
+    outcomes[20] = QueryOutcome(20, (3,), (LoopCandidate(20, 3, T_lender, 1.3, 0.5, 5, 10, 0,
+                                                         1.0),), 1.0)
+    earlier = _pool_candidates(outcomes, odo, travel, LoopParams())
+    both = _pool_candidates(outcomes, odo, travel, LoopParams(pool_direction="both"))
+    assert sorted(earlier) == list(range(21, 29))
+    # 12..19 lie within 8 m before the lender; scan 3 is in the database of 13.. only (10 m)
+    assert sorted(both) == list(range(13, 20)) + list(range(21, 29))
+    for q in range(13, 20):
+        [(r, T, lender, score)] = both[q]
+        assert (r, lender, score) == (3, 20, 1.3)
+        assert T.isclose(T_lender @ Pose2D(q - 20.0, 0.0, 0.0))
+    assert all(both[q] == earlier[q] for q in earlier)
+    with pytest.raises(ValueError, match="pool_direction"):
+        LoopParams(pool_direction="later")
+
+
+def test_the_context_does_not_change_size_while_a_worker_caches_trees(two_laps):
+    """A dask worker may serialise the scattered context for a peer while its task caches
+    neighbourhood trees: the cache lives in a fixed key and pickles empty (a key added to the
+    context hung an Intel --jobs 2 run: 'dictionary changed size during iteration')."""
+    import pickle
+
+    from mcsmatch.loops import _neighbourhood, _TreeCache
+    from mcsmatch.scoring import RangeImage
+
+    travel = travel_distances(two_laps)
+    context = {"params": LoopParams(), "travel": travel,
+               "images": [RangeImage(s) for s in two_laps],
+               "odometry": [s.odometry for s in two_laps], "_trees": _TreeCache()}
+    keys = list(context)
+    tree = _neighbourhood(context, 5, len(two_laps) - 1)
+    assert tree is not None and list(context) == keys and len(context["_trees"]) == 1
+    assert _neighbourhood(context, 5, len(two_laps) - 1) is tree          # cached
+    copy = pickle.loads(pickle.dumps(context))
+    assert isinstance(copy["_trees"], _TreeCache) and len(copy["_trees"]) == 0
+    # a context without a cache (a script's) builds the tree each time and stays as it is
+    bare = {k: v for k, v in context.items() if k != "_trees"}
+    assert _neighbourhood(bare, 5, len(two_laps) - 1) is not None and "_trees" not in bare
+
+
+def test_cli_loops_progress_line_per_pass(capsys, monkeypatch):
+    import io
+    import sys
+
+    from mcsmatch.cli import main
+
+    argv = ["loops", "sim:1", "--max-scans", "200", "--every", "8", "--shortlist", "2",
+            "--json"]
+    assert main(argv) == 0
+    assert capsys.readouterr().err == ""          # not a terminal: no progress line
+    assert main(argv + ["--progress"]) == 0
+    captured = capsys.readouterr()
+    json.loads(captured.out.strip())              # stdout stays one JSON object
+    n = 200 // 8
+    assert f"loops sim:1 mcs: queries: {n}/{n} (100%)" in captured.err
+    assert f"loops sim:1 mcs: features: {n}/{n} (100%)" in captured.err
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    tty = Terminal()
+    monkeypatch.setattr(sys, "stderr", tty)
+    assert main(argv) == 0                        # --json on a terminal: off unless asked
+    assert tty.getvalue() == ""
+    assert main(argv[:-1]) == 0                   # the text report on a terminal: on
+    assert f"queries: {n}/{n} (100%)" in tty.getvalue()

@@ -58,8 +58,17 @@ def register(sub) -> None:
     p.add_argument("--answer", choices=("score", "confidence"), default=None,
                    help="the query's answer: its best-scoring candidate (default), or the "
                    "candidate with the highest confidence (every candidate voted on)")
+    p.add_argument("--votes", choices=("query", "origin"), default=None,
+                   help="count the neighbours' votes per query (default) or per origin of "
+                   "evidence (copies of one lent answer are one vote)")
+    p.add_argument("--pool-direction", choices=("earlier", "both"), default=None,
+                   help="queries that lend their answers: the earlier ones of --pool metres "
+                   "(default) or the later ones too")
     add_accept_arguments(p, "", default="each")
     add_max_scans_argument(p)
+    p.add_argument("--progress", action="store_true",
+                   help="show a progress line per pass on stderr even when it is not a terminal "
+                   "or with --json (default: on a terminal without --json)")
     p.add_argument("--every", type=int, default=1,
                    help="use every Nth scan (keyframes; default 1: all)")
     p.set_defaults(run=run)
@@ -83,6 +92,10 @@ def _params(args: argparse.Namespace):
         kw["sequence"] = args.sequence
     if args.answer is not None:
         kw["answer"] = args.answer
+    if args.votes is not None:
+        kw["votes"] = args.votes
+    if args.pool_direction is not None:
+        kw["pool_direction"] = args.pool_direction
     distinct = distinct_from_args(args, False)
     if distinct is None:
         kw["accept"] = "each"
@@ -113,7 +126,11 @@ def run(args: argparse.Namespace) -> int:
     log_name = os.path.basename(args.log)
     with Runner(args.jobs, args.scheduler) as runner:
         for name in names:
-            result = find_loops(scans, matcher=name, params=params, runner=runner, log=log_name)
+            progress = None
+            if args.progress or not args.json:   # on a terminal, or forced
+                progress = _StageProgress(f"loops {log_name} {name}", force=args.progress)
+            result = find_loops(scans, matcher=name, params=params, runner=runner, log=log_name,
+                                progress=progress)
             if args.out:
                 out = args.out if len(names) == 1 else os.path.join(args.out, name)
                 import matplotlib
@@ -157,6 +174,26 @@ def _print(s: dict, result, out: str | None) -> None:
               f"score: {s['recall_any_threshold']:.3f}")
     if out:
         print(f"  written to {out}")
+
+
+class _StageProgress:
+    """``find_loops``'s ``progress(stage, done, total)`` as one progress line per pass on stderr
+    (:class:`~mcsmatch.cli._common.Progress`: only on a terminal unless forced)."""
+
+    def __init__(self, label: str, *, force: bool) -> None:
+        self.label, self.force = label, force
+        self._bars: dict = {}
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        import sys
+
+        from ._common import Progress
+
+        bar = self._bars.get(stage)
+        if bar is None:
+            bar = self._bars[stage] = Progress(f"{self.label}: {stage}", stream=sys.stderr,
+                                               force=self.force)
+        bar(done, total)
 
 
 def _what(s: dict) -> str:
