@@ -108,6 +108,18 @@ class LoopParams:
         100 signatures for 0.64 / 0.73 / 0.82 of Intel's loop queries and 0.67 / 0.84 / 0.86
         of CSAIL's (the 10 m exclusion is not the cause). k = 50 was not run: 2.5 times the
         matches, which are most of a query's time.
+    shortlist_more : int
+        A second stage (0: off, the default): a query whose best candidate after the shortlist
+        and the propagation scores below ``more_below`` (or that has none) also matches the
+        next ``shortlist_more`` signature neighbours (ranks ``shortlist`` to ``shortlist +
+        shortlist_more``), before the answers are lent. Why: the signature rank sets the
+        ceiling (stop 20: the nearest true scan ranks within the first 20 / 50 signatures for
+        0.64 / 0.73 of Intel's loop queries), and a query with a confident answer needs no
+        more; the matches grow only by the weak queries' share. See docs/results.md for what it
+        measured.
+    more_below : float
+        The first stage's best score below which the second stage runs: 0.5, the propagation's
+        ``seed_score`` (below it most best candidates are wrong, the score's PR curves).
     loop_distance, loop_angle : float
         A loop exists within 3 m and 1 rad (FLIRT's protocol).
     correct_distance, correct_angle : float
@@ -266,6 +278,8 @@ class LoopParams:
     propagate: int = 3
     seed_score: float = 0.5
     max_propagated: int = 10
+    shortlist_more: int = 0
+    more_below: float = 0.5
     chunk_size: int = 16
     travel_source: str = "auto"
     accept: str = "each"
@@ -314,6 +328,13 @@ class LoopParams:
                              "sequence_angle > 0")
         if self.correct_distance <= 0 or self.correct_angle <= 0:
             raise ValueError("LoopParams: correct_distance and correct_angle must be positive")
+        if not isinstance(self.shortlist_more, int) or isinstance(self.shortlist_more, bool) \
+                or self.shortlist_more < 0:
+            raise ValueError(f"LoopParams.shortlist_more must be an int >= 0, "
+                             f"got {self.shortlist_more!r}")
+        if not (isinstance(self.more_below, (int, float)) and math.isfinite(self.more_below)):
+            raise ValueError(f"LoopParams.more_below must be a finite number, "
+                             f"got {self.more_below!r}")
         for name in ("shortlist", "chunk_size", "max_propagated"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
@@ -697,6 +718,44 @@ def _propagation(outcomes: list[QueryOutcome], travel: NDArray[np.float64],
     return extra
 
 
+def _second_stage(outcomes: list[QueryOutcome], signatures: NDArray[np.float64],
+                  travel: NDArray[np.float64], params: LoopParams) -> list[tuple[int, list[int]]]:
+    """The refs of the second stage (:attr:`LoopParams.shortlist_more`): for each query whose
+    best candidate scores below ``more_below`` (or has none), its signature neighbours at ranks
+    ``shortlist`` .. ``shortlist + shortlist_more`` not matched yet. Returns ``(query, refs)``
+    items for :func:`_query_chunk`. O(weak queries x (k + m) log n)."""
+    from .signature import SignatureIndex
+
+    items: list[tuple[int, list[int]]] = []
+    if params.shortlist_more <= 0:
+        return items
+    index = SignatureIndex(signatures)
+    for o in outcomes:
+        b = o.best
+        if b is not None and b.score >= params.more_below:
+            continue
+        allowed = _database_mask(travel, o.query, params.min_travel)
+        if int(allowed.sum()) <= params.shortlist:
+            continue
+        idx, _ = index.query(signatures[o.query], params.shortlist + params.shortlist_more,
+                             allowed=allowed)
+        have = set(o.shortlist)
+        refs = [int(r) for r in idx[params.shortlist:] if int(r) not in have]
+        if refs:
+            items.append((o.query, refs))
+    return items
+
+
+def _merge(outcomes: list[QueryOutcome], more: Sequence[QueryOutcome]) -> None:
+    """Add the shortlists and candidates of a later pass to the outcomes (in place)."""
+    for o in more:
+        base = outcomes[o.query]
+        outcomes[o.query] = QueryOutcome(base.query, base.shortlist + o.shortlist,
+                                         base.candidates + o.candidates,
+                                         base.query_ms + o.query_ms,
+                                         path_rejected=base.path_rejected + o.path_rejected)
+
+
 def _pool_candidates(outcomes: list[QueryOutcome], odometry: Sequence[Pose2D | None],
                      travel: NDArray[np.float64], params: LoopParams
                      ) -> dict[int, list[tuple[int, Pose2D, int, float]]]:
@@ -1056,6 +1115,8 @@ class LoopResult:
             "answer": self.params.answer,
             "votes": self.params.votes,
             "pool_direction": self.params.pool_direction,
+            "shortlist_more": self.params.shortlist_more,
+            "more_below": self.params.more_below if self.params.shortlist_more else None,
         }
         if self.has_truth:
             r99, t99 = self.recall_at_precision(0.99)
@@ -1205,7 +1266,8 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
         A name for the run (kept in the result).
     progress : callable, optional
         ``progress(stage, done, total)``, called in this process after each chunk of a pass:
-        ``stage`` is ``"features"``, ``"queries"``, ``"propagation"`` or ``"lent answers"``,
+        ``stage`` is ``"features"``, ``"queries"``, ``"propagation"``, ``"second stage"`` or
+        ``"lent answers"``,
         ``done`` and ``total`` count the pass's items (scans or queries), ``done == total`` at
         its end. It does not change the result.
 
@@ -1269,13 +1331,14 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
                                              context=context,
                                              progress=tick("propagation", len(items)))
                     for o in part]
-            for o in more:
-                base = outcomes[o.query]
-                outcomes[o.query] = QueryOutcome(base.query, base.shortlist + o.shortlist,
-                                                 base.candidates + o.candidates,
-                                                 base.query_ms + o.query_ms,
-                                                 path_rejected=base.path_rejected
-                                                 + o.path_rejected)
+            _merge(outcomes, more)
+        if params.shortlist_more:
+            items = _second_stage(outcomes, context["signatures"], travel, params)
+            _merge(outcomes, [o for part in runner.map(_query_chunk,
+                                                       chunked(items, params.chunk_size),
+                                                       context=context,
+                                                       progress=tick("second stage", len(items)))
+                              for o in part])
         lent = _pool_candidates(outcomes, context["odometry"], travel, params)
         items = [(q, outcomes[q].candidates, lent[q]) for q in sorted(lent)]
         for part in runner.map(_pooled_chunk, chunked(items, params.chunk_size),

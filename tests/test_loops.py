@@ -680,3 +680,29 @@ def test_cli_loops_progress_line_per_pass(capsys, monkeypatch):
     assert tty.getvalue() == ""
     assert main(argv[:-1]) == 0                   # the text report on a terminal: on
     assert f"queries: {n}/{n} (100%)" in tty.getvalue()
+
+
+# --- the second stage of the shortlist (LoopParams.shortlist_more) ------------------------------
+def test_second_stage_matches_more_neighbours_for_the_weak_queries_only(two_laps):
+    """With a shortlist of one scan, the queries whose best candidate is weak match the next
+    signature neighbours too and close loops the first stage missed (fails with it off)."""
+    one = LoopParams(shortlist=1, propagate=0, pool=0.0)
+    off = find_loops(two_laps, params=one)
+    on = find_loops(two_laps, params=replace(one, shortlist_more=4))
+    for a, b in zip(off.outcomes, on.outcomes):
+        assert b.shortlist[:len(a.shortlist)] == a.shortlist
+        weak = a.best is None or a.best.score < one.more_below
+        n_db = int(np.sum(travel_distances(two_laps) <= on.travel[a.query] - one.min_travel))
+        # only the weak queries with a database beyond the first stage get more
+        assert len(b.shortlist) == (min(n_db, 5) if weak and n_db > 1 else len(a.shortlist))
+        if not weak:     # the same candidates (match_ms aside: a timing)
+            assert [replace(c, match_ms=0.0) for c in b.candidates] == \
+                [replace(c, match_ms=0.0) for c in a.candidates]
+    assert on.summary()["recall_any_threshold"] > off.summary()["recall_any_threshold"]
+    assert on.summary()["shortlist_more"] == 4 and off.summary()["more_below"] is None
+    # a threshold nobody reaches sends every query with a database to the second stage
+    every = find_loops(two_laps, params=replace(one, shortlist_more=1, more_below=99.0))
+    assert all(len(o.shortlist) == 2 for o in every.outcomes if len(o.shortlist) and
+               np.sum(every.travel <= every.travel[o.query] - one.min_travel) > 1)
+    with pytest.raises(ValueError, match="shortlist_more"):
+        LoopParams(shortlist_more=-1)

@@ -39,6 +39,11 @@ def register(sub) -> None:
                    "(one sub-folder per matcher when several)")
     p.add_argument("--shortlist", type=int, default=None,
                    help="signature neighbours matched per query (default 20)")
+    p.add_argument("--shortlist-more", type=int, default=None, metavar="M",
+                   help="second stage: queries whose best candidate scores below --more-below "
+                   "also match the next M signature neighbours (default 0: off)")
+    p.add_argument("--more-below", type=float, default=None,
+                   help="best score below which the second stage runs (default 0.5)")
     p.add_argument("--min-travel", type=float, default=None,
                    help="leave out scans less than this much travel before the query (m, "
                    "default 10)")
@@ -80,6 +85,10 @@ def _params(args: argparse.Namespace):
     kw = {}
     if args.shortlist is not None:
         kw["shortlist"] = args.shortlist
+    if args.shortlist_more is not None:
+        kw["shortlist_more"] = args.shortlist_more
+    if args.more_below is not None:
+        kw["more_below"] = args.more_below
     if args.min_travel is not None:
         kw["min_travel"] = args.min_travel
     if args.min_score is not None:
