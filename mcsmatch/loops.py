@@ -115,8 +115,14 @@ class LoopParams:
         shortlist_more``), before the answers are lent. Why: the signature rank sets the
         ceiling (stop 20: the nearest true scan ranks within the first 20 / 50 signatures for
         0.64 / 0.73 of Intel's loop queries), and a query with a confident answer needs no
-        more; the matches grow only by the weak queries' share. See docs/results.md for what it
-        measured.
+        more; the matches grow only by the weak queries' share. Measured offline at stop 21
+        (MCS matches of ranks 20-40 added to the defaults' candidates, then the library's
+        lending and votes; recall at precision 0.99, off -> ``shortlist_more=20``, ``more_below
+        =0.5``): intel 0.826 -> 0.847 (ceiling 0.889 -> 0.893; 0.42 more matches), aces 0.278
+        -> 0.278 (0.61 more), csail 0.333 -> 0.255 (0.69 more; its ceiling unchanged at 0.510:
+        the new candidates add disagreeing votes to correct answers); thresholds 0.8, 1.0 and
+        1.19 alike. Not the default: it costs CSAIL, and Intel's matches (78 % of a run) grow by
+        0.42, past the 60 s budget on 2 cores.
     more_below : float
         The first stage's best score below which the second stage runs: 0.5, the propagation's
         ``seed_score`` (below it most best candidates are wrong, the score's PR curves).
@@ -258,14 +264,25 @@ class LoopParams:
         distinct origins that agree in some neighbour, ``disagree`` those that disagree and
         agree nowhere, and a candidate with the answer's own origin does not vote. Copies of
         one answer lent to many neighbours are then one vote, not one per neighbour holding a
-        copy. See :attr:`pool_direction` for why, and docs/results.md for what it measured.
+        copy. Why: see :attr:`pool_direction`. Measured offline on the defaults' candidates
+        (stop 21, the library's own lending and votes re-run on them; MCS, recall at precision
+        0.99, ``query`` -> ``origin``): lending from earlier queries only, intel 0.826 -> 0.811,
+        aces 0.278 -> 0.208, csail 0.333 -> 0.333; with ``pool_direction="both"`` intel 0.835
+        -> 0.800, aces 0.208 -> 0.208, csail 0.157 -> 0.333; with both and ``answer=
+        "confidence"`` intel 0.880 -> **0.882**, aces 0.222 -> 0.222, csail 0.176 -> 0.373. It
+        undoes CSAIL's collapse under lending both ways, but ACES's first wrong answers are
+        twin corridors confirmed by 17-19 *independent* matches, which it keeps, while correct
+        answers lose the copies' support: not the default (it costs ACES).
     pool_direction : {"earlier", "both"}
         Which queries lend (:attr:`pool`). ``"earlier"`` (default): the queries of the last
         8 m (causal). ``"both"``: the queries of the next 8 m too (the answer then waits for
         8 m of travel, as the votes do). A later query's correct answer predicts the truth for
         15 of Intel's 60 loop queries without a correct best answer (stop 20), but counted per
         query the copies of one wrong answer lent to several neighbours confirmed each other
-        (CSAIL 0.333 -> 0.157): hence :attr:`votes` ``"origin"``.
+        (CSAIL 0.333 -> 0.157): hence :attr:`votes` ``"origin"``. Measured offline (stop 21,
+        recall at precision 0.99, ``earlier`` -> ``both``, votes per query): intel 0.826 ->
+        0.835 (best correct at any threshold 0.889 -> 0.932), aces 0.278 -> 0.208, csail 0.333
+        -> 0.157; per origin, see :attr:`votes`. Not the default.
     """
 
     min_travel: float = 10.0
