@@ -186,10 +186,25 @@ def executor_for(jobs: int):
     from concurrent.futures import ProcessPoolExecutor
 
     class _Pool(ProcessPoolExecutor):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self._unfinished = set()  # futures submitted and not done yet
+
+        def submit(self, fn, /, *args, **kwargs):
+            future = super().submit(fn, *args, **kwargs)
+            self._unfinished.add(future)
+            future.add_done_callback(self._unfinished.discard)
+            return future
+
         def __exit__(self, exc_type, exc, tb):
             if exc_type is None:
                 return super().__exit__(exc_type, exc, tb)
             processes = list((getattr(self, "_processes", None) or {}).values())
+            # cancel here, not only through shutdown(cancel_futures=True): that is done later
+            # by the pool's manager thread, which under load saw the terminated workers first
+            # and failed the waiting tasks as BrokenProcessPool instead of cancelling them
+            for future in list(self._unfinished):
+                future.cancel()  # refused (False) by the tasks already running
             self.shutdown(wait=False, cancel_futures=True)
             for process in processes:  # the running tasks too: nobody waits for them
                 process.terminate()
