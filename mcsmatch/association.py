@@ -635,8 +635,8 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
 
     # ---- line-line relations -----------------------------------------------------------------
     if lr >= 2 and lq >= 2:
-        la, lc = np.triu_indices(lr, 1)
-        lb, ld = np.triu_indices(lq, 1)
+        la, lc = (t.astype(np.int64) for t in pair_indices(lr))  # np.triu_indices(lr, 1)
+        lb, ld = (t.astype(np.int64) for t in pair_indices(lq))
         tol = params.angle_tolerance
         if params.line_relation == "acute":
             tr = _acute_angle(ref.line_alpha[la], ref.line_alpha[lc])

@@ -21,8 +21,14 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = ["Pose2D", "wrap_angle", "as_pose", "recent_poses"]
 
 
+_PI = float(np.pi)
+_TWO_PI = 2.0 * _PI
+
+
 def wrap_angle(angle: ArrayLike) -> NDArray[np.float64] | float:
     """Wrap angles (radians) into ``[-pi, pi)``. Scalars in, float out; arrays in, arrays out."""
+    if type(angle) is float:  # the same IEEE operations as numpy's, without an array
+        return (angle + _PI) % _TWO_PI - _PI
     wrapped = (np.asarray(angle, dtype=np.float64) + np.pi) % (2.0 * np.pi) - np.pi
     return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
 
@@ -52,14 +58,14 @@ class Pose2D:
     theta: float = 0.0
 
     def __post_init__(self) -> None:
-        values = (float(self.x), float(self.y), float(self.theta))
-        if not all(math.isfinite(v) for v in values):
+        x, y, theta = float(self.x), float(self.y), float(self.theta)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
             from .errors import ScanError
 
-            raise ScanError(f"Pose2D needs finite x, y, theta, got {values}")
-        object.__setattr__(self, "x", values[0] + 0.0)
-        object.__setattr__(self, "y", values[1] + 0.0)
-        object.__setattr__(self, "theta", float(wrap_angle(values[2])) + 0.0)
+            raise ScanError(f"Pose2D needs finite x, y, theta, got {(x, y, theta)}")
+        object.__setattr__(self, "x", x + 0.0)
+        object.__setattr__(self, "y", y + 0.0)
+        object.__setattr__(self, "theta", wrap_angle(theta) + 0.0)
 
     # constructors -------------------------------------------------------------------------
     @classmethod

@@ -139,17 +139,18 @@ def fit_pose(ref: FeatureSet, query: FeatureSet, correspondences: ArrayLike, *,
         init = Pose2D(float(t[0]), float(t[1]), theta)
     x = np.array(init.as_xytheta())
     n_r = np.column_stack([np.cos(a_r), np.sin(a_r)])
-    J_o = np.column_stack([-n_r, np.zeros(len(r_r))])  # offset residuals: constant Jacobian
-    J_a = np.zeros((len(a_r), 3))
-    J_a[:, 2] = -line_angle_scale
-    J_p = np.zeros((2 * P.shape[0], 3))
-    J_p[0::2, 0] = -1.0
-    J_p[1::2, 1] = -1.0
+    # the Jacobian, rows: point residuals (x, y interleaved), line offsets, line angles; all
+    # constant but the points' theta column, rewritten in place each step
+    n_p2, n_l = 2 * P.shape[0], len(a_r)
+    J = np.zeros((n_p2 + 2 * n_l, 3))
+    J[0:n_p2:2, 0] = -1.0
+    J[1:n_p2:2, 1] = -1.0
+    J[n_p2:n_p2 + n_l, :2] = -n_r
+    J[n_p2 + n_l:, 2] = -line_angle_scale
     for _ in range(iterations):
         c, s = math.cos(x[2]), math.sin(x[2])
         Rq = Q @ np.array([[c, s], [-s, c]])  # rows: R @ q
-        J_p[:, 2] = -(Q @ np.array([[-s, c], [-c, -s]])).reshape(-1)  # rows: -dR/dtheta @ q
-        J = np.vstack([J_p, J_o, J_a])
+        J[:n_p2, 2] = -(Q @ np.array([[-s, c], [-c, -s]])).reshape(-1)  # -dR/dtheta @ q
         r = np.concatenate([(P - Rq - x[:2]).reshape(-1), r_r - (r_q + n_r @ x[:2]),
                             np.atleast_1d(wrap_angle(a_r - a_q - x[2])) * line_angle_scale])
         # Gauss-Newton on the 3x3 normal equations; a (near-)singular system means the
