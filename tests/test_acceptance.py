@@ -25,6 +25,7 @@ from mcsmatch.recognition.acceptance import (
     implied_poses,
 )
 from mcsmatch.scan import Scan
+from mcsmatch.scoring import RangeImage
 from mcsmatch.simulator import LaserModel, World, render_scan
 
 
@@ -311,3 +312,68 @@ def test_a_corroborated_answer_need_only_not_be_beaten_by_its_turned_twin():
     assert [pm.place_id for pm in both if pm.accepted] == ["p0", "p1"]
     assert all(pm.result.T_ref_query is not None for pm in both)
     assert not any(pm.accepted for pm in run(two, None))
+
+
+class _Fixed:
+    """A matcher that puts every query at one pose with 4 features: the features alone fix
+    nothing here, so the test is of what the sensor model says about that pose."""
+
+    def __init__(self, pose):
+        self.pose = pose
+        self.inner = get_matcher("mcs")
+        self.name, self.acceptance = "fixed", self.inner.acceptance
+
+    def match(self, ref, query, **kw):
+        import dataclasses
+
+        res = self.inner.match(ref, ref, **kw)  # a well-formed accepted result
+        return dataclasses.replace(res, T_ref_query=self.pose, n_matched=4, accepted=True,
+                                   chance=False, reason="accepted")
+
+
+def _corridor(x: float, end: float) -> Scan:
+    """A 180° scan from (x, 0) heading +x in a corridor 4 m wide (walls y = +-2) with an end
+    wall at x = end (beyond the 30 m range: none seen)."""
+    ang = np.linspace(-math.pi / 2, math.pi / 2, 181)
+    with np.errstate(divide="ignore"):
+        ry = np.abs(2.0 / np.sin(ang))
+        rx = np.where(np.cos(ang) > 1e-9, (end - x) / np.maximum(np.cos(ang), 1e-9), np.inf)
+    return Scan(ranges=np.minimum(np.minimum(ry, rx), 30.0), angles=ang)
+
+
+@pytest.mark.parametrize("end, flat", [(100.0, True), (5.5, False)])
+def test_the_peak_test_refuses_a_pose_a_corridor_does_not_fix(end, flat):
+    """A scan seeing only a corridor's two walls fits 1.5 m further along it as well as where
+    it was taken (score over the threshold either way): the recognition is refused with the
+    peak test (``peak=PEAK_DROP``: moved 1 m it scores the same) and accepted without it
+    (the shifted false recognitions of Intel and ACES, docs/results.md "The peak"). With an
+    end wall 5.5 m ahead the same 1.5 m error shows in the beams (score under the threshold),
+    and the true pose is a peak, accepted with the test on."""
+    from mcsmatch.recognition.acceptance import PEAK_DROP, peak_drop
+
+    place_scan = _corridor(0.0, end)
+    feats = extract_features(place_scan)
+    tmap = TopologicalMap((Place("p0", 0, feats, scan=place_scan, pose=Pose2D()),))
+    query = _corridor(1.5, end)
+    truth, wrong = Pose2D(1.5, 0.0, 0.0), Pose2D(0.0, 0.0, 0.0)
+    got = {}
+    for pose in (truth, wrong):
+        for peak in (None, PEAK_DROP):
+            rec = Recogniser(tmap, _Fixed(pose), gate="none", min_score=DEFAULT_MIN_SCORE,
+                             distinct=DistinctParams(), peak=peak)
+            [got[pose is truth, peak]] = rec.recognise(feats, scan=query)
+    if flat:
+        wrong_off, wrong_on = got[False, None], got[False, PEAK_DROP]
+        assert wrong_off.score >= DEFAULT_MIN_SCORE and wrong_off.accepted
+        assert not wrong_on.accepted and not wrong_on.peaked and wrong_on.peak < PEAK_DROP
+        assert math.isnan(wrong_off.peak) and wrong_off.peaked
+    else:
+        assert got[False, None].score < DEFAULT_MIN_SCORE and not got[False, None].accepted
+        on = got[True, PEAK_DROP]
+        assert on.accepted and on.peaked and on.peak >= PEAK_DROP
+        img_rays = [(RangeImage(place_scan), Pose2D())]
+        assert on.peak == pytest.approx(peak_drop(img_rays, query, truth))
+    with pytest.raises(ValueError, match="needs a score threshold"):
+        Recogniser(tmap, _Fixed(truth), gate="none", peak=PEAK_DROP)
+    with pytest.raises(ValueError, match="peak must be"):
+        Recogniser(tmap, _Fixed(truth), gate="none", min_score=1.0, peak=float("inf"))

@@ -122,6 +122,10 @@ def test_evaluate_text_output_and_given_places(intel_80, tmp_path, capsys):
     (["--max-scans", "-1"], "--max-scans must be at least 1, got -1"),
     (["--gate", "none", "--rescue", "lots"], "--rescue must be a score or 'off', got 'lots'"),
     (["--gate", "none", "--rescue", "inf"], "--rescue must be finite"),
+    (["--gate", "none", "--peak", "lots"], "--peak must be a score drop or 'off', got 'lots'"),
+    (["--gate", "none", "--peak", "nan"], "--peak must be finite"),
+    (["--gate", "none", "--min-score", "off", "--accept", "each", "--peak", "0.3"],
+     "--peak needs a score threshold (--min-score)"),
     (["--gate", "none", "--accept", "each", "--turned-rival", "lone"],
      "--turned-rival lone needs --accept distinct"),
 ])

@@ -9,6 +9,7 @@ import pytest
 
 from mcsmatch.cli import main
 from mcsmatch.recognition import DEFAULT_MIN_SCORE, TopologicalMap
+from mcsmatch.recognition.acceptance import PEAK_DROP
 from mcsmatch.recognition.recogniser import RESCUE_SCORE
 
 
@@ -50,6 +51,7 @@ def test_recognise_a_run_against_a_saved_map(intel_path, intel_map, capsys):
     assert out["scans"] == 110 and out["min_score"] == DEFAULT_MIN_SCORE
     # the odometry-free defaults of evaluate --gate none: poses refined, refusals rescued
     assert (out["refine"], out["rescue"]) == ("all", RESCUE_SCORE)
+    assert out["peak"] == PEAK_DROP  # and the peak test
     assert out["recognised"] == len(out["recognitions"]) > 30
     assert out["judged"] == out["recognised"]  # one corrected frame: every one is judged
     assert out["precision"] >= 0.95
@@ -77,6 +79,8 @@ def test_recognise_refuses_unusable_maps(intel_path, tmp_path, capsys):
     assert "finite" in capsys.readouterr().err
     assert main(["recognise", str(intel_path), "--map", str(empty), "--rescue", "lots"]) == 1
     assert "--rescue must be a score or 'off', got 'lots'" in capsys.readouterr().err
+    assert main(["recognise", str(intel_path), "--map", str(empty), "--peak", "lots"]) == 1
+    assert "--peak must be a score drop or 'off', got 'lots'" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -26,7 +26,9 @@ those implying its pose in the map) is accepted, when it beats every match imply
 elsewhere in the map by ``--min-margin``. Every matched pose scoring at least the threshold
 less 0.4 is refined by ICP and scored again, the refined pose kept when it scores better
 (``--refine all``; ``on``: only those short of the threshold), a match the matcher's chance
-test refused is taken when it scores 1.2 or more (``--rescue``), and places learn views from
+test refused is taken when it scores 1.2 or more (``--rescue``), a recognised pose must be a
+peak of the score (``--peak``: moved 1 m along either axis of the scan it must score 0.3 less;
+a corridor seen along its length fixes no position along it), and places learn views from
 every visit (``--learn-views on``, :mod:`mcsmatch.recognition.learning`). ``--confirm M``
 (off by default) also asks a recognition to be confirmed by a scan within M metres of path
 recognising the same place where the query's odometry between them predicts
@@ -47,6 +49,7 @@ import time
 from pathlib import Path
 
 from ..recognition.gates import GATES
+from ..recognition.acceptance import PEAK_DROP
 from ..recognition.recogniser import RESCUE_SCORE
 from ._common import add_max_scans_argument, add_source_arguments
 
@@ -93,6 +96,15 @@ DEFAULT_TURNED = "off"
 #: ``--gate none`` or ``mutual``, off with the odometry gates. Measured with
 #: :data:`DEFAULT_REFINE` (the figures there).
 DEFAULT_RESCUE = f"{RESCUE_SCORE:g}"
+#: The peak test of a recognised pose (``--peak``, :func:`mcsmatch.recognition.acceptance.
+#: peak_drop`): :data:`~mcsmatch.recognition.acceptance.PEAK_DROP` (0.3; how it was chosen is
+#: there) with ``--gate none`` or ``mutual``, off with the odometry gates. Chosen because it
+#: raised precision on Intel, ACES and CSAIL at once (issue 9's first target), at a recall cost
+#: of at most 0.012 at 1 m: the issue's command on the stop-20 defaults without and with it
+#: (docs/results.md "The peak"), precision / recall at 1 m: intel 0.991 / 0.667 -> 0.993 /
+#: 0.659, aces 0.930 / 0.467 -> 0.961 / 0.455, csail 0.940 / 0.235 -> 0.944 / 0.235, seattle
+#: (held out) 0.972 / 0.418 -> 0.977 / 0.418.
+DEFAULT_PEAK = f"{PEAK_DROP:g}"
 
 
 def register(sub) -> None:
@@ -153,6 +165,7 @@ def register(sub) -> None:
                    "(mcsmatch.recognition.confirmation; it needs the run's odometry), or "
                    "'off' (the default; e.g. --confirm 3)")
     add_refine_arguments(p, " with --gate none or mutual, off otherwise")
+    add_peak_argument(p, " with --gate none or mutual, off otherwise")
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
@@ -219,6 +232,38 @@ def refine_from_args(args: argparse.Namespace, default_on: bool) -> tuple[bool |
     if not math.isfinite(rescue):
         raise MCSMatchError(f"--rescue must be finite, got {value}")
     return refine, rescue
+
+
+def add_peak_argument(p, default_note: str = "") -> None:
+    """``--peak``: the peak test of a recognised pose (``Recogniser(peak=...)``); ``evaluate``
+    and ``recognise``. ``default_note`` qualifies the default."""
+    p.add_argument("--peak", default=None, metavar="D",
+                   help="a recognised pose must score at least D (nats per beam in view) more "
+                   "than the pose moved 1 m along either axis of the scan (a corridor seen "
+                   "along its length fixes no position along it), or 'off' (default: "
+                   f"{DEFAULT_PEAK}{default_note}; mcsmatch.recognition.acceptance.PEAK_DROP)")
+
+
+def peak_from_args(args: argparse.Namespace, default_on: bool,
+                   min_score: float | None) -> float | None:
+    """The ``peak`` of :class:`~mcsmatch.recognition.Recogniser` from ``--peak``
+    (:func:`add_peak_argument`); ``default_on``: the default applies (no odometry)."""
+    from ..errors import MCSMatchError
+
+    value = args.peak if args.peak is not None else (DEFAULT_PEAK if default_on else "off")
+    if str(value).lower() in ("off", "none"):
+        return None
+    try:
+        peak = float(value)
+    except ValueError:
+        raise MCSMatchError(f"--peak must be a score drop or 'off', got {value!r}") from None
+    if not math.isfinite(peak):
+        raise MCSMatchError(f"--peak must be finite, got {value}")
+    if min_score is None:
+        if args.peak is None:
+            return None  # the default needs the score threshold; without one there is none
+        raise MCSMatchError("--peak needs a score threshold (--min-score)")
+    return peak
 
 
 def add_turned_argument(p) -> None:
@@ -425,6 +470,7 @@ def run(args: argparse.Namespace) -> int:
     learn = _learn(args, distinct)
     confirm = _confirm(args)
     refine, rescue = refine_from_args(args, _odometry_free(args))
+    peak = peak_from_args(args, _odometry_free(args), min_score)
     if refine and min_score is None:
         raise MCSMatchError("--refine on needs a score threshold (--min-score)")
     if args.window < 0:
@@ -450,7 +496,7 @@ def run(args: argparse.Namespace) -> int:
                                    features=features, log=args.log, min_score=min_score,
                                    shortlist=args.shortlist, distinct=distinct,
                                    learn=learn, confirm=confirm, refine=refine,
-                                   rescue=rescue)
+                                   rescue=rescue, peak=peak)
     from ..evaluation.bound import recall_bound
 
     bound, bound_pairs = recall_bound(scans, tmap)
@@ -473,6 +519,7 @@ def run(args: argparse.Namespace) -> int:
         s["confirm"] = confirm
         s["refine"] = refine
         s["rescue"] = rescue
+        s["peak"] = peak
         s["views_learned"] = len(e.config.get("learned_views") or [])
         s["recall_bound_at_1m"] = None if math.isnan(bound) else bound
         s["bound_pairs_at_1m"] = bound_pairs

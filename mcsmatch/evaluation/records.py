@@ -150,7 +150,10 @@ def record_from_match(matcher: str, scan_index: int, place: Any, pm: Any, n_scan
     gate_ok = gate.passes(pm, acceptance)
     al = getattr(pm, "alignment", None)
     reason = str(res.reason)
-    if res.accepted and not pm.accepted and not getattr(pm, "distinct", True):
+    if res.accepted and not pm.accepted and not getattr(pm, "peaked", True):
+        reason = (f"not a peak of the score: moved 1 m it scores only "
+                  f"{getattr(pm, 'peak', _NAN):.3f} less")
+    elif res.accepted and not pm.accepted and not getattr(pm, "distinct", True):
         reason = ("not distinctive: another place implies a pose elsewhere and scores nearly "
                   "as well, or no other place corroborates the pose")
     elif res.accepted and not pm.accepted and gate.name not in ("mutual",) and al is not None:

@@ -227,7 +227,7 @@ def _match_chunk(task: dict[str, Any]) -> dict[str, list[MatchRecord]]:
                                     min_score=task["min_score"], score=task["score"],
                                     distinct=task.get("distinct"), learn=stores.get(name),
                                     teach=False, refine=task.get("refine", False),
-                                    rescue=task.get("rescue"))
+                                    rescue=task.get("rescue"), peak=task.get("peak"))
                    for name, matcher in task["matchers"].items()}
     lengths = task.get("lengths") or [None] * len(task["indices"])
     for i, f, scan, true, length in zip(task["indices"], task["features"], task["scans"],
@@ -266,6 +266,7 @@ def evaluate_run(
     confirm: float | None = None,
     refine: bool | str = False,
     rescue: float | None = None,
+    peak: float | None = None,
 ) -> dict[str, Evaluation]:
     """Match every scan of a run against the places of a map and judge it by the ground truth.
 
@@ -342,6 +343,11 @@ def evaluate_run(
         Matches the matcher's chance test refused are taken when they score at least this
         (:class:`~mcsmatch.recognition.Recogniser` ``rescue``,
         :data:`~mcsmatch.recognition.recogniser.RESCUE_SCORE`); ``None``: not.
+    peak : float, optional
+        A recognised pose must score at least this much more than the pose moved 1 m along
+        either axis of the scan (:class:`~mcsmatch.recognition.Recogniser` ``peak``,
+        :data:`~mcsmatch.recognition.acceptance.PEAK_DROP`; needs ``min_score``); ``None``:
+        no peak test.
 
     Returns
     -------
@@ -415,7 +421,7 @@ def evaluate_run(
                 "score": need_score,
                 "distinct": distinct,
                 "refine": refine if isinstance(refine, str) else bool(refine),
-                "rescue": rescue, "true_gate": tuple(true_gate)}
+                "rescue": rescue, "peak": peak, "true_gate": tuple(true_gate)}
 
     done = [0]
     if learn is None:
@@ -439,7 +445,7 @@ def evaluate_run(
               "learn": None if learn is None else dataclasses.asdict(learn),
               "confirm": confirm,
               "refine": refine if isinstance(refine, str) else bool(refine),
-              "rescue": rescue, "see_radii": list(see_radii),
+              "rescue": rescue, "peak": peak, "see_radii": list(see_radii),
               "see_angle": see_angle, "true_gate": list(true_gate), "exclude_own": exclude_own,
               "chunk_size": chunk_size, "places": list(tmap.ids),
               "place_scans": list(tmap.scan_indices), "log": log}

@@ -28,6 +28,14 @@ keeps the best-scoring candidate of a query; Bailey et al. are about *distinctiv
   score kept); that pose implies a pose elsewhere, so it is a rival like any other and the best
   must beat it by ``min_margin`` too.
 
+* **the peak** (:func:`peak_drop`): a scan that sees a corridor's two walls and little else
+  fixes its pose across the corridor but not along it; the sensor-model score of a pose 1 m
+  further along is then nearly that of the matched one, and the matcher's pose, wherever the
+  features put it, is as likely 1-2 m off as right (Intel's and ACES's "shifted" false
+  recognitions, docs/results.md "The peak"). A recognised pose must be a peak of the score:
+  moved :data:`PEAK_SHIFT` along either axis of the scan it must score at least
+  :data:`PEAK_DROP` less (:class:`~mcsmatch.recognition.Recogniser` ``peak``).
+
 The rule is per query, so it works live (one scan at a time) and in parallel runs alike; its
 numbers (``DEFAULT_MIN_MARGIN`` etc.) are in the sensor model's units, nats per beam in view
 (:mod:`mcsmatch.scoring`), so that one value means the same on every log. How each default was
@@ -58,6 +66,9 @@ __all__ = [
     "TURN_SHIFTS",
     "TURNED_SUPPORT_MARGIN",
     "turned_score",
+    "PEAK_SHIFT",
+    "PEAK_DROP",
+    "peak_drop",
 ]
 
 #: Margin (nats per beam in view) by which the best candidate of a query must beat the best
@@ -99,6 +110,19 @@ TURN_SHIFTS = tuple(float(x) for x in range(-8, 9))
 #: (all answers at 0.5: 174 / 3; none: 235 / 19), CSAIL 111 / 7 (99 / 5; 133 / 10), Intel 789
 #: / 4 (672 / 2; 868 / 7); 0.1 and 0.2 cost true ones on all three and removed no false one.
 TURNED_SUPPORT_MARGIN = 0.0
+#: How far (m) a recognised pose is moved along each axis of the scan to test that it is a peak
+#: of the score (:func:`peak_drop`): 1 m, two and a half times the 0.4 m a true recognition may
+#: be off (§6's gate), so that a pose fixed to within that gate must score visibly worse there.
+PEAK_SHIFT = 1.0
+#: Least score drop (nats per beam in view) at :data:`PEAK_SHIFT` of a recognised pose
+#: (``evaluate --peak``): 0.3. Replayed on the accepted recognitions of ``evaluate --gate none``
+#: (defaults of stop 20, each pose moved by 1 m forward, back, left and right and scored against
+#: its place; docs/results.md "The peak"), true / false kept: at 0.2 ACES 250 / 14, CSAIL
+#: 156 / 10, Intel 889 / 6; **at 0.3 ACES 248 / 11, CSAIL 151 / 9, Intel 881 / 6**; at 0.4 241 /
+#: 11, 149 / 9, 853 / 6 (of 253 / 19, 158 / 10, 903 / 8): 0.3 is where ACES stops losing false
+#: ones while the true ones lost grow beyond it on all three; seattle (held out) 173 / 5 ->
+#: 172 / 4. It is a third of the drop of a perfect match's score (1.386) to none (0).
+PEAK_DROP = 0.3
 
 
 @dataclass(frozen=True, slots=True)
@@ -348,3 +372,64 @@ def turned_score(rays: Sequence, ref_points: NDArray[np.float64], query: object,
             continue
         best = max(best, float(score_views(rays, img, T1, sensor).score))
     return best
+
+
+def peak_drop(rays: Sequence, query: object, T_place_query: object, *,
+              shift: float = PEAK_SHIFT, sensor: object = None) -> float:
+    """How much a pose's score falls when it is moved ``shift`` along the scan's axes.
+
+    Parameters
+    ----------
+    rays : sequence of (RangeImage, Pose2D)
+        The place's views in its frame (:func:`mcsmatch.scoring.score_views`).
+    query : RangeImage or Scan
+        The query (a Scan is prepared once).
+    T_place_query : Pose2D
+        The matched pose of the query in the place frame.
+    shift : float
+        Metres moved along the query's own x (its heading) and y axes, both ways:
+        :data:`PEAK_SHIFT`.
+    sensor : SensorModelParams, optional
+
+    Returns
+    -------
+    float
+        ``score(T) - max(score(T @ (+-shift, 0, 0)), score(T @ (0, +-shift, 0)))`` (nats per
+        beam in view); small or negative where the scan does not fix the pose along some
+        direction (a corridor seen along its length), large at a well-fixed pose.
+
+    Notes
+    -----
+    Five sensor-model scores: about 0.3 ms at 361 beams against six views.
+
+    Examples
+    --------
+    A corridor 4 m wide along x seen from its middle, walls only: moving 1 m along it changes
+    almost nothing (below :data:`PEAK_DROP`); with an end wall 4 m ahead the pose is fixed.
+
+    >>> import math
+    >>> from mcsmatch.geometry import Pose2D
+    >>> from mcsmatch.scan import Scan
+    >>> from mcsmatch.scoring import RangeImage
+    >>> ang = np.linspace(-math.pi / 2, math.pi / 2, 181)
+    >>> def corridor(end):  # from (0, 0) heading +x; walls y = +-2, an end wall at x = end
+    ...     with np.errstate(divide="ignore"):
+    ...         ry = np.abs(2 / np.sin(ang))
+    ...         rx = np.where(np.cos(ang) > 1e-9, end / np.maximum(np.cos(ang), 1e-9), np.inf)
+    ...     return Scan(ranges=np.minimum(np.minimum(ry, rx), 30.0), angles=ang)
+    >>> for end in (100.0, 4.0):
+    ...     s = corridor(end)
+    ...     print(round(peak_drop([(RangeImage(s), Pose2D())], s, Pose2D()), 2))
+    0.05
+    0.73
+    """
+    from ..geometry import Pose2D
+    from ..scoring import as_range_image, score_views
+
+    img = as_range_image(query)
+    s0 = float(score_views(rays, img, T_place_query, sensor).score)
+    best = -math.inf
+    for dx, dy in ((shift, 0.0), (-shift, 0.0), (0.0, shift), (0.0, -shift)):
+        T = T_place_query @ Pose2D(dx, dy, 0.0)
+        best = max(best, float(score_views(rays, img, T, sensor).score))
+    return s0 - best

@@ -147,6 +147,13 @@ class Recogniser:
         when its score is at least this (nats per beam in view), and then judged like any
         other (``min_score``, the gate, the distinctiveness rule); its ``reason`` says so.
         ``None`` (default): the chance test stands. See :data:`RESCUE_SCORE`.
+    peak : float, optional
+        A match that passes ``min_score`` must also be a peak of the score: moved 1 m along
+        either axis of the scan it must score at least this much less
+        (:func:`~mcsmatch.recognition.acceptance.peak_drop`,
+        :data:`~mcsmatch.recognition.acceptance.PEAK_DROP`); otherwise it is not accepted (it
+        still competes as a rival in the distinctiveness rule) and its ``peaked`` is False.
+        Needs ``min_score``. ``None`` (default): no peak test.
 
     Examples
     --------
@@ -178,7 +185,7 @@ class Recogniser:
                  min_score: float | None = None, score: bool = True,
                  sensor: Any = None, distinct: DistinctParams | None = None,
                  learn: Any = None, teach: bool = True, refine: bool | str = False,
-                 rescue: float | None = None) -> None:
+                 rescue: float | None = None, peak: float | None = None) -> None:
         if not isinstance(tmap, TopologicalMap):
             raise TypeError(f"tmap must be a TopologicalMap, got {type(tmap).__name__}")
         if len(tmap) == 0:
@@ -219,6 +226,11 @@ class Recogniser:
                                        and math.isfinite(rescue)):
             raise ValueError(f"rescue must be a finite score or None, got {rescue!r}")
         self.rescue = None if rescue is None else float(rescue)
+        if peak is not None and not (isinstance(peak, (int, float)) and math.isfinite(peak)):
+            raise ValueError(f"peak must be a finite score drop or None, got {peak!r}")
+        if peak is not None and self.min_score is None:
+            raise ValueError("the peak test (peak=...) needs a score threshold (min_score=...)")
+        self.peak = None if peak is None else float(peak)
         self.score = self.score or self.rescue is not None
         self.refine_all = mode == "all"
         from .learning import LearnParams, ViewStore
@@ -316,8 +328,15 @@ class Recogniser:
             accepted = bool(res.accepted)
             if accepted and self.min_score is not None:
                 accepted = alignment is not None and alignment.score >= self.min_score
+            drop, peaked = math.nan, True
+            if accepted and self.peak is not None:
+                from .acceptance import peak_drop
+
+                drop = peak_drop(self._rays_of(place), q_image, res.T_ref_query,
+                                 sensor=self.sensor)
+                peaked = accepted = drop >= self.peak
             out.append(PlaceMatch(place.id, res, pred, candidate, accepted,
-                                  alignment=alignment))
+                                  alignment=alignment, peak=drop, peaked=peaked))
         out = gate.decide(out, self.tmap, self.matcher.acceptance)
         if self.distinct is not None:
             out = self._distinct(out, scan, used)

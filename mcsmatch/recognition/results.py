@@ -41,6 +41,12 @@ class PlaceMatch:
         beam in view), on the matches that are the best answer (NaN otherwise).
     learned : bool
         The recognition taught its place a view (:mod:`mcsmatch.recognition.learning`).
+    peak : float
+        With the peak test (``Recogniser(peak=...)``), how much the pose's score falls when it
+        is moved 1 m along the scan's axes (:func:`~mcsmatch.recognition.acceptance.
+        peak_drop`, nats per beam in view); NaN when not tested.
+    peaked : bool
+        False when the match passed the score threshold but the peak test rejected it.
     """
 
     place_id: str
@@ -53,6 +59,8 @@ class PlaceMatch:
     distinct: bool = True
     margin: float = float("nan")
     learned: bool = False
+    peak: float = float("nan")
+    peaked: bool = True
 
     def __bool__(self) -> bool:
         return self.accepted
