@@ -48,8 +48,8 @@ import sys
 import time
 from pathlib import Path
 
-from ..recognition.gates import GATES
 from ..recognition.acceptance import PEAK_DROP
+from ..recognition.gates import GATES
 from ..recognition.recogniser import RESCUE_SCORE
 from ._common import add_max_scans_argument, add_source_arguments
 
