@@ -41,7 +41,7 @@ def collect(log: str, matcher: str, every: int, n_candidates: int,
     --history``: ``fit`` is then the fit of all those readings and ``scan_fit`` that of the
     query's own readings at the same pose.
     """
-    from mcsmatch.cli._common import load_scans
+    from mcsmatch.cli.localise import load_scans
     from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser, query_paths
     from mcsmatch.pose import pose_error
     from mcsmatch.scoring import RangeImage
@@ -50,10 +50,6 @@ def collect(log: str, matcher: str, every: int, n_candidates: int,
     gmap = GlobalMap.from_scans(scans, every=every)
     loc = Localiser(gmap, matcher, LocaliseParams(n_candidates=n_candidates, history=history,
                                                   history_scans=history_scans))
-    if matcher == "single":
-        from mcsmatch.matching.single import _count_verified, _index
-
-        ri = _index(gmap.world, loc.matcher.params)
     out = []
     queries = query_paths(scans, gmap, history, max_scans=history_scans)
     for j, (q, path) in enumerate(queries):
@@ -66,8 +62,7 @@ def collect(log: str, matcher: str, every: int, n_candidates: int,
         scan_fits = gmap.fits(poses, feats.oriented.scan_points)
         counts = [c.n_matched for c in cands]
         if matcher == "single" and cands:
-            counts = _count_verified(ri, feats, np.array([T.as_xytheta() for T in poses]),
-                                     loc.matcher.acceptance).tolist()
+            counts = loc.verified(feats, poses).tolist()
         rec = []
         for c, n, scan_fit in zip(cands, counts, scan_fits.tolist(), strict=True):
             score, _ = loc.score_pose(c.T_world_query, img)
@@ -89,9 +84,10 @@ def decide(cands: list[dict], by: str, fit: float, score: float, margin: float):
         return None
     if best.get("scan_fit", best["fit"]) < fit or best["score"] < score:
         return None
-    from mcsmatch.localisation import _far  # the localiser's own "different answer" test
+    # the localiser's own "different answer" test
+    from mcsmatch.localisation import different_answers
 
-    rival = next((c for c in order[1:] if _far(c["pose"], best["pose"])), None)
+    rival = next((c for c in order[1:] if different_answers(c["pose"], best["pose"])), None)
     if rival is not None and best[by] - rival[by] < margin:
         return None
     return best
@@ -119,20 +115,25 @@ def bound(records: list[dict], tol=(0.5, 0.2)) -> float:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("logs", nargs="+")
-    ap.add_argument("--matcher", default="single")
-    ap.add_argument("--map-every", type=int, default=10)
+    ap.add_argument("logs", nargs="+", help="CARMEN logs with corrected poses (*-corrected.log.gz)")
+    ap.add_argument("--matcher", default="single", help="single, mcs or triad (default single)")
+    ap.add_argument("--map-every", type=int, default=10,
+                    help="map places: every K-th scan (default 10, as mcsmatch localise)")
     ap.add_argument("--candidates", type=int, default=8,
                     help="LocaliseParams.n_candidates (single; default 8)")
     ap.add_argument("--history", type=float, default=0.0,
                     help="metres of the recent path that join each query (default 0)")
     ap.add_argument("--history-scans", type=int, default=10,
                     help="at most this many earlier scans join (default 10)")
-    ap.add_argument("--out", default="results/localise_acceptance")
-    ap.add_argument("--from-json", action="store_true", help="re-read the records in --out")
-    ap.add_argument("--max-false", type=float, default=0.01)
+    ap.add_argument("--out", default="results/localise_acceptance",
+                    help="folder of the per-query records (default results/localise_acceptance)")
+    ap.add_argument("--from-json", action="store_true",
+                    help="re-read the records in --out (default off: compute them)")
+    ap.add_argument("--max-false", type=float, default=0.01,
+                    help="false rate a rule may reach on every log (default 0.01, the issue's)")
     ap.add_argument("--rule", nargs=4, metavar=("BY", "FIT", "SCORE", "MARGIN"),
-                    help="print only this rule's figures")
+                    help="print only this rule's figures (BY: fit or score; default: search "
+                    "them all)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mcsmatch.cli._common import load_scans
+from mcsmatch.cli.localise import load_scans
 from mcsmatch.geometry import Pose2D
 from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser
 from mcsmatch.scoring import RangeImage
@@ -123,15 +123,20 @@ def _fmt(v) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("log")
+    ap.add_argument("log", help="the CARMEN log with corrected poses that was localised")
     ap.add_argument("records", help="localise.json written by mcsmatch localise --out")
-    ap.add_argument("--matcher", default="single")
-    ap.add_argument("--map-every", type=int, default=10)
+    ap.add_argument("--matcher", default="single",
+                    help="whose records in RECORDS: single, mcs or triad (default single)")
+    ap.add_argument("--map-every", type=int, default=10,
+                    help="map places: every K-th scan (default 10, as mcsmatch localise)")
     ap.add_argument("--margin", type=float, default=LocaliseParams().path_score_margin,
                     help="nats per beam (default: LocaliseParams().path_score_margin)")
-    ap.add_argument("--which", choices=("wrong", "rejected", "all"), default="all")
-    ap.add_argument("--figure", default=None, metavar="PNG")
-    ap.add_argument("--json", default=None, metavar="PATH", help="write the comparisons here")
+    ap.add_argument("--which", choices=("wrong", "rejected", "all"), default="all",
+                    help="the queries --figure draws (default all: wrong and rejected)")
+    ap.add_argument("--figure", default=None, metavar="PNG",
+                    help="draw the queries into PNG (default: no figure)")
+    ap.add_argument("--json", default=None, metavar="PATH",
+                    help="write the comparisons here (default: not written)")
     a = ap.parse_args(argv)
     recs = json.loads(Path(a.records).read_text())["records"][a.matcher]
     rows = compare(a.log, recs, a.map_every)

@@ -34,7 +34,7 @@ VARIANTS = {"none": None, "icp": 0.0, "turn": 0.3}
 
 def collect(log: str, every: int, history: float, history_scans: int) -> list[dict]:
     """One record per query: its candidates, each settled by every variant."""
-    from mcsmatch.cli._common import load_scans
+    from mcsmatch.cli.localise import load_scans
     from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser, query_paths
     from mcsmatch.pose import pose_error
     from mcsmatch.scoring import RangeImage
@@ -84,7 +84,7 @@ def decide(cands: list[dict], variant: str, min_fit: float, min_score: float,
     answer's score beats the rival's by ``margin``, or >= ``scored_ratio`` * best with a settled
     score at least the answer's."""
     from mcsmatch.geometry import Pose2D
-    from mcsmatch.localisation import _far
+    from mcsmatch.localisation import different_answers
 
     if not cands:
         return None
@@ -94,8 +94,8 @@ def decide(cands: list[dict], variant: str, min_fit: float, min_score: float,
         return None
     P, T = Pose2D.from_xytheta(best["none"]["pose"]), Pose2D.from_xytheta(v["pose"])
     rival = next((c for c in cands[1:]
-                  if _far(Pose2D.from_xytheta(c["none"]["pose"]), P)
-                  and _far(Pose2D.from_xytheta(c["none"]["pose"]), T)), None)
+                  if different_answers(Pose2D.from_xytheta(c["none"]["pose"]), P)
+                  and different_answers(Pose2D.from_xytheta(c["none"]["pose"]), T)), None)
     if rival is None:
         return v
     rival_score = rival[variant]["score"] if variant != "none" else math.nan
@@ -133,7 +133,7 @@ def figure(log: str, index: int, path_png: str, every: int = 10, history: float 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from mcsmatch.cli._common import load_scans
+    from mcsmatch.cli.localise import load_scans
     from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser, recent_path
     from mcsmatch.pose import pose_error
 
@@ -177,18 +177,24 @@ def figure(log: str, index: int, path_png: str, every: int = 10, history: float 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("logs", nargs="+")
-    ap.add_argument("--map-every", type=int, default=10)
-    ap.add_argument("--history", type=float, default=16.0)
-    ap.add_argument("--history-scans", type=int, default=20)
-    ap.add_argument("--out", default="results/localise_drift")
-    ap.add_argument("--from-json", action="store_true", help="re-read the records in --out")
+    ap.add_argument("logs", nargs="+", help="CARMEN logs with corrected poses (*-corrected.log.gz)")
+    ap.add_argument("--map-every", type=int, default=10,
+                    help="map places: every K-th scan (default 10, as mcsmatch localise)")
+    ap.add_argument("--history", type=float, default=16.0,
+                    help="metres of recent path joining each query (default 16, LocaliseParams)")
+    ap.add_argument("--history-scans", type=int, default=20,
+                    help="at most this many earlier scans join (default 20, LocaliseParams)")
+    ap.add_argument("--out", default="results/localise_drift",
+                    help="folder of the per-query records (default results/localise_drift)")
+    ap.add_argument("--from-json", action="store_true",
+                    help="re-read the records in --out (default off: compute them)")
     ap.add_argument("--rule", nargs=5, type=float, default=(0.3, 0.0, 0.9, 0.85, 0.5),
                     metavar=("MIN_FIT", "MIN_SCORE", "RATIO", "SCORED_RATIO", "MARGIN"),
                     help="LocaliseParams path_min_fit, min_score, path_ambiguity_ratio, "
                     "path_scored_ratio, path_score_margin (default: the defaults)")
     ap.add_argument("--figure", nargs=2, metavar=("SCAN", "PNG"),
-                    help="draw query SCAN of the first log at the path's pose and settled")
+                    help="draw query SCAN of the first log at the path's pose and settled "
+                    "(default: no figure)")
     a = ap.parse_args(argv)
     if a.figure:
         figure(a.logs[0], int(a.figure[0]), a.figure[1], a.map_every, a.history,

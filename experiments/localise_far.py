@@ -34,7 +34,7 @@ import json
 import sys
 from pathlib import Path
 
-from mcsmatch.cli._common import load_scans
+from mcsmatch.cli.localise import load_scans
 from mcsmatch.localisation import (
     GlobalMap,
     LocaliseParams,
@@ -89,7 +89,7 @@ def collect(log: str, every: int, far: float, far_scans: int, keep: int, truth: 
             rec["truth"] = {"scan_fit": float(gmap.fits([T_t], pts)[0]),
                             "score": loc.score_pose(T_t, img)[0],
                             "chain": loc.chain_fits([T_t], longp)[0],
-                            "fit": float(gmap.fits([T_t], loc._path_points(
+                            "fit": float(gmap.fits([T_t], loc.path_points(
                                 pts, [(loc.features(h), T) for h, T in path]))[0])}
         if res.T_world_query is not None:
             d, a = pose_error(res.T_world_query, q.true_pose)
@@ -135,7 +135,7 @@ def figure(log: str, index: int, path_png: str, every: int = 10, shifted: bool =
     """One query's longer path fitted piecewise at the answer and at the runner-up contender
     (``python experiments/localise_far.py LOG --figure SCAN PNG``); with ``shifted``
     (``--shifted``), at the best contender and at the second search's best shifted pose
-    (:meth:`mcsmatch.localisation.Localiser._shifted_contenders`)."""
+    (:meth:`mcsmatch.localisation.Localiser.shifted_contenders`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -160,7 +160,7 @@ def figure(log: str, index: int, path_png: str, every: int = 10, shifted: bool =
     cont = [c for c in kept if c.fit >= p.path_scored_ratio * kept[0].fit]
     n0 = len(cont)
     if shifted:
-        more = loc._shifted_contenders(cont, far)
+        more = loc.shifted_contenders(cont, far)
         cont = cont + [c for c, _ in more]
     chains = loc.chain_fits([c.T_world_query for c in cont], far)
     order = sorted(range(len(cont)), key=lambda k: -chains[k][0])[:2]
@@ -199,23 +199,32 @@ def figure(log: str, index: int, path_png: str, every: int = 10, shifted: bool =
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("logs", nargs="+")
-    ap.add_argument("--map-every", type=int, default=10)
-    ap.add_argument("--far", type=float, default=48.0)
-    ap.add_argument("--far-scans", type=int, default=60)
-    ap.add_argument("--keep", type=int, default=4)
-    ap.add_argument("--out", default="results/localise_far")
+    ap.add_argument("logs", nargs="+", help="CARMEN logs with corrected poses (*-corrected.log.gz)")
+    ap.add_argument("--map-every", type=int, default=10,
+                    help="map places: every K-th scan (default 10, as mcsmatch localise)")
+    ap.add_argument("--far", type=float, default=48.0,
+                    help="metres of the longer path (default 48, LocaliseParams.far_history)")
+    ap.add_argument("--far-scans", type=int, default=60,
+                    help="at most this many scans on it (default 60, far_history_scans)")
+    ap.add_argument("--keep", type=int, default=4,
+                    help="distinct candidates recorded per query (default 4, far_candidates)")
+    ap.add_argument("--out", default="results/localise_far",
+                    help="folder of the per-query records (default results/localise_far)")
     ap.add_argument("--truth", action="store_true",
-                    help="also record the corrected pose's fits (diagnosis, not for rules)")
-    ap.add_argument("--from-json", action="store_true", help="re-read the records in --out")
+                    help="also record the corrected pose's fits (diagnosis, not for rules; default "
+                    "off)")
+    ap.add_argument("--from-json", action="store_true",
+                    help="re-read the records in --out (default off: compute them)")
     ap.add_argument("--rule", nargs=3, type=float, default=(0.85, 0.9, 0.3),
                     metavar=("CONTENDER", "RATIO", "MIN_FIT"),
-                    help="path_scored_ratio, path_ambiguity_ratio, path_min_fit")
+                    help="path_scored_ratio, path_ambiguity_ratio, path_min_fit (default 0.85 0.9 "
+                    "0.3: the defaults)")
     ap.add_argument("--figure", nargs=2, metavar=("SCAN", "PNG"),
-                    help="draw query SCAN of the first log on its longer path")
+                    help="draw query SCAN of the first log on its longer path (default: no "
+                    "figure)")
     ap.add_argument("--shifted", action="store_true",
                     help="with --figure: the best contender beside the second search's best "
-                    "shifted pose")
+                    "shifted pose (default off)")
     a = ap.parse_args(argv)
     if a.figure:
         figure(a.logs[0], int(a.figure[0]), a.figure[1], a.map_every, a.shifted)

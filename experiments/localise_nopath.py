@@ -49,9 +49,13 @@ def apply_rule(recs: list[dict], F: float, M: float, S: float, N: int
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("records", nargs="+", help="localise.json of --history 0 runs")
-    ap.add_argument("--check", nargs="*", default=[], help="held-out logs' localise.json")
-    ap.add_argument("--matcher", default="single")
-    ap.add_argument("--limits", nargs="*", type=float, default=[0.01, 0.02, 0.05])
+    ap.add_argument("--check", nargs="*", default=[],
+                    help="held-out logs' localise.json, checked with the chosen rule (default: "
+                    "none)")
+    ap.add_argument("--matcher", default="single",
+                    help="whose records: single, mcs or triad (default single)")
+    ap.add_argument("--limits", nargs="*", type=float, default=[0.01, 0.02, 0.05],
+                    help="false-rate limits to search rules at (default 0.01 0.02 0.05)")
     a = ap.parse_args(argv)
 
     def load(path: str) -> tuple[str, list[dict]]:

@@ -17,15 +17,18 @@ from pathlib import Path
 
 
 def main(argv=None) -> int:
-    from mcsmatch.cli._common import load_scans
+    from mcsmatch.cli.localise import load_scans
     from mcsmatch.localisation import LocaliseParams, evaluate_localisation
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("logs", nargs="+")
-    ap.add_argument("--map-every", type=int, default=10)
-    ap.add_argument("--matcher", default="single")
-    ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE")
-    ap.add_argument("--out", default=None, help="write each log's records here")
+    ap.add_argument("logs", nargs="+", help="CARMEN logs with corrected poses (*-corrected.log.gz)")
+    ap.add_argument("--map-every", type=int, default=10,
+                    help="map places: every K-th scan (default 10, as mcsmatch localise)")
+    ap.add_argument("--matcher", default="single", help="single, mcs or triad (default single)")
+    ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",
+                    help="LocaliseParams fields to change (default: none, the defaults)")
+    ap.add_argument("--out", default=None,
+                    help="write each log's records here (default: not written)")
     a = ap.parse_args(argv)
     kw = {}
     for item in a.set:

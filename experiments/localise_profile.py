@@ -38,7 +38,7 @@ TIMED = [
     ("localise (whole)", "Localiser", "localise"),
     ("features of the query", "Localiser", "features"),
     ("candidates (pooled + ICP)", "Localiser", "candidates"),
-    ("  the query's single hypotheses", "Localiser", "_raw_candidates"),
+    ("  the query's single hypotheses", "Localiser", "_compute_raw"),
     ("judged on the longer path: chain_fits", "Localiser", "chain_fits"),
     ("settle", "Localiser", "settle"),
     ("score_pose (sensor model)", "Localiser", "score_pose"),
@@ -106,15 +106,17 @@ def _timers(acc: dict[str, float]):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from mcsmatch.cli._common import load_scans
+    from mcsmatch.cli.localise import load_scans
     from mcsmatch.localisation import GlobalMap, LocaliseParams, Localiser, query_tasks
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("log")
+    ap.add_argument("log",
+                    help="intel, aces or csail (../shared/datasets/carmen/LOG-corrected.log.gz)")
     ap.add_argument("--step", type=int, default=3, help="every STEP-th query (default 3)")
     ap.add_argument("--cprofile", action="store_true",
-                    help="also profile each query (the finer parts, inflated)")
-    ap.add_argument("--json", default=None, help="write the per-query figures here")
+                    help="also profile each query (the finer parts, inflated; default off)")
+    ap.add_argument("--json", default=None,
+                    help="write the per-query figures here (default: not written)")
     args = ap.parse_args(argv)
     scans = load_scans(str(DATA / f"{args.log}-corrected.log.gz"))
     gmap = GlobalMap.from_scans(scans, every=10)
@@ -125,12 +127,12 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for q, history, f in tasks:
         for h, _ in history:
-            loc._raw_cached(loc.features(h))
-        loc._feature_cache.pop((id(q),), None)
+            loc.raw_candidates(loc.features(h))
+        loc.forget(q)
         c0 = time.process_time()
         loc.localise(q, history, f)
         cpu = 1000.0 * (time.process_time() - c0)
-        loc._feature_cache.pop((id(q),), None)
+        loc.forget(q)
         timed: dict[str, float] = {}
         restore = _timers(timed)
         try:
@@ -140,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
         row = {"scan": q.index, "cpu_ms": cpu, "far": len(f) > len(history),
                "accepted": bool(res), "timers": timed}
         if args.cprofile:
-            loc._feature_cache.pop((id(q),), None)
+            loc.forget(q)
             prof = cProfile.Profile(time.process_time)
             prof.enable()
             loc.localise(q, history, f)

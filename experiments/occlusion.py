@@ -54,7 +54,7 @@ def _queries(scans, every, step, fraction, seed, rerender=None):
 def run(args) -> dict:
     import numpy as np
 
-    from mcsmatch.cli._common import executor_for
+    from mcsmatch.cli.localise import executor_for
     from mcsmatch.io.carmen import read_carmen
     from mcsmatch.localisation import GlobalMap, LocaliseParams, evaluate_localisation
     from mcsmatch.simulator import corridor_world, render_scan, simulate_run
@@ -126,15 +126,17 @@ def plot(results: dict, path: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--out", default="results/occlusion")
+    ap.add_argument("--out", default="results/occlusion",
+                    help="folder of occlusion.json and the figure (default results/occlusion)")
     ap.add_argument("--every", type=int, default=10, help="map every K-th scan (default 10)")
     ap.add_argument("--query-step", type=int, default=3,
                     help="query the scans 1, 1+N, 1+2N, ... after each map scan (default 3; "
                     "N >= --every - 1 keeps one query per map interval)")
-    ap.add_argument("--people", type=int, default=10, help="people in the sim queries")
-    ap.add_argument("--data", default="real,sim", help="real, sim or both (default)")
-    ap.add_argument("--jobs", type=int, default=1)
-    ap.add_argument("--plot-only", action="store_true", help="re-plot OUT/occlusion.json")
+    ap.add_argument("--people", type=int, default=10, help="people in the sim queries (default 10)")
+    ap.add_argument("--data", default="real,sim", help="real, sim or both (default real,sim: both)")
+    ap.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    ap.add_argument("--plot-only", action="store_true",
+                    help="re-plot OUT/occlusion.json (default off)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

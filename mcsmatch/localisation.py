@@ -70,7 +70,7 @@ __all__ = ["MapPlace", "GlobalMap", "LocaliseParams", "CandidatePose", "Localisa
            "concatenate_features", "evaluate_localisation", "LOCALISE_MATCHERS",
            "plot_success_vs_distance", "plot_localisation_map", "mask_scan", "recent_path",
            "likelihood_fit", "query_paths", "query_tasks", "distinct_candidates", "path_pieces",
-           "icp_refine"]
+           "icp_refine", "different_answers"]
 
 #: The matchers the localiser knows how to drive.
 LOCALISE_MATCHERS = ("single", "mcs", "triad")
@@ -683,6 +683,22 @@ class LocaliseParams:
         0.885 (ICP of the scan only, turn 0) -> 0.937 (turn 0.3) of CSAIL's queries, 0.932 ->
         0.937 on ACES and 1.0 on Intel; the
         turns cover the drift's tail at 16 m. Costs about 2 ms CPU per query.
+    settle_keep : float
+        With a path and ``settle_turn >= 0``: the **path's pose stays the answer** when the
+        query scan's own readings fit it at least this fraction of their fit at the settled
+        pose (:meth:`Localiser.answer_pose`); only a clearly better fit of the scan moves it. 0:
+        the settled pose always (as before). 0.9, the localiser's own number for "fits as
+        well" (``path_ambiguity_ratio``: a rival within 10 % of the best fit is as good). Why:
+        where the scan sees little that the map saw (CSAIL 243: the scan fits 0.21 at the
+        path's pose, 0.22 settled), the settle's best turn is a coin toss, and it turned 243
+        0.24 rad away from a path's pose within 0.11 m / 0.196 rad of the corrected pose (the
+        16 m path's own fit dropping 0.40 -> 0.15 there). Measured on every accepted answer of
+        Intel, ACES and CSAIL (``mcsmatch localise`` records; the path's pose, the settled pose
+        and both scan fits recorded per answer): 0.8-0.95 lose no correct answer on ACES (235 of
+        385 answers at 0.9 keep the path's pose) and Intel (389 of 819); on CSAIL 0.9 and 0.95
+        lose none and 0.8-0.85 lose one (58); 0.8-0.9 make 42 and 243 correct (42: the path's
+        pose 0.193 rad from the corrected one, the settled 0.205; a "log?" case of
+        ``docs/localisation/cases.md``). Costs one map fit of the scan per answer.
     path_scored_ratio : float
         With a path and ``settle_turn >= 0``: a rival (a candidate more than 1 m or 0.2 rad
         from both the path's pose and the settled pose) fitting at least this fraction of the
@@ -744,7 +760,7 @@ class LocaliseParams:
         ``path_min_fit`` would be a runner-up, so the answer is only as good as the search that did
         not find one), a **second search**: every contender is also tried shifted along its own
         heading by every multiple of ``far_shift_step`` up to this
-        (:meth:`Localiser._shifted_contenders`), the best shift of each that fits the longer path
+        (:meth:`Localiser.shifted_contenders`), the best shift of each that fits the longer path
         better than the contender joins them, and the same rules judge again; an answer from a
         shifted pose is placed by the recent path's readings (the best of their fits at the pose
         and half a step either way along the heading, then ICP), then settled by the scan. 3 m.
@@ -791,6 +807,7 @@ class LocaliseParams:
     path_readings: int = 1500
     path_refined: int = 8
     settle_turn: float = 0.3
+    settle_keep: float = 0.9
     path_scored_ratio: float = 0.85
     path_score_margin: float = 0.5
     far_history: float = 48.0
@@ -830,6 +847,8 @@ class LocaliseParams:
             raise ValueError("LocaliseParams.settle_turn must be finite and at most pi rad")
         if not math.isfinite(self.min_score):
             raise ValueError("LocaliseParams.min_score must be finite")
+        if not (math.isfinite(self.settle_keep) and 0.0 <= self.settle_keep <= 1.0):
+            raise ValueError("LocaliseParams.settle_keep must be in [0, 1]")
 
 
 @dataclass(frozen=True, eq=False)
@@ -990,16 +1009,16 @@ class Localiser:
             fit, T_world, n, place, single = (best.fit, best.T_world_query, best.n_matched,
                                               best.place, best.one_correspondence)
             if settle:  # the path chose the place; the scan's own readings fix the pose
-                T_world, _ = self.settle(T_world, feats.oriented.scan_points,
-                                         turn=p.settle_turn)
+                T_world = self.answer_pose(T_world, feats.oriented.scan_points)
             # a different pose that fits almost as well makes the answer ambiguous (one near
             # the path's pose or the settled pose is the same answer)
-            rival = next((c for c in cands[1:] if _far(c.T_world_query, best.T_world_query)
-                          and _far(c.T_world_query, T_world)), None)
+            rival = next((c for c in cands[1:]
+                          if different_answers(c.T_world_query, best.T_world_query)
+                          and different_answers(c.T_world_query, T_world)), None)
             if rival is not None:
                 rival_fit = rival.fit
             if name == "single":
-                n = self._verified(feats, T_world)
+                n = int(self.verified(feats, [T_world])[0])
             q_img = RangeImage(query)
             score, views = self.score_pose(T_world, q_img)
             if place < 0:
@@ -1048,7 +1067,7 @@ class Localiser:
         (cached, and computed first when missing, outside the timed localisation), then the
         query is localised (:func:`query_tasks` gives the arguments)."""
         for h, _ in history:
-            self._raw_cached(self.features(h))
+            self.raw_candidates(self.features(h))
         return self.localise(query, history, far)
 
     def _judge_far(self, query: Scan, feats: FeatureSet, cands: list[CandidatePose],
@@ -1073,7 +1092,7 @@ class Localiser:
         When that answer is rejected (its fit below ``path_min_fit``, or ambiguous), or its fit is
         so low that a pose merely reaching ``path_min_fit`` would make it ambiguous (below
         ``path_min_fit / path_ambiguity_ratio``, 0.33: the first search is not conclusive there), a
-        **second search** (:attr:`LocaliseParams.far_shift`, :meth:`_shifted_contenders`) adds each
+        **second search** (:attr:`LocaliseParams.far_shift`, :meth:`shifted_contenders`) adds each
         contender's best shift along its own heading and judges again by the same rules; an answer
         taken from a shifted pose is refined by ICP with the readings of the recent path
         (``history``, as :meth:`candidates` fits them) and then settled by the scan; ``single`` only
@@ -1091,26 +1110,27 @@ class Localiser:
         shift = 0.0
         if ((not ok or far_fit < p.path_min_fit / p.path_ambiguity_ratio) and p.far_shift > 0
                 and self.matcher_name == "single"):
-            more = self._shifted_contenders(cont, far)
+            more = self.shifted_contenders(cont, far)
             if more:
                 chains += self.chain_fits([c.T_world_query for c, _ in more], far)
                 verdict = self._far_verdict(cont + [c for c, _ in more], chains, points)
                 if verdict[0] not in cont:  # the answer is a shifted pose: the path places it
                     win, T_world, far_fit, far_rival, ok = verdict
                     shift = next(d for c, d in more if c is win)
-                    path_pts = self._path_points(points, history)
+                    path_pts = self.path_points(points, history)
                     half = 0.5 * p.far_shift_step  # between the steps, the path's fit picks
                     near = [T_world @ Pose2D(d, 0.0, 0.0) for d in (-half, 0.0, half)]
                     f_n = np.nan_to_num(self.gmap.fits(near, path_pts), nan=-1.0)
                     T_p, f_p = self.gmap.refine(near[int(np.argmax(f_n))], path_pts)
                     if not math.isnan(f_p):
-                        T_world, _ = self.settle(T_p, points, turn=p.settle_turn)
-        rival = next((c for c in cands if c is not win and _far(c.T_world_query, win.T_world_query)
-                      and _far(c.T_world_query, T_world)), None)
+                        T_world = self.answer_pose(T_p, points)
+        rival = next((c for c in cands if c is not win
+                      and different_answers(c.T_world_query, win.T_world_query)
+                      and different_answers(c.T_world_query, T_world)), None)
         rival_fit = rival.fit if rival is not None else float("nan")
         n, place, single = win.n_matched, win.place, win.one_correspondence
         if name == "single":
-            n = self._verified(feats, T_world)
+            n = int(self.verified(feats, [T_world])[0])
         score, views = self.score_pose(T_world, RangeImage(query))
         if place < 0:
             place = views[0]
@@ -1135,27 +1155,28 @@ class Localiser:
                      points: NDArray[np.float64]
                      ) -> tuple[CandidatePose, Pose2D, float, float, bool]:
         """The rules of :meth:`_judge_far` applied to contenders and their piecewise fits
-        (:meth:`chain_fits`): ``(winner, its pose settled by the scan, its piecewise fit, the
+        (:meth:`chain_fits`): ``(winner, its answer pose (:meth:`answer_pose`), its piecewise fit, the
         runner-up's, accepted)``."""
         p = self.params
         order = sorted(range(len(cont)), key=lambda i: -np.nan_to_num(chains[i][0], nan=-1.0))
         win = cont[order[0]]
         far_fit = chains[order[0]][0]
         T_world, _ = self.settle(win.T_world_query, points, turn=p.settle_turn)
+        T_answer = self.answer_pose(win.T_world_query, points, settled=T_world)
         # the runner-up: the best other contender whose own settled pose is another answer (two
         # path poses the scan settles onto the same pose are one answer)
         far_rival = float("nan")
         for i in order[1:]:
             f_i = chains[i][0]
-            if f_i >= p.path_ambiguity_ratio * far_fit and not _far(
+            if f_i >= p.path_ambiguity_ratio * far_fit and not different_answers(
                     self.settle(cont[i].T_world_query, points, turn=p.settle_turn)[0], T_world):
                 continue
             far_rival = f_i
             break
         ok = far_fit >= p.path_min_fit and not far_rival >= p.path_ambiguity_ratio * far_fit
-        return win, T_world, far_fit, far_rival, bool(ok)
+        return win, T_answer, far_fit, far_rival, bool(ok)
 
-    def _shifted_contenders(self, cont: Sequence[CandidatePose],
+    def shifted_contenders(self, cont: Sequence[CandidatePose],
                             far: Sequence[tuple[Scan, Pose2D]]
                             ) -> list[tuple[CandidatePose, float]]:
         """The second search of :meth:`_judge_far`: per contender, its pose shifted along its
@@ -1189,15 +1210,17 @@ class Localiser:
                                           c.place, c.one_correspondence), steps[b]))
         return out
 
-    def _verified(self, feats: FeatureSet, T_world: Pose2D) -> int:
-        """``single``: the query's features verified at ``T_world`` (its result's support)."""
+    def verified(self, feats: FeatureSet, poses: Sequence[Pose2D]) -> NDArray[np.int64]:
+        """``single``: the query's features verified at each pose (its result's support), one
+        raster pass for all the poses. O(len(poses) * features)."""
         from .matching.single import _count_verified, _index
 
         ri = _index(self.gmap.world, self.matcher.params)
-        return int(_count_verified(ri, feats, np.array([T_world.as_xytheta()]),
-                                   self.matcher.acceptance)[0])
+        xyt = np.array([T.as_xytheta() for T in poses], dtype=np.float64).reshape(-1, 3)
+        return np.asarray(_count_verified(ri, feats, xyt, self.matcher.acceptance),
+                          dtype=np.int64)
 
-    def _path_points(self, points: NDArray[np.float64],
+    def path_points(self, points: NDArray[np.float64],
                      history: Sequence[tuple[FeatureSet, Pose2D]]) -> NDArray[np.float64]:
         """The readings a path's fit uses (:meth:`candidates`): the query's ``points`` and the
         path's scans' readings in the query's frame, those thinned evenly to at most
@@ -1241,6 +1264,20 @@ class Localiser:
                 T0 = T_world @ Pose2D(0.0, 0.0, (int(np.nanargmax(f)) - k) * step)
         T, fit = self.gmap.refine(T0, points)
         return (T_world, fit) if math.isnan(fit) else (T, fit)
+
+    def answer_pose(self, T_path: Pose2D, points: NDArray[np.float64], *,
+                    settled: Pose2D | None = None) -> Pose2D:
+        """The answer's pose from the path's pose: :meth:`settle`'d by the query scan's own
+        readings, unless the scan fits the path's pose about as well
+        (:attr:`LocaliseParams.settle_keep` of its fit at the settled pose): then the path's
+        pose. ``settled``: the settled pose when already computed. O(n) beyond the settle."""
+        p = self.params
+        if settled is None:
+            settled, _ = self.settle(T_path, points, turn=p.settle_turn)
+        if p.settle_keep <= 0 or settled is T_path:
+            return settled
+        f_path, f_settled = self.gmap.fits([T_path, settled], points)
+        return T_path if f_path >= p.settle_keep * f_settled else settled
 
     def chain_fits(self, poses: Sequence[Pose2D], path: Sequence[tuple[Scan, Pose2D]], *,
                    segment: float | None = None, readings: int | None = None,
@@ -1322,6 +1359,11 @@ class Localiser:
         return _cached(self._feature_cache, (scan,),
                        lambda s: extract_features(s, oriented=True))
 
+    def forget(self, scan: Scan) -> None:
+        """Drop the remembered features of ``scan`` (:meth:`features`), so that the next
+        :meth:`localise` of it extracts them again (a profiler timing a cold query)."""
+        self._feature_cache.pop((id(scan),), None)
+
     def candidates(self, feats: FeatureSet, *,
                    history: Sequence[tuple[FeatureSet, Pose2D]] = ()
                    ) -> tuple[list[CandidatePose], str]:
@@ -1355,14 +1397,14 @@ class Localiser:
             The candidates and, when there are none, why ("no candidate pose" or the
             matcher's reason).
         """
-        raw, reason = self._raw_cached(feats)
+        raw, reason = self.raw_candidates(feats)
         raw = list(raw)
         for h_feats, T_q_h in history:
             T_h_q = T_q_h.inv()
             raw += [(T @ T_h_q, n_c, k, one)
-                    for T, n_c, k, one in self._raw_cached(h_feats)[0]]
+                    for T, n_c, k, one in self.raw_candidates(h_feats)[0]]
         # the path's readings thinned to at most path_readings (the fit is a mean)
-        points = self._path_points(feats.oriented.scan_points, history)
+        points = self.path_points(feats.oriented.scan_points, history)
         if history and len(raw) > self.params.path_refined:
             quick = self.gmap.fits([T for T, *_ in raw], points[::4])
             order = np.argsort(-np.nan_to_num(quick, nan=0.0), kind="stable")
@@ -1374,16 +1416,19 @@ class Localiser:
         refined.sort(key=lambda c: -c.fit)
         return refined, reason
 
-    def _raw_cached(self, feats: FeatureSet) -> tuple[list[tuple[Pose2D, int, int, bool]], str]:
-        """:meth:`_raw_candidates`, computed once per feature set.
+    def raw_candidates(self, feats: FeatureSet
+                       ) -> tuple[list[tuple[Pose2D, int, int, bool]], str]:
+        """The matcher's unrefined candidate poses of one scan, ``(T_world_query, n_matched,
+        place, one_correspondence)`` each, and the reason when there are none; computed once
+        per feature set.
 
         A robot localising scan after scan has each scan's candidates from its own step; the
         cache (the last 64 feature sets, by identity) keeps them.
         """
-        return _cached(self._raw_cache, (feats,), self._raw_candidates)
+        return _cached(self._raw_cache, (feats,), self._compute_raw)
 
-    def _raw_candidates(self, feats: FeatureSet) -> tuple[list[tuple[Pose2D, int, int, bool]],
-                                                           str]:
+    def _compute_raw(self, feats: FeatureSet) -> tuple[list[tuple[Pose2D, int, int, bool]],
+                                                        str]:
         """Unrefined candidate poses ``(T_world_query, n_matched, place, one)`` and a reason."""
         raw: list[tuple[Pose2D, int, int, bool]] = []
         reason = "no candidate pose"
@@ -1546,7 +1591,7 @@ def distinct_candidates(cands: Sequence[CandidatePose], n: int | None = None
     for c in cands:
         if n is not None and len(kept) >= n:
             break
-        if all(_far(c.T_world_query, k.T_world_query) for k in kept):
+        if all(different_answers(c.T_world_query, k.T_world_query) for k in kept):
             kept.append(c)
     return kept
 
@@ -1592,8 +1637,15 @@ def mask_scan(scan: Scan, visible: float, rng: np.random.Generator | int | None 
                 index=scan.index)
 
 
-def _far(a: Pose2D, b: Pose2D) -> bool:
-    """Two poses are different answers: more than 1 m or 0.2 rad apart."""
+def different_answers(a: Pose2D, b: Pose2D) -> bool:
+    """Two poses are different answers: more than 1 m or 0.2 rad apart (the localiser's test
+    of a rival, a contender and a distinct candidate).
+
+    >>> different_answers(Pose2D(0, 0, 0), Pose2D(0.9, 0, 0.1))
+    False
+    >>> different_answers(Pose2D(0, 0, 0), Pose2D(0, 0, 0.3))
+    True
+    """
     from .pose import pose_error
 
     d, t = pose_error(a, b)

@@ -513,17 +513,19 @@ def test_contenders_settling_onto_one_pose_are_one_answer(csail_far):
     """CSAIL query 259: its two best contenders are path poses 0.25 rad apart that fit the
     48 m path alike (0.44), and the scan settles both onto the true pose: one answer,
     accepted, not ambiguous."""
-    from mcsmatch.localisation import _far
+    from mcsmatch.localisation import different_answers
 
     scans, gmap = csail_far
     q, path, far = _paths(scans, 259)
     loc = Localiser(gmap, "single")
     cands, _ = loc.candidates(loc.features(q), history=[(loc.features(h), T) for h, T in path])
-    a, b = cands[0], next(c for c in cands if _far(c.T_world_query, cands[0].T_world_query))
+    a = cands[0]
+    b = next(c for c in cands if different_answers(c.T_world_query, a.T_world_query))
     fa, fb = (f for f, _ in loc.chain_fits([a.T_world_query, b.T_world_query], far))
     assert min(fa, fb) >= 0.9 * max(fa, fb)  # the rivals' rule alone would call it ambiguous
     pts = loc.features(q).oriented.scan_points
-    assert not _far(loc.settle(a.T_world_query, pts)[0], loc.settle(b.T_world_query, pts)[0])
+    assert not different_answers(loc.settle(a.T_world_query, pts)[0],
+                                 loc.settle(b.T_world_query, pts)[0])
     r = loc.localise(q, path, far)
     d, e = pose_error(r.T_world_query, q.true_pose)
     assert r.accepted and d < 0.5 and e < 0.2, r
@@ -567,7 +569,7 @@ def test_the_second_search_is_singles_only(aces_far):
     assert not r.accepted and r.shift == 0.0 and r.reason.startswith("fit over"), r
     loc = Localiser(gmap, "mcs")
     cands, _ = loc.candidates(loc.features(q), history=[(loc.features(h), T) for h, T in path])
-    more = loc._shifted_contenders(cands[:1], far)
+    more = loc.shifted_contenders(cands[:1], far)
     assert more and pose_error(more[0][0].T_world_query, q.true_pose)[0] > 20.0
 
 
@@ -592,3 +594,31 @@ def test_a_longer_path_without_readings_rejects_with_a_reason(sim_run, sim_map):
     ok = loc.localise(scans[105], path, far)
     d, a = pose_error(ok.T_world_query, scans[105].true_pose)
     assert ok.accepted and ok.far_fit > 0.8 and d < 0.1 and a < 0.05, ok
+
+
+@pytest.mark.slow
+def test_the_path_pose_stays_when_the_scan_cannot_tell(csail_far):
+    """CSAIL query 243: the scan sees a room the map's scans hardly saw; it fits the path's pose
+    (0.11 m / 0.196 rad from the corrected pose) 0.21 and its best turn 0.22, 0.24 rad further
+    round. With ``settle_keep=0`` (the rule off) the settled pose is the answer: accepted,
+    0.44 rad off (wrong); by default the path's pose stays (the scan fits it within 0.9 of the
+    settled pose): accepted within 0.5 m / 0.2 rad."""
+    scans, gmap = csail_far
+    q, path, far = _paths(scans, 243)
+    old = Localiser(gmap, "single", LocaliseParams(settle_keep=0.0)).localise(q, path, far)
+    d, a = pose_error(old.T_world_query, q.true_pose)
+    assert old.accepted and a > 0.4, old
+    loc = Localiser(gmap, "single")
+    r = loc.localise(q, path, far)
+    d, a = pose_error(r.T_world_query, q.true_pose)
+    assert r.accepted and d < 0.5 and a < 0.2, r
+    pts = loc.features(q).oriented.scan_points
+    f_answer, f_old = gmap.fits([r.T_world_query, old.T_world_query], pts)
+    assert 0.9 * f_old <= f_answer < f_old  # the scan fits the settled pose only a little better
+
+
+def test_settle_keep_is_checked():
+    """``settle_keep`` outside [0, 1] is refused with its name."""
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="settle_keep"):
+            LocaliseParams(settle_keep=bad)

@@ -21,7 +21,11 @@ import math
 import sys
 from pathlib import Path
 
-from ._common import add_max_scans_argument, add_source_arguments
+from ._common import add_max_scans_argument, add_source_arguments, executor_for, load_scans
+
+#: ``load_scans`` (a log, a folder or ``sim[:SEED]`` as ``mcsmatch localise`` reads it) and
+#: ``executor_for`` (the worker pool of ``--jobs``) are public here for the experiment scripts.
+__all__ = ["register", "run", "load_scans", "executor_for"]
 
 
 def register(sub) -> None:
@@ -57,7 +61,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from ..errors import MCSMatchError
     from ..localisation import LOCALISE_MATCHERS, GlobalMap, LocaliseParams, evaluate_localisation
-    from ._common import Progress, executor_for, load_scans_from_args
+    from ._common import Progress, load_scans_from_args
 
     names = list(LOCALISE_MATCHERS) if args.matcher == "all" else [
         s.strip() for s in args.matcher.split(",") if s.strip()]
