@@ -23,7 +23,6 @@ Records are written to ``DIR/<log>_<matcher>.json``.
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
 import math
@@ -114,21 +113,16 @@ def bound(records: list[dict], tol=(0.5, 0.2)) -> float:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("logs", nargs="+", help="CARMEN logs with corrected poses (*-corrected.log.gz)")
+    from mcsmatch.cli.localise import experiment_parser
+
+    ap = experiment_parser(__doc__.splitlines()[0], out="results/localise_acceptance")
     ap.add_argument("--matcher", default="single", help="single, mcs or triad (default single)")
-    ap.add_argument("--map-every", type=int, default=10,
-                    help="map places: every K-th scan (default 10, as mcsmatch localise)")
     ap.add_argument("--candidates", type=int, default=8,
                     help="LocaliseParams.n_candidates (single; default 8)")
     ap.add_argument("--history", type=float, default=0.0,
                     help="metres of the recent path that join each query (default 0)")
     ap.add_argument("--history-scans", type=int, default=10,
                     help="at most this many earlier scans join (default 10)")
-    ap.add_argument("--out", default="results/localise_acceptance",
-                    help="folder of the per-query records (default results/localise_acceptance)")
-    ap.add_argument("--from-json", action="store_true",
-                    help="re-read the records in --out (default off: compute them)")
     ap.add_argument("--max-false", type=float, default=0.01,
                     help="false rate a rule may reach on every log (default 0.01, the issue's)")
     ap.add_argument("--rule", nargs=4, metavar=("BY", "FIT", "SCORE", "MARGIN"),

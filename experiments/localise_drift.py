@@ -20,7 +20,6 @@ by up to +-``turn`` rad, then ICP).
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -176,18 +175,13 @@ def figure(log: str, index: int, path_png: str, every: int = 10, history: float 
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("logs", nargs="+", help="CARMEN logs with corrected poses (*-corrected.log.gz)")
-    ap.add_argument("--map-every", type=int, default=10,
-                    help="map places: every K-th scan (default 10, as mcsmatch localise)")
+    from mcsmatch.cli.localise import experiment_parser
+
+    ap = experiment_parser(__doc__.splitlines()[0], out="results/localise_drift")
     ap.add_argument("--history", type=float, default=16.0,
                     help="metres of recent path joining each query (default 16, LocaliseParams)")
     ap.add_argument("--history-scans", type=int, default=20,
                     help="at most this many earlier scans join (default 20, LocaliseParams)")
-    ap.add_argument("--out", default="results/localise_drift",
-                    help="folder of the per-query records (default results/localise_drift)")
-    ap.add_argument("--from-json", action="store_true",
-                    help="re-read the records in --out (default off: compute them)")
     ap.add_argument("--rule", nargs=5, type=float, default=(0.3, 0.0, 0.9, 0.85, 0.5),
                     metavar=("MIN_FIT", "MIN_SCORE", "RATIO", "SCORED_RATIO", "MARGIN"),
                     help="LocaliseParams path_min_fit, min_score, path_ambiguity_ratio, "

@@ -29,12 +29,11 @@ from every contender while fitting the longer path better than any of them
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
-from mcsmatch.cli.localise import load_scans
+from mcsmatch.cli.localise import experiment_parser, load_scans
 from mcsmatch.localisation import (
     GlobalMap,
     LocaliseParams,
@@ -198,23 +197,16 @@ def figure(log: str, index: int, path_png: str, every: int = 10, shifted: bool =
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("logs", nargs="+", help="CARMEN logs with corrected poses (*-corrected.log.gz)")
-    ap.add_argument("--map-every", type=int, default=10,
-                    help="map places: every K-th scan (default 10, as mcsmatch localise)")
+    ap = experiment_parser(__doc__.splitlines()[0], out="results/localise_far")
     ap.add_argument("--far", type=float, default=48.0,
                     help="metres of the longer path (default 48, LocaliseParams.far_history)")
     ap.add_argument("--far-scans", type=int, default=60,
                     help="at most this many scans on it (default 60, far_history_scans)")
     ap.add_argument("--keep", type=int, default=4,
                     help="distinct candidates recorded per query (default 4, far_candidates)")
-    ap.add_argument("--out", default="results/localise_far",
-                    help="folder of the per-query records (default results/localise_far)")
     ap.add_argument("--truth", action="store_true",
                     help="also record the corrected pose's fits (diagnosis, not for rules; default "
                     "off)")
-    ap.add_argument("--from-json", action="store_true",
-                    help="re-read the records in --out (default off: compute them)")
     ap.add_argument("--rule", nargs=3, type=float, default=(0.85, 0.9, 0.3),
                     metavar=("CONTENDER", "RATIO", "MIN_FIT"),
                     help="path_scored_ratio, path_ambiguity_ratio, path_min_fit (default 0.85 0.9 "

@@ -10,20 +10,16 @@ the parameters given as ``name=value`` (numbers).
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 
 def main(argv=None) -> int:
-    from mcsmatch.cli.localise import load_scans
+    from mcsmatch.cli.localise import experiment_parser, load_scans
     from mcsmatch.localisation import LocaliseParams, evaluate_localisation
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("logs", nargs="+", help="CARMEN logs with corrected poses (*-corrected.log.gz)")
-    ap.add_argument("--map-every", type=int, default=10,
-                    help="map places: every K-th scan (default 10, as mcsmatch localise)")
+    ap = experiment_parser(__doc__.splitlines()[0])
     ap.add_argument("--matcher", default="single", help="single, mcs or triad (default single)")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",
                     help="LocaliseParams fields to change (default: none, the defaults)")

@@ -1155,8 +1155,8 @@ class Localiser:
                      points: NDArray[np.float64]
                      ) -> tuple[CandidatePose, Pose2D, float, float, bool]:
         """The rules of :meth:`_judge_far` applied to contenders and their piecewise fits
-        (:meth:`chain_fits`): ``(winner, its answer pose (:meth:`answer_pose`), its piecewise fit, the
-        runner-up's, accepted)``."""
+        (:meth:`chain_fits`): ``(winner, its answer pose (:meth:`answer_pose`), its piecewise
+        fit, the runner-up's, accepted)``."""
         p = self.params
         order = sorted(range(len(cont)), key=lambda i: -np.nan_to_num(chains[i][0], nan=-1.0))
         win = cont[order[0]]

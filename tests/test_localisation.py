@@ -349,15 +349,12 @@ def test_csail_drifted_path_pose_is_settled_by_the_scan(csail_far):
     """CSAIL scan 61 with its 18 scans of path: the path's best pose was the right place
     0.30 rad off (accepted, a false localisation); settled by the scan it is within 0.05 m and
     0.01 rad of the corrected pose."""
-    from mcsmatch.localisation import recent_path
-
     scans, gmap = csail_far
-    i = next(k for k, s in enumerate(scans) if s.index == 61)
-    path = recent_path(scans, i, 16.0, max_scans=20, skip=lambda k: k % 10 == 0)
-    old = Localiser(gmap, "single", LocaliseParams(settle_turn=-1.0)).localise(scans[i], path)
-    assert pose_error(old.T_world_query, scans[i].true_pose)[1] > 0.2
-    r = Localiser(gmap, "single").localise(scans[i], path)
-    d, a = pose_error(r.T_world_query, scans[i].true_pose)
+    q, path, _ = _paths(scans, 61)
+    old = Localiser(gmap, "single", LocaliseParams(settle_turn=-1.0)).localise(q, path)
+    assert pose_error(old.T_world_query, q.true_pose)[1] > 0.2
+    r = Localiser(gmap, "single").localise(q, path)
+    d, a = pose_error(r.T_world_query, q.true_pose)
     assert r.accepted and d < 0.05 and a < 0.01, r
 
 

@@ -25,7 +25,7 @@ from ._common import add_max_scans_argument, add_source_arguments, executor_for,
 
 #: ``load_scans`` (a log, a folder or ``sim[:SEED]`` as ``mcsmatch localise`` reads it) and
 #: ``executor_for`` (the worker pool of ``--jobs``) are public here for the experiment scripts.
-__all__ = ["register", "run", "load_scans", "executor_for"]
+__all__ = ["register", "run", "load_scans", "executor_for", "experiment_parser"]
 
 
 def register(sub) -> None:
@@ -56,6 +56,26 @@ def register(sub) -> None:
     p.add_argument("--progress", action="store_true",
                    help="show progress on stderr even when it is not a terminal")
     p.set_defaults(run=run)
+
+
+def experiment_parser(description: str, *, out: str | None = None):
+    """The command line the localisation experiments (``experiments/localise_*.py``) share:
+    ``logs`` (CARMEN logs with corrected poses) and ``--map-every K`` (default 10, as
+    ``mcsmatch localise``); with ``out``, also ``--out DIR`` (the folder of the per-query
+    records, default ``out``) and ``--from-json`` (re-read them instead of computing them).
+    Returns the :class:`argparse.ArgumentParser`, for the script's own options."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("logs", nargs="+", help="CARMEN logs with corrected poses (*-corrected.log.gz)")
+    ap.add_argument("--map-every", type=int, default=10,
+                    help="map places: every K-th scan (default 10, as mcsmatch localise)")
+    if out is not None:
+        ap.add_argument("--out", default=out,
+                        help=f"folder of the per-query records (default {out})")
+        ap.add_argument("--from-json", action="store_true",
+                        help="re-read the records in --out (default off: compute them)")
+    return ap
 
 
 def run(args) -> int:
