@@ -12,7 +12,9 @@ are every ``QUERY_STEP``-th query with its recent paths
 times all of them once (divide by ``extra_info["queries"]`` for per query). Timed, per log:
 
 * ``localise``: :meth:`Localiser.localise` with the query's recent and longer paths (the
-  earlier scans' candidates cached first, as the evaluation does);
+  earlier scans' candidates cached first, as the evaluation does), now and with stop 20's
+  piecewise fits (``stop20``: a Pose2D per pose and piece, the pieces' readings made at every
+  call; the same answers);
 * ``hypotheses``: the ``single`` matcher's hypotheses against the whole map
   (:meth:`SingleMatcher.hypotheses`), with the compiled raster look-ups and without
   (``_raster.c`` switched off: the numpy fallback, same answers);
@@ -26,7 +28,8 @@ times all of them once (divide by ``extra_info["queries"]`` for per query). Time
   candidates of each query with its path's readings (:meth:`GlobalMap.refine_many`), the map
   fits of 200 poses (:meth:`GlobalMap.fits`) and the piecewise fit of 4 poses over the longer
   path (:meth:`Localiser.chain_fits`): the code before stop 18 (``before``, from
-  ``tests/test_localisation_speed.py``), the numpy fallback and the compiled loops.
+  ``tests/test_localisation_speed.py``), the numpy fallback and the compiled loops, and (for
+  ``chain_fits``) stop 20's Pose2D-per-pose code on the compiled loops (``stop20``).
 
 Time is never asserted; ``extra_info`` holds the map's size and the number of queries.
 """
@@ -48,6 +51,7 @@ from mcsmatch.scoring import RangeImage
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from test_localisation_speed import (  # noqa: E402
+    _chain_fits_ref,
     _fits_ref,
     _refine_many_ref,
     _use_replaced_code,
@@ -62,7 +66,7 @@ QUERY_STEP = 25
 
 @lru_cache(maxsize=1)
 def _setup(log: str):
-    from mcsmatch.cli._common import load_scans
+    from mcsmatch.cli.localise import load_scans
 
     path = DATA / f"{log}-corrected.log.gz"
     if not path.exists():
@@ -85,13 +89,27 @@ def _kernels(monkeypatch, variant: str) -> None:
         pytest.skip("the compiled kernels are not built")
 
 
+def _stop20_chains(monkeypatch) -> None:
+    """The piecewise fits as before stop 21: a Pose2D per pose and piece, the pieces' readings
+    made again at every call (``_chain_fits_ref``, the same numbers)."""
+    monkeypatch.setattr(Localiser, "chain_means", lambda self, poses, path, **kw: [
+        f for f, _ in _chain_fits_ref(self, poses, path, **kw)])
+
+
+@pytest.mark.parametrize("variant", ["now", "stop20"])
 @pytest.mark.parametrize("log", LOGS)
-def test_localise(benchmark, log):
+def test_localise(benchmark, log, variant, monkeypatch):
     gmap, loc, tasks = _setup(log)
     benchmark.group = f"{log}: localise, {len(tasks)} queries"
-    benchmark.extra_info.update(log=log, queries=len(tasks), places=len(gmap))
-    benchmark.pedantic(lambda: [loc.localise(q, h, f) for q, h, f in tasks], rounds=3,
-                       iterations=1, warmup_rounds=1)
+    benchmark.extra_info.update(log=log, queries=len(tasks), places=len(gmap), variant=variant)
+    if variant == "stop20":
+        _stop20_chains(monkeypatch)
+
+    def run():
+        loc._piece_cache.clear()  # each round pays for its pieces, as a new query does
+        return [loc.localise(q, h, f) for q, h, f in tasks]
+
+    benchmark.pedantic(run, rounds=3, iterations=1, warmup_rounds=1)
 
 
 @pytest.mark.parametrize("variant", ["compiled", "numpy"])
@@ -209,7 +227,7 @@ def test_map_fits(benchmark, log, variant, monkeypatch):
     benchmark(gmap.fits, objs, pts)
 
 
-@pytest.mark.parametrize("variant", ["before", "numpy", "compiled"])
+@pytest.mark.parametrize("variant", ["before", "numpy", "compiled", "stop20"])
 @pytest.mark.parametrize("log", LOGS)
 def test_chain_fits(benchmark, log, variant, monkeypatch):
     gmap, loc, tasks, cases = _icp_cases(log)
@@ -219,7 +237,16 @@ def test_chain_fits(benchmark, log, variant, monkeypatch):
     benchmark.extra_info.update(log=log, queries=len(far), variant=variant)
     if variant == "before":
         _use_replaced_code(monkeypatch)
+    elif variant == "stop20":  # compiled kernels, a Pose2D per pose and piece
+        _kernels(monkeypatch, "compiled")
+        benchmark.pedantic(lambda: [_chain_fits_ref(loc, p, f) for p, f in far], rounds=3,
+                           iterations=1, warmup_rounds=1)
+        return
     else:
         _kernels(monkeypatch, variant)
-    benchmark.pedantic(lambda: [loc.chain_fits(p, f) for p, f in far], rounds=3, iterations=1,
-                       warmup_rounds=1)
+
+    def run():
+        loc._piece_cache.clear()  # each round pays for its pieces
+        return [loc.chain_fits(p, f) for p, f in far]
+
+    benchmark.pedantic(run, rounds=3, iterations=1, warmup_rounds=1)

@@ -179,15 +179,54 @@ def _spun(poses: Sequence[Pose2D], thetas: NDArray[np.float64]) -> NDArray[np.fl
     ``(len(poses) * len(thetas), 3)`` array, without the Pose2D objects: the same numbers
     (``W.x + c * 0 - s * 0`` is ``W.x``; the angle is wrapped as :class:`Pose2D` wraps it, the
     turn first, then the sum). O(P T)."""
+    return _spun_rows(np.array([T.as_xytheta() for T in poses], dtype=np.float64), thetas)
+
+
+def _spun_rows(xyt: NDArray[np.float64], thetas: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_spun` of poses given as ``(P, 3)`` rows as :class:`Pose2D` stores them."""
     from .geometry import wrap_angle
 
     turn = np.asarray(wrap_angle(np.asarray(thetas, dtype=np.float64)), dtype=np.float64) + 0.0
-    xyt = np.array([T.as_xytheta() for T in poses], dtype=np.float64).reshape(-1, 3)
+    xyt = np.asarray(xyt, dtype=np.float64).reshape(-1, 3)
     out = np.empty((xyt.shape[0], turn.size, 3))
     out[:, :, 0] = xyt[:, :1]
     out[:, :, 1] = xyt[:, 1:2]
     out[:, :, 2] = np.asarray(wrap_angle(xyt[:, 2:3] + turn[None, :]), dtype=np.float64) + 0.0
     return out.reshape(-1, 3)
+
+
+def _stored(raw: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(P, 3)`` poses as computed, as :class:`Pose2D` stores them (``x + 0.0``, ``y + 0.0``,
+    the angle wrapped into ``[-pi, pi)``, then ``+ 0.0``): ``[Pose2D(*r).as_xytheta() for r in
+    raw]`` without the objects, the same numbers.
+
+    Raises
+    ------
+    ScanError
+        As :class:`Pose2D` does, for a pose that is not finite.
+    """
+    from .geometry import wrap_angle
+
+    if not np.isfinite(raw).all():
+        from .errors import ScanError
+
+        bad = raw[~np.isfinite(raw).all(axis=1)][0]
+        raise ScanError(f"Pose2D needs finite x, y, theta, got {tuple(float(v) for v in bad)}")
+    out = np.empty_like(raw)
+    out[:, 0] = raw[:, 0] + 0.0
+    out[:, 1] = raw[:, 1] + 0.0
+    out[:, 2] = np.asarray(wrap_angle(raw[:, 2]), dtype=np.float64) + 0.0
+    return out
+
+
+def _composed(rows: NDArray[np.float64], T: Pose2D) -> NDArray[np.float64]:
+    """``[W @ T for W in rows]`` as computed, before :class:`Pose2D` stores it
+    (:func:`_stored`): the arithmetic of :meth:`Pose2D.__matmul__` in the same order, the cosine
+    and sine of each angle by :mod:`math` as there. O(P)."""
+    c = np.array([math.cos(t) for t in rows[:, 2].tolist()], dtype=np.float64)
+    s = np.array([math.sin(t) for t in rows[:, 2].tolist()], dtype=np.float64)
+    return np.column_stack([rows[:, 0] + c * T.x - s * T.y, rows[:, 1] + s * T.x + c * T.y,
+                            rows[:, 2] + T.theta])
 
 
 def concatenate_features(parts: Sequence[FeatureSet]) -> FeatureSet:
@@ -440,14 +479,26 @@ class GlobalMap:
         grid = self._raster()
         if points.shape[0] < 3 or grid is None or not len(poses):
             return [(T, float("nan")) for T in poses]
+        last, final = self._refine_rows(np.array([T.as_xytheta() for T in poses],
+                                                 dtype=np.float64), points,
+                                        iterations=iterations, sigma=sigma)
+        return [(T if np.isnan(xyt[0]) else Pose2D(*xyt), float(f))
+                for T, xyt, f in zip(poses, last, final, strict=True)]
+
+    def _refine_rows(self, cur: NDArray[np.float64], points: NDArray[np.float64], *,
+                     iterations: int = 8, sigma: float = 0.1
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`refine_many` of poses given as a ``(P, 3)`` array (at least 3 points and a
+        raster): per pose the last ICP pose taken, as computed (not yet wrapped as
+        :class:`Pose2D` wraps it; NaN where ICP did not move the pose), and the final fit."""
+        grid = self._raster()
         dist, near, like = _padded(grid, sigma)
         map_x, map_y = self._map_columns()
         pts = np.ascontiguousarray(points, dtype=np.float64)
-        last = np.full((len(poses), 3), np.nan)  # the last pose taken, per pose
-        cur = np.array([T.as_xytheta() for T in poses], dtype=np.float64)
+        last = np.full((cur.shape[0], 3), np.nan)  # the last pose taken, per pose
         fit = grid.gather(like, cur, pts).mean(axis=1)
         final = fit.copy()
-        active = np.arange(len(poses))
+        active = np.arange(cur.shape[0])
         for k in range(iterations):
             gate = np.float32(_icp_gate(k, iterations, sigma))
             wsum, pcx, pcy, qcx, qcy, dot, cross = grid.icp_sums(
@@ -464,8 +515,7 @@ class GlobalMap:
             active, fit, cur = active[better], f_new[better[go]], new[better]
             if not active.size:
                 break
-        return [(T if np.isnan(xyt[0]) else Pose2D(*xyt), float(f))
-                for T, xyt, f in zip(poses, last, final, strict=True)]
+        return last, final
 
     def _map_columns(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The map readings' x and y (contiguous, for :meth:`refine_many`), made once."""
@@ -965,6 +1015,8 @@ class Localiser:
         # features and unrefined candidates of recent scans (by identity)
         self._raw_cache: dict[tuple[int, ...], tuple[tuple, Any]] = {}
         self._feature_cache: dict[tuple[int, ...], tuple[tuple, Any]] = {}
+        # the readings of a path's pieces (chain_fits), per path object and (segment, readings)
+        self._piece_cache: dict[tuple[int, ...], tuple[tuple, Any]] = {}
 
     def localise(self, query: Scan, history: Sequence[tuple[Scan, Pose2D]] = (),
                  far: Sequence[tuple[Scan, Pose2D]] = ()) -> Localisation:
@@ -1105,14 +1157,14 @@ class Localiser:
         kept = distinct_candidates(cands, p.far_candidates)
         cont = [c for c in kept if c.fit >= p.path_scored_ratio * kept[0].fit]
         points = feats.oriented.scan_points
-        chains = self.chain_fits([c.T_world_query for c in cont], far)
+        chains = self.chain_means([c.T_world_query for c in cont], far)
         win, T_world, far_fit, far_rival, ok = self._far_verdict(cont, chains, points)
         shift = 0.0
         if ((not ok or far_fit < p.path_min_fit / p.path_ambiguity_ratio) and p.far_shift > 0
                 and self.matcher_name == "single"):
             more = self.shifted_contenders(cont, far)
             if more:
-                chains += self.chain_fits([c.T_world_query for c, _ in more], far)
+                chains += self.chain_means([c.T_world_query for c, _ in more], far)
                 verdict = self._far_verdict(cont + [c for c, _ in more], chains, points)
                 if verdict[0] not in cont:  # the answer is a shifted pose: the path places it
                     win, T_world, far_fit, far_rival, ok = verdict
@@ -1151,23 +1203,23 @@ class Localiser:
                             time.perf_counter() - t0, single and n < 3, win.fit,
                             time.process_time() - c0, rival_fit, far_fit, far_rival, shift)
 
-    def _far_verdict(self, cont: Sequence[CandidatePose], chains: Sequence[tuple[float, Any]],
+    def _far_verdict(self, cont: Sequence[CandidatePose], chains: Sequence[float],
                      points: NDArray[np.float64]
                      ) -> tuple[CandidatePose, Pose2D, float, float, bool]:
         """The rules of :meth:`_judge_far` applied to contenders and their piecewise fits
-        (:meth:`chain_fits`): ``(winner, its answer pose (:meth:`answer_pose`), its piecewise
+        (:meth:`chain_means`): ``(winner, its answer pose (:meth:`answer_pose`), its piecewise
         fit, the runner-up's, accepted)``."""
         p = self.params
-        order = sorted(range(len(cont)), key=lambda i: -np.nan_to_num(chains[i][0], nan=-1.0))
+        order = sorted(range(len(cont)), key=lambda i: -np.nan_to_num(chains[i], nan=-1.0))
         win = cont[order[0]]
-        far_fit = chains[order[0]][0]
+        far_fit = chains[order[0]]
         T_world, _ = self.settle(win.T_world_query, points, turn=p.settle_turn)
         T_answer = self.answer_pose(win.T_world_query, points, settled=T_world)
         # the runner-up: the best other contender whose own settled pose is another answer (two
         # path poses the scan settles onto the same pose are one answer)
         far_rival = float("nan")
         for i in order[1:]:
-            f_i = chains[i][0]
+            f_i = chains[i]
             if f_i >= p.path_ambiguity_ratio * far_fit and not different_answers(
                     self.settle(cont[i].T_world_query, points, turn=p.settle_turn)[0], T_world):
                 continue
@@ -1199,7 +1251,7 @@ class Localiser:
         if not steps or not cont:
             return []
         moved = [c.T_world_query @ Pose2D(d, 0.0, 0.0) for c in cont for d in steps]
-        fits = np.array([np.nan_to_num(f, nan=-1.0) for f, _ in self.chain_fits(
+        fits = np.array([np.nan_to_num(f, nan=-1.0) for f in self.chain_means(
             [c.T_world_query for c in cont] + moved, far, readings=max(p.far_readings // 3, 3))])
         out = []
         for j, c in enumerate(cont):
@@ -1312,45 +1364,99 @@ class Localiser:
             scan), nearest first.
             O(pieces * C * (2 turn / 0.025 + iterations) * readings).
         """
+        xyt = np.array([T.as_xytheta() for T in poses], dtype=np.float64).reshape(-1, 3)
+        means, pieces = self._chain(xyt, path, segment=segment, readings=readings, turn=turn)
+        return [(m, [(n, f, Pose2D(*raw)) for n, f, raw in pc])
+                for m, pc in zip(means, pieces, strict=True)]
+
+    def chain_means(self, poses: Sequence[Pose2D], path: Sequence[tuple[Scan, Pose2D]], *,
+                    segment: float | None = None, readings: int | None = None,
+                    turn: float | None = None) -> list[float]:
+        """The mean fits of :meth:`chain_fits` alone (the same numbers), one per pose, without
+        building the pieces' poses. O(as chain_fits)."""
+        xyt = np.array([T.as_xytheta() for T in poses], dtype=np.float64).reshape(-1, 3)
+        return self._chain(xyt, path, segment=segment, readings=readings, turn=turn)[0]
+
+    def _chain(self, xyt: NDArray[np.float64], path: Sequence[tuple[Scan, Pose2D]], *,
+               segment: float | None = None, readings: int | None = None,
+               turn: float | None = None
+               ) -> tuple[list[float], list[list[tuple[int, float, NDArray[np.float64]]]]]:
+        """:meth:`chain_fits` of poses given as ``(C, 3)`` rows, without :class:`Pose2D`
+        objects (the same numbers: :func:`_composed`, :func:`_stored`,
+        :meth:`GlobalMap._refine_rows`): per pose the mean fit, and each piece's (readings,
+        fit, settled pose of its newest scan as computed, before :class:`Pose2D` stores it).
+        :meth:`_judge_far` and :meth:`shifted_contenders` read only the means."""
+        from .geometry import wrap_angle
+
         p = self.params
         segment = p.far_segment if segment is None else segment
         readings = p.far_readings if readings is None else readings
         turn = max(p.settle_turn, 0.0) if turn is None else turn
-        groups = path_pieces(path, segment)
         step = 0.025
         k = int(round(turn / step)) if turn > 0 else 0
-        spins = [Pose2D(0.0, 0.0, i * step) for i in range(-k, k + 1)]
-        W_prev = list(poses)
+        thetas = np.arange(-k, k + 1) * step
+        # the turns as Pose2D(0, 0, i * step) stores them
+        spin = np.asarray(wrap_angle(thetas), dtype=np.float64) + 0.0
+        W_prev = xyt
         A_prev = Pose2D(0.0, 0.0, 0.0)
-        pieces: list[list[tuple[int, float]]] = [[] for _ in poses]
-        for g in groups:
-            A = g[0][1]
-            A_inv = A.inv()
-            pts = np.concatenate([(A_inv @ T).apply(s.points()) for s, T in g])
-            pts = pts[::max(1, math.ceil(pts.shape[0] / readings))]
-            if pts.shape[0] < 3 or not len(poses):
+        pieces: list[list[tuple[int, float, NDArray[np.float64]]]] = [[] for _ in range(len(xyt))]
+        grid = self.gmap._raster()
+        for A, pts in self._pieces(path, segment, readings):
+            if pts.shape[0] < 3 or not len(xyt) or grid is None:
                 continue
-            link = A_prev.inv() @ A
-            preds = [W @ link for W in W_prev]
-            if len(spins) > 1:
-                f = self.gmap.fits_xyt(_spun(preds, np.arange(-k, k + 1) * step), pts)
-                f = np.nan_to_num(f, nan=-1.0).reshape(len(preds), len(spins))
-                preds = [W @ spins[int(np.argmax(row))] for W, row in zip(preds, f, strict=True)]
-            settled = self.gmap.refine_many(preds, pts)
-            if any(math.isnan(fit) for _, fit in settled):
+            raw = _composed(W_prev, A_prev.inv() @ A)
+            preds = _stored(raw)
+            if thetas.size > 1:
+                f = self.gmap.fits_xyt(_spun_rows(preds, thetas), pts)
+                f = np.nan_to_num(f, nan=-1.0).reshape(len(preds), thetas.size)
+                # W @ Pose2D(0, 0, turn): x and y unchanged (x + c * 0 - s * 0 is x), the
+                # angles summed
+                raw = preds.copy()
+                raw[:, 2] = preds[:, 2] + spin[np.argmax(f, axis=1)]
+                preds = _stored(raw)
+            last, fits = self.gmap._refine_rows(preds, pts)
+            if np.isnan(fits).any():
                 continue
-            for c, (W, fit) in enumerate(settled):
-                pieces[c].append((int(pts.shape[0]), float(fit), W))
-            W_prev = [W for W, _ in settled]
+            moved = ~np.isnan(last[:, 0])
+            raw = np.where(moved[:, None], last, raw)
+            settled = preds.copy()
+            if moved.any():
+                settled[moved] = _stored(last[moved])
+            n = int(pts.shape[0])
+            for c in range(len(xyt)):
+                pieces[c].append((n, float(fits[c]), raw[c]))
+            W_prev = settled
             A_prev = A
-        out = []
+        means = []
         for pc in pieces:
             if not pc:
-                out.append((float("nan"), pc))
+                means.append(float("nan"))
                 continue
             n = np.array([m for m, *_ in pc], dtype=np.float64)
-            out.append((float(np.dot(n, [f for _, f, _ in pc]) / n.sum()), pc))
-        return out
+            means.append(float(np.dot(n, [f for _, f, _ in pc]) / n.sum()))
+        return means, pieces
+
+    def _pieces(self, path: Sequence[tuple[Scan, Pose2D]], segment: float, readings: int
+                ) -> list[tuple[Pose2D, NDArray[np.float64]]]:
+        """The pieces of ``path`` (:func:`path_pieces`) as :meth:`_chain` fits them: per piece
+        the pose of its newest scan in the query's frame and its readings in that scan's
+        frame, evenly thinned to at most ``readings``. Computed once per path object, segment
+        and readings (one query's second search fits the same path three times), for the last
+        64 paths."""
+        def build(path_):
+            return {}
+
+        per_path = _cached(self._piece_cache, (path,), build)
+        key = (segment, readings)
+        if key not in per_path:
+            out = []
+            for g in path_pieces(path, segment):
+                A = g[0][1]
+                A_inv = A.inv()
+                pts = np.concatenate([(A_inv @ T).apply(s.points()) for s, T in g])
+                out.append((A, pts[::max(1, math.ceil(pts.shape[0] / readings))]))
+            per_path[key] = out
+        return per_path[key]
 
     def features(self, scan: Scan) -> FeatureSet:
         """``extract_features(scan, oriented=True)``, remembered for the last 64 scans."""

@@ -108,6 +108,49 @@ def _spun_ref(poses, thetas):
                      for t in thetas], dtype=np.float64).reshape(-1, 3)
 
 
+def _chain_fits_ref(loc, poses, path, *, segment=None, readings=None, turn=None):
+    """:meth:`Localiser.chain_fits` as it was before stop 21 (a Pose2D per pose and piece)."""
+    p = loc.params
+    segment = p.far_segment if segment is None else segment
+    readings = p.far_readings if readings is None else readings
+    turn = max(p.settle_turn, 0.0) if turn is None else turn
+    groups = loc_mod.path_pieces(path, segment)
+    step = 0.025
+    k = int(round(turn / step)) if turn > 0 else 0
+    spins = [Pose2D(0.0, 0.0, i * step) for i in range(-k, k + 1)]
+    W_prev = list(poses)
+    A_prev = Pose2D(0.0, 0.0, 0.0)
+    pieces = [[] for _ in poses]
+    for g in groups:
+        A = g[0][1]
+        A_inv = A.inv()
+        pts = np.concatenate([(A_inv @ T).apply(s.points()) for s, T in g])
+        pts = pts[::max(1, math.ceil(pts.shape[0] / readings))]
+        if pts.shape[0] < 3 or not len(poses):
+            continue
+        link = A_prev.inv() @ A
+        preds = [W @ link for W in W_prev]
+        if len(spins) > 1:
+            f = loc.gmap.fits_xyt(loc_mod._spun(preds, np.arange(-k, k + 1) * step), pts)
+            f = np.nan_to_num(f, nan=-1.0).reshape(len(preds), len(spins))
+            preds = [W @ spins[int(np.argmax(row))] for W, row in zip(preds, f, strict=True)]
+        settled = loc.gmap.refine_many(preds, pts)
+        if any(math.isnan(fit) for _, fit in settled):
+            continue
+        for c, (W, fit) in enumerate(settled):
+            pieces[c].append((int(pts.shape[0]), float(fit), W))
+        W_prev = [W for W, _ in settled]
+        A_prev = A
+    out = []
+    for pc in pieces:
+        if not pc:
+            out.append((float("nan"), pc))
+            continue
+        n = np.array([m for m, *_ in pc], dtype=np.float64)
+        out.append((float(np.dot(n, [f for _, f, _ in pc]) / n.sum()), pc))
+    return out
+
+
 def _use_replaced_code(monkeypatch) -> None:
     """Route the localiser through the replaced code."""
     monkeypatch.setattr(GlobalMap, "fits_xyt", lambda self, xyt, points, sigma=0.1: _fits_ref(
@@ -302,6 +345,55 @@ def test_settle_and_chain_fits_equal_the_replaced_code(sim, kernel, monkeypatch)
             assert abs(g - g0) <= 1e-6
             assert np.allclose(W.as_xytheta(), W0.as_xytheta(), rtol=0, atol=1e-9)
     assert len(new_chain[-1][1]) >= 3  # several pieces were fitted
+
+
+def _same_chains(new, old) -> bool:
+    return [(f, [(n, g, W.as_xytheta()) for n, g, W in pc]) for f, pc in new] == [
+        (f, [(n, g, W.as_xytheta()) for n, g, W in pc]) for f, pc in old]
+
+
+def test_chain_fits_without_pose_objects_equal_the_pose_by_pose_code(sim, kernel):
+    """Stop 21: the piecewise fits composed on arrays (no Pose2D per pose and piece) give the
+    same numbers as the code that composed Pose2D objects, bit for bit: the means, each piece's
+    fit and settled pose; ``chain_means`` the means alone; poses turned 180° and near +-pi."""
+    from mcsmatch.localisation import recent_path
+
+    run, gmap = sim
+    loc = Localiser(gmap, "single")
+    i = 100
+    path = recent_path(run.scans, i, 40.0, max_scans=60)
+    rng = np.random.default_rng(5)
+    T = run.scans[i].true_pose
+    poses = _poses(gmap, T, rng, n=6)[:5] + [T, T @ Pose2D(0.0, 0.0, math.pi),
+                                              Pose2D(T.x, T.y, math.pi - 1e-12)]
+    for kw in ({"segment": 1.0}, {"segment": 3.0, "turn": 0.0}, {}):
+        new = loc.chain_fits(poses, path, **kw)
+        old = _chain_fits_ref(loc, poses, path, **kw)
+        assert _same_chains(new, old), kw
+        assert loc.chain_means(poses, path, **kw) == [f for f, _ in old]
+    assert len(new[-1][1]) >= 2
+    assert loc.chain_fits([], path) == [] and loc.chain_means(poses[:1], []) != [0.0]
+
+
+@pytest.mark.slow
+def test_real_csail_chain_fits_equal_the_pose_by_pose_code():
+    """Real CSAIL queries on their 48 m paths (4 of each query's candidates): the same numbers
+    as the Pose2D code, bit for bit."""
+    from mcsmatch.cli.localise import load_scans
+    from mcsmatch.localisation import query_tasks
+
+    path = DATA / "csail-corrected.log.gz"
+    if not path.exists():
+        pytest.skip(f"{path} is not there")
+    scans = load_scans(str(path))
+    gmap = GlobalMap.from_scans(scans, every=10)
+    loc = Localiser(gmap, "single")
+    tasks = [t for t in query_tasks(scans, gmap, LocaliseParams())
+             if t[0].index in {185, 243, 274, 336}]
+    for q, h, f in tasks:
+        cands, _ = loc.candidates(loc.features(q), history=[(loc.features(x), T) for x, T in h])
+        poses = [c.T_world_query for c in cands[:4]]
+        assert _same_chains(loc.chain_fits(poses, f), _chain_fits_ref(loc, poses, f)), q.index
 
 
 @pytest.mark.slow
