@@ -28,7 +28,9 @@ of a symmetric corridor cannot tell the truth from the same corridor turned roun
 along its length; the path behind it usually can. **The path picks the place, the scan fixes
 the pose** (:attr:`LocaliseParams.settle_turn`, :meth:`Localiser.settle`): the path's scans are
 placed by odometry, which drifts, so the chosen pose is settled with the query scan's own
-readings before it is scored and judged. A query that has no path (no odometry before it) is
+readings before it is scored and judged, unless the scan fits the path's pose about as well
+(:attr:`LocaliseParams.settle_keep`: then a coin toss of the scan does not overrule the path).
+A query that has no path (no odometry before it) is
 judged by the scan alone, strictly (:attr:`LocaliseParams.nopath_min_fit`).
 
 A localisation is **correct** when it is within 0.5 m and 0.2 rad of the query's true (corrected)
@@ -939,7 +941,8 @@ class Localisation:
     T_world_query : Pose2D or None
         The estimated pose in the map frame (``None`` when no candidate was found); with a
         recent path, the path's best pose settled by the query scan's own readings
-        (:meth:`Localiser.settle`).
+        (:meth:`Localiser.settle`), or the path's pose itself where the scan fits it about as
+        well (:meth:`Localiser.answer_pose`, :attr:`LocaliseParams.settle_keep`).
     place : int
         Map place the answer was matched against (``single``: the place nearest the pose);
         -1 without a pose.
