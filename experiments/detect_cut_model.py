@@ -50,20 +50,24 @@ def cut(scans, k: int, at: tuple[float, float], radius: float, name: str):
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("log", help="a scan source, or sim[:SEED]")
-    p.add_argument("--scan", type=int, required=True)
-    p.add_argument("--at", type=float, nargs=2, required=True, metavar=("X", "Y"))
-    p.add_argument("--radius", type=float, default=0.4)
-    p.add_argument("--name", required=True)
-    p.add_argument("--out", required=True, help="the database (JSON) to write")
+    p.add_argument("--scan", type=int, required=True,
+                   help="index of the scan to cut the model from (0-based; required)")
+    p.add_argument("--at", type=float, nargs=2, required=True, metavar=("X", "Y"),
+                   help="sensor-frame point (m) on the object (required)")
+    p.add_argument("--radius", type=float, default=0.4,
+                   help="readings within this (m) of --at are the object's (default 0.4)")
+    p.add_argument("--name", required=True, help="the new model's name (required)")
+    p.add_argument("--out", required=True, help="the database (JSON) to write (required)")
     p.add_argument("--with-default", action="store_true",
-                   help="save the built-in models beside it")
-    p.add_argument("--plot", default=None)
+                   help="save the built-in models beside it (default: the cut model only)")
+    p.add_argument("--plot", default=None,
+                   help="PNG of the readings, the cut outline and the detection (default: none)")
     args = p.parse_args(argv)
 
-    from mcsmatch.cli.detect import _sim_seed
+    from mcsmatch.cli.detect import sim_seed
     from mcsmatch.objects import ModelDatabase, default_database
 
-    seed = _sim_seed(args.log)
+    seed = sim_seed(args.log)
     if seed is not None:
         from mcsmatch.simulator import object_world, simulate_run
 

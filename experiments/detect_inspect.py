@@ -16,15 +16,20 @@ import math
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seed", type=int, required=True)
-    p.add_argument("--every", type=int, default=5)
-    p.add_argument("--scan", type=int, required=True, help="index among the searched scans")
+    p.add_argument("--seed", type=int, required=True, help="the simulator's seed (required)")
+    p.add_argument("--every", type=int, default=5,
+                   help="every K-th scan of the run is searched (default 5)")
+    p.add_argument("--scan", type=int, required=True,
+                   help="index among the searched scans (required)")
     p.add_argument("--at", type=float, nargs=2, default=None, metavar=("X", "Y"),
-                   help="sensor-frame point whose explain records are printed")
-    p.add_argument("--radius", type=float, default=0.6)
-    p.add_argument("--min-score", type=float, default=8.0)
-    p.add_argument("--span", type=float, default=4.0, help="half width of the view (m)")
-    p.add_argument("--out", default=None, help="PNG to draw")
+                   help="sensor-frame point whose explain records are printed (default: none)")
+    p.add_argument("--radius", type=float, default=0.6,
+                   help="explain records within this (m) of --at are printed (default 0.6)")
+    p.add_argument("--min-score", type=float, default=8.0,
+                   help="detections from this score (nats) are printed (default 8)")
+    p.add_argument("--span", type=float, default=4.0,
+                   help="half width of the view (m; default 4)")
+    p.add_argument("--out", default=None, help="PNG to draw (default: none)")
     args = p.parse_args(argv)
 
     from mcsmatch.detection import detect_objects

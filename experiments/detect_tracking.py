@@ -54,14 +54,19 @@ def per_scan(seed: int, every: int, cache: Path | None):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seed", type=int, required=True)
-    p.add_argument("--every", type=int, default=5)
-    p.add_argument("--window", type=int, default=2)
-    p.add_argument("--cache", default=None)
-    p.add_argument("--json", default=None, help="write the summaries (per scan, tracked) here")
+    p.add_argument("--seed", type=int, required=True, help="the simulator's seed (required)")
+    p.add_argument("--every", type=int, default=5,
+                   help="every K-th scan of the run is searched (default 5)")
+    p.add_argument("--window", type=int, default=2,
+                   help="tracking over the W searched scans either side (default 2)")
+    p.add_argument("--cache", default=None,
+                   help="folder of per-seed pickles of the per-scan detections, read when "
+                   "present, written otherwise (default: none, always detect)")
+    p.add_argument("--json", default=None,
+                   help="write the summaries (per scan, tracked) here (default: none)")
     p.add_argument("--out", default=None,
                    help="also write what `mcsmatch detect --out DIR` writes (detect.json, "
-                   "the precision-recall figure and a scan's detections)")
+                   "the precision-recall figure and a scan's detections; default: none)")
     args = p.parse_args(argv)
 
     from unittest import mock
@@ -89,7 +94,7 @@ def main(argv=None) -> int:
     s, t = ev.summary(), ev.tracked.summary()
     so, to = old.summary(), old.tracked.summary()
     if args.out:
-        from mcsmatch.cli.detect import _figures, _jsonable
+        from mcsmatch.cli.detect import jsonable, write_figures
         from mcsmatch.detection import DetectionParams
         from mcsmatch.objects import default_database
 
@@ -100,8 +105,8 @@ def main(argv=None) -> int:
         (folder / "detect.json").write_text(json.dumps(
             {"summary": summary, "detections": ev.detections, "truth": ev.truth,
              "tracked": {"detections": ev.tracked.detections, "truth": ev.tracked.truth,
-                         "removed": ev.tracked.removed}}, indent=1, default=_jsonable))
-        _figures(ev, scans, world, default_database(), DetectionParams(), folder)
+                         "removed": ev.tracked.removed}}, indent=1, default=jsonable))
+        write_figures(ev, scans, world, default_database(), DetectionParams(), folder)
     print(f"seed {args.seed}: per scan zero-FP recall {s['recall_at_zero_fp']:.3f} (max fp "
           f"{s['max_false_positive_score']}), tracked {t['recall_at_zero_fp']:.3f} (max fp "
           f"{t['max_false_positive_score']}); removed {t.get('removed')}")

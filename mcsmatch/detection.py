@@ -72,10 +72,11 @@ above a threshold. In 2D, per scan and per model:
    a person resumes at the object's range. A one-part model must also beat, by
    ``min_margin`` nats, every other one-part model at the same place that the scan does not
    contradict (a side attached or continued rules a rival out), itself at any other
-   pose on the same cluster (``pose_distinct``: which face of a box is the one seen) and the
+   pose on the same cluster (``pose_distinct``: which face of a box is the one seen), the
    best round object of its size (a round bin, a plant pot, a person's torso; fitted to the
-   same readings as the model and polished like it), which a 2D
-   laser cannot tell from a box of the same width unless the shape shows.
+   same readings as the model, by ICP and by least squares on the geometric distance, and
+   polished like it), which a 2D laser cannot tell from a box of the same width unless the
+   shape shows.
 
 5. **Suppression.** Overlapping candidates (centres closer than half the sum of their bounding
    radii, whatever the model: two objects cannot stand in one place) keep the best score.
@@ -114,6 +115,7 @@ __all__ = [
     "stands_free",
     "refine_pose",
     "detect_objects",
+    "detect_scans",
     "DetectionEvaluation",
     "evaluate_detection",
     "track_detections",
@@ -403,7 +405,7 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
         return _ZERO
     bearing = math.atan2(T_sensor_object.y, T_sensor_object.x)
     reach = min(1.0, (model.radius + model.clearance) / d)
-    step = float(np.median(np.diff(image.angles))) if image.n_beams > 1 else 0.0
+    step = _median_step(image)
     rel = np.abs(wrap_angle(image.angles - bearing))
     sel = np.flatnonzero(rel <= math.asin(reach) + step)
     if sel.size == 0:
@@ -426,9 +428,10 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
     # person beside a bin) is evidence against a free-standing object, not a hiding place
     others = (~rendered | occluded) & np.isfinite(surface)
     clutter = 0
+    inv = T_sensor_object.inv()
     if np.any(others) and model.clearance > 0:
         r, a = surface[others], angles[others]
-        local = T_sensor_object.inv().apply(np.column_stack([r * np.cos(a), r * np.sin(a)]))
+        local = inv.apply(np.column_stack([r * np.cos(a), r * np.sin(a)]))
         _, dist = model.closest_points(local)
         # on the outline within sigma_0: the object's own edge, missed by the rendering by the
         # fitted pose's error (about 1 cm after ICP and the polish; neither side); beyond it but
@@ -455,8 +458,20 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
     far = None
     idx = np.flatnonzero(rendered)
     if idx.size:
-        inv = T_sensor_object.inv()
         edge_tol = sp.sigma_0
+        # the distances to the outline of the (up to four) readings just outside the
+        # silhouette, in one call (the same numbers as one call per reading)
+        beside = [int(sel[end]) + direction * k for end, direction in ((idx[0], -1),
+                                                                       (idx[-1], 1))
+                  for k in (1, 2)]
+        beside = [nb for nb in beside
+                  if 0 <= nb < image.n_beams and np.isfinite(image.surface[nb])]
+        beside_dist: dict[int, float] = {}
+        if beside:
+            xy = [[image.surface[nb] * math.cos(image.angles[nb]),
+                   image.surface[nb] * math.sin(image.angles[nb])] for nb in beside]
+            _, db = model.closest_points(inv.apply(xy))
+            beside_dist = dict(zip(beside, db.tolist(), strict=True))
         for end, direction in ((idx[0], -1), (idx[-1], 1)):
             # walk out past one reading on the object's own outline (a rendering that misses
             # its edge by the pose error); the first reading off it decides
@@ -465,12 +480,10 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
                 if not 0 <= nb < image.n_beams:
                     break
                 if np.isfinite(image.surface[nb]):
-                    r, a = image.surface[nb], image.angles[nb]
-                    _, dist = model.closest_points(inv.apply([[r * math.cos(a),
-                                                               r * math.sin(a)]]))
-                    if dist[0] <= edge_tol and step_out == 1:
+                    dist0 = beside_dist[nb]
+                    if dist0 <= edge_tol and step_out == 1:
                         continue
-                    if dist[0] <= model.clearance:
+                    if dist0 <= model.clearance:
                         attached_sides += 1
                         break
                 if image.free_range[nb] > expected[end] + max(model.clearance, tol[end]):
@@ -480,7 +493,7 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
                     if _RUN_ON_FREE and _face_runs_on(
                             image, model, T_sensor_object, int(sel[inner]),
                             float(expected[inner]), nb, direction, 2.0 * float(tol[end]),
-                            model.clearance):
+                            model.clearance, inv):
                         # the beam beside sees far, but along the face's own line: a surface
                         # seen at a grazing angle goes on past the object's corner
                         continued_sides += 1
@@ -511,7 +524,7 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
                         # nearer thing (a wall's corner, a piece of wall), not an object
                         if _face_continues(image, model, T_sensor_object, int(sel[end]),
                                            float(expected[end]), nb2, direction,
-                                           2.0 * float(tol[end]), model.clearance):
+                                           2.0 * float(tol[end]), model.clearance, inv):
                             continued_sides += 1
                         else:
                             occluded_sides += 1
@@ -521,20 +534,37 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
                        int(clear_sides), continued_sides)
 
 
+#: The last image's median beam spacing (:func:`_median_step`): ``(image, step)``.
+_STEP_CACHE: list = [None, 0.0]
+
+
+def _median_step(image: RangeImage) -> float:
+    """Median spacing (rad) of ``image``'s beam angles (0 for one beam), kept for the image last
+    asked about: :func:`score_object` is called hundreds of times per scan on the same image.
+    O(n log n) once per image."""
+    if _STEP_CACHE[0] is not image:
+        _STEP_CACHE[0] = image
+        _STEP_CACHE[1] = (float(np.median(np.diff(image.angles))) if image.n_beams > 1
+                          else 0.0)
+    return _STEP_CACHE[1]
+
+
 #: Readings past a nearer thing's shadow that must lie on the line of the object's face for
 #: that face to count as going on behind it (:func:`_face_continues`): three, the fewest
 #: readings the detector calls a surface (a cluster; :func:`_candidates`).
 _CONTINUE_READINGS = 3
 
 
-def _face_line(image: RangeImage, model: ObjectModel, T: Pose2D, beam: int, rng: float
+def _face_line(image: RangeImage, model: ObjectModel, T: Pose2D, beam: int, rng: float,
+               inv: Pose2D | None = None
                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
     """The outline's face nearest the rendered point of ``beam`` (range ``rng``, m) as a line
     in the sensor frame: ``(point, unit direction, unit normal)``; a polygon's side, or a
-    circle's tangent. None for a degenerate face. O(C + S)."""
+    circle's tangent. None for a degenerate face. ``inv`` is ``T.inv()`` when the caller has
+    it. O(C + S)."""
     a = float(image.angles[beam])
     p = np.array([rng * math.cos(a), rng * math.sin(a)])
-    local = T.inv().apply(p[None, :])[0]
+    local = (T.inv() if inv is None else inv).apply(p[None, :])[0]
     best, u = math.inf, None
     if model.segments.shape[0]:
         seg = model.segments
@@ -559,7 +589,7 @@ _CONTINUE_RUN = True
 
 def _face_continues(image: RangeImage, model: ObjectModel, T: Pose2D, end_beam: int,
                     end_range: float, first: int, direction: int, band: float,
-                    min_run: float = 0.0) -> bool:
+                    min_run: float = 0.0, inv: Pose2D | None = None) -> bool:
     """Whether the readings past a shadow continue the straight face a silhouette ends on.
 
     ``end_beam`` is the last beam of the rendered silhouette (expected range ``end_range``, m),
@@ -589,50 +619,62 @@ def _face_continues(image: RangeImage, model: ObjectModel, T: Pose2D, end_beam: 
     continued, the bin (36.2 nats) dropped and a pillar fitted over it (31.7) claimed, the
     run's one false positive. O(C + S + readings beside).
     """
-    line = _face_line(image, model, T, end_beam, end_range)
+    line = _face_line(image, model, T, end_beam, end_range, inv)
     if line is None:
         return False
-    p, u, normal = line
-    found = 0
-    nb = first
-    while 0 <= nb < image.n_beams and found < _CONTINUE_READINGS:
-        r = image.surface[nb]
-        if np.isfinite(r):
-            q = np.array([r * math.cos(image.angles[nb]), r * math.sin(image.angles[nb])])
-            if abs(float((q - p) @ normal)) > band:
-                return False
-            found += 1
-        nb += direction
-    if found < _CONTINUE_READINGS:
+    p, u, _ = line
+    # the first readings past the shadow must all lie on the line
+    seen, _ = _walk_line(image, line, first, direction, band, parallel=False,
+                         max_readings=_CONTINUE_READINGS)
+    if len(seen) < _CONTINUE_READINGS:
         return False
     if not _CONTINUE_RUN or min_run <= 0:
         return True
     # walk the run along the line: while the readings keep within the band and do not drift
+    along, stop = _walk_line(image, line, first, direction, band, parallel=True)
+    if stop is None:
+        return True                       # the field of view ends on the line: cannot tell
+    # the run ends at beam ``stop``: on a nearer thing (cut short, the scan cannot tell) or on
+    # the surface leaving the line (it crosses it: not the face going on)
+    r, a = float(image.surface[stop]), float(image.angles[stop])
+    d = np.array([math.cos(a), math.sin(a)])
+    cross = float(d[0] * u[1] - d[1] * u[0])
+    if abs(cross) > 1e-9:
+        on_line = float(p[0] * u[1] - p[1] * u[0]) / cross
+        if 0 < on_line and r < on_line - band:
+            return True
+    return max(along) - min(along) >= min_run
+
+
+def _walk_line(image: RangeImage, line: tuple[NDArray[np.float64], NDArray[np.float64],
+                                              NDArray[np.float64]],
+               first: int, direction: int, band: float, *, parallel: bool,
+               max_readings: int | None = None) -> tuple[list[float], int | None]:
+    """Walk the finite readings from beam ``first`` in ``direction`` (+1 or -1) along a face's
+    ``line`` (``(point, unit direction, unit normal)`` of :func:`_face_line`, sensor frame)
+    while they lie within ``band`` (m) of it and, with ``parallel``, their offsets from it
+    spread over no more than ``band`` (they do not drift across it).
+
+    Returns the positions along the line (m, from its point) of the readings walked, and the
+    beam of the first finite reading that ended the walk (None when the field of view ended
+    it, or ``max_readings`` readings were walked). Shared by :func:`_face_continues` and
+    :func:`_face_runs_on`. O(readings walked).
+    """
+    p, u, normal = line
     along: list[float] = []
     lo, hi = math.inf, -math.inf
     nb = first
-    while 0 <= nb < image.n_beams:
+    while 0 <= nb < image.n_beams and (max_readings is None or len(along) < max_readings):
         r = image.surface[nb]
         if np.isfinite(r):
-            a = float(image.angles[nb])
-            d = np.array([math.cos(a), math.sin(a)])
-            q = r * d
+            q = np.array([r * math.cos(image.angles[nb]), r * math.sin(image.angles[nb])])
             off = float((q - p) @ normal)
-            if abs(off) > band or max(hi, off) - min(lo, off) > band:
-                # the run ends here: on a nearer thing (cut short, the scan cannot tell) or
-                # on the surface leaving the line (it crosses it: not the face going on)
-                cross = float(d[0] * u[1] - d[1] * u[0])
-                if abs(cross) > 1e-9:
-                    on_line = float(p[0] * u[1] - p[1] * u[0]) / cross
-                    if 0 < on_line and r < on_line - band:
-                        return True
-                break
+            if abs(off) > band or (parallel and max(hi, off) - min(lo, off) > band):
+                return along, nb
             lo, hi = min(lo, off), max(hi, off)
             along.append(float((q - p) @ u))
         nb += direction
-    else:
-        return True                       # the field of view ends on the line: cannot tell
-    return max(along) - min(along) >= min_run
+    return along, None
 
 
 #: Whether a free side whose beams beside the silhouette go on along the face's line counts
@@ -651,7 +693,7 @@ _RUN_ON_PARALLEL = True
 
 def _face_runs_on(image: RangeImage, model: ObjectModel, T: Pose2D, face_beam: int,
                   face_range: float, first: int, direction: int, band: float,
-                  min_run: float) -> bool:
+                  min_run: float, inv: Pose2D | None = None) -> bool:
     """Whether the readings just beside a *free* side go on along the face it ends on.
 
     A free side's beam sees beyond the object by the clearance, but a wall seen at a grazing
@@ -681,25 +723,11 @@ def _face_runs_on(image: RangeImage, model: ObjectModel, T: Pose2D, face_beam: i
     later. With it a crossing must be shallower than ``atan(band / min_run)`` (17 degrees for
     the 6 cm band and 0.2 m) to pass for the surface going on. O(C + S + readings beside).
     """
-    line = _face_line(image, model, T, face_beam, face_range)
+    line = _face_line(image, model, T, face_beam, face_range, inv)
     if line is None:
         return False
-    p, u, normal = line
-    along: list[float] = []
-    lo, hi = math.inf, -math.inf
-    nb = first
-    while 0 <= nb < image.n_beams:
-        r = image.surface[nb]
-        if np.isfinite(r):
-            q = np.array([r * math.cos(image.angles[nb]), r * math.sin(image.angles[nb])])
-            off = float((q - p) @ normal)
-            if abs(off) > band:
-                break
-            if _RUN_ON_PARALLEL and max(hi, off) - min(lo, off) > band:
-                break  # the readings drift across the line: a surface crossing it
-            lo, hi = min(lo, off), max(hi, off)
-            along.append(float((q - p) @ u))
-        nb += direction
+    # stopped where the readings leave the band or drift across the line (a surface crossing it)
+    along, _ = _walk_line(image, line, first, direction, band, parallel=_RUN_ON_PARALLEL)
     return len(along) >= 2 and max(along) - min(along) >= min_run
 
 
@@ -852,6 +880,14 @@ def _round_alternative(image: RangeImage, cluster, model: ObjectModel,
     the model's bounding radius and of the one fitted to it (algebraic fit), each placed by
     ICP: the likelihood ratio of "this model" against "a round thing of its size".
 
+    Since stop 21 each circle is also fitted by least squares on the geometric distance
+    (:func:`_fit_circle_centre`, from the ICP's centre) and the better of the two kept:
+    point-to-outline ICP moves a circle by the mean residual, which along a short arc barely
+    constrains the tangent, and stopped 2.5 cm short on seed 17 scan 90 (every 5th scan):
+    a bin claimed at 18.3 nats on a 0.2 m round object half hidden by a person, the true
+    circle scoring 16.9 there and the round alternative 14.5 (the run's highest false
+    positive at stop 20; fitted by least squares, 16.8, within the margin).
+
     With ``T_model`` (the model's refined pose), the circles are fitted the way the model was:
     from the readings the model's ICP used (those within its radius plus ``icp_gate`` of its
     centre, not only the cluster's: an arc broken by a nearer leg is several clusters, each
@@ -868,9 +904,12 @@ def _round_alternative(image: RangeImage, cluster, model: ObjectModel,
         c = np.array([T_model.x, T_model.y])
         near = image.points[np.hypot(*(image.points - c).T)
                             <= model.radius + params.icp_gate]
-        if near.shape[0] >= 3:
+        # (the same readings as the cluster's, often: the same fits, not made twice)
+        if near.shape[0] >= 3 and not (near.shape == pts.shape and np.array_equal(near, pts)):
             fit_sets.append(near)
     best, best_T, best_circle = -math.inf, None, None
+    best_g: tuple[float, Pose2D | None, ObjectScore | None, ObjectModel | None] = (
+        -math.inf, None, None, None)
     for fit in fit_sets:
         A = np.column_stack([fit, np.ones(fit.shape[0])])
         rhs = np.sum(fit * fit, axis=1)
@@ -893,9 +932,62 @@ def _round_alternative(image: RangeImage, cluster, model: ObjectModel,
             ev = score_object(image, circle, T, params)
             if ev.score > best:
                 best, best_T, best_circle = ev.score, (T, ev), circle
+            if _ROUND_GEOMETRIC:
+                # ICP with closest points creeps along a short arc (the tangent is barely
+                # constrained), so its circle can stop centimetres short of the best one: fit
+                # the circle's centre to the same readings by least squares on the geometric
+                # distance, and keep whichever scores better
+                Tg = _fit_circle_centre(fit, radius, T)
+                if Tg is not None:
+                    eg = score_object(image, circle, Tg, params)
+                    if eg.score > best_g[0]:
+                        best_g = (eg.score, Tg, eg, circle)
     if T_model is not None and best_T is not None:
         best = max(best, _polish(image, best_circle, best_T[0], best_T[1], params)[1].score)
+    if best_g[1] is not None and best_g[0] > -math.inf:
+        score_g = best_g[0]
+        if T_model is not None:
+            score_g = _polish(image, best_g[3], best_g[1], best_g[2], params)[1].score
+        best = max(best, score_g)
     return best
+
+
+#: Whether :func:`_round_alternative` also fits each circle by least squares on the geometric
+#: distance (:func:`_fit_circle_centre`, stop 21); a switch for the test that checks it matters.
+_ROUND_GEOMETRIC = True
+
+
+def _fit_circle_centre(pts: NDArray[np.float64], radius: float, T0: Pose2D,
+                       gate: float = 0.05, iterations: int = 20) -> Pose2D | None:
+    """The centre of the circle of ``radius`` (m) nearest the readings ``pts`` ``(n, 2)`` in
+    the least-squares sense of the geometric distance ``| |p - c| - radius |``, from the centre
+    ``T0`` (the ICP result; heading 0).
+
+    Readings within ``gate`` (m; the ICP's last gate) of the circle at ``T0`` take part;
+    Gauss-Newton steps (Levenberg-damped by 1e-6) until the step is below 0.1 mm. None when
+    fewer than three readings take part or the fit leaves the readings' side of the sensor
+    (a centre nearer the sensor than the readings: the arc's other side). O(iterations n).
+    """
+    c = np.array([T0.x, T0.y], dtype=np.float64)
+    d = np.hypot(*(pts - c).T)
+    use = pts[np.abs(d - radius) < gate]
+    if use.shape[0] < 3:
+        return None
+    for _ in range(iterations):
+        v = use - c
+        n = np.hypot(v[:, 0], v[:, 1])
+        if np.any(n < 1e-9):
+            return None
+        J = -v / n[:, None]
+        e = n - radius
+        A = J.T @ J + 1e-6 * np.eye(2)
+        step = np.linalg.solve(A, -J.T @ e)
+        c = c + step
+        if float(np.hypot(*step)) < 1e-4:
+            break
+    if not np.all(np.isfinite(c)) or float(c @ c) <= float(np.min(np.sum(use * use, axis=1))):
+        return None
+    return Pose2D(float(c[0]), float(c[1]), 0.0)
 
 
 def _dominant_direction(pts: NDArray[np.float64]) -> float:
@@ -1674,8 +1766,8 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
                        min_beams: int = 10, match_distance: float = 0.2,
                        match_heading: float = 0.3, track_window: int = 0,
                        in_view: str = "outline",
-                       progress: Callable[[int, int], None] | None = None
-                       ) -> DetectionEvaluation:
+                       progress: Callable[[int, int], None] | None = None,
+                       runner=None) -> DetectionEvaluation:
     """Detect objects in every scan of a simulated run and judge them by the world's truth.
 
     Parameters
@@ -1723,7 +1815,11 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
         detector's own field-of-view rule dropped 1-3 such objects per seed. Both are
         reported at stop 20 (``experiments/detect_tracking.py``).
     progress : callable, optional
-        ``progress(done, total)`` after each scan.
+        ``progress(done, total)`` after each scan (after each batch of chunks on a cluster;
+        :func:`detect_scans`).
+    runner : mcsmatch.parallel.Runner, optional
+        Where the per-scan detection runs (:func:`detect_scans`; default in this process). The
+        detections, and so every figure, are the same whatever runs them.
 
     Returns
     -------
@@ -1748,13 +1844,15 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
     if missing:
         raise ScanError(f"the world holds objects the database has no model of: {missing}")
     truth_out: list[dict] = []
-    per_scan: list[list[Detection]] = []
-    explains: list[list[dict]] = []
     truths: list[list[dict]] = []
     t0 = time.perf_counter()
     for k, scan in enumerate(scans):
         if scan.true_pose is None:
             raise ScanError(f"scan {k} has no true pose to judge detections by")
+    per_scan, explains = detect_scans(scans, database, params, min_score=-math.inf,
+                                      explain=bool(track_window), runner=runner,
+                                      progress=progress)
+    for k, scan in enumerate(scans):
         truth = visible_objects(world, scan.true_pose, laser, time=scan.timestamp)
         truths.append(truth)
         for t in truth:
@@ -1763,12 +1861,6 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
                 truth_out.append({"scan": k, "object": t["index"], "model": t["name"],
                                   "beams": t["beams"], "distance": t["pose"].distance,
                                   "score": None})
-        explain: list[dict] = [] if track_window else None  # type: ignore[assignment]
-        per_scan.append(detect_objects(scan, database, params, min_score=-math.inf,
-                                       explain=explain))
-        explains.append(explain or [])
-        if progress is not None:
-            progress(k + 1, len(scans))
     seconds = time.perf_counter() - t0
 
     outcome_of: dict[int, str] = {}
@@ -1803,6 +1895,77 @@ def evaluate_detection(scans: Sequence[Scan], world, database: ModelDatabase | N
                                       removed=gone)
     return DetectionEvaluation(dets_out, truth_rows, int(min_beams), float(params.min_score),
                                len(scans), seconds, tracked)
+
+
+def _detect_chunk(context: tuple, chunk: list[int]) -> list[tuple[list[Detection], list[dict]]]:
+    """:func:`detect_scans`' unit of work (module level, so that a worker can unpickle it):
+    ``(detections, explain records)`` of each scan index of ``chunk``."""
+    scans, database, params, min_score, explain = context
+    out = []
+    for k in chunk:
+        ex: list[dict] | None = [] if explain else None
+        found = detect_objects(scans[k], database, params, min_score=min_score, explain=ex)
+        out.append((found, ex or []))
+    return out
+
+
+def detect_scans(scans: Sequence[Scan], database: ModelDatabase | None = None,
+                 params: DetectionParams | None = None, *, min_score: float | None = None,
+                 explain: bool = False, runner=None,
+                 progress: Callable[[int, int], None] | None = None, chunk_size: int = 4
+                 ) -> tuple[list[list[Detection]], list[list[dict]]]:
+    """:func:`detect_objects` on every scan, in this process or on a cluster.
+
+    Parameters
+    ----------
+    scans : sequence of Scan
+    database, params, min_score
+        As for :func:`detect_objects`.
+    explain : bool
+        Also collect each scan's explain records (:func:`detect_objects`' ``explain``).
+    runner : mcsmatch.parallel.Runner, optional
+        An entered runner (``with Runner(jobs) as runner``): the scans go to its workers in
+        chunks of ``chunk_size`` consecutive scans, the results come back in scan order
+        (:meth:`~mcsmatch.parallel.Runner.map`). Default: a plain loop here. The detection of a
+        scan depends on that scan alone, so the output is the same whatever runs it.
+    progress : callable, optional
+        ``progress(done, total)`` (scans): after each scan in this process; on a cluster after
+        each batch of twice as many chunks as there are workers (a map call each).
+    chunk_size : int
+        Scans per chunk on a cluster (4: 2-4 s of work a chunk, against a few ms to send it).
+
+    Returns
+    -------
+    (detections, explains)
+        One list per scan each (``explains`` lists are empty without ``explain``).
+
+    Notes
+    -----
+    O(scans x detection cost) work; on ``N`` workers about ``1/N`` of the wall time plus the
+    cluster's start (a few seconds) and one copy of the scans per worker.
+    """
+    database = default_database() if database is None else database
+    params = params or DetectionParams()
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ScanError(f"chunk_size must be a whole number >= 1, got {chunk_size!r}")
+    scans = list(scans)
+    n = len(scans)
+    context = (scans, database, params, min_score, explain)
+    results: list[tuple[list[Detection], list[dict]]] = []
+    if runner is None or not getattr(runner, "distributed", False):
+        for k in range(n):
+            results += _detect_chunk(context, [k])
+            if progress is not None:
+                progress(k + 1, n)
+    else:
+        chunks = [list(range(i, min(i + chunk_size, n))) for i in range(0, n, chunk_size)]
+        batch = 2 * max(1, runner.n_workers)
+        for b in range(0, len(chunks), batch):
+            for part in runner.map(_detect_chunk, chunks[b:b + batch], context=context):
+                results += part
+            if progress is not None:
+                progress(len(results), n)
+    return [r[0] for r in results], [r[1] for r in results]
 
 
 def _judge_one(d: Detection, model: ObjectModel, seen: list[dict], taken: set[int],

@@ -93,11 +93,22 @@ def _point_segment_distance(points: NDArray[np.float64], segs: NDArray[np.float6
     return np.hypot(*(points[:, None, :] - closest).transpose(2, 0, 1)), closest
 
 
+#: The last read-only polygon's next vertices (:func:`_inside_polygon`): ``(polygon,
+#: rolled)``; the detector asks about the same few model polygons thousands of times a scan.
+_ROLLED: list = [None, None]
+
+
 def _inside_polygon(points: NDArray[np.float64], poly: NDArray[np.float64]) -> NDArray[np.bool_]:
     """Even-odd rule: which points ``(n, 2)`` lie strictly inside the closed polygon."""
     x, y = points[:, 0:1], points[:, 1:2]
     x0, y0 = poly[None, :, 0], poly[None, :, 1]
-    x1, y1 = np.roll(poly, -1, axis=0)[None, :, 0], np.roll(poly, -1, axis=0)[None, :, 1]
+    if poly.flags.writeable:            # not a model's (frozen) polygon: nothing kept
+        nxt = np.roll(poly, -1, axis=0)
+    else:
+        if _ROLLED[0] is not poly:
+            _ROLLED[0], _ROLLED[1] = poly, np.roll(poly, -1, axis=0)
+        nxt = _ROLLED[1]
+    x1, y1 = nxt[None, :, 0], nxt[None, :, 1]
     crosses = (y0 > y) != (y1 > y)
     with np.errstate(divide="ignore", invalid="ignore"):
         xc = x0 + (y - y0) * (x1 - x0) / (y1 - y0)

@@ -108,3 +108,23 @@ def test_detect_takes_the_scan_source_options(tmp_path, capsys):
     assert "--skip-bad-lines" in capsys.readouterr().err
     assert main(["detect", str(log), "--json", "--skip-bad-lines", "--truth", "none"]) == 0
     assert json.loads(capsys.readouterr().out)["scans"] == 2
+
+
+def test_detect_jobs_2_gives_the_same_json_as_jobs_1_and_progress_lines(tmp_path):
+    args = ("sim:4", "--max-scans", "120", "--every", "20", "--json")
+    one = _run(*args, "--jobs", "1", "--progress", "2", cwd=tmp_path)
+    two = _run(*args, "--jobs", "2", cwd=tmp_path)
+    assert one.returncode == 0 and two.returncode == 0, one.stderr + two.stderr
+    a, b = json.loads(one.stdout), json.loads(two.stdout)
+    for s in (a, b):
+        s.pop("seconds")
+        s["tracked"].pop("seconds")
+    assert a == b and a["scans"] == 6
+    lines = [ln for ln in one.stderr.splitlines() if ln.startswith("detect sim:4:")]
+    assert [ln.split(",")[0] for ln in lines] == [
+        "detect sim:4: 2/6 scans", "detect sim:4: 4/6 scans", "detect sim:4: 6/6 scans"]
+    assert "detect sim:4:" not in two.stderr          # off by default
+    for bad, message in ((("--jobs", "0"), "--jobs must be at least 1, got 0"),
+                         (("--progress", "0"), "--progress must be at least 1 scan, got 0")):
+        out = _run("sim", "--max-scans", "2", *bad, cwd=tmp_path)
+        assert out.returncode == 1 and message in out.stderr

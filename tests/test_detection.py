@@ -535,7 +535,9 @@ def _plant_behind_chair(rng):
 def test_a_round_pot_cut_by_chair_legs_is_not_taken_for_a_bin():
     # the round alternative is fitted the way the bin was: to every reading near the bin's
     # pose (the whole arc), polished; fitted to one of the arc's short clusters only, the
-    # best circle scores below the bin and a bin is claimed on the pot
+    # best circle scores below the bin and a bin is claimed on the pot (with ICP fits only:
+    # since stop 21 the least-squares circle fit settles this scene from the short cluster
+    # too, a second reason the pot is not a bin)
     from unittest import mock
 
     from mcsmatch import detection
@@ -546,16 +548,21 @@ def test_a_round_pot_cut_by_chair_legs_is_not_taken_for_a_bin():
         return [d for d in found if d.model == "bin"
                 and math.hypot(d.pose.x - pot[0], d.pose.y - pot[1]) < 0.3]
 
-    claimed_before = 0
+    claimed_before = claimed_icp_only = 0
     original = detection._round_alternative
+    cluster_only = mock.patch.object(detection, "_round_alternative",
+                                     lambda image, cl, model, params, T=None:
+                                     original(image, cl, model, params))
     for rng in (0, 1, 2, 3):
         scan = _plant_behind_chair(rng)
         assert bins_on_pot(detect_objects(scan, DB)) == []
-        with mock.patch.object(detection, "_round_alternative",
-                               lambda image, cl, model, params, T=None:
-                               original(image, cl, model, params)):
-            claimed_before += len(bins_on_pot(detect_objects(scan, DB)))
-    assert claimed_before >= 1
+        with cluster_only:
+            assert bins_on_pot(detect_objects(scan, DB)) == []
+        with mock.patch.object(detection, "_ROUND_GEOMETRIC", False):
+            claimed_icp_only += len(bins_on_pot(detect_objects(scan, DB)))
+            with cluster_only:
+                claimed_before += len(bins_on_pot(detect_objects(scan, DB)))
+    assert claimed_before >= 1 and claimed_icp_only == 0
 
 
 def test_a_pillar_seen_face_on_far_away_is_placed_by_the_ends_of_its_face():
@@ -827,8 +834,16 @@ def test_tracking_removes_seed_15s_table_whose_place_the_view_before_sees_free()
 @pytest.mark.slow
 def test_tracking_removes_seed_17s_bin_whose_side_the_next_view_sees_going_on():
     # scan 90: a bin at 18.3 nats half hidden (the run's highest false positive, every 5th
-    # scan); from scan 95 a surface goes on past its outline at its best fitted pose
-    _corridor_false_positive_removed(17, 80, 2, "bin", "sides")
+    # scan); from scan 95 a surface goes on past its outline at its best fitted pose. Since
+    # stop 21 the per-scan detector no longer claims it (a round thing fits it within the
+    # margin, _fit_circle_centre; tested below): the tracking rule is tested with that
+    # per-scan rule off, on the false positive it was made against
+    from unittest import mock
+
+    from mcsmatch import detection
+
+    with mock.patch.object(detection, "_ROUND_GEOMETRIC", False):
+        _corridor_false_positive_removed(17, 80, 2, "bin", "sides")
 
 
 # ----------------------------------------------------------- the rules added at stop 20 (obj20)
@@ -944,3 +959,118 @@ def test_the_truth_counts_an_object_with_a_leg_behind_the_scanner_as_cut_by_the_
     # a 360-degree laser cuts nothing
     (full,) = visible_objects(world, Pose2D(), LaserModel(fov=2 * math.pi))
     assert not full["outside_fov"]
+
+
+# ----------------------------------------------------------- the rules added at stop 21 (obj21)
+def test_the_geometric_circle_fit_recovers_a_short_arcs_centre_where_icp_creeps():
+    # a 0.2 m circle seen over 9 beams (a fifth of its width) at 2.9 m, ICP started 6 cm off
+    # along the arc: point-to-outline ICP moves by the mean residual and creeps along the
+    # barely constrained tangent, stopping 2 cm short; the least-squares fit of the centre
+    # on the geometric distance does not
+    from mcsmatch import detection
+
+    centre = np.array([2.40, 1.59])
+    a = math.atan2(centre[1], centre[0]) + np.linspace(-0.035, 0.035, 9)
+    b = np.column_stack([np.cos(a), np.sin(a)])
+    proj = b @ centre
+    near_side = proj - np.sqrt(proj ** 2 - (centre @ centre - 0.04))
+    circle = ObjectModel("round", circles=[[0.0, 0.0, 0.2]], symmetry=0, clearance=0.2)
+    for noise in (0.0, 0.01):
+        r = near_side + np.random.default_rng(3).normal(0, noise, a.size)
+        pts = b * r[:, None]
+        m = pts.mean(axis=0)
+        out = m / np.hypot(*m)
+        start = m + 0.2 * out + 0.06 * np.array([-out[1], out[0]])
+        T_icp = refine_pose(circle, Pose2D(float(start[0]), float(start[1]), 0.0), pts)
+        T_fit = detection._fit_circle_centre(pts, 0.2, T_icp)
+
+        def sq(c, pts=pts):
+            return float(np.sum((np.hypot(*(pts - c).T) - 0.2) ** 2))
+
+        if noise == 0:
+            assert math.hypot(T_icp.x - centre[0], T_icp.y - centre[1]) > 0.015
+            assert math.hypot(T_fit.x - centre[0], T_fit.y - centre[1]) < 1e-6
+        # the fit is the least-squares optimum: no worse than the true centre, nor than
+        # where ICP stopped
+        assert sq([T_fit.x, T_fit.y]) <= sq(centre) + 1e-12
+        assert sq([T_fit.x, T_fit.y]) < sq([T_icp.x, T_icp.y])
+    # too few readings near the circle, or a centre on the sensor's side: no fit
+    assert detection._fit_circle_centre(pts[:2], 0.2, T_icp) is None
+    assert detection._fit_circle_centre(pts, 0.2, Pose2D(50.0, 0.0, 0.0)) is None
+    flipped = Pose2D(*(m - 0.2 * out), 0.0)          # the circle on the sensor's side
+    assert detection._fit_circle_centre(pts, 0.2, flipped) is None
+
+
+@pytest.mark.slow
+def test_seed_17s_bin_on_a_round_thing_half_hidden_by_a_person_is_not_claimed():
+    # seed 17 scan 90 (the run's highest per-scan false positive at stop 20, every 5th scan):
+    # a bin at 18.3 nats fitted to nine readings of a 0.2 m round object a person hides half
+    # of. The true circle scores 16.9 there, but the round alternative stopped at 14.5 (ICP
+    # 2.5 cm off along the arc): a 3.8-nat "margin" over a round thing the scan cannot tell
+    # from it. Fitted by least squares, the circle scores 16.8 and the bin is not claimed
+    from unittest import mock
+
+    from mcsmatch import detection
+
+    world = object_world(seed=17)
+    scan = simulate_run(seed=17, world=world, n_scans=91).scans[90]
+
+    def bins_there(found):
+        return [d for d in found if d.model == "bin" and d.score >= 8
+                and math.hypot(d.pose.x - 2.38, d.pose.y - 1.61) < 0.2]
+
+    assert bins_there(detect_objects(scan, DB)) == []
+    with mock.patch.object(detection, "_ROUND_GEOMETRIC", False):
+        before = bins_there(detect_objects(scan, DB))
+    assert len(before) == 1 and before[0].score > 18, before
+
+
+def test_walk_line_is_one_walk_for_both_face_rules():
+    # the readings from a beam outwards along a face's line: those within the band, and the
+    # beam that ended the walk (None: the field of view); with parallel, a drift across the
+    # line ends it too
+    from mcsmatch import detection
+    from mcsmatch.scan import Scan
+    from mcsmatch.scoring import RangeImage
+
+    angles = np.linspace(-0.2, 0.2, 41)
+    # a wall 3 cm before the line x = 3 (along y), then from beam 30 the readings drift
+    # across the line by 2.5 cm a beam
+    x = np.full(41, 2.97)
+    x[30:] = 2.97 + 0.025 * np.arange(1, 12)
+    ranges = x / np.cos(angles)
+    image = RangeImage(Scan(ranges=ranges, angles=angles))
+    line = (np.array([3.0, 0.0]), np.array([0.0, 1.0]), np.array([1.0, 0.0]))
+    band = 0.055
+    along, stop = detection._walk_line(image, line, 20, 1, band, parallel=False)
+    assert stop == 33 and len(along) == 13            # beam 33 is 7 cm off the line
+    along, stop = detection._walk_line(image, line, 20, 1, band, parallel=True)
+    assert stop == 32 and len(along) == 12            # the offsets spread 7.5 cm at beam 32
+    along, stop = detection._walk_line(image, line, 20, -1, band, parallel=True)
+    assert stop is None and len(along) == 21          # to the field of view's end
+    assert along == sorted(along, reverse=True)       # walking down the line
+    along, stop = detection._walk_line(image, line, 20, 1, band, parallel=True,
+                                       max_readings=3)
+    assert stop is None and len(along) == 3
+
+
+def test_detect_scans_gives_the_same_detections_on_two_workers_as_in_process():
+    from mcsmatch.detection import detect_scans
+    from mcsmatch.parallel import Runner
+
+    world = object_world(seed=3)
+    scans = simulate_run(seed=3, world=world, n_scans=200).scans[::40]
+    calls: list = []
+    serial, ex1 = detect_scans(scans, DB, explain=True, progress=lambda d, n: calls.append(d))
+    assert calls == [1, 2, 3, 4, 5] and len(serial) == len(ex1) == 5
+    assert sum(len(d) for d in serial) > 0 and all(ex1)
+    with Runner(jobs=2) as runner:
+        calls.clear()
+        par, ex2 = detect_scans(scans, DB, explain=True, runner=runner, chunk_size=2,
+                                progress=lambda d, n: calls.append(d))
+    assert calls[-1] == 5
+    assert [[d.to_dict() for d in s] for s in par] == [[d.to_dict() for d in s] for s in serial]
+    assert [[r["verdict"] for r in e] for e in ex2] == [[r["verdict"] for r in e] for e in ex1]
+    with pytest.raises(ScanError, match="chunk_size"):
+        detect_scans(scans, DB, chunk_size=0)
+

@@ -60,13 +60,32 @@ def register(sub) -> None:
                    "before and after each: candidates they confirm added, detections they "
                    "contradict removed (tracking, reported beside the per-scan figures "
                    "as 'tracked'; default 2, 0: off)")
-    p.add_argument("--json", action="store_true", help="one JSON object")
-    p.add_argument("--out", default=None, help="write detect.json and the figures here")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="worker processes for the per-scan search (mcsmatch.parallel.Runner, "
+                   "as loops; default 1: in this process); the results are the same")
+    p.add_argument("--progress", type=int, nargs="?", const=10, default=None, metavar="N",
+                   help="a line on stderr every N searched scans and at the end (N default "
+                   "10; with --jobs, after each batch of scans; default: off)")
+    p.add_argument("--json", action="store_true",
+                   help="one JSON object (default: a text summary)")
+    p.add_argument("--out", default=None,
+                   help="write detect.json and the figures here (default: none)")
     add_source_arguments(p)
     p.set_defaults(run=run)
 
 
-def _sim_seed(source: str) -> int | None:
+def sim_seed(source: str) -> int | None:
+    """The simulator's seed named by ``source`` (``"sim"``: 0, ``"sim:SEED"``: SEED), or None
+    for any other scan source.
+
+    Raises
+    ------
+    MCSMatchError
+        ``sim:`` followed by anything but a whole number.
+
+    >>> sim_seed("sim"), sim_seed("sim:7"), sim_seed("intel.log")
+    (0, 7, None)
+    """
     if source == "sim":
         return 0
     if source.startswith("sim:"):
@@ -80,9 +99,10 @@ def _sim_seed(source: str) -> int | None:
 
 
 def run(args) -> int:
-    from ..detection import DetectionParams, detect_objects, evaluate_detection
+    from ..detection import DetectionParams, detect_scans, evaluate_detection
     from ..errors import MCSMatchError
     from ..objects import ModelDatabase, default_database
+    from ..parallel import Runner
 
     database = ModelDatabase.load(args.models) if args.models else default_database()
     params = DetectionParams() if args.min_score is None else DetectionParams(
@@ -93,8 +113,12 @@ def run(args) -> int:
         raise MCSMatchError(f"--track must be at least 0, got {args.track}")
     if args.min_beams < 1:
         raise MCSMatchError(f"--min-beams must be at least 1, got {args.min_beams}")
+    if args.jobs < 1:
+        raise MCSMatchError(f"--jobs must be at least 1, got {args.jobs}")
+    if args.progress is not None and args.progress < 1:
+        raise MCSMatchError(f"--progress must be at least 1 scan, got {args.progress}")
     check_max_scans(args)
-    seed = _sim_seed(args.log)
+    seed = sim_seed(args.log)
     world = None
     if seed is not None:
         from ..simulator import object_world, simulate_run
@@ -106,9 +130,18 @@ def run(args) -> int:
     scans = scans[::args.every]
     if not scans:
         raise MCSMatchError(f"{args.log}: no scans to search")
+    progress = None if args.progress is None else ProgressLines(
+        f"detect {args.log}", args.progress)
+    with Runner(args.jobs) as runner:
+        if world is not None:
+            ev = evaluate_detection(scans, world, database, params, min_beams=args.min_beams,
+                                    track_window=args.track, in_view=args.in_view,
+                                    progress=progress, runner=runner)
+        else:
+            ev = None
+            per_scan, _ = detect_scans(scans, database, params, runner=runner,
+                                       progress=progress)
     if world is not None:
-        ev = evaluate_detection(scans, world, database, params, min_beams=args.min_beams,
-                                track_window=args.track, in_view=args.in_view)
         summary = {"log": args.log, "in_view": args.in_view, **ev.summary(),
                    "curve": ev.curve()}
         records = {"detections": ev.detections, "truth": ev.truth}
@@ -118,14 +151,13 @@ def run(args) -> int:
             records["tracked"] = {"detections": ev.tracked.detections,
                                   "truth": ev.tracked.truth, "removed": ev.tracked.removed}
     else:
-        ev = None
         # the same shape as on sim (DetectionEvaluation.summary's per_model): without truth the
         # objects and false positives are unknown (null), "detected" counts every detection
         per_model: dict[str, dict] = {m.name: {"objects": None, "detected": 0,
                                                "false_positives": None} for m in database}
         found = []
-        for k, scan in enumerate(scans):
-            for d in detect_objects(scan, database, params):
+        for k, dets in enumerate(per_scan):
+            for d in dets:
                 per_model[d.model]["detected"] += 1
                 found.append({"scan": k * args.every, **d.to_dict()})
         summary = {"log": args.log, "scans": len(scans), "objects": None,
@@ -137,20 +169,61 @@ def run(args) -> int:
         folder = Path(args.out)
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "detect.json").write_text(json.dumps({"summary": summary, **records},
-                                                       indent=1, default=_jsonable))
+                                                       indent=1, default=jsonable))
         if ev is not None:
-            _figures(ev, scans, world, database, params, folder)
+            write_figures(ev, scans, world, database, params, folder)
         else:
             _log_figure(found, scans, args.every, database, params, folder)
     if args.json:
-        print(json.dumps(summary, default=_jsonable))
+        print(json.dumps(summary, default=jsonable))
     else:
         _print(summary)
     sys.stdout.flush()
     return 0
 
 
-def _jsonable(value):
+class ProgressLines:
+    """``progress(done, total)`` that writes one line to ``stream`` (stderr) each time ``done``
+    passes a multiple of ``every`` scans, and at the end: ``LABEL: 20/141 scans, 17 s, eta
+    103 s``. Lines, not a redrawn line: meant for a log file as much as a terminal.
+
+    >>> import io
+    >>> out = io.StringIO()
+    >>> p = ProgressLines("detect sim", 2, stream=out)
+    >>> for k in range(1, 6):
+    ...     p(k, 5)
+    >>> [line.split(",")[0] for line in out.getvalue().splitlines()]
+    ['detect sim: 2/5 scans', 'detect sim: 4/5 scans', 'detect sim: 5/5 scans']
+    """
+
+    def __init__(self, label: str, every: int, *, stream=None) -> None:
+        import time
+
+        self.label, self.every = label, int(every)
+        self.stream = sys.stderr if stream is None else stream
+        self._t0 = time.monotonic()
+        self._last = 0
+
+    def __call__(self, done: int, total: int) -> None:
+        import time
+
+        if done // self.every == self._last // self.every and done < total:
+            return
+        self._last = done
+        elapsed = time.monotonic() - self._t0
+        eta = elapsed / done * (total - done) if done else float("nan")
+        self.stream.write(f"{self.label}: {done}/{total} scans, {elapsed:.0f} s, eta "
+                          f"{eta:.0f} s\n")
+        self.stream.flush()
+
+
+def jsonable(value):
+    """``json.dumps``'s ``default`` for detection records: a pose as ``[x, y, theta]``.
+
+    >>> from mcsmatch.geometry import Pose2D
+    >>> jsonable(Pose2D(1.0, 2.0, 0.5))
+    [1.0, 2.0, 0.5]
+    """
     if hasattr(value, "as_xytheta"):
         return list(value.as_xytheta())
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
@@ -192,7 +265,11 @@ def _print(s: dict) -> None:
                       for rule, c in sorted(gone.items())))
 
 
-def _figures(ev, scans, world, database, params, folder: Path) -> None:
+def write_figures(ev, scans, world, database, params, folder: Path) -> None:
+    """What ``detect sim --out DIR`` draws: ``detect_precision_recall.png`` (per scan and, when
+    tracked, tracked) and ``detect_scan.png``, the detections on the searched scan with the most
+    objects in view (the earliest of a tie), true objects dashed. ``ev`` is the run's
+    :class:`~mcsmatch.detection.DetectionEvaluation`, ``scans`` the searched scans."""
     import matplotlib
 
     matplotlib.use("Agg")  # the CLI draws to files (the library never calls this)
