@@ -28,7 +28,9 @@ of a symmetric corridor cannot tell the truth from the same corridor turned roun
 along its length; the path behind it usually can. **The path picks the place, the scan fixes
 the pose** (:attr:`LocaliseParams.settle_turn`, :meth:`Localiser.settle`): the path's scans are
 placed by odometry, which drifts, so the chosen pose is settled with the query scan's own
-readings before it is scored and judged. A query that has no path (no odometry before it) is
+readings before it is scored and judged, unless the scan fits the path's pose about as well
+(:attr:`LocaliseParams.settle_keep`: then a coin toss of the scan does not overrule the path).
+A query that has no path (no odometry before it) is
 judged by the scan alone, strictly (:attr:`LocaliseParams.nopath_min_fit`).
 
 A localisation is **correct** when it is within 0.5 m and 0.2 rad of the query's true (corrected)
@@ -70,7 +72,7 @@ __all__ = ["MapPlace", "GlobalMap", "LocaliseParams", "CandidatePose", "Localisa
            "concatenate_features", "evaluate_localisation", "LOCALISE_MATCHERS",
            "plot_success_vs_distance", "plot_localisation_map", "mask_scan", "recent_path",
            "likelihood_fit", "query_paths", "query_tasks", "distinct_candidates", "path_pieces",
-           "icp_refine"]
+           "icp_refine", "different_answers"]
 
 #: The matchers the localiser knows how to drive.
 LOCALISE_MATCHERS = ("single", "mcs", "triad")
@@ -179,15 +181,54 @@ def _spun(poses: Sequence[Pose2D], thetas: NDArray[np.float64]) -> NDArray[np.fl
     ``(len(poses) * len(thetas), 3)`` array, without the Pose2D objects: the same numbers
     (``W.x + c * 0 - s * 0`` is ``W.x``; the angle is wrapped as :class:`Pose2D` wraps it, the
     turn first, then the sum). O(P T)."""
+    return _spun_rows(np.array([T.as_xytheta() for T in poses], dtype=np.float64), thetas)
+
+
+def _spun_rows(xyt: NDArray[np.float64], thetas: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_spun` of poses given as ``(P, 3)`` rows as :class:`Pose2D` stores them."""
     from .geometry import wrap_angle
 
     turn = np.asarray(wrap_angle(np.asarray(thetas, dtype=np.float64)), dtype=np.float64) + 0.0
-    xyt = np.array([T.as_xytheta() for T in poses], dtype=np.float64).reshape(-1, 3)
+    xyt = np.asarray(xyt, dtype=np.float64).reshape(-1, 3)
     out = np.empty((xyt.shape[0], turn.size, 3))
     out[:, :, 0] = xyt[:, :1]
     out[:, :, 1] = xyt[:, 1:2]
     out[:, :, 2] = np.asarray(wrap_angle(xyt[:, 2:3] + turn[None, :]), dtype=np.float64) + 0.0
     return out.reshape(-1, 3)
+
+
+def _stored(raw: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(P, 3)`` poses as computed, as :class:`Pose2D` stores them (``x + 0.0``, ``y + 0.0``,
+    the angle wrapped into ``[-pi, pi)``, then ``+ 0.0``): ``[Pose2D(*r).as_xytheta() for r in
+    raw]`` without the objects, the same numbers.
+
+    Raises
+    ------
+    ScanError
+        As :class:`Pose2D` does, for a pose that is not finite.
+    """
+    from .geometry import wrap_angle
+
+    if not np.isfinite(raw).all():
+        from .errors import ScanError
+
+        bad = raw[~np.isfinite(raw).all(axis=1)][0]
+        raise ScanError(f"Pose2D needs finite x, y, theta, got {tuple(float(v) for v in bad)}")
+    out = np.empty_like(raw)
+    out[:, 0] = raw[:, 0] + 0.0
+    out[:, 1] = raw[:, 1] + 0.0
+    out[:, 2] = np.asarray(wrap_angle(raw[:, 2]), dtype=np.float64) + 0.0
+    return out
+
+
+def _composed(rows: NDArray[np.float64], T: Pose2D) -> NDArray[np.float64]:
+    """``[W @ T for W in rows]`` as computed, before :class:`Pose2D` stores it
+    (:func:`_stored`): the arithmetic of :meth:`Pose2D.__matmul__` in the same order, the cosine
+    and sine of each angle by :mod:`math` as there. O(P)."""
+    c = np.array([math.cos(t) for t in rows[:, 2].tolist()], dtype=np.float64)
+    s = np.array([math.sin(t) for t in rows[:, 2].tolist()], dtype=np.float64)
+    return np.column_stack([rows[:, 0] + c * T.x - s * T.y, rows[:, 1] + s * T.x + c * T.y,
+                            rows[:, 2] + T.theta])
 
 
 def concatenate_features(parts: Sequence[FeatureSet]) -> FeatureSet:
@@ -440,14 +481,26 @@ class GlobalMap:
         grid = self._raster()
         if points.shape[0] < 3 or grid is None or not len(poses):
             return [(T, float("nan")) for T in poses]
+        last, final = self._refine_rows(np.array([T.as_xytheta() for T in poses],
+                                                 dtype=np.float64), points,
+                                        iterations=iterations, sigma=sigma)
+        return [(T if np.isnan(xyt[0]) else Pose2D(*xyt), float(f))
+                for T, xyt, f in zip(poses, last, final, strict=True)]
+
+    def _refine_rows(self, cur: NDArray[np.float64], points: NDArray[np.float64], *,
+                     iterations: int = 8, sigma: float = 0.1
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`refine_many` of poses given as a ``(P, 3)`` array (at least 3 points and a
+        raster): per pose the last ICP pose taken, as computed (not yet wrapped as
+        :class:`Pose2D` wraps it; NaN where ICP did not move the pose), and the final fit."""
+        grid = self._raster()
         dist, near, like = _padded(grid, sigma)
         map_x, map_y = self._map_columns()
         pts = np.ascontiguousarray(points, dtype=np.float64)
-        last = np.full((len(poses), 3), np.nan)  # the last pose taken, per pose
-        cur = np.array([T.as_xytheta() for T in poses], dtype=np.float64)
+        last = np.full((cur.shape[0], 3), np.nan)  # the last pose taken, per pose
         fit = grid.gather(like, cur, pts).mean(axis=1)
         final = fit.copy()
-        active = np.arange(len(poses))
+        active = np.arange(cur.shape[0])
         for k in range(iterations):
             gate = np.float32(_icp_gate(k, iterations, sigma))
             wsum, pcx, pcy, qcx, qcy, dot, cross = grid.icp_sums(
@@ -464,8 +517,7 @@ class GlobalMap:
             active, fit, cur = active[better], f_new[better[go]], new[better]
             if not active.size:
                 break
-        return [(T if np.isnan(xyt[0]) else Pose2D(*xyt), float(f))
-                for T, xyt, f in zip(poses, last, final, strict=True)]
+        return last, final
 
     def _map_columns(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The map readings' x and y (contiguous, for :meth:`refine_many`), made once."""
@@ -683,6 +735,22 @@ class LocaliseParams:
         0.885 (ICP of the scan only, turn 0) -> 0.937 (turn 0.3) of CSAIL's queries, 0.932 ->
         0.937 on ACES and 1.0 on Intel; the
         turns cover the drift's tail at 16 m. Costs about 2 ms CPU per query.
+    settle_keep : float
+        With a path and ``settle_turn >= 0``: the **path's pose stays the answer** when the
+        query scan's own readings fit it at least this fraction of their fit at the settled
+        pose (:meth:`Localiser.answer_pose`); only a clearly better fit of the scan moves it. 0:
+        the settled pose always (as before). 0.9, the localiser's own number for "fits as
+        well" (``path_ambiguity_ratio``: a rival within 10 % of the best fit is as good). Why:
+        where the scan sees little that the map saw (CSAIL 243: the scan fits 0.21 at the
+        path's pose, 0.22 settled), the settle's best turn is a coin toss, and it turned 243
+        0.24 rad away from a path's pose within 0.11 m / 0.196 rad of the corrected pose (the
+        16 m path's own fit dropping 0.40 -> 0.15 there). Measured on every accepted answer of
+        Intel, ACES and CSAIL (``mcsmatch localise`` records; the path's pose, the settled pose
+        and both scan fits recorded per answer): 0.8-0.95 lose no correct answer on ACES (235 of
+        385 answers at 0.9 keep the path's pose) and Intel (389 of 819); on CSAIL 0.9 and 0.95
+        lose none and 0.8-0.85 lose one (58); 0.8-0.9 make 42 and 243 correct (42: the path's
+        pose 0.193 rad from the corrected one, the settled 0.205; a "log?" case of
+        ``docs/localisation/cases.md``). Costs one map fit of the scan per answer.
     path_scored_ratio : float
         With a path and ``settle_turn >= 0``: a rival (a candidate more than 1 m or 0.2 rad
         from both the path's pose and the settled pose) fitting at least this fraction of the
@@ -744,7 +812,7 @@ class LocaliseParams:
         ``path_min_fit`` would be a runner-up, so the answer is only as good as the search that did
         not find one), a **second search**: every contender is also tried shifted along its own
         heading by every multiple of ``far_shift_step`` up to this
-        (:meth:`Localiser._shifted_contenders`), the best shift of each that fits the longer path
+        (:meth:`Localiser.shifted_contenders`), the best shift of each that fits the longer path
         better than the contender joins them, and the same rules judge again; an answer from a
         shifted pose is placed by the recent path's readings (the best of their fits at the pose
         and half a step either way along the heading, then ICP), then settled by the scan. 3 m.
@@ -791,6 +859,7 @@ class LocaliseParams:
     path_readings: int = 1500
     path_refined: int = 8
     settle_turn: float = 0.3
+    settle_keep: float = 0.9
     path_scored_ratio: float = 0.85
     path_score_margin: float = 0.5
     far_history: float = 48.0
@@ -830,6 +899,8 @@ class LocaliseParams:
             raise ValueError("LocaliseParams.settle_turn must be finite and at most pi rad")
         if not math.isfinite(self.min_score):
             raise ValueError("LocaliseParams.min_score must be finite")
+        if not (math.isfinite(self.settle_keep) and 0.0 <= self.settle_keep <= 1.0):
+            raise ValueError("LocaliseParams.settle_keep must be in [0, 1]")
 
 
 @dataclass(frozen=True, eq=False)
@@ -870,7 +941,8 @@ class Localisation:
     T_world_query : Pose2D or None
         The estimated pose in the map frame (``None`` when no candidate was found); with a
         recent path, the path's best pose settled by the query scan's own readings
-        (:meth:`Localiser.settle`).
+        (:meth:`Localiser.settle`), or the path's pose itself where the scan fits it about as
+        well (:meth:`Localiser.answer_pose`, :attr:`LocaliseParams.settle_keep`).
     place : int
         Map place the answer was matched against (``single``: the place nearest the pose);
         -1 without a pose.
@@ -946,6 +1018,8 @@ class Localiser:
         # features and unrefined candidates of recent scans (by identity)
         self._raw_cache: dict[tuple[int, ...], tuple[tuple, Any]] = {}
         self._feature_cache: dict[tuple[int, ...], tuple[tuple, Any]] = {}
+        # the readings of a path's pieces (chain_fits), per path object and (segment, readings)
+        self._piece_cache: dict[tuple[int, ...], tuple[tuple, Any]] = {}
 
     def localise(self, query: Scan, history: Sequence[tuple[Scan, Pose2D]] = (),
                  far: Sequence[tuple[Scan, Pose2D]] = ()) -> Localisation:
@@ -990,16 +1064,16 @@ class Localiser:
             fit, T_world, n, place, single = (best.fit, best.T_world_query, best.n_matched,
                                               best.place, best.one_correspondence)
             if settle:  # the path chose the place; the scan's own readings fix the pose
-                T_world, _ = self.settle(T_world, feats.oriented.scan_points,
-                                         turn=p.settle_turn)
+                T_world = self.answer_pose(T_world, feats.oriented.scan_points)
             # a different pose that fits almost as well makes the answer ambiguous (one near
             # the path's pose or the settled pose is the same answer)
-            rival = next((c for c in cands[1:] if _far(c.T_world_query, best.T_world_query)
-                          and _far(c.T_world_query, T_world)), None)
+            rival = next((c for c in cands[1:]
+                          if different_answers(c.T_world_query, best.T_world_query)
+                          and different_answers(c.T_world_query, T_world)), None)
             if rival is not None:
                 rival_fit = rival.fit
             if name == "single":
-                n = self._verified(feats, T_world)
+                n = int(self.verified(feats, [T_world])[0])
             q_img = RangeImage(query)
             score, views = self.score_pose(T_world, q_img)
             if place < 0:
@@ -1048,7 +1122,7 @@ class Localiser:
         (cached, and computed first when missing, outside the timed localisation), then the
         query is localised (:func:`query_tasks` gives the arguments)."""
         for h, _ in history:
-            self._raw_cached(self.features(h))
+            self.raw_candidates(self.features(h))
         return self.localise(query, history, far)
 
     def _judge_far(self, query: Scan, feats: FeatureSet, cands: list[CandidatePose],
@@ -1073,7 +1147,7 @@ class Localiser:
         When that answer is rejected (its fit below ``path_min_fit``, or ambiguous), or its fit is
         so low that a pose merely reaching ``path_min_fit`` would make it ambiguous (below
         ``path_min_fit / path_ambiguity_ratio``, 0.33: the first search is not conclusive there), a
-        **second search** (:attr:`LocaliseParams.far_shift`, :meth:`_shifted_contenders`) adds each
+        **second search** (:attr:`LocaliseParams.far_shift`, :meth:`shifted_contenders`) adds each
         contender's best shift along its own heading and judges again by the same rules; an answer
         taken from a shifted pose is refined by ICP with the readings of the recent path
         (``history``, as :meth:`candidates` fits them) and then settled by the scan; ``single`` only
@@ -1086,31 +1160,32 @@ class Localiser:
         kept = distinct_candidates(cands, p.far_candidates)
         cont = [c for c in kept if c.fit >= p.path_scored_ratio * kept[0].fit]
         points = feats.oriented.scan_points
-        chains = self.chain_fits([c.T_world_query for c in cont], far)
+        chains = self.chain_means([c.T_world_query for c in cont], far)
         win, T_world, far_fit, far_rival, ok = self._far_verdict(cont, chains, points)
         shift = 0.0
         if ((not ok or far_fit < p.path_min_fit / p.path_ambiguity_ratio) and p.far_shift > 0
                 and self.matcher_name == "single"):
-            more = self._shifted_contenders(cont, far)
+            more = self.shifted_contenders(cont, far)
             if more:
-                chains += self.chain_fits([c.T_world_query for c, _ in more], far)
+                chains += self.chain_means([c.T_world_query for c, _ in more], far)
                 verdict = self._far_verdict(cont + [c for c, _ in more], chains, points)
                 if verdict[0] not in cont:  # the answer is a shifted pose: the path places it
                     win, T_world, far_fit, far_rival, ok = verdict
                     shift = next(d for c, d in more if c is win)
-                    path_pts = self._path_points(points, history)
+                    path_pts = self.path_points(points, history)
                     half = 0.5 * p.far_shift_step  # between the steps, the path's fit picks
                     near = [T_world @ Pose2D(d, 0.0, 0.0) for d in (-half, 0.0, half)]
                     f_n = np.nan_to_num(self.gmap.fits(near, path_pts), nan=-1.0)
                     T_p, f_p = self.gmap.refine(near[int(np.argmax(f_n))], path_pts)
                     if not math.isnan(f_p):
-                        T_world, _ = self.settle(T_p, points, turn=p.settle_turn)
-        rival = next((c for c in cands if c is not win and _far(c.T_world_query, win.T_world_query)
-                      and _far(c.T_world_query, T_world)), None)
+                        T_world = self.answer_pose(T_p, points)
+        rival = next((c for c in cands if c is not win
+                      and different_answers(c.T_world_query, win.T_world_query)
+                      and different_answers(c.T_world_query, T_world)), None)
         rival_fit = rival.fit if rival is not None else float("nan")
         n, place, single = win.n_matched, win.place, win.one_correspondence
         if name == "single":
-            n = self._verified(feats, T_world)
+            n = int(self.verified(feats, [T_world])[0])
         score, views = self.score_pose(T_world, RangeImage(query))
         if place < 0:
             place = views[0]
@@ -1131,31 +1206,32 @@ class Localiser:
                             time.perf_counter() - t0, single and n < 3, win.fit,
                             time.process_time() - c0, rival_fit, far_fit, far_rival, shift)
 
-    def _far_verdict(self, cont: Sequence[CandidatePose], chains: Sequence[tuple[float, Any]],
+    def _far_verdict(self, cont: Sequence[CandidatePose], chains: Sequence[float],
                      points: NDArray[np.float64]
                      ) -> tuple[CandidatePose, Pose2D, float, float, bool]:
         """The rules of :meth:`_judge_far` applied to contenders and their piecewise fits
-        (:meth:`chain_fits`): ``(winner, its pose settled by the scan, its piecewise fit, the
-        runner-up's, accepted)``."""
+        (:meth:`chain_means`): ``(winner, its answer pose (:meth:`answer_pose`), its piecewise
+        fit, the runner-up's, accepted)``."""
         p = self.params
-        order = sorted(range(len(cont)), key=lambda i: -np.nan_to_num(chains[i][0], nan=-1.0))
+        order = sorted(range(len(cont)), key=lambda i: -np.nan_to_num(chains[i], nan=-1.0))
         win = cont[order[0]]
-        far_fit = chains[order[0]][0]
+        far_fit = chains[order[0]]
         T_world, _ = self.settle(win.T_world_query, points, turn=p.settle_turn)
+        T_answer = self.answer_pose(win.T_world_query, points, settled=T_world)
         # the runner-up: the best other contender whose own settled pose is another answer (two
         # path poses the scan settles onto the same pose are one answer)
         far_rival = float("nan")
         for i in order[1:]:
-            f_i = chains[i][0]
-            if f_i >= p.path_ambiguity_ratio * far_fit and not _far(
+            f_i = chains[i]
+            if f_i >= p.path_ambiguity_ratio * far_fit and not different_answers(
                     self.settle(cont[i].T_world_query, points, turn=p.settle_turn)[0], T_world):
                 continue
             far_rival = f_i
             break
         ok = far_fit >= p.path_min_fit and not far_rival >= p.path_ambiguity_ratio * far_fit
-        return win, T_world, far_fit, far_rival, bool(ok)
+        return win, T_answer, far_fit, far_rival, bool(ok)
 
-    def _shifted_contenders(self, cont: Sequence[CandidatePose],
+    def shifted_contenders(self, cont: Sequence[CandidatePose],
                             far: Sequence[tuple[Scan, Pose2D]]
                             ) -> list[tuple[CandidatePose, float]]:
         """The second search of :meth:`_judge_far`: per contender, its pose shifted along its
@@ -1178,7 +1254,7 @@ class Localiser:
         if not steps or not cont:
             return []
         moved = [c.T_world_query @ Pose2D(d, 0.0, 0.0) for c in cont for d in steps]
-        fits = np.array([np.nan_to_num(f, nan=-1.0) for f, _ in self.chain_fits(
+        fits = np.array([np.nan_to_num(f, nan=-1.0) for f in self.chain_means(
             [c.T_world_query for c in cont] + moved, far, readings=max(p.far_readings // 3, 3))])
         out = []
         for j, c in enumerate(cont):
@@ -1189,15 +1265,17 @@ class Localiser:
                                           c.place, c.one_correspondence), steps[b]))
         return out
 
-    def _verified(self, feats: FeatureSet, T_world: Pose2D) -> int:
-        """``single``: the query's features verified at ``T_world`` (its result's support)."""
+    def verified(self, feats: FeatureSet, poses: Sequence[Pose2D]) -> NDArray[np.int64]:
+        """``single``: the query's features verified at each pose (its result's support), one
+        raster pass for all the poses. O(len(poses) * features)."""
         from .matching.single import _count_verified, _index
 
         ri = _index(self.gmap.world, self.matcher.params)
-        return int(_count_verified(ri, feats, np.array([T_world.as_xytheta()]),
-                                   self.matcher.acceptance)[0])
+        xyt = np.array([T.as_xytheta() for T in poses], dtype=np.float64).reshape(-1, 3)
+        return np.asarray(_count_verified(ri, feats, xyt, self.matcher.acceptance),
+                          dtype=np.int64)
 
-    def _path_points(self, points: NDArray[np.float64],
+    def path_points(self, points: NDArray[np.float64],
                      history: Sequence[tuple[FeatureSet, Pose2D]]) -> NDArray[np.float64]:
         """The readings a path's fit uses (:meth:`candidates`): the query's ``points`` and the
         path's scans' readings in the query's frame, those thinned evenly to at most
@@ -1242,6 +1320,20 @@ class Localiser:
         T, fit = self.gmap.refine(T0, points)
         return (T_world, fit) if math.isnan(fit) else (T, fit)
 
+    def answer_pose(self, T_path: Pose2D, points: NDArray[np.float64], *,
+                    settled: Pose2D | None = None) -> Pose2D:
+        """The answer's pose from the path's pose: :meth:`settle`'d by the query scan's own
+        readings, unless the scan fits the path's pose about as well
+        (:attr:`LocaliseParams.settle_keep` of its fit at the settled pose): then the path's
+        pose. ``settled``: the settled pose when already computed. O(n) beyond the settle."""
+        p = self.params
+        if settled is None:
+            settled, _ = self.settle(T_path, points, turn=p.settle_turn)
+        if p.settle_keep <= 0 or settled is T_path:
+            return settled
+        f_path, f_settled = self.gmap.fits([T_path, settled], points)
+        return T_path if f_path >= p.settle_keep * f_settled else settled
+
     def chain_fits(self, poses: Sequence[Pose2D], path: Sequence[tuple[Scan, Pose2D]], *,
                    segment: float | None = None, readings: int | None = None,
                    turn: float | None = None
@@ -1275,45 +1367,99 @@ class Localiser:
             scan), nearest first.
             O(pieces * C * (2 turn / 0.025 + iterations) * readings).
         """
+        xyt = np.array([T.as_xytheta() for T in poses], dtype=np.float64).reshape(-1, 3)
+        means, pieces = self._chain(xyt, path, segment=segment, readings=readings, turn=turn)
+        return [(m, [(n, f, Pose2D(*raw)) for n, f, raw in pc])
+                for m, pc in zip(means, pieces, strict=True)]
+
+    def chain_means(self, poses: Sequence[Pose2D], path: Sequence[tuple[Scan, Pose2D]], *,
+                    segment: float | None = None, readings: int | None = None,
+                    turn: float | None = None) -> list[float]:
+        """The mean fits of :meth:`chain_fits` alone (the same numbers), one per pose, without
+        building the pieces' poses. O(as chain_fits)."""
+        xyt = np.array([T.as_xytheta() for T in poses], dtype=np.float64).reshape(-1, 3)
+        return self._chain(xyt, path, segment=segment, readings=readings, turn=turn)[0]
+
+    def _chain(self, xyt: NDArray[np.float64], path: Sequence[tuple[Scan, Pose2D]], *,
+               segment: float | None = None, readings: int | None = None,
+               turn: float | None = None
+               ) -> tuple[list[float], list[list[tuple[int, float, NDArray[np.float64]]]]]:
+        """:meth:`chain_fits` of poses given as ``(C, 3)`` rows, without :class:`Pose2D`
+        objects (the same numbers: :func:`_composed`, :func:`_stored`,
+        :meth:`GlobalMap._refine_rows`): per pose the mean fit, and each piece's (readings,
+        fit, settled pose of its newest scan as computed, before :class:`Pose2D` stores it).
+        :meth:`_judge_far` and :meth:`shifted_contenders` read only the means."""
+        from .geometry import wrap_angle
+
         p = self.params
         segment = p.far_segment if segment is None else segment
         readings = p.far_readings if readings is None else readings
         turn = max(p.settle_turn, 0.0) if turn is None else turn
-        groups = path_pieces(path, segment)
         step = 0.025
         k = int(round(turn / step)) if turn > 0 else 0
-        spins = [Pose2D(0.0, 0.0, i * step) for i in range(-k, k + 1)]
-        W_prev = list(poses)
+        thetas = np.arange(-k, k + 1) * step
+        # the turns as Pose2D(0, 0, i * step) stores them
+        spin = np.asarray(wrap_angle(thetas), dtype=np.float64) + 0.0
+        W_prev = xyt
         A_prev = Pose2D(0.0, 0.0, 0.0)
-        pieces: list[list[tuple[int, float]]] = [[] for _ in poses]
-        for g in groups:
-            A = g[0][1]
-            A_inv = A.inv()
-            pts = np.concatenate([(A_inv @ T).apply(s.points()) for s, T in g])
-            pts = pts[::max(1, math.ceil(pts.shape[0] / readings))]
-            if pts.shape[0] < 3 or not len(poses):
+        pieces: list[list[tuple[int, float, NDArray[np.float64]]]] = [[] for _ in range(len(xyt))]
+        grid = self.gmap._raster()
+        for A, pts in self._pieces(path, segment, readings):
+            if pts.shape[0] < 3 or not len(xyt) or grid is None:
                 continue
-            link = A_prev.inv() @ A
-            preds = [W @ link for W in W_prev]
-            if len(spins) > 1:
-                f = self.gmap.fits_xyt(_spun(preds, np.arange(-k, k + 1) * step), pts)
-                f = np.nan_to_num(f, nan=-1.0).reshape(len(preds), len(spins))
-                preds = [W @ spins[int(np.argmax(row))] for W, row in zip(preds, f, strict=True)]
-            settled = self.gmap.refine_many(preds, pts)
-            if any(math.isnan(fit) for _, fit in settled):
+            raw = _composed(W_prev, A_prev.inv() @ A)
+            preds = _stored(raw)
+            if thetas.size > 1:
+                f = self.gmap.fits_xyt(_spun_rows(preds, thetas), pts)
+                f = np.nan_to_num(f, nan=-1.0).reshape(len(preds), thetas.size)
+                # W @ Pose2D(0, 0, turn): x and y unchanged (x + c * 0 - s * 0 is x), the
+                # angles summed
+                raw = preds.copy()
+                raw[:, 2] = preds[:, 2] + spin[np.argmax(f, axis=1)]
+                preds = _stored(raw)
+            last, fits = self.gmap._refine_rows(preds, pts)
+            if np.isnan(fits).any():
                 continue
-            for c, (W, fit) in enumerate(settled):
-                pieces[c].append((int(pts.shape[0]), float(fit), W))
-            W_prev = [W for W, _ in settled]
+            moved = ~np.isnan(last[:, 0])
+            raw = np.where(moved[:, None], last, raw)
+            settled = preds.copy()
+            if moved.any():
+                settled[moved] = _stored(last[moved])
+            n = int(pts.shape[0])
+            for c in range(len(xyt)):
+                pieces[c].append((n, float(fits[c]), raw[c]))
+            W_prev = settled
             A_prev = A
-        out = []
+        means = []
         for pc in pieces:
             if not pc:
-                out.append((float("nan"), pc))
+                means.append(float("nan"))
                 continue
             n = np.array([m for m, *_ in pc], dtype=np.float64)
-            out.append((float(np.dot(n, [f for _, f, _ in pc]) / n.sum()), pc))
-        return out
+            means.append(float(np.dot(n, [f for _, f, _ in pc]) / n.sum()))
+        return means, pieces
+
+    def _pieces(self, path: Sequence[tuple[Scan, Pose2D]], segment: float, readings: int
+                ) -> list[tuple[Pose2D, NDArray[np.float64]]]:
+        """The pieces of ``path`` (:func:`path_pieces`) as :meth:`_chain` fits them: per piece
+        the pose of its newest scan in the query's frame and its readings in that scan's
+        frame, evenly thinned to at most ``readings``. Computed once per path object, segment
+        and readings (one query's second search fits the same path three times), for the last
+        64 paths."""
+        def build(path_):
+            return {}
+
+        per_path = _cached(self._piece_cache, (path,), build)
+        key = (segment, readings)
+        if key not in per_path:
+            out = []
+            for g in path_pieces(path, segment):
+                A = g[0][1]
+                A_inv = A.inv()
+                pts = np.concatenate([(A_inv @ T).apply(s.points()) for s, T in g])
+                out.append((A, pts[::max(1, math.ceil(pts.shape[0] / readings))]))
+            per_path[key] = out
+        return per_path[key]
 
     def features(self, scan: Scan) -> FeatureSet:
         """``extract_features(scan, oriented=True)``, remembered for the last 64 scans."""
@@ -1321,6 +1467,11 @@ class Localiser:
 
         return _cached(self._feature_cache, (scan,),
                        lambda s: extract_features(s, oriented=True))
+
+    def forget(self, scan: Scan) -> None:
+        """Drop the remembered features of ``scan`` (:meth:`features`), so that the next
+        :meth:`localise` of it extracts them again (a profiler timing a cold query)."""
+        self._feature_cache.pop((id(scan),), None)
 
     def candidates(self, feats: FeatureSet, *,
                    history: Sequence[tuple[FeatureSet, Pose2D]] = ()
@@ -1355,14 +1506,14 @@ class Localiser:
             The candidates and, when there are none, why ("no candidate pose" or the
             matcher's reason).
         """
-        raw, reason = self._raw_cached(feats)
+        raw, reason = self.raw_candidates(feats)
         raw = list(raw)
         for h_feats, T_q_h in history:
             T_h_q = T_q_h.inv()
             raw += [(T @ T_h_q, n_c, k, one)
-                    for T, n_c, k, one in self._raw_cached(h_feats)[0]]
+                    for T, n_c, k, one in self.raw_candidates(h_feats)[0]]
         # the path's readings thinned to at most path_readings (the fit is a mean)
-        points = self._path_points(feats.oriented.scan_points, history)
+        points = self.path_points(feats.oriented.scan_points, history)
         if history and len(raw) > self.params.path_refined:
             quick = self.gmap.fits([T for T, *_ in raw], points[::4])
             order = np.argsort(-np.nan_to_num(quick, nan=0.0), kind="stable")
@@ -1374,16 +1525,19 @@ class Localiser:
         refined.sort(key=lambda c: -c.fit)
         return refined, reason
 
-    def _raw_cached(self, feats: FeatureSet) -> tuple[list[tuple[Pose2D, int, int, bool]], str]:
-        """:meth:`_raw_candidates`, computed once per feature set.
+    def raw_candidates(self, feats: FeatureSet
+                       ) -> tuple[list[tuple[Pose2D, int, int, bool]], str]:
+        """The matcher's unrefined candidate poses of one scan, ``(T_world_query, n_matched,
+        place, one_correspondence)`` each, and the reason when there are none; computed once
+        per feature set.
 
         A robot localising scan after scan has each scan's candidates from its own step; the
         cache (the last 64 feature sets, by identity) keeps them.
         """
-        return _cached(self._raw_cache, (feats,), self._raw_candidates)
+        return _cached(self._raw_cache, (feats,), self._compute_raw)
 
-    def _raw_candidates(self, feats: FeatureSet) -> tuple[list[tuple[Pose2D, int, int, bool]],
-                                                           str]:
+    def _compute_raw(self, feats: FeatureSet) -> tuple[list[tuple[Pose2D, int, int, bool]],
+                                                        str]:
         """Unrefined candidate poses ``(T_world_query, n_matched, place, one)`` and a reason."""
         raw: list[tuple[Pose2D, int, int, bool]] = []
         reason = "no candidate pose"
@@ -1546,7 +1700,7 @@ def distinct_candidates(cands: Sequence[CandidatePose], n: int | None = None
     for c in cands:
         if n is not None and len(kept) >= n:
             break
-        if all(_far(c.T_world_query, k.T_world_query) for k in kept):
+        if all(different_answers(c.T_world_query, k.T_world_query) for k in kept):
             kept.append(c)
     return kept
 
@@ -1592,8 +1746,15 @@ def mask_scan(scan: Scan, visible: float, rng: np.random.Generator | int | None 
                 index=scan.index)
 
 
-def _far(a: Pose2D, b: Pose2D) -> bool:
-    """Two poses are different answers: more than 1 m or 0.2 rad apart."""
+def different_answers(a: Pose2D, b: Pose2D) -> bool:
+    """Two poses are different answers: more than 1 m or 0.2 rad apart (the localiser's test
+    of a rival, a contender and a distinct candidate).
+
+    >>> different_answers(Pose2D(0, 0, 0), Pose2D(0.9, 0, 0.1))
+    False
+    >>> different_answers(Pose2D(0, 0, 0), Pose2D(0, 0, 0.3))
+    True
+    """
     from .pose import pose_error
 
     d, t = pose_error(a, b)
