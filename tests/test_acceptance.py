@@ -20,10 +20,12 @@ from mcsmatch.matching import get_matcher
 from mcsmatch.recognition import DEFAULT_MIN_SCORE, Place, Recogniser, TopologicalMap
 from mcsmatch.recognition.acceptance import (
     DEFAULT_MIN_MARGIN,
+    PEAK_DROP,
     DistinctParams,
     decide_distinct,
     implied_poses,
 )
+from mcsmatch.recognition.recogniser import RESCUE_SCORE
 from mcsmatch.scan import Scan
 from mcsmatch.scoring import RangeImage
 from mcsmatch.simulator import LaserModel, World, render_scan
@@ -172,6 +174,10 @@ def test_the_live_recogniser_applies_the_score_and_the_rule(aliased, tmp_path):
     fn = live_recogniser(str(path), "mcs", 3, "none")
     assert fn.recogniser.min_score == DEFAULT_MIN_SCORE
     assert fn.recogniser.distinct == DistinctParams()
+    # the defaults of evaluate --gate none: every pose refined, refusals rescued, the peak test
+    r = fn.recogniser
+    assert (r.refine_all, r.rescue, r.peak) == (True, RESCUE_SCORE, PEAK_DROP)
+    assert live_recogniser(str(path), "mcs", 3, "none", peak=None).recogniser.peak is None
     assert fn(q_alias) == []
     lines = fn(q_unique)
     assert len(lines) == 1 and "place p2, score 1." in lines[0]

@@ -260,6 +260,21 @@ def test_capture_refuses_a_map_with_no_places(tmp_path, capsys):
     assert not out.exists()  # refused before the device or the log were touched
 
 
+def test_capture_refuses_a_bad_peak_before_the_laser(tmp_path, capsys):
+    from mcsmatch.places import TopologicalMap
+    from mcsmatch.simulator import simulate_run
+
+    run = simulate_run(seed=3, n_scans=2)
+    map_path = tmp_path / "map.json.gz"
+    TopologicalMap.from_run(run.scans, [0], pose_source="true_pose").save(map_path)
+    out = tmp_path / "never.log"
+    rc = main(["capture", "--port", "/dev/nonexistent-laser", "--protocol", "sick",
+               "--out", str(out), "--map", str(map_path), "--peak", "high"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "--peak must be a score drop or 'off', got 'high'" in err
+    assert not out.exists()
+
+
 def test_capture_refuses_a_bit_rate_the_laser_does_not_have(tmp_path, capsys):
     out = tmp_path / "never.log"
     for protocol, good in (("sick", "9600, 19200, 38400, 500000"),

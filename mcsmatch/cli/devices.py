@@ -17,8 +17,15 @@ import signal
 import sys
 import threading
 
+from ..recognition.acceptance import PEAK_DROP
 from ..recognition.recogniser import RESCUE_SCORE
-from .evaluate import DEFAULT_REFINE, add_refine_arguments, refine_from_args
+from .evaluate import (
+    DEFAULT_REFINE,
+    add_peak_argument,
+    add_refine_arguments,
+    peak_from_args,
+    refine_from_args,
+)
 
 
 def register(sub) -> None:
@@ -74,6 +81,7 @@ def register(sub) -> None:
                    help="--map: 'mutual' accepts a place only when another place seen in the "
                    "same scan agrees with the map (§6); default none")
     add_refine_arguments(c, " as evaluate --gate none; with --map")
+    add_peak_argument(c, " as evaluate --gate none; with --map")
     c.add_argument("--backlog", type=int, default=4,
                    help="--map: scans waiting for recognition before the oldest is skipped "
                    "(default 4; the log keeps every scan)")
@@ -123,10 +131,13 @@ def run_capture(args: argparse.Namespace) -> int:
 
         _check_map(args.map)
         get_matcher(args.matcher, min_matches=args.min_matches)  # bad values fail here
+        from ..recognition import DEFAULT_MIN_SCORE
+
         refine, rescue = refine_from_args(args, True)
+        peak = peak_from_args(args, True, DEFAULT_MIN_SCORE)
         child = ProcessWorker(live_recogniser, args.map, args.matcher, args.min_matches,
                               args.gate, None, None, getattr(args, "learn_views", "off") == "on",
-                              refine, rescue)
+                              refine, rescue, peak)
 
         def worker(scan) -> None:
             for line in child(scan):
@@ -206,7 +217,8 @@ def _check_map(map_path: str):
 
 def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: str,
                     min_score: float | None = None, distinct=None, learn: bool = False,
-                    refine: bool | str = DEFAULT_REFINE, rescue: float | None = RESCUE_SCORE):
+                    refine: bool | str = DEFAULT_REFINE, rescue: float | None = RESCUE_SCORE,
+                    peak: float | None = PEAK_DROP):
     """``fn(scan) -> list of str``: the lines saying which places a scan recognises.
 
     One :class:`~mcsmatch.recognition.Recogniser` (map, matcher, all places as candidates, the
@@ -224,7 +236,9 @@ def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: st
     distance travelled means the same in any frame); a scan without odometry adds nothing, so
     without odometry no learned view ever serves. ``refine`` and ``rescue`` go to the
     :class:`~mcsmatch.recognition.Recogniser` (default: those of ``evaluate --gate none``, every
-    pose refined and the chance test's refusals at score 1.2 or more rescued).
+    pose refined and the chance test's refusals at score 1.2 or more rescued), and so does
+    ``peak`` (default that of ``evaluate --gate none`` too: the pose must score 0.3 more than the
+    pose 1 m off along either axis; None: no peak test).
     """
     import math
 
@@ -239,7 +253,7 @@ def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: st
                             min_score=DEFAULT_MIN_SCORE if min_score is None else min_score,
                             distinct=DistinctParams() if distinct is None else distinct,
                             learn=LearnParams() if learn else None, refine=refine,
-                            rescue=rescue)
+                            rescue=rescue, peak=peak)
     path = {"length": 0.0, "last": None}
 
     def recognise(scan) -> list[str]:
