@@ -303,8 +303,11 @@ def drifting_loop():
 
 def test_anchored_gate_survives_drift_on_a_second_lap(drifting_loop):
     scans, feats, tmap, n_lap = drifting_loop
-    odo = evaluate_run(scans, tmap, "triad", gate="odometry", features=feats)["triad"]
-    anc = evaluate_run(scans, tmap, "triad", gate="anchored", features=feats)["triad"]
+    # no time limit: the two runs below must match alike, and the triad matcher's 1 s limit
+    # cut one run's search short at load 8 (a different n_matched, the comparison failed)
+    triad = {"triad": get_matcher("triad", time_limit=None)}
+    odo = evaluate_run(scans, tmap, triad, gate="odometry", features=feats)["triad"]
+    anc = evaluate_run(scans, tmap, triad, gate="anchored", features=feats)["triad"]
 
     def lap2_hits(ev):
         return sum(r.accepted and r.label == "true" and r.scan >= n_lap + 2 for r in ev.records)
@@ -318,13 +321,13 @@ def test_anchored_gate_survives_drift_on_a_second_lap(drifting_loop):
     # the sequential API gives the same decisions as the evaluation's second pass
     from mcsmatch.places import recognise_run
 
-    seq = recognise_run(scans, tmap, get_matcher("triad"), features=feats, gate="anchored")
+    seq = recognise_run(scans, tmap, triad["triad"], features=feats, gate="anchored")
     got = {(i, pm.place_id) for i, pms in enumerate(seq) for pm in pms if pm}
     assert got == {(r.scan, r.place) for r in anc.records if r.accepted}
     # ... also with an odometry window (measured from the raw odometry in both)
-    anc_w = evaluate_run(scans, tmap, "triad", gate="anchored", window=1.5,
+    anc_w = evaluate_run(scans, tmap, triad, gate="anchored", window=1.5,
                          features=feats)["triad"]
-    seq_w = recognise_run(scans, tmap, get_matcher("triad"), features=feats, gate="anchored",
+    seq_w = recognise_run(scans, tmap, triad["triad"], features=feats, gate="anchored",
                           window=1.5)
     tried = {(i, pm.place_id) for i, pms in enumerate(seq_w) for pm in pms}
     assert tried == {(r.scan, r.place) for r in anc_w.records}
