@@ -218,20 +218,25 @@ def add_refine_arguments(p, default_note: str = "") -> None:
 def refine_from_args(args: argparse.Namespace, default_on: bool) -> tuple[bool | str, float | None]:
     """``(refine, rescue)`` for :class:`~mcsmatch.recognition.Recogniser` from the
     :func:`add_refine_arguments` options; ``default_on``: the defaults apply (no odometry)."""
-    from ..errors import MCSMatchError
-
     mode = args.refine or (DEFAULT_REFINE if default_on else "off")
     refine = {"on": True, "off": False}.get(mode, mode)
     value = args.rescue if args.rescue is not None else (DEFAULT_RESCUE if default_on else "off")
+    return refine, _number_or_off(value, "--rescue", "a score")
+
+
+def _number_or_off(value, option: str, what: str) -> float | None:
+    """A finite float from an option's string, or None for 'off'/'none' (MCSMatchError else)."""
+    from ..errors import MCSMatchError
+
     if str(value).lower() in ("off", "none"):
-        return refine, None
+        return None
     try:
-        rescue = float(value)
+        number = float(value)
     except ValueError:
-        raise MCSMatchError(f"--rescue must be a score or 'off', got {value!r}") from None
-    if not math.isfinite(rescue):
-        raise MCSMatchError(f"--rescue must be finite, got {value}")
-    return refine, rescue
+        raise MCSMatchError(f"{option} must be {what} or 'off', got {value!r}") from None
+    if not math.isfinite(number):
+        raise MCSMatchError(f"{option} must be finite, got {value}")
+    return number
 
 
 def add_peak_argument(p, default_note: str = "") -> None:
@@ -251,14 +256,9 @@ def peak_from_args(args: argparse.Namespace, default_on: bool,
     from ..errors import MCSMatchError
 
     value = args.peak if args.peak is not None else (DEFAULT_PEAK if default_on else "off")
-    if str(value).lower() in ("off", "none"):
+    peak = _number_or_off(value, "--peak", "a score drop")
+    if peak is None:
         return None
-    try:
-        peak = float(value)
-    except ValueError:
-        raise MCSMatchError(f"--peak must be a score drop or 'off', got {value!r}") from None
-    if not math.isfinite(peak):
-        raise MCSMatchError(f"--peak must be finite, got {value}")
     if min_score is None:
         if args.peak is None:
             return None  # the default needs the score threshold; without one there is none
