@@ -28,7 +28,9 @@ less 0.4 is refined by ICP and scored again, the refined pose kept when it score
 (``--refine all``; ``on``: only those short of the threshold), a match the matcher's chance
 test refused is taken when it scores 1.2 or more (``--rescue``), a recognised pose must be a
 peak of the score (``--peak``: moved 1 m along either axis of the scan it must score 0.3 less;
-a corridor seen along its length fixes no position along it), and places learn views from
+a corridor seen along its length fixes no position along it), no single view of its place
+may contradict it (``--view-check``: each view that overlaps the scan must score 0 or more on
+its own), and places learn views from
 every visit (``--learn-views on``, :mod:`mcsmatch.recognition.learning`). ``--confirm M``
 (off by default) also asks a recognition to be confirmed by a scan within M metres of path
 recognising the same place where the query's odometry between them predicts
@@ -48,7 +50,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..recognition.acceptance import PEAK_DROP
+from ..recognition.acceptance import PEAK_DROP, VIEW_MIN_SCORE
 from ..recognition.gates import GATES
 from ..recognition.recogniser import RESCUE_SCORE
 from ._common import add_max_scans_argument, add_source_arguments
@@ -105,6 +107,12 @@ DEFAULT_RESCUE = f"{RESCUE_SCORE:g}"
 #: 0.659, aces 0.930 / 0.467 -> 0.961 / 0.455, csail 0.940 / 0.235 -> 0.944 / 0.235, seattle
 #: (held out) 0.972 / 0.418 -> 0.977 / 0.418.
 DEFAULT_PEAK = f"{PEAK_DROP:g}"
+#: The views' veto of a recognised pose (``--view-check``,
+#: :func:`mcsmatch.recognition.acceptance.worst_view_score`):
+#: :data:`~mcsmatch.recognition.acceptance.VIEW_MIN_SCORE` (0: no single view of the place may
+#: see more conflicts than hits; how it was chosen is there) with ``--gate none`` or
+#: ``mutual``, off with the odometry gates (docs/results.md "The views' veto").
+DEFAULT_VIEW_CHECK = f"{VIEW_MIN_SCORE:g}"
 
 
 def register(sub) -> None:
@@ -166,6 +174,7 @@ def register(sub) -> None:
                    "'off' (the default; e.g. --confirm 3)")
     add_refine_arguments(p, " with --gate none or mutual, off otherwise")
     add_peak_argument(p, " with --gate none or mutual, off otherwise")
+    add_view_check_argument(p, " with --gate none or mutual, off otherwise")
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
@@ -253,17 +262,44 @@ def peak_from_args(args: argparse.Namespace, default_on: bool,
                    min_score: float | None) -> float | None:
     """The ``peak`` of :class:`~mcsmatch.recognition.Recogniser` from ``--peak``
     (:func:`add_peak_argument`); ``default_on``: the default applies (no odometry)."""
+    return _score_test(args.peak, DEFAULT_PEAK, default_on, min_score, "--peak", "a score drop")
+
+
+def add_view_check_argument(p, default_note: str = "") -> None:
+    """``--view-check``: the views' veto of a recognised pose (``Recogniser(view_check=...)``);
+    ``evaluate`` and ``recognise``. ``default_note`` qualifies the default."""
+    p.add_argument("--view-check", default=None, metavar="S",
+                   help="a recognised pose must score at least S (nats per beam in view) "
+                   "against every single view of its place that overlaps the scan (a 360 "
+                   "degree place whose member scans disagree is not a match where one of them "
+                   f"contradicts it), or 'off' (default: {DEFAULT_VIEW_CHECK}{default_note}; "
+                   "mcsmatch.recognition.acceptance.VIEW_MIN_SCORE)")
+
+
+def view_check_from_args(args: argparse.Namespace, default_on: bool,
+                         min_score: float | None) -> float | None:
+    """The ``view_check`` of :class:`~mcsmatch.recognition.Recogniser` from ``--view-check``
+    (:func:`add_view_check_argument`); ``default_on``: the default applies (no odometry)."""
+    return _score_test(args.view_check, DEFAULT_VIEW_CHECK, default_on, min_score,
+                       "--view-check", "a score")
+
+
+def _score_test(given, default: str, default_on: bool, min_score: float | None, option: str,
+                what: str) -> float | None:
+    """A test on a recognised pose's score (``--peak``, ``--view-check``): the option's value
+    (``given``, or ``default`` when ``default_on``, else off) as a number or None; it needs the
+    score threshold, so without one the default is off and a given value an error."""
     from ..errors import MCSMatchError
 
-    value = args.peak if args.peak is not None else (DEFAULT_PEAK if default_on else "off")
-    peak = _number_or_off(value, "--peak", "a score drop")
-    if peak is None:
+    value = given if given is not None else (default if default_on else "off")
+    number = _number_or_off(value, option, what)
+    if number is None:
         return None
     if min_score is None:
-        if args.peak is None:
+        if given is None:
             return None  # the default needs the score threshold; without one there is none
-        raise MCSMatchError("--peak needs a score threshold (--min-score)")
-    return peak
+        raise MCSMatchError(f"{option} needs a score threshold (--min-score)")
+    return number
 
 
 def add_turned_argument(p) -> None:
@@ -471,6 +507,7 @@ def run(args: argparse.Namespace) -> int:
     confirm = _confirm(args)
     refine, rescue = refine_from_args(args, _odometry_free(args))
     peak = peak_from_args(args, _odometry_free(args), min_score)
+    view_check = view_check_from_args(args, _odometry_free(args), min_score)
     if refine and min_score is None:
         raise MCSMatchError("--refine on needs a score threshold (--min-score)")
     if args.window < 0:
@@ -496,7 +533,7 @@ def run(args: argparse.Namespace) -> int:
                                    features=features, log=args.log, min_score=min_score,
                                    shortlist=args.shortlist, distinct=distinct,
                                    learn=learn, confirm=confirm, refine=refine,
-                                   rescue=rescue, peak=peak)
+                                   rescue=rescue, peak=peak, view_check=view_check)
     from ..evaluation.bound import recall_bound
 
     bound, bound_pairs = recall_bound(scans, tmap)
@@ -520,6 +557,7 @@ def run(args: argparse.Namespace) -> int:
         s["refine"] = refine
         s["rescue"] = rescue
         s["peak"] = peak
+        s["view_check"] = view_check
         s["views_learned"] = len(e.config.get("learned_views") or [])
         s["recall_bound_at_1m"] = None if math.isnan(bound) else bound
         s["bound_pairs_at_1m"] = bound_pairs

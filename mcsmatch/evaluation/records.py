@@ -153,6 +153,9 @@ def record_from_match(matcher: str, scan_index: int, place: Any, pm: Any, n_scan
     if res.accepted and not pm.accepted and not getattr(pm, "peaked", True):
         reason = (f"not a peak of the score: moved 1 m it scores only "
                   f"{getattr(pm, 'peak', _NAN):.3f} less")
+    elif res.accepted and not pm.accepted and not getattr(pm, "viewed", True):
+        reason = (f"contradicted by a view of the place: against one of its member scans it "
+                  f"scores {getattr(pm, 'worst_view', _NAN):.3f}")
     elif res.accepted and not pm.accepted and not getattr(pm, "distinct", True):
         reason = ("not distinctive: another place implies a pose elsewhere and scores nearly "
                   "as well, or no other place corroborates the pose")

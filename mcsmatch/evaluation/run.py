@@ -227,7 +227,8 @@ def _match_chunk(task: dict[str, Any]) -> dict[str, list[MatchRecord]]:
                                     min_score=task["min_score"], score=task["score"],
                                     distinct=task.get("distinct"), learn=stores.get(name),
                                     teach=False, refine=task.get("refine", False),
-                                    rescue=task.get("rescue"), peak=task.get("peak"))
+                                    rescue=task.get("rescue"), peak=task.get("peak"),
+                                    view_check=task.get("view_check"))
                    for name, matcher in task["matchers"].items()}
     lengths = task.get("lengths") or [None] * len(task["indices"])
     for i, f, scan, true, length in zip(task["indices"], task["features"], task["scans"],
@@ -267,6 +268,7 @@ def evaluate_run(
     refine: bool | str = False,
     rescue: float | None = None,
     peak: float | None = None,
+    view_check: float | None = None,
 ) -> dict[str, Evaluation]:
     """Match every scan of a run against the places of a map and judge it by the ground truth.
 
@@ -348,6 +350,11 @@ def evaluate_run(
         either axis of the scan (:class:`~mcsmatch.recognition.Recogniser` ``peak``,
         :data:`~mcsmatch.recognition.acceptance.PEAK_DROP`; needs ``min_score``); ``None``:
         no peak test.
+    view_check : float, optional
+        The views' veto: every view of the place overlapping the query must score at least
+        this against a recognised pose on its own (:class:`~mcsmatch.recognition.Recogniser`
+        ``view_check``, :data:`~mcsmatch.recognition.acceptance.VIEW_MIN_SCORE`; needs
+        ``min_score``); ``None``: no veto.
 
     Returns
     -------
@@ -421,7 +428,8 @@ def evaluate_run(
                 "score": need_score,
                 "distinct": distinct,
                 "refine": refine if isinstance(refine, str) else bool(refine),
-                "rescue": rescue, "peak": peak, "true_gate": tuple(true_gate)}
+                "rescue": rescue, "peak": peak, "view_check": view_check,
+                "true_gate": tuple(true_gate)}
 
     done = [0]
     if learn is None:
@@ -445,7 +453,8 @@ def evaluate_run(
               "learn": None if learn is None else dataclasses.asdict(learn),
               "confirm": confirm,
               "refine": refine if isinstance(refine, str) else bool(refine),
-              "rescue": rescue, "peak": peak, "see_radii": list(see_radii),
+              "rescue": rescue, "peak": peak, "view_check": view_check,
+              "see_radii": list(see_radii),
               "see_angle": see_angle, "true_gate": list(true_gate), "exclude_own": exclude_own,
               "chunk_size": chunk_size, "places": list(tmap.ids),
               "place_scans": list(tmap.scan_indices), "log": log}

@@ -36,6 +36,16 @@ keeps the best-scoring candidate of a query; Bailey et al. are about *distinctiv
   moved :data:`PEAK_SHIFT` along either axis of the scan it must score at least
   :data:`PEAK_DROP` less (:class:`~mcsmatch.recognition.Recogniser` ``peak``).
 
+* **the views' veto** (:func:`worst_view_score`): a 360° place is the union of its member
+  scans (:mod:`mcsmatch.recognition.submaps`), and :func:`~mcsmatch.scoring.score_views`
+  counts a query endpoint as a hit when *any* view hits it, so a pose that one view
+  contradicts can still score well on the others. Each view that overlaps the query
+  (:data:`VIEW_MIN_OVERLAP`) is therefore also scored on its own against the pose, and a
+  recognised pose must not be contradicted by any of them: each must score at least
+  :data:`VIEW_MIN_SCORE` (as many hits as conflicts). This is CSAIL's place p51, whose two
+  submap views agree with each other but not with the place's own scan (docs/results.md "The
+  views' veto"; :class:`~mcsmatch.recognition.Recogniser` ``view_check``).
+
 The rule is per query, so it works live (one scan at a time) and in parallel runs alike; its
 numbers (``DEFAULT_MIN_MARGIN`` etc.) are in the sensor model's units, nats per beam in view
 (:mod:`mcsmatch.scoring`), so that one value means the same on every log. How each default was
@@ -69,6 +79,9 @@ __all__ = [
     "PEAK_SHIFT",
     "PEAK_DROP",
     "peak_drop",
+    "VIEW_MIN_OVERLAP",
+    "VIEW_MIN_SCORE",
+    "worst_view_score",
 ]
 
 #: Margin (nats per beam in view) by which the best candidate of a query must beat the best
@@ -123,6 +136,21 @@ PEAK_SHIFT = 1.0
 #: ones while the true ones lost grow beyond it on all three; seattle (held out) 173 / 5 ->
 #: 172 / 4. It is a third of the drop of a perfect match's score (1.386) to none (0).
 PEAK_DROP = 0.3
+#: Views of a place that share at least this fraction of their and the query's endpoints in
+#: view (:attr:`~mcsmatch.scoring.AlignmentScore.overlap`) are judged on their own by the
+#: views' veto (:func:`worst_view_score`): 0.3. Below it a view sees little of what the query
+#: sees and its score is pulled towards 0 by the score's overlap floor (``min_overlap`` 0.2 of
+#: :class:`~mcsmatch.scoring.SensorModelParams`). Replayed on the accepted recognitions of
+#: ``evaluate --gate none`` (stop-21 defaults, main ``ef29f9a``; docs/results.md "The views'
+#: veto"): 0.2 also vetoed one true recognition of Intel (scan 317 at p27: -0.07 at overlap
+#: 0.23), 0.3 none; CSAIL's contradicted false one overlaps its view by 0.52.
+VIEW_MIN_OVERLAP = 0.3
+#: Least score (nats per beam in view) of every overlapping view of a place against a
+#: recognised pose (``evaluate --view-check``): 0.0, as many conflicts as hits, i.e. that view
+#: is evidence against the pose. Not fitted: it is the sensor model's own "no match" point. On
+#: the replay above it vetoes CSAIL's scan 279 at p51 (-0.25) and no true recognition of Intel,
+#: ACES, CSAIL, seattle or freiburg-101.
+VIEW_MIN_SCORE = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -433,3 +461,67 @@ def peak_drop(rays: Sequence, query: object, T_place_query: object, *,
         T = T_place_query @ Pose2D(dx, dy, 0.0)
         best = max(best, float(score_views(rays, img, T, sensor).score))
     return s0 - best
+
+
+def worst_view_score(rays: Sequence, query: object, T_place_query: object, *,
+                     min_overlap: float = VIEW_MIN_OVERLAP, sensor: object = None) -> float:
+    """The lowest score of a pose against any single view of a place that overlaps the query.
+
+    Parameters
+    ----------
+    rays : sequence of (RangeImage, Pose2D)
+        The place's views in its frame (:func:`mcsmatch.scoring.score_views`).
+    query : RangeImage or Scan
+        The query (a Scan is prepared once).
+    T_place_query : Pose2D
+        The matched pose of the query in the place frame.
+    min_overlap : float
+        Views whose :attr:`~mcsmatch.scoring.AlignmentScore.overlap` with the query at this
+        pose is below this are not judged (:data:`VIEW_MIN_OVERLAP`).
+    sensor : SensorModelParams, optional
+
+    Returns
+    -------
+    float
+        ``min`` over the overlapping views of :func:`~mcsmatch.scoring.score_alignment` (view,
+        query, ``T_place_view^-1 @ T_place_query``), nats per beam in view; ``+inf`` when no
+        view overlaps enough (nothing to contradict the pose). Below 0 a view sees more of
+        the query's endpoints (and the query more of its) in free space than on a surface.
+
+    Notes
+    -----
+    One two-way score per view: O(V * (n_view + n_query)), about 0.1 ms per view at 361 beams.
+    For a single-scan place it is the pose's own score (when it overlaps enough).
+
+    Examples
+    --------
+    A place of two views of a closed room, the second one registered 0.6 m off (a submap fused
+    askew): the pose that fits the first view is contradicted by the second.
+
+    >>> import math
+    >>> from mcsmatch.geometry import Pose2D
+    >>> from mcsmatch.scoring import RangeImage, score_views
+    >>> from mcsmatch.simulator import LaserModel, World, render_scan
+    >>> box = [[[0, 0], [8, 0]], [[8, 0], [8, 5]], [[8, 5], [0, 5]], [[0, 5], [0, 0]]]
+    >>> world = World(walls=box, circles=np.zeros((0, 3)), circle_labels=())
+    >>> laser = LaserModel(range_sigma=0.0)
+    >>> a = render_scan(world, Pose2D(3.0, 2.5, 0.0), laser, rng=0)
+    >>> b = render_scan(world, Pose2D(4.0, 2.5, 0.8), laser, rng=1)
+    >>> q = render_scan(world, Pose2D(3.5, 2.0, 0.3), laser, rng=2)
+    >>> T_ab, T_aq = Pose2D(1.0, 0.0, 0.8), Pose2D(0.5, -0.5, 0.3)
+    >>> good = [(RangeImage(a), Pose2D()), (RangeImage(b), T_ab)]
+    >>> askew = [(RangeImage(a), Pose2D()), (RangeImage(b), T_ab @ Pose2D(0.6, 0.0, 0.0))]
+    >>> round(worst_view_score(good, q, T_aq), 2) > 1.2
+    True
+    >>> score_views(askew, q, T_aq).score > 0.5 > 0.0 > worst_view_score(askew, q, T_aq)
+    True
+    """
+    from ..scoring import as_range_image, score_alignment
+
+    img = as_range_image(query)
+    worst = math.inf
+    for view, T_place_view in rays:
+        a = score_alignment(view, img, T_place_view.inv() @ T_place_query, sensor)
+        if a.overlap >= min_overlap:
+            worst = min(worst, float(a.score))
+    return worst

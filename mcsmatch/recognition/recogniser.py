@@ -154,6 +154,15 @@ class Recogniser:
         :data:`~mcsmatch.recognition.acceptance.PEAK_DROP`); otherwise it is not accepted (it
         still competes as a rival in the distinctiveness rule) and its ``peaked`` is False.
         Needs ``min_score``. ``None`` (default): no peak test.
+    view_check : float, optional
+        The views' veto: a match that passes ``min_score`` (and the peak test) must not be
+        contradicted by any one view of its place: every view overlapping the query by at
+        least :data:`~mcsmatch.recognition.acceptance.VIEW_MIN_OVERLAP` must score at least
+        this against the pose on its own
+        (:func:`~mcsmatch.recognition.acceptance.worst_view_score`,
+        :data:`~mcsmatch.recognition.acceptance.VIEW_MIN_SCORE`); otherwise it is not accepted
+        (it still competes as a rival) and its ``viewed`` is False. Needs ``min_score``.
+        ``None`` (default): no veto.
 
     Examples
     --------
@@ -185,7 +194,8 @@ class Recogniser:
                  min_score: float | None = None, score: bool = True,
                  sensor: Any = None, distinct: DistinctParams | None = None,
                  learn: Any = None, teach: bool = True, refine: bool | str = False,
-                 rescue: float | None = None, peak: float | None = None) -> None:
+                 rescue: float | None = None, peak: float | None = None,
+                 view_check: float | None = None) -> None:
         if not isinstance(tmap, TopologicalMap):
             raise TypeError(f"tmap must be a TopologicalMap, got {type(tmap).__name__}")
         if len(tmap) == 0:
@@ -231,6 +241,13 @@ class Recogniser:
         if peak is not None and self.min_score is None:
             raise ValueError("the peak test (peak=...) needs a score threshold (min_score=...)")
         self.peak = None if peak is None else float(peak)
+        if view_check is not None and not (isinstance(view_check, (int, float))
+                                           and math.isfinite(view_check)):
+            raise ValueError(f"view_check must be a finite score or None, got {view_check!r}")
+        if view_check is not None and self.min_score is None:
+            raise ValueError("the views' veto (view_check=...) needs a score threshold "
+                             "(min_score=...)")
+        self.view_check = None if view_check is None else float(view_check)
         self.score = self.score or self.rescue is not None
         self.refine_all = mode == "all"
         from .learning import LearnParams, ViewStore
@@ -335,8 +352,16 @@ class Recogniser:
                 drop = peak_drop(self._rays_of(place), q_image, res.T_ref_query,
                                  sensor=self.sensor)
                 peaked = accepted = drop >= self.peak
+            worst, viewed = math.nan, True
+            if accepted and self.view_check is not None:
+                from .acceptance import worst_view_score
+
+                worst = worst_view_score(self._rays_of(place), q_image, res.T_ref_query,
+                                         sensor=self.sensor)
+                viewed = accepted = worst >= self.view_check
             out.append(PlaceMatch(place.id, res, pred, candidate, accepted,
-                                  alignment=alignment, peak=drop, peaked=peaked))
+                                  alignment=alignment, peak=drop, peaked=peaked,
+                                  worst_view=worst, viewed=viewed))
         out = gate.decide(out, self.tmap, self.matcher.acceptance)
         if self.distinct is not None:
             out = self._distinct(out, scan, used)

@@ -47,6 +47,14 @@ class PlaceMatch:
         peak_drop`, nats per beam in view); NaN when not tested.
     peaked : bool
         False when the match passed the score threshold but the peak test rejected it.
+    worst_view : float
+        With the views' veto (``Recogniser(view_check=...)``), the lowest score of the pose
+        against one overlapping view of the place on its own
+        (:func:`~mcsmatch.recognition.acceptance.worst_view_score`, nats per beam in view;
+        ``inf`` when no view overlaps enough); NaN when not tested.
+    viewed : bool
+        False when the match passed the score threshold and the peak test but a view of its
+        place contradicted it (the views' veto).
     """
 
     place_id: str
@@ -61,6 +69,8 @@ class PlaceMatch:
     learned: bool = False
     peak: float = float("nan")
     peaked: bool = True
+    worst_view: float = float("nan")
+    viewed: bool = True
 
     def __bool__(self) -> bool:
         return self.accepted
