@@ -383,3 +383,58 @@ def test_the_peak_test_refuses_a_pose_a_corridor_does_not_fix(end, flat):
         Recogniser(tmap, _Fixed(truth), gate="none", peak=PEAK_DROP)
     with pytest.raises(ValueError, match="peak must be"):
         Recogniser(tmap, _Fixed(truth), gate="none", min_score=1.0, peak=float("inf"))
+
+
+def test_the_views_veto_refuses_a_pose_one_member_scan_of_its_place_contradicts():
+    """CSAIL's place p51 (docs/results.md "The views' veto"): a 360° place whose member scans
+    were fused askew. Here a room is seen from its middle in four directions, and the view
+    facing +y is put 0.8 m off where it was taken. The query's true pose still scores over
+    the threshold against the place as a whole (the other views hit what the askew one
+    misses), so without the veto it is accepted; on its own the askew view sees more
+    conflicts than hits (score < 0), and with the veto (``view_check=VIEW_MIN_SCORE``) the
+    recognition is refused, its record saying why. With the views where they were taken the
+    same pose passes the veto."""
+    from mcsmatch.evaluation.records import record_from_match
+    from mcsmatch.recognition.acceptance import VIEW_MIN_SCORE, worst_view_score
+    from mcsmatch.recognition.gates import make_gate
+
+    c = [(0, 0), (10, 0), (10, 6), (6, 6), (6, 4.5), (4.5, 4.5), (4.5, 6), (0, 6)]
+    walls = [[list(a), list(b)] for a, b in zip(c, c[1:] + c[:1])]
+    circles = [[2, 1.5, 0.15], [7.5, 1.2, 0.15], [3, 4.2, 0.15]]
+    world = World(walls=walls, circles=circles, circle_labels=("pillar",) * 3)
+    laser = LaserModel()
+    origin = Pose2D(5.0, 3.0, 0.0)
+    turns = (0.0, math.pi / 2, math.pi, -math.pi / 2)
+    scans = [render_scan(world, origin @ Pose2D(0, 0, th), laser, rng=k, index=k)
+             for k, th in enumerate(turns)]
+    query = render_scan(world, Pose2D(5.5, 2.8, 0.3), laser, rng=9, index=9)
+    truth = origin.inv() @ Pose2D(5.5, 2.8, 0.3)
+    feats = extract_features(scans[0])
+    got = {}
+    for askew in (False, True):
+        views = tuple((s, Pose2D(0, 0, th) @ Pose2D(0.8 if askew and k == 1 else 0.0, 0, 0))
+                      for k, (s, th) in enumerate(zip(scans, turns)))
+        tmap = TopologicalMap((Place("p0", 0, feats, scan=scans[0], pose=Pose2D(),
+                                     views=views),))
+        rays = [(RangeImage(s), T) for s, T in tmap["p0"].rays]
+        assert (worst_view_score(rays, query, truth) < VIEW_MIN_SCORE) == askew
+        for veto in (None, VIEW_MIN_SCORE):
+            rec = Recogniser(tmap, _Fixed(truth), gate="none", min_score=DEFAULT_MIN_SCORE,
+                             distinct=DistinctParams(), view_check=veto)
+            [got[askew, veto]] = rec.recognise(feats, scan=query)
+            if askew and veto is not None:
+                rec_ = record_from_match("fixed", 9, tmap["p0"], got[askew, veto], 1,
+                                         Pose2D(5.5, 2.8, 0.3), make_gate("none", tmap),
+                                         rec.matcher.acceptance)
+                assert rec_.reason.startswith("contradicted by a view of the place")
+    off, on = got[True, None], got[True, VIEW_MIN_SCORE]
+    assert off.score >= DEFAULT_MIN_SCORE and off.accepted and off.viewed
+    assert math.isnan(off.worst_view)
+    assert on.score == pytest.approx(off.score)
+    assert not on.accepted and not on.viewed and on.worst_view < VIEW_MIN_SCORE
+    right = got[False, VIEW_MIN_SCORE]
+    assert right.accepted and right.viewed and right.worst_view > 1.0
+    with pytest.raises(ValueError, match="needs a score threshold"):
+        Recogniser(tmap, _Fixed(truth), gate="none", view_check=VIEW_MIN_SCORE)
+    with pytest.raises(ValueError, match="view_check must be"):
+        Recogniser(tmap, _Fixed(truth), gate="none", min_score=1.0, view_check=float("nan"))

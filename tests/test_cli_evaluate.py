@@ -126,6 +126,10 @@ def test_evaluate_text_output_and_given_places(intel_80, tmp_path, capsys):
     (["--gate", "none", "--peak", "nan"], "--peak must be finite"),
     (["--gate", "none", "--min-score", "off", "--accept", "each", "--peak", "0.3"],
      "--peak needs a score threshold (--min-score)"),
+    (["--gate", "none", "--view-check", "lots"], "--view-check must be a score or 'off', got"),
+    (["--gate", "none", "--view-check", "inf"], "--view-check must be finite"),
+    (["--gate", "none", "--min-score", "off", "--accept", "each", "--view-check", "0"],
+     "--view-check needs a score threshold (--min-score)"),
     (["--gate", "none", "--accept", "each", "--turned-rival", "lone"],
      "--turned-rival lone needs --accept distinct"),
 ])
@@ -229,4 +233,6 @@ def test_a_log_mostly_without_odometry_is_evaluated_on_the_scans_alone(tmp_path,
                  "--json", "--no-figures", "--out", str(tmp_path / "r")]) == 0
     cap = capsys.readouterr()
     assert "0 of 40 scans have odometry: --gate none" in cap.err
-    assert json.loads(cap.out.splitlines()[-1])["gate"] == "none"
+    out = json.loads(cap.out.splitlines()[-1])
+    assert out["gate"] == "none"
+    assert out["view_check"] == 0.0  # the odometry-free defaults follow: the views' veto on
