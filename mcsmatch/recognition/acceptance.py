@@ -469,12 +469,9 @@ def worst_view_score(rays: Sequence, query: object, T_place_query: object, *,
 
     Parameters
     ----------
-    rays : sequence of (RangeImage, Pose2D)
-        The place's views in its frame (:func:`mcsmatch.scoring.score_views`).
-    query : RangeImage or Scan
-        The query (a Scan is prepared once).
-    T_place_query : Pose2D
-        The matched pose of the query in the place frame.
+    rays, query, T_place_query
+        The place's views (range images with ``T_place_view``), the query (RangeImage or
+        Scan) and its matched pose in the place frame, as for :func:`peak_drop`.
     min_overlap : float
         Views whose :attr:`~mcsmatch.scoring.AlignmentScore.overlap` with the query at this
         pose is below this are not judged (:data:`VIEW_MIN_OVERLAP`).
