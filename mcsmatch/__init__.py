@@ -19,6 +19,7 @@ first use so that ``import mcsmatch`` stays quick.
 import importlib as _importlib
 import logging as _logging
 
+from ._deadline import deadline_clock
 from .association import AssociationGraph, AssociationParams, build_association_graph
 from .clique import CliqueResult, max_clique
 from .errors import (
@@ -89,6 +90,7 @@ __all__ = [
     "build_association_graph",
     "max_clique",
     "CliqueResult",
+    "deadline_clock",
     "MCSMatchError",
     "ScanError",
     "LogFormatError",

@@ -1,22 +1,85 @@
-"""Wall-clock deadlines shared by the matchers' long loops (issue 10: limits that hold under load).
+"""Deadlines shared by the matchers' long loops (issue 10: limits that hold under load).
 
-A deadline is a :func:`time.perf_counter` instant or ``None`` (no limit). The matchers size their
-work from fixed rates, so that the same input gives the same answer on a quiet machine; these
-helpers add the hard stop that a loaded machine needs: every long loop (graph-build chunks,
-triad counting and matching chunks, verification of further hypotheses, the single matcher's
-batches) asks :func:`expired` between steps and returns its best so far, marked not optimal.
+A deadline is an instant of :func:`now` or ``None`` (no limit). The matchers size their work from
+fixed rates, so that the same input gives the same answer on a quiet machine; these helpers add
+the hard stop that a loaded machine needs: every long loop (graph-build chunks, triad counting
+and matching chunks, verification of further hypotheses, the single matcher's batches, the clique
+searches) asks :func:`expired` between steps and returns its best so far, marked not optimal.
+
+**Which clock** (:func:`deadline_clock`): ``"wall"`` (the default, :func:`time.perf_counter`)
+bounds the time a caller waits: what a live laser needs. ``"cpu"`` (:func:`time.thread_time`,
+the CPU seconds of the calling thread) bounds the work instead: a thread that waits for a core
+does not spend its budget, so a hard stop fires only when the work itself is too large, and a
+run gives the same answers on a busy machine as on a quiet one. The batch runs (``evaluate``,
+``loops``, ``localise``, ``recognise``, ``detect``, ``demo``; :class:`mcsmatch.parallel.Runner`
+tasks and the CLI's worker pools) use it: measured at stop 22 (150 CSAIL revisit pairs, triad
+with its 1 s limit, four busy processes beside it), the wall clock cut 5 matches and changed
+their results, the CPU clock none. The CP-SAT backend's own search limit is the solver's wall
+clock either way (it is given the time left on the chosen clock).
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import time
+from collections.abc import Iterator
 
-__all__ = ["expired", "share", "note_timeout", "Chunks"]
+__all__ = ["now", "deadline_clock", "set_deadline_clock", "clock_name", "CLOCKS", "expired",
+           "share", "note_timeout", "Chunks"]
+
+#: The clocks a deadline can be read on: name -> function returning seconds.
+CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}
+_CLOCK: contextvars.ContextVar[str] = contextvars.ContextVar("mcsmatch_deadline_clock",
+                                                             default="wall")
+
+
+def now() -> float:
+    """The current instant on the deadline clock of this thread (see :func:`deadline_clock`)."""
+    return CLOCKS[_CLOCK.get()]()
+
+
+def clock_name() -> str:
+    """``"wall"`` or ``"cpu"``: the deadline clock in force in this thread."""
+    return _CLOCK.get()
+
+
+@contextlib.contextmanager
+def deadline_clock(name: str) -> Iterator[None]:
+    """Read every deadline started inside the block on the clock ``name`` (``"wall"`` or
+    ``"cpu"``; module docstring). Per thread (a :class:`contextvars.ContextVar`): another
+    thread keeps its own. A deadline must be read on the clock it was set on: do not carry one
+    out of the block.
+
+    >>> with deadline_clock("cpu"):
+    ...     clock_name()
+    'cpu'
+    >>> clock_name()
+    'wall'
+    """
+    token = _CLOCK.set(_checked(name))
+    try:
+        yield
+    finally:
+        _CLOCK.reset(token)
+
+
+def set_deadline_clock(name: str) -> None:
+    """Use the clock ``name`` from now on in this thread: for a worker process's initializer or
+    a task sent to a worker (:class:`mcsmatch.parallel.Runner`); elsewhere prefer the ``with``
+    form, :func:`deadline_clock`."""
+    _CLOCK.set(_checked(name))
+
+
+def _checked(name: str) -> str:
+    if name not in CLOCKS:
+        raise ValueError(f"deadline clock must be one of {sorted(CLOCKS)}, got {name!r}")
+    return name
 
 
 def expired(deadline: float | None) -> bool:
-    """Whether ``deadline`` (a :func:`time.perf_counter` instant, or None: never) has passed."""
-    return deadline is not None and time.perf_counter() > deadline
+    """Whether ``deadline`` (an instant of :func:`now`, or None: never) has passed."""
+    return deadline is not None and now() > deadline
 
 
 def note_timeout(info: dict, step: str) -> None:
@@ -46,7 +109,7 @@ class Chunks:
     n : int
         Items to cover.
     deadline : float or None
-        A :func:`time.perf_counter` instant (None: never stop; one range when ``first >= n``).
+        An instant of :func:`now` (None: never stop; one range when ``first >= n``).
     first : int
         Items in the first range.
     target : float
@@ -67,9 +130,9 @@ class Chunks:
                 self.complete = False
                 return
             end = min(self.n, start + size)
-            t = time.perf_counter()
+            t = now()
             yield start, end
-            dt = time.perf_counter() - t
+            dt = now() - t
             if dt < 0.5 * self.target:
                 size *= 2
             elif dt > 2.0 * self.target:

@@ -54,6 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._deadline import now
 from .errors import ResourceLimitError, ScanError
 from .features import FeatureSet
 
@@ -492,7 +493,7 @@ def build_association_graph(ref: FeatureSet, query: FeatureSet,
         again. Without it the O(1) bound is tried first and the exact count only when the bound
         does not fit the budget.
     deadline : float, optional
-        A :func:`time.perf_counter` instant (the MCS matcher's hard stop under load). The
+        An instant of :func:`~mcsmatch._deadline.now` (the MCS matcher's hard stop under load). The
         point-point edges are then joined in chunks of contiguous ref pairs (about
         :data:`EDGES_PER_CHUNK` edges each) and the join stops at the deadline; before the CSR
         assembly (which cannot stop midway) the edges are cut to what the time left allows, at
@@ -727,7 +728,7 @@ def _point_edge_chunks(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq,
     vs: list[NDArray] = []
     m_total = 0
     for c in range(bounds.shape[0] - 1):
-        if c and deadline is not None and time.perf_counter() > deadline:
+        if c and deadline is not None and now() > deadline:
             return us, vs, False
         sl = slice(int(bounds[c]), int(bounds[c + 1]))
         if native:
@@ -776,7 +777,7 @@ def _cut_to_deadline(us: list[NDArray], vs: list[NDArray], join_seconds: float,
     m = sum(u.shape[0] for u in us)
     if m < EDGES_PER_CHUNK:
         return us, vs, True
-    left = deadline - time.perf_counter()
+    left = deadline - now()
     predicted = CSR_PER_JOIN * join_seconds
     if predicted <= left:
         return us, vs, True

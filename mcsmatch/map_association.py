@@ -323,7 +323,7 @@ def build_map_association_graph(map_features: FeatureSet, scan_features: Feature
         Filled with figures: candidates before and after the triangle test, the support level
         used, map pairs, seconds per step; ``"timed_out": "edges"`` when the deadline cut the edges.
     deadline : float, optional
-        A :func:`time.perf_counter` instant (the :class:`MapMatcher`'s share of its time
+        An instant of :func:`~mcsmatch._deadline.now` (the :class:`MapMatcher`'s share of its time
         limit): the edge join goes in chunks and stops there, and the edges are cut to what the
         CSR assembly can still build in time (as in
         :func:`~mcsmatch.association.build_association_graph`); when the triangle support alone

@@ -12,7 +12,9 @@ results come back **in chunk order**, so the outcome is the same whatever ran it
   processes started elsewhere; the workers need mcsmatch importable).
 
 ``fn`` must be importable by name (a module-level function) so that workers can unpickle it.
-dask is imported only when a cluster is used.
+dask is imported only when a cluster is used. Each chunk runs on the caller's deadline clock
+(:func:`mcsmatch.deadline_clock`: the command line's batch commands use the CPU clock, so that a
+matcher's time limit cuts the same work on a busy worker as in a quiet loop).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import logging
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, TypeVar
 
+from ._deadline import clock_name, set_deadline_clock
 from .errors import MCSMatchError
 
 __all__ = ["Runner", "map_chunks", "chunked"]
@@ -158,7 +161,8 @@ class Runner:
         # a one-element list: the context travels as one object (a dict would be split into
         # one future per value)
         [ctx] = self._client.scatter([context], broadcast=True, hash=False)
-        futures = [self._client.submit(fn, ctx, c, pure=False) for c in chunks]
+        clock = clock_name()
+        futures = [self._client.submit(_on_clock, clock, fn, ctx, c, pure=False) for c in chunks]
         try:
             if progress is not None:
                 from distributed import as_completed
@@ -175,6 +179,12 @@ def map_chunks(fn: Callable[[Any, T], R], chunks: Iterable[T], *, context: Any =
     """One-shot form of :class:`Runner`: start, map, close."""
     with Runner(jobs, scheduler) as runner:
         return runner.map(fn, chunks, context=context)
+
+
+def _on_clock(clock: str, fn: Callable[[Any, T], R], context: Any, chunk: T) -> R:
+    """``fn(context, chunk)`` on the deadline clock ``clock`` (the caller's), in a worker."""
+    set_deadline_clock(clock)
+    return fn(context, chunk)
 
 
 def _sum_chunk(context: int, chunk: list[int]) -> int:

@@ -8,6 +8,12 @@ Exit codes: 0 success; 1 a known error (one line on stderr) or a bad option; 2 n
 given (the usage is printed on stderr); 130 interrupted (Ctrl-C); 141 (128 + SIGPIPE) when the
 reader of standard output went away, as in ``mcsmatch evaluate ... | head``: the command stops
 quietly, as ``yes | head`` does, with no "Broken pipe" message.
+
+Time limits: every command but ``capture`` reads the matchers' time limits on the **CPU clock**
+(:func:`mcsmatch.deadline_clock` ``("cpu")``, its worker processes too), so that a run gives the
+same answers on a busy machine as on a quiet one: a match cut by its limit is cut by the work it
+did, not by the time it waited for a core. ``capture`` (a live laser, where a scan's time is
+real time) keeps the wall clock, as the library does by default.
 """
 
 from __future__ import annotations
@@ -21,9 +27,10 @@ import warnings
 from collections.abc import Callable, Sequence
 
 from .. import __version__
+from .._deadline import deadline_clock
 from ..errors import MCSMatchError
 
-__all__ = ["main", "build_parser", "EXIT_USAGE", "EXIT_BROKEN_PIPE"]
+__all__ = ["main", "build_parser", "EXIT_USAGE", "EXIT_BROKEN_PIPE", "WALL_CLOCK_COMMANDS"]
 
 EXIT_USAGE = 2
 """Exit code when no subcommand is given (argparse's and most Unix tools' usage error)."""
@@ -31,6 +38,10 @@ EXIT_USAGE = 2
 EXIT_BROKEN_PIPE = 128 + 13
 """Exit code when standard output is a pipe whose reader has gone (128 + SIGPIPE, the status a
 shell reports for a Unix tool killed by SIGPIPE)."""
+
+#: The commands whose matchers' time limits are read on the wall clock (real time: a live laser);
+#: the others use the CPU clock (the module docstring).
+WALL_CLOCK_COMMANDS = frozenset({"capture"})
 
 # subcommand modules: each has register(subparsers) and run(args) -> int
 _SUBCOMMANDS = ("demo", "match", "features", "evaluate", "bench", "devices", "convert", "loops",
@@ -155,7 +166,8 @@ def _main(argv: Sequence[str] | None) -> int:
         from ._common import check_outputs
 
         check_outputs(args)
-        with warnings.catch_warnings():
+        clock = "wall" if args.command in WALL_CLOCK_COMMANDS else "cpu"
+        with warnings.catch_warnings(), deadline_clock(clock):
             warnings.showwarning = _warning_line(args.command)
             return int(run(args) or 0)
     except (MCSMatchError, OSError, ValueError) as exc:

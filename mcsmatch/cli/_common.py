@@ -165,11 +165,16 @@ class _NoExecutor:
         return None
 
 
-def _ignore_sigint() -> None:
-    """Worker initializer: Ctrl-C is the parent's to handle (a worker's traceback is noise)."""
+def _init_worker(clock: str) -> None:
+    """Worker initializer: Ctrl-C is the parent's to handle (a worker's traceback is noise);
+    the matchers' deadlines are read on the parent's clock (``clock``: see
+    :func:`mcsmatch.deadline_clock`)."""
     import signal
 
+    from .._deadline import set_deadline_clock
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    set_deadline_clock(clock)
 
 
 def executor_for(jobs: int):
@@ -177,7 +182,8 @@ def executor_for(jobs: int):
 
     Leaving the pool's ``with`` by an exception (Ctrl-C, an error in a task) cancels the tasks
     not started and ends the workers at once: a plain pool waited for every task submitted
-    (158 s of an Intel ``evaluate --jobs 2`` after Ctrl-C). Workers ignore SIGINT.
+    (158 s of an Intel ``evaluate --jobs 2`` after Ctrl-C). Workers ignore SIGINT and read
+    the matchers' deadlines on the caller's clock.
     """
     if jobs < 1:
         raise MCSMatchError(f"--jobs must be at least 1, got {jobs}")
@@ -212,7 +218,9 @@ def executor_for(jobs: int):
                 process.join(timeout=5)
             return False
 
-    return _Pool(max_workers=jobs, initializer=_ignore_sigint)
+    from .._deadline import clock_name
+
+    return _Pool(max_workers=jobs, initializer=_init_worker, initargs=(clock_name(),))
 
 
 #: The commands whose ``--out`` is a results folder (capture's is the log file; convert's OUT

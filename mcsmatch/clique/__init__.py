@@ -38,6 +38,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .._deadline import now
+
 # the backends register themselves on import, in this order (the order of SOLVERS)
 # isort: off
 from . import bitset, cpsat, networkx_backend, igraph_backend, native  # noqa: F401
@@ -79,7 +81,9 @@ def max_clique(graph, *, solver: str = "auto", time_limit: float | None = None, 
     solver : str
         ``"auto"`` or a registered backend (:data:`SOLVERS`; see the module docstring).
     time_limit : float, optional
-        Seconds. At the limit the best clique found so far is returned with ``optimal=False``.
+        Seconds, on the deadline clock in force (wall by default; the CPU seconds of this
+        thread inside :func:`mcsmatch._deadline.deadline_clock` ``("cpu")``). At the limit the
+        best clique found so far is returned with ``optimal=False``.
         ``None``: run to optimality. The igraph backend cannot be interrupted and checks the
         limit only after its search.
     seed : int
@@ -123,7 +127,7 @@ def max_clique(graph, *, solver: str = "auto", time_limit: float | None = None, 
     >>> len(r), r.optimal
     (4, True)
     """
-    t0 = time.perf_counter()
+    t0, start = time.perf_counter(), now()  # elapsed (reported); the deadline's clock
     if solver != "auto":
         backend = get_backend(solver)       # unknown names: ValueError listing the valid ones
     if time_limit is not None:
@@ -145,7 +149,7 @@ def max_clique(graph, *, solver: str = "auto", time_limit: float | None = None, 
             raise ValueError("initial is not a clique of the graph")
         if avoid_ids.size and np.isin(init_ids, avoid_ids).sum() > shared:
             raise ValueError("initial shares more than max_shared vertices with avoid")
-    deadline = t0 + time_limit if time_limit is not None else math.inf
+    deadline = start + time_limit if time_limit is not None else math.inf
 
     if solver == "auto":
         solver = _resolve_auto()

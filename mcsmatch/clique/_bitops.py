@@ -13,6 +13,7 @@ import time
 import numpy as np
 from numpy.typing import NDArray
 
+from .._deadline import now
 from .base import Graph, Timeout
 
 # number of greedy starts (highest-degree vertices) for the initial incumbent
@@ -50,7 +51,7 @@ def _degree_prune(g: Graph, alive: NDArray[np.bool_], k: int, deadline: float) -
             break
         alive &= ~drop
         removed += nd
-        if nd < 0.01 * max(int(alive.sum()), 1) or time.perf_counter() > deadline:
+        if nd < 0.01 * max(int(alive.sum()), 1) or now() > deadline:
             break
         if rows is None:
             rows = np.repeat(np.arange(g.n, dtype=np.int64), np.diff(g.indptr))
@@ -326,7 +327,7 @@ class _Search:
         adj = self.adj
         n, n_words = len(adj), self.words.shape[1]
         for i, s in enumerate(starts):
-            if i and time.perf_counter() > self.deadline:
+            if i and now() > self.deadline:
                 break   # the first start always runs, so that there is an answer
             if s in self.best or adj[s].bit_count() < len(self.best):
                 continue   # already in the incumbent, or cannot be in a larger clique
@@ -380,7 +381,7 @@ class _Search:
             best = len(self.best)
             if colours[idx] <= best:
                 break
-            if time.perf_counter() > self.deadline:
+            if now() > self.deadline:
                 raise Timeout
             self.top_bound = colours[idx]
             v = order[idx]
@@ -405,7 +406,7 @@ class _Search:
 
     def _expand(self, C: list[int], P: int, na: int) -> None:
         self.nodes += 1
-        if not self.nodes & _CLOCK_MASK and time.perf_counter() > self.deadline:
+        if not self.nodes & _CLOCK_MASK and now() > self.deadline:
             raise Timeout
         if not P:
             if len(C) > len(self.best):
@@ -479,7 +480,7 @@ def _csr_greedy(g: Graph, start: int, avoid_mask: NDArray[np.bool_], shared: int
         inside[row] = True          # cand & N(u) by a marker: O(|cand| + deg u), no sort
         cand = cand[inside[cand]]
         inside[row] = False
-        if time.perf_counter() > deadline:
+        if now() > deadline:
             break
     return clique
 
@@ -513,7 +514,7 @@ def _prepare(g: Graph, initial: NDArray, avoid: NDArray, shared: int, deadline: 
     # greedy clique on the CSR alone, and answer with it if no time is left
     initial = [int(v) for v in initial]
     bitset_cost = 6e-8 * float(g.indices.size) + 4e-6 * n
-    if n and deadline - time.perf_counter() < 2.0 * bitset_cost:
+    if n and deadline - now() < 2.0 * bitset_cost:
         # several starts, as the bitset greedy does, while the time allows
         quick: list[int] = []
         for start in np.argsort(-deg, kind="stable")[:GREEDY_STARTS]:
@@ -521,7 +522,7 @@ def _prepare(g: Graph, initial: NDArray, avoid: NDArray, shared: int, deadline: 
             grown = _csr_greedy(g, int(start), avoid_mask, shared, deadline)
             if len(grown) > len(quick):
                 quick = grown
-            if time.perf_counter() > deadline or (upper_cap and len(quick) >= upper_cap):
+            if now() > deadline or (upper_cap and len(quick) >= upper_cap):
                 break
         stats["csr_greedy_size"] = len(quick)
         if len(quick) > len(initial):
@@ -530,7 +531,7 @@ def _prepare(g: Graph, initial: NDArray, avoid: NDArray, shared: int, deadline: 
             raise Timeout(initial)   # the incumbent meets the trivial bound: nothing to search
     alive = np.ones(n, dtype=bool)
     removed = _degree_prune(g, alive, len(initial), deadline)
-    if deadline - time.perf_counter() < bitset_cost:
+    if deadline - now() < bitset_cost:
         raise Timeout(initial)
     if alive.sum() < 0.5 * n:
         old, indptr, indices = _relabel(g, alive)

@@ -51,10 +51,19 @@ typedef uint64_t word;
 static inline int popc(word x) { return __builtin_popcountll(x); }
 static inline int ctz(word x) { return __builtin_ctzll(x); }
 
+/* The clock of the deadline, per calling thread: CLOCK_MONOTONIC (wall) or, with
+ * cpu_clock=True, CLOCK_THREAD_CPUTIME_ID (this thread's CPU time: the search runs in the
+ * calling thread, so waiting for a core does not spend the limit; mcsmatch/_deadline.py). */
+#if defined(__GNUC__) || defined(__clang__)
+static __thread clockid_t deadline_clock = CLOCK_MONOTONIC;
+#else
+static clockid_t deadline_clock = CLOCK_MONOTONIC;
+#endif
+
 static double now(void)
 {
     struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
+    clock_gettime(deadline_clock, &ts);
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
@@ -836,17 +845,20 @@ static PyObject *py_max_clique(PyObject *self, PyObject *args, PyObject *kwargs)
 {
     static char *kwlist[] = {"n", "indptr", "indices", "initial", "avoid", "shared",
                              "time_limit", "upper_cap", "starts", "bitset_budget",
-                             "local_budget", NULL};
+                             "local_budget", "cpu_clock", NULL};
     Py_ssize_t n;
     PyObject *o_indptr, *o_indices, *o_initial, *o_avoid;
     int shared = 0, upper_cap = 0, starts = 8;
     double time_limit = -1.0;
     Py_ssize_t bitset_budget = 0, local_budget = 0;
+    int cpu_clock = 0;
     (void)self;
-    if (!PyArg_ParseTupleAndKeywords(args, kwargs, "nOOOOidiinn", kwlist, &n, &o_indptr,
+    if (!PyArg_ParseTupleAndKeywords(args, kwargs, "nOOOOidiinn|p", kwlist, &n, &o_indptr,
                                      &o_indices, &o_initial, &o_avoid, &shared, &time_limit,
-                                     &upper_cap, &starts, &bitset_budget, &local_budget))
+                                     &upper_cap, &starts, &bitset_budget, &local_budget,
+                                     &cpu_clock))
         return NULL;
+    deadline_clock = cpu_clock ? CLOCK_THREAD_CPUTIME_ID : CLOCK_MONOTONIC;
     Py_buffer b_indptr, b_indices, b_initial, b_avoid;
     int have_avoid = o_avoid != Py_None;
     if (get_buffer(o_indptr, &b_indptr, "lq", 8, "indptr") < 0)
@@ -1363,7 +1375,7 @@ release:
 static PyMethodDef methods[] = {
     {"max_clique", (PyCFunction)(void (*)(void))py_max_clique, METH_VARARGS | METH_KEYWORDS,
      "max_clique(n, indptr, indices, initial, avoid, shared, time_limit, upper_cap, starts, "
-     "bitset_budget, local_budget) -> (clique, optimal, upper_bound, stats)"},
+     "bitset_budget, local_budget, cpu_clock=False) -> (clique, optimal, upper_bound, stats)"},
     {"point_edges", py_point_edges, METH_VARARGS,
      "point_edges(dr, ri, rj, lower, upper, dq, qk, ql, vid, fq, a, r, u, v) -> count"},
     {"csr", py_csr, METH_VARARGS, "csr(n, u, v, indptr, indices) -> None"},

@@ -6,8 +6,8 @@ A backend is one function registered with :func:`register`::
     def solve(g: Graph, *, deadline, seed, workers, initial, avoid, shared):
         return clique_ids, optimal, upper_bound, stats
 
-``g`` is a validated, canonical CSR view (:class:`Graph`); ``deadline`` a
-:func:`time.perf_counter` instant (``math.inf`` without a limit); ``initial`` and ``avoid``
+``g`` is a validated, canonical CSR view (:class:`Graph`); ``deadline`` an
+instant of :func:`mcsmatch._deadline.now` (``math.inf`` without a limit); ``initial`` and ``avoid``
 vertex-id arrays; ``shared`` the number of ``avoid`` vertices the answer may hold. The backend
 returns vertex ids, whether they are proven maximum, an upper bound when not (``None`` when
 unknown) and a dict of figures. :func:`mcsmatch.clique.max_clique` validates the arguments,

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import time
 
+from .._deadline import now
 from ._bitops import _prepare, _result_ids
 from .base import Graph, Timeout, register, trivial_upper
 
@@ -38,7 +39,7 @@ def solve_bitset(g: Graph, *, deadline, seed, workers, initial, avoid, shared):
     except Timeout as stop:   # the time limit is too close to build the bitsets
         quick = stop.args[0]
         return quick, len(quick) >= upper_cap, upper_cap, stats
-    if time.perf_counter() > deadline:
+    if now() > deadline:
         return best_ids, len(best_ids) >= upper_cap, upper_cap, stats
     t = time.perf_counter()
     optimal = True

@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import math
 import os
-import time
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .._deadline import now
 from ..errors import SolverError
 from ._bitops import (
     _bits_to_list,
@@ -112,7 +112,7 @@ def _cpsat_max_clique(verts: list[int], search: _Search, groups: list[NDArray] |
                     n_lits += len(js) + 1
     model.maximize(sum(x))
     solver = cp_model.CpSolver()
-    remaining = deadline - time.perf_counter()
+    remaining = deadline - now()
     if math.isfinite(remaining):
         solver.parameters.max_time_in_seconds = max(remaining, 1e-3)
     solver.parameters.num_workers = workers or min(2, os.cpu_count() or 1)
@@ -186,7 +186,7 @@ def solve_cpsat(g: Graph, *, deadline, seed, workers, initial, avoid, shared):
             cu = colours[len(colours) - len(high) + idx]
             if cu <= best:
                 break
-            if time.perf_counter() > deadline:
+            if now() > deadline:
                 optimal, upper = False, cu
                 break
             row = indices[indptr[u]:indptr[u + 1]]

@@ -6,10 +6,9 @@ It cannot be interrupted: the time limit is checked only after its search
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
+from .._deadline import now
 from .base import Graph, register
 
 
@@ -38,7 +37,7 @@ def solve_igraph(g: Graph, *, deadline, seed, workers, initial, avoid, shared):
                 best = k
     if len(initial) > len(best):
         best = list(initial)
-    late = time.perf_counter() > deadline
+    late = now() > deadline
     stats["past_time_limit"] = late
     return best, True, None, stats
 

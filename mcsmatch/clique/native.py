@@ -31,8 +31,10 @@ graph of 30 x 30 features at 50 % outliers (115 us at 75 %), the same cliques, b
 counters (checked against the previous kernel on the benchmark scenes of 30-100 features).
 
 The GIL is released during the search. Anytime: the clock is read every 1,024 nodes and at
-every top-level vertex. When a local problem would exceed ``LOCAL_BUDGET`` it is skipped and
-the answer is reported not optimal (``stats["local_too_large"]``).
+every top-level vertex, on the deadline clock in force (``cpu_clock=True`` inside
+:func:`mcsmatch._deadline.deadline_clock` ``("cpu")``: the thread's CPU time). When a local
+problem would exceed ``LOCAL_BUDGET`` it is skipped and the answer is reported not optimal
+(``stats["local_too_large"]``).
 
 When the extension is not built, this backend raises :class:`~mcsmatch.errors.SolverError`
 and ``"auto"`` uses ``"bitset"`` instead.
@@ -41,10 +43,10 @@ and ``"auto"`` uses ``"bitset"`` instead.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
+from .._deadline import clock_name, now
 from .base import Graph, register, trivial_upper
 
 try:
@@ -82,8 +84,8 @@ def solve_native(g: Graph, *, deadline, seed, workers, initial, avoid, shared):
         avoid_mask[avoid] = 1
         if shared == 0:
             upper_cap = min(upper_cap, int(g.n - avoid.size))
-    remaining = -1.0 if math.isinf(deadline) else max(deadline - time.perf_counter(), 0.0)
+    remaining = -1.0 if math.isinf(deadline) else max(deadline - now(), 0.0)
     clique, optimal, upper, stats = _kernel_max_clique(
         g.n, indptr, indices, init, avoid_mask, int(shared), remaining, int(upper_cap),
-        GREEDY_STARTS, BITSET_BUDGET, LOCAL_BUDGET)
+        GREEDY_STARTS, BITSET_BUDGET, LOCAL_BUDGET, cpu_clock=clock_name() == "cpu")
     return clique, optimal, upper, stats

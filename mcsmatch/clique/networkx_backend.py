@@ -8,10 +8,10 @@ features): an oracle only.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
+from .._deadline import now
 from .base import Graph, register, trivial_upper
 
 
@@ -41,7 +41,7 @@ def solve_networkx(g: Graph, *, deadline, seed, workers, initial, avoid, shared)
             best = k
         # after the clique, not before: past the limit (building G may take it all on a loaded
         # machine) the answer is still the first maximal clique, never nothing
-        if time.perf_counter() > deadline:
+        if now() > deadline:
             stats["maximal_cliques"] = count
             return best, False, trivial_upper(g), stats
     stats["maximal_cliques"] = count

@@ -29,7 +29,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from .._deadline import expired, note_timeout
+from .._deadline import expired, note_timeout, now
 from ..features import FeatureSet
 from ..geometry import Pose2D, as_pose, wrap_angle
 from ..pose import fit_pose, pose_error
@@ -462,8 +462,8 @@ class BaseMatcher(ABC):
         ref, query : FeatureSet
             At least three usable features each (:meth:`match` checks it first).
         deadline : float, optional
-            A :func:`time.perf_counter` instant by which the search should return its best so
-            far (marking the result not optimal).
+            An instant of :func:`~mcsmatch._deadline.now` by which the search should return its
+            best so far (marking the result not optimal).
         """
 
     # --- shared ----------------------------------------------------------------------------
@@ -494,7 +494,7 @@ class BaseMatcher(ABC):
     def _warm_up(self) -> None:
         """Run the search and one verification on a tiny fixed scene (lazy imports, caches)."""
         fs = _warm_up_features()
-        cand = self.candidates(fs, fs, deadline=time.perf_counter() + 1.0)
+        cand = self.candidates(fs, fs, deadline=now() + 1.0)
         for h in cand.hypotheses[:1]:
             verify_pose(self._verification_features(fs), self._verification_features(fs),
                         h.T_ref_query, self.acceptance)
@@ -545,7 +545,7 @@ class BaseMatcher(ABC):
             return MatchResult(self.name, False, np.empty((0, 2), dtype=np.int64), None, 0,
                                True, timings, reason="fewer than 3 usable features")
         limit = self.time_limit
-        deadline = None if limit is None else time.perf_counter() + limit
+        deadline = None if limit is None else now() + limit
         cand = self.candidates(ref_f, query_f, deadline=deadline)
         if not isinstance(cand, Candidates):
             raise TypeError(f"{type(self).__name__}.candidates must return Candidates, got "

@@ -36,7 +36,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from .._deadline import expired, note_timeout, share
+from .._deadline import expired, note_timeout, now, share
 from ..association import (
     BYTES_PER_EDGE,
     AssociationParams,
@@ -249,16 +249,16 @@ class MCSMatcher(BaseMatcher):
         search proved it maximum before ``deadline``.
         """
         p = self.params
-        t0 = time.perf_counter()
+        t0, start = time.perf_counter(), now()  # timings; the deadline's clock
         if deadline is None and p.time_limit is not None:
-            deadline = t0 + p.time_limit
+            deadline = start + p.time_limit
 
         def remaining() -> float | None:
             # one budget for the whole match: graph, every clique search, the ambiguity search
-            return None if deadline is None else max(deadline - time.perf_counter(), 1e-3)
+            return None if deadline is None else max(deadline - now(), 1e-3)
 
         stats: dict[str, Any] = {}
-        built = self._graph(ref, query, t0, deadline, stats)
+        built = self._graph(ref, query, start, deadline, stats)
         if built is None:
             return Candidates((), optimal=False, timings={"graph": time.perf_counter() - t0},
                               stats=stats)
@@ -345,7 +345,8 @@ class MCSMatcher(BaseMatcher):
 
     def _graph(self, ref: FeatureSet, query: FeatureSet, t0: float, deadline: float | None,
                stats: dict[str, Any]):
-        """The association graph to search, sized to the time and memory budget.
+        """The association graph to search, sized to the time and memory budget (``t0``: the
+        match's start on the deadline clock, :func:`~mcsmatch._deadline.now`).
 
         Returns ``(graph, ref, query, ref_map, query_map, exact)``: the features the graph
         indexes (a subset when reduced, with ``ref_map``/``query_map`` mapping their combined

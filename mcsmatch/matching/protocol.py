@@ -202,7 +202,9 @@ class Matcher(Protocol):
 
     def candidates(self, ref: FeatureSet, query: FeatureSet, *,
                    deadline: float | None = None) -> Candidates:
-        """Candidate poses, best first. ``deadline`` is a ``time.perf_counter()`` instant."""
+        """Candidate poses, best first.
+
+        ``deadline``: an instant of :func:`mcsmatch._deadline.now`, or None."""
         ...  # pragma: no cover
 
     def match(self, ref: FeatureSet | Scan, query: FeatureSet | Scan, *,

@@ -66,7 +66,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from .._deadline import expired
+from .._deadline import expired, now
 from ..features import FeatureSet, OrientedKind
 from ..geometry import Pose2D, wrap_angle
 from ..scan import Scan
@@ -877,8 +877,8 @@ class SingleMatcher(BaseMatcher):
         """Every pose hypothesis the match evaluates, with its verification count and score.
 
         Steps 1-5 of the module docstring, without the final verification and acceptance.
-        ``deadline`` (a :func:`time.perf_counter` instant): no batch of candidates after the
-        first, and no sub-sampling, starts after it (``timed_out`` and ``capped`` say so).
+        ``deadline`` (an instant of :func:`~mcsmatch._deadline.now`): no batch of candidates
+        after the first, and no sub-sampling, starts after it (``timed_out`` and ``capped`` say so).
         """
         p = self.params
         acc = self.acceptance
@@ -996,7 +996,7 @@ class SingleMatcher(BaseMatcher):
             return MatchResult(self.name, False, empty, None, 0, True, timings,
                                reason="fewer than 3 usable features and no oriented feature")
         p, acc = self.params, self.acceptance
-        deadline = None if p.time_limit is None else time.perf_counter() + p.time_limit
+        deadline = None if p.time_limit is None else now() + p.time_limit
         hyps = self.hypotheses(ref_f, query_f, timings=timings, deadline=deadline)
         info: dict[str, Any] = {"hypotheses": len(hyps), "capped": hyps.capped}
         timed_out = [hyps.timed_out] if hyps.timed_out else []

@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from .._deadline import Chunks, note_timeout, share
+from .._deadline import Chunks, note_timeout, now, share
 from ..features import FeatureSet
 from ..pose import fit_rigid_transform
 from .base import AcceptanceParams, BaseMatcher, Candidates, Hypothesis
@@ -246,9 +246,9 @@ def match_triads(ref: TriadList, query: TriadList, params: TriadParams, *,
 
     All three sides within ``distance_tolerance`` (a KD-tree in the Chebyshev metric over the
     sides) and the signed angles within ``angle_tolerance``. Complexity O(T log T + P). With
-    a ``deadline`` (a :func:`time.perf_counter` instant) the query triads are taken in chunks
-    sized to about 10 ms each (:class:`~mcsmatch._deadline.Chunks`, from :data:`TRIAD_CHUNK`)
-    and only the pairs of the chunks started before it are returned.
+    a ``deadline`` (an instant of :func:`~mcsmatch._deadline.now`) the query triads are taken
+    in chunks sized to about 10 ms each (:class:`~mcsmatch._deadline.Chunks`, from
+    :data:`TRIAD_CHUNK`) and only the pairs of the chunks started before it are returned.
     """
     return _match_triads(ref, query, params, deadline)[0]
 
@@ -448,7 +448,7 @@ class TriadMatcher(BaseMatcher):
         """The most points per scan whose triads fit half the time left (None: no cap)."""
         if deadline is None:
             return None
-        budget = 0.5 * max(deadline - time.perf_counter(), 0.0) * TRIADS_PER_SECOND
+        budget = 0.5 * max(deadline - now(), 0.0) * TRIADS_PER_SECOND
         n = max(n_ref, n_query)
         if 2 * math.comb(n, 3) <= budget:
             return None
@@ -466,16 +466,16 @@ class TriadMatcher(BaseMatcher):
         (``optimal`` True).
         """
         p = self.params
-        t0 = time.perf_counter()
+        t0, start = time.perf_counter(), now()  # timings; the deadline's clock
         stats: dict[str, Any] = {}
         cap = self._time_cap(ref.n_points, query.n_points, deadline)
         max_pairs = p.max_triad_matches
         if deadline is not None:
-            max_pairs = min(max_pairs, int(0.25 * max(deadline - t0, 0.0)
+            max_pairs = min(max_pairs, int(0.25 * max(deadline - start, 0.0)
                                            * TRIAD_MATCHES_PER_SECOND))
         # the hard stop (issue 10): the sizing above is deterministic, from fixed rates; on a
         # loaded machine the counting stops at TRIAD_COUNT_SHARE of the limit, the matching at it
-        count_deadline = share(t0, deadline, TRIAD_COUNT_SHARE)
+        count_deadline = share(start, deadline, TRIAD_COUNT_SHARE)
         while True:
             ref_sel, query_sel = self._select(ref, cap), self._select(query, cap)
             ref_pts, query_pts = ref.points[ref_sel], query.points[query_sel]
