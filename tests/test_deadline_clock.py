@@ -143,3 +143,15 @@ def test_dask_workers_read_the_callers_clock():
             assert runner.map(_clock_of_chunk, [[0]]) == ["wall"]
     with Runner(jobs=1) as runner, deadline_clock("cpu"):
         assert runner.map(_clock_of_chunk, [[0]]) == ["cpu"]
+
+
+def test_a_kernel_built_from_an_older_source_is_recognised():
+    from mcsmatch.clique import native
+
+    def old(*args):
+        """max_clique(n, indptr, indices, initial, avoid, shared, time_limit, upper_cap, starts,
+        bitset_budget, local_budget) -> (clique, optimal, upper_bound, stats)"""
+
+    assert not native.reads_cpu_clock(old) and not native.reads_cpu_clock(None)
+    if native.available():   # the kernel built from this checkout's _kernel.c
+        assert native.reads_cpu_clock(native._kernel_max_clique)

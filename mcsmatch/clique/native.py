@@ -43,6 +43,7 @@ and ``"auto"`` uses ``"bitset"`` instead.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
@@ -53,6 +54,19 @@ try:
     from ._kernel import max_clique as _kernel_max_clique
 except ImportError:  # pragma: no cover - exercised by monkeypatching in the tests
     _kernel_max_clique = None
+
+
+def reads_cpu_clock(kernel) -> bool:
+    """Whether the compiled ``kernel`` takes ``cpu_clock`` (built from this ``_kernel.c``): one
+    built from an older source, in a checkout updated without reinstalling, does not."""
+    return kernel is not None and "cpu_clock" in (kernel.__doc__ or "")
+
+
+_KERNEL_CPU_CLOCK = reads_cpu_clock(_kernel_max_clique)
+if _kernel_max_clique is not None and not _KERNEL_CPU_CLOCK:  # pragma: no cover - a stale build
+    warnings.warn("mcsmatch's compiled clique kernel is older than its source: its time limits "
+                  "stay on the wall clock (rebuild it: pip install -e .)", RuntimeWarning,
+                  stacklevel=2)
 
 # greedy starts (highest-degree vertices) for the incumbent; the C greedy costs one local graph
 # build per start (about 0.1 ms at 100x100 features), so it affords twice the Python backend's 8
@@ -87,5 +101,6 @@ def solve_native(g: Graph, *, deadline, seed, workers, initial, avoid, shared):
     remaining = -1.0 if math.isinf(deadline) else max(deadline - now(), 0.0)
     clique, optimal, upper, stats = _kernel_max_clique(
         g.n, indptr, indices, init, avoid_mask, int(shared), remaining, int(upper_cap),
-        GREEDY_STARTS, BITSET_BUDGET, LOCAL_BUDGET, cpu_clock=clock_name() == "cpu")
+        GREEDY_STARTS, BITSET_BUDGET, LOCAL_BUDGET,
+        **({"cpu_clock": clock_name() == "cpu"} if _KERNEL_CPU_CLOCK else {}))
     return clique, optimal, upper, stats
