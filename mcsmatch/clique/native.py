@@ -31,8 +31,10 @@ graph of 30 x 30 features at 50 % outliers (115 us at 75 %), the same cliques, b
 counters (checked against the previous kernel on the benchmark scenes of 30-100 features).
 
 The GIL is released during the search. Anytime: the clock is read every 1,024 nodes and at
-every top-level vertex. When a local problem would exceed ``LOCAL_BUDGET`` it is skipped and
-the answer is reported not optimal (``stats["local_too_large"]``).
+every top-level vertex, on the deadline clock in force (``cpu_clock=True`` inside
+:func:`mcsmatch._deadline.deadline_clock` ``("cpu")``: the thread's CPU time). When a local
+problem would exceed ``LOCAL_BUDGET`` it is skipped and the answer is reported not optimal
+(``stats["local_too_large"]``).
 
 When the extension is not built, this backend raises :class:`~mcsmatch.errors.SolverError`
 and ``"auto"`` uses ``"bitset"`` instead.
@@ -41,16 +43,30 @@ and ``"auto"`` uses ``"bitset"`` instead.
 from __future__ import annotations
 
 import math
-import time
+import warnings
 
 import numpy as np
 
+from .._deadline import clock_name, now
 from .base import Graph, register, trivial_upper
 
 try:
     from ._kernel import max_clique as _kernel_max_clique
 except ImportError:  # pragma: no cover - exercised by monkeypatching in the tests
     _kernel_max_clique = None
+
+
+def reads_cpu_clock(kernel) -> bool:
+    """Whether the compiled ``kernel`` takes ``cpu_clock`` (built from this ``_kernel.c``): one
+    built from an older source, in a checkout updated without reinstalling, does not."""
+    return kernel is not None and "cpu_clock" in (kernel.__doc__ or "")
+
+
+_KERNEL_CPU_CLOCK = reads_cpu_clock(_kernel_max_clique)
+if _kernel_max_clique is not None and not _KERNEL_CPU_CLOCK:  # pragma: no cover - a stale build
+    warnings.warn("mcsmatch's compiled clique kernel is older than its source: its time limits "
+                  "stay on the wall clock (rebuild it: pip install -e .)", RuntimeWarning,
+                  stacklevel=2)
 
 # greedy starts (highest-degree vertices) for the incumbent; the C greedy costs one local graph
 # build per start (about 0.1 ms at 100x100 features), so it affords twice the Python backend's 8
@@ -82,8 +98,9 @@ def solve_native(g: Graph, *, deadline, seed, workers, initial, avoid, shared):
         avoid_mask[avoid] = 1
         if shared == 0:
             upper_cap = min(upper_cap, int(g.n - avoid.size))
-    remaining = -1.0 if math.isinf(deadline) else max(deadline - time.perf_counter(), 0.0)
+    remaining = -1.0 if math.isinf(deadline) else max(deadline - now(), 0.0)
     clique, optimal, upper, stats = _kernel_max_clique(
         g.n, indptr, indices, init, avoid_mask, int(shared), remaining, int(upper_cap),
-        GREEDY_STARTS, BITSET_BUDGET, LOCAL_BUDGET)
+        GREEDY_STARTS, BITSET_BUDGET, LOCAL_BUDGET,
+        **({"cpu_clock": clock_name() == "cpu"} if _KERNEL_CPU_CLOCK else {}))
     return clique, optimal, upper, stats
