@@ -121,6 +121,8 @@ __all__ = [
     "track_detections",
     "plot_detections",
     "plot_precision_recall",
+    "precision_recall_zoom",
+    "mark_zoom",
 ]
 
 logger = logging.getLogger(__name__)
@@ -549,6 +551,58 @@ def _median_step(image: RangeImage) -> float:
     return _STEP_CACHE[1]
 
 
+class _Memo:
+    """One scan's scores and ICP fits by their exact inputs, within one :func:`detect_objects`
+    call (stop 22): both are pure functions of the scan's image, the model's shape, the pose
+    (and, for ICP, the readings) and the parameters, so a repeated call gives the very same
+    result, bit for bit, and is looked up instead of computed again.
+
+    Repeats are common: a polish move followed by the opposite one from the new pose lands on
+    the old pose exactly when the float sums cancel (about one polish score in six), and the
+    round alternatives of two one-part models on one cluster fit and score the same circles
+    (radii 5, 10, ... cm, from the same readings). Seeds 0 and 9, every 35th scan: about a
+    fifth of the scores. Keys: the model's content (name, symmetry, clearance, parts), so a
+    circle model built again for the same radius shares them; the pose's ``x, y, theta`` as
+    floats (``Pose2D`` holds no negative zero); the readings' bytes. O(1) per look-up, the
+    memory O(scores) for one scan.
+    """
+
+    __slots__ = ("image", "params", "scores", "fits", "models")
+
+    def __init__(self, image: RangeImage, params: DetectionParams) -> None:
+        self.image, self.params = image, params
+        self.scores: dict[tuple, ObjectScore] = {}
+        self.fits: dict[tuple, Pose2D] = {}
+        # content keys of the models asked about, by identity (each model is held here, so its
+        # id is not reused while the memo lives)
+        self.models: dict[int, tuple[ObjectModel, tuple]] = {}
+
+    def _key(self, model: ObjectModel) -> tuple:
+        got = self.models.get(id(model))
+        if got is None:
+            got = (model, (model.name, model.symmetry, model.clearance, model.circles.tobytes(),
+                           tuple(p.tobytes() for p in model.polygons)))
+            self.models[id(model)] = got
+        return got[1]
+
+    def score(self, model: ObjectModel, T: Pose2D) -> ObjectScore:
+        """:func:`score_object` of ``model`` at ``T`` on the memo's image and parameters."""
+        key = (self._key(model), T.x, T.y, T.theta)
+        ev = self.scores.get(key)
+        if ev is None:
+            ev = self.scores[key] = score_object(self.image, model, T, self.params)
+        return ev
+
+    def refine(self, model: ObjectModel, T0: Pose2D, points: NDArray[np.float64]) -> Pose2D:
+        """:func:`refine_pose` of ``model`` from ``T0`` against ``points`` ``(n, 2)``."""
+        pts = np.ascontiguousarray(points, dtype=np.float64)
+        key = (self._key(model), T0.x, T0.y, T0.theta, pts.shape, pts.tobytes())
+        T = self.fits.get(key)
+        if T is None:
+            T = self.fits[key] = refine_pose(model, T0, pts, self.params)
+        return T
+
+
 #: Readings past a nearer thing's shadow that must lie on the line of the object's face for
 #: that face to count as going on behind it (:func:`_face_continues`): three, the fewest
 #: readings the detector calls a surface (a cluster; :func:`_candidates`).
@@ -568,7 +622,7 @@ def _face_line(image: RangeImage, model: ObjectModel, T: Pose2D, beam: int, rng:
     best, u = math.inf, None
     if model.segments.shape[0]:
         seg = model.segments
-        d = _point_segment_distance(local[None, :], seg)[0][0]
+        d = _point_segment_distance(local[None, :], seg, model._sides)[0][0]
         k = int(np.argmin(d))
         best, u = float(d[k]), seg[k, 1] - seg[k, 0]
     for x, y, r in model.circles:
@@ -811,7 +865,7 @@ def refine_pose(model: ObjectModel, T_sensor_object: Pose2D, points: NDArray[np.
 
 
 def _polish(image: RangeImage, model: ObjectModel, T: Pose2D, ev: ObjectScore,
-            params: DetectionParams) -> tuple[Pose2D, ObjectScore]:
+            params: DetectionParams, memo: _Memo | None = None) -> tuple[Pose2D, ObjectScore]:
     """Coordinate ascent of the score over small moves of the pose (1 and 0.5 cm, 10 and 5
     mrad, in the object's frame): ICP cannot place a face seen head-on along itself, the
     silhouette's beams can. At most 4 rounds of 6 moves per step size.
@@ -830,8 +884,11 @@ def _polish(image: RangeImage, model: ObjectModel, T: Pose2D, ev: ObjectScore,
     a little round after round and the rounds ran out first; seed 22 scan 145: a true bin at
     6.5 m left 3 cm along its face with a clutter reading, 9.6 nats and not standing free, so
     a pillar with a conflict was claimed at 11.6; at its fitted pose the bin scores 15.4).
-    Costs nothing when there is neither; at most 20 scores more per round."""
+    Costs nothing when there is neither; at most 20 scores more per round. ``memo`` (a
+    :class:`_Memo` of ``image`` and ``params``) looks up the poses scored before."""
     spacing = (float(np.median(np.abs(np.diff(image.angles)))) if image.n_beams > 1 else 0.0)
+    score = ((lambda m, T: score_object(image, m, T, params)) if memo is None  # noqa: E731
+             else memo.score)
     for step, turn in ((0.01, 0.01), (0.005, 0.005)):
         for _ in range(4):
             best = None
@@ -840,7 +897,7 @@ def _polish(image: RangeImage, model: ObjectModel, T: Pose2D, ev: ObjectScore,
                 if dt and model.symmetry == 0:
                     continue
                 cand = T @ Pose2D(dx, dy, dt)
-                e = score_object(image, model, cand, params)
+                e = score(model, cand)
                 if e.score > (best[1].score if best else ev.score) + 1e-9:
                     best = (cand, e)
             if _LONG_SLIDES and (ev.conflicts or ev.clutter) and model.polygons:
@@ -848,7 +905,7 @@ def _polish(image: RangeImage, model: ObjectModel, T: Pose2D, ev: ObjectScore,
                 for m in range(2, reach + 1):
                     for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
                         cand = T @ Pose2D(dx * m * 0.01, dy * m * 0.01, 0.0)
-                        e = score_object(image, model, cand, params)
+                        e = score(model, cand)
                         if e.score > (best[1].score if best else ev.score) + 1e-9:
                             best = (cand, e)
                 if _LONG_TURNS and model.symmetry != 0:
@@ -861,7 +918,7 @@ def _polish(image: RangeImage, model: ObjectModel, T: Pose2D, ev: ObjectScore,
                     for m in range(2, int(far_turn / 0.01 + 1e-9) + 1):
                         for sgn in (1, -1):
                             cand = T @ Pose2D(0.0, 0.0, sgn * m * 0.01)
-                            e = score_object(image, model, cand, params)
+                            e = score(model, cand)
                             if e.score > (best[1].score if best else ev.score) + 1e-9:
                                 best = (cand, e)
             if best is None:
@@ -871,7 +928,8 @@ def _polish(image: RangeImage, model: ObjectModel, T: Pose2D, ev: ObjectScore,
 
 
 def _round_alternative(image: RangeImage, cluster, model: ObjectModel,
-                       params: DetectionParams, T_model: Pose2D | None = None) -> float:
+                       params: DetectionParams, T_model: Pose2D | None = None,
+                       memo: _Memo | None = None) -> float:
     """Score of the best round object (radius up to the model's) explaining a cluster.
 
     A 2D laser sees a round bin, a plant pot or a person's torso as an arc; a flat-sided model
@@ -897,7 +955,12 @@ def _round_alternative(image: RangeImage, cluster, model: ObjectModel,
     unpolished alternative favours the model: seed 2, every 5th scan, a bin at 11 nats on a
     0.2 m plant pot whose arc two chair legs cut into three clusters, the best circle from one
     of them scoring -1 and the true one 20.
+
+    ``memo`` (a :class:`_Memo` of ``image`` and ``params``) looks up the fits and scores made
+    before: two one-part models on one cluster try the same circles.
     """
+    if memo is None:
+        memo = _Memo(image, params)
     pts = cluster.points
     fit_sets = [pts]
     if T_model is not None:
@@ -928,8 +991,8 @@ def _round_alternative(image: RangeImage, cluster, model: ObjectModel,
                                  clearance=model.clearance)
             c0 = centre if (r2 > 0 and float((centre - mean) @ out_dir) > 0
                             and abs(math.sqrt(r2) - radius) < 1e-9) else mean + radius * out_dir
-            T = refine_pose(circle, Pose2D(float(c0[0]), float(c0[1]), 0.0), fit, params)
-            ev = score_object(image, circle, T, params)
+            T = memo.refine(circle, Pose2D(float(c0[0]), float(c0[1]), 0.0), fit)
+            ev = memo.score(circle, T)
             if ev.score > best:
                 best, best_T, best_circle = ev.score, (T, ev), circle
             if _ROUND_GEOMETRIC:
@@ -939,15 +1002,16 @@ def _round_alternative(image: RangeImage, cluster, model: ObjectModel,
                 # distance, and keep whichever scores better
                 Tg = _fit_circle_centre(fit, radius, T)
                 if Tg is not None:
-                    eg = score_object(image, circle, Tg, params)
+                    eg = memo.score(circle, Tg)
                     if eg.score > best_g[0]:
                         best_g = (eg.score, Tg, eg, circle)
     if T_model is not None and best_T is not None:
-        best = max(best, _polish(image, best_circle, best_T[0], best_T[1], params)[1].score)
+        best = max(best, _polish(image, best_circle, best_T[0], best_T[1], params,
+                                 memo)[1].score)
     if best_g[1] is not None and best_g[0] > -math.inf:
         score_g = best_g[0]
         if T_model is not None:
-            score_g = _polish(image, best_g[3], best_g[1], best_g[2], params)[1].score
+            score_g = _polish(image, best_g[3], best_g[1], best_g[2], params, memo)[1].score
         best = max(best, score_g)
     return best
 
@@ -1266,6 +1330,7 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
         else np.zeros(0, bool)
     fs = fs.subset(np.flatnonzero(keep), ()) if fs.n_points else fs.points_only()
     image = RangeImage(scan)
+    memo = _Memo(image, params)  # the scores and fits repeated within this scan
     readings = image.points
     clusters = [c for c in cluster_scan(scan)
                 if float(np.min(c.ranges)) <= params.max_range]
@@ -1280,12 +1345,12 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
         for T0, support, group in _candidates(model, fs, clusters, params):
             c = T0.translation
             near = readings[np.hypot(*(readings - c).T) <= model.radius + params.icp_gate]
-            T = refine_pose(model, T0, near, params)
+            T = memo.refine(model, T0, near)
             if T.distance > params.max_range + model.radius:
                 continue
-            ev = score_object(image, model, T, params)
+            ev = memo.score(model, T)
             if group < 0:  # a clique's pose from leg centres can beat ICP on one-beam legs
-                ev0 = score_object(image, model, T0, params)
+                ev0 = memo.score(model, T0)
                 if ev0.score > ev.score:
                     T, ev = T0, ev0
             key = (model.name, group)
@@ -1298,7 +1363,7 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
         # polish the promising ones, and every clique (a handful): thin legs seen by one or
         # two beams each score badly until the pose is right to a centimetre
         if ev.score >= 0.5 * params.min_score or -1000 < key[1] < 0:
-            T, ev = _polish(image, by_name[key[0]], T, ev, params)
+            T, ev = _polish(image, by_name[key[0]], T, ev, params, memo)
             best[key] = (T, ev, support)
     round_scores: dict[tuple[int, str], float] = {}
     outlines = {m.name: m.outline(0.02) for m in models}
@@ -1347,7 +1412,8 @@ def detect_objects(scan: Scan, database: ModelDatabase | Iterable[ObjectModel] |
                        or model.heading_error(T2.theta, T.theta) > params.pose_distinct[1]]
             rk = (group, model.name)
             if rk not in round_scores:
-                round_scores[rk] = _round_alternative(image, clusters[group], model, params, T)
+                round_scores[rk] = _round_alternative(image, clusters[group], model, params, T,
+                                                      memo)
             if ev.score - max([round_scores[rk], *rivals]) < params.min_margin:
                 why(f"within the margin of a rival: best rival "
                     f"{max(rivals, default=-math.inf):.2f}, round {round_scores[rk]:.2f}")
@@ -2039,8 +2105,52 @@ def plot_detections(ax, scan: Scan, detections: Sequence[Detection],
     ax.set_ylabel("y (m)")
 
 
+def precision_recall_zoom(evaluation: DetectionEvaluation,
+                          tracked: DetectionEvaluation | None = None
+                          ) -> tuple[float, float, float, float] | None:
+    """The region ``(recall_lo, recall_hi, precision_lo, precision_hi)`` where the curves of
+    :func:`plot_precision_recall` leave precision 1 and differ, for a zoomed panel beside the
+    whole curve; None when nothing was scored.
+
+    Recall from 0.05 below the lowest recall at zero false positives of the curves drawn (the
+    point where the first one drops below precision 1; the highest recall reached when none
+    does) to 0.01 past the highest recall reached, at least 0.1 wide; precision from the lowest
+    of any curve's points in that recall range to 1, padded by a tenth of that span (at least
+    0.002) either side. On the corridor the curves differ between precision 0.97 and 1, a
+    strip 1-3 % of the 0-1 axis high (seed 41, every 5th scan: 0.985 at the end). O(detections).
+
+    >>> ev = DetectionEvaluation(
+    ...     detections=[{"scan": 0, "model": "bin", "score": s, "outcome": o}
+    ...                 for s, o in [(30.0, "tp"), (20.0, "tp"), (12.0, "fp"), (10.0, "tp")]],
+    ...     truth=[{"scan": 0, "object": i, "model": "bin", "beams": 20, "distance": 2.0,
+    ...             "score": None} for i in range(4)], min_beams=10, threshold=8.0, n_scans=1)
+    >>> [round(v, 3) for v in precision_recall_zoom(ev)]   # recall 0.5 at zero fp; 0.667 at 12
+    [0.45, 0.76, 0.633, 1.033]
+    """
+    curves = [evaluation.curve()] + ([tracked.curve()] if tracked is not None else [])
+    points = [(c["recall"], c["precision"], c["fp"]) for cv in curves for c in cv
+              if math.isfinite(c["recall"])]
+    if not points:
+        return None
+    top = max(r for r, _, _ in points)
+    # the recall at zero false positives of each curve: its last point before the first fp
+    starts = []
+    for cv in curves:
+        clean = [c["recall"] for c in cv if c["fp"] == 0 and math.isfinite(c["recall"])]
+        if any(c["fp"] > 0 for c in cv):
+            starts.append(max(clean, default=0.0))
+    lo = max(0.0, min(starts, default=top) - 0.05)
+    hi = top + 0.01
+    if hi - lo < 0.1:
+        lo = max(0.0, hi - 0.1)
+    low = min(p for r, p, _ in points if r >= lo)
+    pad = max(0.1 * (1.0 - low), 0.002)
+    return lo, hi, low - pad, 1.0 + pad
+
+
 def plot_precision_recall(ax, evaluation: DetectionEvaluation, *,
-                          tracked: DetectionEvaluation | None = None) -> None:
+                          tracked: DetectionEvaluation | None = None,
+                          zoom: tuple[float, float, float, float] | None = None) -> None:
     """Precision against recall over the score threshold, the zero-false-positive point marked.
 
     ``tracked`` (:attr:`DetectionEvaluation.tracked`) adds the tracked detections' curve and
@@ -2049,18 +2159,26 @@ def plot_precision_recall(ax, evaluation: DetectionEvaluation, *,
     round markers and the tracked one thin, dashed and with triangles on top of it, so both
     stay visible. The legend is drawn only when something was plotted (a run with no scored
     detection draws empty axes, without matplotlib's "No artists with labels" warning).
+
+    ``zoom`` ``(recall_lo, recall_hi, precision_lo, precision_hi)`` (from
+    :func:`precision_recall_zoom`) draws only that region, every point marked and without the
+    legend (for a panel beside the whole curve, which then marks the region with
+    :func:`mark_zoom`); default: the whole curve, both axes 0-1.02.
     """
     curve = evaluation.curve()
     s = evaluation.summary()
+    # in the zoomed region every point is a marker (a few dozen there); over the whole curve,
+    # about 25 of them
+    every = (lambda n: 1) if zoom is not None else (lambda n: max(1, n // 25))  # noqa: E731
     if curve:
         ax.plot([c["recall"] for c in curve], [c["precision"] for c in curve], "-", color="C0",
-                lw=4, alpha=0.45, marker="o", ms=4, markevery=max(1, len(curve) // 25),
+                lw=4, alpha=0.45, marker="o", ms=4, markevery=every(len(curve)),
                 zorder=2, label="per scan, over the score threshold (wide, pale)")
     if tracked is not None:
         tc, ts = tracked.curve(), tracked.summary()
         if tc:
             ax.plot([c["recall"] for c in tc], [c["precision"] for c in tc], "--", color="C1",
-                    lw=1.3, marker="^", ms=4, markevery=max(1, len(tc) // 25), zorder=3,
+                    lw=1.3, marker="^", ms=4, markevery=every(len(tc)), zorder=3,
                     label="tracked over neighbouring views (thin, dashed, on top)")
         if ts["recall_at_zero_fp"] is not None and ts["threshold_at_zero_fp"] is not None:
             ax.plot([ts["recall_at_zero_fp"]], [1.0], "D", mfc="none", mec="C1", ms=9, mew=2,
@@ -2078,8 +2196,24 @@ def plot_precision_recall(ax, evaluation: DetectionEvaluation, *,
                       f"precision {s['precision']:.3f}")
     ax.set_xlabel(f"recall (objects in view, >= {s['min_beams']} beams)")
     ax.set_ylabel("precision")
+    ax.grid(alpha=0.3)
+    if zoom is not None:
+        ax.set_xlim(zoom[0], zoom[1])
+        ax.set_ylim(zoom[2], zoom[3])
+        return
     ax.set_xlim(0, 1.02)
     ax.set_ylim(0, 1.02)
-    ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="lower left", fontsize=8)
+
+
+def mark_zoom(ax, zoom: tuple[float, float, float, float]) -> None:
+    """Outline the region ``zoom`` (:func:`precision_recall_zoom`) on the whole curve's axes
+    ``ax``: a grey rectangle, labelled, where a zoomed panel beside it looks."""
+    from matplotlib.patches import Rectangle
+
+    lo, hi, plo, phi = zoom
+    ax.add_patch(Rectangle((lo, plo), hi - lo, phi - plo, fill=False, ec="0.35", lw=1.0,
+                           ls=":", zorder=5))
+    ax.annotate("zoomed: right", (lo, plo), xytext=(0, -11), textcoords="offset points",
+                fontsize=7, color="0.35", ha="left")

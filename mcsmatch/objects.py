@@ -81,16 +81,36 @@ def _segments_of(polygons: Sequence[NDArray[np.float64]]) -> NDArray[np.float64]
     return np.concatenate(segs) if segs else np.zeros((0, 2, 2))
 
 
-def _point_segment_distance(points: NDArray[np.float64], segs: NDArray[np.float64]
-                            ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Distances ``(n, S)`` from points to segments and the closest points ``(n, S, 2)``."""
+def _segment_geometry(segs: NDArray[np.float64]
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """What :func:`_point_segment_distance` needs of segments ``(S, 2, 2)`` whatever the points:
+    their starts ``(1, S, 2)``, directions ``(1, S, 2)`` and squared lengths ``(1, S)`` (at least
+    1e-300). Kept by each :class:`ObjectModel` for its sides (stop 22)."""
     a = segs[None, :, 0, :]
     d = segs[None, :, 1, :] - a
+    return a, d, np.maximum(np.sum(d * d, axis=-1), 1e-300)
+
+
+def _point_segment_distance(points: NDArray[np.float64], segs: NDArray[np.float64],
+                            geometry: tuple | None = None
+                            ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Distances ``(n, S)`` from points ``(n, 2)`` to segments ``(S, 2, 2)`` and the closest
+    points ``(n, S, 2)``. ``geometry`` is ``_segment_geometry(segs)`` when the caller keeps it
+    (the same numbers, not computed again). O(n S).
+
+    >>> d, cp = _point_segment_distance(np.array([[0.5, 1.0], [2.0, 0.0]]),
+    ...                                 np.array([[[0.0, 0.0], [1.0, 0.0]]]))
+    >>> d[:, 0].tolist(), cp[:, 0].tolist()
+    ([1.0, 1.0], [[0.5, 0.0], [1.0, 0.0]])
+    """
+    a, d, len2 = _segment_geometry(segs) if geometry is None else geometry
     w = points[:, None, :] - a
-    len2 = np.maximum(np.sum(d * d, axis=-1), 1e-300)
-    t = np.clip(np.sum(w * d, axis=-1) / len2, 0.0, 1.0)
+    # the clip to [0, 1] as maximum then minimum, the bound first: np.clip's numbers bit for
+    # bit, negative zeros and NaN included (checked on 10^6 values), without its dispatch
+    t = np.minimum(1.0, np.maximum(0.0, np.sum(w * d, axis=-1) / len2))
     closest = a + t[..., None] * d
-    return np.hypot(*(points[:, None, :] - closest).transpose(2, 0, 1)), closest
+    diff = points[:, None, :] - closest
+    return np.hypot(diff[..., 0], diff[..., 1]), closest
 
 
 #: The last read-only polygon's next vertices (:func:`_inside_polygon`): ``(polygon,
@@ -162,6 +182,8 @@ class ObjectModel:
     description: str = ""
     segments: NDArray[np.float64] = field(init=False, repr=False)
     radius: float = field(init=False, repr=False)
+    # the sides' _segment_geometry, for closest_points (called thousands of times a scan)
+    _sides: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         name = str(self.name).strip()
@@ -208,8 +230,10 @@ class ObjectModel:
         for key, value in (("name", name), ("circles", circles), ("polygons", tuple(polys)),
                            ("symmetry", int(sym)), ("clearance", clearance),
                            ("description", str(self.description)), ("segments", segs),
-                           ("radius", radius)):
+                           ("radius", radius), ("_sides", _segment_geometry(segs))):
             object.__setattr__(self, key, value)
+        for arr in self._sides:
+            arr.setflags(write=False)
 
     # ---------------------------------------------------------------------------- shape
     @property
@@ -280,6 +304,18 @@ class ObjectModel:
         Both in the object's frame (m). O(n (C + S)).
         """
         p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        if not self.circles.shape[0]:
+            # sides only (a polygon model): the nearest side's point, unless a distance is not
+            # below inf (a non-finite point: then, as below, inf and the origin)
+            d, cp = _point_segment_distance(p, self.segments, self._sides)
+            k = np.argmin(d, axis=1)
+            rows = np.arange(p.shape[0])
+            dk = d[rows, k]
+            take = dk < np.inf
+            if take.all():
+                return cp[rows, k], dk
+            return (np.where(take[:, None], cp[rows, k], 0.0),
+                    np.where(take, dk, np.inf))
         best_d = np.full(p.shape[0], np.inf)
         best = np.zeros_like(p)
         if self.circles.shape[0]:
@@ -293,7 +329,7 @@ class ObjectModel:
             rows = np.arange(p.shape[0])
             best_d, best = d[rows, k], cp[rows, k]
         if self.segments.shape[0]:
-            d, cp = _point_segment_distance(p, self.segments)
+            d, cp = _point_segment_distance(p, self.segments, self._sides)
             k = np.argmin(d, axis=1)
             rows = np.arange(p.shape[0])
             take = d[rows, k] < best_d

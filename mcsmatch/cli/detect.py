@@ -267,20 +267,41 @@ def _print(s: dict) -> None:
 
 def write_figures(ev, scans, world, database, params, folder: Path) -> None:
     """What ``detect sim --out DIR`` draws: ``detect_precision_recall.png`` (per scan and, when
-    tracked, tracked) and ``detect_scan.png``, the detections on the searched scan with the most
-    objects in view (the earliest of a tie), true objects dashed. ``ev`` is the run's
-    :class:`~mcsmatch.detection.DetectionEvaluation`, ``scans`` the searched scans."""
+    tracked, tracked: the whole curve, and beside it the region where the curves leave precision
+    1, zoomed; :func:`~mcsmatch.detection.precision_recall_zoom`) and ``detect_scan.png``, the
+    detections on the searched scan with the most objects in view (the earliest of a tie), true
+    objects dashed. ``ev`` is the run's :class:`~mcsmatch.detection.DetectionEvaluation`,
+    ``scans`` the searched scans."""
     import matplotlib
 
     matplotlib.use("Agg")  # the CLI draws to files (the library never calls this)
     import matplotlib.pyplot as plt
 
-    from ..detection import detect_objects, plot_detections, plot_precision_recall
+    from ..detection import (
+        detect_objects,
+        mark_zoom,
+        plot_detections,
+        plot_precision_recall,
+        precision_recall_zoom,
+    )
     from ..simulator import visible_objects
 
-    fig, ax = plt.subplots(figsize=(6, 5))
-    plot_precision_recall(ax, ev, tracked=ev.tracked)
-    ax.set_title("object detection: precision against recall over the score")
+    zoom = precision_recall_zoom(ev, ev.tracked)
+    if zoom is None:
+        fig, ax = plt.subplots(figsize=(6, 5))
+        plot_precision_recall(ax, ev, tracked=ev.tracked)
+        ax.set_title("object detection: precision against recall over the score")
+    else:
+        # the whole curve, and beside it the region where the curves leave precision 1 and
+        # differ (on the 0-1 axes a strip a few per cent high)
+        fig, (ax, az) = plt.subplots(1, 2, figsize=(11, 5),
+                                     gridspec_kw={"width_ratios": [1.0, 0.85]})
+        plot_precision_recall(ax, ev, tracked=ev.tracked)
+        mark_zoom(ax, zoom)
+        ax.set_title("precision against recall over the score", fontsize=10)
+        plot_precision_recall(az, ev, tracked=ev.tracked, zoom=zoom)
+        az.set_title(f"zoomed: recall {zoom[0]:.2f}-{zoom[1]:.2f}, precision "
+                     f"{zoom[2]:.3f}-{zoom[3]:.3f}", fontsize=10)
     fig.tight_layout()
     fig.savefig(folder / "detect_precision_recall.png", dpi=120)
     plt.close(fig)
