@@ -849,7 +849,8 @@ def refine_pose(model: ObjectModel, T_sensor_object: Pose2D, points: NDArray[np.
     rotate = model.symmetry != 0
     for it in range(params.icp_iterations):
         gate = max(0.05, params.icp_gate * 0.7 ** it)
-        local = T.inv().apply(pts)
+        T_inv = T.inv()
+        local = T_inv.apply(pts)
         cp, dist = model.closest_points(local)
         m = dist < gate
         if int(m.sum()) < 3:
@@ -857,7 +858,7 @@ def refine_pose(model: ObjectModel, T_sensor_object: Pose2D, points: NDArray[np.
         # ref = the readings, query = the outline points (pose.fit_rigid_transform); it gives
         # None only for coincident points, whose best fit is the shift alone
         T_new = (fit_rigid_transform(pts[m], cp[m]) if rotate else None) or _shift(cp[m], pts[m])
-        step = T.inv() @ T_new
+        step = T_inv @ T_new
         T = T_new
         if step.distance < 1e-3 and abs(step.theta) < 1e-3:
             break

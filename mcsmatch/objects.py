@@ -360,8 +360,13 @@ class ObjectModel:
         a = np.asarray(angles, dtype=np.float64).reshape(-1)
         dx, dy = np.cos(a), np.sin(a)
         segs, circ = self.primitives(T_sensor_object)
-        t = np.hstack([_segment_hits(0.0, 0.0, dx, dy, segs),
-                       _circle_hits(0.0, 0.0, dx, dy, circ)])
+        if not circ.shape[0]:        # sides only, or circles only: the one table's minimum
+            t = _segment_hits(0.0, 0.0, dx, dy, segs)
+        elif not segs.shape[0]:
+            t = _circle_hits(0.0, 0.0, dx, dy, circ)
+        else:
+            t = np.hstack([_segment_hits(0.0, 0.0, dx, dy, segs),
+                           _circle_hits(0.0, 0.0, dx, dy, circ)])
         return t.min(axis=1) if t.shape[1] else np.full(a.size, np.inf)
 
     def heading_error(self, theta_a: float, theta_b: float) -> float:
