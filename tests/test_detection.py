@@ -1074,3 +1074,73 @@ def test_detect_scans_gives_the_same_detections_on_two_workers_as_in_process():
     with pytest.raises(ScanError, match="chunk_size"):
         detect_scans(scans, DB, chunk_size=0)
 
+
+
+# ------------------------------------------------------------------------------ the memo (stop 22)
+def _canon(dets, explain):
+    return ([(d.model, d.pose.as_xytheta(), d.score, d.evidence, d.support) for d in dets],
+            [(r["model"], r["group"], r["pose"].as_xytheta(), r["evidence"], r["verdict"],
+              r["support"]) for r in explain])
+
+
+def test_the_memo_changes_no_detection_and_no_explain_record_and_saves_scores(monkeypatch):
+    from mcsmatch import detection
+
+    # a corridor scan with objects in view: every model, polish and round alternatives run
+    world = object_world(seed=0)
+    scans = simulate_run(seed=0, world=world, n_scans=300).scans[175::125]
+    calls = {"n": 0}
+    real = detection.score_object
+
+    def counted(*args, **kwargs):
+        calls["n"] += 1
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(detection, "score_object", counted)
+    with_memo, n_memo = [], 0
+    for s in scans:
+        ex: list = []
+        with_memo.append(_canon(detect_objects(s, DB, min_score=-math.inf, explain=ex), ex))
+    n_memo, calls["n"] = calls["n"], 0
+
+    class NoMemo(detection._Memo):
+        # the same interface, computing every call again
+        def score(self, model, T):
+            return detection.score_object(self.image, model, T, self.params)
+
+        def refine(self, model, T0, points):
+            return detection.refine_pose(model, T0, points, self.params)
+
+    monkeypatch.setattr(detection, "_Memo", NoMemo)
+    without = []
+    for s in scans:
+        ex = []
+        without.append(_canon(detect_objects(s, DB, min_score=-math.inf, explain=ex), ex))
+    assert with_memo == without                      # every float, every verdict
+    assert sum(len(d) for d, _ in with_memo) >= 2     # something was detected
+    # exact repeats are common (cancelling polish moves, the same circles for two models)
+    assert n_memo < 0.95 * calls["n"]
+
+
+def test_the_memo_keys_a_model_by_its_shape_and_a_pose_by_its_numbers():
+    from mcsmatch.detection import _Memo
+    from mcsmatch.scoring import RangeImage
+
+    at = Pose2D(3.0, 0.5, 0.3)
+    image = RangeImage(_scene([("pillar", at)], walls=BACK_WALL))
+    memo = _Memo(image, DetectionParams())
+    a = memo.score(DB["pillar"], at)
+    assert a == score_object(image, DB["pillar"], at)
+    # the same numbers: looked up (the very object); another pose: scored
+    assert memo.score(DB["pillar"], Pose2D(3.0, 0.5, 0.3)) is a
+    assert memo.score(DB["pillar"], Pose2D(3.0, 0.5, 0.31)) is not a
+    # a circle model built again with the same radius shares its entries; another radius not
+    round_a = ObjectModel("round", circles=[[0.0, 0.0, 0.1]], symmetry=0)
+    round_b = ObjectModel("round", circles=[[0.0, 0.0, 0.1]], symmetry=0)
+    round_c = ObjectModel("round", circles=[[0.0, 0.0, 0.15]], symmetry=0)
+    e = memo.score(round_a, at)
+    assert memo.score(round_b, at) is e and memo.score(round_c, at) is not e
+    pts = image.points[:20]
+    T = memo.refine(DB["pillar"], at, pts)
+    assert T == refine_pose(DB["pillar"], at, pts) and memo.refine(DB["pillar"], at,
+                                                                     pts.copy()) is T
