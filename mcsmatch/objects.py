@@ -113,6 +113,9 @@ def _point_segment_distance(points: NDArray[np.float64], segs: NDArray[np.float6
     return np.hypot(diff[..., 0], diff[..., 1]), closest
 
 
+_UNIT_X = np.array([1.0, 0.0])
+_UNIT_X.setflags(write=False)
+
 #: The last read-only polygon's next vertices (:func:`_inside_polygon`): ``(polygon,
 #: rolled)``; the detector asks about the same few model polygons thousands of times a scan.
 _ROLLED: list = [None, None]
@@ -316,15 +319,18 @@ class ObjectModel:
                 return cp[rows, k], dk
             return (np.where(take[:, None], cp[rows, k], 0.0),
                     np.where(take, dk, np.inf))
-        best_d = np.full(p.shape[0], np.inf)
-        best = np.zeros_like(p)
-        if self.circles.shape[0]:
-            v = p[:, None, :] - self.circles[None, :, :2]
-            norm = np.hypot(v[..., 0], v[..., 1])
-            safe = np.where(norm > 0, norm, 1.0)
-            unit = np.where(norm[..., None] > 0, v / safe[..., None], np.array([1.0, 0.0]))
-            cp = self.circles[None, :, :2] + unit * self.circles[None, :, 2:3]
-            d = np.abs(norm - self.circles[None, :, 2])
+        # circles (legs, a round body): the nearest circle's point; a point at a centre takes
+        # the circle's point along +x
+        c = self.circles
+        v = p[:, None, :] - c[None, :, :2]
+        norm = np.hypot(v[..., 0], v[..., 1])
+        safe = np.where(norm > 0, norm, 1.0)
+        unit = np.where(norm[..., None] > 0, v / safe[..., None], _UNIT_X)
+        cp = c[None, :, :2] + unit * c[None, :, 2:3]
+        d = np.abs(norm - c[None, :, 2])
+        if c.shape[0] == 1:          # one circle (a round model): it is the nearest
+            best_d, best = d[:, 0], cp[:, 0]
+        else:
             k = np.argmin(d, axis=1)
             rows = np.arange(p.shape[0])
             best_d, best = d[rows, k], cp[rows, k]
