@@ -1144,3 +1144,29 @@ def test_the_memo_keys_a_model_by_its_shape_and_a_pose_by_its_numbers():
     T = memo.refine(DB["pillar"], at, pts)
     assert T == refine_pose(DB["pillar"], at, pts) and memo.refine(DB["pillar"], at,
                                                                      pts.copy()) is T
+
+
+def test_closest_points_are_the_nearest_on_the_outline_for_every_kind_of_model():
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-1.0, 1.0, size=(300, 2))
+    box = ObjectModel("box", polygons=[[[-0.2, -0.1], [0.2, -0.1], [0.2, 0.1], [-0.2, 0.1]]],
+                      symmetry=2)
+    disc = ObjectModel("disc", circles=[[0.1, 0.0, 0.15]], symmetry=0)
+    both = ObjectModel("both", circles=[[0.5, 0.0, 0.05], [-0.5, 0.0, 0.05]],
+                       polygons=[[[-0.3, -0.3], [0.3, -0.3], [0.0, 0.3]]])
+    for model in (box, disc, both, DB["chair"], DB["pillar"]):
+        cp, d = model.closest_points(pts)
+        assert cp.shape == pts.shape and d.shape == (pts.shape[0],)
+        np.testing.assert_allclose(np.hypot(*(pts - cp).T), d, atol=1e-12)
+        # no point of a dense sampling of the outline is nearer than the one returned
+        outline = model.outline(0.002)
+        dense = np.min(np.hypot(*(pts[:, None, :] - outline[None, :, :]).transpose(2, 0, 1)),
+                       axis=1)
+        assert np.all(d <= dense + 1e-12) and np.all(dense - d < 0.002)
+    # the sides' fast path (a polygon model) keeps the general path's answer for a bad point
+    cp, d = box.closest_points([[np.nan, 0.0], [0.3, 0.0]])
+    assert d[0] == np.inf and cp[0].tolist() == [0.0, 0.0]
+    assert d[1] == pytest.approx(0.1) and cp[1].tolist() == pytest.approx([0.2, 0.0])
+    # a point at a circle's centre takes the circle's point along +x
+    cp, d = disc.closest_points([[0.1, 0.0]])
+    assert cp[0].tolist() == pytest.approx([0.25, 0.0]) and d[0] == pytest.approx(0.15)
