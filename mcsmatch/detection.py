@@ -444,11 +444,12 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
         edge_tol = sp.sigma_0
         inside = model.contains(local)
         bad = (dist > edge_tol) & ((dist <= model.clearance) | inside)
-        clutter = int(np.sum(bad))
+        clutter = int(np.count_nonzero(bad))
         near_occluder = np.zeros_like(occluded)
         near_occluder[np.flatnonzero(others)[bad]] = True
         occluded = occluded & ~near_occluder
-    n_hit, n_conf = int(hit.sum()), int(conflict.sum())
+    # (beam counts by count_nonzero: the same integers as a boolean sum, without its dispatch)
+    n_hit, n_conf = int(np.count_nonzero(hit)), int(np.count_nonzero(conflict))
     # a hit is worth more the closer it is: the Gaussian log-density of its residual, relative
     # to its mean (a hit at one sigma is worth the sensor model's hit weight, a perfect one half
     # a nat more, one at the tolerance k = 2 sigmas 1.5 nats less)
@@ -531,8 +532,9 @@ def score_object(scan: Scan | RangeImage, model: ObjectModel, T_sensor_object: P
                         else:
                             occluded_sides += 1
                 break
-    return ObjectScore(float(score), n_hit, n_conf, int(occluded.sum()), int(unknown.sum()),
-                       clutter, int(rendered.sum()), free_sides, attached_sides, occluded_sides,
+    return ObjectScore(float(score), n_hit, n_conf, int(np.count_nonzero(occluded)),
+                       int(np.count_nonzero(unknown)), clutter, int(np.count_nonzero(rendered)),
+                       free_sides, attached_sides, occluded_sides,
                        int(clear_sides), continued_sides)
 
 
@@ -853,7 +855,7 @@ def refine_pose(model: ObjectModel, T_sensor_object: Pose2D, points: NDArray[np.
         local = T_inv.apply(pts)
         cp, dist = model.closest_points(local)
         m = dist < gate
-        if int(m.sum()) < 3:
+        if np.count_nonzero(m) < 3:
             break
         # ref = the readings, query = the outline points (pose.fit_rigid_transform); it gives
         # None only for coincident points, whose best fit is the shift alone
