@@ -551,8 +551,8 @@ def test_a_round_pot_cut_by_chair_legs_is_not_taken_for_a_bin():
     claimed_before = claimed_icp_only = 0
     original = detection._round_alternative
     cluster_only = mock.patch.object(detection, "_round_alternative",
-                                     lambda image, cl, model, params, T=None:
-                                     original(image, cl, model, params))
+                                     lambda image, cl, model, params, T=None, memo=None:
+                                     original(image, cl, model, params, memo=memo))
     for rng in (0, 1, 2, 3):
         scan = _plant_behind_chair(rng)
         assert bins_on_pot(detect_objects(scan, DB)) == []
