@@ -15,8 +15,9 @@ from mcsmatch.cli import EXIT_BROKEN_PIPE, EXIT_USAGE, main
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_version():
-    out = subprocess.run([sys.executable, "-m", "mcsmatch.cli", "--version"], capture_output=True,
+@pytest.mark.parametrize("module", ["mcsmatch.cli", "mcsmatch"])
+def test_version(module):
+    out = subprocess.run([sys.executable, "-m", module, "--version"], capture_output=True,
                          text=True, check=True)
     assert out.stdout.strip() == f"mcsmatch {__version__}"
 
