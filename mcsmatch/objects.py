@@ -81,17 +81,40 @@ def _segments_of(polygons: Sequence[NDArray[np.float64]]) -> NDArray[np.float64]
     return np.concatenate(segs) if segs else np.zeros((0, 2, 2))
 
 
-def _point_segment_distance(points: NDArray[np.float64], segs: NDArray[np.float64]
-                            ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Distances ``(n, S)`` from points to segments and the closest points ``(n, S, 2)``."""
+def _segment_geometry(segs: NDArray[np.float64]
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """What :func:`_point_segment_distance` needs of segments ``(S, 2, 2)`` whatever the points:
+    their starts ``(1, S, 2)``, directions ``(1, S, 2)`` and squared lengths ``(1, S)`` (at least
+    1e-300). Kept by each :class:`ObjectModel` for its sides (stop 22)."""
     a = segs[None, :, 0, :]
     d = segs[None, :, 1, :] - a
-    w = points[:, None, :] - a
-    len2 = np.maximum(np.sum(d * d, axis=-1), 1e-300)
-    t = np.clip(np.sum(w * d, axis=-1) / len2, 0.0, 1.0)
-    closest = a + t[..., None] * d
-    return np.hypot(*(points[:, None, :] - closest).transpose(2, 0, 1)), closest
+    return a, d, np.maximum(np.sum(d * d, axis=-1), 1e-300)
 
+
+def _point_segment_distance(points: NDArray[np.float64], segs: NDArray[np.float64],
+                            geometry: tuple | None = None
+                            ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Distances ``(n, S)`` from points ``(n, 2)`` to segments ``(S, 2, 2)`` and the closest
+    points ``(n, S, 2)``. ``geometry`` is ``_segment_geometry(segs)`` when the caller keeps it
+    (the same numbers, not computed again). O(n S).
+
+    >>> d, cp = _point_segment_distance(np.array([[0.5, 1.0], [2.0, 0.0]]),
+    ...                                 np.array([[[0.0, 0.0], [1.0, 0.0]]]))
+    >>> d[:, 0].tolist(), cp[:, 0].tolist()
+    ([1.0, 1.0], [[0.5, 0.0], [1.0, 0.0]])
+    """
+    a, d, len2 = _segment_geometry(segs) if geometry is None else geometry
+    w = points[:, None, :] - a
+    # the clip to [0, 1] as maximum then minimum, the bound first: np.clip's numbers bit for
+    # bit, negative zeros and NaN included (checked on 10^6 values), without its dispatch
+    t = np.minimum(1.0, np.maximum(0.0, np.sum(w * d, axis=-1) / len2))
+    closest = a + t[..., None] * d
+    diff = points[:, None, :] - closest
+    return np.hypot(diff[..., 0], diff[..., 1]), closest
+
+
+_UNIT_X = np.array([1.0, 0.0])
+_UNIT_X.setflags(write=False)
 
 #: The last read-only polygon's next vertices (:func:`_inside_polygon`): ``(polygon,
 #: rolled)``; the detector asks about the same few model polygons thousands of times a scan.
@@ -162,6 +185,8 @@ class ObjectModel:
     description: str = ""
     segments: NDArray[np.float64] = field(init=False, repr=False)
     radius: float = field(init=False, repr=False)
+    # the sides' _segment_geometry, for closest_points (called thousands of times a scan)
+    _sides: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         name = str(self.name).strip()
@@ -208,8 +233,10 @@ class ObjectModel:
         for key, value in (("name", name), ("circles", circles), ("polygons", tuple(polys)),
                            ("symmetry", int(sym)), ("clearance", clearance),
                            ("description", str(self.description)), ("segments", segs),
-                           ("radius", radius)):
+                           ("radius", radius), ("_sides", _segment_geometry(segs))):
             object.__setattr__(self, key, value)
+        for arr in self._sides:
+            arr.setflags(write=False)
 
     # ---------------------------------------------------------------------------- shape
     @property
@@ -280,20 +307,35 @@ class ObjectModel:
         Both in the object's frame (m). O(n (C + S)).
         """
         p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        best_d = np.full(p.shape[0], np.inf)
-        best = np.zeros_like(p)
-        if self.circles.shape[0]:
-            v = p[:, None, :] - self.circles[None, :, :2]
-            norm = np.hypot(v[..., 0], v[..., 1])
-            safe = np.where(norm > 0, norm, 1.0)
-            unit = np.where(norm[..., None] > 0, v / safe[..., None], np.array([1.0, 0.0]))
-            cp = self.circles[None, :, :2] + unit * self.circles[None, :, 2:3]
-            d = np.abs(norm - self.circles[None, :, 2])
+        if not self.circles.shape[0]:
+            # sides only (a polygon model): the nearest side's point, unless a distance is not
+            # below inf (a non-finite point: then, as below, inf and the origin)
+            d, cp = _point_segment_distance(p, self.segments, self._sides)
+            k = np.argmin(d, axis=1)
+            rows = np.arange(p.shape[0])
+            dk = d[rows, k]
+            take = dk < np.inf
+            if take.all():
+                return cp[rows, k], dk
+            return (np.where(take[:, None], cp[rows, k], 0.0),
+                    np.where(take, dk, np.inf))
+        # circles (legs, a round body): the nearest circle's point; a point at a centre takes
+        # the circle's point along +x
+        c = self.circles
+        v = p[:, None, :] - c[None, :, :2]
+        norm = np.hypot(v[..., 0], v[..., 1])
+        safe = np.where(norm > 0, norm, 1.0)
+        unit = np.where(norm[..., None] > 0, v / safe[..., None], _UNIT_X)
+        cp = c[None, :, :2] + unit * c[None, :, 2:3]
+        d = np.abs(norm - c[None, :, 2])
+        if c.shape[0] == 1:          # one circle (a round model): it is the nearest
+            best_d, best = d[:, 0], cp[:, 0]
+        else:
             k = np.argmin(d, axis=1)
             rows = np.arange(p.shape[0])
             best_d, best = d[rows, k], cp[rows, k]
         if self.segments.shape[0]:
-            d, cp = _point_segment_distance(p, self.segments)
+            d, cp = _point_segment_distance(p, self.segments, self._sides)
             k = np.argmin(d, axis=1)
             rows = np.arange(p.shape[0])
             take = d[rows, k] < best_d
@@ -324,8 +366,13 @@ class ObjectModel:
         a = np.asarray(angles, dtype=np.float64).reshape(-1)
         dx, dy = np.cos(a), np.sin(a)
         segs, circ = self.primitives(T_sensor_object)
-        t = np.hstack([_segment_hits(0.0, 0.0, dx, dy, segs),
-                       _circle_hits(0.0, 0.0, dx, dy, circ)])
+        if not circ.shape[0]:        # sides only, or circles only: the one table's minimum
+            t = _segment_hits(0.0, 0.0, dx, dy, segs)
+        elif not segs.shape[0]:
+            t = _circle_hits(0.0, 0.0, dx, dy, circ)
+        else:
+            t = np.hstack([_segment_hits(0.0, 0.0, dx, dy, segs),
+                           _circle_hits(0.0, 0.0, dx, dy, circ)])
         return t.min(axis=1) if t.shape[1] else np.full(a.size, np.inf)
 
     def heading_error(self, theta_a: float, theta_b: float) -> float:
