@@ -21,6 +21,7 @@ from mcsmatch.recognition import DEFAULT_MIN_SCORE, Place, Recogniser, Topologic
 from mcsmatch.recognition.acceptance import (
     DEFAULT_MIN_MARGIN,
     PEAK_DROP,
+    VIEW_VETO_SCORE,
     DistinctParams,
     decide_distinct,
     implied_poses,
@@ -174,10 +175,14 @@ def test_the_live_recogniser_applies_the_score_and_the_rule(aliased, tmp_path):
     fn = live_recogniser(str(path), "mcs", 3, "none")
     assert fn.recogniser.min_score == DEFAULT_MIN_SCORE
     assert fn.recogniser.distinct == DistinctParams()
-    # the defaults of evaluate --gate none: every pose refined, refusals rescued, the peak test
+    # the defaults of evaluate --gate none: every pose refined, refusals rescued, the peak test,
+    # the views' veto
     r = fn.recogniser
-    assert (r.refine_all, r.rescue, r.peak) == (True, RESCUE_SCORE, PEAK_DROP)
+    assert (r.refine_all, r.rescue, r.peak, r.view_check) == (True, RESCUE_SCORE, PEAK_DROP,
+                                                              VIEW_VETO_SCORE)
     assert live_recogniser(str(path), "mcs", 3, "none", peak=None).recogniser.peak is None
+    assert live_recogniser(str(path), "mcs", 3, "none",
+                           view_check=None).recogniser.view_check is None
     assert fn(q_alias) == []
     lines = fn(q_unique)
     assert len(lines) == 1 and "place p2, score 1." in lines[0]
@@ -391,11 +396,11 @@ def test_the_views_veto_refuses_a_pose_one_member_scan_of_its_place_contradicts(
     facing +y is put 0.8 m off where it was taken. The query's true pose still scores over
     the threshold against the place as a whole (the other views hit what the askew one
     misses), so without the veto it is accepted; on its own the askew view sees more
-    conflicts than hits (score < 0), and with the veto (``view_check=VIEW_MIN_SCORE``) the
+    conflicts than hits (score < 0), and with the veto (``view_check=VIEW_VETO_SCORE``) the
     recognition is refused, its record saying why. With the views where they were taken the
     same pose passes the veto."""
     from mcsmatch.evaluation.records import record_from_match
-    from mcsmatch.recognition.acceptance import VIEW_MIN_SCORE, worst_view_score
+    from mcsmatch.recognition.acceptance import VIEW_VETO_SCORE, worst_view_score
     from mcsmatch.recognition.gates import make_gate
 
     c = [(0, 0), (10, 0), (10, 6), (6, 6), (6, 4.5), (4.5, 4.5), (4.5, 6), (0, 6)]
@@ -417,8 +422,8 @@ def test_the_views_veto_refuses_a_pose_one_member_scan_of_its_place_contradicts(
         tmap = TopologicalMap((Place("p0", 0, feats, scan=scans[0], pose=Pose2D(),
                                      views=views),))
         rays = [(RangeImage(s), T) for s, T in tmap["p0"].rays]
-        assert (worst_view_score(rays, query, truth) < VIEW_MIN_SCORE) == askew
-        for veto in (None, VIEW_MIN_SCORE):
+        assert (worst_view_score(rays, query, truth) < VIEW_VETO_SCORE) == askew
+        for veto in (None, VIEW_VETO_SCORE):
             rec = Recogniser(tmap, _Fixed(truth), gate="none", min_score=DEFAULT_MIN_SCORE,
                              distinct=DistinctParams(), view_check=veto)
             [got[askew, veto]] = rec.recognise(feats, scan=query)
@@ -427,14 +432,14 @@ def test_the_views_veto_refuses_a_pose_one_member_scan_of_its_place_contradicts(
                                          Pose2D(5.5, 2.8, 0.3), make_gate("none", tmap),
                                          rec.matcher.acceptance)
                 assert rec_.reason.startswith("contradicted by a view of the place")
-    off, on = got[True, None], got[True, VIEW_MIN_SCORE]
+    off, on = got[True, None], got[True, VIEW_VETO_SCORE]
     assert off.score >= DEFAULT_MIN_SCORE and off.accepted and off.viewed
     assert math.isnan(off.worst_view)
     assert on.score == pytest.approx(off.score)
-    assert not on.accepted and not on.viewed and on.worst_view < VIEW_MIN_SCORE
-    right = got[False, VIEW_MIN_SCORE]
+    assert not on.accepted and not on.viewed and on.worst_view < VIEW_VETO_SCORE
+    right = got[False, VIEW_VETO_SCORE]
     assert right.accepted and right.viewed and right.worst_view > 1.0
     with pytest.raises(ValueError, match="needs a score threshold"):
-        Recogniser(tmap, _Fixed(truth), gate="none", view_check=VIEW_MIN_SCORE)
+        Recogniser(tmap, _Fixed(truth), gate="none", view_check=VIEW_VETO_SCORE)
     with pytest.raises(ValueError, match="view_check must be"):
         Recogniser(tmap, _Fixed(truth), gate="none", min_score=1.0, view_check=float("nan"))

@@ -9,7 +9,7 @@ import pytest
 
 from mcsmatch.cli import main
 from mcsmatch.recognition import DEFAULT_MIN_SCORE, TopologicalMap
-from mcsmatch.recognition.acceptance import PEAK_DROP, VIEW_MIN_SCORE
+from mcsmatch.recognition.acceptance import PEAK_DROP, VIEW_VETO_SCORE
 from mcsmatch.recognition.recogniser import RESCUE_SCORE
 
 
@@ -52,7 +52,7 @@ def test_recognise_a_run_against_a_saved_map(intel_path, intel_map, capsys):
     # the odometry-free defaults of evaluate --gate none: poses refined, refusals rescued
     assert (out["refine"], out["rescue"]) == ("all", RESCUE_SCORE)
     assert out["peak"] == PEAK_DROP  # and the peak test
-    assert out["view_check"] == VIEW_MIN_SCORE  # and the views' veto
+    assert out["view_check"] == VIEW_VETO_SCORE  # and the views' veto
     assert out["recognised"] == len(out["recognitions"]) > 30
     assert out["judged"] == out["recognised"]  # one corrected frame: every one is judged
     assert out["precision"] >= 0.95

@@ -273,6 +273,11 @@ def test_capture_refuses_a_bad_peak_before_the_laser(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 1 and "--peak must be a score drop or 'off', got 'high'" in err
     assert not out.exists()
+    rc = main(["capture", "--port", "/dev/nonexistent-laser", "--protocol", "sick",
+               "--out", str(out), "--map", str(map_path), "--view-check", "strict"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "--view-check" in err and "'strict'" in err
+    assert not out.exists()
 
 
 def test_capture_refuses_a_bit_rate_the_laser_does_not_have(tmp_path, capsys):

@@ -17,14 +17,16 @@ import signal
 import sys
 import threading
 
-from ..recognition.acceptance import PEAK_DROP
+from ..recognition.acceptance import PEAK_DROP, VIEW_VETO_SCORE
 from ..recognition.recogniser import RESCUE_SCORE
 from .evaluate import (
     DEFAULT_REFINE,
     add_peak_argument,
     add_refine_arguments,
+    add_view_check_argument,
     peak_from_args,
     refine_from_args,
+    view_check_from_args,
 )
 
 
@@ -82,6 +84,7 @@ def register(sub) -> None:
                    "same scan agrees with the map (§6); default none")
     add_refine_arguments(c, " as evaluate --gate none; with --map")
     add_peak_argument(c, " as evaluate --gate none; with --map")
+    add_view_check_argument(c, " as evaluate --gate none; with --map")
     c.add_argument("--backlog", type=int, default=4,
                    help="--map: scans waiting for recognition before the oldest is skipped "
                    "(default 4; the log keeps every scan)")
@@ -135,9 +138,10 @@ def run_capture(args: argparse.Namespace) -> int:
 
         refine, rescue = refine_from_args(args, True)
         peak = peak_from_args(args, True, DEFAULT_MIN_SCORE)
+        view_check = view_check_from_args(args, True, DEFAULT_MIN_SCORE)
         child = ProcessWorker(live_recogniser, args.map, args.matcher, args.min_matches,
                               args.gate, None, None, getattr(args, "learn_views", "off") == "on",
-                              refine, rescue, peak)
+                              refine, rescue, peak, view_check)
 
         def worker(scan) -> None:
             for line in child(scan):
@@ -218,7 +222,7 @@ def _check_map(map_path: str):
 def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: str,
                     min_score: float | None = None, distinct=None, learn: bool = False,
                     refine: bool | str = DEFAULT_REFINE, rescue: float | None = RESCUE_SCORE,
-                    peak: float | None = PEAK_DROP):
+                    peak: float | None = PEAK_DROP, view_check: float | None = VIEW_VETO_SCORE):
     """``fn(scan) -> list of str``: the lines saying which places a scan recognises.
 
     One :class:`~mcsmatch.recognition.Recogniser` (map, matcher, all places as candidates, the
@@ -238,7 +242,9 @@ def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: st
     :class:`~mcsmatch.recognition.Recogniser` (default: those of ``evaluate --gate none``, every
     pose refined and the chance test's refusals at score 1.2 or more rescued), and so does
     ``peak`` (default that of ``evaluate --gate none`` too: the pose must score 0.3 more than the
-    pose 1 m off along either axis; None: no peak test).
+    pose 1 m off along either axis; None: no peak test) and ``view_check`` (the views' veto of
+    ``evaluate --gate none``, stop 22: every view of the place overlapping the scan must score
+    at least 0 on its own; None: off).
     """
     import math
 
@@ -253,7 +259,7 @@ def live_recogniser(map_path: str, matcher_name: str, min_matches: int, gate: st
                             min_score=DEFAULT_MIN_SCORE if min_score is None else min_score,
                             distinct=DistinctParams() if distinct is None else distinct,
                             learn=LearnParams() if learn else None, refine=refine,
-                            rescue=rescue, peak=peak)
+                            rescue=rescue, peak=peak, view_check=view_check)
     path = {"length": 0.0, "last": None}
 
     def recognise(scan) -> list[str]:

@@ -50,7 +50,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..recognition.acceptance import PEAK_DROP, VIEW_MIN_SCORE
+from ..recognition.acceptance import PEAK_DROP, VIEW_VETO_SCORE
 from ..recognition.gates import GATES
 from ..recognition.recogniser import RESCUE_SCORE
 from ._common import add_max_scans_argument, add_source_arguments
@@ -109,10 +109,10 @@ DEFAULT_RESCUE = f"{RESCUE_SCORE:g}"
 DEFAULT_PEAK = f"{PEAK_DROP:g}"
 #: The views' veto of a recognised pose (``--view-check``,
 #: :func:`mcsmatch.recognition.acceptance.worst_view_score`):
-#: :data:`~mcsmatch.recognition.acceptance.VIEW_MIN_SCORE` (0: no single view of the place may
+#: :data:`~mcsmatch.recognition.acceptance.VIEW_VETO_SCORE` (0: no single view of the place may
 #: see more conflicts than hits; how it was chosen is there) with ``--gate none`` or
 #: ``mutual``, off with the odometry gates (docs/results.md "The views' veto").
-DEFAULT_VIEW_CHECK = f"{VIEW_MIN_SCORE:g}"
+DEFAULT_VIEW_CHECK = f"{VIEW_VETO_SCORE:g}"
 
 
 def register(sub) -> None:
@@ -273,7 +273,7 @@ def add_view_check_argument(p, default_note: str = "") -> None:
                    "against every single view of its place that overlaps the scan (a 360 "
                    "degree place whose member scans disagree is not a match where one of them "
                    f"contradicts it), or 'off' (default: {DEFAULT_VIEW_CHECK}{default_note}; "
-                   "mcsmatch.recognition.acceptance.VIEW_MIN_SCORE)")
+                   "mcsmatch.recognition.acceptance.VIEW_VETO_SCORE)")
 
 
 def view_check_from_args(args: argparse.Namespace, default_on: bool,

@@ -353,7 +353,7 @@ def evaluate_run(
     view_check : float, optional
         The views' veto: every view of the place overlapping the query must score at least
         this against a recognised pose on its own (:class:`~mcsmatch.recognition.Recogniser`
-        ``view_check``, :data:`~mcsmatch.recognition.acceptance.VIEW_MIN_SCORE`; needs
+        ``view_check``, :data:`~mcsmatch.recognition.acceptance.VIEW_VETO_SCORE`; needs
         ``min_score``); ``None``: no veto.
 
     Returns

@@ -42,7 +42,7 @@ keeps the best-scoring candidate of a query; Bailey et al. are about *distinctiv
   contradicts can still score well on the others. Each view that overlaps the query
   (:data:`VIEW_MIN_OVERLAP`) is therefore also scored on its own against the pose, and a
   recognised pose must not be contradicted by any of them: each must score at least
-  :data:`VIEW_MIN_SCORE` (as many hits as conflicts). This is CSAIL's place p51, whose two
+  :data:`VIEW_VETO_SCORE` (as many hits as conflicts). This is CSAIL's place p51, whose two
   submap views agree with each other but not with the place's own scan (docs/results.md "The
   views' veto"; :class:`~mcsmatch.recognition.Recogniser` ``view_check``).
 
@@ -80,7 +80,7 @@ __all__ = [
     "PEAK_DROP",
     "peak_drop",
     "VIEW_MIN_OVERLAP",
-    "VIEW_MIN_SCORE",
+    "VIEW_VETO_SCORE",
     "worst_view_score",
 ]
 
@@ -150,7 +150,7 @@ VIEW_MIN_OVERLAP = 0.3
 #: is evidence against the pose. Not fitted: it is the sensor model's own "no match" point. On
 #: the replay above it vetoes CSAIL's scan 279 at p51 (-0.25) and no true recognition of Intel,
 #: ACES, CSAIL, seattle or freiburg-101.
-VIEW_MIN_SCORE = 0.0
+VIEW_VETO_SCORE = 0.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -160,7 +160,7 @@ class Recogniser:
         least :data:`~mcsmatch.recognition.acceptance.VIEW_MIN_OVERLAP` must score at least
         this against the pose on its own
         (:func:`~mcsmatch.recognition.acceptance.worst_view_score`,
-        :data:`~mcsmatch.recognition.acceptance.VIEW_MIN_SCORE`); otherwise it is not accepted
+        :data:`~mcsmatch.recognition.acceptance.VIEW_VETO_SCORE`); otherwise it is not accepted
         (it still competes as a rival) and its ``viewed`` is False. Needs ``min_score``.
         ``None`` (default): no veto.
 
