@@ -66,6 +66,7 @@ __all__ = [
     "path_readings",
     "path_fit",
     "sequence_support",
+    "AnchorVotes",
 ]
 
 logger = logging.getLogger(__name__)
@@ -126,6 +127,26 @@ class LoopParams:
     more_below : float
         The first stage's best score below which the second stage runs: 0.5, the propagation's
         ``seed_score`` (below it most best candidates are wrong, the score's PR curves).
+    rerank : int
+        Re-ranking of the shortlist by descriptor votes (0: off, the default): the ``rerank``
+        nearest signatures (``rerank >= shortlist``) are ordered by the **descriptor votes** of
+        the query's anchors for them (:class:`AnchorVotes`: the retrieval of the global
+        localiser, each anchor voting ``1 / (1 + d)`` for the scans of its nearest database
+        anchors), per anchor of the database scan (a scan with many anchors collects many
+        votes by chance), and the first ``shortlist`` are matched; the same number of matches.
+        Why: the signature rank is the ceiling (above). Measured first (stop 22,
+        ``experiments/loops_retrieval.py`` and ``/work/tmp/loops22/offline3.py``, a scan within
+        3 m and 1 rad in the top 20, intel / aces / csail): signatures 0.638 / 0.792 / 0.667;
+        votes over the whole database *instead* 0.597 / 0.639 / 0.490 (votes per anchor 0.647
+        / 0.792 / 0.549; votes of 2 m submaps fused by the odometry, or a query path of 2 m,
+        lower still on CSAIL); the union of the signature top 10 and the votes top 10 0.645 /
+        0.806 / 0.569; the signature top 40 re-ranked by votes per anchor 0.682 / 0.778 /
+        0.667 (a scan within 1 m: 0.740 -> 0.767, 0.540 -> 0.570, 0.528 -> 0.602). Single
+        scans have about 40 anchors (3.8 oriented features on Intel), too few for votes to
+        tell places apart on their own; they separate the signature's near ties better. 40
+        (twice the shortlist) was picked before the full runs; the full runs are in
+        docs/results.md ("Loop closure, stop 22"). Costs one vote query per query (median 8 ms
+        on Intel) and the oriented features (:func:`mcsmatch.extraction.extract_features`).
     loop_distance, loop_angle : float
         A loop exists within 3 m and 1 rad (FLIRT's protocol).
     correct_distance, correct_angle : float
@@ -297,6 +318,7 @@ class LoopParams:
     max_propagated: int = 10
     shortlist_more: int = 0
     more_below: float = 0.5
+    rerank: int = 0
     chunk_size: int = 16
     travel_source: str = "auto"
     accept: str = "each"
@@ -352,6 +374,10 @@ class LoopParams:
         if not (isinstance(self.more_below, (int, float)) and math.isfinite(self.more_below)):
             raise ValueError(f"LoopParams.more_below must be a finite number, "
                              f"got {self.more_below!r}")
+        if not isinstance(self.rerank, int) or isinstance(self.rerank, bool) or self.rerank < 0 \
+                or (self.rerank and self.rerank < self.shortlist):
+            raise ValueError(f"LoopParams.rerank must be 0 (off) or an int >= shortlist "
+                             f"({self.shortlist}), got {self.rerank!r}")
         for name in ("shortlist", "chunk_size", "max_propagated"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
@@ -646,17 +672,155 @@ def _path_gate(context: dict[str, Any], q: int, allowed: NDArray[np.bool_],
     return [c for i, c in enumerate(cands) if i not in dropped], len(dropped)
 
 
+# --- retrieval by descriptor votes -----------------------------------------------------------
+class _VoteNode:
+    """The anchors of the scans ``lo .. hi - 1`` as the ``single`` matcher's descriptor look-up
+    wants a ref (``trees``: kind -> (cKDTree of scaled descriptors, anchor rows); ``shape``),
+    and the scan of each anchor row (``scan_of``). Trees are built on first use."""
+
+    def __init__(self, indices: Sequence[Any], lo: int, hi: int) -> None:
+        parts = indices[lo:hi]
+        self.kinds = np.concatenate([ix.kinds for ix in parts]) if parts else np.zeros(0, int)
+        self.shape = np.concatenate([ix.shape for ix in parts]) if parts else np.zeros(0)
+        self.scaled = np.concatenate([ix.scaled for ix in parts]) if parts \
+            else np.zeros((0, 3))
+        self.scan_of = np.concatenate([np.full(ix.kinds.size, lo + j, dtype=np.int64)
+                                       for j, ix in enumerate(parts)]) if parts \
+            else np.zeros(0, np.int64)
+        self._trees: dict[int, Any] | None = None
+
+    @property
+    def trees(self) -> dict[int, Any]:
+        if self._trees is None:
+            from scipy.spatial import cKDTree
+
+            self._trees = {}
+            for kind in np.unique(self.kinds).tolist():
+                sel = np.flatnonzero(self.kinds == kind)
+                self._trees[kind] = (cKDTree(self.scaled[sel]), sel)
+        return self._trees
+
+
+class AnchorVotes:
+    """Descriptor votes of a query's anchors for the scans of a prefix of the run.
+
+    The retrieval of :meth:`mcsmatch.localisation.GlobalMap.shortlist`, restricted to a
+    loop-closure database: each anchor of the query (an oriented feature, a point pair, a
+    line-point or line-line anchor of :mod:`mcsmatch.matching.single`) finds its ``k`` nearest
+    database anchors of the same kind whose shape agrees (``k`` as the ``single`` matcher's own
+    look-up: ``max(4, ceil(2 max_hypotheses / A_q))`` for ``A_q`` query anchors), and each
+    votes ``1 / (1 + d)`` for its scan, ``d`` the scaled descriptor distance. Unlike the
+    global signature (:mod:`mcsmatch.signature`), which summarises a whole scan in one
+    histogram, a vote needs only one shared structure: a corner and its neighbour seen from
+    the other end of a corridor.
+
+    The database of query ``q`` is a prefix ``0 .. m - 1`` of the run (the scans at least
+    ``min_travel`` before it, :func:`_database_mask`), so the anchors are held in a Fenwick
+    tree of blocks: block ``i`` (1-based) holds the scans ``i - lowbit(i) .. i - 1``, and a
+    prefix is the union of at most ``log2(m) + 1`` blocks. Each block offers, per query anchor,
+    its ``k`` nearest anchors whose shape agrees; the offers are merged and cut at the ``k``
+    nearest. (One index over the prefix would cut at ``k`` before the shape test, the way
+    :meth:`~mcsmatch.localisation.GlobalMap.shortlist` does; the blocks keep up to ``k``
+    agreeing ones.) The result does not depend on how the queries are split among workers.
+
+    Parameters
+    ----------
+    features : sequence of FeatureSet
+        The run's features, in scan order (oriented features make more anchors; without them
+        the pairs and line anchors vote).
+    params : SingleParams, optional
+        Descriptor scales and shape tolerances (the ``single`` matcher's defaults).
+
+    Notes
+    -----
+    Build O(n A) for n scans of A anchors (the blocks' KD-trees are built on first use, O(n A
+    log n log(n A)) in all); a query O(A_q k log^2(n A)).
+    """
+
+    def __init__(self, features: Sequence[Any], params=None) -> None:
+        from .matching.single import SingleParams, _index
+
+        self.params = params or SingleParams()
+        self._indices = [_index(f, self.params) for f in features]
+        self._nodes: dict[int, _VoteNode] = {}
+
+    def __len__(self) -> int:
+        return len(self._indices)
+
+    def __reduce__(self):  # a worker rebuilds its own blocks (they are a cache)
+        return (_rebuilt_votes, (self.params, [ix._fs for ix in self._indices]))
+
+    def anchors(self, scan: int) -> int:
+        """How many anchors scan ``scan`` has."""
+        return int(self._indices[scan].kinds.size)
+
+    def _node(self, i: int) -> _VoteNode:
+        node = self._nodes.get(i)
+        if node is None:
+            node = self._nodes[i] = _VoteNode(self._indices, i - (i & -i), i)
+        return node
+
+    def votes(self, query, m: int) -> NDArray[np.float64]:
+        """The votes of ``query``'s anchors (a FeatureSet) for each scan ``0 .. m - 1``:
+        shape (m,), 0 for a scan nobody votes for."""
+        from .matching.single import _candidates_by_descriptor, _index
+
+        m = max(0, min(int(m), len(self)))
+        out = np.zeros(m)
+        qi = _index(query, self.params)
+        if m == 0 or qi.kinds.size == 0:
+            return out
+        k = max(4, int(math.ceil(2.0 * self.params.max_hypotheses / qi.kinds.size)))
+        scans, qa, dist = [], [], []
+        i = m
+        while i > 0:
+            node = self._node(i)
+            ra, qa_, d = _candidates_by_descriptor(node, qi, self.params)
+            scans.append(node.scan_of[ra])
+            qa.append(qa_)
+            dist.append(d)
+            i -= i & -i
+        s, a, d = np.concatenate(scans), np.concatenate(qa), np.concatenate(dist)
+        if not s.size:
+            return out
+        order = np.lexsort((s, d, a))      # per query anchor, nearest first (ties: earlier)
+        s, a, d = s[order], a[order], d[order]
+        first = np.r_[0, np.flatnonzero(np.diff(a)) + 1]
+        rank = np.arange(a.size) - np.repeat(first, np.diff(np.r_[first, a.size]))
+        keep = rank < k
+        np.add.at(out, s[keep], 1.0 / (1.0 + d[keep]))
+        return out
+
+    def shortlist(self, query, m: int, k: int) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """The up-to-``k`` scans of ``0 .. m - 1`` with the most votes (best first, ties: the
+        earlier scan; scans without a vote are left out), and their votes."""
+        v = self.votes(query, m)
+        order = np.argsort(-v, kind="stable")
+        order = order[v[order] > 0][:k]
+        return order.astype(np.int64), v[order]
+
+
+def _rebuilt_votes(params, features) -> AnchorVotes:
+    return AnchorVotes(features, params)
+
+
 # --- the work, in chunks of queries (runs in workers) ------------------------------------------
+#: Matchers that use the oriented features (:mod:`mcsmatch.oriented`); the others ignore them.
+_ORIENTED_MATCHERS = frozenset({"single"})
+
+
 def _prepare_chunk(context: dict[str, Any], indices: list[int]) -> list[tuple]:
-    """Features, range image and signature of each scan in ``indices``."""
+    """Features (with the oriented ones when ``context["oriented"]``), range image and
+    signature of each scan in ``indices``."""
     from .extraction import extract_features
     from .scoring import RangeImage
     from .signature import scan_signature
 
     scans = context["scans"]
+    oriented = bool(context.get("oriented", False))
     out = []
     for i in indices:
-        f = extract_features(scans[i])
+        f = extract_features(scans[i], oriented=oriented)
         out.append((f, RangeImage(scans[i]), scan_signature(scans[i], f)))
     return out
 
@@ -686,8 +850,11 @@ def _query_chunk(context: dict[str, Any], queries: list) -> list[QueryOutcome]:
         if refs is not None:
             shortlist = tuple(int(r) for r in refs if allowed[r])
         elif allowed.any():
-            idx, _ = index.query(context["signatures"][q], params.shortlist, allowed=allowed)
-            shortlist = tuple(int(i) for i in idx)
+            idx, _ = index.query(context["signatures"][q], max(params.shortlist, params.rerank),
+                                 allowed=allowed)
+            if params.rerank:
+                idx = _reranked(context["votes"], features[q], idx, allowed)
+            shortlist = tuple(int(i) for i in idx[:params.shortlist])
         if shortlist:
             for r in shortlist:
                 m = matcher.match(features[r], features[q])
@@ -700,6 +867,17 @@ def _query_chunk(context: dict[str, Any], queries: list) -> list[QueryOutcome]:
         out.append(QueryOutcome(q, shortlist, tuple(cands),
                                 1000.0 * (time.perf_counter() - t0), path_rejected=rejected))
     return out
+
+
+def _reranked(votes: AnchorVotes, query, idx: NDArray[np.int64],
+              allowed: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """The signature neighbours ``idx`` ordered by the query's descriptor votes per anchor of
+    each scan (:attr:`LoopParams.rerank`), most first; ties keep the signature order."""
+    if not idx.size:
+        return idx
+    v = votes.votes(query, int(np.flatnonzero(allowed)[-1]) + 1)[idx]
+    per_anchor = v / np.maximum([votes.anchors(int(r)) for r in idx], 1)
+    return idx[np.argsort(-per_anchor, kind="stable")]
 
 
 def _propagation(outcomes: list[QueryOutcome], travel: NDArray[np.float64],
@@ -1134,6 +1312,7 @@ class LoopResult:
             "pool_direction": self.params.pool_direction,
             "shortlist_more": self.params.shortlist_more,
             "more_below": self.params.more_below if self.params.shortlist_more else None,
+            "rerank": self.params.rerank,
         }
         if self.has_truth:
             r99, t99 = self.recall_at_precision(0.99)
@@ -1322,7 +1501,9 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
             return lambda done, total: progress(
                 stage, n if done >= total else min(n, done * params.chunk_size), n)
 
-        prepared = [x for part in runner.map(_prepare_chunk, chunks, context={"scans": scans},
+        oriented = matcher in _ORIENTED_MATCHERS or params.rerank > 0
+        prepared = [x for part in runner.map(_prepare_chunk, chunks,
+                                             context={"scans": scans, "oriented": oriented},
                                              progress=tick("features", len(scans)))
                     for x in part]
         context = {
@@ -1337,6 +1518,8 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
             "matcher_params": matcher_params,
             "_trees": _TreeCache(),
         }
+        if params.rerank:
+            context["votes"] = AnchorVotes(context["features"])
         outcomes = [o for part in runner.map(_query_chunk, chunks, context=context,
                                              progress=tick("queries", len(scans)))
                     for o in part]

@@ -42,6 +42,9 @@ def register(sub) -> None:
     p.add_argument("--shortlist-more", type=int, default=None, metavar="M",
                    help="second stage: queries whose best candidate scores below --more-below "
                    "also match the next M signature neighbours (default 0: off)")
+    p.add_argument("--rerank", type=int, default=None, metavar="K",
+                   help="order the K nearest signatures by the query's descriptor votes and "
+                   "match the first --shortlist of them (default 0: off)")
     p.add_argument("--more-below", type=float, default=None,
                    help="best score below which the second stage runs (default 0.5)")
     p.add_argument("--min-travel", type=float, default=None,
@@ -89,6 +92,8 @@ def _params(args: argparse.Namespace):
         kw["shortlist_more"] = args.shortlist_more
     if args.more_below is not None:
         kw["more_below"] = args.more_below
+    if args.rerank is not None:
+        kw["rerank"] = args.rerank
     if args.min_travel is not None:
         kw["min_travel"] = args.min_travel
     if args.min_score is not None:
