@@ -67,6 +67,7 @@ __all__ = [
     "path_fit",
     "sequence_support",
     "AnchorVotes",
+    "loop_shortlist",
 ]
 
 logger = logging.getLogger(__name__)
@@ -147,6 +148,17 @@ class LoopParams:
         (twice the shortlist) was picked before the full runs; the full runs are in
         docs/results.md ("Loop closure, stop 22"). Costs one vote query per query (median 8 ms
         on Intel) and the oriented features (:func:`mcsmatch.extraction.extract_features`).
+    chance_test : bool
+        Whether the matcher keeps its chance test (:attr:`mcsmatch.matching.base.
+        AcceptanceParams.max_nfa`, 1.0; default True): a match whose verified features a scan
+        pair of that feature density could give by chance is refused before it is scored.
+        ``False`` runs the matcher with ``max_nfa=None`` (unless ``matcher_params`` set it),
+        so the sensor-model score, the path test and the votes judge every match. Why: offline
+        (stop 22, ``/work/tmp/loops22/matchfail.py``), of CSAIL's 51 loop queries 34 have a
+        true scan (3 m, 1 rad) among their 20 nearest signatures, but MCS accepts a match on
+        one for only 20 (19 correct): 27 of the refusals on those true scans are the chance
+        test's (3-10 verified features at CSAIL's density); without it 32 are accepted, 25
+        correct. Full runs: docs/results.md ("Loop closure, stop 22").
     loop_distance, loop_angle : float
         A loop exists within 3 m and 1 rad (FLIRT's protocol).
     correct_distance, correct_angle : float
@@ -319,6 +331,7 @@ class LoopParams:
     shortlist_more: int = 0
     more_below: float = 0.5
     rerank: int = 0
+    chance_test: bool = True
     chunk_size: int = 16
     travel_source: str = "auto"
     accept: str = "each"
@@ -374,6 +387,9 @@ class LoopParams:
         if not (isinstance(self.more_below, (int, float)) and math.isfinite(self.more_below)):
             raise ValueError(f"LoopParams.more_below must be a finite number, "
                              f"got {self.more_below!r}")
+        if not isinstance(self.chance_test, bool):
+            raise ValueError(f"LoopParams.chance_test must be True or False, "
+                             f"got {self.chance_test!r}")
         if not isinstance(self.rerank, int) or isinstance(self.rerank, bool) or self.rerank < 0 \
                 or (self.rerank and self.rerank < self.shortlist):
             raise ValueError(f"LoopParams.rerank must be 0 (off) or an int >= shortlist "
@@ -673,20 +689,14 @@ def _path_gate(context: dict[str, Any], q: int, allowed: NDArray[np.bool_],
 
 
 # --- retrieval by descriptor votes -----------------------------------------------------------
-class _VoteNode:
-    """The anchors of the scans ``lo .. hi - 1`` as the ``single`` matcher's descriptor look-up
-    wants a ref (``trees``: kind -> (cKDTree of scaled descriptors, anchor rows); ``shape``),
-    and the scan of each anchor row (``scan_of``). Trees are built on first use."""
+class _Anchors:
+    """Some anchors of the run, as the ``single`` matcher's descriptor look-up wants a ref:
+    ``trees`` (kind -> cKDTree of their scaled descriptors, their anchor ids) and ``shape``
+    (every anchor's, indexed by id). Trees are built on first use."""
 
-    def __init__(self, indices: Sequence[Any], lo: int, hi: int) -> None:
-        parts = indices[lo:hi]
-        self.kinds = np.concatenate([ix.kinds for ix in parts]) if parts else np.zeros(0, int)
-        self.shape = np.concatenate([ix.shape for ix in parts]) if parts else np.zeros(0)
-        self.scaled = np.concatenate([ix.scaled for ix in parts]) if parts \
-            else np.zeros((0, 3))
-        self.scan_of = np.concatenate([np.full(ix.kinds.size, lo + j, dtype=np.int64)
-                                       for j, ix in enumerate(parts)]) if parts \
-            else np.zeros(0, np.int64)
+    def __init__(self, kinds: NDArray[np.int64], shape: NDArray[np.float64],
+                 scaled: NDArray[np.float64], ids: NDArray[np.int64]) -> None:
+        self.kinds, self.shape, self.scaled, self.ids = kinds, shape, scaled, ids
         self._trees: dict[int, Any] | None = None
 
     @property
@@ -695,8 +705,9 @@ class _VoteNode:
             from scipy.spatial import cKDTree
 
             self._trees = {}
-            for kind in np.unique(self.kinds).tolist():
-                sel = np.flatnonzero(self.kinds == kind)
+            k = self.kinds[self.ids]
+            for kind in np.unique(k).tolist():
+                sel = self.ids[k == kind]
                 self._trees[kind] = (cKDTree(self.scaled[sel]), sel)
         return self._trees
 
@@ -707,21 +718,18 @@ class AnchorVotes:
     The retrieval of :meth:`mcsmatch.localisation.GlobalMap.shortlist`, restricted to a
     loop-closure database: each anchor of the query (an oriented feature, a point pair, a
     line-point or line-line anchor of :mod:`mcsmatch.matching.single`) finds its ``k`` nearest
-    database anchors of the same kind whose shape agrees (``k`` as the ``single`` matcher's own
-    look-up: ``max(4, ceil(2 max_hypotheses / A_q))`` for ``A_q`` query anchors), and each
-    votes ``1 / (1 + d)`` for its scan, ``d`` the scaled descriptor distance. Unlike the
-    global signature (:mod:`mcsmatch.signature`), which summarises a whole scan in one
-    histogram, a vote needs only one shared structure: a corner and its neighbour seen from
-    the other end of a corridor.
+    database anchors of the same kind (``k`` as the ``single`` matcher's own look-up: ``max(4,
+    ceil(2 max_hypotheses / A_q))`` for ``A_q`` query anchors), keeps those whose shape agrees,
+    and each votes ``1 / (1 + d)`` for its scan, ``d`` the scaled descriptor distance. Every
+    scan is a place of its own (its anchors in its own frame: no pair spans two scans).
 
     The database of query ``q`` is a prefix ``0 .. m - 1`` of the run (the scans at least
-    ``min_travel`` before it, :func:`_database_mask`), so the anchors are held in a Fenwick
-    tree of blocks: block ``i`` (1-based) holds the scans ``i - lowbit(i) .. i - 1``, and a
-    prefix is the union of at most ``log2(m) + 1`` blocks. Each block offers, per query anchor,
-    its ``k`` nearest anchors whose shape agrees; the offers are merged and cut at the ``k``
-    nearest. (One index over the prefix would cut at ``k`` before the shape test, the way
-    :meth:`~mcsmatch.localisation.GlobalMap.shortlist` does; the blocks keep up to ``k``
-    agreeing ones.) The result does not depend on how the queries are split among workers.
+    ``min_travel`` before it), so the anchors are held in a Fenwick tree of blocks: block ``i``
+    (1-based) holds the anchors of the scans ``i - lowbit(i) .. i - 1``, and a prefix is the
+    union of at most ``log2(m) + 1`` blocks. The ``k`` nearest of a union are among the
+    blocks' ``k`` nearest, so these are gathered first and the look-up runs on them: the votes
+    are exactly those of one index over the prefix (``tests/test_loops.py`` checks them
+    against the global map's shortlist), whatever the split of the queries among workers.
 
     Parameters
     ----------
@@ -733,32 +741,43 @@ class AnchorVotes:
 
     Notes
     -----
-    Build O(n A) for n scans of A anchors (the blocks' KD-trees are built on first use, O(n A
-    log n log(n A)) in all); a query O(A_q k log^2(n A)).
+    Build O(n A) for n scans of A anchors, plus the blocks' KD-trees on first use (O(n A log n
+    log(n A)) for all of them); a query O(A_q k log n log(n A)).
     """
 
     def __init__(self, features: Sequence[Any], params=None) -> None:
         from .matching.single import SingleParams, _index
 
         self.params = params or SingleParams()
-        self._indices = [_index(f, self.params) for f in features]
-        self._nodes: dict[int, _VoteNode] = {}
+        self._features = list(features)
+        idx = [_index(f, self.params) for f in self._features]
+        counts = np.array([ix.kinds.size for ix in idx], dtype=np.int64)
+        self._offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self._kinds = np.concatenate([ix.kinds for ix in idx] + [np.zeros(0, np.int64)])
+        self._shape = np.concatenate([ix.shape for ix in idx] + [np.zeros(0)])
+        self._scaled = np.concatenate([ix.scaled for ix in idx] + [np.zeros((0, 3))])
+        self._scan_of = np.repeat(np.arange(len(idx), dtype=np.int64), counts)
+        self._blocks: dict[int, _Anchors] = {}
 
     def __len__(self) -> int:
-        return len(self._indices)
+        return len(self._features)
 
-    def __reduce__(self):  # a worker rebuilds its own blocks (they are a cache)
-        return (_rebuilt_votes, (self.params, [ix._fs for ix in self._indices]))
+    def __reduce__(self):  # a worker rebuilds the anchors and its own blocks (a cache)
+        return (AnchorVotes, (self._features, self.params))
 
     def anchors(self, scan: int) -> int:
         """How many anchors scan ``scan`` has."""
-        return int(self._indices[scan].kinds.size)
+        return int(self._offsets[scan + 1] - self._offsets[scan])
 
-    def _node(self, i: int) -> _VoteNode:
-        node = self._nodes.get(i)
-        if node is None:
-            node = self._nodes[i] = _VoteNode(self._indices, i - (i & -i), i)
-        return node
+    def _anchors(self, ids: NDArray[np.int64]) -> _Anchors:
+        return _Anchors(self._kinds, self._shape, self._scaled, ids)
+
+    def _block(self, i: int) -> _Anchors:
+        b = self._blocks.get(i)
+        if b is None:
+            lo, hi = self._offsets[i - (i & -i)], self._offsets[i]
+            b = self._blocks[i] = self._anchors(np.arange(lo, hi, dtype=np.int64))
+        return b
 
     def votes(self, query, m: int) -> NDArray[np.float64]:
         """The votes of ``query``'s anchors (a FeatureSet) for each scan ``0 .. m - 1``:
@@ -771,24 +790,21 @@ class AnchorVotes:
         if m == 0 or qi.kinds.size == 0:
             return out
         k = max(4, int(math.ceil(2.0 * self.params.max_hypotheses / qi.kinds.size)))
-        scans, qa, dist = [], [], []
+        pool = []
         i = m
         while i > 0:
-            node = self._node(i)
-            ra, qa_, d = _candidates_by_descriptor(node, qi, self.params)
-            scans.append(node.scan_of[ra])
-            qa.append(qa_)
-            dist.append(d)
+            trees = self._block(i).trees
+            for kind, qsel in qi.selections.items():
+                if kind in trees:
+                    tree, sel = trees[kind]
+                    _, j = tree.query(qi.scaled[qsel], k=min(k, sel.size))
+                    pool.append(sel[np.asarray(j).ravel()])
             i -= i & -i
-        s, a, d = np.concatenate(scans), np.concatenate(qa), np.concatenate(dist)
-        if not s.size:
+        if not pool:
             return out
-        order = np.lexsort((s, d, a))      # per query anchor, nearest first (ties: earlier)
-        s, a, d = s[order], a[order], d[order]
-        first = np.r_[0, np.flatnonzero(np.diff(a)) + 1]
-        rank = np.arange(a.size) - np.repeat(first, np.diff(np.r_[first, a.size]))
-        keep = rank < k
-        np.add.at(out, s[keep], 1.0 / (1.0 + d[keep]))
+        ra, _, dist = _candidates_by_descriptor(self._anchors(np.unique(np.concatenate(pool))),
+                                                qi, self.params)
+        np.add.at(out, self._scan_of[ra], 1.0 / (1.0 + dist))
         return out
 
     def shortlist(self, query, m: int, k: int) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
@@ -798,10 +814,6 @@ class AnchorVotes:
         order = np.argsort(-v, kind="stable")
         order = order[v[order] > 0][:k]
         return order.astype(np.int64), v[order]
-
-
-def _rebuilt_votes(params, features) -> AnchorVotes:
-    return AnchorVotes(features, params)
 
 
 # --- the work, in chunks of queries (runs in workers) ------------------------------------------
@@ -850,11 +862,8 @@ def _query_chunk(context: dict[str, Any], queries: list) -> list[QueryOutcome]:
         if refs is not None:
             shortlist = tuple(int(r) for r in refs if allowed[r])
         elif allowed.any():
-            idx, _ = index.query(context["signatures"][q], max(params.shortlist, params.rerank),
-                                 allowed=allowed)
-            if params.rerank:
-                idx = _reranked(context["votes"], features[q], idx, allowed)
-            shortlist = tuple(int(i) for i in idx[:params.shortlist])
+            shortlist = loop_shortlist(index, q, allowed, params, votes=context.get("votes"),
+                                       query=features[q])
         if shortlist:
             for r in shortlist:
                 m = matcher.match(features[r], features[q])
@@ -869,15 +878,29 @@ def _query_chunk(context: dict[str, Any], queries: list) -> list[QueryOutcome]:
     return out
 
 
-def _reranked(votes: AnchorVotes, query, idx: NDArray[np.int64],
-              allowed: NDArray[np.bool_]) -> NDArray[np.int64]:
-    """The signature neighbours ``idx`` ordered by the query's descriptor votes per anchor of
-    each scan (:attr:`LoopParams.rerank`), most first; ties keep the signature order."""
-    if not idx.size:
-        return idx
-    v = votes.votes(query, int(np.flatnonzero(allowed)[-1]) + 1)[idx]
-    per_anchor = v / np.maximum([votes.anchors(int(r)) for r in idx], 1)
-    return idx[np.argsort(-per_anchor, kind="stable")]
+def loop_shortlist(index, q: int, allowed: NDArray[np.bool_], params: LoopParams, *,
+                   votes: AnchorVotes | None = None, query=None) -> tuple[int, ...]:
+    """The database scans matched for query ``q`` (pipeline step 2), best first.
+
+    ``index`` is the run's :class:`~mcsmatch.signature.SignatureIndex` (row ``q`` is the
+    query's signature), ``allowed`` the database (:func:`_database_mask`). The ``shortlist``
+    nearest signatures; with :attr:`LoopParams.rerank`, the ``rerank`` nearest ordered by the
+    descriptor votes of ``query`` (its FeatureSet) per anchor of each scan (``votes``, an
+    :class:`AnchorVotes` over the run; ties keep the signature order), cut at ``shortlist``.
+    O(k log n), plus a vote query when re-ranking.
+    """
+    if not allowed.any():
+        return ()
+    idx, _ = index.query(index.signatures[q], max(params.shortlist, params.rerank),
+                         allowed=allowed)
+    if params.rerank and idx.size:
+        if votes is None or query is None:
+            raise ValueError("LoopParams.rerank needs the run's AnchorVotes and the query's "
+                             "features")
+        v = votes.votes(query, int(np.flatnonzero(allowed)[-1]) + 1)[idx]
+        per_anchor = v / np.maximum([votes.anchors(int(r)) for r in idx], 1)
+        idx = idx[np.argsort(-per_anchor, kind="stable")]
+    return tuple(int(i) for i in idx[:params.shortlist])
 
 
 def _propagation(outcomes: list[QueryOutcome], travel: NDArray[np.float64],
@@ -1313,6 +1336,7 @@ class LoopResult:
             "shortlist_more": self.params.shortlist_more,
             "more_below": self.params.more_below if self.params.shortlist_more else None,
             "rerank": self.params.rerank,
+            "chance_test": self.params.chance_test,
         }
         if self.has_truth:
             r99, t99 = self.recall_at_precision(0.99)
@@ -1482,6 +1506,8 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
     t0 = time.perf_counter()
     params = params or LoopParams()
     matcher_params = dict(matcher_params or {})
+    if not params.chance_test and not {"max_nfa", "acceptance"} & set(matcher_params):
+        matcher_params["max_nfa"] = None
     get_matcher(matcher, **dict(matcher_params))  # an unknown name fails here, not in a worker
     scans = list(scans)
     if not all(isinstance(s, Scan) for s in scans):

@@ -12,12 +12,14 @@ import pytest
 from mcsmatch.errors import MCSMatchError, ScanError
 from mcsmatch.geometry import Pose2D
 from mcsmatch.loops import (
+    AnchorVotes,
     LoopCandidate,
     LoopParams,
     LoopResult,
     QueryOutcome,
     find_loops,
     loop_ground_truth,
+    loop_shortlist,
     path_readings,
     travel_distances,
 )
@@ -213,6 +215,13 @@ def test_dask_local_cluster_equals_serial(two_laps, serial_result):
         ticks = []
         parallel = find_loops(two_laps, matcher="mcs", params=SMALL, runner=runner, log="sim",
                               progress=lambda *a: ticks.append(a))
+        # the votes' anchors and the oriented features travel to the workers too
+        voted = replace(SMALL, rerank=6)
+        single_par = find_loops(two_laps, matcher="single", params=voted, runner=runner)
+    single_ser = find_loops(two_laps, matcher="single", params=voted)
+    assert [o.shortlist for o in single_ser.outcomes] == [o.shortlist for o in single_par.outcomes]
+    assert [(c.ref, c.T_ref_query, c.score) for o in single_ser.outcomes for c in o.candidates] \
+        == [(c.ref, c.T_ref_query, c.score) for o in single_par.outcomes for c in o.candidates]
     assert map_chunks(_square, [[3]], context=1) == [[9]]
     # progress from the cluster: every pass reaches its total, in this process
     n = len(two_laps)
@@ -706,3 +715,84 @@ def test_second_stage_matches_more_neighbours_for_the_weak_queries_only(two_laps
                np.sum(every.travel <= every.travel[o.query] - one.min_travel) > 1)
     with pytest.raises(ValueError, match="shortlist_more"):
         LoopParams(shortlist_more=-1)
+
+
+# --- retrieval by descriptor votes ---------------------------------------------------------------
+@pytest.fixture(scope="module")
+def intel_start():
+    """The first 171 scans of Intel with their oriented features (None without the data)."""
+    from conftest import INTEL
+
+    from mcsmatch.extraction import extract_features
+    from mcsmatch.io.carmen import read_carmen
+
+    if not INTEL.exists():
+        pytest.skip(f"real data not found at {INTEL}")
+    scans = read_carmen(INTEL).scans[:171]
+    return scans, [extract_features(s, oriented=True) for s in scans]
+
+
+def test_anchor_votes_are_the_global_maps_shortlist_over_the_database(intel_start):
+    """The Fenwick blocks give the votes of one index over the prefix: the localiser's own
+    shortlist over a map of those scans (set far apart, so no anchor spans two of them)."""
+    from mcsmatch.localisation import GlobalMap, MapPlace
+
+    scans, feats = intel_start
+    votes = AnchorVotes(feats)
+    assert len(votes) == len(scans) and votes.anchors(0) > 0
+    for m in (7, 37, 64):
+        gmap = GlobalMap([MapPlace(i, Pose2D(100.0 * i, 0.0, 0.0), feats[i], scans[i])
+                          for i in range(m)])
+        for q in (90, 150):
+            mine, v = votes.shortlist(feats[q], m, m)
+            assert mine.size >= min(m, 10) - 2 and np.all(np.diff(v) <= 0) and np.all(mine < m)
+            assert mine.tolist() == gmap.shortlist(feats[q], m)[:mine.size].tolist()
+            assert np.array_equal(votes.votes(feats[q], m)[mine], v)
+
+
+def test_anchor_votes_find_a_copy_of_the_query_only_inside_the_database(intel_start):
+    scans, feats = intel_start
+    run = feats[:60] + [feats[150]] + feats[60:100]     # scan 150 copied to position 60
+    votes = AnchorVotes(run)
+    assert votes.shortlist(feats[150], 61, 5)[0][0] == 60      # its copy, first
+    v = votes.votes(feats[150], 60)                       # the database ends before the copy
+    assert v.shape == (60,) and 60 not in votes.shortlist(feats[150], 60, 60)[0]
+    assert votes.votes(feats[150], 0).shape == (0,)
+    assert votes.votes(type(feats[0]).empty(), 61).sum() == 0.0     # no anchor, no vote
+
+
+def test_rerank_keeps_the_true_scan_the_signature_misses(intel_start):
+    """Intel query 170 revisits scans 79-80 (within 3 m and 1 rad): the 20 nearest
+    signatures hold neither, the 40 nearest re-ranked by descriptor votes do."""
+    from mcsmatch.signature import SignatureIndex, scan_signature
+
+    scans, feats = intel_start
+    q = 170
+    index = SignatureIndex([scan_signature(s, f) for s, f in zip(scans, feats, strict=True)])
+    params = LoopParams()
+    travel = travel_distances(scans)
+    allowed = (travel <= travel[q] - params.min_travel) & (np.arange(len(scans)) < q)
+    xy = np.array([[s.true_pose.x, s.true_pose.y] for s in scans])
+    dth = [abs((s.true_pose.inv() @ scans[q].true_pose).theta) for s in scans]
+    true = {r for r in np.flatnonzero(allowed).tolist()
+            if np.hypot(*(xy[r] - xy[q])) <= params.loop_distance
+            and dth[r] <= params.loop_angle}
+    assert true
+    plain = loop_shortlist(index, q, allowed, params)
+    assert len(plain) == params.shortlist and not true & set(plain)
+    voted = replace(params, rerank=40)
+    reranked = loop_shortlist(index, q, allowed, voted, votes=AnchorVotes(feats), query=feats[q])
+    assert len(reranked) == params.shortlist and true & set(reranked)
+    # the same 40 neighbours, only reordered
+    wide = loop_shortlist(index, q, allowed, replace(params, shortlist=40))
+    assert set(reranked) <= set(wide)
+    with pytest.raises(ValueError, match="AnchorVotes"):
+        loop_shortlist(index, q, allowed, voted)
+
+
+def test_rerank_must_reach_past_the_shortlist():
+    with pytest.raises(ValueError, match="rerank"):
+        LoopParams(rerank=10)          # fewer than the 20 matched
+    with pytest.raises(ValueError, match="rerank"):
+        LoopParams(rerank=-1)
+    assert LoopParams(rerank=20).rerank == 20 and LoopParams().rerank == 0

@@ -45,6 +45,11 @@ def register(sub) -> None:
     p.add_argument("--rerank", type=int, default=None, metavar="K",
                    help="order the K nearest signatures by the query's descriptor votes and "
                    "match the first --shortlist of them (default 0: off)")
+    p.add_argument("--chance-test", choices=("on", "off"), default=None,
+                   help="the matcher's chance test (max_nfa 1): 'on' refuses matches whose "
+                   "verified features could be chance at the scans' feature density before "
+                   "they are scored; 'off' lets the sensor-model score, the path test and the "
+                   "votes judge every match (default: on)")
     p.add_argument("--more-below", type=float, default=None,
                    help="best score below which the second stage runs (default 0.5)")
     p.add_argument("--min-travel", type=float, default=None,
@@ -94,6 +99,8 @@ def _params(args: argparse.Namespace):
         kw["more_below"] = args.more_below
     if args.rerank is not None:
         kw["rerank"] = args.rerank
+    if args.chance_test is not None:
+        kw["chance_test"] = args.chance_test == "on"
     if args.min_travel is not None:
         kw["min_travel"] = args.min_travel
     if args.min_score is not None:
