@@ -152,8 +152,9 @@ class LoopParams:
         Whether the matcher keeps its chance test (:attr:`mcsmatch.matching.base.
         AcceptanceParams.max_nfa`, 1.0; default True): a match whose verified features a scan
         pair of that feature density could give by chance is refused before it is scored.
-        ``False`` runs the matcher with ``max_nfa=None`` (unless ``matcher_params`` set it),
-        so the sensor-model score, the path test and the votes judge every match. Why: offline
+        ``False`` runs the matcher with a ``max_nfa`` no match exceeds (unless
+        ``matcher_params`` set it), so the sensor-model score, the path test and the votes
+        judge every match; each keeps its NFA (:attr:`LoopCandidate.nfa`). Why: offline
         (stop 22, ``/work/tmp/loops22/matchfail.py``), of CSAIL's 51 loop queries 34 have a
         true scan (3 m, 1 rad) among their 20 nearest signatures, but MCS accepts a match on
         one for only 20 (19 correct): 27 of the refusals on those true scans are the chance
@@ -431,6 +432,10 @@ class LoopCandidate:
     #: The earlier query whose answer, composed with the odometry, gave this candidate
     #: (:attr:`LoopParams.pool`); -1 for a candidate matched from the query's own scan.
     pooled_from: int = -1
+    #: The matcher's number of false alarms for the match (:attr:`mcsmatch.matching.base.
+    #: MatchResult.nfa`: the chance matches this good expected at the pair's feature density);
+    #: NaN when not computed (a lent candidate, fewer than 3 verified features).
+    nfa: float = float("nan")
 
 
 @dataclass(frozen=True, slots=True)
@@ -817,6 +822,10 @@ class AnchorVotes:
 
 
 # --- the work, in chunks of queries (runs in workers) ------------------------------------------
+#: ``max_nfa`` of a matcher whose chance test refuses nothing (:attr:`LoopParams.chance_test`
+#: False) but still computes each match's NFA (:attr:`LoopCandidate.nfa`).
+_NO_REFUSAL = float(np.finfo(np.float64).max)
+
 #: Matchers that use the oriented features (:mod:`mcsmatch.oriented`); the others ignore them.
 _ORIENTED_MATCHERS = frozenset({"single"})
 
@@ -871,7 +880,8 @@ def _query_chunk(context: dict[str, Any], queries: list) -> list[QueryOutcome]:
                     continue
                 s = score_alignment(images[r], images[q], m.T_ref_query)
                 cands.append(LoopCandidate(q, r, m.T_ref_query, s.score, s.overlap,
-                                           m.n_matched, s.hits, s.conflicts, m.match_ms))
+                                           m.n_matched, s.hits, s.conflicts, m.match_ms,
+                                           nfa=float(getattr(m, "nfa", math.nan))))
         cands, rejected = _path_gate(context, q, allowed, cands)
         out.append(QueryOutcome(q, shortlist, tuple(cands),
                                 1000.0 * (time.perf_counter() - t0), path_rejected=rejected))
@@ -1411,7 +1421,7 @@ class LoopResult:
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["query", "ref", "x", "y", "theta", "score", "overlap", "n_matched",
                     "match_ms", "best", "distinct", "margin", "support", "path_fit",
-                    "pooled_from", "agree", "disagree"])
+                    "pooled_from", "agree", "disagree", "nfa"])
         for o in self.outcomes:
             best = o.best
             for c in o.candidates:
@@ -1422,7 +1432,7 @@ class LoopResult:
                             int(c is best), int(o.distinct), f"{o.margin:.6f}", o.support,
                             f"{c.path_fit:.4f}",
                             -1 if c.pooled_from < 0 else self.scan_id(c.pooled_from),
-                            o.agree, o.disagree])
+                            o.agree, o.disagree, f"{c.nfa:.4g}"])
         put("candidates.csv", buf.getvalue())
         if self.has_truth:
             from .plotting_loops import write_loop_figures
@@ -1507,7 +1517,7 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
     params = params or LoopParams()
     matcher_params = dict(matcher_params or {})
     if not params.chance_test and not {"max_nfa", "acceptance"} & set(matcher_params):
-        matcher_params["max_nfa"] = None
+        matcher_params["max_nfa"] = _NO_REFUSAL
     get_matcher(matcher, **dict(matcher_params))  # an unknown name fails here, not in a worker
     scans = list(scans)
     if not all(isinstance(s, Scan) for s in scans):

@@ -796,3 +796,19 @@ def test_rerank_must_reach_past_the_shortlist():
     with pytest.raises(ValueError, match="rerank"):
         LoopParams(rerank=-1)
     assert LoopParams(rerank=20).rerank == 20 and LoopParams().rerank == 0
+
+
+def test_chance_test_off_lets_the_score_judge_every_match(two_laps, serial_result):
+    """Without the matcher's chance test (max_nfa None) the matches it refused are scored
+    too; the matcher's own max_nfa, when given, wins."""
+    off = find_loops(two_laps, matcher="mcs", params=replace(SMALL, chance_test=False))
+    assert off.summary()["chance_test"] is False and serial_result.summary()["chance_test"]
+    n_on = sum(len(o.candidates) + o.path_rejected for o in serial_result.outcomes)
+    n_off = sum(len(o.candidates) + o.path_rejected for o in off.outcomes)
+    assert n_off > n_on
+    kept = find_loops(two_laps, matcher="mcs", params=replace(SMALL, chance_test=False),
+                      matcher_params={"max_nfa": 1.0})
+    assert [[(c.ref, c.T_ref_query, c.score) for c in o.candidates] for o in kept.outcomes] == \
+        [[(c.ref, c.T_ref_query, c.score) for c in o.candidates] for o in serial_result.outcomes]
+    with pytest.raises(ValueError, match="chance_test"):
+        LoopParams(chance_test="off")
