@@ -5,7 +5,8 @@ The pipeline, for every query scan ``q`` (seed 001, §III.B steps 1-3):
 1. the **database** is every scan at least ``min_travel`` (10 m) of travel before ``q``, so only
    true revisits count, not the scans the robot just passed;
 2. a **shortlist** of the ``shortlist`` (k) scans with the nearest global signatures
-   (:mod:`mcsmatch.signature`, a KD-tree);
+   (:mod:`mcsmatch.signature`, a KD-tree; :func:`loop_shortlist`), optionally re-ranked by
+   the descriptor votes of the query's anchors (:attr:`LoopParams.rerank`, :class:`AnchorVotes`);
 3. each shortlisted scan is **matched** with a registered matcher (``triad``, ``mcs``, ...); the
    pose of every accepted match is **scored** with the sensor model (:mod:`mcsmatch.scoring`);
    the best-scoring candidate is the query's answer ``<z_i, T_i, s_i>``;
@@ -145,9 +146,11 @@ class LoopParams:
         0.667 (a scan within 1 m: 0.740 -> 0.767, 0.540 -> 0.570, 0.528 -> 0.602). Single
         scans have about 40 anchors (3.8 oriented features on Intel), too few for votes to
         tell places apart on their own; they separate the signature's near ties better. 40
-        (twice the shortlist) was picked before the full runs; the full runs are in
-        docs/results.md ("Loop closure, stop 22"). Costs one vote query per query (median 8 ms
-        on Intel) and the oriented features (:func:`mcsmatch.extraction.extract_features`).
+        (twice the shortlist) was picked before the full runs. Full runs (``--jobs 2``, MCS,
+        recall at precision 0.99, off -> 40): intel 0.826 -> 0.830 (best correct at any
+        threshold 0.889 -> 0.895), aces 0.278 -> 0.278 (0.764 -> 0.750), csail 0.333 -> 0.294
+        (0.510 both): not the default. Costs one vote query per query (median 8 ms on Intel)
+        and the oriented features (:func:`mcsmatch.extraction.extract_features`).
     chance_test : bool
         Whether the matcher keeps its chance test (:attr:`mcsmatch.matching.base.
         AcceptanceParams.max_nfa`, 1.0; default True): a match whose verified features a scan
@@ -159,7 +162,11 @@ class LoopParams:
         true scan (3 m, 1 rad) among their 20 nearest signatures, but MCS accepts a match on
         one for only 20 (19 correct): 27 of the refusals on those true scans are the chance
         test's (3-10 verified features at CSAIL's density); without it 32 are accepted, 25
-        correct. Full runs: docs/results.md ("Loop closure, stop 22").
+        correct. Full runs (``--jobs 2``, MCS, on -> off): the best answer correct at any
+        threshold intel 0.889 -> 0.891, aces 0.764 -> 0.764, csail 0.510 -> 0.725, but recall
+        at precision 0.99 intel 0.826 -> 0.834, aces 0.278 -> 0.083, csail 0.333 -> 0.118:
+        the chance matches also lend and vote, and wrong answers rise above correct ones
+        (docs/results.md, "Loop closure, stop 22"). Not the default.
     loop_distance, loop_angle : float
         A loop exists within 3 m and 1 rad (FLIRT's protocol).
     correct_distance, correct_angle : float

@@ -279,9 +279,12 @@ def test_cli_loops_json_and_out(tmp_path, capsys):
     # --pool 0: no answer lent along the path
     assert doc["pool_m"] == 8.0 and "pooled_from" in (tmp_path / "candidates.csv").read_text()
     rc = main(["loops", "sim:1", "--max-scans", "440", "--every", "8", "--shortlist", "1",
-               "--json", "--pool", "0", "--answer", "confidence"])
+               "--json", "--pool", "0", "--answer", "confidence", "--rerank", "3",
+               "--chance-test", "off"])
     off = json.loads(capsys.readouterr().out.strip())
     assert rc == 0 and off["pool_m"] == 0.0 and off["pooled_answers"] == 0
+    assert doc["rerank"] == 0 and doc["chance_test"] is True
+    assert off["rerank"] == 3 and off["chance_test"] is False
     # --answer: which candidate is the answer (the best score by default)
     assert doc["answer"] == "score" and off["answer"] == "confidence"
 
@@ -295,6 +298,8 @@ def test_cli_loops_errors(capsys):
     assert "unknown matcher" in capsys.readouterr().err
     assert main(["loops", "/no/such.log"]) == 1
     assert "no such log file" in capsys.readouterr().err
+    assert main(["loops", "sim", "--rerank", "5"]) == 1         # fewer than the shortlist
+    assert "LoopParams.rerank must be 0 (off) or an int >= shortlist" in capsys.readouterr().err
     assert main(["loops", "sim", "--path", "-1"]) == 1
     assert "path and path_neighbourhood must be >= 0" in capsys.readouterr().err
     assert main(["loops", "sim", "--path", "nan"]) == 1
