@@ -551,8 +551,8 @@ def test_a_round_pot_cut_by_chair_legs_is_not_taken_for_a_bin():
     claimed_before = claimed_icp_only = 0
     original = detection._round_alternative
     cluster_only = mock.patch.object(detection, "_round_alternative",
-                                     lambda image, cl, model, params, T=None:
-                                     original(image, cl, model, params))
+                                     lambda image, cl, model, params, T=None, memo=None:
+                                     original(image, cl, model, params, memo=memo))
     for rng in (0, 1, 2, 3):
         scan = _plant_behind_chair(rng)
         assert bins_on_pot(detect_objects(scan, DB)) == []
@@ -1074,3 +1074,99 @@ def test_detect_scans_gives_the_same_detections_on_two_workers_as_in_process():
     with pytest.raises(ScanError, match="chunk_size"):
         detect_scans(scans, DB, chunk_size=0)
 
+
+
+# ------------------------------------------------------------------------------ the memo (stop 22)
+def _canon(dets, explain):
+    return ([(d.model, d.pose.as_xytheta(), d.score, d.evidence, d.support) for d in dets],
+            [(r["model"], r["group"], r["pose"].as_xytheta(), r["evidence"], r["verdict"],
+              r["support"]) for r in explain])
+
+
+def test_the_memo_changes_no_detection_and_no_explain_record_and_saves_scores(monkeypatch):
+    from mcsmatch import detection
+
+    # a corridor scan with objects in view: every model, polish and round alternatives run
+    world = object_world(seed=0)
+    scans = simulate_run(seed=0, world=world, n_scans=300).scans[175::125]
+    calls = {"n": 0}
+    real = detection.score_object
+
+    def counted(*args, **kwargs):
+        calls["n"] += 1
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(detection, "score_object", counted)
+    with_memo, n_memo = [], 0
+    for s in scans:
+        ex: list = []
+        with_memo.append(_canon(detect_objects(s, DB, min_score=-math.inf, explain=ex), ex))
+    n_memo, calls["n"] = calls["n"], 0
+
+    class NoMemo(detection._Memo):
+        # the same interface, computing every call again
+        def score(self, model, T):
+            return detection.score_object(self.image, model, T, self.params)
+
+        def refine(self, model, T0, points):
+            return detection.refine_pose(model, T0, points, self.params)
+
+    monkeypatch.setattr(detection, "_Memo", NoMemo)
+    without = []
+    for s in scans:
+        ex = []
+        without.append(_canon(detect_objects(s, DB, min_score=-math.inf, explain=ex), ex))
+    assert with_memo == without                      # every float, every verdict
+    assert sum(len(d) for d, _ in with_memo) >= 2     # something was detected
+    # exact repeats are common (cancelling polish moves, the same circles for two models)
+    assert n_memo < 0.95 * calls["n"]
+
+
+def test_the_memo_keys_a_model_by_its_shape_and_a_pose_by_its_numbers():
+    from mcsmatch.detection import _Memo
+    from mcsmatch.scoring import RangeImage
+
+    at = Pose2D(3.0, 0.5, 0.3)
+    image = RangeImage(_scene([("pillar", at)], walls=BACK_WALL))
+    memo = _Memo(image, DetectionParams())
+    a = memo.score(DB["pillar"], at)
+    assert a == score_object(image, DB["pillar"], at)
+    # the same numbers: looked up (the very object); another pose: scored
+    assert memo.score(DB["pillar"], Pose2D(3.0, 0.5, 0.3)) is a
+    assert memo.score(DB["pillar"], Pose2D(3.0, 0.5, 0.31)) is not a
+    # a circle model built again with the same radius shares its entries; another radius not
+    round_a = ObjectModel("round", circles=[[0.0, 0.0, 0.1]], symmetry=0)
+    round_b = ObjectModel("round", circles=[[0.0, 0.0, 0.1]], symmetry=0)
+    round_c = ObjectModel("round", circles=[[0.0, 0.0, 0.15]], symmetry=0)
+    e = memo.score(round_a, at)
+    assert memo.score(round_b, at) is e and memo.score(round_c, at) is not e
+    pts = image.points[:20]
+    T = memo.refine(DB["pillar"], at, pts)
+    assert T == refine_pose(DB["pillar"], at, pts) and memo.refine(DB["pillar"], at,
+                                                                     pts.copy()) is T
+
+
+def test_closest_points_are_the_nearest_on_the_outline_for_every_kind_of_model():
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-1.0, 1.0, size=(300, 2))
+    box = ObjectModel("box", polygons=[[[-0.2, -0.1], [0.2, -0.1], [0.2, 0.1], [-0.2, 0.1]]],
+                      symmetry=2)
+    disc = ObjectModel("disc", circles=[[0.1, 0.0, 0.15]], symmetry=0)
+    both = ObjectModel("both", circles=[[0.5, 0.0, 0.05], [-0.5, 0.0, 0.05]],
+                       polygons=[[[-0.3, -0.3], [0.3, -0.3], [0.0, 0.3]]])
+    for model in (box, disc, both, DB["chair"], DB["pillar"]):
+        cp, d = model.closest_points(pts)
+        assert cp.shape == pts.shape and d.shape == (pts.shape[0],)
+        np.testing.assert_allclose(np.hypot(*(pts - cp).T), d, atol=1e-12)
+        # no point of a dense sampling of the outline is nearer than the one returned
+        outline = model.outline(0.002)
+        dense = np.min(np.hypot(*(pts[:, None, :] - outline[None, :, :]).transpose(2, 0, 1)),
+                       axis=1)
+        assert np.all(d <= dense + 1e-12) and np.all(dense - d < 0.002)
+    # the sides' fast path (a polygon model) keeps the general path's answer for a bad point
+    cp, d = box.closest_points([[np.nan, 0.0], [0.3, 0.0]])
+    assert d[0] == np.inf and cp[0].tolist() == [0.0, 0.0]
+    assert d[1] == pytest.approx(0.1) and cp[1].tolist() == pytest.approx([0.2, 0.0])
+    # a point at a circle's centre takes the circle's point along +x
+    cp, d = disc.closest_points([[0.1, 0.0]])
+    assert cp[0].tolist() == pytest.approx([0.25, 0.0]) and d[0] == pytest.approx(0.15)
