@@ -5,7 +5,8 @@ The pipeline, for every query scan ``q`` (seed 001, §III.B steps 1-3):
 1. the **database** is every scan at least ``min_travel`` (10 m) of travel before ``q``, so only
    true revisits count, not the scans the robot just passed;
 2. a **shortlist** of the ``shortlist`` (k) scans with the nearest global signatures
-   (:mod:`mcsmatch.signature`, a KD-tree);
+   (:mod:`mcsmatch.signature`, a KD-tree; :func:`loop_shortlist`), optionally re-ranked by
+   the descriptor votes of the query's anchors (:attr:`LoopParams.rerank`, :class:`AnchorVotes`);
 3. each shortlisted scan is **matched** with a registered matcher (``triad``, ``mcs``, ...); the
    pose of every accepted match is **scored** with the sensor model (:mod:`mcsmatch.scoring`);
    the best-scoring candidate is the query's answer ``<z_i, T_i, s_i>``;
@@ -66,6 +67,8 @@ __all__ = [
     "path_readings",
     "path_fit",
     "sequence_support",
+    "AnchorVotes",
+    "loop_shortlist",
 ]
 
 logger = logging.getLogger(__name__)
@@ -126,6 +129,44 @@ class LoopParams:
     more_below : float
         The first stage's best score below which the second stage runs: 0.5, the propagation's
         ``seed_score`` (below it most best candidates are wrong, the score's PR curves).
+    rerank : int
+        Re-ranking of the shortlist by descriptor votes (0: off, the default): the ``rerank``
+        nearest signatures (``rerank >= shortlist``) are ordered by the **descriptor votes** of
+        the query's anchors for them (:class:`AnchorVotes`: the retrieval of the global
+        localiser, each anchor voting ``1 / (1 + d)`` for the scans of its nearest database
+        anchors), per anchor of the database scan (a scan with many anchors collects many
+        votes by chance), and the first ``shortlist`` are matched; the same number of matches.
+        Why: the signature rank is the ceiling (above). Measured first (stop 22,
+        ``experiments/loops_retrieval.py`` and ``/work/tmp/loops22/offline3.py``, a scan within
+        3 m and 1 rad in the top 20, intel / aces / csail): signatures 0.638 / 0.792 / 0.667;
+        votes over the whole database *instead* 0.597 / 0.639 / 0.490 (votes per anchor 0.647
+        / 0.792 / 0.549; votes of 2 m submaps fused by the odometry, or a query path of 2 m,
+        lower still on CSAIL); the union of the signature top 10 and the votes top 10 0.645 /
+        0.806 / 0.569; the signature top 40 re-ranked by votes per anchor 0.682 / 0.778 /
+        0.667 (a scan within 1 m: 0.740 -> 0.767, 0.540 -> 0.570, 0.528 -> 0.602). Single
+        scans have about 40 anchors (3.8 oriented features on Intel), too few for votes to
+        tell places apart on their own; they separate the signature's near ties better. 40
+        (twice the shortlist) was picked before the full runs. Full runs (``--jobs 2``, MCS,
+        recall at precision 0.99, off -> 40): intel 0.826 -> 0.830 (best correct at any
+        threshold 0.889 -> 0.895), aces 0.278 -> 0.278 (0.764 -> 0.750), csail 0.333 -> 0.294
+        (0.510 both): not the default. Costs one vote query per query (median 8 ms on Intel)
+        and the oriented features (:func:`mcsmatch.extraction.extract_features`).
+    chance_test : bool
+        Whether the matcher keeps its chance test (:attr:`mcsmatch.matching.base.
+        AcceptanceParams.max_nfa`, 1.0; default True): a match whose verified features a scan
+        pair of that feature density could give by chance is refused before it is scored.
+        ``False`` runs the matcher with a ``max_nfa`` no match exceeds (unless
+        ``matcher_params`` set it), so the sensor-model score, the path test and the votes
+        judge every match; each keeps its NFA (:attr:`LoopCandidate.nfa`). Why: offline
+        (stop 22, ``/work/tmp/loops22/matchfail.py``), of CSAIL's 51 loop queries 34 have a
+        true scan (3 m, 1 rad) among their 20 nearest signatures, but MCS accepts a match on
+        one for only 20 (19 correct): 27 of the refusals on those true scans are the chance
+        test's (3-10 verified features at CSAIL's density); without it 32 are accepted, 25
+        correct. Full runs (``--jobs 2``, MCS, on -> off): the best answer correct at any
+        threshold intel 0.889 -> 0.891, aces 0.764 -> 0.764, csail 0.510 -> 0.725, but recall
+        at precision 0.99 intel 0.826 -> 0.834, aces 0.278 -> 0.083, csail 0.333 -> 0.118:
+        the chance matches also lend and vote, and wrong answers rise above correct ones
+        (docs/results.md, "Loop closure, stop 22"). Not the default.
     loop_distance, loop_angle : float
         A loop exists within 3 m and 1 rad (FLIRT's protocol).
     correct_distance, correct_angle : float
@@ -297,6 +338,8 @@ class LoopParams:
     max_propagated: int = 10
     shortlist_more: int = 0
     more_below: float = 0.5
+    rerank: int = 0
+    chance_test: bool = True
     chunk_size: int = 16
     travel_source: str = "auto"
     accept: str = "each"
@@ -352,6 +395,13 @@ class LoopParams:
         if not (isinstance(self.more_below, (int, float)) and math.isfinite(self.more_below)):
             raise ValueError(f"LoopParams.more_below must be a finite number, "
                              f"got {self.more_below!r}")
+        if not isinstance(self.chance_test, bool):
+            raise ValueError(f"LoopParams.chance_test must be True or False, "
+                             f"got {self.chance_test!r}")
+        if not isinstance(self.rerank, int) or isinstance(self.rerank, bool) or self.rerank < 0 \
+                or (self.rerank and self.rerank < self.shortlist):
+            raise ValueError(f"LoopParams.rerank must be 0 (off) or an int >= shortlist "
+                             f"({self.shortlist}), got {self.rerank!r}")
         for name in ("shortlist", "chunk_size", "max_propagated"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
@@ -389,6 +439,10 @@ class LoopCandidate:
     #: The earlier query whose answer, composed with the odometry, gave this candidate
     #: (:attr:`LoopParams.pool`); -1 for a candidate matched from the query's own scan.
     pooled_from: int = -1
+    #: The matcher's number of false alarms for the match (:attr:`mcsmatch.matching.base.
+    #: MatchResult.nfa`: the chance matches this good expected at the pair's feature density);
+    #: NaN when not computed (a lent candidate, fewer than 3 verified features).
+    nfa: float = float("nan")
 
 
 @dataclass(frozen=True, slots=True)
@@ -646,17 +700,155 @@ def _path_gate(context: dict[str, Any], q: int, allowed: NDArray[np.bool_],
     return [c for i, c in enumerate(cands) if i not in dropped], len(dropped)
 
 
+# --- retrieval by descriptor votes -----------------------------------------------------------
+class _Anchors:
+    """Some anchors of the run, as the ``single`` matcher's descriptor look-up wants a ref:
+    ``trees`` (kind -> cKDTree of their scaled descriptors, their anchor ids) and ``shape``
+    (every anchor's, indexed by id). Trees are built on first use."""
+
+    def __init__(self, kinds: NDArray[np.int64], shape: NDArray[np.float64],
+                 scaled: NDArray[np.float64], ids: NDArray[np.int64]) -> None:
+        self.kinds, self.shape, self.scaled, self.ids = kinds, shape, scaled, ids
+        self._trees: dict[int, Any] | None = None
+
+    @property
+    def trees(self) -> dict[int, Any]:
+        if self._trees is None:
+            from scipy.spatial import cKDTree
+
+            self._trees = {}
+            k = self.kinds[self.ids]
+            for kind in np.unique(k).tolist():
+                sel = self.ids[k == kind]
+                self._trees[kind] = (cKDTree(self.scaled[sel]), sel)
+        return self._trees
+
+
+class AnchorVotes:
+    """Descriptor votes of a query's anchors for the scans of a prefix of the run.
+
+    The retrieval of :meth:`mcsmatch.localisation.GlobalMap.shortlist`, restricted to a
+    loop-closure database: each anchor of the query (an oriented feature, a point pair, a
+    line-point or line-line anchor of :mod:`mcsmatch.matching.single`) finds its ``k`` nearest
+    database anchors of the same kind (``k`` as the ``single`` matcher's own look-up: ``max(4,
+    ceil(2 max_hypotheses / A_q))`` for ``A_q`` query anchors), keeps those whose shape agrees,
+    and each votes ``1 / (1 + d)`` for its scan, ``d`` the scaled descriptor distance. Every
+    scan is a place of its own (its anchors in its own frame: no pair spans two scans).
+
+    The database of query ``q`` is a prefix ``0 .. m - 1`` of the run (the scans at least
+    ``min_travel`` before it), so the anchors are held in a Fenwick tree of blocks: block ``i``
+    (1-based) holds the anchors of the scans ``i - lowbit(i) .. i - 1``, and a prefix is the
+    union of at most ``log2(m) + 1`` blocks. The ``k`` nearest of a union are among the
+    blocks' ``k`` nearest, so these are gathered first and the look-up runs on them: the votes
+    are exactly those of one index over the prefix (``tests/test_loops.py`` checks them
+    against the global map's shortlist), whatever the split of the queries among workers.
+
+    Parameters
+    ----------
+    features : sequence of FeatureSet
+        The run's features, in scan order (oriented features make more anchors; without them
+        the pairs and line anchors vote).
+    params : SingleParams, optional
+        Descriptor scales and shape tolerances (the ``single`` matcher's defaults).
+
+    Notes
+    -----
+    Build O(n A) for n scans of A anchors, plus the blocks' KD-trees on first use (O(n A log n
+    log(n A)) for all of them); a query O(A_q k log n log(n A)).
+    """
+
+    def __init__(self, features: Sequence[Any], params=None) -> None:
+        from .matching.single import SingleParams, _index
+
+        self.params = params or SingleParams()
+        self._features = list(features)
+        idx = [_index(f, self.params) for f in self._features]
+        counts = np.array([ix.kinds.size for ix in idx], dtype=np.int64)
+        self._offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self._kinds = np.concatenate([ix.kinds for ix in idx] + [np.zeros(0, np.int64)])
+        self._shape = np.concatenate([ix.shape for ix in idx] + [np.zeros(0)])
+        self._scaled = np.concatenate([ix.scaled for ix in idx] + [np.zeros((0, 3))])
+        self._scan_of = np.repeat(np.arange(len(idx), dtype=np.int64), counts)
+        self._blocks: dict[int, _Anchors] = {}
+
+    def __len__(self) -> int:
+        return len(self._features)
+
+    def __reduce__(self):  # a worker rebuilds the anchors and its own blocks (a cache)
+        return (AnchorVotes, (self._features, self.params))
+
+    def anchors(self, scan: int) -> int:
+        """How many anchors scan ``scan`` has."""
+        return int(self._offsets[scan + 1] - self._offsets[scan])
+
+    def _anchors(self, ids: NDArray[np.int64]) -> _Anchors:
+        return _Anchors(self._kinds, self._shape, self._scaled, ids)
+
+    def _block(self, i: int) -> _Anchors:
+        b = self._blocks.get(i)
+        if b is None:
+            lo, hi = self._offsets[i - (i & -i)], self._offsets[i]
+            b = self._blocks[i] = self._anchors(np.arange(lo, hi, dtype=np.int64))
+        return b
+
+    def votes(self, query, m: int) -> NDArray[np.float64]:
+        """The votes of ``query``'s anchors (a FeatureSet) for each scan ``0 .. m - 1``:
+        shape (m,), 0 for a scan nobody votes for."""
+        from .matching.single import _candidates_by_descriptor, _index
+
+        m = max(0, min(int(m), len(self)))
+        out = np.zeros(m)
+        qi = _index(query, self.params)
+        if m == 0 or qi.kinds.size == 0:
+            return out
+        k = max(4, int(math.ceil(2.0 * self.params.max_hypotheses / qi.kinds.size)))
+        pool = []
+        i = m
+        while i > 0:
+            trees = self._block(i).trees
+            for kind, qsel in qi.selections.items():
+                if kind in trees:
+                    tree, sel = trees[kind]
+                    _, j = tree.query(qi.scaled[qsel], k=min(k, sel.size))
+                    pool.append(sel[np.asarray(j).ravel()])
+            i -= i & -i
+        if not pool:
+            return out
+        ra, _, dist = _candidates_by_descriptor(self._anchors(np.unique(np.concatenate(pool))),
+                                                qi, self.params)
+        np.add.at(out, self._scan_of[ra], 1.0 / (1.0 + dist))
+        return out
+
+    def shortlist(self, query, m: int, k: int) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """The up-to-``k`` scans of ``0 .. m - 1`` with the most votes (best first, ties: the
+        earlier scan; scans without a vote are left out), and their votes."""
+        v = self.votes(query, m)
+        order = np.argsort(-v, kind="stable")
+        order = order[v[order] > 0][:k]
+        return order.astype(np.int64), v[order]
+
+
 # --- the work, in chunks of queries (runs in workers) ------------------------------------------
+#: ``max_nfa`` of a matcher whose chance test refuses nothing (:attr:`LoopParams.chance_test`
+#: False) but still computes each match's NFA (:attr:`LoopCandidate.nfa`).
+_NO_REFUSAL = float(np.finfo(np.float64).max)
+
+#: Matchers that use the oriented features (:mod:`mcsmatch.oriented`); the others ignore them.
+_ORIENTED_MATCHERS = frozenset({"single"})
+
+
 def _prepare_chunk(context: dict[str, Any], indices: list[int]) -> list[tuple]:
-    """Features, range image and signature of each scan in ``indices``."""
+    """Features (with the oriented ones when ``context["oriented"]``), range image and
+    signature of each scan in ``indices``."""
     from .extraction import extract_features
     from .scoring import RangeImage
     from .signature import scan_signature
 
     scans = context["scans"]
+    oriented = bool(context.get("oriented", False))
     out = []
     for i in indices:
-        f = extract_features(scans[i])
+        f = extract_features(scans[i], oriented=oriented)
         out.append((f, RangeImage(scans[i]), scan_signature(scans[i], f)))
     return out
 
@@ -686,8 +878,8 @@ def _query_chunk(context: dict[str, Any], queries: list) -> list[QueryOutcome]:
         if refs is not None:
             shortlist = tuple(int(r) for r in refs if allowed[r])
         elif allowed.any():
-            idx, _ = index.query(context["signatures"][q], params.shortlist, allowed=allowed)
-            shortlist = tuple(int(i) for i in idx)
+            shortlist = loop_shortlist(index, q, allowed, params, votes=context.get("votes"),
+                                       query=features[q])
         if shortlist:
             for r in shortlist:
                 m = matcher.match(features[r], features[q])
@@ -695,11 +887,37 @@ def _query_chunk(context: dict[str, Any], queries: list) -> list[QueryOutcome]:
                     continue
                 s = score_alignment(images[r], images[q], m.T_ref_query)
                 cands.append(LoopCandidate(q, r, m.T_ref_query, s.score, s.overlap,
-                                           m.n_matched, s.hits, s.conflicts, m.match_ms))
+                                           m.n_matched, s.hits, s.conflicts, m.match_ms,
+                                           nfa=float(getattr(m, "nfa", math.nan))))
         cands, rejected = _path_gate(context, q, allowed, cands)
         out.append(QueryOutcome(q, shortlist, tuple(cands),
                                 1000.0 * (time.perf_counter() - t0), path_rejected=rejected))
     return out
+
+
+def loop_shortlist(index, q: int, allowed: NDArray[np.bool_], params: LoopParams, *,
+                   votes: AnchorVotes | None = None, query=None) -> tuple[int, ...]:
+    """The database scans matched for query ``q`` (pipeline step 2), best first.
+
+    ``index`` is the run's :class:`~mcsmatch.signature.SignatureIndex` (row ``q`` is the
+    query's signature), ``allowed`` the database (:func:`_database_mask`). The ``shortlist``
+    nearest signatures; with :attr:`LoopParams.rerank`, the ``rerank`` nearest ordered by the
+    descriptor votes of ``query`` (its FeatureSet) per anchor of each scan (``votes``, an
+    :class:`AnchorVotes` over the run; ties keep the signature order), cut at ``shortlist``.
+    O(k log n), plus a vote query when re-ranking.
+    """
+    if not allowed.any():
+        return ()
+    idx, _ = index.query(index.signatures[q], max(params.shortlist, params.rerank),
+                         allowed=allowed)
+    if params.rerank and idx.size:
+        if votes is None or query is None:
+            raise ValueError("LoopParams.rerank needs the run's AnchorVotes and the query's "
+                             "features")
+        v = votes.votes(query, int(np.flatnonzero(allowed)[-1]) + 1)[idx]
+        per_anchor = v / np.maximum([votes.anchors(int(r)) for r in idx], 1)
+        idx = idx[np.argsort(-per_anchor, kind="stable")]
+    return tuple(int(i) for i in idx[:params.shortlist])
 
 
 def _propagation(outcomes: list[QueryOutcome], travel: NDArray[np.float64],
@@ -1134,6 +1352,8 @@ class LoopResult:
             "pool_direction": self.params.pool_direction,
             "shortlist_more": self.params.shortlist_more,
             "more_below": self.params.more_below if self.params.shortlist_more else None,
+            "rerank": self.params.rerank,
+            "chance_test": self.params.chance_test,
         }
         if self.has_truth:
             r99, t99 = self.recall_at_precision(0.99)
@@ -1208,7 +1428,7 @@ class LoopResult:
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["query", "ref", "x", "y", "theta", "score", "overlap", "n_matched",
                     "match_ms", "best", "distinct", "margin", "support", "path_fit",
-                    "pooled_from", "agree", "disagree"])
+                    "pooled_from", "agree", "disagree", "nfa"])
         for o in self.outcomes:
             best = o.best
             for c in o.candidates:
@@ -1219,7 +1439,7 @@ class LoopResult:
                             int(c is best), int(o.distinct), f"{o.margin:.6f}", o.support,
                             f"{c.path_fit:.4f}",
                             -1 if c.pooled_from < 0 else self.scan_id(c.pooled_from),
-                            o.agree, o.disagree])
+                            o.agree, o.disagree, f"{c.nfa:.4g}"])
         put("candidates.csv", buf.getvalue())
         if self.has_truth:
             from .plotting_loops import write_loop_figures
@@ -1303,6 +1523,8 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
     t0 = time.perf_counter()
     params = params or LoopParams()
     matcher_params = dict(matcher_params or {})
+    if not params.chance_test and not {"max_nfa", "acceptance"} & set(matcher_params):
+        matcher_params["max_nfa"] = _NO_REFUSAL
     get_matcher(matcher, **dict(matcher_params))  # an unknown name fails here, not in a worker
     scans = list(scans)
     if not all(isinstance(s, Scan) for s in scans):
@@ -1322,7 +1544,9 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
             return lambda done, total: progress(
                 stage, n if done >= total else min(n, done * params.chunk_size), n)
 
-        prepared = [x for part in runner.map(_prepare_chunk, chunks, context={"scans": scans},
+        oriented = matcher in _ORIENTED_MATCHERS or params.rerank > 0
+        prepared = [x for part in runner.map(_prepare_chunk, chunks,
+                                             context={"scans": scans, "oriented": oriented},
                                              progress=tick("features", len(scans)))
                     for x in part]
         context = {
@@ -1337,6 +1561,8 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
             "matcher_params": matcher_params,
             "_trees": _TreeCache(),
         }
+        if params.rerank:
+            context["votes"] = AnchorVotes(context["features"])
         outcomes = [o for part in runner.map(_query_chunk, chunks, context=context,
                                              progress=tick("queries", len(scans)))
                     for o in part]
