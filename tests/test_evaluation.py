@@ -11,6 +11,7 @@ from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 import numpy as np
 import pytest
 
+from mcsmatch import deadline_clock
 from mcsmatch.evaluation import (
     Evaluation,
     bench_matchers,
@@ -303,11 +304,13 @@ def drifting_loop():
 
 def test_anchored_gate_survives_drift_on_a_second_lap(drifting_loop):
     scans, feats, tmap, n_lap = drifting_loop
-    # no time limit: the two runs below must match alike, and the triad matcher's 1 s limit
-    # cut one run's search short at load 8 (a different n_matched, the comparison failed)
-    triad = {"triad": get_matcher("triad", time_limit=None)}
-    odo = evaluate_run(scans, tmap, triad, gate="odometry", features=feats)["triad"]
-    anc = evaluate_run(scans, tmap, triad, gate="anchored", features=feats)["triad"]
+    # the two runs below must match alike: on the wall clock the triad matcher's 1 s limit cut
+    # one run's search short at load 8 (a different n_matched); on the CPU clock (what the
+    # command line uses) waiting for a core does not spend the limit
+    triad = {"triad": get_matcher("triad")}
+    with deadline_clock("cpu"):
+        odo = evaluate_run(scans, tmap, triad, gate="odometry", features=feats)["triad"]
+        anc = evaluate_run(scans, tmap, triad, gate="anchored", features=feats)["triad"]
 
     def lap2_hits(ev):
         return sum(r.accepted and r.label == "true" and r.scan >= n_lap + 2 for r in ev.records)
