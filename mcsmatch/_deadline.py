@@ -12,9 +12,10 @@ the CPU seconds of the calling thread) bounds the work instead: a thread that wa
 does not spend its budget, so a hard stop fires only when the work itself is too large, and a
 run gives the same answers on a busy machine as on a quiet one. The batch runs (``evaluate``,
 ``loops``, ``localise``, ``recognise``, ``detect``, ``demo``; :class:`mcsmatch.parallel.Runner`
-tasks and the CLI's worker pools) use it: measured at stop 22 (150 CSAIL revisit pairs, triad
-with its 1 s limit, four busy processes beside it), the wall clock cut 5 matches and changed
-their results, the CPU clock none. The CP-SAT backend's own search limit is the solver's wall
+tasks and the CLI's worker pools) use it: measured at stop 22 with
+``experiments/time_limit_clock.py`` (150 CSAIL revisit pairs, triad with its 1 s limit, four
+busy processes beside it, load 8-10), the wall clock's hard stop cut 14 matches and 12 answers
+changed, the CPU clock's none. The CP-SAT backend's own search limit is the solver's wall
 clock either way (it is given the time left on the chosen clock).
 """
 
