@@ -26,8 +26,8 @@ import contextvars
 import time
 from collections.abc import Iterator
 
-__all__ = ["now", "deadline_clock", "set_deadline_clock", "clock_name", "CLOCKS", "expired",
-           "share", "note_timeout", "Chunks"]
+__all__ = ["now", "deadline_clock", "set_deadline_clock", "clock_name", "call_on_clock", "CLOCKS",
+           "expired", "share", "note_timeout", "Chunks"]
 
 #: The clocks a deadline can be read on: name -> function returning seconds.
 CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}
@@ -70,6 +70,21 @@ def set_deadline_clock(name: str) -> None:
     a task sent to a worker (:class:`mcsmatch.parallel.Runner`); elsewhere prefer the ``with``
     form, :func:`deadline_clock`."""
     _CLOCK.set(_checked(name))
+
+
+def call_on_clock(clock: str, fn, *args):
+    """``fn(*args)`` with its deadlines read on ``clock``: a task sent to another thread or
+    process, which does not inherit the sender's :func:`deadline_clock` (``functools.partial(
+    call_on_clock, clock_name(), fn)`` carries it; picklable when ``fn`` is).
+
+    >>> import functools
+    >>> with deadline_clock("cpu"):
+    ...     task = functools.partial(call_on_clock, clock_name(), clock_name)
+    >>> task()
+    'cpu'
+    """
+    with deadline_clock(clock):
+        return fn(*args)
 
 
 def _checked(name: str) -> str:

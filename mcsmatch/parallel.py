@@ -23,7 +23,7 @@ import logging
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, TypeVar
 
-from ._deadline import clock_name, set_deadline_clock
+from ._deadline import call_on_clock, clock_name
 from .errors import MCSMatchError
 
 __all__ = ["Runner", "map_chunks", "chunked"]
@@ -162,7 +162,8 @@ class Runner:
         # one future per value)
         [ctx] = self._client.scatter([context], broadcast=True, hash=False)
         clock = clock_name()
-        futures = [self._client.submit(_on_clock, clock, fn, ctx, c, pure=False) for c in chunks]
+        futures = [self._client.submit(call_on_clock, clock, fn, ctx, c, pure=False)
+                   for c in chunks]
         try:
             if progress is not None:
                 from distributed import as_completed
@@ -179,12 +180,6 @@ def map_chunks(fn: Callable[[Any, T], R], chunks: Iterable[T], *, context: Any =
     """One-shot form of :class:`Runner`: start, map, close."""
     with Runner(jobs, scheduler) as runner:
         return runner.map(fn, chunks, context=context)
-
-
-def _on_clock(clock: str, fn: Callable[[Any, T], R], context: Any, chunk: T) -> R:
-    """``fn(context, chunk)`` on the deadline clock ``clock`` (the caller's), in a worker."""
-    set_deadline_clock(clock)
-    return fn(context, chunk)
 
 
 def _sum_chunk(context: int, chunk: list[int]) -> int:

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from mcsmatch import deadline_clock
+from mcsmatch._deadline import clock_name
 from mcsmatch.evaluation import (
     Evaluation,
     bench_matchers,
@@ -21,6 +22,7 @@ from mcsmatch.evaluation import (
     write_bench,
     write_results,
 )
+from mcsmatch.evaluation.run import run_tasks
 from mcsmatch.features import FeatureSet
 from mcsmatch.geometry import Pose2D
 from mcsmatch.matching import get_matcher
@@ -174,23 +176,35 @@ class _MapOnly:
         return [fn(x) for x in items]
 
 
-def _untimed_triad() -> dict:
-    """Triad without its wall-clock stop: on a loaded machine the 1 s stop can end a match in one
-    run and not in another, which is not what these tests compare."""
-    return {"triad": get_matcher("triad", time_limit=None)}
+def test_executor_tasks_run_on_the_callers_clock():
+    # an executor's threads and processes do not inherit the caller's deadline clock; run_tasks
+    # sends it with every task (without that, the pool's tasks would read the wall clock)
+    for make in (lambda: ThreadPoolExecutor(max_workers=2),
+                 lambda: ProcessPoolExecutor(max_workers=2)):
+        with make() as ex, deadline_clock("cpu"):
+            got = run_tasks(_clock_of_task, [0, 1, 2, 3], ex, lambda k: None)
+        assert got == ["cpu"] * 4
+    with deadline_clock("cpu"):
+        assert run_tasks(_clock_of_task, [0, 1], _MapOnly(), lambda k: None) == ["cpu"] * 2
+
+
+def _clock_of_task(_task: int) -> str:
+    return clock_name()
 
 
 def test_results_do_not_depend_on_the_executor(run):
+    # the default triad (1 s limit) on the CPU clock: a loaded machine cannot cut a match in one
+    # run and not in another
     scans, feats, tmap = run
     calls = []
-    base = evaluate_run(scans, tmap, _untimed_triad(), features=feats, chunk_size=7,
-                        progress=lambda d, t: calls.append((d, t)))["triad"]
+    with deadline_clock("cpu"):
+        base = evaluate_run(scans, tmap, "triad", features=feats, chunk_size=7,
+                            progress=lambda d, t: calls.append((d, t)))["triad"]
+        with ThreadPoolExecutor(max_workers=2) as ex:
+            thr = evaluate_run(scans, tmap, "triad", features=feats, executor=ex)["triad"]
+        mp = evaluate_run(scans, tmap, "triad", features=feats, executor=_MapOnly())["triad"]
     assert calls[-1] == (len(scans), len(scans))
     assert [d for d, _ in calls] == sorted(d for d, _ in calls)
-    with ThreadPoolExecutor(max_workers=2) as ex:
-        thr = evaluate_run(scans, tmap, _untimed_triad(), features=feats, executor=ex)["triad"]
-    mp = evaluate_run(scans, tmap, _untimed_triad(), features=feats,
-                      executor=_MapOnly())["triad"]
     keys = [r.key() for r in base.records]
     assert [r.key() for r in thr.records] == keys
     assert [r.key() for r in mp.records] == keys
@@ -200,10 +214,11 @@ def test_results_do_not_depend_on_the_executor(run):
 
 def test_process_pool_matches_in_process(run):
     scans, feats, tmap = run
-    base = evaluate_run(scans, tmap, _untimed_triad(), features=feats)["triad"]
-    with ProcessPoolExecutor(max_workers=2) as ex:
-        par = evaluate_run(scans, tmap, _untimed_triad(), features=feats, executor=ex,
-                           chunk_size=4)["triad"]
+    with deadline_clock("cpu"):
+        base = evaluate_run(scans, tmap, "triad", features=feats)["triad"]
+        with ProcessPoolExecutor(max_workers=2) as ex:
+            par = evaluate_run(scans, tmap, "triad", features=feats, executor=ex,
+                               chunk_size=4)["triad"]
     assert [r.key() for r in par.records] == [r.key() for r in base.records]
     assert par.summary()["precision"] == base.summary()["precision"]
 

@@ -9,6 +9,7 @@ the results do not depend on the executor (only the timings do).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import logging
 import time
@@ -19,6 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .._deadline import call_on_clock, clock_name
 from ..errors import MapFormatError, ScanError
 from ..features import FeatureSet
 from ..geometry import Pose2D
@@ -108,13 +110,19 @@ def _chunks(n: int, size: int) -> list[range]:
 
 
 def run_tasks(fn: Callable, tasks: list, executor: Any, on_done: Callable[[int], None]) -> list:
-    """Run ``fn`` over ``tasks`` in order: in process, or through ``.submit`` / ``.map``."""
+    """Run ``fn`` over ``tasks`` in order: in process, or through ``.submit`` / ``.map``.
+
+    Tasks sent to an executor run on the caller's deadline clock
+    (:func:`mcsmatch.deadline_clock`), whatever the executor's own threads or processes use, so
+    that a run's answers do not depend on the executor.
+    """
     if executor is None:
         out = []
         for k, t in enumerate(tasks):
             out.append(fn(t))
             on_done(k)
         return out
+    fn = functools.partial(call_on_clock, clock_name(), fn)
     if hasattr(executor, "submit"):
         futures = [executor.submit(fn, t) for t in tasks]
         out = []
