@@ -146,12 +146,19 @@ def test_dask_workers_read_the_callers_clock():
 
 
 def test_a_kernel_built_from_an_older_source_is_recognised():
+    import re
+    import types
+    from pathlib import Path
+
     from mcsmatch.clique import native
 
-    def old(*args):
-        """max_clique(n, indptr, indices, initial, avoid, shared, time_limit, upper_cap, starts,
-        bitset_budget, local_budget) -> (clique, optimal, upper_bound, stats)"""
-
-    assert not native.reads_cpu_clock(old) and not native.reads_cpu_clock(None)
+    old = types.SimpleNamespace(max_clique=lambda *a: None)   # a build without VERSION
+    assert native.kernel_version(old) == 0 and not native.reads_cpu_clock(old)
+    assert native.kernel_version(None) == -1 and not native.reads_cpu_clock(None)
+    # the Python side and the C source agree on the version (bump both together)
+    source = (Path(native.__file__).with_name("_kernel.c")).read_text()
+    assert int(re.search(r"#define MCS_KERNEL_VERSION (\d+)", source).group(1)) == \
+        native.KERNEL_VERSION
     if native.available():   # the kernel built from this checkout's _kernel.c
-        assert native.reads_cpu_clock(native._kernel_max_clique)
+        assert native.kernel_version(native._kernel) == native.KERNEL_VERSION
+        assert native.reads_cpu_clock(native._kernel)

@@ -1387,4 +1387,17 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernel",
                                     "Compiled maximum-clique kernel of mcsmatch.clique", -1,
                                     methods, NULL, NULL, NULL, NULL};
 
-PyMODINIT_FUNC PyInit__kernel(void) { return PyModule_Create(&module); }
+/* The kernel's interface version, exported as _kernel.VERSION: raise it with every change of
+ * max_clique's arguments or results, together with KERNEL_VERSION in native.py, so that a build
+ * from an older source (a checkout updated without reinstalling) is recognised.
+ * 2: cpu_clock (stop 22); builds before it have no VERSION. */
+#define MCS_KERNEL_VERSION 2
+
+PyMODINIT_FUNC PyInit__kernel(void) {
+    PyObject *m = PyModule_Create(&module);
+    if (m != NULL && PyModule_AddIntConstant(m, "VERSION", MCS_KERNEL_VERSION) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}
