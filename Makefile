@@ -1,6 +1,7 @@
 # Two commands set everything up on a fresh machine with Python 3.11 and make:
 #   make demo   - create .venv, install mcsmatch with its dev extras, run the simulated corridor demo
-#   make test   - same environment: ruff check, then the whole test suite (API docs build included)
+#   make test   - same environment: ruff check, then the whole test suite (API docs build included),
+#                 one pytest worker per core (pytest-xdist; a test file stays on one worker)
 # and a few more:
 #   make bench  - timing benchmarks (pytest-benchmark, benchmarks/): how fast each stage is
 #   make docs   - the HTML API reference from the docstrings, in docs/_build/html (warnings = errors)
@@ -38,7 +39,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check mcsmatch tests experiments benchmarks
-	$(BIN)/python -m pytest -q --doctest-modules tests mcsmatch
+	$(BIN)/python -m pytest -q -n auto --dist loadfile --doctest-modules tests mcsmatch
 
 bench: $(STAMP)
 	$(BIN)/python -m pytest benchmarks/bench_*.py --benchmark-enable --benchmark-only --benchmark-columns=min,median,max,rounds

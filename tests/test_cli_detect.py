@@ -22,7 +22,8 @@ def _run(*argv: str, cwd: Path) -> subprocess.CompletedProcess:
 
 @pytest.mark.slow
 def test_detect_sim_json_has_the_issue_keys_and_writes_figures(tmp_path):
-    out = _run("sim:0", "--max-scans", "80", "--every", "4", "--json", "--out", "res",
+    # sim:4's scans 0, 20, 40, 60 see six objects: enough for every key, figure and curve point
+    out = _run("sim:4", "--max-scans", "80", "--every", "20", "--json", "--out", "res",
                cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
@@ -111,7 +112,7 @@ def test_detect_takes_the_scan_source_options(tmp_path, capsys):
 
 
 def test_detect_jobs_2_gives_the_same_json_as_jobs_1_and_progress_lines(tmp_path):
-    args = ("sim:4", "--max-scans", "120", "--every", "20", "--json")
+    args = ("sim:4", "--max-scans", "80", "--every", "20", "--json")
     one = _run(*args, "--jobs", "1", "--progress", "2", cwd=tmp_path)
     two = _run(*args, "--jobs", "2", cwd=tmp_path)
     assert one.returncode == 0 and two.returncode == 0, one.stderr + two.stderr
@@ -119,10 +120,10 @@ def test_detect_jobs_2_gives_the_same_json_as_jobs_1_and_progress_lines(tmp_path
     for s in (a, b):
         s.pop("seconds")
         s["tracked"].pop("seconds")
-    assert a == b and a["scans"] == 6
+    assert a == b and a["scans"] == 4 and a["detected"] > 0
     lines = [ln for ln in one.stderr.splitlines() if ln.startswith("detect sim:4:")]
-    assert [ln.split(",")[0] for ln in lines] == [
-        "detect sim:4: 2/6 scans", "detect sim:4: 4/6 scans", "detect sim:4: 6/6 scans"]
+    assert [ln.split(",")[0] for ln in lines] == ["detect sim:4: 2/4 scans",
+                                                  "detect sim:4: 4/4 scans"]
     assert "detect sim:4:" not in two.stderr          # off by default
     for bad, message in ((("--jobs", "0"), "--jobs must be at least 1, got 0"),
                          (("--progress", "0"), "--progress must be at least 1 scan, got 0")):

@@ -45,6 +45,7 @@ def test_make_bench_collects_every_benchmark_file():
     """``make bench``'s pytest line finds the benchmarks: pytest collects only ``test_*.py``
     from a folder, so a recipe naming the folder alone ran nothing and exited 5."""
     import glob
+    import os
     import shlex
     import subprocess
     import sys
@@ -54,8 +55,11 @@ def test_make_bench_collects_every_benchmark_file():
     line = makefile[makefile.index("\nbench:") + 1:].split("\n")[1].strip()
     args = shlex.split(line.replace("$(BIN)/python", sys.executable))
     args = [a for arg in args for a in (sorted(glob.glob(arg, root_dir=root)) or [arg])]
+    # not as an xdist worker (make test runs the suite on every core): pytest-benchmark would
+    # take this run for one and refuse --benchmark-only
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_XDIST")}
     out = subprocess.run([*args, "--collect-only", "-q"], cwd=root, capture_output=True,
-                         text=True, timeout=300)
+                         text=True, timeout=300, env=env)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     collected = {line.split("::")[0] for line in out.stdout.splitlines() if "::" in line}
     files = {f"benchmarks/{p.name}" for p in (root / "benchmarks").glob("bench_*.py")}
