@@ -6,8 +6,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 import mcsmatch.matching as matching  # registers every matcher the package ships
+
+# no per-example deadline: the suite shares its cores (make test runs one worker per core, and CI
+# machines are shared), and a 200 ms deadline then fails pure functions for the machine's load
+settings.register_profile("mcsmatch", deadline=None)
+settings.load_profile("mcsmatch")
 
 DATASETS = Path(__file__).resolve().parents[2] / "shared" / "datasets"
 INTEL = DATASETS / "carmen" / "intel-corrected.log.gz"

@@ -147,18 +147,16 @@ def test_dask_workers_read_the_callers_clock():
 
 def test_a_kernel_built_from_an_older_source_is_recognised():
     import re
-    import types
     from pathlib import Path
 
     from mcsmatch.clique import native
 
-    old = types.SimpleNamespace(max_clique=lambda *a: None)   # a build without VERSION
-    assert native.kernel_version(old) == 0 and not native.reads_cpu_clock(old)
-    assert native.kernel_version(None) == -1 and not native.reads_cpu_clock(None)
+    # no kernel (-1), one built before the version constant (0), this source's (2)
+    assert [native.reads_cpu_clock(v) for v in (-1, 0, 2)] == [False, False, True]
     # the Python side and the C source agree on the version (bump both together)
     source = (Path(native.__file__).with_name("_kernel.c")).read_text()
     assert int(re.search(r"#define MCS_KERNEL_VERSION (\d+)", source).group(1)) == \
         native.KERNEL_VERSION
     if native.available():   # the kernel built from this checkout's _kernel.c
-        assert native.kernel_version(native._kernel) == native.KERNEL_VERSION
-        assert native.reads_cpu_clock(native._kernel)
+        assert native.BUILT_KERNEL_VERSION == native.KERNEL_VERSION
+        assert native.reads_cpu_clock(native.BUILT_KERNEL_VERSION)

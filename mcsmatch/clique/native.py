@@ -51,31 +51,28 @@ from .._deadline import clock_name, now
 from .base import Graph, register, trivial_upper
 
 try:
-    from . import _kernel
     from ._kernel import max_clique as _kernel_max_clique
 except ImportError:  # pragma: no cover - exercised by monkeypatching in the tests
-    _kernel = _kernel_max_clique = None
+    _kernel_max_clique = None
+try:
+    from ._kernel import VERSION as BUILT_KERNEL_VERSION
+except ImportError:  # no kernel (-1), or one built before the constant (0: stop 22's and older)
+    BUILT_KERNEL_VERSION = -1 if _kernel_max_clique is None else 0
 
-#: The interface version of ``_kernel.c`` this module calls (its ``MCS_KERNEL_VERSION``).
+#: The interface version of ``_kernel.c`` this module calls (its ``MCS_KERNEL_VERSION``);
+#: ``BUILT_KERNEL_VERSION`` is the one the compiled kernel was built with.
 KERNEL_VERSION = 2
 
 
-def kernel_version(kernel_module) -> int:
-    """The interface version a compiled kernel module was built with: its ``VERSION``, 0 for a
-    build from before the constant (stop 22's source and older), -1 when there is none."""
-    if kernel_module is None:
-        return -1
-    return int(getattr(kernel_module, "VERSION", 0))
+def reads_cpu_clock(built_version: int) -> bool:
+    """Whether a kernel built with interface version ``built_version`` takes ``cpu_clock``
+    (version 2 on): one built from an older source, in a checkout updated without
+    reinstalling, does not."""
+    return built_version >= 2
 
 
-def reads_cpu_clock(kernel_module) -> bool:
-    """Whether the compiled kernel takes ``cpu_clock`` (version 2 on): one built from an older
-    source, in a checkout updated without reinstalling, does not."""
-    return kernel_version(kernel_module) >= 2
-
-
-_KERNEL_CPU_CLOCK = reads_cpu_clock(_kernel)
-if _kernel is not None and kernel_version(_kernel) < KERNEL_VERSION:  # pragma: no cover - stale
+_KERNEL_CPU_CLOCK = reads_cpu_clock(BUILT_KERNEL_VERSION)
+if 0 <= BUILT_KERNEL_VERSION < KERNEL_VERSION:  # pragma: no cover - a stale build
     warnings.warn("mcsmatch's compiled clique kernel is older than its source: its time limits "
                   "stay on the wall clock (rebuild it: pip install -e .)", RuntimeWarning,
                   stacklevel=2)
