@@ -10,6 +10,8 @@ The pipeline, for every query scan ``q`` (seed 001, §III.B steps 1-3):
 3. each shortlisted scan is **matched** with a registered matcher (``triad``, ``mcs``, ...); the
    pose of every accepted match is **scored** with the sensor model (:mod:`mcsmatch.scoring`);
    the best-scoring candidate is the query's answer ``<z_i, T_i, s_i>``;
+   a candidate whose heading the odometry between the two scans contradicts (a twin corridor
+   turned by pi) is dropped first (:attr:`LoopParams.heading_check`, :func:`heading_gate`);
 4. unless the **query's recent path** (8 m of odometry, :attr:`LoopParams.path`) does not fit
    the database around that candidate's scan (:func:`path_fit`): then the next best is judged;
 5. the answers of the queries along the path lend candidates (:attr:`LoopParams.pool`), and the
@@ -67,6 +69,7 @@ __all__ = [
     "path_readings",
     "path_fit",
     "sequence_support",
+    "heading_gate",
     "AnchorVotes",
     "loop_shortlist",
 ]
@@ -324,6 +327,27 @@ class LoopParams:
         recall at precision 0.99, ``earlier`` -> ``both``, votes per query): intel 0.826 ->
         0.835 (best correct at any threshold 0.889 -> 0.932), aces 0.278 -> 0.208, csail 0.333
         -> 0.157; per origin, see :attr:`votes`. Not the default.
+    heading_check : float
+        Tolerance (rad) of the **odometry's heading test** (0: off; :func:`heading_gate`): a
+        candidate ``(ref, T_ref_q)`` is dropped when its heading differs by more than this from
+        the heading the odometry gives between the two scans, ``(odo_ref^-1 @ odo_q).theta``
+        (wrapped to ``[-pi, pi]``). Only the heading: the odometry's position drifts by metres
+        across a loop (up to 7.2 m on ACES between a query and its answer), its heading by
+        tenths of a radian. A candidate whose scan or query has no odometry is not tested (a
+        log without odometry, orebro, runs as with the test off). Why: ACES's confident wrong
+        answers are twin corridors turned by pi (stop 22): one 180° scan, its last 8 m of path
+        (:attr:`path`) and its neighbours' answers (:attr:`sequence`) all fit the turned
+        corridor, since the robot drives the same symmetric hall either way; only the robot's
+        own record of having turned round tells them apart. What FLIRT and the seed do: each
+        query alone, no odometry; a departure, as the path, the lending and the votes are, and
+        a stronger one: it trusts the odometry's heading across the whole loop (here 40-430 m
+        of travel), not only over the last metres. 1.0 rad: about four times the largest
+        heading error of the odometry between a query and its answer measured on the logs it
+        was chosen on (intel 0.27 rad over up to 431 m, aces 0.23, csail 0.50;
+        ``experiments/loops_heading.py``), and the protocol's own ``loop_angle``. It assumes the
+        odometry's heading drifts by less than that between two visits of a place; beyond it
+        true closures are dropped (recall falls, precision holds). Measured (README "Loop
+        closure", docs/results.md "Loop closure, stop 23").
     """
 
     min_travel: float = 10.0
@@ -356,6 +380,7 @@ class LoopParams:
     answer: str = "score"
     votes: str = "query"
     pool_direction: str = "earlier"
+    heading_check: float = 1.0
 
     def __post_init__(self) -> None:
         if self.answer not in ("score", "confidence"):
@@ -373,7 +398,7 @@ class LoopParams:
         for name in ("min_travel", "loop_distance", "loop_angle", "correct_distance",
                      "correct_angle", "min_score", "path", "path_neighbourhood", "path_min_fit",
                      "pool", "pool_min_score", "sequence", "sequence_distance",
-                     "sequence_angle"):
+                     "sequence_angle", "heading_check"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 raise ValueError(f"LoopParams.{name} must be a finite number, got {v!r}")
@@ -383,6 +408,9 @@ class LoopParams:
             raise ValueError("LoopParams: path and path_neighbourhood must be >= 0 (m)")
         if self.pool < 0:
             raise ValueError("LoopParams: pool must be >= 0 (m)")
+        if not 0 <= self.heading_check <= math.pi:
+            raise ValueError(f"LoopParams.heading_check must be 0 (off) or a tolerance in "
+                             f"(0, pi] rad, got {self.heading_check!r}")
         if self.sequence < 0 or self.sequence_distance <= 0 or self.sequence_angle <= 0:
             raise ValueError("LoopParams: sequence must be >= 0 (m), sequence_distance and "
                              "sequence_angle > 0")
@@ -462,6 +490,9 @@ class QueryOutcome:
     support: int = -1
     #: Candidates dropped because the query's path did not fit (:attr:`LoopParams.path_min_fit`).
     path_rejected: int = 0
+    #: Candidates dropped because the odometry's heading contradicts them
+    #: (:attr:`LoopParams.heading_check`, :func:`heading_gate`).
+    heading_rejected: int = 0
     #: Neighbouring queries whose candidates agree / disagree with the best candidate
     #: (:func:`sequence_support`; -1: not counted, the sequence vote off).
     agree: int = -1
@@ -700,6 +731,57 @@ def _path_gate(context: dict[str, Any], q: int, allowed: NDArray[np.bool_],
     return [c for i, c in enumerate(cands) if i not in dropped], len(dropped)
 
 
+def heading_gate(cands: Sequence[LoopCandidate], odometry: Sequence[Pose2D | None], q: int,
+                 tolerance: float) -> tuple[list[LoopCandidate], int]:
+    """Drop the candidates of query ``q`` whose heading the odometry contradicts.
+
+    A candidate ``(ref, T_ref_q)`` is kept when ``|wrap(T_ref_q.theta - (odo_ref^-1 @
+    odo_q).theta)| <= tolerance`` (rad), or when ``q`` or ``ref`` has no odometry (nothing to
+    test), or when ``tolerance`` is 0 (the test off; :attr:`LoopParams.heading_check`).
+
+    Parameters
+    ----------
+    cands : sequence of LoopCandidate
+        The query's candidates (``query == q``).
+    odometry : sequence of Pose2D or None
+        Every scan's odometry pose, in scan order.
+    q : int
+        The query.
+    tolerance : float
+        Radians, in ``[0, pi]``.
+
+    Returns
+    -------
+    (list of LoopCandidate, int)
+        The kept candidates, in order, and how many were dropped. O(candidates).
+
+    Examples
+    --------
+    The odometry says the robot turned round between the two scans; a candidate that does not
+    turn is dropped, one that does is kept:
+
+    >>> odo = [Pose2D(0.0, 0.0, 0.0), Pose2D(0.5, 0.0, math.pi)]
+    >>> same = LoopCandidate(1, 0, Pose2D(0.5, 0.0, 0.02), 1.3, 0.9, 8, 300, 2, 1.0)
+    >>> turned = replace(same, T_ref_query=Pose2D(0.4, 0.1, 3.1))
+    >>> kept, dropped = heading_gate([same, turned], odo, 1, 1.0)
+    >>> [round(c.T_ref_query.theta, 2) for c in kept], dropped
+    ([3.1], 1)
+    >>> len(heading_gate([same, turned], [None, odo[1]], 1, 1.0)[0])   # no odometry: no test
+    2
+    """
+    if tolerance <= 0 or odometry[q] is None:
+        return list(cands), 0
+    kept = []
+    for c in cands:
+        o = odometry[c.ref]
+        if o is not None:
+            d = c.T_ref_query.theta - (o.inv() @ odometry[q]).theta
+            if abs((d + math.pi) % (2 * math.pi) - math.pi) > tolerance:
+                continue
+        kept.append(c)
+    return kept, len(cands) - len(kept)
+
+
 # --- retrieval by descriptor votes -----------------------------------------------------------
 class _Anchors:
     """Some anchors of the run, as the ``single`` matcher's descriptor look-up wants a ref:
@@ -889,9 +971,11 @@ def _query_chunk(context: dict[str, Any], queries: list) -> list[QueryOutcome]:
                 cands.append(LoopCandidate(q, r, m.T_ref_query, s.score, s.overlap,
                                            m.n_matched, s.hits, s.conflicts, m.match_ms,
                                            nfa=float(getattr(m, "nfa", math.nan))))
+        cands, turned = heading_gate(cands, context["odometry"], q, params.heading_check)
         cands, rejected = _path_gate(context, q, allowed, cands)
         out.append(QueryOutcome(q, shortlist, tuple(cands),
-                                1000.0 * (time.perf_counter() - t0), path_rejected=rejected))
+                                1000.0 * (time.perf_counter() - t0), path_rejected=rejected,
+                                heading_rejected=turned))
     return out
 
 
@@ -988,7 +1072,9 @@ def _merge(outcomes: list[QueryOutcome], more: Sequence[QueryOutcome]) -> None:
         outcomes[o.query] = QueryOutcome(base.query, base.shortlist + o.shortlist,
                                          base.candidates + o.candidates,
                                          base.query_ms + o.query_ms,
-                                         path_rejected=base.path_rejected + o.path_rejected)
+                                         path_rejected=base.path_rejected + o.path_rejected,
+                                         heading_rejected=base.heading_rejected
+                                         + o.heading_rejected)
 
 
 def _pool_candidates(outcomes: list[QueryOutcome], odometry: Sequence[Pose2D | None],
@@ -1063,7 +1149,8 @@ def _pooled_chunk(context: dict[str, Any], items: list) -> list[tuple[int, tuple
     """Score the lent candidates of each query, judge them with its own by the path test.
 
     An item is ``(q, own candidates, [(ref, T_ref_q, lender, lender's score), ...])``;
-    returns per item ``(q, kept candidates, dropped by the path test, ms)``. A lent
+    returns per item ``(q, kept candidates, dropped by the path test, dropped by the heading
+    test, ms)`` (:func:`heading_gate` judges the lent candidates only). A lent
     candidate's score is its sensor-model score with ``q``'s scan against the ref scan or
     against the database scan nearest the lent pose (:func:`_nearest_view`), whichever is
     higher, but never more than its lender's: an answer lent along the path is no more certain
@@ -1087,7 +1174,7 @@ def _pooled_chunk(context: dict[str, Any], items: list) -> list[tuple[int, tuple
         t0 = time.perf_counter()
         allowed = _database_mask(context["travel"], q, params.min_travel)
         last = int(np.flatnonzero(allowed)[-1])
-        cands = list(own)
+        cands = []
         for r, T, lender, lender_score in lent:
             s = None
             if odometry[r] is not None:
@@ -1100,8 +1187,9 @@ def _pooled_chunk(context: dict[str, Any], items: list) -> list[tuple[int, tuple
                 s = s_ref
             cands.append(LoopCandidate(q, r, T, min(s.score, lender_score), s.overlap, 0,
                                        s.hits, s.conflicts, 0.0, pooled_from=lender))
-        kept, rejected = _path_gate(context, q, allowed, cands)
-        out.append((q, tuple(kept), rejected, 1000.0 * (time.perf_counter() - t0)))
+        cands, turned = heading_gate(cands, odometry, q, params.heading_check)
+        kept, rejected = _path_gate(context, q, allowed, list(own) + cands)
+        out.append((q, tuple(kept), rejected, turned, 1000.0 * (time.perf_counter() - t0)))
     return out
 
 
@@ -1354,6 +1442,8 @@ class LoopResult:
             "more_below": self.params.more_below if self.params.shortlist_more else None,
             "rerank": self.params.rerank,
             "chance_test": self.params.chance_test,
+            "heading_check_rad": self.params.heading_check,
+            "heading_rejected": int(sum(o.heading_rejected for o in self.outcomes)),
         }
         if self.has_truth:
             r99, t99 = self.recall_at_precision(0.99)
@@ -1586,10 +1676,11 @@ def find_loops(scans: Sequence[Scan], *, matcher: str = "mcs",
         items = [(q, outcomes[q].candidates, lent[q]) for q in sorted(lent)]
         for part in runner.map(_pooled_chunk, chunked(items, params.chunk_size),
                                context=context, progress=tick("lent answers", len(items))):
-            for q, kept, rejected, ms in part:
+            for q, kept, rejected, turned, ms in part:
                 base = outcomes[q]
                 outcomes[q] = replace(base, candidates=kept, query_ms=base.query_ms + ms,
-                                      path_rejected=base.path_rejected + rejected)
+                                      path_rejected=base.path_rejected + rejected,
+                                      heading_rejected=base.heading_rejected + turned)
     finally:
         if own:
             runner.__exit__(None, None, None)

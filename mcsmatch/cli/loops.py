@@ -68,6 +68,10 @@ def register(sub) -> None:
                    help="metres of travel either side of a query whose queries vote on its "
                    "answer; the threshold applies to the score discounted by the votes against "
                    "(default 8; 0: the score alone)")
+    p.add_argument("--heading-check", type=float, default=None, metavar="RAD",
+                   help="drop a candidate whose heading differs by more than RAD from the "
+                   "heading the odometry gives between its scan and the query (a twin corridor "
+                   "turned by pi); scans without odometry are not tested (default 1.0; 0: off)")
     p.add_argument("--answer", choices=("score", "confidence"), default=None,
                    help="the query's answer: its best-scoring candidate (default), or the "
                    "candidate with the highest confidence (every candidate voted on)")
@@ -111,6 +115,8 @@ def _params(args: argparse.Namespace):
         kw["pool"] = args.pool
     if args.sequence is not None:
         kw["sequence"] = args.sequence
+    if args.heading_check is not None:
+        kw["heading_check"] = args.heading_check
     if args.answer is not None:
         kw["answer"] = args.answer
     if args.votes is not None:
@@ -174,6 +180,8 @@ def _print(s: dict, result, out: str | None) -> None:
     print(f"{s['matcher']} on {s['log']}: {s['queries']} queries, shortlist {s['shortlist']}, "
           f"{s['wall_s']:.1f} s wall, median {s['median_query_ms']:.1f} ms per query "
           f"(p95 {s['p95_query_ms']:.1f})"
+          + (f"; {s['heading_rejected']} candidates dropped: the odometry's heading "
+             "contradicts them" if s["heading_rejected"] else "")
           + (f"; {s['path_rejected']} candidates dropped: the last {s['path_m']:g} m of path "
              "did not fit" if s["path_rejected"] else "")
           + (f"; {s['pooled_answers']} answers lent by the queries of the last "
