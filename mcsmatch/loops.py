@@ -8,16 +8,18 @@ The pipeline, for every query scan ``q`` (seed 001, §III.B steps 1-3):
    (:mod:`mcsmatch.signature`, a KD-tree; :func:`loop_shortlist`), optionally re-ranked by
    the descriptor votes of the query's anchors (:attr:`LoopParams.rerank`, :class:`AnchorVotes`);
 3. each shortlisted scan is **matched** with a registered matcher (``triad``, ``mcs``, ...); the
-   pose of every accepted match is **scored** with the sensor model (:mod:`mcsmatch.scoring`);
-   the best-scoring candidate is the query's answer ``<z_i, T_i, s_i>``;
-   a candidate whose heading the odometry between the two scans contradicts (a twin corridor
-   turned by pi) is dropped first (:attr:`LoopParams.heading_check`, :func:`heading_gate`);
-4. unless the **query's recent path** (8 m of odometry, :attr:`LoopParams.path`) does not fit
-   the database around that candidate's scan (:func:`path_fit`): then the next best is judged;
+   pose of every accepted match is **scored** with the sensor model (:mod:`mcsmatch.scoring`),
+   giving the candidates ``<z_i, T_i, s_i>``; a candidate whose heading the odometry between
+   the two scans contradicts (a twin corridor turned by pi) is dropped
+   (:attr:`LoopParams.heading_check`, :func:`heading_gate`);
+4. so is the best candidate when the **query's recent path** (8 m of odometry,
+   :attr:`LoopParams.path`) does not fit the database around its scan (:func:`path_fit`), and
+   then the next best is judged;
 5. the answers of the queries along the path lend candidates (:attr:`LoopParams.pool`), and the
-   **neighbouring queries vote** on each answer (:attr:`LoopParams.sequence`,
-   :func:`sequence_support`): the threshold is swept on its confidence, the score discounted by
-   the votes against it.
+   **neighbouring queries vote** on each candidate (:attr:`LoopParams.sequence`,
+   :func:`sequence_support`): the query's answer is its candidate of highest **confidence**,
+   the score discounted by the votes against it (:attr:`LoopParams.answer`), and the threshold
+   is swept on that confidence.
 
 The **protocol** follows the loop-closure test of FLIRT (Tipaldi and Arras, ICRA 2010), with the
 corrected poses as ground truth:
@@ -286,47 +288,59 @@ class LoopParams:
         odometry of up to 8 m on both sides. The first values tried with 8 m; 0.5 m / 0.2 rad
         and 2 m / 0.5 rad were measured too (docs/results.md, "Sequence votes").
     answer : {"score", "confidence"}
-        Which candidate is the query's answer. ``"score"`` (default): the best sensor-model
-        score; the votes then only discount it. ``"confidence"``: every candidate of the query
-        is voted on, and the answer is the one with the highest confidence (ties: the higher
-        score), so the quantity the threshold is swept on also picks the answer (a correct
-        candidate below a look-alike on the score wins when its neighbours confirm it).
-        Measured on the candidates of the last stop's runs (the same candidates: only the
-        choice changes; MCS, recall at precision 0.99, ``score`` -> ``confidence``): intel
-        0.826 -> 0.876 (best correct at any threshold 0.889 -> 0.906), aces 0.278 -> 0.264
-        (0.764 -> 0.792: one more wrong answer of its pi-turned twin corridors, confirmed by
-        22 neighbours, rises to the top), csail 0.333 -> 0.373; seattle 0.923 -> 0.942,
-        freiburg-101 and belgioioso unchanged (README "Loop closure"). Not the default: it
-        costs ACES, one of the three logs a default must help. It votes on every candidate
-        (about ``shortlist`` times the work of the votes on the best).
+        Which candidate is the query's answer. ``"confidence"`` (default since stop 23): every
+        candidate of the query is voted on, and the answer is the one with the highest
+        confidence (ties: the higher score), so the quantity the threshold is swept on also
+        picks the answer (a correct candidate below a look-alike on the score wins when its
+        neighbours confirm it). ``"score"``: the best sensor-model score; the votes then only
+        discount it. Measured at stop 20 on the candidates of that stop's runs (the same
+        candidates: only the choice changes; MCS, recall at precision 0.99, ``score`` ->
+        ``confidence``): intel 0.826 -> 0.876 (best correct at any threshold 0.889 -> 0.906),
+        aces 0.278 -> 0.264 (0.764 -> 0.792: one more wrong answer of its pi-turned twin
+        corridors, confirmed by 22 neighbours, rose to the top), csail 0.333 -> 0.373; seattle
+        0.923 -> 0.942, freiburg-101 and belgioioso unchanged. It was not the default then
+        because it cost ACES; the heading test (:attr:`heading_check`, stop 23) removes those
+        twins, and with it full runs (``mcsmatch loops LOG --jobs 2 --json``, ``--answer
+        score`` -> ``confidence``) give intel 0.878 -> 0.889, aces 0.931 -> 0.931, csail 0.373
+        -> 0.412, and on the logs not chosen on seattle 0.942 -> 0.942, freiburg-101 0.977 ->
+        0.977, belgioioso 0.903 -> 0.903, edmonton 1.000 -> 1.000, orebro 0.462 -> 0.462: no
+        log loses, so it is the default now. It votes on every candidate (about ``shortlist``
+        times the work of the votes on the best: 3 s more CPU in the main process on Intel).
     votes : {"query", "origin"}
-        What a vote is. ``"query"`` (default): one vote per neighbouring query, agreeing when
-        any of its candidates agrees (:func:`sequence_support`). ``"origin"``: one vote per
-        **origin of evidence**, the query whose own scan was matched (:func:`origin`: the
-        candidate's query, or its lender for a lent candidate): in each neighbour an origin
-        agrees when one of its candidates there agrees, else disagrees; ``agree`` counts the
-        distinct origins that agree in some neighbour, ``disagree`` those that disagree and
-        agree nowhere, and a candidate with the answer's own origin does not vote. Copies of
-        one answer lent to many neighbours are then one vote, not one per neighbour holding a
-        copy. Why: see :attr:`pool_direction`. Measured offline on the defaults' candidates
-        (stop 21, the library's own lending and votes re-run on them; MCS, recall at precision
-        0.99, ``query`` -> ``origin``): lending from earlier queries only, intel 0.826 -> 0.811,
-        aces 0.278 -> 0.208, csail 0.333 -> 0.333; with ``pool_direction="both"`` intel 0.835
-        -> 0.800, aces 0.208 -> 0.208, csail 0.157 -> 0.333; with both and ``answer=
-        "confidence"`` intel 0.880 -> **0.882**, aces 0.222 -> 0.222, csail 0.176 -> 0.373. It
-        undoes CSAIL's collapse under lending both ways, but ACES's first wrong answers are
-        twin corridors confirmed by 17-19 *independent* matches, which it keeps, while correct
-        answers lose the copies' support: not the default (it costs ACES).
+        What a vote is. ``"origin"`` (default since stop 23): one vote per **origin of
+        evidence**, the query whose own scan was matched (:func:`origin`: the candidate's query,
+        or its lender for a lent candidate): in each neighbour an origin agrees when one of its
+        candidates there agrees, else disagrees; ``agree`` counts the distinct origins that
+        agree in some neighbour, ``disagree`` those that disagree and agree nowhere, and a
+        candidate with the answer's own origin does not vote. Copies of one answer lent to many
+        neighbours are then one vote, not one per neighbour holding a copy. ``"query"``: one
+        vote per neighbouring query, agreeing when any of its candidates agrees
+        (:func:`sequence_support`). Why: see :attr:`pool_direction`. Measured at stop 21
+        offline on that stop's candidates (MCS, recall at precision 0.99, ``query`` ->
+        ``origin``): lending from earlier queries only, intel 0.826 -> 0.811, aces 0.278 ->
+        0.208, csail 0.333 -> 0.333; with ``pool_direction="both"`` intel 0.835 -> 0.800, aces
+        0.208 -> 0.208, csail 0.157 -> 0.333; with both and ``answer="confidence"`` intel 0.880
+        -> 0.882, aces 0.222 -> 0.222, csail 0.176 -> 0.373. It undid CSAIL's collapse under
+        lending both ways, but ACES's first wrong answers were twin corridors confirmed by
+        17-19 *independent* matches, so it was not the default then. The heading test
+        (:attr:`heading_check`) removes those twins: with it and the answer by confidence,
+        full runs (``mcsmatch loops LOG --jobs 2 --json``, stop 23; ``pool_direction``
+        ``"earlier"`` with votes per query -> ``"both"`` with votes per origin) give intel 0.889
+        -> 0.911, aces 0.931 -> 0.972, csail 0.412 -> 0.431 (README "Loop closure", "Stop 23",
+        with the logs not chosen on): the default now, with ``pool_direction="both"``.
     pool_direction : {"earlier", "both"}
-        Which queries lend (:attr:`pool`). ``"earlier"`` (default): the queries of the last
-        8 m (causal). ``"both"``: the queries of the next 8 m too (the answer then waits for
-        8 m of travel, as the votes do). A later query's correct answer predicts the truth for
-        15 of Intel's 60 loop queries without a correct best answer (stop 20), but counted per
-        query the copies of one wrong answer lent to several neighbours confirmed each other
-        (CSAIL 0.333 -> 0.157): hence :attr:`votes` ``"origin"``. Measured offline (stop 21,
-        recall at precision 0.99, ``earlier`` -> ``both``, votes per query): intel 0.826 ->
-        0.835 (best correct at any threshold 0.889 -> 0.932), aces 0.278 -> 0.208, csail 0.333
-        -> 0.157; per origin, see :attr:`votes`. Not the default.
+        Which queries lend (:attr:`pool`). ``"both"`` (default since stop 23): the queries of
+        the last 8 m and of the next 8 m (the answer then waits for 8 m of travel, as the votes
+        do; a later query lends only a scan in the query's own database). ``"earlier"``: the
+        queries of the last 8 m only (causal). A later query's correct answer predicts the
+        truth for 15 of Intel's 60 loop queries without a correct best answer (stop 20), but
+        counted per query the copies of one wrong answer lent to several neighbours confirmed
+        each other (CSAIL 0.333 -> 0.157 at stop 21): hence :attr:`votes` ``"origin"``, the
+        pair's default. Measured at stop 21 offline (recall at precision 0.99, ``earlier`` ->
+        ``both``, votes per query): intel 0.826 -> 0.835 (best correct at any threshold 0.889
+        -> 0.932), aces 0.278 -> 0.208, csail 0.333 -> 0.157; per origin, and the stop-23 full
+        runs that made both the default, see :attr:`votes`. Not causal: a query's answer is
+        known 8 m of travel after it (as with the votes, :attr:`sequence`).
     heading_check : float
         Tolerance (rad) of the **odometry's heading test** (0: off; :func:`heading_gate`): a
         candidate ``(ref, T_ref_q)`` is dropped when its heading differs by more than this from
@@ -341,10 +355,13 @@ class LoopParams:
         own record of having turned round tells them apart. What FLIRT and the seed do: each
         query alone, no odometry; a departure, as the path, the lending and the votes are, and
         a stronger one: it trusts the odometry's heading across the whole loop (here 40-430 m
-        of travel), not only over the last metres. 1.0 rad: about four times the largest
-        heading error of the odometry between a query and its answer measured on the logs it
-        was chosen on (intel 0.27 rad over up to 431 m, aces 0.23, csail 0.50;
-        ``experiments/loops_heading.py``), and the protocol's own ``loop_angle``. It assumes the
+        of travel), not only over the last metres. 1.0 rad: the protocol's own ``loop_angle``,
+        and 1.7 times the largest heading error of the odometry between a query and its best
+        answer on the logs it was chosen on (intel 0.27 rad over up to 431 m, aces 0.23 over
+        268 m, csail 0.59 over 381 m; ``experiments/loops_heading.py`` measures it on any log).
+        Replayed on the stop-22 defaults' candidates, no correct best answer of intel, aces or
+        csail is dropped at 0.5, 1.0, 1.57 or 2.5 rad, and 0.5 and 1.0 give the same recall;
+        1.57 keeps fewer wrong answers out (Intel 0.828 against 0.884). It assumes the
         odometry's heading drifts by less than that between two visits of a place; beyond it
         true closures are dropped (recall falls, precision holds). Measured (README "Loop
         closure", docs/results.md "Loop closure, stop 23").
@@ -377,9 +394,9 @@ class LoopParams:
     sequence: float = 8.0
     sequence_distance: float = 1.0
     sequence_angle: float = 0.3
-    answer: str = "score"
-    votes: str = "query"
-    pool_direction: str = "earlier"
+    answer: str = "confidence"
+    votes: str = "origin"
+    pool_direction: str = "both"
     heading_check: float = 1.0
 
     def __post_init__(self) -> None:
@@ -1211,20 +1228,21 @@ def sequence_support(outcomes: Sequence[QueryOutcome], odometry: Sequence[Pose2D
     """
     if params.sequence <= 0:
         return list(outcomes)
+    table = _VoteTable(outcomes, odometry, travel)
     out = []
     for q, o in enumerate(outcomes):
         b = o.best
         if b is None or odometry[q] is None or odometry[b.ref] is None:
             out.append(replace(o, agree=-1, disagree=-1))   # nothing to compose: not counted
             continue
-        agree, disagree = _votes(outcomes, odometry, travel, params, q, b)
+        agree, disagree = _votes(outcomes, odometry, travel, params, q, b, table)
         if params.answer == "confidence" and len(o.candidates) > 1:
             best_i = o.candidates.index(b)
             best_key = (_confidence(b.score, agree, disagree), b.score)
             for i, c in enumerate(o.candidates):
                 if c is b or odometry[c.ref] is None:
                     continue
-                a, d = _votes(outcomes, odometry, travel, params, q, c)
+                a, d = _votes(outcomes, odometry, travel, params, q, c, table)
                 key = (_confidence(c.score, a, d), c.score)
                 if key > best_key:
                     best_i, best_key, agree, disagree = i, key, a, d
@@ -1253,47 +1271,81 @@ def _confidence(score: float, agree: int, disagree: int) -> float:
     return score * (agree + 1) / (agree + disagree + 2)
 
 
+class _VoteTable:
+    """Every query's candidates as plain tuples, for :func:`_votes` (built once per run,
+    O(candidates)).
+
+    ``rows[q2]`` holds, per candidate of query ``q2``, ``(x, y, theta, ref, pooled_from,
+    origin, ref's travel)``: ``(x, y, theta)`` is the candidate's query pose in the database
+    odometry's frame, ``odo_ref @ T_ref_q2``; candidates whose ref has no odometry are left
+    out (they cannot vote). A vote then costs a few float operations per candidate instead of
+    three pose compositions.
+    """
+
+    def __init__(self, outcomes: Sequence[QueryOutcome],
+                 odometry: Sequence[Pose2D | None], travel: NDArray[np.float64]) -> None:
+        self.rows: list[list[tuple]] = []
+        for o in outcomes:
+            row = []
+            for c in o.candidates:
+                if odometry[c.ref] is None:
+                    continue
+                w = odometry[c.ref] @ c.T_ref_query
+                row.append((w.x, w.y, w.theta, c.ref, c.pooled_from, origin(c),
+                            float(travel[c.ref])))
+            self.rows.append(row)
+
+
 def _votes(outcomes: Sequence[QueryOutcome], odometry: Sequence[Pose2D | None],
            travel: NDArray[np.float64], params: LoopParams, q: int,
-           b: LoopCandidate) -> tuple[int, int]:
+           b: LoopCandidate, table: _VoteTable | None = None) -> tuple[int, int]:
     """The votes ``(agree, disagree)`` of the queries within ``params.sequence`` of ``q`` on its
     candidate ``b`` (:func:`sequence_support`); ``q`` and ``b.ref`` have odometry. Counted per
-    neighbouring query, or per origin of evidence (:attr:`LoopParams.votes`)."""
+    neighbouring query, or per origin of evidence (:attr:`LoopParams.votes`).
+
+    Neighbour ``q2``'s candidate ``c`` agrees when ``P^-1 @ (odo_c.ref @ T_c)`` lies within
+    ``sequence_distance`` and ``sequence_angle``, ``P = odo_b.ref @ T_b @ odo_q^-1 @ odo_q2``
+    the answer's prediction of ``q2`` in the database odometry's frame: the same as bringing
+    ``c`` into ``b.ref``'s frame and comparing it with ``T_b @ odo_q^-1 @ odo_q2`` there (the
+    votes are those of that formulation on the real logs' candidates; ``table``,
+    :class:`_VoteTable`, is built here when not given). O(neighbours x their candidates).
+    """
+    if table is None:
+        table = _VoteTable(outcomes, odometry, travel)
     n = len(outcomes)
-    to_ref = odometry[b.ref].inv()
     per_origin = params.votes == "origin"
     own = origin(b)
+    base = odometry[b.ref] @ b.T_ref_query @ odometry[q].inv()
+    t_ref = float(travel[b.ref])
+    near, max_d, max_a = params.path_neighbourhood, params.sequence_distance, params.sequence_angle
+    two_pi = 2 * math.pi
     agree = disagree = 0
     agreeing: set[int] = set()
     disagreeing: set[int] = set()
     for step in (-1, 1):
         q2 = q + step
         while 0 <= q2 < n and abs(travel[q2] - travel[q]) <= params.sequence:
-            if odometry[q2] is not None and outcomes[q2].candidates:
-                pred = b.T_ref_query @ (odometry[q].inv() @ odometry[q2])
+            row = table.rows[q2]
+            if odometry[q2] is not None and row:
+                P = base @ odometry[q2]
+                cos, sin = math.cos(P.theta), math.sin(P.theta)
                 voted = hit = False
-                groups: dict[int, bool] = {}     # origin -> whether one of its candidates agrees
-                for c in outcomes[q2].candidates:
-                    if (c.pooled_from == q or (b.pooled_from == q2 and c.ref == b.ref)
-                            or odometry[c.ref] is None
-                            or abs(travel[c.ref] - travel[b.ref]) > params.path_neighbourhood):
+                for x, y, th, ref, pooled, org, t in row:
+                    if (pooled == q or (b.pooled_from == q2 and ref == b.ref)
+                            or abs(t - t_ref) > near or (per_origin and org == own)):
                         continue
-                    if per_origin and origin(c) == own:
-                        continue        # the answer's own evidence, copied
                     voted = True
-                    e = pred.inv() @ ((to_ref @ odometry[c.ref]) @ c.T_ref_query)
-                    ok = (e.distance <= params.sequence_distance
-                          and abs(e.theta) <= params.sequence_angle)
+                    dx, dy = x - P.x, y - P.y
+                    ok = (math.hypot(cos * dx + sin * dy, cos * dy - sin * dx) <= max_d
+                          and abs((th - P.theta + math.pi) % two_pi - math.pi) <= max_a)
+                    if per_origin:
+                        (agreeing if ok else disagreeing).add(org)
+                    elif ok:
+                        hit = True
+                        break
                     hit = hit or ok
-                    if not per_origin:
-                        if hit:
-                            break
-                        continue
-                    groups[origin(c)] = groups.get(origin(c), False) or ok
                 agree += hit
                 disagree += voted and not hit
-                for o, ok in groups.items():
-                    (agreeing if ok else disagreeing).add(o)
             q2 += step
     if per_origin:
         return len(agreeing), len(disagreeing - agreeing)

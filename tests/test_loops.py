@@ -28,6 +28,9 @@ from mcsmatch.scan import Scan
 from mcsmatch.simulator import simulate_run
 
 SMALL = LoopParams(shortlist=3, propagate=1, max_propagated=2)
+#: The votes and the lending of stops 19-22 (one vote per neighbouring query, the best score the
+#: answer, only earlier queries lend): what the hand-made cases of those mechanisms are about.
+PER_QUERY = LoopParams(votes="query", answer="score", pool_direction="earlier")
 
 
 @pytest.fixture(scope="module")
@@ -279,14 +282,14 @@ def test_cli_loops_json_and_out(tmp_path, capsys):
     # --pool 0: no answer lent along the path
     assert doc["pool_m"] == 8.0 and "pooled_from" in (tmp_path / "candidates.csv").read_text()
     rc = main(["loops", "sim:1", "--max-scans", "440", "--every", "8", "--shortlist", "1",
-               "--json", "--pool", "0", "--answer", "confidence", "--rerank", "3",
+               "--json", "--pool", "0", "--answer", "score", "--rerank", "3",
                "--chance-test", "off"])
     off = json.loads(capsys.readouterr().out.strip())
     assert rc == 0 and off["pool_m"] == 0.0 and off["pooled_answers"] == 0
     assert doc["rerank"] == 0 and doc["chance_test"] is True
     assert off["rerank"] == 3 and off["chance_test"] is False
-    # --answer: which candidate is the answer (the best score by default)
-    assert doc["answer"] == "score" and off["answer"] == "confidence"
+    # --answer: which candidate is the answer (the highest confidence by default)
+    assert doc["answer"] == "confidence" and off["answer"] == "score"
 
 
 def test_cli_loops_errors(capsys):
@@ -351,7 +354,7 @@ def test_answers_along_the_path_are_lent_composed_with_the_odometry():
     scans = [_scan_at(float(x), 0.0, 0.0) for x in range(30)]      # 1 m apart along x
     odo = [s.odometry for s in scans]
     travel = travel_distances(scans)
-    params = LoopParams()
+    params = PER_QUERY
 
     def outcome(q, ref=None, T=None, score=1.3):
         cands = () if ref is None else (LoopCandidate(q, ref, T, score, 0.5, 5, 10, 0, 1.0),)
@@ -380,7 +383,7 @@ def test_answers_along_the_path_are_lent_composed_with_the_odometry():
 def test_lent_answers_close_loops_the_shortlist_misses(two_laps):
     """With a shortlist of one scan, a query whose shortlist misses is closed by the answer of
     a query a few metres before it (fails with pooling off)."""
-    one = LoopParams(shortlist=1, propagate=0)
+    one = replace(PER_QUERY, shortlist=1, propagate=0)
     off = find_loops(two_laps, params=replace(one, pool=0.0))
     on = find_loops(two_laps, params=one)
     rescued = [o.query for o in on.outcomes
@@ -478,7 +481,7 @@ def test_sequence_votes_discount_an_answer_its_neighbours_contradict():
     from mcsmatch.loops import sequence_support
 
     outcomes, odo, travel, exists, correct = _revisit()
-    voted = sequence_support(outcomes, odo, travel, LoopParams())
+    voted = sequence_support(outcomes, odo, travel, PER_QUERY)
     # composed through the query odometry and the database odometry, the six true answers agree
     # with each other and contradict the look-alike 3 m along
     assert [(o.agree, o.disagree) for o in voted[20:27]] == [(5, 1)] * 3 + [(0, 6)] + [(5, 1)] * 3
@@ -487,12 +490,12 @@ def test_sequence_votes_discount_an_answer_its_neighbours_contradict():
     assert voted[20].confidence == pytest.approx(6 / 8)
     assert voted[0].confidence == -math.inf and voted[0].agree == -1  # no answer
     # the threshold is swept on the confidence: the look-alike no longer outranks the truth
-    on = LoopResult("x", "log", voted, LoopParams(), exists=exists, nearest=np.zeros(30),
+    on = LoopResult("x", "log", voted, PER_QUERY, exists=exists, nearest=np.zeros(30),
                     correct=correct)
     assert on.recall_at_precision(0.99) == (pytest.approx(6 / 7), pytest.approx(6 / 8))
     assert all(c.query != 23 for c in on.closures())
     # with the votes off the look-alike scores highest: no threshold reaches precision 0.99
-    off_params = LoopParams(sequence=0.0)
+    off_params = replace(PER_QUERY, sequence=0.0)
     off_outcomes = sequence_support(outcomes, odo, travel, off_params)
     assert all(o.agree == -1 for o in off_outcomes)
     off = LoopResult("x", "log", off_outcomes, off_params, exists=exists, nearest=np.zeros(30),
@@ -500,16 +503,16 @@ def test_sequence_votes_discount_an_answer_its_neighbours_contradict():
     assert off.recall_at_precision(0.99) == (0.0, None)
     # a narrower window hears fewer neighbours; only candidates on database scans near the
     # answer's vote (here only query 25's, on scan 7 itself)
-    near = sequence_support(outcomes, odo, travel, LoopParams(sequence=1.0))
+    near = sequence_support(outcomes, odo, travel, replace(PER_QUERY, sequence=1.0))
     assert (near[23].agree, near[23].disagree) == (0, 2)
-    close = sequence_support(outcomes, odo, travel, LoopParams(path_neighbourhood=0.5))
+    close = sequence_support(outcomes, odo, travel, replace(PER_QUERY, path_neighbourhood=0.5))
     assert (close[23].agree, close[23].disagree) == (0, 1)
     assert close[23].confidence == pytest.approx(1.35 / 3)
     # an answer nobody votes on keeps half its score; without odometry it is not counted
-    alone = sequence_support(outcomes, odo, travel, LoopParams(sequence=0.5))
+    alone = sequence_support(outcomes, odo, travel, replace(PER_QUERY, sequence=0.5))
     assert (alone[23].agree, alone[23].disagree) == (0, 0)
     assert alone[23].confidence == pytest.approx(1.35 / 2)
-    blind = sequence_support(outcomes, odo[:23] + [None] + odo[24:], travel, LoopParams())
+    blind = sequence_support(outcomes, odo[:23] + [None] + odo[24:], travel, PER_QUERY)
     assert blind[23].agree == -1 and blind[23].confidence == 1.35
 
 
@@ -522,14 +525,14 @@ def test_sequence_votes_ignore_the_same_evidence_lent_back():
     lent = replace(wrong, query=24, T_ref_query=wrong.T_ref_query @ Pose2D(1.0, 0.0, 0.0),
                    score=1.35, pooled_from=23)
     outcomes[24] = replace(outcomes[24], candidates=outcomes[24].candidates + (lent,))
-    voted = sequence_support(outcomes, odo, travel, LoopParams())
+    voted = sequence_support(outcomes, odo, travel, PER_QUERY)
     assert (voted[23].agree, voted[23].disagree) == (0, 6)
     # ... and query 24's own answer is now the lent look-alike: 23, its lender, does not vote
     assert voted[24].best is lent and (voted[24].agree, voted[24].disagree) == (0, 5)
     # counted as an independent match it would agree
     independent = replace(lent, pooled_from=-1)
     outcomes[24] = replace(outcomes[24], candidates=outcomes[24].candidates[:1] + (independent,))
-    assert sequence_support(outcomes, odo, travel, LoopParams())[23].agree == 1
+    assert sequence_support(outcomes, odo, travel, PER_QUERY)[23].agree == 1
 
 
 def test_sequence_votes_on_the_simulated_run(serial_result):
@@ -553,7 +556,7 @@ def test_answer_by_confidence_picks_the_candidate_its_neighbours_confirm():
     outcomes[23] = replace(outcomes[23], candidates=outcomes[23].candidates + (true23,))
 
     def run(answer):
-        params = LoopParams(answer=answer)
+        params = replace(PER_QUERY, answer=answer)
         voted = sequence_support(outcomes, odo, travel, params)
         correct = np.array([o.best is not None and o.best.T_ref_query == Pose2D(0.0, 0.2, 0.0)
                             for o in voted])
@@ -593,9 +596,9 @@ def test_votes_per_origin_count_copies_of_one_lent_answer_once():
                           pooled_from=-1 if q == lender else lender)
         outcomes[q] = replace(outcomes[q], candidates=outcomes[q].candidates + (w,))
     assert {origin(c) for q in (20, 25) for c in outcomes[q].candidates} == {20, 25, 26}
-    by_query = sequence_support(outcomes, odo, travel, LoopParams())
+    by_query = sequence_support(outcomes, odo, travel, PER_QUERY)
     assert (by_query[23].agree, by_query[23].disagree) == (6, 0)
-    by_origin = sequence_support(outcomes, odo, travel, LoopParams(votes="origin"))
+    by_origin = sequence_support(outcomes, odo, travel, replace(PER_QUERY, votes="origin"))
     assert (by_origin[23].agree, by_origin[23].disagree) == (1, 5)
     # a true answer keeps its votes: its neighbours' own candidates are independent matches
     assert (by_origin[22].agree, by_origin[22].disagree) == (5, 1) == \
@@ -606,14 +609,14 @@ def test_votes_per_origin_count_copies_of_one_lent_answer_once():
                           correct=correct).recall_at_precision(0.99)[0]
 
     # per query the copies lift the look-alike above every true answer: nothing is closed
-    assert recall(by_query, LoopParams()) == 0.0
-    assert recall(by_origin, LoopParams(votes="origin")) == pytest.approx(6 / 7)
+    assert recall(by_query, PER_QUERY) == 0.0
+    assert recall(by_origin, replace(PER_QUERY, votes="origin")) == pytest.approx(6 / 7)
     assert by_origin[23].confidence == pytest.approx(1.35 * 2 / 8)
     # the answer's own origin does not vote for it: 26's look-alike is confirmed by nobody
     # else's match (its copies), and the copies' queries' own true answers disagree
     own26 = next(c for c in outcomes[26].candidates if c.ref == 7)
     outcomes[26] = replace(outcomes[26], candidates=(own26,))
-    voted = sequence_support(outcomes, odo, travel, LoopParams(votes="origin"))
+    voted = sequence_support(outcomes, odo, travel, replace(PER_QUERY, votes="origin"))
     assert voted[26].best is own26 and voted[26].agree == 1     # 23's own look-alike
     with pytest.raises(ValueError, match="votes"):
         LoopParams(votes="each")
@@ -629,8 +632,9 @@ def test_answers_are_lent_by_later_queries_too_when_asked():
     T_lender = Pose2D(0.2, -0.1, 0.05)
     outcomes[20] = QueryOutcome(20, (3,), (LoopCandidate(20, 3, T_lender, 1.3, 0.5, 5, 10, 0,
                                                          1.0),), 1.0)
-    earlier = _pool_candidates(outcomes, odo, travel, LoopParams())
+    earlier = _pool_candidates(outcomes, odo, travel, PER_QUERY)
     both = _pool_candidates(outcomes, odo, travel, LoopParams(pool_direction="both"))
+    assert LoopParams().pool_direction == "both" and LoopParams().votes == "origin"
     assert sorted(earlier) == list(range(21, 29))
     # 12..19 lie within 8 m before the lender; scan 3 is in the database of 13.. only (10 m)
     assert sorted(both) == list(range(13, 20)) + list(range(21, 29))

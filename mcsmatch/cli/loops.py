@@ -73,14 +73,14 @@ def register(sub) -> None:
                    "heading the odometry gives between its scan and the query (a twin corridor "
                    "turned by pi); scans without odometry are not tested (default 1.0; 0: off)")
     p.add_argument("--answer", choices=("score", "confidence"), default=None,
-                   help="the query's answer: its best-scoring candidate (default), or the "
-                   "candidate with the highest confidence (every candidate voted on)")
+                   help="the query's answer: the candidate with the highest confidence (every "
+                   "candidate voted on; default), or its best-scoring candidate")
     p.add_argument("--votes", choices=("query", "origin"), default=None,
-                   help="count the neighbours' votes per query (default) or per origin of "
-                   "evidence (copies of one lent answer are one vote)")
+                   help="count the neighbours' votes per origin of evidence (copies of one "
+                   "lent answer are one vote; default) or per neighbouring query")
     p.add_argument("--pool-direction", choices=("earlier", "both"), default=None,
-                   help="queries that lend their answers: the earlier ones of --pool metres "
-                   "(default) or the later ones too")
+                   help="queries that lend their answers: those of --pool metres before and "
+                   "after the query (default 'both'), or the earlier ones only (causal)")
     add_accept_arguments(p, "", default="each")
     add_max_scans_argument(p)
     p.add_argument("--progress", action="store_true",
