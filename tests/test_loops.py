@@ -409,7 +409,7 @@ def test_a_lent_answer_is_no_more_certain_than_its_lender(two_laps):
     context = {"params": params, "travel": travel, "images": [RangeImage(s) for s in two_laps],
                "odometry": [s.odometry for s in two_laps]}
     off = truth @ Pose2D(0.15, -0.1, 0.04)           # drifted along the path
-    [(q_, kept, _, _)] = _pooled_chunk(context, [(q, (), [(r, off, q - 1, 5.0)])])
+    [(q_, kept, _, _, _)] = _pooled_chunk(context, [(q, (), [(r, off, q - 1, 5.0)])])
     [c] = kept
     assert q_ == q and c.pooled_from == q - 1 and c.n_matched == 0
     # refined onto the database around r (placed by the simulator's noisy odometry): 0.18 m /
@@ -417,7 +417,7 @@ def test_a_lent_answer_is_no_more_certain_than_its_lender(two_laps):
     err = truth.inv() @ c.T_ref_query
     assert err.distance < 0.1 and abs(err.theta) < 0.02
     assert 1.0 < c.score < 5.0                       # its own sensor-model score
-    [(_, [capped], _, _)] = _pooled_chunk(context, [(q, (), [(r, off, q - 1, 0.4)])])
+    [(_, [capped], _, _, _)] = _pooled_chunk(context, [(q, (), [(r, off, q - 1, 0.4)])])
     assert capped.score == 0.4 and capped.T_ref_query == c.T_ref_query
 
 
@@ -441,7 +441,7 @@ def test_a_lent_answer_is_scored_against_the_database_view_nearest_its_pose(two_
     context = {"params": params, "travel": travel, "images": images,
                "odometry": [s.odometry for s in two_laps]}
     truth = two_laps[far].true_pose.inv() @ two_laps[q].true_pose
-    [(_, [c], _, _)] = _pooled_chunk(context, [(q, (), [(far, truth, q - 1, 5.0)])])
+    [(_, [c], _, _, _)] = _pooled_chunk(context, [(q, (), [(far, truth, q - 1, 5.0)])])
     assert c.ref == far and c.pooled_from == q - 1
     k, T_k_q = _nearest_view(context, allowed, far, c.T_ref_query)
     assert abs(k - nearest) <= 1                       # the database scan at the query's pose
