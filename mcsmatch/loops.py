@@ -93,7 +93,9 @@ logger = logging.getLogger(__name__)
 #: freiburg-101 70 of 70 (0.488), belgioioso 18 of 18 (0.452), edmonton 18 of 18: precision
 #: 1.0 everywhere, at a recall that varies from building to building. Out of a maximum of log(4) =
 #: 1.386. Not the recognition threshold (:data:`mcsmatch.recognition.DEFAULT_MIN_SCORE`),
-#: which accepts every place above it.
+#: which accepts every place above it. Not re-chosen at stop 23: with the heading test and that
+#: stop's defaults the 0.99-precision thresholds are intel 0.19, aces 0.66, csail 0.59 (README
+#: "Loop closure", "Stop 23"), so 1.19 keeps precision at the cost of recall.
 DEFAULT_MIN_SCORE = 1.19
 
 
