@@ -184,8 +184,9 @@ def _print(s: dict, result, out: str | None) -> None:
              "contradicts them" if s["heading_rejected"] else "")
           + (f"; {s['path_rejected']} candidates dropped: the last {s['path_m']:g} m of path "
              "did not fit" if s["path_rejected"] else "")
-          + (f"; {s['pooled_answers']} answers lent by the queries of the last "
-             f"{s['pool_m']:g} m" if s["pooled_answers"] else ""))
+          + (f"; {s['pooled_answers']} answers lent by the queries of the "
+             + ("last" if s["pool_direction"] == "earlier" else "surrounding")
+             + f" {s['pool_m']:g} m" if s["pooled_answers"] else ""))
     if s["loops_existing"] is None:
         print(f"  no ground truth: {s['reported']} closures reported at "
               f"{_what(s)} >= {result.params.min_score:g}")
