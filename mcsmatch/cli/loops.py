@@ -68,15 +68,19 @@ def register(sub) -> None:
                    help="metres of travel either side of a query whose queries vote on its "
                    "answer; the threshold applies to the score discounted by the votes against "
                    "(default 8; 0: the score alone)")
+    p.add_argument("--heading-check", type=float, default=None, metavar="RAD",
+                   help="drop a candidate whose heading differs by more than RAD from the "
+                   "heading the odometry gives between its scan and the query (a twin corridor "
+                   "turned by pi); scans without odometry are not tested (default 1.0; 0: off)")
     p.add_argument("--answer", choices=("score", "confidence"), default=None,
-                   help="the query's answer: its best-scoring candidate (default), or the "
-                   "candidate with the highest confidence (every candidate voted on)")
+                   help="the query's answer: the candidate with the highest confidence (every "
+                   "candidate voted on; default), or its best-scoring candidate")
     p.add_argument("--votes", choices=("query", "origin"), default=None,
-                   help="count the neighbours' votes per query (default) or per origin of "
-                   "evidence (copies of one lent answer are one vote)")
+                   help="count the neighbours' votes per origin of evidence (copies of one "
+                   "lent answer are one vote; default) or per neighbouring query")
     p.add_argument("--pool-direction", choices=("earlier", "both"), default=None,
-                   help="queries that lend their answers: the earlier ones of --pool metres "
-                   "(default) or the later ones too")
+                   help="queries that lend their answers: those of --pool metres before and "
+                   "after the query (default 'both'), or the earlier ones only (causal)")
     add_accept_arguments(p, "", default="each")
     add_max_scans_argument(p)
     p.add_argument("--progress", action="store_true",
@@ -111,6 +115,8 @@ def _params(args: argparse.Namespace):
         kw["pool"] = args.pool
     if args.sequence is not None:
         kw["sequence"] = args.sequence
+    if args.heading_check is not None:
+        kw["heading_check"] = args.heading_check
     if args.answer is not None:
         kw["answer"] = args.answer
     if args.votes is not None:
@@ -174,10 +180,13 @@ def _print(s: dict, result, out: str | None) -> None:
     print(f"{s['matcher']} on {s['log']}: {s['queries']} queries, shortlist {s['shortlist']}, "
           f"{s['wall_s']:.1f} s wall, median {s['median_query_ms']:.1f} ms per query "
           f"(p95 {s['p95_query_ms']:.1f})"
+          + (f"; {s['heading_rejected']} candidates dropped: the odometry's heading "
+             "contradicts them" if s["heading_rejected"] else "")
           + (f"; {s['path_rejected']} candidates dropped: the last {s['path_m']:g} m of path "
              "did not fit" if s["path_rejected"] else "")
-          + (f"; {s['pooled_answers']} answers lent by the queries of the last "
-             f"{s['pool_m']:g} m" if s["pooled_answers"] else ""))
+          + (f"; {s['pooled_answers']} answers lent by the queries of the "
+             + ("last" if s["pool_direction"] == "earlier" else "surrounding")
+             + f" {s['pool_m']:g} m" if s["pooled_answers"] else ""))
     if s["loops_existing"] is None:
         print(f"  no ground truth: {s['reported']} closures reported at "
               f"{_what(s)} >= {result.params.min_score:g}")
