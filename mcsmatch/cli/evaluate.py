@@ -113,6 +113,10 @@ DEFAULT_PEAK = f"{PEAK_DROP:g}"
 #: see more conflicts than hits; how it was chosen is there) with ``--gate none`` or
 #: ``mutual``, off with the odometry gates (docs/results.md "The views' veto").
 DEFAULT_VIEW_CHECK = f"{VIEW_VETO_SCORE:g}"
+#: Hypotheses of each match scored with the sensor model, the best kept (``--hypotheses``;
+#: seed 001 §III.B-E) with ``--gate none`` or ``mutual``; 1 (the most verified features, the
+#: paper's) with the odometry gates. MEASURED BELOW.
+DEFAULT_HYPOTHESES = 3
 
 
 def register(sub) -> None:
@@ -175,6 +179,7 @@ def register(sub) -> None:
     add_refine_arguments(p, " with --gate none or mutual, off otherwise")
     add_peak_argument(p, " with --gate none or mutual, off otherwise")
     add_view_check_argument(p, " with --gate none or mutual, off otherwise")
+    add_hypotheses_argument(p, " with --gate none or mutual, 1 otherwise")
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
@@ -282,6 +287,39 @@ def view_check_from_args(args: argparse.Namespace, default_on: bool,
     (:func:`add_view_check_argument`); ``default_on``: the default applies (no odometry)."""
     return _score_test(args.view_check, DEFAULT_VIEW_CHECK, default_on, min_score,
                        "--view-check", "a score")
+
+
+def add_hypotheses_argument(p, default_note: str = "") -> None:
+    """``--hypotheses``: how many hypotheses of each match are scored, the best kept
+    (``Recogniser(score_hypotheses=...)``, ``MCSParams.n_hypotheses``); ``evaluate`` and
+    ``recognise``. ``default_note`` qualifies the default."""
+    p.add_argument("--hypotheses", type=int, default=None, metavar="K",
+                   help="score the matcher's verified hypotheses of each (scan, place) pair "
+                   "with the sensor model and keep the best (mcs: K cliques, each sharing at "
+                   "most half of the first's; triad: all its hypotheses), or 1: the one with "
+                   f"the most verified features (default: {DEFAULT_HYPOTHESES}{default_note})")
+
+
+def hypotheses_from_args(args: argparse.Namespace, default_on: bool) -> int:
+    """The ``--hypotheses`` value (:func:`add_hypotheses_argument`); ``default_on``: the
+    default applies (no odometry), else 1."""
+    from ..errors import MCSMatchError
+
+    k = args.hypotheses if args.hypotheses is not None else (
+        DEFAULT_HYPOTHESES if default_on else 1)
+    if k < 1:
+        raise MCSMatchError(f"--hypotheses must be at least 1, got {k}")
+    return k
+
+
+def with_hypotheses(matchers: dict, k: int, **params) -> dict:
+    """``matchers`` (by name) with the MCS matcher offering ``k`` cliques
+    (``MCSParams.n_hypotheses``; built again with ``params``, as the others were)."""
+    if k > 1 and "mcs" in matchers:
+        from ..matching import get_matcher
+
+        matchers = dict(matchers, mcs=get_matcher("mcs", n_hypotheses=k, **params))
+    return matchers
 
 
 def _score_test(given, default: str, default_on: bool, min_score: float | None, option: str,
@@ -508,6 +546,7 @@ def run(args: argparse.Namespace) -> int:
     refine, rescue = refine_from_args(args, _odometry_free(args))
     peak = peak_from_args(args, _odometry_free(args), min_score)
     view_check = view_check_from_args(args, _odometry_free(args), min_score)
+    hypotheses = hypotheses_from_args(args, _odometry_free(args))
     if refine and min_score is None:
         raise MCSMatchError("--refine on needs a score threshold (--min-score)")
     if args.window < 0:
@@ -515,8 +554,9 @@ def run(args: argparse.Namespace) -> int:
     if all(s.true_pose is None for s in scans):
         raise MCSMatchError(f"{args.log}: no ground-truth poses (a corrected log is needed)")
     try:
-        matchers = resolve_matchers(matcher_names(args.matcher),
-                                    min_matches=args.min_matches)
+        matchers = with_hypotheses(resolve_matchers(matcher_names(args.matcher),
+                                                    min_matches=args.min_matches),
+                                   hypotheses, min_matches=args.min_matches)
     except ValueError as exc:
         raise MCSMatchError(str(exc)) from None
     with executor_for(args.jobs) as executor:
@@ -533,7 +573,8 @@ def run(args: argparse.Namespace) -> int:
                                    features=features, log=args.log, min_score=min_score,
                                    shortlist=args.shortlist, distinct=distinct,
                                    learn=learn, confirm=confirm, refine=refine,
-                                   rescue=rescue, peak=peak, view_check=view_check)
+                                   rescue=rescue, peak=peak, view_check=view_check,
+                                   score_hypotheses=hypotheses > 1)
     from ..evaluation.bound import recall_bound
 
     bound, bound_pairs = recall_bound(scans, tmap)
@@ -558,6 +599,7 @@ def run(args: argparse.Namespace) -> int:
         s["rescue"] = rescue
         s["peak"] = peak
         s["view_check"] = view_check
+        s["hypotheses"] = hypotheses
         s["views_learned"] = len(e.config.get("learned_views") or [])
         s["recall_bound_at_1m"] = None if math.isnan(bound) else bound
         s["bound_pairs_at_1m"] = bound_pairs

@@ -228,7 +228,8 @@ def _match_chunk(task: dict[str, Any]) -> dict[str, list[MatchRecord]]:
                                     distinct=task.get("distinct"), learn=stores.get(name),
                                     teach=False, refine=task.get("refine", False),
                                     rescue=task.get("rescue"), peak=task.get("peak"),
-                                    view_check=task.get("view_check"))
+                                    view_check=task.get("view_check"),
+                                    score_hypotheses=task.get("score_hypotheses", False))
                    for name, matcher in task["matchers"].items()}
     lengths = task.get("lengths") or [None] * len(task["indices"])
     for i, f, scan, true, length in zip(task["indices"], task["features"], task["scans"],
@@ -269,6 +270,7 @@ def evaluate_run(
     rescue: float | None = None,
     peak: float | None = None,
     view_check: float | None = None,
+    score_hypotheses: bool = False,
 ) -> dict[str, Evaluation]:
     """Match every scan of a run against the places of a map and judge it by the ground truth.
 
@@ -355,6 +357,10 @@ def evaluate_run(
         this against a recognised pose on its own (:class:`~mcsmatch.recognition.Recogniser`
         ``view_check``, :data:`~mcsmatch.recognition.acceptance.VIEW_VETO_SCORE`; needs
         ``min_score``); ``None``: no veto.
+    score_hypotheses : bool
+        Every verified hypothesis of a match scored on the place's rays, the best kept
+        (:class:`~mcsmatch.recognition.Recogniser` ``score_hypotheses``; needs ``score``).
+        Default False: the hypothesis with the most verified features.
 
     Returns
     -------
@@ -429,6 +435,7 @@ def evaluate_run(
                 "distinct": distinct,
                 "refine": refine if isinstance(refine, str) else bool(refine),
                 "rescue": rescue, "peak": peak, "view_check": view_check,
+                "score_hypotheses": bool(score_hypotheses),
                 "true_gate": tuple(true_gate)}
 
     done = [0]
@@ -454,7 +461,7 @@ def evaluate_run(
               "confirm": confirm,
               "refine": refine if isinstance(refine, str) else bool(refine),
               "rescue": rescue, "peak": peak, "view_check": view_check,
-              "see_radii": list(see_radii),
+              "score_hypotheses": bool(score_hypotheses), "see_radii": list(see_radii),
               "see_angle": see_angle, "true_gate": list(true_gate), "exclude_own": exclude_own,
               "chunk_size": chunk_size, "places": list(tmap.ids),
               "place_scans": list(tmap.scan_indices), "log": log}

@@ -21,7 +21,7 @@ import math
 import numbers
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, ClassVar
@@ -501,7 +501,8 @@ class BaseMatcher(ABC):
 
     def match(self, ref: FeatureSet | Scan, query: FeatureSet | Scan, *,
               predicted: Pose2D | Any = None, ref_scan: Scan | None = None,
-              query_scan: Scan | None = None) -> MatchResult:
+              query_scan: Scan | None = None,
+              scorer: Callable[[list[Pose2D]], Sequence[Any]] | None = None) -> MatchResult:
         """Match ``query`` against ``ref``.
 
         Parameters
@@ -513,6 +514,14 @@ class BaseMatcher(ABC):
             verified hypothesis with at least ``N`` features is scored with the sensor model and
             the best-scoring one is kept (else the one with the most verified features); the
             result carries its ``score``.
+        scorer : callable, optional
+            ``scorer(poses) -> scores``: the sensor-model scores
+            (:class:`~mcsmatch.scoring.AlignmentScore`, or None where a pose cannot be scored)
+            of candidate poses of the query in the ref frame, for a ref that is more than one
+            scan (a place's views: :func:`mcsmatch.scoring.score_views`). It replaces the
+            scoring of ``ref_scan``/``query_scan``: every verified hypothesis with at least
+            ``N`` features is scored with it and the best-scoring one kept (seed 001 §III.B-E:
+            the best-scoring transform of each pair). One call per match.
         predicted : Pose2D or (x, y, theta), optional
             Predicted pose of the query in the ref frame (e.g. from odometry). When given, the
             odometry gate applies (:func:`mcsmatch.pose.pose_error` within ``gate_distance``
@@ -567,9 +576,15 @@ class BaseMatcher(ABC):
                 best = (T, corr, rms)
         timings["verify"] = time.perf_counter() - t1
         score = None
-        if ref_scan is not None and query_scan is not None and verified:
+        if verified and (scorer is not None or (ref_scan is not None and query_scan is not None)):
             ts = time.perf_counter()
-            best, score = self._best_scored(ref_scan, query_scan, verified, best)
+            if scorer is None:
+                from ..scoring import score_alignments  # deferred: only when raw scans are given
+
+                def scorer(poses: list[Pose2D]) -> Sequence[Any]:
+                    return score_alignments(ref_scan, query_scan, poses)
+
+            best, score = self._best_scored(scorer, verified, best)
             timings["score"] = time.perf_counter() - ts
         fields = self._decide(ref_v, query_v, best, predicted)
         if score is not None and fields["accepted"] and self.acceptance.min_score is not None \
@@ -591,15 +606,21 @@ class BaseMatcher(ABC):
                            ambiguity=cand.ambiguity, n_hypotheses=len(cand.hypotheses),
                            score=score, **fields)
 
-    def _best_scored(self, ref_scan: Scan, query_scan: Scan, verified: list, best):
-        """The verified hypothesis with the best sensor-model score among those with at least
-        ``N`` features (the most-features one when none has), and its score."""
-        from ..scoring import score_alignments  # deferred: only when raw scans are given
-
+    def _best_scored(self, scorer: Callable[[list[Pose2D]], Sequence[Any]], verified: list,
+                     best):
+        """The verified hypothesis with the best sensor-model score (``scorer``) among those
+        with at least ``N`` features (the most-features one when none has), and its score (None
+        when none could be scored). Ties go to more verified features, then to the earlier
+        hypothesis (the search's order). O(hypotheses x scorer cost)."""
         n_min = self.acceptance.min_matches
         eligible = [v for v in verified if v[1].shape[0] >= n_min] or [best]
-        scores = score_alignments(ref_scan, query_scan, [v[0] for v in eligible])
-        k = max(range(len(eligible)), key=lambda i: (scores[i].score, eligible[i][1].shape[0]))
+        scores = list(scorer([v[0] for v in eligible]))
+        if len(scores) != len(eligible):
+            raise ValueError(f"the scorer returned {len(scores)} scores for "
+                             f"{len(eligible)} poses")
+        value = [-math.inf if s is None or not math.isfinite(s.score) else s.score
+                 for s in scores]
+        k = max(range(len(eligible)), key=lambda i: (value[i], eligible[i][1].shape[0], -i))
         return eligible[k], scores[k]
 
     # --- to override ---------------------------------------------------------------------

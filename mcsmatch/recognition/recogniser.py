@@ -8,6 +8,8 @@ a map. :func:`match_places` is the one-scan form kept for existing callers.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import inspect
 import math
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
@@ -26,6 +28,16 @@ from .results import PlaceMatch, RankedCandidate
 
 __all__ = ["DEFAULT_MIN_SCORE", "RESCUE_SCORE", "Recogniser", "match_places", "recognise_run",
            "member_scans"]
+
+
+def _takes_scorer(matcher: Any) -> bool:
+    """Whether ``matcher.match`` takes ``scorer=`` (:meth:`mcsmatch.matching.base.BaseMatcher.
+    match`: the verified hypotheses scored by the caller, the best one kept). A matcher with its
+    own ``match`` (``single``, plug-ins) is then scored on its one answer."""
+    try:
+        return "scorer" in inspect.signature(matcher.match).parameters
+    except (TypeError, ValueError):
+        return False
 
 
 def member_scans(place: Place) -> tuple[int, ...]:
@@ -163,6 +175,15 @@ class Recogniser:
         :data:`~mcsmatch.recognition.acceptance.VIEW_VETO_SCORE`); otherwise it is not accepted
         (it still competes as a rival) and its ``viewed`` is False. Needs ``min_score``.
         ``None`` (default): no veto.
+    score_hypotheses : bool
+        Score every verified hypothesis of a match on the place's rays and keep the
+        best-scoring one (seed 001 §III.B-E: every candidate transform scored, the best of each
+        pair kept), instead of the one with the most verified features; the matcher's
+        acceptance (N, the chance test) then judges that one. It needs the scan (scoring) and
+        a matcher whose ``match`` takes ``scorer=``
+        (:meth:`mcsmatch.matching.base.BaseMatcher.match`: ``mcs``, ``triad``); ``single``
+        keeps its own choice. How many hypotheses there are is the matcher's (MCS:
+        ``MCSParams.n_hypotheses``). Default False (the most verified features, as the paper).
 
     Examples
     --------
@@ -195,7 +216,7 @@ class Recogniser:
                  sensor: Any = None, distinct: DistinctParams | None = None,
                  learn: Any = None, teach: bool = True, refine: bool | str = False,
                  rescue: float | None = None, peak: float | None = None,
-                 view_check: float | None = None) -> None:
+                 view_check: float | None = None, score_hypotheses: bool = False) -> None:
         if not isinstance(tmap, TopologicalMap):
             raise TypeError(f"tmap must be a TopologicalMap, got {type(tmap).__name__}")
         if len(tmap) == 0:
@@ -263,6 +284,8 @@ class Recogniser:
         self.learn: ViewStore | None = learn
         self.teach = bool(teach)
         self.lengths = None if lengths is None else [float(v) for v in lengths]
+        self.score_hypotheses = bool(score_hypotheses)
+        self._takes_scorer = _takes_scorer(matcher)
 
     def __repr__(self) -> str:
         return (f"Recogniser({self.tmap!r}, {getattr(self.matcher, 'name', self.matcher)!r}, "
@@ -325,12 +348,18 @@ class Recogniser:
                 place = self.learn.place_for(place, length)
             used[place.id] = place
             pred = gate.predict(place, odometry)
+            extra = {}
+            if (q_image is not None and self.score_hypotheses and self._takes_scorer
+                    and self._rays_of(place)):
+                # every verified hypothesis is scored on the place's rays, the best one kept
+                extra["scorer"] = functools.partial(self._score_all, place, q_image)
             res = self.matcher.match(place.features, features,
-                                     predicted=pred if gate.gives_prediction else None)
+                                     predicted=pred if gate.gives_prediction else None, **extra)
             candidate = res.T_ref_query is not None and res.n_matched >= min_n
             alignment = None
             if q_image is not None and res.T_ref_query is not None:
-                alignment = self._score(place, q_image, res.T_ref_query)
+                alignment = res.score if extra and res.score is not None else self._score(
+                    place, q_image, res.T_ref_query)
                 if (self.rescue is not None and alignment is not None and not res.accepted
                         and res.chance and res.n_matched >= min_n
                         and alignment.score >= self.rescue):
@@ -488,6 +517,10 @@ class Recogniser:
         if new is None or new.score < alignment.score + 0.02:
             return res, alignment
         return dataclasses.replace(res, T_ref_query=T1), new
+
+    def _score_all(self, place: Place, q_image: Any, poses: Sequence[Pose2D]) -> list:
+        """:meth:`_score` of each pose (the matcher's ``scorer``)."""
+        return [self._score(place, q_image, T) for T in poses]
 
     def _score(self, place: Place, q_image: Any, T_place_query: Pose2D) -> Any:
         """Sensor-model score of a pose against the place's rays (cached range images)."""
