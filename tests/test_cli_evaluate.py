@@ -8,6 +8,7 @@ import json
 import pytest
 
 from mcsmatch.cli import main
+from mcsmatch.cli.evaluate import DEFAULT_HYPOTHESES
 
 REQUIRED = ("matcher", "log", "scans", "places", "matches_attempted", "accepted",
             "true_accepted", "false_accepted", "precision", "recall_at_1m", "recall_at_2m",
@@ -132,6 +133,7 @@ def test_evaluate_text_output_and_given_places(intel_80, tmp_path, capsys):
      "--view-check needs a score threshold (--min-score)"),
     (["--gate", "none", "--accept", "each", "--turned-rival", "lone"],
      "--turned-rival lone needs --accept distinct"),
+    (["--gate", "none", "--hypotheses", "0"], "--hypotheses must be at least 1, got 0"),
 ])
 def test_bad_arguments_fail_cleanly(intel_80, tmp_path, capsys, extra, message):
     rc = main(["evaluate", intel_80, "--max-scans", "20", "--out", str(tmp_path)] + extra)
@@ -236,3 +238,4 @@ def test_a_log_mostly_without_odometry_is_evaluated_on_the_scans_alone(tmp_path,
     out = json.loads(cap.out.splitlines()[-1])
     assert out["gate"] == "none"
     assert out["view_check"] == 0.0  # the odometry-free defaults follow: the views' veto on
+    assert out["hypotheses"] == DEFAULT_HYPOTHESES  # and several hypotheses scored per pair

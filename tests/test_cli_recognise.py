@@ -8,6 +8,7 @@ import json
 import pytest
 
 from mcsmatch.cli import main
+from mcsmatch.cli.evaluate import DEFAULT_HYPOTHESES
 from mcsmatch.recognition import DEFAULT_MIN_SCORE, TopologicalMap
 from mcsmatch.recognition.acceptance import PEAK_DROP, VIEW_VETO_SCORE
 from mcsmatch.recognition.recogniser import RESCUE_SCORE
@@ -53,6 +54,7 @@ def test_recognise_a_run_against_a_saved_map(intel_path, intel_map, capsys):
     assert (out["refine"], out["rescue"]) == ("all", RESCUE_SCORE)
     assert out["peak"] == PEAK_DROP  # and the peak test
     assert out["view_check"] == VIEW_VETO_SCORE  # and the views' veto
+    assert out["hypotheses"] == DEFAULT_HYPOTHESES  # and several hypotheses scored per pair
     assert out["recognised"] == len(out["recognitions"]) > 30
     assert out["judged"] == out["recognised"]  # one corrected frame: every one is judged
     assert out["precision"] >= 0.95

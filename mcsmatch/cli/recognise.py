@@ -10,9 +10,10 @@ features matched, and it must be distinctive (``--accept distinct``, the default
 pose elsewhere in the map by ``--min-margin``. As in ``evaluate --gate none`` (stop 20), every
 matched pose is refined by ICP and kept when it scores better (``--refine all``), and a match
 the matcher's chance test refused is taken when it scores at least 1.2 (``--rescue``); as
-there since stop 21, a recognised pose must be a peak of the score (``--peak``), and since
-stop 22 no single view of its place may contradict it (``--view-check``). For every scan the
-best-scoring accepted place is reported.
+there since stop 21, a recognised pose must be a peak of the score (``--peak``), since
+stop 22 no single view of its place may contradict it (``--view-check``), and since stop 23
+the matcher's verified hypotheses of each pair (three MCS cliques) are scored and the best kept
+(``--hypotheses``). For every scan the best-scoring accepted place is reported.
 
 ``--learn-views on`` (off by default) lets the places learn views from this run
 (:mod:`mcsmatch.recognition.learning`): a very confident recognition becomes a view of its place
@@ -40,14 +41,17 @@ import time
 from ._common import add_max_scans_argument, add_source_arguments
 from .evaluate import (
     add_accept_arguments,
+    add_hypotheses_argument,
     add_peak_argument,
     add_refine_arguments,
     add_turned_argument,
     add_view_check_argument,
     distinct_from_args,
+    hypotheses_from_args,
     peak_from_args,
     refine_from_args,
     view_check_from_args,
+    with_hypotheses,
 )
 
 
@@ -75,6 +79,7 @@ def register(sub) -> None:
     add_refine_arguments(p, " as evaluate --gate none")
     add_peak_argument(p, " as evaluate --gate none")
     add_view_check_argument(p, " as evaluate --gate none")
+    add_hypotheses_argument(p, " as evaluate --gate none")
     p.add_argument("--learn-views", choices=("on", "off"), default="off",
                    help="places learn views from this run: a very confident recognition becomes "
                    "a view of its place for scans 5 m of path later (measured by the run's "
@@ -96,7 +101,8 @@ def _chunk(task: dict) -> list[list[dict]]:
                      min_score=task["min_score"], distinct=task.get("distinct"),
                      learn=task.get("learn"), refine=task.get("refine", False),
                      rescue=task.get("rescue"), peak=task.get("peak"),
-                     view_check=task.get("view_check"))
+                     view_check=task.get("view_check"),
+                     score_hypotheses=task.get("hypotheses", 1) > 1)
     lengths = task.get("lengths") or [None] * len(task["scans"])
     out = []
     for scan, f, length in zip(task["scans"], task["features"], lengths):
@@ -135,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
     refine, rescue = refine_from_args(args, True)
     peak = peak_from_args(args, True, min_score)
     view_check = view_check_from_args(args, True, min_score)
+    hypotheses = hypotheses_from_args(args, True)
     t0 = time.perf_counter()
     tmap = TopologicalMap.load(args.map)
     if len(tmap) == 0:
@@ -144,6 +151,8 @@ def run(args: argparse.Namespace) -> int:
                             "sensor-model score can be computed (save it with its scans)")
     try:
         matcher = get_matcher(args.matcher, min_matches=args.min_matches)
+        matcher = with_hypotheses({args.matcher: matcher}, hypotheses,
+                                  min_matches=args.min_matches)[args.matcher]
     except (ValueError, TypeError) as exc:
         raise MCSMatchError(str(exc)) from None
     scans = load_scans_from_args(args)
@@ -167,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
         chunks = [range(i, min(len(scans), i + size)) for i in range(0, len(scans), size)]
         tasks = [{"tmap": tmap, "matcher": matcher, "gate": args.gate, "min_score": min_score,
                   "distinct": distinct, "learn": learn, "refine": refine, "rescue": rescue,
-                  "peak": peak, "view_check": view_check,
+                  "peak": peak, "view_check": view_check, "hypotheses": hypotheses,
                   "lengths": None if learn is None else [lengths[i] for i in r],
                   "scans": [scans[i] for i in r], "features": [features[i] for i in r]}
                  for r in chunks]
@@ -191,7 +200,8 @@ def run(args: argparse.Namespace) -> int:
                "min_support": None if distinct is None else distinct.min_support,
                "turned_rival": None if distinct is None else distinct.turned,
                "refine": refine if isinstance(refine, str) else bool(refine), "rescue": rescue,
-               "peak": peak, "view_check": view_check, "learn_views": learn is not None,
+               "peak": peak, "view_check": view_check, "hypotheses": hypotheses,
+               "learn_views": learn is not None,
                "views_learned": sum(bool(r.get("learned")) for rows in per_scan for r in rows),
                "recognised": len(best),
                "recognised_fraction": len(best) / len(scans),
