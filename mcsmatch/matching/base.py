@@ -183,6 +183,11 @@ class MatchResult:
     score : AlignmentScore or None
         The sensor-model score of the chosen pose (:mod:`mcsmatch.scoring`) when both raw scans
         were available; None otherwise.
+    alternatives : tuple of (Pose2D, int, float)
+        The other verified hypotheses that were scored with it (``scorer`` or raw scans):
+        ``(T_ref_query, verified features, score)`` each, in the search's order; empty when
+        only one was scored. What the query could also be in this ref (issue 9: an
+        alternative implying a pose elsewhere is a rival in the distinctiveness rule).
     chance : bool
         Whether ``nfa > max_nfa``: the verified count is what chance gives, so the match is not
         accepted whatever ``N`` says (independent of ``N``, so an ``N`` sweep can use it).
@@ -205,9 +210,11 @@ class MatchResult:
     nfa: float = float("nan")
     chance: bool = False
     score: Any = None
+    alternatives: tuple[tuple[Pose2D, int, float], ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
+        object.__setattr__(self, "alternatives", tuple(self.alternatives))
         if self.ambiguity is not None and self.ambiguous is None:
             object.__setattr__(self, "ambiguous", bool(self.ambiguity.ambiguous))
 
@@ -576,6 +583,7 @@ class BaseMatcher(ABC):
                 best = (T, corr, rms)
         timings["verify"] = time.perf_counter() - t1
         score = None
+        alternatives: tuple = ()
         if verified and (scorer is not None or (ref_scan is not None and query_scan is not None)):
             ts = time.perf_counter()
             if scorer is None:
@@ -584,7 +592,7 @@ class BaseMatcher(ABC):
                 def scorer(poses: list[Pose2D]) -> Sequence[Any]:
                     return score_alignments(ref_scan, query_scan, poses)
 
-            best, score = self._best_scored(scorer, verified, best)
+            best, score, alternatives = self._best_scored(scorer, verified, best)
             timings["score"] = time.perf_counter() - ts
         fields = self._decide(ref_v, query_v, best, predicted)
         if score is not None and fields["accepted"] and self.acceptance.min_score is not None \
@@ -604,14 +612,15 @@ class BaseMatcher(ABC):
             info["position_constraint"] = fields.pop("position_constraint")
         return MatchResult(self.name, optimal=optimal, timings=timings, info=info,
                            ambiguity=cand.ambiguity, n_hypotheses=len(cand.hypotheses),
-                           score=score, **fields)
+                           score=score, alternatives=alternatives, **fields)
 
     def _best_scored(self, scorer: Callable[[list[Pose2D]], Sequence[Any]], verified: list,
                      best):
         """The verified hypothesis with the best sensor-model score (``scorer``) among those
         with at least ``N`` features (the most-features one when none has), and its score (None
-        when none could be scored). Ties go to more verified features, then to the earlier
-        hypothesis (the search's order). O(hypotheses x scorer cost)."""
+        when none could be scored), and the others as ``(pose, verified features, score)``
+        (:attr:`MatchResult.alternatives`). Ties go to more verified features, then to the
+        earlier hypothesis (the search's order). O(hypotheses x scorer cost)."""
         n_min = self.acceptance.min_matches
         eligible = [v for v in verified if v[1].shape[0] >= n_min] or [best]
         scores = list(scorer([v[0] for v in eligible]))
@@ -621,7 +630,9 @@ class BaseMatcher(ABC):
         value = [-math.inf if s is None or not math.isfinite(s.score) else s.score
                  for s in scores]
         k = max(range(len(eligible)), key=lambda i: (value[i], eligible[i][1].shape[0], -i))
-        return eligible[k], scores[k]
+        others = tuple((eligible[i][0], int(eligible[i][1].shape[0]), float(value[i]))
+                       for i in range(len(eligible)) if i != k)
+        return eligible[k], scores[k], others
 
     # --- to override ---------------------------------------------------------------------
     def _usable(self, features: FeatureSet) -> int:

@@ -434,6 +434,9 @@ class Recogniser:
             frames = [self.tmap[out[k].place_id].pose for k in comp]
             poses = implied_poses(frames, [out[k].result.T_ref_query for k in comp])
             decision = decide_distinct(poses, [out[k].score for k in comp], self.distinct)
+            if self.score_hypotheses:
+                decision = self._alternatives_rival(decision, [out[k] for k in comp], frames,
+                                                    poses)
             if decision.accepted and out[comp[decision.best]].accepted and self.distinct.turned:
                 best = out[comp[decision.best]]
                 place = (used or {}).get(best.place_id) or self.tmap[best.place_id]
@@ -451,6 +454,40 @@ class Recogniser:
                 pm = dataclasses.replace(pm, margin=float(decision.margin))
             res.append(pm)
         return res
+
+    def _alternatives_rival(self, decision: Any, matches: list[PlaceMatch], frames: list,
+                            poses: Any) -> Any:
+        """The decision with every scored alternative hypothesis of the competing matches
+        (:attr:`~mcsmatch.matching.base.MatchResult.alternatives`, at least ``N`` verified
+        features) that implies a pose elsewhere (beyond ``same_distance`` / ``same_angle`` of
+        the best) as a rival: ``margin`` lowered to ``score - alternative`` when that is
+        smaller, rejected below ``min_margin``. Each pair's answer is its best-scoring
+        hypothesis, so the rivals' best-scoring ones compete: a place whose second clique
+        explains the scan nearly as well as the best place's first is competition the largest
+        clique alone would hide. An alternative never counts as support. O(alternatives)."""
+        from ..geometry import wrap_angle
+
+        if decision.best < 0:
+            return decision
+        p = self.distinct
+        n_min = self.matcher.acceptance.min_matches
+        bx, by, bt = (float(v) for v in np.asarray(poses)[decision.best])
+        rival = -math.inf
+        for frame, pm in zip(frames, matches):
+            for T, n, score in pm.result.alternatives:
+                if n < n_min or not math.isfinite(score) or score <= rival:
+                    continue
+                if frame is not None and math.isfinite(bx):  # unplaced: a rival, as in
+                    P = frame @ T                              # decide_distinct
+                    if (math.hypot(P.x - bx, P.y - by) <= p.same_distance
+                            and abs(wrap_angle(P.theta - bt)) <= p.same_angle):
+                        continue  # the same answer, not a rival
+                rival = score
+        if not math.isfinite(rival):
+            return decision
+        margin = min(decision.margin, decision.score - rival)
+        return dataclasses.replace(decision, rival=max(decision.rival, rival), margin=margin,
+                                   accepted=bool(decision.accepted and margin >= p.min_margin))
 
     def _turned(self, decision: Any, best: PlaceMatch, place: Place, scan: Scan | None,
                 support: int = 0) -> Any:
