@@ -72,3 +72,52 @@ def test_the_best_scoring_clique_is_the_true_pose_the_largest_is_not(intel_p1):
     assert d < 0.2 and a < 0.05
     assert three[0].score >= RESCUE_SCORE and three[0]  # the chance test refused, the score rescues
     assert three[0].result.n_hypotheses >= 2
+
+
+def test_an_alternative_hypothesis_elsewhere_is_a_rival_in_the_distinctiveness_rule():
+    """The best place's answer scores 1.3; the other place's best answer 0.6 implies the same
+    map pose (support, no rival: margin 1.3 over the floor 0). A scored alternative of either
+    implying a pose 20 m away at 1.1 leaves a margin of 0.2 < 0.5: not distinctive; one
+    implying the same pose is no rival."""
+    import numpy as np
+
+    from mcsmatch.features import FeatureSet
+    from mcsmatch.geometry import Pose2D
+    from mcsmatch.matching.base import MatchResult
+    from mcsmatch.recognition import Place, PlaceMatch
+    from mcsmatch.recognition.acceptance import DistinctParams
+    from mcsmatch.scoring import AlignmentScore
+
+    f = FeatureSet.from_points([[1.0, 0.0], [0.0, 1.0], [2.0, 2.0]])
+    tmap = TopologicalMap((Place("a", 0, f, pose=Pose2D()),
+                           Place("b", 1, f, pose=Pose2D(5.0, 0.0, 0.0))))
+    rec = Recogniser(tmap, get_matcher("mcs"), gate="none", min_score=1.0,
+                     distinct=DistinctParams(), score_hypotheses=True)
+
+    def pm(place, T, score, alternatives=()):
+        res = MatchResult("mcs", True, np.zeros((5, 2), dtype=np.int64), T, 5, True, {},
+                          alternatives=alternatives)
+        al = AlignmentScore(score=score, overlap=1.0, hits=100, conflicts=0, unknown=0,
+                            compared=100)
+        return PlaceMatch(place, res, None, True, score >= 1.0, alignment=al)
+
+    here, there = Pose2D(1.0, 0.0, 0.0), Pose2D(-4.0, 0.0, 0.0)  # the same map pose (1, 0, 0)
+    far = Pose2D(21.0, 0.0, 0.0)
+    plain = rec._distinct([pm("a", here, 1.3), pm("b", there, 0.6)])
+    assert plain[0].accepted and plain[0].margin == pytest.approx(1.3)
+    for k in (0, 1):  # the best place's own alternative, or the other place's
+        out = [pm("a", here, 1.3), pm("b", there, 0.6)]
+        out[k] = pm(out[k].place_id, out[k].result.T_ref_query, out[k].score,
+                    alternatives=((far, 5, 1.1),))
+        got = rec._distinct(out)
+        assert not got[0].accepted and got[0].margin == pytest.approx(0.2)
+    same = rec._distinct([pm("a", here, 1.3, alternatives=((Pose2D(1.2, 0, 0), 5, 1.25),)),
+                          pm("b", there, 0.6)])
+    assert same[0].accepted and same[0].margin == pytest.approx(1.3)
+    few = rec._distinct([pm("a", here, 1.3, alternatives=((far, 2, 1.25),)),
+                         pm("b", there, 0.6)])  # fewer than N verified: not a rival
+    assert few[0].accepted
+    off = Recogniser(tmap, get_matcher("mcs"), gate="none", min_score=1.0,
+                     distinct=DistinctParams())  # without score_hypotheses: not consulted
+    assert off._distinct([pm("a", here, 1.3, alternatives=((far, 5, 1.1),)),
+                          pm("b", there, 0.6)])[0].accepted
