@@ -238,4 +238,4 @@ def test_a_log_mostly_without_odometry_is_evaluated_on_the_scans_alone(tmp_path,
     out = json.loads(cap.out.splitlines()[-1])
     assert out["gate"] == "none"
     assert out["view_check"] == 0.0  # the odometry-free defaults follow: the views' veto on
-    assert out["hypotheses"] == DEFAULT_HYPOTHESES  # and several hypotheses scored per pair
+    assert out["hypotheses"] == DEFAULT_HYPOTHESES == 1  # one hypothesis per pair (stop 23)

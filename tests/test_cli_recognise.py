@@ -54,7 +54,7 @@ def test_recognise_a_run_against_a_saved_map(intel_path, intel_map, capsys):
     assert (out["refine"], out["rescue"]) == ("all", RESCUE_SCORE)
     assert out["peak"] == PEAK_DROP  # and the peak test
     assert out["view_check"] == VIEW_VETO_SCORE  # and the views' veto
-    assert out["hypotheses"] == DEFAULT_HYPOTHESES  # and several hypotheses scored per pair
+    assert out["hypotheses"] == DEFAULT_HYPOTHESES == 1  # one hypothesis per pair (stop 23)
     assert out["recognised"] == len(out["recognitions"]) > 30
     assert out["judged"] == out["recognised"]  # one corrected frame: every one is judged
     assert out["precision"] >= 0.95

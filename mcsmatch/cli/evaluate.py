@@ -113,10 +113,18 @@ DEFAULT_PEAK = f"{PEAK_DROP:g}"
 #: see more conflicts than hits; how it was chosen is there) with ``--gate none`` or
 #: ``mutual``, off with the odometry gates (docs/results.md "The views' veto").
 DEFAULT_VIEW_CHECK = f"{VIEW_VETO_SCORE:g}"
-#: Hypotheses of each match scored with the sensor model, the best kept (``--hypotheses``;
-#: seed 001 §III.B-E) with ``--gate none`` or ``mutual``; 1 (the most verified features, the
-#: paper's) with the odometry gates. MEASURED BELOW.
-DEFAULT_HYPOTHESES = 3
+#: Hypotheses of each (scan, place) pair scored with the sensor model, the best kept
+#: (``--hypotheses K``; seed 001 §III.B-E; ``Recogniser(score_hypotheses=...)``,
+#: ``MCSParams.n_hypotheses``): 1, the hypothesis with the most verified features (the paper's
+#: one maximum clique), with every gate. ``--hypotheses 3`` is not a default because it costs
+#: precision on CSAIL and recall on seattle (held out), the issue's command with it against
+#: without (stop 23, docs/results.md "Several hypotheses per pair"), precision / recall at 1 m /
+#: within 90°: intel 0.993 / 0.659 / 0.792 -> 0.993 / 0.678 / 0.802 (0.91 of the bound), aces
+#: 0.961 / 0.455 / 0.656 -> 0.984 / 0.461 / 0.667, csail 0.950 / 0.235 / 0.551 -> 0.949 /
+#: 0.250 / 0.592, seattle 0.977 / 0.418 / 0.676 -> 0.977 / 0.393 / 0.635 (a rival place's
+#: second clique now scores close to the true place: "not distinctive"), freiburg-101
+#: unchanged 1.000 / 0.787 / 0.897.
+DEFAULT_HYPOTHESES = 1
 
 
 def register(sub) -> None:
@@ -179,7 +187,7 @@ def register(sub) -> None:
     add_refine_arguments(p, " with --gate none or mutual, off otherwise")
     add_peak_argument(p, " with --gate none or mutual, off otherwise")
     add_view_check_argument(p, " with --gate none or mutual, off otherwise")
-    add_hypotheses_argument(p, " with --gate none or mutual, 1 otherwise")
+    add_hypotheses_argument(p)
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
@@ -289,27 +297,24 @@ def view_check_from_args(args: argparse.Namespace, default_on: bool,
                        "--view-check", "a score")
 
 
-def add_hypotheses_argument(p, default_note: str = "") -> None:
+def add_hypotheses_argument(p) -> None:
     """``--hypotheses``: how many hypotheses of each match are scored, the best kept
     (``Recogniser(score_hypotheses=...)``, ``MCSParams.n_hypotheses``); ``evaluate`` and
-    ``recognise``. ``default_note`` qualifies the default."""
-    p.add_argument("--hypotheses", type=int, default=None, metavar="K",
+    ``recognise``."""
+    p.add_argument("--hypotheses", type=int, default=DEFAULT_HYPOTHESES, metavar="K",
                    help="score the matcher's verified hypotheses of each (scan, place) pair "
                    "with the sensor model and keep the best (mcs: K cliques, each sharing at "
                    "most half of the first's; triad: all its hypotheses), or 1: the one with "
-                   f"the most verified features (default: {DEFAULT_HYPOTHESES}{default_note})")
+                   f"the most verified features (default: {DEFAULT_HYPOTHESES})")
 
 
-def hypotheses_from_args(args: argparse.Namespace, default_on: bool) -> int:
-    """The ``--hypotheses`` value (:func:`add_hypotheses_argument`); ``default_on``: the
-    default applies (no odometry), else 1."""
+def hypotheses_from_args(args: argparse.Namespace) -> int:
+    """The ``--hypotheses`` value (:func:`add_hypotheses_argument`), checked."""
     from ..errors import MCSMatchError
 
-    k = args.hypotheses if args.hypotheses is not None else (
-        DEFAULT_HYPOTHESES if default_on else 1)
-    if k < 1:
-        raise MCSMatchError(f"--hypotheses must be at least 1, got {k}")
-    return k
+    if args.hypotheses < 1:
+        raise MCSMatchError(f"--hypotheses must be at least 1, got {args.hypotheses}")
+    return int(args.hypotheses)
 
 
 def with_hypotheses(matchers: dict, k: int, **params) -> dict:
@@ -546,7 +551,7 @@ def run(args: argparse.Namespace) -> int:
     refine, rescue = refine_from_args(args, _odometry_free(args))
     peak = peak_from_args(args, _odometry_free(args), min_score)
     view_check = view_check_from_args(args, _odometry_free(args), min_score)
-    hypotheses = hypotheses_from_args(args, _odometry_free(args))
+    hypotheses = hypotheses_from_args(args)
     if refine and min_score is None:
         raise MCSMatchError("--refine on needs a score threshold (--min-score)")
     if args.window < 0:

@@ -11,9 +11,9 @@ pose elsewhere in the map by ``--min-margin``. As in ``evaluate --gate none`` (s
 matched pose is refined by ICP and kept when it scores better (``--refine all``), and a match
 the matcher's chance test refused is taken when it scores at least 1.2 (``--rescue``); as
 there since stop 21, a recognised pose must be a peak of the score (``--peak``), since
-stop 22 no single view of its place may contradict it (``--view-check``), and since stop 23
-the matcher's verified hypotheses of each pair (three MCS cliques) are scored and the best kept
-(``--hypotheses``). For every scan the best-scoring accepted place is reported.
+stop 22 no single view of its place may contradict it (``--view-check``). ``--hypotheses K``
+(default 1, as ``evaluate``) scores K hypotheses of each pair (MCS: K cliques) and keeps the
+best. For every scan the best-scoring accepted place is reported.
 
 ``--learn-views on`` (off by default) lets the places learn views from this run
 (:mod:`mcsmatch.recognition.learning`): a very confident recognition becomes a view of its place
@@ -79,7 +79,7 @@ def register(sub) -> None:
     add_refine_arguments(p, " as evaluate --gate none")
     add_peak_argument(p, " as evaluate --gate none")
     add_view_check_argument(p, " as evaluate --gate none")
-    add_hypotheses_argument(p, " as evaluate --gate none")
+    add_hypotheses_argument(p)
     p.add_argument("--learn-views", choices=("on", "off"), default="off",
                    help="places learn views from this run: a very confident recognition becomes "
                    "a view of its place for scans 5 m of path later (measured by the run's "
@@ -141,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
     refine, rescue = refine_from_args(args, True)
     peak = peak_from_args(args, True, min_score)
     view_check = view_check_from_args(args, True, min_score)
-    hypotheses = hypotheses_from_args(args, True)
+    hypotheses = hypotheses_from_args(args)
     t0 = time.perf_counter()
     tmap = TopologicalMap.load(args.map)
     if len(tmap) == 0:

@@ -172,9 +172,10 @@ class MCSParams:
     n_hypotheses : int
         Cliques offered as hypotheses: after the best, up to ``n_hypotheses - 1`` more, each
         sharing at most half of the first's vertices (one clique search each, within the time
-        limit). With raw scans, :meth:`match` keeps the one the sensor model scores best
-        (issue 9). Default 1 (the paper's single maximum clique, and the speed of one search);
-        3 when scoring.
+        limit). With raw scans or a ``scorer`` (a place's views), :meth:`match` keeps the one
+        the sensor model scores best (issue 9; ``mcsmatch evaluate`` / ``recognise
+        --hypotheses K``). Default 1 (the paper's single maximum clique, and the speed of one
+        search); 3 cost about 1.7 times the match time on Intel (median 9 -> 16 ms a pair).
     """
 
     association: AssociationParams = field(default_factory=AssociationParams)
