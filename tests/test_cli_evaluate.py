@@ -134,6 +134,9 @@ def test_evaluate_text_output_and_given_places(intel_80, tmp_path, capsys):
     (["--gate", "none", "--accept", "each", "--turned-rival", "lone"],
      "--turned-rival lone needs --accept distinct"),
     (["--gate", "none", "--hypotheses", "0"], "--hypotheses must be at least 1, got 0"),
+    (["--gate", "none", "--alternative-rivals", "on"], "needs --hypotheses 2 or more"),
+    (["--gate", "none", "--accept", "each", "--hypotheses", "3", "--alternative-rivals", "on"],
+     "--alternative-rivals on needs --accept distinct"),
 ])
 def test_bad_arguments_fail_cleanly(intel_80, tmp_path, capsys, extra, message):
     rc = main(["evaluate", intel_80, "--max-scans", "20", "--out", str(tmp_path)] + extra)

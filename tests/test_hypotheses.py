@@ -92,7 +92,7 @@ def test_an_alternative_hypothesis_elsewhere_is_a_rival_in_the_distinctiveness_r
     tmap = TopologicalMap((Place("a", 0, f, pose=Pose2D()),
                            Place("b", 1, f, pose=Pose2D(5.0, 0.0, 0.0))))
     rec = Recogniser(tmap, get_matcher("mcs"), gate="none", min_score=1.0,
-                     distinct=DistinctParams(), score_hypotheses=True)
+                     distinct=DistinctParams(alternatives=True), score_hypotheses=True)
 
     def pm(place, T, score, alternatives=()):
         res = MatchResult("mcs", True, np.zeros((5, 2), dtype=np.int64), T, 5, True, {},
@@ -118,6 +118,6 @@ def test_an_alternative_hypothesis_elsewhere_is_a_rival_in_the_distinctiveness_r
                          pm("b", there, 0.6)])  # fewer than N verified: not a rival
     assert few[0].accepted
     off = Recogniser(tmap, get_matcher("mcs"), gate="none", min_score=1.0,
-                     distinct=DistinctParams())  # without score_hypotheses: not consulted
+                     distinct=DistinctParams(), score_hypotheses=True)  # off: not consulted
     assert off._distinct([pm("a", here, 1.3, alternatives=((far, 5, 1.1),)),
                           pm("b", there, 0.6)])[0].accepted

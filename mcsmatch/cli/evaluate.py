@@ -188,6 +188,7 @@ def register(sub) -> None:
     add_peak_argument(p, " with --gate none or mutual, off otherwise")
     add_view_check_argument(p, " with --gate none or mutual, off otherwise")
     add_hypotheses_argument(p)
+    add_alternatives_argument(p)
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
@@ -356,6 +357,14 @@ def add_turned_argument(p) -> None:
                    f"(default: {DEFAULT_TURNED})")
 
 
+def add_alternatives_argument(p) -> None:
+    """``--alternative-rivals``: the scored alternative hypotheses implying a pose elsewhere
+    are rivals (``DistinctParams.alternatives``); ``evaluate`` and ``recognise``."""
+    p.add_argument("--alternative-rivals", choices=("on", "off"), default="off",
+                   help="distinct, with --hypotheses 2 or more: every scored hypothesis of the "
+                   "scan's matches that implies a pose elsewhere is a rival too (default off)")
+
+
 def distinct_from_args(args: argparse.Namespace, default_on: bool):
     """The :class:`~mcsmatch.recognition.acceptance.DistinctParams` of ``args`` (or None)."""
     from ..errors import MCSMatchError
@@ -368,8 +377,15 @@ def distinct_from_args(args: argparse.Namespace, default_on: bool):
             raise MCSMatchError("--min-margin and --min-support need --accept distinct")
         if turned in ("on", "lone"):
             raise MCSMatchError(f"--turned-rival {turned} needs --accept distinct")
+        if getattr(args, "alternative_rivals", "off") == "on":
+            raise MCSMatchError("--alternative-rivals on needs --accept distinct")
         return None
     kw = {}
+    if getattr(args, "alternative_rivals", "off") == "on":
+        if getattr(args, "hypotheses", 1) < 2:
+            raise MCSMatchError("--alternative-rivals on needs --hypotheses 2 or more (with one "
+                                "hypothesis per pair there is no alternative)")
+        kw["alternatives"] = True
     if hasattr(args, "turned_rival"):
         from ..recognition.acceptance import TURNED_SUPPORT_MARGIN
 
@@ -605,6 +621,7 @@ def run(args: argparse.Namespace) -> int:
         s["peak"] = peak
         s["view_check"] = view_check
         s["hypotheses"] = hypotheses
+        s["alternative_rivals"] = None if distinct is None else distinct.alternatives
         s["views_learned"] = len(e.config.get("learned_views") or [])
         s["recall_bound_at_1m"] = None if math.isnan(bound) else bound
         s["bound_pairs_at_1m"] = bound_pairs

@@ -41,6 +41,7 @@ import time
 from ._common import add_max_scans_argument, add_source_arguments
 from .evaluate import (
     add_accept_arguments,
+    add_alternatives_argument,
     add_hypotheses_argument,
     add_peak_argument,
     add_refine_arguments,
@@ -80,6 +81,7 @@ def register(sub) -> None:
     add_peak_argument(p, " as evaluate --gate none")
     add_view_check_argument(p, " as evaluate --gate none")
     add_hypotheses_argument(p)
+    add_alternatives_argument(p)
     p.add_argument("--learn-views", choices=("on", "off"), default="off",
                    help="places learn views from this run: a very confident recognition becomes "
                    "a view of its place for scans 5 m of path later (measured by the run's "
@@ -177,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
         tasks = [{"tmap": tmap, "matcher": matcher, "gate": args.gate, "min_score": min_score,
                   "distinct": distinct, "learn": learn, "refine": refine, "rescue": rescue,
                   "peak": peak, "view_check": view_check, "hypotheses": hypotheses,
+               "alternative_rivals": None if distinct is None else distinct.alternatives,
                   "lengths": None if learn is None else [lengths[i] for i in r],
                   "scans": [scans[i] for i in r], "features": [features[i] for i in r]}
                  for r in chunks]
@@ -201,6 +204,7 @@ def run(args: argparse.Namespace) -> int:
                "turned_rival": None if distinct is None else distinct.turned,
                "refine": refine if isinstance(refine, str) else bool(refine), "rescue": rescue,
                "peak": peak, "view_check": view_check, "hypotheses": hypotheses,
+               "alternative_rivals": None if distinct is None else distinct.alternatives,
                "learn_views": learn is not None,
                "views_learned": sum(bool(r.get("learned")) for rows in per_scan for r in rows),
                "recognised": len(best),

@@ -182,6 +182,17 @@ class DistinctParams:
         answer has evidence that a lone one lacks (a second place, seen from another pose,
         puts the query there too), so it need only not be beaten by its turned twin:
         :data:`TURNED_SUPPORT_MARGIN` (``--turned-rival lone``).
+    alternatives : bool
+        The other scored hypotheses of the competing matches
+        (:attr:`mcsmatch.matching.base.MatchResult.alternatives`, at least ``N`` verified
+        features, with ``Recogniser(score_hypotheses=True)``) that imply a pose elsewhere are
+        rivals too (:meth:`~mcsmatch.recognition.Recogniser._alternatives_rival`): a place
+        whose second clique explains the scan nearly as well as the best place's answer is
+        competition, and so is the best place's own second clique elsewhere. Default False
+        here and in ``evaluate`` / ``recognise`` (``--alternative-rivals``): with three
+        hypotheses it raised ACES's precision 0.984 -> 0.988 but cost recall at 1 m 0.461 ->
+        0.442 (below the 0.455 of one hypothesis) and changed nothing on CSAIL or seattle
+        (docs/results.md, "Several hypotheses per pair").
 
     Examples
     --------
@@ -197,6 +208,7 @@ class DistinctParams:
     min_score: float | None = None
     turned: bool = False
     turned_support_margin: float | None = None
+    alternatives: bool = False
 
     def __post_init__(self) -> None:
         for name in ("min_margin", "same_distance", "same_angle", "floor"):

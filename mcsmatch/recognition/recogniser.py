@@ -434,7 +434,7 @@ class Recogniser:
             frames = [self.tmap[out[k].place_id].pose for k in comp]
             poses = implied_poses(frames, [out[k].result.T_ref_query for k in comp])
             decision = decide_distinct(poses, [out[k].score for k in comp], self.distinct)
-            if self.score_hypotheses:
+            if self.distinct.alternatives:
                 decision = self._alternatives_rival(decision, [out[k] for k in comp], frames,
                                                     poses)
             if decision.accepted and out[comp[decision.best]].accepted and self.distinct.turned:
@@ -457,7 +457,8 @@ class Recogniser:
 
     def _alternatives_rival(self, decision: Any, matches: list[PlaceMatch], frames: list,
                             poses: Any) -> Any:
-        """The decision with every scored alternative hypothesis of the competing matches
+        """With ``distinct.alternatives``: the decision with every scored alternative
+        hypothesis of the competing matches
         (:attr:`~mcsmatch.matching.base.MatchResult.alternatives`, at least ``N`` verified
         features) that implies a pose elsewhere (beyond ``same_distance`` / ``same_angle`` of
         the best) as a rival: ``margin`` lowered to ``score - alternative`` when that is
