@@ -179,7 +179,6 @@ def run(args: argparse.Namespace) -> int:
         tasks = [{"tmap": tmap, "matcher": matcher, "gate": args.gate, "min_score": min_score,
                   "distinct": distinct, "learn": learn, "refine": refine, "rescue": rescue,
                   "peak": peak, "view_check": view_check, "hypotheses": hypotheses,
-               "alternative_rivals": None if distinct is None else distinct.alternatives,
                   "lengths": None if learn is None else [lengths[i] for i in r],
                   "scans": [scans[i] for i in r], "features": [features[i] for i in r]}
                  for r in chunks]

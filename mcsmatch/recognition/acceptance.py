@@ -186,7 +186,7 @@ class DistinctParams:
         The other scored hypotheses of the competing matches
         (:attr:`mcsmatch.matching.base.MatchResult.alternatives`, at least ``N`` verified
         features, with ``Recogniser(score_hypotheses=True)``) that imply a pose elsewhere are
-        rivals too (:meth:`~mcsmatch.recognition.Recogniser._alternatives_rival`): a place
+        rivals too (the recogniser lowers the margin to the best score less theirs): a place
         whose second clique explains the scan nearly as well as the best place's answer is
         competition, and so is the best place's own second clique elsewhere. Default False
         here and in ``evaluate`` / ``recognise`` (``--alternative-rivals``): with three
