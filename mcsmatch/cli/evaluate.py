@@ -113,6 +113,18 @@ DEFAULT_PEAK = f"{PEAK_DROP:g}"
 #: see more conflicts than hits; how it was chosen is there) with ``--gate none`` or
 #: ``mutual``, off with the odometry gates (docs/results.md "The views' veto").
 DEFAULT_VIEW_CHECK = f"{VIEW_VETO_SCORE:g}"
+#: Hypotheses of each (scan, place) pair scored with the sensor model, the best kept
+#: (``--hypotheses K``; seed 001 §III.B-E; ``Recogniser(score_hypotheses=...)``,
+#: ``MCSParams.n_hypotheses``): 1, the hypothesis with the most verified features (the paper's
+#: one maximum clique), with every gate. ``--hypotheses 3`` is not a default because it costs
+#: precision on CSAIL and recall on seattle (held out), the issue's command with it against
+#: without (stop 23, docs/results.md "Several hypotheses per pair"), precision / recall at 1 m /
+#: within 90°: intel 0.993 / 0.659 / 0.792 -> 0.993 / 0.678 / 0.802 (0.91 of the bound), aces
+#: 0.961 / 0.455 / 0.656 -> 0.984 / 0.461 / 0.667, csail 0.950 / 0.235 / 0.551 -> 0.949 /
+#: 0.250 / 0.592, seattle 0.977 / 0.418 / 0.676 -> 0.977 / 0.393 / 0.635 (a rival place's
+#: second clique now scores close to the true place: "not distinctive"), freiburg-101
+#: unchanged 1.000 / 0.787 / 0.897.
+DEFAULT_HYPOTHESES = 1
 
 
 def register(sub) -> None:
@@ -175,6 +187,8 @@ def register(sub) -> None:
     add_refine_arguments(p, " with --gate none or mutual, off otherwise")
     add_peak_argument(p, " with --gate none or mutual, off otherwise")
     add_view_check_argument(p, " with --gate none or mutual, off otherwise")
+    add_hypotheses_argument(p)
+    add_alternatives_argument(p)
     p.add_argument("--see-angle", type=float, default=None, metavar="DEG",
                    help="a scan sees a place within the radius and this heading difference "
                    "(degrees); default: radius only")
@@ -284,6 +298,36 @@ def view_check_from_args(args: argparse.Namespace, default_on: bool,
                        "--view-check", "a score")
 
 
+def add_hypotheses_argument(p) -> None:
+    """``--hypotheses``: how many hypotheses of each match are scored, the best kept
+    (``Recogniser(score_hypotheses=...)``, ``MCSParams.n_hypotheses``); ``evaluate`` and
+    ``recognise``."""
+    p.add_argument("--hypotheses", type=int, default=DEFAULT_HYPOTHESES, metavar="K",
+                   help="score the matcher's verified hypotheses of each (scan, place) pair "
+                   "with the sensor model and keep the best (mcs: K cliques, each sharing at "
+                   "most half of the first's; triad: all its hypotheses), or 1: the one with "
+                   f"the most verified features (default: {DEFAULT_HYPOTHESES})")
+
+
+def hypotheses_from_args(args: argparse.Namespace) -> int:
+    """The ``--hypotheses`` value (:func:`add_hypotheses_argument`), checked."""
+    from ..errors import MCSMatchError
+
+    if args.hypotheses < 1:
+        raise MCSMatchError(f"--hypotheses must be at least 1, got {args.hypotheses}")
+    return int(args.hypotheses)
+
+
+def with_hypotheses(matchers: dict, k: int, **params) -> dict:
+    """``matchers`` (by name) with the MCS matcher offering ``k`` cliques
+    (``MCSParams.n_hypotheses``; built again with ``params``, as the others were)."""
+    if k > 1 and "mcs" in matchers:
+        from ..matching import get_matcher
+
+        matchers = dict(matchers, mcs=get_matcher("mcs", n_hypotheses=k, **params))
+    return matchers
+
+
 def _score_test(given, default: str, default_on: bool, min_score: float | None, option: str,
                 what: str) -> float | None:
     """A test on a recognised pose's score (``--peak``, ``--view-check``): the option's value
@@ -313,6 +357,14 @@ def add_turned_argument(p) -> None:
                    f"(default: {DEFAULT_TURNED})")
 
 
+def add_alternatives_argument(p) -> None:
+    """``--alternative-rivals``: the scored alternative hypotheses implying a pose elsewhere
+    are rivals (``DistinctParams.alternatives``); ``evaluate`` and ``recognise``."""
+    p.add_argument("--alternative-rivals", choices=("on", "off"), default="off",
+                   help="distinct, with --hypotheses 2 or more: every scored hypothesis of the "
+                   "scan's matches that implies a pose elsewhere is a rival too (default off)")
+
+
 def distinct_from_args(args: argparse.Namespace, default_on: bool):
     """The :class:`~mcsmatch.recognition.acceptance.DistinctParams` of ``args`` (or None)."""
     from ..errors import MCSMatchError
@@ -325,8 +377,15 @@ def distinct_from_args(args: argparse.Namespace, default_on: bool):
             raise MCSMatchError("--min-margin and --min-support need --accept distinct")
         if turned in ("on", "lone"):
             raise MCSMatchError(f"--turned-rival {turned} needs --accept distinct")
+        if getattr(args, "alternative_rivals", "off") == "on":
+            raise MCSMatchError("--alternative-rivals on needs --accept distinct")
         return None
     kw = {}
+    if getattr(args, "alternative_rivals", "off") == "on":
+        if getattr(args, "hypotheses", 1) < 2:
+            raise MCSMatchError("--alternative-rivals on needs --hypotheses 2 or more (with one "
+                                "hypothesis per pair there is no alternative)")
+        kw["alternatives"] = True
     if hasattr(args, "turned_rival"):
         from ..recognition.acceptance import TURNED_SUPPORT_MARGIN
 
@@ -508,6 +567,7 @@ def run(args: argparse.Namespace) -> int:
     refine, rescue = refine_from_args(args, _odometry_free(args))
     peak = peak_from_args(args, _odometry_free(args), min_score)
     view_check = view_check_from_args(args, _odometry_free(args), min_score)
+    hypotheses = hypotheses_from_args(args)
     if refine and min_score is None:
         raise MCSMatchError("--refine on needs a score threshold (--min-score)")
     if args.window < 0:
@@ -515,8 +575,9 @@ def run(args: argparse.Namespace) -> int:
     if all(s.true_pose is None for s in scans):
         raise MCSMatchError(f"{args.log}: no ground-truth poses (a corrected log is needed)")
     try:
-        matchers = resolve_matchers(matcher_names(args.matcher),
-                                    min_matches=args.min_matches)
+        matchers = with_hypotheses(resolve_matchers(matcher_names(args.matcher),
+                                                    min_matches=args.min_matches),
+                                   hypotheses, min_matches=args.min_matches)
     except ValueError as exc:
         raise MCSMatchError(str(exc)) from None
     with executor_for(args.jobs) as executor:
@@ -533,7 +594,8 @@ def run(args: argparse.Namespace) -> int:
                                    features=features, log=args.log, min_score=min_score,
                                    shortlist=args.shortlist, distinct=distinct,
                                    learn=learn, confirm=confirm, refine=refine,
-                                   rescue=rescue, peak=peak, view_check=view_check)
+                                   rescue=rescue, peak=peak, view_check=view_check,
+                                   score_hypotheses=hypotheses > 1)
     from ..evaluation.bound import recall_bound
 
     bound, bound_pairs = recall_bound(scans, tmap)
@@ -558,6 +620,8 @@ def run(args: argparse.Namespace) -> int:
         s["rescue"] = rescue
         s["peak"] = peak
         s["view_check"] = view_check
+        s["hypotheses"] = hypotheses
+        s["alternative_rivals"] = None if distinct is None else distinct.alternatives
         s["views_learned"] = len(e.config.get("learned_views") or [])
         s["recall_bound_at_1m"] = None if math.isnan(bound) else bound
         s["bound_pairs_at_1m"] = bound_pairs
