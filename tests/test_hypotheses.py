@@ -121,3 +121,15 @@ def test_an_alternative_hypothesis_elsewhere_is_a_rival_in_the_distinctiveness_r
                      distinct=DistinctParams(), score_hypotheses=True)  # off: not consulted
     assert off._distinct([pm("a", here, 1.3, alternatives=((far, 5, 1.1),)),
                           pm("b", there, 0.6)])[0].accepted
+
+
+def test_hypotheses_are_scored_without_a_score_threshold(intel_p1):
+    # score_hypotheses needs the scan's rays whether or not a threshold judges the score: without
+    # it (score off, no min_score) the matcher searched three cliques and kept the largest
+    tmap, q = intel_p1
+    truth = tmap.places[0].true_pose.inv() @ q.true_pose
+    f = extract_features(q)
+    three = Recogniser(tmap, get_matcher("mcs", n_hypotheses=3), gate="none", score=False,
+                       rescue=None, score_hypotheses=True).recognise(f, scan=q)
+    d, a = pose_error(three[0].result.T_ref_query, truth)
+    assert d < 0.2 and a < 0.05

@@ -367,7 +367,8 @@ def evaluate_run(
         ``min_score``); ``None``: no veto.
     score_hypotheses : bool
         Every verified hypothesis of a match scored on the place's rays, the best kept
-        (:class:`~mcsmatch.recognition.Recogniser` ``score_hypotheses``; needs ``score``).
+        (:class:`~mcsmatch.recognition.Recogniser` ``score_hypotheses``; the scans are scored
+        with it, as with ``score``).
         Default False: the hypothesis with the most verified features.
 
     Returns
@@ -429,7 +430,9 @@ def evaluate_run(
         raise ScanError(f"{len(features)} feature sets for {n} scans")
     else:
         extraction_seconds = _NAN  # extracted by the caller: not timed here
-    need_score = bool(score or min_score is not None or distinct is not None)
+    # scoring several hypotheses needs the scans' rays too: without them the matcher would
+    # search K cliques and keep the one with the most features
+    need_score = bool(score or score_hypotheses or min_score is not None or distinct is not None)
     light = (tmap if need_score
              else _strip_scans(tmap))
     def task_of(r) -> dict[str, Any]:

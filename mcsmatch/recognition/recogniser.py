@@ -334,7 +334,7 @@ class Recogniser:
         gate.start(index)
         min_n = self.matcher.acceptance.min_matches
         q_image = None
-        if self.score and scan is not None and scan.valid_mask.any():
+        if (self.score or self.score_hypotheses) and scan is not None and scan.valid_mask.any():
             from ..scoring import RangeImage
 
             q_image = RangeImage(scan)
@@ -358,7 +358,7 @@ class Recogniser:
             candidate = res.T_ref_query is not None and res.n_matched >= min_n
             alignment = None
             if q_image is not None and res.T_ref_query is not None:
-                alignment = res.score if extra and res.score is not None else self._score(
+                alignment = res.score if res.score is not None else self._score(
                     place, q_image, res.T_ref_query)
                 if (self.rescue is not None and alignment is not None and not res.accepted
                         and res.chance and res.n_matched >= min_n
