@@ -28,15 +28,9 @@ Prints one block per log; a run of the test-off loops costs what ``mcsmatch loop
 from __future__ import annotations
 
 import argparse
-import math
 from dataclasses import replace
 
 import numpy as np
-
-
-def wrap(a: float) -> float:
-    """An angle (rad) wrapped to [-pi, pi)."""
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def odometry_heading_errors(scans, result) -> np.ndarray:
@@ -44,9 +38,10 @@ def odometry_heading_errors(scans, result) -> np.ndarray:
 
     The nearest true scan is the database scan (at least ``min_travel`` before the query)
     nearest the query among those facing within ``loop_angle`` (the corrected poses); the error
-    is ``wrap((odo_r^-1 odo_q).theta - (true_r^-1 true_q).theta)``. Queries or scans without
+    is ``wrap_angle((odo_r^-1 odo_q).theta - (true_r^-1 true_q).theta)``. Queries or scans without
     odometry are left out.
     """
+    from mcsmatch.geometry import wrap_angle
     from mcsmatch.loops import _database_mask
 
     params, travel = result.params, result.travel
@@ -56,13 +51,14 @@ def odometry_heading_errors(scans, result) -> np.ndarray:
     for q in np.flatnonzero(result.exists).tolist():
         allowed = np.flatnonzero(_database_mask(travel, q, params.min_travel))
         d = np.hypot(*(xy[allowed] - xy[q]).T)
-        facing = np.abs(np.vectorize(wrap)(th[allowed] - th[q])) <= params.loop_angle
+        facing = np.abs(wrap_angle(th[allowed] - th[q])) <= params.loop_angle
         d[~facing] = np.inf
         r = int(allowed[int(np.argmin(d))])
         oq, orf = scans[q].odometry, scans[r].odometry
         if oq is None or orf is None:
             continue
-        e = wrap((orf.inv() @ oq).theta - (scans[r].true_pose.inv() @ scans[q].true_pose).theta)
+        true_turn = (scans[r].true_pose.inv() @ scans[q].true_pose).theta
+        e = wrap_angle((orf.inv() @ oq).theta - true_turn)
         rows.append((q, r, abs(e), travel[q] - travel[r]))
     return np.array(rows).reshape(-1, 4)
 
@@ -123,11 +119,11 @@ def main(argv=None) -> int:
 
     scans = load_scans(args.log)
     name = os.path.basename(args.log)
+    if any(s.true_pose is None for s in scans):   # before the minute-long run, not after it
+        raise SystemExit(f"{name}: no corrected poses, nothing to measure")
     with mcsmatch.deadline_clock("cpu"):     # as the mcsmatch commands run
         off = find_loops(scans, matcher=args.matcher, params=LoopParams(heading_check=0.0),
                          jobs=args.jobs, log=name)
-    if not off.has_truth:
-        raise SystemExit(f"{name}: no corrected poses, nothing to measure")
     e = odometry_heading_errors(scans, off)
     print(f"{name}: {len(scans)} scans, {int(off.exists.sum())} loop queries, "
           f"{e.shape[0]} with odometry on the query and its nearest true scan")

@@ -48,7 +48,7 @@ def union(a, b, k):
     return out
 
 
-def ranks(path: Path, min_travel: float = 10.0) -> dict:
+def ranks(path: Path, min_travel: float = LoopParams().min_travel) -> dict:
     """Per query: the signature and vote rankings (40 each) and the true scans."""
     scans = read_carmen(path).scans
     feats = [extract_features(s, oriented=True) for s in scans]

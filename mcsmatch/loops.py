@@ -51,7 +51,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import MCSMatchError, ScanError
-from .geometry import Pose2D, recent_poses
+from .geometry import Pose2D, recent_poses, wrap_angle
 from .parallel import Runner, chunked
 from .recognition.acceptance import DEFAULT_MIN_MARGIN as _DEFAULT_MIN_MARGIN
 from .recognition.acceptance import DEFAULT_MIN_SUPPORT as _DEFAULT_MIN_SUPPORT
@@ -347,7 +347,7 @@ class LoopParams:
         Tolerance (rad) of the **odometry's heading test** (0: off; :func:`heading_gate`): a
         candidate ``(ref, T_ref_q)`` is dropped when its heading differs by more than this from
         the heading the odometry gives between the two scans, ``(odo_ref^-1 @ odo_q).theta``
-        (wrapped to ``[-pi, pi]``). Only the heading: the odometry's position drifts by metres
+        (wrapped to ``[-pi, pi)``). Only the heading: the odometry's position drifts by metres
         across a loop (up to 7.2 m on ACES between a query and its answer), its heading by
         tenths of a radian. A candidate whose scan or query has no odometry is not tested (a
         log without odometry, orebro, runs as with the test off). Why: ACES's confident wrong
@@ -795,7 +795,7 @@ def heading_gate(cands: Sequence[LoopCandidate], odometry: Sequence[Pose2D | Non
         o = odometry[c.ref]
         if o is not None:
             d = c.T_ref_query.theta - (o.inv() @ odometry[q]).theta
-            if abs((d + math.pi) % (2 * math.pi) - math.pi) > tolerance:
+            if abs(wrap_angle(d)) > tolerance:
                 continue
         kept.append(c)
     return kept, len(cands) - len(kept)
@@ -1164,7 +1164,8 @@ def _nearest_view(context: dict[str, Any], allowed: NDArray[np.bool_], r: int,
     return best, best_T
 
 
-def _pooled_chunk(context: dict[str, Any], items: list) -> list[tuple[int, tuple, int, float]]:
+def _pooled_chunk(context: dict[str, Any], items: list
+                  ) -> list[tuple[int, tuple, int, int, float]]:
     """Score the lent candidates of each query, judge them with its own by the path test.
 
     An item is ``(q, own candidates, [(ref, T_ref_q, lender, lender's score), ...])``;
@@ -1345,7 +1346,6 @@ def _votes(outcomes: Sequence[QueryOutcome], odometry: Sequence[Pose2D | None],
                     elif ok:
                         hit = True
                         break
-                    hit = hit or ok
                 agree += hit
                 disagree += voted and not hit
             q2 += step
